@@ -1,0 +1,268 @@
+"""The ``drogue`` command line: a thin layer over the stages.
+
+Every user error is a :class:`~drogue.errors.DrogueError`, printed as one line
+(``Error: <file>: <field>: <what>``) with exit status 1; ``--json`` on any command
+that produces numbers prints them as JSON on stdout.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from drogue import __version__
+from drogue.errors import DrogueError
+
+console = Console(highlight=False)
+
+
+class _Group(click.Group):
+    """A click group that turns DrogueError into a one-line message, never a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except DrogueError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+def _command_line() -> str:
+    import shlex
+
+    return shlex.join(["drogue", *sys.argv[1:]])
+
+
+def _print_json(data: Any) -> None:
+    click.echo(json.dumps(data, indent=2, default=str))
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="drogue")
+def cli() -> None:
+    """Drogue parachute motion from on-board film: calibrate, store, inspect."""
+
+
+# --- calib -----------------------------------------------------------------------------
+
+
+@cli.group(cls=_Group)
+def calib() -> None:
+    """Camera calibration files: inspect, fit from a lens curve, calibrate from checkerboards."""
+
+
+@calib.command("info")
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the numbers as JSON.")
+def calib_info(file: Path, as_json: bool) -> None:
+    """Show a calibration FILE: intrinsics, distortion, mounting, border distortion."""
+    from drogue.calibration import camera_summary, read_camera_file
+
+    summary = camera_summary(read_camera_file(file))
+    if as_json:
+        _print_json(summary)
+        return
+    table = Table(title=f"{file}  {summary['name']}", show_header=False)
+    for key in ("width", "height", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "lens_focal_length_mm"):
+        table.add_row(key, f"{summary[key]}")
+    table.add_row("max_border_distortion_px", f"{summary['max_border_distortion_px']:.2f}")
+    mounting = summary["mounting"]
+    if mounting:
+        table.add_row("R_body_from_camera", "\n".join(" ".join(f"{v:+.6f}" for v in row) for row in mounting["R_body_from_camera"]))
+        table.add_row("camera_position_body_m", " ".join(f"{v:+.3f}" for v in mounting["camera_position_body_m"]))
+    else:
+        table.add_row("mounting", "none (needed before tracking)")
+    console.print(table)
+
+
+@calib.command("fit-curve")
+@click.argument("curve", type=click.Path(path_type=Path))
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path), help="Calibration file to write.")
+@click.option(
+    "--base",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Calibration whose image size, intrinsics, lens focal length and mounting are kept "
+    "[default: the shipped PA-1 camera].",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the fit as JSON.")
+def calib_fit_curve(curve: Path, out: Path, base: Path | None, as_json: bool) -> None:
+    """Fit k1, k2, k3 to a radial distortion CURVE (CSV: radius_mm, displacement_mm)."""
+    from dataclasses import replace
+
+    from drogue.calibration import (
+        camera_file_dict, check_distortion_invertible, default_camera_path,
+        fit_radial_curve, read_camera_file, read_radial_curve, write_yaml_atomic,
+    )  # fmt: skip
+    from drogue.camera import max_border_distortion_px
+    from drogue.runfile import sha256_file
+
+    base_file = read_camera_file(base or default_camera_path())
+    if base_file.lens_focal_length_mm is None:
+        raise DrogueError(f"{base_file.path}: field 'intrinsics.lens_focal_length_mm' is needed to read a curve in mm")
+    radial = read_radial_curve(curve)
+    fit = fit_radial_curve(radial, base_file.lens_focal_length_mm, base_file.camera.fx_px)
+    camera = replace(base_file.camera, k1=fit.k1, k2=fit.k2, p1=0.0, p2=0.0, k3=fit.k3, source=str(out))
+    check_distortion_invertible(camera, f"fit of {curve}")
+    fit_record = {
+        "curve": curve.name,
+        "curve_sha256": sha256_file(curve),
+        "points": fit.points,
+        "rms_residual_px": round(fit.rms_residual_px, 4),
+        "max_residual_px": round(fit.max_residual_px, 4),
+    }
+    data = camera_file_dict(
+        camera,
+        lens_focal_length_mm=base_file.lens_focal_length_mm,
+        distortion_source=f"k1, k2, k3 fitted to the radial curve {curve.name} by `drogue calib fit-curve`; p1 = p2 = 0",
+        distortion_fit=fit_record,
+        mounting_source=base_file.mounting_source,
+        notes=base_file.notes,
+    )
+    write_yaml_atomic(out, data, header=f"drogue camera calibration, written by: {_command_line()}")
+    result = {**fit_record, "k1": fit.k1, "k2": fit.k2, "k3": fit.k3, "out": str(out),
+              "max_border_distortion_px": round(max_border_distortion_px(camera), 3)}  # fmt: skip
+    if as_json:
+        _print_json(result)
+    else:
+        console.print(
+            f"fitted {fit.points} points of {curve}: k1={fit.k1:.6g} k2={fit.k2:.6g} k3={fit.k3:.6g}; "
+            f"residual RMS {fit.rms_residual_px:.4f} px, max {fit.max_residual_px:.4f} px; "
+            f"border distortion {result['max_border_distortion_px']:.2f} px -> {out}"
+        )
+
+
+@calib.command("checkerboard")
+@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--pattern", required=True, help="Inner corners as COLSxROWS, e.g. 9x6.")
+@click.option("--square-mm", required=True, type=float, help="Side of one square, mm.")
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path), help="Calibration file to write.")
+@click.option("--mounting-from", type=click.Path(path_type=Path), default=None,
+              help="Copy the mounting (camera pose on the capsule) from this calibration file.")  # fmt: skip
+@click.option("--name", default="", help="Label for the camera.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float, out: Path,
+                       mounting_from: Path | None, name: str, as_json: bool) -> None:  # fmt: skip
+    """Calibrate a camera from checkerboard IMAGES (cv2.calibrateCamera)."""
+    from dataclasses import replace
+
+    from drogue.calibration import (
+        calibrate_checkerboard, camera_file_dict, check_distortion_invertible, parse_pattern,
+        read_camera_file, write_yaml_atomic,
+    )  # fmt: skip
+    from drogue.camera import max_border_distortion_px
+
+    result = calibrate_checkerboard(images, parse_pattern(pattern), square_mm, name=name)
+    camera = replace(result.camera, source=str(out))
+    mounting_source = ""
+    if mounting_from is not None:
+        donor = read_camera_file(mounting_from)
+        camera = replace(camera, mounting=donor.camera.mounting)
+        mounting_source = f"copied from {mounting_from}: {donor.mounting_source}"
+    check_distortion_invertible(camera, f"checkerboard calibration of {len(result.used_images)} images")
+    data = camera_file_dict(
+        camera,
+        distortion_source=f"cv2.calibrateCamera on {len(result.used_images)} checkerboard images "
+        f"({pattern}, {square_mm} mm), RMS reprojection {result.rms_reprojection_px:.3f} px",
+        mounting_source=mounting_source,
+    )
+    write_yaml_atomic(out, data, header=f"drogue camera calibration, written by: {_command_line()}")
+    summary = {
+        "out": str(out), "rms_reprojection_px": result.rms_reprojection_px,
+        "used_images": len(result.used_images), "skipped_images": result.skipped_images,
+        "fx": camera.fx_px, "fy": camera.fy_px, "cx": camera.cx_px, "cy": camera.cy_px,
+        "k1": camera.k1, "k2": camera.k2, "p1": camera.p1, "p2": camera.p2, "k3": camera.k3,
+        "max_border_distortion_px": round(max_border_distortion_px(camera), 3),
+    }  # fmt: skip
+    if as_json:
+        _print_json(summary)
+        return
+    for skipped in result.skipped_images:
+        click.echo(f"warning: {skipped}: checkerboard {pattern} not found, image skipped", err=True)
+    console.print(
+        f"calibrated from {len(result.used_images)} images: fx={camera.fx_px:.2f} fy={camera.fy_px:.2f} "
+        f"cx={camera.cx_px:.2f} cy={camera.cy_px:.2f} k1={camera.k1:.5f} k2={camera.k2:.5f}; "
+        f"RMS reprojection {result.rms_reprojection_px:.3f} px -> {out}"
+    )
+    if camera.mounting is None:
+        click.echo(f"note: {out} has no mounting; add it (or use --mounting-from) before tracking", err=True)
+
+
+# --- run files ----------------------------------------------------------------------------
+
+
+@cli.command("info")
+@click.argument("run", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def info(run: Path, as_json: bool) -> None:
+    """Summarize a RUN.mcap file: status, topics, message counts and BET range."""
+    from drogue.runfile import format_bet, read_run
+
+    r = read_run(run)
+    topics = [
+        {"topic": t.topic, "schema": t.schema_name, "messages": t.message_count,
+         "start_bet_s": t.start_bet_s, "end_bet_s": t.end_bet_s}  # fmt: skip
+        for t in r.topics.values()
+    ]
+    starts = [t.start_bet_s for t in r.topics.values() if t.start_bet_s is not None]
+    ends = [t.end_bet_s for t in r.topics.values() if t.end_bet_s is not None]
+    summary = {
+        "file": str(run),
+        "status": r.status,
+        "status_reason": r.metadata.get("run_status", {}).get("reason", ""),
+        "test_date": r.test_date.isoformat(),
+        "start_bet_s": min(starts) if starts else None,
+        "end_bet_s": max(ends) if ends else None,
+        "topics": topics,
+        "metadata": sorted(r.metadata),
+        "attachments": sorted(r.attachments),
+        "provenance": r.metadata.get("provenance", {}),
+    }
+    if as_json:
+        _print_json(summary)
+        return
+    bet = (lambda s: "-" if s is None else format_bet(s))
+    status = summary["status"] + (f" ({summary['status_reason']})" if summary["status_reason"] else "")
+    console.print(f"[bold]{run}[/bold]  status: {status}  test date {summary['test_date']}  "
+                  f"BET {bet(summary['start_bet_s'])} .. {bet(summary['end_bet_s'])}")  # fmt: skip
+    table = Table("topic", "schema", "messages", "first BET", "last BET")
+    for t in topics:
+        table.add_row(t["topic"], t["schema"], str(t["messages"]), bet(t["start_bet_s"]), bet(t["end_bet_s"]))
+    console.print(table)
+    if summary["attachments"]:
+        console.print("attachments: " + ", ".join(summary["attachments"]))
+    prov = summary["provenance"]
+    if prov:
+        console.print(f"written by drogue {prov.get('drogue_version', '?')} "
+                      f"(git {prov.get('git_commit', '')[:10] or 'n/a'}): {prov.get('command_line', '')}")  # fmt: skip
+
+
+@cli.command("export")
+@click.argument("run", type=click.Path(path_type=Path))
+@click.option("--csv", "csv_dir", required=True, type=click.Path(path_type=Path),
+              help="Folder for the interchange CSVs (time_s, pitch_deg, yaw_deg, per-chute columns).")  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="List the files written as JSON.")
+def export(run: Path, csv_dir: Path, as_json: bool) -> None:
+    """Export a RUN.mcap's angle series as interchange CSVs."""
+    from drogue.runfile import export_csv, read_run
+
+    written = export_csv(read_run(run), csv_dir)
+    if as_json:
+        _print_json([str(p) for p in written])
+    else:
+        for path in written:
+            console.print(f"wrote {path}")
+
+
+def main() -> None:
+    """Entry point of the ``drogue`` console script."""
+    cli(prog_name="drogue")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,16 @@
+"""The one exception type the command line turns into a one-line message.
+
+Every error a user can cause (a bad file, a bad field, a bad frame) is raised as a
+:class:`DrogueError` whose message names the file, field or frame. The CLI prints
+it on one line and exits non-zero; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+
+class DrogueError(Exception):
+    """A user-facing error: the message names the file, field or frame at fault."""
+
+
+class StageOrderError(DrogueError, TypeError):
+    """A stage was given the output of the wrong stage; the message says what to call first."""

@@ -1,0 +1,582 @@
+"""The storage stage: every stage writes and reads its run file through this module.
+
+A run file is MCAP with JSON-encoded channels whose schemas are JSON Schema, so
+Foxglove and any MCAP reader can open it:
+
+* Foxglove's well-known schema names where one fits (``foxglove.CameraCalibration``,
+  ``foxglove.CompressedImage``, ``foxglove.ImageAnnotations``), drogue's own
+  (``drogue.*``) elsewhere;
+* ``log_time`` is the sample's BET as nanoseconds since the Unix epoch on the test
+  date, so Foxglove's timeline shows the test's real clock;
+* a ``provenance`` metadata record (drogue version, command line, input file
+  hashes, git commit when there is one), a ``time_base`` record (the test date),
+  and a ``run_status`` record (``complete`` or ``partial`` with the reason);
+* configs and calibration files as attachments.
+
+Files are written under a temporary name and renamed into place when finished, so
+a crash never leaves a truncated file under the final name; an exception inside
+the writer still finishes the file, marked ``partial``, so work already done is
+kept.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as dt
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from drogue.camera import Camera
+from drogue.errors import DrogueError
+
+#: The PA-1 flight date: BET seconds of day are counted from its midnight (UTC).
+PA1_TEST_DATE = dt.date(2010, 5, 6)
+
+ANGLES_SCHEMA = "drogue.DrogueAngles"
+
+# --- JSON schemas ---------------------------------------------------------------------------
+
+_TIME = {
+    "type": "object",
+    "title": "time",
+    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
+}
+_POINT2 = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
+_COLOR = {
+    "type": "object",
+    "properties": {k: {"type": "number", "minimum": 0, "maximum": 1} for k in ("r", "g", "b", "a")},
+}
+
+#: Foxglove's well-known schemas, as JSON Schema (field names as Foxglove defines them).
+FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.CameraCalibration": {
+        "title": "foxglove.CameraCalibration",
+        "description": "Camera calibration parameters",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "width": {"type": "integer"},
+            "height": {"type": "integer"},
+            "distortion_model": {"type": "string"},
+            "D": {"type": "array", "items": {"type": "number"}},
+            "K": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
+            "R": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
+            "P": {"type": "array", "items": {"type": "number"}, "minItems": 12, "maxItems": 12},
+        },
+    },
+    "foxglove.CompressedImage": {
+        "title": "foxglove.CompressedImage",
+        "description": "A compressed image",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "data": {"type": "string", "contentEncoding": "base64"},
+            "format": {"type": "string"},
+        },
+    },
+    "foxglove.ImageAnnotations": {
+        "title": "foxglove.ImageAnnotations",
+        "description": "Array of annotations for a 2D image",
+        "type": "object",
+        "properties": {
+            "circles": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "timestamp": _TIME,
+                        "position": _POINT2,
+                        "diameter": {"type": "number"},
+                        "thickness": {"type": "number"},
+                        "fill_color": _COLOR,
+                        "outline_color": _COLOR,
+                    },
+                },
+            },
+            "points": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "timestamp": _TIME,
+                        "type": {"type": "integer", "description": "0 unknown, 1 points, 2 line loop, 3 line strip, 4 line list"},
+                        "points": {"type": "array", "items": _POINT2},
+                        "outline_color": _COLOR,
+                        "outline_colors": {"type": "array", "items": _COLOR},
+                        "fill_color": _COLOR,
+                        "thickness": {"type": "number"},
+                    },
+                },
+            },
+            "texts": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "timestamp": _TIME,
+                        "position": _POINT2,
+                        "text": {"type": "string"},
+                        "font_size": {"type": "number"},
+                        "text_color": _COLOR,
+                        "background_color": _COLOR,
+                    },
+                },
+            },
+        },
+    },
+}
+
+
+def angles_schema(chutes: int) -> dict[str, Any]:
+    """JSON Schema of a drogue angle series sample (``drogue.DrogueAngles``).
+
+    Flat, so Foxglove's Plot panel plots every field: ``bet_s``, the effective
+    ``pitch_deg``/``yaw_deg`` and per chute ``chuteN_pitch_deg``/``chuteN_yaw_deg``;
+    other numeric fields (uncertainties, status codes) may follow.
+    """
+    props: dict[str, Any] = {
+        "bet_s": {"type": "number", "description": "BET, seconds of day"},
+        "pitch_deg": {"type": "number", "description": "effective drogue pitch atan2(d_z, d_x), deg"},
+        "yaw_deg": {"type": "number", "description": "effective drogue yaw atan2(d_y, d_x), deg"},
+    }
+    for n in range(1, chutes + 1):
+        props[f"chute{n}_pitch_deg"] = {"type": "number", "description": f"chute {n} pitch, deg"}
+        props[f"chute{n}_yaw_deg"] = {"type": "number", "description": f"chute {n} yaw, deg"}
+    return {"title": ANGLES_SCHEMA, "type": "object", "properties": props, "required": ["bet_s", "pitch_deg", "yaw_deg"]}
+
+
+# --- time -----------------------------------------------------------------------------------
+
+
+def _epoch_ns(test_date: dt.date) -> int:
+    midnight = dt.datetime(test_date.year, test_date.month, test_date.day, tzinfo=dt.timezone.utc)
+    return int(midnight.timestamp()) * 1_000_000_000
+
+
+def bet_to_log_time_ns(bet_s: float, test_date: dt.date = PA1_TEST_DATE) -> int:
+    """BET seconds of day -> MCAP log time (ns since the Unix epoch)."""
+    if not np.isfinite(bet_s):
+        raise ValueError(f"BET must be finite, got {bet_s}")
+    return _epoch_ns(test_date) + int(round(bet_s * 1e9))
+
+
+def log_time_ns_to_bet(log_time_ns: int | np.ndarray, test_date: dt.date = PA1_TEST_DATE) -> float | np.ndarray:
+    """MCAP log time (ns since the Unix epoch) -> BET seconds of day."""
+    return (np.asarray(log_time_ns, dtype=np.int64) - _epoch_ns(test_date)) / 1e9
+
+
+def format_bet(bet_s: float) -> str:
+    """BET seconds of day as ``HH:MM:SS.sss``."""
+    millis = int(round(bet_s * 1000))
+    hours, rest = divmod(millis, 3_600_000)
+    minutes, rest = divmod(rest, 60_000)
+    return f"{hours:02d}:{minutes:02d}:{rest / 1000:06.3f}"
+
+
+def foxglove_time(bet_s: float, test_date: dt.date = PA1_TEST_DATE) -> dict[str, int]:
+    """A Foxglove ``{sec, nsec}`` timestamp for a BET."""
+    sec, nsec = divmod(bet_to_log_time_ns(bet_s, test_date), 1_000_000_000)
+    return {"sec": int(sec), "nsec": int(nsec)}
+
+
+# --- provenance -----------------------------------------------------------------------------
+
+
+def sha256_file(path: str | os.PathLike, chunk_bytes: int = 1 << 20) -> str:
+    """SHA-256 of a file, hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk_bytes):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def git_commit() -> str:
+    """The git commit of drogue's own source tree, or "" outside a checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+            capture_output=True, text=True, timeout=5, check=False,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return out.stdout.strip() if out.returncode == 0 else ""
+
+
+def provenance(inputs: Iterable[str | os.PathLike] = (), argv: list[str] | None = None) -> dict[str, str]:
+    """The provenance metadata record: version, command line, input hashes, git commit."""
+    from drogue import __version__
+
+    hashes = {str(p): sha256_file(p) for p in inputs}
+    return {
+        "drogue_version": __version__,
+        "python": sys.version.split()[0],
+        "command_line": shlex.join(sys.argv if argv is None else argv),
+        "input_sha256": json.dumps(hashes, sort_keys=True),
+        "git_commit": git_commit(),
+        "created_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+# --- Foxglove message builders ------------------------------------------------------------
+
+
+def camera_calibration_message(camera: Camera, bet_s: float, frame_id: str = "camera", test_date: dt.date = PA1_TEST_DATE) -> dict[str, Any]:
+    """A ``foxglove.CameraCalibration`` message for the camera (plumb_bob, P = [K | 0])."""
+    K = camera.K
+    return {
+        "timestamp": foxglove_time(bet_s, test_date),
+        "frame_id": frame_id,
+        "width": camera.width_px,
+        "height": camera.height_px,
+        "distortion_model": "plumb_bob",
+        "D": [float(v) for v in camera.D],
+        "K": [float(v) for v in K.ravel()],
+        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "P": [float(v) for v in np.hstack([K, np.zeros((3, 1))]).ravel()],
+    }
+
+
+def compressed_image_message(
+    image: np.ndarray, bet_s: float, frame_id: str = "camera", quality: int = 85, test_date: dt.date = PA1_TEST_DATE
+) -> dict[str, Any]:
+    """A ``foxglove.CompressedImage`` (JPEG) message of a frame (BGR or grey uint8)."""
+    import cv2
+
+    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise DrogueError(f"cannot JPEG-encode a frame of shape {image.shape} for the run file")
+    return {
+        "timestamp": foxglove_time(bet_s, test_date),
+        "frame_id": frame_id,
+        "data": base64.b64encode(buffer.tobytes()).decode("ascii"),
+        "format": "jpeg",
+    }
+
+
+def decode_compressed_image(message: Mapping[str, Any]) -> np.ndarray:
+    """Decode a ``foxglove.CompressedImage`` message back to a BGR uint8 array."""
+    import cv2
+
+    raw = np.frombuffer(base64.b64decode(message["data"]), dtype=np.uint8)
+    image = cv2.imdecode(raw, cv2.IMREAD_COLOR)
+    if image is None:
+        raise DrogueError(f"image message at {message.get('timestamp')} cannot be decoded")
+    return image
+
+
+# --- writing --------------------------------------------------------------------------------
+
+
+class RunWriter:
+    """Write a run file atomically.
+
+    Use as a context manager::
+
+        with RunWriter("run.mcap", provenance(inputs=[video])) as run:
+            run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(2))
+            run.write("/drogue/angles", bet_s, {"bet_s": bet_s, "pitch_deg": ...})
+
+    On a clean exit the file is marked ``complete``; if the block raises (or is
+    interrupted), what was written is still finished into a valid file marked
+    ``partial`` with the reason, and the exception propagates.
+
+    Parameters
+    ----------
+    path : path
+        Final file name.
+    provenance_record : dict of str to str
+        From :func:`provenance`.
+    test_date : date
+        The day BET seconds are counted on.
+    """
+
+    def __init__(self, path: str | os.PathLike, provenance_record: Mapping[str, str], test_date: dt.date = PA1_TEST_DATE):
+        self.path = Path(path)
+        self.test_date = test_date
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self._stream = open(self._tmp, "wb")
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="drogue")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._finished = False
+        self._writer.add_metadata("provenance", dict(provenance_record))
+        self._writer.add_metadata("time_base", {"test_date": test_date.isoformat(), "log_time": "BET as ns since the Unix epoch on test_date (UTC)"})
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            reason = "interrupted by the user" if exc_type is KeyboardInterrupt else f"{exc_type.__name__}: {exc}"
+            self.close(partial_reason=reason)
+
+    def add_topic(self, topic: str, schema_name: str, schema: Mapping[str, Any] | None = None, metadata: Mapping[str, str] | None = None) -> None:
+        """Register a JSON channel. ``schema`` may be omitted for Foxglove's well-known names."""
+        if topic in self._channels:
+            raise ValueError(f"topic {topic} is already registered")
+        if schema is None:
+            if schema_name not in FOXGLOVE_SCHEMAS:
+                raise ValueError(f"schema {schema_name} is not a known Foxglove schema: pass its JSON Schema")
+            schema = FOXGLOVE_SCHEMAS[schema_name]
+        if schema_name not in self._schemas:
+            self._schemas[schema_name] = self._writer.register_schema(
+                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+        self._channels[topic] = self._writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=self._schemas[schema_name], metadata=dict(metadata or {})
+        )
+
+    def write(self, topic: str, bet_s: float, message: Mapping[str, Any]) -> None:
+        """Write one JSON message at the given BET (NaN numbers become null)."""
+        try:
+            channel = self._channels[topic]
+        except KeyError:
+            raise ValueError(f"topic {topic} is not registered: call add_topic first") from None
+        log_time = bet_to_log_time_ns(bet_s, self.test_date)
+        data = json.dumps(_jsonable(message), allow_nan=False).encode()
+        self._writer.add_message(channel_id=channel, log_time=log_time, data=data, publish_time=log_time)
+
+    def write_frame(self, topic: str, frame: pd.DataFrame, bet_column: str = "bet_s") -> None:
+        """Write each row of a table as one message on ``topic``, logged at its BET."""
+        for row in frame.to_dict(orient="records"):
+            self.write(topic, float(row[bet_column]), row)
+
+    def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
+        """Attach a file's bytes (a config, a calibration) under ``name``."""
+        now = dt.datetime.now(dt.timezone.utc)
+        stamp = int(now.timestamp() * 1e9)
+        self._writer.add_attachment(create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data)
+
+    def attach_file(self, path: str | os.PathLike, name: str | None = None, media_type: str | None = None) -> None:
+        """Attach a file from disk; the media type is guessed from its suffix."""
+        path = Path(path)
+        guessed = {".yaml": "application/yaml", ".yml": "application/yaml", ".csv": "text/csv", ".json": "application/json"}
+        self.attach(name or path.name, path.read_bytes(), media_type or guessed.get(path.suffix.lower(), "application/octet-stream"))
+
+    def add_metadata(self, name: str, record: Mapping[str, Any]) -> None:
+        """A metadata record; non-string values are stored as JSON text."""
+        self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(_jsonable(v)) for k, v in record.items()})
+
+    def close(self, partial_reason: str | None = None) -> Path:
+        """Finish the file and rename it into place. Idempotent."""
+        if self._finished:
+            return self.path
+        status = {"status": "complete"} if partial_reason is None else {"status": "partial", "reason": partial_reason}
+        self._writer.add_metadata("run_status", status)
+        self._writer.finish()
+        self._stream.close()
+        os.replace(self._tmp, self.path)
+        self._finished = True
+        return self.path
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    return value
+
+
+# --- reading --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One channel of a run file."""
+
+    topic: str
+    schema_name: str
+    message_count: int
+    start_bet_s: float | None
+    end_bet_s: float | None
+
+
+@dataclass
+class Run:
+    """A run file as read: topics, metadata, attachments; messages as DataFrames on demand.
+
+    Attributes
+    ----------
+    path : Path
+    topics : dict of str to TopicInfo
+    metadata : dict of str to dict of str to str
+    attachments : dict of str to bytes
+    test_date : date
+    """
+
+    path: Path
+    topics: dict[str, TopicInfo]
+    metadata: dict[str, dict[str, str]]
+    attachments: dict[str, bytes]
+    test_date: dt.date
+    _cache: dict[str, pd.DataFrame] = field(default_factory=dict, repr=False)
+
+    @property
+    def status(self) -> str:
+        """``complete`` or ``partial``."""
+        return self.metadata.get("run_status", {}).get("status", "unknown")
+
+    def topics_with_schema(self, schema_name: str) -> list[str]:
+        """Topics whose schema is ``schema_name``, in file order."""
+        return [t.topic for t in self.topics.values() if t.schema_name == schema_name]
+
+    def messages(self, topic: str) -> list[dict[str, Any]]:
+        """The decoded JSON messages of a topic, in log-time order."""
+        if topic not in self.topics:
+            raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
+        out = []
+        with open(self.path, "rb") as f:
+            for _, _, message in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
+                out.append(json.loads(message.data))
+        return out
+
+    def frame(self, topic: str) -> pd.DataFrame:
+        """A topic's messages as a DataFrame (nested fields flattened with dots).
+
+        Columns ``log_time_ns`` and ``bet_s`` come first (BET from the log time
+        unless the messages carry their own ``bet_s``).
+        """
+        if topic in self._cache:
+            return self._cache[topic]
+        if topic not in self.topics:
+            raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
+        rows, times = [], []
+        with open(self.path, "rb") as f:
+            for _, _, message in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
+                rows.append(json.loads(message.data))
+                times.append(message.log_time)
+        table = pd.json_normalize(rows) if rows else pd.DataFrame()
+        times_ns = np.asarray(times, dtype=np.int64)
+        if "bet_s" not in table.columns:
+            table.insert(0, "bet_s", log_time_ns_to_bet(times_ns, self.test_date))
+        table.insert(0, "log_time_ns", times_ns)
+        table = table.astype({c: float for c in table.columns if table[c].dtype == object and _all_number_or_none(table[c])})
+        self._cache[topic] = table
+        return table
+
+
+def _all_number_or_none(column: pd.Series) -> bool:
+    values = [v for v in column if v is not None]
+    return bool(values) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def read_run(path: str | os.PathLike) -> Run:
+    """Open a run file and read its summary, metadata and attachments.
+
+    Raises
+    ------
+    DrogueError
+        If the file is missing, is not MCAP, or is truncated.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DrogueError(f"{path}: run file not found")
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None:
+                raise DrogueError(f"{path}: MCAP file has no summary section (truncated, or not written by a finished run)")
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            attachments = {a.name: bytes(a.data) for a in reader.iter_attachments()}
+    except (McapError, ValueError, EOFError, OSError) as exc:
+        raise DrogueError(f"{path}: not a readable MCAP run file ({exc})") from None
+    time_base = metadata.get("time_base", {})
+    test_date = dt.date.fromisoformat(time_base["test_date"]) if "test_date" in time_base else PA1_TEST_DATE
+    counts = summary.statistics.channel_message_counts if summary.statistics else {}
+    topics: dict[str, TopicInfo] = {}
+    bounds = _channel_time_bounds(path)
+    for channel_id, channel in sorted(summary.channels.items()):
+        schema = summary.schemas.get(channel.schema_id)
+        lo, hi = bounds.get(channel_id, (None, None))
+        topics[channel.topic] = TopicInfo(
+            topic=channel.topic,
+            schema_name=schema.name if schema else "",
+            message_count=int(counts.get(channel_id, 0)),
+            start_bet_s=None if lo is None else float(log_time_ns_to_bet(lo, test_date)),
+            end_bet_s=None if hi is None else float(log_time_ns_to_bet(hi, test_date)),
+        )
+    return Run(path=path, topics=topics, metadata=metadata, attachments=attachments, test_date=test_date)
+
+
+def _channel_time_bounds(path: Path) -> dict[int, tuple[int, int]]:
+    """Earliest and latest log time per channel (one pass over the messages)."""
+    bounds: dict[int, tuple[int, int]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            lo, hi = bounds.get(channel.id, (message.log_time, message.log_time))
+            bounds[channel.id] = (min(lo, message.log_time), max(hi, message.log_time))
+    return bounds
+
+
+# --- interchange CSV ----------------------------------------------------------------------------
+
+
+def angles_interchange_table(run: Run, topic: str) -> pd.DataFrame:
+    """An angle-series topic in DESIGN.md's interchange form.
+
+    Columns: ``time_s`` (BET seconds of day), ``pitch_deg``, ``yaw_deg``, then the
+    per-chute and any other numeric columns of the messages.
+    """
+    table = run.frame(topic).drop(columns=["log_time_ns"])
+    table = table.rename(columns={"bet_s": "time_s"})
+    first = ["time_s", "pitch_deg", "yaw_deg"]
+    rest = [c for c in table.columns if c not in first and pd.api.types.is_numeric_dtype(table[c])]
+    return table[first + rest]
+
+
+def topic_file_stem(topic: str) -> str:
+    """A file name for a topic: ``/drogue/angles`` -> ``drogue_angles``."""
+    stem = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in topic.strip("/"))
+    return stem or "topic"
+
+
+def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
+    """Write every angle-series topic of a run as an interchange CSV in ``out_dir``.
+
+    Returns the files written. Raises a :class:`DrogueError` if the run has no
+    angle series.
+    """
+    topics = run.topics_with_schema(ANGLES_SCHEMA)
+    if not topics:
+        raise DrogueError(f"{run.path}: no angle series ({ANGLES_SCHEMA}) topic to export")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for topic in topics:
+        target = out_dir / f"{topic_file_stem(topic)}.csv"
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
+        angles_interchange_table(run, topic).to_csv(tmp, index=False, float_format="%.6f")
+        os.replace(tmp, target)
+        written.append(target)
+    return written
