@@ -175,9 +175,9 @@ def undistort_pixels(camera: Camera, uv: ArrayLike, max_iterations: int = 30) ->
 
     Newton's method on the full 5-coefficient model, started from the distorted
     position; it converges quadratically and is iterated until the reprojection
-    error is below :data:`UNDISTORT_TOLERANCE_PX` (OpenCV's ``undistortPoints``
-    stops after 5 fixed-point steps, which leaves pixels of error in the corners
-    of a strongly distorted wide lens).
+    error is below :data:`UNDISTORT_TOLERANCE_PX`, checked per point (OpenCV's
+    ``undistortPoints`` runs a fixed number of fixed-point steps unless told
+    otherwise and does not report points that did not converge).
 
     Parameters
     ----------

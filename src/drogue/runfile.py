@@ -487,7 +487,7 @@ class Run:
 
 def _all_number_or_none(column: pd.Series) -> bool:
     values = [v for v in column if v is not None]
-    return bool(values) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
 
 def read_run(path: str | os.PathLike) -> Run:
