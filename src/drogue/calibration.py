@@ -46,10 +46,10 @@ PA1_LENS_CURVE_FILE = "pa1_lens_curve.csv"
 def calibration_dir() -> Path:
     """The folder of shipped calibration files.
 
-    Installed wheels carry it as ``drogue/calibration``; an editable install or a
-    source checkout uses the repository's top-level ``calibration/``.
+    Installed wheels carry it as ``drogue/data/calibration``; an editable install
+    or a source checkout uses the repository's top-level ``calibration/``.
     """
-    packaged = resources.files("drogue") / "calibration"
+    packaged = resources.files("drogue") / "data" / "calibration"
     if packaged.is_dir():
         return Path(str(packaged))
     checkout = Path(__file__).resolve().parents[2] / "calibration"
