@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from drogue import runfile as rf
+from drogue import timebase as tb
 from drogue.errors import DrogueError
 
 TS_READER = Path(__file__).parent / "mcap_ts" / "read_summary.mjs"
@@ -38,7 +39,7 @@ def _write_sample_run(path: Path, camera, n: int = 50, with_image: bool = True) 
             frame[40:60, 100:120] = 250
             for b in bets[::10]:
                 run.write("/camera/image", b, rf.compressed_image_message(frame, b))
-                run.write("/camera/annotations", b, {"circles": [{"timestamp": rf.foxglove_time(b), "position": {"x": 110.5, "y": 50.5},
+                run.write("/camera/annotations", b, {"circles": [{"timestamp": tb.foxglove_time(b), "position": {"x": 110.5, "y": 50.5},
                                                                   "diameter": 20, "thickness": 2}], "points": [], "texts": []})  # fmt: skip
         run.attach_file(camera.source, name="calibration.yaml")
         run.add_metadata("settings", {"template_px": 31, "note": "test"})
@@ -63,7 +64,7 @@ def test_round_trip_topics_dataframes_metadata_attachments(tmp_path, pa1_camera)
     expected_ns = int(dt.datetime(2010, 5, 6, 13, 0, 26, 493000, tzinfo=dt.timezone.utc).timestamp() * 1e9)
     assert abs(int(angles["log_time_ns"].iloc[0]) - expected_ns) < 1000
     assert run.topics["/drogue/angles"].start_bet_s == pytest.approx(truth["bets"][0], abs=1e-6)
-    assert rf.format_bet(run.topics["/drogue/angles"].start_bet_s) == "13:00:26.493"
+    assert tb.format_clock(run.topics["/drogue/angles"].start_bet_s) == "13:00:26.493"
     calib = run.messages("/camera/calibration")[0]
     assert calib["distortion_model"] == "plumb_bob" and calib["K"][0] == 841.9 and len(calib["P"]) == 12
     image = rf.decode_compressed_image(run.messages("/camera/image")[0])
@@ -134,15 +135,6 @@ def test_export_without_angles_says_so(tmp_path):
         rf.export_csv(rf.read_run(path), tmp_path / "csv")
 
 
-def test_bet_time_helpers():
-    assert rf.format_bet(13 * 3600 + 24.763) == "13:00:24.763"
-    ns = rf.bet_to_log_time_ns(46826.493)
-    assert rf.log_time_ns_to_bet(ns) == pytest.approx(46826.493, abs=1e-9)
-    assert rf.foxglove_time(0.25, dt.date(1970, 1, 1)) == {"sec": 0, "nsec": 250_000_000}
-    with pytest.raises(ValueError):
-        rf.bet_to_log_time_ns(float("nan"))
-
-
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
 def test_independent_typescript_reader_sees_the_same_file(tmp_path, pa1_camera):
     if not (TS_READER.parent / "node_modules" / "@mcap" / "core").is_dir():
@@ -158,4 +150,4 @@ def test_independent_typescript_reader_sees_the_same_file(tmp_path, pa1_camera):
     assert sorted(theirs["metadata"]) == sorted(ours.metadata)
     assert theirs["attachments"] == ["calibration.yaml"]
     starts = [i.start_bet_s for i in ours.topics.values()]
-    assert float(rf.log_time_ns_to_bet(int(theirs["start_ns"]))) == pytest.approx(min(starts), abs=1e-9)
+    assert float(tb.log_time_ns_to_bet(int(theirs["start_ns"]))) == pytest.approx(min(starts), abs=1e-9)

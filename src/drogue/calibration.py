@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from drogue.camera import Camera, Mounting, corner_ideal_radius, max_border_distortion_px, radial_fold_radius
-from drogue.errors import DrogueError
+from drogue.errors import DrogueError, validation_message
 
 FORMAT = "drogue.camera/1"
 PA1_CAMERA_FILE = "pa1_camera.yaml"
@@ -131,15 +131,6 @@ class _CameraFile(_Strict):
     notes: str = ""
 
 
-def _first_error(error: ValidationError) -> str:
-    first = error.errors()[0]
-    field = ".".join(str(part) for part in first["loc"]) or "(top level)"
-    message = first["msg"]
-    if message.startswith("Value error, "):
-        message = message[len("Value error, ") :]
-    return f"field '{field}': {message}"
-
-
 # --- reading and writing ------------------------------------------------------------------
 
 
@@ -195,7 +186,7 @@ def read_camera_file(path: str | os.PathLike) -> CameraFile:
     try:
         model = _CameraFile.model_validate(raw)
     except ValidationError as exc:
-        raise DrogueError(f"{path}: {_first_error(exc)}") from None
+        raise DrogueError(validation_message(path, exc)) from None
 
     intr, img = model.intrinsics, model.image
     if not 0 <= intr.cx_px <= img.width_px - 1:

@@ -201,7 +201,8 @@ def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float,
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(run: Path, as_json: bool) -> None:
     """Summarize a RUN.mcap file: status, topics, message counts and BET range."""
-    from drogue.runfile import format_bet, read_run
+    from drogue.runfile import read_run
+    from drogue.timebase import format_clock
 
     r = read_run(run)
     topics = [
@@ -226,7 +227,7 @@ def info(run: Path, as_json: bool) -> None:
     if as_json:
         _print_json(summary)
         return
-    bet = (lambda s: "-" if s is None else format_bet(s))
+    bet = (lambda s: "-" if s is None else format_clock(s))
     status = summary["status"] + (f" ({summary['status_reason']})" if summary["status_reason"] else "")
     console.print(f"[bold]{run}[/bold]  status: {status}  test date {summary['test_date']}  "
                   f"BET {bet(summary['start_bet_s'])} .. {bet(summary['end_bet_s'])}")  # fmt: skip

@@ -7,6 +7,8 @@ it on one line and exits non-zero; anything else is a bug and keeps its tracebac
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class DrogueError(Exception):
     """A user-facing error: the message names the file, field or frame at fault."""
@@ -14,3 +16,10 @@ class DrogueError(Exception):
 
 class StageOrderError(DrogueError, TypeError):
     """A stage was given the output of the wrong stage; the message says what to call first."""
+
+
+def validation_message(path: object, error: Any) -> str:
+    """One line for the first problem pydantic found in a file: ``<file>: field '<a.b>': <what>``."""
+    first = error.errors()[0]
+    field = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    return f"{path}: field '{field}': {first['msg'].removeprefix('Value error, ')}"

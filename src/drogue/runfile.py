@@ -42,9 +42,7 @@ from mcap.writer import CompressionType, Writer
 
 from drogue.camera import Camera
 from drogue.errors import DrogueError
-
-#: The PA-1 flight date: BET seconds of day are counted from its midnight (UTC).
-PA1_TEST_DATE = dt.date(2010, 5, 6)
+from drogue.timebase import PA1_TEST_DATE, bet_to_log_time_ns, foxglove_time, log_time_ns_to_bet
 
 ANGLES_SCHEMA = "drogue.DrogueAngles"
 
@@ -159,40 +157,6 @@ def angles_schema(chutes: int) -> dict[str, Any]:
         props[f"chute{n}_pitch_deg"] = {"type": "number", "description": f"chute {n} pitch, deg"}
         props[f"chute{n}_yaw_deg"] = {"type": "number", "description": f"chute {n} yaw, deg"}
     return {"title": ANGLES_SCHEMA, "type": "object", "properties": props, "required": ["bet_s", "pitch_deg", "yaw_deg"]}
-
-
-# --- time -----------------------------------------------------------------------------------
-
-
-def _epoch_ns(test_date: dt.date) -> int:
-    midnight = dt.datetime(test_date.year, test_date.month, test_date.day, tzinfo=dt.timezone.utc)
-    return int(midnight.timestamp()) * 1_000_000_000
-
-
-def bet_to_log_time_ns(bet_s: float, test_date: dt.date = PA1_TEST_DATE) -> int:
-    """BET seconds of day -> MCAP log time (ns since the Unix epoch)."""
-    if not np.isfinite(bet_s):
-        raise ValueError(f"BET must be finite, got {bet_s}")
-    return _epoch_ns(test_date) + int(round(bet_s * 1e9))
-
-
-def log_time_ns_to_bet(log_time_ns: int | np.ndarray, test_date: dt.date = PA1_TEST_DATE) -> float | np.ndarray:
-    """MCAP log time (ns since the Unix epoch) -> BET seconds of day."""
-    return (np.asarray(log_time_ns, dtype=np.int64) - _epoch_ns(test_date)) / 1e9
-
-
-def format_bet(bet_s: float) -> str:
-    """BET seconds of day as ``HH:MM:SS.sss``."""
-    millis = int(round(bet_s * 1000))
-    hours, rest = divmod(millis, 3_600_000)
-    minutes, rest = divmod(rest, 60_000)
-    return f"{hours:02d}:{minutes:02d}:{rest / 1000:06.3f}"
-
-
-def foxglove_time(bet_s: float, test_date: dt.date = PA1_TEST_DATE) -> dict[str, int]:
-    """A Foxglove ``{sec, nsec}`` timestamp for a BET."""
-    sec, nsec = divmod(bet_to_log_time_ns(bet_s, test_date), 1_000_000_000)
-    return {"sec": int(sec), "nsec": int(nsec)}
 
 
 # --- provenance -----------------------------------------------------------------------------
