@@ -14,6 +14,8 @@ Everything here is vectorized over leading dimensions and does no I/O.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -83,3 +85,107 @@ def effective_direction(*directions_b: ArrayLike) -> NDArray[np.float64]:
     units = [d / np.linalg.norm(d, axis=-1, keepdims=True) for d in units]
     mean = np.mean(np.stack(units, axis=0), axis=0)
     return mean / np.linalg.norm(mean, axis=-1, keepdims=True)
+
+
+# --- angle series ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AngleSeries:
+    """Per-chute drogue angles against BET: what tracking measures, simulation predicts
+    and the synthetic film generator renders.
+
+    Attributes
+    ----------
+    bet_s : ndarray, shape (N,)
+        BET, seconds of day, strictly increasing.
+    pitch_deg, yaw_deg : ndarray, shape (C, N)
+        Per-chute pitch and yaw, degrees.
+    chute_names : tuple of str, length C
+    source : str
+        Where the series came from (file path or generator), for messages.
+    """
+
+    bet_s: NDArray[np.float64]
+    pitch_deg: NDArray[np.float64]
+    yaw_deg: NDArray[np.float64]
+    chute_names: tuple[str, ...]
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.bet_s)[0]
+        c = len(self.chute_names)
+        for name in ("pitch_deg", "yaw_deg"):
+            if np.shape(getattr(self, name)) != (c, n):
+                raise ValueError(f"AngleSeries.{name} must have shape (chutes, samples) = ({c}, {n}), got {np.shape(getattr(self, name))}")
+
+    @property
+    def directions_b(self) -> NDArray[np.float64]:
+        """Unit riser directions, shape (C, N, 3)."""
+        return angles_to_direction(self.pitch_deg, self.yaw_deg)
+
+    def effective(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Pitch and yaw of the effective drogue (normalized mean direction), shape (N,) each."""
+        return direction_to_angles(effective_direction(*self.directions_b))
+
+    def check(self, max_gap_factor: float = 1.5) -> None:
+        """Refuse a series that would make silently wrong results.
+
+        Raises
+        ------
+        DrogueError
+            Naming the source and the sample: NaN or infinite angles, BET not
+            strictly increasing, or a gap (a step longer than ``max_gap_factor``
+            times the median step).
+        """
+        from drogue.errors import DrogueError
+        from drogue.timebase import format_clock
+
+        where = self.source or "angle series"
+        if self.bet_s.size < 2:
+            raise DrogueError(f"{where}: an angle series needs at least 2 samples, got {self.bet_s.size}")
+        if not np.all(np.isfinite(self.bet_s)):
+            i = int(np.nonzero(~np.isfinite(self.bet_s))[0][0])
+            raise DrogueError(f"{where}: sample {i}: time is not a finite number")
+        for c, chute in enumerate(self.chute_names):
+            for name in ("pitch_deg", "yaw_deg"):
+                bad = np.nonzero(~np.isfinite(getattr(self, name)[c]))[0]
+                if bad.size:
+                    i = int(bad[0])
+                    raise DrogueError(f"{where}: {chute}_{name} is missing or NaN at sample {i} (BET {format_clock(self.bet_s[i])})")
+        steps = np.diff(self.bet_s)
+        if np.any(steps <= 0):
+            i = int(np.nonzero(steps <= 0)[0][0]) + 1
+            raise DrogueError(f"{where}: time is not strictly increasing at sample {i} (BET {format_clock(self.bet_s[i])})")
+        median = float(np.median(steps))
+        gaps = np.nonzero(steps > max_gap_factor * median)[0]
+        if gaps.size:
+            i = int(gaps[0])
+            raise DrogueError(
+                f"{where}: gap of {steps[i]:.4f} s after BET {format_clock(self.bet_s[i])} "
+                f"(sample {i}; the series' step is {median:.4f} s)"
+            )
+
+    def at(self, bet_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Pitch and yaw interpolated (cubic spline) at the given BETs, shape (C, M) each.
+
+        Raises
+        ------
+        DrogueError
+            If any requested time lies outside the series.
+        """
+        from scipy.interpolate import CubicSpline
+
+        from drogue.errors import DrogueError
+        from drogue.timebase import format_clock
+
+        t = np.asarray(bet_s, dtype=np.float64)
+        lo, hi = self.bet_s[0], self.bet_s[-1]
+        if t.size and (t.min() < lo - 1e-9 or t.max() > hi + 1e-9):
+            raise DrogueError(
+                f"{self.source or 'angle series'}: covers BET {format_clock(lo)}..{format_clock(hi)}, "
+                f"but {format_clock(t.min())}..{format_clock(t.max())} is needed"
+            )
+        pitch = CubicSpline(self.bet_s, self.pitch_deg, axis=1)(t)
+        yaw = CubicSpline(self.bet_s, self.yaw_deg, axis=1)(t)
+        return pitch, yaw

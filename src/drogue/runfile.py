@@ -32,7 +32,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Iterable, Mapping
+from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -41,6 +41,9 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from drogue.camera import Camera
+
+if TYPE_CHECKING:
+    from drogue.angles import AngleSeries
 from drogue.errors import DrogueError
 from drogue.timebase import PA1_TEST_DATE, bet_to_log_time_ns, foxglove_time, log_time_ns_to_bet
 
@@ -544,3 +547,52 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
         os.replace(tmp, target)
         written.append(target)
     return written
+
+
+def read_angle_series(path: str | os.PathLike, topic: str | None = None) -> "AngleSeries":
+    """Read per-chute drogue angles from an interchange CSV or a run file.
+
+    CSV: a ``time_s`` column (BET seconds of day) and per chute
+    ``<chute>_pitch_deg``, ``<chute>_yaw_deg`` (for instance ``chute1_pitch_deg``).
+    MCAP: the first ``drogue.DrogueAngles`` topic, or ``topic``.
+
+    Raises
+    ------
+    DrogueError
+        Naming the file and the missing column or topic; the series is then
+        checked by :meth:`AngleSeries.check` (NaN, gaps, order).
+    """
+    from drogue.angles import AngleSeries
+
+    path = Path(path)
+    if not path.is_file():
+        raise DrogueError(f"{path}: angle series file not found")
+    if path.suffix.lower() == ".mcap":
+        run = read_run(path)
+        topics = [topic] if topic else run.topics_with_schema(ANGLES_SCHEMA)
+        if not topics:
+            raise DrogueError(f"{path}: no angle series ({ANGLES_SCHEMA}) topic")
+        table = run.frame(topics[0]).rename(columns={"bet_s": "time_s"})
+    else:
+        try:
+            table = pd.read_csv(path, comment="#")
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+            raise DrogueError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+    if "time_s" not in table.columns:
+        raise DrogueError(f"{path}: column 'time_s' (BET seconds of day) is missing")
+    chutes = [c[: -len("_pitch_deg")] for c in table.columns if c.endswith("_pitch_deg") and c != "pitch_deg"]
+    if not chutes:
+        raise DrogueError(f"{path}: no per-chute columns (<chute>_pitch_deg, <chute>_yaw_deg), e.g. chute1_pitch_deg")
+    for chute in chutes:
+        if f"{chute}_yaw_deg" not in table.columns:
+            raise DrogueError(f"{path}: column '{chute}_yaw_deg' is missing")
+    numeric = {c: pd.to_numeric(table[c], errors="coerce").to_numpy(dtype=float) for c in ["time_s", *[f"{k}_{a}" for k in chutes for a in ("pitch_deg", "yaw_deg")]]}
+    series = AngleSeries(
+        bet_s=numeric["time_s"],
+        pitch_deg=np.stack([numeric[f"{k}_pitch_deg"] for k in chutes]),
+        yaw_deg=np.stack([numeric[f"{k}_yaw_deg"] for k in chutes]),
+        chute_names=tuple(chutes),
+        source=str(path),
+    )
+    series.check()
+    return series
