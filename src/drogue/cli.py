@@ -249,13 +249,14 @@ def _clock(text: str, option: str) -> float:
 @click.option("--duplicate-exposures", default=None, help="Reality: exposures scanned twice.")
 @click.option("--allow-out-of-frame/--no-allow-out-of-frame", default=None,
               help="Render a vent that leaves the frame (marked in the truth) [default: only the harsh preset].")
+@click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
 @click.option("--workers", type=int, default=0, help="Render processes [default: every core].")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None, frames: int, seed: int,
                   calib_file: Path | None, vehicle_file: Path | None, fps: float, film_start: str | None,
                   sync_offset: str, mounting_error_deg: str | None, lens_error: str | None, clock_offset_s: float,
                   clock_drift_ppm: float, drop_exposures: str | None, duplicate_exposures: str | None,
-                  allow_out_of_frame: bool | None, workers: int, as_json: bool) -> None:
+                  allow_out_of_frame: bool | None, grain: float | None, workers: int, as_json: bool) -> None:
     """Render a synthetic drogue film OUT (.mov) with its exact truth (OUT.truth.mcap, OUT.truth.csv)."""
     import time
 
@@ -289,7 +290,14 @@ def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None,
     )
     spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, clock=synth.FilmClock(fps, start, offset),
                            perturbations=perturbations, allow_out_of_frame=allow_out_of_frame)
-    film = synth.plan_film(spec, camera, vehicle, series)
+    look = synth.PRESETS[preset].look
+    if grain is not None:
+        if grain < 0:
+            raise DrogueError(f"--grain {grain}: must be >= 0")
+        from dataclasses import replace
+
+        look = replace(look, grain_sigma=grain)
+    film = synth.plan_film(spec, camera, vehicle, series, look=look)
     inputs = [calib_path, vehicle_path] + ([angles_file] if angles_file else [])
     started = time.perf_counter()
     with Progress(TextColumn(f"[bold]{out.name}"), BarColumn(), MofNCompleteColumn(),

@@ -70,6 +70,8 @@ class ConingMotion:
     yaw_skew_deg : float
         Phase of yaw against pitch beyond the 90 deg of pure coning; non-zero
         tilts the ellipse so the extremes fall in the frame's corners.
+    phase_deg : float
+        Phase of the oscillation at the motion's time origin (0: pitch at its maximum).
     spread_yaw_deg, spread_pitch_deg : float
         Half the separation of the two chutes in yaw and pitch, degrees.
     spread_period_s : float or None
@@ -81,10 +83,11 @@ class ConingMotion:
 
     period_s: float = 2.1
     mean_pitch_deg: float = 24.0
-    pitch_amplitude_deg: float = 17.0
-    yaw_amplitude_deg: float = 20.0
+    pitch_amplitude_deg: float = 19.0
+    yaw_amplitude_deg: float = 21.0
     damping_ratio: float = 0.04
     yaw_skew_deg: float = 0.0
+    phase_deg: float = 0.0
     spread_yaw_deg: float = 6.0
     spread_pitch_deg: float = 1.5
     spread_period_s: float | None = None
@@ -96,8 +99,9 @@ class ConingMotion:
         t = np.asarray(bet_s, dtype=np.float64) - bet_zero_s
         w = 2 * np.pi / self.period_s
         envelope = np.exp(-self.damping_ratio * w * t)
-        pitch = self.mean_pitch_deg + self.pitch_amplitude_deg * envelope * np.cos(w * t)
-        yaw = self.yaw_amplitude_deg * envelope * np.sin(w * t + np.radians(self.yaw_skew_deg))
+        angle = w * t + np.radians(self.phase_deg)
+        pitch = self.mean_pitch_deg + self.pitch_amplitude_deg * envelope * np.cos(angle)
+        yaw = self.yaw_amplitude_deg * envelope * np.sin(angle + np.radians(self.yaw_skew_deg))
         spread = np.ones_like(t) if self.spread_period_s is None else np.cos(2 * np.pi * t / self.spread_period_s)
         pitches, yaws = [], []
         for i, _ in enumerate(chute_names):
@@ -192,7 +196,7 @@ PRESETS: dict[str, Preset] = {
         look=FilmLook(exposure_s=1 / 200, blur_subframes=6, grain_sigma=9.0, grain_size_px=1.1, flicker=0.05,
                       canopy_contrast=0.45, vignetting=0.3, gate_weave_px=0.4, dust_per_frame=1.5, breathing=0.05,
                       spin_deg_s=20.0, cloud_cover=0.6, glare=80.0),
-        motion=ConingMotion(mean_pitch_deg=27.0, pitch_amplitude_deg=26.0, yaw_amplitude_deg=21.0, yaw_skew_deg=-35.0,
+        motion=ConingMotion(mean_pitch_deg=27.0, pitch_amplitude_deg=29.0, phase_deg=100.0, yaw_amplitude_deg=24.0, yaw_skew_deg=60.0,
                             damping_ratio=0.02, spread_yaw_deg=7.0, spread_period_s=2.6, wobble_deg=1.2),
         leaves_frame=True,
     ),
@@ -839,7 +843,8 @@ class SynthFilm:
     bet_zero_s: float
 
 
-def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None) -> SynthFilm:
+def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None,
+              look: FilmLook | None = None) -> SynthFilm:  # fmt: skip
     """Plan a film: timing, motion, truth and every random draw; check the truth is renderable.
 
     Parameters
@@ -850,6 +855,8 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
     vehicle : Vehicle
     series : AngleSeries or None
         Per-chute angles (``--angles``); None uses the preset's coning motion.
+    look : FilmLook or None
+        Overrides the preset's look (its motion is kept).
 
     Raises
     ------
@@ -861,7 +868,7 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
     if spec.preset not in PRESETS:
         raise DrogueError(f"--preset {spec.preset!r}: unknown (choose from {', '.join(PRESETS)})")
     preset = PRESETS[spec.preset]
-    look = preset.look
+    look = preset.look if look is None else look
     camera_true = perturbed_camera(camera, spec.perturbations)
     timing = plan_timing(spec.frames, spec.clock, spec.perturbations)
     names = tuple(c.name for c in vehicle.chutes)
