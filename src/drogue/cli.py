@@ -250,7 +250,7 @@ def _clock(text: str, option: str) -> float:
 @click.option("--allow-out-of-frame/--no-allow-out-of-frame", default=None,
               help="Render a vent that leaves the frame (marked in the truth) [default: only the harsh preset].")
 @click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
-@click.option("--workers", type=int, default=0, help="Render processes [default: every core].")
+@click.option("--workers", type=int, default=1, show_default=True, help="Render processes (0 = one per core).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None, frames: int, seed: int,
                   calib_file: Path | None, vehicle_file: Path | None, fps: float, film_start: str | None,

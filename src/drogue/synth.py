@@ -917,11 +917,13 @@ def _render_in_worker(f: int) -> NDArray[np.uint8]:
     return renderer.render(_WORKER["plan"], f)  # type: ignore[arg-type]
 
 
-def render_frames(film: SynthFilm, workers: int = 0) -> Iterator[NDArray[np.uint8]]:
+def render_frames(film: SynthFilm, workers: int = 1) -> Iterator[NDArray[np.uint8]]:
     """Yield the film's frames in order (BGR uint8), rendered by ``workers`` processes.
 
-    ``workers=0`` uses every core; 1 renders in this process. The frames are the
-    same bit for bit whatever the number of workers.
+    1 (the default) renders in this process, where OpenCV already spreads each
+    remap and warp over the cores; more processes only pay off on many cores,
+    since every 6 MB frame must be sent back (``0`` = one per core). The frames
+    are the same bit for bit whatever the number of workers.
     """
     renderer = SceneRenderer(film.camera_true, film.vehicle, film.look, film.spec.seed)
     n = film.timing.exposure.size
@@ -940,12 +942,13 @@ def render_frames(film: SynthFilm, workers: int = 0) -> Iterator[NDArray[np.uint
         _WORKER.clear()
 
 
-def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 0,
+def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1,
                progress: Callable[[int], None] | None = None) -> None:  # fmt: skip
     """Render the film into a video file (``mp4v`` in a QuickTime ``.mov``), atomically.
 
-    The video is written under a temporary name, its frame count checked on
-    reading back, then renamed into place.
+    Rendering and encoding overlap (the encoder runs in a thread, fed through a
+    short queue). The video is written under a temporary name, its frame count
+    checked on reading back, then renamed into place.
     """
     from pathlib import Path
 
@@ -956,16 +959,40 @@ def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 0,
     writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), film.spec.clock.fps, cam.size)
     if not writer.isOpened():
         raise DrogueError(f"{path}: OpenCV cannot open an mp4v video writer here")
+    import queue
+    import threading
+
+    frames: queue.Queue = queue.Queue(maxsize=4)
+    failure: list[BaseException] = []
+
+    def encode() -> None:
+        while (frame := frames.get()) is not None:
+            try:
+                writer.write(frame)
+            except BaseException as exc:  # surfaced in the main thread
+                failure.append(exc)
+
+    encoder = threading.Thread(target=encode, name="synth-encoder", daemon=True)
+    encoder.start()
     try:
         for i, frame in enumerate(render_frames(film, workers)):
-            writer.write(frame)
+            if failure:
+                raise failure[0]
+            frames.put(frame)
             if progress is not None:
                 progress(i + 1)
     except BaseException:
+        frames.put(None)
+        encoder.join()
         writer.release()
         tmp.unlink(missing_ok=True)
         raise
+    frames.put(None)
+    encoder.join()
     writer.release()
+    if failure:
+        tmp.unlink(missing_ok=True)
+        raise failure[0]
     check = cv2.VideoCapture(str(tmp))
     count = int(check.get(cv2.CAP_PROP_FRAME_COUNT))
     check.release()
