@@ -253,6 +253,11 @@ def test_angles_from_file_drive_the_film(tmp_path, camera, vehicle):
     truth = synth.plan_film(synth.SynthSpec(preset="pa1", frames=40, clock=clock), camera, vehicle, series).truth
     expected = np.interp(truth.bet_s, bet, 20 + 10 * np.sin(bet * 3))
     np.testing.assert_allclose(truth.chute1_pitch_deg, expected, atol=1e-4)
+    # a run file's angle series drives a film just as well (here: a truth file, re-rendered)
+    run_path = tmp_path / "first.mov"
+    assert CliRunner().invoke(cli, ["synth", str(run_path), "--frames", "30", "--preset", "clean"]).exit_code == 0
+    from_run = read_angle_series(tmp_path / "first.truth.mcap")
+    assert from_run.chute_names == ("chute1", "chute2") and from_run.bet_s.size == 30
     with pytest.raises(DrogueError, match="no angles for chute"):
         synth.plan_film(synth.SynthSpec(frames=10, clock=clock), camera, vehicle,
                         replace(series, chute_names=("left", "right")))  # fmt: skip
