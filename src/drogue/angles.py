@@ -189,3 +189,41 @@ class AngleSeries:
         pitch = CubicSpline(self.bet_s, self.pitch_deg, axis=1)(t)
         yaw = CubicSpline(self.bet_s, self.yaw_deg, axis=1)(t)
         return pitch, yaw
+
+
+# --- camera rays -> attach-point directions --------------------------------------------------
+
+
+def ray_to_riser_direction(camera_position_m: ArrayLike, ray_b: ArrayLike, attach_point_m: ArrayLike,
+                           trailing_distance_m: float) -> NDArray[np.float64]:  # fmt: skip
+    """Riser direction from the attach point, for a vent seen along a camera ray.
+
+    The vent lies on the camera ray ``c + s r`` and at ``trailing_distance_m`` from
+    the attach point ``a``; the far intersection of the ray with that sphere is
+    the vent, and ``d = (vent - a) / L``. The paper (limitation 3) took ``d = r``.
+
+    Parameters
+    ----------
+    camera_position_m : array_like, shape (3,)
+        Camera position in B, metres.
+    ray_b : array_like, shape (..., 3)
+        Unit camera rays in B.
+    attach_point_m : array_like, shape (3,)
+    trailing_distance_m : float
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Unit riser directions; NaN where the ray misses the sphere.
+    """
+    c = np.asarray(camera_position_m, dtype=np.float64)
+    a = np.asarray(attach_point_m, dtype=np.float64)
+    r = np.asarray(ray_b, dtype=np.float64)
+    r = r / np.linalg.norm(r, axis=-1, keepdims=True)
+    offset = c - a
+    b = np.sum(r * offset, axis=-1)
+    disc = b * b - (np.dot(offset, offset) - trailing_distance_m**2)
+    with np.errstate(invalid="ignore"):
+        s = -b + np.sqrt(disc)
+    vent = c + s[..., None] * r
+    return (vent - a) / trailing_distance_m

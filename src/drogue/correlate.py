@@ -1,0 +1,252 @@
+"""The correlate stage: track each drogue vent by normalized cross-correlation.
+
+Per chute and frame (:class:`VentTracker`):
+
+1. predict the vent from the last two measurements (constant velocity);
+2. correlate a vent-centred *keyframe* template (``TM_CCOEFF_NORMED``) over a
+   search window around the prediction, with the other chute's vent masked out
+   (the identity guard: two identical vents must not be taken for each other);
+3. locate the peak to sub-pixel precision by a least-squares paraboloid on its
+   3x3 neighbourhood;
+4. score it: the peak value and the peak-to-sidelobe ratio (PSR); a per-sample
+   uncertainty in pixels from the template's gradient energy and the residual
+   of the match (the Cramer-Rao bound of a translation estimate);
+5. decide the status: ``tracked``, ``coasted`` (a weak or missing peak: the
+   position is only predicted, no angle is reported), ``lost`` (coasted too
+   long, or out of the frame: it is searched for in a wider window every frame),
+   ``reacquired`` (the first confident match after a loss);
+6. drift control: the template is a keyframe, not the last match (a
+   frame-to-frame template walks away); it is renewed only when its
+   correlation falls below ``rekey_score`` on a confident match, and each
+   renewal is counted.
+
+A forward-backward check (:func:`forward_backward`) tracks the film again
+backwards from the last frame, on crops kept during the forward pass, and reports
+per frame how far the two tracks disagree.
+
+The tracker works on grey crops of the frame only (never converting or copying
+the whole frame), so it costs a small fraction of the decoding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+
+class Status(IntEnum):
+    """Per-sample track status (stored as these integers in run files)."""
+
+    TRACKED = 0
+    COASTED = 1
+    LOST = 2
+    REACQUIRED = 3
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Tuning of :class:`VentTracker` (pixels are distorted image pixels).
+
+    Attributes
+    ----------
+    template_radius_px : int
+        Half-size of the square vent template.
+    search_radius_px : int
+        Half-size of the search window beyond the template, around the prediction.
+    reacquire_radius_px : int
+        Search half-size while lost.
+    min_score, min_psr : float
+        A match weaker than either is not a measurement.
+    rekey_score : float
+        Renew the keyframe when a confident match correlates less than this with it.
+    coast_frames : int
+        Frames of coasting before the vent is declared lost.
+    exclusion_radius_px : float
+        Around the other chute's vent, no peak is accepted (identity guard).
+    vent_diameter_px : float
+        Expected vent diameter; when > 0 each correlation peak is refined by fitting
+        the vent hole's edge (an absolute measurement: the keyframe is then re-cut
+        on the vent every frame and cannot drift away from it).
+    refine_max_shift_px : float
+        A vent fit further than this from the correlation peak is not trusted.
+    """
+
+    template_radius_px: int = 18
+    search_radius_px: int = 12
+    reacquire_radius_px: int = 90
+    min_score: float = 0.6
+    min_psr: float = 3.0
+    rekey_score: float = 0.88
+    coast_frames: int = 4
+    exclusion_radius_px: float = 12.0
+    vent_diameter_px: float = 0.0
+    refine_max_shift_px: float = 1.5
+
+
+@dataclass
+class Sample:
+    """One tracked sample of one vent (distorted pixels)."""
+
+    u_px: float
+    v_px: float
+    sigma_px: float
+    score: float
+    psr: float
+    status: Status
+
+
+def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[float, float, float]:
+    """Sub-pixel offset of a 3x3 peak by a least-squares paraboloid; also its curvature (min |eigenvalue|)."""
+    if not (0 < x < response.shape[1] - 1 and 0 < y < response.shape[0] - 1):
+        return 0.0, 0.0, 0.0
+    z = response[y - 1 : y + 2, x - 1 : x + 2].astype(np.float64)
+    # f = a + b x + c y + d x^2 + e x y + f y^2 on the 3x3 grid (closed form)
+    b = (z[:, 2].sum() - z[:, 0].sum()) / 6
+    c = (z[2, :].sum() - z[0, :].sum()) / 6
+    d = (z[:, 0].sum() + z[:, 2].sum()) / 6 - z[:, 1].sum() / 3
+    f = (z[0, :].sum() + z[2, :].sum()) / 6 - z[1, :].sum() / 3
+    e = (z[0, 0] + z[2, 2] - z[0, 2] - z[2, 0]) / 4
+    det = 4 * d * f - e * e
+    if det <= 0 or d >= 0 or f >= 0:
+        return 0.0, 0.0, 0.0
+    dx = (e * c - 2 * f * b) / det
+    dy = (e * b - 2 * d * c) / det
+    curvature = float(np.min(np.abs(np.linalg.eigvalsh([[2 * d, e], [e, 2 * f]]))))
+    return float(np.clip(dx, -1, 1)), float(np.clip(dy, -1, 1)), curvature
+
+
+def grey_crop(image: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int) -> NDArray[np.float32]:
+    """Grey float32 crop [y0:y1, x0:x1] of a BGR (or grey) frame, clipped to the frame."""
+    crop = image[max(0, y0) : max(0, y1), max(0, x0) : max(0, x1)]
+    if crop.ndim == 3:
+        crop = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+    return crop.astype(np.float32)
+
+
+@dataclass
+class VentTracker:
+    """Tracks one vent through a film, frame by frame.
+
+    Parameters
+    ----------
+    name : str
+        Chute name.
+    settings : TrackerSettings
+    """
+
+    name: str
+    settings: TrackerSettings = field(default_factory=TrackerSettings)
+    keyframe: NDArray[np.float32] | None = None
+    rekeys: int = 0
+    _history: list[tuple[int, float, float]] = field(default_factory=list)  # (frame, u, v) of measurements
+    _coasted: int = 0
+    _lost: bool = False
+    _grad_energy: tuple[float, float] = (1.0, 1.0)
+
+    def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float) -> Sample:
+        """Begin at a known vent position: the keyframe is cut centred on it (sub-pixel).
+
+        The first sample's uncertainty is unknown (NaN): it is the detector's, not a match's.
+        """
+        self._set_keyframe(image, u, v)
+        self._history = [(frame, u, v)]
+        self._coasted, self._lost = 0, False
+        return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
+
+    def _set_keyframe(self, image: NDArray[np.uint8], u: float, v: float) -> None:
+        r = self.settings.template_radius_px
+        size = 2 * r + 1
+        x0, y0 = int(np.floor(u)) - r - 2, int(np.floor(v)) - r - 2
+        crop = grey_crop(image, x0, y0, x0 + size + 5, y0 + size + 5)
+        self.keyframe = cv2.getRectSubPix(crop, (size, size), (u - x0, v - y0))
+        gx = cv2.Sobel(self.keyframe, cv2.CV_32F, 1, 0, ksize=3) / 8
+        gy = cv2.Sobel(self.keyframe, cv2.CV_32F, 0, 1, ksize=3) / 8
+        t = self.keyframe - self.keyframe.mean()
+        norm = float(np.sqrt((t * t).sum())) or 1.0
+        self._grad_energy = (float((gx * gx).sum()) / norm**2, float((gy * gy).sum()) / norm**2)
+
+    def predict(self, frame: int) -> tuple[float, float]:
+        """Predicted vent position at ``frame`` (constant velocity over the last measurements)."""
+        (f1, u1, v1) = self._history[-1]
+        if len(self._history) >= 2:
+            f0, u0, v0 = self._history[-2]
+            if f1 > f0:
+                k = (frame - f1) / (f1 - f0)
+                return u1 + k * (u1 - u0), v1 + k * (v1 - v0)
+        return u1, v1
+
+    @property
+    def lost(self) -> bool:
+        return self._lost
+
+    def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = ()) -> Sample:
+        """Track the vent into ``frame``; ``avoid`` are the other vents' positions (identity guard)."""
+        s = self.settings
+        assert self.keyframe is not None, "call start() first"
+        pu, pv = self.predict(frame)
+        radius = s.reacquire_radius_px if self._lost else s.search_radius_px + min(10, 2 * self._coasted)
+        r = s.template_radius_px
+        h, w = image.shape[:2]
+        x0, y0 = int(round(pu)) - r - radius, int(round(pv)) - r - radius
+        x1, y1 = int(round(pu)) + r + radius + 1, int(round(pv)) + r + radius + 1
+        cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+        if cx1 - cx0 <= 2 * r + 3 or cy1 - cy0 <= 2 * r + 3:
+            return self._miss(pu, pv)
+        window = grey_crop(image, cx0, cy0, cx1, cy1)
+        response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED)
+        # identity guard: the other vents' neighbourhoods are not candidates
+        for au, av in avoid:
+            ax, ay = au - cx0 - r, av - cy0 - r
+            if -s.exclusion_radius_px < ax < response.shape[1] + s.exclusion_radius_px and -s.exclusion_radius_px < ay < response.shape[0] + s.exclusion_radius_px:
+                cv2.circle(response, (int(round(ax)), int(round(ay))), int(s.exclusion_radius_px), -1.0, -1)
+        _, score, _, (px, py) = cv2.minMaxLoc(response)
+        dx, dy, curvature = _paraboloid_peak(response, px, py)
+        u = cx0 + px + dx + r
+        v = cy0 + py + dy + r
+        # peak-to-sidelobe ratio outside a 5x5 neighbourhood of the peak
+        mask = np.ones(response.shape, bool)
+        mask[max(0, py - 2) : py + 3, max(0, px - 2) : px + 3] = False
+        side = response[mask]
+        psr = float((score - side.mean()) / (side.std() + 1e-6)) if side.size > 8 else 0.0
+        on_edge = not (0 < px < response.shape[1] - 1 and 0 < py < response.shape[0] - 1)
+        if score < s.min_score or psr < s.min_psr or curvature == 0.0 or on_edge:
+            return self._miss(pu, pv)
+        # uncertainty: residual noise of the match over the template's gradient energy
+        # (Cramer-Rao: var = (1 - rho^2) / (N rho^2 G), G the unit-norm template's gradient energy)
+        n = self.keyframe.size
+        residual_fraction = max(1e-4, 1.0 - score * score)
+        sigma_u = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9))))
+        sigma_v = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9))))
+        sigma = float(np.hypot(sigma_u, sigma_v) / np.sqrt(2))
+        status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
+        refined = False
+        if s.vent_diameter_px > 0:
+            from drogue.detect import fit_vent_edge
+
+            half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
+            gx0, gy0 = int(round(u)) - half, int(round(v)) - half
+            local = grey_crop(image, gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
+            if local.shape == (2 * half + 1, 2 * half + 1):
+                fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=2)
+                if fit is not None and np.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < s.refine_max_shift_px:
+                    u, v = fit.u_px + gx0, fit.v_px + gy0
+                    sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
+                    refined = True
+        self._history = (self._history + [(frame, u, v)])[-3:]
+        self._coasted, self._lost = 0, False
+        if refined:
+            self._set_keyframe(image, u, v)
+        elif score < s.rekey_score and score > s.min_score + 0.1 and psr >= s.min_psr:
+            self._set_keyframe(image, u, v)
+            self.rekeys += 1
+        return Sample(u, v, sigma, float(score), psr, status)
+
+    def _miss(self, pu: float, pv: float) -> Sample:
+        self._coasted += 1
+        if self._coasted > self.settings.coast_frames:
+            self._lost = True
+        return Sample(pu, pv, float("nan"), float("nan"), float("nan"), Status.LOST if self._lost else Status.COASTED)

@@ -1,0 +1,303 @@
+"""The detect stage: find both drogues, and their vents, in a frame by themselves.
+
+Canopies stand out against the sky by their texture (gores, tapes and ribbons give
+strong local contrast where sky and clouds are smooth). A texture-energy map at
+a fraction of the canopy's expected size (known from the camera and vehicle:
+``f D / L`` pixels) gives one blob per canopy; inside each, the vent (the bright
+hole at the apex, ringed by the dark vent band) is located by correlation with a
+model of that ring, then refined to a sub-pixel centre.
+
+Identities: the chute whose attach point lies further along +y_B is given the
+detection with the larger yaw (risers attached either side of the symmetry plane
+spread apart on their sides), unless the user gives ``--init`` in vehicle order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.camera import Camera, pixels_to_angles
+from drogue.errors import DrogueError
+from drogue.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class VentDetection:
+    """A drogue found in a frame.
+
+    Attributes
+    ----------
+    chute : str
+        Chute name (vehicle order).
+    u_px, v_px : float
+        Vent centre, distorted pixels.
+    canopy_diameter_px : float
+        Apparent canopy diameter the detector saw, pixels.
+    score : float
+        Correlation of the vent model at the vent (-1..1).
+    frame : int
+    """
+
+    chute: str
+    u_px: float
+    v_px: float
+    canopy_diameter_px: float
+    score: float
+    frame: int
+
+
+def expected_sizes_px(camera: Camera, vehicle: Vehicle) -> tuple[float, float]:
+    """Apparent canopy and vent diameters at the nominal trailing distance, pixels (chute 1)."""
+    chute = vehicle.chutes[0]
+    return (camera.fx_px * chute.inflated_diameter_m / chute.trailing_distance_m,
+            camera.fx_px * chute.vent_diameter_m / chute.trailing_distance_m)  # fmt: skip
+
+
+def vent_model(vent_diameter_px: float, size: int | None = None) -> NDArray[np.float32]:
+    """A vent as the tracker expects it: a bright hole in a dark band, on mid-grey fabric.
+
+    Returns a square float32 template (odd size) centred on the vent.
+    """
+    r = vent_diameter_px / 2
+    size = size or int(2 * np.ceil(r * 2.4) + 1)
+    c = (size - 1) / 2
+    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
+    rho = np.hypot(xx - c, yy - c)
+    hole = np.clip(r - rho + 0.5, 0, 1)
+    band = np.clip(r * 1.65 - rho + 0.5, 0, 1) - hole
+    return (0.55 * (1 - hole - band) + 1.0 * hole + 0.15 * band).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class VentFit:
+    """The vent hole's edge fitted by an ellipse (the image of the vent circle).
+
+    Attributes
+    ----------
+    u_px, v_px : float
+        Ellipse centre, pixels.
+    axes_px : (float, float)
+        Full axes of the ellipse, pixels.
+    angle_deg : float
+    residual_px : float
+        RMS distance of the inlier edge points from the ellipse, pixels.
+    inliers : int
+        Edge points kept (of 72 rays).
+    """
+
+    u_px: float
+    v_px: float
+    axes_px: tuple[float, float]
+    angle_deg: float
+    residual_px: float
+    inliers: int
+
+
+_RAYS = 72
+_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+
+
+def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, iterations: int = 2,
+                  exclude_toward: tuple[float, float] | None = None, exclude_half_angle_deg: float = 50.0) -> VentFit | None:  # fmt: skip
+    """Fit the edge between the bright vent hole and the dark vent band near (u, v).
+
+    Rays from the current centre find, each, the first place the brightness falls
+    below halfway between the hole and the band *and stays there* for more than
+    two pixels (a suspension line crossing the hole is thinner than that, the
+    band is not); an ellipse is fitted to those edge points with outliers (a riser
+    across the hole, a cloud edge) rejected. The ellipse centre is the image of
+    the vent centre up to perspective, which moves it by a few hundredths of a
+    pixel except in the frame's extreme corners.
+
+    ``exclude_toward`` is a pixel (the image of the suspension lines' confluence)
+    whose direction from the vent is left out: the riser and the converging lines
+    cross the hole on that side and pull its edge inward.
+
+    Returns None when the hole is not clearly visible (occluded, out of the frame,
+    too little contrast).
+    """
+    r = vent_diameter_px / 2
+    reach = int(np.ceil(r * 2.6)) + 3
+    x0, y0 = int(round(u)) - reach, int(round(v)) - reach
+    if x0 < 0 or y0 < 0 or x0 + 2 * reach + 1 > gray.shape[1] or y0 + 2 * reach + 1 > gray.shape[0]:
+        return None
+    window = gray[y0 : y0 + 2 * reach + 1, x0 : x0 + 2 * reach + 1].astype(np.float32)
+    # a grey closing removes dark features thinner than the structuring element (suspension
+    # lines crossing the hole) and keeps the wider vent band and its edge where they are
+    window = cv2.morphologyEx(window, cv2.MORPH_CLOSE, _CLOSING)
+    window = cv2.GaussianBlur(window, (0, 0), 0.6)
+    angles = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False)
+    step = 0.25
+    steps = np.arange(0.2 * r, 2.4 * r, step, dtype=np.float32)
+    band_zone = steps > 0.7 * r
+    first_band = int(np.argmax(band_zone))
+    cu, cv_ = u - x0, v - y0
+    fit: VentFit | None = None
+    for _ in range(iterations):
+        xs = (cu + np.cos(angles)[:, None] * steps[None, :]).astype(np.float32)
+        ys = (cv_ + np.sin(angles)[:, None] * steps[None, :]).astype(np.float32)
+        profiles = cv2.remap(window, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        hole = float(np.median(profiles[:, steps < 0.5 * r]))
+        # per ray: the band is the darkest point beyond 0.7 r; the edge is where, walking back in
+        # from there, the brightness rises above halfway to the hole's
+        darkest = first_band + np.argmin(profiles[:, band_zone], axis=1)
+        use = np.ones(_RAYS, bool)
+        if exclude_toward is not None:
+            away = math.atan2(exclude_toward[1] - (y0 + cv_), exclude_toward[0] - (x0 + cu))
+            gap = np.abs((angles - away + np.pi) % (2 * np.pi) - np.pi)
+            use = gap > math.radians(exclude_half_angle_deg)
+        rows = np.arange(_RAYS)
+        band = profiles[rows, darkest]
+        mid = (hole + band) / 2
+        # walking in from the darkest point: the last index at or below mid before a brighter one
+        index = np.arange(steps.size)[None, :]
+        brighter = (profiles > mid[:, None]) & (index < darkest[:, None])
+        j = np.where(brighter.any(axis=1), steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1), -1)
+        ok = use & (hole - band >= 15) & (j >= 0) & (j + 1 < steps.size)
+        jj = np.clip(j, 0, steps.size - 2)
+        a_val, b_val = profiles[rows, jj], profiles[rows, jj + 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rad = steps[jj] + step * (a_val - mid) / (a_val - b_val)
+        ok &= np.isfinite(rad)
+        points = np.column_stack([cu + np.cos(angles[ok]) * rad[ok], cv_ + np.sin(angles[ok]) * rad[ok]])
+        points = np.asarray(points, dtype=np.float32)
+        if len(points) < 12:
+            return None
+        keep = np.ones(len(points), bool)
+        for _ in range(3):
+            (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
+            residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
+            # occlusion (a line, the riser) only ever pulls the edge inward: reject inward
+            # points hard, outward ones only when far out
+            spread = max(0.3, 1.4826 * float(np.median(np.abs(residual[keep]))))
+            new_keep = (residual > -1.5 * spread) & (residual < 3.0 * spread)
+            if new_keep.sum() < 12 or np.array_equal(new_keep, keep):
+                break
+            keep = new_keep
+        if not (0.5 * vent_diameter_px < a_ax < 2.5 * vent_diameter_px and 0.5 * vent_diameter_px < b_ax < 2.5 * vent_diameter_px):
+            return None
+        cu, cv_ = ex, ey
+        fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
+                      residual_px=float(np.sqrt(np.mean(residual[keep] ** 2))), inliers=int(keep.sum()))  # fmt: skip
+    return fit
+
+
+def _ellipse_residual(points: NDArray, cx: float, cy: float, a: float, b: float, angle_deg: float) -> NDArray:
+    """Approximate signed distance of points from an ellipse (radial, in pixels)."""
+    t = np.radians(angle_deg)
+    dx, dy = points[:, 0] - cx, points[:, 1] - cy
+    x = dx * np.cos(t) + dy * np.sin(t)
+    y = -dx * np.sin(t) + dy * np.cos(t)
+    rho = np.hypot(x, y)
+    phi = np.arctan2(y, x)
+    radius = a * b / np.sqrt((b * np.cos(phi)) ** 2 + (a * np.sin(phi)) ** 2)
+    return rho - radius
+
+
+def texture_map(gray: NDArray[np.uint8], scale: int, canopy_diameter_px: float) -> NDArray[np.float32]:
+    """Local texture energy on a frame downsampled by ``scale`` (canopies are bright on it)."""
+    small = cv2.resize(gray, (gray.shape[1] // scale, gray.shape[0] // scale), interpolation=cv2.INTER_AREA).astype(np.float32)
+    detail = small - cv2.GaussianBlur(small, (0, 0), 1.5)
+    energy = cv2.GaussianBlur(detail * detail, (0, 0), max(1.0, canopy_diameter_px / scale / 6))
+    return energy
+
+
+def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, frame: int = 0) -> list[VentDetection]:
+    """Find every chute's vent in a frame, in vehicle order.
+
+    Parameters
+    ----------
+    image : ndarray, shape (height, width, 3) or (height, width), uint8
+    camera : Camera
+    vehicle : Vehicle
+    frame : int
+        Frame number, for messages.
+
+    Raises
+    ------
+    DrogueError
+        If fewer canopies than the vehicle has chutes can be told apart, naming
+        the frame (``--init`` gives the vents by hand).
+    """
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    canopy_px, vent_px = expected_sizes_px(camera, vehicle)
+    scale = 4
+    energy = texture_map(gray, scale, canopy_px)
+    # matched filter: a canopy-sized disk on the texture map; its peaks are canopy candidates
+    radius = max(2, int(round(canopy_px / scale / 2)))
+    disk = np.zeros((2 * radius + 1, 2 * radius + 1), np.float32)
+    cv2.circle(disk, (radius, radius), radius, 1.0, -1)
+    response = cv2.filter2D(energy, -1, disk / disk.sum(), borderType=cv2.BORDER_CONSTANT)
+    candidates = []
+    suppress = response.copy()
+    for _ in range(3 * len(vehicle.chutes) + 2):
+        _, peak, _, (px, py) = cv2.minMaxLoc(suppress)
+        if peak <= 0:
+            break
+        candidates.append((px * scale + (scale - 1) / 2, py * scale + (scale - 1) / 2))
+        cv2.circle(suppress, (px, py), int(radius * 1.2), 0.0, -1)
+    model = vent_model(vent_px)
+    found = []
+    yy, xx = np.mgrid[0 : energy.shape[0], 0 : energy.shape[1]]
+    for cu, cv_ in candidates:
+        vent = locate_vent(gray, cu, cv_, canopy_px / 4, vent_px, model)
+        if vent is None or vent[2] < 0.2 or any(np.hypot(vent[0] - f[0], vent[1] - f[1]) < vent_px * 2 for f in found):
+            continue
+        # a vent sits at the centre of its canopy: the texture around it is balanced
+        sx, sy = (vent[0] - (scale - 1) / 2) / scale, (vent[1] - (scale - 1) / 2) / scale
+        near = np.hypot(xx - sx, yy - sy) < canopy_px / scale / 2
+        weight = energy * near
+        balance = np.hypot((weight * xx).sum() / weight.sum() - sx, (weight * yy).sum() / weight.sum() - sy) * scale
+        if balance < canopy_px / 8:
+            found.append(vent)
+    n = len(vehicle.chutes)
+    if len(found) < n:
+        raise DrogueError(
+            f"frame {frame}: found {len(found)} drogue vents, the vehicle has {n} "
+            "(overlapping, out of view or too faint); give them with --init u,v u,v"
+        )
+    found = sorted(found, key=lambda f: -f[2])[:n]
+    return assign_identities(found, [canopy_px] * n, camera, vehicle, frame)
+
+
+def locate_vent(gray: NDArray[np.uint8], u: float, v: float, search_px: float, vent_px: float,
+                model: NDArray[np.float32] | None = None) -> tuple[float, float, float] | None:  # fmt: skip
+    """Vent centre near (u, v): vent-model correlation over ``search_px``, then the hole's centroid.
+
+    Returns (u, v, score) or None.
+    """
+    model = vent_model(vent_px) if model is None else model
+    half = model.shape[0] // 2
+    r = int(np.ceil(search_px)) + half
+    x0, y0 = max(0, int(u) - r), max(0, int(v) - r)
+    x1, y1 = min(gray.shape[1], int(u) + r + 1), min(gray.shape[0], int(v) + r + 1)
+    window = gray[y0:y1, x0:x1].astype(np.float32)
+    if window.shape[0] <= model.shape[0] or window.shape[1] <= model.shape[1]:
+        return None
+    response = cv2.matchTemplate(window, model, cv2.TM_CCOEFF_NORMED)
+    _, score, _, (px, py) = cv2.minMaxLoc(response)
+    cu, cv_ = x0 + px + half, y0 + py + half
+    fit = fit_vent_edge(gray, cu, cv_, vent_px)
+    if fit is None:
+        return None
+    return fit.u_px, fit.v_px, float(score)
+
+
+def assign_identities(points: list[tuple[float, float, float]], diameters: list[float], camera: Camera,
+                      vehicle: Vehicle, frame: int) -> list[VentDetection]:  # fmt: skip
+    """Give detections the vehicle's chute names: larger yaw to the chute further along +y_B."""
+    uv = np.array([[p[0], p[1]] for p in points])
+    _, yaw = pixels_to_angles(camera, uv)
+    by_yaw = np.argsort(-yaw)
+    by_side = sorted(range(len(vehicle.chutes)), key=lambda i: -vehicle.chutes[i].attach_point_body_m[1])
+    out: list[VentDetection | None] = [None] * len(vehicle.chutes)
+    for chute_index, detection_index in zip(by_side, by_yaw):
+        u, v, score = points[detection_index]
+        out[chute_index] = VentDetection(chute=vehicle.chutes[chute_index].name, u_px=u, v_px=v,
+                                         canopy_diameter_px=diameters[detection_index], score=score, frame=frame)  # fmt: skip
+    return [d for d in out if d is not None]

@@ -1,0 +1,472 @@
+"""The tracking pipeline: film -> vents on every frame -> attach-point angles on BET -> run file.
+
+video (frames) -> detect (first frame) -> correlate (every frame, both vents) ->
+undistort -> angles (at each attach point, through the vehicle geometry) -> BET
+sync -> run file. Each stage is its own module; this one strings them together
+and does the writing (the edge).
+
+The run file (``<out>/<film>.mcap``) holds:
+
+* ``/camera/calibration`` (``foxglove.CameraCalibration``);
+* ``/track/<chute>``: per frame the vent in distorted and undistorted pixels,
+  its uncertainty, peak score and PSR, status (0 tracked, 1 coasted, 2 lost,
+  3 re-acquired) and forward-backward disagreement;
+* ``/drogue/angles`` (``drogue.DrogueAngles``): per chute and effective pitch and
+  yaw with uncertainties, NaN (null) where a vent was not measured;
+* ``/camera/image`` + ``/camera/annotations`` every Nth frame, with the tracked
+  vents drawn (Foxglove shows the film with the tracks on it);
+* metadata: ``provenance``, ``sync`` (the relation used and every cross-check),
+  ``decode`` (frame count, faults, duplicated and dropped frames),
+  ``tracking`` (settings, keyframe renewals, forward-backward drift, the
+  camera-to-attach-point correction), ``run_status``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.angles import direction_to_angles, effective_direction, ray_to_riser_direction
+from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
+from drogue.correlate import Status, TrackerSettings, VentTracker, grey_crop
+from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
+from drogue.errors import DrogueError
+from drogue.sync import Sync
+from drogue.vehicle import Vehicle
+from drogue.video import DecodeReport, FilmReader
+
+#: PA-1 film time of the bundled sample's first frame (the paper's "drogues in view").
+PA1_FILM_START = "01:39:31.355"
+PA1_SYNC = "BET=film+11:20:54.890"
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """How to track a film.
+
+    Attributes
+    ----------
+    init : list of (u, v) or None
+        Vent pixels on the first frame, in vehicle chute order; None finds them.
+    undistort : "points" or "frames"
+        Track on the film as it is and undistort the tracked points (default), or
+        undistort every frame first and track on the ideal view.
+    image_every : int
+        Store every Nth frame (JPEG) with the track annotations; 0 stores none.
+    film_start_s : float
+        Film time of the first frame, s.
+    fps : float or None
+        Frame rate (default: the container's).
+    settings : TrackerSettings
+    forward_backward : bool
+        Run the backward pass to measure drift.
+    """
+
+    init: list[tuple[float, float]] | None = None
+    undistort: Literal["points", "frames"] = "points"
+    image_every: int = 10
+    film_start_s: float = 0.0
+    fps: float | None = None
+    settings: TrackerSettings = field(default_factory=TrackerSettings)
+    forward_backward: bool = True
+
+
+@dataclass
+class FilmTrack:
+    """The correlate stage's result for one film: every frame, every chute.
+
+    Arrays are (C, F) for C chutes and F frames; pixels are distorted film pixels.
+    """
+
+    chute_names: tuple[str, ...]
+    frame: NDArray[np.int64]
+    film_time_s: NDArray[np.float64]
+    u_px: NDArray[np.float64]
+    v_px: NDArray[np.float64]
+    sigma_px: NDArray[np.float64]
+    score: NDArray[np.float64]
+    psr: NDArray[np.float64]
+    status: NDArray[np.int64]
+    fb_error_px: NDArray[np.float64]
+    rekeys: list[int]
+    decode: DecodeReport
+    partial_reason: str = ""
+
+    @property
+    def measured(self) -> NDArray[np.bool_]:
+        """(C, F): the vent was measured (tracked or re-acquired)."""
+        return (self.status == Status.TRACKED) | (self.status == Status.REACQUIRED)
+
+
+@dataclass
+class TrackedAngles:
+    """The angles stage's result: attach-point angles with uncertainties, NaN where unmeasured."""
+
+    chute_names: tuple[str, ...]
+    bet_s: NDArray[np.float64]
+    pitch_deg: NDArray[np.float64]        # (C, F)
+    yaw_deg: NDArray[np.float64]
+    sigma_pitch_deg: NDArray[np.float64]
+    sigma_yaw_deg: NDArray[np.float64]
+    u_ideal_px: NDArray[np.float64]
+    v_ideal_px: NDArray[np.float64]
+    effective_pitch_deg: NDArray[np.float64]  # (F,)
+    effective_yaw_deg: NDArray[np.float64]
+    sigma_effective_pitch_deg: NDArray[np.float64]
+    sigma_effective_yaw_deg: NDArray[np.float64]
+    attach_correction_deg: NDArray[np.float64]  # (C, F) angle between camera ray and riser direction
+
+
+def _riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    chute = vehicle.chutes[c]
+    mounting = camera.require_mounting()
+    rays = camera_to_body(camera, pixels_to_camera_rays(camera, uv))
+    d = ray_to_riser_direction(mounting.position_m, rays, chute.attach_point_m, chute.trailing_distance_m)
+    pitch, yaw = direction_to_angles(d)
+    correction = np.degrees(np.arccos(np.clip(np.sum(d * rays, axis=-1), -1, 1)))
+    return pitch, yaw, correction
+
+
+def track_angles(track: FilmTrack, camera: Camera, vehicle: Vehicle, sync: Sync) -> TrackedAngles:
+    """Convert a film's tracks into attach-point drogue angles on BET.
+
+    Pixel -> undistorted ray (camera model) -> body frame (mounting) -> the vent on
+    that ray at the trailing distance from the attach point -> pitch, yaw. The
+    pixel uncertainty is propagated by the local derivatives of the angles.
+    """
+    if not isinstance(track, FilmTrack):
+        raise TypeError(f"track_angles needs a FilmTrack (from track_film), got {type(track).__name__}")
+    C, F = track.u_px.shape
+    pitch = np.full((C, F), np.nan)
+    yaw, s_pitch, s_yaw, correction = (np.full((C, F), np.nan) for _ in range(4))
+    ideal = np.full((C, F, 2), np.nan)
+    measured = track.measured
+    for c in range(C):
+        keep = measured[c]
+        if not keep.any():
+            continue
+        uv = np.stack([track.u_px[c, keep], track.v_px[c, keep]], axis=-1)
+        p, y, corr = _riser_angles(camera, vehicle, c, uv)
+        h = 0.5
+        pu, yu, _ = _riser_angles(camera, vehicle, c, uv + [h, 0])
+        pv, yv, _ = _riser_angles(camera, vehicle, c, uv + [0, h])
+        sigma = track.sigma_px[c, keep]
+        pitch[c, keep], yaw[c, keep], correction[c, keep] = p, y, corr
+        s_pitch[c, keep] = sigma * np.hypot((pu - p) / h, (pv - p) / h)
+        s_yaw[c, keep] = sigma * np.hypot((yu - y) / h, (yv - y) / h)
+        ideal[c, keep] = pixels_to_undistorted_pixels(camera, uv)
+    from drogue.angles import angles_to_direction
+
+    eff_pitch, eff_yaw = direction_to_angles(effective_direction(*angles_to_direction(pitch, yaw)))
+    # chutes' errors independent; the effective angle is close to their mean
+    s_eff_pitch = np.sqrt(np.sum(s_pitch**2, axis=0)) / C
+    s_eff_yaw = np.sqrt(np.sum(s_yaw**2, axis=0)) / C
+    return TrackedAngles(
+        chute_names=track.chute_names, bet_s=sync.bet(track.film_time_s), pitch_deg=pitch, yaw_deg=yaw,
+        sigma_pitch_deg=s_pitch, sigma_yaw_deg=s_yaw, u_ideal_px=ideal[..., 0], v_ideal_px=ideal[..., 1],
+        effective_pitch_deg=eff_pitch, effective_yaw_deg=eff_yaw, sigma_effective_pitch_deg=s_eff_pitch,
+        sigma_effective_yaw_deg=s_eff_yaw, attach_correction_deg=correction,
+    )  # fmt: skip
+
+
+def dropped_frames(track: FilmTrack, ratio: float = 1.7, min_step_px: float = 1.0) -> list[int]:
+    """Frames after which an exposure seems missing: every measured vent jumps about twice its usual step."""
+    steps = np.hypot(np.diff(track.u_px, axis=1), np.diff(track.v_px, axis=1))  # (C, F-1), step into frame i+1
+    valid = track.measured[:, 1:] & track.measured[:, :-1]
+    F = steps.shape[1]
+    found = []
+    for i in range(2, F - 2):
+        votes = []
+        for c in range(steps.shape[0]):
+            around = [steps[c, j] for j in (i - 2, i - 1, i + 1, i + 2) if valid[c, j]]
+            if valid[c, i] and len(around) >= 3:
+                usual = float(np.median(around))
+                votes.append(usual > min_step_px / ratio and steps[c, i] > ratio * usual and steps[c, i] > min_step_px)
+        if votes and all(votes):
+            found.append(i + 1)
+    return found
+
+
+def _annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float) -> dict:
+    from drogue.timebase import foxglove_time
+
+    colours = {0: (0.1, 1.0, 0.2), 1: (1.0, 0.8, 0.0), 2: (1.0, 0.1, 0.1), 3: (0.2, 0.7, 1.0)}
+    names = {0: "tracked", 1: "coasted", 2: "lost", 3: "re-acquired"}
+    stamp = foxglove_time(bet_s)
+    circles, texts = [], []
+    for name, u, v, status in track_samples:
+        if not np.isfinite(u):
+            continue
+        r, g, b = colours[status]
+        # Foxglove's pixel origin is the top-left corner of the top-left pixel: half a pixel from OpenCV's
+        circles.append({"timestamp": stamp, "position": {"x": u + 0.5, "y": v + 0.5}, "diameter": 24.0, "thickness": 2.0,
+                        "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0}, "outline_color": {"r": r, "g": g, "b": b, "a": 1.0}})  # fmt: skip
+        texts.append({"timestamp": stamp, "position": {"x": u + 16.5, "y": v - 14.5}, "text": f"{name} {names[status]}", "font_size": 14.0,
+                      "text_color": {"r": r, "g": g, "b": b, "a": 1.0}, "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.5}})  # fmt: skip
+    return {"circles": circles, "points": [], "texts": texts}
+
+
+class _CropStore:
+    """Grey crops around each forward estimate, kept for the backward pass (a few MB, not the film)."""
+
+    def __init__(self, half: int):
+        self.half = half
+        self.crops: list[list[tuple[int, int, NDArray[np.uint8]] | None]] = []
+
+    def add(self, image: NDArray[np.uint8], positions: list[tuple[float, float] | None]) -> None:
+        row = []
+        for pos in positions:
+            if pos is None or not np.isfinite(pos[0]):
+                row.append(None)
+                continue
+            x0, y0 = int(round(pos[0])) - self.half, int(round(pos[1])) - self.half
+            crop = grey_crop(image, x0, y0, x0 + 2 * self.half + 1, y0 + 2 * self.half + 1).astype(np.uint8)
+            row.append((max(0, x0), max(0, y0), crop))
+        self.crops.append(row)
+
+
+def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSettings) -> NDArray[np.float64]:
+    """Track each vent backwards from its last measured frame on the stored crops; |forward - backward| per frame.
+
+    NaN where either pass has no measurement (or the backward track left the stored crop).
+    """
+    C, F = track.u_px.shape
+    error = np.full((C, F), np.nan)
+    for c in range(C):
+        measured = np.nonzero(track.measured[c])[0]
+        if measured.size < 3:
+            continue
+        last = int(measured[-1])
+        tracker = VentTracker(track.chute_names[c], settings)
+        entry = store.crops[last][c]
+        if entry is None:
+            continue
+
+        def canvas(f: int) -> NDArray[np.uint8] | None:
+            item = store.crops[f][c]
+            if item is None:
+                return None
+            x0, y0, crop = item
+            full = np.zeros((y0 + crop.shape[0], x0 + crop.shape[1]), np.uint8)
+            full[y0:, x0:] = crop
+            return full
+
+        image = canvas(last)
+        tracker.start(image, last, float(track.u_px[c, last]), float(track.v_px[c, last]))
+        error[c, last] = 0.0
+        for f in range(last - 1, -1, -1):
+            image = canvas(f)
+            if image is None or not track.measured[c, f]:
+                continue
+            sample = tracker.step(image, f)
+            if sample.status in (Status.TRACKED, Status.REACQUIRED):
+                error[c, f] = float(np.hypot(sample.u_px - track.u_px[c, f], sample.v_px - track.v_px[c, f]))
+    return error
+
+
+def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,
+               options: TrackOptions = TrackOptions(), provenance_record: dict | None = None,
+               progress: Callable[[int, int], None] | None = None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
+    """Track one film and write its run file (atomically; partial on a fault or Ctrl-C).
+
+    Raises
+    ------
+    DrogueError
+        Resolution different from the calibration's, drogues not found on the
+        first frame, or a decoding fault (after the partial run file is written).
+    """
+    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, camera_calibration_message, compressed_image_message, provenance
+
+    reader = FilmReader(path, fps=options.fps)
+    info = reader.info
+    if (info.width_px, info.height_px) != camera.size:
+        raise DrogueError(
+            f"{path}: the film is {info.width_px}x{info.height_px} but calibration {camera.source or camera.name} is "
+            f"{camera.width_px}x{camera.height_px}; give a calibration for this scan"
+        )
+    fps = reader.fps
+    if not fps or fps <= 0:
+        raise DrogueError(f"{path}: the container gives no frame rate; pass --fps")
+    names = tuple(c.name for c in vehicle.chutes)
+    C = len(names)
+    _, vent_px = expected_sizes_px(camera, vehicle)
+    settings = options.settings
+    if settings.vent_diameter_px == 0:
+        from dataclasses import replace
+
+        settings = replace(settings, vent_diameter_px=vent_px)
+    trackers = [VentTracker(n, settings) for n in names]
+    rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
+    store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12)
+    record = provenance_record or provenance(inputs=[path])
+    out_path = Path(out_path)
+    partial = ""
+    with RunWriter(out_path, record) as run:
+        run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
+        if options.image_every > 0:
+            run.add_topic("/camera/image", "foxglove.CompressedImage")
+            run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
+        if camera.source and Path(camera.source).is_file():
+            run.attach_file(camera.source, name="calibration.yaml")
+        if vehicle.source and Path(vehicle.source).is_file():
+            run.attach_file(vehicle.source, name="vehicle.yaml")
+        started = False
+        try:
+            for frame in reader:
+                f = frame.index
+                image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
+                bet = sync.bet(options.film_start_s + f / fps)
+                if not started:
+                    run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
+                    starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
+                    samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
+                    started = True
+                else:
+                    samples = []
+                    for c, tracker in enumerate(trackers):
+                        avoid = [trackers[o].predict(f) for o in range(C) if o != c and not trackers[o].lost]
+                        samples.append(tracker.step(image, f, avoid))
+                rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
+                store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
+                if options.image_every > 0 and f % options.image_every == 0:
+                    run.write("/camera/image", bet, compressed_image_message(frame.image, bet, quality=80))
+                    shown = [(n, *_to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
+                    run.write("/camera/annotations", bet, _annotation(shown, bet))
+                if progress is not None:
+                    progress(f + 1, info.frame_count)
+        except KeyboardInterrupt:
+            partial = "interrupted by the user"
+        finally:
+            reader.close()
+        if reader.report.decode_error and not partial:
+            partial = reader.report.decode_error
+        if not rows:
+            raise DrogueError(partial or f"{path}: no frame could be decoded")
+        track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
+        if options.undistort == "frames":
+            track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
+        if options.forward_backward and not partial:
+            fb = forward_backward(track, store, settings)
+            track.fb_error_px = fb
+        angles = track_angles(track, camera, vehicle, sync)
+        _write_results(run, track, angles, sync, options, camera, vehicle)
+        if partial:
+            run.close(partial_reason=partial)
+    if partial == "interrupted by the user":
+        raise KeyboardInterrupt
+    if partial:
+        raise DrogueError(f"{partial} ({len(rows)} frames tracked, kept in {out_path}, marked partial)")
+    return track, angles
+
+
+def _to_film_pixels(camera: Camera, options: TrackOptions, u, v):
+    """Tracker pixels -> distorted film pixels (a no-op unless frames were undistorted)."""
+    if options.undistort != "frames":
+        return u, v
+    uv = undistorted_pixels_to_pixels(camera, np.stack([np.asarray(u, float), np.asarray(v, float)], axis=-1))
+    return uv[..., 0], uv[..., 1]
+
+
+def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, options: TrackOptions, frame: int,
+                   vent_px: float) -> list[tuple[float, float]]:  # fmt: skip
+    if options.init is None:
+        detections = find_drogues(image, camera, vehicle, frame)
+        return [(d.u_px, d.v_px) for d in detections]
+    if len(options.init) != len(vehicle.chutes):
+        raise DrogueError(f"--init: {len(options.init)} vents given, the vehicle has {len(vehicle.chutes)} chutes")
+    out = []
+    gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
+    for (u, v), chute in zip(options.init, vehicle.chutes):
+        if not (0 <= u < image.shape[1] and 0 <= v < image.shape[0]):
+            raise DrogueError(f"--init {u:g},{v:g}: outside the {image.shape[1]}x{image.shape[0]} frame ({chute.name})")
+        if options.undistort == "frames":
+            u, v = pixels_to_undistorted_pixels(camera, np.array([u, v]))
+        fit = fit_vent_edge(gray, float(u), float(v), vent_px, iterations=3)
+        if fit is None or np.hypot(fit.u_px - u, fit.v_px - v) > 2 * vent_px:
+            out.append((float(u), float(v)))
+        else:
+            out.append((fit.u_px, fit.v_px))
+    return out
+
+
+def _assemble(names, rows, fps, options, report, rekeys, partial) -> FilmTrack:
+    data = np.array(rows, dtype=np.float64)  # (F, C, 6)
+    F = data.shape[0]
+    return FilmTrack(
+        chute_names=names, frame=np.arange(F), film_time_s=options.film_start_s + np.arange(F) / fps,
+        u_px=data[:, :, 0].T.copy(), v_px=data[:, :, 1].T.copy(), sigma_px=data[:, :, 2].T.copy(),
+        score=data[:, :, 3].T.copy(), psr=data[:, :, 4].T.copy(), status=data[:, :, 5].T.astype(np.int64),
+        fb_error_px=np.full((len(names), F), np.nan), rekeys=rekeys, decode=report, partial_reason=partial,
+    )  # fmt: skip
+
+
+def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
+    """Per chute: frames measured/coasted/lost, forward-backward drift, the attach-point correction."""
+    out: dict = {"frames": int(track.frame.size), "partial": track.partial_reason, "duplicated_frames": track.decode.duplicated_frames(),
+                 "dropped_after_frames": dropped_frames(track), "timestamp_faults": track.decode.timestamp_faults,
+                 "sync": {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s,
+                          "checks": [asdict(c) for c in sync.checks]}, "chutes": {}}  # fmt: skip
+    for c, name in enumerate(track.chute_names):
+        status = track.status[c]
+        fb = track.fb_error_px[c]
+        corr = angles.attach_correction_deg[c]
+        out["chutes"][name] = {
+            "tracked": int((status == Status.TRACKED).sum()), "coasted": int((status == Status.COASTED).sum()),
+            "lost": int((status == Status.LOST).sum()), "reacquired": int((status == Status.REACQUIRED).sum()),
+            "keyframe_renewals": int(track.rekeys[c]),
+            "median_sigma_px": float(np.nanmedian(track.sigma_px[c])) if np.isfinite(track.sigma_px[c]).any() else None,
+            "fb_rms_px": float(np.sqrt(np.nanmean(fb**2))) if np.isfinite(fb).any() else None,
+            "fb_max_px": float(np.nanmax(fb)) if np.isfinite(fb).any() else None,
+            "attach_correction_mean_deg": float(np.nanmean(corr)) if np.isfinite(corr).any() else None,
+            "attach_correction_max_deg": float(np.nanmax(corr)) if np.isfinite(corr).any() else None,
+        }  # fmt: skip
+    return out
+
+
+def _write_results(run, track: FilmTrack, angles: TrackedAngles, sync: Sync, options: TrackOptions, camera: Camera, vehicle: Vehicle) -> None:
+    from drogue.runfile import ANGLES_SCHEMA, angles_schema
+
+    names = track.chute_names
+    C = len(names)
+    track_schema = {"title": "drogue.VentTrack", "type": "object", "properties": {
+        k: {"type": "number"} for k in ("bet_s", "frame", "film_time_s", "u_px", "v_px", "u_ideal_px", "v_ideal_px",
+                                         "sigma_px", "score", "psr", "status", "fb_error_px")}}  # fmt: skip
+    schema = angles_schema(C)
+    for n in range(1, C + 1):
+        for key in ("sigma_pitch_deg", "sigma_yaw_deg", "status"):
+            schema["properties"][f"chute{n}_{key}"] = {"type": "number"}
+    schema["properties"]["sigma_pitch_deg"] = {"type": "number"}
+    schema["properties"]["sigma_yaw_deg"] = {"type": "number"}
+    run.add_topic("/drogue/angles", ANGLES_SCHEMA, schema)
+    for name in names:
+        run.add_topic(f"/track/{name}", "drogue.VentTrack", track_schema)
+    for f in range(track.frame.size):
+        bet = float(angles.bet_s[f])
+        message = {"bet_s": bet, "pitch_deg": angles.effective_pitch_deg[f], "yaw_deg": angles.effective_yaw_deg[f],
+                   "sigma_pitch_deg": angles.sigma_effective_pitch_deg[f], "sigma_yaw_deg": angles.sigma_effective_yaw_deg[f]}  # fmt: skip
+        for c, name in enumerate(names):
+            message[f"{name}_pitch_deg"] = angles.pitch_deg[c, f]
+            message[f"{name}_yaw_deg"] = angles.yaw_deg[c, f]
+            message[f"{name}_sigma_pitch_deg"] = angles.sigma_pitch_deg[c, f]
+            message[f"{name}_sigma_yaw_deg"] = angles.sigma_yaw_deg[c, f]
+            message[f"{name}_status"] = int(track.status[c, f])
+            run.write(f"/track/{name}", bet, {
+                "bet_s": bet, "frame": int(track.frame[f]), "film_time_s": float(track.film_time_s[f]),
+                "u_px": track.u_px[c, f], "v_px": track.v_px[c, f], "u_ideal_px": angles.u_ideal_px[c, f],
+                "v_ideal_px": angles.v_ideal_px[c, f], "sigma_px": track.sigma_px[c, f], "score": track.score[c, f],
+                "psr": track.psr[c, f], "status": int(track.status[c, f]), "fb_error_px": track.fb_error_px[c, f]})  # fmt: skip
+        run.write("/drogue/angles", bet, message)
+    summary = track_summary(track, angles, sync)
+    run.add_metadata("sync", {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": summary["sync"]["checks"],
+                              "warnings": sync.warnings()})  # fmt: skip
+    run.add_metadata("decode", {"frames": summary["frames"], "container_frame_count": track.decode.frames_read,
+                                "error": track.decode.decode_error, "duplicated_frames": summary["duplicated_frames"],
+                                "dropped_after_frames": summary["dropped_after_frames"],
+                                "timestamp_faults": summary["timestamp_faults"]})  # fmt: skip
+    run.add_metadata("tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init},
+                                  "chutes": summary["chutes"]})  # fmt: skip

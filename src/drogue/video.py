@@ -1,0 +1,238 @@
+"""The frames stage: frame-accurate decoding of a film, with its faults reported.
+
+A :class:`FilmReader` decodes every frame in order (in a background thread, so
+decoding overlaps the tracking), numbers them itself and checks what the
+container says: the frame count, the frame rate and each frame's timestamp. It
+records decoding faults (a read that fails before the container's last frame: a
+truncated or corrupt file) and duplicated frames (a frame whose difference from
+the previous one is far below the film's normal frame-to-frame change: a
+telecine or digitization fault), each with its frame number. Dropped frames do
+not change the picture, only the motion; :func:`dropped_frames` finds them from
+the tracked motion of both drogues.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.errors import DrogueError
+
+
+@dataclass(frozen=True)
+class FilmInfo:
+    """What the container says about a film.
+
+    Attributes
+    ----------
+    path : Path
+    width_px, height_px : int
+    fps : float
+        Frame rate the container declares.
+    frame_count : int
+        Frames the container declares (0 if it does not say).
+    codec : str
+        FourCC.
+    """
+
+    path: Path
+    width_px: int
+    height_px: int
+    fps: float
+    frame_count: int
+    codec: str
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame.
+
+    Attributes
+    ----------
+    index : int
+        Frame number, counted by the reader from 0.
+    container_time_s : float
+        The container's timestamp of the frame, s (NaN if it gives none).
+    image : ndarray, shape (height, width, 3), uint8
+        BGR pixels.
+    """
+
+    index: int
+    container_time_s: float
+    image: NDArray[np.uint8]
+
+
+@dataclass
+class DecodeReport:
+    """Faults found while decoding, filled in as the frames are read.
+
+    Attributes
+    ----------
+    frames_read : int
+    decode_error : str
+        Empty if the whole film decoded; otherwise what failed and at which frame.
+    timestamp_faults : list of (int, float)
+        Frames whose container timestamp is off the frame-rate grid by more than
+        a quarter frame: (frame, offset in frames).
+    frame_difference : list of float
+        Mean absolute grey-level change from the previous frame, per frame
+        (sampled on a sparse grid; NaN for the first).
+    """
+
+    frames_read: int = 0
+    decode_error: str = ""
+    timestamp_faults: list[tuple[int, float]] = field(default_factory=list)
+    frame_difference: list[float] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return not self.decode_error
+
+    def duplicated_frames(self, ratio: float = 0.25) -> list[int]:
+        """Frames that repeat the previous one: change below ``ratio`` times the median change."""
+        diffs = np.asarray(self.frame_difference[1:], dtype=float)
+        if diffs.size < 3:
+            return []
+        median = float(np.median(diffs))
+        if median <= 0:
+            return []
+        return [int(i) + 1 for i in np.nonzero(diffs < ratio * median)[0]]
+
+
+def probe(path: str | os.PathLike) -> FilmInfo:
+    """Open a film and read what its container declares.
+
+    Raises
+    ------
+    DrogueError
+        If the file is missing or OpenCV cannot open it as a video.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DrogueError(f"{path}: video file not found")
+    capture = cv2.VideoCapture(str(path))
+    try:
+        if not capture.isOpened():
+            raise DrogueError(f"{path}: not a readable video (OpenCV cannot open it)")
+        fourcc = int(capture.get(cv2.CAP_PROP_FOURCC))
+        codec = "".join(chr((fourcc >> (8 * i)) & 0xFF) for i in range(4)).strip("\x00")
+        info = FilmInfo(
+            path=path,
+            width_px=int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)),
+            height_px=int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+            fps=float(capture.get(cv2.CAP_PROP_FPS)),
+            frame_count=max(0, int(capture.get(cv2.CAP_PROP_FRAME_COUNT))),
+            codec=codec,
+        )
+    finally:
+        capture.release()
+    if info.width_px <= 0 or info.height_px <= 0:
+        raise DrogueError(f"{path}: the container gives no frame size (corrupt header?)")
+    return info
+
+
+class FilmReader:
+    """Decode a film frame by frame, in order, in a background thread.
+
+    Iterate to get :class:`Frame` records; :attr:`report` holds the faults found.
+    Only a few frames are held at a time (streaming).
+
+    Parameters
+    ----------
+    path : path
+    fps : float or None
+        Frame rate to check timestamps against (default: the container's).
+    queue_frames : int
+        Decoded frames buffered ahead of the consumer.
+    """
+
+    def __init__(self, path: str | os.PathLike, fps: float | None = None, queue_frames: int = 4):
+        self.info = probe(path)
+        self.fps = fps or self.info.fps
+        self.report = DecodeReport()
+        self._queue: queue.Queue = queue.Queue(maxsize=queue_frames)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _decode(self) -> None:
+        capture = cv2.VideoCapture(str(self.info.path))
+        previous: NDArray[np.float32] | None = None
+        index = 0
+        try:
+            while not self._stop.is_set():
+                ok, image = capture.read()
+                if not ok or image is None:
+                    if self.info.frame_count and index < self.info.frame_count:
+                        self.report.decode_error = (
+                            f"{self.info.path}: decoding failed at frame {index} of the {self.info.frame_count} "
+                            "the container declares (truncated or corrupt file)"
+                        )
+                    break
+                if image.shape[:2] != (self.info.height_px, self.info.width_px):
+                    self.report.decode_error = f"{self.info.path}: frame {index} is {image.shape[1]}x{image.shape[0]}, the film is {self.info.width_px}x{self.info.height_px}"
+                    break
+                stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+                if self.fps > 0 and np.isfinite(stamp) and index > 0:
+                    offset = stamp * self.fps - index
+                    if abs(offset) > 0.25:
+                        self.report.timestamp_faults.append((index, float(offset)))
+                sample = image[::8, ::8].astype(np.float32)
+                self.report.frame_difference.append(float("nan") if previous is None else float(np.mean(np.abs(sample - previous))))
+                previous = sample
+                self._put(Frame(index=index, container_time_s=stamp, image=image))
+                index += 1
+        except cv2.error as exc:  # corrupt data inside the stream
+            self.report.decode_error = f"{self.info.path}: decoding failed at frame {index}: {str(exc).strip().splitlines()[-1]}"
+        finally:
+            capture.release()
+            self.report.frames_read = index
+            self._put(None)
+
+    def _put(self, item: Frame | None) -> None:
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def __iter__(self) -> Iterator[Frame]:
+        self._thread = threading.Thread(target=self._decode, name="film-decoder", daemon=True)
+        self._thread.start()
+        try:
+            while (item := self._queue.get()) is not None:
+                yield item
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop decoding (safe to call twice)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+
+
+def decode_only_throughput(path: str | os.PathLike, max_frames: int | None = None) -> float:
+    """Frames per second of plain ``cv2.VideoCapture.read`` on a film (the benchmark baseline)."""
+    import time
+
+    capture = cv2.VideoCapture(str(path))
+    started = time.perf_counter()
+    n = 0
+    while max_frames is None or n < max_frames:
+        ok, _ = capture.read()
+        if not ok:
+            break
+        n += 1
+    elapsed = time.perf_counter() - started
+    capture.release()
+    return n / elapsed if elapsed > 0 else float("nan")
