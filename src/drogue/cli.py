@@ -479,7 +479,7 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
             corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
             cells = [f"{c['tracked'] + c['reacquired']}/{c['lost']}" for c in chutes.values()]
             notes = r["warnings"] + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else []) \
-                + ([f"dropped after frames {r['dropped_after_frames'][:5]}"] if r["dropped_after_frames"] else [])  # fmt: skip
+                + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])  # fmt: skip
             table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", r["out"], "; ".join(notes))
         console.print(table)
     if failed:

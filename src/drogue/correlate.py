@@ -73,6 +73,13 @@ class TrackerSettings:
         on the vent every frame and cannot drift away from it).
     refine_max_shift_px : float
         A vent fit further than this from the correlation peak is not trusted.
+    reacquire_score : float
+        While lost, a peak must correlate at least this well, and (with
+        ``vent_diameter_px``) show a vent hole, to be taken as the vent again.
+    gate_px : float
+        While tracking, a peak further than this from the prediction is not the vent
+        (the vent left the view and something else matches); while lost, any
+        confident peak in the wide window is accepted.
     """
 
     template_radius_px: int = 18
@@ -85,6 +92,8 @@ class TrackerSettings:
     exclusion_radius_px: float = 12.0
     vent_diameter_px: float = 0.0
     refine_max_shift_px: float = 1.5
+    gate_px: float = 6.0
+    reacquire_score: float = 0.8
 
 
 @dataclass
@@ -170,11 +179,14 @@ class VentTracker:
         self._grad_energy = (float((gx * gx).sum()) / norm**2, float((gy * gy).sum()) / norm**2)
 
     def predict(self, frame: int) -> tuple[float, float]:
-        """Predicted vent position at ``frame`` (constant velocity over the last measurements)."""
+        """Predicted vent position at ``frame`` (constant velocity over the last measurements).
+
+        While lost, the last measured position (the search is then wide).
+        """
         (f1, u1, v1) = self._history[-1]
-        if len(self._history) >= 2:
+        if len(self._history) >= 2 and not self._lost:
             f0, u0, v0 = self._history[-2]
-            if f1 > f0:
+            if f1 != f0:  # forwards or backwards in time
                 k = (frame - f1) / (f1 - f0)
                 return u1 + k * (u1 - u0), v1 + k * (v1 - v0)
         return u1, v1
@@ -191,6 +203,8 @@ class VentTracker:
         radius = s.reacquire_radius_px if self._lost else s.search_radius_px + min(10, 2 * self._coasted)
         r = s.template_radius_px
         h, w = image.shape[:2]
+        if not (r <= pu <= w - 1 - r and r <= pv <= h - 1 - r) and not self._lost:
+            return self._miss(pu, pv)  # predicted out of the frame (or too close to its edge to match)
         x0, y0 = int(round(pu)) - r - radius, int(round(pv)) - r - radius
         x1, y1 = int(round(pu)) + r + radius + 1, int(round(pv)) + r + radius + 1
         cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
@@ -213,7 +227,9 @@ class VentTracker:
         side = response[mask]
         psr = float((score - side.mean()) / (side.std() + 1e-6)) if side.size > 8 else 0.0
         on_edge = not (0 < px < response.shape[1] - 1 and 0 < py < response.shape[0] - 1)
-        if score < s.min_score or psr < s.min_psr or curvature == 0.0 or on_edge:
+        jump = float(np.hypot(u - pu, v - pv))
+        gate = s.gate_px + 2 * self._coasted if len(self._history) >= 2 else float(radius)  # no velocity yet: the window
+        if score < s.min_score or psr < s.min_psr or curvature == 0.0 or on_edge or (not self._lost and jump > gate):
             return self._miss(pu, pv)
         # uncertainty: residual noise of the match over the template's gradient energy
         # (Cramer-Rao: var = (1 - rho^2) / (N rho^2 G), G the unit-norm template's gradient energy)
@@ -222,6 +238,8 @@ class VentTracker:
         sigma_u = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9))))
         sigma_v = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9))))
         sigma = float(np.hypot(sigma_u, sigma_v) / np.sqrt(2))
+        if self._lost and score < s.reacquire_score:
+            return self._miss(pu, pv)
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         refined = False
         if s.vent_diameter_px > 0:
@@ -236,6 +254,8 @@ class VentTracker:
                     u, v = fit.u_px + gx0, fit.v_px + gy0
                     sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
                     refined = True
+            if self._lost and not refined:
+                return self._miss(pu, pv)  # no vent hole where the pattern matched: not the vent
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
         if refined:

@@ -242,18 +242,23 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
         candidates.append((px * scale + (scale - 1) / 2, py * scale + (scale - 1) / 2))
         cv2.circle(suppress, (px, py), int(radius * 1.2), 0.0, -1)
     model = vent_model(vent_px)
-    found = []
+    candidates_found = []
     yy, xx = np.mgrid[0 : energy.shape[0], 0 : energy.shape[1]]
     for cu, cv_ in candidates:
         vent = locate_vent(gray, cu, cv_, canopy_px / 4, vent_px, model)
-        if vent is None or vent[2] < 0.2 or any(np.hypot(vent[0] - f[0], vent[1] - f[1]) < vent_px * 2 for f in found):
+        if vent is None or vent[2] < 0.2:
             continue
         # a vent sits at the centre of its canopy: the texture around it is balanced
         sx, sy = (vent[0] - (scale - 1) / 2) / scale, (vent[1] - (scale - 1) / 2) / scale
         near = np.hypot(xx - sx, yy - sy) < canopy_px / scale / 2
         weight = energy * near
         balance = np.hypot((weight * xx).sum() / weight.sum() - sx, (weight * yy).sum() / weight.sum() - sy) * scale
-        if balance < canopy_px / 8:
+        if balance < canopy_px / 10:
+            candidates_found.append((vent, balance))
+    # best first; one vent per canopy (vents closer than half a canopy are the same canopy's)
+    found: list[tuple[float, float, float]] = []
+    for vent, _ in sorted(candidates_found, key=lambda item: item[1]):
+        if all(np.hypot(vent[0] - f[0], vent[1] - f[1]) > canopy_px / 2 for f in found):
             found.append(vent)
     n = len(vehicle.chutes)
     if len(found) < n:
@@ -261,7 +266,7 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
             f"frame {frame}: found {len(found)} drogue vents, the vehicle has {n} "
             "(overlapping, out of view or too faint); give them with --init u,v u,v"
         )
-    found = sorted(found, key=lambda f: -f[2])[:n]
+    found = found[:n]
     return assign_identities(found, [canopy_px] * n, camera, vehicle, frame)
 
 

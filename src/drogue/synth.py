@@ -927,17 +927,23 @@ def render_frames(film: SynthFilm, workers: int = 1) -> Iterator[NDArray[np.uint
     """
     renderer = SceneRenderer(film.camera_true, film.vehicle, film.look, film.spec.seed)
     n = film.timing.exposure.size
+    duplicate = film.timing.duplicate
     workers = (os.cpu_count() or 1) if workers <= 0 else workers
+    previous: NDArray[np.uint8] | None = None
     if workers == 1 or n < 4:
         for f in range(n):
-            yield renderer.render(film.plan, f)
+            # a duplicated frame is the same film frame scanned twice: the same image, grain and all
+            previous = previous if duplicate[f] and previous is not None else renderer.render(film.plan, f)
+            yield previous
         return
     import multiprocessing as mp
 
     _WORKER["renderer"], _WORKER["plan"] = renderer, film.plan
     try:
         with mp.get_context("fork").Pool(workers) as pool:
-            yield from pool.imap(_render_in_worker, range(n), chunksize=2)
+            for f, image in enumerate(pool.imap(_render_in_worker, range(n), chunksize=2)):
+                previous = previous if duplicate[f] and previous is not None else image
+                yield previous
     finally:
         _WORKER.clear()
 

@@ -175,7 +175,7 @@ def track_angles(track: FilmTrack, camera: Camera, vehicle: Vehicle, sync: Sync)
 
 
 def dropped_frames(track: FilmTrack, ratio: float = 1.7, min_step_px: float = 1.0) -> list[int]:
-    """Frames after which an exposure seems missing: every measured vent jumps about twice its usual step."""
+    """Frames preceded by a missing exposure: every measured vent jumps into them by about twice its usual step."""
     steps = np.hypot(np.diff(track.u_px, axis=1), np.diff(track.v_px, axis=1))  # (C, F-1), step into frame i+1
     valid = track.measured[:, 1:] & track.measured[:, :-1]
     F = steps.shape[1]
@@ -214,8 +214,9 @@ def _annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float
 class _CropStore:
     """Grey crops around each forward estimate, kept for the backward pass (a few MB, not the film)."""
 
-    def __init__(self, half: int):
+    def __init__(self, half: int, size: tuple[int, int]):
         self.half = half
+        self.size = size  # (width, height) of the frames
         self.crops: list[list[tuple[int, int, NDArray[np.uint8]] | None]] = []
 
     def add(self, image: NDArray[np.uint8], positions: list[tuple[float, float] | None]) -> None:
@@ -252,8 +253,8 @@ def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSetti
             if item is None:
                 return None
             x0, y0, crop = item
-            full = np.zeros((y0 + crop.shape[0], x0 + crop.shape[1]), np.uint8)
-            full[y0:, x0:] = crop
+            full = np.zeros((store.size[1], store.size[0]), np.uint8)
+            full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
             return full
 
         image = canvas(last)
@@ -302,7 +303,7 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
         settings = replace(settings, vent_diameter_px=vent_px)
     trackers = [VentTracker(n, settings) for n in names]
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
-    store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12)
+    store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
     record = provenance_record or provenance(inputs=[path])
     out_path = Path(out_path)
     partial = ""
@@ -408,7 +409,7 @@ def _assemble(names, rows, fps, options, report, rekeys, partial) -> FilmTrack:
 def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
     """Per chute: frames measured/coasted/lost, forward-backward drift, the attach-point correction."""
     out: dict = {"frames": int(track.frame.size), "partial": track.partial_reason, "duplicated_frames": track.decode.duplicated_frames(),
-                 "dropped_after_frames": dropped_frames(track), "timestamp_faults": track.decode.timestamp_faults,
+                 "dropped_before_frames": dropped_frames(track), "timestamp_faults": track.decode.timestamp_faults,
                  "sync": {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s,
                           "checks": [asdict(c) for c in sync.checks]}, "chutes": {}}  # fmt: skip
     for c, name in enumerate(track.chute_names):
@@ -466,7 +467,7 @@ def _write_results(run, track: FilmTrack, angles: TrackedAngles, sync: Sync, opt
                               "warnings": sync.warnings()})  # fmt: skip
     run.add_metadata("decode", {"frames": summary["frames"], "container_frame_count": track.decode.frames_read,
                                 "error": track.decode.decode_error, "duplicated_frames": summary["duplicated_frames"],
-                                "dropped_after_frames": summary["dropped_after_frames"],
+                                "dropped_before_frames": summary["dropped_before_frames"],
                                 "timestamp_faults": summary["timestamp_faults"]})  # fmt: skip
     run.add_metadata("tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init},
                                   "chutes": summary["chutes"]})  # fmt: skip

@@ -1,0 +1,238 @@
+"""Tracking, measured against the synthetic films' truth (never against the tracker itself)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from drogue import synth
+from drogue import sync as sync_stage
+from drogue.angles import AngleSeries
+from drogue.calibration import load_camera
+from drogue.cli import cli
+from drogue.correlate import Status
+from drogue.errors import DrogueError
+from drogue.runfile import read_run
+from drogue.track import TrackOptions, track_film
+from drogue.vehicle import load_vehicle
+
+PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return load_camera()
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle()
+
+
+def _render(folder: Path, name: str, spec: synth.SynthSpec, camera, vehicle, series=None, look=None) -> tuple[Path, pd.DataFrame]:
+    film = synth.plan_film(spec, camera, vehicle, series, look=look)
+    path = folder / f"{name}.mov"
+    synth.write_film(film, path)
+    return path, film.truth
+
+
+@pytest.fixture(scope="module")
+def pa1_film(tmp_path_factory, camera, vehicle):
+    return _render(tmp_path_factory.mktemp("films"), "pa1", synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
+
+
+def _errors(track, truth: pd.DataFrame, c: int, name: str) -> np.ndarray:
+    du = track.u_px[c] - truth[f"{name}_u_px"] - truth.weave_dx_px
+    dv = track.v_px[c] - truth[f"{name}_v_px"] - truth.weave_dy_px
+    return np.hypot(du, dv).to_numpy()
+
+
+def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_film, camera, vehicle):
+    path, truth = pa1_film
+    start = truth.film_time_s.iloc[0]
+    track, angles = track_film(path, tmp_path / "run.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=start))
+    for c, chute in enumerate(vehicle.chutes):
+        assert track.measured[c].all()
+        error = _errors(track, truth, c, chute.name)
+        assert np.sqrt(np.mean(error**2)) < 0.6 and error.max() < 1.2  # see BENCHMARKS.md for the measured figures
+        pitch_error = angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"]
+        assert np.sqrt(np.mean(pitch_error**2)) < 0.04
+        # the attach-point correction the paper left out (limitation 3): tenths of a degree to degrees here,
+        # ten to a hundred times the angle accuracy
+        assert 0.1 < np.nanmean(angles.attach_correction_deg[c]) < 3.0
+        assert np.all(np.isfinite(track.fb_error_px[c])) and np.nanmax(track.fb_error_px[c]) < 1.0
+    np.testing.assert_allclose(angles.bet_s, truth.bet_s, atol=1e-9)  # the synthetic film's truth uses the same sync
+    effective = angles.effective_pitch_deg - truth.pitch_deg
+    assert np.sqrt(np.mean(effective**2)) < 0.03
+    # the uncertainties are finite and of the order of the errors, not absurd
+    assert 0.005 < np.nanmedian(track.sigma_px) < 0.5
+
+
+def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, camera, vehicle):
+    path, truth = pa1_film
+    out = tmp_path / "run.mcap"
+    track_film(path, out, camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0], image_every=10))
+    run = read_run(out)
+    assert run.status == "complete"
+    counts = {t: i.message_count for t, i in run.topics.items()}
+    assert counts == {"/camera/calibration": 1, "/camera/image": 8, "/camera/annotations": 8, "/drogue/angles": 80,
+                      "/track/chute1": 80, "/track/chute2": 80}  # fmt: skip
+    angles = run.frame("/drogue/angles")
+    assert {"pitch_deg", "yaw_deg", "chute1_pitch_deg", "chute2_sigma_yaw_deg", "chute1_status"} <= set(angles.columns)
+    chute1 = run.frame("/track/chute1")
+    np.testing.assert_allclose(chute1.bet_s, truth.bet_s, atol=1e-6)
+    annotation = run.messages("/camera/annotations")[0]
+    assert len(annotation["circles"]) == 2 and "tracked" in annotation["texts"][0]["text"]
+    tracking = json.loads(run.metadata["tracking"]["chutes"])
+    assert tracking["chute1"]["tracked"] == 80 and tracking["chute1"]["lost"] == 0
+    assert json.loads(run.metadata["sync"]["checks"]) == []
+    assert {"calibration.yaml", "vehicle.yaml"} <= set(run.attachments)
+
+
+def test_a_vent_leaving_the_frame_is_flagged_lost_and_reacquired(tmp_path, camera, vehicle):
+    # chute 2 swings out through the right-hand edge and back; chute 1 stays in view
+    bet = 46826.2 + np.arange(0, 0.8, 0.005)
+    t = (bet - bet[0]) / 0.75
+    excursion = 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))
+    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, excursion]), yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]),
+                         chute_names=("chute1", "chute2"), source="swing")  # fmt: skip
+    clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
+    spec = synth.SynthSpec(preset="pa1", frames=140, clock=clock, allow_out_of_frame=True)
+    path, truth = _render(tmp_path, "swing", spec, camera, vehicle, series)
+    out_of_view = ~truth.chute2_vent_in_frame.to_numpy()
+    assert 10 < out_of_view.sum() < 100
+    track, angles = track_film(path, tmp_path / "swing.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    measured = track.measured[1]
+    assert not measured[out_of_view].any()  # never reported as measured while out of view
+    assert np.isnan(angles.pitch_deg[1][out_of_view]).all()
+    assert (track.status[1] == Status.LOST).any() and (track.status[1] == Status.REACQUIRED).any()
+    last_out = np.nonzero(out_of_view)[0][-1]
+    assert (track.status[1][last_out:] == Status.REACQUIRED).any()  # found again when it came back
+    whole = truth.chute2_canopy_in_frame.to_numpy() == 1
+    assert track.measured[1][whole].mean() > 0.95  # measured whenever its whole canopy is in view
+    error = _errors(track, truth, 1, "chute2")[measured]
+    assert error.max() < 2.0  # re-acquired on its own vent
+    assert track.measured[0].all()
+
+
+def test_crossing_canopies_keep_their_identities(tmp_path, camera, vehicle):
+    # the two vents pass within a canopy radius of each other
+    bet = 46826.2 + np.arange(0, 0.6, 0.005)
+    s = (bet - bet[0]) / 0.55
+    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 10 * s, 30 - 10 * s]), yaw_deg=np.stack([6 - 2 * s, -2 + 2 * s]),
+                         chute_names=("chute1", "chute2"), source="crossing")  # fmt: skip
+    clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
+    path, truth = _render(tmp_path, "cross", synth.SynthSpec(preset="pa1", frames=100, clock=clock, allow_out_of_frame=True),
+                          camera, vehicle, series)  # fmt: skip
+    track, _ = track_film(path, tmp_path / "cross.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    for c, chute in enumerate(vehicle.chutes):
+        error = _errors(track, truth, c, chute.name)[track.measured[c]]
+        assert error.size > 30 and error.max() < 3.0  # never on the other vent (tens of pixels away)
+        hidden = truth[f"{chute.name}_occluded"].to_numpy()
+        assert not (track.measured[c] & hidden & (_errors(track, truth, c, chute.name) > 3)).any()
+
+
+def test_undistort_frames_mode_tracks_too(tmp_path, pa1_film, camera, vehicle):
+    path, truth = pa1_film
+    track, _ = track_film(path, tmp_path / "f.mcap", camera, vehicle, PA1_SYNC,
+                          TrackOptions(film_start_s=truth.film_time_s.iloc[0], undistort="frames", image_every=0))  # fmt: skip
+    for c, chute in enumerate(vehicle.chutes):
+        assert track.measured[c].mean() > 0.95
+        assert np.sqrt(np.mean(_errors(track, truth, c, chute.name)[track.measured[c]] ** 2)) < 1.0
+
+
+def test_init_by_hand_and_its_errors(tmp_path, pa1_film, camera, vehicle):
+    path, truth = pa1_film
+    init = [(truth.chute1_u_px[0] + 1.5, truth.chute1_v_px[0] - 1.0), (truth.chute2_u_px[0], truth.chute2_v_px[0] + 1.0)]
+    track, _ = track_film(path, tmp_path / "i.mcap", camera, vehicle, PA1_SYNC,
+                          TrackOptions(init=init, film_start_s=truth.film_time_s.iloc[0], image_every=0, forward_backward=False))  # fmt: skip
+    assert _errors(track, truth, 0, "chute1")[5:].max() < 1.2  # snapped onto the vent
+    with pytest.raises(DrogueError, match="1 vents given, the vehicle has 2"):
+        track_film(path, tmp_path / "j.mcap", camera, vehicle, PA1_SYNC, TrackOptions(init=init[:1]))
+    with pytest.raises(DrogueError, match="outside the 1920x1080 frame"):
+        track_film(path, tmp_path / "k.mcap", camera, vehicle, PA1_SYNC, TrackOptions(init=[(5000.0, 1.0), init[1]]))
+
+
+def test_bad_films_get_clear_errors(tmp_path, camera, vehicle):
+    small = tmp_path / "small.mov"
+    writer = cv2.VideoWriter(str(small), cv2.VideoWriter_fourcc(*"mp4v"), 200, (640, 360))
+    for _ in range(5):
+        writer.write(np.full((360, 640, 3), 128, np.uint8))
+    writer.release()
+    with pytest.raises(DrogueError, match=r"small.mov: the film is 640x360 but calibration .* is 1920x1080"):
+        track_film(small, tmp_path / "s.mcap", camera, vehicle, PA1_SYNC)
+    text = tmp_path / "notes.mov"
+    text.write_text("not a film")
+    with pytest.raises(DrogueError, match="notes.mov: not a readable video"):
+        track_film(text, tmp_path / "t.mcap", camera, vehicle, PA1_SYNC)
+    with pytest.raises(DrogueError, match="video file not found"):
+        track_film(tmp_path / "absent.mov", tmp_path / "a.mcap", camera, vehicle, PA1_SYNC)
+    assert not (tmp_path / "s.mcap").exists() and not (tmp_path / "t.mcap").exists()
+
+
+def test_interruption_keeps_a_valid_partial_run_file(tmp_path, pa1_film, camera, vehicle, monkeypatch):
+    path, truth = pa1_film
+    from drogue import video
+
+    original = video.FilmReader.__iter__
+
+    def interrupted(self):
+        for frame in original(self):
+            if frame.index == 30:
+                raise KeyboardInterrupt
+            yield frame
+
+    monkeypatch.setattr(video.FilmReader, "__iter__", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        track_film(path, tmp_path / "cut.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    run = read_run(tmp_path / "cut.mcap")
+    assert run.status == "partial" and "interrupted" in run.metadata["run_status"]["reason"]
+    assert run.topics["/track/chute1"].message_count == 30
+
+
+def test_decode_fault_keeps_what_was_tracked(tmp_path, pa1_film, camera, vehicle, monkeypatch):
+    path, truth = pa1_film
+    from drogue import video
+
+    original = video.FilmReader._decode
+
+    def failing(self):
+        self.info = replace(self.info, frame_count=self.info.frame_count + 25)  # the container promised more
+        original(self)
+
+    monkeypatch.setattr(video.FilmReader, "_decode", failing)
+    with pytest.raises(DrogueError, match="decoding failed at frame 80 of the 105.*marked partial"):
+        track_film(path, tmp_path / "trunc.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    run = read_run(tmp_path / "trunc.mcap")
+    assert run.status == "partial" and run.topics["/drogue/angles"].message_count == 80
+
+
+def test_duplicated_and_dropped_frames_are_reported(tmp_path, camera, vehicle):
+    spec = synth.SynthSpec(preset="pa1", frames=60, seed=2,
+                           perturbations=synth.Perturbations(duplicated_exposures=(20,), dropped_exposures=(40,)))  # fmt: skip
+    path, truth = _render(tmp_path, "faults", spec, camera, vehicle)
+    result = CliRunner().invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--json", "--image-every", "0",
+                                      "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)[0]
+    assert summary["duplicated_frames"] == np.nonzero(truth.duplicate.to_numpy())[0].tolist() == [21]
+    assert summary["dropped_before_frames"] == np.nonzero(truth.dropped_before.to_numpy())[0].tolist() == [41]
+
+
+def test_batch_one_bad_film_fails_alone(tmp_path, pa1_film):
+    path, truth = pa1_film
+    bad = tmp_path / "bad.mov"
+    bad.write_text("nope")
+    result = CliRunner().invoke(cli, ["track", str(path), str(bad), "--out", str(tmp_path / "out"), "--json", "--jobs", "2",
+                                      "--image-every", "0", "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
+    assert result.exit_code == 1
+    summaries = {Path(s["film"]).name: s for s in json.loads(result.output.split("\nError:")[0])}
+    assert summaries["pa1.mov"]["error"] == "" and (tmp_path / "out" / "pa1.mcap").exists()
+    assert "not a readable video" in summaries["bad.mov"]["error"]
