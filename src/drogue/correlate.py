@@ -254,8 +254,10 @@ class VentTracker:
                     u, v = fit.u_px + gx0, fit.v_px + gy0
                     sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
                     refined = True
-            if self._lost and not refined:
-                return self._miss(pu, pv)  # no vent hole where the pattern matched: not the vent
+            if not refined:
+                # no vent hole where the pattern matched (hidden behind the other canopy, leaving
+                # the frame, washed out): not a measurement of the vent
+                return self._miss(pu, pv)
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
         if refined:

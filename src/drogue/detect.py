@@ -169,21 +169,26 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         if len(points) < 12:
             return None
         keep = np.ones(len(points), bool)
-        for _ in range(3):
+        for _ in range(2):
             (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
             residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
             # occlusion (a line, the riser) only ever pulls the edge inward: reject inward
-            # points hard, outward ones only when far out
-            spread = max(0.3, 1.4826 * float(np.median(np.abs(residual[keep]))))
+            # points hard, outward ones only when far out (spread ~ sigma from the mean |residual|)
+            spread = max(0.3, 1.25 * float(np.mean(np.abs(residual[keep]))))
             new_keep = (residual > -1.5 * spread) & (residual < 3.0 * spread)
             if new_keep.sum() < 12 or np.array_equal(new_keep, keep):
                 break
             keep = new_keep
+            (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
+            residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
         if not (0.5 * vent_diameter_px < a_ax < 2.5 * vent_diameter_px and 0.5 * vent_diameter_px < b_ax < 2.5 * vent_diameter_px):
             return None
+        moved = math.hypot(ex - cu, ey - cv_)
         cu, cv_ = ex, ey
         fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
                       residual_px=float(np.sqrt(np.mean(residual[keep] ** 2))), inliers=int(keep.sum()))  # fmt: skip
+        if moved < 0.02:
+            break
     return fit
 
 

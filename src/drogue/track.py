@@ -234,6 +234,10 @@ class _CropStore:
 def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSettings) -> NDArray[np.float64]:
     """Track each vent backwards from its last measured frame on the stored crops; |forward - backward| per frame.
 
+    The backward pass is the same tracker started afresh from the last frame: a forward
+    track that locked onto the wrong thing, or crept, shows as disagreement (a
+    correlation-only backward pass was tried: its own creep, up to 3 px over 400
+    frames, would be reported as the forward track's).
     NaN where either pass has no measurement (or the backward track left the stored crop).
     """
     C, F = track.u_px.shape
@@ -349,11 +353,10 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
         if not rows:
             raise DrogueError(partial or f"{path}: no frame could be decoded")
         track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
+        if options.forward_backward and not partial:
+            track.fb_error_px = forward_backward(track, store, settings)  # in the tracker's own pixels
         if options.undistort == "frames":
             track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
-        if options.forward_backward and not partial:
-            fb = forward_backward(track, store, settings)
-            track.fb_error_px = fb
         angles = track_angles(track, camera, vehicle, sync)
         _write_results(run, track, angles, sync, options, camera, vehicle)
         if partial:

@@ -1,0 +1,112 @@
+"""Tracking accuracy, speed and memory on synthetic films, against their truth and same-run baselines.
+
+    python benchmarks/bench_track.py [--frames 700] [--presets pa1 harsh] [--peers /tmp/peers/bin/python]
+
+For each preset: renders a film with `drogue synth` (in a temporary folder), then
+  accuracy : drogue's track (both undistortion modes) scored against the truth
+  speed    : end-to-end `track_film` frames/s over decode-only frames/s of the same file, same run
+  memory   : peak RSS of a child process tracking the film (streaming: not holding the film)
+  peers    : OpenCV CSRT and KCF in their own environment (if --peers gives its python), scored the same way
+Prints one JSON document.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).parent))
+from score import score_chute  # noqa: E402
+
+from drogue import synth  # noqa: E402
+from drogue import sync as sync_stage  # noqa: E402
+from drogue.calibration import load_camera  # noqa: E402
+from drogue.track import TrackOptions, track_film  # noqa: E402
+from drogue.vehicle import load_vehicle  # noqa: E402
+from drogue.video import decode_only_throughput  # noqa: E402
+
+SYNC = "BET=film+11:20:54.890"
+
+
+def track_and_score(film: Path, truth: pd.DataFrame, out: Path, undistort: str) -> dict:
+    camera, vehicle = load_camera(), load_vehicle()
+    sync = sync_stage.resolve([sync_stage.parse_offset(SYNC)], 200.0)
+    started = time.perf_counter()
+    track, angles = track_film(film, out, camera, vehicle, sync, TrackOptions(film_start_s=float(truth.film_time_s[0]), undistort=undistort))
+    fps = track.frame.size / (time.perf_counter() - started)
+    names = list(track.chute_names)
+    result: dict = {"undistort": undistort, "end_to_end_fps": fps}
+    for c, name in enumerate(names):
+        measured = track.measured[c]
+        u = np.where(measured, track.u_px[c], np.nan)
+        v = np.where(measured, track.v_px[c], np.nan)
+        result[name] = score_chute(truth, name, u, v, other=names[1 - c])
+        ok = measured & truth[f"{name}_vent_in_frame"].to_numpy()
+        for axis in ("pitch", "yaw"):
+            err = (getattr(angles, f"{axis}_deg")[c] - truth[f"{name}_{axis}_deg"].to_numpy())[ok]
+            result[name][f"{axis}_rms_deg"] = float(np.sqrt(np.mean(err**2))) if err.size else None
+        result[name]["fb_max_px"] = float(np.nanmax(track.fb_error_px[c])) if np.isfinite(track.fb_error_px[c]).any() else None
+        result[name]["attach_correction_mean_deg"] = float(np.nanmean(angles.attach_correction_deg[c]))
+    both = track.measured.all(axis=0)
+    for axis in ("pitch", "yaw"):
+        err = (getattr(angles, f"effective_{axis}_deg") - truth[f"{axis}_deg"].to_numpy())[both]
+        result[f"effective_{axis}_rms_deg"] = float(np.sqrt(np.mean(err**2)))
+    return result
+
+
+def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
+    code = (
+        "import resource, sys; from drogue.calibration import load_camera; from drogue.vehicle import load_vehicle;"
+        "from drogue import sync as s; from drogue.track import TrackOptions, track_film;"
+        f"track_film({str(film)!r}, {str(out)!r}, load_camera(), load_vehicle(), s.resolve([s.parse_offset({SYNC!r})], 200.0),"
+        f" TrackOptions(film_start_s={float(truth.film_time_s[0])!r}));"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    out_text = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    return int(out_text.strip().splitlines()[-1]) / 1024
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--frames", type=int, default=700)
+    parser.add_argument("--presets", nargs="+", default=["pa1", "harsh"])
+    parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
+    args = parser.parse_args()
+    camera, vehicle = load_camera(), load_vehicle()
+    report = {"frames": args.frames, "presets": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        for preset in args.presets:
+            film_path = Path(tmp) / f"{preset}.mov"
+            film = synth.plan_film(synth.SynthSpec(preset=preset, frames=args.frames, seed=7), camera, vehicle)
+            synth.write_film(film, film_path)
+            truth = film.truth
+            truth_csv = Path(tmp) / f"{preset}.truth.csv"
+            truth.to_csv(truth_csv, index=False)
+            entry: dict = {"decode_only_fps": decode_only_throughput(film_path)}
+            entry["points"] = track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points")
+            entry["decode_only_fps_after"] = decode_only_throughput(film_path)
+            entry["end_to_end_over_decode_only"] = entry["points"]["end_to_end_fps"] / np.mean([entry["decode_only_fps"], entry["decode_only_fps_after"]])
+            entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
+            entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
+            if args.peers:
+                lines = subprocess.run([args.peers, str(Path(__file__).parent / "bench_peers.py"), str(film_path), str(truth_csv)],
+                                       capture_output=True, text=True, check=True).stdout.splitlines()  # fmt: skip
+                entry["peers"] = [json.loads(line) for line in lines if line.startswith("{")]
+                for peer in entry["peers"]:
+                    # drogue's tracking cost alone is not separable from decoding here: compare end-to-end
+                    peer["drogue_end_to_end_over_peer_tracking_only"] = entry["points"]["end_to_end_fps"] / peer["tracking_fps"]
+            report["presets"][preset] = entry
+    print(json.dumps(report, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
