@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -65,11 +64,12 @@ def track_and_score(film: Path, truth: pd.DataFrame, out: Path, undistort: str) 
 
 def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
     code = (
-        "import resource, sys; from drogue.calibration import load_camera; from drogue.vehicle import load_vehicle;"
+        "import sys; from drogue.calibration import load_camera; from drogue.vehicle import load_vehicle;"
         "from drogue import sync as s; from drogue.track import TrackOptions, track_film;"
         f"track_film({str(film)!r}, {str(out)!r}, load_camera(), load_vehicle(), s.resolve([s.parse_offset({SYNC!r})], 200.0),"
         f" TrackOptions(film_start_s={float(truth.film_time_s[0])!r}));"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the (large) parent
+        "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
     )
     out_text = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     return int(out_text.strip().splitlines()[-1]) / 1024
