@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -96,6 +97,22 @@ class TrackerSettings:
     reacquire_score: float = 0.8
 
 
+@dataclass(frozen=True)
+class VentGeometry:
+    """What the geometry predicts about a vent's image at a pixel.
+
+    Attributes
+    ----------
+    shape : (float, float)
+        Minor/major axis ratio and major-axis angle (deg) of the vent's outline.
+    confluence_px : (float, float)
+        Image of the suspension lines' confluence.
+    """
+
+    shape: tuple[float, float]
+    confluence_px: tuple[float, float]
+
+
 @dataclass
 class Sample:
     """One tracked sample of one vent (distorted pixels)."""
@@ -145,10 +162,16 @@ class VentTracker:
     name : str
         Chute name.
     settings : TrackerSettings
+    geometry : callable or None
+        ``geometry(u, v)`` -> :class:`VentGeometry` predicted by the camera and vehicle
+        for a vent seen at (u, v): its outline's shape and where the suspension lines
+        converge. With it the vent-edge fit leaves out the side the lines cross and
+        fits only centre and size (see :func:`drogue.detect.fit_vent_edge`).
     """
 
     name: str
     settings: TrackerSettings = field(default_factory=TrackerSettings)
+    geometry: Callable[[float, float], VentGeometry] | None = None
     keyframe: NDArray[np.float32] | None = None
     rekeys: int = 0
     _history: list[tuple[int, float, float]] = field(default_factory=list)  # (frame, u, v) of measurements
@@ -249,7 +272,11 @@ class VentTracker:
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
             local = grey_crop(image, gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
             if local.shape == (2 * half + 1, 2 * half + 1):
-                fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=2)
+                extra = {}
+                if self.geometry is not None:
+                    g = self.geometry(u, v)
+                    extra = {"shape": g.shape, "exclude_toward": (g.confluence_px[0] - gx0, g.confluence_px[1] - gy0)}
+                fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
                 if fit is not None and np.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < s.refine_max_shift_px:
                     u, v = fit.u_px + gx0, fit.v_px + gy0
                     sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))

@@ -103,7 +103,8 @@ _CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
 def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, iterations: int = 2,
-                  exclude_toward: tuple[float, float] | None = None, exclude_half_angle_deg: float = 50.0) -> VentFit | None:  # fmt: skip
+                  exclude_toward: tuple[float, float] | None = None, exclude_half_angle_deg: float = 80.0,
+                  shape: tuple[float, float] | None = None) -> VentFit | None:  # fmt: skip
     """Fit the edge between the bright vent hole and the dark vent band near (u, v).
 
     Rays from the current centre find, each, the first place the brightness falls
@@ -117,6 +118,12 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
     ``exclude_toward`` is a pixel (the image of the suspension lines' confluence)
     whose direction from the vent is left out: the riser and the converging lines
     cross the hole on that side and pull its edge inward.
+
+    ``shape`` = (minor/major axis ratio, major-axis angle in degrees) is the vent
+    outline's shape as the camera model predicts it; with it only the centre and the
+    size are fitted (a circle fit in the frame where the predicted ellipse is a
+    circle), which stays well determined on the partial arc that the exclusion
+    leaves.
 
     Returns None when the hole is not clearly visible (occluded, out of the frame,
     too little contrast).
@@ -168,19 +175,34 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         points = np.asarray(points, dtype=np.float32)
         if len(points) < 12:
             return None
+        if shape is not None:
+            fitted = _fit_known_shape(points, shape)
+            if fitted is None:
+                return None
+            ex, ey, a_ax, b_ax, ang, residual, keep = fitted
+            if not (0.5 * vent_diameter_px < a_ax < 2.5 * vent_diameter_px):
+                return None
+            moved = math.hypot(ex - cu, ey - cv_)
+            cu, cv_ = ex, ey
+            fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
+                          residual_px=float(np.sqrt(np.mean(residual[keep] ** 2))), inliers=int(keep.sum()))  # fmt: skip
+            if moved < 0.02:
+                break
+            continue
+        # fit, reject, refit: occlusion (a line, the riser) only ever pulls the edge inward, so
+        # inward points are rejected hard, outward ones only when far out
+        (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points)
+        residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
+        spread = max(0.3, 1.25 * float(np.mean(np.abs(residual))))
         keep = np.ones(len(points), bool)
         for _ in range(2):
-            (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
-            residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
-            # occlusion (a line, the riser) only ever pulls the edge inward: reject inward
-            # points hard, outward ones only when far out (spread ~ sigma from the mean |residual|)
-            spread = max(0.3, 1.25 * float(np.mean(np.abs(residual[keep]))))
-            new_keep = (residual > -1.5 * spread) & (residual < 3.0 * spread)
-            if new_keep.sum() < 12 or np.array_equal(new_keep, keep):
+            candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
+            if candidate.sum() < 12 or np.array_equal(candidate, keep):
                 break
-            keep = new_keep
+            keep = candidate
             (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
             residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
+            spread = max(0.3, 1.25 * float(np.mean(np.abs(residual[keep]))))
         if not (0.5 * vent_diameter_px < a_ax < 2.5 * vent_diameter_px and 0.5 * vent_diameter_px < b_ax < 2.5 * vent_diameter_px):
             return None
         moved = math.hypot(ex - cu, ey - cv_)
@@ -190,6 +212,39 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         if moved < 0.02:
             break
     return fit
+
+
+def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
+    """Centre and size of an ellipse of known axis ratio and orientation through edge points.
+
+    In the frame rotated by the major-axis angle and stretched along the minor axis
+    by 1/ratio, the ellipse is a circle: a linear (Kasa) circle fit there, with
+    inward outliers rejected as in the free fit. Returns
+    (cx, cy, major, minor, angle_deg, residual, keep) or None.
+    """
+    ratio, angle = shape
+    t = math.radians(angle)
+    c, s = math.cos(t), math.sin(t)
+    x = points[:, 0] * c + points[:, 1] * s
+    y = (-points[:, 0] * s + points[:, 1] * c) / ratio
+    keep = np.ones(len(points), bool)
+    for _ in range(3):
+        A = np.column_stack([x[keep], y[keep], np.ones(keep.sum())])
+        b = x[keep] ** 2 + y[keep] ** 2
+        (p, q, r0), *_ = np.linalg.lstsq(A, b, rcond=None)
+        cx, cy = p / 2, q / 2
+        radius = math.sqrt(max(r0 + cx * cx + cy * cy, 1e-9))
+        residual = np.hypot(x - cx, y - cy) - radius  # in stretched units; close to pixels for ratio ~ 1
+        spread = max(0.25, 1.25 * float(np.mean(np.abs(residual[keep]))))
+        candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
+        if candidate.sum() < 10 or np.array_equal(candidate, keep):
+            break
+        keep = candidate
+    if keep.sum() < 10:
+        return None
+    ux = cx * c - cy * ratio * s
+    uy = cx * s + cy * ratio * c
+    return ux, uy, 2 * radius, 2 * radius * ratio, angle, residual, keep
 
 
 def _ellipse_residual(points: NDArray, cx: float, cy: float, a: float, b: float, angle_deg: float) -> NDArray:

@@ -122,6 +122,52 @@ class TrackedAngles:
     attach_correction_deg: NDArray[np.float64]  # (C, F) angle between camera ray and riser direction
 
 
+def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
+    """A function (u, v) -> :class:`~drogue.correlate.VentGeometry` for chute ``c``.
+
+    The vent seen at (u, v) lies on that pixel's ray at the trailing distance from the
+    attach point; its rim circle, projected by the camera model, gives the outline's
+    shape, and the confluence (the suspension line length in front of it, along the
+    riser) its image. ``ideal_pixels``: (u, v) are undistorted pinhole pixels.
+    """
+    import cv2
+
+    from drogue.camera import normalized_to_pixels, pixels_to_normalized, project_camera_points
+    from drogue.correlate import VentGeometry
+
+    chute = vehicle.chutes[c]
+    mounting = camera.require_mounting()
+    R = mounting.rotation
+    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+
+    def to_pixels(p_c: NDArray) -> NDArray:
+        if ideal_pixels:
+            return normalized_to_pixels(camera, p_c[..., :2] / p_c[..., 2:3])
+        return project_camera_points(camera, p_c)
+
+    def geometry(u: float, v: float) -> VentGeometry:
+        if ideal_pixels:
+            xy = pixels_to_normalized(camera, np.array([u, v]))
+            ray_c = np.array([xy[0], xy[1], 1.0])
+        else:
+            ray_c = pixels_to_camera_rays(camera, np.array([u, v]))
+        ray_b = R @ (ray_c / np.linalg.norm(ray_c))
+        d = ray_to_riser_direction(mounting.position_m, ray_b, chute.attach_point_m, chute.trailing_distance_m)
+        vent_b = chute.attach_point_m + chute.trailing_distance_m * d
+        vent_c = R.T @ (vent_b - mounting.position_m)
+        n_c = R.T @ d
+        e1 = np.cross([0.0, 1.0, 0.0], n_c)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n_c, e1)
+        rim = vent_c + chute.vent_diameter_m / 2 * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+        (_, _), (a, b), angle = cv2.fitEllipse(to_pixels(rim).astype(np.float32))
+        shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
+        confluence = to_pixels(vent_c - n_c * chute.suspension_line_length_m)
+        return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])))
+
+    return geometry
+
+
 def _riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     chute = vehicle.chutes[c]
     mounting = camera.require_mounting()
@@ -231,7 +277,7 @@ class _CropStore:
         self.crops.append(row)
 
 
-def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSettings) -> NDArray[np.float64]:
+def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSettings, geometries: list | None = None) -> NDArray[np.float64]:
     """Track each vent backwards from its last measured frame on the stored crops; |forward - backward| per frame.
 
     The backward pass is the same tracker started afresh from the last frame: a forward
@@ -247,7 +293,7 @@ def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSetti
         if measured.size < 3:
             continue
         last = int(measured[-1])
-        tracker = VentTracker(track.chute_names[c], settings)
+        tracker = VentTracker(track.chute_names[c], settings, geometry=geometries[c] if geometries else None)
         entry = store.crops[last][c]
         if entry is None:
             continue
@@ -305,7 +351,8 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
         from dataclasses import replace
 
         settings = replace(settings, vent_diameter_px=vent_px)
-    trackers = [VentTracker(n, settings) for n in names]
+    ideal = options.undistort == "frames"
+    trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
     store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
     record = provenance_record or provenance(inputs=[path])
@@ -329,6 +376,7 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
                 if not started:
                     run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
                     starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
+                    starts = [_refine_start(image, u, v, vent_px, t.geometry) for t, (u, v) in zip(trackers, starts)]
                     samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
                     started = True
                 else:
@@ -354,7 +402,7 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
             raise DrogueError(partial or f"{path}: no frame could be decoded")
         track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
         if options.forward_backward and not partial:
-            track.fb_error_px = forward_backward(track, store, settings)  # in the tracker's own pixels
+            track.fb_error_px = forward_backward(track, store, settings, [t.geometry for t in trackers])  # the tracker's own pixels
         if options.undistort == "frames":
             track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
         angles = track_angles(track, camera, vehicle, sync)
@@ -396,6 +444,16 @@ def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, o
         else:
             out.append((fit.u_px, fit.v_px))
     return out
+
+
+def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry) -> tuple[float, float]:
+    """The first frame's vent, refitted with the geometry (as every later frame is)."""
+    gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
+    g = geometry(u, v)
+    fit = fit_vent_edge(gray, u, v, vent_px, iterations=2, shape=g.shape, exclude_toward=g.confluence_px)
+    if fit is None or np.hypot(fit.u_px - u, fit.v_px - v) > 2.0:
+        return u, v
+    return fit.u_px, fit.v_px
 
 
 def _assemble(names, rows, fps, options, report, rekeys, partial) -> FilmTrack:
