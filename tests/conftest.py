@@ -25,6 +25,20 @@ def pa1_camera() -> Camera:
 
 
 @pytest.fixture(scope="session")
+def camera(pa1_camera: Camera) -> Camera:
+    """The shipped PA-1 camera (the name the pipeline tests use)."""
+    return pa1_camera
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    """The shipped PA-1 vehicle geometry."""
+    from drogue.vehicle import load_vehicle
+
+    return load_vehicle()
+
+
+@pytest.fixture(scope="session")
 def pinhole_camera(pa1_camera: Camera) -> Camera:
     """The PA-1 intrinsics and mounting without distortion (for hand-computed angles)."""
     return replace(pa1_camera, k1=0.0, k2=0.0, p1=0.0, p2=0.0, k3=0.0)

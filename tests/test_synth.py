@@ -15,24 +15,14 @@ from click.testing import CliRunner
 
 from drogue import synth
 from drogue.angles import AngleSeries
-from drogue.calibration import default_camera_path, load_camera
+from drogue.calibration import default_camera_path
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_run
-from drogue.vehicle import default_vehicle_path, load_vehicle
+from drogue.vehicle import default_vehicle_path
 
 CALIB = yaml.safe_load(default_camera_path().read_text())
 VEHICLE = yaml.safe_load(default_vehicle_path().read_text())
-
-
-@pytest.fixture(scope="module")
-def camera():
-    return load_camera()
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return load_vehicle()
 
 
 def independent_pixels(pitch_deg, yaw_deg, chute: dict, R_body_from_camera, D=None):

@@ -15,25 +15,13 @@ from click.testing import CliRunner
 from drogue import synth
 from drogue import sync as sync_stage
 from drogue.angles import AngleSeries
-from drogue.calibration import load_camera
 from drogue.cli import cli
 from drogue.correlate import Status
 from drogue.errors import DrogueError
 from drogue.runfile import read_run
 from drogue.track import TrackOptions, track_film
-from drogue.vehicle import load_vehicle
 
 PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
-
-
-@pytest.fixture(scope="module")
-def camera():
-    return load_camera()
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return load_vehicle()
 
 
 def _render(folder: Path, name: str, spec: synth.SynthSpec, camera, vehicle, series=None, look=None) -> tuple[Path, pd.DataFrame]:

@@ -63,7 +63,8 @@ class TrackerSettings:
     min_score, min_psr : float
         A match weaker than either is not a measurement.
     rekey_score : float
-        Renew the keyframe when a confident match correlates less than this with it.
+        Renew the keyframe when a confident match correlates less than this fraction of
+        the first correlation after the keyframe was cut.
     coast_frames : int
         Frames of coasting before the vent is declared lost.
     exclusion_radius_px : float
@@ -107,10 +108,16 @@ class VentGeometry:
         Minor/major axis ratio and major-axis angle (deg) of the vent's outline.
     confluence_px : (float, float)
         Image of the suspension lines' confluence.
+    range_m : float
+        Camera to vent, metres.
+    canopy_radius_px : float
+        Apparent radius of the inflated canopy, pixels.
     """
 
     shape: tuple[float, float]
     confluence_px: tuple[float, float]
+    range_m: float = float("nan")
+    canopy_radius_px: float = float("nan")
 
 
 @dataclass
@@ -174,6 +181,7 @@ class VentTracker:
     geometry: Callable[[float, float], VentGeometry] | None = None
     keyframe: NDArray[np.float32] | None = None
     rekeys: int = 0
+    _key_score: float = float("nan")  # the first correlation after the keyframe was cut: its "fresh" level
     _history: list[tuple[int, float, float]] = field(default_factory=list)  # (frame, u, v) of measurements
     _coasted: int = 0
     _lost: bool = False
@@ -195,6 +203,7 @@ class VentTracker:
         x0, y0 = int(np.floor(u)) - r - 2, int(np.floor(v)) - r - 2
         crop = grey_crop(image, x0, y0, x0 + size + 5, y0 + size + 5)
         self.keyframe = cv2.getRectSubPix(crop, (size, size), (u - x0, v - y0))
+        self._key_score = float("nan")
         gx = cv2.Sobel(self.keyframe, cv2.CV_32F, 1, 0, ksize=3) / 8
         gy = cv2.Sobel(self.keyframe, cv2.CV_32F, 0, 1, ksize=3) / 8
         t = self.keyframe - self.keyframe.mean()
@@ -218,8 +227,14 @@ class VentTracker:
     def lost(self) -> bool:
         return self._lost
 
-    def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = ()) -> Sample:
-        """Track the vent into ``frame``; ``avoid`` are the other vents' positions (identity guard)."""
+    def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = (), may_be_hidden: bool = False) -> Sample:
+        """Track the vent into ``frame``.
+
+        ``avoid`` are the other vents' positions (identity guard). ``may_be_hidden``
+        says another, nearer canopy covers where this vent should be: then only a
+        visible vent hole makes a measurement. Otherwise, when the hole's edge cannot
+        be fitted (heavy grain, motion blur), a confident correlation peak still does.
+        """
         s = self.settings
         assert self.keyframe is not None, "call start() first"
         pu, pv = self.predict(frame)
@@ -281,17 +296,22 @@ class VentTracker:
                     u, v = fit.u_px + gx0, fit.v_px + gy0
                     sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
                     refined = True
-            if not refined:
-                # no vent hole where the pattern matched (hidden behind the other canopy, leaving
-                # the frame, washed out): not a measurement of the vent
+            if not refined and (self._lost or may_be_hidden):
+                # no vent hole where the pattern matched, and the vent may be behind the other
+                # canopy (or was lost): the match may well be something else
                 return self._miss(pu, pv)
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
         if refined:
             self._set_keyframe(image, u, v)
-        elif score < s.rekey_score and score > s.min_score + 0.1 and psr >= s.min_psr:
-            self._set_keyframe(image, u, v)
-            self.rekeys += 1
+        else:
+            # renew the keyframe when the match has faded well below its fresh level (in heavy
+            # grain even a fresh keyframe correlates far below 1, so the level is relative)
+            if not np.isfinite(self._key_score):
+                self._key_score = float(score)
+            if score < s.rekey_score * self._key_score and score > s.min_score + 0.1 and psr >= s.min_psr:
+                self._set_keyframe(image, u, v)
+                self.rekeys += 1
         return Sample(u, v, sigma, float(score), psr, status)
 
     def _miss(self, pu: float, pv: float) -> Sample:

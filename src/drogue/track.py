@@ -163,7 +163,9 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         (_, _), (a, b), angle = cv2.fitEllipse(to_pixels(rim).astype(np.float32))
         shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
         confluence = to_pixels(vent_c - n_c * chute.suspension_line_length_m)
-        return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])))
+        range_m = float(np.linalg.norm(vent_c))
+        return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
+                            canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m))  # fmt: skip
 
     return geometry
 
@@ -331,7 +333,7 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
         Resolution different from the calibration's, drogues not found on the
         first frame, or a decoding fault (after the partial run file is written).
     """
-    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, camera_calibration_message, compressed_image_message, provenance
+    from drogue.runfile import RunWriter, camera_calibration_message, compressed_image_message, provenance
 
     reader = FilmReader(path, fps=options.fps)
     info = reader.info
@@ -380,10 +382,17 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
                     samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
                     started = True
                 else:
+                    predicted = [t.predict(f) for t in trackers]
+                    geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
                     samples = []
                     for c, tracker in enumerate(trackers):
-                        avoid = [trackers[o].predict(f) for o in range(C) if o != c and not trackers[o].lost]
-                        samples.append(tracker.step(image, f, avoid))
+                        avoid = [predicted[o] for o in range(C) if o != c and not trackers[o].lost]
+                        hidden = any(
+                            o != c and geometry[o].range_m < geometry[c].range_m
+                            and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
+                            for o in range(C)
+                        )  # fmt: skip
+                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden))
                 rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
                 store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
                 if options.image_every > 0 and f % options.image_every == 0:
