@@ -279,46 +279,60 @@ class _CropStore:
         self.crops.append(row)
 
 
-def forward_backward(track: FilmTrack, store: _CropStore, settings: TrackerSettings, geometries: list | None = None) -> NDArray[np.float64]:
-    """Track each vent backwards from its last measured frame on the stored crops; |forward - backward| per frame.
+#: Frames per backward-pass segment: each segment is tracked backwards, from its last frame, in a
+#: worker process while the forward pass goes on.
+FB_SEGMENT_FRAMES = 100
 
-    The backward pass is the same tracker started afresh from the last frame: a forward
-    track that locked onto the wrong thing, or crept, shows as disagreement (a
-    correlation-only backward pass was tried: its own creep, up to 3 px over 400
-    frames, would be reported as the forward track's).
-    NaN where either pass has no measurement (or the backward track left the stored crop).
+
+def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
+                  settings: TrackerSettings, geometries: list | None = None) -> NDArray[np.float64]:  # fmt: skip
+    """Track each vent backwards from its last measured frame on stored crops; |forward - backward| per frame.
+
+    The backward pass is the same tracker started afresh from the segment's last
+    frame: a forward track that locked onto the wrong thing, or crept, shows as
+    disagreement (a correlation-only backward pass was tried: its own creep, up to
+    3 px over 400 frames, would be reported as the forward track's).
+
+    Parameters
+    ----------
+    u_px, v_px : ndarray, shape (C, n)
+        The forward track over the segment.
+    measured : ndarray of bool, shape (C, n)
+    crops : list of n lists of C (x0, y0, crop) or None
+    size : (width, height) of the frames
+
+    Returns
+    -------
+    ndarray, shape (C, n)
+        Pixels; NaN where either pass has no measurement.
     """
-    C, F = track.u_px.shape
-    error = np.full((C, F), np.nan)
+    C, n = u_px.shape
+    error = np.full((C, n), np.nan)
     for c in range(C):
-        measured = np.nonzero(track.measured[c])[0]
-        if measured.size < 3:
+        indices = np.nonzero(measured[c])[0]
+        if indices.size < 3 or crops[int(indices[-1])][c] is None:
             continue
-        last = int(measured[-1])
-        tracker = VentTracker(track.chute_names[c], settings, geometry=geometries[c] if geometries else None)
-        entry = store.crops[last][c]
-        if entry is None:
-            continue
+        last = int(indices[-1])
+        tracker = VentTracker(f"chute{c + 1}", settings, geometry=geometries[c] if geometries else None)
 
         def canvas(f: int) -> NDArray[np.uint8] | None:
-            item = store.crops[f][c]
+            item = crops[f][c]
             if item is None:
                 return None
             x0, y0, crop = item
-            full = np.zeros((store.size[1], store.size[0]), np.uint8)
+            full = np.zeros((size[1], size[0]), np.uint8)
             full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
             return full
 
-        image = canvas(last)
-        tracker.start(image, last, float(track.u_px[c, last]), float(track.v_px[c, last]))
+        tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]))
         error[c, last] = 0.0
         for f in range(last - 1, -1, -1):
             image = canvas(f)
-            if image is None or not track.measured[c, f]:
+            if image is None or not measured[c, f]:
                 continue
             sample = tracker.step(image, f)
             if sample.status in (Status.TRACKED, Status.REACQUIRED):
-                error[c, f] = float(np.hypot(sample.u_px - track.u_px[c, f], sample.v_px - track.v_px[c, f]))
+                error[c, f] = float(np.hypot(sample.u_px - u_px[c, f], sample.v_px - v_px[c, f]))
     return error
 
 
@@ -357,67 +371,77 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
     trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
     store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
+    backward = _BackwardWorker(settings, camera, vehicle, ideal) if options.forward_backward else None
     record = provenance_record or provenance(inputs=[path])
     out_path = Path(out_path)
     partial = ""
-    with RunWriter(out_path, record) as run:
-        run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
-        if options.image_every > 0:
-            run.add_topic("/camera/image", "foxglove.CompressedImage")
-            run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
-        if camera.source and Path(camera.source).is_file():
-            run.attach_file(camera.source, name="calibration.yaml")
-        if vehicle.source and Path(vehicle.source).is_file():
-            run.attach_file(vehicle.source, name="vehicle.yaml")
-        started = False
-        try:
-            for frame in reader:
-                f = frame.index
-                image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
-                bet = sync.bet(options.film_start_s + f / fps)
-                if not started:
-                    run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
-                    starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
-                    starts = [_refine_start(image, u, v, vent_px, t.geometry) for t, (u, v) in zip(trackers, starts)]
-                    samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
-                    started = True
-                else:
-                    predicted = [t.predict(f) for t in trackers]
-                    geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
-                    samples = []
-                    for c, tracker in enumerate(trackers):
-                        avoid = [predicted[o] for o in range(C) if o != c and not trackers[o].lost]
-                        hidden = any(
-                            o != c and geometry[o].range_m < geometry[c].range_m
-                            and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
-                            for o in range(C)
-                        )  # fmt: skip
-                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden))
-                rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
-                store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
-                if options.image_every > 0 and f % options.image_every == 0:
-                    run.write("/camera/image", bet, compressed_image_message(frame.image, bet, quality=80))
-                    shown = [(n, *_to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
-                    run.write("/camera/annotations", bet, _annotation(shown, bet))
-                if progress is not None:
-                    progress(f + 1, info.frame_count)
-        except KeyboardInterrupt:
-            partial = "interrupted by the user"
-        finally:
-            reader.close()
-        if reader.report.decode_error and not partial:
-            partial = reader.report.decode_error
-        if not rows:
-            raise DrogueError(partial or f"{path}: no frame could be decoded")
-        track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
-        if options.forward_backward and not partial:
-            track.fb_error_px = forward_backward(track, store, settings, [t.geometry for t in trackers])  # the tracker's own pixels
-        if options.undistort == "frames":
-            track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
-        angles = track_angles(track, camera, vehicle, sync)
-        _write_results(run, track, angles, sync, options, camera, vehicle)
-        if partial:
-            run.close(partial_reason=partial)
+    try:
+        with RunWriter(out_path, record) as run:
+            run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
+            if options.image_every > 0:
+                run.add_topic("/camera/image", "foxglove.CompressedImage")
+                run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
+            if camera.source and Path(camera.source).is_file():
+                run.attach_file(camera.source, name="calibration.yaml")
+            if vehicle.source and Path(vehicle.source).is_file():
+                run.attach_file(vehicle.source, name="vehicle.yaml")
+            started = False
+            try:
+                for frame in reader:
+                    f = frame.index
+                    image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
+                    bet = sync.bet(options.film_start_s + f / fps)
+                    if not started:
+                        run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
+                        starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
+                        starts = [_refine_start(image, u, v, vent_px, t.geometry) for t, (u, v) in zip(trackers, starts)]
+                        samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
+                        started = True
+                    else:
+                        predicted = [t.predict(f) for t in trackers]
+                        geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
+                        samples = []
+                        for c, tracker in enumerate(trackers):
+                            avoid = [predicted[o] for o in range(C) if o != c and not trackers[o].lost]
+                            hidden = any(
+                                o != c and geometry[o].range_m < geometry[c].range_m
+                                and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
+                                for o in range(C)
+                            )  # fmt: skip
+                            samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden))
+                    rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
+                    store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
+                    if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
+                        backward.submit(len(rows) - FB_SEGMENT_FRAMES, rows[-FB_SEGMENT_FRAMES:], store.crops)
+                        store.crops = []
+                    if options.image_every > 0 and f % options.image_every == 0:
+                        run.write("/camera/image", bet, compressed_image_message(frame.image, bet, quality=80))
+                        shown = [(n, *_to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
+                        run.write("/camera/annotations", bet, _annotation(shown, bet))
+                    if progress is not None:
+                        progress(f + 1, info.frame_count)
+            except KeyboardInterrupt:
+                partial = "interrupted by the user"
+            finally:
+                reader.close()
+            if reader.report.decode_error and not partial:
+                partial = reader.report.decode_error
+            if not rows:
+                raise DrogueError(partial or f"{path}: no frame could be decoded")
+            track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
+            if backward is not None:
+                if not partial and len(store.crops) >= 3:
+                    backward.submit(len(rows) - len(store.crops), rows[-len(store.crops):], store.crops)
+                track.fb_error_px = backward.collect(track.fb_error_px, cancel=bool(partial))  # the tracker's own pixels
+            if options.undistort == "frames":
+                track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
+            angles = track_angles(track, camera, vehicle, sync)
+            _write_results(run, track, angles, sync, options, camera, vehicle)
+            if partial:
+                run.close(partial_reason=partial)
+    finally:
+        if backward is not None:
+            backward.shutdown()
     if partial == "interrupted by the user":
         raise KeyboardInterrupt
     if partial:
@@ -453,6 +477,79 @@ def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, o
         else:
             out.append((fit.u_px, fit.v_px))
     return out
+
+
+class _BackwardWorker:
+    """Runs the backward pass segment by segment in a worker process while the forward pass goes on.
+
+    A plain ``python -c`` child fed pickled segments through a pipe (not a
+    multiprocessing pool: spawning re-imports the caller's main script, and forking
+    beside the decoder thread is unsafe).
+    """
+
+    def __init__(self, settings: TrackerSettings, camera: Camera, vehicle: Vehicle, ideal: bool):
+        import pickle
+        import subprocess
+        import sys
+
+        self._pickle = pickle
+        self._process = subprocess.Popen(
+            [sys.executable, "-c", "from drogue.track import _backward_worker_main; _backward_worker_main()"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        )  # fmt: skip
+        pickle.dump((settings, camera, vehicle, ideal), self._process.stdin)
+        self._starts: list[int] = []
+
+    def submit(self, start: int, rows: list, crops: list) -> None:
+        data = np.array(rows, dtype=np.float64)  # (n, C, 6)
+        status = data[:, :, 5].T.astype(np.int64)
+        measured = (status == Status.TRACKED) | (status == Status.REACQUIRED)
+        self._pickle.dump((start, data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops)), self._process.stdin)
+        self._process.stdin.flush()
+        self._starts.append(start)
+
+    def collect(self, error: NDArray[np.float64], cancel: bool = False) -> NDArray[np.float64]:
+        """Fill ``error`` (C, F) with every segment's result (NaN where a segment failed or was cancelled)."""
+        error = error.copy()
+        try:
+            self._process.stdin.close()
+            if not cancel:
+                for _ in self._starts:
+                    start, segment = self._pickle.load(self._process.stdout)
+                    error[:, start : start + segment.shape[1]] = segment
+        except (EOFError, OSError, self._pickle.UnpicklingError):
+            pass  # the worker died: those segments stay NaN
+        finally:
+            self.shutdown()
+        return error
+
+    def shutdown(self) -> None:
+        if self._process.poll() is None:
+            try:
+                self._process.stdin.close()
+            except OSError:
+                pass
+            try:
+                self._process.wait(timeout=30)
+            except Exception:
+                self._process.kill()
+
+
+def _backward_worker_main() -> None:
+    """The worker's loop: read (settings, camera, vehicle, ideal), then segments until EOF; answer each."""
+    import pickle
+    import sys
+
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    settings, camera, vehicle, ideal = pickle.load(stdin)
+    geometries = [vent_geometry(camera, vehicle, c, ideal) for c in range(len(vehicle.chutes))]
+    while True:
+        try:
+            start, u, v, measured, crops = pickle.load(stdin)
+        except EOFError:
+            return
+        pickle.dump((start, backward_pass(u, v, measured, crops, camera.size, settings, geometries)), stdout)
+        stdout.flush()
 
 
 def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry) -> tuple[float, float]:
