@@ -150,3 +150,12 @@ def test_fold_detection():
     folding = cam.Camera(1920, 1080, 841.9, 841.9, 830, 540, k1=-0.3)
     assert cam.radial_fold_radius(folding) == pytest.approx(np.sqrt(1 / 0.9), abs=1e-3)
     assert cam.radial_fold_radius(cam.Camera(1920, 1080, 841.9, 841.9, 830, 540, k1=-0.02)) is None
+
+
+def test_scaled_camera_sees_the_same_rays(pa1_camera):
+    half = cam.scaled_to(pa1_camera, 960, 540)
+    assert (half.width_px, half.height_px, half.fx_px) == (960, 540, pytest.approx(420.95))
+    rays = cam.pixels_to_camera_rays(pa1_camera, np.array([[100.0, 80.0], [1500.0, 900.0], [829.5, 539.5]]))
+    full = cam.project_camera_points(pa1_camera, rays)
+    small = cam.project_camera_points(half, rays)
+    np.testing.assert_allclose(small, (full + 0.5) / 2 - 0.5, atol=1e-9)  # same rays, the grid halved

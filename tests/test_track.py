@@ -224,3 +224,22 @@ def test_batch_one_bad_film_fails_alone(tmp_path, pa1_film):
     summaries = {Path(s["film"]).name: s for s in json.loads(result.output.split("\nError:")[0])}
     assert summaries["pa1.mov"]["error"] == "" and (tmp_path / "out" / "pa1.mcap").exists()
     assert "not a readable video" in summaries["bad.mov"]["error"]
+
+
+def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, camera, vehicle):
+    from drogue.calibration import camera_file_dict, read_camera_file, write_yaml_atomic
+    from drogue.camera import scaled_to
+
+    half = scaled_to(camera, 960, 540)
+    calib = write_yaml_atomic(tmp_path / "half.yaml", camera_file_dict(half, lens_focal_length_mm=5.9))
+    path, truth = _render(tmp_path, "half", synth.SynthSpec(preset="pa1", frames=40), read_camera_file(calib).camera, vehicle)
+    with pytest.raises(DrogueError, match="960x540 but calibration .* is 1920x1080.*--scale-calibration"):
+        track_film(path, tmp_path / "h.mcap", camera, vehicle, PA1_SYNC)
+    track, angles = track_film(path, tmp_path / "h.mcap", camera, vehicle, PA1_SYNC,
+                               TrackOptions(film_start_s=truth.film_time_s.iloc[0], scale_calibration=True, image_every=0))  # fmt: skip
+    for c, chute in enumerate(vehicle.chutes):
+        assert track.measured[c].mean() > 0.9
+        error = _errors(track, truth, c, chute.name)[track.measured[c]]
+        assert np.sqrt(np.mean(error**2)) < 0.6
+        pitch_error = (angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"])[track.measured[c]]
+        assert np.sqrt(np.mean(pitch_error**2)) < 0.1

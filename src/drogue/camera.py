@@ -18,7 +18,7 @@ Reading and writing calibration files is :mod:`drogue.calibration`'s job.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -122,6 +122,21 @@ class Camera:
                 "R_body_from_camera and camera_position_body_m"
             )
         return self.mounting
+
+
+def scaled_to(camera: Camera, width_px: int, height_px: int) -> Camera:
+    """The same camera scanned at another resolution.
+
+    Focal lengths scale with the image; the principal point scales about the pixel
+    grid's corner (pixel centres at integers: ``c' = (c + 0.5) s - 0.5``); the
+    distortion coefficients act on normalized coordinates and do not change.
+    """
+    sx, sy = width_px / camera.width_px, height_px / camera.height_px
+    return replace(
+        camera, width_px=int(width_px), height_px=int(height_px), fx_px=camera.fx_px * sx, fy_px=camera.fy_px * sy,
+        cx_px=(camera.cx_px + 0.5) * sx - 0.5, cy_px=(camera.cy_px + 0.5) * sy - 0.5,
+        name=f"{camera.name} (scaled to {width_px}x{height_px})",
+    )  # fmt: skip
 
 
 # --- normalized coordinates <-> pixels -------------------------------------------------

@@ -175,34 +175,10 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         points = np.asarray(points, dtype=np.float32)
         if len(points) < 12:
             return None
-        if shape is not None:
-            fitted = _fit_known_shape(points, shape)
-            if fitted is None:
-                return None
-            ex, ey, a_ax, b_ax, ang, residual, keep = fitted
-            if not (0.5 * vent_diameter_px < a_ax < 2.5 * vent_diameter_px):
-                return None
-            moved = math.hypot(ex - cu, ey - cv_)
-            cu, cv_ = ex, ey
-            fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
-                          residual_px=float(np.sqrt(np.mean(residual[keep] ** 2))), inliers=int(keep.sum()))  # fmt: skip
-            if moved < 0.02:
-                break
-            continue
-        # fit, reject, refit: occlusion (a line, the riser) only ever pulls the edge inward, so
-        # inward points are rejected hard, outward ones only when far out
-        (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points)
-        residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
-        spread = max(0.3, 1.25 * float(np.mean(np.abs(residual))))
-        keep = np.ones(len(points), bool)
-        for _ in range(2):
-            candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
-            if candidate.sum() < 12 or np.array_equal(candidate, keep):
-                break
-            keep = candidate
-            (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
-            residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
-            spread = max(0.3, 1.25 * float(np.mean(np.abs(residual[keep]))))
+        fitted = _fit_known_shape(points, shape) if shape is not None else _fit_free_ellipse(points)
+        if fitted is None:
+            return None
+        ex, ey, a_ax, b_ax, ang, residual, keep = fitted
         if not (0.5 * vent_diameter_px < a_ax < 2.5 * vent_diameter_px and 0.5 * vent_diameter_px < b_ax < 2.5 * vent_diameter_px):
             return None
         moved = math.hypot(ex - cu, ey - cv_)
@@ -212,6 +188,27 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         if moved < 0.02:
             break
     return fit
+
+
+def _fit_free_ellipse(points: NDArray):
+    """Fit, reject, refit a free ellipse: occlusion (a line, the riser) only ever pulls the edge
+    inward, so inward points are rejected hard, outward ones only when far out.
+
+    Returns (cx, cy, axis_a, axis_b, angle_deg, residual, keep).
+    """
+    (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points)
+    residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
+    spread = max(0.3, 1.25 * float(np.mean(np.abs(residual))))
+    keep = np.ones(len(points), bool)
+    for _ in range(2):
+        candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
+        if candidate.sum() < 12 or np.array_equal(candidate, keep):
+            break
+        keep = candidate
+        (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
+        residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
+        spread = max(0.3, 1.25 * float(np.mean(np.abs(residual[keep]))))
+    return ex, ey, a_ax, b_ax, ang, residual, keep
 
 
 def _fit_known_shape(points: NDArray, shape: tuple[float, float]):

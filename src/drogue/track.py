@@ -65,6 +65,9 @@ class TrackOptions:
     settings : TrackerSettings
     forward_backward : bool
         Run the backward pass to measure drift.
+    scale_calibration : bool
+        A film scanned at another resolution than the calibration's is tracked with
+        the calibration scaled to it (otherwise it is refused).
     """
 
     init: list[tuple[float, float]] | None = None
@@ -74,6 +77,7 @@ class TrackOptions:
     fps: float | None = None
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     forward_backward: bool = True
+    scale_calibration: bool = False
 
 
 @dataclass
@@ -352,10 +356,14 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
     reader = FilmReader(path, fps=options.fps)
     info = reader.info
     if (info.width_px, info.height_px) != camera.size:
-        raise DrogueError(
-            f"{path}: the film is {info.width_px}x{info.height_px} but calibration {camera.source or camera.name} is "
-            f"{camera.width_px}x{camera.height_px}; give a calibration for this scan"
-        )
+        if not options.scale_calibration:
+            raise DrogueError(
+                f"{path}: the film is {info.width_px}x{info.height_px} but calibration {camera.source or camera.name} is "
+                f"{camera.width_px}x{camera.height_px}; give a calibration for this scan, or --scale-calibration"
+            )
+        from drogue.camera import scaled_to
+
+        camera = scaled_to(camera, info.width_px, info.height_px)
     fps = reader.fps
     if not fps or fps <= 0:
         raise DrogueError(f"{path}: the container gives no frame rate; pass --fps")
