@@ -133,6 +133,8 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
     attach point; its rim circle, projected by the camera model, gives the outline's
     shape, and the confluence (the suspension line length in front of it, along the
     riser) its image. ``ideal_pixels``: (u, v) are undistorted pinhole pixels.
+    Evaluations within 8 px of the last one reuse it (the confluence shifted with the
+    vent): along a track that is most frames.
     """
     import cv2
 
@@ -149,7 +151,21 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
             return normalized_to_pixels(camera, p_c[..., :2] / p_c[..., 2:3])
         return project_camera_points(camera, p_c)
 
+    last: list = [None]  # (u, v, geometry) of the last evaluation: the geometry changes slowly across the image
+
     def geometry(u: float, v: float) -> VentGeometry:
+        cached = last[0]
+        if cached is not None and abs(cached[0] - u) < 8.0 and abs(cached[1] - v) < 8.0:
+            g = cached[2]
+            # the confluence moves with the vent; its offset from it changes slowly
+            du, dv = u - cached[0], v - cached[1]
+            return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
+                                range_m=g.range_m, canopy_radius_px=g.canopy_radius_px)  # fmt: skip
+        result = _evaluate(u, v)
+        last[0] = (u, v, result)
+        return result
+
+    def _evaluate(u: float, v: float) -> VentGeometry:
         if ideal_pixels:
             xy = pixels_to_normalized(camera, np.array([u, v]))
             ray_c = np.array([xy[0], xy[1], 1.0])
