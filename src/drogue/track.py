@@ -31,7 +31,7 @@ from typing import Callable, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.angles import direction_to_angles, effective_direction, ray_to_riser_direction
+from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
 from drogue.correlate import Status, TrackerSettings, VentTracker, grey_crop
 from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
@@ -228,8 +228,6 @@ def track_angles(track: FilmTrack, camera: Camera, vehicle: Vehicle, sync: Sync)
         s_pitch[c, keep] = sigma * np.hypot((pu - p) / h, (pv - p) / h)
         s_yaw[c, keep] = sigma * np.hypot((yu - y) / h, (yv - y) / h)
         ideal[c, keep] = pixels_to_undistorted_pixels(camera, uv)
-    from drogue.angles import angles_to_direction
-
     eff_pitch, eff_yaw = direction_to_angles(effective_direction(*angles_to_direction(pitch, yaw)))
     # chutes' errors independent; the effective angle is close to their mean
     s_eff_pitch = np.sqrt(np.sum(s_pitch**2, axis=0)) / C
@@ -335,13 +333,19 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
         last = int(indices[-1])
         tracker = VentTracker(f"chute{c + 1}", settings, geometry=geometries[c] if geometries else None)
 
+        full = np.zeros((size[1], size[0]), np.uint8)  # one frame-sized canvas, only the crop's area rewritten
+        written: list[tuple[slice, slice]] = []
+
         def canvas(f: int) -> NDArray[np.uint8] | None:
             item = crops[f][c]
             if item is None:
                 return None
+            if written:
+                full[written.pop()] = 0
             x0, y0, crop = item
-            full = np.zeros((size[1], size[0]), np.uint8)
-            full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
+            area = (slice(y0, y0 + crop.shape[0]), slice(x0, x0 + crop.shape[1]))
+            full[area] = crop
+            written.append(area)
             return full
 
         tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]))
