@@ -49,16 +49,16 @@ def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_fil
     for c, chute in enumerate(vehicle.chutes):
         assert track.measured[c].all()
         error = _errors(track, truth, c, chute.name)
-        assert np.sqrt(np.mean(error**2)) < 0.6 and error.max() < 1.2  # see BENCHMARKS.md for the measured figures
+        assert np.sqrt(np.mean(error**2)) < 0.15 and error.max() < 0.45  # see BENCHMARKS.md for the measured figures
         pitch_error = angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"]
-        assert np.sqrt(np.mean(pitch_error**2)) < 0.04
+        assert np.sqrt(np.mean(pitch_error**2)) < 0.02
         # the attach-point correction the paper left out (limitation 3): tenths of a degree to degrees here,
         # ten to a hundred times the angle accuracy
         assert 0.1 < np.nanmean(angles.attach_correction_deg[c]) < 3.0
-        assert np.all(np.isfinite(track.fb_error_px[c])) and np.nanmax(track.fb_error_px[c]) < 1.0
+        assert np.all(np.isfinite(track.fb_error_px[c])) and np.nanmax(track.fb_error_px[c]) < 0.3
     np.testing.assert_allclose(angles.bet_s, truth.bet_s, atol=1e-9)  # the synthetic film's truth uses the same sync
     effective = angles.effective_pitch_deg - truth.pitch_deg
-    assert np.sqrt(np.mean(effective**2)) < 0.03
+    assert np.sqrt(np.mean(effective**2)) < 0.015
     # the uncertainties are finite and of the order of the errors, not absurd
     assert 0.005 < np.nanmedian(track.sigma_px) < 0.5
 

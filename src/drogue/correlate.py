@@ -112,12 +112,17 @@ class VentGeometry:
         Camera to vent, metres.
     canopy_radius_px : float
         Apparent radius of the inflated canopy, pixels.
+    outline_offset_px : (float, float)
+        Centre of the vent outline's image minus the image of the vent centre, pixels
+        (perspective and distortion move the one from the other by a few hundredths
+        of a pixel; subtract it from a fitted outline centre).
     """
 
     shape: tuple[float, float]
     confluence_px: tuple[float, float]
     range_m: float = float("nan")
     canopy_radius_px: float = float("nan")
+    outline_offset_px: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -287,13 +292,14 @@ class VentTracker:
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
             local = grey_crop(image, gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
             if local.shape == (2 * half + 1, 2 * half + 1):
-                extra = {}
+                extra, offset = {}, (0.0, 0.0)
                 if self.geometry is not None:
                     g = self.geometry(u, v)
                     extra = {"shape": g.shape, "exclude_toward": (g.confluence_px[0] - gx0, g.confluence_px[1] - gy0)}
+                    offset = g.outline_offset_px
                 fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
                 if fit is not None and np.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < s.refine_max_shift_px:
-                    u, v = fit.u_px + gx0, fit.v_px + gy0
+                    u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
                     sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
                     refined = True
             if not refined and (self._lost or may_be_hidden):

@@ -103,21 +103,23 @@ _CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
 def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, iterations: int = 2,
-                  exclude_toward: tuple[float, float] | None = None, exclude_half_angle_deg: float = 80.0,
+                  exclude_toward: tuple[float, float] | None = None, exclude_half_angle_deg: float = 35.0,
                   shape: tuple[float, float] | None = None) -> VentFit | None:  # fmt: skip
     """Fit the edge between the bright vent hole and the dark vent band near (u, v).
 
-    Rays from the current centre find, each, the first place the brightness falls
-    below halfway between the hole and the band *and stays there* for more than
-    two pixels (a suspension line crossing the hole is thinner than that, the
-    band is not); an ellipse is fitted to those edge points with outliers (a riser
-    across the hole, a cloud edge) rejected. The ellipse centre is the image of
-    the vent centre up to perspective, which moves it by a few hundredths of a
-    pixel except in the frame's extreme corners.
+    After a grey closing (which removes dark features thinner than 3 px, the
+    suspension lines), rays from the current centre find, each, where the
+    brightness falls below halfway between that ray's hole level (its brightest
+    point inside the nominal radius) and the vent band (its darkest point beyond);
+    an ellipse is fitted to those edge points with outliers (a riser across the
+    hole, a cloud edge) rejected. The ellipse centre is the image of the vent
+    centre up to perspective and distortion, which move it by up to about 0.1 px
+    far off the axis (:attr:`drogue.correlate.VentGeometry.outline_offset_px`
+    gives the correction).
 
     ``exclude_toward`` is a pixel (the image of the suspension lines' confluence)
-    whose direction from the vent is left out: the riser and the converging lines
-    cross the hole on that side and pull its edge inward.
+    whose direction from the vent is left out: there the lines merge into a dark
+    wedge and the riser starts, and they pull the edge inward.
 
     ``shape`` = (minor/major axis ratio, major-axis angle in degrees) is the vent
     outline's shape as the camera model predicts it; with it only the centre and the
@@ -149,10 +151,13 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         xs = (cu + np.cos(angles)[:, None] * steps[None, :]).astype(np.float32)
         ys = (cv_ + np.sin(angles)[:, None] * steps[None, :]).astype(np.float32)
         profiles = cv2.remap(window, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        hole = float(np.median(profiles[:, steps < 0.5 * r]))
         # per ray: the band is the darkest point beyond 0.7 r; the edge is where, walking back in
         # from there, the brightness rises above halfway to the hole's
         darkest = first_band + np.argmin(profiles[:, band_zone], axis=1)
+        # the hole's level per ray: its brightest point inside the nominal radius (the lines
+        # converging on the confluence darken the hole unevenly; a level common to all rays
+        # would move the edge outward where the hole is clear, inward where it is crossed)
+        hole_ray = np.max(np.where(steps[None, :] < r, profiles, -1.0), axis=1)
         use = np.ones(_RAYS, bool)
         if exclude_toward is not None:
             away = math.atan2(exclude_toward[1] - (y0 + cv_), exclude_toward[0] - (x0 + cu))
@@ -160,12 +165,12 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
             use = gap > math.radians(exclude_half_angle_deg)
         rows = np.arange(_RAYS)
         band = profiles[rows, darkest]
-        mid = (hole + band) / 2
+        mid = (hole_ray + band) / 2
         # walking in from the darkest point: the last index at or below mid before a brighter one
         index = np.arange(steps.size)[None, :]
         brighter = (profiles > mid[:, None]) & (index < darkest[:, None])
         j = np.where(brighter.any(axis=1), steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1), -1)
-        ok = use & (hole - band >= 15) & (j >= 0) & (j + 1 < steps.size)
+        ok = use & (hole_ray - band >= 15) & (j >= 0) & (j + 1 < steps.size)
         jj = np.clip(j, 0, steps.size - 2)
         a_val, b_val = profiles[rows, jj], profiles[rows, jj + 1]
         with np.errstate(divide="ignore", invalid="ignore"):

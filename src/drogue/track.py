@@ -160,7 +160,7 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
             # the confluence moves with the vent; its offset from it changes slowly
             du, dv = u - cached[0], v - cached[1]
             return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
-                                range_m=g.range_m, canopy_radius_px=g.canopy_radius_px)  # fmt: skip
+                                range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px)  # fmt: skip
         result = _evaluate(u, v)
         last[0] = (u, v, result)
         return result
@@ -180,12 +180,14 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(n_c, e1)
         rim = vent_c + chute.vent_diameter_m / 2 * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
-        (_, _), (a, b), angle = cv2.fitEllipse(to_pixels(rim).astype(np.float32))
+        (ex, ey), (a, b), angle = cv2.fitEllipse(to_pixels(rim).astype(np.float32))
         shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
+        centre = to_pixels(vent_c)
         confluence = to_pixels(vent_c - n_c * chute.suspension_line_length_m)
         range_m = float(np.linalg.norm(vent_c))
         return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
-                            canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m))  # fmt: skip
+                            canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
+                            outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])))  # fmt: skip
 
     return geometry
 
@@ -587,7 +589,7 @@ def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, 
     fit = fit_vent_edge(gray, u, v, vent_px, iterations=2, shape=g.shape, exclude_toward=g.confluence_px)
     if fit is None or np.hypot(fit.u_px - u, fit.v_px - v) > 2.0:
         return u, v
-    return fit.u_px, fit.v_px
+    return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1]
 
 
 def _assemble(names, rows, fps, options, report, rekeys, partial) -> FilmTrack:
