@@ -76,8 +76,11 @@ class TrackerSettings:
     refine_max_shift_px : float
         A vent fit further than this from the correlation peak is not trusted.
     reacquire_score : float
-        While lost, a peak must correlate at least this well, and (with
-        ``vent_diameter_px``) show a vent hole, to be taken as the vent again.
+        While lost, a peak must correlate at least this fraction of the vent's
+        typical correlation (a running mean of its accepted matches: in heavy grain even
+        a perfect match correlates well below 1) to be taken as the vent again; where
+        the geometry says another canopy may cover the vent, a visible vent hole is
+        required too.
     gate_px : float
         While tracking, a peak further than this from the prediction is not the vent
         (the vent left the view and something else matches); while lost, any
@@ -95,7 +98,7 @@ class TrackerSettings:
     vent_diameter_px: float = 0.0
     refine_max_shift_px: float = 1.5
     gate_px: float = 6.0
-    reacquire_score: float = 0.8
+    reacquire_score: float = 0.9
 
 
 @dataclass(frozen=True)
@@ -191,6 +194,7 @@ class VentTracker:
     _coasted: int = 0
     _lost: bool = False
     _grad_energy: tuple[float, float] = (1.0, 1.0)
+    _typical_score: float = float("nan")  # running mean of accepted correlations
 
     def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float) -> Sample:
         """Begin at a known vent position: the keyframe is cut centred on it (sub-pixel).
@@ -231,6 +235,11 @@ class VentTracker:
     @property
     def lost(self) -> bool:
         return self._lost
+
+    @property
+    def holding(self) -> bool:
+        """Measured on the last frame (neither coasting nor lost): its position can guard identities."""
+        return self._coasted == 0 and not self._lost
 
     def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = (), may_be_hidden: bool = False) -> Sample:
         """Track the vent into ``frame``.
@@ -281,7 +290,7 @@ class VentTracker:
         sigma_u = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9))))
         sigma_v = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9))))
         sigma = float(np.hypot(sigma_u, sigma_v) / np.sqrt(2))
-        if self._lost and score < s.reacquire_score:
+        if self._lost and np.isfinite(self._typical_score) and score < s.reacquire_score * self._typical_score:
             return self._miss(pu, pv)
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         refined = False
@@ -302,12 +311,13 @@ class VentTracker:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
                     sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
                     refined = True
-            if not refined and (self._lost or may_be_hidden):
+            if not refined and may_be_hidden:
                 # no vent hole where the pattern matched, and the vent may be behind the other
-                # canopy (or was lost): the match may well be something else
+                # canopy: the match may well be that canopy's fabric
                 return self._miss(pu, pv)
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
+        self._typical_score = float(score) if not np.isfinite(self._typical_score) else 0.9 * self._typical_score + 0.1 * float(score)
         if refined:
             self._set_keyframe(image, u, v)
         else:

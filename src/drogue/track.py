@@ -432,7 +432,9 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
                         geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
                         samples = []
                         for c, tracker in enumerate(trackers):
-                            avoid = [predicted[o] for o in range(C) if o != c and not trackers[o].lost]
+                            # only a vent measured on the last frame guards its place (a coasting one's
+                            # prediction may run through the other vent)
+                            avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding]
                             hidden = any(
                                 o != c and geometry[o].range_m < geometry[c].range_m
                                 and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
