@@ -55,7 +55,8 @@ def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_fil
         # the attach-point correction the paper left out (limitation 3): tenths of a degree to degrees here,
         # ten to a hundred times the angle accuracy
         assert 0.1 < np.nanmean(angles.attach_correction_deg[c]) < 3.0
-        assert np.all(np.isfinite(track.fb_error_px[c])) and np.nanmax(track.fb_error_px[c]) < 0.3
+        fb = track.fb_error_px[c]  # the backward pass steps every second frame (TrackOptions.backward_stride)
+        assert np.isfinite(fb).sum() >= fb.size // 2 - 1 and np.nanmax(fb) < 0.3
     np.testing.assert_allclose(angles.bet_s, truth.bet_s, atol=1e-9)  # the synthetic film's truth uses the same sync
     effective = angles.effective_pitch_deg - truth.pitch_deg
     assert np.sqrt(np.mean(effective**2)) < 0.015
@@ -243,3 +244,28 @@ def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, cam
         assert np.sqrt(np.mean(error**2)) < 0.6
         pitch_error = (angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"])[track.measured[c]]
         assert np.sqrt(np.mean(pitch_error**2)) < 0.1
+
+
+def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera, vehicle):
+    """The forward-backward check against a forward track shifted by 2 px on frames 30-49."""
+    from drogue.detect import expected_sizes_px
+    from drogue.track import _CropStore, backward_pass, vent_geometry
+    from drogue.video import FilmReader
+
+    path, truth = pa1_film
+    C, F = len(vehicle.chutes), len(truth)
+    u = np.array([truth[f"{c.name}_u_px"] + truth.weave_dx_px for c in vehicle.chutes])
+    v = np.array([truth[f"{c.name}_v_px"] + truth.weave_dy_px for c in vehicle.chutes])
+    u[:, 30:50] += 2.0
+    store = _CropStore(42, camera.size)
+    for frame in FilmReader(path):
+        store.add(frame.image, [(u[c, frame.index], v[c, frame.index]) for c in range(C)])
+    settings = TrackOptions().settings
+    settings = replace(settings, vent_diameter_px=expected_sizes_px(camera, vehicle)[1])
+    geometries = [vent_geometry(camera, vehicle, c) for c in range(C)]
+    error = backward_pass(u, v, np.ones((C, F), bool), store.crops, camera.size, settings, geometries, stride=2)
+    for c in range(C):
+        astray, fine = error[c, 30:50], np.r_[error[c, :28], error[c, 52:]]
+        measured = astray[np.isfinite(astray)]
+        assert measured.size == 10 and np.all((measured > 1.5) & (measured < 2.5))
+        assert np.nanmax(fine) < 0.3

@@ -30,6 +30,7 @@ the whole frame), so it costs a small fraction of the decoding.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Callable
@@ -156,8 +157,42 @@ def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[flo
         return 0.0, 0.0, 0.0
     dx = (e * c - 2 * f * b) / det
     dy = (e * b - 2 * d * c) / det
-    curvature = float(np.min(np.abs(np.linalg.eigvalsh([[2 * d, e], [e, 2 * f]]))))
+    # eigenvalues of the Hessian [[2d, e], [e, 2f]] (both negative at a maximum): the flatter one
+    mean, spread = d + f, float(np.hypot(d - f, e))
+    curvature = float(min(abs(mean + spread), abs(mean - spread)))
     return float(np.clip(dx, -1, 1)), float(np.clip(dy, -1, 1)), curvature
+
+
+class _GreyPatch:
+    """One grey conversion of a frame region, serving every crop a step needs inside it."""
+
+    def __init__(self, image: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int):
+        h, w = image.shape[:2]
+        self.image = image
+        self.x0, self.y0 = max(0, x0), max(0, y0)
+        self.grey = grey_crop(image, self.x0, self.y0, min(w, x1), min(h, y1))
+
+    def crop(self, x0: int, y0: int, x1: int, y1: int) -> NDArray[np.float32]:
+        """Like :func:`grey_crop` (clipped to the frame), a view when inside the patch."""
+        h, w = self.image.shape[:2]
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+        gx0, gy0 = x0 - self.x0, y0 - self.y0
+        if gx0 >= 0 and gy0 >= 0 and x1 - self.x0 <= self.grey.shape[1] and y1 - self.y0 <= self.grey.shape[0]:
+            return self.grey[gy0 : gy0 + max(0, y1 - y0), gx0 : gx0 + max(0, x1 - x0)]
+        return grey_crop(self.image, x0, y0, x1, y1)
+
+
+def _peak_to_sidelobe(response: NDArray[np.float32], x: int, y: int, peak: float) -> float:
+    """Peak-to-sidelobe ratio: (peak - mean) / std of the response outside the peak's 5x5 neighbourhood."""
+    near = response[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3].astype(np.float64)
+    n = response.size - near.size
+    if n <= 8:
+        return 0.0
+    total = float(response.sum(dtype=np.float64)) - float(near.sum())
+    squares = float(np.square(response, dtype=np.float64).sum()) - float(np.square(near).sum())
+    mean = total / n
+    std = math.sqrt(max(squares / n - mean * mean, 0.0))
+    return float((peak - mean) / (std + 1e-6))
 
 
 def grey_crop(image: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int) -> NDArray[np.float32]:
@@ -206,11 +241,11 @@ class VentTracker:
         self._coasted, self._lost = 0, False
         return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
 
-    def _set_keyframe(self, image: NDArray[np.uint8], u: float, v: float) -> None:
+    def _set_keyframe(self, image: NDArray[np.uint8] | _GreyPatch, u: float, v: float) -> None:
         r = self.settings.template_radius_px
         size = 2 * r + 1
         x0, y0 = int(np.floor(u)) - r - 2, int(np.floor(v)) - r - 2
-        crop = grey_crop(image, x0, y0, x0 + size + 5, y0 + size + 5)
+        crop = image.crop(x0, y0, x0 + size + 5, y0 + size + 5) if isinstance(image, _GreyPatch) else grey_crop(image, x0, y0, x0 + size + 5, y0 + size + 5)
         self.keyframe = cv2.getRectSubPix(crop, (size, size), (u - x0, v - y0))
         self._key_score = float("nan")
         gx = cv2.Sobel(self.keyframe, cv2.CV_32F, 1, 0, ksize=3) / 8
@@ -262,7 +297,10 @@ class VentTracker:
         cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
         if cx1 - cx0 <= 2 * r + 3 or cy1 - cy0 <= 2 * r + 3:
             return self._miss(pu, pv)
-        window = grey_crop(image, cx0, cy0, cx1, cy1)
+        # one grey conversion for the search window, the vent fit and the new keyframe
+        margin = max(0, int(np.ceil(s.vent_diameter_px * 1.4)) + 6 - r) + 3
+        patch = _GreyPatch(image, x0 - margin, y0 - margin, x1 + margin, y1 + margin)
+        window = patch.crop(cx0, cy0, cx1, cy1)
         response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED)
         # identity guard: the other vents' neighbourhoods are not candidates
         for au, av in avoid:
@@ -273,11 +311,7 @@ class VentTracker:
         dx, dy, curvature = _paraboloid_peak(response, px, py)
         u = cx0 + px + dx + r
         v = cy0 + py + dy + r
-        # peak-to-sidelobe ratio outside a 5x5 neighbourhood of the peak
-        mask = np.ones(response.shape, bool)
-        mask[max(0, py - 2) : py + 3, max(0, px - 2) : px + 3] = False
-        side = response[mask]
-        psr = float((score - side.mean()) / (side.std() + 1e-6)) if side.size > 8 else 0.0
+        psr = _peak_to_sidelobe(response, px, py, score)
         on_edge = not (0 < px < response.shape[1] - 1 and 0 < py < response.shape[0] - 1)
         jump = float(np.hypot(u - pu, v - pv))
         gate = s.gate_px + 2 * self._coasted if len(self._history) >= 2 else float(radius)  # no velocity yet: the window
@@ -299,7 +333,7 @@ class VentTracker:
 
             half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
-            local = grey_crop(image, gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
+            local = patch.crop(gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
             if local.shape == (2 * half + 1, 2 * half + 1):
                 extra, offset = {}, (0.0, 0.0)
                 if self.geometry is not None:
@@ -319,14 +353,14 @@ class VentTracker:
         self._coasted, self._lost = 0, False
         self._typical_score = float(score) if not np.isfinite(self._typical_score) else 0.9 * self._typical_score + 0.1 * float(score)
         if refined:
-            self._set_keyframe(image, u, v)
+            self._set_keyframe(patch, u, v)
         else:
             # renew the keyframe when the match has faded well below its fresh level (in heavy
             # grain even a fresh keyframe correlates far below 1, so the level is relative)
             if not np.isfinite(self._key_score):
                 self._key_score = float(score)
             if score < s.rekey_score * self._key_score and score > s.min_score + 0.1 and psr >= s.min_psr:
-                self._set_keyframe(image, u, v)
+                self._set_keyframe(patch, u, v)
                 self.rekeys += 1
         return Sample(u, v, sigma, float(score), psr, status)
 

@@ -14,6 +14,7 @@ spread apart on their sides), unless the user gives ``--init`` in vehicle order.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -140,46 +141,41 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
     # lines crossing the hole) and keeps the wider vent band and its edge where they are
     window = cv2.morphologyEx(window, cv2.MORPH_CLOSE, _CLOSING)
     window = cv2.GaussianBlur(window, (0, 0), 0.6)
-    angles = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False)
-    step = 0.25
-    steps = np.arange(0.2 * r, 2.4 * r, step, dtype=np.float32)
-    band_zone = steps > 0.7 * r
-    first_band = int(np.argmax(band_zone))
+    rays = _ray_geometry(round(r, 3))
+    steps, step = rays.steps, rays.step
+    rows = np.arange(_RAYS)
     cu, cv_ = u - x0, v - y0
     fit: VentFit | None = None
     for _ in range(iterations):
-        xs = (cu + np.cos(angles)[:, None] * steps[None, :]).astype(np.float32)
-        ys = (cv_ + np.sin(angles)[:, None] * steps[None, :]).astype(np.float32)
+        xs = np.float32(cu) + rays.dx
+        ys = np.float32(cv_) + rays.dy
         profiles = cv2.remap(window, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         # per ray: the band is the darkest point beyond 0.7 r; the edge is where, walking back in
         # from there, the brightness rises above halfway to the hole's
-        darkest = first_band + np.argmin(profiles[:, band_zone], axis=1)
+        darkest = rays.first_band + np.argmin(profiles[:, rays.first_band :], axis=1)
         # the hole's level per ray: its brightest point inside the nominal radius (the lines
         # converging on the confluence darken the hole unevenly; a level common to all rays
         # would move the edge outward where the hole is clear, inward where it is crossed)
-        hole_ray = np.max(np.where(steps[None, :] < r, profiles, -1.0), axis=1)
-        use = np.ones(_RAYS, bool)
+        hole_ray = profiles[:, : rays.inside].max(axis=1)
+        band = profiles[rows, darkest]
+        mid = (hole_ray + band) * 0.5
+        # walking in from the darkest point: the last index at or below mid before a brighter one
+        brighter = (profiles > mid[:, None]) & (rays.index < darkest[:, None])
+        last = steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1)
+        ok = brighter[rows, last] & (hole_ray - band >= 15) & (last + 1 < steps.size)
         if exclude_toward is not None:
             away = math.atan2(exclude_toward[1] - (y0 + cv_), exclude_toward[0] - (x0 + cu))
-            gap = np.abs((angles - away + np.pi) % (2 * np.pi) - np.pi)
-            use = gap > math.radians(exclude_half_angle_deg)
-        rows = np.arange(_RAYS)
-        band = profiles[rows, darkest]
-        mid = (hole_ray + band) / 2
-        # walking in from the darkest point: the last index at or below mid before a brighter one
-        index = np.arange(steps.size)[None, :]
-        brighter = (profiles > mid[:, None]) & (index < darkest[:, None])
-        j = np.where(brighter.any(axis=1), steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1), -1)
-        ok = use & (hole_ray - band >= 15) & (j >= 0) & (j + 1 < steps.size)
-        jj = np.clip(j, 0, steps.size - 2)
+            ok &= np.abs((rays.angles - away + np.pi) % (2 * np.pi) - np.pi) > math.radians(exclude_half_angle_deg)
+        jj = np.minimum(last, steps.size - 2)
         a_val, b_val = profiles[rows, jj], profiles[rows, jj + 1]
         with np.errstate(divide="ignore", invalid="ignore"):
             rad = steps[jj] + step * (a_val - mid) / (a_val - b_val)
         ok &= np.isfinite(rad)
-        points = np.column_stack([cu + np.cos(angles[ok]) * rad[ok], cv_ + np.sin(angles[ok]) * rad[ok]])
-        points = np.asarray(points, dtype=np.float32)
-        if len(points) < 12:
+        if ok.sum() < 12:
             return None
+        points = np.empty((int(ok.sum()), 2), np.float32)
+        points[:, 0] = cu + rays.cos[ok] * rad[ok]
+        points[:, 1] = cv_ + rays.sin[ok] * rad[ok]
         fitted = _fit_known_shape(points, shape) if shape is not None else _fit_free_ellipse(points)
         if fitted is None:
             return None
@@ -193,6 +189,32 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         if moved < 0.02:
             break
     return fit
+
+
+@dataclass(frozen=True)
+class _Rays:
+    angles: NDArray[np.float64]
+    cos: NDArray[np.float64]
+    sin: NDArray[np.float64]
+    steps: NDArray[np.float32]
+    step: float
+    dx: NDArray[np.float32]  # (rays, steps) offsets of the samples from the centre
+    dy: NDArray[np.float32]
+    index: NDArray[np.int64]  # (1, steps)
+    first_band: int  # first sample beyond 0.7 r
+    inside: int  # samples inside r
+
+
+@functools.lru_cache(maxsize=64)
+def _ray_geometry(r: float) -> _Rays:
+    """The fixed sampling pattern of :func:`fit_vent_edge` for a nominal radius r (pixels)."""
+    angles = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False)
+    step = 0.25
+    steps = np.arange(0.2 * r, 2.4 * r, step, dtype=np.float32)
+    cos, sin = np.cos(angles), np.sin(angles)
+    return _Rays(angles=angles, cos=cos, sin=sin, steps=steps, step=step,
+                 dx=(cos[:, None] * steps[None, :]).astype(np.float32), dy=(sin[:, None] * steps[None, :]).astype(np.float32),
+                 index=np.arange(steps.size)[None, :], first_band=int(np.argmax(steps > 0.7 * r)), inside=max(1, int(np.sum(steps < r))))  # fmt: skip
 
 
 def _fit_free_ellipse(points: NDArray):
@@ -227,23 +249,35 @@ def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
     ratio, angle = shape
     t = math.radians(angle)
     c, s = math.cos(t), math.sin(t)
-    x = points[:, 0] * c + points[:, 1] * s
-    y = (-points[:, 0] * s + points[:, 1] * c) / ratio
+    x = (points[:, 0] * c + points[:, 1] * s).astype(np.float64)
+    y = (-points[:, 0] * s + points[:, 1] * c).astype(np.float64) / ratio
+    # centre the coordinates (conditioning), then solve the 3x3 normal equations of
+    # x^2 + y^2 = p x + q y + r0 in closed form
+    mx, my = float(x.mean()), float(y.mean())
+    x, y = x - mx, y - my
+    rho2 = x * x + y * y
     keep = np.ones(len(points), bool)
     for _ in range(3):
-        A = np.column_stack([x[keep], y[keep], np.ones(keep.sum())])
-        b = x[keep] ** 2 + y[keep] ** 2
-        (p, q, r0), *_ = np.linalg.lstsq(A, b, rcond=None)
+        w = keep.astype(np.float64)
+        sx, sy, n = w @ x, w @ y, float(keep.sum())
+        sxx, sxy, syy = w @ (x * x), w @ (x * y), w @ (y * y)
+        normal = np.array([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]])
+        rhs = np.array([w @ (x * rho2), w @ (y * rho2), w @ rho2])
+        try:
+            p, q, r0 = np.linalg.solve(normal, rhs)
+        except np.linalg.LinAlgError:
+            return None
         cx, cy = p / 2, q / 2
         radius = math.sqrt(max(r0 + cx * cx + cy * cy, 1e-9))
         residual = np.hypot(x - cx, y - cy) - radius  # in stretched units; close to pixels for ratio ~ 1
-        spread = max(0.25, 1.25 * float(np.mean(np.abs(residual[keep]))))
+        spread = max(0.25, 1.25 * float(np.abs(residual[keep]).mean()))
         candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
         if candidate.sum() < 10 or np.array_equal(candidate, keep):
             break
         keep = candidate
     if keep.sum() < 10:
         return None
+    cx, cy = cx + mx, cy + my
     ux = cx * c - cy * ratio * s
     uy = cx * s + cy * ratio * c
     return ux, uy, 2 * radius, 2 * radius * ratio, angle, residual, keep

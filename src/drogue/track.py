@@ -23,6 +23,7 @@ The run file (``<out>/<film>.mcap``) holds:
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -65,6 +66,11 @@ class TrackOptions:
     settings : TrackerSettings
     forward_backward : bool
         Run the backward pass to measure drift.
+    backward_stride : int
+        The backward pass steps this many frames at a time (the forward pass steps every
+        frame): 2 halves its cost and still re-tracks every segment end to end, so
+        drift and lock-on to the wrong thing still show; the forward-backward
+        disagreement is then reported on every second frame.
     scale_calibration : bool
         A film scanned at another resolution than the calibration's is tracked with
         the calibration scaled to it (otherwise it is refused).
@@ -77,6 +83,7 @@ class TrackOptions:
     fps: float | None = None
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     forward_backward: bool = True
+    backward_stride: int = 2
     scale_calibration: bool = False
 
 
@@ -176,14 +183,14 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         vent_b = chute.attach_point_m + chute.trailing_distance_m * d
         vent_c = R.T @ (vent_b - mounting.position_m)
         n_c = R.T @ d
-        e1 = np.cross([0.0, 1.0, 0.0], n_c)
-        e1 /= np.linalg.norm(e1)
+        e1 = np.array([n_c[2], 0.0, -n_c[0]]) / math.hypot(n_c[2], n_c[0])  # y_C x n
         e2 = np.cross(n_c, e1)
         rim = vent_c + chute.vent_diameter_m / 2 * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
-        (ex, ey), (a, b), angle = cv2.fitEllipse(to_pixels(rim).astype(np.float32))
+        # one projection for the rim, the vent centre and the confluence
+        projected = to_pixels(np.vstack([rim, vent_c, vent_c - n_c * chute.suspension_line_length_m]))
+        (ex, ey), (a, b), angle = cv2.fitEllipse(projected[:-2].astype(np.float32))
         shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
-        centre = to_pixels(vent_c)
-        confluence = to_pixels(vent_c - n_c * chute.suspension_line_length_m)
+        centre, confluence = projected[-2], projected[-1]
         range_m = float(np.linalg.norm(vent_c))
         return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
                             canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
@@ -305,7 +312,7 @@ FB_SEGMENT_FRAMES = 100
 
 
 def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
-                  settings: TrackerSettings, geometries: list | None = None) -> NDArray[np.float64]:  # fmt: skip
+                  settings: TrackerSettings, geometries: list | None = None, stride: int = 1) -> NDArray[np.float64]:  # fmt: skip
     """Track each vent backwards from its last measured frame on stored crops; |forward - backward| per frame.
 
     The backward pass is the same tracker started afresh from the segment's last
@@ -320,11 +327,13 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
     measured : ndarray of bool, shape (C, n)
     crops : list of n lists of C (x0, y0, crop) or None
     size : (width, height) of the frames
+    stride : int
+        Frames per backward step.
 
     Returns
     -------
     ndarray, shape (C, n)
-        Pixels; NaN where either pass has no measurement.
+        Pixels; NaN where either pass has no measurement (and between strides).
     """
     C, n = u_px.shape
     error = np.full((C, n), np.nan)
@@ -352,7 +361,7 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
 
         tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]))
         error[c, last] = 0.0
-        for f in range(last - 1, -1, -1):
+        for f in range(last - stride, -1, -stride):
             image = canvas(f)
             if image is None or not measured[c, f]:
                 continue
@@ -401,7 +410,7 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
     trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
     store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
-    backward = _BackwardWorker(settings, camera, vehicle, ideal) if options.forward_backward else None
+    backward = _BackwardWorker(settings, camera, vehicle, ideal, options.backward_stride) if options.forward_backward else None
     record = provenance_record or provenance(inputs=[path])
     out_path = Path(out_path)
     partial = ""
@@ -519,7 +528,7 @@ class _BackwardWorker:
     beside the decoder thread is unsafe).
     """
 
-    def __init__(self, settings: TrackerSettings, camera: Camera, vehicle: Vehicle, ideal: bool):
+    def __init__(self, settings: TrackerSettings, camera: Camera, vehicle: Vehicle, ideal: bool, stride: int = 1):
         import pickle
         import subprocess
         import sys
@@ -529,7 +538,7 @@ class _BackwardWorker:
             [sys.executable, "-c", "from drogue.track import _backward_worker_main; _backward_worker_main()"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
         )  # fmt: skip
-        pickle.dump((settings, camera, vehicle, ideal), self._process.stdin)
+        pickle.dump((settings, camera, vehicle, ideal, stride), self._process.stdin)
         self._starts: list[int] = []
 
     def submit(self, start: int, rows: list, crops: list) -> None:
@@ -568,19 +577,19 @@ class _BackwardWorker:
 
 
 def _backward_worker_main() -> None:
-    """The worker's loop: read (settings, camera, vehicle, ideal), then segments until EOF; answer each."""
+    """The worker's loop: read (settings, camera, vehicle, ideal, stride), then segments until EOF; answer each."""
     import pickle
     import sys
 
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
-    settings, camera, vehicle, ideal = pickle.load(stdin)
+    settings, camera, vehicle, ideal, stride = pickle.load(stdin)
     geometries = [vent_geometry(camera, vehicle, c, ideal) for c in range(len(vehicle.chutes))]
     while True:
         try:
             start, u, v, measured, crops = pickle.load(stdin)
         except EOFError:
             return
-        pickle.dump((start, backward_pass(u, v, measured, crops, camera.size, settings, geometries)), stdout)
+        pickle.dump((start, backward_pass(u, v, measured, crops, camera.size, settings, geometries, stride)), stdout)
         stdout.flush()
 
 

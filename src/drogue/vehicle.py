@@ -16,15 +16,14 @@ paper's limitation 3, which this geometry lets every stage correct.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike, NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from drogue.errors import DrogueError, validation_message
 
@@ -81,30 +80,37 @@ class Vehicle:
     source: str = ""
 
 
-class _ChuteModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    name: str
-    attach_point_body_m: list[float]
-    trailing_distance_m: Annotated[float, Field(gt=0)]
-    inflated_diameter_m: Annotated[float, Field(gt=0)]
-    vent_diameter_m: Annotated[float, Field(gt=0)]
-    suspension_line_length_m: Annotated[float, Field(gt=0)]
-    gores: Annotated[int, Field(ge=4)]
+@functools.cache
+def _vehicle_model():
+    """The vehicle file's schema (pydantic is imported only to read a file: workers that
+    receive a :class:`Vehicle` stay light)."""
+    from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-    @field_validator("attach_point_body_m")
-    @classmethod
-    def _three(cls, value: list[float]) -> list[float]:
-        if len(value) != 3:
-            raise ValueError(f"must be 3 numbers (x, y, z in metres), got {len(value)}")
-        return value
+    class _ChuteModel(BaseModel):
+        model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+        name: str
+        attach_point_body_m: list[float]
+        trailing_distance_m: Annotated[float, Field(gt=0)]
+        inflated_diameter_m: Annotated[float, Field(gt=0)]
+        vent_diameter_m: Annotated[float, Field(gt=0)]
+        suspension_line_length_m: Annotated[float, Field(gt=0)]
+        gores: Annotated[int, Field(ge=4)]
 
+        @field_validator("attach_point_body_m")
+        @classmethod
+        def _three(cls, value: list[float]) -> list[float]:
+            if len(value) != 3:
+                raise ValueError(f"must be 3 numbers (x, y, z in metres), got {len(value)}")
+            return value
 
-class _VehicleModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    format: Literal["drogue.vehicle/1"]
-    name: str = ""
-    chutes: Annotated[list[_ChuteModel], Field(min_length=1)]
-    sources: dict[str, str] = {}
+    class _VehicleModel(BaseModel):
+        model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+        format: Literal["drogue.vehicle/1"]
+        name: str = ""
+        chutes: Annotated[list[_ChuteModel], Field(min_length=1)]
+        sources: dict[str, str] = {}
+
+    return _VehicleModel
 
 
 def default_vehicle_path() -> Path:
@@ -122,6 +128,9 @@ def load_vehicle(path: str | os.PathLike | None = None) -> Vehicle:
     DrogueError
         One line naming the file and the field.
     """
+    import yaml
+    from pydantic import ValidationError
+
     path = Path(default_vehicle_path() if path is None else path)
     try:
         raw = yaml.safe_load(path.read_text())
@@ -132,7 +141,7 @@ def load_vehicle(path: str | os.PathLike | None = None) -> Vehicle:
     if not isinstance(raw, dict):
         raise DrogueError(f"{path}: a vehicle file is a YAML mapping with 'format: drogue.vehicle/1'")
     try:
-        model = _VehicleModel.model_validate(raw)
+        model = _vehicle_model().model_validate(raw)
     except ValidationError as exc:
         raise DrogueError(validation_message(path, exc)) from None
     for i, chute in enumerate(model.chutes):

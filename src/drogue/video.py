@@ -83,8 +83,9 @@ class DecodeReport:
         Frames whose container timestamp is off the frame-rate grid by more than
         a quarter frame: (frame, offset in frames).
     frame_difference : list of float
-        Mean absolute grey-level change from the previous frame, per frame
-        (sampled on a sparse grid; NaN for the first).
+        Mean absolute change of the green channel (grey for a grey film) from the
+        previous frame, on every 16th pixel of every 16th row, per frame (NaN for
+        the first): cheap enough not to slow the decoding thread.
     """
 
     frames_read: int = 0
@@ -164,7 +165,7 @@ class FilmReader:
 
     def _decode(self) -> None:
         capture = cv2.VideoCapture(str(self.info.path))
-        previous: NDArray[np.float32] | None = None
+        previous: NDArray[np.int16] | None = None
         index = 0
         try:
             while not self._stop.is_set():
@@ -184,7 +185,7 @@ class FilmReader:
                     offset = stamp * self.fps - index
                     if abs(offset) > 0.25:
                         self.report.timestamp_faults.append((index, float(offset)))
-                sample = image[::8, ::8].astype(np.float32)
+                sample = (image[::16, ::16, 1] if image.ndim == 3 else image[::16, ::16]).astype(np.int16)
                 self.report.frame_difference.append(float("nan") if previous is None else float(np.mean(np.abs(sample - previous))))
                 previous = sample
                 self._put(Frame(index=index, container_time_s=stamp, image=image))
