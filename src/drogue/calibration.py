@@ -43,19 +43,24 @@ PA1_LENS_CURVE_FILE = "pa1_lens_curve.csv"
 # --- where the shipped calibration lives ------------------------------------------------
 
 
-def calibration_dir() -> Path:
-    """The folder of shipped calibration files.
+def shipped_dir(folder: str) -> Path:
+    """A folder of files shipped with drogue (``calibration``, ``scenarios``).
 
-    Installed wheels carry it as ``drogue/data/calibration``; an editable install
-    or a source checkout uses the repository's top-level ``calibration/``.
+    Installed wheels carry it as ``drogue/data/<folder>``; an editable install or a
+    source checkout uses the repository's top-level ``<folder>/``.
     """
-    packaged = resources.files("drogue") / "data" / "calibration"
+    packaged = resources.files("drogue") / "data" / folder
     if packaged.is_dir():
         return Path(str(packaged))
-    checkout = Path(__file__).resolve().parents[2] / "calibration"
+    checkout = Path(__file__).resolve().parents[2] / folder
     if checkout.is_dir():
         return checkout
-    raise DrogueError("the shipped calibration folder is missing from this installation of drogue")
+    raise DrogueError(f"the shipped {folder} folder is missing from this installation of drogue")
+
+
+def calibration_dir() -> Path:
+    """The folder of shipped calibration files (see :func:`shipped_dir`)."""
+    return shipped_dir("calibration")
 
 
 def default_camera_path() -> Path:

@@ -1,0 +1,743 @@
+"""The simulate stage: a 6-DOF capsule under drogues, with four drogue models.
+
+The capsule is a rigid body: position and velocity in a flat-earth frame E
+(x east, y north, z up, metres), attitude as the quaternion body -> E, body rates
+in B (origin at the CG, x_B along the symmetry axis toward the apex and the
+drogues). Forces: gravity, the capsule's aerodynamics from tables against total
+angle of attack (axial, normal, moment about the moment reference point moved to
+the CG, Cm_q), and the drogues, by one of four models:
+
+``legacy``
+    The Apollo model: each drogue pulls ``q_chute * CDS`` along -(v_attach - wind),
+    with v_attach = v_cg + omega x r_attach and q_chute = wake_q_ratio * q; the
+    moment arm lags the motion and damps it.
+``equivalent``
+    No drogue directions: the chutes' equivalent Cm_alpha and Cm_q (the paper's
+    equations 4 and 12, Cm_alpha = -CDS R / (S l), Cm_q = -2 CDS R^2 / (S l^2),
+    R the CG-to-attach-point distance, times wake_q_ratio) added to the capsule's,
+    acting on the angle between the attach-point line and the airflow; the drag at
+    the CG.
+``cg_aligned``
+    The drag along the CG's airspeed, applied at the attach point (the wind-frame
+    approach of JSBSim-like tools): static stiffness, no rate damping.
+``two_body``
+    Each drogue a point mass (canopy plus enclosed and added air) on an elastic
+    riser (spring and damper, slack when compressed) from its attach point, with
+    its drag on its own airspeed.
+
+Drogue angles are reported in the tracker's convention: d = unit vector from the
+attach point toward the canopy (the force direction) in B, pitch = atan2(d_z, d_x),
+yaw = atan2(d_y, d_x); for ``equivalent``, which has no drogue direction, the
+direction the legacy premise gives, -(v_attach - wind).
+
+Integration: fixed-step classical Runge-Kutta (RK4) at ``integration.step_s``
+(default 0.02 s), then the outputs are interpolated to ``output_rate_hz`` (default
+200 Hz, the film's rate) by cubic splines. Justification (``tests/test_simulate.py``,
+BENCHMARKS.md): every run of a Monte Carlo advances in lockstep, so one vectorized
+RK4 serves 1,000 runs at numpy speed; the fastest dynamics (the riser, ~11 rad/s)
+have omega * dt = 0.2, far inside RK4's stability limit (2.8), and halving the
+step changes the pa1 drogue angles by less than 1e-4 deg. The equations are
+written once, on components, and run either on Python floats (one run: no numpy
+call overhead) or on numpy arrays (a Monte Carlo); the two agree to rounding.
+
+A run that diverges (NaN, body rates beyond 50 rad/s, a quaternion that blows up,
+the ground) stops with a message naming the step and the time; a Monte Carlo
+flags its diverged runs and keeps the others.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from drogue.angles import effective_direction
+from drogue.errors import DrogueError
+from drogue.scenario import Scenario
+
+Model = Literal["legacy", "equivalent", "cg_aligned", "two_body"]
+MODELS: tuple[str, ...] = ("legacy", "equivalent", "cg_aligned", "two_body")
+
+#: Body rates beyond this are a blow-up, not a capsule under drogues (rad/s).
+MAX_RATE_RAD_S = 50.0
+
+
+# --- the two number types the equations run on ------------------------------------------
+
+
+class _Scalar:
+    """Python floats: one run."""
+
+    sqrt, acos, atan2, sin, cos, pi = math.sqrt, math.acos, math.atan2, math.sin, math.cos, math.pi
+
+    @staticmethod
+    def clip(x, low, high):
+        return low if x < low else high if x > high else x
+
+    @staticmethod
+    def maximum(a, b):
+        return a if a > b else b
+
+    @staticmethod
+    def where(condition, a, b):
+        return a if condition else b
+
+    @staticmethod
+    def interp(x, xs, ys):
+        """Linear interpolation on a table (lists), held at its ends."""
+        if x <= xs[0]:
+            return ys[0]
+        if x >= xs[-1]:
+            return ys[-1]
+        i = bisect.bisect_right(xs, x) - 1
+        t = (x - xs[i]) / (xs[i + 1] - xs[i])
+        return ys[i] + t * (ys[i + 1] - ys[i])
+
+
+class _Array:
+    """numpy arrays of shape (N,): N runs in lockstep."""
+
+    sqrt, acos, atan2, sin, cos, pi = np.sqrt, np.arccos, np.arctan2, np.sin, np.cos, np.pi
+    clip, maximum, where, interp = np.clip, np.maximum, np.where, np.interp
+
+
+# --- parameters ---------------------------------------------------------------------------
+
+
+@dataclass
+class _ChuteParams:
+    rx: object
+    ry: object
+    rz: object
+    arm: object
+    cds: object
+    wake: object
+    schedule: tuple[list, list] | None
+    mass: object
+    air_volume: object
+    added: object
+    k: object
+    c: object
+    trail: object
+    rest_length: object = 0.0  # two-body riser, set from the initial state
+
+
+@dataclass
+class _Params:
+    """Everything the equations read, as floats (one run) or (N,) arrays (N runs)."""
+
+    m: object
+    ixx: object
+    iyy: object
+    izz: object
+    S: object
+    l: object
+    mrp: tuple
+    table: tuple[list, list, list, list, list]  # aoa_deg, ca, cn, cm, cmq (shared by all runs)
+    factors: tuple
+    chutes: list[_ChuteParams]
+    g: object
+    density: object  # None: standard atmosphere
+    wind: tuple
+    profile: tuple[list, list, list] | None
+    gust: tuple | None
+
+
+def _params(scenarios: list[Scenario], vector: bool) -> _Params:
+    """Parameters of one scenario (floats) or of several stacked into (N,) arrays."""
+    first = scenarios[0]
+
+    def col(get):
+        values = [get(s) for s in scenarios]
+        return np.asarray(values, dtype=np.float64) if vector else float(values[0])
+
+    for s in scenarios[1:]:
+        if not (np.array_equal(s.aero.cm, first.aero.cm) and np.array_equal(s.aero.total_aoa_deg, first.aero.total_aoa_deg)):
+            raise DrogueError("Monte Carlo runs must share the aero tables (disperse aero.*_factor instead)")
+    chutes = []
+    for c, chute in enumerate(first.chutes):
+        schedule = None
+        if chute.cds_fraction_schedule is not None:
+            schedule = (list(chute.cds_fraction_schedule[:, 0]), list(chute.cds_fraction_schedule[:, 1]))
+        chutes.append(_ChuteParams(
+            rx=col(lambda s: s.chutes[c].attach_point_m[0]), ry=col(lambda s: s.chutes[c].attach_point_m[1]),
+            rz=col(lambda s: s.chutes[c].attach_point_m[2]), arm=col(lambda s: s.chutes[c].attach_arm_m),
+            cds=col(lambda s: s.chutes[c].cds_m2), wake=col(lambda s: s.chutes[c].wake_q_ratio), schedule=schedule,
+            mass=col(lambda s: s.chutes[c].mass_kg), air_volume=col(lambda s: s.chutes[c].enclosed_air_m3),
+            added=col(lambda s: s.chutes[c].added_mass_coefficient), k=col(lambda s: s.chutes[c].riser_stiffness_n_per_m),
+            c=col(lambda s: s.chutes[c].riser_damping_n_s_per_m), trail=col(lambda s: s.chutes[c].trailing_distance_m),
+        ))  # fmt: skip
+    a = first.aero
+    profile = None
+    if first.wind_profile is not None:
+        profile = tuple(list(first.wind_profile[:, i]) for i in range(3))
+    gust = None
+    if first.gust is not None:
+        gust = (first.gust[0], first.gust[1], tuple(float(v) for v in first.gust[2]))
+    return _Params(
+        m=col(lambda s: s.mass_kg), ixx=col(lambda s: s.inertia_kg_m2[0]), iyy=col(lambda s: s.inertia_kg_m2[1]),
+        izz=col(lambda s: s.inertia_kg_m2[2]), S=col(lambda s: s.reference_area_m2), l=col(lambda s: s.reference_length_m),
+        mrp=tuple(col(lambda s, i=i: s.aero.moment_reference_point_m[i]) for i in range(3)),
+        table=(list(a.total_aoa_deg), list(a.ca), list(a.cn), list(a.cm), list(a.cmq)),
+        factors=tuple(col(lambda s, i=i: s.aero_factors[i]) for i in range(4)), chutes=chutes,
+        g=col(lambda s: s.gravity_m_s2), density=None if first.density_kg_m3 is None else col(lambda s: s.density_kg_m3),
+        wind=tuple(col(lambda s, i=i: s.wind_m_s[i]) for i in range(3)), profile=profile, gust=gust,
+    )  # fmt: skip
+
+
+# --- environment --------------------------------------------------------------------------
+
+
+def standard_density(altitude_m, xp=_Scalar):
+    """Air density of the 1976 US Standard Atmosphere's troposphere (0-11 km), kg/m^3.
+
+    Parameters
+    ----------
+    altitude_m : float or ndarray
+        Geopotential altitude above mean sea level, m.
+    """
+    temperature = 288.15 - 0.0065 * altitude_m
+    return 1.225 * (temperature / 288.15) ** 4.2558797
+
+
+def _density(z, p: _Params, xp):
+    return standard_density(z, xp) if p.density is None else p.density
+
+
+def _wind(t, z, p: _Params, xp):
+    we, wn, wu = p.wind
+    if p.profile is not None:
+        we, wn = xp.interp(z, p.profile[0], p.profile[1]), xp.interp(z, p.profile[0], p.profile[2])
+    if p.gust is not None:
+        start, duration, (ge, gn, gu) = p.gust
+        if start <= t <= start + duration:
+            shape = 0.5 * (1 - math.cos(2 * math.pi * (t - start) / duration))  # 1-cosine gust
+            we, wn, wu = we + shape * ge, wn + shape * gn, wu + shape * gu
+    return we, wn, wu
+
+
+# --- the equations of motion --------------------------------------------------------------
+
+_BASE = 13  # x y z vx vy vz qw qx qy qz wx wy wz
+_PER_DROGUE = 6  # two-body: drogue position and velocity in E
+
+
+def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
+    """Time derivative of the state ``s`` (a list of components); with ``observe``
+    also the observables (airspeed, angles, forces) at this state."""
+    x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[:_BASE]
+    # rotation body -> E
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    rho = _density(z, p, xp)
+    we, wn, wu = _wind(t, z, p, xp)
+    ae, an, au = vx - we, vy - wn, vz - wu
+    # airspeed in B
+    ux = r00 * ae + r10 * an + r20 * au
+    uy = r01 * ae + r11 * an + r21 * au
+    uz = r02 * ae + r12 * an + r22 * au
+    speed = xp.sqrt(ux * ux + uy * uy + uz * uz) + 1e-12
+    qbar = 0.5 * rho * speed * speed
+    alpha = xp.acos(xp.clip(-ux / speed, -1.0, 1.0))  # total angle of attack, rad
+    cross = xp.sqrt(uy * uy + uz * uz) + 1e-12
+    ey, ez = uy / cross, uz / cross  # crossflow direction in B
+    aoa_deg, ca_t, cn_t, cm_t, cmq_t = p.table
+    a_deg = alpha * (180.0 / math.pi)
+    ca = xp.interp(a_deg, aoa_deg, ca_t) * p.factors[0]
+    cn = xp.interp(a_deg, aoa_deg, cn_t) * p.factors[1]
+    cm = xp.interp(a_deg, aoa_deg, cm_t) * p.factors[2]
+    cmq = xp.interp(a_deg, aoa_deg, cmq_t) * p.factors[3]
+    qs = qbar * p.S
+    qsl = qs * p.l
+    # capsule aero in B: axial along +x_B (the flow meets the heat shield), normal against the crossflow
+    fx, fy, fz = ca * qs, -cn * qs * ey, -cn * qs * ez
+    # moment about the MRP in the angle-of-attack plane (axis unit(u x -x_B) = (0, -ez, ey)), plus Cm_q
+    damp = qsl * p.l / (2 * speed) * cmq
+    mx = 0.0 * fx
+    my = -cm * qsl * ez + damp * wy
+    mz = cm * qsl * ey + damp * wz
+    # moved to the CG: + r_mrp x F
+    rx_, ry_, rz_ = p.mrp
+    mx = mx + ry_ * fz - rz_ * fy
+    my = my + rz_ * fx - rx_ * fz
+    mz = mz + rx_ * fy - ry_ * fx
+    derivative_extra = []
+    chute_obs = []
+    for i, ch in enumerate(p.chutes):
+        cds = ch.cds if ch.schedule is None else ch.cds * xp.interp(t, ch.schedule[0], ch.schedule[1])
+        q_chute = ch.wake * qbar
+        # airspeed of the attach point in B: u + omega x r
+        vax = ux + wy * ch.rz - wz * ch.ry
+        vay = uy + wz * ch.rx - wx * ch.rz
+        vaz = uz + wx * ch.ry - wy * ch.rx
+        va = xp.sqrt(vax * vax + vay * vay + vaz * vaz) + 1e-12
+        dx, dy, dz = -vax / va, -vay / va, -vaz / va  # the legacy drogue direction
+        tension = 0.0 * qbar
+        if model == "legacy":
+            f = q_chute * cds
+            cfx, cfy, cfz = f * dx, f * dy, f * dz
+            mx = mx + ch.ry * cfz - ch.rz * cfy
+            my = my + ch.rz * cfx - ch.rx * cfz
+            mz = mz + ch.rx * cfy - ch.ry * cfx
+        elif model == "cg_aligned":
+            f = q_chute * cds
+            cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed
+            dx, dy, dz = -ux / speed, -uy / speed, -uz / speed
+            mx = mx + ch.ry * cfz - ch.rz * cfy
+            my = my + ch.rz * cfx - ch.rx * cfz
+            mz = mz + ch.rx * cfy - ch.ry * cfx
+        elif model == "equivalent":
+            f = q_chute * cds
+            cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed  # drag at the CG
+            cm_alpha = -cds * ch.arm * ch.wake / (p.S * p.l)  # equation 4
+            cm_q = -2 * cds * ch.arm * ch.arm * ch.wake / (p.S * p.l * p.l)  # equation 12
+            # the angle between the attach-point line and the airflow (-u), about unit(r x u)
+            ax_ = ch.ry * uz - ch.rz * uy
+            ay_ = ch.rz * ux - ch.rx * uz
+            az_ = ch.rx * uy - ch.ry * ux
+            sine = xp.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_) + 1e-15
+            cosine = -(ch.rx * ux + ch.ry * uy + ch.rz * uz)
+            delta = xp.atan2(sine, cosine)
+            k_static = qsl * cm_alpha * delta / sine
+            k_damp = qsl * p.l / (2 * speed) * cm_q
+            mx = mx + k_static * ax_
+            my = my + k_static * ay_ + k_damp * wy
+            mz = mz + k_static * az_ + k_damp * wz
+        else:  # two_body
+            j = _BASE + _PER_DROGUE * i
+            px_, py_, pz_, dvx, dvy, dvz = s[j : j + _PER_DROGUE]
+            # attach point and its velocity in E
+            ae_x = x + r00 * ch.rx + r01 * ch.ry + r02 * ch.rz
+            ae_y = y + r10 * ch.rx + r11 * ch.ry + r12 * ch.rz
+            ae_z = z + r20 * ch.rx + r21 * ch.ry + r22 * ch.rz
+            wrx, wry, wrz = wy * ch.rz - wz * ch.ry, wz * ch.rx - wx * ch.rz, wx * ch.ry - wy * ch.rx
+            av_x = vx + r00 * wrx + r01 * wry + r02 * wrz
+            av_y = vy + r10 * wrx + r11 * wry + r12 * wrz
+            av_z = vz + r20 * wrx + r21 * wry + r22 * wrz
+            lx, ly, lz = px_ - ae_x, py_ - ae_y, pz_ - ae_z
+            length = xp.sqrt(lx * lx + ly * ly + lz * lz) + 1e-12
+            nx, ny, nz = lx / length, ly / length, lz / length
+            rate = (dvx - av_x) * nx + (dvy - av_y) * ny + (dvz - av_z) * nz
+            stretch = length - ch.rest_length
+            tension = xp.where(stretch > 0, xp.maximum(ch.k * stretch + ch.c * rate, 0.0), 0.0 * stretch)
+            # on the capsule, at the attach point, toward the drogue: in B
+            tex, tey, tez = tension * nx, tension * ny, tension * nz
+            cfx = r00 * tex + r10 * tey + r20 * tez
+            cfy = r01 * tex + r11 * tey + r21 * tez
+            cfz = r02 * tex + r12 * tey + r22 * tez
+            mx = mx + ch.ry * cfz - ch.rz * cfy
+            my = my + ch.rz * cfx - ch.rx * cfz
+            mz = mz + ch.rx * cfy - ch.ry * cfx
+            # the drogue: its drag on its own airspeed, the riser, its weight; air carried with it
+            rho_d = _density(pz_, p, xp)
+            de, dn, du = _wind(t, pz_, p, xp)
+            sx, sy, sz = dvx - de, dvy - dn, dvz - du
+            vd = xp.sqrt(sx * sx + sy * sy + sz * sz) + 1e-12
+            drag = ch.wake * 0.5 * rho_d * vd * cds
+            effective_mass = ch.mass + rho_d * ch.air_volume * (1 + ch.added)
+            derivative_extra += [dvx, dvy, dvz, (-drag * sx - tex) / effective_mass, (-drag * sy - tey) / effective_mass,
+                                 (-drag * sz - tez - ch.mass * p.g) / effective_mass]  # fmt: skip
+            # the drogue direction is the riser's, in B
+            dx = r00 * nx + r10 * ny + r20 * nz
+            dy = r01 * nx + r11 * ny + r21 * nz
+            dz = r02 * nx + r12 * ny + r22 * nz
+        fx, fy, fz = fx + cfx, fy + cfy, fz + cfz
+        if observe:
+            chute_obs.append((dx, dy, dz, cfx, cfy, cfz, tension))
+    # translation in E
+    ax = (r00 * fx + r01 * fy + r02 * fz) / p.m
+    ay = (r10 * fx + r11 * fy + r12 * fz) / p.m
+    az = (r20 * fx + r21 * fy + r22 * fz) / p.m - p.g
+    # attitude and rates
+    dqw = -0.5 * (qx * wx + qy * wy + qz * wz)
+    dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
+    dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
+    dwx = (mx - (p.izz - p.iyy) * wy * wz) / p.ixx
+    dwy = (my - (p.ixx - p.izz) * wz * wx) / p.iyy
+    dwz = (mz - (p.iyy - p.ixx) * wx * wy) / p.izz
+    derivative = [vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz] + derivative_extra
+    if not observe:
+        return derivative, None
+    return derivative, (alpha, qbar, speed, chute_obs)
+
+
+# --- initial state ------------------------------------------------------------------------
+
+
+def initial_attitude(velocity_e: NDArray, wind_e: NDArray, drogue_pitch_deg: float, drogue_yaw_deg: float,
+                     roll_deg: float) -> NDArray[np.float64]:  # fmt: skip
+    """The quaternion (w, x, y, z), body -> E, that puts the airflow where the legacy drogues point.
+
+    The direction -(v - wind) is seen in B at (``drogue_pitch_deg``, ``drogue_yaw_deg``)
+    (the drogue-angle convention); ``roll_deg`` turns the body about it, from the
+    orientation whose y_B lies in the horizontal plane.
+    """
+    from drogue.angles import angles_to_direction
+
+    d_b = np.asarray(angles_to_direction(drogue_pitch_deg, drogue_yaw_deg), dtype=float)
+    air = np.asarray(velocity_e, float) - np.asarray(wind_e, float)
+    d_e = -air / np.linalg.norm(air)
+    a_b = np.array([0.0, 1.0, 0.0]) - d_b[1] * d_b
+    a_b /= np.linalg.norm(a_b)
+    b_b = np.cross(d_b, a_b)
+    up = np.array([0.0, 0.0, 1.0])
+    a_e = np.cross(up, d_e)
+    if np.linalg.norm(a_e) < 1e-9:  # flow straight up or down: any horizontal axis
+        a_e = np.array([0.0, 1.0, 0.0]) - d_e[1] * d_e
+    a_e /= np.linalg.norm(a_e)
+    roll = math.radians(roll_deg)
+    a_e = math.cos(roll) * a_e + math.sin(roll) * np.cross(d_e, a_e)
+    b_e = np.cross(d_e, a_e)
+    R = np.column_stack([d_e, a_e, b_e]) @ np.column_stack([d_b, a_b, b_b]).T
+    return _matrix_to_quaternion(R)
+
+
+def _matrix_to_quaternion(R: NDArray) -> NDArray[np.float64]:
+    w = math.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2, R[2, 1] - R[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2, R[0, 2] - R[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
+    q = np.array([w, x, y, z])
+    return q / np.linalg.norm(q)
+
+
+def quaternion_to_matrix(q: NDArray) -> NDArray[np.float64]:
+    """Rotation matrices body -> E of quaternions (..., 4) (w, x, y, z): (..., 3, 3)."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = (q[..., i] for i in range(4))
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)  # fmt: skip
+
+
+def _initial_state(scenarios: list[Scenario], p: _Params, model: str, vector: bool) -> list:
+    rows = []
+    for sc in scenarios:
+        q = initial_attitude(sc.velocity_m_s, sc.wind_m_s if sc.wind_profile is None else _profile_wind(sc), sc.drogue_pitch_deg,
+                             sc.drogue_yaw_deg, sc.roll_deg)  # fmt: skip
+        row = [0.0, 0.0, sc.altitude_m, *sc.velocity_m_s, *q, *sc.body_rates_rad_s]
+        if model == "two_body":
+            R = quaternion_to_matrix(q)
+            wind = sc.wind_m_s if sc.wind_profile is None else _profile_wind(sc)
+            for ch in sc.chutes:
+                attach = np.array([0.0, 0.0, sc.altitude_m]) + R @ ch.attach_point_m
+                v_attach = sc.velocity_m_s + R @ np.cross(sc.body_rates_rad_s, ch.attach_point_m)
+                air = v_attach - wind
+                direction = -air / np.linalg.norm(air)
+                row += [*(attach + ch.trailing_distance_m * direction), *v_attach]
+        rows.append(row)
+    state = np.array(rows, dtype=np.float64).T  # (components, N)
+    if model == "two_body":
+        # the riser's unstretched length: stretched to the trailing distance by the initial drag
+        for i, (ch_p, _) in enumerate(zip(p.chutes, scenarios[0].chutes)):
+            rho = np.array([sc.density_kg_m3 if sc.density_kg_m3 is not None else standard_density(sc.altitude_m) for sc in scenarios])
+            speed = np.array([np.linalg.norm(sc.velocity_m_s - (sc.wind_m_s if sc.wind_profile is None else _profile_wind(sc))) for sc in scenarios])
+            fraction = 1.0 if ch_p.schedule is None else float(np.interp(0.0, ch_p.schedule[0], ch_p.schedule[1]))
+            tension = np.array([sc.chutes[i].wake_q_ratio * sc.chutes[i].cds_m2 for sc in scenarios]) * 0.5 * rho * speed**2 * fraction
+            rest = np.array([sc.chutes[i].trailing_distance_m for sc in scenarios]) - tension / np.array([sc.chutes[i].riser_stiffness_n_per_m for sc in scenarios])
+            if np.any(rest <= 0):
+                raise DrogueError(f"{scenarios[0].source}: chutes.{i}: riser_stiffness_n_per_m is too low: the initial drag would stretch the riser beyond twice its length")
+            ch_p.rest_length = rest if vector else float(rest[0])
+    return [state[k] for k in range(state.shape[0])] if vector else [float(v) for v in state[:, 0]]
+
+
+def _profile_wind(sc: Scenario) -> NDArray[np.float64]:
+    prof = sc.wind_profile
+    return np.array([np.interp(sc.altitude_m, prof[:, 0], prof[:, 1]), np.interp(sc.altitude_m, prof[:, 0], prof[:, 2]), sc.wind_m_s[2]])
+
+
+# --- results ------------------------------------------------------------------------------
+
+
+@dataclass
+class SimResult:
+    """One simulated run, on the output grid (T samples).
+
+    Attributes
+    ----------
+    model : str
+    scenario : str
+    chute_names : tuple of str
+    bet_s : ndarray (T,)
+        BET, seconds of day.
+    pitch_deg, yaw_deg : ndarray (C, T)
+        Per-chute drogue angles (the tracker's convention), deg.
+    effective_pitch_deg, effective_yaw_deg : ndarray (T,)
+        Of the normalized mean drogue direction, deg.
+    total_aoa_deg : ndarray (T,)
+    body_rates_deg_s : ndarray (3, T)
+        p, q, r about x_B, y_B, z_B, deg/s.
+    position_m, velocity_m_s : ndarray (3, T)
+        CG in E (east, north, up), m and m/s.
+    quaternion : ndarray (4, T)
+        Attitude body -> E (w, x, y, z).
+    airspeed_m_s, dynamic_pressure_pa : ndarray (T,)
+    chute_force_n : ndarray (C, 3, T)
+        Force of each chute on the capsule, in B, N.
+    riser_tension_n : ndarray (C, T)
+        The two-body riser's tension (NaN for the other models), N.
+    """
+
+    model: str
+    scenario: str
+    chute_names: tuple[str, ...]
+    bet_s: NDArray[np.float64]
+    pitch_deg: NDArray[np.float64]
+    yaw_deg: NDArray[np.float64]
+    effective_pitch_deg: NDArray[np.float64]
+    effective_yaw_deg: NDArray[np.float64]
+    total_aoa_deg: NDArray[np.float64]
+    body_rates_deg_s: NDArray[np.float64]
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+    airspeed_m_s: NDArray[np.float64]
+    dynamic_pressure_pa: NDArray[np.float64]
+    chute_force_n: NDArray[np.float64]
+    riser_tension_n: NDArray[np.float64]
+
+    @property
+    def time_s(self) -> NDArray[np.float64]:
+        """Seconds since the start."""
+        return self.bet_s - self.bet_s[0]
+
+
+@dataclass
+class MonteCarloResult:
+    """N dispersed runs of one model: every :class:`SimResult` field with a leading run axis
+    (``runs``), the per-run ``summary`` table and the ``diverged`` runs (run -> message)."""
+
+    model: str
+    scenario: str
+    chute_names: tuple[str, ...]
+    bet_s: NDArray[np.float64]
+    fields: dict[str, NDArray[np.float64]]
+    summary: pd.DataFrame
+    diverged: dict[int, str] = field(default_factory=dict)
+
+    def percentiles(self, name: str, q: tuple[float, ...] = (5.0, 50.0, 95.0)) -> NDArray[np.float64]:
+        """Percentile bands of a (runs, T) field over the runs that did not diverge: (len(q), T)."""
+        ok = np.array([k not in self.diverged for k in range(self.fields[name].shape[0])])
+        return np.percentile(self.fields[name][ok], q, axis=0)
+
+
+# --- running ------------------------------------------------------------------------------
+
+
+def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
+    """Fly one scenario with one drogue model.
+
+    Raises
+    ------
+    DrogueError
+        An unknown model, or a run that diverged (naming the step and time).
+    """
+    _check_model(model)
+    p = _params([scenario], vector=False)
+    state = _initial_state([scenario], p, model, vector=False)
+    times, states, observed, failure = _integrate(state, p, model, scenario, _Scalar)
+    if failure is not None:
+        step, what = failure
+        raise DrogueError(f"{scenario.source or scenario.name}: the {model} run diverged at step {step} "
+                          f"(t = {step * scenario.step_s:.3f} s): {what}; nothing was written")  # fmt: skip
+    fields = _assemble(times, states, observed, scenario, model)
+    return SimResult(model=model, scenario=scenario.name, chute_names=tuple(c.name for c in scenario.chutes), **_resample(fields, scenario))
+
+
+def monte_carlo(scenarios: list[Scenario], model: str = "legacy") -> MonteCarloResult:
+    """Fly N scenarios (from :func:`drogue.scenario.disperse`) in lockstep, vectorized.
+
+    Diverged runs are kept in ``diverged`` with their message; their samples are NaN.
+    """
+    _check_model(model)
+    if not scenarios:
+        raise DrogueError("Monte Carlo: no runs")
+    first = scenarios[0]
+    if len({(s.step_s, s.duration_s, s.output_rate_hz, s.bet_start_s, len(s.chutes)) for s in scenarios}) != 1:
+        raise DrogueError("Monte Carlo runs must share the integration settings, the start and the chutes")
+    p = _params(scenarios, vector=True)
+    state = _initial_state(scenarios, p, model, vector=True)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        times, states, observed, failures = _integrate(state, p, model, first, _Array)
+        fields = _assemble(times, states, observed, first, model)
+        fields = _resample(fields, first)
+    bet = fields.pop("bet_s")
+    summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
+    return MonteCarloResult(model=model, scenario=first.name, chute_names=tuple(c.name for c in first.chutes), bet_s=bet,
+                            fields=fields, summary=summary, diverged=failures)  # fmt: skip
+
+
+def _check_model(model: str) -> None:
+    if model not in MODELS:
+        raise DrogueError(f"--model {model!r}: unknown (choose from {', '.join(MODELS)})")
+
+
+def _integrate(state: list, p: _Params, model: str, scenario: Scenario, xp):
+    """Fixed-step RK4. Returns (times, states, observables, failure): the states and the
+    observables at every step, and (scalar) None or (step, message), (vector) {run: message}."""
+    h = scenario.step_s
+    steps = int(round(scenario.duration_s / h))
+    vector = xp is _Array
+    failures: dict[int, str] = {}
+    times, states, observed = [], [], []
+    half, sixth = h / 2, h / 6
+    t = 0.0
+    for n in range(steps + 1):
+        k1, obs = _dynamics(t, state, p, xp, model, observe=True)
+        times.append(t)
+        states.append(state)
+        observed.append(obs)
+        if n == steps:
+            break
+        s2 = [a + half * b for a, b in zip(state, k1)]
+        k2, _ = _dynamics(t + half, s2, p, xp, model)
+        s3 = [a + half * b for a, b in zip(state, k2)]
+        k3, _ = _dynamics(t + half, s3, p, xp, model)
+        s4 = [a + h * b for a, b in zip(state, k3)]
+        k4, _ = _dynamics(t + h, s4, p, xp, model)
+        state = [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(state, k1, k2, k3, k4)]
+        t = (n + 1) * h
+        norm = xp.sqrt(state[6] ** 2 + state[7] ** 2 + state[8] ** 2 + state[9] ** 2)
+        rate = xp.sqrt(state[10] ** 2 + state[11] ** 2 + state[12] ** 2)
+        if vector:
+            bad = ~np.isfinite(np.vstack(state)).all(axis=0) | (np.abs(norm - 1) > 0.1) | (rate > MAX_RATE_RAD_S) | (state[2] <= 0)
+            for k in np.nonzero(bad)[0]:
+                if int(k) not in failures:
+                    failures[int(k)] = f"diverged at step {n + 1} (t = {t:.3f} s): " + _what(state, int(k), norm, rate)
+            if bad.any():
+                state = [np.where(bad, np.nan, a) for a in state]
+                norm = np.where(bad, 1.0, norm)
+        else:
+            if not all(math.isfinite(v) for v in state) or abs(norm - 1) > 0.1 or rate > MAX_RATE_RAD_S or state[2] <= 0:
+                return times, states, observed, (n + 1, _what(state, None, norm, rate))
+        for i in range(6, 10):
+            state[i] = state[i] / norm
+    return times, states, observed, (failures if vector else None)
+
+
+def _what(state: list, k: int | None, norm, rate) -> str:
+    pick = (lambda a: a) if k is None else (lambda a: a[k])
+    if not all(math.isfinite(float(pick(v))) for v in state):
+        return "the state became NaN or infinite"
+    if abs(float(pick(norm)) - 1) > 0.1:
+        return f"the attitude quaternion's norm reached {float(pick(norm)):.3g}"
+    if float(pick(rate)) > MAX_RATE_RAD_S:
+        return f"body rates reached {float(pick(rate)):.3g} rad/s"
+    return f"the capsule reached the ground (altitude {float(pick(state[2])):.1f} m)"
+
+
+def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[str, NDArray]:
+    """Stack the per-step states and observables: arrays (..., steps) (with a run axis first
+    for a Monte Carlo)."""
+    t = np.asarray(times)
+    S = np.stack([np.stack([np.asarray(c, dtype=float) for c in s], 0) for s in states], -1)  # (comp, [N,] steps)
+    alpha = np.stack([np.asarray(o[0], dtype=float) for o in observed], -1)
+    qbar = np.stack([np.asarray(o[1], dtype=float) for o in observed], -1)
+    speed = np.stack([np.asarray(o[2], dtype=float) for o in observed], -1)
+    C = len(scenario.chutes)
+    chute = np.stack([np.stack([np.stack([np.asarray(v, dtype=float) * np.ones_like(qbar[..., 0]) for v in o[3][c]], 0)
+                                for c in range(C)], 0) for o in observed], -1)  # (C, 7, [N,] steps)  # fmt: skip
+    direction = chute[:, 0:3]
+    pitch = np.degrees(np.arctan2(direction[:, 2], direction[:, 0]))
+    yaw = np.degrees(np.arctan2(direction[:, 1], direction[:, 0]))
+    unit = np.moveaxis(direction, 1, -1)  # (C, [N,] steps, 3)
+    eff = effective_direction(*unit)
+    out = {
+        "bet_s": scenario.bet_start_s + t, "pitch_deg": pitch, "yaw_deg": yaw,
+        "effective_pitch_deg": np.degrees(np.arctan2(eff[..., 2], eff[..., 0])),
+        "effective_yaw_deg": np.degrees(np.arctan2(eff[..., 1], eff[..., 0])),
+        "total_aoa_deg": np.degrees(alpha), "body_rates_deg_s": np.degrees(S[10:13]), "position_m": S[0:3],
+        "velocity_m_s": S[3:6], "quaternion": S[6:10], "airspeed_m_s": speed, "dynamic_pressure_pa": qbar,
+        "chute_force_n": chute[:, 3:6], "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
+    }  # fmt: skip
+    return out
+
+
+def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArray]:
+    """From the integration steps to the output grid by cubic splines (exact at the steps)."""
+    from scipy.interpolate import CubicSpline
+
+    t = fields["bet_s"] - scenario.bet_start_s
+    rate = scenario.output_rate_hz
+    n = int(math.floor(scenario.duration_s * rate + 1e-9)) + 1
+    grid = np.arange(n) / rate
+    if n == t.size and np.allclose(grid, t):
+        return fields
+    out = {"bet_s": scenario.bet_start_s + grid}
+    for name, values in fields.items():
+        if name == "bet_s":
+            continue
+        if np.all(np.isfinite(values)):
+            out[name] = CubicSpline(t, values, axis=-1)(grid)
+        else:  # diverged runs (NaN): linear, NaN stays NaN
+            out[name] = np.apply_along_axis(lambda v: np.interp(grid, t, v), -1, values)
+    if "quaternion" in out:
+        out["quaternion"] = out["quaternion"] / np.linalg.norm(out["quaternion"], axis=0, keepdims=True)
+    return out
+
+
+def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...], diverged: dict[int, str]) -> pd.DataFrame:
+    """Per-run figures: effective pitch/yaw range, peak total angle of attack, oscillation period and
+    damping of the effective pitch, final airspeed."""
+    rows = []
+    t = bet - bet[0]
+    for k in range(fields["effective_pitch_deg"].shape[0]):
+        pitch = fields["effective_pitch_deg"][k]
+        yaw = fields["effective_yaw_deg"][k]
+        row = {"run": k, "diverged": k in diverged, "message": diverged.get(k, "")}
+        if k not in diverged:
+            period, damping = oscillation_period_and_damping(t, pitch)
+            row.update(pitch_min_deg=float(pitch.min()), pitch_max_deg=float(pitch.max()), yaw_min_deg=float(yaw.min()),
+                       yaw_max_deg=float(yaw.max()), total_aoa_max_deg=float(fields["total_aoa_deg"][k].max()),
+                       period_s=period, damping_ratio=damping, final_airspeed_m_s=float(fields["airspeed_m_s"][k, -1]))  # fmt: skip
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def oscillation_period_and_damping(time_s: NDArray, signal: NDArray) -> tuple[float, float]:
+    """Period (s) and damping ratio of a decaying oscillation, by least squares on
+    ``a exp(-zeta w t) cos(w_d t + phi) + b + c t`` (NaN, NaN if it does not oscillate).
+
+    Parameters
+    ----------
+    time_s, signal : ndarray (T,)
+    """
+    from scipy.optimize import least_squares
+
+    t = np.asarray(time_s, float)
+    y = np.asarray(signal, float)
+    centred = y - np.polyval(np.polyfit(t, y, 1), t)
+    crossings = np.nonzero(np.diff(np.signbit(centred)))[0]
+    if crossings.size < 2:
+        return float("nan"), float("nan")
+    period0 = 2 * float(np.mean(np.diff(t[crossings]))) if crossings.size > 1 else t[-1]
+    amplitude = float(np.max(np.abs(centred)))
+
+    def residual(x):
+        a, zeta, w, phi, b, c = x
+        return a * np.exp(-zeta * w * t) * np.cos(w * np.sqrt(max(1 - zeta * zeta, 1e-9)) * t + phi) + b + c * t - y
+
+    best = None
+    for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+        fit = least_squares(residual, [amplitude, 0.05, 2 * np.pi / period0, phi, float(np.mean(y)), 0.0],
+                            bounds=([0, -0.5, 0.1, -10, -np.inf, -np.inf], [np.inf, 0.9, 100, 10 + 2 * np.pi, np.inf, np.inf]))  # fmt: skip
+        if best is None or fit.cost < best.cost:
+            best = fit
+    a, zeta, w, phi, b, c = best.x
+    damped = w * math.sqrt(max(1 - zeta * zeta, 1e-9))
+    return float(2 * math.pi / damped), float(zeta)
