@@ -310,11 +310,14 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
             sine = xp.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_) + 1e-15
             cosine = -(ch.rx * ux + ch.ry * uy + ch.rz * uz)
             delta = xp.atan2(sine, cosine)
-            k_static = qsl * cm_alpha * delta / sine
+            k_static = qsl * cm_alpha * xp.sin(delta) / sine
+            # the damping about the axes normal to the attach-point line (the line equation 5's
+            # lever arm R turns about; for an attach point on the symmetry axis, the pitch and yaw axes)
             k_damp = qsl * p.l / (2 * speed) * cm_q
-            mx = mx + k_static * ax_
-            my = my + k_static * ay_ + k_damp * wy
-            mz = mz + k_static * az_ + k_damp * wz
+            along = (wx * ch.rx + wy * ch.ry + wz * ch.rz) / (ch.arm * ch.arm)
+            mx = mx + k_static * ax_ + k_damp * (wx - along * ch.rx)
+            my = my + k_static * ay_ + k_damp * (wy - along * ch.ry)
+            mz = mz + k_static * az_ + k_damp * (wz - along * ch.rz)
         else:  # two_body
             j = _BASE + _PER_DROGUE * i
             px_, py_, pz_, dvx, dvy, dvz = s[j : j + _PER_DROGUE]
@@ -355,7 +358,7 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
             dz = r02 * nx + r12 * ny + r22 * nz
         fx, fy, fz = fx + cfx, fy + cfy, fz + cfz
         if observe:
-            chute_obs.append((dx, dy, dz, cfx, cfy, cfz, tension))
+            chute_obs += [dx, dy, dz, cfx, cfy, cfz, tension]
     # translation in E
     ax = (r00 * fx + r01 * fy + r02 * fz) / p.m
     ay = (r10 * fx + r11 * fy + r12 * fz) / p.m
@@ -371,7 +374,7 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
     derivative = [vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz] + derivative_extra
     if not observe:
         return derivative, None
-    return derivative, (alpha, qbar, speed, chute_obs)
+    return derivative, [alpha, qbar, speed] + chute_obs
 
 
 # --- initial state ------------------------------------------------------------------------
@@ -645,13 +648,12 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
     """Stack the per-step states and observables: arrays (..., steps) (with a run axis first
     for a Monte Carlo)."""
     t = np.asarray(times)
-    S = np.stack([np.stack([np.asarray(c, dtype=float) for c in s], 0) for s in states], -1)  # (comp, [N,] steps)
-    alpha = np.stack([np.asarray(o[0], dtype=float) for o in observed], -1)
-    qbar = np.stack([np.asarray(o[1], dtype=float) for o in observed], -1)
-    speed = np.stack([np.asarray(o[2], dtype=float) for o in observed], -1)
+    S = np.moveaxis(np.array(states, dtype=np.float64), 0, -1)  # (components, [N,] steps)
+    O = np.moveaxis(np.array([[o * np.ones_like(states[0][0]) for o in obs] for obs in observed] if vector_obs(observed)
+                             else observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)  # fmt: skip
+    alpha, qbar, speed = O[0], O[1], O[2]
     C = len(scenario.chutes)
-    chute = np.stack([np.stack([np.stack([np.asarray(v, dtype=float) * np.ones_like(qbar[..., 0]) for v in o[3][c]], 0)
-                                for c in range(C)], 0) for o in observed], -1)  # (C, 7, [N,] steps)  # fmt: skip
+    chute = O[3:].reshape((C, 7) + O.shape[1:])  # (C, 7, [N,] steps)
     direction = chute[:, 0:3]
     pitch = np.degrees(np.arctan2(direction[:, 2], direction[:, 0]))
     yaw = np.degrees(np.arctan2(direction[:, 1], direction[:, 0]))
@@ -666,6 +668,12 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
         "chute_force_n": chute[:, 3:6], "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
     }  # fmt: skip
     return out
+
+
+def vector_obs(observed: list) -> bool:
+    """Whether the observables are arrays (a Monte Carlo) with some entries still scalars."""
+    first = observed[0]
+    return any(isinstance(o, np.ndarray) for o in first) and not all(isinstance(o, np.ndarray) for o in first)
 
 
 def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArray]:
