@@ -383,13 +383,13 @@ def load_scenario(path: str | os.PathLike, overrides: list[str] = ()) -> Scenari
     return scenario_from_dict(raw, path)
 
 
-def scenario_from_dict(raw: dict, source: str | os.PathLike = "") -> Scenario:
-    """Validate a scenario's content; the vehicle file is resolved next to ``source``."""
+def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehicle | None = None) -> Scenario:
+    """Validate a scenario's content; the vehicle file is resolved next to ``source`` (unless given)."""
     try:
         model = _ScenarioFile.model_validate(raw)
     except ValidationError as exc:
         raise DrogueError(validation_message(source, exc)) from None
-    vehicle = _scenario_vehicle(model.vehicle_file, source)
+    vehicle = vehicle or _scenario_vehicle(model.vehicle_file, source)
     by_name = {c.name: c for c in vehicle.chutes}
     chutes = []
     for i, chute in enumerate(model.chutes):
@@ -545,7 +545,7 @@ def disperse(scenario: Scenario, dispersions: list[Dispersion], runs: int, seed:
         for key, values in draws.items():
             set_key(raw, key, float(values[k]), scenario.source)
         try:
-            out.append(scenario_from_dict(raw, scenario.source))
+            out.append(scenario_from_dict(raw, scenario.source, scenario.vehicle))
         except DrogueError as exc:
             raise DrogueError(f"Monte Carlo run {k}: {exc}") from None
     return out

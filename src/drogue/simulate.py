@@ -580,6 +580,7 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy") -> MonteCarloR
         fields = _assemble(times, states, observed, first, model)
         fields = _resample(fields, first)
     bet = fields.pop("bet_s")
+    fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}  # (runs, ..., T)
     summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
     return MonteCarloResult(model=model, scenario=first.name, chute_names=tuple(c.name for c in first.chutes), bet_s=bet,
                             fields=fields, summary=summary, diverged=failures)  # fmt: skip
@@ -709,7 +710,7 @@ def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...],
         yaw = fields["effective_yaw_deg"][k]
         row = {"run": k, "diverged": k in diverged, "message": diverged.get(k, "")}
         if k not in diverged:
-            period, damping = oscillation_period_and_damping(t, pitch)
+            period, damping = oscillation_period_and_damping(t, pitch, refine=False)
             row.update(pitch_min_deg=float(pitch.min()), pitch_max_deg=float(pitch.max()), yaw_min_deg=float(yaw.min()),
                        yaw_max_deg=float(yaw.max()), total_aoa_max_deg=float(fields["total_aoa_deg"][k].max()),
                        period_s=period, damping_ratio=damping, final_airspeed_m_s=float(fields["airspeed_m_s"][k, -1]))  # fmt: skip
@@ -717,35 +718,125 @@ def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...],
     return pd.DataFrame(rows)
 
 
-def oscillation_period_and_damping(time_s: NDArray, signal: NDArray) -> tuple[float, float]:
-    """Period (s) and damping ratio of a decaying oscillation, by least squares on
-    ``a exp(-zeta w t) cos(w_d t + phi) + b + c t`` (NaN, NaN if it does not oscillate).
+def oscillation_period_and_damping(time_s: NDArray, signal: NDArray, refine: bool = True) -> tuple[float, float]:
+    """Period (s) and damping ratio of a decaying oscillation (NaN, NaN if it does not oscillate).
+
+    First from the extrema of the signal less its linear trend (the period from their
+    spacing, the damping from the decay of their magnitudes); with ``refine``, then by
+    least squares on ``a exp(-zeta w t) cos(w_d t + phi) + b + c t`` from there.
 
     Parameters
     ----------
     time_s, signal : ndarray (T,)
     """
-    from scipy.optimize import least_squares
-
     t = np.asarray(time_s, float)
     y = np.asarray(signal, float)
     centred = y - np.polyval(np.polyfit(t, y, 1), t)
-    crossings = np.nonzero(np.diff(np.signbit(centred)))[0]
-    if crossings.size < 2:
+    slope = np.diff(centred)
+    extrema = np.nonzero(np.signbit(slope[1:]) != np.signbit(slope[:-1]))[0] + 1
+    extrema = extrema[np.abs(centred[extrema]) > 0.05 * np.max(np.abs(centred))]
+    if extrema.size < 3:
         return float("nan"), float("nan")
-    period0 = 2 * float(np.mean(np.diff(t[crossings]))) if crossings.size > 1 else t[-1]
-    amplitude = float(np.max(np.abs(centred)))
+    period = 2 * float(np.mean(np.diff(t[extrema])))
+    decay = -np.polyfit(t[extrema], np.log(np.abs(centred[extrema])), 1)[0]  # sigma = zeta * w_n
+    w_d = 2 * math.pi / period
+    zeta = float(decay / math.hypot(decay, w_d))
+    if not refine:
+        return period, zeta
+    from scipy.optimize import least_squares
 
     def residual(x):
-        a, zeta, w, phi, b, c = x
-        return a * np.exp(-zeta * w * t) * np.cos(w * np.sqrt(max(1 - zeta * zeta, 1e-9)) * t + phi) + b + c * t - y
+        a, z, w, phi, b, c = x
+        return a * np.exp(-z * w * t) * np.cos(w * np.sqrt(max(1 - z * z, 1e-9)) * t + phi) + b + c * t - y
 
-    best = None
-    for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
-        fit = least_squares(residual, [amplitude, 0.05, 2 * np.pi / period0, phi, float(np.mean(y)), 0.0],
-                            bounds=([0, -0.5, 0.1, -10, -np.inf, -np.inf], [np.inf, 0.9, 100, 10 + 2 * np.pi, np.inf, np.inf]))  # fmt: skip
-        if best is None or fit.cost < best.cost:
-            best = fit
-    a, zeta, w, phi, b, c = best.x
-    damped = w * math.sqrt(max(1 - zeta * zeta, 1e-9))
-    return float(2 * math.pi / damped), float(zeta)
+    first = extrema[0]
+    phase = -w_d * t[first] + (0.0 if centred[first] > 0 else math.pi)
+    amplitude = abs(centred[first]) * math.exp(decay * t[first])
+    start = [amplitude, float(np.clip(zeta, -0.4, 0.8)), w_d / math.sqrt(max(1 - zeta * zeta, 1e-9)), phase, float(np.mean(y)), 0.0]
+    fit = least_squares(residual, start, bounds=([0, -0.5, 0.1, -np.inf, -np.inf, -np.inf], [np.inf, 0.9, 100, np.inf, np.inf, np.inf]))
+    a_, z_, w_, *_ = fit.x
+    return float(2 * math.pi / (w_ * math.sqrt(max(1 - z_ * z_, 1e-9)))), float(z_)
+
+
+# --- run files (the stage's output edge) ----------------------------------------------------
+
+
+def angles_table(result: SimResult) -> pd.DataFrame:
+    """The drogue angles as the tracker stores them: ``bet_s``, effective ``pitch_deg``/``yaw_deg``,
+    per chute ``<chute>_pitch_deg``/``<chute>_yaw_deg``."""
+    table = {"bet_s": result.bet_s, "pitch_deg": result.effective_pitch_deg, "yaw_deg": result.effective_yaw_deg}
+    for c, name in enumerate(result.chute_names):
+        table[f"{name}_pitch_deg"] = result.pitch_deg[c]
+        table[f"{name}_yaw_deg"] = result.yaw_deg[c]
+    return pd.DataFrame(table)
+
+
+def state_table(result: SimResult) -> pd.DataFrame:
+    """Per sample: position, velocity (E), attitude quaternion, body rates, total angle of attack,
+    airspeed, dynamic pressure, and per chute its force in B and riser tension."""
+    table = {"bet_s": result.bet_s}
+    for i, axis in enumerate(("east", "north", "up")):
+        table[f"position_{axis}_m"] = result.position_m[i]
+    for i, axis in enumerate(("east", "north", "up")):
+        table[f"velocity_{axis}_m_s"] = result.velocity_m_s[i]
+    for i, part in enumerate("wxyz"):
+        table[f"quaternion_{part}"] = result.quaternion[i]
+    for i, axis in enumerate("pqr"):
+        table[f"body_rate_{axis}_deg_s"] = result.body_rates_deg_s[i]
+    table["total_aoa_deg"] = result.total_aoa_deg
+    table["airspeed_m_s"] = result.airspeed_m_s
+    table["dynamic_pressure_pa"] = result.dynamic_pressure_pa
+    for c, name in enumerate(result.chute_names):
+        for i, axis in enumerate("xyz"):
+            table[f"{name}_force_{axis}_n"] = result.chute_force_n[c, i]
+        table[f"{name}_riser_tension_n"] = result.riser_tension_n[c]
+    return pd.DataFrame(table)
+
+
+def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record: dict) -> None:
+    """Write a simulated run as MCAP (atomically): ``/drogue/angles`` (the tracker's schema, so the
+    same tools plot both), ``/sim/state``, metadata ``simulation`` and the scenario and vehicle files."""
+    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema
+
+    angles, state = angles_table(result), state_table(result)
+    with RunWriter(path, provenance_record) as run:
+        run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(len(result.chute_names)))
+        run.add_topic("/sim/state", "drogue.SimState", {"title": "drogue.SimState", "type": "object",
+                                                         "properties": {k: {"type": "number"} for k in state.columns}})  # fmt: skip
+        run.write_frame("/drogue/angles", angles)
+        run.write_frame("/sim/state", state)
+        run.add_metadata("simulation", {"model": result.model, "scenario": scenario.name, "step_s": scenario.step_s,
+                                        "duration_s": scenario.duration_s, "output_rate_hz": scenario.output_rate_hz})  # fmt: skip
+        _attach_inputs(run, scenario)
+
+
+def write_monte_carlo_run(path, mc: MonteCarloResult, scenario: Scenario, provenance_record: dict,
+                          q: tuple[float, ...] = (5.0, 50.0, 95.0)) -> pd.DataFrame:  # fmt: skip
+    """Write a Monte Carlo as MCAP: ``/monte_carlo/bands`` (percentiles of the effective and per-chute
+    angles and the total angle of attack over the runs, per sample) and the per-run ``summary`` as
+    metadata. Returns the bands table."""
+    from drogue.runfile import RunWriter
+
+    bands = {"bet_s": mc.bet_s}
+    names = {"pitch_deg": "effective_pitch_deg", "yaw_deg": "effective_yaw_deg", "total_aoa_deg": "total_aoa_deg"}
+    for label, name in names.items():
+        for p, values in zip(q, mc.percentiles(name, q)):
+            bands[f"{label}_p{p:g}"] = values
+    bands = pd.DataFrame(bands)
+    with RunWriter(path, provenance_record) as run:
+        run.add_topic("/monte_carlo/bands", "drogue.MonteCarloBands", {"title": "drogue.MonteCarloBands", "type": "object",
+                                                                        "properties": {k: {"type": "number"} for k in bands.columns}})  # fmt: skip
+        run.write_frame("/monte_carlo/bands", bands)
+        run.add_metadata("simulation", {"model": mc.model, "scenario": scenario.name, "runs": int(mc.summary.shape[0]),
+                                        "diverged": {str(k): v for k, v in mc.diverged.items()}})  # fmt: skip
+        run.add_metadata("monte_carlo_summary", {"table": mc.summary.to_dict(orient="list")})
+        _attach_inputs(run, scenario)
+    return bands
+
+
+def _attach_inputs(run, scenario: Scenario) -> None:
+    import yaml
+
+    run.attach("scenario.yaml", yaml.safe_dump(scenario.raw, sort_keys=False).encode(), "application/yaml")
+    if scenario.vehicle.source:
+        run.attach_file(scenario.vehicle.source, name="vehicle.yaml")
