@@ -529,8 +529,9 @@ def disperse(scenario: Scenario, dispersions: list[Dispersion], runs: int, seed:
     """
     rng = np.random.default_rng(seed)
     draws = {}
+    full = _ScenarioFile.model_validate(scenario.raw).model_dump()  # with the defaults (aero.cm_factor...)
     for d in dispersions:
-        value = get_key(scenario.raw, d.key, scenario.source)
+        value = get_key(full, d.key, scenario.source)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise DrogueError(f"{scenario.source}: dispersion of {d.key}: it is not a number in the scenario (tables: disperse aero.cm_factor etc.)")
         if d.kind == "normal":

@@ -691,10 +691,13 @@ def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArr
     for name, values in fields.items():
         if name == "bet_s":
             continue
-        if np.all(np.isfinite(values)):
+        finite = np.isfinite(values)
+        if finite.all():
             out[name] = CubicSpline(t, values, axis=-1)(grid)
-        else:  # diverged runs (NaN): linear, NaN stays NaN
-            out[name] = np.apply_along_axis(lambda v: np.interp(grid, t, v), -1, values)
+        else:  # diverged runs: each row has its own spline, NaN from where a run went NaN
+            spline = CubicSpline(t, np.where(finite, values, 0.0), axis=-1)(grid)
+            reach = np.apply_along_axis(lambda row: np.interp(grid, t, row), -1, finite.astype(float))
+            out[name] = np.where(reach > 1 - 1e-9, spline, np.nan)
     if "quaternion" in out:
         out["quaternion"] = out["quaternion"] / np.linalg.norm(out["quaternion"], axis=0, keepdims=True)
     return out
