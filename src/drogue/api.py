@@ -4,6 +4,7 @@
     camera = api.load_camera()                      # the shipped PA-1 camera
     pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
     run = api.read_run("run.mcap"); angles = run.frame("/drogue/angles")
+    flight = api.simulate(api.load_scenario("pa1"), "legacy")   # the same angles, simulated
 """
 
 from drogue.angles import angles_to_direction, direction_to_angles, effective_direction
@@ -29,6 +30,8 @@ from drogue.camera import (
 )
 from drogue.errors import DrogueError
 from drogue.runfile import RunWriter, export_csv, provenance, read_run
+from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions
+from drogue.simulate import MODELS, MonteCarloResult, SimResult, monte_carlo, oscillation_period_and_damping, simulate
 
 __all__ = [
     "Camera", "Mounting", "DrogueError",
@@ -38,4 +41,6 @@ __all__ = [
     "pixels_to_angles", "angles_to_pixels", "undistort_frame", "max_border_distortion_px",
     "direction_to_angles", "angles_to_direction", "effective_direction",
     "RunWriter", "read_run", "export_csv", "provenance",
+    "Scenario", "load_scenario", "read_dispersions", "disperse",
+    "MODELS", "SimResult", "MonteCarloResult", "simulate", "monte_carlo", "oscillation_period_and_damping",
 ]  # fmt: skip

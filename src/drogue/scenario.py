@@ -140,7 +140,7 @@ class _Wind(_Strict):
 
 class _Initial(_Strict):
     bet: str | float
-    altitude_m: Finite
+    altitude_m: Annotated[float, Field(ge=-400, le=11000, allow_inf_nan=False)]  # the standard atmosphere's troposphere
     velocity_m_s: Vector3
     drogue_pitch_deg: Annotated[float, Field(gt=-90, lt=90, allow_inf_nan=False)] = 0.0
     drogue_yaw_deg: Annotated[float, Field(gt=-90, lt=90, allow_inf_nan=False)] = 0.0
