@@ -1,16 +1,15 @@
 # drogue scenario: the Orion Pad Abort 1 crew module under its two drogues, BET 13:00:26.0 to 13:00:30.0
 # (6 May 2010). Representative, not the flight's data: every number says where it comes from in
 # `sources` below (the paper, the issue, Apollo scaled, or an estimate tuned to the flight's character:
-# an oscillation period of about 2.1 s, coning, yaw within +-30 deg). Not reproduced: the flight's mean drogue
-# pitch of about 27 deg. The drogues' line of pull passes near the CG in steady flight, so the mean pitch is set
-# by where the attach points are seen from the CG: the shared vehicle file's estimate (1.55, +-0.35, -0.20) puts
-# that line at -7 deg, and this scenario oscillates about -4 deg (pitch about -26 to +18 deg).
+# an oscillation period of about 2.1 s, coning, drogue pitch about 10 to 45 deg and yaw within +-30 deg). The
+# mean drogue pitch is set by where the attach points are seen from the CG (the drogues' line of pull passes
+# near it): the shared vehicle file puts them 28 deg off the axis for that reason.
 format: drogue.scenario/1
 name: pa1
 vehicle_file: pa1_vehicle.yaml          # attach points, trailing distance, canopy size: shared with the tracker
 capsule:
   mass_kg: 8500.0
-  inertia_kg_m2: [15400.0, 12500.0, 12500.0]   # about x_B (roll), y_B, z_B
+  inertia_kg_m2: [15400.0, 11800.0, 11800.0]   # about x_B (roll), y_B, z_B
   reference_area_m2: 19.87                      # pi (5.03 m / 2)^2
   reference_length_m: 5.03                      # heat-shield diameter (the Cm_q reference too)
 aero:
@@ -39,7 +38,7 @@ initial:
   bet: "13:00:26.000"
   altitude_m: 2700.0
   velocity_m_s: [0.0, 45.0, -50.0]      # east, north, up
-  drogue_pitch_deg: 20.0
+  drogue_pitch_deg: 45.0
   drogue_yaw_deg: 0.0
   roll_deg: 0.0
   body_rates_deg_s: [0.0, 0.0, 105.0]
@@ -57,7 +56,7 @@ sources:
   capsule.inertia_kg_m2: >-
     estimate: Apollo's command module (5,857 kg, 3.91 m: about 8,000 / 7,100 / 6,400 kg m^2) scaled by
     mass times diameter squared (x2.4) gives 19,200 / 17,050 / 15,370; all three are lowered by 20-30 %
-    (to 15,400 / 12,500 / 12,500) so that the pitch period is the flight's 2.1 s with the other estimates:
+    (to 15,400 / 11,800 / 11,800) so that the pitch period is the flight's 2.1 s with the other estimates:
     the inertia is the least known of them.
   capsule.reference_area_m2: the 5.03 m Orion heat-shield diameter (the issue).
   aero: >-
@@ -74,6 +73,6 @@ sources:
   chutes.riser_stiffness_n_per_m: estimate for nylon risers and lines of 32 m stretching about 5 % at 20 kN.
   initial: >-
     estimate: BET 13:00:26.0 is 0.5 s before the paper's analysis window (26.493-29.993); altitude and
-    velocity (67 m/s) typical of PA-1 shortly after drogue deployment near apogee; the drogues start 20 deg
+    velocity (67 m/s) typical of PA-1 shortly after drogue deployment near apogee; the drogues start 45 deg
     off the body axis in pitch and the yaw rate starts the coning.
   wind: estimate, a light wind.

@@ -322,7 +322,7 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
     """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
-    scale = 4
+    scale = max(1, min(4, int(canopy_px // 30)))  # the canopy ~30 texture pixels across or more
     energy = texture_map(gray, scale, canopy_px)
     # matched filter: a canopy-sized disk on the texture map; its peaks are canopy candidates
     radius = max(2, int(round(canopy_px / scale / 2)))
@@ -341,7 +341,9 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
     candidates_found = []
     yy, xx = np.mgrid[0 : energy.shape[0], 0 : energy.shape[1]]
     for cu, cv_ in candidates:
-        vent = locate_vent(gray, cu, cv_, canopy_px / 4, vent_px, model)
+        # near the candidate first; then wider (the disk filter's peak can sit a third of a canopy off
+        # its centre, toward the risers), the balance check below rejecting what is not a canopy's vent
+        vent = locate_vent(gray, cu, cv_, canopy_px / 4, vent_px, model) or locate_vent(gray, cu, cv_, canopy_px / 2.5, vent_px, model)
         if vent is None or vent[2] < 0.2:
             continue
         # a vent sits at the centre of its canopy: the texture around it is balanced
@@ -351,10 +353,11 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
         balance = np.hypot((weight * xx).sum() / weight.sum() - sx, (weight * yy).sum() / weight.sum() - sy) * scale
         if balance < canopy_px / 10:
             candidates_found.append((vent, balance))
-    # best first; one vent per canopy (vents closer than half a canopy are the same canopy's)
+    # best first; one vent per canopy (vents closer than 0.7 of a canopy diameter are the same canopy's:
+    # two vents that close would put each canopy over the other's vent)
     found: list[tuple[float, float, float]] = []
     for vent, _ in sorted(candidates_found, key=lambda item: item[1]):
-        if all(np.hypot(vent[0] - f[0], vent[1] - f[1]) > canopy_px / 2 for f in found):
+        if all(np.hypot(vent[0] - f[0], vent[1] - f[1]) > 0.7 * canopy_px for f in found):
             found.append(vent)
     n = len(vehicle.chutes)
     if len(found) < n:
