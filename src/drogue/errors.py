@@ -7,6 +7,8 @@ it on one line and exits non-zero; anything else is a bug and keeps its tracebac
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 
@@ -23,3 +25,23 @@ def validation_message(path: object, error: Any) -> str:
     first = error.errors()[0]
     field = ".".join(str(part) for part in first["loc"]) or "(top level)"
     return f"{path}: field '{field}': {first['msg'].removeprefix('Value error, ')}"
+
+
+def read_yaml_mapping(path: str | os.PathLike, kind: str, form: str) -> dict:
+    """A YAML file's mapping, or one line naming the file: missing, not YAML, or not a mapping.
+
+    ``kind`` names the file in messages ("vehicle file"); ``form`` says what it should be
+    ("a YAML mapping with 'format: drogue.vehicle/1'").
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise DrogueError(f"{path}: {kind} not found") from None
+    except yaml.YAMLError as exc:
+        raise DrogueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(raw, dict):
+        raise DrogueError(f"{path}: a {kind} is {form}")
+    return raw

@@ -31,7 +31,7 @@ import yaml
 from numpy.typing import NDArray
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from drogue.errors import DrogueError, validation_message
+from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 from drogue.timebase import parse_clock
 from drogue.vehicle import Vehicle, load_vehicle
 
@@ -309,16 +309,7 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
 
 def read_scenario_dict(path: str | os.PathLike) -> dict:
     """The scenario file's raw content (a mapping), or a one-line error naming the file."""
-    path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise DrogueError(f"{path}: scenario file not found") from None
-    except yaml.YAMLError as exc:
-        raise DrogueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(raw, dict):
-        raise DrogueError(f"{path}: a scenario file is a YAML mapping with 'format: drogue.scenario/1'")
-    return raw
+    return read_yaml_mapping(path, "scenario file", "a YAML mapping with 'format: drogue.scenario/1'")
 
 
 def apply_overrides(raw: dict, overrides: list[str], source: str | os.PathLike = "") -> dict:
@@ -469,13 +460,8 @@ def read_dispersions(path: str | os.PathLike) -> tuple[list[Dispersion], int]:
     Returns (dispersions, seed).
     """
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise DrogueError(f"{path}: dispersion file not found") from None
-    except yaml.YAMLError:
-        raise DrogueError(f"{path}: not valid YAML") from None
-    if not isinstance(raw, dict) or raw.get("format") != "drogue.dispersions/1":
+    raw = read_yaml_mapping(path, "dispersion file", "a YAML mapping with 'format: drogue.dispersions/1'")
+    if raw.get("format") != "drogue.dispersions/1":
         raise DrogueError(f"{path}: field 'format': must be drogue.dispersions/1")
     items = raw.get("dispersions")
     if not isinstance(items, dict) or not items:

@@ -25,7 +25,7 @@ from typing import Annotated, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from drogue.errors import DrogueError, validation_message
+from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 
 PA1_VEHICLE_FILE = "pa1_vehicle.yaml"
 
@@ -128,18 +128,10 @@ def load_vehicle(path: str | os.PathLike | None = None) -> Vehicle:
     DrogueError
         One line naming the file and the field.
     """
-    import yaml
     from pydantic import ValidationError
 
     path = Path(default_vehicle_path() if path is None else path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise DrogueError(f"{path}: vehicle file not found") from None
-    except yaml.YAMLError:
-        raise DrogueError(f"{path}: not valid YAML") from None
-    if not isinstance(raw, dict):
-        raise DrogueError(f"{path}: a vehicle file is a YAML mapping with 'format: drogue.vehicle/1'")
+    raw = read_yaml_mapping(path, "vehicle file", "a YAML mapping with 'format: drogue.vehicle/1'")
     try:
         model = _vehicle_model().model_validate(raw)
     except ValidationError as exc:
