@@ -219,3 +219,15 @@ def test_simulate_command_writes_a_run_file_the_tracker_tools_read(tmp_path):
     assert (tmp_path / "mc_summary.csv").exists()
     result = CliRunner().invoke(cli, ["simulate", "pa1", "--monte-carlo", "5"])
     assert result.exit_code != 0 and "--monte-carlo N and --disperse FILE go together" in result.output
+
+
+def test_period_and_damping_of_a_known_decaying_oscillation():
+    t = np.arange(0, 6, 0.005)
+    w_n, zeta = 2.0, 0.1
+    y = 3 + 0.4 * t + 10 * np.exp(-zeta * w_n * t) * np.cos(w_n * math.sqrt(1 - zeta**2) * t + 0.3)
+    period = 2 * math.pi / (w_n * math.sqrt(1 - zeta**2))
+    fitted = oscillation_period_and_damping(t, y)
+    assert fitted[0] == pytest.approx(period, rel=1e-6) and fitted[1] == pytest.approx(zeta, rel=1e-4)
+    quick = oscillation_period_and_damping(t, y, refine=False)  # the Monte Carlo summaries' estimate
+    assert quick[0] == pytest.approx(period, rel=0.01) and quick[1] == pytest.approx(zeta, rel=0.2)
+    assert all(math.isnan(v) for v in oscillation_period_and_damping(t, 0.5 * t))

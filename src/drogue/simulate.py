@@ -735,13 +735,25 @@ def oscillation_period_and_damping(time_s: NDArray, signal: NDArray, refine: boo
     t = np.asarray(time_s, float)
     y = np.asarray(signal, float)
     centred = y - np.polyval(np.polyfit(t, y, 1), t)
+    if np.max(np.abs(centred)) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))):
+        return float("nan"), float("nan")  # a straight line: nothing oscillates
     slope = np.diff(centred)
     extrema = np.nonzero(np.signbit(slope[1:]) != np.signbit(slope[:-1]))[0] + 1
     extrema = extrema[np.abs(centred[extrema]) > 0.05 * np.max(np.abs(centred))]
     if extrema.size < 3:
         return float("nan"), float("nan")
-    period = 2 * float(np.mean(np.diff(t[extrema])))
-    decay = -np.polyfit(t[extrema], np.log(np.abs(centred[extrema])), 1)[0]  # sigma = zeta * w_n
+    # each extremum to sub-sample precision by a parabola through its three samples
+    extrema = extrema[(extrema > 0) & (extrema < t.size - 1)]
+    if extrema.size < 3:
+        return float("nan"), float("nan")
+    y0, y1, y2 = centred[extrema - 1], centred[extrema], centred[extrema + 1]
+    curvature = y0 - 2 * y1 + y2
+    shift = np.where(curvature != 0, 0.5 * (y0 - y2) / np.where(curvature != 0, curvature, 1), 0.0)
+    step = float(np.median(np.diff(t)))
+    when = t[extrema] + shift * step
+    peak = np.abs(y1 - 0.25 * (y0 - y2) * shift)
+    period = 2 * float(np.mean(np.diff(when)))
+    decay = -np.polyfit(when, np.log(peak), 1)[0]  # sigma = zeta * w_n
     w_d = 2 * math.pi / period
     zeta = float(decay / math.hypot(decay, w_d))
     if not refine:
