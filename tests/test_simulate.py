@@ -145,8 +145,8 @@ def test_drogue_angles_follow_the_tracker_convention():
 def test_halving_the_step_changes_nothing_that_matters():
     coarse = simulate(load_scenario("pa1"), "two_body")
     fine = simulate(load_scenario("pa1", ["integration.step_s=0.01"]), "two_body")
-    assert np.max(np.abs(coarse.pitch_deg - fine.pitch_deg)) < 2e-3
-    assert np.max(np.abs(coarse.yaw_deg - fine.yaw_deg)) < 2e-3
+    assert np.max(np.abs(coarse.pitch_deg - fine.pitch_deg)) < 2e-4  # measured 6e-5 deg
+    assert np.max(np.abs(coarse.yaw_deg - fine.yaw_deg)) < 2e-4
 
 
 def test_standard_atmosphere():

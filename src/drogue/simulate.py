@@ -650,7 +650,7 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
     for a Monte Carlo)."""
     t = np.asarray(times)
     S = np.moveaxis(np.array(states, dtype=np.float64), 0, -1)  # (components, [N,] steps)
-    O = np.moveaxis(np.array([[o * np.ones_like(states[0][0]) for o in obs] for obs in observed] if vector_obs(observed)
+    O = np.moveaxis(np.array([[o * np.ones_like(states[0][0]) for o in obs] for obs in observed] if _vector_obs(observed)
                              else observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)  # fmt: skip
     alpha, qbar, speed = O[0], O[1], O[2]
     C = len(scenario.chutes)
@@ -671,7 +671,7 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
     return out
 
 
-def vector_obs(observed: list) -> bool:
+def _vector_obs(observed: list) -> bool:
     """Whether the observables are arrays (a Monte Carlo) with some entries still scalars."""
     first = observed[0]
     return any(isinstance(o, np.ndarray) for o in first) and not all(isinstance(o, np.ndarray) for o in first)
