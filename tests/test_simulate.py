@@ -231,3 +231,25 @@ def test_period_and_damping_of_a_known_decaying_oscillation():
     quick = oscillation_period_and_damping(t, y, refine=False)  # the Monte Carlo summaries' estimate
     assert quick[0] == pytest.approx(period, rel=0.01) and quick[1] == pytest.approx(zeta, rel=0.2)
     assert all(math.isnan(v) for v in oscillation_period_and_damping(t, 0.5 * t))
+
+
+@pytest.mark.skipif(__import__("shutil").which("node") is None, reason="node is not installed")
+def test_a_simulated_run_reads_the_same_in_the_independent_typescript_reader(tmp_path):
+    import json
+    import subprocess
+    from pathlib import Path
+
+    from drogue.runfile import provenance
+    from drogue.simulate import write_sim_run
+
+    reader = Path(__file__).parent / "mcap_ts" / "read_summary.mjs"
+    if not (reader.parent / "node_modules" / "@mcap" / "core").is_dir():
+        pytest.fail("tests/mcap_ts has no node_modules: run `npm ci --prefix tests/mcap_ts` (the README's test command does)")
+    sc = load_scenario("pa1")
+    path = tmp_path / "sim.mcap"
+    write_sim_run(path, simulate(sc, "two_body"), sc, provenance())
+    theirs = json.loads(subprocess.run(["node", str(reader), str(path)], capture_output=True, text=True, timeout=60, check=True).stdout)
+    ours = read_run(path)
+    assert {t: v["count"] for t, v in theirs["topics"].items()} == {t: i.message_count for t, i in ours.topics.items()} == {"/drogue/angles": 801, "/sim/state": 801}
+    assert theirs["json_errors"] == 0 and sorted(theirs["attachments"]) == ["scenario.yaml", "vehicle.yaml"]
+    assert "simulation" in theirs["metadata"]
