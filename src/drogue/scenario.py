@@ -55,12 +55,24 @@ def _three(value: list[float]) -> list[float]:
 Vector3 = Annotated[list[Finite], AfterValidator(_three)]
 
 
+def _rows(*columns: str):
+    """A table of rows [columns...]: at least 2 rows, the first column increasing."""
+
+    def check(value: list[list[float]]) -> list[list[float]]:
+        if len(value) < 2 or any(len(row) != len(columns) for row in value):
+            raise ValueError(f"must be at least 2 rows of [{', '.join(columns)}]")
+        if any(b[0] <= a[0] for a, b in zip(value, value[1:])):
+            raise ValueError(f"{columns[0]} must increase")
+        return value
+
+    return Annotated[list[list[Finite]], AfterValidator(check)]
+
+
 class _Capsule(_Strict):
     mass_kg: Positive
     inertia_kg_m2: Annotated[list[Positive], AfterValidator(_three)]
     reference_area_m2: Positive
     reference_length_m: Positive
-
 
 
 class _Aero(_Strict):
@@ -93,7 +105,7 @@ class _Chute(_Strict):
     name: str
     cds_m2: Positive
     wake_q_ratio: Annotated[float, Field(gt=0, le=2, allow_inf_nan=False)] = 1.0
-    cds_fraction_schedule: list[list[Finite]] | None = None
+    cds_fraction_schedule: _rows("time_s", "fraction of cds_m2") | None = None
     mass_kg: Positive = 25.0
     enclosed_air_volume_m3: NonNegative | None = None
     added_mass_coefficient: NonNegative = 1.0
@@ -102,14 +114,9 @@ class _Chute(_Strict):
 
     @field_validator("cds_fraction_schedule")
     @classmethod
-    def _schedule(cls, value: list[list[float]] | None) -> list[list[float]] | None:
-        if value is None:
-            return value
-        if len(value) < 2 or any(len(row) != 2 for row in value):
-            raise ValueError("must be at least 2 rows of [time_s, fraction of cds_m2]")
-        times = [row[0] for row in value]
-        if any(b <= a for a, b in zip(times, times[1:])) or any(row[1] < 0 for row in value):
-            raise ValueError("times must increase and fractions must not be negative")
+    def _fractions(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        if value is not None and any(row[1] < 0 for row in value):
+            raise ValueError("fractions must not be negative")
         return value
 
 
@@ -119,23 +126,10 @@ class _Gust(_Strict):
     velocity_m_s: Vector3
 
 
-
 class _Wind(_Strict):
     velocity_m_s: Vector3 = [0.0, 0.0, 0.0]
-    profile: list[list[Finite]] | None = None
+    profile: _rows("altitude_m", "east_m_s", "north_m_s") | None = None
     gust: _Gust | None = None
-
-
-    @field_validator("profile")
-    @classmethod
-    def _profile(cls, value: list[list[float]] | None) -> list[list[float]] | None:
-        if value is None:
-            return value
-        if len(value) < 2 or any(len(row) != 3 for row in value):
-            raise ValueError("must be at least 2 rows of [altitude_m, east_m_s, north_m_s]")
-        if any(b[0] <= a[0] for a, b in zip(value, value[1:])):
-            raise ValueError("altitudes must increase")
-        return value
 
 
 class _Initial(_Strict):
