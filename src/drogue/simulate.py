@@ -429,37 +429,42 @@ def quaternion_to_matrix(q: NDArray) -> NDArray[np.float64]:
 
 
 def _initial_state(scenarios: list[Scenario], p: _Params, model: str, vector: bool) -> list:
-    rows = []
+    """The state at t = 0 (components; each (N,) for a Monte Carlo), and for ``two_body``
+    each riser's unstretched length: stretched to the trailing distance by the initial drag."""
+    rows, rest_lengths = [], []
     for sc in scenarios:
-        q = initial_attitude(sc.velocity_m_s, sc.wind_m_s if sc.wind_profile is None else _profile_wind(sc), sc.drogue_pitch_deg,
-                             sc.drogue_yaw_deg, sc.roll_deg)  # fmt: skip
+        wind = _wind_at_start(sc)
+        q = initial_attitude(sc.velocity_m_s, wind, sc.drogue_pitch_deg, sc.drogue_yaw_deg, sc.roll_deg)
         row = [0.0, 0.0, sc.altitude_m, *sc.velocity_m_s, *q, *sc.body_rates_rad_s]
         if model == "two_body":
             R = quaternion_to_matrix(q)
-            wind = sc.wind_m_s if sc.wind_profile is None else _profile_wind(sc)
-            for ch in sc.chutes:
+            rho = sc.density_kg_m3 if sc.density_kg_m3 is not None else standard_density(sc.altitude_m)
+            qbar = 0.5 * rho * float(np.linalg.norm(sc.velocity_m_s - wind)) ** 2
+            rests = []
+            for i, ch in enumerate(sc.chutes):
                 attach = np.array([0.0, 0.0, sc.altitude_m]) + R @ ch.attach_point_m
                 v_attach = sc.velocity_m_s + R @ np.cross(sc.body_rates_rad_s, ch.attach_point_m)
                 air = v_attach - wind
-                direction = -air / np.linalg.norm(air)
-                row += [*(attach + ch.trailing_distance_m * direction), *v_attach]
+                row += [*(attach - ch.trailing_distance_m * air / np.linalg.norm(air)), *v_attach]
+                schedule = p.chutes[i].schedule
+                fraction = 1.0 if schedule is None else float(np.interp(0.0, schedule[0], schedule[1]))
+                rest = ch.trailing_distance_m - ch.wake_q_ratio * ch.cds_m2 * fraction * qbar / ch.riser_stiffness_n_per_m
+                if rest <= 0:
+                    raise DrogueError(f"{sc.source}: chutes.{i}: riser_stiffness_n_per_m is too low: the initial drag would "
+                                      "stretch the riser by more than its own length")  # fmt: skip
+                rests.append(rest)
+            rest_lengths.append(rests)
         rows.append(row)
+    for i, rests in enumerate(zip(*rest_lengths)):
+        p.chutes[i].rest_length = np.array(rests) if vector else rests[0]
     state = np.array(rows, dtype=np.float64).T  # (components, N)
-    if model == "two_body":
-        # the riser's unstretched length: stretched to the trailing distance by the initial drag
-        for i, (ch_p, _) in enumerate(zip(p.chutes, scenarios[0].chutes)):
-            rho = np.array([sc.density_kg_m3 if sc.density_kg_m3 is not None else standard_density(sc.altitude_m) for sc in scenarios])
-            speed = np.array([np.linalg.norm(sc.velocity_m_s - (sc.wind_m_s if sc.wind_profile is None else _profile_wind(sc))) for sc in scenarios])
-            fraction = 1.0 if ch_p.schedule is None else float(np.interp(0.0, ch_p.schedule[0], ch_p.schedule[1]))
-            tension = np.array([sc.chutes[i].wake_q_ratio * sc.chutes[i].cds_m2 for sc in scenarios]) * 0.5 * rho * speed**2 * fraction
-            rest = np.array([sc.chutes[i].trailing_distance_m for sc in scenarios]) - tension / np.array([sc.chutes[i].riser_stiffness_n_per_m for sc in scenarios])
-            if np.any(rest <= 0):
-                raise DrogueError(f"{scenarios[0].source}: chutes.{i}: riser_stiffness_n_per_m is too low: the initial drag would stretch the riser beyond twice its length")
-            ch_p.rest_length = rest if vector else float(rest[0])
     return [state[k] for k in range(state.shape[0])] if vector else [float(v) for v in state[:, 0]]
 
 
-def _profile_wind(sc: Scenario) -> NDArray[np.float64]:
+def _wind_at_start(sc: Scenario) -> NDArray[np.float64]:
+    """The wind at the initial altitude (east, north, up), m/s."""
+    if sc.wind_profile is None:
+        return np.asarray(sc.wind_m_s, dtype=float)
     prof = sc.wind_profile
     return np.array([np.interp(sc.altitude_m, prof[:, 0], prof[:, 1]), np.interp(sc.altitude_m, prof[:, 0], prof[:, 2]), sc.wind_m_s[2]])
 
@@ -650,8 +655,8 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
     for a Monte Carlo)."""
     t = np.asarray(times)
     S = np.moveaxis(np.array(states, dtype=np.float64), 0, -1)  # (components, [N,] steps)
-    O = np.moveaxis(np.array([[o * np.ones_like(states[0][0]) for o in obs] for obs in observed] if _vector_obs(observed)
-                             else observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)  # fmt: skip
+    # every observable is a float (one run) or an (N,) array (the equations derive each from the state)
+    O = np.moveaxis(np.array(observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)
     alpha, qbar, speed = O[0], O[1], O[2]
     C = len(scenario.chutes)
     chute = O[3:].reshape((C, 7) + O.shape[1:])  # (C, 7, [N,] steps)
@@ -669,12 +674,6 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
         "chute_force_n": chute[:, 3:6], "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
     }  # fmt: skip
     return out
-
-
-def _vector_obs(observed: list) -> bool:
-    """Whether the observables are arrays (a Monte Carlo) with some entries still scalars."""
-    first = observed[0]
-    return any(isinstance(o, np.ndarray) for o in first) and not all(isinstance(o, np.ndarray) for o in first)
 
 
 def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArray]:
