@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from drogue.camera import Camera, Mounting, corner_ideal_radius, max_border_distortion_px, radial_fold_radius
-from drogue.errors import DrogueError, validation_message
+from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 
 FORMAT = "drogue.camera/1"
 PA1_CAMERA_FILE = "pa1_camera.yaml"
@@ -176,18 +176,7 @@ def read_camera_file(path: str | os.PathLike) -> CameraFile:
         not one) or a distortion that folds back inside the frame.
     """
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise DrogueError(f"{path}: calibration file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DrogueError(f"{path}: cannot read calibration file: {exc}") from None
-    except yaml.YAMLError as exc:
-        where = getattr(exc, "problem_mark", None)
-        line = f" (line {where.line + 1})" if where is not None else ""
-        raise DrogueError(f"{path}: not valid YAML{line}") from None
-    if not isinstance(raw, dict):
-        raise DrogueError(f"{path}: a calibration file is a YAML mapping with 'format: {FORMAT}'")
+    raw = read_yaml_mapping(path, "calibration file", f"a YAML mapping with 'format: {FORMAT}'")
     try:
         model = _CameraFile.model_validate(raw)
     except ValidationError as exc:

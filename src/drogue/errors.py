@@ -40,8 +40,12 @@ def read_yaml_mapping(path: str | os.PathLike, kind: str, form: str) -> dict:
         raw = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise DrogueError(f"{path}: {kind} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DrogueError(f"{path}: cannot read {kind}: {exc}") from None
     except yaml.YAMLError as exc:
-        raise DrogueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        where = getattr(exc, "problem_mark", None)
+        line = f" (line {where.line + 1})" if where is not None else ""
+        raise DrogueError(f"{path}: not valid YAML{line}") from None
     if not isinstance(raw, dict):
         raise DrogueError(f"{path}: a {kind} is {form}")
     return raw
