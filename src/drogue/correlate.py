@@ -118,8 +118,8 @@ class VentGeometry:
         Apparent radius of the inflated canopy, pixels.
     outline_offset_px : (float, float)
         Centre of the vent outline's image minus the image of the vent centre, pixels
-        (perspective and distortion move the one from the other by a few hundredths
-        of a pixel; subtract it from a fitted outline centre).
+        (perspective and distortion move the one from the other, by up to about
+        0.1 px far off the axis; subtract it from a fitted outline centre).
     """
 
     shape: tuple[float, float]
@@ -236,16 +236,17 @@ class VentTracker:
 
         The first sample's uncertainty is unknown (NaN): it is the detector's, not a match's.
         """
-        self._set_keyframe(image, u, v)
+        r = self.settings.template_radius_px + 4
+        self._set_keyframe(_GreyPatch(image, int(u) - r, int(v) - r, int(u) + r + 2, int(v) + r + 2), u, v)
         self._history = [(frame, u, v)]
         self._coasted, self._lost = 0, False
         return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
 
-    def _set_keyframe(self, image: NDArray[np.uint8] | _GreyPatch, u: float, v: float) -> None:
+    def _set_keyframe(self, patch: _GreyPatch, u: float, v: float) -> None:
         r = self.settings.template_radius_px
         size = 2 * r + 1
         x0, y0 = int(np.floor(u)) - r - 2, int(np.floor(v)) - r - 2
-        crop = image.crop(x0, y0, x0 + size + 5, y0 + size + 5) if isinstance(image, _GreyPatch) else grey_crop(image, x0, y0, x0 + size + 5, y0 + size + 5)
+        crop = patch.crop(x0, y0, x0 + size + 5, y0 + size + 5)
         self.keyframe = cv2.getRectSubPix(crop, (size, size), (u - x0, v - y0))
         self._key_score = float("nan")
         gx = cv2.Sobel(self.keyframe, cv2.CV_32F, 1, 0, ksize=3) / 8
