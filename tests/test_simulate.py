@@ -195,6 +195,8 @@ def test_monte_carlo_is_the_single_run_vectorized_and_flags_diverged_runs():
     assert np.all(np.isfinite(mc.fields["effective_pitch_deg"][[0, 2]]))
     np.testing.assert_allclose(mc.fields["pitch_deg"][0], simulate(sc, "legacy").pitch_deg, atol=1e-9)
     assert bool(mc.summary.diverged[1]) and np.isfinite(mc.summary.period_s[0])
+    with pytest.raises(DrogueError, match=r"Monte Carlo: all 2 legacy runs diverged \(run 0: diverged at step \d+"):
+        monte_carlo([load_scenario("pa1", ["aero.cmq_factor=20000"])] * 2, "legacy")
 
 
 def test_simulate_command_writes_a_run_file_the_tracker_tools_read(tmp_path):

@@ -626,8 +626,9 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
     from drogue.timebase import format_clock
 
     if "runs" in summary:
-        console.print(f"{sc.name} / {model}: {runs} runs in {summary['seconds']} s, {summary['diverged']} diverged; "
-                      f"median period {summary['period_s_median']:.3f} s, damping ratio {summary['damping_ratio_median']:.4f}")  # fmt: skip
+        figures = (f"; median period {summary['period_s_median']:.3f} s, damping ratio {summary['damping_ratio_median']:.4f}"
+                   if summary["period_s_median"] is not None else "")  # fmt: skip
+        console.print(f"{sc.name} / {model}: {runs} runs in {summary['seconds']} s, {summary['diverged']} diverged{figures}")
     else:
         console.print(f"{sc.name} / {model}: BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
                       f"{summary['samples']} samples in {summary['seconds']} s; effective pitch {summary['pitch_deg_range'][0]:.1f}.."

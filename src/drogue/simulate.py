@@ -584,6 +584,10 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy") -> MonteCarloR
         times, states, observed, failures = _integrate(state, p, model, first, _Array)
         fields = _assemble(times, states, observed, first, model)
         fields = _resample(fields, first)
+    if len(failures) == len(scenarios):
+        first_failure = failures[min(failures)]
+        raise DrogueError(f"{first.source or first.name}: Monte Carlo: all {len(scenarios)} {model} runs diverged "
+                          f"(run {min(failures)}: {first_failure}); nothing was written")  # fmt: skip
     bet = fields.pop("bet_s")
     fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}  # (runs, ..., T)
     summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
