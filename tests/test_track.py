@@ -55,8 +55,8 @@ def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_fil
         # the attach-point correction the paper left out (limitation 3): tenths of a degree to degrees here,
         # ten to a hundred times the angle accuracy
         assert 0.1 < np.nanmean(angles.attach_correction_deg[c]) < 3.0
-        fb = track.fb_error_px[c]  # the backward pass steps every second frame (TrackOptions.backward_stride)
-        assert np.isfinite(fb).sum() >= fb.size // 2 - 1 and np.nanmax(fb) < 0.3
+        fb = track.fb_error_px[c]  # the backward pass steps every few frames (TrackOptions.backward_stride)
+        assert np.isfinite(fb).sum() >= fb.size // TrackOptions().backward_stride - 1 and np.nanmax(fb) < 0.3
     np.testing.assert_allclose(angles.bet_s, truth.bet_s, atol=1e-9)  # the synthetic film's truth uses the same sync
     effective = angles.effective_pitch_deg - truth.pitch_deg
     assert np.sqrt(np.mean(effective**2)) < 0.015
@@ -263,9 +263,11 @@ def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera
     settings = TrackOptions().settings
     settings = replace(settings, vent_diameter_px=expected_sizes_px(camera, vehicle)[1])
     geometries = [vent_geometry(camera, vehicle, c) for c in range(C)]
-    error = backward_pass(u, v, np.ones((C, F), bool), store.crops, camera.size, settings, geometries, stride=2)
+    stride = TrackOptions().backward_stride
+    error = backward_pass(u, v, np.ones((C, F), bool), store.crops, camera.size, settings, geometries, stride=stride)
     for c in range(C):
         astray, fine = error[c, 30:50], np.r_[error[c, :28], error[c, 52:]]
         measured = astray[np.isfinite(astray)]
-        assert measured.size == 10 and np.all((measured > 1.5) & (measured < 2.5))
+        assert measured.size == 20 // stride and np.all((measured > 1.5) & (measured < 2.5))
+        assert np.isfinite(error[c]).sum() >= F // stride  # kept lock all the way back
         assert np.nanmax(fine) < 0.3

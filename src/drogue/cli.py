@@ -417,13 +417,15 @@ def _track_one(film: str, out: str, calib: str, vehicle: str, options: dict, syn
 @click.option("--undistort", type=click.Choice(["points", "frames"]), default="points", show_default=True,
               help="Undistort the tracked points, or every frame before tracking.")
 @click.option("--image-every", type=int, default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none).")
+@click.option("--image-scale", type=click.FloatRange(0.05, 1.0), default=0.5, show_default=True,
+              help="Size of the stored frames relative to the film's (1: full size).")
 @click.option("--no-forward-backward", is_flag=True, help="Skip the backward drift check.")
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
 @click.option("--jobs", type=int, default=0, help="Films tracked in parallel [default: up to 2].")
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file: Path | None, out_dir: Path,
                   init: tuple[str, ...], film_start: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...],
-                  fps: float | None, undistort: str, image_every: int, no_forward_backward: bool, scale_calibration: bool,
+                  fps: float | None, undistort: str, image_every: int, image_scale: float, no_forward_backward: bool, scale_calibration: bool,
                   jobs: int, as_json: bool) -> None:  # fmt: skip
     """Track both drogue vents on every frame of FILMS (files or globs) into MCAP run files."""
     import concurrent.futures as cf
@@ -442,7 +444,7 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
         from drogue.track import PA1_SYNC
 
         sync_texts = (PA1_SYNC,)
-    options = {"init": _parse_init(init), "undistort": undistort, "image_every": image_every,
+    options = {"init": _parse_init(init), "undistort": undistort, "image_every": image_every, "image_scale": image_scale,
                "film_start_s": _clock(film_start, "--film-start"), "fps": fps,
                "forward_backward": not no_forward_backward, "scale_calibration": scale_calibration}  # fmt: skip
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]

@@ -231,14 +231,18 @@ class VentTracker:
     _grad_energy: tuple[float, float] = (1.0, 1.0)
     _typical_score: float = float("nan")  # running mean of accepted correlations
 
-    def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float) -> Sample:
+    def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
+              previous: tuple[int, float, float] | None = None) -> Sample:  # fmt: skip
         """Begin at a known vent position: the keyframe is cut centred on it (sub-pixel).
 
+        ``previous`` (frame, u, v), a known position on another frame, gives the first
+        step a velocity to predict with (without it the first search is centred on the
+        start: a vent moving 6 px a frame is then missed at a step of 3 frames).
         The first sample's uncertainty is unknown (NaN): it is the detector's, not a match's.
         """
         r = self.settings.template_radius_px + 4
         self._set_keyframe(_GreyPatch(image, int(u) - r, int(v) - r, int(u) + r + 2, int(v) + r + 2), u, v)
-        self._history = [(frame, u, v)]
+        self._history = [(frame, u, v)] if previous is None else [previous, (frame, u, v)]
         self._coasted, self._lost = 0, False
         return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
 

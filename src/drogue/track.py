@@ -27,8 +27,9 @@ import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Literal
+from typing import Callable, Generator, Literal
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -59,6 +60,10 @@ class TrackOptions:
         undistort every frame first and track on the ideal view.
     image_every : int
         Store every Nth frame (JPEG) with the track annotations; 0 stores none.
+    image_scale : float
+        Size of the stored frames relative to the film's (0.5: 960x540 for a 1080p
+        scan, a third of the cost of full size, which would take a quarter of the
+        tracking's time); the annotations are drawn at the same scale.
     film_start_s : float
         Film time of the first frame, s.
     fps : float or None
@@ -68,9 +73,9 @@ class TrackOptions:
         Run the backward pass to measure drift.
     backward_stride : int
         The backward pass steps this many frames at a time (the forward pass steps every
-        frame): 2 halves its cost and still re-tracks every segment end to end, so
+        frame): 4 quarters its cost and still re-tracks every segment end to end, so
         drift and lock-on to the wrong thing still show; the forward-backward
-        disagreement is then reported on every second frame.
+        disagreement is then reported on every fourth frame (50 a second at 200 frames/s).
     scale_calibration : bool
         A film scanned at another resolution than the calibration's is tracked with
         the calibration scaled to it (otherwise it is refused).
@@ -79,11 +84,12 @@ class TrackOptions:
     init: list[tuple[float, float]] | None = None
     undistort: Literal["points", "frames"] = "points"
     image_every: int = 10
+    image_scale: float = 0.5
     film_start_s: float = 0.0
     fps: float | None = None
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     forward_backward: bool = True
-    backward_stride: int = 2
+    backward_stride: int = 4
     scale_calibration: bool = False
 
 
@@ -133,6 +139,11 @@ class TrackedAngles:
     attach_correction_deg: NDArray[np.float64]  # (C, F) angle between camera ray and riser direction
 
 
+#: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
+#: (its outline offset changes by under 0.01 px across one).
+GEOMETRY_CELL_PX = 16
+
+
 def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
     """A function (u, v) -> :class:`~drogue.correlate.VentGeometry` for chute ``c``.
 
@@ -140,11 +151,10 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
     attach point; its rim circle, projected by the camera model, gives the outline's
     shape, and the confluence (the suspension line length in front of it, along the
     riser) its image. ``ideal_pixels``: (u, v) are undistorted pinhole pixels.
-    Evaluations within 8 px of the last one reuse it (the confluence shifted with the
-    vent): along a track that is most frames.
+    It is evaluated once per ``GEOMETRY_CELL_PX`` square cell of the image, at the cell's
+    centre, and reused anywhere in the cell with the confluence shifted with the vent
+    (a vent oscillating under its drogue revisits the same few hundred cells).
     """
-    import cv2
-
     from drogue.camera import normalized_to_pixels, pixels_to_normalized, project_camera_points
     from drogue.correlate import VentGeometry
 
@@ -158,19 +168,17 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
             return normalized_to_pixels(camera, p_c[..., :2] / p_c[..., 2:3])
         return project_camera_points(camera, p_c)
 
-    last: list = [None]  # (u, v, geometry) of the last evaluation: the geometry changes slowly across the image
+    cells: dict[tuple[int, int], VentGeometry] = {}  # the geometry at each cell's centre: it changes slowly across the image
 
     def geometry(u: float, v: float) -> VentGeometry:
-        cached = last[0]
-        if cached is not None and abs(cached[0] - u) < 8.0 and abs(cached[1] - v) < 8.0:
-            g = cached[2]
-            # the confluence moves with the vent; its offset from it changes slowly
-            du, dv = u - cached[0], v - cached[1]
-            return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
-                                range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px)  # fmt: skip
-        result = _evaluate(u, v)
-        last[0] = (u, v, result)
-        return result
+        key = (int(u // GEOMETRY_CELL_PX), int(v // GEOMETRY_CELL_PX))
+        g = cells.get(key)
+        if g is None:
+            g = cells[key] = _evaluate((key[0] + 0.5) * GEOMETRY_CELL_PX, (key[1] + 0.5) * GEOMETRY_CELL_PX)
+        # the confluence moves with the vent; its offset from it changes slowly
+        du, dv = u - (key[0] + 0.5) * GEOMETRY_CELL_PX, v - (key[1] + 0.5) * GEOMETRY_CELL_PX
+        return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
+                            range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px)  # fmt: skip
 
     def _evaluate(u: float, v: float) -> VentGeometry:
         if ideal_pixels:
@@ -267,7 +275,8 @@ def dropped_frames(track: FilmTrack, ratio: float = 1.7, min_step_px: float = 1.
     return found
 
 
-def _annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float) -> dict:
+def _annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float, scale: float = 1.0) -> dict:
+    """``foxglove.ImageAnnotations`` of the vents (film pixels) on an image ``scale`` times the film's size."""
     from drogue.timebase import foxglove_time
 
     colours = {0: (0.1, 1.0, 0.2), 1: (1.0, 0.8, 0.0), 2: (1.0, 0.1, 0.1), 3: (0.2, 0.7, 1.0)}
@@ -279,10 +288,12 @@ def _annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float
             continue
         r, g, b = colours[status]
         # Foxglove's pixel origin is the top-left corner of the top-left pixel: half a pixel from OpenCV's
-        circles.append({"timestamp": stamp, "position": {"x": u + 0.5, "y": v + 0.5}, "diameter": 24.0, "thickness": 2.0,
+        x, y = (u + 0.5) * scale, (v + 0.5) * scale
+        circles.append({"timestamp": stamp, "position": {"x": x, "y": y}, "diameter": 24.0 * scale, "thickness": 2.0,
                         "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0}, "outline_color": {"r": r, "g": g, "b": b, "a": 1.0}})  # fmt: skip
-        texts.append({"timestamp": stamp, "position": {"x": u + 16.5, "y": v - 14.5}, "text": f"{name} {names[status]}", "font_size": 14.0,
-                      "text_color": {"r": r, "g": g, "b": b, "a": 1.0}, "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.5}})  # fmt: skip
+        texts.append({"timestamp": stamp, "position": {"x": x + 16 * scale, "y": y - 15 * scale}, "text": f"{name} {names[status]}",
+                      "font_size": 14.0, "text_color": {"r": r, "g": g, "b": b, "a": 1.0},
+                      "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.5}})  # fmt: skip
     return {"circles": circles, "points": [], "texts": texts}
 
 
@@ -306,8 +317,8 @@ class _CropStore:
         self.crops.append(row)
 
 
-#: Frames per backward-pass segment: each segment is tracked backwards, from its last frame, in a
-#: worker process while the forward pass goes on.
+#: Frames per backward-pass segment: each segment is tracked backwards, from its last frame, a few
+#: steps per frame while the forward pass tracks the next one.
 FB_SEGMENT_FRAMES = 100
 
 
@@ -335,6 +346,17 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
     ndarray, shape (C, n)
         Pixels; NaN where either pass has no measurement (and between strides).
     """
+    steps = _backward_steps(u_px, v_px, measured, crops, size, settings, geometries, stride)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
+                    settings: TrackerSettings, geometries: list | None, stride: int) -> Generator[None, None, NDArray[np.float64]]:  # fmt: skip
+    """:func:`backward_pass` one tracker step at a time: yields after each step, returns the errors."""
     C, n = u_px.shape
     error = np.full((C, n), np.nan)
     for c in range(C):
@@ -359,7 +381,10 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
             written.append(area)
             return full
 
-        tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]))
+        # the forward track's motion into the last frame predicts the first backward step
+        before = int(indices[-2])
+        tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]),
+                      previous=(before, float(u_px[c, before]), float(v_px[c, before])))  # fmt: skip
         error[c, last] = 0.0
         for f in range(last - stride, -1, -stride):
             image = canvas(f)
@@ -368,7 +393,57 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
             sample = tracker.step(image, f)
             if sample.status in (Status.TRACKED, Status.REACQUIRED):
                 error[c, f] = float(np.hypot(sample.u_px - u_px[c, f], sample.v_px - v_px[c, f]))
+            yield
     return error
+
+
+class _BackwardPasses:
+    """The backward pass of each finished segment, run a few steps per forward frame.
+
+    Interleaved with the forward pass in the same thread: the decoder already keeps
+    both cores busy, so a worker process would only add its start-up (a third of a
+    second of imports) and the pickling of the crops; spread evenly over the next
+    segment, the steps never hold up the decoder either.
+    """
+
+    def __init__(self, settings: TrackerSettings, camera: Camera, vehicle: Vehicle, ideal: bool, stride: int):
+        self._geometries = [vent_geometry(camera, vehicle, c, ideal) for c in range(len(vehicle.chutes))]
+        self._settings, self._size, self._stride = settings, camera.size, stride
+        # steps per forward frame: a segment's backward steps done within the next segment
+        self._steps_per_frame = int(np.ceil(len(vehicle.chutes) / stride)) + 1
+        self._pending: list[tuple[int, Generator]] = []
+        self._results: list[tuple[int, NDArray[np.float64]]] = []
+
+    def submit(self, start: int, rows: list, crops: list) -> None:
+        """Queue the segment of ``rows`` (per frame, per chute (u, v, sigma, score, psr, status)) from frame ``start``."""
+        data = np.array(rows, dtype=np.float64)  # (n, C, 6)
+        status = data[:, :, 5].T.astype(np.int64)
+        measured = (status == Status.TRACKED) | (status == Status.REACQUIRED)
+        steps = _backward_steps(data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops), self._size,
+                                self._settings, self._geometries, self._stride)  # fmt: skip
+        self._pending.append((start, steps))
+
+    def advance(self, steps: int | None = None) -> None:
+        """Run a forward frame's share of the pending steps (all of them with ``steps=-1``)."""
+        budget = self._steps_per_frame if steps is None else steps
+        while self._pending and budget != 0:
+            start, generator = self._pending[0]
+            try:
+                next(generator)
+                budget -= 1
+            except StopIteration as done:
+                self._results.append((start, done.value))
+                self._pending.pop(0)
+
+    def collect(self, error: NDArray[np.float64], finish: bool = True) -> NDArray[np.float64]:
+        """Fill ``error`` (C, F) with the segments' results, finishing the pending ones first
+        (or leaving them NaN: ``finish=False``, for a partial run)."""
+        if finish:
+            self.advance(-1)
+        error = error.copy()
+        for start, segment in self._results:
+            error[:, start : start + segment.shape[1]] = segment
+        return error
 
 
 def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,
@@ -410,84 +485,90 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
     trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
     store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
-    backward = _BackwardWorker(settings, camera, vehicle, ideal, options.backward_stride) if options.forward_backward else None
+    backward = _BackwardPasses(settings, camera, vehicle, ideal, options.backward_stride) if options.forward_backward else None
     record = provenance_record or provenance(inputs=[path])
     out_path = Path(out_path)
     partial = ""
-    try:
-        with RunWriter(out_path, record) as run:
-            run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
-            if options.image_every > 0:
-                run.add_topic("/camera/image", "foxglove.CompressedImage")
-                run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
-            if camera.source and Path(camera.source).is_file():
-                run.attach_file(camera.source, name="calibration.yaml")
-            if vehicle.source and Path(vehicle.source).is_file():
-                run.attach_file(vehicle.source, name="vehicle.yaml")
-            started = False
-            try:
-                for frame in reader:
-                    f = frame.index
-                    image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
-                    bet = sync.bet(options.film_start_s + f / fps)
-                    if not started:
-                        run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
-                        starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
-                        starts = [_refine_start(image, u, v, vent_px, t.geometry) for t, (u, v) in zip(trackers, starts)]
-                        samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
-                        started = True
-                    else:
-                        predicted = [t.predict(f) for t in trackers]
-                        geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
-                        samples = []
-                        for c, tracker in enumerate(trackers):
-                            # only a vent measured on the last frame guards its place (a coasting one's
-                            # prediction may run through the other vent)
-                            avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding]
-                            hidden = any(
-                                o != c and geometry[o].range_m < geometry[c].range_m
-                                and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
-                                for o in range(C)
-                            )  # fmt: skip
-                            samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden))
-                    rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
-                    store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
-                    if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
-                        backward.submit(len(rows) - FB_SEGMENT_FRAMES, rows[-FB_SEGMENT_FRAMES:], store.crops)
-                        store.crops = []
-                    if options.image_every > 0 and f % options.image_every == 0:
-                        run.write("/camera/image", bet, compressed_image_message(frame.image, bet, quality=80))
-                        shown = [(n, *_to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
-                        run.write("/camera/annotations", bet, _annotation(shown, bet))
-                    if progress is not None:
-                        progress(f + 1, info.frame_count)
-            except KeyboardInterrupt:
-                partial = "interrupted by the user"
-            finally:
-                reader.close()
-            if reader.report.decode_error and not partial:
-                partial = reader.report.decode_error
-            if not rows:
-                raise DrogueError(partial or f"{path}: no frame could be decoded")
-            track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
-            if backward is not None:
-                if not partial and len(store.crops) >= 3:
-                    backward.submit(len(rows) - len(store.crops), rows[-len(store.crops):], store.crops)
-                track.fb_error_px = backward.collect(track.fb_error_px, cancel=bool(partial))  # the tracker's own pixels
-            if options.undistort == "frames":
-                track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
-            angles = track_angles(track, camera, vehicle, sync)
-            _write_results(run, track, angles, sync, options, camera, vehicle)
-            if partial:
-                run.close(partial_reason=partial)
-    finally:
+    with RunWriter(out_path, record) as run:
+        run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
+        if options.image_every > 0:
+            run.add_topic("/camera/image", "foxglove.CompressedImage")
+            run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
+        if camera.source and Path(camera.source).is_file():
+            run.attach_file(camera.source, name="calibration.yaml")
+        if vehicle.source and Path(vehicle.source).is_file():
+            run.attach_file(vehicle.source, name="vehicle.yaml")
+        started = False
+        try:
+            for frame in reader:
+                f = frame.index
+                image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
+                bet = sync.bet(options.film_start_s + f / fps)
+                if not started:
+                    run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
+                    starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
+                    starts = [_refine_start(image, u, v, vent_px, t.geometry) for t, (u, v) in zip(trackers, starts)]
+                    samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
+                    started = True
+                else:
+                    predicted = [t.predict(f) for t in trackers]
+                    geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
+                    samples = []
+                    for c, tracker in enumerate(trackers):
+                        # only a vent measured on the last frame guards its place (a coasting one's
+                        # prediction may run through the other vent)
+                        avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding]
+                        hidden = any(
+                            o != c and geometry[o].range_m < geometry[c].range_m
+                            and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
+                            for o in range(C)
+                        )  # fmt: skip
+                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden))
+                rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
+                store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
+                if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
+                    backward.submit(len(rows) - FB_SEGMENT_FRAMES, rows[-FB_SEGMENT_FRAMES:], store.crops)
+                    store.crops = []
+                if backward is not None:
+                    backward.advance()
+                if options.image_every > 0 and f % options.image_every == 0:
+                    run.write("/camera/image", bet, compressed_image_message(_preview(frame.image, options.image_scale), bet, quality=80))
+                    shown = [(n, *_to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
+                    run.write("/camera/annotations", bet, _annotation(shown, bet, options.image_scale))
+                if progress is not None:
+                    progress(f + 1, info.frame_count)
+        except KeyboardInterrupt:
+            partial = "interrupted by the user"
+        finally:
+            reader.close()
+        if reader.report.decode_error and not partial:
+            partial = reader.report.decode_error
+        if not rows:
+            raise DrogueError(partial or f"{path}: no frame could be decoded")
+        track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
         if backward is not None:
-            backward.shutdown()
+            if not partial and len(store.crops) >= 3:
+                backward.submit(len(rows) - len(store.crops), rows[-len(store.crops):], store.crops)
+            track.fb_error_px = backward.collect(track.fb_error_px, finish=not partial)  # the tracker's own pixels
+        if options.undistort == "frames":
+            track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
+        angles = track_angles(track, camera, vehicle, sync)
+        _write_results(run, track, angles, sync, options, camera, vehicle)
+        if partial:
+            run.close(partial_reason=partial)
     if partial == "interrupted by the user":
         raise KeyboardInterrupt
     if partial:
         raise DrogueError(f"{partial} ({len(rows)} frames tracked, kept in {out_path}, marked partial)")
     return track, angles
+
+
+def _preview(image: NDArray[np.uint8], scale: float) -> NDArray[np.uint8]:
+    """The frame as stored in the run file: ``scale`` times its size (area-averaged)."""
+    if scale == 1.0:
+        return image
+    size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
 
 
 def _to_film_pixels(camera: Camera, options: TrackOptions, u, v):
@@ -518,79 +599,6 @@ def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, o
         else:
             out.append((fit.u_px, fit.v_px))
     return out
-
-
-class _BackwardWorker:
-    """Runs the backward pass segment by segment in a worker process while the forward pass goes on.
-
-    A plain ``python -c`` child fed pickled segments through a pipe (not a
-    multiprocessing pool: spawning re-imports the caller's main script, and forking
-    beside the decoder thread is unsafe).
-    """
-
-    def __init__(self, settings: TrackerSettings, camera: Camera, vehicle: Vehicle, ideal: bool, stride: int = 1):
-        import pickle
-        import subprocess
-        import sys
-
-        self._pickle = pickle
-        self._process = subprocess.Popen(
-            [sys.executable, "-c", "from drogue.track import _backward_worker_main; _backward_worker_main()"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-        )  # fmt: skip
-        pickle.dump((settings, camera, vehicle, ideal, stride), self._process.stdin)
-        self._starts: list[int] = []
-
-    def submit(self, start: int, rows: list, crops: list) -> None:
-        data = np.array(rows, dtype=np.float64)  # (n, C, 6)
-        status = data[:, :, 5].T.astype(np.int64)
-        measured = (status == Status.TRACKED) | (status == Status.REACQUIRED)
-        self._pickle.dump((start, data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops)), self._process.stdin)
-        self._process.stdin.flush()
-        self._starts.append(start)
-
-    def collect(self, error: NDArray[np.float64], cancel: bool = False) -> NDArray[np.float64]:
-        """Fill ``error`` (C, F) with every segment's result (NaN where a segment failed or was cancelled)."""
-        error = error.copy()
-        try:
-            self._process.stdin.close()
-            if not cancel:
-                for _ in self._starts:
-                    start, segment = self._pickle.load(self._process.stdout)
-                    error[:, start : start + segment.shape[1]] = segment
-        except (EOFError, OSError, self._pickle.UnpicklingError):
-            pass  # the worker died: those segments stay NaN
-        finally:
-            self.shutdown()
-        return error
-
-    def shutdown(self) -> None:
-        if self._process.poll() is None:
-            try:
-                self._process.stdin.close()
-            except OSError:
-                pass
-            try:
-                self._process.wait(timeout=30)
-            except Exception:
-                self._process.kill()
-
-
-def _backward_worker_main() -> None:
-    """The worker's loop: read (settings, camera, vehicle, ideal, stride), then segments until EOF; answer each."""
-    import pickle
-    import sys
-
-    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
-    settings, camera, vehicle, ideal, stride = pickle.load(stdin)
-    geometries = [vent_geometry(camera, vehicle, c, ideal) for c in range(len(vehicle.chutes))]
-    while True:
-        try:
-            start, u, v, measured, crops = pickle.load(stdin)
-        except EOFError:
-            return
-        pickle.dump((start, backward_pass(u, v, measured, crops, camera.size, settings, geometries, stride)), stdout)
-        stdout.flush()
 
 
 def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry) -> tuple[float, float]:
@@ -654,22 +662,20 @@ def _write_results(run, track: FilmTrack, angles: TrackedAngles, sync: Sync, opt
     run.add_topic("/drogue/angles", ANGLES_SCHEMA, schema)
     for name in names:
         run.add_topic(f"/track/{name}", "drogue.VentTrack", track_schema)
-    for f in range(track.frame.size):
-        bet = float(angles.bet_s[f])
-        message = {"bet_s": bet, "pitch_deg": angles.effective_pitch_deg[f], "yaw_deg": angles.effective_yaw_deg[f],
-                   "sigma_pitch_deg": angles.sigma_effective_pitch_deg[f], "sigma_yaw_deg": angles.sigma_effective_yaw_deg[f]}  # fmt: skip
-        for c, name in enumerate(names):
-            message[f"{name}_pitch_deg"] = angles.pitch_deg[c, f]
-            message[f"{name}_yaw_deg"] = angles.yaw_deg[c, f]
-            message[f"{name}_sigma_pitch_deg"] = angles.sigma_pitch_deg[c, f]
-            message[f"{name}_sigma_yaw_deg"] = angles.sigma_yaw_deg[c, f]
-            message[f"{name}_status"] = int(track.status[c, f])
-            run.write(f"/track/{name}", bet, {
-                "bet_s": bet, "frame": int(track.frame[f]), "film_time_s": float(track.film_time_s[f]),
-                "u_px": track.u_px[c, f], "v_px": track.v_px[c, f], "u_ideal_px": angles.u_ideal_px[c, f],
-                "v_ideal_px": angles.v_ideal_px[c, f], "sigma_px": track.sigma_px[c, f], "score": track.score[c, f],
-                "psr": track.psr[c, f], "status": int(track.status[c, f]), "fb_error_px": track.fb_error_px[c, f]})  # fmt: skip
-        run.write("/drogue/angles", bet, message)
+    import pandas as pd
+
+    table = {"bet_s": angles.bet_s, "pitch_deg": angles.effective_pitch_deg, "yaw_deg": angles.effective_yaw_deg,
+             "sigma_pitch_deg": angles.sigma_effective_pitch_deg, "sigma_yaw_deg": angles.sigma_effective_yaw_deg}  # fmt: skip
+    for c, name in enumerate(names):
+        table |= {f"{name}_pitch_deg": angles.pitch_deg[c], f"{name}_yaw_deg": angles.yaw_deg[c],
+                  f"{name}_sigma_pitch_deg": angles.sigma_pitch_deg[c], f"{name}_sigma_yaw_deg": angles.sigma_yaw_deg[c],
+                  f"{name}_status": track.status[c].astype(np.int64)}  # fmt: skip
+        run.write_frame(f"/track/{name}", pd.DataFrame({
+            "bet_s": angles.bet_s, "frame": track.frame.astype(np.int64), "film_time_s": track.film_time_s,
+            "u_px": track.u_px[c], "v_px": track.v_px[c], "u_ideal_px": angles.u_ideal_px[c], "v_ideal_px": angles.v_ideal_px[c],
+            "sigma_px": track.sigma_px[c], "score": track.score[c], "psr": track.psr[c],
+            "status": track.status[c].astype(np.int64), "fb_error_px": track.fb_error_px[c]}))  # fmt: skip
+    run.write_frame("/drogue/angles", pd.DataFrame(table))
     summary = track_summary(track, angles, sync)
     run.add_metadata("sync", {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": summary["sync"]["checks"],
                               "warnings": sync.warnings()})  # fmt: skip
