@@ -39,6 +39,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from drogue.detect import fit_vent_edge
+
 
 class Status(IntEnum):
     """Per-sample track status (stored as these integers in run files)."""
@@ -145,22 +147,24 @@ def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[flo
     """Sub-pixel offset of a 3x3 peak by a least-squares paraboloid; also its curvature (min |eigenvalue|)."""
     if not (0 < x < response.shape[1] - 1 and 0 < y < response.shape[0] - 1):
         return 0.0, 0.0, 0.0
-    z = response[y - 1 : y + 2, x - 1 : x + 2].astype(np.float64)
-    # f = a + b x + c y + d x^2 + e x y + f y^2 on the 3x3 grid (closed form)
-    b = (z[:, 2].sum() - z[:, 0].sum()) / 6
-    c = (z[2, :].sum() - z[0, :].sum()) / 6
-    d = (z[:, 0].sum() + z[:, 2].sum()) / 6 - z[:, 1].sum() / 3
-    f = (z[0, :].sum() + z[2, :].sum()) / 6 - z[1, :].sum() / 3
-    e = (z[0, 0] + z[2, 2] - z[0, 2] - z[2, 0]) / 4
+    (z00, z01, z02), (z10, z11, z12), (z20, z21, z22) = response[y - 1 : y + 2, x - 1 : x + 2].tolist()
+    # f = a + b x + c y + d x^2 + e x y + f y^2 on the 3x3 grid (closed form; plain floats: nine numbers)
+    left, centre_col, right = z00 + z10 + z20, z01 + z11 + z21, z02 + z12 + z22
+    top, centre_row, bottom = z00 + z01 + z02, z10 + z11 + z12, z20 + z21 + z22
+    b = (right - left) / 6
+    c = (bottom - top) / 6
+    d = (left + right) / 6 - centre_col / 3
+    f = (top + bottom) / 6 - centre_row / 3
+    e = (z00 + z22 - z02 - z20) / 4
     det = 4 * d * f - e * e
     if det <= 0 or d >= 0 or f >= 0:
         return 0.0, 0.0, 0.0
     dx = (e * c - 2 * f * b) / det
     dy = (e * b - 2 * d * c) / det
     # eigenvalues of the Hessian [[2d, e], [e, 2f]] (both negative at a maximum): the flatter one
-    mean, spread = d + f, float(np.hypot(d - f, e))
-    curvature = float(min(abs(mean + spread), abs(mean - spread)))
-    return float(np.clip(dx, -1, 1)), float(np.clip(dy, -1, 1)), curvature
+    mean, spread = d + f, math.hypot(d - f, e)
+    curvature = min(abs(mean + spread), abs(mean - spread))
+    return min(1.0, max(-1.0, dx)), min(1.0, max(-1.0, dy)), curvature
 
 
 class _GreyPatch:
@@ -318,7 +322,7 @@ class VentTracker:
         v = cy0 + py + dy + r
         psr = _peak_to_sidelobe(response, px, py, score)
         on_edge = not (0 < px < response.shape[1] - 1 and 0 < py < response.shape[0] - 1)
-        jump = float(np.hypot(u - pu, v - pv))
+        jump = math.hypot(u - pu, v - pv)
         gate = s.gate_px + 2 * self._coasted if len(self._history) >= 2 else float(radius)  # no velocity yet: the window
         if score < s.min_score or psr < s.min_psr or curvature == 0.0 or on_edge or (not self._lost and jump > gate):
             return self._miss(pu, pv)
@@ -326,16 +330,14 @@ class VentTracker:
         # (Cramer-Rao: var = (1 - rho^2) / (N rho^2 G), G the unit-norm template's gradient energy)
         n = self.keyframe.size
         residual_fraction = max(1e-4, 1.0 - score * score)
-        sigma_u = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9))))
-        sigma_v = float(np.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9))))
-        sigma = float(np.hypot(sigma_u, sigma_v) / np.sqrt(2))
+        sigma_u = math.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9)))
+        sigma_v = math.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9)))
+        sigma = math.hypot(sigma_u, sigma_v) / math.sqrt(2)
         if self._lost and np.isfinite(self._typical_score) and score < s.reacquire_score * self._typical_score:
             return self._miss(pu, pv)
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         refined = False
         if s.vent_diameter_px > 0:
-            from drogue.detect import fit_vent_edge
-
             half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
             local = patch.crop(gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
@@ -346,9 +348,9 @@ class VentTracker:
                     extra = {"shape": g.shape, "exclude_toward": (g.confluence_px[0] - gx0, g.confluence_px[1] - gy0)}
                     offset = g.outline_offset_px
                 fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
-                if fit is not None and np.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < s.refine_max_shift_px:
+                if fit is not None and math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < s.refine_max_shift_px:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
-                    sigma = float(np.hypot(sigma, fit.residual_px / np.sqrt(max(fit.inliers, 1)) * 2))
+                    sigma = math.hypot(sigma, fit.residual_px / math.sqrt(max(fit.inliers, 1)) * 2)
                     refined = True
             if not refined and may_be_hidden:
                 # no vent hole where the pattern matched, and the vent may be behind the other

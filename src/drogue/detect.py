@@ -185,7 +185,7 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         moved = math.hypot(ex - cu, ey - cv_)
         cu, cv_ = ex, ey
         fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
-                      residual_px=float(np.sqrt(np.mean(residual[keep] ** 2))), inliers=int(keep.sum()))  # fmt: skip
+                      residual_px=math.sqrt(float(np.dot(residual[keep], residual[keep])) / max(1, int(keep.sum()))), inliers=int(keep.sum()))  # fmt: skip
         if moved < 0.02:
             break
     return fit
@@ -253,24 +253,21 @@ def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
     y = (-points[:, 0] * s + points[:, 1] * c).astype(np.float64) / ratio
     # centre the coordinates (conditioning), then solve the 3x3 normal equations of
     # x^2 + y^2 = p x + q y + r0 in closed form
-    mx, my = float(x.mean()), float(y.mean())
+    mx, my = float(x.sum()) / len(x), float(y.sum()) / len(y)
     x, y = x - mx, y - my
     rho2 = x * x + y * y
+    columns = np.stack([x * x, x * y, y * y, x * rho2, y * rho2, rho2, x, y])  # the sums the normal equations need
     keep = np.ones(len(points), bool)
     for _ in range(3):
-        w = keep.astype(np.float64)
-        sx, sy, n = w @ x, w @ y, float(keep.sum())
-        sxx, sxy, syy = w @ (x * x), w @ (x * y), w @ (y * y)
-        normal = np.array([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]])
-        rhs = np.array([w @ (x * rho2), w @ (y * rho2), w @ rho2])
-        try:
-            p, q, r0 = np.linalg.solve(normal, rhs)
-        except np.linalg.LinAlgError:
+        sxx, sxy, syy, sxr, syr, sr, sx, sy = (columns @ keep.astype(np.float64)).tolist()
+        n = float(keep.sum())
+        p, q, r0 = _solve3([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]], [sxr, syr, sr])
+        if not math.isfinite(p):
             return None
         cx, cy = p / 2, q / 2
         radius = math.sqrt(max(r0 + cx * cx + cy * cy, 1e-9))
         residual = np.hypot(x - cx, y - cy) - radius  # in stretched units; close to pixels for ratio ~ 1
-        spread = max(0.25, 1.25 * float(np.abs(residual[keep]).mean()))
+        spread = max(0.25, 1.25 * float(np.abs(residual[keep]).sum()) / n)
         candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
         if candidate.sum() < 10 or np.array_equal(candidate, keep):
             break
@@ -281,6 +278,20 @@ def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
     ux = cx * c - cy * ratio * s
     uy = cx * s + cy * ratio * c
     return ux, uy, 2 * radius, 2 * radius * ratio, angle, residual, keep
+
+
+def _solve3(a: list[list[float]], b: list[float]) -> tuple[float, float, float]:
+    """The 3x3 linear system a x = b by Cramer's rule on plain floats (NaNs if singular)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    c0, c1, c2 = a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20
+    det = a00 * c0 + a01 * c1 + a02 * c2
+    if det == 0.0 or not math.isfinite(det):
+        return float("nan"), float("nan"), float("nan")
+    b0, b1, b2 = b
+    x0 = (b0 * c0 + a01 * (a12 * b2 - b1 * a22) + a02 * (b1 * a21 - a11 * b2)) / det
+    x1 = (a00 * (b1 * a22 - a12 * b2) + b0 * c1 + a02 * (a10 * b2 - b1 * a20)) / det
+    x2 = (a00 * (a11 * b2 - b1 * a21) + a01 * (b1 * a20 - a10 * b2) + b0 * c2) / det
+    return x0, x1, x2
 
 
 def _ellipse_residual(points: NDArray, cx: float, cy: float, a: float, b: float, angle_deg: float) -> NDArray:

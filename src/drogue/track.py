@@ -140,8 +140,8 @@ class TrackedAngles:
 
 
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
-#: (its outline offset changes by under 0.01 px across one).
-GEOMETRY_CELL_PX = 16
+#: (on the pa1 and harsh films the outline offset then differs from its exact value by 0.01 px at most).
+GEOMETRY_CELL_PX = 32
 
 
 def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
@@ -153,7 +153,7 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
     riser) its image. ``ideal_pixels``: (u, v) are undistorted pinhole pixels.
     It is evaluated once per ``GEOMETRY_CELL_PX`` square cell of the image, at the cell's
     centre, and reused anywhere in the cell with the confluence shifted with the vent
-    (a vent oscillating under its drogue revisits the same few hundred cells).
+    (a vent oscillating under its drogue revisits the same hundred or so cells).
     """
     from drogue.camera import normalized_to_pixels, pixels_to_normalized, project_camera_points
     from drogue.correlate import VentGeometry
@@ -406,11 +406,10 @@ class _BackwardPasses:
     segment, the steps never hold up the decoder either.
     """
 
-    def __init__(self, settings: TrackerSettings, camera: Camera, vehicle: Vehicle, ideal: bool, stride: int):
-        self._geometries = [vent_geometry(camera, vehicle, c, ideal) for c in range(len(vehicle.chutes))]
-        self._settings, self._size, self._stride = settings, camera.size, stride
+    def __init__(self, settings: TrackerSettings, geometries: list, size: tuple[int, int], stride: int):
+        self._settings, self._geometries, self._size, self._stride = settings, geometries, size, stride
         # steps per forward frame: a segment's backward steps done within the next segment
-        self._steps_per_frame = int(np.ceil(len(vehicle.chutes) / stride)) + 1
+        self._steps_per_frame = int(np.ceil(len(geometries) / stride)) + 1
         self._pending: list[tuple[int, Generator]] = []
         self._results: list[tuple[int, NDArray[np.float64]]] = []
 
@@ -485,7 +484,8 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
     trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
     store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
-    backward = _BackwardPasses(settings, camera, vehicle, ideal, options.backward_stride) if options.forward_backward else None
+    # the backward passes share the forward trackers' geometry (and its cache)
+    backward = _BackwardPasses(settings, [t.geometry for t in trackers], camera.size, options.backward_stride) if options.forward_backward else None
     record = provenance_record or provenance(inputs=[path])
     out_path = Path(out_path)
     partial = ""
