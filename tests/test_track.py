@@ -271,3 +271,35 @@ def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera
         assert measured.size == 20 // stride and np.all((measured > 1.5) & (measured < 2.5))
         assert np.isfinite(error[c]).sum() >= F // stride  # kept lock all the way back
         assert np.nanmax(fine) < 0.3
+
+
+def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
+    """Seen through the vent hole, a canopy passing behind darkens it: with ``covers_other`` the hole is left out of the match."""
+    from drogue.correlate import TrackerSettings, VentTracker
+    from drogue.detect import vent_model
+
+    diameter = 10.0
+    rng = np.random.default_rng(3)
+    fabric = np.clip(rng.normal(120, 25, (200, 200)), 0, 255)  # textured fabric around the vent
+    model = vent_model(diameter, size=41)
+    hole = model > 0.9
+
+    def frame(u: int, v: int, hole_level: float) -> np.ndarray:
+        image = fabric.copy()
+        patch = image[80:121, 80:121]
+        patch[model < 0.3] = 30.0  # the dark vent band
+        patch[hole] = hole_level
+        # the canopy (vent and fabric) moved to (u, v)
+        return np.roll(np.clip(image, 0, 255).astype(np.uint8), (v - 100, u - 100), axis=(0, 1))
+
+    settings = TrackerSettings(vent_diameter_px=diameter)
+    outcomes = {}
+    for covers in (False, True):
+        tracker = VentTracker("chute1", settings)
+        tracker.start(frame(100, 100, 250.0), 0, 100.0, 100.0)
+        tracker.step(frame(101, 100, 250.0), 1, covers_other=covers)
+        sample = tracker.step(frame(102, 100, 40.0), 2, covers_other=covers)  # another canopy now behind the hole
+        outcomes[covers] = sample
+    assert outcomes[True].status == Status.TRACKED and abs(outcomes[True].u_px - 102) < 0.3 and abs(outcomes[True].v_px - 100) < 0.3
+    assert outcomes[True].score > 0.9
+    assert outcomes[False].score < outcomes[True].score - 0.2 or outcomes[False].status != Status.TRACKED

@@ -263,6 +263,13 @@ class VentTracker:
         norm = float(np.sqrt((t * t).sum())) or 1.0
         self._grad_energy = (float((gx * gx).sum()) / norm**2, float((gy * gy).sum()) / norm**2)
 
+    def _hole_mask(self) -> NDArray[np.float32]:
+        """The template's weights with the vent hole (and a pixel around it) left out."""
+        size = self.keyframe.shape[0]
+        c = (size - 1) / 2
+        yy, xx = np.mgrid[0:size, 0:size]
+        return (np.hypot(xx - c, yy - c) > self.settings.vent_diameter_px / 2 + 1.0).astype(np.float32)
+
     def predict(self, frame: int) -> tuple[float, float]:
         """Predicted vent position at ``frame`` (constant velocity over the last measurements).
 
@@ -285,7 +292,8 @@ class VentTracker:
         """Measured on the last frame (neither coasting nor lost): its position can guard identities."""
         return self._coasted == 0 and not self._lost
 
-    def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = (), may_be_hidden: bool = False) -> Sample:
+    def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = (), may_be_hidden: bool = False,
+             covers_other: bool = False) -> Sample:  # fmt: skip
         """Track the vent into ``frame``.
 
         ``avoid`` are the other vents' positions (identity guard). ``may_be_hidden``
@@ -310,7 +318,13 @@ class VentTracker:
         margin = max(0, int(np.ceil(s.vent_diameter_px * 1.4)) + 6 - r) + 3
         patch = _GreyPatch(image, x0 - margin, y0 - margin, x1 + margin, y1 + margin)
         window = patch.crop(cx0, cy0, cx1, cy1)
-        response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED)
+        if covers_other and s.vent_diameter_px > 0:
+            # another canopy passes behind this one: seen through the vent hole, it changes the
+            # hole's brightness, so the hole is left out of the match (the fabric around it is ours)
+            response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED, mask=self._hole_mask())
+            np.nan_to_num(response, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
+        else:
+            response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED)
         # identity guard: the other vents' neighbourhoods are not candidates
         for au, av in avoid:
             ax, ay = au - cx0 - r, av - cy0 - r

@@ -513,17 +513,21 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
                 else:
                     predicted = [t.predict(f) for t in trackers]
                     geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
+                    # a vent may be hidden where a nearer canopy covers its predicted place
+                    hidden = [any(
+                        o != c and geometry[o].range_m < geometry[c].range_m
+                        and math.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
+                        for o in range(C)) for c in range(C)]  # fmt: skip
                     samples = []
                     for c, tracker in enumerate(trackers):
                         # only a vent measured on the last frame guards its place (a coasting one's
-                        # prediction may run through the other vent)
-                        avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding]
-                        hidden = any(
-                            o != c and geometry[o].range_m < geometry[c].range_m
-                            and np.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
-                            for o in range(C)
-                        )  # fmt: skip
-                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden))
+                        # prediction may run through the other vent), and not one that may be hidden
+                        # behind this very canopy (its place is then this canopy's fabric, and this
+                        # vent may be a few pixels from it)
+                        avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding and not hidden[o]]
+                        covers = any(hidden[o] and math.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1])
+                                     < geometry[c].canopy_radius_px for o in range(C) if o != c)  # fmt: skip
+                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden[c], covers_other=covers))
                 rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
                 store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
                 if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
