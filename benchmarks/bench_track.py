@@ -1,10 +1,11 @@
 """Tracking accuracy, speed and memory on synthetic films, against their truth and same-run baselines.
 
-    python benchmarks/bench_track.py [--frames 700] [--presets pa1 harsh] [--peers /tmp/peers/bin/python]
+    python benchmarks/bench_track.py [--frames 700] [--presets pa1 harsh] [--repeats 3] [--peers /tmp/peers/bin/python]
 
 For each preset: renders a film with `drogue synth` (in a temporary folder), then
   accuracy : drogue's track (both undistortion modes) scored against the truth
   speed    : end-to-end `track_film` frames/s over decode-only frames/s of the same file, same run
+             (median of --repeats runs, each against the decode-only runs either side of it)
   memory   : peak RSS of a child process tracking the film (streaming: not holding the film)
   peers    : OpenCV CSRT and KCF in their own environment (if --peers gives its python), scored the same way
 Prints one JSON document.
@@ -79,6 +80,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=700)
     parser.add_argument("--presets", nargs="+", default=["pa1", "harsh"])
+    parser.add_argument("--repeats", type=int, default=3, help="end-to-end runs per preset (the ratio is their median)")
     parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
@@ -91,10 +93,18 @@ def main() -> None:
             truth = film.truth
             truth_csv = Path(tmp) / f"{preset}.truth.csv"
             truth.to_csv(truth_csv, index=False)
-            entry: dict = {"decode_only_fps": decode_only_throughput(film_path)}
-            entry["points"] = track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points")
-            entry["decode_only_fps_after"] = decode_only_throughput(film_path)
-            entry["end_to_end_over_decode_only"] = entry["points"]["end_to_end_fps"] / np.mean([entry["decode_only_fps"], entry["decode_only_fps_after"]])
+            # the machine's speed drifts by tens of percent within a minute: each end-to-end run is
+            # divided by the mean of the decode-only runs just before and after it, and the median
+            # of the repetitions is reported with their range
+            decode = [decode_only_throughput(film_path)]
+            runs = []
+            for _ in range(args.repeats):
+                runs.append(track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points"))
+                decode.append(decode_only_throughput(film_path))
+            ratios = [r["end_to_end_fps"] / np.mean(decode[i : i + 2]) for i, r in enumerate(runs)]
+            entry: dict = {"decode_only_fps": decode, "points": runs[0], "end_to_end_fps": [r["end_to_end_fps"] for r in runs]}
+            entry["end_to_end_over_decode_only"] = float(np.median(ratios))
+            entry["end_to_end_over_decode_only_range"] = [float(min(ratios)), float(max(ratios))]
             entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
             entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
             if args.peers:
