@@ -79,6 +79,13 @@ def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, ca
     np.testing.assert_allclose(chute1.bet_s, truth.bet_s, atol=1e-6)
     annotation = run.messages("/camera/annotations")[0]
     assert len(annotation["circles"]) == 2 and "tracked" in annotation["texts"][0]["text"]
+    # the stored frame is half the film's size (the default --image-scale) and the circles are drawn on it
+    from drogue.runfile import decode_compressed_image
+
+    image = decode_compressed_image(run.messages("/camera/image")[0])
+    assert image.shape[:2] == (camera.height_px // 2, camera.width_px // 2)
+    circle = annotation["circles"][0]["position"]
+    assert abs(circle["x"] - (chute1.u_px.iloc[0] + 0.5) / 2) < 1e-6 and abs(circle["y"] - (chute1.v_px.iloc[0] + 0.5) / 2) < 1e-6
     tracking = json.loads(run.metadata["tracking"]["chutes"])
     assert tracking["chute1"]["tracked"] == 80 and tracking["chute1"]["lost"] == 0
     assert json.loads(run.metadata["sync"]["checks"]) == []
