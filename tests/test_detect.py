@@ -6,7 +6,6 @@ from dataclasses import replace
 
 import cv2
 import numpy as np
-import pytest
 
 from drogue import synth
 from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
