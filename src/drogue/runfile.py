@@ -314,12 +314,15 @@ class RunWriter:
             topic=topic, message_encoding="json", schema_id=self._schemas[schema_name], metadata=dict(metadata or {})
         )
 
-    def write(self, topic: str, bet_s: float, message: Mapping[str, Any]) -> None:
-        """Write one JSON message at the given BET (NaN numbers become null)."""
+    def _channel(self, topic: str) -> int:
         try:
-            channel = self._channels[topic]
+            return self._channels[topic]
         except KeyError:
             raise ValueError(f"topic {topic} is not registered: call add_topic first") from None
+
+    def write(self, topic: str, bet_s: float, message: Mapping[str, Any]) -> None:
+        """Write one JSON message at the given BET (NaN numbers become null)."""
+        channel = self._channel(topic)
         log_time = bet_to_log_time_ns(bet_s, self.test_date)
         data = json.dumps(_jsonable(message), allow_nan=False).encode()
         self._writer.add_message(channel_id=channel, log_time=log_time, data=data, publish_time=log_time)
@@ -330,14 +333,8 @@ class RunWriter:
         Numbers are written with 15 decimals (pandas' JSON encoder, 4x faster than
         encoding row by row: a run file holds a few messages per frame).
         """
-        try:
-            channel = self._channels[topic]
-        except KeyError:
-            raise ValueError(f"topic {topic} is not registered: call add_topic first") from None
-        bet = frame[bet_column].to_numpy(dtype=np.float64)
-        if not np.isfinite(bet).all():
-            raise ValueError(f"{topic}: BET must be finite, row {int(np.argmin(np.isfinite(bet)))} has {bet[~np.isfinite(bet)][0]}")
-        log_times = [bet_to_log_time_ns(b, self.test_date) for b in bet.tolist()]
+        channel = self._channel(topic)
+        log_times = [bet_to_log_time_ns(b, self.test_date) for b in frame[bet_column].to_numpy(dtype=np.float64).tolist()]
         lines = frame.to_json(orient="records", lines=True, double_precision=15).splitlines() if len(frame) else []
         for log_time, line in zip(log_times, lines):
             self._writer.add_message(channel_id=channel, log_time=log_time, data=line.encode(), publish_time=log_time)
