@@ -30,6 +30,7 @@ the whole frame), so it costs a small fraction of the decoding.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -167,6 +168,14 @@ def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[flo
     return min(1.0, max(-1.0, dx)), min(1.0, max(-1.0, dy)), curvature
 
 
+@functools.lru_cache(maxsize=8)
+def _hole_mask(size: int, vent_diameter_px: float) -> NDArray[np.float32]:
+    """Weights of a ``size`` square template with the vent hole (and a pixel around it) left out."""
+    c = (size - 1) / 2
+    yy, xx = np.mgrid[0:size, 0:size]
+    return (np.hypot(xx - c, yy - c) > vent_diameter_px / 2 + 1.0).astype(np.float32)
+
+
 class _GreyPatch:
     """One grey conversion of a frame region, serving every crop a step needs inside it."""
 
@@ -263,13 +272,6 @@ class VentTracker:
         norm = float(np.sqrt((t * t).sum())) or 1.0
         self._grad_energy = (float((gx * gx).sum()) / norm**2, float((gy * gy).sum()) / norm**2)
 
-    def _hole_mask(self) -> NDArray[np.float32]:
-        """The template's weights with the vent hole (and a pixel around it) left out."""
-        size = self.keyframe.shape[0]
-        c = (size - 1) / 2
-        yy, xx = np.mgrid[0:size, 0:size]
-        return (np.hypot(xx - c, yy - c) > self.settings.vent_diameter_px / 2 + 1.0).astype(np.float32)
-
     def predict(self, frame: int) -> tuple[float, float]:
         """Predicted vent position at ``frame`` (constant velocity over the last measurements).
 
@@ -321,7 +323,7 @@ class VentTracker:
         if covers_other and s.vent_diameter_px > 0:
             # another canopy passes behind this one: seen through the vent hole, it changes the
             # hole's brightness, so the hole is left out of the match (the fabric around it is ours)
-            response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED, mask=self._hole_mask())
+            response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED, mask=_hole_mask(self.keyframe.shape[0], s.vent_diameter_px))
             np.nan_to_num(response, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
         else:
             response = cv2.matchTemplate(window, self.keyframe, cv2.TM_CCOEFF_NORMED)

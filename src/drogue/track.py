@@ -172,11 +172,12 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
 
     def geometry(u: float, v: float) -> VentGeometry:
         key = (int(u // GEOMETRY_CELL_PX), int(v // GEOMETRY_CELL_PX))
+        cu, cv = (key[0] + 0.5) * GEOMETRY_CELL_PX, (key[1] + 0.5) * GEOMETRY_CELL_PX
         g = cells.get(key)
         if g is None:
-            g = cells[key] = _evaluate((key[0] + 0.5) * GEOMETRY_CELL_PX, (key[1] + 0.5) * GEOMETRY_CELL_PX)
+            g = cells[key] = _evaluate(cu, cv)
         # the confluence moves with the vent; its offset from it changes slowly
-        du, dv = u - (key[0] + 0.5) * GEOMETRY_CELL_PX, v - (key[1] + 0.5) * GEOMETRY_CELL_PX
+        du, dv = u - cu, v - cv
         return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
                             range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px)  # fmt: skip
 
@@ -513,21 +514,18 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
                 else:
                     predicted = [t.predict(f) for t in trackers]
                     geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
-                    # a vent may be hidden where a nearer canopy covers its predicted place
-                    hidden = [any(
-                        o != c and geometry[o].range_m < geometry[c].range_m
-                        and math.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1]) < geometry[o].canopy_radius_px
-                        for o in range(C)) for c in range(C)]  # fmt: skip
+                    # covering[n][c]: canopy n is nearer than vent c and spans its predicted place
+                    covering = [[n != c and geometry[n].range_m < geometry[c].range_m
+                                 and math.hypot(predicted[n][0] - predicted[c][0], predicted[n][1] - predicted[c][1]) < geometry[n].canopy_radius_px
+                                 for c in range(C)] for n in range(C)]  # fmt: skip
+                    hidden = [any(covering[n][c] for n in range(C)) for c in range(C)]
                     samples = []
                     for c, tracker in enumerate(trackers):
                         # only a vent measured on the last frame guards its place (a coasting one's
                         # prediction may run through the other vent), and not one that may be hidden
-                        # behind this very canopy (its place is then this canopy's fabric, and this
-                        # vent may be a few pixels from it)
+                        # (its place is then the nearer canopy's fabric, a few pixels from that vent)
                         avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding and not hidden[o]]
-                        covers = any(hidden[o] and math.hypot(predicted[o][0] - predicted[c][0], predicted[o][1] - predicted[c][1])
-                                     < geometry[c].canopy_radius_px for o in range(C) if o != c)  # fmt: skip
-                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden[c], covers_other=covers))
+                        samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden[c], covers_other=any(covering[c])))
                 rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
                 store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
                 if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
