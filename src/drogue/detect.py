@@ -184,8 +184,9 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
             return None
         moved = math.hypot(ex - cu, ey - cv_)
         cu, cv_ = ex, ey
+        kept = residual[keep]
         fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
-                      residual_px=math.sqrt(float(np.dot(residual[keep], residual[keep])) / max(1, int(keep.sum()))), inliers=int(keep.sum()))  # fmt: skip
+                      residual_px=math.sqrt(float(np.dot(kept, kept)) / max(1, kept.size)), inliers=int(kept.size))  # fmt: skip
         if moved < 0.02:
             break
     return fit
