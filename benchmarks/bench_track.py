@@ -5,6 +5,7 @@
 For each preset: renders a film with `drogue synth` (in a temporary folder), then
   accuracy : drogue's track (both undistortion modes) scored against the truth
   speed    : end-to-end `track_film` frames/s over decode-only frames/s of the same file, same run
+             (decode-only: the faster of OpenCV's default decoder and drogue's reader's settings)
              (median of --repeats runs, each against the decode-only runs either side of it)
   memory   : peak RSS of a child process tracking the film (streaming: not holding the film)
   peers    : OpenCV CSRT and KCF in their own environment (if --peers gives its python), scored the same way
@@ -32,7 +33,7 @@ from drogue import sync as sync_stage  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.track import TrackOptions, track_film  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
-from drogue.video import decode_only_throughput  # noqa: E402
+from drogue.video import DECODER_THREADS, decode_only_throughput  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"
 
@@ -76,6 +77,16 @@ def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
     return int(out_text.strip().splitlines()[-1]) / 1024
 
 
+def decode_baseline(film: Path) -> float:
+    """Decode-only frames/s: the faster of OpenCV's default decoder and the one drogue's reader uses.
+
+    The reader decodes on ``DECODER_THREADS`` threads, which alone is no faster than the
+    default (decoding is CPU-bound) but shares the cores better; the baseline is whichever
+    decodes this file faster at the moment, so the ratio never flatters the pipeline.
+    """
+    return max(decode_only_throughput(film), decode_only_throughput(film, decoder_threads=DECODER_THREADS))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=700)
@@ -96,11 +107,11 @@ def main() -> None:
             # the machine's speed drifts by tens of percent within a minute: each end-to-end run is
             # divided by the mean of the decode-only runs just before and after it, and the median
             # of the repetitions is reported with their range
-            decode = [decode_only_throughput(film_path)]
+            decode = [decode_baseline(film_path)]
             runs = []
             for _ in range(args.repeats):
                 runs.append(track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points"))
-                decode.append(decode_only_throughput(film_path))
+                decode.append(decode_baseline(film_path))
             ratios = [r["end_to_end_fps"] / np.mean(decode[i : i + 2]) for i, r in enumerate(runs)]
             entry: dict = {"decode_only_fps": decode, "points": runs[0], "end_to_end_fps": [r["end_to_end_fps"] for r in runs]}
             entry["end_to_end_over_decode_only"] = float(np.median(ratios))

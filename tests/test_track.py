@@ -45,7 +45,9 @@ def _errors(track, truth: pd.DataFrame, c: int, name: str) -> np.ndarray:
 def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_film, camera, vehicle):
     path, truth = pa1_film
     start = truth.film_time_s.iloc[0]
+    threads = cv2.getNumThreads()
     track, angles = track_film(path, tmp_path / "run.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=start))
+    assert cv2.getNumThreads() == threads  # tracking runs OpenCV single-threaded, and gives the setting back
     for c, chute in enumerate(vehicle.chutes):
         assert track.measured[c].all()
         error = _errors(track, truth, c, chute.name)

@@ -23,6 +23,7 @@ The run file (``<out>/<film>.mcap``) holds:
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from dataclasses import asdict, dataclass, field
@@ -457,6 +458,28 @@ def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Cam
         Resolution different from the calibration's, drogues not found on the
         first frame, or a decoding fault (after the partial run file is written).
     """
+    # OpenCV's thread pool only pays on whole frames: on the tracker's crops (a few thousand
+    # pixels) its workers cost 0.7 ms of CPU per frame more than they save, taken from the decoder
+    with _opencv_threads(None if options.undistort == "frames" else 0):
+        return _track_film(path, out_path, camera, vehicle, sync, options, provenance_record, progress)
+
+
+@contextlib.contextmanager
+def _opencv_threads(threads: int | None) -> Generator[None, None, None]:
+    """OpenCV's own parallelism set to ``threads`` (0: none, the caller's thread only) for a while."""
+    if threads is None:
+        yield
+        return
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
+
+
+def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions,
+                provenance_record: dict | None, progress: Callable[[int, int], None] | None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
     from drogue.runfile import RunWriter, camera_calibration_message, compressed_image_message, provenance
 
     reader = FilmReader(path, fps=options.fps)
