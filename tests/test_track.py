@@ -236,6 +236,21 @@ def test_batch_one_bad_film_fails_alone(tmp_path, pa1_film):
     assert "not a readable video" in summaries["bad.mov"]["error"]
 
 
+def test_a_single_film_shows_its_progress_while_it_is_tracked(tmp_path, pa1_film, monkeypatch):
+    from drogue import cli as cli_module
+
+    path, truth = pa1_film
+    shown = []
+    original = cli_module._BarUpdates.put
+    monkeypatch.setattr(cli_module._BarUpdates, "put", lambda self, report: (shown.append(report), original(self, report)))
+    result = CliRunner().invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--image-every", "0",
+                                      "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    done = [report[1] for report in shown]
+    assert len(done) >= 8 and done == sorted(done) and done[-1] == len(truth)  # every 10 frames, as they are tracked
+    assert all(report[3] > 0 for report in shown)  # with the film's frames/s
+
+
 def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, camera, vehicle):
     from drogue.calibration import camera_file_dict, read_camera_file, write_yaml_atomic
     from drogue.camera import scaled_to

@@ -450,24 +450,22 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
     jobs = jobs or min(2, len(paths))
     results: list[dict] = []
-    manager = mp.Manager()
-    messages = manager.Queue()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[fps]} frames/s"),
                   console=Console(stderr=True), disable=as_json) as bar:  # fmt: skip
         tasks = {str(p): bar.add_task(p.name, total=None, fps="-") for p in paths}
         args = [(str(p), str(out_dir), calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for p in paths]
         if jobs == 1:
+            # in this process: the progress reports update the bar as they come
             for a in args:
-                results.append(_track_one(*a, messages))
-                _drain(messages, bar, tasks, queue_module)
+                results.append(_track_one(*a, _BarUpdates(bar, tasks)))
         else:
-            with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+            with mp.Manager() as manager, cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+                messages = manager.Queue()
                 futures = [pool.submit(_track_one, *a, messages) for a in args]
                 while not all(f.done() for f in futures):
                     _drain(messages, bar, tasks, queue_module, timeout=0.2)
                 results = [f.result() for f in futures]
-        _drain(messages, bar, tasks, queue_module)
-    manager.shutdown()
+                _drain(messages, bar, tasks, queue_module)
     failed = [r for r in results if r["error"]]
     if as_json:
         _print_json(results)
@@ -496,6 +494,17 @@ def _chute_names(results: list[dict]) -> list[str]:
         if not r["error"]:
             return list(r["chutes"])
     return []
+
+
+class _BarUpdates:
+    """Progress reports of a film tracked in this process, straight to its bar (a queue's ``put``)."""
+
+    def __init__(self, bar, tasks: dict):
+        self.bar, self.tasks = bar, tasks
+
+    def put(self, report: tuple[str, int, int, float]) -> None:
+        film, done, total, fps = report
+        self.bar.update(self.tasks[film], completed=done, total=total or None, fps=f"{fps:.0f}")
 
 
 def _drain(messages, bar, tasks, queue_module, timeout: float = 0.0) -> None:
