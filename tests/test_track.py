@@ -16,7 +16,7 @@ from drogue import synth
 from drogue import sync as sync_stage
 from drogue.angles import AngleSeries
 from drogue.cli import cli
-from drogue.correlate import Status
+from drogue.correlate import Status, TrackerSettings
 from drogue.errors import DrogueError
 from drogue.runfile import read_run
 from drogue.track import TrackOptions, track_film
@@ -118,6 +118,40 @@ def test_a_vent_leaving_the_frame_is_flagged_lost_and_reacquired(tmp_path, camer
     error = _errors(track, truth, 1, "chute2")[measured]
     assert error.max() < 2.0  # re-acquired on its own vent
     assert track.measured[0].all()
+
+
+def test_a_vent_coming_back_elsewhere_is_searched_for_where_the_swing_took_it(tmp_path, camera, vehicle):
+    # chute 2 swings out through the right-hand edge and back while the capsule's swing moves both
+    # drogues down the image: it comes back ~120 px from where it left, beyond the lost-vent search
+    bet = 46826.2 + np.arange(0, 0.8, 0.005)
+    t = (bet - bet[0]) / 0.75
+    swing = -25.0 * (bet - bet[0])  # deg of yaw, common to both chutes
+    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))]),
+                         yaw_deg=np.stack([12 + swing, -8 + swing]), chute_names=("chute1", "chute2"), source="swing")  # fmt: skip
+    clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
+    spec = synth.SynthSpec(preset="pa1", frames=150, clock=clock, allow_out_of_frame=True)
+    path, truth = _render(tmp_path, "swing", spec, camera, vehicle, series)
+    out_of_view = ~truth.chute2_vent_in_frame.to_numpy()
+    left, back = np.nonzero(out_of_view)[0][[0, -1]]
+    moved = np.hypot(truth.chute2_u_px[back + 1] - truth.chute2_u_px[left - 1], truth.chute2_v_px[back + 1] - truth.chute2_v_px[left - 1])
+    assert moved > TrackerSettings().reacquire_radius_px + 20  # comes back out of reach of a search where it left
+    track, _ = track_film(path, tmp_path / "swing.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    measured = track.measured[1]
+    assert not measured[out_of_view].any()
+    assert measured[back + 1 : back + 11].any() and measured[back + 11 :].mean() > 0.9  # found again within 10 frames of its return
+    assert _errors(track, truth, 1, "chute2")[measured].max() < 2.0  # on its own vent
+    assert track.measured[0].all()
+
+
+def test_only_a_nearer_canopy_that_is_tracked_covers_a_vent():
+    from drogue.correlate import VentGeometry
+    from drogue.track import covering_matrix
+
+    near, far = (VentGeometry(shape=(1.0, 0.0), confluence_px=(0.0, 0.0), range_m=r, canopy_radius_px=60.0) for r in (31.0, 32.0))
+    positions = [(500.0, 500.0), (530.0, 520.0)]
+    assert covering_matrix([False, False], positions, [near, far]) == [[False, True], [False, False]]
+    assert covering_matrix([True, False], positions, [near, far]) == [[False, False], [False, False]]  # lost: where is it?
+    assert covering_matrix([False, False], [(500.0, 500.0), (600.0, 520.0)], [near, far]) == [[False, False], [False, False]]
 
 
 def test_crossing_canopies_keep_their_identities(tmp_path, camera, vehicle):

@@ -289,6 +289,16 @@ class VentTracker:
     def lost(self) -> bool:
         return self._lost
 
+    def carry(self, du: float, dv: float) -> None:
+        """Move a lost vent's search with the image motion (du, dv) of a vent still tracked, pixels.
+
+        The camera swings with the capsule, which moves both drogues alike in the image: a
+        vent that left the view comes back displaced by that swing, not where it left.
+        """
+        if self._lost:
+            f, u, v = self._history[-1]
+            self._history[-1] = (f, u + du, v + dv)
+
     @property
     def holding(self) -> bool:
         """Measured on the last frame (neither coasting nor lost): its position can guard identities."""

@@ -140,6 +140,9 @@ class TrackedAngles:
     attach_correction_deg: NDArray[np.float64]  # (C, F) angle between camera ray and riser direction
 
 
+#: The statuses of a measured sample.
+MEASURED = (Status.TRACKED, Status.REACQUIRED)
+
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
 #: (on the pa1 and harsh films the outline offset then differs from its exact value by 0.01 px at most).
 GEOMETRY_CELL_PX = 32
@@ -207,6 +210,18 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
                             outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])))  # fmt: skip
 
     return geometry
+
+
+def covering_matrix(lost: list[bool], predicted: list[tuple[float, float]], geometry: list) -> list[list[bool]]:
+    """covering[n][c]: canopy n is nearer than vent c and spans its predicted place (pixels).
+
+    A lost vent's canopy covers nothing: its position is its last measurement carried
+    along (:meth:`~drogue.correlate.VentTracker.carry`), not where its canopy is.
+    """
+    C = len(predicted)
+    return [[n != c and not lost[n] and geometry[n].range_m < geometry[c].range_m
+             and math.hypot(predicted[n][0] - predicted[c][0], predicted[n][1] - predicted[c][1]) < geometry[n].canopy_radius_px
+             for c in range(C)] for n in range(C)]  # fmt: skip
 
 
 def _riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
@@ -393,7 +408,7 @@ def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list
             if image is None or not measured[c, f]:
                 continue
             sample = tracker.step(image, f)
-            if sample.status in (Status.TRACKED, Status.REACQUIRED):
+            if sample.status in MEASURED:
                 error[c, f] = float(np.hypot(sample.u_px - u_px[c, f], sample.v_px - v_px[c, f]))
             yield
     return error
@@ -537,10 +552,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                 else:
                     predicted = [t.predict(f) for t in trackers]
                     geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
-                    # covering[n][c]: canopy n is nearer than vent c and spans its predicted place
-                    covering = [[n != c and geometry[n].range_m < geometry[c].range_m
-                                 and math.hypot(predicted[n][0] - predicted[c][0], predicted[n][1] - predicted[c][1]) < geometry[n].canopy_radius_px
-                                 for c in range(C)] for n in range(C)]  # fmt: skip
+                    covering = covering_matrix([t.lost for t in trackers], predicted, geometry)
                     hidden = [any(covering[n][c] for n in range(C)) for c in range(C)]
                     samples = []
                     for c, tracker in enumerate(trackers):
@@ -549,8 +561,14 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                         # (its place is then the nearer canopy's fabric, a few pixels from that vent)
                         avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding and not hidden[o]]
                         samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden[c], covers_other=any(covering[c])))
+                if rows:
+                    # a lost vent is searched for where the image motion of a vent still measured takes it
+                    moving = [o for o in range(C) if samples[o].status in MEASURED and rows[-1][o][5] in MEASURED]
+                    for tracker in trackers:
+                        if tracker.lost and moving:
+                            tracker.carry(samples[moving[0]].u_px - rows[-1][moving[0]][0], samples[moving[0]].v_px - rows[-1][moving[0]][1])
                 rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
-                store.add(image, [(s.u_px, s.v_px) if s.status in (Status.TRACKED, Status.REACQUIRED) else None for s in samples])
+                store.add(image, [(s.u_px, s.v_px) if s.status in MEASURED else None for s in samples])
                 if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
                     backward.submit(len(rows) - FB_SEGMENT_FRAMES, rows[-FB_SEGMENT_FRAMES:], store.crops)
                     store.crops = []
