@@ -5,7 +5,6 @@
 For each preset: renders a film with `drogue synth` (in a temporary folder), then
   accuracy : drogue's track (both undistortion modes) scored against the truth
   speed    : end-to-end `track_film` frames/s over decode-only frames/s of the same file, same run
-             (decode-only with the reader's decoder settings; OpenCV's default decoder reported beside it)
              (median of --repeats runs, each against the decode-only runs either side of it)
   memory   : peak RSS of a child process tracking the film (streaming: not holding the film)
   peers    : OpenCV CSRT and KCF in their own environment (if --peers gives its python), scored the same way
@@ -33,7 +32,7 @@ from drogue import sync as sync_stage  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.track import TrackOptions, track_film  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
-from drogue.video import DECODER_THREADS, decode_only_throughput  # noqa: E402
+from drogue.video import decode_only_throughput  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"
 
@@ -77,15 +76,6 @@ def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
     return int(out_text.strip().splitlines()[-1]) / 1024
 
 
-def decode_baselines(film: Path) -> tuple[float, float]:
-    """Decode-only frames/s of the film: with drogue's reader's decoder settings, and with OpenCV's defaults.
-
-    The reader decodes on ``DECODER_THREADS`` threads; alone that is no faster than the
-    default (decoding is CPU-bound either way: both are reported, so that can be checked).
-    """
-    return decode_only_throughput(film, decoder_threads=DECODER_THREADS), decode_only_throughput(film)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=700)
@@ -106,19 +96,15 @@ def main() -> None:
             # the machine's speed drifts by tens of percent within a minute: each end-to-end run is
             # divided by the mean of the decode-only runs just before and after it, and the median
             # of the repetitions is reported with their range
-            decode = [decode_baselines(film_path)]
+            decode = [decode_only_throughput(film_path)]
             runs = []
             for _ in range(args.repeats):
                 runs.append(track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points"))
-                decode.append(decode_baselines(film_path))
-            same = [r["end_to_end_fps"] / np.mean([d[0] for d in decode[i : i + 2]]) for i, r in enumerate(runs)]
-            default = [r["end_to_end_fps"] / np.mean([d[1] for d in decode[i : i + 2]]) for i, r in enumerate(runs)]
-            entry: dict = {"decode_only_fps": [d[0] for d in decode], "decode_only_default_decoder_fps": [d[1] for d in decode],
-                           "points": runs[0], "end_to_end_fps": [r["end_to_end_fps"] for r in runs]}  # fmt: skip
-            entry["end_to_end_over_decode_only"] = float(np.median(same))
-            entry["end_to_end_over_decode_only_range"] = [float(min(same)), float(max(same))]
-            entry["end_to_end_over_default_decoder"] = float(np.median(default))
-            entry["end_to_end_over_default_decoder_range"] = [float(min(default)), float(max(default))]
+                decode.append(decode_only_throughput(film_path))
+            ratios = [r["end_to_end_fps"] / np.mean(decode[i : i + 2]) for i, r in enumerate(runs)]
+            entry: dict = {"decode_only_fps": decode, "points": runs[0], "end_to_end_fps": [r["end_to_end_fps"] for r in runs]}
+            entry["end_to_end_over_decode_only"] = float(np.median(ratios))
+            entry["end_to_end_over_decode_only_range"] = [float(min(ratios)), float(max(ratios))]
             entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
             entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
             if args.peers:

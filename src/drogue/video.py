@@ -140,13 +140,6 @@ def probe(path: str | os.PathLike) -> FilmInfo:
     return info
 
 
-#: FFmpeg decoding threads of :class:`FilmReader`. Decoding alone is no faster on 4 threads
-#: than on OpenCV's default (one per core): it is CPU-bound either way. But with the tracker
-#: sharing the cores, 4 frames in flight keep the decoder busy through the tracker's turns,
-#: where 2 leave it waiting (end to end 0.92 vs 0.84 of decode-only under a 1.5 ms/frame load).
-DECODER_THREADS = 4
-
-
 class FilmReader:
     """Decode a film frame by frame, in order, in a background thread.
 
@@ -160,14 +153,10 @@ class FilmReader:
         Frame rate to check timestamps against (default: the container's).
     queue_frames : int
         Decoded frames buffered ahead of the consumer.
-    decoder_threads : int or None
-        FFmpeg's decoding threads (:data:`DECODER_THREADS`; None: OpenCV's default).
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float | None = None, queue_frames: int = 4,
-                 decoder_threads: int | None = DECODER_THREADS):  # fmt: skip
+    def __init__(self, path: str | os.PathLike, fps: float | None = None, queue_frames: int = 4):
         self.info = probe(path)
-        self.decoder_threads = decoder_threads
         self.fps = fps or self.info.fps
         self.report = DecodeReport()
         self._queue: queue.Queue = queue.Queue(maxsize=queue_frames)
@@ -175,7 +164,7 @@ class FilmReader:
         self._thread: threading.Thread | None = None
 
     def _decode(self) -> None:
-        capture = open_capture(self.info.path, self.decoder_threads)
+        capture = cv2.VideoCapture(str(self.info.path))
         previous: NDArray[np.int16] | None = None
         index = 0
         try:
@@ -233,20 +222,11 @@ class FilmReader:
             self._thread = None
 
 
-def open_capture(path: str | os.PathLike, decoder_threads: int | None = None) -> cv2.VideoCapture:
-    """``cv2.VideoCapture`` on a film, with FFmpeg decoding on ``decoder_threads`` threads (None: OpenCV's default)."""
-    if decoder_threads is not None:
-        capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, int(decoder_threads)])
-        if capture.isOpened():
-            return capture
-    return cv2.VideoCapture(str(path))
-
-
-def decode_only_throughput(path: str | os.PathLike, max_frames: int | None = None, decoder_threads: int | None = None) -> float:
-    """Frames per second of ``cv2.VideoCapture.read`` alone on a film (the benchmark baseline)."""
+def decode_only_throughput(path: str | os.PathLike, max_frames: int | None = None) -> float:
+    """Frames per second of plain ``cv2.VideoCapture.read`` on a film (the benchmark baseline)."""
     import time
 
-    capture = open_capture(path, decoder_threads)
+    capture = cv2.VideoCapture(str(path))
     started = time.perf_counter()
     n = 0
     while max_frames is None or n < max_frames:
