@@ -197,12 +197,15 @@ class _GreyPatch:
 
 def _peak_to_sidelobe(response: NDArray[np.float32], x: int, y: int, peak: float) -> float:
     """Peak-to-sidelobe ratio: (peak - mean) / std of the response outside the peak's 5x5 neighbourhood."""
-    near = response[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3].astype(np.float64)
+    near = response[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
     n = response.size - near.size
     if n <= 8:
         return 0.0
-    total = float(response.sum(dtype=np.float64)) - float(near.sum())
-    squares = float(np.square(response, dtype=np.float64).sum()) - float(np.square(near).sum())
+    # sums over the whole response and over the peak's neighbourhood (OpenCV accumulates in double)
+    (all_mean,), (all_std,) = cv2.meanStdDev(response)
+    (near_mean,), (near_std,) = cv2.meanStdDev(near)
+    total = float(all_mean[0]) * response.size - float(near_mean[0]) * near.size
+    squares = (float(all_std[0]) ** 2 + float(all_mean[0]) ** 2) * response.size - (float(near_std[0]) ** 2 + float(near_mean[0]) ** 2) * near.size
     mean = total / n
     std = math.sqrt(max(squares / n - mean * mean, 0.0))
     return float((peak - mean) / (std + 1e-6))
@@ -266,11 +269,12 @@ class VentTracker:
         crop = patch.crop(x0, y0, x0 + size + 5, y0 + size + 5)
         self.keyframe = cv2.getRectSubPix(crop, (size, size), (u - x0, v - y0))
         self._key_score = float("nan")
-        gx = cv2.Sobel(self.keyframe, cv2.CV_32F, 1, 0, ksize=3) / 8
-        gy = cv2.Sobel(self.keyframe, cv2.CV_32F, 0, 1, ksize=3) / 8
-        t = self.keyframe - self.keyframe.mean()
-        norm = float(np.sqrt((t * t).sum())) or 1.0
-        self._grad_energy = (float((gx * gx).sum()) / norm**2, float((gy * gy).sum()) / norm**2)
+        # gradient energy of the zero-mean template over its energy (Sobel / 8: the gradient per pixel)
+        _, deviation = cv2.meanStdDev(self.keyframe)
+        energy = float(deviation[0, 0]) ** 2 * self.keyframe.size or 1.0
+        gx = cv2.norm(cv2.Sobel(self.keyframe, cv2.CV_32F, 1, 0, ksize=3), cv2.NORM_L2SQR) / 64
+        gy = cv2.norm(cv2.Sobel(self.keyframe, cv2.CV_32F, 0, 1, ksize=3), cv2.NORM_L2SQR) / 64
+        self._grad_energy = (gx / energy, gy / energy)
 
     def predict(self, frame: int) -> tuple[float, float]:
         """Predicted vent position at ``frame`` (constant velocity over the last measurements).

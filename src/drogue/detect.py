@@ -136,7 +136,9 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
     x0, y0 = int(round(u)) - reach, int(round(v)) - reach
     if x0 < 0 or y0 < 0 or x0 + 2 * reach + 1 > gray.shape[1] or y0 + 2 * reach + 1 > gray.shape[0]:
         return None
-    window = gray[y0 : y0 + 2 * reach + 1, x0 : x0 + 2 * reach + 1].astype(np.float32)
+    window = gray[y0 : y0 + 2 * reach + 1, x0 : x0 + 2 * reach + 1]
+    if window.dtype != np.float32:
+        window = window.astype(np.float32)
     # a grey closing removes dark features thinner than the structuring element (suspension
     # lines crossing the hole) and keeps the wider vent band and its edge where they are
     window = cv2.morphologyEx(window, cv2.MORPH_CLOSE, _CLOSING)
@@ -164,13 +166,15 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         last = steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1)
         ok = brighter[rows, last] & (hole_ray - band >= 15) & (last + 1 < steps.size)
         if exclude_toward is not None:
+            # left out: the rays within the half-angle of the confluence's direction
             away = math.atan2(exclude_toward[1] - (y0 + cv_), exclude_toward[0] - (x0 + cu))
-            ok &= np.abs((rays.angles - away + np.pi) % (2 * np.pi) - np.pi) > math.radians(exclude_half_angle_deg)
+            ok &= rays.cos * math.cos(away) + rays.sin * math.sin(away) < math.cos(math.radians(exclude_half_angle_deg))
         jj = np.minimum(last, steps.size - 2)
         a_val, b_val = profiles[rows, jj], profiles[rows, jj + 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rad = steps[jj] + step * (a_val - mid) / (a_val - b_val)
-        ok &= np.isfinite(rad)
+        # the edge between samples jj (above mid) and jj + 1 (at or below it) on every kept ray
+        drop = a_val - b_val
+        ok &= drop > 0
+        rad = steps[jj] + step * (a_val - mid) / np.where(ok, drop, np.float32(1))
         if ok.sum() < 12:
             return None
         points = np.empty((int(ok.sum()), 2), np.float32)
@@ -194,7 +198,6 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
 
 @dataclass(frozen=True)
 class _Rays:
-    angles: NDArray[np.float64]
     cos: NDArray[np.float64]
     sin: NDArray[np.float64]
     steps: NDArray[np.float32]
@@ -213,7 +216,7 @@ def _ray_geometry(r: float) -> _Rays:
     step = 0.25
     steps = np.arange(0.2 * r, 2.4 * r, step, dtype=np.float32)
     cos, sin = np.cos(angles), np.sin(angles)
-    return _Rays(angles=angles, cos=cos, sin=sin, steps=steps, step=step,
+    return _Rays(cos=cos, sin=sin, steps=steps, step=step,
                  dx=(cos[:, None] * steps[None, :]).astype(np.float32), dy=(sin[:, None] * steps[None, :]).astype(np.float32),
                  index=np.arange(steps.size)[None, :], first_band=int(np.argmax(steps > 0.7 * r)), inside=max(1, int(np.sum(steps < r))))  # fmt: skip
 

@@ -329,7 +329,8 @@ class _CropStore:
                 row.append(None)
                 continue
             x0, y0 = int(round(pos[0])) - self.half, int(round(pos[1])) - self.half
-            crop = grey_crop(image, x0, y0, x0 + 2 * self.half + 1, y0 + 2 * self.half + 1).astype(np.uint8)
+            crop = image[max(0, y0) : y0 + 2 * self.half + 1, max(0, x0) : x0 + 2 * self.half + 1]
+            crop = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY) if crop.ndim == 3 else crop.copy()
             row.append((max(0, x0), max(0, y0), crop))
         self.crops.append(row)
 
