@@ -52,6 +52,10 @@ class Status(IntEnum):
     REACQUIRED = 3
 
 
+#: The statuses of a measured sample (the others are only predicted).
+MEASURED = (Status.TRACKED, Status.REACQUIRED)
+
+
 @dataclass(frozen=True)
 class TrackerSettings:
     """Tuning of :class:`VentTracker` (pixels are distorted image pixels).

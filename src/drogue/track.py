@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
-from drogue.correlate import Status, TrackerSettings, VentTracker, grey_crop
+from drogue.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
 from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
 from drogue.errors import DrogueError
 from drogue.sync import Sync
@@ -118,7 +118,7 @@ class FilmTrack:
     @property
     def measured(self) -> NDArray[np.bool_]:
         """(C, F): the vent was measured (tracked or re-acquired)."""
-        return (self.status == Status.TRACKED) | (self.status == Status.REACQUIRED)
+        return np.isin(self.status, MEASURED)
 
 
 @dataclass
@@ -139,9 +139,6 @@ class TrackedAngles:
     sigma_effective_yaw_deg: NDArray[np.float64]
     attach_correction_deg: NDArray[np.float64]  # (C, F) angle between camera ray and riser direction
 
-
-#: The statuses of a measured sample.
-MEASURED = (Status.TRACKED, Status.REACQUIRED)
 
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
 #: (on the pa1 and harsh films the outline offset then differs from its exact value by 0.01 px at most).
@@ -435,7 +432,7 @@ class _BackwardPasses:
         """Queue the segment of ``rows`` (per frame, per chute (u, v, sigma, score, psr, status)) from frame ``start``."""
         data = np.array(rows, dtype=np.float64)  # (n, C, 6)
         status = data[:, :, 5].T.astype(np.int64)
-        measured = (status == Status.TRACKED) | (status == Status.REACQUIRED)
+        measured = np.isin(status, MEASURED)
         steps = _backward_steps(data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops), self._size,
                                 self._settings, self._geometries, self._stride)  # fmt: skip
         self._pending.append((start, steps))
@@ -562,12 +559,12 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                         # (its place is then the nearer canopy's fabric, a few pixels from that vent)
                         avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding and not hidden[o]]
                         samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden[c], covers_other=any(covering[c])))
-                if rows:
-                    # a lost vent is searched for where the image motion of a vent still measured takes it
-                    moving = [o for o in range(C) if samples[o].status in MEASURED and rows[-1][o][5] in MEASURED]
+                # a lost vent is searched for where the image motion of a vent still measured takes it
+                moving = [o for o in range(C) if rows and samples[o].status in MEASURED and rows[-1][o][5] in MEASURED]
+                if moving:
+                    du, dv = samples[moving[0]].u_px - rows[-1][moving[0]][0], samples[moving[0]].v_px - rows[-1][moving[0]][1]
                     for tracker in trackers:
-                        if tracker.lost and moving:
-                            tracker.carry(samples[moving[0]].u_px - rows[-1][moving[0]][0], samples[moving[0]].v_px - rows[-1][moving[0]][1])
+                        tracker.carry(du, dv)  # only moves the lost ones
                 rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
                 store.add(image, [(s.u_px, s.v_px) if s.status in MEASURED else None for s in samples])
                 if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
