@@ -250,6 +250,7 @@ class VentTracker:
     _lost: bool = False
     _grad_energy: tuple[float, float] = (1.0, 1.0)
     _typical_score: float = float("nan")  # running mean of accepted correlations
+    _settling: int = 0  # frames left in which a re-acquired vent's fit may move its match further
 
     def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
               previous: tuple[int, float, float] | None = None) -> Sample:  # fmt: skip
@@ -265,6 +266,23 @@ class VentTracker:
         self._history = [(frame, u, v)] if previous is None else [previous, (frame, u, v)]
         self._coasted, self._lost = 0, False
         return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
+
+    def reacquire(self, image: NDArray[np.uint8], frame: int, u: float, v: float, sigma_px: float) -> Sample:
+        """Take a lost vent up again where a detector found it: a new keyframe there.
+
+        The keyframe of a vent lost for long no longer matches it (the canopy turns, its
+        scale and lighting change), so the search of :meth:`step` cannot find it again;
+        :func:`drogue.detect.find_vents_by_gores` can. ``sigma_px`` is the detector's
+        uncertainty.
+        """
+        self.start(image, frame, u, v)
+        self._settling = 10
+        return Sample(u, v, sigma_px, float("nan"), float("nan"), Status.REACQUIRED)
+
+    @property
+    def frames_missed(self) -> int:
+        """Frames since the vent was last measured (0 while it is tracked)."""
+        return self._coasted
 
     def _set_keyframe(self, patch: _GreyPatch, u: float, v: float) -> None:
         r = self.settings.template_radius_px
@@ -382,7 +400,10 @@ class VentTracker:
                     extra = {"shape": g.shape, "exclude_toward": (g.confluence_px[0] - gx0, g.confluence_px[1] - gy0)}
                     offset = g.outline_offset_px
                 fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
-                if fit is not None and math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < s.refine_max_shift_px:
+                # just after a re-acquisition the keyframe may be cut a few pixels off the vent (the
+                # detector's scatter): the fit may move the match further, until it is back on the vent
+                reach = s.refine_max_shift_px if self._settling == 0 else max(s.refine_max_shift_px, 4.0)
+                if fit is not None and math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < reach:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
                     sigma = math.hypot(sigma, fit.residual_px / math.sqrt(max(fit.inliers, 1)) * 2)
                     refined = True
@@ -392,6 +413,7 @@ class VentTracker:
                 return self._miss(pu, pv)
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
+        self._settling = max(0, self._settling - 1)
         self._typical_score = float(score) if not np.isfinite(self._typical_score) else 0.9 * self._typical_score + 0.1 * float(score)
         if refined:
             self._set_keyframe(patch, u, v)

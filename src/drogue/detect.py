@@ -318,6 +318,217 @@ def texture_map(gray: NDArray[np.uint8], scale: int, canopy_diameter_px: float) 
     return energy
 
 
+@dataclass(frozen=True)
+class GoreVent:
+    """A vent found where the canopy's gores converge (:func:`find_vents_by_gores`).
+
+    Attributes
+    ----------
+    u_px, v_px : float
+        The point the gore edges converge on, distorted pixels (about 1 px from the vent
+        centre: the fabric's colour is sampled at half resolution by the film's encoding).
+    votes : float
+        Peak of the gore-line vote accumulator (about one vote per gore-edge pixel that
+        points at the vent).
+    radial_fraction : float
+        Share of the gore-edge strength within 0.12-0.75 canopy radii that points at the
+        vent (within 11.5 deg): about 0.6 on a vent, 0.35 elsewhere.
+    coverage : float
+        Share of the 12 sectors around it that hold such radial edges (0..1).
+    """
+
+    u_px: float
+    v_px: float
+    votes: float
+    radial_fraction: float
+    coverage: float
+
+
+def fabric_contrast(bgr: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """The coloured gores' contrast against the sky and clouds, levels (0 on sky and cloud).
+
+    Red minus blue, less a margin: the sky is blue (negative), clouds are white (a few
+    levels at most), the coloured (orange) gores tens of levels above both. Film grain,
+    which is in the luminance, cancels out; that is what makes this map usable in grain
+    too heavy for the grey image.
+    """
+    b, _, r = cv2.split(bgr)
+    contrast = cv2.subtract(r, b, dtype=cv2.CV_32F)
+    return cv2.max(contrast - np.float32(8.0), 0.0)
+
+
+def _gore_edges(bgr: NDArray[np.uint8], blur_px: float, closing: NDArray[np.uint8]) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+    # a closing removes the suspension lines crossing the gores (thin and dark: they run to the
+    # confluence, not to the vent) and keeps the edges between gores
+    contrast = cv2.morphologyEx(fabric_contrast(bgr), cv2.MORPH_CLOSE, closing)
+    contrast = cv2.GaussianBlur(contrast, (0, 0), blur_px)
+    gx = cv2.Sobel(contrast, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(contrast, cv2.CV_32F, 0, 1, ksize=3)
+    return gx, gy, cv2.magnitude(gx, gy)
+
+
+_LINE_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+#: Sobel magnitude (3x3, levels x 8 per pixel) above which a gore edge takes part.
+_GORE_EDGE = 30.0
+
+
+def _converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: float, iterations: int = 10) -> GoreVent | None:
+    """Refine a vent guess to the point its gore edges converge on (least squares on full pixels).
+
+    Each gore edge is a line through the apex; the point closest to all edge lines within
+    0.12-0.75 canopy radii of the current estimate (Cauchy-weighted, so edges that do not
+    point at it, the rim and another canopy's gores, count little) is the next estimate.
+    """
+    radius = canopy_px / 2
+    half = int(radius * 0.8) + 3
+    h, w = image.shape[:2]
+    x0, y0 = max(0, int(u) - half), max(0, int(v) - half)
+    x1, y1 = min(w, int(u) + half + 1), min(h, int(v) + half + 1)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    gx, gy, magnitude = _gore_edges(image[y0:y1, x0:x1], 1.2, _LINE_CLOSING)
+    ys, xs = np.nonzero(magnitude > _GORE_EDGE)
+    if xs.size < 50:
+        return None
+    m = magnitude[ys, xs].astype(np.float64)
+    nx, ny = gx[ys, xs] / m, gy[ys, xs] / m
+    xs, ys = xs.astype(np.float64), ys.astype(np.float64)
+    offset = nx * xs + ny * ys  # each edge line: nx x + ny y = offset
+    cu, cv_ = u - x0, v - y0
+    for i in range(iterations):
+        rho = np.hypot(xs - cu, ys - cv_)
+        distance = nx * cu + ny * cv_ - offset
+        scale = 3.0 if i < 3 else 1.5
+        weight = m * ((rho > 0.12 * radius) & (rho < 0.75 * radius)) / (1 + (distance / scale) ** 2)
+        a11, a12, a22 = np.dot(weight, nx * nx), np.dot(weight, nx * ny), np.dot(weight, ny * ny)
+        b1, b2 = np.dot(weight, nx * offset), np.dot(weight, ny * offset)
+        det = a11 * a22 - a12 * a12
+        if det <= 1e-9:
+            return None
+        nu, nv = (a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det
+        moved = math.hypot(nu - cu, nv - cv_)
+        cu, cv_ = nu, nv
+        if moved < 0.01:
+            break
+    dx, dy = xs - cu, ys - cv_
+    rho = np.hypot(dx, dy)
+    inside = (rho > 0.12 * radius) & (rho < 0.75 * radius)
+    radial = inside & (np.abs(nx * dx + ny * dy) < 0.2 * np.maximum(rho, 1e-3))
+    total = float(m[inside].sum())
+    if total <= 0:
+        return None
+    sectors = np.unique(((np.arctan2(dy[radial], dx[radial]) + np.pi) / (2 * np.pi) * 12).astype(int) % 12).size
+    return GoreVent(u_px=x0 + cu, v_px=y0 + cv_, votes=0.0, radial_fraction=float(m[radial].sum()) / total, coverage=sectors / 12)
+
+
+def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, int], canopy_px: float,
+                        vent_px: float, max_vents: int = 4) -> list[GoreVent]:  # fmt: skip
+    """Vents in a region of a colour frame, found where the canopies' gore edges converge.
+
+    The edges between coloured and white gores run straight to the vent. On a half-size
+    copy of :func:`fabric_contrast` every edge pixel votes along its edge line, 0.12 to
+    0.75 canopy radii either side; the vote peaks are refined on the full-size frame by
+    :func:`_converge_on_gores`. This finds vents the grey image cannot show, under grain
+    that buries the vent hole, and it needs no template, so it finds a vent again after
+    its canopy has turned. A grey (monochrome) film has no fabric colour: nothing is found.
+
+    Parameters
+    ----------
+    image : ndarray, shape (height, width, 3), uint8
+        BGR frame.
+    region : (x0, y0, x1, y1)
+        Pixels to search (clipped to the frame).
+    canopy_px, vent_px : float
+        Apparent canopy and vent diameters, pixels.
+    max_vents : int
+        Vote peaks tried, strongest first.
+
+    Returns
+    -------
+    list of GoreVent
+        Best (largest radial fraction) first, one per 1.5 vent diameters.
+    """
+    if image.ndim != 3:
+        return []
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = max(0, region[0]), max(0, region[1]), min(w, region[2]), min(h, region[3])
+    scale = 2 if (x1 - x0) * (y1 - y0) <= 640 * 640 else 4  # votes on a half (a quarter) size copy
+    if (x1 - x0) // scale < 16 or (y1 - y0) // scale < 16:
+        return []
+    small = cv2.resize(image[y0:y1, x0:x1], ((x1 - x0) // scale, (y1 - y0) // scale), interpolation=cv2.INTER_AREA)
+    gx, gy, magnitude = _gore_edges(small, 0.8, _CLOSING)
+    ys, xs = np.nonzero(magnitude > _GORE_EDGE)
+    if xs.size == 0:
+        return []
+    m = magnitude[ys, xs]
+    ex, ey = -gy[ys, xs] / m, gx[ys, xs] / m  # along each edge
+    sh, sw = magnitude.shape
+    radius = canopy_px / 2 / scale
+    reach = np.arange(0.12 * radius, 0.75 * radius, 1.0, dtype=np.float32)
+    reach = np.concatenate([reach, -reach])
+    px = np.rint(xs[:, None] + ex[:, None] * reach).astype(np.int32)
+    py = np.rint(ys[:, None] + ey[:, None] * reach).astype(np.int32)
+    inside = (px >= 0) & (px < sw) & (py >= 0) & (py < sh)
+    votes = np.bincount((py * sw + px)[inside], minlength=sh * sw).astype(np.float32).reshape(sh, sw)
+    votes = cv2.GaussianBlur(votes, (0, 0), 1.0)
+    found: list[GoreVent] = []
+    separation = 1.5 * vent_px
+    for _ in range(max_vents):
+        _, peak, _, (qx, qy) = cv2.minMaxLoc(votes)
+        if peak <= 0:
+            break
+        cv2.circle(votes, (qx, qy), max(1, int(separation / scale)), 0.0, -1)
+        vent = _converge_on_gores(image, x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2, canopy_px)
+        if vent is None or not (x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1):
+            continue
+        if all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > separation for f in found):
+            found.append(GoreVent(vent.u_px, vent.v_px, float(peak), vent.radial_fraction, vent.coverage))
+    return sorted(found, key=lambda f: -f.radial_fraction)
+
+
+def riser_darkness(gray: NDArray, u: float, v: float, canopy_px: float, directions_deg: list[float]) -> list[float]:
+    """How dark the image is along given directions from a vent, against its surroundings.
+
+    The riser runs from the suspension lines' confluence (in front of the vent, seen from
+    the capsule) to its attach point, so it crosses the canopy's image from the vent
+    toward the image of the confluence, which is different for each chute (the attach
+    points are either side of the capsule): a dark band along one chute's direction and
+    not along the other's tells which chute a vent is. Mean brightness along 120
+    directions, 0.15 to 0.7 canopy radii out, smoothed over 15 deg; the darkness of a
+    direction is the median of those less its own.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (height, width)
+        Grey frame.
+    u, v : float
+        The vent, pixels.
+    canopy_px : float
+        Apparent canopy diameter, pixels.
+    directions_deg : list of float
+        atan2(dv, du) of each direction, degrees (image axes: v down).
+
+    Returns
+    -------
+    list of float
+        Darkness along each direction, grey levels (about 50 on a riser, 0 on fabric).
+    """
+    angles, radii = _riser_rays(round(canopy_px / 2, 1))
+    xs = (np.float32(u) + np.cos(angles)[:, None] * radii).astype(np.float32)
+    ys = (np.float32(v) + np.sin(angles)[:, None] * radii).astype(np.float32)
+    source = gray if gray.dtype == np.float32 else gray.astype(np.float32)
+    profile = cv2.remap(source, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).mean(axis=1)
+    smooth = np.convolve(np.r_[profile[-2:], profile, profile[:2]], np.ones(5) / 5, "valid")
+    level = float(np.median(smooth))
+    step = 360.0 / angles.size
+    return [level - float(smooth[int(round((d % 360.0) / step)) % angles.size]) for d in directions_deg]
+
+
+@functools.lru_cache(maxsize=8)
+def _riser_rays(radius_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    return np.radians(np.arange(0.0, 360.0, 3.0)), np.arange(0.15 * radius_px, 0.7 * radius_px, 1.0)
+
+
 def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, frame: int = 0) -> list[VentDetection]:
     """Find every chute's vent in a frame, in vehicle order.
 

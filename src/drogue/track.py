@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
 from drogue.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
-from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
+from drogue.detect import expected_sizes_px, find_drogues, find_vents_by_gores, fit_vent_edge, riser_darkness
 from drogue.errors import DrogueError
 from drogue.sync import Sync
 from drogue.vehicle import Vehicle
@@ -460,6 +460,131 @@ class _BackwardPasses:
         return error
 
 
+class Reacquisition:
+    """Finds lost vents again by their gores, with the identity told by the riser.
+
+    A vent lost for more than a few frames cannot be found by its keyframe (the canopy has
+    turned). Every frame, around where a lost vent is predicted (carried with the other
+    vent's image motion, the search growing with the time lost), the vents of
+    :func:`~drogue.detect.find_vents_by_gores` are candidates if
+
+    * their gores clearly converge (``min_radial_fraction``, ``min_coverage``),
+    * they are not near a vent that is being tracked (half a canopy diameter),
+    * their riser points the way this chute's riser would from there, within
+      ``max_riser_error_deg``, and closer to it than to any other chute's: each chute's
+      riser runs toward its own attach point, so the two chutes' directions differ by
+      30-100 deg, and a vent cannot be taken for the other chute's even when both
+      are lost;
+
+    and one is taken when it has been found on ``confirm_frames`` frames, each within
+    ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
+    ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
+    waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
+    started there, when the fit lands within 3 px; else the gores' convergence point.
+    """
+
+    min_radial_fraction: float = 0.55
+    min_coverage: float = 0.6
+    min_riser_darkness: float = 20.0
+    riser_ratio: float = 0.4
+    confirm_frames: int = 3
+    confirm_px: float = 12.0
+    confirm_misses: int = 2
+    confirmed_misses: int = 8
+    growth_px_per_frame: float = 6.0
+    #: scatter of the gores' convergence point about the vent, pixels (measured on the harsh preset)
+    gore_sigma_px: float = 2.0
+
+    def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float):
+        self._trackers = trackers
+        self._canopy_px = expected_sizes_px(camera, vehicle)[0]
+        self._vent_px = vent_px
+        # per chute, the candidate awaiting confirmation: (u, v, du, dv, frames found, frames missed since)
+        self._pending: list[tuple[float, float, float, float, int, int] | None] = [None] * len(trackers)
+
+    def carry(self, du: float, dv: float) -> None:
+        """Move the candidates awaiting confirmation with the image motion of a tracked vent."""
+        self._pending = [None if p is None else (p[0] + du, p[1] + dv, *p[2:]) for p in self._pending]
+
+    def search(self, image: NDArray[np.uint8], frame: int, samples: list) -> list:
+        """Replace the samples of lost vents found again by re-acquired ones (``samples`` per chute)."""
+        trackers, C = self._trackers, len(self._trackers)
+        lost = [c for c in range(C) if trackers[c].lost and samples[c].status == Status.LOST]
+        if not lost:
+            return samples
+        held = [(s.u_px, s.v_px) for s in samples if s.status in MEASURED]
+        regions = {}
+        for c in lost:
+            pu, pv = trackers[c].predict(frame)
+            reach = trackers[c].settings.reacquire_radius_px + self._canopy_px / 2 + self.growth_px_per_frame * trackers[c].frames_missed
+            regions[c] = (pu - reach, pv - reach, pu + reach, pv + reach)
+        # one detection over all the lost vents' regions
+        union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
+        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px, self._vent_px, max_vents=3 * C)
+                      if g.radial_fraction >= self.min_radial_fraction and g.coverage >= self.min_coverage
+                      and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px / 2 for u, v in held)]  # fmt: skip
+        gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
+        says = [self._riser_says(gray, g.u_px, g.v_px) for g in candidates]
+        confirmed: dict[int, tuple[float, float]] = {}
+        for c in lost:
+            x0, y0, x1, y1 = regions[c]
+            found = [g for g, chute in zip(candidates, says) if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1]
+            pending = self._pending[c]
+            if pending is None:
+                self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
+            else:
+                # the candidate's own motion predicts it (vents move up to ~10 px a frame)
+                pu, pv, du, dv, hits, misses = pending
+                near = [g for g in found if math.hypot(g.u_px - pu - du, g.v_px - pv - dv) < self.confirm_px]
+                if near:
+                    g = near[0]
+                    self._pending[c] = (g.u_px, g.v_px, g.u_px - pu, g.v_px - pv, hits + 1, 0)
+                elif misses < (self.confirm_misses if hits < self.confirm_frames else self.confirmed_misses):
+                    self._pending[c] = (pu + du, pv + dv, du, dv, hits, misses + 1)
+                else:
+                    self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
+            pending = self._pending[c]
+            if pending is not None and pending[4] >= self.confirm_frames:
+                confirmed[c] = pending[:2]
+        if not held:
+            # no vent is tracked: another chute's riser crossing a vent could pass for that vent's own,
+            # so vents are taken up only when every lost one is confirmed, apart, each with its own riser
+            apart = all(math.hypot(confirmed[a][0] - confirmed[b][0], confirmed[a][1] - confirmed[b][1]) > self._canopy_px / 2
+                        for a in confirmed for b in confirmed if a < b)  # fmt: skip
+            if len(confirmed) < len(lost) or not apart:
+                return samples
+        out = list(samples)
+        for c, (u, v) in confirmed.items():
+            if self._pending[c][5] == 0:  # found on this frame
+                self._pending[c] = None
+                out[c] = self._take_up(image, gray, frame, c, u, v)
+        return out
+
+    def _take_up(self, image: NDArray[np.uint8], gray: NDArray, frame: int, c: int, u: float, v: float):
+        """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
+        tracker = self._trackers[c]
+        sigma = self.gore_sigma_px
+        g = tracker.geometry(u, v) if tracker.geometry is not None else None
+        fit = fit_vent_edge(gray, u, v, self._vent_px, iterations=3, shape=g.shape if g else None,
+                            exclude_toward=g.confluence_px if g else None)  # fmt: skip
+        if fit is not None and math.hypot(fit.u_px - u, fit.v_px - v) < 3.0:
+            offset = g.outline_offset_px if g else (0.0, 0.0)
+            u, v = fit.u_px - offset[0], fit.v_px - offset[1]
+            sigma = max(0.2, fit.residual_px / math.sqrt(max(fit.inliers, 1)) * 2)
+        return tracker.reacquire(image, frame, u, v, sigma)
+
+    def _riser_says(self, gray: NDArray, u: float, v: float) -> int | None:
+        """The chute whose riser leaves a vent at (u, v) (dark along its direction, not the others'), or None."""
+        directions = []
+        for tracker in self._trackers:
+            g = tracker.geometry(u, v)
+            directions.append(math.degrees(math.atan2(g.confluence_px[1] - v, g.confluence_px[0] - u)))
+        darkness = riser_darkness(gray, u, v, self._canopy_px, directions)
+        best = int(np.argmax(darkness))
+        others = [d for c, d in enumerate(darkness) if c != best]
+        return best if darkness[best] >= self.min_riser_darkness and max(others, default=0.0) < self.riser_ratio * darkness[best] else None
+
+
 def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,
                options: TrackOptions = TrackOptions(), provenance_record: dict | None = None,
                progress: Callable[[int, int], None] | None = None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
@@ -519,6 +644,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
         settings = replace(settings, vent_diameter_px=vent_px)
     ideal = options.undistort == "frames"
     trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
+    reacquisition = Reacquisition(camera, vehicle, trackers, vent_px)
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
     store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
     # the backward passes share the forward trackers' geometry (and its cache)
@@ -565,6 +691,8 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                     du, dv = samples[moving[0]].u_px - rows[-1][moving[0]][0], samples[moving[0]].v_px - rows[-1][moving[0]][1]
                     for tracker in trackers:
                         tracker.carry(du, dv)  # only moves the lost ones
+                    reacquisition.carry(du, dv)
+                samples = reacquisition.search(image, f, samples)
                 rows.append([(s.u_px, s.v_px, s.sigma_px, s.score, s.psr, int(s.status)) for s in samples])
                 store.add(image, [(s.u_px, s.v_px) if s.status in MEASURED else None for s in samples])
                 if backward is not None and len(store.crops) == FB_SEGMENT_FRAMES:
