@@ -92,3 +92,52 @@ def test_find_drogues_finds_both_vents_near_the_truth(camera, vehicle):
         u = truth.loc[f, f"{d.chute}_u_px"] + truth.loc[f, "weave_dx_px"]
         v = truth.loc[f, f"{d.chute}_v_px"] + truth.loc[f, "weave_dy_px"]
         assert np.hypot(d.u_px - u, d.v_px - v) < 1.0
+
+
+def _harsh_frames(camera, vehicle, frames):
+    """Colour frames of the harsh preset (grain 9 levels: the vent hole is buried) with the truth."""
+    film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=max(frames) + 1, seed=7), camera, vehicle)
+    renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)
+    for f in frames:
+        yield f, renderer.render(film.plan, f), film.truth
+
+
+def _vents(truth, f, vehicle):
+    return [(truth.loc[f, f"{c.name}_u_px"] + truth.loc[f, "weave_dx_px"], truth.loc[f, f"{c.name}_v_px"] + truth.loc[f, "weave_dy_px"])
+            for c in vehicle.chutes]  # fmt: skip
+
+
+def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
+    from drogue.detect import find_vents_by_gores
+
+    canopy_px, vent_px = expected_sizes_px(camera, vehicle)
+    hits, errors = 0, []
+    for f, image, truth in _harsh_frames(camera, vehicle, range(0, 60, 6)):
+        found = [g for g in find_vents_by_gores(image, (0, 0, image.shape[1], image.shape[0]), canopy_px, vent_px, max_vents=6)
+                 if g.radial_fraction >= 0.55]  # fmt: skip
+        for u, v in _vents(truth, f, vehicle):
+            nearest = min((np.hypot(g.u_px - u, g.v_px - v) for g in found), default=np.inf)
+            hits += nearest < 5
+            errors.append(nearest)
+    assert hits >= 0.8 * len(errors)  # 20 vents on 10 frames, from the whole frame
+    assert np.median(errors) < 3.0
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    assert find_vents_by_gores(grey, (0, 0, grey.shape[1], grey.shape[0]), canopy_px, vent_px) == []  # no colour, no gores
+
+
+def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):
+    from drogue.detect import riser_darkness
+
+    canopy_px, _ = expected_sizes_px(camera, vehicle)
+    geometries = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
+    right = total = 0
+    for f, image, truth in _harsh_frames(camera, vehicle, range(0, 60, 6)):
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        for c, (u, v) in enumerate(_vents(truth, f, vehicle)):
+            directions = []
+            for g in (geometry(u, v) for geometry in geometries):
+                directions.append(np.degrees(np.arctan2(g.confluence_px[1] - v, g.confluence_px[0] - u)))
+            darkness = riser_darkness(gray, u, v, canopy_px, directions)
+            right += darkness[c] > 20 and darkness[1 - c] < 0.4 * darkness[c]
+            total += 1
+    assert right >= 0.8 * total

@@ -361,3 +361,39 @@ def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
     assert outcomes[True].status == Status.TRACKED and abs(outcomes[True].u_px - 102) < 0.3 and abs(outcomes[True].v_px - 100) < 0.3
     assert outcomes[True].score > 0.9
     assert outcomes[False].score < outcomes[True].score - 0.2 or outcomes[False].status != Status.TRACKED
+
+
+def test_lost_vents_are_found_again_by_their_gores_each_as_its_own_chute(camera, vehicle):
+    # both trackers lost far from the vents (as after a long occlusion) on harsh frames, whose grain
+    # buries the vent hole: the gores find both again, and each riser tells its own chute
+    from drogue.correlate import VentTracker
+    from drogue.detect import expected_sizes_px
+    from drogue.track import Reacquisition, vent_geometry
+
+    film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=24, seed=7), camera, vehicle)
+    renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)
+    _, vent_px = expected_sizes_px(camera, vehicle)
+    settings = replace(TrackerSettings(), vent_diameter_px=vent_px)
+    trackers = [VentTracker(c.name, settings, geometry=vent_geometry(camera, vehicle, i)) for i, c in enumerate(vehicle.chutes)]
+    blank = np.full((camera.height_px, camera.width_px, 3), 128, np.uint8)
+    # both lost between the two vents, each as near the other chute's vent as its own (~170 px)
+    for tracker, (u, v) in zip(trackers, [(1000.0, 480.0), (980.0, 450.0)]):
+        tracker.start(blank, 0, u, v)
+        for f in range(1, 7):
+            tracker.step(blank, f)
+        assert tracker.lost
+    reacquisition = Reacquisition(camera, vehicle, trackers, vent_px)
+    taken: dict[int, tuple[int, float, float]] = {}
+    for f in range(7, 24):
+        image = renderer.render(film.plan, f)
+        samples = [t.step(image, f) for t in trackers]
+        for c, s in enumerate(reacquisition.search(image, f, samples)):
+            if s.status == Status.REACQUIRED and c not in taken:
+                taken[c] = (f, s.u_px, s.v_px)
+    assert sorted(taken) == [0, 1]
+    for c, (f, u, v) in taken.items():
+        name = vehicle.chutes[c].name
+        truth = film.truth.loc[f]
+        assert np.hypot(u - truth[f"{name}_u_px"] - truth.weave_dx_px, v - truth[f"{name}_v_px"] - truth.weave_dy_px) < 4.0
+        assert f >= 7 + Reacquisition.confirm_frames - 1  # confirmed on consecutive frames first
+

@@ -547,11 +547,14 @@ class Reacquisition:
             if pending is not None and pending[4] >= self.confirm_frames:
                 confirmed[c] = pending[:2]
         if not held:
-            # no vent is tracked: another chute's riser crossing a vent could pass for that vent's own,
-            # so vents are taken up only when every lost one is confirmed, apart, each with its own riser
+            # no vent is tracked: the riser of a chute hidden behind another canopy, crossing that
+            # canopy's vent, could pass for the vent's own; so vents are taken up only when every
+            # lost one that may be hidden in view (not last seen at the edge of the frame) is
+            # confirmed, apart from the others, each with its own riser
             apart = all(math.hypot(confirmed[a][0] - confirmed[b][0], confirmed[a][1] - confirmed[b][1]) > self._canopy_px / 2
                         for a in confirmed for b in confirmed if a < b)  # fmt: skip
-            if len(confirmed) < len(lost) or not apart:
+            in_view = [c for c in lost if not self._left_the_view(image, trackers[c].predict(frame))]
+            if any(c not in confirmed for c in in_view) or not apart:
                 return samples
         out = list(samples)
         for c, (u, v) in confirmed.items():
@@ -559,6 +562,12 @@ class Reacquisition:
                 self._pending[c] = None
                 out[c] = self._take_up(image, gray, frame, c, u, v)
         return out
+
+    def _left_the_view(self, image: NDArray[np.uint8], position: tuple[float, float]) -> bool:
+        """A lost vent last seen (or carried) within a canopy radius of the frame's edge: it left the view."""
+        h, w = image.shape[:2]
+        margin = self._canopy_px / 2
+        return not (margin <= position[0] <= w - 1 - margin and margin <= position[1] <= h - 1 - margin)
 
     def _take_up(self, image: NDArray[np.uint8], gray: NDArray, frame: int, c: int, u: float, v: float):
         """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
