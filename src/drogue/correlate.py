@@ -127,6 +127,10 @@ class VentGeometry:
         Centre of the vent outline's image minus the image of the vent centre, pixels
         (perspective and distortion move the one from the other, by up to about
         0.1 px far off the axis; subtract it from a fitted outline centre).
+    canopy_axes_px : (float, float)
+        Full major and minor axes of the canopy's image, pixels: off the axis the
+        projection stretches it (at the edge of the PA-1 frame to about twice
+        ``2 canopy_radius_px`` radially).
     """
 
     shape: tuple[float, float]
@@ -134,6 +138,7 @@ class VentGeometry:
     range_m: float = float("nan")
     canopy_radius_px: float = float("nan")
     outline_offset_px: tuple[float, float] = (0.0, 0.0)
+    canopy_axes_px: tuple[float, float] = (float("nan"), float("nan"))
 
 
 @dataclass

@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -421,8 +422,8 @@ def _converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: 
     return GoreVent(u_px=x0 + cu, v_px=y0 + cv_, votes=0.0, radial_fraction=float(m[radial].sum()) / total, coverage=sectors / 12)
 
 
-def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, int], canopy_px: float,
-                        vent_px: float, max_vents: int = 4) -> list[GoreVent]:  # fmt: skip
+def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, int],
+                        canopy_px: float | Callable[[float, float], float], vent_px: float, max_vents: int = 4) -> list[GoreVent]:  # fmt: skip
     """Vents in a region of a colour frame, found where the canopies' gore edges converge.
 
     The edges between coloured and white gores run straight to the vent. On a half-size
@@ -430,7 +431,9 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
     0.75 canopy radii either side; the vote peaks are refined on the full-size frame by
     :func:`_converge_on_gores`. This finds vents the grey image cannot show, under grain
     that buries the vent hole, and it needs no template, so it finds a vent again after
-    its canopy has turned. A grey (monochrome) film has no fabric colour: nothing is found.
+    its canopy has turned. A region much larger than a canopy is first cut down to the
+    coloured blobs in it (the canopies, on an eighth-size copy), each searched on its
+    own. A grey (monochrome) film has no fabric colour: nothing is found.
 
     Parameters
     ----------
@@ -438,10 +441,14 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
         BGR frame.
     region : (x0, y0, x1, y1)
         Pixels to search (clipped to the frame).
-    canopy_px, vent_px : float
-        Apparent canopy and vent diameters, pixels.
+    canopy_px : float or callable (u, v) -> float
+        Apparent canopy diameter, pixels, or that diameter at a pixel: off the axis the
+        projection stretches the canopy's image (to about twice at the edge of the PA-1
+        frame), and the votes must reach as far as its gores run.
+    vent_px : float
+        Apparent vent diameter, pixels.
     max_vents : int
-        Vote peaks tried, strongest first.
+        Vote peaks tried per searched area, strongest first.
 
     Returns
     -------
@@ -450,9 +457,50 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
     """
     if image.ndim != 3:
         return []
+    size_at = canopy_px if callable(canopy_px) else (lambda u, v: float(canopy_px))
     h, w = image.shape[:2]
-    x0, y0, x1, y1 = max(0, region[0]), max(0, region[1]), min(w, region[2]), min(h, region[3])
-    scale = 2 if (x1 - x0) * (y1 - y0) <= 640 * 640 else 4  # votes on a half (a quarter) size copy
+    x0, y0, x1, y1 = max(0, int(region[0])), max(0, int(region[1])), min(w, int(region[2])), min(h, int(region[3]))
+    if x1 - x0 < 32 or y1 - y0 < 32:
+        return []
+    size = max(size_at(x, y) for x in (x0, x1 - 1) for y in (y0, y1 - 1))
+    if max(x1 - x0, y1 - y0) <= 3 * size:
+        areas = [(x0, y0, x1, y1)]
+    else:
+        areas = _canopy_blobs(image, (x0, y0, x1, y1), size_at)
+    found: list[GoreVent] = []
+    for area in areas:
+        for vent in _gore_votes(image, area, size_at, vent_px, max_vents):
+            if all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > 1.5 * vent_px for f in found):
+                found.append(vent)
+    return sorted(found, key=lambda f: -f.radial_fraction)
+
+
+def _canopy_blobs(image: NDArray[np.uint8], region: tuple[int, int, int, int],
+                  size_at: Callable[[float, float], float]) -> list[tuple[int, int, int, int]]:  # fmt: skip
+    """Boxes around the coloured blobs (canopies, alone or overlapping) in a region, widened by a third of a canopy."""
+    x0, y0, x1, y1 = region
+    scale = 8
+    small = cv2.resize(image[y0:y1, x0:x1], (max(1, (x1 - x0) // scale), max(1, (y1 - y0) // scale)), interpolation=cv2.INTER_AREA)
+    mask = (fabric_contrast(small) > 0).astype(np.uint8)
+    mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    count, _, stats, _ = cv2.connectedComponentsWithStats(mask)
+    boxes = []
+    for left, top, width, height, area in stats[1:count].tolist():
+        u, v = x0 + (left + width / 2) * scale, y0 + (top + height / 2) * scale
+        size = size_at(u, v)
+        if area * scale * scale < 0.02 * size * size:  # specks: less than a few gores' worth
+            continue
+        grow = size / 3
+        boxes.append((max(x0, int(x0 + left * scale - grow)), max(y0, int(y0 + top * scale - grow)),
+                      min(x1, int(x0 + (left + width) * scale + grow)), min(y1, int(y0 + (top + height) * scale + grow))))  # fmt: skip
+    return boxes
+
+
+def _gore_votes(image: NDArray[np.uint8], area: tuple[int, int, int, int], size_at: Callable[[float, float], float],
+                vent_px: float, max_vents: int) -> list[GoreVent]:  # fmt: skip
+    """The gore-line votes over one area and their peaks, refined (see :func:`find_vents_by_gores`)."""
+    x0, y0, x1, y1 = area
+    scale = 2  # votes on a half-size copy
     if (x1 - x0) // scale < 16 or (y1 - y0) // scale < 16:
         return []
     small = cv2.resize(image[y0:y1, x0:x1], ((x1 - x0) // scale, (y1 - y0) // scale), interpolation=cv2.INTER_AREA)
@@ -463,7 +511,8 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
     m = magnitude[ys, xs]
     ex, ey = -gy[ys, xs] / m, gx[ys, xs] / m  # along each edge
     sh, sw = magnitude.shape
-    radius = canopy_px / 2 / scale
+    # as far as the gores of the largest canopy image in the area run
+    radius = max(size_at(x, y) for x in (x0, x1 - 1) for y in (y0, y1 - 1)) / 2 / scale
     reach = np.arange(0.12 * radius, 0.75 * radius, 1.0, dtype=np.float32)
     reach = np.concatenate([reach, -reach])
     px = np.rint(xs[:, None] + ex[:, None] * reach).astype(np.int32)
@@ -478,12 +527,13 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
         if peak <= 0:
             break
         cv2.circle(votes, (qx, qy), max(1, int(separation / scale)), 0.0, -1)
-        vent = _converge_on_gores(image, x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2, canopy_px)
+        pu, pv = x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2
+        vent = _converge_on_gores(image, pu, pv, size_at(pu, pv))
         if vent is None or not (x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1):
             continue
         if all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > separation for f in found):
             found.append(GoreVent(vent.u_px, vent.v_px, float(peak), vent.radial_fraction, vent.coverage))
-    return sorted(found, key=lambda f: -f.radial_fraction)
+    return found
 
 
 def riser_darkness(gray: NDArray, u: float, v: float, canopy_px: float, directions_deg: list[float]) -> list[float]:

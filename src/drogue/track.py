@@ -180,7 +180,8 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         # the confluence moves with the vent; its offset from it changes slowly
         du, dv = u - cu, v - cv
         return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
-                            range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px)  # fmt: skip
+                            range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px,
+                            canopy_axes_px=g.canopy_axes_px)  # fmt: skip
 
     def _evaluate(u: float, v: float) -> VentGeometry:
         if ideal_pixels:
@@ -195,16 +196,21 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         n_c = R.T @ d
         e1 = np.array([n_c[2], 0.0, -n_c[0]]) / math.hypot(n_c[2], n_c[0])  # y_C x n
         e2 = np.cross(n_c, e1)
-        rim = vent_c + chute.vent_diameter_m / 2 * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
-        # one projection for the rim, the vent centre and the confluence
-        projected = to_pixels(np.vstack([rim, vent_c, vent_c - n_c * chute.suspension_line_length_m]))
-        (ex, ey), (a, b), angle = cv2.fitEllipse(projected[:-2].astype(np.float32))
+        circle = np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2
+        rim = vent_c + chute.vent_diameter_m / 2 * circle
+        canopy = vent_c + chute.inflated_diameter_m / 2 * circle
+        # one projection for the vent rim, the canopy's, the vent centre and the confluence
+        projected = to_pixels(np.vstack([rim, canopy, vent_c, vent_c - n_c * chute.suspension_line_length_m]))
+        n = t.size
+        (ex, ey), (a, b), angle = cv2.fitEllipse(projected[:n].astype(np.float32))
         shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
+        _, canopy_axes, _ = cv2.fitEllipse(projected[n : 2 * n].astype(np.float32))
         centre, confluence = projected[-2], projected[-1]
         range_m = float(np.linalg.norm(vent_c))
         return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
                             canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
-                            outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])))  # fmt: skip
+                            outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])),
+                            canopy_axes_px=(float(max(canopy_axes)), float(min(canopy_axes))))  # fmt: skip
 
     return geometry
 
@@ -513,16 +519,17 @@ class Reacquisition:
         if not lost:
             return samples
         held = [(s.u_px, s.v_px) for s in samples if s.status in MEASURED]
+        h, w = image.shape[:2]
         regions = {}
         for c in lost:
             pu, pv = trackers[c].predict(frame)
             reach = trackers[c].settings.reacquire_radius_px + self._canopy_px / 2 + self.growth_px_per_frame * trackers[c].frames_missed
-            regions[c] = (pu - reach, pv - reach, pu + reach, pv + reach)
+            regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
         # one detection over all the lost vents' regions
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px, self._vent_px, max_vents=3 * C)
+        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=3 * C)
                       if g.radial_fraction >= self.min_radial_fraction and g.coverage >= self.min_coverage
-                      and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px / 2 for u, v in held)]  # fmt: skip
+                      and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
         gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
         says = [self._riser_says(gray, g.u_px, g.v_px) for g in candidates]
         confirmed: dict[int, tuple[float, float]] = {}
@@ -563,6 +570,11 @@ class Reacquisition:
                 out[c] = self._take_up(image, gray, frame, c, u, v)
         return out
 
+    def _canopy_px_at(self, u: float, v: float) -> float:
+        """Apparent canopy size at a pixel (geometric mean of its image's axes), pixels."""
+        major, minor = self._trackers[0].geometry(u, v).canopy_axes_px
+        return math.sqrt(major * minor)
+
     def _left_the_view(self, image: NDArray[np.uint8], position: tuple[float, float]) -> bool:
         """A lost vent last seen (or carried) within a canopy radius of the frame's edge: it left the view."""
         h, w = image.shape[:2]
@@ -588,7 +600,7 @@ class Reacquisition:
         for tracker in self._trackers:
             g = tracker.geometry(u, v)
             directions.append(math.degrees(math.atan2(g.confluence_px[1] - v, g.confluence_px[0] - u)))
-        darkness = riser_darkness(gray, u, v, self._canopy_px, directions)
+        darkness = riser_darkness(gray, u, v, self._canopy_px_at(u, v), directions)
         best = int(np.argmax(darkness))
         others = [d for c, d in enumerate(darkness) if c != best]
         return best if darkness[best] >= self.min_riser_darkness and max(others, default=0.0) < self.riser_ratio * darkness[best] else None
