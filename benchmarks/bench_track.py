@@ -80,6 +80,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=700)
     parser.add_argument("--presets", nargs="+", default=["pa1", "harsh"])
+    parser.add_argument("--seed", type=int, default=7, help="synthetic film seed (grain, texture; the motion is the preset's)")
     parser.add_argument("--repeats", type=int, default=3, help="end-to-end runs per preset (the ratio is their median)")
     parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
     args = parser.parse_args()
@@ -88,7 +89,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for preset in args.presets:
             film_path = Path(tmp) / f"{preset}.mov"
-            film = synth.plan_film(synth.SynthSpec(preset=preset, frames=args.frames, seed=7), camera, vehicle)
+            film = synth.plan_film(synth.SynthSpec(preset=preset, frames=args.frames, seed=args.seed), camera, vehicle)
             synth.write_film(film, film_path)
             truth = film.truth
             truth_csv = Path(tmp) / f"{preset}.truth.csv"

@@ -94,10 +94,10 @@ def test_find_drogues_finds_both_vents_near_the_truth(camera, vehicle):
         assert np.hypot(d.u_px - u, d.v_px - v) < 1.0
 
 
-def _harsh_frames(camera, vehicle, frames):
+def _harsh_frames(camera, vehicle, frames, seed=7):
     """Colour frames of the harsh preset (grain 9 levels: the vent hole is buried) with the truth."""
-    film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=max(frames) + 1, seed=7), camera, vehicle)
-    renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)
+    film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=max(frames) + 1, seed=seed), camera, vehicle)
+    renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, seed)
     for f in frames:
         yield f, renderer.render(film.plan, f), film.truth
 
@@ -108,13 +108,13 @@ def _vents(truth, f, vehicle):
 
 
 def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
-    from drogue.detect import find_vents_by_gores
+    from drogue.detect import GORE_MIN_CONVERGENCE, find_vents_by_gores
 
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
     hits, errors = 0, []
     for f, image, truth in _harsh_frames(camera, vehicle, range(0, 60, 6)):
         found = [g for g in find_vents_by_gores(image, (0, 0, image.shape[1], image.shape[0]), canopy_px, vent_px, max_vents=6)
-                 if g.radial_fraction >= 0.55]  # fmt: skip
+                 if g.convergence >= GORE_MIN_CONVERGENCE]  # fmt: skip
         for u, v in _vents(truth, f, vehicle):
             nearest = min((np.hypot(g.u_px - u, g.v_px - v) for g in found), default=np.inf)
             hits += nearest < 5
@@ -141,3 +141,11 @@ def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):
             right += darkness[c] > 20 and darkness[1 - c] < 0.4 * darkness[c]
             total += 1
     assert right >= 0.8 * total
+
+
+def test_find_drogues_falls_back_on_the_gores_where_grain_hides_the_texture(camera, vehicle):
+    # on this render the texture detector tells only one canopy from the grain
+    (f, image, truth), = _harsh_frames(camera, vehicle, [0], seed=11)
+    found = find_drogues(image, camera, vehicle, frame=f)
+    for detection, (u, v) in zip(found, _vents(truth, f, vehicle)):
+        assert np.hypot(detection.u_px - u, detection.v_px - v) < 2.0  # each on its own vent

@@ -281,7 +281,7 @@ class VentTracker:
         uncertainty.
         """
         self.start(image, frame, u, v)
-        self._settling = 10
+        self._settling = 3
         return Sample(u, v, sigma_px, float("nan"), float("nan"), Status.REACQUIRED)
 
     @property
@@ -406,7 +406,9 @@ class VentTracker:
                     offset = g.outline_offset_px
                 fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
                 # just after a re-acquisition the keyframe may be cut a few pixels off the vent (the
-                # detector's scatter): the fit may move the match further, until it is back on the vent
+                # detector's scatter): for a few frames the fit may move the match further (longer,
+                # and in heavy grain the fit walks the track off the vent: 10 frames put it 10 px off
+                # on one harsh render, none left it 3-6 px off on another)
                 reach = s.refine_max_shift_px if self._settling == 0 else max(s.refine_max_shift_px, 4.0)
                 if fit is not None and math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < reach:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]

@@ -7,6 +7,10 @@ a fraction of the canopy's expected size (known from the camera and vehicle:
 hole at the apex, ringed by the dark vent band) is located by correlation with a
 model of that ring, then refined to a sub-pixel centre.
 
+In grain too heavy for the texture (and the vent hole), a colour film still shows
+the gores: their edges converge on the vent (:func:`find_vents_by_gores`), which
+is how a vent lost for long is found again, and the start's fallback.
+
 Identities: the chute whose attach point lies further along +y_B is given the
 detection with the larger yaw (risers attached either side of the symmetry plane
 spread apart on their sides), unless the user gives ``--init`` in vehicle order.
@@ -41,7 +45,9 @@ class VentDetection:
     canopy_diameter_px : float
         Apparent canopy diameter the detector saw, pixels.
     score : float
-        Correlation of the vent model at the vent (-1..1).
+        Correlation of the vent model at the vent (-1..1), or, for a vent found by its
+        gores (:func:`find_vents_by_gores`, when the grain hides the texture), the gores'
+        radial fraction (0..1).
     frame : int
     """
 
@@ -344,6 +350,12 @@ class GoreVent:
     radial_fraction: float
     coverage: float
 
+    @property
+    def convergence(self) -> float:
+        """How clearly the gores converge here: radial fraction times coverage (0..1; on the harsh
+        preset's films about 0.55 on vents, 0.2 elsewhere)."""
+        return self.radial_fraction * self.coverage
+
 
 def fabric_contrast(bgr: NDArray[np.uint8]) -> NDArray[np.float32]:
     """The coloured gores' contrast against the sky and clouds, levels (0 on sky and cloud).
@@ -369,6 +381,8 @@ def _gore_edges(bgr: NDArray[np.uint8], blur_px: float, closing: NDArray[np.uint
 
 
 _LINE_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+#: A vent found by its gores is taken as one when its :attr:`GoreVent.convergence` is at least this.
+GORE_MIN_CONVERGENCE = 0.33
 #: Sobel magnitude (3x3, levels x 8 per pixel) above which a gore edge takes part.
 _GORE_EDGE = 30.0
 
@@ -636,6 +650,16 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
         if all(np.hypot(vent[0] - f[0], vent[1] - f[1]) > 0.7 * canopy_px for f in found):
             found.append(vent)
     n = len(vehicle.chutes)
+    if len(found) < n and image.ndim == 3:
+        # heavy grain hides the texture and the vent hole; the gores' colour is not hidden
+        gores: list[tuple[float, float, float]] = []
+        for g in find_vents_by_gores(image, (0, 0, image.shape[1], image.shape[0]), canopy_px, vent_px, max_vents=3 * n):
+            if g.convergence >= GORE_MIN_CONVERGENCE and all(
+                np.hypot(g.u_px - f[0], g.v_px - f[1]) > canopy_px / 2 for f in gores
+            ):
+                gores.append((g.u_px, g.v_px, g.radial_fraction))
+        if len(gores) >= n:
+            found = gores
     if len(found) < n:
         raise DrogueError(
             f"frame {frame}: found {len(found)} drogue vents, the vehicle has {n} "

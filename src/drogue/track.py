@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
 from drogue.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
-from drogue.detect import expected_sizes_px, find_drogues, find_vents_by_gores, fit_vent_edge, riser_darkness
+from drogue.detect import (GORE_MIN_CONVERGENCE, expected_sizes_px, find_drogues, find_vents_by_gores,
+                           fit_vent_edge, riser_darkness)
 from drogue.errors import DrogueError
 from drogue.sync import Sync
 from drogue.vehicle import Vehicle
@@ -474,7 +475,7 @@ class Reacquisition:
     vent's image motion, the search growing with the time lost), the vents of
     :func:`~drogue.detect.find_vents_by_gores` are candidates if
 
-    * their gores clearly converge (``min_radial_fraction``, ``min_coverage``),
+    * their gores clearly converge (``min_convergence``),
     * they are not near a vent that is being tracked (half a canopy diameter),
     * their riser points the way this chute's riser would from there, within
       ``max_riser_error_deg``, and closer to it than to any other chute's: each chute's
@@ -489,8 +490,7 @@ class Reacquisition:
     started there, when the fit lands within 3 px; else the gores' convergence point.
     """
 
-    min_radial_fraction: float = 0.55
-    min_coverage: float = 0.6
+    min_convergence: float = GORE_MIN_CONVERGENCE
     min_riser_darkness: float = 20.0
     riser_ratio: float = 0.4
     confirm_frames: int = 3
@@ -528,7 +528,7 @@ class Reacquisition:
         # one detection over all the lost vents' regions
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
         candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=3 * C)
-                      if g.radial_fraction >= self.min_radial_fraction and g.coverage >= self.min_coverage
+                      if g.convergence >= self.min_convergence
                       and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
         gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
         says = [self._riser_says(gray, g.u_px, g.v_px) for g in candidates]
