@@ -527,11 +527,10 @@ class Reacquisition:
             regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
         # one detection over all the lost vents' regions
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=3 * C)
+        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1)
                       if g.convergence >= self.min_convergence
                       and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
-        gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
-        says = [self._riser_says(gray, g.u_px, g.v_px) for g in candidates]
+        says = [self._riser_says(image, g.u_px, g.v_px) for g in candidates]
         confirmed: dict[int, tuple[float, float]] = {}
         for c in lost:
             x0, y0, x1, y1 = regions[c]
@@ -567,7 +566,7 @@ class Reacquisition:
         for c, (u, v) in confirmed.items():
             if self._pending[c][5] == 0:  # found on this frame
                 self._pending[c] = None
-                out[c] = self._take_up(image, gray, frame, c, u, v)
+                out[c] = self._take_up(image, frame, c, u, v)
         return out
 
     def _canopy_px_at(self, u: float, v: float) -> float:
@@ -581,29 +580,38 @@ class Reacquisition:
         margin = self._canopy_px / 2
         return not (margin <= position[0] <= w - 1 - margin and margin <= position[1] <= h - 1 - margin)
 
-    def _take_up(self, image: NDArray[np.uint8], gray: NDArray, frame: int, c: int, u: float, v: float):
+    def _take_up(self, image: NDArray[np.uint8], frame: int, c: int, u: float, v: float):
         """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
         tracker = self._trackers[c]
         sigma = self.gore_sigma_px
         g = tracker.geometry(u, v) if tracker.geometry is not None else None
-        fit = fit_vent_edge(gray, u, v, self._vent_px, iterations=3, shape=g.shape if g else None,
-                            exclude_toward=g.confluence_px if g else None)  # fmt: skip
-        if fit is not None and math.hypot(fit.u_px - u, fit.v_px - v) < 3.0:
+        gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
+        fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape if g else None,
+                            exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0) if g else None)  # fmt: skip
+        if fit is not None and math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) < 3.0:
             offset = g.outline_offset_px if g else (0.0, 0.0)
-            u, v = fit.u_px - offset[0], fit.v_px - offset[1]
+            u, v = fit.u_px + x0 - offset[0], fit.v_px + y0 - offset[1]
             sigma = max(0.2, fit.residual_px / math.sqrt(max(fit.inliers, 1)) * 2)
         return tracker.reacquire(image, frame, u, v, sigma)
 
-    def _riser_says(self, gray: NDArray, u: float, v: float) -> int | None:
+    def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:
         """The chute whose riser leaves a vent at (u, v) (dark along its direction, not the others'), or None."""
         directions = []
         for tracker in self._trackers:
             g = tracker.geometry(u, v)
             directions.append(math.degrees(math.atan2(g.confluence_px[1] - v, g.confluence_px[0] - u)))
-        darkness = riser_darkness(gray, u, v, self._canopy_px_at(u, v), directions)
+        size = self._canopy_px_at(u, v)
+        gray, x0, y0 = _grey_around(image, u, v, int(0.35 * size) + 4)  # the riser is sampled to 0.7 radii
+        darkness = riser_darkness(gray, u - x0, v - y0, size, directions)
         best = int(np.argmax(darkness))
         others = [d for c, d in enumerate(darkness) if c != best]
         return best if darkness[best] >= self.min_riser_darkness and max(others, default=0.0) < self.riser_ratio * darkness[best] else None
+
+
+def _grey_around(image: NDArray[np.uint8], u: float, v: float, half: int) -> tuple[NDArray[np.float32], int, int]:
+    """Grey crop of a frame within ``half`` pixels of (u, v) (clipped to the frame), and its origin."""
+    x0, y0 = max(0, int(u) - half), max(0, int(v) - half)
+    return grey_crop(image, x0, y0, int(u) + half + 1, int(v) + half + 1), x0, y0
 
 
 def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,
