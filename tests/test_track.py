@@ -62,8 +62,10 @@ def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_fil
     np.testing.assert_allclose(angles.bet_s, truth.bet_s, atol=1e-9)  # the synthetic film's truth uses the same sync
     effective = angles.effective_pitch_deg - truth.pitch_deg
     assert np.sqrt(np.mean(effective**2)) < 0.015
-    # the uncertainties are finite and of the order of the errors, not absurd
-    assert 0.005 < np.nanmedian(track.sigma_px) < 0.5
+    # the uncertainty is honest: the errors are spread as a 2-D Gaussian of that sigma per axis would be
+    # (86 % within 2 sigma, median error 1.18 sigma; the Cramer-Rao bound alone gave 52-67 % and ~1.8)
+    ratio = np.concatenate([_errors(track, truth, c, chute.name)[1:] / track.sigma_px[c, 1:] for c, chute in enumerate(vehicle.chutes)])
+    assert np.mean(ratio < 2) > 0.8 and 0.5 < np.median(ratio) < 1.6
 
 
 def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, camera, vehicle):

@@ -9,8 +9,9 @@ Per chute and frame (:class:`VentTracker`):
 3. locate the peak to sub-pixel precision by a least-squares paraboloid on its
    3x3 neighbourhood;
 4. score it: the peak value and the peak-to-sidelobe ratio (PSR); a per-sample
-   uncertainty in pixels from the template's gradient energy and the residual
-   of the match (the Cramer-Rao bound of a translation estimate);
+   uncertainty in pixels (:class:`UncertaintyModel`: the match's Cramer-Rao bound,
+   the vent-edge fit's residual and shift, and the creep of frames matched without
+   a fit, calibrated against synthetic truth);
 5. decide the status: ``tracked``, ``coasted`` (a weak or missing peak: the
    position is only predicted, no angle is reported), ``lost`` (coasted too
    long, or out of the frame: it is searched for in a wider window every frame),
@@ -57,6 +58,29 @@ MEASURED = (Status.TRACKED, Status.REACQUIRED)
 
 
 @dataclass(frozen=True)
+class UncertaintyModel:
+    """How a sample's uncertainty (per image axis, pixels) is made up, calibrated on films with truth.
+
+    A sample whose vent hole was fitted:
+    ``sigma^2 = crb^2 + (fit_residual * r)^2 + (fit_shift * d)^2``, with ``crb`` the
+    correlation peak's Cramer-Rao bound, ``r`` the fit's RMS edge residual and ``d`` how far
+    the fit moved the correlation peak (pixels). The bound alone was 2x too small on the
+    ``pa1`` films and 10-60x on ``harsh``: it takes the template's pixels as independent,
+    and a vent-edge fit in grain can settle on a wrong, self-consistent contour that its
+    residual and shift reveal. A sample matched without a fit (the hole lost in grain or
+    blur) adds ``drift_px2_per_frame`` for every frame since the last fit: its keyframe,
+    re-cut on matches and not on the vent, creeps. The factors are maximum-likelihood
+    fits of the errors against the truth on the ``pa1`` and ``harsh`` renders of seed 7
+    (``python benchmarks/calibrate_uncertainty.py`` refits them and checks them on a
+    render it did not fit, seed 11).
+    """
+
+    fit_residual: float = 0.54
+    fit_shift: float = 0.65
+    drift_px2_per_frame: float = 0.36
+
+
+@dataclass(frozen=True)
 class TrackerSettings:
     """Tuning of :class:`VentTracker` (pixels are distorted image pixels).
 
@@ -93,6 +117,8 @@ class TrackerSettings:
         While tracking, a peak further than this from the prediction is not the vent
         (the vent left the view and something else matches); while lost, any
         confident peak in the wide window is accepted.
+    uncertainty : UncertaintyModel
+        How each sample's ``sigma_px`` is made up.
     """
 
     template_radius_px: int = 18
@@ -107,6 +133,7 @@ class TrackerSettings:
     refine_max_shift_px: float = 1.5
     gate_px: float = 6.0
     reacquire_score: float = 0.9
+    uncertainty: UncertaintyModel = field(default_factory=UncertaintyModel)
 
 
 @dataclass(frozen=True)
@@ -151,6 +178,9 @@ class Sample:
     score: float
     psr: float
     status: Status
+    fit_residual_px: float = float("nan")  # RMS edge residual of this frame's vent fit (NaN: none)
+    fit_shift_px: float = float("nan")  # how far the fit moved the correlation peak
+    frames_since_fit: int = 0  # frames matched without a vent fit since the last one
 
 
 def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[float, float, float]:
@@ -256,6 +286,8 @@ class VentTracker:
     _grad_energy: tuple[float, float] = (1.0, 1.0)
     _typical_score: float = float("nan")  # running mean of accepted correlations
     _settling: int = 0  # frames left in which a re-acquired vent's fit may move its match further
+    _fit_sigma: float = 0.0  # uncertainty of the last fitted sample, pixels
+    _since_fit: int = 0  # samples matched without a fit since then
 
     def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
               previous: tuple[int, float, float] | None = None) -> Sample:  # fmt: skip
@@ -270,6 +302,7 @@ class VentTracker:
         self._set_keyframe(_GreyPatch(image, int(u) - r, int(v) - r, int(u) + r + 2, int(v) + r + 2), u, v)
         self._history = [(frame, u, v)] if previous is None else [previous, (frame, u, v)]
         self._coasted, self._lost = 0, False
+        self._fit_sigma, self._since_fit = 0.0, 0
         return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
 
     def reacquire(self, image: NDArray[np.uint8], frame: int, u: float, v: float, sigma_px: float) -> Sample:
@@ -282,6 +315,7 @@ class VentTracker:
         """
         self.start(image, frame, u, v)
         self._settling = 3
+        self._fit_sigma = sigma_px
         return Sample(u, v, sigma_px, float("nan"), float("nan"), Status.REACQUIRED)
 
     @property
@@ -389,11 +423,12 @@ class VentTracker:
         residual_fraction = max(1e-4, 1.0 - score * score)
         sigma_u = math.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9)))
         sigma_v = math.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9)))
-        sigma = math.hypot(sigma_u, sigma_v) / math.sqrt(2)
+        crb = math.hypot(sigma_u, sigma_v) / math.sqrt(2)
         if self._lost and np.isfinite(self._typical_score) and score < s.reacquire_score * self._typical_score:
             return self._miss(pu, pv)
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         refined = False
+        fit_residual = fit_shift = float("nan")
         if s.vent_diameter_px > 0:
             half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
@@ -410,14 +445,24 @@ class VentTracker:
                 # and in heavy grain the fit walks the track off the vent: 10 frames put it 10 px off
                 # on one harsh render, none left it 3-6 px off on another)
                 reach = s.refine_max_shift_px if self._settling == 0 else max(s.refine_max_shift_px, 4.0)
-                if fit is not None and math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) < reach:
+                shift = math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) if fit is not None else float("inf")
+                if shift < reach:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
-                    sigma = math.hypot(sigma, fit.residual_px / math.sqrt(max(fit.inliers, 1)) * 2)
+                    fit_residual, fit_shift = fit.residual_px, shift
                     refined = True
             if not refined and may_be_hidden:
                 # no vent hole where the pattern matched, and the vent may be behind the other
                 # canopy: the match may well be that canopy's fabric
                 return self._miss(pu, pv)
+        model = s.uncertainty
+        if refined:
+            sigma = math.sqrt(crb**2 + (model.fit_residual * fit_residual) ** 2 + (model.fit_shift * fit_shift) ** 2)
+            self._fit_sigma, self._since_fit = sigma, 0
+        elif s.vent_diameter_px > 0:
+            self._since_fit += 1
+            sigma = math.sqrt(crb**2 + self._fit_sigma**2 + model.drift_px2_per_frame * self._since_fit)
+        else:
+            sigma = crb  # correlation only: nothing else is measured
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
         self._settling = max(0, self._settling - 1)
@@ -432,7 +477,8 @@ class VentTracker:
             if score < s.rekey_score * self._key_score and score > s.min_score + 0.1 and psr >= s.min_psr:
                 self._set_keyframe(patch, u, v)
                 self.rekeys += 1
-        return Sample(u, v, sigma, float(score), psr, status)
+        return Sample(u, v, sigma, float(score), psr, status, fit_residual_px=fit_residual, fit_shift_px=fit_shift,
+                      frames_since_fit=self._since_fit)  # fmt: skip
 
     def _miss(self, pu: float, pv: float) -> Sample:
         self._coasted += 1

@@ -588,10 +588,12 @@ class Reacquisition:
         gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
         fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape if g else None,
                             exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0) if g else None)  # fmt: skip
-        if fit is not None and math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) < 3.0:
+        shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
+        if shift < 3.0:
             offset = g.outline_offset_px if g else (0.0, 0.0)
             u, v = fit.u_px + x0 - offset[0], fit.v_px + y0 - offset[1]
-            sigma = max(0.2, fit.residual_px / math.sqrt(max(fit.inliers, 1)) * 2)
+            model = tracker.settings.uncertainty  # as for a tracked sample, the fit having moved the gores' point
+            sigma = math.hypot(model.fit_residual * fit.residual_px, model.fit_shift * shift)
         return tracker.reacquire(image, frame, u, v, sigma)
 
     def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:
