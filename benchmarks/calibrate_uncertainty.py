@@ -5,7 +5,8 @@
 Renders the pa1 and harsh presets with seed 7 (fitted) and harsh with seed 11 (held out),
 tracks each with track_film, records every forward-pass sample (its fit residual, how far
 the fit moved the peak, frames since the last fit), and fits the model's three factors by
-maximum likelihood of the 2-D errors against the truth (Rayleigh: per-axis sigma). Prints
+maximum likelihood of the 2-D errors against the truth (Rayleigh: per-axis sigma), leaving
+out the samples whose sigma the gores' anchor capped (correlate.GoreAnchor). Prints
 the fitted factors beside the shipped ones, and for each film, fitted and shipped, the
 share of samples within 2 sigma (0.86 for an honest 2-D Gaussian) and the median of
 error / sigma (1.18). One JSON document.
@@ -93,7 +94,15 @@ def main() -> None:
             synth.write_film(film, path)
             table = record_samples(path, Path(tmp) / f"{preset}{seed}.mcap", film.truth, camera, vehicle)
             tables[(preset, seed)] = table.sort_values(["chute", "frame"]).reset_index(drop=True)
-    fitted = [tables[(p, s)] for p, s, use in FILMS if use == "fit"]
+    shipped = correlate.UncertaintyModel()
+    start = [shipped.fit_residual, shipped.fit_shift, shipped.drift_px2_per_frame]
+    # samples whose sigma the gores' anchor capped (correlate.GoreAnchor) follow another model: left
+    # out of the fit (they are in the "as tracked" figures)
+    fitted = []
+    for p, s, use in FILMS:
+        if use == "fit":
+            table = tables[(p, s)]
+            fitted.append(table[table.sigma_px.to_numpy() >= 0.999 * model_sigma(table, start)])
 
     def negative_log_likelihood(factors) -> float:
         total = 0.0
@@ -102,8 +111,6 @@ def main() -> None:
             total += float(np.sum(2 * np.log(sigma) + table.error_px.to_numpy() ** 2 / (2 * sigma**2)))
         return total
 
-    shipped = correlate.UncertaintyModel()
-    start = [shipped.fit_residual, shipped.fit_shift, shipped.drift_px2_per_frame]
     result = minimize(negative_log_likelihood, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-3, "maxiter": 4000})
     factors = np.abs(result.x)
     report = {"fitted": dict(zip(("fit_residual", "fit_shift", "drift_px2_per_frame"), (round(float(f), 3) for f in factors))),

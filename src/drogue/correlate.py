@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.detect import fit_vent_edge
+from drogue.detect import GORE_MIN_CONVERGENCE, converge_on_gores, fit_vent_edge
 
 
 class Status(IntEnum):
@@ -69,15 +69,37 @@ class UncertaintyModel:
     and a vent-edge fit in grain can settle on a wrong, self-consistent contour that its
     residual and shift reveal. A sample matched without a fit (the hole lost in grain or
     blur) adds ``drift_px2_per_frame`` for every frame since the last fit: its keyframe,
-    re-cut on matches and not on the vent, creeps. The factors are maximum-likelihood
-    fits of the errors against the truth on the ``pa1`` and ``harsh`` renders of seed 7
-    (``python benchmarks/calibrate_uncertainty.py`` refits them and checks them on a
-    render it did not fit, seed 11).
+    re-cut on matches and not on the vent, creeps (where the gores anchor the track,
+    :class:`GoreAnchor`, their median offset and scatter bound it instead). The factors
+    are maximum-likelihood fits of the errors against the truth on the ``pa1`` and
+    ``harsh`` renders of seed 7 (``python benchmarks/calibrate_uncertainty.py`` refits
+    them and checks them on a render it did not fit, seed 11: 97 % of the ``pa1``
+    errors within 2 sigma, 76 % and 82 % on the two ``harsh`` renders, against 86 % for
+    an exact 2-D Gaussian).
     """
 
     fit_residual: float = 0.54
-    fit_shift: float = 0.65
-    drift_px2_per_frame: float = 0.36
+    fit_shift: float = 0.66
+    drift_px2_per_frame: float = 0.26
+
+
+@dataclass(frozen=True)
+class GoreAnchor:
+    """Drift control where the vent hole cannot be fitted (heavy grain): the gores' convergence point.
+
+    After ``after_frames`` frames matched without a vent fit, the point the gores converge on
+    (:func:`drogue.detect.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
+    is found near the track every frame; the median of its offsets from the track over the
+    last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
+    it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
+    to 1.3-1.6 px; ``pa1`` films, whose vent is fitted on every frame, never use it.
+    """
+
+    after_frames: int = 3
+    frames: int = 12
+    min_frames: int = 6
+    shift_px: float = 1.0
+    reach_px: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +141,8 @@ class TrackerSettings:
         confident peak in the wide window is accepted.
     uncertainty : UncertaintyModel
         How each sample's ``sigma_px`` is made up.
+    gore_anchor : GoreAnchor
+        Drift control by the gores where the vent hole cannot be fitted.
     """
 
     template_radius_px: int = 18
@@ -134,6 +158,7 @@ class TrackerSettings:
     gate_px: float = 6.0
     reacquire_score: float = 0.9
     uncertainty: UncertaintyModel = field(default_factory=UncertaintyModel)
+    gore_anchor: GoreAnchor = field(default_factory=GoreAnchor)
 
 
 @dataclass(frozen=True)
@@ -288,6 +313,7 @@ class VentTracker:
     _settling: int = 0  # frames left in which a re-acquired vent's fit may move its match further
     _fit_sigma: float = 0.0  # uncertainty of the last fitted sample, pixels
     _since_fit: int = 0  # samples matched without a fit since then
+    _gore_offsets: list = field(default_factory=list)  # gores' convergence point minus the track, pixels, recent frames
 
     def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
               previous: tuple[int, float, float] | None = None) -> Sample:  # fmt: skip
@@ -303,6 +329,7 @@ class VentTracker:
         self._history = [(frame, u, v)] if previous is None else [previous, (frame, u, v)]
         self._coasted, self._lost = 0, False
         self._fit_sigma, self._since_fit = 0.0, 0
+        self._gore_offsets = []
         return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
 
     def reacquire(self, image: NDArray[np.uint8], frame: int, u: float, v: float, sigma_px: float) -> Sample:
@@ -454,20 +481,31 @@ class VentTracker:
                 # no vent hole where the pattern matched, and the vent may be behind the other
                 # canopy: the match may well be that canopy's fabric
                 return self._miss(pu, pv)
+        anchor = self._anchor_on_gores(image, u, v) if not refined and self._since_fit + 1 >= s.gore_anchor.after_frames else None
+        moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.gore_anchor.shift_px
+        if moved:
+            u, v = u + anchor[0], v + anchor[1]
+            self._gore_offsets = [(a - anchor[0], b - anchor[1]) for a, b in self._gore_offsets]
         model = s.uncertainty
         if refined:
             sigma = math.sqrt(crb**2 + (model.fit_residual * fit_residual) ** 2 + (model.fit_shift * fit_shift) ** 2)
             self._fit_sigma, self._since_fit = sigma, 0
+            self._gore_offsets = []
         elif s.vent_diameter_px > 0:
             self._since_fit += 1
             sigma = math.sqrt(crb**2 + self._fit_sigma**2 + model.drift_px2_per_frame * self._since_fit)
+            if anchor is not None:
+                # the gores bound the creep: the track is off the vent by their median offset (none once
+                # moved), known to one frame's scatter of their point
+                remaining = 0.0 if moved else math.hypot(anchor[0], anchor[1])
+                sigma = min(sigma, math.sqrt(crb**2 + remaining**2 / 2 + anchor[2] ** 2))
         else:
             sigma = crb  # correlation only: nothing else is measured
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
         self._settling = max(0, self._settling - 1)
         self._typical_score = float(score) if not np.isfinite(self._typical_score) else 0.9 * self._typical_score + 0.1 * float(score)
-        if refined:
+        if refined or moved:
             self._set_keyframe(patch, u, v)
         else:
             # renew the keyframe when the match has faded well below its fresh level (in heavy
@@ -479,6 +517,28 @@ class VentTracker:
                 self.rekeys += 1
         return Sample(u, v, sigma, float(score), psr, status, fit_residual_px=fit_residual, fit_shift_px=fit_shift,
                       frames_since_fit=self._since_fit)  # fmt: skip
+
+    def _anchor_on_gores(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
+        """Where the gores put the vent relative to the track: median offset (du, dv) over the last
+        frames and its uncertainty per axis, pixels; None until enough frames have converged.
+
+        Only for a colour frame and a tracker with geometry (the canopy's apparent size).
+        """
+        anchor = self.settings.gore_anchor
+        if image.ndim != 3 or self.geometry is None or self.settings.vent_diameter_px <= 0:
+            return None
+        major, minor = self.geometry(u, v).canopy_axes_px
+        gores = converge_on_gores(image, u, v, math.sqrt(major * minor))
+        if gores is not None and gores.convergence >= GORE_MIN_CONVERGENCE and math.hypot(gores.u_px - u, gores.v_px - v) < anchor.reach_px:
+            self._gore_offsets = (self._gore_offsets + [(gores.u_px - u, gores.v_px - v)])[-anchor.frames:]
+        if len(self._gore_offsets) < anchor.min_frames:
+            return None
+        offsets = np.array(self._gore_offsets)
+        median = np.median(offsets, axis=0)
+        # robust per-axis scatter of one frame's point; not divided by the frames' number: a canopy's
+        # gores put the point off the vent much the same way on consecutive frames
+        spread = 1.4826 * np.median(np.abs(offsets - median), axis=0)
+        return float(median[0]), float(median[1]), float(np.sqrt(np.mean(spread**2)))
 
     def _miss(self, pu: float, pv: float) -> Sample:
         self._coasted += 1

@@ -387,7 +387,7 @@ GORE_MIN_CONVERGENCE = 0.33
 _GORE_EDGE = 30.0
 
 
-def _converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: float, iterations: int = 10) -> GoreVent | None:
+def converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: float, iterations: int = 10) -> GoreVent | None:
     """Refine a vent guess to the point its gore edges converge on (least squares on full pixels).
 
     Each gore edge is a line through the apex; the point closest to all edge lines within
@@ -443,7 +443,7 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
     The edges between coloured and white gores run straight to the vent. On a half-size
     copy of :func:`fabric_contrast` every edge pixel votes along its edge line, 0.12 to
     0.75 canopy radii either side; the vote peaks are refined on the full-size frame by
-    :func:`_converge_on_gores`. This finds vents the grey image cannot show, under grain
+    :func:`converge_on_gores`. This finds vents the grey image cannot show, under grain
     that buries the vent hole, and it needs no template, so it finds a vent again after
     its canopy has turned. A region much larger than a canopy is first cut down to the
     coloured blobs in it (the canopies, on an eighth-size copy), each searched on its
@@ -542,7 +542,7 @@ def _gore_votes(image: NDArray[np.uint8], area: tuple[int, int, int, int], size_
             break
         cv2.circle(votes, (qx, qy), max(1, int(separation / scale)), 0.0, -1)
         pu, pv = x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2
-        vent = _converge_on_gores(image, pu, pv, size_at(pu, pv))
+        vent = converge_on_gores(image, pu, pv, size_at(pu, pv))
         if vent is None or not (x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1):
             continue
         if all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > separation for f in found):

@@ -1,0 +1,45 @@
+"""The correlation tracker's drift control and uncertainty, against the synthetic renderer's truth."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from drogue import synth
+from drogue.correlate import GoreAnchor, TrackerSettings, VentTracker
+from drogue.detect import expected_sizes_px
+from drogue.track import vent_geometry
+
+
+def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """Chute 1 tracked on harsh frames from a start 4 px off its vent, with the vent-edge fit never
+    accepted (as when grain hides the hole): per frame, the error and the reported sigma, pixels."""
+    film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=frames, seed=7), camera, vehicle)
+    renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)
+    truth = film.truth
+    name = vehicle.chutes[0].name
+
+    def vent(f):
+        return truth[f"{name}_u_px"][f] + truth.weave_dx_px[f], truth[f"{name}_v_px"][f] + truth.weave_dy_px[f]
+
+    tracker = VentTracker(name, settings, geometry=vent_geometry(camera, vehicle, 0))
+    u, v = vent(0)
+    tracker.start(renderer.render(film.plan, 0), 0, u + 3.0, v - 2.6)
+    errors, sigmas = [], []
+    for f in range(1, frames):
+        sample = tracker.step(renderer.render(film.plan, f), f)
+        errors.append(np.hypot(sample.u_px - vent(f)[0], sample.v_px - vent(f)[1]))
+        sigmas.append(sample.sigma_px)
+    return np.array(errors), np.array(sigmas)
+
+
+def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle):
+    _, vent_px = expected_sizes_px(camera, vehicle)
+    no_fit = replace(TrackerSettings(), vent_diameter_px=vent_px, refine_max_shift_px=0.0)
+    anchored, anchored_sigma = _track_off_the_vent(camera, vehicle, no_fit)
+    adrift, adrift_sigma = _track_off_the_vent(camera, vehicle, replace(no_fit, gore_anchor=GoreAnchor(after_frames=10**6)))
+    assert np.median(adrift[5:20]) > 3.0  # the keyframe cut off the vent stays off it (and is lost later)
+    assert np.median(anchored[-15:]) < 2.0 and np.isfinite(anchored_sigma).all()  # the gores bring it back and keep it
+    # without a fit the uncertainty grows with the frames matched since; the anchor bounds it
+    assert adrift_sigma[15] > 2 * adrift_sigma[2] and anchored_sigma[-1] < adrift_sigma[15]
