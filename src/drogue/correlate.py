@@ -17,9 +17,11 @@ Per chute and frame (:class:`VentTracker`):
    long, or out of the frame: it is searched for in a wider window every frame),
    ``reacquired`` (the first confident match after a loss);
 6. drift control: the template is a keyframe, not the last match (a
-   frame-to-frame template walks away); it is renewed only when its
-   correlation falls below ``rekey_score`` on a confident match, and each
-   renewal is counted.
+   frame-to-frame template walks away), re-cut on the fitted vent; where the
+   vent cannot be fitted it is renewed only when its correlation falls below
+   ``rekey_score`` on a confident match (each renewal is counted), and after a
+   few such frames the gores' convergence point anchors it (:class:`GoreAnchor`).
+   A vent lost for long is found again by :class:`drogue.track.Reacquisition`.
 
 A forward-backward check (:func:`forward_backward`) tracks the film again
 backwards from the last frame, on crops kept during the forward pass, and reports
@@ -73,7 +75,7 @@ class UncertaintyModel:
     :class:`GoreAnchor`, their median offset and scatter bound it instead). The factors
     are maximum-likelihood fits of the errors against the truth on the ``pa1`` and
     ``harsh`` renders of seed 7 (``python benchmarks/calibrate_uncertainty.py`` refits
-    them and checks them on a render it did not fit, seed 11: 97 % of the ``pa1``
+    them and checks them on a render it did not fit, seed 11: 98 % of the ``pa1``
     errors within 2 sigma, 76 % and 82 % on the two ``harsh`` renders, against 86 % for
     an exact 2-D Gaussian).
     """
@@ -92,7 +94,7 @@ class GoreAnchor:
     is found near the track every frame; the median of its offsets from the track over the
     last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
     it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
-    to 1.3-1.6 px; ``pa1`` films, whose vent is fitted on every frame, never use it.
+    to 1.3-1.7 px; ``pa1`` films, whose vent is fitted on every frame, never use it.
     """
 
     after_frames: int = 3

@@ -477,11 +477,12 @@ class Reacquisition:
 
     * their gores clearly converge (``min_convergence``),
     * they are not near a vent that is being tracked (half a canopy diameter),
-    * their riser points the way this chute's riser would from there, within
-      ``max_riser_error_deg``, and closer to it than to any other chute's: each chute's
-      riser runs toward its own attach point, so the two chutes' directions differ by
-      30-100 deg, and a vent cannot be taken for the other chute's even when both
-      are lost;
+    * the image is dark (a riser, ``min_riser_darkness`` grey levels below the
+      surroundings) along the direction this chute's riser would leave the vent in
+      from there, and much less so (``riser_ratio``) along any other chute's: each
+      chute's riser runs toward its own attach point, so the two chutes' directions
+      differ by 30-100 deg, and a vent cannot be taken for the other chute's even
+      when both are lost;
 
     and one is taken when it has been found on ``confirm_frames`` frames, each within
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
