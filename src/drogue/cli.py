@@ -19,7 +19,9 @@ from rich.table import Table
 from drogue import __version__
 from drogue.errors import DrogueError
 
-console = Console(highlight=False)
+#: Tables and summaries; written to a file or a pipe (a batch log), 140 columns instead of rich's 80,
+#: which cut the track summary's film names and run files to a few letters
+console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
 
 
 class _Group(click.Group):
