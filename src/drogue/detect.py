@@ -332,14 +332,15 @@ class GoreVent:
     Attributes
     ----------
     u_px, v_px : float
-        The point the gore edges converge on, distorted pixels (about 1 px from the vent
-        centre: the fabric's colour is sampled at half resolution by the film's encoding).
+        The point the gore edges converge on, distorted pixels (1-3 px from the vent
+        centre on one frame, median about 2 px on the harsh films: the fabric's colour is
+        sampled at half resolution by the film's encoding; unbiased).
     votes : float
         Peak of the gore-line vote accumulator (about one vote per gore-edge pixel that
         points at the vent).
     radial_fraction : float
         Share of the gore-edge strength within 0.12-0.75 canopy radii that points at the
-        vent (within 11.5 deg): about 0.6 on a vent, 0.35 elsewhere.
+        vent (within 11.5 deg): about 0.68 on a vent, 0.42 elsewhere (harsh films).
     coverage : float
         Share of the 12 sectors around it that hold such radial edges (0..1).
     """
@@ -380,6 +381,8 @@ def _gore_edges(bgr: NDArray[np.uint8], blur_px: float, closing: NDArray[np.uint
     return gx, gy, cv2.magnitude(gx, gy)
 
 
+#: The closing that removes suspension lines from the full-size contrast map (the half-size one uses
+#: the vent fit's 3x3 :data:`_CLOSING`).
 _LINE_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
 #: A vent found by its gores is taken as one when its :attr:`GoreVent.convergence` is at least this.
 GORE_MIN_CONVERGENCE = 0.33
@@ -393,6 +396,22 @@ def converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: f
     Each gore edge is a line through the apex; the point closest to all edge lines within
     0.12-0.75 canopy radii of the current estimate (Cauchy-weighted, so edges that do not
     point at it, the rim and another canopy's gores, count little) is the next estimate.
+
+    Parameters
+    ----------
+    image : ndarray, shape (height, width, 3), uint8
+        BGR frame (or a part of one, in its own pixels).
+    u, v : float
+        The guess, pixels.
+    canopy_px : float
+        Apparent canopy diameter there, pixels (0.4 of it either side of the guess is read).
+    iterations : int
+        Least-squares rounds at most (it stops once the point moves less than 0.01 px).
+
+    Returns
+    -------
+    GoreVent or None
+        None where fewer than 50 gore-edge pixels are in reach (no coloured canopy there).
     """
     radius = canopy_px / 2
     half = int(radius * 0.8) + 3
