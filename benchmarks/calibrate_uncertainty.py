@@ -64,15 +64,14 @@ def record_samples(path: Path, out: Path, truth: pd.DataFrame, camera, vehicle) 
 
 def model_sigma(table: pd.DataFrame, factors) -> np.ndarray:
     """The model's sigma for every sample (in film order per chute), the correlation bound left out."""
-    residual_k, shift_k, drift = np.abs(factors)
+    model = correlate.UncertaintyModel(*(float(f) for f in np.abs(factors)))
     out = np.empty(len(table))
-    last = {}
+    last = {}  # per chute, the sigma of its last fitted sample
     for i, row in enumerate(table.itertuples()):
         if np.isfinite(row.fit_residual_px):
-            last[row.chute] = (residual_k * row.fit_residual_px) ** 2 + (shift_k * row.fit_shift_px) ** 2
-            out[i] = np.sqrt(last[row.chute])
+            out[i] = last[row.chute] = model.fitted_px(row.fit_residual_px, row.fit_shift_px)
         else:
-            out[i] = np.sqrt(last.get(row.chute, 0.0) + drift * row.frames_since_fit)
+            out[i] = model.unfitted_px(last.get(row.chute, 0.0), row.frames_since_fit)
     return np.maximum(out, 1e-3)
 
 

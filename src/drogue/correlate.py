@@ -84,6 +84,14 @@ class UncertaintyModel:
     fit_shift: float = 0.66
     drift_px2_per_frame: float = 0.26
 
+    def fitted_px(self, residual_px: float, shift_px: float, crb_px: float = 0.0) -> float:
+        """Sigma of a sample whose vent hole was fitted (RMS edge residual, the fit's shift of the peak), pixels."""
+        return math.sqrt(crb_px**2 + (self.fit_residual * residual_px) ** 2 + (self.fit_shift * shift_px) ** 2)
+
+    def unfitted_px(self, last_fitted_px: float, frames_since_fit: int, crb_px: float = 0.0) -> float:
+        """Sigma of a sample matched ``frames_since_fit`` frames after the last fitted one (whose sigma is given), pixels."""
+        return math.sqrt(crb_px**2 + last_fitted_px**2 + self.drift_px2_per_frame * frames_since_fit)
+
 
 @dataclass(frozen=True)
 class GoreAnchor:
@@ -490,12 +498,12 @@ class VentTracker:
             self._gore_offsets = [(a - anchor[0], b - anchor[1]) for a, b in self._gore_offsets]
         model = s.uncertainty
         if refined:
-            sigma = math.sqrt(crb**2 + (model.fit_residual * fit_residual) ** 2 + (model.fit_shift * fit_shift) ** 2)
+            sigma = model.fitted_px(fit_residual, fit_shift, crb)
             self._fit_sigma, self._since_fit = sigma, 0
             self._gore_offsets = []
         elif s.vent_diameter_px > 0:
             self._since_fit += 1
-            sigma = math.sqrt(crb**2 + self._fit_sigma**2 + model.drift_px2_per_frame * self._since_fit)
+            sigma = model.unfitted_px(self._fit_sigma, self._since_fit, crb)
             if anchor is not None:
                 # the gores bound the creep: the track is off the vent by their median offset (none once
                 # moved), known to one frame's scatter of their point

@@ -593,8 +593,7 @@ class Reacquisition:
         if shift < 3.0:
             offset = g.outline_offset_px if g else (0.0, 0.0)
             u, v = fit.u_px + x0 - offset[0], fit.v_px + y0 - offset[1]
-            model = tracker.settings.uncertainty  # as for a tracked sample, the fit having moved the gores' point
-            sigma = math.hypot(model.fit_residual * fit.residual_px, model.fit_shift * shift)
+            sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the gores' point
         return tracker.reacquire(image, frame, u, v, sigma)
 
     def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:
