@@ -335,9 +335,6 @@ class GoreVent:
         The point the gore edges converge on, distorted pixels (1-3 px from the vent
         centre on one frame, median about 2 px on the harsh films: the fabric's colour is
         sampled at half resolution by the film's encoding; unbiased).
-    votes : float
-        Peak of the gore-line vote accumulator (about one vote per gore-edge pixel that
-        points at the vent).
     radial_fraction : float
         Share of the gore-edge strength within 0.12-0.75 canopy radii that points at the
         vent (within 11.5 deg): about 0.68 on a vent, 0.42 elsewhere (harsh films).
@@ -347,7 +344,6 @@ class GoreVent:
 
     u_px: float
     v_px: float
-    votes: float
     radial_fraction: float
     coverage: float
 
@@ -452,7 +448,7 @@ def converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: f
     if total <= 0:
         return None
     sectors = np.unique(((np.arctan2(dy[radial], dx[radial]) + np.pi) / (2 * np.pi) * 12).astype(int) % 12).size
-    return GoreVent(u_px=x0 + cu, v_px=y0 + cv_, votes=0.0, radial_fraction=float(m[radial].sum()) / total, coverage=sectors / 12)
+    return GoreVent(u_px=x0 + cu, v_px=y0 + cv_, radial_fraction=float(m[radial].sum()) / total, coverage=sectors / 12)
 
 
 def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, int],
@@ -565,7 +561,7 @@ def _gore_votes(image: NDArray[np.uint8], area: tuple[int, int, int, int], size_
         if vent is None or not (x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1):
             continue
         if all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > separation for f in found):
-            found.append(GoreVent(vent.u_px, vent.v_px, float(peak), vent.radial_fraction, vent.coverage))
+            found.append(vent)
     return found
 
 

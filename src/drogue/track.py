@@ -585,14 +585,13 @@ class Reacquisition:
         """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
         tracker = self._trackers[c]
         sigma = self.gore_sigma_px
-        g = tracker.geometry(u, v) if tracker.geometry is not None else None
+        g = tracker.geometry(u, v)
         gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
-        fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape if g else None,
-                            exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0) if g else None)  # fmt: skip
+        fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape,
+                            exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0))  # fmt: skip
         shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
         if shift < 3.0:
-            offset = g.outline_offset_px if g else (0.0, 0.0)
-            u, v = fit.u_px + x0 - offset[0], fit.v_px + y0 - offset[1]
+            u, v = fit.u_px + x0 - g.outline_offset_px[0], fit.v_px + y0 - g.outline_offset_px[1]
             sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the gores' point
         return tracker.reacquire(image, frame, u, v, sigma)
 
