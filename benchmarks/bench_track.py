@@ -5,7 +5,10 @@
 For each preset: renders a film with `drogue synth` (in a temporary folder), then
   accuracy : drogue's track (both undistortion modes) scored against the truth
   speed    : end-to-end `track_film` frames/s over decode-only frames/s of the same file, same run
-             (median of --repeats runs, each against the decode-only runs either side of it)
+             (median of --repeats runs, each against the decode-only runs either side of it);
+             the CPU per frame of the tracking (its thread) and of decoding; and the same ratio for a
+             consumer of `FilmReader` that only burns the tracking's CPU per frame (what any tracker
+             that costs that much CPU can reach on this machine)
   memory   : peak RSS of a child process tracking the film (streaming: not holding the film)
   peers    : OpenCV CSRT and KCF in their own environment (if --peers gives its python), scored the same way
 Prints one JSON document.
@@ -32,7 +35,7 @@ from drogue import sync as sync_stage  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.track import TrackOptions, track_film  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
-from drogue.video import decode_only_throughput  # noqa: E402
+from drogue.video import FilmReader, decode_only_throughput, probe  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"
 
@@ -40,11 +43,13 @@ SYNC = "BET=film+11:20:54.890"
 def track_and_score(film: Path, truth: pd.DataFrame, out: Path, undistort: str) -> dict:
     camera, vehicle = load_camera(), load_vehicle()
     sync = sync_stage.resolve([sync_stage.parse_offset(SYNC)], 200.0)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.thread_time()
     track, angles = track_film(film, out, camera, vehicle, sync, TrackOptions(film_start_s=float(truth.film_time_s[0]), undistort=undistort))
     fps = track.frame.size / (time.perf_counter() - started)
+    # the tracking's own CPU: track_film's thread (the decoder runs in FilmReader's thread)
+    tracking_cpu_ms = 1000 * (time.thread_time() - cpu_started) / track.frame.size
     names = list(track.chute_names)
-    result: dict = {"undistort": undistort, "end_to_end_fps": fps}
+    result: dict = {"undistort": undistort, "end_to_end_fps": fps, "tracking_cpu_ms_per_frame": tracking_cpu_ms}
     for c, name in enumerate(names):
         measured = track.measured[c]
         u = np.where(measured, track.u_px[c], np.nan)
@@ -61,6 +66,26 @@ def track_and_score(film: Path, truth: pd.DataFrame, out: Path, undistort: str) 
         err = (getattr(angles, f"effective_{axis}_deg") - truth[f"{axis}_deg"].to_numpy())[both]
         result[f"effective_{axis}_rms_deg"] = float(np.sqrt(np.mean(err**2)))
     return result
+
+
+def decode_only(film: Path) -> tuple[float, float]:
+    """Decode-only frames/s of the film and its CPU (all threads) per frame, ms."""
+    frames = probe(film).frame_count
+    cpu_started = time.process_time()
+    fps = decode_only_throughput(film)
+    return fps, 1000 * (time.process_time() - cpu_started) / frames
+
+
+def cpu_load_only_fps(film: Path, cpu_ms_per_frame: float) -> float:
+    """Frames/s of a consumer of FilmReader that does nothing but burn ``cpu_ms_per_frame`` of its thread's CPU per frame."""
+    started = time.perf_counter()
+    frames = 0
+    for _ in FilmReader(film):
+        frames += 1
+        until = time.thread_time() + cpu_ms_per_frame / 1000
+        while time.thread_time() < until:
+            pass
+    return frames / (time.perf_counter() - started)
 
 
 def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
@@ -97,15 +122,24 @@ def main() -> None:
             # the machine's speed drifts by tens of percent within a minute: each end-to-end run is
             # divided by the mean of the decode-only runs just before and after it, and the median
             # of the repetitions is reported with their range
-            decode = [decode_only_throughput(film_path)]
-            runs = []
+            # (and so is each run of the CPU-load-only consumer, interleaved with them)
+            decode = [decode_only(film_path)]
+            runs, loads = [], []
             for _ in range(args.repeats):
                 runs.append(track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points"))
-                decode.append(decode_only_throughput(film_path))
-            ratios = [r["end_to_end_fps"] / np.mean(decode[i : i + 2]) for i, r in enumerate(runs)]
-            entry: dict = {"decode_only_fps": decode, "points": runs[0], "end_to_end_fps": [r["end_to_end_fps"] for r in runs]}
+                decode.append(decode_only(film_path))
+                loads.append(cpu_load_only_fps(film_path, runs[-1]["tracking_cpu_ms_per_frame"]))
+                decode.append(decode_only(film_path))
+            fps = [d[0] for d in decode]
+            ratios = [r["end_to_end_fps"] / np.mean(fps[2 * i : 2 * i + 2]) for i, r in enumerate(runs)]
+            load_ratios = [load / np.mean(fps[2 * i + 1 : 2 * i + 3]) for i, load in enumerate(loads)]
+            entry: dict = {"decode_only_fps": fps, "points": runs[0], "end_to_end_fps": [r["end_to_end_fps"] for r in runs]}
             entry["end_to_end_over_decode_only"] = float(np.median(ratios))
             entry["end_to_end_over_decode_only_range"] = [float(min(ratios)), float(max(ratios))]
+            entry["tracking_cpu_ms_per_frame"] = [r["tracking_cpu_ms_per_frame"] for r in runs]
+            entry["decode_only_cpu_ms_per_frame"] = [d[1] for d in decode]
+            entry["cpu_load_only_over_decode_only"] = float(np.median(load_ratios))
+            entry["cpu_load_only_over_decode_only_range"] = [float(min(load_ratios)), float(max(load_ratios))]
             entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
             entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
             if args.peers:

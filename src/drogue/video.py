@@ -84,8 +84,11 @@ class DecodeReport:
         a quarter frame: (frame, offset in frames).
     frame_difference : list of float
         Mean absolute change of the green channel (grey for a grey film) from the
-        previous frame, on every 16th pixel of every 16th row, per frame (NaN for
-        the first): cheap enough not to slow the decoding thread.
+        previous frame, on every 16th pixel of every 16th row, per frame handed
+        out (NaN for the first). Sampled as each frame is handed out, in the
+        consumer's thread: on a frame just decoded its 8,000 scattered reads miss
+        the cache (0.23 ms at 1080p), which in the decoding thread held up the
+        decoder's next frame.
     """
 
     frames_read: int = 0
@@ -165,7 +168,6 @@ class FilmReader:
 
     def _decode(self) -> None:
         capture = cv2.VideoCapture(str(self.info.path))
-        previous: NDArray[np.int16] | None = None
         index = 0
         try:
             while not self._stop.is_set():
@@ -185,9 +187,6 @@ class FilmReader:
                     offset = stamp * self.fps - index
                     if abs(offset) > 0.25:
                         self.report.timestamp_faults.append((index, float(offset)))
-                sample = (image[::16, ::16, 1] if image.ndim == 3 else image[::16, ::16]).astype(np.int16)
-                self.report.frame_difference.append(float("nan") if previous is None else float(np.mean(np.abs(sample - previous))))
-                previous = sample
                 self._put(Frame(index=index, container_time_s=stamp, image=image))
                 index += 1
         except cv2.error as exc:  # corrupt data inside the stream
@@ -208,8 +207,13 @@ class FilmReader:
     def __iter__(self) -> Iterator[Frame]:
         self._thread = threading.Thread(target=self._decode, name="film-decoder", daemon=True)
         self._thread.start()
+        previous: NDArray[np.int16] | None = None
         try:
             while (item := self._queue.get()) is not None:
+                image = item.image
+                sample = (image[::16, ::16, 1] if image.ndim == 3 else image[::16, ::16]).astype(np.int16)
+                self.report.frame_difference.append(float("nan") if previous is None else float(np.mean(np.abs(sample - previous))))
+                previous = sample
                 yield item
         finally:
             self.close()
