@@ -1,14 +1,15 @@
 """Tracking accuracy, speed and memory on synthetic films, against their truth and same-run baselines.
 
     python benchmarks/bench_track.py [--frames 700] [--presets pa1 harsh] [--repeats 3] [--peers /tmp/peers/bin/python]
+                                     [--load-sweep 0 0.8 1.6 2.4]
 
 For each preset: renders a film with `drogue synth` (in a temporary folder), then
   accuracy : drogue's track (both undistortion modes) scored against the truth
   speed    : end-to-end `track_film` frames/s over decode-only frames/s of the same file, same run
              (median of --repeats runs, each against the decode-only runs either side of it);
              the CPU per frame of the tracking (its thread) and of decoding; and the same ratio for a
-             consumer of `FilmReader` that only burns the tracking's CPU per frame (what any tracker
-             that costs that much CPU can reach on this machine)
+             consumer of `FilmReader` that only burns the tracking's CPU per frame (what a tracker
+             that occupies its thread that long can reach on this machine; --load-sweep: at given loads)
   memory   : peak RSS of a child process tracking the film (streaming: not holding the film)
   peers    : OpenCV CSRT and KCF in their own environment (if --peers gives its python), scored the same way
 Prints one JSON document.
@@ -108,6 +109,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7, help="synthetic film seed (grain, texture; the motion is the preset's)")
     parser.add_argument("--repeats", type=int, default=3, help="end-to-end runs per preset (the ratio is their median)")
     parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
+    parser.add_argument("--load-sweep", type=float, nargs="*", default=[], metavar="MS",
+                        help="also: the ratio a CPU-load-only consumer reaches at each of these CPU ms per frame (the budget a tracker has here)")  # fmt: skip
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
     report = {"frames": args.frames, "presets": {}}
@@ -140,6 +143,15 @@ def main() -> None:
             entry["decode_only_cpu_ms_per_frame"] = [d[1] for d in decode]
             entry["cpu_load_only_over_decode_only"] = float(np.median(load_ratios))
             entry["cpu_load_only_over_decode_only_range"] = [float(min(load_ratios)), float(max(load_ratios))]
+            if args.load_sweep:
+                entry["cpu_load_sweep"] = {}
+                for load_ms in args.load_sweep:
+                    sweep = []
+                    for _ in range(args.repeats):
+                        before = decode_only(film_path)[0]
+                        fps_load = cpu_load_only_fps(film_path, load_ms)
+                        sweep.append(fps_load / np.mean([before, decode_only(film_path)[0]]))
+                    entry["cpu_load_sweep"][f"{load_ms:g} ms"] = {"median": float(np.median(sweep)), "range": [float(min(sweep)), float(max(sweep))]}
             entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
             entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
             if args.peers:
@@ -147,8 +159,9 @@ def main() -> None:
                                        capture_output=True, text=True, check=True).stdout.splitlines()  # fmt: skip
                 entry["peers"] = [json.loads(line) for line in lines if line.startswith("{")]
                 for peer in entry["peers"]:
-                    # drogue's tracking cost alone is not separable from decoding here: compare end-to-end
-                    peer["drogue_end_to_end_over_peer_tracking_only"] = entry["points"]["end_to_end_fps"] / peer["tracking_fps"]
+                    # drogue's tracking cost alone is not separable from decoding here: compare its median
+                    # end-to-end rate (decoding included) with the peer's tracking alone
+                    peer["drogue_end_to_end_over_peer_tracking_only"] = float(np.median(entry["end_to_end_fps"])) / peer["tracking_fps"]
             report["presets"][preset] = entry
     print(json.dumps(report, indent=1, default=float))
 
