@@ -85,10 +85,9 @@ class DecodeReport:
     frame_difference : list of float
         Mean absolute change of the green channel (grey for a grey film) from the
         previous frame, on every 16th pixel of every 16th row, per frame handed
-        out (NaN for the first). Sampled as each frame is handed out, in the
-        consumer's thread: on a frame just decoded its 8,000 scattered reads miss
-        the cache (0.23 ms at 1080p), which in the decoding thread held up the
-        decoder's next frame.
+        out (NaN for the first). Sampled in the consumer's thread: in the decoding
+        thread its scattered reads of a just-decoded frame (0.23 ms at 1080p) held
+        up the next decode.
     """
 
     frames_read: int = 0
