@@ -527,7 +527,7 @@ def _canopy_blobs(image: NDArray[np.uint8], region: tuple[int, int, int, int],
 
 def _gore_votes(image: NDArray[np.uint8], area: tuple[int, int, int, int], size_at: Callable[[float, float], float],
                 vent_px: float, max_vents: int) -> list[GoreVent]:  # fmt: skip
-    """The gore-line votes over one area and their peaks, refined (see :func:`find_vents_by_gores`)."""
+    """The gore-line votes over one area and their peaks, refined, in peak order (see :func:`find_vents_by_gores`)."""
     x0, y0, x1, y1 = area
     scale = 2  # votes on a half-size copy
     if (x1 - x0) // scale < 16 or (y1 - y0) // scale < 16:
@@ -558,10 +558,8 @@ def _gore_votes(image: NDArray[np.uint8], area: tuple[int, int, int, int], size_
         cv2.circle(votes, (qx, qy), max(1, int(separation / scale)), 0.0, -1)
         pu, pv = x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2
         vent = converge_on_gores(image, pu, pv, size_at(pu, pv))
-        if vent is None or not (x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1):
-            continue
-        if all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > separation for f in found):
-            found.append(vent)
+        if vent is not None and x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1:
+            found.append(vent)  # near-duplicates are dropped by find_vents_by_gores, across all areas
     return found
 
 
