@@ -84,10 +84,11 @@ class DecodeReport:
         a quarter frame: (frame, offset in frames).
     frame_difference : list of float
         Mean absolute change of the green channel (grey for a grey film) from the
-        previous frame, on every 16th pixel of every 16th row, per frame handed
-        out (NaN for the first). Sampled in the consumer's thread: in the decoding
-        thread its scattered reads of a just-decoded frame (0.23 ms at 1080p) held
-        up the next decode.
+        previous frame, on every 4th pixel of 16 rows spread over the frame, per
+        frame handed out (NaN for the first). Sampled in the consumer's thread.
+        Whole rows, not a grid: a just-decoded frame is not in this core's cache,
+        and a 16x16 grid's 8,000 scattered reads cost 0.23 ms at 1080p, the same
+        number of samples along rows 0.04 ms.
     """
 
     frames_read: int = 0
@@ -210,7 +211,8 @@ class FilmReader:
         try:
             while (item := self._queue.get()) is not None:
                 image = item.image
-                sample = (image[::16, ::16, 1] if image.ndim == 3 else image[::16, ::16]).astype(np.int16)
+                rows = image[(step := max(1, image.shape[0] // 16)) // 2 :: step, ::4]
+                sample = (rows[..., 1] if image.ndim == 3 else rows).astype(np.int16)
                 self.report.frame_difference.append(float("nan") if previous is None else float(np.mean(np.abs(sample - previous))))
                 previous = sample
                 yield item
