@@ -354,24 +354,30 @@ class GoreVent:
         return self.radial_fraction * self.coverage
 
 
-def fabric_contrast(bgr: NDArray[np.uint8]) -> NDArray[np.float32]:
+def fabric_contrast(bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """The coloured gores' contrast against the sky and clouds, levels (0 on sky and cloud).
 
-    Red minus blue, less a margin: the sky is blue (negative), clouds are white (a few
-    levels at most), the coloured (orange) gores tens of levels above both. Film grain,
-    which is in the luminance, cancels out; that is what makes this map usable in grain
-    too heavy for the grey image.
+    Red minus blue, less a margin of 8 levels, floored at 0: the sky is blue (negative),
+    clouds are white (a few levels at most), the coloured (orange) gores tens of levels
+    above both. Film grain, which is in the luminance, cancels out; that is what makes
+    this map usable in grain too heavy for the grey image.
+
+    Returns
+    -------
+    ndarray, shape (height, width), uint8
+        max(r - b - 8, 0), exact (one ``cv2.transform`` pass: its saturation to uint8 is the floor).
     """
-    b, _, r = cv2.split(bgr)
-    contrast = cv2.subtract(r, b, dtype=cv2.CV_32F)
-    return cv2.max(contrast - np.float32(8.0), 0.0)
+    return cv2.transform(bgr, _RED_MINUS_BLUE)
+
+
+_RED_MINUS_BLUE = np.array([[-1.0, 0.0, 1.0, -8.0]], np.float32)  # on (b, g, r, 1)
 
 
 def _gore_edges(bgr: NDArray[np.uint8], blur_px: float, closing: NDArray[np.uint8]) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
     # a closing removes the suspension lines crossing the gores (thin and dark: they run to the
     # confluence, not to the vent) and keeps the edges between gores
     contrast = cv2.morphologyEx(fabric_contrast(bgr), cv2.MORPH_CLOSE, closing)
-    contrast = cv2.GaussianBlur(contrast, (0, 0), blur_px)
+    contrast = cv2.GaussianBlur(contrast.astype(np.float32), (0, 0), blur_px)
     gx = cv2.Sobel(contrast, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(contrast, cv2.CV_32F, 0, 1, ksize=3)
     return gx, gy, cv2.magnitude(gx, gy)
@@ -424,14 +430,17 @@ def converge_on_gores(image: NDArray[np.uint8], u: float, v: float, canopy_px: f
     nx, ny = gx[ys, xs] / m, gy[ys, xs] / m
     xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     offset = nx * xs + ny * ys  # each edge line: nx x + ny y = offset
+    # the normal equations' terms per edge, fixed over the rounds: a weighted sum of each per round
+    terms = np.stack([nx * nx, nx * ny, ny * ny, nx * offset, ny * offset], axis=1)
+    inner_sq, outer_sq = (0.12 * radius) ** 2, (0.75 * radius) ** 2
     cu, cv_ = u - x0, v - y0
     for i in range(iterations):
-        rho = np.hypot(xs - cu, ys - cv_)
-        distance = nx * cu + ny * cv_ - offset
+        dx, dy = xs - cu, ys - cv_
+        rho_sq = dx * dx + dy * dy
+        distance = nx * dx + ny * dy  # from the edge line (sign irrelevant)
         scale = 3.0 if i < 3 else 1.5
-        weight = m * ((rho > 0.12 * radius) & (rho < 0.75 * radius)) / (1 + (distance / scale) ** 2)
-        a11, a12, a22 = np.dot(weight, nx * nx), np.dot(weight, nx * ny), np.dot(weight, ny * ny)
-        b1, b2 = np.dot(weight, nx * offset), np.dot(weight, ny * offset)
+        weight = m * ((rho_sq > inner_sq) & (rho_sq < outer_sq)) / (1 + (distance / scale) ** 2)
+        a11, a12, a22, b1, b2 = (weight @ terms).tolist()
         det = a11 * a22 - a12 * a12
         if det <= 1e-9:
             return None
