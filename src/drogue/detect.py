@@ -555,7 +555,7 @@ def _gore_votes(image: NDArray[np.uint8], area: tuple[int, int, int, int], size_
     reach = np.concatenate([reach, -reach])
     px = np.rint(xs[:, None] + ex[:, None] * reach).astype(np.int32)
     py = np.rint(ys[:, None] + ey[:, None] * reach).astype(np.int32)
-    inside = (px >= 0) & (px < sw) & (py >= 0) & (py < sh)
+    inside = (px.view(np.uint32) < sw) & (py.view(np.uint32) < sh)  # negatives wrap to above the size
     votes = np.bincount((py * sw + px)[inside], minlength=sh * sw).astype(np.float32).reshape(sh, sw)
     votes = cv2.GaussianBlur(votes, (0, 0), 1.0)
     found: list[GoreVent] = []
