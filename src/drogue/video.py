@@ -211,7 +211,8 @@ class FilmReader:
         try:
             while (item := self._queue.get()) is not None:
                 image = item.image
-                rows = image[(step := max(1, image.shape[0] // 16)) // 2 :: step, ::4]
+                step = max(1, image.shape[0] // 16)
+                rows = image[step // 2 :: step, ::4]
                 sample = (rows[..., 1] if image.ndim == 3 else rows).astype(np.int16)
                 self.report.frame_difference.append(float("nan") if previous is None else float(np.mean(np.abs(sample - previous))))
                 previous = sample
