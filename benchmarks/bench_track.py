@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from score import score_chute  # noqa: E402
 
 from drogue import synth  # noqa: E402
+from drogue.errors import DrogueError  # noqa: E402
 from drogue import sync as sync_stage  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.track import TrackOptions, track_film  # noqa: E402
@@ -128,11 +129,15 @@ def main() -> None:
             # (and so is each run of the CPU-load-only consumer, interleaved with them)
             decode = [decode_only(film_path)]
             runs, loads = [], []
-            for _ in range(args.repeats):
-                runs.append(track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points"))
-                decode.append(decode_only(film_path))
-                loads.append(cpu_load_only_fps(film_path, runs[-1]["tracking_cpu_ms_per_frame"]))
-                decode.append(decode_only(film_path))
+            try:
+                for _ in range(args.repeats):
+                    runs.append(track_and_score(film_path, truth, Path(tmp) / "p.mcap", "points"))
+                    decode.append(decode_only(film_path))
+                    loads.append(cpu_load_only_fps(film_path, runs[-1]["tracking_cpu_ms_per_frame"]))
+                    decode.append(decode_only(film_path))
+            except DrogueError as exc:  # a render drogue cannot start on is a result, not a crash
+                report["presets"][preset] = {"points": {"undistort": "points", "error": str(exc)}}
+                continue
             fps = [d[0] for d in decode]
             ratios = [r["end_to_end_fps"] / np.mean(fps[2 * i : 2 * i + 2]) for i, r in enumerate(runs)]
             load_ratios = [load / np.mean(fps[2 * i + 1 : 2 * i + 3]) for i, load in enumerate(loads)]
@@ -152,7 +157,10 @@ def main() -> None:
                         fps_load = cpu_load_only_fps(film_path, load_ms)
                         sweep.append(fps_load / np.mean([before, decode_only(film_path)[0]]))
                     entry["cpu_load_sweep"][f"{load_ms:g} ms"] = {"median": float(np.median(sweep)), "range": [float(min(sweep)), float(max(sweep))]}
-            entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
+            try:
+                entry["frames_mode"] = track_and_score(film_path, truth, Path(tmp) / "f.mcap", "frames")
+            except DrogueError as exc:
+                entry["frames_mode"] = {"undistort": "frames", "error": str(exc)}
             entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
             if args.peers:
                 lines = subprocess.run([args.peers, str(Path(__file__).parent / "bench_peers.py"), str(film_path), str(truth_csv)],
