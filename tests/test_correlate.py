@@ -12,9 +12,11 @@ from drogue.detect import expected_sizes_px
 from drogue.track import vent_geometry
 
 
-def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int = 40) -> tuple[np.ndarray, np.ndarray]:
-    """Chute 1 tracked on harsh frames from a start 4 px off its vent, with the vent-edge fit never
-    accepted (as when grain hides the hole): per frame, the error and the reported sigma, pixels."""
+def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int = 40,
+                        offset_px: tuple[float, float] = (3.0, -2.6)) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Chute 1 tracked on harsh frames from a start ``offset_px`` off its vent (4 px by default), with
+    the vent-edge fit never accepted (as when grain hides the hole): per frame, the error and the
+    reported sigma, pixels."""
     film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=frames, seed=7), camera, vehicle)
     renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)
     truth = film.truth
@@ -25,7 +27,7 @@ def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int 
 
     tracker = VentTracker(name, settings, geometry=vent_geometry(camera, vehicle, 0))
     u, v = vent(0)
-    tracker.start(renderer.render(film.plan, 0), 0, u + 3.0, v - 2.6)
+    tracker.start(renderer.render(film.plan, 0), 0, u + offset_px[0], v + offset_px[1])
     errors, sigmas = [], []
     for f in range(1, frames):
         sample = tracker.step(renderer.render(film.plan, f), f)
@@ -43,3 +45,14 @@ def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle):
     assert np.median(anchored[-15:]) < 2.0 and np.isfinite(anchored_sigma).all()  # the gores bring it back and keep it
     # without a fit the uncertainty grows with the frames matched since; the anchor bounds it
     assert adrift_sigma[15] > 2 * adrift_sigma[2] and anchored_sigma[-1] < adrift_sigma[15]
+
+
+def test_the_gores_pull_back_a_start_nearly_a_vent_diameter_off(camera, vehicle):
+    # a start found by the gores on one bad frame can be 13 px off (harsh seed 3's first frame); the
+    # gores' points near such a track lie about that far from it, within GoreAnchor.reach_px
+    _, vent_px = expected_sizes_px(camera, vehicle)
+    no_fit = replace(TrackerSettings(), vent_diameter_px=vent_px, refine_max_shift_px=0.0)
+    anchored, _ = _track_off_the_vent(camera, vehicle, no_fit, offset_px=(10.0, -8.0))
+    adrift, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, gore_anchor=GoreAnchor(after_frames=10**6)), offset_px=(10.0, -8.0))
+    assert np.median(anchored[:5]) > 10.0 and np.median(anchored[-15:]) < 2.5
+    assert np.median(adrift[-15:]) > 5.0

@@ -103,13 +103,20 @@ class GoreAnchor:
     last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
     it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
     to 1.3-1.7 px; ``pa1`` films, whose vent is fitted on every frame, never use it.
+
+    Convergence points farther than ``reach_px`` from the track are not counted. It is a
+    little over a vent diameter: a start found by the gores on one bad frame can be 13 px
+    off (harsh seed 3's first frame, where the gores' points then lie 10-12 px from the
+    track). At 8 px that start stood for 110 frames at 14-16 px error; at 16 px it is
+    pulled back within 10 frames (12 px was not enough, 24 px gave the same as 16 on seven
+    harsh renders).
     """
 
     after_frames: int = 3
     frames: int = 12
     min_frames: int = 6
     shift_px: float = 1.0
-    reach_px: float = 8.0
+    reach_px: float = 16.0
 
 
 @dataclass(frozen=True)
