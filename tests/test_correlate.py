@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from drogue import synth
 from drogue.correlate import GoreAnchor, TrackerSettings, VentTracker
@@ -36,9 +37,14 @@ def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int 
     return np.array(errors), np.array(sigmas)
 
 
-def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle):
+@pytest.fixture
+def no_fit(camera, vehicle) -> TrackerSettings:
+    """Tracker settings under which the vent-edge fit is never accepted (as when grain hides the hole)."""
     _, vent_px = expected_sizes_px(camera, vehicle)
-    no_fit = replace(TrackerSettings(), vent_diameter_px=vent_px, refine_max_shift_px=0.0)
+    return replace(TrackerSettings(), vent_diameter_px=vent_px, refine_max_shift_px=0.0)
+
+
+def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle, no_fit):
     anchored, anchored_sigma = _track_off_the_vent(camera, vehicle, no_fit)
     adrift, adrift_sigma = _track_off_the_vent(camera, vehicle, replace(no_fit, gore_anchor=GoreAnchor(after_frames=10**6)))
     assert np.median(adrift[5:20]) > 3.0  # the keyframe cut off the vent stays off it (and is lost later)
@@ -47,11 +53,9 @@ def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle):
     assert adrift_sigma[15] > 2 * adrift_sigma[2] and anchored_sigma[-1] < adrift_sigma[15]
 
 
-def test_the_gores_pull_back_a_start_nearly_a_vent_diameter_off(camera, vehicle):
+def test_the_gores_pull_back_a_start_nearly_a_vent_diameter_off(camera, vehicle, no_fit):
     # a start found by the gores on one bad frame can be 13 px off (harsh seed 3's first frame); the
     # gores' points near such a track lie about that far from it, within GoreAnchor.reach_px
-    _, vent_px = expected_sizes_px(camera, vehicle)
-    no_fit = replace(TrackerSettings(), vent_diameter_px=vent_px, refine_max_shift_px=0.0)
     anchored, _ = _track_off_the_vent(camera, vehicle, no_fit, offset_px=(10.0, -8.0))
     adrift, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, gore_anchor=GoreAnchor(after_frames=10**6)), offset_px=(10.0, -8.0))
     assert np.median(anchored[:5]) > 10.0 and np.median(anchored[-15:]) < 2.5
