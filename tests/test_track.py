@@ -370,7 +370,8 @@ def test_lost_vents_are_found_again_by_their_gores_each_as_its_own_chute(camera,
     # buries the vent hole: the gores find both again, and each riser tells its own chute
     from drogue.correlate import VentTracker
     from drogue.detect import expected_sizes_px
-    from drogue.track import Reacquisition, vent_geometry
+    from drogue.reacquire import Reacquisition
+    from drogue.track import vent_geometry
 
     film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=24, seed=7), camera, vehicle)
     renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)

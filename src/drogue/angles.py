@@ -15,9 +15,13 @@ Everything here is vectorized over leading dimensions and does no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def direction_to_angles(direction_b: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -90,20 +94,33 @@ def effective_direction(*directions_b: ArrayLike) -> NDArray[np.float64]:
 # --- angle series ---------------------------------------------------------------------------
 
 
+#: What produced a series (for labels and messages): the tracker, the simulator, a Monte Carlo's
+#: median, manual clicks, a table from elsewhere (a CSV), the synthetic film's truth.
+SERIES_KINDS = ("tracked", "simulated", "monte_carlo", "manual", "table", "truth")
+
+
 @dataclass(frozen=True)
 class AngleSeries:
-    """Per-chute drogue angles against BET: what tracking measures, simulation predicts
-    and the synthetic film generator renders.
+    """Drogue angles against BET: what tracking measures, simulation predicts, a person
+    clicks and the synthetic film generator renders; the one series type between stages.
+
+    Samples that were not measured (a lost vent, a gap in a table) are NaN: readers
+    keep them so that every consumer can count what it leaves out.
 
     Attributes
     ----------
     bet_s : ndarray, shape (N,)
         BET, seconds of day, strictly increasing.
     pitch_deg, yaw_deg : ndarray, shape (C, N)
-        Per-chute pitch and yaw, degrees.
+        Per-chute pitch and yaw, degrees; C may be 0 (a table of the effective drogue only).
     chute_names : tuple of str, length C
     source : str
         Where the series came from (file path or generator), for messages.
+    effective_pitch_deg, effective_yaw_deg : ndarray, shape (N,), optional
+        The effective drogue's (the normalized mean direction of the chutes'); computed
+        from the chutes when not given. NaN where any chute is NaN.
+    kind : str
+        One of :data:`SERIES_KINDS`, or "" when unknown.
     """
 
     bet_s: NDArray[np.float64]
@@ -111,6 +128,9 @@ class AngleSeries:
     yaw_deg: NDArray[np.float64]
     chute_names: tuple[str, ...]
     source: str = ""
+    effective_pitch_deg: NDArray[np.float64] | None = None
+    effective_yaw_deg: NDArray[np.float64] | None = None
+    kind: str = ""
 
     def __post_init__(self) -> None:
         n = np.shape(self.bet_s)[0]
@@ -118,6 +138,22 @@ class AngleSeries:
         for name in ("pitch_deg", "yaw_deg"):
             if np.shape(getattr(self, name)) != (c, n):
                 raise ValueError(f"AngleSeries.{name} must have shape (chutes, samples) = ({c}, {n}), got {np.shape(getattr(self, name))}")
+        if self.kind and self.kind not in SERIES_KINDS:
+            raise ValueError(f"AngleSeries.kind must be one of {SERIES_KINDS}, got {self.kind!r}")
+        if (self.effective_pitch_deg is None) != (self.effective_yaw_deg is None):
+            raise ValueError("AngleSeries: give both effective_pitch_deg and effective_yaw_deg, or neither")
+        if self.effective_pitch_deg is None:
+            if c == 0:
+                raise ValueError("AngleSeries: a series without chutes needs effective_pitch_deg and effective_yaw_deg")
+            with np.errstate(invalid="ignore"):
+                pitch, yaw = direction_to_angles(effective_direction(*self.directions_b))
+            object.__setattr__(self, "effective_pitch_deg", pitch)
+            object.__setattr__(self, "effective_yaw_deg", yaw)
+        for name in ("effective_pitch_deg", "effective_yaw_deg"):
+            value = np.asarray(getattr(self, name), dtype=np.float64)
+            if value.shape != (n,):
+                raise ValueError(f"AngleSeries.{name} must have shape ({n},), got {value.shape}")
+            object.__setattr__(self, name, value)
 
     @property
     def directions_b(self) -> NDArray[np.float64]:
@@ -125,23 +161,43 @@ class AngleSeries:
         return angles_to_direction(self.pitch_deg, self.yaw_deg)
 
     def effective(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Pitch and yaw of the effective drogue (normalized mean direction), shape (N,) each."""
-        return direction_to_angles(effective_direction(*self.directions_b))
+        """Pitch and yaw of the effective drogue, shape (N,) each."""
+        return self.effective_pitch_deg, self.effective_yaw_deg
+
+    def axis(self, name: str, chute: str | None = None) -> NDArray[np.float64]:
+        """One angle: ``name`` "pitch" or "yaw", of ``chute`` (None: the effective drogue), shape (N,)."""
+        if name not in ("pitch", "yaw"):
+            raise ValueError(f"axis must be 'pitch' or 'yaw', got {name!r}")
+        if chute is None:
+            return self.effective_pitch_deg if name == "pitch" else self.effective_yaw_deg
+        c = self.chute_names.index(chute)
+        return (self.pitch_deg if name == "pitch" else self.yaw_deg)[c]
+
+    @property
+    def label(self) -> str:
+        """A short name for legends and tables: the kind and the file's stem."""
+        from pathlib import Path
+
+        stem = Path(self.source).stem if self.source else ""
+        return " ".join(part for part in (self.kind, stem) if part) or "series"
 
     def check(self, max_gap_factor: float = 1.5) -> None:
-        """Refuse a series that would make silently wrong results.
+        """Refuse a series that would make silently wrong results where every sample is
+        needed (a film rendered from it).
 
         Raises
         ------
         DrogueError
-            Naming the source and the sample: NaN or infinite angles, BET not
-            strictly increasing, or a gap (a step longer than ``max_gap_factor``
-            times the median step).
+            Naming the source and the sample: no per-chute angles, NaN or infinite
+            angles, BET not strictly increasing, or a gap (a step longer than
+            ``max_gap_factor`` times the median step).
         """
         from drogue.errors import DrogueError
         from drogue.timebase import format_clock
 
         where = self.source or "angle series"
+        if not self.chute_names:
+            raise DrogueError(f"{where}: no per-chute columns (<chute>_pitch_deg, <chute>_yaw_deg), e.g. chute1_pitch_deg")
         if self.bet_s.size < 2:
             raise DrogueError(f"{where}: an angle series needs at least 2 samples, got {self.bet_s.size}")
         if not np.all(np.isfinite(self.bet_s)):
@@ -167,7 +223,9 @@ class AngleSeries:
             )
 
     def at(self, bet_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Pitch and yaw interpolated (cubic spline) at the given BETs, shape (C, M) each.
+        """Per-chute pitch and yaw interpolated (cubic spline) at the given BETs, shape (C, M) each.
+
+        For a series that passed :meth:`check` (no NaN, no gap).
 
         Raises
         ------
@@ -189,6 +247,17 @@ class AngleSeries:
         pitch = CubicSpline(self.bet_s, self.pitch_deg, axis=1)(t)
         yaw = CubicSpline(self.bet_s, self.yaw_deg, axis=1)(t)
         return pitch, yaw
+
+    def table(self) -> "pd.DataFrame":
+        """The series in DESIGN.md's interchange form: ``time_s`` (BET seconds of day),
+        ``pitch_deg``, ``yaw_deg`` (effective), then ``<chute>_pitch_deg``, ``<chute>_yaw_deg``."""
+        import pandas as pd
+
+        table = {"time_s": self.bet_s, "pitch_deg": self.effective_pitch_deg, "yaw_deg": self.effective_yaw_deg}
+        for c, name in enumerate(self.chute_names):
+            table[f"{name}_pitch_deg"] = self.pitch_deg[c]
+            table[f"{name}_yaw_deg"] = self.yaw_deg[c]
+        return pd.DataFrame(table)
 
 
 # --- camera rays -> attach-point directions --------------------------------------------------

@@ -623,7 +623,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         elapsed = time.perf_counter() - started
         written = [str(out)]
         if as_csv:
-            for table, suffix in ((sim.angles_table(result).rename(columns={"bet_s": "time_s"}), "angles"), (sim.state_table(result), "state")):
+            for table, suffix in ((result.series().table(), "angles"), (sim.state_table(result), "state")):
                 target = out.with_name(f"{out.stem}_{suffix}.csv")
                 table.to_csv(target, index=False, float_format="%.6f")
                 written.append(str(target))

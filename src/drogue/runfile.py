@@ -559,18 +559,30 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
     return written
 
 
-def read_angle_series(path: str | os.PathLike, topic: str | None = None) -> "AngleSeries":
-    """Read per-chute drogue angles from an interchange CSV or a run file.
+def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: str | None = None) -> "AngleSeries":
+    """Read drogue angles from an interchange CSV or a run file, as an :class:`~drogue.angles.AngleSeries`.
 
-    CSV: a ``time_s`` column (BET seconds of day) and per chute
-    ``<chute>_pitch_deg``, ``<chute>_yaw_deg`` (for instance ``chute1_pitch_deg``).
-    MCAP: the first ``drogue.DrogueAngles`` topic, or ``topic``.
+    CSV: a ``time_s`` column (BET seconds of day), and the effective drogue's
+    ``pitch_deg``, ``yaw_deg`` or per chute ``<chute>_pitch_deg``, ``<chute>_yaw_deg``
+    (``chute1_pitch_deg``, ...) or both; blank cells are samples not measured (NaN).
+    Run file: the ``drogue.DrogueAngles`` topic ``topic`` (default the first), or a
+    Monte Carlo's ``/monte_carlo/bands``, whose median (``*_p50``) is the series.
+
+    Samples not measured stay NaN (a lost vent, a gap): every consumer counts what it
+    leaves out. :meth:`AngleSeries.check` refuses them where every sample is needed.
+
+    Parameters
+    ----------
+    kind : str, optional
+        What the series is (:data:`~drogue.angles.SERIES_KINDS`); by default from the
+        run file (its ``tracking`` or ``simulation`` metadata, a truth or a Monte Carlo
+        topic), ``table`` for a CSV.
 
     Raises
     ------
     DrogueError
-        Naming the file and the missing column or topic; the series is then
-        checked by :meth:`AngleSeries.check` (NaN, gaps, order).
+        Naming the file and the missing column or topic, a time that is not a number,
+        not increasing, or a cell that is not a number.
     """
     from drogue.angles import AngleSeries
 
@@ -578,31 +590,73 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None) -> "Ang
     if not path.is_file():
         raise DrogueError(f"{path}: angle series file not found")
     if path.suffix.lower() == ".mcap":
-        run = read_run(path)
-        topics = [topic] if topic else run.topics_with_schema(ANGLES_SCHEMA)
-        if not topics:
-            raise DrogueError(f"{path}: no angle series ({ANGLES_SCHEMA}) topic")
-        table = run.frame(topics[0]).rename(columns={"bet_s": "time_s"})
+        table, found_kind, where = _run_angle_table(read_run(path), topic)
     else:
         try:
-            table = pd.read_csv(path, comment="#")
+            table = pd.read_csv(path, comment="#", skipinitialspace=True)
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
             raise DrogueError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+        found_kind, where = "table", str(path)
     if "time_s" not in table.columns:
-        raise DrogueError(f"{path}: column 'time_s' (BET seconds of day) is missing")
+        raise DrogueError(f"{where}: column 'time_s' (BET seconds of day) is missing")
     chutes = [c[: -len("_pitch_deg")] for c in table.columns if c.endswith("_pitch_deg") and c != "pitch_deg"]
-    if not chutes:
-        raise DrogueError(f"{path}: no per-chute columns (<chute>_pitch_deg, <chute>_yaw_deg), e.g. chute1_pitch_deg")
     for chute in chutes:
         if f"{chute}_yaw_deg" not in table.columns:
-            raise DrogueError(f"{path}: column '{chute}_yaw_deg' is missing")
-    numeric = {c: pd.to_numeric(table[c], errors="coerce").to_numpy(dtype=float) for c in ["time_s", *[f"{k}_{a}" for k in chutes for a in ("pitch_deg", "yaw_deg")]]}
-    series = AngleSeries(
-        bet_s=numeric["time_s"],
-        pitch_deg=np.stack([numeric[f"{k}_pitch_deg"] for k in chutes]),
-        yaw_deg=np.stack([numeric[f"{k}_yaw_deg"] for k in chutes]),
-        chute_names=tuple(chutes),
-        source=str(path),
-    )
-    series.check()
-    return series
+            raise DrogueError(f"{where}: column '{chute}_yaw_deg' is missing")
+    has_effective = "pitch_deg" in table.columns or "yaw_deg" in table.columns
+    if has_effective and not {"pitch_deg", "yaw_deg"} <= set(table.columns):
+        raise DrogueError(f"{where}: column '{'yaw_deg' if 'pitch_deg' in table.columns else 'pitch_deg'}' is missing")
+    if not chutes and not has_effective:
+        raise DrogueError(f"{where}: no angle columns: pitch_deg and yaw_deg (the effective drogue), or per chute "
+                          "<chute>_pitch_deg and <chute>_yaw_deg (e.g. chute1_pitch_deg)")  # fmt: skip
+    columns = ["time_s", *(["pitch_deg", "yaw_deg"] if has_effective else []), *[f"{k}_{a}" for k in chutes for a in ("pitch_deg", "yaw_deg")]]
+    numeric = {c: _numeric_column(table[c], where, c) for c in columns}
+    time = numeric["time_s"]
+    if time.size == 0:
+        raise DrogueError(f"{where}: no samples")
+    if not np.isfinite(time).all():
+        raise DrogueError(f"{where}: row {int(np.nonzero(~np.isfinite(time))[0][0]) + 1}: time_s is missing")
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        i = int(np.nonzero(steps <= 0)[0][0]) + 1
+        raise DrogueError(f"{where}: row {i + 1}: time_s {time[i]:.6f} does not increase (the row before has {time[i - 1]:.6f})")
+    return AngleSeries(
+        bet_s=time,
+        pitch_deg=np.array([numeric[f"{k}_pitch_deg"] for k in chutes]).reshape(len(chutes), time.size),
+        yaw_deg=np.array([numeric[f"{k}_yaw_deg"] for k in chutes]).reshape(len(chutes), time.size),
+        chute_names=tuple(chutes), source=str(path),
+        effective_pitch_deg=numeric["pitch_deg"] if has_effective else None,
+        effective_yaw_deg=numeric["yaw_deg"] if has_effective else None,
+        kind=kind or found_kind,
+    )  # fmt: skip
+
+
+def _numeric_column(column: pd.Series, where: str, name: str) -> np.ndarray:
+    """A column's numbers, blank cells NaN; a cell that is text is an error naming its row."""
+    values = pd.to_numeric(column, errors="coerce")
+    bad = values.isna() & column.notna() & (column.astype(str).str.strip() != "")
+    if bad.any():
+        i = int(np.nonzero(bad.to_numpy())[0][0])
+        raise DrogueError(f"{where}: row {i + 1}: {name} is {column.iloc[i]!r}, not a number")
+    return values.to_numpy(dtype=float)
+
+
+def _run_angle_table(run: Run, topic: str | None) -> tuple[pd.DataFrame, str, str]:
+    """The angle table of a run file (columns as a CSV's), its kind, and a name for messages."""
+    if topic is None and "/monte_carlo/bands" in run.topics:
+        bands = run.frame("/monte_carlo/bands")
+        median = {c[: -len("_p50")]: bands[c] for c in bands.columns if c.endswith("_p50")}
+        return pd.DataFrame({"time_s": bands["bet_s"], **median}), "monte_carlo", f"{run.path}: /monte_carlo/bands"
+    topics = [topic] if topic else run.topics_with_schema(ANGLES_SCHEMA)
+    if not topics:
+        raise DrogueError(f"{run.path}: no angle series ({ANGLES_SCHEMA}) topic")
+    table = run.frame(topics[0]).rename(columns={"bet_s": "time_s"})
+    if "tracking" in run.metadata:
+        kind = "tracked"
+    elif "simulation" in run.metadata:
+        kind = "simulated"
+    elif topics[0].startswith("/truth/"):
+        kind = "truth"
+    else:
+        kind = "table"
+    return table, kind, f"{run.path}: {topics[0]}"

@@ -34,12 +34,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
+from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
 from drogue.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
-from drogue.detect import (GORE_MIN_CONVERGENCE, expected_sizes_px, find_drogues, find_vents_by_gores,
-                           fit_vent_edge, riser_darkness)
+from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
 from drogue.errors import DrogueError
+from drogue.reacquire import Reacquisition
 from drogue.sync import Sync
 from drogue.vehicle import Vehicle
 from drogue.video import DecodeReport, FilmReader
@@ -139,6 +139,12 @@ class TrackedAngles:
     sigma_effective_pitch_deg: NDArray[np.float64]
     sigma_effective_yaw_deg: NDArray[np.float64]
     attach_correction_deg: NDArray[np.float64]  # (C, F) angle between camera ray and riser direction
+
+    def series(self, source: str = "") -> AngleSeries:
+        """The angles as the series type the analysis stages take (NaN where a vent was not measured)."""
+        return AngleSeries(bet_s=self.bet_s, pitch_deg=self.pitch_deg, yaw_deg=self.yaw_deg, chute_names=self.chute_names,
+                           source=source, effective_pitch_deg=self.effective_pitch_deg,
+                           effective_yaw_deg=self.effective_yaw_deg, kind="tracked")  # fmt: skip
 
 
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
@@ -465,154 +471,6 @@ class _BackwardPasses:
         for start, segment in self._results:
             error[:, start : start + segment.shape[1]] = segment
         return error
-
-
-class Reacquisition:
-    """Finds lost vents again by their gores, with the identity told by the riser.
-
-    A vent lost for more than a few frames cannot be found by its keyframe (the canopy has
-    turned). Every frame, around where a lost vent is predicted (carried with the other
-    vent's image motion, the search growing with the time lost), the vents of
-    :func:`~drogue.detect.find_vents_by_gores` are candidates if
-
-    * their gores clearly converge (``min_convergence``),
-    * they are not near a vent that is being tracked (half a canopy diameter),
-    * the image is dark (a riser, ``min_riser_darkness`` grey levels below the
-      surroundings) along the direction this chute's riser would leave the vent in
-      from there, and much less so (``riser_ratio``) along any other chute's: each
-      chute's riser runs toward its own attach point, so the two chutes' directions
-      differ by 30-100 deg, and a vent cannot be taken for the other chute's even
-      when both are lost;
-
-    and one is taken when it has been found on ``confirm_frames`` frames, each within
-    ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
-    ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
-    waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
-    started there, when the fit lands within 3 px; else the gores' convergence point.
-    """
-
-    min_convergence: float = GORE_MIN_CONVERGENCE
-    min_riser_darkness: float = 20.0
-    riser_ratio: float = 0.4
-    confirm_frames: int = 3
-    confirm_px: float = 12.0
-    confirm_misses: int = 2
-    confirmed_misses: int = 8
-    growth_px_per_frame: float = 6.0
-    #: scatter of the gores' convergence point about the vent, pixels (measured on the harsh preset)
-    gore_sigma_px: float = 2.0
-
-    def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float):
-        self._trackers = trackers
-        self._canopy_px = expected_sizes_px(camera, vehicle)[0]
-        self._vent_px = vent_px
-        # per chute, the candidate awaiting confirmation: (u, v, du, dv, frames found, frames missed since)
-        self._pending: list[tuple[float, float, float, float, int, int] | None] = [None] * len(trackers)
-
-    def carry(self, du: float, dv: float) -> None:
-        """Move the candidates awaiting confirmation with the image motion of a tracked vent."""
-        self._pending = [None if p is None else (p[0] + du, p[1] + dv, *p[2:]) for p in self._pending]
-
-    def search(self, image: NDArray[np.uint8], frame: int, samples: list) -> list:
-        """Replace the samples of lost vents found again by re-acquired ones (``samples`` per chute)."""
-        trackers, C = self._trackers, len(self._trackers)
-        lost = [c for c in range(C) if trackers[c].lost and samples[c].status == Status.LOST]
-        if not lost:
-            return samples
-        held = [(s.u_px, s.v_px) for s in samples if s.status in MEASURED]
-        h, w = image.shape[:2]
-        regions = {}
-        for c in lost:
-            pu, pv = trackers[c].predict(frame)
-            reach = trackers[c].settings.reacquire_radius_px + self._canopy_px / 2 + self.growth_px_per_frame * trackers[c].frames_missed
-            regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
-        # one detection over all the lost vents' regions
-        union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1)
-                      if g.convergence >= self.min_convergence
-                      and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
-        says = [self._riser_says(image, g.u_px, g.v_px) for g in candidates]
-        confirmed: dict[int, tuple[float, float]] = {}
-        for c in lost:
-            x0, y0, x1, y1 = regions[c]
-            found = [g for g, chute in zip(candidates, says) if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1]
-            pending = self._pending[c]
-            if pending is None:
-                self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
-            else:
-                # the candidate's own motion predicts it (vents move up to ~10 px a frame)
-                pu, pv, du, dv, hits, misses = pending
-                near = [g for g in found if math.hypot(g.u_px - pu - du, g.v_px - pv - dv) < self.confirm_px]
-                if near:
-                    g = near[0]
-                    self._pending[c] = (g.u_px, g.v_px, g.u_px - pu, g.v_px - pv, hits + 1, 0)
-                elif misses < (self.confirm_misses if hits < self.confirm_frames else self.confirmed_misses):
-                    self._pending[c] = (pu + du, pv + dv, du, dv, hits, misses + 1)
-                else:
-                    self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
-            pending = self._pending[c]
-            if pending is not None and pending[4] >= self.confirm_frames:
-                confirmed[c] = pending[:2]
-        if not held:
-            # no vent is tracked: the riser of a chute hidden behind another canopy, crossing that
-            # canopy's vent, could pass for the vent's own; so vents are taken up only when every
-            # lost one that may be hidden in view (not last seen at the edge of the frame) is
-            # confirmed, apart from the others, each with its own riser
-            apart = all(math.hypot(confirmed[a][0] - confirmed[b][0], confirmed[a][1] - confirmed[b][1]) > self._canopy_px / 2
-                        for a in confirmed for b in confirmed if a < b)  # fmt: skip
-            in_view = [c for c in lost if not self._left_the_view(image, trackers[c].predict(frame))]
-            if any(c not in confirmed for c in in_view) or not apart:
-                return samples
-        out = list(samples)
-        for c, (u, v) in confirmed.items():
-            if self._pending[c][5] == 0:  # found on this frame
-                self._pending[c] = None
-                out[c] = self._take_up(image, frame, c, u, v)
-        return out
-
-    def _canopy_px_at(self, u: float, v: float) -> float:
-        """Apparent canopy size at a pixel (geometric mean of its image's axes), pixels."""
-        major, minor = self._trackers[0].geometry(u, v).canopy_axes_px
-        return math.sqrt(major * minor)
-
-    def _left_the_view(self, image: NDArray[np.uint8], position: tuple[float, float]) -> bool:
-        """A lost vent last seen (or carried) within a canopy radius of the frame's edge: it left the view."""
-        h, w = image.shape[:2]
-        margin = self._canopy_px / 2
-        return not (margin <= position[0] <= w - 1 - margin and margin <= position[1] <= h - 1 - margin)
-
-    def _take_up(self, image: NDArray[np.uint8], frame: int, c: int, u: float, v: float):
-        """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
-        tracker = self._trackers[c]
-        sigma = self.gore_sigma_px
-        g = tracker.geometry(u, v)
-        gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
-        fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape,
-                            exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0))  # fmt: skip
-        shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
-        if shift < 3.0:
-            u, v = fit.u_px + x0 - g.outline_offset_px[0], fit.v_px + y0 - g.outline_offset_px[1]
-            sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the gores' point
-        return tracker.reacquire(image, frame, u, v, sigma)
-
-    def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:
-        """The chute whose riser leaves a vent at (u, v) (dark along its direction, not the others'), or None."""
-        directions = []
-        for tracker in self._trackers:
-            g = tracker.geometry(u, v)
-            directions.append(math.degrees(math.atan2(g.confluence_px[1] - v, g.confluence_px[0] - u)))
-        size = self._canopy_px_at(u, v)
-        gray, x0, y0 = _grey_around(image, u, v, int(0.35 * size) + 4)  # the riser is sampled to 0.7 radii
-        darkness = riser_darkness(gray, u - x0, v - y0, size, directions)
-        best = int(np.argmax(darkness))
-        others = [d for c, d in enumerate(darkness) if c != best]
-        return best if darkness[best] >= self.min_riser_darkness and max(others, default=0.0) < self.riser_ratio * darkness[best] else None
-
-
-def _grey_around(image: NDArray[np.uint8], u: float, v: float, half: int) -> tuple[NDArray[np.float32], int, int]:
-    """Grey crop of a frame within ``half`` pixels of (u, v) (clipped to the frame), and its origin."""
-    x0, y0 = max(0, int(u) - half), max(0, int(v) - half)
-    return grey_crop(image, x0, y0, int(u) + half + 1, int(v) + half + 1), x0, y0
 
 
 def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,

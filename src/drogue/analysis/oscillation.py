@@ -1,0 +1,165 @@
+"""Period and damping of a decaying oscillation: a damped-sinusoid fit, cross-checked by the
+logarithmic decrement of its extrema.
+
+Works on any sampling: a 200 Hz track with lost frames (NaN samples are left out) or a
+published table with a sample every 0.1 s. No I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class Oscillation:
+    """A decaying oscillation ``a exp(-zeta w t) cos(w_d t + phase) + b + c t`` fitted to a series.
+
+    Attributes
+    ----------
+    period_s : float
+        Damped period ``2 pi / w_d`` of the least-squares fit, s (NaN if the series
+        does not oscillate).
+    damping_ratio : float
+        ``zeta`` of the fit (negative: the oscillation grows).
+    amplitude : float
+        ``a``, the envelope at the series' first sample, in the signal's units.
+    log_decrement_period_s : float
+        Twice the mean spacing of the extrema, s: the cross-check of ``period_s``.
+    log_decrement_damping_ratio : float
+        From the decay of the extrema's magnitudes (the logarithmic decrement).
+    extrema : int
+        Extrema (peaks and troughs) the cross-check used; it needs at least 3.
+    rms_residual : float
+        RMS of the fit's residual, in the signal's units.
+    samples : int
+        Finite samples used.
+    """
+
+    period_s: float
+    damping_ratio: float
+    amplitude: float
+    log_decrement_period_s: float
+    log_decrement_damping_ratio: float
+    extrema: int
+    rms_residual: float
+    samples: int
+
+    def as_dict(self) -> dict[str, float | int]:
+        """The figures as a JSON-ready mapping (NaN stays NaN; the JSON writers turn it into null)."""
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+_NONE = float("nan")
+
+
+def _extrema(t: NDArray[np.float64], centred: NDArray[np.float64], hysteresis: float = 0.1) -> tuple[NDArray, NDArray]:
+    """Times and magnitudes of the extrema of a (detrended) oscillation, one per half cycle.
+
+    The half cycles are found from where the signal crosses +-``hysteresis`` times its
+    largest magnitude (so noise near zero makes no extra extremum); each half cycle's
+    extreme sample is refined by a parabola fitted to the samples within a fifth of
+    the half cycle around it. A half cycle whose extreme is the record's first or last
+    sample is cut by the record's ends and is left out.
+    """
+    top = float(np.max(np.abs(centred)))
+    level = hysteresis * top
+    sign = np.zeros(t.size, dtype=int)
+    sign[centred > level] = 1
+    sign[centred < -level] = -1
+    known = np.nonzero(sign)[0]
+    if known.size == 0:
+        return np.empty(0), np.empty(0)
+    # carry the last decided sign through the dead band
+    state = sign[known][np.searchsorted(known, np.arange(t.size), side="right").clip(1) - 1]
+    flips = np.nonzero(np.diff(state))[0] + 1
+    bounds = np.concatenate([[0], flips, [t.size]])
+    half_cycle = float(np.median(np.diff(t[flips]))) if flips.size >= 2 else float(t[-1] - t[0])
+    times, peaks = [], []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        k = a + int(np.argmax(np.abs(centred[a:b])))
+        if k == 0 or k == t.size - 1:
+            continue
+        near = np.abs(t - t[k]) <= max(0.2 * half_cycle, 0.0)
+        near[max(k - 1, 0) : k + 2] = True  # at least the three samples around it
+        tt, yy = t[near] - t[k], centred[near]
+        c2, c1, c0 = np.polyfit(tt, yy, 2)
+        shift = -c1 / (2 * c2) if c2 != 0 else 0.0
+        if not (tt.min() <= shift <= tt.max()):
+            shift = 0.0
+        times.append(t[k] + shift)
+        peaks.append(abs(c0 + c1 * shift + c2 * shift * shift))
+    return np.asarray(times), np.asarray(peaks)
+
+
+def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -> Oscillation:
+    """Fit a decaying oscillation to a series.
+
+    First from the extrema of the signal less its linear trend (the period from their
+    spacing, the damping from the decay of their magnitudes: the logarithmic
+    decrement); with ``refine``, then by least squares on
+    ``a exp(-zeta w t) cos(w sqrt(1 - zeta^2) t + phase) + b + c t`` started there.
+
+    Parameters
+    ----------
+    time_s : array_like, shape (T,)
+        Sample times, s, increasing (any spacing).
+    signal : array_like, shape (T,)
+        Samples (an angle in deg, say); NaN samples are left out.
+    refine : bool
+        Fit the damped sinusoid; without it, ``period_s`` and ``damping_ratio`` are the
+        logarithmic decrement's (what a Monte Carlo's per-run summary uses: 50x faster).
+
+    Returns
+    -------
+    Oscillation
+        NaN figures where the series does not oscillate (a straight line, or fewer
+        than 3 extrema).
+    """
+    t_all = np.asarray(time_s, dtype=np.float64)
+    y_all = np.asarray(signal, dtype=np.float64)
+    keep = np.isfinite(t_all) & np.isfinite(y_all)
+    t, y = t_all[keep], y_all[keep]
+    nothing = Oscillation(_NONE, _NONE, _NONE, _NONE, _NONE, 0, _NONE, int(t.size))
+    if t.size < 5:
+        return nothing
+    t0 = t[0]
+    t = t - t0
+    centred = y - np.polyval(np.polyfit(t, y, 1), t)
+    if np.max(np.abs(centred)) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))):
+        return nothing  # a straight line: nothing oscillates
+    when, peak = _extrema(t, centred)
+    if when.size < 3:
+        return Oscillation(_NONE, _NONE, _NONE, _NONE, _NONE, int(when.size), _NONE, int(t.size))
+    period = 2 * float(np.mean(np.diff(when)))
+    decay = -np.polyfit(when, np.log(peak), 1)[0]  # sigma = zeta * w_n
+    w_d = 2 * math.pi / period
+    zeta = float(decay / math.hypot(decay, w_d))
+    amplitude = float(peak[0] * math.exp(decay * when[0]))
+    if not refine:
+        return Oscillation(period, zeta, amplitude, period, zeta, int(when.size), _NONE, int(t.size))
+    from scipy.optimize import least_squares
+
+    def model(x):
+        a, z, w, phase, b, c = x
+        return a * np.exp(-z * w * t) * np.cos(w * np.sqrt(max(1 - z * z, 1e-9)) * t + phase) + b + c * t
+
+    # the first extremum's sign and time set the phase
+    first = int(np.argmin(np.abs(t - when[0])))
+    phase = -w_d * when[0] + (0.0 if centred[first] > 0 else math.pi)
+    start = [amplitude, float(np.clip(zeta, -0.4, 0.8)), w_d / math.sqrt(max(1 - zeta * zeta, 1e-9)), phase, float(np.mean(y)), 0.0]
+    fit = least_squares(lambda x: model(x) - y, start,
+                        bounds=([0, -0.5, 0.1, -np.inf, -np.inf, -np.inf], [np.inf, 0.9, 100, np.inf, np.inf, np.inf]))  # fmt: skip
+    a_, z_, w_, *_ = fit.x
+    rms = float(np.sqrt(np.mean(fit.fun**2)))
+    return Oscillation(float(2 * math.pi / (w_ * math.sqrt(max(1 - z_ * z_, 1e-9)))), float(z_), float(a_), period, zeta,
+                       int(when.size), rms, int(t.size))  # fmt: skip
+
+
+def oscillation_period_and_damping(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -> tuple[float, float]:
+    """``(period_s, damping_ratio)`` of :func:`fit_oscillation` (NaN, NaN if it does not oscillate)."""
+    fit = fit_oscillation(time_s, signal, refine)
+    return fit.period_s, fit.damping_ratio

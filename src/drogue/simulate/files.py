@@ -1,0 +1,89 @@
+"""The simulate stage's output edge: its results as tables and as MCAP run files."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from drogue.scenario import Scenario
+from drogue.simulate.flight import MonteCarloResult, SimResult
+
+def angles_table(result: SimResult) -> pd.DataFrame:
+    """The drogue angles as the tracker stores them: ``bet_s``, effective ``pitch_deg``/``yaw_deg``,
+    per chute ``<chute>_pitch_deg``/``<chute>_yaw_deg``."""
+    return result.series().table().rename(columns={"time_s": "bet_s"})
+
+
+def state_table(result: SimResult) -> pd.DataFrame:
+    """Per sample: position, velocity (E), attitude quaternion, body rates, total angle of attack,
+    airspeed, dynamic pressure, and per chute its force in B and riser tension."""
+    table = {"bet_s": result.bet_s}
+    for i, axis in enumerate(("east", "north", "up")):
+        table[f"position_{axis}_m"] = result.position_m[i]
+    for i, axis in enumerate(("east", "north", "up")):
+        table[f"velocity_{axis}_m_s"] = result.velocity_m_s[i]
+    for i, part in enumerate("wxyz"):
+        table[f"quaternion_{part}"] = result.quaternion[i]
+    for i, axis in enumerate("pqr"):
+        table[f"body_rate_{axis}_deg_s"] = result.body_rates_deg_s[i]
+    table["total_aoa_deg"] = result.total_aoa_deg
+    table["airspeed_m_s"] = result.airspeed_m_s
+    table["dynamic_pressure_pa"] = result.dynamic_pressure_pa
+    for c, name in enumerate(result.chute_names):
+        for i, axis in enumerate("xyz"):
+            table[f"{name}_force_{axis}_n"] = result.chute_force_n[c, i]
+        table[f"{name}_riser_tension_n"] = result.riser_tension_n[c]
+    return pd.DataFrame(table)
+
+
+def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record: dict) -> None:
+    """Write a simulated run as MCAP (atomically): ``/drogue/angles`` (the tracker's schema, so the
+    same tools plot both), ``/sim/state``, metadata ``simulation`` and the scenario and vehicle files."""
+    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema
+
+    angles, state = angles_table(result), state_table(result)
+    with RunWriter(path, provenance_record) as run:
+        run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(len(result.chute_names)))
+        run.add_topic("/sim/state", "drogue.SimState", {"title": "drogue.SimState", "type": "object",
+                                                         "properties": {k: {"type": "number"} for k in state.columns}})  # fmt: skip
+        run.write_frame("/drogue/angles", angles)
+        run.write_frame("/sim/state", state)
+        run.add_metadata("simulation", {"model": result.model, "scenario": scenario.name, "step_s": scenario.step_s,
+                                        "duration_s": scenario.duration_s, "output_rate_hz": scenario.output_rate_hz})  # fmt: skip
+        _attach_inputs(run, scenario)
+
+
+def write_monte_carlo_run(path, mc: MonteCarloResult, scenario: Scenario, provenance_record: dict,
+                          q: tuple[float, ...] = (5.0, 50.0, 95.0)) -> pd.DataFrame:  # fmt: skip
+    """Write a Monte Carlo as MCAP: ``/monte_carlo/bands`` (percentiles of the effective and per-chute
+    angles and the total angle of attack over the runs, per sample) and the per-run ``summary`` as
+    metadata. Returns the bands table."""
+    from drogue.runfile import RunWriter
+
+    bands = {"bet_s": mc.bet_s}
+    names = {"pitch_deg": "effective_pitch_deg", "yaw_deg": "effective_yaw_deg", "total_aoa_deg": "total_aoa_deg"}
+    for label, name in names.items():
+        for p, values in zip(q, mc.percentiles(name, q)):
+            bands[f"{label}_p{p:g}"] = values
+    for field in ("pitch_deg", "yaw_deg"):
+        per_chute = mc.percentiles(field, q)  # (len(q), C, T)
+        for c, chute in enumerate(mc.chute_names):
+            for p, values in zip(q, per_chute[:, c]):
+                bands[f"{chute}_{field}_p{p:g}"] = values
+    bands = pd.DataFrame(bands)
+    with RunWriter(path, provenance_record) as run:
+        run.add_topic("/monte_carlo/bands", "drogue.MonteCarloBands", {"title": "drogue.MonteCarloBands", "type": "object",
+                                                                        "properties": {k: {"type": "number"} for k in bands.columns}})  # fmt: skip
+        run.write_frame("/monte_carlo/bands", bands)
+        run.add_metadata("simulation", {"model": mc.model, "scenario": scenario.name, "runs": int(mc.summary.shape[0]),
+                                        "diverged": {str(k): v for k, v in mc.diverged.items()}})  # fmt: skip
+        run.add_metadata("monte_carlo_summary", {"table": mc.summary.to_dict(orient="list")})
+        _attach_inputs(run, scenario)
+    return bands
+
+
+def _attach_inputs(run, scenario: Scenario) -> None:
+    import yaml
+
+    run.attach("scenario.yaml", yaml.safe_dump(scenario.raw, sort_keys=False).encode(), "application/yaml")
+    if scenario.vehicle.source:
+        run.attach_file(scenario.vehicle.source, name="vehicle.yaml")

@@ -1,0 +1,225 @@
+"""Flying scenarios: one run (:func:`simulate`) or a Monte Carlo in lockstep (:func:`monte_carlo`),
+their results on the output grid, and the per-run summaries."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from drogue.analysis.oscillation import oscillation_period_and_damping
+from drogue.angles import AngleSeries, effective_direction
+from drogue.errors import DrogueError
+from drogue.scenario import Scenario
+from drogue.simulate.dynamics import MODELS, _Array, _initial_state, _integrate, _params, _Scalar
+
+# --- results ------------------------------------------------------------------------------
+
+
+@dataclass
+class SimResult:
+    """One simulated run, on the output grid (T samples).
+
+    Attributes
+    ----------
+    model : str
+    scenario : str
+    chute_names : tuple of str
+    bet_s : ndarray (T,)
+        BET, seconds of day.
+    pitch_deg, yaw_deg : ndarray (C, T)
+        Per-chute drogue angles (the tracker's convention), deg.
+    effective_pitch_deg, effective_yaw_deg : ndarray (T,)
+        Of the normalized mean drogue direction, deg.
+    total_aoa_deg : ndarray (T,)
+    body_rates_deg_s : ndarray (3, T)
+        p, q, r about x_B, y_B, z_B, deg/s.
+    position_m, velocity_m_s : ndarray (3, T)
+        CG in E (east, north, up), m and m/s.
+    quaternion : ndarray (4, T)
+        Attitude body -> E (w, x, y, z).
+    airspeed_m_s, dynamic_pressure_pa : ndarray (T,)
+    chute_force_n : ndarray (C, 3, T)
+        Force of each chute on the capsule, in B, N.
+    riser_tension_n : ndarray (C, T)
+        The two-body riser's tension (NaN for the other models), N.
+    """
+
+    model: str
+    scenario: str
+    chute_names: tuple[str, ...]
+    bet_s: NDArray[np.float64]
+    pitch_deg: NDArray[np.float64]
+    yaw_deg: NDArray[np.float64]
+    effective_pitch_deg: NDArray[np.float64]
+    effective_yaw_deg: NDArray[np.float64]
+    total_aoa_deg: NDArray[np.float64]
+    body_rates_deg_s: NDArray[np.float64]
+    position_m: NDArray[np.float64]
+    velocity_m_s: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+    airspeed_m_s: NDArray[np.float64]
+    dynamic_pressure_pa: NDArray[np.float64]
+    chute_force_n: NDArray[np.float64]
+    riser_tension_n: NDArray[np.float64]
+
+    @property
+    def time_s(self) -> NDArray[np.float64]:
+        """Seconds since the start."""
+        return self.bet_s - self.bet_s[0]
+
+    def series(self, source: str = "") -> AngleSeries:
+        """The drogue angles as the series type the analysis stages take."""
+        return AngleSeries(bet_s=self.bet_s, pitch_deg=self.pitch_deg, yaw_deg=self.yaw_deg, chute_names=self.chute_names,
+                           source=source or f"{self.scenario} {self.model}", effective_pitch_deg=self.effective_pitch_deg,
+                           effective_yaw_deg=self.effective_yaw_deg, kind="simulated")  # fmt: skip
+
+
+@dataclass
+class MonteCarloResult:
+    """N dispersed runs of one model: every :class:`SimResult` field with a leading run axis
+    (``runs``), the per-run ``summary`` table and the ``diverged`` runs (run -> message)."""
+
+    model: str
+    scenario: str
+    chute_names: tuple[str, ...]
+    bet_s: NDArray[np.float64]
+    fields: dict[str, NDArray[np.float64]]
+    summary: pd.DataFrame
+    diverged: dict[int, str] = field(default_factory=dict)
+
+    def percentiles(self, name: str, q: tuple[float, ...] = (5.0, 50.0, 95.0)) -> NDArray[np.float64]:
+        """Percentile bands of a (runs, T) field over the runs that did not diverge: (len(q), T)."""
+        ok = np.array([k not in self.diverged for k in range(self.fields[name].shape[0])])
+        return np.percentile(self.fields[name][ok], q, axis=0)
+
+
+# --- running ------------------------------------------------------------------------------
+
+
+def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
+    """Fly one scenario with one drogue model.
+
+    Raises
+    ------
+    DrogueError
+        An unknown model, or a run that diverged (naming the step and time).
+    """
+    _check_model(model)
+    p = _params([scenario], vector=False)
+    state = _initial_state([scenario], p, model, vector=False)
+    times, states, observed, failure = _integrate(state, p, model, scenario, _Scalar)
+    if failure is not None:
+        step, what = failure
+        raise DrogueError(f"{scenario.source or scenario.name}: the {model} run diverged at step {step} "
+                          f"(t = {step * scenario.step_s:.3f} s): {what}; nothing was written")  # fmt: skip
+    fields = _assemble(times, states, observed, scenario, model)
+    return SimResult(model=model, scenario=scenario.name, chute_names=tuple(c.name for c in scenario.chutes), **_resample(fields, scenario))
+
+
+def monte_carlo(scenarios: list[Scenario], model: str = "legacy") -> MonteCarloResult:
+    """Fly N scenarios (from :func:`drogue.scenario.disperse`) in lockstep, vectorized.
+
+    Diverged runs are kept in ``diverged`` with their message; their samples are NaN.
+    """
+    _check_model(model)
+    if not scenarios:
+        raise DrogueError("Monte Carlo: no runs")
+    first = scenarios[0]
+    if len({(s.step_s, s.duration_s, s.output_rate_hz, s.bet_start_s, len(s.chutes)) for s in scenarios}) != 1:
+        raise DrogueError("Monte Carlo runs must share the integration settings, the start and the chutes")
+    p = _params(scenarios, vector=True)
+    state = _initial_state(scenarios, p, model, vector=True)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        times, states, observed, failures = _integrate(state, p, model, first, _Array)
+        fields = _assemble(times, states, observed, first, model)
+        fields = _resample(fields, first)
+    if len(failures) == len(scenarios):
+        first_failure = failures[min(failures)]
+        raise DrogueError(f"{first.source or first.name}: Monte Carlo: all {len(scenarios)} {model} runs diverged "
+                          f"(run {min(failures)}: {first_failure}); nothing was written")  # fmt: skip
+    bet = fields.pop("bet_s")
+    fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}  # (runs, ..., T)
+    summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
+    return MonteCarloResult(model=model, scenario=first.name, chute_names=tuple(c.name for c in first.chutes), bet_s=bet,
+                            fields=fields, summary=summary, diverged=failures)  # fmt: skip
+
+
+def _check_model(model: str) -> None:
+    if model not in MODELS:
+        raise DrogueError(f"--model {model!r}: unknown (choose from {', '.join(MODELS)})")
+
+
+def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[str, NDArray]:
+    """Stack the per-step states and observables: arrays (..., steps) (with a run axis first
+    for a Monte Carlo)."""
+    t = np.asarray(times)
+    S = np.moveaxis(np.array(states, dtype=np.float64), 0, -1)  # (components, [N,] steps)
+    # every observable is a float (one run) or an (N,) array (the equations derive each from the state)
+    O = np.moveaxis(np.array(observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)
+    alpha, qbar, speed = O[0], O[1], O[2]
+    C = len(scenario.chutes)
+    chute = O[3:].reshape((C, 7) + O.shape[1:])  # (C, 7, [N,] steps)
+    direction = chute[:, 0:3]
+    pitch = np.degrees(np.arctan2(direction[:, 2], direction[:, 0]))
+    yaw = np.degrees(np.arctan2(direction[:, 1], direction[:, 0]))
+    unit = np.moveaxis(direction, 1, -1)  # (C, [N,] steps, 3)
+    eff = effective_direction(*unit)
+    out = {
+        "bet_s": scenario.bet_start_s + t, "pitch_deg": pitch, "yaw_deg": yaw,
+        "effective_pitch_deg": np.degrees(np.arctan2(eff[..., 2], eff[..., 0])),
+        "effective_yaw_deg": np.degrees(np.arctan2(eff[..., 1], eff[..., 0])),
+        "total_aoa_deg": np.degrees(alpha), "body_rates_deg_s": np.degrees(S[10:13]), "position_m": S[0:3],
+        "velocity_m_s": S[3:6], "quaternion": S[6:10], "airspeed_m_s": speed, "dynamic_pressure_pa": qbar,
+        "chute_force_n": chute[:, 3:6], "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
+    }  # fmt: skip
+    return out
+
+
+def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArray]:
+    """From the integration steps to the output grid by cubic splines (exact at the steps)."""
+    from scipy.interpolate import CubicSpline
+
+    t = fields["bet_s"] - scenario.bet_start_s
+    rate = scenario.output_rate_hz
+    n = int(math.floor(scenario.duration_s * rate + 1e-9)) + 1
+    grid = np.arange(n) / rate
+    if n == t.size and np.allclose(grid, t):
+        return fields
+    out = {"bet_s": scenario.bet_start_s + grid}
+    for name, values in fields.items():
+        if name == "bet_s":
+            continue
+        finite = np.isfinite(values)
+        if finite.all():
+            out[name] = CubicSpline(t, values, axis=-1)(grid)
+        else:  # diverged runs: each row has its own spline, NaN from where a run went NaN
+            spline = CubicSpline(t, np.where(finite, values, 0.0), axis=-1)(grid)
+            reach = np.apply_along_axis(lambda row: np.interp(grid, t, row), -1, finite.astype(float))
+            out[name] = np.where(reach > 1 - 1e-9, spline, np.nan)
+    if "quaternion" in out:
+        out["quaternion"] = out["quaternion"] / np.linalg.norm(out["quaternion"], axis=0, keepdims=True)
+    return out
+
+
+def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...], diverged: dict[int, str]) -> pd.DataFrame:
+    """Per-run figures: effective pitch/yaw range, peak total angle of attack, oscillation period and
+    damping of the effective pitch, final airspeed."""
+    rows = []
+    t = bet - bet[0]
+    for k in range(fields["effective_pitch_deg"].shape[0]):
+        pitch = fields["effective_pitch_deg"][k]
+        yaw = fields["effective_yaw_deg"][k]
+        row = {"run": k, "diverged": k in diverged, "message": diverged.get(k, "")}
+        if k not in diverged:
+            period, damping = oscillation_period_and_damping(t, pitch, refine=False)
+            row.update(pitch_min_deg=float(pitch.min()), pitch_max_deg=float(pitch.max()), yaw_min_deg=float(yaw.min()),
+                       yaw_max_deg=float(yaw.max()), total_aoa_max_deg=float(fields["total_aoa_deg"][k].max()),
+                       period_s=period, damping_ratio=damping, final_airspeed_m_s=float(fields["airspeed_m_s"][k, -1]))  # fmt: skip
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
