@@ -26,8 +26,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from drogue import synth, track  # noqa: E402
 from drogue import sync as sync_stage  # noqa: E402
+from drogue import synth, track  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 from drogue.video import DecodeReport, FilmReader, Frame, probe  # noqa: E402

@@ -56,7 +56,8 @@ def main() -> None:
         report["monte_carlo"][model] = {"runs": args.runs, "seconds_1_process": round(vectorized, 2), "dispersing_s": round(dispersing, 2),
                                         "ms_per_run": round(1000 * vectorized / args.runs, 2),
                                         "scalar_loop_ms_per_run": round(1000 * looped_per_run, 1),
-                                        "vectorized_speedup": round(looped_per_run * args.runs / vectorized, 1), "diverged": len(mc.diverged)}  # fmt: skip
+                                        "vectorized_speedup": round(looped_per_run * args.runs / vectorized, 1),
+                                        "diverged": len(mc.diverged)}  # fmt: skip
     print(json.dumps(report, indent=1))
 
 

@@ -29,15 +29,14 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).parent))
-from score import score_chute  # noqa: E402
-
-from drogue import synth  # noqa: E402
 from drogue import sync as sync_stage  # noqa: E402
+from drogue import synth  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.errors import DrogueError  # noqa: E402
 from drogue.track import TrackOptions, track_film  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 from drogue.video import FilmReader, decode_only_throughput, probe  # noqa: E402
+from score import score_chute  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"
 
@@ -111,7 +110,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="end-to-end runs per preset (the ratio is their median)")
     parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
     parser.add_argument("--load-sweep", type=float, nargs="*", default=[], metavar="MS",
-                        help="also: the ratio a CPU-load-only consumer reaches at each of these CPU ms per frame (the budget a tracker has here)")  # fmt: skip
+                        help="also: the ratio a CPU-load-only consumer reaches at each of these CPU ms per frame "
+                             "(the budget a tracker has here)")  # fmt: skip
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
     report = {"frames": args.frames, "presets": {}}

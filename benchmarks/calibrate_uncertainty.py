@@ -77,7 +77,8 @@ def model_sigma(table: pd.DataFrame, factors) -> np.ndarray:
 
 def coverage(table: pd.DataFrame, sigma: np.ndarray) -> dict:
     ratio = table.error_px.to_numpy() / sigma
-    return {"samples": int(len(table)), "within_2_sigma": round(float(np.mean(ratio < 2)), 3), "median_error_over_sigma": round(float(np.median(ratio)), 3)}
+    return {"samples": int(len(table)), "within_2_sigma": round(float(np.mean(ratio < 2)), 3),
+            "median_error_over_sigma": round(float(np.median(ratio)), 3)}
 
 
 def main() -> None:

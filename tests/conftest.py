@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from drogue import camera as cam
-
 from drogue.calibration import default_camera_path, load_camera
 from drogue.camera import Camera, Mounting
 
@@ -75,7 +74,8 @@ def _render_board(camera: cam.Camera, rvec, tvec_mm, supersample: int = 3) -> np
             X, Y = p @ R[:, 0], p @ R[:, 1]
             cell = np.floor(X / CHECKERBOARD_SQUARE_MM).astype(int) + np.floor(Y / CHECKERBOARD_SQUARE_MM).astype(int)
             on_board = (X >= 0) & (X < SQUARES[0] * CHECKERBOARD_SQUARE_MM) & (Y >= 0) & (Y < SQUARES[1] * CHECKERBOARD_SQUARE_MM)
-            margin = (X >= -CHECKERBOARD_SQUARE_MM) & (X < (SQUARES[0] + 1) * CHECKERBOARD_SQUARE_MM) & (Y >= -CHECKERBOARD_SQUARE_MM) & (Y < (SQUARES[1] + 1) * CHECKERBOARD_SQUARE_MM)
+            margin = ((X >= -CHECKERBOARD_SQUARE_MM) & (X < (SQUARES[0] + 1) * CHECKERBOARD_SQUARE_MM)
+                      & (Y >= -CHECKERBOARD_SQUARE_MM) & (Y < (SQUARES[1] + 1) * CHECKERBOARD_SQUARE_MM))
             value = np.where(margin, 235.0, 120.0)
             value = np.where(on_board & (cell % 2 == 0), 20.0, value)
             acc += np.where(s > 0, value, 120.0)

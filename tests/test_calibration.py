@@ -10,14 +10,19 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import CHECKERBOARD_SQUARE_MM as SQUARE_MM
+from conftest import CHECKERBOARD_TRUTH as TRUTH
 from drogue import camera as cam
 from drogue.calibration import (
-    calibrate_checkerboard, camera_file_dict, default_camera_path, fit_radial_curve,
-    read_camera_file, read_radial_curve, write_yaml_atomic,
+    calibrate_checkerboard,
+    camera_file_dict,
+    default_camera_path,
+    fit_radial_curve,
+    read_camera_file,
+    read_radial_curve,
+    write_yaml_atomic,
 )  # fmt: skip
 from drogue.errors import DrogueError
-
-from conftest import CHECKERBOARD_SQUARE_MM as SQUARE_MM, CHECKERBOARD_TRUTH as TRUTH
 
 SHIPPED = default_camera_path()
 

@@ -61,7 +61,7 @@ def test_round_trip_topics_dataframes_metadata_attachments(tmp_path, pa1_camera)
     np.testing.assert_allclose(angles["bet_s"], truth["bets"])
     assert angles["chute2_yaw_deg"].isna().all()  # NaN stored as null, read back as missing
     # log time is BET on the test date
-    expected_ns = int(dt.datetime(2010, 5, 6, 13, 0, 26, 493000, tzinfo=dt.timezone.utc).timestamp() * 1e9)
+    expected_ns = int(dt.datetime(2010, 5, 6, 13, 0, 26, 493000, tzinfo=dt.UTC).timestamp() * 1e9)
     assert abs(int(angles["log_time_ns"].iloc[0]) - expected_ns) < 1000
     assert run.topics["/drogue/angles"].start_bet_s == pytest.approx(truth["bets"][0], abs=1e-6)
     assert tb.format_clock(run.topics["/drogue/angles"].start_bet_s) == "13:00:26.493"

@@ -54,7 +54,8 @@ def test_a_bad_scenario_is_one_line_naming_the_file_and_the_key(tmp_path, change
 
 
 def test_set_overrides_any_key_and_refuses_unknown_ones(tmp_path):
-    sc = load_scenario("pa1", ["chutes.0.cds_m2=18.5", "initial.body_rates_deg_s=[1, 2, 3]", "wind.gust={start_s: 1, duration_s: 0.5, velocity_m_s: [5, 0, 0]}"])
+    sc = load_scenario("pa1", ["chutes.0.cds_m2=18.5", "initial.body_rates_deg_s=[1, 2, 3]",
+                               "wind.gust={start_s: 1, duration_s: 0.5, velocity_m_s: [5, 0, 0]}"])
     assert sc.chutes[0].cds_m2 == 18.5 and sc.chutes[1].cds_m2 == 20.4
     np.testing.assert_allclose(np.degrees(sc.body_rates_rad_s), [1, 2, 3])
     assert sc.gust[0] == 1.0

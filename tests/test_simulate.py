@@ -252,6 +252,7 @@ def test_a_simulated_run_reads_the_same_in_the_independent_typescript_reader(tmp
     write_sim_run(path, simulate(sc, "two_body"), sc, provenance())
     theirs = json.loads(subprocess.run(["node", str(reader), str(path)], capture_output=True, text=True, timeout=60, check=True).stdout)
     ours = read_run(path)
-    assert {t: v["count"] for t, v in theirs["topics"].items()} == {t: i.message_count for t, i in ours.topics.items()} == {"/drogue/angles": 801, "/sim/state": 801}
+    counts = {t: i.message_count for t, i in ours.topics.items()}
+    assert {t: v["count"] for t, v in theirs["topics"].items()} == counts == {"/drogue/angles": 801, "/sim/state": 801}
     assert theirs["json_errors"] == 0 and sorted(theirs["attachments"]) == ["scenario.yaml", "vehicle.yaml"]
     assert "simulation" in theirs["metadata"]

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from drogue import synth
 from drogue import sync as sync_stage
+from drogue import synth
 from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.correlate import Status, TrackerSettings
@@ -273,7 +273,7 @@ def test_batch_one_bad_film_fails_alone(tmp_path, pa1_film):
 
 
 def test_a_single_film_shows_its_progress_while_it_is_tracked(tmp_path, pa1_film, monkeypatch):
-    from drogue import cli as cli_module
+    from drogue.cli import track as cli_module
 
     path, truth = pa1_film
     shown = []

@@ -121,6 +121,8 @@ class AngleSeries:
         from the chutes when not given. NaN where any chute is NaN.
     kind : str
         One of :data:`SERIES_KINDS`, or "" when unknown.
+    partial_reason : str
+        Why the run file it came from is partial (a decode fault, Ctrl-C), or "".
     """
 
     bet_s: NDArray[np.float64]
@@ -131,6 +133,7 @@ class AngleSeries:
     effective_pitch_deg: NDArray[np.float64] | None = None
     effective_yaw_deg: NDArray[np.float64] | None = None
     kind: str = ""
+    partial_reason: str = ""
 
     def __post_init__(self) -> None:
         n = np.shape(self.bet_s)[0]
@@ -248,7 +251,7 @@ class AngleSeries:
         yaw = CubicSpline(self.bet_s, self.yaw_deg, axis=1)(t)
         return pitch, yaw
 
-    def table(self) -> "pd.DataFrame":
+    def table(self) -> pd.DataFrame:
         """The series in DESIGN.md's interchange form: ``time_s`` (BET seconds of day),
         ``pitch_deg``, ``yaw_deg`` (effective), then ``<chute>_pitch_deg``, ``<chute>_yaw_deg``."""
         import pandas as pd

@@ -35,9 +35,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Callable
 
 import cv2
 import numpy as np
@@ -449,7 +449,8 @@ class VentTracker:
         # identity guard: the other vents' neighbourhoods are not candidates
         for au, av in avoid:
             ax, ay = au - cx0 - r, av - cy0 - r
-            if -s.exclusion_radius_px < ax < response.shape[1] + s.exclusion_radius_px and -s.exclusion_radius_px < ay < response.shape[0] + s.exclusion_radius_px:
+            reach = s.exclusion_radius_px
+            if -reach < ax < response.shape[1] + reach and -reach < ay < response.shape[0] + reach:
                 cv2.circle(response, (int(round(ax)), int(round(ay))), int(s.exclusion_radius_px), -1.0, -1)
         _, score, _, (px, py) = cv2.minMaxLoc(response)
         dx, dy, curvature = _paraboloid_peak(response, px, py)

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import cv2
 import numpy as np
@@ -373,7 +373,8 @@ def fabric_contrast(bgr: NDArray[np.uint8]) -> NDArray[np.uint8]:
 _RED_MINUS_BLUE = np.array([[-1.0, 0.0, 1.0, -8.0]], np.float32)  # on (b, g, r, 1)
 
 
-def _gore_edges(bgr: NDArray[np.uint8], blur_px: float, closing: NDArray[np.uint8]) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+def _gore_edges(bgr: NDArray[np.uint8], blur_px: float,
+                closing: NDArray[np.uint8]) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:  # fmt: skip
     # a closing removes the suspension lines crossing the gores (thin and dark: they run to the
     # confluence, not to the vent) and keeps the edges between gores
     contrast = cv2.morphologyEx(fabric_contrast(bgr), cv2.MORPH_CLOSE, closing)

@@ -29,10 +29,11 @@ import os
 import shlex
 import subprocess
 import sys
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -197,7 +198,7 @@ def provenance(inputs: Iterable[str | os.PathLike] = (), argv: list[str] | None 
         "command_line": shlex.join(sys.argv if argv is None else argv),
         "input_sha256": json.dumps(hashes, sort_keys=True),
         "git_commit": git_commit(),
-        "created_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
 
 
@@ -324,7 +325,7 @@ class RunWriter:
         """Write one JSON message at the given BET (NaN numbers become null)."""
         channel = self._channel(topic)
         log_time = bet_to_log_time_ns(bet_s, self.test_date)
-        data = json.dumps(_jsonable(message), allow_nan=False).encode()
+        data = json.dumps(jsonable(message), allow_nan=False).encode()
         self._writer.add_message(channel_id=channel, log_time=log_time, data=data, publish_time=log_time)
 
     def write_frame(self, topic: str, frame: pd.DataFrame, bet_column: str = "bet_s") -> None:
@@ -341,7 +342,7 @@ class RunWriter:
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         """Attach a file's bytes (a config, a calibration) under ``name``."""
-        now = dt.datetime.now(dt.timezone.utc)
+        now = dt.datetime.now(dt.UTC)
         stamp = int(now.timestamp() * 1e9)
         self._writer.add_attachment(create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data)
 
@@ -353,7 +354,7 @@ class RunWriter:
 
     def add_metadata(self, name: str, record: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
-        self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(_jsonable(v)) for k, v in record.items()})
+        self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(jsonable(v)) for k, v in record.items()})
 
     def close(self, partial_reason: str | None = None) -> Path:
         """Finish the file and rename it into place. Idempotent."""
@@ -368,13 +369,14 @@ class RunWriter:
         return self.path
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy types made plain and NaN or infinite numbers made None (JSON null)."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if isinstance(value, (np.bool_, bool)):
         return bool(value)
     if isinstance(value, (np.integer,)):
@@ -559,7 +561,7 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
     return written
 
 
-def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: str | None = None) -> "AngleSeries":
+def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: str | None = None) -> AngleSeries:
     """Read drogue angles from an interchange CSV or a run file, as an :class:`~drogue.angles.AngleSeries`.
 
     CSV: a ``time_s`` column (BET seconds of day), and the effective drogue's
@@ -589,8 +591,12 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
     path = Path(path)
     if not path.is_file():
         raise DrogueError(f"{path}: angle series file not found")
+    partial = ""
     if path.suffix.lower() == ".mcap":
-        table, found_kind, where = _run_angle_table(read_run(path), topic)
+        run = read_run(path)
+        table, found_kind, where = _run_angle_table(run, topic)
+        if run.status == "partial":
+            partial = run.metadata.get("run_status", {}).get("reason", "") or "partial"
     else:
         try:
             table = pd.read_csv(path, comment="#", skipinitialspace=True)
@@ -627,7 +633,7 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
         chute_names=tuple(chutes), source=str(path),
         effective_pitch_deg=numeric["pitch_deg"] if has_effective else None,
         effective_yaw_deg=numeric["yaw_deg"] if has_effective else None,
-        kind=kind or found_kind,
+        kind=kind or found_kind, partial_reason=partial,
     )  # fmt: skip
 
 

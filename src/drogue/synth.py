@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
-from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -390,7 +390,8 @@ def compute_truth(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing:
         n_c = body_to_camera(camera, d_b)
         e1, e2 = _disk_basis(n_c)
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-        rim = vent_c[:, None, :] + (diameter[:, None, None] / 2) * (np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :])
+        circle = np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :]
+        rim = vent_c[:, None, :] + (diameter[:, None, None] / 2) * circle
         rim_uv = project_camera_points(camera, rim)
         inside = (rim_uv[..., 0] >= 0) & (rim_uv[..., 0] <= w - 1) & (rim_uv[..., 1] >= 0) & (rim_uv[..., 1] <= h - 1)
         table[f"{name}_pitch_deg"], table[f"{name}_yaw_deg"] = pitch[c], yaw[c]
@@ -623,7 +624,8 @@ class SceneRenderer:
         ideal[outline[:, 1] > h - 1, 1] = self.canvas_size[1] - 1
         mask = np.zeros((self.canvas_size[1], self.canvas_size[0]), np.uint8)
         cv2.fillPoly(mask, [np.round(ideal * 16).astype(np.int32)], 255, cv2.LINE_AA, shift=4)
-        bracket = pixels_to_undistorted_pixels(cam, np.array([[0.05 * w, 0.80 * h], [0.13 * w, 0.78 * h], [0.14 * w, 0.83 * h], [0.06 * w, 0.86 * h]])) + _MARGIN
+        corners = np.array([[0.05 * w, 0.80 * h], [0.13 * w, 0.78 * h], [0.14 * w, 0.83 * h], [0.06 * w, 0.86 * h]])
+        bracket = pixels_to_undistorted_pixels(cam, corners) + _MARGIN
         cv2.fillConvexPoly(mask, np.round(bracket * 16).astype(np.int32), 255, cv2.LINE_AA, shift=4)
         ys, xs = np.nonzero(mask)
         box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))

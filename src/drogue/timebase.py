@@ -56,7 +56,7 @@ def format_clock(seconds: float) -> str:
 
 
 def _epoch_ns(test_date: dt.date) -> int:
-    midnight = dt.datetime(test_date.year, test_date.month, test_date.day, tzinfo=dt.timezone.utc)
+    midnight = dt.datetime(test_date.year, test_date.month, test_date.day, tzinfo=dt.UTC)
     return int(midnight.timestamp()) * 1_000_000_000
 
 

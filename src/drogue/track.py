@@ -26,9 +26,10 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+from collections.abc import Callable, Generator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Generator, Literal
+from typing import Literal
 
 import cv2
 import numpy as np

@@ -16,9 +16,9 @@ from __future__ import annotations
 import os
 import queue
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -180,7 +180,8 @@ class FilmReader:
                         )
                     break
                 if image.shape[:2] != (self.info.height_px, self.info.width_px):
-                    self.report.decode_error = f"{self.info.path}: frame {index} is {image.shape[1]}x{image.shape[0]}, the film is {self.info.width_px}x{self.info.height_px}"
+                    self.report.decode_error = (f"{self.info.path}: frame {index} is {image.shape[1]}x{image.shape[0]}, "
+                                                f"the film is {self.info.width_px}x{self.info.height_px}")
                     break
                 stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
                 if self.fps > 0 and np.isfinite(stamp) and index > 0:

@@ -7,6 +7,7 @@ import pandas as pd
 from drogue.scenario import Scenario
 from drogue.simulate.flight import MonteCarloResult, SimResult
 
+
 def angles_table(result: SimResult) -> pd.DataFrame:
     """The drogue angles as the tracker stores them: ``bet_s``, effective ``pitch_deg``/``yaw_deg``,
     per chute ``<chute>_pitch_deg``/``<chute>_yaw_deg``."""

@@ -1,0 +1,81 @@
+"""What every ``drogue`` command shares: the group, the one-line errors, JSON and table output, option parsing.
+
+Every user error is a :class:`~drogue.errors.DrogueError`, printed as one line
+(``Error: <file>: <field>: <what>``) with exit status 1; ``--json`` on any command
+that produces numbers prints them as JSON on stdout.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Any
+
+import click
+from rich.console import Console
+
+from drogue import __version__
+from drogue.errors import DrogueError
+
+#: Tables and summaries; written to a file or a pipe (a batch log), 140 columns instead of rich's 80,
+#: which cut the track summary's film names and run files to a few letters
+console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
+
+
+class Group(click.Group):
+    """A click group that turns DrogueError into a one-line message, never a traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except DrogueError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+def command_line() -> str:
+    import shlex
+
+    return shlex.join(["drogue", *sys.argv[1:]])
+
+
+def print_json(data: Any) -> None:
+    """JSON on stdout: numpy values made plain, NaN as null (strict JSON), anything else as text."""
+    from drogue.runfile import jsonable
+
+    click.echo(json.dumps(jsonable(data), indent=2, default=str, allow_nan=False))
+
+
+@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="drogue")
+def cli() -> None:
+    """Drogue parachute motion from on-board film: calibrate, store, inspect."""
+
+
+def parse_floats(text: str | None, count: int, option: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise DrogueError(f"{option} {text!r}: expected {count} comma-separated numbers") from None
+    if len(values) != count:
+        raise DrogueError(f"{option} {text!r}: expected {count} comma-separated numbers, got {len(values)}")
+    return values
+
+
+def parse_ints(text: str | None, option: str) -> tuple[int, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise DrogueError(f"{option} {text!r}: expected comma-separated exposure numbers") from None
+
+
+def parse_clock_option(text: str, option: str) -> float:
+    from drogue.timebase import parse_clock
+
+    try:
+        return parse_clock(text)
+    except ValueError as exc:
+        raise DrogueError(f"{option}: {exc}") from None

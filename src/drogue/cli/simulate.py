@@ -1,0 +1,93 @@
+"""``drogue simulate``: one run or a Monte Carlo of a scenario under drogues."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from drogue.cli.common import DrogueError, cli, console, print_json
+
+
+@cli.command("simulate")
+@click.argument("scenario", default="pa1")
+@click.option("--model", type=click.Choice(["legacy", "equivalent", "cg_aligned", "two_body"]), default="legacy", show_default=True,
+              help="Drogue model.")
+@click.option("--out", "out", type=click.Path(path_type=Path), default=Path("out/sim.mcap"), show_default=True, help="Run file to write.")
+@click.option("--set", "overrides", multiple=True, help="Change a scenario key: KEY=VALUE (dotted, e.g. chutes.0.cds_m2=18.5).")
+@click.option("--csv", "as_csv", is_flag=True, help="Also write the angles and states (or bands and summaries) as CSV beside --out.")
+@click.option("--monte-carlo", "runs", type=int, default=0, help="Fly N dispersed runs (needs --disperse).")
+@click.option("--disperse", "disperse_file", type=click.Path(path_type=Path), default=None, help="Dispersion file (drogue.dispersions/1).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str, ...], as_csv: bool, runs: int,
+                     disperse_file: Path | None, as_json: bool) -> None:  # fmt: skip
+    """Fly a SCENARIO (a file, or a shipped one: pa1) under drogues and write its run file."""
+    import time
+
+    from drogue import simulate as sim
+    from drogue.runfile import provenance
+    from drogue.scenario import (
+        disperse,
+        load_scenario,
+        read_dispersions,
+        resolve_scenario_path,
+    )
+
+    path = resolve_scenario_path(scenario)
+    sc = load_scenario(path, list(overrides))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []))
+    started = time.perf_counter()
+    if runs or disperse_file:
+        if runs <= 0 or disperse_file is None:
+            raise DrogueError("--monte-carlo N and --disperse FILE go together (N > 0)")
+        dispersions, seed = read_dispersions(disperse_file)
+        mc = sim.monte_carlo(disperse(sc, dispersions, runs, seed), model)
+        bands = sim.write_monte_carlo_run(out, mc, sc, record)
+        elapsed = time.perf_counter() - started
+        written = [str(out)]
+        if as_csv:
+            for table, suffix in ((bands, "bands"), (mc.summary, "summary")):
+                target = out.with_name(f"{out.stem}_{suffix}.csv")
+                table.to_csv(target, index=False, float_format="%.6f")
+                written.append(str(target))
+        ok = mc.summary[~mc.summary.diverged]
+        summary = {"scenario": sc.name, "model": model, "runs": runs, "diverged": len(mc.diverged), "seconds": round(elapsed, 3),
+                   "files": written, "period_s_median": float(ok.period_s.median()) if len(ok) else None,
+                   "damping_ratio_median": float(ok.damping_ratio.median()) if len(ok) else None,
+                   "pitch_deg_range": [float(ok.pitch_min_deg.min()), float(ok.pitch_max_deg.max())] if len(ok) else None,
+                   "yaw_deg_range": [float(ok.yaw_min_deg.min()), float(ok.yaw_max_deg.max())] if len(ok) else None}  # fmt: skip
+    else:
+        result = sim.simulate(sc, model)
+        sim.write_sim_run(out, result, sc, record)
+        elapsed = time.perf_counter() - started
+        written = [str(out)]
+        if as_csv:
+            for table, suffix in ((result.series().table(), "angles"), (sim.state_table(result), "state")):
+                target = out.with_name(f"{out.stem}_{suffix}.csv")
+                table.to_csv(target, index=False, float_format="%.6f")
+                written.append(str(target))
+        period, damping = sim.oscillation_period_and_damping(result.time_s, result.effective_pitch_deg)
+        summary = {"scenario": sc.name, "model": model, "seconds": round(elapsed, 3), "files": written,
+                   "bet_start": result.bet_s[0], "bet_end": result.bet_s[-1], "samples": int(result.bet_s.size),
+                   "pitch_deg_range": [float(result.effective_pitch_deg.min()), float(result.effective_pitch_deg.max())],
+                   "yaw_deg_range": [float(result.effective_yaw_deg.min()), float(result.effective_yaw_deg.max())],
+                   "total_aoa_max_deg": float(result.total_aoa_deg.max()), "period_s": period, "damping_ratio": damping}  # fmt: skip
+    if as_json:
+        print_json(summary)
+        return
+    from drogue.timebase import format_clock
+
+    if "runs" in summary:
+        figures = (f"; median period {summary['period_s_median']:.3f} s, damping ratio {summary['damping_ratio_median']:.4f}"
+                   if summary["period_s_median"] is not None else "")  # fmt: skip
+        console.print(f"{sc.name} / {model}: {runs} runs in {summary['seconds']} s, {summary['diverged']} diverged{figures}")
+    else:
+        console.print(f"{sc.name} / {model}: BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
+                      f"{summary['samples']} samples in {summary['seconds']} s; effective pitch {summary['pitch_deg_range'][0]:.1f}.."
+                      f"{summary['pitch_deg_range'][1]:.1f} deg, yaw {summary['yaw_deg_range'][0]:.1f}..{summary['yaw_deg_range'][1]:.1f} deg, "
+                      f"period {summary['period_s']:.3f} s, damping ratio {summary['damping_ratio']:.4f}")  # fmt: skip
+    for f in written:
+        console.print(f"wrote {f}")
+
+

@@ -1,0 +1,135 @@
+"""``drogue synth``: synthetic drogue films with their exact truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+from rich.console import Console
+
+from drogue.cli.common import (
+    DrogueError,
+    cli,
+    console,
+    parse_clock_option,
+    parse_floats,
+    parse_ints,
+    print_json,
+)
+
+
+@cli.command("synth")
+@click.argument("out", type=click.Path(path_type=Path))
+@click.option("--preset", type=click.Choice(["clean", "pa1", "harsh"]), default="pa1", show_default=True,
+              help="Look of the film (and its built-in motion).")
+@click.option("--motion", type=click.Choice(["coning"]), default="coning", show_default=True,
+              help="Built-in motion, used unless --angles is given.")
+@click.option("--angles", "angles_file", type=click.Path(path_type=Path), default=None,
+              help="Per-chute pitch/yaw against BET: an interchange CSV or a run file.")
+@click.option("--frames", type=int, default=700, show_default=True, help="Frames to render.")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1].")
+@click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="Vehicle geometry [default: PA-1].")
+@click.option("--fps", type=float, default=200.0, show_default=True)
+@click.option("--film-start", default=None, help="Film time of the first frame [default: 01:39:31.355, or the start of --angles].")
+@click.option("--sync-offset", default="11:20:54.890", show_default=True, help="Nominal sync: BET = film time + this.")
+@click.option("--mounting-error-deg", default=None, help="Reality: camera rotation error RX,RY,RZ (deg, camera axes).")
+@click.option("--lens-error", default=None, help="Reality: added to k1,k2,p1,p2,k3.")
+@click.option("--clock-offset-s", type=float, default=0.0, help="Reality: true BET minus nominal BET, s.")
+@click.option("--clock-drift-ppm", type=float, default=0.0, help="Reality: film clock rate error, ppm.")
+@click.option("--drop-exposures", default=None, help="Reality: exposures missing from the film, e.g. 120,121.")
+@click.option("--duplicate-exposures", default=None, help="Reality: exposures scanned twice.")
+@click.option("--allow-out-of-frame/--no-allow-out-of-frame", default=None,
+              help="Render a vent that leaves the frame (marked in the truth) [default: only the harsh preset].")
+@click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
+@click.option("--workers", type=int, default=1, show_default=True, help="Render processes (0 = one per core).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None, frames: int, seed: int,
+                  calib_file: Path | None, vehicle_file: Path | None, fps: float, film_start: str | None,
+                  sync_offset: str, mounting_error_deg: str | None, lens_error: str | None, clock_offset_s: float,
+                  clock_drift_ppm: float, drop_exposures: str | None, duplicate_exposures: str | None,
+                  allow_out_of_frame: bool | None, grain: float | None, workers: int, as_json: bool) -> None:
+    """Render a synthetic drogue film OUT (.mov) with its exact truth (OUT.truth.mcap, OUT.truth.csv)."""
+    import time
+
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from drogue import synth
+    from drogue.calibration import default_camera_path, load_camera
+    from drogue.runfile import provenance, read_angle_series
+    from drogue.vehicle import default_vehicle_path, load_vehicle
+
+    if out.suffix.lower() != ".mov":
+        raise DrogueError(f"{out}: the film is written as QuickTime .mov (mp4v); name it OUT.mov")
+    calib_path = calib_file or default_camera_path()
+    vehicle_path = vehicle_file or default_vehicle_path()
+    camera, vehicle = load_camera(calib_path), load_vehicle(vehicle_path)
+    series = read_angle_series(angles_file) if angles_file else None
+    offset = parse_clock_option(sync_offset, "--sync-offset")
+    if film_start is not None:
+        start = parse_clock_option(film_start, "--film-start")
+    elif series is not None:
+        start = float(series.bet_s[0]) - offset + synth.PRESETS[preset].look.exposure_s
+    else:
+        start = synth.PA1_FILM_START_S
+    perturbations = synth.Perturbations(
+        mounting_error_deg=parse_floats(mounting_error_deg, 3, "--mounting-error-deg") or (0.0, 0.0, 0.0),
+        lens_error=parse_floats(lens_error, 5, "--lens-error") or (0.0,) * 5,
+        clock_offset_s=clock_offset_s,
+        clock_drift_ppm=clock_drift_ppm,
+        dropped_exposures=parse_ints(drop_exposures, "--drop-exposures"),
+        duplicated_exposures=parse_ints(duplicate_exposures, "--duplicate-exposures"),
+    )
+    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, clock=synth.FilmClock(fps, start, offset),
+                           perturbations=perturbations, allow_out_of_frame=allow_out_of_frame)
+    look = synth.PRESETS[preset].look
+    if grain is not None:
+        if grain < 0:
+            raise DrogueError(f"--grain {grain}: must be >= 0")
+        from dataclasses import replace
+
+        look = replace(look, grain_sigma=grain)
+    film = synth.plan_film(spec, camera, vehicle, series, look=look)
+    inputs = [calib_path, vehicle_path] + ([angles_file] if angles_file else [])
+    started = time.perf_counter()
+    with Progress(TextColumn(f"[bold]{out.name}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[fps]} frames/s"), TimeRemainingColumn(),
+                  console=Console(stderr=True), disable=as_json, transient=False) as bar:
+        task = bar.add_task("render", total=frames, fps="-")
+
+        def progress(done: int) -> None:
+            elapsed = time.perf_counter() - started
+            bar.update(task, completed=done, fps=f"{done / elapsed:.1f}" if elapsed > 0 else "-")
+
+        synth.write_film(film, out, workers=workers, progress=progress)
+    elapsed = time.perf_counter() - started
+    attachments = {Path(p).name: Path(p).read_bytes() for p in inputs}
+    truth_mcap, truth_csv = synth.write_truth(film, out.with_suffix(""), provenance(inputs=inputs), attachments)
+    truth = film.truth
+    summary = {
+        "film": str(out), "truth_mcap": truth_mcap, "truth_csv": truth_csv, "frames": frames, "preset": preset,
+        "seed": seed, "render_frames_per_s": round(frames / elapsed, 2), "size_mb": round(out.stat().st_size / 1e6, 2),
+        "bet_start": truth.bet_s.iloc[0], "bet_end": truth.bet_s.iloc[-1],
+        "out_of_frame": {c.name: int((~truth[f"{c.name}_vent_in_frame"]).sum()) for c in vehicle.chutes},
+        "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
+        "perturbations": perturbations.any,
+    }  # fmt: skip
+    if as_json:
+        print_json(summary)
+    else:
+        from drogue.timebase import format_clock
+
+        console.print(f"{out}: {frames} frames, BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
+                      f"{summary['size_mb']} MB, {summary['render_frames_per_s']} frames/s; truth {truth_mcap}, {truth_csv}")  # fmt: skip
+        for c in vehicle.chutes:
+            if summary["out_of_frame"][c.name] or summary["occluded"][c.name]:
+                console.print(f"  {c.name}: vent out of frame in {summary['out_of_frame'][c.name]} frames, "
+                              f"behind the other canopy in {summary['occluded'][c.name]}")  # fmt: skip
+
+
