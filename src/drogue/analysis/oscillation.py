@@ -32,7 +32,8 @@ class Oscillation:
     log_decrement_damping_ratio : float
         From the decay of the extrema's magnitudes (the logarithmic decrement).
     extrema : int
-        Extrema (peaks and troughs) the cross-check used; it needs at least 3.
+        Extrema (peaks and troughs) the cross-check used: at least 2 (one half cycle, a
+        coarse figure), 3 or more over a full cycle.
     rms_residual : float
         RMS of the fit's residual, in the signal's units.
     samples : int
@@ -117,7 +118,7 @@ def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -
     -------
     Oscillation
         NaN figures where the series does not oscillate (a straight line, or fewer
-        than 3 extrema).
+        than 2 extrema).
     """
     t_all = np.asarray(time_s, dtype=np.float64)
     y_all = np.asarray(signal, dtype=np.float64)
@@ -132,7 +133,7 @@ def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -
     if np.max(np.abs(centred)) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))):
         return nothing  # a straight line: nothing oscillates
     when, peak = _extrema(t, centred)
-    if when.size < 3:
+    if when.size < 2:
         return Oscillation(_NONE, _NONE, _NONE, _NONE, _NONE, int(when.size), _NONE, int(t.size))
     period = 2 * float(np.mean(np.diff(when)))
     decay = -np.polyfit(when, np.log(peak), 1)[0]  # sigma = zeta * w_n

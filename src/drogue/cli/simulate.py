@@ -18,9 +18,13 @@ from drogue.cli.common import DrogueError, cli, console, print_json
 @click.option("--csv", "as_csv", is_flag=True, help="Also write the angles and states (or bands and summaries) as CSV beside --out.")
 @click.option("--monte-carlo", "runs", type=int, default=0, help="Fly N dispersed runs (needs --disperse).")
 @click.option("--disperse", "disperse_file", type=click.Path(path_type=Path), default=None, help="Dispersion file (drogue.dispersions/1).")
+@click.option("--match", "match_file", type=click.Path(path_type=Path), default=None,
+              help="Start where this run (a tracked run file or an angle CSV) starts: the initial drogue angles and rates "
+                   "are fitted to its first part.")  # fmt: skip
+@click.option("--match-window-s", type=float, default=0.5, show_default=True, help="Length of the run's first part that --match fits, s.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str, ...], as_csv: bool, runs: int,
-                     disperse_file: Path | None, as_json: bool) -> None:  # fmt: skip
+                     disperse_file: Path | None, match_file: Path | None, match_window_s: float, as_json: bool) -> None:  # fmt: skip
     """Fly a SCENARIO (a file, or a shipped one: pa1) under drogues and write its run file."""
     import time
 
@@ -36,14 +40,21 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
     path = resolve_scenario_path(scenario)
     sc = load_scenario(path, list(overrides))
     out.parent.mkdir(parents=True, exist_ok=True)
-    record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []))
+    record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []) + ([match_file] if match_file else []))
     started = time.perf_counter()
+    match = None
+    if match_file is not None:
+        from drogue.runfile import read_angle_series
+        from drogue.simulate.match import match_start
+
+        sc, match = match_start(sc, read_angle_series(match_file), model, match_window_s)
+    extra = {"match": match.as_dict()} if match else None
     if runs or disperse_file:
         if runs <= 0 or disperse_file is None:
             raise DrogueError("--monte-carlo N and --disperse FILE go together (N > 0)")
         dispersions, seed = read_dispersions(disperse_file)
         mc = sim.monte_carlo(disperse(sc, dispersions, runs, seed), model)
-        bands = sim.write_monte_carlo_run(out, mc, sc, record)
+        bands = sim.write_monte_carlo_run(out, mc, sc, record, extra_metadata=extra)
         elapsed = time.perf_counter() - started
         written = [str(out)]
         if as_csv:
@@ -59,7 +70,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
                    "yaw_deg_range": [float(ok.yaw_min_deg.min()), float(ok.yaw_max_deg.max())] if len(ok) else None}  # fmt: skip
     else:
         result = sim.simulate(sc, model)
-        sim.write_sim_run(out, result, sc, record)
+        sim.write_sim_run(out, result, sc, record, extra_metadata=extra)
         elapsed = time.perf_counter() - started
         written = [str(out)]
         if as_csv:
@@ -73,10 +84,21 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
                    "pitch_deg_range": [float(result.effective_pitch_deg.min()), float(result.effective_pitch_deg.max())],
                    "yaw_deg_range": [float(result.effective_yaw_deg.min()), float(result.effective_yaw_deg.max())],
                    "total_aoa_max_deg": float(result.total_aoa_deg.max()), "period_s": period, "damping_ratio": damping}  # fmt: skip
+    if match is not None:
+        summary["match"] = match.as_dict()
     if as_json:
         print_json(summary)
         return
     from drogue.timebase import format_clock
+
+    if match is not None:
+        before, after = match.scenario, match.matched
+        console.print(f"start matched to {match.source}: BET {format_clock(match.bet_start_s)}, {match.samples} samples in the first "
+                      f"{match.window_s:g} s; drogue pitch {before['drogue_pitch_deg']:.2f} -> {after['drogue_pitch_deg']:.2f} deg, "
+                      f"yaw {before['drogue_yaw_deg']:.2f} -> {after['drogue_yaw_deg']:.2f} deg, body rates q "
+                      f"{before['body_rates_deg_s'][1]:.1f} -> {after['body_rates_deg_s'][1]:.1f}, r {before['body_rates_deg_s'][2]:.1f} -> "
+                      f"{after['body_rates_deg_s'][2]:.1f} deg/s; residual RMS pitch {match.residual_rms_deg['pitch']:.3f}, "
+                      f"yaw {match.residual_rms_deg['yaw']:.3f} deg")  # fmt: skip
 
     if "runs" in summary:
         figures = (f"; median period {summary['period_s_median']:.3f} s, damping ratio {summary['damping_ratio_median']:.4f}"

@@ -36,9 +36,10 @@ def state_table(result: SimResult) -> pd.DataFrame:
     return pd.DataFrame(table)
 
 
-def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record: dict) -> None:
+def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record: dict, extra_metadata: dict | None = None) -> None:
     """Write a simulated run as MCAP (atomically): ``/drogue/angles`` (the tracker's schema, so the
-    same tools plot both), ``/sim/state``, metadata ``simulation`` and the scenario and vehicle files."""
+    same tools plot both), ``/sim/state``, metadata ``simulation`` (and any ``extra_metadata``
+    records, such as the start's ``match``) and the scenario and vehicle files."""
     from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema
 
     angles, state = angles_table(result), state_table(result)
@@ -50,11 +51,11 @@ def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record
         run.write_frame("/sim/state", state)
         run.add_metadata("simulation", {"model": result.model, "scenario": scenario.name, "step_s": scenario.step_s,
                                         "duration_s": scenario.duration_s, "output_rate_hz": scenario.output_rate_hz})  # fmt: skip
-        _attach_inputs(run, scenario)
+        _attach_inputs(run, scenario, extra_metadata)
 
 
 def write_monte_carlo_run(path, mc: MonteCarloResult, scenario: Scenario, provenance_record: dict,
-                          q: tuple[float, ...] = (5.0, 50.0, 95.0)) -> pd.DataFrame:  # fmt: skip
+                          q: tuple[float, ...] = (5.0, 50.0, 95.0), extra_metadata: dict | None = None) -> pd.DataFrame:  # fmt: skip
     """Write a Monte Carlo as MCAP: ``/monte_carlo/bands`` (percentiles of the effective and per-chute
     angles and the total angle of attack over the runs, per sample) and the per-run ``summary`` as
     metadata. Returns the bands table."""
@@ -78,13 +79,15 @@ def write_monte_carlo_run(path, mc: MonteCarloResult, scenario: Scenario, proven
         run.add_metadata("simulation", {"model": mc.model, "scenario": scenario.name, "runs": int(mc.summary.shape[0]),
                                         "diverged": {str(k): v for k, v in mc.diverged.items()}})  # fmt: skip
         run.add_metadata("monte_carlo_summary", {"table": mc.summary.to_dict(orient="list")})
-        _attach_inputs(run, scenario)
+        _attach_inputs(run, scenario, extra_metadata)
     return bands
 
 
-def _attach_inputs(run, scenario: Scenario) -> None:
+def _attach_inputs(run, scenario: Scenario, extra_metadata: dict | None) -> None:
     import yaml
 
+    for name, record in (extra_metadata or {}).items():
+        run.add_metadata(name, record)
     run.attach("scenario.yaml", yaml.safe_dump(scenario.raw, sort_keys=False).encode(), "application/yaml")
     if scenario.vehicle.source:
         run.attach_file(scenario.vehicle.source, name="vehicle.yaml")

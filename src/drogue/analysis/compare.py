@@ -1,0 +1,466 @@
+"""The compare stage: two angle series aligned, per axis, by a bias and a time lag fitted together.
+
+DESIGN.md's convention: ``measured(t) = reference(t - lag) + bias``, per axis; a positive
+lag means the measured series lags. The paper chose its shifts by eye (+7 deg and
+0.05 s in pitch, -1 deg and 0.12 s in yaw); here they are least-squares estimates with
+uncertainties, on the inputs' own time base (BET seconds of day).
+
+How (:func:`compare`):
+
+* the reference is interpolated by cubic splines, one per stretch of samples without a
+  gap (a NaN, or a step over 1.5 times its usual one), and never across a gap;
+* the lag is first found on a grid over +-``max_lag_s`` (the bias at each lag being the
+  mean difference), then refined with the bias by Gauss-Newton on the measured samples
+  the grid's best lag leaves inside the reference, sub-sample in lag;
+* the uncertainties are the least-squares covariance corrected for coloured residuals
+  (an autoregressive model of the residual, in a sandwich): the residuals of a 200 Hz
+  track against a simulation are smooth, and the textbook formula, which takes them as
+  independent, would make the uncertainties many times too small;
+* the amplitude ratio is the measured series' standard deviation over the aligned
+  reference's, on the same samples; each series' period and damping come from a
+  damped-sinusoid fit cross-checked by the logarithmic decrement
+  (:func:`~drogue.analysis.oscillation.fit_oscillation`), each on its own samples in
+  the overlap.
+
+Samples not measured (NaN), outside the reference or in one of its gaps are left out and
+counted, never interpolated across. The same code serves a 200 Hz track and a table
+with a sample every 0.1 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from drogue.analysis.oscillation import Oscillation, fit_oscillation
+from drogue.angles import AngleSeries
+from drogue.errors import DrogueError, StageOrderError
+from drogue.timebase import format_clock
+
+AXES = ("pitch", "yaw")
+
+#: The default lag search range, s: a quarter of the PA-1 oscillation's 2.1 s period, five times
+#: the paper's largest shift (0.12 s); beyond half a period a lag is ambiguous.
+DEFAULT_MAX_LAG_S = 0.5
+
+#: Fewest samples an axis is aligned on.
+MIN_SAMPLES = 5
+
+
+class _Interpolant:
+    """A series' cubic-spline interpolant that never bridges a gap: NaN there and outside."""
+
+    def __init__(self, t: NDArray[np.float64], y: NDArray[np.float64], max_gap_factor: float = 1.5):
+        from scipy.interpolate import CubicSpline
+
+        ok = np.isfinite(y)
+        step = float(np.median(np.diff(t))) if t.size >= 2 else 0.0
+        # stretches: runs of finite samples with no step beyond max_gap_factor x the usual one
+        breaks = np.ones(t.size, dtype=bool)
+        breaks[1:] = ~ok[1:] | ~ok[:-1] | (np.diff(t) > max_gap_factor * step)
+        starts = np.nonzero(breaks & ok)[0]
+        self.segments: list[tuple[float, float, object]] = []
+        for a in starts:
+            b = a + 1
+            while b < t.size and ok[b] and not breaks[b]:
+                b += 1
+            if b - a >= 2:
+                self.segments.append((float(t[a]), float(t[b - 1]), CubicSpline(t[a:b], y[a:b])))
+        self._starts = np.array([a for a, _, _ in self.segments])
+        self._ends = np.array([b for _, b, _ in self.segments])
+        self.t_start = float(t[0]) if t.size else math.nan
+        self.t_end = float(t[-1]) if t.size else math.nan
+
+    def __call__(self, t: NDArray[np.float64], nu: int = 0) -> NDArray[np.float64]:
+        """Value (``nu=0``) or derivative (``nu=1``) at ``t``; NaN outside the stretches."""
+        t = np.asarray(t, dtype=np.float64)
+        out = np.full(t.shape, np.nan)
+        if not self.segments:
+            return out
+        k = np.searchsorted(self._starts, t + 1e-12, side="right") - 1
+        inside = (k >= 0) & (t <= self._ends[k.clip(0)] + 1e-12)
+        for j in np.unique(k[inside]):
+            pick = inside & (k == j)
+            out[pick] = self.segments[j][2](t[pick], nu)
+        return out
+
+    def in_range(self, t: NDArray[np.float64]) -> NDArray[np.bool_]:
+        return (t >= self.t_start - 1e-12) & (t <= self.t_end + 1e-12)
+
+
+@dataclass(frozen=True)
+class AxisAlignment:
+    """The alignment of one axis (pitch or yaw, effective or one chute's).
+
+    Attributes
+    ----------
+    axis : str
+        "pitch" or "yaw".
+    chute : str or None
+        None for the effective drogue.
+    bias_deg, bias_sigma_deg : float
+        ``bias`` in measured = reference(t - lag) + bias, deg, and its standard uncertainty.
+    lag_s, lag_sigma_s : float
+        ``lag``, s (positive: the measured series lags), and its standard uncertainty.
+    amplitude_ratio : float
+        Standard deviation of the measured samples over that of the aligned reference at
+        the same times (1: the same amplitude).
+    rms_before_deg, rms_after_deg : float
+        RMS of measured - reference before alignment (no lag, no bias; on the samples
+        inside the reference) and after it (on the fitted samples), deg.
+    samples : int
+        Measured samples the alignment was fitted on.
+    left_out : dict of str to int
+        Measured samples not used: ``not_measured`` (NaN), ``outside_reference`` (at the
+        fitted lag, beyond the reference's ends, or within four steps of the lag search of
+        them), ``reference_gap`` (inside the reference's time range, in or within those
+        steps of a stretch it does not cover: a NaN, or a step 1.5x its usual one). With
+        ``samples`` they add up to the measured series' samples.
+    lag_at_limit : bool
+        The best lag lies at the edge of the search range (widen ``max_lag_s``).
+    """
+
+    axis: str
+    chute: str | None
+    bias_deg: float
+    bias_sigma_deg: float
+    lag_s: float
+    lag_sigma_s: float
+    amplitude_ratio: float
+    rms_before_deg: float
+    rms_after_deg: float
+    samples: int
+    left_out: dict[str, int]
+    lag_at_limit: bool
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("bias_deg", "bias_sigma_deg", "lag_s", "lag_sigma_s", "amplitude_ratio",
+                                               "rms_before_deg", "rms_after_deg", "samples", "left_out", "lag_at_limit")}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The compare stage's result (:func:`compare`).
+
+    Attributes
+    ----------
+    measured, reference : AngleSeries
+    axes : dict of str to AxisAlignment
+        ``pitch`` and ``yaw`` of the effective drogue.
+    chutes : dict of str to dict of str to AxisAlignment
+        The same per chute, for the chutes both series have.
+    oscillations : dict
+        ``oscillations[side][axis]`` (side "measured" or "reference") and, per chute,
+        ``oscillations[side][chute][axis]``: :class:`~drogue.analysis.oscillation.Oscillation`.
+    overlap_s : (float, float)
+        BET range both series cover, seconds of day.
+    overlap_samples : int
+        Measured samples in that range with a finite effective angle.
+    max_lag_s : float
+    warnings : list of str
+    """
+
+    measured: AngleSeries
+    reference: AngleSeries
+    axes: dict[str, AxisAlignment]
+    chutes: dict[str, dict[str, AxisAlignment]]
+    oscillations: dict
+    overlap_s: tuple[float, float]
+    overlap_samples: int
+    max_lag_s: float
+    warnings: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        """The result as ``drogue compare --json`` prints it (docs/compare.md documents every key)."""
+
+        def side(series: AngleSeries) -> dict:
+            finite = np.isfinite(series.effective_pitch_deg) & np.isfinite(series.effective_yaw_deg)
+            return {"source": series.source, "kind": series.kind, "samples": int(series.bet_s.size),
+                    "not_measured": int((~finite).sum()), "t_start_s": float(series.bet_s[0]), "t_end_s": float(series.bet_s[-1]),
+                    "chutes": list(series.chute_names), "partial": series.partial_reason}  # fmt: skip
+
+        def osc(side_name: str, chute: str | None = None) -> dict:
+            figures = self.oscillations[side_name] if chute is None else self.oscillations[side_name][chute]
+            return {axis: _oscillation_dict(figures[axis]) for axis in AXES}
+
+        return {
+            "measured": side(self.measured), "reference": side(self.reference),
+            "overlap": {"t_start_s": self.overlap_s[0], "t_end_s": self.overlap_s[1], "samples": self.overlap_samples},
+            "max_lag_s": self.max_lag_s,
+            "axes": {axis: a.as_dict() for axis, a in self.axes.items()},
+            "series": {s: osc(s) for s in ("measured", "reference")},
+            "chutes": {name: {"axes": {axis: a.as_dict() for axis, a in axes.items()},
+                              "series": {s: osc(s, name) for s in ("measured", "reference")}}
+                       for name, axes in self.chutes.items()},
+            "warnings": list(self.warnings),
+        }  # fmt: skip
+
+    def aligned_table(self) -> pd.DataFrame:
+        """Per measured sample in the overlap: the measured angles, the reference at the same BET,
+        the aligned reference (``reference(t - lag) + bias``) and both residuals, per axis
+        (``pitch_...``, ``yaw_...``) and per chute (``<chute>_pitch_...``); NaN where left out."""
+        t = self.measured.bet_s
+        inside = (t >= self.overlap_s[0] - self.max_lag_s) & (t <= self.overlap_s[1] + self.max_lag_s)
+        t = t[inside]
+        table: dict[str, NDArray] = {"bet_s": t}
+        groups = [(None, self.axes)] + list(self.chutes.items())
+        for chute, axes in groups:
+            prefix = "" if chute is None else f"{chute}_"
+            for axis, a in axes.items():
+                measured = self.measured.axis(axis, chute)[inside]
+                reference = _Interpolant(self.reference.bet_s, self.reference.axis(axis, chute))
+                at_same = reference(t)
+                aligned = reference(t - a.lag_s) + a.bias_deg
+                table |= {f"{prefix}{axis}_measured_deg": measured, f"{prefix}{axis}_reference_deg": at_same,
+                          f"{prefix}{axis}_aligned_reference_deg": aligned,
+                          f"{prefix}{axis}_residual_before_deg": measured - at_same,
+                          f"{prefix}{axis}_residual_after_deg": measured - aligned}  # fmt: skip
+        return pd.DataFrame(table)
+
+    def aligned_reference(self) -> AngleSeries:
+        """The reference shifted by each axis' lag and bias, sampled at the measured BETs in the overlap:
+        what the paper's figures 9 and 11 plot ("including GEMASS data bias")."""
+        table = self.aligned_table()
+        names = tuple(self.chutes)
+        return AngleSeries(
+            bet_s=table.bet_s.to_numpy(),
+            pitch_deg=np.array([table[f"{c}_pitch_aligned_reference_deg"] for c in names]).reshape(len(names), len(table)),
+            yaw_deg=np.array([table[f"{c}_yaw_aligned_reference_deg"] for c in names]).reshape(len(names), len(table)),
+            chute_names=names, source=f"{self.reference.source} (aligned)", kind=self.reference.kind,
+            effective_pitch_deg=table.pitch_aligned_reference_deg.to_numpy(), effective_yaw_deg=table.yaw_aligned_reference_deg.to_numpy(),
+        )  # fmt: skip
+
+
+def _oscillation_dict(o: Oscillation) -> dict:
+    return {"period_s": o.period_s, "damping_ratio": o.damping_ratio, "log_decrement_period_s": o.log_decrement_period_s,
+            "log_decrement_damping_ratio": o.log_decrement_damping_ratio, "amplitude_deg": o.amplitude, "extrema": o.extrema,
+            "fit_rms_deg": o.rms_residual, "samples": o.samples}  # fmt: skip
+
+
+def _coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Least-squares parameter covariance corrected for autocorrelated residuals.
+
+    ``(J'J)^-1 J' Sigma J (J'J)^-1`` with ``Sigma`` the covariance of a first-order
+    autoregressive process fitted to the residual (its variance, and its lag-one
+    correlation with the small-sample bias ``(1 + 4 rho) / n`` added back), the samples
+    taken as evenly spaced. For independent residuals this is the usual
+    ``sigma^2 (J'J)^-1``. On residuals that are AR(1) noise of correlation 0 to 0.97 per
+    sample the sigmas match the scatter of the estimates within 15 %; the Newey-West
+    sandwich gave 0.6-0.75 of it at 0.9-0.97 (``tests/analysis/test_compare.py``).
+
+    Parameters
+    ----------
+    J : ndarray, shape (n, p)
+        Jacobian of the residual.
+    e : ndarray, shape (n,)
+        Residual at the solution.
+    """
+    from scipy.signal import lfilter
+
+    n = e.size
+    centred = e - e.mean()
+    power = float(np.sum(centred * centred))
+    rho = float(np.sum(centred[1:] * centred[:-1]) / power) if power > 0 else 0.0
+    rho = min(max(rho + (1 + 4 * rho) / n, 0.0), 0.999)
+    # Sigma J without forming Sigma (n x n): sigma^2 rho^|i-j| is a forward plus a backward
+    # exponential filter, less the diagonal counted twice
+    forward = lfilter([1.0], [1.0, -rho], J, axis=0)
+    backward = lfilter([1.0], [1.0, -rho], J[::-1], axis=0)[::-1]
+    sigma_j = float(np.var(e)) * (forward + backward - J)
+    bread = np.linalg.pinv(J.T @ J)
+    # small-sample correction: n / (n - p), as the textbook estimator's
+    return bread @ (J.T @ sigma_j) @ bread * n / max(n - J.shape[1], 1)
+
+
+def _align_axis(t: NDArray, y: NDArray, reference: _Interpolant, max_lag_s: float, grid_step_s: float,
+                axis: str, chute: str | None) -> AxisAlignment | str:  # fmt: skip
+    """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted."""
+    from scipy.optimize import least_squares
+
+    measured = np.isfinite(y)
+    not_measured = int((~measured).sum())
+    t, y = t[measured], y[measured]
+    before = reference(t)
+    ok_before = np.isfinite(before)
+    rms_before = float(np.sqrt(np.mean((y[ok_before] - before[ok_before]) ** 2))) if ok_before.any() else math.nan
+    lags = np.arange(-max_lag_s, max_lag_s + 0.5 * grid_step_s, grid_step_s)
+    counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
+    for i, lag in enumerate(lags):
+        r = reference(t - lag)
+        ok = np.isfinite(r)
+        counts[i] = ok.sum()
+        if counts[i] >= MIN_SAMPLES:
+            d = y[ok] - r[ok]
+            scores[i] = np.mean((d - d.mean()) ** 2)
+    if counts.max() < MIN_SAMPLES:
+        return f"{int(counts.max())} samples overlap the reference (at least {MIN_SAMPLES} are needed)"
+    scores[counts < 0.5 * counts.max()] = np.inf  # a lag that keeps half the overlap cannot win by dropping samples
+    best = int(np.argmin(scores))
+    # the samples inside the reference for every lag the refinement may reach
+    reach = lags[max(best - 2, 0) : best + 3]
+    use = np.all([np.isfinite(reference(t - lag)) for lag in reach], axis=0)
+    if use.sum() < MIN_SAMPLES:
+        use = np.isfinite(reference(t - lags[best]))
+        reach = lags[best : best + 1]
+    tu, yu = t[use], y[use]
+
+    def residual(x):
+        return yu - reference(tu - x[0]) - x[1]
+
+    def jacobian(x):
+        return np.column_stack([reference(tu - x[0], nu=1), -np.ones_like(tu)])
+
+    start = [lags[best], float(np.mean(yu - reference(tu - lags[best])))]
+    lo, hi = float(reach.min()), float(reach.max())
+    if hi > lo:
+        fit = least_squares(residual, start, jac=jacobian, bounds=([lo, -np.inf], [hi, np.inf]), x_scale=[grid_step_s, 1.0])
+        lag, bias = (float(v) for v in fit.x)
+    else:
+        lag, bias = start
+    e = residual([lag, bias])
+    cov = _coloured_covariance(jacobian([lag, bias]), e)
+    aligned = reference(tu - lag) + bias
+    spread = float(np.std(aligned))
+    # the left-out samples, at the fitted lag: beyond the reference's ends (or within the refinement's
+    # reach of them), else in or next to one of its gaps
+    shifted = t - lag
+    margin = float(reach.max() - reach.min()) + 1e-9
+    outside = ~use & ((shifted < reference.t_start + margin) | (shifted > reference.t_end - margin))
+    gap = ~use & ~outside
+    return AxisAlignment(
+        axis=axis, chute=chute, bias_deg=bias, bias_sigma_deg=float(math.sqrt(max(cov[1, 1], 0.0))), lag_s=lag,
+        lag_sigma_s=float(math.sqrt(max(cov[0, 0], 0.0))), amplitude_ratio=float(np.std(yu) / spread) if spread > 0 else math.nan,
+        rms_before_deg=rms_before, rms_after_deg=float(np.sqrt(np.mean(e**2))), samples=int(use.sum()),
+        left_out={"not_measured": not_measured, "outside_reference": int(outside.sum()), "reference_gap": int(gap.sum())},
+        lag_at_limit=bool(abs(lag) >= max_lag_s - grid_step_s),
+    )  # fmt: skip
+
+
+def _finite_range(series: AngleSeries) -> tuple[float, float]:
+    ok = np.isfinite(series.effective_pitch_deg) & np.isfinite(series.effective_yaw_deg)
+    if not ok.any():
+        raise DrogueError(f"{series.source or 'series'}: no sample has both a pitch and a yaw")
+    t = series.bet_s[ok]
+    return float(t[0]), float(t[-1])
+
+
+def _step(t: NDArray) -> float:
+    return float(np.median(np.diff(t))) if t.size >= 2 else math.inf
+
+
+def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DEFAULT_MAX_LAG_S) -> Comparison:
+    """Align ``measured`` on ``reference``, per axis: ``measured(t) = reference(t - lag) + bias``.
+
+    Parameters
+    ----------
+    measured, reference : AngleSeries
+        On the same time base (BET seconds of day); any sampling, NaN where not measured.
+        Per-chute axes are aligned for the chutes both have.
+    max_lag_s : float
+        The lag is searched within +-this, s.
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    DrogueError
+        The series do not overlap in time (stating both ranges), or too few samples
+        overlap to align the effective drogue's axes.
+    """
+    for name, series in (("measured", measured), ("reference", reference)):
+        if not isinstance(series, AngleSeries):
+            raise StageOrderError(f"compare: {name} must be an AngleSeries (read_angle_series, or .series() of a "
+                                  f"tracked or simulated result), got {type(series).__name__}")  # fmt: skip
+    if not max_lag_s > 0:
+        raise DrogueError(f"--max-lag-s {max_lag_s}: must be > 0")
+    m0, m1 = _finite_range(measured)
+    r0, r1 = _finite_range(reference)
+    start, end = max(m0, r0), min(m1, r1)
+    if end <= start:
+        raise DrogueError(
+            f"the series do not overlap in time: measured {measured.source or 'series'} covers BET "
+            f"{format_clock(m0)}..{format_clock(m1)}, reference {reference.source or 'series'} covers {format_clock(r0)}..{format_clock(r1)}"
+        )
+    grid_step = min(_step(measured.bet_s), _step(reference.bet_s), max_lag_s / 50) / 2
+    warnings: list[str] = []
+    axes: dict[str, AxisAlignment] = {}
+    for axis in AXES:
+        result = _align_axis(measured.bet_s, measured.axis(axis), _Interpolant(reference.bet_s, reference.axis(axis)),
+                             max_lag_s, grid_step, axis, None)  # fmt: skip
+        if isinstance(result, str):
+            raise DrogueError(f"{measured.source or 'measured'} against {reference.source or 'reference'}: effective {axis}: {result}")
+        axes[axis] = result
+    chutes: dict[str, dict[str, AxisAlignment]] = {}
+    for chute in (c for c in measured.chute_names if c in reference.chute_names):
+        per_axis = {}
+        for axis in AXES:
+            result = _align_axis(measured.bet_s, measured.axis(axis, chute), _Interpolant(reference.bet_s, reference.axis(axis, chute)),
+                                 max_lag_s, grid_step, axis, chute)  # fmt: skip
+            if isinstance(result, str):
+                warnings.append(f"{chute} {axis} not aligned: {result}")
+                break
+            per_axis[axis] = result
+        else:
+            chutes[chute] = per_axis
+    for group, name in [(axes, "effective")] + [(a, c) for c, a in chutes.items()]:
+        for axis, a in group.items():
+            if a.lag_at_limit:
+                warnings.append(f"{name} {axis}: the best lag {a.lag_s:+.3f} s is at the edge of the search range "
+                                f"(+-{max_lag_s} s): widen --max-lag-s")
+    for series in (measured, reference):
+        if series.partial_reason:
+            warnings.append(f"{series.source}: the run file is partial ({series.partial_reason})")
+
+    def oscillations(series: AngleSeries) -> dict:
+        window = (series.bet_s >= start) & (series.bet_s <= end)
+        t = series.bet_s[window]
+        out: dict = {axis: fit_oscillation(t, series.axis(axis)[window]) for axis in AXES}
+        for chute in chutes:
+            out[chute] = {axis: fit_oscillation(t, series.axis(axis, chute)[window]) for axis in AXES}
+        return out
+
+    inside = (measured.bet_s >= start) & (measured.bet_s <= end)
+    finite = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
+    return Comparison(measured=measured, reference=reference, axes=axes, chutes=chutes,
+                      oscillations={"measured": oscillations(measured), "reference": oscillations(reference)},
+                      overlap_s=(start, end), overlap_samples=int((inside & finite).sum()), max_lag_s=max_lag_s,
+                      warnings=warnings)  # fmt: skip
+
+
+# --- the stage's output edge ------------------------------------------------------------------
+
+
+def write_comparison(path, comparison: Comparison, provenance_record: dict) -> None:
+    """Store a comparison as MCAP (atomically).
+
+    * ``/compare/aligned`` (``drogue.ComparisonSample``): per measured sample, the
+      columns of :meth:`Comparison.aligned_table` (measured, reference at the same BET,
+      aligned reference, residuals before and after);
+    * ``/compare/reference_aligned`` (``drogue.DrogueAngles``): the aligned reference as
+      an angle series, so that Foxglove plots it beside the measured one and any drogue
+      command reads it;
+    * metadata ``comparison`` (the result's sections, as JSON text) and the attachment
+      ``comparison.json`` (the whole result, as ``drogue compare --json`` prints it).
+    """
+    import json
+
+    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
+
+    table = comparison.aligned_table()
+    aligned = comparison.aligned_reference().table().rename(columns={"time_s": "bet_s"})
+    result = comparison.as_dict()
+    with RunWriter(path, provenance_record) as run:
+        run.add_topic("/compare/aligned", "drogue.ComparisonSample", {
+            "title": "drogue.ComparisonSample", "type": "object",
+            "properties": {k: {"type": "number"} for k in table.columns}})  # fmt: skip
+        run.add_topic("/compare/reference_aligned", ANGLES_SCHEMA, angles_schema(len(comparison.chutes)))
+        run.write_frame("/compare/aligned", table)
+        run.write_frame("/compare/reference_aligned", aligned)
+        run.add_metadata("comparison", result)
+        run.attach("comparison.json", json.dumps(jsonable(result), indent=2, allow_nan=False).encode(), "application/json")
