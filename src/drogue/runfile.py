@@ -439,6 +439,16 @@ class Run:
                 out.append(json.loads(message.data))
         return out
 
+    def message_at(self, topic: str, index: int) -> dict[str, Any]:
+        """The ``index``-th decoded message of a topic (log-time order), without decoding the others."""
+        if topic not in self.topics:
+            raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
+        with open(self.path, "rb") as f:
+            for i, (_, _, message) in enumerate(make_reader(f).iter_messages(topics=[topic], log_time_order=True)):
+                if i == index:
+                    return json.loads(message.data)
+        raise DrogueError(f"{self.path}: {topic} has {self.topics[topic].message_count} messages, no message {index}")
+
     def frame(self, topic: str) -> pd.DataFrame:
         """A topic's messages as a DataFrame (nested fields flattened with dots).
 
@@ -586,26 +596,34 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
         Naming the file and the missing column or topic, a time that is not a number,
         not increasing, or a cell that is not a number.
     """
-    from drogue.angles import AngleSeries
-
     path = Path(path)
     if not path.is_file():
         raise DrogueError(f"{path}: angle series file not found")
-    partial = ""
     if path.suffix.lower() == ".mcap":
-        run = read_run(path)
-        table, found_kind, where = _run_angle_table(run, topic)
-        if run.status == "partial":
-            partial = run.metadata.get("run_status", {}).get("reason", "") or "partial"
-    else:
-        try:
-            table = pd.read_csv(path, comment="#", skipinitialspace=True)
-        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-            raise DrogueError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
-        found_kind, where = "table", str(path)
+        return run_angle_series(read_run(path), topic, kind)
+    try:
+        table = pd.read_csv(path, comment="#", skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise DrogueError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+    return _series_from_table(table, str(path), str(path), kind or "table", "")
+
+
+def run_angle_series(run: Run, topic: str | None = None, kind: str | None = None) -> "AngleSeries":
+    """:func:`read_angle_series` of a run file already open."""
+    table, found_kind, where = _run_angle_table(run, topic)
+    partial = run.metadata.get("run_status", {}).get("reason", "") or "partial" if run.status == "partial" else ""
+    return _series_from_table(table, where, str(run.path), kind or found_kind, partial)
+
+
+def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, partial: str) -> "AngleSeries":
+    """An angle table (a CSV's columns) as an AngleSeries; ``where`` names it in messages."""
+    from drogue.angles import AngleSeries
+
     if "time_s" not in table.columns:
         raise DrogueError(f"{where}: column 'time_s' (BET seconds of day) is missing")
-    chutes = [c[: -len("_pitch_deg")] for c in table.columns if c.endswith("_pitch_deg") and c != "pitch_deg"]
+    # per-chute angle columns; a run's uncertainties (sigma_pitch_deg, chute1_sigma_pitch_deg) are not chutes
+    chutes = [c[: -len("_pitch_deg")] for c in table.columns if c.endswith("_pitch_deg") and c != "pitch_deg"
+              and not (c.startswith("sigma_") or c.endswith("_sigma_pitch_deg"))]  # fmt: skip
     for chute in chutes:
         if f"{chute}_yaw_deg" not in table.columns:
             raise DrogueError(f"{where}: column '{chute}_yaw_deg' is missing")
@@ -630,10 +648,10 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
         bet_s=time,
         pitch_deg=np.array([numeric[f"{k}_pitch_deg"] for k in chutes]).reshape(len(chutes), time.size),
         yaw_deg=np.array([numeric[f"{k}_yaw_deg"] for k in chutes]).reshape(len(chutes), time.size),
-        chute_names=tuple(chutes), source=str(path),
+        chute_names=tuple(chutes), source=source,
         effective_pitch_deg=numeric["pitch_deg"] if has_effective else None,
         effective_yaw_deg=numeric["yaw_deg"] if has_effective else None,
-        kind=kind or found_kind, partial_reason=partial,
+        kind=kind, partial_reason=partial,
     )  # fmt: skip
 
 

@@ -9,9 +9,10 @@ How (:func:`compare`):
 
 * the reference is interpolated by cubic splines, one per stretch of samples without a
   gap (a NaN, or a step over 1.5 times its usual one), and never across a gap;
-* the lag is first found on a grid over +-``max_lag_s`` (the bias at each lag being the
-  mean difference), then refined with the bias by Gauss-Newton on the measured samples
-  the grid's best lag leaves inside the reference, sub-sample in lag;
+* the lag is first found on a grid over +-``max_lag_s`` (coarse, then fine around the
+  best; the bias at each lag being the mean difference), then refined with the bias by
+  Gauss-Newton on the measured samples the grid's best lag leaves inside the reference,
+  sub-sample in lag;
 * the uncertainties are the least-squares covariance corrected for coloured residuals
   (an autoregressive model of the residual, in a sandwich): the residuals of a 200 Hz
   track against a simulation are smooth, and the textbook formula, which takes them as
@@ -259,8 +260,6 @@ def _coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDAr
     e : ndarray, shape (n,)
         Residual at the solution.
     """
-    from scipy.signal import lfilter
-
     n = e.size
     centred = e - e.mean()
     power = float(np.sum(centred * centred))
@@ -268,8 +267,19 @@ def _coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDAr
     rho = min(max(rho + (1 + 4 * rho) / n, 0.0), 0.999)
     # Sigma J without forming Sigma (n x n): sigma^2 rho^|i-j| is a forward plus a backward
     # exponential filter, less the diagonal counted twice
-    forward = lfilter([1.0], [1.0, -rho], J, axis=0)
-    backward = lfilter([1.0], [1.0, -rho], J[::-1], axis=0)[::-1]
+    forward, backward = np.empty_like(J), np.empty_like(J)
+    for column in range(J.shape[1]):
+        values = J[:, column].tolist()
+        acc, out = 0.0, []
+        for v in values:
+            acc = v + rho * acc
+            out.append(acc)
+        forward[:, column] = out
+        acc, out = 0.0, []
+        for v in reversed(values):
+            acc = v + rho * acc
+            out.append(acc)
+        backward[:, column] = out[::-1]
     sigma_j = float(np.var(e)) * (forward + backward - J)
     bread = np.linalg.pinv(J.T @ J)
     # small-sample correction: n / (n - p), as the textbook estimator's
@@ -287,18 +297,30 @@ def _align_axis(t: NDArray, y: NDArray, reference: _Interpolant, max_lag_s: floa
     before = reference(t)
     ok_before = np.isfinite(before)
     rms_before = float(np.sqrt(np.mean((y[ok_before] - before[ok_before]) ** 2))) if ok_before.any() else math.nan
-    lags = np.arange(-max_lag_s, max_lag_s + 0.5 * grid_step_s, grid_step_s)
-    counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
-    for i, lag in enumerate(lags):
-        r = reference(t - lag)
-        ok = np.isfinite(r)
-        counts[i] = ok.sum()
-        if counts[i] >= MIN_SAMPLES:
-            d = y[ok] - r[ok]
-            scores[i] = np.mean((d - d.mean()) ** 2)
+    def scan(lags: NDArray) -> tuple[NDArray, NDArray]:
+        """Samples inside the reference and the residual's variance (the bias removed) at each lag."""
+        counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
+        for i, lag in enumerate(lags):
+            r = reference(t - lag)
+            ok = np.isfinite(r)
+            counts[i] = ok.sum()
+            if counts[i] >= MIN_SAMPLES:
+                d = y[ok] - r[ok]
+                scores[i] = np.mean((d - d.mean()) ** 2)
+        return counts, scores
+
+    # coarse then fine: the residual varies over a fraction of the oscillation's period, not over a frame
+    coarse = max(grid_step_s, max_lag_s / 40)
+    lags = np.arange(-max_lag_s, max_lag_s + 0.5 * coarse, coarse)
+    counts, scores = scan(lags)
     if counts.max() < MIN_SAMPLES:
         return f"{int(counts.max())} samples overlap the reference (at least {MIN_SAMPLES} are needed)"
-    scores[counts < 0.5 * counts.max()] = np.inf  # a lag that keeps half the overlap cannot win by dropping samples
+    most = counts.max()
+    scores[counts < 0.5 * most] = np.inf  # a lag that keeps half the overlap cannot win by dropping samples
+    around = lags[int(np.argmin(scores))]
+    lags = np.arange(max(-max_lag_s, around - coarse), min(max_lag_s, around + coarse) + 0.5 * grid_step_s, grid_step_s)
+    counts, scores = scan(lags)
+    scores[counts < 0.5 * most] = np.inf
     best = int(np.argmin(scores))
     # the samples inside the reference for every lag the refinement may reach
     reach = lags[max(best - 2, 0) : best + 3]

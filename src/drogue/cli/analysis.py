@@ -70,3 +70,49 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
         console.print(f"warning: {warning}")
     if out is not None:
         console.print(f"wrote {out}")
+
+
+@cli.command("report")
+@click.argument("run", type=click.Path(path_type=Path))
+@click.option("--sim", "sims", multiple=True, type=click.Path(path_type=Path),
+              help="A simulated run or Monte Carlo (drogue simulate) to overlay; repeatable.")  # fmt: skip
+@click.option("--manual", type=click.Path(path_type=Path), default=None, help="Manual clicks: an angle series (run file or interchange CSV).")
+@click.option("--reference", "references", multiple=True, type=click.Path(path_type=Path),
+              help="Any other angle series to overlay (a published table, another tracker): CSV or run file; repeatable.")  # fmt: skip
+@click.option("--max-lag-s", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True,
+              help="Search each alignment's lag within +-this, s.")  # fmt: skip
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path), help="Folder to write the report into.")
+@click.option("--json", "as_json", is_flag=True, help="Print the files written and the alignments as JSON.")
+def report_command(run: Path, sims: tuple[Path, ...], manual: Path | None, references: tuple[Path, ...], max_lag_s: float,
+                   out_dir: Path, as_json: bool) -> None:  # fmt: skip
+    """Write the test report of a tracked RUN: every source overlaid and aligned, as HTML, PDF, PNG, SVG and CSV."""
+    import time
+
+    from drogue.analysis.report import build_report, write_report
+
+    started = time.perf_counter()
+    with console.status("building the report") if not as_json else _nothing():
+        report = build_report(run, list(sims), manual, list(references), max_lag_s=max_lag_s)
+        written = write_report(report, out_dir)
+    elapsed = time.perf_counter() - started
+    if as_json:
+        alignments = {s.label: s.comparison.as_dict()["axes"] for s in report.sources if s.comparison is not None}
+        print_json({"status": report.status_line, "partial": report.partial, "seconds": round(elapsed, 2), "files": written,
+                    "alignments": alignments, "warnings": report.warnings})  # fmt: skip
+        return
+    console.print(report.status_line)
+    for source in report.sources:
+        if source.comparison is not None:
+            shifts = "; ".join(f"{axis} {a.bias_deg:+.2f} ± {a.bias_sigma_deg:.2f} deg, {a.lag_s:+.3f} ± {a.lag_sigma_s:.3f} s"
+                               for axis, a in source.comparison.axes.items())  # fmt: skip
+            console.print(f"  {source.label}: {shifts}")
+    for warning in report.warnings:
+        console.print(f"warning: {warning}")
+    console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}, {len(written['figures'])} figure files, "
+                  f"{len(written['tables'])} tables in {elapsed:.1f} s")  # fmt: skip
+
+
+def _nothing():
+    import contextlib
+
+    return contextlib.nullcontext()

@@ -1,0 +1,209 @@
+"""The report's figures: plain functions from records to matplotlib figures (no file I/O).
+
+Each returns a :class:`matplotlib.figure.Figure` built with the object-oriented API (no
+pyplot state), so figures can be made in any thread or process and saved as PNG, SVG
+and PDF pages by :mod:`drogue.analysis.report`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
+from numpy.typing import NDArray
+
+from drogue.angles import AngleSeries
+from drogue.camera import Camera, pixels_to_undistorted_pixels
+from drogue.timebase import format_clock
+
+#: Colours of the sources, in the order they are given (the tracked run is black).
+PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+TRACKED_COLOUR = "#000000"
+MANUAL_COLOUR = "#ff7f0e"
+#: Per-chute colours (tracks on the frame, quality panels).
+CHUTE_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One series as a figure draws it.
+
+    Attributes
+    ----------
+    series : AngleSeries
+    label : str
+    colour : str
+    style : str
+        "line" (a dense series), "points" (sparse: manual clicks, a published table).
+    """
+
+    series: AngleSeries
+    label: str
+    colour: str
+    style: str = "line"
+    shifts: dict[str, tuple[float, float]] | None = None
+
+    def points(self, axis: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """BET and angle of one axis, moved by its ``shifts[axis]`` = (lag s, bias deg) when given:
+        a series aligned on another is drawn at (t + lag, value + bias), its own samples, not resampled."""
+        t, values = self.series.bet_s, self.series.axis(axis)
+        if self.shifts and axis in self.shifts:
+            lag, bias = self.shifts[axis]
+            return t + lag, values + bias
+        return t, values
+
+
+def _bet_axis(ax, label: bool = True) -> None:
+    """BET as HH:MM:SS.ss on the x axis (labelled on the bottom panel only)."""
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: format_clock(round(x, 2))[:-1]))
+    if label:
+        ax.set_xlabel("BET (HH:MM:SS)")
+    ax.grid(True, alpha=0.3)
+
+
+def _draw(ax, trace: Trace, axis: str) -> None:
+    t, values = trace.points(axis)
+    if trace.style == "points":
+        ax.plot(t, values, "o", ms=3.5, color=trace.colour, label=trace.label, mfc="none")
+    else:
+        ax.plot(t, values, "-", lw=1.4 if trace.colour == TRACKED_COLOUR else 1.2, color=trace.colour, label=trace.label)
+
+
+def angles_figure(traces: list[Trace], title: str, band: pd.DataFrame | None = None, band_label: str = "",
+                  span_s: tuple[float, float] | None = None) -> Figure:  # fmt: skip
+    """Effective drogue pitch and yaw against BET, every trace overlaid (the paper's figures 7-11).
+
+    Parameters
+    ----------
+    traces : list of Trace
+        Drawn in order (the tracked run first, so the others are drawn over it).
+    band : DataFrame, optional
+        A Monte Carlo's ``bet_s``, ``pitch_deg_p5``, ``pitch_deg_p95``, ``yaw_deg_p5``,
+        ``yaw_deg_p95`` (and ``*_p50``): drawn as a shaded 5-95 % band under the traces.
+    span_s : (float, float), optional
+        The BET range shown (default: everything drawn), seconds of day.
+    """
+    fig = Figure(figsize=(10, 6.8), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, axis, name in zip(axes, ("pitch", "yaw"), ("pitch φ", "yaw ξ")):
+        if band is not None:
+            ax.fill_between(band.bet_s, band[f"{axis}_deg_p5"], band[f"{axis}_deg_p95"], color="0.8", label=f"{band_label} 5-95 %")
+            ax.plot(band.bet_s, band[f"{axis}_deg_p50"], "--", color="0.45", lw=1.0, label=f"{band_label} median")
+        for trace in traces:
+            _draw(ax, trace, axis)
+        ax.set_ylabel(f"drogue {name}, deg")
+        _bet_axis(ax, label=axis == "yaw")
+    if span_s is not None:
+        margin = 0.02 * (span_s[1] - span_s[0])
+        axes[0].set_xlim(span_s[0] - margin, span_s[1] + margin)
+    axes[0].set_title(title)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=2 if max(map(len, labels), default=0) < 55 else 1, fontsize=8,
+               frameon=False)  # fmt: skip
+    return fig
+
+
+def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dict[str, pd.DataFrame], title: str) -> Figure:
+    """The vents' tracks on a frame of the film, over the lens distortion field (the paper's figure 6).
+
+    Parameters
+    ----------
+    camera : Camera
+        The film's calibration (its distortion field is drawn).
+    image : ndarray (h, w, 3) or (h, w), optional
+        A stored frame (any scale of the film's size), shown dimmed under the tracks.
+    tracks : dict of chute name to DataFrame
+        ``u_px``, ``v_px`` (distorted film pixels) and ``sigma_px`` per frame; the points
+        are coloured by ``sigma_px``.
+    """
+    w, h = camera.width_px, camera.height_px
+    fig = Figure(figsize=(11, 6.6), layout="constrained")
+    ax = fig.subplots()
+    extent = (-0.5, w - 0.5, h - 0.5, -0.5)
+    if image is not None:
+        shown = image[..., ::-1] if image.ndim == 3 else np.repeat(image[..., None], 3, axis=-1)  # BGR -> RGB
+        # dimmed toward white once here, drawn opaque: no alpha compositing in each of the three formats
+        shown = (255 - 0.45 * (255 - shown.astype(np.float32))).astype(np.uint8)
+        ax.imshow(shown, extent=extent, interpolation="nearest")
+    # the distortion field: how far each film pixel lies from its ideal (pinhole) place
+    gu, gv = np.meshgrid(np.linspace(0, w - 1, 49), np.linspace(0, h - 1, 28))
+    grid = np.stack([gu, gv], axis=-1)
+    shift = pixels_to_undistorted_pixels(camera, grid) - grid
+    magnitude = np.hypot(shift[..., 0], shift[..., 1])
+    levels = [lv for lv in (1, 2, 5, 10, 20, 30, 40, 60) if lv < magnitude.max()]
+    contours = ax.contour(gu, gv, magnitude, levels=levels, colors="#555555", linewidths=0.7)
+    ax.clabel(contours, fmt="%g px", fontsize=7)
+    step = (slice(None, None, 4), slice(None, None, 4))
+    ax.quiver(gu[step], gv[step], shift[..., 0][step], -shift[..., 1][step], color="#777777", angles="xy", scale_units="xy",
+              scale=0.25, width=0.0015)  # fmt: skip
+    ax.plot([camera.cx_px], [camera.cy_px], "+", color="k", ms=12, mew=1.5, label="principal point")
+    sigmas = [t.sigma_px.to_numpy(dtype=float) for t in tracks.values()]
+    finite = np.concatenate([s[np.isfinite(s)] for s in sigmas]) if sigmas else np.empty(0)
+    vmax = float(np.percentile(finite, 98)) if finite.size else 1.0
+    scatter = None
+    for name, table in tracks.items():
+        scatter = ax.scatter(table.u_px, table.v_px, c=table.sigma_px, cmap="viridis", vmin=0, vmax=max(vmax, 1e-3), s=7, linewidths=0)
+        first = table[["u_px", "v_px"]].dropna()
+        if len(first):
+            u, v = first.iloc[0]
+            ax.annotate(f"{name} (start)", (u, v), xytext=(8, -8), textcoords="offset points", fontsize=8,
+                        bbox={"boxstyle": "round", "fc": "white", "ec": "0.6", "alpha": 0.85})  # fmt: skip
+    if scatter is not None:
+        fig.colorbar(scatter, ax=ax, shrink=0.8, label="vent uncertainty (1 sigma), px")
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("u, film pixels")
+    ax.set_ylabel("v, film pixels")
+    ax.set_title(title)
+    ax.legend(fontsize=8, loc="lower right")
+    return fig
+
+
+def _spans(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """Index ranges [a, b] of the True runs of a mask."""
+    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    return list(zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1))
+
+
+def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tuple[int, ...] = (1, 2)) -> Figure:
+    """Tracking quality against BET: peak score, vent uncertainty, peak-to-sidelobe ratio and
+    forward-backward drift per chute, with the spans a vent was not measured shaded.
+
+    Parameters
+    ----------
+    tracks : dict of chute name to DataFrame
+        ``bet_s``, ``score``, ``sigma_px``, ``psr``, ``status``, ``fb_error_px`` per frame.
+    lost_codes : tuple of int
+        Status codes that are not measurements (coasted 1, lost 2).
+    """
+    fig = Figure(figsize=(10, 8.5), layout="constrained")
+    axes = fig.subplots(5, 1, sharex=True, height_ratios=[1, 1, 1, 1, 0.6])
+    panels = (("score", "peak score (NCC)", False), ("sigma_px", "uncertainty, px", True), ("psr", "peak-to-sidelobe", False),
+              ("fb_error_px", "forward-backward, px", False))  # fmt: skip
+    for c, (name, table) in enumerate(tracks.items()):
+        colour = CHUTE_COLOURS[c % len(CHUTE_COLOURS)]
+        t = table.bet_s.to_numpy()
+        for ax, (column, label, log) in zip(axes, panels):
+            values = table[column].to_numpy(dtype=float)
+            style = "." if column == "fb_error_px" else "-"
+            ax.plot(t, values, style, color=colour, lw=0.9, ms=2.5, label=name)
+            ax.set_ylabel(label, fontsize=8)
+            if log and np.isfinite(values).any() and np.nanmin(values) > 0:
+                ax.set_yscale("log")
+        status = table.status.to_numpy()
+        axes[-1].step(t, status + 0.08 * c, where="mid", color=colour, lw=1.0, label=name)
+        not_measured = np.isin(status, lost_codes)
+        for a, b in _spans(not_measured):
+            for ax in axes:
+                ax.axvspan(t[a], t[min(b + 1, t.size - 1)], color=colour, alpha=0.12, lw=0)
+    axes[-1].set_yticks([0, 1, 2, 3], ["tracked", "coasted", "lost", "re-acquired"], fontsize=7)
+    axes[-1].set_ylabel("status", fontsize=8)
+    for ax in axes:
+        _bet_axis(ax, label=ax is axes[-1])
+    axes[0].legend(fontsize=8, loc="lower left")
+    axes[0].set_title(title)
+    return fig

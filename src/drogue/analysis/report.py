@@ -1,0 +1,561 @@
+"""The report stage: tracked, manual and simulated drogue angles, aligned and overlaid, as a test report.
+
+:func:`build_report` reads a tracked run and any number of other series (simulations,
+Monte Carlo runs, manual clicks, published tables), aligns each on the tracked run
+(:func:`~drogue.analysis.compare.compare`: tracked(t) = source(t - lag) + bias) and makes
+the figures and tables; :func:`write_report` writes them: ``report.html`` (self-contained:
+figures embedded, opens from disk with no server), ``report.pdf`` (the same content),
+``figures/*.png`` and ``*.svg``, ``tables/*.csv``.
+
+What it holds (the paper's figures 6-11 and its appendix, and what the paper could not
+show): the status of the run file on its first line; pitch and yaw against BET with every
+source overlaid, before and after the fitted bias and lag; each Monte Carlo as its
+5-95 % band with the tracked series over it; the tracks drawn on a frame of the film over
+the lens distortion field, coloured by the tracker's uncertainty; tracking quality against
+time; a table every 20th frame with each column's minimum and maximum highlighted; the
+alignment and oscillation tables; the sync cross-check; the camera-to-attach-point
+correction; the provenance of every input.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, compare
+from drogue.analysis.figures import MANUAL_COLOUR, PALETTE, TRACKED_COLOUR, Trace, angles_figure, tracking_quality, tracks_on_frame
+from drogue.analysis.oscillation import fit_oscillation
+from drogue.angles import AngleSeries
+from drogue.camera import Camera
+from drogue.errors import DrogueError
+from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, sha256_file
+from drogue.timebase import format_clock
+
+#: Rows of the appendix table: every 20th frame, as the paper's Appendix A.
+APPENDIX_EVERY = 20
+
+
+@dataclass(frozen=True)
+class Source:
+    """One input of the report.
+
+    Attributes
+    ----------
+    series : AngleSeries
+    label : str
+        As the legends name it.
+    key : str
+        A short unique name the tables use (the file's stem).
+    path : Path
+    role : str
+        "tracked", "simulated", "monte_carlo", "manual" or "reference".
+    run : Run or None
+        The run file, when the input is one.
+    bands : DataFrame or None
+        A Monte Carlo's ``/monte_carlo/bands``.
+    comparison : Comparison or None
+        The tracked run aligned on this source (None for the tracked run itself).
+    """
+
+    series: AngleSeries
+    label: str
+    key: str
+    path: Path
+    role: str
+    run: Run | None = None
+    bands: pd.DataFrame | None = None
+    comparison: Comparison | None = None
+
+
+@dataclass(frozen=True)
+class ReportFigure:
+    name: str
+    title: str
+    caption: str
+    figure: Figure
+
+
+@dataclass(frozen=True)
+class ReportTable:
+    """A table of the report; ``highlight`` columns get their minimum and maximum marked."""
+
+    name: str
+    title: str
+    frame: pd.DataFrame
+    caption: str = ""
+    highlight: tuple[str, ...] = ()
+
+
+@dataclass
+class Report:
+    """A report's content, before it is written (:func:`write_report`).
+
+    Attributes
+    ----------
+    title : str
+    status_line : str
+        The first line: whether the tracked run file is complete, or partial and why.
+    partial : bool
+    sources : list of Source
+        The tracked run first.
+    figures : list of ReportFigure
+    tables : list of ReportTable
+    warnings : list of str
+    """
+
+    title: str
+    status_line: str
+    partial: bool
+    sources: list[Source]
+    figures: list[ReportFigure] = field(default_factory=list)
+    tables: list[ReportTable] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _label(series: AngleSeries, run: Run | None, role: str) -> str:
+    stem = Path(series.source).stem
+    if run is not None and "simulation" in run.metadata:
+        simulation = run.metadata["simulation"]
+        model = simulation.get("model", "")
+        if role == "monte_carlo":
+            return f"Monte Carlo median, {model}, {simulation.get('runs', '?')} runs ({stem})"
+        return f"simulated, {model} ({stem})"
+    return {"tracked": f"tracked ({stem})", "manual": f"manual ({stem})"}.get(role, f"{series.kind or 'table'} ({stem})")
+
+
+def _read_source(path: Path, role: str) -> Source:
+    kind = "manual" if role == "manual" else None
+    run = read_run(path) if path.suffix.lower() == ".mcap" else None
+    series = run_angle_series(run, kind=kind) if run is not None else read_angle_series(path, kind=kind)
+    if series.kind == "monte_carlo":
+        role = "monte_carlo"
+    bands = run.frame("/monte_carlo/bands") if role == "monte_carlo" and run is not None else None
+    return Source(series=series, label=_label(series, run, role), key=path.stem, path=path, role=role, run=run, bands=bands)
+
+
+def _camera_from_run(run: Run) -> Camera | None:
+    """The film's camera model from the run's ``/camera/calibration`` message (K and plumb_bob D)."""
+    if "/camera/calibration" not in run.topics:
+        return None
+    message = run.messages("/camera/calibration")[0]
+    K, D = message["K"], (list(message["D"]) + [0.0] * 5)[:5]
+    return Camera(width_px=int(message["width"]), height_px=int(message["height"]), fx_px=K[0], fy_px=K[4], cx_px=K[2], cy_px=K[5],
+                  k1=D[0], k2=D[1], p1=D[2], p2=D[3], k3=D[4], name="from the run file")  # fmt: skip
+
+
+def _frame_image(run: Run) -> np.ndarray | None:
+    """The stored frame nearest the middle of the run (None if it stored none)."""
+    if "/camera/image" not in run.topics or run.topics["/camera/image"].message_count == 0:
+        return None
+    from drogue.runfile import decode_compressed_image
+
+    middle = run.topics["/camera/image"].message_count // 2
+    return decode_compressed_image(run.message_at("/camera/image", middle))
+
+
+def _metadata_json(run: Run, record: str, key: str, default):
+    value = run.metadata.get(record, {}).get(key)
+    if value is None:
+        return default
+    try:
+        return json.loads(value)
+    except (TypeError, ValueError):
+        return value
+
+
+# --- tables -----------------------------------------------------------------------------------
+
+
+def _nearest(series: AngleSeries, bet_s: np.ndarray, tolerance_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """A series' effective pitch and yaw at its sample nearest each BET, NaN where none lies within tolerance."""
+    t = series.bet_s
+    k = np.clip(np.searchsorted(t, bet_s), 1, max(t.size - 1, 1))
+    k = np.where(np.abs(t[k - 1] - bet_s) <= np.abs(t[np.minimum(k, t.size - 1)] - bet_s), k - 1, np.minimum(k, t.size - 1))
+    near = np.abs(t[k] - bet_s) <= tolerance_s
+    return np.where(near, series.effective_pitch_deg[k], np.nan), np.where(near, series.effective_yaw_deg[k], np.nan)
+
+
+def appendix_table(tracked: Source, others: list[Source], frames: np.ndarray, every: int = APPENDIX_EVERY) -> ReportTable:
+    """Every ``every``-th frame: frame, BET and each source's effective pitch and yaw (the paper's Appendix A).
+
+    A source is shown at a frame only where it has a sample within half a frame period of the
+    frame's BET (no value is interpolated for the table).
+    """
+    t = tracked.series.bet_s
+    step = float(np.median(np.diff(t))) if t.size > 1 else 0.005
+    rows = np.arange(0, t.size, every)
+    table = {"frame": frames[rows].astype(int), "BET": [format_clock(b) for b in t[rows]]}
+    highlight = []
+    for source in [tracked] + others:
+        pitch, yaw = _nearest(source.series, t[rows], step / 2 + 1e-6)
+        table[f"{source.key} pitch, deg"] = pitch
+        table[f"{source.key} yaw, deg"] = yaw
+        highlight += [f"{source.key} pitch, deg", f"{source.key} yaw, deg"]
+    return ReportTable("appendix", f"Effective drogue angles every {every}th frame",
+                       pd.DataFrame(table), "Each column's minimum is marked yellow and its maximum green, as in the paper's appendix; "
+                       "a source is shown only at frames it has a sample for (within half a frame).", tuple(highlight))  # fmt: skip
+
+
+def alignment_table(sources: list[Source]) -> ReportTable:
+    rows = []
+    for source in sources:
+        c = source.comparison
+        if c is None:
+            continue
+        groups = [("effective", c.axes)] + list(c.chutes.items())
+        for chute, axes in groups:
+            for axis, a in axes.items():
+                rows.append({"source": source.key, "drogue": chute, "axis": axis, "bias_deg": a.bias_deg, "bias_sigma_deg": a.bias_sigma_deg,
+                             "lag_s": a.lag_s, "lag_sigma_s": a.lag_sigma_s, "amplitude_ratio": a.amplitude_ratio,
+                             "rms_before_deg": a.rms_before_deg, "rms_after_deg": a.rms_after_deg, "samples": a.samples,
+                             **{f"left_out_{k}": v for k, v in a.left_out.items()}})  # fmt: skip
+    return ReportTable("alignment", "Alignment on the tracked run: tracked(t) = source(t - lag) + bias", pd.DataFrame(rows),
+                       "Least-squares bias and lag per axis, fitted together, with their standard uncertainties (corrected for "
+                       "correlated residuals); RMS difference before and after; the samples used and those left out.")  # fmt: skip
+
+
+def oscillation_table(tracked: Source, others: list[Source]) -> ReportTable:
+    rows = []
+    t0, t1 = tracked.series.bet_s[0], tracked.series.bet_s[-1]
+    for source in [tracked] + others:
+        window = (source.series.bet_s >= t0) & (source.series.bet_s <= t1)
+        for axis in AXES:
+            o = fit_oscillation(source.series.bet_s[window], source.series.axis(axis)[window])
+            rows.append({"source": source.key, "axis": axis, "period_s": o.period_s, "damping_ratio": o.damping_ratio,
+                         "log_decrement_period_s": o.log_decrement_period_s,
+                         "log_decrement_damping_ratio": o.log_decrement_damping_ratio, "extrema": o.extrema, "samples": o.samples})  # fmt: skip
+    return ReportTable("oscillation", "Period and damping over the tracked run's span", pd.DataFrame(rows),
+                       "A damped-sinusoid fit, cross-checked by the logarithmic decrement of the extrema (2 extrema: half a "
+                       "cycle, a coarse figure).")  # fmt: skip
+
+
+def sync_table(run: Run) -> ReportTable | None:
+    if "sync" not in run.metadata:
+        return None
+    used = run.metadata["sync"].get("used", "")
+    offset = _metadata_json(run, "sync", "bet_minus_film_s", None)
+    rows = [{"correspondence": used, "role": "used", "disagreement_s": 0.0, "disagreement_frames": 0.0,
+             "note": f"BET = film time + {format_clock(offset)}" if isinstance(offset, (int, float)) else ""}]  # fmt: skip
+    for check in _metadata_json(run, "sync", "checks", []):
+        rows.append({"correspondence": check.get("label", ""), "role": "cross-check", "disagreement_s": check.get("disagreement_s"),
+                     "disagreement_frames": check.get("disagreement_frames"), "note": check.get("note", "")})  # fmt: skip
+    return ReportTable("sync", "Film time to BET: the relation used and every cross-check", pd.DataFrame(rows),
+                       "; ".join(_metadata_json(run, "sync", "warnings", [])) or "No correspondence disagrees with the one used.")
+
+
+def tracking_tables(run: Run) -> list[ReportTable]:
+    chutes = _metadata_json(run, "tracking", "chutes", {})
+    if not chutes:
+        return []
+    summary = pd.DataFrame([{"chute": name, **{k: v for k, v in c.items() if not k.startswith("attach_")}} for name, c in chutes.items()])
+    correction = pd.DataFrame([{"chute": name, "mean_deg": c.get("attach_correction_mean_deg"), "max_deg": c.get("attach_correction_max_deg")}
+                               for name, c in chutes.items()])  # fmt: skip
+    return [
+        ReportTable("tracking_summary", "Tracking: frames per status, keyframe renewals, uncertainty, forward-backward drift", summary),
+        ReportTable("attach_correction", "Camera-to-attach-point correction", correction,
+                    "The angle between the camera ray to the vent and the riser direction from the drogue's attach point: what "
+                    "the paper's manual method took as zero (its limitation 3)."),  # fmt: skip
+    ]
+
+
+def provenance_table(sources: list[Source]) -> ReportTable:
+    rows = []
+    for source in sources:
+        record = source.run.metadata.get("provenance", {}) if source.run is not None else {}
+        status = source.run.status if source.run is not None else "table"
+        rows.append({"input": source.key, "role": source.role, "file": str(source.path), "sha256": sha256_file(source.path),
+                     "status": status, "drogue_version": record.get("drogue_version", ""), "git_commit": record.get("git_commit", ""),
+                     "created_utc": record.get("created_utc", ""), "command_line": record.get("command_line", "")})  # fmt: skip
+    return ReportTable("provenance", "Provenance of every input", pd.DataFrame(rows))
+
+
+# --- building ---------------------------------------------------------------------------------
+
+
+def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.PathLike | None = None, references: list = (),
+                 max_lag_s: float = DEFAULT_MAX_LAG_S) -> Report:  # fmt: skip
+    """Read the inputs, align every source on the tracked run, and make the figures and tables.
+
+    Parameters
+    ----------
+    run_path : path
+        The tracked run file (``track``'s output).
+    sims : list of path
+        Simulated runs (``drogue simulate``), single or Monte Carlo.
+    manual : path, optional
+        Manual clicks: an angle series (run file or interchange CSV).
+    references : list of path
+        Any other angle series (a published table, another tracker), interchange CSV or run file.
+    max_lag_s : float
+        Lag search range of the alignments, s.
+
+    Raises
+    ------
+    DrogueError
+        An input that cannot be read, a run file that is not a tracked run, or a
+        source that does not overlap the tracked run in time (naming both ranges).
+    """
+    run_path = Path(run_path)
+    run = read_run(run_path)
+    if "tracking" not in run.metadata:
+        raise DrogueError(f"{run_path}: not a tracked run (no 'tracking' metadata): give `track`'s run file first, "
+                          "and simulations with --sim")  # fmt: skip
+    series = run_angle_series(run)
+    tracked = Source(series=series, label=_label(series, run, "tracked"), key=run_path.stem, path=run_path, role="tracked", run=run)
+    inputs = [(Path(p), "simulated") for p in sims] + ([(Path(manual), "manual")] if manual else []) + [(Path(p), "reference") for p in references]
+    others = []
+    for path, role in inputs:
+        source = _read_source(path, role)
+        comparison = compare(tracked.series, source.series, max_lag_s=max_lag_s)
+        key, n = source.key, 2
+        while key in {tracked.key} | {o.key for o in others}:  # two inputs of the same name: sim, sim-2
+            key, n = f"{source.key}-{n}", n + 1
+        others.append(Source(source.series, source.label, key, source.path, source.role, source.run, source.bands, comparison))
+    partial = run.status == "partial"
+    reason = run.metadata.get("run_status", {}).get("reason", "")
+    t = tracked.series.bet_s
+    span = f"BET {format_clock(t[0])} to {format_clock(t[-1])}, {t.size} frames"
+    status_line = (f"PARTIAL RUN FILE: {run_path.name} is partial ({reason}); this report covers only what it holds ({span})."
+                   if partial else f"Run file {run_path.name} is complete: {span}.")  # fmt: skip
+    report = Report(title=f"Drogue angles: {run_path.stem}", status_line=status_line, partial=partial, sources=[tracked] + others)
+    for source in others:
+        report.warnings += [f"{source.label}: {w}" for w in source.comparison.warnings]
+        if source.series.partial_reason:
+            report.warnings.append(f"{source.label}: its run file is partial ({source.series.partial_reason})")
+    _add_figures(report, tracked, others, run)
+    frames = run.frame("/track/" + tracked.series.chute_names[0]).frame.to_numpy() if tracked.series.chute_names else np.arange(t.size)
+    report.tables.append(alignment_table(others))
+    report.tables.append(oscillation_table(tracked, others))
+    report.tables.append(appendix_table(tracked, others, frames))
+    sync = sync_table(run)
+    if sync is not None:
+        report.tables.append(sync)
+    report.tables += tracking_tables(run)
+    report.tables.append(provenance_table(report.sources))
+    return report
+
+
+def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run) -> None:
+    colours = iter(PALETTE)
+    span = (float(tracked.series.bet_s[0]), float(tracked.series.bet_s[-1]))  # the figures show the film's span
+    traces, aligned = [Trace(tracked.series, tracked.label, TRACKED_COLOUR)], [Trace(tracked.series, tracked.label, TRACKED_COLOUR)]
+    for source in others:
+        sparse = source.series.bet_s.size > 1 and float(np.median(np.diff(source.series.bet_s))) > 0.02
+        colour = MANUAL_COLOUR if source.role == "manual" else next(colours, "#777777")
+        style = "points" if sparse or source.role == "manual" else "line"
+        shifts = {axis: (a.lag_s, a.bias_deg) for axis, a in source.comparison.axes.items()}
+        traces.append(Trace(source.series, source.label, colour, style))
+        label = ", ".join(f"{axis} {a.bias_deg:+.2f} deg / {a.lag_s:+.3f} s" for axis, a in source.comparison.axes.items())
+        aligned.append(Trace(source.series, f"{source.label} aligned ({label})", colour, style, shifts))
+    report.figures.append(ReportFigure("angles_before", "Drogue pitch and yaw against BET, every source",
+                                       "The effective drogue (the normalized mean of the chutes' directions) at the attach point, "
+                                       "as tracked, clicked and simulated, before any alignment (the paper's figures 8 and 10).",
+                                       angles_figure(traces, "Effective drogue angles, as measured and simulated", span_s=span)))  # fmt: skip
+    if others:
+        report.figures.append(ReportFigure("angles_after", "After the fitted bias and lag",
+                                           "Each source moved by its own fitted lag and bias per axis onto the tracked run "
+                                           "(the paper's figures 9 and 11, where the shifts were chosen by eye).",
+                                           angles_figure(aligned, "Effective drogue angles, each source aligned on the tracked run",
+                                                         span_s=span)))  # fmt: skip
+    for source in others:
+        if source.bands is not None:
+            name = f"monte_carlo_{len([f for f in report.figures if f.name.startswith('monte_carlo')]) + 1}"
+            report.figures.append(ReportFigure(name, f"{source.label}: the 5-95 % band and the tracked run",
+                                               "The Monte Carlo's 5th to 95th percentile of the effective angles per sample, its "
+                                               "median dashed, the tracked run over it.",
+                                               angles_figure([Trace(tracked.series, tracked.label, TRACKED_COLOUR)],
+                                                             source.label, source.bands, "Monte Carlo", span_s=span)))  # fmt: skip
+    tracks = {name: run.frame(f"/track/{name}") for name in tracked.series.chute_names if f"/track/{name}" in run.topics}
+    camera = _camera_from_run(run)
+    if camera is not None and tracks:
+        report.figures.append(ReportFigure("tracks_on_frame", "The vents' tracks on the film, over the lens distortion field",
+                                           "Every tracked vent position (film pixels, as distorted by the lens), coloured by the "
+                                           "tracker's uncertainty, on a stored frame; the contours and arrows show how far the lens "
+                                           "moves each pixel from its ideal place (the paper's figure 6).",
+                                           tracks_on_frame(camera, _frame_image(run), tracks, "Vent tracks and lens distortion")))  # fmt: skip
+    if tracks:
+        report.figures.append(ReportFigure("tracking_quality", "Tracking quality against time",
+                                           "Per chute: the correlation peak's score, the vent's uncertainty, the peak-to-sidelobe "
+                                           "ratio, the forward-backward disagreement and the status; spans where a vent was not "
+                                           "measured are shaded.", tracking_quality(tracks, "Tracking quality")))  # fmt: skip
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+
+def _styled_html(table: ReportTable) -> str:
+    """A table as HTML, numbers rounded, the ``highlight`` columns' minimum and maximum marked."""
+    frame = table.frame
+    numeric = [c for c in frame.columns if pd.api.types.is_float_dtype(frame[c])]
+    styler = frame.style.hide(axis="index").format({c: "{:.4g}" for c in numeric}, na_rep="")
+    if table.highlight:
+        subset = [c for c in table.highlight if c in frame.columns]
+        styler = styler.highlight_min(subset=subset, props="background-color: #fff176").highlight_max(
+            subset=subset, props="background-color: #a5d6a7")
+    return styler.set_table_attributes('class="data"').to_html()
+
+
+def _png_base64(figure: Figure) -> str:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110)
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[str]]:
+    """Write ``report.html``, ``report.pdf``, ``figures/*.png|svg`` and ``tables/*.csv`` into ``out_dir``.
+
+    Every file is written under a temporary name and renamed into place.
+
+    Returns
+    -------
+    dict
+        ``html``, ``pdf``, ``figures``, ``tables``: the paths written.
+    """
+    from importlib.resources import files
+
+    from jinja2 import Environment, select_autoescape
+
+    out = Path(out_dir)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    written: dict[str, list[str]] = {"html": [], "pdf": [], "figures": [], "tables": []}
+    figures = []
+    for f in report.figures:
+        png = out / "figures" / f"{f.name}.png"
+        svg = out / "figures" / f"{f.name}.svg"
+        buffer = io.BytesIO()
+        f.figure.savefig(buffer, format="png", dpi=110)
+        _atomic_write(png, buffer.getvalue())
+        # the layout is settled by the first drawing: the SVG and the PDF page keep it instead of working it out again
+        f.figure.set_layout_engine("none")
+        buffer = io.BytesIO()
+        f.figure.savefig(buffer, format="svg")
+        _atomic_write(svg, buffer.getvalue())
+        written["figures"] += [str(png), str(svg)]
+        figures.append({"name": f.name, "title": f.title, "caption": f.caption, "png": base64.b64encode(png.read_bytes()).decode("ascii")})
+    tables = []
+    for t in report.tables:
+        target = out / "tables" / f"{t.name}.csv"
+        _atomic_write(target, t.frame.to_csv(index=False, float_format="%.10g").encode())
+        written["tables"].append(str(target))
+        tables.append({"name": t.name, "title": t.title, "caption": t.caption, "html": _styled_html(t)})
+    templates = files("drogue.analysis") / "templates"
+    environment = Environment(autoescape=select_autoescape(["html"]))
+    page = environment.from_string((templates / "report.html").read_text(encoding="utf-8"))
+    import datetime as dt
+
+    from drogue import __version__
+
+    html = page.render(report=report, figures=figures, tables=tables, css=(templates / "report.css").read_text(encoding="utf-8"),
+                       sources=[{"label": s.label, "key": s.key, "role": s.role, "file": str(s.path)} for s in report.sources],
+                       version=__version__,
+                       created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"))  # fmt: skip
+    target = out / "report.html"
+    _atomic_write(target, html.encode("utf-8"))
+    written["html"].append(str(target))
+    target = out / "report.pdf"
+    _atomic_write(target, _pdf(report))
+    written["pdf"].append(str(target))
+    return written
+
+
+def _pdf(report: Report) -> bytes:
+    """The report as PDF pages: the status and sources, every figure, every table (as many pages as it needs)."""
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    buffer = io.BytesIO()
+    with PdfPages(buffer) as pdf:
+        first = Figure(figsize=(11.69, 8.27))
+        lines = [report.status_line, "", report.title, "", "Inputs (key: what, file):"]
+        lines += [f"  {s.key}: {s.label} [{s.role}], {s.path}" for s in report.sources]
+        if report.warnings:
+            lines += ["", "Warnings:"] + [f"  {w}" for w in report.warnings]
+        colour = "#b71c1c" if report.partial else "black"
+        first.text(0.04, 0.96, lines[0], fontsize=11, weight="bold", color=colour, va="top", wrap=True)
+        first.text(0.04, 0.90, "\n".join(lines[2:]), fontsize=8.5, va="top", family="monospace")
+        pdf.savefig(first)
+        for f in report.figures:
+            f.figure.suptitle(f.title, fontsize=10, x=0.02, ha="left")
+            pdf.savefig(f.figure)
+            f.figure.suptitle("")
+        for t in report.tables:
+            for page in _table_pages(t):
+                pdf.savefig(page)
+    return buffer.getvalue()
+
+
+def _shorten(text: str, width: int) -> str:
+    """Text cut to ``width`` characters, the cut marked (a hash, a command line in a PDF cell)."""
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def _wrap(header: str, width: int) -> list[str]:
+    """A column header broken into lines of at most ``width`` characters (at spaces where it can)."""
+    import textwrap
+
+    return textwrap.wrap(header, width=max(width, 4), break_long_words=True) or [""]
+
+
+def _table_pages(table: ReportTable, rows_per_page: int = 40) -> list[Figure]:
+    """A table as PDF pages: one monospace line of text per row (a text object per cell would take
+    10x longer to draw), with the ``highlight`` columns' minimum and maximum cells shaded."""
+    from matplotlib.patches import Rectangle
+
+    frame = table.frame
+    cells = {c: [("" if not np.isfinite(v) else f"{v:.4g}") if isinstance(v, float) else _shorten(str(v), 40) for v in frame[c]]
+             for c in frame.columns}  # fmt: skip
+    widths = [max([min(len(str(c)), 12)] + [len(v) for v in cells[c]]) for c in frame.columns]
+    headers = [_wrap(str(c), w) for c, w in zip(frame.columns, widths)]
+    widths = [max(w, max(len(line) for line in h)) for w, h in zip(widths, headers)]
+    depth = max((len(h) for h in headers), default=1)
+    gap = 2
+    line_chars = sum(widths) + gap * max(len(widths) - 1, 0)
+    page_w, page_h, margin = 11.69, 8.27, 0.35  # inches (A4 landscape)
+    size = min(8.0, (page_w - 2 * margin) * 72 / (0.602 * max(line_chars, 1)))  # DejaVu Sans Mono: 0.602 em per character
+    char_w = 0.602 * size / 72 / page_w  # in figure fractions
+    line_h = 1.35 * size / 72 / page_h
+    offsets = np.concatenate([[0], np.cumsum(np.array(widths) + gap)[:-1]]) if widths else np.empty(0)
+    extremes = {}
+    for column in table.highlight:
+        if column in frame.columns and frame[column].notna().any():
+            values = frame[column].to_numpy(dtype=float)
+            extremes[column] = (np.nanmin(values), np.nanmax(values))
+    pages = []
+    for start in range(0, max(len(frame), 1), rows_per_page):
+        stop = min(start + rows_per_page, len(frame))
+        fig = Figure(figsize=(page_w, page_h))
+        more = f" (rows {start + 1}-{stop} of {len(frame)})" if len(frame) > rows_per_page else ""
+        fig.text(margin / page_w, 0.95, table.title + more, fontsize=11, weight="bold")
+        if table.caption:
+            fig.text(margin / page_w, 0.925, table.caption, fontsize=7.5, wrap=True, va="top")
+        y = 0.87
+        x0 = margin / page_w
+        for level in range(depth):
+            line = (" " * gap).join(h[level].rjust(w) if level < len(h) else " " * w for h, w in zip(headers, widths))
+            fig.text(x0, y, line, family="monospace", fontsize=size, weight="bold", va="top")
+            y -= line_h
+        for i in range(start, stop):
+            for j, column in enumerate(frame.columns):
+                if column in extremes and frame[column].iloc[i] in extremes[column]:
+                    colour = "#fff176" if frame[column].iloc[i] == extremes[column][0] else "#a5d6a7"
+                    fig.patches.append(Rectangle((x0 + offsets[j] * char_w, y - line_h * 0.95), widths[j] * char_w, line_h,
+                                                 transform=fig.transFigure, color=colour, zorder=0))  # fmt: skip
+            line = (" " * gap).join(cells[c][i].rjust(w) for c, w in zip(frame.columns, widths))
+            fig.text(x0, y, line, family="monospace", fontsize=size, va="top")
+            y -= line_h
+        pages.append(fig)
+    return pages

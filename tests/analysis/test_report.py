@@ -1,0 +1,135 @@
+"""The report: every figure and table written, the page opened in a real browser, the numbers checked."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from drogue.analysis.compare import compare
+from drogue.analysis.report import build_report, write_report
+from drogue.cli import cli
+from drogue.errors import DrogueError
+from drogue.runfile import read_angle_series
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+FIGURES = {"angles_before", "angles_after", "monte_carlo_1", "tracks_on_frame", "tracking_quality"}
+TABLES = {"alignment", "oscillation", "appendix", "sync", "tracking_summary", "attach_correction", "provenance"}
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory, sample_runs) -> Path:
+    out = tmp_path_factory.mktemp("report")
+    result = CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--sim", str(sample_runs["sim"]), "--sim", str(sample_runs["mc"]),
+                                      "--manual", str(sample_runs["manual"]), "-o", str(out), "--json"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    (out / "result.json").write_text(result.output)
+    return out
+
+
+def test_every_figure_and_table_is_written_in_every_format(report_dir):
+    written = json.loads((report_dir / "result.json").read_text())
+    assert {Path(p).name for p in written["files"]["figures"]} == {f"{f}.{ext}" for f in FIGURES for ext in ("png", "svg")}
+    assert {Path(p).stem for p in written["files"]["tables"]} == TABLES
+    for name in FIGURES:
+        assert (report_dir / "figures" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert b"<svg" in (report_dir / "figures" / f"{name}.svg").read_bytes()[:2000]
+    pdf = (report_dir / "report.pdf").read_bytes()
+    assert pdf[:5] == b"%PDF-" and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) >= 1 + len(FIGURES) + len(TABLES)
+    assert written["status"].startswith("Run file pa1_sample.mcap is complete") and not written["partial"]
+    assert not list(report_dir.rglob("*.partial"))  # every file was renamed into place
+
+
+def test_the_page_stands_alone(report_dir):
+    html = (report_dir / "report.html").read_text()
+    # nothing fetched from anywhere: the figures are embedded, the links point beside the page
+    assert not re.search(r"""(src|href)=["'](https?:|//)""", html)
+    assert html.count('src="data:image/png;base64,') == len(FIGURES)
+    first = re.search(r"<body>\s*<p[^>]*>([^<]*)</p>", html).group(1)
+    assert first.startswith("Run file pa1_sample.mcap is complete: BET 13:00:26.245 to 13:00:28.240, 400 frames")
+
+
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)")
+def test_the_page_loads_in_headless_chromium_with_every_figure_and_table(report_dir):
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                                                                   "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+        try:
+            page = browser.new_page(viewport={"width": 1300, "height": 1000})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto((report_dir / "report.html").as_uri())
+            widths = page.evaluate("Array.from(document.images).map(i => i.complete ? i.naturalWidth : 0)")
+            tables = page.evaluate("Array.from(document.querySelectorAll('section.table')).map(s => [s.id, s.querySelectorAll('tbody tr').length])")
+            status = page.inner_text("#status")
+            page.screenshot(path=str(report_dir / "screenshot.png"), full_page=True)
+        finally:
+            browser.close()
+    assert len(widths) == len(FIGURES) and all(w > 0 for w in widths)
+    rows = dict(tables)
+    assert {f"table-{t}" for t in TABLES} == set(rows) and rows["table-appendix"] == 20 and rows["table-sync"] >= 1
+    assert status.startswith("Run file pa1_sample.mcap is complete")
+    assert errors == []
+    assert (report_dir / "screenshot.png").stat().st_size > 10_000
+
+
+def test_the_appendix_holds_every_20th_frame_with_each_columns_extremes_marked(report_dir, sample_runs):
+    appendix = pd.read_csv(report_dir / "tables" / "appendix.csv")
+    assert appendix.frame.tolist() == list(range(0, 400, 20))
+    tracked = read_angle_series(sample_runs["run"])
+    np.testing.assert_allclose(appendix["pa1_sample pitch, deg"], tracked.effective_pitch_deg[::20], atol=1e-5)
+    # the manual clicks (every 10th frame) appear on every row; the simulation too (same 200 Hz grid, from the same BET)
+    assert appendix["manual pitch, deg"].notna().all() and appendix["sim yaw, deg"].notna().all()
+    html = (report_dir / "report.html").read_text()
+    table = html[html.index('id="table-appendix"'):]
+    table = table[: table.index("</table>")]
+    # pandas' Styler marks a cell through a CSS rule on its id (rules may list several cells): minimum yellow, maximum green
+    column = list(appendix.columns).index("pa1_sample pitch, deg")
+    low, high = int(appendix.iloc[:, column].idxmin()), int(appendix.iloc[:, column].idxmax())
+    assert re.search(rf"#T_\w+_row{low}_col{column}\b[^{{}}]*\{{\s*background-color: #fff176", table)
+    assert re.search(rf"#T_\w+_row{high}_col{column}\b[^{{}}]*\{{\s*background-color: #a5d6a7", table)
+
+
+def test_the_alignment_table_is_compares_result(report_dir, sample_runs):
+    alignment = pd.read_csv(report_dir / "tables" / "alignment.csv")
+    expected = compare(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["manual"], kind="manual"))
+    row = alignment[(alignment.source == "manual") & (alignment.drogue == "effective") & (alignment.axis == "yaw")].iloc[0]
+    assert row.lag_s == pytest.approx(expected.axes["yaw"].lag_s, rel=1e-5) and row.bias_deg == pytest.approx(expected.axes["yaw"].bias_deg, rel=1e-5)
+    # the clicks are the truth plus 0.3 deg of noise: the tracked run agrees with them within their noise
+    manual = alignment[(alignment.source == "manual") & (alignment.drogue == "effective")]
+    assert (manual.lag_s.abs() < 0.01).all() and (manual.bias_deg.abs() < 0.2).all() and (manual.rms_after_deg < 0.45).all()
+    assert set(alignment.source) == {"sim", "mc", "manual"}
+    provenance = pd.read_csv(report_dir / "tables" / "provenance.csv")
+    assert provenance.input.tolist() == ["pa1_sample", "sim", "mc", "manual"] and provenance.sha256.str.len().eq(64).all()
+    sync = pd.read_csv(report_dir / "tables" / "sync.csv")
+    assert sync.correspondence.iloc[0] == "BET=film+11:20:54.890"
+    correction = pd.read_csv(report_dir / "tables" / "attach_correction.csv")
+    assert (correction.mean_deg > 0.1).all()  # the paper's limitation 3, measured
+
+
+def test_a_partial_run_says_so_on_the_first_line(tmp_path, sample_runs):
+    report = build_report(sample_runs["cut"], [sample_runs["sim"]])
+    assert report.partial and report.status_line.startswith("PARTIAL RUN FILE: cut.mcap is partial (interrupted by the user)")
+    written = write_report(report, tmp_path)
+    html = Path(written["html"][0]).read_text()
+    assert re.search(r"<body>\s*<p id=\"status\" class=\"status partial\">PARTIAL RUN FILE", html)
+    assert "150 frames" in report.status_line
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, sample_runs):
+    with pytest.raises(DrogueError, match=r"sim.mcap: not a tracked run"):
+        build_report(sample_runs["sim"])
+    later = tmp_path / "later.csv"
+    pd.DataFrame({"time_s": 46900.0 + np.arange(10) * 0.1, "pitch_deg": 20.0, "yaw_deg": 0.0}).to_csv(later, index=False)
+    result = CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--reference", str(later), "-o", str(tmp_path / "r")])
+    assert result.exit_code == 1 and "do not overlap in time" in result.output and "13:01:40.000..13:01:40.900" in result.output
+    assert not (tmp_path / "r" / "report.html").exists()
