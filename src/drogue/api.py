@@ -1,13 +1,40 @@
 """The curated front door: what an analyst scripting drogue needs, in one import.
 
-    from drogue import api
-    camera = api.load_camera()                      # the shipped PA-1 camera
-    pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
-    run = api.read_run("run.mcap"); angles = run.frame("/drogue/angles")
-    flight = api.simulate(api.load_scenario("pa1"), "legacy")   # the same angles, simulated
+The whole pipeline on the bundled sample film, from the repository's root (each stage
+returns its own type; the analysis stages take an :class:`AngleSeries`, which
+``.series()`` gives of a tracked or simulated result and :func:`read_angle_series`
+reads from any run file or interchange CSV):
+
+>>> from drogue import api
+>>> camera, vehicle = api.load_camera(), api.load_vehicle()           # the shipped PA-1 files
+>>> sync = api.resolve_sync([api.parse_offset("BET=film+11:20:54.890")], fps=200.0)
+>>> options = api.TrackOptions(film_start_s=api.parse_clock("01:39:31.355"), image_every=100)
+>>> track, angles = api.track_film("videos/pa1_sample.mov", "out/api_sample.mcap", camera, vehicle, sync, options)
+>>> tracked = angles.series("out/api_sample.mcap")
+>>> api.format_clock(tracked.bet_s[0]), tracked.bet_s.size
+('13:00:26.245', 400)
+>>> scenario, match = api.match_start(api.load_scenario("pa1"), tracked)   # the simulator started from the film
+>>> flight = api.simulate(scenario, "legacy")
+>>> comparison = api.compare(tracked, flight.series())  # tracked(t) = simulated(t - lag) + bias, per axis
+>>> sorted(comparison.axes), comparison.overlap_samples
+(['pitch', 'yaw'], 400)
+>>> bool(abs(comparison.axes["pitch"].lag_s) < comparison.max_lag_s)
+True
+>>> api.write_sim_run("out/api_sim.mcap", flight, scenario, api.provenance())
+>>> report = api.build_report("out/api_sample.mcap", sims=["out/api_sim.mcap"])
+>>> written = api.write_report(report, "out/api_report")
+>>> written["html"]
+['out/api_report/report.html']
+
+Lower down, the camera model alone:
+
+>>> pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
 """
 
-from drogue.angles import angles_to_direction, direction_to_angles, effective_direction
+from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
+from drogue.analysis.oscillation import Oscillation, fit_oscillation
+from drogue.analysis.report import Report, build_report, write_report
+from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
 from drogue.calibration import (
     calibrate_checkerboard,
     default_camera_path,
@@ -28,19 +55,41 @@ from drogue.camera import (
     undistort_frame,
     undistort_pixels,
 )
-from drogue.errors import DrogueError
-from drogue.runfile import RunWriter, export_csv, provenance, read_run
+from drogue.errors import DrogueError, StageOrderError
+from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_run
 from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions
-from drogue.simulate import MODELS, MonteCarloResult, SimResult, monte_carlo, oscillation_period_and_damping, simulate
+from drogue.simulate import (
+    MODELS,
+    MonteCarloResult,
+    SimResult,
+    monte_carlo,
+    oscillation_period_and_damping,
+    simulate,
+    write_monte_carlo_run,
+    write_sim_run,
+)
+from drogue.simulate.match import StartMatch, match_start
+from drogue.sync import Sync, parse_offset, parse_pair
+from drogue.sync import resolve as resolve_sync
+from drogue.timebase import format_clock, parse_clock
+from drogue.track import FilmTrack, TrackedAngles, TrackOptions, track_film
+from drogue.vehicle import Vehicle, load_vehicle
 
 __all__ = [
-    "Camera", "Mounting", "DrogueError",
+    "Camera", "Mounting", "DrogueError", "StageOrderError",
     "load_camera", "read_camera_file", "default_camera_path", "read_radial_curve", "fit_radial_curve",
     "calibrate_checkerboard",
     "project_camera_points", "project_body_points", "undistort_pixels", "pixels_to_camera_rays",
     "pixels_to_angles", "angles_to_pixels", "undistort_frame", "max_border_distortion_px",
     "direction_to_angles", "angles_to_direction", "effective_direction",
+    "Vehicle", "load_vehicle", "Sync", "parse_offset", "parse_pair", "resolve_sync", "parse_clock", "format_clock",
+    "TrackOptions", "FilmTrack", "TrackedAngles", "track_film",
+    "AngleSeries", "read_angle_series",
     "RunWriter", "read_run", "export_csv", "provenance",
     "Scenario", "load_scenario", "read_dispersions", "disperse",
-    "MODELS", "SimResult", "MonteCarloResult", "simulate", "monte_carlo", "oscillation_period_and_damping",
+    "MODELS", "SimResult", "MonteCarloResult", "simulate", "monte_carlo", "write_sim_run", "write_monte_carlo_run",
+    "StartMatch", "match_start",
+    "Oscillation", "fit_oscillation", "oscillation_period_and_damping",
+    "AxisAlignment", "Comparison", "compare", "write_comparison",
+    "Report", "build_report", "write_report",
 ]  # fmt: skip

@@ -608,14 +608,14 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
     return _series_from_table(table, str(path), str(path), kind or "table", "")
 
 
-def run_angle_series(run: Run, topic: str | None = None, kind: str | None = None) -> "AngleSeries":
+def run_angle_series(run: Run, topic: str | None = None, kind: str | None = None) -> AngleSeries:
     """:func:`read_angle_series` of a run file already open."""
     table, found_kind, where = _run_angle_table(run, topic)
     partial = run.metadata.get("run_status", {}).get("reason", "") or "partial" if run.status == "partial" else ""
     return _series_from_table(table, where, str(run.path), kind or found_kind, partial)
 
 
-def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, partial: str) -> "AngleSeries":
+def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, partial: str) -> AngleSeries:
     """An angle table (a CSV's columns) as an AngleSeries; ``where`` names it in messages."""
     from drogue.angles import AngleSeries
 
