@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries
 from drogue.camera import Camera, pixels_to_undistorted_pixels
+from drogue.correlate import MEASURED, Status
 from drogue.timebase import format_clock
 
 #: Colours of the sources, in the order they are given (the tracked run is black).
@@ -116,10 +117,12 @@ def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dic
     image : ndarray (h, w, 3) or (h, w), optional
         A stored frame (any scale of the film's size), shown dimmed under the tracks.
     tracks : dict of chute name to DataFrame
-        ``u_px``, ``v_px`` (distorted film pixels) and ``sigma_px`` per frame; the points
-        are coloured by ``sigma_px``.
+        ``u_px``, ``v_px`` (distorted film pixels), ``sigma_px`` and ``status`` per frame;
+        the measured samples (tracked, re-acquired) are drawn, coloured by ``sigma_px``
+        (a coasted or lost vent's position is a prediction, not a measurement).
     """
     w, h = camera.width_px, camera.height_px
+    tracks = {name: table[np.isin(table.status.to_numpy(), MEASURED)] for name, table in tracks.items()}
     fig = Figure(figsize=(11, 6.6), layout="constrained")
     ax = fig.subplots()
     extent = (-0.5, w - 0.5, h - 0.5, -0.5)
@@ -169,7 +172,7 @@ def _spans(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     return list(zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1))
 
 
-def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tuple[int, ...] = (1, 2)) -> Figure:
+def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tuple[int, ...] = (Status.COASTED, Status.LOST)) -> Figure:
     """Tracking quality against BET: peak score, vent uncertainty, peak-to-sidelobe ratio and
     forward-backward drift per chute, with the spans a vent was not measured shaded.
 

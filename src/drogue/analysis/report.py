@@ -332,7 +332,8 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
             report.warnings.append(f"{source.label}: its run file is partial ({source.series.partial_reason})")
     _add_figures(report, tracked, others, run)
     frames = run.frame("/track/" + tracked.series.chute_names[0]).frame.to_numpy() if tracked.series.chute_names else np.arange(t.size)
-    report.tables.append(alignment_table(others))
+    if others:
+        report.tables.append(alignment_table(others))
     report.tables.append(oscillation_table(tracked, others))
     report.tables.append(appendix_table(tracked, others, frames))
     sync = sync_table(run)
