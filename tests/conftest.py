@@ -112,6 +112,21 @@ PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")]
 SAMPLE_FILM_START_S = 1 * 3600 + 39 * 60 + 31.355  # the bundled sample's first frame: film 01:39:31.355
 
 
+def interrupted_at(frame_index: int):
+    """A ``FilmReader.__iter__`` that raises KeyboardInterrupt (Ctrl-C) when it reaches ``frame_index``."""
+    from drogue import video
+
+    original = video.FilmReader.__iter__
+
+    def interrupted(self):
+        for frame in original(self):
+            if frame.index == frame_index:
+                raise KeyboardInterrupt
+            yield frame
+
+    return interrupted
+
+
 @pytest.fixture(scope="session")
 def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     """The bundled sample tracked (complete, and cut by Ctrl-C at frame 150), a legacy simulation and a
@@ -126,17 +141,9 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=50)
     run = folder / "pa1_sample.mcap"
     track_film(SAMPLE, run, camera, vehicle, PA1_SYNC, options, {"command_line": "test"})
-    original = video.FilmReader.__iter__
-
-    def interrupted(self):
-        for frame in original(self):
-            if frame.index == 150:
-                raise KeyboardInterrupt
-            yield frame
-
     cut = folder / "cut.mcap"
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(video.FilmReader, "__iter__", interrupted)
+        patch.setattr(video.FilmReader, "__iter__", interrupted_at(150))
         with pytest.raises(KeyboardInterrupt):
             track_film(SAMPLE, cut, camera, vehicle, PA1_SYNC, options, {"command_line": "test"})
     measured = read_angle_series(run)

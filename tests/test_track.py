@@ -213,17 +213,10 @@ def test_bad_films_get_clear_errors(tmp_path, camera, vehicle):
 
 def test_interruption_keeps_a_valid_partial_run_file(tmp_path, pa1_film, camera, vehicle, monkeypatch):
     path, truth = pa1_film
+    from conftest import interrupted_at
     from drogue import video
 
-    original = video.FilmReader.__iter__
-
-    def interrupted(self):
-        for frame in original(self):
-            if frame.index == 30:
-                raise KeyboardInterrupt
-            yield frame
-
-    monkeypatch.setattr(video.FilmReader, "__iter__", interrupted)
+    monkeypatch.setattr(video.FilmReader, "__iter__", interrupted_at(30))
     with pytest.raises(KeyboardInterrupt):
         track_film(path, tmp_path / "cut.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
     run = read_run(tmp_path / "cut.mcap")
