@@ -111,6 +111,7 @@ class _Chute(_Strict):
     added_mass_coefficient: NonNegative = 1.0
     riser_stiffness_n_per_m: Positive = 12000.0
     riser_damping_n_s_per_m: NonNegative = 600.0
+    legacy_alignment: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.0
 
     @field_validator("cds_fraction_schedule")
     @classmethod
@@ -231,6 +232,10 @@ class ChuteProperties:
         coefficient (the air it carries: rho * volume * (1 + coefficient)).
     riser_stiffness_n_per_m, riser_damping_n_s_per_m : float
         The two-body riser (slack when compressed).
+    legacy_alignment : float
+        Two-body only: the fraction (0-1) of the way the riser's pull on the capsule is
+        turned toward -(attach-point airspeed), the Apollo legacy premise (the paper's
+        remedy for the two-body model's missing damping); 0 is the plain riser.
     """
 
     name: str
@@ -245,6 +250,7 @@ class ChuteProperties:
     added_mass_coefficient: float
     riser_stiffness_n_per_m: float
     riser_damping_n_s_per_m: float
+    legacy_alignment: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -390,7 +396,7 @@ def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehic
             mass_kg=chute.mass_kg,
             enclosed_air_m3=chute.enclosed_air_volume_m3 if chute.enclosed_air_volume_m3 is not None else math.pi * diameter**3 / 12,
             added_mass_coefficient=chute.added_mass_coefficient, riser_stiffness_n_per_m=chute.riser_stiffness_n_per_m,
-            riser_damping_n_s_per_m=chute.riser_damping_n_s_per_m,
+            riser_damping_n_s_per_m=chute.riser_damping_n_s_per_m, legacy_alignment=chute.legacy_alignment,
         ))  # fmt: skip
     a = model.aero
     aero = AeroTables(total_aoa_deg=np.asarray(a.total_aoa_deg), ca=np.asarray(a.ca), cn=np.asarray(a.cn), cm=np.asarray(a.cm),

@@ -52,7 +52,7 @@ DEFAULT_MAX_LAG_S = 0.5
 MIN_SAMPLES = 5
 
 
-class _Interpolant:
+class Interpolant:
     """A series' cubic-spline interpolant that never bridges a gap: NaN there and outside."""
 
     def __init__(self, t: NDArray[np.float64], y: NDArray[np.float64], max_gap_factor: float = 1.5):
@@ -213,7 +213,7 @@ class Comparison:
             prefix = "" if chute is None else f"{chute}_"
             for axis, a in axes.items():
                 measured = self.measured.axis(axis, chute)[inside]
-                reference = _Interpolant(self.reference.bet_s, self.reference.axis(axis, chute))
+                reference = Interpolant(self.reference.bet_s, self.reference.axis(axis, chute))
                 at_same = reference(t)
                 aligned = reference(t - a.lag_s) + a.bias_deg
                 table |= {f"{prefix}{axis}_measured_deg": measured, f"{prefix}{axis}_reference_deg": at_same,
@@ -242,7 +242,7 @@ def _oscillation_dict(o: Oscillation) -> dict:
             "fit_rms_deg": o.rms_residual, "samples": o.samples}  # fmt: skip
 
 
-def _coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.float64]:
+def coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.float64]:
     """Least-squares parameter covariance corrected for autocorrelated residuals.
 
     ``(J'J)^-1 J' Sigma J (J'J)^-1`` with ``Sigma`` the covariance of a first-order
@@ -286,7 +286,7 @@ def _coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDAr
     return bread @ (J.T @ sigma_j) @ bread * n / max(n - J.shape[1], 1)
 
 
-def _align_axis(t: NDArray, y: NDArray, reference: _Interpolant, max_lag_s: float, grid_step_s: float,
+def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float, grid_step_s: float,
                 axis: str, chute: str | None) -> AxisAlignment | str:  # fmt: skip
     """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted."""
     from scipy.optimize import least_squares
@@ -344,7 +344,7 @@ def _align_axis(t: NDArray, y: NDArray, reference: _Interpolant, max_lag_s: floa
     else:
         lag, bias = start
     e = residual([lag, bias])
-    cov = _coloured_covariance(jacobian([lag, bias]), e)
+    cov = coloured_covariance(jacobian([lag, bias]), e)
     aligned = reference(tu - lag) + bias
     spread = float(np.std(aligned))
     # the left-out samples, at the fitted lag: beyond the reference's ends (or within the refinement's
@@ -413,7 +413,7 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     warnings: list[str] = []
     axes: dict[str, AxisAlignment] = {}
     for axis in AXES:
-        result = _align_axis(measured.bet_s, measured.axis(axis), _Interpolant(reference.bet_s, reference.axis(axis)),
+        result = _align_axis(measured.bet_s, measured.axis(axis), Interpolant(reference.bet_s, reference.axis(axis)),
                              max_lag_s, grid_step, axis, None)  # fmt: skip
         if isinstance(result, str):
             raise DrogueError(f"{measured.source or 'measured'} against {reference.source or 'reference'}: effective {axis}: {result}")
@@ -422,7 +422,7 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     for chute in (c for c in measured.chute_names if c in reference.chute_names):
         per_axis = {}
         for axis in AXES:
-            result = _align_axis(measured.bet_s, measured.axis(axis, chute), _Interpolant(reference.bet_s, reference.axis(axis, chute)),
+            result = _align_axis(measured.bet_s, measured.axis(axis, chute), Interpolant(reference.bet_s, reference.axis(axis, chute)),
                                  max_lag_s, grid_step, axis, chute)  # fmt: skip
             if isinstance(result, str):
                 warnings.append(f"{chute} {axis} not aligned: {result}")

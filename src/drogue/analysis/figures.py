@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 from matplotlib.ticker import FuncFormatter
 from numpy.typing import NDArray
 
@@ -209,4 +210,64 @@ def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tu
         _bet_axis(ax, label=ax is axes[-1])
     axes[0].legend(fontsize=8, loc="lower left")
     axes[0].set_title(title)
+    return fig
+
+
+def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: str) -> Figure:
+    """The gap, axis by time: each axis' residual (after the comparison's bias and lag) as a colour strip
+    against BET, with the windows where it concentrates outlined.
+
+    Parameters
+    ----------
+    bet_s : ndarray (N,)
+    residual : dict of axis to ndarray (N,)
+        Deg; NaN where left out.
+    windows : list of Window
+    """
+    fig = Figure(figsize=(10, 3.6), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True, height_ratios=[1, 2])
+    values = np.vstack([residual[a] for a in ("pitch", "yaw")])
+    limit = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 1.0
+    t = np.asarray(bet_s, float)
+    edges = np.concatenate([[t[0]], 0.5 * (t[1:] + t[:-1]), [t[-1]]]) if t.size > 1 else np.array([t[0] - 0.5, t[0] + 0.5])
+    mesh = axes[0].pcolormesh(edges, [0, 1, 2], values, cmap="RdBu_r", vmin=-limit, vmax=limit, shading="flat")
+    axes[0].set_yticks([0.5, 1.5], ["pitch", "yaw"])
+    fig.colorbar(mesh, ax=axes[0], label="residual, deg", shrink=0.9)
+    for axis, colour in (("pitch", "#1f77b4"), ("yaw", "#d62728")):
+        axes[1].plot(t, residual[axis], "-", lw=1.0, color=colour, label=axis)
+    for w in windows:
+        row = 0 if w.axis == "pitch" else 1
+        axes[0].add_patch(Rectangle((w.t_start_s, row), w.t_end_s - w.t_start_s, 1, fill=False, ec="k", lw=1.5))
+        axes[1].axvspan(w.t_start_s, w.t_end_s, color="0.85", lw=0)
+    axes[1].axhline(0, color="0.5", lw=0.8)
+    axes[1].set_ylabel("residual, deg")
+    axes[1].legend(fontsize=8, loc="upper right")
+    for ax in axes:
+        _bet_axis(ax, label=ax is axes[-1])
+    axes[0].set_title(title)
+    return fig
+
+
+def correction_overlay(bet_s: NDArray, measured: tuple[NDArray, NDArray], reference: tuple[NDArray, NDArray],
+                       corrected: tuple[NDArray, NDArray] | None, title: str, corrected_label: str = "") -> Figure:  # fmt: skip
+    """Measured, reference and the reference with the selected effects, per axis, and the residuals before
+    and after the correction beneath."""
+    fig = Figure(figsize=(10, 7.2), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True, height_ratios=[2, 1, 2, 1])
+    for k, name in enumerate(("pitch", "yaw")):
+        ax, res = axes[2 * k], axes[2 * k + 1]
+        ax.plot(bet_s, measured[k], "-", color=TRACKED_COLOUR, lw=1.3, label="measured")
+        ax.plot(bet_s, reference[k], "--", color=PALETTE[0], lw=1.1, label="reference")
+        res.plot(bet_s, measured[k] - reference[k], "-", color=PALETTE[0], lw=1.0, label="before")
+        if corrected is not None:
+            ax.plot(bet_s, corrected[k], "-", color=PALETTE[1], lw=1.1, label=f"reference with {corrected_label}")
+            res.plot(bet_s, measured[k] - corrected[k], "-", color=PALETTE[1], lw=1.0, label="after")
+        ax.set_ylabel(f"{name}, deg")
+        res.set_ylabel("residual, deg", fontsize=8)
+        res.axhline(0, color="0.5", lw=0.8)
+        for a in (ax, res):
+            _bet_axis(a, label=a is axes[-1])
+    axes[0].set_title(title)
+    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
     return fig

@@ -109,6 +109,8 @@ class Report:
     figures : list of ReportFigure
     tables : list of ReportTable
     warnings : list of str
+    diagnosis : list of str
+        A diagnosis' verdict and its evidence, when the report has one.
     """
 
     title: str
@@ -118,6 +120,7 @@ class Report:
     figures: list[ReportFigure] = field(default_factory=list)
     tables: list[ReportTable] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    diagnosis: list[str] = field(default_factory=list)
 
 
 def _label(series: AngleSeries, run: Run | None, role: str) -> str:
@@ -281,7 +284,7 @@ def provenance_table(sources: list[Source]) -> ReportTable:
 
 
 def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.PathLike | None = None, references: list = (),
-                 max_lag_s: float = DEFAULT_MAX_LAG_S) -> Report:  # fmt: skip
+                 max_lag_s: float = DEFAULT_MAX_LAG_S, diagnosis=None) -> Report:  # fmt: skip
     """Read the inputs, align every source on the tracked run, and make the figures and tables.
 
     Parameters
@@ -296,6 +299,9 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
         Any other angle series (a published table, another tracker), interchange CSV or run file.
     max_lag_s : float
         Lag search range of the alignments, s.
+    diagnosis : Diagnosis, optional
+        A diagnosis of the run (:func:`drogue.analysis.diagnose.diagnose`): adds its section (the verdict,
+        the gap map, the ranked effects, before/after overlays of the selected effects).
 
     Raises
     ------
@@ -340,8 +346,55 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     if sync is not None:
         report.tables.append(sync)
     report.tables += tracking_tables(run)
+    if diagnosis is not None:
+        _add_diagnosis(report, diagnosis)
     report.tables.append(provenance_table(report.sources))
     return report
+
+
+def _add_diagnosis(report: Report, diagnosis) -> None:
+    """The diagnosis section: its verdict and evidence first, the gap map, the overlay, the effects and windows."""
+    from drogue.analysis.figures import correction_overlay, gap_map
+
+    report.diagnosis = [diagnosis.verdict] + diagnosis.evidence
+    table = diagnosis.residuals()
+    t = table.bet_s.to_numpy()
+    residual = {axis: table[f"{axis}_residual_aligned_deg"].to_numpy() for axis in AXES}
+    report.figures.append(ReportFigure("gap_map", "Where the gap lies: the residual by axis and time",
+                                       "The measured minus the reference, after the comparison's bias and lag, as colour and as "
+                                       "curves; the windows where it concentrates beyond the record's level are outlined.",
+                                       gap_map(t, residual, diagnosis.windows, "The gap, axis by time")))  # fmt: skip
+    corrected = None
+    label = ""
+    if "pitch_corrected_reference_deg" in table.columns:
+        corrected = (table.pitch_corrected_reference_deg.to_numpy(), table.yaw_corrected_reference_deg.to_numpy())
+        label = " + ".join(diagnosis.selected[-1].effects)
+    report.figures.append(ReportFigure("diagnosis_overlay", "Before and after the selected effects",
+                                       "Measured, the reference, and the reference with the selected effects added (as fitted on the "
+                                       "whole record); the residuals beneath.",
+                                       correction_overlay(t, (table.pitch_measured_deg.to_numpy(), table.yaw_measured_deg.to_numpy()),
+                                                          (table.pitch_reference_deg.to_numpy(), table.yaw_reference_deg.to_numpy()),
+                                                          corrected, "Measured, reference, corrected reference", label)))  # fmt: skip
+    rows = []
+    for e in diagnosis.effects:
+        rows.append({"effect": e.name, "side": e.side, **{f"{k}": v for k, v in e.params.items()},
+                     "rms_before_pitch_deg": e.rms_before_deg["pitch"], "rms_before_yaw_deg": e.rms_before_deg["yaw"],
+                     "rms_after_pitch_deg": e.rms_after_deg["pitch"], "rms_after_yaw_deg": e.rms_after_deg["yaw"],
+                     "heldout_before_pitch_deg": e.heldout_rms_before_deg["pitch"], "heldout_before_yaw_deg": e.heldout_rms_before_deg["yaw"],
+                     "heldout_after_pitch_deg": e.heldout_rms_after_deg["pitch"], "heldout_after_yaw_deg": e.heldout_rms_after_deg["yaw"],
+                     "aic_delta": e.aic_delta, "bic_delta": e.bic_delta})  # fmt: skip
+    report.tables.append(ReportTable("effects", "Candidate effects, each fitted alone, best on withheld data first", pd.DataFrame(rows),
+                                     "Each fitted on the whole record (in-sample) and on each half of it, scored on the other half "
+                                     "(withheld); AIC and BIC against the reference alone, on the residual's effective sample count."))  # fmt: skip
+    steps = [{"step": k + 1, "effect": s.effects[-1], "heldout_before_deg": s.heldout_before_total_deg, "heldout_after_deg": s.heldout_total_deg,
+              "bic_delta": s.bic_delta, **s.params} for k, s in enumerate(diagnosis.selected)]  # fmt: skip
+    report.tables.append(ReportTable("selected", "Effects selected, in the order added", pd.DataFrame(steps),
+                                     "Added while each shrank the withheld gap by at least 5 % with the BIC's agreement; the "
+                                     "parameters of the last row are the whole set's."))  # fmt: skip
+    if diagnosis.windows:
+        report.tables.append(ReportTable("windows", "Where in time the gap concentrates", pd.DataFrame([{
+            "axis": w.axis, "from": format_clock(w.t_start_s), "to": format_clock(w.t_end_s), "rms_deg": w.rms_deg,
+            "excess_deg": w.excess_deg} for w in diagnosis.windows])))  # fmt: skip
 
 
 def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run) -> None:
@@ -483,6 +536,8 @@ def _pdf(report: Report) -> bytes:
         first = Figure(figsize=(11.69, 8.27))
         lines = [report.status_line, "", report.title, "", "Inputs (key: what, file):"]
         lines += [f"  {s.key}: {s.label} [{s.role}], {s.path}" for s in report.sources]
+        if report.diagnosis:
+            lines += ["", "Diagnosis:"] + [f"  {w}" for w in report.diagnosis]
         if report.warnings:
             lines += ["", "Warnings:"] + [f"  {w}" for w in report.warnings]
         colour = "#b71c1c" if report.partial else "black"

@@ -116,3 +116,118 @@ def _nothing():
     import contextlib
 
     return contextlib.nullcontext()
+
+
+def _run_attachment(path: Path, name: str, folder: Path) -> Path | None:
+    """A run file's attached file (``calibration.yaml``, ``vehicle.yaml``) written into ``folder``, or None."""
+    if path.suffix.lower() != ".mcap":
+        return None
+    from drogue.runfile import read_run
+
+    data = read_run(path).attachments.get(name)
+    if data is None:
+        return None
+    target = folder / name
+    target.write_bytes(data)
+    return target
+
+
+def _diagnosis_tables(result: dict) -> list[Table]:
+    from drogue.timebase import format_clock
+
+    axes = Table("axis", "RMS, deg", "bias, deg", "lag, s", "amplitude ratio", "RMS after bias and lag, deg", title="the gap, per axis")
+    for axis, a in result["axes"].items():
+        axes.add_row(axis, f"{a['rms_deg']:.4f}", f"{a['bias_deg']:+.4f}", f"{a['lag_s']:+.4f}", _number(a["amplitude_ratio"], 3),
+                     f"{a['rms_after_alignment_deg']:.4f}")  # fmt: skip
+    effects = Table("effect", "side", "parameters", "RMS after, deg (pitch / yaw)", "withheld before -> after, deg", "BIC delta",
+                    title="candidate effects, each alone, best on withheld data first")  # fmt: skip
+    for e in result["effects"]:
+        params = ", ".join(f"{k} {v:.4g} ± {e['param_sigmas'][k]:.2g}" for k, v in e["params"].items())
+        held_before = (e["heldout_rms_before_deg"]["pitch"] ** 2 + e["heldout_rms_before_deg"]["yaw"] ** 2) ** 0.5 / 2**0.5
+        held_after = (e["heldout_rms_after_deg"]["pitch"] ** 2 + e["heldout_rms_after_deg"]["yaw"] ** 2) ** 0.5 / 2**0.5
+        effects.add_row(e["name"], e["side"], params, f"{e['rms_after_deg']['pitch']:.4f} / {e['rms_after_deg']['yaw']:.4f}",
+                        f"{held_before:.4f} -> {held_after:.4f}", f"{e['bic_delta']:+.0f}")  # fmt: skip
+    windows = Table("axis", "from", "to", "RMS, deg", "above the record, deg", title="where in time the gap concentrates")
+    for w in result["windows"]:
+        windows.add_row(w["axis"], format_clock(w["t_start_s"]), format_clock(w["t_end_s"]), f"{w['rms_deg']:.4f}", f"{w['excess_deg']:.4f}")
+    return [axes, effects, windows]
+
+
+@cli.command("diagnose")
+@click.option("--measured", "measured_path", required=True, type=click.Path(path_type=Path),
+              help="Run file or interchange CSV: the measurement (a tracked run).")  # fmt: skip
+@click.option("--reference", "reference_path", type=click.Path(path_type=Path), default=None,
+              help="Run file or interchange CSV: the simulation (or any series) it is compared with [default: the --scenario "
+                   "flown from the start matched to the measurement].")  # fmt: skip
+@click.option("--scenario", default=None, help="A scenario (file or shipped name) to re-simulate for the dynamics effects.")
+@click.option("--model", type=click.Choice(["legacy", "equivalent", "cg_aligned", "two_body"]), default="legacy", show_default=True,
+              help="The drogue model the scenario is flown with.")  # fmt: skip
+@click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None,
+              help="The calibration the measurement was made with [default: the one attached to a tracked run].")  # fmt: skip
+@click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None,
+              help="The vehicle file [default: the one attached to a tracked run, else PA-1].")  # fmt: skip
+@click.option("--effects", "effect_names", default=None, help="Only these candidate effects, comma-separated [default: all].")
+@click.option("--out", "out", type=click.Path(path_type=Path), default=None, help="Store the residuals, the corrections and the result as MCAP.")
+@click.option("--report", "report_dir", type=click.Path(path_type=Path), default=None,
+              help="Write the report of the measured run with the diagnosis section into this folder.")  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def diagnose_command(measured_path: Path, reference_path: Path | None, scenario: str | None, model: str, calib_file: Path | None,
+                     vehicle_file: Path | None, effect_names: str | None, out: Path | None, report_dir: Path | None,
+                     as_json: bool) -> None:  # fmt: skip
+    """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
+    import tempfile
+    import time
+
+    from drogue.analysis.diagnose import diagnose, write_diagnosis
+    from drogue.calibration import load_camera
+    from drogue.errors import DrogueError
+    from drogue.runfile import provenance, read_angle_series
+    from drogue.vehicle import load_vehicle
+
+    if reference_path is None and scenario is None:
+        raise DrogueError("give the reference to diagnose against: --reference FILE, or --scenario S to fly it from the measured start")
+    started = time.perf_counter()
+    measured = read_angle_series(measured_path)
+    matched = None
+    inputs = [measured_path] + ([reference_path] if reference_path else [])
+    with tempfile.TemporaryDirectory() as folder:
+        calib = calib_file or _run_attachment(measured_path, "calibration.yaml", Path(folder))
+        vehicle_path = vehicle_file or _run_attachment(measured_path, "vehicle.yaml", Path(folder))
+        camera = load_camera(calib) if calib else None
+        vehicle = load_vehicle(vehicle_path) if vehicle_path else load_vehicle()
+    if scenario is not None:
+        from drogue.scenario import load_scenario, resolve_scenario_path
+        from drogue.simulate import simulate
+        from drogue.simulate.match import match_start
+
+        inputs.append(resolve_scenario_path(scenario))
+        matched, _ = match_start(load_scenario(scenario), measured, model)
+    reference = read_angle_series(reference_path) if reference_path else simulate(matched, model).series(f"{scenario} {model} (matched)")
+    candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
+    with console.status("diagnosing") if not as_json else _nothing():
+        diagnosis = diagnose(measured, reference, camera=camera, vehicle=vehicle, scenario=matched, model=model, candidates=candidates)
+    result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
+    if out is not None:
+        write_diagnosis(out, diagnosis, provenance(inputs=inputs))
+    written = {}
+    if report_dir is not None:
+        from drogue.analysis.report import build_report, write_report
+
+        report = build_report(measured_path, sims=[reference_path] if reference_path else [], diagnosis=diagnosis)
+        written = write_report(report, report_dir)
+    if as_json:
+        print_json(result | ({"report": written} if written else {}))
+        return
+    console.print(f"[bold]{result['verdict']}[/bold]")
+    for table in _diagnosis_tables(result):
+        console.print(table)
+    for line in result["evidence"]:
+        console.print(f"evidence: {line}")
+    for item in result["not_tried"]:
+        console.print(f"not tried: {item['name']}: {item['reason']}")
+    for warning in result["warnings"]:
+        console.print(f"warning: {warning}")
+    if out is not None:
+        console.print(f"wrote {out}")
+    if written:
+        console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")

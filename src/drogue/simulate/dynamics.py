@@ -82,6 +82,7 @@ class _ChuteParams:
     k: object
     c: object
     trail: object
+    align: object = 0.0  # two-body: fraction of the pull turned to the legacy direction
     rest_length: object = 0.0  # two-body riser, set from the initial state
 
 
@@ -129,6 +130,7 @@ def _params(scenarios: list[Scenario], vector: bool) -> _Params:
             mass=col(lambda s: s.chutes[c].mass_kg), air_volume=col(lambda s: s.chutes[c].enclosed_air_m3),
             added=col(lambda s: s.chutes[c].added_mass_coefficient), k=col(lambda s: s.chutes[c].riser_stiffness_n_per_m),
             c=col(lambda s: s.chutes[c].riser_damping_n_s_per_m), trail=col(lambda s: s.chutes[c].trailing_distance_m),
+            align=col(lambda s: s.chutes[c].legacy_alignment),
         ))  # fmt: skip
     a = first.aero
     profile = None
@@ -298,6 +300,13 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
             cfx = r00 * tex + r10 * tey + r20 * tez
             cfy = r01 * tex + r11 * tey + r21 * tez
             cfz = r02 * tex + r12 * tey + r22 * tez
+            # the legacy alignment (the paper's remedy): the pull on the capsule turned by a fraction of the way
+            # from the riser toward -(attach-point airspeed), the Apollo premise; the drogue still feels the riser
+            bx = (1 - ch.align) * cfx + ch.align * tension * dx
+            by = (1 - ch.align) * cfy + ch.align * tension * dy
+            bz = (1 - ch.align) * cfz + ch.align * tension * dz
+            turned = tension / (xp.sqrt(bx * bx + by * by + bz * bz) + 1e-12)
+            cfx, cfy, cfz = bx * turned, by * turned, bz * turned
             mx = mx + ch.ry * cfz - ch.rz * cfy
             my = my + ch.rz * cfx - ch.rx * cfz
             mz = mz + ch.rx * cfy - ch.ry * cfx

@@ -1,0 +1,640 @@
+"""The diagnose stage: where the gap between a measurement and its reference lies, which effect causes it,
+how far it shrinks once that effect is added, each judged on data withheld from the fit.
+
+Given a measured series (a tracked run) and a reference (a simulation, a published table,
+another measurement) on the same time base, :func:`diagnose`
+
+* says where the gap lies: per axis (from :func:`~drogue.analysis.compare.compare`), in
+  time (the windows where the aligned residual concentrates beyond its global level) and
+  against covariates (the drogue's distance from the principal point in the image, the
+  angle's size, the angular rate, the oscillation's amplitude);
+* fits every candidate effect of :mod:`drogue.analysis.effects` that the inputs allow,
+  alone, by least squares, with uncertainties corrected for correlated residuals;
+  scores each on withheld data (two contiguous halves of the record, each fitted on the
+  other) and by information criteria computed on the effective sample count;
+* selects effects stepwise, as flight-test system identification does: the candidate
+  that shrinks the withheld gap most is added while it shrinks it by at least
+  :data:`MIN_HELDOUT_GAIN` and the Bayesian information criterion agrees; an effect that
+  does not shrink the withheld gap is not selected, however well it fits, and on a
+  record with no effect in it nothing is;
+* says which side the gap is on (the measurement or the dynamics), with the evidence,
+  and gives a verdict a test engineer can act on.
+
+No I/O here; :func:`write_diagnosis` stores a result as MCAP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, coloured_covariance, compare
+from drogue.analysis.effects import EFFECTS, Effect, GapContext, GapModel
+from drogue.angles import AngleSeries, angles_to_direction
+from drogue.errors import DrogueError, StageOrderError
+from drogue.simulate.match import measurement_noise_deg
+from drogue.timebase import format_clock
+
+#: The least fraction of the withheld gap an effect must remove to be selected.
+MIN_HELDOUT_GAIN = 0.05
+
+#: The time-offset effect is searched within +-this, s, and the samples the reference does not cover this far
+#: either side are left out of every fit (so that every trial lag sees the same samples).
+LAG_REACH_S = 0.2
+
+#: Fewest samples an effect is fitted on (per withheld half: half of them).
+MIN_FIT_SAMPLES = 8
+
+#: A selected set whose withheld residual stays above this many times the measurement's noise leaves the rest unexplained.
+UNEXPLAINED_FACTOR = 3.0
+
+#: Parameters this many typical sizes (Effect.scale) from doing nothing are flagged as implausible in the verdict.
+IMPLAUSIBLE_SCALES = 10.0
+
+#: Windows: the residual's local RMS over a sliding span of this fraction of the record (and at least 3
+#: samples) must exceed the global RMS by this factor; at most MAX_WINDOWS are reported.
+WINDOW_SPAN_FRACTION = 0.08
+WINDOW_FACTOR = 1.5
+MAX_WINDOWS = 5
+
+
+# --- results ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Window:
+    """A stretch of time where the aligned residual of one axis concentrates.
+
+    Attributes
+    ----------
+    axis : str
+    t_start_s, t_end_s : float
+        BET, seconds of day.
+    rms_deg : float
+        The residual's RMS inside the window, deg.
+    excess_deg : float
+        ``sqrt(rms_deg^2 - global^2)``: what the window has beyond the record's level, deg.
+    """
+
+    axis: str
+    t_start_s: float
+    t_end_s: float
+    rms_deg: float
+    excess_deg: float
+
+
+@dataclass(frozen=True)
+class Covariate:
+    """How the size of one axis' aligned residual depends on a covariate.
+
+    Attributes
+    ----------
+    name : str
+        ``image_radius_px`` (the vents' distance from the principal point, distorted pixels),
+        ``drogue_angle_deg`` (the effective drogue's angle from the body axis),
+        ``angular_rate_deg_s`` (of the effective drogue's direction), ``amplitude_deg``
+        (the oscillation's envelope, from its extrema).
+    axis : str
+    spearman : float
+        Rank correlation of |residual| with the covariate (-1..1).
+    slope_deg_per_unit : float
+        Least-squares slope of |residual| against the covariate.
+    bins : list of dict
+        Quartiles of the covariate: ``lo``, ``hi``, ``rms_deg``, ``samples``.
+    """
+
+    name: str
+    axis: str
+    spearman: float
+    slope_deg_per_unit: float
+    bins: list[dict]
+
+
+@dataclass(frozen=True)
+class EffectFit:
+    """One candidate (or a set, for the stepwise steps) fitted in-sample and on withheld data.
+
+    The RMS fields are per axis, ``{"pitch": ..., "yaw": ...}``, deg.
+    """
+
+    name: str
+    effects: tuple[str, ...]
+    params: dict[str, float]
+    param_sigmas: dict[str, float]
+    rms_before_deg: dict[str, float]
+    rms_after_deg: dict[str, float]
+    heldout_rms_before_deg: dict[str, float]
+    heldout_rms_after_deg: dict[str, float]
+    aic_delta: float
+    bic_delta: float
+    side: str
+    samples: int
+    x: tuple[float, ...] = ()
+
+    @property
+    def heldout_total_deg(self) -> float:
+        return float(math.sqrt(np.mean([v * v for v in self.heldout_rms_after_deg.values()])))
+
+    @property
+    def heldout_before_total_deg(self) -> float:
+        return float(math.sqrt(np.mean([v * v for v in self.heldout_rms_before_deg.values()])))
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "params": self.params, "param_sigmas": self.param_sigmas, "rms_before_deg": self.rms_before_deg,
+                "rms_after_deg": self.rms_after_deg, "heldout_rms_before_deg": self.heldout_rms_before_deg,
+                "heldout_rms_after_deg": self.heldout_rms_after_deg, "aic_delta": self.aic_delta, "bic_delta": self.bic_delta,
+                "side": self.side, "samples": self.samples,
+                "equivalent": list(EFFECTS[self.name].equivalent) if self.name in EFFECTS else []}  # fmt: skip
+
+
+@dataclass
+class Diagnosis:
+    """The diagnose stage's result (:func:`diagnose`); :meth:`as_dict` is ``drogue diagnose --json``."""
+
+    comparison: Comparison
+    samples: int
+    windows: list[Window]
+    covariates: list[Covariate]
+    effects: list[EffectFit]
+    not_tried: list[dict]
+    selected: list[EffectFit]
+    side: str
+    evidence: list[str]
+    verdict: str
+    warnings: list[str] = field(default_factory=list)
+    noise_deg: float = float("nan")
+    model: GapModel | None = None
+    context: GapContext | None = None
+
+    def as_dict(self) -> dict:
+        c = self.comparison.as_dict()
+        axes = {axis: {"rms_deg": a["rms_before_deg"], "bias_deg": a["bias_deg"], "bias_sigma_deg": a["bias_sigma_deg"], "lag_s": a["lag_s"],
+                       "lag_sigma_s": a["lag_sigma_s"], "amplitude_ratio": a["amplitude_ratio"], "rms_after_alignment_deg": a["rms_after_deg"],
+                       "period_difference_s": _difference(c, axis, "period_s"), "damping_difference": _difference(c, axis, "damping_ratio")}
+                for axis, a in c["axes"].items()}  # fmt: skip
+        return {
+            "measured": c["measured"], "reference": c["reference"], "overlap": c["overlap"], "samples": self.samples, "axes": axes,
+            "windows": [w.__dict__ for w in self.windows], "covariates": [cv.__dict__ for cv in self.covariates],
+            "effects": [e.as_dict() for e in self.effects], "not_tried": self.not_tried,
+            "selected": [{"name": s.effects[-1], "params": s.params, "param_sigmas": s.param_sigmas, "rms_after_deg": s.rms_after_deg,
+                          "heldout_rms_after_deg": s.heldout_rms_after_deg, "bic_delta": s.bic_delta} for s in self.selected],
+            "side": self.side, "evidence": self.evidence, "verdict": self.verdict, "noise_deg": self.noise_deg, "warnings": self.warnings,
+        }  # fmt: skip
+
+    def residuals(self) -> pd.DataFrame:
+        """Per measured sample used: the measured angles, the reference's prediction, the selected effects'
+        prediction, and the residuals before (raw), after alignment (bias and lag) and after the selected effects."""
+        model, context = self.model, self.context
+        t = context.bet_s
+        base_p, base_y = GapModel(context, []).predict(np.empty(0))
+        table = {"bet_s": t, "pitch_measured_deg": context.pitch_deg, "yaw_measured_deg": context.yaw_deg,
+                 "pitch_reference_deg": base_p, "yaw_reference_deg": base_y}  # fmt: skip
+        for axis, m, b in (("pitch", context.pitch_deg, base_p), ("yaw", context.yaw_deg, base_y)):
+            a = self.comparison.axes[axis]
+            aligned = Interpolant(self.comparison.reference.bet_s, self.comparison.reference.axis(axis))(t - a.lag_s) + a.bias_deg
+            table[f"{axis}_residual_deg"] = m - b
+            table[f"{axis}_residual_aligned_deg"] = m - aligned
+        if self.selected and model is not None:
+            p, y = model.predict(np.asarray(self.selected[-1].x))
+            table |= {"pitch_corrected_reference_deg": p, "yaw_corrected_reference_deg": y,
+                      "pitch_residual_corrected_deg": context.pitch_deg - p, "yaw_residual_corrected_deg": context.yaw_deg - y}  # fmt: skip
+        return pd.DataFrame(table)
+
+
+def _difference(c: dict, axis: str, key: str) -> float | None:
+    m, r = c["series"]["measured"][axis][key], c["series"]["reference"][axis][key]
+    return None if m is None or r is None or not (np.isfinite(m) and np.isfinite(r)) else float(m - r)
+
+
+# --- where it lies -----------------------------------------------------------------------------
+
+
+def residual_windows(t: NDArray, residual: dict[str, NDArray]) -> list[Window]:
+    """The stretches where each axis' residual concentrates beyond its global level, tightest first.
+
+    A sliding RMS over :data:`WINDOW_SPAN_FRACTION` of the record marks where it exceeds
+    :data:`WINDOW_FACTOR` times the global RMS; each marked run is trimmed to the samples
+    whose own squared residual exceeds the global mean square, and reported with its RMS
+    and its excess over the global level. Few and tight: at most :data:`MAX_WINDOWS`, the
+    largest excess first.
+    """
+    out = []
+    n = t.size
+    span = max(3, int(round(WINDOW_SPAN_FRACTION * n)))
+    for axis, r in residual.items():
+        ok = np.isfinite(r)
+        if ok.sum() < 2 * span:
+            continue
+        level = float(np.sqrt(np.mean(r[ok] ** 2)))
+        if level == 0:
+            continue
+        square = np.where(ok, r * r, 0.0)
+        counts = np.convolve(ok.astype(float), np.ones(span), "same")
+        local = np.sqrt(np.convolve(square, np.ones(span), "same") / np.maximum(counts, 1))
+        marked = local > WINDOW_FACTOR * level
+        edges = np.diff(np.concatenate([[0], marked.astype(int), [0]]))
+        for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
+            inside = np.arange(a, b)
+            hot = inside[ok[inside] & (square[inside] > level * level)]
+            if hot.size < 2:
+                continue
+            lo, hi = int(hot[0]), int(hot[-1])
+            seg = r[lo : hi + 1][ok[lo : hi + 1]]
+            rms = float(np.sqrt(np.mean(seg**2)))
+            if rms <= level:
+                continue
+            out.append(Window(axis, float(t[lo]), float(t[hi]), rms, float(math.sqrt(rms * rms - level * level))))
+    out.sort(key=lambda w: -w.excess_deg * math.sqrt(max(w.t_end_s - w.t_start_s, 1e-9)))
+    return out[:MAX_WINDOWS]
+
+
+def _spearman(x: NDArray, y: NDArray) -> float:
+    if x.size < 4 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan")
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(x, y).statistic)
+
+
+def _envelope(t: NDArray, angle: NDArray) -> NDArray:
+    """The oscillation's amplitude against time: the extrema's magnitudes (about the trend), interpolated."""
+    from drogue.analysis.oscillation import _extrema
+
+    ok = np.isfinite(angle)
+    if ok.sum() < 5:
+        return np.full(t.size, np.nan)
+    centred = angle[ok] - np.polyval(np.polyfit(t[ok] - t[ok][0], angle[ok], 1), t[ok] - t[ok][0])
+    when, peak = _extrema(t[ok], centred)
+    if when.size == 0:
+        return np.full(t.size, float(np.max(np.abs(centred))))
+    return np.interp(t, when, peak)
+
+
+def residual_covariates(context: GapContext, residual: dict[str, NDArray]) -> list[Covariate]:
+    """How each axis' |residual| grows with the image position, the angle, the rate and the amplitude."""
+    t = context.bet_s
+    reference_pitch, reference_yaw = GapModel(context, []).predict(np.empty(0))
+    direction = angles_to_direction(reference_pitch, reference_yaw)
+    values: dict[str, NDArray] = {"drogue_angle_deg": np.degrees(np.arccos(np.clip(direction[..., 0], -1, 1)))}
+    rate = np.linalg.norm(np.gradient(direction, t, axis=0), axis=-1)
+    values["angular_rate_deg_s"] = np.degrees(rate)
+    values["amplitude_deg"] = np.hypot(_envelope(t, reference_pitch), _envelope(t, reference_yaw))
+    if context.camera is not None and context.camera.mounting is not None and context.attach_points_m is not None:
+        values["image_radius_px"] = _image_radius(context, reference_pitch, reference_yaw)
+    out = []
+    for name, x in values.items():
+        for axis, r in residual.items():
+            ok = np.isfinite(x) & np.isfinite(r)
+            if ok.sum() < 8:
+                continue
+            size = np.abs(r[ok])
+            xs = x[ok]
+            slope = float(np.polyfit(xs, size, 1)[0]) if np.ptp(xs) > 0 else float("nan")
+            edges = np.quantile(xs, [0, 0.25, 0.5, 0.75, 1.0])
+            bins = []
+            for lo, hi in zip(edges[:-1], edges[1:]):
+                pick = (xs >= lo) & (xs <= hi)
+                bins.append({"lo": float(lo), "hi": float(hi), "rms_deg": float(np.sqrt(np.mean(r[ok][pick] ** 2))) if pick.any() else None,
+                             "samples": int(pick.sum())})  # fmt: skip
+            out.append(Covariate(name, axis, _spearman(xs, size), slope, bins))
+    return out
+
+
+def _image_radius(context: GapContext, pitch: NDArray, yaw: NDArray) -> NDArray:
+    """Mean distance of the vents' images from the principal point, distorted pixels, per sample."""
+    from drogue.camera import project_camera_points
+
+    camera = context.camera
+    mounting = camera.require_mounting()
+    reference = context.reference
+    if reference.chute_names:
+        model = GapModel(context, [])
+        pitch_at, yaw_at = model._interpolants(reference)
+        chutes = [(f(context.bet_s), g(context.bet_s)) for f, g in zip(pitch_at, yaw_at)]
+        attach, trail = context.attach_points_m, context.trailing_distance_m
+    else:
+        chutes = [(pitch, yaw)]
+        attach, trail = context.attach_points_m.mean(axis=0, keepdims=True), np.array([context.trailing_distance_m.mean()])
+    radii = []
+    for k, (p, y) in enumerate(chutes):
+        vent = attach[k] + trail[k] * angles_to_direction(p, y)
+        with np.errstate(invalid="ignore"):
+            uv = project_camera_points(camera, (vent - mounting.position_m) @ mounting.rotation)
+        radii.append(np.hypot(uv[:, 0] - camera.cx_px, uv[:, 1] - camera.cy_px))
+    return np.mean(radii, axis=0)
+
+
+# --- which effect -----------------------------------------------------------------------------
+
+
+def _ar1_effective(e: NDArray) -> float:
+    """Effective sample count of a residual taken as AR(1): n (1 - rho) / (1 + rho), rho >= 0."""
+    n = e.size
+    centred = e - e.mean()
+    power = float(np.sum(centred * centred))
+    rho = float(np.sum(centred[1:] * centred[:-1]) / power) if power > 0 else 0.0
+    rho = min(max(rho + (1 + 4 * rho) / n, 0.0), 0.99)
+    return max(n * (1 - rho) / (1 + rho), 2.0)
+
+
+class _Fitter:
+    """Fits a GapModel on chosen samples; both axes weigh alike."""
+
+    def __init__(self, model: GapModel, measured: NDArray, starts: dict[str, NDArray]):
+        self.model = model
+        self.measured = measured  # (2, N): pitch, yaw
+        x0 = model.start()
+        for name, value in starts.items():
+            if name in model.slices:
+                x0[model.slices[name]] = value
+        self.x0 = x0
+
+    def residual(self, x: NDArray, pick: NDArray) -> NDArray:
+        try:
+            p, y = self.model.predict(x)
+        except DrogueError:  # a re-simulation that diverges: a bad trial, not a stop
+            return np.full(2 * int(pick.sum()), 1e3)
+        r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick]])
+        return np.where(np.isfinite(r), r, 1e3)
+
+    def fit(self, pick: NDArray, x0: NDArray | None = None):
+        """Least squares on the samples ``pick``, in units of each parameter's typical size (so one finite-difference
+        step serves a lag in seconds and a wind in m/s alike). Returns the parameters and scipy's result (its
+        Jacobian in the parameters' own units)."""
+        from scipy.optimize import least_squares
+
+        start = self.x0 if x0 is None else x0
+        if self.model.size == 0:
+            return start, None
+        low, high = self.model.bounds()
+        origin, scale = self.model.start(), self.model.scale()
+        z_low, z_high = (low - origin) / scale, (high - origin) / scale
+        # a start on a bound (a legacy alignment of 0) freezes the trust-region method's scaling there: start a hair inside
+        z0 = np.clip((np.clip(start, low, high) - origin) / scale, z_low + 0.01, z_high - 0.01)
+        fit = least_squares(lambda z: self.residual(origin + scale * z, pick), z0, bounds=(z_low, z_high),
+                            diff_step=1e-6, max_nfev=100 * self.model.size)  # fmt: skip
+        fit.jac = fit.jac / scale  # d residual / d parameter
+        return origin + scale * fit.x, fit
+
+
+def _axis_rms(measured: NDArray, predicted: tuple[NDArray, NDArray], pick: NDArray) -> dict[str, float]:
+    return {axis: float(np.sqrt(np.mean((measured[k][pick] - predicted[k][pick]) ** 2))) for k, axis in enumerate(AXES)}
+
+
+def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple[float, float]:
+    """AIC and BIC of a model with k more parameters than the one it is compared with, on n_eff samples."""
+    log_ratio = math.log(max(rss, 1e-300) / max(rss0, 1e-300))
+    return n_eff * log_ratio + 2 * k, n_eff * log_ratio + k * math.log(max(n_eff, 2.0))
+
+
+def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], starts: dict[str, NDArray],
+             previous: EffectFit | None = None) -> EffectFit:  # fmt: skip
+    """Fit a set of effects in-sample and on withheld halves; compare with ``previous`` (the set without the
+    last effect) or with the reference alone."""
+    model = GapModel(context, effects)
+    measured = np.stack([context.pitch_deg, context.yaw_deg])
+    fitter = _Fitter(model, measured, starts)
+    x_all, fit = fitter.fit(usable)
+    predicted = model.predict(x_all)
+    base = GapModel(context, []).predict(np.empty(0))
+    heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
+    for train, test in (halves, halves[::-1]):
+        x_half, _ = fitter.fit(train, x_all)
+        p, y = model.predict(x_half)
+        heldout[0][test], heldout[1][test] = p[test], y[test]
+    withheld = halves[0] | halves[1]
+    rms_after = _axis_rms(measured, predicted, usable)
+    heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
+    rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
+    heldout_before = previous.heldout_rms_after_deg if previous is not None else _axis_rms(measured, base, withheld)
+    pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
+    e = np.concatenate([pitch_error, yaw_error])
+    n = e.size
+    n_eff = _ar1_effective(pitch_error) + _ar1_effective(yaw_error)  # the residual's own correlation, per axis
+    rss = float(np.sum(e * e))
+    rss0 = n * float(np.mean([v * v for v in rms_before.values()]))
+    k_new = model.size - (sum(len(EFFECTS[name].params) for name in previous.effects) if previous is not None else 0)
+    aic, bic = _information(rss, rss0, n, n_eff, k_new)
+    names = [p for eff in effects for p in eff.params]
+    sigmas = np.full(model.size, np.nan)
+    if fit is not None and fit.jac is not None and n > model.size:
+        with np.errstate(invalid="ignore"):
+            sigmas = np.sqrt(np.clip(np.diag(coloured_covariance(np.asarray(fit.jac, float), fit.fun)), 0, None))
+    return EffectFit(
+        name=effects[-1].name if effects else "reference", effects=tuple(e.name for e in effects),
+        params={name: float(v) for name, v in zip(names, x_all)}, param_sigmas={name: float(v) for name, v in zip(names, sigmas)},
+        rms_before_deg=rms_before, rms_after_deg=rms_after, heldout_rms_before_deg=heldout_before, heldout_rms_after_deg=heldout_after,
+        aic_delta=float(aic), bic_delta=float(bic), side=effects[-1].side if effects else "", samples=int(usable.sum()),
+        x=tuple(float(v) for v in x_all),
+    )  # fmt: skip
+
+
+def _accepted(step: EffectFit) -> bool:
+    """A step is taken when it shrinks the withheld gap by MIN_HELDOUT_GAIN and the BIC agrees."""
+    before, after = step.heldout_before_total_deg, step.heldout_total_deg
+    return after < (1 - MIN_HELDOUT_GAIN) * before and step.bic_delta < 0
+
+
+# --- the whole diagnosis -------------------------------------------------------------------------
+
+
+def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle=None, scenario=None, model: str = "legacy",
+             candidates: list[str] | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S) -> Diagnosis:  # fmt: skip
+    """Diagnose the gap between ``measured`` and ``reference``.
+
+    Parameters
+    ----------
+    measured, reference : AngleSeries
+        On the same time base (BET seconds of day); any sampling, NaN where not measured.
+    camera : Camera, optional
+        The calibration the measurement was made with (its mounting too): for the camera
+        effects and the image-position covariate.
+    vehicle : Vehicle, optional
+        The attach points and trailing distance (default: none; the camera effects need it).
+    scenario : Scenario, optional
+        Started where the measurement starts (:func:`drogue.simulate.match.match_start`):
+        the dynamics effects re-simulate it with ``model``.
+    candidates : list of str, optional
+        The effects to try (default: every one the inputs allow).
+    max_lag_s : float
+        The comparison's lag search range, s.
+
+    Returns
+    -------
+    Diagnosis
+
+    Raises
+    ------
+    DrogueError
+        The series do not overlap (naming both ranges), too few samples to diagnose.
+    """
+    for name, series in (("measured", measured), ("reference", reference)):
+        if not isinstance(series, AngleSeries):
+            raise StageOrderError(f"diagnose: {name} must be an AngleSeries (read_angle_series, or .series() of a tracked or "
+                                  f"simulated result), got {type(series).__name__}")  # fmt: skip
+    comparison = compare(measured, reference, max_lag_s=max_lag_s)
+    warnings = list(comparison.warnings)
+    finite = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
+    attach = trail = None
+    if vehicle is not None:
+        by_name = {c.name: c for c in vehicle.chutes}
+        names = reference.chute_names or tuple(by_name)
+        if all(n in by_name for n in names):
+            attach = np.array([by_name[n].attach_point_m for n in names], float)
+            trail = np.array([by_name[n].trailing_distance_m for n in names], float)
+        else:
+            warnings.append(f"the reference's chutes {', '.join(names)} are not the vehicle's ({', '.join(by_name)}): no camera effects")
+    context = GapContext(bet_s=measured.bet_s[finite], pitch_deg=measured.effective_pitch_deg[finite], yaw_deg=measured.effective_yaw_deg[finite],
+                         reference=reference, camera=camera, attach_points_m=attach, trailing_distance_m=trail, scenario=scenario,
+                         model=model)  # fmt: skip
+    # the samples the reference covers LAG_REACH_S either side: every trial lag sees the same ones
+    ref = Interpolant(reference.bet_s, reference.effective_pitch_deg)
+    t = context.bet_s
+    usable = np.isfinite(ref(t)) & np.isfinite(ref(t - LAG_REACH_S)) & np.isfinite(ref(t + LAG_REACH_S))
+    if scenario is not None:
+        usable &= t >= scenario.bet_start_s + LAG_REACH_S
+    if usable.sum() < 2 * MIN_FIT_SAMPLES:
+        raise DrogueError(f"{measured.source or 'measured'}: only {int(usable.sum())} samples lie inside the reference "
+                          f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}")  # fmt: skip
+    index = np.nonzero(usable)[0]
+    middle = index[index.size // 2]
+    halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
+    # where the comparison puts the lag and the bias, the effects that are a lag and a bias start
+    lag = float(np.clip(np.mean([comparison.axes[a].lag_s for a in AXES]), -LAG_REACH_S, LAG_REACH_S))
+    starts = {"time_offset": np.array([lag]), "angle_bias": np.array([comparison.axes["pitch"].bias_deg, comparison.axes["yaw"].bias_deg])}
+    tried, not_tried = [], []
+    for name in candidates or list(EFFECTS):
+        if name not in EFFECTS:
+            raise DrogueError(f"--effects: unknown effect {name!r} (choose from {', '.join(EFFECTS)})")
+        reason = context.available(EFFECTS[name])
+        if reason:
+            not_tried.append({"name": name, "reason": reason})
+        else:
+            tried.append(EFFECTS[name])
+    singles = [evaluate([e], context, usable, halves, starts) for e in tried]
+    singles.sort(key=lambda f: (f.heldout_total_deg, f.bic_delta))
+    selected: list[EffectFit] = []
+    current: EffectFit | None = None
+    remaining = list(tried)
+    steps = singles
+    while remaining:
+        best = min(steps, key=lambda f: (f.heldout_total_deg, f.bic_delta))
+        if not _accepted(best):
+            break
+        selected.append(best)
+        current = best
+        remaining = [e for e in remaining if e.name not in best.effects]
+        chosen = [EFFECTS[n] for n in best.effects]
+        step_starts = dict(starts) | {n: np.asarray(best.x)[GapModel(context, chosen).slices[n]] for n in best.effects}
+        steps = [evaluate(chosen + [e], context, usable, halves, step_starts, previous=current) for e in remaining]
+        if not steps:
+            break
+    final_model = GapModel(context, [EFFECTS[n] for n in selected[-1].effects]) if selected else GapModel(context, [])
+    # where the gap lies: the residual once the comparison's bias and lag are taken out
+    residual = {}
+    for axis, values in (("pitch", context.pitch_deg), ("yaw", context.yaw_deg)):
+        a = comparison.axes[axis]
+        aligned = Interpolant(reference.bet_s, reference.axis(axis))(t - a.lag_s) + a.bias_deg
+        residual[axis] = np.where(usable, values - aligned, np.nan)
+    windows = residual_windows(t, residual)
+    covariates = residual_covariates(context, residual)
+    side, evidence = _side(selected, singles, covariates, comparison)
+    diagnosis = Diagnosis(comparison=comparison, samples=int(usable.sum()), windows=windows, covariates=covariates, effects=singles,
+                          not_tried=not_tried, selected=selected, side=side, evidence=evidence, verdict="", warnings=warnings,
+                          noise_deg=max(measurement_noise_deg(context.pitch_deg[usable]), measurement_noise_deg(context.yaw_deg[usable])),
+                          model=final_model, context=context)  # fmt: skip
+    diagnosis.verdict = _verdict(diagnosis)
+    return diagnosis
+
+
+def _side(selected: list[EffectFit], singles: list[EffectFit], covariates: list[Covariate], comparison: Comparison) -> tuple[str, list[str]]:
+    evidence = []
+    for step in selected:
+        removed = 1 - step.heldout_total_deg / max(step.heldout_before_total_deg, 1e-12)
+        evidence.append(f"{step.effects[-1]} ({EFFECTS[step.effects[-1]].side} side) removes {100 * removed:.0f} % of the withheld gap "
+                        f"left before it (BIC {step.bic_delta:+.0f})")  # fmt: skip
+    strongest: dict[str, Covariate] = {}
+    for cv in covariates:
+        if np.isfinite(cv.spearman) and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
+            strongest[cv.name] = cv
+    hints = {"image_radius_px": "toward the frame's edges (the lens)", "angular_rate_deg_s": "with the angular rate (damping or time)",
+             "amplitude_deg": "with the oscillation's amplitude (amplitude-dependent damping)",
+             "drogue_angle_deg": "with the drogue's angle"}  # fmt: skip
+    for name, cv in sorted(strongest.items(), key=lambda kv: -abs(kv[1].spearman)):
+        if abs(cv.spearman) >= 0.4:
+            evidence.append(f"the {cv.axis} residual grows {hints[name]}: rank correlation {cv.spearman:+.2f}")
+    if not selected:
+        return "none", evidence or ["no candidate effect shrinks the withheld gap by 5 % with the information criterion's agreement"]
+    sides = {"measurement" if EFFECTS[s.effects[-1]].side in ("measurement", "kinematic") else "dynamics" for s in selected}
+    return (sides.pop() if len(sides) == 1 else "both"), evidence
+
+
+_ADVICE = {
+    "angle_bias": "offset the reference by the fitted pitch and yaw biases, or look for a flow-angle bias in the capsule's wake",
+    "time_offset": "re-check the film-to-BET sync",
+    "camera_misalignment": "correct the camera's mounting in the calibration by the fitted rotation",
+    "lens_distortion": "recalibrate the lens (k1)",
+    "chute_averaging": "compare per chute: the measured effective drogue does not weigh the chutes evenly",
+    "wake_q_ratio": "scale the drogues' force (wake_q_ratio x CdS; the two cannot be told apart from drogue angles)",
+    "drogue_cds": "scale the drogues' force (CdS x wake_q_ratio; the two cannot be told apart from drogue angles)",
+    "wind": "add the fitted wind to the scenario",
+    "amplitude_dependent_cmq": "revise the capsule's Cm_q table (offset and amplitude dependence)",
+    "legacy_alignment": "turn the two-body model's pull toward the attach-point velocity (the Apollo legacy premise)",
+}
+
+
+def _verdict(d: Diagnosis) -> str:
+    rms = ", ".join(f"{axis} {d.comparison.axes[axis].rms_before_deg:.3g}" for axis in AXES)
+    if not d.selected:
+        return (f"No candidate effect explains the gap (RMS {rms} deg) on withheld data beyond the noise"
+                + (f"; tried {', '.join(e.name for e in d.effects)}" if d.effects else "") + ".")
+    last = d.selected[-1]
+    removed = 1 - last.heldout_total_deg / max(d.selected[0].heldout_before_total_deg, 1e-12)
+    names = " + ".join(last.effects)
+    first = last.effects[0]
+    params = ", ".join(f"{k} {last.params[k]:.4g} ± {last.param_sigmas[k]:.2g}" for k in EFFECTS[first].params)
+    text = (f"The gap (RMS {rms} deg) is on the {d.side} side: {names} removes {100 * removed:.0f} % of it on withheld data "
+            f"({params}); {_ADVICE[first]}")
+    noise = d.noise_deg
+    if last.heldout_total_deg > UNEXPLAINED_FACTOR * noise:
+        text += (f". What remains ({last.heldout_total_deg:.3g} deg on withheld data, against the measurement's noise of about "
+                 f"{noise:.2g} deg) no candidate explains: the reference does not move like the measurement")
+    implausible = [k for e in last.effects for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
+                   if abs(last.params[k] - start) > IMPLAUSIBLE_SCALES * scale]  # fmt: skip
+    if implausible:
+        text += f"; {', '.join(implausible)} {'is' if len(implausible) == 1 else 'are'} implausibly large: read as a symptom, not a value"
+    return text + "."
+
+
+# --- the stage's output edge ------------------------------------------------------------------------
+
+
+def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None:
+    """Store a diagnosis as MCAP (atomically): ``/diagnose/residuals`` (per sample: measured, reference, the
+    residual raw, aligned and after the selected effects), ``/diagnose/corrected_reference``
+    (``drogue.DrogueAngles``: the reference with the selected effects, for Foxglove's plots), metadata
+    ``diagnosis`` and the attachment ``diagnosis.json`` (``drogue diagnose --json``)."""
+    import json
+
+    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
+
+    table = diagnosis.residuals()
+    result = diagnosis.as_dict()
+    with RunWriter(path, provenance_record) as run:
+        run.add_topic("/diagnose/residuals", "drogue.DiagnosisSample", {
+            "title": "drogue.DiagnosisSample", "type": "object", "properties": {k: {"type": "number"} for k in table.columns}})  # fmt: skip
+        run.write_frame("/diagnose/residuals", table)
+        if "pitch_corrected_reference_deg" in table.columns:
+            run.add_topic("/diagnose/corrected_reference", ANGLES_SCHEMA, angles_schema(0))
+            run.write_frame("/diagnose/corrected_reference", pd.DataFrame({
+                "bet_s": table.bet_s, "pitch_deg": table.pitch_corrected_reference_deg, "yaw_deg": table.yaw_corrected_reference_deg}))  # fmt: skip
+        run.add_metadata("diagnosis", {k: v for k, v in result.items() if k in ("verdict", "side", "selected", "axes", "windows")})
+        run.attach("diagnosis.json", json.dumps(jsonable(result), indent=2, allow_nan=False).encode(), "application/json")
+
+
+def describe_window(w: Window) -> str:
+    return f"{w.axis} {format_clock(w.t_start_s)}..{format_clock(w.t_end_s)}: RMS {w.rms_deg:.3g} deg, {w.excess_deg:.3g} deg above the record"

@@ -1,0 +1,345 @@
+"""The candidate effects a diagnosis tries: small parametric changes to the measurement or to the simulation.
+
+Each effect is a named set of parameters (:class:`Effect`); :class:`GapModel` turns any
+set of active effects and their parameter values into the measured angles they predict
+from the reference, so that the diagnosis (:mod:`drogue.analysis.diagnose`) can fit
+them, alone or together, by least squares. The prediction is built in the order the
+world works:
+
+1. dynamics (re-simulate the scenario, from the start matched to the measurement,
+   with ``wake_q_ratio``, ``wind``, ``amplitude_dependent_cmq``, ``drogue_cds`` or
+   ``legacy_alignment`` changed), else the reference series as given;
+2. the clock (``time_offset``: the prediction at ``t - lag``);
+3. the camera (``camera_misalignment``, a rotation of the camera about its own axes;
+   ``lens_distortion``, an error of the radial coefficient k1): each chute's riser
+   direction is taken to the vent, seen by the true camera, and read back through the
+   nominal calibration, as the tracker does (:func:`drogue.angles.ray_to_riser_direction`);
+4. the averaging (``chute_averaging``: the effective drogue as a weighted mean of the
+   chutes' directions instead of the even one);
+5. ``angle_bias``: constant pitch and yaw offsets.
+
+No I/O; everything vectorized over samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.analysis.compare import Interpolant
+from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, ray_to_riser_direction
+from drogue.camera import Camera, pixels_to_camera_rays, project_camera_points
+from drogue.errors import DrogueError
+
+Side = Literal["measurement", "kinematic", "dynamics"]
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One candidate effect.
+
+    Attributes
+    ----------
+    name : str
+    params : tuple of str
+        Parameter names, with their unit in the name (``bias_pitch_deg``).
+    start : tuple of float
+        The values at which the effect does nothing.
+    scale : tuple of float
+        A typical size of each parameter (for the optimizer's steps, and the prior's spread).
+    lower, upper : tuple of float
+        Bounds.
+    side : str
+        "measurement" (the camera, the tracker), "kinematic" (the clock, the averaging) or
+        "dynamics" (the simulation).
+    needs : frozenset of str
+        What it needs to be tried: "camera" (a calibration with its mounting), "chutes"
+        (per-chute angles in the reference), "scenario", "two_body" (a two-body scenario).
+    description : str
+    equivalent : tuple of str
+        Effects it cannot be told apart from on drogue angles (they act through the same
+        product); a diagnosis that names one of them names the group.
+    """
+
+    name: str
+    params: tuple[str, ...]
+    start: tuple[float, ...]
+    scale: tuple[float, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    side: Side
+    needs: frozenset[str]
+    description: str
+    equivalent: tuple[str, ...] = ()
+
+
+#: The library, in a fixed order (it is the order of the tables).
+EFFECTS: dict[str, Effect] = {e.name: e for e in (
+    Effect("angle_bias", ("bias_pitch_deg", "bias_yaw_deg"), (0.0, 0.0), (1.0, 1.0), (-30.0, -30.0), (30.0, 30.0), "measurement",
+           frozenset(), "constant offsets of pitch and yaw (a flow angle in the wake, a reference offset)"),
+    Effect("time_offset", ("lag_s",), (0.0,), (0.02,), (-1.0,), (1.0,), "kinematic", frozenset(),
+           "the measured series' clock lags the reference's by lag_s (both axes alike: a sync error)"),
+    Effect("camera_misalignment", ("rotation_x_deg", "rotation_y_deg", "rotation_z_deg"), (0.0, 0.0, 0.0), (0.5, 0.5, 0.5),
+           (-15.0, -15.0, -15.0), (15.0, 15.0, 15.0), "measurement", frozenset({"camera"}),
+           "the camera rotated about its own axes (x right, y down, z optical) from its calibrated mounting"),
+    Effect("lens_distortion", ("delta_k1",), (0.0,), (0.005,), (-0.2,), (0.2,), "measurement", frozenset({"camera"}),
+           "the lens's radial coefficient k1 is not the calibration's: an error that grows toward the frame's edges"),
+    Effect("chute_averaging", ("first_chute_weight",), (0.5,), (0.1,), (0.0,), (1.0,), "kinematic", frozenset({"chutes"}),
+           "the measured effective drogue weighs the chutes unevenly (one chute's angles, or positions averaged)"),
+    Effect("wake_q_ratio", ("wake_q_ratio",), (1.0,), (0.1,), (0.2,), (2.0,), "dynamics", frozenset({"scenario"}),
+           "the dynamic pressure at the drogues over the capsule's (the capsule's wake)", ("drogue_cds",)),
+    Effect("wind", ("wind_east_m_s", "wind_north_m_s"), (0.0, 0.0), (2.0, 2.0), (-30.0, -30.0), (30.0, 30.0), "dynamics",
+           frozenset({"scenario"}), "a wind, added to the scenario's (magnitude and direction)"),
+    Effect("amplitude_dependent_cmq", ("cmq_offset", "cmq_slope_per_45deg"), (0.0, 0.0), (0.05, 0.05), (-1.0, -1.0), (1.0, 1.0),
+           "dynamics", frozenset({"scenario"}),
+           "the capsule's Cm_q changed by an offset and by a part growing with the total angle of attack"),
+    Effect("drogue_cds", ("cds_factor",), (1.0,), (0.1,), (0.3,), (3.0,), "dynamics", frozenset({"scenario"}),
+           "both drogues' drag area scaled", ("wake_q_ratio",)),
+    Effect("legacy_alignment", ("legacy_alignment",), (0.0,), (0.2,), (0.0,), (1.0,), "dynamics", frozenset({"scenario", "two_body"}),
+           "a two-body model's pull on the capsule turned toward -(attach-point airspeed), the Apollo premise"),
+)}  # fmt: skip
+
+
+@dataclass
+class GapContext:
+    """What the effects act on: the measured samples, the reference, and what the effects need.
+
+    Attributes
+    ----------
+    bet_s : ndarray (N,)
+        The measured samples' BET, seconds of day (finite samples only).
+    pitch_deg, yaw_deg : ndarray (N,)
+        The measured effective drogue's angles there, deg.
+    reference : AngleSeries
+        The series the effects are applied to (dynamics effects replace it by re-simulation).
+    camera : Camera or None
+        The calibration, with its mounting (for the camera effects).
+    attach_points_m : ndarray (C, 3) or None
+        Each chute's attach point in B, m (the vehicle file), in the reference's chute order.
+    trailing_distance_m : ndarray (C,) or None
+    scenario : Scenario or None
+        The scenario, started where the measurement starts (for the dynamics effects).
+    model : str
+        The drogue model the scenario is flown with.
+    """
+
+    bet_s: NDArray[np.float64]
+    pitch_deg: NDArray[np.float64]
+    yaw_deg: NDArray[np.float64]
+    reference: AngleSeries
+    camera: Camera | None = None
+    attach_points_m: NDArray[np.float64] | None = None
+    trailing_distance_m: NDArray[np.float64] | None = None
+    scenario: object | None = None
+    model: str = "legacy"
+    _simulated: dict = field(default_factory=dict, repr=False)
+
+    def available(self, effect: Effect) -> str:
+        """"" if the effect can be tried here, else why not (one sentence)."""
+        if "camera" in effect.needs and (self.camera is None or self.camera.mounting is None):
+            return "needs a calibration with its mounting (--calib)"
+        if "camera" in effect.needs and self.attach_points_m is None:
+            return "needs the vehicle's attach points and trailing distance"
+        if "chutes" in effect.needs and len(self.reference.chute_names) < 2:
+            return "needs per-chute angles in the reference"
+        if "scenario" in effect.needs and self.scenario is None:
+            return "needs a scenario to re-simulate (--scenario)"
+        if "two_body" in effect.needs and self.model != "two_body":
+            return "applies to a two-body reference (--model two_body)"
+        return ""
+
+
+class GapModel:
+    """The measured angles a set of active effects predicts from the reference.
+
+    Parameters
+    ----------
+    context : GapContext
+    effects : list of Effect
+        The active effects; their parameters are concatenated, in this order, into the
+        vector :meth:`predict` takes.
+    """
+
+    def __init__(self, context: GapContext, effects: list[Effect]):
+        self.context = context
+        self.effects = list(effects)
+        self.names = [e.name for e in self.effects]
+        self.slices: dict[str, slice] = {}
+        k = 0
+        for e in self.effects:
+            self.slices[e.name] = slice(k, k + len(e.params))
+            k += len(e.params)
+        self.size = k
+        self._base_cache: dict = {}
+        self._spline_cache: dict = {}
+
+    def start(self) -> NDArray[np.float64]:
+        return np.concatenate([np.asarray(e.start, float) for e in self.effects]) if self.effects else np.empty(0)
+
+    def scale(self) -> NDArray[np.float64]:
+        return np.concatenate([np.asarray(e.scale, float) for e in self.effects]) if self.effects else np.empty(0)
+
+    def bounds(self) -> tuple[NDArray, NDArray]:
+        if not self.effects:
+            return np.empty(0), np.empty(0)
+        return (np.concatenate([np.asarray(e.lower, float) for e in self.effects]),
+                np.concatenate([np.asarray(e.upper, float) for e in self.effects]))  # fmt: skip
+
+    def params_of(self, x: NDArray, name: str) -> NDArray[np.float64] | None:
+        return None if name not in self.slices else np.asarray(x[self.slices[name]], float)
+
+    # --- the prediction, stage by stage ------------------------------------------------------
+
+    def _base(self, x: NDArray) -> AngleSeries:
+        """The reference, or the scenario re-simulated with the active dynamics effects."""
+        dynamics = [e for e in self.effects if e.side == "dynamics"]
+        if not dynamics:
+            return self.context.reference
+        key = tuple(float(v) for e in dynamics for v in x[self.slices[e.name]])
+        cached = self._base_cache.get(key)
+        if cached is None:
+            from drogue.simulate import simulate
+
+            scenario = changed_scenario(self.context.scenario, {e.name: x[self.slices[e.name]] for e in dynamics})
+            cached = simulate(scenario, self.context.model).series()
+            if len(self._base_cache) > 256:
+                self._base_cache.clear()
+            self._base_cache[key] = cached
+        return cached
+
+    def _interpolants(self, base: AngleSeries) -> tuple[list[Interpolant], list[Interpolant]]:
+        """Per chute (or the effective drogue alone) pitch and yaw interpolants of a base series, built once."""
+        key = id(base)
+        found = self._spline_cache.get(key)
+        if found is None or found[0] is not base:
+            if base.chute_names:
+                pitch = [Interpolant(base.bet_s, base.pitch_deg[k]) for k in range(len(base.chute_names))]
+                yaw = [Interpolant(base.bet_s, base.yaw_deg[k]) for k in range(len(base.chute_names))]
+            else:
+                pitch, yaw = [Interpolant(base.bet_s, base.effective_pitch_deg)], [Interpolant(base.bet_s, base.effective_yaw_deg)]
+            if len(self._spline_cache) > 256:
+                self._spline_cache.clear()
+            found = self._spline_cache[key] = (base, pitch, yaw)
+        return found[1], found[2]
+
+    def predict(self, x: NDArray, at: NDArray | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Predicted effective pitch and yaw (deg) at the measured samples (or at ``at``), NaN where the reference has none.
+
+        Raises
+        ------
+        DrogueError
+            A re-simulation that diverges (the caller treats it as a bad trial).
+        """
+        c = self.context
+        t = c.bet_s if at is None else np.asarray(at, float)
+        base = self._base(x)
+        lag = self.params_of(x, "time_offset")
+        when = t - (lag[0] if lag is not None else 0.0)
+        pitch_at, yaw_at = self._interpolants(base)
+        pitch = np.array([f(when) for f in pitch_at])
+        yaw = np.array([f(when) for f in yaw_at])
+        if base.chute_names:
+            attach, trail = c.attach_points_m, c.trailing_distance_m
+        else:  # a table of the effective drogue: one pseudo-chute at the mean attach point
+            attach = None if c.attach_points_m is None else c.attach_points_m.mean(axis=0, keepdims=True)
+            trail = None if c.trailing_distance_m is None else np.array([c.trailing_distance_m.mean()])
+        directions = angles_to_direction(pitch, yaw)  # (C, N, 3)
+        rotation = self.params_of(x, "camera_misalignment")
+        delta_k1 = self.params_of(x, "lens_distortion")
+        if rotation is not None or delta_k1 is not None:
+            directions = np.stack([seen_through_camera(directions[k], attach[k], float(trail[k]), c.camera, rotation, delta_k1)
+                                   for k in range(directions.shape[0])])  # fmt: skip
+        weight = self.params_of(x, "chute_averaging")
+        if directions.shape[0] == 1:
+            mean = directions[0]
+        elif weight is not None:
+            w = float(weight[0])
+            others = (1.0 - w) / (directions.shape[0] - 1)
+            mean = w * directions[0] + others * directions[1:].sum(axis=0)
+        else:
+            mean = directions.mean(axis=0)
+        with np.errstate(invalid="ignore"):
+            mean = mean / np.linalg.norm(mean, axis=-1, keepdims=True)
+        p, y = direction_to_angles(mean)
+        bias = self.params_of(x, "angle_bias")
+        if bias is not None:
+            p, y = p + bias[0], y + bias[1]
+        return p, y
+
+
+def seen_through_camera(direction_b: NDArray, attach_m: NDArray, trailing_m: float, camera: Camera,
+                        rotation_deg: NDArray | None, delta_k1: NDArray | None) -> NDArray[np.float64]:  # fmt: skip
+    """Riser directions as a tracker reads them through the nominal calibration when the true camera is
+    rotated about its own axes by ``rotation_deg`` (a rotation vector, the film generator's convention:
+    ``R_true = R_nominal @ Rodrigues(rotation)``) and its lens has k1 + ``delta_k1``.
+
+    Parameters
+    ----------
+    direction_b : ndarray (N, 3)
+        True unit riser directions in B.
+    attach_m : ndarray (3,)
+    trailing_m : float
+    camera : Camera
+        The nominal calibration (with its mounting).
+
+    Returns
+    -------
+    ndarray (N, 3)
+        The riser directions the tracker reports (NaN where the vent leaves the camera's view).
+    """
+    import cv2
+
+    mounting = camera.require_mounting()
+    R = mounting.rotation
+    c = np.asarray(mounting.position_m, float)
+    vent = attach_m + trailing_m * direction_b
+    ray_c = (vent - c) @ R  # R^T (vent - c), row-wise: the ray in the nominal camera frame
+    if rotation_deg is not None:
+        turn, _ = cv2.Rodrigues(np.radians(np.asarray(rotation_deg, float)))
+        ray_c = ray_c @ turn  # in the true camera's frame: turn^T r
+    if delta_k1 is not None and float(delta_k1[0]) != 0.0:
+        true_lens = replace(camera, k1=camera.k1 + float(delta_k1[0]))
+        with np.errstate(invalid="ignore"):
+            pixels = project_camera_points(true_lens, ray_c)
+            ray_c = pixels_to_camera_rays(camera, pixels)
+    ray_b = ray_c @ R.T
+    return ray_to_riser_direction(c, ray_b, attach_m, trailing_m)
+
+
+def changed_scenario(scenario, changes: dict[str, NDArray]):
+    """The scenario with the dynamics effects' parameter values applied (a copy; validated values only)."""
+    if scenario is None:
+        raise DrogueError("a dynamics effect needs a scenario to re-simulate")
+    chutes = list(scenario.chutes)
+    aero = scenario.aero
+    wind = scenario.wind_m_s
+    for name, x in changes.items():
+        x = np.asarray(x, float)
+        if name == "wake_q_ratio":
+            chutes = [replace(ch, wake_q_ratio=float(x[0])) for ch in chutes]
+        elif name == "drogue_cds":
+            chutes = [replace(ch, cds_m2=ch.cds_m2 * float(x[0])) for ch in chutes]
+        elif name == "legacy_alignment":
+            chutes = [replace(ch, legacy_alignment=float(x[0])) for ch in chutes]
+        elif name == "wind":
+            wind = np.asarray(wind, float) + np.array([x[0], x[1], 0.0])
+        elif name == "amplitude_dependent_cmq":
+            aoa = np.asarray(aero.total_aoa_deg, float)
+            aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)
+        else:
+            raise ValueError(f"{name} is not a dynamics effect")
+    return replace(scenario, chutes=tuple(chutes), aero=aero, wind_m_s=wind)
+
+
+def effect_names() -> list[str]:
+    """Every candidate's name, in the library's order."""
+    return list(EFFECTS)
+
+
+def relative_size(effect: Effect, x: NDArray) -> float:
+    """How far the parameters are from doing nothing, in units of their typical size (for messages)."""
+    return float(math.sqrt(np.sum(((np.asarray(x, float) - effect.start) / effect.scale) ** 2)))
