@@ -33,14 +33,14 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, coloured_covariance, compare
-from drogue.analysis.effects import EFFECTS, Effect, GapContext, GapModel
+from drogue.analysis.effects import EFFECTS, START, Effect, GapContext, GapModel
 from drogue.angles import AngleSeries, angles_to_direction
 from drogue.errors import DrogueError, StageOrderError
 from drogue.simulate.match import measurement_noise_deg
 from drogue.timebase import format_clock
 
 #: The least fraction of the withheld gap an effect must remove to be selected.
-MIN_HELDOUT_GAIN = 0.05
+MIN_HELDOUT_GAIN = 0.10
 
 #: The time-offset effect is searched within +-this, s, and the samples the reference does not cover this far
 #: either side are left out of every fit (so that every trial lag sees the same samples).
@@ -361,24 +361,31 @@ class _Fitter:
         r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick]])
         return np.where(np.isfinite(r), r, 1e3)
 
-    def fit(self, pick: NDArray, x0: NDArray | None = None):
+    def fit(self, pick: NDArray, x0: NDArray | None = None, evaluations: int | None = None, free: NDArray | None = None):
         """Least squares on the samples ``pick``, in units of each parameter's typical size (so one finite-difference
-        step serves a lag in seconds and a wind in m/s alike). Returns the parameters and scipy's result (its
-        Jacobian in the parameters' own units)."""
+        step serves a lag in seconds and a wind in m/s alike), over the ``free`` parameters (default all; the
+        others held at ``x0``). Returns the parameters and scipy's result (its Jacobian in the parameters' own units)."""
         from scipy.optimize import least_squares
 
         start = self.x0 if x0 is None else x0
         if self.model.size == 0:
             return start, None
+        free = np.ones(self.model.size, dtype=bool) if free is None else free
         low, high = self.model.bounds()
         origin, scale = self.model.start(), self.model.scale()
         z_low, z_high = (low - origin) / scale, (high - origin) / scale
         # a start on a bound (a legacy alignment of 0) freezes the trust-region method's scaling there: start a hair inside
-        z0 = np.clip((np.clip(start, low, high) - origin) / scale, z_low + 0.01, z_high - 0.01)
-        fit = least_squares(lambda z: self.residual(origin + scale * z, pick), z0, bounds=(z_low, z_high),
-                            diff_step=1e-6, max_nfev=100 * self.model.size)  # fmt: skip
-        fit.jac = fit.jac / scale  # d residual / d parameter
-        return origin + scale * fit.x, fit
+        z_start = np.clip((np.clip(start, low, high) - origin) / scale, z_low + 0.01, z_high - 0.01)
+
+        def full(zf: NDArray) -> NDArray:
+            z = z_start.copy()
+            z[free] = zf
+            return origin + scale * z
+
+        fit = least_squares(lambda zf: self.residual(full(zf), pick), z_start[free], bounds=(z_low[free], z_high[free]),
+                            diff_step=1e-6, max_nfev=evaluations or 100 * int(free.sum()))  # fmt: skip
+        fit.jac = fit.jac / scale[free]  # d residual / d parameter
+        return full(fit.x), fit
 
 
 def _axis_rms(measured: NDArray, predicted: tuple[NDArray, NDArray], pick: NDArray) -> dict[str, float]:
@@ -392,38 +399,52 @@ def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple
 
 
 def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], starts: dict[str, NDArray],
-             previous: EffectFit | None = None) -> EffectFit:  # fmt: skip
+             previous: EffectFit | None = None, conditional: bool = False) -> EffectFit:  # fmt: skip
     """Fit a set of effects in-sample and on withheld halves; compare with ``previous`` (the set without the
-    last effect) or with the reference alone."""
+    last effect) or with the reference alone.
+
+    ``conditional`` (a stepwise step after the first): the effects ``previous`` had are held at its fit and only
+    the new ones are fitted, in-sample and on each half, so the step is judged by what the new effect adds: its
+    withheld residual against ``previous``'s residual on the same samples. Otherwise every parameter is fitted
+    on each half afresh (from the whole record's fit).
+    """
     model = GapModel(context, effects)
     measured = np.stack([context.pitch_deg, context.yaw_deg])
     fitter = _Fitter(model, measured, starts)
-    x_all, fit = fitter.fit(usable)
+    free = np.ones(model.size, dtype=bool)
+    if conditional and previous is not None:
+        for n in previous.effects:
+            free[model.slices[n]] = False
+    x_all, fit = fitter.fit(usable, free=free)
     predicted = model.predict(x_all)
     base = GapModel(context, []).predict(np.empty(0))
     heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
     for train, test in (halves, halves[::-1]):
-        x_half, _ = fitter.fit(train, x_all)
+        # each half refitted from the whole record's fit: a few steps, unless the half really wants elsewhere
+        x_half, _ = fitter.fit(train, x_all, evaluations=8 * (int(free.sum()) + 1), free=free)
         p, y = model.predict(x_half)
         heldout[0][test], heldout[1][test] = p[test], y[test]
     withheld = halves[0] | halves[1]
     rms_after = _axis_rms(measured, predicted, usable)
     heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
     rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
-    heldout_before = previous.heldout_rms_after_deg if previous is not None else _axis_rms(measured, base, withheld)
+    if previous is None:
+        heldout_before = _axis_rms(measured, base, withheld)
+    else:  # a step held to what came before: its residual there, on the same samples; else its own withheld score
+        heldout_before = previous.rms_after_deg if conditional else previous.heldout_rms_after_deg
     pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
     e = np.concatenate([pitch_error, yaw_error])
     n = e.size
     n_eff = _ar1_effective(pitch_error) + _ar1_effective(yaw_error)  # the residual's own correlation, per axis
     rss = float(np.sum(e * e))
     rss0 = n * float(np.mean([v * v for v in rms_before.values()]))
-    k_new = model.size - (sum(len(EFFECTS[name].params) for name in previous.effects) if previous is not None else 0)
+    k_new = model.size - (sum(len(_effect(name).params) for name in previous.effects) if previous is not None else 0)
     aic, bic = _information(rss, rss0, n, n_eff, k_new)
     names = [p for eff in effects for p in eff.params]
     sigmas = np.full(model.size, np.nan)
-    if fit is not None and fit.jac is not None and n > model.size:
+    if fit is not None and fit.jac is not None and n > int(free.sum()):
         with np.errstate(invalid="ignore"):
-            sigmas = np.sqrt(np.clip(np.diag(coloured_covariance(np.asarray(fit.jac, float), fit.fun)), 0, None))
+            sigmas[free] = np.sqrt(np.clip(np.diag(coloured_covariance(np.asarray(fit.jac, float), fit.fun)), 0, None))
     return EffectFit(
         name=effects[-1].name if effects else "reference", effects=tuple(e.name for e in effects),
         params={name: float(v) for name, v in zip(names, x_all)}, param_sigmas={name: float(v) for name, v in zip(names, sigmas)},
@@ -431,6 +452,21 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
         aic_delta=float(aic), bic_delta=float(bic), side=effects[-1].side if effects else "", samples=int(usable.sum()),
         x=tuple(float(v) for v in x_all),
     )  # fmt: skip
+
+
+def _ranked(fits: list[EffectFit]) -> list[EffectFit]:
+    """Best on withheld data first; effects that cannot be told apart (their fits agree to 1e-4) in the library's order."""
+    order = list(EFFECTS)
+    return sorted(fits, key=lambda f: (round(math.log(max(f.heldout_total_deg, 1e-12)), 4), order.index(f.effects[-1]), f.bic_delta))
+
+
+def _effect(name: str) -> Effect:
+    return START if name == "start" else EFFECTS[name]
+
+
+def named(effects: tuple[str, ...]) -> list[str]:
+    """A fit's effects without the refitted start (which goes with every dynamics effect)."""
+    return [n for n in effects if n != "start"]
 
 
 def _accepted(step: EffectFit) -> bool:
@@ -515,25 +551,34 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
             not_tried.append({"name": name, "reason": reason})
         else:
             tried.append(EFFECTS[name])
-    singles = [evaluate([e], context, usable, halves, starts) for e in tried]
-    singles.sort(key=lambda f: (f.heldout_total_deg, f.bic_delta))
+    # a dynamics effect changes the start that best matches the measurement: every dynamics fit refits the start too,
+    # and is judged against the start refitted alone (else it would take the credit for a better start)
+    restarted = evaluate([START], context, usable, halves, starts) if any(e.side == "dynamics" for e in tried) else None
+    if restarted is not None:  # the dynamics fits start from the refitted start
+        starts = starts | {"start": np.asarray(restarted.x)}
+
+    def trial(chosen: list[Effect], effect: Effect, previous: EffectFit | None, step_starts: dict) -> EffectFit:
+        if previous is None:  # a candidate alone: a dynamics one with the start refitted, against the start refitted alone
+            if effect.side == "dynamics":
+                return evaluate([START, effect], context, usable, halves, step_starts, previous=restarted)
+            return evaluate([effect], context, usable, halves, step_starts)
+        added = [START, effect] if effect.side == "dynamics" and START not in chosen else [effect]
+        return evaluate(chosen + added, context, usable, halves, step_starts, previous=previous, conditional=True)
+
+    singles = _ranked([trial([], e, None, starts) for e in tried])
     selected: list[EffectFit] = []
-    current: EffectFit | None = None
     remaining = list(tried)
     steps = singles
-    while remaining:
-        best = min(steps, key=lambda f: (f.heldout_total_deg, f.bic_delta))
+    while remaining and steps:
+        best = _ranked(steps)[0]
         if not _accepted(best):
             break
         selected.append(best)
-        current = best
-        remaining = [e for e in remaining if e.name not in best.effects]
-        chosen = [EFFECTS[n] for n in best.effects]
+        remaining = [e for e in remaining if e.name not in best.effects and not set(e.equivalent) & set(best.effects)]
+        chosen = [_effect(n) for n in best.effects]
         step_starts = dict(starts) | {n: np.asarray(best.x)[GapModel(context, chosen).slices[n]] for n in best.effects}
-        steps = [evaluate(chosen + [e], context, usable, halves, step_starts, previous=current) for e in remaining]
-        if not steps:
-            break
-    final_model = GapModel(context, [EFFECTS[n] for n in selected[-1].effects]) if selected else GapModel(context, [])
+        steps = [trial(chosen, e, best, step_starts) for e in remaining]
+    final_model = GapModel(context, [_effect(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     # where the gap lies: the residual once the comparison's bias and lag are taken out
     residual = {}
     for axis, values in (("pitch", context.pitch_deg), ("yaw", context.yaw_deg)):
@@ -568,7 +613,8 @@ def _side(selected: list[EffectFit], singles: list[EffectFit], covariates: list[
         if abs(cv.spearman) >= 0.4:
             evidence.append(f"the {cv.axis} residual grows {hints[name]}: rank correlation {cv.spearman:+.2f}")
     if not selected:
-        return "none", evidence or ["no candidate effect shrinks the withheld gap by 5 % with the information criterion's agreement"]
+        return "none", evidence or [f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % with the "
+                                    "information criterion's agreement"]
     sides = {"measurement" if EFFECTS[s.effects[-1]].side in ("measurement", "kinematic") else "dynamics" for s in selected}
     return (sides.pop() if len(sides) == 1 else "both"), evidence
 
@@ -594,8 +640,8 @@ def _verdict(d: Diagnosis) -> str:
                 + (f"; tried {', '.join(e.name for e in d.effects)}" if d.effects else "") + ".")
     last = d.selected[-1]
     removed = 1 - last.heldout_total_deg / max(d.selected[0].heldout_before_total_deg, 1e-12)
-    names = " + ".join(last.effects)
-    first = last.effects[0]
+    names = " + ".join(named(last.effects))
+    first = named(last.effects)[0]
     params = ", ".join(f"{k} {last.params[k]:.4g} ± {last.param_sigmas[k]:.2g}" for k in EFFECTS[first].params)
     text = (f"The gap (RMS {rms} deg) is on the {d.side} side: {names} removes {100 * removed:.0f} % of it on withheld data "
             f"({params}); {_ADVICE[first]}")
@@ -603,7 +649,7 @@ def _verdict(d: Diagnosis) -> str:
     if last.heldout_total_deg > UNEXPLAINED_FACTOR * noise:
         text += (f". What remains ({last.heldout_total_deg:.3g} deg on withheld data, against the measurement's noise of about "
                  f"{noise:.2g} deg) no candidate explains: the reference does not move like the measurement")
-    implausible = [k for e in last.effects for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
+    implausible = [k for e in named(last.effects) for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
                    if abs(last.params[k] - start) > IMPLAUSIBLE_SCALES * scale]  # fmt: skip
     if implausible:
         text += f"; {', '.join(implausible)} {'is' if len(implausible) == 1 else 'are'} implausibly large: read as a symptom, not a value"

@@ -103,6 +103,13 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            "a two-body model's pull on the capsule turned toward -(attach-point airspeed), the Apollo premise"),
 )}  # fmt: skip
 
+#: Not a candidate: the start refitted along with every dynamics effect (a change of the dynamics changes the start that best
+#: matches the measurement), and alone as the dynamics effects' baseline. Offsets from the scenario's start.
+START = Effect("start", ("start_pitch_deg", "start_yaw_deg", "start_q_deg_s", "start_r_deg_s", "start_roll_deg", "start_p_deg_s"),
+               (0.0,) * 6, (0.5, 0.5, 5.0, 5.0, 5.0, 5.0), (-20.0, -20.0, -200.0, -200.0, -360.0, -200.0),
+               (20.0, 20.0, 200.0, 200.0, 360.0, 200.0), "dynamics", frozenset({"scenario"}),
+               "the start refitted: the attitude (drogue pitch and yaw, roll) and the body rates at the first measured BET")  # fmt: skip
+
 
 @dataclass
 class GapContext:
@@ -330,6 +337,11 @@ def changed_scenario(scenario, changes: dict[str, NDArray]):
         elif name == "amplitude_dependent_cmq":
             aoa = np.asarray(aero.total_aoa_deg, float)
             aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)
+        elif name == "start":
+            rates = np.asarray(scenario.body_rates_rad_s, float) + np.radians([x[5], x[2], x[3]])
+            scenario = replace(scenario, drogue_pitch_deg=float(np.clip(scenario.drogue_pitch_deg + x[0], -89, 89)),
+                               drogue_yaw_deg=float(np.clip(scenario.drogue_yaw_deg + x[1], -89, 89)), roll_deg=scenario.roll_deg + x[4],
+                               body_rates_rad_s=rates)  # fmt: skip
         else:
             raise ValueError(f"{name} is not a dynamics effect")
     return replace(scenario, chutes=tuple(chutes), aero=aero, wind_m_s=wind)

@@ -354,6 +354,7 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
 
 def _add_diagnosis(report: Report, diagnosis) -> None:
     """The diagnosis section: its verdict and evidence first, the gap map, the overlay, the effects and windows."""
+    from drogue.analysis.diagnose import MIN_HELDOUT_GAIN, named
     from drogue.analysis.figures import correction_overlay, gap_map
 
     report.diagnosis = [diagnosis.verdict] + diagnosis.evidence
@@ -368,7 +369,7 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
     label = ""
     if "pitch_corrected_reference_deg" in table.columns:
         corrected = (table.pitch_corrected_reference_deg.to_numpy(), table.yaw_corrected_reference_deg.to_numpy())
-        label = " + ".join(diagnosis.selected[-1].effects)
+        label = " + ".join(named(diagnosis.selected[-1].effects))
     report.figures.append(ReportFigure("diagnosis_overlay", "Before and after the selected effects",
                                        "Measured, the reference, and the reference with the selected effects added (as fitted on the "
                                        "whole record); the residuals beneath.",
@@ -389,7 +390,8 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
     steps = [{"step": k + 1, "effect": s.effects[-1], "heldout_before_deg": s.heldout_before_total_deg, "heldout_after_deg": s.heldout_total_deg,
               "bic_delta": s.bic_delta, **s.params} for k, s in enumerate(diagnosis.selected)]  # fmt: skip
     report.tables.append(ReportTable("selected", "Effects selected, in the order added", pd.DataFrame(steps),
-                                     "Added while each shrank the withheld gap by at least 5 % with the BIC's agreement; the "
+                                     f"Added while each shrank the withheld gap by at least {100 * MIN_HELDOUT_GAIN:.0f} % with the "
+                                     "BIC's agreement; the "
                                      "parameters of the last row are the whole set's."))  # fmt: skip
     if diagnosis.windows:
         report.tables.append(ReportTable("windows", "Where in time the gap concentrates", pd.DataFrame([{
