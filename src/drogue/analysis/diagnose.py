@@ -454,6 +454,57 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     )  # fmt: skip
 
 
+def _stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run) -> list[EffectFit]:
+    """Forward selection: add the best candidate while its step is accepted (:func:`_accepted`)."""
+    selected: list[EffectFit] = []
+    remaining = list(tried)
+    steps = singles
+    while remaining and steps:
+        best = _ranked(steps)[0]
+        if not _accepted(best):
+            break
+        selected.append(best)
+        remaining = [e for e in remaining if e.name not in best.effects and not set(e.equivalent) & set(best.effects)]
+        chosen = [_effect(n) for n in best.effects]
+        step_starts = dict(starts) | {n: np.asarray(best.x)[GapModel(context, chosen).slices[n]] for n in best.effects}
+        steps = run([trial(chosen, e, best, step_starts) for e in remaining])
+    return selected
+
+
+class _Evaluator:
+    """Runs :func:`evaluate` on a list of argument tuples: the dynamics ones in ``jobs`` processes, the rest here."""
+
+    def __init__(self, jobs: int):
+        self.jobs = jobs
+        self.pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+    def __call__(self, calls: list[tuple]) -> list[EffectFit]:
+        heavy = [k for k, call in enumerate(calls) if any(e.side == "dynamics" for e in call[0])]
+        out: list[EffectFit | None] = [None] * len(calls)
+        if self.jobs > 1 and len(heavy) > 1:
+            import concurrent.futures as cf
+            import multiprocessing as mp
+
+            if self.pool is None:
+                self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"))
+            futures = {k: self.pool.submit(evaluate, *calls[k]) for k in heavy}
+            for k, call in enumerate(calls):
+                if k not in futures:
+                    out[k] = evaluate(*call)
+            for k, future in futures.items():
+                out[k] = future.result()
+        else:
+            out = [evaluate(*call) for call in calls]
+        return out
+
+
 def _ranked(fits: list[EffectFit]) -> list[EffectFit]:
     """Best on withheld data first; effects that cannot be told apart (their fits agree to 1e-4) in the library's order."""
     order = list(EFFECTS)
@@ -479,7 +530,7 @@ def _accepted(step: EffectFit) -> bool:
 
 
 def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle=None, scenario=None, model: str = "legacy",
-             candidates: list[str] | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S) -> Diagnosis:  # fmt: skip
+             candidates: list[str] | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S, jobs: int = 1) -> Diagnosis:  # fmt: skip
     """Diagnose the gap between ``measured`` and ``reference``.
 
     Parameters
@@ -498,6 +549,9 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
         The effects to try (default: every one the inputs allow).
     max_lag_s : float
         The comparison's lag search range, s.
+    jobs : int
+        Processes the dynamics candidates are fitted in (each re-simulates the scenario a few hundred
+        times); the measurement candidates take milliseconds and stay in this one.
 
     Returns
     -------
@@ -557,27 +611,18 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     if restarted is not None:  # the dynamics fits start from the refitted start
         starts = starts | {"start": np.asarray(restarted.x)}
 
-    def trial(chosen: list[Effect], effect: Effect, previous: EffectFit | None, step_starts: dict) -> EffectFit:
+    def trial(chosen: list[Effect], effect: Effect, previous: EffectFit | None, step_starts: dict) -> tuple:
+        """The arguments of :func:`evaluate` for a candidate alone or added to the chosen set."""
         if previous is None:  # a candidate alone: a dynamics one with the start refitted, against the start refitted alone
             if effect.side == "dynamics":
-                return evaluate([START, effect], context, usable, halves, step_starts, previous=restarted)
-            return evaluate([effect], context, usable, halves, step_starts)
+                return [START, effect], context, usable, halves, step_starts, restarted, False
+            return [effect], context, usable, halves, step_starts, None, False
         added = [START, effect] if effect.side == "dynamics" and START not in chosen else [effect]
-        return evaluate(chosen + added, context, usable, halves, step_starts, previous=previous, conditional=True)
+        return chosen + added, context, usable, halves, step_starts, previous, True
 
-    singles = _ranked([trial([], e, None, starts) for e in tried])
-    selected: list[EffectFit] = []
-    remaining = list(tried)
-    steps = singles
-    while remaining and steps:
-        best = _ranked(steps)[0]
-        if not _accepted(best):
-            break
-        selected.append(best)
-        remaining = [e for e in remaining if e.name not in best.effects and not set(e.equivalent) & set(best.effects)]
-        chosen = [_effect(n) for n in best.effects]
-        step_starts = dict(starts) | {n: np.asarray(best.x)[GapModel(context, chosen).slices[n]] for n in best.effects}
-        steps = [trial(chosen, e, best, step_starts) for e in remaining]
+    with _Evaluator(jobs) as run:
+        singles = _ranked(run([trial([], e, None, starts) for e in tried]))
+        selected = _stepwise(singles, tried, trial, context, starts, run)
     final_model = GapModel(context, [_effect(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     # where the gap lies: the residual once the comparison's bias and lag are taken out
     residual = {}

@@ -154,7 +154,7 @@ def _diagnosis_tables(result: dict) -> list[Table]:
 
 
 @cli.command("diagnose")
-@click.option("--measured", "measured_path", required=True, type=click.Path(path_type=Path),
+@click.option("--measured", "measured_path", type=click.Path(path_type=Path), default=None,
               help="Run file or interchange CSV: the measurement (a tracked run).")  # fmt: skip
 @click.option("--reference", "reference_path", type=click.Path(path_type=Path), default=None,
               help="Run file or interchange CSV: the simulation (or any series) it is compared with [default: the --scenario "
@@ -170,10 +170,16 @@ def _diagnosis_tables(result: dict) -> list[Table]:
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None, help="Store the residuals, the corrections and the result as MCAP.")
 @click.option("--report", "report_dir", type=click.Path(path_type=Path), default=None,
               help="Write the report of the measured run with the diagnosis section into this folder.")  # fmt: skip
+@click.option("--jobs", type=int, default=2, show_default=True, help="Processes for the dynamics candidates (or the benchmark's cases).")
+@click.option("--benchmark", is_flag=True, help="Instead: prove the diagnosis blind on drawn cases with hidden effects.")
+@click.option("--cases", type=int, default=28, show_default=True, help="--benchmark: how many cases.")
+@click.option("--seed", type=int, default=1, show_default=True, help="--benchmark: the cases' seed.")
+@click.option("--film-cases", type=int, default=4, show_default=True,
+              help="--benchmark: of them, how many go through a rendered film and `track`.")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def diagnose_command(measured_path: Path, reference_path: Path | None, scenario: str | None, model: str, calib_file: Path | None,
-                     vehicle_file: Path | None, effect_names: str | None, out: Path | None, report_dir: Path | None,
-                     as_json: bool) -> None:  # fmt: skip
+def diagnose_command(measured_path: Path | None, reference_path: Path | None, scenario: str | None, model: str, calib_file: Path | None,
+                     vehicle_file: Path | None, effect_names: str | None, out: Path | None, report_dir: Path | None, jobs: int,
+                     benchmark: bool, cases: int, seed: int, film_cases: int, as_json: bool) -> None:  # fmt: skip
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import tempfile
     import time
@@ -183,6 +189,12 @@ def diagnose_command(measured_path: Path, reference_path: Path | None, scenario:
     from drogue.errors import DrogueError
     from drogue.runfile import provenance, read_angle_series
     from drogue.vehicle import load_vehicle
+
+    if benchmark:
+        _diagnose_benchmark(cases, seed, film_cases, jobs, as_json)
+        return
+    if measured_path is None:
+        raise DrogueError("give the measurement to diagnose: --measured FILE (or --benchmark)")
 
     if reference_path is None and scenario is None:
         raise DrogueError("give the reference to diagnose against: --reference FILE, or --scenario S to fly it from the measured start")
@@ -205,7 +217,8 @@ def diagnose_command(measured_path: Path, reference_path: Path | None, scenario:
     reference = read_angle_series(reference_path) if reference_path else simulate(matched, model).series(f"{scenario} {model} (matched)")
     candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
     with console.status("diagnosing") if not as_json else _nothing():
-        diagnosis = diagnose(measured, reference, camera=camera, vehicle=vehicle, scenario=matched, model=model, candidates=candidates)
+        diagnosis = diagnose(measured, reference, camera=camera, vehicle=vehicle, scenario=matched, model=model, candidates=candidates,
+                             jobs=jobs)  # fmt: skip
     result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
     if out is not None:
         write_diagnosis(out, diagnosis, provenance(inputs=inputs))
@@ -231,3 +244,40 @@ def diagnose_command(measured_path: Path, reference_path: Path | None, scenario:
         console.print(f"wrote {out}")
     if written:
         console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")
+
+
+def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, as_json: bool) -> None:
+    """``drogue diagnose --benchmark``: the cases with their progress, then the score."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from drogue.analysis.benchmark import run_benchmark
+
+    with Progress(TextColumn("diagnosing blind cases"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[last]}"),
+                  console=Console(stderr=True), disable=as_json) as bar:  # fmt: skip
+        task = bar.add_task("cases", total=cases, last="")
+
+        def progress(done: int, total: int, case) -> None:
+            hidden = "+".join(case.hidden) or "none"
+            bar.update(task, completed=done, last=f"case {case.index}: {hidden} -> {'+'.join(case.selected) or 'none'}")
+
+        done, result = run_benchmark(cases, seed, film_cases, jobs=jobs, progress=progress)
+    result["case_list"] = [c.as_dict() for c in done]
+    if as_json:
+        print_json(result)
+        return
+    table = Table("figure", "value", title=f"diagnosis benchmark: {cases} cases (seed {seed}), {result['film_cases']} through a film")
+    for key in ("identification_accuracy", "identification_accuracy_equivalent", "false_selection_rate", "two_effects_both_found",
+                "params_within_15_percent", "param_relative_error_median", "shrink_median"):  # fmt: skip
+        table.add_row(key, _number(result[key], 3) if result[key] is not None else "-")
+    for key, value in result["seconds_per_diagnosis"].items():
+        table.add_row(f"seconds per diagnosis, {key.removesuffix('_s').replace('_', ' ')}",
+                      "-" if value is None else f"median {value['median']:.1f}, max {value['max']:.1f}")  # fmt: skip
+    console.print(table)
+    per = Table("hidden effect", "cases", "first choice right", "right or equivalent", "params within 15 %", title="per effect")
+    for name, row in result["per_effect"].items():
+        per.add_row(name, str(row["cases"]), str(row["first_choice_right"]), str(row["first_choice_right_or_equivalent"]),
+                    _number(row["params_within_15_percent"], 2) if row["params_within_15_percent"] is not None else "-")  # fmt: skip
+    console.print(per)
+    for error in result["errors"]:
+        console.print(f"case {error['case']} failed: {error['error']}")

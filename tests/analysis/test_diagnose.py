@@ -1,0 +1,164 @@
+"""The diagnosis, on measurements whose hidden effect is known (and held from it)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from drogue.analysis.diagnose import diagnose
+from drogue.analysis.effects import EFFECTS, GapContext, GapModel, changed_scenario
+from drogue.angles import AngleSeries
+from drogue.cli import cli
+from drogue.errors import DrogueError
+from drogue.runfile import read_run
+from drogue.scenario import load_scenario
+from drogue.simulate import simulate
+
+FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
+
+
+@pytest.fixture(scope="module")
+def flight():
+    """The nominal PA-1 flight from the film's first frame, its canopies spread +-6 deg in yaw (a cluster's)."""
+    series = simulate(load_scenario("pa1", FILM_START), "legacy").series("nominal flight")
+    return AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + np.array([[6.0], [-6.0]]), series.chute_names, "sim.mcap",
+                       kind="simulated")  # fmt: skip
+
+
+def _noise(rng, n, rho=0.9, sigma=0.01):
+    e = np.empty(n)
+    e[0] = rng.normal(0, sigma)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal(0, sigma * math.sqrt(1 - rho * rho))
+    return e
+
+
+def _measured(flight, camera, vehicle, effect: str | None, params, seed: int = 0, every: int = 1) -> AngleSeries:
+    """The flight as a tracker with the hidden effect would measure it: the effect's forward model, then tracker-like noise."""
+    t = flight.bet_s[::every]
+    context = GapContext(t, 0 * t, 0 * t, flight, camera, np.array([c.attach_point_m for c in vehicle.chutes]),
+                         np.array([c.trailing_distance_m for c in vehicle.chutes]))  # fmt: skip
+    active = [EFFECTS[effect]] if effect else []
+    pitch, yaw = GapModel(context, active).predict(np.asarray(params if effect else [], float))
+    rng = np.random.default_rng(seed)
+    return AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film.mcap", pitch + _noise(rng, t.size),
+                       yaw + _noise(rng, t.size), "tracked")  # fmt: skip
+
+
+def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle):
+    for seed in range(3):
+        d = diagnose(_measured(flight, camera, vehicle, None, [], seed), flight, camera, vehicle)
+        assert d.selected == [] and d.side == "none" and d.verdict.startswith("No candidate effect explains the gap")
+
+
+@pytest.mark.parametrize("effect, params", [
+    ("angle_bias", [0.7, -0.4]), ("time_offset", [0.05]), ("camera_misalignment", [0.3, -0.2, 0.4]), ("lens_distortion", [0.004]),
+    ("chute_averaging", [0.7]),
+])  # fmt: skip
+def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(flight, camera, vehicle, effect, params):
+    d = diagnose(_measured(flight, camera, vehicle, effect, params), flight, camera, vehicle)
+    assert d.selected and d.selected[0].effects[-1] == effect and d.side == "measurement"
+    fitted = [d.selected[0].params[k] for k in EFFECTS[effect].params]
+    moved = np.abs(np.asarray(params) - np.asarray(EFFECTS[effect].start))
+    assert np.all(np.abs(np.asarray(fitted) - params) <= 0.15 * moved)  # measured: within 0.1-2 %
+    best = d.effects[0]
+    assert best.name == effect and best.heldout_total_deg < 0.5 * best.heldout_before_total_deg  # it shrinks the withheld gap
+    assert effect.replace("_", " ")[:4] in d.verdict.replace("_", " ")
+
+
+def test_a_sparse_table_is_diagnosed_as_well(flight, camera, vehicle):
+    # a sample every 0.1 s, 35 of them: a published table
+    d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.8, 0.5], every=20), flight, camera, vehicle)
+    assert d.samples < 40 and [s.effects[-1] for s in d.selected] == ["angle_bias"]
+    assert d.selected[0].params["bias_pitch_deg"] == pytest.approx(0.8, abs=0.05)
+
+
+def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
+    # the drogues pull 15 % less than the scenario says: the measurement is that flight; the diagnosis is given
+    # the scenario (started where the measurement starts) and finds the drogue force, with the start refitted
+    scenario = load_scenario("pa1", FILM_START)
+    truth = simulate(changed_scenario(scenario, {"drogue_cds": np.array([0.85])}), "legacy").series()
+    rng = np.random.default_rng(3)
+    n = truth.bet_s.size
+    measured = AngleSeries(truth.bet_s, truth.pitch_deg, truth.yaw_deg, truth.chute_names, "film",
+                           truth.effective_pitch_deg + _noise(rng, n), truth.effective_yaw_deg + _noise(rng, n), "tracked")  # fmt: skip
+    reference = simulate(scenario, "legacy").series("sim")
+    candidates = ["angle_bias", "time_offset", "wake_q_ratio", "drogue_cds", "wind"]
+    d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=candidates)
+    first = d.selected[0]
+    # the two act through their product (q_ratio x CdS) in every drogue model: the library's first of them is named
+    assert first.effects == ("start", "wake_q_ratio") and first.params["wake_q_ratio"] == pytest.approx(0.85, abs=0.02)
+    assert d.side == "dynamics" and d.effects[0].as_dict()["equivalent"] == ["drogue_cds"]
+
+
+def test_a_gap_that_lives_in_half_a_second_is_reported_as_that_half_second(flight, camera, vehicle):
+    measured = _measured(flight, camera, vehicle, None, [])
+    t = measured.bet_s
+    bump = np.where((t >= 46827.2) & (t <= 46827.7), 0.4 * np.sin(np.pi * (t - 46827.2) / 0.5) ** 2, 0.0)
+    measured = AngleSeries(t, measured.pitch_deg, measured.yaw_deg, (), "film", measured.effective_pitch_deg + bump,
+                           measured.effective_yaw_deg, "tracked")  # fmt: skip
+    d = diagnose(measured, flight, camera, vehicle)
+    pitch = [w for w in d.windows if w.axis == "pitch"]
+    assert pitch and abs(pitch[0].t_start_s - 46827.2) < 0.15 and abs(pitch[0].t_end_s - 46827.7) < 0.15
+    assert pitch[0].excess_deg > 0.1
+
+
+def test_a_lens_error_shows_toward_the_frame_edges(flight, camera, vehicle):
+    d = diagnose(_measured(flight, camera, vehicle, "lens_distortion", [0.006]), flight, camera, vehicle)
+    radius = [c for c in d.covariates if c.name == "image_radius_px"]
+    assert len(radius) == 2 and max(c.spearman for c in radius) > 0.4
+    assert any("toward the frame's edges" in line for line in d.evidence)
+
+
+def test_what_cannot_be_tried_says_why_and_bad_input_is_one_line(flight, camera, vehicle):
+    d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.5, 0.5]), flight)  # no calibration, no scenario
+    reasons = {item["name"]: item["reason"] for item in d.not_tried}
+    assert "calibration" in reasons["camera_misalignment"] and "scenario" in reasons["wind"] and "scenario" in reasons["legacy_alignment"]
+    later = AngleSeries(flight.bet_s + 100, flight.pitch_deg, flight.yaw_deg, flight.chute_names, "later.csv")
+    with pytest.raises(DrogueError, match="do not overlap in time"):
+        diagnose(later, flight)
+    with pytest.raises(DrogueError, match="unknown effect 'gremlins'"):
+        diagnose(_measured(flight, camera, vehicle, None, []), flight, candidates=["gremlins"])
+
+
+def test_diagnose_command_json_and_mcap(tmp_path, flight, camera, vehicle):
+    measured_csv, reference_csv = tmp_path / "film.csv", tmp_path / "sim.csv"
+    _measured(flight, camera, vehicle, "camera_misalignment", [0.2, 0.3, -0.4]).table().to_csv(measured_csv, index=False)
+    flight.table().to_csv(reference_csv, index=False)
+    calib = "calibration/pa1_camera.yaml"
+    out = tmp_path / "diag.mcap"
+    result = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv), "--reference", str(reference_csv), "--calib", calib,
+                                      "--json", "--out", str(out)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert set(data["axes"]["pitch"]) >= {"rms_deg", "bias_deg", "lag_s", "amplitude_ratio"}
+    effect = data["effects"][0]
+    assert effect["name"] == "camera_misalignment"
+    assert set(effect) >= {"params", "param_sigmas", "rms_before_deg", "rms_after_deg", "heldout_rms_before_deg", "heldout_rms_after_deg",
+                           "aic_delta", "bic_delta"}  # fmt: skip
+    assert set(effect["rms_after_deg"]) == {"pitch", "yaw"}
+    assert [s["name"] for s in data["selected"]] == ["camera_misalignment"] and "mounting" in data["verdict"]
+    assert isinstance(data["windows"], list) and data["covariates"]
+    run = read_run(out)
+    assert json.loads(run.attachments["diagnosis.json"])["verdict"] == data["verdict"]
+    table = run.frame("/diagnose/residuals")
+    assert np.nanmax(np.abs(table.pitch_residual_corrected_deg)) < 0.06 < np.nanmax(np.abs(table.pitch_residual_deg))
+    assert "/diagnose/corrected_reference" in run.topics
+    text = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv), "--reference", str(reference_csv), "--calib", calib])
+    assert text.exit_code == 0 and "camera_misalignment" in text.output and "measurement side" in text.output
+    missing = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv)])
+    assert missing.exit_code == 1 and "--reference FILE, or --scenario S" in missing.output
+
+
+def test_the_benchmark_scores_blind_cases():
+    from drogue.analysis.benchmark import Case, run_case, score
+
+    cases = [run_case(Case(index=k, hidden=hidden, film=False, model="legacy"), seed=5) for k, hidden in
+             enumerate([{"time_offset": [0.04]}, {"lens_distortion": [-0.005]}, {}, {"angle_bias": [0.5, -0.9]}])]  # fmt: skip
+    result = score(cases)
+    assert result["identification_accuracy"] == 1.0 and result["false_selection_rate"] == 0.0
+    assert result["params_within_15_percent"] == 1.0 and result["confusion"]["lens_distortion"]["lens_distortion"] == 1
