@@ -51,7 +51,9 @@ FILM_EFFECTS = ("camera_misalignment", "lens_distortion", "time_offset")
 
 NOISE_DEG, NOISE_CORRELATION = 0.01, 0.9
 SPLAY_DEG = 6.0
-FILM_START_BET = "13:00:26.245"
+#: The flights start a little before the film's first exposure (13:00:26.245, the paper's "drogues in view") so
+#: that they cover its whole exposure time
+FLIGHT_START_BET = "13:00:26.200"
 
 
 @dataclass
@@ -137,9 +139,11 @@ def run_case(case: Case, seed: int, frames: int = 400) -> Case:
 
     rng = np.random.default_rng([seed, case.index])
     camera, vehicle = load_camera(), load_vehicle()
-    start = [f"initial.bet={FILM_START_BET}", "integration.duration_s=3.5",
-             f"initial.drogue_pitch_deg={rng.uniform(36, 44)}", f"initial.drogue_yaw_deg={rng.uniform(-5, 5)}",
-             f"initial.body_rates_deg_s=[0, {rng.uniform(-20, 20)}, {rng.uniform(60, 110)}]"]  # fmt: skip
+    # a random start; a film's is held near one whose spread canopies stay in the frame (the tracker would lose them)
+    pitch, yaw, q, r = ((rng.uniform(39, 41), rng.uniform(3, 5), rng.uniform(13, 17), rng.uniform(90, 100)) if case.film else
+                        (rng.uniform(36, 44), rng.uniform(-5, 5), rng.uniform(-20, 20), rng.uniform(60, 110)))  # fmt: skip
+    start = [f"initial.bet={FLIGHT_START_BET}", "integration.duration_s=3.6", f"initial.drogue_pitch_deg={pitch}",
+             f"initial.drogue_yaw_deg={yaw}", f"initial.body_rates_deg_s=[0, {q}, {r}]"]
     scenario = load_scenario("pa1", start)
     dynamics = {n: np.array(v) for n, v in case.hidden.items() if EFFECTS[n].side == "dynamics"}
     nominal = _splayed(simulate(scenario, case.model).series(), vehicle)

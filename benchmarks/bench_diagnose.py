@@ -1,0 +1,98 @@
+"""The diagnosis's speed, and its accuracy on blind cases.
+
+    python benchmarks/bench_diagnose.py [--repeats 3] [--cases 28 --seed 1 --film-cases 4]
+
+Speed: one 3.5 s, 200 Hz PA-1 measurement with a hidden camera misalignment diagnosed
+against its reference (every measurement-side candidate), and one with a hidden drogue
+force change diagnosed with the scenario re-simulated (every candidate, the dynamics ones
+in 2 processes, and the two-body case with legacy_alignment), each the median of
+``--repeats``; the baseline measured in the same run is ``compare`` on the same pair (what
+the diagnosis starts from). Accuracy: ``drogue diagnose --benchmark`` with the given
+cases (``--cases 0`` skips it). Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import numpy as np  # noqa: E402
+
+from drogue.analysis.benchmark import _ar1, _splayed, run_benchmark  # noqa: E402
+from drogue.analysis.compare import compare  # noqa: E402
+from drogue.analysis.diagnose import diagnose  # noqa: E402
+from drogue.analysis.effects import EFFECTS, GapContext, GapModel, changed_scenario  # noqa: E402
+from drogue.angles import AngleSeries  # noqa: E402
+from drogue.calibration import load_camera  # noqa: E402
+from drogue.scenario import load_scenario  # noqa: E402
+from drogue.simulate import simulate  # noqa: E402
+from drogue.vehicle import load_vehicle  # noqa: E402
+
+START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
+
+
+def _median_seconds(function, repeats: int) -> tuple[float, object]:
+    times, result = [], None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - started)
+    return statistics.median(times), result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--cases", type=int, default=28)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--film-cases", type=int, default=4)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    camera, vehicle = load_camera(), load_vehicle()
+    rng = np.random.default_rng(0)
+    out: dict = {}
+
+    scenario = load_scenario("pa1", START)
+    flight = _splayed(simulate(scenario, "legacy").series(), vehicle)
+    t = flight.bet_s
+    attach = np.array([c.attach_point_m for c in vehicle.chutes])
+    trail = np.array([c.trailing_distance_m for c in vehicle.chutes])
+    context = GapContext(t, 0 * t, 0 * t, flight, camera, attach, trail)
+    pitch, yaw = GapModel(context, [EFFECTS["camera_misalignment"]]).predict(np.array([0.3, -0.2, 0.4]))
+    measured = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film", pitch + _ar1(rng, t.size), yaw + _ar1(rng, t.size))
+    baseline, _ = _median_seconds(lambda: compare(measured, flight), args.repeats)
+    seconds, d = _median_seconds(lambda: diagnose(measured, flight, camera, vehicle), args.repeats)
+    out["measurement_side"] = {"samples": int(t.size), "seconds": round(seconds, 2), "compare_seconds": round(baseline, 3),
+                               "over_compare": round(seconds / baseline, 1), "selected": [s.effects[-1] for s in d.selected]}  # fmt: skip
+
+    for model, effect, value in (("legacy", "drogue_cds", 0.85), ("two_body", "legacy_alignment", 0.6)):
+        reference = simulate(scenario, model).series("sim")
+        truth = simulate(changed_scenario(scenario, {effect: np.array([value])}), model).series()
+        n = truth.bet_s.size
+        measured = AngleSeries(truth.bet_s, truth.pitch_deg, truth.yaw_deg, truth.chute_names, "film",
+                               truth.effective_pitch_deg + _ar1(rng, n), truth.effective_yaw_deg + _ar1(rng, n))  # fmt: skip
+        baseline, _ = _median_seconds(lambda m=measured, r=reference: compare(m, r), args.repeats)
+        seconds, d = _median_seconds(lambda m=measured, r=reference, k=model: diagnose(m, r, camera, vehicle, scenario=scenario, model=k,
+                                                                                        jobs=args.jobs), args.repeats)  # fmt: skip
+        out[f"with_scenario_{model}"] = {"hidden": {effect: value}, "jobs": args.jobs, "seconds": round(seconds, 1),
+                                         "compare_seconds": round(baseline, 3), "selected": [s.effects[-1] for s in d.selected],
+                                         "candidates": len(d.effects)}  # fmt: skip
+
+    if args.cases:
+        started = time.perf_counter()
+        cases, score = run_benchmark(args.cases, args.seed, args.film_cases, jobs=args.jobs)
+        score.pop("recovery")
+        out["benchmark"] = score | {"seconds": round(time.perf_counter() - started, 1),
+                                    "case_list": [{k: v for k, v in c.as_dict().items() if k != "params"} for c in cases]}  # fmt: skip
+    print(json.dumps(out, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()
+
