@@ -20,6 +20,9 @@ reads from any run file or interchange CSV):
 (['pitch', 'yaw'], 400)
 >>> bool(abs(comparison.axes["pitch"].lag_s) < comparison.max_lag_s)
 True
+>>> diagnosis = api.diagnose(tracked, flight.series(), camera=camera, vehicle=vehicle)  # which effect, on withheld data
+>>> diagnosis.side in ("measurement", "dynamics", "both", "none") and bool(diagnosis.verdict)
+True
 >>> api.write_sim_run("out/api_sim.mcap", flight, scenario, api.provenance())
 >>> report = api.build_report("out/api_sample.mcap", sims=["out/api_sim.mcap"])
 >>> written = api.write_report(report, "out/api_report")
@@ -31,7 +34,10 @@ Lower down, the camera model alone:
 >>> pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
 """
 
+from drogue.analysis.benchmark import run_benchmark
 from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
+from drogue.analysis.diagnose import Diagnosis, EffectFit, diagnose, write_diagnosis
+from drogue.analysis.effects import EFFECTS, Effect
 from drogue.analysis.oscillation import Oscillation, fit_oscillation
 from drogue.analysis.report import Report, build_report, write_report
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
@@ -92,4 +98,5 @@ __all__ = [
     "Oscillation", "fit_oscillation", "oscillation_period_and_damping",
     "AxisAlignment", "Comparison", "compare", "write_comparison",
     "Report", "build_report", "write_report",
+    "EFFECTS", "Effect", "EffectFit", "Diagnosis", "diagnose", "write_diagnosis", "run_benchmark",
 ]  # fmt: skip

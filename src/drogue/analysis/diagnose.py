@@ -37,7 +37,6 @@ from drogue.analysis.effects import EFFECTS, START, Effect, GapContext, GapModel
 from drogue.angles import AngleSeries, angles_to_direction
 from drogue.errors import DrogueError, StageOrderError
 from drogue.simulate.match import measurement_noise_deg
-from drogue.timebase import format_clock
 
 #: The least fraction of the withheld gap an effect must remove to be selected.
 MIN_HELDOUT_GAIN = 0.10
@@ -725,7 +724,3 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
                 "bet_s": table.bet_s, "pitch_deg": table.pitch_corrected_reference_deg, "yaw_deg": table.yaw_corrected_reference_deg}))  # fmt: skip
         run.add_metadata("diagnosis", {k: v for k, v in result.items() if k in ("verdict", "side", "selected", "axes", "windows")})
         run.attach("diagnosis.json", json.dumps(jsonable(result), indent=2, allow_nan=False).encode(), "application/json")
-
-
-def describe_window(w: Window) -> str:
-    return f"{w.axis} {format_clock(w.t_start_s)}..{format_clock(w.t_end_s)}: RMS {w.rms_deg:.3g} deg, {w.excess_deg:.3g} deg above the record"

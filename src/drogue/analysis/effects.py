@@ -23,8 +23,7 @@ No I/O; everything vectorized over samples.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -143,7 +142,6 @@ class GapContext:
     trailing_distance_m: NDArray[np.float64] | None = None
     scenario: object | None = None
     model: str = "legacy"
-    _simulated: dict = field(default_factory=dict, repr=False)
 
     def available(self, effect: Effect) -> str:
         """"" if the effect can be tried here, else why not (one sentence)."""
@@ -345,13 +343,3 @@ def changed_scenario(scenario, changes: dict[str, NDArray]):
         else:
             raise ValueError(f"{name} is not a dynamics effect")
     return replace(scenario, chutes=tuple(chutes), aero=aero, wind_m_s=wind)
-
-
-def effect_names() -> list[str]:
-    """Every candidate's name, in the library's order."""
-    return list(EFFECTS)
-
-
-def relative_size(effect: Effect, x: NDArray) -> float:
-    """How far the parameters are from doing nothing, in units of their typical size (for messages)."""
-    return float(math.sqrt(np.sum(((np.asarray(x, float) - effect.start) / effect.scale) ** 2)))
