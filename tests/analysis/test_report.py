@@ -133,3 +133,14 @@ def test_bad_inputs_are_one_line_errors(tmp_path, sample_runs):
     result = CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--reference", str(later), "-o", str(tmp_path / "r")])
     assert result.exit_code == 1 and "do not overlap in time" in result.output and "13:01:40.000..13:01:40.900" in result.output
     assert not (tmp_path / "r" / "report.html").exists()
+
+
+def test_a_diagnosis_adds_its_section(tmp_path, sample_runs, camera, vehicle):
+    from drogue.analysis.diagnose import diagnose
+
+    diagnosis = diagnose(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["manual"], kind="manual"), camera, vehicle)
+    report = build_report(sample_runs["run"], references=[sample_runs["manual"]], diagnosis=diagnosis)
+    assert {"gap_map", "diagnosis_overlay"} <= {f.name for f in report.figures}
+    assert {"effects", "selected"} <= {t.name for t in report.tables} and report.diagnosis[0] == diagnosis.verdict
+    html = Path(write_report(report, tmp_path)["html"][0]).read_text()
+    assert 'id="diagnosis"' in html and diagnosis.verdict[:40].replace("'", "&#39;") in html
