@@ -147,7 +147,8 @@ def test_diagnose_command_json_and_mcap(tmp_path, flight, camera, vehicle):
     assert json.loads(run.attachments["diagnosis.json"])["verdict"] == data["verdict"]
     table = run.frame("/diagnose/residuals")
     assert np.nanmax(np.abs(table.pitch_residual_corrected_deg)) < 0.06 < np.nanmax(np.abs(table.pitch_residual_deg))
-    assert "/diagnose/corrected_reference" in run.topics
+    assert "/diagnose/corrected_reference" in run.topics and "/diagnose/correction/1_camera_misalignment" in run.topics
+    assert set(data["selected"][0]["heldout_removed_fraction"]) == {"pitch", "yaw"} and data["selected"][0]["heldout_removed_fraction"]["pitch"] > 0.5
     text = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv), "--reference", str(reference_csv), "--calib", calib])
     assert text.exit_code == 0 and "camera_misalignment" in text.output and "measurement side" in text.output
     missing = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv)])

@@ -146,8 +146,15 @@ class EffectFit:
         return {"name": self.name, "params": self.params, "param_sigmas": self.param_sigmas, "rms_before_deg": self.rms_before_deg,
                 "rms_after_deg": self.rms_after_deg, "heldout_rms_before_deg": self.heldout_rms_before_deg,
                 "heldout_rms_after_deg": self.heldout_rms_after_deg, "aic_delta": self.aic_delta, "bic_delta": self.bic_delta,
+                "removed_fraction": _removed(self.rms_before_deg, self.rms_after_deg),
+                "heldout_removed_fraction": _removed(self.heldout_rms_before_deg, self.heldout_rms_after_deg),
                 "side": self.side, "samples": self.samples,
                 "equivalent": list(EFFECTS[self.name].equivalent) if self.name in EFFECTS else []}  # fmt: skip
+
+
+def _removed(before: dict[str, float], after: dict[str, float]) -> dict[str, float]:
+    """Per axis, the fraction of the RMS gap an effect removes (negative: it grows)."""
+    return {axis: (1 - after[axis] / before[axis]) if before[axis] > 0 else 0.0 for axis in before}
 
 
 @dataclass
@@ -180,9 +187,16 @@ class Diagnosis:
             "windows": [w.__dict__ for w in self.windows], "covariates": [cv.__dict__ for cv in self.covariates],
             "effects": [e.as_dict() for e in self.effects], "not_tried": self.not_tried,
             "selected": [{"name": s.effects[-1], "params": s.params, "param_sigmas": s.param_sigmas, "rms_after_deg": s.rms_after_deg,
-                          "heldout_rms_after_deg": s.heldout_rms_after_deg, "bic_delta": s.bic_delta} for s in self.selected],
+                          "heldout_rms_after_deg": s.heldout_rms_after_deg, "bic_delta": s.bic_delta,
+                          "removed_fraction": _removed(self.effects_baseline(s, "rms_before_deg"), s.rms_after_deg),
+                          "heldout_removed_fraction": _removed(self.effects_baseline(s, "heldout_rms_before_deg"), s.heldout_rms_after_deg)}
+                         for s in self.selected],
             "side": self.side, "evidence": self.evidence, "verdict": self.verdict, "noise_deg": self.noise_deg, "warnings": self.warnings,
         }  # fmt: skip
+
+    def effects_baseline(self, step: EffectFit, key: str) -> dict[str, float]:
+        """The gap before the first selected step (what the selected set's fractions are of)."""
+        return getattr(self.selected[0], key) if self.selected else getattr(step, key)
 
     def residuals(self) -> pd.DataFrame:
         """Per measured sample used: the measured angles, the reference's prediction, the selected effects'
@@ -476,6 +490,7 @@ class _Evaluator:
     def __init__(self, jobs: int):
         self.jobs = jobs
         self.pool = None
+        self.failed: list[dict] = []
 
     def __enter__(self):
         return self
@@ -493,15 +508,27 @@ class _Evaluator:
 
             if self.pool is None:
                 self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"))
-            futures = {k: self.pool.submit(evaluate, *calls[k]) for k in heavy}
+            futures = {k: self.pool.submit(_evaluate_or_reason, *calls[k]) for k in heavy}
             for k, call in enumerate(calls):
                 if k not in futures:
-                    out[k] = evaluate(*call)
+                    out[k] = _evaluate_or_reason(*call)
             for k, future in futures.items():
                 out[k] = future.result()
         else:
-            out = [evaluate(*call) for call in calls]
-        return out
+            out = [_evaluate_or_reason(*call) for call in calls]
+        for call, result in zip(calls, out):
+            if isinstance(result, str):
+                self.failed.append({"name": call[0][-1].name, "reason": result})
+        return [r for r in out if not isinstance(r, str)]
+
+
+def _evaluate_or_reason(*args) -> EffectFit | str:
+    """:func:`evaluate`, or the reason it could not be fitted (too few samples, a singular fit): the candidate is
+    then left out with it, never a crash."""
+    try:
+        return evaluate(*args)
+    except (ValueError, np.linalg.LinAlgError, DrogueError) as exc:
+        return f"could not be fitted: {str(exc).splitlines()[0]}"
 
 
 def _ranked(fits: list[EffectFit]) -> list[EffectFit]:
@@ -622,6 +649,7 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     with _Evaluator(jobs) as run:
         singles = _ranked(run([trial([], e, None, starts) for e in tried]))
         selected = _stepwise(singles, tried, trial, context, starts, run)
+    not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     final_model = GapModel(context, [_effect(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     # where the gap lies: the residual once the comparison's bias and lag are taken out
     residual = {}
@@ -706,8 +734,9 @@ def _verdict(d: Diagnosis) -> str:
 def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None:
     """Store a diagnosis as MCAP (atomically): ``/diagnose/residuals`` (per sample: measured, reference, the
     residual raw, aligned and after the selected effects), ``/diagnose/corrected_reference``
-    (``drogue.DrogueAngles``: the reference with the selected effects, for Foxglove's plots), metadata
-    ``diagnosis`` and the attachment ``diagnosis.json`` (``drogue diagnose --json``)."""
+    (``drogue.DrogueAngles``: the reference with the selected effects, for Foxglove's plots),
+    ``/diagnose/correction/<k>_<effect>`` (each selected step's correction to the reference and the corrected
+    angles), metadata ``diagnosis`` and the attachment ``diagnosis.json`` (``drogue diagnose --json``)."""
     import json
 
     from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
@@ -722,5 +751,15 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
             run.add_topic("/diagnose/corrected_reference", ANGLES_SCHEMA, angles_schema(0))
             run.write_frame("/diagnose/corrected_reference", pd.DataFrame({
                 "bet_s": table.bet_s, "pitch_deg": table.pitch_corrected_reference_deg, "yaw_deg": table.yaw_corrected_reference_deg}))  # fmt: skip
+        # each selected step's correction: what the effects chosen so far add to the reference, as a series
+        context = diagnosis.context
+        for k, step in enumerate(diagnosis.selected, start=1):
+            topic = f"/diagnose/correction/{k}_{step.effects[-1]}"
+            pitch, yaw = GapModel(context, [START if n == "start" else EFFECTS[n] for n in step.effects]).predict(np.asarray(step.x))
+            run.add_topic(topic, "drogue.DiagnosisCorrection", {"title": "drogue.DiagnosisCorrection", "type": "object", "properties": {
+                k: {"type": "number"} for k in ("bet_s", "pitch_correction_deg", "yaw_correction_deg", "pitch_deg", "yaw_deg")}})  # fmt: skip
+            run.write_frame(topic, pd.DataFrame({"bet_s": table.bet_s, "pitch_correction_deg": pitch - table.pitch_reference_deg,
+                                                 "yaw_correction_deg": yaw - table.yaw_reference_deg,
+                                                 "pitch_deg": pitch, "yaw_deg": yaw}))  # fmt: skip
         run.add_metadata("diagnosis", {k: v for k, v in result.items() if k in ("verdict", "side", "selected", "axes", "windows")})
         run.attach("diagnosis.json", json.dumps(jsonable(result), indent=2, allow_nan=False).encode(), "application/json")
