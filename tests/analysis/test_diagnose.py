@@ -52,7 +52,7 @@ def _measured(flight, camera, vehicle, effect: str | None, params, seed: int = 0
 def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle):
     for seed in range(3):
         d = diagnose(_measured(flight, camera, vehicle, None, [], seed), flight, camera, vehicle)
-        assert d.selected == [] and d.side == "none" and d.verdict.startswith("No candidate effect explains the gap")
+        assert d.selected == [] and d.side == "none" and d.verdict.startswith("The measurement and the reference agree within")
 
 
 @pytest.mark.parametrize("effect, params", [

@@ -365,6 +365,10 @@ class _Fitter:
             if name in model.slices:
                 x0[model.slices[name]] = value
         self.x0 = x0
+        # steps per parameter (scipy counts the steps, not the n + 1 evaluations of each finite-difference Jacobian):
+        # a re-simulation costs 15-30 ms, a measurement-side prediction a fraction of a millisecond
+        self.dynamics = any(e.side == "dynamics" for e in model.effects)
+        self.budget = 4 if self.dynamics else 100
 
     def residual(self, x: NDArray, pick: NDArray) -> NDArray:
         try:
@@ -396,7 +400,7 @@ class _Fitter:
             return origin + scale * z
 
         fit = least_squares(lambda zf: self.residual(full(zf), pick), z_start[free], bounds=(z_low[free], z_high[free]),
-                            diff_step=1e-6, max_nfev=evaluations or 100 * int(free.sum()))  # fmt: skip
+                            diff_step=1e-6, max_nfev=evaluations or self.budget * int(free.sum()))  # fmt: skip
         fit.jac = fit.jac / scale[free]  # d residual / d parameter
         return full(fit.x), fit
 
@@ -434,7 +438,7 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
     for train, test in (halves, halves[::-1]):
         # each half refitted from the whole record's fit: a few steps, unless the half really wants elsewhere
-        x_half, _ = fitter.fit(train, x_all, evaluations=8 * (int(free.sum()) + 1), free=free)
+        x_half, _ = fitter.fit(train, x_all, evaluations=6 if fitter.dynamics else 8 * (int(free.sum()) + 1), free=free)
         p, y = model.predict(x_half)
         heldout[0][test], heldout[1][test] = p[test], y[test]
     withheld = halves[0] | halves[1]
@@ -678,12 +682,13 @@ def _side(selected: list[EffectFit], singles: list[EffectFit], covariates: list[
     for cv in covariates:
         if np.isfinite(cv.spearman) and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
             strongest[cv.name] = cv
-    hints = {"image_radius_px": "toward the frame's edges (the lens)", "angular_rate_deg_s": "with the angular rate (damping or time)",
-             "amplitude_deg": "with the oscillation's amplitude (amplitude-dependent damping)",
-             "drogue_angle_deg": "with the drogue's angle"}  # fmt: skip
+    hints = {"image_radius_px": ("toward the frame's edges (the lens)", "toward the frame's centre"),
+             "angular_rate_deg_s": ("with the angular rate (damping or time)", "as the angular rate falls"),
+             "amplitude_deg": ("with the oscillation's amplitude (amplitude-dependent damping)", "as the oscillation's amplitude falls"),
+             "drogue_angle_deg": ("with the drogue's angle", "as the drogue's angle falls")}  # fmt: skip
     for name, cv in sorted(strongest.items(), key=lambda kv: -abs(kv[1].spearman)):
         if abs(cv.spearman) >= 0.4:
-            evidence.append(f"the {cv.axis} residual grows {hints[name]}: rank correlation {cv.spearman:+.2f}")
+            evidence.append(f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f}")
     if not selected:
         return "none", evidence or [f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % with the "
                                     "information criterion's agreement"]
@@ -708,8 +713,14 @@ _ADVICE = {
 def _verdict(d: Diagnosis) -> str:
     rms = ", ".join(f"{axis} {d.comparison.axes[axis].rms_before_deg:.3g}" for axis in AXES)
     if not d.selected:
-        return (f"No candidate effect explains the gap (RMS {rms} deg) on withheld data beyond the noise"
-                + (f"; tried {', '.join(e.name for e in d.effects)}" if d.effects else "") + ".")
+        tried = f" (tried {', '.join(e.name for e in d.effects)})" if d.effects else ""
+        gap = max(d.comparison.axes[axis].rms_before_deg for axis in AXES)
+        if gap <= UNEXPLAINED_FACTOR * d.noise_deg:
+            return (f"The measurement and the reference agree within the measurement's noise (RMS {rms} deg, noise about "
+                    f"{d.noise_deg:.2g} deg){tried}.")
+        return (f"No candidate effect explains the gap (RMS {rms} deg) on withheld data: none shrinks it by "
+                f"{100 * MIN_HELDOUT_GAIN:.0f} % with the information criterion's agreement{tried}; the reference does not move like "
+                "the measurement (a model-structure difference, or an effect outside the library).")
     last = d.selected[-1]
     removed = 1 - last.heldout_total_deg / max(d.selected[0].heldout_before_total_deg, 1e-12)
     names = " + ".join(named(last.effects))
