@@ -328,6 +328,11 @@ class RunWriter:
         data = json.dumps(jsonable(message), allow_nan=False).encode()
         self._writer.add_message(channel_id=channel, log_time=log_time, data=data, publish_time=log_time)
 
+    def write_raw(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
+        """Write an already-encoded message (copying a run file's messages unchanged)."""
+        self._writer.add_message(channel_id=self._channel(topic), log_time=int(log_time_ns), data=data,
+                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns))  # fmt: skip
+
     def write_frame(self, topic: str, frame: pd.DataFrame, bet_column: str = "bet_s") -> None:
         """Write each row of a table as one message on ``topic``, logged at its BET (NaN becomes null).
 
@@ -477,6 +482,42 @@ class Run:
 def _all_number_or_none(column: pd.Series) -> bool:
     values = [v for v in column if v is not None]
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def rewrite_run(path: str | os.PathLike, add, drop_topics: tuple[str, ...] = (), drop_metadata: tuple[str, ...] = ()) -> Path:
+    """Rewrite a run file with more in it, atomically: every schema, channel, message, attachment and metadata record
+    copied as it is (but the topics starting with a ``drop_topics`` prefix and the ``drop_metadata`` records, which
+    ``add`` replaces), then ``add(writer)`` called with the :class:`RunWriter`. The provenance, the time base and the
+    run status stay the original's.
+    """
+    path = Path(path)
+    run = read_run(path)
+    keep = [t for t in run.topics if not t.startswith(drop_topics)]
+    reason = run.metadata.get("run_status", {}).get("reason", "") if run.status == "partial" else None
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas.get(c.schema_id) for c in summary.channels.values()}
+        channels = {c.topic: c for c in summary.channels.values()}
+    writer = RunWriter(path, run.metadata.get("provenance", {}), run.test_date)
+    try:
+        for topic in keep:
+            schema = schemas[topic]
+            writer.add_topic(topic, schema.name, json.loads(schema.data), metadata=channels[topic].metadata)
+        with open(path, "rb") as f:
+            for _, channel, message in make_reader(f).iter_messages(topics=keep, log_time_order=False):
+                writer.write_raw(channel.topic, message.log_time, message.data, message.publish_time)
+            for name, data in run.attachments.items():
+                writer.attach(name, data)
+        for name, record in run.metadata.items():
+            if name not in ("provenance", "time_base", "run_status") and name not in drop_metadata:
+                writer._writer.add_metadata(name, dict(record))
+        add(writer)
+    except BaseException:
+        writer._stream.close()
+        writer._tmp.unlink(missing_ok=True)  # the original stays as it was
+        raise
+    return writer.close(partial_reason=reason)
 
 
 def read_run(path: str | os.PathLike) -> Run:

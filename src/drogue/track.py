@@ -235,7 +235,9 @@ def covering_matrix(lost: list[bool], predicted: list[tuple[float, float]], geom
              for c in range(C)] for n in range(C)]  # fmt: skip
 
 
-def _riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+def riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """Attach-point pitch and yaw (deg) of chute ``c``'s vent seen at distorted pixels ``uv`` (..., 2), and the
+    angle between the camera ray and the riser direction (deg): the camera model, through the vehicle geometry."""
     chute = vehicle.chutes[c]
     mounting = camera.require_mounting()
     rays = camera_to_body(camera, pixels_to_camera_rays(camera, uv))
@@ -264,10 +266,10 @@ def track_angles(track: FilmTrack, camera: Camera, vehicle: Vehicle, sync: Sync)
         if not keep.any():
             continue
         uv = np.stack([track.u_px[c, keep], track.v_px[c, keep]], axis=-1)
-        p, y, corr = _riser_angles(camera, vehicle, c, uv)
+        p, y, corr = riser_angles(camera, vehicle, c, uv)
         h = 0.5
-        pu, yu, _ = _riser_angles(camera, vehicle, c, uv + [h, 0])
-        pv, yv, _ = _riser_angles(camera, vehicle, c, uv + [0, h])
+        pu, yu, _ = riser_angles(camera, vehicle, c, uv + [h, 0])
+        pv, yv, _ = riser_angles(camera, vehicle, c, uv + [0, h])
         sigma = track.sigma_px[c, keep]
         pitch[c, keep], yaw[c, keep], correction[c, keep] = p, y, corr
         s_pitch[c, keep] = sigma * np.hypot((pu - p) / h, (pv - p) / h)

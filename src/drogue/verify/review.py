@@ -1,0 +1,279 @@
+"""A review: a film, the run tracked from it, the frames sampled for clicking, the journal, and the results.
+
+:class:`Review` is what the verify server serves and what ``--clicks CSV`` feeds: the
+sampled frames (decoded once, as JPEG, undistorted and raw), the tracker's points on them
+(shown only once a frame is clicked: the reviewer is blind to the tracker), the clicks, and
+at the end the manual angles by both methods, their agreement with the tracker, and the
+run file's manual topics.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from drogue.camera import Camera, undistort_frame
+from drogue.errors import DrogueError
+from drogue.runfile import Run, read_run, sha256_file
+from drogue.verify.manual import AXES, agreement, camera_model_angles, effective_angles, paper_method_angles, rim_diameter_px
+from drogue.verify.session import Journal, replay, to_both, validate_event
+
+
+@dataclass
+class SampledFrame:
+    index: int
+    bet_s: float
+    jpeg: dict[str, bytes]  # view -> JPEG
+
+
+def belongs(film: Path, run: Run) -> str:
+    """"" if the run was tracked from this film, else why not (one sentence)."""
+    import json
+
+    recorded = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
+    if not recorded:
+        return ""  # a run with no record of its inputs: the frame count and size are checked instead
+    digest = sha256_file(film)
+    if digest in recorded.values():
+        return ""
+    films = [name for name in recorded if name.lower().endswith((".mov", ".mp4", ".avi", ".mkv"))]
+    return (f"{film} is not the film {run.path} was tracked from ({', '.join(films) or 'its inputs'}: other SHA-256); "
+            "give that film, or track this one first")  # fmt: skip
+
+
+class Review:
+    """The verification of one tracked run against its film.
+
+    Parameters
+    ----------
+    film, run_path : path
+    camera : Camera
+        The calibration the run was tracked with (the run's own attachment by default, see the CLI).
+    vehicle : Vehicle
+    every : int
+        Every Nth frame is sampled (the paper clicked every 10th).
+    journal_path : path, optional
+        Default ``<run>.clicks.jsonl``.
+    frames : list of int, optional
+        The frames to sample instead (``--start`` takes only the first).
+    """
+
+    def __init__(self, film, run_path, camera: Camera, vehicle, every: int = 10, journal_path=None, frames: list[int] | None = None):
+        self.film, self.run_path = Path(film), Path(run_path)
+        if not self.film.is_file():
+            raise DrogueError(f"{self.film}: film not found")
+        self.run = read_run(self.run_path)
+        if "tracking" not in self.run.metadata:
+            raise DrogueError(f"{self.run_path}: not a tracked run (no 'tracking' metadata): verify checks `track`'s output")
+        reason = belongs(self.film, self.run)
+        if reason:
+            raise DrogueError(reason)
+        if every < 1:
+            raise DrogueError(f"--every {every}: must be at least 1")
+        self.camera, self.vehicle = camera, vehicle
+        self.chutes = tuple(c.name for c in vehicle.chutes)
+        self.tracks = {c: self.run.frame(f"/track/{c}") for c in self.chutes if f"/track/{c}" in self.run.topics}
+        if set(self.tracks) != set(self.chutes):
+            raise DrogueError(f"{self.run_path}: has tracks for {', '.join(self.tracks) or 'no chute'}, the vehicle has {', '.join(self.chutes)}")
+        first = next(iter(self.tracks.values()))
+        count = len(first)
+        self.frame_bet = dict(zip(first.frame.astype(int), first.bet_s))
+        self.frames = frames if frames is not None else list(range(0, count, every))
+        self.journal = Journal(journal_path or self.run_path.with_name(self.run_path.name + ".clicks.jsonl"))
+        self._images: dict[int, SampledFrame] = {}
+
+    # --- the frames -----------------------------------------------------------------------------
+
+    def decode(self, progress=None) -> None:
+        """Decode the sampled frames once (in film order), keeping each as JPEG, undistorted and raw."""
+        from drogue.video import FilmReader
+
+        wanted = set(self.frames)
+        reader = FilmReader(self.film)
+        info = reader.info
+        if (info.width_px, info.height_px) != self.camera.size:
+            reader.close()
+            raise DrogueError(f"{self.film}: the film is {info.width_px}x{info.height_px}, "
+                              f"the calibration {self.camera.width_px}x{self.camera.height_px}")
+        try:
+            for frame in reader:
+                if frame.index in wanted:
+                    views = {"raw": frame.image, "undistorted": undistort_frame(self.camera, frame.image)}
+                    jpeg = {name: cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes() for name, image in views.items()}
+                    self._images[frame.index] = SampledFrame(frame.index, float(self.frame_bet.get(frame.index, np.nan)), jpeg)
+                    if progress is not None:
+                        progress(len(self._images), len(wanted))
+                if frame.index >= max(wanted):
+                    break
+        finally:
+            reader.close()
+        missing = sorted(wanted - set(self._images))
+        if missing:
+            raise DrogueError(f"{self.film}: frame {missing[0]} could not be decoded (the run has {len(self.frame_bet)} frames)")
+
+    def jpeg(self, frame: int, view: str) -> bytes:
+        if frame not in self._images:
+            raise DrogueError(f"frame {frame} is not one of the session's sampled frames")
+        return self._images[frame].jpeg["raw" if view == "raw" else "undistorted"]
+
+    # --- the clicks ------------------------------------------------------------------------------
+
+    def click(self, event: dict) -> dict:
+        """Validate and journal a click (from the page or a CSV): the same path for both."""
+        return self.journal.append(validate_event(event, self.frames, self.chutes, self.camera.size))
+
+    def import_csv(self, path: str | os.PathLike) -> int:
+        """Clicks made elsewhere (``frame``, ``chute``, ``u_px``, ``v_px``, optional ``kind``, ``view``), journaled
+        through :meth:`click`. Returns how many."""
+        path = Path(path)
+        try:
+            table = pd.read_csv(path, comment="#", skipinitialspace=True)
+        except (FileNotFoundError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            raise DrogueError(f"{path}: not a readable clicks CSV ({str(exc).splitlines()[0]})") from None
+        for column in ("frame", "chute"):
+            if column not in table.columns:
+                raise DrogueError(f"{path}: column '{column}' is missing (frame, chute, u_px, v_px[, kind, view])")
+        for row, record in enumerate(table.to_dict(orient="records"), start=1):
+            event = {k: v for k, v in record.items() if not (isinstance(v, float) and np.isnan(v))}
+            try:
+                self.click(event | {"client": f"csv:{path.name}"})
+            except DrogueError as exc:
+                raise DrogueError(f"{path}: row {row}: {exc}") from None
+        return len(table)
+
+    def state(self) -> dict:
+        return replay(self.journal.events, self.chutes)
+
+    def done(self, frame: int) -> bool:
+        marks = self.state().get(frame)
+        return marks is not None and all(m.done for m in marks.values())
+
+    def resume_frame(self) -> int:
+        """The first sampled frame not yet clicked (the last one when all are)."""
+        state = self.state()
+        for frame in self.frames:
+            marks = state.get(frame)
+            if marks is None or not all(m.done for m in marks.values()):
+                return frame
+        return self.frames[-1]
+
+    def frame_view(self, frame: int) -> dict:
+        """What the page shows of a frame: the clicks, and, once it is clicked, the tracker's points and the differences."""
+        marks = self.state().get(frame, {c: None for c in self.chutes})
+        out: dict = {"frame": frame, "bet_s": self.frame_bet.get(frame), "done": self.done(frame), "chutes": {}}
+        for c in self.chutes:
+            m = marks.get(c)
+            entry: dict = {"vent": None, "not_visible": False, "rim": []}
+            if m is not None:
+                entry["not_visible"] = m.not_visible
+                entry["rim"] = [{"u_px": u, "v_px": v, "view": view} for u, v, view in m.rim]
+                if m.vent is not None:
+                    film_px, ideal_px = to_both(self.camera, *m.vent)
+                    entry["vent"] = {"u_px": film_px[0], "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1],
+                                     "clicked_view": m.vent[2]}  # fmt: skip
+            if out["done"]:  # blind until then
+                row = self.tracks[c].iloc[frame]
+                tracker = {"u_px": float(row.u_px), "v_px": float(row.v_px), "u_ideal_px": float(row.u_ideal_px),
+                           "v_ideal_px": float(row.v_ideal_px), "status": int(row.status)}  # fmt: skip
+                entry["tracker"] = tracker
+                if entry["vent"] is not None and np.isfinite(tracker["u_px"]):
+                    entry["difference_px"] = float(np.hypot(entry["vent"]["u_px"] - tracker["u_px"], entry["vent"]["v_px"] - tracker["v_px"]))
+            out["chutes"][c] = entry
+        return out
+
+    # --- the results -------------------------------------------------------------------------------
+
+    def table(self) -> pd.DataFrame:
+        """Per sampled frame and chute: the click (as clicked, film and undistorted pixels), the rim diameter, the
+        manual angles by the camera model, and the tracker's angles at that frame."""
+        angles = self.run.frame("/drogue/angles")
+        rows = []
+        state = self.state()
+        for frame in self.frames:
+            marks = state.get(frame)
+            for k, c in enumerate(self.chutes):
+                m = marks.get(c) if marks else None
+                row = {"frame": frame, "bet_s": self.frame_bet.get(frame), "chute": c, "visible": not (m and m.not_visible),
+                       "clicked": bool(m and m.vent is not None)}  # fmt: skip
+                if m and m.vent is not None:
+                    film_px, ideal_px = to_both(self.camera, *m.vent)
+                    pitch, yaw, _ = camera_model_angles(self.camera, self.vehicle, k, ideal_px)
+                    row |= {"u_clicked_px": m.vent[0], "v_clicked_px": m.vent[1], "clicked_view": m.vent[2], "u_px": film_px[0],
+                            "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1], "pitch_deg": float(pitch),
+                            "yaw_deg": float(yaw)}  # fmt: skip
+                if m and len(m.rim) >= 2:
+                    # the canopy's diameter as the manual method measured it: on the film's pixels (no undistortion)
+                    rim = np.array([to_both(self.camera, u, v, view)[0] for u, v, view in m.rim])
+                    row["diameter_px"] = rim_diameter_px(rim)
+                tracked, track = angles.iloc[frame], self.tracks[c].iloc[frame]
+                row |= {"tracker_pitch_deg": float(tracked.get(f"{c}_pitch_deg", np.nan)),
+                        "tracker_yaw_deg": float(tracked.get(f"{c}_yaw_deg", np.nan)),
+                        "tracker_u_px": float(track.u_px), "tracker_v_px": float(track.v_px)}  # fmt: skip
+                rows.append(row)
+        return pd.DataFrame(rows)
+
+    def results(self) -> dict:
+        """The manual angles by both methods, their difference, and their agreement with the tracker."""
+        table = self.table()
+        if table.empty or not table.get("clicked", pd.Series(dtype=bool)).any():
+            raise DrogueError(f"{self.journal.path}: no vent has been clicked yet")
+        frames = self.frames
+        per = {c: table[table.chute == c].set_index("frame").reindex(frames) for c in self.chutes}
+        pitch = np.array([per[c]["pitch_deg"].to_numpy(float) if "pitch_deg" in per[c] else np.full(len(frames), np.nan) for c in self.chutes])
+        yaw = np.array([per[c]["yaw_deg"].to_numpy(float) if "yaw_deg" in per[c] else np.full(len(frames), np.nan) for c in self.chutes])
+        eff_pitch, eff_yaw = effective_angles(pitch, yaw)
+        film_px = np.array([per[c][["u_px", "v_px"]].to_numpy(float) if "u_px" in per[c] else np.full((len(frames), 2), np.nan)
+                            for c in self.chutes])  # fmt: skip
+        diameters = np.array([per[c]["diameter_px"].to_numpy(float) if "diameter_px" in per[c] else np.full(len(frames), np.nan)
+                              for c in self.chutes])  # fmt: skip
+        paper_pitch, paper_yaw = paper_method_angles(self.camera, self.vehicle, film_px, diameters)
+        tracked = self.run.frame("/drogue/angles").set_index(np.arange(len(self.run.frame("/drogue/angles")))).iloc[frames]
+        agreements = []
+        for k, c in enumerate(self.chutes):
+            for axis, values in (("pitch", pitch[k]), ("yaw", yaw[k])):
+                agreements.append(agreement(values - tracked[f"{c}_{axis}_deg"].to_numpy(float), axis, c))
+        for axis, values in (("pitch", eff_pitch), ("yaw", eff_yaw)):
+            agreements.append(agreement(values - tracked[f"{axis}_deg"].to_numpy(float), axis, "effective"))
+        methods = [agreement(p - q, axis, "effective") for axis, p, q in (("pitch", paper_pitch, eff_pitch), ("yaw", paper_yaw, eff_yaw))]
+        pixel = {c: float(np.sqrt(np.nanmean((per[c]["u_px"] - per[c]["tracker_u_px"]) ** 2 + (per[c]["v_px"] - per[c]["tracker_v_px"]) ** 2)))
+                 if "u_px" in per[c] and per[c]["u_px"].notna().any() else None for c in self.chutes}  # fmt: skip
+        chute_columns = {f"{c}_{axis}_deg": (pitch if axis == "pitch" else yaw)[k] for k, c in enumerate(self.chutes) for axis in AXES}
+        series = pd.DataFrame({"frame": frames, "bet_s": [self.frame_bet.get(f) for f in frames], "pitch_deg": eff_pitch, "yaw_deg": eff_yaw,
+                               "paper_pitch_deg": paper_pitch, "paper_yaw_deg": paper_yaw, **chute_columns})  # fmt: skip
+        return {"frames": len(frames), "clicked": int(table.clicked.sum()), "not_visible": int((~table.visible).sum()),
+                "agreement": [a.as_dict() for a in agreements], "methods_difference": [a.as_dict() for a in methods],
+                "pixel_rms_px": pixel, "series": series, "table": table}  # fmt: skip
+
+    def write_manual_topics(self) -> dict:
+        """Rewrite the run file with the manual topics: ``/manual/<chute>`` (per clicked frame: pixels as clicked, film and
+        undistorted, the rim diameter, visibility), ``/manual/angles`` (``drogue.DrogueAngles``: the camera model's
+        per-chute and effective angles, and the paper's method's) and metadata ``manual`` (the agreement)."""
+        from drogue.runfile import ANGLES_SCHEMA, angles_schema, rewrite_run
+
+        results = self.results()
+        series = results["series"].dropna(subset=["bet_s"])
+        table = results["table"]
+
+        def add(writer) -> None:
+            for c in self.chutes:
+                rows = table[table.chute == c].drop(columns=["chute", "clicked_view"], errors="ignore").dropna(subset=["bet_s"])
+                rows = rows.astype({k: float for k in rows.columns if rows[k].dtype == object and k != "visible"}, errors="ignore")
+                writer.add_topic(f"/manual/{c}", "drogue.ManualClick", {"title": "drogue.ManualClick", "type": "object",
+                                 "properties": {k: {"type": "number"} for k in rows.columns}})  # fmt: skip
+                writer.write_frame(f"/manual/{c}", rows.assign(visible=rows.visible.astype(int)))
+            schema = angles_schema(len(self.chutes))
+            schema["properties"] |= {"paper_pitch_deg": {"type": "number"}, "paper_yaw_deg": {"type": "number"}, "frame": {"type": "number"}}
+            writer.add_topic("/manual/angles", ANGLES_SCHEMA, schema)
+            writer.write_frame("/manual/angles", series)
+            writer.add_metadata("manual", {"journal": str(self.journal.path), "frames": results["frames"], "clicked": results["clicked"],
+                                           "agreement": results["agreement"], "methods_difference": results["methods_difference"],
+                                           "pixel_rms_px": results["pixel_rms_px"]})  # fmt: skip
+
+        rewrite_run(self.run_path, add, drop_topics=("/manual/",), drop_metadata=("manual",))
+        self.run = read_run(self.run_path)
+        return results
