@@ -171,7 +171,9 @@ class Review:
             entry: dict = {"vent": None, "not_visible": False, "rim": []}
             if m is not None:
                 entry["not_visible"] = m.not_visible
-                entry["rim"] = [{"u_px": u, "v_px": v, "view": view} for u, v, view in m.rim]
+                for u, v, view in m.rim:
+                    film_px, ideal_px = to_both(self.camera, u, v, view)
+                    entry["rim"].append({"u_px": film_px[0], "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1]})
                 if m.vent is not None:
                     film_px, ideal_px = to_both(self.camera, *m.vent)
                     entry["vent"] = {"u_px": film_px[0], "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1],

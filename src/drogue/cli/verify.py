@@ -1,0 +1,105 @@
+"""``drogue verify``: manual clicks on sampled frames, in the browser, checked against the tracker."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from drogue.cli.common import DrogueError, cli, console, print_json
+
+
+def _agreement_lines(results: dict) -> list[str]:
+    lines = []
+    for a in results["agreement"]:
+        low, high = a["limits_of_agreement_deg"]
+        lines.append(f"{a['chute']} {a['axis']}: manual - tracker bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f}, max {a['max_deg']:.3f}, "
+                     f"limits of agreement {low:+.3f}..{high:+.3f} deg ({a['samples']} frames)")  # fmt: skip
+    for a in results["methods_difference"]:
+        lines.append(f"paper's method - camera model, effective {a['axis']}: bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f} deg "
+                     f"({a['samples']} frames with rim points)")  # fmt: skip
+    return lines
+
+
+@cli.command("verify")
+@click.argument("film", type=click.Path(path_type=Path))
+@click.option("--run", "run_path", required=True, type=click.Path(path_type=Path), help="The run file tracked from FILM.")
+@click.option("--every", type=int, default=10, show_default=True, help="Click every Nth frame (the paper clicked every 10th).")
+@click.option("--port", type=int, default=0, help="The server's port on 127.0.0.1 [default: a free one].")
+@click.option("--open", "open_browser", is_flag=True, help="Open the page in the default browser.")
+@click.option("--clicks", "clicks_csv", type=click.Path(path_type=Path), default=None,
+              help="Import clicks made elsewhere (frame, chute, u_px, v_px[, kind, view]) instead of serving the page.")  # fmt: skip
+@click.option("--start", "start_mode", is_flag=True, help="Ask for the two vents on the first frame and print the --init for `track`.")
+@click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None,
+              help="The calibration [default: the one attached to the run].")  # fmt: skip
+@click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None,
+              help="The vehicle file [default: the one attached to the run].")  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="Print the agreement as JSON (with --clicks).")
+def verify_command(film: Path, run_path: Path, every: int, port: int, open_browser: bool, clicks_csv: Path | None, start_mode: bool,
+                   calib_file: Path | None, vehicle_file: Path | None, as_json: bool) -> None:  # fmt: skip
+    """Click the drogue vents on every Nth frame of FILM, blind to the tracker, and measure the tracker against the clicks."""
+    import tempfile
+
+    from drogue.calibration import load_camera
+    from drogue.cli.analysis import _run_attachment
+    from drogue.vehicle import load_vehicle
+    from drogue.verify.review import Review
+
+    with tempfile.TemporaryDirectory() as folder:
+        calib = calib_file or _run_attachment(run_path, "calibration.yaml", Path(folder))
+        vehicle_path = vehicle_file or _run_attachment(run_path, "vehicle.yaml", Path(folder))
+        if calib is None:
+            raise DrogueError(f"{run_path}: no calibration attached; give --calib")
+        camera, vehicle = load_camera(calib), load_vehicle(vehicle_path)
+    review = Review(film, run_path, camera, vehicle, every=every, frames=[0] if start_mode else None)
+    if clicks_csv is not None:
+        count = review.import_csv(clicks_csv)
+        results = review.write_manual_topics()
+        if as_json:
+            print_json({k: v for k, v in results.items() if k not in ("series", "table")} | {"imported": count, "run": str(run_path)})
+            return
+        console.print(f"imported {count} clicks from {clicks_csv} into {review.journal.path}; manual topics written into {run_path}")
+        for line in _agreement_lines(results):
+            console.print(line)
+        return
+    _serve(review, port, open_browser, start_mode)
+
+
+def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
+    import webbrowser
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from drogue.verify.server import make_server
+    from drogue.verify.session import SessionLock
+
+
+    def started(view: dict) -> None:
+        vents = [view["chutes"][c]["vent"] for c in review.chutes]
+        text = " ".join(f"--init {v['u_px']:.2f},{v['v_px']:.2f}" for v in vents)
+        target = review.film.with_name(review.film.name + ".init")
+        target.write_text(text + "\n")
+        click.echo(f"start: track {review.film} {text}   (saved in {target})", err=False)
+
+    server = make_server(review, port, "start" if start_mode else "review", started)
+    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    lock = SessionLock(review.run_path.with_name(review.run_path.name + ".verify.lock"))
+    try:
+        lock.acquire(url)  # before the decoding: a second server is refused at once
+    except DrogueError:
+        server.server_close()
+        raise
+    try:
+        with Progress(TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True) as bar:
+            task = bar.add_task("frames", total=len(review.frames))
+            review.decode(lambda done, total: bar.update(task, completed=done))
+        click.echo(f"verify: {url}  ({len(review.frames)} frames of {review.film}; clicks journaled in {review.journal.path}; "
+                   f"resuming at frame {review.resume_frame()}; Ctrl-C to stop)", err=False)  # fmt: skip
+        if open_browser:
+            webbrowser.open(url)
+        server.serve_forever()
+    except KeyboardInterrupt:
+        click.echo("verify: stopped; every click is in the journal (finish on the page writes them into the run file)")
+    finally:
+        server.server_close()
+        lock.release()

@@ -1,0 +1,102 @@
+"""The verify page's server: the standard library's threading HTTP server, on 127.0.0.1 only.
+
+It serves the page (``verify/static/``: HTML, JS and CSS files, no build step), the sampled
+frames as JPEG, and a small JSON API the page calls:
+
+* ``GET /api/session``: the film, the run, the sampled frames, the chutes, the image size,
+  the frame to resume at, the mode (``review`` or ``start``);
+* ``GET /api/frame/<n>``: what the page shows of frame n (the clicks; the tracker's points
+  and the differences once it is clicked);
+* ``GET /frames/<n>.jpg?view=undistorted|raw``;
+* ``POST /api/click``: a click event (``frame``, ``chute``, ``kind``, ``u_px``, ``v_px``,
+  ``view``); journaled before the answer; a refused click answers 400 with the reason;
+* ``POST /api/finish``: the manual topics written into the run file, and the agreement.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib.resources import files
+from urllib.parse import parse_qs, urlparse
+
+from drogue.errors import DrogueError
+from drogue.runfile import jsonable
+
+STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/verify.js": ("verify.js", "text/javascript; charset=utf-8"),
+          "/verify.css": ("verify.css", "text/css; charset=utf-8")}  # fmt: skip
+
+
+def make_server(review, port: int = 0, mode: str = "review", on_start_done=None) -> ThreadingHTTPServer:
+    """A server for ``review`` on 127.0.0.1:``port`` (0: a free one). ``mode`` "start" asks for the first frame's
+    vents only and calls ``on_start_done(vents)`` once both are clicked."""
+    lock = threading.Lock()  # one click at a time: the journal's order is the clicks' order, whatever the tabs do
+
+    class Handler(BaseHTTPRequestHandler):
+        server_version = "drogue-verify"
+
+        def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
+            return  # the command prints what matters; no request log on the terminal
+
+        def _send(self, status: int, body: bytes, content_type: str) -> None:
+            self.send_response(status)
+            self.send_header("Content-Type", content_type)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "no-store")
+            self.end_headers()
+            self.wfile.write(body)
+
+        def _json(self, data, status: int = 200) -> None:
+            self._send(status, json.dumps(jsonable(data), allow_nan=False).encode(), "application/json")
+
+        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+            url = urlparse(self.path)
+            try:
+                if url.path == "/favicon.ico":
+                    self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
+                elif url.path in STATIC:
+                    name, content_type = STATIC[url.path]
+                    self._send(200, (files("drogue.verify") / "static" / name).read_bytes(), content_type)
+                elif url.path == "/api/session":
+                    self._json(session_info(review, mode))
+                elif url.path.startswith("/api/frame/"):
+                    self._json(review.frame_view(int(url.path.rsplit("/", 1)[1])))
+                elif url.path.startswith("/frames/") and url.path.endswith(".jpg"):
+                    view = parse_qs(url.query).get("view", ["undistorted"])[0]
+                    self._send(200, review.jpeg(int(url.path[len("/frames/") : -4]), view), "image/jpeg")
+                else:
+                    self._json({"error": f"no such page: {url.path}"}, HTTPStatus.NOT_FOUND)
+            except (DrogueError, ValueError) as exc:
+                self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
+
+        def do_POST(self) -> None:  # noqa: N802
+            url = urlparse(self.path)
+            try:
+                length = int(self.headers.get("Content-Length", "0"))
+                body = json.loads(self.rfile.read(length) or b"{}")
+                if url.path == "/api/click":
+                    with lock:
+                        event = review.click(body)
+                        view = review.frame_view(event["frame"])
+                    if mode == "start" and view["done"] and on_start_done is not None:
+                        on_start_done(view)
+                    self._json({"event": event, "frame": view})
+                elif url.path == "/api/finish":
+                    with lock:
+                        results = review.write_manual_topics()
+                    self._json({"agreement": results["agreement"], "methods_difference": results["methods_difference"],
+                                "pixel_rms_px": results["pixel_rms_px"], "run": str(review.run_path)})  # fmt: skip
+                else:
+                    self._json({"error": f"no such action: {url.path}"}, HTTPStatus.NOT_FOUND)
+            except (DrogueError, ValueError, json.JSONDecodeError) as exc:
+                self._json({"error": str(exc).splitlines()[0]}, HTTPStatus.BAD_REQUEST)
+
+    return ThreadingHTTPServer(("127.0.0.1", port), Handler)
+
+
+def session_info(review, mode: str) -> dict:
+    return {"film": str(review.film), "run": str(review.run_path), "journal": str(review.journal.path), "frames": review.frames,
+            "chutes": list(review.chutes), "width_px": review.camera.width_px, "height_px": review.camera.height_px,
+            "resume_frame": review.resume_frame(), "mode": mode, "clicked": [f for f in review.frames if review.done(f)]}  # fmt: skip
