@@ -140,12 +140,15 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("sample_runs")
     options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=50)
     run = folder / "pa1_sample.mcap"
-    track_film(SAMPLE, run, camera, vehicle, PA1_SYNC, options, {"command_line": "test"})
+    from drogue.runfile import provenance
+
+    record = provenance(inputs=[SAMPLE])  # as `track` records it: the film's SHA-256 among the inputs
+    track_film(SAMPLE, run, camera, vehicle, PA1_SYNC, options, record)
     cut = folder / "cut.mcap"
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(video.FilmReader, "__iter__", interrupted_at(150))
         with pytest.raises(KeyboardInterrupt):
-            track_film(SAMPLE, cut, camera, vehicle, PA1_SYNC, options, {"command_line": "test"})
+            track_film(SAMPLE, cut, camera, vehicle, PA1_SYNC, options, record)
     measured = read_angle_series(run)
     scenario, match = match_start(load_scenario("pa1"), measured, "legacy")
     sim = folder / "sim.mcap"

@@ -68,6 +68,7 @@ def verify_command(film: Path, run_path: Path, every: int, port: int, open_brows
 def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
     import webbrowser
 
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from drogue.verify.server import make_server
@@ -90,7 +91,8 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
         server.server_close()
         raise
     try:
-        with Progress(TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True) as bar:
+        with Progress(TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True,
+                      console=Console(stderr=True)) as bar:  # fmt: skip
             task = bar.add_task("frames", total=len(review.frames))
             review.decode(lambda done, total: bar.update(task, completed=done))
         click.echo(f"verify: {url}  ({len(review.frames)} frames of {review.film}; clicks journaled in {review.journal.path}; "

@@ -36,8 +36,13 @@ def belongs(film: Path, run: Run) -> str:
     import json
 
     recorded = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
-    if not recorded:
-        return ""  # a run with no record of its inputs: the frame count and size are checked instead
+    if not recorded:  # a run with no record of its inputs: the frame count is checked instead
+        from drogue.video import probe
+
+        frames = json.loads(run.metadata.get("decode", {}).get("frames", "0") or "0")
+        count = probe(film).frame_count
+        return "" if not frames or not count or frames == count else (
+            f"{film} has {count} frames, the film {run.path} was tracked from had {frames}: not the same film")
     digest = sha256_file(film)
     if digest in recorded.values():
         return ""

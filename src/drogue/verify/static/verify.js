@@ -154,26 +154,32 @@ function go(step) {
   loadFrame();
 }
 
+// the pointer on the canvas, exactly: client coordinates less the canvas's (fractional) position; offsetX/Y are
+// whole pixels in some browsers, a fifth of an image pixel off at a close zoom
+function at(e) { const r = canvas.getBoundingClientRect(); return [e.clientX - r.left, e.clientY - r.top]; }
 canvas.addEventListener("contextmenu", (e) => e.preventDefault());
 canvas.addEventListener("mousedown", (e) => {
-  state.drag = { x: e.offsetX, y: e.offsetY, ox: state.ox, oy: state.oy, pan: e.button === 2 || e.button === 1 || e.shiftKey, moved: false };
+  const [x, y] = at(e);
+  state.drag = { x, y, ox: state.ox, oy: state.oy, pan: e.button === 2 || e.button === 1 || e.shiftKey, moved: false };
 });
 canvas.addEventListener("mousemove", (e) => {
-  state.mouse = [e.offsetX, e.offsetY];
+  const [x, y] = at(e);
+  state.mouse = [x, y];
   const d = state.drag;
-  if (d && d.pan) { state.ox = d.ox + e.offsetX - d.x; state.oy = d.oy + e.offsetY - d.y; d.moved = true; draw(); }
+  if (d && d.pan) { state.ox = d.ox + x - d.x; state.oy = d.oy + y - d.y; d.moved = true; draw(); }
   else drawLoupe();
 });
 canvas.addEventListener("mouseup", (e) => {
   const d = state.drag; state.drag = null;
-  if (d && !d.pan && e.button === 0) place(e.offsetX, e.offsetY);
+  if (d && !d.pan && e.button === 0) { const [x, y] = at(e); place(x, y); }
 });
 canvas.addEventListener("wheel", (e) => {
   e.preventDefault();
+  const [x, y] = at(e);
   const factor = Math.exp(-e.deltaY * 0.0015);
-  const [u, v] = toImage(e.offsetX, e.offsetY);
+  const [u, v] = toImage(x, y);
   state.scale = Math.min(40, Math.max(0.05, state.scale * factor));
-  state.ox = e.offsetX - (u + 0.5) * state.scale; state.oy = e.offsetY - (v + 0.5) * state.scale;
+  state.ox = x - (u + 0.5) * state.scale; state.oy = y - (v + 0.5) * state.scale;
   draw();
 }, { passive: false });
 

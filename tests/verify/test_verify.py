@@ -1,0 +1,217 @@
+"""Manual verification: the journal, the two manual methods, the review, and the page in a real browser."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from drogue.cli import cli
+from drogue.errors import DrogueError
+from drogue.runfile import read_angle_series, read_run
+from drogue.verify.manual import paper_method_angles, rim_diameter_px
+from drogue.verify.review import Review
+from drogue.verify.session import Journal, replay
+
+SAMPLE = Path(__file__).resolve().parents[2] / "videos" / "pa1_sample.mov"
+TRUTH = pd.read_csv(SAMPLE.with_suffix(".truth.csv"))
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+
+
+@pytest.fixture()
+def run_copy(tmp_path, sample_runs) -> Path:
+    """A copy of the sample's tracked run (verify rewrites it with its manual topics)."""
+    target = tmp_path / "pa1_sample.mcap"
+    shutil.copy(sample_runs["run"], target)
+    return target
+
+
+def test_the_journal_replays_undo_and_survives_a_torn_last_line(tmp_path):
+    path = tmp_path / "j.jsonl"
+    journal = Journal(path)
+    for event in ({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 10.0, "v_px": 20.0, "view": "raw"},
+                  {"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 11.0, "v_px": 21.0, "view": "raw"},
+                  {"frame": 0, "chute": "chute2", "kind": "not_visible"}, {"frame": 0, "kind": "undo"}):  # fmt: skip
+        journal.append(event)
+    state = replay(Journal(path).events, ("chute1", "chute2"))[0]
+    assert state["chute1"].vent == (11.0, 21.0, "raw") and not state["chute2"].not_visible  # the undo took back the last one
+    with open(path, "ab") as f:
+        f.write(b'{"frame": 0, "chute": "chu')  # a crash mid-write
+    assert len(Journal(path).events) == 4
+    path.write_text(path.read_text().replace('"kind": "not_visible"', "garbage", 1))
+    with pytest.raises(DrogueError, match="line 3 is not a click event"):
+        Journal(path)
+
+
+def test_the_papers_manual_method_and_the_rim_diameter(camera, vehicle):
+    # three points on a circle of diameter 100 px give it back exactly
+    angles = np.radians([10, 130, 250])
+    assert rim_diameter_px(np.column_stack([500 + 50 * np.cos(angles), 300 + 50 * np.sin(angles)])) == pytest.approx(100.0)
+    # a vent 200 px right of the principal point (the pitch plane), at a scale of D_full / D_frame metres per pixel:
+    # Z = 200 SF, T = Z, theta = asin(T / R), X = R cos(theta), phi = atan(Z / X) (the paper's equations 13-18)
+    d_frame = 120.0
+    vents = np.array([[[camera.cx_px + 200.0, camera.cy_px]], [[camera.cx_px + 200.0, camera.cy_px]]])
+    pitch, yaw = paper_method_angles(camera, vehicle, vents, np.array([[d_frame], [d_frame]]))
+    sf = vehicle.chutes[0].inflated_diameter_m / d_frame
+    R = vehicle.chutes[0].trailing_distance_m
+    Z = 200 * sf
+    assert pitch[0] == pytest.approx(math.degrees(math.atan(Z / (R * math.cos(math.asin(Z / R))))), abs=1e-9)
+    assert yaw[0] == pytest.approx(0.0, abs=1e-9)
+    up = np.array([[[camera.cx_px, camera.cy_px - 150.0]]] * 2)  # image up is +yaw with the PA-1 mounting
+    assert paper_method_angles(camera, vehicle, up, np.array([[d_frame], [d_frame]]))[1][0] > 0
+
+
+def test_a_film_and_a_run_that_do_not_belong_together_are_refused(tmp_path, run_copy, camera, vehicle):
+    other = tmp_path / "other.mov"
+    other.write_bytes(SAMPLE.read_bytes()[:-1000] + bytes(1000))
+    with pytest.raises(DrogueError, match="is not the film .* was tracked from"):
+        Review(other, run_copy, camera, vehicle)
+
+
+def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_copy, camera, vehicle):
+    frames = list(range(0, 400, 10))
+    rows = []
+    rng = np.random.default_rng(2)
+    for f in frames:
+        for c in ("chute1", "chute2"):
+            u, v = TRUTH.loc[f, f"{c}_u_ideal_px"], TRUTH.loc[f, f"{c}_v_ideal_px"]
+            rows.append({"frame": f, "chute": c, "u_px": u + rng.normal(0, 0.3), "v_px": v + rng.normal(0, 0.3)})
+            d = TRUTH.loc[f, f"{c}_diameter_px"]
+            rows += [{"frame": f, "chute": c, "kind": "rim", "u_px": TRUTH.loc[f, f"{c}_u_px"] + d / 2 * math.cos(a),
+                      "v_px": TRUTH.loc[f, f"{c}_v_px"] + d / 2 * math.sin(a), "view": "raw"} for a in (0.3, 2.4, 4.5)]  # fmt: skip
+    clicks = tmp_path / "clicks.csv"
+    pd.DataFrame(rows).to_csv(clicks, index=False)
+    result = CliRunner().invoke(cli, ["verify", str(SAMPLE), "--run", str(run_copy), "--clicks", str(clicks), "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    effective = {a["axis"]: a for a in data["agreement"] if a["chute"] == "effective"}
+    # the clicks are the truth plus 0.3 px: the tracker (0.08 px) agrees with them to a few hundredths of a degree
+    assert effective["pitch"]["samples"] == 40 and effective["pitch"]["rms_deg"] < 0.04 and abs(effective["yaw"]["bias_deg"]) < 0.01
+    assert effective["pitch"]["limits_of_agreement_deg"][0] < 0 < effective["pitch"]["limits_of_agreement_deg"][1]
+    run = read_run(run_copy)
+    assert run.status == "complete" and {"/manual/chute1", "/manual/angles", "/track/chute1", "/camera/image"} <= set(run.topics)
+    manual = read_angle_series(run_copy, topic="/manual/angles", kind="manual")
+    truth_pitch = TRUTH.pitch_deg.to_numpy()[frames]
+    assert np.sqrt(np.mean((manual.effective_pitch_deg - truth_pitch) ** 2)) < 0.04
+    # the paper's method, with no lens and no camera offset, is degrees off: what the two methods' difference shows
+    assert abs(data["methods_difference"][0]["rms_deg"]) > 0.5
+    bad = tmp_path / "bad.csv"
+    bad.write_text("frame,chute,u_px,v_px\n0,chute1,5000,10\n")
+    result = CliRunner().invoke(cli, ["verify", str(SAMPLE), "--run", str(run_copy), "--clicks", str(bad)])
+    assert result.exit_code == 1 and "row 1: frame 0: the click (5000.0, 10.0) is outside the 1920x1080 image" in result.output
+
+
+def _start_server(film: Path, run: Path, *extra: str) -> tuple[subprocess.Popen, str]:
+    process = subprocess.Popen([sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), "--every", "100", *extra],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    line = process.stdout.readline()
+    if not line.startswith("verify: http"):
+        process.kill()
+        raise AssertionError(f"the server did not start: {line}{process.stderr.read()}")
+    url = line.split()[1]
+    for _ in range(100):  # the URL is printed before the frames are decoded
+        try:
+            urllib.request.urlopen(url + "frames/0.jpg").read()
+            return process, url
+        except urllib.error.URLError:
+            time.sleep(0.1)
+        except urllib.error.HTTPError:
+            time.sleep(0.1)
+    process.kill()
+    raise AssertionError("the server never served a frame")
+
+
+def _frame(url: str, frame: int) -> dict:
+    return json.loads(urllib.request.urlopen(f"{url}api/frame/{frame}").read())
+
+
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)")
+def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path, run_copy):
+    from playwright.sync_api import sync_playwright
+
+    process, url = _start_server(SAMPLE, run_copy)
+    errors: list[str] = []
+    try:
+        second = subprocess.run([sys.executable, "-m", "drogue.cli", "verify", str(SAMPLE), "--run", str(run_copy), "--every", "100"],
+                                capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert second.returncode == 1 and "a verify server already holds this session" in second.stderr
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                                                                       "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.goto(url)
+            page.wait_for_selector("body[data-ready='1']")
+            assert "nudge" in page.inner_text("#keys") and page.inner_text("#status").count("not marked") == 2
+            expected = {}
+            for chute in ("chute1", "chute2"):
+                u, v = TRUTH.loc[0, f"{chute}_u_ideal_px"], TRUTH.loc[0, f"{chute}_v_ideal_px"]
+                x, y = page.evaluate(f"window.imageToClient({u}, {v})")
+                page.mouse.move(x, y)
+                page.mouse.wheel(0, -500)  # zoom in about the vent
+                page.wait_for_timeout(100)
+                x, y = (round(c) for c in page.evaluate(f"window.imageToClient({u}, {v})"))  # a whole CSS pixel, as a mouse gives
+                view = page.evaluate("window.drogueView()")
+                box = page.locator("#canvas").bounding_box()
+                # the pixel the page must store: the display's scale and offset undone (pixel centres at integers)
+                expected[chute] = ((x - box["x"] - view["ox"]) / view["scale"] - 0.5, (y - box["y"] - view["oy"]) / view["scale"] - 0.5)
+                page.mouse.click(x, y)
+                page.wait_for_timeout(200)
+                page.keyboard.press("0")  # fit the frame again
+            blind = _frame(url, 0)
+            for chute, (u, v) in expected.items():
+                vent = blind["chutes"][chute]["vent"]
+                assert vent["clicked_view"] == "undistorted"
+                assert vent["u_ideal_px"] == pytest.approx(u, abs=1e-6) and vent["v_ideal_px"] == pytest.approx(v, abs=1e-6)
+                assert blind["chutes"][chute]["difference_px"] < 1.0  # the tracker, shown now the frame is marked
+            assert "tracker" in page.inner_text("#status")
+            page.keyboard.press("f")  # the next frame: not marked, so the tracker stays hidden there
+            page.wait_for_timeout(300)
+            assert "tracker" not in json.dumps(_frame(url, 100)) and "frame 100" in page.inner_text("#frame-label")
+            page.keyboard.press("0")
+            page.mouse.click(box["x"] + 3, box["y"] + box["height"] - 3)  # outside the image (the letterbox below it)
+            page.wait_for_timeout(300)
+            assert "outside the 1920x1080 image" in page.inner_text("#message")
+            browser.close()
+        os.kill(process.pid, signal.SIGKILL)  # no goodbye
+        process.wait(timeout=10)
+        process, url = _start_server(SAMPLE, run_copy)  # the kernel released the dead server's lock
+        session = json.loads(urllib.request.urlopen(url + "api/session").read())
+        assert session["resume_frame"] == 100 and session["clicked"] == [0]
+        again = _frame(url, 0)
+        for chute, (u, _) in expected.items():
+            assert again["chutes"][chute]["vent"]["u_ideal_px"] == pytest.approx(u, abs=1e-6)
+    finally:
+        process.kill()
+        process.wait(timeout=10)
+    # the browser logs the refused click's 400 answer; nothing else
+    assert [e for e in errors if "400 (Bad Request)" not in e] == [] and len(errors) == 1
+
+
+def test_start_mode_prints_the_init_for_track(tmp_path, run_copy):
+    process, url = _start_server(SAMPLE, run_copy, "--start")
+    try:
+        for chute in ("chute1", "chute2"):
+            body = json.dumps({"frame": 0, "chute": chute, "kind": "vent", "view": "raw", "u_px": float(TRUTH.loc[0, f"{chute}_u_px"]),
+                               "v_px": float(TRUTH.loc[0, f"{chute}_v_px"])}).encode()  # fmt: skip
+            urllib.request.urlopen(urllib.request.Request(url + "api/click", body, {"Content-Type": "application/json"})).read()
+        line = process.stdout.readline()
+        assert line.startswith(f"start: track {SAMPLE} --init 1634.") and "--init 1566." in line
+        assert (SAMPLE.parent / (SAMPLE.name + ".init")).read_text().startswith("--init 1634.")
+    finally:
+        process.kill()
+        process.wait(timeout=10)
+        (SAMPLE.parent / (SAMPLE.name + ".init")).unlink(missing_ok=True)
