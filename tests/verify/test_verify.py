@@ -108,6 +108,12 @@ def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_cop
     assert np.sqrt(np.mean((manual.effective_pitch_deg - truth_pitch) ** 2)) < 0.04
     # the paper's method, with no lens and no camera offset, is degrees off: what the two methods' difference shows
     assert abs(data["methods_difference"][0]["rms_deg"]) > 0.5
+    assert set(data["where"]["image_radius_spearman"]) == {"pitch", "yaw"}
+    # the report takes the run file's manual topics, and shows the agreement
+    from drogue.analysis.report import build_report
+
+    report = build_report(run_copy, manual=run_copy)
+    assert "manual_agreement" in {t.name for t in report.tables} and any(s.role == "manual" for s in report.sources)
     bad = tmp_path / "bad.csv"
     bad.write_text("frame,chute,u_px,v_px\n0,chute1,5000,10\n")
     result = CliRunner().invoke(cli, ["verify", str(SAMPLE), "--run", str(run_copy), "--clicks", str(bad)])

@@ -110,7 +110,8 @@ def residual_windows(t: NDArray, residual: dict[str, NDArray]) -> list[Window]:
     return out[:MAX_WINDOWS]
 
 
-def _spearman(x: NDArray, y: NDArray) -> float:
+def spearman(x: NDArray, y: NDArray) -> float:
+    """Rank correlation of two samples (NaN when either is constant or there are fewer than 4)."""
     if x.size < 4 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return float("nan")
     from scipy.stats import spearmanr
@@ -158,7 +159,7 @@ def residual_covariates(context: GapContext, residual: dict[str, NDArray]) -> li
                 pick = (xs >= lo) & (xs <= hi)
                 bins.append({"lo": float(lo), "hi": float(hi), "rms_deg": float(np.sqrt(np.mean(r[ok][pick] ** 2))) if pick.any() else None,
                              "samples": int(pick.sum())})  # fmt: skip
-            out.append(Covariate(name, axis, _spearman(xs, size), slope, bins))
+            out.append(Covariate(name, axis, spearman(xs, size), slope, bins))
     return out
 
 

@@ -137,7 +137,9 @@ def _label(series: AngleSeries, run: Run | None, role: str) -> str:
 def _read_source(path: Path, role: str) -> Source:
     kind = "manual" if role == "manual" else None
     run = read_run(path) if path.suffix.lower() == ".mcap" else None
-    series = run_angle_series(run, kind=kind) if run is not None else read_angle_series(path, kind=kind)
+    # manual clicks from `drogue verify` live in the tracked run file's /manual/angles
+    topic = "/manual/angles" if role == "manual" and run is not None and "/manual/angles" in run.topics else None
+    series = run_angle_series(run, topic, kind=kind) if run is not None else read_angle_series(path, kind=kind)
     if series.kind == "monte_carlo":
         role = "monte_carlo"
     bands = run.frame("/monte_carlo/bands") if role == "monte_carlo" and run is not None else None
@@ -269,6 +271,24 @@ def tracking_tables(run: Run) -> list[ReportTable]:
     ]
 
 
+def manual_table(run: Run) -> ReportTable:
+    """The agreement of the manual clicks (``drogue verify``) with the tracker, and of the two manual methods."""
+    rows = [{"comparison": "manual - tracker", **a} for a in _metadata_json(run, "manual", "agreement", [])]
+    rows += [{"comparison": "paper's method - camera model", **a} for a in _metadata_json(run, "manual", "methods_difference", [])]
+    for row in rows:
+        low, high = row.pop("limits_of_agreement_deg", [None, None])
+        row |= {"limit_low_deg": low, "limit_high_deg": high}
+    where = _metadata_json(run, "manual", "where", {})
+    caption = ("Bias, RMS, largest difference and Bland-Altman limits (bias -+ 1.96 sd) of the manual clicks' angles (the camera "
+               "model) against the tracker's at the same frames, and of the paper's manual method (equations 13-18) against the "
+               "camera model.")  # fmt: skip
+    correlation = where.get("image_radius_spearman") or {}
+    if any(v is not None for v in correlation.values()):
+        caption += " Rank correlation of the disagreement with the vents' distance from the principal point: " + ", ".join(
+            f"{axis} {v:+.2f}" for axis, v in correlation.items() if v is not None) + "."
+    return ReportTable("manual_agreement", "Manual clicks against the tracker", pd.DataFrame(rows), caption)
+
+
 def provenance_table(sources: list[Source]) -> ReportTable:
     rows = []
     for source in sources:
@@ -346,6 +366,9 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     if sync is not None:
         report.tables.append(sync)
     report.tables += tracking_tables(run)
+    manual_run = next((o.run for o in others if o.role == "manual" and o.run is not None and "manual" in o.run.metadata), None)
+    if manual_run is not None:
+        report.tables.append(manual_table(manual_run))
     if diagnosis is not None:
         _add_diagnosis(report, diagnosis)
     report.tables.append(provenance_table(report.sources))

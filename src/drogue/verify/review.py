@@ -254,7 +254,23 @@ class Review:
                                "paper_pitch_deg": paper_pitch, "paper_yaw_deg": paper_yaw, **chute_columns})  # fmt: skip
         return {"frames": len(frames), "clicked": int(table.clicked.sum()), "not_visible": int((~table.visible).sum()),
                 "agreement": [a.as_dict() for a in agreements], "methods_difference": [a.as_dict() for a in methods],
-                "pixel_rms_px": pixel, "series": series, "table": table}  # fmt: skip
+                "pixel_rms_px": pixel, "where": self._where(frames, eff_pitch - tracked["pitch_deg"].to_numpy(float),
+                                                            eff_yaw - tracked["yaw_deg"].to_numpy(float), film_px),
+                "series": series, "table": table}  # fmt: skip
+
+    def _where(self, frames: list[int], pitch_difference, yaw_difference, film_px) -> dict:
+        """Where the manual-tracker disagreement concentrates: its windows in time, and its rank correlation with the
+        vents' distance from the principal point (the paper's manual outliers were in the frame's corner)."""
+        from drogue.analysis.gap import residual_windows, spearman
+
+        t = np.array([self.frame_bet.get(f, np.nan) for f in frames], float)
+        difference = {"pitch": np.asarray(pitch_difference, float), "yaw": np.asarray(yaw_difference, float)}
+        radius = np.nanmean(np.hypot(film_px[..., 0] - self.camera.cx_px, film_px[..., 1] - self.camera.cy_px), axis=0)
+        correlation = {}
+        for axis, d in difference.items():
+            ok = np.isfinite(d) & np.isfinite(radius)
+            correlation[axis] = spearman(radius[ok], np.abs(d[ok])) if ok.sum() >= 4 else None
+        return {"windows": [w.__dict__ for w in residual_windows(t, difference)], "image_radius_spearman": correlation}
 
     def write_manual_topics(self) -> dict:
         """Rewrite the run file with the manual topics: ``/manual/<chute>`` (per clicked frame: pixels as clicked, film and
@@ -279,7 +295,7 @@ class Review:
             writer.write_frame("/manual/angles", series)
             writer.add_metadata("manual", {"journal": str(self.journal.path), "frames": results["frames"], "clicked": results["clicked"],
                                            "agreement": results["agreement"], "methods_difference": results["methods_difference"],
-                                           "pixel_rms_px": results["pixel_rms_px"]})  # fmt: skip
+                                           "pixel_rms_px": results["pixel_rms_px"], "where": results["where"]})  # fmt: skip
 
         rewrite_run(self.run_path, add, drop_topics=("/manual/",), drop_metadata=("manual",))
         self.run = read_run(self.run_path)
