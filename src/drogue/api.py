@@ -80,6 +80,7 @@ from drogue.sync import resolve as resolve_sync
 from drogue.timebase import format_clock, parse_clock
 from drogue.track import FilmTrack, TrackedAngles, TrackOptions, track_film
 from drogue.vehicle import Vehicle, load_vehicle
+from drogue.verify.review import Review
 
 __all__ = [
     "Camera", "Mounting", "DrogueError", "StageOrderError",
@@ -99,4 +100,5 @@ __all__ = [
     "AxisAlignment", "Comparison", "compare", "write_comparison",
     "Report", "build_report", "write_report",
     "EFFECTS", "Effect", "EffectFit", "Diagnosis", "diagnose", "write_diagnosis", "run_benchmark",
+    "Review",
 ]  # fmt: skip
