@@ -221,3 +221,35 @@ def test_start_mode_prints_the_init_for_track(tmp_path, run_copy):
         process.kill()
         process.wait(timeout=10)
         (SAMPLE.parent / (SAMPLE.name + ".init")).unlink(missing_ok=True)
+
+
+def test_two_tabs_clicking_at_once_do_not_corrupt_the_journal(tmp_path, run_copy, camera, vehicle):
+    import threading
+
+    from drogue.verify.server import make_server
+
+    review = Review(SAMPLE, run_copy, camera, vehicle, every=100)
+    server = make_server(review, 0)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{server.server_address[1]}/"
+
+    def tab(chute: str, offset: float) -> None:
+        for k in range(40):
+            body = json.dumps({"frame": 100, "chute": chute, "kind": "vent", "u_px": 900.0 + offset + k, "v_px": 500.0, "client": chute}).encode()
+            urllib.request.urlopen(urllib.request.Request(url + "api/click", body, {"Content-Type": "application/json"})).read()
+
+    try:
+        tabs = [threading.Thread(target=tab, args=(c, d)) for c, d in (("chute1", 0.25), ("chute2", 0.5))]
+        for t in tabs:
+            t.start()
+        for t in tabs:
+            t.join()
+    finally:
+        server.shutdown()
+        server.server_close()
+    lines = review.journal.path.read_text().splitlines()
+    events = [json.loads(line) for line in lines]  # every line whole
+    assert len(events) == 80 and [e["seq"] for e in events] == list(range(1, 81))
+    marks = replay(Journal(review.journal.path).events, review.chutes)[100]
+    assert marks["chute1"].vent[0] == 939.25 and marks["chute2"].vent[0] == 939.5  # each tab's last click stands
