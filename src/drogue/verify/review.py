@@ -285,10 +285,10 @@ class Review:
         def add(writer) -> None:
             for c in self.chutes:
                 rows = table[table.chute == c].drop(columns=["chute", "clicked_view"], errors="ignore").dropna(subset=["bet_s"])
-                rows = rows.astype({k: float for k in rows.columns if rows[k].dtype == object and k != "visible"}, errors="ignore")
+                rows = rows.assign(visible=rows.visible.astype(int), clicked=rows.clicked.astype(int))  # numbers, as the schema says
                 writer.add_topic(f"/manual/{c}", "drogue.ManualClick", {"title": "drogue.ManualClick", "type": "object",
                                  "properties": {k: {"type": "number"} for k in rows.columns}})  # fmt: skip
-                writer.write_frame(f"/manual/{c}", rows.assign(visible=rows.visible.astype(int)))
+                writer.write_frame(f"/manual/{c}", rows)
             schema = angles_schema(len(self.chutes))
             schema["properties"] |= {"paper_pitch_deg": {"type": "number"}, "paper_yaw_deg": {"type": "number"}, "frame": {"type": "number"}}
             writer.add_topic("/manual/angles", ANGLES_SCHEMA, schema)
