@@ -12,10 +12,16 @@ from drogue.cli.common import DrogueError, cli, console, print_json
 def _agreement_lines(results: dict) -> list[str]:
     lines = []
     for a in results["agreement"]:
+        if not a["samples"]:
+            lines.append(f"{a['chute']} {a['axis']}: no frame with both a click and a tracked vent")
+            continue
         low, high = a["limits_of_agreement_deg"]
         lines.append(f"{a['chute']} {a['axis']}: manual - tracker bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f}, max {a['max_deg']:.3f}, "
                      f"limits of agreement {low:+.3f}..{high:+.3f} deg ({a['samples']} frames)")  # fmt: skip
     for a in results["methods_difference"]:
+        if not a["samples"]:
+            lines.append(f"paper's method, effective {a['axis']}: no frame with both chutes' rims clicked (it needs the canopy's diameter)")
+            continue
         lines.append(f"paper's method - camera model, effective {a['axis']}: bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f} deg "
                      f"({a['samples']} frames with rim points)")  # fmt: skip
     return lines
@@ -82,6 +88,12 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
         target.write_text(text + "\n")
         click.echo(f"start: track {review.film} {text}   (saved in {target})", err=False)
 
+    import signal
+
+    def stop(signum, frame) -> None:  # SIGTERM ends a session as Ctrl-C does
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
     server = make_server(review, port, "start" if start_mode else "review", started)
     url = f"http://127.0.0.1:{server.server_address[1]}/"
     lock = SessionLock(review.run_path.with_name(review.run_path.name + ".verify.lock"))
@@ -100,8 +112,16 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
         if open_browser:
             webbrowser.open(url)
         server.serve_forever()
-    except KeyboardInterrupt:
-        click.echo("verify: stopped; every click is in the journal (finish on the page writes them into the run file)")
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM
+        click.echo(f"verify: stopped; every click is in {review.journal.path}")
+        if any(e.get("kind") == "vent" for e in review.journal.events) and not start_mode:
+            try:  # the end of a session: the clicks into the run file's manual topics
+                results = review.write_manual_topics()
+                click.echo(f"verify: manual topics written into {review.run_path}")
+                for line in _agreement_lines(results):
+                    click.echo(f"  {line}")
+            except DrogueError as exc:
+                click.echo(f"verify: the manual topics were not written: {exc}", err=True)
     finally:
         server.server_close()
         lock.release()

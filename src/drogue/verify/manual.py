@@ -19,6 +19,7 @@ No I/O.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,7 +79,8 @@ def paper_method_angles(camera: Camera, vehicle: Vehicle, vents_px: NDArray[np.f
     full_scale = float(np.mean([c.inflated_diameter_m for c in vehicle.chutes]))
     riser = float(np.mean([c.trailing_distance_m for c in vehicle.chutes]))
     offset = vents.mean(axis=0) - np.array([camera.cx_px, camera.cy_px])  # the effective parachute's image offset
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # a frame with no rim clicked: NaN, said by the caller
         scale = full_scale / np.nanmean(np.asarray(diameters_px, float), axis=0)  # eq. 16, m per pixel
     # which image axis is the pitch plane (Z) and which the yaw plane (Y): where the mounting takes them in the body
     R = camera.require_mounting().rotation

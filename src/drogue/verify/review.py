@@ -10,6 +10,7 @@ run file's manual topics.
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -265,7 +266,9 @@ class Review:
 
         t = np.array([self.frame_bet.get(f, np.nan) for f in frames], float)
         difference = {"pitch": np.asarray(pitch_difference, float), "yaw": np.asarray(yaw_difference, float)}
-        radius = np.nanmean(np.hypot(film_px[..., 0] - self.camera.cx_px, film_px[..., 1] - self.camera.cy_px), axis=0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a frame with no vent clicked: NaN
+            radius = np.nanmean(np.hypot(film_px[..., 0] - self.camera.cx_px, film_px[..., 1] - self.camera.cy_px), axis=0)
         correlation = {}
         for axis, d in difference.items():
             ok = np.isfinite(d) & np.isfinite(radius)
