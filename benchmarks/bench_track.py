@@ -34,8 +34,8 @@ from drogue import synth  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.errors import DrogueError  # noqa: E402
 from drogue.track import TrackOptions, track_film  # noqa: E402
+from drogue.tracking.video import FilmReader, decode_only_throughput, probe  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
-from drogue.video import FilmReader, decode_only_throughput, probe  # noqa: E402
 from score import score_chute  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"

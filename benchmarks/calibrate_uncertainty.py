@@ -24,10 +24,11 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
-from drogue import correlate, synth
 from drogue import sync as sync_stage
+from drogue import synth
 from drogue.calibration import load_camera
 from drogue.track import TrackOptions, track_film
+from drogue.tracking import correlate
 from drogue.vehicle import load_vehicle
 
 FILMS = [("pa1", 7, "fit"), ("harsh", 7, "fit"), ("harsh", 11, "held out")]

@@ -114,7 +114,7 @@ SAMPLE_FILM_START_S = 1 * 3600 + 39 * 60 + 31.355  # the bundled sample's first 
 
 def interrupted_at(frame_index: int):
     """A ``FilmReader.__iter__`` that raises KeyboardInterrupt (Ctrl-C) when it reaches ``frame_index``."""
-    from drogue import video
+    from drogue.tracking import video
 
     original = video.FilmReader.__iter__
 
@@ -131,11 +131,11 @@ def interrupted_at(frame_index: int):
 def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     """The bundled sample tracked (complete, and cut by Ctrl-C at frame 150), a legacy simulation and a
     50-run Monte Carlo started from it, and manual clicks on every 10th frame (the truth plus 0.3 deg)."""
-    from drogue import video
     from drogue.scenario import disperse, load_scenario, read_dispersions
     from drogue.simulate import monte_carlo, simulate, write_monte_carlo_run, write_sim_run
     from drogue.simulate.match import match_start
     from drogue.track import TrackOptions, track_film
+    from drogue.tracking import video
 
     folder = tmp_path_factory.mktemp("sample_runs")
     options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=50)

@@ -16,10 +16,10 @@ from drogue import sync as sync_stage
 from drogue import synth
 from drogue.angles import AngleSeries
 from drogue.cli import cli
-from drogue.correlate import Status, TrackerSettings
 from drogue.errors import DrogueError
 from drogue.runfile import read_run
 from drogue.track import TrackOptions, track_film
+from drogue.tracking.correlate import Status, TrackerSettings
 
 PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 
@@ -146,8 +146,8 @@ def test_a_vent_coming_back_elsewhere_is_searched_for_where_the_swing_took_it(tm
 
 
 def test_only_a_nearer_canopy_that_is_tracked_covers_a_vent():
-    from drogue.correlate import VentGeometry
-    from drogue.track import covering_matrix
+    from drogue.tracking.correlate import VentGeometry
+    from drogue.tracking.geometry import covering_matrix
 
     near, far = (VentGeometry(shape=(1.0, 0.0), confluence_px=(0.0, 0.0), range_m=r, canopy_radius_px=60.0) for r in (31.0, 32.0))
     positions = [(500.0, 500.0), (530.0, 520.0)]
@@ -214,7 +214,7 @@ def test_bad_films_get_clear_errors(tmp_path, camera, vehicle):
 def test_interruption_keeps_a_valid_partial_run_file(tmp_path, pa1_film, camera, vehicle, monkeypatch):
     path, truth = pa1_film
     from conftest import interrupted_at
-    from drogue import video
+    from drogue.tracking import video
 
     monkeypatch.setattr(video.FilmReader, "__iter__", interrupted_at(30))
     with pytest.raises(KeyboardInterrupt):
@@ -226,7 +226,7 @@ def test_interruption_keeps_a_valid_partial_run_file(tmp_path, pa1_film, camera,
 
 def test_decode_fault_keeps_what_was_tracked(tmp_path, pa1_film, camera, vehicle, monkeypatch):
     path, truth = pa1_film
-    from drogue import video
+    from drogue.tracking import video
 
     original = video.FilmReader._decode
 
@@ -301,16 +301,17 @@ def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, cam
 
 def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera, vehicle):
     """The forward-backward check against a forward track shifted by 2 px on frames 30-49."""
-    from drogue.detect import expected_sizes_px
-    from drogue.track import _CropStore, backward_pass, vent_geometry
-    from drogue.video import FilmReader
+    from drogue.tracking.backward import CropStore, backward_pass
+    from drogue.tracking.detect import expected_sizes_px
+    from drogue.tracking.geometry import vent_geometry
+    from drogue.tracking.video import FilmReader
 
     path, truth = pa1_film
     C, F = len(vehicle.chutes), len(truth)
     u = np.array([truth[f"{c.name}_u_px"] + truth.weave_dx_px for c in vehicle.chutes])
     v = np.array([truth[f"{c.name}_v_px"] + truth.weave_dy_px for c in vehicle.chutes])
     u[:, 30:50] += 2.0
-    store = _CropStore(42, camera.size)
+    store = CropStore(42, camera.size)
     for frame in FilmReader(path):
         store.add(frame.image, [(u[c, frame.index], v[c, frame.index]) for c in range(C)])
     settings = TrackOptions().settings
@@ -328,8 +329,8 @@ def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera
 
 def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
     """Seen through the vent hole, a canopy passing behind darkens it: with ``covers_other`` the hole is left out of the match."""
-    from drogue.correlate import TrackerSettings, VentTracker
-    from drogue.detect import vent_model
+    from drogue.tracking.correlate import TrackerSettings, VentTracker
+    from drogue.tracking.detect import vent_model
 
     diameter = 10.0
     rng = np.random.default_rng(3)
@@ -361,10 +362,10 @@ def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
 def test_lost_vents_are_found_again_by_their_gores_each_as_its_own_chute(camera, vehicle):
     # both trackers lost far from the vents (as after a long occlusion) on harsh frames, whose grain
     # buries the vent hole: the gores find both again, and each riser tells its own chute
-    from drogue.correlate import VentTracker
-    from drogue.detect import expected_sizes_px
-    from drogue.reacquire import Reacquisition
-    from drogue.track import vent_geometry
+    from drogue.tracking.correlate import VentTracker
+    from drogue.tracking.detect import expected_sizes_px
+    from drogue.tracking.geometry import vent_geometry
+    from drogue.tracking.reacquire import Reacquisition
 
     film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=24, seed=7), camera, vehicle)
     renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)

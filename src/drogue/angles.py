@@ -1,6 +1,6 @@
 """The drogue-angle convention: body-frame directions <-> pitch and yaw.
 
-DESIGN.md fixes it, after the reference paper's equations 17 and 18:
+docs/conventions.md fixes it, after the reference paper's equations 17 and 18:
 
 * ``d`` is the unit vector from a drogue's attach point toward its canopy, in the
   capsule body frame B (x_B along the symmetry axis toward the apex and the
@@ -252,7 +252,7 @@ class AngleSeries:
         return pitch, yaw
 
     def table(self) -> pd.DataFrame:
-        """The series in DESIGN.md's interchange form: ``time_s`` (BET seconds of day),
+        """The series in the interchange form of docs/conventions.md: ``time_s`` (BET seconds of day),
         ``pitch_deg``, ``yaw_deg`` (effective), then ``<chute>_pitch_deg``, ``<chute>_yaw_deg``."""
         import pandas as pd
 

@@ -1,6 +1,6 @@
 """The camera stage: the Brown/Bouguet lens model and the camera mounting.
 
-Conventions (DESIGN.md, fixed):
+Conventions (docs/conventions.md, fixed):
 
 * OpenCV's pinhole with "plumb_bob" distortion ``D = [k1, k2, p1, p2, k3]``,
   ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``; pixel origin at the centre of the

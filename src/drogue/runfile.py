@@ -573,7 +573,7 @@ def _channel_time_bounds(path: Path) -> dict[int, tuple[int, int]]:
 
 
 def angles_interchange_table(run: Run, topic: str) -> pd.DataFrame:
-    """An angle-series topic in DESIGN.md's interchange form.
+    """An angle-series topic in the interchange form of docs/conventions.md.
 
     Columns: ``time_s`` (BET seconds of day), ``pitch_deg``, ``yaw_deg``, then the
     per-chute and any other numeric columns of the messages.

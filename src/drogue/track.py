@@ -24,7 +24,6 @@ The run file (``<out>/<film>.mcap``) holds:
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 from collections.abc import Callable, Generator
 from dataclasses import asdict, dataclass, field
@@ -37,13 +36,15 @@ from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
-from drogue.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
-from drogue.detect import expected_sizes_px, find_drogues, fit_vent_edge
 from drogue.errors import DrogueError
-from drogue.reacquire import Reacquisition
 from drogue.sync import Sync
+from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStore
+from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
+from drogue.tracking.detect import expected_sizes_px, find_drogues, fit_vent_edge
+from drogue.tracking.geometry import covering_matrix, vent_geometry
+from drogue.tracking.reacquire import Reacquisition
+from drogue.tracking.video import DecodeReport, FilmReader
 from drogue.vehicle import Vehicle
-from drogue.video import DecodeReport, FilmReader
 
 #: PA-1 film time of the bundled sample's first frame (the paper's "drogues in view").
 PA1_FILM_START = "01:39:31.355"
@@ -148,93 +149,6 @@ class TrackedAngles:
                            effective_yaw_deg=self.effective_yaw_deg, kind="tracked")  # fmt: skip
 
 
-#: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
-#: (on the pa1 and harsh films the outline offset then differs from its exact value by 0.01 px at most).
-GEOMETRY_CELL_PX = 32
-
-
-def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
-    """A function (u, v) -> :class:`~drogue.correlate.VentGeometry` for chute ``c``.
-
-    The vent seen at (u, v) lies on that pixel's ray at the trailing distance from the
-    attach point; its rim circle, projected by the camera model, gives the outline's
-    shape, and the confluence (the suspension line length in front of it, along the
-    riser) its image. ``ideal_pixels``: (u, v) are undistorted pinhole pixels.
-    It is evaluated once per ``GEOMETRY_CELL_PX`` square cell of the image, at the cell's
-    centre, and reused anywhere in the cell with the confluence shifted with the vent
-    (a vent oscillating under its drogue revisits the same hundred or so cells).
-    """
-    from drogue.camera import normalized_to_pixels, pixels_to_normalized, project_camera_points
-    from drogue.correlate import VentGeometry
-
-    chute = vehicle.chutes[c]
-    mounting = camera.require_mounting()
-    R = mounting.rotation
-    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-
-    def to_pixels(p_c: NDArray) -> NDArray:
-        if ideal_pixels:
-            return normalized_to_pixels(camera, p_c[..., :2] / p_c[..., 2:3])
-        return project_camera_points(camera, p_c)
-
-    cells: dict[tuple[int, int], VentGeometry] = {}  # the geometry at each cell's centre: it changes slowly across the image
-
-    def geometry(u: float, v: float) -> VentGeometry:
-        key = (int(u // GEOMETRY_CELL_PX), int(v // GEOMETRY_CELL_PX))
-        cu, cv = (key[0] + 0.5) * GEOMETRY_CELL_PX, (key[1] + 0.5) * GEOMETRY_CELL_PX
-        g = cells.get(key)
-        if g is None:
-            g = cells[key] = _evaluate(cu, cv)
-        # the confluence moves with the vent; its offset from it changes slowly
-        du, dv = u - cu, v - cv
-        return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
-                            range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px,
-                            canopy_axes_px=g.canopy_axes_px)  # fmt: skip
-
-    def _evaluate(u: float, v: float) -> VentGeometry:
-        if ideal_pixels:
-            xy = pixels_to_normalized(camera, np.array([u, v]))
-            ray_c = np.array([xy[0], xy[1], 1.0])
-        else:
-            ray_c = pixels_to_camera_rays(camera, np.array([u, v]))
-        ray_b = R @ (ray_c / np.linalg.norm(ray_c))
-        d = ray_to_riser_direction(mounting.position_m, ray_b, chute.attach_point_m, chute.trailing_distance_m)
-        vent_b = chute.attach_point_m + chute.trailing_distance_m * d
-        vent_c = R.T @ (vent_b - mounting.position_m)
-        n_c = R.T @ d
-        e1 = np.array([n_c[2], 0.0, -n_c[0]]) / math.hypot(n_c[2], n_c[0])  # y_C x n
-        e2 = np.cross(n_c, e1)
-        circle = np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2
-        rim = vent_c + chute.vent_diameter_m / 2 * circle
-        canopy = vent_c + chute.inflated_diameter_m / 2 * circle
-        # one projection for the vent rim, the canopy's, the vent centre and the confluence
-        projected = to_pixels(np.vstack([rim, canopy, vent_c, vent_c - n_c * chute.suspension_line_length_m]))
-        n = t.size
-        (ex, ey), (a, b), angle = cv2.fitEllipse(projected[:n].astype(np.float32))
-        shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
-        _, canopy_axes, _ = cv2.fitEllipse(projected[n : 2 * n].astype(np.float32))
-        centre, confluence = projected[-2], projected[-1]
-        range_m = float(np.linalg.norm(vent_c))
-        return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
-                            canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
-                            outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])),
-                            canopy_axes_px=(float(max(canopy_axes)), float(min(canopy_axes))))  # fmt: skip
-
-    return geometry
-
-
-def covering_matrix(lost: list[bool], predicted: list[tuple[float, float]], geometry: list) -> list[list[bool]]:
-    """covering[n][c]: canopy n is nearer than vent c and spans its predicted place (pixels).
-
-    A lost vent's canopy covers nothing: its position is its last measurement carried
-    along (:meth:`~drogue.correlate.VentTracker.carry`), not where its canopy is.
-    """
-    C = len(predicted)
-    return [[n != c and not lost[n] and geometry[n].range_m < geometry[c].range_m
-             and math.hypot(predicted[n][0] - predicted[c][0], predicted[n][1] - predicted[c][1]) < geometry[n].canopy_radius_px
-             for c in range(C)] for n in range(C)]  # fmt: skip
-
-
 def riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     """Attach-point pitch and yaw (deg) of chute ``c``'s vent seen at distorted pixels ``uv`` (..., 2), and the
     angle between the camera ray and the riser direction (deg): the camera model, through the vehicle geometry."""
@@ -327,155 +241,6 @@ def _annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float
     return {"circles": circles, "points": [], "texts": texts}
 
 
-class _CropStore:
-    """Grey crops around each forward estimate, kept for the backward pass (a few MB, not the film)."""
-
-    def __init__(self, half: int, size: tuple[int, int]):
-        self.half = half
-        self.size = size  # (width, height) of the frames
-        self.crops: list[list[tuple[int, int, NDArray[np.uint8]] | None]] = []
-
-    def add(self, image: NDArray[np.uint8], positions: list[tuple[float, float] | None]) -> None:
-        row = []
-        for pos in positions:
-            if pos is None or not np.isfinite(pos[0]):
-                row.append(None)
-                continue
-            x0, y0 = int(round(pos[0])) - self.half, int(round(pos[1])) - self.half
-            crop = image[max(0, y0) : y0 + 2 * self.half + 1, max(0, x0) : x0 + 2 * self.half + 1]
-            crop = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY) if crop.ndim == 3 else crop.copy()
-            row.append((max(0, x0), max(0, y0), crop))
-        self.crops.append(row)
-
-
-#: Frames per backward-pass segment: each segment is tracked backwards, from its last frame, a few
-#: steps per frame while the forward pass tracks the next one.
-FB_SEGMENT_FRAMES = 100
-
-
-def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
-                  settings: TrackerSettings, geometries: list | None = None, stride: int = 1) -> NDArray[np.float64]:  # fmt: skip
-    """Track each vent backwards from its last measured frame on stored crops; |forward - backward| per frame.
-
-    The backward pass is the same tracker started afresh from the segment's last
-    frame: a forward track that locked onto the wrong thing, or crept, shows as
-    disagreement (a correlation-only backward pass was tried: its own creep, up to
-    3 px over 400 frames, would be reported as the forward track's).
-
-    Parameters
-    ----------
-    u_px, v_px : ndarray, shape (C, n)
-        The forward track over the segment.
-    measured : ndarray of bool, shape (C, n)
-    crops : list of n lists of C (x0, y0, crop) or None
-    size : (width, height) of the frames
-    stride : int
-        Frames per backward step.
-
-    Returns
-    -------
-    ndarray, shape (C, n)
-        Pixels; NaN where either pass has no measurement (and between strides).
-    """
-    steps = _backward_steps(u_px, v_px, measured, crops, size, settings, geometries, stride)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as done:
-            return done.value
-
-
-def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
-                    settings: TrackerSettings, geometries: list | None, stride: int) -> Generator[None, None, NDArray[np.float64]]:  # fmt: skip
-    """:func:`backward_pass` one tracker step at a time: yields after each step, returns the errors."""
-    C, n = u_px.shape
-    error = np.full((C, n), np.nan)
-    for c in range(C):
-        indices = np.nonzero(measured[c])[0]
-        if indices.size < 3 or crops[int(indices[-1])][c] is None:
-            continue
-        last = int(indices[-1])
-        tracker = VentTracker(f"chute{c + 1}", settings, geometry=geometries[c] if geometries else None)
-
-        full = np.zeros((size[1], size[0]), np.uint8)  # one frame-sized canvas, only the crop's area rewritten
-        written: list[tuple[slice, slice]] = []
-
-        def canvas(f: int) -> NDArray[np.uint8] | None:
-            item = crops[f][c]
-            if item is None:
-                return None
-            if written:
-                full[written.pop()] = 0
-            x0, y0, crop = item
-            area = (slice(y0, y0 + crop.shape[0]), slice(x0, x0 + crop.shape[1]))
-            full[area] = crop
-            written.append(area)
-            return full
-
-        # the forward track's motion into the last frame predicts the first backward step
-        before = int(indices[-2])
-        tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]),
-                      previous=(before, float(u_px[c, before]), float(v_px[c, before])))  # fmt: skip
-        error[c, last] = 0.0
-        for f in range(last - stride, -1, -stride):
-            image = canvas(f)
-            if image is None or not measured[c, f]:
-                continue
-            sample = tracker.step(image, f)
-            if sample.status in MEASURED:
-                error[c, f] = float(np.hypot(sample.u_px - u_px[c, f], sample.v_px - v_px[c, f]))
-            yield
-    return error
-
-
-class _BackwardPasses:
-    """The backward pass of each finished segment, run a few steps per forward frame.
-
-    Interleaved with the forward pass in the same thread: the decoder already keeps
-    both cores busy, so a worker process would only add its start-up (a third of a
-    second of imports) and the pickling of the crops; spread evenly over the next
-    segment, the steps never hold up the decoder either.
-    """
-
-    def __init__(self, settings: TrackerSettings, geometries: list, size: tuple[int, int], stride: int):
-        self._settings, self._geometries, self._size, self._stride = settings, geometries, size, stride
-        # steps per forward frame: a segment's backward steps done within the next segment
-        self._steps_per_frame = int(np.ceil(len(geometries) / stride)) + 1
-        self._pending: list[tuple[int, Generator]] = []
-        self._results: list[tuple[int, NDArray[np.float64]]] = []
-
-    def submit(self, start: int, rows: list, crops: list) -> None:
-        """Queue the segment of ``rows`` (per frame, per chute (u, v, sigma, score, psr, status)) from frame ``start``."""
-        data = np.array(rows, dtype=np.float64)  # (n, C, 6)
-        status = data[:, :, 5].T.astype(np.int64)
-        measured = np.isin(status, MEASURED)
-        steps = _backward_steps(data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops), self._size,
-                                self._settings, self._geometries, self._stride)  # fmt: skip
-        self._pending.append((start, steps))
-
-    def advance(self, steps: int | None = None) -> None:
-        """Run a forward frame's share of the pending steps (all of them with ``steps=-1``)."""
-        budget = self._steps_per_frame if steps is None else steps
-        while self._pending and budget != 0:
-            start, generator = self._pending[0]
-            try:
-                next(generator)
-                budget -= 1
-            except StopIteration as done:
-                self._results.append((start, done.value))
-                self._pending.pop(0)
-
-    def collect(self, error: NDArray[np.float64], finish: bool = True) -> NDArray[np.float64]:
-        """Fill ``error`` (C, F) with the segments' results, finishing the pending ones first
-        (or leaving them NaN: ``finish=False``, for a partial run)."""
-        if finish:
-            self.advance(-1)
-        error = error.copy()
-        for start, segment in self._results:
-            error[:, start : start + segment.shape[1]] = segment
-        return error
-
-
 def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,
                options: TrackOptions = TrackOptions(), provenance_record: dict | None = None,
                progress: Callable[[int, int], None] | None = None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
@@ -537,9 +302,9 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
     trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
     reacquisition = Reacquisition(camera, vehicle, trackers, vent_px)
     rows: list[list] = []  # per frame: [(u, v, sigma, score, psr, status) per chute]
-    store = _CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
+    store = CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
     # the backward passes share the forward trackers' geometry (and its cache)
-    backward = _BackwardPasses(settings, [t.geometry for t in trackers], camera.size, options.backward_stride) if options.forward_backward else None
+    backward = BackwardPasses(settings, [t.geometry for t in trackers], camera.size, options.backward_stride) if options.forward_backward else None
     record = provenance_record or provenance(inputs=[path])
     out_path = Path(out_path)
     partial = ""

@@ -56,7 +56,7 @@ def _track_one(film: str, out: str, calib: str, vehicle: str, options: dict, syn
     try:
         camera, vehicle_geometry = load_camera(calib), load_vehicle(vehicle)
         opts = TrackOptions(**options)
-        from drogue.video import probe
+        from drogue.tracking.video import probe
 
         fps = options.get("fps") or probe(film).fps
         entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]

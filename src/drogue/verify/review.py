@@ -38,7 +38,7 @@ def belongs(film: Path, run: Run) -> str:
 
     recorded = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
     if not recorded:  # a run with no record of its inputs: the frame count is checked instead
-        from drogue.video import probe
+        from drogue.tracking.video import probe
 
         frames = json.loads(run.metadata.get("decode", {}).get("frames", "0") or "0")
         count = probe(film).frame_count
@@ -97,7 +97,7 @@ class Review:
 
     def decode(self, progress=None) -> None:
         """Decode the sampled frames once (in film order), keeping each as JPEG, undistorted and raw."""
-        from drogue.video import FilmReader
+        from drogue.tracking.video import FilmReader
 
         wanted = set(self.frames)
         reader = FilmReader(self.film)

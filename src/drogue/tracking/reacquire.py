@@ -1,6 +1,6 @@
 """Re-acquisition of lost vents: found again by their gores, the identity told by the riser.
 
-Part of the correlate stage (:mod:`drogue.correlate` tracks a vent it holds; this finds
+Part of the correlate stage (:mod:`drogue.tracking.correlate` tracks a vent it holds; this finds
 one it has lost); :func:`drogue.track.track_film` calls it on every frame.
 """
 
@@ -12,8 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.camera import Camera
-from drogue.correlate import MEASURED, Status, VentTracker, grey_crop
-from drogue.detect import GORE_MIN_CONVERGENCE, expected_sizes_px, find_vents_by_gores, fit_vent_edge, riser_darkness
+from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
+from drogue.tracking.detect import GORE_MIN_CONVERGENCE, expected_sizes_px, find_vents_by_gores, fit_vent_edge, riser_darkness
 from drogue.vehicle import Vehicle
 
 
@@ -23,7 +23,7 @@ class Reacquisition:
     A vent lost for more than a few frames cannot be found by its keyframe (the canopy has
     turned). Every frame, around where a lost vent is predicted (carried with the other
     vent's image motion, the search growing with the time lost), the vents of
-    :func:`~drogue.detect.find_vents_by_gores` are candidates if
+    :func:`~drogue.tracking.detect.find_vents_by_gores` are candidates if
 
     * their gores clearly converge (``min_convergence``),
     * they are not near a vent that is being tracked (half a canopy diameter),

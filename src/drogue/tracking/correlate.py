@@ -21,9 +21,9 @@ Per chute and frame (:class:`VentTracker`):
    vent cannot be fitted it is renewed only when its correlation falls below
    ``rekey_score`` on a confident match (each renewal is counted), and after a
    few such frames the gores' convergence point anchors it (:class:`GoreAnchor`).
-   A vent lost for long is found again by :class:`drogue.track.Reacquisition`.
+   A vent lost for long is found again by :class:`drogue.tracking.reacquire.Reacquisition`.
 
-A forward-backward check (:func:`forward_backward`) tracks the film again
+A forward-backward check (:func:`drogue.tracking.backward.backward_pass`) tracks the film again
 backwards from the last frame, on crops kept during the forward pass, and reports
 per frame how far the two tracks disagree.
 
@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.detect import GORE_MIN_CONVERGENCE, converge_on_gores, fit_vent_edge
+from drogue.tracking.detect import GORE_MIN_CONVERGENCE, converge_on_gores, fit_vent_edge
 
 
 class Status(IntEnum):
@@ -98,7 +98,7 @@ class GoreAnchor:
     """Drift control where the vent hole cannot be fitted (heavy grain): the gores' convergence point.
 
     After ``after_frames`` frames matched without a vent fit, the point the gores converge on
-    (:func:`drogue.detect.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
+    (:func:`drogue.tracking.detect.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
     is found near the track every frame; the median of its offsets from the track over the
     last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
     it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
@@ -313,7 +313,7 @@ class VentTracker:
         ``geometry(u, v)`` -> :class:`VentGeometry` predicted by the camera and vehicle
         for a vent seen at (u, v): its outline's shape and where the suspension lines
         converge. With it the vent-edge fit leaves out the side the lines cross and
-        fits only centre and size (see :func:`drogue.detect.fit_vent_edge`).
+        fits only centre and size (see :func:`drogue.tracking.detect.fit_vent_edge`).
     """
 
     name: str
@@ -354,7 +354,7 @@ class VentTracker:
 
         The keyframe of a vent lost for long no longer matches it (the canopy turns, its
         scale and lighting change), so the search of :meth:`step` cannot find it again;
-        :func:`drogue.detect.find_vents_by_gores` can. ``sigma_px`` is the detector's
+        :func:`drogue.tracking.detect.find_vents_by_gores` can. ``sigma_px`` is the detector's
         uncertainty.
         """
         self.start(image, frame, u, v)

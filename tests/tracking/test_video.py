@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from drogue import synth
-from drogue.video import FilmReader
+from drogue.tracking.video import FilmReader
 
 
 def test_the_reader_gives_every_frame_in_order_as_opencv_decodes_it(tmp_path, camera, vehicle):

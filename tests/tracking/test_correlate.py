@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from drogue import synth
-from drogue.correlate import GoreAnchor, TrackerSettings, VentTracker
-from drogue.detect import expected_sizes_px
-from drogue.track import vent_geometry
+from drogue.tracking.correlate import GoreAnchor, TrackerSettings, VentTracker
+from drogue.tracking.detect import expected_sizes_px
+from drogue.tracking.geometry import vent_geometry
 
 
 def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int = 40,
