@@ -1,6 +1,6 @@
 """The compare stage: two angle series aligned, per axis, by a bias and a time lag fitted together.
 
-DESIGN.md's convention: ``measured(t) = reference(t - lag) + bias``, per axis; a positive
+The convention (docs/conventions.md): ``measured(t) = reference(t - lag) + bias``, per axis; a positive
 lag means the measured series lags. The paper chose its shifts by eye (+7 deg and
 0.05 s in pitch, -1 deg and 0.12 s in yaw); here they are least-squares estimates with
 uncertainties, on the inputs' own time base (BET seconds of day).
