@@ -64,7 +64,8 @@ def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_fil
     assert np.sqrt(np.mean(effective**2)) < 0.015
     # the uncertainty is honest: the errors are spread as a 2-D Gaussian of that sigma per axis would be
     # (86 % within 2 sigma, median error 1.18 sigma; the Cramer-Rao bound alone gave 52-67 % and ~1.8)
-    ratio = np.concatenate([_errors(track, truth, c, chute.name)[1:] / track.sigma_px[c, 1:] for c, chute in enumerate(vehicle.chutes)])
+    assert np.isfinite(track.sigma_px).all()  # every sample has one, the first frame's too (its start's fit)
+    ratio = np.concatenate([_errors(track, truth, c, chute.name) / track.sigma_px[c] for c, chute in enumerate(vehicle.chutes)])
     assert np.mean(ratio < 2) > 0.8 and 0.5 < np.median(ratio) < 1.6
 
 

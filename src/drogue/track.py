@@ -39,7 +39,7 @@ from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_
 from drogue.errors import DrogueError
 from drogue.sync import Sync
 from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStore
-from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, VentTracker, grey_crop
+from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, UncertaintyModel, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px, find_drogues, fit_vent_edge
 from drogue.tracking.geometry import covering_matrix, vent_geometry
 from drogue.tracking.reacquire import Reacquisition
@@ -326,8 +326,8 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                 if not started:
                     run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
                     starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
-                    starts = [_refine_start(image, u, v, vent_px, t.geometry) for t, (u, v) in zip(trackers, starts)]
-                    samples = [t.start(image, f, u, v) for t, (u, v) in zip(trackers, starts)]
+                    starts = [_refine_start(image, u, v, vent_px, t.geometry, settings.uncertainty) for t, (u, v) in zip(trackers, starts)]
+                    samples = [t.start(image, f, u, v, sigma_px=s) for t, (u, v, s) in zip(trackers, starts)]
                     started = True
                 else:
                     predicted = [t.predict(f) for t in trackers]
@@ -426,14 +426,21 @@ def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, o
     return out
 
 
-def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry) -> tuple[float, float]:
-    """The first frame's vent, refitted with the geometry (as every later frame is)."""
+def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry,
+                  uncertainty: UncertaintyModel) -> tuple[float, float, float]:  # fmt: skip
+    """The first frame's vent, refitted with the geometry (as every later frame is), and its sigma (pixels).
+
+    Fitted, the sigma is the fit's as on any frame (its residual, and how far it moved the start
+    the detector or ``--init`` gave: a rough start costs sigma, never a silent bias); not fitted,
+    the start stands with a quarter of the vent's diameter, the scale of the detectors' scatter.
+    """
     gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
     g = geometry(u, v)
     fit = fit_vent_edge(gray, u, v, vent_px, iterations=2, shape=g.shape, exclude_toward=g.confluence_px)
-    if fit is None or np.hypot(fit.u_px - u, fit.v_px - v) > 2.0:
-        return u, v
-    return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1]
+    shift = np.hypot(fit.u_px - u, fit.v_px - v) if fit is not None else np.inf
+    if shift > 2.0:
+        return u, v, vent_px / 4
+    return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1], uncertainty.fitted_px(fit.residual_px, shift)
 
 
 def _assemble(names, rows, fps, options, report, rekeys, partial) -> FilmTrack:

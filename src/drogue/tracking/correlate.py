@@ -333,21 +333,22 @@ class VentTracker:
     _gore_offsets: list = field(default_factory=list)  # gores' convergence point minus the track, pixels, recent frames
 
     def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
-              previous: tuple[int, float, float] | None = None) -> Sample:  # fmt: skip
+              previous: tuple[int, float, float] | None = None, sigma_px: float = float("nan")) -> Sample:  # fmt: skip
         """Begin at a known vent position: the keyframe is cut centred on it (sub-pixel).
 
         ``previous`` (frame, u, v), a known position on another frame, gives the first
         step a velocity to predict with (without it the first search is centred on the
         start: a vent moving 6 px a frame is then missed at a step of 3 frames).
-        The first sample's uncertainty is unknown (NaN): it is the detector's, not a match's.
+        ``sigma_px`` is the start's uncertainty (the detector's or the start's fit's, not a
+        match's), pixels; the next frames' unfitted matches build on it.
         """
         r = self.settings.template_radius_px + 4
         self._set_keyframe(_GreyPatch(image, int(u) - r, int(v) - r, int(u) + r + 2, int(v) + r + 2), u, v)
         self._history = [(frame, u, v)] if previous is None else [previous, (frame, u, v)]
         self._coasted, self._lost = 0, False
-        self._fit_sigma, self._since_fit = 0.0, 0
+        self._fit_sigma, self._since_fit = (sigma_px if np.isfinite(sigma_px) else 0.0), 0
         self._gore_offsets = []
-        return Sample(u, v, float("nan"), 1.0, float("inf"), Status.TRACKED)
+        return Sample(u, v, sigma_px, 1.0, float("inf"), Status.TRACKED)
 
     def reacquire(self, image: NDArray[np.uint8], frame: int, u: float, v: float, sigma_px: float) -> Sample:
         """Take a lost vent up again where a detector found it: a new keyframe there.
