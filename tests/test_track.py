@@ -158,20 +158,24 @@ def test_only_a_nearer_canopy_that_is_tracked_covers_a_vent():
 
 
 def test_crossing_canopies_keep_their_identities(tmp_path, camera, vehicle):
-    # the two vents pass within a canopy radius of each other
+    # chute 2's vent passes 17 px behind chute 1's (canopy radius ~62 px): hidden behind chute 1's canopy
+    # for 27 frames, then found again as itself, though its riser crosses dark gores that look like chute 1's
     bet = 46826.2 + np.arange(0, 0.6, 0.005)
     s = (bet - bet[0]) / 0.55
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 10 * s, 30 - 10 * s]), yaw_deg=np.stack([6 - 2 * s, -2 + 2 * s]),
+    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([18 + 14 * s, 32 - 14 * s]), yaw_deg=np.full((2, s.size), -3.0),
                          chute_names=("chute1", "chute2"), source="crossing")  # fmt: skip
     clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
     path, truth = _render(tmp_path, "cross", synth.SynthSpec(preset="pa1", frames=100, clock=clock, allow_out_of_frame=True),
                           camera, vehicle, series)  # fmt: skip
+    hidden = truth.chute2_occluded.to_numpy()
+    assert hidden.sum() > 20 and not truth.chute1_occluded.any()
     track, _ = track_film(path, tmp_path / "cross.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
-    for c, chute in enumerate(vehicle.chutes):
-        error = _errors(track, truth, c, chute.name)[track.measured[c]]
-        assert error.size > 30 and error.max() < 3.0  # never on the other vent (tens of pixels away)
-        hidden = truth[f"{chute.name}_occluded"].to_numpy()
-        assert not (track.measured[c] & hidden & (_errors(track, truth, c, chute.name) > 3)).any()
+    assert track.measured[0].all() and _errors(track, truth, 0, "chute1").max() < 2.0  # the nearer vent, held throughout
+    assert not track.measured[1][hidden].any()  # never reported while hidden
+    back = np.nonzero(hidden)[0][-1] + 1
+    assert (track.status[1][back : back + 8] == Status.REACQUIRED).any() and track.measured[1][back + 8 :].all()
+    error = _errors(track, truth, 1, "chute2")[track.measured[1]]
+    assert error.max() < 0.8  # on its own vent before and after (the other is 60-200 px away)
 
 
 def test_undistort_frames_mode_tracks_too(tmp_path, pa1_film, camera, vehicle):
@@ -179,8 +183,9 @@ def test_undistort_frames_mode_tracks_too(tmp_path, pa1_film, camera, vehicle):
     track, _ = track_film(path, tmp_path / "f.mcap", camera, vehicle, PA1_SYNC,
                           TrackOptions(film_start_s=truth.film_time_s.iloc[0], undistort="frames", image_every=0))  # fmt: skip
     for c, chute in enumerate(vehicle.chutes):
-        assert track.measured[c].mean() > 0.95
-        assert np.sqrt(np.mean(_errors(track, truth, c, chute.name)[track.measured[c]] ** 2)) < 1.0
+        assert track.measured[c].all()
+        error = _errors(track, truth, c, chute.name)
+        assert np.sqrt(np.mean(error**2)) < 0.16 and error.max() < 0.36  # reaches 0.105 / 0.072 px RMS, max 0.24
 
 
 def test_init_by_hand_and_its_errors(tmp_path, pa1_film, camera, vehicle):
@@ -188,7 +193,9 @@ def test_init_by_hand_and_its_errors(tmp_path, pa1_film, camera, vehicle):
     init = [(truth.chute1_u_px[0] + 1.5, truth.chute1_v_px[0] - 1.0), (truth.chute2_u_px[0], truth.chute2_v_px[0] + 1.0)]
     track, _ = track_film(path, tmp_path / "i.mcap", camera, vehicle, PA1_SYNC,
                           TrackOptions(init=init, film_start_s=truth.film_time_s.iloc[0], image_every=0, forward_backward=False))  # fmt: skip
-    assert _errors(track, truth, 0, "chute1")[5:].max() < 1.2  # snapped onto the vent
+    for c, chute in enumerate(vehicle.chutes):  # each start snapped onto its vent (from 1.8 and 1.0 px off)
+        error = _errors(track, truth, c, chute.name)
+        assert error[0] < 0.08 and error.max() < 0.45 and np.sqrt(np.mean(error**2)) < 0.18  # reaches 0.03, 0.29, 0.12 px
     with pytest.raises(DrogueError, match="1 vents given, the vehicle has 2"):
         track_film(path, tmp_path / "j.mcap", camera, vehicle, PA1_SYNC, TrackOptions(init=init[:1]))
     with pytest.raises(DrogueError, match="outside the 1920x1080 frame"):
@@ -293,11 +300,11 @@ def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, cam
     track, angles = track_film(path, tmp_path / "h.mcap", camera, vehicle, PA1_SYNC,
                                TrackOptions(film_start_s=truth.film_time_s.iloc[0], scale_calibration=True, image_every=0))  # fmt: skip
     for c, chute in enumerate(vehicle.chutes):
-        assert track.measured[c].mean() > 0.9
-        error = _errors(track, truth, c, chute.name)[track.measured[c]]
-        assert np.sqrt(np.mean(error**2)) < 0.6
-        pitch_error = (angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"])[track.measured[c]]
-        assert np.sqrt(np.mean(pitch_error**2)) < 0.1
+        assert track.measured[c].all()
+        error = _errors(track, truth, c, chute.name)
+        assert np.sqrt(np.mean(error**2)) < 0.19 and error.max() < 0.4  # reaches 0.125 / 0.113 px RMS, max 0.26
+        pitch_error = angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"]
+        assert np.sqrt(np.mean(pitch_error**2)) < 0.023  # reaches 0.0095 / 0.0152 deg
 
 
 def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera, vehicle):

@@ -505,6 +505,9 @@ class VentTracker:
         if moved:
             u, v = u + anchor[0], v + anchor[1]
             self._gore_offsets = [(a - anchor[0], b - anchor[1]) for a, b in self._gore_offsets]
+            # the pull corrects where the track was, not how it moves: the earlier positions move
+            # with it, or the next prediction would carry the pull on as a velocity
+            self._history = [(f, a + anchor[0], b + anchor[1]) for f, a, b in self._history]
         model = s.uncertainty
         if refined:
             sigma = model.fitted_px(fit_residual, fit_shift, crb)

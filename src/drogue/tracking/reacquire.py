@@ -27,12 +27,12 @@ class Reacquisition:
 
     * their gores clearly converge (``min_convergence``),
     * they are not near a vent that is being tracked (half a canopy diameter),
-    * the image is dark (a riser, ``min_riser_darkness`` grey levels below the
-      surroundings) along the direction this chute's riser would leave the vent in
-      from there, and much less so (``riser_ratio``) along any other chute's: each
-      chute's riser runs toward its own attach point, so the two chutes' directions
-      differ by 30-100 deg, and a vent cannot be taken for the other chute's even
-      when both are lost;
+    * when several vents are lost, the image is dark (a riser, ``min_riser_darkness``
+      grey levels below the surroundings) along the direction this chute's riser would
+      leave the vent in from there, and much less so (``riser_ratio``) along any other
+      chute's: each chute's riser runs toward its own attach point, so the two chutes'
+      directions differ by 30-100 deg, and a vent cannot be taken for the other chute's
+      even when both are lost (with one lost and the others held, the identity is given);
 
     and one is taken when it has been found on ``confirm_frames`` frames, each within
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
@@ -81,7 +81,13 @@ class Reacquisition:
         candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1)
                       if g.convergence >= self.min_convergence
                       and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
-        says = [self._riser_says(image, g.u_px, g.v_px) for g in candidates]
+        if len(lost) == 1 and held:
+            # the others are held (and their vents excluded above): a vent found is the lost one's.
+            # The riser is not asked: on a canopy of dark and light gores it can point at the wrong
+            # chute, and a film may not show it at all
+            says = [lost[0]] * len(candidates)
+        else:
+            says = [self._riser_says(image, g.u_px, g.v_px) for g in candidates]
         confirmed: dict[int, tuple[float, float]] = {}
         for c in lost:
             x0, y0, x1, y1 = regions[c]
