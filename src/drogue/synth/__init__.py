@@ -1,0 +1,54 @@
+"""Synthetic PA-1 films with exact ground truth: the project's test bench.
+
+The stages, one module each: :mod:`~drogue.synth.world` (motion, clock, perturbations),
+:mod:`~drogue.synth.looks` (how the film looks), :mod:`~drogue.synth.truth` (what the
+frames show, from the geometry), :mod:`~drogue.synth.render` (the frames), and
+:mod:`~drogue.synth.film` (a whole film, planned and written).
+
+What a frame is made of, in the order it is composed:
+
+1. the *ideal* (pinhole) view on a canvas a little larger than the frame: a sky
+   gradient with drifting clouds, a fixed sun glare, the two ribbon drogues as 3-D
+   disks facing along their risers (vent, gores, ribbons with gaps, vent and skirt
+   bands, breathing, slow spin) averaged over sub-frame instants of the exposure
+   (motion blur), the suspension lines and risers in front of them, and a static
+   piece of the capsule's structure in one corner;
+2. the lens: the canvas is remapped through the camera model itself (for every
+   distorted pixel, the ideal pixel ``K undistort(uv)``), so the distorted image
+   agrees with :func:`drogue.camera.project_body_points` by construction; gate
+   weave shifts the map;
+3. the film: vignetting, exposure flicker, grain, dust specks.
+
+The truth (:func:`compute_truth`) is computed from the same geometry with the
+camera model, never measured from the image. Everything random comes from one
+seed, planned per frame up front, so a film is the same bit for bit whatever the
+number of worker processes.
+
+The geometry comes from the calibration and vehicle files the tracker reads. The
+"reality" perturbations (:class:`Perturbations`) change the camera, the clock or
+the frame sequence *of the rendered world only*; the files stay as they are, so a
+later stage can be tested on data whose effect it was not told about.
+"""
+
+
+from drogue.synth.film import SynthFilm, SynthSpec, plan_film, render_frames, write_film
+from drogue.synth.looks import PRESETS, FilmLook, Preset
+from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
+from drogue.synth.truth import canopy_diameter_m, compute_truth, truth_angle_table, write_truth
+from drogue.synth.world import (
+    PA1_BET_MINUS_FILM_S,
+    PA1_FILM_START_S,
+    PA1_FPS,
+    ConingMotion,
+    FilmClock,
+    FrameTiming,
+    Perturbations,
+    perturbed_camera,
+    plan_timing,
+)
+
+__all__ = [
+    "PA1_BET_MINUS_FILM_S", "PA1_FILM_START_S", "PA1_FPS", "PRESETS", "ConingMotion", "FilmClock", "FilmLook", "FramePlan",
+    "FrameTiming", "Perturbations", "Preset", "SceneRenderer", "SynthFilm", "SynthSpec", "canopy_diameter_m", "compute_truth",
+    "perturbed_camera", "plan_film", "plan_frames", "plan_timing", "render_frames", "truth_angle_table", "write_film", "write_truth",
+]  # fmt: skip

@@ -1,0 +1,216 @@
+"""A whole synthetic film: planned from its spec, rendered in order, written atomically."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from drogue.angles import AngleSeries
+from drogue.camera import Camera
+from drogue.errors import DrogueError
+from drogue.synth.looks import PRESETS, FilmLook
+from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
+from drogue.synth.truth import compute_truth
+from drogue.synth.world import FilmClock, FrameTiming, Perturbations, perturbed_camera, plan_timing
+from drogue.timebase import format_clock
+from drogue.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class SynthSpec:
+    """Everything that decides a synthetic film (with the camera and vehicle files)."""
+
+    preset: str = "pa1"
+    frames: int = 700
+    seed: int = 1
+    clock: FilmClock = FilmClock()
+    perturbations: Perturbations = Perturbations()
+    allow_out_of_frame: bool | None = None  # None: the preset decides
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class SynthFilm:
+    """A planned film: truth and the renderer's inputs, before any pixel is drawn."""
+
+    spec: SynthSpec
+    camera_true: Camera
+    vehicle: Vehicle
+    look: FilmLook
+    series: AngleSeries
+    timing: FrameTiming
+    plan: FramePlan
+    truth: pd.DataFrame
+    bet_zero_s: float
+
+
+def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None,
+              look: FilmLook | None = None) -> SynthFilm:  # fmt: skip
+    """Plan a film: timing, motion, truth and every random draw; check the truth is renderable.
+
+    Parameters
+    ----------
+    spec : SynthSpec
+    camera : Camera
+        The calibration (the perturbations are applied on top for rendering).
+    vehicle : Vehicle
+    series : AngleSeries or None
+        Per-chute angles (``--angles``); None uses the preset's coning motion.
+    look : FilmLook or None
+        Overrides the preset's look (its motion is kept).
+
+    Raises
+    ------
+    DrogueError
+        An unknown preset, an angle series that does not cover the film or does
+        not name the vehicle's chutes, or a vent that leaves the frame when that
+        is not allowed (naming the frame, chute and BET).
+    """
+    if spec.preset not in PRESETS:
+        raise DrogueError(f"--preset {spec.preset!r}: unknown (choose from {', '.join(PRESETS)})")
+    preset = PRESETS[spec.preset]
+    look = preset.look if look is None else look
+    camera_true = perturbed_camera(camera, spec.perturbations)
+    timing = plan_timing(spec.frames, spec.clock, spec.perturbations)
+    names = tuple(c.name for c in vehicle.chutes)
+    half = look.exposure_s / 2
+    if series is None:
+        bet_zero = float(timing.bet_s[0])
+        grid = np.arange(timing.bet_s[0] - 0.05, timing.bet_s[-1] + 0.05, 0.001)
+        series = preset.motion.series(grid, names, bet_zero)
+    else:
+        missing = [n for n in names if n not in series.chute_names]
+        if missing:
+            raise DrogueError(f"{series.source}: no angles for chute(s) {', '.join(missing)} of the vehicle (have: {', '.join(series.chute_names)})")
+        order = [series.chute_names.index(n) for n in names]
+        series = replace(series, pitch_deg=series.pitch_deg[order], yaw_deg=series.yaw_deg[order], chute_names=names)
+        series.check()
+        bet_zero = float(series.bet_s[0])
+        if timing.bet_s[0] - half < series.bet_s[0] or timing.bet_s[-1] + half > series.bet_s[-1]:
+            raise DrogueError(
+                f"{series.source}: covers BET {format_clock(series.bet_s[0])}..{format_clock(series.bet_s[-1])} but the "
+                f"film needs {format_clock(timing.bet_s[0] - half)}..{format_clock(timing.bet_s[-1] + half)} "
+                f"({spec.frames} frames from film time {format_clock(spec.clock.film_start_s)})"
+            )
+    plan = plan_frames(camera_true, vehicle, series, timing, look, spec.seed, bet_zero)
+    truth = compute_truth(camera_true, vehicle, series, timing, look, plan.weave_px, bet_zero)
+    allow = preset.leaves_frame if spec.allow_out_of_frame is None else spec.allow_out_of_frame
+    if not allow:
+        for chute in vehicle.chutes:
+            out = np.nonzero(~truth[f"{chute.name}_vent_in_frame"].to_numpy())[0]
+            if out.size:
+                f = int(out[0])
+                raise DrogueError(
+                    f"{series.source}: {chute.name}'s vent leaves the frame at frame {f} (BET {format_clock(truth.bet_s[f])}, "
+                    f"pitch {truth[f'{chute.name}_pitch_deg'][f]:.1f} deg, yaw {truth[f'{chute.name}_yaw_deg'][f]:.1f} deg); "
+                    "pass --allow-out-of-frame to render it with the frames marked out of view"
+                )
+    return SynthFilm(spec=spec, camera_true=camera_true, vehicle=vehicle, look=look, series=series,
+                     timing=timing, plan=plan, truth=truth, bet_zero_s=bet_zero)  # fmt: skip
+
+
+# worker-process state: the renderer is built once in the parent and inherited by fork
+_WORKER: dict[str, object] = {}
+
+
+def _render_in_worker(f: int) -> NDArray[np.uint8]:
+    renderer: SceneRenderer = _WORKER["renderer"]  # type: ignore[assignment]
+    return renderer.render(_WORKER["plan"], f)  # type: ignore[arg-type]
+
+
+def render_frames(film: SynthFilm, workers: int = 1) -> Iterator[NDArray[np.uint8]]:
+    """Yield the film's frames in order (BGR uint8), rendered by ``workers`` processes.
+
+    1 (the default) renders in this process, where OpenCV already spreads each
+    remap and warp over the cores; more processes only pay off on many cores,
+    since every 6 MB frame must be sent back (``0`` = one per core). The frames
+    are the same bit for bit whatever the number of workers.
+    """
+    renderer = SceneRenderer(film.camera_true, film.vehicle, film.look, film.spec.seed)
+    n = film.timing.exposure.size
+    duplicate = film.timing.duplicate
+    workers = (os.cpu_count() or 1) if workers <= 0 else workers
+    previous: NDArray[np.uint8] | None = None
+    if workers == 1 or n < 4:
+        for f in range(n):
+            # a duplicated frame is the same film frame scanned twice: the same image, grain and all
+            previous = previous if duplicate[f] and previous is not None else renderer.render(film.plan, f)
+            yield previous
+        return
+    import multiprocessing as mp
+
+    _WORKER["renderer"], _WORKER["plan"] = renderer, film.plan
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            for f, image in enumerate(pool.imap(_render_in_worker, range(n), chunksize=2)):
+                previous = previous if duplicate[f] and previous is not None else image
+                yield previous
+    finally:
+        _WORKER.clear()
+
+
+def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1,
+               progress: Callable[[int], None] | None = None) -> None:  # fmt: skip
+    """Render the film into a video file (``mp4v`` in a QuickTime ``.mov``), atomically.
+
+    Rendering and encoding overlap (the encoder runs in a thread, fed through a
+    short queue). The video is written under a temporary name, its frame count
+    checked on reading back, then renamed into place.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.partial{path.suffix}")
+    cam = film.camera_true
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), film.spec.clock.fps, cam.size)
+    if not writer.isOpened():
+        raise DrogueError(f"{path}: OpenCV cannot open an mp4v video writer here")
+    import queue
+    import threading
+
+    frames: queue.Queue = queue.Queue(maxsize=4)
+    failure: list[BaseException] = []
+
+    def encode() -> None:
+        while (frame := frames.get()) is not None:
+            try:
+                writer.write(frame)
+            except BaseException as exc:  # surfaced in the main thread
+                failure.append(exc)
+
+    encoder = threading.Thread(target=encode, name="synth-encoder", daemon=True)
+    encoder.start()
+    try:
+        for i, frame in enumerate(render_frames(film, workers)):
+            if failure:
+                raise failure[0]
+            frames.put(frame)
+            if progress is not None:
+                progress(i + 1)
+    except BaseException:
+        frames.put(None)
+        encoder.join()
+        writer.release()
+        tmp.unlink(missing_ok=True)
+        raise
+    frames.put(None)
+    encoder.join()
+    writer.release()
+    if failure:
+        tmp.unlink(missing_ok=True)
+        raise failure[0]
+    check = cv2.VideoCapture(str(tmp))
+    count = int(check.get(cv2.CAP_PROP_FRAME_COUNT))
+    check.release()
+    if count != film.timing.exposure.size:
+        tmp.unlink(missing_ok=True)
+        raise DrogueError(f"{path}: wrote {film.timing.exposure.size} frames but the file reads back {count}")
+    os.replace(tmp, path)

@@ -1,0 +1,418 @@
+"""The renderer: every random draw planned per frame up front, then each frame drawn from its plan.
+
+What a frame is made of, in the order it is composed:
+
+1. the *ideal* (pinhole) view on a canvas a little larger than the frame: a sky
+   gradient with drifting clouds, a fixed sun glare, the two ribbon drogues as 3-D
+   disks facing along their risers (vent, gores, ribbons with gaps, vent and skirt
+   bands, breathing, slow spin) averaged over sub-frame instants of the exposure
+   (motion blur), the suspension lines and risers in front of them, and a static
+   piece of the capsule's structure in one corner;
+2. the lens: the canvas is remapped through the camera model itself (for every
+   distorted pixel, the ideal pixel ``K undistort(uv)``), so the distorted image
+   agrees with :func:`drogue.camera.project_body_points` by construction; gate
+   weave shifts the map;
+3. the film: vignetting, exposure flicker, grain, dust specks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.angles import AngleSeries, angles_to_direction
+from drogue.camera import Camera, body_to_camera, normalized_to_pixels, pixels_to_undistorted_pixels
+from drogue.errors import DrogueError
+from drogue.synth.looks import FilmLook
+from drogue.synth.truth import canopy_diameter_m, disk_basis
+from drogue.synth.world import FrameTiming
+from drogue.vehicle import Chute, Vehicle
+
+# --- the frame plan: everything random, decided up front ------------------------------------------
+
+
+@dataclass
+class FramePlan:
+    """Per-frame inputs of the renderer (everything random already drawn).
+
+    Shapes: F frames, K sub-frame instants, C chutes.
+    """
+
+    vent_c: NDArray[np.float64]        # (F, K, C, 3) vent in camera frame, m
+    normal_c: NDArray[np.float64]      # (F, K, C, 3) canopy axis (riser direction) in camera frame
+    diameter_m: NDArray[np.float64]    # (F, K, C)
+    spin_rad: NDArray[np.float64]      # (F, K, C)
+    attach_c: NDArray[np.float64]      # (C, 3) attach points in camera frame, m
+    weave_px: NDArray[np.float64]      # (F, 2)
+    gain: NDArray[np.float64]          # (F,) exposure (flicker)
+    grain_offset: NDArray[np.int64]    # (F, 2)
+    cloud_offset: NDArray[np.int64]    # (F, 2)
+    dust: list[NDArray[np.float64]] = field(default_factory=list)  # per frame (n, 4): x, y, radius, level
+
+
+def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook,
+                seed: int, bet_zero_s: float) -> FramePlan:  # fmt: skip
+    """Draw every random quantity and sample the motion at the sub-frame instants."""
+    rng = np.random.default_rng([seed, 1])
+    frames = timing.exposure.size
+    k = max(1, int(look.blur_subframes))
+    offsets = ((np.arange(k) + 0.5) / k - 0.5) * look.exposure_s if k > 1 else np.zeros(1)
+    instants = timing.bet_s[:, None] + offsets[None, :]  # (F, K)
+    pitch, yaw = series.at(instants.ravel())
+    mounting = camera.require_mounting()
+    chutes = vehicle.chutes
+    vent_c = np.empty((frames, k, len(chutes), 3))
+    normal_c = np.empty_like(vent_c)
+    diameter = np.empty((frames, k, len(chutes)))
+    spin = np.empty_like(diameter)
+    for c, chute in enumerate(chutes):
+        d_b = angles_to_direction(pitch[c], yaw[c])
+        vent_c[:, :, c] = body_to_camera(camera, chute.vent_position_body_m(d_b) - mounting.position_m).reshape(frames, k, 3)
+        normal_c[:, :, c] = body_to_camera(camera, d_b).reshape(frames, k, 3)
+        diameter[:, :, c] = canopy_diameter_m(chute, c, look, instants, bet_zero_s)
+        spin[:, :, c] = np.radians(look.spin_deg_s * (instants - bet_zero_s) + 37.0 * c)
+    attach_c = body_to_camera(camera, np.array([ch.attach_point_m for ch in chutes]) - mounting.position_m)
+
+    def ar1(sigma: float, rho: float, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        out = np.zeros(shape)
+        noise = rng.standard_normal(shape)
+        out[0] = noise[0] * sigma
+        for i in range(1, shape[0]):
+            out[i] = rho * out[i - 1] + math.sqrt(1 - rho**2) * sigma * noise[i]
+        return out
+
+    weave = ar1(look.gate_weave_px, 0.6, (frames, 2)) if look.gate_weave_px > 0 else np.zeros((frames, 2))
+    gain = 1.0 + (ar1(look.flicker, 0.3, (frames,)) if look.flicker > 0 else np.zeros(frames))
+    grain_offset = rng.integers(0, _GRAIN_MARGIN, size=(frames, 2))
+    elapsed = timing.bet_s - timing.bet_s[0]
+    drift = look.cloud_drift_px_s * elapsed
+    cloud_offset = np.stack([np.round(drift * 0.8), np.round(drift * 0.35)], axis=1).astype(np.int64)
+    dust = []
+    for _ in range(frames):
+        n = rng.poisson(look.dust_per_frame) if look.dust_per_frame > 0 else 0
+        specks = np.column_stack([rng.uniform(0, camera.width_px, n), rng.uniform(0, camera.height_px, n),
+                                  rng.uniform(0.7, 2.8, n), rng.choice([25.0, 235.0], n, p=[0.7, 0.3])])  # fmt: skip
+        dust.append(specks)
+    return FramePlan(vent_c=vent_c, normal_c=normal_c, diameter_m=diameter, spin_rad=spin, attach_c=attach_c,
+                     weave_px=weave, gain=gain, grain_offset=grain_offset, cloud_offset=cloud_offset, dust=dust)  # fmt: skip
+
+
+_MARGIN = 72            # ideal-canvas margin around the frame, px (covers the barrel distortion and weave)
+_GRAIN_MARGIN = 64      # grain tile margin for random crops, px
+_CLOUD_TRAVEL = 160     # sky texture margin for the cloud drift, px
+
+_WHITE = np.array([222.0, 226.0, 230.0])   # BGR, backlit white nylon
+_ORANGE = np.array([40.0, 105.0, 232.0])   # BGR, international orange
+_TAPE = 0.45                                # radial tapes and bands darken the fabric by this factor
+_LINE_BGR = np.array([48.0, 48.0, 54.0])
+
+
+def _blend(roi: NDArray[np.uint8], premultiplied: NDArray[np.float32], transmission: NDArray[np.float32]) -> None:
+    """In place: ``roi = roi * transmission + premultiplied`` (float maths, rounded back to uint8)."""
+    mixed = roi.astype(np.float32)
+    cv2.multiply(mixed, transmission.astype(np.float32, copy=False), dst=mixed)
+    cv2.add(mixed, premultiplied.astype(np.float32, copy=False), dst=mixed)
+    roi[...] = cv2.convertScaleAbs(mixed)
+
+
+def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scales: tuple[int, ...]) -> NDArray[np.float32]:
+    """Fractal noise in [0, 1]: octaves of upsampled white noise."""
+    h, w = shape
+    total = np.zeros(shape, np.float32)
+    weight = 0.0
+    for i, scale in enumerate(scales):
+        small = rng.standard_normal((max(2, h // scale + 2), max(2, w // scale + 2))).astype(np.float32)
+        big = cv2.resize(small, (w + 2 * scale, h + 2 * scale), interpolation=cv2.INTER_CUBIC)[scale : scale + h, scale : scale + w]
+        amplitude = 0.55**i
+        total += amplitude * big
+        weight += amplitude
+    total /= weight
+    return (total - total.min()) / (total.max() - total.min() + 1e-9)
+
+
+class SceneRenderer:
+    """Renders frames of one film. Build once (the static layers are costly), then
+    call :meth:`render` per frame; a pure function of the frame's plan.
+
+    Parameters
+    ----------
+    camera : Camera
+        The rendered world's camera.
+    vehicle : Vehicle
+    look : FilmLook
+    seed : int
+    """
+
+    def __init__(self, camera: Camera, vehicle: Vehicle, look: FilmLook, seed: int):
+        self.camera, self.vehicle, self.look = camera, vehicle, look
+        w, h = camera.width_px, camera.height_px
+        self.canvas_size = (w + 2 * _MARGIN, h + 2 * _MARGIN)
+        rng = np.random.default_rng([seed, 2])
+        # lens: for each distorted output pixel, the ideal canvas pixel it sees
+        v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+        ideal = pixels_to_undistorted_pixels(camera, np.stack([u, v], axis=-1))
+        if not np.all(np.isfinite(ideal)):
+            raise DrogueError("the lens model cannot be inverted over the whole frame; check the distortion")
+        self.map_x = (ideal[..., 0] + _MARGIN).astype(np.float32)
+        self.map_y = (ideal[..., 1] + _MARGIN).astype(np.float32)
+        self.sky = self._make_sky(rng)
+        self.glare = self._make_glare()
+        self.structure = self._make_structure() if look.capsule_structure else None
+        radius = np.hypot((u - camera.cx_px) / (w / 2), (v - camera.cy_px) / (h / 2)) / math.sqrt(2)
+        vignette = 1.0 - look.vignetting * np.clip(radius, 0, 1.3) ** 2
+        self.vignette = cv2.merge([np.round(vignette * 255).astype(np.uint8)] * 3)  # 255 = 1
+        if look.grain_sigma > 0:
+            tile = rng.standard_normal((h + _GRAIN_MARGIN, w + _GRAIN_MARGIN)).astype(np.float32)
+            if look.grain_size_px > 0.3:
+                tile = cv2.GaussianBlur(tile, (0, 0), look.grain_size_px)
+            tile = np.round(tile * (look.grain_sigma / tile.std()))
+            # luminance grain (the same in every channel), split in two saturating uint8 layers
+            self.grain = (cv2.merge([np.clip(tile, 0, 255).astype(np.uint8)] * 3),
+                          cv2.merge([np.clip(-tile, 0, 255).astype(np.uint8)] * 3))
+        else:
+            self.grain = None
+        self._canvas = np.empty((self.canvas_size[1], self.canvas_size[0], 3), np.uint8)
+        self._line_mask = np.zeros((self.canvas_size[1], self.canvas_size[0]), np.uint8)
+        self._textures = [self._make_canopy_texture(chute) for chute in vehicle.chutes]
+
+    # static layers -------------------------------------------------------------------------
+
+    def _make_sky(self, rng: np.random.Generator) -> NDArray[np.float32]:
+        cw, ch = self.canvas_size
+        h, w = ch + _CLOUD_TRAVEL, cw + _CLOUD_TRAVEL
+        rows = np.linspace(0, 1, h, dtype=np.float32)[:, None, None]
+        top, bottom = np.array([196.0, 150.0, 104.0], np.float32), np.array([228.0, 204.0, 178.0], np.float32)
+        sky = np.broadcast_to(top + (bottom - top) * rows, (h, w, 3)).copy()
+        if self.look.cloud_cover > 0:
+            noise = _smooth_noise(rng, (h, w), (256, 128, 64, 24, 10))
+            threshold = 1.0 - self.look.cloud_cover
+            density = np.clip((noise - threshold) / 0.18, 0, 1) ** 1.5
+            cloud = np.array([238.0, 238.0, 240.0], np.float32)
+            shade = (0.88 + 0.12 * _smooth_noise(rng, (h, w), (48, 16)))[..., None]
+            sky = sky * (1 - density[..., None]) + cloud * shade * density[..., None]
+        return np.clip(np.round(sky), 0, 255).astype(np.uint8)
+
+    def _make_glare(self) -> NDArray[np.uint8] | None:
+        if self.look.glare <= 0:
+            return None
+        cw, ch = self.camera.size  # veiling glare is a lens effect: laid on the distorted frame
+        v, u = np.mgrid[0:ch, 0:cw].astype(np.float32)
+        sun = np.array([cw + 50.0, -90.0], np.float32)  # just outside the top-right corner
+        r = np.hypot(u - sun[0], v - sun[1])
+        glow = np.exp(-r / 520.0) + 0.35 * np.exp(-r / 170.0)
+        # a faint flare streak through the frame centre
+        direction = np.array([cw / 2, ch / 2], np.float32) - sun
+        direction /= np.linalg.norm(direction)
+        across = np.abs((u - sun[0]) * direction[1] - (v - sun[1]) * direction[0])
+        streak = 0.12 * np.exp(-across / 6.0) * np.exp(-r / 1400.0)
+        layer = (self.look.glare * (glow + streak)).astype(np.float32)
+        layer = np.repeat(layer[..., None], 3, axis=2) * np.array([0.9, 0.97, 1.0], np.float32)
+        return np.clip(np.round(layer), 0, 255).astype(np.uint8)
+
+    def _make_structure(self) -> tuple[tuple[slice, slice], NDArray[np.float32], NDArray[np.float32]]:
+        """A piece of the capsule (back-shell edge and a bracket) in the lower-left corner.
+
+        Drawn in the ideal canvas at the place whose distorted image is the
+        corner, so it is distorted like the rest of the scene.
+        """
+        cam = self.camera
+        w, h = cam.width_px, cam.height_px
+        t = np.linspace(0, 1, 40)
+        edge = np.column_stack([t * 0.30 * w, h * (0.70 + 0.30 * t**1.6)])  # curved back-shell edge
+        outline = np.vstack([[[-_MARGIN + 1.0, h * 0.70]], edge, [[0.30 * w, h + _MARGIN - 1.0], [-_MARGIN + 1.0, h + _MARGIN - 1.0]]])
+        inside_frame = np.clip(outline, [0, 0], [w - 1, h - 1])
+        ideal = pixels_to_undistorted_pixels(cam, inside_frame) + _MARGIN
+        ideal[outline[:, 0] < 0, 0] = 0
+        ideal[outline[:, 1] > h - 1, 1] = self.canvas_size[1] - 1
+        mask = np.zeros((self.canvas_size[1], self.canvas_size[0]), np.uint8)
+        cv2.fillPoly(mask, [np.round(ideal * 16).astype(np.int32)], 255, cv2.LINE_AA, shift=4)
+        corners = np.array([[0.05 * w, 0.80 * h], [0.13 * w, 0.78 * h], [0.14 * w, 0.83 * h], [0.06 * w, 0.86 * h]])
+        bracket = pixels_to_undistorted_pixels(cam, corners) + _MARGIN
+        cv2.fillConvexPoly(mask, np.round(bracket * 16).astype(np.int32), 255, cv2.LINE_AA, shift=4)
+        ys, xs = np.nonzero(mask)
+        box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+        alpha = (mask[box].astype(np.float32) / 255.0)[..., None]
+        alpha3 = np.repeat(alpha, 3, axis=2)
+        hh, ww = alpha.shape[:2]
+        yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32)
+        base = 52.0 + 26.0 * (xx / ww) - 12.0 * (yy / hh)
+        color = np.stack([base * 1.02, base, base * 0.96], axis=-1).astype(np.float32)
+        # a bright rim along the edge (sunlit lip) and a bolt row
+        edge_ideal = pixels_to_undistorted_pixels(cam, edge) + _MARGIN - [box[1].start, box[0].start]
+        lip = np.zeros((hh, ww), np.uint8)
+        cv2.polylines(lip, [np.round(edge_ideal * 16).astype(np.int32)], False, 255, 3, cv2.LINE_AA, shift=4)
+        for p in edge_ideal[4:36:4]:
+            q = p + [6.0, 14.0]
+            cv2.circle(lip, (int(q[0] * 16), int(q[1] * 16)), 3 * 16, 160, -1, cv2.LINE_AA, shift=4)
+        color += (lip.astype(np.float32) / 255.0 * 110.0)[..., None]
+        return box, color * alpha3, 1.0 - alpha3
+
+    # per-frame layers --------------------------------------------------------------------------
+
+    def _make_canopy_texture(self, chute: Chute) -> tuple[NDArray[np.float32], float]:
+        """The canopy seen from the riser side, in its own plane: premultiplied BGRA.
+
+        Returns the texture (N, N, 4) and its scale in texels per metre. One texel
+        is half an image pixel at the nominal trailing distance; the texture is
+        evaluated with 3x3 supersampling, so its edges are antialiased.
+        """
+        look = self.look
+        texels_per_m = 2.0 * self.camera.fx_px / chute.trailing_distance_m
+        R = chute.inflated_diameter_m / 2
+        n = int(math.ceil(2 * R * 1.04 * texels_per_m)) | 1  # odd: the vent centre is a texel centre
+        centre = (n - 1) / 2
+        sub = 3
+        acc = np.zeros((n, n, 4), np.float64)
+        vent_r = chute.vent_diameter_m / 2
+        ribbons = 11
+        haze = self.sky.reshape(-1, 3)[::9973].mean(axis=0)
+        for i in range(sub):
+            for j in range(sub):
+                ty, tx = np.mgrid[0:n, 0:n].astype(np.float64)
+                x = (tx + (j + 0.5) / sub - 0.5 - centre) / texels_per_m
+                y = (ty + (i + 0.5) / sub - 0.5 - centre) / texels_per_m
+                rho = np.hypot(x, y)
+                theta = np.arctan2(y, x)
+                disk = rho <= R
+                hole = rho >= vent_r
+                # ribbons (concentric) with gaps through which the sky shows
+                phase = (rho - vent_r) / ((R - vent_r) / ribbons)
+                ribbon = (phase - np.floor(phase)) < 0.72
+                opacity = disk * hole * np.where(ribbon, 1.0, 0.42)
+                # gores: orange and white panels, radial tapes on the seams, vent and skirt bands
+                gore_pos = theta * chute.gores / (2 * np.pi)
+                gore = np.floor(gore_pos).astype(np.int64) % chute.gores
+                seam_m = np.abs(gore_pos - np.round(gore_pos)) * 2 * np.pi * rho / chute.gores
+                dark = (seam_m < 0.045) | (np.abs(rho - vent_r - 0.09) < 0.09) | (np.abs(R - rho - 0.07) < 0.07)
+                orange = ((gore // 3) % 2 == 0)[..., None]
+                fabric = np.where(orange, _ORANGE, _WHITE) * (0.82 + 0.18 * (rho / R))[..., None]
+                fabric = fabric * np.where(dark, _TAPE, 1.0)[..., None]
+                fabric = haze + look.canopy_contrast * (fabric - haze)
+                acc[..., :3] += fabric * opacity[..., None]
+                acc[..., 3] += opacity
+        return (acc / sub**2).astype(np.float32), texels_per_m
+
+    def _canopy(self, canvas: NDArray[np.float32], plan: FramePlan, f: int, c: int) -> None:
+        """Composite chute ``c`` into the canvas, averaged over the sub-frame instants (motion blur).
+
+        A disk in space projects to the ideal image by a homography,
+        ``H = K [e1 e2 V]`` from disk-plane metres; the texture is warped with it.
+        """
+        cam, chute = self.camera, self.vehicle.chutes[c]
+        texture, texels_per_m = self._textures[c]
+        k = plan.vent_c.shape[1]
+        vents = plan.vent_c[f, :, c]
+        if np.any(vents[:, 2] <= 1.0):
+            return
+        radii = plan.diameter_m[f, :, c] / 2
+        centre = normalized_to_pixels(cam, vents[:, :2] / vents[:, 2:3]) + _MARGIN
+        extent = cam.fx_px * radii / vents[:, 2] * 1.6 + 3  # generous: oblique views stretch the disk
+        x0 = int(max(0, np.floor(np.min(centre[:, 0] - extent))))
+        x1 = int(min(canvas.shape[1], np.ceil(np.max(centre[:, 0] + extent)) + 1))
+        y0 = int(max(0, np.floor(np.min(centre[:, 1] - extent))))
+        y1 = int(min(canvas.shape[0], np.ceil(np.max(centre[:, 1] + extent)) + 1))
+        if x1 <= x0 or y1 <= y0:
+            return
+        K_roi = cam.K.copy()
+        K_roi[0, 2] += _MARGIN - x0
+        K_roi[1, 2] += _MARGIN - y0
+        t_centre = (texture.shape[0] - 1) / 2
+        acc = np.zeros((y1 - y0, x1 - x0, 4), np.float32)
+        for s in range(k):
+            e1, e2 = disk_basis(plan.normal_c[f, s, c])
+            spin = plan.spin_rad[f, s, c]
+            a1 = math.cos(spin) * e1 + math.sin(spin) * e2
+            a2 = -math.sin(spin) * e1 + math.cos(spin) * e2
+            scale = (radii[s] / (chute.inflated_diameter_m / 2)) / texels_per_m  # metres per texel
+            disk_from_texture = np.array([[scale, 0, -t_centre * scale], [0, scale, -t_centre * scale], [0, 0, 1.0]])
+            H = K_roi @ np.column_stack([a1, a2, vents[s]]) @ disk_from_texture
+            acc += cv2.warpPerspective(texture, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        if k > 1:
+            acc *= np.float32(1.0 / k)
+        _blend(canvas[y0:y1, x0:x1], acc[..., :3], np.repeat(1 - acc[..., 3:4], 3, axis=2))
+
+    def _lines(self, canvas: NDArray[np.float32], plan: FramePlan, f: int, c: int) -> None:
+        """Risers and suspension lines of chute ``c`` at mid-exposure, in front of the canopies."""
+        cam, chute = self.camera, self.vehicle.chutes[c]
+        mid = plan.vent_c.shape[1] // 2
+        V, n, R = plan.vent_c[f, mid, c], plan.normal_c[f, mid, c], plan.diameter_m[f, mid, c] / 2
+        if V[2] <= 1.0:
+            return
+        attach = plan.attach_c[c]
+        confluence = V - n * chute.suspension_line_length_m
+        e1, e2 = disk_basis(n)
+        angles = plan.spin_rad[f, mid, c] + 2 * np.pi * np.arange(chute.gores) / chute.gores
+        rim = V + R * (np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
+
+        def to_canvas(p: NDArray[np.float64]) -> NDArray[np.float64]:
+            p = np.atleast_2d(p)
+            return normalized_to_pixels(cam, p[:, :2] / p[:, 2:3]) + _MARGIN
+
+        mask = self._line_mask
+        q = to_canvas(confluence)[0]
+        pts = [q]
+        line_level = 120  # thin lines: partial coverage
+        for r in to_canvas(rim):
+            cv2.line(mask, tuple(np.round(q * 16).astype(int)), tuple(np.round(r * 16).astype(int)), line_level, 1, cv2.LINE_AA, shift=4)
+            pts.append(r)
+        # the riser, from where it enters the view (4 m in front of the camera) to the confluence
+        z_near = 4.0
+        if confluence[2] > z_near:
+            s = (z_near - attach[2]) / (confluence[2] - attach[2]) if attach[2] < z_near else 0.0
+            near = attach + s * (confluence - attach)
+            a, b = to_canvas(near)[0], q
+            width_a = max(1.0, cam.fx_px * 0.05 / near[2])
+            width_b = max(1.0, cam.fx_px * 0.05 / confluence[2])
+            along = b - a
+            if np.linalg.norm(along) > 1e-6:
+                perp = np.array([-along[1], along[0]]) / np.linalg.norm(along)
+                quad = np.array([a + perp * width_a / 2, b + perp * width_b / 2, b - perp * width_b / 2, a - perp * width_a / 2])
+                cv2.fillConvexPoly(mask, np.round(quad * 16).astype(np.int32), 200, cv2.LINE_AA, shift=4)
+                pts += list(quad)
+        pts = np.array(pts)
+        x0 = int(max(0, np.floor(pts[:, 0].min()) - 2))
+        x1 = int(min(canvas.shape[1], np.ceil(pts[:, 0].max()) + 3))
+        y0 = int(max(0, np.floor(pts[:, 1].min()) - 2))
+        y1 = int(min(canvas.shape[0], np.ceil(pts[:, 1].max()) + 3))
+        if x1 <= x0 or y1 <= y0:
+            return
+        m = (mask[y0:y1, x0:x1].astype(np.float32) / 255.0)[..., None]
+        _blend(canvas[y0:y1, x0:x1], m * _LINE_BGR.astype(np.float32), np.repeat(1 - m, 3, axis=2))
+        mask[y0:y1, x0:x1] = 0
+
+    def render(self, plan: FramePlan, f: int) -> NDArray[np.uint8]:
+        """Frame ``f`` of the plan as a BGR uint8 image (height, width, 3)."""
+        cw, ch = self.canvas_size
+        ox, oy = (int(v) % _CLOUD_TRAVEL for v in plan.cloud_offset[f])
+        canvas = self._canvas
+        np.copyto(canvas, self.sky[oy : oy + ch, ox : ox + cw])
+        order = np.argsort(-np.linalg.norm(plan.vent_c[f, 0], axis=1))  # far chute first
+        for c in order:
+            self._canopy(canvas, plan, f, int(c))
+        if self.look.suspension_lines:
+            for c in order:
+                self._lines(canvas, plan, f, int(c))
+        if self.structure is not None:
+            box, premultiplied, transmission = self.structure
+            _blend(canvas[box], premultiplied, transmission)
+        dx, dy = plan.weave_px[f]
+        if dx or dy:
+            image = cv2.remap(canvas, self.map_x - np.float32(dx), self.map_y - np.float32(dy), cv2.INTER_LINEAR)
+        else:
+            image = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
+        # the film: uint8 arithmetic saturates, as exposure does
+        out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) / 255.0)
+        if self.glare is not None:
+            cv2.add(out, self.glare, dst=out)
+        if self.grain is not None:
+            gx, gy = (int(v) for v in plan.grain_offset[f])
+            h, w = out.shape[:2]
+            cv2.add(out, self.grain[0][gy : gy + h, gx : gx + w], dst=out)
+            cv2.subtract(out, self.grain[1][gy : gy + h, gx : gx + w], dst=out)
+        for x, y, r, level in plan.dust[f]:
+            cv2.circle(out, (int(x * 16), int(y * 16)), int(r * 16), (level, level, level), -1, cv2.LINE_AA, shift=4)
+        return out
