@@ -22,6 +22,10 @@ from drogue.cli.common import (
 @click.argument("out", type=click.Path(path_type=Path))
 @click.option("--preset", type=click.Choice(["clean", "pa1", "harsh"]), default="pa1", show_default=True,
               help="Look of the film (and its built-in motion).")
+@click.option("--look", "look_name", default=None, metavar="NAME|random",
+              help="Appearance family drawn from the seed on the preset's noise (pa1, orange-white, grey-white, one-colour, "
+                   "faint-vent, banded, dark-vent, wide-gaps, overcast; random picks one) [default: the preset's own look]. "
+                   "A look that scales the canopies writes OUT.vehicle.yaml: track the film with it.")
 @click.option("--motion", type=click.Choice(["coning"]), default="coning", show_default=True,
               help="Built-in motion, used unless --angles is given.")
 @click.option("--angles", "angles_file", type=click.Path(path_type=Path), default=None,
@@ -44,7 +48,7 @@ from drogue.cli.common import (
 @click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
 @click.option("--workers", type=int, default=1, show_default=True, help="Render processes (0 = one per core).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None, frames: int, seed: int,
+def synth_command(out: Path, preset: str, look_name: str | None, motion: str, angles_file: Path | None, frames: int, seed: int,
                   calib_file: Path | None, vehicle_file: Path | None, fps: float, film_start: str | None,
                   sync_offset: str, mounting_error_deg: str | None, lens_error: str | None, clock_offset_s: float,
                   clock_drift_ppm: float, drop_exposures: str | None, duplicate_exposures: str | None,
@@ -87,8 +91,8 @@ def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None,
         duplicated_exposures=parse_ints(duplicate_exposures, "--duplicate-exposures"),
     )
     spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, clock=synth.FilmClock(fps, start, offset),
-                           perturbations=perturbations, allow_out_of_frame=allow_out_of_frame)
-    look = synth.PRESETS[preset].look
+                           perturbations=perturbations, allow_out_of_frame=allow_out_of_frame, look=look_name)
+    look = synth.film_look(preset, look_name, seed)
     if grain is not None:
         if grain < 0:
             raise DrogueError(f"--grain {grain}: must be >= 0")
@@ -109,6 +113,14 @@ def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None,
 
         synth.write_film(film, out, workers=workers, progress=progress)
     elapsed = time.perf_counter() - started
+    vehicle_out = None
+    if film.vehicle != vehicle:
+        from drogue.calibration import write_yaml_atomic
+        from drogue.vehicle import vehicle_file_dict
+
+        vehicle_out = write_yaml_atomic(out.with_suffix(".vehicle.yaml"), vehicle_file_dict(film.vehicle),
+                                        header=f"the vehicle film {out.name} shows: {vehicle_path} with its look's canopies")  # fmt: skip
+        inputs.append(vehicle_out)
     attachments = {Path(p).name: Path(p).read_bytes() for p in inputs}
     truth_mcap, truth_csv = synth.write_truth(film, out.with_suffix(""), provenance(inputs=inputs), attachments)
     truth = film.truth
@@ -118,7 +130,7 @@ def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None,
         "bet_start": truth.bet_s.iloc[0], "bet_end": truth.bet_s.iloc[-1],
         "out_of_frame": {c.name: int((~truth[f"{c.name}_vent_in_frame"]).sum()) for c in vehicle.chutes},
         "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
-        "perturbations": perturbations.any,
+        "perturbations": perturbations.any, "look": film.look_family, "vehicle_file": str(vehicle_out) if vehicle_out else None,
     }  # fmt: skip
     if as_json:
         print_json(summary)
@@ -127,6 +139,9 @@ def synth_command(out: Path, preset: str, motion: str, angles_file: Path | None,
 
         console.print(f"{out}: {frames} frames, BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
                       f"{summary['size_mb']} MB, {summary['render_frames_per_s']} frames/s; truth {truth_mcap}, {truth_csv}")  # fmt: skip
+        if film.look_family is not None:
+            console.print(f"  look: {film.look_family}" + (f"; the canopies it shows are in {vehicle_out}: track with --vehicle {vehicle_out}"
+                                                          if vehicle_out else ""))  # fmt: skip
         for c in vehicle.chutes:
             if summary["out_of_frame"][c.name] or summary["occluded"][c.name]:
                 console.print(f"  {c.name}: vent out of frame in {summary['out_of_frame'][c.name]} frames, "

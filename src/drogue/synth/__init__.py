@@ -32,7 +32,7 @@ later stage can be tested on data whose effect it was not told about.
 
 
 from drogue.synth.film import SynthFilm, SynthSpec, plan_film, render_frames, write_film
-from drogue.synth.looks import PRESETS, FilmLook, Preset
+from drogue.synth.looks import LOOK_FAMILIES, PRESETS, FilmLook, LookFamily, Preset, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
 from drogue.synth.truth import canopy_diameter_m, compute_truth, truth_angle_table, write_truth
 from drogue.synth.world import (
@@ -48,7 +48,8 @@ from drogue.synth.world import (
 )
 
 __all__ = [
-    "PA1_BET_MINUS_FILM_S", "PA1_FILM_START_S", "PA1_FPS", "PRESETS", "ConingMotion", "FilmClock", "FilmLook", "FramePlan",
-    "FrameTiming", "Perturbations", "Preset", "SceneRenderer", "SynthFilm", "SynthSpec", "canopy_diameter_m", "compute_truth",
-    "perturbed_camera", "plan_film", "plan_frames", "plan_timing", "render_frames", "truth_angle_table", "write_film", "write_truth",
+    "LOOK_FAMILIES", "PA1_BET_MINUS_FILM_S", "PA1_FILM_START_S", "PA1_FPS", "PRESETS", "ConingMotion", "FilmClock", "FilmLook",
+    "FramePlan", "FrameTiming", "LookFamily", "Perturbations", "Preset", "SceneRenderer", "SynthFilm", "SynthSpec",
+    "canopy_diameter_m", "compute_truth", "family_for", "film_look", "film_vehicle", "perturbed_camera", "plan_film",
+    "plan_frames", "plan_timing", "render_frames", "truth_angle_table", "write_film", "write_truth",
 ]  # fmt: skip

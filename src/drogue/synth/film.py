@@ -15,10 +15,10 @@ from numpy.typing import NDArray
 from drogue.angles import AngleSeries
 from drogue.camera import Camera
 from drogue.errors import DrogueError
-from drogue.synth.looks import PRESETS, FilmLook
+from drogue.synth.looks import PRESETS, FilmLook, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
 from drogue.synth.truth import compute_truth
-from drogue.synth.world import FilmClock, FrameTiming, Perturbations, perturbed_camera, plan_timing
+from drogue.synth.world import ConingMotion, FilmClock, FrameTiming, Perturbations, perturbed_camera, plan_timing
 from drogue.timebase import format_clock
 from drogue.vehicle import Vehicle
 
@@ -33,6 +33,7 @@ class SynthSpec:
     clock: FilmClock = FilmClock()
     perturbations: Perturbations = Perturbations()
     allow_out_of_frame: bool | None = None  # None: the preset decides
+    look: str | None = None  # an appearance family (LOOK_FAMILIES) or "random", drawn on the preset's look; None: the preset's
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -44,13 +45,19 @@ class SynthFilm:
 
     spec: SynthSpec
     camera_true: Camera
-    vehicle: Vehicle
+    vehicle: Vehicle  # the vehicle the film shows (the look may scale its canopies: film_vehicle)
     look: FilmLook
     series: AngleSeries
     timing: FrameTiming
     plan: FramePlan
     truth: pd.DataFrame
     bet_zero_s: float
+    motion: ConingMotion | None = None  # the coning motion flown (None: the angle series given)
+
+    @property
+    def look_family(self) -> str | None:
+        """The appearance family drawn (``random`` resolved), or None for the preset's own look."""
+        return None if self.spec.look is None else family_for(self.spec.look, self.spec.seed).name
 
 
 def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None,
@@ -66,7 +73,7 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
     series : AngleSeries or None
         Per-chute angles (``--angles``); None uses the preset's coning motion.
     look : FilmLook or None
-        Overrides the preset's look (its motion is kept).
+        Overrides the preset's look and ``spec.look`` (the preset's motion is kept).
 
     Raises
     ------
@@ -78,15 +85,21 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
     if spec.preset not in PRESETS:
         raise DrogueError(f"--preset {spec.preset!r}: unknown (choose from {', '.join(PRESETS)})")
     preset = PRESETS[spec.preset]
-    look = preset.look if look is None else look
+    look = film_look(spec.preset, spec.look, spec.seed) if look is None else look
+    vehicle = film_vehicle(vehicle, look)
+    motion = preset.motion
+    if look.canopy_scale > 1:
+        # larger canopies at the same distance would overlap in space: the chutes fly further apart
+        motion = replace(motion, spread_yaw_deg=motion.spread_yaw_deg * look.canopy_scale)
     camera_true = perturbed_camera(camera, spec.perturbations)
     timing = plan_timing(spec.frames, spec.clock, spec.perturbations)
     names = tuple(c.name for c in vehicle.chutes)
     half = look.exposure_s / 2
+    given = series
     if series is None:
         bet_zero = float(timing.bet_s[0])
         grid = np.arange(timing.bet_s[0] - 0.05, timing.bet_s[-1] + 0.05, 0.001)
-        series = preset.motion.series(grid, names, bet_zero)
+        series = motion.series(grid, names, bet_zero)
     else:
         missing = [n for n in names if n not in series.chute_names]
         if missing:
@@ -115,7 +128,7 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
                     "pass --allow-out-of-frame to render it with the frames marked out of view"
                 )
     return SynthFilm(spec=spec, camera_true=camera_true, vehicle=vehicle, look=look, series=series,
-                     timing=timing, plan=plan, truth=truth, bet_zero_s=bet_zero)  # fmt: skip
+                     timing=timing, plan=plan, truth=truth, bet_zero_s=bet_zero, motion=motion if given is None else None)  # fmt: skip
 
 
 # worker-process state: the renderer is built once in the parent and inherited by fork

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
+import numpy as np
+
+from drogue.errors import DrogueError
 from drogue.synth.world import ConingMotion
+from drogue.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,49 @@ class FilmLook:
         Draw the risers and suspension lines.
     capsule_structure : bool
         Draw the static piece of capsule structure in the lower-left corner.
+
+    The appearance (what :data:`LOOK_FAMILIES` vary; the defaults are the ``pa1`` look):
+
+    colour : bool
+        False: a monochrome film (the frames are grey, written as three equal channels).
+    gore_colours_bgr : ((b, g, r), (b, g, r))
+        The canopy's two fabric colours, 8-bit BGR, backlit.
+    gore_pattern : {"gores", "bands"}
+        "gores": the colours alternate by gore, ``gore_group`` gores each (1 = every other
+        gore); "bands": by radius, ``band_count`` concentric bands from the vent to the skirt.
+    gore_group, band_count : int
+    seam_factor, vent_band_factor, skirt_band_factor : float
+        Brightness factor of the radial tapes on the gore seams, the band around the vent
+        and the band at the skirt (1 = not seen, 0.45 = the pa1 tapes, 0.2 = dark).
+    vent_band_width_m : float
+        Width of the vent band, metres.
+    vent_cover : float
+        Opacity of a mesh across the vent hole, in the fabric's mean colour (0 = the sky
+        shows through; 0.85 = the vent is barely visible).
+    ribbons : int
+        Concentric ribbons from the vent to the skirt.
+    ribbon_fill : float
+        Share of each ribbon's pitch that is fabric (the rest is the gap).
+    gap_opacity : float
+        Opacity of the gaps between ribbons (0 = the sky shows through them unveiled).
+    line_strength, riser_strength : float
+        Darkness of the suspension lines and of the risers (0 = invisible, 1 = the pa1 lines).
+    sky_top_bgr, sky_bottom_bgr, cloud_bgr : (b, g, r)
+        The sky's gradient from the top of the frame to the bottom, and the clouds' colour.
+    gamma, contrast : float
+        The film and scanner's tone response: ``out = 0.5 + contrast ((in)^gamma - 0.5)``
+        on levels scaled to 0..1 (1, 1 = linear).
+    halation : float
+        Light scattered back from the film base around bright areas (0 = none; its
+        share of the light above level 180, spread over ~6 px).
+    jpeg_quality : int
+        0: no extra compression; 1-100: every frame goes through a JPEG of that quality
+        before the film's own (mp4v) encoding.
+    canopy_scale : float
+        The rendered canopies' diameters (inflated and vent) against the vehicle file's:
+        the film's own vehicle file says so (:func:`film_vehicle`).
+    gores : int or None
+        Gores of the rendered canopies (None: the vehicle file's).
     """
 
     exposure_s: float = 1 / 400
@@ -64,6 +114,31 @@ class FilmLook:
     glare: float = 45.0
     suspension_lines: bool = True
     capsule_structure: bool = True
+    # appearance
+    colour: bool = True
+    gore_colours_bgr: tuple[tuple[float, float, float], tuple[float, float, float]] = ((40.0, 105.0, 232.0), (222.0, 226.0, 230.0))
+    gore_pattern: str = "gores"
+    gore_group: int = 3
+    band_count: int = 4
+    seam_factor: float = 0.45
+    vent_band_factor: float = 0.45
+    skirt_band_factor: float = 0.45
+    vent_band_width_m: float = 0.18
+    vent_cover: float = 0.0
+    ribbons: int = 11
+    ribbon_fill: float = 0.72
+    gap_opacity: float = 0.42
+    line_strength: float = 1.0
+    riser_strength: float = 1.0
+    sky_top_bgr: tuple[float, float, float] = (196.0, 150.0, 104.0)
+    sky_bottom_bgr: tuple[float, float, float] = (228.0, 204.0, 178.0)
+    cloud_bgr: tuple[float, float, float] = (238.0, 238.0, 240.0)
+    gamma: float = 1.0
+    contrast: float = 1.0
+    halation: float = 0.0
+    jpeg_quality: int = 0
+    canopy_scale: float = 1.0
+    gores: int | None = None
 
 
 @dataclass(frozen=True)
@@ -94,3 +169,184 @@ PRESETS: dict[str, Preset] = {
         leaves_frame=True,
     ),
 }  # fmt: skip
+
+
+# --- appearance families ---------------------------------------------------------------------------
+#
+# What the real PA-1 film's drogues look like is not known beyond "two ribbon drogues against the
+# sky", so the tracker is measured on families of looks, each drawn at random within its family from
+# the film's seed. The split is fixed here: the development families may be used while choosing the
+# tracker's constants and thresholds; the held-out ones never are (benchmarks report both, apart).
+
+
+@dataclass(frozen=True)
+class LookFamily:
+    """A family of film appearances (``drogue synth --look NAME``), drawn from the seed.
+
+    Attributes
+    ----------
+    name : str
+    description : str
+    held_out : bool
+        Never used to choose a tracker constant or threshold; reported apart.
+    """
+
+    name: str
+    description: str
+    held_out: bool
+    _draw: Callable[[np.random.Generator], dict] = field(repr=False, compare=False)
+
+    def draw(self, seed: int) -> dict:
+        """The appearance fields of :class:`FilmLook` for this seed (the same seed, the same look)."""
+        rng = np.random.default_rng([seed, 3, zlib.crc32(self.name.encode())])
+        if self.name == "pa1":
+            return {}
+        return {**_common(rng), **self._draw(rng)}
+
+
+def _uniform(rng: np.random.Generator, low: float, high: float) -> float:
+    return float(rng.uniform(low, high))
+
+
+def _common(rng: np.random.Generator) -> dict:
+    """What every family varies alike: canopy size in the frame (60-250 px for the PA-1 camera and
+    vehicle), gores, ribbons, lines and risers, the sky, and the film's tone response and compression."""
+    sky = rng.choice(["clear", "hazy", "overcast"], p=[0.5, 0.3, 0.2])
+    if sky == "clear":  # blue: red below green below blue
+        blue = _uniform(rng, 170, 220)
+        green = blue - _uniform(rng, 25, 55)
+        top = (blue, green, green - _uniform(rng, 25, 50))
+        bottom = tuple(min(250.0, c + _uniform(rng, 20, 50)) for c in top)
+    elif sky == "hazy":
+        blue = _uniform(rng, 205, 235)
+        green = blue - _uniform(rng, 5, 20)
+        top = (blue, green, green - _uniform(rng, 5, 25))
+        bottom = tuple(min(250.0, c + _uniform(rng, 5, 20)) for c in top)
+    else:
+        level = _uniform(rng, 150, 205)
+        top = (level + 4, level + 2, level)
+        bottom = tuple(min(250.0, c + _uniform(rng, 5, 30)) for c in top)
+    cloud = _uniform(rng, 225, 248)
+    size_px = math.exp(_uniform(rng, math.log(60), math.log(250)))
+    return {
+        "canopy_scale": size_px / 125.0,  # the PA-1 canopy is ~125 px across
+        "gores": int(rng.choice([16, 20, 24, 28, 32])),
+        "ribbons": int(rng.integers(8, 15)),
+        "ribbon_fill": _uniform(rng, 0.6, 0.85),
+        "gap_opacity": _uniform(rng, 0.2, 0.6),
+        "line_strength": 0.0 if rng.random() < 0.25 else _uniform(rng, 0.3, 1.3),
+        "riser_strength": 0.0 if rng.random() < 0.3 else _uniform(rng, 0.5, 1.2),
+        "sky_top_bgr": top, "sky_bottom_bgr": bottom, "cloud_bgr": (cloud, cloud, min(255.0, cloud + 2)),
+        "cloud_cover": _uniform(rng, 0.0, 0.7),
+        "glare": 0.0 if rng.random() < 0.4 else _uniform(rng, 20, 90),
+        "gamma": _uniform(rng, 0.7, 1.5),
+        "contrast": _uniform(rng, 0.75, 1.3),
+        "halation": 0.0 if rng.random() < 0.5 else _uniform(rng, 0.1, 0.4),
+        "jpeg_quality": 0 if rng.random() < 0.5 else int(rng.integers(45, 91)),
+    }  # fmt: skip
+
+
+def _colour(rng: np.random.Generator, kind: str) -> tuple[float, float, float]:
+    """A backlit fabric colour, BGR: "bright" (international orange to red and yellow), "white", "grey"."""
+    if kind == "white":
+        level = _uniform(rng, 205, 240)
+        return (level - _uniform(rng, 0, 12), level - _uniform(rng, 0, 6), level)
+    if kind == "grey":
+        level = _uniform(rng, 80, 165)
+        return (level, level, level)
+    red, green = _uniform(rng, 190, 245), _uniform(rng, 40, 190)
+    return (_uniform(rng, 20, 70), green, red)
+
+
+def _alternating(rng: np.random.Generator) -> dict:
+    return {"gore_colours_bgr": (_colour(rng, "bright"), _colour(rng, "white")), "gore_group": int(rng.choice([1, 2, 3])),
+            "seam_factor": _uniform(rng, 0.35, 0.9), "vent_band_factor": _uniform(rng, 0.3, 1.0),
+            "skirt_band_factor": _uniform(rng, 0.3, 1.0)}  # fmt: skip
+
+
+def _grey_white(rng: np.random.Generator) -> dict:
+    return {"colour": False, "gore_colours_bgr": (_colour(rng, "grey"), _colour(rng, "white")), "gore_group": int(rng.choice([1, 2])),
+            "seam_factor": _uniform(rng, 0.5, 1.0), "vent_band_factor": 1.0, "skirt_band_factor": _uniform(rng, 0.5, 1.0)}  # fmt: skip
+
+
+def _one_colour(rng: np.random.Generator) -> dict:
+    fabric = _colour(rng, "white" if rng.random() < 0.6 else "bright")
+    return {"colour": bool(rng.random() < 0.5), "gore_colours_bgr": (fabric, fabric), "seam_factor": _uniform(rng, 0.3, 0.7),
+            "vent_band_factor": _uniform(rng, 0.4, 1.0), "skirt_band_factor": _uniform(rng, 0.4, 1.0)}  # fmt: skip
+
+
+def _faint_vent(rng: np.random.Generator) -> dict:
+    base = _alternating(rng) if rng.random() < 0.5 else _grey_white(rng)
+    return {**base, "vent_cover": _uniform(rng, 0.6, 0.9), "vent_band_factor": 1.0}
+
+
+def _banded(rng: np.random.Generator) -> dict:
+    mono = bool(rng.random() < 0.5)
+    first = _colour(rng, "grey" if mono else "bright")
+    return {"colour": not mono, "gore_pattern": "bands", "band_count": int(rng.integers(3, 7)),
+            "gore_colours_bgr": (first, _colour(rng, "white")), "seam_factor": _uniform(rng, 0.4, 0.9),
+            "vent_band_factor": _uniform(rng, 0.4, 1.0), "skirt_band_factor": _uniform(rng, 0.4, 1.0)}  # fmt: skip
+
+
+def _dark_vent(rng: np.random.Generator) -> dict:
+    base = _alternating(rng) if rng.random() < 0.5 else _grey_white(rng)
+    return {**base, "vent_band_factor": _uniform(rng, 0.12, 0.3), "vent_band_width_m": _uniform(rng, 0.2, 0.45)}
+
+
+def _wide_gaps(rng: np.random.Generator) -> dict:
+    base = _alternating(rng) if rng.random() < 0.6 else _grey_white(rng)
+    return {**base, "ribbons": int(rng.integers(6, 11)), "ribbon_fill": _uniform(rng, 0.4, 0.55), "gap_opacity": _uniform(rng, 0.0, 0.2)}
+
+
+def _overcast(rng: np.random.Generator) -> dict:
+    level = _uniform(rng, 165, 215)
+    muted = tuple(level * 0.55 + 0.45 * c for c in _colour(rng, "bright"))
+    return {"colour": bool(rng.random() < 0.5), "gore_colours_bgr": (muted, _colour(rng, "white")), "gore_group": int(rng.choice([1, 2, 3])),
+            "sky_top_bgr": (level + 3, level + 1, level), "sky_bottom_bgr": (level + 12, level + 10, level + 8),
+            "cloud_cover": _uniform(rng, 0.6, 0.9), "cloud_bgr": (level + 25, level + 25, level + 26), "canopy_contrast": _uniform(rng, 0.6, 0.9),
+            "seam_factor": _uniform(rng, 0.5, 0.9), "vent_band_factor": _uniform(rng, 0.5, 1.0), "halation": _uniform(rng, 0.1, 0.3)}  # fmt: skip
+
+
+LOOK_FAMILIES: dict[str, LookFamily] = {f.name: f for f in [
+    LookFamily("pa1", "the pa1 preset's own look (orange and white gores in threes, dark vent band, blue sky)", False, lambda rng: {}),
+    LookFamily("orange-white", "colour film, a bright colour and white alternating by 1-3 gores", False, _alternating),
+    LookFamily("grey-white", "monochrome film, grey and white gores alternating, no vent band", False, _grey_white),
+    LookFamily("one-colour", "a canopy of one colour, seams taped; colour or monochrome film", False, _one_colour),
+    LookFamily("faint-vent", "a mesh across the vent: the hole barely shows, no vent band", False, _faint_vent),
+    LookFamily("banded", "colours in concentric bands instead of gores; colour or monochrome", True, _banded),
+    LookFamily("dark-vent", "the vent inside a wide dark band", True, _dark_vent),
+    LookFamily("wide-gaps", "ribbons with wide open gaps, the sky showing through", True, _wide_gaps),
+    LookFamily("overcast", "a grey overcast sky, muted fabric, halation", True, _overcast),
+]}  # fmt: skip
+
+
+def family_for(name: str, seed: int) -> LookFamily:
+    """The family ``--look NAME`` names; ``random`` draws one from the seed (held-out ones included).
+
+    Raises
+    ------
+    DrogueError
+        An unknown name, listing the families.
+    """
+    if name == "random":
+        names = sorted(LOOK_FAMILIES)
+        return LOOK_FAMILIES[names[int(np.random.default_rng([seed, 4]).integers(len(names)))]]
+    if name not in LOOK_FAMILIES:
+        raise DrogueError(f"--look {name!r}: unknown (choose from {', '.join(LOOK_FAMILIES)}, or random)")
+    return LOOK_FAMILIES[name]
+
+
+def film_look(preset: str, look_name: str | None, seed: int) -> FilmLook:
+    """The preset's look (its noise: grain, blur, weave, dust, flicker) with a family's appearance drawn on it."""
+    base = PRESETS[preset].look
+    return base if look_name is None else replace(base, **family_for(look_name, seed).draw(seed))
+
+
+def film_vehicle(vehicle: Vehicle, look: FilmLook) -> Vehicle:
+    """The vehicle the film shows: the canopies scaled by ``look.canopy_scale``, with ``look.gores``."""
+    if look.canopy_scale == 1.0 and look.gores is None:
+        return vehicle
+    s = look.canopy_scale
+    chutes = tuple(replace(c, inflated_diameter_m=c.inflated_diameter_m * s, vent_diameter_m=c.vent_diameter_m * s,
+                           suspension_line_length_m=c.suspension_line_length_m * s, gores=look.gores or c.gores) for c in vehicle.chutes)  # fmt: skip
+    return replace(vehicle, name=f"{vehicle.name} (canopies x{s:.3f})", chutes=chutes, source=f"{vehicle.source} scaled by the film's look")

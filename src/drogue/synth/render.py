@@ -105,9 +105,6 @@ _MARGIN = 72            # ideal-canvas margin around the frame, px (covers the b
 _GRAIN_MARGIN = 64      # grain tile margin for random crops, px
 _CLOUD_TRAVEL = 160     # sky texture margin for the cloud drift, px
 
-_WHITE = np.array([222.0, 226.0, 230.0])   # BGR, backlit white nylon
-_ORANGE = np.array([40.0, 105.0, 232.0])   # BGR, international orange
-_TAPE = 0.45                                # radial tapes and bands darken the fabric by this factor
 _LINE_BGR = np.array([48.0, 48.0, 54.0])
 
 
@@ -175,6 +172,12 @@ class SceneRenderer:
                           cv2.merge([np.clip(-tile, 0, 255).astype(np.uint8)] * 3))
         else:
             self.grain = None
+        if look.gamma != 1.0 or look.contrast != 1.0:
+            levels = np.arange(256, dtype=np.float64) / 255.0
+            curve = 0.5 + look.contrast * (levels**look.gamma - 0.5)
+            self.tone = np.clip(np.round(255.0 * curve), 0, 255).astype(np.uint8)
+        else:
+            self.tone = None
         self._canvas = np.empty((self.canvas_size[1], self.canvas_size[0], 3), np.uint8)
         self._line_mask = np.zeros((self.canvas_size[1], self.canvas_size[0]), np.uint8)
         self._textures = [self._make_canopy_texture(chute) for chute in vehicle.chutes]
@@ -185,13 +188,13 @@ class SceneRenderer:
         cw, ch = self.canvas_size
         h, w = ch + _CLOUD_TRAVEL, cw + _CLOUD_TRAVEL
         rows = np.linspace(0, 1, h, dtype=np.float32)[:, None, None]
-        top, bottom = np.array([196.0, 150.0, 104.0], np.float32), np.array([228.0, 204.0, 178.0], np.float32)
+        top, bottom = np.array(self.look.sky_top_bgr, np.float32), np.array(self.look.sky_bottom_bgr, np.float32)
         sky = np.broadcast_to(top + (bottom - top) * rows, (h, w, 3)).copy()
         if self.look.cloud_cover > 0:
             noise = _smooth_noise(rng, (h, w), (256, 128, 64, 24, 10))
             threshold = 1.0 - self.look.cloud_cover
             density = np.clip((noise - threshold) / 0.18, 0, 1) ** 1.5
-            cloud = np.array([238.0, 238.0, 240.0], np.float32)
+            cloud = np.array(self.look.cloud_bgr, np.float32)
             shade = (0.88 + 0.12 * _smooth_noise(rng, (h, w), (48, 16)))[..., None]
             sky = sky * (1 - density[..., None]) + cloud * shade * density[..., None]
         return np.clip(np.round(sky), 0, 255).astype(np.uint8)
@@ -268,7 +271,9 @@ class SceneRenderer:
         sub = 3
         acc = np.zeros((n, n, 4), np.float64)
         vent_r = chute.vent_diameter_m / 2
-        ribbons = 11
+        ribbons = look.ribbons
+        first_colour, second_colour = (np.array(c, np.float64) for c in look.gore_colours_bgr)
+        band_half_m = look.vent_band_width_m / 2
         haze = self.sky.reshape(-1, 3)[::9973].mean(axis=0)
         for i in range(sub):
             for j in range(sub):
@@ -281,19 +286,32 @@ class SceneRenderer:
                 hole = rho >= vent_r
                 # ribbons (concentric) with gaps through which the sky shows
                 phase = (rho - vent_r) / ((R - vent_r) / ribbons)
-                ribbon = (phase - np.floor(phase)) < 0.72
-                opacity = disk * hole * np.where(ribbon, 1.0, 0.42)
-                # gores: orange and white panels, radial tapes on the seams, vent and skirt bands
+                ribbon = (phase - np.floor(phase)) < look.ribbon_fill
+                opacity = disk * hole * np.where(ribbon, 1.0, look.gap_opacity)
+                # gores: two-colour panels (by gore or by band), radial tapes on the seams, vent and skirt bands
                 gore_pos = theta * chute.gores / (2 * np.pi)
                 gore = np.floor(gore_pos).astype(np.int64) % chute.gores
                 seam_m = np.abs(gore_pos - np.round(gore_pos)) * 2 * np.pi * rho / chute.gores
-                dark = (seam_m < 0.045) | (np.abs(rho - vent_r - 0.09) < 0.09) | (np.abs(R - rho - 0.07) < 0.07)
-                orange = ((gore // 3) % 2 == 0)[..., None]
-                fabric = np.where(orange, _ORANGE, _WHITE) * (0.82 + 0.18 * (rho / R))[..., None]
-                fabric = fabric * np.where(dark, _TAPE, 1.0)[..., None]
+                factor = np.minimum.reduce([np.where(seam_m < 0.045, look.seam_factor, 1.0),
+                                            np.where(np.abs(rho - vent_r - band_half_m) < band_half_m, look.vent_band_factor, 1.0),
+                                            np.where(np.abs(R - rho - 0.07) < 0.07, look.skirt_band_factor, 1.0)])  # fmt: skip
+                if look.gore_pattern == "bands":
+                    band = np.floor(np.clip((rho - vent_r) / (R - vent_r), 0, 0.999) * look.band_count).astype(np.int64)
+                    first = (band % 2 == 0)[..., None]
+                else:
+                    first = ((gore // look.gore_group) % 2 == 0)[..., None]
+                shading = (0.82 + 0.18 * (rho / R))[..., None]
+                fabric = np.where(first, first_colour, second_colour) * shading
+                fabric = fabric * factor[..., None]
                 fabric = haze + look.canopy_contrast * (fabric - haze)
                 acc[..., :3] += fabric * opacity[..., None]
                 acc[..., 3] += opacity
+                if look.vent_cover > 0:
+                    # a mesh across the vent hole, in the fabric's mean colour
+                    mesh = (rho < vent_r) * look.vent_cover
+                    colour = haze + look.canopy_contrast * ((first_colour + second_colour) / 2 * 0.82 - haze)
+                    acc[..., :3] += colour * mesh[..., None]
+                    acc[..., 3] += mesh
         return (acc / sub**2).astype(np.float32), texels_per_m
 
     def _canopy(self, canvas: NDArray[np.float32], plan: FramePlan, f: int, c: int) -> None:
@@ -355,13 +373,15 @@ class SceneRenderer:
         mask = self._line_mask
         q = to_canvas(confluence)[0]
         pts = [q]
-        line_level = 120  # thin lines: partial coverage
+        line_level = int(round(120 * self.look.line_strength))  # thin lines: partial coverage
         for r in to_canvas(rim):
-            cv2.line(mask, tuple(np.round(q * 16).astype(int)), tuple(np.round(r * 16).astype(int)), line_level, 1, cv2.LINE_AA, shift=4)
+            if line_level > 0:
+                cv2.line(mask, tuple(np.round(q * 16).astype(int)), tuple(np.round(r * 16).astype(int)), line_level, 1, cv2.LINE_AA, shift=4)
             pts.append(r)
         # the riser, from where it enters the view (4 m in front of the camera) to the confluence
         z_near = 4.0
-        if confluence[2] > z_near:
+        riser_level = int(round(200 * self.look.riser_strength))
+        if confluence[2] > z_near and riser_level > 0:
             s = (z_near - attach[2]) / (confluence[2] - attach[2]) if attach[2] < z_near else 0.0
             near = attach + s * (confluence - attach)
             a, b = to_canvas(near)[0], q
@@ -371,7 +391,7 @@ class SceneRenderer:
             if np.linalg.norm(along) > 1e-6:
                 perp = np.array([-along[1], along[0]]) / np.linalg.norm(along)
                 quad = np.array([a + perp * width_a / 2, b + perp * width_b / 2, b - perp * width_b / 2, a - perp * width_a / 2])
-                cv2.fillConvexPoly(mask, np.round(quad * 16).astype(np.int32), 200, cv2.LINE_AA, shift=4)
+                cv2.fillConvexPoly(mask, np.round(quad * 16).astype(np.int32), riser_level, cv2.LINE_AA, shift=4)
                 pts += list(quad)
         pts = np.array(pts)
         x0 = int(max(0, np.floor(pts[:, 0].min()) - 2))
@@ -406,8 +426,17 @@ class SceneRenderer:
             image = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
         # the film: uint8 arithmetic saturates, as exposure does
         out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) / 255.0)
+        look = self.look
+        if look.halation > 0:
+            # light scattered back from the film base around the bright areas
+            bright = cv2.subtract(out, np.full_like(out, 180))
+            cv2.scaleAdd(cv2.GaussianBlur(bright, (0, 0), 6.0), look.halation, out, dst=out)
         if self.glare is not None:
             cv2.add(out, self.glare, dst=out)
+        if self.tone is not None:
+            out = cv2.LUT(out, self.tone)
+        if not look.colour:
+            out = cv2.cvtColor(cv2.cvtColor(out, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
         if self.grain is not None:
             gx, gy = (int(v) for v in plan.grain_offset[f])
             h, w = out.shape[:2]
@@ -415,4 +444,7 @@ class SceneRenderer:
             cv2.subtract(out, self.grain[1][gy : gy + h, gx : gx + w], dst=out)
         for x, y, r, level in plan.dust[f]:
             cv2.circle(out, (int(x * 16), int(y * 16)), int(r * 16), (level, level, level), -1, cv2.LINE_AA, shift=4)
+        if look.jpeg_quality > 0:
+            ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(look.jpeg_quality)])
+            out = cv2.imdecode(data, cv2.IMREAD_COLOR)
         return out

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
 from drogue.camera import Camera, body_to_camera, normalized_to_pixels, project_camera_points
-from drogue.synth.looks import PRESETS, FilmLook
+from drogue.synth.looks import FilmLook
 from drogue.synth.world import FrameTiming
 from drogue.vehicle import Chute, Vehicle
 
@@ -148,9 +148,10 @@ def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dic
         run.write("/camera/calibration", float(truth.bet_s.iloc[0]), camera_calibration_message(film.camera_true, float(truth.bet_s.iloc[0])))
         run.write_frame("/truth/angles", truth_angle_table(film))
         run.write_frame("/truth/frames", truth)
-        preset = PRESETS[film.spec.preset]
-        run.add_metadata("synth", {"spec": film.spec.to_dict(), "look": asdict(film.look), "motion": asdict(preset.motion),
-                                   "angles_source": film.series.source, "bet_zero_s": film.bet_zero_s})  # fmt: skip
+        run.add_metadata("synth", {"spec": film.spec.to_dict(), "look": asdict(film.look),
+                                   "motion": asdict(film.motion) if film.motion is not None else None,
+                                   "look_family": film.look_family, "angles_source": film.series.source,
+                                   "bet_zero_s": film.bet_zero_s})  # fmt: skip
         run.add_metadata("perturbations", asdict(film.spec.perturbations))
         cam = film.camera_true
         run.add_metadata("camera_true", {"fx_px": cam.fx_px, "fy_px": cam.fy_px, "cx_px": cam.cx_px, "cy_px": cam.cy_px,

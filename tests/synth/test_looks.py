@@ -1,0 +1,87 @@
+"""Appearance families: drawn from the seed, split into development and held-out, rendered as they say."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from drogue import synth
+from drogue.cli import cli
+from drogue.errors import DrogueError
+from drogue.runfile import read_run
+from drogue.vehicle import load_vehicle
+
+
+def test_the_split_keeps_families_on_both_sides_and_pa1_among_the_development_ones():
+    families = synth.LOOK_FAMILIES.values()
+    held_out = [f.name for f in families if f.held_out]
+    dev = [f.name for f in families if not f.held_out]
+    assert len(held_out) >= 4 and len(dev) >= 4 and "pa1" in dev
+    assert synth.film_look("pa1", "pa1", 7) == synth.PRESETS["pa1"].look  # the pa1 family is the preset's own look
+
+
+def test_a_look_is_the_same_for_the_same_seed_and_varies_with_it():
+    family = synth.LOOK_FAMILIES["grey-white"]
+    assert family.draw(4) == family.draw(4) and family.draw(4) != family.draw(5)
+    assert synth.family_for("random", 9) == synth.family_for("random", 9)
+    assert len({synth.family_for("random", seed).name for seed in range(60)}) >= 6
+    with pytest.raises(DrogueError, match="--look 'fabric': unknown .*grey-white"):
+        synth.family_for("fabric", 1)
+
+
+def test_canopies_span_60_to_250_px_and_the_film_vehicle_says_so(camera, vehicle):
+    sizes = []
+    for seed in range(40):
+        look = synth.film_look("pa1", "orange-white", seed)
+        shown = synth.film_vehicle(vehicle, look)
+        chute = shown.chutes[0]
+        sizes.append(camera.fx_px * chute.inflated_diameter_m / chute.trailing_distance_m)
+        nominal = vehicle.chutes[0]
+        assert chute.vent_diameter_m / chute.inflated_diameter_m == pytest.approx(nominal.vent_diameter_m / nominal.inflated_diameter_m)
+    assert 59 < min(sizes) < 80 and 200 < max(sizes) < 251
+
+
+def test_a_monochrome_family_renders_grey_frames_with_the_canopies_the_truth_sizes(camera, vehicle):
+    spec = synth.SynthSpec(preset="pa1", frames=2, seed=4, look="grey-white")
+    film = synth.plan_film(spec, camera, vehicle)
+    assert not film.look.colour and film.look_family == "grey-white"
+    image = next(synth.render_frames(film))
+    assert np.array_equal(image[..., 0], image[..., 1]) and np.array_equal(image[..., 1], image[..., 2])
+    shown = film.vehicle.chutes[0]
+    expected = camera.fx_px * shown.inflated_diameter_m / film.truth.chute1_range_m[0]
+    assert film.truth.chute1_diameter_px[0] == pytest.approx(expected, rel=0.06)  # breathing: a few per cent
+    # the canopy is there: across its rim the image is textured, on the sky beyond it smooth
+    u, v, r = film.truth.chute1_u_px[0], film.truth.chute1_v_px[0], film.truth.chute1_diameter_px[0] / 2
+    grey = image[..., 0].astype(float)
+    canopy = grey[int(v - r / 2) : int(v + r / 2), int(u - r / 2) : int(u + r / 2)]
+    assert canopy.std() > 15
+
+
+def test_colour_families_differ_in_colour_where_a_monochrome_one_does_not(camera, vehicle):
+    colour = synth.plan_film(synth.SynthSpec(preset="clean", frames=1, seed=2, look="orange-white"), camera, vehicle)
+    image = next(synth.render_frames(colour)).astype(int)
+    t = colour.truth
+    u, v, r = int(t.chute1_u_px[0]), int(t.chute1_v_px[0]), int(t.chute1_diameter_px[0] / 3)
+    patch = image[v - r : v + r, u - r : u + r]
+    assert np.abs(patch[..., 2] - patch[..., 0]).max() > 60  # the bright gores against the white ones
+
+
+def test_synth_look_writes_the_film_vehicle_and_records_the_family(tmp_path):
+    out = tmp_path / "look.mov"
+    result = CliRunner().invoke(cli, ["synth", str(out), "--look", "random", "--seed", "11", "--frames", "3", "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    family = synth.family_for("random", 11).name
+    assert summary["look"] == family
+    run = read_run(summary["truth_mcap"])
+    assert run.metadata["synth"]["look_family"] == family
+    look = synth.film_look("pa1", family, 11)
+    if look.canopy_scale != 1.0:
+        shown = load_vehicle(summary["vehicle_file"])
+        assert shown.chutes[0].inflated_diameter_m == pytest.approx(4.7 * look.canopy_scale)
+        assert "look.vehicle.yaml" in run.attachments
+    bad = CliRunner().invoke(cli, ["synth", str(tmp_path / "b.mov"), "--look", "fabric", "--frames", "2"])
+    assert bad.exit_code != 0 and "--look 'fabric': unknown" in bad.output
