@@ -8,8 +8,9 @@ import cv2
 import numpy as np
 
 from drogue import synth
-from drogue.tracking.detect import expected_sizes_px, find_drogues, fit_vent_edge
+from drogue.tracking.detect import expected_sizes_px, find_drogues
 from drogue.tracking.geometry import vent_geometry
+from drogue.tracking.vent_edge import fit_vent_edge
 
 
 def _frames(camera, vehicle, look, frames=range(0, 120, 12)):
@@ -108,7 +109,7 @@ def _vents(truth, f, vehicle):
 
 
 def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
-    from drogue.tracking.detect import GORE_MIN_CONVERGENCE, find_vents_by_gores
+    from drogue.tracking.gores import GORE_MIN_CONVERGENCE, find_vents_by_gores
 
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
     hits, errors = 0, []
@@ -126,7 +127,7 @@ def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
 
 
 def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):
-    from drogue.tracking.detect import riser_darkness
+    from drogue.tracking.gores import riser_darkness
 
     canopy_px, _ = expected_sizes_px(camera, vehicle)
     geometries = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]

@@ -43,7 +43,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.detect import GORE_MIN_CONVERGENCE, converge_on_gores, fit_vent_edge
+from drogue.tracking.gores import GORE_MIN_CONVERGENCE, converge_on_gores
+from drogue.tracking.vent_edge import fit_vent_edge
 
 
 class Status(IntEnum):
@@ -98,7 +99,7 @@ class GoreAnchor:
     """Drift control where the vent hole cannot be fitted (heavy grain): the gores' convergence point.
 
     After ``after_frames`` frames matched without a vent fit, the point the gores converge on
-    (:func:`drogue.tracking.detect.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
+    (:func:`drogue.tracking.gores.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
     is found near the track every frame; the median of its offsets from the track over the
     last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
     it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
@@ -313,7 +314,7 @@ class VentTracker:
         ``geometry(u, v)`` -> :class:`VentGeometry` predicted by the camera and vehicle
         for a vent seen at (u, v): its outline's shape and where the suspension lines
         converge. With it the vent-edge fit leaves out the side the lines cross and
-        fits only centre and size (see :func:`drogue.tracking.detect.fit_vent_edge`).
+        fits only centre and size (see :func:`drogue.tracking.vent_edge.fit_vent_edge`).
     """
 
     name: str
@@ -355,7 +356,7 @@ class VentTracker:
 
         The keyframe of a vent lost for long no longer matches it (the canopy turns, its
         scale and lighting change), so the search of :meth:`step` cannot find it again;
-        :func:`drogue.tracking.detect.find_vents_by_gores` can. ``sigma_px`` is the detector's
+        :func:`drogue.tracking.gores.find_vents_by_gores` can. ``sigma_px`` is the detector's
         uncertainty.
         """
         self.start(image, frame, u, v)

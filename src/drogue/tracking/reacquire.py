@@ -13,7 +13,9 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
-from drogue.tracking.detect import GORE_MIN_CONVERGENCE, expected_sizes_px, find_vents_by_gores, fit_vent_edge, riser_darkness
+from drogue.tracking.detect import expected_sizes_px
+from drogue.tracking.gores import GORE_MIN_CONVERGENCE, find_vents_by_gores, riser_darkness
+from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
 
 
@@ -23,7 +25,7 @@ class Reacquisition:
     A vent lost for more than a few frames cannot be found by its keyframe (the canopy has
     turned). Every frame, around where a lost vent is predicted (carried with the other
     vent's image motion, the search growing with the time lost), the vents of
-    :func:`~drogue.tracking.detect.find_vents_by_gores` are candidates if
+    :func:`~drogue.tracking.gores.find_vents_by_gores` are candidates if
 
     * their gores clearly converge (``min_convergence``),
     * they are not near a vent that is being tracked (half a canopy diameter),
