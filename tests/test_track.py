@@ -338,18 +338,17 @@ def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera
 def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
     """Seen through the vent hole, a canopy passing behind darkens it: with ``covers_other`` the hole is left out of the match."""
     from drogue.tracking.correlate import TrackerSettings, VentTracker
-    from drogue.tracking.detect import vent_model
 
     diameter = 10.0
     rng = np.random.default_rng(3)
     fabric = np.clip(rng.normal(120, 25, (200, 200)), 0, 255)  # textured fabric around the vent
-    model = vent_model(diameter, size=41)
-    hole = model > 0.9
+    rho = np.hypot(*(np.mgrid[0:41, 0:41] - 20.0))
+    hole, band = rho < diameter / 2, (rho >= diameter / 2) & (rho < 0.825 * diameter)
 
     def frame(u: int, v: int, hole_level: float) -> np.ndarray:
         image = fabric.copy()
         patch = image[80:121, 80:121]
-        patch[model < 0.3] = 30.0  # the dark vent band
+        patch[band] = 30.0  # the dark vent band
         patch[hole] = hole_level
         # the canopy (vent and fabric) moved to (u, v)
         return np.roll(np.clip(image, 0, 255).astype(np.uint8), (v - 100, u - 100), axis=(0, 1))

@@ -42,6 +42,7 @@ from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStor
 from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, UncertaintyModel, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px, find_drogues
 from drogue.tracking.geometry import covering_matrix, vent_geometry
+from drogue.tracking.gores import FilmNoise
 from drogue.tracking.reacquire import Reacquisition
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.tracking.video import DecodeReport, FilmReader
@@ -326,7 +327,11 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                 bet = sync.bet(options.film_start_s + f / fps)
                 if not started:
                     run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
-                    starts = _initial_vents(image, camera, vehicle, options, f, vent_px)
+                    noise = FilmNoise(image)  # the film's noise, measured once, for every structure map
+                    for t in trackers:
+                        t.noise = noise
+                    reacquisition.noise = noise
+                    starts = _initial_vents(image, camera, vehicle, options, f, vent_px, noise)
                     starts = [_refine_start(image, u, v, vent_px, t.geometry, settings.uncertainty) for t, (u, v) in zip(trackers, starts)]
                     samples = [t.start(image, f, u, v, sigma_px=s) for t, (u, v, s) in zip(trackers, starts)]
                     started = True
@@ -406,9 +411,9 @@ def _to_film_pixels(camera: Camera, options: TrackOptions, u, v):
 
 
 def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, options: TrackOptions, frame: int,
-                   vent_px: float) -> list[tuple[float, float]]:  # fmt: skip
+                   vent_px: float, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
     if options.init is None:
-        detections = find_drogues(image, camera, vehicle, frame)
+        detections = find_drogues(image, camera, vehicle, frame, noise)
         return [(d.u_px, d.v_px) for d in detections]
     if len(options.init) != len(vehicle.chutes):
         raise DrogueError(f"--init: {len(options.init)} vents given, the vehicle has {len(vehicle.chutes)} chutes")
@@ -437,9 +442,9 @@ def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, 
     """
     gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
     g = geometry(u, v)
-    fit = fit_vent_edge(gray, u, v, vent_px, iterations=2, shape=g.shape, exclude_toward=g.confluence_px)
+    fit = fit_vent_edge(gray, u, v, vent_px, iterations=3, shape=g.shape, exclude_toward=g.confluence_px)
     shift = np.hypot(fit.u_px - u, fit.v_px - v) if fit is not None else np.inf
-    if shift > 2.0:
+    if shift > max(2.0, vent_px / 3):  # the detectors' scatter is a few pixels; a fit further off is another edge
         return u, v, vent_px / 4
     return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1], uncertainty.fitted_px(fit.residual_px, shift)
 

@@ -3,7 +3,9 @@ forward pass; their disagreement per frame shows drift and lock-on to the wrong 
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Generator
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -80,7 +82,9 @@ def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list
         if indices.size < 3 or crops[int(indices[-1])][c] is None:
             continue
         last = int(indices[-1])
-        tracker = VentTracker(f"chute{c + 1}", settings, geometry=geometries[c] if geometries else None)
+        # the crops hold the vent's neighbourhood, not the canopy's gores: no gore anchor
+        tracker = VentTracker(f"chute{c + 1}", replace(settings, gore_anchor=replace(settings.gore_anchor, after_frames=sys.maxsize)),
+                              geometry=geometries[c] if geometries else None)  # fmt: skip
 
         full = np.zeros((size[1], size[0]), np.uint8)  # one frame-sized canvas, only the crop's area rewritten
         written: list[tuple[slice, slice]] = []

@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, converge_on_gores
+from drogue.tracking.gores import GORE_MIN_CONVERGENCE, FilmNoise, converge_on_gores
 from drogue.tracking.vent_edge import fit_vent_edge
 
 
@@ -315,11 +315,15 @@ class VentTracker:
         for a vent seen at (u, v): its outline's shape and where the suspension lines
         converge. With it the vent-edge fit leaves out the side the lines cross and
         fits only centre and size (see :func:`drogue.tracking.vent_edge.fit_vent_edge`).
+    noise : FilmNoise or None
+        The film's noise, for the gores' structure map (None: measured on the first frame
+        the gores are looked at).
     """
 
     name: str
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     geometry: Callable[[float, float], VentGeometry] | None = None
+    noise: FilmNoise | None = None
     keyframe: NDArray[np.float32] | None = None
     rekeys: int = 0
     _key_score: float = float("nan")  # the first correlation after the keyframe was cut: its "fresh" level
@@ -545,13 +549,15 @@ class VentTracker:
         """Where the gores put the vent relative to the track: median offset (du, dv) over the last
         frames and its uncertainty per axis, pixels; None until enough frames have converged.
 
-        Only for a colour frame and a tracker with geometry (the canopy's apparent size).
+        Only for a tracker with geometry (the canopy's apparent size).
         """
         anchor = self.settings.gore_anchor
-        if image.ndim != 3 or self.geometry is None or self.settings.vent_diameter_px <= 0:
+        if self.geometry is None or self.settings.vent_diameter_px <= 0:
             return None
+        if self.noise is None:
+            self.noise = FilmNoise(image)
         major, minor = self.geometry(u, v).canopy_axes_px
-        gores = converge_on_gores(image, u, v, math.sqrt(major * minor))
+        gores = converge_on_gores(image, u, v, math.sqrt(major * minor), noise=self.noise)
         if gores is not None and gores.convergence >= GORE_MIN_CONVERGENCE and math.hypot(gores.u_px - u, gores.v_px - v) < anchor.reach_px:
             self._gore_offsets = (self._gore_offsets + [(gores.u_px - u, gores.v_px - v)])[-anchor.frames:]
         if len(self._gore_offsets) < anchor.min_frames:

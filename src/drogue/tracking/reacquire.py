@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, find_vents_by_gores, riser_darkness
+from drogue.tracking.gores import GORE_MIN_CONVERGENCE, FilmNoise, find_vents_by_gores, riser_darkness
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
 
@@ -54,8 +54,9 @@ class Reacquisition:
     #: scatter of the gores' convergence point about the vent, pixels (measured on the harsh preset)
     gore_sigma_px: float = 2.0
 
-    def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float):
+    def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float, noise: FilmNoise | None = None):
         self._trackers = trackers
+        self.noise = noise  # the film's (None: measured on the first frame searched)
         self._canopy_px = expected_sizes_px(camera, vehicle)[0]
         self._vent_px = vent_px
         # per chute, the candidate awaiting confirmation: (u, v, du, dv, frames found, frames missed since)
@@ -80,7 +81,9 @@ class Reacquisition:
             regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
         # one detection over all the lost vents' regions
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1)
+        if self.noise is None:
+            self.noise = FilmNoise(image)
+        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1, noise=self.noise)
                       if g.convergence >= self.min_convergence
                       and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
         if len(lost) == 1 and held:
