@@ -201,6 +201,11 @@ class VentGeometry:
         Full major and minor axes of the canopy's image, pixels: off the axis the
         projection stretches it (at the edge of the PA-1 frame to about twice
         ``2 canopy_radius_px`` radially).
+    canopy_grid_px : ndarray, shape (radii, angles, 2) or None
+        Where points of the canopy's disk at polar coordinates about the vent (radii
+        :data:`~drogue.tracking.geometry.CANOPY_GRID_RADII` of the inflated radius, angles
+        evenly spaced) are seen, as offsets from the vent's image, pixels: the canopy's
+        own polar grid under the camera's perspective and distortion.
     """
 
     shape: tuple[float, float]
@@ -209,6 +214,7 @@ class VentGeometry:
     canopy_radius_px: float = float("nan")
     outline_offset_px: tuple[float, float] = (0.0, 0.0)
     canopy_axes_px: tuple[float, float] = (float("nan"), float("nan"))
+    canopy_grid_px: NDArray[np.float32] | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass

@@ -1,11 +1,13 @@
 """The detect stage: find both drogues, and their vents, in a frame by themselves.
 
-From cues every drogue film has, whatever its colours: a canopy is a compact blob dense
-with edges (gores, seams, ribbons, its rim) against a smooth sky, and the radial edges of
-its gores and seams run straight to the vent (:func:`~drogue.tracking.gores.find_vents_by_gores`,
-on a structure map that takes every channel in units of its own noise). The point they
-converge on is the vent, to a pixel or so; the first frame's vent-edge fit
-(:func:`drogue.track.track_film`) refines it where the hole shows.
+From cues every drogue film has, whatever its colours: a canopy's edges (gores, seams,
+ribbons, bands, its rim) run to its vent or round it, so where they vote for a centre
+(:func:`~drogue.tracking.gores.vote_peaks`, on structure maps in units of their own noise)
+are the candidates; each is moved to the point about which the image is most nearly rings
+plus gores, and scored by that and by a sharp rim all round at the canopy's predicted size
+(:func:`~drogue.tracking.symmetry.find_canopies`). That point is the vent to a few tenths
+of a pixel; the first frame's vent-edge fit (:func:`drogue.track.track_film`) refines it
+where the hole shows.
 
 Identities: the chute whose attach point lies further along +y_B is given the
 detection with the larger yaw (risers attached either side of the symmetry plane
@@ -14,7 +16,6 @@ spread apart on their sides), unless the user gives ``--init`` in vehicle order.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,8 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera, pixels_to_angles
 from drogue.errors import DrogueError
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, FilmNoise, find_vents_by_gores
+from drogue.tracking.gores import FilmNoise
+from drogue.tracking.symmetry import find_canopies
 from drogue.vehicle import Vehicle
 
 
@@ -39,8 +41,8 @@ class VentDetection:
     canopy_diameter_px : float
         Apparent canopy diameter the detector expected, pixels.
     score : float
-        How clearly the canopy's radial edges converge there
-        (:attr:`~drogue.tracking.gores.GoreVent.convergence`, 0..1).
+        How clearly a canopy is centred there
+        (:attr:`~drogue.tracking.symmetry.CanopyFit.score`, 0..1).
     frame : int
     """
 
@@ -82,20 +84,10 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
     from drogue.tracking.geometry import vent_geometry
 
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
-    geometry = vent_geometry(camera, vehicle, 0)
-
-    def canopy_at(u: float, v: float) -> float:
-        major, minor = geometry(u, v).canopy_axes_px
-        return math.sqrt(major * minor)
-
+    noise = FilmNoise(image) if noise is None else noise
     n = len(vehicle.chutes)
-    found: list[tuple[float, float, float]] = []
-    # best converging first; one vent per canopy (vents closer than 0.7 of a canopy diameter are the
-    # same canopy's: two vents that close would put each canopy over the other's vent)
-    for g in sorted(find_vents_by_gores(image, (0, 0, image.shape[1], image.shape[0]), canopy_at, vent_px, max_vents=3 * n, noise=noise),
-                    key=lambda g: -g.convergence):  # fmt: skip
-        if g.convergence >= GORE_MIN_CONVERGENCE and all(math.hypot(g.u_px - f[0], g.v_px - f[1]) > 0.7 * canopy_at(g.u_px, g.v_px) for f in found):
-            found.append((g.u_px, g.v_px, g.convergence))
+    found = [(c.u_px, c.v_px, c.fit.score)
+             for c in find_canopies(image, (0, 0, image.shape[1], image.shape[0]), vent_geometry(camera, vehicle, 0), vent_px, noise, n)]  # fmt: skip
     if len(found) < n:
         raise DrogueError(
             f"frame {frame}: found {len(found)} drogue vents, the vehicle has {n} "

@@ -16,6 +16,11 @@ from drogue.vehicle import Vehicle
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
 #: (on the pa1 and harsh films the outline offset then differs from its exact value by 0.01 px at most).
 GEOMETRY_CELL_PX = 32
+#: Radii of the canopy's polar grid (:attr:`~drogue.tracking.correlate.VentGeometry.canopy_grid_px`),
+#: as fractions of the inflated radius: from just outside the vent to just past the rim.
+CANOPY_GRID_RADII = np.linspace(0.14, 1.15, 28)
+#: Angles of the canopy's polar grid, radians.
+CANOPY_GRID_ANGLES = np.linspace(0.0, 2 * np.pi, 96, endpoint=False)
 
 
 def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
@@ -54,7 +59,7 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         du, dv = u - cu, v - cv
         return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
                             range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px,
-                            canopy_axes_px=g.canopy_axes_px)  # fmt: skip
+                            canopy_axes_px=g.canopy_axes_px, canopy_grid_px=g.canopy_grid_px)  # fmt: skip
 
     def _evaluate(u: float, v: float) -> VentGeometry:
         if ideal_pixels:
@@ -72,8 +77,12 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         circle = np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2
         rim = vent_c + chute.vent_diameter_m / 2 * circle
         canopy = vent_c + chute.inflated_diameter_m / 2 * circle
-        # one projection for the vent rim, the canopy's, the vent centre and the confluence
-        projected = to_pixels(np.vstack([rim, canopy, vent_c, vent_c - n_c * chute.suspension_line_length_m]))
+        grid_dirs = np.cos(CANOPY_GRID_ANGLES)[None, :, None] * e1 + np.sin(CANOPY_GRID_ANGLES)[None, :, None] * e2
+        grid = vent_c + (chute.inflated_diameter_m / 2 * CANOPY_GRID_RADII)[:, None, None] * grid_dirs
+        # one projection for the vent rim, the canopy's, the vent centre, the confluence and the canopy's grid
+        projected = to_pixels(np.vstack([rim, canopy, vent_c, vent_c - n_c * chute.suspension_line_length_m, grid.reshape(-1, 3)]))
+        grid_px = projected[2 * t.size + 2 :].reshape(grid.shape[0], grid.shape[1], 2)
+        projected = projected[: 2 * t.size + 2]
         n = t.size
         (ex, ey), (a, b), angle = cv2.fitEllipse(projected[:n].astype(np.float32))
         shape = (b / a, angle) if a >= b else (a / b, angle + 90.0)
@@ -83,7 +92,8 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
                             canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
                             outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])),
-                            canopy_axes_px=(float(max(canopy_axes)), float(min(canopy_axes))))  # fmt: skip
+                            canopy_axes_px=(float(max(canopy_axes)), float(min(canopy_axes))),
+                            canopy_grid_px=(grid_px - centre).astype(np.float32))  # fmt: skip
 
     return geometry
 

@@ -363,7 +363,7 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
     # votes on a copy at which the smallest canopy image in the region is 24 px or more across
     scale = int(max(1, min(8, min(sizes) / 24)))
     found: list[GoreVent] = []
-    for pu, pv in _vote_peaks(image, (x0, y0, x1, y1), max(sizes) / 2 / scale, scale, vent_px, 2 * max_vents + 2, noise):
+    for pu, pv in vote_peaks(image, (x0, y0, x1, y1), max(sizes) / 2 / scale, scale, vent_px, 2 * max_vents + 2, noise):
         vent = converge_on_gores(image, pu, pv, size_at(pu, pv), noise=noise, start_scale_px=2.0 * scale + 2)
         if (vent is not None and x0 <= vent.u_px < x1 and y0 <= vent.v_px < y1
                 and all(math.hypot(vent.u_px - f.u_px, vent.v_px - f.v_px) > 1.5 * vent_px for f in found)):  # fmt: skip
@@ -371,7 +371,7 @@ def find_vents_by_gores(image: NDArray[np.uint8], region: tuple[int, int, int, i
     return sorted(found, key=lambda f: -f.convergence)
 
 
-def _vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radius: float, scale: int, vent_px: float,
+def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radius: float, scale: int, vent_px: float,
                 peaks: int, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
     """Where edges vote for a canopy's centre, strongest first, full-size pixels (see :func:`find_vents_by_gores`).
 
@@ -386,8 +386,10 @@ def _vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radiu
     if scale > 1:
         small = cv2.resize(small, ((x1 - x0) // scale, (y1 - y0) // scale), interpolation=cv2.INTER_AREA)
     sh, sw = small.shape[:2]
-    reach = np.arange(0.12 * radius, 0.75 * radius, 1.0, dtype=np.float32)
-    reach = np.concatenate([reach, -reach])
+    # along an edge to 0.75 radii (a gore edge or seam runs to the vent), along a gradient to 1.1 (the rim
+    # too is a ring about the vent: on a canopy of one colour it may be the only edge there is)
+    along_edge = np.arange(0.12 * radius, 0.75 * radius, 1.0, dtype=np.float32)
+    along_gradient = np.arange(0.12 * radius, 1.1 * radius, 1.0, dtype=np.float32)
     votes = np.zeros(sh * sw, np.float32)
     for kind in MAPS if noise.colour else MAPS[:1]:
         gx, gy, magnitude = structure_gradients(small, noise, scale, 0.8, CLOSING_3PX, kind)
@@ -396,7 +398,8 @@ def _vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radiu
             continue
         m = magnitude[ys, xs]
         nx, ny = gx[ys, xs] / m, gy[ys, xs] / m
-        for ex, ey in ((-ny, nx), (nx, ny)):  # along the edge, then along the gradient
+        for ex, ey, reach in ((-ny, nx, along_edge), (nx, ny, along_gradient)):
+            reach = np.concatenate([reach, -reach])
             px = np.rint(xs[:, None] + ex[:, None] * reach).astype(np.int32)
             py = np.rint(ys[:, None] + ey[:, None] * reach).astype(np.int32)
             inside = (px.view(np.uint32) < sw) & (py.view(np.uint32) < sh)  # negatives wrap to above the size
