@@ -43,7 +43,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, FilmNoise, converge_on_gores
+from drogue.tracking.gores import FilmNoise
+from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, centre_of_symmetry
 from drogue.tracking.vent_edge import fit_vent_edge
 
 
@@ -92,6 +93,15 @@ class UncertaintyModel:
     def unfitted_px(self, last_fitted_px: float, frames_since_fit: int, crb_px: float = 0.0) -> float:
         """Sigma of a sample matched ``frames_since_fit`` frames after the last fitted one (whose sigma is given), pixels."""
         return math.sqrt(crb_px**2 + last_fitted_px**2 + self.drift_px2_per_frame * frames_since_fit)
+
+
+#: How far about a fitted vent its canopy's centre of symmetry is looked for, pixels.
+SYMMETRY_CHECK_PX = 3.0
+#: A fit is confirmed when that centre lies within this (or three of the fit's sigmas) of it, pixels: the
+#: centre's own scatter about the vent is 0.1-0.3 px on every dev look.
+SYMMETRY_AGREE_PX = 1.0
+#: The least sigma of a sample placed by the centre of symmetry, pixels (its scatter on the dev looks).
+SYMMETRY_SIGMA_PX = 0.3
 
 
 @dataclass(frozen=True)
@@ -486,6 +496,7 @@ class VentTracker:
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         refined = False
         fit_residual = fit_shift = float("nan")
+        symmetry_sigma = None  # set where the canopy's symmetry overrules the vent fit
         if s.vent_diameter_px > 0:
             half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
@@ -507,6 +518,7 @@ class VentTracker:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
                     fit_residual, fit_shift = fit.residual_px, shift
                     refined = True
+                    u, v, symmetry_sigma = self._with_symmetry(image, u, v, s.uncertainty.fitted_px(fit.residual_px, shift))
             if not refined and may_be_hidden:
                 # no vent hole where the pattern matched, and the vent may be behind the other
                 # canopy: the match may well be that canopy's fabric
@@ -521,7 +533,7 @@ class VentTracker:
             self._history = [(f, a + anchor[0], b + anchor[1]) for f, a, b in self._history]
         model = s.uncertainty
         if refined:
-            sigma = model.fitted_px(fit_residual, fit_shift, crb)
+            sigma = model.fitted_px(fit_residual, fit_shift, crb) if symmetry_sigma is None else math.hypot(crb, symmetry_sigma)
             self._fit_sigma, self._since_fit = sigma, 0
             self._gore_offsets = []
         elif s.vent_diameter_px > 0:
@@ -551,6 +563,35 @@ class VentTracker:
         return Sample(u, v, sigma, float(score), psr, status, fit_residual_px=fit_residual, fit_shift_px=fit_shift,
                       frames_since_fit=self._since_fit)  # fmt: skip
 
+    def _with_symmetry(self, image: NDArray[np.uint8], u: float, v: float, sigma_px: float) -> tuple[float, float, float | None]:
+        """A fitted vent checked against its canopy's centre of symmetry: (u, v, sigma or None when the fit stands).
+
+        A faint hole's fit can hold on to another edge (a gore's, a line's) and walk the track off
+        the vent, where the whole canopy's symmetry still points at it. A fit sharper than the
+        centre (:data:`SYMMETRY_SIGMA_PX`) stands: the centre can be pulled a pixel or more by
+        the other canopy overlapping this one's grid. A less certain one gives way to the centre
+        where the centre contradicts it (further than :data:`SYMMETRY_AGREE_PX` or three of its
+        sigmas), and is averaged with it by their weights where not. Only with the canopy's grid.
+        """
+        if self.geometry is None or self.noise is None or sigma_px <= SYMMETRY_SIGMA_PX:
+            return u, v, None
+        g = self.geometry(u, v)
+        if g.canopy_grid_px is None:
+            return u, v, None
+        reach = SYMMETRY_CHECK_PX
+        canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
+        centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach, step_px=1.0)
+        if centre.fit.score < CANOPY_MIN_SCORE or not math.isfinite(centre.sigma_px):
+            return u, v, None  # no canopy to be seen round it (crossing, edge of the frame): nothing to say
+        centre_sigma = max(centre.sigma_px, SYMMETRY_SIGMA_PX)
+        if sigma_px <= centre_sigma:
+            return u, v, None
+        if math.hypot(centre.u_px - u, centre.v_px - v) > max(SYMMETRY_AGREE_PX, 3 * sigma_px):
+            return centre.u_px, centre.v_px, centre_sigma
+        w_fit, w_centre = 1 / sigma_px**2, 1 / centre_sigma**2
+        return ((w_fit * u + w_centre * centre.u_px) / (w_fit + w_centre), (w_fit * v + w_centre * centre.v_px) / (w_fit + w_centre),
+                1 / math.sqrt(w_fit + w_centre))  # fmt: skip
+
     def _anchor_on_gores(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
         """Where the gores put the vent relative to the track: median offset (du, dv) over the last
         frames and its uncertainty per axis, pixels; None until enough frames have converged.
@@ -562,10 +603,13 @@ class VentTracker:
             return None
         if self.noise is None:
             self.noise = FilmNoise(image)
-        major, minor = self.geometry(u, v).canopy_axes_px
-        gores = converge_on_gores(image, u, v, math.sqrt(major * minor), noise=self.noise)
-        if gores is not None and gores.convergence >= GORE_MIN_CONVERGENCE and math.hypot(gores.u_px - u, gores.v_px - v) < anchor.reach_px:
-            self._gore_offsets = (self._gore_offsets + [(gores.u_px - u, gores.v_px - v)])[-anchor.frames:]
+        g = self.geometry(u, v)
+        if g.canopy_grid_px is not None:
+            reach = anchor.reach_px
+            canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
+            centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach)
+            if centre.fit.score >= CANOPY_MIN_SCORE and math.hypot(centre.u_px - u, centre.v_px - v) < reach:
+                self._gore_offsets = (self._gore_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
         if len(self._gore_offsets) < anchor.min_frames:
             return None
         offsets = np.array(self._gore_offsets)

@@ -127,21 +127,51 @@ class CanopyImage:
 
     def samples(self, u: float, v: float, grid: NDArray[np.float32], channel: int | None = None) -> NDArray[np.float32]:
         """The kept channels (or one of them, by its place in :attr:`channels`) on the grid about (u, v),
-        frame pixels: shape (channels, radii, angles), in noise standard deviations."""
+        frame pixels: shape (channels, radii, angles), in noise standard deviations; NaN where the
+        grid leaves the image (a canopy partly out of the frame)."""
         map_x = grid[..., 0] + np.float32(u - self.origin[0])
         map_y = grid[..., 1] + np.float32(v - self.origin[1])
         which = range(len(self.channels)) if channel is None else [channel]
-        return np.stack([cv2.remap(self.channels[k], map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                         / np.float32(self.sigmas[k]) for k in which])  # fmt: skip
+        out = np.stack([cv2.remap(self.channels[k], map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                        / np.float32(self.sigmas[k]) for k in which])  # fmt: skip
+        h, w = self.channels[0].shape
+        outside = (map_x < 0) | (map_y < 0) | (map_x > w - 1) | (map_y > h - 1)
+        if outside.any():
+            out[:, outside] = np.nan
+        return out
+
+
+#: Below this share of its grid in the image, a canopy is not judged (nothing is explained).
+MIN_IN_VIEW = 0.5
 
 
 def _shares(samples: NDArray[np.float32]) -> tuple[NDArray, NDArray]:
-    """Per channel: the explained share of the variance and the explained variance (noise units)."""
-    centred = samples - samples.mean(axis=(1, 2), keepdims=True)
-    residual = centred - centred.mean(axis=2, keepdims=True) - centred.mean(axis=1, keepdims=True)
+    """Per channel: the explained share of the variance and the explained variance per sample (noise units).
+
+    Rings plus gores is fitted by row and column means; with samples missing (NaN: out of the
+    frame) by a few rounds of backfitting over the ones there.
+    """
+    valid = ~np.isnan(samples[0])
+    n = int(valid.sum())
+    if n < MIN_IN_VIEW * valid.size:
+        zero = np.zeros(samples.shape[0])
+        return zero, zero
+    if n == valid.size:
+        centred = samples - samples.mean(axis=(1, 2), keepdims=True)
+        residual = centred - centred.mean(axis=2, keepdims=True) - centred.mean(axis=1, keepdims=True)
+    else:
+        centred = np.where(valid, samples - np.nanmean(samples, axis=(1, 2), keepdims=True), 0.0)
+        weight = valid.astype(np.float32)
+        rows, cols = np.maximum(weight.sum(axis=1, keepdims=True), 1), np.maximum(weight.sum(axis=0, keepdims=True), 1)
+        rings = np.zeros((samples.shape[0], samples.shape[1], 1), np.float32)
+        gores = np.zeros((samples.shape[0], 1, samples.shape[2]), np.float32)
+        for _ in range(4):
+            rings = ((centred - gores) * weight).sum(axis=2, keepdims=True) / rows
+            gores = ((centred - rings) * weight).sum(axis=1, keepdims=True) / cols
+        residual = (centred - rings - gores) * weight
     total = np.einsum("crt,crt->c", centred, centred)
     unexplained = np.einsum("crt,crt->c", residual, residual)
-    return 1.0 - unexplained / np.maximum(total, 1e-9), (total - unexplained) / samples[0].size
+    return 1.0 - unexplained / np.maximum(total, 1e-9), (total - unexplained) / n
 
 
 _RIM = (CANOPY_GRID_RADII >= RIM_RADII[0]) & (CANOPY_GRID_RADII <= RIM_RADII[1])
@@ -162,6 +192,11 @@ def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     # steps over two grid radii (an edge between samples is not split), per angle: the rim is there
     # when its step is an edge, at least half the strongest (a ring or band may be as strong), and
     # sharp: most of the change from the canopy to the sky beyond it (a cloud's edge is soft)
+    # (angles whose profile leaves the frame are not judged)
+    seen = ~np.isnan(profile).any(axis=0)
+    if seen.sum() < MIN_IN_VIEW * seen.size:
+        return CanopyFit(symmetry=float(share[k]), rim_fraction=0.0, channel=k)
+    profile = profile[:, seen]
     steps = np.abs(profile[2:] - profile[:-2])
     at_rim = steps[_RIM[1:-1]].max(axis=0)
     contrast = np.abs(profile[_INSIDE].mean(axis=0) - profile[_OUTSIDE].mean(axis=0))
