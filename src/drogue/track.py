@@ -42,8 +42,8 @@ from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStor
 from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, UncertaintyModel, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px, find_drogues
 from drogue.tracking.geometry import covering_matrix, vent_geometry
-from drogue.tracking.gores import FilmNoise
 from drogue.tracking.reacquire import Reacquisition
+from drogue.tracking.structure import FilmNoise
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.tracking.video import DecodeReport, FilmReader
 from drogue.vehicle import Vehicle

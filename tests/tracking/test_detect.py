@@ -109,7 +109,7 @@ def _vents(truth, f, vehicle):
 
 
 def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
-    from drogue.tracking.gores import GORE_MIN_CONVERGENCE, find_vents_by_gores
+    from drogue.tracking.structure import GORE_MIN_CONVERGENCE, find_vents_by_gores
 
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
     hits, errors = 0, []
@@ -127,7 +127,7 @@ def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
 
 
 def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):
-    from drogue.tracking.gores import riser_darkness
+    from drogue.tracking.structure import riser_darkness
 
     canopy_px, _ = expected_sizes_px(camera, vehicle)
     geometries = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]

@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.gores import FilmNoise
+from drogue.tracking.structure import FilmNoise
 from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, centre_of_symmetry
 from drogue.tracking.vent_edge import fit_vent_edge
 
@@ -109,7 +109,7 @@ class GoreAnchor:
     """Drift control where the vent hole cannot be fitted (heavy grain): the gores' convergence point.
 
     After ``after_frames`` frames matched without a vent fit, the point the gores converge on
-    (:func:`drogue.tracking.gores.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
+    (:func:`drogue.tracking.structure.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
     is found near the track every frame; the median of its offsets from the track over the
     last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
     it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
@@ -376,7 +376,7 @@ class VentTracker:
 
         The keyframe of a vent lost for long no longer matches it (the canopy turns, its
         scale and lighting change), so the search of :meth:`step` cannot find it again;
-        :func:`drogue.tracking.gores.find_vents_by_gores` can. ``sigma_px`` is the detector's
+        :func:`drogue.tracking.structure.find_vents_by_gores` can. ``sigma_px`` is the detector's
         uncertainty.
         """
         self.start(image, frame, u, v)

@@ -2,7 +2,7 @@
 
 From cues every drogue film has, whatever its colours: a canopy's edges (gores, seams,
 ribbons, bands, its rim) run to its vent or round it, so where they vote for a centre
-(:func:`~drogue.tracking.gores.vote_peaks`, on structure maps in units of their own noise)
+(:func:`~drogue.tracking.structure.vote_peaks`, on structure maps in units of their own noise)
 are the candidates; each is moved to the point about which the image is most nearly rings
 plus gores, and scored by that and by a sharp rim all round at the canopy's predicted size
 (:func:`~drogue.tracking.symmetry.find_canopies`). That point is the vent to a few tenths
@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera, pixels_to_angles
 from drogue.errors import DrogueError
-from drogue.tracking.gores import FilmNoise
+from drogue.tracking.structure import FilmNoise
 from drogue.tracking.symmetry import find_canopies
 from drogue.vehicle import Vehicle
 

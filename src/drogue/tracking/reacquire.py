@@ -1,4 +1,4 @@
-"""Re-acquisition of lost vents: found again by their gores, the identity told by the riser.
+"""Re-acquisition of lost vents: found again as canopies' centres of symmetry, the identity told by the riser.
 
 Part of the correlate stage (:mod:`drogue.tracking.correlate` tracks a vent it holds; this finds
 one it has lost); :func:`drogue.track.track_film` calls it on every frame.
@@ -14,20 +14,21 @@ from numpy.typing import NDArray
 from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, FilmNoise, find_vents_by_gores, riser_darkness
+from drogue.tracking.structure import FilmNoise, riser_darkness
+from drogue.tracking.symmetry import CANOPY_MIN_SCORE, find_canopies
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
 
 
 class Reacquisition:
-    """Finds lost vents again by their gores, with the identity told by the riser.
+    """Finds lost vents again as canopies' centres of symmetry, with the identity told by the riser.
 
     A vent lost for more than a few frames cannot be found by its keyframe (the canopy has
     turned). Every frame, around where a lost vent is predicted (carried with the other
-    vent's image motion, the search growing with the time lost), the vents of
-    :func:`~drogue.tracking.gores.find_vents_by_gores` are candidates if
+    vent's image motion, the search growing with the time lost), the canopies of
+    :func:`~drogue.tracking.symmetry.find_canopies` are candidates if
 
-    * their gores clearly converge (``min_convergence``),
+    * they clearly are canopies (``min_score``, :attr:`~drogue.tracking.symmetry.CanopyFit.score`),
     * they are not near a vent that is being tracked (half a canopy diameter),
     * when several vents are lost, the image is dark (a riser, ``min_riser_darkness``
       grey levels below the surroundings) along the direction this chute's riser would
@@ -40,10 +41,10 @@ class Reacquisition:
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
     ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
     waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
-    started there, when the fit lands within 3 px; else the gores' convergence point.
+    started there, when the fit lands within 3 px; else the canopy's centre of symmetry.
     """
 
-    min_convergence: float = GORE_MIN_CONVERGENCE
+    min_score: float = CANOPY_MIN_SCORE
     min_riser_darkness: float = 20.0
     riser_ratio: float = 0.4
     confirm_frames: int = 3
@@ -51,8 +52,8 @@ class Reacquisition:
     confirm_misses: int = 2
     confirmed_misses: int = 8
     growth_px_per_frame: float = 6.0
-    #: scatter of the gores' convergence point about the vent, pixels (measured on the harsh preset)
-    gore_sigma_px: float = 2.0
+    #: scatter of the canopy's centre of symmetry about the vent where the vent-edge fit does not land, pixels
+    centre_sigma_px: float = 1.0
 
     def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float, noise: FilmNoise | None = None):
         self._trackers = trackers
@@ -83,8 +84,8 @@ class Reacquisition:
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
         if self.noise is None:
             self.noise = FilmNoise(image)
-        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1, noise=self.noise)
-                      if g.convergence >= self.min_convergence
+        candidates = [g for g in find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1)
+                      if g.fit.score >= self.min_score
                       and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
         if len(lost) == 1 and held:
             # the others are held (and their vents excluded above): a vent found is the lost one's.
@@ -145,7 +146,7 @@ class Reacquisition:
     def _take_up(self, image: NDArray[np.uint8], frame: int, c: int, u: float, v: float):
         """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
         tracker = self._trackers[c]
-        sigma = self.gore_sigma_px
+        sigma = self.centre_sigma_px
         g = tracker.geometry(u, v)
         gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
         fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape,
@@ -153,7 +154,7 @@ class Reacquisition:
         shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
         if shift < 3.0:
             u, v = fit.u_px + x0 - g.outline_offset_px[0], fit.v_px + y0 - g.outline_offset_px[1]
-            sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the gores' point
+            sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the centre
         return tracker.reacquire(image, frame, u, v, sigma)
 
     def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.tracking.geometry import CANOPY_GRID_RADII
-from drogue.tracking.gores import FilmNoise, _channels, vote_peaks
+from drogue.tracking.structure import FilmNoise, channels, vote_peaks
 
 #: Smoothing of the luminance before it is sampled (pixels; the colour differences get twice
 #: that, as in the structure maps): grain is averaged, structure kept.
@@ -35,6 +35,9 @@ _CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 RIM_RADII = (0.85, 1.12)
 #: A radial step counts as an edge when it is at least this many noise standard deviations.
 RIM_SNR = 4.0
+#: Spokes (:attr:`CanopyFit.spokes`) that count as a canopy's whole outline: gores of two tones or
+#: dark seams give 0.25-0.7, clouds, the sky and the capsule at most 0.2.
+FULL_SPOKES = 0.4
 
 
 @dataclass(frozen=True)
@@ -51,16 +54,22 @@ class CanopyFit:
         plain view, small for a cloud, a structure edge or the sky.
     channel : int
         The channel that carries the canopy best (0 luminance, 1-2 colour differences).
+    spokes : float
+        Share of the variance that the angular pattern explains at 4 or more cycles round
+        the vent (gores, seams, lines: 12-24 cycles); a straight edge through the point, a
+        cloud or the capsule's rim vary round it once or twice.
     """
 
     symmetry: float
     rim_fraction: float
     channel: int
+    spokes: float = 0.0
 
     @property
     def score(self) -> float:
-        """How clearly a canopy is centred here: symmetry times rim fraction (0..1)."""
-        return self.symmetry * self.rim_fraction
+        """How clearly a canopy is centred here (0..1): the symmetry, times the rim fraction or, for a
+        canopy whose fabric matches the sky (no rim to see), its spokes against :data:`FULL_SPOKES`."""
+        return self.symmetry * max(self.rim_fraction, min(1.0, self.spokes / FULL_SPOKES))
 
 
 @dataclass(frozen=True)
@@ -99,7 +108,7 @@ def _level_gains(ndim: int) -> tuple[float, ...]:
 def _prepared(image: NDArray) -> list[NDArray[np.float32]]:
     """The channels closed and blurred as they are sampled."""
     return [cv2.GaussianBlur(cv2.morphologyEx(c, cv2.MORPH_CLOSE, _CLOSING), (0, 0), _BLUR_PX if i == 0 else 2 * _BLUR_PX)
-            for i, c in enumerate(_channels(image))]  # fmt: skip
+            for i, c in enumerate(channels(image))]  # fmt: skip
 
 
 class CanopyImage:
@@ -179,6 +188,21 @@ _INSIDE = (CANOPY_GRID_RADII >= 0.6) & (CANOPY_GRID_RADII <= 0.8)
 _OUTSIDE = CANOPY_GRID_RADII > 1.1
 
 
+def _spokes(profile: NDArray[np.float32]) -> float:
+    """Share of a channel's variance on the grid in its angular mean's components of 4 or more cycles."""
+    valid = ~np.isnan(profile)
+    if valid.sum() < MIN_IN_VIEW * valid.size:
+        return 0.0
+    centred = np.where(valid, profile - np.nanmean(profile), 0.0)
+    counts = valid.sum(axis=0)
+    angular = np.where(counts > 0, centred.sum(axis=0) / np.maximum(counts, 1), 0.0)
+    spectrum = np.fft.rfft(angular)
+    spectrum[:4] = 0
+    fine = np.fft.irfft(spectrum, n=angular.size)
+    total = float(np.sum(centred**2))
+    return float(np.sum(counts * fine**2) / total) if total > 0 else 0.0
+
+
 def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     """Fit rings plus gores to polar samples (:meth:`CanopyImage.samples`), in the channel that explains most.
 
@@ -189,19 +213,20 @@ def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     share, explained = _shares(samples)
     k = int(np.argmax(explained))
     profile = samples[k]
+    spokes = _spokes(profile)
     # steps over two grid radii (an edge between samples is not split), per angle: the rim is there
     # when its step is an edge, at least half the strongest (a ring or band may be as strong), and
     # sharp: most of the change from the canopy to the sky beyond it (a cloud's edge is soft)
     # (angles whose profile leaves the frame are not judged)
     seen = ~np.isnan(profile).any(axis=0)
     if seen.sum() < MIN_IN_VIEW * seen.size:
-        return CanopyFit(symmetry=float(share[k]), rim_fraction=0.0, channel=k)
+        return CanopyFit(symmetry=float(share[k]), rim_fraction=0.0, channel=k, spokes=spokes)
     profile = profile[:, seen]
     steps = np.abs(profile[2:] - profile[:-2])
     at_rim = steps[_RIM[1:-1]].max(axis=0)
     contrast = np.abs(profile[_INSIDE].mean(axis=0) - profile[_OUTSIDE].mean(axis=0))
     on_rim = (at_rim >= RIM_SNR) & (at_rim >= 0.5 * steps.max(axis=0)) & (at_rim >= 0.5 * contrast)
-    return CanopyFit(symmetry=float(share[k]), rim_fraction=float(on_rim.mean()), channel=k)
+    return CanopyFit(symmetry=float(share[k]), rim_fraction=float(on_rim.mean()), channel=k, spokes=spokes)
 
 
 def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callable[[float, float], NDArray[np.float32]],
@@ -210,8 +235,9 @@ def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callabl
 
     The channel is chosen at the guess (:func:`canopy_fit`) and kept. A coarse search over a
     square grid of points ``step_px`` apart (default a quarter of the reach, at most 4 px),
-    then ever finer steps about the best point down to 0.25 px, and a paraboloid through the
-    last 3x3 values for the sub-pixel peak.
+    again about its best point when that lies on the square's edge (twice at most: the guess
+    may be further off than the reach), then ever finer steps about the best point down to
+    0.25 px, and a paraboloid through the last 3x3 values for the sub-pixel peak.
 
     Parameters
     ----------
@@ -236,7 +262,12 @@ def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callabl
 
     step = min(4.0, reach_px / 4) if step_px is None else step_px
     n = max(1, int(math.ceil(reach_px / step)))
-    best = max(((i * step, j * step) for i in range(-n, n + 1) for j in range(-n, n + 1)), key=lambda d: value(*d))
+    best = (0.0, 0.0)
+    for _ in range(3):  # a best point on the square's edge: the peak may lie beyond, so look again about it
+        centre = best
+        best = max(((centre[0] + i * step, centre[1] + j * step) for i in range(-n, n + 1) for j in range(-n, n + 1)), key=lambda d: value(*d))
+        if max(abs(best[0] - centre[0]), abs(best[1] - centre[1])) < n * step - 1e-9:
+            break
     while step > 0.25:
         step /= 2
         best = max(((best[0] + i * step, best[1] + j * step) for i in (-1, 0, 1) for j in (-1, 0, 1)), key=lambda d: value(*d))
@@ -310,16 +341,18 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
         major, minor = geometry(u, v).canopy_axes_px
         return math.sqrt(major * minor)
 
-    sizes = [size_at(x, y) for x in (x0, x1 - 1) for y in (y0, y1 - 1)]
+    # the canopy's size over the region (off the axis the projection stretches it, to twice at the corners)
+    sizes = [size_at(x, y) for x in np.linspace(x0, x1 - 1, 5) for y in np.linspace(y0, y1 - 1, 5)]
     # votes on a copy at which the smallest canopy image in the region is 24 px or more across
-    scale = int(max(1, min(8, min(sizes) / 24)))
-    peaks = vote_peaks(image, (x0, y0, x1, y1), max(sizes) / 2 / scale, scale, vent_px, 3 * max_canopies + 4, noise)
+    scale = int(max(1, min(16, min(sizes) / 24)))
+    peaks = vote_peaks(image, (x0, y0, x1, y1), max(sizes) / 2 / scale, scale, vent_px, 2 * max_canopies + 4, noise)
     if not peaks:
         return []
     canopy = canopy_crop(image, noise, (x0, y0, x1, y1), 0.75 * max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1)))
     found: list[CanopyCentre] = []
     for pu, pv in peaks:
-        centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=max(6.0, 0.15 * size_at(pu, pv)))
+        # the votes' peak lies within a few map pixels and half a vent of the vent
+        centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=max(6.0, 3 * scale + vent_px / 2))
         if centre.fit.score >= CANOPY_MIN_SCORE and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1:
             found.append(centre)
     kept: list[CanopyCentre] = []
