@@ -160,13 +160,14 @@ _LINE_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 EDGE_SNR = 5.0
 
 
-def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radius: float, scale: int, vent_px: float,
+def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radii: tuple[float, float], scale: int, vent_px: float,
                 peaks: int, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
-    """Where edges vote for a canopy's centre, strongest first, full-size pixels (see :func:`find_vents_by_gores`).
+    """Where edges vote for a canopy's centre, strongest first, full-size pixels.
 
     On the structure map at 1/``scale`` size every edge pixel votes along its edge line (a
-    gore edge or a seam runs to the vent) and along its gradient (a ribbon or band is a
-    ring around it), ``radius`` (a canopy's, in map pixels) times 0.12 to 0.75 either side.
+    gore edge or a seam runs to the vent) from 0.12 of the smallest canopy radius in the area
+    to 0.75 of the largest (``radii``, map pixels), and along its gradient (a ribbon, a band,
+    the rim: rings round the vent) to 1.1 of the largest, either side.
     """
     x0, y0, x1, y1 = area
     if (x1 - x0) // scale < 16 or (y1 - y0) // scale < 16:
@@ -177,8 +178,8 @@ def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radius
     sh, sw = small.shape[:2]
     # along an edge to 0.75 radii (a gore edge or seam runs to the vent), along a gradient to 1.1 (the rim
     # too is a ring about the vent: on a canopy of one colour it may be the only edge there is)
-    along_edge = np.arange(0.12 * radius, 0.75 * radius, 1.0, dtype=np.float32)
-    along_gradient = np.arange(0.12 * radius, 1.1 * radius, 1.0, dtype=np.float32)
+    along_edge = np.arange(0.12 * radii[0], 0.75 * radii[1], 1.0, dtype=np.float32)
+    along_gradient = np.arange(0.12 * radii[0], 1.1 * radii[1], 1.0, dtype=np.float32)
     votes = np.zeros(sh * sw, np.float32)
     for kind in MAPS if noise.colour else MAPS[:1]:
         gx, gy, magnitude = structure_gradients(small, noise, scale, 0.8, CLOSING_3PX, kind)
@@ -195,7 +196,7 @@ def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radius
             votes += np.bincount((py * sw + px)[inside], minlength=sh * sw).astype(np.float32)
     votes = cv2.GaussianBlur(votes.reshape(sh, sw), (0, 0), 1.0)
     out: list[tuple[float, float]] = []
-    separation = max(1, int(max(1.5 * vent_px / scale, radius / 2)))
+    separation = max(1, int(max(1.5 * vent_px / scale, radii[0] / 2)))
     for _ in range(peaks):
         _, peak, _, (qx, qy) = cv2.minMaxLoc(votes)
         if peak <= 0:
