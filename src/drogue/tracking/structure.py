@@ -152,17 +152,18 @@ def structure_gradients(image: NDArray[np.uint8], noise: FilmNoise | None, scale
     return gx, gy, magnitude
 
 
-#: The closing that removes suspension lines from the full-size map (the half-size one uses the
-#: vent fit's 3x3 :data:`CLOSING_3PX`).
+#: The closing (removing thin dark lines) of the map on which a film's colour is judged.
 _LINE_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 #: Edge strength, in noise standard deviations of the structure map, above which an edge takes part
-#: (noise alone exceeds it on about one pixel in a thousand).
-EDGE_SNR = 5.0
+#: in the votes (noise alone exceeds it on about two pixels in a thousand: many fewer than a canopy's edges, and
+#: in grain that buries the luminance a canopy's gores may be no stronger than 4-5).
+EDGE_SNR = 3.5
 
 
 def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radii: tuple[float, float], scale: int, vent_px: float,
                 peaks: int, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
-    """Where edges vote for a canopy's centre, strongest first, full-size pixels.
+    """Where edges vote for a canopy's centre, full-size pixels: ``peaks`` of the votes, strongest
+    first, then ``peaks`` of their blob measure.
 
     On the structure map at 1/``scale`` size every edge pixel votes along its edge line (a
     gore edge or a seam runs to the vent) from 0.12 of the smallest canopy radius in the area
@@ -195,14 +196,25 @@ def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radii:
             inside = (px.view(np.uint32) < sw) & (py.view(np.uint32) < sh)  # negatives wrap to above the size
             votes += np.bincount((py * sw + px)[inside], minlength=sh * sw).astype(np.float32)
     votes = cv2.GaussianBlur(votes.reshape(sh, sw), (0, 0), 1.0)
+    # a canopy's votes pile up in a compact peak; a long straight edge's (the capsule's rim, a cloud
+    # bank's) along a ridge, whose crest can outvote a canopy. So peaks are taken both on the votes
+    # and on the smaller curvature across them (a blob detector's measure), which a ridge lacks
+    smooth = cv2.GaussianBlur(votes, (0, 0), max(1.5, 0.15 * radii[0]))
+    dxx = cv2.Sobel(smooth, cv2.CV_32F, 2, 0, ksize=3)
+    dyy = cv2.Sobel(smooth, cv2.CV_32F, 0, 2, ksize=3)
+    dxy = cv2.Sobel(smooth, cv2.CV_32F, 1, 1, ksize=3)
+    blobs = np.maximum(0.0, 0.5 * (-dxx - dyy) - np.sqrt(0.25 * (dxx - dyy) ** 2 + dxy * dxy))
     out: list[tuple[float, float]] = []
     separation = max(1, int(max(1.5 * vent_px / scale, radii[0] / 2)))
-    for _ in range(peaks):
-        _, peak, _, (qx, qy) = cv2.minMaxLoc(votes)
-        if peak <= 0:
-            break
-        cv2.circle(votes, (qx, qy), separation, 0.0, -1)
-        out.append((x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2))
+    for vote_map in (votes, blobs):
+        for _ in range(peaks):
+            _, peak, _, (qx, qy) = cv2.minMaxLoc(vote_map)
+            if peak <= 0:
+                break
+            cv2.circle(vote_map, (qx, qy), separation, 0.0, -1)
+            u, v = x0 + qx * scale + (scale - 1) / 2, y0 + qy * scale + (scale - 1) / 2
+            if all(abs(u - a) + abs(v - b) > scale for a, b in out):
+                out.append((u, v))
     return out
 
 

@@ -345,7 +345,7 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     sizes = [size_at(x, y) for x in np.linspace(x0, x1 - 1, 5) for y in np.linspace(y0, y1 - 1, 5)]
     # votes on a copy at which the smallest canopy image in the region is 24 px or more across
     scale = int(max(1, min(16, min(sizes) / 24)))
-    peaks = vote_peaks(image, (x0, y0, x1, y1), (min(sizes) / 2 / scale, max(sizes) / 2 / scale), scale, vent_px, 2 * max_canopies + 4, noise)
+    peaks = vote_peaks(image, (x0, y0, x1, y1), (min(sizes) / 2 / scale, max(sizes) / 2 / scale), scale, vent_px, max_canopies + 4, noise)
     if not peaks:
         return []
     canopy = canopy_crop(image, noise, (x0, y0, x1, y1), 0.75 * max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1)))
