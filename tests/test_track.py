@@ -123,6 +123,31 @@ def test_a_vent_leaving_the_frame_is_flagged_lost_and_reacquired(tmp_path, camer
     assert track.measured[0].all()
 
 
+def test_a_vent_long_lost_comes_back_on_monochrome_film(tmp_path, camera, vehicle):
+    # the swing above on a film with no colour at all: grey and white gores, no dark vent band
+    bet = 46826.2 + np.arange(0, 0.8, 0.005)
+    t = (bet - bet[0]) / 0.75
+    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))]),
+                         yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]), chute_names=("chute1", "chute2"), source="swing")  # fmt: skip
+    clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
+    look = replace(synth.film_look("pa1", "grey-white", 3), canopy_scale=1.0)
+    assert not look.colour
+    spec = synth.SynthSpec(preset="pa1", frames=140, clock=clock, allow_out_of_frame=True)
+    path, truth = _render(tmp_path, "grey", spec, camera, vehicle, series, look=look)
+    out_of_view = ~truth.chute2_vent_in_frame.to_numpy()
+    back = np.nonzero(out_of_view)[0][-1]
+    assert out_of_view.sum() > 30  # lost for longer than its keyframe could bring it back
+    track, _ = track_film(path, tmp_path / "grey.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    measured = track.measured[1]
+    assert not measured[out_of_view].any()
+    assert (track.status[1][back:] == Status.REACQUIRED).any()
+    whole = truth.chute2_canopy_in_frame.to_numpy() == 1
+    assert measured[whole].mean() > 0.95
+
+    assert _errors(track, truth, 1, "chute2")[measured].max() < 2.0
+    assert track.measured[0].all()
+
+
 def test_a_vent_coming_back_elsewhere_is_searched_for_where_the_swing_took_it(tmp_path, camera, vehicle):
     # chute 2 swings out through the right-hand edge and back while the capsule's swing moves both
     # drogues down the image: it comes back ~120 px from where it left, beyond the lost-vent search

@@ -334,6 +334,8 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                     starts = _initial_vents(image, camera, vehicle, options, f, vent_px, noise)
                     starts = [_refine_start(image, u, v, vent_px, t.geometry, settings.uncertainty) for t, (u, v) in zip(trackers, starts)]
                     samples = [t.start(image, f, u, v, sigma_px=s) for t, (u, v, s) in zip(trackers, starts)]
+                    for c, (u, v, _) in enumerate(starts):
+                        reacquisition.remember(image, c, u, v)
                     started = True
                 else:
                     predicted = [t.predict(f) for t in trackers]

@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import cv2
 import numpy as np
+import pytest
 
 from drogue import synth
 from drogue.tracking.detect import expected_sizes_px, find_drogues
@@ -108,22 +109,17 @@ def _vents(truth, f, vehicle):
             for c in vehicle.chutes]  # fmt: skip
 
 
-def test_gores_converge_on_both_vents_in_heavy_grain(camera, vehicle):
-    from drogue.tracking.structure import GORE_MIN_CONVERGENCE, find_vents_by_gores
-
-    canopy_px, vent_px = expected_sizes_px(camera, vehicle)
-    hits, errors = 0, []
-    for f, image, truth in _harsh_frames(camera, vehicle, range(0, 60, 6)):
-        found = [g for g in find_vents_by_gores(image, (0, 0, image.shape[1], image.shape[0]), canopy_px, vent_px, max_vents=6)
-                 if g.convergence >= GORE_MIN_CONVERGENCE]  # fmt: skip
-        for u, v in _vents(truth, f, vehicle):
-            nearest = min((np.hypot(g.u_px - u, g.v_px - v) for g in found), default=np.inf)
-            hits += nearest < 5
-            errors.append(nearest)
-    assert hits >= 0.8 * len(errors)  # 20 vents on 10 frames, from the whole frame
-    assert np.median(errors) < 3.0
-    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    assert find_vents_by_gores(grey, (0, 0, grey.shape[1], grey.shape[0]), canopy_px, vent_px) == []  # no colour, no gores
+@pytest.mark.parametrize("look", ["grey-white", "one-colour"])
+def test_find_drogues_starts_by_itself_on_monochrome_film(camera, vehicle, look):
+    """The film #17 was filed on: grey and white gores, no dark vent band, no colour (and one of a single tone)."""
+    for seed in (1, 2):
+        film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=1, seed=seed, look=look), camera, vehicle)
+        image = synth.SceneRenderer(film.camera_true, film.vehicle, film.look, seed).render(film.plan, 0)
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        found = find_drogues(gray, camera, film.vehicle)
+        assert [d.chute for d in found] == [c.name for c in film.vehicle.chutes]
+        for d, (u, v) in zip(found, _vents(film.truth, 0, film.vehicle)):
+            assert np.hypot(d.u_px - u, d.v_px - v) < 0.37, f"{look} seed {seed} {d.chute}"  # reaches 0.25
 
 
 def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):

@@ -15,7 +15,7 @@ from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.structure import FilmNoise, riser_darkness
-from drogue.tracking.symmetry import CANOPY_MIN_SCORE, find_canopies
+from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, canopy_fit, find_canopies
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
 
@@ -28,7 +28,9 @@ class Reacquisition:
     vent's image motion, the search growing with the time lost), the canopies of
     :func:`~drogue.tracking.symmetry.find_canopies` are candidates if
 
-    * they clearly are canopies (``min_score``, :attr:`~drogue.tracking.symmetry.CanopyFit.score`),
+    * they clearly are canopies (:attr:`~drogue.tracking.symmetry.CanopyFit.score` at least
+      ``min_score``, and ``score_share`` of the chute's own canopy's at the start, :meth:`remember`:
+      a point beside a canopy entering the frame can pass for a poor canopy),
     * they are not near a vent that is being tracked (half a canopy diameter),
     * when several vents are lost, the image is dark (a riser, ``min_riser_darkness``
       grey levels below the surroundings) along the direction this chute's riser would
@@ -41,10 +43,14 @@ class Reacquisition:
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
     ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
     waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
-    started there, when the fit lands within 3 px; else the canopy's centre of symmetry.
+    started there, when the fit lands within 3 px; else the canopy's centre of symmetry, if
+    the canopy shows at least ``unfitted_share`` of its score at the start (a cloud or part of
+    a canopy at the frame's edge can pass for a poor canopy, but has no vent hole).
     """
 
     min_score: float = CANOPY_MIN_SCORE
+    score_share: float = 0.6
+    unfitted_share: float = 0.85
     min_riser_darkness: float = 20.0
     riser_ratio: float = 0.4
     confirm_frames: int = 3
@@ -62,6 +68,8 @@ class Reacquisition:
         self._vent_px = vent_px
         # per chute, the candidate awaiting confirmation: (u, v, du, dv, frames found, frames missed since)
         self._pending: list[tuple[float, float, float, float, int, int] | None] = [None] * len(trackers)
+        self._scores: list[float | None] = [None] * len(trackers)  # per chute, its canopy's score at the start
+        self._found_score = [0.0] * len(trackers)  # per chute, the score of its candidate when last found
 
     def carry(self, du: float, dv: float) -> None:
         """Move the candidates awaiting confirmation with the image motion of a tracked vent."""
@@ -97,10 +105,12 @@ class Reacquisition:
         confirmed: dict[int, tuple[float, float]] = {}
         for c in lost:
             x0, y0, x1, y1 = regions[c]
-            found = [g for g, chute in zip(candidates, says) if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1]
+            found = [g for g, chute in zip(candidates, says)
+                     if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1 and g.fit.score >= self._least_score(c)]  # fmt: skip
             pending = self._pending[c]
             if pending is None:
                 self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
+                self._found_score[c] = found[0].fit.score if found else 0.0
             else:
                 # the candidate's own motion predicts it (vents move up to ~10 px a frame)
                 pu, pv, du, dv, hits, misses = pending
@@ -108,10 +118,12 @@ class Reacquisition:
                 if near:
                     g = near[0]
                     self._pending[c] = (g.u_px, g.v_px, g.u_px - pu, g.v_px - pv, hits + 1, 0)
+                    self._found_score[c] = g.fit.score
                 elif misses < (self.confirm_misses if hits < self.confirm_frames else self.confirmed_misses):
                     self._pending[c] = (pu + du, pv + dv, du, dv, hits, misses + 1)
                 else:
                     self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
+                    self._found_score[c] = found[0].fit.score if found else 0.0
             pending = self._pending[c]
             if pending is not None and pending[4] >= self.confirm_frames:
                 confirmed[c] = pending[:2]
@@ -129,8 +141,22 @@ class Reacquisition:
         for c, (u, v) in confirmed.items():
             if self._pending[c][5] == 0:  # found on this frame
                 self._pending[c] = None
-                out[c] = self._take_up(image, frame, c, u, v)
+                out[c] = self._take_up(image, frame, c, u, v) or out[c]
         return out
+
+    def remember(self, image: NDArray[np.uint8], c: int, u: float, v: float) -> None:
+        """Note how clearly chute c's canopy shows where its vent is known to be (the start): a
+        canopy found again must show at least :attr:`score_share` of that."""
+        g = self._trackers[c].geometry(u, v)
+        if g.canopy_grid_px is None or self.noise is None:
+            return
+        canopy = canopy_crop(image, self.noise, (u, v, u, v), 0.75 * g.canopy_axes_px[0])
+        self._scores[c] = canopy_fit(canopy.samples(u, v, g.canopy_grid_px)).score
+
+    def _least_score(self, c: int) -> float:
+        """The least score a canopy found again as chute c's must have."""
+        remembered = self._scores[c]
+        return self.min_score if remembered is None else max(self.min_score, self.score_share * remembered)
 
     def _canopy_px_at(self, u: float, v: float) -> float:
         """Apparent canopy size at a pixel (geometric mean of its image's axes), pixels."""
@@ -144,7 +170,8 @@ class Reacquisition:
         return not (margin <= position[0] <= w - 1 - margin and margin <= position[1] <= h - 1 - margin)
 
     def _take_up(self, image: NDArray[np.uint8], frame: int, c: int, u: float, v: float):
-        """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
+        """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands
+        close; None (not taken) when it does not and the canopy shows less than ``unfitted_share`` of its start's score."""
         tracker = self._trackers[c]
         sigma = self.centre_sigma_px
         g = tracker.geometry(u, v)
@@ -155,6 +182,8 @@ class Reacquisition:
         if shift < 3.0:
             u, v = fit.u_px + x0 - g.outline_offset_px[0], fit.v_px + y0 - g.outline_offset_px[1]
             sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the centre
+        elif self._found_score[c] < self.unfitted_share * (self._scores[c] or 0.0):
+            return None  # no vent hole where the centre is, and a poorer canopy than this chute's: not taken
         return tracker.reacquire(image, frame, u, v, sigma)
 
     def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:

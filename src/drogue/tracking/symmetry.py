@@ -58,12 +58,15 @@ class CanopyFit:
         Share of the variance that the angular pattern explains at 4 or more cycles round
         the vent (gores, seams, lines: 12-24 cycles); a straight edge through the point, a
         cloud or the capsule's rim vary round it once or twice.
+    in_view : float
+        Share of the grid inside the image (0..1).
     """
 
     symmetry: float
     rim_fraction: float
     channel: int
     spokes: float = 0.0
+    in_view: float = 1.0
 
     @property
     def score(self) -> float:
@@ -189,13 +192,14 @@ _OUTSIDE = CANOPY_GRID_RADII > 1.1
 
 
 def _spokes(profile: NDArray[np.float32]) -> float:
-    """Share of a channel's variance on the grid in its angular mean's components of 4 or more cycles."""
+    """Share of a channel's variance on the grid in its angular mean's components of 4 or more cycles
+    (0 unless every angle is at least half in view)."""
     valid = ~np.isnan(profile)
-    if valid.sum() < MIN_IN_VIEW * valid.size:
-        return 0.0
-    centred = np.where(valid, profile - np.nanmean(profile), 0.0)
     counts = valid.sum(axis=0)
-    angular = np.where(counts > 0, centred.sum(axis=0) / np.maximum(counts, 1), 0.0)
+    if counts.min() < MIN_IN_VIEW * profile.shape[0]:
+        return 0.0  # an angle mostly out of the frame: the frame's edge would make spokes of its own
+    centred = np.where(valid, profile - np.nanmean(profile), 0.0)
+    angular = centred.sum(axis=0) / counts
     spectrum = np.fft.rfft(angular)
     spectrum[:4] = 0
     fine = np.fft.irfft(spectrum, n=angular.size)
@@ -214,19 +218,20 @@ def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     k = int(np.argmax(explained))
     profile = samples[k]
     spokes = _spokes(profile)
+    in_view = float(np.mean(~np.isnan(profile)))
     # steps over two grid radii (an edge between samples is not split), per angle: the rim is there
     # when its step is an edge, at least half the strongest (a ring or band may be as strong), and
     # sharp: most of the change from the canopy to the sky beyond it (a cloud's edge is soft)
     # (angles whose profile leaves the frame are not judged)
     seen = ~np.isnan(profile).any(axis=0)
     if seen.sum() < MIN_IN_VIEW * seen.size:
-        return CanopyFit(symmetry=float(share[k]), rim_fraction=0.0, channel=k, spokes=spokes)
+        return CanopyFit(symmetry=float(share[k]), rim_fraction=0.0, channel=k, spokes=spokes, in_view=in_view)
     profile = profile[:, seen]
     steps = np.abs(profile[2:] - profile[:-2])
     at_rim = steps[_RIM[1:-1]].max(axis=0)
     contrast = np.abs(profile[_INSIDE].mean(axis=0) - profile[_OUTSIDE].mean(axis=0))
     on_rim = (at_rim >= RIM_SNR) & (at_rim >= 0.5 * steps.max(axis=0)) & (at_rim >= 0.5 * contrast)
-    return CanopyFit(symmetry=float(share[k]), rim_fraction=float(on_rim.mean()), channel=k, spokes=spokes)
+    return CanopyFit(symmetry=float(share[k]), rim_fraction=float(on_rim.mean()), channel=k, spokes=spokes, in_view=in_view)
 
 
 def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callable[[float, float], NDArray[np.float32]],
@@ -299,6 +304,12 @@ def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callabl
 CANOPY_MIN_SCORE = 0.25
 
 
+#: A canopy is found (at the start, again after it was lost) only with this much of its grid in the frame:
+#: the whole of it. Part of a canopy at the frame's edge has too little of its rim and gores to tell its
+#: centre, and a point on that part can pass for one (the rim's arc in view matching the grid's).
+IN_VIEW_TO_FIND = 1.0
+
+
 def canopy_crop(image: NDArray[np.uint8], noise: FilmNoise, region: tuple[float, float, float, float], margin_px: float) -> CanopyImage:
     """A :class:`CanopyImage` of a region of a frame (x0, y0, x1, y1), ``margin_px`` wider all round (clipped)."""
     h, w = image.shape[:2]
@@ -328,7 +339,8 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     Returns
     -------
     list of CanopyCentre
-        Scoring at least :data:`CANOPY_MIN_SCORE`, best first, each at least 0.7 of a canopy
+        Scoring at least :data:`CANOPY_MIN_SCORE` with :data:`IN_VIEW_TO_FIND` of the canopy in
+        the frame, best first, each at least 0.7 of a canopy
         diameter from every better one (two vents that close would put each canopy over the
         other's vent).
     """
@@ -353,7 +365,7 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     for pu, pv in peaks:
         # the votes' peak lies within a few map pixels and half a vent of the vent
         centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=max(6.0, 3 * scale + vent_px / 2))
-        if centre.fit.score >= CANOPY_MIN_SCORE and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1:
+        if centre.fit.score >= CANOPY_MIN_SCORE and centre.fit.in_view >= IN_VIEW_TO_FIND and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1:
             found.append(centre)
     kept: list[CanopyCentre] = []
     for centre in sorted(found, key=lambda c: -c.fit.score):
