@@ -85,6 +85,10 @@ class TrackOptions:
     scale_calibration : bool
         A film scanned at another resolution than the calibration's is tracked with
         the calibration scaled to it (otherwise it is refused).
+    start_within_s : float
+        Without ``init``: how far into the film (s of film) both drogues are looked for, on
+        every 20th of a second, when they are not both in view on the first frame; the
+        frames before they are found are recorded with both vents lost.
     """
 
     init: list[tuple[float, float]] | None = None
@@ -97,6 +101,7 @@ class TrackOptions:
     forward_backward: bool = True
     backward_stride: int = 4
     scale_calibration: bool = False
+    start_within_s: float = 2.0
 
 
 @dataclass
@@ -320,18 +325,36 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
         if vehicle.source and Path(vehicle.source).is_file():
             run.attach_file(vehicle.source, name="vehicle.yaml")
         started = False
+        noise = None
+        first_frame, detect_every = 0, max(1, round(fps / 20))
+        not_found: tuple[DrogueError, int] | None = None  # the last start that failed, and its frame
         try:
             for frame in reader:
                 f = frame.index
                 image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
                 bet = sync.bet(options.film_start_s + f / fps)
                 if not started:
-                    run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
-                    noise = FilmNoise(image)  # the film's noise, measured once, for every structure map
-                    for t in trackers:
-                        t.noise = noise
-                    reacquisition.noise = noise
-                    starts = _initial_vents(image, camera, vehicle, options, f, vent_px, noise)
+                    if noise is None:
+                        run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
+                        noise = FilmNoise(image)  # the film's noise, measured once, for every structure map
+                        for t in trackers:
+                            t.noise = noise
+                        reacquisition.noise = noise
+                        first_frame = f
+                    starts = None
+                    if options.init is not None or (f - first_frame) % detect_every == 0:
+                        try:
+                            starts = _initial_vents(image, camera, vehicle, options, f, vent_px, noise)
+                        except DrogueError as exc:
+                            if options.init is not None or f - first_frame + detect_every > options.start_within_s * fps:
+                                raise _not_started(exc, first_frame, f) from None
+                            not_found = (exc, f)
+                    if starts is None:  # not both in view yet: both lost, nothing extrapolated
+                        rows.append([(np.nan, np.nan, np.nan, np.nan, np.nan, int(Status.LOST))] * C)
+                        store.add(image, [None] * C)
+                        if progress is not None:
+                            progress(f + 1, info.frame_count)
+                        continue
                     starts = [_refine_start(image, u, v, vent_px, t.geometry, settings.uncertainty) for t, (u, v) in zip(trackers, starts)]
                     samples = [t.start(image, f, u, v, sigma_px=s) for t, (u, v, s) in zip(trackers, starts)]
                     for c, (u, v, _) in enumerate(starts):
@@ -378,6 +401,8 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
             partial = reader.report.decode_error
         if not rows:
             raise DrogueError(partial or f"{path}: no frame could be decoded")
+        if not started and not partial:
+            raise _not_started(not_found[0], first_frame, not_found[1])  # the film ended first
         track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
         if backward is not None:
             if not partial and len(store.crops) >= 3:
@@ -394,6 +419,11 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
     if partial:
         raise DrogueError(f"{partial} ({len(rows)} frames tracked, kept in {out_path}, marked partial)")
     return track, angles
+
+
+def _not_started(error: DrogueError, first_frame: int, frame: int) -> DrogueError:
+    """The detector's error, saying which frames were searched when there were several."""
+    return DrogueError(f"{error}" + (f" (looked for on frames {first_frame}-{frame})" if frame > first_frame else ""))
 
 
 def _preview(image: NDArray[np.uint8], scale: float) -> NDArray[np.uint8]:

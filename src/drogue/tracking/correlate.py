@@ -518,12 +518,14 @@ class VentTracker:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
                     fit_residual, fit_shift = fit.residual_px, shift
                     refined = True
-                    u, v, symmetry_sigma = self._with_symmetry(image, u, v, s.uncertainty.fitted_px(fit.residual_px, shift))
+                    if not (covers_other or may_be_hidden or self._crowded(u, v, avoid)):
+                        u, v, symmetry_sigma = self._with_symmetry(image, u, v, s.uncertainty.fitted_px(fit.residual_px, shift))
             if not refined and may_be_hidden:
                 # no vent hole where the pattern matched, and the vent may be behind the other
                 # canopy: the match may well be that canopy's fabric
                 return self._miss(pu, pv)
-        anchor = self._anchor_on_gores(image, u, v) if not refined and self._since_fit + 1 >= s.gore_anchor.after_frames else None
+        anchor = (self._anchor_on_gores(image, u, v) if not refined and self._since_fit + 1 >= s.gore_anchor.after_frames
+                  and not (covers_other or may_be_hidden or self._crowded(u, v, avoid)) else None)  # fmt: skip
         moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.gore_anchor.shift_px
         if moved:
             u, v = u + anchor[0], v + anchor[1]
@@ -563,6 +565,13 @@ class VentTracker:
         return Sample(u, v, sigma, float(score), psr, status, fit_residual_px=fit_residual, fit_shift_px=fit_shift,
                       frames_since_fit=self._since_fit)  # fmt: skip
 
+    def _crowded(self, u: float, v: float, others: list[tuple[float, float]]) -> bool:
+        """Whether another vent is within a canopy diameter: its canopy then lies on this one's grid."""
+        if self.geometry is None or not others:
+            return False
+        diameter = self.geometry(u, v).canopy_axes_px[0]
+        return any(math.hypot(u - a, v - b) < diameter for a, b in others)
+
     def _with_symmetry(self, image: NDArray[np.uint8], u: float, v: float, sigma_px: float) -> tuple[float, float, float | None]:
         """A fitted vent checked against its canopy's centre of symmetry: (u, v, sigma or None when the fit stands).
 
@@ -571,7 +580,8 @@ class VentTracker:
         centre (:data:`SYMMETRY_SIGMA_PX`) stands: the centre can be pulled a pixel or more by
         the other canopy overlapping this one's grid. A less certain one gives way to the centre
         where the centre contradicts it (further than :data:`SYMMETRY_AGREE_PX` or three of its
-        sigmas), and is averaged with it by their weights where not. Only with the canopy's grid.
+        sigmas), and is averaged with it by their weights where not. Only with the canopy's grid,
+        and not where another canopy lies on it (:meth:`_crowded`, or covering or covered).
         """
         if self.geometry is None or self.noise is None or sigma_px <= SYMMETRY_SIGMA_PX:
             return u, v, None

@@ -27,6 +27,9 @@ from drogue.tracking.structure import FilmNoise
 from drogue.tracking.symmetry import find_canopies
 from drogue.vehicle import Vehicle
 
+#: Every drogue found must score at least this share of the best one's.
+SAME_FILM_SHARE = 0.6
+
 
 @dataclass(frozen=True)
 class VentDetection:
@@ -88,6 +91,9 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
     n = len(vehicle.chutes)
     found = [(c.u_px, c.v_px, c.fit.score)
              for c in find_canopies(image, (0, 0, image.shape[1], image.shape[0]), vent_geometry(camera, vehicle, 0), vent_px, noise, n)]  # fmt: skip
+    # a film's drogues show alike (within 0.66 of each other on every dev look); a much poorer second
+    # one is a cloud taken for the drogue not yet in view
+    found = [f for f in found if f[2] >= SAME_FILM_SHARE * found[0][2]]
     if len(found) < n:
         raise DrogueError(
             f"frame {frame}: found {len(found)} drogue vents, the vehicle has {n} "

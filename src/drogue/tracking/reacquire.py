@@ -43,7 +43,7 @@ class Reacquisition:
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
     ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
     waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
-    started there, when the fit lands within 3 px; else the canopy's centre of symmetry, if
+    started there, when the fit lands within 3 px (a sharp one within a third of a vent); else the canopy's centre of symmetry, if
     the canopy shows at least ``unfitted_share`` of its score at the start (a cloud or part of
     a canopy at the frame's edge can pass for a poor canopy, but has no vent hole).
     """
@@ -92,9 +92,7 @@ class Reacquisition:
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
         if self.noise is None:
             self.noise = FilmNoise(image)
-        candidates = [g for g in find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1)
-                      if g.fit.score >= self.min_score
-                      and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
+        candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held)
         if len(lost) == 1 and held:
             # the others are held (and their vents excluded above): a vent found is the lost one's.
             # The riser is not asked: on a canopy of dark and light gores it can point at the wrong
@@ -179,7 +177,9 @@ class Reacquisition:
         fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape,
                             exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0))  # fmt: skip
         shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
-        if shift < 3.0:
+        # within 3 px; or, a sharp fit (its edge residual under 0.3 px, not grain's), within a third of a vent: next
+        # to another canopy the centre can be that far off
+        if shift < 3.0 or (shift < self._vent_px / 3 and fit.residual_px < 0.3):
             u, v = fit.u_px + x0 - g.outline_offset_px[0], fit.v_px + y0 - g.outline_offset_px[1]
             sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the centre
         elif self._found_score[c] < self.unfitted_share * (self._scores[c] or 0.0):

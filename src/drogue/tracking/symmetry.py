@@ -230,7 +230,10 @@ def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     steps = np.abs(profile[2:] - profile[:-2])
     at_rim = steps[_RIM[1:-1]].max(axis=0)
     contrast = np.abs(profile[_INSIDE].mean(axis=0) - profile[_OUTSIDE].mean(axis=0))
-    on_rim = (at_rim >= RIM_SNR) & (at_rim >= 0.5 * steps.max(axis=0)) & (at_rim >= 0.5 * contrast)
+    # the edge is judged against the noise the grid itself shows (neighbouring samples round each ring),
+    # where that exceeds the film's: compression can flatten a channel's sky below its texture
+    local = float(np.median(np.abs(np.diff(profile, axis=1)))) / 0.954  # the MAD of a difference of two: 0.954 sigma
+    on_rim = (at_rim >= RIM_SNR * max(1.0, local)) & (at_rim >= 0.5 * steps.max(axis=0)) & (at_rim >= 0.5 * contrast)
     return CanopyFit(symmetry=float(share[k]), rim_fraction=float(on_rim.mean()), channel=k, spokes=spokes, in_view=in_view)
 
 
@@ -305,9 +308,9 @@ CANOPY_MIN_SCORE = 0.25
 
 
 #: A canopy is found (at the start, again after it was lost) only with this much of its grid in the frame:
-#: the whole of it. Part of a canopy at the frame's edge has too little of its rim and gores to tell its
+#: nearly the whole of it. Part of a canopy at the frame's edge has too little of its rim and gores to tell its
 #: centre, and a point on that part can pass for one (the rim's arc in view matching the grid's).
-IN_VIEW_TO_FIND = 1.0
+IN_VIEW_TO_FIND = 0.97
 
 
 def canopy_crop(image: NDArray[np.uint8], noise: FilmNoise, region: tuple[float, float, float, float], margin_px: float) -> CanopyImage:
@@ -319,7 +322,7 @@ def canopy_crop(image: NDArray[np.uint8], noise: FilmNoise, region: tuple[float,
 
 
 def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], geometry: Callable, vent_px: float,
-                  noise: FilmNoise, max_canopies: int) -> list[CanopyCentre]:  # fmt: skip
+                  noise: FilmNoise, max_canopies: int, exclude: list[tuple[float, float]] = ()) -> list[CanopyCentre]:  # fmt: skip
     """Canopies in a region of a frame, best first: where edges vote for a centre, refined to the
     centre of symmetry and scored there (:class:`CanopyFit`).
 
@@ -335,6 +338,9 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     noise : FilmNoise
     max_canopies : int
         How many canopies may be there.
+    exclude : list of (u, v)
+        Vents known elsewhere (tracked): a centre within half a canopy diameter of one is
+        that canopy, and does not hide another one near it.
 
     Returns
     -------
@@ -365,7 +371,8 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     for pu, pv in peaks:
         # the votes' peak lies within a few map pixels and half a vent of the vent
         centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=max(6.0, 3 * scale + vent_px / 2))
-        if centre.fit.score >= CANOPY_MIN_SCORE and centre.fit.in_view >= IN_VIEW_TO_FIND and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1:
+        if (centre.fit.score >= CANOPY_MIN_SCORE and centre.fit.in_view >= IN_VIEW_TO_FIND and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1
+                and all(math.hypot(centre.u_px - a, centre.v_px - b) > size_at(a, b) / 2 for a, b in exclude)):  # fmt: skip
             found.append(centre)
     kept: list[CanopyCentre] = []
     for centre in sorted(found, key=lambda c: -c.fit.score):
