@@ -43,7 +43,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, converge_on_gores
+from drogue.tracking.structure import FilmNoise
+from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, centre_of_symmetry
 from drogue.tracking.vent_edge import fit_vent_edge
 
 
@@ -94,12 +95,21 @@ class UncertaintyModel:
         return math.sqrt(crb_px**2 + last_fitted_px**2 + self.drift_px2_per_frame * frames_since_fit)
 
 
+#: How far about a fitted vent its canopy's centre of symmetry is looked for, pixels.
+SYMMETRY_CHECK_PX = 3.0
+#: A fit is confirmed when that centre lies within this (or three of the fit's sigmas) of it, pixels: the
+#: centre's own scatter about the vent is 0.1-0.3 px on every dev look.
+SYMMETRY_AGREE_PX = 1.0
+#: The least sigma of a sample placed by the centre of symmetry, pixels (its scatter on the dev looks).
+SYMMETRY_SIGMA_PX = 0.3
+
+
 @dataclass(frozen=True)
 class GoreAnchor:
     """Drift control where the vent hole cannot be fitted (heavy grain): the gores' convergence point.
 
     After ``after_frames`` frames matched without a vent fit, the point the gores converge on
-    (:func:`drogue.tracking.gores.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
+    (:func:`drogue.tracking.structure.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
     is found near the track every frame; the median of its offsets from the track over the
     last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
     it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
@@ -201,6 +211,11 @@ class VentGeometry:
         Full major and minor axes of the canopy's image, pixels: off the axis the
         projection stretches it (at the edge of the PA-1 frame to about twice
         ``2 canopy_radius_px`` radially).
+    canopy_grid_px : ndarray, shape (radii, angles, 2) or None
+        Where points of the canopy's disk at polar coordinates about the vent (radii
+        :data:`~drogue.tracking.geometry.CANOPY_GRID_RADII` of the inflated radius, angles
+        evenly spaced) are seen, as offsets from the vent's image, pixels: the canopy's
+        own polar grid under the camera's perspective and distortion.
     """
 
     shape: tuple[float, float]
@@ -209,6 +224,7 @@ class VentGeometry:
     canopy_radius_px: float = float("nan")
     outline_offset_px: tuple[float, float] = (0.0, 0.0)
     canopy_axes_px: tuple[float, float] = (float("nan"), float("nan"))
+    canopy_grid_px: NDArray[np.float32] | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass
@@ -315,11 +331,15 @@ class VentTracker:
         for a vent seen at (u, v): its outline's shape and where the suspension lines
         converge. With it the vent-edge fit leaves out the side the lines cross and
         fits only centre and size (see :func:`drogue.tracking.vent_edge.fit_vent_edge`).
+    noise : FilmNoise or None
+        The film's noise, for the gores' structure map (None: measured on the first frame
+        the gores are looked at).
     """
 
     name: str
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     geometry: Callable[[float, float], VentGeometry] | None = None
+    noise: FilmNoise | None = None
     keyframe: NDArray[np.float32] | None = None
     rekeys: int = 0
     _key_score: float = float("nan")  # the first correlation after the keyframe was cut: its "fresh" level
@@ -356,7 +376,7 @@ class VentTracker:
 
         The keyframe of a vent lost for long no longer matches it (the canopy turns, its
         scale and lighting change), so the search of :meth:`step` cannot find it again;
-        :func:`drogue.tracking.gores.find_vents_by_gores` can. ``sigma_px`` is the detector's
+        :func:`drogue.tracking.structure.find_vents_by_gores` can. ``sigma_px`` is the detector's
         uncertainty.
         """
         self.start(image, frame, u, v)
@@ -476,6 +496,7 @@ class VentTracker:
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         refined = False
         fit_residual = fit_shift = float("nan")
+        symmetry_sigma = None  # set where the canopy's symmetry overrules the vent fit
         if s.vent_diameter_px > 0:
             half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
@@ -497,11 +518,14 @@ class VentTracker:
                     u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
                     fit_residual, fit_shift = fit.residual_px, shift
                     refined = True
+                    if not (covers_other or may_be_hidden or self._crowded(u, v, avoid)):
+                        u, v, symmetry_sigma = self._with_symmetry(image, u, v, s.uncertainty.fitted_px(fit.residual_px, shift))
             if not refined and may_be_hidden:
                 # no vent hole where the pattern matched, and the vent may be behind the other
                 # canopy: the match may well be that canopy's fabric
                 return self._miss(pu, pv)
-        anchor = self._anchor_on_gores(image, u, v) if not refined and self._since_fit + 1 >= s.gore_anchor.after_frames else None
+        anchor = (self._anchor_on_gores(image, u, v) if not refined and self._since_fit + 1 >= s.gore_anchor.after_frames
+                  and not (covers_other or may_be_hidden or self._crowded(u, v, avoid)) else None)  # fmt: skip
         moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.gore_anchor.shift_px
         if moved:
             u, v = u + anchor[0], v + anchor[1]
@@ -511,7 +535,7 @@ class VentTracker:
             self._history = [(f, a + anchor[0], b + anchor[1]) for f, a, b in self._history]
         model = s.uncertainty
         if refined:
-            sigma = model.fitted_px(fit_residual, fit_shift, crb)
+            sigma = model.fitted_px(fit_residual, fit_shift, crb) if symmetry_sigma is None else math.hypot(crb, symmetry_sigma)
             self._fit_sigma, self._since_fit = sigma, 0
             self._gore_offsets = []
         elif s.vent_diameter_px > 0:
@@ -541,19 +565,61 @@ class VentTracker:
         return Sample(u, v, sigma, float(score), psr, status, fit_residual_px=fit_residual, fit_shift_px=fit_shift,
                       frames_since_fit=self._since_fit)  # fmt: skip
 
+    def _crowded(self, u: float, v: float, others: list[tuple[float, float]]) -> bool:
+        """Whether another vent is within a canopy diameter: its canopy then lies on this one's grid."""
+        if self.geometry is None or not others:
+            return False
+        diameter = self.geometry(u, v).canopy_axes_px[0]
+        return any(math.hypot(u - a, v - b) < diameter for a, b in others)
+
+    def _with_symmetry(self, image: NDArray[np.uint8], u: float, v: float, sigma_px: float) -> tuple[float, float, float | None]:
+        """A fitted vent checked against its canopy's centre of symmetry: (u, v, sigma or None when the fit stands).
+
+        A faint hole's fit can hold on to another edge (a gore's, a line's) and walk the track off
+        the vent, where the whole canopy's symmetry still points at it. A fit sharper than the
+        centre (:data:`SYMMETRY_SIGMA_PX`) stands: the centre can be pulled a pixel or more by
+        the other canopy overlapping this one's grid. A less certain one gives way to the centre
+        where the centre contradicts it (further than :data:`SYMMETRY_AGREE_PX` or three of its
+        sigmas), and is averaged with it by their weights where not. Only with the canopy's grid,
+        and not where another canopy lies on it (:meth:`_crowded`, or covering or covered).
+        """
+        if self.geometry is None or self.noise is None or sigma_px <= SYMMETRY_SIGMA_PX:
+            return u, v, None
+        g = self.geometry(u, v)
+        if g.canopy_grid_px is None:
+            return u, v, None
+        reach = SYMMETRY_CHECK_PX
+        canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
+        centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach, step_px=1.0)
+        if centre.fit.score < CANOPY_MIN_SCORE or not math.isfinite(centre.sigma_px):
+            return u, v, None  # no canopy to be seen round it (crossing, edge of the frame): nothing to say
+        centre_sigma = max(centre.sigma_px, SYMMETRY_SIGMA_PX)
+        if sigma_px <= centre_sigma:
+            return u, v, None
+        if math.hypot(centre.u_px - u, centre.v_px - v) > max(SYMMETRY_AGREE_PX, 3 * sigma_px):
+            return centre.u_px, centre.v_px, centre_sigma
+        w_fit, w_centre = 1 / sigma_px**2, 1 / centre_sigma**2
+        return ((w_fit * u + w_centre * centre.u_px) / (w_fit + w_centre), (w_fit * v + w_centre * centre.v_px) / (w_fit + w_centre),
+                1 / math.sqrt(w_fit + w_centre))  # fmt: skip
+
     def _anchor_on_gores(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
         """Where the gores put the vent relative to the track: median offset (du, dv) over the last
         frames and its uncertainty per axis, pixels; None until enough frames have converged.
 
-        Only for a colour frame and a tracker with geometry (the canopy's apparent size).
+        Only for a tracker with geometry (the canopy's apparent size).
         """
         anchor = self.settings.gore_anchor
-        if image.ndim != 3 or self.geometry is None or self.settings.vent_diameter_px <= 0:
+        if self.geometry is None or self.settings.vent_diameter_px <= 0:
             return None
-        major, minor = self.geometry(u, v).canopy_axes_px
-        gores = converge_on_gores(image, u, v, math.sqrt(major * minor))
-        if gores is not None and gores.convergence >= GORE_MIN_CONVERGENCE and math.hypot(gores.u_px - u, gores.v_px - v) < anchor.reach_px:
-            self._gore_offsets = (self._gore_offsets + [(gores.u_px - u, gores.v_px - v)])[-anchor.frames:]
+        if self.noise is None:
+            self.noise = FilmNoise(image)
+        g = self.geometry(u, v)
+        if g.canopy_grid_px is not None:
+            reach = anchor.reach_px
+            canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
+            centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach)
+            if centre.fit.score >= CANOPY_MIN_SCORE and math.hypot(centre.u_px - u, centre.v_px - v) < reach:
+                self._gore_offsets = (self._gore_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
         if len(self._gore_offsets) < anchor.min_frames:
             return None
         offsets = np.array(self._gore_offsets)

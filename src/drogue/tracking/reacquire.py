@@ -1,4 +1,4 @@
-"""Re-acquisition of lost vents: found again by their gores, the identity told by the riser.
+"""Re-acquisition of lost vents: found again as canopies' centres of symmetry, the identity told by the riser.
 
 Part of the correlate stage (:mod:`drogue.tracking.correlate` tracks a vent it holds; this finds
 one it has lost); :func:`drogue.track.track_film` calls it on every frame.
@@ -14,20 +14,23 @@ from numpy.typing import NDArray
 from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
-from drogue.tracking.gores import GORE_MIN_CONVERGENCE, find_vents_by_gores, riser_darkness
+from drogue.tracking.structure import FilmNoise, riser_darkness
+from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, canopy_fit, find_canopies
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
 
 
 class Reacquisition:
-    """Finds lost vents again by their gores, with the identity told by the riser.
+    """Finds lost vents again as canopies' centres of symmetry, with the identity told by the riser.
 
     A vent lost for more than a few frames cannot be found by its keyframe (the canopy has
     turned). Every frame, around where a lost vent is predicted (carried with the other
-    vent's image motion, the search growing with the time lost), the vents of
-    :func:`~drogue.tracking.gores.find_vents_by_gores` are candidates if
+    vent's image motion, the search growing with the time lost), the canopies of
+    :func:`~drogue.tracking.symmetry.find_canopies` are candidates if
 
-    * their gores clearly converge (``min_convergence``),
+    * they clearly are canopies (:attr:`~drogue.tracking.symmetry.CanopyFit.score` at least
+      ``min_score``, and ``score_share`` of the chute's own canopy's at the start, :meth:`remember`:
+      a point beside a canopy entering the frame can pass for a poor canopy),
     * they are not near a vent that is being tracked (half a canopy diameter),
     * when several vents are lost, the image is dark (a riser, ``min_riser_darkness``
       grey levels below the surroundings) along the direction this chute's riser would
@@ -40,10 +43,14 @@ class Reacquisition:
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
     ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
     waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
-    started there, when the fit lands within 3 px; else the gores' convergence point.
+    started there, when the fit lands within 3 px (a sharp one within a third of a vent); else the canopy's centre of symmetry, if
+    the canopy shows at least ``unfitted_share`` of its score at the start (a cloud or part of
+    a canopy at the frame's edge can pass for a poor canopy, but has no vent hole).
     """
 
-    min_convergence: float = GORE_MIN_CONVERGENCE
+    min_score: float = CANOPY_MIN_SCORE
+    score_share: float = 0.6
+    unfitted_share: float = 0.85
     min_riser_darkness: float = 20.0
     riser_ratio: float = 0.4
     confirm_frames: int = 3
@@ -51,15 +58,18 @@ class Reacquisition:
     confirm_misses: int = 2
     confirmed_misses: int = 8
     growth_px_per_frame: float = 6.0
-    #: scatter of the gores' convergence point about the vent, pixels (measured on the harsh preset)
-    gore_sigma_px: float = 2.0
+    #: scatter of the canopy's centre of symmetry about the vent where the vent-edge fit does not land, pixels
+    centre_sigma_px: float = 1.0
 
-    def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float):
+    def __init__(self, camera: Camera, vehicle: Vehicle, trackers: list[VentTracker], vent_px: float, noise: FilmNoise | None = None):
         self._trackers = trackers
+        self.noise = noise  # the film's (None: measured on the first frame searched)
         self._canopy_px = expected_sizes_px(camera, vehicle)[0]
         self._vent_px = vent_px
         # per chute, the candidate awaiting confirmation: (u, v, du, dv, frames found, frames missed since)
         self._pending: list[tuple[float, float, float, float, int, int] | None] = [None] * len(trackers)
+        self._scores: list[float | None] = [None] * len(trackers)  # per chute, its canopy's score at the start
+        self._found_score = [0.0] * len(trackers)  # per chute, the score of its candidate when last found
 
     def carry(self, du: float, dv: float) -> None:
         """Move the candidates awaiting confirmation with the image motion of a tracked vent."""
@@ -80,9 +90,9 @@ class Reacquisition:
             regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
         # one detection over all the lost vents' regions
         union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-        candidates = [g for g in find_vents_by_gores(image, union, self._canopy_px_at, self._vent_px, max_vents=C + 1)
-                      if g.convergence >= self.min_convergence
-                      and all(math.hypot(g.u_px - u, g.v_px - v) > self._canopy_px_at(u, v) / 2 for u, v in held)]  # fmt: skip
+        if self.noise is None:
+            self.noise = FilmNoise(image)
+        candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held)
         if len(lost) == 1 and held:
             # the others are held (and their vents excluded above): a vent found is the lost one's.
             # The riser is not asked: on a canopy of dark and light gores it can point at the wrong
@@ -93,10 +103,12 @@ class Reacquisition:
         confirmed: dict[int, tuple[float, float]] = {}
         for c in lost:
             x0, y0, x1, y1 = regions[c]
-            found = [g for g, chute in zip(candidates, says) if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1]
+            found = [g for g, chute in zip(candidates, says)
+                     if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1 and g.fit.score >= self._least_score(c)]  # fmt: skip
             pending = self._pending[c]
             if pending is None:
                 self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
+                self._found_score[c] = found[0].fit.score if found else 0.0
             else:
                 # the candidate's own motion predicts it (vents move up to ~10 px a frame)
                 pu, pv, du, dv, hits, misses = pending
@@ -104,10 +116,12 @@ class Reacquisition:
                 if near:
                     g = near[0]
                     self._pending[c] = (g.u_px, g.v_px, g.u_px - pu, g.v_px - pv, hits + 1, 0)
+                    self._found_score[c] = g.fit.score
                 elif misses < (self.confirm_misses if hits < self.confirm_frames else self.confirmed_misses):
                     self._pending[c] = (pu + du, pv + dv, du, dv, hits, misses + 1)
                 else:
                     self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
+                    self._found_score[c] = found[0].fit.score if found else 0.0
             pending = self._pending[c]
             if pending is not None and pending[4] >= self.confirm_frames:
                 confirmed[c] = pending[:2]
@@ -125,8 +139,22 @@ class Reacquisition:
         for c, (u, v) in confirmed.items():
             if self._pending[c][5] == 0:  # found on this frame
                 self._pending[c] = None
-                out[c] = self._take_up(image, frame, c, u, v)
+                out[c] = self._take_up(image, frame, c, u, v) or out[c]
         return out
+
+    def remember(self, image: NDArray[np.uint8], c: int, u: float, v: float) -> None:
+        """Note how clearly chute c's canopy shows where its vent is known to be (the start): a
+        canopy found again must show at least :attr:`score_share` of that."""
+        g = self._trackers[c].geometry(u, v)
+        if g.canopy_grid_px is None or self.noise is None:
+            return
+        canopy = canopy_crop(image, self.noise, (u, v, u, v), 0.75 * g.canopy_axes_px[0])
+        self._scores[c] = canopy_fit(canopy.samples(u, v, g.canopy_grid_px)).score
+
+    def _least_score(self, c: int) -> float:
+        """The least score a canopy found again as chute c's must have."""
+        remembered = self._scores[c]
+        return self.min_score if remembered is None else max(self.min_score, self.score_share * remembered)
 
     def _canopy_px_at(self, u: float, v: float) -> float:
         """Apparent canopy size at a pixel (geometric mean of its image's axes), pixels."""
@@ -140,17 +168,22 @@ class Reacquisition:
         return not (margin <= position[0] <= w - 1 - margin and margin <= position[1] <= h - 1 - margin)
 
     def _take_up(self, image: NDArray[np.uint8], frame: int, c: int, u: float, v: float):
-        """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands close."""
+        """Restart chute c's tracker on the vent found at (u, v), refined by the vent-edge fit when it lands
+        close; None (not taken) when it does not and the canopy shows less than ``unfitted_share`` of its start's score."""
         tracker = self._trackers[c]
-        sigma = self.gore_sigma_px
+        sigma = self.centre_sigma_px
         g = tracker.geometry(u, v)
         gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
         fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape,
                             exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0))  # fmt: skip
         shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
-        if shift < 3.0:
+        # within 3 px; or, a sharp fit (its edge residual under 0.3 px, not grain's), within a third of a vent: next
+        # to another canopy the centre can be that far off
+        if shift < 3.0 or (shift < self._vent_px / 3 and fit.residual_px < 0.3):
             u, v = fit.u_px + x0 - g.outline_offset_px[0], fit.v_px + y0 - g.outline_offset_px[1]
-            sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the gores' point
+            sigma = tracker.settings.uncertainty.fitted_px(fit.residual_px, shift)  # the fit having moved the centre
+        elif self._found_score[c] < self.unfitted_share * (self._scores[c] or 0.0):
+            return None  # no vent hole where the centre is, and a poorer canopy than this chute's: not taken
         return tracker.reacquire(image, frame, u, v, sigma)
 
     def _riser_says(self, image: NDArray[np.uint8], u: float, v: float) -> int | None:
