@@ -6,7 +6,7 @@ Renders the pa1 and harsh presets with seed 7 (fitted) and harsh with seed 11 (h
 tracks each with track_film, records every forward-pass sample (its fit residual, how far
 the fit moved the peak, frames since the last fit), and fits the model's three factors by
 maximum likelihood of the 2-D errors against the truth (Rayleigh: per-axis sigma), leaving
-out the samples whose sigma the gores' anchor capped (correlate.GoreAnchor). Prints
+out the samples whose sigma the gores' anchor capped (correlate.CanopyAnchor). Prints
 the fitted factors beside the shipped ones, and for each film, fitted and shipped, the
 share of samples within 2 sigma (0.86 for an honest 2-D Gaussian) and the median of
 error / sigma (1.18). One JSON document.
@@ -97,7 +97,7 @@ def main() -> None:
             tables[(preset, seed)] = table.sort_values(["chute", "frame"]).reset_index(drop=True)
     shipped = correlate.UncertaintyModel()
     start = [shipped.fit_residual, shipped.fit_shift, shipped.drift_px2_per_frame]
-    # samples whose sigma the gores' anchor capped (correlate.GoreAnchor) follow another model: left
+    # samples whose sigma the gores' anchor capped (correlate.CanopyAnchor) follow another model: left
     # out of the fit (they are in the "as tracked" figures)
     fitted = []
     for p, s, use in FILMS:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from drogue import synth
-from drogue.tracking.correlate import GoreAnchor, Status, TrackerSettings, VentTracker
+from drogue.tracking.correlate import CanopyAnchor, Status, TrackerSettings, VentTracker
 from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.geometry import vent_geometry
 
@@ -47,7 +47,7 @@ def no_fit(camera, vehicle) -> TrackerSettings:
 
 def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle, no_fit):
     anchored, anchored_sigma, _ = _track_off_the_vent(camera, vehicle, no_fit)
-    adrift, adrift_sigma, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, gore_anchor=GoreAnchor(after_frames=10**6)))
+    adrift, adrift_sigma, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, canopy_anchor=CanopyAnchor(after_frames=10**6)))
     assert np.median(adrift[5:20]) > 3.0  # the keyframe cut off the vent stays off it (and is lost later)
     assert np.median(anchored[-15:]) < 2.0 and np.isfinite(anchored_sigma).all()  # the gores bring it back and keep it
     # without a fit the uncertainty grows with the frames matched since; the anchor bounds it
@@ -56,9 +56,9 @@ def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle, no_
 
 def test_the_gores_pull_back_a_start_nearly_a_vent_diameter_off(camera, vehicle, no_fit):
     # a start found by the gores on one bad frame can be 13 px off (harsh seed 3's first frame); the
-    # gores' points near such a track lie about that far from it, within GoreAnchor.reach_px
+    # gores' points near such a track lie about that far from it, within CanopyAnchor.reach_px
     anchored, _, status = _track_off_the_vent(camera, vehicle, no_fit, offset_px=(10.0, -8.0))
-    adrift, _, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, gore_anchor=GoreAnchor(after_frames=10**6)), offset_px=(10.0, -8.0))
+    adrift, _, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, canopy_anchor=CanopyAnchor(after_frames=10**6)), offset_px=(10.0, -8.0))
     assert np.median(anchored[:5]) > 10.0
     back = np.argmax(anchored < 2.0)  # pulled back in one step, and held from then on: never lost, never far
     assert 0 < back < 15 and (status[back:] == Status.TRACKED).all() and anchored[back:].max() < 1.8  # reaches 1.2 px

@@ -82,8 +82,8 @@ def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list
         if indices.size < 3 or crops[int(indices[-1])][c] is None:
             continue
         last = int(indices[-1])
-        # the crops hold the vent's neighbourhood, not the canopy's gores: no gore anchor
-        tracker = VentTracker(f"chute{c + 1}", replace(settings, gore_anchor=replace(settings.gore_anchor, after_frames=sys.maxsize)),
+        # the crops hold the vent's neighbourhood, not the whole canopy: no canopy anchor
+        tracker = VentTracker(f"chute{c + 1}", replace(settings, canopy_anchor=replace(settings.canopy_anchor, after_frames=sys.maxsize)),
                               geometry=geometries[c] if geometries else None)  # fmt: skip
 
         full = np.zeros((size[1], size[0]), np.uint8)  # one frame-sized canvas, only the crop's area rewritten

@@ -20,7 +20,7 @@ Per chute and frame (:class:`VentTracker`):
    frame-to-frame template walks away), re-cut on the fitted vent; where the
    vent cannot be fitted it is renewed only when its correlation falls below
    ``rekey_score`` on a confident match (each renewal is counted), and after a
-   few such frames the gores' convergence point anchors it (:class:`GoreAnchor`).
+   few such frames the canopy's centre of symmetry anchors it (:class:`CanopyAnchor`).
    A vent lost for long is found again by :class:`drogue.tracking.reacquire.Reacquisition`.
 
 A forward-backward check (:func:`drogue.tracking.backward.backward_pass`) tracks the film again
@@ -73,8 +73,8 @@ class UncertaintyModel:
     and a vent-edge fit in grain can settle on a wrong, self-consistent contour that its
     residual and shift reveal. A sample matched without a fit (the hole lost in grain or
     blur) adds ``drift_px2_per_frame`` for every frame since the last fit: its keyframe,
-    re-cut on matches and not on the vent, creeps (where the gores anchor the track,
-    :class:`GoreAnchor`, their median offset and scatter bound it instead). The factors
+    re-cut on matches and not on the vent, creeps (where the canopy's centre anchors the track,
+    :class:`CanopyAnchor`, its median offset and scatter bound it instead). The factors
     are maximum-likelihood fits of the errors against the truth on the ``pa1`` and
     ``harsh`` renders of seed 7 (``python benchmarks/calibrate_uncertainty.py`` refits
     them and checks them on a render it did not fit, seed 11: 98 % of the ``pa1``
@@ -105,22 +105,19 @@ SYMMETRY_SIGMA_PX = 0.3
 
 
 @dataclass(frozen=True)
-class GoreAnchor:
-    """Drift control where the vent hole cannot be fitted (heavy grain): the gores' convergence point.
+class CanopyAnchor:
+    """Drift control where the vent hole cannot be fitted (heavy grain): the canopy's centre of symmetry.
 
-    After ``after_frames`` frames matched without a vent fit, the point the gores converge on
-    (:func:`drogue.tracking.structure.converge_on_gores`, about 2 px from the vent on one frame, unbiased)
-    is found near the track every frame; the median of its offsets from the track over the
-    last ``frames`` frames (at least ``min_frames``) moves the track, and its keyframe, when
-    it exceeds ``shift_px``. On the harsh renders this took the vent RMS error from 3.6-3.7 px
-    to 1.3-1.7 px; ``pa1`` films, whose vent is fitted on every frame, never use it.
+    After ``after_frames`` frames matched without a vent fit, the canopy's centre of
+    symmetry (:func:`drogue.tracking.symmetry.centre_of_symmetry`) is found near the track
+    every frame; the median of its offsets from the track over the last ``frames`` frames
+    (at least ``min_frames``) moves the track, and its keyframe, when it exceeds
+    ``shift_px``. ``pa1`` films, whose vent is fitted on every frame, rarely use it.
 
-    Convergence points farther than ``reach_px`` from the track are not counted. It is a
-    little over a vent diameter: a start found by the gores on one bad frame can be 13 px
-    off (harsh seed 3's first frame, where the gores' points then lie 10-12 px from the
-    track). At 8 px that start stood for 110 frames at 14-16 px error; at 16 px it is
-    pulled back within 10 frames (12 px was not enough, 24 px gave the same as 16 on seven
-    harsh renders).
+    Centres farther than ``reach_px`` from the track are not counted. It is a little over a
+    vent diameter, so that a rough start is pulled back within a few frames, and not so far
+    that another canopy's centre is taken. Not used where another canopy lies on this one's
+    grid (it would pull the centre).
     """
 
     after_frames: int = 3
@@ -169,8 +166,8 @@ class TrackerSettings:
         confident peak in the wide window is accepted.
     uncertainty : UncertaintyModel
         How each sample's ``sigma_px`` is made up.
-    gore_anchor : GoreAnchor
-        Drift control by the gores where the vent hole cannot be fitted.
+    canopy_anchor : CanopyAnchor
+        Drift control by the canopy's centre of symmetry where the vent hole cannot be fitted.
     """
 
     template_radius_px: int = 18
@@ -186,7 +183,7 @@ class TrackerSettings:
     gate_px: float = 6.0
     reacquire_score: float = 0.9
     uncertainty: UncertaintyModel = field(default_factory=UncertaintyModel)
-    gore_anchor: GoreAnchor = field(default_factory=GoreAnchor)
+    canopy_anchor: CanopyAnchor = field(default_factory=CanopyAnchor)
 
 
 @dataclass(frozen=True)
@@ -332,8 +329,7 @@ class VentTracker:
         converge. With it the vent-edge fit leaves out the side the lines cross and
         fits only centre and size (see :func:`drogue.tracking.vent_edge.fit_vent_edge`).
     noise : FilmNoise or None
-        The film's noise, for the gores' structure map (None: measured on the first frame
-        the gores are looked at).
+        The film's noise, for the canopy's symmetry (None: no symmetry check or anchor).
     """
 
     name: str
@@ -351,7 +347,7 @@ class VentTracker:
     _settling: int = 0  # frames left in which a re-acquired vent's fit may move its match further
     _fit_sigma: float = 0.0  # uncertainty of the last fitted sample, pixels
     _since_fit: int = 0  # samples matched without a fit since then
-    _gore_offsets: list = field(default_factory=list)  # gores' convergence point minus the track, pixels, recent frames
+    _centre_offsets: list = field(default_factory=list)  # canopy's centre of symmetry minus the track, pixels, recent frames
 
     def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
               previous: tuple[int, float, float] | None = None, sigma_px: float = float("nan")) -> Sample:  # fmt: skip
@@ -368,7 +364,7 @@ class VentTracker:
         self._history = [(frame, u, v)] if previous is None else [previous, (frame, u, v)]
         self._coasted, self._lost = 0, False
         self._fit_sigma, self._since_fit = (sigma_px if np.isfinite(sigma_px) else 0.0), 0
-        self._gore_offsets = []
+        self._centre_offsets = []
         return Sample(u, v, sigma_px, 1.0, float("inf"), Status.TRACKED)
 
     def reacquire(self, image: NDArray[np.uint8], frame: int, u: float, v: float, sigma_px: float) -> Sample:
@@ -376,7 +372,7 @@ class VentTracker:
 
         The keyframe of a vent lost for long no longer matches it (the canopy turns, its
         scale and lighting change), so the search of :meth:`step` cannot find it again;
-        :func:`drogue.tracking.structure.find_vents_by_gores` can. ``sigma_px`` is the detector's
+        :func:`drogue.tracking.symmetry.find_canopies` can. ``sigma_px`` is the detector's
         uncertainty.
         """
         self.start(image, frame, u, v)
@@ -524,12 +520,12 @@ class VentTracker:
                 # no vent hole where the pattern matched, and the vent may be behind the other
                 # canopy: the match may well be that canopy's fabric
                 return self._miss(pu, pv)
-        anchor = (self._anchor_on_gores(image, u, v) if not refined and self._since_fit + 1 >= s.gore_anchor.after_frames
+        anchor = (self._anchor_on_canopy(image, u, v) if not refined and self._since_fit + 1 >= s.canopy_anchor.after_frames
                   and not (covers_other or may_be_hidden or self._crowded(u, v, avoid)) else None)  # fmt: skip
-        moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.gore_anchor.shift_px
+        moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.canopy_anchor.shift_px
         if moved:
             u, v = u + anchor[0], v + anchor[1]
-            self._gore_offsets = [(a - anchor[0], b - anchor[1]) for a, b in self._gore_offsets]
+            self._centre_offsets = [(a - anchor[0], b - anchor[1]) for a, b in self._centre_offsets]
             # the pull corrects where the track was, not how it moves: the earlier positions move
             # with it, or the next prediction would carry the pull on as a velocity
             self._history = [(f, a + anchor[0], b + anchor[1]) for f, a, b in self._history]
@@ -537,13 +533,13 @@ class VentTracker:
         if refined:
             sigma = model.fitted_px(fit_residual, fit_shift, crb) if symmetry_sigma is None else math.hypot(crb, symmetry_sigma)
             self._fit_sigma, self._since_fit = sigma, 0
-            self._gore_offsets = []
+            self._centre_offsets = []
         elif s.vent_diameter_px > 0:
             self._since_fit += 1
             sigma = model.unfitted_px(self._fit_sigma, self._since_fit, crb)
             if anchor is not None:
-                # the gores bound the creep: the track is off the vent by their median offset (none once
-                # moved), known to one frame's scatter of their point
+                # the centre bounds the creep: the track is off the vent by its median offset (none once
+                # moved), known to one frame's scatter of it
                 remaining = 0.0 if moved else math.hypot(anchor[0], anchor[1])
                 sigma = min(sigma, math.sqrt(crb**2 + remaining**2 / 2 + anchor[2] ** 2))
         else:
@@ -602,13 +598,13 @@ class VentTracker:
         return ((w_fit * u + w_centre * centre.u_px) / (w_fit + w_centre), (w_fit * v + w_centre * centre.v_px) / (w_fit + w_centre),
                 1 / math.sqrt(w_fit + w_centre))  # fmt: skip
 
-    def _anchor_on_gores(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
-        """Where the gores put the vent relative to the track: median offset (du, dv) over the last
-        frames and its uncertainty per axis, pixels; None until enough frames have converged.
+    def _anchor_on_canopy(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
+        """Where the canopy's centre of symmetry puts the vent relative to the track: median offset (du, dv)
+        over the last frames and its uncertainty per axis, pixels; None until enough frames have one.
 
         Only for a tracker with geometry (the canopy's apparent size).
         """
-        anchor = self.settings.gore_anchor
+        anchor = self.settings.canopy_anchor
         if self.geometry is None or self.settings.vent_diameter_px <= 0:
             return None
         if self.noise is None:
@@ -619,13 +615,13 @@ class VentTracker:
             canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
             centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach)
             if centre.fit.score >= CANOPY_MIN_SCORE and math.hypot(centre.u_px - u, centre.v_px - v) < reach:
-                self._gore_offsets = (self._gore_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
-        if len(self._gore_offsets) < anchor.min_frames:
+                self._centre_offsets = (self._centre_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
+        if len(self._centre_offsets) < anchor.min_frames:
             return None
-        offsets = np.array(self._gore_offsets)
+        offsets = np.array(self._centre_offsets)
         median = np.median(offsets, axis=0)
-        # robust per-axis scatter of one frame's point; not divided by the frames' number: a canopy's
-        # gores put the point off the vent much the same way on consecutive frames
+        # robust per-axis scatter of one frame's centre; not divided by the frames' number: a canopy
+        # puts its centre off the vent much the same way on consecutive frames
         spread = 1.4826 * np.median(np.abs(offsets - median), axis=0)
         return float(median[0]), float(median[1]), float(np.sqrt(np.mean(spread**2)))
 
