@@ -568,6 +568,16 @@ class VentTracker:
         diameter = self.geometry(u, v).canopy_axes_px[0]
         return any(math.hypot(u - a, v - b) < diameter for a, b in others)
 
+    def _canopy_centre(self, image: NDArray[np.uint8], u: float, v: float, reach_px: float, step_px: float | None = None):
+        """The canopy's centre of symmetry within ``reach_px`` of (u, v), or None without the canopy's grid
+        or where no canopy shows (its score under :data:`~drogue.tracking.symmetry.CANOPY_MIN_SCORE`)."""
+        g = self.geometry(u, v)
+        if g.canopy_grid_px is None:
+            return None
+        canopy = canopy_crop(image, self.noise, (u - reach_px, v - reach_px, u + reach_px, v + reach_px), 0.75 * g.canopy_axes_px[0])
+        centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach_px, step_px=step_px)
+        return centre if centre.fit.score >= CANOPY_MIN_SCORE else None
+
     def _with_symmetry(self, image: NDArray[np.uint8], u: float, v: float, sigma_px: float) -> tuple[float, float, float | None]:
         """A fitted vent checked against its canopy's centre of symmetry: (u, v, sigma or None when the fit stands).
 
@@ -581,13 +591,8 @@ class VentTracker:
         """
         if self.geometry is None or self.noise is None or sigma_px <= SYMMETRY_SIGMA_PX:
             return u, v, None
-        g = self.geometry(u, v)
-        if g.canopy_grid_px is None:
-            return u, v, None
-        reach = SYMMETRY_CHECK_PX
-        canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
-        centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach, step_px=1.0)
-        if centre.fit.score < CANOPY_MIN_SCORE or not math.isfinite(centre.sigma_px):
+        centre = self._canopy_centre(image, u, v, SYMMETRY_CHECK_PX, step_px=1.0)
+        if centre is None or not math.isfinite(centre.sigma_px):
             return u, v, None  # no canopy to be seen round it (crossing, edge of the frame): nothing to say
         centre_sigma = max(centre.sigma_px, SYMMETRY_SIGMA_PX)
         if sigma_px <= centre_sigma:
@@ -609,13 +614,9 @@ class VentTracker:
             return None
         if self.noise is None:
             self.noise = FilmNoise(image)
-        g = self.geometry(u, v)
-        if g.canopy_grid_px is not None:
-            reach = anchor.reach_px
-            canopy = canopy_crop(image, self.noise, (u - reach, v - reach, u + reach, v + reach), 0.75 * g.canopy_axes_px[0])
-            centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach)
-            if centre.fit.score >= CANOPY_MIN_SCORE and math.hypot(centre.u_px - u, centre.v_px - v) < reach:
-                self._centre_offsets = (self._centre_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
+        centre = self._canopy_centre(image, u, v, anchor.reach_px)
+        if centre is not None and math.hypot(centre.u_px - u, centre.v_px - v) < anchor.reach_px:
+            self._centre_offsets = (self._centre_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
         if len(self._centre_offsets) < anchor.min_frames:
             return None
         offsets = np.array(self._centre_offsets)
