@@ -252,6 +252,14 @@ def decode_compressed_image(message: Mapping[str, Any]) -> np.ndarray:
 # --- writing --------------------------------------------------------------------------------
 
 
+def partial_path(target: Path) -> Path:
+    """Where a run file is written before it is renamed into place: ``.<name>.<host>-<pid>.partial``
+    beside it (the host too, for workers of a cluster writing to one shared folder)."""
+    import socket
+
+    return target.with_name(f".{target.name}.{socket.gethostname()}-{os.getpid()}.partial")
+
+
 class RunWriter:
     """Write a run file atomically.
 
@@ -279,7 +287,7 @@ class RunWriter:
         self.path = Path(path)
         self.test_date = test_date
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self._tmp = partial_path(self.path)
         self._stream = open(self._tmp, "wb")
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="drogue")
@@ -605,7 +613,7 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
     written = []
     for topic in topics:
         target = out_dir / f"{topic_file_stem(topic)}.csv"
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
+        tmp = partial_path(target)
         angles_interchange_table(run, topic).to_csv(tmp, index=False, float_format="%.6f")
         os.replace(tmp, target)
         written.append(target)

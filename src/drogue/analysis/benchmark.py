@@ -263,24 +263,28 @@ def score(cases: list[Case]) -> dict:
     }  # fmt: skip
 
 
-def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progress=None) -> tuple[list[Case], dict]:
-    """Draw, run and score ``n`` cases (``jobs`` processes). ``progress(done, total, case)`` after each case."""
-    cases = draw_cases(n, seed, film_cases)
-    done: list[Case] = []
-    if jobs <= 1:
-        for case in cases:
-            done.append(run_case(case, seed))
-            if progress is not None:
-                progress(len(done), len(cases), done[-1])
-    else:
-        import concurrent.futures as cf
-        import multiprocessing as mp
+def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progress=None, scheduler: str | None = None) -> tuple[list[Case], dict]:
+    """Draw, run and score ``n`` cases, in ``jobs`` local processes or on the Dask cluster at
+    ``scheduler``. ``progress(done, total, case, where)`` after each case.
 
-        with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(run_case, case, seed) for case in cases]
-            for future in cf.as_completed(futures):
-                done.append(future.result())
-                if progress is not None:
-                    progress(len(done), len(cases), done[-1])
-    done.sort(key=lambda c: c.index)
-    return done, score(done)
+    A case that fails outright (its worker lost more often than the scheduler allows) is
+    scored as an error naming it; the others are scored.
+    """
+    from drogue.campaign.engine import run_tasks
+
+    cases = draw_cases(n, seed, film_cases)
+    finished = [0]
+
+    def done(outcome) -> None:
+        finished[0] += 1
+        if progress is not None and outcome.value is not None:
+            progress(finished[0], len(cases), outcome.value, outcome.worker)
+
+    outcomes = run_tasks(run_case, [(case, seed) for case in cases], [f"case {case.index}" for case in cases],
+                         scheduler=scheduler, jobs=jobs, on_done=done)  # fmt: skip
+    results = []
+    for case, outcome in zip(cases, outcomes, strict=True):
+        if outcome.error:
+            case.error = outcome.error
+        results.append(outcome.value if outcome.value is not None else case)
+    return results, score(results)

@@ -176,10 +176,12 @@ def _diagnosis_tables(result: dict) -> list[Table]:
 @click.option("--seed", type=int, default=1, show_default=True, help="--benchmark: the cases' seed.")
 @click.option("--film-cases", type=int, default=4, show_default=True,
               help="--benchmark: of them, how many go through a rendered film and `track`.")  # fmt: skip
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="--benchmark: run the cases on the Dask cluster whose scheduler is here (tcp://host:8786).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def diagnose_command(measured_path: Path | None, reference_path: Path | None, scenario: str | None, model: str, calib_file: Path | None,
                      vehicle_file: Path | None, effect_names: str | None, out: Path | None, report_dir: Path | None, jobs: int,
-                     benchmark: bool, cases: int, seed: int, film_cases: int, as_json: bool) -> None:  # fmt: skip
+                     benchmark: bool, cases: int, seed: int, film_cases: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import tempfile
     import time
@@ -191,8 +193,10 @@ def diagnose_command(measured_path: Path | None, reference_path: Path | None, sc
     from drogue.vehicle import load_vehicle
 
     if benchmark:
-        _diagnose_benchmark(cases, seed, film_cases, jobs, as_json)
+        _diagnose_benchmark(cases, seed, film_cases, jobs, scheduler, as_json)
         return
+    if scheduler:
+        raise DrogueError("--scheduler goes with --benchmark (one diagnosis runs its candidates in --jobs local processes)")
     if measured_path is None:
         raise DrogueError("give the measurement to diagnose: --measured FILE (or --benchmark)")
 
@@ -246,7 +250,7 @@ def diagnose_command(measured_path: Path | None, reference_path: Path | None, sc
         console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")
 
 
-def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, as_json: bool) -> None:
+def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, scheduler: str | None, as_json: bool) -> None:
     """``drogue diagnose --benchmark``: the cases with their progress, then the score."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -257,11 +261,12 @@ def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, as_js
                   console=Console(stderr=True), disable=as_json) as bar:  # fmt: skip
         task = bar.add_task("cases", total=cases, last="")
 
-        def progress(done: int, total: int, case) -> None:
+        def progress(done: int, total: int, case, where: str) -> None:
             hidden = "+".join(case.hidden) or "none"
-            bar.update(task, completed=done, last=f"case {case.index}: {hidden} -> {'+'.join(case.selected) or 'none'}")
+            on = "" if where in ("local", "cluster") else f" (on {where})"
+            bar.update(task, completed=done, last=f"case {case.index}: {hidden} -> {'+'.join(case.selected) or 'none'}{on}")
 
-        done, result = run_benchmark(cases, seed, film_cases, jobs=jobs, progress=progress)
+        done, result = run_benchmark(cases, seed, film_cases, jobs=jobs, progress=progress, scheduler=scheduler)
     result["case_list"] = [c.as_dict() for c in done]
     if as_json:
         print_json(result)

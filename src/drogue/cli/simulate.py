@@ -22,9 +22,14 @@ from drogue.cli.common import DrogueError, cli, console, print_json
               help="Start where this run (a tracked run file or an angle CSV) starts: the initial drogue angles and rates "
                    "are fitted to its first part.")  # fmt: skip
 @click.option("--match-window-s", type=float, default=0.5, show_default=True, help="Length of the run's first part that --match fits, s.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Fly the Monte Carlo's batches on the Dask cluster whose scheduler is here (tcp://host:8786).")
+@click.option("--jobs", type=int, default=1, show_default=True,
+              help="Local processes for the Monte Carlo's batches (1 is fastest on one machine: BENCHMARKS.md).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str, ...], as_csv: bool, runs: int,
-                     disperse_file: Path | None, match_file: Path | None, match_window_s: float, as_json: bool) -> None:  # fmt: skip
+                     disperse_file: Path | None, match_file: Path | None, match_window_s: float, scheduler: str | None, jobs: int,
+                     as_json: bool) -> None:  # fmt: skip
     """Fly a SCENARIO (a file, or a shipped one: pa1) under drogues and write its run file."""
     import time
 
@@ -53,7 +58,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         if runs <= 0 or disperse_file is None:
             raise DrogueError("--monte-carlo N and --disperse FILE go together (N > 0)")
         dispersions, seed = read_dispersions(disperse_file)
-        mc = sim.monte_carlo(disperse(sc, dispersions, runs, seed), model)
+        mc = _monte_carlo(disperse(sc, dispersions, runs, seed), model, scheduler, jobs, as_json)
         bands = sim.write_monte_carlo_run(out, mc, sc, record, extra_metadata=extra)
         elapsed = time.perf_counter() - started
         written = [str(out)]
@@ -64,6 +69,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
                 written.append(str(target))
         ok = mc.summary[~mc.summary.diverged]
         summary = {"scenario": sc.name, "model": model, "runs": runs, "diverged": len(mc.diverged), "seconds": round(elapsed, 3),
+                   "flown_on": scheduler or ("this process" if jobs <= 1 else f"{jobs} local processes"),
                    "files": written, "period_s_median": float(ok.period_s.median()) if len(ok) else None,
                    "damping_ratio_median": float(ok.damping_ratio.median()) if len(ok) else None,
                    "pitch_deg_range": [float(ok.pitch_min_deg.min()), float(ok.pitch_max_deg.max())] if len(ok) else None,
@@ -103,7 +109,8 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
     if "runs" in summary:
         figures = (f"; median period {summary['period_s_median']:.3f} s, damping ratio {summary['damping_ratio_median']:.4f}"
                    if summary["period_s_median"] is not None else "")  # fmt: skip
-        console.print(f"{sc.name} / {model}: {runs} runs in {summary['seconds']} s, {summary['diverged']} diverged{figures}")
+        console.print(f"{sc.name} / {model}: {runs} runs in {summary['seconds']} s on {summary['flown_on']}, "
+                      f"{summary['diverged']} diverged{figures}")
     else:
         console.print(f"{sc.name} / {model}: BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
                       f"{summary['samples']} samples in {summary['seconds']} s; effective pitch {summary['pitch_deg_range'][0]:.1f}.."
@@ -113,3 +120,21 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         console.print(f"wrote {f}")
 
 
+
+
+def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, quiet: bool):
+    """The Monte Carlo in batches, with one bar over its runs and each batch's status."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from drogue.simulate import monte_carlo_batches
+
+    with Progress(TextColumn("Monte Carlo runs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[last]}"),
+                  console=Console(stderr=True), disable=quiet) as bar:  # fmt: skip
+        task = bar.add_task("runs", total=len(scenarios), last=f"on {scheduler}" if scheduler else "")
+
+        def done(runs_done: int, total: int, outcome) -> None:
+            status = f"failed: {outcome.error}" if outcome.error else f"done on {outcome.worker}"
+            bar.update(task, completed=runs_done, last=f"{outcome.key} {status}")
+
+        return monte_carlo_batches(scenarios, model, scheduler=scheduler, jobs=jobs, on_done=done)

@@ -6,25 +6,40 @@ import sys
 from pathlib import Path
 
 import click
-from rich.console import Console
 from rich.table import Table
 
 from drogue.cli.common import DrogueError, cli, console, parse_clock_option, print_json
 
 
-def _expand_films(patterns: tuple[str, ...]) -> list[Path]:
+def _expand_films(patterns: tuple[str, ...]) -> list[str]:
+    """Films named or matched by glob patterns (local, or fsspec URLs such as ``s3://bucket/*.mov``)."""
     import glob
 
-    films: list[Path] = []
+    from drogue.campaign.tasks import is_url
+
+    films: list[str] = []
     for pattern in patterns:
-        if any(ch in pattern for ch in "*?[") and not Path(pattern).exists():
+        wild = any(ch in pattern for ch in "*?[")
+        if wild and is_url(pattern):
+            import fsspec
+
+            fs, path = fsspec.core.url_to_fs(pattern)
+            protocol = pattern.split("://", 1)[0]
+            matched = [f"{protocol}://{m}" for m in sorted(fs.glob(path))]
+        elif wild and not Path(pattern).exists():
             matched = sorted(glob.glob(pattern))
-            if not matched:
-                raise DrogueError(f"{pattern}: no film matches")
-            films += [Path(m) for m in matched]
         else:
-            films.append(Path(pattern))
+            matched = [pattern]
+        if not matched:
+            raise DrogueError(f"{pattern}: no film matches")
+        films += matched
     return films
+
+
+def _absolute(path: str) -> str:
+    from drogue.campaign.tasks import is_url
+
+    return path if is_url(path) else str(Path(path).resolve())
 
 
 def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
@@ -38,43 +53,6 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
             raise DrogueError(f"--init {value!r}: expected u,v pixels, e.g. --init 1634,454 --init 1567,656") from None
         points.append((u, v))
     return points
-
-
-def _track_one(film: str, out: str, calib: str, vehicle: str, options: dict, sync_texts: list, pair_texts: list,
-               argv: list, messages=None) -> dict:  # fmt: skip
-    """Track one film (in a worker process); returns its summary, or its error."""
-    import time
-
-    from drogue import sync as sync_stage
-    from drogue.calibration import load_camera
-    from drogue.runfile import provenance
-    from drogue.track import TrackOptions, track_film, track_summary
-    from drogue.vehicle import load_vehicle
-
-    started = time.perf_counter()
-    out_path = Path(out) / (Path(film).stem + ".mcap")
-    try:
-        camera, vehicle_geometry = load_camera(calib), load_vehicle(vehicle)
-        opts = TrackOptions(**options)
-        from drogue.tracking.video import probe
-
-        fps = options.get("fps") or probe(film).fps
-        entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]
-        sync = sync_stage.resolve(entries, fps)
-
-        def progress(done: int, total: int) -> None:
-            if messages is not None and (done % 10 == 0 or done == total):
-                messages.put((film, done, total, done / max(1e-9, time.perf_counter() - started)))
-
-        track, angles = track_film(film, out_path, camera, vehicle_geometry, sync, opts,
-                                   provenance(inputs=[film, calib, vehicle], argv=argv), progress)  # fmt: skip
-        summary = track_summary(track, angles, sync)
-        summary.update(film=film, out=str(out_path), error="", seconds=time.perf_counter() - started, warnings=sync.warnings())
-        return summary
-    except DrogueError as exc:
-        return {"film": film, "out": str(out_path) if out_path.exists() else "", "error": str(exc)}
-    except KeyboardInterrupt:
-        return {"film": film, "out": str(out_path) if out_path.exists() else "", "error": "interrupted by the user (partial run file kept)"}
 
 
 @cli.command("track")
@@ -95,23 +73,23 @@ def _track_one(film: str, out: str, calib: str, vehicle: str, options: dict, syn
               help="Size of the stored frames relative to the film's (1: full size).")
 @click.option("--no-forward-backward", is_flag=True, help="Skip the backward drift check.")
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
-@click.option("--jobs", type=int, default=0, help="Films tracked in parallel [default: up to 2].")
+@click.option("--jobs", type=int, default=0, help="Films tracked in parallel on this machine [default: up to 2].")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Track the films on the Dask cluster whose scheduler is here (tcp://host:8786); every worker must reach "
+                   "the films, the calibration and --out by the same paths (or fsspec URLs).")  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file: Path | None, out_dir: Path,
                   init: tuple[str, ...], film_start: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...],
                   fps: float | None, undistort: str, image_every: int, image_scale: float, no_forward_backward: bool, scale_calibration: bool,
-                  jobs: int, as_json: bool) -> None:  # fmt: skip
+                  jobs: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
     """Track both drogue vents on every frame of FILMS (files or globs) into MCAP run files."""
-    import concurrent.futures as cf
-    import multiprocessing as mp
-    import queue as queue_module
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from drogue.calibration import default_camera_path
+    from drogue.campaign.engine import run_tasks
+    from drogue.campaign.progress import CampaignBar
+    from drogue.campaign.tasks import is_url, remove_superseded_partials, track_task
     from drogue.vehicle import default_vehicle_path
 
-    paths = _expand_films(films)
+    films_given = _expand_films(films)
     calib = str(calib_file or default_camera_path())
     vehicle = str(vehicle_file or default_vehicle_path())
     if not sync_texts and not pair_texts:
@@ -122,24 +100,19 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
                "film_start_s": parse_clock_option(film_start, "--film-start"), "fps": fps,
                "forward_backward": not no_forward_backward, "scale_calibration": scale_calibration}  # fmt: skip
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
-    jobs = jobs or min(2, len(paths))
-    results: list[dict] = []
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[fps]} frames/s"),
-                  console=Console(stderr=True), disable=as_json) as bar:  # fmt: skip
-        tasks = {str(p): bar.add_task(p.name, total=None, fps="-") for p in paths}
-        args = [(str(p), str(out_dir), calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for p in paths]
-        if jobs == 1:
-            # in this process: the progress reports update the bar as they come
-            for a in args:
-                results.append(_track_one(*a, _BarUpdates(bar, tasks)))
-        else:
-            with mp.Manager() as manager, cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-                messages = manager.Queue()
-                futures = [pool.submit(_track_one, *a, messages) for a in args]
-                while not all(f.done() for f in futures):
-                    _drain(messages, bar, tasks, queue_module, timeout=0.2)
-                results = [f.result() for f in futures]
-                _drain(messages, bar, tasks, queue_module)
+    keys, out_folder = films_given, str(out_dir)
+    if scheduler:  # the workers' working folders are not this one: paths from the root
+        keys, out_folder = [_absolute(f) for f in keys], _absolute(out_folder)
+        calib, vehicle = _absolute(calib), _absolute(vehicle)
+    args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for key in keys]
+    with CampaignBar(keys, "films", quiet=as_json) as bar:
+        outcomes = run_tasks(track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True,
+                             on_report=bar.report, on_done=bar.done)  # fmt: skip
+    results = [o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes]
+    removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])])
+    if removed and not as_json:
+        console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: "
+                      + ", ".join(p.name for p in removed))  # fmt: skip
     failed = [r for r in results if r["error"]]
     if as_json:
         print_json(results)
@@ -168,27 +141,6 @@ def _chute_names(results: list[dict]) -> list[str]:
         if not r["error"]:
             return list(r["chutes"])
     return []
-
-
-class _BarUpdates:
-    """Progress reports of a film tracked in this process, straight to its bar (a queue's ``put``)."""
-
-    def __init__(self, bar, tasks: dict):
-        self.bar, self.tasks = bar, tasks
-
-    def put(self, report: tuple[str, int, int, float]) -> None:
-        film, done, total, fps = report
-        self.bar.update(self.tasks[film], completed=done, total=total or None, fps=f"{fps:.0f}")
-
-
-def _drain(messages, bar, tasks, queue_module, timeout: float = 0.0) -> None:
-    while True:
-        try:
-            film, done, total, fps = messages.get(timeout=timeout) if timeout else messages.get_nowait()
-        except queue_module.Empty:
-            return
-        timeout = 0.0
-        bar.update(tasks[film], completed=done, total=total or None, fps=f"{fps:.0f}")
 
 
 def track_main() -> None:

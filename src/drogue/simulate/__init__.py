@@ -52,10 +52,10 @@ Modules: :mod:`~drogue.simulate.dynamics` (the equations and the integrator),
 from drogue.analysis.oscillation import oscillation_period_and_damping
 from drogue.simulate.dynamics import MAX_RATE_RAD_S, MODELS, Model, initial_attitude, quaternion_to_matrix, standard_density
 from drogue.simulate.files import angles_table, state_table, write_monte_carlo_run, write_sim_run
-from drogue.simulate.flight import MonteCarloResult, SimResult, monte_carlo, simulate
+from drogue.simulate.flight import MonteCarloResult, SimResult, merge_monte_carlo, monte_carlo, monte_carlo_batches, simulate
 
 __all__ = [
     "MAX_RATE_RAD_S", "MODELS", "Model", "MonteCarloResult", "SimResult", "angles_table", "initial_attitude",
-    "monte_carlo", "oscillation_period_and_damping", "quaternion_to_matrix", "simulate", "standard_density",
-    "state_table", "write_monte_carlo_run", "write_sim_run",
+    "merge_monte_carlo", "monte_carlo", "monte_carlo_batches", "oscillation_period_and_damping", "quaternion_to_matrix", "simulate",
+    "standard_density", "state_table", "write_monte_carlo_run", "write_sim_run",
 ]  # fmt: skip

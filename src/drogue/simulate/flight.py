@@ -120,10 +120,12 @@ def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
     return SimResult(model=model, scenario=scenario.name, chute_names=tuple(c.name for c in scenario.chutes), **_resample(fields, scenario))
 
 
-def monte_carlo(scenarios: list[Scenario], model: str = "legacy") -> MonteCarloResult:
+def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diverged: bool = False) -> MonteCarloResult:
     """Fly N scenarios (from :func:`drogue.scenario.disperse`) in lockstep, vectorized.
 
     Diverged runs are kept in ``diverged`` with their message; their samples are NaN.
+    If all of them diverge, that is an error, unless ``keep_all_diverged`` (a batch of a
+    larger Monte Carlo, :func:`monte_carlo_batches`).
     """
     _check_model(model)
     if not scenarios:
@@ -137,15 +139,83 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy") -> MonteCarloR
         times, states, observed, failures = _integrate(state, p, model, first, _Array)
         fields = _assemble(times, states, observed, first, model)
         fields = _resample(fields, first)
-    if len(failures) == len(scenarios):
-        first_failure = failures[min(failures)]
-        raise DrogueError(f"{first.source or first.name}: Monte Carlo: all {len(scenarios)} {model} runs diverged "
-                          f"(run {min(failures)}: {first_failure}); nothing was written")  # fmt: skip
+    if len(failures) == len(scenarios) and not keep_all_diverged:
+        raise _all_diverged(first.source or first.name, model, failures)
     bet = fields.pop("bet_s")
     fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}  # (runs, ..., T)
     summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
     return MonteCarloResult(model=model, scenario=first.name, chute_names=tuple(c.name for c in first.chutes), bet_s=bet,
                             fields=fields, summary=summary, diverged=failures)  # fmt: skip
+
+
+MONTE_CARLO_BATCH_RUNS = 250
+"""Runs flown together in one task of a distributed Monte Carlo (each run's numbers do not
+depend on which runs share its batch: the arithmetic is elementwise)."""
+
+
+def monte_carlo_batches(scenarios: list[Scenario], model: str = "legacy", scheduler: str | None = None, jobs: int = 1,
+                        batch_runs: int = MONTE_CARLO_BATCH_RUNS, on_done=None) -> MonteCarloResult:  # fmt: skip
+    """A Monte Carlo flown in batches of ``batch_runs``, in ``jobs`` local processes or on the
+    Dask cluster at ``scheduler``; the same numbers as :func:`monte_carlo` on all the runs.
+
+    ``on_done(runs_done, runs_total, outcome)`` after each batch.
+
+    Raises
+    ------
+    DrogueError
+        A batch failed (naming its runs), or every run diverged.
+    """
+    from drogue.campaign.engine import run_tasks
+
+    _check_model(model)
+    if not scenarios:
+        raise DrogueError("Monte Carlo: no runs")
+    starts = list(range(0, len(scenarios), max(1, batch_runs)))
+    batches = [(scenarios[k:k + batch_runs], model) for k in starts]
+    keys = [f"runs {k}..{min(k + batch_runs, len(scenarios)) - 1}" for k in starts]
+    done = [0]
+
+    def finished(outcome) -> None:
+        done[0] += len(batches[keys.index(outcome.key)][0])
+        if on_done is not None:
+            on_done(done[0], len(scenarios), outcome)
+
+    outcomes = run_tasks(monte_carlo, [(*batch, True) for batch in batches], keys, scheduler=scheduler, jobs=jobs, on_done=finished)
+    failed = [o for o in outcomes if o.error]
+    if failed:
+        raise DrogueError(f"Monte Carlo: {len(failed)} of {len(outcomes)} batches failed: {failed[0].error}")
+    return merge_monte_carlo([o.value for o in outcomes], scenarios[0].source or scenarios[0].name)
+
+
+def merge_monte_carlo(parts: list[MonteCarloResult], source: str = "") -> MonteCarloResult:
+    """One result of batches flown apart, in their order: the runs numbered on.
+
+    Raises
+    ------
+    DrogueError
+        Every run of every batch diverged.
+    """
+    template = parts[0]
+    fields: dict[str, list] = {name: [] for name in template.fields}
+    summaries, diverged, offset = [], {}, 0
+    for part in parts:
+        for name in fields:
+            fields[name].append(part.fields[name])
+        table = part.summary.copy()
+        table["run"] = table["run"] + offset
+        summaries.append(table)
+        diverged |= {k + offset: message for k, message in part.diverged.items()}
+        offset += part.summary.shape[0]
+    if len(diverged) == offset:
+        raise _all_diverged(source or template.scenario, template.model, diverged)
+    return MonteCarloResult(model=template.model, scenario=template.scenario, chute_names=template.chute_names, bet_s=template.bet_s,
+                            fields={name: np.concatenate(v) for name, v in fields.items()},
+                            summary=pd.concat(summaries, ignore_index=True), diverged=diverged)  # fmt: skip
+
+
+def _all_diverged(source: str, model: str, failures: dict[int, str]) -> DrogueError:
+    return DrogueError(f"{source}: Monte Carlo: all {len(failures)} {model} runs diverged "
+                       f"(run {min(failures)}: {failures[min(failures)]}); nothing was written")  # fmt: skip
 
 
 def _check_model(model: str) -> None:

@@ -1,0 +1,133 @@
+"""The campaign's tasks: one film tracked, one Monte Carlo batch flown (each a module-level
+function a worker process or a Dask worker can import), and the paths they read and write.
+
+Paths are local files, or fsspec URLs (``s3://bucket/films/a.mov``, ``ssh://host/...``)
+for a cluster without a shared folder: a film at a URL is copied to the worker's
+temporary folder, its run file is written there and then put beside the URL given as
+the output folder, under a temporary name renamed at the end, so a reader never sees
+half a file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from drogue.errors import DrogueError
+
+
+def is_url(path: str) -> bool:
+    """Whether ``path`` names a file through an fsspec protocol other than the local disk."""
+    protocol, _, rest = str(path).partition("://")
+    return bool(rest) and protocol not in ("file", "local")
+
+
+def local_path(path: str) -> str:
+    """A local path for ``path`` (``file://`` stripped)."""
+    return str(path)[len("file://"):] if str(path).startswith("file://") else str(path)
+
+
+@contextlib.contextmanager
+def film_here(film: str) -> Iterator[str]:
+    """The film as a local file for the duration: itself, or a temporary copy of a URL.
+
+    Raises
+    ------
+    DrogueError
+        The URL cannot be read.
+    """
+    if not is_url(film):
+        yield local_path(film)
+        return
+    import fsspec
+
+    with tempfile.TemporaryDirectory(prefix="drogue-film-") as folder:
+        target = os.path.join(folder, film.rstrip("/").rsplit("/", 1)[-1])
+        try:
+            fs, remote = fsspec.core.url_to_fs(film)
+            fs.get_file(remote, target)
+        except (OSError, ValueError, ImportError) as exc:
+            raise DrogueError(f"{film}: cannot be read ({exc})") from None
+        yield target
+
+
+def put_atomically(local_file: str, url: str) -> None:
+    """Copy ``local_file`` to ``url`` under a temporary name, then rename it into place.
+
+    Raises
+    ------
+    DrogueError
+        The URL cannot be written.
+    """
+    import fsspec
+
+    try:
+        fs, remote = fsspec.core.url_to_fs(url)
+        folder, _, name = remote.rpartition("/")
+        partial = f"{folder}/.{name}.partial" if folder else f".{name}.partial"
+        fs.put_file(local_file, partial)
+        fs.mv(partial, remote)
+    except (OSError, ValueError, ImportError) as exc:
+        raise DrogueError(f"{url}: cannot be written ({exc})") from None
+
+
+def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict, sync_texts: list, pair_texts: list,
+               argv: list, reporter=None) -> dict:  # fmt: skip
+    """Track one film into ``<out_dir>/<film stem>.mcap``; its summary (``error`` "" when it worked).
+
+    ``reporter.put((film, frames_done, frames_total, frames_per_s))`` every 10 frames.
+    A :class:`DrogueError` (a bad film, a failed start) is returned as the summary's
+    ``error``, with the run file kept if one was written (marked partial).
+    """
+    from drogue import sync as sync_stage
+    from drogue.calibration import load_camera
+    from drogue.runfile import provenance
+    from drogue.track import TrackOptions, track_film, track_summary
+    from drogue.tracking.video import probe
+    from drogue.vehicle import load_vehicle
+
+    started = time.perf_counter()
+    stem = Path(film.rstrip("/").rsplit("/", 1)[-1]).stem
+    remote_out = is_url(out_dir)
+    out_name = f"{out_dir.rstrip('/')}/{stem}.mcap" if remote_out else str(Path(local_path(out_dir)) / f"{stem}.mcap")
+    try:
+        with film_here(film) as here, tempfile.TemporaryDirectory(prefix="drogue-run-") if remote_out else contextlib.nullcontext() as staging:
+            out_path = Path(staging) / f"{stem}.mcap" if remote_out else Path(out_name)
+            camera, vehicle_geometry = load_camera(local_path(calib)), load_vehicle(local_path(vehicle))
+            fps = options.get("fps") or probe(here).fps
+            entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]
+            sync = sync_stage.resolve(entries, fps)
+
+            def progress(done: int, total: int) -> None:
+                if reporter is not None and (done % 10 == 0 or done == total):
+                    reporter.put((film, done, total, done / max(1e-9, time.perf_counter() - started)))
+
+            track, angles = track_film(here, out_path, camera, vehicle_geometry, sync, TrackOptions(**options),
+                                       provenance(inputs=[here, local_path(calib), local_path(vehicle)], argv=argv), progress)  # fmt: skip
+            if remote_out:
+                put_atomically(str(out_path), out_name)
+        summary = track_summary(track, angles, sync)
+        summary.update(film=film, out=out_name, error="", seconds=time.perf_counter() - started, warnings=sync.warnings())
+        return summary
+    except DrogueError as exc:
+        kept = not remote_out and Path(out_name).exists()
+        return {"film": film, "out": out_name if kept else "", "error": str(exc)}
+    except KeyboardInterrupt:
+        kept = not remote_out and Path(out_name).exists()
+        return {"film": film, "out": out_name if kept else "", "error": "interrupted by the user (partial run file kept)"}
+
+
+def remove_superseded_partials(outputs: list[Path]) -> list[Path]:
+    """Delete the partial files that interrupted attempts (a killed process, a lost worker) left
+    beside run files that were then written whole; the paths deleted."""
+    removed = []
+    for out in outputs:
+        for leftover in out.parent.glob(f".{out.name}.*.partial"):
+            if leftover.stat().st_mtime <= out.stat().st_mtime:
+                leftover.unlink(missing_ok=True)
+                removed.append(leftover)
+    return removed
