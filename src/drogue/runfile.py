@@ -433,6 +433,16 @@ class Run:
     test_date: dt.date
     _cache: dict[str, pd.DataFrame] = field(default_factory=dict, repr=False)
 
+    def metadata_json(self, record: str, key: str, default: Any = None) -> Any:
+        """A metadata value decoded from the JSON text it is stored as (a plain string as it is)."""
+        value = self.metadata.get(record, {}).get(key)
+        if value is None:
+            return default
+        try:
+            return json.loads(value)
+        except (TypeError, ValueError):
+            return value
+
     @property
     def status(self) -> str:
         """``complete`` or ``partial``."""

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import base64
 import io
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -166,16 +165,6 @@ def _frame_image(run: Run) -> np.ndarray | None:
     return decode_compressed_image(run.message_at("/camera/image", middle))
 
 
-def _metadata_json(run: Run, record: str, key: str, default):
-    value = run.metadata.get(record, {}).get(key)
-    if value is None:
-        return default
-    try:
-        return json.loads(value)
-    except (TypeError, ValueError):
-        return value
-
-
 # --- tables -----------------------------------------------------------------------------------
 
 
@@ -246,18 +235,18 @@ def sync_table(run: Run) -> ReportTable | None:
     if "sync" not in run.metadata:
         return None
     used = run.metadata["sync"].get("used", "")
-    offset = _metadata_json(run, "sync", "bet_minus_film_s", None)
+    offset = run.metadata_json("sync", "bet_minus_film_s", None)
     rows = [{"correspondence": used, "role": "used", "disagreement_s": 0.0, "disagreement_frames": 0.0,
              "note": f"BET = film time + {format_clock(offset)}" if isinstance(offset, (int, float)) else ""}]  # fmt: skip
-    for check in _metadata_json(run, "sync", "checks", []):
+    for check in run.metadata_json("sync", "checks", []):
         rows.append({"correspondence": check.get("label", ""), "role": "cross-check", "disagreement_s": check.get("disagreement_s"),
                      "disagreement_frames": check.get("disagreement_frames"), "note": check.get("note", "")})  # fmt: skip
     return ReportTable("sync", "Film time to BET: the relation used and every cross-check", pd.DataFrame(rows),
-                       "; ".join(_metadata_json(run, "sync", "warnings", [])) or "No correspondence disagrees with the one used.")
+                       "; ".join(run.metadata_json("sync", "warnings", [])) or "No correspondence disagrees with the one used.")
 
 
 def tracking_tables(run: Run) -> list[ReportTable]:
-    chutes = _metadata_json(run, "tracking", "chutes", {})
+    chutes = run.metadata_json("tracking", "chutes", {})
     if not chutes:
         return []
     summary = pd.DataFrame([{"chute": name, **{k: v for k, v in c.items() if not k.startswith("attach_")}} for name, c in chutes.items()])
@@ -273,12 +262,12 @@ def tracking_tables(run: Run) -> list[ReportTable]:
 
 def manual_table(run: Run) -> ReportTable:
     """The agreement of the manual clicks (``drogue verify``) with the tracker, and of the two manual methods."""
-    rows = [{"comparison": "manual - tracker", **a} for a in _metadata_json(run, "manual", "agreement", [])]
-    rows += [{"comparison": "paper's method - camera model", **a} for a in _metadata_json(run, "manual", "methods_difference", [])]
+    rows = [{"comparison": "manual - tracker", **a} for a in run.metadata_json("manual", "agreement", [])]
+    rows += [{"comparison": "paper's method - camera model", **a} for a in run.metadata_json("manual", "methods_difference", [])]
     for row in rows:
         low, high = row.pop("limits_of_agreement_deg", [None, None])
         row |= {"limit_low_deg": low, "limit_high_deg": high}
-    where = _metadata_json(run, "manual", "where", {})
+    where = run.metadata_json("manual", "where", {})
     caption = ("Bias, RMS, largest difference and Bland-Altman limits (bias -+ 1.96 sd) of the manual clicks' angles (the camera "
                "model) against the tracker's at the same frames, and of the paper's manual method (equations 13-18) against the "
                "camera model.")  # fmt: skip
