@@ -36,6 +36,8 @@ from typing import Any
 
 from drogue.errors import DrogueError
 
+CONNECT_TIMEOUT_S = 10.0
+"""How long a campaign tries to reach the scheduler, s."""
 WORKERS_TIMEOUT_S = 60.0
 """How long a campaign waits for the first worker to join the scheduler, s."""
 
@@ -202,14 +204,15 @@ def connect(scheduler: str):
     Raises
     ------
     DrogueError
-        Nothing answers there, or no worker joins within :data:`WORKERS_TIMEOUT_S`.
+        Nothing answers there within :data:`CONNECT_TIMEOUT_S`, or no worker joins within
+        :data:`WORKERS_TIMEOUT_S`.
     """
     try:
         from distributed import Client
     except ImportError:  # pragma: no cover - a dependency, but a broken install should say so
         raise DrogueError("--scheduler: Dask distributed is not installed (pip install 'dask[distributed]')") from None
     try:
-        client = Client(scheduler, timeout="10s", set_as_default=False)
+        client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise DrogueError(f"--scheduler {scheduler}: no Dask scheduler answers there ({exc})") from None
     try:
