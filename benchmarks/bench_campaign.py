@@ -7,7 +7,7 @@
    - in a local pool of 2 processes (what ``track`` does without --scheduler);
    - on a Dask cluster of 1 and 2 worker processes on this machine (a ``LocalCluster``:
      a scheduler and workers as separate processes talking TCP, as on a real cluster),
-     with the workers' default environment and without the nanny's MALLOC_TRIM_THRESHOLD_.
+     each worker under a nanny (``dask worker``'s default) and without one (``--no-nanny``).
    Each as films/s and frames/s, and against decode-only frames/s of the same file in the
    same run (``drogue.tracking.video.decode_only_throughput``): how far decoding bounds it.
 2. The cost of one task: ``--tasks`` trivial tasks (``abs``) through the pool and through
@@ -45,8 +45,6 @@ SAMPLE = Path(__file__).resolve().parents[1] / "videos" / "pa1_sample.mov"
 OPTIONS = {"init": None, "undistort": "points", "image_every": 10, "image_scale": 0.5, "film_start_s": 1 * 3600 + 39 * 60 + 31.355,
            "fps": None, "forward_backward": True, "scale_calibration": False}  # fmt: skip
 SYNC = ["BET=film+11:20:54.890"]
-#: Dask's nanny default environment for workers without its MALLOC_TRIM_THRESHOLD_=65536 (docs/campaign.md)
-RECOMMENDED_ENVIRON = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 def _track(films: list[Path], out: Path, jobs: int = 1, scheduler: str | None = None) -> float:
@@ -99,15 +97,15 @@ def main() -> None:
     serial = _track(films, work / "serial")
     result["tracking"]["this process, serial"] = {"seconds": serial}
     result["tracking"]["process pool, 2"] = {"seconds": _track(films, work / "pool2", jobs=2)}
-    import dask
+    from distributed import Worker
 
-    for workers, environ in ((1, None), (2, None), (1, RECOMMENDED_ENVIRON), (2, RECOMMENDED_ENVIRON)):
-        name = f"dask, {workers} worker{'s' if workers > 1 else ''}" + (", workers without MALLOC_TRIM_THRESHOLD_" if environ else "")
-        config = {"distributed.nanny.pre-spawn-environ": environ} if environ else {}
-        with dask.config.set(config), LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-            sub = f"dask{workers}" + ("r" if environ else "")
+    for workers, nanny in ((1, True), (2, True), (1, False), (2, False)):
+        name = f"dask, {workers} worker{'s' if workers > 1 else ''}" + ("" if nanny else ", no nanny")
+        extra = {} if nanny else {"worker_class": Worker}
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, **extra) as cluster:
+            sub = f"dask{workers}" + ("" if nanny else "n")
             result["tracking"][name] = {"seconds": _track(films, work / sub, scheduler=cluster.scheduler_address), "folder": sub}
-            if workers == 2 and not environ:
+            if workers == 2 and nanny:
                 result["task_overhead_ms"]["dask, 2 workers"] = _overhead(a.tasks, scheduler=cluster.scheduler_address)
     result["task_overhead_ms"]["process pool, 2"] = _overhead(a.tasks, jobs=2)
     for row in result["tracking"].values():
