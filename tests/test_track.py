@@ -321,12 +321,12 @@ def test_batch_one_bad_film_fails_alone(tmp_path, pa1_film):
 
 
 def test_a_single_film_shows_its_progress_while_it_is_tracked(tmp_path, pa1_film, monkeypatch):
-    from drogue.cli import track as cli_module
+    from drogue.campaign.progress import CampaignBar
 
     path, truth = pa1_film
     shown = []
-    original = cli_module._BarUpdates.put
-    monkeypatch.setattr(cli_module._BarUpdates, "put", lambda self, report: (shown.append(report), original(self, report)))
+    original = CampaignBar.report
+    monkeypatch.setattr(CampaignBar, "report", lambda self, report: (shown.append(report), original(self, report)))
     result = CliRunner().invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--image-every", "0",
                                       "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
     assert result.exit_code == 0, result.output
