@@ -12,12 +12,19 @@ from drogue.cli.common import cli, console, print_json
 
 @cli.command("info")
 @click.argument("run", type=click.Path(path_type=Path))
+@click.option("--check", is_flag=True, help="Validate the whole file (every CRC, the summary against the content) and say if it is sound.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def info(run: Path, as_json: bool) -> None:
-    """Summarize a RUN.mcap file: status, topics, message counts and BET range."""
+def info(run: Path, check: bool, as_json: bool) -> None:
+    """Summarize a RUN.mcap file: status, topics, message counts and BET range (a folder: its run files and leftovers)."""
     from drogue.runfile import read_run
     from drogue.timebase import format_clock
 
+    if run.is_dir():
+        _folder_info(run, as_json)
+        return
+    if check:
+        _check(run, as_json)
+        return
     r = read_run(run)
     topics = [
         {"topic": t.topic, "schema": t.schema_name, "messages": t.message_count,
@@ -76,3 +83,77 @@ def export(run: Path, csv_dir: Path, as_json: bool) -> None:
             console.print(f"wrote {path}")
 
 
+
+
+def _check(run: Path, as_json: bool) -> None:
+    """``drogue info --check``: the record-by-record scan's verdict; exit 1 if the file is not sound."""
+    from drogue.runfile.integrity import scan_run
+
+    scan = scan_run(run)
+    counts = {scan.topic(k): n for k, n in sorted(scan.message_counts.items())}
+    result = {"file": str(run), "sound": scan.sound, "finished": scan.finished, "verdict": scan.verdict(), "chunks": scan.chunks,
+              "chunks_damaged": scan.chunks_damaged, "messages": counts, "metadata": [m.name for m in scan.metadata],
+              "attachments": [a.name for a in scan.attachments],
+              "damage": [{"offset": d.offset, "record": d.record, "detail": d.detail, "topics": list(d.topics),
+                          "lost_messages": d.lost_messages} for d in scan.damage]}  # fmt: skip
+    if as_json:
+        print_json(result)
+    else:
+        console.print(f"[bold]{run}[/bold]: {scan.verdict() if scan.sound else 'NOT SOUND: ' + scan.verdict()}")
+        for d in scan.damage[1:]:
+            console.print(f"  {d.describe()}")
+        if not scan.sound:
+            console.print(f"  sound parts: {sum(counts.values())} messages, {len(result['metadata'])} metadata records, "
+                          f"{len(result['attachments'])} attachments: `drogue recover {run}` writes them into a run file")  # fmt: skip
+    if not scan.sound:
+        raise SystemExit(1)
+
+
+def _folder_info(folder: Path, as_json: bool) -> None:
+    """``drogue info DIR``: each run file's status in a line, and the leftovers of interrupted runs."""
+    from drogue.errors import DrogueError
+    from drogue.runfile import read_run
+    from drogue.runfile.integrity import leftover_partials
+
+    rows = []
+    for path in sorted(folder.glob("*.mcap")):
+        try:
+            r = read_run(path)
+            reason = r.metadata.get("run_status", {}).get("reason", "")
+            rows.append({"file": str(path), "status": r.status, "reason": reason, "topics": len(r.topics)})
+        except DrogueError as exc:
+            rows.append({"file": str(path), "status": "unreadable", "reason": str(exc), "topics": 0})
+    leftovers = [{"file": str(p), "status": "leftover", "reason": f"left by an interrupted run: `drogue recover {p}`", "topics": 0}
+                 for p in leftover_partials(folder)]  # fmt: skip
+    if as_json:
+        print_json(rows + leftovers)
+        return
+    table = Table("file", "status", "topics", "note")
+    for row in rows + leftovers:
+        table.add_row(Path(row["file"]).name, row["status"], str(row["topics"] or "-"), row["reason"])
+    console.print(table)
+    for row in leftovers:
+        console.print(f"{row['file']}: a leftover of an interrupted run (killed, or its machine lost): "
+                      f"`drogue recover {row['file']}` writes what it holds into a run file")  # fmt: skip
+
+
+@cli.command("recover")
+@click.argument("damaged", type=click.Path(path_type=Path))
+@click.option("-o", "--out", "out", type=click.Path(path_type=Path), default=None,
+              help="The recovered run file [default: <name>.recovered.mcap beside it].")  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="Print what was kept and lost as JSON.")
+def recover(damaged: Path, out: Path | None, as_json: bool) -> None:
+    """Write every sound message, schema, metadata record and attachment of a DAMAGED or cut-off run file
+    (or a .partial left by a killed run) into a new run file, marked partial with what was kept and lost."""
+    from drogue.runfile.integrity import recover_run
+
+    result = recover_run(damaged, out)
+    if as_json:
+        print_json(result.as_dict())
+        return
+    console.print(f"wrote {result.out}: {result.reason}")
+    for line in result.damage:
+        console.print(f"  {line}")
+    topics = ", ".join(f"{t} {n}" for t, n in result.topics_kept.items())
+    console.print(f"  kept: {topics or 'no messages'}; metadata {', '.join(result.metadata_kept) or 'none'}; "
+                  f"attachments {', '.join(result.attachments_kept) or 'none'}")  # fmt: skip

@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 import shlex
+import struct
 import subprocess
 import sys
 from collections.abc import Iterable, Mapping
@@ -37,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
@@ -252,6 +254,12 @@ def decode_compressed_image(message: Mapping[str, Any]) -> np.ndarray:
 # --- writing --------------------------------------------------------------------------------
 
 
+MAGIC = b"\x89MCAP0\r\n"
+CHUNK_BYTES = 64 * 1024
+"""MCAP chunk size: small enough that damage costs little and a killed run leaves all but its
+last few frames in whole chunks; large enough to compress well."""
+
+
 def partial_path(target: Path) -> Path:
     """Where a run file is written before it is renamed into place: ``.<name>.<host>-<pid>.partial``
     beside it (the host too, for workers of a cluster writing to one shared folder)."""
@@ -289,7 +297,7 @@ class RunWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = partial_path(self.path)
         self._stream = open(self._tmp, "wb")
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._stream, compression=CompressionType.ZSTD, chunk_size=CHUNK_BYTES, enable_data_crcs=True)
         self._writer.start(profile="", library="drogue")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -457,19 +465,29 @@ class Run:
         if topic not in self.topics:
             raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
         out = []
-        with open(self.path, "rb") as f:
-            for _, _, message in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
-                out.append(json.loads(message.data))
+        try:
+            with open(self.path, "rb") as f:
+                for _, _, message in make_reader(f, validate_crcs=True).iter_messages(topics=[topic], log_time_order=True):
+                    out.append(json.loads(message.data))
+        except _DAMAGE as exc:
+            from drogue.runfile.integrity import damage_error
+
+            raise damage_error(self.path, exc) from None
         return out
 
     def message_at(self, topic: str, index: int) -> dict[str, Any]:
         """The ``index``-th decoded message of a topic (log-time order), without decoding the others."""
         if topic not in self.topics:
             raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
-        with open(self.path, "rb") as f:
-            for i, (_, _, message) in enumerate(make_reader(f).iter_messages(topics=[topic], log_time_order=True)):
-                if i == index:
-                    return json.loads(message.data)
+        try:
+            with open(self.path, "rb") as f:
+                for i, (_, _, message) in enumerate(make_reader(f, validate_crcs=True).iter_messages(topics=[topic], log_time_order=True)):
+                    if i == index:
+                        return json.loads(message.data)
+        except _DAMAGE as exc:
+            from drogue.runfile.integrity import damage_error
+
+            raise damage_error(self.path, exc) from None
         raise DrogueError(f"{self.path}: {topic} has {self.topics[topic].message_count} messages, no message {index}")
 
     def frame(self, topic: str) -> pd.DataFrame:
@@ -538,32 +556,52 @@ def rewrite_run(path: str | os.PathLike, add, drop_topics: tuple[str, ...] = (),
     return writer.close(partial_reason=reason)
 
 
+#: What the mcap and zstandard libraries raise on bytes that are not what they should be
+_DAMAGE = (McapError, ValueError, EOFError, OSError, KeyError, IndexError, struct.error, UnicodeDecodeError, MemoryError,
+           OverflowError, AssertionError, TypeError, AttributeError, zstandard.ZstdError)  # fmt: skip
+
+
 def read_run(path: str | os.PathLike) -> Run:
     """Open a run file and read its summary, metadata and attachments.
+
+    The file's CRCs are checked (the data section's, the summary's, every chunk's as its
+    messages are read), so a damaged file is found here, not later.
 
     Raises
     ------
     DrogueError
-        If the file is missing, is not MCAP, or is truncated.
+        The file is missing, is not MCAP, is cut off or damaged: one line naming what is
+        damaged (the record, its offset, the topics in it) and pointing at ``drogue recover``.
     """
+    from drogue.runfile.integrity import damage_error
+
     path = Path(path)
     if not path.is_file():
         raise DrogueError(f"{path}: run file not found")
+    if path.name.startswith(".") and path.name.endswith(".partial"):
+        raise DrogueError(f"{path}: a leftover of an interrupted run (killed, or its machine lost), not a run file: "
+                          f"`drogue recover {path}` writes what it holds into one")  # fmt: skip
     try:
+        _check_crcs(path)
         with open(path, "rb") as f:
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)
             summary = reader.get_summary()
             if summary is None:
                 raise DrogueError(f"{path}: MCAP file has no summary section (truncated, or not written by a finished run)")
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             attachments = {a.name: bytes(a.data) for a in reader.iter_attachments()}
-    except (McapError, ValueError, EOFError, OSError) as exc:
-        raise DrogueError(f"{path}: not a readable MCAP run file ({exc})") from None
+        bounds = _channel_time_bounds(path)
+    except DrogueError as exc:
+        raise damage_error(path, exc) from None
+    except _DAMAGE as exc:
+        raise damage_error(path, exc) from None
     time_base = metadata.get("time_base", {})
-    test_date = dt.date.fromisoformat(time_base["test_date"]) if "test_date" in time_base else PA1_TEST_DATE
+    try:
+        test_date = dt.date.fromisoformat(time_base["test_date"]) if "test_date" in time_base else PA1_TEST_DATE
+    except ValueError:
+        raise DrogueError(f"{path}: metadata 'time_base' field 'test_date': {time_base['test_date']!r} is not a date") from None
     counts = summary.statistics.channel_message_counts if summary.statistics else {}
     topics: dict[str, TopicInfo] = {}
-    bounds = _channel_time_bounds(path)
     for channel_id, channel in sorted(summary.channels.items()):
         schema = summary.schemas.get(channel.schema_id)
         lo, hi = bounds.get(channel_id, (None, None))
@@ -577,11 +615,50 @@ def read_run(path: str | os.PathLike) -> Run:
     return Run(path=path, topics=topics, metadata=metadata, attachments=attachments, test_date=test_date)
 
 
+def _check_crcs(path: Path) -> None:
+    """The data section's and the summary's CRCs against their bytes (files that carry them);
+    raises ValueError on a mismatch, a missing footer or magic."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        if size < 8 + 8 + 29 or f.read(8) != MAGIC:
+            raise ValueError("no MCAP magic at the start")
+        f.seek(size - 8 - 29)
+        footer = f.read(29 + 8)
+        if footer[-8:] != MAGIC or footer[0] != 0x02:
+            raise ValueError("no footer at the end")
+        summary_start, _, summary_crc = struct.unpack_from("<QQI", footer, 9)
+        if summary_start == 0 or summary_start > size - 37:
+            return
+        f.seek(summary_start - 13)
+        data_end = f.read(13)
+        if data_end[0] != 0x0F:
+            raise ValueError("no data end record before the summary")
+        (data_crc,) = struct.unpack_from("<I", data_end, 9)
+        if data_crc and _crc32(f, 0, summary_start - 13) != data_crc:
+            raise ValueError("the data section's CRC does not match")
+        if summary_crc and _crc32(f, summary_start, size - 8 - 4 - summary_start) != summary_crc:
+            raise ValueError("the summary's CRC does not match")
+
+
+def _crc32(f, start: int, length: int, block: int = 1 << 22) -> int:
+    import zlib
+
+    f.seek(start)
+    crc = 0
+    while length > 0:
+        data = f.read(min(block, length))
+        if not data:
+            raise EOFError("the file is shorter than its footer says")
+        crc = zlib.crc32(data, crc)
+        length -= len(data)
+    return crc
+
+
 def _channel_time_bounds(path: Path) -> dict[int, tuple[int, int]]:
     """Earliest and latest log time per channel (one pass over the messages)."""
     bounds: dict[int, tuple[int, int]] = {}
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages():
+        for _, channel, message in make_reader(f, validate_crcs=True).iter_messages():
             lo, hi = bounds.get(channel.id, (message.log_time, message.log_time))
             bounds[channel.id] = (min(lo, message.log_time), max(hi, message.log_time))
     return bounds
