@@ -77,7 +77,7 @@ def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, ca
     assert run.status == "complete"
     counts = {t: i.message_count for t, i in run.topics.items()}
     assert counts == {"/camera/calibration": 1, "/camera/image": 8, "/camera/annotations": 8, "/drogue/angles": 80,
-                      "/track/chute1": 80, "/track/chute2": 80}  # fmt: skip
+                      "/track/chute1": 80, "/track/chute2": 80, "/track/forward_backward": 80}  # fmt: skip
     angles = run.frame("/drogue/angles")
     assert {"pitch_deg", "yaw_deg", "chute1_pitch_deg", "chute2_sigma_yaw_deg", "chute1_status"} <= set(angles.columns)
     chute1 = run.frame("/track/chute1")
@@ -93,6 +93,12 @@ def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, ca
     assert abs(circle["x"] - (chute1.u_px.iloc[0] + 0.5) / 2) < 1e-6 and abs(circle["y"] - (chute1.v_px.iloc[0] + 0.5) / 2) < 1e-6
     tracking = json.loads(run.metadata["tracking"]["chutes"])
     assert tracking["chute1"]["tracked"] == 80 and tracking["chute1"]["lost"] == 0
+    # the tracks are written as they come, the forward-backward drift once the backward passes end
+    from drogue.runfile import vent_track
+
+    assert chute1.fb_error_px.isna().all()
+    drift = vent_track(run, "chute1").fb_error_px
+    assert np.isfinite(drift).sum() >= 10 and np.nanmax(drift) == pytest.approx(tracking["chute1"]["fb_max_px"], abs=1e-12)
     assert json.loads(run.metadata["sync"]["checks"]) == []
     assert {"calibration.yaml", "vehicle.yaml"} <= set(run.attachments)
 

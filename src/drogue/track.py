@@ -317,6 +317,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
     partial = ""
     with RunWriter(out_path, record) as run:
         run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
+        results = ResultStream(run, names, camera, vehicle, sync, options, fps)
         if options.image_every > 0:
             run.add_topic("/camera/image", "foxglove.CompressedImage")
             run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
@@ -352,6 +353,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                     if starts is None:  # not both in view yet: both lost, nothing extrapolated
                         rows.append([(np.nan, np.nan, np.nan, np.nan, np.nan, int(Status.LOST))] * C)
                         store.add(image, [None] * C)
+                        results.block(rows, reader.report)
                         if progress is not None:
                             progress(f + 1, info.frame_count)
                         continue
@@ -391,6 +393,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                     run.write("/camera/image", bet, compressed_image_message(_preview(frame.image, options.image_scale), bet, quality=80))
                     shown = [(n, *_to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
                     run.write("/camera/annotations", bet, _annotation(shown, bet, options.image_scale))
+                results.block(rows, reader.report)
                 if progress is not None:
                     progress(f + 1, info.frame_count)
         except KeyboardInterrupt:
@@ -410,8 +413,9 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
             track.fb_error_px = backward.collect(track.fb_error_px, finish=not partial)  # the tracker's own pixels
         if options.undistort == "frames":
             track.u_px, track.v_px = _to_film_pixels(camera, options, track.u_px, track.v_px)
-        angles = track_angles(track, camera, vehicle, sync)
-        _write_results(run, track, angles, sync, options, camera, vehicle)
+        results.block(rows, reader.report, flush=True)
+        angles = results.angles()
+        results.finish(track, angles)
         if partial:
             run.close(partial_reason=partial)
     if partial == "interrupted by the user":
@@ -481,14 +485,14 @@ def _refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, 
     return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1], uncertainty.fitted_px(fit.residual_px, shift)
 
 
-def _assemble(names, rows, fps, options, report, rekeys, partial) -> FilmTrack:
+def _assemble(names, rows, fps, options, report, rekeys, partial, first_frame: int = 0) -> FilmTrack:
     data = np.array(rows, dtype=np.float64)  # (F, C, 6)
-    F = data.shape[0]
+    frame = first_frame + np.arange(data.shape[0])
     return FilmTrack(
-        chute_names=names, frame=np.arange(F), film_time_s=options.film_start_s + np.arange(F) / fps,
+        chute_names=names, frame=frame, film_time_s=options.film_start_s + frame / fps,
         u_px=data[:, :, 0].T.copy(), v_px=data[:, :, 1].T.copy(), sigma_px=data[:, :, 2].T.copy(),
         score=data[:, :, 3].T.copy(), psr=data[:, :, 4].T.copy(), status=data[:, :, 5].T.astype(np.int64),
-        fb_error_px=np.full((len(names), F), np.nan), rekeys=rekeys, decode=report, partial_reason=partial,
+        fb_error_px=np.full((len(names), frame.size), np.nan), rekeys=rekeys, decode=report, partial_reason=partial,
     )  # fmt: skip
 
 
@@ -515,43 +519,95 @@ def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
     return out
 
 
-def _write_results(run, track: FilmTrack, angles: TrackedAngles, sync: Sync, options: TrackOptions, camera: Camera, vehicle: Vehicle) -> None:
-    from drogue.runfile import ANGLES_SCHEMA, angles_schema
+STREAM_FRAMES = 10
+"""Frames per block of tracks and angles written as the film is tracked (with the 64 KB
+chunks of the run file, a killed run is recoverable to within its last few dozen frames)."""
 
-    names = track.chute_names
-    C = len(names)
-    track_schema = {"title": "drogue.VentTrack", "type": "object", "properties": {
-        k: {"type": "number"} for k in ("bet_s", "frame", "film_time_s", "u_px", "v_px", "u_ideal_px", "v_ideal_px",
-                                         "sigma_px", "score", "psr", "status", "fb_error_px")}}  # fmt: skip
-    schema = angles_schema(C)
-    for n in range(1, C + 1):
-        for key in ("sigma_pitch_deg", "sigma_yaw_deg", "status"):
-            schema["properties"][f"chute{n}_{key}"] = {"type": "number"}
-    schema["properties"]["sigma_pitch_deg"] = {"type": "number"}
-    schema["properties"]["sigma_yaw_deg"] = {"type": "number"}
-    run.add_topic("/drogue/angles", ANGLES_SCHEMA, schema)
-    for name in names:
-        run.add_topic(f"/track/{name}", "drogue.VentTrack", track_schema)
-    import pandas as pd
 
-    table = {"bet_s": angles.bet_s, "pitch_deg": angles.effective_pitch_deg, "yaw_deg": angles.effective_yaw_deg,
-             "sigma_pitch_deg": angles.sigma_effective_pitch_deg, "sigma_yaw_deg": angles.sigma_effective_yaw_deg}  # fmt: skip
-    for c, name in enumerate(names):
-        table |= {f"{name}_pitch_deg": angles.pitch_deg[c], f"{name}_yaw_deg": angles.yaw_deg[c],
-                  f"{name}_sigma_pitch_deg": angles.sigma_pitch_deg[c], f"{name}_sigma_yaw_deg": angles.sigma_yaw_deg[c],
-                  f"{name}_status": track.status[c].astype(np.int64)}  # fmt: skip
-        run.write_frame(f"/track/{name}", pd.DataFrame({
-            "bet_s": angles.bet_s, "frame": track.frame.astype(np.int64), "film_time_s": track.film_time_s,
-            "u_px": track.u_px[c], "v_px": track.v_px[c], "u_ideal_px": angles.u_ideal_px[c], "v_ideal_px": angles.v_ideal_px[c],
-            "sigma_px": track.sigma_px[c], "score": track.score[c], "psr": track.psr[c],
-            "status": track.status[c].astype(np.int64), "fb_error_px": track.fb_error_px[c]}))  # fmt: skip
-    run.write_frame("/drogue/angles", pd.DataFrame(table))
-    summary = track_summary(track, angles, sync)
-    run.add_metadata("sync", {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": summary["sync"]["checks"],
-                              "warnings": sync.warnings()})  # fmt: skip
-    run.add_metadata("decode", {"frames": summary["frames"], "container_frame_count": track.decode.frames_read,
-                                "error": track.decode.decode_error, "duplicated_frames": summary["duplicated_frames"],
-                                "dropped_before_frames": summary["dropped_before_frames"],
-                                "timestamp_faults": summary["timestamp_faults"]})  # fmt: skip
-    run.add_metadata("tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init},
-                                  "chutes": summary["chutes"]})  # fmt: skip
+class ResultStream:
+    """The run file's tracks and angles, written block by block as the frames are tracked.
+
+    Every sample's angles depend on that sample alone, so the blocks' angles are the whole
+    film's to within 1e-7 deg (OpenCV's iterative point undistortion rounds by the batch it
+    is handed); :meth:`angles` gives them back joined, as written. The forward-backward drift, known only when the backward
+    passes end, goes to its own topic ``/track/forward_backward`` at the end (the
+    ``fb_error_px`` field of ``/track/<chute>`` stays null).
+    """
+
+    def __init__(self, run, names: tuple[str, ...], camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, fps: float):
+        from drogue.runfile import ANGLES_SCHEMA, angles_schema
+
+        self.run, self.names, self.camera, self.vehicle, self.sync, self.options, self.fps = run, names, camera, vehicle, sync, options, fps
+        self.written = 0
+        self.blocks: list[TrackedAngles] = []
+        track_schema = {"title": "drogue.VentTrack", "type": "object", "properties": {
+            k: {"type": "number"} for k in ("bet_s", "frame", "film_time_s", "u_px", "v_px", "u_ideal_px", "v_ideal_px",
+                                             "sigma_px", "score", "psr", "status", "fb_error_px")}}  # fmt: skip
+        schema = angles_schema(len(names))
+        for n in range(1, len(names) + 1):
+            for key in ("sigma_pitch_deg", "sigma_yaw_deg", "status"):
+                schema["properties"][f"chute{n}_{key}"] = {"type": "number"}
+        schema["properties"]["sigma_pitch_deg"] = {"type": "number"}
+        schema["properties"]["sigma_yaw_deg"] = {"type": "number"}
+        run.add_topic("/drogue/angles", ANGLES_SCHEMA, schema)
+        for name in names:
+            run.add_topic(f"/track/{name}", "drogue.VentTrack", track_schema)
+
+    def block(self, rows: list, report: DecodeReport, flush: bool = False) -> None:
+        """Write the rows not yet written, if a block's worth (or all of them with ``flush``)."""
+        if len(rows) - self.written < (1 if flush else STREAM_FRAMES):
+            return
+        start = self.written
+        track = _assemble(self.names, rows[start:], self.fps, self.options, report, [0] * len(self.names), "", first_frame=start)
+        if self.options.undistort == "frames":
+            track.u_px, track.v_px = _to_film_pixels(self.camera, self.options, track.u_px, track.v_px)
+        angles = track_angles(track, self.camera, self.vehicle, self.sync)
+        self._write(track, angles)
+        self.blocks.append(angles)
+        self.written = len(rows)
+        self.run.flush()
+
+    def _write(self, track: FilmTrack, angles: TrackedAngles) -> None:
+        import pandas as pd
+
+        table = {"bet_s": angles.bet_s, "pitch_deg": angles.effective_pitch_deg, "yaw_deg": angles.effective_yaw_deg,
+                 "sigma_pitch_deg": angles.sigma_effective_pitch_deg, "sigma_yaw_deg": angles.sigma_effective_yaw_deg}  # fmt: skip
+        for c, name in enumerate(self.names):
+            table |= {f"{name}_pitch_deg": angles.pitch_deg[c], f"{name}_yaw_deg": angles.yaw_deg[c],
+                      f"{name}_sigma_pitch_deg": angles.sigma_pitch_deg[c], f"{name}_sigma_yaw_deg": angles.sigma_yaw_deg[c],
+                      f"{name}_status": track.status[c].astype(np.int64)}  # fmt: skip
+            self.run.write_frame(f"/track/{name}", pd.DataFrame({
+                "bet_s": angles.bet_s, "frame": track.frame.astype(np.int64), "film_time_s": track.film_time_s,
+                "u_px": track.u_px[c], "v_px": track.v_px[c], "u_ideal_px": angles.u_ideal_px[c], "v_ideal_px": angles.v_ideal_px[c],
+                "sigma_px": track.sigma_px[c], "score": track.score[c], "psr": track.psr[c],
+                "status": track.status[c].astype(np.int64), "fb_error_px": np.full(track.frame.size, np.nan)}))  # fmt: skip
+        self.run.write_frame("/drogue/angles", pd.DataFrame(table))
+
+    def angles(self) -> TrackedAngles:
+        """The angles of every block written, joined: what the run file holds."""
+        from dataclasses import fields
+
+        joined = {}
+        for f in fields(TrackedAngles):
+            values = [getattr(b, f.name) for b in self.blocks]
+            joined[f.name] = np.concatenate(values, axis=-1) if isinstance(values[0], np.ndarray) else values[0]
+        return TrackedAngles(**joined)
+
+    def finish(self, track: FilmTrack, angles: TrackedAngles) -> None:
+        """The forward-backward drift and the film's records, once it is all tracked."""
+        import pandas as pd
+
+        names, sync, options = self.names, self.sync, self.options
+        self.run.add_topic("/track/forward_backward", "drogue.ForwardBackward", {"title": "drogue.ForwardBackward", "type": "object",
+                           "properties": {k: {"type": "number"} for k in ("bet_s", "frame", *[f"{n}_fb_error_px" for n in names])}})  # fmt: skip
+        drift = {f"{n}_fb_error_px": track.fb_error_px[c] for c, n in enumerate(names)}
+        self.run.write_frame("/track/forward_backward", pd.DataFrame({"bet_s": angles.bet_s, "frame": track.frame.astype(np.int64)} | drift))
+        summary = track_summary(track, angles, sync)
+        self.run.add_metadata("sync", {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": summary["sync"]["checks"],
+                                       "warnings": sync.warnings()})  # fmt: skip
+        self.run.add_metadata("decode", {"frames": summary["frames"], "container_frame_count": track.decode.frames_read,
+                                         "error": track.decode.decode_error, "duplicated_frames": summary["duplicated_frames"],
+                                         "dropped_before_frames": summary["dropped_before_frames"],
+                                         "timestamp_faults": summary["timestamp_faults"]})  # fmt: skip
+        self.run.add_metadata("tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init},
+                                           "chutes": summary["chutes"]})  # fmt: skip

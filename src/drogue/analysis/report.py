@@ -35,7 +35,7 @@ from drogue.analysis.oscillation import fit_oscillation
 from drogue.angles import AngleSeries
 from drogue.camera import Camera
 from drogue.errors import DrogueError
-from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, sha256_file
+from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, sha256_file, vent_track
 from drogue.timebase import format_clock
 
 #: Rows of the appendix table: every 20th frame, as the paper's Appendix A.
@@ -441,7 +441,7 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
                                                "median dashed, the tracked run over it.",
                                                angles_figure([Trace(tracked.series, tracked.label, TRACKED_COLOUR)],
                                                              source.label, source.bands, "Monte Carlo", span_s=span)))  # fmt: skip
-    tracks = {name: run.frame(f"/track/{name}") for name in tracked.series.chute_names if f"/track/{name}" in run.topics}
+    tracks = {name: vent_track(run, name) for name in tracked.series.chute_names if f"/track/{name}" in run.topics}
     camera = _camera_from_run(run)
     if camera is not None and tracks:
         report.figures.append(ReportFigure("tracks_on_frame", "The vents' tracks on the film, over the lens distortion field",

@@ -349,6 +349,11 @@ class RunWriter:
         self._writer.add_message(channel_id=self._channel(topic), log_time=int(log_time_ns), data=data,
                                  publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns))  # fmt: skip
 
+    def flush(self) -> None:
+        """Hand what was written so far to the operating system: the chunks already finished
+        survive the process being killed (the chunk being filled does not)."""
+        self._stream.flush()
+
     def write_frame(self, topic: str, frame: pd.DataFrame, bet_column: str = "bet_s") -> None:
         """Write each row of a table as one message on ``topic``, logged at its BET (NaN becomes null).
 
@@ -513,6 +518,20 @@ class Run:
         table = table.astype({c: float for c in table.columns if table[c].dtype == object and _all_number_or_none(table[c])})
         self._cache[topic] = table
         return table
+
+
+def vent_track(run: Run, chute: str) -> pd.DataFrame:
+    """A chute's ``/track/<chute>`` table with its forward-backward drift filled in from
+    ``/track/forward_backward`` (where ``track`` writes it once the backward passes end; the
+    tracks themselves are written as the film is tracked)."""
+    table = run.frame(f"/track/{chute}")
+    column = f"{chute}_fb_error_px"
+    if "/track/forward_backward" in run.topics:
+        drift = run.frame("/track/forward_backward")
+        if column in drift.columns and "frame" in drift.columns:
+            table = table.copy()
+            table["fb_error_px"] = table["frame"].map(dict(zip(drift["frame"], drift[column].astype(float), strict=True))).astype(float)
+    return table
 
 
 def _all_number_or_none(column: pd.Series) -> bool:
