@@ -15,7 +15,7 @@ from drogue import camera as cam
 from drogue import sync as sync_stage
 from drogue.calibration import default_camera_path, load_camera
 from drogue.camera import Camera, Mounting
-from drogue.runfile import read_angle_series
+from drogue.runfile import read_angle_series, read_run
 
 #: The DESIGN.md mounting: optical axis along +x_B, image x in the pitch plane, image y down = -y_B.
 DESIGN_MOUNTING = Mounting(R_body_from_camera=((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)),
@@ -166,3 +166,38 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     pd.DataFrame({"time_s": clicks.bet_s, "pitch_deg": clicks.pitch_deg + rng.normal(0, 0.3, len(clicks)),
                   "yaw_deg": clicks.yaw_deg + rng.normal(0, 0.3, len(clicks))}).to_csv(manual, index=False)  # fmt: skip
     return {"run": run, "cut": cut, "sim": sim, "mc": mc, "manual": manual}
+
+
+# --- the independent TypeScript MCAP reader -------------------------------------------------
+
+TS_READER = Path(__file__).resolve().parent / "mcap_ts" / "read_summary.mjs"
+
+
+def independent_read(path: Path) -> dict:
+    """The run file as the TypeScript @mcap/core reads it (tests/mcap_ts/read_summary.mjs)."""
+    import json
+    import subprocess
+
+    if not (TS_READER.parent / "node_modules" / "@mcap" / "core").is_dir():
+        pytest.fail("tests/mcap_ts has no node_modules: run `npm ci --prefix tests/mcap_ts` (the README's test command does)")
+    out = subprocess.run(["node", str(TS_READER), str(path)], capture_output=True, text=True, timeout=60, check=True)
+    return json.loads(out.stdout)
+
+
+def assert_independent_reader_agrees(path: Path) -> dict:
+    """The TypeScript reader sees what drogue's reader sees: topics, counts, schema names, metadata and
+    attachment names, no undecodable message, and the same decoded values (log time and every field)
+    at the first, middle and last message of every topic. Returns its reading."""
+    run = read_run(path)
+    theirs = independent_read(path)
+    assert {t: v["count"] for t, v in theirs["topics"].items()} == {t: i.message_count for t, i in run.topics.items()}
+    assert {t: v["schema"] for t, v in theirs["topics"].items()} == {t: i.schema_name for t, i in run.topics.items()}
+    assert theirs["json_errors"] == 0
+    assert sorted(theirs["metadata"]) == sorted(run.metadata) and sorted(theirs["attachments"]) == sorted(run.attachments)
+    assert set(theirs["samples"]) == {t for t, i in run.topics.items() if i.message_count}
+    for topic, picks in theirs["samples"].items():
+        for pick in picks:
+            assert run.message_at(topic, pick["index"]) == pick["value"], (topic, pick["index"])
+        times = [int(p["log_time_ns"]) for p in picks]
+        assert times == sorted(times)
+    return theirs

@@ -5,7 +5,6 @@ from __future__ import annotations
 import datetime as dt
 import json
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +14,6 @@ import pytest
 from drogue import runfile as rf
 from drogue import timebase as tb
 from drogue.errors import DrogueError
-
-TS_READER = Path(__file__).parent / "mcap_ts" / "read_summary.mjs"
 
 
 def _write_sample_run(path: Path, camera, n: int = 50, with_image: bool = True) -> dict:
@@ -137,17 +134,13 @@ def test_export_without_angles_says_so(tmp_path):
 
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
 def test_independent_typescript_reader_sees_the_same_file(tmp_path, pa1_camera):
-    if not (TS_READER.parent / "node_modules" / "@mcap" / "core").is_dir():
-        pytest.fail("tests/mcap_ts has no node_modules: run `npm ci --prefix tests/mcap_ts` (the README's test command does)")
+    from conftest import assert_independent_reader_agrees
+
     path = tmp_path / "run.mcap"
     _write_sample_run(path, pa1_camera)
     ours = rf.read_run(path)
-    out = subprocess.run(["node", str(TS_READER), str(path)], capture_output=True, text=True, timeout=60, check=True)
-    theirs = json.loads(out.stdout)
-    assert {t: v["count"] for t, v in theirs["topics"].items()} == {t: i.message_count for t, i in ours.topics.items()}
-    assert {t: v["schema"] for t, v in theirs["topics"].items()} == {t: i.schema_name for t, i in ours.topics.items()}
-    assert theirs["json_errors"] == 0
-    assert sorted(theirs["metadata"]) == sorted(ours.metadata)
+    theirs = assert_independent_reader_agrees(path)  # decoded values too: a sample of every topic
     assert theirs["attachments"] == ["calibration.yaml"]
+    assert theirs["samples"]["/drogue/angles"][1]["value"]["chute2_yaw_deg"] is None  # NaN is written as null, read as null
     starts = [i.start_bet_s for i in ours.topics.values()]
     assert float(tb.log_time_ns_to_bet(int(theirs["start_ns"]))) == pytest.approx(min(starts), abs=1e-9)

@@ -237,20 +237,14 @@ def test_period_and_damping_of_a_known_decaying_oscillation():
 
 @pytest.mark.skipif(__import__("shutil").which("node") is None, reason="node is not installed")
 def test_a_simulated_run_reads_the_same_in_the_independent_typescript_reader(tmp_path):
-    import json
-    import subprocess
-    from pathlib import Path
-
+    from conftest import assert_independent_reader_agrees
     from drogue.runfile import provenance
     from drogue.simulate import write_sim_run
 
-    reader = Path(__file__).parent / "mcap_ts" / "read_summary.mjs"
-    if not (reader.parent / "node_modules" / "@mcap" / "core").is_dir():
-        pytest.fail("tests/mcap_ts has no node_modules: run `npm ci --prefix tests/mcap_ts` (the README's test command does)")
     sc = load_scenario("pa1")
     path = tmp_path / "sim.mcap"
     write_sim_run(path, simulate(sc, "two_body"), sc, provenance())
-    theirs = json.loads(subprocess.run(["node", str(reader), str(path)], capture_output=True, text=True, timeout=60, check=True).stdout)
+    theirs = assert_independent_reader_agrees(path)  # counts, schemas, metadata and decoded values alike
     ours = read_run(path)
     counts = {t: i.message_count for t, i in ours.topics.items()}
     assert {t: v["count"] for t, v in theirs["topics"].items()} == counts == {"/drogue/angles": 801, "/sim/state": 801}

@@ -121,13 +121,26 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
         return {"film": film, "out": out_name if kept else "", "error": "interrupted by the user (partial run file kept)"}
 
 
-def remove_superseded_partials(outputs: list[Path]) -> list[Path]:
-    """Delete the partial files that interrupted attempts (a killed process, a lost worker) left
-    beside run files that were then written whole; the paths deleted."""
+def remove_superseded_partials(outputs: list[Path], since: float = 0.0) -> list[Path]:
+    """Delete the partial files that attempts of this campaign (begun at ``since``, a
+    ``time.time()``) left beside run files that were then written whole: a lost worker's or a
+    killed process's. Older leftovers are kept for ``drogue recover``. The paths deleted."""
     removed = []
     for out in outputs:
         for leftover in out.parent.glob(f".{out.name}.*.partial"):
-            if leftover.stat().st_mtime <= out.stat().st_mtime:
+            if since <= leftover.stat().st_mtime <= out.stat().st_mtime:
                 leftover.unlink(missing_ok=True)
                 removed.append(leftover)
     return removed
+
+
+def leftovers_of(films: list[str], out_dir: str) -> list[Path]:
+    """Partial files earlier interrupted runs of these films left in ``out_dir`` (local folders only)."""
+    if is_url(out_dir):
+        return []
+    folder = Path(local_path(out_dir))
+    found = []
+    for film in films:
+        stem = Path(film.rstrip("/").rsplit("/", 1)[-1]).stem
+        found += sorted(folder.glob(f".{stem}.mcap.*.partial"))
+    return found

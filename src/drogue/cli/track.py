@@ -86,7 +86,7 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
     from drogue.calibration import default_camera_path
     from drogue.campaign.engine import run_tasks
     from drogue.campaign.progress import CampaignBar
-    from drogue.campaign.tasks import is_url, remove_superseded_partials, track_task
+    from drogue.campaign.tasks import is_url, leftovers_of, remove_superseded_partials, track_task
     from drogue.vehicle import default_vehicle_path
 
     films_given = _expand_films(films)
@@ -105,11 +105,18 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
         keys, out_folder = [_absolute(f) for f in keys], _absolute(out_folder)
         calib, vehicle = _absolute(calib), _absolute(vehicle)
     args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for key in keys]
+    import time
+
+    for leftover in leftovers_of(keys, out_folder):
+        click.echo(f"warning: {leftover}: a leftover of an interrupted run of this film; `drogue recover {leftover}` "
+                   "writes what it holds into a run file (it is left as it is)", err=True)  # fmt: skip
+    started = time.time()
     with CampaignBar(keys, "films", quiet=as_json) as bar:
         outcomes = run_tasks(track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True,
                              on_report=bar.report, on_done=bar.done)  # fmt: skip
     results = [o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes]
-    removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])])
+    removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])],
+                                         since=started)  # fmt: skip
     if removed and not as_json:
         console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: "
                       + ", ".join(p.name for p in removed))  # fmt: skip
