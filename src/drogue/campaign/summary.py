@@ -113,7 +113,8 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
         rows.append(row)
         names = names or chutes
     for path in leftovers:
-        rows.append({"run_file": path.name, "status": "leftover", "problem": "left by an interrupted run: track its film again"})
+        rows.append({"run_file": path.name, "status": "leftover",
+                     "problem": f"left by an interrupted run: `drogue recover {path}` keeps what it holds, or track the film again"})  # fmt: skip
     columns = ["run_file", "film", "status", "frames"]
     for name in names:
         columns += [f"{name}_measured", f"{name}_lost", f"{name}_reacquired", f"{name}_fb_max_px"]
