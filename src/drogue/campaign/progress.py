@@ -22,7 +22,8 @@ class CampaignBar:
     def __init__(self, keys: Sequence[str], noun: str = "films", quiet: bool = False):
         self.progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                                  TextColumn("{task.fields[status]}"), console=Console(stderr=True), disable=quiet)  # fmt: skip
-        self.campaign = self.progress.add_task(f"[bold]campaign: {len(keys)} {noun}", total=len(keys), status="")
+        label = noun if len(keys) != 1 else noun.removesuffix("s")
+        self.campaign = self.progress.add_task(f"[bold]campaign: {len(keys)} {label}", total=len(keys), status="")
         self.rows = {key: self.progress.add_task(Path(key).name, total=None, status="queued") for key in keys}
         self.where: dict[str, str] = {}
         self.finished = {"done": 0, "failed": 0}
@@ -47,7 +48,10 @@ class CampaignBar:
         failed = bool(outcome.error) or bool(isinstance(outcome.value, dict) and outcome.value.get("error"))
         self.finished["failed" if failed else "done"] += 1
         error = outcome.error or (outcome.value.get("error", "") if isinstance(outcome.value, dict) else "")
-        self.progress.update(self.rows[outcome.key], status=f"[red]failed: {error}" if failed else "[green]done"
+        row = self.rows[outcome.key]
+        if next(t for t in self.progress.tasks if t.id == row).total is None:  # a task without reports (a report, a batch): whole at once
+            self.progress.update(row, total=1, completed=1)
+        self.progress.update(row, status=f"[red]failed: {error}" if failed else "[green]done"
                              + ("" if outcome.worker in ("local", "cluster") else f" on {outcome.worker}"))  # fmt: skip
         finished = self.finished["done"] + self.finished["failed"]
         self.progress.update(self.campaign, completed=finished,

@@ -30,7 +30,7 @@ def summary_command(folder: Path, make_reports: bool, jobs: int, scheduler: str 
     failed = []
     if make_reports:
         pending = summary.table[summary.table.status.isin(["complete", "partial"]) & (summary.table.report.fillna("") == "")]
-        with CampaignBar(list(pending.run_file), "reports", quiet=as_json) as bar:
+        with CampaignBar(list(pending.run_file), "reports", quiet=as_json or pending.empty) as bar:
             outcomes = write_reports(summary, scheduler=scheduler, jobs=jobs, on_done=bar.done)
         failed = [o for o in outcomes if o.error]
         summary = summarize_campaign(folder)
