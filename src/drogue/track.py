@@ -519,9 +519,10 @@ def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
     return out
 
 
-STREAM_FRAMES = 10
-"""Frames per block of tracks and angles written as the film is tracked (with the 64 KB
-chunks of the run file, a killed run is recoverable to within its last few dozen frames)."""
+STREAM_FRAMES = 25
+"""Frames per block of tracks and angles written as the film is tracked (1/8 s of PA-1 film;
+with the run file's 64 KB chunks, a killed run is recoverable to within its last ~60 frames,
+at 0.2 ms of CPU a frame: a block's tables cost ~5 ms whatever their length)."""
 
 
 class ResultStream:
