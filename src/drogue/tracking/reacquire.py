@@ -42,9 +42,7 @@ class Reacquisition:
     and one is taken when it has been found on ``confirm_frames`` frames, each within
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
     ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
-    waits for the other lost vents to be confirmed too); frames are counted in searches, and a
-    vent lost for more than ``search_every_after`` frames is searched for on every
-    ``search_every``-th frame. Its position is the vent-edge fit
+    waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
     started there, when the fit lands within 3 px (a sharp one within a third of a vent); else the canopy's centre of symmetry, if
     the canopy shows at least ``unfitted_share`` of its score at the start (a cloud or part of
     a canopy at the frame's edge can pass for a poor canopy, but has no vent hole).
@@ -60,12 +58,6 @@ class Reacquisition:
     confirm_misses: int = 2
     confirmed_misses: int = 8
     growth_px_per_frame: float = 6.0
-    #: once every lost vent has been lost this many frames, it is searched for on every
-    #: ``search_every``-th frame only: a search refines up to a dozen canopy candidates to their
-    #: centres of symmetry (~0.7 s on a full 1080p frame), and a drogue out of view for seconds
-    #: would otherwise cost that on every frame
-    search_every_after: int = 10
-    search_every: int = 4
     #: scatter of the canopy's centre of symmetry about the vent where the vent-edge fit does not land, pixels
     centre_sigma_px: float = 1.0
 
@@ -88,8 +80,6 @@ class Reacquisition:
         trackers, C = self._trackers, len(self._trackers)
         lost = [c for c in range(C) if trackers[c].lost and samples[c].status == Status.LOST]
         if not lost:
-            return samples
-        if min(trackers[c].frames_missed for c in lost) > self.search_every_after and frame % self.search_every:
             return samples
         held = [(s.u_px, s.v_px) for s in samples if s.status in MEASURED]
         h, w = image.shape[:2]
