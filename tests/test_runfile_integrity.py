@@ -239,7 +239,7 @@ def test_a_track_killed_mid_film_is_recovered_to_its_last_chunk(sample_runs, tmp
     run = read_run(recovery["out"])
     angles, whole = run.frame("/drogue/angles"), read_run(sample_runs["run"]).frame("/drogue/angles")
     assert last - 64 <= len(angles) <= last  # all but the chunk being filled and the block being gathered
-    assert len(run.frame("/track/chute1")) == len(angles) == len(run.frame("/track/chute2"))
+    assert all(abs(len(run.frame(f"/track/{c}")) - len(angles)) <= 1 for c in ("chute1", "chute2"))  # written frame by frame
     # the frames recovered are the frames the finished run has, to the bit
     for column in ("bet_s", "pitch_deg", "yaw_deg", "chute1_pitch_deg", "chute2_yaw_deg", "sigma_pitch_deg"):
         np.testing.assert_array_equal(angles[column].to_numpy(float), whole[column].to_numpy(float)[: len(angles)])

@@ -521,7 +521,7 @@ def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
 
 STREAM_FRAMES = 25
 """Frames per block of tracks and angles written as the film is tracked (1/8 s of PA-1 film;
-with the run file's 64 KB chunks, a killed run is recoverable to within its last ~60 frames,
+with the run file's 32 KB chunks, a killed run is recoverable to within its last ~60 frames,
 at 0.2 ms of CPU a frame: a block's tables cost ~5 ms whatever their length)."""
 
 
@@ -573,16 +573,18 @@ class ResultStream:
 
         table = {"bet_s": angles.bet_s, "pitch_deg": angles.effective_pitch_deg, "yaw_deg": angles.effective_yaw_deg,
                  "sigma_pitch_deg": angles.sigma_effective_pitch_deg, "sigma_yaw_deg": angles.sigma_effective_yaw_deg}  # fmt: skip
+        tables = {}
         for c, name in enumerate(self.names):
             table |= {f"{name}_pitch_deg": angles.pitch_deg[c], f"{name}_yaw_deg": angles.yaw_deg[c],
                       f"{name}_sigma_pitch_deg": angles.sigma_pitch_deg[c], f"{name}_sigma_yaw_deg": angles.sigma_yaw_deg[c],
                       f"{name}_status": track.status[c].astype(np.int64)}  # fmt: skip
-            self.run.write_frame(f"/track/{name}", pd.DataFrame({
+            tables[f"/track/{name}"] = pd.DataFrame({
                 "bet_s": angles.bet_s, "frame": track.frame.astype(np.int64), "film_time_s": track.film_time_s,
                 "u_px": track.u_px[c], "v_px": track.v_px[c], "u_ideal_px": angles.u_ideal_px[c], "v_ideal_px": angles.v_ideal_px[c],
                 "sigma_px": track.sigma_px[c], "score": track.score[c], "psr": track.psr[c],
-                "status": track.status[c].astype(np.int64), "fb_error_px": np.full(track.frame.size, np.nan)}))  # fmt: skip
-        self.run.write_frame("/drogue/angles", pd.DataFrame(table))
+                "status": track.status[c].astype(np.int64), "fb_error_px": np.full(track.frame.size, np.nan)})  # fmt: skip
+        tables["/drogue/angles"] = pd.DataFrame(table)
+        self.run.write_frames(tables)  # frame by frame across the topics: a cut leaves them equal, to one frame
 
     def angles(self) -> TrackedAngles:
         """The angles of every block written, joined: what the run file holds."""

@@ -255,7 +255,7 @@ def decode_compressed_image(message: Mapping[str, Any]) -> np.ndarray:
 
 
 MAGIC = b"\x89MCAP0\r\n"
-CHUNK_BYTES = 64 * 1024
+CHUNK_BYTES = 32 * 1024
 """MCAP chunk size: small enough that damage costs little and a killed run leaves all but its
 last few frames in whole chunks; large enough to compress well."""
 
@@ -360,11 +360,21 @@ class RunWriter:
         Numbers are written with 15 decimals (pandas' JSON encoder, 4x faster than
         encoding row by row: a run file holds a few messages per frame).
         """
-        channel = self._channel(topic)
-        log_times = [bet_to_log_time_ns(b, self.test_date) for b in frame[bet_column].to_numpy(dtype=np.float64).tolist()]
-        lines = frame.to_json(orient="records", lines=True, double_precision=15).splitlines() if len(frame) else []
-        for log_time, line in zip(log_times, lines):
-            self._writer.add_message(channel_id=channel, log_time=log_time, data=line.encode(), publish_time=log_time)
+        self.write_frames({topic: frame}, bet_column)
+
+    def write_frames(self, tables: Mapping[str, pd.DataFrame], bet_column: str = "bet_s") -> None:
+        """Write tables of equal length row by row across the topics (row 0 of every topic, then
+        row 1, ...), so that a file cut anywhere holds the same rows of each, to one."""
+        streams = []
+        for topic, frame in tables.items():
+            channel = self._channel(topic)
+            log_times = [bet_to_log_time_ns(b, self.test_date) for b in frame[bet_column].to_numpy(dtype=np.float64).tolist()]
+            lines = frame.to_json(orient="records", lines=True, double_precision=15).splitlines() if len(frame) else []
+            streams.append((channel, log_times, lines))
+        for row in range(max((len(lines) for _, _, lines in streams), default=0)):
+            for channel, log_times, lines in streams:
+                if row < len(lines):
+                    self._writer.add_message(channel_id=channel, log_time=log_times[row], data=lines[row].encode(), publish_time=log_times[row])
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         """Attach a file's bytes (a config, a calibration) under ``name``."""
