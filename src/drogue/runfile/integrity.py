@@ -134,31 +134,19 @@ def _string(stream: ReadDataStream) -> str:
     return str(stream.read(stream.read4()), "utf-8")
 
 
+_READERS = {_CHUNK: Chunk, _METADATA: Metadata, _ATTACHMENT: Attachment, _SCHEMA: Schema, _CHANNEL: Channel,
+            _MESSAGE_INDEX: MessageIndex, _STATISTICS: Statistics, _DATA_END: DataEnd, _FOOTER: Footer}  # fmt: skip
+
+
 def _parse(opcode: int, content: bytes):
-    """A record's content parsed by the mcap library's own readers (raises on nonsense)."""
+    """A record's content parsed by the mcap library's own readers (raises on nonsense); None for
+    the records the scan has no use for."""
     stream = ReadDataStream(io.BytesIO(content))
-    if opcode == _CHUNK:
-        record = Chunk.read(stream)
-    elif opcode == _METADATA:
-        record = Metadata.read(stream)
-    elif opcode == _ATTACHMENT:
-        record = Attachment.read(stream)
-    elif opcode == _SCHEMA:
-        record = Schema.read(stream)
-    elif opcode == _CHANNEL:
-        record = Channel.read(stream)
-    elif opcode == _MESSAGE:
+    if opcode == _MESSAGE:
         return Message.read(stream, len(content))
-    elif opcode == _MESSAGE_INDEX:
-        record = MessageIndex.read(stream)
-    elif opcode == _STATISTICS:
-        record = Statistics.read(stream)
-    elif opcode == _DATA_END:
-        record = DataEnd.read(stream)
-    elif opcode == _FOOTER:
-        record = Footer.read(stream)
-    else:
+    if opcode not in _READERS:
         return None
+    record = _READERS[opcode].read(stream)
     if stream.count != len(content):
         raise ValueError(f"{len(content) - stream.count} bytes left over after the record's fields")
     return record
