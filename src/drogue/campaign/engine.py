@@ -26,6 +26,7 @@ process, whether the task ran here, in a pool process or on a remote worker.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing as mp
 import queue as queue_module
 import threading
@@ -158,7 +159,7 @@ def _here(function, inputs, keys, reports, on_report, on_done) -> list[Outcome]:
 def _in_pool(function, inputs, keys, jobs, reports, on_report, on_done) -> list[Outcome]:
     context = mp.get_context("spawn")  # no fork of a process that holds threads (rich's bar, OpenCV's pool)
     outcomes: dict[int, Outcome] = {}
-    with mp.Manager() if reports else _Nothing() as manager, cf.ProcessPoolExecutor(jobs, mp_context=context) as pool:
+    with mp.Manager() if reports else contextlib.nullcontext() as manager, cf.ProcessPoolExecutor(jobs, mp_context=context) as pool:
         messages = manager.Queue() if reports else None
         extra = (messages,) if reports else ()
         futures = {pool.submit(function, *args, *extra): k for k, args in enumerate(inputs)}
@@ -176,14 +177,6 @@ def _in_pool(function, inputs, keys, jobs, reports, on_report, on_done) -> list[
                     on_done(outcomes[k])
         _drain(messages, on_report)
     return [outcomes[k] for k in range(len(inputs))]
-
-
-class _Nothing:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc) -> None:
-        return None
 
 
 def _drain(messages, on_report) -> None:

@@ -97,11 +97,13 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
     DrogueError
         The folder does not exist or holds no run file.
     """
+    from drogue.runfile.integrity import leftover_partials
+
     folder = Path(folder)
     if not folder.is_dir():
         raise DrogueError(f"{folder}: not a folder")
     runs = sorted(folder.glob("*.mcap"))
-    leftovers = sorted(folder.glob(".*.partial"))
+    leftovers = list(leftover_partials(folder))
     if not runs and not leftovers:
         raise DrogueError(f"{folder}: no run file (*.mcap) in it")
     rows, names, others = [], (), []

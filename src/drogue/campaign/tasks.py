@@ -136,11 +136,9 @@ def remove_superseded_partials(outputs: list[Path], since: float = 0.0) -> list[
 
 def leftovers_of(films: list[str], out_dir: str) -> list[Path]:
     """Partial files earlier interrupted runs of these films left in ``out_dir`` (local folders only)."""
+    from drogue.runfile.integrity import leftover_partials
+
     if is_url(out_dir):
         return []
-    folder = Path(local_path(out_dir))
-    found = []
-    for film in films:
-        stem = Path(film.rstrip("/").rsplit("/", 1)[-1]).stem
-        found += sorted(folder.glob(f".{stem}.mcap.*.partial"))
-    return found
+    names = {f".{Path(film.rstrip('/').rsplit('/', 1)[-1]).stem}.mcap." for film in films}
+    return [p for p in leftover_partials(local_path(out_dir)) if any(p.name.startswith(n) for n in names)]

@@ -83,6 +83,8 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
                   fps: float | None, undistort: str, image_every: int, image_scale: float, no_forward_backward: bool, scale_calibration: bool,
                   jobs: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
     """Track both drogue vents on every frame of FILMS (files or globs) into MCAP run files."""
+    import time
+
     from drogue.calibration import default_camera_path
     from drogue.campaign.engine import run_tasks
     from drogue.campaign.progress import CampaignBar
@@ -105,8 +107,6 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
         keys, out_folder = [_absolute(f) for f in keys], _absolute(out_folder)
         calib, vehicle = _absolute(calib), _absolute(vehicle)
     args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for key in keys]
-    import time
-
     for leftover in leftovers_of(keys, out_folder):
         click.echo(f"warning: {leftover}: a leftover of an interrupted run of this film; `drogue recover {leftover}` "
                    "writes what it holds into a run file (it is left as it is)", err=True)  # fmt: skip

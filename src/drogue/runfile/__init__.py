@@ -1,4 +1,4 @@
-"""The storage stage: every stage writes and reads its run file through this module.
+"""The storage stage: every stage writes and reads its run file through this package.
 
 A run file is MCAP with JSON-encoded channels whose schemas are JSON Schema, so
 Foxglove and any MCAP reader can open it:
@@ -17,11 +17,14 @@ Files are written under a temporary name and renamed into place when finished, s
 a crash never leaves a truncated file under the final name; an exception inside
 the writer still finishes the file, marked ``partial``, so work already done is
 kept.
+
+Modules: this one (writing, reading, series and CSV), :mod:`~drogue.runfile.foxglove`
+(Foxglove's schemas and message builders), :mod:`~drogue.runfile.integrity` (damaged
+and cut-off files: the scan, the check, recovery).
 """
 
 from __future__ import annotations
 
-import base64
 import datetime as dt
 import hashlib
 import json
@@ -30,7 +33,7 @@ import shlex
 import struct
 import subprocess
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -43,109 +46,16 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from drogue.camera import Camera
-
 if TYPE_CHECKING:
     from drogue.angles import AngleSeries
 from drogue.errors import DrogueError
-from drogue.timebase import PA1_TEST_DATE, bet_to_log_time_ns, foxglove_time, log_time_ns_to_bet
+from drogue.runfile.foxglove import FOXGLOVE_SCHEMAS as FOXGLOVE_SCHEMAS
+from drogue.runfile.foxglove import camera_calibration_message as camera_calibration_message
+from drogue.runfile.foxglove import compressed_image_message as compressed_image_message
+from drogue.runfile.foxglove import decode_compressed_image as decode_compressed_image
+from drogue.timebase import PA1_TEST_DATE, bet_to_log_time_ns, log_time_ns_to_bet
 
 ANGLES_SCHEMA = "drogue.DrogueAngles"
-
-# --- JSON schemas ---------------------------------------------------------------------------
-
-_TIME = {
-    "type": "object",
-    "title": "time",
-    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
-}
-_POINT2 = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
-_COLOR = {
-    "type": "object",
-    "properties": {k: {"type": "number", "minimum": 0, "maximum": 1} for k in ("r", "g", "b", "a")},
-}
-
-#: Foxglove's well-known schemas, as JSON Schema (field names as Foxglove defines them).
-FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.CameraCalibration": {
-        "title": "foxglove.CameraCalibration",
-        "description": "Camera calibration parameters",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "width": {"type": "integer"},
-            "height": {"type": "integer"},
-            "distortion_model": {"type": "string"},
-            "D": {"type": "array", "items": {"type": "number"}},
-            "K": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
-            "R": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
-            "P": {"type": "array", "items": {"type": "number"}, "minItems": 12, "maxItems": 12},
-        },
-    },
-    "foxglove.CompressedImage": {
-        "title": "foxglove.CompressedImage",
-        "description": "A compressed image",
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-            "format": {"type": "string"},
-        },
-    },
-    "foxglove.ImageAnnotations": {
-        "title": "foxglove.ImageAnnotations",
-        "description": "Array of annotations for a 2D image",
-        "type": "object",
-        "properties": {
-            "circles": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "properties": {
-                        "timestamp": _TIME,
-                        "position": _POINT2,
-                        "diameter": {"type": "number"},
-                        "thickness": {"type": "number"},
-                        "fill_color": _COLOR,
-                        "outline_color": _COLOR,
-                    },
-                },
-            },
-            "points": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "properties": {
-                        "timestamp": _TIME,
-                        "type": {"type": "integer", "description": "0 unknown, 1 points, 2 line loop, 3 line strip, 4 line list"},
-                        "points": {"type": "array", "items": _POINT2},
-                        "outline_color": _COLOR,
-                        "outline_colors": {"type": "array", "items": _COLOR},
-                        "fill_color": _COLOR,
-                        "thickness": {"type": "number"},
-                    },
-                },
-            },
-            "texts": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "properties": {
-                        "timestamp": _TIME,
-                        "position": _POINT2,
-                        "text": {"type": "string"},
-                        "font_size": {"type": "number"},
-                        "text_color": _COLOR,
-                        "background_color": _COLOR,
-                    },
-                },
-            },
-        },
-    },
-}
-
 
 def angles_schema(chutes: int) -> dict[str, Any]:
     """JSON Schema of a drogue angle series sample (``drogue.DrogueAngles``).
@@ -202,53 +112,6 @@ def provenance(inputs: Iterable[str | os.PathLike] = (), argv: list[str] | None 
         "git_commit": git_commit(),
         "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
-
-
-# --- Foxglove message builders ------------------------------------------------------------
-
-
-def camera_calibration_message(camera: Camera, bet_s: float, frame_id: str = "camera", test_date: dt.date = PA1_TEST_DATE) -> dict[str, Any]:
-    """A ``foxglove.CameraCalibration`` message for the camera (plumb_bob, P = [K | 0])."""
-    K = camera.K
-    return {
-        "timestamp": foxglove_time(bet_s, test_date),
-        "frame_id": frame_id,
-        "width": camera.width_px,
-        "height": camera.height_px,
-        "distortion_model": "plumb_bob",
-        "D": [float(v) for v in camera.D],
-        "K": [float(v) for v in K.ravel()],
-        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        "P": [float(v) for v in np.hstack([K, np.zeros((3, 1))]).ravel()],
-    }
-
-
-def compressed_image_message(
-    image: np.ndarray, bet_s: float, frame_id: str = "camera", quality: int = 85, test_date: dt.date = PA1_TEST_DATE
-) -> dict[str, Any]:
-    """A ``foxglove.CompressedImage`` (JPEG) message of a frame (BGR or grey uint8)."""
-    import cv2
-
-    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise DrogueError(f"cannot JPEG-encode a frame of shape {image.shape} for the run file")
-    return {
-        "timestamp": foxglove_time(bet_s, test_date),
-        "frame_id": frame_id,
-        "data": base64.b64encode(buffer.tobytes()).decode("ascii"),
-        "format": "jpeg",
-    }
-
-
-def decode_compressed_image(message: Mapping[str, Any]) -> np.ndarray:
-    """Decode a ``foxglove.CompressedImage`` message back to a BGR uint8 array."""
-    import cv2
-
-    raw = np.frombuffer(base64.b64decode(message["data"]), dtype=np.uint8)
-    image = cv2.imdecode(raw, cv2.IMREAD_COLOR)
-    if image is None:
-        raise DrogueError(f"image message at {message.get('timestamp')} cannot be decoded")
-    return image
 
 
 # --- writing --------------------------------------------------------------------------------
@@ -475,34 +338,29 @@ class Run:
         """Topics whose schema is ``schema_name``, in file order."""
         return [t.topic for t in self.topics.values() if t.schema_name == schema_name]
 
-    def messages(self, topic: str) -> list[dict[str, Any]]:
-        """The decoded JSON messages of a topic, in log-time order."""
+    def _decoded(self, topic: str) -> Iterator[tuple[int, dict[str, Any]]]:
+        """(log time, decoded JSON) of a topic's messages in log-time order, chunk CRCs checked;
+        damage found on the way is the one-line error of :func:`read_run`."""
         if topic not in self.topics:
             raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
-        out = []
         try:
             with open(self.path, "rb") as f:
                 for _, _, message in make_reader(f, validate_crcs=True).iter_messages(topics=[topic], log_time_order=True):
-                    out.append(json.loads(message.data))
+                    yield message.log_time, json.loads(message.data)
         except _DAMAGE as exc:
             from drogue.runfile.integrity import damage_error
 
             raise damage_error(self.path, exc) from None
-        return out
+
+    def messages(self, topic: str) -> list[dict[str, Any]]:
+        """The decoded JSON messages of a topic, in log-time order."""
+        return [value for _, value in self._decoded(topic)]
 
     def message_at(self, topic: str, index: int) -> dict[str, Any]:
-        """The ``index``-th decoded message of a topic (log-time order), without decoding the others."""
-        if topic not in self.topics:
-            raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
-        try:
-            with open(self.path, "rb") as f:
-                for i, (_, _, message) in enumerate(make_reader(f, validate_crcs=True).iter_messages(topics=[topic], log_time_order=True)):
-                    if i == index:
-                        return json.loads(message.data)
-        except _DAMAGE as exc:
-            from drogue.runfile.integrity import damage_error
-
-            raise damage_error(self.path, exc) from None
+        """The ``index``-th decoded message of a topic (log-time order), without keeping the others."""
+        for i, (_, value) in enumerate(self._decoded(topic)):
+            if i == index:
+                return value
         raise DrogueError(f"{self.path}: {topic} has {self.topics[topic].message_count} messages, no message {index}")
 
     def frame(self, topic: str) -> pd.DataFrame:
@@ -513,13 +371,9 @@ class Run:
         """
         if topic in self._cache:
             return self._cache[topic]
-        if topic not in self.topics:
-            raise DrogueError(f"{self.path}: no topic {topic} (have: {', '.join(self.topics) or 'none'})")
-        rows, times = [], []
-        with open(self.path, "rb") as f:
-            for _, _, message in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
-                rows.append(json.loads(message.data))
-                times.append(message.log_time)
+        decoded = list(self._decoded(topic))
+        times = [t for t, _ in decoded]
+        rows = [value for _, value in decoded]
         table = pd.json_normalize(rows) if rows else pd.DataFrame()
         times_ns = np.asarray(times, dtype=np.int64)
         if "bet_s" not in table.columns:
