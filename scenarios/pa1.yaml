@@ -7,6 +7,7 @@
 format: drogue.scenario/1
 name: pa1
 vehicle_file: pa1_vehicle.yaml          # attach points, trailing distance, canopy size: shared with the tracker
+dispersions_file: pa1_dispersions.yaml  # what `drogue simulate pa1 --monte-carlo N` disperses unless --disperse says otherwise
 capsule:
   mass_kg: 8500.0
   inertia_kg_m2: [15400.0, 11800.0, 11800.0]   # about x_B (roll), y_B, z_B

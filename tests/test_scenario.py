@@ -65,8 +65,12 @@ def test_set_overrides_any_key_and_refuses_unknown_ones(tmp_path):
         load_scenario("pa1", ["engine.thrust=1"])
     with pytest.raises(DrogueError, match=r"--set 'mass': expected key=value"):
         apply_overrides({}, ["mass"])
-    with pytest.raises(DrogueError, match=r"field 'chutes\.0\.cdss': Extra inputs"):
+    with pytest.raises(DrogueError, match=r"^--set chutes\.0\.cdss=3: scenario pa1\.yaml has no key 'chutes\.0\.cdss'$"):
         load_scenario("pa1", ["chutes.0.cdss=3"])
+    with pytest.raises(DrogueError, match=r"^--set nonsense=1: scenario pa1\.yaml has no key 'nonsense'$"):
+        load_scenario("pa1", ["nonsense=1"])
+    with pytest.raises(DrogueError, match=r"^--set capsule\.mass_kg=-5: Input should be greater than 0$"):
+        load_scenario("pa1", ["capsule.mass_kg=-5"])
     with pytest.raises(DrogueError, match=r"nope: scenario file not found \(shipped: pa1\)"):
         load_scenario("nope")
 
@@ -112,3 +116,24 @@ def test_dispersing_a_table_or_a_missing_key_is_refused(tmp_path):
         disperse(sc, [Dispersion("capsule.mass", "normal", 0.1)], 3, 0)
     with pytest.raises(DrogueError, match=r"Monte Carlo run \d+: .*field 'capsule\.mass_kg'"):
         disperse(sc, [Dispersion("capsule.mass_kg", "uniform", -9000, -8600)], 3, 0)
+
+
+def test_the_shipped_dispersions_are_pa1s_default_and_say_where_each_sigma_comes_from():
+    import yaml
+
+    from drogue.scenario import default_dispersions_path
+
+    sc = load_scenario("pa1")
+    path = default_dispersions_path(sc)
+    assert path is not None and path.name == "pa1_dispersions.yaml"
+    dispersions, seed = read_dispersions(path)
+    sources = yaml.safe_load(path.read_text())["sources"]
+    for d in dispersions:  # every key has its source (list elements under their list's key)
+        assert ".".join(p for p in d.key.split(".") if not p.isdigit()) in sources, d.key
+    runs = disperse(sc, dispersions, 200, seed)
+    masses = np.array([r.mass_kg for r in runs])
+    assert abs(masses.std() / sc.mass_kg - 0.02) < 0.004  # the file's 2 % drawn
+    cmq = np.array([r.aero_factors[3] for r in runs])
+    assert 0.5 <= cmq.min() and cmq.max() <= 1.5 and cmq.max() - cmq.min() > 0.9
+    with pytest.raises(DrogueError, match=r"nope: scenario file not found \(shipped: pa1\)$"):
+        load_scenario("nope")  # a dispersion file is not offered as a scenario

@@ -285,6 +285,36 @@ def test_interruption_keeps_a_valid_partial_run_file(tmp_path, pa1_film, camera,
     assert run.topics["/track/chute1"].message_count == 30
 
 
+def test_an_interrupted_retrack_keeps_the_earlier_complete_run_file(tmp_path, pa1_film, camera, vehicle, monkeypatch):
+    """Ctrl-C during a re-track: the complete file stays byte for byte, the new partial is kept beside it and named."""
+    path, truth = pa1_film
+    from conftest import interrupted_at
+    from drogue.errors import RunInterrupted
+    from drogue.tracking import video
+
+    target = tmp_path / "run.mcap"
+    target.write_bytes(b"an earlier complete run file")
+    monkeypatch.setattr(video.FilmReader, "__iter__", interrupted_at(30))
+    with pytest.raises(RunInterrupted, match=r"interrupted by the user at frame 30 \(partial run file kept: .*run\.partial\.mcap\)"):
+        track_film(path, target, camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
+    assert target.read_bytes() == b"an earlier complete run file"
+    kept = read_run(tmp_path / "run.partial.mcap")
+    assert kept.status == "partial" and kept.topics["/track/chute1"].message_count == 30
+    assert not list(tmp_path.glob(".*.partial"))  # nothing hidden left over
+
+
+def test_a_bad_init_touches_no_output(tmp_path, pa1_film, camera, vehicle):
+    """--init outside the frame is refused before the run file is opened: the earlier one stays, no partial appears."""
+    path, truth = pa1_film
+    target = tmp_path / "run.mcap"
+    target.write_bytes(b"earlier")
+    with pytest.raises(DrogueError, match=r"--init 99999,5: outside the 1920x1080 frame \(chute1\)"):
+        track_film(path, target, camera, vehicle, PA1_SYNC, TrackOptions(init=[(99999, 5), (100, 100)]))
+    with pytest.raises(DrogueError, match="--init: 1 vents given, the vehicle has 2 chutes"):
+        track_film(path, target, camera, vehicle, PA1_SYNC, TrackOptions(init=[(100, 100)]))
+    assert target.read_bytes() == b"earlier" and sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+
+
 def test_decode_fault_keeps_what_was_tracked(tmp_path, pa1_film, camera, vehicle, monkeypatch):
     path, truth = pa1_film
     from drogue.tracking import video
@@ -296,7 +326,7 @@ def test_decode_fault_keeps_what_was_tracked(tmp_path, pa1_film, camera, vehicle
         original(self)
 
     monkeypatch.setattr(video.FilmReader, "_decode", failing)
-    with pytest.raises(DrogueError, match="decoding failed at frame 80 of the 105.*marked partial"):
+    with pytest.raises(DrogueError, match="decoding failed at frame 80 of the 105.*partial run file kept: .*trunc.mcap"):
         track_film(path, tmp_path / "trunc.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
     run = read_run(tmp_path / "trunc.mcap")
     assert run.status == "partial" and run.topics["/drogue/angles"].message_count == 80

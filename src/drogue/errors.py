@@ -16,6 +16,23 @@ class DrogueError(Exception):
     """A user-facing error: the message names the file, field or frame at fault."""
 
 
+class PartialRunError(DrogueError):
+    """A run that failed part way: what it had computed is kept in a partial file, ``kept``
+    (beside the earlier output, which it never replaces)."""
+
+    def __init__(self, message: str, kept: os.PathLike | str) -> None:
+        super().__init__(message)
+        self.kept = Path(kept)
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) during a run that kept what it had computed in ``kept``."""
+
+    def __init__(self, message: str, kept: os.PathLike | str) -> None:
+        super().__init__(message)
+        self.kept = Path(kept)
+
+
 class StageOrderError(DrogueError, TypeError):
     """A stage was given the output of the wrong stage; the message says what to call first."""
 

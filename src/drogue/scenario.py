@@ -166,6 +166,7 @@ class _ScenarioFile(_Strict):
     format: Literal["drogue.scenario/1"]
     name: str = ""
     vehicle_file: str = ""
+    dispersions_file: str = ""
     capsule: _Capsule
     aero: _Aero
     chutes: Annotated[list[_Chute], Field(min_length=1)]
@@ -304,7 +305,7 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
     shipped = scenario_dir() / (path.name if path.suffix else f"{path.name}.yaml")
     if shipped.is_file() and len(path.parts) == 1:
         return shipped
-    raise DrogueError(f"{name_or_path}: scenario file not found (shipped: {', '.join(sorted(p.stem for p in scenario_dir().glob('*.yaml')))})")
+    raise DrogueError(f"{name_or_path}: scenario file not found (shipped: {', '.join(sorted(p.stem for p in scenario_dir().glob('*.yaml') if not p.stem.endswith('_dispersions')))})")
 
 
 def read_scenario_dict(path: str | os.PathLike) -> dict:
@@ -337,12 +338,13 @@ def set_key(raw: Any, key: str, value: Any, source: str | os.PathLike = "", what
     """Set ``raw[a][b]...`` for the dotted ``key`` (the key must exist, except optional mapping keys)."""
     parts = key.split(".")
     node = raw
+    at = f"--set {key}" if what == "--set" else f"{source}: {what} {key}"  # a --set pair is the user's, not the file's
     for depth, part in enumerate(parts):
         last = depth == len(parts) - 1
         where = ".".join(parts[: depth + 1])
         if isinstance(node, list):
             if not part.lstrip("-").isdigit() or not -len(node) <= int(part) < len(node):
-                raise DrogueError(f"{source}: {what} {key}: '{where}' is not an index of a {len(node)}-element list")
+                raise DrogueError(f"{at}: '{where}' is not an index of a {len(node)}-element list")
             if last:
                 node[int(part)] = value
             else:
@@ -352,13 +354,13 @@ def set_key(raw: Any, key: str, value: Any, source: str | os.PathLike = "", what
                 node[part] = value
             elif part not in node or not isinstance(node[part], (dict, list)):
                 if part not in node and depth == 0:
-                    raise DrogueError(f"{source}: {what} {key}: no section '{part}' (sections: {', '.join(node)})")
+                    raise DrogueError(f"{at}: no section '{part}' (sections: {', '.join(node)})")
                 node[part] = node.get(part) if isinstance(node.get(part), (dict, list)) else {}
                 node = node[part]
             else:
                 node = node[part]
         else:
-            raise DrogueError(f"{source}: {what} {key}: '{'.'.join(parts[:depth])}' is a value, not a section")
+            raise DrogueError(f"{at}: '{'.'.join(parts[:depth])}' is a value, not a section")
 
 
 def load_scenario(path: str | os.PathLike, overrides: list[str] = ()) -> Scenario:
@@ -371,15 +373,16 @@ def load_scenario(path: str | os.PathLike, overrides: list[str] = ()) -> Scenari
     """
     path = resolve_scenario_path(path)
     raw = apply_overrides(read_scenario_dict(path), list(overrides), path)
-    return scenario_from_dict(raw, path)
+    return scenario_from_dict(raw, path, overrides=list(overrides))
 
 
-def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehicle | None = None) -> Scenario:
-    """Validate a scenario's content; the vehicle file is resolved next to ``source`` (unless given)."""
+def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehicle | None = None, overrides: list[str] = ()) -> Scenario:
+    """Validate a scenario's content; the vehicle file is resolved next to ``source`` (unless given).
+    A field that one of ``overrides`` (``--set`` pairs) set is blamed on that pair, not on the file."""
     try:
         model = _ScenarioFile.model_validate(raw)
     except ValidationError as exc:
-        raise DrogueError(validation_message(source, exc)) from None
+        raise DrogueError(_override_at_fault(exc, overrides, source) or validation_message(source, exc)) from None
     vehicle = vehicle or _scenario_vehicle(model.vehicle_file, source)
     by_name = {c.name: c for c in vehicle.chutes}
     chutes = []
@@ -417,6 +420,35 @@ def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehic
         step_s=model.integration.step_s, duration_s=model.integration.duration_s, output_rate_hz=model.integration.output_rate_hz,
         vehicle=vehicle, raw=copy.deepcopy(raw), source=str(source),
     )  # fmt: skip
+
+
+def _override_at_fault(error: ValidationError, overrides: list[str], source: str | os.PathLike) -> str:
+    """The one line for a validation error in a field a ``--set`` pair set ("" if none did)."""
+    first = error.errors()[0]
+    field = ".".join(str(part) for part in first["loc"])
+    for item in overrides:
+        key = item.partition("=")[0].strip()
+        if field == key or field.startswith(key + ".") or key.startswith(field + "."):
+            unknown = first["type"] == "extra_forbidden"
+            what = f"scenario {Path(str(source)).name} has no key '{field}'" if unknown else first["msg"].removeprefix("Value error, ")
+            return f"--set {item}: {what}"
+    return ""
+
+
+def default_dispersions_path(scenario: Scenario) -> Path | None:
+    """The dispersion file the scenario names as its default (``dispersions_file``, beside the scenario
+    or among the shipped ones), or None if it names none."""
+    name = scenario.raw.get("dispersions_file") or ""
+    if not name:
+        return None
+    path = Path(name)
+    if not path.is_absolute() and scenario.source:
+        path = Path(scenario.source).parent / path
+    if not path.is_file() and (scenario_dir() / Path(name).name).is_file():
+        path = scenario_dir() / Path(name).name
+    if not path.is_file():
+        raise DrogueError(f"{scenario.source}: field 'dispersions_file': {name} not found")
+    return path
 
 
 def _scenario_vehicle(vehicle_file: str, source: str | os.PathLike) -> Vehicle:

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
-from drogue.errors import DrogueError
+from drogue.errors import DrogueError, PartialRunError, RunInterrupted
 from drogue.sync import Sync
 from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStore
 from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, UncertaintyModel, VentTracker, grey_crop
@@ -297,6 +297,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
     fps = reader.fps
     if not fps or fps <= 0:
         raise DrogueError(f"{path}: the container gives no frame rate; pass --fps")
+    _check_init(options, vehicle, camera.size)  # every input checked before the run file is touched
     names = tuple(c.name for c in vehicle.chutes)
     C = len(names)
     _, vent_px = expected_sizes_px(camera, vehicle)
@@ -398,13 +399,19 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                     progress(f + 1, info.frame_count)
         except KeyboardInterrupt:
             partial = "interrupted by the user"
+        except DrogueError:
+            if not started:  # nothing tracked: no partial file, and an earlier run file stays as it was
+                run.discard()
+            raise
         finally:
             reader.close()
         if reader.report.decode_error and not partial:
             partial = reader.report.decode_error
         if not rows:
+            run.discard()
             raise DrogueError(partial or f"{path}: no frame could be decoded")
         if not started and not partial:
+            run.discard()
             raise _not_started(not_found[0], first_frame, not_found[1])  # the film ended first
         track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
         if backward is not None:
@@ -417,12 +424,24 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
         angles = results.angles()
         results.finish(track, angles)
         if partial:
-            run.close(partial_reason=partial)
+            kept = run.close(partial_reason=partial)
     if partial == "interrupted by the user":
-        raise KeyboardInterrupt
+        raise RunInterrupted(f"{path}: interrupted by the user at frame {len(rows)} (partial run file kept: {kept})", kept)
     if partial:
-        raise DrogueError(f"{partial} ({len(rows)} frames tracked, kept in {out_path}, marked partial)")
+        raise PartialRunError(f"{partial} ({len(rows)} frames tracked; partial run file kept: {kept})", kept)
     return track, angles
+
+
+def _check_init(options: TrackOptions, vehicle: Vehicle, size: tuple[int, int]) -> None:
+    """``--init``'s vents, one per chute and inside the frame (film pixels)."""
+    if options.init is None:
+        return
+    if len(options.init) != len(vehicle.chutes):
+        raise DrogueError(f"--init: {len(options.init)} vents given, the vehicle has {len(vehicle.chutes)} chutes")
+    width, height = size
+    for (u, v), chute in zip(options.init, vehicle.chutes):
+        if not (0 <= u < width and 0 <= v < height):
+            raise DrogueError(f"--init {u:g},{v:g}: outside the {width}x{height} frame ({chute.name})")
 
 
 def _not_started(error: DrogueError, first_frame: int, frame: int) -> DrogueError:
@@ -451,13 +470,9 @@ def _initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, o
     if options.init is None:
         detections = find_drogues(image, camera, vehicle, frame, noise)
         return [(d.u_px, d.v_px) for d in detections]
-    if len(options.init) != len(vehicle.chutes):
-        raise DrogueError(f"--init: {len(options.init)} vents given, the vehicle has {len(vehicle.chutes)} chutes")
     out = []
     gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
-    for (u, v), chute in zip(options.init, vehicle.chutes):
-        if not (0 <= u < image.shape[1] and 0 <= v < image.shape[0]):
-            raise DrogueError(f"--init {u:g},{v:g}: outside the {image.shape[1]}x{image.shape[0]} frame ({chute.name})")
+    for u, v in options.init:  # checked by _check_init before the run file was opened
         if options.undistort == "frames":
             u, v = pixels_to_undistorted_pixels(camera, np.array([u, v]))
         fit = fit_vent_edge(gray, float(u), float(v), vent_px, iterations=3)

@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from drogue.errors import DrogueError
+from drogue.errors import DrogueError, PartialRunError, RunInterrupted
 
 
 def is_url(path: str) -> bool:
@@ -114,11 +114,12 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
         summary.update(film=film, out=out_name, error="", seconds=time.perf_counter() - started, warnings=sync.warnings())
         return summary
     except DrogueError as exc:
-        kept = not remote_out and Path(out_name).exists()
-        return {"film": film, "out": out_name if kept else "", "error": str(exc)}
+        kept = str(exc.kept) if isinstance(exc, PartialRunError) and not remote_out else ""
+        return {"film": film, "out": kept, "error": str(exc)}
+    except RunInterrupted as exc:
+        return {"film": film, "out": "" if remote_out else str(exc.kept), "error": str(exc)}
     except KeyboardInterrupt:
-        kept = not remote_out and Path(out_name).exists()
-        return {"film": film, "out": out_name if kept else "", "error": "interrupted by the user (partial run file kept)"}
+        return {"film": film, "out": "", "error": f"{film}: interrupted by the user before a frame was tracked"}
 
 
 def remove_superseded_partials(outputs: list[Path], since: float = 0.0) -> list[Path]:

@@ -16,8 +16,9 @@ from drogue.cli.common import DrogueError, cli, console, print_json
 @click.option("--out", "out", type=click.Path(path_type=Path), default=Path("out/sim.mcap"), show_default=True, help="Run file to write.")
 @click.option("--set", "overrides", multiple=True, help="Change a scenario key: KEY=VALUE (dotted, e.g. chutes.0.cds_m2=18.5).")
 @click.option("--csv", "as_csv", is_flag=True, help="Also write the angles and states (or bands and summaries) as CSV beside --out.")
-@click.option("--monte-carlo", "runs", type=int, default=0, help="Fly N dispersed runs (needs --disperse).")
-@click.option("--disperse", "disperse_file", type=click.Path(path_type=Path), default=None, help="Dispersion file (drogue.dispersions/1).")
+@click.option("--monte-carlo", "runs", type=int, default=0, help="Fly N dispersed runs.")
+@click.option("--disperse", "disperse_file", type=click.Path(path_type=Path), default=None,
+              help="Dispersion file (drogue.dispersions/1) [default: the scenario's dispersions_file].")
 @click.option("--match", "match_file", type=click.Path(path_type=Path), default=None,
               help="Start where this run (a tracked run file or an angle CSV) starts: the initial drogue angles and rates "
                    "are fitted to its first part.")  # fmt: skip
@@ -34,17 +35,19 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
     import time
 
     from drogue import simulate as sim
+    from drogue.atomic import write_atomic
     from drogue.runfile import provenance
-    from drogue.scenario import (
-        disperse,
-        load_scenario,
-        read_dispersions,
-        resolve_scenario_path,
-    )
+    from drogue.scenario import default_dispersions_path, disperse, load_scenario, read_dispersions, resolve_scenario_path
 
     path = resolve_scenario_path(scenario)
     sc = load_scenario(path, list(overrides))
-    out.parent.mkdir(parents=True, exist_ok=True)
+    if runs < 0 or (disperse_file is not None and runs <= 0):
+        raise DrogueError("--monte-carlo N: the number of runs, N > 0 (--disperse FILE says what to disperse)")
+    if runs and disperse_file is None:
+        disperse_file = default_dispersions_path(sc)
+        if disperse_file is None:
+            raise DrogueError(f"{path}: names no dispersions_file: give --disperse FILE with --monte-carlo")
+    dispersions, seed = read_dispersions(disperse_file) if runs else ([], 0)  # every input read before any output is touched
     record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []) + ([match_file] if match_file else []))
     started = time.perf_counter()
     match = None
@@ -54,10 +57,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
 
         sc, match = match_start(sc, read_angle_series(match_file), model, match_window_s)
     extra = {"match": match.as_dict()} if match else None
-    if runs or disperse_file:
-        if runs <= 0 or disperse_file is None:
-            raise DrogueError("--monte-carlo N and --disperse FILE go together (N > 0)")
-        dispersions, seed = read_dispersions(disperse_file)
+    if runs:
         mc = _monte_carlo(disperse(sc, dispersions, runs, seed), model, scheduler, jobs, as_json)
         bands = sim.write_monte_carlo_run(out, mc, sc, record, extra_metadata=extra)
         elapsed = time.perf_counter() - started
@@ -65,7 +65,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         if as_csv:
             for table, suffix in ((bands, "bands"), (mc.summary, "summary")):
                 target = out.with_name(f"{out.stem}_{suffix}.csv")
-                table.to_csv(target, index=False, float_format="%.6f")
+                write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
                 written.append(str(target))
         ok = mc.summary[~mc.summary.diverged]
         summary = {"scenario": sc.name, "model": model, "runs": runs, "diverged": len(mc.diverged), "seconds": round(elapsed, 3),
@@ -82,7 +82,7 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         if as_csv:
             for table, suffix in ((result.series().table(), "angles"), (sim.state_table(result), "state")):
                 target = out.with_name(f"{out.stem}_{suffix}.csv")
-                table.to_csv(target, index=False, float_format="%.6f")
+                write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
                 written.append(str(target))
         period, damping = sim.oscillation_period_and_damping(result.time_s, result.effective_pitch_deg)
         summary = {"scenario": sc.name, "model": model, "seconds": round(elapsed, 3), "files": written,

@@ -123,6 +123,12 @@ CHUNK_BYTES = 32 * 1024
 last few frames in whole chunks; large enough to compress well."""
 
 
+def kept_partial_path(target: Path) -> Path:
+    """Where a failed or interrupted run's file goes when an earlier file holds the target's name:
+    ``<stem>.partial<suffix>`` beside it (the earlier file is never replaced by a partial one)."""
+    return target.with_name(f"{target.stem}.partial{target.suffix}")
+
+
 def partial_path(target: Path) -> Path:
     """Where a run file is written before it is renamed into place: ``.<name>.<host>-<pid>.partial``
     beside it (the host too, for workers of a cluster writing to one shared folder)."""
@@ -140,9 +146,11 @@ class RunWriter:
             run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(2))
             run.write("/drogue/angles", bet_s, {"bet_s": bet_s, "pitch_deg": ...})
 
-    On a clean exit the file is marked ``complete``; if the block raises (or is
-    interrupted), what was written is still finished into a valid file marked
-    ``partial`` with the reason, and the exception propagates.
+    On a clean exit the file is marked ``complete`` and renamed over ``path``; if the
+    block raises (or is interrupted), what was written is still finished into a valid
+    file marked ``partial`` with the reason, and the exception propagates. A partial
+    file never replaces an earlier file at ``path``: it is then kept beside it as
+    ``<stem>.partial<suffix>`` (:func:`kept_partial_path`); :attr:`written` says where.
 
     Parameters
     ----------
@@ -165,6 +173,8 @@ class RunWriter:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._finished = False
+        self.written: Path | None = None
+        """Where the finished file is (``path``, or the kept partial beside it), once closed."""
         self._writer.add_metadata("provenance", dict(provenance_record))
         self._writer.add_metadata("time_base", {"test_date": test_date.isoformat(), "log_time": "BET as ns since the Unix epoch on test_date (UTC)"})
 
@@ -256,16 +266,27 @@ class RunWriter:
         self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(jsonable(v)) for k, v in record.items()})
 
     def close(self, partial_reason: str | None = None) -> Path:
-        """Finish the file and rename it into place. Idempotent."""
+        """Finish the file and rename it into place (a partial one beside an earlier file, never
+        over it). Idempotent. The path written."""
         if self._finished:
-            return self.path
+            return self.written or self.path
         status = {"status": "complete"} if partial_reason is None else {"status": "partial", "reason": partial_reason}
         self._writer.add_metadata("run_status", status)
         self._writer.finish()
         self._stream.close()
-        os.replace(self._tmp, self.path)
+        target = self.path if partial_reason is None or not self.path.exists() else kept_partial_path(self.path)
+        os.replace(self._tmp, target)
+        self._finished, self.written = True, target
+        return target
+
+    def discard(self) -> None:
+        """Drop what was written (a run that failed before it computed anything): no file is left
+        and the earlier one at ``path`` stays as it was. Idempotent."""
+        if self._finished:
+            return
+        self._stream.close()
+        self._tmp.unlink(missing_ok=True)
         self._finished = True
-        return self.path
 
 
 def jsonable(value: Any) -> Any:
