@@ -120,6 +120,12 @@ def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_cop
     assert result.exit_code == 1 and "row 1: frame 0: the click (5000.0, 10.0) is outside the 1920x1080 image" in result.output
 
 
+def _at(url: str, path: str) -> str:
+    """``path`` on the page's server, with the session's token from the URL the command printed."""
+    base, _, query = url.partition("?")
+    return f"{base}{path}?{query}"
+
+
 def _start_server(film: Path, run: Path, *extra: str) -> tuple[subprocess.Popen, str]:
     process = subprocess.Popen([sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), "--every", "100", *extra],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -130,7 +136,7 @@ def _start_server(film: Path, run: Path, *extra: str) -> tuple[subprocess.Popen,
     url = line.split()[1]
     for _ in range(100):  # the URL is printed before the frames are decoded
         try:
-            urllib.request.urlopen(url + "frames/0.jpg").read()
+            urllib.request.urlopen(_at(url, "frames/0.jpg")).read()
             return process, url
         except urllib.error.URLError:
             time.sleep(0.1)
@@ -141,7 +147,7 @@ def _start_server(film: Path, run: Path, *extra: str) -> tuple[subprocess.Popen,
 
 
 def _frame(url: str, frame: int) -> dict:
-    return json.loads(urllib.request.urlopen(f"{url}api/frame/{frame}").read())
+    return json.loads(urllib.request.urlopen(_at(url, f"api/frame/{frame}")).read())
 
 
 @pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)")
@@ -195,7 +201,7 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
         os.kill(process.pid, signal.SIGKILL)  # no goodbye
         process.wait(timeout=10)
         process, url = _start_server(SAMPLE, run_copy)  # the kernel released the dead server's lock
-        session = json.loads(urllib.request.urlopen(url + "api/session").read())
+        session = json.loads(urllib.request.urlopen(_at(url, "api/session")).read())
         assert session["resume_frame"] == 100 and session["clicked"] == [0]
         again = _frame(url, 0)
         for chute, (u, _) in expected.items():
@@ -213,7 +219,7 @@ def test_start_mode_prints_the_init_for_track(tmp_path, run_copy):
         for chute in ("chute1", "chute2"):
             body = json.dumps({"frame": 0, "chute": chute, "kind": "vent", "view": "raw", "u_px": float(TRUTH.loc[0, f"{chute}_u_px"]),
                                "v_px": float(TRUTH.loc[0, f"{chute}_v_px"])}).encode()  # fmt: skip
-            urllib.request.urlopen(urllib.request.Request(url + "api/click", body, {"Content-Type": "application/json"})).read()
+            urllib.request.urlopen(urllib.request.Request(_at(url, "api/click"), body, {"Content-Type": "application/json"})).read()
         line = process.stdout.readline()
         assert line.startswith(f"start: track {SAMPLE} --init 1634.") and "--init 1566." in line
         assert (SAMPLE.parent / (SAMPLE.name + ".init")).read_text().startswith("--init 1634.")
@@ -226,18 +232,18 @@ def test_start_mode_prints_the_init_for_track(tmp_path, run_copy):
 def test_two_tabs_clicking_at_once_do_not_corrupt_the_journal(tmp_path, run_copy, camera, vehicle):
     import threading
 
-    from drogue.verify.server import make_server
+    from drogue.verify.server import make_server, server_url
 
     review = Review(SAMPLE, run_copy, camera, vehicle, every=100)
     server = make_server(review, 0)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
-    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    url = server_url(server)
 
     def tab(chute: str, offset: float) -> None:
         for k in range(40):
             body = json.dumps({"frame": 100, "chute": chute, "kind": "vent", "u_px": 900.0 + offset + k, "v_px": 500.0, "client": chute}).encode()
-            urllib.request.urlopen(urllib.request.Request(url + "api/click", body, {"Content-Type": "application/json"})).read()
+            urllib.request.urlopen(urllib.request.Request(_at(url, "api/click"), body, {"Content-Type": "application/json"})).read()
 
     try:
         tabs = [threading.Thread(target=tab, args=(c, d)) for c, d in (("chute1", 0.25), ("chute2", 0.5))]
@@ -253,3 +259,54 @@ def test_two_tabs_clicking_at_once_do_not_corrupt_the_journal(tmp_path, run_copy
     assert len(events) == 80 and [e["seq"] for e in events] == list(range(1, 81))
     marks = replay(Journal(review.journal.path).events, review.chutes)[100]
     assert marks["chute1"].vent[0] == 939.25 and marks["chute2"].vent[0] == 939.5  # each tab's last click stands
+
+
+def test_the_server_answers_only_its_own_page(tmp_path, run_copy, camera, vehicle):
+    """What another web page or a DNS-rebinding host can send is refused (403) and never journaled."""
+    import threading
+
+    from drogue.verify.server import make_server, server_url
+
+    review = Review(SAMPLE, run_copy, camera, vehicle, every=100)
+    server = make_server(review, 0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    url = server_url(server)
+    port = server.server_address[1]
+    base = f"http://127.0.0.1:{port}/"
+    click = json.dumps({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 900.0, "v_px": 500.0}).encode()
+    before = run_copy.read_bytes()
+
+    def status(request: urllib.request.Request) -> int:
+        try:
+            return urllib.request.urlopen(request).status
+        except urllib.error.HTTPError as exc:
+            return exc.code
+
+    try:
+        first = urllib.request.urlopen(url)  # the printed URL: the page, and its token kept in a cookie
+        cookie = first.headers["Set-Cookie"].split(";")[0]
+        assert first.status == 200 and cookie == f"drogue_verify_{port}={server.token}" and "HttpOnly" in first.headers["Set-Cookie"]
+        assert "SameSite=Strict" in first.headers["Set-Cookie"]
+        assert status(urllib.request.Request(base + "api/session", headers={"Cookie": cookie})) == 200
+        # no token, a wrong one
+        assert status(urllib.request.Request(base + "api/session")) == 403
+        assert status(urllib.request.Request(base + "api/session?token=guess")) == 403
+        assert status(urllib.request.Request(base + "frames/0.jpg", headers={"Cookie": f"drogue_verify_{port}=guess"})) == 403
+        # DNS rebinding: the right token is no help under a foreign Host
+        assert status(urllib.request.Request(_at(url, "api/session"), headers={"Host": f"evil.example.com:{port}"})) == 403
+        # what any page the user has open can send without a preflight, even were the cookie sent with it
+        for path in ("api/click", "api/finish"):
+            for headers in ({"Content-Type": "text/plain", "Origin": "http://evil.example.com", "Cookie": cookie},
+                            {"Content-Type": "text/plain", "Cookie": cookie},
+                            {"Content-Type": "application/json", "Origin": "http://evil.example.com", "Cookie": cookie},
+                            {"Content-Type": "application/json"}):  # fmt: skip
+                assert status(urllib.request.Request(base + path, click, headers)) == 403, (path, headers)
+        assert not review.journal.path.exists() or review.journal.path.read_text() == ""
+        assert run_copy.read_bytes() == before  # no manual topics written
+        # the page's own POST
+        own = {"Content-Type": "application/json", "Origin": f"http://127.0.0.1:{port}", "Cookie": cookie}
+        assert status(urllib.request.Request(base + "api/click", click, own)) == 200
+        assert len(review.journal.path.read_text().splitlines()) == 1
+    finally:
+        server.shutdown()
+        server.server_close()

@@ -471,22 +471,11 @@ def _styled_html(table: ReportTable) -> str:
     return styler.set_table_attributes('class="data"').to_html()
 
 
-def _png_base64(figure: Figure) -> str:
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=110)
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[str]]:
     """Write ``report.html``, ``report.pdf``, ``figures/*.png|svg`` and ``tables/*.csv`` into ``out_dir``.
 
-    Every file is written under a temporary name and renamed into place.
+    Everything is rendered in memory first, so a report that fails to render touches no file;
+    then every file is written under a temporary name and renamed into place.
 
     Returns
     -------
@@ -497,28 +486,28 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
 
     from jinja2 import Environment, select_autoescape
 
+    from drogue.atomic import write_atomic
+
     out = Path(out_dir)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
-    (out / "tables").mkdir(parents=True, exist_ok=True)
+    contents: dict[Path, bytes] = {}
     written: dict[str, list[str]] = {"html": [], "pdf": [], "figures": [], "tables": []}
     figures = []
     for f in report.figures:
-        png = out / "figures" / f"{f.name}.png"
-        svg = out / "figures" / f"{f.name}.svg"
+        png, svg = out / "figures" / f"{f.name}.png", out / "figures" / f"{f.name}.svg"
         buffer = io.BytesIO()
         f.figure.savefig(buffer, format="png", dpi=110)
-        _atomic_write(png, buffer.getvalue())
+        contents[png] = buffer.getvalue()
         # the layout is settled by the first drawing: the SVG and the PDF page keep it instead of working it out again
         f.figure.set_layout_engine("none")
         buffer = io.BytesIO()
         f.figure.savefig(buffer, format="svg")
-        _atomic_write(svg, buffer.getvalue())
+        contents[svg] = buffer.getvalue()
         written["figures"] += [str(png), str(svg)]
-        figures.append({"name": f.name, "title": f.title, "caption": f.caption, "png": base64.b64encode(png.read_bytes()).decode("ascii")})
+        figures.append({"name": f.name, "title": f.title, "caption": f.caption, "png": base64.b64encode(contents[png]).decode("ascii")})
     tables = []
     for t in report.tables:
         target = out / "tables" / f"{t.name}.csv"
-        _atomic_write(target, t.frame.to_csv(index=False, float_format="%.10g").encode())
+        contents[target] = t.frame.to_csv(index=False, float_format="%.10g").encode()
         written["tables"].append(str(target))
         tables.append({"name": t.name, "title": t.title, "caption": t.caption, "html": _styled_html(t)})
     templates = files("drogue.analysis") / "templates"
@@ -532,12 +521,12 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
                        sources=[{"label": s.label, "key": s.key, "role": s.role, "file": str(s.path)} for s in report.sources],
                        version=__version__,
                        created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"))  # fmt: skip
-    target = out / "report.html"
-    _atomic_write(target, html.encode("utf-8"))
-    written["html"].append(str(target))
-    target = out / "report.pdf"
-    _atomic_write(target, _pdf(report))
-    written["pdf"].append(str(target))
+    contents[out / "report.html"] = html.encode("utf-8")
+    written["html"].append(str(out / "report.html"))
+    contents[out / "report.pdf"] = _pdf(report)
+    written["pdf"].append(str(out / "report.pdf"))
+    for path, data in contents.items():
+        write_atomic(path, data)
     return written
 
 

@@ -77,7 +77,7 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from drogue.verify.server import make_server
+    from drogue.verify.server import make_server, server_url
     from drogue.verify.session import SessionLock
 
 
@@ -95,7 +95,7 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
 
     signal.signal(signal.SIGTERM, stop)
     server = make_server(review, port, "start" if start_mode else "review", started)
-    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    url = server_url(server)
     lock = SessionLock(review.run_path.with_name(review.run_path.name + ".verify.lock"))
     try:
         lock.acquire(url)  # before the decoding: a second server is refused at once

@@ -265,16 +265,18 @@ class RunWriter:
         """A metadata record; non-string values are stored as JSON text."""
         self._writer.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(jsonable(v)) for k, v in record.items()})
 
-    def close(self, partial_reason: str | None = None) -> Path:
+    def close(self, partial_reason: str | None = None, whole: bool = False) -> Path:
         """Finish the file and rename it into place (a partial one beside an earlier file, never
-        over it). Idempotent. The path written."""
+        over it, unless ``whole``: a file that is all it can be, though its content is partial, as a
+        recovery or a rewrite of a partial run). Idempotent. The path written."""
         if self._finished:
             return self.written or self.path
         status = {"status": "complete"} if partial_reason is None else {"status": "partial", "reason": partial_reason}
         self._writer.add_metadata("run_status", status)
         self._writer.finish()
         self._stream.close()
-        target = self.path if partial_reason is None or not self.path.exists() else kept_partial_path(self.path)
+        replace = partial_reason is None or whole or not self.path.exists()
+        target = self.path if replace else kept_partial_path(self.path)
         os.replace(self._tmp, target)
         self._finished, self.written = True, target
         return target
@@ -454,10 +456,9 @@ def rewrite_run(path: str | os.PathLike, add, drop_topics: tuple[str, ...] = (),
                 writer._writer.add_metadata(name, dict(record))
         add(writer)
     except BaseException:
-        writer._stream.close()
-        writer._tmp.unlink(missing_ok=True)  # the original stays as it was
+        writer.discard()  # the original stays as it was
         raise
-    return writer.close(partial_reason=reason)
+    return writer.close(partial_reason=reason, whole=True)
 
 
 #: What the mcap and zstandard libraries raise on bytes that are not what they should be

@@ -504,10 +504,9 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
         writer.add_metadata("recovery", {"source": str(path), "messages_kept": kept, "messages_lost_at_least": lost,
                                          "cut_off": cut, "damage": damage})  # fmt: skip
     except BaseException:
-        writer._stream.close()
-        writer._tmp.unlink(missing_ok=True)
+        writer.discard()  # an earlier file at the target stays as it was
         raise
-    writer.close(partial_reason=reason)
+    writer.close(partial_reason=reason, whole=True)
     return Recovery(path, target, kept, lost if not cut else None, dict(topics_kept), sorted(n for n in records if n != "run_status"),
                     [a.name for a in scan.attachments], damage, reason)  # fmt: skip
 

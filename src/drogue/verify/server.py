@@ -11,12 +11,26 @@ frames as JPEG, and a small JSON API the page calls:
 * ``POST /api/click``: a click event (``frame``, ``chute``, ``kind``, ``u_px``, ``v_px``,
   ``view``); journaled before the answer; a refused click answers 400 with the reason;
 * ``POST /api/finish``: the manual topics written into the run file, and the agreement.
+
+Film is often export-controlled, so the server answers only its own page, as Jupyter's does:
+
+* a secret token for each server, in the URL the command prints (``/?token=...``), required on
+  every request: in the query, in an ``X-Drogue-Token`` header, or in the cookie the first
+  request with it sets (``HttpOnly``, ``SameSite=Strict``, named for the port);
+* the ``Host`` header must be the server's own address (``127.0.0.1:PORT`` or ``localhost:PORT``),
+  which defeats DNS rebinding;
+* a POST must be ``application/json`` and, if it carries an ``Origin``, come from the server's own
+  origin (what another web page can send without a preflight is refused);
+* anything else is answered 403 and never reaches the journal.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
+import secrets
 import threading
+from http.cookies import SimpleCookie
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
@@ -33,15 +47,39 @@ def make_server(review, port: int = 0, mode: str = "review", on_start_done=None)
     """A server for ``review`` on 127.0.0.1:``port`` (0: a free one). ``mode`` "start" asks for the first frame's
     vents only and calls ``on_start_done(vents)`` once both are clicked."""
     lock = threading.Lock()  # one click at a time: the journal's order is the clicks' order, whatever the tabs do
+    token = secrets.token_urlsafe(24)
 
     class Handler(BaseHTTPRequestHandler):
         server_version = "drogue-verify"
+
+        def _refused(self, post: bool) -> str:
+            """Why this request is not the page's own ("" if it is)."""
+            port = self.server.server_address[1]
+            if self.headers.get("Host", "") not in (f"127.0.0.1:{port}", f"localhost:{port}"):
+                return "foreign Host"
+            if post:
+                origin = self.headers.get("Origin")
+                if origin is not None and origin not in (f"http://127.0.0.1:{port}", f"http://localhost:{port}"):
+                    return "foreign Origin"
+                if self.headers.get_content_type() != "application/json":
+                    return "not application/json"
+            given = parse_qs(urlparse(self.path).query).get("token", [""])[0] or self.headers.get("X-Drogue-Token", "")
+            if not given:
+                cookie = SimpleCookie(self.headers.get("Cookie", ""))
+                given = cookie[_cookie_name(port)].value if _cookie_name(port) in cookie else ""
+            return "" if hmac.compare_digest(given.encode(), token.encode()) else "no valid token"
+
+        def _forbid(self, why: str) -> None:
+            self._send(HTTPStatus.FORBIDDEN, f"403 Forbidden: {why} (open the URL `drogue verify` printed)".encode(), "text/plain; charset=utf-8")
 
         def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
             return  # the command prints what matters; no request log on the terminal
 
         def _send(self, status: int, body: bytes, content_type: str) -> None:
             self.send_response(status)
+            if status < 400 and "token=" in self.path:  # the page's first request: the token kept in a cookie from then on
+                port = self.server.server_address[1]
+                self.send_header("Set-Cookie", f"{_cookie_name(port)}={token}; HttpOnly; SameSite=Strict; Path=/")
             self.send_header("Content-Type", content_type)
             self.send_header("Content-Length", str(len(body)))
             self.send_header("Cache-Control", "no-store")
@@ -53,6 +91,9 @@ def make_server(review, port: int = 0, mode: str = "review", on_start_done=None)
 
         def do_GET(self) -> None:  # noqa: N802 (http.server's name)
             url = urlparse(self.path)
+            why = self._refused(post=False)
+            if why:
+                return self._forbid(why)
             try:
                 if url.path == "/favicon.ico":
                     self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
@@ -73,6 +114,9 @@ def make_server(review, port: int = 0, mode: str = "review", on_start_done=None)
 
         def do_POST(self) -> None:  # noqa: N802
             url = urlparse(self.path)
+            why = self._refused(post=True)
+            if why:
+                return self._forbid(why)
             try:
                 length = int(self.headers.get("Content-Length", "0"))
                 body = json.loads(self.rfile.read(length) or b"{}")
@@ -93,7 +137,18 @@ def make_server(review, port: int = 0, mode: str = "review", on_start_done=None)
             except (DrogueError, ValueError, json.JSONDecodeError) as exc:
                 self._json({"error": str(exc).splitlines()[0]}, HTTPStatus.BAD_REQUEST)
 
-    return ThreadingHTTPServer(("127.0.0.1", port), Handler)
+    server = ThreadingHTTPServer(("127.0.0.1", port), Handler)
+    server.token = token
+    return server
+
+
+def server_url(server: ThreadingHTTPServer) -> str:
+    """The page's address with its token: what the command prints and ``--open`` opens."""
+    return f"http://127.0.0.1:{server.server_address[1]}/?token={server.token}"
+
+
+def _cookie_name(port: int) -> str:
+    return f"drogue_verify_{port}"  # a cookie is the host's, whatever the port: one name per server
 
 
 def session_info(review, mode: str) -> dict:

@@ -121,6 +121,7 @@ class SessionLock:
         import fcntl
 
         handle = open(self.path, "a+")
+        os.chmod(self.path, 0o600)  # it holds the page's URL and so its token
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
