@@ -173,11 +173,34 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
 TS_READER = Path(__file__).resolve().parent / "mcap_ts" / "read_summary.mjs"
 
 
+#: What the tests need beyond Python's packages, and how to install each (tests/run.sh installs them all)
+TOOLS = {"node": ("node", "apt-get install nodejs npm"), "chromium": ("/usr/bin/chromium", "apt-get install chromium")}
+
+
+def require_tool(name: str) -> str:
+    """The tool's path, or the test fails with one line saying how to install it (a test never skips for it)."""
+    import shutil
+
+    command, install = TOOLS[name]
+    found = shutil.which(command)
+    if found is None:
+        pytest.fail(f"{name} is missing: `{install}` (or run the README's test command, tests/run.sh, which installs it)", pytrace=False)
+    return found
+
+
+def launch_chromium(playwright):
+    """Debian's chromium under Playwright (never a browser build of Playwright's own), headless and quiet."""
+    return playwright.chromium.launch(executable_path=require_tool("chromium"),
+                                      args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                                            "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+
+
 def independent_read(path: Path) -> dict:
     """The run file as the TypeScript @mcap/core reads it (tests/mcap_ts/read_summary.mjs)."""
     import json
     import subprocess
 
+    require_tool("node")
     if not (TS_READER.parent / "node_modules" / "@mcap" / "core").is_dir():
         pytest.fail("tests/mcap_ts has no node_modules: run `npm ci --prefix tests/mcap_ts` (the README's test command does)")
     out = subprocess.run(["node", str(TS_READER), str(path)], capture_output=True, text=True, timeout=60, check=True)

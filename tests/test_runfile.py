@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -132,7 +131,6 @@ def test_export_without_angles_says_so(tmp_path):
         rf.export_csv(rf.read_run(path), tmp_path / "csv")
 
 
-@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
 def test_independent_typescript_reader_sees_the_same_file(tmp_path, pa1_camera):
     from conftest import assert_independent_reader_agrees
 

@@ -235,7 +235,6 @@ def test_period_and_damping_of_a_known_decaying_oscillation():
     assert all(math.isnan(v) for v in oscillation_period_and_damping(t, 0.5 * t))
 
 
-@pytest.mark.skipif(__import__("shutil").which("node") is None, reason="node is not installed")
 def test_a_simulated_run_reads_the_same_in_the_independent_typescript_reader(tmp_path):
     from conftest import assert_independent_reader_agrees
     from drogue.runfile import provenance

@@ -305,7 +305,8 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
     shipped = scenario_dir() / (path.name if path.suffix else f"{path.name}.yaml")
     if shipped.is_file() and len(path.parts) == 1:
         return shipped
-    raise DrogueError(f"{name_or_path}: scenario file not found (shipped: {', '.join(sorted(p.stem for p in scenario_dir().glob('*.yaml') if not p.stem.endswith('_dispersions')))})")
+    shipped_names = sorted(p.stem for p in scenario_dir().glob("*.yaml") if not p.stem.endswith("_dispersions"))
+    raise DrogueError(f"{name_or_path}: scenario file not found (shipped: {', '.join(shipped_names)})")
 
 
 def read_scenario_dict(path: str | os.PathLike) -> dict:

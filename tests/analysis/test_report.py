@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +11,13 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
+from conftest import launch_chromium
 from drogue.analysis.compare import compare
 from drogue.analysis.report import build_report, write_report
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FIGURES = {"angles_before", "angles_after", "monte_carlo_1", "tracks_on_frame", "tracking_quality"}
 TABLES = {"alignment", "oscillation", "appendix", "sync", "tracking_summary", "attach_correction", "provenance"}
 
@@ -55,14 +54,12 @@ def test_the_page_stands_alone(report_dir):
     assert first.startswith("Run file pa1_sample.mcap is complete: BET 13:00:26.245 to 13:00:28.240, 400 frames")
 
 
-@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)")
 def test_the_page_loads_in_headless_chromium_with_every_figure_and_table(report_dir):
     from playwright.sync_api import sync_playwright
 
     errors: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                                                                   "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+        browser = launch_chromium(p)
         try:
             page = browser.new_page(viewport={"width": 1300, "height": 1000})
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)

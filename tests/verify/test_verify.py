@@ -19,6 +19,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
+from conftest import launch_chromium
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
@@ -28,7 +29,6 @@ from drogue.verify.session import Journal, replay
 
 SAMPLE = Path(__file__).resolve().parents[2] / "videos" / "pa1_sample.mov"
 TRUTH = pd.read_csv(SAMPLE.with_suffix(".truth.csv"))
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 
 @pytest.fixture()
@@ -150,7 +150,6 @@ def _frame(url: str, frame: int) -> dict:
     return json.loads(urllib.request.urlopen(_at(url, f"api/frame/{frame}")).read())
 
 
-@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)")
 def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path, run_copy):
     from playwright.sync_api import sync_playwright
 
@@ -161,8 +160,7 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
                                 capture_output=True, text=True, timeout=60)  # fmt: skip
         assert second.returncode == 1 and "a verify server already holds this session" in second.stderr
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                                                                       "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+            browser = launch_chromium(p)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
             page.goto(url)

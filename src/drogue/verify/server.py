@@ -30,8 +30,8 @@ import hmac
 import json
 import secrets
 import threading
-from http.cookies import SimpleCookie
 from http import HTTPStatus
+from http.cookies import SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from urllib.parse import parse_qs, urlparse

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The README's test command: install what the tests need on a fresh Debian machine, then run them.
+#   system: Node.js and npm (the independent TypeScript MCAP reader), Debian's chromium (the report's and the
+#           verify page's browser tests, driven by Playwright, which never downloads a browser of its own);
+#   Python: drogue with its [test] extra;  npm: the reader's @mcap/core (tests/mcap_ts, from its lock file).
+# A tool that cannot be installed stops here with one line saying what to install; no test skips for it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+missing=()
+command -v node >/dev/null 2>&1 || missing+=(nodejs)
+command -v npm >/dev/null 2>&1 || missing+=(npm)
+[ -x /usr/bin/chromium ] || missing+=(chromium)
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" -eq 0 ]; then
+    apt-get update -q && apt-get install -y -q "${missing[@]}"
+  elif command -v sudo >/dev/null 2>&1; then
+    sudo apt-get update -q && sudo apt-get install -y -q "${missing[@]}"
+  else
+    echo "tests/run.sh: missing ${missing[*]}: install them (apt-get install ${missing[*]}) and run again" >&2
+    exit 1
+  fi
+fi
+[ -x /usr/bin/chromium ] || { echo "tests/run.sh: /usr/bin/chromium is missing after apt-get install chromium" >&2; exit 1; }
+
+python3 -m pip install -q -e ".[test]"
+npm ci --prefix tests/mcap_ts --no-audit --no-fund
+# pytest exits non-zero when it collects no tests, so this cannot pass silently
+exec python3 -m pytest "$@"
