@@ -186,3 +186,44 @@ def test_compare_command_table_and_bad_input(tmp_path, reference):
     bad.write_text("time_s,pitch_deg\n1,2\n")
     result = CliRunner().invoke(cli, ["compare", "--measured", str(bad), "--reference", str(reference_csv)])
     assert result.exit_code == 1 and "column 'yaw_deg' is missing" in result.output
+
+
+def test_two_clicked_frames_give_a_bias_at_their_frames_and_no_lag(sample_runs):
+    """Sparse clicks are paired with the track at their own frames (as verify pairs them); an interpolated
+    comparison of two samples fits no lag either, and says why."""
+    from drogue.angles import AngleSeries
+
+    tracked = read_angle_series(sample_runs["run"])
+    frames = np.array([40, 250])
+    offset = np.array([0.4, -0.1])  # the clicks' own differences from the track, deg
+    clicks = AngleSeries(bet_s=tracked.bet_s[frames], pitch_deg=tracked.pitch_deg[:, frames] - offset,
+                         yaw_deg=tracked.yaw_deg[:, frames] + offset, chute_names=tracked.chute_names, source="clicks",
+                         kind="manual", effective_pitch_deg=tracked.effective_pitch_deg[frames] - offset,
+                         effective_yaw_deg=tracked.effective_yaw_deg[frames] + offset)  # fmt: skip
+    paired = compare(tracked, clicks, paired=True)
+    pitch, yaw = paired.axes["pitch"], paired.axes["yaw"]
+    # tracked - clicks, the mean over the two frames (verify's manual - tracker is its negative)
+    assert pitch.bias_deg == pytest.approx(0.15, abs=1e-9) and yaw.bias_deg == pytest.approx(-0.15, abs=1e-9)
+    assert pitch.samples == 2 and not pitch.lag_fitted and pitch.lag_s == 0.0 and math.isnan(pitch.lag_sigma_s)
+    assert pitch.rms_before_deg == pytest.approx(math.sqrt((0.4**2 + 0.1**2) / 2), rel=1e-9)
+    assert pitch.rms_after_deg == pytest.approx(0.25, rel=1e-9)
+    interpolated = compare(tracked, clicks)
+    assert not interpolated.axes["pitch"].lag_fitted
+    assert interpolated.axes["pitch"].lag_note == "bias only: 2 samples of the reference in the overlap (a lag needs 10)"
+    assert interpolated.as_dict()["axes"]["pitch"]["lag_fitted"] is False
+
+
+def test_a_stretch_without_an_extremum_carries_no_lag():
+    """A monotonic quarter cycle: the lag would trade with the bias, so the bias alone is fitted."""
+    from drogue.angles import AngleSeries
+
+    t = 46826.0 + np.arange(0, 0.45, 0.005)
+    truth = 20 * np.sin(2 * np.pi * (t - t[0]) / 2.1)  # rising through 0.45 s of a 2.1 s period: no extremum
+
+    def series(values, name):
+        return AngleSeries(bet_s=t, pitch_deg=values[None], yaw_deg=values[None], chute_names=("chute1",), source=name,
+                           effective_pitch_deg=values, effective_yaw_deg=values)  # fmt: skip
+
+    result = compare(series(truth + 1.0, "measured"), series(truth, "reference"))
+    a = result.axes["pitch"]
+    assert not a.lag_fitted and "no extremum" in a.lag_note and a.bias_deg == pytest.approx(1.0, abs=1e-9)

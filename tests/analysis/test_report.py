@@ -98,12 +98,15 @@ def test_the_appendix_holds_every_20th_frame_with_each_columns_extremes_marked(r
 
 def test_the_alignment_table_is_compares_result(report_dir, sample_runs):
     alignment = pd.read_csv(report_dir / "tables" / "alignment.csv")
-    expected = compare(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["manual"], kind="manual"))
+    expected = compare(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["manual"], kind="manual"), paired=True)
     row = alignment[(alignment.source == "manual") & (alignment.drogue == "effective") & (alignment.axis == "yaw")].iloc[0]
-    assert row.lag_s == pytest.approx(expected.axes["yaw"].lag_s, rel=1e-5) and row.bias_deg == pytest.approx(expected.axes["yaw"].bias_deg, rel=1e-5)
+    assert row.bias_deg == pytest.approx(expected.axes["yaw"].bias_deg, rel=1e-9) and np.isnan(row.lag_s)
+    assert row.note == "paired at the reference's own samples" and row.samples == 40
     # the clicks are the truth plus 0.3 deg of noise: the tracked run agrees with them within their noise
     manual = alignment[(alignment.source == "manual") & (alignment.drogue == "effective")]
-    assert (manual.lag_s.abs() < 0.01).all() and (manual.bias_deg.abs() < 0.2).all() and (manual.rms_after_deg < 0.45).all()
+    assert (manual.bias_deg.abs() < 0.1).all() and (manual.rms_after_deg < 0.4).all()
+    sim = alignment[(alignment.source == "sim") & (alignment.drogue == "effective")]
+    assert sim.lag_s.notna().all() and (sim.note.isna() | (sim.note == "")).all()  # a dense simulation carries a lag
     assert set(alignment.source) == {"sim", "mc", "manual"}
     provenance = pd.read_csv(report_dir / "tables" / "provenance.csv")
     assert provenance.input.tolist() == ["pa1_sample", "sim", "mc", "manual"] and provenance.sha256.str.len().eq(64).all()
@@ -141,3 +144,33 @@ def test_a_diagnosis_adds_its_section(tmp_path, sample_runs, camera, vehicle):
     assert {"effects", "selected"} <= {t.name for t in report.tables} and report.diagnosis[0] == diagnosis.verdict
     html = Path(write_report(report, tmp_path)["html"][0]).read_text()
     assert 'id="diagnosis"' in html and diagnosis.verdict[:40].replace("'", "&#39;") in html
+
+
+def test_no_period_or_damping_from_less_than_two_cycles(report_dir, sample_runs):
+    """The tracked span (2 s of a 2.1-2.6 s oscillation) holds 1-2 extrema per axis: no figure is reported, the note says why."""
+    table = pd.read_csv(report_dir / "tables" / "oscillation.csv")
+    short = table[table.extrema < 3]
+    assert len(short) >= 4 and short.period_s.isna().all() and short.damping_ratio.isna().all()
+    assert short.note.str.match(r"rests on \d extrema \(fewer than 3: less than a whole cycle\): not reported").all()
+    # the simulation's own 3.75 s hold enough: simulate's figure, which the report would then show
+    from drogue.analysis.oscillation import fit_oscillation
+
+    sim = read_angle_series(sample_runs["sim"])
+    whole = fit_oscillation(sim.bet_s, sim.effective_yaw_deg)
+    assert whole.reported and 2.0 < whole.period_s < 3.0
+
+
+def test_captions_name_only_the_sources_given_and_aligned_sources_stay_in_their_span(tmp_path, sample_runs):
+    from drogue.analysis.report import build_report
+
+    alone = build_report(sample_runs["run"], [sample_runs["sim"]])
+    before = next(f for f in alone.figures if f.name == "angles_before")
+    assert "tracked and simulated" in before.caption and "clicked" not in before.caption
+    clicked = build_report(sample_runs["run"], [sample_runs["sim"]], manual=sample_runs["manual"])
+    assert "tracked, simulated and clicked" in next(f for f in clicked.figures if f.name == "angles_before").caption
+    after = next(f for f in alone.figures if f.name == "angles_after")
+    tracked = read_angle_series(sample_runs["run"])
+    for ax in after.figure.axes[:2]:
+        for line in ax.get_lines():  # every line, the aligned simulation's too, lies within the tracked span
+            x = np.asarray(line.get_xdata(), float)
+            assert x.min() >= tracked.bet_s[0] - 1e-6 and x.max() <= tracked.bet_s[-1] + 1e-6

@@ -51,6 +51,14 @@ DEFAULT_MAX_LAG_S = 0.5
 #: Fewest samples an axis is aligned on.
 MIN_SAMPLES = 5
 
+#: Fewest samples of each series in the overlap that a lag is fitted on: fewer (two clicked frames)
+#: cannot carry a lag, only a bias.
+MIN_LAG_SAMPLES = 10
+
+#: A lag is fitted only where the record can tell it from the bias: beyond this correlation of the two
+#: estimates (a record with no extremum, a reference covering a monotonic stretch) the bias alone is fitted.
+MAX_LAG_BIAS_CORRELATION = 0.95
+
 
 class Interpolant:
     """A series' cubic-spline interpolant that never bridges a gap: NaN there and outside."""
@@ -123,6 +131,13 @@ class AxisAlignment:
         ``samples`` they add up to the measured series' samples.
     lag_at_limit : bool
         The best lag lies at the edge of the search range (widen ``max_lag_s``).
+    lag_fitted : bool
+        False where the record cannot carry a lag (too few samples, no extremum in the
+        overlap, or a lag inseparable from the bias): then ``lag_s`` is 0, ``lag_sigma_s``
+        NaN, and only the bias is fitted.
+    lag_note : str
+        Why no lag was fitted ("" when one was); "paired at the reference's own samples" for
+        a comparison at the reference's samples (manual clicks at their frames).
     """
 
     axis: str
@@ -137,10 +152,20 @@ class AxisAlignment:
     samples: int
     left_out: dict[str, int]
     lag_at_limit: bool
+    lag_fitted: bool = True
+    lag_note: str = ""
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("bias_deg", "bias_sigma_deg", "lag_s", "lag_sigma_s", "amplitude_ratio",
-                                               "rms_before_deg", "rms_after_deg", "samples", "left_out", "lag_at_limit")}  # fmt: skip
+        out = {k: getattr(self, k) for k in ("bias_deg", "bias_sigma_deg", "lag_s", "lag_sigma_s", "amplitude_ratio", "rms_before_deg",
+                                              "rms_after_deg", "samples", "left_out", "lag_at_limit", "lag_fitted", "lag_note")}  # fmt: skip
+        out["lag_s"] = to_microsecond(out["lag_s"]) if np.isfinite(out["lag_s"]) else out["lag_s"]
+        return out
+
+
+def to_microsecond(time_s: float) -> float:
+    """A time (BET seconds of day, or a lag) as printed: rounded to the microsecond, the MCAP log
+    time's resolution and finer than any film's (46826.244999999995 reads 46826.245)."""
+    return round(float(time_s), 6)
 
 
 @dataclass(frozen=True)
@@ -181,7 +206,8 @@ class Comparison:
         def side(series: AngleSeries) -> dict:
             finite = np.isfinite(series.effective_pitch_deg) & np.isfinite(series.effective_yaw_deg)
             return {"source": series.source, "kind": series.kind, "samples": int(series.bet_s.size),
-                    "not_measured": int((~finite).sum()), "t_start_s": float(series.bet_s[0]), "t_end_s": float(series.bet_s[-1]),
+                    "not_measured": int((~finite).sum()), "t_start_s": to_microsecond(series.bet_s[0]),
+                    "t_end_s": to_microsecond(series.bet_s[-1]),
                     "chutes": list(series.chute_names), "partial": series.partial_reason}  # fmt: skip
 
         def osc(side_name: str, chute: str | None = None) -> dict:
@@ -190,7 +216,8 @@ class Comparison:
 
         return {
             "measured": side(self.measured), "reference": side(self.reference),
-            "overlap": {"t_start_s": self.overlap_s[0], "t_end_s": self.overlap_s[1], "samples": self.overlap_samples},
+            "overlap": {"t_start_s": to_microsecond(self.overlap_s[0]), "t_end_s": to_microsecond(self.overlap_s[1]),
+                        "samples": self.overlap_samples},
             "max_lag_s": self.max_lag_s,
             "axes": {axis: a.as_dict() for axis, a in self.axes.items()},
             "series": {s: osc(s) for s in ("measured", "reference")},
@@ -286,9 +313,62 @@ def coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDArr
     return bread @ (J.T @ sigma_j) @ bread * n / max(n - J.shape[1], 1)
 
 
+def _bias_only(t: NDArray, y: NDArray, at_same: NDArray, axis: str, chute: str | None, note: str, not_measured: int,
+               outside: int) -> AxisAlignment | str:  # fmt: skip
+    """``y = reference + bias`` on the samples where both are known (the reference's values at them
+    given): the alignment of a record that cannot carry a lag."""
+    use = np.isfinite(at_same)
+    if use.sum() < 1:
+        return "no sample overlaps the reference"
+    e0 = y[use] - at_same[use]
+    bias = float(np.mean(e0))
+    e = e0 - bias
+    sigma = float(np.sqrt(max(coloured_covariance(-np.ones((e.size, 1)), e)[0, 0], 0.0))) if e.size >= 2 else math.nan
+    spread = float(np.std(at_same[use]))
+    return AxisAlignment(
+        axis=axis, chute=chute, bias_deg=bias, bias_sigma_deg=sigma, lag_s=0.0, lag_sigma_s=math.nan,
+        amplitude_ratio=float(np.std(y[use]) / spread) if spread > 0 else math.nan, rms_before_deg=float(np.sqrt(np.mean(e0**2))),
+        rms_after_deg=float(np.sqrt(np.mean(e**2))), samples=int(use.sum()),
+        left_out={"not_measured": not_measured, "outside_reference": outside + int((~use).sum()), "reference_gap": 0},
+        lag_at_limit=False, lag_fitted=False, lag_note=note,
+    )  # fmt: skip
+
+
+def _paired_axis(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, axis: str, chute: str | None) -> AxisAlignment | str:
+    """``y = reference + bias`` at the reference's own samples, each paired with the measured sample at
+    the same time (within half the measured series' step): manual clicks compared at their frames."""
+    tolerance = 0.5 * _step(t) + 1e-6 if t.size >= 2 else 1e-6
+    known = np.isfinite(y_ref)
+    t_ref, y_ref = t_ref[known], y_ref[known]
+    k = np.clip(np.searchsorted(t, t_ref), 1, max(t.size - 1, 1))
+    k = np.where(np.abs(t[k - 1] - t_ref) <= np.abs(t[k] - t_ref), k - 1, k)
+    near = np.abs(t[k] - t_ref) <= tolerance
+    at = np.where(near, y[k], np.nan)
+    measured = np.isfinite(at)
+    outside = int((~near).sum())
+    return _bias_only(t_ref[measured], at[measured], y_ref[measured], axis, chute, "paired at the reference's own samples",
+                      int((near & ~measured).sum()), outside)  # fmt: skip
+
+
+def _lag_not_carried(t: NDArray, y: NDArray, reference: Interpolant, t_ref: NDArray, y_ref: NDArray, start: float, end: float) -> str:
+    """Why the overlap of the two series cannot carry a lag ("" if it can)."""
+    ours = np.isfinite(y) & (t >= start) & (t <= end)
+    theirs = np.isfinite(y_ref) & (t_ref >= start) & (t_ref <= end)
+    fewest = int(min(ours.sum(), theirs.sum()))
+    if fewest < MIN_LAG_SAMPLES:
+        side = "reference" if theirs.sum() <= ours.sum() else "measured series"
+        return f"bias only: {fewest} samples of the {side} in the overlap (a lag needs {MIN_LAG_SAMPLES})"
+    from drogue.analysis.oscillation import extrema_count
+
+    if extrema_count(t[ours], y[ours], detrend=False) < 1:
+        return "bias only: the overlap holds no extremum (less than half a cycle: a lag would trade with the bias)"
+    return ""
+
+
 def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float, grid_step_s: float,
-                axis: str, chute: str | None) -> AxisAlignment | str:  # fmt: skip
-    """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted."""
+                axis: str, chute: str | None, no_lag: str = "") -> AxisAlignment | str:  # fmt: skip
+    """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted. With
+    ``no_lag`` (the reason), or where the fit cannot tell the lag from the bias, the bias alone."""
     from scipy.optimize import least_squares
 
     measured = np.isfinite(y)
@@ -297,6 +377,8 @@ def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float
     before = reference(t)
     ok_before = np.isfinite(before)
     rms_before = float(np.sqrt(np.mean((y[ok_before] - before[ok_before]) ** 2))) if ok_before.any() else math.nan
+    if no_lag:
+        return _bias_only(t, y, before, axis, chute, no_lag, not_measured, 0)
     def scan(lags: NDArray) -> tuple[NDArray, NDArray]:
         """Samples inside the reference and the residual's variance (the bias removed) at each lag."""
         counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
@@ -345,6 +427,10 @@ def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float
         lag, bias = start
     e = residual([lag, bias])
     cov = coloured_covariance(jacobian([lag, bias]), e)
+    correlation = cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]) if cov[0, 0] > 0 and cov[1, 1] > 0 else 0.0
+    if abs(correlation) > MAX_LAG_BIAS_CORRELATION:
+        return _bias_only(t, y, before, axis, chute, f"bias only: the record cannot tell a lag from the bias (correlation "
+                          f"{correlation:+.3f})", not_measured, 0)  # fmt: skip
     aligned = reference(tu - lag) + bias
     spread = float(np.std(aligned))
     # the left-out samples, at the fitted lag: beyond the reference's ends (or within the refinement's
@@ -374,8 +460,13 @@ def _step(t: NDArray) -> float:
     return float(np.median(np.diff(t))) if t.size >= 2 else math.inf
 
 
-def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DEFAULT_MAX_LAG_S) -> Comparison:
+def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DEFAULT_MAX_LAG_S, paired: bool = False) -> Comparison:
     """Align ``measured`` on ``reference``, per axis: ``measured(t) = reference(t - lag) + bias``.
+
+    A lag is fitted only where the overlap can carry one: at least ``MIN_LAG_SAMPLES``
+    samples of each series, an extremum of the measured one, and a lag the fit can tell
+    from the bias; elsewhere the bias alone (``AxisAlignment.lag_fitted`` False, with the
+    reason in ``lag_note``).
 
     Parameters
     ----------
@@ -384,6 +475,10 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
         Per-chute axes are aligned for the chutes both have.
     max_lag_s : float
         The lag is searched within +-this, s.
+    paired : bool
+        Compare at the reference's own samples, each with the measured sample at its time
+        (within half a measured step), bias only: manual clicks at their frames, which
+        carry no lag of their own.
 
     Returns
     -------
@@ -412,9 +507,16 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     grid_step = min(_step(measured.bet_s), _step(reference.bet_s), max_lag_s / 50) / 2
     warnings: list[str] = []
     axes: dict[str, AxisAlignment] = {}
+
+    def align(axis: str, chute: str | None) -> AxisAlignment | str:
+        t, y, t_ref, y_ref = measured.bet_s, measured.axis(axis, chute), reference.bet_s, reference.axis(axis, chute)
+        if paired:
+            return _paired_axis(t, y, t_ref, y_ref, axis, chute)
+        interpolant = Interpolant(t_ref, y_ref)
+        return _align_axis(t, y, interpolant, max_lag_s, grid_step, axis, chute, _lag_not_carried(t, y, interpolant, t_ref, y_ref, start, end))
+
     for axis in AXES:
-        result = _align_axis(measured.bet_s, measured.axis(axis), Interpolant(reference.bet_s, reference.axis(axis)),
-                             max_lag_s, grid_step, axis, None)  # fmt: skip
+        result = align(axis, None)
         if isinstance(result, str):
             raise DrogueError(f"{measured.source or 'measured'} against {reference.source or 'reference'}: effective {axis}: {result}")
         axes[axis] = result
@@ -422,8 +524,7 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     for chute in (c for c in measured.chute_names if c in reference.chute_names):
         per_axis = {}
         for axis in AXES:
-            result = _align_axis(measured.bet_s, measured.axis(axis, chute), Interpolant(reference.bet_s, reference.axis(axis, chute)),
-                                 max_lag_s, grid_step, axis, chute)  # fmt: skip
+            result = align(axis, chute)
             if isinstance(result, str):
                 warnings.append(f"{chute} {axis} not aligned: {result}")
                 break

@@ -40,6 +40,10 @@ class Trace:
     colour : str
     style : str
         "line" (a dense series), "points" (sparse: manual clicks, a published table).
+    shifts : dict of str to (float, float), optional
+        Per axis (lag s, bias deg): the series drawn aligned on another.
+    clip_s : (float, float), optional
+        The BET range drawn, seconds of day (an aligned series: the range it was aligned on).
     """
 
     series: AngleSeries
@@ -47,14 +51,19 @@ class Trace:
     colour: str
     style: str = "line"
     shifts: dict[str, tuple[float, float]] | None = None
+    clip_s: tuple[float, float] | None = None
 
     def points(self, axis: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """BET and angle of one axis, moved by its ``shifts[axis]`` = (lag s, bias deg) when given:
-        a series aligned on another is drawn at (t + lag, value + bias), its own samples, not resampled."""
+        a series aligned on another is drawn at (t + lag, value + bias), its own samples, not resampled,
+        and only within ``clip_s`` (the BET range it was aligned on) when given."""
         t, values = self.series.bet_s, self.series.axis(axis)
         if self.shifts and axis in self.shifts:
             lag, bias = self.shifts[axis]
-            return t + lag, values + bias
+            t, values = t + lag, values + bias
+        if self.clip_s is not None:
+            inside = (t >= self.clip_s[0] - 1e-9) & (t <= self.clip_s[1] + 1e-9)
+            t, values = t[inside], values[inside]
         return t, values
 
 

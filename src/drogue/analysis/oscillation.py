@@ -49,12 +49,28 @@ class Oscillation:
     rms_residual: float
     samples: int
 
+    @property
+    def reported(self) -> bool:
+        """Whether the period and damping rest on enough of the record to be reported: at least
+        ``MIN_EXTREMA_REPORTED`` extrema (a whole cycle between the first and the last); fewer give
+        figures half a cycle bends at will (2 extrema: a 3.4 s period and growth where 2.6 s and
+        decay hold)."""
+        return self.extrema >= MIN_EXTREMA_REPORTED and math.isfinite(self.period_s)
+
+    def note(self) -> str:
+        """"" when reported, else what the figures rest on."""
+        return "" if self.reported else f"rests on {self.extrema} extrema (fewer than {MIN_EXTREMA_REPORTED}: less than a whole cycle): not reported"
+
     def as_dict(self) -> dict[str, float | int]:
         """The figures as a JSON-ready mapping (NaN stays NaN; the JSON writers turn it into null)."""
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
 
 _NONE = float("nan")
+
+#: Fewest extrema (half cycles) a period and damping are reported from: a whole cycle from the first to
+#: the last, in a record of about two (the PA-1 drogue phase's 3.5-4 s hold 3 or 4).
+MIN_EXTREMA_REPORTED = 3
 
 
 def _extrema(t: NDArray[np.float64], centred: NDArray[np.float64], hysteresis: float = 0.1) -> tuple[NDArray, NDArray]:
@@ -94,6 +110,22 @@ def _extrema(t: NDArray[np.float64], centred: NDArray[np.float64], hysteresis: f
         times.append(t[k] + shift)
         peaks.append(abs(c0 + c1 * shift + c2 * shift * shift))
     return np.asarray(times), np.asarray(peaks)
+
+
+def extrema_count(time_s: ArrayLike, signal: ArrayLike, detrend: bool = True) -> int:
+    """The extrema (one per half cycle, not cut by the record's ends) of a series less its linear trend
+    (``detrend``) or less its mean (the series' own turning points: none on a monotonic stretch)."""
+    t = np.asarray(time_s, dtype=np.float64)
+    y = np.asarray(signal, dtype=np.float64)
+    keep = np.isfinite(t) & np.isfinite(y)
+    t, y = t[keep], y[keep]
+    if t.size < 5:
+        return 0
+    t = t - t[0]
+    centred = y - (np.polyval(np.polyfit(t, y, 1), t) if detrend else np.mean(y))
+    if np.max(np.abs(centred)) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))):
+        return 0
+    return int(_extrema(t, centred)[0].size)
 
 
 def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -> Oscillation:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +32,7 @@ from matplotlib.figure import Figure
 
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, compare
 from drogue.analysis.figures import MANUAL_COLOUR, PALETTE, TRACKED_COLOUR, Trace, angles_figure, tracking_quality, tracks_on_frame
-from drogue.analysis.oscillation import fit_oscillation
+from drogue.analysis.oscillation import MIN_EXTREMA_REPORTED, fit_oscillation
 from drogue.angles import AngleSeries
 from drogue.camera import Camera
 from drogue.errors import DrogueError
@@ -208,12 +209,15 @@ def alignment_table(sources: list[Source]) -> ReportTable:
         for chute, axes in groups:
             for axis, a in axes.items():
                 rows.append({"source": source.key, "drogue": chute, "axis": axis, "bias_deg": a.bias_deg, "bias_sigma_deg": a.bias_sigma_deg,
-                             "lag_s": a.lag_s, "lag_sigma_s": a.lag_sigma_s, "amplitude_ratio": a.amplitude_ratio,
-                             "rms_before_deg": a.rms_before_deg, "rms_after_deg": a.rms_after_deg, "samples": a.samples,
-                             **{f"left_out_{k}": v for k, v in a.left_out.items()}})  # fmt: skip
+                             "lag_s": a.lag_s if a.lag_fitted else math.nan, "lag_sigma_s": a.lag_sigma_s,
+                             "amplitude_ratio": a.amplitude_ratio, "rms_before_deg": a.rms_before_deg, "rms_after_deg": a.rms_after_deg,
+                             "samples": a.samples, **{f"left_out_{k}": v for k, v in a.left_out.items()}, "note": a.lag_note})  # fmt: skip
     return ReportTable("alignment", "Alignment on the tracked run: tracked(t) = source(t - lag) + bias", pd.DataFrame(rows),
                        "Least-squares bias and lag per axis, fitted together, with their standard uncertainties (corrected for "
-                       "correlated residuals); RMS difference before and after; the samples used and those left out.")  # fmt: skip
+                       "correlated residuals); RMS difference before and after; the samples used and those left out. Where the "
+                       "record cannot carry a lag (too few samples, no extremum, a lag the fit cannot tell from the bias) the bias "
+                       "alone is fitted and the note says why. Manual clicks are paired with the track at their own frames (bias "
+                       "only): their bias is the tracker minus the clicks, the negative of verify's manual - tracker.")  # fmt: skip
 
 
 def oscillation_table(tracked: Source, others: list[Source]) -> ReportTable:
@@ -223,12 +227,15 @@ def oscillation_table(tracked: Source, others: list[Source]) -> ReportTable:
         window = (source.series.bet_s >= t0) & (source.series.bet_s <= t1)
         for axis in AXES:
             o = fit_oscillation(source.series.bet_s[window], source.series.axis(axis)[window])
-            rows.append({"source": source.key, "axis": axis, "period_s": o.period_s, "damping_ratio": o.damping_ratio,
-                         "log_decrement_period_s": o.log_decrement_period_s,
-                         "log_decrement_damping_ratio": o.log_decrement_damping_ratio, "extrema": o.extrema, "samples": o.samples})  # fmt: skip
+            shown = o.reported
+            rows.append({"source": source.key, "axis": axis, "period_s": o.period_s if shown else math.nan,
+                         "damping_ratio": o.damping_ratio if shown else math.nan,
+                         "log_decrement_period_s": o.log_decrement_period_s if shown else math.nan,
+                         "log_decrement_damping_ratio": o.log_decrement_damping_ratio if shown else math.nan,
+                         "extrema": o.extrema, "samples": o.samples, "note": o.note()})  # fmt: skip
     return ReportTable("oscillation", "Period and damping over the tracked run's span", pd.DataFrame(rows),
-                       "A damped-sinusoid fit, cross-checked by the logarithmic decrement of the extrema (2 extrema: half a "
-                       "cycle, a coarse figure).")  # fmt: skip
+                       f"A damped-sinusoid fit, cross-checked by the logarithmic decrement of the extrema; reported from "
+                       f"{MIN_EXTREMA_REPORTED} extrema (a whole cycle) up, since half a cycle bends both figures at will.")  # fmt: skip
 
 
 def sync_table(run: Run) -> ReportTable | None:
@@ -329,7 +336,7 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     others = []
     for path, role in inputs:
         source = _read_source(path, role)
-        comparison = compare(tracked.series, source.series, max_lag_s=max_lag_s)
+        comparison = compare(tracked.series, source.series, max_lag_s=max_lag_s, paired=role == "manual")
         key, n = source.key, 2
         while key in {tracked.key} | {o.key for o in others}:  # two inputs of the same name: sim, sim-2
             key, n = f"{source.key}-{n}", n + 1
@@ -421,12 +428,17 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
         style = "points" if sparse or source.role == "manual" else "line"
         shifts = {axis: (a.lag_s, a.bias_deg) for axis, a in source.comparison.axes.items()}
         traces.append(Trace(source.series, source.label, colour, style))
-        label = ", ".join(f"{axis} {a.bias_deg:+.2f} deg / {a.lag_s:+.3f} s" for axis, a in source.comparison.axes.items())
-        aligned.append(Trace(source.series, f"{source.label} aligned ({label})", colour, style, shifts))
+        label = ", ".join(f"{axis} {a.bias_deg:+.2f} deg" + (f" / {a.lag_s:+.3f} s" if a.lag_fitted else " (bias only)")
+                          for axis, a in source.comparison.axes.items())  # fmt: skip
+        aligned.append(Trace(source.series, f"{source.label} aligned ({label})", colour, style, shifts, source.comparison.overlap_s))
+    how = {"manual": "clicked", "simulated": "simulated", "reference": "as the other sources give them"}
+    kinds = ["tracked"] + list(dict.fromkeys(how[o.role] for o in others if o.role in how))
+    said = kinds[0] if len(kinds) == 1 else ", ".join(kinds[:-1]) + " and " + kinds[-1]
     report.figures.append(ReportFigure("angles_before", "Drogue pitch and yaw against BET, every source",
                                        "The effective drogue (the normalized mean of the chutes' directions) at the attach point, "
-                                       "as tracked, clicked and simulated, before any alignment (the paper's figures 8 and 10).",
-                                       angles_figure(traces, "Effective drogue angles, as measured and simulated", span_s=span)))  # fmt: skip
+                                       f"{said}, before any alignment (the paper's figures 8 and 10).",
+                                       angles_figure(traces, "Effective drogue angles, as measured and simulated" if others else
+                                                     "Effective drogue angles, as tracked", span_s=span)))  # fmt: skip
     if others:
         report.figures.append(ReportFigure("angles_after", "After the fitted bias and lag",
                                            "Each source moved by its own fitted lag and bias per axis onto the tracked run "

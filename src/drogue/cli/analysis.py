@@ -28,14 +28,19 @@ def _comparison_tables(result: dict) -> list[Table]:
     for name, axes in rows:
         for axis, a in axes.items():
             left = a["left_out"]
-            alignment.add_row(f"{name} {axis}", f"{a['bias_deg']:+.3f} ± {a['bias_sigma_deg']:.3f}",
-                              f"{a['lag_s']:+.4f} ± {a['lag_sigma_s']:.4f}", _number(a["amplitude_ratio"], 3),
+            lag = f"{a['lag_s']:+.4f} ± {a['lag_sigma_s']:.4f}" if a["lag_fitted"] else a["lag_note"]
+            alignment.add_row(f"{name} {axis}", f"{a['bias_deg']:+.3f} ± {a['bias_sigma_deg']:.3f}", lag, _number(a["amplitude_ratio"], 3),
                               f"{a['rms_before_deg']:.3f} -> {a['rms_after_deg']:.3f}", str(a["samples"]),
                               f"{left['not_measured']} / {left['outside_reference']} / {left['reference_gap']}")  # fmt: skip
     figures = Table("series", "axis", "period, s (fit / log. decrement)", "damping ratio (fit / log. decrement)", "extrema",
                     title="period and damping in the overlap")  # fmt: skip
+    from drogue.analysis.oscillation import MIN_EXTREMA_REPORTED
+
     for side in ("measured", "reference"):
         for axis, o in result["series"][side].items():
+            if o["extrema"] < MIN_EXTREMA_REPORTED:  # half a cycle bends both figures at will
+                figures.add_row(side, axis, "not reported", "not reported", f"{o['extrema']} (fewer than {MIN_EXTREMA_REPORTED})")
+                continue
             figures.add_row(side, axis, f"{_number(o['period_s'], 3)} / {_number(o['log_decrement_period_s'], 3)}",
                             f"{_number(o['damping_ratio'], 4)} / {_number(o['log_decrement_damping_ratio'], 4)}", str(o["extrema"]))  # fmt: skip
     return [alignment, figures]
@@ -103,7 +108,8 @@ def report_command(run: Path, sims: tuple[Path, ...], manual: Path | None, refer
     console.print(report.status_line)
     for source in report.sources:
         if source.comparison is not None:
-            shifts = "; ".join(f"{axis} {a.bias_deg:+.2f} ± {a.bias_sigma_deg:.2f} deg, {a.lag_s:+.3f} ± {a.lag_sigma_s:.3f} s"
+            shifts = "; ".join(f"{axis} {a.bias_deg:+.2f} ± {a.bias_sigma_deg:.2f} deg, "
+                               + (f"{a.lag_s:+.3f} ± {a.lag_sigma_s:.3f} s" if a.lag_fitted else a.lag_note)
                                for axis, a in source.comparison.axes.items())  # fmt: skip
             console.print(f"  {source.label}: {shifts}")
     for warning in report.warnings:

@@ -32,6 +32,19 @@ class Group(click.Group):
             raise click.ClickException(str(exc)) from None
 
 
+class Command(click.Command):
+    """A command that turns DrogueError into a one-line message when run on its own (``track``)."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except DrogueError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}
+
+
 def command_line() -> str:
     import shlex
 
@@ -45,10 +58,13 @@ def print_json(data: Any) -> None:
     click.echo(json.dumps(jsonable(data), indent=2, default=str, allow_nan=False))
 
 
-@click.group(cls=Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=Group, context_settings=HELP_OPTIONS)
 @click.version_option(__version__, prog_name="drogue")
 def cli() -> None:
-    """Drogue parachute motion from on-board film: calibrate, store, inspect."""
+    """Drogue parachute motion from on-board film, in one pipeline: track both vents on every frame
+    (track), fly the Apollo legacy drogue model from where the film starts (simulate), compare,
+    report, diagnose the sim-to-real gap, verify the tracker by hand in the browser (verify), at
+    campaign scale; run files in MCAP (info, export, recover). `drogue COMMAND -h` for each."""
 
 
 def parse_floats(text: str | None, count: int, option: str) -> tuple[float, ...] | None:

@@ -102,9 +102,11 @@ def _check(run: Path, as_json: bool) -> None:
         console.print(f"[bold]{run}[/bold]: {scan.verdict() if scan.sound else 'NOT SOUND: ' + scan.verdict()}")
         for d in scan.damage[1:]:
             console.print(f"  {d.describe()}")
-        if not scan.sound:
+        if not scan.sound and sum(counts.values()):
             console.print(f"  sound parts: {sum(counts.values())} messages, {len(result['metadata'])} metadata records, "
                           f"{len(result['attachments'])} attachments: `drogue recover {run}` writes them into a run file")  # fmt: skip
+        elif not scan.sound:
+            console.print("  no message in it is sound: nothing to recover")
     if not scan.sound:
         raise SystemExit(1)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.cli.common import DrogueError, cli, console, parse_clock_option, print_json
+from drogue.cli.common import HELP_OPTIONS, Command, DrogueError, cli, console, parse_clock_option, print_json
 
 
 def _expand_films(patterns: tuple[str, ...]) -> list[str]:
@@ -55,7 +55,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
     return points
 
 
-@cli.command("track")
+@cli.command("track", cls=Command, context_settings=HELP_OPTIONS)
 @click.argument("films", nargs=-1, required=True)
 @click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1].")
 @click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="Vehicle geometry [default: PA-1].")
@@ -148,10 +148,4 @@ def _chute_names(results: list[dict]) -> list[str]:
         if not r["error"]:
             return list(r["chutes"])
     return []
-
-
-def track_main() -> None:
-    """Entry point of the ``track`` console script: ``track video.mov`` is ``drogue track video.mov``."""
-    track_command(prog_name="track")
-
 

@@ -408,11 +408,13 @@ def damage_error(path: str | os.PathLike, cause: BaseException | None = None) ->
         return exc
     if scan.sound:  # the scan finds nothing: say what the reader met
         return DrogueError(f"{path}: not a readable MCAP run file ({cause})")
+    kept = sum(scan.message_counts.values())
     if not scan.damage:
-        kept = sum(scan.message_counts.values())
-        return DrogueError(f"{path}: cut off: the file has no summary (an interrupted run or copy); it holds {kept} complete "
-                           f"messages: `drogue recover {path}` writes them into a run file")  # fmt: skip
-    return DrogueError(f"{path}: damaged: {scan.verdict()}; `drogue recover {path}` writes what is sound into a new run file")
+        what = (f"it holds {kept} complete messages: `drogue recover {path}` writes them into a run file" if kept
+                else "it holds no complete message, so nothing can be recovered")  # fmt: skip
+        return DrogueError(f"{path}: cut off: the file has no summary (an interrupted run or copy); {what}")
+    what = f"`drogue recover {path}` writes what is sound into a new run file" if kept else "no message in it is sound: nothing to recover"
+    return DrogueError(f"{path}: damaged: {scan.verdict()}; {what}")
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,10 @@ from numpy.typing import NDArray
 
 from drogue.errors import DrogueError
 
+# FFmpeg's own log lines ("moov atom not found") say what drogue's one-line errors say, in a form a user
+# cannot act on: quiet unless the user asks for them (OPENCV_FFMPEG_LOGLEVEL=16 shows its errors)
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
 
 @dataclass(frozen=True)
 class FilmInfo:
@@ -122,10 +126,12 @@ def probe(path: str | os.PathLike) -> FilmInfo:
     path = Path(path)
     if not path.is_file():
         raise DrogueError(f"{path}: video file not found")
+    if path.stat().st_size == 0:
+        raise DrogueError(f"{path}: the file is empty (0 bytes)")
     capture = cv2.VideoCapture(str(path))
     try:
         if not capture.isOpened():
-            raise DrogueError(f"{path}: not a readable video (OpenCV cannot open it)")
+            raise DrogueError(f"{path}: not a readable video (FFmpeg cannot open it: not a film, or cut short before its index)")
         fourcc = int(capture.get(cv2.CAP_PROP_FOURCC))
         codec = "".join(chr((fourcc >> (8 * i)) & 0xFF) for i in range(4)).strip("\x00")
         info = FilmInfo(
