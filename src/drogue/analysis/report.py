@@ -34,7 +34,6 @@ from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, compare
 from drogue.analysis.figures import MANUAL_COLOUR, PALETTE, TRACKED_COLOUR, Trace, angles_figure, tracking_quality, tracks_on_frame
 from drogue.analysis.oscillation import MIN_EXTREMA_REPORTED, fit_oscillation
 from drogue.angles import AngleSeries
-from drogue.camera import Camera
 from drogue.errors import DrogueError
 from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, sha256_file, vent_track
 from drogue.timebase import format_clock
@@ -144,16 +143,6 @@ def _read_source(path: Path, role: str) -> Source:
         role = "monte_carlo"
     bands = run.frame("/monte_carlo/bands") if role == "monte_carlo" and run is not None else None
     return Source(series=series, label=_label(series, run, role), key=path.stem, path=path, role=role, run=run, bands=bands)
-
-
-def _camera_from_run(run: Run) -> Camera | None:
-    """The film's camera model from the run's ``/camera/calibration`` message (K and plumb_bob D)."""
-    if "/camera/calibration" not in run.topics:
-        return None
-    message = run.messages("/camera/calibration")[0]
-    K, D = message["K"], (list(message["D"]) + [0.0] * 5)[:5]
-    return Camera(width_px=int(message["width"]), height_px=int(message["height"]), fx_px=K[0], fy_px=K[4], cx_px=K[2], cy_px=K[5],
-                  k1=D[0], k2=D[1], p1=D[2], p2=D[3], k3=D[4], name="from the run file")  # fmt: skip
 
 
 def _frame_image(run: Run) -> np.ndarray | None:
@@ -454,7 +443,7 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
                                                angles_figure([Trace(tracked.series, tracked.label, TRACKED_COLOUR)],
                                                              source.label, source.bands, "Monte Carlo", span_s=span)))  # fmt: skip
     tracks = {name: vent_track(run, name) for name in tracked.series.chute_names if f"/track/{name}" in run.topics}
-    camera = _camera_from_run(run)
+    camera = run.camera()
     if camera is not None and tracks:
         report.figures.append(ReportFigure("tracks_on_frame", "The vents' tracks on the film, over the lens distortion field",
                                            "Every tracked vent position (film pixels, as distorted by the lens), coloured by the "

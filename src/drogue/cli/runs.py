@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
 from rich.table import Table
 
-from drogue.cli.common import cli, console, print_json
+from drogue.cli.common import DrogueError, cli, console, print_json
 
 
 @cli.command("info")
@@ -68,19 +69,59 @@ def info(run: Path, check: bool, as_json: bool) -> None:
 
 @cli.command("export")
 @click.argument("run", type=click.Path(path_type=Path))
-@click.option("--csv", "csv_dir", required=True, type=click.Path(path_type=Path),
+@click.option("--csv", "csv_dir", type=click.Path(path_type=Path), default=None,
               help="Folder for the interchange CSVs (time_s, pitch_deg, yaw_deg, per-chute columns).")  # fmt: skip
+@click.option("--video", "video", type=click.Path(path_type=Path), default=None,
+              help="The film with each vent's track, uncertainty, status and the angles drawn on every frame (MP4, H.264).")
+@click.option("--film", "film", type=click.Path(path_type=Path), default=None,
+              help="The film the run was tracked from [default: the one its provenance names].")
+@click.option("--undistorted", is_flag=True, help="Draw on the undistorted frames (the ideal pixels).")
+@click.option("--scale", type=click.FloatRange(0.1, 1.0), default=1.0, show_default=True, help="The video's size over the film's.")
 @click.option("--json", "as_json", is_flag=True, help="List the files written as JSON.")
-def export(run: Path, csv_dir: Path, as_json: bool) -> None:
-    """Export a RUN.mcap's angle series as interchange CSVs."""
+def export(run: Path, csv_dir: Path | None, video: Path | None, film: Path | None, undistorted: bool, scale: float, as_json: bool) -> None:
+    """Export a RUN.mcap's angle series as interchange CSVs (--csv), or its film with the tracks drawn (--video)."""
     from drogue.runfile import export_csv, read_run
 
-    written = export_csv(read_run(run), csv_dir)
+    if csv_dir is None and video is None:
+        raise DrogueError("export: give --csv DIR, --video OUT.mp4, or both")
+    recorded = read_run(run)
+    written = []
+    if video is not None:
+        written.append(_export_video(recorded, video, film, undistorted, scale, as_json))
+    if csv_dir is not None:
+        written += [str(p) for p in export_csv(recorded, csv_dir)]
     if as_json:
-        print_json([str(p) for p in written])
+        print_json(written)
     else:
         for path in written:
             console.print(f"wrote {path}")
+
+
+def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale: float, quiet: bool) -> str:
+    """``export --video``: the film drawn over, with a progress bar; the path written."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from drogue.analysis.overlay import film_of, overlay_rows, write_overlay_video
+    from drogue.runfile import sha256_file
+
+    overlay_rows(run, None, False)  # a tracked run, checked before the film is opened
+    film = film or film_of(run)
+    if film is None:
+        raise DrogueError(f"{run.path}: the film it was tracked from is not here: give it with --film")
+    if not Path(film).is_file():
+        raise DrogueError(f"--film {film}: video file not found")
+    recorded = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
+    if recorded and sha256_file(film) not in recorded.values():
+        click.echo(f"warning: {film}: not byte for byte the film this run's provenance names (a re-encoding?); drawing on it", err=True)
+    with Progress(TextColumn(f"drawing {Path(film).name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                  console=Console(stderr=True), disable=quiet) as bar:  # fmt: skip
+        task = bar.add_task("frames", total=None)
+        result = write_overlay_video(run, film, video, run.camera(), undistorted, scale,
+                                     lambda done, total: bar.update(task, completed=done, total=total))  # fmt: skip
+    if not quiet:
+        console.print(f"{result['frames']} frames at {result['fps']:g} frames/s, {result['size'][0]}x{result['size'][1]}, {result['codec']}")
+    return result["out"]
 
 
 

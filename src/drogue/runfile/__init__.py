@@ -51,6 +51,7 @@ if TYPE_CHECKING:
 from drogue.errors import DrogueError
 from drogue.runfile.foxglove import FOXGLOVE_SCHEMAS as FOXGLOVE_SCHEMAS
 from drogue.runfile.foxglove import camera_calibration_message as camera_calibration_message
+from drogue.runfile.foxglove import camera_from_calibration_message as camera_from_calibration_message
 from drogue.runfile.foxglove import compressed_image_message as compressed_image_message
 from drogue.runfile.foxglove import decode_compressed_image as decode_compressed_image
 from drogue.timebase import PA1_TEST_DATE, bet_to_log_time_ns, log_time_ns_to_bet
@@ -341,6 +342,12 @@ class Run:
     attachments: dict[str, bytes]
     test_date: dt.date
     _cache: dict[str, pd.DataFrame] = field(default_factory=dict, repr=False)
+
+    def camera(self) -> Any:
+        """The film's camera model from the run's ``/camera/calibration`` message (None if it has none)."""
+        if "/camera/calibration" not in self.topics:
+            return None
+        return camera_from_calibration_message(self.messages("/camera/calibration")[0])
 
     def metadata_json(self, record: str, key: str, default: Any = None) -> Any:
         """A metadata value decoded from the JSON text it is stored as (a plain string as it is)."""

@@ -125,6 +125,14 @@ def camera_calibration_message(camera: Camera, bet_s: float, frame_id: str = "ca
     }
 
 
+def camera_from_calibration_message(message: dict[str, Any], name: str = "from the run file") -> Camera:
+    """The camera model a ``foxglove.CameraCalibration`` message describes (K and plumb_bob D): the
+    inverse of :func:`camera_calibration_message`."""
+    K, D = message["K"], (list(message["D"]) + [0.0] * 5)[:5]
+    return Camera(width_px=int(message["width"]), height_px=int(message["height"]), fx_px=K[0], fy_px=K[4], cx_px=K[2], cy_px=K[5],
+                  k1=D[0], k2=D[1], p1=D[2], p2=D[3], k3=D[4], name=name)  # fmt: skip
+
+
 def compressed_image_message(
     image: np.ndarray, bet_s: float, frame_id: str = "camera", quality: int = 85, test_date: dt.date = PA1_TEST_DATE
 ) -> dict[str, Any]:
