@@ -150,11 +150,12 @@ def _frame(url: str, frame: int) -> dict:
     return json.loads(urllib.request.urlopen(_at(url, f"api/frame/{frame}")).read())
 
 
-def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path, run_copy):
+def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path, run_copy, camera):
     from playwright.sync_api import sync_playwright
 
     process, url = _start_server(SAMPLE, run_copy)
     errors: list[str] = []
+    questions: list[str] = []
     try:
         second = subprocess.run([sys.executable, "-m", "drogue.cli", "verify", str(SAMPLE), "--run", str(run_copy), "--every", "100"],
                                 capture_output=True, text=True, timeout=60)  # fmt: skip
@@ -188,9 +189,37 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
                 assert vent["u_ideal_px"] == pytest.approx(u, abs=1e-6) and vent["v_ideal_px"] == pytest.approx(v, abs=1e-6)
                 assert blind["chutes"][chute]["difference_px"] < 1.0  # the tracker, shown now the frame is marked
             assert "tracker" in page.inner_text("#status")
+            assert page.eval_on_selector("#chute", "e => e.value") == "1"  # the last click was chute2's
             page.keyboard.press("f")  # the next frame: not marked, so the tracker stays hidden there
             page.wait_for_timeout(300)
             assert "tracker" not in json.dumps(_frame(url, 100)) and "frame 100" in page.inner_text("#frame-label")
+            # the selector is back on the first chute not yet marked, and the user's own marks of frame 0 show which is which
+            assert page.eval_on_selector("#chute", "e => e.value") == "0"
+            previous = _frame(url, 100)["previous"]
+            assert {c: p["frame"] for c, p in previous.items()} == {"chute1": 0, "chute2": 0}
+            assert previous["chute1"]["u_ideal_px"] == pytest.approx(expected["chute1"][0], abs=1e-6)
+            # the loupe gives film pixels in the undistorted view, as the status panel does, by drogue's own lens model
+            from drogue.camera import undistorted_pixels_to_pixels
+
+            u, v = 1234.0, 321.0
+            x, y = (round(c) for c in page.evaluate(f"window.imageToClient({u}, {v})"))  # a whole CSS pixel, as a mouse gives
+            page.mouse.move(x, y)
+            page.wait_for_timeout(100)
+            shown = [float(c) for c in page.eval_on_selector("#loupe", "e => e.dataset.filmPx").split(",")]
+            ideal = page.evaluate("(() => { const r = document.getElementById('canvas').getBoundingClientRect();"
+                                  f" const s = window.drogueView(); return [({x} - r.left - s.ox) / s.scale - 0.5,"
+                                  f" ({y} - r.top - s.oy) / s.scale - 0.5]; }})()")  # fmt: skip
+            np.testing.assert_allclose(shown, undistorted_pixels_to_pixels(camera, np.array(ideal)), atol=1e-6)
+            # finish with frames unmarked asks first: declined, nothing written; accepted, written, and said how many
+            page.once("dialog", lambda d: (questions.append(d.message), d.dismiss()))
+            page.click("#finish")
+            page.wait_for_timeout(300)
+            assert questions == ["1 of 4 frames marked: write them into the run file now?"]
+            assert "Not written: 1 of 4 frames marked." in page.inner_text("#message") and "/manual/angles" not in read_run(run_copy).topics
+            page.once("dialog", lambda d: d.accept())
+            page.click("#finish")
+            page.wait_for_function("document.getElementById('message').textContent.includes('written into')")
+            assert "1 of 4 frames marked, written into" in page.inner_text("#message") and "/manual/angles" in read_run(run_copy).topics
             page.keyboard.press("0")
             page.mouse.click(box["x"] + 3, box["y"] + box["height"] - 3)  # outside the image (the letterbox below it)
             page.wait_for_timeout(300)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -115,6 +116,11 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM
         click.echo(f"verify: stopped; every click is in {review.journal.path}")
         if any(e.get("kind") == "vent" for e in review.journal.events) and not start_mode:
+            marked, sampled = review.marked_count()
+            click.echo(f"verify: {marked} of {sampled} frames marked")
+            if marked < sampled and sys.stdin.isatty() and not click.confirm("write them into the run file's manual topics now?", default=True):
+                click.echo(f"verify: not written; `drogue verify ... --run {review.run_path}` resumes from the journal")
+                return
             try:  # the end of a session: the clicks into the run file's manual topics
                 results = review.write_manual_topics()
                 click.echo(f"verify: manual topics written into {review.run_path}")

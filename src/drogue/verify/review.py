@@ -168,10 +168,30 @@ class Review:
                 return frame
         return self.frames[-1]
 
+    def marked_count(self) -> tuple[int, int]:
+        """(frames marked, frames sampled): a frame is marked when each chute's vent is clicked or marked not visible."""
+        return sum(self.done(f) for f in self.frames), len(self.frames)
+
+    def previous_marks(self, frame: int) -> dict:
+        """Per chute, the user's own vent click on the nearest earlier sampled frame that has one (film and
+        undistorted pixels, and that frame): which canopy is which, shown faintly, without the tracker's points."""
+        state = self.state()
+        out = {}
+        for c in self.chutes:
+            for earlier in reversed([f for f in self.frames if f < frame]):
+                m = state.get(earlier, {}).get(c)
+                if m is not None and m.vent is not None:
+                    film_px, ideal_px = to_both(self.camera, *m.vent)
+                    out[c] = {"frame": earlier, "u_px": film_px[0], "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1]}
+                    break
+        return out
+
     def frame_view(self, frame: int) -> dict:
-        """What the page shows of a frame: the clicks, and, once it is clicked, the tracker's points and the differences."""
+        """What the page shows of a frame: the clicks, the user's own marks on an earlier frame (faint: which canopy is
+        which), and, once it is clicked, the tracker's points and the differences."""
         marks = self.state().get(frame, {c: None for c in self.chutes})
-        out: dict = {"frame": frame, "bet_s": self.frame_bet.get(frame), "done": self.done(frame), "chutes": {}}
+        out: dict = {"frame": frame, "bet_s": self.frame_bet.get(frame), "done": self.done(frame), "chutes": {},
+                     "previous": self.previous_marks(frame)}  # fmt: skip
         for c in self.chutes:
             m = marks.get(c)
             entry: dict = {"vent": None, "not_visible": False, "rim": []}

@@ -10,7 +10,9 @@ frames as JPEG, and a small JSON API the page calls:
 * ``GET /frames/<n>.jpg?view=undistorted|raw``;
 * ``POST /api/click``: a click event (``frame``, ``chute``, ``kind``, ``u_px``, ``v_px``,
   ``view``); journaled before the answer; a refused click answers 400 with the reason;
-* ``POST /api/finish``: the manual topics written into the run file, and the agreement.
+* ``POST /api/finish``: the manual topics written into the run file, and the agreement; with frames still
+  unmarked it answers only the question ("N of M frames marked: write them ... now?") until the page
+  posts again with ``confirm: true``.
 
 Film is often export-controlled, so the server answers only its own page, as Jupyter's does:
 
@@ -128,10 +130,16 @@ def make_server(review, port: int = 0, mode: str = "review", on_start_done=None)
                         on_start_done(view)
                     self._json({"event": event, "frame": view})
                 elif url.path == "/api/finish":
+                    marked, sampled = review.marked_count()
+                    if marked < sampled and not body.get("confirm"):  # asked first: the page confirms, then posts again
+                        self._json({"question": f"{marked} of {sampled} frames marked: write them into the run file now?",
+                                    "marked": marked, "frames": sampled})  # fmt: skip
+                        return
                     with lock:
                         results = review.write_manual_topics()
                     self._json({"agreement": results["agreement"], "methods_difference": results["methods_difference"],
-                                "pixel_rms_px": results["pixel_rms_px"], "run": str(review.run_path)})  # fmt: skip
+                                "pixel_rms_px": results["pixel_rms_px"], "run": str(review.run_path), "marked": marked,
+                                "frames": sampled})  # fmt: skip
                 else:
                     self._json({"error": f"no such action: {url.path}"}, HTTPStatus.NOT_FOUND)
             except (DrogueError, ValueError, json.JSONDecodeError) as exc:
@@ -152,6 +160,10 @@ def _cookie_name(port: int) -> str:
 
 
 def session_info(review, mode: str) -> dict:
+    """What the page needs of the session; ``camera`` lets it show undistorted pixels as the film's (the loupe)."""
+    c = review.camera
     return {"film": str(review.film), "run": str(review.run_path), "journal": str(review.journal.path), "frames": review.frames,
             "chutes": list(review.chutes), "width_px": review.camera.width_px, "height_px": review.camera.height_px,
-            "resume_frame": review.resume_frame(), "mode": mode, "clicked": [f for f in review.frames if review.done(f)]}  # fmt: skip
+            "resume_frame": review.resume_frame(), "mode": mode, "clicked": [f for f in review.frames if review.done(f)],
+            "camera": {"fx_px": c.fx_px, "fy_px": c.fy_px, "cx_px": c.cx_px, "cy_px": c.cy_px,
+                       "k1": c.k1, "k2": c.k2, "p1": c.p1, "p2": c.p2, "k3": c.k3}}  # fmt: skip

@@ -56,10 +56,33 @@ function marker(u, v, colour, shape, label) {
   ctx.beginPath();
   if (shape === "cross") { ctx.moveTo(x - 9, y); ctx.lineTo(x + 9, y); ctx.moveTo(x, y - 9); ctx.lineTo(x, y + 9); }
   else if (shape === "diamond") { ctx.moveTo(x, y - 7); ctx.lineTo(x + 7, y); ctx.lineTo(x, y + 7); ctx.lineTo(x - 7, y); ctx.closePath(); }
+  else if (shape === "ring") { ctx.arc(x, y, 11, 0, 2 * Math.PI); }
   else { ctx.arc(x, y, 2.5, 0, 2 * Math.PI); ctx.fill(); }
   ctx.stroke();
-  if (label) { ctx.font = "12px sans-serif"; ctx.fillText(label, x + 10, y - 10); }
+  if (label) label_at(x + 12, y - 12, label, colour);
 }
+
+// a label on a dark box: readable over a white or an orange canopy alike
+function label_at(x, y, text, colour) {
+  ctx.font = "12px sans-serif";
+  const w = ctx.measureText(text).width;
+  if (x + w + 3 > canvas.width) x -= w + 24;  // kept inside the canvas: to the mark's left near the right edge
+  y = Math.max(y, 14);
+  ctx.fillStyle = "rgba(0, 0, 0, 0.75)"; ctx.fillRect(x - 3, y - 12, w + 6, 16);
+  ctx.fillStyle = colour; ctx.fillText(text, x, y);
+}
+
+// the lens model (Brown/Bouguet, as OpenCV): an undistorted pixel -> the film pixel the real lens puts it on, so the
+// loupe gives film pixels in either view, as the status panel does
+function idealToFilm(u, v) {
+  const c = state.session.camera;
+  const x = (u - c.cx_px) / c.fx_px, y = (v - c.cy_px) / c.fy_px, r2 = x * x + y * y;
+  const radial = 1 + c.k1 * r2 + c.k2 * r2 * r2 + c.k3 * r2 * r2 * r2;
+  const xd = x * radial + 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x);
+  const yd = y * radial + c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y;
+  return [c.cx_px + c.fx_px * xd, c.cy_px + c.fy_px * yd];
+}
+window.idealToFilm = idealToFilm;  // for tests: the page's lens model against drogue's
 
 function draw() {
   ctx.fillStyle = "#111"; ctx.fillRect(0, 0, canvas.width, canvas.height);
@@ -69,6 +92,15 @@ function draw() {
   const f = state.frame;
   if (f && !state.hide) {
     const ideal = state.view === "undistorted";
+    state.session.chutes.forEach((name, k) => {  // the user's own marks on an earlier frame, faint: which canopy is which
+      const p = f.previous && f.previous[name];
+      if (!p || (f.chutes[name] && f.chutes[name].vent)) return;
+      const [x, y] = toCanvas(ideal ? p.u_ideal_px : p.u_px, ideal ? p.v_ideal_px : p.v_px);
+      ctx.globalAlpha = 0.5;  // the ring faint, its label readable
+      marker(ideal ? p.u_ideal_px : p.u_px, ideal ? p.v_ideal_px : p.v_px, COLOURS[k % COLOURS.length], "ring");
+      ctx.globalAlpha = 1;
+      label_at(x + 12, y - 12, `${name}, your mark on frame ${p.frame}`, COLOURS[k % COLOURS.length]);
+    });
     state.session.chutes.forEach((name, k) => {
       const c = f.chutes[name]; const colour = COLOURS[k % COLOURS.length];
       if (c.vent) marker(ideal ? c.vent.u_ideal_px : c.vent.u_px, ideal ? c.vent.v_ideal_px : c.vent.v_px, colour, "cross", name);
@@ -86,13 +118,22 @@ function drawLoupe() {
   lctx.fillStyle = "#000"; lctx.fillRect(0, 0, loupe.width, loupe.height);
   if (!state.mouse || !state.image.naturalWidth) return;
   const [u, v] = toImage(state.mouse[0], state.mouse[1]);
+  const w = state.session.width_px, h = state.session.height_px;
+  if (u < -0.5 || v < -0.5 || u > w - 0.5 || v > h - 0.5) {  // outside the image: no coordinates
+    lctx.fillStyle = "#888"; lctx.font = "11px monospace"; lctx.fillText("outside the image", 4, loupe.height - 6);
+    return;
+  }
   const zoom = 6, half = loupe.width / zoom / 2;
   lctx.imageSmoothingEnabled = false;
   lctx.drawImage(state.image, u + 0.5 - half, v + 0.5 - half, 2 * half, 2 * half, 0, 0, loupe.width, loupe.height);
   lctx.strokeStyle = "#ffd54f"; lctx.beginPath();
   lctx.moveTo(loupe.width / 2, 0); lctx.lineTo(loupe.width / 2, loupe.height);
   lctx.moveTo(0, loupe.height / 2); lctx.lineTo(loupe.width, loupe.height / 2); lctx.stroke();
-  lctx.fillStyle = "#ffd54f"; lctx.font = "11px monospace"; lctx.fillText(`${u.toFixed(2)}, ${v.toFixed(2)}`, 4, loupe.height - 6);
+  const [fu, fv] = state.view === "undistorted" ? idealToFilm(u, v) : [u, v];
+  const text = `${fu.toFixed(2)}, ${fv.toFixed(2)} film px`;
+  lctx.fillStyle = "rgba(0, 0, 0, 0.7)"; lctx.fillRect(0, loupe.height - 20, loupe.width, 20);
+  lctx.fillStyle = "#ffd54f"; lctx.font = "11px monospace"; lctx.fillText(text, 4, loupe.height - 6);
+  loupe.dataset.filmPx = `${fu},${fv}`;  // for tests
 }
 
 function showStatus() {
@@ -116,6 +157,9 @@ async function loadFrame() {
     state.image.onload = resolve; state.image.onerror = resolve;
     state.image.src = `/frames/${frame}.jpg?view=${state.view}`;
   });
+  // the chute selector on the first chute this frame still lacks (a click never lands on an unnoticed chute)
+  const first = state.session.chutes.findIndex((name) => !state.frame.chutes[name].vent && !state.frame.chutes[name].not_visible);
+  selectChute(first >= 0 ? first : 0);
   showStatus(); draw();
 }
 
@@ -193,9 +237,13 @@ document.getElementById("view").onclick = toggleView;
 document.getElementById("hide").onclick = toggleHide;
 document.getElementById("finish").onclick = async () => {
   try {
-    const r = await api("/api/finish", {});
+    let r = await api("/api/finish", {});
+    if (r.question) {  // frames still unmarked: asked first
+      if (!window.confirm(r.question)) { message(`Not written: ${r.marked} of ${r.frames} frames marked.`); return; }
+      r = await api("/api/finish", { confirm: true });
+    }
     const eff = r.agreement.filter((a) => a.chute === "effective").map((a) => `${a.axis} bias ${a.bias_deg.toFixed(3)}, RMS ${a.rms_deg.toFixed(3)} deg`);
-    message(`Written into ${r.run}: manual against tracker, effective drogue: ${eff.join("; ")}`);
+    message(`${r.marked} of ${r.frames} frames marked, written into ${r.run}: manual against tracker, effective drogue: ${eff.join("; ")}`);
   } catch (error) { message(error.message, "error"); }
 };
 
