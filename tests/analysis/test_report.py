@@ -18,7 +18,7 @@ from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series
 
-FIGURES = {"angles_before", "angles_after", "monte_carlo_1", "tracks_on_frame", "tracking_quality"}
+FIGURES = {"angles_before", "angles_after", "residuals", "monte_carlo_1", "tracks_on_frame", "tracking_quality"}
 TABLES = {"alignment", "oscillation", "appendix", "sync", "tracking_summary", "attach_correction", "provenance"}
 
 
@@ -35,7 +35,7 @@ def report_dir(tmp_path_factory, sample_runs) -> Path:
 def test_every_figure_and_table_is_written_in_every_format(report_dir):
     written = json.loads((report_dir / "result.json").read_text())
     assert {Path(p).name for p in written["files"]["figures"]} == {f"{f}.{ext}" for f in FIGURES for ext in ("png", "svg")}
-    assert {Path(p).stem for p in written["files"]["tables"]} == TABLES
+    assert {Path(p).stem for p in written["files"]["tables"]} == TABLES | {"summary"}
     for name in FIGURES:
         assert (report_dir / "figures" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert b"<svg" in (report_dir / "figures" / f"{name}.svg").read_bytes()[:2000]
@@ -68,7 +68,9 @@ def test_the_page_loads_in_headless_chromium_with_every_figure_and_table(report_
             widths = page.evaluate("Array.from(document.images).map(i => i.complete ? i.naturalWidth : 0)")
             tables = page.evaluate("Array.from(document.querySelectorAll('section.table')).map(s => [s.id, s.querySelectorAll('tbody tr').length])")
             status = page.inner_text("#status")
-            page.screenshot(path=str(report_dir / "screenshot.png"), full_page=True)
+            layout = page.evaluate((Path(__file__).parent / "layout_check.js").read_text())
+            page.set_viewport_size({"width": 1000, "height": 900})  # a narrower window, as on a laptop beside a terminal
+            narrow = page.evaluate((Path(__file__).parent / "layout_check.js").read_text())
         finally:
             browser.close()
     assert len(widths) == len(FIGURES) and all(w > 0 for w in widths)
@@ -76,7 +78,9 @@ def test_the_page_loads_in_headless_chromium_with_every_figure_and_table(report_
     assert {f"table-{t}" for t in TABLES} == set(rows) and rows["table-appendix"] == 20 and rows["table-sync"] >= 1
     assert status.startswith("Run file pa1_sample.mcap is complete")
     assert errors == []
-    assert (report_dir / "screenshot.png").stat().st_size > 10_000
+    # every text box on the page, the tables' cells included: none overlaps another, none is clipped
+    assert layout["boxes"] > 500 and layout["overlaps"] == [] and layout["clipped"] == []
+    assert narrow["overlaps"] == [] and narrow["clipped"] == []
 
 
 def test_the_appendix_holds_every_20th_frame_with_each_columns_extremes_marked(report_dir, sample_runs):
@@ -174,3 +178,68 @@ def test_captions_name_only_the_sources_given_and_aligned_sources_stay_in_their_
         for line in ax.get_lines():  # every line, the aligned simulation's too, lies within the tracked span
             x = np.asarray(line.get_xdata(), float)
             assert x.min() >= tracked.bet_s[0] - 1e-6 and x.max() <= tracked.bet_s[-1] + 1e-6
+
+
+def test_the_report_opens_on_its_summary_and_draws_what_an_analyst_reads(sample_runs):
+    """The summary first (page and PDF), the residual against BET over the tracked sigma band, the truth when given,
+    the tracks one colour per chute over a named frame."""
+    from matplotlib.collections import PathCollection, PolyCollection
+
+    from conftest import SAMPLE
+    from drogue.analysis.report import build_report
+    from drogue.analysis.report_pdf import _front_pages
+
+    truth = SAMPLE.with_suffix(".truth.csv")
+    report = build_report(sample_runs["run"], [sample_runs["sim"]], references=[truth])
+    summary = report.summary.frame
+    sim = summary[(summary.source == "sim") & (summary.axis == "pitch")].iloc[0]
+    expected = compare(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["sim"])).axes["pitch"]
+    assert sim.bias_deg == pytest.approx(expected.bias_deg, rel=1e-9) and sim.lag_s == pytest.approx(expected.lag_s, rel=1e-9)
+    assert sim.rms_after_deg == pytest.approx(expected.rms_after_deg, rel=1e-9)
+    # the truth, drawn: the tracked run agrees with it to hundredths of a degree, and the summary says so
+    assert summary[summary.source == "pa1_sample.truth"].rms_after_deg.max() < 0.02
+    figures = {f.name: f for f in report.figures}
+    before = figures["angles_before"].figure.axes[0]
+    assert any(line.get_linestyle() == "--" and "truth" in line.get_label() for line in before.get_lines())
+    assert any(isinstance(c, PolyCollection) and "+-2 sigma" in c.get_label() for c in before.collections)
+    # the residual figure: tracked minus the aligned simulation, as compare's aligned table gives it
+    residual = figures["residuals"].figure.axes[0]
+    drawn = next(line for line in residual.get_lines() if line.get_label().startswith("simulated"))
+    table = compare(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["sim"])).aligned_table()
+    np.testing.assert_allclose(np.asarray(drawn.get_ydata(), float), table.pitch_residual_after_deg, equal_nan=True)
+    assert any(isinstance(c, PolyCollection) and c.get_label() == "tracked +-2 sigma" for c in residual.collections)
+    # the tracks: one colour per chute, the frame underneath named
+    ax = figures["tracks_on_frame"].figure.axes[0]
+    colours = {tuple(np.round(c.get_facecolor()[0], 3)) for c in ax.collections if isinstance(c, PathCollection)}
+    assert len(colours) == 2
+    assert any(t.get_text().startswith("underneath: frame ") for t in ax.get_legend().get_texts())
+    assert "on frame " in figures["tracks_on_frame"].caption
+    # the PDF's first page carries the summary
+    texts = [t.get_text() for page in _front_pages(report) for t in page.texts]
+    assert texts[0].startswith("Run file pa1_sample.mcap is complete") and "Summary" in texts
+    assert any(f"{expected.bias_deg:+.3f} ± {expected.bias_sigma_deg:.3f}" in t for t in texts)
+
+
+def test_pdf_pages_keep_their_titles_clear_of_the_figures_and_the_provenance_whole(sample_runs):
+    from drogue.analysis.report import build_report
+    from drogue.analysis.report_pdf import _record_pages, figure_page
+
+    report = build_report(sample_runs["run"], [sample_runs["sim"], sample_runs["mc"]], manual=sample_runs["manual"])
+    for f in report.figures:
+        with figure_page(f) as (figure, title, caption):
+            figure.draw_without_rendering()
+            renderer = figure._get_renderer()
+            page = figure.bbox
+            heading, text = title.get_window_extent(renderer), caption.get_window_extent(renderer)
+            assert page.contains(heading.x0, heading.y0) and page.contains(heading.x1, heading.y1), f.name
+            assert text.x1 <= page.x1 + 1 and text.y0 >= page.y0 - 1, f.name  # the caption wraps within the page
+            for ax in figure.axes:
+                box = ax.get_tightbbox(renderer)  # the axes with its title, labels and legend
+                assert not box.overlaps(heading) and not box.overlaps(text), (f.name, ax.get_title())
+    provenance = next(t for t in report.tables if t.name == "provenance")
+    lines = [t.get_text() for page in _record_pages(provenance) for t in page.texts]
+    assert max(len(line) for line in lines) <= 140
+    for sha in provenance.frame.sha256:  # whole, on one line
+        assert any(sha in line for line in lines)
+    for command in provenance.frame.command_line:  # whole, though wrapped
+        assert command.replace(" ", "") in "".join(lines).replace(" ", "")

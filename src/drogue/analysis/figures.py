@@ -25,6 +25,8 @@ from drogue.tracking.correlate import MEASURED, Status
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 TRACKED_COLOUR = "#000000"
 MANUAL_COLOUR = "#ff7f0e"
+#: The synthetic film's truth, when given: grey and dashed, under the others.
+TRUTH_COLOUR = "#555555"
 #: Per-chute colours (tracks on the frame, quality panels).
 CHUTE_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
 
@@ -39,11 +41,14 @@ class Trace:
     label : str
     colour : str
     style : str
-        "line" (a dense series), "points" (sparse: manual clicks, a published table).
+        "line" (a dense series), "points" (sparse: manual clicks, a published table),
+        "dashed" (a synthetic film's truth).
     shifts : dict of str to (float, float), optional
         Per axis (lag s, bias deg): the series drawn aligned on another.
     clip_s : (float, float), optional
         The BET range drawn, seconds of day (an aligned series: the range it was aligned on).
+    sigma : dict of str to ndarray, optional
+        Per axis, each sample's standard uncertainty, deg: drawn as a +-2 sigma band (the tracked run's).
     """
 
     series: AngleSeries
@@ -52,6 +57,7 @@ class Trace:
     style: str = "line"
     shifts: dict[str, tuple[float, float]] | None = None
     clip_s: tuple[float, float] | None = None
+    sigma: dict[str, NDArray[np.float64]] | None = None
 
     def points(self, axis: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """BET and angle of one axis, moved by its ``shifts[axis]`` = (lag s, bias deg) when given:
@@ -75,10 +81,22 @@ def _bet_axis(ax, label: bool = True) -> None:
     ax.grid(True, alpha=0.3)
 
 
+def _legend_below(ax, handles: list, labels: list, ncols: int) -> None:
+    """The figure's legend under its bottom axes, as part of that axes' layout: a page that lays the figure
+    out again (the PDF's, with a title and caption around it) keeps it clear of everything else."""
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=ncols, fontsize=8, frameon=False)
+
+
 def _draw(ax, trace: Trace, axis: str) -> None:
     t, values = trace.points(axis)
+    if trace.sigma is not None and axis in trace.sigma and trace.shifts is None and trace.clip_s is None:
+        sigma = np.asarray(trace.sigma[axis], float)
+        ax.fill_between(t, values - 2 * sigma, values + 2 * sigma, color=trace.colour, alpha=0.25, lw=0,
+                        label=f"{trace.label} +-2 sigma")  # fmt: skip
     if trace.style == "points":
         ax.plot(t, values, "o", ms=3.5, color=trace.colour, label=trace.label, mfc="none")
+    elif trace.style == "dashed":
+        ax.plot(t, values, "--", lw=1.1, color=trace.colour, label=trace.label)
     else:
         ax.plot(t, values, "-", lw=1.4 if trace.colour == TRACKED_COLOUR else 1.2, color=trace.colour, label=trace.label)
 
@@ -112,12 +130,47 @@ def angles_figure(traces: list[Trace], title: str, band: pd.DataFrame | None = N
         axes[0].set_xlim(span_s[0] - margin, span_s[1] + margin)
     axes[0].set_title(title)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=2 if max(map(len, labels), default=0) < 55 else 1, fontsize=8,
-               frameon=False)  # fmt: skip
+    _legend_below(axes[-1], handles, labels, ncols=2 if max(map(len, labels), default=0) < 55 else 1)
     return fig
 
 
-def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dict[str, pd.DataFrame], title: str) -> Figure:
+def residuals_figure(residuals: list[tuple[str, str, str, NDArray, NDArray, NDArray]], band: tuple[NDArray, NDArray, NDArray] | None,
+                     title: str, span_s: tuple[float, float] | None = None) -> Figure:  # fmt: skip
+    """Measured minus each source after its alignment, per axis against BET, over the tracked run's +-2 sigma.
+
+    Parameters
+    ----------
+    residuals : list of (label, colour, style, bet_s, pitch_deg, yaw_deg)
+        Each source's residual (measured - aligned source), deg; style "line" or "points".
+    band : (bet_s, sigma_pitch_deg, sigma_yaw_deg), optional
+        The tracked run's standard uncertainty per sample, drawn as a +-2 sigma band about zero.
+    """
+    fig = Figure(figsize=(10, 5.8), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for k, (ax, axis) in enumerate(zip(axes, ("pitch", "yaw"))):
+        if band is not None:
+            t, sigma = band[0], band[1 + k]
+            ax.fill_between(t, -2 * sigma, 2 * sigma, color="0.7", lw=0, label="tracked +-2 sigma")
+        ax.axhline(0, color="0.4", lw=0.8)
+        for label, colour, style, t, pitch, yaw in residuals:
+            values = pitch if axis == "pitch" else yaw
+            if style == "points":
+                ax.plot(t, values, "o", ms=3.5, mfc="none", color=colour, label=label)
+            else:
+                ax.plot(t, values, "-", lw=1.1, color=colour, label=label)
+        ax.set_ylabel(f"{axis}: measured - source, deg", fontsize=9)
+        _bet_axis(ax, label=axis == "yaw")
+    if span_s is not None:
+        margin = 0.02 * (span_s[1] - span_s[0])
+        axes[0].set_xlim(span_s[0] - margin, span_s[1] + margin)
+    axes[0].set_title(title)
+    handles, labels = axes[0].get_legend_handles_labels()
+    _legend_below(axes[-1], handles, labels, ncols=2)
+    return fig
+
+
+def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dict[str, pd.DataFrame], title: str,
+                    frame_label: str = "") -> Figure:  # fmt: skip
     """The vents' tracks on a frame of the film, over the lens distortion field (the paper's figure 6).
 
     Parameters
@@ -127,13 +180,16 @@ def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dic
     image : ndarray (h, w, 3) or (h, w), optional
         A stored frame (any scale of the film's size), shown dimmed under the tracks.
     tracks : dict of chute name to DataFrame
-        ``u_px``, ``v_px`` (distorted film pixels), ``sigma_px`` and ``status`` per frame;
-        the measured samples (tracked, re-acquired) are drawn, coloured by ``sigma_px``
-        (a coasted or lost vent's position is a prediction, not a measurement).
+        ``u_px``, ``v_px`` (distorted film pixels) and ``status`` per frame; the measured
+        samples (tracked, re-acquired) are drawn, one colour per chute (a coasted or lost
+        vent's position is a prediction, not a measurement).
+    frame_label : str
+        Which frame lies underneath ("frame 200, BET 13:00:27.245"), said in the legend.
     """
     w, h = camera.width_px, camera.height_px
     tracks = {name: table[np.isin(table.status.to_numpy(), MEASURED)] for name, table in tracks.items()}
-    fig = Figure(figsize=(11, 6.6), layout="constrained")
+    # the figure's shape follows the frame's (with room for the labels and the legend): no blank band
+    fig = Figure(figsize=(11, 10.25 * h / w + 0.85), layout="constrained")
     ax = fig.subplots()
     extent = (-0.5, w - 0.5, h - 0.5, -0.5)
     if image is not None:
@@ -141,6 +197,8 @@ def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dic
         # dimmed toward white once here, drawn opaque: no alpha compositing in each of the three formats
         shown = (255 - 0.45 * (255 - shown.astype(np.float32))).astype(np.uint8)
         ax.imshow(shown, extent=extent, interpolation="nearest")
+        if frame_label:
+            ax.plot([], [], "s", color="0.75", label=f"underneath: {frame_label}")
     # the distortion field: how far each film pixel lies from its ideal (pinhole) place
     gu, gv = np.meshgrid(np.linspace(0, w - 1, 49), np.linspace(0, h - 1, 28))
     grid = np.stack([gu, gv], axis=-1)
@@ -153,19 +211,14 @@ def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dic
     ax.quiver(gu[step], gv[step], shift[..., 0][step], -shift[..., 1][step], color="#777777", angles="xy", scale_units="xy",
               scale=0.25, width=0.0015)  # fmt: skip
     ax.plot([camera.cx_px], [camera.cy_px], "+", color="k", ms=12, mew=1.5, label="principal point")
-    sigmas = [t.sigma_px.to_numpy(dtype=float) for t in tracks.values()]
-    finite = np.concatenate([s[np.isfinite(s)] for s in sigmas]) if sigmas else np.empty(0)
-    vmax = float(np.percentile(finite, 98)) if finite.size else 1.0
-    scatter = None
-    for name, table in tracks.items():
-        scatter = ax.scatter(table.u_px, table.v_px, c=table.sigma_px, cmap="viridis", vmin=0, vmax=max(vmax, 1e-3), s=7, linewidths=0)
+    for c, (name, table) in enumerate(tracks.items()):
+        colour = CHUTE_COLOURS[c % len(CHUTE_COLOURS)]
+        ax.scatter(table.u_px, table.v_px, color=colour, s=6, linewidths=0, label=f"{name}: {len(table)} measured frames")
         first = table[["u_px", "v_px"]].dropna()
         if len(first):
             u, v = first.iloc[0]
-            ax.annotate(f"{name} (start)", (u, v), xytext=(8, -8), textcoords="offset points", fontsize=8,
-                        bbox={"boxstyle": "round", "fc": "white", "ec": "0.6", "alpha": 0.85})  # fmt: skip
-    if scatter is not None:
-        fig.colorbar(scatter, ax=ax, shrink=0.8, label="vent uncertainty (1 sigma), px")
+            ax.annotate(f"{name} (start)", (u, v), xytext=(8, -8), textcoords="offset points", fontsize=8, color=colour,
+                        bbox={"boxstyle": "round", "fc": "white", "ec": colour, "alpha": 0.9})  # fmt: skip
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
     ax.set_aspect("equal")

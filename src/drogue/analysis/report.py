@@ -31,12 +31,23 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, compare
-from drogue.analysis.figures import MANUAL_COLOUR, PALETTE, TRACKED_COLOUR, Trace, angles_figure, tracking_quality, tracks_on_frame
+from drogue.analysis.figures import (
+    MANUAL_COLOUR,
+    PALETTE,
+    TRACKED_COLOUR,
+    TRUTH_COLOUR,
+    Trace,
+    angles_figure,
+    residuals_figure,
+    tracking_quality,
+    tracks_on_frame,
+)
 from drogue.analysis.oscillation import MIN_EXTREMA_REPORTED, fit_oscillation
+from drogue.analysis.report_pdf import report_pdf
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError
 from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, sha256_file, vent_track
-from drogue.timebase import format_clock
+from drogue.timebase import format_clock, log_time_ns_to_bet
 
 #: Rows of the appendix table: every 20th frame, as the paper's Appendix A.
 APPENDIX_EVERY = 20
@@ -91,6 +102,8 @@ class ReportTable:
     frame: pd.DataFrame
     caption: str = ""
     highlight: tuple[str, ...] = ()
+    records: bool = False
+    """Shown as one block of ``field: value`` lines per row (long values wrap), not as columns."""
 
 
 @dataclass
@@ -110,6 +123,9 @@ class Report:
     warnings : list of str
     diagnosis : list of str
         A diagnosis' verdict and its evidence, when the report has one.
+    summary : ReportTable or None
+        The key figures per source (the page's and the PDF's first table): bias, lag, RMS
+        before and after, amplitude ratio, damping ratio and period where reported.
     """
 
     title: str
@@ -120,6 +136,9 @@ class Report:
     tables: list[ReportTable] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     diagnosis: list[str] = field(default_factory=list)
+    summary: ReportTable | None = None
+    notes: list[str] = field(default_factory=list)
+    """The summary's sentences: what is partial, which alignments are bias only, the diagnosis' verdict."""
 
 
 def _label(series: AngleSeries, run: Run | None, role: str) -> str:
@@ -145,14 +164,18 @@ def _read_source(path: Path, role: str) -> Source:
     return Source(series=series, label=_label(series, run, role), key=path.stem, path=path, role=role, run=run, bands=bands)
 
 
-def _frame_image(run: Run) -> np.ndarray | None:
-    """The stored frame nearest the middle of the run (None if it stored none)."""
+def _frame_image(run: Run, bet_s: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """The stored frame nearest the middle of the run and what it is ("frame 200, BET ..."); (None, "") if it stored none."""
     if "/camera/image" not in run.topics or run.topics["/camera/image"].message_count == 0:
-        return None
+        return None, ""
     from drogue.runfile import decode_compressed_image
 
     middle = run.topics["/camera/image"].message_count // 2
-    return decode_compressed_image(run.message_at("/camera/image", middle))
+    message = run.message_at("/camera/image", middle)
+    stamp = message.get("timestamp", {})
+    bet = float(log_time_ns_to_bet(int(stamp.get("sec", 0)) * 1_000_000_000 + int(stamp.get("nsec", 0)), run.test_date))
+    k = int(np.argmin(np.abs(bet_s - bet))) if bet_s.size else 0
+    return decode_compressed_image(message), f"frame {int(frames[k])}, BET {format_clock(bet)}"
 
 
 # --- tables -----------------------------------------------------------------------------------
@@ -282,7 +305,69 @@ def provenance_table(sources: list[Source]) -> ReportTable:
         rows.append({"input": source.key, "role": source.role, "file": str(source.path), "sha256": sha256_file(source.path),
                      "status": status, "drogue_version": record.get("drogue_version", ""), "git_commit": record.get("git_commit", ""),
                      "created_utc": record.get("created_utc", ""), "command_line": record.get("command_line", "")})  # fmt: skip
-    return ReportTable("provenance", "Provenance of every input", pd.DataFrame(rows))
+    return ReportTable("provenance", "Provenance of every input", pd.DataFrame(rows), records=True)
+
+
+def summary_table(tracked: Source, others: list[Source]) -> ReportTable:
+    """The comparison's key figures per source and axis (effective drogue): what the report's first page shows."""
+    rows = []
+    for source in [tracked] + others:
+        c = source.comparison
+        for axis in AXES:
+            if c is None:  # the tracked run: its own period and damping over its span
+                o = fit_oscillation(source.series.bet_s, source.series.axis(axis))
+                a = None
+            else:
+                o, a = c.oscillations["reference"][axis], c.axes[axis]
+            rows.append({"source": source.key, "role": source.role, "axis": axis,
+                         "bias_deg": a.bias_deg if a else math.nan, "bias_sigma_deg": a.bias_sigma_deg if a else math.nan,
+                         "lag_s": a.lag_s if a and a.lag_fitted else math.nan, "lag_sigma_s": a.lag_sigma_s if a and a.lag_fitted else math.nan,
+                         "rms_before_deg": a.rms_before_deg if a else math.nan, "rms_after_deg": a.rms_after_deg if a else math.nan,
+                         "amplitude_ratio": a.amplitude_ratio if a else math.nan,
+                         "damping_ratio": o.damping_ratio if o.reported else math.nan, "period_s": o.period_s if o.reported else math.nan,
+                         "extrema": o.extrema, "lag_note": a.lag_note if a else ""})  # fmt: skip
+    return ReportTable("summary", "Summary: each source against the tracked run", pd.DataFrame(rows),
+                       "Per source and axis of the effective drogue: the bias and lag of tracked(t) = source(t - lag) + bias with "
+                       "their standard uncertainties, the RMS difference before and after the alignment, the amplitude ratio, and "
+                       "the source's damping ratio and period over the overlap (the tracked run's over its span) where the record "
+                       "holds a whole cycle.")  # fmt: skip
+
+
+def summary_display(summary: ReportTable) -> pd.DataFrame:
+    """The summary as it is read: each figure with its uncertainty in one cell, what is not reported said so."""
+
+    def pm(value: float, sigma: float, digits: int) -> str:
+        if not np.isfinite(value):
+            return ""
+        return f"{value:+.{digits}f} ± {sigma:.{digits}f}" if np.isfinite(sigma) else f"{value:+.{digits}f}"
+
+    rows = []
+    for r in summary.frame.to_dict("records"):
+        tracked = r["role"] == "tracked"
+        rows.append({"source": r["source"], "role": r["role"], "axis": r["axis"],
+                     "bias, deg": "" if tracked else pm(r["bias_deg"], r["bias_sigma_deg"], 3),
+                     "lag, s": "" if tracked else pm(r["lag_s"], r["lag_sigma_s"], 4) or "bias only",
+                     "RMS before -> after, deg": "" if tracked else f"{r['rms_before_deg']:.3f} -> {r['rms_after_deg']:.3f}",
+                     "amplitude ratio": "" if tracked else f"{r['amplitude_ratio']:.3f}",
+                     "damping ratio": f"{r['damping_ratio']:.4f}" if np.isfinite(r["damping_ratio"]) else f"- ({r['extrema']} extrema)",
+                     "period, s": f"{r['period_s']:.3f}" if np.isfinite(r["period_s"]) else "-"})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _summary_notes(report: Report, tracked: Source, others: list[Source]) -> list[str]:
+    notes = [report.status_line]
+    for source in others:
+        if source.series.partial_reason:
+            notes.append(f"{source.label}: its run file is partial ({source.series.partial_reason}).")
+        bias_only = [f"{axis}: {a.lag_note}" for axis, a in source.comparison.axes.items() if not a.lag_fitted]
+        if bias_only:
+            notes.append(f"{source.label}, no lag fitted: " + "; ".join(bias_only) + ".")
+    if report.diagnosis:
+        notes.append(f"Diagnosis: {report.diagnosis[0]}")
+    if any(o.comparison.oscillations["reference"][axis].extrema < MIN_EXTREMA_REPORTED for o in others for axis in AXES):
+        notes.append(f"A damping ratio or period shown as - rests on fewer than {MIN_EXTREMA_REPORTED} extrema (less than a whole "
+                     "cycle) and is not reported.")  # fmt: skip
+    return notes
 
 
 # --- building ---------------------------------------------------------------------------------
@@ -357,6 +442,8 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     if diagnosis is not None:
         _add_diagnosis(report, diagnosis)
     report.tables.append(provenance_table(report.sources))
+    report.summary = summary_table(tracked, others)
+    report.notes = _summary_notes(report, tracked, others)
     return report
 
 
@@ -407,49 +494,79 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
             "excess_deg": w.excess_deg} for w in diagnosis.windows])))  # fmt: skip
 
 
+def _tracked_sigma(tracked: Source, run: Run) -> dict[str, np.ndarray] | None:
+    """The tracked run's standard uncertainty per sample and axis (effective drogue), deg."""
+    angles = run.frame("/drogue/angles")
+    if not {"sigma_pitch_deg", "sigma_yaw_deg"} <= set(angles.columns) or len(angles) != tracked.series.bet_s.size:
+        return None
+    return {"pitch": angles.sigma_pitch_deg.to_numpy(float), "yaw": angles.sigma_yaw_deg.to_numpy(float)}
+
+
 def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run) -> None:
     colours = iter(PALETTE)
     span = (float(tracked.series.bet_s[0]), float(tracked.series.bet_s[-1]))  # the figures show the film's span
-    traces, aligned = [Trace(tracked.series, tracked.label, TRACKED_COLOUR)], [Trace(tracked.series, tracked.label, TRACKED_COLOUR)]
+    sigma = _tracked_sigma(tracked, run)
+    traces = [Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)]
+    aligned = [Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)]
+    residuals = []
     for source in others:
         sparse = source.series.bet_s.size > 1 and float(np.median(np.diff(source.series.bet_s))) > 0.02
-        colour = MANUAL_COLOUR if source.role == "manual" else next(colours, "#777777")
-        style = "points" if sparse or source.role == "manual" else "line"
+        colour = MANUAL_COLOUR if source.role == "manual" else TRUTH_COLOUR if source.series.kind == "truth" else next(colours, "#777777")
+        style = "points" if sparse or source.role == "manual" else "dashed" if source.series.kind == "truth" else "line"
         shifts = {axis: (a.lag_s, a.bias_deg) for axis, a in source.comparison.axes.items()}
         traces.append(Trace(source.series, source.label, colour, style))
         label = ", ".join(f"{axis} {a.bias_deg:+.2f} deg" + (f" / {a.lag_s:+.3f} s" if a.lag_fitted else " (bias only)")
                           for axis, a in source.comparison.axes.items())  # fmt: skip
         aligned.append(Trace(source.series, f"{source.label} aligned ({label})", colour, style, shifts, source.comparison.overlap_s))
+        table = source.comparison.aligned_table()
+        if source.role == "manual":  # the clicks' own frames: the track there less the click, after the bias
+            t = source.series.bet_s
+            track_at = [np.interp(t, tracked.series.bet_s, tracked.series.axis(axis)) for axis in AXES]
+            pitch, yaw = (track_at[k] - source.series.axis(axis) - source.comparison.axes[axis].bias_deg for k, axis in enumerate(AXES))
+        else:
+            t, pitch, yaw = table.bet_s.to_numpy(), table.pitch_residual_after_deg.to_numpy(), table.yaw_residual_after_deg.to_numpy()
+        residuals.append((source.label, colour, "points" if style == "points" else "line", t, pitch, yaw))
     how = {"manual": "clicked", "simulated": "simulated", "reference": "as the other sources give them"}
     kinds = ["tracked"] + list(dict.fromkeys(how[o.role] for o in others if o.role in how))
     said = kinds[0] if len(kinds) == 1 else ", ".join(kinds[:-1]) + " and " + kinds[-1]
+    band_note = " The tracked run's +-2 sigma band is shaded (hundredths of a degree: at this scale it is the line's width)." if sigma else ""
     report.figures.append(ReportFigure("angles_before", "Drogue pitch and yaw against BET, every source",
                                        "The effective drogue (the normalized mean of the chutes' directions) at the attach point, "
-                                       f"{said}, before any alignment (the paper's figures 8 and 10).",
+                                       f"{said}, before any alignment (the paper's figures 8 and 10).{band_note}",
                                        angles_figure(traces, "Effective drogue angles, as measured and simulated" if others else
                                                      "Effective drogue angles, as tracked", span_s=span)))  # fmt: skip
     if others:
         report.figures.append(ReportFigure("angles_after", "After the fitted bias and lag",
                                            "Each source moved by its own fitted lag and bias per axis onto the tracked run "
-                                           "(the paper's figures 9 and 11, where the shifts were chosen by eye).",
+                                           "(the paper's figures 9 and 11, where the shifts were chosen by eye), drawn where it "
+                                           "was aligned.",
                                            angles_figure(aligned, "Effective drogue angles, each source aligned on the tracked run",
                                                          span_s=span)))  # fmt: skip
+        band = (tracked.series.bet_s, sigma["pitch"], sigma["yaw"]) if sigma else None
+        report.figures.append(ReportFigure("residuals", "The residual against BET, after alignment",
+                                           "The tracked run minus each source after the source's fitted bias and lag, per axis, "
+                                           "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
+                                           "sources' disagreement, not the tracker's noise. Clicks at their own frames.",
+                                           residuals_figure(residuals, band, "Tracked minus each aligned source", span)))  # fmt: skip
     for source in others:
         if source.bands is not None:
             name = f"monte_carlo_{len([f for f in report.figures if f.name.startswith('monte_carlo')]) + 1}"
             report.figures.append(ReportFigure(name, f"{source.label}: the 5-95 % band and the tracked run",
                                                "The Monte Carlo's 5th to 95th percentile of the effective angles per sample, its "
-                                               "median dashed, the tracked run over it.",
-                                               angles_figure([Trace(tracked.series, tracked.label, TRACKED_COLOUR)],
+                                               "median dashed, the tracked run over it with its own +-2 sigma band.",
+                                               angles_figure([Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)],
                                                              source.label, source.bands, "Monte Carlo", span_s=span)))  # fmt: skip
     tracks = {name: vent_track(run, name) for name in tracked.series.chute_names if f"/track/{name}" in run.topics}
     camera = run.camera()
     if camera is not None and tracks:
+        frames = next(iter(tracks.values())).frame.to_numpy()
+        image, underneath = _frame_image(run, tracked.series.bet_s, frames)
         report.figures.append(ReportFigure("tracks_on_frame", "The vents' tracks on the film, over the lens distortion field",
-                                           "Every tracked vent position (film pixels, as distorted by the lens), coloured by the "
-                                           "tracker's uncertainty, on a stored frame; the contours and arrows show how far the lens "
-                                           "moves each pixel from its ideal place (the paper's figure 6).",
-                                           tracks_on_frame(camera, _frame_image(run), tracks, "Vent tracks and lens distortion")))  # fmt: skip
+                                           "Every measured vent position (film pixels, as distorted by the lens), one colour per "
+                                           f"chute, on {underneath or 'no stored frame'}; the contours and arrows show how far "
+                                           "the lens moves each pixel from its ideal place (the paper's figure 6). The "
+                                           "uncertainty per frame is in the tracking quality figure.",
+                                           tracks_on_frame(camera, image, tracks, "Vent tracks and lens distortion", underneath)))  # fmt: skip
     if tracks:
         report.figures.append(ReportFigure("tracking_quality", "Tracking quality against time",
                                            "Per chute: the correlation peak's score, the vent's uncertainty, the peak-to-sidelobe "
@@ -461,10 +578,15 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
 
 
 def _styled_html(table: ReportTable) -> str:
-    """A table as HTML, numbers rounded, the ``highlight`` columns' minimum and maximum marked."""
+    """A table as HTML, numbers rounded, the ``highlight`` columns' minimum and maximum marked; headers may
+    break after their underscores and text cells wrap, so that a wide table fits the page."""
     frame = table.frame
     numeric = [c for c in frame.columns if pd.api.types.is_float_dtype(frame[c])]
+    text = [c for c in frame.columns if pd.api.types.is_object_dtype(frame[c])]
     styler = frame.style.hide(axis="index").format({c: "{:.4g}" for c in numeric}, na_rep="")
+    styler = styler.format_index(lambda name: str(name).replace("_", "_\u200b"), axis="columns")
+    if text:
+        styler = styler.set_properties(subset=text, **{"white-space": "normal", "text-align": "left"})
     if table.highlight:
         subset = [c for c in table.highlight if c in frame.columns]
         styler = styler.highlight_min(subset=subset, props="background-color: #fff176").highlight_max(
@@ -510,7 +632,15 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
         target = out / "tables" / f"{t.name}.csv"
         contents[target] = t.frame.to_csv(index=False, float_format="%.10g").encode()
         written["tables"].append(str(target))
-        tables.append({"name": t.name, "title": t.title, "caption": t.caption, "html": _styled_html(t)})
+        records = [{k: ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()}
+                   for row in t.frame.to_dict("records")] if t.records else None  # fmt: skip
+        tables.append({"name": t.name, "title": t.title, "caption": t.caption, "html": _styled_html(t), "records": records})
+    summary = None
+    if report.summary is not None:
+        contents[out / "tables" / "summary.csv"] = report.summary.frame.to_csv(index=False, float_format="%.10g").encode()
+        written["tables"].append(str(out / "tables" / "summary.csv"))
+        shown = ReportTable("summary", report.summary.title, summary_display(report.summary))
+        summary = {"caption": report.summary.caption, "html": _styled_html(shown)}
     templates = files("drogue.analysis") / "templates"
     environment = Environment(autoescape=select_autoescape(["html"]))
     page = environment.from_string((templates / "report.html").read_text(encoding="utf-8"))
@@ -519,103 +649,14 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
     from drogue import __version__
 
     html = page.render(report=report, figures=figures, tables=tables, css=(templates / "report.css").read_text(encoding="utf-8"),
+                       summary=summary, notes=report.notes,
                        sources=[{"label": s.label, "key": s.key, "role": s.role, "file": str(s.path)} for s in report.sources],
                        version=__version__,
                        created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"))  # fmt: skip
     contents[out / "report.html"] = html.encode("utf-8")
     written["html"].append(str(out / "report.html"))
-    contents[out / "report.pdf"] = _pdf(report)
+    contents[out / "report.pdf"] = report_pdf(report)
     written["pdf"].append(str(out / "report.pdf"))
     for path, data in contents.items():
         write_atomic(path, data)
     return written
-
-
-def _pdf(report: Report) -> bytes:
-    """The report as PDF pages: the status and sources, every figure, every table (as many pages as it needs)."""
-    from matplotlib.backends.backend_pdf import PdfPages
-
-    buffer = io.BytesIO()
-    with PdfPages(buffer) as pdf:
-        first = Figure(figsize=(11.69, 8.27))
-        lines = [report.status_line, "", report.title, "", "Inputs (key: what, file):"]
-        lines += [f"  {s.key}: {s.label} [{s.role}], {s.path}" for s in report.sources]
-        if report.diagnosis:
-            lines += ["", "Diagnosis:"] + [f"  {w}" for w in report.diagnosis]
-        if report.warnings:
-            lines += ["", "Warnings:"] + [f"  {w}" for w in report.warnings]
-        colour = "#b71c1c" if report.partial else "black"
-        first.text(0.04, 0.96, lines[0], fontsize=11, weight="bold", color=colour, va="top", wrap=True)
-        first.text(0.04, 0.90, "\n".join(lines[2:]), fontsize=8.5, va="top", family="monospace")
-        pdf.savefig(first)
-        for f in report.figures:
-            f.figure.suptitle(f.title, fontsize=10, x=0.02, ha="left")
-            pdf.savefig(f.figure)
-            f.figure.suptitle("")
-        for t in report.tables:
-            for page in _table_pages(t):
-                pdf.savefig(page)
-    return buffer.getvalue()
-
-
-def _shorten(text: str, width: int) -> str:
-    """Text cut to ``width`` characters, the cut marked (a hash, a command line in a PDF cell)."""
-    return text if len(text) <= width else text[: width - 1] + "…"
-
-
-def _wrap(header: str, width: int) -> list[str]:
-    """A column header broken into lines of at most ``width`` characters (at spaces where it can)."""
-    import textwrap
-
-    return textwrap.wrap(header, width=max(width, 4), break_long_words=True) or [""]
-
-
-def _table_pages(table: ReportTable, rows_per_page: int = 40) -> list[Figure]:
-    """A table as PDF pages: one monospace line of text per row (a text object per cell would take
-    10x longer to draw), with the ``highlight`` columns' minimum and maximum cells shaded."""
-    from matplotlib.patches import Rectangle
-
-    frame = table.frame
-    cells = {c: [("" if not np.isfinite(v) else f"{v:.4g}") if isinstance(v, float) else _shorten(str(v), 40) for v in frame[c]]
-             for c in frame.columns}  # fmt: skip
-    widths = [max([min(len(str(c)), 12)] + [len(v) for v in cells[c]]) for c in frame.columns]
-    headers = [_wrap(str(c), w) for c, w in zip(frame.columns, widths)]
-    widths = [max(w, max(len(line) for line in h)) for w, h in zip(widths, headers)]
-    depth = max((len(h) for h in headers), default=1)
-    gap = 2
-    line_chars = sum(widths) + gap * max(len(widths) - 1, 0)
-    page_w, page_h, margin = 11.69, 8.27, 0.35  # inches (A4 landscape)
-    size = min(8.0, (page_w - 2 * margin) * 72 / (0.602 * max(line_chars, 1)))  # DejaVu Sans Mono: 0.602 em per character
-    char_w = 0.602 * size / 72 / page_w  # in figure fractions
-    line_h = 1.35 * size / 72 / page_h
-    offsets = np.concatenate([[0], np.cumsum(np.array(widths) + gap)[:-1]]) if widths else np.empty(0)
-    extremes = {}
-    for column in table.highlight:
-        if column in frame.columns and frame[column].notna().any():
-            values = frame[column].to_numpy(dtype=float)
-            extremes[column] = (np.nanmin(values), np.nanmax(values))
-    pages = []
-    for start in range(0, max(len(frame), 1), rows_per_page):
-        stop = min(start + rows_per_page, len(frame))
-        fig = Figure(figsize=(page_w, page_h))
-        more = f" (rows {start + 1}-{stop} of {len(frame)})" if len(frame) > rows_per_page else ""
-        fig.text(margin / page_w, 0.95, table.title + more, fontsize=11, weight="bold")
-        if table.caption:
-            fig.text(margin / page_w, 0.925, table.caption, fontsize=7.5, wrap=True, va="top")
-        y = 0.87
-        x0 = margin / page_w
-        for level in range(depth):
-            line = (" " * gap).join(h[level].rjust(w) if level < len(h) else " " * w for h, w in zip(headers, widths))
-            fig.text(x0, y, line, family="monospace", fontsize=size, weight="bold", va="top")
-            y -= line_h
-        for i in range(start, stop):
-            for j, column in enumerate(frame.columns):
-                if column in extremes and frame[column].iloc[i] in extremes[column]:
-                    colour = "#fff176" if frame[column].iloc[i] == extremes[column][0] else "#a5d6a7"
-                    fig.patches.append(Rectangle((x0 + offsets[j] * char_w, y - line_h * 0.95), widths[j] * char_w, line_h,
-                                                 transform=fig.transFigure, color=colour, zorder=0))  # fmt: skip
-            line = (" " * gap).join(cells[c][i].rjust(w) for c, w in zip(frame.columns, widths))
-            fig.text(x0, y, line, family="monospace", fontsize=size, va="top")
-            y -= line_h
-        pages.append(fig)
-    return pages

@@ -622,7 +622,7 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
 def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: str | None = None) -> AngleSeries:
     """Read drogue angles from an interchange CSV or a run file, as an :class:`~drogue.angles.AngleSeries`.
 
-    CSV: a ``time_s`` column (BET seconds of day), and the effective drogue's
+    CSV: a ``time_s`` column (BET seconds of day; ``bet_s`` as a synthetic film's truth names it), and the effective drogue's
     ``pitch_deg``, ``yaw_deg`` or per chute ``<chute>_pitch_deg``, ``<chute>_yaw_deg``
     (``chute1_pitch_deg``, ...) or both; blank cells are samples not measured (NaN).
     Run file: the ``drogue.DrogueAngles`` topic ``topic`` (default the first), or a
@@ -653,7 +653,10 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
         table = pd.read_csv(path, comment="#", skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise DrogueError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
-    return _series_from_table(table, str(path), str(path), kind or "table", "")
+    if "time_s" not in table.columns and "bet_s" in table.columns:  # a synthetic film's truth CSV names its time bet_s
+        table = table.rename(columns={"bet_s": "time_s"})
+    truth = path.name.endswith(".truth.csv")
+    return _series_from_table(table, str(path), str(path), kind or ("truth" if truth else "table"), "")
 
 
 def run_angle_series(run: Run, topic: str | None = None, kind: str | None = None) -> AngleSeries:
