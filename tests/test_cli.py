@@ -108,3 +108,141 @@ def test_version_and_help():
     help_text = CliRunner().invoke(cli, ["--help"]).output
     for command in ("calib", "info", "export"):
         assert command in help_text
+
+
+# --- a user's first hour: nothing lost, the messages they meet ---------------------------------------
+
+
+def test_a_retrack_with_a_bad_init_leaves_the_complete_run_file_as_it_was(tmp_path, sample_runs):
+    from conftest import SAMPLE
+
+    out = tmp_path / "runs"
+    out.mkdir()
+    target = out / "pa1_sample.mcap"
+    target.write_bytes(sample_runs["run"].read_bytes())
+    before = target.read_bytes()
+    result = run_cli("track", str(SAMPLE), "--out", str(out), "--init", "99999,5", "--init", "100,100")
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1] == "Error: --init 99999,5: outside the 1920x1080 frame (chute1)"
+    assert target.read_bytes() == before and sorted(p.name for p in out.iterdir()) == ["pa1_sample.mcap"]
+
+
+def test_track_h_the_help_and_bad_films(tmp_path):
+    short = subprocess.run([sys.executable, "-c", "from drogue.cli import track_main; track_main()", "-h"], capture_output=True,
+                           text=True, timeout=60)  # fmt: skip
+    assert short.returncode == 0 and short.stdout.startswith("Usage: track [OPTIONS] FILMS...")
+    help_text = " ".join(CliRunner().invoke(cli, ["--help"]).output.split())
+    assert "calibrate, store, inspect" not in help_text and "track both vents on every frame (track)" in help_text
+    empty = tmp_path / "empty.mov"
+    empty.touch()
+    result = run_cli("track", str(empty), "--out", str(tmp_path / "o"))
+    assert result.returncode == 1 and result.stderr.strip().splitlines()[-1] == f"Error: {empty}: the file is empty (0 bytes)"
+    from conftest import SAMPLE
+
+    cut = tmp_path / "cut.mov"
+    cut.write_bytes(SAMPLE.read_bytes()[:100_000])  # cut before its index (the moov atom)
+    result = run_cli("track", str(cut), "--out", str(tmp_path / "o"))
+    assert result.returncode == 1 and "moov atom" not in result.stderr and "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith(f"Error: {cut}: not a readable video (FFmpeg cannot open it")
+
+
+def test_every_command_prints_its_help():
+    names = sorted(cli.commands)
+    assert {"track", "simulate", "compare", "report", "diagnose", "verify", "info", "export", "recover", "synth", "calib",
+            "campaign"} <= set(names)  # fmt: skip
+    for name in names:
+        result = CliRunner().invoke(cli, [name, "-h"])
+        assert result.exit_code == 0 and result.output.startswith(f"Usage: cli {name}") or f"Usage: drogue {name}" in result.output, name
+        group = cli.commands[name]
+        for sub in getattr(group, "commands", {}):
+            assert CliRunner().invoke(cli, [name, sub, "-h"]).exit_code == 0, (name, sub)
+
+
+def test_info_on_a_damaged_file_offers_recover_only_when_something_is_recoverable(tmp_path, sample_runs):
+    nothing = tmp_path / "nothing.mcap"
+    nothing.write_bytes(sample_runs["run"].read_bytes()[:40])  # the magic and part of the header: not one message
+    result = run_cli("info", str(nothing))
+    assert result.returncode == 1 and "drogue recover" not in result.stderr and "nothing can be recovered" in result.stderr
+    cut = tmp_path / "cut.mcap"
+    whole = sample_runs["run"].read_bytes()
+    cut.write_bytes(whole[: len(whole) // 2])
+    result = run_cli("info", str(cut))
+    assert result.returncode == 1 and f"`drogue recover {cut}`" in result.stderr
+
+
+def test_compare_json_times_are_rounded_to_the_microsecond(sample_runs):
+    result = CliRunner().invoke(cli, ["compare", "--measured", str(sample_runs["run"]), "--reference", str(sample_runs["sim"]), "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    for value in (data["measured"]["t_start_s"], data["measured"]["t_end_s"], data["overlap"]["t_start_s"], data["axes"]["pitch"]["lag_s"]):
+        assert value == round(value, 6) and len(repr(value).split(".")[1]) <= 6
+    assert '"t_start_s": 46826.245,' in result.output
+
+
+def test_simulate_monte_carlo_takes_the_scenarios_dispersions_and_touches_nothing_on_bad_input(tmp_path):
+    out = tmp_path / "mc.mcap"
+    result = CliRunner().invoke(cli, ["simulate", "pa1", "--monte-carlo", "40", "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["runs"] == 40 and summary["diverged"] == 0
+    from drogue.runfile import read_run
+
+    assert "pa1_dispersions.yaml" in read_run(out).metadata["provenance"]["input_sha256"]
+    before = out.read_bytes()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("format: drogue.dispersions/1\ndispersions:\n  capsule.mass_kg: {normal: -1}\n")
+    for args in (["--disperse", str(bad)], ["--match", str(tmp_path / "absent.mcap")], ["--set", "nonsense=1"]):
+        failed = CliRunner().invoke(cli, ["simulate", "pa1", "--monte-carlo", "40", "--out", str(out), *args])
+        assert failed.exit_code == 1 and failed.output.count("\n") == 1, failed.output
+    assert "Error: --set nonsense=1: scenario pa1.yaml has no key 'nonsense'" in failed.output
+    assert out.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "mc.mcap"]
+
+
+def test_a_report_that_fails_touches_no_file_of_the_earlier_one(tmp_path, sample_runs, monkeypatch):
+    out = tmp_path / "report"
+    assert CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--sim", str(sample_runs["sim"]), "-o", str(out)]).exit_code == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    from drogue.analysis import report_pdf
+
+    def broken(report):
+        raise RuntimeError("the PDF could not be drawn")
+
+    monkeypatch.setattr("drogue.analysis.report.report_pdf", broken)
+    with pytest.raises(RuntimeError):
+        CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--sim", str(sample_runs["mc"]), "-o", str(out)], catch_exceptions=False)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # the HTML and the figures too
+    assert report_pdf.report_pdf is not broken
+
+
+def test_recover_and_a_rewrite_replace_their_target_only_when_whole(tmp_path, sample_runs, monkeypatch):
+    from drogue.runfile import read_run, rewrite_run
+
+    cut = tmp_path / "cut.mcap"
+    whole = sample_runs["run"].read_bytes()
+    cut.write_bytes(whole[: len(whole) // 2])
+    target = tmp_path / "recovered.mcap"
+    target.write_bytes(b"an earlier recovery")
+    from drogue.runfile import RunWriter
+
+    original = RunWriter.write_raw
+
+    def failing(self, *args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(RunWriter, "write_raw", failing)
+    failed = CliRunner().invoke(cli, ["recover", str(cut), "-o", str(target)])
+    assert failed.exit_code != 0 and target.read_bytes() == b"an earlier recovery"
+    monkeypatch.setattr(RunWriter, "write_raw", original)
+    assert CliRunner().invoke(cli, ["recover", str(cut), "-o", str(target)]).exit_code == 0
+    assert read_run(target).status == "partial" and not (tmp_path / "recovered.partial.mcap").exists()  # whole: it replaced the target
+    # verify's rewrite of a run file: a fault while adding keeps the original byte for byte
+    run = tmp_path / "run.mcap"
+    run.write_bytes(sample_runs["run"].read_bytes())
+    before = run.read_bytes()
+
+    def add(writer):
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        rewrite_run(run, add)
+    assert run.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "recovered.mcap", "run.mcap"]

@@ -147,7 +147,7 @@ def _check(run: Path, as_json: bool) -> None:
             console.print(f"  sound parts: {sum(counts.values())} messages, {len(result['metadata'])} metadata records, "
                           f"{len(result['attachments'])} attachments: `drogue recover {run}` writes them into a run file")  # fmt: skip
         elif not scan.sound:
-            console.print("  no message in it is sound: nothing to recover")
+            console.print("  no message in it is sound, so nothing can be recovered")
     if not scan.sound:
         raise SystemExit(1)
 

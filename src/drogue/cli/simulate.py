@@ -48,14 +48,18 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         if disperse_file is None:
             raise DrogueError(f"{path}: names no dispersions_file: give --disperse FILE with --monte-carlo")
     dispersions, seed = read_dispersions(disperse_file) if runs else ([], 0)  # every input read before any output is touched
+    measured = None
+    if match_file is not None:
+        from drogue.runfile import read_angle_series
+
+        measured = read_angle_series(match_file)
     record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []) + ([match_file] if match_file else []))
     started = time.perf_counter()
     match = None
-    if match_file is not None:
-        from drogue.runfile import read_angle_series
+    if measured is not None:
         from drogue.simulate.match import match_start
 
-        sc, match = match_start(sc, read_angle_series(match_file), model, match_window_s)
+        sc, match = match_start(sc, measured, model, match_window_s)
     extra = {"match": match.as_dict()} if match else None
     if runs:
         mc = _monte_carlo(disperse(sc, dispersions, runs, seed), model, scheduler, jobs, as_json)

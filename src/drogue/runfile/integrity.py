@@ -413,7 +413,7 @@ def damage_error(path: str | os.PathLike, cause: BaseException | None = None) ->
         what = (f"it holds {kept} complete messages: `drogue recover {path}` writes them into a run file" if kept
                 else "it holds no complete message, so nothing can be recovered")  # fmt: skip
         return DrogueError(f"{path}: cut off: the file has no summary (an interrupted run or copy); {what}")
-    what = f"`drogue recover {path}` writes what is sound into a new run file" if kept else "no message in it is sound: nothing to recover"
+    what = f"`drogue recover {path}` writes what is sound into a new run file" if kept else "no message in it is sound, so nothing can be recovered"
     return DrogueError(f"{path}: damaged: {scan.verdict()}; {what}")
 
 
