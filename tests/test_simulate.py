@@ -219,8 +219,15 @@ def test_simulate_command_writes_a_run_file_the_tracker_tools_read(tmp_path):
     bands = read_run(mc_out).frame("/monte_carlo/bands")
     assert len(bands) == 801 and np.all(bands.pitch_deg_p5 <= bands.pitch_deg_p95)
     assert (tmp_path / "mc_summary.csv").exists()
-    result = CliRunner().invoke(cli, ["simulate", "pa1", "--monte-carlo", "5"])
-    assert result.exit_code != 0 and "--monte-carlo N and --disperse FILE go together" in result.output
+    result = CliRunner().invoke(cli, ["simulate", "pa1", "--disperse", str(disp), "--out", str(mc_out)])
+    assert result.exit_code == 1 and "--monte-carlo N: the number of runs, N > 0" in result.output
+    from drogue.scenario import scenario_dir
+
+    plain = tmp_path / "plain.yaml"  # a scenario that names no default dispersions
+    plain.write_text("".join(line for line in (scenario_dir() / "pa1.yaml").read_text().splitlines(True)
+                             if not line.startswith("dispersions_file:")))  # fmt: skip
+    result = CliRunner().invoke(cli, ["simulate", str(plain), "--monte-carlo", "5", "--out", str(tmp_path / "x.mcap")])
+    assert result.exit_code == 1 and f"{plain}: names no dispersions_file: give --disperse FILE with --monte-carlo" in result.output
 
 
 def test_period_and_damping_of_a_known_decaying_oscillation():

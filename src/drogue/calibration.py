@@ -272,14 +272,11 @@ def camera_file_dict(
 
 def write_yaml_atomic(path: str | os.PathLike, data: dict[str, Any], header: str = "") -> Path:
     """Write a YAML file under a temporary name, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    from drogue.atomic import write_atomic
+
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     text += yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, text)
 
 
 def camera_summary(camera_file: CameraFile) -> dict[str, Any]:

@@ -81,10 +81,17 @@ def _bet_axis(ax, label: bool = True) -> None:
     ax.grid(True, alpha=0.3)
 
 
-def _legend_below(ax, handles: list, labels: list, ncols: int) -> None:
-    """The figure's legend under its bottom axes, as part of that axes' layout: a page that lays the figure
-    out again (the PDF's, with a title and caption around it) keeps it clear of everything else."""
-    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=ncols, fontsize=8, frameon=False)
+def _finish_panels(axes, title: str, span_s: tuple[float, float] | None) -> None:
+    """Stacked panels against BET: the span shown, the title on top, the top panel's legend under the bottom
+    one, as part of that axes' layout (a page that lays the figure out again, the PDF's with a title and a
+    caption around it, keeps the legend clear of everything else)."""
+    if span_s is not None:
+        margin = 0.02 * (span_s[1] - span_s[0])
+        axes[0].set_xlim(span_s[0] - margin, span_s[1] + margin)
+    axes[0].set_title(title)
+    handles, labels = axes[0].get_legend_handles_labels()
+    ncols = 2 if max(map(len, labels), default=0) < 55 else 1
+    axes[-1].legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=ncols, fontsize=8, frameon=False)
 
 
 def _draw(ax, trace: Trace, axis: str) -> None:
@@ -125,12 +132,7 @@ def angles_figure(traces: list[Trace], title: str, band: pd.DataFrame | None = N
             _draw(ax, trace, axis)
         ax.set_ylabel(f"drogue {name}, deg")
         _bet_axis(ax, label=axis == "yaw")
-    if span_s is not None:
-        margin = 0.02 * (span_s[1] - span_s[0])
-        axes[0].set_xlim(span_s[0] - margin, span_s[1] + margin)
-    axes[0].set_title(title)
-    handles, labels = axes[0].get_legend_handles_labels()
-    _legend_below(axes[-1], handles, labels, ncols=2 if max(map(len, labels), default=0) < 55 else 1)
+    _finish_panels(axes, title, span_s)
     return fig
 
 
@@ -160,12 +162,7 @@ def residuals_figure(residuals: list[tuple[str, str, str, NDArray, NDArray, NDAr
                 ax.plot(t, values, "-", lw=1.1, color=colour, label=label)
         ax.set_ylabel(f"{axis}: measured - source, deg", fontsize=9)
         _bet_axis(ax, label=axis == "yaw")
-    if span_s is not None:
-        margin = 0.02 * (span_s[1] - span_s[0])
-        axes[0].set_xlim(span_s[0] - margin, span_s[1] + margin)
-    axes[0].set_title(title)
-    handles, labels = axes[0].get_legend_handles_labels()
-    _legend_below(axes[-1], handles, labels, ncols=2)
+    _finish_panels(axes, title, span_s)
     return fig
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from drogue.atomic import write_atomic
 from drogue.errors import DrogueError
 
 REPORTS_FOLDER = "reports"
@@ -151,10 +152,7 @@ def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None =
                               "problems": sum(bool(r["problem"]) for r in rows)})  # fmt: skip
     written = []
     for target, data in ((csv_target, summary.table.to_csv(index=False, float_format="%.6g")), (html_target, html)):
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
-        tmp.write_text(data, encoding="utf-8")
-        os.replace(tmp, target)
-        written.append(target)
+        written.append(write_atomic(target, data))
     return written
 
 

@@ -22,8 +22,8 @@ from drogue.errors import DrogueError
 console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
 
 
-class Group(click.Group):
-    """A click group that turns DrogueError into a one-line message, never a traceback."""
+class _OneLineErrors:
+    """Turns a DrogueError into a one-line message, never a traceback."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -32,14 +32,12 @@ class Group(click.Group):
             raise click.ClickException(str(exc)) from None
 
 
-class Command(click.Command):
-    """A command that turns DrogueError into a one-line message when run on its own (``track``)."""
+class Group(_OneLineErrors, click.Group):
+    """The ``drogue`` group: every subcommand's DrogueError a one-line message."""
 
-    def invoke(self, ctx: click.Context) -> Any:
-        try:
-            return super().invoke(ctx)
-        except DrogueError as exc:
-            raise click.ClickException(str(exc)) from None
+
+class Command(_OneLineErrors, click.Command):
+    """A command run on its own (``track``), its DrogueError a one-line message."""
 
 
 HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}

@@ -48,6 +48,7 @@ from mcap.writer import CompressionType, Writer
 
 if TYPE_CHECKING:
     from drogue.angles import AngleSeries
+from drogue.atomic import write_atomic
 from drogue.errors import DrogueError
 from drogue.runfile.foxglove import FOXGLOVE_SCHEMAS as FOXGLOVE_SCHEMAS
 from drogue.runfile.foxglove import camera_calibration_message as camera_calibration_message
@@ -612,10 +613,7 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
     written = []
     for topic in topics:
         target = out_dir / f"{topic_file_stem(topic)}.csv"
-        tmp = partial_path(target)
-        angles_interchange_table(run, topic).to_csv(tmp, index=False, float_format="%.6f")
-        os.replace(tmp, target)
-        written.append(target)
+        written.append(write_atomic(target, angles_interchange_table(run, topic).to_csv(index=False, float_format="%.6f")))
     return written
 
 

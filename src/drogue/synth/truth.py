@@ -12,6 +12,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
+from drogue.atomic import write_atomic
 from drogue.camera import Camera, body_to_camera, normalized_to_pixels, project_camera_points
 from drogue.synth.looks import FilmLook
 from drogue.synth.world import FrameTiming
@@ -159,7 +160,5 @@ def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dic
                                          "camera_position_body_m": cam.require_mounting().camera_position_body_m})  # fmt: skip
         for name, data in attachments.items():
             run.attach(name, data, "application/yaml" if name.endswith((".yaml", ".yml")) else "text/csv")
-    tmp = csv_path.with_name(f".{csv_path.name}.{os.getpid()}.partial")
-    truth.to_csv(tmp, index=False, float_format="%.6f")
-    os.replace(tmp, csv_path)
+    write_atomic(csv_path, truth.to_csv(index=False, float_format="%.6f"))
     return str(mcap_path), str(csv_path)
