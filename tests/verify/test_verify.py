@@ -114,6 +114,11 @@ def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_cop
 
     report = build_report(run_copy, manual=run_copy)
     assert "manual_agreement" in {t.name for t in report.tables} and any(s.role == "manual" for s in report.sources)
+    # the report pairs the clicks with the track at their frames: verify's own figures (its bias is manual - tracker)
+    clicked = next(s for s in report.sources if s.role == "manual").comparison
+    for axis in ("pitch", "yaw"):
+        assert clicked.axes[axis].bias_deg == pytest.approx(-effective[axis]["bias_deg"], abs=1e-9)
+        assert clicked.axes[axis].samples == effective[axis]["samples"] and not clicked.axes[axis].lag_fitted
     bad = tmp_path / "bad.csv"
     bad.write_text("frame,chute,u_px,v_px\n0,chute1,5000,10\n")
     result = CliRunner().invoke(cli, ["verify", str(SAMPLE), "--run", str(run_copy), "--clicks", str(bad)])
