@@ -25,6 +25,10 @@ mounting:
     vertical (camera y, down) in the yaw plane (-y_B), as DESIGN.md derives from the paper''s pitch and
     yaw ranges. The position: on the forward bay''s surface, 0.3 m aft of and 0.5 m further off the axis
     than the drogue attach points (pa1_vehicle.yaml), to one side.'
+timing:
+  frame_rate_fps: 200.0
+  source: the PA-1 analysis's published camera rate (the LOCAM III ran at 200 frames/s); film time is
+    frame index / 200 s, whatever rate the digitized movie plays at
 notes: fx, fy, cx, cy, the lens and the frame size are the PA-1 analysis's published values; the distortion
   is fitted to a representative lens curve (pa1_lens_curve.csv), since the maker's curve is not public;
   the mounting is an estimate.

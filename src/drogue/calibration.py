@@ -8,6 +8,7 @@ A calibration file is YAML (see ``calibration/pa1_camera.yaml``)::
     intrinsics: {fx_px: 841.9, fy_px: 841.9, cx_px: 830.0, cy_px: 540.0, lens_focal_length_mm: 5.9}
     distortion: {model: plumb_bob, k1: ..., k2: ..., p1: 0.0, p2: 0.0, k3: ..., source: ...}
     mounting: {R_body_from_camera: [[...], [...], [...]], camera_position_body_m: [x, y, z], source: ...}
+    timing: {frame_rate_fps: 200.0, source: ...}     # how fast the camera ran (optional)
 
 Two ways to make one: :func:`fit_radial_curve` fits k1, k2, k3 to a lens maker's
 radial distortion curve (what the PA-1 analysis did), and
@@ -127,6 +128,11 @@ class _Mounting(_Strict):
         return value
 
 
+class _Timing(_Strict):
+    frame_rate_fps: Positive
+    source: str = ""
+
+
 class _CameraFile(_Strict):
     format: Literal["drogue.camera/1"]
     name: str = ""
@@ -134,6 +140,7 @@ class _CameraFile(_Strict):
     intrinsics: _Intrinsics
     distortion: _Distortion
     mounting: _Mounting | None = None
+    timing: _Timing | None = None
     notes: str = ""
 
 
@@ -154,6 +161,10 @@ class CameraFile:
         Free-text provenance of the distortion and the mounting.
     distortion_fit : dict or None
         Residuals of the fit that produced the distortion, if one did.
+    frame_rate_fps : float or None
+        How fast the camera ran, frames/s (what film time runs at), if the file says.
+    frame_rate_source : str
+        Where that rate comes from.
     notes : str
     """
 
@@ -163,6 +174,8 @@ class CameraFile:
     distortion_source: str = ""
     mounting_source: str = ""
     distortion_fit: dict[str, Any] | None = None
+    frame_rate_fps: float | None = None
+    frame_rate_source: str = ""
     notes: str = ""
 
 
@@ -200,6 +213,7 @@ def read_camera_file(path: str | os.PathLike) -> CameraFile:
         fx_px=intr.fx_px, fy_px=intr.fy_px, cx_px=intr.cx_px, cy_px=intr.cy_px,
         k1=d.k1, k2=d.k2, p1=d.p1, p2=d.p2, k3=d.k3,
         mounting=mounting, name=model.name, source=str(path),
+        frame_rate_fps=model.timing.frame_rate_fps if model.timing else None,
     )  # fmt: skip
     check_distortion_invertible(camera, f"{path}: field 'distortion'")
     return CameraFile(
@@ -209,6 +223,8 @@ def read_camera_file(path: str | os.PathLike) -> CameraFile:
         distortion_source=d.source,
         mounting_source=model.mounting.source if model.mounting else "",
         distortion_fit=d.fit,
+        frame_rate_fps=camera.frame_rate_fps,
+        frame_rate_source=model.timing.source if model.timing else "",
         notes=model.notes,
     )
 
@@ -238,6 +254,8 @@ def camera_file_dict(
     distortion_source: str = "",
     distortion_fit: dict[str, Any] | None = None,
     mounting_source: str = "",
+    frame_rate_fps: float | None = None,
+    frame_rate_source: str = "",
     notes: str = "",
 ) -> dict[str, Any]:
     """The YAML mapping of a calibration file for ``camera``."""
@@ -265,6 +283,9 @@ def camera_file_dict(
             "camera_position_body_m": list(camera.mounting.camera_position_body_m),
             "source": mounting_source,
         }
+    rate = frame_rate_fps if frame_rate_fps is not None else camera.frame_rate_fps
+    if rate is not None:
+        out["timing"] = {"frame_rate_fps": float(rate), "source": frame_rate_source}
     if notes:
         out["notes"] = notes
     return out
@@ -292,6 +313,8 @@ def camera_summary(camera_file: CameraFile) -> dict[str, Any]:
         "max_border_distortion_px": round(max_border_distortion_px(cam), 3),
         "mounting": None,
         "distortion_source": camera_file.distortion_source,
+        "frame_rate_fps": camera_file.frame_rate_fps,
+        "frame_rate_source": camera_file.frame_rate_source,
     }  # fmt: skip
     if cam.mounting is not None:
         summary["mounting"] = {

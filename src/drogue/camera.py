@@ -81,6 +81,9 @@ class Camera:
         Free-text label (shown in reports and run files).
     source : str
         Where the calibration came from (file path), used in error messages.
+    frame_rate_fps : float or None
+        How fast the camera ran, frames/s, when its calibration file says (``timing``): what
+        film time runs at, whatever rate the digitized movie plays at.
     """
 
     width_px: int
@@ -97,6 +100,7 @@ class Camera:
     mounting: Mounting | None = None
     name: str = ""
     source: str = ""
+    frame_rate_fps: float | None = None
 
     @property
     def K(self) -> NDArray[np.float64]:

@@ -6,6 +6,12 @@ The paper gives two sync forms for PA-1 that do not agree: an offset
 view"). This stage takes any number of them, uses the first (an offset if one is
 given, else the first pair) and reports how far every other one disagrees, in
 seconds and in frames; it never silently picks one.
+
+A pair's film side is a film time (``01:39:29.865``) or a frame number (``frame:120``,
+at film time = film start + frame / fps). Two or more pairs imply a frame rate (the
+film time they span over the BET they span, times the rate in use): one that disagrees
+with the rate in use by more than a frame over the record is an error giving the rate
+that fits them.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ class SyncEntry:
     bet_minus_film_s: float
     film_s: float | None = None
     bet_s: float | None = None
+    frame: int | None = None
+    """A pair given by frame number: its film time is film start + frame / fps (set by :func:`resolve`)."""
 
 
 @dataclass(frozen=True)
@@ -83,25 +91,65 @@ def parse_offset(text: str) -> SyncEntry:
 
 
 def parse_pair(text: str) -> SyncEntry:
-    """``"39:29.865=13:00:24.763"`` (FILM=BET) -> a pair entry."""
+    """``"39:29.865=13:00:24.763"`` (FILM=BET) or ``"frame:120=13:00:24.763"`` -> a pair entry."""
     parts = text.split("=")
     if len(parts) != 2:
-        raise DrogueError(f"--sync-pair {text!r}: expected FILM=BET, e.g. 01:39:29.865=13:00:24.763")
+        raise DrogueError(f"--sync-pair {text!r}: expected FILM=BET, e.g. 01:39:29.865=13:00:24.763 or frame:120=13:00:24.763")
+    film_text = parts[0].strip()
     try:
-        film, bet = parse_clock(parts[0]), parse_clock(parts[1])
+        bet = parse_clock(parts[1])
+        if film_text.lower().startswith("frame:"):
+            frame = int(film_text[len("frame:") :])
+            if frame < 0:
+                raise ValueError(f"frame {frame} is negative")
+            return SyncEntry(label=f"frame {frame} = BET {parts[1].strip()}", bet_minus_film_s=float("nan"), bet_s=bet, frame=frame)
+        film = parse_clock(film_text)
     except ValueError as exc:
         raise DrogueError(f"--sync-pair {text!r}: {exc}") from None
-    return SyncEntry(label=f"film {parts[0].strip()} = BET {parts[1].strip()}", bet_minus_film_s=bet - film, film_s=film, bet_s=bet)
+    return SyncEntry(label=f"film {film_text} = BET {parts[1].strip()}", bet_minus_film_s=bet - film, film_s=film, bet_s=bet)
 
 
-def resolve(entries: list[SyncEntry], fps: float) -> Sync:
+def implied_frame_rate(entries: list[SyncEntry], fps: float) -> float | None:
+    """The frame rate two or more resolved pairs imply (the rate in use times the film time they span
+    over the BET they span, a least-squares slope); None with fewer than two pairs."""
+    import numpy as np
+
+    pairs = [(e.film_s, e.bet_s) for e in entries if e.film_s is not None and e.bet_s is not None]
+    if len(pairs) < 2:
+        return None
+    film, bet = np.array(pairs, dtype=float).T
+    if np.ptp(bet) <= 0:
+        raise DrogueError("--sync-pair: two pairs give the same BET: they cannot both hold")
+    slope = float(np.polyfit(bet, film, 1)[0])
+    return fps * slope
+
+
+def resolve(entries: list[SyncEntry], fps: float, film_start_s: float = 0.0, record_frames: int = 0, rate_source: str = "") -> Sync:
     """Use the first entry; cross-check the others against it.
 
     A disagreement of (nearly) whole hours is flagged as a likely film-clock
     hour mismatch (the PA-1 film's timestamps show minutes and seconds only).
+    Pairs given by frame number take their film time from ``film_start_s`` and ``fps``.
+
+    Raises
+    ------
+    DrogueError
+        No entry; or, with ``record_frames``, two or more pairs implying a frame rate that
+        drifts from ``fps`` by more than one frame over the record (the message gives the
+        rate that fits them).
     """
     if not entries:
         raise DrogueError("no film-to-BET sync: give --sync BET=film+HH:MM:SS.sss or --sync-pair FILM=BET")
+    entries = [e if e.frame is None else SyncEntry(e.label, e.bet_s - (film_start_s + e.frame / fps), film_start_s + e.frame / fps, e.bet_s, e.frame)
+               for e in entries]  # fmt: skip
+    implied = implied_frame_rate(entries, fps)
+    if implied is not None and record_frames:
+        drift = record_frames * (implied / fps - 1)
+        if abs(drift) > 1:
+            n = sum(e.bet_s is not None for e in entries)
+            raise DrogueError(f"--sync-pair: the {n} pairs imply {implied:.6g} frames/s, not the {fps:g} in use"
+                              f"{f' ({rate_source})' if rate_source else ''}: {drift:+.1f} frames over the record's {record_frames}; "
+                              f"pass --fps {implied:.6g}, or check the pairs")  # fmt: skip
     offsets = [e for e in entries if e.film_s is None]
     first = offsets[0] if offsets else entries[0]
     checks = []

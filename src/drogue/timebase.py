@@ -11,6 +11,7 @@ from __future__ import annotations
 import datetime as dt
 import math
 import re
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -76,3 +77,75 @@ def foxglove_time(bet_s: float, test_date: dt.date = PA1_TEST_DATE) -> dict[str,
     """A Foxglove ``{sec, nsec}`` timestamp for a BET."""
     sec, nsec = divmod(bet_to_log_time_ns(bet_s, test_date), 1_000_000_000)
     return {"sec": int(sec), "nsec": int(nsec)}
+
+
+# --- the camera's frame rate ------------------------------------------------------------------
+
+#: The rates a digitized film plays at (frames/s): one film frame per video frame, whatever the camera ran at.
+VIDEO_RATES_FPS = (23.976, 24.0, 25.0, 29.97, 30.0, 50.0, 59.94, 60.0)
+
+
+def is_video_rate(fps: float, tolerance: float = 2e-3) -> bool:
+    """Whether ``fps`` is one of the rates a movie plays at (within ``tolerance``, relative)."""
+    return any(abs(fps - rate) <= tolerance * rate for rate in VIDEO_RATES_FPS)
+
+
+@dataclass(frozen=True)
+class FrameRate:
+    """The rate film time is counted at: frame index / ``fps`` from the film's start.
+
+    Attributes
+    ----------
+    fps : float
+        Frames per second of the camera (what film time runs at).
+    source : str
+        Where it came from: ``"--fps"``, ``"camera file <path>"`` (with its own source) or ``"container"``.
+    container_fps : float
+        What the movie's container declares (0 if nothing).
+    note : str
+        The one line a user is told when the container's rate is not the one used ("" otherwise).
+    """
+
+    fps: float
+    source: str
+    container_fps: float
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        return {"fps": self.fps, "source": self.source, "container_fps": self.container_fps, "note": self.note}
+
+
+def resolve_frame_rate(film: str, container_fps: float, given_fps: float | None = None, camera_fps: float | None = None,
+                       camera_source: str = "") -> FrameRate:  # fmt: skip
+    """The camera's frame rate for a film: ``--fps`` over the camera file's over the container's.
+
+    A digitized 16 mm film plays at a video rate (29.97, 25, 24 frames/s), one film frame per video
+    frame, whatever the camera ran at (PA-1's: 200 frames/s): taking the container's rate then counts
+    film time 6.7x too slowly. So a container at a video rate is never taken for the camera's rate:
+    with nothing else known, it is an error asking for ``--fps``.
+
+    Raises
+    ------
+    DrogueError
+        No rate from ``--fps`` or the camera file, and a container at a video rate (or none).
+    """
+    from drogue.errors import DrogueError
+
+    def differs(a: float, b: float) -> bool:
+        return b > 0 and abs(a - b) > 1e-3 * a
+
+    if given_fps is not None:
+        if not given_fps > 0:
+            raise DrogueError(f"--fps {given_fps:g}: must be > 0 (the camera's frames per second)")
+        note = f"container {container_fps:g} frames/s, --fps {given_fps:g}: using --fps" if differs(given_fps, container_fps) else ""
+        return FrameRate(float(given_fps), "--fps", container_fps, note)
+    if camera_fps:
+        note = (f"container {container_fps:g} frames/s, camera {camera_fps:g}: using the camera's"
+                if differs(camera_fps, container_fps) else "")  # fmt: skip
+        return FrameRate(float(camera_fps), f"camera file {camera_source}".strip(), container_fps, note)
+    if not container_fps > 0:
+        raise DrogueError(f"{film}: the container gives no frame rate and the camera file none: pass --fps (the camera's frames per second)")
+    if is_video_rate(container_fps):
+        raise DrogueError(f"{film}: the container plays at {container_fps:g} frames/s, a video rate, and the camera file does not say "
+                          "how fast the camera ran: pass --fps (the camera's frames per second; PA-1's: 200)")  # fmt: skip
+    return FrameRate(float(container_fps), "container", container_fps)

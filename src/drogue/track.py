@@ -38,14 +38,16 @@ from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles,
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels, undistort_frame, undistorted_pixels_to_pixels
 from drogue.errors import DrogueError, PartialRunError, RunInterrupted
 from drogue.sync import Sync
+from drogue.timebase import is_video_rate, resolve_frame_rate
 from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStore
 from drogue.tracking.correlate import MEASURED, Status, TrackerSettings, UncertaintyModel, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px, find_drogues
 from drogue.tracking.geometry import covering_matrix, vent_geometry
 from drogue.tracking.reacquire import Reacquisition
 from drogue.tracking.structure import FilmNoise
+from drogue.tracking.telecine import Pulldown, scan_pulldown
 from drogue.tracking.vent_edge import fit_vent_edge
-from drogue.tracking.video import DecodeReport, FilmReader
+from drogue.tracking.video import DecodeReport, FilmReader, probe
 from drogue.vehicle import Vehicle
 
 #: PA-1 film time of the bundled sample's first frame (the paper's "drogues in view").
@@ -73,7 +75,8 @@ class TrackOptions:
     film_start_s : float
         Film time of the first frame, s.
     fps : float or None
-        Frame rate (default: the container's).
+        The camera's frame rate, frames/s: film time is frame / fps (default: the camera
+        file's, else the container's unless it is a video rate: :func:`drogue.timebase.resolve_frame_rate`).
     settings : TrackerSettings
     forward_backward : bool
         Run the backward pass to measure drift.
@@ -89,6 +92,8 @@ class TrackOptions:
         Without ``init``: how far into the film (s of film) both drogues are looked for, on
         every 20th of a second, when they are not both in view on the first frame; the
         frames before they are found are recorded with both vents lost.
+    deinterlace : bool
+        Track each frame's top field (a transfer with a field pulldown: its combed frames).
     """
 
     init: list[tuple[float, float]] | None = None
@@ -102,6 +107,7 @@ class TrackOptions:
     backward_stride: int = 4
     scale_calibration: bool = False
     start_within_s: float = 2.0
+    deinterlace: bool = False
 
 
 @dataclass
@@ -124,6 +130,7 @@ class FilmTrack:
     rekeys: list[int]
     decode: DecodeReport
     partial_reason: str = ""
+    pulldown: Pulldown | None = None
 
     @property
     def measured(self) -> NDArray[np.bool_]:
@@ -283,8 +290,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                 provenance_record: dict | None, progress: Callable[[int, int], None] | None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
     from drogue.runfile import RunWriter, camera_calibration_message, compressed_image_message, provenance
 
-    reader = FilmReader(path, fps=options.fps)
-    info = reader.info
+    info = probe(path)
     if (info.width_px, info.height_px) != camera.size:
         if not options.scale_calibration:
             raise DrogueError(
@@ -294,10 +300,16 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
         from drogue.camera import scaled_to
 
         camera = scaled_to(camera, info.width_px, info.height_px)
-    fps = reader.fps
-    if not fps or fps <= 0:
-        raise DrogueError(f"{path}: the container gives no frame rate; pass --fps")
-    _check_init(options, vehicle, camera.size)  # every input checked before the run file is touched
+    rate = resolve_frame_rate(str(path), info.fps, options.fps, camera.frame_rate_fps, camera.source)
+    fps = rate.fps
+    _check_init(options, vehicle, camera.size)
+    pulldown = None
+    if is_video_rate(info.fps) and rate.note:  # a movie for video playing a faster camera: a transfer with pulldown?
+        pulldown = scan_pulldown(path, options.deinterlace)
+    elif options.deinterlace:
+        pulldown = Pulldown(info.frame_count, (), (), deinterlaced=True, film=str(path))
+    reader = FilmReader(path, fps=fps, skip=pulldown.repeated_frames if pulldown else (), deinterlace=options.deinterlace)
+    frame_count = reader.film_frame_count  # every input checked before the run file is touched
     names = tuple(c.name for c in vehicle.chutes)
     C = len(names)
     _, vent_px = expected_sizes_px(camera, vehicle)
@@ -319,6 +331,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
     with RunWriter(out_path, record) as run:
         run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
         results = ResultStream(run, names, camera, vehicle, sync, options, fps)
+        run.add_metadata("frame_rate", rate.as_dict() | (pulldown.as_dict() if pulldown else {}))
         if options.image_every > 0:
             run.add_topic("/camera/image", "foxglove.CompressedImage")
             run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
@@ -356,7 +369,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                         store.add(image, [None] * C)
                         results.block(rows, reader.report)
                         if progress is not None:
-                            progress(f + 1, info.frame_count)
+                            progress(f + 1, frame_count)
                         continue
                     starts = [_refine_start(image, u, v, vent_px, t.geometry, settings.uncertainty) for t, (u, v) in zip(trackers, starts)]
                     samples = [t.start(image, f, u, v, sigma_px=s) for t, (u, v, s) in zip(trackers, starts)]
@@ -396,7 +409,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
                     run.write("/camera/annotations", bet, _annotation(shown, bet, options.image_scale))
                 results.block(rows, reader.report)
                 if progress is not None:
-                    progress(f + 1, info.frame_count)
+                    progress(f + 1, frame_count)
         except KeyboardInterrupt:
             partial = "interrupted by the user"
         except DrogueError:
@@ -414,6 +427,7 @@ def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, op
             run.discard()
             raise _not_started(not_found[0], first_frame, not_found[1])  # the film ended first
         track = _assemble(names, rows, fps, options, reader.report, [t.rekeys for t in trackers], partial)
+        track.pulldown = pulldown
         if backward is not None:
             if not partial and len(store.crops) >= 3:
                 backward.submit(len(rows) - len(store.crops), rows[-len(store.crops):], store.crops)
@@ -516,7 +530,9 @@ def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
     out: dict = {"frames": int(track.frame.size), "partial": track.partial_reason, "duplicated_frames": track.decode.duplicated_frames(),
                  "dropped_before_frames": dropped_frames(track), "timestamp_faults": track.decode.timestamp_faults,
                  "sync": {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s,
-                          "checks": [asdict(c) for c in sync.checks]}, "chutes": {}}  # fmt: skip
+                          "checks": [asdict(c) for c in sync.checks]}, "chutes": {},
+                 "repeated_frames": list(track.pulldown.repeated_frames) if track.pulldown else [],
+                 "frame_warnings": track.pulldown.warnings() if track.pulldown else []}  # fmt: skip
     for c, name in enumerate(track.chute_names):
         status = track.status[c]
         fb = track.fb_error_px[c]

@@ -242,15 +242,17 @@ def write_overlay_video(run: Run, film: str | os.PathLike, out: str | os.PathLik
     film_time = vent_track(run, chutes[0]).film_time_s.to_numpy(float)
     steps = np.diff(film_time[np.isfinite(film_time)])
     fps = float(1.0 / np.median(steps)) if steps.size else 0.0
-    reader = FilmReader(film, fps=fps or None)
+    # a transfer with pulldown was tracked without its repeated frames (and on its top fields): drawn the same way
+    repeated = run.metadata_json("frame_rate", "repeated_frames", []) or []
+    reader = FilmReader(film, fps=fps or None, skip=repeated, deinterlace=bool(run.metadata_json("frame_rate", "deinterlaced", False)))
     fps = fps or reader.fps
     width, height = reader.info.width_px, reader.info.height_px
     size = (max(2, int(round(width * scale / 2)) * 2), max(2, int(round(height * scale / 2)) * 2))
     if (width, height) != (camera.width_px, camera.height_px) if camera is not None else False:
         raise DrogueError(f"{film}: the film is {width}x{height}, the run's calibration {camera.width_px}x{camera.height_px}: "
                           "not the film this run tracked")  # fmt: skip
-    if int(rows.frame.max()) >= reader.info.frame_count > 0:
-        raise DrogueError(f"{film}: holds {reader.info.frame_count} frames, the run tracked frames up to {int(rows.frame.max())}: "
+    if int(rows.frame.max()) >= reader.film_frame_count > 0:
+        raise DrogueError(f"{film}: holds {reader.film_frame_count} frames, the run tracked frames up to {int(rows.frame.max())}: "
                           "not the film this run tracked")  # fmt: skip
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

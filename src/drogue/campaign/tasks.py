@@ -86,6 +86,7 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
     from drogue import sync as sync_stage
     from drogue.calibration import load_camera
     from drogue.runfile import provenance
+    from drogue.timebase import resolve_frame_rate
     from drogue.track import TrackOptions, track_film, track_summary
     from drogue.tracking.video import probe
     from drogue.vehicle import load_vehicle
@@ -98,9 +99,11 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
         with film_here(film) as here, tempfile.TemporaryDirectory(prefix="drogue-run-") if remote_out else contextlib.nullcontext() as staging:
             out_path = Path(staging) / f"{stem}.mcap" if remote_out else Path(out_name)
             camera, vehicle_geometry = load_camera(local_path(calib)), load_vehicle(local_path(vehicle))
-            fps = options.get("fps") or probe(here).fps
+            info = probe(here)
+            rate = resolve_frame_rate(film, info.fps, options.get("fps"), camera.frame_rate_fps, camera.source)
             entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]
-            sync = sync_stage.resolve(entries, fps)
+            sync = sync_stage.resolve(entries, rate.fps, film_start_s=options.get("film_start_s", 0.0), record_frames=info.frame_count,
+                                      rate_source=rate.source)  # fmt: skip
 
             def progress(done: int, total: int) -> None:
                 if reporter is not None and (done % 10 == 0 or done == total):
@@ -111,7 +114,8 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
             if remote_out:
                 put_atomically(str(out_path), out_name)
         summary = track_summary(track, angles, sync)
-        summary.update(film=film, out=out_name, error="", seconds=time.perf_counter() - started, warnings=sync.warnings())
+        summary.update(film=film, out=out_name, error="", seconds=time.perf_counter() - started,
+                       warnings=sync.warnings() + summary["frame_warnings"], frame_rate=rate.as_dict())
         return summary
     except DrogueError as exc:
         kept = str(exc.kept) if isinstance(exc, PartialRunError) and not remote_out else ""

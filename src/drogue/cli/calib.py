@@ -86,6 +86,8 @@ def calib_fit_curve(curve: Path, out: Path, base: Path | None, as_json: bool) ->
         distortion_source=f"k1, k2, k3 fitted to the radial curve {curve.name} by `drogue calib fit-curve`; p1 = p2 = 0",
         distortion_fit=fit_record,
         mounting_source=base_file.mounting_source,
+        frame_rate_fps=base_file.frame_rate_fps,
+        frame_rate_source=base_file.frame_rate_source,
         notes=base_file.notes,
     )
     write_yaml_atomic(out, data, header=f"drogue camera calibration, written by: {command_line()}")
@@ -127,7 +129,7 @@ def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float,
 
     result = calibrate_checkerboard(images, parse_pattern(pattern), square_mm, name=name)
     camera = replace(result.camera, source=str(out))
-    mounting_source = ""
+    mounting_source, donor = "", None
     if mounting_from is not None:
         donor = read_camera_file(mounting_from)
         camera = replace(camera, mounting=donor.camera.mounting)
@@ -138,6 +140,8 @@ def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float,
         distortion_source=f"cv2.calibrateCamera on {len(result.used_images)} checkerboard images "
         f"({pattern}, {square_mm} mm), RMS reprojection {result.rms_reprojection_px:.3f} px",
         mounting_source=mounting_source,
+        frame_rate_fps=donor.frame_rate_fps if donor else None,
+        frame_rate_source=f"copied from {mounting_from}: {donor.frame_rate_source}" if donor and donor.frame_rate_fps else "",
     )
     write_yaml_atomic(out, data, header=f"drogue camera calibration, written by: {command_line()}")
     summary = {

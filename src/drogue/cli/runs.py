@@ -45,6 +45,7 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         "metadata": sorted(r.metadata),
         "attachments": sorted(r.attachments),
         "provenance": r.metadata.get("provenance", {}),
+        "frame_rate": {k: r.metadata_json("frame_rate", k) for k in r.metadata.get("frame_rate", {})} or None,
     }
     if as_json:
         print_json(summary)
@@ -61,6 +62,12 @@ def info(run: Path, check: bool, as_json: bool) -> None:
     console.print(table)
     if summary["attachments"]:
         console.print("attachments: " + ", ".join(summary["attachments"]))
+    rate = summary["frame_rate"]
+    if rate:
+        container = f"; the container's {rate['container_fps']:g}" if rate.get("container_fps") else ""
+        repeats = rate.get("repeated_frames") or []
+        dropped = f"; {len(repeats)} repeated video frames dropped (pulldown)" if repeats else ""
+        console.print(f"frame rate: {rate['fps']:g} frames/s, from the {rate['source']}{container}{dropped}")
     prov = summary["provenance"]
     if prov:
         console.print(f"written by drogue {prov.get('drogue_version', '?')} "

@@ -65,13 +65,16 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.option("--film-start", default="01:39:31.355", show_default=True, help="Film time of the first frame (the PA-1 film's).")
 @click.option("--sync", "sync_texts", multiple=True, help="BET=film+HH:MM:SS.sss [default: the PA-1 offset, if no --sync-pair].")
 @click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked.")
-@click.option("--fps", type=float, default=None, help="Frame rate [default: the container's].")
+@click.option("--fps", type=float, default=None,
+              help="The camera's frame rate, frames/s: film time is frame / fps [default: the camera file's (PA-1: 200), else the "
+                   "container's unless it is a video rate].")  # fmt: skip
 @click.option("--undistort", type=click.Choice(["points", "frames"]), default="points", show_default=True,
               help="Undistort the tracked points, or every frame before tracking.")
 @click.option("--image-every", type=int, default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none).")
 @click.option("--image-scale", type=click.FloatRange(0.05, 1.0), default=0.5, show_default=True,
               help="Size of the stored frames relative to the film's (1: full size).")
 @click.option("--no-forward-backward", is_flag=True, help="Skip the backward drift check.")
+@click.option("--deinterlace", is_flag=True, help="Track each frame's top field (a transfer with a field pulldown: combed frames).")
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
 @click.option("--jobs", type=int, default=0, help="Films tracked in parallel on this machine [default: up to 2].")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
@@ -80,8 +83,8 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file: Path | None, out_dir: Path,
                   init: tuple[str, ...], film_start: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...],
-                  fps: float | None, undistort: str, image_every: int, image_scale: float, no_forward_backward: bool, scale_calibration: bool,
-                  jobs: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
+                  fps: float | None, undistort: str, image_every: int, image_scale: float, no_forward_backward: bool, deinterlace: bool,
+                  scale_calibration: bool, jobs: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
     """Track both drogue vents on every frame of FILMS (files or globs) into MCAP run files."""
     import time
 
@@ -100,7 +103,7 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
         sync_texts = (PA1_SYNC,)
     options = {"init": _parse_init(init), "undistort": undistort, "image_every": image_every, "image_scale": image_scale,
                "film_start_s": parse_clock_option(film_start, "--film-start"), "fps": fps,
-               "forward_backward": not no_forward_backward, "scale_calibration": scale_calibration}  # fmt: skip
+               "forward_backward": not no_forward_backward, "scale_calibration": scale_calibration, "deinterlace": deinterlace}  # fmt: skip
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
     keys, out_folder = films_given, str(out_dir)
     if scheduler:  # the workers' working folders are not this one: paths from the root
@@ -134,9 +137,15 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
             corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
             cells = [f"{c['tracked'] + c['reacquired']}/{c['lost']}" for c in chutes.values()]
             notes = r["warnings"] + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else []) \
+                + ([f"{len(r['repeated_frames'])} repeated video frames dropped (pulldown)"] if r.get("repeated_frames") else []) \
                 + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])  # fmt: skip
             table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", r["out"], "; ".join(notes))
         console.print(table)
+    for r in results:
+        if not r["error"] and r.get("frame_rate", {}).get("note") and not as_json:
+            click.echo(f"note: {Path(r['film']).name}: {r['frame_rate']['note']}", err=True)
+        for line in [] if r["error"] or as_json else r.get("frame_warnings", []):
+            click.echo(f"warning: {line}", err=True)
     if failed:
         for r in failed:
             click.echo(f"Error: {r['error']}", err=True)

@@ -62,16 +62,20 @@ class Frame:
     Attributes
     ----------
     index : int
-        Frame number, counted by the reader from 0.
+        Film frame number, counted by the reader from 0 (the video frames it was told to
+        skip, a pulldown's repeats, are not counted).
     container_time_s : float
         The container's timestamp of the frame, s (NaN if it gives none).
     image : ndarray, shape (height, width, 3), uint8
         BGR pixels.
+    video_index : int
+        The frame's number in the movie (``index`` unless frames were skipped).
     """
 
     index: int
     container_time_s: float
     image: NDArray[np.uint8]
+    video_index: int = -1
 
 
 @dataclass
@@ -159,14 +163,21 @@ class FilmReader:
     ----------
     path : path
     fps : float or None
-        Frame rate to check timestamps against (default: the container's).
+        The camera's frame rate, kept for the caller (default: the container's). Timestamps are
+        checked against the container's own rate: they are the movie's times, not the camera's.
     queue_frames : int
         Decoded frames buffered ahead of the consumer.
+    skip : iterable of int
+        Video frames not handed out (a pulldown's repeated frames: :mod:`drogue.tracking.telecine`).
+    deinterlace : bool
+        Hand out each frame's top field, its other lines interpolated.
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float | None = None, queue_frames: int = 4):
+    def __init__(self, path: str | os.PathLike, fps: float | None = None, queue_frames: int = 4, skip=(), deinterlace: bool = False):
         self.info = probe(path)
         self.fps = fps or self.info.fps
+        self.skip = frozenset(int(k) for k in skip)
+        self.deinterlace = deinterlace
         self.report = DecodeReport()
         self._queue: queue.Queue = queue.Queue(maxsize=queue_frames)
         self._stop = threading.Event()
@@ -189,9 +200,13 @@ class FilmReader:
                     self.report.decode_error = (f"{self.info.path}: frame {index} is {image.shape[1]}x{image.shape[0]}, "
                                                 f"the film is {self.info.width_px}x{self.info.height_px}")
                     break
+                if self.deinterlace:
+                    from drogue.tracking.telecine import top_field
+
+                    image = top_field(image)
                 stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-                if self.fps > 0 and np.isfinite(stamp) and index > 0:
-                    offset = stamp * self.fps - index
+                if self.info.fps > 0 and np.isfinite(stamp) and index > 0:
+                    offset = stamp * self.info.fps - index
                     if abs(offset) > 0.25:
                         self.report.timestamp_faults.append((index, float(offset)))
                 self._put(Frame(index=index, container_time_s=stamp, image=image))
@@ -215,8 +230,13 @@ class FilmReader:
         self._thread = threading.Thread(target=self._decode, name="film-decoder", daemon=True)
         self._thread.start()
         previous: NDArray[np.int16] | None = None
+        film_index = 0
         try:
             while (item := self._queue.get()) is not None:
+                if item.index in self.skip:
+                    continue
+                item = Frame(index=film_index, container_time_s=item.container_time_s, image=item.image, video_index=item.index)
+                film_index += 1
                 image = item.image
                 step = max(1, image.shape[0] // 16)
                 rows = image[step // 2 :: step, ::4]
@@ -226,6 +246,11 @@ class FilmReader:
                 yield item
         finally:
             self.close()
+
+    @property
+    def film_frame_count(self) -> int:
+        """Film frames the container's count holds once the skipped video frames are left out (0 if unknown)."""
+        return max(0, self.info.frame_count - len(self.skip)) if self.info.frame_count else 0
 
     def close(self) -> None:
         """Stop decoding (safe to call twice)."""
