@@ -34,3 +34,25 @@ def test_format_and_log_time():
     assert tb.foxglove_time(0.25, dt.date(1970, 1, 1)) == {"sec": 0, "nsec": 250_000_000}
     with pytest.raises(ValueError):
         tb.bet_to_log_time_ns(float("nan"))
+
+
+def test_the_frame_rate_is_the_cameras_not_the_containers():
+    from drogue.errors import DrogueError
+
+    camera = tb.resolve_frame_rate("f.mov", 29.97, camera_fps=200.0, camera_source="pa1_camera.yaml")
+    assert (camera.fps, camera.source) == (200.0, "camera file pa1_camera.yaml")
+    assert camera.note == "container 29.97 frames/s, camera 200: using the camera's"
+    same = tb.resolve_frame_rate("f.mov", 200.0, camera_fps=200.0, camera_source="c.yaml")
+    assert same.fps == 200.0 and same.note == ""
+    given = tb.resolve_frame_rate("f.mov", 29.97, given_fps=400.0, camera_fps=200.0)
+    assert (given.fps, given.source, given.note) == (400.0, "--fps", "container 29.97 frames/s, --fps 400: using --fps")
+    container = tb.resolve_frame_rate("f.mov", 200.0)
+    assert (container.fps, container.source, container.note) == (200.0, "container", "")
+    for rate in (23.976, 24.0, 25.0, 29.97, 30.0, 59.94):
+        with pytest.raises(DrogueError, match=rf"^f\.mov: the container plays at {rate:g} frames/s, a video rate, .*: pass --fps"):
+            tb.resolve_frame_rate("f.mov", rate)
+    with pytest.raises(DrogueError, match="the container gives no frame rate and the camera file none: pass --fps"):
+        tb.resolve_frame_rate("f.mov", 0.0)
+    with pytest.raises(DrogueError, match=r"--fps -5: must be > 0"):
+        tb.resolve_frame_rate("f.mov", 200.0, given_fps=-5.0)
+    assert tb.is_video_rate(30000 / 1001) and not tb.is_video_rate(200.0) and not tb.is_video_rate(32.0)

@@ -17,7 +17,7 @@ from drogue import synth
 from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.errors import DrogueError
-from drogue.runfile import read_run
+from drogue.runfile import read_angle_series, read_run
 from drogue.track import TrackOptions, track_film
 from drogue.tracking.correlate import Status, TrackerSettings
 
@@ -484,3 +484,111 @@ def test_lost_vents_are_found_again_by_their_gores_each_as_its_own_chute(camera,
         assert np.hypot(u - truth[f"{name}_u_px"] - truth.weave_dx_px, v - truth[f"{name}_v_px"] - truth.weave_dy_px) < 4.0
         assert f >= 7 + Reacquisition.confirm_frames - 1  # confirmed on consecutive frames first
 
+
+
+# --- the camera's frame rate, whatever the container plays at ------------------------------------------
+
+
+def _reencode(source, target, fps: float, pattern: str = "plain", frames: int | None = None) -> None:
+    """The film in another container: at ``fps``, as it is (plain), or transferred with a 2:3 pulldown, by frame
+    repeats (progressive) or by fields (top field first)."""
+    reader = cv2.VideoCapture(str(source))
+    images = []
+    while frames is None or len(images) < frames:
+        ok, image = reader.read()
+        if not ok:
+            break
+        images.append(image)
+    writer = cv2.VideoWriter(str(target), cv2.VideoWriter_fourcc(*"mp4v"), fps, images[0].shape[1::-1])
+
+    def mix(top, bottom):
+        out = top.copy()
+        out[1::2] = bottom[1::2]
+        return out
+
+    if pattern == "plain":
+        video = images
+    else:
+        video = []
+        for g in range(0, len(images) - 3, 4):
+            a, b, c, d = images[g : g + 4]
+            video += [a, b, b, c, d] if pattern == "progressive" else [a, b, mix(b, c), mix(c, d), d]
+    for image in video:
+        writer.write(image)
+    writer.release()
+
+
+@pytest.fixture(scope="module")
+def video_rate_films(tmp_path_factory):
+    from conftest import SAMPLE
+
+    folder = tmp_path_factory.mktemp("video_rates")
+    _reencode(SAMPLE, folder / "s2997.mov", 30000 / 1001)
+    _reencode(SAMPLE, folder / "s25.mov", 25.0)
+    _reencode(SAMPLE, folder / "field.mov", 30000 / 1001, "field", frames=200)
+    _reencode(SAMPLE, folder / "progressive.mov", 30000 / 1001, "progressive", frames=200)
+    _reencode(SAMPLE, folder / "field_short.mov", 30000 / 1001, "field", frames=60)
+    return folder
+
+
+def test_a_film_at_a_video_rate_gives_the_same_bet_series_as_the_original(video_rate_films, sample_runs, camera, vehicle):
+    from conftest import SAMPLE_FILM_START_S
+
+    original = read_angle_series(sample_runs["run"])
+    for name in ("s2997.mov", "s25.mov"):
+        out = video_rate_films / f"{name}.mcap"
+        track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, forward_backward=False))
+        series = read_angle_series(out)
+        assert series.bet_s.size == original.bet_s.size == 400
+        np.testing.assert_array_equal(np.round(series.bet_s, 6), np.round(original.bet_s, 6))  # to the microsecond
+        assert np.nanmax(np.abs(series.effective_pitch_deg - original.effective_pitch_deg)) < 0.05  # the re-encoding's own noise
+        rate = read_run(out).metadata
+        container = float(rate["frame_rate"]["container_fps"])
+        assert rate["frame_rate"]["fps"] == "200.0" and (container == pytest.approx(29.97, rel=1e-3) or container == 25.0)
+        assert rate["frame_rate"]["source"].startswith("camera file ")
+
+
+def test_track_says_which_rate_it_used_and_refuses_a_video_rate_it_cannot_place(video_rate_films, tmp_path):
+    from drogue.calibration import default_camera_path
+
+    film = video_rate_films / "s2997.mov"
+    result = CliRunner().invoke(cli, ["track", str(film), "--out", str(tmp_path / "a"), "--image-every", "0", "--no-forward-backward",
+                                      "--film-start", "01:39:31.355"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "note: s2997.mov: container 29.97 frames/s, camera 200: using the camera's" in result.output
+    info = CliRunner().invoke(cli, ["info", str(tmp_path / "a" / "s2997.mcap")])
+    assert "frame rate: 200 frames/s, from the camera file " in info.output and "the container's 29.97" in info.output
+    # two sync pairs, 200 frames and one BET second apart, against the container's rate: the rate that fits them
+    plain = tmp_path / "no_rate.yaml"
+    import yaml
+
+    data = yaml.safe_load(default_camera_path().read_text())
+    del data["timing"]  # a camera file that does not say how fast the camera ran
+    plain.write_text(yaml.safe_dump(data))
+    result = CliRunner().invoke(cli, ["track", str(film), "--calib", str(plain), "--out", str(tmp_path / "b")])
+    assert result.exit_code == 1 and "the container plays at 29.97 frames/s, a video rate, and the camera file does not say" in result.output
+    result = CliRunner().invoke(cli, ["track", str(film), "--calib", str(plain), "--fps", "29.97", "--out", str(tmp_path / "c"),
+                                      "--sync-pair", "frame:100=13:00:26.745", "--sync-pair", "frame:300=13:00:27.745"])  # fmt: skip
+    assert result.exit_code == 1 and "the 2 pairs imply 200 frames/s, not the 29.97 in use (--fps)" in result.output
+    assert "pass --fps 200" in result.output and not (tmp_path / "c").exists()
+
+
+def test_a_pulldown_film_loses_no_film_frame_and_repeats_none(video_rate_films, sample_runs, camera, vehicle):
+    from conftest import SAMPLE, SAMPLE_FILM_START_S
+
+    truth = pd.read_csv(SAMPLE.with_suffix(".truth.csv")).iloc[:200].reset_index(drop=True)
+    original = read_angle_series(sample_runs["run"])
+    for name, deinterlace in (("progressive.mov", False), ("field.mov", True)):
+        out = video_rate_films / f"{name}.mcap"
+        track, _ = track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC,
+                              TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, deinterlace=deinterlace, forward_backward=False))  # fmt: skip
+        series = read_angle_series(out)
+        np.testing.assert_array_equal(np.round(series.bet_s, 6), np.round(original.bet_s[:200], 6))  # every film frame, once
+        for c, name_c in enumerate(track.chute_names):  # each film frame's own picture: the vents where the truth has them
+            assert np.sqrt(np.mean(_errors(track, truth, c, name_c) ** 2)) < 0.25, (name, name_c)
+        rate = read_run(out).metadata_json("frame_rate", "repeated_frames")
+        assert rate == list(range(2, 250, 5))  # the repeated video frames, listed
+    result = CliRunner().invoke(cli, ["track", str(video_rate_films / "field_short.mov"), "--out", str(video_rate_films / "left"),
+                                      "--image-every", "0", "--no-forward-backward"])  # fmt: skip
+    assert result.exit_code == 0 and "warning: " in result.output and "30 of 75 frames are interlaced (combed: a field pulldown" in result.output
+    assert "--deinterlace tracks each frame's top field" in result.output
