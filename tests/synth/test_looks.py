@@ -20,6 +20,9 @@ def test_the_split_keeps_families_on_both_sides_and_pa1_among_the_development_on
     held_out = [f.name for f in families if f.held_out]
     dev = [f.name for f in families if not f.held_out]
     assert len(held_out) >= 4 and len(dev) >= 4 and "pa1" in dev
+    # the families studied to fix #17's failures count as development; the held-out ones are new
+    assert {"banded", "dark-vent", "wide-gaps", "overcast"} <= set(dev)
+    assert set(held_out) == {"uneven-exposure", "dust-scratches", "shadowed", "low-sun"}
     assert synth.film_look("pa1", "pa1", 7) == synth.PRESETS["pa1"].look  # the pa1 family is the preset's own look
 
 
@@ -85,3 +88,48 @@ def test_synth_look_writes_the_film_vehicle_and_records_the_family(tmp_path):
         assert "look.vehicle.yaml" in run.attachments
     bad = CliRunner().invoke(cli, ["synth", str(tmp_path / "b.mov"), "--look", "fabric", "--frames", "2"])
     assert bad.exit_code != 0 and "--look 'fabric': unknown" in bad.output
+
+
+
+def _frames(look_name: str | None, seed: int, camera, vehicle, frames: int = 3, plan: dict | None = None, **changes):
+    """A film of the family and its frames; ``changes`` to its look and ``plan`` to its frame plan, for the same film
+    without an effect."""
+    from dataclasses import replace
+
+    spec = synth.SynthSpec(preset="pa1", frames=frames, seed=seed, look=look_name)
+    film = synth.plan_film(spec, camera, vehicle)
+    if changes or plan:
+        film = replace(film, look=replace(film.look, **changes), plan=replace(film.plan, **(plan or {})))
+    return film, list(synth.render_frames(film))
+
+
+def test_the_film_effects_families_render_what_they_say(camera, vehicle):
+    """Uneven exposure, dust and scratches, a shadowed canopy, a low sun: each measured on the frames against the
+    same film without it (the effects are drawn from their own generator: without them a film renders as before)."""
+    film, shown = _frames("uneven-exposure", 1, camera, vehicle)
+    _, flat = _frames("uneven-exposure", 1, camera, vehicle, plan={"tilt": None}, exposure_gradient=0.0, flicker_tilt=0.0)
+    ratio = shown[0].astype(float).mean(axis=2) / np.maximum(flat[0].astype(float).mean(axis=2), 1)
+    a = np.radians(film.look.exposure_gradient_deg)
+    h, w = ratio.shape
+    v, u = np.mgrid[0:h, 0:w]
+    along = ((u - w / 2) * np.cos(a) + (v - h / 2) * np.sin(a)) / (abs(w * np.cos(a)) + abs(h * np.sin(a)))
+    slope = np.polyfit(along[::8, ::8].ravel(), ratio[::8, ::8].ravel(), 1)[0]
+    assert slope == pytest.approx(film.look.exposure_gradient, rel=0.35)  # the gain runs 1 -+ g/2 along the direction
+    film, shown = _frames("dust-scratches", 2, camera, vehicle)
+    _, clean = _frames("dust-scratches", 2, camera, vehicle, plan={"scratches": []}, scratches=0)
+    columns = np.abs(shown[0].astype(float) - clean[0].astype(float)).mean(axis=(0, 2))
+    assert (columns > 20).sum() >= 1 and (columns > 20).sum() <= 3 * film.look.scratches  # whole-height lines, a px or two wide
+    film, shown = _frames("shadowed", 3, camera, vehicle)
+    _, lit = _frames("shadowed", 3, camera, vehicle, canopy_shadow=0.0)
+    u, v, r = film.truth.chute1_u_px[0], film.truth.chute1_v_px[0], film.truth.chute1_diameter_px[0] / 2
+    a = np.radians(film.look.canopy_shadow_deg)
+    dark_side = (int(v + 0.6 * r * np.sin(a)), int(u + 0.6 * r * np.cos(a)))
+    lit_side = (int(v - 0.6 * r * np.sin(a)), int(u - 0.6 * r * np.cos(a)))
+    patch = lambda image, at: image[at[0] - 3 : at[0] + 4, at[1] - 3 : at[1] + 4].astype(float).mean()  # noqa: E731
+    assert patch(shown[0], dark_side) < 0.8 * patch(lit[0], dark_side)  # the far side darkened
+    assert patch(shown[0], lit_side) == pytest.approx(patch(lit[0], lit_side), abs=3)  # the near side as it was
+    film, shown = _frames("low-sun", 4, camera, vehicle)
+    x, y = film.look.sun_position
+    grey = shown[0].astype(float).mean(axis=2)
+    near_sun = grey[int(y * grey.shape[0]) - 5 : int(y * grey.shape[0]) + 5, int(x * grey.shape[1]) - 5 : int(x * grey.shape[1]) + 5]
+    assert near_sun.mean() > 235 and near_sun.mean() > np.percentile(grey, 90)  # the sun inside the frame, washing it out

@@ -95,6 +95,27 @@ class FilmLook:
         the film's own vehicle file says so (:func:`film_vehicle`).
     gores : int or None
         Gores of the rendered canopies (None: the vehicle file's).
+
+    What real scanned film brings (all off by default):
+
+    exposure_gradient : float
+        Uneven exposure across the frame: the gain runs linearly from 1 - g/2 to 1 + g/2
+        along ``exposure_gradient_deg`` (0: left to right, 90: top to bottom).
+    exposure_gradient_deg : float
+    flicker_tilt : float
+        Uneven flicker: each frame's exposure also tilts across the frame, top to bottom,
+        by this relative standard deviation (correlated from frame to frame).
+    scratches : int
+        Scratches along the film (vertical lines the height of the frame, 1-2 px wide,
+        bright or dark, wandering slowly across and missing on some frames).
+    canopy_shadow : float
+        A canopy partly shadowed: its fabric darkened by up to this share, in a soft band
+        across it along ``canopy_shadow_deg`` in the image (fixed, whatever the canopy's spin).
+    canopy_shadow_deg : float
+    sun_position : (float, float) or None
+        Where the sun's glare is centred, in fractions of the frame's width and height (None:
+        just outside the top-right corner); inside the frame near a canopy's path, it is a
+        low sun behind the canopy, washing out the fabric around it.
     """
 
     exposure_s: float = 1 / 400
@@ -139,6 +160,14 @@ class FilmLook:
     jpeg_quality: int = 0
     canopy_scale: float = 1.0
     gores: int | None = None
+    # what scanned film brings
+    exposure_gradient: float = 0.0
+    exposure_gradient_deg: float = 0.0
+    flicker_tilt: float = 0.0
+    scratches: int = 0
+    canopy_shadow: float = 0.0
+    canopy_shadow_deg: float = 0.0
+    sun_position: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -307,16 +336,49 @@ def _overcast(rng: np.random.Generator) -> dict:
             "seam_factor": _uniform(rng, 0.5, 0.9), "vent_band_factor": _uniform(rng, 0.5, 1.0), "halation": _uniform(rng, 0.1, 0.3)}  # fmt: skip
 
 
+def _any_fabric(rng: np.random.Generator) -> dict:
+    """One of the development fabrics, for the film effects' families to be drawn on."""
+    return [_alternating, _grey_white, _one_colour, _banded][int(rng.integers(4))](rng)
+
+
+def _uneven_exposure(rng: np.random.Generator) -> dict:
+    return {**_any_fabric(rng), "exposure_gradient": _uniform(rng, 0.25, 0.6), "exposure_gradient_deg": _uniform(rng, 0, 360),
+            "flicker": _uniform(rng, 0.04, 0.09), "flicker_tilt": _uniform(rng, 0.04, 0.12), "vignetting": _uniform(rng, 0.25, 0.45)}  # fmt: skip
+
+
+def _dust_and_scratches(rng: np.random.Generator) -> dict:
+    return {**_any_fabric(rng), "dust_per_frame": _uniform(rng, 3.0, 9.0), "scratches": int(rng.integers(2, 7))}
+
+
+def _shadowed(rng: np.random.Generator) -> dict:
+    return {**_any_fabric(rng), "canopy_shadow": _uniform(rng, 0.3, 0.6), "canopy_shadow_deg": _uniform(rng, 0, 360)}
+
+
+def _low_sun(rng: np.random.Generator) -> dict:
+    # the sun inside the frame, in the right half where the PA-1 drogues swing, washing out the fabric near it
+    return {**_any_fabric(rng), "sun_position": (_uniform(rng, 0.55, 0.85), _uniform(rng, 0.2, 0.55)), "glare": _uniform(rng, 110, 190),
+            "halation": _uniform(rng, 0.2, 0.45), "canopy_contrast": _uniform(rng, 0.6, 0.9)}  # fmt: skip
+
+
+#: The split. The development families may be used while choosing the tracker's constants and thresholds.
+#: ``banded``, ``dark-vent``, ``wide-gaps`` and ``overcast`` were held out until they were studied to fix the
+#: tracker's failures on them (issue #17): they are development families now. The held-out families below
+#: them were designed before the tracker's next change and are scored once, at its end.
 LOOK_FAMILIES: dict[str, LookFamily] = {f.name: f for f in [
     LookFamily("pa1", "the pa1 preset's own look (orange and white gores in threes, dark vent band, blue sky)", False, lambda rng: {}),
     LookFamily("orange-white", "colour film, a bright colour and white alternating by 1-3 gores", False, _alternating),
     LookFamily("grey-white", "monochrome film, grey and white gores alternating, no vent band", False, _grey_white),
     LookFamily("one-colour", "a canopy of one colour, seams taped; colour or monochrome film", False, _one_colour),
     LookFamily("faint-vent", "a mesh across the vent: the hole barely shows, no vent band", False, _faint_vent),
-    LookFamily("banded", "colours in concentric bands instead of gores; colour or monochrome", True, _banded),
-    LookFamily("dark-vent", "the vent inside a wide dark band", True, _dark_vent),
-    LookFamily("wide-gaps", "ribbons with wide open gaps, the sky showing through", True, _wide_gaps),
-    LookFamily("overcast", "a grey overcast sky, muted fabric, halation", True, _overcast),
+    LookFamily("banded", "colours in concentric bands instead of gores; colour or monochrome", False, _banded),
+    LookFamily("dark-vent", "the vent inside a wide dark band", False, _dark_vent),
+    LookFamily("wide-gaps", "ribbons with wide open gaps, the sky showing through", False, _wide_gaps),
+    LookFamily("overcast", "a grey overcast sky, muted fabric, halation", False, _overcast),
+    LookFamily("uneven-exposure", "exposure uneven across the frame and tilting from frame to frame, strong flicker", True,
+               _uneven_exposure),
+    LookFamily("dust-scratches", "heavy dust and scratches along the film, wandering, missing on some frames", True, _dust_and_scratches),
+    LookFamily("shadowed", "each canopy partly in shadow, a soft dark band across it fixed in the image", True, _shadowed),
+    LookFamily("low-sun", "a low sun inside the frame near the drogues' path, its glare washing out the fabric", True, _low_sun),
 ]}  # fmt: skip
 
 

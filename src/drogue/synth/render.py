@@ -52,6 +52,8 @@ class FramePlan:
     grain_offset: NDArray[np.int64]    # (F, 2)
     cloud_offset: NDArray[np.int64]    # (F, 2)
     dust: list[NDArray[np.float64]] = field(default_factory=list)  # per frame (n, 4): x, y, radius, level
+    tilt: NDArray[np.float64] | None = None  # (F,) the exposure's tilt across the frame, top to bottom (uneven flicker)
+    scratches: list[NDArray[np.float64]] = field(default_factory=list)  # per frame (n, 3): x, width px, level
 
 
 def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook,
@@ -77,9 +79,9 @@ def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: F
         spin[:, :, c] = np.radians(look.spin_deg_s * (instants - bet_zero_s) + 37.0 * c)
     attach_c = body_to_camera(camera, np.array([ch.attach_point_m for ch in chutes]) - mounting.position_m)
 
-    def ar1(sigma: float, rho: float, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    def ar1(sigma: float, rho: float, shape: tuple[int, ...], generator: np.random.Generator | None = None) -> NDArray[np.float64]:
         out = np.zeros(shape)
-        noise = rng.standard_normal(shape)
+        noise = (generator or rng).standard_normal(shape)
         out[0] = noise[0] * sigma
         for i in range(1, shape[0]):
             out[i] = rho * out[i - 1] + math.sqrt(1 - rho**2) * sigma * noise[i]
@@ -97,8 +99,25 @@ def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: F
         specks = np.column_stack([rng.uniform(0, camera.width_px, n), rng.uniform(0, camera.height_px, n),
                                   rng.uniform(0.7, 2.8, n), rng.choice([25.0, 235.0], n, p=[0.7, 0.3])])  # fmt: skip
         dust.append(specks)
-    return FramePlan(vent_c=vent_c, normal_c=normal_c, diameter_m=diameter, spin_rad=spin, attach_c=attach_c,
+    plan = FramePlan(vent_c=vent_c, normal_c=normal_c, diameter_m=diameter, spin_rad=spin, attach_c=attach_c,
                      weave_px=weave, gain=gain, grain_offset=grain_offset, cloud_offset=cloud_offset, dust=dust)  # fmt: skip
+    # what scanned film brings, drawn from their own generator: a look without them renders as it always has
+    extra = np.random.default_rng([seed, 5])
+    if look.flicker_tilt > 0:
+        plan.tilt = ar1(look.flicker_tilt, 0.5, (frames,), extra)
+    if look.scratches > 0:
+        w = camera.width_px
+        x0 = extra.uniform(0.05 * w, 0.95 * w, look.scratches)
+        sway = extra.uniform(2.0, 25.0, look.scratches)
+        period = extra.uniform(20.0, 120.0, look.scratches)  # frames
+        phase = extra.uniform(0, 2 * math.pi, look.scratches)
+        width = extra.uniform(0.8, 2.2, look.scratches)
+        level = extra.choice([30.0, 225.0], look.scratches, p=[0.4, 0.6])
+        seen = extra.random((frames, look.scratches)) < 0.85
+        t = np.arange(frames)[:, None]
+        x = x0 + sway * np.sin(2 * math.pi * t / period + phase)
+        plan.scratches = [np.column_stack([x[f][seen[f]], width[seen[f]], level[seen[f]]]) for f in range(frames)]
+    return plan
 
 
 _MARGIN = 72            # ideal-canvas margin around the frame, px (covers the barrel distortion and weave)
@@ -161,6 +180,11 @@ class SceneRenderer:
         self.structure = self._make_structure() if look.capsule_structure else None
         radius = np.hypot((u - camera.cx_px) / (w / 2), (v - camera.cy_px) / (h / 2)) / math.sqrt(2)
         vignette = 1.0 - look.vignetting * np.clip(radius, 0, 1.3) ** 2
+        if look.exposure_gradient > 0:  # uneven exposure across the frame, along a direction
+            a = math.radians(look.exposure_gradient_deg)
+            along = ((u - w / 2) * math.cos(a) + (v - h / 2) * math.sin(a)) / (abs(w * math.cos(a)) + abs(h * math.sin(a)))
+            vignette = vignette * (1.0 + look.exposure_gradient * along)
+        vignette = np.clip(vignette, 0, 1)
         self.vignette = cv2.merge([np.round(vignette * 255).astype(np.uint8)] * 3)  # 255 = 1
         if look.grain_sigma > 0:
             tile = rng.standard_normal((h + _GRAIN_MARGIN, w + _GRAIN_MARGIN)).astype(np.float32)
@@ -204,7 +228,8 @@ class SceneRenderer:
             return None
         cw, ch = self.camera.size  # veiling glare is a lens effect: laid on the distorted frame
         v, u = np.mgrid[0:ch, 0:cw].astype(np.float32)
-        sun = np.array([cw + 50.0, -90.0], np.float32)  # just outside the top-right corner
+        sun = (np.array([cw + 50.0, -90.0], np.float32) if self.look.sun_position is None  # just outside the top-right corner
+               else np.array([self.look.sun_position[0] * cw, self.look.sun_position[1] * ch], np.float32))  # fmt: skip
         r = np.hypot(u - sun[0], v - sun[1])
         glow = np.exp(-r / 520.0) + 0.35 * np.exp(-r / 170.0)
         # a faint flare streak through the frame centre
@@ -351,6 +376,14 @@ class SceneRenderer:
             acc += cv2.warpPerspective(texture, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         if k > 1:
             acc *= np.float32(1.0 / k)
+        if self.look.canopy_shadow > 0:  # a soft shadow band across the canopy, fixed in the image
+            a = math.radians(self.look.canopy_shadow_deg)
+            yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float32)
+            middle = centre.mean(axis=0)
+            reach = float(cam.fx_px * radii.mean() / vents[:, 2].mean())
+            along = ((xx - middle[0]) * math.cos(a) + (yy - middle[1]) * math.sin(a)) / max(reach, 1.0)
+            shade = 1.0 - self.look.canopy_shadow * np.clip((along + 0.2) / 0.6, 0, 1)  # from a little before the vent outward
+            acc[..., :3] *= shade[..., None]
         _blend(canvas[y0:y1, x0:x1], acc[..., :3], np.repeat(1 - acc[..., 3:4], 3, axis=2))
 
     def _lines(self, canvas: NDArray[np.float32], plan: FramePlan, f: int, c: int) -> None:
@@ -427,6 +460,10 @@ class SceneRenderer:
         # the film: uint8 arithmetic saturates, as exposure does
         out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) / 255.0)
         look = self.look
+        if plan.tilt is not None:  # uneven flicker: this frame's exposure tilted top to bottom
+            h = out.shape[0]
+            rows = (1.0 + plan.tilt[f] * (np.arange(h, dtype=np.float32) / (h - 1) - 0.5) * 2)[:, None, None]
+            out = np.clip(out * rows, 0, 255).astype(np.uint8)
         if look.halation > 0:
             # light scattered back from the film base around the bright areas
             bright = cv2.subtract(out, np.full_like(out, 180))
@@ -444,6 +481,9 @@ class SceneRenderer:
             cv2.subtract(out, self.grain[1][gy : gy + h, gx : gx + w], dst=out)
         for x, y, r, level in plan.dust[f]:
             cv2.circle(out, (int(x * 16), int(y * 16)), int(r * 16), (level, level, level), -1, cv2.LINE_AA, shift=4)
+        for x, width, level in plan.scratches[f] if plan.scratches else ():
+            cv2.line(out, (int(x * 16), 0), (int(x * 16), (out.shape[0] - 1) * 16), (level, level, level), max(1, int(round(width))),
+                     cv2.LINE_AA, shift=4)  # fmt: skip
         if look.jpeg_quality > 0:
             ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(look.jpeg_quality)])
             out = cv2.imdecode(data, cv2.IMREAD_COLOR)
