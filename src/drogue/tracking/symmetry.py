@@ -152,6 +152,21 @@ class CanopyImage:
             out[:, outside] = np.nan
         return out
 
+    def samples_about(self, u: float, v: float, offsets: NDArray[np.float64], grid: NDArray[np.float32], channel: int) -> NDArray[np.float32]:
+        """One channel on the grid about each of many points (u + du, v + dv), in one pass:
+        shape (points, radii, angles), as :meth:`samples` gives each."""
+        du = (np.float32(u - self.origin[0]) + offsets[:, 0].astype(np.float32))[:, None, None]
+        dv = (np.float32(v - self.origin[1]) + offsets[:, 1].astype(np.float32))[:, None, None]
+        map_x, map_y = grid[None, ..., 0] + du, grid[None, ..., 1] + dv
+        n, radii, angles = map_x.shape
+        out = cv2.remap(self.channels[channel], map_x.reshape(n * radii, angles), map_y.reshape(n * radii, angles), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE).reshape(n, radii, angles) / np.float32(self.sigmas[channel])  # fmt: skip
+        h, w = self.channels[0].shape
+        outside = (map_x < 0) | (map_y < 0) | (map_x > w - 1) | (map_y > h - 1)
+        if outside.any():
+            out[outside] = np.nan
+        return out
+
 
 #: Below this share of its grid in the image, a canopy is not judged (nothing is explained).
 MIN_IN_VIEW = 0.5
@@ -184,6 +199,35 @@ def _shares(samples: NDArray[np.float32]) -> tuple[NDArray, NDArray]:
     total = np.einsum("crt,crt->c", centred, centred)
     unexplained = np.einsum("crt,crt->c", residual, residual)
     return 1.0 - unexplained / np.maximum(total, 1e-9), (total - unexplained) / n
+
+
+def _explained_shares(samples: NDArray[np.float32]) -> NDArray[np.float64]:
+    """:func:`_shares`'s explained share for each of many one-channel sample sets (points, radii, angles) at once."""
+    full = ~np.isnan(samples).any(axis=(1, 2))
+    out = np.zeros(samples.shape[0])
+    if full.any():
+        centred = samples[full] - samples[full].mean(axis=(1, 2), keepdims=True)
+        residual = centred - centred.mean(axis=2, keepdims=True) - centred.mean(axis=1, keepdims=True)
+        total = np.einsum("nrt,nrt->n", centred, centred)
+        out[full] = 1.0 - np.einsum("nrt,nrt->n", residual, residual) / np.maximum(total, 1e-9)
+    if (~full).any():  # grids partly out of the frame: backfitted over the samples there, all at once
+        part = samples[~full]
+        valid = ~np.isnan(part)
+        weight = valid.astype(np.float32)
+        counts = weight.sum(axis=(1, 2))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            centred = np.where(valid, part - np.nanmean(part, axis=(1, 2), keepdims=True), 0.0).astype(np.float32)
+        rows, cols = np.maximum(weight.sum(axis=2, keepdims=True), 1), np.maximum(weight.sum(axis=1, keepdims=True), 1)
+        rings = np.zeros((part.shape[0], part.shape[1], 1), np.float32)
+        gores = np.zeros((part.shape[0], 1, part.shape[2]), np.float32)
+        for _ in range(4):
+            rings = ((centred - gores) * weight).sum(axis=2, keepdims=True) / rows
+            gores = ((centred - rings) * weight).sum(axis=1, keepdims=True) / cols
+        residual = (centred - rings - gores) * weight
+        total = np.einsum("nrt,nrt->n", centred, centred)
+        share = 1.0 - np.einsum("nrt,nrt->n", residual, residual) / np.maximum(total, 1e-9)
+        out[~full] = np.where(counts >= MIN_IN_VIEW * valid[0].size, share, 0.0)
+    return out
 
 
 _RIM = (CANOPY_GRID_RADII >= RIM_RADII[0]) & (CANOPY_GRID_RADII <= RIM_RADII[1])
@@ -262,25 +306,32 @@ def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callabl
     channel = canopy_fit(canopy.samples(u, v, grid)).channel
     cache: dict[tuple[float, float], float] = {}
 
-    def value(du: float, dv: float) -> float:
-        key = (round(du, 3), round(dv, 3))
-        if key not in cache:
-            cache[key] = float(_shares(canopy.samples(u + du, v + dv, grid, channel))[0][0])
-        return cache[key]
+    def values(points: list[tuple[float, float]]) -> list[float]:
+        """The explained share about each point, the ones not yet known sampled and fitted in one pass."""
+        keys = [(round(du, 3), round(dv, 3)) for du, dv in points]
+        new = list(dict.fromkeys(k for k in keys if k not in cache))
+        if new:
+            shares = _explained_shares(canopy.samples_about(u, v, np.array(new, dtype=np.float64), grid, channel))
+            cache.update(zip(new, shares.tolist()))
+        return [cache[k] for k in keys]
+
+    def best_of(points: list[tuple[float, float]]) -> tuple[float, float]:
+        scores = values(points)
+        return points[int(np.argmax(scores))]  # the first of equals, as max() over them would give
 
     step = min(4.0, reach_px / 4) if step_px is None else step_px
     n = max(1, int(math.ceil(reach_px / step)))
     best = (0.0, 0.0)
     for _ in range(3):  # a best point on the square's edge: the peak may lie beyond, so look again about it
         centre = best
-        best = max(((centre[0] + i * step, centre[1] + j * step) for i in range(-n, n + 1) for j in range(-n, n + 1)), key=lambda d: value(*d))
+        best = best_of([(centre[0] + i * step, centre[1] + j * step) for i in range(-n, n + 1) for j in range(-n, n + 1)])
         if max(abs(best[0] - centre[0]), abs(best[1] - centre[1])) < n * step - 1e-9:
             break
     while step > 0.25:
         step /= 2
-        best = max(((best[0] + i * step, best[1] + j * step) for i in (-1, 0, 1) for j in (-1, 0, 1)), key=lambda d: value(*d))
+        best = best_of([(best[0] + i * step, best[1] + j * step) for i in (-1, 0, 1) for j in (-1, 0, 1)])
     # a paraboloid through the 3x3 values about the best point
-    z = np.array([[value(best[0] + i * step, best[1] + j * step) for i in (-1, 0, 1)] for j in (-1, 0, 1)])
+    z = np.array(values([(best[0] + i * step, best[1] + j * step) for j in (-1, 0, 1) for i in (-1, 0, 1)])).reshape(3, 3)
     gx = (z[1, 2] - z[1, 0]) / 2
     gy = (z[2, 1] - z[0, 1]) / 2
     hxx = z[1, 2] - 2 * z[1, 1] + z[1, 0]
