@@ -199,8 +199,7 @@ def test_a_vent_coming_back_elsewhere_is_searched_for_where_the_swing_took_it(tm
 
 
 def test_only_a_nearer_canopy_that_is_tracked_covers_a_vent():
-    from drogue.tracking.correlate import VentGeometry
-    from drogue.tracking.geometry import covering_matrix
+    from drogue.tracking.geometry import VentGeometry, covering_matrix
 
     near, far = (VentGeometry(shape=(1.0, 0.0), confluence_px=(0.0, 0.0), range_m=r, canopy_radius_px=60.0) for r in (31.0, 32.0))
     positions = [(500.0, 500.0), (530.0, 520.0)]
@@ -537,7 +536,8 @@ def test_a_film_at_a_video_rate_gives_the_same_bet_series_as_the_original(video_
     original = read_angle_series(sample_runs["run"])
     for name in ("s2997.mov", "s25.mov"):
         out = video_rate_films / f"{name}.mcap"
-        track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, forward_backward=False))
+        options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, forward_backward=False)
+        track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC, options)
         series = read_angle_series(out)
         assert series.bet_s.size == original.bet_s.size == 400
         np.testing.assert_array_equal(np.round(series.bet_s, 6), np.round(original.bet_s, 6))  # to the microsecond
@@ -580,8 +580,8 @@ def test_a_pulldown_film_loses_no_film_frame_and_repeats_none(video_rate_films, 
     original = read_angle_series(sample_runs["run"])
     for name, deinterlace in (("progressive.mov", False), ("field.mov", True)):
         out = video_rate_films / f"{name}.mcap"
-        track, _ = track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC,
-                              TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, deinterlace=deinterlace, forward_backward=False))  # fmt: skip
+        options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, deinterlace=deinterlace, forward_backward=False)
+        track, _ = track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC, options)
         series = read_angle_series(out)
         np.testing.assert_array_equal(np.round(series.bet_s, 6), np.round(original.bet_s[:200], 6))  # every film frame, once
         for c, name_c in enumerate(track.chute_names):  # each film frame's own picture: the vents where the truth has them

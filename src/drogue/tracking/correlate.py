@@ -43,8 +43,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.structure import FilmNoise
-from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, centre_of_symmetry
+from drogue.tracking.geometry import VentGeometry
+from drogue.tracking.structure import MAD_PER_SIGMA, FilmNoise
+from drogue.tracking.symmetry import CANOPY_CROP_REACH, CANOPY_MIN_SCORE, canopy_crop, centre_of_symmetry
 from drogue.tracking.vent_edge import fit_vent_edge
 
 
@@ -186,42 +187,11 @@ class TrackerSettings:
     canopy_anchor: CanopyAnchor = field(default_factory=CanopyAnchor)
 
 
-@dataclass(frozen=True)
-class VentGeometry:
-    """What the geometry predicts about a vent's image at a pixel.
-
-    Attributes
-    ----------
-    shape : (float, float)
-        Minor/major axis ratio and major-axis angle (deg) of the vent's outline.
-    confluence_px : (float, float)
-        Image of the suspension lines' confluence.
-    range_m : float
-        Camera to vent, metres.
-    canopy_radius_px : float
-        Apparent radius of the inflated canopy, pixels.
-    outline_offset_px : (float, float)
-        Centre of the vent outline's image minus the image of the vent centre, pixels
-        (perspective and distortion move the one from the other, by up to about
-        0.1 px far off the axis; subtract it from a fitted outline centre).
-    canopy_axes_px : (float, float)
-        Full major and minor axes of the canopy's image, pixels: off the axis the
-        projection stretches it (at the edge of the PA-1 frame to about twice
-        ``2 canopy_radius_px`` radially).
-    canopy_grid_px : ndarray, shape (radii, angles, 2) or None
-        Where points of the canopy's disk at polar coordinates about the vent (radii
-        :data:`~drogue.tracking.geometry.CANOPY_GRID_RADII` of the inflated radius, angles
-        evenly spaced) are seen, as offsets from the vent's image, pixels: the canopy's
-        own polar grid under the camera's perspective and distortion.
-    """
-
-    shape: tuple[float, float]
-    confluence_px: tuple[float, float]
-    range_m: float = float("nan")
-    canopy_radius_px: float = float("nan")
-    outline_offset_px: tuple[float, float] = (0.0, 0.0)
-    canopy_axes_px: tuple[float, float] = (float("nan"), float("nan"))
-    canopy_grid_px: NDArray[np.float32] | None = field(default=None, compare=False, repr=False)
+def _vent_fit_half_px(vent_diameter_px: float) -> int:
+    """Half the side of the patch the vent's outline is fitted in, pixels: the vent's 0.7 of a diameter's
+    reach either side of the centre twice over (the outline and the fabric round it), and a 6 px margin
+    for the correlation peak's error."""
+    return int(np.ceil(vent_diameter_px * 1.4)) + 6
 
 
 @dataclass
@@ -454,7 +424,7 @@ class VentTracker:
         if cx1 - cx0 <= 2 * r + 3 or cy1 - cy0 <= 2 * r + 3:
             return self._miss(pu, pv)
         # one grey conversion for the search window, the vent fit and the new keyframe
-        margin = max(0, int(np.ceil(s.vent_diameter_px * 1.4)) + 6 - r) + 3
+        margin = max(0, _vent_fit_half_px(s.vent_diameter_px) - r) + 3
         patch = _GreyPatch(image, x0 - margin, y0 - margin, x1 + margin, y1 + margin)
         window = patch.crop(cx0, cy0, cx1, cy1)
         if covers_other and s.vent_diameter_px > 0:
@@ -494,7 +464,7 @@ class VentTracker:
         fit_residual = fit_shift = float("nan")
         symmetry_sigma = None  # set where the canopy's symmetry overrules the vent fit
         if s.vent_diameter_px > 0:
-            half = int(np.ceil(s.vent_diameter_px * 1.4)) + 6
+            half = _vent_fit_half_px(s.vent_diameter_px)
             gx0, gy0 = int(round(u)) - half, int(round(v)) - half
             local = patch.crop(gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
             if local.shape == (2 * half + 1, 2 * half + 1):
@@ -574,7 +544,7 @@ class VentTracker:
         g = self.geometry(u, v)
         if g.canopy_grid_px is None:
             return None
-        canopy = canopy_crop(image, self.noise, (u - reach_px, v - reach_px, u + reach_px, v + reach_px), 0.75 * g.canopy_axes_px[0])
+        canopy = canopy_crop(image, self.noise, (u - reach_px, v - reach_px, u + reach_px, v + reach_px), CANOPY_CROP_REACH * g.canopy_axes_px[0])
         centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach_px, step_px=step_px)
         return centre if centre.fit.score >= CANOPY_MIN_SCORE else None
 
@@ -623,7 +593,7 @@ class VentTracker:
         median = np.median(offsets, axis=0)
         # robust per-axis scatter of one frame's centre; not divided by the frames' number: a canopy
         # puts its centre off the vent much the same way on consecutive frames
-        spread = 1.4826 * np.median(np.abs(offsets - median), axis=0)
+        spread = np.median(np.abs(offsets - median), axis=0) / MAD_PER_SIGMA
         return float(median[0]), float(median[1]), float(np.sqrt(np.mean(spread**2)))
 
     def _miss(self, pu: float, pv: float) -> Sample:

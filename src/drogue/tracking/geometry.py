@@ -4,6 +4,7 @@ which canopy may cover which vent (part of the correlate stage; :func:`drogue.tr
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -16,15 +17,54 @@ from drogue.vehicle import Vehicle
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
 #: (on the pa1 and harsh films the outline offset then differs from its exact value by 0.01 px at most).
 GEOMETRY_CELL_PX = 32
-#: Radii of the canopy's polar grid (:attr:`~drogue.tracking.correlate.VentGeometry.canopy_grid_px`),
+#: Radii of the canopy's polar grid (:attr:`VentGeometry.canopy_grid_px`),
 #: as fractions of the inflated radius: from just outside the vent to just past the rim.
 CANOPY_GRID_RADII = np.linspace(0.14, 1.15, 28)
 #: Angles of the canopy's polar grid, radians.
 CANOPY_GRID_ANGLES = np.linspace(0.0, 2 * np.pi, 96, endpoint=False)
 
 
+@dataclass(frozen=True)
+class VentGeometry:
+    """What the geometry predicts about a vent's image at a pixel.
+
+    Attributes
+    ----------
+    shape : (float, float)
+        Minor/major axis ratio and major-axis angle (deg) of the vent's outline.
+    confluence_px : (float, float)
+        Image of the suspension lines' confluence.
+    range_m : float
+        Camera to vent, metres.
+    canopy_radius_px : float
+        Apparent radius of the inflated canopy, pixels.
+    outline_offset_px : (float, float)
+        Centre of the vent outline's image minus the image of the vent centre, pixels
+        (perspective and distortion move the one from the other, by up to about
+        0.1 px far off the axis; subtract it from a fitted outline centre).
+    canopy_axes_px : (float, float)
+        Full major and minor axes of the canopy's image, pixels: off the axis the
+        projection stretches it (at the edge of the PA-1 frame to about twice
+        ``2 canopy_radius_px`` radially).
+    canopy_grid_px : ndarray, shape (radii, angles, 2) or None
+        Where points of the canopy's disk at polar coordinates about the vent (radii
+        :data:`CANOPY_GRID_RADII` of the inflated radius, angles
+        evenly spaced) are seen, as offsets from the vent's image, pixels: the canopy's
+        own polar grid under the camera's perspective and distortion.
+    """
+
+    shape: tuple[float, float]
+    confluence_px: tuple[float, float]
+    range_m: float = float("nan")
+    canopy_radius_px: float = float("nan")
+    outline_offset_px: tuple[float, float] = (0.0, 0.0)
+    canopy_axes_px: tuple[float, float] = (float("nan"), float("nan"))
+    canopy_grid_px: NDArray[np.float32] | None = field(default=None, compare=False, repr=False)
+
+
+
 def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
-    """A function (u, v) -> :class:`~drogue.tracking.correlate.VentGeometry` for chute ``c``.
+    """A function (u, v) -> :class:`VentGeometry` for chute ``c``.
 
     The vent seen at (u, v) lies on that pixel's ray at the trailing distance from the
     attach point; its rim circle, projected by the camera model, gives the outline's
@@ -35,7 +75,6 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
     (a vent oscillating under its drogue revisits the same hundred or so cells).
     """
     from drogue.camera import normalized_to_pixels, pixels_to_normalized, project_camera_points
-    from drogue.tracking.correlate import VentGeometry
 
     chute = vehicle.chutes[c]
     mounting = camera.require_mounting()

@@ -15,7 +15,7 @@ from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.structure import FilmNoise, riser_darkness
-from drogue.tracking.symmetry import CANOPY_MIN_SCORE, canopy_crop, canopy_fit, find_canopies
+from drogue.tracking.symmetry import CANOPY_CROP_REACH, CANOPY_MIN_SCORE, canopy_crop, canopy_fit, find_canopies
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
 
@@ -148,7 +148,7 @@ class Reacquisition:
         g = self._trackers[c].geometry(u, v)
         if g.canopy_grid_px is None or self.noise is None:
             return
-        canopy = canopy_crop(image, self.noise, (u, v, u, v), 0.75 * g.canopy_axes_px[0])
+        canopy = canopy_crop(image, self.noise, (u, v, u, v), CANOPY_CROP_REACH * g.canopy_axes_px[0])
         self._scores[c] = canopy_fit(canopy.samples(u, v, g.canopy_grid_px)).score
 
     def _least_score(self, c: int) -> float:

@@ -12,6 +12,10 @@ from numpy.typing import NDArray
 
 from drogue.tracking.vent_edge import CLOSING_3PX
 
+#: A Gaussian's median absolute deviation in standard deviations (0.6745 sigma): the robust sigma of a
+#: sample is its median absolute deviation over this.
+MAD_PER_SIGMA = 0.6745
+
 #: The structure map's channels, from BGR: luminance, and two colour differences (red minus blue,
 #: green minus the mean of red and blue). Film grain is in the luminance; the fabric's colour, where
 #: there is one, is in the differences, which grain leaves alone.
@@ -82,7 +86,7 @@ class FilmNoise:
 
 def _gradient_sigma(gx: NDArray[np.float32], gy: NDArray[np.float32]) -> float:
     """Robust standard deviation of a channel's gradient components (median absolute value / 0.6745)."""
-    return float(np.median(np.abs(np.concatenate([gx[::3, ::3].ravel(), gy[::3, ::3].ravel()])))) / 0.6745
+    return float(np.median(np.abs(np.concatenate([gx[::3, ::3].ravel(), gy[::3, ::3].ravel()])))) / MAD_PER_SIGMA
 
 
 @functools.lru_cache(maxsize=16)

@@ -3,7 +3,7 @@
 Every drogue canopy is built round its vent: gores, seams and lines run out from it, ribbons,
 bands and the rim run round it. Seen on the canopy's own polar grid about the true vent (the
 points of the canopy's disk at radius r and angle theta, projected by the camera:
-:attr:`~drogue.tracking.correlate.VentGeometry.canopy_grid_px`), the image is therefore a sum
+:attr:`~drogue.tracking.geometry.VentGeometry.canopy_grid_px`), the image is therefore a sum
 of a function of r (the rings) and a function of theta (the gores), whatever their colours,
 widths or number; about any other point it is not. The share of the image's variance on the
 grid that such a sum explains (:attr:`CanopyFit.symmetry`) peaks at the vent, and the canopy's
@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.tracking.geometry import CANOPY_GRID_RADII
-from drogue.tracking.structure import FilmNoise, channels, vote_peaks
+from drogue.tracking.structure import MAD_PER_SIGMA, FilmNoise, channels, vote_peaks
 
 #: Smoothing of the luminance before it is sampled (pixels; the colour differences get twice
 #: that, as in the structure maps): grain is averaged, structure kept.
@@ -104,7 +104,7 @@ def _level_gains(ndim: int) -> tuple[float, ...]:
     gains = []
     for c in _prepared(noise):
         g = np.concatenate([cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3).ravel(), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3).ravel()])
-        gains.append(float(np.median(np.abs(g)) / 0.6745 / c.std()))
+        gains.append(float(np.median(np.abs(g)) / MAD_PER_SIGMA / c.std()))
     return tuple(gains)
 
 
@@ -167,6 +167,10 @@ class CanopyImage:
             out[outside] = np.nan
         return out
 
+
+#: How far a canopy's crop reaches beyond the region its vent may be in, as a share of the canopy's major axis:
+#: its grid reaches 1.15 of the inflated radius about the vent, and the search moves the vent across the region.
+CANOPY_CROP_REACH = 0.75
 
 #: Below this share of its grid in the image, a canopy is not judged (nothing is explained).
 MIN_IN_VIEW = 0.5
@@ -417,7 +421,8 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     peaks = vote_peaks(image, (x0, y0, x1, y1), (min(sizes) / 2 / scale, max(sizes) / 2 / scale), scale, vent_px, max_canopies + 4, noise)
     if not peaks:
         return []
-    canopy = canopy_crop(image, noise, (x0, y0, x1, y1), 0.75 * max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1)))
+    axes = max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1))
+    canopy = canopy_crop(image, noise, (x0, y0, x1, y1), CANOPY_CROP_REACH * axes)
     found: list[CanopyCentre] = []
     for pu, pv in peaks:
         # the votes' peak lies within a few map pixels and half a vent of the vent

@@ -52,7 +52,7 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
     an ellipse is fitted to those edge points with outliers (a riser across the
     hole, a cloud edge) rejected. The ellipse centre is the image of the vent
     centre up to perspective and distortion, which move it by up to about 0.1 px
-    far off the axis (:attr:`drogue.tracking.correlate.VentGeometry.outline_offset_px`
+    far off the axis (:attr:`drogue.tracking.geometry.VentGeometry.outline_offset_px`
     gives the correction).
 
     ``exclude_toward`` is a pixel (the image of the suspension lines' confluence)
