@@ -448,9 +448,9 @@ def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
     assert outcomes[False].score < outcomes[True].score - 0.2 or outcomes[False].status != Status.TRACKED
 
 
-def test_lost_vents_are_found_again_by_their_gores_each_as_its_own_chute(camera, vehicle):
+def test_lost_vents_are_found_again_as_centres_of_symmetry_each_as_its_own_chute(camera, vehicle):
     # both trackers lost far from the vents (as after a long occlusion) on harsh frames, whose grain
-    # buries the vent hole: the gores find both again, and each riser tells its own chute
+    # buries the vent hole: their canopies' centres of symmetry find both again, and each riser tells its own chute
     from drogue.tracking.correlate import VentTracker
     from drogue.tracking.detect import expected_sizes_px
     from drogue.tracking.geometry import vent_geometry

@@ -45,18 +45,18 @@ def no_fit(camera, vehicle) -> TrackerSettings:
     return replace(TrackerSettings(), vent_diameter_px=vent_px, refine_max_shift_px=0.0)
 
 
-def test_the_gores_pull_a_creeping_track_back_onto_the_vent(camera, vehicle, no_fit):
+def test_the_canopys_centre_of_symmetry_pulls_a_creeping_track_back_onto_the_vent(camera, vehicle, no_fit):
     anchored, anchored_sigma, _ = _track_off_the_vent(camera, vehicle, no_fit)
     adrift, adrift_sigma, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, canopy_anchor=CanopyAnchor(after_frames=10**6)))
     assert np.median(adrift[5:20]) > 3.0  # the keyframe cut off the vent stays off it (and is lost later)
-    assert np.median(anchored[-15:]) < 2.0 and np.isfinite(anchored_sigma).all()  # the gores bring it back and keep it
+    assert np.median(anchored[-15:]) < 2.0 and np.isfinite(anchored_sigma).all()  # the anchor brings it back and keeps it
     # without a fit the uncertainty grows with the frames matched since; the anchor bounds it
     assert adrift_sigma[15] > 2 * adrift_sigma[2] and anchored_sigma[-1] < adrift_sigma[15]
 
 
-def test_the_gores_pull_back_a_start_nearly_a_vent_diameter_off(camera, vehicle, no_fit):
-    # a start found by the gores on one bad frame can be 13 px off (harsh seed 3's first frame); the
-    # gores' points near such a track lie about that far from it, within CanopyAnchor.reach_px
+def test_the_centre_of_symmetry_pulls_back_a_start_nearly_a_vent_diameter_off(camera, vehicle, no_fit):
+    # a start decided on one bad frame can be 13 px off (harsh seed 3's first frame); the canopy's
+    # centre of symmetry near such a track lies about that far from it, within CanopyAnchor.reach_px
     anchored, _, status = _track_off_the_vent(camera, vehicle, no_fit, offset_px=(10.0, -8.0))
     adrift, _, _ = _track_off_the_vent(camera, vehicle, replace(no_fit, canopy_anchor=CanopyAnchor(after_frames=10**6)), offset_px=(10.0, -8.0))
     assert np.median(anchored[:5]) > 10.0

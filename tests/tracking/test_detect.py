@@ -140,8 +140,8 @@ def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):
     assert right >= 0.8 * total
 
 
-def test_find_drogues_falls_back_on_the_gores_where_grain_hides_the_texture(camera, vehicle):
-    # on this render the texture detector tells only one canopy from the grain
+def test_find_drogues_finds_both_centres_of_symmetry_where_grain_hides_the_texture(camera, vehicle):
+    # on this render grain hides the vent holes: both canopies are found by their centres of symmetry
     (f, image, truth), = _harsh_frames(camera, vehicle, [0], seed=11)
     found = find_drogues(image, camera, vehicle, frame=f)
     for detection, (u, v) in zip(found, _vents(truth, f, vehicle)):
