@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from drogue.analysis.oscillation import Oscillation, fit_oscillation
+from drogue.analysis.oscillation import Oscillation, extrema_count, fit_oscillation
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
 from drogue.timebase import format_clock
@@ -350,7 +350,7 @@ def _paired_axis(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, axis: s
                       int((near & ~measured).sum()), outside)  # fmt: skip
 
 
-def _lag_not_carried(t: NDArray, y: NDArray, reference: Interpolant, t_ref: NDArray, y_ref: NDArray, start: float, end: float) -> str:
+def _lag_not_carried(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, start: float, end: float) -> str:
     """Why the overlap of the two series cannot carry a lag ("" if it can)."""
     ours = np.isfinite(y) & (t >= start) & (t <= end)
     theirs = np.isfinite(y_ref) & (t_ref >= start) & (t_ref <= end)
@@ -358,8 +358,6 @@ def _lag_not_carried(t: NDArray, y: NDArray, reference: Interpolant, t_ref: NDAr
     if fewest < MIN_LAG_SAMPLES:
         side = "reference" if theirs.sum() <= ours.sum() else "measured series"
         return f"bias only: {fewest} samples of the {side} in the overlap (a lag needs {MIN_LAG_SAMPLES})"
-    from drogue.analysis.oscillation import extrema_count
-
     if extrema_count(t[ours], y[ours], detrend=False) < 1:
         return "bias only: the overlap holds no extremum (less than half a cycle: a lag would trade with the bias)"
     return ""
@@ -513,7 +511,7 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
         if paired:
             return _paired_axis(t, y, t_ref, y_ref, axis, chute)
         interpolant = Interpolant(t_ref, y_ref)
-        return _align_axis(t, y, interpolant, max_lag_s, grid_step, axis, chute, _lag_not_carried(t, y, interpolant, t_ref, y_ref, start, end))
+        return _align_axis(t, y, interpolant, max_lag_s, grid_step, axis, chute, _lag_not_carried(t, y, t_ref, y_ref, start, end))
 
     for axis in AXES:
         result = align(axis, None)

@@ -154,10 +154,7 @@ def overlay_rows(run: Run, camera: Camera | None, undistorted: bool) -> tuple[pd
 
 def film_of(run: Run) -> Path | None:
     """The film a tracked run was made from, as its provenance names it (None if that is not a file here)."""
-    import json
-
-    inputs = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
-    for name in inputs:
+    for name in run.input_sha256():
         if Path(name).suffix.lower() not in (".yaml", ".yml", ".csv", ".json", ".mcap") and Path(name).is_file():
             return Path(name)
     return None

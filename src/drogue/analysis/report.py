@@ -354,7 +354,7 @@ def summary_display(summary: ReportTable) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _summary_notes(report: Report, tracked: Source, others: list[Source]) -> list[str]:
+def _summary_notes(report: Report, others: list[Source]) -> list[str]:
     notes = [report.status_line]
     for source in others:
         if source.series.partial_reason:
@@ -443,7 +443,7 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
         _add_diagnosis(report, diagnosis)
     report.tables.append(provenance_table(report.sources))
     report.summary = summary_table(tracked, others)
-    report.notes = _summary_notes(report, tracked, others)
+    report.notes = _summary_notes(report, others)
     return report
 
 
@@ -518,12 +518,12 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
         label = ", ".join(f"{axis} {a.bias_deg:+.2f} deg" + (f" / {a.lag_s:+.3f} s" if a.lag_fitted else " (bias only)")
                           for axis, a in source.comparison.axes.items())  # fmt: skip
         aligned.append(Trace(source.series, f"{source.label} aligned ({label})", colour, style, shifts, source.comparison.overlap_s))
-        table = source.comparison.aligned_table()
         if source.role == "manual":  # the clicks' own frames: the track there less the click, after the bias
             t = source.series.bet_s
             track_at = [np.interp(t, tracked.series.bet_s, tracked.series.axis(axis)) for axis in AXES]
             pitch, yaw = (track_at[k] - source.series.axis(axis) - source.comparison.axes[axis].bias_deg for k, axis in enumerate(AXES))
         else:
+            table = source.comparison.aligned_table()
             t, pitch, yaw = table.bet_s.to_numpy(), table.pitch_residual_after_deg.to_numpy(), table.yaw_residual_after_deg.to_numpy()
         residuals.append((source.label, colour, "points" if style == "points" else "line", t, pitch, yaw))
     how = {"manual": "clicked", "simulated": "simulated", "reference": "as the other sources give them"}

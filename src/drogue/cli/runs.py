@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -110,7 +109,7 @@ def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from drogue.analysis.overlay import film_of, overlay_rows, write_overlay_video
-    from drogue.runfile import sha256_file
+    from drogue.verify.review import belongs
 
     overlay_rows(run, None, False)  # a tracked run, checked before the film is opened
     film = film or film_of(run)
@@ -118,9 +117,9 @@ def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale:
         raise DrogueError(f"{run.path}: the film it was tracked from is not here: give it with --film")
     if not Path(film).is_file():
         raise DrogueError(f"--film {film}: video file not found")
-    recorded = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
-    if recorded and sha256_file(film) not in recorded.values():
-        click.echo(f"warning: {film}: not byte for byte the film this run's provenance names (a re-encoding?); drawing on it", err=True)
+    why = belongs(Path(film), run)
+    if why:  # a re-encoding of the film is drawn on all the same: the frame count is checked as it is drawn
+        click.echo(f"warning: {why}; drawing on it", err=True)
     with Progress(TextColumn(f"drawing {Path(film).name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=Console(stderr=True), disable=quiet) as bar:  # fmt: skip
         task = bar.add_task("frames", total=None)

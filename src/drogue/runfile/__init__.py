@@ -48,6 +48,7 @@ from mcap.writer import CompressionType, Writer
 
 if TYPE_CHECKING:
     from drogue.angles import AngleSeries
+    from drogue.camera import Camera
 from drogue.atomic import write_atomic
 from drogue.errors import DrogueError
 from drogue.runfile.foxglove import FOXGLOVE_SCHEMAS as FOXGLOVE_SCHEMAS
@@ -344,11 +345,15 @@ class Run:
     test_date: dt.date
     _cache: dict[str, pd.DataFrame] = field(default_factory=dict, repr=False)
 
-    def camera(self) -> Any:
+    def camera(self) -> Camera | None:
         """The film's camera model from the run's ``/camera/calibration`` message (None if it has none)."""
         if "/camera/calibration" not in self.topics:
             return None
         return camera_from_calibration_message(self.messages("/camera/calibration")[0])
+
+    def input_sha256(self) -> dict[str, str]:
+        """The inputs the run was made from, as its provenance records them: path -> SHA-256."""
+        return json.loads(self.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
 
     def metadata_json(self, record: str, key: str, default: Any = None) -> Any:
         """A metadata value decoded from the JSON text it is stored as (a plain string as it is)."""

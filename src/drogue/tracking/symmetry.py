@@ -192,17 +192,21 @@ def _shares(samples: NDArray[np.float32]) -> tuple[NDArray, NDArray]:
         residual = centred - centred.mean(axis=2, keepdims=True) - centred.mean(axis=1, keepdims=True)
     else:
         centred = np.where(valid, samples - np.nanmean(samples, axis=(1, 2), keepdims=True), 0.0)
-        weight = valid.astype(np.float32)
-        rows, cols = np.maximum(weight.sum(axis=1, keepdims=True), 1), np.maximum(weight.sum(axis=0, keepdims=True), 1)
-        rings = np.zeros((samples.shape[0], samples.shape[1], 1), np.float32)
-        gores = np.zeros((samples.shape[0], 1, samples.shape[2]), np.float32)
-        for _ in range(4):
-            rings = ((centred - gores) * weight).sum(axis=2, keepdims=True) / rows
-            gores = ((centred - rings) * weight).sum(axis=1, keepdims=True) / cols
-        residual = (centred - rings - gores) * weight
+        residual = _backfitted_residual(centred, valid.astype(np.float32))
     total = np.einsum("crt,crt->c", centred, centred)
     unexplained = np.einsum("crt,crt->c", residual, residual)
     return 1.0 - unexplained / np.maximum(total, 1e-9), (total - unexplained) / n
+
+
+def _backfitted_residual(centred: NDArray, weight: NDArray[np.float32]) -> NDArray:
+    """What rings plus gores leave of samples (..., radii, angles) with some missing (``weight`` 0, broadcast
+    against them): a few rounds of backfitting row and column means over the samples there."""
+    rows, cols = np.maximum(weight.sum(axis=-1, keepdims=True), 1), np.maximum(weight.sum(axis=-2, keepdims=True), 1)
+    gores = 0.0
+    for _ in range(4):
+        rings = ((centred - gores) * weight).sum(axis=-1, keepdims=True) / rows
+        gores = ((centred - rings) * weight).sum(axis=-2, keepdims=True) / cols
+    return (centred - rings - gores) * weight
 
 
 def _explained_shares(samples: NDArray[np.float32]) -> NDArray[np.float64]:
@@ -221,13 +225,7 @@ def _explained_shares(samples: NDArray[np.float32]) -> NDArray[np.float64]:
         counts = weight.sum(axis=(1, 2))
         with np.errstate(invalid="ignore", divide="ignore"):
             centred = np.where(valid, part - np.nanmean(part, axis=(1, 2), keepdims=True), 0.0).astype(np.float32)
-        rows, cols = np.maximum(weight.sum(axis=2, keepdims=True), 1), np.maximum(weight.sum(axis=1, keepdims=True), 1)
-        rings = np.zeros((part.shape[0], part.shape[1], 1), np.float32)
-        gores = np.zeros((part.shape[0], 1, part.shape[2]), np.float32)
-        for _ in range(4):
-            rings = ((centred - gores) * weight).sum(axis=2, keepdims=True) / rows
-            gores = ((centred - rings) * weight).sum(axis=1, keepdims=True) / cols
-        residual = (centred - rings - gores) * weight
+        residual = _backfitted_residual(centred, weight)
         total = np.einsum("nrt,nrt->n", centred, centred)
         share = 1.0 - np.einsum("nrt,nrt->n", residual, residual) / np.maximum(total, 1e-9)
         out[~full] = np.where(counts >= MIN_IN_VIEW * valid[0].size, share, 0.0)

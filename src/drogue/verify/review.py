@@ -36,7 +36,7 @@ def belongs(film: Path, run: Run) -> str:
     """"" if the run was tracked from this film, else why not (one sentence)."""
     import json
 
-    recorded = json.loads(run.metadata.get("provenance", {}).get("input_sha256", "{}") or "{}")
+    recorded = run.input_sha256()
     if not recorded:  # a run with no record of its inputs: the frame count is checked instead
         from drogue.tracking.video import probe
 
