@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -22,7 +23,8 @@ def test_the_split_keeps_families_on_both_sides_and_pa1_among_the_development_on
     assert len(held_out) >= 4 and len(dev) >= 4 and "pa1" in dev
     # the families studied to fix #17's failures count as development; the held-out ones are new
     assert {"banded", "dark-vent", "wide-gaps", "overcast"} <= set(dev)
-    assert set(held_out) == {"uneven-exposure", "dust-scratches", "shadowed", "low-sun"}
+    assert {"uneven-exposure", "dust-scratches", "shadowed", "low-sun"} <= set(dev)  # scored and studied in #26
+    assert set(held_out) == {"soft-focus", "faded-colour", "underexposed", "chromatic"}
     assert synth.film_look("pa1", "pa1", 7) == synth.PRESETS["pa1"].look  # the pa1 family is the preset's own look
 
 
@@ -133,3 +135,37 @@ def test_the_film_effects_families_render_what_they_say(camera, vehicle):
     grey = shown[0].astype(float).mean(axis=2)
     near_sun = grey[int(y * grey.shape[0]) - 5 : int(y * grey.shape[0]) + 5, int(x * grey.shape[1]) - 5 : int(x * grey.shape[1]) + 5]
     assert near_sun.mean() > 235 and near_sun.mean() > np.percentile(grey, 90)  # the sun inside the frame, washing it out
+
+
+def test_the_lens_and_stock_families_render_what_they_say(camera, vehicle):
+    """Soft focus, lateral colour, faded stock, underexposure: each against the same film without it."""
+    film, shown = _frames("soft-focus", 1, camera, vehicle, grain_sigma=0.0)  # no grain, to see the edges
+    _, sharp = _frames("soft-focus", 1, camera, vehicle, grain_sigma=0.0, defocus_px=0.0, defocus_edge_px=0.0)
+    energy = lambda image, box: (np.diff(image.astype(float).mean(axis=2), axis=1) ** 2)[box].mean()  # noqa: E731
+    h, w = shown[0].shape[:2]
+    centre, corner = (slice(h // 3, 2 * h // 3), slice(w // 3, 2 * w // 3)), (slice(3 * h // 4, h), slice(0, w // 4))
+    soft_centre, soft_corner = (energy(shown[0], box) / energy(sharp[0], box) for box in (centre, corner))
+    assert soft_corner < 0.45 and soft_corner < 0.5 * soft_centre  # the structure's edge in the corner: softest there
+    linear = {"halation": 0.0, "jpeg_quality": 0, "grain_sigma": 0.0}  # nothing that mixes the channels
+    film, shown = _frames("chromatic", 2, camera, vehicle, **linear)
+    _, plain = _frames("chromatic", 2, camera, vehicle, chromatic_aberration=0.0, **linear)
+    k = film.look.chromatic_aberration
+    assert np.abs(shown[0][..., 1].astype(int) - plain[0][..., 1]).max() <= 1  # green is the reference image
+    # the red image magnified by 1 + k: the best match of red against the plain red is at that scale
+    red, plain_red = shown[0][..., 2].astype(np.float32), plain[0][..., 2].astype(np.float32)
+    errors = {}
+    for trial in (-k, 0.0, k):
+        m = np.float32([[1 + trial, 0, -trial * camera.cx_px], [0, 1 + trial, -trial * camera.cy_px]])
+        errors[trial] = np.abs(cv2.warpAffine(plain_red, m, (w, h)) - red)[50:-50, 50:-50].mean()
+    assert min(errors, key=errors.get) == k
+    clean = {"plan": {"dust": [np.zeros((0, 4))] * 3}, "grain_sigma": 0.0, "jpeg_quality": 0}  # nothing after the fading
+    film, shown = _frames("faded-colour", 3, camera, vehicle, **clean)
+    _, fresh = _frames("faded-colour", 3, camera, vehicle, colour_cast_bgr=(1.0, 1.0, 1.0), saturation=1.0, black_level=0.0, **clean)
+    spread = lambda image: (image.astype(float).max(axis=2) - image.astype(float).min(axis=2)).mean()  # noqa: E731
+    assert spread(shown[0]) < spread(fresh[0])  # the colour faded
+    assert shown[0].min() >= film.look.black_level - 2  # the blacks lifted by the fog
+    film, shown = _frames("underexposed", 4, camera, vehicle, gamma=1.0, contrast=1.0)  # a linear tone, to read the gain
+    _, right = _frames("underexposed", 4, camera, vehicle, gamma=1.0, contrast=1.0, exposure_gain=1.0, black_level=0.0)
+    ratio = shown[0].astype(float).mean() / right[0].astype(float).mean()
+    expected = film.look.exposure_gain * (255 - film.look.black_level) / 255 + film.look.black_level / right[0].astype(float).mean()
+    assert ratio == pytest.approx(expected, rel=0.15)

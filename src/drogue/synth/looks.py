@@ -116,6 +116,23 @@ class FilmLook:
         Where the sun's glare is centred, in fractions of the frame's width and height (None:
         just outside the top-right corner); inside the frame near a canopy's path, it is a
         low sun behind the canopy, washing out the fabric around it.
+
+    What a worn lens, an aged stock or a poor exposure brings (all off by default):
+
+    defocus_px, defocus_edge_px : float
+        Soft focus: a Gaussian blur of this standard deviation at the principal point, px,
+        growing by ``defocus_edge_px`` towards the frame's corners (field curvature).
+    chromatic_aberration : float
+        Lateral colour: the red image magnified by 1 + k and the blue by 1 - k about the
+        principal point (k = 0.004 moves them ~4 px at the frame's corners).
+    exposure_gain : float
+        The whole film's exposure against the right one (0.4 = underexposed by ~1.3 stops).
+    colour_cast_bgr : (b, g, r)
+        Faded stock: a gain per channel on the developed image (1, 1, 1 = none).
+    saturation : float
+        Colour left in the image (1 = all; 0 = grey).
+    black_level : float
+        Fog: 8-bit levels the blacks are lifted by (the scale compressed to fit).
     """
 
     exposure_s: float = 1 / 400
@@ -168,6 +185,14 @@ class FilmLook:
     canopy_shadow: float = 0.0
     canopy_shadow_deg: float = 0.0
     sun_position: tuple[float, float] | None = None
+    # what a worn lens, an aged stock or a poor exposure brings
+    defocus_px: float = 0.0
+    defocus_edge_px: float = 0.0
+    chromatic_aberration: float = 0.0
+    exposure_gain: float = 1.0
+    colour_cast_bgr: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    saturation: float = 1.0
+    black_level: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -360,10 +385,33 @@ def _low_sun(rng: np.random.Generator) -> dict:
             "halation": _uniform(rng, 0.2, 0.45), "canopy_contrast": _uniform(rng, 0.6, 0.9)}  # fmt: skip
 
 
+def _soft_focus(rng: np.random.Generator) -> dict:
+    return {**_any_fabric(rng), "defocus_px": _uniform(rng, 0.8, 1.8), "defocus_edge_px": _uniform(rng, 1.0, 3.0)}
+
+
+def _faded_colour(rng: np.random.Generator) -> dict:
+    # an aged colour stock: the dyes fade unevenly (the cyan and yellow layers first: a red-magenta cast), fog lifts the blacks
+    cast = (_uniform(rng, 0.7, 0.92), _uniform(rng, 0.72, 0.95), _uniform(rng, 0.98, 1.1))
+    return {**_alternating(rng), "colour": True, "colour_cast_bgr": cast, "saturation": _uniform(rng, 0.3, 0.7),
+            "black_level": _uniform(rng, 15, 45)}  # fmt: skip
+
+
+def _underexposed(rng: np.random.Generator) -> dict:
+    return {**_any_fabric(rng), "exposure_gain": _uniform(rng, 0.3, 0.55), "black_level": _uniform(rng, 0, 12)}
+
+
+def _chromatic(rng: np.random.Generator) -> dict:
+    return {**_alternating(rng), "colour": True, "chromatic_aberration": _uniform(rng, 0.002, 0.006) * float(rng.choice([-1, 1])),
+            "halation": _uniform(rng, 0.0, 0.25)}  # fmt: skip
+
+
 #: The split. The development families may be used while choosing the tracker's constants and thresholds.
 #: ``banded``, ``dark-vent``, ``wide-gaps`` and ``overcast`` were held out until they were studied to fix the
 #: tracker's failures on them (issue #17): they are development families now. The held-out families below
-#: them were designed before the tracker's next change and are scored once, at its end.
+#: them were designed before the tracker's next change and are scored once, at its end. The film effects
+#: ``uneven-exposure``, ``dust-scratches``, ``shadowed`` and ``low-sun`` were scored once (issue #26) and are
+#: development families now, their failures studied; ``soft-focus``, ``faded-colour``, ``underexposed`` and
+#: ``chromatic`` are held out in their place.
 LOOK_FAMILIES: dict[str, LookFamily] = {f.name: f for f in [
     LookFamily("pa1", "the pa1 preset's own look (orange and white gores in threes, dark vent band, blue sky)", False, lambda rng: {}),
     LookFamily("orange-white", "colour film, a bright colour and white alternating by 1-3 gores", False, _alternating),
@@ -374,11 +422,16 @@ LOOK_FAMILIES: dict[str, LookFamily] = {f.name: f for f in [
     LookFamily("dark-vent", "the vent inside a wide dark band", False, _dark_vent),
     LookFamily("wide-gaps", "ribbons with wide open gaps, the sky showing through", False, _wide_gaps),
     LookFamily("overcast", "a grey overcast sky, muted fabric, halation", False, _overcast),
-    LookFamily("uneven-exposure", "exposure uneven across the frame and tilting from frame to frame, strong flicker", True,
+    LookFamily("uneven-exposure", "exposure uneven across the frame and tilting from frame to frame, strong flicker", False,
                _uneven_exposure),
-    LookFamily("dust-scratches", "heavy dust and scratches along the film, wandering, missing on some frames", True, _dust_and_scratches),
-    LookFamily("shadowed", "each canopy partly in shadow, a soft dark band across it fixed in the image", True, _shadowed),
-    LookFamily("low-sun", "a low sun inside the frame near the drogues' path, its glare washing out the fabric", True, _low_sun),
+    LookFamily("dust-scratches", "heavy dust and scratches along the film, wandering, missing on some frames", False, _dust_and_scratches),
+    LookFamily("shadowed", "each canopy partly in shadow, a soft dark band across it fixed in the image", False, _shadowed),
+    LookFamily("low-sun", "a low sun inside the frame near the drogues' path, its glare washing out the fabric", False, _low_sun),
+    LookFamily("soft-focus", "soft focus, softer towards the frame's corners (a worn lens, field curvature)", True, _soft_focus),
+    LookFamily("faded-colour", "an aged colour stock: a red-magenta cast, colour faded, the blacks fogged", True, _faded_colour),
+    LookFamily("underexposed", "the whole film underexposed by 1-2 stops, the grain and the compression larger against it", True,
+               _underexposed),
+    LookFamily("chromatic", "lateral colour: the red and blue images magnified apart by a few pixels at the corners", True, _chromatic),
 ]}  # fmt: skip
 
 

@@ -202,11 +202,37 @@ class SceneRenderer:
             self.tone = np.clip(np.round(255.0 * curve), 0, 255).astype(np.uint8)
         else:
             self.tone = None
+        self.defocus = self._make_defocus(radius) if look.defocus_px > 0 or look.defocus_edge_px > 0 else None
+        self.lateral_colour = self._make_lateral_colour() if look.chromatic_aberration != 0 else None
+        self.fade = self._make_fade() if (look.colour_cast_bgr != (1.0, 1.0, 1.0) or look.saturation != 1.0 or look.black_level > 0) else None
         self._canvas = np.empty((self.canvas_size[1], self.canvas_size[0], 3), np.uint8)
         self._line_mask = np.zeros((self.canvas_size[1], self.canvas_size[0]), np.uint8)
         self._textures = [self._make_canopy_texture(chute) for chute in vehicle.chutes]
 
     # static layers -------------------------------------------------------------------------
+
+    def _make_defocus(self, radius: NDArray[np.float64]) -> tuple[float, float, NDArray[np.float32]]:
+        """Soft focus: the blur at the principal point and at the corners, px, and each pixel's share of the latter."""
+        weight = np.clip(radius, 0, 1) ** 2
+        return self.look.defocus_px, self.look.defocus_px + self.look.defocus_edge_px, cv2.merge([weight.astype(np.float32)] * 3)
+
+    def _make_lateral_colour(self) -> tuple[NDArray[np.float32], ...]:
+        """Lateral colour: where the red and the blue channel sample the image (magnified by 1 + k and 1 - k)."""
+        k, cam = self.look.chromatic_aberration, self.camera
+        v, u = np.mgrid[0 : cam.height_px, 0 : cam.width_px].astype(np.float32)
+        maps = []
+        for scale in (1.0 - k, 1.0 + k):  # blue, red
+            maps += [(cam.cx_px + (u - cam.cx_px) / scale).astype(np.float32), (cam.cy_px + (v - cam.cy_px) / scale).astype(np.float32)]
+        return tuple(maps)
+
+    def _make_fade(self) -> NDArray[np.float32]:
+        """Faded stock as one 3x4 colour transform: the cast per channel, the colour left, the blacks lifted."""
+        look = self.look
+        cast = np.asarray(look.colour_cast_bgr, np.float64)
+        sat = look.saturation
+        matrix = sat * np.diag(cast) + (1.0 - sat) * np.tile(cast / 3.0, (3, 1))
+        matrix *= (255.0 - look.black_level) / 255.0
+        return np.hstack([matrix, np.full((3, 1), look.black_level)]).astype(np.float32)
 
     def _make_sky(self, rng: np.random.Generator) -> NDArray[np.float32]:
         cw, ch = self.canvas_size
@@ -457,9 +483,20 @@ class SceneRenderer:
             image = cv2.remap(canvas, self.map_x - np.float32(dx), self.map_y - np.float32(dy), cv2.INTER_LINEAR)
         else:
             image = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
+        if self.lateral_colour is not None:  # the lens: red and blue magnified apart
+            bx, by, rx, ry = self.lateral_colour
+            blue, green, red = cv2.split(image)
+            edge = cv2.BORDER_REPLICATE
+            image = cv2.merge([cv2.remap(blue, bx, by, cv2.INTER_LINEAR, borderMode=edge), green,
+                               cv2.remap(red, rx, ry, cv2.INTER_LINEAR, borderMode=edge)])
+        if self.defocus is not None:  # the lens: soft, softer towards the corners
+            centre, corner, weight = self.defocus
+            sharp = cv2.GaussianBlur(image, (0, 0), centre) if centre > 0 else image
+            soft = cv2.GaussianBlur(image, (0, 0), corner).astype(np.float32)
+            image = np.clip(sharp + weight * (soft - sharp), 0, 255).astype(np.uint8)
         # the film: uint8 arithmetic saturates, as exposure does
-        out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) / 255.0)
         look = self.look
+        out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) * look.exposure_gain / 255.0)
         if plan.tilt is not None:  # uneven flicker: this frame's exposure tilted top to bottom
             h = out.shape[0]
             rows = (1.0 + plan.tilt[f] * (np.arange(h, dtype=np.float32) / (h - 1) - 0.5) * 2)[:, None, None]
@@ -472,6 +509,8 @@ class SceneRenderer:
             cv2.add(out, self.glare, dst=out)
         if self.tone is not None:
             out = cv2.LUT(out, self.tone)
+        if self.fade is not None:
+            out = cv2.transform(out, self.fade)
         if not look.colour:
             out = cv2.cvtColor(cv2.cvtColor(out, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
         if self.grain is not None:
