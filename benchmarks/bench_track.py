@@ -33,7 +33,7 @@ from drogue import sync as sync_stage  # noqa: E402
 from drogue import synth  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.errors import DrogueError  # noqa: E402
-from drogue.track import TrackOptions, track_film  # noqa: E402
+from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
 from drogue.tracking.video import FilmReader, decode_only_throughput, probe  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 from score import score_chute  # noqa: E402
@@ -92,7 +92,7 @@ def cpu_load_only_fps(film: Path, cpu_ms_per_frame: float) -> float:
 def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
     code = (
         "import sys; from drogue.calibration import load_camera; from drogue.vehicle import load_vehicle;"
-        "from drogue import sync as s; from drogue.track import TrackOptions, track_film;"
+        "from drogue import sync as s; from drogue.tracking.pipeline import TrackOptions, track_film;"
         f"track_film({str(film)!r}, {str(out)!r}, load_camera(), load_vehicle(), s.resolve([s.parse_offset({SYNC!r})], 200.0),"
         f" TrackOptions(film_start_s={float(truth.film_time_s[0])!r}));"
         # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the (large) parent

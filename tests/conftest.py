@@ -134,8 +134,8 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     from drogue.scenario import disperse, load_scenario, read_dispersions
     from drogue.simulate import monte_carlo, simulate, write_monte_carlo_run, write_sim_run
     from drogue.simulate.match import match_start
-    from drogue.track import TrackOptions, track_film
     from drogue.tracking import video
+    from drogue.tracking.pipeline import TrackOptions, track_film
 
     folder = tmp_path_factory.mktemp("sample_runs")
     options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=50)

@@ -204,7 +204,7 @@ KILLED = """
 import sys
 from drogue import sync as sync_stage
 from drogue.calibration import load_camera
-from drogue.track import TrackOptions, track_film
+from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.vehicle import load_vehicle
 sync = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 def progress(done, total):

@@ -18,8 +18,8 @@ from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
-from drogue.track import TrackOptions, track_film
 from drogue.tracking.correlate import Status, TrackerSettings
+from drogue.tracking.pipeline import TrackOptions, track_film
 
 PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 

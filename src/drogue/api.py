@@ -78,7 +78,9 @@ from drogue.simulate.match import StartMatch, match_start
 from drogue.sync import Sync, parse_offset, parse_pair
 from drogue.sync import resolve as resolve_sync
 from drogue.timebase import format_clock, parse_clock
-from drogue.track import FilmTrack, TrackedAngles, TrackOptions, track_film
+from drogue.tracking.attach_angles import TrackedAngles
+from drogue.tracking.pipeline import TrackOptions, track_film
+from drogue.tracking.results import FilmTrack
 from drogue.vehicle import Vehicle, load_vehicle
 from drogue.verify.review import Review
 

@@ -187,7 +187,7 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
     from drogue import synth
     from drogue.sync import parse_offset, resolve
     from drogue.timebase import parse_clock
-    from drogue.track import TrackOptions, track_film
+    from drogue.tracking.pipeline import TrackOptions, track_film
 
     (name, values), = case.hidden.items() if case.hidden else [("none", [])]
     perturbations = synth.Perturbations(

@@ -87,8 +87,9 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
     from drogue.calibration import load_camera
     from drogue.runfile import provenance
     from drogue.timebase import resolve_frame_rate
-    from drogue.track import TrackOptions, track_film, track_summary
+    from drogue.tracking.pipeline import TrackOptions, track_film
     from drogue.tracking.video import probe
+    from drogue.tracking.writer import track_summary
     from drogue.vehicle import load_vehicle
 
     started = time.perf_counter()

@@ -98,7 +98,7 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
     calib = str(calib_file or default_camera_path())
     vehicle = str(vehicle_file or default_vehicle_path())
     if not sync_texts and not pair_texts:
-        from drogue.track import PA1_SYNC
+        from drogue.tracking.options import PA1_SYNC
 
         sync_texts = (PA1_SYNC,)
     options = {"init": _parse_init(init), "undistort": undistort, "image_every": image_every, "image_scale": image_scale,

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from drogue.tracking.geometry import VentGeometry
 from drogue.tracking.structure import MAD_PER_SIGMA, FilmNoise
-from drogue.tracking.symmetry import CANOPY_CROP_REACH, CANOPY_MIN_SCORE, canopy_crop, centre_of_symmetry
+from drogue.tracking.symmetry import canopy_centre_near
 from drogue.tracking.vent_edge import fit_vent_edge
 
 
@@ -539,14 +539,8 @@ class VentTracker:
         return any(math.hypot(u - a, v - b) < diameter for a, b in others)
 
     def _canopy_centre(self, image: NDArray[np.uint8], u: float, v: float, reach_px: float, step_px: float | None = None):
-        """The canopy's centre of symmetry within ``reach_px`` of (u, v), or None without the canopy's grid
-        or where no canopy shows (its score under :data:`~drogue.tracking.symmetry.CANOPY_MIN_SCORE`)."""
-        g = self.geometry(u, v)
-        if g.canopy_grid_px is None:
-            return None
-        canopy = canopy_crop(image, self.noise, (u - reach_px, v - reach_px, u + reach_px, v + reach_px), CANOPY_CROP_REACH * g.canopy_axes_px[0])
-        centre = centre_of_symmetry(canopy, u, v, lambda a, b: self.geometry(a, b).canopy_grid_px, reach_px=reach_px, step_px=step_px)
-        return centre if centre.fit.score >= CANOPY_MIN_SCORE else None
+        """The canopy's centre of symmetry within ``reach_px`` of (u, v) (:func:`~drogue.tracking.symmetry.canopy_centre_near`)."""
+        return canopy_centre_near(image, self.noise, self.geometry, u, v, reach_px, step_px)
 
     def _with_symmetry(self, image: NDArray[np.uint8], u: float, v: float, sigma_px: float) -> tuple[float, float, float | None]:
         """A fitted vent checked against its canopy's centre of symmetry: (u, v, sigma or None when the fit stands).

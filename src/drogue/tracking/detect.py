@@ -6,7 +6,7 @@ ribbons, bands, its rim) run to its vent or round it, so where they vote for a c
 are the candidates; each is moved to the point about which the image is most nearly rings
 plus gores, and scored by that and by a sharp rim all round at the canopy's predicted size
 (:func:`~drogue.tracking.symmetry.find_canopies`). That point is the vent to a few tenths
-of a pixel; the first frame's vent-edge fit (:func:`drogue.track.track_film`) refines it
+of a pixel; the first frame's vent-edge fit (:func:`drogue.tracking.pipeline.track_film`) refines it
 where the hole shows.
 
 Identities: the chute whose attach point lies further along +y_B is given the

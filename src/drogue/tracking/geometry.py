@@ -1,5 +1,5 @@
 """The vent's geometry on the image: the outline shape and the lines' confluence a vent has where it is seen, and
-which canopy may cover which vent (part of the correlate stage; :func:`drogue.track.track_film` uses both)."""
+which canopy may cover which vent (part of the correlate stage; :func:`drogue.tracking.pipeline.track_film` uses both)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Re-acquisition of lost vents: found again as canopies' centres of symmetry, the identity told by the riser.
 
 Part of the correlate stage (:mod:`drogue.tracking.correlate` tracks a vent it holds; this finds
-one it has lost); :func:`drogue.track.track_film` calls it on every frame.
+one it has lost); :func:`drogue.tracking.pipeline.track_film` calls it on every frame.
 """
 
 from __future__ import annotations

@@ -374,6 +374,21 @@ def canopy_crop(image: NDArray[np.uint8], noise: FilmNoise, region: tuple[float,
     return CanopyImage(image[y0:y1, x0:x1], noise, origin=(x0, y0))
 
 
+def canopy_centre_near(image: NDArray[np.uint8], noise: FilmNoise, geometry: Callable, u: float, v: float, reach_px: float,
+                       step_px: float | None = None) -> CanopyCentre | None:  # fmt: skip
+    """The canopy's centre of symmetry within ``reach_px`` of (u, v) (:func:`centre_of_symmetry`), or None
+    without the canopy's grid or where no canopy shows (its score under :data:`CANOPY_MIN_SCORE`).
+
+    ``geometry`` is :func:`~drogue.tracking.geometry.vent_geometry`'s callable (u, v) -> VentGeometry.
+    """
+    g = geometry(u, v)
+    if g.canopy_grid_px is None:
+        return None
+    canopy = canopy_crop(image, noise, (u - reach_px, v - reach_px, u + reach_px, v + reach_px), CANOPY_CROP_REACH * g.canopy_axes_px[0])
+    centre = centre_of_symmetry(canopy, u, v, lambda a, b: geometry(a, b).canopy_grid_px, reach_px=reach_px, step_px=step_px)
+    return centre if centre.fit.score >= CANOPY_MIN_SCORE else None
+
+
 def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], geometry: Callable, vent_px: float,
                   noise: FilmNoise, max_canopies: int, exclude: list[tuple[float, float]] = ()) -> list[CanopyCentre]:  # fmt: skip
     """Canopies in a region of a frame, best first: where edges vote for a centre, refined to the

@@ -2,7 +2,7 @@
 
 * **The camera model** (the rigorous way): a clicked vent, in undistorted pixels, is
   distorted back to film pixels and goes through the same chain as a tracked one
-  (:func:`drogue.track.riser_angles`: ray, mounting, the vent on it at the trailing
+  (:func:`drogue.tracking.attach_angles.riser_angles`: ray, mounting, the vent on it at the trailing
   distance from the attach point, the attach-point angles).
 * **The paper's manual method** (its equations 13-18): the two vents' image offsets from
   the principal point are averaged (the "effective parachute"), scaled to metres by the
@@ -49,7 +49,7 @@ def rim_diameter_px(points: NDArray[np.float64]) -> float:
 def camera_model_angles(camera: Camera, vehicle: Vehicle, chute: int, ideal_px: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     """Attach-point pitch and yaw (deg) of vents clicked at undistorted pixels ``ideal_px`` (..., 2), and
     their film (distorted) pixels (..., 2)."""
-    from drogue.track import riser_angles
+    from drogue.tracking.attach_angles import riser_angles
 
     film = undistorted_pixels_to_pixels(camera, np.asarray(ideal_px, float))
     pitch, yaw, _ = riser_angles(camera, vehicle, chute, film)

@@ -1,0 +1,141 @@
+"""The start: both vents found by themselves (or given), confirmed over the next frames, and refined.
+
+A start decided on one frame can take a cloud, the sun's glare or a knot of grain for a canopy,
+and report it as tracked. :class:`StartConfirmation` holds a start found by
+:func:`~drogue.tracking.detect.find_drogues` until every chute's canopy has been found again,
+by its centre of symmetry, on each of the next :data:`CONFIRM_FRAMES` - 1 frames where its
+motion takes it; the pipeline then starts the trackers on the first of those frames and tracks
+the others as usual. A start that is not confirmed is dropped, and the drogues are looked for
+again on the next frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.camera import Camera, pixels_to_undistorted_pixels
+from drogue.errors import DrogueError
+from drogue.tracking.correlate import UncertaintyModel, grey_crop
+from drogue.tracking.detect import find_drogues
+from drogue.tracking.geometry import VentGeometry
+from drogue.tracking.options import TrackOptions
+from drogue.tracking.structure import FilmNoise
+from drogue.tracking.symmetry import IN_VIEW_TO_FIND, canopy_centre_near
+from drogue.tracking.vent_edge import fit_vent_edge
+from drogue.vehicle import Vehicle
+
+#: Frames a start is found on, the first included, before the trackers start on it (the first).
+CONFIRM_FRAMES = 4
+#: How far a canopy found again may lie from where its motion over the last frames predicts it, pixels
+#: (the re-acquisition's agreement: the centre scatters by a pixel or two, vents move up to ~10 px a frame).
+CONFIRM_PX = 12.0
+#: How far a vent may move in one frame before its motion is known (the first step), pixels.
+FIRST_STEP_PX = 12.0
+
+
+@dataclass
+class StartConfirmation:
+    """A start being confirmed: each chute's vent on the frames so far, and the frames held meanwhile.
+
+    Attributes
+    ----------
+    positions : list of list of (u, v)
+        Per frame so far, each chute's vent (pixels of the frames as tracked).
+    frame : int
+        The frame the start was found on.
+    """
+
+    positions: list[list[tuple[float, float]]]
+    frame: int = 0
+
+    @property
+    def confirmed(self) -> bool:
+        return len(self.positions) >= CONFIRM_FRAMES
+
+    def predicted(self, c: int) -> tuple[tuple[float, float], float]:
+        """Where chute c's vent should be on the next frame, and how far off it may be found, pixels."""
+        (u1, v1) = self.positions[-1][c]
+        if len(self.positions) < 2:
+            return (u1, v1), CONFIRM_PX + FIRST_STEP_PX
+        (u0, v0) = self.positions[-2][c]
+        return (2 * u1 - u0, 2 * v1 - v0), CONFIRM_PX
+
+    def found_again(self, image: NDArray[np.uint8], geometry: list, noise: FilmNoise) -> bool:
+        """Look for every chute's canopy where its motion takes it on this frame (its centre of symmetry
+        within reach of the prediction, in view, no nearer the other vent than half a canopy); True when
+        all are found (their positions appended), False when one is not (the start is dropped)."""
+        found = []
+        for c in range(len(self.positions[0])):
+            (pu, pv), reach = self.predicted(c)
+            centre = canopy_centre_near(image, noise, geometry[c], pu, pv, reach)
+            if centre is None or centre.fit.in_view < IN_VIEW_TO_FIND or math.hypot(centre.u_px - pu, centre.v_px - pv) > reach:
+                return False
+            size = geometry[c](centre.u_px, centre.v_px).canopy_axes_px[1]
+            if any(math.hypot(centre.u_px - a, centre.v_px - b) < size / 2 for o, (a, b) in enumerate(self.positions[-1]) if o != c):
+                return False  # the other chute's canopy
+            found.append((centre.u_px, centre.v_px))
+        self.positions.append(found)
+        return True
+
+
+def initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, options: TrackOptions, frame: int,
+                  vent_px: float, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
+    """Every chute's vent on a frame: found by the detector, or ``--init``'s refined by the vent-edge fit.
+
+    Raises
+    ------
+    DrogueError
+        The detector's, when it cannot tell the drogues apart on this frame.
+    """
+    if options.init is None:
+        detections = find_drogues(image, camera, vehicle, frame, noise)
+        return [(d.u_px, d.v_px) for d in detections]
+    out = []
+    gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
+    for u, v in options.init:  # checked by check_init before the run file was opened
+        if options.undistort == "frames":
+            u, v = pixels_to_undistorted_pixels(camera, np.array([u, v]))
+        fit = fit_vent_edge(gray, float(u), float(v), vent_px, iterations=3)
+        if fit is None or np.hypot(fit.u_px - u, fit.v_px - v) > 2 * vent_px:
+            out.append((float(u), float(v)))
+        else:
+            out.append((fit.u_px, fit.v_px))
+    return out
+
+
+def check_init(options: TrackOptions, vehicle: Vehicle, size: tuple[int, int]) -> None:
+    """``--init``'s vents, one per chute and inside the frame (film pixels)."""
+    if options.init is None:
+        return
+    if len(options.init) != len(vehicle.chutes):
+        raise DrogueError(f"--init: {len(options.init)} vents given, the vehicle has {len(vehicle.chutes)} chutes")
+    width, height = size
+    for (u, v), chute in zip(options.init, vehicle.chutes):
+        if not (0 <= u < width and 0 <= v < height):
+            raise DrogueError(f"--init {u:g},{v:g}: outside the {width}x{height} frame ({chute.name})")
+
+
+def not_started(error: DrogueError, first_frame: int, frame: int) -> DrogueError:
+    """The detector's error, saying which frames were searched when there were several."""
+    return DrogueError(f"{error}" + (f" (looked for on frames {first_frame}-{frame})" if frame > first_frame else ""))
+
+
+def refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry,
+                 uncertainty: UncertaintyModel) -> tuple[float, float, float]:  # fmt: skip
+    """The first frame's vent, refitted with the geometry (as every later frame is), and its sigma (pixels).
+
+    Fitted, the sigma is the fit's as on any frame (its residual, and how far it moved the start
+    the detector or ``--init`` gave: a rough start costs sigma, never a silent bias); not fitted,
+    the start stands with a quarter of the vent's diameter, the scale of the detectors' scatter.
+    """
+    gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
+    g: VentGeometry = geometry(u, v)
+    fit = fit_vent_edge(gray, u, v, vent_px, iterations=3, shape=g.shape, exclude_toward=g.confluence_px)
+    shift = np.hypot(fit.u_px - u, fit.v_px - v) if fit is not None else np.inf
+    if shift > max(2.0, vent_px / 3):  # the detectors' scatter is a few pixels; a fit further off is another edge
+        return u, v, vent_px / 4
+    return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1], uncertainty.fitted_px(fit.residual_px, shift)
