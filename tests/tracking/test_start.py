@@ -1,0 +1,53 @@
+"""The start: confirmed over the next frames by the canopies' centres of symmetry, against the sample's truth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import SAMPLE
+from drogue.tracking.detect import find_drogues
+from drogue.tracking.geometry import vent_geometry
+from drogue.tracking.start import CONFIRM_FRAMES, CONFIRM_PX, StartConfirmation
+from drogue.tracking.structure import FilmNoise
+
+
+@pytest.fixture(scope="module")
+def sample_frames() -> list[np.ndarray]:
+    capture = cv2.VideoCapture(str(SAMPLE))
+    frames = [capture.read()[1] for _ in range(CONFIRM_FRAMES + 1)]
+    capture.release()
+    return frames
+
+
+def test_a_true_start_is_found_again_on_the_next_frames_where_the_vents_are(sample_frames, camera, vehicle):
+    truth = pd.read_csv(SAMPLE.with_name("pa1_sample.truth.csv"))
+    noise = FilmNoise(sample_frames[0])
+    start = StartConfirmation([[(d.u_px, d.v_px) for d in find_drogues(sample_frames[0], camera, vehicle, 0, noise)]])
+    geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
+    for f in range(1, CONFIRM_FRAMES):
+        assert not start.confirmed
+        assert start.found_again(sample_frames[f], geometry, noise)
+    assert start.confirmed and len(start.positions) == CONFIRM_FRAMES
+    for f, positions in enumerate(start.positions):
+        for c, chute in enumerate(vehicle.chutes):
+            error = np.hypot(positions[c][0] - truth[f"{chute.name}_u_px"][f], positions[c][1] - truth[f"{chute.name}_v_px"][f])
+            assert error < 1.0, (f, chute.name, error)  # each centre of symmetry on its vent (0.2-0.7 px here)
+
+
+def test_a_start_on_the_sky_is_not_found_again_and_a_wrong_motion_fails_it(sample_frames, camera, vehicle):
+    noise = FilmNoise(sample_frames[0])
+    geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
+    vents = [(d.u_px, d.v_px) for d in find_drogues(sample_frames[0], camera, vehicle, 0, noise)]
+    on_the_sky = StartConfirmation([[vents[0], (900.0, 300.0)]])  # chute 2 "started" on open sky
+    assert not on_the_sky.found_again(sample_frames[1], geometry, noise)
+    # a start whose motion says the vents go where they do not: found on frame 1, not where frame 2 is predicted
+    moving = StartConfirmation([vents])
+    assert moving.found_again(sample_frames[1], geometry, noise)
+    moving.positions[-2] = [(u - 3 * CONFIRM_PX, v) for u, v in moving.positions[-2]]  # as if they came from 36 px left
+    assert not moving.found_again(sample_frames[2], geometry, noise)
+    # both chutes on one canopy: the other chute's canopy is not this one's
+    same = StartConfirmation([[vents[0], (vents[0][0] + 3.0, vents[0][1])]])
+    assert not same.found_again(sample_frames[1], geometry, noise)
