@@ -7,6 +7,7 @@ one it has lost); :func:`drogue.tracking.pipeline.track_film` calls it on every 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,9 +16,46 @@ from drogue.camera import Camera
 from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.structure import FilmNoise, riser_darkness
-from drogue.tracking.symmetry import CANOPY_CROP_REACH, CANOPY_MIN_SCORE, canopy_crop, canopy_fit, find_canopies
+from drogue.tracking.symmetry import (
+    CANOPY_CROP_REACH,
+    CANOPY_MIN_SCORE,
+    IN_VIEW_TO_FIND,
+    CanopyCentre,
+    canopy_centre_near,
+    canopy_crop,
+    canopy_fit,  # fmt: skip
+    find_canopies,
+)
 from drogue.tracking.vent_edge import fit_vent_edge
 from drogue.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A canopy found where a lost vent may be, awaiting confirmation.
+
+    Attributes
+    ----------
+    u_px, v_px : float
+        Where it was last found (or carried to), pixels.
+    du_px, dv_px : float
+        Its motion over the last frame, pixels a frame.
+    hits : int
+        Frames it has been found on.
+    misses : int
+        Frames since it was last found.
+    """
+
+    u_px: float
+    v_px: float
+    du_px: float = 0.0
+    dv_px: float = 0.0
+    hits: int = 1
+    misses: int = 0
+
+    @property
+    def predicted(self) -> tuple[float, float]:
+        return self.u_px + self.du_px, self.v_px + self.dv_px
 
 
 class Reacquisition:
@@ -39,7 +77,12 @@ class Reacquisition:
       directions differ by 30-100 deg, and a vent cannot be taken for the other chute's
       even when both are lost (with one lost and the others held, the identity is given);
 
-    and one is taken when it has been found on ``confirm_frames`` frames, each within
+    The whole region is searched on every ``search_every``-th frame; on the frames between, only
+    the candidates already found are followed, each where its motion takes it (its centre of
+    symmetry within ``confirm_px``): a candidate is found as soon, to within ``search_every`` - 1
+    frames, for a quarter of the cost.
+
+    One is taken when it has been found on ``confirm_frames`` frames, each within
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
     ``confirm_misses`` frames in a row (``confirmed_misses`` once confirmed, while it
     waits for the other lost vents to be confirmed too). Its position is the vent-edge fit
@@ -58,6 +101,7 @@ class Reacquisition:
     confirm_misses: int = 2
     confirmed_misses: int = 8
     growth_px_per_frame: float = 6.0
+    search_every: int = 4
     #: scatter of the canopy's centre of symmetry about the vent where the vent-edge fit does not land, pixels
     centre_sigma_px: float = 1.0
 
@@ -66,14 +110,16 @@ class Reacquisition:
         self.noise = noise  # the film's (None: measured on the first frame searched)
         self._canopy_px = expected_sizes_px(camera, vehicle)[0]
         self._vent_px = vent_px
-        # per chute, the candidate awaiting confirmation: (u, v, du, dv, frames found, frames missed since)
-        self._pending: list[tuple[float, float, float, float, int, int] | None] = [None] * len(trackers)
+        self._pending: list[Candidate | None] = [None] * len(trackers)  # per chute, the candidate awaiting confirmation
+        self._searched = -10**9  # the frame the whole region was last searched on
+        self._seen: list[Candidate] = []  # the canopies that could be a lost vent's, found on the last frame
         self._scores: list[float | None] = [None] * len(trackers)  # per chute, its canopy's score at the start
         self._found_score = [0.0] * len(trackers)  # per chute, the score of its candidate when last found
 
     def carry(self, du: float, dv: float) -> None:
         """Move the candidates awaiting confirmation with the image motion of a tracked vent."""
-        self._pending = [None if p is None else (p[0] + du, p[1] + dv, *p[2:]) for p in self._pending]
+        self._pending = [None if p is None else replace(p, u_px=p.u_px + du, v_px=p.v_px + dv) for p in self._pending]
+        self._seen = [replace(p, u_px=p.u_px + du, v_px=p.v_px + dv) for p in self._seen]
 
     def search(self, image: NDArray[np.uint8], frame: int, samples: list) -> list:
         """Replace the samples of lost vents found again by re-acquired ones (``samples`` per chute)."""
@@ -88,11 +134,17 @@ class Reacquisition:
             pu, pv = trackers[c].predict(frame)
             reach = trackers[c].settings.reacquire_radius_px + self._canopy_px / 2 + self.growth_px_per_frame * trackers[c].frames_missed
             regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
-        # one detection over all the lost vents' regions
-        union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
         if self.noise is None:
             self.noise = FilmNoise(image)
-        candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held)
+        if frame - self._searched >= self.search_every or frame < self._searched:
+            # one detection over all the lost vents' regions
+            self._searched = frame
+            union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
+            candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held)
+        else:
+            candidates = self._follow(image, [self._pending[c] for c in lost], held)
+        least = min(self._least_score(c) for c in lost)
+        self._seen = [Candidate(g.u_px, g.v_px) for g in candidates if g.fit.score >= least]
         if len(lost) == 1 and held:
             # the others are held (and their vents excluded above): a vent found is the lost one's.
             # The riser is not asked: on a canopy of dark and light gores it can point at the wrong
@@ -107,24 +159,22 @@ class Reacquisition:
                      if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1 and g.fit.score >= self._least_score(c)]  # fmt: skip
             pending = self._pending[c]
             if pending is None:
-                self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
-                self._found_score[c] = found[0].fit.score if found else 0.0
+                self._new_candidate(c, found)
             else:
                 # the candidate's own motion predicts it (vents move up to ~10 px a frame)
-                pu, pv, du, dv, hits, misses = pending
-                near = [g for g in found if math.hypot(g.u_px - pu - du, g.v_px - pv - dv) < self.confirm_px]
+                pu, pv = pending.predicted
+                near = [g for g in found if math.hypot(g.u_px - pu, g.v_px - pv) < self.confirm_px]
                 if near:
                     g = near[0]
-                    self._pending[c] = (g.u_px, g.v_px, g.u_px - pu, g.v_px - pv, hits + 1, 0)
+                    self._pending[c] = Candidate(g.u_px, g.v_px, g.u_px - pending.u_px, g.v_px - pending.v_px, pending.hits + 1, 0)
                     self._found_score[c] = g.fit.score
-                elif misses < (self.confirm_misses if hits < self.confirm_frames else self.confirmed_misses):
-                    self._pending[c] = (pu + du, pv + dv, du, dv, hits, misses + 1)
+                elif pending.misses < (self.confirm_misses if pending.hits < self.confirm_frames else self.confirmed_misses):
+                    self._pending[c] = replace(pending, u_px=pu, v_px=pv, misses=pending.misses + 1)
                 else:
-                    self._pending[c] = (found[0].u_px, found[0].v_px, 0.0, 0.0, 1, 0) if found else None
-                    self._found_score[c] = found[0].fit.score if found else 0.0
+                    self._new_candidate(c, found)
             pending = self._pending[c]
-            if pending is not None and pending[4] >= self.confirm_frames:
-                confirmed[c] = pending[:2]
+            if pending is not None and pending.hits >= self.confirm_frames:
+                confirmed[c] = (pending.u_px, pending.v_px)
         if not held:
             # no vent is tracked: the riser of a chute hidden behind another canopy, crossing that
             # canopy's vent, could pass for the vent's own; so vents are taken up only when every
@@ -137,10 +187,33 @@ class Reacquisition:
                 return samples
         out = list(samples)
         for c, (u, v) in confirmed.items():
-            if self._pending[c][5] == 0:  # found on this frame
+            if self._pending[c].misses == 0:  # found on this frame
                 self._pending[c] = None
                 out[c] = self._take_up(image, frame, c, u, v) or out[c]
         return out
+
+    def _new_candidate(self, c: int, found: list[CanopyCentre]) -> None:
+        """Chute c's candidate: the best canopy found for it on this frame, if any."""
+        self._pending[c] = Candidate(found[0].u_px, found[0].v_px) if found else None
+        self._found_score[c] = found[0].fit.score if found else 0.0
+
+    def _follow(self, image: NDArray[np.uint8], pending: list[Candidate | None], held: list[tuple[float, float]]) -> list[CanopyCentre]:
+        """The candidates found again where their motion takes them, as :func:`find_canopies` would give them:
+        clearly canopies, in view, not a held vent's canopy."""
+        out: list[CanopyCentre] = []
+        geometry = self._trackers[0].geometry
+        pending = [p for p in pending if p is not None]
+        # the pending candidates, then the other canopies seen on the last frame (one that is neither is found
+        # on the next whole search)
+        for candidate in pending + [s for s in self._seen if all(math.hypot(s.u_px - p.u_px, s.v_px - p.v_px) > self.confirm_px for p in pending)]:
+            pu, pv = candidate.predicted
+            centre = canopy_centre_near(image, self.noise, geometry, pu, pv, self.confirm_px)
+            if (centre is None or centre.fit.in_view < IN_VIEW_TO_FIND or math.hypot(centre.u_px - pu, centre.v_px - pv) > self.confirm_px
+                    or any(math.hypot(centre.u_px - a, centre.v_px - b) <= self._canopy_px_at(a, b) / 2 for a, b in held)):  # fmt: skip
+                continue
+            if all(math.hypot(centre.u_px - g.u_px, centre.v_px - g.v_px) > 0.7 * self._canopy_px_at(g.u_px, g.v_px) for g in out):
+                out.append(centre)  # one canopy found from two candidates counts once, as find_canopies gives it
+        return sorted(out, key=lambda g: -g.fit.score)
 
     def remember(self, image: NDArray[np.uint8], c: int, u: float, v: float) -> None:
         """Note how clearly chute c's canopy shows where its vent is known to be (the start): a
