@@ -284,6 +284,32 @@ def grey_crop(image: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int) -> N
     return crop.astype(np.float32)
 
 
+@dataclass(frozen=True)
+class _Match:
+    """The keyframe's correlation peak on a frame (:meth:`VentTracker._match`)."""
+
+    u_px: float
+    v_px: float
+    score: float
+    psr: float
+    crb_px: float  # the match's Cramer-Rao bound, pixels
+    status: Status
+    patch: _GreyPatch  # the grey frame about the search window
+    predicted: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class _Refined:
+    """A match after the vent-edge fit (:meth:`VentTracker._refine`)."""
+
+    u_px: float
+    v_px: float
+    fitted: bool = False
+    fit_residual_px: float = float("nan")
+    fit_shift_px: float = float("nan")
+    symmetry_sigma_px: float | None = None  # set where the canopy's centre of symmetry overrules the fit
+
+
 @dataclass
 class VentTracker:
     """Tracks one vent through a film, frame by frame.
@@ -410,19 +436,30 @@ class VentTracker:
         visible vent hole makes a measurement. Otherwise, when the hole's edge cannot
         be fitted (heavy grain, motion blur), a confident correlation peak still does.
         """
-        s = self.settings
         assert self.keyframe is not None, "call start() first"
+        match = self._match(image, frame, avoid, covers_other)
+        if match is None:
+            return self._miss(*self.predict(frame))
+        refined = self._refine(image, match, avoid, may_be_hidden, covers_other)
+        if refined is None:
+            return self._miss(match.predicted[0], match.predicted[1])
+        return self._accept(image, frame, match, refined, avoid, may_be_hidden, covers_other)
+
+    def _match(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]], covers_other: bool) -> _Match | None:
+        """The keyframe's correlation peak in the predicted window, sub-pixel, with its Cramer-Rao bound;
+        None where there is no confident peak (out of the frame, weak, flat, on the window's edge, too far)."""
+        s = self.settings
         pu, pv = self.predict(frame)
         radius = s.reacquire_radius_px if self._lost else s.search_radius_px + min(10, 2 * self._coasted)
         r = s.template_radius_px
         h, w = image.shape[:2]
         if not (r <= pu <= w - 1 - r and r <= pv <= h - 1 - r) and not self._lost:
-            return self._miss(pu, pv)  # predicted out of the frame (or too close to its edge to match)
+            return None  # predicted out of the frame (or too close to its edge to match)
         x0, y0 = int(round(pu)) - r - radius, int(round(pv)) - r - radius
         x1, y1 = int(round(pu)) + r + radius + 1, int(round(pv)) + r + radius + 1
         cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
         if cx1 - cx0 <= 2 * r + 3 or cy1 - cy0 <= 2 * r + 3:
-            return self._miss(pu, pv)
+            return None
         # one grey conversion for the search window, the vent fit and the new keyframe
         margin = max(0, _vent_fit_half_px(s.vent_diameter_px) - r) + 3
         patch = _GreyPatch(image, x0 - margin, y0 - margin, x1 + margin, y1 + margin)
@@ -449,48 +486,62 @@ class VentTracker:
         jump = math.hypot(u - pu, v - pv)
         gate = s.gate_px + 2 * self._coasted if len(self._history) >= 2 else float(radius)  # no velocity yet: the window
         if score < s.min_score or psr < s.min_psr or curvature == 0.0 or on_edge or (not self._lost and jump > gate):
-            return self._miss(pu, pv)
+            return None
+        if self._lost and np.isfinite(self._typical_score) and score < s.reacquire_score * self._typical_score:
+            return None
         # uncertainty: residual noise of the match over the template's gradient energy
         # (Cramer-Rao: var = (1 - rho^2) / (N rho^2 G), G the unit-norm template's gradient energy)
         n = self.keyframe.size
         residual_fraction = max(1e-4, 1.0 - score * score)
         sigma_u = math.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[0], 1e-9)))
         sigma_v = math.sqrt(residual_fraction / (n * score * score * max(self._grad_energy[1], 1e-9)))
-        crb = math.hypot(sigma_u, sigma_v) / math.sqrt(2)
-        if self._lost and np.isfinite(self._typical_score) and score < s.reacquire_score * self._typical_score:
-            return self._miss(pu, pv)
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
-        refined = False
-        fit_residual = fit_shift = float("nan")
-        symmetry_sigma = None  # set where the canopy's symmetry overrules the vent fit
-        if s.vent_diameter_px > 0:
-            half = _vent_fit_half_px(s.vent_diameter_px)
-            gx0, gy0 = int(round(u)) - half, int(round(v)) - half
-            local = patch.crop(gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
-            if local.shape == (2 * half + 1, 2 * half + 1):
-                extra, offset = {}, (0.0, 0.0)
-                if self.geometry is not None:
-                    g = self.geometry(u, v)
-                    extra = {"shape": g.shape, "exclude_toward": (g.confluence_px[0] - gx0, g.confluence_px[1] - gy0)}
-                    offset = g.outline_offset_px
-                fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
-                # just after a re-acquisition the keyframe may be cut a few pixels off the vent (the
-                # detector's scatter): for a few frames the fit may move the match further (longer,
-                # and in heavy grain the fit walks the track off the vent: 10 frames put it 10 px off
-                # on one harsh render, none left it 3-6 px off on another)
-                reach = s.refine_max_shift_px if self._settling == 0 else max(s.refine_max_shift_px, 4.0)
-                shift = math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) if fit is not None else float("inf")
-                if shift < reach:
-                    u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
-                    fit_residual, fit_shift = fit.residual_px, shift
-                    refined = True
-                    if not (covers_other or may_be_hidden or self._crowded(u, v, avoid)):
-                        u, v, symmetry_sigma = self._with_symmetry(image, u, v, s.uncertainty.fitted_px(fit.residual_px, shift))
-            if not refined and may_be_hidden:
-                # no vent hole where the pattern matched, and the vent may be behind the other
-                # canopy: the match may well be that canopy's fabric
-                return self._miss(pu, pv)
-        anchor = (self._anchor_on_canopy(image, u, v) if not refined and self._since_fit + 1 >= s.canopy_anchor.after_frames
+        return _Match(u, v, float(score), psr, math.hypot(sigma_u, sigma_v) / math.sqrt(2), status, patch, (pu, pv))
+
+    def _refine(self, image: NDArray[np.uint8], match: _Match, avoid: list[tuple[float, float]], may_be_hidden: bool,
+                covers_other: bool) -> _Refined | None:  # fmt: skip
+        """The match refined by the vent-edge fit where it lands close (and checked against the canopy's centre
+        of symmetry); None where the fit does not land and the vent may be hidden (the match may be the other
+        canopy's fabric)."""
+        s = self.settings
+        u, v = match.u_px, match.v_px
+        if s.vent_diameter_px <= 0:
+            return _Refined(u, v)
+        half = _vent_fit_half_px(s.vent_diameter_px)
+        gx0, gy0 = int(round(u)) - half, int(round(v)) - half
+        local = match.patch.crop(gx0, gy0, gx0 + 2 * half + 1, gy0 + 2 * half + 1)
+        if local.shape == (2 * half + 1, 2 * half + 1):
+            extra, offset = {}, (0.0, 0.0)
+            if self.geometry is not None:
+                g = self.geometry(u, v)
+                extra = {"shape": g.shape, "exclude_toward": (g.confluence_px[0] - gx0, g.confluence_px[1] - gy0)}
+                offset = g.outline_offset_px
+            fit = fit_vent_edge(local, u - gx0, v - gy0, s.vent_diameter_px, iterations=1, **extra)
+            # just after a re-acquisition the keyframe may be cut a few pixels off the vent (the
+            # detector's scatter): for a few frames the fit may move the match further (longer,
+            # and in heavy grain the fit walks the track off the vent: 10 frames put it 10 px off
+            # on one harsh render, none left it 3-6 px off on another)
+            reach = s.refine_max_shift_px if self._settling == 0 else max(s.refine_max_shift_px, 4.0)
+            shift = math.hypot(fit.u_px + gx0 - u, fit.v_px + gy0 - v) if fit is not None else float("inf")
+            if shift < reach:
+                u, v = fit.u_px + gx0 - offset[0], fit.v_px + gy0 - offset[1]
+                symmetry_sigma = None
+                if not (covers_other or may_be_hidden or self._crowded(u, v, avoid)):
+                    u, v, symmetry_sigma = self._with_symmetry(image, u, v, s.uncertainty.fitted_px(fit.residual_px, shift))
+                return _Refined(u, v, True, fit.residual_px, shift, symmetry_sigma)
+        if may_be_hidden:
+            # no vent hole where the pattern matched, and the vent may be behind the other
+            # canopy: the match may well be that canopy's fabric
+            return None
+        return _Refined(u, v)
+
+    def _accept(self, image: NDArray[np.uint8], frame: int, match: _Match, refined: _Refined, avoid: list[tuple[float, float]],
+                may_be_hidden: bool, covers_other: bool) -> Sample:  # fmt: skip
+        """The sample: an unfitted match anchored on the canopy's centre where it has crept off, its sigma,
+        and the tracker's state moved on (history, keyframe renewed)."""
+        s, crb, score = self.settings, match.crb_px, match.score
+        u, v = refined.u_px, refined.v_px
+        anchor = (self._anchor_on_canopy(image, u, v) if not refined.fitted and self._since_fit + 1 >= s.canopy_anchor.after_frames
                   and not (covers_other or may_be_hidden or self._crowded(u, v, avoid)) else None)  # fmt: skip
         moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.canopy_anchor.shift_px
         if moved:
@@ -500,8 +551,9 @@ class VentTracker:
             # with it, or the next prediction would carry the pull on as a velocity
             self._history = [(f, a + anchor[0], b + anchor[1]) for f, a, b in self._history]
         model = s.uncertainty
-        if refined:
-            sigma = model.fitted_px(fit_residual, fit_shift, crb) if symmetry_sigma is None else math.hypot(crb, symmetry_sigma)
+        if refined.fitted:
+            sigma = (model.fitted_px(refined.fit_residual_px, refined.fit_shift_px, crb) if refined.symmetry_sigma_px is None
+                     else math.hypot(crb, refined.symmetry_sigma_px))  # fmt: skip
             self._fit_sigma, self._since_fit = sigma, 0
             self._centre_offsets = []
         elif s.vent_diameter_px > 0:
@@ -517,19 +569,19 @@ class VentTracker:
         self._history = (self._history + [(frame, u, v)])[-3:]
         self._coasted, self._lost = 0, False
         self._settling = max(0, self._settling - 1)
-        self._typical_score = float(score) if not np.isfinite(self._typical_score) else 0.9 * self._typical_score + 0.1 * float(score)
-        if refined or moved:
-            self._set_keyframe(patch, u, v)
+        self._typical_score = score if not np.isfinite(self._typical_score) else 0.9 * self._typical_score + 0.1 * score
+        if refined.fitted or moved:
+            self._set_keyframe(match.patch, u, v)
         else:
             # renew the keyframe when the match has faded well below its fresh level (in heavy
             # grain even a fresh keyframe correlates far below 1, so the level is relative)
             if not np.isfinite(self._key_score):
-                self._key_score = float(score)
-            if score < s.rekey_score * self._key_score and score > s.min_score + 0.1 and psr >= s.min_psr:
-                self._set_keyframe(patch, u, v)
+                self._key_score = score
+            if score < s.rekey_score * self._key_score and score > s.min_score + 0.1 and match.psr >= s.min_psr:
+                self._set_keyframe(match.patch, u, v)
                 self.rekeys += 1
-        return Sample(u, v, sigma, float(score), psr, status, fit_residual_px=fit_residual, fit_shift_px=fit_shift,
-                      frames_since_fit=self._since_fit)  # fmt: skip
+        return Sample(u, v, sigma, score, match.psr, match.status, fit_residual_px=refined.fit_residual_px,
+                      fit_shift_px=refined.fit_shift_px, frames_since_fit=self._since_fit)  # fmt: skip
 
     def _crowded(self, u: float, v: float, others: list[tuple[float, float]]) -> bool:
         """Whether another vent is within a canopy diameter: its canopy then lies on this one's grid."""
