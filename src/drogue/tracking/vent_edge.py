@@ -112,7 +112,7 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         drop = a_val - b_val
         ok &= drop > 0
         rad = steps[jj] + step * (a_val - mid) / np.where(ok, drop, np.float32(1))
-        if ok.sum() < 12:
+        if ok.sum() < MIN_EDGE_POINTS + 2:  # the rays with an edge: a fit's worth, and two to reject
             return None
         points = np.empty((int(ok.sum()), 2), np.float32)
         points[:, 0] = cu + rays.cos[ok] * rad[ok]
@@ -158,6 +158,21 @@ def _ray_geometry(r: float) -> _Rays:
                  index=np.arange(steps.size)[None, :], first_band=int(np.argmax(steps > 0.7 * r)), inside=max(1, int(np.sum(steps < r))))  # fmt: skip
 
 
+#: The edge points' outlier rule, one for both fits: the spread is 1.25 x their mean absolute residual
+#: (a Gaussian's sigma, from its mean absolute deviation), at least :data:`EDGE_SPREAD_FLOOR_PX` (a sharp
+#: edge's sub-pixel scatter, so a near-perfect fit does not reject its own points); inward points (a line or the
+#: riser crossing the edge pulls it in) are rejected beyond 1.5 spreads, outward ones only beyond 3; a fit
+#: keeps at least :data:`MIN_EDGE_POINTS` of the 64 rays.
+EDGE_SPREAD_FLOOR_PX = 0.25
+MIN_EDGE_POINTS = 10
+
+
+def _inliers(residual: NDArray, keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The edge points within the outlier rule's bounds of the fit, its spread measured on ``keep``."""
+    spread = max(EDGE_SPREAD_FLOOR_PX, 1.25 * float(np.abs(residual[keep]).sum()) / max(1, int(keep.sum())))
+    return (residual > -1.5 * spread) & (residual < 3.0 * spread)
+
+
 def _fit_free_ellipse(points: NDArray):
     """Fit, reject, refit a free ellipse: occlusion (a line, the riser) only ever pulls the edge
     inward, so inward points are rejected hard, outward ones only when far out.
@@ -166,16 +181,14 @@ def _fit_free_ellipse(points: NDArray):
     """
     (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points)
     residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
-    spread = max(0.3, 1.25 * float(np.mean(np.abs(residual))))
     keep = np.ones(len(points), bool)
     for _ in range(2):
-        candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
-        if candidate.sum() < 12 or np.array_equal(candidate, keep):
+        candidate = _inliers(residual, keep)
+        if candidate.sum() < MIN_EDGE_POINTS or np.array_equal(candidate, keep):
             break
         keep = candidate
         (ex, ey), (a_ax, b_ax), ang = cv2.fitEllipse(points[keep])
         residual = _ellipse_residual(points, ex, ey, a_ax / 2, b_ax / 2, ang)
-        spread = max(0.3, 1.25 * float(np.mean(np.abs(residual[keep]))))
     return ex, ey, a_ax, b_ax, ang, residual, keep
 
 
@@ -208,12 +221,11 @@ def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
         cx, cy = p / 2, q / 2
         radius = math.sqrt(max(r0 + cx * cx + cy * cy, 1e-9))
         residual = np.hypot(x - cx, y - cy) - radius  # in stretched units; close to pixels for ratio ~ 1
-        spread = max(0.25, 1.25 * float(np.abs(residual[keep]).sum()) / n)
-        candidate = (residual > -1.5 * spread) & (residual < 3.0 * spread)
-        if candidate.sum() < 10 or np.array_equal(candidate, keep):
+        candidate = _inliers(residual, keep)
+        if candidate.sum() < MIN_EDGE_POINTS or np.array_equal(candidate, keep):
             break
         keep = candidate
-    if keep.sum() < 10:
+    if keep.sum() < MIN_EDGE_POINTS:
         return None
     cx, cy = cx + mx, cy + my
     ux = cx * c - cy * ratio * s
