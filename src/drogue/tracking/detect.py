@@ -16,27 +16,19 @@ spread apart on their sides), unless the user gives ``--init`` in vehicle order.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from drogue.camera import Camera, pixels_to_angles
 from drogue.errors import DrogueError
-from drogue.tracking.geometry import vent_geometry
-from drogue.tracking.structure import FilmNoise, riser_darkness
+from drogue.tracking.structure import FilmNoise
 from drogue.tracking.symmetry import find_canopies
 from drogue.vehicle import Vehicle
 
 #: Every drogue found must score at least this share of the best one's.
 SAME_FILM_SHARE = 0.6
-#: A point from which the image is this many grey levels dark (or more) in the direction opposite to a chute's
-#: riser is on a riser, not at a vent: from a vent the riser leaves toward its attach point only, and behind it
-#: lies the canopy's fabric. In heavy grain a riser's straight dark line can outvote a small canopy's centre; on the
-#: dev looks points on a riser show 43-62 levels, true vents up to 29 (a dark gore opposite the riser).
-RISER_BEHIND_LEVELS = 36.0
 
 
 @dataclass(frozen=True)
@@ -92,18 +84,13 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
         If fewer canopies than the vehicle has chutes can be told apart, naming
         the frame (``--init`` gives the vents by hand).
     """
+    from drogue.tracking.geometry import vent_geometry
+
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
     noise = FilmNoise(image) if noise is None else noise
     n = len(vehicle.chutes)
-    geometry = [vent_geometry(camera, vehicle, c) for c in range(n)]
-    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    found: list[tuple[float, float, float]] = []
-    for more in (0, 6):  # points on a riser left out; when some were, the search goes deeper (a riser votes strongly)
-        candidates = find_canopies(image, (0, 0, image.shape[1], image.shape[0]), geometry[0], vent_px, noise, n + more)
-        found = [(c.u_px, c.v_px, c.fit.score) for c in candidates if not on_a_riser(gray, c.u_px, c.v_px, geometry)]
-        if len(found) == len(candidates) or len(found) >= n + 1:
-            break
-    found = found[:n + 1]
+    found = [(c.u_px, c.v_px, c.fit.score)
+             for c in find_canopies(image, (0, 0, image.shape[1], image.shape[0]), vent_geometry(camera, vehicle, 0), vent_px, noise, n)]  # fmt: skip
     # a film's drogues show alike (within 0.66 of each other on every dev look); a much poorer second
     # one is a cloud taken for the drogue not yet in view
     found = [f for f in found if f[2] >= SAME_FILM_SHARE * found[0][2]]
@@ -113,19 +100,6 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
             "(overlapping, out of view or too faint); give them with --init u,v u,v"
         )
     return assign_identities(found[:n], [canopy_px] * n, camera, vehicle, frame)
-
-
-def on_a_riser(gray: NDArray, u: float, v: float, geometry: list) -> bool:
-    """Whether (u, v) lies on a riser rather than at a vent: dark (by :data:`RISER_BEHIND_LEVELS`) in the
-    direction opposite to some chute's riser from there, where a vent has its canopy's fabric.
-
-    ``geometry`` per chute: :func:`~drogue.tracking.geometry.vent_geometry`'s callable."""
-    behind = []
-    for g in geometry:
-        confluence = g(u, v).confluence_px
-        behind.append(math.degrees(math.atan2(confluence[1] - v, confluence[0] - u)) + 180.0)
-    major, minor = geometry[0](u, v).canopy_axes_px
-    return max(riser_darkness(gray, u, v, math.sqrt(major * minor), behind)) >= RISER_BEHIND_LEVELS
 
 
 def assign_identities(points: list[tuple[float, float, float]], diameters: list[float], camera: Camera,
