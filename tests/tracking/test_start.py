@@ -25,7 +25,8 @@ def sample_frames() -> list[np.ndarray]:
 def test_a_true_start_is_found_again_on_the_next_frames_where_the_vents_are(sample_frames, camera, vehicle):
     truth = pd.read_csv(SAMPLE.with_name("pa1_sample.truth.csv"))
     noise = FilmNoise(sample_frames[0])
-    start = StartConfirmation([[(d.u_px, d.v_px) for d in find_drogues(sample_frames[0], camera, vehicle, 0, noise)]])
+    detections = find_drogues(sample_frames[0], camera, vehicle, 0, noise)
+    start = StartConfirmation([[(d.u_px, d.v_px) for d in detections]], [d.score for d in detections])
     geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
     for f in range(1, CONFIRM_FRAMES):
         assert not start.confirmed
@@ -40,14 +41,15 @@ def test_a_true_start_is_found_again_on_the_next_frames_where_the_vents_are(samp
 def test_a_start_on_the_sky_is_not_found_again_and_a_wrong_motion_fails_it(sample_frames, camera, vehicle):
     noise = FilmNoise(sample_frames[0])
     geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
-    vents = [(d.u_px, d.v_px) for d in find_drogues(sample_frames[0], camera, vehicle, 0, noise)]
-    on_the_sky = StartConfirmation([[vents[0], (900.0, 300.0)]])  # chute 2 "started" on open sky
+    detections = find_drogues(sample_frames[0], camera, vehicle, 0, noise)
+    vents, scores = [(d.u_px, d.v_px) for d in detections], [d.score for d in detections]
+    on_the_sky = StartConfirmation([[vents[0], (900.0, 300.0)]], scores)  # chute 2 "started" on open sky
     assert not on_the_sky.found_again(sample_frames[1], geometry, noise)
     # a start whose motion says the vents go where they do not: found on frame 1, not where frame 2 is predicted
-    moving = StartConfirmation([vents])
+    moving = StartConfirmation([vents], scores)
     assert moving.found_again(sample_frames[1], geometry, noise)
     moving.positions[-2] = [(u - 3 * CONFIRM_PX, v) for u, v in moving.positions[-2]]  # as if they came from 36 px left
     assert not moving.found_again(sample_frames[2], geometry, noise)
     # both chutes on one canopy: the other chute's canopy is not this one's
-    same = StartConfirmation([[vents[0], (vents[0][0] + 3.0, vents[0][1])]])
+    same = StartConfirmation([[vents[0], (vents[0][0] + 3.0, vents[0][1])]], scores)
     assert not same.found_again(sample_frames[1], geometry, noise)

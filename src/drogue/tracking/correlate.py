@@ -86,6 +86,12 @@ class UncertaintyModel:
     fit_residual: float = 0.54
     fit_shift: float = 0.66
     drift_px2_per_frame: float = 0.26
+    centre_scale: float = 1.0
+
+    def centre_px(self, curvature_sigma_px: float) -> float:
+        """Sigma of a vent placed by its canopy's centre of symmetry, from the centre's own (the symmetry peak's
+        curvature against its residual, :attr:`~drogue.tracking.symmetry.CanopyCentre.sigma_px`), pixels."""
+        return max(self.centre_scale * curvature_sigma_px, SYMMETRY_SIGMA_PX)
 
     def fitted_px(self, residual_px: float, shift_px: float, crb_px: float = 0.0) -> float:
         """Sigma of a sample whose vent hole was fitted (RMS edge residual, the fit's shift of the peak), pixels."""
@@ -610,7 +616,7 @@ class VentTracker:
         centre = self._canopy_centre(image, u, v, SYMMETRY_CHECK_PX, step_px=1.0)
         if centre is None or not math.isfinite(centre.sigma_px):
             return u, v, None  # no canopy to be seen round it (crossing, edge of the frame): nothing to say
-        centre_sigma = max(centre.sigma_px, SYMMETRY_SIGMA_PX)
+        centre_sigma = self.settings.uncertainty.centre_px(centre.sigma_px)
         if sigma_px <= centre_sigma:
             return u, v, None
         if math.hypot(centre.u_px - u, centre.v_px - v) > max(SYMMETRY_AGREE_PX, 3 * sigma_px):

@@ -195,7 +195,7 @@ class _FilmTracking:
             error, _ = self.not_found  # past the time a start may take: the last start that failed says why
             raise not_started(error, self.first_frame, f)
         self._held = [(f, image)]
-        self.confirming = StartConfirmation([starts], frame=f)
+        self.confirming = StartConfirmation([[(u, v) for u, v, _ in starts]], [score for _, _, score in starts], frame=f)
         if self.options.init is not None:  # given by hand: nothing to confirm
             return done + self._start_held()
         return done

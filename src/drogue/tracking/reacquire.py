@@ -77,7 +77,9 @@ class Reacquisition:
       directions differ by 30-100 deg, and a vent cannot be taken for the other chute's
       even when both are lost (with one lost and the others held, the identity is given);
 
-    The whole region is searched on every ``search_every``-th frame; on the frames between, only
+    The whole region is searched on every ``search_every``-th frame, refining the strongest
+    ``extra_peaks`` more vote peaks than there are lost vents in each vote map (away from the held
+    vents' canopies); on the frames between, only
     the candidates already found are followed, each where its motion takes it (its centre of
     symmetry within ``confirm_px``): a candidate is found as soon, to within ``search_every`` - 1
     frames, for a quarter of the cost.
@@ -102,6 +104,7 @@ class Reacquisition:
     confirmed_misses: int = 8
     growth_px_per_frame: float = 6.0
     search_every: int = 4
+    extra_peaks: int = 2
     #: scatter of the canopy's centre of symmetry about the vent where the vent-edge fit does not land, pixels
     centre_sigma_px: float = 1.0
 
@@ -140,7 +143,8 @@ class Reacquisition:
             # one detection over all the lost vents' regions
             self._searched = frame
             union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-            candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held)
+            candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held,
+                                       peaks=len(lost) + self.extra_peaks)  # fmt: skip
         else:
             candidates = self._follow(image, [self._pending[c] for c in lost], held)
         least = min(self._least_score(c) for c in lost)

@@ -30,11 +30,13 @@ from drogue.vehicle import Vehicle
 
 #: Frames a start is found on, the first included, before the trackers start on it (the first).
 CONFIRM_FRAMES = 4
-#: How far a canopy found again may lie from where its motion over the last frames predicts it, pixels
-#: (the re-acquisition's agreement: the centre scatters by a pixel or two, vents move up to ~10 px a frame).
+#: How far a canopy found again may lie from where its motion over the last frames predicts it (from where it
+#: was, on the first step), pixels: the re-acquisition's agreement (vents move up to ~10 px a frame). Searched
+#: further, the centre of symmetry can run off to a more symmetric patch of grain.
 CONFIRM_PX = 12.0
-#: How far a vent may move in one frame before its motion is known (the first step), pixels.
-FIRST_STEP_PX = 12.0
+#: A canopy found again scores at least this share of its score at the start (in heavy grain a small canopy's
+#: score wanders by a third from frame to frame, about the least a canopy is taken for at the start).
+CONFIRM_SCORE_SHARE = 0.6
 
 
 @dataclass
@@ -45,34 +47,39 @@ class StartConfirmation:
     ----------
     positions : list of list of (u, v)
         Per frame so far, each chute's vent (pixels of the frames as tracked).
+    scores : list of float
+        Each chute's canopy's score at the start (:attr:`~drogue.tracking.symmetry.CanopyFit.score`).
     frame : int
         The frame the start was found on.
     """
 
     positions: list[list[tuple[float, float]]]
+    scores: list[float]
     frame: int = 0
 
     @property
     def confirmed(self) -> bool:
         return len(self.positions) >= CONFIRM_FRAMES
 
-    def predicted(self, c: int) -> tuple[tuple[float, float], float]:
-        """Where chute c's vent should be on the next frame, and how far off it may be found, pixels."""
+    def predicted(self, c: int) -> tuple[float, float]:
+        """Where chute c's vent should be on the next frame (where it was, before its motion is known), pixels."""
         (u1, v1) = self.positions[-1][c]
         if len(self.positions) < 2:
-            return (u1, v1), CONFIRM_PX + FIRST_STEP_PX
+            return u1, v1
         (u0, v0) = self.positions[-2][c]
-        return (2 * u1 - u0, 2 * v1 - v0), CONFIRM_PX
+        return 2 * u1 - u0, 2 * v1 - v0
 
     def found_again(self, image: NDArray[np.uint8], geometry: list, noise: FilmNoise) -> bool:
         """Look for every chute's canopy where its motion takes it on this frame (its centre of symmetry
-        within reach of the prediction, in view, no nearer the other vent than half a canopy); True when
-        all are found (their positions appended), False when one is not (the start is dropped)."""
+        within :data:`CONFIRM_PX` of the prediction, in view, scoring :data:`CONFIRM_SCORE_SHARE` of its start,
+        no nearer the other vent than half a canopy); True when all are found (their positions appended),
+        False when one is not (the start is dropped)."""
         found = []
         for c in range(len(self.positions[0])):
-            (pu, pv), reach = self.predicted(c)
-            centre = canopy_centre_near(image, noise, geometry[c], pu, pv, reach)
-            if centre is None or centre.fit.in_view < IN_VIEW_TO_FIND or math.hypot(centre.u_px - pu, centre.v_px - pv) > reach:
+            pu, pv = self.predicted(c)
+            least = CONFIRM_SCORE_SHARE * self.scores[c]
+            centre = canopy_centre_near(image, noise, geometry[c], pu, pv, CONFIRM_PX, min_score=least)
+            if centre is None or centre.fit.in_view < IN_VIEW_TO_FIND or math.hypot(centre.u_px - pu, centre.v_px - pv) > CONFIRM_PX:
                 return False
             size = geometry[c](centre.u_px, centre.v_px).canopy_axes_px[1]
             if any(math.hypot(centre.u_px - a, centre.v_px - b) < size / 2 for o, (a, b) in enumerate(self.positions[-1]) if o != c):
@@ -83,8 +90,9 @@ class StartConfirmation:
 
 
 def initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, options: TrackOptions, frame: int,
-                  vent_px: float, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
-    """Every chute's vent on a frame: found by the detector, or ``--init``'s refined by the vent-edge fit.
+                  vent_px: float, noise: FilmNoise) -> list[tuple[float, float, float]]:  # fmt: skip
+    """Every chute's vent on a frame and its canopy's score: found by the detector, or ``--init``'s refined by
+    the vent-edge fit (score NaN).
 
     Raises
     ------
@@ -93,7 +101,7 @@ def initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, op
     """
     if options.init is None:
         detections = find_drogues(image, camera, vehicle, frame, noise)
-        return [(d.u_px, d.v_px) for d in detections]
+        return [(d.u_px, d.v_px, d.score) for d in detections]
     out = []
     gray = grey_crop(image, 0, 0, image.shape[1], image.shape[0])
     for u, v in options.init:  # checked by check_init before the run file was opened
@@ -101,9 +109,9 @@ def initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, op
             u, v = pixels_to_undistorted_pixels(camera, np.array([u, v]))
         fit = fit_vent_edge(gray, float(u), float(v), vent_px, iterations=3)
         if fit is None or np.hypot(fit.u_px - u, fit.v_px - v) > 2 * vent_px:
-            out.append((float(u), float(v)))
+            out.append((float(u), float(v), float("nan")))
         else:
-            out.append((fit.u_px, fit.v_px))
+            out.append((fit.u_px, fit.v_px, float("nan")))
     return out
 
 

@@ -375,9 +375,9 @@ def canopy_crop(image: NDArray[np.uint8], noise: FilmNoise, region: tuple[float,
 
 
 def canopy_centre_near(image: NDArray[np.uint8], noise: FilmNoise, geometry: Callable, u: float, v: float, reach_px: float,
-                       step_px: float | None = None) -> CanopyCentre | None:  # fmt: skip
+                       step_px: float | None = None, min_score: float = CANOPY_MIN_SCORE) -> CanopyCentre | None:  # fmt: skip
     """The canopy's centre of symmetry within ``reach_px`` of (u, v) (:func:`centre_of_symmetry`), or None
-    without the canopy's grid or where no canopy shows (its score under :data:`CANOPY_MIN_SCORE`).
+    without the canopy's grid or where no canopy shows (its score under ``min_score``).
 
     ``geometry`` is :func:`~drogue.tracking.geometry.vent_geometry`'s callable (u, v) -> VentGeometry.
     """
@@ -386,11 +386,12 @@ def canopy_centre_near(image: NDArray[np.uint8], noise: FilmNoise, geometry: Cal
         return None
     canopy = canopy_crop(image, noise, (u - reach_px, v - reach_px, u + reach_px, v + reach_px), CANOPY_CROP_REACH * g.canopy_axes_px[0])
     centre = centre_of_symmetry(canopy, u, v, lambda a, b: geometry(a, b).canopy_grid_px, reach_px=reach_px, step_px=step_px)
-    return centre if centre.fit.score >= CANOPY_MIN_SCORE else None
+    return centre if centre.fit.score >= min_score else None
 
 
 def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], geometry: Callable, vent_px: float,
-                  noise: FilmNoise, max_canopies: int, exclude: list[tuple[float, float]] = ()) -> list[CanopyCentre]:  # fmt: skip
+                  noise: FilmNoise, max_canopies: int, exclude: list[tuple[float, float]] = (),
+                  peaks: int | None = None) -> list[CanopyCentre]:  # fmt: skip
     """Canopies in a region of a frame, best first: where edges vote for a centre, refined to the
     centre of symmetry and scored there (:class:`CanopyFit`).
 
@@ -408,7 +409,10 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
         How many canopies may be there.
     exclude : list of (u, v)
         Vents known elsewhere (tracked): a centre within half a canopy diameter of one is
-        that canopy, and does not hide another one near it.
+        that canopy, and does not hide another one near it; a vote peak that close is not refined.
+    peaks : int or None
+        Vote peaks refined from each of the two vote maps, strongest first (None: ``max_canopies`` + 4,
+        what finding the drogues by themselves needs: a riser or the capsule's rim can outvote one).
 
     Returns
     -------
@@ -431,7 +435,10 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     sizes = [size_at(x, y) for x in np.linspace(x0, x1 - 1, 5) for y in np.linspace(y0, y1 - 1, 5)]
     # votes on a copy at which the smallest canopy image in the region is 24 px or more across
     scale = int(max(1, min(16, min(sizes) / 24)))
-    peaks = vote_peaks(image, (x0, y0, x1, y1), (min(sizes) / 2 / scale, max(sizes) / 2 / scale), scale, vent_px, max_canopies + 4, noise)
+    near_excluded = lambda u, v: any(math.hypot(u - a, v - b) <= size_at(a, b) / 2 for a, b in exclude)  # noqa: E731
+    radii = (min(sizes) / 2 / scale, max(sizes) / 2 / scale)
+    peaks = [p for p in vote_peaks(image, (x0, y0, x1, y1), radii, scale, vent_px, max_canopies + 4 if peaks is None else peaks, noise)
+             if not near_excluded(*p)]  # fmt: skip
     if not peaks:
         return []
     axes = max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1))
@@ -441,7 +448,7 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
         # the votes' peak lies within a few map pixels and half a vent of the vent
         centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=max(6.0, 3 * scale + vent_px / 2))
         if (centre.fit.score >= CANOPY_MIN_SCORE and centre.fit.in_view >= IN_VIEW_TO_FIND and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1
-                and all(math.hypot(centre.u_px - a, centre.v_px - b) > size_at(a, b) / 2 for a, b in exclude)):  # fmt: skip
+                and not near_excluded(centre.u_px, centre.v_px)):  # fmt: skip
             found.append(centre)
     kept: list[CanopyCentre] = []
     for centre in sorted(found, key=lambda c: -c.fit.score):
