@@ -16,6 +16,9 @@ every sample against the truth:
   coverage   : share of the measured samples whose error is within 2.45 sigma (the 95 % radius of a
                2-D Gaussian of that sigma per axis)
   effective  : effective-angle RMS (pitch and yaw pooled) over the frames where both are measured, deg
+  speed      : end-to-end track_film frames/s over decode-only (cv2.VideoCapture.read) frames/s of the same
+               file just before, in the same process (with --jobs 2 both run beside another film's job), and
+               the tracking thread's CPU per frame
 
 Prints a table per family and split, and writes every film's figures as JSON with ``--json``.
 """
@@ -38,6 +41,7 @@ from drogue import synth  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.errors import DrogueError  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
+from drogue.tracking.video import decode_only_throughput  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 from score import score_chute  # noqa: E402
 
@@ -57,11 +61,17 @@ def film_figures(family: str, seed: int, preset: str, frames: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "film.mov"
         synth.write_film(film, path)
+        # speed against the same-run baseline: decode-only throughput of the same file, just before
+        result["decode_only_fps"] = decode_only_throughput(path)
+        started, cpu_started = time.perf_counter(), time.thread_time()
         try:
             track, angles = track_film(path, Path(tmp) / "run.mcap", camera, film.vehicle, sync,
                                        TrackOptions(film_start_s=float(truth.film_time_s[0]), image_every=0))  # fmt: skip
         except DrogueError as exc:
             return {**result, "started": False, "error": str(exc)}
+        result["end_to_end_fps"] = frames / (time.perf_counter() - started)
+        result["tracking_cpu_ms_per_frame"] = 1000 * (time.thread_time() - cpu_started) / frames
+        result["speed_ratio"] = result["end_to_end_fps"] / result["decode_only_fps"]
     result["started"] = True
     names = list(track.chute_names)
     for c, name in enumerate(names):
@@ -105,7 +115,8 @@ def _one_line(f: dict) -> str:
         parts.append(f"{name} {rms}/{mx} px, measured {s['measured_share']:.2f}, cover {cov}, "
                      f"swaps {s['identity_swaps']}, hidden {s['reported_while_out_of_view']}")
     eff = "-" if f["effective_rms_deg"] is None else f"{f['effective_rms_deg']:.4f}"
-    return "; ".join(parts) + f"; effective {eff} deg ({f['canopy_px']:.0f} px canopies, {'colour' if f['colour'] else 'mono'})"
+    return "; ".join(parts) + (f"; effective {eff} deg ({f['canopy_px']:.0f} px canopies, {'colour' if f['colour'] else 'mono'}); "
+                               f"{f['speed_ratio']:.2f} of decode-only")  # fmt: skip
 
 
 def summarize(films: list[dict]) -> dict:
@@ -126,6 +137,9 @@ def summarize(films: list[dict]) -> dict:
         out["hidden"] = int(sum(s["reported_while_out_of_view"] for s in chute_scores))
         effective = [f["effective_rms_deg"] for f in started if f["effective_rms_deg"] is not None]
         out["effective_rms_deg_worst"] = float(np.max(effective)) if effective else None
+        out["speed_ratio_worst"] = float(np.min([f["speed_ratio"] for f in started]))
+        out["speed_ratio_median"] = float(np.median([f["speed_ratio"] for f in started]))
+        out["tracking_cpu_ms_worst"] = float(np.max([f["tracking_cpu_ms_per_frame"] for f in started]))
     return out
 
 

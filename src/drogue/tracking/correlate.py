@@ -86,7 +86,11 @@ class UncertaintyModel:
     fit_residual: float = 0.54
     fit_shift: float = 0.66
     drift_px2_per_frame: float = 0.26
-    centre_scale: float = 1.0
+    #: the centre of symmetry's own sigma (its peak's curvature against the residual, which counts every grid
+    #: cell as independent where the grain and the blur make neighbours alike) is 6x too small: the factor that
+    #: puts 95 % of the centre-placed samples' errors within 2.45 sigma over 10 dev films in both grades
+    #: (between 3 and 11 film by film, the high ones shadowed or banded canopies, whose centre is biased)
+    centre_scale: float = 6.0
 
     def centre_px(self, curvature_sigma_px: float) -> float:
         """Sigma of a vent placed by its canopy's centre of symmetry, from the centre's own (the symmetry peak's
