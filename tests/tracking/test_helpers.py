@@ -55,6 +55,15 @@ def test_the_uncertainty_model_adds_its_terms_in_quadrature():
     assert model.unfitted_px(0.3, 0) == pytest.approx(0.3)
 
 
+def test_the_centre_of_symmetrys_sigma_is_scaled_and_floored():
+    from drogue.tracking.correlate import SYMMETRY_SIGMA_PX
+
+    model = UncertaintyModel(centre_scale=6.0)
+    assert model.centre_px(0.1) == pytest.approx(0.6)
+    assert model.centre_px(0.01) == SYMMETRY_SIGMA_PX  # the scatter on the dev looks is the least it can be
+    assert UncertaintyModel().centre_px(0.1) == pytest.approx(0.1 * UncertaintyModel().centre_scale)
+
+
 def test_the_batched_symmetry_fit_is_the_single_one_in_and_out_of_the_frame():
     rng = np.random.default_rng(3)
     r, t = np.meshgrid(np.linspace(0, 1, 28), np.linspace(0, 2 * np.pi, 96, endpoint=False), indexing="ij")
