@@ -81,42 +81,15 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
     window = cv2.morphologyEx(window, cv2.MORPH_CLOSE, CLOSING_3PX)
     window = cv2.GaussianBlur(window, (0, 0), 0.6)
     rays = _ray_geometry(round(r, 3))
-    steps, step = rays.steps, rays.step
-    rows = np.arange(_RAYS)
     cu, cv_ = u - x0, v - y0
     fit: VentFit | None = None
     for _ in range(iterations):
-        xs = np.float32(cu) + rays.dx
-        ys = np.float32(cv_) + rays.dy
-        profiles = cv2.remap(window, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        # per ray: the band is the darkest point beyond 0.7 r; the edge is where, walking back in
-        # from there, the brightness rises above halfway to the hole's
-        darkest = rays.first_band + np.argmin(profiles[:, rays.first_band :], axis=1)
-        # the hole's level per ray: its brightest point inside the nominal radius (the lines
-        # converging on the confluence darken the hole unevenly; a level common to all rays
-        # would move the edge outward where the hole is clear, inward where it is crossed)
-        hole_ray = profiles[:, : rays.inside].max(axis=1)
-        band = profiles[rows, darkest]
-        mid = (hole_ray + band) * 0.5
-        # walking in from the darkest point: the last index at or below mid before a brighter one
-        brighter = (profiles > mid[:, None]) & (rays.index < darkest[:, None])
-        last = steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1)
-        ok = brighter[rows, last] & (hole_ray - band >= 15) & (last + 1 < steps.size)
-        if exclude_toward is not None:
-            # left out: the rays within the half-angle of the confluence's direction
+        away = None
+        if exclude_toward is not None:  # the direction of the confluence, left out
             away = math.atan2(exclude_toward[1] - (y0 + cv_), exclude_toward[0] - (x0 + cu))
-            ok &= rays.cos * math.cos(away) + rays.sin * math.sin(away) < math.cos(math.radians(exclude_half_angle_deg))
-        jj = np.minimum(last, steps.size - 2)
-        a_val, b_val = profiles[rows, jj], profiles[rows, jj + 1]
-        # the edge between samples jj (above mid) and jj + 1 (at or below it) on every kept ray
-        drop = a_val - b_val
-        ok &= drop > 0
-        rad = steps[jj] + step * (a_val - mid) / np.where(ok, drop, np.float32(1))
-        if ok.sum() < MIN_EDGE_POINTS + 2:  # the rays with an edge: a fit's worth, and two to reject
+        points = _edge_points(window, cu, cv_, rays, away, exclude_half_angle_deg)
+        if points is None:
             return None
-        points = np.empty((int(ok.sum()), 2), np.float32)
-        points[:, 0] = cu + rays.cos[ok] * rad[ok]
-        points[:, 1] = cv_ + rays.sin[ok] * rad[ok]
         fitted = _fit_known_shape(points, shape) if shape is not None else _fit_free_ellipse(points)
         if fitted is None:
             return None
@@ -171,6 +144,44 @@ def _inliers(residual: NDArray, keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """The edge points within the outlier rule's bounds of the fit, its spread measured on ``keep``."""
     spread = max(EDGE_SPREAD_FLOOR_PX, 1.25 * float(np.abs(residual[keep]).sum()) / max(1, int(keep.sum())))
     return (residual > -1.5 * spread) & (residual < 3.0 * spread)
+
+
+def _edge_points(window: NDArray[np.float32], cu: float, cv_: float, rays: _Rays, away: float | None,
+                 exclude_half_angle_deg: float) -> NDArray[np.float32] | None:  # fmt: skip
+    """The hole's edge along every ray from (cu, cv_) (window pixels) that shows it, shape (n, 2); None with
+    fewer than a fit's worth. ``away`` (radians) is the direction left out, within ``exclude_half_angle_deg``."""
+    steps, step = rays.steps, rays.step
+    rows = np.arange(_RAYS)
+    xs = np.float32(cu) + rays.dx
+    ys = np.float32(cv_) + rays.dy
+    profiles = cv2.remap(window, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # per ray: the band is the darkest point beyond 0.7 r; the edge is where, walking back in
+    # from there, the brightness rises above halfway to the hole's
+    darkest = rays.first_band + np.argmin(profiles[:, rays.first_band :], axis=1)
+    # the hole's level per ray: its brightest point inside the nominal radius (the lines
+    # converging on the confluence darken the hole unevenly; a level common to all rays
+    # would move the edge outward where the hole is clear, inward where it is crossed)
+    hole_ray = profiles[:, : rays.inside].max(axis=1)
+    band = profiles[rows, darkest]
+    mid = (hole_ray + band) * 0.5
+    # walking in from the darkest point: the last index at or below mid before a brighter one
+    brighter = (profiles > mid[:, None]) & (rays.index < darkest[:, None])
+    last = steps.size - 1 - np.argmax(brighter[:, ::-1], axis=1)
+    ok = brighter[rows, last] & (hole_ray - band >= 15) & (last + 1 < steps.size)
+    if away is not None:
+        ok &= rays.cos * math.cos(away) + rays.sin * math.sin(away) < math.cos(math.radians(exclude_half_angle_deg))
+    jj = np.minimum(last, steps.size - 2)
+    a_val, b_val = profiles[rows, jj], profiles[rows, jj + 1]
+    # the edge between samples jj (above mid) and jj + 1 (at or below it) on every kept ray
+    drop = a_val - b_val
+    ok &= drop > 0
+    rad = steps[jj] + step * (a_val - mid) / np.where(ok, drop, np.float32(1))
+    if ok.sum() < MIN_EDGE_POINTS + 2:  # the rays with an edge: a fit's worth, and two to reject
+        return None
+    points = np.empty((int(ok.sum()), 2), np.float32)
+    points[:, 0] = cu + rays.cos[ok] * rad[ok]
+    points[:, 1] = cv_ + rays.sin[ok] * rad[ok]
+    return points
 
 
 def _fit_free_ellipse(points: NDArray):
