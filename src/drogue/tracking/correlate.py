@@ -620,14 +620,17 @@ class VentTracker:
         centre = self._canopy_centre(image, u, v, SYMMETRY_CHECK_PX, step_px=1.0)
         if centre is None or not math.isfinite(centre.sigma_px):
             return u, v, None  # no canopy to be seen round it (crossing, edge of the frame): nothing to say
-        centre_sigma = self.settings.uncertainty.centre_px(centre.sigma_px)
-        if sigma_px <= centre_sigma:
+        # where the vent is: decided by the centre's own sigma, floored (the rules the dev looks were tracked with);
+        # how sure: its calibrated sigma (UncertaintyModel.centre_px), which changes no position
+        deciding = max(centre.sigma_px, SYMMETRY_SIGMA_PX)
+        reported = self.settings.uncertainty.centre_px(centre.sigma_px)
+        if sigma_px <= deciding:
             return u, v, None
         if math.hypot(centre.u_px - u, centre.v_px - v) > max(SYMMETRY_AGREE_PX, 3 * sigma_px):
-            return centre.u_px, centre.v_px, centre_sigma
-        w_fit, w_centre = 1 / sigma_px**2, 1 / centre_sigma**2
+            return centre.u_px, centre.v_px, reported
+        w_fit, w_centre = 1 / sigma_px**2, 1 / deciding**2
         return ((w_fit * u + w_centre * centre.u_px) / (w_fit + w_centre), (w_fit * v + w_centre * centre.v_px) / (w_fit + w_centre),
-                1 / math.sqrt(w_fit + w_centre))  # fmt: skip
+                1 / math.sqrt(w_fit + 1 / reported**2))  # fmt: skip
 
     def _anchor_on_canopy(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
         """Where the canopy's centre of symmetry puts the vent relative to the track: median offset (du, dv)

@@ -435,18 +435,19 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     sizes = [size_at(x, y) for x in np.linspace(x0, x1 - 1, 5) for y in np.linspace(y0, y1 - 1, 5)]
     # votes on a copy at which the smallest canopy image in the region is 24 px or more across
     scale = int(max(1, min(16, min(sizes) / 24)))
-    near_excluded = lambda u, v: any(math.hypot(u - a, v - b) <= size_at(a, b) / 2 for a, b in exclude)  # noqa: E731
+    reach = max(6.0, 3 * scale + vent_px / 2)  # the votes' peak lies within a few map pixels and half a vent of the vent
+    near_excluded = lambda u, v, margin=0.0: any(math.hypot(u - a, v - b) <= size_at(a, b) / 2 - margin for a, b in exclude)  # noqa: E731
     radii = (min(sizes) / 2 / scale, max(sizes) / 2 / scale)
+    # a peak that close to a known vent that even its refinement's reach leaves it on that canopy is not refined
     peaks = [p for p in vote_peaks(image, (x0, y0, x1, y1), radii, scale, vent_px, max_canopies + 4 if peaks is None else peaks, noise)
-             if not near_excluded(*p)]  # fmt: skip
+             if not near_excluded(*p, margin=reach)]  # fmt: skip
     if not peaks:
         return []
     axes = max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1))
     canopy = canopy_crop(image, noise, (x0, y0, x1, y1), CANOPY_CROP_REACH * axes)
     found: list[CanopyCentre] = []
     for pu, pv in peaks:
-        # the votes' peak lies within a few map pixels and half a vent of the vent
-        centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=max(6.0, 3 * scale + vent_px / 2))
+        centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=reach)
         if (centre.fit.score >= CANOPY_MIN_SCORE and centre.fit.in_view >= IN_VIEW_TO_FIND and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1
                 and not near_excluded(centre.u_px, centre.v_px)):  # fmt: skip
             found.append(centre)
