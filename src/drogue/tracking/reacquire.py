@@ -23,7 +23,7 @@ from drogue.tracking.symmetry import (
     CanopyCentre,
     canopy_centre_near,
     canopy_crop,
-    canopy_fit,  # fmt: skip
+    canopy_fit,
     find_canopies,
 )
 from drogue.tracking.vent_edge import fit_vent_edge
@@ -82,7 +82,7 @@ class Reacquisition:
     vents' canopies); on the frames between, only
     the candidates already found are followed, each where its motion takes it (its centre of
     symmetry within ``confirm_px``): a candidate is found as soon, to within ``search_every`` - 1
-    frames, for a quarter of the cost.
+    frames, at a fraction of the cost (a whole search refines a dozen vote peaks; a candidate followed is one).
 
     One is taken when it has been found on ``confirm_frames`` frames, each within
     ``confirm_px`` of where its motion (and the carry) predicts it, missing it on at most
