@@ -38,6 +38,7 @@ from drogue.analysis.benchmark import run_benchmark
 from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
 from drogue.analysis.diagnose import Diagnosis, EffectFit, diagnose, write_diagnosis
 from drogue.analysis.effects import EFFECTS, Effect
+from drogue.analysis.identify import Identification, identify
 from drogue.analysis.oscillation import Oscillation, fit_oscillation
 from drogue.analysis.report import Report, build_report, write_report
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
@@ -63,7 +64,7 @@ from drogue.camera import (
 )
 from drogue.errors import DrogueError, StageOrderError
 from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_run
-from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions
+from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions, write_scenario
 from drogue.simulate import (
     MODELS,
     MonteCarloResult,
@@ -95,9 +96,9 @@ __all__ = [
     "TrackOptions", "FilmTrack", "TrackedAngles", "track_film",
     "AngleSeries", "read_angle_series",
     "RunWriter", "read_run", "export_csv", "provenance",
-    "Scenario", "load_scenario", "read_dispersions", "disperse",
+    "Scenario", "load_scenario", "read_dispersions", "disperse", "write_scenario",
     "MODELS", "SimResult", "MonteCarloResult", "simulate", "monte_carlo", "write_sim_run", "write_monte_carlo_run",
-    "StartMatch", "match_start",
+    "StartMatch", "match_start", "Identification", "identify",
     "Oscillation", "fit_oscillation", "oscillation_period_and_damping",
     "AxisAlignment", "Comparison", "compare", "write_comparison",
     "Report", "build_report", "write_report",

@@ -314,6 +314,21 @@ def read_scenario_dict(path: str | os.PathLike) -> dict:
     return read_yaml_mapping(path, "scenario file", "a YAML mapping with 'format: drogue.scenario/1'")
 
 
+def write_scenario(path: str | os.PathLike, scenario: Scenario, header: str = "") -> None:
+    """Write a scenario as a scenario file (atomically) that reads back as the same scenario from wherever it is:
+    its vehicle file and its dispersions file named by absolute path. ``header`` becomes its opening comment."""
+    from drogue.atomic import write_atomic
+
+    raw = copy.deepcopy(scenario.raw)
+    if scenario.vehicle is not None and scenario.vehicle.source:
+        raw["vehicle_file"] = str(Path(scenario.vehicle.source).resolve())
+    dispersions = default_dispersions_path(scenario)
+    if dispersions is not None:
+        raw["dispersions_file"] = str(Path(dispersions).resolve())
+    comment = "".join(f"# {line}\n" for line in header.splitlines())
+    write_atomic(path, comment + yaml.safe_dump(raw, sort_keys=False, width=110))
+
+
 def apply_overrides(raw: dict, overrides: list[str], source: str | os.PathLike = "") -> dict:
     """Set ``key=value`` pairs (dotted keys, list indices as numbers; values in YAML) on a copy.
 
@@ -537,6 +552,11 @@ def get_key(raw: Any, key: str, source: str | os.PathLike = "") -> Any:
     return node
 
 
+def scenario_values(scenario: Scenario) -> dict:
+    """The scenario's content with every default filled in (``aero.cm_factor`` and the like), as plain values."""
+    return _ScenarioFile.model_validate(scenario.raw).model_dump()
+
+
 def disperse(scenario: Scenario, dispersions: list[Dispersion], runs: int, seed: int) -> list[Scenario]:
     """``runs`` scenarios with the dispersed keys drawn (run 0 is not special: all are drawn).
 
@@ -548,7 +568,7 @@ def disperse(scenario: Scenario, dispersions: list[Dispersion], runs: int, seed:
     """
     rng = np.random.default_rng(seed)
     draws = {}
-    full = _ScenarioFile.model_validate(scenario.raw).model_dump()  # with the defaults (aero.cm_factor...)
+    full = scenario_values(scenario)  # with the defaults (aero.cm_factor...)
     for d in dispersions:
         value = get_key(full, d.key, scenario.source)
         if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -142,3 +142,58 @@ def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, 
             bar.update(task, completed=runs_done, last=f"{outcome.key} {status}")
 
         return monte_carlo_batches(scenarios, model, scheduler=scheduler, jobs=jobs, on_done=done)
+
+
+@cli.command("identify")
+@click.option("--measured", "measured_path", required=True, type=click.Path(path_type=Path),
+              help="The record: a run file (track, simulate) or an angle table (interchange CSV; a table every 0.1 s will do).")
+@click.option("--scenario", default="pa1", show_default=True, help="Scenario to fit (a file, or a shipped one).")
+@click.option("--model", type=click.Choice(["legacy", "equivalent", "cg_aligned", "two_body"]), default="legacy", show_default=True,
+              help="Drogue model flown.")
+@click.option("--free", "free", multiple=True, required=True, metavar="KEY[,KEY...]",
+              help="Scenario parameters to fit with the start (dotted keys, as --set takes them: capsule.inertia_kg_m2.1, "
+                   "aero.cmq_factor, chutes.0.cds_m2).")  # fmt: skip
+@click.option("--set", "overrides", multiple=True, help="Change a scenario key before fitting: KEY=VALUE.")
+@click.option("--out", "out", type=click.Path(path_type=Path), default=None,
+              help="Write the fitted scenario here (a scenario file simulate, compare, report and diagnose take).")
+@click.option("--json", "as_json", is_flag=True, help="Print the identification as JSON.")
+def identify_command(measured_path: Path, scenario: str, model: str, free: tuple[str, ...], overrides: tuple[str, ...], out: Path | None,
+                     as_json: bool) -> None:  # fmt: skip
+    """Fit the start and named scenario parameters to a whole record by output error (docs/identify.md)."""
+    import time
+
+    from drogue.analysis.identify import identify
+    from drogue.runfile import read_angle_series
+    from drogue.scenario import load_scenario, resolve_scenario_path, write_scenario
+
+    keys = [k.strip() for item in free for k in item.split(",") if k.strip()]
+    path = resolve_scenario_path(scenario)
+    sc = load_scenario(path, list(overrides))
+    measured = read_angle_series(measured_path)  # every input read before any output is touched
+    started = time.perf_counter()
+    fitted, result = identify(sc, measured, keys, model)
+    elapsed = time.perf_counter() - started
+    if out is not None:
+        write_scenario(out, fitted, header=f"drogue identify: {sc.name} ({model} model) fitted to {measured_path} by output error; "
+                                           f"the fitted numbers' sources say so.")  # fmt: skip
+    if as_json:
+        print_json(result.as_dict() | {"seconds": round(elapsed, 2), "scenario_file": str(out) if out else None})
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{sc.name} / {model} fitted to {result.source}: {result.samples} samples, {elapsed:.1f} s")
+    for column in ("number", "before", "fitted", "sigma", "bounds"):
+        table.add_column(column, justify="left" if column in ("number", "bounds") else "right")
+    for n in result.numbers:
+        bounds = "" if n.key.startswith("initial.") else f"[{n.low:.4g}, {n.high:.4g}]" + (" at bound" if n.at_bound else "")
+        table.add_row(n.key, f"{n.before:.5g}", f"{n.value:.5g}", f"{n.sigma:.2g}", bounds)
+    console.print(table)
+    r, w = result.residual_rms_deg, result.withheld_rms_deg
+    console.print(f"residual RMS: pitch {r['before']['pitch']:.3f} -> {r['pitch']:.3f} deg, yaw {r['before']['yaw']:.3f} -> {r['yaw']:.3f} deg; "
+                  f"withheld: fitted on the first half, the second {w['second_half']:.3f} deg "
+                  f"(the whole fit there {w['second_half_in_sample']:.3f}), "
+                  f"on the second, the first {w['first_half']:.3f} deg ({w['first_half_in_sample']:.3f})")  # fmt: skip
+    for warning in result.warnings:
+        console.print(f"[yellow]warning:[/yellow] {warning}")
+    if out is not None:
+        console.print(f"wrote {out}")
