@@ -47,7 +47,7 @@ def test_the_inertia_and_the_damping_factor_are_recovered_within_their_sigmas(id
     assert max(f["rms_deg"] for f in result.fits) < 0.07  # both paths reach it here
     # the fitted scenario flies the fitted numbers, and says where they came from
     assert fitted.inertia_kg_m2[1] == pytest.approx(numbers["capsule.inertia_kg_m2.1"].value)
-    assert "identified by output error" in fitted.sources["aero.cmq_factor"]
+    assert "identified by output error" in fitted.raw["sources"]["aero.cmq_factor"]
 
 
 def test_withheld_halves_show_the_fit_predicts(identified):
@@ -85,8 +85,17 @@ def test_bad_free_keys_are_one_line_errors():
         identify(scenario, record, ["aero.cmq_factor", "aero.cmq_factor"])
 
 
+def test_a_fit_that_needs_an_implausible_value_says_so():
+    # the record's pitch inertia is 15 % below the scenario's, but only Cm_q is free: the best fit drives the
+    # damping factor to its bound (0) to make up the period, a finding about the model, not a calibration
+    _, result = identify(load_scenario("pa1", FILM_START), _table(TRUTH), ["aero.cmq_factor"])
+    cmq = result.numbers[-1]
+    assert cmq.at_bound and cmq.value == pytest.approx(0.0, abs=1e-3)
+    assert any(w.startswith("aero.cmq_factor") and "at its bound" in w and "not a calibration" in w for w in result.warnings)
+
+
 def test_identify_command_writes_a_scenario_that_flies_the_fit(tmp_path):
-    table = _table(TRUTH)
+    table = _table(["aero.cmq_factor=1.6", "initial.body_rates_deg_s=[2.0, 5.0, -3.0]"])
     csv = tmp_path / "table.csv"
     table.table().to_csv(csv, index=False)
     out = tmp_path / "fitted.yaml"
