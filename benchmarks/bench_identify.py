@@ -1,0 +1,131 @@
+"""Output-error identification on flights whose parameters are known: are they recovered, and do the sigmas cover?
+
+    python benchmarks/bench_identify.py [--cases 20] [--models legacy two_body] [--jobs 2] [--json OUT.json]
+
+Each case draws a flight away from ``pa1.yaml``'s: the pitch and yaw inertias (x 0.8-1.2), the Cm_q
+factor (0.6-1.8), both drogues' CdS (x 0.85-1.15) and the start (drogue pitch +-5 deg, body rates
++-8 deg/s), seeded by the case number. The flight is flown with the model, then measured two
+ways: a table every 0.1 s with 0.05 deg of independent noise (a published table's), and a 200 Hz
+track with tracker-like noise (0.01 deg, correlated 0.9 from sample to sample). ``drogue identify``
+then fits the start and the five parameters from ``pa1.yaml``'s values, and each fitted parameter
+is scored against the case's truth: the relative error, and whether it lies within 2 of its sigmas
+(95 % for an honest Gaussian). Prints, per model and record, the median and the worst relative
+error per parameter, the share within 2 sigma, the seconds per fit, and the share of fits that
+warn of a parameter at its bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drogue.analysis.identify import identify
+from drogue.angles import AngleSeries
+from drogue.scenario import load_scenario
+from drogue.simulate import simulate
+
+FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
+FREE = ["capsule.inertia_kg_m2.1", "capsule.inertia_kg_m2.2", "aero.cmq_factor", "chutes.0.cds_m2", "chutes.1.cds_m2"]
+LABELS = {"capsule.inertia_kg_m2.1": "Iyy", "capsule.inertia_kg_m2.2": "Izz", "aero.cmq_factor": "Cmq", "chutes.0.cds_m2": "CdS1",
+          "chutes.1.cds_m2": "CdS2"}  # fmt: skip
+NOMINAL = {"capsule.inertia_kg_m2.1": 11800.0, "capsule.inertia_kg_m2.2": 11800.0, "aero.cmq_factor": 1.0, "chutes.0.cds_m2": 20.4,
+           "chutes.1.cds_m2": 20.4}  # fmt: skip
+
+
+def draw(case: int) -> dict[str, float]:
+    rng = np.random.default_rng([case, 27])
+    truth = {"capsule.inertia_kg_m2.1": NOMINAL["capsule.inertia_kg_m2.1"] * rng.uniform(0.8, 1.2),
+             "capsule.inertia_kg_m2.2": NOMINAL["capsule.inertia_kg_m2.2"] * rng.uniform(0.8, 1.2),
+             "aero.cmq_factor": rng.uniform(0.6, 1.8), "chutes.0.cds_m2": 20.4 * rng.uniform(0.85, 1.15),
+             "chutes.1.cds_m2": 20.4 * rng.uniform(0.85, 1.15)}  # fmt: skip
+    start = {"initial.drogue_pitch_deg": 45.0 + rng.uniform(-5, 5), "rates": [float(v) for v in rng.uniform(-8, 8, 3)]}
+    return truth | start
+
+
+def _ar1(rng: np.random.Generator, n: int, rho: float, sigma: float) -> np.ndarray:
+    e = np.empty(n)
+    e[0] = rng.normal(0, sigma)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal(0, sigma * math.sqrt(1 - rho * rho))
+    return e
+
+
+def records(case: int, model: str) -> tuple[dict, dict[str, AngleSeries]]:
+    truth = draw(case)
+    rates = truth["rates"]
+    overrides = FILM_START + [f"{k}={v!r}" for k, v in truth.items() if k in NOMINAL] + [
+        f"initial.drogue_pitch_deg={truth['initial.drogue_pitch_deg']!r}", f"initial.body_rates_deg_s=[{rates[0]!r}, {rates[1]!r}, {rates[2]!r}]"]
+    flown = simulate(load_scenario("pa1", overrides), model)
+    rng = np.random.default_rng([case, 28])
+    out = {}
+    for name, every, noise in (("table every 0.1 s", 20, None), ("200 Hz track", 1, (0.9, 0.01))):
+        t = flown.bet_s[::every]
+        if noise is None:
+            pitch, yaw = rng.normal(0, 0.05, t.size), rng.normal(0, 0.05, t.size)
+        else:
+            pitch, yaw = _ar1(rng, t.size, *noise), _ar1(rng, t.size, *noise)
+        out[name] = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), f"case {case} {name}",
+                                flown.effective_pitch_deg[::every] + pitch, flown.effective_yaw_deg[::every] + yaw, "tracked")  # fmt: skip
+    return truth, out
+
+
+def score_case(job: tuple[int, str]) -> list[dict]:
+    case, model = job
+    truth, recs = records(case, model)
+    rows = []
+    for name, record in recs.items():
+        started = time.perf_counter()
+        _, result = identify(load_scenario("pa1", FILM_START), record, FREE, model)
+        seconds = time.perf_counter() - started
+        numbers = {n.key: n for n in result.numbers}
+        row = {"case": case, "model": model, "record": name, "seconds": seconds, "at_bound": any(numbers[k].at_bound for k in FREE),
+               "rms_deg": math.hypot(result.residual_rms_deg["pitch"], result.residual_rms_deg["yaw"]) / math.sqrt(2)}  # fmt: skip
+        for key in FREE:
+            n = numbers[key]
+            row[key] = {"truth": truth[key], "fitted": n.value, "sigma": n.sigma, "relative_error": (n.value - truth[key]) / truth[key],
+                        "within_2_sigma": bool(abs(n.value - truth[key]) <= 2 * n.sigma)}  # fmt: skip
+        rows.append(row)
+        print(f"  {model:<9} case {case:>3} {name:<18}: " + ", ".join(f"{LABELS[k]} {100 * row[k]['relative_error']:+.1f} %" for k in FREE)
+              + f" ({seconds:.0f} s)", flush=True)  # fmt: skip
+    return rows
+
+
+def summarize(rows: list[dict]) -> dict:
+    out = {}
+    for model in sorted({r["model"] for r in rows}):
+        for record in sorted({r["record"] for r in rows}):
+            these = [r for r in rows if r["model"] == model and r["record"] == record]
+            entry = {"fits": len(these), "seconds_median": float(np.median([r["seconds"] for r in these])),
+                     "at_bound_share": float(np.mean([r["at_bound"] for r in these]))}  # fmt: skip
+            for key in FREE:
+                errors = np.abs([r[key]["relative_error"] for r in these])
+                entry[key] = {"median_relative_error": float(np.median(errors)), "worst_relative_error": float(errors.max()),
+                              "within_2_sigma": float(np.mean([r[key]["within_2_sigma"] for r in these]))}  # fmt: skip
+            out[f"{model}, {record}"] = entry
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--cases", type=int, default=20)
+    parser.add_argument("--models", nargs="+", default=["legacy", "two_body"])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    jobs = [(case, model) for model in args.models for case in range(1, args.cases + 1)]
+    with mp.get_context("fork").Pool(args.jobs) as pool:
+        rows = [row for chunk in pool.imap(score_case, jobs) for row in chunk]
+    report = {"free": FREE, "cases": args.cases, "summary": summarize(rows), "fits": rows}
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1))
+    print(json.dumps(report["summary"], indent=1))
+
+
+if __name__ == "__main__":
+    main()
