@@ -112,3 +112,24 @@ def test_identify_command_writes_a_scenario_that_flies_the_fit(tmp_path):
     assert np.sqrt(np.mean((pitch - table.effective_pitch_deg) ** 2)) == pytest.approx(summary["residual_rms_deg"]["pitch"], abs=0.02)
     bad = CliRunner().invoke(cli, ["identify", "--measured", str(csv), "--free", "capsule.nothing"])
     assert bad.exit_code != 0 and "capsule.nothing" in bad.output and "Traceback" not in bad.output
+
+
+def test_the_reports_identification_section_shows_the_numbers_and_the_three_flights(identified, sample_runs, tmp_path):
+    from drogue.analysis.report import build_report
+
+    _, result = identified  # a record over the sample's BET (the section draws what the identification holds)
+    report = build_report(sample_runs["run"], identification=result)
+    assert "identification_overlay" in [f.name for f in report.figures]
+    table = next(t for t in report.tables if t.name == "identified")
+    assert list(table.frame.number)[-2:] == FREE and len(table.frame) == 8
+    assert any(note.startswith("Identification: capsule.inertia_kg_m2.1, aero.cmq_factor fitted with the start") for note in report.notes)
+    assert any(note.startswith("initial.") and "cannot tell them apart" in note for note in report.identification)
+    # the flights drawn are the record's, the scenario's and the fitted one's, on the record's samples
+    c = result.curves
+    assert c["bet_s"].size == result.samples and np.sqrt(np.mean((c["fitted_pitch_deg"] - c["measured_pitch_deg"]) ** 2)) == pytest.approx(
+        result.residual_rms_deg["pitch"])  # fmt: skip
+    # --report is of a tracked run: a table is refused before anything is fitted
+    csv = tmp_path / "table.csv"
+    _table([]).table().to_csv(csv, index=False)
+    bad = CliRunner().invoke(cli, ["identify", "--measured", str(csv), "--free", "aero.cmq_factor", "--report", str(tmp_path / "r")])
+    assert bad.exit_code != 0 and "not a tracked run" in bad.output and not (tmp_path / "r").exists()

@@ -121,6 +121,9 @@ class Identification:
         Pairs the record cannot separate, numbers at a bound.
     samples : int
     model, source : str
+    curves : dict of ndarray
+        On the record's samples: ``bet_s``, ``measured_pitch_deg`` / ``_yaw_deg``, ``before_pitch_deg`` / ``_yaw_deg``
+        (the scenario, its start matched) and ``fitted_pitch_deg`` / ``_yaw_deg``, deg.
     """
 
     numbers: list[FittedNumber]
@@ -133,6 +136,16 @@ class Identification:
     model: str
     source: str
     free: tuple[str, ...] = field(default=())
+    curves: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def summary(self) -> str:
+        """One sentence: what was fitted, how far the residual fell, how the withheld halves fared."""
+        r, w = self.residual_rms_deg, self.withheld_rms_deg
+        return (f"{', '.join(self.free) or 'the start'} fitted with the start by output error ({self.model} model): residual RMS "
+                f"{r['before']['pitch']:.3f} -> {r['pitch']:.3f} deg pitch, {r['before']['yaw']:.3f} -> {r['yaw']:.3f} deg yaw; each half "
+                f"predicted from a fit to the other to {w['first_half']:.3f} and {w['second_half']:.3f} deg"
+                + (f"; {len(self.warnings)} warning(s)" if self.warnings else ""))  # fmt: skip
 
     def as_dict(self) -> dict:
         return {"model": self.model, "source": self.source, "samples": self.samples, "free": list(self.free),
@@ -291,7 +304,10 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     identification = Identification(
         numbers=numbers, correlation=correlation, fits=fits, warnings=warnings, samples=int(n), model=model, source=where, free=free,
         residual_rms_deg={"before": {"pitch": _rms(e_before[:n]), "yaw": _rms(e_before[n:])}, "pitch": _rms(e[:n]), "yaw": _rms(e[n:])},
-        withheld_rms_deg=withheld,
+        withheld_rms_deg=withheld, curves={
+            "bet_s": record.t, "measured_pitch_deg": record.pitch, "measured_yaw_deg": record.yaw,
+            "before_pitch_deg": record.pitch + e_before[:n], "before_yaw_deg": record.yaw + e_before[n:],
+            "fitted_pitch_deg": record.pitch + e[:n], "fitted_yaw_deg": record.yaw + e[n:]},
     )  # fmt: skip
     return _with_sources(fitted, identification), identification
 

@@ -136,6 +136,7 @@ class Report:
     tables: list[ReportTable] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     diagnosis: list[str] = field(default_factory=list)
+    identification: list[str] = field(default_factory=list)
     summary: ReportTable | None = None
     notes: list[str] = field(default_factory=list)
     """The summary's sentences: what is partial, which alignments are bias only, the diagnosis' verdict."""
@@ -362,6 +363,8 @@ def _summary_notes(report: Report, others: list[Source]) -> list[str]:
         bias_only = [f"{axis}: {a.lag_note}" for axis, a in source.comparison.axes.items() if not a.lag_fitted]
         if bias_only:
             notes.append(f"{source.label}, no lag fitted: " + "; ".join(bias_only) + ".")
+    if report.identification:
+        notes.append(f"Identification: {report.identification[0]}")
     if report.diagnosis:
         notes.append(f"Diagnosis: {report.diagnosis[0]}")
     if any(o.comparison.oscillations["reference"][axis].extrema < MIN_EXTREMA_REPORTED for o in others for axis in AXES):
@@ -374,7 +377,7 @@ def _summary_notes(report: Report, others: list[Source]) -> list[str]:
 
 
 def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.PathLike | None = None, references: list = (),
-                 max_lag_s: float = DEFAULT_MAX_LAG_S, diagnosis=None) -> Report:  # fmt: skip
+                 max_lag_s: float = DEFAULT_MAX_LAG_S, diagnosis=None, identification=None) -> Report:  # fmt: skip
     """Read the inputs, align every source on the tracked run, and make the figures and tables.
 
     Parameters
@@ -392,6 +395,9 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     diagnosis : Diagnosis, optional
         A diagnosis of the run (:func:`drogue.analysis.diagnose.diagnose`): adds its section (the verdict,
         the gap map, the ranked effects, before/after overlays of the selected effects).
+    identification : Identification, optional
+        The scenario identified from the run (:func:`drogue.analysis.identify.identify`): adds its section (the
+        fitted numbers with their sigmas and bounds, the warnings, the measured, the scenario's and the fitted flight).
 
     Raises
     ------
@@ -439,12 +445,34 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     manual_run = next((o.run for o in others if o.role == "manual" and o.run is not None and "manual" in o.run.metadata), None)
     if manual_run is not None:
         report.tables.append(manual_table(manual_run))
+    if identification is not None:
+        _add_identification(report, identification)
     if diagnosis is not None:
         _add_diagnosis(report, diagnosis)
     report.tables.append(provenance_table(report.sources))
     report.summary = summary_table(tracked, others)
     report.notes = _summary_notes(report, others)
     return report
+
+
+def _add_identification(report: Report, identification) -> None:
+    """The identification section: its summary and warnings, the three flights overlaid, the fitted numbers."""
+    from drogue.analysis.figures import correction_overlay
+
+    report.identification = [identification.summary] + list(identification.warnings)
+    c = identification.curves
+    report.figures.append(ReportFigure("identification_overlay", "The scenario identified from the record",
+                                       "Measured, the scenario flown from its matched start (reference) and the identified scenario "
+                                       "(the start and the free numbers fitted over the whole record); the residuals beneath.",
+                                       correction_overlay(c["bet_s"], (c["measured_pitch_deg"], c["measured_yaw_deg"]),
+                                                          (c["before_pitch_deg"], c["before_yaw_deg"]),
+                                                          (c["fitted_pitch_deg"], c["fitted_yaw_deg"]),
+                                                          "Measured, the scenario, the identified scenario", "the identified numbers")))  # fmt: skip
+    rows = [{"number": n.key, "before": n.before, "fitted": n.value, "sigma": n.sigma, "low": n.low, "high": n.high,
+             "at_bound": n.at_bound} for n in identification.numbers]  # fmt: skip
+    report.tables.append(ReportTable("identified", "The numbers identified, with their sigmas and bounds", pd.DataFrame(rows),
+                                     "Fitted together by output error; sigmas corrected for correlated residuals; a number at its bound "
+                                     "is one the best fit needs beyond what it may physically be."))  # fmt: skip
 
 
 def _add_diagnosis(report: Report, diagnosis) -> None:

@@ -156,9 +156,11 @@ def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, 
 @click.option("--set", "overrides", multiple=True, help="Change a scenario key before fitting: KEY=VALUE.")
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None,
               help="Write the fitted scenario here (a scenario file simulate, compare, report and diagnose take).")
+@click.option("--report", "report_dir", type=click.Path(path_type=Path), default=None,
+              help="Write the report of the measured run (a tracked run file) with the identification's section into this folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print the identification as JSON.")
 def identify_command(measured_path: Path, scenario: str, model: str, free: tuple[str, ...], overrides: tuple[str, ...], out: Path | None,
-                     as_json: bool) -> None:  # fmt: skip
+                     report_dir: Path | None, as_json: bool) -> None:  # fmt: skip
     """Fit the start and named scenario parameters to a whole record by output error (docs/identify.md)."""
     import time
 
@@ -170,14 +172,21 @@ def identify_command(measured_path: Path, scenario: str, model: str, free: tuple
     path = resolve_scenario_path(scenario)
     sc = load_scenario(path, list(overrides))
     measured = read_angle_series(measured_path)  # every input read before any output is touched
+    if report_dir is not None and measured.kind != "tracked":
+        raise DrogueError(f"--report: {measured_path} is not a tracked run (the report is of `track`'s run file)")
     started = time.perf_counter()
     fitted, result = identify(sc, measured, keys, model)
     elapsed = time.perf_counter() - started
+    written: dict[str, list[str]] = {}
+    if report_dir is not None:
+        from drogue.analysis.report import build_report, write_report
+
+        written = write_report(build_report(measured_path, identification=result), report_dir)
     if out is not None:
         write_scenario(out, fitted, header=f"drogue identify: {sc.name} ({model} model) fitted to {measured_path} by output error; "
                                            f"the fitted numbers' sources say so.")  # fmt: skip
     if as_json:
-        print_json(result.as_dict() | {"seconds": round(elapsed, 2), "scenario_file": str(out) if out else None})
+        print_json(result.as_dict() | {"seconds": round(elapsed, 2), "scenario_file": str(out) if out else None, "report": written or None})
         return
     from rich.table import Table
 
@@ -197,3 +206,5 @@ def identify_command(measured_path: Path, scenario: str, model: str, free: tuple
         console.print(f"[yellow]warning:[/yellow] {warning}")
     if out is not None:
         console.print(f"wrote {out}")
+    if written:
+        console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")
