@@ -35,6 +35,7 @@ from drogue.errors import DrogueError, StageOrderError
 from drogue.scenario import Scenario, apply_overrides, get_key, scenario_from_dict, scenario_values
 from drogue.simulate.flight import monte_carlo
 from drogue.simulate.match import match_start
+from drogue.trajectory import Trajectory
 
 #: The start's numbers fitted with the free parameters: scenario keys, and their scales (deg, deg/s).
 START_KEYS = ("initial.drogue_pitch_deg", "initial.drogue_yaw_deg", "initial.body_rates_deg_s.1", "initial.body_rates_deg_s.2",
@@ -184,7 +185,8 @@ class _Record:
         return np.where(np.isfinite(out), out, 1e3)
 
 
-def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: str = "legacy") -> tuple[Scenario, Identification]:
+def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: str = "legacy",
+             trajectory: Trajectory | None = None) -> tuple[Scenario, Identification]:  # fmt: skip
     """Fit the start and the ``free`` scenario parameters to a whole measured record by output error.
 
     Parameters
@@ -198,6 +200,10 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
         ``chutes.0.cds_m2``).
     model : str
         The drogue model flown.
+    trajectory : Trajectory, optional
+        A best-estimated trajectory: the start's altitude and ground velocity are taken from it at the
+        record's first sample (not fitted; the scenario's wind makes the velocity air-relative), instead
+        of the scenario's carried there.
 
     Returns
     -------
@@ -231,7 +237,11 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
             raise DrogueError(f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: "
                               f"capsule.inertia_kg_m2.1, chutes.0.cds_m2)")  # fmt: skip
         before.append(float(value))
-    matched, _ = match_start(scenario, measured, model)
+    matched, match = match_start(scenario, measured, model)
+    if trajectory is not None:
+        altitude, velocity = trajectory.at(match.bet_start_s)
+        pinned = [f"initial.altitude_m={altitude!r}", f"initial.velocity_m_s=[{velocity[0]!r}, {velocity[1]!r}, {velocity[2]!r}]"]
+        matched = scenario_from_dict(apply_overrides(matched.raw, pinned, matched.source), matched.source, matched.vehicle)
     record = _Record(matched, measured, free, model)
     n = record.t.size
     if 2 * n < MIN_SAMPLES_PER_NUMBER * (6 + len(free)):

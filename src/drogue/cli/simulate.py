@@ -154,13 +154,16 @@ def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, 
               help="Scenario parameters to fit with the start (dotted keys, as --set takes them: capsule.inertia_kg_m2.1, "
                    "aero.cmq_factor, chutes.0.cds_m2).")  # fmt: skip
 @click.option("--set", "overrides", multiple=True, help="Change a scenario key before fitting: KEY=VALUE.")
+@click.option("--trajectory", "trajectory_path", type=click.Path(path_type=Path), default=None,
+              help="A best-estimated trajectory (CSV: time_s or bet, altitude_m, velocity_east/north/up_m_s): the start's altitude and "
+                   "velocity are taken from it.")  # fmt: skip
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None,
               help="Write the fitted scenario here (a scenario file simulate, compare, report and diagnose take).")
 @click.option("--report", "report_dir", type=click.Path(path_type=Path), default=None,
               help="Write the report of the measured run (a tracked run file) with the identification's section into this folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print the identification as JSON.")
-def identify_command(measured_path: Path, scenario: str, model: str, free: tuple[str, ...], overrides: tuple[str, ...], out: Path | None,
-                     report_dir: Path | None, as_json: bool) -> None:  # fmt: skip
+def identify_command(measured_path: Path, scenario: str, model: str, free: tuple[str, ...], overrides: tuple[str, ...],
+                     trajectory_path: Path | None, out: Path | None, report_dir: Path | None, as_json: bool) -> None:  # fmt: skip
     """Fit the start and named scenario parameters to a whole record by output error (docs/identify.md)."""
     import time
 
@@ -172,10 +175,15 @@ def identify_command(measured_path: Path, scenario: str, model: str, free: tuple
     path = resolve_scenario_path(scenario)
     sc = load_scenario(path, list(overrides))
     measured = read_angle_series(measured_path)  # every input read before any output is touched
+    trajectory = None
+    if trajectory_path is not None:
+        from drogue.trajectory import read_trajectory
+
+        trajectory = read_trajectory(trajectory_path)
     if report_dir is not None and measured.kind != "tracked":
         raise DrogueError(f"--report: {measured_path} is not a tracked run (the report is of `track`'s run file)")
     started = time.perf_counter()
-    fitted, result = identify(sc, measured, keys, model)
+    fitted, result = identify(sc, measured, keys, model, trajectory)
     elapsed = time.perf_counter() - started
     written: dict[str, list[str]] = {}
     if report_dir is not None:
