@@ -1,6 +1,7 @@
 """Output-error identification on flights whose parameters are known: are they recovered, and do the sigmas cover?
 
-    python benchmarks/bench_identify.py [--cases 20] [--models legacy two_body] [--jobs 2] [--json OUT.json]
+    python benchmarks/bench_identify.py [--cases 20] [--first-case 1] [--models legacy two_body] [--film-cases 0] [--jobs 2]
+                                        [--json OUT.json]
 
 Each case draws a flight away from ``pa1.yaml``'s: the pitch and yaw inertias (x 0.8-1.2), the Cm_q
 factor (0.6-1.8), both drogues' CdS (x 0.85-1.15) and the start (drogue pitch +-5 deg, body rates
@@ -9,7 +10,9 @@ ways: a table every 0.1 s with 0.05 deg of independent noise (a published table'
 track with tracker-like noise (0.01 deg, correlated 0.9 from sample to sample). ``drogue identify``
 then fits the start and the five parameters from ``pa1.yaml``'s values, and each fitted parameter
 is scored against the case's truth: the relative error, and whether it lies within 2 of its sigmas
-(95 % for an honest Gaussian). Prints, per model and record, the median and the worst relative
+(95 % for an honest Gaussian). ``--film-cases N``: the first N legacy cases are also rendered as
+a 700-frame `pa1`-preset film (``drogue synth`` with the flight's angles) and measured by ``track``,
+whose effective angles are then identified. Prints, per model and record, the median and the worst relative
 error per parameter, the share within 2 sigma, the seconds per fit, and the share of fits that
 warn of a parameter at its bound.
 """
@@ -56,12 +59,40 @@ def _ar1(rng: np.random.Generator, n: int, rho: float, sigma: float) -> np.ndarr
     return e
 
 
-def records(case: int, model: str) -> tuple[dict, dict[str, AngleSeries]]:
+def flight(case: int, model: str):
+    """The case's drawn parameters and its flight."""
     truth = draw(case)
     rates = truth["rates"]
     overrides = FILM_START + [f"{k}={v!r}" for k, v in truth.items() if k in NOMINAL] + [
         f"initial.drogue_pitch_deg={truth['initial.drogue_pitch_deg']!r}", f"initial.body_rates_deg_s=[{rates[0]!r}, {rates[1]!r}, {rates[2]!r}]"]
-    flown = simulate(load_scenario("pa1", overrides), model)
+    return truth, simulate(load_scenario("pa1", overrides), model)
+
+
+def film_record(case: int, flown) -> AngleSeries:
+    """The flight rendered as a 700-frame `pa1`-preset film and measured by `track` (in a temporary folder)."""
+    import tempfile
+
+    from drogue import sync as sync_stage
+    from drogue import synth
+    from drogue.calibration import load_camera
+    from drogue.tracking.pipeline import TrackOptions, track_film
+    from drogue.vehicle import load_vehicle
+
+    camera, vehicle = load_camera(), load_vehicle()
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=700, seed=case), camera, vehicle, flown.series("flight"))
+    sync = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "film.mov"
+        synth.write_film(film, path)
+        track, angles = track_film(path, Path(tmp) / "run.mcap", camera, vehicle, sync,
+                                   TrackOptions(film_start_s=float(film.truth.film_time_s[0]), image_every=0))  # fmt: skip
+    return angles.series(f"case {case} film")
+
+
+def records(case: int, model: str, film: bool = False) -> tuple[dict, dict[str, AngleSeries]]:
+    truth, flown = flight(case, model)
+    if film:
+        return truth, {"film measured by track": film_record(case, flown)}
     rng = np.random.default_rng([case, 28])
     out = {}
     for name, every, noise in (("table every 0.1 s", 20, None), ("200 Hz track", 1, (0.9, 0.01))):
@@ -75,9 +106,9 @@ def records(case: int, model: str) -> tuple[dict, dict[str, AngleSeries]]:
     return truth, out
 
 
-def score_case(job: tuple[int, str]) -> list[dict]:
-    case, model = job
-    truth, recs = records(case, model)
+def score_case(job: tuple[int, str, bool]) -> list[dict]:
+    case, model, film = job
+    truth, recs = records(case, model, film)
     rows = []
     for name, record in recs.items():
         started = time.perf_counter()
@@ -114,11 +145,15 @@ def summarize(rows: list[dict]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cases", type=int, default=20)
+    parser.add_argument("--first-case", type=int, default=1, help="The first case's number (the draws are seeded by it)")
     parser.add_argument("--models", nargs="+", default=["legacy", "two_body"])
+    parser.add_argument("--film-cases", type=int, default=0, help="Cases (legacy) also rendered as a film and measured by track")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    jobs = [(case, model) for model in args.models for case in range(1, args.cases + 1)]
+    cases = range(args.first_case, args.first_case + args.cases)
+    jobs = [(case, model, False) for model in args.models for case in cases]
+    jobs += [(case, "legacy", True) for case in range(args.first_case, args.first_case + args.film_cases)]
     with mp.get_context("fork").Pool(args.jobs) as pool:
         rows = [row for chunk in pool.imap(score_case, jobs) for row in chunk]
     report = {"free": FREE, "cases": args.cases, "summary": summarize(rows), "fits": rows}
