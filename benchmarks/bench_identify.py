@@ -11,7 +11,7 @@ track with tracker-like noise (0.01 deg, correlated 0.9 from sample to sample). 
 then fits the start and the five parameters from ``pa1.yaml``'s values, and each fitted parameter
 is scored against the case's truth: the relative error, and whether it lies within 2 of its sigmas
 (95 % for an honest Gaussian). ``--film-cases N``: the first N legacy cases are also rendered as
-a 700-frame `pa1`-preset film (``drogue synth`` with the flight's angles) and measured by ``track``,
+a 690-frame `pa1`-preset film (``drogue synth`` with the flight's angles) and measured by ``track``,
 whose effective angles are then identified. Prints, per model and record, the median and the worst relative
 error per parameter, the share within 2 sigma, the seconds per fit, and the share of fits that
 warn of a parameter at its bound.
@@ -69,7 +69,7 @@ def flight(case: int, model: str):
 
 
 def film_record(case: int, flown) -> AngleSeries:
-    """The flight rendered as a 700-frame `pa1`-preset film and measured by `track` (in a temporary folder)."""
+    """The flight rendered as a 690-frame `pa1`-preset film and measured by `track` (in a temporary folder)."""
     import tempfile
 
     from drogue import sync as sync_stage
@@ -79,7 +79,14 @@ def film_record(case: int, flown) -> AngleSeries:
     from drogue.vehicle import load_vehicle
 
     camera, vehicle = load_camera(), load_vehicle()
-    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=700, seed=case), camera, vehicle, flown.series("flight"))
+    # the film starts 10 ms into the flight (its first exposure opens before its frame's time) and ends within it
+    clock = synth.FilmClock(film_start_s=float(flown.bet_s[0]) - synth.PA1_BET_MINUS_FILM_S + 0.01)
+    # the simulated chutes fly at one angle: spread +-6 deg in yaw (a cluster's) so that their canopies do not cover
+    # each other in the image; the effective drogue, the mean direction, barely moves (the spread is symmetric)
+    series = flown.series("flight")
+    series = AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + np.array([[6.0], [-6.0]]), series.chute_names, "flight",
+                         kind="simulated")  # fmt: skip
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=690, seed=case, clock=clock), camera, vehicle, series)
     sync = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "film.mov"
