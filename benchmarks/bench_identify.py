@@ -139,6 +139,8 @@ def summarize(rows: list[dict]) -> dict:
     for model in sorted({r["model"] for r in rows}):
         for record in sorted({r["record"] for r in rows}):
             these = [r for r in rows if r["model"] == model and r["record"] == record]
+            if not these:  # the film cases are legacy only
+                continue
             entry = {"fits": len(these), "seconds_median": float(np.median([r["seconds"] for r in these])),
                      "at_bound_share": float(np.mean([r["at_bound"] for r in these]))}  # fmt: skip
             for key in FREE:
@@ -163,6 +165,8 @@ def main() -> None:
     jobs += [(case, "legacy", True) for case in range(args.first_case, args.first_case + args.film_cases)]
     with mp.get_context("fork").Pool(args.jobs) as pool:
         rows = [row for chunk in pool.imap(score_case, jobs) for row in chunk]
+    if args.json:  # every fit first, whatever the summary makes of them
+        args.json.write_text(json.dumps({"free": FREE, "cases": args.cases, "fits": rows}, indent=1))
     report = {"free": FREE, "cases": args.cases, "summary": summarize(rows), "fits": rows}
     if args.json:
         args.json.write_text(json.dumps(report, indent=1))
