@@ -20,9 +20,9 @@ TRUTH = ["capsule.inertia_kg_m2.1=10030.0", "aero.cmq_factor=1.6", "initial.body
 FREE = ["capsule.inertia_kg_m2.1", "aero.cmq_factor"]
 
 
-def _table(overrides: list[str], every: int = 20, noise_deg: float = 0.05, seed: int = 1) -> AngleSeries:
+def _table(overrides: list[str], every: int = 20, noise_deg: float = 0.05, seed: int = 1, start: list[str] = FILM_START) -> AngleSeries:
     """A flight with known parameters as a sparse table (every 0.1 s) with measurement noise."""
-    flown = simulate(load_scenario("pa1", FILM_START + overrides), "legacy")
+    flown = simulate(load_scenario("pa1", start + overrides), "legacy")
     rng = np.random.default_rng(seed)
     t = flown.bet_s[::every]
     return AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "table.csv",
@@ -88,7 +88,8 @@ def test_bad_free_keys_are_one_line_errors():
 def test_a_fit_that_needs_an_implausible_value_says_so():
     # the record's pitch inertia is 15 % below the scenario's, but only Cm_q is free: the best fit drives the
     # damping factor to its bound (0) to make up the period, a finding about the model, not a calibration
-    _, result = identify(load_scenario("pa1", FILM_START), _table(TRUTH), ["aero.cmq_factor"])
+    short = ["initial.bet=13:00:26.245", "integration.duration_s=2.5"]  # a shorter record: the same finding, for less
+    _, result = identify(load_scenario("pa1", short), _table(TRUTH, start=short), ["aero.cmq_factor"])
     cmq = result.numbers[-1]
     assert cmq.at_bound and cmq.value == pytest.approx(0.0, abs=1e-3)
     assert any(w.startswith("aero.cmq_factor") and "at its bound" in w and "not a calibration" in w for w in result.warnings)
