@@ -184,6 +184,11 @@ class _Record:
             out[k] = np.concatenate([pitch - self.pitch, yaw - self.yaw])
         return np.where(np.isfinite(out), out, 1e3)
 
+    def jacobian(self, x: NDArray[np.float64], steps: NDArray[np.float64], at: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Forward differences of :meth:`flown` about ``x`` (whose residual is ``at``), its columns flown as one batch: (2n, len(x))."""
+        columns = self.flown([x + steps[i] * np.eye(x.size)[i] for i in range(x.size)])
+        return ((columns - at) / steps[:, None]).T
+
 
 def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: str = "legacy",
              trajectory: Trajectory | None = None) -> tuple[Scenario, Identification]:  # fmt: skip
@@ -256,17 +261,19 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     scale = np.concatenate([_START_SCALE, [max(abs(v), 1e-6) for v in before]])
     x0 = np.clip(x0, low, high)
 
+    steps = 1e-4 * scale
+
     def fit(x_start: NDArray, samples: NDArray[np.bool_], evaluations: int = 60) -> NDArray:
         rows = np.concatenate([samples, samples])
+        last: dict = {}  # the residual least_squares asked for last: it asks the Jacobian at that point
 
         def residual(x):
-            return record.flown([x])[0][rows]
+            last["x"], last["e"] = x.copy(), record.flown([x])[0]
+            return last["e"][rows]
 
         def jacobian(x):
-            steps = 1e-4 * scale
-            trials = [x] + [x + steps[i] * np.eye(x.size)[i] for i in range(x.size)]
-            columns = record.flown(trials)[:, rows]
-            return ((columns[1:] - columns[0]) / steps[:, None]).T
+            at = last["e"] if "x" in last and np.array_equal(last["x"], x) else record.flown([x])[0]
+            return record.jacobian(x, steps, at)[rows]
 
         return least_squares(residual, x_start, jac=jacobian, bounds=(low, high), x_scale=scale, max_nfev=evaluations).x
 
@@ -282,16 +289,11 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     best = None
     for path, candidate in (("grown from the first seconds", grown), ("from the scenario's values", direct)):
         e = record.flown([candidate])[0]
-        rms = float(np.sqrt(np.mean(e**2)))
-        fits.append({"path": path, "rms_deg": rms})
-        if best is None or rms < best[1]:
-            best = (candidate, rms)
-    x = best[0]
-    e = record.flown([x])[0]
-    steps = 1e-4 * scale
-    columns = record.flown([x + steps[i] * np.eye(x.size)[i] for i in range(x.size)])
-    J = ((columns - e) / steps[:, None]).T
-    covariance = coloured_covariance(J, e)
+        fits.append({"path": path, "rms_deg": _rms(e)})
+        if best is None or _rms(e) < _rms(best[1]):
+            best = (candidate, e)
+    x, e = best
+    covariance = coloured_covariance(record.jacobian(x, steps, e), e)
     sigma = np.sqrt(np.clip(np.diag(covariance), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = covariance / np.outer(sigma, sigma)
@@ -309,7 +311,7 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
             warnings.append(f"{number.key} = {number.value:.4g} is at its bound [{number.low:.4g}, {number.high:.4g}]: the best fit needs "
                             f"a value the parameter may not physically have (a finding about the model, not a calibration)")  # fmt: skip
     e_before = record.flown([x0])[0]
-    withheld = _withheld(record, fit, x, n)
+    withheld = _withheld(record, fit, x, e)
     fitted = record.scenario(x)
     identification = Identification(
         numbers=numbers, correlation=correlation, fits=fits, warnings=warnings, samples=int(n), model=model, source=where, free=free,
@@ -326,11 +328,12 @@ def _rms(values: NDArray) -> float:
     return float(np.sqrt(np.mean(values**2)))
 
 
-def _withheld(record: _Record, fit, x: NDArray, n: int) -> dict:
-    """Fitted on each half (from the whole record's fit), scored on the other; the whole fit on the same samples."""
+def _withheld(record: _Record, fit, x: NDArray, in_sample: NDArray) -> dict:
+    """Fitted on each half (from the whole record's fit, whose residual is ``in_sample``), scored on the other; the
+    whole fit on the same samples."""
+    n = record.t.size
     first = np.arange(n) < n // 2
     out = {}
-    in_sample = record.flown([x])[0]
     for name, train in (("second_half", first), ("first_half", ~first)):
         scored = np.concatenate([~train, ~train])
         e = record.flown([fit(x, train, evaluations=20)])[0]
