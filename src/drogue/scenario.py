@@ -539,8 +539,9 @@ def read_dispersions(path: str | os.PathLike) -> tuple[list[Dispersion], int]:
     return out, seed
 
 
-def get_key(raw: Any, key: str, source: str | os.PathLike = "") -> Any:
-    """``raw[a][b]...`` for a dotted key, or a one-line error naming it."""
+def get_key(raw: Any, key: str, source: str | os.PathLike = "", what: str = "dispersion of") -> Any:
+    """``raw[a][b]...`` for a dotted key, or a one-line error naming it (and ``what`` asked for it: a dispersion's
+    key in the scenario file's name; a command-line option's, such as ``--free``, in its own)."""
     node = raw
     for part in key.split("."):
         if isinstance(node, list) and part.lstrip("-").isdigit() and -len(node) <= int(part) < len(node):
@@ -548,7 +549,9 @@ def get_key(raw: Any, key: str, source: str | os.PathLike = "") -> Any:
         elif isinstance(node, dict) and part in node:
             node = node[part]
         else:
-            raise DrogueError(f"{source}: dispersion of {key}: no such key in the scenario")
+            if what.startswith("--"):
+                raise DrogueError(f"{what} {key}: no such key in {source or 'the scenario'}")
+            raise DrogueError(f"{source}: {what} {key}: no such key in the scenario")
     return node
 
 

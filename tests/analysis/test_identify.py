@@ -77,7 +77,7 @@ def test_bad_free_keys_are_one_line_errors():
     scenario, record = load_scenario("pa1", FILM_START), _table([])
     with pytest.raises(DrogueError, match="--free initial.roll_deg: the start is always fitted"):
         identify(scenario, record, ["initial.roll_deg"])
-    with pytest.raises(DrogueError, match="capsule.inertia_kg_m2.7"):
+    with pytest.raises(DrogueError, match="--free capsule.inertia_kg_m2.7: no such key in .*pa1.yaml"):
         identify(scenario, record, ["capsule.inertia_kg_m2.7"])
     with pytest.raises(DrogueError, match="--free aero.cm: not a number"):
         identify(scenario, record, ["aero.cm"])
@@ -112,7 +112,7 @@ def test_identify_command_writes_a_scenario_that_flies_the_fit(tmp_path):
     pitch = np.interp(table.bet_s, flown.bet_s, flown.effective_pitch_deg)
     assert np.sqrt(np.mean((pitch - table.effective_pitch_deg) ** 2)) == pytest.approx(summary["residual_rms_deg"]["pitch"], abs=0.02)
     bad = CliRunner().invoke(cli, ["identify", "--measured", str(csv), "--free", "capsule.nothing"])
-    assert bad.exit_code != 0 and "capsule.nothing" in bad.output and "Traceback" not in bad.output
+    assert bad.exit_code != 0 and "--free capsule.nothing: no such key" in bad.output and "Traceback" not in bad.output
 
 
 def test_the_reports_identification_section_shows_the_numbers_and_the_three_flights(identified, sample_runs, tmp_path):

@@ -237,7 +237,7 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     full = scenario_values(scenario)
     before = []
     for key in free:
-        value = get_key(full, key, scenario.source)
+        value = get_key(full, key, scenario.source, what="--free")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise DrogueError(f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: "
                               f"capsule.inertia_kg_m2.1, chutes.0.cds_m2)")  # fmt: skip
