@@ -409,7 +409,8 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
         How many canopies may be there.
     exclude : list of (u, v)
         Vents known elsewhere (tracked): a centre within half a canopy diameter of one is
-        that canopy, and does not hide another one near it; a vote peak that close is not refined.
+        that canopy, and does not hide another one near it; a vote peak closer than that less the refinement's
+        reach is not refined.
     peaks : int or None
         Vote peaks refined from each of the two vote maps, strongest first (None: ``max_canopies`` + 4,
         what finding the drogues by themselves needs: a riser or the capsule's rim can outvote one).
