@@ -52,7 +52,7 @@ def _measured(flight, camera, vehicle, effect: str | None, params, seed: int = 0
 def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle):
     for seed in range(3):
         d = diagnose(_measured(flight, camera, vehicle, None, [], seed), flight, camera, vehicle)
-        assert d.selected == [] and d.side == "none" and d.verdict.startswith("The measurement and the reference agree within")
+        assert d.selected == [] and d.side == "none" and d.verdict.startswith("No gap beyond the measurement's noise")
 
 
 @pytest.mark.parametrize("effect, params", [
@@ -81,18 +81,18 @@ def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     # the drogues pull 15 % less than the scenario says: the measurement is that flight; the diagnosis is given
     # the scenario (started where the measurement starts) and finds the drogue force, with the start refitted
     scenario = load_scenario("pa1", FILM_START)
-    truth = simulate(changed_scenario(scenario, {"drogue_cds": np.array([0.85])}), "legacy").series()
+    truth = simulate(changed_scenario(scenario, {"drogue_force": np.array([0.85])}), "legacy").series()
     rng = np.random.default_rng(3)
     n = truth.bet_s.size
     measured = AngleSeries(truth.bet_s, truth.pitch_deg, truth.yaw_deg, truth.chute_names, "film",
                            truth.effective_pitch_deg + _noise(rng, n), truth.effective_yaw_deg + _noise(rng, n), "tracked")  # fmt: skip
     reference = simulate(scenario, "legacy").series("sim")
-    candidates = ["angle_bias", "time_offset", "wake_q_ratio", "drogue_cds", "wind"]
-    d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=candidates)
+    d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=["angle_bias", "time_offset", "drogue_force", "wind"])
     first = d.selected[0]
-    # the two act through their product (q_ratio x CdS) in every drogue model: the library's first of them is named
-    assert first.effects == ("start", "wake_q_ratio") and first.params["wake_q_ratio"] == pytest.approx(0.85, abs=0.02)
-    assert d.side == "dynamics" and d.effects[0].as_dict()["equivalent"] == ["drogue_cds"]
+    assert first.effects == ("start", "drogue_force") and first.params["drogue_force_factor"] == pytest.approx(0.85, abs=0.01)
+    assert d.side == "dynamics" and len(d.selected) == 1 and first.identifiable["drogue_force_factor"]
+    # the verdict says what to set: both chutes' CdS scaled (20.4 m^2 x 0.85 = 17.3)
+    assert "--set chutes.0.cds_m2=17.3" in d.verdict and "--set chutes.1.cds_m2=17.3" in d.verdict and "nan" not in d.verdict
 
 
 def test_a_gap_that_lives_in_half_a_second_is_reported_as_that_half_second(flight, camera, vehicle):

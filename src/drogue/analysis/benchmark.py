@@ -14,8 +14,7 @@ reference, the nominal calibration and, for the dynamics cases, the scenario to
 re-simulate (started where the measurement starts, as ``drogue diagnose --scenario``
 does).
 
-The score: the first choice on single-effect cases (strictly, and with the effects that
-act through the same product counted as one), a confusion matrix, parameter recovery,
+The score: the first choice on single-effect cases, a confusion matrix, parameter recovery,
 the false-selection rate on effect-free cases, the shrink of the withheld gap, and the
 time per diagnosis.
 """
@@ -39,8 +38,7 @@ SIZES = {
     "camera_misalignment": [(0.1, 0.6), (0.1, 0.6), (0.1, 0.6)],
     "lens_distortion": [(0.002, 0.008)],
     "chute_averaging": [(0.1, 0.3)],  # away from 0.5
-    "wake_q_ratio": [(0.08, 0.25)],  # away from 1
-    "drogue_cds": [(0.08, 0.2)],  # away from 1
+    "drogue_force": [(0.08, 0.25)],  # away from 1
     "wind": [(2.0, 6.0), (2.0, 6.0)],
     "amplitude_dependent_cmq": [(0.02, 0.06), (0.03, 0.1)],
     "legacy_alignment": [(0.3, 0.8)],  # absolute
@@ -51,9 +49,9 @@ FILM_EFFECTS = ("camera_misalignment", "lens_distortion", "time_offset")
 
 NOISE_DEG, NOISE_CORRELATION = 0.01, 0.9
 SPLAY_DEG = 6.0
-#: The flights start a little before the film's first exposure (13:00:26.245, the paper's "drogues in view") so
-#: that they cover its whole exposure time
-FLIGHT_START_BET = "13:00:26.200"
+#: The flights start before the film's first exposure (13:00:26.245, the paper's "drogues in view") by more than
+#: a hidden clock offset's reach (0.08 s) and an exposure, so that they cover every frame the film needs
+FLIGHT_START_BET = "13:00:26.100"
 
 
 @dataclass
@@ -142,7 +140,7 @@ def run_case(case: Case, seed: int, frames: int = 400) -> Case:
     # a random start; a film's is held near one whose spread canopies stay in the frame (the tracker would lose them)
     pitch, yaw, q, r = ((rng.uniform(39, 41), rng.uniform(3, 5), rng.uniform(13, 17), rng.uniform(90, 100)) if case.film else
                         (rng.uniform(36, 44), rng.uniform(-5, 5), rng.uniform(-20, 20), rng.uniform(60, 110)))  # fmt: skip
-    start = [f"initial.bet={FLIGHT_START_BET}", "integration.duration_s=3.6", f"initial.drogue_pitch_deg={pitch}",
+    start = [f"initial.bet={FLIGHT_START_BET}", "integration.duration_s=3.7", f"initial.drogue_pitch_deg={pitch}",
              f"initial.drogue_yaw_deg={yaw}", f"initial.body_rates_deg_s=[0, {q}, {r}]"]
     scenario = load_scenario("pa1", start)
     dynamics = {n: np.array(v) for n, v in case.hidden.items() if EFFECTS[n].side == "dynamics"}
@@ -207,10 +205,6 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
     return angles.series(f"case {case.index} (film)")
 
 
-def _same(a: str, b: str) -> bool:
-    return a == b or (a in EFFECTS and b in EFFECTS[a].equivalent)
-
-
 def score(cases: list[Case]) -> dict:
     """The benchmark's figures from diagnosed cases (see the module's docstring)."""
     single = [c for c in cases if len(c.hidden) == 1 and not c.error]
@@ -224,16 +218,13 @@ def score(cases: list[Case]) -> dict:
     recovery = []
     for c in single:
         (name, truth), = c.hidden.items()
-        if not _same(name, c.first):
+        if c.first != name:
             continue
-        fitted_name = c.first
         for k, true_value in enumerate(truth):
             start = EFFECTS[name].start[k]
-            fitted = c.params.get(EFFECTS[fitted_name].params[k]) if len(EFFECTS[fitted_name].params) > k else None
+            fitted = c.params.get(EFFECTS[name].params[k])
             if fitted is None:
                 continue
-            if name != fitted_name:  # equivalent effects: drogue_cds x and wake_q_ratio x act alike (their product)
-                fitted = fitted / EFFECTS[fitted_name].start[k] * EFFECTS[name].start[k]
             recovery.append({"effect": name, "param": EFFECTS[name].params[k], "true": true_value, "fitted": fitted,
                              "relative_error": abs(fitted - true_value) / max(abs(true_value - start), 1e-12)})  # fmt: skip
     errors = np.array([r["relative_error"] for r in recovery]) if recovery else np.empty(0)
@@ -242,7 +233,6 @@ def score(cases: list[Case]) -> dict:
         mine = [c for c in single if name in c.hidden]
         rec = [r["relative_error"] for r in recovery if r["effect"] == name]
         per_effect[name] = {"cases": len(mine), "first_choice_right": sum(c.first == name for c in mine),
-                            "first_choice_right_or_equivalent": sum(_same(name, c.first) for c in mine),
                             "params_within_15_percent": (float(np.mean(np.array(rec) <= 0.15)) if rec else None)}  # fmt: skip
     timing = {"without_scenario_s": [c.seconds for c in cases if not any(EFFECTS[n].side == "dynamics" for n in c.hidden)],
               "with_scenario_s": [c.seconds for c in cases if any(EFFECTS[n].side == "dynamics" for n in c.hidden)]}  # fmt: skip
@@ -250,10 +240,8 @@ def score(cases: list[Case]) -> dict:
         "cases": len(cases), "single_effect_cases": len(single), "two_effect_cases": len(pairs), "effect_free_cases": len(free),
         "film_cases": sum(c.film for c in cases), "errors": [{"case": c.index, "error": c.error} for c in cases if c.error],
         "identification_accuracy": float(np.mean([c.first == next(iter(c.hidden)) for c in single])) if single else None,
-        "identification_accuracy_equivalent": float(np.mean([_same(next(iter(c.hidden)), c.first) for c in single])) if single else None,
         "false_selection_rate": float(np.mean([bool(c.selected) for c in free])) if free else None,
-        "two_effects_both_found": float(np.mean([set(c.hidden) <= set(c.selected) or all(any(_same(h, s) for s in c.selected) for h in c.hidden)
-                                                 for c in pairs])) if pairs else None,
+        "two_effects_both_found": float(np.mean([set(c.hidden) <= set(c.selected) for c in pairs])) if pairs else None,
         "params_within_15_percent": float(np.mean(errors <= 0.15)) if errors.size else None,
         "param_relative_error_median": float(np.median(errors)) if errors.size else None,
         "param_relative_error_p90": float(np.percentile(errors, 90)) if errors.size else None,

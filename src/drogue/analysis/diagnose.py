@@ -33,11 +33,12 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, coloured_covariance, compare
-from drogue.analysis.effects import EFFECTS, START, Effect, GapContext, GapModel
+from drogue.analysis.effects import EFFECTS, START, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel
 from drogue.analysis.gap import Covariate, Window, residual_covariates, residual_windows
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
-from drogue.simulate.match import measurement_noise_deg
+from drogue.simulate.match import MIN_NOISE_DEG, measurement_noise_deg
+from drogue.trajectory import Trajectory
 
 #: The least fraction of the withheld gap an effect must remove to be selected.
 MIN_HELDOUT_GAIN = 0.10
@@ -54,6 +55,21 @@ UNEXPLAINED_FACTOR = 3.0
 
 #: Parameters this many typical sizes (Effect.scale) from doing nothing are flagged as implausible in the verdict.
 IMPLAUSIBLE_SCALES = 10.0
+
+#: A fitted parameter is identifiable when it lies this many sigmas from doing nothing (its sigma, from the whole
+#: covariance, already carries what the refitted start can trade for it) and its correlation with every number of the
+#: refitted start stays within IDENTIFIABLE_START_CORRELATION (beyond it, only the linearization tells them apart).
+IDENTIFIABLE_SIGMAS = 3.0
+IDENTIFIABLE_START_CORRELATION = 0.99
+
+#: The noise floor: a gap whose RMS stays within this many times the measurement's noise on both axes is no gap,
+#: and an effect is selected only if what it removes from the withheld gap (in quadrature: sqrt(before^2 - after^2))
+#: is at least this many times the noise.
+NOISE_FLOOR_FACTOR = 1.5
+
+#: A dynamics fit whose withheld residual stays this many times its in-sample one is the start absorbing the gap
+#: (it matches what it sees, and does not predict the half it does not): not a cause.
+ABSORBING_FACTOR = 3.0
 
 
 
@@ -80,6 +96,8 @@ class EffectFit:
     side: str
     samples: int
     x: tuple[float, ...] = ()
+    identifiable: dict[str, bool] = field(default_factory=dict)
+    start_correlation: dict[str, float] = field(default_factory=dict)
 
     @property
     def heldout_total_deg(self) -> float:
@@ -95,8 +113,8 @@ class EffectFit:
                 "heldout_rms_after_deg": self.heldout_rms_after_deg, "aic_delta": self.aic_delta, "bic_delta": self.bic_delta,
                 "removed_fraction": _removed(self.rms_before_deg, self.rms_after_deg),
                 "heldout_removed_fraction": _removed(self.heldout_rms_before_deg, self.heldout_rms_after_deg),
-                "side": self.side, "samples": self.samples,
-                "equivalent": list(EFFECTS[self.name].equivalent) if self.name in EFFECTS else []}  # fmt: skip
+                "side": self.side, "samples": self.samples, "identifiable": self.identifiable,
+                "start_correlation": self.start_correlation}  # fmt: skip
 
 
 def _removed(before: dict[str, float], after: dict[str, float]) -> dict[str, float]:
@@ -122,6 +140,7 @@ class Diagnosis:
     noise_deg: float = float("nan")
     model: GapModel | None = None
     context: GapContext | None = None
+    absorbing: list[EffectFit] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         c = self.comparison.as_dict()
@@ -196,15 +215,28 @@ class _Fitter:
         self.x0 = x0
         # steps per parameter (scipy counts the steps, not the n + 1 evaluations of each finite-difference Jacobian):
         # a re-simulation costs 15-30 ms, a measurement-side prediction a fraction of a millisecond
-        self.dynamics = any(e.side == "dynamics" for e in model.effects)
+        self.dynamics = model.dynamics
         self.budget = 4 if self.dynamics else 100
 
+    def _velocity_rows(self, pick: NDArray) -> NDArray[np.bool_]:
+        """The trajectory's velocity samples inside the picked angles' span (a half's fit sees only its half's
+        velocity), east, north and up alike."""
+        c = self.model.context
+        at = c.trajectory_bet_s
+        t = c.bet_s[pick]
+        inside = (at >= t.min()) & (at <= t.max()) if t.size else np.zeros(at.size, bool)
+        return np.tile(inside, 3)
+
     def residual(self, x: NDArray, pick: NDArray) -> NDArray:
+        """Measured minus predicted angles at the picked samples (pitch then yaw, deg), then, when the scenario is
+        re-simulated against a trajectory, its weighed velocity residual over their span."""
+        rows = self._velocity_rows(pick) if self.dynamics and self.model.context.trajectory is not None else np.empty(0, bool)
         try:
             p, y = self.model.predict(x)
+            velocity = self.model.velocity_residual(x)[rows] if rows.size else np.empty(0)
         except DrogueError:  # a re-simulation that diverges: a bad trial, not a stop
-            return np.full(2 * int(pick.sum()), 1e3)
-        r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick]])
+            return np.full(2 * int(pick.sum()) + int(rows.sum()), 1e3)
+        r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick], velocity])
         return np.where(np.isfinite(r), r, 1e3)
 
     def fit(self, pick: NDArray, x0: NDArray | None = None, evaluations: int | None = None, free: NDArray | None = None):
@@ -287,34 +319,89 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     k_new = model.size - (sum(len(_effect(name).params) for name in previous.effects) if previous is not None else 0)
     aic, bic = _information(rss, rss0, n, n_eff, k_new)
     names = [p for eff in effects for p in eff.params]
-    sigmas = np.full(model.size, np.nan)
-    if fit is not None and fit.jac is not None and n > int(free.sum()):
-        with np.errstate(invalid="ignore"):
-            sigmas[free] = np.sqrt(np.clip(np.diag(coloured_covariance(np.asarray(fit.jac, float), fit.fun)), 0, None))
+    sigmas, start_correlation = _sigmas(model, fit, free)
+    nothing = model.start()
+    identifiable = {name: bool(np.isfinite(sigmas[k]) and abs(x_all[k] - nothing[k]) >= IDENTIFIABLE_SIGMAS * sigmas[k]
+                               and start_correlation[k] <= IDENTIFIABLE_START_CORRELATION)
+                    for k, name in enumerate(names)}  # fmt: skip
     return EffectFit(
         name=effects[-1].name if effects else "reference", effects=tuple(e.name for e in effects),
         params={name: float(v) for name, v in zip(names, x_all)}, param_sigmas={name: float(v) for name, v in zip(names, sigmas)},
         rms_before_deg=rms_before, rms_after_deg=rms_after, heldout_rms_before_deg=heldout_before, heldout_rms_after_deg=heldout_after,
         aic_delta=float(aic), bic_delta=float(bic), side=effects[-1].side if effects else "", samples=int(usable.sum()),
-        x=tuple(float(v) for v in x_all),
+        x=tuple(float(v) for v in x_all), identifiable=identifiable,
+        start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
     )  # fmt: skip
 
 
-def _stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run) -> list[EffectFit]:
-    """Forward selection: add the best candidate while its step is accepted (:func:`_accepted`)."""
+def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each parameter's sigma (NaN for one held, or without a fit) and its largest |correlation| with the refitted
+    start's numbers (0 without them), from the fit's Jacobian corrected for correlated residuals."""
+    sigmas, with_start = np.full(model.size, np.nan), np.zeros(model.size)
+    if fit is None or fit.jac is None or fit.fun.size <= int(free.sum()):
+        return sigmas, with_start
+    index = np.nonzero(free)[0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        covariance = coloured_covariance(np.asarray(fit.jac, float), fit.fun)
+        sd = np.sqrt(np.clip(np.diag(covariance), 0, None))
+        correlation = np.nan_to_num(covariance / np.outer(sd, sd))
+    sigmas[index] = sd
+    start = model.slices.get("start")
+    columns = [k for k, i in enumerate(index) if start is not None and start.start <= i < start.stop]
+    for k, i in enumerate(index):
+        if columns and k not in columns:
+            with_start[i] = float(np.max(np.abs(correlation[k, columns])))
+    return sigmas, with_start
+
+
+def _stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run,
+              noise_deg: float) -> tuple[list[EffectFit], list[EffectFit]]:  # fmt: skip
+    """Forward selection with joint refits, then backward elimination; returns the selected steps (each the joint
+    fit of the effects chosen so far) and the dynamics fits set aside as the start absorbing the gap.
+
+    Each step fits the chosen effects and a candidate together, every parameter free and started from the last
+    fit's values (so that an effect chosen first gives back what it had absorbed of the next: a camera rotation of
+    a clock lag), judged on the withheld halves against the chosen set's own withheld residual; the best accepted
+    candidate (:func:`_accepted`) is added. Then each chosen effect is dropped in turn, the rest refitted jointly:
+    one whose removal costs the withheld fit less than an effect must bring to be added goes, and the chain is
+    refitted without it.
+    """
     selected: list[EffectFit] = []
+    absorbing: list[EffectFit] = []
     remaining = list(tried)
     steps = singles
     while remaining and steps:
-        best = _ranked(steps)[0]
-        if not _accepted(best):
+        ranked = _ranked(steps)
+        absorbing += [st for st in ranked if _absorbing(st) and _accepted(st, noise_deg) and st.name not in {a.name for a in absorbing}]
+        best = next((st for st in ranked if _accepted(st, noise_deg) and not _absorbing(st)), None)
+        if best is None:
             break
         selected.append(best)
-        remaining = [e for e in remaining if e.name not in best.effects and not set(e.equivalent) & set(best.effects)]
-        chosen = [_effect(n) for n in best.effects]
-        step_starts = dict(starts) | {n: np.asarray(best.x)[GapModel(context, chosen).slices[n]] for n in best.effects}
-        steps = run([trial(chosen, e, best, step_starts) for e in remaining])
-    return selected
+        remaining = [e for e in remaining if e.name not in best.effects]
+        steps = run([trial([_effect(n) for n in best.effects], e, best, _starts_of(best, context, starts)) for e in remaining])
+    while len(named(selected[-1].effects) if selected else ()) >= 2:
+        last = selected[-1]
+        chosen = named(last.effects)
+        reduced = run([trial([], None, None, _starts_of(last, context, starts), effects=[_effect(n) for n in chosen if n != drop])
+                       for drop in chosen])  # fmt: skip
+        kept = [(drop, fit) for drop, fit in zip(chosen, reduced) if fit is not None]
+        weakest = min(kept, key=lambda pair: pair[1].heldout_total_deg, default=None)
+        if weakest is None or _needed(last, weakest[1], noise_deg):
+            break
+        chain: list[EffectFit] = []
+        for name in (n for n in chosen if n != weakest[0]):  # the chain refitted without it, in the order it was chosen
+            call = trial([_effect(n) for n in chain[-1].effects] if chain else [], _effect(name), chain[-1] if chain else None,
+                         _starts_of(last, context, starts))  # fmt: skip
+            chain += run([call])
+        selected = chain
+    return selected, absorbing
+
+
+def _starts_of(fit: EffectFit, context: GapContext, starts: dict) -> dict:
+    """The starting values a fit's effects give the next fit (beside the comparison's lag and bias)."""
+    chosen = [_effect(n) for n in fit.effects]
+    slices = GapModel(context, chosen).slices
+    return dict(starts) | {n: np.asarray(fit.x)[slices[n]] for n in fit.effects}
 
 
 class _Evaluator:
@@ -379,17 +466,35 @@ def named(effects: tuple[str, ...]) -> list[str]:
     return [n for n in effects if n != "start"]
 
 
-def _accepted(step: EffectFit) -> bool:
-    """A step is taken when it shrinks the withheld gap by MIN_HELDOUT_GAIN and the BIC agrees."""
+def _accepted(step: EffectFit, noise_deg: float) -> bool:
+    """A step is taken when it shrinks the withheld gap by MIN_HELDOUT_GAIN, the BIC agrees, and what it removes
+    (in quadrature) is at least NOISE_FLOOR_FACTOR times the measurement's noise."""
     before, after = step.heldout_before_total_deg, step.heldout_total_deg
-    return after < (1 - MIN_HELDOUT_GAIN) * before and step.bic_delta < 0
+    removed = math.sqrt(max(before * before - after * after, 0.0))
+    return after < (1 - MIN_HELDOUT_GAIN) * before and step.bic_delta < 0 and removed >= NOISE_FLOOR_FACTOR * noise_deg
+
+
+def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
+    """Whether the effect ``without`` lacks earns its place in ``full``: dropping it must cost the withheld fit what
+    adding it would have had to bring (:func:`_accepted`'s gain and noise floor)."""
+    before, after = without.heldout_total_deg, full.heldout_total_deg
+    removed = math.sqrt(max(before * before - after * after, 0.0))
+    return after < (1 - MIN_HELDOUT_GAIN) * before and removed >= NOISE_FLOOR_FACTOR * noise_deg
+
+
+def _absorbing(step: EffectFit) -> bool:
+    """A dynamics fit (the start refitted with it) whose withheld residual stays ABSORBING_FACTOR times its in-sample
+    one: the start absorbing the gap, not a cause."""
+    in_sample = float(math.sqrt(np.mean([v * v for v in step.rms_after_deg.values()])))
+    return "start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(in_sample, 1e-12)
 
 
 # --- the whole diagnosis -------------------------------------------------------------------------
 
 
 def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle=None, scenario=None, model: str = "legacy",
-             candidates: list[str] | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S, jobs: int = 1) -> Diagnosis:  # fmt: skip
+             candidates: list[str] | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S, jobs: int = 1,
+             trajectory: Trajectory | None = None) -> Diagnosis:  # fmt: skip
     """Diagnose the gap between ``measured`` and ``reference``.
 
     Parameters
@@ -411,6 +516,10 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     jobs : int
         Processes the dynamics candidates are fitted in (each re-simulates the scenario a few hundred
         times); the measurement candidates take milliseconds and stay in this one.
+    trajectory : Trajectory, optional
+        A best-estimated trajectory: ``scenario`` should start from it (:func:`~drogue.simulate.match.pinned_to_trajectory`),
+        and its ground velocity over the record is fitted beside the angles by every re-simulation (weighed as
+        :data:`~drogue.analysis.effects.TRAJECTORY_SIGMA_M_S` against the angles' noise), which pins a wind.
 
     Returns
     -------
@@ -437,15 +546,22 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
             trail = np.array([by_name[n].trailing_distance_m for n in names], float)
         else:
             warnings.append(f"the reference's chutes {', '.join(names)} are not the vehicle's ({', '.join(by_name)}): no camera effects")
-    context = GapContext(bet_s=measured.bet_s[finite], pitch_deg=measured.effective_pitch_deg[finite], yaw_deg=measured.effective_yaw_deg[finite],
-                         reference=reference, camera=camera, attach_points_m=attach, trailing_distance_m=trail, scenario=scenario,
-                         model=model)  # fmt: skip
+    if trajectory is not None and scenario is None:
+        warnings.append(f"{trajectory.source}: a trajectory pins the dynamics effects' start; without a scenario (--scenario) it is not used")
+    t = measured.bet_s[finite]
     # the samples the reference covers LAG_REACH_S either side: every trial lag sees the same ones
     ref = Interpolant(reference.bet_s, reference.effective_pitch_deg)
-    t = context.bet_s
     usable = np.isfinite(ref(t)) & np.isfinite(ref(t - LAG_REACH_S)) & np.isfinite(ref(t + LAG_REACH_S))
     if scenario is not None:
         usable &= t >= scenario.bet_start_s + LAG_REACH_S
+    pitch, yaw = measured.effective_pitch_deg[finite], measured.effective_yaw_deg[finite]
+    noise = _noise_deg(t, pitch, yaw, reference, usable)
+    if trajectory is not None and scenario is not None:
+        trajectory.at(float(t[0]))  # it must cover the record's start (naming both, else)
+    context = GapContext(bet_s=t, pitch_deg=pitch, yaw_deg=yaw, reference=reference, camera=camera, attach_points_m=attach,
+                         trailing_distance_m=trail, scenario=scenario, model=model,
+                         trajectory=trajectory if scenario is not None else None,
+                         velocity_weight_deg_per_m_s=noise / TRAJECTORY_SIGMA_M_S)  # fmt: skip
     if usable.sum() < 2 * MIN_FIT_SAMPLES:
         raise DrogueError(f"{measured.source or 'measured'}: only {int(usable.sum())} samples lie inside the reference "
                           f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}")  # fmt: skip
@@ -470,18 +586,24 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     if restarted is not None:  # the dynamics fits start from the refitted start
         starts = starts | {"start": np.asarray(restarted.x)}
 
-    def trial(chosen: list[Effect], effect: Effect, previous: EffectFit | None, step_starts: dict) -> tuple:
-        """The arguments of :func:`evaluate` for a candidate alone or added to the chosen set."""
+    def trial(chosen: list[Effect], effect: Effect | None, previous: EffectFit | None, step_starts: dict,
+              effects: list[Effect] | None = None) -> tuple:  # fmt: skip
+        """The arguments of :func:`evaluate` for a candidate alone, added to the chosen set (all refitted jointly),
+        or a given set refitted jointly (``effects``: the backward elimination's)."""
+        if effects is not None:
+            effects = [START, *effects] if any(e.side == "dynamics" for e in effects) else list(effects)
+            return effects, context, usable, halves, step_starts, None, False
         if previous is None:  # a candidate alone: a dynamics one with the start refitted, against the start refitted alone
             if effect.side == "dynamics":
                 return [START, effect], context, usable, halves, step_starts, restarted, False
             return [effect], context, usable, halves, step_starts, None, False
         added = [START, effect] if effect.side == "dynamics" and START not in chosen else [effect]
-        return chosen + added, context, usable, halves, step_starts, previous, True
+        return chosen + added, context, usable, halves, step_starts, previous, False
 
+    gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with _Evaluator(jobs) as run:
         singles = _ranked(run([trial([], e, None, starts) for e in tried]))
-        selected = _stepwise(singles, tried, trial, context, starts, run)
+        selected, absorbing = ([], []) if gap <= NOISE_FLOOR_FACTOR * noise else _stepwise(singles, tried, trial, context, starts, run, noise)
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     final_model = GapModel(context, [_effect(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     # where the gap lies: the residual once the comparison's bias and lag are taken out
@@ -492,16 +614,28 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
         residual[axis] = np.where(usable, values - aligned, np.nan)
     windows = residual_windows(t, residual)
     covariates = residual_covariates(context, residual)
-    side, evidence = _side(selected, covariates)
+    side, evidence = _side(selected, covariates, noise, gap)
     diagnosis = Diagnosis(comparison=comparison, samples=int(usable.sum()), windows=windows, covariates=covariates, effects=singles,
                           not_tried=not_tried, selected=selected, side=side, evidence=evidence, verdict="", warnings=warnings,
-                          noise_deg=max(measurement_noise_deg(context.pitch_deg[usable]), measurement_noise_deg(context.yaw_deg[usable])),
-                          model=final_model, context=context)  # fmt: skip
+                          noise_deg=noise, model=final_model, context=context, absorbing=absorbing)  # fmt: skip
     diagnosis.verdict = _verdict(diagnosis)
     return diagnosis
 
 
-def _side(selected: list[EffectFit], covariates: list[Covariate]) -> tuple[str, list[str]]:
+def _noise_deg(t: NDArray, pitch: NDArray, yaw: NDArray, reference: AngleSeries, usable: NDArray) -> float:
+    """The measurement's noise, deg: from the second differences (:func:`~drogue.simulate.match.measurement_noise_deg`)
+    of the measured minus the reference, not of the measured alone, so that the motion's own curvature (which a
+    table every 0.1 s shows in its second differences) is taken out and only the gap's is left; the larger axis'."""
+    if usable.sum() < 4:
+        return MIN_NOISE_DEG
+    out = []
+    for measured, axis in ((pitch, reference.effective_pitch_deg), (yaw, reference.effective_yaw_deg)):
+        gap = measured[usable] - Interpolant(reference.bet_s, axis)(t[usable])
+        out.append(measurement_noise_deg(gap))
+    return max(out)
+
+
+def _side(selected: list[EffectFit], covariates: list[Covariate], noise_deg: float, gap_deg: float) -> tuple[str, list[str]]:
     evidence = []
     for step in selected:
         removed = 1 - step.heldout_total_deg / max(step.heldout_before_total_deg, 1e-12)
@@ -519,53 +653,117 @@ def _side(selected: list[EffectFit], covariates: list[Covariate]) -> tuple[str, 
         if abs(cv.spearman) >= 0.4:
             evidence.append(f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f}")
     if not selected:
-        return "none", evidence or [f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % with the "
-                                    "information criterion's agreement"]
+        if gap_deg <= NOISE_FLOOR_FACTOR * noise_deg:
+            return "none", [f"the gap ({gap_deg:.2g} deg RMS) is within {NOISE_FLOOR_FACTOR:g} times the measurement's noise "
+                            f"({noise_deg:.2g} deg): nothing to explain"]  # fmt: skip
+        return "none", evidence or [f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % (and by "
+                                    f"{NOISE_FLOOR_FACTOR:g} times the noise) with the information criterion's agreement"]
     sides = {"measurement" if EFFECTS[s.effects[-1]].side in ("measurement", "kinematic") else "dynamics" for s in selected}
     return (sides.pop() if len(sides) == 1 else "both"), evidence
 
 
-_ADVICE = {
-    "angle_bias": "offset the reference by the fitted pitch and yaw biases, or look for a flow-angle bias in the capsule's wake",
-    "time_offset": "re-check the film-to-BET sync",
-    "camera_misalignment": "correct the camera's mounting in the calibration by the fitted rotation",
-    "lens_distortion": "recalibrate the lens (k1)",
-    "chute_averaging": "compare per chute: the measured effective drogue does not weigh the chutes evenly",
-    "wake_q_ratio": "scale the drogues' force (wake_q_ratio x CdS; the two cannot be told apart from drogue angles)",
-    "drogue_cds": "scale the drogues' force (CdS x wake_q_ratio; the two cannot be told apart from drogue angles)",
-    "wind": "add the fitted wind to the scenario",
-    "amplitude_dependent_cmq": "revise the capsule's Cm_q table (offset and amplitude dependence)",
-    "legacy_alignment": "turn the two-body model's pull toward the attach-point velocity (the Apollo legacy premise)",
-}
+def action(name: str, params: dict[str, float], scenario=None, camera=None) -> str:
+    """What to do about a selected effect with its fitted ``params``, and how: for a dynamics effect the ``--set``
+    keys ``drogue simulate`` takes (from the diagnosed ``scenario``'s values)."""
+    p = params
+    if name == "angle_bias":
+        return (f"offset the reference by {p['bias_pitch_deg']:+.3g} deg pitch and {p['bias_yaw_deg']:+.3g} deg yaw, or look for a "
+                "flow-angle bias in the capsule's wake")  # fmt: skip
+    if name == "time_offset":
+        return f"re-check the film-to-BET sync: the measured clock lags by {p['lag_s']:+.4f} s (add it to track's --sync offset)"
+    if name == "camera_misalignment":
+        return (f"correct the calibration's camera mounting by the rotation ({p['rotation_x_deg']:+.3g}, {p['rotation_y_deg']:+.3g}, "
+                f"{p['rotation_z_deg']:+.3g}) deg about the camera's x, y, z axes")  # fmt: skip
+    if name == "lens_distortion":
+        k1 = f": k1 {camera.k1 + p['delta_k1']:.5g} instead of {camera.k1:.5g}" if camera is not None else f" (k1 {p['delta_k1']:+.4g})"
+        return f"recalibrate the lens{k1}"
+    if name == "chute_averaging":
+        return (f"compare per chute: the measured effective drogue weighs the first chute {p['first_chute_weight']:.2f}, not evenly "
+                "(one chute's angles, or positions averaged)")  # fmt: skip
+    chutes = list(getattr(scenario, "chutes", ()) or ())
+    if name == "drogue_force":
+        f = p["drogue_force_factor"]
+        keys = " ".join(f"--set chutes.{k}.cds_m2={c.cds_m2 * f:.4g}" for k, c in enumerate(chutes))
+        return (f"scale the drogues' pull by {f:.3f}: {keys} (or wake_q_ratio by the same factor: the angles see only their "
+                "product)") if keys else f"scale the drogues' pull (wake_q_ratio x CdS) by {f:.3f}"  # fmt: skip
+    if name == "wind":
+        from drogue.analysis.effects import track_axes
+
+        if scenario is None:
+            return "add the fitted wind to the scenario's"
+        along, right = track_axes(scenario)
+        total = np.asarray(scenario.wind_m_s, float) + p["wind_along_track_m_s"] * along + p["wind_cross_track_m_s"] * right
+        return (f"--set wind.velocity_m_s=[{total[0]:.3g}, {total[1]:.3g}, {total[2]:.3g}]: the scenario's wind "
+                f"[{', '.join(f'{v:.3g}' for v in scenario.wind_m_s)}] m/s plus the fitted one (the value replaces the scenario's)")
+    if name == "amplitude_dependent_cmq":
+        if scenario is None:
+            return "revise the capsule's Cm_q table (offset and amplitude dependence)"
+        aoa = np.asarray(scenario.aero.total_aoa_deg, float)
+        table = np.asarray(scenario.aero.cmq, float) + p["cmq_offset"] + p["cmq_slope_per_45deg"] * aoa / 45.0
+        return f"revise the capsule's Cm_q table: --set aero.cmq=[{', '.join(f'{v:.3g}' for v in table)}]"
+    if name == "legacy_alignment":
+        keys = " ".join(f"--set chutes.{k}.legacy_alignment={p['legacy_alignment']:.3g}" for k in range(len(chutes)))
+        return f"turn the two-body model's pull toward the attach-point velocity (the Apollo legacy premise): {keys}".rstrip(": ")
+    raise ValueError(f"no action for {name}")
+
+
+def _effect_text(name: str, fit: EffectFit, scenario, camera) -> str:
+    """One selected effect in the verdict: its parameters with their sigmas, then what to do (only with identifiable
+    values; a parameter that is not is given with what would pin it)."""
+    effect = EFFECTS[name]
+    numbers = ", ".join(f"{k} {fit.params[k]:.4g} ± {fit.param_sigmas[k]:.2g}" for k in effect.params)
+    weak = [k for k in effect.params if not fit.identifiable.get(k, True)]
+    text = f"{name} ({numbers})"
+    if not weak:
+        return f"{text}: {action(name, fit.params, scenario, camera)}"
+    why = []
+    for k in weak:
+        rho = fit.start_correlation.get(k, 0.0)
+        reason = (f"correlated {rho:.2f} with the refitted start" if rho > IDENTIFIABLE_START_CORRELATION else
+                  f"within {IDENTIFIABLE_SIGMAS:g} sigmas of nothing")  # fmt: skip
+        why.append(f"{k} is not identifiable ({reason})")
+    pin = " a best-estimated trajectory (--trajectory) would pin it" if name == "wind" else " a longer record, or one with more motion, would pin it"
+    if len(weak) == len(effect.params):
+        return f"{text}: {'; '.join(why)}, so no value is given to apply;{pin}"
+    return f"{text}: {'; '.join(why)} (not a value to apply;{pin}); {action(name, fit.params, scenario, camera)} for the rest"
 
 
 def _verdict(d: Diagnosis) -> str:
     rms = ", ".join(f"{axis} {d.comparison.axes[axis].rms_before_deg:.3g}" for axis in AXES)
+    gap = max(d.comparison.axes[axis].rms_before_deg for axis in AXES)
+    absorbed = ""
+    if d.absorbing:
+        a = d.absorbing[0]
+        in_sample = math.sqrt(np.mean([v * v for v in a.rms_after_deg.values()]))
+        absorbed = (f" {' + '.join(named(a.effects))} was set aside: it fits the record to {in_sample:.3g} deg in-sample but predicts "
+                    f"the withheld halves only to {a.heldout_total_deg:.3g} deg (from {a.heldout_before_total_deg:.3g}): the start "
+                    f"absorbing the gap, not a cause.")  # fmt: skip
     if not d.selected:
         tried = f" (tried {', '.join(e.name for e in d.effects)})" if d.effects else ""
-        gap = max(d.comparison.axes[axis].rms_before_deg for axis in AXES)
+        if gap <= NOISE_FLOOR_FACTOR * d.noise_deg:
+            return (f"No gap beyond the measurement's noise: RMS {rms} deg, within {NOISE_FLOOR_FACTOR:g} times the noise of about "
+                    f"{d.noise_deg:.2g} deg; nothing is selected{tried}.")  # fmt: skip
         if gap <= UNEXPLAINED_FACTOR * d.noise_deg:
             return (f"The measurement and the reference agree within the measurement's noise (RMS {rms} deg, noise about "
-                    f"{d.noise_deg:.2g} deg){tried}.")
+                    f"{d.noise_deg:.2g} deg){tried}.{absorbed}")
         return (f"No candidate effect explains the gap (RMS {rms} deg) on withheld data: none shrinks it by "
                 f"{100 * MIN_HELDOUT_GAIN:.0f} % with the information criterion's agreement{tried}; the reference does not move like "
-                "the measurement (a model-structure difference, or an effect outside the library).")
+                f"the measurement (a model-structure difference, or an effect outside the library).{absorbed}")
     last = d.selected[-1]
     removed = 1 - last.heldout_total_deg / max(d.selected[0].heldout_before_total_deg, 1e-12)
-    names = " + ".join(named(last.effects))
-    first = named(last.effects)[0]
-    params = ", ".join(f"{k} {last.params[k]:.4g} ± {last.param_sigmas[k]:.2g}" for k in EFFECTS[first].params)
-    text = (f"The gap (RMS {rms} deg) is on the {d.side} side: {names} removes {100 * removed:.0f} % of it on withheld data "
-            f"({params}); {_ADVICE[first]}")
+    chosen = named(last.effects)
+    scenario, camera = (d.context.scenario, d.context.camera) if d.context is not None else (None, None)
+    text = (f"The gap (RMS {rms} deg) is on the {d.side} side: {' + '.join(chosen)} {'removes' if len(chosen) == 1 else 'remove'} "
+            f"{100 * removed:.0f} % of it on withheld data. " + ". ".join(_effect_text(n, last, scenario, camera) for n in chosen))  # fmt: skip
     noise = d.noise_deg
     if last.heldout_total_deg > UNEXPLAINED_FACTOR * noise:
         text += (f". What remains ({last.heldout_total_deg:.3g} deg on withheld data, against the measurement's noise of about "
                  f"{noise:.2g} deg) no candidate explains: the reference does not move like the measurement")
-    implausible = [k for e in named(last.effects) for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
+    implausible = [k for e in chosen for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
                    if abs(last.params[k] - start) > IMPLAUSIBLE_SCALES * scale]  # fmt: skip
     if implausible:
         text += f"; {', '.join(implausible)} {'is' if len(implausible) == 1 else 'are'} implausibly large: read as a symptom, not a value"
-    return text + "."
+    return text + "." + absorbed
 
 
 # --- the stage's output edge ------------------------------------------------------------------------

@@ -7,8 +7,8 @@ them, alone or together, by least squares. The prediction is built in the order 
 world works:
 
 1. dynamics (re-simulate the scenario, from the start matched to the measurement,
-   with ``wake_q_ratio``, ``wind``, ``amplitude_dependent_cmq``, ``drogue_cds`` or
-   ``legacy_alignment`` changed), else the reference series as given;
+   with ``drogue_force``, ``wind``, ``amplitude_dependent_cmq`` or ``legacy_alignment``
+   changed), else the reference series as given;
 2. the clock (``time_offset``: the prediction at ``t - lag``);
 3. the camera (``camera_misalignment``, a rotation of the camera about its own axes;
    ``lens_distortion``, an error of the radial coefficient k1): each chute's riser
@@ -59,9 +59,6 @@ class Effect:
         What it needs to be tried: "camera" (a calibration with its mounting), "chutes"
         (per-chute angles in the reference), "scenario", "two_body" (a two-body scenario).
     description : str
-    equivalent : tuple of str
-        Effects it cannot be told apart from on drogue angles (they act through the same
-        product); a diagnosis that names one of them names the group.
     """
 
     name: str
@@ -73,7 +70,6 @@ class Effect:
     side: Side
     needs: frozenset[str]
     description: str
-    equivalent: tuple[str, ...] = ()
 
 
 #: The library, in a fixed order (it is the order of the tables).
@@ -89,18 +85,21 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            "the lens's radial coefficient k1 is not the calibration's: an error that grows toward the frame's edges"),
     Effect("chute_averaging", ("first_chute_weight",), (0.5,), (0.1,), (0.0,), (1.0,), "kinematic", frozenset({"chutes"}),
            "the measured effective drogue weighs the chutes unevenly (one chute's angles, or positions averaged)"),
-    Effect("wake_q_ratio", ("wake_q_ratio",), (1.0,), (0.1,), (0.2,), (2.0,), "dynamics", frozenset({"scenario"}),
-           "the dynamic pressure at the drogues over the capsule's (the capsule's wake)", ("drogue_cds",)),
-    Effect("wind", ("wind_east_m_s", "wind_north_m_s"), (0.0, 0.0), (2.0, 2.0), (-30.0, -30.0), (30.0, 30.0), "dynamics",
-           frozenset({"scenario"}), "a wind, added to the scenario's (magnitude and direction)"),
+    Effect("drogue_force", ("drogue_force_factor",), (1.0,), (0.1,), (0.2,), (3.0,), "dynamics", frozenset({"scenario"}),
+           "both drogues' pull scaled: a factor on wake_q_ratio x CdS (the capsule's wake, or the drag area: every drogue model "
+           "takes them as their product, so no drogue-angle record tells them apart)"),
+    Effect("wind", ("wind_along_track_m_s", "wind_cross_track_m_s"), (0.0, 0.0), (2.0, 2.0), (-30.0, -30.0), (30.0, 30.0), "dynamics",
+           frozenset({"scenario"}), "a wind added to the scenario's, along the air-relative path's horizontal direction at the start "
+           "(a tailwind positive) and across it (from the left positive: toward the track's right)"),
     Effect("amplitude_dependent_cmq", ("cmq_offset", "cmq_slope_per_45deg"), (0.0, 0.0), (0.05, 0.05), (-1.0, -1.0), (1.0, 1.0),
            "dynamics", frozenset({"scenario"}),
            "the capsule's Cm_q changed by an offset and by a part growing with the total angle of attack"),
-    Effect("drogue_cds", ("cds_factor",), (1.0,), (0.1,), (0.3,), (3.0,), "dynamics", frozenset({"scenario"}),
-           "both drogues' drag area scaled", ("wake_q_ratio",)),
     Effect("legacy_alignment", ("legacy_alignment",), (0.0,), (0.2,), (0.0,), (1.0,), "dynamics", frozenset({"scenario", "two_body"}),
            "a two-body model's pull on the capsule turned toward -(attach-point airspeed), the Apollo premise"),
 )}  # fmt: skip
+
+#: The ground velocity's uncertainty a best-estimated trajectory is taken to have, m/s (a BET's from radar and GPS).
+TRAJECTORY_SIGMA_M_S = 0.1
 
 #: Not a candidate: the start refitted along with every dynamics effect (a change of the dynamics changes the start that best
 #: matches the measurement), and alone as the dynamics effects' baseline. Offsets from the scenario's start.
@@ -131,6 +130,13 @@ class GapContext:
         The scenario, started where the measurement starts (for the dynamics effects).
     model : str
         The drogue model the scenario is flown with.
+    trajectory : Trajectory or None
+        A best-estimated trajectory (:class:`drogue.trajectory.Trajectory`): its ground velocity over the
+        record is fitted beside the angles whenever the scenario is re-simulated (the capsule drifts with
+        the wind: that is what pins the wind).
+    velocity_weight_deg_per_m_s : float
+        What one m/s of the trajectory's velocity weighs against one degree of angle in those fits
+        (the angles' noise over the trajectory's, :data:`TRAJECTORY_SIGMA_M_S`).
     """
 
     bet_s: NDArray[np.float64]
@@ -142,6 +148,16 @@ class GapContext:
     trailing_distance_m: NDArray[np.float64] | None = None
     scenario: object | None = None
     model: str = "legacy"
+    trajectory: object | None = None
+    velocity_weight_deg_per_m_s: float = 0.0
+
+    @property
+    def trajectory_bet_s(self) -> NDArray[np.float64]:
+        """The trajectory's samples inside the record (empty without a trajectory), BET, s."""
+        if self.trajectory is None:
+            return np.empty(0)
+        t = np.asarray(self.trajectory.bet_s, float)
+        return t[(t >= self.bet_s[0]) & (t <= self.bet_s[-1])]
 
     def available(self, effect: Effect) -> str:
         """"" if the effect can be tried here, else why not (one sentence)."""
@@ -199,22 +215,47 @@ class GapModel:
 
     # --- the prediction, stage by stage ------------------------------------------------------
 
-    def _base(self, x: NDArray) -> AngleSeries:
-        """The reference, or the scenario re-simulated with the active dynamics effects."""
+    @property
+    def dynamics(self) -> bool:
+        """Whether the prediction re-simulates the scenario."""
+        return any(e.side == "dynamics" for e in self.effects)
+
+    def _flown(self, x: NDArray) -> tuple[AngleSeries, NDArray[np.float64]] | None:
+        """The scenario re-simulated with the active dynamics effects: its angles, and its ground velocity at the
+        trajectory's samples ((3, M), m/s); None without a dynamics effect."""
         dynamics = [e for e in self.effects if e.side == "dynamics"]
         if not dynamics:
-            return self.context.reference
+            return None
         key = tuple(float(v) for e in dynamics for v in x[self.slices[e.name]])
         cached = self._base_cache.get(key)
         if cached is None:
             from drogue.simulate import simulate
 
             scenario = changed_scenario(self.context.scenario, {e.name: x[self.slices[e.name]] for e in dynamics})
-            cached = simulate(scenario, self.context.model).series()
+            result = simulate(scenario, self.context.model)
+            at = self.context.trajectory_bet_s
+            velocity = np.array([np.interp(at, result.bet_s, result.velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
             if len(self._base_cache) > 256:
                 self._base_cache.clear()
-            self._base_cache[key] = cached
+            cached = self._base_cache[key] = (result.series(), velocity)
         return cached
+
+    def _base(self, x: NDArray) -> AngleSeries:
+        """The reference, or the scenario re-simulated with the active dynamics effects."""
+        flown = self._flown(x)
+        return self.context.reference if flown is None else flown[0]
+
+    def velocity_residual(self, x: NDArray) -> NDArray[np.float64]:
+        """The trajectory's ground velocity minus the re-simulated one at its samples, weighed into degrees
+        (``velocity_weight_deg_per_m_s``), east then north then up: (3 M,); empty without a trajectory or a dynamics
+        effect (the measurement-side effects leave the flight as it is)."""
+        flown = self._flown(x)
+        c = self.context
+        if flown is None or c.trajectory is None:
+            return np.empty(0)
+        at = c.trajectory_bet_s
+        measured = np.array([np.interp(at, c.trajectory.bet_s, c.trajectory.velocity_m_s[i]) for i in range(3)])
+        return (c.velocity_weight_deg_per_m_s * (measured - flown[1])).ravel()
 
     def _interpolants(self, base: AngleSeries) -> tuple[list[Interpolant], list[Interpolant]]:
         """Per chute (or the effective drogue alone) pitch and yaw interpolants of a base series, built once."""
@@ -315,6 +356,17 @@ def seen_through_camera(direction_b: NDArray, attach_m: NDArray, trailing_m: flo
     return ray_to_riser_direction(c, ray_b, attach_m, trailing_m)
 
 
+def track_axes(scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The wind effect's axes in E (east, north, up): along the air-relative path's horizontal direction at the
+    scenario's start, and across it toward the path's right (east when the capsule flies north); unit vectors.
+    A path with no horizontal motion takes north as its direction."""
+    air = np.asarray(scenario.velocity_m_s, float) - np.asarray(scenario.wind_m_s, float)
+    horizontal = np.array([air[0], air[1], 0.0])
+    size = float(np.linalg.norm(horizontal))
+    along = horizontal / size if size > 1e-6 else np.array([0.0, 1.0, 0.0])
+    return along, np.array([along[1], -along[0], 0.0])
+
+
 def changed_scenario(scenario, changes: dict[str, NDArray]):
     """The scenario with the dynamics effects' parameter values applied (a copy; validated values only)."""
     if scenario is None:
@@ -324,14 +376,13 @@ def changed_scenario(scenario, changes: dict[str, NDArray]):
     wind = scenario.wind_m_s
     for name, x in changes.items():
         x = np.asarray(x, float)
-        if name == "wake_q_ratio":
-            chutes = [replace(ch, wake_q_ratio=float(x[0])) for ch in chutes]
-        elif name == "drogue_cds":
+        if name == "drogue_force":
             chutes = [replace(ch, cds_m2=ch.cds_m2 * float(x[0])) for ch in chutes]
         elif name == "legacy_alignment":
             chutes = [replace(ch, legacy_alignment=float(x[0])) for ch in chutes]
         elif name == "wind":
-            wind = np.asarray(wind, float) + np.array([x[0], x[1], 0.0])
+            along, right = track_axes(scenario)
+            wind = np.asarray(wind, float) + x[0] * along + x[1] * right
         elif name == "amplitude_dependent_cmq":
             aoa = np.asarray(aero.total_aoa_deg, float)
             aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)

@@ -34,7 +34,7 @@ from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
 from drogue.scenario import Scenario, apply_overrides, get_key, scenario_from_dict, scenario_values
 from drogue.simulate.flight import monte_carlo
-from drogue.simulate.match import match_start
+from drogue.simulate.match import match_start, pinned_to_trajectory
 from drogue.trajectory import Trajectory
 
 #: The start's numbers fitted with the free parameters: scenario keys, and their scales (deg, deg/s).
@@ -242,11 +242,9 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
             raise DrogueError(f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: "
                               f"capsule.inertia_kg_m2.1, chutes.0.cds_m2)")  # fmt: skip
         before.append(float(value))
-    matched, match = match_start(scenario, measured, model)
+    matched, _ = match_start(scenario, measured, model)
     if trajectory is not None:
-        altitude, velocity = trajectory.at(match.bet_start_s)
-        pinned = [f"initial.altitude_m={altitude!r}", f"initial.velocity_m_s=[{velocity[0]!r}, {velocity[1]!r}, {velocity[2]!r}]"]
-        matched = scenario_from_dict(apply_overrides(matched.raw, pinned, matched.source), matched.source, matched.vehicle)
+        matched = pinned_to_trajectory(matched, trajectory)
     record = _Record(matched, measured, free, model)
     n = record.t.size
     if 2 * n < MIN_SAMPLES_PER_NUMBER * (6 + len(free)):

@@ -172,6 +172,9 @@ def _diagnosis_tables(result: dict) -> list[Table]:
               help="The calibration the measurement was made with [default: the one attached to a tracked run].")  # fmt: skip
 @click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None,
               help="The vehicle file [default: the one attached to a tracked run, else PA-1].")  # fmt: skip
+@click.option("--trajectory", "trajectory_path", type=click.Path(path_type=Path), default=None,
+              help="A best-estimated trajectory (CSV: time_s or bet, altitude_m, velocity_east/north/up_m_s): with --scenario, the "
+                   "start's altitude and ground velocity come from it and its velocity is fitted beside the angles (it pins a wind).")  # fmt: skip
 @click.option("--effects", "effect_names", default=None, help="Only these candidate effects, comma-separated [default: all].")
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None, help="Store the residuals, the corrections and the result as MCAP.")
 @click.option("--report", "report_dir", type=click.Path(path_type=Path), default=None,
@@ -186,8 +189,9 @@ def _diagnosis_tables(result: dict) -> list[Table]:
               help="--benchmark: run the cases on the Dask cluster whose scheduler is here (tcp://host:8786).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def diagnose_command(measured_path: Path | None, reference_path: Path | None, scenario: str | None, model: str, calib_file: Path | None,
-                     vehicle_file: Path | None, effect_names: str | None, out: Path | None, report_dir: Path | None, jobs: int,
-                     benchmark: bool, cases: int, seed: int, film_cases: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
+                     vehicle_file: Path | None, trajectory_path: Path | None, effect_names: str | None, out: Path | None,
+                     report_dir: Path | None, jobs: int, benchmark: bool, cases: int, seed: int, film_cases: int, scheduler: str | None,
+                     as_json: bool) -> None:  # fmt: skip
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import tempfile
     import time
@@ -208,10 +212,17 @@ def diagnose_command(measured_path: Path | None, reference_path: Path | None, sc
 
     if reference_path is None and scenario is None:
         raise DrogueError("give the reference to diagnose against: --reference FILE, or --scenario S to fly it from the measured start")
+    if trajectory_path is not None and scenario is None:
+        raise DrogueError("--trajectory goes with --scenario (it pins the re-simulated start and is fitted beside the angles)")
     started = time.perf_counter()
     measured = read_angle_series(measured_path)
+    trajectory = None
+    if trajectory_path is not None:
+        from drogue.trajectory import read_trajectory
+
+        trajectory = read_trajectory(trajectory_path)
     matched = None
-    inputs = [measured_path] + ([reference_path] if reference_path else [])
+    inputs = [measured_path] + ([reference_path] if reference_path else []) + ([trajectory_path] if trajectory_path else [])
     with tempfile.TemporaryDirectory() as folder:
         calib = calib_file or _run_attachment(measured_path, "calibration.yaml", Path(folder))
         vehicle_path = vehicle_file or _run_attachment(measured_path, "vehicle.yaml", Path(folder))
@@ -224,11 +235,15 @@ def diagnose_command(measured_path: Path | None, reference_path: Path | None, sc
 
         inputs.append(resolve_scenario_path(scenario))
         matched, _ = match_start(load_scenario(scenario), measured, model)
+        if trajectory is not None:
+            from drogue.simulate.match import pinned_to_trajectory
+
+            matched = pinned_to_trajectory(matched, trajectory)
     reference = read_angle_series(reference_path) if reference_path else simulate(matched, model).series(f"{scenario} {model} (matched)")
     candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
     with console.status("diagnosing") if not as_json else _nothing():
         diagnosis = diagnose(measured, reference, camera=camera, vehicle=vehicle, scenario=matched, model=model, candidates=candidates,
-                             jobs=jobs)  # fmt: skip
+                             jobs=jobs, trajectory=trajectory)  # fmt: skip
     result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
     if out is not None:
         write_diagnosis(out, diagnosis, provenance(inputs=inputs))
@@ -278,16 +293,16 @@ def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, sched
         print_json(result)
         return
     table = Table("figure", "value", title=f"diagnosis benchmark: {cases} cases (seed {seed}), {result['film_cases']} through a film")
-    for key in ("identification_accuracy", "identification_accuracy_equivalent", "false_selection_rate", "two_effects_both_found",
+    for key in ("identification_accuracy", "false_selection_rate", "two_effects_both_found",
                 "params_within_15_percent", "param_relative_error_median", "shrink_median"):  # fmt: skip
         table.add_row(key, _number(result[key], 3) if result[key] is not None else "-")
     for key, value in result["seconds_per_diagnosis"].items():
         table.add_row(f"seconds per diagnosis, {key.removesuffix('_s').replace('_', ' ')}",
                       "-" if value is None else f"median {value['median']:.1f}, max {value['max']:.1f}")  # fmt: skip
     console.print(table)
-    per = Table("hidden effect", "cases", "first choice right", "right or equivalent", "params within 15 %", title="per effect")
+    per = Table("hidden effect", "cases", "first choice right", "params within 15 %", title="per effect")
     for name, row in result["per_effect"].items():
-        per.add_row(name, str(row["cases"]), str(row["first_choice_right"]), str(row["first_choice_right_or_equivalent"]),
+        per.add_row(name, str(row["cases"]), str(row["first_choice_right"]),
                     _number(row["params_within_15_percent"], 2) if row["params_within_15_percent"] is not None else "-")  # fmt: skip
     console.print(per)
     for error in result["errors"]:

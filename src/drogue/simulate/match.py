@@ -266,3 +266,18 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
     if not all(math.isfinite(v) for v in match.residual_rms_deg.values()):
         raise DrogueError(f"{where}: the start could not be matched (the {model} run diverges from every start tried)")
     return matched, match
+
+
+def pinned_to_trajectory(scenario: Scenario, trajectory) -> Scenario:
+    """The scenario with its start's altitude and ground velocity taken from a best-estimated trajectory
+    (:class:`drogue.trajectory.Trajectory`) at the scenario's ``initial.bet`` (a matched scenario's: the record's
+    first sample) instead of the scenario's carried there; the scenario's wind then makes the velocity air-relative.
+
+    Raises
+    ------
+    DrogueError
+        The trajectory does not cover the start (naming both).
+    """
+    altitude, velocity = trajectory.at(scenario.bet_start_s)
+    pinned = [f"initial.altitude_m={altitude!r}", f"initial.velocity_m_s=[{velocity[0]!r}, {velocity[1]!r}, {velocity[2]!r}]"]
+    return scenario_from_dict(apply_overrides(scenario.raw, pinned, scenario.source), scenario.source, scenario.vehicle)
