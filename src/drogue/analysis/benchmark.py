@@ -56,14 +56,21 @@ FLIGHT_START_BET = "13:00:26.100"
 
 @dataclass
 class Case:
-    """One benchmark case: what was hidden, how it was made, and what the diagnosis said."""
+    """One benchmark case: what was hidden, how it was made, and what the diagnosis said.
+
+    ``systematic_deg``: an effect-free case's small pitch and yaw offsets within the noise (no effect to find);
+    ``trajectory``: the diagnosis is given the flight's best-estimated trajectory."""
 
     index: int
     hidden: dict[str, list[float]]
     film: bool
     model: str
+    systematic_deg: list[float] = field(default_factory=list)
+    trajectory: bool = False
     selected: list[str] = field(default_factory=list)
     params: dict[str, float] = field(default_factory=dict)
+    sigmas: dict[str, float] = field(default_factory=dict)
+    identifiable: dict[str, bool] = field(default_factory=dict)
     first: str = "none"
     shrink: float = float("nan")
     seconds: float = float("nan")
@@ -82,27 +89,41 @@ def _draw_effect(rng: np.random.Generator, name: str) -> list[float]:
     return values
 
 
-def draw_cases(n: int, seed: int, film_cases: int = 0) -> list[Case]:
-    """``n`` cases: about 70 % one hidden effect (cycling through the library), 15 % two, 15 % none; the first
-    ``film_cases`` single-effect cases of a film-borne effect (and one effect-free case) go through a film."""
+def draw_cases(n: int, seed: int, film_cases: int = 0, two: int = 0, three: int = 0) -> list[Case]:
+    """``n`` cases: about 70 % one hidden effect (cycling through the library), 15 % two, 15 % none (every other one
+    with a small systematic offset within the noise: still nothing to find); the first ``film_cases`` single-effect
+    cases of a film-borne effect (and one effect-free case) go through a film; then ``two`` two-effect (the first, with
+    films, a film with a camera mounting error and a clock offset together) and ``three`` three-effect cases (legacy
+    flights: every effect but ``legacy_alignment``). Every other case with a wind is given the flight's trajectory."""
     rng = np.random.default_rng(seed)
     names = list(EFFECTS)
+    legacy = [m for m in names if m != "legacy_alignment"]
     cases = []
     films_left = film_cases
-    for k in range(n):
-        kind = k % 7
-        if kind == 5:
+    winds = 0
+    for k in range(n + two + three):
+        systematic: list[float] = []
+        if k == n and film_cases:  # a film made with a camera mounting error and a clock offset together
+            hidden = {m: _draw_effect(rng, m) for m in ("camera_misalignment", "time_offset")}
+        elif k >= n:
+            hidden = {m: _draw_effect(rng, m) for m in rng.choice(legacy, size=2 if k < n + two else 3, replace=False)}
+        elif k % 7 == 5:
             hidden = {}
-        elif kind == 6:
-            pair = list(rng.choice([m for m in names if m != "legacy_alignment"], size=2, replace=False))
-            hidden = {m: _draw_effect(rng, m) for m in pair}
+            if (k // 7) % 2:
+                systematic = [float(v) for v in rng.uniform(0.3, 0.6, 2) * NOISE_DEG * rng.choice([-1.0, 1.0], 2)]
+        elif k % 7 == 6:
+            hidden = {m: _draw_effect(rng, m) for m in rng.choice(legacy, size=2, replace=False)}
         else:
             name = names[(k - k // 7 * 2) % len(names)]
             hidden = {name: _draw_effect(rng, name)}
-        film = films_left > 0 and (not hidden or (len(hidden) == 1 and next(iter(hidden)) in FILM_EFFECTS))
+        film = (k == n and film_cases > 0 and two > 0) or (
+            k < n and films_left > 0 and (not hidden or (len(hidden) == 1 and next(iter(hidden)) in FILM_EFFECTS)))
         films_left -= int(film)
         model = "two_body" if "legacy_alignment" in hidden else "legacy"
-        cases.append(Case(index=k, hidden=hidden, film=film, model=model))
+        trajectory = "wind" in hidden and winds % 2 == 1
+        winds += int("wind" in hidden)
+        cases.append(Case(index=k, hidden={str(m): v for m, v in hidden.items()}, film=film, model=model, systematic_deg=systematic,
+                          trajectory=trajectory))  # fmt: skip
     return cases
 
 
@@ -132,7 +153,7 @@ def run_case(case: Case, seed: int, frames: int = 400) -> Case:
     from drogue.errors import DrogueError
     from drogue.scenario import load_scenario
     from drogue.simulate import simulate
-    from drogue.simulate.match import match_start
+    from drogue.simulate.match import pinned_to_trajectory
     from drogue.vehicle import load_vehicle
 
     rng = np.random.default_rng([seed, case.index])
@@ -145,7 +166,8 @@ def run_case(case: Case, seed: int, frames: int = 400) -> Case:
     scenario = load_scenario("pa1", start)
     dynamics = {n: np.array(v) for n, v in case.hidden.items() if EFFECTS[n].side == "dynamics"}
     nominal = _splayed(simulate(scenario, case.model).series(), vehicle)
-    flown = _splayed(simulate(changed_scenario(scenario, dynamics), case.model).series(), vehicle) if dynamics else nominal
+    truth = simulate(changed_scenario(scenario, dynamics), case.model)
+    flown = _splayed(truth.series(), vehicle) if dynamics else nominal
     started = time.perf_counter()
     try:
         if case.film:
@@ -158,40 +180,55 @@ def run_case(case: Case, seed: int, frames: int = 400) -> Case:
             measuring = [EFFECTS[n] for n in EFFECTS if n in case.hidden and EFFECTS[n].side != "dynamics"]
             x = np.concatenate([case.hidden[e.name] for e in measuring]) if measuring else np.empty(0)
             pitch, yaw = GapModel(context, measuring).predict(x)
+            offset = case.systematic_deg or [0.0, 0.0]
             measured = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), f"case {case.index}",
-                                   pitch + _ar1(rng, t.size), yaw + _ar1(rng, t.size), "tracked")  # fmt: skip
+                                   pitch + offset[0] + _ar1(rng, t.size), yaw + offset[1] + _ar1(rng, t.size), "tracked")  # fmt: skip
+        trajectory = _trajectory(truth, rng) if case.trajectory else None
         started = time.perf_counter()
-        if dynamics:
-            matched, _ = match_start(scenario, measured, case.model)
-            reference = _splayed(simulate(matched, case.model).series(), vehicle)
-            diagnosis = diagnose(measured, reference, camera, vehicle, scenario=matched, model=case.model)
-        else:
-            diagnosis = diagnose(measured, nominal, camera, vehicle)
+        # every case is diagnosed alike, blind to which side its effects are on: the nominal flight as the reference (a
+        # simulation of the flight from its start, as published), and the scenario for the dynamics effects (its start
+        # from the trajectory, when there is one)
+        given = pinned_to_trajectory(scenario, trajectory) if trajectory is not None else scenario
+        diagnosis = diagnose(measured, nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory)
         case.seconds = time.perf_counter() - started
         case.selected = [s.effects[-1] for s in diagnosis.selected]
         case.first = case.selected[0] if case.selected else "none"
         if diagnosis.selected:
-            case.params = diagnosis.selected[-1].params
+            last = diagnosis.selected[-1]
+            case.params, case.sigmas, case.identifiable = last.params, last.param_sigmas, last.identifiable
             before = diagnosis.selected[0].heldout_before_total_deg
-            case.shrink = 1 - diagnosis.selected[-1].heldout_total_deg / before if before > 0 else float("nan")
+            case.shrink = 1 - last.heldout_total_deg / before if before > 0 else float("nan")
     except DrogueError as exc:
         case.error = str(exc)
         case.seconds = time.perf_counter() - started
     return case
 
 
+def _trajectory(flight, rng: np.random.Generator):
+    """The flight's best-estimated trajectory: its altitude and ground velocity every 0.05 s, the velocity with the
+    noise a BET's has (:data:`~drogue.analysis.effects.TRAJECTORY_SIGMA_M_S`)."""
+    from drogue.analysis.effects import TRAJECTORY_SIGMA_M_S
+    from drogue.trajectory import Trajectory
+
+    every = max(1, int(round(0.05 / float(np.median(np.diff(flight.bet_s))))))
+    t = flight.bet_s[::every]
+    velocity = flight.velocity_m_s[:, ::every] + rng.normal(0, TRAJECTORY_SIGMA_M_S, (3, t.size))
+    return Trajectory(bet_s=t, altitude_m=flight.position_m[2, ::every], velocity_m_s=velocity, source="benchmark trajectory")
+
+
 def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
-    """Render the flight with the hidden effect as a reality perturbation, track it, return the tracked series."""
+    """Render the flight with the hidden effects (of :data:`FILM_EFFECTS`) as reality perturbations, track it, return the
+    tracked series."""
     from drogue import synth
     from drogue.sync import parse_offset, resolve
     from drogue.timebase import parse_clock
     from drogue.tracking.pipeline import TrackOptions, track_film
 
-    (name, values), = case.hidden.items() if case.hidden else [("none", [])]
+    hidden = case.hidden
     perturbations = synth.Perturbations(
-        mounting_error_deg=tuple(values) if name == "camera_misalignment" else (0.0, 0.0, 0.0),
-        lens_error=(values[0], 0.0, 0.0, 0.0, 0.0) if name == "lens_distortion" else (0.0,) * 5,
-        clock_offset_s=-values[0] if name == "time_offset" else 0.0,  # a measured clock lagging by lag_s reads true BET - lag_s
+        mounting_error_deg=tuple(hidden.get("camera_misalignment", (0.0, 0.0, 0.0))),
+        lens_error=(hidden["lens_distortion"][0], 0.0, 0.0, 0.0, 0.0) if "lens_distortion" in hidden else (0.0,) * 5,
+        clock_offset_s=-hidden["time_offset"][0] if "time_offset" in hidden else 0.0,  # a measured clock lagging by lag_s reads BET - lag_s
     )  # fmt: skip
     film_start = parse_clock("01:39:31.355")
     clock = synth.FilmClock(200.0, film_start, parse_clock("11:20:54.890"))
@@ -205,53 +242,78 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
     return angles.series(f"case {case.index} (film)")
 
 
+def _recovery(c: Case) -> list[dict]:
+    """Each selected hidden effect's parameters against their truth: the error relative to the effect's size, whether
+    the diagnosis called the parameter identifiable, and its sigma."""
+    out = []
+    for name, truth in c.hidden.items():
+        if name not in c.selected:
+            continue
+        for k, true_value in enumerate(truth):
+            key, start = EFFECTS[name].params[k], EFFECTS[name].start[k]
+            if key not in c.params:
+                continue
+            out.append({"case": c.index, "effect": name, "param": key, "true": true_value, "fitted": c.params[key],
+                        "sigma": c.sigmas.get(key, float("nan")), "identifiable": bool(c.identifiable.get(key, True)),
+                        "trajectory": c.trajectory, "effects_hidden": len(c.hidden),
+                        "relative_error": abs(c.params[key] - true_value) / max(abs(true_value - start), 1e-12)})  # fmt: skip
+    return out
+
+
+def _share(values) -> float | None:
+    values = list(values)
+    return float(np.mean(values)) if values else None
+
+
 def score(cases: list[Case]) -> dict:
     """The benchmark's figures from diagnosed cases (see the module's docstring)."""
-    single = [c for c in cases if len(c.hidden) == 1 and not c.error]
-    free = [c for c in cases if not c.hidden and not c.error]
-    pairs = [c for c in cases if len(c.hidden) == 2 and not c.error]
+    ok = [c for c in cases if not c.error]
+    single = [c for c in ok if len(c.hidden) == 1]
+    free = [c for c in ok if not c.hidden]
+    pairs, triples = [c for c in ok if len(c.hidden) == 2], [c for c in ok if len(c.hidden) == 3]
     labels = list(EFFECTS) + ["none"]
     confusion = {h: {g: 0 for g in labels} for h in labels}
     for c in single + free:
         hidden = next(iter(c.hidden)) if c.hidden else "none"
         confusion[hidden][c.first if c.first in labels else "none"] += 1
-    recovery = []
-    for c in single:
-        (name, truth), = c.hidden.items()
-        if c.first != name:
-            continue
-        for k, true_value in enumerate(truth):
-            start = EFFECTS[name].start[k]
-            fitted = c.params.get(EFFECTS[name].params[k])
-            if fitted is None:
-                continue
-            recovery.append({"effect": name, "param": EFFECTS[name].params[k], "true": true_value, "fitted": fitted,
-                             "relative_error": abs(fitted - true_value) / max(abs(true_value - start), 1e-12)})  # fmt: skip
-    errors = np.array([r["relative_error"] for r in recovery]) if recovery else np.empty(0)
+    recovery = [r for c in ok for r in _recovery(c)]
+    scored = [r for r in recovery if r["identifiable"]]
+    singles = np.array([r["relative_error"] for r in scored if r["effects_hidden"] == 1])
+    several = np.array([r["relative_error"] for r in scored if r["effects_hidden"] > 1])
     per_effect = {}
     for name in EFFECTS:
         mine = [c for c in single if name in c.hidden]
-        rec = [r["relative_error"] for r in recovery if r["effect"] == name]
+        rec = [r["relative_error"] for r in scored if r["effect"] == name and r["effects_hidden"] == 1]
         per_effect[name] = {"cases": len(mine), "first_choice_right": sum(c.first == name for c in mine),
-                            "params_within_15_percent": (float(np.mean(np.array(rec) <= 0.15)) if rec else None)}  # fmt: skip
-    timing = {"without_scenario_s": [c.seconds for c in cases if not any(EFFECTS[n].side == "dynamics" for n in c.hidden)],
-              "with_scenario_s": [c.seconds for c in cases if any(EFFECTS[n].side == "dynamics" for n in c.hidden)]}  # fmt: skip
+                            "params_within_15_percent": _share(np.array(rec) <= 0.15) if rec else None,
+                            "params_not_identifiable": sum(1 for r in recovery if r["effect"] == name and not r["identifiable"])}  # fmt: skip
+    wind_pinned = [r for r in recovery if r["effect"] == "wind" and r["trajectory"]]
+    seconds = {"legacy": [c.seconds for c in ok if c.model == "legacy"], "two_body": [c.seconds for c in ok if c.model == "two_body"]}
     return {
-        "cases": len(cases), "single_effect_cases": len(single), "two_effect_cases": len(pairs), "effect_free_cases": len(free),
+        "cases": len(cases), "single_effect_cases": len(single), "two_effect_cases": len(pairs), "three_effect_cases": len(triples),
+        "effect_free_cases": len(free), "effect_free_with_systematic_cases": sum(bool(c.systematic_deg) for c in free),
         "film_cases": sum(c.film for c in cases), "errors": [{"case": c.index, "error": c.error} for c in cases if c.error],
-        "identification_accuracy": float(np.mean([c.first == next(iter(c.hidden)) for c in single])) if single else None,
-        "false_selection_rate": float(np.mean([bool(c.selected) for c in free])) if free else None,
-        "two_effects_both_found": float(np.mean([set(c.hidden) <= set(c.selected) for c in pairs])) if pairs else None,
-        "params_within_15_percent": float(np.mean(errors <= 0.15)) if errors.size else None,
-        "param_relative_error_median": float(np.median(errors)) if errors.size else None,
-        "param_relative_error_p90": float(np.percentile(errors, 90)) if errors.size else None,
-        "shrink_median": float(np.nanmedian([c.shrink for c in single + pairs])) if single + pairs else None,
-        "seconds_per_diagnosis": {k: {"median": float(np.median(v)), "max": float(np.max(v))} if v else None for k, v in timing.items()},
+        "identification_accuracy": _share(c.first == next(iter(c.hidden)) for c in single),
+        "false_selection_rate": _share(bool(c.selected) for c in free),
+        "false_selection_rate_with_systematic": _share(bool(c.selected) for c in free if c.systematic_deg),
+        "two_effects_all_found": _share(set(c.hidden) <= set(c.selected) for c in pairs),
+        "three_effects_all_found": _share(set(c.hidden) <= set(c.selected) for c in triples),
+        "no_spurious_effect": _share(set(c.selected) <= set(c.hidden) for c in single + pairs + triples),
+        "no_spurious_effect_several": _share(set(c.selected) <= set(c.hidden) for c in pairs + triples),
+        "params_within_15_percent": _share(singles <= 0.15) if singles.size else None,
+        "param_relative_error_median": float(np.median(singles)) if singles.size else None,
+        "param_relative_error_p90": float(np.percentile(singles, 90)) if singles.size else None,
+        "params_within_15_percent_several": _share(several <= 0.15) if several.size else None,
+        "params_not_identifiable": [r for r in recovery if not r["identifiable"]],
+        "wind_with_trajectory_within_15_percent": _share(r["relative_error"] <= 0.15 for r in wind_pinned) if wind_pinned else None,
+        "shrink_median": float(np.nanmedian([c.shrink for c in single + pairs + triples])) if single + pairs + triples else None,
+        "seconds_per_diagnosis": {k: {"median": float(np.median(v)), "max": float(np.max(v))} if v else None for k, v in seconds.items()},
         "per_effect": per_effect, "confusion": confusion, "recovery": recovery,
     }  # fmt: skip
 
 
-def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progress=None, scheduler: str | None = None) -> tuple[list[Case], dict]:
+def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progress=None, scheduler: str | None = None, two: int = 0,
+                  three: int = 0) -> tuple[list[Case], dict]:  # fmt: skip
     """Draw, run and score ``n`` cases, in ``jobs`` local processes or on the Dask cluster at
     ``scheduler``. ``progress(done, total, case, where)`` after each case.
 
@@ -260,7 +322,7 @@ def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progres
     """
     from drogue.campaign.engine import run_tasks
 
-    cases = draw_cases(n, seed, film_cases)
+    cases = draw_cases(n, seed, film_cases, two, three)
     finished = [0]
 
     def done(outcome) -> None:

@@ -47,6 +47,12 @@ MIN_HELDOUT_GAIN = 0.10
 #: either side are left out of every fit (so that every trial lag sees the same samples).
 LAG_REACH_S = 0.2
 
+#: The fits' finite-difference step, in units of each parameter's typical size (Effect.scale).
+FINITE_DIFFERENCE_STEP = 1e-6
+
+#: Levenberg-Marquardt steps a re-simulating fit takes to refit a withheld half from the whole record's fit.
+HALF_REFIT_STEPS = 2
+
 #: Fewest samples an effect is fitted on (per withheld half: half of them).
 MIN_FIT_SAMPLES = 8
 
@@ -67,9 +73,12 @@ IDENTIFIABLE_START_CORRELATION = 0.99
 #: is at least this many times the noise.
 NOISE_FLOOR_FACTOR = 1.5
 
-#: A dynamics fit whose withheld residual stays this many times its in-sample one is the start absorbing the gap
-#: (it matches what it sees, and does not predict the half it does not): not a cause.
+#: A fit with the start refitted whose withheld residual stays this many times its in-sample one, having removed less
+#: than ABSORBING_REMOVED of the withheld gap, is the start absorbing the gap (it matches what it sees, and does not
+#: predict the half it does not): not a cause. (A real effect beside another not yet modelled also predicts worse than
+#: it fits, but takes the larger part of the withheld gap away.)
 ABSORBING_FACTOR = 3.0
+ABSORBING_REMOVED = 0.5
 
 
 
@@ -260,10 +269,54 @@ class _Fitter:
             z[free] = zf
             return origin + scale * z
 
+        def jacobian(zf: NDArray) -> NDArray:
+            """Forward differences, their columns flown as one batch (a dynamics fit) and stepped inward at a bound."""
+            steps = FINITE_DIFFERENCE_STEP * np.maximum(1.0, np.abs(zf))
+            steps = np.where(zf + steps > z_high[free], -steps, steps)
+            points = [zf + steps[i] * np.eye(zf.size)[i] for i in range(zf.size)]
+            self.model.prefetch([full(zf)] + [full(p) for p in points])
+            at = self.residual(full(zf), pick)
+            return np.stack([(self.residual(full(p), pick) - at) / h for p, h in zip(points, steps)], axis=1)
+
         fit = least_squares(lambda zf: self.residual(full(zf), pick), z_start[free], bounds=(z_low[free], z_high[free]),
-                            diff_step=1e-6, max_nfev=evaluations or self.budget * int(free.sum()))  # fmt: skip
+                            jac=jacobian if self.dynamics else "2-point", diff_step=FINITE_DIFFERENCE_STEP,
+                            max_nfev=evaluations or self.budget * int(free.sum()))  # fmt: skip
         fit.jac = fit.jac / scale[free]  # d residual / d parameter
         return full(fit.x), fit
+
+    def refit(self, train: NDArray, x_all: NDArray, free: NDArray) -> NDArray:
+        """The parameters refitted on the samples ``train`` alone, from the whole record's fit ``x_all``: a
+        re-simulating fit takes HALF_REFIT_STEPS Levenberg-Marquardt steps on the train samples with the Jacobian at
+        ``x_all`` (one batch of runs, and a run or a few per step: for a model near-linear over the step, the train
+        samples' own optimum), a measurement-side one a full least-squares fit (it costs milliseconds)."""
+        if not self.dynamics:
+            return self.fit(train, x_all, evaluations=8 * (int(free.sum()) + 1), free=free)[0]
+        low, high = self.model.bounds()
+        index = np.nonzero(free)[0]
+        x = np.asarray(x_all, float).copy()
+        steps = FINITE_DIFFERENCE_STEP * self.model.scale()[index]
+        steps = np.where(x[index] + steps > high[index], -steps, steps)
+        points = [x + steps[i] * np.eye(x.size)[k] for i, k in enumerate(index)]
+        self.model.prefetch([x, *points])
+        at = self.residual(x, train)
+        jacobian = np.stack([(self.residual(p, train) - at) / h for p, h in zip(points, steps)], axis=1)
+        normal = jacobian.T @ jacobian
+        damping = np.diag(np.diag(normal)) + 1e-12 * np.eye(index.size)
+        r = at
+        cost = float(r @ r)
+        for _ in range(HALF_REFIT_STEPS):
+            # Levenberg-Marquardt: a step is kept only if it lowers the train samples' residual, else damped harder
+            for lam in (1e-4, 1e-2, 1.0):
+                delta = np.linalg.solve(normal + lam * damping, -jacobian.T @ r)
+                trial = x.copy()
+                trial[index] = np.clip(x[index] + delta, low[index], high[index])
+                e = self.residual(trial, train)
+                if float(e @ e) < cost:
+                    x, r, cost = trial, e, float(e @ e)
+                    break
+            else:
+                break
+        return x
 
 
 def _axis_rms(measured: NDArray, predicted: tuple[NDArray, NDArray], pick: NDArray) -> dict[str, float]:
@@ -277,39 +330,28 @@ def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple
 
 
 def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], starts: dict[str, NDArray],
-             previous: EffectFit | None = None, conditional: bool = False) -> EffectFit:  # fmt: skip
-    """Fit a set of effects in-sample and on withheld halves; compare with ``previous`` (the set without the
-    last effect) or with the reference alone.
-
-    ``conditional`` (a stepwise step after the first): the effects ``previous`` had are held at its fit and only
-    the new ones are fitted, in-sample and on each half, so the step is judged by what the new effect adds: its
-    withheld residual against ``previous``'s residual on the same samples. Otherwise every parameter is fitted
-    on each half afresh (from the whole record's fit).
-    """
+             previous: EffectFit | None = None) -> EffectFit:  # fmt: skip
+    """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted from the
+    whole record's fit and scored on the other; compare with ``previous`` (the set without the last effect, on its
+    own withheld score) or with the reference alone."""
     model = GapModel(context, effects)
     measured = np.stack([context.pitch_deg, context.yaw_deg])
     fitter = _Fitter(model, measured, starts)
     free = np.ones(model.size, dtype=bool)
-    if conditional and previous is not None:
-        for n in previous.effects:
-            free[model.slices[n]] = False
     x_all, fit = fitter.fit(usable, free=free)
     predicted = model.predict(x_all)
     base = GapModel(context, []).predict(np.empty(0))
     heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
     for train, test in (halves, halves[::-1]):
-        # each half refitted from the whole record's fit: a few steps, unless the half really wants elsewhere
-        x_half, _ = fitter.fit(train, x_all, evaluations=6 if fitter.dynamics else 8 * (int(free.sum()) + 1), free=free)
+        # each half refitted from the whole record's fit, scored on the other
+        x_half = fitter.refit(train, x_all, free)
         p, y = model.predict(x_half)
         heldout[0][test], heldout[1][test] = p[test], y[test]
     withheld = halves[0] | halves[1]
     rms_after = _axis_rms(measured, predicted, usable)
     heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
     rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
-    if previous is None:
-        heldout_before = _axis_rms(measured, base, withheld)
-    else:  # a step held to what came before: its residual there, on the same samples; else its own withheld score
-        heldout_before = previous.rms_after_deg if conditional else previous.heldout_rms_after_deg
+    heldout_before = _axis_rms(measured, base, withheld) if previous is None else previous.heldout_rms_after_deg
     pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
     e = np.concatenate([pitch_error, yaw_error])
     n = e.size
@@ -483,10 +525,11 @@ def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
 
 
 def _absorbing(step: EffectFit) -> bool:
-    """A dynamics fit (the start refitted with it) whose withheld residual stays ABSORBING_FACTOR times its in-sample
-    one: the start absorbing the gap, not a cause."""
+    """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
+    removes less than ABSORBING_REMOVED of the withheld gap: the start absorbing the gap, not a cause."""
     in_sample = float(math.sqrt(np.mean([v * v for v in step.rms_after_deg.values()])))
-    return "start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(in_sample, 1e-12)
+    return ("start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(in_sample, 1e-12)
+            and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * step.heldout_before_total_deg)  # fmt: skip
 
 
 # --- the whole diagnosis -------------------------------------------------------------------------
@@ -580,25 +623,26 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
             not_tried.append({"name": name, "reason": reason})
         else:
             tried.append(EFFECTS[name])
-    # a dynamics effect changes the start that best matches the measurement: every dynamics fit refits the start too,
-    # and is judged against the start refitted alone (else it would take the credit for a better start)
+    # a dynamics effect changes the start that best matches the measurement: every fit with one refits the start too
+    # (re-simulated), and a candidate alone is judged against the start refitted alone (else it would take the credit
+    # for a better start); the measurement-side effects take the reference as it is, its start with it
     restarted = evaluate([START], context, usable, halves, starts) if any(e.side == "dynamics" for e in tried) else None
     if restarted is not None:  # the dynamics fits start from the refitted start
         starts = starts | {"start": np.asarray(restarted.x)}
 
+    def with_start(effects: list[Effect]) -> list[Effect]:
+        effects = [e for e in effects if e.name != "start"]
+        return [START, *effects] if any(e.side == "dynamics" for e in effects) else effects
+
     def trial(chosen: list[Effect], effect: Effect | None, previous: EffectFit | None, step_starts: dict,
               effects: list[Effect] | None = None) -> tuple:  # fmt: skip
         """The arguments of :func:`evaluate` for a candidate alone, added to the chosen set (all refitted jointly),
-        or a given set refitted jointly (``effects``: the backward elimination's)."""
+        or a given set refitted jointly (``effects``: the backward elimination's); the start goes with each."""
         if effects is not None:
-            effects = [START, *effects] if any(e.side == "dynamics" for e in effects) else list(effects)
-            return effects, context, usable, halves, step_starts, None, False
-        if previous is None:  # a candidate alone: a dynamics one with the start refitted, against the start refitted alone
-            if effect.side == "dynamics":
-                return [START, effect], context, usable, halves, step_starts, restarted, False
-            return [effect], context, usable, halves, step_starts, None, False
-        added = [START, effect] if effect.side == "dynamics" and START not in chosen else [effect]
-        return chosen + added, context, usable, halves, step_starts, previous, False
+            return with_start(effects), context, usable, halves, step_starts, None
+        if previous is None:  # a candidate alone, against the start refitted alone
+            return with_start([effect]), context, usable, halves, step_starts, restarted if effect.side == "dynamics" else None
+        return with_start([*chosen, effect]), context, usable, halves, step_starts, previous
 
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with _Evaluator(jobs) as run:
@@ -793,7 +837,7 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
         context = diagnosis.context
         for k, step in enumerate(diagnosis.selected, start=1):
             topic = f"/diagnose/correction/{k}_{step.effects[-1]}"
-            pitch, yaw = GapModel(context, [START if n == "start" else EFFECTS[n] for n in step.effects]).predict(np.asarray(step.x))
+            pitch, yaw = GapModel(context, [_effect(n) for n in step.effects]).predict(np.asarray(step.x))
             run.add_topic(topic, "drogue.DiagnosisCorrection", {"title": "drogue.DiagnosisCorrection", "type": "object", "properties": {
                 k: {"type": "number"} for k in ("bet_s", "pitch_correction_deg", "yaw_correction_deg", "pitch_deg", "yaw_deg")}})  # fmt: skip
             run.write_frame(topic, pd.DataFrame({"bet_s": table.bet_s, "pitch_correction_deg": pitch - table.pitch_reference_deg,

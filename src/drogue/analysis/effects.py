@@ -223,22 +223,58 @@ class GapModel:
     def _flown(self, x: NDArray) -> tuple[AngleSeries, NDArray[np.float64]] | None:
         """The scenario re-simulated with the active dynamics effects: its angles, and its ground velocity at the
         trajectory's samples ((3, M), m/s); None without a dynamics effect."""
-        dynamics = [e for e in self.effects if e.side == "dynamics"]
-        if not dynamics:
+        if not self.dynamics:
             return None
-        key = tuple(float(v) for e in dynamics for v in x[self.slices[e.name]])
+        key = self._key(x)
         cached = self._base_cache.get(key)
         if cached is None:
             from drogue.simulate import simulate
 
-            scenario = changed_scenario(self.context.scenario, {e.name: x[self.slices[e.name]] for e in dynamics})
-            result = simulate(scenario, self.context.model)
+            result = simulate(self._scenario(x), self.context.model)
             at = self.context.trajectory_bet_s
             velocity = np.array([np.interp(at, result.bet_s, result.velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
-            if len(self._base_cache) > 256:
-                self._base_cache.clear()
-            cached = self._base_cache[key] = (result.series(), velocity)
+            cached = (result.series(), velocity)
+            self._remember(key, cached)
+        if isinstance(cached, str):  # a run of a batch that diverged
+            raise DrogueError(f"the re-simulation diverged: {cached}")
         return cached
+
+    def _key(self, x: NDArray) -> tuple[float, ...]:
+        return tuple(float(v) for e in self.effects if e.side == "dynamics" for v in x[self.slices[e.name]])
+
+    def _scenario(self, x: NDArray):
+        return changed_scenario(self.context.scenario, {e.name: x[self.slices[e.name]] for e in self.effects if e.side == "dynamics"})
+
+    def _remember(self, key: tuple, value) -> None:
+        if len(self._base_cache) > 256:
+            self._base_cache.clear()
+        self._base_cache[key] = value
+
+    def prefetch(self, xs: list[NDArray]) -> None:
+        """Fly the scenario for every parameter vector not flown yet in one vectorized batch
+        (:func:`~drogue.simulate.flight.monte_carlo`: a finite-difference Jacobian's columns), so that
+        :meth:`predict` finds them; a run that diverges makes its :meth:`predict` raise."""
+        if not self.dynamics:
+            return
+        todo: dict[tuple, NDArray] = {}
+        for x in xs:
+            key = self._key(np.asarray(x, float))
+            if key not in self._base_cache:
+                todo.setdefault(key, np.asarray(x, float))
+        if len(todo) < 2:
+            return
+        from drogue.simulate.flight import monte_carlo
+
+        result = monte_carlo([self._scenario(x) for x in todo.values()], self.context.model, keep_all_diverged=True)
+        f, at = result.fields, self.context.trajectory_bet_s
+        for k, key in enumerate(todo):
+            if k in result.diverged:
+                self._remember(key, result.diverged[k])
+                continue
+            series = AngleSeries(result.bet_s, f["pitch_deg"][k], f["yaw_deg"][k], result.chute_names, "re-simulated",
+                                 f["effective_pitch_deg"][k], f["effective_yaw_deg"][k], "simulated")  # fmt: skip
+            velocity = np.array([np.interp(at, result.bet_s, f["velocity_m_s"][k, i], left=np.nan, right=np.nan) for i in range(3)])
+            self._remember(key, (series, velocity))
 
     def _base(self, x: NDArray) -> AngleSeries:
         """The reference, or the scenario re-simulated with the active dynamics effects."""

@@ -185,13 +185,16 @@ def _diagnosis_tables(result: dict) -> list[Table]:
 @click.option("--seed", type=int, default=1, show_default=True, help="--benchmark: the cases' seed.")
 @click.option("--film-cases", type=int, default=4, show_default=True,
               help="--benchmark: of them, how many go through a rendered film and `track`.")  # fmt: skip
+@click.option("--two-effect-cases", "two", type=int, default=0, show_default=True, help="--benchmark: and this many cases with two hidden effects.")
+@click.option("--three-effect-cases", "three", type=int, default=0, show_default=True,
+              help="--benchmark: and this many with three.")  # fmt: skip
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="--benchmark: run the cases on the Dask cluster whose scheduler is here (tcp://host:8786).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def diagnose_command(measured_path: Path | None, reference_path: Path | None, scenario: str | None, model: str, calib_file: Path | None,
                      vehicle_file: Path | None, trajectory_path: Path | None, effect_names: str | None, out: Path | None,
-                     report_dir: Path | None, jobs: int, benchmark: bool, cases: int, seed: int, film_cases: int, scheduler: str | None,
-                     as_json: bool) -> None:  # fmt: skip
+                     report_dir: Path | None, jobs: int, benchmark: bool, cases: int, seed: int, film_cases: int, two: int, three: int,
+                     scheduler: str | None, as_json: bool) -> None:  # fmt: skip
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import tempfile
     import time
@@ -203,7 +206,7 @@ def diagnose_command(measured_path: Path | None, reference_path: Path | None, sc
     from drogue.vehicle import load_vehicle
 
     if benchmark:
-        _diagnose_benchmark(cases, seed, film_cases, jobs, scheduler, as_json)
+        _diagnose_benchmark(cases, seed, film_cases, jobs, scheduler, as_json, two, three)
         return
     if scheduler:
         raise DrogueError("--scheduler goes with --benchmark (one diagnosis runs its candidates in --jobs local processes)")
@@ -271,7 +274,8 @@ def diagnose_command(measured_path: Path | None, reference_path: Path | None, sc
         console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")
 
 
-def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, scheduler: str | None, as_json: bool) -> None:
+def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, scheduler: str | None, as_json: bool, two: int = 0,
+                        three: int = 0) -> None:  # fmt: skip
     """``drogue diagnose --benchmark``: the cases with their progress, then the score."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -280,24 +284,26 @@ def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, sched
 
     with Progress(TextColumn("diagnosing blind cases"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[last]}"),
                   console=Console(stderr=True), disable=as_json) as bar:  # fmt: skip
-        task = bar.add_task("cases", total=cases, last="")
+        task = bar.add_task("cases", total=cases + two + three, last="")
 
         def progress(done: int, total: int, case, where: str) -> None:
             hidden = "+".join(case.hidden) or "none"
             on = "" if where in ("local", "cluster") else f" (on {where})"
             bar.update(task, completed=done, last=f"case {case.index}: {hidden} -> {'+'.join(case.selected) or 'none'}{on}")
 
-        done, result = run_benchmark(cases, seed, film_cases, jobs=jobs, progress=progress, scheduler=scheduler)
+        done, result = run_benchmark(cases, seed, film_cases, jobs=jobs, progress=progress, scheduler=scheduler, two=two, three=three)
     result["case_list"] = [c.as_dict() for c in done]
     if as_json:
         print_json(result)
         return
-    table = Table("figure", "value", title=f"diagnosis benchmark: {cases} cases (seed {seed}), {result['film_cases']} through a film")
-    for key in ("identification_accuracy", "false_selection_rate", "two_effects_both_found",
-                "params_within_15_percent", "param_relative_error_median", "shrink_median"):  # fmt: skip
+    table = Table("figure", "value", title=f"diagnosis benchmark: {result['cases']} cases (seed {seed}), {result['film_cases']} through a film")
+    for key in ("identification_accuracy", "false_selection_rate", "false_selection_rate_with_systematic", "two_effects_all_found",
+                "three_effects_all_found", "no_spurious_effect", "no_spurious_effect_several", "params_within_15_percent",
+                "param_relative_error_median", "params_within_15_percent_several", "wind_with_trajectory_within_15_percent",
+                "shrink_median"):  # fmt: skip
         table.add_row(key, _number(result[key], 3) if result[key] is not None else "-")
     for key, value in result["seconds_per_diagnosis"].items():
-        table.add_row(f"seconds per diagnosis, {key.removesuffix('_s').replace('_', ' ')}",
+        table.add_row(f"seconds per diagnosis, {key.replace('_', '-')}",
                       "-" if value is None else f"median {value['median']:.1f}, max {value['max']:.1f}")  # fmt: skip
     console.print(table)
     per = Table("hidden effect", "cases", "first choice right", "params within 15 %", title="per effect")
@@ -305,5 +311,8 @@ def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, sched
         per.add_row(name, str(row["cases"]), str(row["first_choice_right"]),
                     _number(row["params_within_15_percent"], 2) if row["params_within_15_percent"] is not None else "-")  # fmt: skip
     console.print(per)
+    for r in result["params_not_identifiable"]:
+        console.print(f"case {r['case']}: {r['effect']} {r['param']} not identifiable: {r['fitted']:.4g} ± {r['sigma']:.2g} "
+                      f"(true {r['true']:.4g}){' with a trajectory' if r['trajectory'] else ''}")  # fmt: skip
     for error in result["errors"]:
         console.print(f"case {error['case']} failed: {error['error']}")
