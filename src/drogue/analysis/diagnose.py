@@ -50,6 +50,9 @@ LAG_REACH_S = 0.2
 #: The fits' finite-difference step, in units of each parameter's typical size (Effect.scale).
 FINITE_DIFFERENCE_STEP = 1e-6
 
+#: The sigmas' (and the withheld refits') central-difference step, in units of each parameter's typical size.
+SECANT_STEP = 0.02
+
 #: Levenberg-Marquardt steps a re-simulating fit takes to refit a withheld half from the whole record's fit.
 HALF_REFIT_STEPS = 2
 
@@ -105,8 +108,13 @@ class EffectFit:
     side: str
     samples: int
     x: tuple[float, ...] = ()
-    identifiable: dict[str, bool] = field(default_factory=dict)
+    unidentified: dict[str, str] = field(default_factory=dict)
     start_correlation: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def identifiable(self) -> dict[str, bool]:
+        """Per parameter: whether the record pins it (:data:`IDENTIFIABLE_SIGMAS`; ``unidentified`` says why not)."""
+        return {name: name not in self.unidentified for name in self.params}
 
     @property
     def heldout_total_deg(self) -> float:
@@ -122,7 +130,7 @@ class EffectFit:
                 "heldout_rms_after_deg": self.heldout_rms_after_deg, "aic_delta": self.aic_delta, "bic_delta": self.bic_delta,
                 "removed_fraction": _removed(self.rms_before_deg, self.rms_after_deg),
                 "heldout_removed_fraction": _removed(self.heldout_rms_before_deg, self.heldout_rms_after_deg),
-                "side": self.side, "samples": self.samples, "identifiable": self.identifiable,
+                "side": self.side, "samples": self.samples, "identifiable": self.identifiable, "unidentified": self.unidentified,
                 "start_correlation": self.start_correlation}  # fmt: skip
 
 
@@ -284,6 +292,20 @@ class _Fitter:
         fit.jac = fit.jac / scale[free]  # d residual / d parameter
         return full(fit.x), fit
 
+    def secant_jacobian(self, x: NDArray, pick: NDArray, free: NDArray) -> NDArray:
+        """d residual / d parameter at ``x`` by central differences over SECANT_STEP typical sizes (a re-simulating
+        model's runs flown as one batch): what the sigmas and the withheld refits use, as the record sees the
+        parameters over their own scale, not the flight's fine-scale roughness (the crossflow's direction flips
+        where the angle of attack crosses zero)."""
+        index = np.nonzero(free)[0]
+        low, high = self.model.bounds()
+        steps = SECANT_STEP * self.model.scale()[index]
+        plus = [np.minimum(x + steps[i] * np.eye(x.size)[k], high) for i, k in enumerate(index)]
+        minus = [np.maximum(x - steps[i] * np.eye(x.size)[k], low) for i, k in enumerate(index)]
+        self.model.prefetch(plus + minus)
+        return np.stack([(self.residual(p, pick) - self.residual(m, pick)) / (p - m)[k]
+                         for p, m, k in zip(plus, minus, index)], axis=1)  # fmt: skip
+
     def refit(self, train: NDArray, x_all: NDArray, free: NDArray) -> NDArray:
         """The parameters refitted on the samples ``train`` alone, from the whole record's fit ``x_all``: a
         re-simulating fit takes HALF_REFIT_STEPS Levenberg-Marquardt steps on the train samples with the Jacobian at
@@ -294,12 +316,8 @@ class _Fitter:
         low, high = self.model.bounds()
         index = np.nonzero(free)[0]
         x = np.asarray(x_all, float).copy()
-        steps = FINITE_DIFFERENCE_STEP * self.model.scale()[index]
-        steps = np.where(x[index] + steps > high[index], -steps, steps)
-        points = [x + steps[i] * np.eye(x.size)[k] for i, k in enumerate(index)]
-        self.model.prefetch([x, *points])
         at = self.residual(x, train)
-        jacobian = np.stack([(self.residual(p, train) - at) / h for p, h in zip(points, steps)], axis=1)
+        jacobian = self.secant_jacobian(x, train, free)
         normal = jacobian.T @ jacobian
         damping = np.diag(np.diag(normal)) + 1e-12 * np.eye(index.size)
         r = at
@@ -339,6 +357,13 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     fitter = _Fitter(model, measured, starts)
     free = np.ones(model.size, dtype=bool)
     x_all, fit = fitter.fit(usable, free=free)
+    minima = [(x_all, fit)]
+    for effect in effects:  # an effect seen through its square near nothing: its fit also started either side
+        for offset in effect.other_starts:
+            x0 = x_all.copy()
+            x0[model.slices[effect.name]] += np.asarray(offset) * np.asarray(effect.scale)
+            minima.append(fitter.fit(usable, x0, free=free))
+    x_all, fit = min(minima, key=lambda m: float(m[1].fun @ m[1].fun) if m[1] is not None else 0.0)
     predicted = model.predict(x_all)
     base = GapModel(context, []).predict(np.empty(0))
     heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
@@ -361,17 +386,32 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     k_new = model.size - (sum(len(_effect(name).params) for name in previous.effects) if previous is not None else 0)
     aic, bic = _information(rss, rss0, n, n_eff, k_new)
     names = [p for eff in effects for p in eff.params]
+    if fit is not None and fitter.dynamics:
+        fit.jac = fitter.secant_jacobian(x_all, usable, free)
     sigmas, start_correlation = _sigmas(model, fit, free)
     nothing = model.start()
-    identifiable = {name: bool(np.isfinite(sigmas[k]) and abs(x_all[k] - nothing[k]) >= IDENTIFIABLE_SIGMAS * sigmas[k]
-                               and start_correlation[k] <= IDENTIFIABLE_START_CORRELATION)
-                    for k, name in enumerate(names)}  # fmt: skip
+    # another minimum the record cannot tell from the best (within IDENTIFIABLE_SIGMAS^2 of chi-square on the effective
+    # samples) leaves each parameter it puts elsewhere unidentified, however small its local sigma
+    best_cost = float(fit.fun @ fit.fun) if fit is not None else 0.0
+    rivals = [m for m, f in minima if f is not None and f is not fit
+              and (float(f.fun @ f.fun) - best_cost) / max(best_cost / n_eff, 1e-300) < IDENTIFIABLE_SIGMAS**2]  # fmt: skip
+    unidentified = {}
+    for k, name in enumerate(names):
+        if not np.isfinite(sigmas[k]):
+            unidentified[name] = "no sigma"
+        elif any(abs(r[k] - x_all[k]) > IDENTIFIABLE_SIGMAS * sigmas[k] for r in rivals):
+            other = max((r[k] for r in rivals), key=lambda v: abs(v - x_all[k]))
+            unidentified[name] = f"the record fits {other:.3g} as well"
+        elif start_correlation[k] > IDENTIFIABLE_START_CORRELATION:
+            unidentified[name] = f"correlated {start_correlation[k]:.2f} with the refitted start"
+        elif abs(x_all[k] - nothing[k]) < IDENTIFIABLE_SIGMAS * sigmas[k]:
+            unidentified[name] = f"within {IDENTIFIABLE_SIGMAS:g} sigmas of nothing"
     return EffectFit(
         name=effects[-1].name if effects else "reference", effects=tuple(e.name for e in effects),
         params={name: float(v) for name, v in zip(names, x_all)}, param_sigmas={name: float(v) for name, v in zip(names, sigmas)},
         rms_before_deg=rms_before, rms_after_deg=rms_after, heldout_rms_before_deg=heldout_before, heldout_rms_after_deg=heldout_after,
         aic_delta=float(aic), bic_delta=float(bic), side=effects[-1].side if effects else "", samples=int(usable.sum()),
-        x=tuple(float(v) for v in x_all), identifiable=identifiable,
+        x=tuple(float(v) for v in x_all), unidentified=unidentified,
         start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
     )  # fmt: skip
 
@@ -756,16 +796,11 @@ def _effect_text(name: str, fit: EffectFit, scenario, camera) -> str:
     values; a parameter that is not is given with what would pin it)."""
     effect = EFFECTS[name]
     numbers = ", ".join(f"{k} {fit.params[k]:.4g} ± {fit.param_sigmas[k]:.2g}" for k in effect.params)
-    weak = [k for k in effect.params if not fit.identifiable.get(k, True)]
+    weak = [k for k in effect.params if k in fit.unidentified]
     text = f"{name} ({numbers})"
     if not weak:
         return f"{text}: {action(name, fit.params, scenario, camera)}"
-    why = []
-    for k in weak:
-        rho = fit.start_correlation.get(k, 0.0)
-        reason = (f"correlated {rho:.2f} with the refitted start" if rho > IDENTIFIABLE_START_CORRELATION else
-                  f"within {IDENTIFIABLE_SIGMAS:g} sigmas of nothing")  # fmt: skip
-        why.append(f"{k} is not identifiable ({reason})")
+    why = [f"{k} is not identifiable ({fit.unidentified[k]})" for k in weak]
     pin = " a best-estimated trajectory (--trajectory) would pin it" if name == "wind" else " a longer record, or one with more motion, would pin it"
     if len(weak) == len(effect.params):
         return f"{text}: {'; '.join(why)}, so no value is given to apply;{pin}"

@@ -59,6 +59,9 @@ class Effect:
         What it needs to be tried: "camera" (a calibration with its mounting), "chutes"
         (per-chute angles in the reference), "scenario", "two_body" (a two-body scenario).
     description : str
+    other_starts : tuple of tuple of float
+        Further points a fit of the effect also starts from (offsets from the first fit, in units of ``scale``),
+        for a parameter the record sees only through its square near doing nothing (a crosswind: its sign).
     """
 
     name: str
@@ -70,6 +73,7 @@ class Effect:
     side: Side
     needs: frozenset[str]
     description: str
+    other_starts: tuple[tuple[float, ...], ...] = ()
 
 
 #: The library, in a fixed order (it is the order of the tables).
@@ -90,7 +94,7 @@ EFFECTS: dict[str, Effect] = {e.name: e for e in (
            "takes them as their product, so no drogue-angle record tells them apart)"),
     Effect("wind", ("wind_along_track_m_s", "wind_cross_track_m_s"), (0.0, 0.0), (2.0, 2.0), (-30.0, -30.0), (30.0, 30.0), "dynamics",
            frozenset({"scenario"}), "a wind added to the scenario's, along the air-relative path's horizontal direction at the start "
-           "(a tailwind positive) and across it (from the left positive: toward the track's right)"),
+           "(a tailwind positive) and across it (from the left positive: toward the track's right)", ((0.0, 1.5), (0.0, -1.5))),
     Effect("amplitude_dependent_cmq", ("cmq_offset", "cmq_slope_per_45deg"), (0.0, 0.0), (0.05, 0.05), (-1.0, -1.0), (1.0, 1.0),
            "dynamics", frozenset({"scenario"}),
            "the capsule's Cm_q changed by an offset and by a part growing with the total angle of attack"),
@@ -261,7 +265,7 @@ class GapModel:
             key = self._key(np.asarray(x, float))
             if key not in self._base_cache:
                 todo.setdefault(key, np.asarray(x, float))
-        if len(todo) < 2:
+        if len(todo) < 2 or "amplitude_dependent_cmq" in self.names:  # runs with different Cm_q tables are not flown together
             return
         from drogue.simulate.flight import monte_carlo
 

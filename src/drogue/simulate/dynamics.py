@@ -116,7 +116,7 @@ def _params(scenarios: list[Scenario], vector: bool) -> _Params:
         return np.asarray(values, dtype=np.float64) if vector else float(values[0])
 
     for s in scenarios[1:]:
-        if not (np.array_equal(s.aero.cm, first.aero.cm) and np.array_equal(s.aero.total_aoa_deg, first.aero.total_aoa_deg)):
+        if not all(np.array_equal(getattr(s.aero, name), getattr(first.aero, name)) for name in ("total_aoa_deg", "ca", "cn", "cm", "cmq")):
             raise DrogueError("Monte Carlo runs must share the aero tables (disperse aero.*_factor instead)")
     chutes = []
     for c, chute in enumerate(first.chutes):
