@@ -153,6 +153,12 @@ def test_diagnose_command_json_and_mcap(tmp_path, flight, camera, vehicle):
     assert text.exit_code == 0 and "camera_misalignment" in text.output and "measurement side" in text.output
     missing = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv)])
     assert missing.exit_code == 1 and "--reference FILE, or --scenario S" in missing.output
+    bet = tmp_path / "bet.csv"
+    bet.write_text("time_s,altitude_m,velocity_east_m_s\n0,2700,1\n")
+    alone = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv), "--reference", str(reference_csv), "--trajectory", str(bet)])
+    assert alone.exit_code == 1 and "--trajectory goes with --scenario" in alone.output
+    broken = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv), "--scenario", "pa1", "--trajectory", str(bet)])
+    assert broken.exit_code == 1 and "bet.csv" in broken.output and len(broken.output.strip().splitlines()) == 1
 
 
 def test_the_benchmark_scores_blind_cases():
@@ -163,3 +169,71 @@ def test_the_benchmark_scores_blind_cases():
     result = score(cases)
     assert result["identification_accuracy"] == 1.0 and result["false_selection_rate"] == 0.0
     assert result["params_within_15_percent"] == 1.0 and result["confusion"]["lens_distortion"]["lens_distortion"] == 1
+
+
+def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehicle):
+    # a camera mounting error and a clock lag together: the rotation chosen first gives back what it had absorbed of the
+    # lag once both are refitted together
+    t = flight.bet_s
+    context = GapContext(t, 0 * t, 0 * t, flight, camera, np.array([c.attach_point_m for c in vehicle.chutes]),
+                         np.array([c.trailing_distance_m for c in vehicle.chutes]))  # fmt: skip
+    truth = {"camera_misalignment": [0.3, -0.2, 0.4], "time_offset": [0.04]}
+    pitch, yaw = GapModel(context, [EFFECTS[n] for n in truth]).predict(np.concatenate(list(truth.values())))
+    rng = np.random.default_rng(7)
+    measured = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film", pitch + _noise(rng, t.size),
+                           yaw + _noise(rng, t.size), "tracked")  # fmt: skip
+    d = diagnose(measured, flight, camera, vehicle)
+    assert sorted(s.effects[-1] for s in d.selected) == sorted(truth)
+    last = d.selected[-1]
+    assert last.params["lag_s"] == pytest.approx(0.04, abs=0.002)  # measured: 0.0400
+    assert [last.params[k] for k in EFFECTS["camera_misalignment"].params] == pytest.approx([0.3, -0.2, 0.4], abs=0.03)
+    # every selected parameter has a finite sigma, and the verdict names both with what to do
+    assert all(np.isfinite(last.param_sigmas[k]) for k in last.params) and "nan" not in d.verdict
+    assert "mounting" in d.verdict and "sync" in d.verdict
+    assert {a["effect"] for a in d.actions()} == set(truth)
+
+
+def test_a_systematic_within_the_noise_is_no_gap(flight, camera, vehicle):
+    # an effect-free measurement carrying a 0.005 / -0.004 deg offset (half its noise): real for the tracker,
+    # meaningless to a test engineer; nothing is selected
+    measured = _measured(flight, camera, vehicle, "angle_bias", [0.005, -0.004], seed=4)
+    d = diagnose(measured, flight, camera, vehicle)
+    assert d.selected == [] and d.verdict.startswith("No gap beyond the measurement's noise")
+    assert "within 1.5 times" in d.evidence[0]
+    # the same offset at 20 times the noise is found
+    d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.2, -0.15], seed=4), flight, camera, vehicle)
+    assert [s.effects[-1] for s in d.selected] == ["angle_bias"]
+
+
+@pytest.fixture(scope="module")
+def windy():
+    """A flight through a 3 m/s tailwind and a 4 m/s crosswind (toward the track's left) the scenario lacks, measured
+    with tracker-like noise, and its best-estimated trajectory (ground velocity every 0.05 s, 0.1 m/s noise)."""
+    from drogue.trajectory import Trajectory
+
+    scenario = load_scenario("pa1", FILM_START)
+    truth = simulate(changed_scenario(scenario, {"wind": np.array([3.0, -4.0])}), "legacy")
+    rng = np.random.default_rng(11)
+    n = truth.bet_s.size
+    measured = AngleSeries(truth.bet_s, np.zeros((0, n)), np.zeros((0, n)), (), "film", truth.effective_pitch_deg + _noise(rng, n),
+                           truth.effective_yaw_deg + _noise(rng, n), "tracked")  # fmt: skip
+    trajectory = Trajectory(truth.bet_s[::10], truth.position_m[2, ::10], truth.velocity_m_s[:, ::10] + rng.normal(0, 0.1, (3, n // 10 + 1)),
+                            "bet.csv")  # fmt: skip
+    return scenario, measured, trajectory, simulate(scenario, "legacy").series("sim")
+
+
+def test_a_trajectory_makes_the_wind_identifiable(windy):
+    from drogue.simulate.match import pinned_to_trajectory
+
+    scenario, measured, trajectory, reference = windy
+    d = diagnose(measured, reference, scenario=pinned_to_trajectory(scenario, trajectory), candidates=["wind"], trajectory=trajectory)
+    wind = d.selected[-1]
+    assert [s.effects[-1] for s in d.selected] == ["wind"] and not any(k.startswith("wind") for k in wind.unidentified)
+    assert wind.params["wind_along_track_m_s"] == pytest.approx(3.0, rel=0.02)  # measured: 0.6 %
+    assert wind.params["wind_cross_track_m_s"] == pytest.approx(-4.0, rel=0.10)  # measured: 6 %
+    assert "--set wind.velocity_m_s=" in d.verdict
+    # without it, the crosswind is seen only through its square (its sign too): no value to apply, and what would pin it
+    d = diagnose(measured, reference, scenario=scenario, candidates=["wind"])
+    assert [s.effects[-1] for s in d.selected] == ["wind"]
+    assert {"wind_along_track_m_s", "wind_cross_track_m_s"} <= set(d.selected[-1].unidentified)
+    assert "no value is given to apply" in d.verdict and "--trajectory" in d.verdict

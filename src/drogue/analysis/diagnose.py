@@ -53,8 +53,8 @@ FINITE_DIFFERENCE_STEP = 1e-6
 #: The sigmas' (and the withheld refits') central-difference step, in units of each parameter's typical size.
 SECANT_STEP = 0.02
 
-#: Levenberg-Marquardt steps a re-simulating fit takes to refit a withheld half from the whole record's fit.
-HALF_REFIT_STEPS = 2
+#: The most Levenberg-Marquardt steps a re-simulating fit takes to refit on a withheld half.
+HALF_REFIT_STEPS = 6
 
 #: Fewest samples an effect is fitted on (per withheld half: half of them).
 MIN_FIT_SAMPLES = 8
@@ -174,8 +174,27 @@ class Diagnosis:
                           "removed_fraction": _removed(self.effects_baseline(s, "rms_before_deg"), s.rms_after_deg),
                           "heldout_removed_fraction": _removed(self.effects_baseline(s, "heldout_rms_before_deg"), s.heldout_rms_after_deg)}
                          for s in self.selected],
-            "side": self.side, "evidence": self.evidence, "verdict": self.verdict, "noise_deg": self.noise_deg, "warnings": self.warnings,
+            "side": self.side, "evidence": self.evidence, "verdict": self.verdict, "actions": self.actions(), "noise_deg": self.noise_deg,
+            "warnings": self.warnings,
         }  # fmt: skip
+
+    def actions(self) -> list[dict]:
+        """Per selected effect (the whole set's joint fit): its parameters with their sigmas, which of them the record
+        pins (and why not the others), and what to do (:func:`action`; with identifiable values only); then the fits
+        set aside as the start absorbing the gap."""
+        if not self.selected:
+            out = []
+        else:
+            last = self.selected[-1]
+            scenario, camera = (self.context.scenario, self.context.camera) if self.context is not None else (None, None)
+            out = [{"effect": name, "params": {k: last.params[k] for k in EFFECTS[name].params},
+                    "param_sigmas": {k: last.param_sigmas[k] for k in EFFECTS[name].params},
+                    "unidentified": {k: last.unidentified[k] for k in EFFECTS[name].params if k in last.unidentified},
+                    "action": _effect_text(name, last, scenario, camera)} for name in named(last.effects)]  # fmt: skip
+        for a in self.absorbing:
+            out.append({"effect": " + ".join(named(a.effects)), "params": {k: a.params[k] for k in a.params if not k.startswith("start_")},
+                        "param_sigmas": {}, "unidentified": {}, "action": "set aside: the start absorbing the gap, not a cause"})  # fmt: skip
+        return out
 
     def effects_baseline(self, step: EffectFit, key: str) -> dict[str, float]:
         """The gap before the first selected step (what the selected set's fractions are of)."""
@@ -307,32 +326,34 @@ class _Fitter:
                          for p, m, k in zip(plus, minus, index)], axis=1)  # fmt: skip
 
     def refit(self, train: NDArray, x_all: NDArray, free: NDArray) -> NDArray:
-        """The parameters refitted on the samples ``train`` alone, from the whole record's fit ``x_all``: a
-        re-simulating fit takes HALF_REFIT_STEPS Levenberg-Marquardt steps on the train samples with the Jacobian at
-        ``x_all`` (one batch of runs, and a run or a few per step: for a model near-linear over the step, the train
-        samples' own optimum), a measurement-side one a full least-squares fit (it costs milliseconds)."""
+        """The parameters refitted on the samples ``train`` alone. A measurement-side fit (milliseconds) runs to
+        convergence from the whole record's fit ``x_all``; a re-simulating one starts from the fit's own starting
+        values instead (from ``x_all``, the record's other half would steer it wherever the train half is flat) and
+        takes up to HALF_REFIT_STEPS Levenberg-Marquardt steps, each with its Jacobian flown as one batch and kept
+        only if it lowers the train samples' residual."""
         if not self.dynamics:
             return self.fit(train, x_all, evaluations=8 * (int(free.sum()) + 1), free=free)[0]
         low, high = self.model.bounds()
         index = np.nonzero(free)[0]
-        x = np.asarray(x_all, float).copy()
-        at = self.residual(x, train)
-        jacobian = self.secant_jacobian(x, train, free)
-        normal = jacobian.T @ jacobian
-        damping = np.diag(np.diag(normal)) + 1e-12 * np.eye(index.size)
-        r = at
+        x = np.clip(np.asarray(self.x0, float), low, high)
+        r = self.residual(x, train)
         cost = float(r @ r)
         for _ in range(HALF_REFIT_STEPS):
-            # Levenberg-Marquardt: a step is kept only if it lowers the train samples' residual, else damped harder
-            for lam in (1e-4, 1e-2, 1.0):
+            jacobian = self.secant_jacobian(x, train, free)
+            normal = jacobian.T @ jacobian
+            damping = np.diag(np.diag(normal)) + 1e-12 * np.eye(index.size)
+            for lam in (1e-4, 1e-2, 1.0):  # damped harder until the step lowers the residual
                 delta = np.linalg.solve(normal + lam * damping, -jacobian.T @ r)
                 trial = x.copy()
                 trial[index] = np.clip(x[index] + delta, low[index], high[index])
                 e = self.residual(trial, train)
                 if float(e @ e) < cost:
-                    x, r, cost = trial, e, float(e @ e)
                     break
             else:
+                break
+            converged = cost - float(e @ e) < 1e-4 * cost
+            x, r, cost = trial, e, float(e @ e)
+            if converged:
                 break
         return x
 

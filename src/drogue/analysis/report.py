@@ -477,7 +477,7 @@ def _add_identification(report: Report, identification) -> None:
 
 def _add_diagnosis(report: Report, diagnosis) -> None:
     """The diagnosis section: its verdict and evidence first, the gap map, the overlay, the effects and windows."""
-    from drogue.analysis.diagnose import MIN_HELDOUT_GAIN, named
+    from drogue.analysis.diagnose import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
     from drogue.analysis.figures import correction_overlay, gap_map
 
     report.diagnosis = [diagnosis.verdict] + diagnosis.evidence
@@ -513,9 +513,18 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
     steps = [{"step": k + 1, "effect": s.effects[-1], "heldout_before_deg": s.heldout_before_total_deg, "heldout_after_deg": s.heldout_total_deg,
               "bic_delta": s.bic_delta, **s.params} for k, s in enumerate(diagnosis.selected)]  # fmt: skip
     report.tables.append(ReportTable("selected", "Effects selected, in the order added", pd.DataFrame(steps),
-                                     f"Added while each shrank the withheld gap by at least {100 * MIN_HELDOUT_GAIN:.0f} % with the "
-                                     "BIC's agreement; the "
-                                     "parameters of the last row are the whole set's."))  # fmt: skip
+                                     f"Added while each, refitted jointly with those before it, shrank the withheld gap by at least "
+                                     f"{100 * MIN_HELDOUT_GAIN:.0f} % and by {NOISE_FLOOR_FACTOR:g} times the measurement's noise, with "
+                                     "the BIC's agreement; the parameters of the last row are the whole set's."))  # fmt: skip
+    actions = [{"effect": a["effect"], "parameters": ", ".join(f"{k} {v:.4g} ± {a['param_sigmas'].get(k, float('nan')):.2g}"
+                                                                for k, v in a["params"].items()),
+                "not identifiable": "; ".join(f"{k}: {why}" for k, why in a["unidentified"].items()), "what to do": a["action"]}
+               for a in diagnosis.actions()]  # fmt: skip
+    if actions:
+        report.tables.append(ReportTable("verdict", "The verdict, effect by effect: what to do", pd.DataFrame(actions),
+                                         "Each selected effect's parameters from the whole set's joint fit; a parameter the record "
+                                         "does not pin is not given as a value to apply. Fits set aside as the start absorbing the "
+                                         "gap are named too.", records=True))  # fmt: skip
     if diagnosis.windows:
         report.tables.append(ReportTable("windows", "Where in time the gap concentrates", pd.DataFrame([{
             "axis": w.axis, "from": format_clock(w.t_start_s), "to": format_clock(w.t_end_s), "rms_deg": w.rms_deg,
