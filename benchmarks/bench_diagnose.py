@@ -1,14 +1,18 @@
 """The diagnosis's speed, and its accuracy on blind cases.
 
-    python benchmarks/bench_diagnose.py [--repeats 3] [--cases 28 --seed 1 --film-cases 4]
+    python benchmarks/bench_diagnose.py [--repeats 3] [--sample out/pa1_sample.mcap] [--cases 0 --seed 1 --film-cases 4
+                                         --two-effect-cases 0 --three-effect-cases 0]
 
-Speed: one 3.5 s, 200 Hz PA-1 measurement with a hidden camera misalignment diagnosed
-against its reference (every measurement-side candidate), and one with a hidden drogue
-force change diagnosed with the scenario re-simulated (every candidate, the dynamics ones
-in 2 processes, and the two-body case with legacy_alignment), each the median of
-``--repeats``; the baseline measured in the same run is ``compare`` on the same pair (what
-the diagnosis starts from). Accuracy: ``drogue diagnose --benchmark`` with the given
-cases (``--cases 0`` skips it). Prints JSON.
+Speed: the bundled sample's track diagnosed against ``pa1`` as ``drogue diagnose --measured
+out/pa1_sample.mcap --scenario pa1`` does (the start matched, every candidate, the dynamics
+ones in 2 processes; the sample is tracked into a temporary folder first when the run file is
+missing); one 3.5 s, 200 Hz PA-1 measurement with a hidden camera misalignment diagnosed
+against its reference (every measurement-side candidate); and one with a hidden drogue
+force change (legacy) and a legacy alignment (two-body) diagnosed with the scenario, each
+the median of ``--repeats``. The baselines measured in the same run: one simulator run of
+the scenario (what every re-simulating fit repeats) and ``compare`` on the same pair (what
+the diagnosis starts from). Accuracy: ``drogue diagnose --benchmark`` with the given cases
+(``--cases 0`` skips it). Prints JSON.
 """
 
 from __future__ import annotations
@@ -46,13 +50,47 @@ def _median_seconds(function, repeats: int) -> tuple[float, object]:
     return statistics.median(times), result
 
 
+def _sample(path: Path, repeats: int, jobs: int) -> dict:
+    """``drogue diagnose --measured SAMPLE --scenario pa1``'s work, timed, with one simulator run of the matched scenario."""
+    import tempfile
+
+    from drogue.runfile import read_angle_series
+    from drogue.simulate.match import match_start
+
+    with tempfile.TemporaryDirectory() as folder:
+        if not path.exists():
+            from drogue import sync as sync_stage
+            from drogue.timebase import parse_clock
+            from drogue.tracking.pipeline import TrackOptions, track_film
+
+            path = Path(folder) / "pa1_sample.mcap"
+            track_film(Path(__file__).resolve().parents[1] / "videos/pa1_sample.mov", path, load_camera(), load_vehicle(),
+                       sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0),
+                       TrackOptions(film_start_s=parse_clock("01:39:31.355"), image_every=0))  # fmt: skip
+        measured = read_angle_series(path)
+    camera = load_camera()
+
+    def run():
+        matched, _ = match_start(load_scenario("pa1"), measured, "legacy")
+        reference = simulate(matched, "legacy").series("pa1 legacy (matched)")
+        return matched, diagnose(measured, reference, camera, load_vehicle(), scenario=matched, jobs=jobs)
+
+    seconds, (matched, d) = _median_seconds(run, repeats)
+    one_run, _ = _median_seconds(lambda: simulate(matched, "legacy"), 5)
+    return {"seconds": round(seconds, 1), "jobs": jobs, "simulator_run_seconds": round(one_run, 3), "over_one_run": round(seconds / one_run),
+            "selected": [s.effects[-1] for s in d.selected], "verdict": d.verdict}  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--cases", type=int, default=28)
+    parser.add_argument("--cases", type=int, default=0)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--film-cases", type=int, default=4)
+    parser.add_argument("--two-effect-cases", type=int, default=0)
+    parser.add_argument("--three-effect-cases", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--sample", type=Path, default=Path("out/pa1_sample.mcap"))
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
     rng = np.random.default_rng(0)
@@ -71,7 +109,9 @@ def main() -> None:
     out["measurement_side"] = {"samples": int(t.size), "seconds": round(seconds, 2), "compare_seconds": round(baseline, 3),
                                "over_compare": round(seconds / baseline, 1), "selected": [s.effects[-1] for s in d.selected]}  # fmt: skip
 
-    for model, effect, value in (("legacy", "drogue_cds", 0.85), ("two_body", "legacy_alignment", 0.6)):
+    out["sample"] = _sample(args.sample, args.repeats, args.jobs)
+    for model, effect, value in (("legacy", "drogue_force", 0.85), ("two_body", "legacy_alignment", 0.6)):
+        one_run, _ = _median_seconds(lambda k=model: simulate(scenario, k), 5)
         reference = simulate(scenario, model).series("sim")
         truth = simulate(changed_scenario(scenario, {effect: np.array([value])}), model).series()
         n = truth.bet_s.size
@@ -81,12 +121,14 @@ def main() -> None:
         seconds, d = _median_seconds(lambda m=measured, r=reference, k=model: diagnose(m, r, camera, vehicle, scenario=scenario, model=k,
                                                                                         jobs=args.jobs), args.repeats)  # fmt: skip
         out[f"with_scenario_{model}"] = {"hidden": {effect: value}, "jobs": args.jobs, "seconds": round(seconds, 1),
+                                         "simulator_run_seconds": round(one_run, 3), "over_one_run": round(seconds / one_run),
                                          "compare_seconds": round(baseline, 3), "selected": [s.effects[-1] for s in d.selected],
                                          "candidates": len(d.effects)}  # fmt: skip
 
     if args.cases:
         started = time.perf_counter()
-        cases, score = run_benchmark(args.cases, args.seed, args.film_cases, jobs=args.jobs)
+        cases, score = run_benchmark(args.cases, args.seed, args.film_cases, jobs=args.jobs, two=args.two_effect_cases,
+                                     three=args.three_effect_cases)  # fmt: skip
         score.pop("recovery")
         out["benchmark"] = score | {"seconds": round(time.perf_counter() - started, 1),
                                     "case_list": [{k: v for k, v in c.as_dict().items() if k != "params"} for c in cases]}  # fmt: skip
