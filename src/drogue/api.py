@@ -36,11 +36,12 @@ Lower down, the camera model alone:
 
 from drogue.analysis.benchmark import run_benchmark
 from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
-from drogue.analysis.diagnose import Diagnosis, EffectFit, diagnose, write_diagnosis
+from drogue.analysis.diagnose import Diagnosis, diagnose, write_diagnosis
 from drogue.analysis.effects import EFFECTS, Effect
 from drogue.analysis.identify import Identification, identify
 from drogue.analysis.oscillation import Oscillation, fit_oscillation
 from drogue.analysis.report import Report, build_report, write_report
+from drogue.analysis.selection import EffectFit
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
 from drogue.calibration import (
     calibrate_checkerboard,

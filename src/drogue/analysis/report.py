@@ -477,8 +477,8 @@ def _add_identification(report: Report, identification) -> None:
 
 def _add_diagnosis(report: Report, diagnosis) -> None:
     """The diagnosis section: its verdict and evidence first, the gap map, the overlay, the effects and windows."""
-    from drogue.analysis.diagnose import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
     from drogue.analysis.figures import correction_overlay, gap_map
+    from drogue.analysis.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
 
     report.diagnosis = [diagnosis.verdict] + diagnosis.evidence
     table = diagnosis.residuals()
