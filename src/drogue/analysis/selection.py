@@ -342,12 +342,15 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     Each step fits the chosen effects and a candidate together, every parameter free and started from the last
     fit's values (so that an effect chosen first gives back what it had absorbed of the next: a camera rotation of
     a clock lag), judged on the withheld halves against the chosen set's own withheld residual; the best accepted
-    candidate (:func:`_accepted`) is added. Then each chosen effect is dropped in turn, the rest refitted jointly:
-    one whose removal costs the withheld fit less than an effect must bring to be added goes, and the chain is
-    refitted without it.
+    candidate (:func:`_accepted`) is added. After the first step only the candidates that shrank the withheld gap
+    alone are tried (one that makes it worse alone has nothing of its own to add). Then each chosen effect is
+    dropped in turn, the rest refitted jointly: one whose removal costs the withheld fit less than an effect must
+    bring to be added goes, and the chain is refitted without it.
     """
     selected: list[EffectFit] = []
     absorbing: list[EffectFit] = []
+    # after the first step, only the candidates that shrank the withheld gap alone are tried beside the chosen ones
+    helped = {f.name for f in singles if f.heldout_total_deg < f.heldout_before_total_deg}
     remaining = list(tried)
     steps = singles
     while remaining and steps:
@@ -357,7 +360,7 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
         if best is None:
             break
         selected.append(best)
-        remaining = [e for e in remaining if e.name not in best.effects]
+        remaining = [e for e in remaining if e.name not in best.effects and e.name in helped]
         steps = run([trial([effect_named(n) for n in best.effects], e, best, _starts_of(best, context, starts)) for e in remaining])
     while len(named(selected[-1].effects) if selected else ()) >= 2:
         last = selected[-1]
