@@ -237,3 +237,18 @@ def test_a_trajectory_makes_the_wind_identifiable(windy):
     assert [s.effects[-1] for s in d.selected] == ["wind"]
     assert {"wind_along_track_m_s", "wind_cross_track_m_s"} <= set(d.selected[-1].unidentified)
     assert "no value is given to apply" in d.verdict and "--trajectory" in d.verdict
+
+
+def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, camera, vehicle):
+    # the bundled film moves as drogue synth's preset does, not as the pa1 scenario flies: scaling the drogue force
+    # with the start refitted matches the record in-sample (0.4 deg) but predicts the withheld halves only to about
+    # 1.6 deg of 2.7: not a cause
+    from drogue.runfile import read_angle_series
+    from drogue.simulate.match import match_start
+
+    measured = read_angle_series(sample_runs["run"])
+    matched, _ = match_start(load_scenario("pa1"), measured, "legacy")
+    d = diagnose(measured, simulate(matched, "legacy").series("pa1"), camera, vehicle, scenario=matched, candidates=["drogue_force"])
+    assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]
+    assert "the start absorbing the gap, not a cause" in d.verdict
+    assert d.actions()[-1]["effect"] == "drogue_force" and "set aside" in d.actions()[-1]["action"]

@@ -14,6 +14,7 @@ from click.testing import CliRunner
 from conftest import launch_chromium
 from drogue.analysis.compare import compare
 from drogue.analysis.report import build_report, write_report
+from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series
@@ -142,10 +143,16 @@ def test_bad_inputs_are_one_line_errors(tmp_path, sample_runs):
 def test_a_diagnosis_adds_its_section(tmp_path, sample_runs, camera, vehicle):
     from drogue.analysis.diagnose import diagnose
 
-    diagnosis = diagnose(read_angle_series(sample_runs["run"]), read_angle_series(sample_runs["manual"], kind="manual"), camera, vehicle)
+    # the clicks carry 0.3 deg of scatter about the truth; read 0.5 deg low in pitch as well, a bias to find
+    manual = read_angle_series(sample_runs["manual"], kind="manual")
+    manual = AngleSeries(manual.bet_s, manual.pitch_deg - 0.5, manual.yaw_deg, manual.chute_names, manual.source,
+                         manual.effective_pitch_deg - 0.5, manual.effective_yaw_deg, "manual")  # fmt: skip
+    diagnosis = diagnose(read_angle_series(sample_runs["run"]), manual, camera, vehicle)
     report = build_report(sample_runs["run"], references=[sample_runs["manual"]], diagnosis=diagnosis)
     assert {"gap_map", "diagnosis_overlay"} <= {f.name for f in report.figures}
-    assert {"effects", "selected"} <= {t.name for t in report.tables} and report.diagnosis[0] == diagnosis.verdict
+    assert {"effects", "selected", "verdict"} <= {t.name for t in report.tables} and report.diagnosis[0] == diagnosis.verdict
+    verdict = next(t for t in report.tables if t.name == "verdict").frame
+    assert list(verdict.effect) == ["angle_bias"] and "offset the reference by +0.5" in verdict["what to do"][0]
     html = Path(write_report(report, tmp_path)["html"][0]).read_text()
     assert 'id="diagnosis"' in html and diagnosis.verdict[:40].replace("'", "&#39;") in html
 
