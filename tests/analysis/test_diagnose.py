@@ -252,3 +252,14 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]
     assert "the start absorbing the gap, not a cause" in d.verdict
     assert d.actions()[-1]["effect"] == "drogue_force" and "set aside" in d.actions()[-1]["action"]
+
+
+def test_every_seeds_flights_cover_their_films():
+    # a film case's clock offset makes its frames ask for the flight before the film's first exposure
+    # (13:00:26.245): every drawn lag, and a frame's exposure, stay inside the flight (seed 9's case 1 once did not)
+    from drogue.analysis.benchmark import FLIGHT_START_BET, draw_cases
+    from drogue.timebase import parse_clock
+
+    lags = [abs(c.hidden["time_offset"][0]) for seed in range(40) for c in draw_cases(28, seed, 4, 20, 8)
+            if c.film and "time_offset" in c.hidden]  # fmt: skip
+    assert lags and max(lags) + 1 / 200 < parse_clock("13:00:26.245") - parse_clock(FLIGHT_START_BET)
