@@ -199,6 +199,19 @@ def test_monte_carlo_is_the_single_run_vectorized_and_flags_diverged_runs():
         monte_carlo([load_scenario("pa1", ["aero.cmq_factor=20000"])] * 2, "legacy")
 
 
+def test_runs_with_their_own_aero_tables_fly_together_as_alone():
+    # the diagnosis's Cm_q candidate changes the table itself: each run of a batch reads its own
+    sc = load_scenario("pa1")
+    runs = [sc, load_scenario("pa1", ["aero.cmq=[0.1, 0.0, -0.1, -0.15, -0.2, -0.25, -0.25, -0.2, -0.1, 0.0]"]),
+            load_scenario("pa1", ["aero.cm=[0.0, -0.03, -0.05, -0.07, -0.09, -0.12, -0.1, -0.06, -0.02, 0.0]"])]  # fmt: skip
+    mc = monte_carlo(runs, "legacy")
+    for k, run in enumerate(runs):
+        np.testing.assert_allclose(mc.fields["effective_pitch_deg"][k], simulate(run, "legacy").effective_pitch_deg, atol=1e-9)
+    assert np.ptp(mc.fields["effective_pitch_deg"][:, -1]) > 0.1  # and the tables do differ in flight
+    with pytest.raises(DrogueError, match="share the aero tables' angles of attack"):
+        monte_carlo([sc, load_scenario("pa1", ["aero.total_aoa_deg=[0, 10, 20, 30, 45, 60, 90, 120, 150, 180]"])], "legacy")
+
+
 def test_simulate_command_writes_a_run_file_the_tracker_tools_read(tmp_path):
     out = tmp_path / "sim.mcap"
     result = CliRunner().invoke(cli, ["simulate", "pa1", "--model", "equivalent", "--out", str(out), "--csv", "--json"])

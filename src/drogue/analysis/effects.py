@@ -265,7 +265,7 @@ class GapModel:
             key = self._key(np.asarray(x, float))
             if key not in self._base_cache:
                 todo.setdefault(key, np.asarray(x, float))
-        if len(todo) < 2 or "amplitude_dependent_cmq" in self.names:  # runs with different Cm_q tables are not flown together
+        if len(todo) < 2:
             return
         from drogue.simulate.flight import monte_carlo
 

@@ -46,6 +46,11 @@ class _Scalar:
         return a if condition else b
 
     @staticmethod
+    def table(x, xs, ys):
+        """An aero table (lists), held at its ends."""
+        return _Scalar.interp(x, xs, ys)
+
+    @staticmethod
     def interp(x, xs, ys):
         """Linear interpolation on a table (lists), held at its ends."""
         if x <= xs[0]:
@@ -62,6 +67,18 @@ class _Array:
 
     sqrt, acos, atan2, sin, cos, pi = np.sqrt, np.arccos, np.arctan2, np.sin, np.cos, np.pi
     clip, maximum, where, interp = np.clip, np.maximum, np.where, np.interp
+
+    @staticmethod
+    def table(x, xs, ys):
+        """A table against ``xs`` (a list), held at its ends: one table for every run (a list), or one per run
+        (an (N, K) array, row n read at x[n])."""
+        if not isinstance(ys, np.ndarray):
+            return np.interp(x, xs, ys)
+        grid = np.asarray(xs, float)
+        i = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, grid.size - 2)
+        w = np.clip((x - grid[i]) / (grid[i + 1] - grid[i]), 0.0, 1.0)
+        rows = np.arange(ys.shape[0])
+        return ys[rows, i] * (1 - w) + ys[rows, i + 1] * w
 
 
 # --- parameters ---------------------------------------------------------------------------
@@ -116,8 +133,15 @@ def _params(scenarios: list[Scenario], vector: bool) -> _Params:
         return np.asarray(values, dtype=np.float64) if vector else float(values[0])
 
     for s in scenarios[1:]:
-        if not all(np.array_equal(getattr(s.aero, name), getattr(first.aero, name)) for name in ("total_aoa_deg", "ca", "cn", "cm", "cmq")):
-            raise DrogueError("Monte Carlo runs must share the aero tables (disperse aero.*_factor instead)")
+        if not np.array_equal(s.aero.total_aoa_deg, first.aero.total_aoa_deg):
+            raise DrogueError("Monte Carlo runs must share the aero tables' angles of attack")
+
+    def aero_table(name: str):
+        """One table for every run (a list), or, when the runs' differ, one row per run."""
+        if vector and any(not np.array_equal(getattr(s.aero, name), getattr(first.aero, name)) for s in scenarios[1:]):
+            return np.array([getattr(s.aero, name) for s in scenarios], float)
+        return list(getattr(first.aero, name))
+
     chutes = []
     for c, chute in enumerate(first.chutes):
         schedule = None
@@ -143,7 +167,7 @@ def _params(scenarios: list[Scenario], vector: bool) -> _Params:
         m=col(lambda s: s.mass_kg), ixx=col(lambda s: s.inertia_kg_m2[0]), iyy=col(lambda s: s.inertia_kg_m2[1]),
         izz=col(lambda s: s.inertia_kg_m2[2]), S=col(lambda s: s.reference_area_m2), l=col(lambda s: s.reference_length_m),
         mrp=tuple(col(lambda s, i=i: s.aero.moment_reference_point_m[i]) for i in range(3)),
-        table=(list(a.total_aoa_deg), list(a.ca), list(a.cn), list(a.cm), list(a.cmq)),
+        table=(list(a.total_aoa_deg), aero_table("ca"), aero_table("cn"), aero_table("cm"), aero_table("cmq")),
         factors=tuple(col(lambda s, i=i: s.aero_factors[i]) for i in range(4)), chutes=chutes,
         g=col(lambda s: s.gravity_m_s2), density=None if first.density_kg_m3 is None else col(lambda s: s.density_kg_m3),
         wind=tuple(col(lambda s, i=i: s.wind_m_s[i]) for i in range(3)), profile=profile, gust=gust,
@@ -215,10 +239,10 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
     ey, ez = uy / cross, uz / cross  # crossflow direction in B
     aoa_deg, ca_t, cn_t, cm_t, cmq_t = p.table
     a_deg = alpha * (180.0 / math.pi)
-    ca = xp.interp(a_deg, aoa_deg, ca_t) * p.factors[0]
-    cn = xp.interp(a_deg, aoa_deg, cn_t) * p.factors[1]
-    cm = xp.interp(a_deg, aoa_deg, cm_t) * p.factors[2]
-    cmq = xp.interp(a_deg, aoa_deg, cmq_t) * p.factors[3]
+    ca = xp.table(a_deg, aoa_deg, ca_t) * p.factors[0]
+    cn = xp.table(a_deg, aoa_deg, cn_t) * p.factors[1]
+    cm = xp.table(a_deg, aoa_deg, cm_t) * p.factors[2]
+    cmq = xp.table(a_deg, aoa_deg, cmq_t) * p.factors[3]
     qs = qbar * p.S
     qsl = qs * p.l
     # capsule aero in B: axial along +x_B (the flow meets the heat shield), normal against the crossflow
