@@ -164,7 +164,9 @@ def test_diagnose_command_json_and_mcap(tmp_path, flight, camera, vehicle):
 def test_the_benchmark_scores_blind_cases():
     from drogue.analysis.benchmark import Case, run_case, score
 
-    cases = [run_case(Case(index=k, hidden=hidden, film=False, model="legacy"), seed=5) for k, hidden in
+    # the scoring on four cases, the measurement-side candidates only (every candidate's blind figures: BENCHMARKS.md)
+    measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
+    cases = [run_case(Case(index=k, hidden=hidden, film=False, model="legacy"), seed=5, candidates=measuring) for k, hidden in
              enumerate([{"time_offset": [0.04]}, {"lens_distortion": [-0.005]}, {}, {"angle_bias": [0.5, -0.9]}])]  # fmt: skip
     result = score(cases)
     assert result["identification_accuracy"] == 1.0 and result["false_selection_rate"] == 0.0

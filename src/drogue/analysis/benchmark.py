@@ -145,8 +145,9 @@ def _splayed(series, vehicle):
                        kind="simulated")  # fmt: skip
 
 
-def run_case(case: Case, seed: int, frames: int = 400) -> Case:
-    """Make one case's measurement, diagnose it blind, and record the answer (in place; returned)."""
+def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | None = None) -> Case:
+    """Make one case's measurement, diagnose it blind, and record the answer (in place; returned); ``candidates``
+    (default: all, as the benchmark does) limits the effects tried."""
     from drogue.analysis.diagnose import diagnose
     from drogue.angles import AngleSeries
     from drogue.calibration import load_camera
@@ -189,7 +190,8 @@ def run_case(case: Case, seed: int, frames: int = 400) -> Case:
         # simulation of the flight from its start, as published), and the scenario for the dynamics effects (its start
         # from the trajectory, when there is one)
         given = pinned_to_trajectory(scenario, trajectory) if trajectory is not None else scenario
-        diagnosis = diagnose(measured, nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory)
+        diagnosis = diagnose(measured, nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory,
+                             candidates=candidates)  # fmt: skip
         case.seconds = time.perf_counter() - started
         case.selected = [s.effects[-1] for s in diagnosis.selected]
         case.first = case.selected[0] if case.selected else "none"
