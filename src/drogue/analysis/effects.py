@@ -236,7 +236,7 @@ class GapModel:
 
             result = simulate(self._scenario(x), self.context.model)
             at = self.context.trajectory_bet_s
-            velocity = np.array([np.interp(at, result.bet_s, result.velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
+            velocity = _velocity_at(at, result.bet_s, result.velocity_m_s)
             cached = (result.series(), velocity)
             self._remember(key, cached)
         if isinstance(cached, str):  # a run of a batch that diverged
@@ -277,7 +277,7 @@ class GapModel:
                 continue
             series = AngleSeries(result.bet_s, f["pitch_deg"][k], f["yaw_deg"][k], result.chute_names, "re-simulated",
                                  f["effective_pitch_deg"][k], f["effective_yaw_deg"][k], "simulated")  # fmt: skip
-            velocity = np.array([np.interp(at, result.bet_s, f["velocity_m_s"][k, i], left=np.nan, right=np.nan) for i in range(3)])
+            velocity = _velocity_at(at, result.bet_s, f["velocity_m_s"][k])
             self._remember(key, (series, velocity))
 
     def _base(self, x: NDArray) -> AngleSeries:
@@ -355,6 +355,11 @@ class GapModel:
         if bias is not None:
             p, y = p + bias[0], y + bias[1]
         return p, y
+
+
+def _velocity_at(at: NDArray, bet_s: NDArray, velocity_m_s: NDArray) -> NDArray[np.float64]:
+    """A flight's ground velocity ((3, T), m/s) at the BETs ``at``: (3, M), NaN outside the flight."""
+    return np.array([np.interp(at, bet_s, velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
 
 
 def seen_through_camera(direction_b: NDArray, attach_m: NDArray, trailing_m: float, camera: Camera,
