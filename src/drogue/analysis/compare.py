@@ -72,11 +72,10 @@ class Interpolant:
         breaks = np.ones(t.size, dtype=bool)
         breaks[1:] = ~ok[1:] | ~ok[:-1] | (np.diff(t) > max_gap_factor * step)
         starts = np.nonzero(breaks & ok)[0]
+        stops = np.append(np.nonzero(~ok | breaks)[0], t.size)  # a stretch runs to the next break or gap (exclusive)
         self.segments: list[tuple[float, float, object]] = []
         for a in starts:
-            b = a + 1
-            while b < t.size and ok[b] and not breaks[b]:
-                b += 1
+            b = int(stops[np.searchsorted(stops, a, side="right")])
             if b - a >= 2:
                 self.segments.append((float(t[a]), float(t[b - 1]), CubicSpline(t[a:b], y[a:b])))
         self._starts = np.array([a for a, _, _ in self.segments])

@@ -252,14 +252,17 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
         return [START, *effects] if any(e.side == "dynamics" for e in effects) else effects
 
     def trial(chosen: list[Effect], effect: Effect | None, previous: EffectFit | None, step_starts: dict,
-              effects: list[Effect] | None = None) -> tuple:  # fmt: skip
+              effects: list[Effect] | None = None, halves_from: EffectFit | None = None) -> tuple:  # fmt: skip
         """The arguments of :func:`evaluate` for a candidate alone, added to the chosen set (all refitted jointly),
-        or a given set refitted jointly (``effects``: the backward elimination's); the start goes with each."""
+        or a given set refitted jointly (``effects``: the backward elimination's); the start goes with each. Each
+        withheld half's refit continues from ``halves_from`` (default: ``previous``, else the start refitted alone)."""
+        source = halves_from or previous
+        half_starts = source.half_params if source is not None else ()
         if effects is not None:
-            return with_start(effects), context, usable, halves, step_starts, None
+            return with_start(effects), context, usable, halves, step_starts, None, half_starts
         if previous is None:  # a candidate alone, against the start refitted alone
-            return with_start([effect]), context, usable, halves, step_starts, restarted if effect.side == "dynamics" else None
-        return with_start([*chosen, effect]), context, usable, halves, step_starts, previous
+            return with_start([effect]), context, usable, halves, step_starts, restarted if effect.side == "dynamics" else None, half_starts
+        return with_start([*chosen, effect]), context, usable, halves, step_starts, previous, half_starts
 
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with Evaluator(jobs) as run:

@@ -297,20 +297,43 @@ class GapModel:
         measured = np.array([np.interp(at, c.trajectory.bet_s, c.trajectory.velocity_m_s[i]) for i in range(3)])
         return (c.velocity_weight_deg_per_m_s * (measured - flown[1])).ravel()
 
-    def _interpolants(self, base: AngleSeries) -> tuple[list[Interpolant], list[Interpolant]]:
-        """Per chute (or the effective drogue alone) pitch and yaw interpolants of a base series, built once."""
+    def _interpolants(self, base: AngleSeries):
+        """A function of BET giving a base series' per-chute (or effective) pitch and yaw, (C, N) each, deg: one cubic
+        spline through every series at once when the base has no gap (a re-simulation: the same spline as the
+        Interpolant's), else an
+        :class:`~drogue.analysis.compare.Interpolant` per series (NaN across gaps); NaN outside the base. Built once."""
         key = id(base)
         found = self._spline_cache.get(key)
         if found is None or found[0] is not base:
             if base.chute_names:
-                pitch = [Interpolant(base.bet_s, base.pitch_deg[k]) for k in range(len(base.chute_names))]
-                yaw = [Interpolant(base.bet_s, base.yaw_deg[k]) for k in range(len(base.chute_names))]
+                series = [*base.pitch_deg, *base.yaw_deg]
             else:
-                pitch, yaw = [Interpolant(base.bet_s, base.effective_pitch_deg)], [Interpolant(base.bet_s, base.effective_yaw_deg)]
+                series = [base.effective_pitch_deg, base.effective_yaw_deg]
+            stacked = np.array(series, float)
+            steps = np.diff(base.bet_s)
+            if steps.size >= 3 and np.all(np.isfinite(stacked)) and steps.min() > 0 and steps.max() <= 1.5 * np.median(steps):
+                from scipy.interpolate import CubicSpline
+
+                spline, first, last = CubicSpline(base.bet_s, stacked.T), base.bet_s[0] - 1e-12, base.bet_s[-1] + 1e-12
+
+                def at(t: NDArray) -> NDArray:
+                    return np.where((t >= first) & (t <= last), spline(t).T, np.nan)
+            else:
+                pieces = [Interpolant(base.bet_s, y) for y in series]
+
+                def at(t: NDArray) -> NDArray:
+                    return np.array([f(t) for f in pieces])
+
             if len(self._spline_cache) > 256:
                 self._spline_cache.clear()
-            found = self._spline_cache[key] = (base, pitch, yaw)
-        return found[1], found[2]
+            found = self._spline_cache[key] = (base, at)
+        return found[1]
+
+    def base_angles(self, base: AngleSeries, t: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A base series' per-chute pitch and yaw at the BETs ``t`` ((C, N) each, deg; one row of the effective drogue for a
+        series without chutes), NaN outside it and across its gaps."""
+        angles = self._interpolants(base)(np.asarray(t, float))
+        return angles[: angles.shape[0] // 2], angles[angles.shape[0] // 2 :]
 
     def predict(self, x: NDArray, at: NDArray | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Predicted effective pitch and yaw (deg) at the measured samples (or at ``at``), NaN where the reference has none.
@@ -325,9 +348,7 @@ class GapModel:
         base = self._base(x)
         lag = self.params_of(x, "time_offset")
         when = t - (lag[0] if lag is not None else 0.0)
-        pitch_at, yaw_at = self._interpolants(base)
-        pitch = np.array([f(when) for f in pitch_at])
-        yaw = np.array([f(when) for f in yaw_at])
+        pitch, yaw = self.base_angles(base, when)
         if base.chute_names:
             attach, trail = c.attach_points_m, c.trailing_distance_m
         else:  # a table of the effective drogue: one pseudo-chute at the mean attach point

@@ -171,9 +171,8 @@ def _image_radius(context: GapContext, pitch: NDArray, yaw: NDArray) -> NDArray:
     mounting = camera.require_mounting()
     reference = context.reference
     if reference.chute_names:
-        model = GapModel(context, [])
-        pitch_at, yaw_at = model._interpolants(reference)
-        chutes = [(f(context.bet_s), g(context.bet_s)) for f, g in zip(pitch_at, yaw_at)]
+        chute_pitch, chute_yaw = GapModel(context, []).base_angles(reference, context.bet_s)
+        chutes = list(zip(chute_pitch, chute_yaw))
         attach, trail = context.attach_points_m, context.trailing_distance_m
     else:
         chutes = [(pitch, yaw)]

@@ -26,11 +26,13 @@ MIN_HELDOUT_GAIN = 0.10
 #: The fits' finite-difference step, in units of each parameter's typical size (Effect.scale).
 FINITE_DIFFERENCE_STEP = 1e-6
 
-#: The sigmas' (and the withheld refits') central-difference step, in units of each parameter's typical size.
+#: A re-simulating fit stops when a step changes its cost or its parameters by less than this fraction (scipy's ftol and
+#: xtol; its default 1e-8 takes about 60 % more runs for the same cost to four digits).
+DYNAMICS_TOLERANCE = 1e-5
+
+#: The sigmas' central-difference step, in units of each parameter's typical size.
 SECANT_STEP = 0.02
 
-#: The most Levenberg-Marquardt steps a re-simulating fit takes to refit on a withheld half.
-HALF_REFIT_STEPS = 6
 
 #: A fitted parameter is identifiable when it lies this many sigmas from doing nothing (its sigma, from the whole
 #: covariance, already carries what the refitted start can trade for it) and its correlation with every number of the
@@ -76,6 +78,7 @@ class EffectFit:
     x: tuple[float, ...] = ()
     unidentified: dict[str, str] = field(default_factory=dict)
     start_correlation: dict[str, float] = field(default_factory=dict)
+    half_params: tuple[dict[str, tuple[float, ...]], ...] = ()
 
     @property
     def identifiable(self) -> dict[str, bool]:
@@ -130,6 +133,7 @@ class _Fitter:
         # a re-simulation costs 15-30 ms, a measurement-side prediction a fraction of a millisecond
         self.dynamics = model.dynamics
         self.budget = 4 if self.dynamics else 100
+        self.tolerances = {"ftol": DYNAMICS_TOLERANCE, "xtol": DYNAMICS_TOLERANCE} if self.dynamics else {}
 
     def _velocity_rows(self, pick: NDArray) -> NDArray[np.bool_]:
         """The trajectory's velocity samples inside the picked angles' span (a half's fit sees only its half's
@@ -184,13 +188,13 @@ class _Fitter:
 
         fit = least_squares(lambda zf: self.residual(full(zf), pick), z_start[free], bounds=(z_low[free], z_high[free]),
                             jac=jacobian if self.dynamics else "2-point", diff_step=FINITE_DIFFERENCE_STEP,
-                            max_nfev=evaluations or self.budget * int(free.sum()))  # fmt: skip
+                            max_nfev=evaluations or self.budget * int(free.sum()), **self.tolerances)  # fmt: skip
         fit.jac = fit.jac / scale[free]  # d residual / d parameter
         return full(fit.x), fit
 
     def secant_jacobian(self, x: NDArray, pick: NDArray, free: NDArray) -> NDArray:
         """d residual / d parameter at ``x`` by central differences over SECANT_STEP typical sizes (a re-simulating
-        model's runs flown as one batch): what the sigmas and the withheld refits use, as the record sees the
+        model's runs flown as one batch): what the sigmas use, as the record sees the
         parameters over their own scale, not the flight's fine-scale roughness (the crossflow's direction flips
         where the angle of attack crosses zero)."""
         index = np.nonzero(free)[0]
@@ -202,37 +206,38 @@ class _Fitter:
         return np.stack([(self.residual(p, pick) - self.residual(m, pick)) / (p - m)[k]
                          for p, m, k in zip(plus, minus, index)], axis=1)  # fmt: skip
 
-    def refit(self, train: NDArray, x_all: NDArray, free: NDArray) -> NDArray:
-        """The parameters refitted on the samples ``train`` alone. A measurement-side fit (milliseconds) runs to
-        convergence from the whole record's fit ``x_all``; a re-simulating one starts from the fit's own starting
-        values instead (from ``x_all``, the record's other half would steer it wherever the train half is flat) and
-        takes up to HALF_REFIT_STEPS Levenberg-Marquardt steps, each with its Jacobian flown as one batch and kept
-        only if it lowers the train samples' residual."""
+    def refit(self, train: NDArray, x_all: NDArray, free: NDArray, start: dict[str, tuple[float, ...]] | None = None) -> NDArray:
+        """The parameters refitted on the samples ``train`` alone, by the whole record's fit (:meth:`fit`). A
+        measurement-side fit starts from the whole record's fit ``x_all``; a re-simulating one from values that never
+        saw the other half instead (from ``x_all``, the record's other half would steer it wherever the train half is
+        flat, and the start would seem to predict what it only fits): ``start``, the previous step's refit on this
+        same half (per effect), and the fit's own starting values for the rest. An effect new to the set that the
+        record sees through its square near doing nothing (:attr:`Effect.other_starts`) and that is left where it
+        started is refitted from its other starts too, the best on the train samples kept."""
         if not self.dynamics:
             return self.fit(train, x_all, evaluations=8 * (int(free.sum()) + 1), free=free)[0]
         low, high = self.model.bounds()
-        index = np.nonzero(free)[0]
-        x = np.clip(np.asarray(self.x0, float), low, high)
-        r = self.residual(x, train)
-        cost = float(r @ r)
-        for _ in range(HALF_REFIT_STEPS):
-            jacobian = self.secant_jacobian(x, train, free)
-            normal = jacobian.T @ jacobian
-            damping = np.diag(np.diag(normal)) + 1e-12 * np.eye(index.size)
-            for lam in (1e-4, 1e-2, 1.0):  # damped harder until the step lowers the residual
-                delta = np.linalg.solve(normal + lam * damping, -jacobian.T @ r)
-                trial = x.copy()
-                trial[index] = np.clip(x[index] + delta, low[index], high[index])
-                e = self.residual(trial, train)
-                if float(e @ e) < cost:
-                    break
-            else:
-                break
-            converged = cost - float(e @ e) < 1e-4 * cost
-            x, r, cost = trial, e, float(e @ e)
-            if converged:
-                break
-        return x
+        x0 = np.asarray(self.x0, float).copy()
+        for name, values in (start or {}).items():
+            if name in self.model.slices:
+                x0[self.model.slices[name]] = values
+        x0 = np.clip(x0, low, high)
+
+        def from_(x: NDArray) -> tuple[NDArray, float]:
+            found, fit = self.fit(train, x, free=free)
+            return found, float(fit.fun @ fit.fun)
+
+        best = from_(x0)
+        scale = self.model.scale()
+        for effect in self.model.effects:
+            at = self.model.slices[effect.name]
+            if not effect.other_starts or (start and effect.name in start) or np.any(np.abs(best[0][at] - x0[at]) > 1e-6 * scale[at]):
+                continue
+            for offset in effect.other_starts:
+                moved = x0.copy()
+                moved[at] = np.clip(x0[at] + np.asarray(offset) * scale[at], low[at], high[at])
+                best = min(best, from_(moved), key=lambda found: found[1])
+        return best[0]
 
 
 def _axis_rms(measured: NDArray, predicted: tuple[NDArray, NDArray], pick: NDArray) -> dict[str, float]:
@@ -246,10 +251,10 @@ def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple
 
 
 def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], starts: dict[str, NDArray],
-             previous: EffectFit | None = None) -> EffectFit:  # fmt: skip
-    """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted from the
-    whole record's fit and scored on the other; compare with ``previous`` (the set without the last effect, on its
-    own withheld score) or with the reference alone."""
+             previous: EffectFit | None = None, half_starts: tuple[dict, ...] = ()) -> EffectFit:  # fmt: skip
+    """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted on its own
+    (a re-simulating fit from ``half_starts``: the earlier step's refit on that half) and scored on the other; compare
+    with ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
     model = GapModel(context, effects)
     measured = np.stack([context.pitch_deg, context.yaw_deg])
     fitter = _Fitter(model, measured, starts)
@@ -265,9 +270,11 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     predicted = model.predict(x_all)
     base = GapModel(context, []).predict(np.empty(0))
     heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
-    for train, test in (halves, halves[::-1]):
-        # each half refitted from the whole record's fit, scored on the other
-        x_half = fitter.refit(train, x_all, free)
+    half_params = []
+    for h, (train, test) in enumerate((halves, halves[::-1])):
+        # each half refitted on its own, scored on the other
+        x_half = fitter.refit(train, x_all, free, half_starts[h] if half_starts else None)
+        half_params.append({e.name: tuple(float(v) for v in x_half[model.slices[e.name]]) for e in effects})
         p, y = model.predict(x_half)
         heldout[0][test], heldout[1][test] = p[test], y[test]
     withheld = halves[0] | halves[1]
@@ -310,7 +317,7 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
         rms_before_deg=rms_before, rms_after_deg=rms_after, heldout_rms_before_deg=heldout_before, heldout_rms_after_deg=heldout_after,
         aic_delta=float(aic), bic_delta=float(bic), side=effects[-1].side if effects else "", samples=int(usable.sum()),
         x=tuple(float(v) for v in x_all), unidentified=unidentified,
-        start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
+        start_correlation={name: float(v) for name, v in zip(names, start_correlation)}, half_params=tuple(half_params),
     )  # fmt: skip
 
 
@@ -365,8 +372,8 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     while len(named(selected[-1].effects) if selected else ()) >= 2:
         last = selected[-1]
         chosen = named(last.effects)
-        reduced = run([trial([], None, None, _starts_of(last, context, starts), effects=[effect_named(n) for n in chosen if n != drop])
-                       for drop in chosen])  # fmt: skip
+        reduced = run([trial([], None, None, _starts_of(last, context, starts), effects=[effect_named(n) for n in chosen if n != drop],
+                             halves_from=last) for drop in chosen])  # fmt: skip
         kept = [(drop, fit) for drop, fit in zip(chosen, reduced) if fit is not None]
         weakest = min(kept, key=lambda pair: pair[1].heldout_total_deg, default=None)
         if weakest is None or _needed(last, weakest[1], noise_deg):
@@ -374,7 +381,7 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
         chain: list[EffectFit] = []
         for name in (n for n in chosen if n != weakest[0]):  # the chain refitted without it, in the order it was chosen
             call = trial([effect_named(n) for n in chain[-1].effects] if chain else [], effect_named(name), chain[-1] if chain else None,
-                         _starts_of(last, context, starts))  # fmt: skip
+                         _starts_of(last, context, starts), halves_from=last)  # fmt: skip
             chain += run([call])
         selected = chain
     return selected, absorbing
@@ -449,27 +456,39 @@ def named(effects: tuple[str, ...]) -> list[str]:
     return [n for n in effects if n != "start"]
 
 
+def _removed(before: float, after: float) -> float:
+    """What a fit takes away from a gap, in quadrature: sqrt(before^2 - after^2), deg (0 if it grows)."""
+    return math.sqrt(max(before * before - after * after, 0.0))
+
+
+def _total(rms: dict[str, float]) -> float:
+    return float(math.sqrt(np.mean([v * v for v in rms.values()])))
+
+
 def _accepted(step: EffectFit, noise_deg: float) -> bool:
     """A step is taken when it shrinks the withheld gap by MIN_HELDOUT_GAIN, the BIC agrees, and what it removes
-    (in quadrature) is at least NOISE_FLOOR_FACTOR times the measurement's noise."""
+    (in quadrature) is at least NOISE_FLOOR_FACTOR times the measurement's noise, on the withheld halves and in the
+    record alike (a withheld gain the whole record's fit does not show is the smaller set's half refits falling
+    short, not the effect)."""
     before, after = step.heldout_before_total_deg, step.heldout_total_deg
-    removed = math.sqrt(max(before * before - after * after, 0.0))
-    return after < (1 - MIN_HELDOUT_GAIN) * before and step.bic_delta < 0 and removed >= NOISE_FLOOR_FACTOR * noise_deg
+    floor = NOISE_FLOOR_FACTOR * noise_deg
+    return (after < (1 - MIN_HELDOUT_GAIN) * before and step.bic_delta < 0 and _removed(before, after) >= floor
+            and _removed(_total(step.rms_before_deg), _total(step.rms_after_deg)) >= floor)  # fmt: skip
 
 
 def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
     """Whether the effect ``without`` lacks earns its place in ``full``: dropping it must cost the withheld fit what
-    adding it would have had to bring (:func:`_accepted`'s gain and noise floor)."""
+    adding it would have had to bring (:func:`_accepted`'s gain and noise floor, withheld and in the record)."""
     before, after = without.heldout_total_deg, full.heldout_total_deg
-    removed = math.sqrt(max(before * before - after * after, 0.0))
-    return after < (1 - MIN_HELDOUT_GAIN) * before and removed >= NOISE_FLOOR_FACTOR * noise_deg
+    floor = NOISE_FLOOR_FACTOR * noise_deg
+    return (after < (1 - MIN_HELDOUT_GAIN) * before and _removed(before, after) >= floor
+            and _removed(_total(without.rms_after_deg), _total(full.rms_after_deg)) >= floor)  # fmt: skip
 
 
 def _absorbing(step: EffectFit) -> bool:
     """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
     removes less than ABSORBING_REMOVED of the withheld gap: the start absorbing the gap, not a cause."""
-    in_sample = float(math.sqrt(np.mean([v * v for v in step.rms_after_deg.values()])))
-    return ("start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(in_sample, 1e-12)
+    return ("start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
             and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * step.heldout_before_total_deg)  # fmt: skip
 
 
