@@ -255,7 +255,7 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
               effects: list[Effect] | None = None, halves_from: EffectFit | None = None) -> tuple:  # fmt: skip
         """The arguments of :func:`evaluate` for a candidate alone, added to the chosen set (all refitted jointly),
         or a given set refitted jointly (``effects``: the backward elimination's); the start goes with each. Each
-        withheld half's refit continues from ``halves_from`` (default: ``previous``, else the start refitted alone)."""
+        withheld half's refit continues from ``halves_from``'s (default: ``previous``'s; a candidate alone from its own start)."""
         source = halves_from or previous
         half_starts = source.half_params if source is not None else ()
         if effects is not None:
