@@ -195,6 +195,28 @@ def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehi
     assert {a["effect"] for a in d.actions()} == set(truth)
 
 
+def test_an_effect_chosen_first_for_another_is_swapped_for_it():
+    # a camera rotation and a chute weighting (0.73: about 2.8 deg of yaw) on a benchmark flight: a yaw bias alone
+    # predicts the withheld halves best, so forward selection takes it first and the rotation beside it (withheld
+    # 0.015 deg); the weighting swapped in for the bias predicts them to 0.011 deg (the noise) and is taken instead
+    import drogue.analysis.selection as selection
+    from drogue.analysis.benchmark import Case, run_case
+
+    measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
+    hidden = {"camera_misalignment": [0.1198, 0.3643, -0.1312], "chute_averaging": [0.7283]}
+    case = run_case(Case(index=13, hidden=hidden, film=False, model="legacy"), seed=1, candidates=measuring)
+    assert sorted(case.selected) == sorted(hidden)
+    assert case.params["first_chute_weight"] == pytest.approx(0.7283, abs=0.003)  # measured: 0.7273
+    assert [case.params[k] for k in EFFECTS["camera_misalignment"].params] == pytest.approx(hidden["camera_misalignment"], abs=0.02)
+    # (the rotation: within 0.013 deg) without the swap, the bias stays
+    swaps, selection.MAX_SWAPS = selection.MAX_SWAPS, 0
+    try:
+        case = run_case(Case(index=13, hidden=hidden, film=False, model="legacy"), seed=1, candidates=measuring)
+    finally:
+        selection.MAX_SWAPS = swaps
+    assert sorted(case.selected) == ["angle_bias", "camera_misalignment"]
+
+
 def test_a_systematic_within_the_noise_is_no_gap(flight, camera, vehicle):
     # an effect-free measurement carrying a 0.005 / -0.004 deg offset (half its noise): real for the tracker,
     # meaningless to a test engineer; nothing is selected

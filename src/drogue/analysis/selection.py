@@ -45,6 +45,9 @@ IDENTIFIABLE_START_CORRELATION = 0.99
 #: is at least this many times the noise.
 NOISE_FLOOR_FACTOR = 1.5
 
+#: The most swaps of a chosen effect for another after the backward elimination (:func:`_swapped`).
+MAX_SWAPS = 2
+
 #: A fit with the start refitted whose withheld residual stays this many times its in-sample one, having removed less
 #: than ABSORBING_REMOVED of the withheld gap, is the start absorbing the gap (it matches what it sees, and does not
 #: predict the half it does not): not a cause. (A real effect beside another not yet modelled also predicts worse than
@@ -343,8 +346,8 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
 
 def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run,
               noise_deg: float) -> tuple[list[EffectFit], list[EffectFit]]:  # fmt: skip
-    """Forward selection with joint refits, then backward elimination; returns the selected steps (each the joint
-    fit of the effects chosen so far) and the dynamics fits set aside as the start absorbing the gap.
+    """Forward selection with joint refits, backward elimination, then swaps; returns the selected steps (each the
+    joint fit of the effects chosen so far) and the dynamics fits set aside as the start absorbing the gap.
 
     Each step fits the chosen effects and a candidate together, every parameter free and started from the last
     fit's values (so that an effect chosen first gives back what it had absorbed of the next: a camera rotation of
@@ -352,12 +355,14 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     candidate (:func:`_accepted`) is added. After the first step only the candidates that shrank the withheld gap
     alone are tried (one that makes it worse alone has nothing of its own to add). Then each chosen effect is
     dropped in turn, the rest refitted jointly: one whose removal costs the withheld fit less than an effect must
-    bring to be added goes, and the chain is refitted without it.
+    bring to be added goes, and the chain is refitted without it. Last, each chosen effect is swapped in turn for
+    each such candidate of its kind (:func:`_swapped`).
     """
-    selected: list[EffectFit] = []
     absorbing: list[EffectFit] = []
     # after the first step, only the candidates that shrank the withheld gap alone are tried beside the chosen ones
-    helped = {f.name for f in singles if f.heldout_total_deg < f.heldout_before_total_deg}
+    helped = [f.name for f in ranked(singles) if f.heldout_total_deg < f.heldout_before_total_deg]
+    again = lambda names, last: _chain(names, last, trial, context, starts, run)  # noqa: E731
+    selected: list[EffectFit] = []
     remaining = list(tried)
     steps = singles
     while remaining and steps:
@@ -378,13 +383,43 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
         weakest = min(kept, key=lambda pair: pair[1].heldout_total_deg, default=None)
         if weakest is None or _needed(last, weakest[1], noise_deg):
             break
-        chain: list[EffectFit] = []
-        for name in (n for n in chosen if n != weakest[0]):  # the chain refitted without it, in the order it was chosen
-            call = trial([effect_named(n) for n in chain[-1].effects] if chain else [], effect_named(name), chain[-1] if chain else None,
-                         _starts_of(last, context, starts), halves_from=last)  # fmt: skip
-            chain += run([call])
-        selected = chain
-    return selected, absorbing
+        selected = again([n for n in chosen if n != weakest[0]], last)
+    return _swapped(selected, helped, trial, context, starts, run, again), absorbing
+
+
+def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: GapContext, starts: dict, run, again) -> list[EffectFit]:
+    """The selected set with a chosen effect swapped for a candidate of its kind (the measurement side's for the
+    measurement side's, a dynamics effect's for a dynamics effect's) while the swapped set, refitted jointly,
+    predicts the withheld halves MIN_HELDOUT_GAIN better: forward selection takes the best effect alone first, and two
+    effects together can be told better by another first one (a crosswind standing for a drogue force beside a camera
+    rotation; a bias for a chute weighting). Up to MAX_SWAPS swaps; the chain is refitted in its order after each."""
+    for _ in range(MAX_SWAPS):
+        if not selected:
+            break
+        last = selected[-1]
+        chosen = named(last.effects)
+        pairs = [(drop, name) for drop in chosen for name in candidates
+                 if name not in chosen and (EFFECTS[name].side == "dynamics") == (EFFECTS[drop].side == "dynamics")]  # fmt: skip
+        fits = run([trial([], None, None, _starts_of(last, context, starts), halves_from=last,
+                          effects=[effect_named(name if n == drop else n) for n in chosen]) for drop, name in pairs])  # fmt: skip
+        best = min((f for f in fits if not _absorbing(f)), key=lambda f: f.heldout_total_deg, default=None)
+        if best is None or best.heldout_total_deg >= (1 - MIN_HELDOUT_GAIN) * last.heldout_total_deg:
+            break
+        swapped = set(named(best.effects))
+        order = [n if n in swapped else next(iter(swapped - set(chosen))) for n in chosen]
+        selected = again(order, best)
+    return selected
+
+
+def _chain(names: list[str], last: EffectFit, trial, context: GapContext, starts: dict, run) -> list[EffectFit]:
+    """The steps of a set refitted in the order given, each from ``last``'s values and each half from ``last``'s
+    refit on it (what the backward elimination and the swaps leave)."""
+    chain: list[EffectFit] = []
+    for name in names:
+        call = trial([effect_named(n) for n in chain[-1].effects] if chain else [], effect_named(name), chain[-1] if chain else None,
+                     _starts_of(last, context, starts), halves_from=last)  # fmt: skip
+        chain += run([call])
+    return chain
 
 
 def _starts_of(fit: EffectFit, context: GapContext, starts: dict) -> dict:
