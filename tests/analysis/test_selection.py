@@ -39,7 +39,11 @@ def test_an_effect_is_kept_only_if_dropping_it_costs_what_adding_it_must_bring()
 
 def test_a_start_refitted_fit_that_does_not_predict_is_the_start_absorbing_the_gap():
     # in-sample 0.24 deg, withheld 3.02 -> 2.64 deg: fits, does not predict
-    assert _absorbing(_fit(3.0, 0.24, 3.02, 2.64, effects=("start", "wind")))
+    assert _absorbing(_fit(3.0, 0.24, 3.02, 2.64, effects=("start", "wind")), gap_deg=3.02)
     # the same numbers without the start refitted, or a fit that takes most of the withheld gap away, are not
-    assert not _absorbing(_fit(3.0, 0.24, 3.02, 2.64, effects=("time_offset",)))
-    assert not _absorbing(_fit(3.0, 0.24, 3.02, 1.2, effects=("start", "wind")))
+    assert not _absorbing(_fit(3.0, 0.24, 3.02, 2.64, effects=("time_offset",)), gap_deg=3.02)
+    assert not _absorbing(_fit(3.0, 0.24, 3.02, 1.2, effects=("start", "wind")), gap_deg=3.02)
+    # a later step is judged on the whole gap, not on what the earlier steps left: a bias took 0.88 deg of withheld
+    # gap to 0.21, a Cm_q change with the start refitted fits the rest to the noise in-sample and predicts 0.13 deg
+    assert not _absorbing(_fit(0.18, 0.016, 0.21, 0.13, effects=("start", "angle_bias", "amplitude_dependent_cmq")), gap_deg=0.88)
+    assert _absorbing(_fit(0.18, 0.016, 0.21, 0.13, effects=("start", "angle_bias", "amplitude_dependent_cmq")), gap_deg=0.21)

@@ -27,6 +27,7 @@ No I/O here; :func:`write_diagnosis` stores a result as MCAP.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -267,7 +268,10 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with Evaluator(jobs) as run:
         singles = ranked(run([trial([], e, None, starts) for e in tried]))
-        selected, absorbing = ([], []) if gap <= NOISE_FLOOR_FACTOR * noise else stepwise(singles, tried, trial, context, starts, run, noise)
+        withheld = GapModel(context, []).predict(np.empty(0))
+        withheld_gap = math.sqrt(np.mean([np.mean((m - w)[halves[0] | halves[1]] ** 2) for m, w in zip((pitch, yaw), withheld)]))
+        selected, absorbing = (([], []) if gap <= NOISE_FLOOR_FACTOR * noise else
+                               stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap))  # fmt: skip
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     final_model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     # where the gap lies: the residual once the comparison's bias and lag are taken out

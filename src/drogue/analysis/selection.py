@@ -345,7 +345,7 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
 
 
 def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run,
-              noise_deg: float) -> tuple[list[EffectFit], list[EffectFit]]:  # fmt: skip
+              noise_deg: float, gap_deg: float) -> tuple[list[EffectFit], list[EffectFit]]:  # fmt: skip
     """Forward selection with joint refits, backward elimination, then swaps; returns the selected steps (each the
     joint fit of the effects chosen so far) and the dynamics fits set aside as the start absorbing the gap.
 
@@ -356,8 +356,10 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     alone are tried (one that makes it worse alone has nothing of its own to add). Then each chosen effect is
     dropped in turn, the rest refitted jointly: one whose removal costs the withheld fit less than an effect must
     bring to be added goes, and the chain is refitted without it. Last, each chosen effect is swapped in turn for
-    each such candidate of its kind (:func:`_swapped`).
+    each such candidate of its kind (:func:`_swapped`). ``gap_deg``: the withheld gap before any effect (what a fit
+    must take the larger part of not to be the start absorbing it, :func:`_absorbing`).
     """
+    absorbs = lambda step: _absorbing(step, gap_deg)  # noqa: E731
     absorbing: list[EffectFit] = []
     # after the first step, only the candidates that shrank the withheld gap alone are tried beside the chosen ones
     helped = [f.name for f in ranked(singles) if f.heldout_total_deg < f.heldout_before_total_deg]
@@ -367,8 +369,8 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     steps = singles
     while remaining and steps:
         order = ranked(steps)
-        absorbing += [st for st in order if _absorbing(st) and _accepted(st, noise_deg) and st.name not in {a.name for a in absorbing}]
-        best = next((st for st in order if _accepted(st, noise_deg) and not _absorbing(st)), None)
+        absorbing += [st for st in order if absorbs(st) and _accepted(st, noise_deg) and st.name not in {a.name for a in absorbing}]
+        best = next((st for st in order if _accepted(st, noise_deg) and not absorbs(st)), None)
         if best is None:
             break
         selected.append(best)
@@ -384,10 +386,11 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
         if weakest is None or _needed(last, weakest[1], noise_deg):
             break
         selected = again([n for n in chosen if n != weakest[0]], last)
-    return _swapped(selected, helped, trial, context, starts, run, again), absorbing
+    return _swapped(selected, helped, trial, context, starts, run, again, absorbs), absorbing
 
 
-def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: GapContext, starts: dict, run, again) -> list[EffectFit]:
+def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: GapContext, starts: dict, run, again,
+             absorbs) -> list[EffectFit]:  # fmt: skip
     """The selected set with a chosen effect swapped for a candidate of its kind (the measurement side's for the
     measurement side's, a dynamics effect's for a dynamics effect's) while the swapped set, refitted jointly,
     predicts the withheld halves MIN_HELDOUT_GAIN better: forward selection takes the best effect alone first, and two
@@ -402,7 +405,7 @@ def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: G
                  if name not in chosen and (EFFECTS[name].side == "dynamics") == (EFFECTS[drop].side == "dynamics")]  # fmt: skip
         fits = run([trial([], None, None, _starts_of(last, context, starts), halves_from=last,
                           effects=[effect_named(name if n == drop else n) for n in chosen]) for drop, name in pairs])  # fmt: skip
-        best = min((f for f in fits if not _absorbing(f)), key=lambda f: f.heldout_total_deg, default=None)
+        best = min((f for f in fits if not absorbs(f)), key=lambda f: f.heldout_total_deg, default=None)
         if best is None or best.heldout_total_deg >= (1 - MIN_HELDOUT_GAIN) * last.heldout_total_deg:
             break
         swapped = set(named(best.effects))
@@ -520,10 +523,9 @@ def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
             and _removed(_total(without.rms_after_deg), _total(full.rms_after_deg)) >= floor)  # fmt: skip
 
 
-def _absorbing(step: EffectFit) -> bool:
+def _absorbing(step: EffectFit, gap_deg: float) -> bool:
     """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
-    removes less than ABSORBING_REMOVED of the withheld gap: the start absorbing the gap, not a cause."""
+    removes less than ABSORBING_REMOVED of the withheld gap (``gap_deg`` before any effect, or before this step if
+    larger: a later step is not judged on what the earlier ones left): the start absorbing the gap, not a cause."""
     return ("start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
-            and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * step.heldout_before_total_deg)  # fmt: skip
-
-
+            and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg))  # fmt: skip
