@@ -33,7 +33,6 @@ DYNAMICS_TOLERANCE = 1e-5
 #: The sigmas' central-difference step, in units of each parameter's typical size.
 SECANT_STEP = 0.02
 
-
 #: A fitted parameter is identifiable when it lies this many sigmas from doing nothing (its sigma, from the whole
 #: covariance, already carries what the refitted start can trade for it) and its correlation with every number of the
 #: refitted start stays within IDENTIFIABLE_START_CORRELATION (beyond it, only the linearization tells them apart).
@@ -211,10 +210,10 @@ class _Fitter:
 
     def refit(self, train: NDArray, x_all: NDArray, free: NDArray, start: dict[str, tuple[float, ...]] | None = None) -> NDArray:
         """The parameters refitted on the samples ``train`` alone, by the whole record's fit (:meth:`fit`). A
-        measurement-side fit starts from the whole record's fit ``x_all``; a re-simulating one from values that never
-        saw the other half instead (from ``x_all``, the record's other half would steer it wherever the train half is
-        flat, and the start would seem to predict what it only fits): ``start``, the previous step's refit on this
-        same half (per effect), and the fit's own starting values for the rest. An effect new to the set that the
+        measurement-side fit starts from the whole record's fit ``x_all``; a re-simulating one never does (the record's
+        other half would steer it wherever the train half is flat, and the start would seem to predict what it only
+        fits): it starts from ``start``, the previous step's refit on this same half (per effect), and from the fit's
+        own starting values for the rest (the start refitted alone, an effect at doing nothing). An effect new to the set that the
         record sees through its square near doing nothing (:attr:`Effect.other_starts`) and that is left where it
         started is refitted from its other starts too, the best on the train samples kept."""
         if not self.dynamics:
