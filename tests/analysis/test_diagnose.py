@@ -55,26 +55,29 @@ def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle
         assert d.selected == [] and d.side == "none" and d.verdict.startswith("No gap beyond the measurement's noise")
 
 
-@pytest.mark.parametrize("effect, params", [
-    ("angle_bias", [0.7, -0.4]), ("time_offset", [0.05]), ("camera_misalignment", [0.3, -0.2, 0.4]), ("lens_distortion", [0.004]),
-    ("chute_averaging", [0.7]),
+@pytest.mark.parametrize("effect, params, within, withheld_left", [
+    # within: the parameters' largest error relative to the effect's size (measured: 0.34 %, 0.09 %, 2.3 %, 1.1 %, 0.06 %);
+    # withheld_left: the withheld gap the effect leaves (measured: 0.020, 0.0051, 0.050, 0.23, 0.0066 of it)
+    ("angle_bias", [0.7, -0.4], 0.005, 0.03), ("time_offset", [0.05], 0.0015, 0.008),
+    ("camera_misalignment", [0.3, -0.2, 0.4], 0.035, 0.075), ("lens_distortion", [0.004], 0.017, 0.34),
+    ("chute_averaging", [0.7], 0.001, 0.01),
 ])  # fmt: skip
-def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(flight, camera, vehicle, effect, params):
+def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(flight, camera, vehicle, effect, params, within, withheld_left):
     d = diagnose(_measured(flight, camera, vehicle, effect, params), flight, camera, vehicle)
     assert d.selected and d.selected[0].effects[-1] == effect and d.side == "measurement"
     fitted = [d.selected[0].params[k] for k in EFFECTS[effect].params]
     moved = np.abs(np.asarray(params) - np.asarray(EFFECTS[effect].start))
-    assert np.all(np.abs(np.asarray(fitted) - params) <= 0.15 * moved)  # measured: within 0.1-2 %
+    assert np.all(np.abs(np.asarray(fitted) - params) <= within * moved)
     best = d.effects[0]
-    assert best.name == effect and best.heldout_total_deg < 0.5 * best.heldout_before_total_deg  # it shrinks the withheld gap
-    assert effect.replace("_", " ")[:4] in d.verdict.replace("_", " ")
+    assert best.name == effect and best.heldout_total_deg < withheld_left * best.heldout_before_total_deg
+    assert f"on the measurement side: {effect} removes" in d.verdict and f"{effect} ({EFFECTS[effect].params[0]} " in d.verdict
 
 
 def test_a_sparse_table_is_diagnosed_as_well(flight, camera, vehicle):
     # a sample every 0.1 s, 35 of them: a published table
     d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.8, 0.5], every=20), flight, camera, vehicle)
     assert d.samples < 40 and [s.effects[-1] for s in d.selected] == ["angle_bias"]
-    assert d.selected[0].params["bias_pitch_deg"] == pytest.approx(0.8, abs=0.05)
+    assert d.selected[0].params["bias_pitch_deg"] == pytest.approx(0.8, abs=0.007)  # measured: 0.7956
 
 
 def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):

@@ -96,9 +96,6 @@ class Interpolant:
             out[pick] = self.segments[j][2](t[pick], nu)
         return out
 
-    def in_range(self, t: NDArray[np.float64]) -> NDArray[np.bool_]:
-        return (t >= self.t_start - 1e-12) & (t <= self.t_end + 1e-12)
-
 
 @dataclass(frozen=True)
 class AxisAlignment:
