@@ -188,9 +188,13 @@ def test_monte_carlo_batches_on_the_cluster_match_one_batch_here(cluster, tmp_pa
 
 def test_diagnosis_benchmark_on_the_cluster_matches_here(cluster):
     from drogue.analysis.benchmark import run_benchmark
+    from drogue.analysis.effects import EFFECTS
 
-    here, score_here = run_benchmark(3, 7, jobs=1)
-    there, score_there = run_benchmark(3, 7, scheduler=cluster)
+    # the measurement-side candidates: what is compared is the cluster's answer with this process's, not the diagnosis
+    measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
+    here, score_here = run_benchmark(3, 7, jobs=1, candidates=measuring)
+    there, score_there = run_benchmark(3, 7, scheduler=cluster, candidates=measuring)
+    assert [c.selected for c in here] == [["angle_bias"], ["time_offset"], ["camera_misalignment"]]
     assert [c.selected for c in here] == [c.selected for c in there] and [c.params for c in here] == [c.params for c in there]
     assert score_here["identification_accuracy"] == score_there["identification_accuracy"]
 

@@ -315,9 +315,10 @@ def score(cases: list[Case]) -> dict:
 
 
 def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progress=None, scheduler: str | None = None, two: int = 0,
-                  three: int = 0) -> tuple[list[Case], dict]:  # fmt: skip
+                  three: int = 0, candidates: list[str] | None = None) -> tuple[list[Case], dict]:  # fmt: skip
     """Draw, run and score ``n`` cases, in ``jobs`` local processes or on the Dask cluster at
-    ``scheduler``. ``progress(done, total, case, where)`` after each case.
+    ``scheduler``. ``progress(done, total, case, where)`` after each case; ``candidates``: the effects tried
+    (default: every one, as ``drogue diagnose --benchmark`` does).
 
     A case that fails outright (its worker lost more often than the scheduler allows) is
     scored as an error naming it; the others are scored.
@@ -332,7 +333,7 @@ def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progres
         if progress is not None and outcome.value is not None:
             progress(finished[0], len(cases), outcome.value, outcome.worker)
 
-    outcomes = run_tasks(run_case, [(case, seed) for case in cases], [f"case {case.index}" for case in cases],
+    outcomes = run_tasks(run_case, [(case, seed, 400, candidates) for case in cases], [f"case {case.index}" for case in cases],
                          scheduler=scheduler, jobs=jobs, on_done=done)  # fmt: skip
     results = []
     for case, outcome in zip(cases, outcomes, strict=True):
