@@ -22,7 +22,7 @@ mounting:
   camera_position_body_m: [1.7, 0.4, 1.25]
   source: 'representative estimate: the PA-1 camera pose is not public. The optical axis looks along +x_B
     toward the drogues, the image''s horizontal axis (camera x) lies in the pitch plane (+z_B) and the
-    vertical (camera y, down) in the yaw plane (-y_B), as DESIGN.md derives from the paper''s pitch and
+    vertical (camera y, down) in the yaw plane (-y_B), as docs/conventions.md derives from the paper''s pitch and
     yaw ranges. The position: on the forward bay''s surface, 0.3 m aft of and 0.5 m further off the axis
     than the drogue attach points (pa1_vehicle.yaml), to one side.'
 timing:

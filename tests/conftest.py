@@ -14,12 +14,8 @@ import pytest
 from drogue import camera as cam
 from drogue import sync as sync_stage
 from drogue.calibration import default_camera_path, load_camera
-from drogue.camera import Camera, Mounting
+from drogue.camera import Camera
 from drogue.runfile import read_angle_series, read_run
-
-#: The DESIGN.md mounting: optical axis along +x_B, image x in the pitch plane, image y down = -y_B.
-DESIGN_MOUNTING = Mounting(R_body_from_camera=((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)),
-                           camera_position_body_m=(1.85, 0.40, 0.30))  # fmt: skip
 
 
 @pytest.fixture(scope="session")

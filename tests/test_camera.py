@@ -87,7 +87,7 @@ def test_hand_computed_angles_on_a_pinhole(pinhole_camera):
 
 
 def test_paper_range_fits_the_frame_along_its_long_axis(pa1_camera):
-    # DESIGN.md: pitch 5..45 deg, yaw -31..+25 deg land inside the 1920x1080 frame
+    # docs/conventions.md (Body frame and mounting): pitch 5..45 deg, yaw -31..+25 deg land inside the 1920x1080 frame
     pitch, yaw = np.meshgrid([5.0, 24.0, 45.0], [-31.0, 0.0, 25.0])
     uv = cam.angles_to_pixels(pa1_camera, pitch, yaw)
     assert np.all((uv[..., 0] >= 0) & (uv[..., 0] <= 1919) & (uv[..., 1] >= 0) & (uv[..., 1] <= 1079))

@@ -21,7 +21,7 @@ def test_parse_clock_refuses(text):
 
 
 def test_papers_two_sync_forms_differ_by_8_ms_when_the_film_hour_is_1():
-    # DESIGN.md: BET = film + 11:20:54.890 vs the pair film 39:29.865 <-> BET 13:00:24.763
+    # docs/conventions.md (Time): BET = film + 11:20:54.890 vs the pair film 39:29.865 <-> BET 13:00:24.763
     by_offset = tb.parse_clock("01:39:29.865") + tb.parse_clock("11:20:54.890")
     assert by_offset - tb.parse_clock("13:00:24.763") == pytest.approx(-0.008, abs=1e-9)
 
