@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from drogue.calibration import default_camera_path  # noqa: E402
-from drogue.campaign.engine import run_tasks  # noqa: E402
 from drogue.campaign.tasks import track_task  # noqa: E402
+from drogue.engine import run_tasks  # noqa: E402
 from drogue.runfile import read_run  # noqa: E402
 from drogue.tracking.video import decode_only_throughput  # noqa: E402
 from drogue.vehicle import default_vehicle_path  # noqa: E402

@@ -34,12 +34,10 @@ Lower down, the camera model alone:
 >>> pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
 """
 
-from drogue.analysis.benchmark import run_benchmark
 from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
 from drogue.analysis.diagnose import Diagnosis, diagnose, write_diagnosis
 from drogue.analysis.effects import EFFECTS, Effect
 from drogue.analysis.identify import Identification, identify
-from drogue.analysis.oscillation import Oscillation, fit_oscillation
 from drogue.analysis.report import Report, build_report, write_report
 from drogue.analysis.selection import EffectFit
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
@@ -63,9 +61,11 @@ from drogue.camera import (
     undistort_frame,
     undistort_pixels,
 )
+from drogue.campaign.blind_diagnosis import run_benchmark
 from drogue.errors import DrogueError, StageOrderError
 from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_run
 from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions, write_scenario
+from drogue.signal import Oscillation, fit_oscillation
 from drogue.simulate import (
     MODELS,
     MonteCarloResult,

@@ -164,18 +164,6 @@ def test_diagnose_command_json_and_mcap(tmp_path, flight, camera, vehicle):
     assert broken.exit_code == 1 and "bet.csv" in broken.output and len(broken.output.strip().splitlines()) == 1
 
 
-def test_the_benchmark_scores_blind_cases():
-    from drogue.analysis.benchmark import Case, run_case, score
-
-    # the scoring on four cases, the measurement-side candidates only (every candidate's blind figures: BENCHMARKS.md)
-    measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
-    cases = [run_case(Case(index=k, hidden=hidden, film=False, model="legacy"), seed=5, candidates=measuring) for k, hidden in
-             enumerate([{"time_offset": [0.04]}, {"lens_distortion": [-0.005]}, {}, {"angle_bias": [0.5, -0.9]}])]  # fmt: skip
-    result = score(cases)
-    assert result["identification_accuracy"] == 1.0 and result["false_selection_rate"] == 0.0
-    assert result["params_within_15_percent"] == 1.0 and result["confusion"]["lens_distortion"]["lens_distortion"] == 1
-
-
 def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehicle):
     # a camera mounting error and a clock lag together: the rotation chosen first gives back what it had absorbed of the
     # lag once both are refitted together
@@ -203,7 +191,7 @@ def test_an_effect_chosen_first_for_another_is_swapped_for_it():
     # predicts the withheld halves best, so forward selection takes it first and the rotation beside it (withheld
     # 0.015 deg); the weighting swapped in for the bias predicts them to 0.011 deg (the noise) and is taken instead
     import drogue.analysis.selection as selection
-    from drogue.analysis.benchmark import Case, run_case
+    from drogue.campaign.blind_diagnosis import Case, run_case
 
     measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
     hidden = {"camera_misalignment": [0.1198, 0.3643, -0.1312], "chute_averaging": [0.7283]}
@@ -279,14 +267,3 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]
     assert "the start absorbing the gap, not a cause" in d.verdict
     assert d.actions()[-1]["effect"] == "drogue_force" and "set aside" in d.actions()[-1]["action"]
-
-
-def test_every_seeds_flights_cover_their_films():
-    # a film case's clock offset makes its frames ask for the flight before the film's first exposure
-    # (13:00:26.245): every drawn lag, and a frame's exposure, stay inside the flight (seed 9's case 1 once did not)
-    from drogue.analysis.benchmark import FLIGHT_START_BET, draw_cases
-    from drogue.timebase import parse_clock
-
-    lags = [abs(c.hidden["time_offset"][0]) for seed in range(40) for c in draw_cases(28, seed, 4, 20, 8)
-            if c.film and "time_offset" in c.hidden]  # fmt: skip
-    assert lags and max(lags) + 1 / 200 < parse_clock("13:00:26.245") - parse_clock(FLIGHT_START_BET)

@@ -164,7 +164,7 @@ def test_no_period_or_damping_from_less_than_two_cycles(report_dir, sample_runs)
     assert len(short) >= 4 and short.period_s.isna().all() and short.damping_ratio.isna().all()
     assert short.note.str.match(r"rests on \d extrema \(fewer than 3: less than a whole cycle\): not reported").all()
     # the simulation's own 3.75 s hold enough: simulate's figure, which the report would then show
-    from drogue.analysis.oscillation import fit_oscillation
+    from drogue.signal import fit_oscillation
 
     sim = read_angle_series(sample_runs["sim"])
     whole = fit_oscillation(sim.bet_s, sim.effective_yaw_deg)

@@ -20,10 +20,10 @@ import pytest
 from click.testing import CliRunner
 
 from conftest import SAMPLE, SAMPLE_FILM_START_S
-from drogue.campaign.engine import run_tasks
 from drogue.campaign.summary import summarize_campaign, write_summary
 from drogue.campaign.tasks import remove_superseded_partials, track_task
 from drogue.cli import cli
+from drogue.engine import run_tasks
 from drogue.runfile import read_run
 
 FRAMES = 150
@@ -187,8 +187,8 @@ def test_monte_carlo_batches_on_the_cluster_match_one_batch_here(cluster, tmp_pa
 
 
 def test_diagnosis_benchmark_on_the_cluster_matches_here(cluster):
-    from drogue.analysis.benchmark import run_benchmark
     from drogue.analysis.effects import EFFECTS
+    from drogue.campaign.blind_diagnosis import run_benchmark
 
     # the measurement-side candidates: what is compared is the cluster's answer with this process's, not the diagnosis
     measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
@@ -200,7 +200,7 @@ def test_diagnosis_benchmark_on_the_cluster_matches_here(cluster):
 
 
 def test_no_scheduler_there_is_a_one_line_error(films, tmp_path, monkeypatch):
-    monkeypatch.setattr("drogue.campaign.engine.CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.setattr("drogue.engine.CONNECT_TIMEOUT_S", 1.0)
     result = CliRunner().invoke(cli, ["track", str(films[0]), "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:9"])
     assert result.exit_code == 1
     assert "Error: --scheduler tcp://127.0.0.1:9: no Dask scheduler answers there" in result.output

@@ -20,7 +20,7 @@ How (:func:`compare`):
 * the amplitude ratio is the measured series' standard deviation over the aligned
   reference's, on the same samples; each series' period and damping come from a
   damped-sinusoid fit cross-checked by the logarithmic decrement
-  (:func:`~drogue.analysis.oscillation.fit_oscillation`), each on its own samples in
+  (:func:`~drogue.signal.fit_oscillation`), each on its own samples in
   the overlap.
 
 Samples not measured (NaN), outside the reference or in one of its gaps are left out and
@@ -37,9 +37,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from drogue.analysis.oscillation import Oscillation, extrema_count, fit_oscillation
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
+from drogue.signal import Oscillation, extrema_count, fit_oscillation
 from drogue.timebase import format_clock
 
 AXES = ("pitch", "yaw")
@@ -177,7 +177,7 @@ class Comparison:
         The same per chute, for the chutes both series have.
     oscillations : dict
         ``oscillations[side][axis]`` (side "measured" or "reference") and, per chute,
-        ``oscillations[side][chute][axis]``: :class:`~drogue.analysis.oscillation.Oscillation`.
+        ``oscillations[side][chute][axis]``: :class:`~drogue.signal.Oscillation`.
     overlap_s : (float, float)
         BET range both series cover, seconds of day.
     overlap_samples : int

@@ -51,7 +51,7 @@ from drogue.analysis.selection import (
 from drogue.analysis.verdict import effect_text, side_and_evidence, verdict_text
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
-from drogue.simulate.match import MIN_NOISE_DEG, measurement_noise_deg
+from drogue.signal import MIN_NOISE_DEG, measurement_noise_deg
 from drogue.trajectory import Trajectory
 
 #: The time-offset effect is searched within +-this, s, and the samples the reference does not cover this far
@@ -291,7 +291,7 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
 
 
 def _noise_deg(t: NDArray, pitch: NDArray, yaw: NDArray, reference: AngleSeries, usable: NDArray) -> float:
-    """The measurement's noise, deg: from the second differences (:func:`~drogue.simulate.match.measurement_noise_deg`)
+    """The measurement's noise, deg: from the second differences (:func:`~drogue.signal.measurement_noise_deg`)
     of the measured minus the reference, not of the measured alone, so that the motion's own curvature (which a
     table every 0.1 s shows in its second differences) is taken out and only the gap's is left; the larger axis'."""
     if usable.sum() < 4:

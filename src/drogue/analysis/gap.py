@@ -121,13 +121,13 @@ def spearman(x: NDArray, y: NDArray) -> float:
 
 def _envelope(t: NDArray, angle: NDArray) -> NDArray:
     """The oscillation's amplitude against time: the extrema's magnitudes (about the trend), interpolated."""
-    from drogue.analysis.oscillation import _extrema
+    from drogue.signal import extrema
 
     ok = np.isfinite(angle)
     if ok.sum() < 5:
         return np.full(t.size, np.nan)
     centred = angle[ok] - np.polyval(np.polyfit(t[ok] - t[ok][0], angle[ok], 1), t[ok] - t[ok][0])
-    when, peak = _extrema(t[ok], centred)
+    when, peak = extrema(t[ok], centred)
     if when.size == 0:
         return np.full(t.size, float(np.max(np.abs(centred))))
     return np.interp(t, when, peak)

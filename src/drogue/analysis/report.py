@@ -42,11 +42,11 @@ from drogue.analysis.figures import (
     tracking_quality,
     tracks_on_frame,
 )
-from drogue.analysis.oscillation import MIN_EXTREMA_REPORTED, fit_oscillation
 from drogue.analysis.report_pdf import report_pdf
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError
 from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, sha256_file, vent_track
+from drogue.signal import MIN_EXTREMA_REPORTED, fit_oscillation
 from drogue.timebase import format_clock, log_time_ns_to_bet
 
 #: Rows of the appendix table: every 20th frame, as the paper's Appendix A.

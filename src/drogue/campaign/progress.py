@@ -9,14 +9,14 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from drogue.campaign.engine import Outcome
+from drogue.engine import Outcome
 
 
 class CampaignBar:
     """The display of a campaign of ``keys`` (its tasks), to stderr; nothing if ``quiet``.
 
     Feed it the tasks' reports (``report((key, done, total, per_s[, worker]))``) and their
-    outcomes (``done(outcome)``): the callbacks of :func:`drogue.campaign.engine.run_tasks`.
+    outcomes (``done(outcome)``): the callbacks of :func:`drogue.engine.run_tasks`.
     """
 
     def __init__(self, keys: Sequence[str], noun: str = "films", quiet: bool = False):

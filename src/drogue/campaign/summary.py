@@ -166,8 +166,8 @@ def report_task(run_path: str, report_dir: str) -> str:
 def write_reports(summary: CampaignSummary, scheduler: str | None = None, jobs: int = 1, on_done=None) -> list:
     """Write the report of every tracked run of the summary that has none yet, as a campaign
     (``jobs`` local processes or the Dask cluster at ``scheduler``); the
-    :class:`~drogue.campaign.engine.Outcome` of each. Rerun :func:`summarize_campaign` to link them."""
-    from drogue.campaign.engine import run_tasks
+    :class:`~drogue.engine.Outcome` of each. Rerun :func:`summarize_campaign` to link them."""
+    from drogue.engine import run_tasks
 
     folder = summary.folder.resolve()
     tracked = summary.table[summary.table.status.isin(["complete", "partial"]) & (summary.table.report.fillna("") == "")]

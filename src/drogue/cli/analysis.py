@@ -34,7 +34,7 @@ def _comparison_tables(result: dict) -> list[Table]:
                               f"{left['not_measured']} / {left['outside_reference']} / {left['reference_gap']}")  # fmt: skip
     figures = Table("series", "axis", "period, s (fit / log. decrement)", "damping ratio (fit / log. decrement)", "extrema",
                     title="period and damping in the overlap")  # fmt: skip
-    from drogue.analysis.oscillation import MIN_EXTREMA_REPORTED
+    from drogue.signal import MIN_EXTREMA_REPORTED
 
     for side in ("measured", "reference"):
         for axis, o in result["series"][side].items():
@@ -280,7 +280,7 @@ def _diagnose_benchmark(cases: int, seed: int, film_cases: int, jobs: int, sched
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from drogue.analysis.benchmark import run_benchmark
+    from drogue.campaign.blind_diagnosis import run_benchmark
 
     with Progress(TextColumn("diagnosing blind cases"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.fields[last]}"),
                   console=Console(stderr=True), disable=as_json) as bar:  # fmt: skip

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 from rich.console import Console
 
+from drogue import pa1
 from drogue.cli.common import (
     DrogueError,
     cli,
@@ -35,8 +36,8 @@ from drogue.cli.common import (
 @click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1].")
 @click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="Vehicle geometry [default: PA-1].")
 @click.option("--fps", type=float, default=200.0, show_default=True)
-@click.option("--film-start", default=None, help="Film time of the first frame [default: 01:39:31.355, or the start of --angles].")
-@click.option("--sync-offset", default="11:20:54.890", show_default=True, help="Nominal sync: BET = film time + this.")
+@click.option("--film-start", default=None, help=f"Film time of the first frame [default: {pa1.FILM_START}, or the start of --angles].")
+@click.option("--sync-offset", default=pa1.BET_MINUS_FILM, show_default=True, help="Nominal sync: BET = film time + this.")
 @click.option("--mounting-error-deg", default=None, help="Reality: camera rotation error RX,RY,RZ (deg, camera axes).")
 @click.option("--lens-error", default=None, help="Reality: added to k1,k2,p1,p2,k3.")
 @click.option("--clock-offset-s", type=float, default=0.0, help="Reality: true BET minus nominal BET, s.")

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
+from drogue import pa1
 from drogue.cli.common import HELP_OPTIONS, Command, DrogueError, cli, console, parse_clock_option, print_json
 
 
@@ -62,7 +63,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("out"), show_default=True,
               help="Folder for the run files (<film>.mcap).")
 @click.option("--init", "init", multiple=True, help="Vent pixels u,v on the first frame, one per chute in vehicle order.")
-@click.option("--film-start", default="01:39:31.355", show_default=True, help="Film time of the first frame (the PA-1 film's).")
+@click.option("--film-start", default=pa1.FILM_START, show_default=True, help="Film time of the first frame (the PA-1 film's).")
 @click.option("--sync", "sync_texts", multiple=True, help="BET=film+HH:MM:SS.sss [default: the PA-1 offset, if no --sync-pair].")
 @click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked.")
 @click.option("--fps", type=float, default=None,
@@ -89,9 +90,9 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
     import time
 
     from drogue.calibration import default_camera_path
-    from drogue.campaign.engine import run_tasks
     from drogue.campaign.progress import CampaignBar
     from drogue.campaign.tasks import is_url, leftovers_of, remove_superseded_partials, track_task
+    from drogue.engine import run_tasks
     from drogue.vehicle import default_vehicle_path
 
     films_given = _expand_films(films)

@@ -49,7 +49,7 @@ Modules: :mod:`~drogue.simulate.dynamics` (the equations and the integrator),
 :mod:`~drogue.simulate.files` (tables and run files).
 """
 
-from drogue.analysis.oscillation import oscillation_period_and_damping
+from drogue.signal import oscillation_period_and_damping
 from drogue.simulate.dynamics import MAX_RATE_RAD_S, MODELS, Model, initial_attitude, quaternion_to_matrix, standard_density
 from drogue.simulate.files import angles_table, state_table, write_monte_carlo_run, write_sim_run
 from drogue.simulate.flight import MonteCarloResult, SimResult, merge_monte_carlo, monte_carlo, monte_carlo_batches, simulate

@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from drogue.analysis.oscillation import oscillation_period_and_damping
 from drogue.angles import AngleSeries, effective_direction
 from drogue.errors import DrogueError
 from drogue.scenario import Scenario
+from drogue.signal import oscillation_period_and_damping
 from drogue.simulate.dynamics import MODELS, _Array, _initial_state, _integrate, _params, _Scalar
 
 # --- results ------------------------------------------------------------------------------
@@ -165,7 +165,7 @@ def monte_carlo_batches(scenarios: list[Scenario], model: str = "legacy", schedu
     DrogueError
         A batch failed (naming its runs), or every run diverged.
     """
-    from drogue.campaign.engine import run_tasks
+    from drogue.engine import run_tasks
 
     _check_model(model)
     if not scenarios:

@@ -40,6 +40,7 @@ import numpy as np
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
 from drogue.scenario import Scenario, apply_overrides, scenario_from_dict
+from drogue.signal import measurement_noise_deg
 from drogue.simulate.flight import simulate
 from drogue.timebase import format_clock
 
@@ -50,18 +51,6 @@ MIN_MATCH_SAMPLES = 5
 #: measured angles, within their noise, ask for (a Gaussian prior, weighed against the angles' noise).
 ROLL_PRIOR = np.array([45.0, 30.0])
 
-#: The least noise the measured angles are taken to have, deg (a track's is about 0.01 deg).
-MIN_NOISE_DEG = 0.01
-
-
-def measurement_noise_deg(samples: np.ndarray) -> float:
-    """The noise of a smooth series' samples, from their second differences (robustly: the median's
-    scale), deg; at least :data:`MIN_NOISE_DEG`. Of a sparse series it overstates the noise (the motion's
-    curvature shows), which holds the weakly seen roll closer to the scenario's: the cautious side."""
-    if samples.size < 4:
-        return 1.0
-    second = np.diff(samples, 2)
-    return max(MIN_NOISE_DEG, float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0)))
 
 #: The default window, s: a quarter of the PA-1 oscillation; long enough to fix the rates, short
 #: enough that the model's own damping and stiffness (what a comparison is to measure) barely act.

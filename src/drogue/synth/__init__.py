@@ -31,10 +31,10 @@ later stage can be tested on data whose effect it was not told about.
 """
 
 
-from drogue.synth.film import SynthFilm, SynthSpec, plan_film, render_frames, write_film
+from drogue.synth.film import SynthFilm, SynthSpec, plan_film, render_frames, truth_angle_table, write_film, write_truth
 from drogue.synth.looks import LOOK_FAMILIES, PRESETS, FilmLook, LookFamily, Preset, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
-from drogue.synth.truth import canopy_diameter_m, compute_truth, truth_angle_table, write_truth
+from drogue.synth.truth import canopy_diameter_m, compute_truth
 from drogue.synth.world import (
     PA1_BET_MINUS_FILM_S,
     PA1_FILM_START_S,

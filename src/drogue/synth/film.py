@@ -1,4 +1,4 @@
-"""A whole synthetic film: planned from its spec, rendered in order, written atomically."""
+"""A whole synthetic film: planned from its spec, rendered in order, written atomically, with its truth files."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries
+from drogue.atomic import write_atomic
 from drogue.camera import Camera
 from drogue.errors import DrogueError
 from drogue.synth.looks import PRESETS, FilmLook, family_for, film_look, film_vehicle
@@ -227,3 +228,50 @@ def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1,
         tmp.unlink(missing_ok=True)
         raise DrogueError(f"{path}: wrote {film.timing.exposure.size} frames but the file reads back {count}")
     os.replace(tmp, path)
+
+
+def truth_angle_table(film: SynthFilm) -> pd.DataFrame:
+    """The truth as a drogue angle series (``drogue.DrogueAngles`` fields), one row per frame."""
+    names = [c.name for c in film.vehicle.chutes]
+    columns = ["bet_s", "pitch_deg", "yaw_deg"] + [f"{n}_{a}" for n in names for a in ("pitch_deg", "yaw_deg")]
+    return film.truth[columns]
+
+
+def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dict, attachments: dict[str, bytes]) -> tuple[str, str]:
+    """Write the truth of a film as ``<stem>.truth.mcap`` and ``<stem>.truth.csv`` (atomically).
+
+    The MCAP holds ``/truth/angles`` (a ``drogue.DrogueAngles`` series on the true
+    BET), ``/truth/frames`` (every truth column per frame) and
+    ``/camera/calibration`` (the rendered world's camera), with metadata records
+    ``synth`` (the spec, the look, the motion), ``perturbations`` and
+    ``camera_true``, and the calibration and vehicle files attached.
+    """
+
+    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, camera_calibration_message
+
+    stem = Path(stem)
+    mcap_path = stem.with_name(stem.name + ".truth.mcap")
+    csv_path = stem.with_name(stem.name + ".truth.csv")
+    truth = film.truth
+    frames_schema = {"title": "drogue.SynthTruthFrame", "type": "object",
+                     "properties": {c: {"type": "boolean" if truth[c].dtype == bool else "number"} for c in truth.columns}}  # fmt: skip
+    with RunWriter(mcap_path, provenance_record) as run:
+        run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
+        run.add_topic("/truth/angles", ANGLES_SCHEMA, angles_schema(len(film.vehicle.chutes)))
+        run.add_topic("/truth/frames", "drogue.SynthTruthFrame", frames_schema)
+        run.write("/camera/calibration", float(truth.bet_s.iloc[0]), camera_calibration_message(film.camera_true, float(truth.bet_s.iloc[0])))
+        run.write_frame("/truth/angles", truth_angle_table(film))
+        run.write_frame("/truth/frames", truth)
+        run.add_metadata("synth", {"spec": film.spec.to_dict(), "look": asdict(film.look),
+                                   "motion": asdict(film.motion) if film.motion is not None else None,
+                                   "look_family": film.look_family, "angles_source": film.series.source,
+                                   "bet_zero_s": film.bet_zero_s})  # fmt: skip
+        run.add_metadata("perturbations", asdict(film.spec.perturbations))
+        cam = film.camera_true
+        run.add_metadata("camera_true", {"fx_px": cam.fx_px, "fy_px": cam.fy_px, "cx_px": cam.cx_px, "cy_px": cam.cy_px,
+                                         "D": list(cam.D), "R_body_from_camera": cam.require_mounting().R_body_from_camera,
+                                         "camera_position_body_m": cam.require_mounting().camera_position_body_m})  # fmt: skip
+        for name, data in attachments.items():
+            run.attach(name, data, "application/yaml" if name.endswith((".yaml", ".yml")) else "text/csv")
+    write_atomic(csv_path, truth.to_csv(index=False, float_format="%.6f"))
+    return str(mcap_path), str(csv_path)

@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-import os
-from dataclasses import asdict
-from pathlib import Path
-from typing import TYPE_CHECKING
-
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
-from drogue.atomic import write_atomic
 from drogue.camera import Camera, body_to_camera, normalized_to_pixels, project_camera_points
 from drogue.synth.looks import FilmLook
 from drogue.synth.world import FrameTiming
 from drogue.vehicle import Chute, Vehicle
-
-if TYPE_CHECKING:
-    from drogue.synth.film import SynthFilm
 
 
 def canopy_diameter_m(chute: Chute, index: int, look: FilmLook, bet_s: NDArray[np.float64], bet_zero_s: float) -> NDArray[np.float64]:
@@ -115,50 +106,3 @@ def disk_basis(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
     e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
     e2 = np.cross(n, e1)
     return e1, e2
-
-
-def truth_angle_table(film: SynthFilm) -> pd.DataFrame:
-    """The truth as a drogue angle series (``drogue.DrogueAngles`` fields), one row per frame."""
-    names = [c.name for c in film.vehicle.chutes]
-    columns = ["bet_s", "pitch_deg", "yaw_deg"] + [f"{n}_{a}" for n in names for a in ("pitch_deg", "yaw_deg")]
-    return film.truth[columns]
-
-
-def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dict, attachments: dict[str, bytes]) -> tuple[str, str]:
-    """Write the truth of a film as ``<stem>.truth.mcap`` and ``<stem>.truth.csv`` (atomically).
-
-    The MCAP holds ``/truth/angles`` (a ``drogue.DrogueAngles`` series on the true
-    BET), ``/truth/frames`` (every truth column per frame) and
-    ``/camera/calibration`` (the rendered world's camera), with metadata records
-    ``synth`` (the spec, the look, the motion), ``perturbations`` and
-    ``camera_true``, and the calibration and vehicle files attached.
-    """
-
-    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, camera_calibration_message
-
-    stem = Path(stem)
-    mcap_path = stem.with_name(stem.name + ".truth.mcap")
-    csv_path = stem.with_name(stem.name + ".truth.csv")
-    truth = film.truth
-    frames_schema = {"title": "drogue.SynthTruthFrame", "type": "object",
-                     "properties": {c: {"type": "boolean" if truth[c].dtype == bool else "number"} for c in truth.columns}}  # fmt: skip
-    with RunWriter(mcap_path, provenance_record) as run:
-        run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
-        run.add_topic("/truth/angles", ANGLES_SCHEMA, angles_schema(len(film.vehicle.chutes)))
-        run.add_topic("/truth/frames", "drogue.SynthTruthFrame", frames_schema)
-        run.write("/camera/calibration", float(truth.bet_s.iloc[0]), camera_calibration_message(film.camera_true, float(truth.bet_s.iloc[0])))
-        run.write_frame("/truth/angles", truth_angle_table(film))
-        run.write_frame("/truth/frames", truth)
-        run.add_metadata("synth", {"spec": film.spec.to_dict(), "look": asdict(film.look),
-                                   "motion": asdict(film.motion) if film.motion is not None else None,
-                                   "look_family": film.look_family, "angles_source": film.series.source,
-                                   "bet_zero_s": film.bet_zero_s})  # fmt: skip
-        run.add_metadata("perturbations", asdict(film.spec.perturbations))
-        cam = film.camera_true
-        run.add_metadata("camera_true", {"fx_px": cam.fx_px, "fy_px": cam.fy_px, "cx_px": cam.cx_px, "cy_px": cam.cy_px,
-                                         "D": list(cam.D), "R_body_from_camera": cam.require_mounting().R_body_from_camera,
-                                         "camera_position_body_m": cam.require_mounting().camera_position_body_m})  # fmt: skip
-        for name, data in attachments.items():
-            run.attach(name, data, "application/yaml" if name.endswith((".yaml", ".yml")) else "text/csv")
-    write_atomic(csv_path, truth.to_csv(index=False, float_format="%.6f"))
-    return str(mcap_path), str(csv_path)

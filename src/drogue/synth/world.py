@@ -14,15 +14,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from drogue import pa1
 from drogue.angles import AngleSeries
 from drogue.camera import Camera, Mounting
 from drogue.errors import DrogueError
-from drogue.timebase import parse_clock
 
-#: PA-1 film time when the drogues came into view (the paper), and the paper's offset sync.
-PA1_FILM_START_S = parse_clock("01:39:31.355")
-PA1_BET_MINUS_FILM_S = parse_clock("11:20:54.890")
-PA1_FPS = 200.0
+#: PA-1 film time when the drogues came into view (the paper), the paper's offset sync, the film's rate.
+PA1_FILM_START_S, PA1_BET_MINUS_FILM_S, PA1_FPS = pa1.FILM_START_S, pa1.BET_MINUS_FILM_S, pa1.FPS
 
 @dataclass(frozen=True)
 class ConingMotion:

@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from drogue import pa1
 from drogue.tracking.correlate import TrackerSettings
 
-PA1_SYNC = "BET=film+11:20:54.890"
+PA1_SYNC = pa1.SYNC
 
 
 @dataclass(frozen=True)

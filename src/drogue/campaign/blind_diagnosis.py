@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drogue import pa1
 from drogue.analysis.effects import EFFECTS, GapContext, GapModel, changed_scenario
 
 #: Hidden effects' sizes: per parameter, the magnitude range drawn (a random sign unless the range is absolute).
@@ -223,7 +224,6 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
     tracked series."""
     from drogue import synth
     from drogue.sync import parse_offset, resolve
-    from drogue.timebase import parse_clock
     from drogue.tracking.pipeline import TrackOptions, track_film
 
     hidden = case.hidden
@@ -232,13 +232,13 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
         lens_error=(hidden["lens_distortion"][0], 0.0, 0.0, 0.0, 0.0) if "lens_distortion" in hidden else (0.0,) * 5,
         clock_offset_s=-hidden["time_offset"][0] if "time_offset" in hidden else 0.0,  # a measured clock lagging by lag_s reads BET - lag_s
     )  # fmt: skip
-    film_start = parse_clock("01:39:31.355")
-    clock = synth.FilmClock(200.0, film_start, parse_clock("11:20:54.890"))
+    film_start = pa1.FILM_START_S
+    clock = synth.FilmClock(pa1.FPS, film_start, pa1.BET_MINUS_FILM_S)
     spec = synth.SynthSpec(preset="pa1", frames=frames, seed=seed + case.index, clock=clock, perturbations=perturbations)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "case.mov"
         synth.write_film(synth.plan_film(spec, camera, vehicle, flown), path)
-        sync = resolve([parse_offset("BET=film+11:20:54.890")], 200.0)
+        sync = resolve([parse_offset(pa1.SYNC)], pa1.FPS)
         _, angles = track_film(path, Path(folder) / "case.mcap", camera, vehicle, sync, TrackOptions(film_start_s=film_start, image_every=0),
                                {"command_line": "benchmark"})  # fmt: skip
     return angles.series(f"case {case.index} (film)")
@@ -323,7 +323,7 @@ def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progres
     A case that fails outright (its worker lost more often than the scheduler allows) is
     scored as an error naming it; the others are scored.
     """
-    from drogue.campaign.engine import run_tasks
+    from drogue.engine import run_tasks
 
     cases = draw_cases(n, seed, film_cases, two, three)
     finished = [0]

@@ -1,8 +1,9 @@
-"""Period and damping of a decaying oscillation: a damped-sinusoid fit, cross-checked by the
-logarithmic decrement of its extrema.
+"""Signals: period and damping of a decaying oscillation (a damped-sinusoid fit, cross-checked by
+the logarithmic decrement of its extrema), and a smooth series' noise from its second differences.
 
-Works on any sampling: a 200 Hz track with lost frames (NaN samples are left out) or a
-published table with a sample every 0.1 s. No I/O.
+Low in the layers: the simulator, the comparison and the diagnosis all use it. Works on any
+sampling: a 200 Hz track with lost frames (NaN samples are left out) or a published table with
+a sample every 0.1 s. No I/O.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ _NONE = float("nan")
 MIN_EXTREMA_REPORTED = 3
 
 
-def _extrema(t: NDArray[np.float64], centred: NDArray[np.float64], hysteresis: float = 0.1) -> tuple[NDArray, NDArray]:
+def extrema(t: NDArray[np.float64], centred: NDArray[np.float64], hysteresis: float = 0.1) -> tuple[NDArray, NDArray]:
     """Times and magnitudes of the extrema of a (detrended) oscillation, one per half cycle.
 
     The half cycles are found from where the signal crosses +-``hysteresis`` times its
@@ -125,7 +126,7 @@ def extrema_count(time_s: ArrayLike, signal: ArrayLike, detrend: bool = True) ->
     centred = y - (np.polyval(np.polyfit(t, y, 1), t) if detrend else np.mean(y))
     if np.max(np.abs(centred)) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))):
         return 0
-    return int(_extrema(t, centred)[0].size)
+    return int(extrema(t, centred)[0].size)
 
 
 def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -> Oscillation:
@@ -164,7 +165,7 @@ def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -
     centred = y - np.polyval(np.polyfit(t, y, 1), t)
     if np.max(np.abs(centred)) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))):
         return nothing  # a straight line: nothing oscillates
-    when, peak = _extrema(t, centred)
+    when, peak = extrema(t, centred)
     if when.size < 2:
         return Oscillation(_NONE, _NONE, _NONE, _NONE, _NONE, int(when.size), _NONE, int(t.size))
     period = 2 * float(np.mean(np.diff(when)))
@@ -196,3 +197,18 @@ def oscillation_period_and_damping(time_s: ArrayLike, signal: ArrayLike, refine:
     """``(period_s, damping_ratio)`` of :func:`fit_oscillation` (NaN, NaN if it does not oscillate)."""
     fit = fit_oscillation(time_s, signal, refine)
     return fit.period_s, fit.damping_ratio
+
+
+#: The least noise the measured angles are taken to have, deg (a track's is about 0.01 deg).
+MIN_NOISE_DEG = 0.01
+
+
+def measurement_noise_deg(samples: np.ndarray) -> float:
+    """The noise of a smooth series' samples, from their second differences (robustly: the median's
+    scale), deg; at least :data:`MIN_NOISE_DEG`. Of a sparse series it overstates the noise (the motion's
+    curvature shows), which is the cautious side where it weighs a fit (the start's match holds the weakly seen roll
+    closer to the scenario's)."""
+    if samples.size < 4:
+        return 1.0
+    second = np.diff(samples, 2)
+    return max(MIN_NOISE_DEG, float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0)))
