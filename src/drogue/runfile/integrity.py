@@ -32,6 +32,8 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, M
 from mcap.stream_reader import breakup_chunk
 
 from drogue.errors import DrogueError
+from drogue.runfile.writer import RunWriter
+from drogue.timebase import PA1_TEST_DATE
 
 MAGIC = b"\x89MCAP0\r\n"
 _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -454,8 +456,6 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
     DrogueError
         The file is not MCAP, nothing in it is sound, or the output is the input.
     """
-    from drogue.runfile import RunWriter
-    from drogue.timebase import PA1_TEST_DATE
 
     path = Path(path)
     target = Path(out) if out is not None else default_recovered_path(path)

@@ -1,0 +1,50 @@
+"""A run file's provenance: the drogue version, the command line, the input files' hashes, the git commit."""
+
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+
+
+def sha256_file(path: str | os.PathLike, chunk_bytes: int = 1 << 20) -> str:
+    """SHA-256 of a file, hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk_bytes):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def git_commit() -> str:
+    """The git commit of drogue's own source tree, or "" outside a checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+            capture_output=True, text=True, timeout=5, check=False,
+        )  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return out.stdout.strip() if out.returncode == 0 else ""
+
+
+def provenance(inputs: Iterable[str | os.PathLike] = (), argv: list[str] | None = None) -> dict[str, str]:
+    """The provenance metadata record: version, command line, input hashes, git commit."""
+    from drogue import __version__
+
+    hashes = {str(p): sha256_file(p) for p in inputs}
+    return {
+        "drogue_version": __version__,
+        "python": sys.version.split()[0],
+        "command_line": shlex.join(sys.argv if argv is None else argv),
+        "input_sha256": json.dumps(hashes, sort_keys=True),
+        "git_commit": git_commit(),
+        "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+    }
