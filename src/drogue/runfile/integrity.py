@@ -219,25 +219,38 @@ def scan_run(path: str | os.PathLike, keep_messages: bool = False) -> Scan:
             data.close()
 
 
-def _scan(path: Path, data, keep_messages: bool) -> Scan:
-    scan = Scan(path=path, size_bytes=len(data))
-    summary_channels: dict[int, Channel] = {}
-    summary_schemas: dict[int, Schema] = {}
+@dataclass
+class _Walk:
+    """Where the scan stands in the file, and what the summary section has said so far."""
+
+    position: int = 8
+    last_chunk: Damage | None = None
+    last_chunk_index: int = -1
+    data_end_at: int | None = None
+    summary_start: int | None = None
+    summary_channels: dict = field(default_factory=dict)
+    summary_schemas: dict = field(default_factory=dict)
     statistics: Statistics | None = None
-    position = 8
+
+    def damaged_chunk(self, scan: Scan) -> None:
+        """The record just noted is a damaged chunk: the message indexes that follow it name what it lost."""
+        self.last_chunk, self.last_chunk_index = scan.damage[-1], len(scan.damage) - 1
+
+
+def _scan(path: Path, data, keep_messages: bool) -> Scan:
+    """Walk the file record by record (:func:`scan_run`): damage noted and skipped, sound records taken."""
+    scan = Scan(path=path, size_bytes=len(data))
+    walk = _Walk()
     if data[:8] != MAGIC:
         start = _resync(data, 0)
         if start is None:
             raise DrogueError(f"{path}: not an MCAP run file (no MCAP record in it)")
         scan.damage.append(Damage(0, "header", f"the MCAP magic is wrong; the scan picks up at byte {start}"))
-        position = start
-    last_chunk: Damage | None = None
-    last_chunk_index = -1
-    data_end_at = None
-    summary_start = None
-    while position < len(data):
+        walk.position = start
+    while walk.position < len(data):
+        position = walk.position
         if data[position : position + 8] == MAGIC and position + 8 == len(data):
-            scan.finished = data_end_at is not None and summary_start is not None and scan.finished
+            scan.finished = walk.data_end_at is not None and walk.summary_start is not None and scan.finished
             break
         if len(data) - position < 9:
             scan.damage.append(Damage(position, "end of file", f"the file ends {len(data) - position} bytes into a record"))
@@ -247,86 +260,106 @@ def _scan(path: Path, data, keep_messages: bool) -> Scan:
         length = struct.unpack_from("<Q", data, position + 1)[0]
         end = position + 9 + length
         if opcode not in _KNOWN or end > len(data):
-            cut = end > len(data) and opcode in _KNOWN and _resync(data, position + 1) is None
-            if cut:
-                salvaged = _cut_chunk(scan, data, position, keep_messages) if opcode == _CHUNK else 0
-                scan.damage.append(Damage(position, "end of file", f"the file is cut {len(data) - position - 9} bytes into a "
-                                          f"{_NAMES[opcode]} record of {length} bytes"
-                                          + (f"; its first {salvaged} messages are whole and kept" if salvaged else "")))  # fmt: skip
-                break
-            following = _resync(data, position + 1)
-            what = f"opcode {opcode:#04x} is not an MCAP record" if opcode not in _KNOWN else f"its length {length} runs past the end"
+            following = _bad_record(scan, data, position, opcode, length, keep_messages)
             if following is None:
-                scan.damage.append(Damage(position, "record", f"{what}; nothing sound follows"))
                 break
-            scan.damage.append(Damage(position, "record", f"{what}; {following - position} bytes skipped to the next record"))
-            position = following
+            walk.position = following
             continue
         content = bytes(data[position + 9 : end])
-        in_summary = data_end_at is not None
         try:
             record = _parse(opcode, content)
         except Exception as exc:  # a record that does not parse is damage, whatever the parser says
             name = _NAMES.get(opcode, "record")
-            scan.damage.append(Damage(position, "summary" if in_summary else name, f"the {name} record does not parse ({exc})"))
+            scan.damage.append(Damage(position, "summary" if walk.data_end_at is not None else name, f"the {name} record does not parse ({exc})"))
             if opcode == _CHUNK:
                 scan.chunks += 1
                 scan.chunks_damaged += 1
-                last_chunk, last_chunk_index = scan.damage[-1], len(scan.damage) - 1
-            position = end
-            continue
-        if isinstance(record, Chunk):
-            scan.chunks += 1
-            last_chunk, last_chunk_index = None, -1
-            try:
-                inner = breakup_chunk(record, validate_crc=True)
-            except Exception as exc:  # zstd's corruption error, a CRC mismatch, a record cut inside
-                scan.chunks_damaged += 1
-                scan.damage.append(Damage(position, "chunk", _chunk_error(exc)))
-                last_chunk, last_chunk_index = scan.damage[-1], len(scan.damage) - 1
-            else:
-                for item in inner:
-                    _take(scan, item, keep_messages)
-        elif isinstance(record, MessageIndex):
-            if last_chunk is not None:  # the damaged chunk's channels and message count, from its index
-                last_chunk = replace(last_chunk, lost_messages=last_chunk.lost_messages + len(record.records),
-                                     channel_ids=(*last_chunk.channel_ids, record.channel_id))  # fmt: skip
-                scan.damage[last_chunk_index] = last_chunk
-        elif isinstance(record, Metadata):
-            if not in_summary:
-                scan.metadata.append(record)
-        elif isinstance(record, Attachment):
-            if not _attachment_crc_ok(content):
-                scan.damage.append(Damage(position, "attachment", f"{record.name}: its CRC does not match its data"))
-            else:
-                scan.attachments.append(record)
-        elif isinstance(record, DataEnd):
-            data_end_at = position
-            summary_start = end
-            if record.data_section_crc and zlib.crc32(data[:position]) != record.data_section_crc:
-                if not scan.damage:  # damage nothing else shows (a metadata record's bytes): say the data section
-                    scan.damage.append(Damage(0, "data section", "its CRC does not match: bytes were changed outside the chunks' own CRCs"))
-        elif in_summary and isinstance(record, Schema):
-            summary_schemas[record.id] = record
-        elif in_summary and isinstance(record, Channel):
-            summary_channels[record.id] = record
-        elif isinstance(record, Statistics):
-            statistics = record
-        elif isinstance(record, Footer):
-            checked = data[summary_start if record.summary_start else position : position + 1 + 8 + 8 + 8]
-            if record.summary_crc and zlib.crc32(checked) != record.summary_crc:
-                scan.damage.append(Damage(position, "summary", "the footer's summary CRC does not match the summary"))
-            scan.finished = data_end_at is not None
-        elif isinstance(record, (Schema, Channel, Message)):  # outside chunks, in the data section
-            _take(scan, record, keep_messages)
-        position = end
+                walk.damaged_chunk(scan)
+        else:
+            _take_record(scan, walk, data, record, content, end, keep_messages)
+        walk.position = end
     else:
         scan.finished = False
+    _close(scan, walk, data)
+    return scan
+
+
+def _bad_record(scan: Scan, data, position: int, opcode: int, length: int, keep_messages: bool) -> int | None:
+    """A record that is not one (an unknown opcode) or runs past the end: the damage noted; where the scan goes on
+    (the next record's start), or None when nothing sound follows (a cut file: a cut chunk's whole messages kept)."""
+    end = position + 9 + length
+    if end > len(data) and opcode in _KNOWN and _resync(data, position + 1) is None:
+        salvaged = _cut_chunk(scan, data, position, keep_messages) if opcode == _CHUNK else 0
+        scan.damage.append(Damage(position, "end of file", f"the file is cut {len(data) - position - 9} bytes into a "
+                                  f"{_NAMES[opcode]} record of {length} bytes"
+                                  + (f"; its first {salvaged} messages are whole and kept" if salvaged else "")))  # fmt: skip
+        return None
+    following = _resync(data, position + 1)
+    what = f"opcode {opcode:#04x} is not an MCAP record" if opcode not in _KNOWN else f"its length {length} runs past the end"
+    if following is None:
+        scan.damage.append(Damage(position, "record", f"{what}; nothing sound follows"))
+        return None
+    scan.damage.append(Damage(position, "record", f"{what}; {following - position} bytes skipped to the next record"))
+    return following
+
+
+def _take_record(scan: Scan, walk: _Walk, data, record, content: bytes, end: int, keep_messages: bool) -> None:
+    """A record that parsed, at ``walk.position``: taken into the scan as what it is (a chunk's messages, the
+    summary's definitions, the CRCs checked)."""
+    position, in_summary = walk.position, walk.data_end_at is not None
+    if isinstance(record, Chunk):
+        scan.chunks += 1
+        walk.last_chunk, walk.last_chunk_index = None, -1
+        try:
+            inner = breakup_chunk(record, validate_crc=True)
+        except Exception as exc:  # zstd's corruption error, a CRC mismatch, a record cut inside
+            scan.chunks_damaged += 1
+            scan.damage.append(Damage(position, "chunk", _chunk_error(exc)))
+            walk.damaged_chunk(scan)
+        else:
+            for item in inner:
+                _take(scan, item, keep_messages)
+    elif isinstance(record, MessageIndex):
+        if walk.last_chunk is not None:  # the damaged chunk's channels and message count, from its index
+            walk.last_chunk = replace(walk.last_chunk, lost_messages=walk.last_chunk.lost_messages + len(record.records),
+                                      channel_ids=(*walk.last_chunk.channel_ids, record.channel_id))  # fmt: skip
+            scan.damage[walk.last_chunk_index] = walk.last_chunk
+    elif isinstance(record, Metadata):
+        if not in_summary:
+            scan.metadata.append(record)
+    elif isinstance(record, Attachment):
+        if not _attachment_crc_ok(content):
+            scan.damage.append(Damage(position, "attachment", f"{record.name}: its CRC does not match its data"))
+        else:
+            scan.attachments.append(record)
+    elif isinstance(record, DataEnd):
+        walk.data_end_at, walk.summary_start = position, end
+        if record.data_section_crc and zlib.crc32(data[:position]) != record.data_section_crc:
+            if not scan.damage:  # damage nothing else shows (a metadata record's bytes): say the data section
+                scan.damage.append(Damage(0, "data section", "its CRC does not match: bytes were changed outside the chunks' own CRCs"))
+    elif in_summary and isinstance(record, Schema):
+        walk.summary_schemas[record.id] = record
+    elif in_summary and isinstance(record, Channel):
+        walk.summary_channels[record.id] = record
+    elif isinstance(record, Statistics):
+        walk.statistics = record
+    elif isinstance(record, Footer):
+        checked = data[walk.summary_start if record.summary_start else position : position + 1 + 8 + 8 + 8]
+        if record.summary_crc and zlib.crc32(checked) != record.summary_crc:
+            scan.damage.append(Damage(position, "summary", "the footer's summary CRC does not match the summary"))
+        scan.finished = walk.data_end_at is not None
+    elif isinstance(record, (Schema, Channel, Message)):  # outside chunks, in the data section
+        _take(scan, record, keep_messages)
+
+
+def _close(scan: Scan, walk: _Walk, data) -> None:
+    """After the walk: the summary's definitions where the data section's were lost, each damage's topics named,
+    messages whose channel is lost set aside, the summary's statistics checked against what the file holds."""
     if scan.finished is True and data[-8:] != MAGIC:
         scan.finished = False
-    for k, schema in summary_schemas.items():
+    for k, schema in walk.summary_schemas.items():
         scan.schemas.setdefault(k, schema)
-    for k, channel in summary_channels.items():
+    for k, channel in walk.summary_channels.items():
         scan.channels.setdefault(k, channel)
     scan.damage = [replace(d, topics=tuple(scan.topic(k) for k in d.channel_ids)) if d.channel_ids else d for d in scan.damage]
     orphans = {k: n for k, n in scan.message_counts.items() if k not in scan.channels}
@@ -336,12 +369,12 @@ def _scan(path: Path, data, keep_messages: bool) -> Scan:
         for k in orphans:
             del scan.message_counts[k]
         scan.messages = [m for m in scan.messages if m.channel_id in scan.channels]
+    statistics = walk.statistics
     if statistics is not None and not scan.damage:
         counted = sum(scan.message_counts.values())
         if statistics.message_count != counted or statistics.chunk_count != scan.chunks:
-            scan.damage.append(Damage(summary_start or 0, "summary", f"its statistics say {statistics.message_count} messages in "
+            scan.damage.append(Damage(walk.summary_start or 0, "summary", f"its statistics say {statistics.message_count} messages in "
                                       f"{statistics.chunk_count} chunks; the file holds {counted} in {scan.chunks}"))  # fmt: skip
-    return scan
 
 
 def _cut_chunk(scan: Scan, data, position: int, keep_messages: bool) -> int:
