@@ -32,6 +32,8 @@ import hmac
 import json
 import secrets
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from http import HTTPStatus
 from http.cookies import SimpleCookie
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -45,109 +47,132 @@ STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/verify.js": ("verif
           "/verify.css": ("verify.css", "text/css; charset=utf-8")}  # fmt: skip
 
 
+@dataclass
+class _Session:
+    """What a server's handlers share: the review, its token, the lock that orders the clicks, the mode."""
+
+    review: object
+    token: str
+    mode: str
+    on_start_done: Callable | None
+    lock: threading.Lock = field(default_factory=threading.Lock)  # one click at a time: the journal's order is the clicks'
+
+
 def make_server(review, port: int = 0, mode: str = "review", on_start_done=None) -> ThreadingHTTPServer:
     """A server for ``review`` on 127.0.0.1:``port`` (0: a free one). ``mode`` "start" asks for the first frame's
     vents only and calls ``on_start_done(vents)`` once both are clicked."""
-    lock = threading.Lock()  # one click at a time: the journal's order is the clicks' order, whatever the tabs do
-    token = secrets.token_urlsafe(24)
-
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "drogue-verify"
-
-        def _refused(self, post: bool) -> str:
-            """Why this request is not the page's own ("" if it is)."""
-            port = self.server.server_address[1]
-            if self.headers.get("Host", "") not in (f"127.0.0.1:{port}", f"localhost:{port}"):
-                return "foreign Host"
-            if post:
-                origin = self.headers.get("Origin")
-                if origin is not None and origin not in (f"http://127.0.0.1:{port}", f"http://localhost:{port}"):
-                    return "foreign Origin"
-                if self.headers.get_content_type() != "application/json":
-                    return "not application/json"
-            given = parse_qs(urlparse(self.path).query).get("token", [""])[0] or self.headers.get("X-Drogue-Token", "")
-            if not given:
-                cookie = SimpleCookie(self.headers.get("Cookie", ""))
-                given = cookie[_cookie_name(port)].value if _cookie_name(port) in cookie else ""
-            return "" if hmac.compare_digest(given.encode(), token.encode()) else "no valid token"
-
-        def _forbid(self, why: str) -> None:
-            self._send(HTTPStatus.FORBIDDEN, f"403 Forbidden: {why} (open the URL `drogue verify` printed)".encode(), "text/plain; charset=utf-8")
-
-        def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
-            return  # the command prints what matters; no request log on the terminal
-
-        def _send(self, status: int, body: bytes, content_type: str) -> None:
-            self.send_response(status)
-            if status < 400 and "token=" in self.path:  # the page's first request: the token kept in a cookie from then on
-                port = self.server.server_address[1]
-                self.send_header("Set-Cookie", f"{_cookie_name(port)}={token}; HttpOnly; SameSite=Strict; Path=/")
-            self.send_header("Content-Type", content_type)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            self.wfile.write(body)
-
-        def _json(self, data, status: int = 200) -> None:
-            self._send(status, json.dumps(jsonable(data), allow_nan=False).encode(), "application/json")
-
-        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
-            url = urlparse(self.path)
-            why = self._refused(post=False)
-            if why:
-                return self._forbid(why)
-            try:
-                if url.path == "/favicon.ico":
-                    self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
-                elif url.path in STATIC:
-                    name, content_type = STATIC[url.path]
-                    self._send(200, (files("drogue.verify") / "static" / name).read_bytes(), content_type)
-                elif url.path == "/api/session":
-                    self._json(session_info(review, mode))
-                elif url.path.startswith("/api/frame/"):
-                    self._json(review.frame_view(int(url.path.rsplit("/", 1)[1])))
-                elif url.path.startswith("/frames/") and url.path.endswith(".jpg"):
-                    view = parse_qs(url.query).get("view", ["undistorted"])[0]
-                    self._send(200, review.jpeg(int(url.path[len("/frames/") : -4]), view), "image/jpeg")
-                else:
-                    self._json({"error": f"no such page: {url.path}"}, HTTPStatus.NOT_FOUND)
-            except (DrogueError, ValueError) as exc:
-                self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
-
-        def do_POST(self) -> None:  # noqa: N802
-            url = urlparse(self.path)
-            why = self._refused(post=True)
-            if why:
-                return self._forbid(why)
-            try:
-                length = int(self.headers.get("Content-Length", "0"))
-                body = json.loads(self.rfile.read(length) or b"{}")
-                if url.path == "/api/click":
-                    with lock:
-                        event = review.click(body)
-                        view = review.frame_view(event["frame"])
-                    if mode == "start" and view["done"] and on_start_done is not None:
-                        on_start_done(view)
-                    self._json({"event": event, "frame": view})
-                elif url.path == "/api/finish":
-                    marked, sampled = review.marked_count()
-                    if marked < sampled and not body.get("confirm"):  # asked first: the page confirms, then posts again
-                        self._json({"question": f"{marked} of {sampled} frames marked: write them into the run file now?",
-                                    "marked": marked, "frames": sampled})  # fmt: skip
-                        return
-                    with lock:
-                        results = review.write_manual_topics()
-                    self._json({"agreement": results["agreement"], "methods_difference": results["methods_difference"],
-                                "pixel_rms_px": results["pixel_rms_px"], "run": str(review.run_path), "marked": marked,
-                                "frames": sampled})  # fmt: skip
-                else:
-                    self._json({"error": f"no such action: {url.path}"}, HTTPStatus.NOT_FOUND)
-            except (DrogueError, ValueError, json.JSONDecodeError) as exc:
-                self._json({"error": str(exc).splitlines()[0]}, HTTPStatus.BAD_REQUEST)
-
-    server = ThreadingHTTPServer(("127.0.0.1", port), Handler)
-    server.token = token
+    session = _Session(review, secrets.token_urlsafe(24), mode, on_start_done)
+    server = ThreadingHTTPServer(("127.0.0.1", port), type("Handler", (_Handler,), {"session": session}))
+    server.token = session.token
     return server
+
+
+class _Handler(BaseHTTPRequestHandler):
+    """The page's requests, refused unless they are its own (the module's docstring)."""
+
+    server_version = "drogue-verify"
+    session: _Session
+
+    def _refused(self, post: bool) -> str:
+        """Why this request is not the page's own ("" if it is)."""
+        port = self.server.server_address[1]
+        if self.headers.get("Host", "") not in (f"127.0.0.1:{port}", f"localhost:{port}"):
+            return "foreign Host"
+        if post:
+            origin = self.headers.get("Origin")
+            if origin is not None and origin not in (f"http://127.0.0.1:{port}", f"http://localhost:{port}"):
+                return "foreign Origin"
+            if self.headers.get_content_type() != "application/json":
+                return "not application/json"
+        given = parse_qs(urlparse(self.path).query).get("token", [""])[0] or self.headers.get("X-Drogue-Token", "")
+        if not given:
+            cookie = SimpleCookie(self.headers.get("Cookie", ""))
+            given = cookie[_cookie_name(port)].value if _cookie_name(port) in cookie else ""
+        return "" if hmac.compare_digest(given.encode(), self.session.token.encode()) else "no valid token"
+
+    def _forbid(self, why: str) -> None:
+        self._send(HTTPStatus.FORBIDDEN, f"403 Forbidden: {why} (open the URL `drogue verify` printed)".encode(), "text/plain; charset=utf-8")
+
+    def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
+        return  # the command prints what matters; no request log on the terminal
+
+    def _send(self, status: int, body: bytes, content_type: str) -> None:
+        self.send_response(status)
+        if status < 400 and "token=" in self.path:  # the page's first request: the token kept in a cookie from then on
+            port = self.server.server_address[1]
+            self.send_header("Set-Cookie", f"{_cookie_name(port)}={self.session.token}; HttpOnly; SameSite=Strict; Path=/")
+        self.send_header("Content-Type", content_type)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _json(self, data, status: int = 200) -> None:
+        self._send(status, json.dumps(jsonable(data), allow_nan=False).encode(), "application/json")
+
+    def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+        url = urlparse(self.path)
+        why = self._refused(post=False)
+        if why:
+            return self._forbid(why)
+        review = self.session.review
+        try:
+            if url.path == "/favicon.ico":
+                self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
+            elif url.path in STATIC:
+                name, content_type = STATIC[url.path]
+                self._send(200, (files("drogue.verify") / "static" / name).read_bytes(), content_type)
+            elif url.path == "/api/session":
+                self._json(session_info(review, self.session.mode))
+            elif url.path.startswith("/api/frame/"):
+                self._json(review.frame_view(int(url.path.rsplit("/", 1)[1])))
+            elif url.path.startswith("/frames/") and url.path.endswith(".jpg"):
+                view = parse_qs(url.query).get("view", ["undistorted"])[0]
+                self._send(200, review.jpeg(int(url.path[len("/frames/") : -4]), view), "image/jpeg")
+            else:
+                self._json({"error": f"no such page: {url.path}"}, HTTPStatus.NOT_FOUND)
+        except (DrogueError, ValueError) as exc:
+            self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
+
+    def do_POST(self) -> None:  # noqa: N802
+        url = urlparse(self.path)
+        why = self._refused(post=True)
+        if why:
+            return self._forbid(why)
+        try:
+            length = int(self.headers.get("Content-Length", "0"))
+            body = json.loads(self.rfile.read(length) or b"{}")
+            if url.path == "/api/click":
+                self._click(body)
+            elif url.path == "/api/finish":
+                self._finish(body)
+            else:
+                self._json({"error": f"no such action: {url.path}"}, HTTPStatus.NOT_FOUND)
+        except (DrogueError, ValueError, json.JSONDecodeError) as exc:
+            self._json({"error": str(exc).splitlines()[0]}, HTTPStatus.BAD_REQUEST)
+
+    def _click(self, body: dict) -> None:
+        """A click journaled (in the clicks' order), answered with the frame as it now stands."""
+        session = self.session
+        with session.lock:
+            event = session.review.click(body)
+            view = session.review.frame_view(event["frame"])
+        if session.mode == "start" and view["done"] and session.on_start_done is not None:
+            session.on_start_done(view)
+        self._json({"event": event, "frame": view})
+
+    def _finish(self, body: dict) -> None:
+        """The manual topics written into the run file, once the page has confirmed when frames are still unmarked."""
+        review = self.session.review
+        marked, sampled = review.marked_count()
+        if marked < sampled and not body.get("confirm"):  # asked first: the page confirms, then posts again
+            self._json({"question": f"{marked} of {sampled} frames marked: write them into the run file now?", "marked": marked,
+                        "frames": sampled})  # fmt: skip
+            return
+        with self.session.lock:
+            results = review.write_manual_topics()
+        self._json({"agreement": results["agreement"], "methods_difference": results["methods_difference"],
+                    "pixel_rms_px": results["pixel_rms_px"], "run": str(review.run_path), "marked": marked, "frames": sampled})  # fmt: skip
 
 
 def server_url(server: ThreadingHTTPServer) -> str:
