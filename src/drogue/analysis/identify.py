@@ -222,26 +222,11 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
         A free key the scenario does not have or that is not a number, one given twice or that is part of the
         start, or too few measured samples for the numbers fitted.
     """
-    from scipy.optimize import least_squares
-
     if not isinstance(measured, AngleSeries):
         raise StageOrderError(f"identify needs an AngleSeries (read_angle_series), got {type(measured).__name__}")
     free = tuple(free)
     where = measured.source or "measured series"
-    for key in free:
-        if free.count(key) > 1:
-            raise DrogueError(f"--free {key}: given twice")
-        if key.startswith("initial."):
-            raise DrogueError(f"--free {key}: the start is always fitted (drogue pitch and yaw, roll, body rates); name the "
-                              f"scenario's physical parameters")  # fmt: skip
-    full = scenario_values(scenario)
-    before = []
-    for key in free:
-        value = get_key(full, key, scenario.source, what="--free")
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise DrogueError(f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: "
-                              f"capsule.inertia_kg_m2.1, chutes.0.cds_m2)")  # fmt: skip
-        before.append(float(value))
+    before = _free_values(scenario, free)
     matched, _ = match_start(scenario, measured, model)
     if trajectory is not None:
         matched = pinned_to_trajectory(matched, trajectory)
@@ -260,37 +245,8 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     x0 = np.clip(x0, low, high)
 
     steps = 1e-4 * scale
-
-    def fit(x_start: NDArray, samples: NDArray[np.bool_], evaluations: int = 60) -> NDArray:
-        rows = np.concatenate([samples, samples])
-        last: dict = {}  # the residual least_squares asked for last: it asks the Jacobian at that point
-
-        def residual(x):
-            last["x"], last["e"] = x.copy(), record.flown([x])[0]
-            return last["e"][rows]
-
-        def jacobian(x):
-            at = last["e"] if "x" in last and np.array_equal(last["x"], x) else record.flown([x])[0]
-            return record.jacobian(x, steps, at)[rows]
-
-        return least_squares(residual, x_start, jac=jacobian, bounds=(low, high), x_scale=scale, max_nfev=evaluations).x
-
-    everything = np.ones(n, bool)
-    fits = []
-    x = x0
-    for length in GROWING_STAGES_S:  # the record grown, each stage from the last
-        stage = record.t <= record.t[0] + length
-        if stage.sum() >= 3 * x0.size // 2 and not stage.all():
-            x = fit(x, stage, evaluations=20)
-    grown = fit(x, everything)
-    direct = fit(x0, everything)
-    best = None
-    for path, candidate in (("grown from the first seconds", grown), ("from the scenario's values", direct)):
-        e = record.flown([candidate])[0]
-        fits.append({"path": path, "rms_deg": _rms(e)})
-        if best is None or _rms(e) < _rms(best[1]):
-            best = (candidate, e)
-    x, e = best
+    fit = _Fit(record, steps, low, high, scale)
+    x, e, fits = _two_paths(record, fit, x0)
     covariance = coloured_covariance(record.jacobian(x, steps, e), e)
     sigma = np.sqrt(np.clip(np.diag(covariance), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -299,15 +255,7 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     keys = START_KEYS + free
     numbers = [FittedNumber(key, float(b), float(v), float(s), float(lo), float(hi))
                for key, b, v, s, lo, hi in zip(keys, x0, x, sigma, low, high)]  # fmt: skip
-    warnings = []
-    for i in range(len(keys)):
-        for j in range(i + 1, len(keys)):
-            if abs(correlation[i, j]) > CORRELATION_WARNING:
-                warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.2f}: the record cannot tell them apart")
-    for number in numbers[6:]:
-        if number.at_bound:
-            warnings.append(f"{number.key} = {number.value:.4g} is at its bound [{number.low:.4g}, {number.high:.4g}]: the best fit needs "
-                            f"a value the parameter may not physically have (a finding about the model, not a calibration)")  # fmt: skip
+    warnings = _warnings(keys, correlation, numbers[6:])
     e_before = record.flown([x0])[0]
     withheld = _withheld(record, fit, x, e)
     fitted = record.scenario(x)
@@ -320,6 +268,80 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
             "fitted_pitch_deg": record.pitch + e[:n], "fitted_yaw_deg": record.yaw + e[n:]},
     )  # fmt: skip
     return _with_sources(fitted, identification), identification
+
+
+def _free_values(scenario: Scenario, free: tuple[str, ...]) -> list[float]:
+    """The free keys' values in the scenario, each checked: given once, not the start's, a number."""
+    for key in free:
+        if free.count(key) > 1:
+            raise DrogueError(f"--free {key}: given twice")
+        if key.startswith("initial."):
+            raise DrogueError(f"--free {key}: the start is always fitted (drogue pitch and yaw, roll, body rates); name the "
+                              f"scenario's physical parameters")  # fmt: skip
+    full = scenario_values(scenario)
+    before = []
+    for key in free:
+        value = get_key(full, key, scenario.source, what="--free")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise DrogueError(f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: "
+                              f"capsule.inertia_kg_m2.1, chutes.0.cds_m2)")  # fmt: skip
+        before.append(float(value))
+    return before
+
+
+class _Fit:
+    """Output-error least squares of the record's chosen samples, its Jacobian's columns flown as one batch."""
+
+    def __init__(self, record: _Record, steps: NDArray, low: NDArray, high: NDArray, scale: NDArray):
+        self.record, self.steps, self.low, self.high, self.scale = record, steps, low, high, scale
+
+    def __call__(self, x_start: NDArray, samples: NDArray[np.bool_], evaluations: int = 60) -> NDArray:
+        from scipy.optimize import least_squares
+
+        record, rows = self.record, np.concatenate([samples, samples])
+        last: dict = {}  # the residual least_squares asked for last: it asks the Jacobian at that point
+
+        def residual(x):
+            last["x"], last["e"] = x.copy(), record.flown([x])[0]
+            return last["e"][rows]
+
+        def jacobian(x):
+            at = last["e"] if "x" in last and np.array_equal(last["x"], x) else record.flown([x])[0]
+            return record.jacobian(x, self.steps, at)[rows]
+
+        return least_squares(residual, x_start, jac=jacobian, bounds=(self.low, self.high), x_scale=self.scale, max_nfev=evaluations).x
+
+
+def _two_paths(record: _Record, fit: _Fit, x0: NDArray) -> tuple[NDArray, NDArray, list[dict]]:
+    """The whole record fitted two ways, the record grown from its first seconds (each stage from the last) and
+    directly from the scenario's values; the better kept. Returns its parameters, its residual and both paths' RMS."""
+    everything = np.ones(record.t.size, bool)
+    x = x0
+    for length in GROWING_STAGES_S:
+        stage = record.t <= record.t[0] + length
+        if stage.sum() >= 3 * x0.size // 2 and not stage.all():
+            x = fit(x, stage, evaluations=20)
+    fits, best = [], None
+    for path, candidate in (("grown from the first seconds", fit(x, everything)), ("from the scenario's values", fit(x0, everything))):
+        e = record.flown([candidate])[0]
+        fits.append({"path": path, "rms_deg": _rms(e)})
+        if best is None or _rms(e) < _rms(best[1]):
+            best = (candidate, e)
+    return best[0], best[1], fits
+
+
+def _warnings(keys: list[str], correlation: NDArray, fitted: list) -> list[str]:
+    """Every pair the record cannot tell apart (|correlation| beyond CORRELATION_WARNING), every fitted number at a bound."""
+    warnings = []
+    for i in range(len(keys)):
+        for j in range(i + 1, len(keys)):
+            if abs(correlation[i, j]) > CORRELATION_WARNING:
+                warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.2f}: the record cannot tell them apart")
+    for number in fitted:
+        if number.at_bound:
+            warnings.append(f"{number.key} = {number.value:.4g} is at its bound [{number.low:.4g}, {number.high:.4g}]: the best fit needs "
+                            f"a value the parameter may not physically have (a finding about the model, not a calibration)")  # fmt: skip
+    return warnings
 
 
 def _rms(values: NDArray) -> float:
