@@ -1,4 +1,5 @@
-"""The package's layers (docs/conventions.md) hold: import-linter's contract in pyproject.toml."""
+"""The house rules hold: the package's layers (docs/conventions.md; import-linter's contract in pyproject.toml) and
+ruff's lint (pyproject.toml's rules, the complexity limit among them)."""
 
 from __future__ import annotations
 
@@ -12,3 +13,12 @@ def test_no_module_imports_a_module_of_a_higher_layer(capsys):
 
     code = lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True, no_logo=True)
     assert code == 0, capsys.readouterr().out  # the broken contract's report names the importing module and the path
+
+
+def test_ruff_finds_nothing():
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "src", "tests", "benchmarks"], cwd=ROOT,
+                            capture_output=True, text=True, check=False)  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
