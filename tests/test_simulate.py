@@ -95,12 +95,15 @@ def test_small_amplitude_frequency_and_damping_match_equations_4_and_12(tmp_path
     w_n = math.sqrt(-cm_alpha * q * S * l / I)
     zeta = -cm_q * q * S * l * l / (2 * 60.0) / (2 * I * w_n)
     period, damping = oscillation_period_and_damping(result.time_s, result.total_aoa_deg * np.sign(result.pitch_deg[0]))
+    expected = 2 * math.pi / (w_n * math.sqrt(1 - zeta * zeta))
     if model == "two_body":
-        # the paper's claim: the elastic two-body model damps less than the legacy premise
-        assert damping < 0.8 * zeta
+        # the paper's claim: the elastic two-body model damps less than the legacy premise (measured: 0.34 of it),
+        # about the same static stiffness (the period measured 2.3 % shorter: the risers' stretch)
+        assert damping < 0.5 * zeta
+        assert period == pytest.approx(expected, rel=0.035)
         return
-    assert period == pytest.approx(2 * math.pi / (w_n * math.sqrt(1 - zeta * zeta)), rel=0.05)
-    assert damping == pytest.approx(zeta, rel=0.05)
+    assert period == pytest.approx(expected, rel=2e-4)  # measured: 7e-5
+    assert damping == pytest.approx(zeta, rel=2e-3)  # measured: 1.3e-3
 
 
 def test_cg_aligned_drag_adds_no_rate_damping(tmp_path):
@@ -145,8 +148,8 @@ def test_drogue_angles_follow_the_tracker_convention():
 def test_halving_the_step_changes_nothing_that_matters():
     coarse = simulate(load_scenario("pa1"), "two_body")
     fine = simulate(load_scenario("pa1", ["integration.step_s=0.01"]), "two_body")
-    assert np.max(np.abs(coarse.pitch_deg - fine.pitch_deg)) < 2e-4  # measured 6e-5 deg
-    assert np.max(np.abs(coarse.yaw_deg - fine.yaw_deg)) < 2e-4
+    assert np.max(np.abs(coarse.pitch_deg - fine.pitch_deg)) < 1e-4  # measured 6.3e-5 deg
+    assert np.max(np.abs(coarse.yaw_deg - fine.yaw_deg)) < 1e-4  # measured 5.4e-5 deg
 
 
 def test_standard_atmosphere():

@@ -68,8 +68,8 @@ def dask_cluster(folder: Path, workers: int = 2):
 
 @pytest.fixture(scope="module")
 def films(tmp_path_factory) -> list[Path]:
-    """Three films of 150 frames: the bundled sample's start, re-encoded, one of them mirrored
-    (other tracks), so the campaign's outputs differ from film to film."""
+    """Three films of 150 frames: the bundled sample's start, re-encoded, each starting a frame later than the one
+    before (its last frame repeated at the end), so the campaign's outputs differ from film to film."""
     folder = tmp_path_factory.mktemp("films")
     reader = cv2.VideoCapture(str(SAMPLE))
     frames = [reader.read()[1] for _ in range(FRAMES)]

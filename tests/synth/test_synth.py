@@ -243,11 +243,16 @@ def test_angles_from_file_drive_the_film(tmp_path, camera, vehicle):
     truth = synth.plan_film(synth.SynthSpec(preset="pa1", frames=40, clock=clock), camera, vehicle, series).truth
     expected = np.interp(truth.bet_s, bet, 20 + 10 * np.sin(bet * 3))
     np.testing.assert_allclose(truth.chute1_pitch_deg, expected, atol=1e-4)
-    # a run file's angle series drives a film just as well (here: a truth file, re-rendered)
+    # a run file's angle series drives a film just as well (here: a first film's truth file drives a second film,
+    # whose truth follows it)
     run_path = tmp_path / "first.mov"
     assert CliRunner().invoke(cli, ["synth", str(run_path), "--frames", "30", "--preset", "clean"]).exit_code == 0
     from_run = read_angle_series(tmp_path / "first.truth.mcap")
     assert from_run.chute_names == ("chute1", "chute2") and from_run.bet_s.size == 30
+    later = synth.FilmClock(film_start_s=synth.PA1_FILM_START_S + 0.01)  # inside the first film's span, exposures and all
+    second = synth.plan_film(synth.SynthSpec(preset="clean", frames=20, clock=later), camera, vehicle, from_run).truth
+    np.testing.assert_allclose(second.chute1_pitch_deg, np.interp(second.bet_s, from_run.bet_s, from_run.pitch_deg[0]), atol=1e-4)
+    np.testing.assert_allclose(second.chute2_yaw_deg, np.interp(second.bet_s, from_run.bet_s, from_run.yaw_deg[1]), atol=1e-4)
     with pytest.raises(DrogueError, match="no angles for chute"):
         synth.plan_film(synth.SynthSpec(frames=10, clock=clock), camera, vehicle,
                         replace(series, chute_names=("left", "right")))  # fmt: skip

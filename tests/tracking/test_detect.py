@@ -38,12 +38,12 @@ def _fit_errors(camera, vehicle, look, correct_offset=True):
     return np.array(errors)
 
 
-def test_vent_edge_fit_is_within_a_tenth_of_a_pixel_despite_the_suspension_lines(camera, vehicle):
+def test_vent_edge_fit_is_within_0_12_px_rms_despite_the_suspension_lines(camera, vehicle):
     errors = _fit_errors(camera, vehicle, synth.PRESETS["pa1"].look)
     for c in range(len(vehicle.chutes)):
         e = errors[errors[:, 0] == c]
         distance = np.hypot(e[:, 1], e[:, 2])
-        assert np.sqrt(np.mean(distance**2)) < 0.12 and distance.max() < 0.3
+        assert np.sqrt(np.mean(distance**2)) < 0.12 and distance.max() < 0.3  # measured: 0.104 px RMS
         assert np.hypot(e[:, 1].mean(), e[:, 2].mean()) < 0.08  # no pull toward or away from the confluence
 
 
