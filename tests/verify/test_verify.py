@@ -246,19 +246,21 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
 
 
 def test_start_mode_prints_the_init_for_track(tmp_path, run_copy):
-    process, url = _start_server(SAMPLE, run_copy, "--start")
+    film = tmp_path / SAMPLE.name  # the .init file is written beside the film: here, not into the repository
+    film.symlink_to(SAMPLE)
+    process, url = _start_server(film, run_copy, "--start")
     try:
         for chute in ("chute1", "chute2"):
             body = json.dumps({"frame": 0, "chute": chute, "kind": "vent", "view": "raw", "u_px": float(TRUTH.loc[0, f"{chute}_u_px"]),
                                "v_px": float(TRUTH.loc[0, f"{chute}_v_px"])}).encode()  # fmt: skip
             urllib.request.urlopen(urllib.request.Request(_at(url, "api/click"), body, {"Content-Type": "application/json"})).read()
         line = process.stdout.readline()
-        assert line.startswith(f"start: track {SAMPLE} --init 1634.") and "--init 1566." in line
-        assert (SAMPLE.parent / (SAMPLE.name + ".init")).read_text().startswith("--init 1634.")
+        assert line.startswith(f"start: track {film} --init 1634.") and "--init 1566." in line
+        assert (tmp_path / (SAMPLE.name + ".init")).read_text().startswith("--init 1634.")
+        assert not (SAMPLE.parent / (SAMPLE.name + ".init")).exists()
     finally:
         process.kill()
         process.wait(timeout=10)
-        (SAMPLE.parent / (SAMPLE.name + ".init")).unlink(missing_ok=True)
 
 
 def test_two_tabs_clicking_at_once_do_not_corrupt_the_journal(tmp_path, run_copy, camera, vehicle):
