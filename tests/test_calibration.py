@@ -37,13 +37,16 @@ def test_shipped_file_has_the_papers_numbers():
     assert c.k1 < 0  # barrel
 
 
-def test_shipped_coefficients_are_the_fit_of_the_shipped_curve():
+def test_the_shipped_coefficients_reproduce_the_shipped_lens_curve():
+    # against the curve's own points (the Brown radial model evaluated here), not against the fitter's output
     f = read_camera_file(SHIPPED)
+    c = f.camera
     curve = read_radial_curve(SHIPPED.with_name("pa1_lens_curve.csv"))
-    fit = fit_radial_curve(curve, f.lens_focal_length_mm, f.camera.fx_px)
-    assert (fit.k1, fit.k2, fit.k3) == pytest.approx((f.camera.k1, f.camera.k2, f.camera.k3), rel=1e-9)
-    assert f.distortion_fit["rms_residual_px"] == pytest.approx(fit.rms_residual_px, abs=1e-4)
-    assert fit.rms_residual_px < 0.5
+    r = curve.radius_mm / f.lens_focal_length_mm  # normalized ideal radius
+    modelled_mm = f.lens_focal_length_mm * r * (c.k1 * r**2 + c.k2 * r**4 + c.k3 * r**6)
+    error_px = (modelled_mm - curve.displacement_mm) * c.fx_px / f.lens_focal_length_mm
+    assert np.sqrt(np.mean(error_px**2)) == pytest.approx(f.distortion_fit["rms_residual_px"], abs=1e-3)
+    assert np.max(np.abs(error_px)) < 0.5
 
 
 def test_fit_recovers_known_coefficients_from_an_exact_curve(tmp_path):

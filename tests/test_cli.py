@@ -148,11 +148,11 @@ def test_track_h_the_help_and_bad_films(tmp_path):
 
 def test_every_command_prints_its_help():
     names = sorted(cli.commands)
-    assert {"track", "simulate", "compare", "report", "diagnose", "verify", "info", "export", "recover", "synth", "calib",
-            "campaign"} <= set(names)  # fmt: skip
+    assert set(names) == {"track", "simulate", "compare", "report", "diagnose", "identify", "verify", "info", "export", "recover", "synth",
+                          "calib", "campaign"}  # fmt: skip
     for name in names:
         result = CliRunner().invoke(cli, [name, "-h"])
-        assert result.exit_code == 0 and result.output.startswith(f"Usage: cli {name}") or f"Usage: drogue {name}" in result.output, name
+        assert result.exit_code == 0 and (result.output.startswith(f"Usage: cli {name}") or f"Usage: drogue {name}" in result.output), name
         group = cli.commands[name]
         for sub in getattr(group, "commands", {}):
             assert CliRunner().invoke(cli, [name, sub, "-h"]).exit_code == 0, (name, sub)
