@@ -95,20 +95,28 @@ def sound(sample_runs) -> tuple[Path, list]:
     return path, _chunks(path)
 
 
-def _one_line_or_fine(call) -> None:
+def _one_line_or_read_soundly(call, sound_path: Path) -> None:
+    """``call()`` (which returns the frames it read, per topic) fails with a one-line error, or what it read is the
+    sound file's: every row of every topic found, the same, in the sound file. Anything else (a traceback's
+    exception, a timeout) fails the test."""
     try:
         with deadline(30):
-            call()
+            frames = call()
     except DrogueError as exc:
         assert "\n" not in str(exc) and str(exc)
-    # anything else (a traceback's exception, a timeout) fails the test
+        return
+    sound = read_run(sound_path)
+    for topic, frame in frames.items():
+        expected = sound.frame(topic)
+        assert list(frame.columns) == list(expected.columns), topic
+        assert len(frame.merge(expected, how="inner")) == len(frame), f"{topic}: rows read that the sound file does not hold"
 
 
 def _cli_one_line(args: list[str]) -> None:
     with deadline(60):
         result = CliRunner().invoke(cli, args)
     assert result.exit_code in (0, 1), (args, result.output, result.exception)
-    assert not isinstance(result.exception, Exception) or isinstance(result.exception, SystemExit), result.exception
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
     assert "Traceback" not in result.output
     if result.exit_code == 1:
         lines = result.stderr.strip().splitlines()
@@ -122,13 +130,13 @@ def test_damaged_run_files_read_what_is_sound_or_fail_in_one_line_and_recover(ki
     data, changed, cut = _damage(path.read_bytes(), kind, seed)
     damaged.write_bytes(data)
 
-    def every_reader():
+    def every_reader() -> dict:
         run = read_run(damaged)
-        for topic in run.topics:
-            run.frame(topic)
+        frames = {topic: run.frame(topic) for topic in run.topics}
         read_angle_series(damaged)
+        return frames
 
-    _one_line_or_fine(every_reader)
+    _one_line_or_read_soundly(every_reader, path)
     _cli_one_line(["info", str(damaged)])
     _cli_one_line(["export", str(damaged), "--csv", str(tmp_path / "csv")])
     _cli_one_line(["compare", "--measured", str(damaged), "--reference", str(sample_runs["sim"]), "--json"])
@@ -146,7 +154,7 @@ def test_damaged_run_files_read_what_is_sound_or_fail_in_one_line_and_recover(ki
     except DrogueError as exc:
         assert "\n" not in str(exc)
         untouched = [c for c in chunks if (cut is not None and c[1] <= cut) or (cut is None and not any(c[0] <= i < c[1] for i in changed))]
-        assert not untouched or kind == "flipped bytes in the header", f"nothing recovered, though {len(untouched)} chunks are sound"
+        assert not untouched, f"nothing recovered, though {len(untouched)} chunks are sound"
         return
     recovered = read_run(recovery.out)
     assert recovered.status == "partial" and "recovered from damaged.mcap" in recovered.metadata["run_status"]["reason"]
@@ -176,8 +184,8 @@ def test_a_recovered_file_reads_alike_in_the_independent_reader(sound, tmp_path)
 
 
 def test_the_issues_cases_name_the_damage(sound, tmp_path):
-    """50 bytes flipped at random, and the file cut in half: one line naming the chunk and its topics,
-    or the cut; ``drogue recover`` keeps the sound half's hundreds of messages."""
+    """50 bytes flipped at random, and the file cut in half: one line naming the first damaged place (a chunk with
+    its topics) and how many more there are, or the cut; ``drogue recover`` keeps the sound half's hundreds of messages."""
     path, _ = sound
     data = path.read_bytes()
     rng = np.random.default_rng(7)
@@ -188,7 +196,12 @@ def test_the_issues_cases_name_the_damage(sound, tmp_path):
     (tmp_path / "half.mcap").write_bytes(data[: len(data) // 2])
     result = CliRunner().invoke(cli, ["info", str(tmp_path / "flipped.mcap")])
     assert result.exit_code == 1 and result.stderr.count("\n") == 1
-    assert "damaged: chunk at byte" in result.stderr or "damaged:" in result.stderr
+    # the first damaged place named (a damaged chunk with its topics), and how many more there are
+    damage = scan_run(tmp_path / "flipped.mcap").damage
+    assert f"damaged: {damage[0].record} at byte {damage[0].offset}" in result.stderr
+    assert all(topic in result.stderr for topic in damage[0].topics) and f"and {len(damage) - 1} more damaged places" in result.stderr
+    chunks = [d for d in damage if d.record == "chunk"]
+    assert chunks and all(d.topics for d in chunks)  # every damaged chunk knows its topics
     assert "`drogue recover " in result.stderr
     result = CliRunner().invoke(cli, ["info", str(tmp_path / "half.mcap")])
     assert result.exit_code == 1 and "the file is cut" in result.stderr and "`drogue recover " in result.stderr
