@@ -40,7 +40,6 @@ from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 
 FORMAT = "drogue.camera/1"
 PA1_CAMERA_FILE = "pa1_camera.yaml"
-PA1_LENS_CURVE_FILE = "pa1_lens_curve.csv"
 
 # --- where the shipped calibration lives ------------------------------------------------
 

@@ -35,8 +35,6 @@ from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 from drogue.timebase import parse_clock
 from drogue.vehicle import Vehicle, load_vehicle
 
-PA1_SCENARIO_FILE = "pa1.yaml"
-
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]

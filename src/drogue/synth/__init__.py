@@ -3,21 +3,10 @@
 The stages, one module each: :mod:`~drogue.synth.world` (motion, clock, perturbations),
 :mod:`~drogue.synth.looks` (how the film looks), :mod:`~drogue.synth.truth` (what the
 frames show, from the geometry), :mod:`~drogue.synth.render` (the frames), and
-:mod:`~drogue.synth.film` (a whole film, planned and written).
+:mod:`~drogue.synth.film` (a whole film, planned and written, with its truth files).
 
-What a frame is made of, in the order it is composed:
-
-1. the *ideal* (pinhole) view on a canvas a little larger than the frame: a sky
-   gradient with drifting clouds, a fixed sun glare, the two ribbon drogues as 3-D
-   disks facing along their risers (vent, gores, ribbons with gaps, vent and skirt
-   bands, breathing, slow spin) averaged over sub-frame instants of the exposure
-   (motion blur), the suspension lines and risers in front of them, and a static
-   piece of the capsule's structure in one corner;
-2. the lens: the canvas is remapped through the camera model itself (for every
-   distorted pixel, the ideal pixel ``K undistort(uv)``), so the distorted image
-   agrees with :func:`drogue.camera.project_body_points` by construction; gate
-   weave shifts the map;
-3. the film: vignetting, exposure flicker, grain, dust specks.
+What a frame is made of, in the order it is composed (the ideal view, the lens, the film), is
+:mod:`~drogue.synth.render`'s docstring.
 
 The truth (:func:`compute_truth`) is computed from the same geometry with the
 camera model, never measured from the image. Everything random comes from one
