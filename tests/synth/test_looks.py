@@ -72,6 +72,12 @@ def test_colour_families_differ_in_colour_where_a_monochrome_one_does_not(camera
     u, v, r = int(t.chute1_u_px[0]), int(t.chute1_v_px[0]), int(t.chute1_diameter_px[0] / 3)
     patch = image[v - r : v + r, u - r : u + r]
     assert np.abs(patch[..., 2] - patch[..., 0]).max() > 60  # the bright gores against the white ones
+    grey = synth.plan_film(synth.SynthSpec(preset="clean", frames=1, seed=2, look="grey-white"), camera, vehicle)
+    image = next(synth.render_frames(grey)).astype(int)
+    t = grey.truth
+    u, v, r = int(t.chute1_u_px[0]), int(t.chute1_v_px[0]), int(t.chute1_diameter_px[0] / 3)
+    patch = image[v - r : v + r, u - r : u + r]
+    assert patch[..., 0].std() > 10 and np.abs(patch[..., 2] - patch[..., 0]).max() == 0  # gores that differ in grey only
 
 
 def test_synth_look_writes_the_film_vehicle_and_records_the_family(tmp_path):
