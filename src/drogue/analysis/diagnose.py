@@ -197,25 +197,10 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
                                   f"simulated result), got {type(series).__name__}")  # fmt: skip
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     warnings = list(comparison.warnings)
-    finite = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
-    attach = trail = None
-    if vehicle is not None:
-        by_name = {c.name: c for c in vehicle.chutes}
-        names = reference.chute_names or tuple(by_name)
-        if all(n in by_name for n in names):
-            attach = np.array([by_name[n].attach_point_m for n in names], float)
-            trail = np.array([by_name[n].trailing_distance_m for n in names], float)
-        else:
-            warnings.append(f"the reference's chutes {', '.join(names)} are not the vehicle's ({', '.join(by_name)}): no camera effects")
+    attach, trail = _vehicle_geometry(vehicle, reference, warnings)
     if trajectory is not None and scenario is None:
         warnings.append(f"{trajectory.source}: a trajectory pins the dynamics effects' start; without a scenario (--scenario) it is not used")
-    t = measured.bet_s[finite]
-    # the samples the reference covers LAG_REACH_S either side: every trial lag sees the same ones
-    ref = Interpolant(reference.bet_s, reference.effective_pitch_deg)
-    usable = np.isfinite(ref(t)) & np.isfinite(ref(t - LAG_REACH_S)) & np.isfinite(ref(t + LAG_REACH_S))
-    if scenario is not None:
-        usable &= t >= scenario.bet_start_s + LAG_REACH_S
-    pitch, yaw = measured.effective_pitch_deg[finite], measured.effective_yaw_deg[finite]
+    t, pitch, yaw, usable = _record(measured, reference, scenario)
     noise = _noise_deg(t, pitch, yaw, reference, usable)
     if trajectory is not None and scenario is not None:
         trajectory.at(float(t[0]))  # it must cover the record's start (naming both, else)
@@ -223,48 +208,20 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
                          trailing_distance_m=trail, scenario=scenario, model=model,
                          trajectory=trajectory if scenario is not None else None,
                          velocity_weight_deg_per_m_s=noise / TRAJECTORY_SIGMA_M_S)  # fmt: skip
-    if usable.sum() < 2 * MIN_FIT_SAMPLES:
-        raise DrogueError(f"{measured.source or 'measured'}: only {int(usable.sum())} samples lie inside the reference "
-                          f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}")  # fmt: skip
     index = np.nonzero(usable)[0]
     middle = index[index.size // 2]
     halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
     # where the comparison puts the lag and the bias, the effects that are a lag and a bias start
     lag = float(np.clip(np.mean([comparison.axes[a].lag_s for a in AXES]), -LAG_REACH_S, LAG_REACH_S))
     starts = {"time_offset": np.array([lag]), "angle_bias": np.array([comparison.axes["pitch"].bias_deg, comparison.axes["yaw"].bias_deg])}
-    tried, not_tried = [], []
-    for name in candidates or list(EFFECTS):
-        if name not in EFFECTS:
-            raise DrogueError(f"--effects: unknown effect {name!r} (choose from {', '.join(EFFECTS)})")
-        reason = context.available(EFFECTS[name])
-        if reason:
-            not_tried.append({"name": name, "reason": reason})
-        else:
-            tried.append(EFFECTS[name])
+    tried, not_tried = _candidates(candidates, context)
     # a dynamics effect changes the start that best matches the measurement: every fit with one refits the start too
     # (re-simulated), and a candidate alone is judged against the start refitted alone (else it would take the credit
     # for a better start); the measurement-side effects take the reference as it is, its start with it
     restarted = evaluate([START], context, usable, halves, starts) if any(e.side == "dynamics" for e in tried) else None
     if restarted is not None:  # the dynamics fits start from the refitted start
         starts = starts | {"start": np.asarray(restarted.x)}
-
-    def with_start(effects: list[Effect]) -> list[Effect]:
-        effects = [e for e in effects if e.name != "start"]
-        return [START, *effects] if any(e.side == "dynamics" for e in effects) else effects
-
-    def trial(chosen: list[Effect], effect: Effect | None, previous: EffectFit | None, step_starts: dict,
-              effects: list[Effect] | None = None, halves_from: EffectFit | None = None) -> tuple:  # fmt: skip
-        """The arguments of :func:`evaluate` for a candidate alone, added to the chosen set (all refitted jointly),
-        or a given set refitted jointly (``effects``: the backward elimination's); the start goes with each. Each
-        withheld half's refit continues from ``halves_from``'s (default: ``previous``'s; a candidate alone from its own start)."""
-        source = halves_from or previous
-        half_starts = source.half_params if source is not None else ()
-        if effects is not None:
-            return with_start(effects), context, usable, halves, step_starts, None, half_starts
-        if previous is None:  # a candidate alone, against the start refitted alone
-            return with_start([effect]), context, usable, halves, step_starts, restarted if effect.side == "dynamics" else None, half_starts
-        return with_start([*chosen, effect]), context, usable, halves, step_starts, previous, half_starts
-
+    trial = _Trials(context, usable, halves, restarted)
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with Evaluator(jobs) as run:
         singles = ranked(run([trial([], e, None, starts) for e in tried]))
@@ -274,20 +231,100 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
                                stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap))  # fmt: skip
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     final_model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
-    # where the gap lies: the residual once the comparison's bias and lag are taken out
+    residual = _aligned_residual(comparison, reference, context, usable)
+    covariates = residual_covariates(context, residual)
+    side, evidence = side_and_evidence(selected, covariates, noise, gap)
+    diagnosis = Diagnosis(comparison=comparison, samples=int(usable.sum()), windows=residual_windows(t, residual), covariates=covariates,
+                          effects=singles, not_tried=not_tried, selected=selected, side=side, evidence=evidence, verdict="",
+                          warnings=warnings, noise_deg=noise, model=final_model, context=context, absorbing=absorbing)  # fmt: skip
+    diagnosis.verdict = verdict_text(diagnosis)
+    return diagnosis
+
+
+def _vehicle_geometry(vehicle, reference: AngleSeries, warnings: list[str]) -> tuple[NDArray | None, NDArray | None]:
+    """The reference's chutes' attach points (C, 3), m, and trailing distances (C,), m, from the vehicle (None without
+    one, or when the reference's chutes are not the vehicle's: then a warning, and no camera effects)."""
+    if vehicle is None:
+        return None, None
+    by_name = {c.name: c for c in vehicle.chutes}
+    names = reference.chute_names or tuple(by_name)
+    if not all(n in by_name for n in names):
+        warnings.append(f"the reference's chutes {', '.join(names)} are not the vehicle's ({', '.join(by_name)}): no camera effects")
+        return None, None
+    return (np.array([by_name[n].attach_point_m for n in names], float), np.array([by_name[n].trailing_distance_m for n in names], float))
+
+
+def _record(measured: AngleSeries, reference: AngleSeries, scenario) -> tuple[NDArray, NDArray, NDArray, NDArray[np.bool_]]:
+    """The measured samples' BET (s), effective pitch and yaw (deg), where both are finite, and which of them every fit
+    uses: those the reference covers LAG_REACH_S either side (so that every trial lag sees the same ones), after the
+    scenario's start by as much.
+
+    Raises
+    ------
+    DrogueError
+        Fewer than 2 MIN_FIT_SAMPLES of them.
+    """
+    finite = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
+    t = measured.bet_s[finite]
+    ref = Interpolant(reference.bet_s, reference.effective_pitch_deg)
+    usable = np.isfinite(ref(t)) & np.isfinite(ref(t - LAG_REACH_S)) & np.isfinite(ref(t + LAG_REACH_S))
+    if scenario is not None:
+        usable &= t >= scenario.bet_start_s + LAG_REACH_S
+    if usable.sum() < 2 * MIN_FIT_SAMPLES:
+        raise DrogueError(f"{measured.source or 'measured'}: only {int(usable.sum())} samples lie inside the reference "
+                          f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}")  # fmt: skip
+    return t, measured.effective_pitch_deg[finite], measured.effective_yaw_deg[finite], usable
+
+
+def _candidates(candidates: list[str] | None, context: GapContext) -> tuple[list[Effect], list[dict]]:
+    """The effects tried (default: every one the inputs allow), and those that cannot be, each with why."""
+    tried, not_tried = [], []
+    for name in candidates or list(EFFECTS):
+        if name not in EFFECTS:
+            raise DrogueError(f"--effects: unknown effect {name!r} (choose from {', '.join(EFFECTS)})")
+        reason = context.available(EFFECTS[name])
+        if reason:
+            not_tried.append({"name": name, "reason": reason})
+        else:
+            tried.append(EFFECTS[name])
+    return tried, not_tried
+
+
+class _Trials:
+    """The arguments of :func:`~drogue.analysis.selection.evaluate` for a candidate alone, added to a chosen set (all
+    refitted jointly), or a given set refitted jointly; the start goes with every set that re-simulates."""
+
+    def __init__(self, context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], restarted: EffectFit | None):
+        self.context, self.usable, self.halves, self.restarted = context, usable, halves, restarted
+
+    @staticmethod
+    def with_start(effects: list[Effect]) -> list[Effect]:
+        effects = [e for e in effects if e.name != "start"]
+        return [START, *effects] if any(e.side == "dynamics" for e in effects) else effects
+
+    def __call__(self, chosen: list[Effect], effect: Effect | None, previous: EffectFit | None, step_starts: dict,
+                 effects: list[Effect] | None = None, halves_from: EffectFit | None = None) -> tuple:  # fmt: skip
+        """``effects``: a given set (the backward elimination's, a swap's). Each withheld half's refit continues from
+        ``halves_from``'s (default: ``previous``'s; a candidate alone from its own start)."""
+        source = halves_from or previous
+        half_starts = source.half_params if source is not None else ()
+        common = (self.context, self.usable, self.halves, step_starts)
+        if effects is not None:
+            return self.with_start(effects), *common, None, half_starts
+        if previous is None:  # a candidate alone, against the start refitted alone
+            return self.with_start([effect]), *common, self.restarted if effect.side == "dynamics" else None, half_starts
+        return self.with_start([*chosen, effect]), *common, previous, half_starts
+
+
+def _aligned_residual(comparison: Comparison, reference: AngleSeries, context: GapContext, usable: NDArray) -> dict[str, NDArray]:
+    """Where the gap lies: per axis, the measured minus the reference once the comparison's bias and lag are taken
+    out, deg (NaN where not used)."""
     residual = {}
     for axis, values in (("pitch", context.pitch_deg), ("yaw", context.yaw_deg)):
         a = comparison.axes[axis]
-        aligned = Interpolant(reference.bet_s, reference.axis(axis))(t - a.lag_s) + a.bias_deg
+        aligned = Interpolant(reference.bet_s, reference.axis(axis))(context.bet_s - a.lag_s) + a.bias_deg
         residual[axis] = np.where(usable, values - aligned, np.nan)
-    windows = residual_windows(t, residual)
-    covariates = residual_covariates(context, residual)
-    side, evidence = side_and_evidence(selected, covariates, noise, gap)
-    diagnosis = Diagnosis(comparison=comparison, samples=int(usable.sum()), windows=windows, covariates=covariates, effects=singles,
-                          not_tried=not_tried, selected=selected, side=side, evidence=evidence, verdict="", warnings=warnings,
-                          noise_deg=noise, model=final_model, context=context, absorbing=absorbing)  # fmt: skip
-    diagnosis.verdict = verdict_text(diagnosis)
-    return diagnosis
+    return residual
 
 
 def _noise_deg(t: NDArray, pitch: NDArray, yaw: NDArray, reference: AngleSeries, usable: NDArray) -> float:
