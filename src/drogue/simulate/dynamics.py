@@ -213,7 +213,41 @@ _PER_DROGUE = 6  # two-body: drogue position and velocity in E
 
 def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
     """Time derivative of the state ``s`` (a list of components); with ``observe``
-    also the observables (airspeed, angles, forces) at this state."""
+    also the observables (airspeed, angles, forces) at this state: the capsule's own aero
+    (:func:`_capsule`), each drogue's pull (:func:`_chute`), then the rigid body's motion."""
+    x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[:_BASE]
+    rotation, airspeed, speed, qbar, alpha, qsl, (fx, fy, fz), moment = _capsule(t, s, p, xp)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
+    derivative_extra = []
+    chute_obs = []
+    for i, ch in enumerate(p.chutes):
+        (cfx, cfy, cfz), moment, direction, tension, extra = _chute(t, s, i, ch, rotation, airspeed, speed, qbar, qsl, moment, p, xp, model)
+        derivative_extra += extra
+        fx, fy, fz = fx + cfx, fy + cfy, fz + cfz
+        if observe:
+            chute_obs += [*direction, cfx, cfy, cfz, tension]
+    mx, my, mz = moment
+    # translation in E
+    ax = (r00 * fx + r01 * fy + r02 * fz) / p.m
+    ay = (r10 * fx + r11 * fy + r12 * fz) / p.m
+    az = (r20 * fx + r21 * fy + r22 * fz) / p.m - p.g
+    # attitude and rates
+    dqw = -0.5 * (qx * wx + qy * wy + qz * wz)
+    dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
+    dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
+    dwx = (mx - (p.izz - p.iyy) * wy * wz) / p.ixx
+    dwy = (my - (p.ixx - p.izz) * wz * wx) / p.iyy
+    dwz = (mz - (p.iyy - p.ixx) * wx * wy) / p.izz
+    derivative = [vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz] + derivative_extra
+    if not observe:
+        return derivative, None
+    return derivative, [alpha, qbar, speed] + chute_obs
+
+
+def _capsule(t, s, p: _Params, xp):
+    """The capsule's rotation body -> E (its nine components), its airspeed in B, |airspeed|, the dynamic pressure,
+    the total angle of attack (rad), q S l, and its own aero force (in B) and moment about the CG."""
     x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[:_BASE]
     # rotation body -> E
     r00 = 1 - 2 * (qy * qy + qz * qz)
@@ -257,115 +291,115 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
     mx = mx + ry_ * fz - rz_ * fy
     my = my + rz_ * fx - rx_ * fz
     mz = mz + rx_ * fy - ry_ * fx
+    return (r00, r01, r02, r10, r11, r12, r20, r21, r22), (ux, uy, uz), speed, qbar, alpha, qsl, (fx, fy, fz), (mx, my, mz)
+
+
+def _chute(t, s, i: int, ch: _ChuteParams, rotation, airspeed, speed, qbar, qsl, moment, p: _Params, xp, model: str):
+    """Drogue ``i``'s pull on the capsule (in B) as the drogue model has it, the moment with it added, the drogue's
+    direction in B, the riser tension (two-body; 0 else), and the derivative of its own state (two-body; none else)."""
+    ux, uy, uz = airspeed
+    mx, my, mz = moment
+    wx, wy, wz = s[10:13]
+    cds = ch.cds if ch.schedule is None else ch.cds * xp.interp(t, ch.schedule[0], ch.schedule[1])
+    q_chute = ch.wake * qbar
+    # airspeed of the attach point in B: u + omega x r
+    vax = ux + wy * ch.rz - wz * ch.ry
+    vay = uy + wz * ch.rx - wx * ch.rz
+    vaz = uz + wx * ch.ry - wy * ch.rx
+    va = xp.sqrt(vax * vax + vay * vay + vaz * vaz) + 1e-12
+    dx, dy, dz = -vax / va, -vay / va, -vaz / va  # the legacy drogue direction
+    tension = 0.0 * qbar
+    if model == "two_body":
+        return _riser_pull(t, s, i, ch, rotation, (dx, dy, dz), cds, moment, p, xp)
+    if model == "legacy":
+        f = q_chute * cds
+        cfx, cfy, cfz = f * dx, f * dy, f * dz
+        mx = mx + ch.ry * cfz - ch.rz * cfy
+        my = my + ch.rz * cfx - ch.rx * cfz
+        mz = mz + ch.rx * cfy - ch.ry * cfx
+    elif model == "cg_aligned":
+        f = q_chute * cds
+        cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed
+        dx, dy, dz = -ux / speed, -uy / speed, -uz / speed
+        mx = mx + ch.ry * cfz - ch.rz * cfy
+        my = my + ch.rz * cfx - ch.rx * cfz
+        mz = mz + ch.rx * cfy - ch.ry * cfx
+    elif model == "equivalent":
+        f = q_chute * cds
+        cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed  # drag at the CG
+        cm_alpha = -cds * ch.arm * ch.wake / (p.S * p.l)  # equation 4
+        cm_q = -2 * cds * ch.arm * ch.arm * ch.wake / (p.S * p.l * p.l)  # equation 12
+        # the angle between the attach-point line and the airflow (-u), about unit(r x u)
+        ax_ = ch.ry * uz - ch.rz * uy
+        ay_ = ch.rz * ux - ch.rx * uz
+        az_ = ch.rx * uy - ch.ry * ux
+        sine = xp.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_) + 1e-15
+        cosine = -(ch.rx * ux + ch.ry * uy + ch.rz * uz)
+        delta = xp.atan2(sine, cosine)
+        k_static = qsl * cm_alpha * xp.sin(delta) / sine
+        # the damping about the axes normal to the attach-point line (the line equation 5's
+        # lever arm R turns about; for an attach point on the symmetry axis, the pitch and yaw axes)
+        k_damp = qsl * p.l / (2 * speed) * cm_q
+        along = (wx * ch.rx + wy * ch.ry + wz * ch.rz) / (ch.arm * ch.arm)
+        mx = mx + k_static * ax_ + k_damp * (wx - along * ch.rx)
+        my = my + k_static * ay_ + k_damp * (wy - along * ch.ry)
+        mz = mz + k_static * az_ + k_damp * (wz - along * ch.rz)
+    return (cfx, cfy, cfz), (mx, my, mz), (dx, dy, dz), tension, []
+
+
+def _riser_pull(t, s, i: int, ch: _ChuteParams, rotation, legacy_direction, cds, moment, p: _Params, xp):
+    """The two-body model's drogue ``i``: the elastic riser's tension on the capsule (turned a fraction toward the
+    legacy direction), and the drogue's own motion under its drag, the riser and its weight."""
+    x, y, z, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[:_BASE]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation
+    dx, dy, dz = legacy_direction
+    mx, my, mz = moment
     derivative_extra = []
-    chute_obs = []
-    for i, ch in enumerate(p.chutes):
-        cds = ch.cds if ch.schedule is None else ch.cds * xp.interp(t, ch.schedule[0], ch.schedule[1])
-        q_chute = ch.wake * qbar
-        # airspeed of the attach point in B: u + omega x r
-        vax = ux + wy * ch.rz - wz * ch.ry
-        vay = uy + wz * ch.rx - wx * ch.rz
-        vaz = uz + wx * ch.ry - wy * ch.rx
-        va = xp.sqrt(vax * vax + vay * vay + vaz * vaz) + 1e-12
-        dx, dy, dz = -vax / va, -vay / va, -vaz / va  # the legacy drogue direction
-        tension = 0.0 * qbar
-        if model == "legacy":
-            f = q_chute * cds
-            cfx, cfy, cfz = f * dx, f * dy, f * dz
-            mx = mx + ch.ry * cfz - ch.rz * cfy
-            my = my + ch.rz * cfx - ch.rx * cfz
-            mz = mz + ch.rx * cfy - ch.ry * cfx
-        elif model == "cg_aligned":
-            f = q_chute * cds
-            cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed
-            dx, dy, dz = -ux / speed, -uy / speed, -uz / speed
-            mx = mx + ch.ry * cfz - ch.rz * cfy
-            my = my + ch.rz * cfx - ch.rx * cfz
-            mz = mz + ch.rx * cfy - ch.ry * cfx
-        elif model == "equivalent":
-            f = q_chute * cds
-            cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed  # drag at the CG
-            cm_alpha = -cds * ch.arm * ch.wake / (p.S * p.l)  # equation 4
-            cm_q = -2 * cds * ch.arm * ch.arm * ch.wake / (p.S * p.l * p.l)  # equation 12
-            # the angle between the attach-point line and the airflow (-u), about unit(r x u)
-            ax_ = ch.ry * uz - ch.rz * uy
-            ay_ = ch.rz * ux - ch.rx * uz
-            az_ = ch.rx * uy - ch.ry * ux
-            sine = xp.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_) + 1e-15
-            cosine = -(ch.rx * ux + ch.ry * uy + ch.rz * uz)
-            delta = xp.atan2(sine, cosine)
-            k_static = qsl * cm_alpha * xp.sin(delta) / sine
-            # the damping about the axes normal to the attach-point line (the line equation 5's
-            # lever arm R turns about; for an attach point on the symmetry axis, the pitch and yaw axes)
-            k_damp = qsl * p.l / (2 * speed) * cm_q
-            along = (wx * ch.rx + wy * ch.ry + wz * ch.rz) / (ch.arm * ch.arm)
-            mx = mx + k_static * ax_ + k_damp * (wx - along * ch.rx)
-            my = my + k_static * ay_ + k_damp * (wy - along * ch.ry)
-            mz = mz + k_static * az_ + k_damp * (wz - along * ch.rz)
-        else:  # two_body
-            j = _BASE + _PER_DROGUE * i
-            px_, py_, pz_, dvx, dvy, dvz = s[j : j + _PER_DROGUE]
-            # attach point and its velocity in E
-            ae_x = x + r00 * ch.rx + r01 * ch.ry + r02 * ch.rz
-            ae_y = y + r10 * ch.rx + r11 * ch.ry + r12 * ch.rz
-            ae_z = z + r20 * ch.rx + r21 * ch.ry + r22 * ch.rz
-            wrx, wry, wrz = wy * ch.rz - wz * ch.ry, wz * ch.rx - wx * ch.rz, wx * ch.ry - wy * ch.rx
-            av_x = vx + r00 * wrx + r01 * wry + r02 * wrz
-            av_y = vy + r10 * wrx + r11 * wry + r12 * wrz
-            av_z = vz + r20 * wrx + r21 * wry + r22 * wrz
-            lx, ly, lz = px_ - ae_x, py_ - ae_y, pz_ - ae_z
-            length = xp.sqrt(lx * lx + ly * ly + lz * lz) + 1e-12
-            nx, ny, nz = lx / length, ly / length, lz / length
-            rate = (dvx - av_x) * nx + (dvy - av_y) * ny + (dvz - av_z) * nz
-            stretch = length - ch.rest_length
-            tension = xp.where(stretch > 0, xp.maximum(ch.k * stretch + ch.c * rate, 0.0), 0.0 * stretch)
-            # on the capsule, at the attach point, toward the drogue: in B
-            tex, tey, tez = tension * nx, tension * ny, tension * nz
-            cfx = r00 * tex + r10 * tey + r20 * tez
-            cfy = r01 * tex + r11 * tey + r21 * tez
-            cfz = r02 * tex + r12 * tey + r22 * tez
-            # the legacy alignment (the paper's remedy): the pull on the capsule turned by a fraction of the way
-            # from the riser toward -(attach-point airspeed), the Apollo premise; the drogue still feels the riser
-            bx = (1 - ch.align) * cfx + ch.align * tension * dx
-            by = (1 - ch.align) * cfy + ch.align * tension * dy
-            bz = (1 - ch.align) * cfz + ch.align * tension * dz
-            turned = tension / (xp.sqrt(bx * bx + by * by + bz * bz) + 1e-12)
-            cfx, cfy, cfz = bx * turned, by * turned, bz * turned
-            mx = mx + ch.ry * cfz - ch.rz * cfy
-            my = my + ch.rz * cfx - ch.rx * cfz
-            mz = mz + ch.rx * cfy - ch.ry * cfx
-            # the drogue: its drag on its own airspeed, the riser, its weight; air carried with it
-            rho_d = _density(pz_, p, xp)
-            de, dn, du = _wind(t, pz_, p, xp)
-            sx, sy, sz = dvx - de, dvy - dn, dvz - du
-            vd = xp.sqrt(sx * sx + sy * sy + sz * sz) + 1e-12
-            drag = ch.wake * 0.5 * rho_d * vd * cds
-            effective_mass = ch.mass + rho_d * ch.air_volume * (1 + ch.added)
-            derivative_extra += [dvx, dvy, dvz, (-drag * sx - tex) / effective_mass, (-drag * sy - tey) / effective_mass,
-                                 (-drag * sz - tez - ch.mass * p.g) / effective_mass]  # fmt: skip
-            # the drogue direction is the riser's, in B
-            dx = r00 * nx + r10 * ny + r20 * nz
-            dy = r01 * nx + r11 * ny + r21 * nz
-            dz = r02 * nx + r12 * ny + r22 * nz
-        fx, fy, fz = fx + cfx, fy + cfy, fz + cfz
-        if observe:
-            chute_obs += [dx, dy, dz, cfx, cfy, cfz, tension]
-    # translation in E
-    ax = (r00 * fx + r01 * fy + r02 * fz) / p.m
-    ay = (r10 * fx + r11 * fy + r12 * fz) / p.m
-    az = (r20 * fx + r21 * fy + r22 * fz) / p.m - p.g
-    # attitude and rates
-    dqw = -0.5 * (qx * wx + qy * wy + qz * wz)
-    dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
-    dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
-    dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
-    dwx = (mx - (p.izz - p.iyy) * wy * wz) / p.ixx
-    dwy = (my - (p.ixx - p.izz) * wz * wx) / p.iyy
-    dwz = (mz - (p.iyy - p.ixx) * wx * wy) / p.izz
-    derivative = [vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz] + derivative_extra
-    if not observe:
-        return derivative, None
-    return derivative, [alpha, qbar, speed] + chute_obs
+    j = _BASE + _PER_DROGUE * i
+    px_, py_, pz_, dvx, dvy, dvz = s[j : j + _PER_DROGUE]
+    # attach point and its velocity in E
+    ae_x = x + r00 * ch.rx + r01 * ch.ry + r02 * ch.rz
+    ae_y = y + r10 * ch.rx + r11 * ch.ry + r12 * ch.rz
+    ae_z = z + r20 * ch.rx + r21 * ch.ry + r22 * ch.rz
+    wrx, wry, wrz = wy * ch.rz - wz * ch.ry, wz * ch.rx - wx * ch.rz, wx * ch.ry - wy * ch.rx
+    av_x = vx + r00 * wrx + r01 * wry + r02 * wrz
+    av_y = vy + r10 * wrx + r11 * wry + r12 * wrz
+    av_z = vz + r20 * wrx + r21 * wry + r22 * wrz
+    lx, ly, lz = px_ - ae_x, py_ - ae_y, pz_ - ae_z
+    length = xp.sqrt(lx * lx + ly * ly + lz * lz) + 1e-12
+    nx, ny, nz = lx / length, ly / length, lz / length
+    rate = (dvx - av_x) * nx + (dvy - av_y) * ny + (dvz - av_z) * nz
+    stretch = length - ch.rest_length
+    tension = xp.where(stretch > 0, xp.maximum(ch.k * stretch + ch.c * rate, 0.0), 0.0 * stretch)
+    # on the capsule, at the attach point, toward the drogue: in B
+    tex, tey, tez = tension * nx, tension * ny, tension * nz
+    cfx = r00 * tex + r10 * tey + r20 * tez
+    cfy = r01 * tex + r11 * tey + r21 * tez
+    cfz = r02 * tex + r12 * tey + r22 * tez
+    # the legacy alignment (the paper's remedy): the pull on the capsule turned by a fraction of the way
+    # from the riser toward -(attach-point airspeed), the Apollo premise; the drogue still feels the riser
+    bx = (1 - ch.align) * cfx + ch.align * tension * dx
+    by = (1 - ch.align) * cfy + ch.align * tension * dy
+    bz = (1 - ch.align) * cfz + ch.align * tension * dz
+    turned = tension / (xp.sqrt(bx * bx + by * by + bz * bz) + 1e-12)
+    cfx, cfy, cfz = bx * turned, by * turned, bz * turned
+    mx = mx + ch.ry * cfz - ch.rz * cfy
+    my = my + ch.rz * cfx - ch.rx * cfz
+    mz = mz + ch.rx * cfy - ch.ry * cfx
+    # the drogue: its drag on its own airspeed, the riser, its weight; air carried with it
+    rho_d = _density(pz_, p, xp)
+    de, dn, du = _wind(t, pz_, p, xp)
+    sx, sy, sz = dvx - de, dvy - dn, dvz - du
+    vd = xp.sqrt(sx * sx + sy * sy + sz * sz) + 1e-12
+    drag = ch.wake * 0.5 * rho_d * vd * cds
+    effective_mass = ch.mass + rho_d * ch.air_volume * (1 + ch.added)
+    derivative_extra += [dvx, dvy, dvz, (-drag * sx - tex) / effective_mass, (-drag * sy - tey) / effective_mass,
+                         (-drag * sz - tez - ch.mass * p.g) / effective_mass]  # fmt: skip
+    # the drogue direction is the riser's, in B
+    dx = r00 * nx + r10 * ny + r20 * nz
+    dy = r01 * nx + r11 * ny + r21 * nz
+    dz = r02 * nx + r12 * ny + r22 * nz
+    return (cfx, cfy, cfz), (mx, my, mz), (dx, dy, dz), tension, derivative_extra
 
 
 # --- initial state ------------------------------------------------------------------------
