@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
@@ -168,8 +169,6 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
         Fewer than :data:`MIN_MATCH_SAMPLES` measured samples in the window (naming the
         file and the window), or a window length that is not positive.
     """
-    from scipy.optimize import least_squares
-
     if not isinstance(measured, AngleSeries):
         raise StageOrderError(f"match_start needs an AngleSeries (read_angle_series, or .series() of a tracked result), "
                               f"got {type(measured).__name__}")  # fmt: skip
@@ -177,6 +176,34 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
         raise DrogueError(f"--match-window-s {window_s}: must be > 0")
     where = measured.source or "measured series"
     before = _initial_values(scenario)
+    t_all, t, pitch, yaw = _window(measured, window_s, where)
+    t0 = float(t[0])
+    base_overrides = _carried_to(scenario, t0, model)
+    if base_overrides:
+        scenario = scenario_from_dict(apply_overrides(scenario.raw, base_overrides, scenario.source), scenario.source, scenario.vehicle)
+    short = replace(scenario, bet_start_s=t0, duration_s=max(float(t[-1] - t0), scenario.step_s) + 2 * scenario.step_s)
+    x, evidence, flown = _fitted_start(short, model, t, pitch, yaw)
+    sim_pitch, sim_yaw = flown(x)
+    # the scenario's end stays where it was, unless the film runs longer
+    duration = max(before["duration_s"] - (t0 - before["bet_s"]), float(t_all[-1] - t0) + scenario.step_s)
+    roll = (x[4] + 180.0) % 360.0 - 180.0
+    overrides = [f"initial.drogue_pitch_deg={x[0]!r}", f"initial.drogue_yaw_deg={x[1]!r}", f"initial.roll_deg={roll!r}",
+                 f"initial.body_rates_deg_s=[{x[5]!r}, {x[2]!r}, {x[3]!r}]", f"integration.duration_s={duration!r}"]  # fmt: skip
+    matched = scenario_from_dict(apply_overrides(scenario.raw, overrides, scenario.source), scenario.source, scenario.vehicle)
+    match = StartMatch(
+        bet_start_s=t0, window_s=window_s, samples=int(t.size), scenario=before, matched=_initial_values(matched),
+        carried_s=float(t0 - before["bet_s"]), roll_fitted=bool(evidence > 0), roll_evidence=float(evidence),
+        residual_rms_deg={"pitch": float(np.sqrt(np.mean((sim_pitch - pitch) ** 2))), "yaw": float(np.sqrt(np.mean((sim_yaw - yaw) ** 2)))},
+        measured_start_deg={"pitch": float(pitch[0]), "yaw": float(yaw[0])},
+        simulated_start_deg={"pitch": float(sim_pitch[0]), "yaw": float(sim_yaw[0])}, model=model, source=where,
+    )  # fmt: skip
+    if not all(math.isfinite(v) for v in match.residual_rms_deg.values()):
+        raise DrogueError(f"{where}: the start could not be matched (the {model} run diverges from every start tried)")
+    return matched, match
+
+
+def _window(measured: AngleSeries, window_s: float, where: str) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """The measured samples' BETs (s, every finite one), and the window's BETs and effective pitch and yaw (deg)."""
     ok = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
     if not ok.any():
         raise DrogueError(f"{where}: no measured sample (every effective pitch or yaw is missing): nothing to match the start to")
@@ -187,21 +214,24 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
     if t.size < MIN_MATCH_SAMPLES:
         raise DrogueError(f"{where}: only {t.size} measured sample(s) in the first {window_s:g} s from BET {format_clock(t0)}; "
                           f"matching the start needs at least {MIN_MATCH_SAMPLES} (lengthen --match-window-s)")  # fmt: skip
-    span = float(t[-1] - t0)
-    base_overrides = _carried_to(scenario, t0, model)
-    if base_overrides:
-        scenario = scenario_from_dict(apply_overrides(scenario.raw, base_overrides, scenario.source), scenario.source, scenario.vehicle)
-    rates = [float(v) for v in np.degrees(scenario.body_rates_rad_s)]
+    return t_all, t, pitch, yaw
+
+
+def _fitted_start(short: Scenario, model: str, t: NDArray, pitch: NDArray, yaw: NDArray):
+    """The start (drogue pitch, drogue yaw, q, r, roll, p; deg, deg/s) that flies ``short`` through the window's
+    angles, the BIC's evidence for fitting the roll too, and the function that flies a start to the window's BETs."""
+    from scipy.optimize import least_squares
+
+    t0 = float(t[0])
+    rates = [float(v) for v in np.degrees(short.body_rates_rad_s)]
     # the first guess: the airflow where the drogues are seen, the body rates from the angles' rates
     # (for a drogue fixed in space, pitch rate ~ +q and yaw rate ~ -r)
-    if span > 0:
+    if t[-1] > t0:
         pitch_rate = float(np.polyfit(t - t0, pitch, 1)[0])
         yaw_rate = float(np.polyfit(t - t0, yaw, 1)[0])
     else:
         pitch_rate, yaw_rate = rates[1], -rates[2]
-    # x = drogue pitch, drogue yaw, q, r, roll, p (deg, deg/s)
-    start = np.array([pitch[0], yaw[0], pitch_rate, -yaw_rate, scenario.roll_deg, rates[0]])
-    short = replace(scenario, bet_start_s=t0, duration_s=max(span, scenario.step_s) + 2 * scenario.step_s)
+    start = np.array([pitch[0], yaw[0], pitch_rate, -yaw_rate, short.roll_deg, rates[0]])
 
     def flown(x) -> tuple[np.ndarray, np.ndarray]:
         trial = replace(short, drogue_pitch_deg=float(np.clip(x[0], -89, 89)), drogue_yaw_deg=float(np.clip(x[1], -89, 89)),
@@ -211,7 +241,7 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
 
     # roll and roll rate are seen only weakly in a short window: a prior holds them near the scenario's unless
     # the angles ask otherwise, weighed against the measured angles' own noise
-    prior = np.array([scenario.roll_deg, rates[0]])
+    prior = np.array([short.roll_deg, rates[0]])
     noise = max(measurement_noise_deg(pitch), measurement_noise_deg(yaw))
 
     def residual(x):
@@ -237,24 +267,7 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
     observations = 2 * t.size
     four, six = float(np.sum(residual(held)[:observations] ** 2)), float(np.sum(full.fun[:observations] ** 2))
     evidence = observations * np.log(max(four, 1e-30) / max(six, 1e-30)) - 2 * np.log(observations)
-    x = [float(v) for v in (full.x if evidence > 0 else held)]
-    sim_pitch, sim_yaw = flown(x)
-    # the scenario's end stays where it was, unless the film runs longer
-    duration = max(before["duration_s"] - (t0 - before["bet_s"]), float(t_all[-1] - t0) + scenario.step_s)
-    roll = (x[4] + 180.0) % 360.0 - 180.0
-    overrides = [f"initial.drogue_pitch_deg={x[0]!r}", f"initial.drogue_yaw_deg={x[1]!r}", f"initial.roll_deg={roll!r}",
-                 f"initial.body_rates_deg_s=[{x[5]!r}, {x[2]!r}, {x[3]!r}]", f"integration.duration_s={duration!r}"]  # fmt: skip
-    matched = scenario_from_dict(apply_overrides(scenario.raw, overrides, scenario.source), scenario.source, scenario.vehicle)
-    match = StartMatch(
-        bet_start_s=t0, window_s=window_s, samples=int(t.size), scenario=before, matched=_initial_values(matched),
-        carried_s=float(t0 - before["bet_s"]), roll_fitted=bool(evidence > 0), roll_evidence=float(evidence),
-        residual_rms_deg={"pitch": float(np.sqrt(np.mean((sim_pitch - pitch) ** 2))), "yaw": float(np.sqrt(np.mean((sim_yaw - yaw) ** 2)))},
-        measured_start_deg={"pitch": float(pitch[0]), "yaw": float(yaw[0])},
-        simulated_start_deg={"pitch": float(sim_pitch[0]), "yaw": float(sim_yaw[0])}, model=model, source=where,
-    )  # fmt: skip
-    if not all(math.isfinite(v) for v in match.residual_rms_deg.values()):
-        raise DrogueError(f"{where}: the start could not be matched (the {model} run diverges from every start tried)")
-    return matched, match
+    return [float(v) for v in (full.x if evidence > 0 else held)], evidence, flown
 
 
 def pinned_to_trajectory(scenario: Scenario, trajectory) -> Scenario:
