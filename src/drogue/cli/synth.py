@@ -55,19 +55,46 @@ def synth_command(out: Path, preset: str, look_name: str | None, motion: str, an
                   clock_drift_ppm: float, drop_exposures: str | None, duplicate_exposures: str | None,
                   allow_out_of_frame: bool | None, grain: float | None, workers: int, as_json: bool) -> None:
     """Render a synthetic drogue film OUT (.mov) with its exact truth (OUT.truth.mcap, OUT.truth.csv)."""
-    import time
+    from drogue import synth
+    from drogue.runfile import provenance
 
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
+    film, inputs, vehicle, vehicle_path, perturbations = _planned(out, preset, look_name, angles_file, frames, seed, calib_file, vehicle_file,
+                                                                  fps, film_start, sync_offset, mounting_error_deg, lens_error,
+                                                                  clock_offset_s, clock_drift_ppm, drop_exposures, duplicate_exposures,
+                                                                  allow_out_of_frame, grain)  # fmt: skip
+    elapsed = _rendered(film, out, frames, workers, as_json)
+    vehicle_out = None
+    if film.vehicle != vehicle:
+        from drogue.calibration import write_yaml_atomic
+        from drogue.vehicle import vehicle_file_dict
 
+        vehicle_out = write_yaml_atomic(out.with_suffix(".vehicle.yaml"), vehicle_file_dict(film.vehicle),
+                                        header=f"the vehicle film {out.name} shows: {vehicle_path} with its look's canopies")  # fmt: skip
+        inputs.append(vehicle_out)
+    attachments = {Path(p).name: Path(p).read_bytes() for p in inputs}
+    truth_mcap, truth_csv = synth.write_truth(film, out.with_suffix(""), provenance(inputs=inputs), attachments)
+    truth = film.truth
+    summary = {
+        "film": str(out), "truth_mcap": truth_mcap, "truth_csv": truth_csv, "frames": frames, "preset": preset,
+        "seed": seed, "render_frames_per_s": round(frames / elapsed, 2), "size_mb": round(out.stat().st_size / 1e6, 2),
+        "bet_start": truth.bet_s.iloc[0], "bet_end": truth.bet_s.iloc[-1],
+        "out_of_frame": {c.name: int((~truth[f"{c.name}_vent_in_frame"]).sum()) for c in vehicle.chutes},
+        "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
+        "perturbations": perturbations.any, "look": film.look_family, "vehicle_file": str(vehicle_out) if vehicle_out else None,
+    }  # fmt: skip
+    if as_json:
+        print_json(summary)
+    else:
+        _print_summary(summary, film, vehicle, out)
+
+
+def _planned(out: Path, preset: str, look_name, angles_file, frames: int, seed: int, calib_file, vehicle_file, fps: float, film_start,
+             sync_offset: str, mounting_error_deg, lens_error, clock_offset_s: float, clock_drift_ppm: float, drop_exposures,
+             duplicate_exposures, allow_out_of_frame, grain):  # fmt: skip
+    """The options checked and the film planned: the film, its input files, the vehicle (and its file), the perturbations."""
     from drogue import synth
     from drogue.calibration import default_camera_path, load_camera
-    from drogue.runfile import provenance, read_angle_series
+    from drogue.runfile import read_angle_series
     from drogue.vehicle import default_vehicle_path, load_vehicle
 
     if out.suffix.lower() != ".mov":
@@ -102,6 +129,17 @@ def synth_command(out: Path, preset: str, look_name: str | None, motion: str, an
         look = replace(look, grain_sigma=grain)
     film = synth.plan_film(spec, camera, vehicle, series, look=look)
     inputs = [calib_path, vehicle_path] + ([angles_file] if angles_file else [])
+    return film, inputs, vehicle, vehicle_path, perturbations
+
+
+def _rendered(film, out: Path, frames: int, workers: int, as_json: bool) -> float:
+    """The film written, with a progress bar (none with --json); the seconds it took."""
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from drogue import synth
+
     started = time.perf_counter()
     with Progress(TextColumn(f"[bold]{out.name}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[fps]} frames/s"), TimeRemainingColumn(),
@@ -113,39 +151,22 @@ def synth_command(out: Path, preset: str, look_name: str | None, motion: str, an
             bar.update(task, completed=done, fps=f"{done / elapsed:.1f}" if elapsed > 0 else "-")
 
         synth.write_film(film, out, workers=workers, progress=progress)
-    elapsed = time.perf_counter() - started
-    vehicle_out = None
-    if film.vehicle != vehicle:
-        from drogue.calibration import write_yaml_atomic
-        from drogue.vehicle import vehicle_file_dict
+    return time.perf_counter() - started
 
-        vehicle_out = write_yaml_atomic(out.with_suffix(".vehicle.yaml"), vehicle_file_dict(film.vehicle),
-                                        header=f"the vehicle film {out.name} shows: {vehicle_path} with its look's canopies")  # fmt: skip
-        inputs.append(vehicle_out)
-    attachments = {Path(p).name: Path(p).read_bytes() for p in inputs}
-    truth_mcap, truth_csv = synth.write_truth(film, out.with_suffix(""), provenance(inputs=inputs), attachments)
-    truth = film.truth
-    summary = {
-        "film": str(out), "truth_mcap": truth_mcap, "truth_csv": truth_csv, "frames": frames, "preset": preset,
-        "seed": seed, "render_frames_per_s": round(frames / elapsed, 2), "size_mb": round(out.stat().st_size / 1e6, 2),
-        "bet_start": truth.bet_s.iloc[0], "bet_end": truth.bet_s.iloc[-1],
-        "out_of_frame": {c.name: int((~truth[f"{c.name}_vent_in_frame"]).sum()) for c in vehicle.chutes},
-        "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
-        "perturbations": perturbations.any, "look": film.look_family, "vehicle_file": str(vehicle_out) if vehicle_out else None,
-    }  # fmt: skip
-    if as_json:
-        print_json(summary)
-    else:
-        from drogue.timebase import format_clock
 
-        console.print(f"{out}: {frames} frames, BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
-                      f"{summary['size_mb']} MB, {summary['render_frames_per_s']} frames/s; truth {truth_mcap}, {truth_csv}")  # fmt: skip
-        if film.look_family is not None:
-            console.print(f"  look: {film.look_family}" + (f"; the canopies it shows are in {vehicle_out}: track with --vehicle {vehicle_out}"
-                                                          if vehicle_out else ""))  # fmt: skip
-        for c in vehicle.chutes:
-            if summary["out_of_frame"][c.name] or summary["occluded"][c.name]:
-                console.print(f"  {c.name}: vent out of frame in {summary['out_of_frame'][c.name]} frames, "
-                              f"behind the other canopy in {summary['occluded'][c.name]}")  # fmt: skip
+def _print_summary(summary: dict, film, vehicle, out: Path) -> None:
+    from drogue.timebase import format_clock
+
+    vehicle_out = summary["vehicle_file"]
+    console.print(f"{out}: {summary['frames']} frames, BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
+                  f"{summary['size_mb']} MB, {summary['render_frames_per_s']} frames/s; "
+                  f"truth {summary['truth_mcap']}, {summary['truth_csv']}")  # fmt: skip
+    if film.look_family is not None:
+        console.print(f"  look: {film.look_family}" + (f"; the canopies it shows are in {vehicle_out}: track with --vehicle {vehicle_out}"
+                                                      if vehicle_out else ""))  # fmt: skip
+    for c in vehicle.chutes:
+        if summary["out_of_frame"][c.name] or summary["occluded"][c.name]:
+            console.print(f"  {c.name}: vent out of frame in {summary['out_of_frame'][c.name]} frames, "
+                          f"behind the other canopy in {summary['occluded'][c.name]}")  # fmt: skip
 
 
