@@ -34,10 +34,8 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
     """Fly a SCENARIO (a file, or a shipped one: pa1) under drogues and write its run file."""
     import time
 
-    from drogue import simulate as sim
-    from drogue.atomic import write_atomic
     from drogue.runfile import provenance
-    from drogue.scenario import default_dispersions_path, disperse, load_scenario, read_dispersions, resolve_scenario_path
+    from drogue.scenario import default_dispersions_path, load_scenario, read_dispersions, resolve_scenario_path
 
     path = resolve_scenario_path(scenario)
     sc = load_scenario(path, list(overrides))
@@ -62,43 +60,69 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
         sc, match = match_start(sc, measured, model, match_window_s)
     extra = {"match": match.as_dict()} if match else None
     if runs:
-        mc = _monte_carlo(disperse(sc, dispersions, runs, seed), model, scheduler, jobs, as_json)
-        bands = sim.write_monte_carlo_run(out, mc, sc, record, extra_metadata=extra)
-        elapsed = time.perf_counter() - started
-        written = [str(out)]
-        if as_csv:
-            for table, suffix in ((bands, "bands"), (mc.summary, "summary")):
-                target = out.with_name(f"{out.stem}_{suffix}.csv")
-                write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
-                written.append(str(target))
-        ok = mc.summary[~mc.summary.diverged]
-        summary = {"scenario": sc.name, "model": model, "runs": runs, "diverged": len(mc.diverged), "seconds": round(elapsed, 3),
-                   "flown_on": scheduler or ("this process" if jobs <= 1 else f"{jobs} local processes"),
-                   "files": written, "period_s_median": float(ok.period_s.median()) if len(ok) else None,
-                   "damping_ratio_median": float(ok.damping_ratio.median()) if len(ok) else None,
-                   "pitch_deg_range": [float(ok.pitch_min_deg.min()), float(ok.pitch_max_deg.max())] if len(ok) else None,
-                   "yaw_deg_range": [float(ok.yaw_min_deg.min()), float(ok.yaw_max_deg.max())] if len(ok) else None}  # fmt: skip
+        summary = _flown_monte_carlo(sc, model, out, dispersions, runs, seed, record, extra, scheduler, jobs, as_csv, as_json, started)
     else:
-        result = sim.simulate(sc, model)
-        sim.write_sim_run(out, result, sc, record, extra_metadata=extra)
-        elapsed = time.perf_counter() - started
-        written = [str(out)]
-        if as_csv:
-            for table, suffix in ((result.series().table(), "angles"), (sim.state_table(result), "state")):
-                target = out.with_name(f"{out.stem}_{suffix}.csv")
-                write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
-                written.append(str(target))
-        period, damping = sim.oscillation_period_and_damping(result.time_s, result.effective_pitch_deg)
-        summary = {"scenario": sc.name, "model": model, "seconds": round(elapsed, 3), "files": written,
-                   "bet_start": result.bet_s[0], "bet_end": result.bet_s[-1], "samples": int(result.bet_s.size),
-                   "pitch_deg_range": [float(result.effective_pitch_deg.min()), float(result.effective_pitch_deg.max())],
-                   "yaw_deg_range": [float(result.effective_yaw_deg.min()), float(result.effective_yaw_deg.max())],
-                   "total_aoa_max_deg": float(result.total_aoa_deg.max()), "period_s": period, "damping_ratio": damping}  # fmt: skip
+        summary = _flown_once(sc, model, out, record, extra, as_csv, started)
     if match is not None:
         summary["match"] = match.as_dict()
     if as_json:
         print_json(summary)
         return
+    _print_summary(summary, sc, model, match)
+
+
+def _flown_monte_carlo(sc, model: str, out: Path, dispersions, runs: int, seed: int, record: dict, extra, scheduler, jobs: int,
+                       as_csv: bool, as_json: bool, started: float) -> dict:  # fmt: skip
+    """The dispersed runs flown and written (with the bands' and the summary's CSVs on --csv): the summary."""
+    import time
+
+    from drogue import simulate as sim
+    from drogue.atomic import write_atomic
+    from drogue.scenario import disperse
+
+    mc = _monte_carlo(disperse(sc, dispersions, runs, seed), model, scheduler, jobs, as_json)
+    bands = sim.write_monte_carlo_run(out, mc, sc, record, extra_metadata=extra)
+    elapsed = time.perf_counter() - started
+    written = [str(out)]
+    if as_csv:
+        for table, suffix in ((bands, "bands"), (mc.summary, "summary")):
+            target = out.with_name(f"{out.stem}_{suffix}.csv")
+            write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
+            written.append(str(target))
+    ok = mc.summary[~mc.summary.diverged]
+    return {"scenario": sc.name, "model": model, "runs": runs, "diverged": len(mc.diverged), "seconds": round(elapsed, 3),
+            "flown_on": scheduler or ("this process" if jobs <= 1 else f"{jobs} local processes"),
+            "files": written, "period_s_median": float(ok.period_s.median()) if len(ok) else None,
+            "damping_ratio_median": float(ok.damping_ratio.median()) if len(ok) else None,
+            "pitch_deg_range": [float(ok.pitch_min_deg.min()), float(ok.pitch_max_deg.max())] if len(ok) else None,
+            "yaw_deg_range": [float(ok.yaw_min_deg.min()), float(ok.yaw_max_deg.max())] if len(ok) else None}  # fmt: skip
+
+
+def _flown_once(sc, model: str, out: Path, record: dict, extra, as_csv: bool, started: float) -> dict:
+    """One run flown and written (with the angles' and the state's CSVs on --csv): the summary."""
+    import time
+
+    from drogue import simulate as sim
+    from drogue.atomic import write_atomic
+
+    result = sim.simulate(sc, model)
+    sim.write_sim_run(out, result, sc, record, extra_metadata=extra)
+    elapsed = time.perf_counter() - started
+    written = [str(out)]
+    if as_csv:
+        for table, suffix in ((result.series().table(), "angles"), (sim.state_table(result), "state")):
+            target = out.with_name(f"{out.stem}_{suffix}.csv")
+            write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
+            written.append(str(target))
+    period, damping = sim.oscillation_period_and_damping(result.time_s, result.effective_pitch_deg)
+    return {"scenario": sc.name, "model": model, "seconds": round(elapsed, 3), "files": written,
+            "bet_start": result.bet_s[0], "bet_end": result.bet_s[-1], "samples": int(result.bet_s.size),
+            "pitch_deg_range": [float(result.effective_pitch_deg.min()), float(result.effective_pitch_deg.max())],
+            "yaw_deg_range": [float(result.effective_yaw_deg.min()), float(result.effective_yaw_deg.max())],
+            "total_aoa_max_deg": float(result.total_aoa_deg.max()), "period_s": period, "damping_ratio": damping}  # fmt: skip
+
+
+def _print_summary(summary: dict, sc, model: str, match) -> None:
     from drogue.timebase import format_clock
 
     if match is not None:
@@ -109,18 +133,17 @@ def simulate_command(scenario: str, model: str, out: Path, overrides: tuple[str,
                       f"{before['body_rates_deg_s'][1]:.1f} -> {after['body_rates_deg_s'][1]:.1f}, r {before['body_rates_deg_s'][2]:.1f} -> "
                       f"{after['body_rates_deg_s'][2]:.1f} deg/s; residual RMS pitch {match.residual_rms_deg['pitch']:.3f}, "
                       f"yaw {match.residual_rms_deg['yaw']:.3f} deg")  # fmt: skip
-
     if "runs" in summary:
         figures = (f"; median period {summary['period_s_median']:.3f} s, damping ratio {summary['damping_ratio_median']:.4f}"
                    if summary["period_s_median"] is not None else "")  # fmt: skip
-        console.print(f"{sc.name} / {model}: {runs} runs in {summary['seconds']} s on {summary['flown_on']}, "
+        console.print(f"{sc.name} / {model}: {summary['runs']} runs in {summary['seconds']} s on {summary['flown_on']}, "
                       f"{summary['diverged']} diverged{figures}")
     else:
         console.print(f"{sc.name} / {model}: BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
                       f"{summary['samples']} samples in {summary['seconds']} s; effective pitch {summary['pitch_deg_range'][0]:.1f}.."
                       f"{summary['pitch_deg_range'][1]:.1f} deg, yaw {summary['yaw_deg_range'][0]:.1f}..{summary['yaw_deg_range'][1]:.1f} deg, "
                       f"period {summary['period_s']:.3f} s, damping ratio {summary['damping_ratio']:.4f}")  # fmt: skip
-    for f in written:
+    for f in summary["files"]:
         console.print(f"wrote {f}")
 
 
