@@ -490,14 +490,7 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
                                   f"tracked or simulated result), got {type(series).__name__}")  # fmt: skip
     if not max_lag_s > 0:
         raise DrogueError(f"--max-lag-s {max_lag_s}: must be > 0")
-    m0, m1 = _finite_range(measured)
-    r0, r1 = _finite_range(reference)
-    start, end = max(m0, r0), min(m1, r1)
-    if end <= start:
-        raise DrogueError(
-            f"the series do not overlap in time: measured {measured.source or 'series'} covers BET "
-            f"{format_clock(m0)}..{format_clock(m1)}, reference {reference.source or 'series'} covers {format_clock(r0)}..{format_clock(r1)}"
-        )
+    start, end = _overlap(measured, reference)
     grid_step = min(_step(measured.bet_s), _step(reference.bet_s), max_lag_s / 50) / 2
     warnings: list[str] = []
     axes: dict[str, AxisAlignment] = {}
@@ -525,29 +518,49 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
             per_axis[axis] = result
         else:
             chutes[chute] = per_axis
-    for group, name in [(axes, "effective")] + [(a, c) for c, a in chutes.items()]:
-        for axis, a in group.items():
-            if a.lag_at_limit:
-                warnings.append(f"{name} {axis}: the best lag {a.lag_s:+.3f} s is at the edge of the search range "
-                                f"(+-{max_lag_s} s): widen --max-lag-s")
+    warnings += _lag_warnings(axes, chutes, max_lag_s)
     for series in (measured, reference):
         if series.partial_reason:
             warnings.append(f"{series.source}: the run file is partial ({series.partial_reason})")
-
-    def oscillations(series: AngleSeries) -> dict:
-        window = (series.bet_s >= start) & (series.bet_s <= end)
-        t = series.bet_s[window]
-        out: dict = {axis: fit_oscillation(t, series.axis(axis)[window]) for axis in AXES}
-        for chute in chutes:
-            out[chute] = {axis: fit_oscillation(t, series.axis(axis, chute)[window]) for axis in AXES}
-        return out
-
     inside = (measured.bet_s >= start) & (measured.bet_s <= end)
     finite = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
-    return Comparison(measured=measured, reference=reference, axes=axes, chutes=chutes,
-                      oscillations={"measured": oscillations(measured), "reference": oscillations(reference)},
+    oscillations = {side: _oscillations(series, start, end, chutes) for side, series in (("measured", measured), ("reference", reference))}
+    return Comparison(measured=measured, reference=reference, axes=axes, chutes=chutes, oscillations=oscillations,
                       overlap_s=(start, end), overlap_samples=int((inside & finite).sum()), max_lag_s=max_lag_s,
                       warnings=warnings)  # fmt: skip
+
+
+def _overlap(measured: AngleSeries, reference: AngleSeries) -> tuple[float, float]:
+    """The BETs both series cover (their finite samples'), s; an error stating both ranges when they do not overlap."""
+    m0, m1 = _finite_range(measured)
+    r0, r1 = _finite_range(reference)
+    start, end = max(m0, r0), min(m1, r1)
+    if end <= start:
+        raise DrogueError(
+            f"the series do not overlap in time: measured {measured.source or 'series'} covers BET "
+            f"{format_clock(m0)}..{format_clock(m1)}, reference {reference.source or 'series'} covers {format_clock(r0)}..{format_clock(r1)}"
+        )
+    return start, end
+
+
+def _lag_warnings(axes: dict[str, AxisAlignment], chutes: dict[str, dict[str, AxisAlignment]], max_lag_s: float) -> list[str]:
+    """A warning for every axis whose best lag sits at the edge of the search range."""
+    out = []
+    for group, name in [(axes, "effective")] + [(a, c) for c, a in chutes.items()]:
+        for axis, a in group.items():
+            if a.lag_at_limit:
+                out.append(f"{name} {axis}: the best lag {a.lag_s:+.3f} s is at the edge of the search range (+-{max_lag_s} s): widen --max-lag-s")
+    return out
+
+
+def _oscillations(series: AngleSeries, start: float, end: float, chutes) -> dict:
+    """The series' oscillation over the overlap, per effective axis and per aligned chute's axis."""
+    window = (series.bet_s >= start) & (series.bet_s <= end)
+    t = series.bet_s[window]
+    out: dict = {axis: fit_oscillation(t, series.axis(axis)[window]) for axis in AXES}
+    for chute in chutes:
+        out[chute] = {axis: fit_oscillation(t, series.axis(axis, chute)[window]) for axis in AXES}
+    return out
 
 
 # --- the stage's output edge ------------------------------------------------------------------
