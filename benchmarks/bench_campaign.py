@@ -42,8 +42,16 @@ from drogue.tracking.video import decode_only_throughput  # noqa: E402
 from drogue.vehicle import default_vehicle_path  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "videos" / "pa1_sample.mov"
-OPTIONS = {"init": None, "undistort": "points", "image_every": 10, "image_scale": 0.5, "film_start_s": 1 * 3600 + 39 * 60 + 31.355,
-           "fps": None, "forward_backward": True, "scale_calibration": False}  # fmt: skip
+OPTIONS = {
+    "init": None,
+    "undistort": "points",
+    "image_every": 10,
+    "image_scale": 0.5,
+    "film_start_s": 1 * 3600 + 39 * 60 + 31.355,
+    "fps": None,
+    "forward_backward": True,
+    "scale_calibration": False,
+}
 SYNC = ["BET=film+11:20:54.890"]
 
 
@@ -114,15 +122,16 @@ def main() -> None:
         row["over_serial"] = serial / row["seconds"]
         row["over_decode_only"] = row["frames_per_s"] / decode
     folders = ["pool2"] + [row["folder"] for row in result["tracking"].values() if "folder" in row]
-    result["identical_to_serial"] = all(_same(work / "serial" / f"{f.stem}.mcap", work / sub / f"{f.stem}.mcap")
-                                        for sub in folders for f in films)  # fmt: skip
+    result["identical_to_serial"] = all(_same(work / "serial" / f"{f.stem}.mcap", work / sub / f"{f.stem}.mcap") for sub in folders for f in films)
 
     from drogue.scenario import disperse, load_scenario, read_dispersions
     from drogue.simulate import monte_carlo, monte_carlo_batches
 
     dispersions = work / "dispersions.yaml"
-    dispersions.write_text("format: drogue.dispersions/1\nseed: 2\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n"
-                           "  aero.cmq_factor: {uniform: [-0.5, 0.5]}\n  initial.body_rates_deg_s.1: {normal: 5}\n")  # fmt: skip
+    dispersions.write_text(
+        "format: drogue.dispersions/1\nseed: 2\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n"
+        "  aero.cmq_factor: {uniform: [-0.5, 0.5]}\n  initial.body_rates_deg_s.1: {normal: 5}\n"
+    )
     items, seed = read_dispersions(dispersions)
     runs = disperse(load_scenario("pa1"), items, a.runs, seed)
     started = time.perf_counter()

@@ -64,9 +64,14 @@ def _sample(path: Path, repeats: int, jobs: int) -> dict:
             from drogue.tracking.pipeline import TrackOptions, track_film
 
             path = Path(folder) / "pa1_sample.mcap"
-            track_film(Path(__file__).resolve().parents[1] / "videos/pa1_sample.mov", path, load_camera(), load_vehicle(),
-                       sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0),
-                       TrackOptions(film_start_s=parse_clock("01:39:31.355"), image_every=0))  # fmt: skip
+            track_film(
+                Path(__file__).resolve().parents[1] / "videos/pa1_sample.mov",
+                path,
+                load_camera(),
+                load_vehicle(),
+                sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0),
+                TrackOptions(film_start_s=parse_clock("01:39:31.355"), image_every=0),
+            )
         measured = read_angle_series(path)
     camera = load_camera()
 
@@ -77,8 +82,14 @@ def _sample(path: Path, repeats: int, jobs: int) -> dict:
 
     seconds, (matched, d) = _median_seconds(run, repeats)
     one_run, _ = _median_seconds(lambda: simulate(matched, "legacy"), 5)
-    return {"seconds": round(seconds, 1), "jobs": jobs, "simulator_run_seconds": round(one_run, 3), "over_one_run": round(seconds / one_run),
-            "selected": [s.effects[-1] for s in d.selected], "verdict": d.verdict}  # fmt: skip
+    return {
+        "seconds": round(seconds, 1),
+        "jobs": jobs,
+        "simulator_run_seconds": round(one_run, 3),
+        "over_one_run": round(seconds / one_run),
+        "selected": [s.effects[-1] for s in d.selected],
+        "verdict": d.verdict,
+    }
 
 
 def main() -> None:
@@ -106,8 +117,13 @@ def main() -> None:
     measured = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film", pitch + _ar1(rng, t.size), yaw + _ar1(rng, t.size))
     baseline, _ = _median_seconds(lambda: compare(measured, flight), args.repeats)
     seconds, d = _median_seconds(lambda: diagnose(measured, flight, camera, vehicle), args.repeats)
-    out["measurement_side"] = {"samples": int(t.size), "seconds": round(seconds, 2), "compare_seconds": round(baseline, 3),
-                               "over_compare": round(seconds / baseline, 1), "selected": [s.effects[-1] for s in d.selected]}  # fmt: skip
+    out["measurement_side"] = {
+        "samples": int(t.size),
+        "seconds": round(seconds, 2),
+        "compare_seconds": round(baseline, 3),
+        "over_compare": round(seconds / baseline, 1),
+        "selected": [s.effects[-1] for s in d.selected],
+    }
 
     out["sample"] = _sample(args.sample, args.repeats, args.jobs)
     for model, effect, value in (("legacy", "drogue_force", 0.85), ("two_body", "legacy_alignment", 0.6)):
@@ -115,26 +131,40 @@ def main() -> None:
         reference = simulate(scenario, model).series("sim")
         truth = simulate(changed_scenario(scenario, {effect: np.array([value])}), model).series()
         n = truth.bet_s.size
-        measured = AngleSeries(truth.bet_s, truth.pitch_deg, truth.yaw_deg, truth.chute_names, "film",
-                               truth.effective_pitch_deg + _ar1(rng, n), truth.effective_yaw_deg + _ar1(rng, n))  # fmt: skip
+        measured = AngleSeries(
+            truth.bet_s,
+            truth.pitch_deg,
+            truth.yaw_deg,
+            truth.chute_names,
+            "film",
+            truth.effective_pitch_deg + _ar1(rng, n),
+            truth.effective_yaw_deg + _ar1(rng, n),
+        )
         baseline, _ = _median_seconds(lambda m=measured, r=reference: compare(m, r), args.repeats)
-        seconds, d = _median_seconds(lambda m=measured, r=reference, k=model: diagnose(m, r, camera, vehicle, scenario=scenario, model=k,
-                                                                                        jobs=args.jobs), args.repeats)  # fmt: skip
-        out[f"with_scenario_{model}"] = {"hidden": {effect: value}, "jobs": args.jobs, "seconds": round(seconds, 1),
-                                         "simulator_run_seconds": round(one_run, 3), "over_one_run": round(seconds / one_run),
-                                         "compare_seconds": round(baseline, 3), "selected": [s.effects[-1] for s in d.selected],
-                                         "candidates": len(d.effects)}  # fmt: skip
+        seconds, d = _median_seconds(
+            lambda m=measured, r=reference, k=model: diagnose(m, r, camera, vehicle, scenario=scenario, model=k, jobs=args.jobs), args.repeats
+        )
+        out[f"with_scenario_{model}"] = {
+            "hidden": {effect: value},
+            "jobs": args.jobs,
+            "seconds": round(seconds, 1),
+            "simulator_run_seconds": round(one_run, 3),
+            "over_one_run": round(seconds / one_run),
+            "compare_seconds": round(baseline, 3),
+            "selected": [s.effects[-1] for s in d.selected],
+            "candidates": len(d.effects),
+        }
 
     if args.cases:
         started = time.perf_counter()
-        cases, score = run_benchmark(args.cases, args.seed, args.film_cases, jobs=args.jobs, two=args.two_effect_cases,
-                                     three=args.three_effect_cases)  # fmt: skip
+        cases, score = run_benchmark(args.cases, args.seed, args.film_cases, jobs=args.jobs, two=args.two_effect_cases, three=args.three_effect_cases)
         score.pop("recovery")
-        out["benchmark"] = score | {"seconds": round(time.perf_counter() - started, 1),
-                                    "case_list": [{k: v for k, v in c.as_dict().items() if k != "params"} for c in cases]}  # fmt: skip
+        out["benchmark"] = score | {
+            "seconds": round(time.perf_counter() - started, 1),
+            "case_list": [{k: v for k, v in c.as_dict().items() if k != "params"} for c in cases],
+        }
     print(json.dumps(out, indent=2, default=float))
 
 
 if __name__ == "__main__":
     main()
-

@@ -38,20 +38,41 @@ from drogue.simulate import simulate
 
 FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
 FREE = ["capsule.inertia_kg_m2.1", "capsule.inertia_kg_m2.2", "aero.cmq_factor", "chutes.0.cds_m2", "chutes.1.cds_m2"]
-TEN_FREE = ["capsule.inertia_kg_m2.0", *FREE[:2], "aero.ca_factor", "aero.cn_factor", "aero.cm_factor", "aero.cmq_factor", *FREE[3:],
-            "capsule.mass_kg"]  # fmt: skip
-LABELS = {"capsule.inertia_kg_m2.1": "Iyy", "capsule.inertia_kg_m2.2": "Izz", "aero.cmq_factor": "Cmq", "chutes.0.cds_m2": "CdS1",
-          "chutes.1.cds_m2": "CdS2"}  # fmt: skip
-NOMINAL = {"capsule.inertia_kg_m2.1": 11800.0, "capsule.inertia_kg_m2.2": 11800.0, "aero.cmq_factor": 1.0, "chutes.0.cds_m2": 20.4,
-           "chutes.1.cds_m2": 20.4}  # fmt: skip
+TEN_FREE = [
+    "capsule.inertia_kg_m2.0",
+    *FREE[:2],
+    "aero.ca_factor",
+    "aero.cn_factor",
+    "aero.cm_factor",
+    "aero.cmq_factor",
+    *FREE[3:],
+    "capsule.mass_kg",
+]
+LABELS = {
+    "capsule.inertia_kg_m2.1": "Iyy",
+    "capsule.inertia_kg_m2.2": "Izz",
+    "aero.cmq_factor": "Cmq",
+    "chutes.0.cds_m2": "CdS1",
+    "chutes.1.cds_m2": "CdS2",
+}
+NOMINAL = {
+    "capsule.inertia_kg_m2.1": 11800.0,
+    "capsule.inertia_kg_m2.2": 11800.0,
+    "aero.cmq_factor": 1.0,
+    "chutes.0.cds_m2": 20.4,
+    "chutes.1.cds_m2": 20.4,
+}
 
 
 def draw(case: int) -> dict[str, float]:
     rng = np.random.default_rng([case, 27])
-    truth = {"capsule.inertia_kg_m2.1": NOMINAL["capsule.inertia_kg_m2.1"] * rng.uniform(0.8, 1.2),
-             "capsule.inertia_kg_m2.2": NOMINAL["capsule.inertia_kg_m2.2"] * rng.uniform(0.8, 1.2),
-             "aero.cmq_factor": rng.uniform(0.6, 1.8), "chutes.0.cds_m2": 20.4 * rng.uniform(0.85, 1.15),
-             "chutes.1.cds_m2": 20.4 * rng.uniform(0.85, 1.15)}  # fmt: skip
+    truth = {
+        "capsule.inertia_kg_m2.1": NOMINAL["capsule.inertia_kg_m2.1"] * rng.uniform(0.8, 1.2),
+        "capsule.inertia_kg_m2.2": NOMINAL["capsule.inertia_kg_m2.2"] * rng.uniform(0.8, 1.2),
+        "aero.cmq_factor": rng.uniform(0.6, 1.8),
+        "chutes.0.cds_m2": 20.4 * rng.uniform(0.85, 1.15),
+        "chutes.1.cds_m2": 20.4 * rng.uniform(0.85, 1.15),
+    }
     start = {"initial.drogue_pitch_deg": 45.0 + rng.uniform(-5, 5), "rates": [float(v) for v in rng.uniform(-8, 8, 3)]}
     return truth | start
 
@@ -68,8 +89,11 @@ def flight(case: int, model: str):
     """The case's drawn parameters and its flight."""
     truth = draw(case)
     rates = truth["rates"]
-    overrides = FILM_START + [f"{k}={v!r}" for k, v in truth.items() if k in NOMINAL] + [
-        f"initial.drogue_pitch_deg={truth['initial.drogue_pitch_deg']!r}", f"initial.body_rates_deg_s=[{rates[0]!r}, {rates[1]!r}, {rates[2]!r}]"]
+    overrides = (
+        FILM_START
+        + [f"{k}={v!r}" for k, v in truth.items() if k in NOMINAL]
+        + [f"initial.drogue_pitch_deg={truth['initial.drogue_pitch_deg']!r}", f"initial.body_rates_deg_s=[{rates[0]!r}, {rates[1]!r}, {rates[2]!r}]"]
+    )
     return truth, simulate(load_scenario("pa1", overrides), model)
 
 
@@ -89,15 +113,15 @@ def film_record(case: int, flown) -> AngleSeries:
     # the simulated chutes fly at one angle: spread +-6 deg in yaw (a cluster's) so that their canopies do not cover
     # each other in the image; the effective drogue, the mean direction, barely moves (the spread is symmetric)
     series = flown.series("flight")
-    series = AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + np.array([[6.0], [-6.0]]), series.chute_names, "flight",
-                         kind="simulated")  # fmt: skip
+    series = AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + np.array([[6.0], [-6.0]]), series.chute_names, "flight", kind="simulated")
     film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=690, seed=case, clock=clock), camera, vehicle, series)
     sync = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "film.mov"
         synth.write_film(film, path)
-        track, angles = track_film(path, Path(tmp) / "run.mcap", camera, vehicle, sync,
-                                   TrackOptions(film_start_s=float(film.truth.film_time_s[0]), image_every=0))  # fmt: skip
+        track, angles = track_film(
+            path, Path(tmp) / "run.mcap", camera, vehicle, sync, TrackOptions(film_start_s=float(film.truth.film_time_s[0]), image_every=0)
+        )
     return angles.series(f"case {case} film")
 
 
@@ -113,12 +137,22 @@ def records(case: int, model: str, kind: str = "records") -> tuple[dict, dict[st
     table_noise = (np.zeros(n), np.zeros(n))
     table_noise[0][::20], table_noise[1][::20] = rng.normal(0, 0.05, (2, len(range(0, n, 20))))
     out = {}
-    for name, every, (pitch, yaw) in (("200 Hz track", 1, track_noise), ("table every 0.1 s", 20, track_noise),
-                                      ("table every 0.1 s, 0.05 deg", 20, table_noise)):  # fmt: skip
+    for name, every, (pitch, yaw) in (
+        ("200 Hz track", 1, track_noise),
+        ("table every 0.1 s", 20, track_noise),
+        ("table every 0.1 s, 0.05 deg", 20, table_noise),
+    ):
         t = flown.bet_s[::every]
-        out[name] = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), f"case {case} {name}",
-                                flown.effective_pitch_deg[::every] + pitch[::every], flown.effective_yaw_deg[::every] + yaw[::every],
-                                "tracked")  # fmt: skip
+        out[name] = AngleSeries(
+            t,
+            np.zeros((0, t.size)),
+            np.zeros((0, t.size)),
+            (),
+            f"case {case} {name}",
+            flown.effective_pitch_deg[::every] + pitch[::every],
+            flown.effective_yaw_deg[::every] + yaw[::every],
+            "tracked",
+        )
     if kind == "ten free":
         return truth, {"200 Hz track, ten free": out["200 Hz track"]}
     return truth, out
@@ -134,16 +168,32 @@ def score_case(job: tuple[int, str, str]) -> list[dict]:
         _, result = identify(load_scenario("pa1", FILM_START), record, free, model)
         seconds = time.perf_counter() - started
         numbers = {n.key: n for n in result.numbers}
-        row = {"case": case, "model": model, "record": name, "seconds": seconds, "at_bound": any(numbers[k].at_bound for k in FREE),
-               "rms_deg": math.hypot(result.residual_rms_deg["pitch"], result.residual_rms_deg["yaw"]) / math.sqrt(2),
-               "free": len(free), "warnings": result.warnings}  # fmt: skip
+        row = {
+            "case": case,
+            "model": model,
+            "record": name,
+            "seconds": seconds,
+            "at_bound": any(numbers[k].at_bound for k in FREE),
+            "rms_deg": math.hypot(result.residual_rms_deg["pitch"], result.residual_rms_deg["yaw"]) / math.sqrt(2),
+            "free": len(free),
+            "warnings": result.warnings,
+        }
         for key in FREE:
             n = numbers[key]
-            row[key] = {"truth": truth[key], "fitted": n.value, "sigma": n.sigma, "relative_error": (n.value - truth[key]) / truth[key],
-                        "within_2_sigma": bool(abs(n.value - truth[key]) <= 2 * n.sigma)}  # fmt: skip
+            row[key] = {
+                "truth": truth[key],
+                "fitted": n.value,
+                "sigma": n.sigma,
+                "relative_error": (n.value - truth[key]) / truth[key],
+                "within_2_sigma": bool(abs(n.value - truth[key]) <= 2 * n.sigma),
+            }
         rows.append(row)
-        print(f"  {model:<9} case {case:>3} {name:<18}: " + ", ".join(f"{LABELS[k]} {100 * row[k]['relative_error']:+.1f} %" for k in FREE)
-              + f" ({seconds:.0f} s)", flush=True)  # fmt: skip
+        print(
+            f"  {model:<9} case {case:>3} {name:<18}: "
+            + ", ".join(f"{LABELS[k]} {100 * row[k]['relative_error']:+.1f} %" for k in FREE)
+            + f" ({seconds:.0f} s)",
+            flush=True,
+        )
     return rows
 
 
@@ -154,13 +204,20 @@ def summarize(rows: list[dict]) -> dict:
             these = [r for r in rows if r["model"] == model and r["record"] == record]
             if not these:  # the film cases are legacy only
                 continue
-            entry = {"fits": len(these), "seconds_median": float(np.median([r["seconds"] for r in these])),
-                     "at_bound_share": float(np.mean([r["at_bound"] for r in these])), "free": these[0]["free"],
-                     "warnings_median": float(np.median([len(r["warnings"]) for r in these]))}  # fmt: skip
+            entry = {
+                "fits": len(these),
+                "seconds_median": float(np.median([r["seconds"] for r in these])),
+                "at_bound_share": float(np.mean([r["at_bound"] for r in these])),
+                "free": these[0]["free"],
+                "warnings_median": float(np.median([len(r["warnings"]) for r in these])),
+            }
             for key in FREE:
                 errors = np.abs([r[key]["relative_error"] for r in these])
-                entry[key] = {"median_relative_error": float(np.median(errors)), "worst_relative_error": float(errors.max()),
-                              "within_2_sigma": float(np.mean([r[key]["within_2_sigma"] for r in these]))}  # fmt: skip
+                entry[key] = {
+                    "median_relative_error": float(np.median(errors)),
+                    "worst_relative_error": float(errors.max()),
+                    "within_2_sigma": float(np.mean([r[key]["within_2_sigma"] for r in these])),
+                }
             out[f"{model}, {record}"] = entry
     return out
 

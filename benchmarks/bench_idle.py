@@ -82,9 +82,13 @@ def main() -> None:
                 cpu_ms[wait_ms].append(1000 * (time.thread_time() - started) / args.frames)
     median = {w: float(statistics.median(v)) for w, v in cpu_ms.items()}
     baseline = median[min(median)]
-    report = {"frames": args.frames, "every": args.every,
-              "tracking_cpu_ms_per_frame": {f"{w:g} ms": {"median": median[w], "runs": cpu_ms[w], "over_shortest_wait": median[w] / baseline}
-                                            for w in args.wait_ms}}  # fmt: skip
+    report = {
+        "frames": args.frames,
+        "every": args.every,
+        "tracking_cpu_ms_per_frame": {
+            f"{w:g} ms": {"median": median[w], "runs": cpu_ms[w], "over_shortest_wait": median[w] / baseline} for w in args.wait_ms
+        },
+    }
     print(json.dumps(report, indent=1))
 
 

@@ -55,8 +55,14 @@ def film_figures(family: str, seed: int, preset: str, frames: int) -> dict:
     spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, look=family, allow_out_of_frame=True)
     film = synth.plan_film(spec, camera, vehicle)
     truth = film.truth
-    result: dict = {"family": family, "seed": seed, "preset": preset, "frames": frames,
-                    "canopy_px": float(truth.chute1_diameter_px.median()), "colour": film.look.colour}  # fmt: skip
+    result: dict = {
+        "family": family,
+        "seed": seed,
+        "preset": preset,
+        "frames": frames,
+        "canopy_px": float(truth.chute1_diameter_px.median()),
+        "colour": film.look.colour,
+    }
     sync = sync_stage.resolve([sync_stage.parse_offset(SYNC)], 200.0)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "film.mov"
@@ -65,8 +71,9 @@ def film_figures(family: str, seed: int, preset: str, frames: int) -> dict:
         result["decode_only_fps"] = decode_only_throughput(path)
         started, cpu_started = time.perf_counter(), time.thread_time()
         try:
-            track, angles = track_film(path, Path(tmp) / "run.mcap", camera, film.vehicle, sync,
-                                       TrackOptions(film_start_s=float(truth.film_time_s[0]), image_every=0))  # fmt: skip
+            track, angles = track_film(
+                path, Path(tmp) / "run.mcap", camera, film.vehicle, sync, TrackOptions(film_start_s=float(truth.film_time_s[0]), image_every=0)
+            )
         except DrogueError as exc:
             return {**result, "started": False, "error": str(exc)}
         result["end_to_end_fps"] = frames / (time.perf_counter() - started)
@@ -112,11 +119,14 @@ def _one_line(f: dict) -> str:
         rms = "-" if s["rms_px"] is None else f"{s['rms_px']:.3f}"
         mx = "-" if s["max_px"] is None else f"{s['max_px']:.2f}"
         cov = "-" if s["coverage"] is None else f"{s['coverage']:.2f}"
-        parts.append(f"{name} {rms}/{mx} px, measured {s['measured_share']:.2f}, cover {cov}, "
-                     f"swaps {s['identity_swaps']}, hidden {s['reported_while_out_of_view']}")
+        parts.append(
+            f"{name} {rms}/{mx} px, measured {s['measured_share']:.2f}, cover {cov}, "
+            f"swaps {s['identity_swaps']}, hidden {s['reported_while_out_of_view']}"
+        )
     eff = "-" if f["effective_rms_deg"] is None else f"{f['effective_rms_deg']:.4f}"
-    return "; ".join(parts) + (f"; effective {eff} deg ({f['canopy_px']:.0f} px canopies, {'colour' if f['colour'] else 'mono'}); "
-                               f"{f['speed_ratio']:.2f} of decode-only")  # fmt: skip
+    return "; ".join(parts) + (
+        f"; effective {eff} deg ({f['canopy_px']:.0f} px canopies, {'colour' if f['colour'] else 'mono'}); {f['speed_ratio']:.2f} of decode-only"
+    )
 
 
 def summarize(films: list[dict]) -> dict:
@@ -154,16 +164,14 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    families = args.families or [f.name for f in synth.LOOK_FAMILIES.values()
-                                 if args.split == "all" or f.held_out == (args.split == "held-out")]  # fmt: skip
+    families = args.families or [f.name for f in synth.LOOK_FAMILIES.values() if args.split == "all" or f.held_out == (args.split == "held-out")]
     jobs = [(family, args.first_seed + i, args.preset, args.frames) for family in families for i in range(args.films)]
     started = time.perf_counter()
     with mp.get_context("spawn").Pool(args.jobs) as pool:
         films = pool.map(_worker, jobs, chunksize=1)
     report = {"preset": args.preset, "frames": args.frames, "seconds": round(time.perf_counter() - started, 1), "families": {}, "films": films}
     for family in families:
-        report["families"][family] = {"held_out": synth.LOOK_FAMILIES[family].held_out,
-                                      **summarize([f for f in films if f["family"] == family])}  # fmt: skip
+        report["families"][family] = {"held_out": synth.LOOK_FAMILIES[family].held_out, **summarize([f for f in films if f["family"] == family])}
     for split, held in (("dev", False), ("held-out", True)):
         chosen = [f for f in films if synth.LOOK_FAMILIES[f["family"]].held_out == held]
         if chosen:

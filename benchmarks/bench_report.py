@@ -68,8 +68,9 @@ def main() -> None:
 
     film = work / "film.mov"
     started = time.perf_counter()
-    spec = synth.SynthSpec(preset="pa1", frames=args.frames, seed=args.seed,
-                           clock=synth.FilmClock(200.0, api.parse_clock(FILM_START), api.parse_clock("11:20:54.890")))  # fmt: skip
+    spec = synth.SynthSpec(
+        preset="pa1", frames=args.frames, seed=args.seed, clock=synth.FilmClock(200.0, api.parse_clock(FILM_START), api.parse_clock("11:20:54.890"))
+    )
     planned = synth.plan_film(spec, camera, vehicle, api.read_angle_series(truth_csv))
     synth.write_film(planned, film)
     out["render_s"] = round(time.perf_counter() - started, 1)
@@ -96,11 +97,16 @@ def main() -> None:
     out["match_legacy"] = {
         "true_body_rates_at_film_start_deg_s": [round(float(v), 3) for v in truth.body_rates_deg_s[:, first]],
         "matched": {k: match.matched[k] for k in ("bet_s", "drogue_pitch_deg", "drogue_yaw_deg", "roll_deg", "body_rates_deg_s")},
-        "roll_fitted": match.roll_fitted, "carried_s": match.carried_s, "residual_rms_deg": match.residual_rms_deg, "samples": match.samples,
-    }  # fmt: skip
+        "roll_fitted": match.roll_fitted,
+        "carried_s": match.carried_s,
+        "residual_rms_deg": match.residual_rms_deg,
+        "samples": match.samples,
+    }
     dispersions = work / "dispersions.yaml"
-    dispersions.write_text("format: drogue.dispersions/1\nseed: 1\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n"
-                           "  chutes.1.cds_m2: {normal_fraction: 0.05}\n  aero.cmq_factor: {uniform: [-0.5, 0.5]}\n")  # fmt: skip
+    dispersions.write_text(
+        "format: drogue.dispersions/1\nseed: 1\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n"
+        "  chutes.1.cds_m2: {normal_fraction: 0.05}\n  aero.cmq_factor: {uniform: [-0.5, 0.5]}\n"
+    )
     items, seed = read_dispersions(dispersions)
     started = time.perf_counter()
     mc = api.monte_carlo(disperse(scenario, items, args.runs, seed), "legacy")
@@ -109,10 +115,18 @@ def main() -> None:
     out["monte_carlo_s"] = round(time.perf_counter() - started, 2)
 
     def shifts(comparison) -> dict:
-        return {axis: {"lag_s": round(a.lag_s, 5), "lag_sigma_s": round(a.lag_sigma_s, 5), "bias_deg": round(a.bias_deg, 4),
-                       "bias_sigma_deg": round(a.bias_sigma_deg, 4), "rms_before_deg": round(a.rms_before_deg, 4),
-                       "rms_after_deg": round(a.rms_after_deg, 4), "amplitude_ratio": round(a.amplitude_ratio, 4)}
-                for axis, a in comparison.axes.items()}  # fmt: skip
+        return {
+            axis: {
+                "lag_s": round(a.lag_s, 5),
+                "lag_sigma_s": round(a.lag_sigma_s, 5),
+                "bias_deg": round(a.bias_deg, 4),
+                "bias_sigma_deg": round(a.bias_sigma_deg, 4),
+                "rms_before_deg": round(a.rms_before_deg, 4),
+                "rms_after_deg": round(a.rms_after_deg, 4),
+                "amplitude_ratio": round(a.amplitude_ratio, 4),
+            }
+            for axis, a in comparison.axes.items()
+        }
 
     out["compare"] = {
         "tracked_vs_matched_legacy": shifts(api.compare(tracked, flights["legacy"][2].series())),
@@ -120,8 +134,12 @@ def main() -> None:
         "tracked_vs_matched_two_body": shifts(api.compare(tracked, flights["two_body"][2].series())),
     }
     damping = {}
-    for name, series in (("tracked", tracked), ("matched legacy", flights["legacy"][2].series()),
-                         ("matched two_body", flights["two_body"][2].series()), ("true flight", truth.series())):  # fmt: skip
+    for name, series in (
+        ("tracked", tracked),
+        ("matched legacy", flights["legacy"][2].series()),
+        ("matched two_body", flights["two_body"][2].series()),
+        ("true flight", truth.series()),
+    ):
         inside = (series.bet_s >= tracked.bet_s[0]) & (series.bet_s <= tracked.bet_s[-1])
         fit = api.fit_oscillation(series.bet_s[inside], series.effective_pitch_deg[inside])
         damping[name] = {"period_s": round(fit.period_s, 4), "damping_ratio": round(fit.damping_ratio, 4)}
@@ -142,11 +160,15 @@ def main() -> None:
         api.write_report(report, work / f"report_{k}")
         writing.append(time.perf_counter() - started)
     total = [b + w for b, w in zip(building, writing)]
-    out["report"] = {"inputs": ["tracked run", "matched legacy simulation", f"{args.runs}-run Monte Carlo"],
-                     "seconds_median": round(statistics.median(total), 2), "seconds_range": [round(min(total), 2), round(max(total), 2)],
-                     "build_s_median": round(statistics.median(building), 2), "write_s_median": round(statistics.median(writing), 2),
-                     "reading_inputs_s_median": round(statistics.median(reading), 2),
-                     "report_over_reading": round(statistics.median(total) / statistics.median(reading), 1)}  # fmt: skip
+    out["report"] = {
+        "inputs": ["tracked run", "matched legacy simulation", f"{args.runs}-run Monte Carlo"],
+        "seconds_median": round(statistics.median(total), 2),
+        "seconds_range": [round(min(total), 2), round(max(total), 2)],
+        "build_s_median": round(statistics.median(building), 2),
+        "write_s_median": round(statistics.median(writing), 2),
+        "reading_inputs_s_median": round(statistics.median(reading), 2),
+        "report_over_reading": round(statistics.median(total) / statistics.median(reading), 1),
+    }
     print(json.dumps(out, indent=2))
 
 

@@ -37,10 +37,17 @@ def main() -> None:
             simulate(scenario, model)
             times.append(time.perf_counter() - started)
         median = statistics.median(times)
-        report["single_run"][model] = {"median_ms": round(1000 * median, 1), "min_ms": round(1000 * min(times), 1),
-                                       "faster_than_real_time": round(scenario.duration_s / median, 1)}  # fmt: skip
-    dispersions = [Dispersion("chutes.0.cds_m2", "normal", 1.0), Dispersion("chutes.1.cds_m2", "normal", 1.0),
-                   Dispersion("capsule.mass_kg", "normal_fraction", 0.02), Dispersion("initial.body_rates_deg_s.2", "uniform", -10, 10)]  # fmt: skip
+        report["single_run"][model] = {
+            "median_ms": round(1000 * median, 1),
+            "min_ms": round(1000 * min(times), 1),
+            "faster_than_real_time": round(scenario.duration_s / median, 1),
+        }
+    dispersions = [
+        Dispersion("chutes.0.cds_m2", "normal", 1.0),
+        Dispersion("chutes.1.cds_m2", "normal", 1.0),
+        Dispersion("capsule.mass_kg", "normal_fraction", 0.02),
+        Dispersion("initial.body_rates_deg_s.2", "uniform", -10, 10),
+    ]
     started = time.perf_counter()
     runs = disperse(scenario, dispersions, args.runs, 1)
     dispersing = time.perf_counter() - started
@@ -53,11 +60,15 @@ def main() -> None:
         for run in sample:
             simulate(run, model)
         looped_per_run = (time.perf_counter() - started) / len(sample)
-        report["monte_carlo"][model] = {"runs": args.runs, "seconds_1_process": round(vectorized, 2), "dispersing_s": round(dispersing, 2),
-                                        "ms_per_run": round(1000 * vectorized / args.runs, 2),
-                                        "scalar_loop_ms_per_run": round(1000 * looped_per_run, 1),
-                                        "vectorized_speedup": round(looped_per_run * args.runs / vectorized, 1),
-                                        "diverged": len(mc.diverged)}  # fmt: skip
+        report["monte_carlo"][model] = {
+            "runs": args.runs,
+            "seconds_1_process": round(vectorized, 2),
+            "dispersing_s": round(dispersing, 2),
+            "ms_per_run": round(1000 * vectorized / args.runs, 2),
+            "scalar_loop_ms_per_run": round(1000 * looped_per_run, 1),
+            "vectorized_speedup": round(looped_per_run * args.runs / vectorized, 1),
+            "diverged": len(mc.diverged),
+        }
     print(json.dumps(report, indent=1))
 
 

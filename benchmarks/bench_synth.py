@@ -60,14 +60,22 @@ def main() -> None:
         end_to_end = args.frames / (time.perf_counter() - started)
         size_mb = os.path.getsize(os.path.join(tmp, "film.mov")) / 1e6
 
-    print(json.dumps({
-        "preset": args.preset, "frames": args.frames, "cores": os.cpu_count(),
-        "renderer_setup_s": round(setup_s, 2),
-        "render_1_worker_fps": round(render_1, 1), "render_all_cores_fps": round(render_n, 1),
-        "encode_only_fps": round(encode, 1), "end_to_end_fps": round(end_to_end, 1),
-        "end_to_end_over_encode_only": round(end_to_end / encode, 2),
-        "film_mb_per_100_frames": round(size_mb / args.frames * 100, 2),
-    }))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "preset": args.preset,
+                "frames": args.frames,
+                "cores": os.cpu_count(),
+                "renderer_setup_s": round(setup_s, 2),
+                "render_1_worker_fps": round(render_1, 1),
+                "render_all_cores_fps": round(render_n, 1),
+                "encode_only_fps": round(encode, 1),
+                "end_to_end_fps": round(end_to_end, 1),
+                "end_to_end_over_encode_only": round(end_to_end / encode, 2),
+                "film_mb_per_100_frames": round(size_mb / args.frames * 100, 2),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -109,9 +109,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7, help="synthetic film seed (grain, texture; the motion is the preset's)")
     parser.add_argument("--repeats", type=int, default=3, help="end-to-end runs per preset (the ratio is their median)")
     parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
-    parser.add_argument("--load-sweep", type=float, nargs="*", default=[], metavar="MS",
-                        help="also: the ratio a CPU-load-only consumer reaches at each of these CPU ms per frame "
-                             "(the budget a tracker has here)")  # fmt: skip
+    parser.add_argument(
+        "--load-sweep",
+        type=float,
+        nargs="*",
+        default=[],
+        metavar="MS",
+        help="also: the ratio a CPU-load-only consumer reaches at each of these CPU ms per frame (the budget a tracker has here)",
+    )
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
     report = {"frames": args.frames, "presets": {}}
@@ -163,8 +168,12 @@ def main() -> None:
                 entry["frames_mode"] = {"undistort": "frames", "error": str(exc)}
             entry["peak_rss_mb"] = peak_rss_mb(film_path, truth, Path(tmp) / "m.mcap")
             if args.peers:
-                lines = subprocess.run([args.peers, str(Path(__file__).parent / "bench_peers.py"), str(film_path), str(truth_csv)],
-                                       capture_output=True, text=True, check=True).stdout.splitlines()  # fmt: skip
+                lines = subprocess.run(
+                    [args.peers, str(Path(__file__).parent / "bench_peers.py"), str(film_path), str(truth_csv)],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout.splitlines()
                 entry["peers"] = [json.loads(line) for line in lines if line.startswith("{")]
                 for peer in entry["peers"]:
                     # drogue's tracking cost alone is not separable from decoding here: compare its median

@@ -57,8 +57,10 @@ def record_samples(path: Path, out: Path, truth: pd.DataFrame, camera, vehicle) 
         seen.add((name, frame))
         if s.status not in correlate.MEASURED:
             continue
-        error = np.hypot(s.u_px - truth[f"{name}_u_px"].iloc[frame] - truth.weave_dx_px.iloc[frame],
-                         s.v_px - truth[f"{name}_v_px"].iloc[frame] - truth.weave_dy_px.iloc[frame])  # fmt: skip
+        error = np.hypot(
+            s.u_px - truth[f"{name}_u_px"].iloc[frame] - truth.weave_dx_px.iloc[frame],
+            s.v_px - truth[f"{name}_v_px"].iloc[frame] - truth.weave_dy_px.iloc[frame],
+        )
         rows.append((name, frame, float(error), s.sigma_px, s.fit_residual_px, s.fit_shift_px, s.frames_since_fit))
     return pd.DataFrame(rows, columns=["chute", "frame", "error_px", "sigma_px", "fit_residual_px", "fit_shift_px", "frames_since_fit"])
 
@@ -78,8 +80,11 @@ def model_sigma(table: pd.DataFrame, factors) -> np.ndarray:
 
 def coverage(table: pd.DataFrame, sigma: np.ndarray) -> dict:
     ratio = table.error_px.to_numpy() / sigma
-    return {"samples": int(len(table)), "within_2_sigma": round(float(np.mean(ratio < 2)), 3),
-            "median_error_over_sigma": round(float(np.median(ratio)), 3)}
+    return {
+        "samples": int(len(table)),
+        "within_2_sigma": round(float(np.mean(ratio < 2)), 3),
+        "median_error_over_sigma": round(float(np.median(ratio)), 3),
+    }
 
 
 def main() -> None:
@@ -114,8 +119,11 @@ def main() -> None:
 
     result = minimize(negative_log_likelihood, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-3, "maxiter": 4000})
     factors = np.abs(result.x)
-    report = {"fitted": dict(zip(("fit_residual", "fit_shift", "drift_px2_per_frame"), (round(float(f), 3) for f in factors))),
-              "shipped": asdict(shipped), "films": {}}  # fmt: skip
+    report = {
+        "fitted": dict(zip(("fit_residual", "fit_shift", "drift_px2_per_frame"), (round(float(f), 3) for f in factors))),
+        "shipped": asdict(shipped),
+        "films": {},
+    }
     for preset, seed, use in FILMS:
         table = tables[(preset, seed)]
         report["films"][f"{preset} seed {seed} ({use})"] = {

@@ -51,8 +51,9 @@ def tangential_camera(pa1_camera: Camera) -> Camera:
 
 # --- checkerboard shots rendered through a known lens model --------------------------------
 
-CHECKERBOARD_TRUTH = cam.Camera(width_px=960, height_px=540, fx_px=421.0, fy_px=421.0, cx_px=415.0, cy_px=270.0,
-                   k1=-0.03, k2=0.008, p1=3e-4, p2=-2e-4, k3=-0.001)  # fmt: skip
+CHECKERBOARD_TRUTH = cam.Camera(
+    width_px=960, height_px=540, fx_px=421.0, fy_px=421.0, cx_px=415.0, cy_px=270.0, k1=-0.03, k2=0.008, p1=3e-4, p2=-2e-4, k3=-0.001
+)
 SQUARES = (10, 7)  # 9x6 inner corners
 CHECKERBOARD_SQUARE_MM = 30.0
 
@@ -74,8 +75,12 @@ def _render_board(camera: cam.Camera, rvec, tvec_mm, supersample: int = 3) -> np
             X, Y = p @ R[:, 0], p @ R[:, 1]
             cell = np.floor(X / CHECKERBOARD_SQUARE_MM).astype(int) + np.floor(Y / CHECKERBOARD_SQUARE_MM).astype(int)
             on_board = (X >= 0) & (X < SQUARES[0] * CHECKERBOARD_SQUARE_MM) & (Y >= 0) & (Y < SQUARES[1] * CHECKERBOARD_SQUARE_MM)
-            margin = ((X >= -CHECKERBOARD_SQUARE_MM) & (X < (SQUARES[0] + 1) * CHECKERBOARD_SQUARE_MM)
-                      & (Y >= -CHECKERBOARD_SQUARE_MM) & (Y < (SQUARES[1] + 1) * CHECKERBOARD_SQUARE_MM))
+            margin = (
+                (X >= -CHECKERBOARD_SQUARE_MM)
+                & (X < (SQUARES[0] + 1) * CHECKERBOARD_SQUARE_MM)
+                & (Y >= -CHECKERBOARD_SQUARE_MM)
+                & (Y < (SQUARES[1] + 1) * CHECKERBOARD_SQUARE_MM)
+            )
             value = np.where(margin, 235.0, 120.0)
             value = np.where(on_board & (cell % 2 == 0), 20.0, value)
             acc += np.where(s > 0, value, 120.0)
@@ -150,8 +155,9 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     sim = folder / "sim.mcap"
     write_sim_run(sim, simulate(scenario, "legacy"), scenario, {"command_line": "test"}, {"match": match.as_dict()})
     dispersions = folder / "dispersions.yaml"
-    dispersions.write_text("format: drogue.dispersions/1\nseed: 2\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n"
-                           "  aero.cmq_factor: {uniform: [-0.5, 0.5]}\n")  # fmt: skip
+    dispersions.write_text(
+        "format: drogue.dispersions/1\nseed: 2\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n  aero.cmq_factor: {uniform: [-0.5, 0.5]}\n"
+    )
     items, seed = read_dispersions(dispersions)
     mc = folder / "mc.mcap"
     write_monte_carlo_run(mc, monte_carlo(disperse(scenario, items, 50, seed), "legacy"), scenario, {"command_line": "test"})
@@ -159,8 +165,13 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     rng = np.random.default_rng(5)
     clicks = truth.iloc[::10]
     manual = folder / "manual.csv"
-    pd.DataFrame({"time_s": clicks.bet_s, "pitch_deg": clicks.pitch_deg + rng.normal(0, 0.3, len(clicks)),
-                  "yaw_deg": clicks.yaw_deg + rng.normal(0, 0.3, len(clicks))}).to_csv(manual, index=False)  # fmt: skip
+    pd.DataFrame(
+        {
+            "time_s": clicks.bet_s,
+            "pitch_deg": clicks.pitch_deg + rng.normal(0, 0.3, len(clicks)),
+            "yaw_deg": clicks.yaw_deg + rng.normal(0, 0.3, len(clicks)),
+        }
+    ).to_csv(manual, index=False)
     return {"run": run, "cut": cut, "sim": sim, "mc": mc, "manual": manual}
 
 
@@ -186,9 +197,10 @@ def require_tool(name: str) -> str:
 
 def launch_chromium(playwright):
     """Debian's chromium under Playwright (never a browser build of Playwright's own), headless and quiet."""
-    return playwright.chromium.launch(executable_path=require_tool("chromium"),
-                                      args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                                            "--disable-component-update", "--disable-sync", "--no-first-run"])  # fmt: skip
+    return playwright.chromium.launch(
+        executable_path=require_tool("chromium"),
+        args=["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
+    )
 
 
 def independent_read(path: Path) -> dict:

@@ -21,7 +21,7 @@ from drogue.calibration import (
     read_camera_file,
     read_radial_curve,
     write_yaml_atomic,
-)  # fmt: skip
+)
 from drogue.errors import DrogueError
 
 SHIPPED = default_camera_path()

@@ -74,13 +74,15 @@ def test_points_behind_the_camera_project_to_nan(pa1_camera):
 
 def test_hand_computed_angles_on_a_pinhole(pinhole_camera):
     f, cx, cy = 841.9, 830.0, 540.0
-    uv = np.array([
-        [cx, cy],                                   # optical axis = body x: pitch 0, yaw 0
-        [cx + f * np.tan(np.radians(30)), cy],      # right of centre: +30 deg pitch
-        [cx, cy - f * np.tan(np.radians(20))],      # above centre: camera -y = +y_B: +20 deg yaw
-        [cx + f, cy - f],                           # camera ray (1, -1, 1) -> body (1, 1, 1): 45, 45
-        [cx - f * np.tan(np.radians(5)), cy + f * np.tan(np.radians(10))],
-    ])  # fmt: skip
+    uv = np.array(
+        [
+            [cx, cy],  # optical axis = body x: pitch 0, yaw 0
+            [cx + f * np.tan(np.radians(30)), cy],  # right of centre: +30 deg pitch
+            [cx, cy - f * np.tan(np.radians(20))],  # above centre: camera -y = +y_B: +20 deg yaw
+            [cx + f, cy - f],  # camera ray (1, -1, 1) -> body (1, 1, 1): 45, 45
+            [cx - f * np.tan(np.radians(5)), cy + f * np.tan(np.radians(10))],
+        ]
+    )
     pitch, yaw = cam.pixels_to_angles(pinhole_camera, uv)
     np.testing.assert_allclose(pitch, [0, 30, 0, 45, -5], atol=1e-9)
     np.testing.assert_allclose(yaw, [0, 0, 20, 45, -10], atol=1e-9)

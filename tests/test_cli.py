@@ -27,8 +27,13 @@ def test_calib_info_json_prints_the_papers_camera():
     assert result.exit_code == 0, result.output
     info = json.loads(result.output)
     assert {k: info[k] for k in ("fx", "fy", "cx", "cy", "width", "height")} == {
-        "fx": 841.9, "fy": 841.9, "cx": 830.0, "cy": 540.0, "width": 1920, "height": 1080,
-    }  # fmt: skip
+        "fx": 841.9,
+        "fy": 841.9,
+        "cx": 830.0,
+        "cy": 540.0,
+        "width": 1920,
+        "height": 1080,
+    }
     assert all(k in info for k in ("k1", "k2", "p1", "p2", "k3"))
     assert 35 <= info["max_border_distortion_px"] <= 41
     assert len(info["mounting"]["R_body_from_camera"]) == 3 and len(info["mounting"]["camera_position_body_m"]) == 3
@@ -53,8 +58,20 @@ def test_fit_curve_reproduces_the_shipped_calibration(tmp_path):
 
 def test_checkerboard_command_writes_a_usable_calibration(tmp_path, checkerboard_images):
     out = tmp_path / "bench.yaml"
-    args = ["calib", "checkerboard", *map(str, checkerboard_images), "--pattern", "9x6", "--square-mm", "30",
-            "--out", str(out), "--mounting-from", str(SHIPPED), "--json"]  # fmt: skip
+    args = [
+        "calib",
+        "checkerboard",
+        *map(str, checkerboard_images),
+        "--pattern",
+        "9x6",
+        "--square-mm",
+        "30",
+        "--out",
+        str(out),
+        "--mounting-from",
+        str(SHIPPED),
+        "--json",
+    ]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
@@ -128,8 +145,9 @@ def test_a_retrack_with_a_bad_init_leaves_the_complete_run_file_as_it_was(tmp_pa
 
 
 def test_track_h_the_help_and_bad_films(tmp_path):
-    short = subprocess.run([sys.executable, "-c", "from drogue.cli import track_main; track_main()", "-h"], capture_output=True,
-                           text=True, timeout=60)  # fmt: skip
+    short = subprocess.run(
+        [sys.executable, "-c", "from drogue.cli import track_main; track_main()", "-h"], capture_output=True, text=True, timeout=60
+    )
     assert short.returncode == 0 and short.stdout.startswith("Usage: track [OPTIONS] FILMS...")
     help_text = " ".join(CliRunner().invoke(cli, ["--help"]).output.split())
     assert "calibrate, store, inspect" not in help_text and "track both vents on every frame (track)" in help_text
@@ -148,8 +166,21 @@ def test_track_h_the_help_and_bad_films(tmp_path):
 
 def test_every_command_prints_its_help():
     names = sorted(cli.commands)
-    assert set(names) == {"track", "simulate", "compare", "report", "diagnose", "identify", "verify", "info", "export", "recover", "synth",
-                          "calib", "campaign"}  # fmt: skip
+    assert set(names) == {
+        "track",
+        "simulate",
+        "compare",
+        "report",
+        "diagnose",
+        "identify",
+        "verify",
+        "info",
+        "export",
+        "recover",
+        "synth",
+        "calib",
+        "campaign",
+    }
     for name in names:
         result = CliRunner().invoke(cli, [name, "-h"])
         assert result.exit_code == 0 and (result.output.startswith(f"Usage: cli {name}") or f"Usage: drogue {name}" in result.output), name

@@ -15,10 +15,16 @@ def test_no_module_imports_a_module_of_a_higher_layer(capsys):
     assert code == 0, capsys.readouterr().out  # the broken contract's report names the importing module and the path
 
 
-def test_ruff_finds_nothing():
+def test_ruff_finds_nothing_to_lint_or_to_format():
     import subprocess
     import sys
 
-    result = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "src", "tests", "benchmarks"], cwd=ROOT,
-                            capture_output=True, text=True, check=False)  # fmt: skip
-    assert result.returncode == 0, result.stdout + result.stderr
+    for command in (["check"], ["format", "--check"]):  # the lint, and the one format
+        result = subprocess.run(
+            [sys.executable, "-m", "ruff", *command, "--no-cache", "src", "tests", "benchmarks"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert result.returncode == 0, result.stdout + result.stderr

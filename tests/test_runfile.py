@@ -25,9 +25,19 @@ def _write_sample_run(path: Path, camera, n: int = 50, with_image: bool = True) 
         run.add_topic("/drogue/angles", rf.ANGLES_SCHEMA, rf.angles_schema(2))
         run.write("/camera/calibration", bets[0], rf.camera_calibration_message(camera, bets[0]))
         for i, b in enumerate(bets):
-            run.write("/drogue/angles", b, {"bet_s": b, "pitch_deg": pitch[i], "yaw_deg": -3.0,
-                                            "chute1_pitch_deg": pitch[i] + 1, "chute1_yaw_deg": 10.0,
-                                            "chute2_pitch_deg": pitch[i] - 1, "chute2_yaw_deg": np.nan})  # fmt: skip
+            run.write(
+                "/drogue/angles",
+                b,
+                {
+                    "bet_s": b,
+                    "pitch_deg": pitch[i],
+                    "yaw_deg": -3.0,
+                    "chute1_pitch_deg": pitch[i] + 1,
+                    "chute1_yaw_deg": 10.0,
+                    "chute2_pitch_deg": pitch[i] - 1,
+                    "chute2_yaw_deg": np.nan,
+                },
+            )
         if with_image:
             run.add_topic("/camera/image", "foxglove.CompressedImage")
             run.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
@@ -35,8 +45,15 @@ def _write_sample_run(path: Path, camera, n: int = 50, with_image: bool = True) 
             frame[40:60, 100:120] = 250
             for b in bets[::10]:
                 run.write("/camera/image", b, rf.compressed_image_message(frame, b))
-                run.write("/camera/annotations", b, {"circles": [{"timestamp": tb.foxglove_time(b), "position": {"x": 110.5, "y": 50.5},
-                                                                  "diameter": 20, "thickness": 2}], "points": [], "texts": []})  # fmt: skip
+                run.write(
+                    "/camera/annotations",
+                    b,
+                    {
+                        "circles": [{"timestamp": tb.foxglove_time(b), "position": {"x": 110.5, "y": 50.5}, "diameter": 20, "thickness": 2}],
+                        "points": [],
+                        "texts": [],
+                    },
+                )
         run.attach_file(camera.source, name="calibration.yaml")
         run.add_metadata("settings", {"template_px": 31, "note": "test"})
     return {"bets": bets, "pitch": pitch}
@@ -48,8 +65,11 @@ def test_round_trip_topics_dataframes_metadata_attachments(tmp_path, pa1_camera)
     run = rf.read_run(path)
     assert run.status == "complete"
     assert {t: i.message_count for t, i in run.topics.items()} == {
-        "/camera/calibration": 1, "/drogue/angles": 50, "/camera/image": 5, "/camera/annotations": 5,
-    }  # fmt: skip
+        "/camera/calibration": 1,
+        "/drogue/angles": 50,
+        "/camera/image": 5,
+        "/camera/annotations": 5,
+    }
     assert run.topics["/drogue/angles"].schema_name == "drogue.DrogueAngles"
     assert run.topics["/camera/image"].schema_name == "foxglove.CompressedImage"
     angles = run.frame("/drogue/angles")

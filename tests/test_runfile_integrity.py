@@ -80,8 +80,11 @@ def _damage(data: bytes, kind: str, seed: int) -> tuple[bytes, list[int], int | 
         start = int(rng.integers(8, summary - 4096))
         out[start : start + 4096] = bytes(4096)
         return bytes(out), list(range(start, start + 4096)), None
-    low, high, count = {"flipped bytes in the chunks": (8, summary, 50), "flipped bytes in the summary": (summary, len(data) - 8, 5),
-                        "flipped bytes in the header": (0, 40, 3)}[kind]  # fmt: skip
+    low, high, count = {
+        "flipped bytes in the chunks": (8, summary, 50),
+        "flipped bytes in the summary": (summary, len(data) - 8, 5),
+        "flipped bytes in the header": (0, 40, 3),
+    }[kind]
     offsets = sorted(int(i) for i in rng.choice(np.arange(low, high), size=count, replace=False))
     for i in offsets:
         out[i] ^= int(rng.integers(1, 256))
@@ -229,8 +232,7 @@ track_film(sys.argv[1], sys.argv[2], load_camera(), load_vehicle(), sync, option
 
 def test_a_track_killed_mid_film_is_recovered_to_its_last_chunk(sample_runs, tmp_path):
     out = tmp_path / "out" / "pa1_sample.mcap"
-    process = subprocess.Popen([sys.executable, "-c", KILLED, str(SAMPLE), str(out), str(SAMPLE_FILM_START_S)],
-                               stdout=subprocess.PIPE, text=True)  # fmt: skip
+    process = subprocess.Popen([sys.executable, "-c", KILLED, str(SAMPLE), str(out), str(SAMPLE_FILM_START_S)], stdout=subprocess.PIPE, text=True)
     last = 0
     started = time.monotonic()
     while last < 250:
@@ -258,8 +260,10 @@ def test_a_track_killed_mid_film_is_recovered_to_its_last_chunk(sample_runs, tmp
         np.testing.assert_array_equal(angles[column].to_numpy(float), whole[column].to_numpy(float)[: len(angles)])
     assert run.status == "partial" and "provenance" in run.metadata
     # a later track of the same film points at the leftover
-    track = CliRunner().invoke(cli, ["track", str(SAMPLE), "--out", str(out.parent), "--film-start", "01:39:31.355", "--image-every", "50",
-                                     "--no-forward-backward", "--json"])  # fmt: skip
+    track = CliRunner().invoke(
+        cli,
+        ["track", str(SAMPLE), "--out", str(out.parent), "--film-start", "01:39:31.355", "--image-every", "50", "--no-forward-backward", "--json"],
+    )
     assert track.exit_code == 0, track.output
     assert f"warning: {leftovers[0]}: a leftover of an interrupted run of this film; `drogue recover" in track.stderr
     assert leftovers[0].exists()  # older than this run: kept for the user to recover

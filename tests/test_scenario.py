@@ -32,19 +32,22 @@ def _write(tmp_path, raw: dict, name: str = "s.yaml"):
     return path
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    (lambda r: r["capsule"].update(mass_kg=-1), r"s\.yaml: field 'capsule\.mass_kg': .*greater than 0"),
-    (lambda r: r["capsule"].update(inertia_kg_m2=[1.0, 2.0]), r"field 'capsule\.inertia_kg_m2': must be 3 numbers"),
-    (lambda r: r["aero"].update(cm=[0.0, 1.0]), r"field 'aero': .*cm has 2 values, total_aoa_deg has 10"),
-    (lambda r: r["aero"].update(total_aoa_deg=[0.0, 10.0, 5.0] + [20.0] * 7), r"field 'aero': .*increasing"),
-    (lambda r: r["chutes"][0].update(name="chute9"), r"field 'chutes\.0\.name': 'chute9' is not a chute of .*pa1_vehicle\.yaml"),
-    (lambda r: r["chutes"][1].update(cds_fraction_schedule=[[0.0, 0.5]]), r"field 'chutes\.1\.cds_fraction_schedule': must be at least 2 rows"),
-    (lambda r: r["initial"].update(bet="noon"), r"field 'initial\.bet': .*not a clock time"),
-    (lambda r: r["initial"].update(velocity_m_s=[0.0, 0.0, 0.0]), r"field 'initial\.velocity_m_s': must not be zero"),
-    (lambda r: r["integration"].update(step_s=0.5), r"field 'integration\.step_s'"),
-    (lambda r: r.update(colour="red"), r"field 'colour': Extra inputs are not permitted"),
-    (lambda r: r.update(vehicle_file="nowhere.yaml"), r"field 'vehicle_file': .*nowhere\.yaml: vehicle file not found"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda r: r["capsule"].update(mass_kg=-1), r"s\.yaml: field 'capsule\.mass_kg': .*greater than 0"),
+        (lambda r: r["capsule"].update(inertia_kg_m2=[1.0, 2.0]), r"field 'capsule\.inertia_kg_m2': must be 3 numbers"),
+        (lambda r: r["aero"].update(cm=[0.0, 1.0]), r"field 'aero': .*cm has 2 values, total_aoa_deg has 10"),
+        (lambda r: r["aero"].update(total_aoa_deg=[0.0, 10.0, 5.0] + [20.0] * 7), r"field 'aero': .*increasing"),
+        (lambda r: r["chutes"][0].update(name="chute9"), r"field 'chutes\.0\.name': 'chute9' is not a chute of .*pa1_vehicle\.yaml"),
+        (lambda r: r["chutes"][1].update(cds_fraction_schedule=[[0.0, 0.5]]), r"field 'chutes\.1\.cds_fraction_schedule': must be at least 2 rows"),
+        (lambda r: r["initial"].update(bet="noon"), r"field 'initial\.bet': .*not a clock time"),
+        (lambda r: r["initial"].update(velocity_m_s=[0.0, 0.0, 0.0]), r"field 'initial\.velocity_m_s': must not be zero"),
+        (lambda r: r["integration"].update(step_s=0.5), r"field 'integration\.step_s'"),
+        (lambda r: r.update(colour="red"), r"field 'colour': Extra inputs are not permitted"),
+        (lambda r: r.update(vehicle_file="nowhere.yaml"), r"field 'vehicle_file': .*nowhere\.yaml: vehicle file not found"),
+    ],
+)
 def test_a_bad_scenario_is_one_line_naming_the_file_and_the_key(tmp_path, change, message):
     raw = read_scenario_dict(resolve_scenario_path("pa1"))
     change(raw)
@@ -54,8 +57,9 @@ def test_a_bad_scenario_is_one_line_naming_the_file_and_the_key(tmp_path, change
 
 
 def test_set_overrides_any_key_and_refuses_unknown_ones(tmp_path):
-    sc = load_scenario("pa1", ["chutes.0.cds_m2=18.5", "initial.body_rates_deg_s=[1, 2, 3]",
-                               "wind.gust={start_s: 1, duration_s: 0.5, velocity_m_s: [5, 0, 0]}"])
+    sc = load_scenario(
+        "pa1", ["chutes.0.cds_m2=18.5", "initial.body_rates_deg_s=[1, 2, 3]", "wind.gust={start_s: 1, duration_s: 0.5, velocity_m_s: [5, 0, 0]}"]
+    )
     assert sc.chutes[0].cds_m2 == 18.5 and sc.chutes[1].cds_m2 == 20.4
     np.testing.assert_allclose(np.degrees(sc.body_rates_rad_s), [1, 2, 3])
     assert sc.gust[0] == 1.0
@@ -77,9 +81,19 @@ def test_set_overrides_any_key_and_refuses_unknown_ones(tmp_path):
 
 def test_dispersions_draw_what_the_file_says(tmp_path):
     path = tmp_path / "d.yaml"
-    path.write_text(yaml.safe_dump({"format": "drogue.dispersions/1", "seed": 4, "dispersions": {
-        "chutes.0.cds_m2": {"normal": 1.0}, "capsule.mass_kg": {"normal_fraction": 0.02},
-        "initial.body_rates_deg_s.2": {"uniform": [-10, 10]}}}))  # fmt: skip
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "format": "drogue.dispersions/1",
+                "seed": 4,
+                "dispersions": {
+                    "chutes.0.cds_m2": {"normal": 1.0},
+                    "capsule.mass_kg": {"normal_fraction": 0.02},
+                    "initial.body_rates_deg_s.2": {"uniform": [-10, 10]},
+                },
+            }
+        )
+    )
     dispersions, seed = read_dispersions(path)
     runs = disperse(load_scenario("pa1"), dispersions, 400, seed)
     cds = np.array([r.chutes[0].cds_m2 for r in runs])
@@ -94,11 +108,14 @@ def test_dispersions_draw_what_the_file_says(tmp_path):
     assert [r.mass_kg for r in again] == list(mass)
 
 
-@pytest.mark.parametrize(("content", "message"), [
-    ({"format": "x"}, r"field 'format': must be drogue\.dispersions/1"),
-    ({"format": "drogue.dispersions/1", "dispersions": {"capsule.mass_kg": {"gamma": 1}}}, r"unknown distribution 'gamma'"),
-    ({"format": "drogue.dispersions/1", "dispersions": {"capsule.mass_kg": {"uniform": [3, 1]}}}, r"low <= high"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ({"format": "x"}, r"field 'format': must be drogue\.dispersions/1"),
+        ({"format": "drogue.dispersions/1", "dispersions": {"capsule.mass_kg": {"gamma": 1}}}, r"unknown distribution 'gamma'"),
+        ({"format": "drogue.dispersions/1", "dispersions": {"capsule.mass_kg": {"uniform": [3, 1]}}}, r"low <= high"),
+    ],
+)
 def test_bad_dispersion_files_are_named(tmp_path, content, message):
     path = tmp_path / "d.yaml"
     path.write_text(yaml.safe_dump(content))

@@ -27,14 +27,19 @@ def _raw(**sections) -> dict:
 
 def _aero(ca: float = 0.0) -> dict:
     zeros = [0.0] * len(FLAT)
-    return {"moment_reference_point_body_m": [0.0, 0.0, 0.0], "total_aoa_deg": FLAT, "ca": [ca] * len(FLAT), "cn": zeros,
-            "cm": zeros, "cmq": zeros}  # fmt: skip
+    return {"moment_reference_point_body_m": [0.0, 0.0, 0.0], "total_aoa_deg": FLAT, "ca": [ca] * len(FLAT), "cn": zeros, "cm": zeros, "cmq": zeros}
 
 
 def _axis_vehicle(tmp_path, arm_m: float = 1.6) -> str:
     """Two drogues attached on the symmetry axis (the paper's figures 1 and 2)."""
-    chute = {"attach_point_body_m": [arm_m, 0.0, 0.0], "trailing_distance_m": 32.0, "inflated_diameter_m": 4.7,
-             "vent_diameter_m": 0.55, "suspension_line_length_m": 7.0, "gores": 24}  # fmt: skip
+    chute = {
+        "attach_point_body_m": [arm_m, 0.0, 0.0],
+        "trailing_distance_m": 32.0,
+        "inflated_diameter_m": 4.7,
+        "vent_diameter_m": 0.55,
+        "suspension_line_length_m": 7.0,
+        "gores": 24,
+    }
     path = tmp_path / "axis_vehicle.yaml"
     path.write_text(yaml.safe_dump({"format": "drogue.vehicle/1", "chutes": [{"name": "chute1", **chute}, {"name": "chute2", **chute}]}))
     return str(path)
@@ -45,9 +50,13 @@ def test_vertical_fall_under_drag_follows_the_analytic_solution(v0):
     """Below the terminal velocity v_t = sqrt(2 m g / (rho S CA)): v = v_t tanh(g t / v_t + atanh(v0 / v_t));
     above it: v = v_t coth(g t / v_t + acoth(v0 / v_t))."""
     rho, g, m, S, ca = 1.1, 9.80665, 8500.0, 19.87, 1.2
-    raw = _raw(aero=_aero(ca), environment={"density_kg_m3": rho, "gravity_m_s2": g}, wind={"velocity_m_s": [0.0, 0.0, 0.0]},
-               initial={"velocity_m_s": [0.0, 0.0, -v0], "drogue_pitch_deg": 0.0, "drogue_yaw_deg": 0.0, "body_rates_deg_s": [0, 0, 0]},
-               integration={"step_s": 0.01, "duration_s": 6.0})  # fmt: skip
+    raw = _raw(
+        aero=_aero(ca),
+        environment={"density_kg_m3": rho, "gravity_m_s2": g},
+        wind={"velocity_m_s": [0.0, 0.0, 0.0]},
+        initial={"velocity_m_s": [0.0, 0.0, -v0], "drogue_pitch_deg": 0.0, "drogue_yaw_deg": 0.0, "body_rates_deg_s": [0, 0, 0]},
+        integration={"step_s": 0.01, "duration_s": 6.0},
+    )
     for chute in raw["chutes"]:
         chute["cds_m2"] = 1e-9  # drag alone: the capsule's
     result = simulate(scenario_from_dict(raw, "fall"), "legacy")
@@ -59,9 +68,12 @@ def test_vertical_fall_under_drag_follows_the_analytic_solution(v0):
 
 
 def test_torque_free_rotation_conserves_angular_momentum_and_energy():
-    raw = _raw(capsule={"inertia_kg_m2": [9000.0, 12000.0, 15000.0]}, environment={"density_kg_m3": 0.0, "gravity_m_s2": 0.0},
-               initial={"velocity_m_s": [0.0, 0.0, -10.0], "body_rates_deg_s": [20.0, 8.0, 30.0]},
-               integration={"step_s": 0.002, "duration_s": 4.0, "output_rate_hz": 500.0})  # fmt: skip
+    raw = _raw(
+        capsule={"inertia_kg_m2": [9000.0, 12000.0, 15000.0]},
+        environment={"density_kg_m3": 0.0, "gravity_m_s2": 0.0},
+        initial={"velocity_m_s": [0.0, 0.0, -10.0], "body_rates_deg_s": [20.0, 8.0, 30.0]},
+        integration={"step_s": 0.002, "duration_s": 4.0, "output_rate_hz": 500.0},
+    )
     result = simulate(scenario_from_dict(raw, "spin"), "legacy")
     inertia = np.array([9000.0, 12000.0, 15000.0])
     w = np.radians(result.body_rates_deg_s)  # (3, T)
@@ -75,10 +87,15 @@ def test_torque_free_rotation_conserves_angular_momentum_and_energy():
 
 def _small_amplitude(tmp_path, model: str, cds: float = 20.0, speed: float = 60.0, rho: float = 1.0, arm: float = 1.6):
     """The linearized setting of equations 4 and 12: the CG's path held (a huge mass, no gravity)."""
-    raw = _raw(vehicle_file=_axis_vehicle(tmp_path, arm), capsule={"mass_kg": 1e9}, aero=_aero(),
-               environment={"density_kg_m3": rho, "gravity_m_s2": 0.0}, wind={"velocity_m_s": [0.0, 0.0, 0.0]},
-               initial={"velocity_m_s": [0.0, 0.0, -speed], "drogue_pitch_deg": 2.0, "drogue_yaw_deg": 0.0, "body_rates_deg_s": [0, 0, 0]},
-               integration={"step_s": 0.01, "duration_s": 8.0})  # fmt: skip
+    raw = _raw(
+        vehicle_file=_axis_vehicle(tmp_path, arm),
+        capsule={"mass_kg": 1e9},
+        aero=_aero(),
+        environment={"density_kg_m3": rho, "gravity_m_s2": 0.0},
+        wind={"velocity_m_s": [0.0, 0.0, 0.0]},
+        initial={"velocity_m_s": [0.0, 0.0, -speed], "drogue_pitch_deg": 2.0, "drogue_yaw_deg": 0.0, "body_rates_deg_s": [0, 0, 0]},
+        integration={"step_s": 0.01, "duration_s": 8.0},
+    )
     for chute in raw["chutes"]:
         chute["cds_m2"] = cds
     sc = scenario_from_dict(raw, "linear")
@@ -160,8 +177,13 @@ def test_standard_atmosphere():
 
 def test_inflation_schedule_and_gust_change_the_flight():
     base = simulate(load_scenario("pa1"), "legacy")
-    reefed = simulate(load_scenario("pa1", ["chutes.0.cds_fraction_schedule=[[0, 0.3], [1, 0.3], [1.5, 1.0]]",
-                                            "chutes.1.cds_fraction_schedule=[[0, 0.3], [1, 0.3], [1.5, 1.0]]"]), "legacy")  # fmt: skip
+    reefed = simulate(
+        load_scenario(
+            "pa1",
+            ["chutes.0.cds_fraction_schedule=[[0, 0.3], [1, 0.3], [1.5, 1.0]]", "chutes.1.cds_fraction_schedule=[[0, 0.3], [1, 0.3], [1.5, 1.0]]"],
+        ),
+        "legacy",
+    )
     force = np.linalg.norm(reefed.chute_force_n, axis=1) / np.linalg.norm(base.chute_force_n, axis=1)
     assert 0.25 < force[0, 100] < 0.35 and force[0, -1] > 0.9  # 30 % until 1 s, then opening fully
     gust = simulate(load_scenario("pa1", ["wind.gust={start_s: 1.0, duration_s: 1.0, velocity_m_s: [0, 15, 0]}"]), "legacy")
@@ -205,8 +227,11 @@ def test_monte_carlo_is_the_single_run_vectorized_and_flags_diverged_runs():
 def test_runs_with_their_own_aero_tables_fly_together_as_alone():
     # the diagnosis's Cm_q candidate changes the table itself: each run of a batch reads its own
     sc = load_scenario("pa1")
-    runs = [sc, load_scenario("pa1", ["aero.cmq=[0.1, 0.0, -0.1, -0.15, -0.2, -0.25, -0.25, -0.2, -0.1, 0.0]"]),
-            load_scenario("pa1", ["aero.cm=[0.0, -0.03, -0.05, -0.07, -0.09, -0.12, -0.1, -0.06, -0.02, 0.0]"])]  # fmt: skip
+    runs = [
+        sc,
+        load_scenario("pa1", ["aero.cmq=[0.1, 0.0, -0.1, -0.15, -0.2, -0.25, -0.25, -0.2, -0.1, 0.0]"]),
+        load_scenario("pa1", ["aero.cm=[0.0, -0.03, -0.05, -0.07, -0.09, -0.12, -0.1, -0.06, -0.02, 0.0]"]),
+    ]
     mc = monte_carlo(runs, "legacy")
     for k, run in enumerate(runs):
         np.testing.assert_allclose(mc.fields["effective_pitch_deg"][k], simulate(run, "legacy").effective_pitch_deg, atol=1e-9)
@@ -240,8 +265,7 @@ def test_simulate_command_writes_a_run_file_the_tracker_tools_read(tmp_path):
     from drogue.scenario import scenario_dir
 
     plain = tmp_path / "plain.yaml"  # a scenario that names no default dispersions
-    plain.write_text("".join(line for line in (scenario_dir() / "pa1.yaml").read_text().splitlines(True)
-                             if not line.startswith("dispersions_file:")))  # fmt: skip
+    plain.write_text("".join(line for line in (scenario_dir() / "pa1.yaml").read_text().splitlines(True) if not line.startswith("dispersions_file:")))
     result = CliRunner().invoke(cli, ["simulate", str(plain), "--monte-carlo", "5", "--out", str(tmp_path / "x.mcap")])
     assert result.exit_code == 1 and f"{plain}: names no dispersions_file: give --disperse FILE with --monte-carlo" in result.output
 

@@ -6,9 +6,11 @@ from drogue.timebase import parse_clock
 
 
 def test_offset_and_pairs_are_cross_checked_in_seconds_and_frames():
-    entries = [sync.parse_offset("BET=film+11:20:54.890"),
-               sync.parse_pair("01:39:29.865=13:00:24.763"),   # drogue release
-               sync.parse_pair("01:39:31.355=13:00:26.493")]   # drogues in view  # fmt: skip
+    entries = [
+        sync.parse_offset("BET=film+11:20:54.890"),
+        sync.parse_pair("01:39:29.865=13:00:24.763"),  # drogue release
+        sync.parse_pair("01:39:31.355=13:00:26.493"),
+    ]  # drogues in view
     s = sync.resolve(entries, fps=200.0)
     assert s.used == "BET=film+11:20:54.890"
     assert s.bet(parse_clock("01:39:29.865")) == pytest.approx(parse_clock("13:00:24.755"), abs=1e-9)
@@ -55,8 +57,11 @@ def test_two_pairs_that_imply_another_rate_are_an_error_giving_the_rate_that_fit
     """A film digitized at 29.97 and tracked at that rate: two events 200 frames apart, 1 s apart on BET."""
     pairs = [sync.parse_pair("frame:100=13:00:26.745"), sync.parse_pair("frame:300=13:00:27.745")]
     assert sync.implied_frame_rate(pairs[:1], 200.0) is None  # one pair implies no rate
-    with pytest.raises(DrogueError, match=r"--sync-pair: the 2 pairs imply 200 frames/s, not the 29\.97 in use \(container\): "
-                                          r"\+7233\.5 frames over the record's 1275; pass --fps 200, or check the pairs"):
+    with pytest.raises(
+        DrogueError,
+        match=r"--sync-pair: the 2 pairs imply 200 frames/s, not the 29\.97 in use \(container\): "
+        r"\+7233\.5 frames over the record's 1275; pass --fps 200, or check the pairs",
+    ):
         sync.resolve(pairs, fps=29.97, record_frames=1275, rate_source="container")
     good = sync.resolve(pairs, fps=200.0, record_frames=400)  # the camera's rate: they agree
     assert good.checks[0].disagreement_frames == pytest.approx(0.0, abs=1e-9)
@@ -66,5 +71,4 @@ def test_two_pairs_that_imply_another_rate_are_an_error_giving_the_rate_that_fit
         sync.resolve(film, fps=29.97, record_frames=1275)
     # the paper's own two pairs on a 400-frame record: 0.24 s apart, as a rate 172 frames/s
     with pytest.raises(DrogueError, match=r"imply 172\.2\d* frames/s"):
-        sync.resolve([sync.parse_pair("01:39:29.865=13:00:24.763"), sync.parse_pair("01:39:31.355=13:00:26.493")], fps=200.0,
-                     record_frames=400)  # fmt: skip
+        sync.resolve([sync.parse_pair("01:39:29.865=13:00:24.763"), sync.parse_pair("01:39:31.355=13:00:26.493")], fps=200.0, record_frames=400)

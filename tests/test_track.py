@@ -76,8 +76,15 @@ def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, ca
     run = read_run(out)
     assert run.status == "complete"
     counts = {t: i.message_count for t, i in run.topics.items()}
-    assert counts == {"/camera/calibration": 1, "/camera/image": 8, "/camera/annotations": 8, "/drogue/angles": 80,
-                      "/track/chute1": 80, "/track/chute2": 80, "/track/forward_backward": 80}  # fmt: skip
+    assert counts == {
+        "/camera/calibration": 1,
+        "/camera/image": 8,
+        "/camera/annotations": 8,
+        "/drogue/angles": 80,
+        "/track/chute1": 80,
+        "/track/chute2": 80,
+        "/track/forward_backward": 80,
+    }
     angles = run.frame("/drogue/angles")
     assert {"pitch_deg", "yaw_deg", "chute1_pitch_deg", "chute2_sigma_yaw_deg", "chute1_status"} <= set(angles.columns)
     chute1 = run.frame("/track/chute1")
@@ -108,8 +115,13 @@ def test_a_vent_leaving_the_frame_is_flagged_lost_and_reacquired(tmp_path, camer
     bet = 46826.2 + np.arange(0, 0.8, 0.005)
     t = (bet - bet[0]) / 0.75
     excursion = 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, excursion]), yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]),
-                         chute_names=("chute1", "chute2"), source="swing")  # fmt: skip
+    series = AngleSeries(
+        bet_s=bet,
+        pitch_deg=np.stack([20 + 0 * t, excursion]),
+        yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]),
+        chute_names=("chute1", "chute2"),
+        source="swing",
+    )
     clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
     spec = synth.SynthSpec(preset="pa1", frames=140, clock=clock, allow_out_of_frame=True)
     path, truth = _render(tmp_path, "swing", spec, camera, vehicle, series)
@@ -133,8 +145,13 @@ def test_a_vent_long_lost_comes_back_on_monochrome_film(tmp_path, camera, vehicl
     # the swing above on a film with no colour at all: grey and white gores, no dark vent band
     bet = 46826.2 + np.arange(0, 0.8, 0.005)
     t = (bet - bet[0]) / 0.75
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))]),
-                         yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]), chute_names=("chute1", "chute2"), source="swing")  # fmt: skip
+    series = AngleSeries(
+        bet_s=bet,
+        pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))]),
+        yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]),
+        chute_names=("chute1", "chute2"),
+        source="swing",
+    )
     clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
     look = replace(synth.film_look("pa1", "grey-white", 3), canopy_scale=1.0)
     assert not look.colour
@@ -158,8 +175,13 @@ def test_a_drogue_out_of_view_at_the_start_is_taken_up_when_both_are_in_view(tmp
     # chute 2 starts beyond the frame's right-hand edge and swings in
     bet = 46826.2 + np.arange(0, 0.8, 0.005)
     t = np.clip((bet - bet[0]) / 0.6, 0, 1)
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.cos(np.pi / 2 * t)]), yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]),
-                         chute_names=("chute1", "chute2"), source="swing in")  # fmt: skip
+    series = AngleSeries(
+        bet_s=bet,
+        pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.cos(np.pi / 2 * t)]),
+        yaw_deg=np.stack([12 + 0 * t, -8 + 0 * t]),
+        chute_names=("chute1", "chute2"),
+        source="swing in",
+    )
     clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
     spec = synth.SynthSpec(preset="pa1", frames=150, clock=clock, allow_out_of_frame=True)
     path, truth = _render(tmp_path, "swing_in", spec, camera, vehicle, series)
@@ -181,8 +203,13 @@ def test_a_vent_coming_back_elsewhere_is_searched_for_where_the_swing_took_it(tm
     bet = 46826.2 + np.arange(0, 0.8, 0.005)
     t = (bet - bet[0]) / 0.75
     swing = -25.0 * (bet - bet[0])  # deg of yaw, common to both chutes
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))]),
-                         yaw_deg=np.stack([12 + swing, -8 + swing]), chute_names=("chute1", "chute2"), source="swing")  # fmt: skip
+    series = AngleSeries(
+        bet_s=bet,
+        pitch_deg=np.stack([20 + 0 * t, 34 + 24 * np.sin(np.pi * np.clip(t, 0, 1))]),
+        yaw_deg=np.stack([12 + swing, -8 + swing]),
+        chute_names=("chute1", "chute2"),
+        source="swing",
+    )
     clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
     spec = synth.SynthSpec(preset="pa1", frames=150, clock=clock, allow_out_of_frame=True)
     path, truth = _render(tmp_path, "swing", spec, camera, vehicle, series)
@@ -213,11 +240,15 @@ def test_crossing_canopies_keep_their_identities(tmp_path, camera, vehicle):
     # for 27 frames, then found again as itself, though its riser crosses dark gores that look like chute 1's
     bet = 46826.2 + np.arange(0, 0.6, 0.005)
     s = (bet - bet[0]) / 0.55
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([18 + 14 * s, 32 - 14 * s]), yaw_deg=np.full((2, s.size), -3.0),
-                         chute_names=("chute1", "chute2"), source="crossing")  # fmt: skip
+    series = AngleSeries(
+        bet_s=bet,
+        pitch_deg=np.stack([18 + 14 * s, 32 - 14 * s]),
+        yaw_deg=np.full((2, s.size), -3.0),
+        chute_names=("chute1", "chute2"),
+        source="crossing",
+    )
     clock = synth.FilmClock(film_start_s=bet[0] - synth.PA1_BET_MINUS_FILM_S + 0.01)
-    path, truth = _render(tmp_path, "cross", synth.SynthSpec(preset="pa1", frames=100, clock=clock, allow_out_of_frame=True),
-                          camera, vehicle, series)  # fmt: skip
+    path, truth = _render(tmp_path, "cross", synth.SynthSpec(preset="pa1", frames=100, clock=clock, allow_out_of_frame=True), camera, vehicle, series)
     hidden = truth.chute2_occluded.to_numpy()
     assert hidden.sum() > 20 and not truth.chute1_occluded.any()
     track, _ = track_film(path, tmp_path / "cross.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0]))
@@ -232,8 +263,9 @@ def test_crossing_canopies_keep_their_identities(tmp_path, camera, vehicle):
 
 def test_undistort_frames_mode_tracks_too(tmp_path, pa1_film, camera, vehicle):
     path, truth = pa1_film
-    track, _ = track_film(path, tmp_path / "f.mcap", camera, vehicle, PA1_SYNC,
-                          TrackOptions(film_start_s=truth.film_time_s.iloc[0], undistort="frames", image_every=0))  # fmt: skip
+    track, _ = track_film(
+        path, tmp_path / "f.mcap", camera, vehicle, PA1_SYNC, TrackOptions(film_start_s=truth.film_time_s.iloc[0], undistort="frames", image_every=0)
+    )
     for c, chute in enumerate(vehicle.chutes):
         assert track.measured[c].all()
         error = _errors(track, truth, c, chute.name)
@@ -243,8 +275,14 @@ def test_undistort_frames_mode_tracks_too(tmp_path, pa1_film, camera, vehicle):
 def test_init_by_hand_and_its_errors(tmp_path, pa1_film, camera, vehicle):
     path, truth = pa1_film
     init = [(truth.chute1_u_px[0] + 1.5, truth.chute1_v_px[0] - 1.0), (truth.chute2_u_px[0], truth.chute2_v_px[0] + 1.0)]
-    track, _ = track_film(path, tmp_path / "i.mcap", camera, vehicle, PA1_SYNC,
-                          TrackOptions(init=init, film_start_s=truth.film_time_s.iloc[0], image_every=0, forward_backward=False))  # fmt: skip
+    track, _ = track_film(
+        path,
+        tmp_path / "i.mcap",
+        camera,
+        vehicle,
+        PA1_SYNC,
+        TrackOptions(init=init, film_start_s=truth.film_time_s.iloc[0], image_every=0, forward_backward=False),
+    )
     for c, chute in enumerate(vehicle.chutes):  # each start snapped onto its vent (from 1.8 and 1.0 px off)
         error = _errors(track, truth, c, chute.name)
         assert error[0] < 0.08 and error.max() < 0.45 and np.sqrt(np.mean(error**2)) < 0.18  # reaches 0.03, 0.29, 0.12 px
@@ -332,11 +370,11 @@ def test_decode_fault_keeps_what_was_tracked(tmp_path, pa1_film, camera, vehicle
 
 
 def test_duplicated_and_dropped_frames_are_reported(tmp_path, camera, vehicle):
-    spec = synth.SynthSpec(preset="pa1", frames=60, seed=2,
-                           perturbations=synth.Perturbations(duplicated_exposures=(20,), dropped_exposures=(40,)))  # fmt: skip
+    spec = synth.SynthSpec(preset="pa1", frames=60, seed=2, perturbations=synth.Perturbations(duplicated_exposures=(20,), dropped_exposures=(40,)))
     path, truth = _render(tmp_path, "faults", spec, camera, vehicle)
-    result = CliRunner().invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--json", "--image-every", "0",
-                                      "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
+    result = CliRunner().invoke(
+        cli, ["track", str(path), "--out", str(tmp_path / "out"), "--json", "--image-every", "0", "--film-start", str(truth.film_time_s.iloc[0])]
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)[0]
     assert summary["duplicated_frames"] == np.nonzero(truth.duplicate.to_numpy())[0].tolist() == [21]
@@ -347,8 +385,23 @@ def test_batch_one_bad_film_fails_alone(tmp_path, pa1_film):
     path, truth = pa1_film
     bad = tmp_path / "bad.mov"
     bad.write_text("nope")
-    result = CliRunner().invoke(cli, ["track", str(path), str(bad), "--out", str(tmp_path / "out"), "--json", "--jobs", "2",
-                                      "--image-every", "0", "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "track",
+            str(path),
+            str(bad),
+            "--out",
+            str(tmp_path / "out"),
+            "--json",
+            "--jobs",
+            "2",
+            "--image-every",
+            "0",
+            "--film-start",
+            str(truth.film_time_s.iloc[0]),
+        ],
+    )
     assert result.exit_code == 1
     summaries = {Path(s["film"]).name: s for s in json.loads(result.output.split("\nError:")[0])}
     assert summaries["pa1.mov"]["error"] == "" and (tmp_path / "out" / "pa1.mcap").exists()
@@ -362,8 +415,9 @@ def test_a_single_film_shows_its_progress_while_it_is_tracked(tmp_path, pa1_film
     shown = []
     original = CampaignBar.report
     monkeypatch.setattr(CampaignBar, "report", lambda self, report: (shown.append(report), original(self, report)))
-    result = CliRunner().invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--image-every", "0",
-                                      "--film-start", str(truth.film_time_s.iloc[0])])  # fmt: skip
+    result = CliRunner().invoke(
+        cli, ["track", str(path), "--out", str(tmp_path / "out"), "--image-every", "0", "--film-start", str(truth.film_time_s.iloc[0])]
+    )
     assert result.exit_code == 0, result.output
     done = [report[1] for report in shown]
     assert len(done) >= 8 and done == sorted(done) and done[-1] == len(truth)  # every 10 frames, as they are tracked
@@ -379,8 +433,14 @@ def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, cam
     path, truth = _render(tmp_path, "half", synth.SynthSpec(preset="pa1", frames=40), read_camera_file(calib).camera, vehicle)
     with pytest.raises(DrogueError, match="960x540 but calibration .* is 1920x1080.*--scale-calibration"):
         track_film(path, tmp_path / "h.mcap", camera, vehicle, PA1_SYNC)
-    track, angles = track_film(path, tmp_path / "h.mcap", camera, vehicle, PA1_SYNC,
-                               TrackOptions(film_start_s=truth.film_time_s.iloc[0], scale_calibration=True, image_every=0))  # fmt: skip
+    track, angles = track_film(
+        path,
+        tmp_path / "h.mcap",
+        camera,
+        vehicle,
+        PA1_SYNC,
+        TrackOptions(film_start_s=truth.film_time_s.iloc[0], scale_calibration=True, image_every=0),
+    )
     for c, chute in enumerate(vehicle.chutes):
         assert track.measured[c].all()
         error = _errors(track, truth, c, chute.name)
@@ -484,7 +544,6 @@ def test_lost_vents_are_found_again_as_centres_of_symmetry_each_as_its_own_chute
         assert f >= 7 + Reacquisition.confirm_frames - 1  # confirmed on consecutive frames first
 
 
-
 # --- the camera's frame rate, whatever the container plays at ------------------------------------------
 
 
@@ -552,8 +611,9 @@ def test_track_says_which_rate_it_used_and_refuses_a_video_rate_it_cannot_place(
     from drogue.calibration import default_camera_path
 
     film = video_rate_films / "s2997.mov"
-    result = CliRunner().invoke(cli, ["track", str(film), "--out", str(tmp_path / "a"), "--image-every", "0", "--no-forward-backward",
-                                      "--film-start", "01:39:31.355"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli, ["track", str(film), "--out", str(tmp_path / "a"), "--image-every", "0", "--no-forward-backward", "--film-start", "01:39:31.355"]
+    )
     assert result.exit_code == 0, result.output
     assert "note: s2997.mov: container 29.97 frames/s, camera 200: using the camera's" in result.output
     info = CliRunner().invoke(cli, ["info", str(tmp_path / "a" / "s2997.mcap")])
@@ -567,8 +627,23 @@ def test_track_says_which_rate_it_used_and_refuses_a_video_rate_it_cannot_place(
     plain.write_text(yaml.safe_dump(data))
     result = CliRunner().invoke(cli, ["track", str(film), "--calib", str(plain), "--out", str(tmp_path / "b")])
     assert result.exit_code == 1 and "the container plays at 29.97 frames/s, a video rate, and the camera file does not say" in result.output
-    result = CliRunner().invoke(cli, ["track", str(film), "--calib", str(plain), "--fps", "29.97", "--out", str(tmp_path / "c"),
-                                      "--sync-pair", "frame:100=13:00:26.745", "--sync-pair", "frame:300=13:00:27.745"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "track",
+            str(film),
+            "--calib",
+            str(plain),
+            "--fps",
+            "29.97",
+            "--out",
+            str(tmp_path / "c"),
+            "--sync-pair",
+            "frame:100=13:00:26.745",
+            "--sync-pair",
+            "frame:300=13:00:27.745",
+        ],
+    )
     assert result.exit_code == 1 and "the 2 pairs imply 200 frames/s, not the 29.97 in use (--fps)" in result.output
     assert "pass --fps 200" in result.output and not (tmp_path / "c").exists()
 
@@ -588,7 +663,9 @@ def test_a_pulldown_film_loses_no_film_frame_and_repeats_none(video_rate_films, 
             assert np.sqrt(np.mean(_errors(track, truth, c, name_c) ** 2)) < 0.25, (name, name_c)
         rate = read_run(out).metadata_json("frame_rate", "repeated_frames")
         assert rate == list(range(2, 250, 5))  # the repeated video frames, listed
-    result = CliRunner().invoke(cli, ["track", str(video_rate_films / "field_short.mov"), "--out", str(video_rate_films / "left"),
-                                      "--image-every", "0", "--no-forward-backward"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        ["track", str(video_rate_films / "field_short.mov"), "--out", str(video_rate_films / "left"), "--image-every", "0", "--no-forward-backward"],
+    )
     assert result.exit_code == 0 and "warning: " in result.output and "30 of 75 frames are interlaced (combed: a field pulldown" in result.output
     assert "--deinterlace tracks each frame's top field" in result.output

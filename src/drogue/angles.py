@@ -221,8 +221,7 @@ class AngleSeries:
         if gaps.size:
             i = int(gaps[0])
             raise DrogueError(
-                f"{where}: gap of {steps[i]:.4f} s after BET {format_clock(self.bet_s[i])} "
-                f"(sample {i}; the series' step is {median:.4f} s)"
+                f"{where}: gap of {steps[i]:.4f} s after BET {format_clock(self.bet_s[i])} (sample {i}; the series' step is {median:.4f} s)"
             )
 
     def at(self, bet_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -266,8 +265,9 @@ class AngleSeries:
 # --- camera rays -> attach-point directions --------------------------------------------------
 
 
-def ray_to_riser_direction(camera_position_m: ArrayLike, ray_b: ArrayLike, attach_point_m: ArrayLike,
-                           trailing_distance_m: float) -> NDArray[np.float64]:  # fmt: skip
+def ray_to_riser_direction(
+    camera_position_m: ArrayLike, ray_b: ArrayLike, attach_point_m: ArrayLike, trailing_distance_m: float
+) -> NDArray[np.float64]:
     """Riser direction from the attach point, for a vent seen along a camera ray.
 
     The vent lies on the camera ray ``c + s r`` and at ``trailing_distance_m`` from

@@ -208,12 +208,22 @@ def read_camera_file(path: str | os.PathLike) -> CameraFile:
         )
     d = model.distortion
     camera = Camera(
-        width_px=img.width_px, height_px=img.height_px,
-        fx_px=intr.fx_px, fy_px=intr.fy_px, cx_px=intr.cx_px, cy_px=intr.cy_px,
-        k1=d.k1, k2=d.k2, p1=d.p1, p2=d.p2, k3=d.k3,
-        mounting=mounting, name=model.name, source=str(path),
+        width_px=img.width_px,
+        height_px=img.height_px,
+        fx_px=intr.fx_px,
+        fy_px=intr.fy_px,
+        cx_px=intr.cx_px,
+        cy_px=intr.cy_px,
+        k1=d.k1,
+        k2=d.k2,
+        p1=d.p1,
+        p2=d.p2,
+        k3=d.k3,
+        mounting=mounting,
+        name=model.name,
+        source=str(path),
         frame_rate_fps=model.timing.frame_rate_fps if model.timing else None,
-    )  # fmt: skip
+    )
     check_distortion_invertible(camera, f"{path}: field 'distortion'")
     return CameraFile(
         camera=camera,
@@ -259,9 +269,11 @@ def camera_file_dict(
 ) -> dict[str, Any]:
     """The YAML mapping of a calibration file for ``camera``."""
     intrinsics: dict[str, Any] = {
-        "fx_px": float(camera.fx_px), "fy_px": float(camera.fy_px),
-        "cx_px": float(camera.cx_px), "cy_px": float(camera.cy_px),
-    }  # fmt: skip
+        "fx_px": float(camera.fx_px),
+        "fy_px": float(camera.fy_px),
+        "cx_px": float(camera.cx_px),
+        "cy_px": float(camera.cy_px),
+    }
     if lens_focal_length_mm is not None:
         intrinsics["lens_focal_length_mm"] = float(lens_focal_length_mm)
     distortion: dict[str, Any] = {"model": "plumb_bob"}
@@ -305,16 +317,24 @@ def camera_summary(camera_file: CameraFile) -> dict[str, Any]:
     summary: dict[str, Any] = {
         "file": str(camera_file.path),
         "name": cam.name,
-        "width": cam.width_px, "height": cam.height_px,
-        "fx": cam.fx_px, "fy": cam.fy_px, "cx": cam.cx_px, "cy": cam.cy_px,
-        "k1": cam.k1, "k2": cam.k2, "p1": cam.p1, "p2": cam.p2, "k3": cam.k3,
+        "width": cam.width_px,
+        "height": cam.height_px,
+        "fx": cam.fx_px,
+        "fy": cam.fy_px,
+        "cx": cam.cx_px,
+        "cy": cam.cy_px,
+        "k1": cam.k1,
+        "k2": cam.k2,
+        "p1": cam.p1,
+        "p2": cam.p2,
+        "k3": cam.k3,
         "lens_focal_length_mm": camera_file.lens_focal_length_mm,
         "max_border_distortion_px": round(max_border_distortion_px(cam), 3),
         "mounting": None,
         "distortion_source": camera_file.distortion_source,
         "frame_rate_fps": camera_file.frame_rate_fps,
         "frame_rate_source": camera_file.frame_rate_source,
-    }  # fmt: skip
+    }
     if cam.mounting is not None:
         summary["mounting"] = {
             "R_body_from_camera": [list(r) for r in cam.mounting.R_body_from_camera],
@@ -378,9 +398,7 @@ def read_radial_curve(path: str | os.PathLike) -> RadialCurve:
     real = radius + displacement
     folds = np.nonzero(np.diff(real) <= 0)[0]
     if folds.size:
-        raise DrogueError(
-            f"{path}: the curve folds back at radius_mm={radius[folds[0] + 1]:g}: the real image height stops growing"
-        )
+        raise DrogueError(f"{path}: the curve folds back at radius_mm={radius[folds[0] + 1]:g}: the real image height stops growing")
     return RadialCurve(radius_mm=radius, displacement_mm=displacement, path=path)
 
 
@@ -431,11 +449,13 @@ def fit_radial_curve(curve: RadialCurve, lens_focal_length_mm: float, fx_px: flo
     residual = design @ coefficients - target_px
     k1, k2, k3 = (float(c) for c in coefficients)
     return RadialFit(
-        k1=k1, k2=k2, k3=k3,
+        k1=k1,
+        k2=k2,
+        k3=k3,
         rms_residual_px=float(np.sqrt(np.mean(residual**2))),
         max_residual_px=float(np.max(np.abs(residual))),
         points=int(r.size),
-    )  # fmt: skip
+    )
 
 
 # --- checkerboard calibration ---------------------------------------------------------------
@@ -472,9 +492,7 @@ def parse_pattern(text: str) -> tuple[int, int]:
     return cols, rows
 
 
-def calibrate_checkerboard(
-    images: Sequence[str | os.PathLike], pattern: tuple[int, int], square_mm: float, name: str = ""
-) -> CheckerboardResult:
+def calibrate_checkerboard(images: Sequence[str | os.PathLike], pattern: tuple[int, int], square_mm: float, name: str = "") -> CheckerboardResult:
     """Calibrate intrinsics and Brown/Bouguet distortion from checkerboard shots.
 
     Corners are found with ``cv2.findChessboardCornersSB`` (sub-pixel by design)
@@ -513,16 +531,22 @@ def calibrate_checkerboard(
         image_points.append(corners.reshape(-1, 1, 2).astype(np.float32))
         used.append(str(image_path))
     if len(used) < 3:
-        raise DrogueError(
-            f"checkerboard {cols}x{rows} found in {len(used)} of {len(used) + len(skipped)} images; at least 3 are needed"
-        )
+        raise DrogueError(f"checkerboard {cols}x{rows} found in {len(used)} of {len(used) + len(skipped)} images; at least 3 are needed")
     assert size is not None
     rms, K, D, _, _ = cv2.calibrateCamera(object_points, image_points, size, None, None)
     D = np.ravel(D)
     camera = Camera(
-        width_px=size[0], height_px=size[1],
-        fx_px=float(K[0, 0]), fy_px=float(K[1, 1]), cx_px=float(K[0, 2]), cy_px=float(K[1, 2]),
-        k1=float(D[0]), k2=float(D[1]), p1=float(D[2]), p2=float(D[3]), k3=float(D[4]),
+        width_px=size[0],
+        height_px=size[1],
+        fx_px=float(K[0, 0]),
+        fy_px=float(K[1, 1]),
+        cx_px=float(K[0, 2]),
+        cy_px=float(K[1, 2]),
+        k1=float(D[0]),
+        k2=float(D[1]),
+        p1=float(D[2]),
+        p2=float(D[3]),
+        k3=float(D[4]),
         name=name,
-    )  # fmt: skip
+    )
     return CheckerboardResult(camera=camera, rms_reprojection_px=float(rms), used_images=used, skipped_images=skipped)

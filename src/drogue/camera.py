@@ -121,10 +121,7 @@ class Camera:
         """The mounting, or a clear error naming the calibration if it has none."""
         if self.mounting is None:
             where = f"calibration {self.source}" if self.source else "this calibration"
-            raise DrogueError(
-                f"{where}: field 'mounting' is missing: body-frame angles need "
-                "R_body_from_camera and camera_position_body_m"
-            )
+            raise DrogueError(f"{where}: field 'mounting' is missing: body-frame angles need R_body_from_camera and camera_position_body_m")
         return self.mounting
 
 
@@ -137,10 +134,15 @@ def scaled_to(camera: Camera, width_px: int, height_px: int) -> Camera:
     """
     sx, sy = width_px / camera.width_px, height_px / camera.height_px
     return replace(
-        camera, width_px=int(width_px), height_px=int(height_px), fx_px=camera.fx_px * sx, fy_px=camera.fy_px * sy,
-        cx_px=(camera.cx_px + 0.5) * sx - 0.5, cy_px=(camera.cy_px + 0.5) * sy - 0.5,
+        camera,
+        width_px=int(width_px),
+        height_px=int(height_px),
+        fx_px=camera.fx_px * sx,
+        fy_px=camera.fy_px * sy,
+        cx_px=(camera.cx_px + 0.5) * sx - 0.5,
+        cy_px=(camera.cy_px + 0.5) * sy - 0.5,
         name=f"{camera.name} (scaled to {width_px}x{height_px})",
-    )  # fmt: skip
+    )
 
 
 # --- normalized coordinates <-> pixels -------------------------------------------------
@@ -401,8 +403,7 @@ def undistort_frame(camera: Camera, image: NDArray, interpolation: int = cv2.INT
     """
     if image.shape[:2] != (camera.height_px, camera.width_px):
         raise DrogueError(
-            f"frame is {image.shape[1]}x{image.shape[0]} but calibration {camera.source or camera.name} "
-            f"is {camera.width_px}x{camera.height_px}"
+            f"frame is {image.shape[1]}x{image.shape[0]} but calibration {camera.source or camera.name} is {camera.width_px}x{camera.height_px}"
         )
     map_x, map_y = undistort_maps(camera)
     return cv2.remap(image, map_x, map_y, interpolation, borderMode=cv2.BORDER_CONSTANT)
@@ -462,8 +463,6 @@ def corner_ideal_radius(camera: Camera) -> float:
     Returns the radius of the farthest corner's ray (NaN if the lens model cannot
     reach it, i.e. the distortion folds back before the corner).
     """
-    corners = np.array(
-        [[0.0, 0.0], [camera.width_px - 1.0, 0.0], [0.0, camera.height_px - 1.0], [camera.width_px - 1.0, camera.height_px - 1.0]]
-    )
+    corners = np.array([[0.0, 0.0], [camera.width_px - 1.0, 0.0], [0.0, camera.height_px - 1.0], [camera.width_px - 1.0, camera.height_px - 1.0]])
     xy = undistort_pixels(camera, corners)
     return float(np.max(np.linalg.norm(xy, axis=-1)))

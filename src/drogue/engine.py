@@ -93,9 +93,17 @@ class DaskReports:
         worker.log_event(self.topic, [*item, worker.address])
 
 
-def run_tasks(function: Callable[..., Any], inputs: Sequence[tuple], keys: Sequence[str], *, scheduler: str | None = None,
-              jobs: int = 1, reports: bool = False, on_report: Callable[[tuple], None] | None = None,
-              on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:  # fmt: skip
+def run_tasks(
+    function: Callable[..., Any],
+    inputs: Sequence[tuple],
+    keys: Sequence[str],
+    *,
+    scheduler: str | None = None,
+    jobs: int = 1,
+    reports: bool = False,
+    on_report: Callable[[tuple], None] | None = None,
+    on_done: Callable[[Outcome], None] | None = None,
+) -> list[Outcome]:
     """Run ``function(*inputs[k])`` for every k, here, in local processes or on a Dask cluster.
 
     Parameters
@@ -224,6 +232,7 @@ def _on_dask(function, inputs, keys, scheduler, reports, on_report, on_done) -> 
     lock = threading.Lock()
     try:
         if reports and on_report is not None:
+
             def handler(event) -> None:  # on the client's event loop
                 with lock:
                     try:

@@ -85,7 +85,6 @@ class _Aero(_Strict):
     cm_factor: Finite = 1.0
     cmq_factor: Finite = 1.0
 
-
     @model_validator(mode="after")
     def _tables(self) -> _Aero:
         n = len(self.total_aoa_deg)
@@ -139,7 +138,6 @@ class _Initial(_Strict):
     drogue_yaw_deg: Annotated[float, Field(gt=-90, lt=90, allow_inf_nan=False)] = 0.0
     roll_deg: Finite = 0.0
     body_rates_deg_s: Vector3 = [0.0, 0.0, 0.0]
-
 
     @field_validator("bet")
     @classmethod
@@ -406,34 +404,63 @@ def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehic
             raise DrogueError(f"{source}: field 'chutes.{i}.name': {chute.name!r} is not a chute of {vehicle.source} ({', '.join(by_name)})")
         attach = geometry.attach_point_m
         diameter = geometry.inflated_diameter_m
-        chutes.append(ChuteProperties(
-            name=chute.name, attach_point_m=attach, attach_arm_m=float(np.linalg.norm(attach)),
-            trailing_distance_m=geometry.trailing_distance_m, cds_m2=chute.cds_m2, wake_q_ratio=chute.wake_q_ratio,
-            cds_fraction_schedule=None if chute.cds_fraction_schedule is None else np.asarray(chute.cds_fraction_schedule, dtype=float),
-            mass_kg=chute.mass_kg,
-            enclosed_air_m3=chute.enclosed_air_volume_m3 if chute.enclosed_air_volume_m3 is not None else math.pi * diameter**3 / 12,
-            added_mass_coefficient=chute.added_mass_coefficient, riser_stiffness_n_per_m=chute.riser_stiffness_n_per_m,
-            riser_damping_n_s_per_m=chute.riser_damping_n_s_per_m, legacy_alignment=chute.legacy_alignment,
-        ))  # fmt: skip
+        chutes.append(
+            ChuteProperties(
+                name=chute.name,
+                attach_point_m=attach,
+                attach_arm_m=float(np.linalg.norm(attach)),
+                trailing_distance_m=geometry.trailing_distance_m,
+                cds_m2=chute.cds_m2,
+                wake_q_ratio=chute.wake_q_ratio,
+                cds_fraction_schedule=None if chute.cds_fraction_schedule is None else np.asarray(chute.cds_fraction_schedule, dtype=float),
+                mass_kg=chute.mass_kg,
+                enclosed_air_m3=chute.enclosed_air_volume_m3 if chute.enclosed_air_volume_m3 is not None else math.pi * diameter**3 / 12,
+                added_mass_coefficient=chute.added_mass_coefficient,
+                riser_stiffness_n_per_m=chute.riser_stiffness_n_per_m,
+                riser_damping_n_s_per_m=chute.riser_damping_n_s_per_m,
+                legacy_alignment=chute.legacy_alignment,
+            )
+        )
     a = model.aero
-    aero = AeroTables(total_aoa_deg=np.asarray(a.total_aoa_deg), ca=np.asarray(a.ca), cn=np.asarray(a.cn), cm=np.asarray(a.cm),
-                      cmq=np.asarray(a.cmq), moment_reference_point_m=np.asarray(a.moment_reference_point_body_m))  # fmt: skip
+    aero = AeroTables(
+        total_aoa_deg=np.asarray(a.total_aoa_deg),
+        ca=np.asarray(a.ca),
+        cn=np.asarray(a.cn),
+        cm=np.asarray(a.cm),
+        cmq=np.asarray(a.cmq),
+        moment_reference_point_m=np.asarray(a.moment_reference_point_body_m),
+    )
     init, wind = model.initial, model.wind
     if np.linalg.norm(init.velocity_m_s) <= 0 and model.environment.density_kg_m3 != 0:
         raise DrogueError(f"{source}: field 'initial.velocity_m_s': must not be zero (the airflow sets the initial attitude)")
     return Scenario(
-        name=model.name or Path(str(source)).stem, mass_kg=model.capsule.mass_kg, inertia_kg_m2=np.asarray(model.capsule.inertia_kg_m2),
-        reference_area_m2=model.capsule.reference_area_m2, reference_length_m=model.capsule.reference_length_m,
-        aero=aero, aero_factors=(a.ca_factor, a.cn_factor, a.cm_factor, a.cmq_factor), chutes=tuple(chutes),
-        bet_start_s=parse_clock(str(init.bet)), altitude_m=init.altitude_m, velocity_m_s=np.asarray(init.velocity_m_s),
-        drogue_pitch_deg=init.drogue_pitch_deg, drogue_yaw_deg=init.drogue_yaw_deg, roll_deg=init.roll_deg,
-        body_rates_rad_s=np.radians(init.body_rates_deg_s), wind_m_s=np.asarray(wind.velocity_m_s),
+        name=model.name or Path(str(source)).stem,
+        mass_kg=model.capsule.mass_kg,
+        inertia_kg_m2=np.asarray(model.capsule.inertia_kg_m2),
+        reference_area_m2=model.capsule.reference_area_m2,
+        reference_length_m=model.capsule.reference_length_m,
+        aero=aero,
+        aero_factors=(a.ca_factor, a.cn_factor, a.cm_factor, a.cmq_factor),
+        chutes=tuple(chutes),
+        bet_start_s=parse_clock(str(init.bet)),
+        altitude_m=init.altitude_m,
+        velocity_m_s=np.asarray(init.velocity_m_s),
+        drogue_pitch_deg=init.drogue_pitch_deg,
+        drogue_yaw_deg=init.drogue_yaw_deg,
+        roll_deg=init.roll_deg,
+        body_rates_rad_s=np.radians(init.body_rates_deg_s),
+        wind_m_s=np.asarray(wind.velocity_m_s),
         wind_profile=None if wind.profile is None else np.asarray(wind.profile, dtype=float),
         gust=None if wind.gust is None else (wind.gust.start_s, wind.gust.duration_s, np.asarray(wind.gust.velocity_m_s)),
-        gravity_m_s2=model.environment.gravity_m_s2, density_kg_m3=model.environment.density_kg_m3,
-        step_s=model.integration.step_s, duration_s=model.integration.duration_s, output_rate_hz=model.integration.output_rate_hz,
-        vehicle=vehicle, raw=copy.deepcopy(raw), source=str(source),
-    )  # fmt: skip
+        gravity_m_s2=model.environment.gravity_m_s2,
+        density_kg_m3=model.environment.density_kg_m3,
+        step_s=model.integration.step_s,
+        duration_s=model.integration.duration_s,
+        output_rate_hz=model.integration.output_rate_hz,
+        vehicle=vehicle,
+        raw=copy.deepcopy(raw),
+        source=str(source),
+    )
 
 
 def _override_at_fault(error: ValidationError, overrides: list[str], source: str | os.PathLike) -> str:
@@ -516,7 +543,7 @@ def read_dispersions(path: str | os.PathLike) -> tuple[list[Dispersion], int]:
     for key, spec in items.items():
         if not isinstance(spec, dict) or len(spec) != 1:
             raise DrogueError(f"{path}: field 'dispersions.{key}': one of {{normal: sigma}}, {{normal_fraction: f}}, {{uniform: [low, high]}}")
-        (kind, value), = spec.items()
+        ((kind, value),) = spec.items()
         try:
             if kind in ("normal", "normal_fraction"):
                 if float(value) < 0:

@@ -59,7 +59,7 @@ class Oscillation:
         return self.extrema >= MIN_EXTREMA_REPORTED and math.isfinite(self.period_s)
 
     def note(self) -> str:
-        """"" when reported, else what the figures rest on."""
+        """ "" when reported, else what the figures rest on."""
         return "" if self.reported else f"rests on {self.extrema} extrema (fewer than {MIN_EXTREMA_REPORTED}: less than a whole cycle): not reported"
 
     def as_dict(self) -> dict[str, float | int]:
@@ -185,12 +185,12 @@ def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -
     first = int(np.argmin(np.abs(t - when[0])))
     phase = -w_d * when[0] + (0.0 if centred[first] > 0 else math.pi)
     start = [amplitude, float(np.clip(zeta, -0.4, 0.8)), w_d / math.sqrt(max(1 - zeta * zeta, 1e-9)), phase, float(np.mean(y)), 0.0]
-    fit = least_squares(lambda x: model(x) - y, start,
-                        bounds=([0, -0.5, 0.1, -np.inf, -np.inf, -np.inf], [np.inf, 0.9, 100, np.inf, np.inf, np.inf]))  # fmt: skip
+    fit = least_squares(lambda x: model(x) - y, start, bounds=([0, -0.5, 0.1, -np.inf, -np.inf, -np.inf], [np.inf, 0.9, 100, np.inf, np.inf, np.inf]))
     a_, z_, w_, *_ = fit.x
     rms = float(np.sqrt(np.mean(fit.fun**2)))
-    return Oscillation(float(2 * math.pi / (w_ * math.sqrt(max(1 - z_ * z_, 1e-9)))), float(z_), float(a_), period, zeta,
-                       int(when.size), rms, int(t.size))  # fmt: skip
+    return Oscillation(
+        float(2 * math.pi / (w_ * math.sqrt(max(1 - z_ * z_, 1e-9)))), float(z_), float(a_), period, zeta, int(when.size), rms, int(t.size)
+    )
 
 
 def oscillation_period_and_damping(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -> tuple[float, float]:

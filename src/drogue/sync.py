@@ -140,16 +140,20 @@ def resolve(entries: list[SyncEntry], fps: float, film_start_s: float = 0.0, rec
     """
     if not entries:
         raise DrogueError("no film-to-BET sync: give --sync BET=film+HH:MM:SS.sss or --sync-pair FILM=BET")
-    entries = [e if e.frame is None else SyncEntry(e.label, e.bet_s - (film_start_s + e.frame / fps), film_start_s + e.frame / fps, e.bet_s, e.frame)
-               for e in entries]  # fmt: skip
+    entries = [
+        e if e.frame is None else SyncEntry(e.label, e.bet_s - (film_start_s + e.frame / fps), film_start_s + e.frame / fps, e.bet_s, e.frame)
+        for e in entries
+    ]
     implied = implied_frame_rate(entries, fps)
     if implied is not None and record_frames:
         drift = record_frames * (implied / fps - 1)
         if abs(drift) > 1:
             n = sum(e.bet_s is not None for e in entries)
-            raise DrogueError(f"--sync-pair: the {n} pairs imply {implied:.6g} frames/s, not the {fps:g} in use"
-                              f"{f' ({rate_source})' if rate_source else ''}: {drift:+.1f} frames over the record's {record_frames}; "
-                              f"pass --fps {implied:.6g}, or check the pairs")  # fmt: skip
+            raise DrogueError(
+                f"--sync-pair: the {n} pairs imply {implied:.6g} frames/s, not the {fps:g} in use"
+                f"{f' ({rate_source})' if rate_source else ''}: {drift:+.1f} frames over the record's {record_frames}; "
+                f"pass --fps {implied:.6g}, or check the pairs"
+            )
     offsets = [e for e in entries if e.film_s is None]
     first = offsets[0] if offsets else entries[0]
     checks = []

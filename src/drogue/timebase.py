@@ -115,8 +115,9 @@ class FrameRate:
         return {"fps": self.fps, "source": self.source, "container_fps": self.container_fps, "note": self.note}
 
 
-def resolve_frame_rate(film: str, container_fps: float, given_fps: float | None = None, camera_fps: float | None = None,
-                       camera_source: str = "") -> FrameRate:  # fmt: skip
+def resolve_frame_rate(
+    film: str, container_fps: float, given_fps: float | None = None, camera_fps: float | None = None, camera_source: str = ""
+) -> FrameRate:
     """The camera's frame rate for a film: ``--fps`` over the camera file's over the container's.
 
     A digitized 16 mm film plays at a video rate (29.97, 25, 24 frames/s), one film frame per video
@@ -140,12 +141,13 @@ def resolve_frame_rate(film: str, container_fps: float, given_fps: float | None 
         note = f"container {container_fps:g} frames/s, --fps {given_fps:g}: using --fps" if differs(given_fps, container_fps) else ""
         return FrameRate(float(given_fps), "--fps", container_fps, note)
     if camera_fps:
-        note = (f"container {container_fps:g} frames/s, camera {camera_fps:g}: using the camera's"
-                if differs(camera_fps, container_fps) else "")  # fmt: skip
+        note = f"container {container_fps:g} frames/s, camera {camera_fps:g}: using the camera's" if differs(camera_fps, container_fps) else ""
         return FrameRate(float(camera_fps), f"camera file {camera_source}".strip(), container_fps, note)
     if not container_fps > 0:
         raise DrogueError(f"{film}: the container gives no frame rate and the camera file none: pass --fps (the camera's frames per second)")
     if is_video_rate(container_fps):
-        raise DrogueError(f"{film}: the container plays at {container_fps:g} frames/s, a video rate, and the camera file does not say "
-                          "how fast the camera ran: pass --fps (the camera's frames per second; PA-1's: 200)")  # fmt: skip
+        raise DrogueError(
+            f"{film}: the container plays at {container_fps:g} frames/s, a video rate, and the camera file does not say "
+            "how fast the camera ran: pass --fps (the camera's frames per second; PA-1's: 200)"
+        )
     return FrameRate(float(container_fps), "container", container_fps)

@@ -49,8 +49,7 @@ class Trajectory:
             A BET outside the trajectory's span (naming both).
         """
         if not self.bet_s[0] - 1e-6 <= bet_s <= self.bet_s[-1] + 1e-6:
-            raise DrogueError(f"{self.source}: covers BET {format_clock(self.bet_s[0])}..{format_clock(self.bet_s[-1])}, "
-                              f"not {format_clock(bet_s)}")  # fmt: skip
+            raise DrogueError(f"{self.source}: covers BET {format_clock(self.bet_s[0])}..{format_clock(self.bet_s[-1])}, not {format_clock(bet_s)}")
         velocity = tuple(float(np.interp(bet_s, self.bet_s, self.velocity_m_s[i])) for i in range(3))
         return float(np.interp(bet_s, self.bet_s, self.altitude_m)), velocity  # type: ignore[return-value]
 

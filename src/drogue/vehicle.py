@@ -162,8 +162,16 @@ def load_vehicle(path: str | os.PathLike | None = None) -> Vehicle:
 def vehicle_file_dict(vehicle: Vehicle, sources: dict[str, str] | None = None) -> dict:
     """A vehicle as the mapping a vehicle file holds (``format: drogue.vehicle/1``), for writing
     with :func:`drogue.calibration.write_yaml_atomic`."""
-    chutes = [{"name": c.name, "attach_point_body_m": [float(v) for v in c.attach_point_body_m],
-               "trailing_distance_m": float(c.trailing_distance_m), "inflated_diameter_m": float(c.inflated_diameter_m),
-               "vent_diameter_m": float(c.vent_diameter_m), "suspension_line_length_m": float(c.suspension_line_length_m),
-               "gores": int(c.gores)} for c in vehicle.chutes]  # fmt: skip
+    chutes = [
+        {
+            "name": c.name,
+            "attach_point_body_m": [float(v) for v in c.attach_point_body_m],
+            "trailing_distance_m": float(c.trailing_distance_m),
+            "inflated_diameter_m": float(c.inflated_diameter_m),
+            "vent_diameter_m": float(c.vent_diameter_m),
+            "suspension_line_length_m": float(c.suspension_line_length_m),
+            "gores": int(c.gores),
+        }
+        for c in vehicle.chutes
+    ]
     return {"format": "drogue.vehicle/1", "name": vehicle.name, "chutes": chutes, **({"sources": sources} if sources else {})}

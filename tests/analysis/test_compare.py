@@ -32,8 +32,7 @@ def _series(t, pitch, yaw, source="series", chutes=None, kind="table") -> AngleS
     if chutes is None:
         return AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), source, pitch, yaw, kind)
     # the chutes either side of the effective drogue, whose angles are given as they are (as the tracker's are)
-    return AngleSeries(t, np.stack([pitch + d for d in chutes]), np.stack([yaw - d for d in chutes]), ("chute1", "chute2"), source,
-                       pitch, yaw, kind)  # fmt: skip
+    return AngleSeries(t, np.stack([pitch + d for d in chutes]), np.stack([yaw - d for d in chutes]), ("chute1", "chute2"), source, pitch, yaw, kind)
 
 
 SIM_T = T0 + np.arange(801) / 200  # a 4 s simulation at 200 Hz
@@ -101,8 +100,7 @@ def test_lost_samples_and_reference_gaps_are_left_out_and_counted_never_bridged(
     measured = _papers_shifts(FILM_T, chutes=None)
     pitch = measured.effective_pitch_deg.copy()
     pitch[100:140] = np.nan  # the tracker lost a vent for 40 frames
-    measured = AngleSeries(FILM_T, measured.pitch_deg, measured.yaw_deg, measured.chute_names, "m",
-                           pitch, measured.effective_yaw_deg)  # fmt: skip
+    measured = AngleSeries(FILM_T, measured.pitch_deg, measured.yaw_deg, measured.chute_names, "m", pitch, measured.effective_yaw_deg)
     yaw = reference.effective_yaw_deg.copy()
     yaw[300:320] = np.nan  # the reference misses 0.1 s of yaw
     gappy = AngleSeries(SIM_T, np.zeros((0, SIM_T.size)), np.zeros((0, SIM_T.size)), (), "r", reference.effective_pitch_deg, yaw)
@@ -120,8 +118,11 @@ def test_lost_samples_and_reference_gaps_are_left_out_and_counted_never_bridged(
 
 def test_series_that_do_not_overlap_are_refused_with_both_ranges(reference):
     later = FILM_T + 10
-    with pytest.raises(DrogueError, match=r"do not overlap in time: measured m covers BET 13:00:36.245..13:00:39.740, "
-                                          r"reference sim covers 13:00:26.000..13:00:30.000"):  # fmt: skip
+    with pytest.raises(
+        DrogueError,
+        match=r"do not overlap in time: measured m covers BET 13:00:36.245..13:00:39.740, "
+        r"reference sim covers 13:00:26.000..13:00:30.000",
+    ):
         compare(_series(later, _pitch(later), _yaw(later), "m"), reference)
 
 
@@ -152,13 +153,11 @@ def test_compare_command_json_keys_and_the_mcap_it_stores(tmp_path, reference):
     reference_csv = tmp_path / "reference.csv"
     reference.table().to_csv(reference_csv, index=False)
     out = tmp_path / "cmp.mcap"
-    result = CliRunner().invoke(cli, ["compare", "--measured", str(measured_csv), "--reference", str(reference_csv), "--json",
-                                      "--out", str(out)])  # fmt: skip
+    result = CliRunner().invoke(cli, ["compare", "--measured", str(measured_csv), "--reference", str(reference_csv), "--json", "--out", str(out)])
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
     for axis in ("pitch", "yaw"):
-        assert set(data["axes"][axis]) >= {"bias_deg", "bias_sigma_deg", "lag_s", "lag_sigma_s", "amplitude_ratio", "rms_before_deg",
-                                           "rms_after_deg"}  # fmt: skip
+        assert set(data["axes"][axis]) >= {"bias_deg", "bias_sigma_deg", "lag_s", "lag_sigma_s", "amplitude_ratio", "rms_before_deg", "rms_after_deg"}
         assert {"period_s", "damping_ratio"} <= set(data["series"]["measured"][axis]) and data["chutes"]["chute2"]["axes"][axis]
     assert data["chutes"]["chute1"]["axes"]["yaw"]["lag_s"] == pytest.approx(0.12, abs=1e-6)
     assert set(data["overlap"]) == {"t_start_s", "t_end_s", "samples"} and data["overlap"]["samples"] == 35
@@ -196,10 +195,16 @@ def test_two_clicked_frames_give_a_bias_at_their_frames_and_no_lag(sample_runs):
     tracked = read_angle_series(sample_runs["run"])
     frames = np.array([40, 250])
     offset = np.array([0.4, -0.1])  # the clicks' own differences from the track, deg
-    clicks = AngleSeries(bet_s=tracked.bet_s[frames], pitch_deg=tracked.pitch_deg[:, frames] - offset,
-                         yaw_deg=tracked.yaw_deg[:, frames] + offset, chute_names=tracked.chute_names, source="clicks",
-                         kind="manual", effective_pitch_deg=tracked.effective_pitch_deg[frames] - offset,
-                         effective_yaw_deg=tracked.effective_yaw_deg[frames] + offset)  # fmt: skip
+    clicks = AngleSeries(
+        bet_s=tracked.bet_s[frames],
+        pitch_deg=tracked.pitch_deg[:, frames] - offset,
+        yaw_deg=tracked.yaw_deg[:, frames] + offset,
+        chute_names=tracked.chute_names,
+        source="clicks",
+        kind="manual",
+        effective_pitch_deg=tracked.effective_pitch_deg[frames] - offset,
+        effective_yaw_deg=tracked.effective_yaw_deg[frames] + offset,
+    )
     paired = compare(tracked, clicks, paired=True)
     pitch, yaw = paired.axes["pitch"], paired.axes["yaw"]
     # tracked - clicks, the mean over the two frames (verify's manual - tracker is its negative)
@@ -221,8 +226,15 @@ def test_a_stretch_without_an_extremum_carries_no_lag():
     truth = 20 * np.sin(2 * np.pi * (t - t[0]) / 2.1)  # rising through 0.45 s of a 2.1 s period: no extremum
 
     def series(values, name):
-        return AngleSeries(bet_s=t, pitch_deg=values[None], yaw_deg=values[None], chute_names=("chute1",), source=name,
-                           effective_pitch_deg=values, effective_yaw_deg=values)  # fmt: skip
+        return AngleSeries(
+            bet_s=t,
+            pitch_deg=values[None],
+            yaw_deg=values[None],
+            chute_names=("chute1",),
+            source=name,
+            effective_pitch_deg=values,
+            effective_yaw_deg=values,
+        )
 
     result = compare(series(truth + 1.0, "measured"), series(truth, "reference"))
     a = result.axes["pitch"]

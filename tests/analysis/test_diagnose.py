@@ -25,8 +25,7 @@ FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
 def flight():
     """The nominal PA-1 flight from the film's first frame, its canopies spread +-6 deg in yaw (a cluster's)."""
     series = simulate(load_scenario("pa1", FILM_START), "legacy").series("nominal flight")
-    return AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + np.array([[6.0], [-6.0]]), series.chute_names, "sim.mcap",
-                       kind="simulated")  # fmt: skip
+    return AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + np.array([[6.0], [-6.0]]), series.chute_names, "sim.mcap", kind="simulated")
 
 
 def _noise(rng, n, rho=0.9, sigma=0.01):
@@ -40,13 +39,21 @@ def _noise(rng, n, rho=0.9, sigma=0.01):
 def _measured(flight, camera, vehicle, effect: str | None, params, seed: int = 0, every: int = 1) -> AngleSeries:
     """The flight as a tracker with the hidden effect would measure it: the effect's forward model, then tracker-like noise."""
     t = flight.bet_s[::every]
-    context = GapContext(t, 0 * t, 0 * t, flight, camera, np.array([c.attach_point_m for c in vehicle.chutes]),
-                         np.array([c.trailing_distance_m for c in vehicle.chutes]))  # fmt: skip
+    context = GapContext(
+        t,
+        0 * t,
+        0 * t,
+        flight,
+        camera,
+        np.array([c.attach_point_m for c in vehicle.chutes]),
+        np.array([c.trailing_distance_m for c in vehicle.chutes]),
+    )
     active = [EFFECTS[effect]] if effect else []
     pitch, yaw = GapModel(context, active).predict(np.asarray(params if effect else [], float))
     rng = np.random.default_rng(seed)
-    return AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film.mcap", pitch + _noise(rng, t.size),
-                       yaw + _noise(rng, t.size), "tracked")  # fmt: skip
+    return AngleSeries(
+        t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film.mcap", pitch + _noise(rng, t.size), yaw + _noise(rng, t.size), "tracked"
+    )
 
 
 def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle):
@@ -55,13 +62,18 @@ def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle
         assert d.selected == [] and d.side == "none" and d.verdict.startswith("No gap beyond the measurement's noise")
 
 
-@pytest.mark.parametrize("effect, params, within, withheld_left", [
-    # within: the parameters' largest error relative to the effect's size (measured: 0.34 %, 0.09 %, 2.3 %, 1.1 %, 0.06 %);
-    # withheld_left: the withheld gap the effect leaves (measured: 0.020, 0.0051, 0.050, 0.23, 0.0066 of it)
-    ("angle_bias", [0.7, -0.4], 0.005, 0.03), ("time_offset", [0.05], 0.0015, 0.008),
-    ("camera_misalignment", [0.3, -0.2, 0.4], 0.035, 0.075), ("lens_distortion", [0.004], 0.017, 0.34),
-    ("chute_averaging", [0.7], 0.001, 0.01),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "effect, params, within, withheld_left",
+    [
+        # within: the parameters' largest error relative to the effect's size (measured: 0.34 %, 0.09 %, 2.3 %, 1.1 %, 0.06 %);
+        # withheld_left: the withheld gap the effect leaves (measured: 0.020, 0.0051, 0.050, 0.23, 0.0066 of it)
+        ("angle_bias", [0.7, -0.4], 0.005, 0.03),
+        ("time_offset", [0.05], 0.0015, 0.008),
+        ("camera_misalignment", [0.3, -0.2, 0.4], 0.035, 0.075),
+        ("lens_distortion", [0.004], 0.017, 0.34),
+        ("chute_averaging", [0.7], 0.001, 0.01),
+    ],
+)
 def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(flight, camera, vehicle, effect, params, within, withheld_left):
     d = diagnose(_measured(flight, camera, vehicle, effect, params), flight, camera, vehicle)
     assert d.selected and d.selected[0].effects[-1] == effect and d.side == "measurement"
@@ -87,8 +99,16 @@ def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     truth = simulate(changed_scenario(scenario, {"drogue_force": np.array([0.85])}), "legacy").series()
     rng = np.random.default_rng(3)
     n = truth.bet_s.size
-    measured = AngleSeries(truth.bet_s, truth.pitch_deg, truth.yaw_deg, truth.chute_names, "film",
-                           truth.effective_pitch_deg + _noise(rng, n), truth.effective_yaw_deg + _noise(rng, n), "tracked")  # fmt: skip
+    measured = AngleSeries(
+        truth.bet_s,
+        truth.pitch_deg,
+        truth.yaw_deg,
+        truth.chute_names,
+        "film",
+        truth.effective_pitch_deg + _noise(rng, n),
+        truth.effective_yaw_deg + _noise(rng, n),
+        "tracked",
+    )
     reference = simulate(scenario, "legacy").series("sim")
     d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=["angle_bias", "time_offset", "drogue_force", "wind"])
     first = d.selected[0]
@@ -102,8 +122,9 @@ def test_a_gap_that_lives_in_half_a_second_is_reported_as_that_half_second(fligh
     measured = _measured(flight, camera, vehicle, None, [])
     t = measured.bet_s
     bump = np.where((t >= 46827.2) & (t <= 46827.7), 0.4 * np.sin(np.pi * (t - 46827.2) / 0.5) ** 2, 0.0)
-    measured = AngleSeries(t, measured.pitch_deg, measured.yaw_deg, (), "film", measured.effective_pitch_deg + bump,
-                           measured.effective_yaw_deg, "tracked")  # fmt: skip
+    measured = AngleSeries(
+        t, measured.pitch_deg, measured.yaw_deg, (), "film", measured.effective_pitch_deg + bump, measured.effective_yaw_deg, "tracked"
+    )
     d = diagnose(measured, flight, camera, vehicle)
     pitch = [w for w in d.windows if w.axis == "pitch"]
     assert pitch and abs(pitch[0].t_start_s - 46827.2) < 0.15 and abs(pitch[0].t_end_s - 46827.7) < 0.15
@@ -134,15 +155,24 @@ def test_diagnose_command_json_and_mcap(tmp_path, flight, camera, vehicle):
     flight.table().to_csv(reference_csv, index=False)
     calib = "calibration/pa1_camera.yaml"
     out = tmp_path / "diag.mcap"
-    result = CliRunner().invoke(cli, ["diagnose", "--measured", str(measured_csv), "--reference", str(reference_csv), "--calib", calib,
-                                      "--json", "--out", str(out)])  # fmt: skip
+    result = CliRunner().invoke(
+        cli, ["diagnose", "--measured", str(measured_csv), "--reference", str(reference_csv), "--calib", calib, "--json", "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
     assert set(data["axes"]["pitch"]) >= {"rms_deg", "bias_deg", "lag_s", "amplitude_ratio"}
     effect = data["effects"][0]
     assert effect["name"] == "camera_misalignment"
-    assert set(effect) >= {"params", "param_sigmas", "rms_before_deg", "rms_after_deg", "heldout_rms_before_deg", "heldout_rms_after_deg",
-                           "aic_delta", "bic_delta"}  # fmt: skip
+    assert set(effect) >= {
+        "params",
+        "param_sigmas",
+        "rms_before_deg",
+        "rms_after_deg",
+        "heldout_rms_before_deg",
+        "heldout_rms_after_deg",
+        "aic_delta",
+        "bic_delta",
+    }
     assert set(effect["rms_after_deg"]) == {"pitch", "yaw"}
     assert [s["name"] for s in data["selected"]] == ["camera_misalignment"] and "mounting" in data["verdict"]
     assert isinstance(data["windows"], list) and data["covariates"]
@@ -168,13 +198,21 @@ def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehi
     # a camera mounting error and a clock lag together: the rotation chosen first gives back what it had absorbed of the
     # lag once both are refitted together
     t = flight.bet_s
-    context = GapContext(t, 0 * t, 0 * t, flight, camera, np.array([c.attach_point_m for c in vehicle.chutes]),
-                         np.array([c.trailing_distance_m for c in vehicle.chutes]))  # fmt: skip
+    context = GapContext(
+        t,
+        0 * t,
+        0 * t,
+        flight,
+        camera,
+        np.array([c.attach_point_m for c in vehicle.chutes]),
+        np.array([c.trailing_distance_m for c in vehicle.chutes]),
+    )
     truth = {"camera_misalignment": [0.3, -0.2, 0.4], "time_offset": [0.04]}
     pitch, yaw = GapModel(context, [EFFECTS[n] for n in truth]).predict(np.concatenate(list(truth.values())))
     rng = np.random.default_rng(7)
-    measured = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film", pitch + _noise(rng, t.size),
-                           yaw + _noise(rng, t.size), "tracked")  # fmt: skip
+    measured = AngleSeries(
+        t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film", pitch + _noise(rng, t.size), yaw + _noise(rng, t.size), "tracked"
+    )
     d = diagnose(measured, flight, camera, vehicle)
     assert sorted(s.effects[-1] for s in d.selected) == sorted(truth)
     last = d.selected[-1]
@@ -230,10 +268,19 @@ def windy():
     truth = simulate(changed_scenario(scenario, {"wind": np.array([3.0, -4.0])}), "legacy")
     rng = np.random.default_rng(11)
     n = truth.bet_s.size
-    measured = AngleSeries(truth.bet_s, np.zeros((0, n)), np.zeros((0, n)), (), "film", truth.effective_pitch_deg + _noise(rng, n),
-                           truth.effective_yaw_deg + _noise(rng, n), "tracked")  # fmt: skip
-    trajectory = Trajectory(truth.bet_s[::10], truth.position_m[2, ::10], truth.velocity_m_s[:, ::10] + rng.normal(0, 0.1, (3, n // 10 + 1)),
-                            "bet.csv")  # fmt: skip
+    measured = AngleSeries(
+        truth.bet_s,
+        np.zeros((0, n)),
+        np.zeros((0, n)),
+        (),
+        "film",
+        truth.effective_pitch_deg + _noise(rng, n),
+        truth.effective_yaw_deg + _noise(rng, n),
+        "tracked",
+    )
+    trajectory = Trajectory(
+        truth.bet_s[::10], truth.position_m[2, ::10], truth.velocity_m_s[:, ::10] + rng.normal(0, 0.1, (3, n // 10 + 1)), "bet.csv"
+    )
     return scenario, measured, trajectory, simulate(scenario, "legacy").series("sim")
 
 

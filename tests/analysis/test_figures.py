@@ -12,8 +12,18 @@ from drogue.tracking.correlate import Status
 
 def _track(n: int, status: np.ndarray) -> pd.DataFrame:
     t = 46826.0 + np.arange(n) / 200
-    return pd.DataFrame({"bet_s": t, "u_px": 900 + np.arange(n), "v_px": 500.0 + 0 * t, "sigma_px": 0.1 + 0 * t, "score": 0.9 + 0 * t,
-                         "psr": 6.0 + 0 * t, "fb_error_px": np.nan, "status": status})  # fmt: skip
+    return pd.DataFrame(
+        {
+            "bet_s": t,
+            "u_px": 900 + np.arange(n),
+            "v_px": 500.0 + 0 * t,
+            "sigma_px": 0.1 + 0 * t,
+            "score": 0.9 + 0 * t,
+            "psr": 6.0 + 0 * t,
+            "fb_error_px": np.nan,
+            "status": status,
+        }
+    )
 
 
 def test_tracks_on_the_frame_are_the_measured_samples_only(camera):

@@ -25,9 +25,16 @@ def _table(overrides: list[str], every: int = 20, noise_deg: float = 0.05, seed:
     flown = simulate(load_scenario("pa1", start + overrides), "legacy")
     rng = np.random.default_rng(seed)
     t = flown.bet_s[::every]
-    return AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "table.csv",
-                       flown.effective_pitch_deg[::every] + rng.normal(0, noise_deg, t.size),
-                       flown.effective_yaw_deg[::every] + rng.normal(0, noise_deg, t.size), "tracked")  # fmt: skip
+    return AngleSeries(
+        t,
+        np.zeros((0, t.size)),
+        np.zeros((0, t.size)),
+        (),
+        "table.csv",
+        flown.effective_pitch_deg[::every] + rng.normal(0, noise_deg, t.size),
+        flown.effective_yaw_deg[::every] + rng.normal(0, noise_deg, t.size),
+        "tracked",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +107,25 @@ def test_identify_command_writes_a_scenario_that_flies_the_fit(tmp_path):
     csv = tmp_path / "table.csv"
     table.table().to_csv(csv, index=False)
     out = tmp_path / "fitted.yaml"
-    result = CliRunner().invoke(cli, ["identify", "--measured", str(csv), "--scenario", "pa1", "--set", "initial.bet=13:00:26.245",
-                                      "--set", "integration.duration_s=3.5", "--free", "aero.cmq_factor", "--out", str(out), "--json"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "identify",
+            "--measured",
+            str(csv),
+            "--scenario",
+            "pa1",
+            "--set",
+            "initial.bet=13:00:26.245",
+            "--set",
+            "integration.duration_s=3.5",
+            "--free",
+            "aero.cmq_factor",
+            "--out",
+            str(out),
+            "--json",
+        ],
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     fitted = {n["key"]: n for n in summary["numbers"]}
@@ -128,7 +152,8 @@ def test_the_reports_identification_section_shows_the_numbers_and_the_three_flig
     # the flights drawn are the record's, the scenario's and the fitted one's, on the record's samples
     c = result.curves
     assert c["bet_s"].size == result.samples and np.sqrt(np.mean((c["fitted_pitch_deg"] - c["measured_pitch_deg"]) ** 2)) == pytest.approx(
-        result.residual_rms_deg["pitch"])  # fmt: skip
+        result.residual_rms_deg["pitch"]
+    )
     # --report is of a tracked run: a table is refused before anything is fitted
     csv = tmp_path / "table.csv"
     _table([]).table().to_csv(csv, index=False)

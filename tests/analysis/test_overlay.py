@@ -36,8 +36,7 @@ def test_export_video_draws_every_frame_at_the_films_rate_with_the_marks_at_the_
     from conftest import SAMPLE
 
     out = tmp_path / "briefing.mp4"
-    result = CliRunner().invoke(cli, ["export", str(sample_runs["run"]), "--video", str(out), "--film", str(SAMPLE), "--scale", "0.5",
-                                      "--json"])  # fmt: skip
+    result = CliRunner().invoke(cli, ["export", str(sample_runs["run"]), "--video", str(out), "--film", str(SAMPLE), "--scale", "0.5", "--json"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.output) == [str(out)]
     capture = cv2.VideoCapture(str(out))

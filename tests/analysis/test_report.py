@@ -26,8 +26,22 @@ TABLES = {"alignment", "oscillation", "appendix", "sync", "tracking_summary", "a
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory, sample_runs) -> Path:
     out = tmp_path_factory.mktemp("report")
-    result = CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--sim", str(sample_runs["sim"]), "--sim", str(sample_runs["mc"]),
-                                      "--manual", str(sample_runs["manual"]), "-o", str(out), "--json"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "report",
+            str(sample_runs["run"]),
+            "--sim",
+            str(sample_runs["sim"]),
+            "--sim",
+            str(sample_runs["mc"]),
+            "--manual",
+            str(sample_runs["manual"]),
+            "-o",
+            str(out),
+            "--json",
+        ],
+    )
     assert result.exit_code == 0, result.output
     (out / "result.json").write_text(result.output)
     return out
@@ -92,7 +106,7 @@ def test_the_appendix_holds_every_20th_frame_with_each_columns_extremes_marked(r
     # the manual clicks (every 10th frame) appear on every row; the simulation too (same 200 Hz grid, from the same BET)
     assert appendix["manual pitch, deg"].notna().all() and appendix["sim yaw, deg"].notna().all()
     html = (report_dir / "report.html").read_text()
-    table = html[html.index('id="table-appendix"'):]
+    table = html[html.index('id="table-appendix"') :]
     table = table[: table.index("</table>")]
     # pandas' Styler marks a cell through a CSS rule on its id (rules may list several cells): minimum yellow, maximum green
     column = list(appendix.columns).index("pa1_sample pitch, deg")
@@ -145,8 +159,16 @@ def test_a_diagnosis_adds_its_section(tmp_path, sample_runs, camera, vehicle):
 
     # the clicks carry 0.3 deg of scatter about the truth; read 0.5 deg low in pitch as well, a bias to find
     manual = read_angle_series(sample_runs["manual"], kind="manual")
-    manual = AngleSeries(manual.bet_s, manual.pitch_deg - 0.5, manual.yaw_deg, manual.chute_names, manual.source,
-                         manual.effective_pitch_deg - 0.5, manual.effective_yaw_deg, "manual")  # fmt: skip
+    manual = AngleSeries(
+        manual.bet_s,
+        manual.pitch_deg - 0.5,
+        manual.yaw_deg,
+        manual.chute_names,
+        manual.source,
+        manual.effective_pitch_deg - 0.5,
+        manual.effective_yaw_deg,
+        "manual",
+    )
     diagnosis = diagnose(read_angle_series(sample_runs["run"]), manual, camera, vehicle)
     report = build_report(sample_runs["run"], references=[sample_runs["manual"]], diagnosis=diagnosis)
     assert {"gap_map", "diagnosis_overlay"} <= {f.name for f in report.figures}

@@ -7,9 +7,20 @@ from drogue.analysis.selection import NOISE_FLOOR_FACTOR, EffectFit, _absorbing,
 
 def _fit(before: float, after: float, heldout_before: float, heldout_after: float, effects=("time_offset",), bic: float = -10.0) -> EffectFit:
     both = lambda v: {"pitch": v, "yaw": v}  # noqa: E731
-    return EffectFit(name=effects[-1], effects=tuple(effects), params={}, param_sigmas={}, rms_before_deg=both(before),
-                     rms_after_deg=both(after), heldout_rms_before_deg=both(heldout_before), heldout_rms_after_deg=both(heldout_after),
-                     aic_delta=bic, bic_delta=bic, side="kinematic", samples=100)  # fmt: skip
+    return EffectFit(
+        name=effects[-1],
+        effects=tuple(effects),
+        params={},
+        param_sigmas={},
+        rms_before_deg=both(before),
+        rms_after_deg=both(after),
+        heldout_rms_before_deg=both(heldout_before),
+        heldout_rms_after_deg=both(heldout_after),
+        aic_delta=bic,
+        bic_delta=bic,
+        side="kinematic",
+        samples=100,
+    )
 
 
 def test_a_step_must_clear_the_noise_floor_withheld_and_in_the_record():

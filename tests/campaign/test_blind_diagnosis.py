@@ -10,8 +10,10 @@ def test_the_benchmark_scores_blind_cases():
 
     # the scoring on four cases, the measurement-side candidates only (every candidate's blind figures: BENCHMARKS.md)
     measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
-    cases = [run_case(Case(index=k, hidden=hidden, film=False, model="legacy"), seed=5, candidates=measuring) for k, hidden in
-             enumerate([{"time_offset": [0.04]}, {"lens_distortion": [-0.005]}, {}, {"angle_bias": [0.5, -0.9]}])]  # fmt: skip
+    cases = [
+        run_case(Case(index=k, hidden=hidden, film=False, model="legacy"), seed=5, candidates=measuring)
+        for k, hidden in enumerate([{"time_offset": [0.04]}, {"lens_distortion": [-0.005]}, {}, {"angle_bias": [0.5, -0.9]}])
+    ]
     result = score(cases)
     assert result["identification_accuracy"] == 1.0 and result["false_selection_rate"] == 0.0
     assert result["params_within_15_percent"] == 1.0 and result["confusion"]["lens_distortion"]["lens_distortion"] == 1
@@ -23,6 +25,5 @@ def test_every_seeds_flights_cover_their_films():
     from drogue.campaign.blind_diagnosis import FLIGHT_START_BET, draw_cases
     from drogue.timebase import parse_clock
 
-    lags = [abs(c.hidden["time_offset"][0]) for seed in range(40) for c in draw_cases(28, seed, 4, 20, 8)
-            if c.film and "time_offset" in c.hidden]  # fmt: skip
+    lags = [abs(c.hidden["time_offset"][0]) for seed in range(40) for c in draw_cases(28, seed, 4, 20, 8) if c.film and "time_offset" in c.hidden]
     assert lags and max(lags) + 1 / 200 < parse_clock("13:00:26.245") - parse_clock(FLIGHT_START_BET)

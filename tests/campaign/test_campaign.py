@@ -27,8 +27,16 @@ from drogue.engine import run_tasks
 from drogue.runfile import read_run
 
 FRAMES = 150
-OPTIONS = {"init": None, "undistort": "points", "image_every": 50, "image_scale": 0.5, "film_start_s": SAMPLE_FILM_START_S,
-           "fps": None, "forward_backward": True, "scale_calibration": False}  # fmt: skip
+OPTIONS = {
+    "init": None,
+    "undistort": "points",
+    "image_every": 50,
+    "image_scale": 0.5,
+    "film_start_s": SAMPLE_FILM_START_S,
+    "fps": None,
+    "forward_backward": True,
+    "scale_calibration": False,
+}
 SYNC = ["BET=film+11:20:54.890"]
 
 
@@ -39,8 +47,25 @@ def dask_cluster(folder: Path, workers: int = 2):
     folder.mkdir(parents=True, exist_ok=True)
     scheduler_file = folder / "scheduler.json"
     log = open(folder / "cluster.log", "wb")
-    processes = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                   "--scheduler-file", str(scheduler_file)], stdout=log, stderr=log)]  # fmt: skip
+    processes = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "dask",
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            stdout=log,
+            stderr=log,
+        )
+    ]
     try:
         deadline = time.monotonic() + 60
         while not scheduler_file.exists() or not scheduler_file.read_text().strip():
@@ -50,9 +75,26 @@ def dask_cluster(folder: Path, workers: int = 2):
         address = json.loads(scheduler_file.read_text())["address"]
         named = {}
         for k in range(workers):
-            named[f"w{k}"] = subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1", "--no-nanny",
-                                               "--no-dashboard", "--name", f"w{k}", "--host", "127.0.0.1"],
-                                              stdout=log, stderr=log, cwd=folder)  # fmt: skip
+            named[f"w{k}"] = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "dask",
+                    "worker",
+                    address,
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    "--no-dashboard",
+                    "--name",
+                    f"w{k}",
+                    "--host",
+                    "127.0.0.1",
+                ],
+                stdout=log,
+                stderr=log,
+                cwd=folder,
+            )
             processes.append(named[f"w{k}"])
         from distributed import Client
 
@@ -118,8 +160,23 @@ def test_track_on_the_cluster_gives_the_serial_numbers_and_names_a_bad_film(clus
     bad = tmp_path / "not_a_film.mov"
     bad.write_bytes(b"\x00" * 5000)
     out = tmp_path / "out"
-    result = CliRunner().invoke(cli, ["track", *map(str, films), str(bad), "--out", str(out), "--scheduler", cluster,
-                                      "--film-start", "01:39:31.355", "--image-every", "50", "--json"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        [
+            "track",
+            *map(str, films),
+            str(bad),
+            "--out",
+            str(out),
+            "--scheduler",
+            cluster,
+            "--film-start",
+            "01:39:31.355",
+            "--image-every",
+            "50",
+            "--json",
+        ],
+    )
     assert result.exit_code == 1, result.output
     summaries = json.loads(result.stdout)
     assert [Path(s["film"]).name for s in summaries] == [f.name for f in films] + [bad.name]  # in the order given
@@ -172,8 +229,9 @@ def test_monte_carlo_batches_on_the_cluster_match_one_batch_here(cluster, tmp_pa
     from drogue.simulate import monte_carlo, monte_carlo_batches
 
     dispersions = tmp_path / "d.yaml"
-    dispersions.write_text("format: drogue.dispersions/1\nseed: 4\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n"
-                           "  initial.body_rates_deg_s.1: {normal: 5}\n")  # fmt: skip
+    dispersions.write_text(
+        "format: drogue.dispersions/1\nseed: 4\ndispersions:\n  chutes.0.cds_m2: {normal_fraction: 0.05}\n  initial.body_rates_deg_s.1: {normal: 5}\n"
+    )
     items, seed = read_dispersions(dispersions)
     runs = disperse(load_scenario("pa1", ["integration.duration_s=1.0"]), items, 45, seed)
     whole = monte_carlo(runs, "legacy")
@@ -223,8 +281,16 @@ def test_films_and_run_files_by_url(films, serial):
 
     memory = fsspec.filesystem("memory")
     memory.put_file(str(films[1]), "/campaign/films/bravo.mov")
-    summary = track_task("memory://campaign/films/bravo.mov", "memory://campaign/out", str(default_camera_path()),
-                         str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"])  # fmt: skip
+    summary = track_task(
+        "memory://campaign/films/bravo.mov",
+        "memory://campaign/out",
+        str(default_camera_path()),
+        str(default_vehicle_path()),
+        OPTIONS,
+        SYNC,
+        [],
+        ["test"],
+    )
     assert summary["error"] == "" and summary["out"] == "memory://campaign/out/bravo.mcap"
     assert memory.ls("/campaign/out", detail=False) == ["/campaign/out/bravo.mcap"]  # no temporary name left
     local = Path(serial["bravo.mcap"]).with_name("from_memory.mcap")

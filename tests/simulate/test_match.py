@@ -29,8 +29,7 @@ def _measured(model: str, every: int = 1, lost: slice | None = None) -> AngleSer
     if lost is not None:
         pitch[lost] = np.nan
         yaw[lost] = np.nan
-    return AngleSeries(series.bet_s[keep], series.pitch_deg[:, keep], series.yaw_deg[:, keep], series.chute_names, "film.mcap",
-                       pitch, yaw, "tracked")  # fmt: skip
+    return AngleSeries(series.bet_s[keep], series.pitch_deg[:, keep], series.yaw_deg[:, keep], series.chute_names, "film.mcap", pitch, yaw, "tracked")
 
 
 @pytest.mark.parametrize("model", ["legacy", "two_body"])
@@ -53,11 +52,19 @@ def test_a_known_start_is_recovered_from_the_first_half_second(model):
 def test_a_film_starting_after_the_scenario_carries_its_velocity_and_fits_roll_too():
     # the true flight is the scenario flown from its own 13:00:26.000 with another start; the film begins 0.245 s later,
     # when the capsule has turned 14 deg in roll and rolls at 7 deg/s: the match flies the scenario to the film's start
-    truth = simulate(load_scenario("pa1", ["initial.drogue_pitch_deg=40", "initial.drogue_yaw_deg=4",
-                                           "initial.body_rates_deg_s=[0, 15, 95]"]), "legacy").series("film")  # fmt: skip
+    truth = simulate(
+        load_scenario("pa1", ["initial.drogue_pitch_deg=40", "initial.drogue_yaw_deg=4", "initial.body_rates_deg_s=[0, 15, 95]"]), "legacy"
+    ).series("film")
     on_film = truth.bet_s >= 13 * 3600 + 26.245 - 1e-9
-    film = AngleSeries(truth.bet_s[on_film], truth.pitch_deg[:, on_film], truth.yaw_deg[:, on_film], truth.chute_names, "film",
-                       truth.effective_pitch_deg[on_film], truth.effective_yaw_deg[on_film])  # fmt: skip
+    film = AngleSeries(
+        truth.bet_s[on_film],
+        truth.pitch_deg[:, on_film],
+        truth.yaw_deg[:, on_film],
+        truth.chute_names,
+        "film",
+        truth.effective_pitch_deg[on_film],
+        truth.effective_yaw_deg[on_film],
+    )
     matched, match = match_start(load_scenario("pa1"), film, "legacy")
     assert match.carried_s == pytest.approx(0.245) and matched.velocity_m_s[2] != load_scenario("pa1").velocity_m_s[2]
     assert match.roll_fitted and 3 < match.matched["roll_deg"] < 20 and 3 < match.matched["body_rates_deg_s"][0] < 15  # true: 14, 7.1
@@ -73,9 +80,15 @@ def test_a_sparse_noisy_series_matches_and_a_lost_start_moves_the_start():
     # a sample every 0.05 s (every 10th frame, as the paper's manual clicks) with 0.05 deg of noise
     measured = _measured("legacy", every=10)
     rng = np.random.default_rng(4)
-    noisy = AngleSeries(measured.bet_s, measured.pitch_deg, measured.yaw_deg, measured.chute_names, measured.source,
-                        measured.effective_pitch_deg + rng.normal(0, 0.05, measured.bet_s.size),
-                        measured.effective_yaw_deg + rng.normal(0, 0.05, measured.bet_s.size))  # fmt: skip
+    noisy = AngleSeries(
+        measured.bet_s,
+        measured.pitch_deg,
+        measured.yaw_deg,
+        measured.chute_names,
+        measured.source,
+        measured.effective_pitch_deg + rng.normal(0, 0.05, measured.bet_s.size),
+        measured.effective_yaw_deg + rng.normal(0, 0.05, measured.bet_s.size),
+    )
     matched, match = match_start(load_scenario("pa1", FILM_START), noisy, "legacy")
     assert match.samples == 11 and 0.02 < match.residual_rms_deg["pitch"] < 0.08
     assert not match.roll_fitted  # the scenario's roll is right here: fitting it would only fit the noise
@@ -91,8 +104,11 @@ def test_a_sparse_noisy_series_matches_and_a_lost_start_moves_the_start():
 
 def test_too_few_measured_samples_say_so():
     sparse = _measured("legacy", every=60)  # a sample every 0.3 s: 2 in the first 0.5 s
-    with pytest.raises(DrogueError, match=r"film.mcap: only 2 measured sample\(s\) in the first 0.5 s from BET 13:00:26.245; "
-                                          r"matching the start needs at least 5"):  # fmt: skip
+    with pytest.raises(
+        DrogueError,
+        match=r"film.mcap: only 2 measured sample\(s\) in the first 0.5 s from BET 13:00:26.245; "
+        r"matching the start needs at least 5",
+    ):
         match_start(load_scenario("pa1"), sparse)
     lost = _measured("legacy", lost=slice(None))
     with pytest.raises(DrogueError, match="no measured sample"):
@@ -103,8 +119,9 @@ def test_simulate_command_matches_a_run_and_a_monte_carlo_disperses_around_it(tm
     film = tmp_path / "film.csv"
     _measured("legacy").table().to_csv(film, index=False)
     out = tmp_path / "sim.mcap"
-    result = CliRunner().invoke(cli, ["simulate", "pa1", *[a for kv in FILM_START for a in ("--set", kv)], "--match", str(film),
-                                      "--out", str(out), "--json"])  # fmt: skip
+    result = CliRunner().invoke(
+        cli, ["simulate", "pa1", *[a for kv in FILM_START for a in ("--set", kv)], "--match", str(film), "--out", str(out), "--json"]
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     assert summary["match"]["matched"]["drogue_pitch_deg"] == pytest.approx(38.0, abs=1e-3)
@@ -120,8 +137,10 @@ def test_simulate_command_matches_a_run_and_a_monte_carlo_disperses_around_it(tm
     dispersions = tmp_path / "d.yaml"
     dispersions.write_text("format: drogue.dispersions/1\nseed: 3\ndispersions:\n  initial.drogue_pitch_deg: {normal: 1.0}\n")
     mc = tmp_path / "mc.mcap"
-    result = CliRunner().invoke(cli, ["simulate", "pa1", "--set", FILM_START[0], "--match", str(film), "--monte-carlo", "20",
-                                      "--disperse", str(dispersions), "--out", str(mc)])  # fmt: skip
+    result = CliRunner().invoke(
+        cli,
+        ["simulate", "pa1", "--set", FILM_START[0], "--match", str(film), "--monte-carlo", "20", "--disperse", str(dispersions), "--out", str(mc)],
+    )
     assert result.exit_code == 0, result.output
     median = read_angle_series(mc)
     assert median.kind == "monte_carlo" and median.bet_s[0] == pytest.approx(13 * 3600 + 26.245)

@@ -98,7 +98,6 @@ def test_synth_look_writes_the_film_vehicle_and_records_the_family(tmp_path):
     assert bad.exit_code != 0 and "--look 'fabric': unknown" in bad.output
 
 
-
 def _frames(look_name: str | None, seed: int, camera, vehicle, frames: int = 3, plan: dict | None = None, **changes):
     """A film of the family and its frames; ``changes`` to its look and ``plan`` to its frame plan, for the same film
     without an effect."""

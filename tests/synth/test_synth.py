@@ -129,8 +129,9 @@ def test_clean_render_puts_the_vent_where_the_truth_says(camera, vehicle):
     # chutes swept from near the centre into the frame's right-hand corners, where the distortion is largest
     bet = 46826.0 + np.arange(0, 1.2, 0.005)
     s = 0.1 + 0.9 * (bet - bet[0]) / 1.1
-    series = AngleSeries(bet_s=bet, pitch_deg=np.stack([2 + 48 * s, 5 + 45 * s]), yaw_deg=np.stack([28 * s, -27 * s]),
-                         chute_names=("chute1", "chute2"), source="sweep")  # fmt: skip
+    series = AngleSeries(
+        bet_s=bet, pitch_deg=np.stack([2 + 48 * s, 5 + 45 * s]), yaw_deg=np.stack([28 * s, -27 * s]), chute_names=("chute1", "chute2"), source="sweep"
+    )
     look = replace(synth.PRESETS["clean"].look, suspension_lines=False)
     clock = synth.FilmClock(film_start_s=bet[0] - 40854.89 + 0.01)
     film = synth.plan_film(synth.SynthSpec(preset="clean", frames=220, clock=clock), camera, vehicle, series, look=look)
@@ -208,8 +209,7 @@ def test_harsh_preset_leaves_the_frame_in_a_corner_and_overlaps(camera, vehicle)
 
 
 def _angles_csv(path: Path, bet: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> Path:
-    table = pd.DataFrame({"time_s": bet, "chute1_pitch_deg": pitch, "chute1_yaw_deg": yaw,
-                          "chute2_pitch_deg": pitch - 3, "chute2_yaw_deg": -yaw})  # fmt: skip
+    table = pd.DataFrame({"time_s": bet, "chute1_pitch_deg": pitch, "chute1_yaw_deg": yaw, "chute2_pitch_deg": pitch - 3, "chute2_yaw_deg": -yaw})
     table.to_csv(path, index=False)
     return path
 
@@ -254,5 +254,4 @@ def test_angles_from_file_drive_the_film(tmp_path, camera, vehicle):
     np.testing.assert_allclose(second.chute1_pitch_deg, np.interp(second.bet_s, from_run.bet_s, from_run.pitch_deg[0]), atol=1e-4)
     np.testing.assert_allclose(second.chute2_yaw_deg, np.interp(second.bet_s, from_run.bet_s, from_run.yaw_deg[1]), atol=1e-4)
     with pytest.raises(DrogueError, match="no angles for chute"):
-        synth.plan_film(synth.SynthSpec(frames=10, clock=clock), camera, vehicle,
-                        replace(series, chute_names=("left", "right")))  # fmt: skip
+        synth.plan_film(synth.SynthSpec(frames=10, clock=clock), camera, vehicle, replace(series, chute_names=("left", "right")))

@@ -13,8 +13,9 @@ from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.geometry import vent_geometry
 
 
-def _track_off_the_vent(camera, vehicle, settings: TrackerSettings, frames: int = 40,
-                        offset_px: tuple[float, float] = (3.0, -2.6)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def _track_off_the_vent(
+    camera, vehicle, settings: TrackerSettings, frames: int = 40, offset_px: tuple[float, float] = (3.0, -2.6)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Chute 1 tracked on harsh frames from a start ``offset_px`` off its vent (4 px by default), with
     the vent-edge fit never accepted (as when grain hides the hole): per frame after the first, the
     error and the reported sigma, pixels, and the status."""

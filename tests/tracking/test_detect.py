@@ -105,8 +105,10 @@ def _harsh_frames(camera, vehicle, frames, seed=7):
 
 
 def _vents(truth, f, vehicle):
-    return [(truth.loc[f, f"{c.name}_u_px"] + truth.loc[f, "weave_dx_px"], truth.loc[f, f"{c.name}_v_px"] + truth.loc[f, "weave_dy_px"])
-            for c in vehicle.chutes]  # fmt: skip
+    return [
+        (truth.loc[f, f"{c.name}_u_px"] + truth.loc[f, "weave_dx_px"], truth.loc[f, f"{c.name}_v_px"] + truth.loc[f, "weave_dy_px"])
+        for c in vehicle.chutes
+    ]
 
 
 @pytest.mark.parametrize("look", ["grey-white", "one-colour"])
@@ -142,7 +144,7 @@ def test_the_riser_tells_which_chute_a_vent_is(camera, vehicle):
 
 def test_find_drogues_finds_both_centres_of_symmetry_where_grain_hides_the_texture(camera, vehicle):
     # on this render grain hides the vent holes: both canopies are found by their centres of symmetry
-    (f, image, truth), = _harsh_frames(camera, vehicle, [0], seed=11)
+    ((f, image, truth),) = _harsh_frames(camera, vehicle, [0], seed=11)
     found = find_drogues(image, camera, vehicle, frame=f)
     for detection, (u, v) in zip(found, _vents(truth, f, vehicle)):
         assert np.hypot(detection.u_px - u, detection.v_px - v) < 2.0  # each on its own vent

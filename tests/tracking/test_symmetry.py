@@ -22,8 +22,10 @@ def _frame(camera, vehicle, look: str, seed: int, preset: str = "pa1", frame: in
     if not film.look.colour:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     t = film.truth
-    vents = [(t.loc[frame, f"{c.name}_u_px"] + t.loc[frame, "weave_dx_px"], t.loc[frame, f"{c.name}_v_px"] + t.loc[frame, "weave_dy_px"])
-             for c in film.vehicle.chutes]  # fmt: skip
+    vents = [
+        (t.loc[frame, f"{c.name}_u_px"] + t.loc[frame, "weave_dx_px"], t.loc[frame, f"{c.name}_v_px"] + t.loc[frame, "weave_dy_px"])
+        for c in film.vehicle.chutes
+    ]
     return image, film.vehicle, vents
 
 
@@ -59,8 +61,9 @@ def test_both_canopies_are_found_whatever_the_look(camera, vehicle, look):
     for seed in (5, 6):
         image, film_vehicle, vents = _frame(camera, vehicle, look, seed)
         geometry = vent_geometry(camera, film_vehicle, 0)
-        found = find_canopies(image, (0, 0, image.shape[1], image.shape[0]), geometry, expected_sizes_px(camera, film_vehicle)[1],
-                              FilmNoise(image), len(vents))  # fmt: skip
+        found = find_canopies(
+            image, (0, 0, image.shape[1], image.shape[0]), geometry, expected_sizes_px(camera, film_vehicle)[1], FilmNoise(image), len(vents)
+        )
         assert len(found) == len(vents), f"{look} seed {seed}"
         for u, v in vents:
             assert min(math.hypot(c.u_px - u, c.v_px - v) for c in found) < 0.85, f"{look} seed {seed}"  # reaches 0.57

@@ -42,9 +42,12 @@ def run_copy(tmp_path, sample_runs) -> Path:
 def test_the_journal_replays_undo_and_survives_a_torn_last_line(tmp_path):
     path = tmp_path / "j.jsonl"
     journal = Journal(path)
-    for event in ({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 10.0, "v_px": 20.0, "view": "raw"},
-                  {"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 11.0, "v_px": 21.0, "view": "raw"},
-                  {"frame": 0, "chute": "chute2", "kind": "not_visible"}, {"frame": 0, "kind": "undo"}):  # fmt: skip
+    for event in (
+        {"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 10.0, "v_px": 20.0, "view": "raw"},
+        {"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 11.0, "v_px": 21.0, "view": "raw"},
+        {"frame": 0, "chute": "chute2", "kind": "not_visible"},
+        {"frame": 0, "kind": "undo"},
+    ):
         journal.append(event)
     state = replay(Journal(path).events, ("chute1", "chute2"))[0]
     assert state["chute1"].vent == (11.0, 21.0, "raw") and not state["chute2"].not_visible  # the undo took back the last one
@@ -90,8 +93,17 @@ def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_cop
             u, v = TRUTH.loc[f, f"{c}_u_ideal_px"], TRUTH.loc[f, f"{c}_v_ideal_px"]
             rows.append({"frame": f, "chute": c, "u_px": u + rng.normal(0, 0.3), "v_px": v + rng.normal(0, 0.3)})
             d = TRUTH.loc[f, f"{c}_diameter_px"]
-            rows += [{"frame": f, "chute": c, "kind": "rim", "u_px": TRUTH.loc[f, f"{c}_u_px"] + d / 2 * math.cos(a),
-                      "v_px": TRUTH.loc[f, f"{c}_v_px"] + d / 2 * math.sin(a), "view": "raw"} for a in (0.3, 2.4, 4.5)]  # fmt: skip
+            rows += [
+                {
+                    "frame": f,
+                    "chute": c,
+                    "kind": "rim",
+                    "u_px": TRUTH.loc[f, f"{c}_u_px"] + d / 2 * math.cos(a),
+                    "v_px": TRUTH.loc[f, f"{c}_v_px"] + d / 2 * math.sin(a),
+                    "view": "raw",
+                }
+                for a in (0.3, 2.4, 4.5)
+            ]
     clicks = tmp_path / "clicks.csv"
     pd.DataFrame(rows).to_csv(clicks, index=False)
     result = CliRunner().invoke(cli, ["verify", str(SAMPLE), "--run", str(run_copy), "--clicks", str(clicks), "--json"])
@@ -132,8 +144,12 @@ def _at(url: str, path: str) -> str:
 
 
 def _start_server(film: Path, run: Path, *extra: str) -> tuple[subprocess.Popen, str]:
-    process = subprocess.Popen([sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), "--every", "100", *extra],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    process = subprocess.Popen(
+        [sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), "--every", "100", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     line = process.stdout.readline()
     if not line.startswith("verify: http"):
         process.kill()
@@ -162,8 +178,12 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
     errors: list[str] = []
     questions: list[str] = []
     try:
-        second = subprocess.run([sys.executable, "-m", "drogue.cli", "verify", str(SAMPLE), "--run", str(run_copy), "--every", "100"],
-                                capture_output=True, text=True, timeout=60)  # fmt: skip
+        second = subprocess.run(
+            [sys.executable, "-m", "drogue.cli", "verify", str(SAMPLE), "--run", str(run_copy), "--every", "100"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert second.returncode == 1 and "a verify server already holds this session" in second.stderr
         with sync_playwright() as p:
             browser = launch_chromium(p)
@@ -211,9 +231,11 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
             page.mouse.move(x, y)
             page.wait_for_timeout(100)
             shown = [float(c) for c in page.eval_on_selector("#loupe", "e => e.dataset.filmPx").split(",")]
-            ideal = page.evaluate("(() => { const r = document.getElementById('canvas').getBoundingClientRect();"
-                                  f" const s = window.drogueView(); return [({x} - r.left - s.ox) / s.scale - 0.5,"
-                                  f" ({y} - r.top - s.oy) / s.scale - 0.5]; }})()")  # fmt: skip
+            ideal = page.evaluate(
+                "(() => { const r = document.getElementById('canvas').getBoundingClientRect();"
+                f" const s = window.drogueView(); return [({x} - r.left - s.ox) / s.scale - 0.5,"
+                f" ({y} - r.top - s.oy) / s.scale - 0.5]; }})()"
+            )
             np.testing.assert_allclose(shown, undistorted_pixels_to_pixels(camera, np.array(ideal)), atol=1e-6)
             # finish with frames unmarked asks first: declined, nothing written; accepted, written, and said how many
             page.once("dialog", lambda d: (questions.append(d.message), d.dismiss()))
@@ -251,8 +273,16 @@ def test_start_mode_prints_the_init_for_track(tmp_path, run_copy):
     process, url = _start_server(film, run_copy, "--start")
     try:
         for chute in ("chute1", "chute2"):
-            body = json.dumps({"frame": 0, "chute": chute, "kind": "vent", "view": "raw", "u_px": float(TRUTH.loc[0, f"{chute}_u_px"]),
-                               "v_px": float(TRUTH.loc[0, f"{chute}_v_px"])}).encode()  # fmt: skip
+            body = json.dumps(
+                {
+                    "frame": 0,
+                    "chute": chute,
+                    "kind": "vent",
+                    "view": "raw",
+                    "u_px": float(TRUTH.loc[0, f"{chute}_u_px"]),
+                    "v_px": float(TRUTH.loc[0, f"{chute}_v_px"]),
+                }
+            ).encode()
             urllib.request.urlopen(urllib.request.Request(_at(url, "api/click"), body, {"Content-Type": "application/json"})).read()
         line = process.stdout.readline()
         assert line.startswith(f"start: track {film} --init 1634.") and "--init 1566." in line
@@ -330,10 +360,12 @@ def test_the_server_answers_only_its_own_page(tmp_path, run_copy, camera, vehicl
         assert status(urllib.request.Request(_at(url, "api/session"), headers={"Host": f"evil.example.com:{port}"})) == 403
         # what any page the user has open can send without a preflight, even were the cookie sent with it
         for path in ("api/click", "api/finish"):
-            for headers in ({"Content-Type": "text/plain", "Origin": "http://evil.example.com", "Cookie": cookie},
-                            {"Content-Type": "text/plain", "Cookie": cookie},
-                            {"Content-Type": "application/json", "Origin": "http://evil.example.com", "Cookie": cookie},
-                            {"Content-Type": "application/json"}):  # fmt: skip
+            for headers in (
+                {"Content-Type": "text/plain", "Origin": "http://evil.example.com", "Cookie": cookie},
+                {"Content-Type": "text/plain", "Cookie": cookie},
+                {"Content-Type": "application/json", "Origin": "http://evil.example.com", "Cookie": cookie},
+                {"Content-Type": "application/json"},
+            ):
                 assert status(urllib.request.Request(base + path, click, headers)) == 403, (path, headers)
         assert not review.journal.path.exists() or review.journal.path.read_text() == ""
         assert run_copy.read_bytes() == before  # no manual topics written

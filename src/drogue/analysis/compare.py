@@ -152,8 +152,23 @@ class AxisAlignment:
     lag_note: str = ""
 
     def as_dict(self) -> dict:
-        out = {k: getattr(self, k) for k in ("bias_deg", "bias_sigma_deg", "lag_s", "lag_sigma_s", "amplitude_ratio", "rms_before_deg",
-                                              "rms_after_deg", "samples", "left_out", "lag_at_limit", "lag_fitted", "lag_note")}  # fmt: skip
+        out = {
+            k: getattr(self, k)
+            for k in (
+                "bias_deg",
+                "bias_sigma_deg",
+                "lag_s",
+                "lag_sigma_s",
+                "amplitude_ratio",
+                "rms_before_deg",
+                "rms_after_deg",
+                "samples",
+                "left_out",
+                "lag_at_limit",
+                "lag_fitted",
+                "lag_note",
+            )
+        }
         out["lag_s"] = to_microsecond(out["lag_s"]) if np.isfinite(out["lag_s"]) else out["lag_s"]
         return out
 
@@ -201,27 +216,38 @@ class Comparison:
 
         def side(series: AngleSeries) -> dict:
             finite = np.isfinite(series.effective_pitch_deg) & np.isfinite(series.effective_yaw_deg)
-            return {"source": series.source, "kind": series.kind, "samples": int(series.bet_s.size),
-                    "not_measured": int((~finite).sum()), "t_start_s": to_microsecond(series.bet_s[0]),
-                    "t_end_s": to_microsecond(series.bet_s[-1]),
-                    "chutes": list(series.chute_names), "partial": series.partial_reason}  # fmt: skip
+            return {
+                "source": series.source,
+                "kind": series.kind,
+                "samples": int(series.bet_s.size),
+                "not_measured": int((~finite).sum()),
+                "t_start_s": to_microsecond(series.bet_s[0]),
+                "t_end_s": to_microsecond(series.bet_s[-1]),
+                "chutes": list(series.chute_names),
+                "partial": series.partial_reason,
+            }
 
         def osc(side_name: str, chute: str | None = None) -> dict:
             figures = self.oscillations[side_name] if chute is None else self.oscillations[side_name][chute]
             return {axis: _oscillation_dict(figures[axis]) for axis in AXES}
 
         return {
-            "measured": side(self.measured), "reference": side(self.reference),
-            "overlap": {"t_start_s": to_microsecond(self.overlap_s[0]), "t_end_s": to_microsecond(self.overlap_s[1]),
-                        "samples": self.overlap_samples},
+            "measured": side(self.measured),
+            "reference": side(self.reference),
+            "overlap": {
+                "t_start_s": to_microsecond(self.overlap_s[0]),
+                "t_end_s": to_microsecond(self.overlap_s[1]),
+                "samples": self.overlap_samples,
+            },
             "max_lag_s": self.max_lag_s,
             "axes": {axis: a.as_dict() for axis, a in self.axes.items()},
             "series": {s: osc(s) for s in ("measured", "reference")},
-            "chutes": {name: {"axes": {axis: a.as_dict() for axis, a in axes.items()},
-                              "series": {s: osc(s, name) for s in ("measured", "reference")}}
-                       for name, axes in self.chutes.items()},
+            "chutes": {
+                name: {"axes": {axis: a.as_dict() for axis, a in axes.items()}, "series": {s: osc(s, name) for s in ("measured", "reference")}}
+                for name, axes in self.chutes.items()
+            },
             "warnings": list(self.warnings),
-        }  # fmt: skip
+        }
 
     def aligned_table(self) -> pd.DataFrame:
         """Per measured sample in the overlap: the measured angles, the reference at the same BET,
@@ -239,10 +265,13 @@ class Comparison:
                 reference = Interpolant(self.reference.bet_s, self.reference.axis(axis, chute))
                 at_same = reference(t)
                 aligned = reference(t - a.lag_s) + a.bias_deg
-                table |= {f"{prefix}{axis}_measured_deg": measured, f"{prefix}{axis}_reference_deg": at_same,
-                          f"{prefix}{axis}_aligned_reference_deg": aligned,
-                          f"{prefix}{axis}_residual_before_deg": measured - at_same,
-                          f"{prefix}{axis}_residual_after_deg": measured - aligned}  # fmt: skip
+                table |= {
+                    f"{prefix}{axis}_measured_deg": measured,
+                    f"{prefix}{axis}_reference_deg": at_same,
+                    f"{prefix}{axis}_aligned_reference_deg": aligned,
+                    f"{prefix}{axis}_residual_before_deg": measured - at_same,
+                    f"{prefix}{axis}_residual_after_deg": measured - aligned,
+                }
         return pd.DataFrame(table)
 
     def aligned_reference(self) -> AngleSeries:
@@ -254,15 +283,25 @@ class Comparison:
             bet_s=table.bet_s.to_numpy(),
             pitch_deg=np.array([table[f"{c}_pitch_aligned_reference_deg"] for c in names]).reshape(len(names), len(table)),
             yaw_deg=np.array([table[f"{c}_yaw_aligned_reference_deg"] for c in names]).reshape(len(names), len(table)),
-            chute_names=names, source=f"{self.reference.source} (aligned)", kind=self.reference.kind,
-            effective_pitch_deg=table.pitch_aligned_reference_deg.to_numpy(), effective_yaw_deg=table.yaw_aligned_reference_deg.to_numpy(),
-        )  # fmt: skip
+            chute_names=names,
+            source=f"{self.reference.source} (aligned)",
+            kind=self.reference.kind,
+            effective_pitch_deg=table.pitch_aligned_reference_deg.to_numpy(),
+            effective_yaw_deg=table.yaw_aligned_reference_deg.to_numpy(),
+        )
 
 
 def _oscillation_dict(o: Oscillation) -> dict:
-    return {"period_s": o.period_s, "damping_ratio": o.damping_ratio, "log_decrement_period_s": o.log_decrement_period_s,
-            "log_decrement_damping_ratio": o.log_decrement_damping_ratio, "amplitude_deg": o.amplitude, "extrema": o.extrema,
-            "fit_rms_deg": o.rms_residual, "samples": o.samples}  # fmt: skip
+    return {
+        "period_s": o.period_s,
+        "damping_ratio": o.damping_ratio,
+        "log_decrement_period_s": o.log_decrement_period_s,
+        "log_decrement_damping_ratio": o.log_decrement_damping_ratio,
+        "amplitude_deg": o.amplitude,
+        "extrema": o.extrema,
+        "fit_rms_deg": o.rms_residual,
+        "samples": o.samples,
+    }
 
 
 def coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -309,8 +348,9 @@ def coloured_covariance(J: NDArray[np.float64], e: NDArray[np.float64]) -> NDArr
     return bread @ (J.T @ sigma_j) @ bread * n / max(n - J.shape[1], 1)
 
 
-def _bias_only(t: NDArray, y: NDArray, at_same: NDArray, axis: str, chute: str | None, note: str, not_measured: int,
-               outside: int) -> AxisAlignment | str:  # fmt: skip
+def _bias_only(
+    t: NDArray, y: NDArray, at_same: NDArray, axis: str, chute: str | None, note: str, not_measured: int, outside: int
+) -> AxisAlignment | str:
     """``y = reference + bias`` on the samples where both are known (the reference's values at them
     given): the alignment of a record that cannot carry a lag."""
     use = np.isfinite(at_same)
@@ -322,12 +362,21 @@ def _bias_only(t: NDArray, y: NDArray, at_same: NDArray, axis: str, chute: str |
     sigma = float(np.sqrt(max(coloured_covariance(-np.ones((e.size, 1)), e)[0, 0], 0.0))) if e.size >= 2 else math.nan
     spread = float(np.std(at_same[use]))
     return AxisAlignment(
-        axis=axis, chute=chute, bias_deg=bias, bias_sigma_deg=sigma, lag_s=0.0, lag_sigma_s=math.nan,
-        amplitude_ratio=float(np.std(y[use]) / spread) if spread > 0 else math.nan, rms_before_deg=float(np.sqrt(np.mean(e0**2))),
-        rms_after_deg=float(np.sqrt(np.mean(e**2))), samples=int(use.sum()),
+        axis=axis,
+        chute=chute,
+        bias_deg=bias,
+        bias_sigma_deg=sigma,
+        lag_s=0.0,
+        lag_sigma_s=math.nan,
+        amplitude_ratio=float(np.std(y[use]) / spread) if spread > 0 else math.nan,
+        rms_before_deg=float(np.sqrt(np.mean(e0**2))),
+        rms_after_deg=float(np.sqrt(np.mean(e**2))),
+        samples=int(use.sum()),
         left_out={"not_measured": not_measured, "outside_reference": outside + int((~use).sum()), "reference_gap": 0},
-        lag_at_limit=False, lag_fitted=False, lag_note=note,
-    )  # fmt: skip
+        lag_at_limit=False,
+        lag_fitted=False,
+        lag_note=note,
+    )
 
 
 def _paired_axis(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, axis: str, chute: str | None) -> AxisAlignment | str:
@@ -342,8 +391,9 @@ def _paired_axis(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, axis: s
     at = np.where(near, y[k], np.nan)
     measured = np.isfinite(at)
     outside = int((~near).sum())
-    return _bias_only(t_ref[measured], at[measured], y_ref[measured], axis, chute, "paired at the reference's own samples",
-                      int((near & ~measured).sum()), outside)  # fmt: skip
+    return _bias_only(
+        t_ref[measured], at[measured], y_ref[measured], axis, chute, "paired at the reference's own samples", int((near & ~measured).sum()), outside
+    )
 
 
 def _lag_not_carried(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, start: float, end: float) -> str:
@@ -359,8 +409,9 @@ def _lag_not_carried(t: NDArray, y: NDArray, t_ref: NDArray, y_ref: NDArray, sta
     return ""
 
 
-def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float, grid_step_s: float,
-                axis: str, chute: str | None, no_lag: str = "") -> AxisAlignment | str:  # fmt: skip
+def _align_axis(
+    t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float, grid_step_s: float, axis: str, chute: str | None, no_lag: str = ""
+) -> AxisAlignment | str:
     """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted. With
     ``no_lag`` (the reason), or where the fit cannot tell the lag from the bias, the bias alone."""
     from scipy.optimize import least_squares
@@ -373,6 +424,7 @@ def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float
     rms_before = float(np.sqrt(np.mean((y[ok_before] - before[ok_before]) ** 2))) if ok_before.any() else math.nan
     if no_lag:
         return _bias_only(t, y, before, axis, chute, no_lag, not_measured, 0)
+
     def scan(lags: NDArray) -> tuple[NDArray, NDArray]:
         """Samples inside the reference and the residual's variance (the bias removed) at each lag."""
         counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
@@ -423,8 +475,9 @@ def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float
     cov = coloured_covariance(jacobian([lag, bias]), e)
     correlation = cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]) if cov[0, 0] > 0 and cov[1, 1] > 0 else 0.0
     if abs(correlation) > MAX_LAG_BIAS_CORRELATION:
-        return _bias_only(t, y, before, axis, chute, f"bias only: the record cannot tell a lag from the bias (correlation "
-                          f"{correlation:+.3f})", not_measured, 0)  # fmt: skip
+        return _bias_only(
+            t, y, before, axis, chute, f"bias only: the record cannot tell a lag from the bias (correlation {correlation:+.3f})", not_measured, 0
+        )
     aligned = reference(tu - lag) + bias
     spread = float(np.std(aligned))
     # the left-out samples, at the fitted lag: beyond the reference's ends (or within the refinement's
@@ -434,12 +487,19 @@ def _align_axis(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float
     outside = ~use & ((shifted < reference.t_start + margin) | (shifted > reference.t_end - margin))
     gap = ~use & ~outside
     return AxisAlignment(
-        axis=axis, chute=chute, bias_deg=bias, bias_sigma_deg=float(math.sqrt(max(cov[1, 1], 0.0))), lag_s=lag,
-        lag_sigma_s=float(math.sqrt(max(cov[0, 0], 0.0))), amplitude_ratio=float(np.std(yu) / spread) if spread > 0 else math.nan,
-        rms_before_deg=rms_before, rms_after_deg=float(np.sqrt(np.mean(e**2))), samples=int(use.sum()),
+        axis=axis,
+        chute=chute,
+        bias_deg=bias,
+        bias_sigma_deg=float(math.sqrt(max(cov[1, 1], 0.0))),
+        lag_s=lag,
+        lag_sigma_s=float(math.sqrt(max(cov[0, 0], 0.0))),
+        amplitude_ratio=float(np.std(yu) / spread) if spread > 0 else math.nan,
+        rms_before_deg=rms_before,
+        rms_after_deg=float(np.sqrt(np.mean(e**2))),
+        samples=int(use.sum()),
         left_out={"not_measured": not_measured, "outside_reference": int(outside.sum()), "reference_gap": int(gap.sum())},
         lag_at_limit=bool(abs(lag) >= max_lag_s - grid_step_s),
-    )  # fmt: skip
+    )
 
 
 def _finite_range(series: AngleSeries) -> tuple[float, float]:
@@ -486,8 +546,10 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     """
     for name, series in (("measured", measured), ("reference", reference)):
         if not isinstance(series, AngleSeries):
-            raise StageOrderError(f"compare: {name} must be an AngleSeries (read_angle_series, or .series() of a "
-                                  f"tracked or simulated result), got {type(series).__name__}")  # fmt: skip
+            raise StageOrderError(
+                f"compare: {name} must be an AngleSeries (read_angle_series, or .series() of a "
+                f"tracked or simulated result), got {type(series).__name__}"
+            )
     if not max_lag_s > 0:
         raise DrogueError(f"--max-lag-s {max_lag_s}: must be > 0")
     start, end = _overlap(measured, reference)
@@ -525,9 +587,17 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     inside = (measured.bet_s >= start) & (measured.bet_s <= end)
     finite = np.isfinite(measured.effective_pitch_deg) & np.isfinite(measured.effective_yaw_deg)
     oscillations = {side: _oscillations(series, start, end, chutes) for side, series in (("measured", measured), ("reference", reference))}
-    return Comparison(measured=measured, reference=reference, axes=axes, chutes=chutes, oscillations=oscillations,
-                      overlap_s=(start, end), overlap_samples=int((inside & finite).sum()), max_lag_s=max_lag_s,
-                      warnings=warnings)  # fmt: skip
+    return Comparison(
+        measured=measured,
+        reference=reference,
+        axes=axes,
+        chutes=chutes,
+        oscillations=oscillations,
+        overlap_s=(start, end),
+        overlap_samples=int((inside & finite).sum()),
+        max_lag_s=max_lag_s,
+        warnings=warnings,
+    )
 
 
 def _overlap(measured: AngleSeries, reference: AngleSeries) -> tuple[float, float]:
@@ -586,9 +656,11 @@ def write_comparison(path, comparison: Comparison, provenance_record: dict) -> N
     aligned = comparison.aligned_reference().table().rename(columns={"time_s": "bet_s"})
     result = comparison.as_dict()
     with RunWriter(path, provenance_record) as run:
-        run.add_topic("/compare/aligned", "drogue.ComparisonSample", {
-            "title": "drogue.ComparisonSample", "type": "object",
-            "properties": {k: {"type": "number"} for k in table.columns}})  # fmt: skip
+        run.add_topic(
+            "/compare/aligned",
+            "drogue.ComparisonSample",
+            {"title": "drogue.ComparisonSample", "type": "object", "properties": {k: {"type": "number"} for k in table.columns}},
+        )
         run.add_topic("/compare/reference_aligned", ANGLES_SCHEMA, angles_schema(len(comparison.chutes)))
         run.write_frame("/compare/aligned", table)
         run.write_frame("/compare/reference_aligned", aligned)

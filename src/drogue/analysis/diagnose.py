@@ -46,7 +46,7 @@ from drogue.analysis.selection import (
     named,
     ranked,
     removed_fraction,
-    stepwise,  # fmt: skip
+    stepwise,
 )
 from drogue.analysis.verdict import effect_text, side_and_evidence, verdict_text
 from drogue.angles import AngleSeries
@@ -86,22 +86,50 @@ class Diagnosis:
 
     def as_dict(self) -> dict:
         c = self.comparison.as_dict()
-        axes = {axis: {"rms_deg": a["rms_before_deg"], "bias_deg": a["bias_deg"], "bias_sigma_deg": a["bias_sigma_deg"], "lag_s": a["lag_s"],
-                       "lag_sigma_s": a["lag_sigma_s"], "amplitude_ratio": a["amplitude_ratio"], "rms_after_alignment_deg": a["rms_after_deg"],
-                       "period_difference_s": _difference(c, axis, "period_s"), "damping_difference": _difference(c, axis, "damping_ratio")}
-                for axis, a in c["axes"].items()}  # fmt: skip
+        axes = {
+            axis: {
+                "rms_deg": a["rms_before_deg"],
+                "bias_deg": a["bias_deg"],
+                "bias_sigma_deg": a["bias_sigma_deg"],
+                "lag_s": a["lag_s"],
+                "lag_sigma_s": a["lag_sigma_s"],
+                "amplitude_ratio": a["amplitude_ratio"],
+                "rms_after_alignment_deg": a["rms_after_deg"],
+                "period_difference_s": _difference(c, axis, "period_s"),
+                "damping_difference": _difference(c, axis, "damping_ratio"),
+            }
+            for axis, a in c["axes"].items()
+        }
         return {
-            "measured": c["measured"], "reference": c["reference"], "overlap": c["overlap"], "samples": self.samples, "axes": axes,
-            "windows": [w.__dict__ for w in self.windows], "covariates": [cv.__dict__ for cv in self.covariates],
-            "effects": [e.as_dict() for e in self.effects], "not_tried": self.not_tried,
-            "selected": [{"name": s.effects[-1], "params": s.params, "param_sigmas": s.param_sigmas, "rms_after_deg": s.rms_after_deg,
-                          "heldout_rms_after_deg": s.heldout_rms_after_deg, "bic_delta": s.bic_delta,
-                          "removed_fraction": removed_fraction(self.effects_baseline(s, "rms_before_deg"), s.rms_after_deg),
-                          "heldout_removed_fraction": removed_fraction(self.effects_baseline(s, "heldout_rms_before_deg"), s.heldout_rms_after_deg)}
-                         for s in self.selected],
-            "side": self.side, "evidence": self.evidence, "verdict": self.verdict, "actions": self.actions(), "noise_deg": self.noise_deg,
+            "measured": c["measured"],
+            "reference": c["reference"],
+            "overlap": c["overlap"],
+            "samples": self.samples,
+            "axes": axes,
+            "windows": [w.__dict__ for w in self.windows],
+            "covariates": [cv.__dict__ for cv in self.covariates],
+            "effects": [e.as_dict() for e in self.effects],
+            "not_tried": self.not_tried,
+            "selected": [
+                {
+                    "name": s.effects[-1],
+                    "params": s.params,
+                    "param_sigmas": s.param_sigmas,
+                    "rms_after_deg": s.rms_after_deg,
+                    "heldout_rms_after_deg": s.heldout_rms_after_deg,
+                    "bic_delta": s.bic_delta,
+                    "removed_fraction": removed_fraction(self.effects_baseline(s, "rms_before_deg"), s.rms_after_deg),
+                    "heldout_removed_fraction": removed_fraction(self.effects_baseline(s, "heldout_rms_before_deg"), s.heldout_rms_after_deg),
+                }
+                for s in self.selected
+            ],
+            "side": self.side,
+            "evidence": self.evidence,
+            "verdict": self.verdict,
+            "actions": self.actions(),
+            "noise_deg": self.noise_deg,
             "warnings": self.warnings,
-        }  # fmt: skip
+        }
 
     def actions(self) -> list[dict]:
         """Per selected effect (the whole set's joint fit): its parameters with their sigmas, which of them the record
@@ -112,13 +140,26 @@ class Diagnosis:
         else:
             last = self.selected[-1]
             scenario, camera = (self.context.scenario, self.context.camera) if self.context is not None else (None, None)
-            out = [{"effect": name, "params": {k: last.params[k] for k in EFFECTS[name].params},
+            out = [
+                {
+                    "effect": name,
+                    "params": {k: last.params[k] for k in EFFECTS[name].params},
                     "param_sigmas": {k: last.param_sigmas[k] for k in EFFECTS[name].params},
                     "unidentified": {k: last.unidentified[k] for k in EFFECTS[name].params if k in last.unidentified},
-                    "action": effect_text(name, last, scenario, camera)} for name in named(last.effects)]  # fmt: skip
+                    "action": effect_text(name, last, scenario, camera),
+                }
+                for name in named(last.effects)
+            ]
         for a in self.absorbing:
-            out.append({"effect": " + ".join(named(a.effects)), "params": {k: a.params[k] for k in a.params if not k.startswith("start_")},
-                        "param_sigmas": {}, "unidentified": {}, "action": "set aside: the start absorbing the gap, not a cause"})  # fmt: skip
+            out.append(
+                {
+                    "effect": " + ".join(named(a.effects)),
+                    "params": {k: a.params[k] for k in a.params if not k.startswith("start_")},
+                    "param_sigmas": {},
+                    "unidentified": {},
+                    "action": "set aside: the start absorbing the gap, not a cause",
+                }
+            )
         return out
 
     def effects_baseline(self, step: EffectFit, key: str) -> dict[str, float]:
@@ -131,8 +172,13 @@ class Diagnosis:
         model, context = self.model, self.context
         t = context.bet_s
         base_p, base_y = GapModel(context, []).predict(np.empty(0))
-        table = {"bet_s": t, "pitch_measured_deg": context.pitch_deg, "yaw_measured_deg": context.yaw_deg,
-                 "pitch_reference_deg": base_p, "yaw_reference_deg": base_y}  # fmt: skip
+        table = {
+            "bet_s": t,
+            "pitch_measured_deg": context.pitch_deg,
+            "yaw_measured_deg": context.yaw_deg,
+            "pitch_reference_deg": base_p,
+            "yaw_reference_deg": base_y,
+        }
         for axis, m, b in (("pitch", context.pitch_deg, base_p), ("yaw", context.yaw_deg, base_y)):
             a = self.comparison.axes[axis]
             aligned = Interpolant(self.comparison.reference.bet_s, self.comparison.reference.axis(axis))(t - a.lag_s) + a.bias_deg
@@ -140,8 +186,12 @@ class Diagnosis:
             table[f"{axis}_residual_aligned_deg"] = m - aligned
         if self.selected and model is not None:
             p, y = model.predict(np.asarray(self.selected[-1].x))
-            table |= {"pitch_corrected_reference_deg": p, "yaw_corrected_reference_deg": y,
-                      "pitch_residual_corrected_deg": context.pitch_deg - p, "yaw_residual_corrected_deg": context.yaw_deg - y}  # fmt: skip
+            table |= {
+                "pitch_corrected_reference_deg": p,
+                "yaw_corrected_reference_deg": y,
+                "pitch_residual_corrected_deg": context.pitch_deg - p,
+                "yaw_residual_corrected_deg": context.yaw_deg - y,
+            }
         return pd.DataFrame(table)
 
 
@@ -153,9 +203,18 @@ def _difference(c: dict, axis: str, key: str) -> float | None:
 # --- the whole diagnosis -------------------------------------------------------------------------
 
 
-def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle=None, scenario=None, model: str = "legacy",
-             candidates: list[str] | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S, jobs: int = 1,
-             trajectory: Trajectory | None = None) -> Diagnosis:  # fmt: skip
+def diagnose(
+    measured: AngleSeries,
+    reference: AngleSeries,
+    camera=None,
+    vehicle=None,
+    scenario=None,
+    model: str = "legacy",
+    candidates: list[str] | None = None,
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    jobs: int = 1,
+    trajectory: Trajectory | None = None,
+) -> Diagnosis:
     """Diagnose the gap between ``measured`` and ``reference``.
 
     Parameters
@@ -193,8 +252,10 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     """
     for name, series in (("measured", measured), ("reference", reference)):
         if not isinstance(series, AngleSeries):
-            raise StageOrderError(f"diagnose: {name} must be an AngleSeries (read_angle_series, or .series() of a tracked or "
-                                  f"simulated result), got {type(series).__name__}")  # fmt: skip
+            raise StageOrderError(
+                f"diagnose: {name} must be an AngleSeries (read_angle_series, or .series() of a tracked or "
+                f"simulated result), got {type(series).__name__}"
+            )
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     warnings = list(comparison.warnings)
     attach, trail = _vehicle_geometry(vehicle, reference, warnings)
@@ -204,10 +265,19 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
     noise = _noise_deg(t, pitch, yaw, reference, usable)
     if trajectory is not None and scenario is not None:
         trajectory.at(float(t[0]))  # it must cover the record's start (naming both, else)
-    context = GapContext(bet_s=t, pitch_deg=pitch, yaw_deg=yaw, reference=reference, camera=camera, attach_points_m=attach,
-                         trailing_distance_m=trail, scenario=scenario, model=model,
-                         trajectory=trajectory if scenario is not None else None,
-                         velocity_weight_deg_per_m_s=noise / TRAJECTORY_SIGMA_M_S)  # fmt: skip
+    context = GapContext(
+        bet_s=t,
+        pitch_deg=pitch,
+        yaw_deg=yaw,
+        reference=reference,
+        camera=camera,
+        attach_points_m=attach,
+        trailing_distance_m=trail,
+        scenario=scenario,
+        model=model,
+        trajectory=trajectory if scenario is not None else None,
+        velocity_weight_deg_per_m_s=noise / TRAJECTORY_SIGMA_M_S,
+    )
     index = np.nonzero(usable)[0]
     middle = index[index.size // 2]
     halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
@@ -227,16 +297,31 @@ def diagnose(measured: AngleSeries, reference: AngleSeries, camera=None, vehicle
         singles = ranked(run([trial([], e, None, starts) for e in tried]))
         withheld = GapModel(context, []).predict(np.empty(0))
         withheld_gap = math.sqrt(np.mean([np.mean((m - w)[halves[0] | halves[1]] ** 2) for m, w in zip((pitch, yaw), withheld)]))
-        selected, absorbing = (([], []) if gap <= NOISE_FLOOR_FACTOR * noise else
-                               stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap))  # fmt: skip
+        selected, absorbing = (
+            ([], []) if gap <= NOISE_FLOOR_FACTOR * noise else stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap)
+        )
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     final_model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     residual = _aligned_residual(comparison, reference, context, usable)
     covariates = residual_covariates(context, residual)
     side, evidence = side_and_evidence(selected, covariates, noise, gap)
-    diagnosis = Diagnosis(comparison=comparison, samples=int(usable.sum()), windows=residual_windows(t, residual), covariates=covariates,
-                          effects=singles, not_tried=not_tried, selected=selected, side=side, evidence=evidence, verdict="",
-                          warnings=warnings, noise_deg=noise, model=final_model, context=context, absorbing=absorbing)  # fmt: skip
+    diagnosis = Diagnosis(
+        comparison=comparison,
+        samples=int(usable.sum()),
+        windows=residual_windows(t, residual),
+        covariates=covariates,
+        effects=singles,
+        not_tried=not_tried,
+        selected=selected,
+        side=side,
+        evidence=evidence,
+        verdict="",
+        warnings=warnings,
+        noise_deg=noise,
+        model=final_model,
+        context=context,
+        absorbing=absorbing,
+    )
     diagnosis.verdict = verdict_text(diagnosis)
     return diagnosis
 
@@ -271,8 +356,10 @@ def _record(measured: AngleSeries, reference: AngleSeries, scenario) -> tuple[ND
     if scenario is not None:
         usable &= t >= scenario.bet_start_s + LAG_REACH_S
     if usable.sum() < 2 * MIN_FIT_SAMPLES:
-        raise DrogueError(f"{measured.source or 'measured'}: only {int(usable.sum())} samples lie inside the reference "
-                          f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}")  # fmt: skip
+        raise DrogueError(
+            f"{measured.source or 'measured'}: only {int(usable.sum())} samples lie inside the reference "
+            f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}"
+        )
     return t, measured.effective_pitch_deg[finite], measured.effective_yaw_deg[finite], usable
 
 
@@ -302,8 +389,15 @@ class _Trials:
         effects = [e for e in effects if e.name != "start"]
         return [START, *effects] if any(e.side == "dynamics" for e in effects) else effects
 
-    def __call__(self, chosen: list[Effect], effect: Effect | None, previous: EffectFit | None, step_starts: dict,
-                 effects: list[Effect] | None = None, halves_from: EffectFit | None = None) -> tuple:  # fmt: skip
+    def __call__(
+        self,
+        chosen: list[Effect],
+        effect: Effect | None,
+        previous: EffectFit | None,
+        step_starts: dict,
+        effects: list[Effect] | None = None,
+        halves_from: EffectFit | None = None,
+    ) -> tuple:
         """``effects``: a given set (the backward elimination's, a swap's). Each withheld half's refit continues from
         ``halves_from``'s (default: ``previous``'s; a candidate alone from its own start)."""
         source = halves_from or previous
@@ -356,22 +450,43 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
     table = diagnosis.residuals()
     result = diagnosis.as_dict()
     with RunWriter(path, provenance_record) as run:
-        run.add_topic("/diagnose/residuals", "drogue.DiagnosisSample", {
-            "title": "drogue.DiagnosisSample", "type": "object", "properties": {k: {"type": "number"} for k in table.columns}})  # fmt: skip
+        run.add_topic(
+            "/diagnose/residuals",
+            "drogue.DiagnosisSample",
+            {"title": "drogue.DiagnosisSample", "type": "object", "properties": {k: {"type": "number"} for k in table.columns}},
+        )
         run.write_frame("/diagnose/residuals", table)
         if "pitch_corrected_reference_deg" in table.columns:
             run.add_topic("/diagnose/corrected_reference", ANGLES_SCHEMA, angles_schema(0))
-            run.write_frame("/diagnose/corrected_reference", pd.DataFrame({
-                "bet_s": table.bet_s, "pitch_deg": table.pitch_corrected_reference_deg, "yaw_deg": table.yaw_corrected_reference_deg}))  # fmt: skip
+            run.write_frame(
+                "/diagnose/corrected_reference",
+                pd.DataFrame({"bet_s": table.bet_s, "pitch_deg": table.pitch_corrected_reference_deg, "yaw_deg": table.yaw_corrected_reference_deg}),
+            )
         # each selected step's correction: what the effects chosen so far add to the reference, as a series
         context = diagnosis.context
         for k, step in enumerate(diagnosis.selected, start=1):
             topic = f"/diagnose/correction/{k}_{step.effects[-1]}"
             pitch, yaw = GapModel(context, [effect_named(n) for n in step.effects]).predict(np.asarray(step.x))
-            run.add_topic(topic, "drogue.DiagnosisCorrection", {"title": "drogue.DiagnosisCorrection", "type": "object", "properties": {
-                k: {"type": "number"} for k in ("bet_s", "pitch_correction_deg", "yaw_correction_deg", "pitch_deg", "yaw_deg")}})  # fmt: skip
-            run.write_frame(topic, pd.DataFrame({"bet_s": table.bet_s, "pitch_correction_deg": pitch - table.pitch_reference_deg,
-                                                 "yaw_correction_deg": yaw - table.yaw_reference_deg,
-                                                 "pitch_deg": pitch, "yaw_deg": yaw}))  # fmt: skip
+            run.add_topic(
+                topic,
+                "drogue.DiagnosisCorrection",
+                {
+                    "title": "drogue.DiagnosisCorrection",
+                    "type": "object",
+                    "properties": {k: {"type": "number"} for k in ("bet_s", "pitch_correction_deg", "yaw_correction_deg", "pitch_deg", "yaw_deg")},
+                },
+            )
+            run.write_frame(
+                topic,
+                pd.DataFrame(
+                    {
+                        "bet_s": table.bet_s,
+                        "pitch_correction_deg": pitch - table.pitch_reference_deg,
+                        "yaw_correction_deg": yaw - table.yaw_reference_deg,
+                        "pitch_deg": pitch,
+                        "yaw_deg": yaw,
+                    }
+                ),
+            )
         run.add_metadata("diagnosis", {k: v for k, v in result.items() if k in ("verdict", "side", "selected", "axes", "windows")})
         run.attach("diagnosis.json", json.dumps(jsonable(result), indent=2, allow_nan=False).encode(), "application/json")

@@ -77,40 +77,130 @@ class Effect:
 
 
 #: The library, in a fixed order (it is the order of the tables).
-EFFECTS: dict[str, Effect] = {e.name: e for e in (
-    Effect("angle_bias", ("bias_pitch_deg", "bias_yaw_deg"), (0.0, 0.0), (1.0, 1.0), (-30.0, -30.0), (30.0, 30.0), "measurement",
-           frozenset(), "constant offsets of pitch and yaw (a flow angle in the wake, a reference offset)"),
-    Effect("time_offset", ("lag_s",), (0.0,), (0.02,), (-1.0,), (1.0,), "kinematic", frozenset(),
-           "the measured series' clock lags the reference's by lag_s (both axes alike: a sync error)"),
-    Effect("camera_misalignment", ("rotation_x_deg", "rotation_y_deg", "rotation_z_deg"), (0.0, 0.0, 0.0), (0.5, 0.5, 0.5),
-           (-15.0, -15.0, -15.0), (15.0, 15.0, 15.0), "measurement", frozenset({"camera"}),
-           "the camera rotated about its own axes (x right, y down, z optical) from its calibrated mounting"),
-    Effect("lens_distortion", ("delta_k1",), (0.0,), (0.005,), (-0.2,), (0.2,), "measurement", frozenset({"camera"}),
-           "the lens's radial coefficient k1 is not the calibration's: an error that grows toward the frame's edges"),
-    Effect("chute_averaging", ("first_chute_weight",), (0.5,), (0.1,), (0.0,), (1.0,), "kinematic", frozenset({"chutes"}),
-           "the measured effective drogue weighs the chutes unevenly (one chute's angles, or positions averaged)"),
-    Effect("drogue_force", ("drogue_force_factor",), (1.0,), (0.1,), (0.2,), (3.0,), "dynamics", frozenset({"scenario"}),
-           "both drogues' pull scaled: a factor on wake_q_ratio x CdS (the capsule's wake, or the drag area: every drogue model "
-           "takes them as their product, so no drogue-angle record tells them apart)"),
-    Effect("wind", ("wind_along_track_m_s", "wind_cross_track_m_s"), (0.0, 0.0), (2.0, 2.0), (-30.0, -30.0), (30.0, 30.0), "dynamics",
-           frozenset({"scenario"}), "a wind added to the scenario's, along the air-relative path's horizontal direction at the start "
-           "(a tailwind positive) and across it (from the left positive: toward the track's right)", ((0.0, 1.5), (0.0, -1.5))),
-    Effect("amplitude_dependent_cmq", ("cmq_offset", "cmq_slope_per_45deg"), (0.0, 0.0), (0.05, 0.05), (-1.0, -1.0), (1.0, 1.0),
-           "dynamics", frozenset({"scenario"}),
-           "the capsule's Cm_q changed by an offset and by a part growing with the total angle of attack"),
-    Effect("legacy_alignment", ("legacy_alignment",), (0.0,), (0.2,), (0.0,), (1.0,), "dynamics", frozenset({"scenario", "two_body"}),
-           "a two-body model's pull on the capsule turned toward -(attach-point airspeed), the Apollo premise"),
-)}  # fmt: skip
+EFFECTS: dict[str, Effect] = {
+    e.name: e
+    for e in (
+        Effect(
+            "angle_bias",
+            ("bias_pitch_deg", "bias_yaw_deg"),
+            (0.0, 0.0),
+            (1.0, 1.0),
+            (-30.0, -30.0),
+            (30.0, 30.0),
+            "measurement",
+            frozenset(),
+            "constant offsets of pitch and yaw (a flow angle in the wake, a reference offset)",
+        ),
+        Effect(
+            "time_offset",
+            ("lag_s",),
+            (0.0,),
+            (0.02,),
+            (-1.0,),
+            (1.0,),
+            "kinematic",
+            frozenset(),
+            "the measured series' clock lags the reference's by lag_s (both axes alike: a sync error)",
+        ),
+        Effect(
+            "camera_misalignment",
+            ("rotation_x_deg", "rotation_y_deg", "rotation_z_deg"),
+            (0.0, 0.0, 0.0),
+            (0.5, 0.5, 0.5),
+            (-15.0, -15.0, -15.0),
+            (15.0, 15.0, 15.0),
+            "measurement",
+            frozenset({"camera"}),
+            "the camera rotated about its own axes (x right, y down, z optical) from its calibrated mounting",
+        ),
+        Effect(
+            "lens_distortion",
+            ("delta_k1",),
+            (0.0,),
+            (0.005,),
+            (-0.2,),
+            (0.2,),
+            "measurement",
+            frozenset({"camera"}),
+            "the lens's radial coefficient k1 is not the calibration's: an error that grows toward the frame's edges",
+        ),
+        Effect(
+            "chute_averaging",
+            ("first_chute_weight",),
+            (0.5,),
+            (0.1,),
+            (0.0,),
+            (1.0,),
+            "kinematic",
+            frozenset({"chutes"}),
+            "the measured effective drogue weighs the chutes unevenly (one chute's angles, or positions averaged)",
+        ),
+        Effect(
+            "drogue_force",
+            ("drogue_force_factor",),
+            (1.0,),
+            (0.1,),
+            (0.2,),
+            (3.0,),
+            "dynamics",
+            frozenset({"scenario"}),
+            "both drogues' pull scaled: a factor on wake_q_ratio x CdS (the capsule's wake, or the drag area: every drogue model "
+            "takes them as their product, so no drogue-angle record tells them apart)",
+        ),
+        Effect(
+            "wind",
+            ("wind_along_track_m_s", "wind_cross_track_m_s"),
+            (0.0, 0.0),
+            (2.0, 2.0),
+            (-30.0, -30.0),
+            (30.0, 30.0),
+            "dynamics",
+            frozenset({"scenario"}),
+            "a wind added to the scenario's, along the air-relative path's horizontal direction at the start "
+            "(a tailwind positive) and across it (from the left positive: toward the track's right)",
+            ((0.0, 1.5), (0.0, -1.5)),
+        ),
+        Effect(
+            "amplitude_dependent_cmq",
+            ("cmq_offset", "cmq_slope_per_45deg"),
+            (0.0, 0.0),
+            (0.05, 0.05),
+            (-1.0, -1.0),
+            (1.0, 1.0),
+            "dynamics",
+            frozenset({"scenario"}),
+            "the capsule's Cm_q changed by an offset and by a part growing with the total angle of attack",
+        ),
+        Effect(
+            "legacy_alignment",
+            ("legacy_alignment",),
+            (0.0,),
+            (0.2,),
+            (0.0,),
+            (1.0,),
+            "dynamics",
+            frozenset({"scenario", "two_body"}),
+            "a two-body model's pull on the capsule turned toward -(attach-point airspeed), the Apollo premise",
+        ),
+    )
+}
 
 #: The ground velocity's uncertainty a best-estimated trajectory is taken to have, m/s (a BET's from radar and GPS).
 TRAJECTORY_SIGMA_M_S = 0.1
 
 #: Not a candidate: the start refitted along with every dynamics effect (a change of the dynamics changes the start that best
 #: matches the measurement), and alone as the dynamics effects' baseline. Offsets from the scenario's start.
-START = Effect("start", ("start_pitch_deg", "start_yaw_deg", "start_q_deg_s", "start_r_deg_s", "start_roll_deg", "start_p_deg_s"),
-               (0.0,) * 6, (0.5, 0.5, 5.0, 5.0, 5.0, 5.0), (-20.0, -20.0, -200.0, -200.0, -360.0, -200.0),
-               (20.0, 20.0, 200.0, 200.0, 360.0, 200.0), "dynamics", frozenset({"scenario"}),
-               "the start refitted: the attitude (drogue pitch and yaw, roll) and the body rates at the first measured BET")  # fmt: skip
+START = Effect(
+    "start",
+    ("start_pitch_deg", "start_yaw_deg", "start_q_deg_s", "start_r_deg_s", "start_roll_deg", "start_p_deg_s"),
+    (0.0,) * 6,
+    (0.5, 0.5, 5.0, 5.0, 5.0, 5.0),
+    (-20.0, -20.0, -200.0, -200.0, -360.0, -200.0),
+    (20.0, 20.0, 200.0, 200.0, 360.0, 200.0),
+    "dynamics",
+    frozenset({"scenario"}),
+    "the start refitted: the attitude (drogue pitch and yaw, roll) and the body rates at the first measured BET",
+)
 
 
 @dataclass
@@ -164,7 +254,7 @@ class GapContext:
         return t[(t >= self.bet_s[0]) & (t <= self.bet_s[-1])]
 
     def available(self, effect: Effect) -> str:
-        """"" if the effect can be tried here, else why not (one sentence)."""
+        """ "" if the effect can be tried here, else why not (one sentence)."""
         if "camera" in effect.needs and (self.camera is None or self.camera.mounting is None):
             return "needs a calibration with its mounting (--calib)"
         if "camera" in effect.needs and self.attach_points_m is None:
@@ -211,8 +301,10 @@ class GapModel:
     def bounds(self) -> tuple[NDArray, NDArray]:
         if not self.effects:
             return np.empty(0), np.empty(0)
-        return (np.concatenate([np.asarray(e.lower, float) for e in self.effects]),
-                np.concatenate([np.asarray(e.upper, float) for e in self.effects]))  # fmt: skip
+        return (
+            np.concatenate([np.asarray(e.lower, float) for e in self.effects]),
+            np.concatenate([np.asarray(e.upper, float) for e in self.effects]),
+        )
 
     def params_of(self, x: NDArray, name: str) -> NDArray[np.float64] | None:
         return None if name not in self.slices else np.asarray(x[self.slices[name]], float)
@@ -275,8 +367,16 @@ class GapModel:
             if k in result.diverged:
                 self._remember(key, result.diverged[k])
                 continue
-            series = AngleSeries(result.bet_s, f["pitch_deg"][k], f["yaw_deg"][k], result.chute_names, "re-simulated",
-                                 f["effective_pitch_deg"][k], f["effective_yaw_deg"][k], "simulated")  # fmt: skip
+            series = AngleSeries(
+                result.bet_s,
+                f["pitch_deg"][k],
+                f["yaw_deg"][k],
+                result.chute_names,
+                "re-simulated",
+                f["effective_pitch_deg"][k],
+                f["effective_yaw_deg"][k],
+                "simulated",
+            )
             velocity = _velocity_at(at, result.bet_s, f["velocity_m_s"][k])
             self._remember(key, (series, velocity))
 
@@ -358,8 +458,9 @@ class GapModel:
         rotation = self.params_of(x, "camera_misalignment")
         delta_k1 = self.params_of(x, "lens_distortion")
         if rotation is not None or delta_k1 is not None:
-            directions = np.stack([seen_through_camera(directions[k], attach[k], float(trail[k]), c.camera, rotation, delta_k1)
-                                   for k in range(directions.shape[0])])  # fmt: skip
+            directions = np.stack(
+                [seen_through_camera(directions[k], attach[k], float(trail[k]), c.camera, rotation, delta_k1) for k in range(directions.shape[0])]
+            )
         weight = self.params_of(x, "chute_averaging")
         if directions.shape[0] == 1:
             mean = directions[0]
@@ -383,8 +484,9 @@ def _velocity_at(at: NDArray, bet_s: NDArray, velocity_m_s: NDArray) -> NDArray[
     return np.array([np.interp(at, bet_s, velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
 
 
-def seen_through_camera(direction_b: NDArray, attach_m: NDArray, trailing_m: float, camera: Camera,
-                        rotation_deg: NDArray | None, delta_k1: NDArray | None) -> NDArray[np.float64]:  # fmt: skip
+def seen_through_camera(
+    direction_b: NDArray, attach_m: NDArray, trailing_m: float, camera: Camera, rotation_deg: NDArray | None, delta_k1: NDArray | None
+) -> NDArray[np.float64]:
     """Riser directions as a tracker reads them through the nominal calibration when the true camera is
     rotated about its own axes by ``rotation_deg`` (a rotation vector, the film generator's convention:
     ``R_true = R_nominal @ Rodrigues(rotation)``) and its lens has k1 + ``delta_k1``.
@@ -454,9 +556,13 @@ def changed_scenario(scenario, changes: dict[str, NDArray]):
             aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)
         elif name == "start":
             rates = np.asarray(scenario.body_rates_rad_s, float) + np.radians([x[5], x[2], x[3]])
-            scenario = replace(scenario, drogue_pitch_deg=float(np.clip(scenario.drogue_pitch_deg + x[0], -89, 89)),
-                               drogue_yaw_deg=float(np.clip(scenario.drogue_yaw_deg + x[1], -89, 89)), roll_deg=scenario.roll_deg + x[4],
-                               body_rates_rad_s=rates)  # fmt: skip
+            scenario = replace(
+                scenario,
+                drogue_pitch_deg=float(np.clip(scenario.drogue_pitch_deg + x[0], -89, 89)),
+                drogue_yaw_deg=float(np.clip(scenario.drogue_yaw_deg + x[1], -89, 89)),
+                roll_deg=scenario.roll_deg + x[4],
+                body_rates_rad_s=rates,
+            )
         else:
             raise ValueError(f"{name} is not a dynamics effect")
     return replace(scenario, chutes=tuple(chutes), aero=aero, wind_m_s=wind)

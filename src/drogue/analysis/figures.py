@@ -98,8 +98,7 @@ def _draw(ax, trace: Trace, axis: str) -> None:
     t, values = trace.points(axis)
     if trace.sigma is not None and axis in trace.sigma and trace.shifts is None and trace.clip_s is None:
         sigma = np.asarray(trace.sigma[axis], float)
-        ax.fill_between(t, values - 2 * sigma, values + 2 * sigma, color=trace.colour, alpha=0.25, lw=0,
-                        label=f"{trace.label} +-2 sigma")  # fmt: skip
+        ax.fill_between(t, values - 2 * sigma, values + 2 * sigma, color=trace.colour, alpha=0.25, lw=0, label=f"{trace.label} +-2 sigma")
     if trace.style == "points":
         ax.plot(t, values, "o", ms=3.5, color=trace.colour, label=trace.label, mfc="none")
     elif trace.style == "dashed":
@@ -108,8 +107,9 @@ def _draw(ax, trace: Trace, axis: str) -> None:
         ax.plot(t, values, "-", lw=1.4 if trace.colour == TRACKED_COLOUR else 1.2, color=trace.colour, label=trace.label)
 
 
-def angles_figure(traces: list[Trace], title: str, band: pd.DataFrame | None = None, band_label: str = "",
-                  span_s: tuple[float, float] | None = None) -> Figure:  # fmt: skip
+def angles_figure(
+    traces: list[Trace], title: str, band: pd.DataFrame | None = None, band_label: str = "", span_s: tuple[float, float] | None = None
+) -> Figure:
     """Effective drogue pitch and yaw against BET, every trace overlaid (the paper's figures 7-11).
 
     Parameters
@@ -136,8 +136,12 @@ def angles_figure(traces: list[Trace], title: str, band: pd.DataFrame | None = N
     return fig
 
 
-def residuals_figure(residuals: list[tuple[str, str, str, NDArray, NDArray, NDArray]], band: tuple[NDArray, NDArray, NDArray] | None,
-                     title: str, span_s: tuple[float, float] | None = None) -> Figure:  # fmt: skip
+def residuals_figure(
+    residuals: list[tuple[str, str, str, NDArray, NDArray, NDArray]],
+    band: tuple[NDArray, NDArray, NDArray] | None,
+    title: str,
+    span_s: tuple[float, float] | None = None,
+) -> Figure:
     """Measured minus each source after its alignment, per axis against BET, over the tracked run's +-2 sigma.
 
     Parameters
@@ -166,8 +170,7 @@ def residuals_figure(residuals: list[tuple[str, str, str, NDArray, NDArray, NDAr
     return fig
 
 
-def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dict[str, pd.DataFrame], title: str,
-                    frame_label: str = "") -> Figure:  # fmt: skip
+def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dict[str, pd.DataFrame], title: str, frame_label: str = "") -> Figure:
     """The vents' tracks on a frame of the film, over the lens distortion field (the paper's figure 6).
 
     Parameters
@@ -205,8 +208,7 @@ def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dic
     contours = ax.contour(gu, gv, magnitude, levels=levels, colors="#555555", linewidths=0.7)
     ax.clabel(contours, fmt="%g px", fontsize=7)
     step = (slice(None, None, 4), slice(None, None, 4))
-    ax.quiver(gu[step], gv[step], shift[..., 0][step], -shift[..., 1][step], color="#777777", angles="xy", scale_units="xy",
-              scale=0.25, width=0.0015)  # fmt: skip
+    ax.quiver(gu[step], gv[step], shift[..., 0][step], -shift[..., 1][step], color="#777777", angles="xy", scale_units="xy", scale=0.25, width=0.0015)
     ax.plot([camera.cx_px], [camera.cy_px], "+", color="k", ms=12, mew=1.5, label="principal point")
     for c, (name, table) in enumerate(tracks.items()):
         colour = CHUTE_COLOURS[c % len(CHUTE_COLOURS)]
@@ -214,8 +216,15 @@ def tracks_on_frame(camera: Camera, image: NDArray[np.uint8] | None, tracks: dic
         first = table[["u_px", "v_px"]].dropna()
         if len(first):
             u, v = first.iloc[0]
-            ax.annotate(f"{name} (start)", (u, v), xytext=(8, -8), textcoords="offset points", fontsize=8, color=colour,
-                        bbox={"boxstyle": "round", "fc": "white", "ec": colour, "alpha": 0.9})  # fmt: skip
+            ax.annotate(
+                f"{name} (start)",
+                (u, v),
+                xytext=(8, -8),
+                textcoords="offset points",
+                fontsize=8,
+                color=colour,
+                bbox={"boxstyle": "round", "fc": "white", "ec": colour, "alpha": 0.9},
+            )
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
     ax.set_aspect("equal")
@@ -245,8 +254,12 @@ def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tu
     """
     fig = Figure(figsize=(10, 8.5), layout="constrained")
     axes = fig.subplots(5, 1, sharex=True, height_ratios=[1, 1, 1, 1, 0.6])
-    panels = (("score", "peak score (NCC)", False), ("sigma_px", "uncertainty, px", True), ("psr", "peak-to-sidelobe", False),
-              ("fb_error_px", "forward-backward, px", False))  # fmt: skip
+    panels = (
+        ("score", "peak score (NCC)", False),
+        ("sigma_px", "uncertainty, px", True),
+        ("psr", "peak-to-sidelobe", False),
+        ("fb_error_px", "forward-backward, px", False),
+    )
     for c, (name, table) in enumerate(tracks.items()):
         colour = CHUTE_COLOURS[c % len(CHUTE_COLOURS)]
         t = table.bet_s.to_numpy()
@@ -307,8 +320,14 @@ def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: 
     return fig
 
 
-def correction_overlay(bet_s: NDArray, measured: tuple[NDArray, NDArray], reference: tuple[NDArray, NDArray],
-                       corrected: tuple[NDArray, NDArray] | None, title: str, corrected_label: str = "") -> Figure:  # fmt: skip
+def correction_overlay(
+    bet_s: NDArray,
+    measured: tuple[NDArray, NDArray],
+    reference: tuple[NDArray, NDArray],
+    corrected: tuple[NDArray, NDArray] | None,
+    title: str,
+    corrected_label: str = "",
+) -> Figure:
     """Measured, reference and the reference with the selected effects, per axis, and the residuals before
     and after the correction beneath."""
     fig = Figure(figsize=(10, 7.2), layout="constrained")

@@ -157,8 +157,14 @@ def residual_covariates(context: GapContext, residual: dict[str, NDArray]) -> li
             bins = []
             for lo, hi in zip(edges[:-1], edges[1:]):
                 pick = (xs >= lo) & (xs <= hi)
-                bins.append({"lo": float(lo), "hi": float(hi), "rms_deg": float(np.sqrt(np.mean(r[ok][pick] ** 2))) if pick.any() else None,
-                             "samples": int(pick.sum())})  # fmt: skip
+                bins.append(
+                    {
+                        "lo": float(lo),
+                        "hi": float(hi),
+                        "rms_deg": float(np.sqrt(np.mean(r[ok][pick] ** 2))) if pick.any() else None,
+                        "samples": int(pick.sum()),
+                    }
+                )
             out.append(Covariate(name, axis, spearman(xs, size), slope, bins))
     return out
 

@@ -38,8 +38,14 @@ from drogue.simulate.match import match_start, pinned_to_trajectory
 from drogue.trajectory import Trajectory
 
 #: The start's numbers fitted with the free parameters: scenario keys, and their scales (deg, deg/s).
-START_KEYS = ("initial.drogue_pitch_deg", "initial.drogue_yaw_deg", "initial.body_rates_deg_s.1", "initial.body_rates_deg_s.2",
-              "initial.roll_deg", "initial.body_rates_deg_s.0")  # fmt: skip
+START_KEYS = (
+    "initial.drogue_pitch_deg",
+    "initial.drogue_yaw_deg",
+    "initial.body_rates_deg_s.1",
+    "initial.body_rates_deg_s.2",
+    "initial.roll_deg",
+    "initial.body_rates_deg_s.0",
+)
 _START_SCALE = np.array([1.0, 1.0, 10.0, 10.0, 10.0, 10.0])
 _START_BOUNDS = (np.array([-89.0, -89.0, -2000.0, -2000.0, -720.0, -2000.0]), np.array([89.0, 89.0, 2000.0, 2000.0, 720.0, 2000.0]))
 
@@ -96,8 +102,15 @@ class FittedNumber:
         return abs(self.value - self.low) < 1e-3 * span or abs(self.high - self.value) < 1e-3 * span
 
     def as_dict(self) -> dict:
-        return {"key": self.key, "before": self.before, "value": self.value, "sigma": self.sigma, "low": self.low, "high": self.high,
-                "at_bound": self.at_bound}  # fmt: skip
+        return {
+            "key": self.key,
+            "before": self.before,
+            "value": self.value,
+            "sigma": self.sigma,
+            "low": self.low,
+            "high": self.high,
+            "at_bound": self.at_bound,
+        }
 
 
 @dataclass(frozen=True)
@@ -143,16 +156,26 @@ class Identification:
     def summary(self) -> str:
         """One sentence: what was fitted, how far the residual fell, how the withheld halves fared."""
         r, w = self.residual_rms_deg, self.withheld_rms_deg
-        return (f"{', '.join(self.free) or 'the start'} fitted with the start by output error ({self.model} model): residual RMS "
-                f"{r['before']['pitch']:.3f} -> {r['pitch']:.3f} deg pitch, {r['before']['yaw']:.3f} -> {r['yaw']:.3f} deg yaw; each half "
-                f"predicted from a fit to the other to {w['first_half']:.3f} and {w['second_half']:.3f} deg"
-                + (f"; {len(self.warnings)} warning(s)" if self.warnings else ""))  # fmt: skip
+        return (
+            f"{', '.join(self.free) or 'the start'} fitted with the start by output error ({self.model} model): residual RMS "
+            f"{r['before']['pitch']:.3f} -> {r['pitch']:.3f} deg pitch, {r['before']['yaw']:.3f} -> {r['yaw']:.3f} deg yaw; each half "
+            f"predicted from a fit to the other to {w['first_half']:.3f} and {w['second_half']:.3f} deg"
+            + (f"; {len(self.warnings)} warning(s)" if self.warnings else "")
+        )
 
     def as_dict(self) -> dict:
-        return {"model": self.model, "source": self.source, "samples": self.samples, "free": list(self.free),
-                "numbers": [n.as_dict() for n in self.numbers], "correlation": self.correlation.tolist(),
-                "residual_rms_deg": self.residual_rms_deg, "withheld_rms_deg": self.withheld_rms_deg, "fits": self.fits,
-                "warnings": self.warnings}  # fmt: skip
+        return {
+            "model": self.model,
+            "source": self.source,
+            "samples": self.samples,
+            "free": list(self.free),
+            "numbers": [n.as_dict() for n in self.numbers],
+            "correlation": self.correlation.tolist(),
+            "residual_rms_deg": self.residual_rms_deg,
+            "withheld_rms_deg": self.withheld_rms_deg,
+            "fits": self.fits,
+            "warnings": self.warnings,
+        }
 
 
 class _Record:
@@ -163,13 +186,18 @@ class _Record:
         self.t, self.pitch, self.yaw = measured.bet_s[ok], measured.effective_pitch_deg[ok], measured.effective_yaw_deg[ok]
         self.matched, self.free, self.model = matched, free, model
         duration = max(matched.duration_s, float(self.t[-1] - self.t[0]) + 2 * matched.step_s)
-        self.base = scenario_from_dict(apply_overrides(matched.raw, [f"integration.duration_s={duration!r}"], matched.source),
-                                       matched.source, matched.vehicle)  # fmt: skip
+        self.base = scenario_from_dict(
+            apply_overrides(matched.raw, [f"integration.duration_s={duration!r}"], matched.source), matched.source, matched.vehicle
+        )
 
     def scenario(self, x: NDArray[np.float64]) -> Scenario:
         pitch, yaw, q, r, roll, p = (float(v) for v in x[:6])
-        overrides = [f"initial.drogue_pitch_deg={min(max(pitch, -89.0), 89.0)!r}", f"initial.drogue_yaw_deg={min(max(yaw, -89.0), 89.0)!r}",
-                     f"initial.roll_deg={roll!r}", f"initial.body_rates_deg_s=[{p!r}, {q!r}, {r!r}]"]  # fmt: skip
+        overrides = [
+            f"initial.drogue_pitch_deg={min(max(pitch, -89.0), 89.0)!r}",
+            f"initial.drogue_yaw_deg={min(max(yaw, -89.0), 89.0)!r}",
+            f"initial.roll_deg={roll!r}",
+            f"initial.body_rates_deg_s=[{p!r}, {q!r}, {r!r}]",
+        ]
         overrides += [f"{key}={float(v)!r}" for key, v in zip(self.free, x[6:])]
         return scenario_from_dict(apply_overrides(self.base.raw, overrides, self.base.source), self.base.source, self.base.vehicle)
 
@@ -190,8 +218,9 @@ class _Record:
         return ((columns - at) / steps[:, None]).T
 
 
-def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: str = "legacy",
-             trajectory: Trajectory | None = None) -> tuple[Scenario, Identification]:  # fmt: skip
+def identify(
+    scenario: Scenario, measured: AngleSeries, free: list[str], model: str = "legacy", trajectory: Trajectory | None = None
+) -> tuple[Scenario, Identification]:
     """Fit the start and the ``free`` scenario parameters to a whole measured record by output error.
 
     Parameters
@@ -233,10 +262,19 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
     record = _Record(matched, measured, free, model)
     n = record.t.size
     if 2 * n < MIN_SAMPLES_PER_NUMBER * (6 + len(free)):
-        raise DrogueError(f"{where}: {n} measured samples for {6 + len(free)} numbers; identification needs at least "
-                          f"{math.ceil(MIN_SAMPLES_PER_NUMBER * (6 + len(free)) / 2)}")  # fmt: skip
-    start = np.array([matched.drogue_pitch_deg, matched.drogue_yaw_deg, *np.degrees(matched.body_rates_rad_s)[[1, 2]],
-                      matched.roll_deg, np.degrees(matched.body_rates_rad_s)[0]])  # fmt: skip
+        raise DrogueError(
+            f"{where}: {n} measured samples for {6 + len(free)} numbers; identification needs at least "
+            f"{math.ceil(MIN_SAMPLES_PER_NUMBER * (6 + len(free)) / 2)}"
+        )
+    start = np.array(
+        [
+            matched.drogue_pitch_deg,
+            matched.drogue_yaw_deg,
+            *np.degrees(matched.body_rates_rad_s)[[1, 2]],
+            matched.roll_deg,
+            np.degrees(matched.body_rates_rad_s)[0],
+        ]
+    )
     x0 = np.concatenate([start, before])
     bounds = [parameter_bounds(key, value) for key, value in zip(free, before)]
     low = np.concatenate([_START_BOUNDS[0], [b[0] for b in bounds]])
@@ -253,20 +291,32 @@ def identify(scenario: Scenario, measured: AngleSeries, free: list[str], model: 
         correlation = covariance / np.outer(sigma, sigma)
     correlation = np.nan_to_num(correlation)
     keys = START_KEYS + free
-    numbers = [FittedNumber(key, float(b), float(v), float(s), float(lo), float(hi))
-               for key, b, v, s, lo, hi in zip(keys, x0, x, sigma, low, high)]  # fmt: skip
+    numbers = [FittedNumber(key, float(b), float(v), float(s), float(lo), float(hi)) for key, b, v, s, lo, hi in zip(keys, x0, x, sigma, low, high)]
     warnings = _warnings(keys, correlation, numbers[6:])
     e_before = record.flown([x0])[0]
     withheld = _withheld(record, fit, x, e)
     fitted = record.scenario(x)
     identification = Identification(
-        numbers=numbers, correlation=correlation, fits=fits, warnings=warnings, samples=int(n), model=model, source=where, free=free,
+        numbers=numbers,
+        correlation=correlation,
+        fits=fits,
+        warnings=warnings,
+        samples=int(n),
+        model=model,
+        source=where,
+        free=free,
         residual_rms_deg={"before": {"pitch": _rms(e_before[:n]), "yaw": _rms(e_before[n:])}, "pitch": _rms(e[:n]), "yaw": _rms(e[n:])},
-        withheld_rms_deg=withheld, curves={
-            "bet_s": record.t, "measured_pitch_deg": record.pitch, "measured_yaw_deg": record.yaw,
-            "before_pitch_deg": record.pitch + e_before[:n], "before_yaw_deg": record.yaw + e_before[n:],
-            "fitted_pitch_deg": record.pitch + e[:n], "fitted_yaw_deg": record.yaw + e[n:]},
-    )  # fmt: skip
+        withheld_rms_deg=withheld,
+        curves={
+            "bet_s": record.t,
+            "measured_pitch_deg": record.pitch,
+            "measured_yaw_deg": record.yaw,
+            "before_pitch_deg": record.pitch + e_before[:n],
+            "before_yaw_deg": record.yaw + e_before[n:],
+            "fitted_pitch_deg": record.pitch + e[:n],
+            "fitted_yaw_deg": record.yaw + e[n:],
+        },
+    )
     return _with_sources(fitted, identification), identification
 
 
@@ -276,15 +326,17 @@ def _free_values(scenario: Scenario, free: tuple[str, ...]) -> list[float]:
         if free.count(key) > 1:
             raise DrogueError(f"--free {key}: given twice")
         if key.startswith("initial."):
-            raise DrogueError(f"--free {key}: the start is always fitted (drogue pitch and yaw, roll, body rates); name the "
-                              f"scenario's physical parameters")  # fmt: skip
+            raise DrogueError(
+                f"--free {key}: the start is always fitted (drogue pitch and yaw, roll, body rates); name the scenario's physical parameters"
+            )
     full = scenario_values(scenario)
     before = []
     for key in free:
         value = get_key(full, key, scenario.source, what="--free")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise DrogueError(f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: "
-                              f"capsule.inertia_kg_m2.1, chutes.0.cds_m2)")  # fmt: skip
+            raise DrogueError(
+                f"--free {key}: not a number in {scenario.source or scenario.name} (name one value: capsule.inertia_kg_m2.1, chutes.0.cds_m2)"
+            )
         before.append(float(value))
     return before
 
@@ -339,8 +391,10 @@ def _warnings(keys: list[str], correlation: NDArray, fitted: list) -> list[str]:
                 warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.2f}: the record cannot tell them apart")
     for number in fitted:
         if number.at_bound:
-            warnings.append(f"{number.key} = {number.value:.4g} is at its bound [{number.low:.4g}, {number.high:.4g}]: the best fit needs "
-                            f"a value the parameter may not physically have (a finding about the model, not a calibration)")  # fmt: skip
+            warnings.append(
+                f"{number.key} = {number.value:.4g} is at its bound [{number.low:.4g}, {number.high:.4g}]: the best fit needs "
+                f"a value the parameter may not physically have (a finding about the model, not a calibration)"
+            )
     return warnings
 
 
@@ -367,7 +421,9 @@ def _with_sources(fitted: Scenario, identification: Identification) -> Scenario:
     raw = dict(fitted.raw)
     sources = dict(raw.get("sources") or {})
     for number in identification.numbers:
-        sources[number.key] = (f"identified by output error ({identification.model} model) on {identification.source}: "
-                               f"{number.value:.6g} +- {number.sigma:.2g} (was {number.before:.6g})")  # fmt: skip
+        sources[number.key] = (
+            f"identified by output error ({identification.model} model) on {identification.source}: "
+            f"{number.value:.6g} +- {number.sigma:.2g} (was {number.before:.6g})"
+        )
     raw["sources"] = sources
     return scenario_from_dict(raw, fitted.source, fitted.vehicle)

@@ -61,8 +61,9 @@ class VentMark:
     yaw_deg: float
 
 
-def draw_frame(image: NDArray[np.uint8], marks: list[VentMark], bet_s: float, frame: int, pitch_deg: float, yaw_deg: float,
-               scale: float = 1.0) -> NDArray[np.uint8]:  # fmt: skip
+def draw_frame(
+    image: NDArray[np.uint8], marks: list[VentMark], bet_s: float, frame: int, pitch_deg: float, yaw_deg: float, scale: float = 1.0
+) -> NDArray[np.uint8]:
     """The frame with each vent's mark, its 2.45-sigma circle, its status, and the angles panel.
 
     A measured vent (tracked, re-acquired) gets a reticle (four outlined ticks, clear of the vent) and its
@@ -101,17 +102,25 @@ def draw_frame(image: NDArray[np.uint8], marks: list[VentMark], bet_s: float, fr
         else:
             for width, tone in ((4, (0, 0, 0)), (2, colour)):  # outlined, so it shows on any background
                 for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-                    cv2.line(out, fixed(x + RETICLE_PX * dx, y + RETICLE_PX * dy), fixed(x + 2 * RETICLE_PX * dx, y + 2 * RETICLE_PX * dy),
-                             tone, width, cv2.LINE_AA, shift=4)  # fmt: skip
+                    cv2.line(
+                        out,
+                        fixed(x + RETICLE_PX * dx, y + RETICLE_PX * dy),
+                        fixed(x + 2 * RETICLE_PX * dx, y + 2 * RETICLE_PX * dy),
+                        tone,
+                        width,
+                        cv2.LINE_AA,
+                        shift=4,
+                    )
         cv2.ellipse(out, fixed(x, y), axes, 0, 0, 360, colour, 1, cv2.LINE_AA, shift=4)  # the uncertainty, to scale
         label = f"{mark.chute} {STATUS_NAMES.get(Status(mark.status), '?')}"
         (w, h), _ = cv2.getTextSize(label, font, 0.5, 1)
         at = (int(x + 2 * RETICLE_PX + 4), int(y - 2 * RETICLE_PX - 4))
         cv2.rectangle(out, (at[0] - 3, at[1] - h - 4), (at[0] + w + 3, at[1] + 5), (0, 0, 0), -1)
         cv2.putText(out, label, at, font, 0.5, colour, 1, cv2.LINE_AA)
-    lines = [(f"frame {frame}  BET {format_clock(bet_s)}", (255, 255, 255)),
-             (f"effective  pitch {pitch_deg:7.2f}  yaw {yaw_deg:7.2f} deg" if np.isfinite(pitch_deg) else "effective  not measured",
-              (255, 255, 255))]  # fmt: skip
+    lines = [
+        (f"frame {frame}  BET {format_clock(bet_s)}", (255, 255, 255)),
+        (f"effective  pitch {pitch_deg:7.2f}  yaw {yaw_deg:7.2f} deg" if np.isfinite(pitch_deg) else "effective  not measured", (255, 255, 255)),
+    ]
     for k, mark in enumerate(marks):
         measured = mark.status in (Status.TRACKED, Status.REACQUIRED)
         angles = f"pitch {mark.pitch_deg:7.2f}  yaw {mark.yaw_deg:7.2f}" if np.isfinite(mark.pitch_deg) else "no angles"
@@ -203,9 +212,15 @@ class _Encoder:
             self._writer.release()
 
 
-def write_overlay_video(run: Run, film: str | os.PathLike, out: str | os.PathLike, camera: Camera | None = None,
-                        undistorted: bool = False, scale: float = 1.0,
-                        progress: Callable[[int, int], None] | None = None) -> dict:  # fmt: skip
+def write_overlay_video(
+    run: Run,
+    film: str | os.PathLike,
+    out: str | os.PathLike,
+    camera: Camera | None = None,
+    undistorted: bool = False,
+    scale: float = 1.0,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Write the film with the run drawn on every tracked frame, at the film's rate.
 
     Parameters
@@ -246,11 +261,13 @@ def write_overlay_video(run: Run, film: str | os.PathLike, out: str | os.PathLik
     width, height = reader.info.width_px, reader.info.height_px
     size = (max(2, int(round(width * scale / 2)) * 2), max(2, int(round(height * scale / 2)) * 2))
     if (width, height) != (camera.width_px, camera.height_px) if camera is not None else False:
-        raise DrogueError(f"{film}: the film is {width}x{height}, the run's calibration {camera.width_px}x{camera.height_px}: "
-                          "not the film this run tracked")  # fmt: skip
+        raise DrogueError(
+            f"{film}: the film is {width}x{height}, the run's calibration {camera.width_px}x{camera.height_px}: not the film this run tracked"
+        )
     if int(rows.frame.max()) >= reader.film_frame_count > 0:
-        raise DrogueError(f"{film}: holds {reader.film_frame_count} frames, the run tracked frames up to {int(rows.frame.max())}: "
-                          "not the film this run tracked")  # fmt: skip
+        raise DrogueError(
+            f"{film}: holds {reader.film_frame_count} frames, the run tracked frames up to {int(rows.frame.max())}: not the film this run tracked"
+        )
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.partial{out.suffix}")
@@ -269,8 +286,10 @@ def write_overlay_video(run: Run, film: str | os.PathLike, out: str | os.PathLik
                 if size != (width, height):
                     image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
                 row = rows.iloc[i]
-                marks = [VentMark(c, row[f"{c}_u"], row[f"{c}_v"], row[f"{c}_sigma"], int(row[f"{c}_status"]), row[f"{c}_pitch"],
-                                  row[f"{c}_yaw"]) for c in chutes]  # fmt: skip
+                marks = [
+                    VentMark(c, row[f"{c}_u"], row[f"{c}_v"], row[f"{c}_sigma"], int(row[f"{c}_status"]), row[f"{c}_pitch"], row[f"{c}_yaw"])
+                    for c in chutes
+                ]
                 encoder.write(draw_frame(image, marks, float(row.bet_s), frame.index, float(row.pitch), float(row.yaw), size[0] / width))
                 written += 1
                 if progress is not None:

@@ -207,9 +207,14 @@ def appendix_table(tracked: Source, others: list[Source], frames: np.ndarray, ev
         table[f"{source.key} pitch, deg"] = pitch
         table[f"{source.key} yaw, deg"] = yaw
         highlight += [f"{source.key} pitch, deg", f"{source.key} yaw, deg"]
-    return ReportTable("appendix", f"Effective drogue angles every {every}th frame",
-                       pd.DataFrame(table), "Each column's minimum is marked yellow and its maximum green, as in the paper's appendix; "
-                       "a source is shown only at frames it has a sample for (within half a frame).", tuple(highlight))  # fmt: skip
+    return ReportTable(
+        "appendix",
+        f"Effective drogue angles every {every}th frame",
+        pd.DataFrame(table),
+        "Each column's minimum is marked yellow and its maximum green, as in the paper's appendix; "
+        "a source is shown only at frames it has a sample for (within half a frame).",
+        tuple(highlight),
+    )
 
 
 def alignment_table(sources: list[Source]) -> ReportTable:
@@ -221,16 +226,33 @@ def alignment_table(sources: list[Source]) -> ReportTable:
         groups = [("effective", c.axes)] + list(c.chutes.items())
         for chute, axes in groups:
             for axis, a in axes.items():
-                rows.append({"source": source.key, "drogue": chute, "axis": axis, "bias_deg": a.bias_deg, "bias_sigma_deg": a.bias_sigma_deg,
-                             "lag_s": a.lag_s if a.lag_fitted else math.nan, "lag_sigma_s": a.lag_sigma_s,
-                             "amplitude_ratio": a.amplitude_ratio, "rms_before_deg": a.rms_before_deg, "rms_after_deg": a.rms_after_deg,
-                             "samples": a.samples, **{f"left_out_{k}": v for k, v in a.left_out.items()}, "note": a.lag_note})  # fmt: skip
-    return ReportTable("alignment", "Alignment on the tracked run: tracked(t) = source(t - lag) + bias", pd.DataFrame(rows),
-                       "Least-squares bias and lag per axis, fitted together, with their standard uncertainties (corrected for "
-                       "correlated residuals); RMS difference before and after; the samples used and those left out. Where the "
-                       "record cannot carry a lag (too few samples, no extremum, a lag the fit cannot tell from the bias) the bias "
-                       "alone is fitted and the note says why. Manual clicks are paired with the track at their own frames (bias "
-                       "only): their bias is the tracker minus the clicks, the negative of verify's manual - tracker.")  # fmt: skip
+                rows.append(
+                    {
+                        "source": source.key,
+                        "drogue": chute,
+                        "axis": axis,
+                        "bias_deg": a.bias_deg,
+                        "bias_sigma_deg": a.bias_sigma_deg,
+                        "lag_s": a.lag_s if a.lag_fitted else math.nan,
+                        "lag_sigma_s": a.lag_sigma_s,
+                        "amplitude_ratio": a.amplitude_ratio,
+                        "rms_before_deg": a.rms_before_deg,
+                        "rms_after_deg": a.rms_after_deg,
+                        "samples": a.samples,
+                        **{f"left_out_{k}": v for k, v in a.left_out.items()},
+                        "note": a.lag_note,
+                    }
+                )
+    return ReportTable(
+        "alignment",
+        "Alignment on the tracked run: tracked(t) = source(t - lag) + bias",
+        pd.DataFrame(rows),
+        "Least-squares bias and lag per axis, fitted together, with their standard uncertainties (corrected for "
+        "correlated residuals); RMS difference before and after; the samples used and those left out. Where the "
+        "record cannot carry a lag (too few samples, no extremum, a lag the fit cannot tell from the bias) the bias "
+        "alone is fitted and the note says why. Manual clicks are paired with the track at their own frames (bias "
+        "only): their bias is the tracker minus the clicks, the negative of verify's manual - tracker.",
+    )
 
 
 def oscillation_table(tracked: Source, others: list[Source]) -> ReportTable:
@@ -241,14 +263,26 @@ def oscillation_table(tracked: Source, others: list[Source]) -> ReportTable:
         for axis in AXES:
             o = fit_oscillation(source.series.bet_s[window], source.series.axis(axis)[window])
             shown = o.reported
-            rows.append({"source": source.key, "axis": axis, "period_s": o.period_s if shown else math.nan,
-                         "damping_ratio": o.damping_ratio if shown else math.nan,
-                         "log_decrement_period_s": o.log_decrement_period_s if shown else math.nan,
-                         "log_decrement_damping_ratio": o.log_decrement_damping_ratio if shown else math.nan,
-                         "extrema": o.extrema, "samples": o.samples, "note": o.note()})  # fmt: skip
-    return ReportTable("oscillation", "Period and damping over the tracked run's span", pd.DataFrame(rows),
-                       f"A damped-sinusoid fit, cross-checked by the logarithmic decrement of the extrema; reported from "
-                       f"{MIN_EXTREMA_REPORTED} extrema (a whole cycle) up, since half a cycle bends both figures at will.")  # fmt: skip
+            rows.append(
+                {
+                    "source": source.key,
+                    "axis": axis,
+                    "period_s": o.period_s if shown else math.nan,
+                    "damping_ratio": o.damping_ratio if shown else math.nan,
+                    "log_decrement_period_s": o.log_decrement_period_s if shown else math.nan,
+                    "log_decrement_damping_ratio": o.log_decrement_damping_ratio if shown else math.nan,
+                    "extrema": o.extrema,
+                    "samples": o.samples,
+                    "note": o.note(),
+                }
+            )
+    return ReportTable(
+        "oscillation",
+        "Period and damping over the tracked run's span",
+        pd.DataFrame(rows),
+        f"A damped-sinusoid fit, cross-checked by the logarithmic decrement of the extrema; reported from "
+        f"{MIN_EXTREMA_REPORTED} extrema (a whole cycle) up, since half a cycle bends both figures at will.",
+    )
 
 
 def sync_table(run: Run) -> ReportTable | None:
@@ -256,13 +290,31 @@ def sync_table(run: Run) -> ReportTable | None:
         return None
     used = run.metadata["sync"].get("used", "")
     offset = run.metadata_json("sync", "bet_minus_film_s", None)
-    rows = [{"correspondence": used, "role": "used", "disagreement_s": 0.0, "disagreement_frames": 0.0,
-             "note": f"BET = film time + {format_clock(offset)}" if isinstance(offset, (int, float)) else ""}]  # fmt: skip
+    rows = [
+        {
+            "correspondence": used,
+            "role": "used",
+            "disagreement_s": 0.0,
+            "disagreement_frames": 0.0,
+            "note": f"BET = film time + {format_clock(offset)}" if isinstance(offset, (int, float)) else "",
+        }
+    ]
     for check in run.metadata_json("sync", "checks", []):
-        rows.append({"correspondence": check.get("label", ""), "role": "cross-check", "disagreement_s": check.get("disagreement_s"),
-                     "disagreement_frames": check.get("disagreement_frames"), "note": check.get("note", "")})  # fmt: skip
-    return ReportTable("sync", "Film time to BET: the relation used and every cross-check", pd.DataFrame(rows),
-                       "; ".join(run.metadata_json("sync", "warnings", [])) or "No correspondence disagrees with the one used.")
+        rows.append(
+            {
+                "correspondence": check.get("label", ""),
+                "role": "cross-check",
+                "disagreement_s": check.get("disagreement_s"),
+                "disagreement_frames": check.get("disagreement_frames"),
+                "note": check.get("note", ""),
+            }
+        )
+    return ReportTable(
+        "sync",
+        "Film time to BET: the relation used and every cross-check",
+        pd.DataFrame(rows),
+        "; ".join(run.metadata_json("sync", "warnings", [])) or "No correspondence disagrees with the one used.",
+    )
 
 
 def tracking_tables(run: Run) -> list[ReportTable]:
@@ -270,13 +322,21 @@ def tracking_tables(run: Run) -> list[ReportTable]:
     if not chutes:
         return []
     summary = pd.DataFrame([{"chute": name, **{k: v for k, v in c.items() if not k.startswith("attach_")}} for name, c in chutes.items()])
-    correction = pd.DataFrame([{"chute": name, "mean_deg": c.get("attach_correction_mean_deg"), "max_deg": c.get("attach_correction_max_deg")}
-                               for name, c in chutes.items()])  # fmt: skip
+    correction = pd.DataFrame(
+        [
+            {"chute": name, "mean_deg": c.get("attach_correction_mean_deg"), "max_deg": c.get("attach_correction_max_deg")}
+            for name, c in chutes.items()
+        ]
+    )
     return [
         ReportTable("tracking_summary", "Tracking: frames per status, keyframe renewals, uncertainty, forward-backward drift", summary),
-        ReportTable("attach_correction", "Camera-to-attach-point correction", correction,
-                    "The angle between the camera ray to the vent and the riser direction from the drogue's attach point: what "
-                    "the paper's manual method took as zero (its limitation 3)."),  # fmt: skip
+        ReportTable(
+            "attach_correction",
+            "Camera-to-attach-point correction",
+            correction,
+            "The angle between the camera ray to the vent and the riser direction from the drogue's attach point: what "
+            "the paper's manual method took as zero (its limitation 3).",
+        ),
     ]
 
 
@@ -288,13 +348,18 @@ def manual_table(run: Run) -> ReportTable:
         low, high = row.pop("limits_of_agreement_deg", [None, None])
         row |= {"limit_low_deg": low, "limit_high_deg": high}
     where = run.metadata_json("manual", "where", {})
-    caption = ("Bias, RMS, largest difference and Bland-Altman limits (bias -+ 1.96 sd) of the manual clicks' angles (the camera "
-               "model) against the tracker's at the same frames, and of the paper's manual method (equations 13-18) against the "
-               "camera model.")  # fmt: skip
+    caption = (
+        "Bias, RMS, largest difference and Bland-Altman limits (bias -+ 1.96 sd) of the manual clicks' angles (the camera "
+        "model) against the tracker's at the same frames, and of the paper's manual method (equations 13-18) against the "
+        "camera model."
+    )
     correlation = where.get("image_radius_spearman") or {}
     if any(v is not None for v in correlation.values()):
-        caption += " Rank correlation of the disagreement with the vents' distance from the principal point: " + ", ".join(
-            f"{axis} {v:+.2f}" for axis, v in correlation.items() if v is not None) + "."
+        caption += (
+            " Rank correlation of the disagreement with the vents' distance from the principal point: "
+            + ", ".join(f"{axis} {v:+.2f}" for axis, v in correlation.items() if v is not None)
+            + "."
+        )
     return ReportTable("manual_agreement", "Manual clicks against the tracker", pd.DataFrame(rows), caption)
 
 
@@ -303,9 +368,19 @@ def provenance_table(sources: list[Source]) -> ReportTable:
     for source in sources:
         record = source.run.metadata.get("provenance", {}) if source.run is not None else {}
         status = source.run.status if source.run is not None else "table"
-        rows.append({"input": source.key, "role": source.role, "file": str(source.path), "sha256": sha256_file(source.path),
-                     "status": status, "drogue_version": record.get("drogue_version", ""), "git_commit": record.get("git_commit", ""),
-                     "created_utc": record.get("created_utc", ""), "command_line": record.get("command_line", "")})  # fmt: skip
+        rows.append(
+            {
+                "input": source.key,
+                "role": source.role,
+                "file": str(source.path),
+                "sha256": sha256_file(source.path),
+                "status": status,
+                "drogue_version": record.get("drogue_version", ""),
+                "git_commit": record.get("git_commit", ""),
+                "created_utc": record.get("created_utc", ""),
+                "command_line": record.get("command_line", ""),
+            }
+        )
     return ReportTable("provenance", "Provenance of every input", pd.DataFrame(rows), records=True)
 
 
@@ -320,18 +395,33 @@ def summary_table(tracked: Source, others: list[Source]) -> ReportTable:
                 a = None
             else:
                 o, a = c.oscillations["reference"][axis], c.axes[axis]
-            rows.append({"source": source.key, "role": source.role, "axis": axis,
-                         "bias_deg": a.bias_deg if a else math.nan, "bias_sigma_deg": a.bias_sigma_deg if a else math.nan,
-                         "lag_s": a.lag_s if a and a.lag_fitted else math.nan, "lag_sigma_s": a.lag_sigma_s if a and a.lag_fitted else math.nan,
-                         "rms_before_deg": a.rms_before_deg if a else math.nan, "rms_after_deg": a.rms_after_deg if a else math.nan,
-                         "amplitude_ratio": a.amplitude_ratio if a else math.nan,
-                         "damping_ratio": o.damping_ratio if o.reported else math.nan, "period_s": o.period_s if o.reported else math.nan,
-                         "extrema": o.extrema, "lag_note": a.lag_note if a else ""})  # fmt: skip
-    return ReportTable("summary", "Summary: each source against the tracked run", pd.DataFrame(rows),
-                       "Per source and axis of the effective drogue: the bias and lag of tracked(t) = source(t - lag) + bias with "
-                       "their standard uncertainties, the RMS difference before and after the alignment, the amplitude ratio, and "
-                       "the source's damping ratio and period over the overlap (the tracked run's over its span) where the record "
-                       "holds a whole cycle.")  # fmt: skip
+            rows.append(
+                {
+                    "source": source.key,
+                    "role": source.role,
+                    "axis": axis,
+                    "bias_deg": a.bias_deg if a else math.nan,
+                    "bias_sigma_deg": a.bias_sigma_deg if a else math.nan,
+                    "lag_s": a.lag_s if a and a.lag_fitted else math.nan,
+                    "lag_sigma_s": a.lag_sigma_s if a and a.lag_fitted else math.nan,
+                    "rms_before_deg": a.rms_before_deg if a else math.nan,
+                    "rms_after_deg": a.rms_after_deg if a else math.nan,
+                    "amplitude_ratio": a.amplitude_ratio if a else math.nan,
+                    "damping_ratio": o.damping_ratio if o.reported else math.nan,
+                    "period_s": o.period_s if o.reported else math.nan,
+                    "extrema": o.extrema,
+                    "lag_note": a.lag_note if a else "",
+                }
+            )
+    return ReportTable(
+        "summary",
+        "Summary: each source against the tracked run",
+        pd.DataFrame(rows),
+        "Per source and axis of the effective drogue: the bias and lag of tracked(t) = source(t - lag) + bias with "
+        "their standard uncertainties, the RMS difference before and after the alignment, the amplitude ratio, and "
+        "the source's damping ratio and period over the overlap (the tracked run's over its span) where the record "
+        "holds a whole cycle.",
+    )
 
 
 def summary_display(summary: ReportTable) -> pd.DataFrame:
@@ -345,13 +435,19 @@ def summary_display(summary: ReportTable) -> pd.DataFrame:
     rows = []
     for r in summary.frame.to_dict("records"):
         tracked = r["role"] == "tracked"
-        rows.append({"source": r["source"], "role": r["role"], "axis": r["axis"],
-                     "bias, deg": "" if tracked else pm(r["bias_deg"], r["bias_sigma_deg"], 3),
-                     "lag, s": "" if tracked else pm(r["lag_s"], r["lag_sigma_s"], 4) or "bias only",
-                     "RMS before -> after, deg": "" if tracked else f"{r['rms_before_deg']:.3f} -> {r['rms_after_deg']:.3f}",
-                     "amplitude ratio": "" if tracked else f"{r['amplitude_ratio']:.3f}",
-                     "damping ratio": f"{r['damping_ratio']:.4f}" if np.isfinite(r["damping_ratio"]) else f"- ({r['extrema']} extrema)",
-                     "period, s": f"{r['period_s']:.3f}" if np.isfinite(r["period_s"]) else "-"})  # fmt: skip
+        rows.append(
+            {
+                "source": r["source"],
+                "role": r["role"],
+                "axis": r["axis"],
+                "bias, deg": "" if tracked else pm(r["bias_deg"], r["bias_sigma_deg"], 3),
+                "lag, s": "" if tracked else pm(r["lag_s"], r["lag_sigma_s"], 4) or "bias only",
+                "RMS before -> after, deg": "" if tracked else f"{r['rms_before_deg']:.3f} -> {r['rms_after_deg']:.3f}",
+                "amplitude ratio": "" if tracked else f"{r['amplitude_ratio']:.3f}",
+                "damping ratio": f"{r['damping_ratio']:.4f}" if np.isfinite(r["damping_ratio"]) else f"- ({r['extrema']} extrema)",
+                "period, s": f"{r['period_s']:.3f}" if np.isfinite(r["period_s"]) else "-",
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -368,16 +464,24 @@ def _summary_notes(report: Report, others: list[Source]) -> list[str]:
     if report.diagnosis:
         notes.append(f"Diagnosis: {report.diagnosis[0]}")
     if any(o.comparison.oscillations["reference"][axis].extrema < MIN_EXTREMA_REPORTED for o in others for axis in AXES):
-        notes.append(f"A damping ratio or period shown as - rests on fewer than {MIN_EXTREMA_REPORTED} extrema (less than a whole "
-                     "cycle) and is not reported.")  # fmt: skip
+        notes.append(
+            f"A damping ratio or period shown as - rests on fewer than {MIN_EXTREMA_REPORTED} extrema (less than a whole cycle) and is not reported."
+        )
     return notes
 
 
 # --- building ---------------------------------------------------------------------------------
 
 
-def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.PathLike | None = None, references: list = (),
-                 max_lag_s: float = DEFAULT_MAX_LAG_S, diagnosis=None, identification=None) -> Report:  # fmt: skip
+def build_report(
+    run_path: str | os.PathLike,
+    sims: list = (),
+    manual: str | os.PathLike | None = None,
+    references: list = (),
+    max_lag_s: float = DEFAULT_MAX_LAG_S,
+    diagnosis=None,
+    identification=None,
+) -> Report:
     """Read the inputs, align every source on the tracked run, and make the figures and tables.
 
     Parameters
@@ -408,8 +512,7 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     run_path = Path(run_path)
     run = read_run(run_path)
     if "tracking" not in run.metadata:
-        raise DrogueError(f"{run_path}: not a tracked run (no 'tracking' metadata): give `track`'s run file first, "
-                          "and simulations with --sim")  # fmt: skip
+        raise DrogueError(f"{run_path}: not a tracked run (no 'tracking' metadata): give `track`'s run file first, and simulations with --sim")
     series = run_angle_series(run)
     tracked = Source(series=series, label=_label(series, run, "tracked"), key=run_path.stem, path=run_path, role="tracked", run=run)
     inputs = [(Path(p), "simulated") for p in sims] + ([(Path(manual), "manual")] if manual else []) + [(Path(p), "reference") for p in references]
@@ -425,8 +528,11 @@ def build_report(run_path: str | os.PathLike, sims: list = (), manual: str | os.
     reason = run.metadata.get("run_status", {}).get("reason", "")
     t = tracked.series.bet_s
     span = f"BET {format_clock(t[0])} to {format_clock(t[-1])}, {t.size} frames"
-    status_line = (f"PARTIAL RUN FILE: {run_path.name} is partial ({reason}); this report covers only what it holds ({span})."
-                   if partial else f"Run file {run_path.name} is complete: {span}.")  # fmt: skip
+    status_line = (
+        f"PARTIAL RUN FILE: {run_path.name} is partial ({reason}); this report covers only what it holds ({span})."
+        if partial
+        else f"Run file {run_path.name} is complete: {span}."
+    )
     report = Report(title=f"Drogue angles: {run_path.stem}", status_line=status_line, partial=partial, sources=[tracked] + others)
     for source in others:
         report.warnings += [f"{source.label}: {w}" for w in source.comparison.warnings]
@@ -461,18 +567,35 @@ def _add_identification(report: Report, identification) -> None:
 
     report.identification = [identification.summary] + list(identification.warnings)
     c = identification.curves
-    report.figures.append(ReportFigure("identification_overlay", "The scenario identified from the record",
-                                       "Measured, the scenario flown from its matched start (reference) and the identified scenario "
-                                       "(the start and the free numbers fitted over the whole record); the residuals beneath.",
-                                       correction_overlay(c["bet_s"], (c["measured_pitch_deg"], c["measured_yaw_deg"]),
-                                                          (c["before_pitch_deg"], c["before_yaw_deg"]),
-                                                          (c["fitted_pitch_deg"], c["fitted_yaw_deg"]),
-                                                          "Measured, the scenario, the identified scenario", "the identified numbers")))  # fmt: skip
-    rows = [{"number": n.key, "before": n.before, "fitted": n.value, "sigma": n.sigma, "low": n.low, "high": n.high,
-             "at_bound": n.at_bound} for n in identification.numbers]  # fmt: skip
-    report.tables.append(ReportTable("identified", "The numbers identified, with their sigmas and bounds", pd.DataFrame(rows),
-                                     "Fitted together by output error; sigmas corrected for correlated residuals; a number at its bound "
-                                     "is one the best fit needs beyond what it may physically be."))  # fmt: skip
+    report.figures.append(
+        ReportFigure(
+            "identification_overlay",
+            "The scenario identified from the record",
+            "Measured, the scenario flown from its matched start (reference) and the identified scenario "
+            "(the start and the free numbers fitted over the whole record); the residuals beneath.",
+            correction_overlay(
+                c["bet_s"],
+                (c["measured_pitch_deg"], c["measured_yaw_deg"]),
+                (c["before_pitch_deg"], c["before_yaw_deg"]),
+                (c["fitted_pitch_deg"], c["fitted_yaw_deg"]),
+                "Measured, the scenario, the identified scenario",
+                "the identified numbers",
+            ),
+        )
+    )
+    rows = [
+        {"number": n.key, "before": n.before, "fitted": n.value, "sigma": n.sigma, "low": n.low, "high": n.high, "at_bound": n.at_bound}
+        for n in identification.numbers
+    ]
+    report.tables.append(
+        ReportTable(
+            "identified",
+            "The numbers identified, with their sigmas and bounds",
+            pd.DataFrame(rows),
+            "Fitted together by output error; sigmas corrected for correlated residuals; a number at its bound "
+            "is one the best fit needs beyond what it may physically be.",
+        )
+    )
 
 
 def _add_diagnosis(report: Report, diagnosis) -> None:
@@ -484,51 +607,124 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
     table = diagnosis.residuals()
     t = table.bet_s.to_numpy()
     residual = {axis: table[f"{axis}_residual_aligned_deg"].to_numpy() for axis in AXES}
-    report.figures.append(ReportFigure("gap_map", "Where the gap lies: the residual by axis and time",
-                                       "The measured minus the reference, after the comparison's bias and lag, as colour and as "
-                                       "curves; the windows where it concentrates beyond the record's level are outlined.",
-                                       gap_map(t, residual, diagnosis.windows, "The gap, axis by time")))  # fmt: skip
+    report.figures.append(
+        ReportFigure(
+            "gap_map",
+            "Where the gap lies: the residual by axis and time",
+            "The measured minus the reference, after the comparison's bias and lag, as colour and as "
+            "curves; the windows where it concentrates beyond the record's level are outlined.",
+            gap_map(t, residual, diagnosis.windows, "The gap, axis by time"),
+        )
+    )
     corrected = None
     label = ""
     if "pitch_corrected_reference_deg" in table.columns:
         corrected = (table.pitch_corrected_reference_deg.to_numpy(), table.yaw_corrected_reference_deg.to_numpy())
         label = " + ".join(named(diagnosis.selected[-1].effects))
-    report.figures.append(ReportFigure("diagnosis_overlay", "Before and after the selected effects",
-                                       "Measured, the reference, and the reference with the selected effects added (as fitted on the "
-                                       "whole record); the residuals beneath.",
-                                       correction_overlay(t, (table.pitch_measured_deg.to_numpy(), table.yaw_measured_deg.to_numpy()),
-                                                          (table.pitch_reference_deg.to_numpy(), table.yaw_reference_deg.to_numpy()),
-                                                          corrected, "Measured, reference, corrected reference", label)))  # fmt: skip
+    report.figures.append(
+        ReportFigure(
+            "diagnosis_overlay",
+            "Before and after the selected effects",
+            "Measured, the reference, and the reference with the selected effects added (as fitted on the whole record); the residuals beneath.",
+            correction_overlay(
+                t,
+                (table.pitch_measured_deg.to_numpy(), table.yaw_measured_deg.to_numpy()),
+                (table.pitch_reference_deg.to_numpy(), table.yaw_reference_deg.to_numpy()),
+                corrected,
+                "Measured, reference, corrected reference",
+                label,
+            ),
+        )
+    )
     rows = []
     for e in diagnosis.effects:
-        rows.append({"effect": e.name, "side": e.side, **{f"{k}": v for k, v in e.params.items()},
-                     "rms_before_pitch_deg": e.rms_before_deg["pitch"], "rms_before_yaw_deg": e.rms_before_deg["yaw"],
-                     "rms_after_pitch_deg": e.rms_after_deg["pitch"], "rms_after_yaw_deg": e.rms_after_deg["yaw"],
-                     "heldout_before_pitch_deg": e.heldout_rms_before_deg["pitch"], "heldout_before_yaw_deg": e.heldout_rms_before_deg["yaw"],
-                     "heldout_after_pitch_deg": e.heldout_rms_after_deg["pitch"], "heldout_after_yaw_deg": e.heldout_rms_after_deg["yaw"],
-                     "aic_delta": e.aic_delta, "bic_delta": e.bic_delta})  # fmt: skip
-    report.tables.append(ReportTable("effects", "Candidate effects, each fitted alone, best on withheld data first", pd.DataFrame(rows),
-                                     "Each fitted on the whole record (in-sample) and on each half of it, scored on the other half "
-                                     "(withheld); AIC and BIC against the reference alone, on the residual's effective sample count."))  # fmt: skip
-    steps = [{"step": k + 1, "effect": s.effects[-1], "heldout_before_deg": s.heldout_before_total_deg, "heldout_after_deg": s.heldout_total_deg,
-              "bic_delta": s.bic_delta, **s.params} for k, s in enumerate(diagnosis.selected)]  # fmt: skip
-    report.tables.append(ReportTable("selected", "Effects selected, in the order added", pd.DataFrame(steps),
-                                     f"Added while each, refitted jointly with those before it, shrank the withheld gap by at least "
-                                     f"{100 * MIN_HELDOUT_GAIN:.0f} % and by {NOISE_FLOOR_FACTOR:g} times the measurement's noise, with "
-                                     "the BIC's agreement; the parameters of the last row are the whole set's."))  # fmt: skip
-    actions = [{"effect": a["effect"], "parameters": ", ".join(f"{k} {v:.4g} ± {a['param_sigmas'].get(k, float('nan')):.2g}"
-                                                                for k, v in a["params"].items()),
-                "not identifiable": "; ".join(f"{k}: {why}" for k, why in a["unidentified"].items()), "what to do": a["action"]}
-               for a in diagnosis.actions()]  # fmt: skip
+        rows.append(
+            {
+                "effect": e.name,
+                "side": e.side,
+                **{f"{k}": v for k, v in e.params.items()},
+                "rms_before_pitch_deg": e.rms_before_deg["pitch"],
+                "rms_before_yaw_deg": e.rms_before_deg["yaw"],
+                "rms_after_pitch_deg": e.rms_after_deg["pitch"],
+                "rms_after_yaw_deg": e.rms_after_deg["yaw"],
+                "heldout_before_pitch_deg": e.heldout_rms_before_deg["pitch"],
+                "heldout_before_yaw_deg": e.heldout_rms_before_deg["yaw"],
+                "heldout_after_pitch_deg": e.heldout_rms_after_deg["pitch"],
+                "heldout_after_yaw_deg": e.heldout_rms_after_deg["yaw"],
+                "aic_delta": e.aic_delta,
+                "bic_delta": e.bic_delta,
+            }
+        )
+    report.tables.append(
+        ReportTable(
+            "effects",
+            "Candidate effects, each fitted alone, best on withheld data first",
+            pd.DataFrame(rows),
+            "Each fitted on the whole record (in-sample) and on each half of it, scored on the other half "
+            "(withheld); AIC and BIC against the reference alone, on the residual's effective sample count.",
+        )
+    )
+    steps = [
+        {
+            "step": k + 1,
+            "effect": s.effects[-1],
+            "heldout_before_deg": s.heldout_before_total_deg,
+            "heldout_after_deg": s.heldout_total_deg,
+            "bic_delta": s.bic_delta,
+            **s.params,
+        }
+        for k, s in enumerate(diagnosis.selected)
+    ]
+    report.tables.append(
+        ReportTable(
+            "selected",
+            "Effects selected, in the order added",
+            pd.DataFrame(steps),
+            f"Added while each, refitted jointly with those before it, shrank the withheld gap by at least "
+            f"{100 * MIN_HELDOUT_GAIN:.0f} % and by {NOISE_FLOOR_FACTOR:g} times the measurement's noise, with "
+            "the BIC's agreement; the parameters of the last row are the whole set's.",
+        )
+    )
+    actions = [
+        {
+            "effect": a["effect"],
+            "parameters": ", ".join(f"{k} {v:.4g} ± {a['param_sigmas'].get(k, float('nan')):.2g}" for k, v in a["params"].items()),
+            "not identifiable": "; ".join(f"{k}: {why}" for k, why in a["unidentified"].items()),
+            "what to do": a["action"],
+        }
+        for a in diagnosis.actions()
+    ]
     if actions:
-        report.tables.append(ReportTable("verdict", "The verdict, effect by effect: what to do", pd.DataFrame(actions),
-                                         "Each selected effect's parameters from the whole set's joint fit; a parameter the record "
-                                         "does not pin is not given as a value to apply. Fits set aside as the start absorbing the "
-                                         "gap are named too.", records=True))  # fmt: skip
+        report.tables.append(
+            ReportTable(
+                "verdict",
+                "The verdict, effect by effect: what to do",
+                pd.DataFrame(actions),
+                "Each selected effect's parameters from the whole set's joint fit; a parameter the record "
+                "does not pin is not given as a value to apply. Fits set aside as the start absorbing the "
+                "gap are named too.",
+                records=True,
+            )
+        )
     if diagnosis.windows:
-        report.tables.append(ReportTable("windows", "Where in time the gap concentrates", pd.DataFrame([{
-            "axis": w.axis, "from": format_clock(w.t_start_s), "to": format_clock(w.t_end_s), "rms_deg": w.rms_deg,
-            "excess_deg": w.excess_deg} for w in diagnosis.windows])))  # fmt: skip
+        report.tables.append(
+            ReportTable(
+                "windows",
+                "Where in time the gap concentrates",
+                pd.DataFrame(
+                    [
+                        {
+                            "axis": w.axis,
+                            "from": format_clock(w.t_start_s),
+                            "to": format_clock(w.t_end_s),
+                            "rms_deg": w.rms_deg,
+                            "excess_deg": w.excess_deg,
+                        }
+                        for w in diagnosis.windows
+                    ]
+                ),
+            )
+        )
 
 
 def _tracked_sigma(tracked: Source, run: Run) -> dict[str, np.ndarray] | None:
@@ -552,8 +748,10 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
         style = "points" if sparse or source.role == "manual" else "dashed" if source.series.kind == "truth" else "line"
         shifts = {axis: (a.lag_s, a.bias_deg) for axis, a in source.comparison.axes.items()}
         traces.append(Trace(source.series, source.label, colour, style))
-        label = ", ".join(f"{axis} {a.bias_deg:+.2f} deg" + (f" / {a.lag_s:+.3f} s" if a.lag_fitted else " (bias only)")
-                          for axis, a in source.comparison.axes.items())  # fmt: skip
+        label = ", ".join(
+            f"{axis} {a.bias_deg:+.2f} deg" + (f" / {a.lag_s:+.3f} s" if a.lag_fitted else " (bias only)")
+            for axis, a in source.comparison.axes.items()
+        )
         aligned.append(Trace(source.series, f"{source.label} aligned ({label})", colour, style, shifts, source.comparison.overlap_s))
         if source.role == "manual":  # the clicks' own frames: the track there less the click, after the bias
             t = source.series.bet_s
@@ -567,48 +765,80 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
     kinds = ["tracked"] + list(dict.fromkeys(how[o.role] for o in others if o.role in how))
     said = kinds[0] if len(kinds) == 1 else ", ".join(kinds[:-1]) + " and " + kinds[-1]
     band_note = " The tracked run's +-2 sigma band is shaded (hundredths of a degree: at this scale it is the line's width)." if sigma else ""
-    report.figures.append(ReportFigure("angles_before", "Drogue pitch and yaw against BET, every source",
-                                       "The effective drogue (the normalized mean of the chutes' directions) at the attach point, "
-                                       f"{said}, before any alignment (the paper's figures 8 and 10).{band_note}",
-                                       angles_figure(traces, "Effective drogue angles, as measured and simulated" if others else
-                                                     "Effective drogue angles, as tracked", span_s=span)))  # fmt: skip
+    report.figures.append(
+        ReportFigure(
+            "angles_before",
+            "Drogue pitch and yaw against BET, every source",
+            "The effective drogue (the normalized mean of the chutes' directions) at the attach point, "
+            f"{said}, before any alignment (the paper's figures 8 and 10).{band_note}",
+            angles_figure(
+                traces, "Effective drogue angles, as measured and simulated" if others else "Effective drogue angles, as tracked", span_s=span
+            ),
+        )
+    )
     if others:
-        report.figures.append(ReportFigure("angles_after", "After the fitted bias and lag",
-                                           "Each source moved by its own fitted lag and bias per axis onto the tracked run "
-                                           "(the paper's figures 9 and 11, where the shifts were chosen by eye), drawn where it "
-                                           "was aligned.",
-                                           angles_figure(aligned, "Effective drogue angles, each source aligned on the tracked run",
-                                                         span_s=span)))  # fmt: skip
+        report.figures.append(
+            ReportFigure(
+                "angles_after",
+                "After the fitted bias and lag",
+                "Each source moved by its own fitted lag and bias per axis onto the tracked run "
+                "(the paper's figures 9 and 11, where the shifts were chosen by eye), drawn where it "
+                "was aligned.",
+                angles_figure(aligned, "Effective drogue angles, each source aligned on the tracked run", span_s=span),
+            )
+        )
         band = (tracked.series.bet_s, sigma["pitch"], sigma["yaw"]) if sigma else None
-        report.figures.append(ReportFigure("residuals", "The residual against BET, after alignment",
-                                           "The tracked run minus each source after the source's fitted bias and lag, per axis, "
-                                           "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
-                                           "sources' disagreement, not the tracker's noise. Clicks at their own frames.",
-                                           residuals_figure(residuals, band, "Tracked minus each aligned source", span)))  # fmt: skip
+        report.figures.append(
+            ReportFigure(
+                "residuals",
+                "The residual against BET, after alignment",
+                "The tracked run minus each source after the source's fitted bias and lag, per axis, "
+                "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
+                "sources' disagreement, not the tracker's noise. Clicks at their own frames.",
+                residuals_figure(residuals, band, "Tracked minus each aligned source", span),
+            )
+        )
     for source in others:
         if source.bands is not None:
             name = f"monte_carlo_{len([f for f in report.figures if f.name.startswith('monte_carlo')]) + 1}"
-            report.figures.append(ReportFigure(name, f"{source.label}: the 5-95 % band and the tracked run",
-                                               "The Monte Carlo's 5th to 95th percentile of the effective angles per sample, its "
-                                               "median dashed, the tracked run over it with its own +-2 sigma band.",
-                                               angles_figure([Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)],
-                                                             source.label, source.bands, "Monte Carlo", span_s=span)))  # fmt: skip
+            report.figures.append(
+                ReportFigure(
+                    name,
+                    f"{source.label}: the 5-95 % band and the tracked run",
+                    "The Monte Carlo's 5th to 95th percentile of the effective angles per sample, its "
+                    "median dashed, the tracked run over it with its own +-2 sigma band.",
+                    angles_figure(
+                        [Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)], source.label, source.bands, "Monte Carlo", span_s=span
+                    ),
+                )
+            )
     tracks = {name: vent_track(run, name) for name in tracked.series.chute_names if f"/track/{name}" in run.topics}
     camera = run.camera()
     if camera is not None and tracks:
         frames = next(iter(tracks.values())).frame.to_numpy()
         image, underneath = _frame_image(run, tracked.series.bet_s, frames)
-        report.figures.append(ReportFigure("tracks_on_frame", "The vents' tracks on the film, over the lens distortion field",
-                                           "Every measured vent position (film pixels, as distorted by the lens), one colour per "
-                                           f"chute, on {underneath or 'no stored frame'}; the contours and arrows show how far "
-                                           "the lens moves each pixel from its ideal place (the paper's figure 6). The "
-                                           "uncertainty per frame is in the tracking quality figure.",
-                                           tracks_on_frame(camera, image, tracks, "Vent tracks and lens distortion", underneath)))  # fmt: skip
+        report.figures.append(
+            ReportFigure(
+                "tracks_on_frame",
+                "The vents' tracks on the film, over the lens distortion field",
+                "Every measured vent position (film pixels, as distorted by the lens), one colour per "
+                f"chute, on {underneath or 'no stored frame'}; the contours and arrows show how far "
+                "the lens moves each pixel from its ideal place (the paper's figure 6). The "
+                "uncertainty per frame is in the tracking quality figure.",
+                tracks_on_frame(camera, image, tracks, "Vent tracks and lens distortion", underneath),
+            )
+        )
     if tracks:
-        report.figures.append(ReportFigure("tracking_quality", "Tracking quality against time",
-                                           "Per chute: the correlation peak's score, the vent's uncertainty, the peak-to-sidelobe "
-                                           "ratio, the forward-backward disagreement and the status; spans where a vent was not "
-                                           "measured are shaded.", tracking_quality(tracks, "Tracking quality")))  # fmt: skip
+        report.figures.append(
+            ReportFigure(
+                "tracking_quality",
+                "Tracking quality against time",
+                "Per chute: the correlation peak's score, the vent's uncertainty, the peak-to-sidelobe "
+                "ratio, the forward-backward disagreement and the status; spans where a vent was not "
+                "measured are shaded.",
+                tracking_quality(tracks, "Tracking quality"),
+            )
+        )
 
 
 # --- writing ----------------------------------------------------------------------------------
@@ -627,7 +857,8 @@ def _styled_html(table: ReportTable) -> str:
     if table.highlight:
         subset = [c for c in table.highlight if c in frame.columns]
         styler = styler.highlight_min(subset=subset, props="background-color: #fff176").highlight_max(
-            subset=subset, props="background-color: #a5d6a7")
+            subset=subset, props="background-color: #a5d6a7"
+        )
     return styler.set_table_attributes('class="data"').to_html()
 
 
@@ -669,8 +900,11 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
         target = out / "tables" / f"{t.name}.csv"
         contents[target] = t.frame.to_csv(index=False, float_format="%.10g").encode()
         written["tables"].append(str(target))
-        records = [{k: ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()}
-                   for row in t.frame.to_dict("records")] if t.records else None  # fmt: skip
+        records = (
+            [{k: ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()} for row in t.frame.to_dict("records")]
+            if t.records
+            else None
+        )
         tables.append({"name": t.name, "title": t.title, "caption": t.caption, "html": _styled_html(t), "records": records})
     summary = None
     if report.summary is not None:
@@ -685,11 +919,17 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
 
     from drogue import __version__
 
-    html = page.render(report=report, figures=figures, tables=tables, css=(templates / "report.css").read_text(encoding="utf-8"),
-                       summary=summary, notes=report.notes,
-                       sources=[{"label": s.label, "key": s.key, "role": s.role, "file": str(s.path)} for s in report.sources],
-                       version=__version__,
-                       created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"))  # fmt: skip
+    html = page.render(
+        report=report,
+        figures=figures,
+        tables=tables,
+        css=(templates / "report.css").read_text(encoding="utf-8"),
+        summary=summary,
+        notes=report.notes,
+        sources=[{"label": s.label, "key": s.key, "role": s.role, "file": str(s.path)} for s in report.sources],
+        version=__version__,
+        created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+    )
     contents[out / "report.html"] = html.encode("utf-8")
     written["html"].append(str(out / "report.html"))
     contents[out / "report.pdf"] = report_pdf(report)

@@ -72,8 +72,7 @@ def _save_figure_page(pdf, f: ReportFigure) -> None:
 def _front_pages(report: Report) -> list[Figure]:
     """The first page(s): the status, the summary's sentences and table, the inputs, the warnings."""
     width = 150  # characters of 7.5 pt monospace across the page
-    lines: list[tuple[str, dict]] = [(report.status_line, {"weight": "bold", "color": "#b71c1c" if report.partial else "black",
-                                                            "size": 10.5})]  # fmt: skip
+    lines: list[tuple[str, dict]] = [(report.status_line, {"weight": "bold", "color": "#b71c1c" if report.partial else "black", "size": 10.5})]
     lines.append((report.title, {"weight": "bold", "size": 13}))
     if report.summary is not None:
         lines.append(("Summary", {"weight": "bold", "size": 10.5}))
@@ -85,8 +84,9 @@ def _front_pages(report: Report) -> list[Figure]:
         lines += [(text, {"family": "monospace"}) for text in _table_lines(shown, width)]
     lines.append(("Inputs (key: what [role], file)", {"weight": "bold", "size": 10.5}))
     for s in report.sources:
-        lines += [(text, {"family": "monospace"}) for text in
-                  textwrap.wrap(f"{s.key}: {s.label} [{s.role}], {s.path}", width, subsequent_indent="    ")]  # fmt: skip
+        lines += [
+            (text, {"family": "monospace"}) for text in textwrap.wrap(f"{s.key}: {s.label} [{s.role}], {s.path}", width, subsequent_indent="    ")
+        ]
     if report.diagnosis:
         lines.append(("Diagnosis", {"weight": "bold", "size": 10.5}))
         lines += [(text, {}) for line in report.diagnosis for text in textwrap.wrap(line, width, initial_indent="- ", subsequent_indent="  ")]
@@ -108,8 +108,16 @@ def _text_pages(lines: list[tuple[str, dict]], size: float = 7.5) -> list[Figure
             pages.append(page)
             y = 1 - MARGIN_IN / PAGE_IN[1]
         y -= step + gap
-        page.text(MARGIN_IN / PAGE_IN[0], y, text, fontsize=points, va="baseline", fontweight=style.get("weight", "normal"),
-                  color=style.get("color", "black"), family=style.get("family", "sans-serif"))  # fmt: skip
+        page.text(
+            MARGIN_IN / PAGE_IN[0],
+            y,
+            text,
+            fontsize=points,
+            va="baseline",
+            fontweight=style.get("weight", "normal"),
+            color=style.get("color", "black"),
+            family=style.get("family", "sans-serif"),
+        )
     return pages
 
 
@@ -161,8 +169,9 @@ def _table_pages(table: ReportTable, rows_per_page: int = 40) -> list[Figure]:
     from matplotlib.patches import Rectangle
 
     frame = table.frame
-    cells = {c: [("" if not np.isfinite(v) else f"{v:.4g}") if isinstance(v, float) else _shorten(str(v), 40) for v in frame[c]]
-             for c in frame.columns}  # fmt: skip
+    cells = {
+        c: [("" if not np.isfinite(v) else f"{v:.4g}") if isinstance(v, float) else _shorten(str(v), 40) for v in frame[c]] for c in frame.columns
+    }
     widths = [max([min(len(str(c)), 12)] + [len(v) for v in cells[c]]) for c in frame.columns]
     headers = [_wrap(str(c), w) for c, w in zip(frame.columns, widths)]
     widths = [max(w, max(len(line) for line in h)) for w, h in zip(widths, headers)]
@@ -197,8 +206,16 @@ def _table_pages(table: ReportTable, rows_per_page: int = 40) -> list[Figure]:
             for j, column in enumerate(frame.columns):
                 if column in extremes and frame[column].iloc[i] in extremes[column]:
                     colour = "#fff176" if frame[column].iloc[i] == extremes[column][0] else "#a5d6a7"
-                    fig.patches.append(Rectangle((x0 + offsets[j] * char_w, y - line_h * 0.95), widths[j] * char_w, line_h,
-                                                 transform=fig.transFigure, color=colour, zorder=0))  # fmt: skip
+                    fig.patches.append(
+                        Rectangle(
+                            (x0 + offsets[j] * char_w, y - line_h * 0.95),
+                            widths[j] * char_w,
+                            line_h,
+                            transform=fig.transFigure,
+                            color=colour,
+                            zorder=0,
+                        )
+                    )
             line = (" " * gap).join(cells[c][i].rjust(w) for c, w in zip(frame.columns, widths))
             fig.text(x0, y, line, family="monospace", fontsize=size, va="top")
             y -= line_h

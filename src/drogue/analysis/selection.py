@@ -96,13 +96,24 @@ class EffectFit:
         return float(math.sqrt(np.mean([v * v for v in self.heldout_rms_before_deg.values()])))
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "params": self.params, "param_sigmas": self.param_sigmas, "rms_before_deg": self.rms_before_deg,
-                "rms_after_deg": self.rms_after_deg, "heldout_rms_before_deg": self.heldout_rms_before_deg,
-                "heldout_rms_after_deg": self.heldout_rms_after_deg, "aic_delta": self.aic_delta, "bic_delta": self.bic_delta,
-                "removed_fraction": removed_fraction(self.rms_before_deg, self.rms_after_deg),
-                "heldout_removed_fraction": removed_fraction(self.heldout_rms_before_deg, self.heldout_rms_after_deg),
-                "side": self.side, "samples": self.samples, "identifiable": self.identifiable, "unidentified": self.unidentified,
-                "start_correlation": self.start_correlation}  # fmt: skip
+        return {
+            "name": self.name,
+            "params": self.params,
+            "param_sigmas": self.param_sigmas,
+            "rms_before_deg": self.rms_before_deg,
+            "rms_after_deg": self.rms_after_deg,
+            "heldout_rms_before_deg": self.heldout_rms_before_deg,
+            "heldout_rms_after_deg": self.heldout_rms_after_deg,
+            "aic_delta": self.aic_delta,
+            "bic_delta": self.bic_delta,
+            "removed_fraction": removed_fraction(self.rms_before_deg, self.rms_after_deg),
+            "heldout_removed_fraction": removed_fraction(self.heldout_rms_before_deg, self.heldout_rms_after_deg),
+            "side": self.side,
+            "samples": self.samples,
+            "identifiable": self.identifiable,
+            "unidentified": self.unidentified,
+            "start_correlation": self.start_correlation,
+        }
 
 
 def removed_fraction(before: dict[str, float], after: dict[str, float]) -> dict[str, float]:
@@ -188,9 +199,15 @@ class _Fitter:
             at = self.residual(full(zf), pick)
             return np.stack([(self.residual(full(p), pick) - at) / h for p, h in zip(points, steps)], axis=1)
 
-        fit = least_squares(lambda zf: self.residual(full(zf), pick), z_start[free], bounds=(z_low[free], z_high[free]),
-                            jac=jacobian if self.dynamics else "2-point", diff_step=FINITE_DIFFERENCE_STEP,
-                            max_nfev=evaluations or self.budget * int(free.sum()), **self.tolerances)  # fmt: skip
+        fit = least_squares(
+            lambda zf: self.residual(full(zf), pick),
+            z_start[free],
+            bounds=(z_low[free], z_high[free]),
+            jac=jacobian if self.dynamics else "2-point",
+            diff_step=FINITE_DIFFERENCE_STEP,
+            max_nfev=evaluations or self.budget * int(free.sum()),
+            **self.tolerances,
+        )
         fit.jac = fit.jac / scale[free]  # d residual / d parameter
         return full(fit.x), fit
 
@@ -205,8 +222,7 @@ class _Fitter:
         plus = [np.minimum(x + steps[i] * np.eye(x.size)[k], high) for i, k in enumerate(index)]
         minus = [np.maximum(x - steps[i] * np.eye(x.size)[k], low) for i, k in enumerate(index)]
         self.model.prefetch(plus + minus)
-        return np.stack([(self.residual(p, pick) - self.residual(m, pick)) / (p - m)[k]
-                         for p, m, k in zip(plus, minus, index)], axis=1)  # fmt: skip
+        return np.stack([(self.residual(p, pick) - self.residual(m, pick)) / (p - m)[k] for p, m, k in zip(plus, minus, index)], axis=1)
 
     def refit(self, train: NDArray, x_all: NDArray, free: NDArray, start: dict[str, tuple[float, ...]] | None = None) -> NDArray:
         """The parameters refitted on the samples ``train`` alone, by the whole record's fit (:meth:`fit`). A
@@ -252,8 +268,15 @@ def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple
     return n_eff * log_ratio + 2 * k, n_eff * log_ratio + k * math.log(max(n_eff, 2.0))
 
 
-def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], starts: dict[str, NDArray],
-             previous: EffectFit | None = None, half_starts: tuple[dict, ...] = ()) -> EffectFit:  # fmt: skip
+def evaluate(
+    effects: list[Effect],
+    context: GapContext,
+    usable: NDArray,
+    halves: tuple[NDArray, NDArray],
+    starts: dict[str, NDArray],
+    previous: EffectFit | None = None,
+    half_starts: tuple[dict, ...] = (),
+) -> EffectFit:
     """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted on its own
     (a re-simulating fit from ``half_starts``: the earlier step's refit on that half) and scored on the other; compare
     with ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
@@ -300,8 +323,11 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
     # another minimum the record cannot tell from the best (within IDENTIFIABLE_SIGMAS^2 of chi-square on the effective
     # samples) leaves each parameter it puts elsewhere unidentified, however small its local sigma
     best_cost = float(fit.fun @ fit.fun) if fit is not None else 0.0
-    rivals = [m for m, f in minima if f is not None and f is not fit
-              and (float(f.fun @ f.fun) - best_cost) / max(best_cost / n_eff, 1e-300) < IDENTIFIABLE_SIGMAS**2]  # fmt: skip
+    rivals = [
+        m
+        for m, f in minima
+        if f is not None and f is not fit and (float(f.fun @ f.fun) - best_cost) / max(best_cost / n_eff, 1e-300) < IDENTIFIABLE_SIGMAS**2
+    ]
     unidentified = {}
     for k, name in enumerate(names):
         if not np.isfinite(sigmas[k]):
@@ -314,13 +340,23 @@ def evaluate(effects: list[Effect], context: GapContext, usable: NDArray, halves
         elif abs(x_all[k] - nothing[k]) < IDENTIFIABLE_SIGMAS * sigmas[k]:
             unidentified[name] = f"within {IDENTIFIABLE_SIGMAS:g} sigmas of nothing"
     return EffectFit(
-        name=effects[-1].name if effects else "reference", effects=tuple(e.name for e in effects),
-        params={name: float(v) for name, v in zip(names, x_all)}, param_sigmas={name: float(v) for name, v in zip(names, sigmas)},
-        rms_before_deg=rms_before, rms_after_deg=rms_after, heldout_rms_before_deg=heldout_before, heldout_rms_after_deg=heldout_after,
-        aic_delta=float(aic), bic_delta=float(bic), side=effects[-1].side if effects else "", samples=int(usable.sum()),
-        x=tuple(float(v) for v in x_all), unidentified=unidentified,
-        start_correlation={name: float(v) for name, v in zip(names, start_correlation)}, half_params=tuple(half_params),
-    )  # fmt: skip
+        name=effects[-1].name if effects else "reference",
+        effects=tuple(e.name for e in effects),
+        params={name: float(v) for name, v in zip(names, x_all)},
+        param_sigmas={name: float(v) for name, v in zip(names, sigmas)},
+        rms_before_deg=rms_before,
+        rms_after_deg=rms_after,
+        heldout_rms_before_deg=heldout_before,
+        heldout_rms_after_deg=heldout_after,
+        aic_delta=float(aic),
+        bic_delta=float(bic),
+        side=effects[-1].side if effects else "",
+        samples=int(usable.sum()),
+        x=tuple(float(v) for v in x_all),
+        unidentified=unidentified,
+        start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
+        half_params=tuple(half_params),
+    )
 
 
 def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -343,8 +379,9 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
     return sigmas, with_start
 
 
-def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run,
-              noise_deg: float, gap_deg: float) -> tuple[list[EffectFit], list[EffectFit]]:  # fmt: skip
+def stepwise(
+    singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run, noise_deg: float, gap_deg: float
+) -> tuple[list[EffectFit], list[EffectFit]]:
     """Forward selection with joint refits, backward elimination, then swaps; returns the selected steps (each the
     joint fit of the effects chosen so far) and the dynamics fits set aside as the start absorbing the gap.
 
@@ -378,8 +415,12 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     while len(named(selected[-1].effects) if selected else ()) >= 2:
         last = selected[-1]
         chosen = named(last.effects)
-        reduced = run([trial([], None, None, _starts_of(last, context, starts), effects=[effect_named(n) for n in chosen if n != drop],
-                             halves_from=last) for drop in chosen])  # fmt: skip
+        reduced = run(
+            [
+                trial([], None, None, _starts_of(last, context, starts), effects=[effect_named(n) for n in chosen if n != drop], halves_from=last)
+                for drop in chosen
+            ]
+        )
         kept = [(drop, fit) for drop, fit in zip(chosen, reduced) if fit is not None]
         weakest = min(kept, key=lambda pair: pair[1].heldout_total_deg, default=None)
         if weakest is None or _needed(last, weakest[1], noise_deg):
@@ -388,8 +429,7 @@ def stepwise(singles: list[EffectFit], tried: list[Effect], trial, context: GapC
     return _swapped(selected, helped, trial, context, starts, run, again, absorbs), absorbing
 
 
-def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: GapContext, starts: dict, run, again,
-             absorbs) -> list[EffectFit]:  # fmt: skip
+def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: GapContext, starts: dict, run, again, absorbs) -> list[EffectFit]:
     """The selected set with a chosen effect swapped for a candidate of its kind (the measurement side's for the
     measurement side's, a dynamics effect's for a dynamics effect's) while the swapped set, refitted jointly,
     predicts the withheld halves MIN_HELDOUT_GAIN better: forward selection takes the best effect alone first, and two
@@ -400,10 +440,25 @@ def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: G
             break
         last = selected[-1]
         chosen = named(last.effects)
-        pairs = [(drop, name) for drop in chosen for name in candidates
-                 if name not in chosen and (EFFECTS[name].side == "dynamics") == (EFFECTS[drop].side == "dynamics")]  # fmt: skip
-        fits = run([trial([], None, None, _starts_of(last, context, starts), halves_from=last,
-                          effects=[effect_named(name if n == drop else n) for n in chosen]) for drop, name in pairs])  # fmt: skip
+        pairs = [
+            (drop, name)
+            for drop in chosen
+            for name in candidates
+            if name not in chosen and (EFFECTS[name].side == "dynamics") == (EFFECTS[drop].side == "dynamics")
+        ]
+        fits = run(
+            [
+                trial(
+                    [],
+                    None,
+                    None,
+                    _starts_of(last, context, starts),
+                    halves_from=last,
+                    effects=[effect_named(name if n == drop else n) for n in chosen],
+                )
+                for drop, name in pairs
+            ]
+        )
         best = min((f for f in fits if not absorbs(f)), key=lambda f: f.heldout_total_deg, default=None)
         if best is None or best.heldout_total_deg >= (1 - MIN_HELDOUT_GAIN) * last.heldout_total_deg:
             break
@@ -418,8 +473,13 @@ def _chain(names: list[str], last: EffectFit, trial, context: GapContext, starts
     refit on it (what the backward elimination and the swaps leave)."""
     chain: list[EffectFit] = []
     for name in names:
-        call = trial([effect_named(n) for n in chain[-1].effects] if chain else [], effect_named(name), chain[-1] if chain else None,
-                     _starts_of(last, context, starts), halves_from=last)  # fmt: skip
+        call = trial(
+            [effect_named(n) for n in chain[-1].effects] if chain else [],
+            effect_named(name),
+            chain[-1] if chain else None,
+            _starts_of(last, context, starts),
+            halves_from=last,
+        )
         chain += run([call])
     return chain
 
@@ -509,8 +569,12 @@ def _accepted(step: EffectFit, noise_deg: float) -> bool:
     short, not the effect)."""
     before, after = step.heldout_before_total_deg, step.heldout_total_deg
     floor = NOISE_FLOOR_FACTOR * noise_deg
-    return (after < (1 - MIN_HELDOUT_GAIN) * before and step.bic_delta < 0 and _removed(before, after) >= floor
-            and _removed(_total(step.rms_before_deg), _total(step.rms_after_deg)) >= floor)  # fmt: skip
+    return (
+        after < (1 - MIN_HELDOUT_GAIN) * before
+        and step.bic_delta < 0
+        and _removed(before, after) >= floor
+        and _removed(_total(step.rms_before_deg), _total(step.rms_after_deg)) >= floor
+    )
 
 
 def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
@@ -518,13 +582,19 @@ def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
     adding it would have had to bring (:func:`_accepted`'s gain and noise floor, withheld and in the record)."""
     before, after = without.heldout_total_deg, full.heldout_total_deg
     floor = NOISE_FLOOR_FACTOR * noise_deg
-    return (after < (1 - MIN_HELDOUT_GAIN) * before and _removed(before, after) >= floor
-            and _removed(_total(without.rms_after_deg), _total(full.rms_after_deg)) >= floor)  # fmt: skip
+    return (
+        after < (1 - MIN_HELDOUT_GAIN) * before
+        and _removed(before, after) >= floor
+        and _removed(_total(without.rms_after_deg), _total(full.rms_after_deg)) >= floor
+    )
 
 
 def _absorbing(step: EffectFit, gap_deg: float) -> bool:
     """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
     removes less than ABSORBING_REMOVED of the withheld gap (``gap_deg`` before any effect, or before this step if
     larger: a later step is not judged on what the earlier ones left): the start absorbing the gap, not a cause."""
-    return ("start" in step.effects and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
-            and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg))  # fmt: skip
+    return (
+        "start" in step.effects
+        and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
+        and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg)
+    )

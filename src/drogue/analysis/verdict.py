@@ -27,25 +27,33 @@ def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], no
     evidence = []
     for step in selected:
         removed = 1 - step.heldout_total_deg / max(step.heldout_before_total_deg, 1e-12)
-        evidence.append(f"{step.effects[-1]} ({EFFECTS[step.effects[-1]].side} side) removes {100 * removed:.0f} % of the withheld gap "
-                        f"left before it (BIC {step.bic_delta:+.0f})")  # fmt: skip
+        evidence.append(
+            f"{step.effects[-1]} ({EFFECTS[step.effects[-1]].side} side) removes {100 * removed:.0f} % of the withheld gap "
+            f"left before it (BIC {step.bic_delta:+.0f})"
+        )
     strongest: dict[str, Covariate] = {}
     for cv in covariates:
         if np.isfinite(cv.spearman) and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
             strongest[cv.name] = cv
-    hints = {"image_radius_px": ("toward the frame's edges (the lens)", "toward the frame's centre"),
-             "angular_rate_deg_s": ("with the angular rate (damping or time)", "as the angular rate falls"),
-             "amplitude_deg": ("with the oscillation's amplitude (amplitude-dependent damping)", "as the oscillation's amplitude falls"),
-             "drogue_angle_deg": ("with the drogue's angle", "as the drogue's angle falls")}  # fmt: skip
+    hints = {
+        "image_radius_px": ("toward the frame's edges (the lens)", "toward the frame's centre"),
+        "angular_rate_deg_s": ("with the angular rate (damping or time)", "as the angular rate falls"),
+        "amplitude_deg": ("with the oscillation's amplitude (amplitude-dependent damping)", "as the oscillation's amplitude falls"),
+        "drogue_angle_deg": ("with the drogue's angle", "as the drogue's angle falls"),
+    }
     for name, cv in sorted(strongest.items(), key=lambda kv: -abs(kv[1].spearman)):
         if abs(cv.spearman) >= 0.4:
             evidence.append(f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f}")
     if not selected:
         if gap_deg <= NOISE_FLOOR_FACTOR * noise_deg:
-            return "none", [f"the gap ({gap_deg:.2g} deg RMS) is within {NOISE_FLOOR_FACTOR:g} times the measurement's noise "
-                            f"({noise_deg:.2g} deg): nothing to explain"]  # fmt: skip
-        return "none", evidence or [f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % (and by "
-                                    f"{NOISE_FLOOR_FACTOR:g} times the noise) with the information criterion's agreement"]
+            return "none", [
+                f"the gap ({gap_deg:.2g} deg RMS) is within {NOISE_FLOOR_FACTOR:g} times the measurement's noise "
+                f"({noise_deg:.2g} deg): nothing to explain"
+            ]
+        return "none", evidence or [
+            f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % (and by "
+            f"{NOISE_FLOOR_FACTOR:g} times the noise) with the information criterion's agreement"
+        ]
     sides = {"measurement" if EFFECTS[s.effects[-1]].side in ("measurement", "kinematic") else "dynamics" for s in selected}
     return (sides.pop() if len(sides) == 1 else "both"), evidence
 
@@ -55,25 +63,34 @@ def action(name: str, params: dict[str, float], scenario=None, camera=None) -> s
     keys ``drogue simulate`` takes (from the diagnosed ``scenario``'s values)."""
     p = params
     if name == "angle_bias":
-        return (f"offset the reference by {p['bias_pitch_deg']:+.3g} deg pitch and {p['bias_yaw_deg']:+.3g} deg yaw, or look for a "
-                "flow-angle bias in the capsule's wake")  # fmt: skip
+        return (
+            f"offset the reference by {p['bias_pitch_deg']:+.3g} deg pitch and {p['bias_yaw_deg']:+.3g} deg yaw, or look for a "
+            "flow-angle bias in the capsule's wake"
+        )
     if name == "time_offset":
         return f"re-check the film-to-BET sync: the measured clock lags by {p['lag_s']:+.4f} s (add it to track's --sync offset)"
     if name == "camera_misalignment":
-        return (f"correct the calibration's camera mounting by the rotation ({p['rotation_x_deg']:+.3g}, {p['rotation_y_deg']:+.3g}, "
-                f"{p['rotation_z_deg']:+.3g}) deg about the camera's x, y, z axes")  # fmt: skip
+        return (
+            f"correct the calibration's camera mounting by the rotation ({p['rotation_x_deg']:+.3g}, {p['rotation_y_deg']:+.3g}, "
+            f"{p['rotation_z_deg']:+.3g}) deg about the camera's x, y, z axes"
+        )
     if name == "lens_distortion":
         k1 = f": k1 {camera.k1 + p['delta_k1']:.5g} instead of {camera.k1:.5g}" if camera is not None else f" (k1 {p['delta_k1']:+.4g})"
         return f"recalibrate the lens{k1}"
     if name == "chute_averaging":
-        return (f"compare per chute: the measured effective drogue weighs the first chute {p['first_chute_weight']:.2f}, not evenly "
-                "(one chute's angles, or positions averaged)")  # fmt: skip
+        return (
+            f"compare per chute: the measured effective drogue weighs the first chute {p['first_chute_weight']:.2f}, not evenly "
+            "(one chute's angles, or positions averaged)"
+        )
     chutes = list(getattr(scenario, "chutes", ()) or ())
     if name == "drogue_force":
         f = p["drogue_force_factor"]
         keys = " ".join(f"--set chutes.{k}.cds_m2={c.cds_m2 * f:.4g}" for k, c in enumerate(chutes))
-        return (f"scale the drogues' pull by {f:.3f}: {keys} (or wake_q_ratio by the same factor: the angles see only their "
-                "product)") if keys else f"scale the drogues' pull (wake_q_ratio x CdS) by {f:.3f}"  # fmt: skip
+        return (
+            (f"scale the drogues' pull by {f:.3f}: {keys} (or wake_q_ratio by the same factor: the angles see only their product)")
+            if keys
+            else f"scale the drogues' pull (wake_q_ratio x CdS) by {f:.3f}"
+        )
     if name == "wind":
         from drogue.analysis.effects import track_axes
 
@@ -81,8 +98,10 @@ def action(name: str, params: dict[str, float], scenario=None, camera=None) -> s
             return "add the fitted wind to the scenario's"
         along, right = track_axes(scenario)
         total = np.asarray(scenario.wind_m_s, float) + p["wind_along_track_m_s"] * along + p["wind_cross_track_m_s"] * right
-        return (f"--set wind.velocity_m_s=[{total[0]:.3g}, {total[1]:.3g}, {total[2]:.3g}]: the scenario's wind "
-                f"[{', '.join(f'{v:.3g}' for v in scenario.wind_m_s)}] m/s plus the fitted one (the value replaces the scenario's)")
+        return (
+            f"--set wind.velocity_m_s=[{total[0]:.3g}, {total[1]:.3g}, {total[2]:.3g}]: the scenario's wind "
+            f"[{', '.join(f'{v:.3g}' for v in scenario.wind_m_s)}] m/s plus the fitted one (the value replaces the scenario's)"
+        )
     if name == "amplitude_dependent_cmq":
         if scenario is None:
             return "revise the capsule's Cm_q table (offset and amplitude dependence)"
@@ -118,34 +137,48 @@ def verdict_text(d: Diagnosis) -> str:
     if d.absorbing:
         a = d.absorbing[0]
         in_sample = math.sqrt(np.mean([v * v for v in a.rms_after_deg.values()]))
-        absorbed = (f" {' + '.join(named(a.effects))} was set aside: it fits the record to {in_sample:.3g} deg in-sample but predicts "
-                    f"the withheld halves only to {a.heldout_total_deg:.3g} deg (from {a.heldout_before_total_deg:.3g}): the start "
-                    f"absorbing the gap, not a cause.")  # fmt: skip
+        absorbed = (
+            f" {' + '.join(named(a.effects))} was set aside: it fits the record to {in_sample:.3g} deg in-sample but predicts "
+            f"the withheld halves only to {a.heldout_total_deg:.3g} deg (from {a.heldout_before_total_deg:.3g}): the start "
+            f"absorbing the gap, not a cause."
+        )
     if not d.selected:
         tried = f" (tried {', '.join(e.name for e in d.effects)})" if d.effects else ""
         if gap <= NOISE_FLOOR_FACTOR * d.noise_deg:
-            return (f"No gap beyond the measurement's noise: RMS {rms} deg, within {NOISE_FLOOR_FACTOR:g} times the noise of about "
-                    f"{d.noise_deg:.2g} deg; nothing is selected{tried}.")  # fmt: skip
+            return (
+                f"No gap beyond the measurement's noise: RMS {rms} deg, within {NOISE_FLOOR_FACTOR:g} times the noise of about "
+                f"{d.noise_deg:.2g} deg; nothing is selected{tried}."
+            )
         if gap <= UNEXPLAINED_FACTOR * d.noise_deg:
-            return (f"The measurement and the reference agree within the measurement's noise (RMS {rms} deg, noise about "
-                    f"{d.noise_deg:.2g} deg){tried}.{absorbed}")
-        return (f"No candidate effect explains the gap (RMS {rms} deg) on withheld data: none shrinks it by "
-                f"{100 * MIN_HELDOUT_GAIN:.0f} % with the information criterion's agreement{tried}; the reference does not move like "
-                f"the measurement (a model-structure difference, or an effect outside the library).{absorbed}")
+            return (
+                f"The measurement and the reference agree within the measurement's noise (RMS {rms} deg, noise about "
+                f"{d.noise_deg:.2g} deg){tried}.{absorbed}"
+            )
+        return (
+            f"No candidate effect explains the gap (RMS {rms} deg) on withheld data: none shrinks it by "
+            f"{100 * MIN_HELDOUT_GAIN:.0f} % with the information criterion's agreement{tried}; the reference does not move like "
+            f"the measurement (a model-structure difference, or an effect outside the library).{absorbed}"
+        )
     last = d.selected[-1]
     removed = 1 - last.heldout_total_deg / max(d.selected[0].heldout_before_total_deg, 1e-12)
     chosen = named(last.effects)
     scenario, camera = (d.context.scenario, d.context.camera) if d.context is not None else (None, None)
-    text = (f"The gap (RMS {rms} deg) is on the {d.side} side: {' + '.join(chosen)} {'removes' if len(chosen) == 1 else 'remove'} "
-            f"{100 * removed:.0f} % of it on withheld data. " + ". ".join(effect_text(n, last, scenario, camera) for n in chosen))  # fmt: skip
+    text = (
+        f"The gap (RMS {rms} deg) is on the {d.side} side: {' + '.join(chosen)} {'removes' if len(chosen) == 1 else 'remove'} "
+        f"{100 * removed:.0f} % of it on withheld data. " + ". ".join(effect_text(n, last, scenario, camera) for n in chosen)
+    )
     noise = d.noise_deg
     if last.heldout_total_deg > UNEXPLAINED_FACTOR * noise:
-        text += (f". What remains ({last.heldout_total_deg:.3g} deg on withheld data, against the measurement's noise of about "
-                 f"{noise:.2g} deg) no candidate explains: the reference does not move like the measurement")
-    implausible = [k for e in chosen for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
-                   if abs(last.params[k] - start) > IMPLAUSIBLE_SCALES * scale]  # fmt: skip
+        text += (
+            f". What remains ({last.heldout_total_deg:.3g} deg on withheld data, against the measurement's noise of about "
+            f"{noise:.2g} deg) no candidate explains: the reference does not move like the measurement"
+        )
+    implausible = [
+        k
+        for e in chosen
+        for k, start, scale in zip(EFFECTS[e].params, EFFECTS[e].start, EFFECTS[e].scale)
+        if abs(last.params[k] - start) > IMPLAUSIBLE_SCALES * scale
+    ]
     if implausible:
         text += f"; {', '.join(implausible)} {'is' if len(implausible) == 1 else 'are'} implausibly large: read as a symptom, not a value"
     return text + "." + absorbed
-
-

@@ -118,13 +118,15 @@ def draw_cases(n: int, seed: int, film_cases: int = 0, two: int = 0, three: int 
             name = names[(k - k // 7 * 2) % len(names)]
             hidden = {name: _draw_effect(rng, name)}
         film = (k == n and film_cases > 0 and two > 0) or (
-            k < n and films_left > 0 and (not hidden or (len(hidden) == 1 and next(iter(hidden)) in FILM_EFFECTS)))
+            k < n and films_left > 0 and (not hidden or (len(hidden) == 1 and next(iter(hidden)) in FILM_EFFECTS))
+        )
         films_left -= int(film)
         model = "two_body" if "legacy_alignment" in hidden else "legacy"
         trajectory = "wind" in hidden and winds % 2 == 1
         winds += int("wind" in hidden)
-        cases.append(Case(index=k, hidden={str(m): v for m, v in hidden.items()}, film=film, model=model, systematic_deg=systematic,
-                          trajectory=trajectory))  # fmt: skip
+        cases.append(
+            Case(index=k, hidden={str(m): v for m, v in hidden.items()}, film=film, model=model, systematic_deg=systematic, trajectory=trajectory)
+        )
     return cases
 
 
@@ -142,8 +144,7 @@ def _splayed(series, vehicle):
     from drogue.angles import AngleSeries
 
     side = np.sign([c.attach_point_m[1] for c in vehicle.chutes])[:, None]
-    return AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + SPLAY_DEG * side, series.chute_names, "nominal flight",
-                       kind="simulated")  # fmt: skip
+    return AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + SPLAY_DEG * side, series.chute_names, "nominal flight", kind="simulated")
 
 
 def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | None = None) -> Case:
@@ -161,10 +162,18 @@ def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | N
     rng = np.random.default_rng([seed, case.index])
     camera, vehicle = load_camera(), load_vehicle()
     # a random start; a film's is held near one whose spread canopies stay in the frame (the tracker would lose them)
-    pitch, yaw, q, r = ((rng.uniform(39, 41), rng.uniform(3, 5), rng.uniform(13, 17), rng.uniform(90, 100)) if case.film else
-                        (rng.uniform(36, 44), rng.uniform(-5, 5), rng.uniform(-20, 20), rng.uniform(60, 110)))  # fmt: skip
-    start = [f"initial.bet={FLIGHT_START_BET}", "integration.duration_s=3.7", f"initial.drogue_pitch_deg={pitch}",
-             f"initial.drogue_yaw_deg={yaw}", f"initial.body_rates_deg_s=[0, {q}, {r}]"]
+    pitch, yaw, q, r = (
+        (rng.uniform(39, 41), rng.uniform(3, 5), rng.uniform(13, 17), rng.uniform(90, 100))
+        if case.film
+        else (rng.uniform(36, 44), rng.uniform(-5, 5), rng.uniform(-20, 20), rng.uniform(60, 110))
+    )
+    start = [
+        f"initial.bet={FLIGHT_START_BET}",
+        "integration.duration_s=3.7",
+        f"initial.drogue_pitch_deg={pitch}",
+        f"initial.drogue_yaw_deg={yaw}",
+        f"initial.body_rates_deg_s=[0, {q}, {r}]",
+    ]
     scenario = load_scenario("pa1", start)
     dynamics = {n: np.array(v) for n, v in case.hidden.items() if EFFECTS[n].side == "dynamics"}
     nominal = _splayed(simulate(scenario, case.model).series(), vehicle)
@@ -183,16 +192,23 @@ def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | N
             x = np.concatenate([case.hidden[e.name] for e in measuring]) if measuring else np.empty(0)
             pitch, yaw = GapModel(context, measuring).predict(x)
             offset = case.systematic_deg or [0.0, 0.0]
-            measured = AngleSeries(t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), f"case {case.index}",
-                                   pitch + offset[0] + _ar1(rng, t.size), yaw + offset[1] + _ar1(rng, t.size), "tracked")  # fmt: skip
+            measured = AngleSeries(
+                t,
+                np.zeros((0, t.size)),
+                np.zeros((0, t.size)),
+                (),
+                f"case {case.index}",
+                pitch + offset[0] + _ar1(rng, t.size),
+                yaw + offset[1] + _ar1(rng, t.size),
+                "tracked",
+            )
         trajectory = _trajectory(truth, rng) if case.trajectory else None
         started = time.perf_counter()
         # every case is diagnosed alike, blind to which side its effects are on: the nominal flight as the reference (a
         # simulation of the flight from its start, as published), and the scenario for the dynamics effects (its start
         # from the trajectory, when there is one)
         given = pinned_to_trajectory(scenario, trajectory) if trajectory is not None else scenario
-        diagnosis = diagnose(measured, nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory,
-                             candidates=candidates)  # fmt: skip
+        diagnosis = diagnose(measured, nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory, candidates=candidates)
         case.seconds = time.perf_counter() - started
         case.selected = [s.effects[-1] for s in diagnosis.selected]
         case.first = case.selected[0] if case.selected else "none"
@@ -231,7 +247,7 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
         mounting_error_deg=tuple(hidden.get("camera_misalignment", (0.0, 0.0, 0.0))),
         lens_error=(hidden["lens_distortion"][0], 0.0, 0.0, 0.0, 0.0) if "lens_distortion" in hidden else (0.0,) * 5,
         clock_offset_s=-hidden["time_offset"][0] if "time_offset" in hidden else 0.0,  # a measured clock lagging by lag_s reads BET - lag_s
-    )  # fmt: skip
+    )
     film_start = pa1.FILM_START_S
     clock = synth.FilmClock(pa1.FPS, film_start, pa1.BET_MINUS_FILM_S)
     spec = synth.SynthSpec(preset="pa1", frames=frames, seed=seed + case.index, clock=clock, perturbations=perturbations)
@@ -239,8 +255,15 @@ def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
         path = Path(folder) / "case.mov"
         synth.write_film(synth.plan_film(spec, camera, vehicle, flown), path)
         sync = resolve([parse_offset(pa1.SYNC)], pa1.FPS)
-        _, angles = track_film(path, Path(folder) / "case.mcap", camera, vehicle, sync, TrackOptions(film_start_s=film_start, image_every=0),
-                               {"command_line": "benchmark"})  # fmt: skip
+        _, angles = track_film(
+            path,
+            Path(folder) / "case.mcap",
+            camera,
+            vehicle,
+            sync,
+            TrackOptions(film_start_s=film_start, image_every=0),
+            {"command_line": "benchmark"},
+        )
     return angles.series(f"case {case.index} (film)")
 
 
@@ -255,10 +278,20 @@ def _recovery(c: Case) -> list[dict]:
             key, start = EFFECTS[name].params[k], EFFECTS[name].start[k]
             if key not in c.params:
                 continue
-            out.append({"case": c.index, "effect": name, "param": key, "true": true_value, "fitted": c.params[key],
-                        "sigma": c.sigmas.get(key, float("nan")), "identifiable": bool(c.identifiable.get(key, True)),
-                        "trajectory": c.trajectory, "effects_hidden": len(c.hidden),
-                        "relative_error": abs(c.params[key] - true_value) / max(abs(true_value - start), 1e-12)})  # fmt: skip
+            out.append(
+                {
+                    "case": c.index,
+                    "effect": name,
+                    "param": key,
+                    "true": true_value,
+                    "fitted": c.params[key],
+                    "sigma": c.sigmas.get(key, float("nan")),
+                    "identifiable": bool(c.identifiable.get(key, True)),
+                    "trajectory": c.trajectory,
+                    "effects_hidden": len(c.hidden),
+                    "relative_error": abs(c.params[key] - true_value) / max(abs(true_value - start), 1e-12),
+                }
+            )
     return out
 
 
@@ -286,15 +319,23 @@ def score(cases: list[Case]) -> dict:
     for name in EFFECTS:
         mine = [c for c in single if name in c.hidden]
         rec = [r["relative_error"] for r in scored if r["effect"] == name and r["effects_hidden"] == 1]
-        per_effect[name] = {"cases": len(mine), "first_choice_right": sum(c.first == name for c in mine),
-                            "params_within_15_percent": _share(np.array(rec) <= 0.15) if rec else None,
-                            "params_not_identifiable": sum(1 for r in recovery if r["effect"] == name and not r["identifiable"])}  # fmt: skip
+        per_effect[name] = {
+            "cases": len(mine),
+            "first_choice_right": sum(c.first == name for c in mine),
+            "params_within_15_percent": _share(np.array(rec) <= 0.15) if rec else None,
+            "params_not_identifiable": sum(1 for r in recovery if r["effect"] == name and not r["identifiable"]),
+        }
     wind_pinned = [r for r in recovery if r["effect"] == "wind" and r["trajectory"]]
     seconds = {"legacy": [c.seconds for c in ok if c.model == "legacy"], "two_body": [c.seconds for c in ok if c.model == "two_body"]}
     return {
-        "cases": len(cases), "single_effect_cases": len(single), "two_effect_cases": len(pairs), "three_effect_cases": len(triples),
-        "effect_free_cases": len(free), "effect_free_with_systematic_cases": sum(bool(c.systematic_deg) for c in free),
-        "film_cases": sum(c.film for c in cases), "errors": [{"case": c.index, "error": c.error} for c in cases if c.error],
+        "cases": len(cases),
+        "single_effect_cases": len(single),
+        "two_effect_cases": len(pairs),
+        "three_effect_cases": len(triples),
+        "effect_free_cases": len(free),
+        "effect_free_with_systematic_cases": sum(bool(c.systematic_deg) for c in free),
+        "film_cases": sum(c.film for c in cases),
+        "errors": [{"case": c.index, "error": c.error} for c in cases if c.error],
         "identification_accuracy": _share(c.first == next(iter(c.hidden)) for c in single),
         "false_selection_rate": _share(bool(c.selected) for c in free),
         "false_selection_rate_with_systematic": _share(bool(c.selected) for c in free if c.systematic_deg),
@@ -310,12 +351,23 @@ def score(cases: list[Case]) -> dict:
         "wind_with_trajectory_within_15_percent": _share(r["relative_error"] <= 0.15 for r in wind_pinned) if wind_pinned else None,
         "shrink_median": float(np.nanmedian([c.shrink for c in single + pairs + triples])) if single + pairs + triples else None,
         "seconds_per_diagnosis": {k: {"median": float(np.median(v)), "max": float(np.max(v))} if v else None for k, v in seconds.items()},
-        "per_effect": per_effect, "confusion": confusion, "recovery": recovery,
-    }  # fmt: skip
+        "per_effect": per_effect,
+        "confusion": confusion,
+        "recovery": recovery,
+    }
 
 
-def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progress=None, scheduler: str | None = None, two: int = 0,
-                  three: int = 0, candidates: list[str] | None = None) -> tuple[list[Case], dict]:  # fmt: skip
+def run_benchmark(
+    n: int,
+    seed: int,
+    film_cases: int = 0,
+    jobs: int = 1,
+    progress=None,
+    scheduler: str | None = None,
+    two: int = 0,
+    three: int = 0,
+    candidates: list[str] | None = None,
+) -> tuple[list[Case], dict]:
     """Draw, run and score ``n`` cases, in ``jobs`` local processes or on the Dask cluster at
     ``scheduler``. ``progress(done, total, case, where)`` after each case; ``candidates``: the effects tried
     (default: every one, as ``drogue diagnose --benchmark`` does).
@@ -333,8 +385,14 @@ def run_benchmark(n: int, seed: int, film_cases: int = 0, jobs: int = 1, progres
         if progress is not None and outcome.value is not None:
             progress(finished[0], len(cases), outcome.value, outcome.worker)
 
-    outcomes = run_tasks(run_case, [(case, seed, 400, candidates) for case in cases], [f"case {case.index}" for case in cases],
-                         scheduler=scheduler, jobs=jobs, on_done=done)  # fmt: skip
+    outcomes = run_tasks(
+        run_case,
+        [(case, seed, 400, candidates) for case in cases],
+        [f"case {case.index}" for case in cases],
+        scheduler=scheduler,
+        jobs=jobs,
+        on_done=done,
+    )
     results = []
     for case, outcome in zip(cases, outcomes, strict=True):
         if outcome.error:

@@ -20,8 +20,15 @@ class CampaignBar:
     """
 
     def __init__(self, keys: Sequence[str], noun: str = "films", quiet: bool = False):
-        self.progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                                 TextColumn("{task.fields[status]}"), console=Console(stderr=True), disable=quiet)  # fmt: skip
+        self.progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("{task.fields[status]}"),
+            console=Console(stderr=True),
+            disable=quiet,
+        )
         label = noun if len(keys) != 1 else noun.removesuffix("s")
         self.campaign = self.progress.add_task(f"[bold]campaign: {len(keys)} {label}", total=len(keys), status="")
         self.rows = {key: self.progress.add_task(Path(key).name, total=None, status="queued") for key in keys}
@@ -51,8 +58,13 @@ class CampaignBar:
         row = self.rows[outcome.key]
         if next(t for t in self.progress.tasks if t.id == row).total is None:  # a task without reports (a report, a batch): whole at once
             self.progress.update(row, total=1, completed=1)
-        self.progress.update(row, status=f"[red]failed: {error}" if failed else "[green]done"
-                             + ("" if outcome.worker in ("local", "cluster") else f" on {outcome.worker}"))  # fmt: skip
+        self.progress.update(
+            row,
+            status=f"[red]failed: {error}" if failed else "[green]done" + ("" if outcome.worker in ("local", "cluster") else f" on {outcome.worker}"),
+        )
         finished = self.finished["done"] + self.finished["failed"]
-        self.progress.update(self.campaign, completed=finished,
-                             status=f"{self.finished['done']} done, {self.finished['failed']} failed" if self.finished["failed"] else "")
+        self.progress.update(
+            self.campaign,
+            completed=finished,
+            status=f"{self.finished['done']} done, {self.finished['failed']} failed" if self.finished["failed"] else "",
+        )

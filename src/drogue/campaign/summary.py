@@ -65,9 +65,12 @@ def film_row(path: Path, folder: Path) -> tuple[dict, tuple[str, ...]]:
         return row, ()
     inputs = run.metadata_json("provenance", "input_sha256", {})
     films = [p for p in inputs if not p.endswith((".yaml", ".yml", ".json"))] if isinstance(inputs, dict) else []
-    row.update(film=Path(films[0]).name if films else "", status=run.status,
-               problem=run.metadata.get("run_status", {}).get("reason", ""),
-               frames=run.metadata_json("decode", "frames", None))  # fmt: skip
+    row.update(
+        film=Path(films[0]).name if films else "",
+        status=run.status,
+        problem=run.metadata.get("run_status", {}).get("reason", ""),
+        frames=run.metadata_json("decode", "frames", None),
+    )
     for name, c in chutes.items():
         row[f"{name}_measured"] = c.get("tracked", 0) + c.get("reacquired", 0)
         row[f"{name}_lost"] = c.get("lost")
@@ -116,21 +119,36 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
         rows.append(row)
         names = names or chutes
     for path in leftovers:
-        rows.append({"run_file": path.name, "status": "leftover",
-                     "problem": f"left by an interrupted run: `drogue recover {path}` keeps what it holds, or track the film again"})  # fmt: skip
+        rows.append(
+            {
+                "run_file": path.name,
+                "status": "leftover",
+                "problem": f"left by an interrupted run: `drogue recover {path}` keeps what it holds, or track the film again",
+            }
+        )
     columns = ["run_file", "film", "status", "frames"]
     for name in names:
         columns += [f"{name}_measured", f"{name}_lost", f"{name}_reacquired", f"{name}_fb_max_px"]
-    columns += ["sync_used", "sync_disagreement_max_s", "sync_disagreement_max_frames", "bet_start_s", "bet_end_s",
-                "pitch_min_deg", "pitch_max_deg", "yaw_min_deg", "yaw_max_deg", "report", "problem"]  # fmt: skip
+    columns += [
+        "sync_used",
+        "sync_disagreement_max_s",
+        "sync_disagreement_max_frames",
+        "bet_start_s",
+        "bet_end_s",
+        "pitch_min_deg",
+        "pitch_max_deg",
+        "yaw_min_deg",
+        "yaw_max_deg",
+        "report",
+        "problem",
+    ]
     if not rows:
         raise DrogueError(f"{folder}: no tracked run file in it ({len(others)} others: {', '.join(others[:3])})")
     table = pd.DataFrame(rows).reindex(columns=columns)
     return CampaignSummary(folder, table, names, others)
 
 
-def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None = None,
-                  html_path: str | os.PathLike | None = None) -> list[Path]:  # fmt: skip
+def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None = None, html_path: str | os.PathLike | None = None) -> list[Path]:
     """Write the table as CSV (``campaign.csv``) and the HTML index (``index.html``) into the
     folder (or where given), each under a temporary name renamed into place."""
     from importlib.resources import files
@@ -146,10 +164,15 @@ def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None =
     environment = Environment(autoescape=select_autoescape(["html"]))
     page = environment.from_string((template_dir / "index.html").read_text(encoding="utf-8"))
     rows = summary.table.replace({np.nan: None}).to_dict("records")
-    html = page.render(folder=str(summary.folder), rows=rows, chutes=summary.chute_names, version=__version__,
-                       css=(template_dir / "index.css").read_text(encoding="utf-8"), clock=format_clock,
-                       count={"films": sum(r["status"] in ("complete", "partial") for r in rows),
-                              "problems": sum(bool(r["problem"]) for r in rows)})  # fmt: skip
+    html = page.render(
+        folder=str(summary.folder),
+        rows=rows,
+        chutes=summary.chute_names,
+        version=__version__,
+        css=(template_dir / "index.css").read_text(encoding="utf-8"),
+        clock=format_clock,
+        count={"films": sum(r["status"] in ("complete", "partial") for r in rows), "problems": sum(bool(r["problem"]) for r in rows)},
+    )
     written = []
     for target, data in ((csv_target, summary.table.to_csv(index=False, float_format="%.6g")), (html_target, html)):
         written.append(write_atomic(target, data))

@@ -28,7 +28,7 @@ def is_url(path: str) -> bool:
 
 def local_path(path: str) -> str:
     """A local path for ``path`` (``file://`` stripped)."""
-    return str(path)[len("file://"):] if str(path).startswith("file://") else str(path)
+    return str(path)[len("file://") :] if str(path).startswith("file://") else str(path)
 
 
 @contextlib.contextmanager
@@ -75,8 +75,9 @@ def put_atomically(local_file: str, url: str) -> None:
         raise DrogueError(f"{url}: cannot be written ({exc})") from None
 
 
-def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict, sync_texts: list, pair_texts: list,
-               argv: list, reporter=None) -> dict:  # fmt: skip
+def track_task(
+    film: str, out_dir: str, calib: str, vehicle: str, options: dict, sync_texts: list, pair_texts: list, argv: list, reporter=None
+) -> dict:
     """Track one film into ``<out_dir>/<film stem>.mcap``; its summary (``error`` "" when it worked).
 
     ``reporter.put((film, frames_done, frames_total, frames_per_s))`` every 10 frames.
@@ -103,20 +104,35 @@ def track_task(film: str, out_dir: str, calib: str, vehicle: str, options: dict,
             info = probe(here)
             rate = resolve_frame_rate(film, info.fps, options.get("fps"), camera.frame_rate_fps, camera.source)
             entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]
-            sync = sync_stage.resolve(entries, rate.fps, film_start_s=options.get("film_start_s", 0.0), record_frames=info.frame_count,
-                                      rate_source=rate.source)  # fmt: skip
+            sync = sync_stage.resolve(
+                entries, rate.fps, film_start_s=options.get("film_start_s", 0.0), record_frames=info.frame_count, rate_source=rate.source
+            )
 
             def progress(done: int, total: int) -> None:
                 if reporter is not None and (done % 10 == 0 or done == total):
                     reporter.put((film, done, total, done / max(1e-9, time.perf_counter() - started)))
 
-            track, angles = track_film(here, out_path, camera, vehicle_geometry, sync, TrackOptions(**options),
-                                       provenance(inputs=[here, local_path(calib), local_path(vehicle)], argv=argv), progress)  # fmt: skip
+            track, angles = track_film(
+                here,
+                out_path,
+                camera,
+                vehicle_geometry,
+                sync,
+                TrackOptions(**options),
+                provenance(inputs=[here, local_path(calib), local_path(vehicle)], argv=argv),
+                progress,
+            )
             if remote_out:
                 put_atomically(str(out_path), out_name)
         summary = track_summary(track, angles, sync)
-        summary.update(film=film, out=out_name, error="", seconds=time.perf_counter() - started,
-                       warnings=sync.warnings() + summary["frame_warnings"], frame_rate=rate.as_dict())
+        summary.update(
+            film=film,
+            out=out_name,
+            error="",
+            seconds=time.perf_counter() - started,
+            warnings=sync.warnings() + summary["frame_warnings"],
+            frame_rate=rate.as_dict(),
+        )
         return summary
     except DrogueError as exc:
         kept = str(exc.kept) if isinstance(exc, PartialRunError) and not remote_out else ""

@@ -20,4 +20,3 @@ def main() -> None:
 def track_main() -> None:
     """Entry point of the ``track`` console script: ``track video.mov`` is ``drogue track video.mov``."""
     track_command(prog_name="track")
-

@@ -46,8 +46,7 @@ def calib_info(file: Path, as_json: bool) -> None:
     "--base",
     type=click.Path(path_type=Path),
     default=None,
-    help="Calibration whose image size, intrinsics, lens focal length and mounting are kept "
-    "[default: the shipped PA-1 camera].",
+    help="Calibration whose image size, intrinsics, lens focal length and mounting are kept [default: the shipped PA-1 camera].",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the fit as JSON.")
 def calib_fit_curve(curve: Path, out: Path, base: Path | None, as_json: bool) -> None:
@@ -62,7 +61,7 @@ def calib_fit_curve(curve: Path, out: Path, base: Path | None, as_json: bool) ->
         read_camera_file,
         read_radial_curve,
         write_yaml_atomic,
-    )  # fmt: skip
+    )
     from drogue.camera import max_border_distortion_px
     from drogue.runfile import sha256_file
 
@@ -91,8 +90,14 @@ def calib_fit_curve(curve: Path, out: Path, base: Path | None, as_json: bool) ->
         notes=base_file.notes,
     )
     write_yaml_atomic(out, data, header=f"drogue camera calibration, written by: {command_line()}")
-    result = {**fit_record, "k1": fit.k1, "k2": fit.k2, "k3": fit.k3, "out": str(out),
-              "max_border_distortion_px": round(max_border_distortion_px(camera), 3)}  # fmt: skip
+    result = {
+        **fit_record,
+        "k1": fit.k1,
+        "k2": fit.k2,
+        "k3": fit.k3,
+        "out": str(out),
+        "max_border_distortion_px": round(max_border_distortion_px(camera), 3),
+    }
     if as_json:
         print_json(result)
     else:
@@ -108,12 +113,17 @@ def calib_fit_curve(curve: Path, out: Path, base: Path | None, as_json: bool) ->
 @click.option("--pattern", required=True, help="Inner corners as COLSxROWS, e.g. 9x6.")
 @click.option("--square-mm", required=True, type=float, help="Side of one square, mm.")
 @click.option("--out", "out", required=True, type=click.Path(path_type=Path), help="Calibration file to write.")
-@click.option("--mounting-from", type=click.Path(path_type=Path), default=None,
-              help="Copy the mounting (camera pose on the capsule) from this calibration file.")  # fmt: skip
+@click.option(
+    "--mounting-from",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Copy the mounting (camera pose on the capsule) from this calibration file.",
+)
 @click.option("--name", default="", help="Label for the camera.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float, out: Path,
-                       mounting_from: Path | None, name: str, as_json: bool) -> None:  # fmt: skip
+def calib_checkerboard(
+    images: tuple[Path, ...], pattern: str, square_mm: float, out: Path, mounting_from: Path | None, name: str, as_json: bool
+) -> None:
     """Calibrate a camera from checkerboard IMAGES (cv2.calibrateCamera)."""
     from dataclasses import replace
 
@@ -124,7 +134,7 @@ def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float,
         parse_pattern,
         read_camera_file,
         write_yaml_atomic,
-    )  # fmt: skip
+    )
     from drogue.camera import max_border_distortion_px
 
     result = calibrate_checkerboard(images, parse_pattern(pattern), square_mm, name=name)
@@ -145,12 +155,21 @@ def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float,
     )
     write_yaml_atomic(out, data, header=f"drogue camera calibration, written by: {command_line()}")
     summary = {
-        "out": str(out), "rms_reprojection_px": result.rms_reprojection_px,
-        "used_images": len(result.used_images), "skipped_images": result.skipped_images,
-        "fx": camera.fx_px, "fy": camera.fy_px, "cx": camera.cx_px, "cy": camera.cy_px,
-        "k1": camera.k1, "k2": camera.k2, "p1": camera.p1, "p2": camera.p2, "k3": camera.k3,
+        "out": str(out),
+        "rms_reprojection_px": result.rms_reprojection_px,
+        "used_images": len(result.used_images),
+        "skipped_images": result.skipped_images,
+        "fx": camera.fx_px,
+        "fy": camera.fy_px,
+        "cx": camera.cx_px,
+        "cy": camera.cy_px,
+        "k1": camera.k1,
+        "k2": camera.k2,
+        "p1": camera.p1,
+        "p2": camera.p2,
+        "k3": camera.k3,
         "max_border_distortion_px": round(max_border_distortion_px(camera), 3),
-    }  # fmt: skip
+    }
     if as_json:
         print_json(summary)
         return
@@ -163,5 +182,3 @@ def calib_checkerboard(images: tuple[Path, ...], pattern: str, square_mm: float,
     )
     if camera.mounting is None:
         click.echo(f"note: {out} has no mounting; add it (or use --mounting-from) before tracking", err=True)
-
-

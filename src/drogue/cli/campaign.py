@@ -36,19 +36,42 @@ def summary_command(folder: Path, make_reports: bool, jobs: int, scheduler: str 
         summary = summarize_campaign(folder)
     written = write_summary(summary)
     if as_json:
-        print_json({"files": [str(p) for p in written], "films": summary.table.replace({float("nan"): None}).to_dict("records"),
-                    "not_tracked": summary.not_tracked, "report_errors": [o.error for o in failed]})  # fmt: skip
+        print_json(
+            {
+                "files": [str(p) for p in written],
+                "films": summary.table.replace({float("nan"): None}).to_dict("records"),
+                "not_tracked": summary.not_tracked,
+                "report_errors": [o.error for o in failed],
+            }
+        )
         return
-    table = Table("run file", "status", "frames", *[f"{c}: measured/lost/re-acq." for c in summary.chute_names], "sync worst",
-                  "pitch, deg", "yaw, deg", "report", "problem")  # fmt: skip
+    table = Table(
+        "run file",
+        "status",
+        "frames",
+        *[f"{c}: measured/lost/re-acq." for c in summary.chute_names],
+        "sync worst",
+        "pitch, deg",
+        "yaw, deg",
+        "report",
+        "problem",
+    )
     for r in summary.table.to_dict("records"):
-        cells = [f"{_number(r, c + '_measured', '.0f')}/{_number(r, c + '_lost', '.0f')}/{_number(r, c + '_reacquired', '.0f')}"
-                 for c in summary.chute_names]  # fmt: skip
-        table.add_row(r["run_file"], r["status"], _number(r, "frames", ".0f"), *cells, f"{_number(r, 'sync_disagreement_max_s', '+.3f')} s",
-                      f"{_number(r, 'pitch_min_deg', '.1f')}..{_number(r, 'pitch_max_deg', '.1f')}",
-                      f"{_number(r, 'yaw_min_deg', '.1f')}..{_number(r, 'yaw_max_deg', '.1f')}",
-                      "yes" if isinstance(r["report"], str) and r["report"] else "-",
-                      r["problem"] if isinstance(r["problem"], str) else "")  # fmt: skip
+        cells = [
+            f"{_number(r, c + '_measured', '.0f')}/{_number(r, c + '_lost', '.0f')}/{_number(r, c + '_reacquired', '.0f')}"
+            for c in summary.chute_names
+        ]
+        table.add_row(
+            r["run_file"],
+            r["status"],
+            _number(r, "frames", ".0f"),
+            *cells,
+            f"{_number(r, 'sync_disagreement_max_s', '+.3f')} s",
+            f"{_number(r, 'pitch_min_deg', '.1f')}..{_number(r, 'pitch_max_deg', '.1f')}",
+            f"{_number(r, 'yaw_min_deg', '.1f')}..{_number(r, 'yaw_max_deg', '.1f')}",
+            "yes" if isinstance(r["report"], str) and r["report"] else "-",
+            r["problem"] if isinstance(r["problem"], str) else "",
+        )
     console.print(table)
     for outcome in failed:
         console.print(f"report not written: {outcome.error}")

@@ -27,8 +27,7 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         return
     r = read_run(run)
     topics = [
-        {"topic": t.topic, "schema": t.schema_name, "messages": t.message_count,
-         "start_bet_s": t.start_bet_s, "end_bet_s": t.end_bet_s}  # fmt: skip
+        {"topic": t.topic, "schema": t.schema_name, "messages": t.message_count, "start_bet_s": t.start_bet_s, "end_bet_s": t.end_bet_s}
         for t in r.topics.values()
     ]
     starts = [t.start_bet_s for t in r.topics.values() if t.start_bet_s is not None]
@@ -49,12 +48,14 @@ def info(run: Path, check: bool, as_json: bool) -> None:
     if as_json:
         print_json(summary)
         return
+
     def bet(s: float | None) -> str:
         return "-" if s is None else format_clock(s)
 
     status = summary["status"] + (f" ({summary['status_reason']})" if summary["status_reason"] else "")
-    console.print(f"[bold]{run}[/bold]  status: {status}  test date {summary['test_date']}  "
-                  f"BET {bet(summary['start_bet_s'])} .. {bet(summary['end_bet_s'])}")  # fmt: skip
+    console.print(
+        f"[bold]{run}[/bold]  status: {status}  test date {summary['test_date']}  BET {bet(summary['start_bet_s'])} .. {bet(summary['end_bet_s'])}"
+    )
     table = Table("topic", "schema", "messages", "first BET", "last BET")
     for t in topics:
         table.add_row(t["topic"], t["schema"], str(t["messages"]), bet(t["start_bet_s"]), bet(t["end_bet_s"]))
@@ -69,18 +70,30 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         console.print(f"frame rate: {rate['fps']:g} frames/s, from the {rate['source']}{container}{dropped}")
     prov = summary["provenance"]
     if prov:
-        console.print(f"written by drogue {prov.get('drogue_version', '?')} "
-                      f"(git {prov.get('git_commit', '')[:10] or 'n/a'}): {prov.get('command_line', '')}")  # fmt: skip
+        console.print(
+            f"written by drogue {prov.get('drogue_version', '?')} (git {prov.get('git_commit', '')[:10] or 'n/a'}): {prov.get('command_line', '')}"
+        )
 
 
 @cli.command("export")
 @click.argument("run", type=click.Path(path_type=Path))
-@click.option("--csv", "csv_dir", type=click.Path(path_type=Path), default=None,
-              help="Folder for the interchange CSVs (time_s, pitch_deg, yaw_deg, per-chute columns).")  # fmt: skip
-@click.option("--video", "video", type=click.Path(path_type=Path), default=None,
-              help="The film with each vent's track, uncertainty, status and the angles drawn on every frame (MP4, H.264).")
-@click.option("--film", "film", type=click.Path(path_type=Path), default=None,
-              help="The film the run was tracked from [default: the one its provenance names].")
+@click.option(
+    "--csv",
+    "csv_dir",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Folder for the interchange CSVs (time_s, pitch_deg, yaw_deg, per-chute columns).",
+)
+@click.option(
+    "--video",
+    "video",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="The film with each vent's track, uncertainty, status and the angles drawn on every frame (MP4, H.264).",
+)
+@click.option(
+    "--film", "film", type=click.Path(path_type=Path), default=None, help="The film the run was tracked from [default: the one its provenance names]."
+)
 @click.option("--undistorted", is_flag=True, help="Draw on the undistorted frames (the ideal pixels).")
 @click.option("--scale", type=click.FloatRange(0.1, 1.0), default=1.0, show_default=True, help="The video's size over the film's.")
 @click.option("--json", "as_json", is_flag=True, help="List the files written as JSON.")
@@ -120,16 +133,21 @@ def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale:
     why = belongs(Path(film), run)
     if why:  # a re-encoding of the film is drawn on all the same: the frame count is checked as it is drawn
         click.echo(f"warning: {why}; drawing on it", err=True)
-    with Progress(TextColumn(f"drawing {Path(film).name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=Console(stderr=True), disable=quiet) as bar:  # fmt: skip
+    with Progress(
+        TextColumn(f"drawing {Path(film).name}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        disable=quiet,
+    ) as bar:
         task = bar.add_task("frames", total=None)
-        result = write_overlay_video(run, film, video, run.camera(), undistorted, scale,
-                                     lambda done, total: bar.update(task, completed=done, total=total))  # fmt: skip
+        result = write_overlay_video(
+            run, film, video, run.camera(), undistorted, scale, lambda done, total: bar.update(task, completed=done, total=total)
+        )
     if not quiet:
         console.print(f"{result['frames']} frames at {result['fps']:g} frames/s, {result['size'][0]}x{result['size'][1]}, {result['codec']}")
     return result["out"]
-
-
 
 
 def _check(run: Path, as_json: bool) -> None:
@@ -138,11 +156,21 @@ def _check(run: Path, as_json: bool) -> None:
 
     scan = scan_run(run)
     counts = {scan.topic(k): n for k, n in sorted(scan.message_counts.items())}
-    result = {"file": str(run), "sound": scan.sound, "finished": scan.finished, "verdict": scan.verdict(), "chunks": scan.chunks,
-              "chunks_damaged": scan.chunks_damaged, "messages": counts, "metadata": [m.name for m in scan.metadata],
-              "attachments": [a.name for a in scan.attachments],
-              "damage": [{"offset": d.offset, "record": d.record, "detail": d.detail, "topics": list(d.topics),
-                          "lost_messages": d.lost_messages} for d in scan.damage]}  # fmt: skip
+    result = {
+        "file": str(run),
+        "sound": scan.sound,
+        "finished": scan.finished,
+        "verdict": scan.verdict(),
+        "chunks": scan.chunks,
+        "chunks_damaged": scan.chunks_damaged,
+        "messages": counts,
+        "metadata": [m.name for m in scan.metadata],
+        "attachments": [a.name for a in scan.attachments],
+        "damage": [
+            {"offset": d.offset, "record": d.record, "detail": d.detail, "topics": list(d.topics), "lost_messages": d.lost_messages}
+            for d in scan.damage
+        ],
+    }
     if as_json:
         print_json(result)
     else:
@@ -150,8 +178,10 @@ def _check(run: Path, as_json: bool) -> None:
         for d in scan.damage[1:]:
             console.print(f"  {d.describe()}")
         if not scan.sound and sum(counts.values()):
-            console.print(f"  sound parts: {sum(counts.values())} messages, {len(result['metadata'])} metadata records, "
-                          f"{len(result['attachments'])} attachments: `drogue recover {run}` writes them into a run file")  # fmt: skip
+            console.print(
+                f"  sound parts: {sum(counts.values())} messages, {len(result['metadata'])} metadata records, "
+                f"{len(result['attachments'])} attachments: `drogue recover {run}` writes them into a run file"
+            )
         elif not scan.sound:
             console.print("  no message in it is sound, so nothing can be recovered")
     if not scan.sound:
@@ -172,8 +202,10 @@ def _folder_info(folder: Path, as_json: bool) -> None:
             rows.append({"file": str(path), "status": r.status, "reason": reason, "topics": len(r.topics)})
         except DrogueError as exc:
             rows.append({"file": str(path), "status": "unreadable", "reason": str(exc), "topics": 0})
-    leftovers = [{"file": str(p), "status": "leftover", "reason": f"left by an interrupted run: `drogue recover {p}`", "topics": 0}
-                 for p in leftover_partials(folder)]  # fmt: skip
+    leftovers = [
+        {"file": str(p), "status": "leftover", "reason": f"left by an interrupted run: `drogue recover {p}`", "topics": 0}
+        for p in leftover_partials(folder)
+    ]
     if as_json:
         print_json(rows + leftovers)
         return
@@ -182,14 +214,17 @@ def _folder_info(folder: Path, as_json: bool) -> None:
         table.add_row(Path(row["file"]).name, row["status"], str(row["topics"] or "-"), row["reason"])
     console.print(table)
     for row in leftovers:
-        console.print(f"{row['file']}: a leftover of an interrupted run (killed, or its machine lost): "
-                      f"`drogue recover {row['file']}` writes what it holds into a run file")  # fmt: skip
+        console.print(
+            f"{row['file']}: a leftover of an interrupted run (killed, or its machine lost): "
+            f"`drogue recover {row['file']}` writes what it holds into a run file"
+        )
 
 
 @cli.command("recover")
 @click.argument("damaged", type=click.Path(path_type=Path))
-@click.option("-o", "--out", "out", type=click.Path(path_type=Path), default=None,
-              help="The recovered run file [default: <name>.recovered.mcap beside it].")  # fmt: skip
+@click.option(
+    "-o", "--out", "out", type=click.Path(path_type=Path), default=None, help="The recovered run file [default: <name>.recovered.mcap beside it]."
+)
 @click.option("--json", "as_json", is_flag=True, help="Print what was kept and lost as JSON.")
 def recover(damaged: Path, out: Path | None, as_json: bool) -> None:
     """Write every sound message, schema, metadata record and attachment of a DAMAGED or cut-off run file
@@ -204,5 +239,7 @@ def recover(damaged: Path, out: Path | None, as_json: bool) -> None:
     for line in result.damage:
         console.print(f"  {line}")
     topics = ", ".join(f"{t} {n}" for t, n in result.topics_kept.items())
-    console.print(f"  kept: {topics or 'no messages'}; metadata {', '.join(result.metadata_kept) or 'none'}; "
-                  f"attachments {', '.join(result.attachments_kept) or 'none'}")  # fmt: skip
+    console.print(
+        f"  kept: {topics or 'no messages'}; metadata {', '.join(result.metadata_kept) or 'none'}; "
+        f"attachments {', '.join(result.attachments_kept) or 'none'}"
+    )

@@ -21,16 +21,26 @@ from drogue.cli.common import (
 
 @cli.command("synth")
 @click.argument("out", type=click.Path(path_type=Path))
-@click.option("--preset", type=click.Choice(["clean", "pa1", "harsh"]), default="pa1", show_default=True,
-              help="Look of the film (and its built-in motion).")
-@click.option("--look", "look_name", default=None, metavar="NAME|random",
-              help="Appearance family drawn from the seed on the preset's noise (pa1, orange-white, grey-white, one-colour, "
-                   "faint-vent, banded, dark-vent, wide-gaps, overcast; random picks one) [default: the preset's own look]. "
-                   "A look that scales the canopies writes OUT.vehicle.yaml: track the film with it.")
-@click.option("--motion", type=click.Choice(["coning"]), default="coning", show_default=True,
-              help="Built-in motion, used unless --angles is given.")
-@click.option("--angles", "angles_file", type=click.Path(path_type=Path), default=None,
-              help="Per-chute pitch/yaw against BET: an interchange CSV or a run file.")
+@click.option(
+    "--preset", type=click.Choice(["clean", "pa1", "harsh"]), default="pa1", show_default=True, help="Look of the film (and its built-in motion)."
+)
+@click.option(
+    "--look",
+    "look_name",
+    default=None,
+    metavar="NAME|random",
+    help="Appearance family drawn from the seed on the preset's noise (pa1, orange-white, grey-white, one-colour, "
+    "faint-vent, banded, dark-vent, wide-gaps, overcast; random picks one) [default: the preset's own look]. "
+    "A look that scales the canopies writes OUT.vehicle.yaml: track the film with it.",
+)
+@click.option("--motion", type=click.Choice(["coning"]), default="coning", show_default=True, help="Built-in motion, used unless --angles is given.")
+@click.option(
+    "--angles",
+    "angles_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Per-chute pitch/yaw against BET: an interchange CSV or a run file.",
+)
 @click.option("--frames", type=int, default=700, show_default=True, help="Frames to render.")
 @click.option("--seed", type=int, default=1, show_default=True)
 @click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1].")
@@ -44,53 +54,122 @@ from drogue.cli.common import (
 @click.option("--clock-drift-ppm", type=float, default=0.0, help="Reality: film clock rate error, ppm.")
 @click.option("--drop-exposures", default=None, help="Reality: exposures missing from the film, e.g. 120,121.")
 @click.option("--duplicate-exposures", default=None, help="Reality: exposures scanned twice.")
-@click.option("--allow-out-of-frame/--no-allow-out-of-frame", default=None,
-              help="Render a vent that leaves the frame (marked in the truth) [default: only the harsh preset].")
+@click.option(
+    "--allow-out-of-frame/--no-allow-out-of-frame",
+    default=None,
+    help="Render a vent that leaves the frame (marked in the truth) [default: only the harsh preset].",
+)
 @click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
 @click.option("--workers", type=int, default=1, show_default=True, help="Render processes (0 = one per core).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def synth_command(out: Path, preset: str, look_name: str | None, motion: str, angles_file: Path | None, frames: int, seed: int,
-                  calib_file: Path | None, vehicle_file: Path | None, fps: float, film_start: str | None,
-                  sync_offset: str, mounting_error_deg: str | None, lens_error: str | None, clock_offset_s: float,
-                  clock_drift_ppm: float, drop_exposures: str | None, duplicate_exposures: str | None,
-                  allow_out_of_frame: bool | None, grain: float | None, workers: int, as_json: bool) -> None:
+def synth_command(
+    out: Path,
+    preset: str,
+    look_name: str | None,
+    motion: str,
+    angles_file: Path | None,
+    frames: int,
+    seed: int,
+    calib_file: Path | None,
+    vehicle_file: Path | None,
+    fps: float,
+    film_start: str | None,
+    sync_offset: str,
+    mounting_error_deg: str | None,
+    lens_error: str | None,
+    clock_offset_s: float,
+    clock_drift_ppm: float,
+    drop_exposures: str | None,
+    duplicate_exposures: str | None,
+    allow_out_of_frame: bool | None,
+    grain: float | None,
+    workers: int,
+    as_json: bool,
+) -> None:
     """Render a synthetic drogue film OUT (.mov) with its exact truth (OUT.truth.mcap, OUT.truth.csv)."""
     from drogue import synth
     from drogue.runfile import provenance
 
-    film, inputs, vehicle, vehicle_path, perturbations = _planned(out, preset, look_name, angles_file, frames, seed, calib_file, vehicle_file,
-                                                                  fps, film_start, sync_offset, mounting_error_deg, lens_error,
-                                                                  clock_offset_s, clock_drift_ppm, drop_exposures, duplicate_exposures,
-                                                                  allow_out_of_frame, grain)  # fmt: skip
+    film, inputs, vehicle, vehicle_path, perturbations = _planned(
+        out,
+        preset,
+        look_name,
+        angles_file,
+        frames,
+        seed,
+        calib_file,
+        vehicle_file,
+        fps,
+        film_start,
+        sync_offset,
+        mounting_error_deg,
+        lens_error,
+        clock_offset_s,
+        clock_drift_ppm,
+        drop_exposures,
+        duplicate_exposures,
+        allow_out_of_frame,
+        grain,
+    )
     elapsed = _rendered(film, out, frames, workers, as_json)
     vehicle_out = None
     if film.vehicle != vehicle:
         from drogue.calibration import write_yaml_atomic
         from drogue.vehicle import vehicle_file_dict
 
-        vehicle_out = write_yaml_atomic(out.with_suffix(".vehicle.yaml"), vehicle_file_dict(film.vehicle),
-                                        header=f"the vehicle film {out.name} shows: {vehicle_path} with its look's canopies")  # fmt: skip
+        vehicle_out = write_yaml_atomic(
+            out.with_suffix(".vehicle.yaml"),
+            vehicle_file_dict(film.vehicle),
+            header=f"the vehicle film {out.name} shows: {vehicle_path} with its look's canopies",
+        )
         inputs.append(vehicle_out)
     attachments = {Path(p).name: Path(p).read_bytes() for p in inputs}
     truth_mcap, truth_csv = synth.write_truth(film, out.with_suffix(""), provenance(inputs=inputs), attachments)
     truth = film.truth
     summary = {
-        "film": str(out), "truth_mcap": truth_mcap, "truth_csv": truth_csv, "frames": frames, "preset": preset,
-        "seed": seed, "render_frames_per_s": round(frames / elapsed, 2), "size_mb": round(out.stat().st_size / 1e6, 2),
-        "bet_start": truth.bet_s.iloc[0], "bet_end": truth.bet_s.iloc[-1],
+        "film": str(out),
+        "truth_mcap": truth_mcap,
+        "truth_csv": truth_csv,
+        "frames": frames,
+        "preset": preset,
+        "seed": seed,
+        "render_frames_per_s": round(frames / elapsed, 2),
+        "size_mb": round(out.stat().st_size / 1e6, 2),
+        "bet_start": truth.bet_s.iloc[0],
+        "bet_end": truth.bet_s.iloc[-1],
         "out_of_frame": {c.name: int((~truth[f"{c.name}_vent_in_frame"]).sum()) for c in vehicle.chutes},
         "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
-        "perturbations": perturbations.any, "look": film.look_family, "vehicle_file": str(vehicle_out) if vehicle_out else None,
-    }  # fmt: skip
+        "perturbations": perturbations.any,
+        "look": film.look_family,
+        "vehicle_file": str(vehicle_out) if vehicle_out else None,
+    }
     if as_json:
         print_json(summary)
     else:
         _print_summary(summary, film, vehicle, out)
 
 
-def _planned(out: Path, preset: str, look_name, angles_file, frames: int, seed: int, calib_file, vehicle_file, fps: float, film_start,
-             sync_offset: str, mounting_error_deg, lens_error, clock_offset_s: float, clock_drift_ppm: float, drop_exposures,
-             duplicate_exposures, allow_out_of_frame, grain):  # fmt: skip
+def _planned(
+    out: Path,
+    preset: str,
+    look_name,
+    angles_file,
+    frames: int,
+    seed: int,
+    calib_file,
+    vehicle_file,
+    fps: float,
+    film_start,
+    sync_offset: str,
+    mounting_error_deg,
+    lens_error,
+    clock_offset_s: float,
+    clock_drift_ppm: float,
+    drop_exposures,
+    duplicate_exposures,
+    allow_out_of_frame,
+    grain,
+):
     """The options checked and the film planned: the film, its input files, the vehicle (and its file), the perturbations."""
     from drogue import synth
     from drogue.calibration import default_camera_path, load_camera
@@ -118,8 +197,15 @@ def _planned(out: Path, preset: str, look_name, angles_file, frames: int, seed: 
         dropped_exposures=parse_ints(drop_exposures, "--drop-exposures"),
         duplicated_exposures=parse_ints(duplicate_exposures, "--duplicate-exposures"),
     )
-    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, clock=synth.FilmClock(fps, start, offset),
-                           perturbations=perturbations, allow_out_of_frame=allow_out_of_frame, look=look_name)
+    spec = synth.SynthSpec(
+        preset=preset,
+        frames=frames,
+        seed=seed,
+        clock=synth.FilmClock(fps, start, offset),
+        perturbations=perturbations,
+        allow_out_of_frame=allow_out_of_frame,
+        look=look_name,
+    )
     look = synth.film_look(preset, look_name, seed)
     if grain is not None:
         if grain < 0:
@@ -141,9 +227,16 @@ def _rendered(film, out: Path, frames: int, workers: int, as_json: bool) -> floa
     from drogue import synth
 
     started = time.perf_counter()
-    with Progress(TextColumn(f"[bold]{out.name}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[fps]} frames/s"), TimeRemainingColumn(),
-                  console=Console(stderr=True), disable=as_json, transient=False) as bar:
+    with Progress(
+        TextColumn(f"[bold]{out.name}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[fps]} frames/s"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        disable=as_json,
+        transient=False,
+    ) as bar:
         task = bar.add_task("render", total=frames, fps="-")
 
         def progress(done: int) -> None:
@@ -158,15 +251,18 @@ def _print_summary(summary: dict, film, vehicle, out: Path) -> None:
     from drogue.timebase import format_clock
 
     vehicle_out = summary["vehicle_file"]
-    console.print(f"{out}: {summary['frames']} frames, BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
-                  f"{summary['size_mb']} MB, {summary['render_frames_per_s']} frames/s; "
-                  f"truth {summary['truth_mcap']}, {summary['truth_csv']}")  # fmt: skip
+    console.print(
+        f"{out}: {summary['frames']} frames, BET {format_clock(summary['bet_start'])}..{format_clock(summary['bet_end'])}, "
+        f"{summary['size_mb']} MB, {summary['render_frames_per_s']} frames/s; "
+        f"truth {summary['truth_mcap']}, {summary['truth_csv']}"
+    )
     if film.look_family is not None:
-        console.print(f"  look: {film.look_family}" + (f"; the canopies it shows are in {vehicle_out}: track with --vehicle {vehicle_out}"
-                                                      if vehicle_out else ""))  # fmt: skip
+        console.print(
+            f"  look: {film.look_family}"
+            + (f"; the canopies it shows are in {vehicle_out}: track with --vehicle {vehicle_out}" if vehicle_out else "")
+        )
     for c in vehicle.chutes:
         if summary["out_of_frame"][c.name] or summary["occluded"][c.name]:
-            console.print(f"  {c.name}: vent out of frame in {summary['out_of_frame'][c.name]} frames, "
-                          f"behind the other canopy in {summary['occluded'][c.name]}")  # fmt: skip
-
-
+            console.print(
+                f"  {c.name}: vent out of frame in {summary['out_of_frame'][c.name]} frames, behind the other canopy in {summary['occluded'][c.name]}"
+            )

@@ -60,32 +60,67 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.argument("films", nargs=-1, required=True)
 @click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1].")
 @click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="Vehicle geometry [default: PA-1].")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("out"), show_default=True,
-              help="Folder for the run files (<film>.mcap).")
+@click.option(
+    "--out", "out_dir", type=click.Path(path_type=Path), default=Path("out"), show_default=True, help="Folder for the run files (<film>.mcap)."
+)
 @click.option("--init", "init", multiple=True, help="Vent pixels u,v on the first frame, one per chute in vehicle order.")
 @click.option("--film-start", default=pa1.FILM_START, show_default=True, help="Film time of the first frame (the PA-1 film's).")
 @click.option("--sync", "sync_texts", multiple=True, help="BET=film+HH:MM:SS.sss [default: the PA-1 offset, if no --sync-pair].")
 @click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked.")
-@click.option("--fps", type=float, default=None,
-              help="The camera's frame rate, frames/s: film time is frame / fps [default: the camera file's (PA-1: 200), else the "
-                   "container's unless it is a video rate].")  # fmt: skip
-@click.option("--undistort", type=click.Choice(["points", "frames"]), default="points", show_default=True,
-              help="Undistort the tracked points, or every frame before tracking.")
+@click.option(
+    "--fps",
+    type=float,
+    default=None,
+    help="The camera's frame rate, frames/s: film time is frame / fps [default: the camera file's (PA-1: 200), else the "
+    "container's unless it is a video rate].",
+)
+@click.option(
+    "--undistort",
+    type=click.Choice(["points", "frames"]),
+    default="points",
+    show_default=True,
+    help="Undistort the tracked points, or every frame before tracking.",
+)
 @click.option("--image-every", type=int, default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none).")
-@click.option("--image-scale", type=click.FloatRange(0.05, 1.0), default=0.5, show_default=True,
-              help="Size of the stored frames relative to the film's (1: full size).")
+@click.option(
+    "--image-scale",
+    type=click.FloatRange(0.05, 1.0),
+    default=0.5,
+    show_default=True,
+    help="Size of the stored frames relative to the film's (1: full size).",
+)
 @click.option("--no-forward-backward", is_flag=True, help="Skip the backward drift check.")
 @click.option("--deinterlace", is_flag=True, help="Track each frame's top field (a transfer with a field pulldown: combed frames).")
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
 @click.option("--jobs", type=int, default=0, help="Films tracked in parallel on this machine [default: up to 2].")
-@click.option("--scheduler", default=None, metavar="ADDRESS",
-              help="Track the films on the Dask cluster whose scheduler is here (tcp://host:8786); every worker must reach "
-                   "the films, the calibration and --out by the same paths (or fsspec URLs).")  # fmt: skip
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDRESS",
+    help="Track the films on the Dask cluster whose scheduler is here (tcp://host:8786); every worker must reach "
+    "the films, the calibration and --out by the same paths (or fsspec URLs).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
-def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file: Path | None, out_dir: Path,
-                  init: tuple[str, ...], film_start: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...],
-                  fps: float | None, undistort: str, image_every: int, image_scale: float, no_forward_backward: bool, deinterlace: bool,
-                  scale_calibration: bool, jobs: int, scheduler: str | None, as_json: bool) -> None:  # fmt: skip
+def track_command(
+    films: tuple[str, ...],
+    calib_file: Path | None,
+    vehicle_file: Path | None,
+    out_dir: Path,
+    init: tuple[str, ...],
+    film_start: str,
+    sync_texts: tuple[str, ...],
+    pair_texts: tuple[str, ...],
+    fps: float | None,
+    undistort: str,
+    image_every: int,
+    image_scale: float,
+    no_forward_backward: bool,
+    deinterlace: bool,
+    scale_calibration: bool,
+    jobs: int,
+    scheduler: str | None,
+    as_json: bool,
+) -> None:
     """Track both drogue vents on every frame of FILMS (files or globs) into MCAP run files."""
     import time
 
@@ -102,9 +137,17 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
         from drogue.tracking.options import PA1_SYNC
 
         sync_texts = (PA1_SYNC,)
-    options = {"init": _parse_init(init), "undistort": undistort, "image_every": image_every, "image_scale": image_scale,
-               "film_start_s": parse_clock_option(film_start, "--film-start"), "fps": fps,
-               "forward_backward": not no_forward_backward, "scale_calibration": scale_calibration, "deinterlace": deinterlace}  # fmt: skip
+    options = {
+        "init": _parse_init(init),
+        "undistort": undistort,
+        "image_every": image_every,
+        "image_scale": image_scale,
+        "film_start_s": parse_clock_option(film_start, "--film-start"),
+        "fps": fps,
+        "forward_backward": not no_forward_backward,
+        "scale_calibration": scale_calibration,
+        "deinterlace": deinterlace,
+    }
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
     keys, out_folder = films_given, str(out_dir)
     if scheduler:  # the workers' working folders are not this one: paths from the root
@@ -112,18 +155,20 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
         calib, vehicle = _absolute(calib), _absolute(vehicle)
     args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for key in keys]
     for leftover in leftovers_of(keys, out_folder):
-        click.echo(f"warning: {leftover}: a leftover of an interrupted run of this film; `drogue recover {leftover}` "
-                   "writes what it holds into a run file (it is left as it is)", err=True)  # fmt: skip
+        click.echo(
+            f"warning: {leftover}: a leftover of an interrupted run of this film; `drogue recover {leftover}` "
+            "writes what it holds into a run file (it is left as it is)",
+            err=True,
+        )
     started = time.time()
     with CampaignBar(keys, "films", quiet=as_json) as bar:
-        outcomes = run_tasks(track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True,
-                             on_report=bar.report, on_done=bar.done)  # fmt: skip
+        outcomes = run_tasks(
+            track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True, on_report=bar.report, on_done=bar.done
+        )
     results = [o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes]
-    removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])],
-                                         since=started)  # fmt: skip
+    removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])], since=started)
     if removed and not as_json:
-        console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: "
-                      + ", ".join(p.name for p in removed))  # fmt: skip
+        console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: " + ", ".join(p.name for p in removed))
     failed = [r for r in results if r["error"]]
     if as_json:
         print_json(results)
@@ -137,9 +182,12 @@ def track_command(films: tuple[str, ...], calib_file: Path | None, vehicle_file:
             fb = max((c["fb_max_px"] or 0.0) for c in chutes.values())
             corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
             cells = [f"{c['tracked'] + c['reacquired']}/{c['lost']}" for c in chutes.values()]
-            notes = r["warnings"] + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else []) \
-                + ([f"{len(r['repeated_frames'])} repeated video frames dropped (pulldown)"] if r.get("repeated_frames") else []) \
-                + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])  # fmt: skip
+            notes = (
+                r["warnings"]
+                + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else [])
+                + ([f"{len(r['repeated_frames'])} repeated video frames dropped (pulldown)"] if r.get("repeated_frames") else [])
+                + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])
+            )
             table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", r["out"], "; ".join(notes))
         console.print(table)
     for r in results:
@@ -158,4 +206,3 @@ def _chute_names(results: list[dict]) -> list[str]:
         if not r["error"]:
             return list(r["chutes"])
     return []
-

@@ -17,14 +17,18 @@ def _agreement_lines(results: dict) -> list[str]:
             lines.append(f"{a['chute']} {a['axis']}: no frame with both a click and a tracked vent")
             continue
         low, high = a["limits_of_agreement_deg"]
-        lines.append(f"{a['chute']} {a['axis']}: manual - tracker bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f}, max {a['max_deg']:.3f}, "
-                     f"limits of agreement {low:+.3f}..{high:+.3f} deg ({a['samples']} frames)")  # fmt: skip
+        lines.append(
+            f"{a['chute']} {a['axis']}: manual - tracker bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f}, max {a['max_deg']:.3f}, "
+            f"limits of agreement {low:+.3f}..{high:+.3f} deg ({a['samples']} frames)"
+        )
     for a in results["methods_difference"]:
         if not a["samples"]:
             lines.append(f"paper's method, effective {a['axis']}: no frame with both chutes' rims clicked (it needs the canopy's diameter)")
             continue
-        lines.append(f"paper's method - camera model, effective {a['axis']}: bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f} deg "
-                     f"({a['samples']} frames with rim points)")  # fmt: skip
+        lines.append(
+            f"paper's method - camera model, effective {a['axis']}: bias {a['bias_deg']:+.3f} deg, RMS {a['rms_deg']:.3f} deg "
+            f"({a['samples']} frames with rim points)"
+        )
     return lines
 
 
@@ -34,16 +38,31 @@ def _agreement_lines(results: dict) -> list[str]:
 @click.option("--every", type=int, default=10, show_default=True, help="Click every Nth frame (the paper clicked every 10th).")
 @click.option("--port", type=int, default=0, help="The server's port on 127.0.0.1 [default: a free one].")
 @click.option("--open", "open_browser", is_flag=True, help="Open the page in the default browser.")
-@click.option("--clicks", "clicks_csv", type=click.Path(path_type=Path), default=None,
-              help="Import clicks made elsewhere (frame, chute, u_px, v_px[, kind, view]) instead of serving the page.")  # fmt: skip
+@click.option(
+    "--clicks",
+    "clicks_csv",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Import clicks made elsewhere (frame, chute, u_px, v_px[, kind, view]) instead of serving the page.",
+)
 @click.option("--start", "start_mode", is_flag=True, help="Ask for the two vents on the first frame and print the --init for `track`.")
-@click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None,
-              help="The calibration [default: the one attached to the run].")  # fmt: skip
-@click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None,
-              help="The vehicle file [default: the one attached to the run].")  # fmt: skip
+@click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="The calibration [default: the one attached to the run].")
+@click.option(
+    "--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="The vehicle file [default: the one attached to the run]."
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the agreement as JSON (with --clicks).")
-def verify_command(film: Path, run_path: Path, every: int, port: int, open_browser: bool, clicks_csv: Path | None, start_mode: bool,
-                   calib_file: Path | None, vehicle_file: Path | None, as_json: bool) -> None:  # fmt: skip
+def verify_command(
+    film: Path,
+    run_path: Path,
+    every: int,
+    port: int,
+    open_browser: bool,
+    clicks_csv: Path | None,
+    start_mode: bool,
+    calib_file: Path | None,
+    vehicle_file: Path | None,
+    as_json: bool,
+) -> None:
     """Click the drogue vents on every Nth frame of FILM, blind to the tracker, and measure the tracker against the clicks."""
     import tempfile
 
@@ -81,7 +100,6 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
     from drogue.verify.server import make_server, server_url
     from drogue.verify.session import SessionLock
 
-
     def started(view: dict) -> None:
         vents = [view["chutes"][c]["vent"] for c in review.chutes]
         text = " ".join(f"--init {v['u_px']:.2f},{v['v_px']:.2f}" for v in vents)
@@ -104,12 +122,16 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
         server.server_close()
         raise
     try:
-        with Progress(TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True,
-                      console=Console(stderr=True)) as bar:  # fmt: skip
+        with Progress(
+            TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True, console=Console(stderr=True)
+        ) as bar:
             task = bar.add_task("frames", total=len(review.frames))
             review.decode(lambda done, total: bar.update(task, completed=done))
-        click.echo(f"verify: {url}  ({len(review.frames)} frames of {review.film}; clicks journaled in {review.journal.path}; "
-                   f"resuming at frame {review.resume_frame()}; Ctrl-C to stop)", err=False)  # fmt: skip
+        click.echo(
+            f"verify: {url}  ({len(review.frames)} frames of {review.film}; clicks journaled in {review.journal.path}; "
+            f"resuming at frame {review.resume_frame()}; Ctrl-C to stop)",
+            err=False,
+        )
         if open_browser:
             webbrowser.open(url)
         server.serve_forever()

@@ -38,8 +38,27 @@ from drogue.runfile.series import ANGLES_SCHEMA, angles_interchange_table, angle
 from drogue.runfile.writer import RunWriter, jsonable, kept_partial_path, partial_path
 
 __all__ = [
-    "ANGLES_SCHEMA", "FOXGLOVE_SCHEMAS", "Run", "RunWriter", "TopicInfo", "angles_interchange_table", "angles_schema",
-    "camera_calibration_message", "camera_from_calibration_message", "compressed_image_message", "decode_compressed_image",
-    "export_csv", "git_commit", "jsonable", "kept_partial_path", "partial_path", "provenance", "read_angle_series", "read_run",
-    "rewrite_run", "run_angle_series", "sha256_file", "vent_track",
-]  # fmt: skip
+    "ANGLES_SCHEMA",
+    "FOXGLOVE_SCHEMAS",
+    "Run",
+    "RunWriter",
+    "TopicInfo",
+    "angles_interchange_table",
+    "angles_schema",
+    "camera_calibration_message",
+    "camera_from_calibration_message",
+    "compressed_image_message",
+    "decode_compressed_image",
+    "export_csv",
+    "git_commit",
+    "jsonable",
+    "kept_partial_path",
+    "partial_path",
+    "provenance",
+    "read_angle_series",
+    "read_run",
+    "rewrite_run",
+    "run_angle_series",
+    "sha256_file",
+    "vent_track",
+]

@@ -107,8 +107,6 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
-
-
 def camera_calibration_message(camera: Camera, bet_s: float, frame_id: str = "camera", test_date: dt.date = PA1_TEST_DATE) -> dict[str, Any]:
     """A ``foxglove.CameraCalibration`` message for the camera (plumb_bob, P = [K | 0])."""
     K = camera.K
@@ -129,8 +127,20 @@ def camera_from_calibration_message(message: dict[str, Any], name: str = "from t
     """The camera model a ``foxglove.CameraCalibration`` message describes (K and plumb_bob D): the
     inverse of :func:`camera_calibration_message`."""
     K, D = message["K"], (list(message["D"]) + [0.0] * 5)[:5]
-    return Camera(width_px=int(message["width"]), height_px=int(message["height"]), fx_px=K[0], fy_px=K[4], cx_px=K[2], cy_px=K[5],
-                  k1=D[0], k2=D[1], p1=D[2], p2=D[3], k3=D[4], name=name)  # fmt: skip
+    return Camera(
+        width_px=int(message["width"]),
+        height_px=int(message["height"]),
+        fx_px=K[0],
+        fy_px=K[4],
+        cx_px=K[2],
+        cy_px=K[5],
+        k1=D[0],
+        k2=D[1],
+        p1=D[2],
+        p2=D[3],
+        k3=D[4],
+        name=name,
+    )
 
 
 def compressed_image_message(

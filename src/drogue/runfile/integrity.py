@@ -40,9 +40,23 @@ _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 0x01, 0x
 _ATTACHMENT, _STATISTICS, _METADATA, _DATA_END = 0x09, 0x0B, 0x0C, 0x0F
 _KNOWN = set(range(0x01, 0x10))
 _RESYNC = (_CHUNK, _METADATA, _ATTACHMENT, _DATA_END)  # records the scan can pick up again after damage
-_NAMES = {_HEADER: "header", _FOOTER: "footer", _SCHEMA: "schema", _CHANNEL: "channel", _MESSAGE: "message", _CHUNK: "chunk",
-          _MESSAGE_INDEX: "message index", 0x08: "chunk index", _ATTACHMENT: "attachment", 0x0A: "attachment index",
-          _STATISTICS: "statistics", _METADATA: "metadata", 0x0D: "metadata index", 0x0E: "summary offset", _DATA_END: "data end"}  # fmt: skip
+_NAMES = {
+    _HEADER: "header",
+    _FOOTER: "footer",
+    _SCHEMA: "schema",
+    _CHANNEL: "channel",
+    _MESSAGE: "message",
+    _CHUNK: "chunk",
+    _MESSAGE_INDEX: "message index",
+    0x08: "chunk index",
+    _ATTACHMENT: "attachment",
+    0x0A: "attachment index",
+    _STATISTICS: "statistics",
+    _METADATA: "metadata",
+    0x0D: "metadata index",
+    0x0E: "summary offset",
+    _DATA_END: "data end",
+}
 
 
 @dataclass(frozen=True)
@@ -136,8 +150,17 @@ def _string(stream: ReadDataStream) -> str:
     return str(stream.read(stream.read4()), "utf-8")
 
 
-_READERS = {_CHUNK: Chunk, _METADATA: Metadata, _ATTACHMENT: Attachment, _SCHEMA: Schema, _CHANNEL: Channel,
-            _MESSAGE_INDEX: MessageIndex, _STATISTICS: Statistics, _DATA_END: DataEnd, _FOOTER: Footer}  # fmt: skip
+_READERS = {
+    _CHUNK: Chunk,
+    _METADATA: Metadata,
+    _ATTACHMENT: Attachment,
+    _SCHEMA: Schema,
+    _CHANNEL: Channel,
+    _MESSAGE_INDEX: MessageIndex,
+    _STATISTICS: Statistics,
+    _DATA_END: DataEnd,
+    _FOOTER: Footer,
+}
 
 
 def _parse(opcode: int, content: bytes):
@@ -290,9 +313,14 @@ def _bad_record(scan: Scan, data, position: int, opcode: int, length: int, keep_
     end = position + 9 + length
     if end > len(data) and opcode in _KNOWN and _resync(data, position + 1) is None:
         salvaged = _cut_chunk(scan, data, position, keep_messages) if opcode == _CHUNK else 0
-        scan.damage.append(Damage(position, "end of file", f"the file is cut {len(data) - position - 9} bytes into a "
-                                  f"{_NAMES[opcode]} record of {length} bytes"
-                                  + (f"; its first {salvaged} messages are whole and kept" if salvaged else "")))  # fmt: skip
+        scan.damage.append(
+            Damage(
+                position,
+                "end of file",
+                f"the file is cut {len(data) - position - 9} bytes into a "
+                f"{_NAMES[opcode]} record of {length} bytes" + (f"; its first {salvaged} messages are whole and kept" if salvaged else ""),
+            )
+        )
         return None
     following = _resync(data, position + 1)
     what = f"opcode {opcode:#04x} is not an MCAP record" if opcode not in _KNOWN else f"its length {length} runs past the end"
@@ -321,8 +349,11 @@ def _take_record(scan: Scan, walk: _Walk, data, record, content: bytes, end: int
                 _take(scan, item, keep_messages)
     elif isinstance(record, MessageIndex):
         if walk.last_chunk is not None:  # the damaged chunk's channels and message count, from its index
-            walk.last_chunk = replace(walk.last_chunk, lost_messages=walk.last_chunk.lost_messages + len(record.records),
-                                      channel_ids=(*walk.last_chunk.channel_ids, record.channel_id))  # fmt: skip
+            walk.last_chunk = replace(
+                walk.last_chunk,
+                lost_messages=walk.last_chunk.lost_messages + len(record.records),
+                channel_ids=(*walk.last_chunk.channel_ids, record.channel_id),
+            )
             scan.damage[walk.last_chunk_index] = walk.last_chunk
     elif isinstance(record, Metadata):
         if not in_summary:
@@ -364,8 +395,14 @@ def _close(scan: Scan, walk: _Walk, data) -> None:
     scan.damage = [replace(d, topics=tuple(scan.topic(k) for k in d.channel_ids)) if d.channel_ids else d for d in scan.damage]
     orphans = {k: n for k, n in scan.message_counts.items() if k not in scan.channels}
     if orphans:  # their channel's definition was in a damaged part, and there is no sound summary to repeat it
-        scan.damage.append(Damage(0, "channel", f"{sum(orphans.values())} sound messages of channels {sorted(orphans)} cannot be "
-                                  "used: their channel definitions were lost", lost_messages=sum(orphans.values())))  # fmt: skip
+        scan.damage.append(
+            Damage(
+                0,
+                "channel",
+                f"{sum(orphans.values())} sound messages of channels {sorted(orphans)} cannot be used: their channel definitions were lost",
+                lost_messages=sum(orphans.values()),
+            )
+        )
         for k in orphans:
             del scan.message_counts[k]
         scan.messages = [m for m in scan.messages if m.channel_id in scan.channels]
@@ -373,8 +410,14 @@ def _close(scan: Scan, walk: _Walk, data) -> None:
     if statistics is not None and not scan.damage:
         counted = sum(scan.message_counts.values())
         if statistics.message_count != counted or statistics.chunk_count != scan.chunks:
-            scan.damage.append(Damage(walk.summary_start or 0, "summary", f"its statistics say {statistics.message_count} messages in "
-                                      f"{statistics.chunk_count} chunks; the file holds {counted} in {scan.chunks}"))  # fmt: skip
+            scan.damage.append(
+                Damage(
+                    walk.summary_start or 0,
+                    "summary",
+                    f"its statistics say {statistics.message_count} messages in "
+                    f"{statistics.chunk_count} chunks; the file holds {counted} in {scan.chunks}",
+                )
+            )
 
 
 def _cut_chunk(scan: Scan, data, position: int, keep_messages: bool) -> int:
@@ -445,8 +488,11 @@ def damage_error(path: str | os.PathLike, cause: BaseException | None = None) ->
         return DrogueError(f"{path}: not a readable MCAP run file ({cause})")
     kept = sum(scan.message_counts.values())
     if not scan.damage:
-        what = (f"it holds {kept} complete messages: `drogue recover {path}` writes them into a run file" if kept
-                else "it holds no complete message, so nothing can be recovered")  # fmt: skip
+        what = (
+            f"it holds {kept} complete messages: `drogue recover {path}` writes them into a run file"
+            if kept
+            else "it holds no complete message, so nothing can be recovered"
+        )
         return DrogueError(f"{path}: cut off: the file has no summary (an interrupted run or copy); {what}")
     what = f"`drogue recover {path}` writes what is sound into a new run file" if kept else "no message in it is sound, so nothing can be recovered"
     return DrogueError(f"{path}: damaged: {scan.verdict()}; {what}")
@@ -467,9 +513,17 @@ class Recovery:
     reason: str
 
     def as_dict(self) -> dict:
-        return {"source": str(self.source), "out": str(self.out), "messages_kept": self.messages_kept,
-                "messages_lost": self.messages_lost, "topics_kept": self.topics_kept, "metadata_kept": self.metadata_kept,
-                "attachments_kept": self.attachments_kept, "damage": self.damage, "reason": self.reason}  # fmt: skip
+        return {
+            "source": str(self.source),
+            "out": str(self.out),
+            "messages_kept": self.messages_kept,
+            "messages_lost": self.messages_lost,
+            "topics_kept": self.topics_kept,
+            "metadata_kept": self.metadata_kept,
+            "attachments_kept": self.attachments_kept,
+            "damage": self.damage,
+            "reason": self.reason,
+        }
 
 
 def default_recovered_path(path: Path) -> Path:
@@ -509,8 +563,11 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
             pass
     lost = sum(d.lost_messages for d in scan.damage)
     cut = any(d.record in ("end of file", "record") for d in scan.damage) or not scan.finished
-    damage = [d.describe() for d in scan.damage] + ([] if scan.finished or any(d.record == "end of file" for d in scan.damage)
-                                                       else [f"cut off at byte {scan.size_bytes}: no summary (an interrupted run or copy)"])
+    damage = [d.describe() for d in scan.damage] + (
+        []
+        if scan.finished or any(d.record == "end of file" for d in scan.damage)
+        else [f"cut off at byte {scan.size_bytes}: no summary (an interrupted run or copy)"]
+    )
     kept = len(scan.messages)
     status = records.get("run_status", {})
     was = f"; it had been marked {status.get('status')}" + (f" ({status['reason']})" if status.get("reason") else "") if status else ""
@@ -522,8 +579,7 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
     topics_kept: Counter = Counter()
     writer = RunWriter(target, provenance, test_date=test_date)
     try:
-        for channel in sorted({scan.channels[m.channel_id].id: scan.channels[m.channel_id] for m in scan.messages}.values(),
-                              key=lambda c: c.id):  # fmt: skip
+        for channel in sorted({scan.channels[m.channel_id].id: scan.channels[m.channel_id] for m in scan.messages}.values(), key=lambda c: c.id):
             schema = scan.schemas.get(channel.schema_id)
             schema_json = _schema_json(schema)
             writer.add_topic(channel.topic, schema.name if schema else "", schema_json, metadata=dict(channel.metadata))
@@ -536,14 +592,24 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
         for name, record in records.items():
             if name not in ("provenance", "time_base", "run_status"):
                 writer._writer.add_metadata(name, record)
-        writer.add_metadata("recovery", {"source": str(path), "messages_kept": kept, "messages_lost_at_least": lost,
-                                         "cut_off": cut, "damage": damage})  # fmt: skip
+        writer.add_metadata(
+            "recovery", {"source": str(path), "messages_kept": kept, "messages_lost_at_least": lost, "cut_off": cut, "damage": damage}
+        )
     except BaseException:
         writer.discard()  # an earlier file at the target stays as it was
         raise
     writer.close(partial_reason=reason, whole=True)
-    return Recovery(path, target, kept, lost if not cut else None, dict(topics_kept), sorted(n for n in records if n != "run_status"),
-                    [a.name for a in scan.attachments], damage, reason)  # fmt: skip
+    return Recovery(
+        path,
+        target,
+        kept,
+        lost if not cut else None,
+        dict(topics_kept),
+        sorted(n for n in records if n != "run_status"),
+        [a.name for a in scan.attachments],
+        damage,
+        reason,
+    )
 
 
 def _schema_json(schema: Schema | None) -> dict:

@@ -1,6 +1,5 @@
 """A run file's provenance: the drogue version, the command line, the input files' hashes, the git commit."""
 
-
 from __future__ import annotations
 
 import datetime as dt
@@ -28,8 +27,11 @@ def git_commit() -> str:
     try:
         out = subprocess.run(
             ["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
-            capture_output=True, text=True, timeout=5, check=False,
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
     except (OSError, subprocess.SubprocessError):
         return ""
     return out.stdout.strip() if out.returncode == 0 else ""

@@ -1,7 +1,6 @@
 """Reading run files: :func:`read_run` (checked, damage a one-line error), :class:`Run` (topics as
 DataFrames, metadata, attachments), and :func:`rewrite_run` (a run file read and written back with changes)."""
 
-
 from __future__ import annotations
 
 import datetime as dt
@@ -98,7 +97,6 @@ class Run:
                 for _, _, message in make_reader(f, validate_crcs=True).iter_messages(topics=[topic], log_time_order=True):
                     yield message.log_time, json.loads(message.data)
         except _DAMAGE as exc:
-
             raise damage_error(self.path, exc) from None
 
     def messages(self, topic: str) -> list[dict[str, Any]]:
@@ -188,8 +186,22 @@ def rewrite_run(path: str | os.PathLike, add, drop_topics: tuple[str, ...] = (),
 
 
 #: What the mcap and zstandard libraries raise on bytes that are not what they should be
-_DAMAGE = (McapError, ValueError, EOFError, OSError, KeyError, IndexError, struct.error, UnicodeDecodeError, MemoryError,
-           OverflowError, AssertionError, TypeError, AttributeError, zstandard.ZstdError)  # fmt: skip
+_DAMAGE = (
+    McapError,
+    ValueError,
+    EOFError,
+    OSError,
+    KeyError,
+    IndexError,
+    struct.error,
+    UnicodeDecodeError,
+    MemoryError,
+    OverflowError,
+    AssertionError,
+    TypeError,
+    AttributeError,
+    zstandard.ZstdError,
+)
 
 
 def read_run(path: str | os.PathLike) -> Run:
@@ -209,8 +221,10 @@ def read_run(path: str | os.PathLike) -> Run:
     if not path.is_file():
         raise DrogueError(f"{path}: run file not found")
     if path.name.startswith(".") and path.name.endswith(".partial"):
-        raise DrogueError(f"{path}: a leftover of an interrupted run (killed, or its machine lost), not a run file: "
-                          f"`drogue recover {path}` writes what it holds into one")  # fmt: skip
+        raise DrogueError(
+            f"{path}: a leftover of an interrupted run (killed, or its machine lost), not a run file: "
+            f"`drogue recover {path}` writes what it holds into one"
+        )
     try:
         _check_crcs(path)
         with open(path, "rb") as f:

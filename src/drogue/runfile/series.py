@@ -1,7 +1,6 @@
 """Angle series in run files: the ``drogue.DrogueAngles`` schema, a run's angles as an
 :class:`~drogue.angles.AngleSeries`, and the interchange CSV (docs/conventions.md)."""
 
-
 from __future__ import annotations
 
 import os
@@ -20,6 +19,7 @@ from drogue.runfile.reader import Run, read_run
 
 ANGLES_SCHEMA = "drogue.DrogueAngles"
 
+
 def angles_schema(chutes: int) -> dict[str, Any]:
     """JSON Schema of a drogue angle series sample (``drogue.DrogueAngles``).
 
@@ -36,8 +36,6 @@ def angles_schema(chutes: int) -> dict[str, Any]:
         props[f"chute{n}_pitch_deg"] = {"type": "number", "description": f"chute {n} pitch, deg"}
         props[f"chute{n}_yaw_deg"] = {"type": "number", "description": f"chute {n} yaw, deg"}
     return {"title": ANGLES_SCHEMA, "type": "object", "properties": props, "required": ["bet_s", "pitch_deg", "yaw_deg"]}
-
-
 
 
 def angles_interchange_table(run: Run, topic: str) -> pd.DataFrame:
@@ -131,8 +129,11 @@ def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, 
     if "time_s" not in table.columns:
         raise DrogueError(f"{where}: column 'time_s' (BET seconds of day) is missing")
     # per-chute angle columns; a run's uncertainties (sigma_pitch_deg, chute1_sigma_pitch_deg) are not chutes
-    chutes = [c[: -len("_pitch_deg")] for c in table.columns if c.endswith("_pitch_deg") and c != "pitch_deg"
-              and not (c.startswith("sigma_") or c.endswith("_sigma_pitch_deg"))]  # fmt: skip
+    chutes = [
+        c[: -len("_pitch_deg")]
+        for c in table.columns
+        if c.endswith("_pitch_deg") and c != "pitch_deg" and not (c.startswith("sigma_") or c.endswith("_sigma_pitch_deg"))
+    ]
     for chute in chutes:
         if f"{chute}_yaw_deg" not in table.columns:
             raise DrogueError(f"{where}: column '{chute}_yaw_deg' is missing")
@@ -140,8 +141,10 @@ def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, 
     if has_effective and not {"pitch_deg", "yaw_deg"} <= set(table.columns):
         raise DrogueError(f"{where}: column '{'yaw_deg' if 'pitch_deg' in table.columns else 'pitch_deg'}' is missing")
     if not chutes and not has_effective:
-        raise DrogueError(f"{where}: no angle columns: pitch_deg and yaw_deg (the effective drogue), or per chute "
-                          "<chute>_pitch_deg and <chute>_yaw_deg (e.g. chute1_pitch_deg)")  # fmt: skip
+        raise DrogueError(
+            f"{where}: no angle columns: pitch_deg and yaw_deg (the effective drogue), or per chute "
+            "<chute>_pitch_deg and <chute>_yaw_deg (e.g. chute1_pitch_deg)"
+        )
     columns = ["time_s", *(["pitch_deg", "yaw_deg"] if has_effective else []), *[f"{k}_{a}" for k in chutes for a in ("pitch_deg", "yaw_deg")]]
     numeric = {c: _numeric_column(table[c], where, c) for c in columns}
     time = numeric["time_s"]
@@ -157,11 +160,13 @@ def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, 
         bet_s=time,
         pitch_deg=np.array([numeric[f"{k}_pitch_deg"] for k in chutes]).reshape(len(chutes), time.size),
         yaw_deg=np.array([numeric[f"{k}_yaw_deg"] for k in chutes]).reshape(len(chutes), time.size),
-        chute_names=tuple(chutes), source=source,
+        chute_names=tuple(chutes),
+        source=source,
         effective_pitch_deg=numeric["pitch_deg"] if has_effective else None,
         effective_yaw_deg=numeric["yaw_deg"] if has_effective else None,
-        kind=kind, partial_reason=partial,
-    )  # fmt: skip
+        kind=kind,
+        partial_reason=partial,
+    )
 
 
 def _numeric_column(column: pd.Series, where: str, name: str) -> np.ndarray:

@@ -1,7 +1,6 @@
 """Writing run files: :class:`RunWriter` (atomic, a failed run kept as a partial beside the output), and the
 JSON form of values."""
 
-
 from __future__ import annotations
 
 import datetime as dt
@@ -22,8 +21,6 @@ from drogue.timebase import PA1_TEST_DATE, bet_to_log_time_ns
 CHUNK_BYTES = 32 * 1024
 """MCAP chunk size: small enough that damage costs little and a killed run leaves all but its
 last few frames in whole chunks; large enough to compress well."""
-
-
 
 
 def kept_partial_path(target: Path) -> Path:
@@ -100,9 +97,7 @@ class RunWriter:
                 raise ValueError(f"schema {schema_name} is not a known Foxglove schema: pass its JSON Schema")
             schema = FOXGLOVE_SCHEMAS[schema_name]
         if schema_name not in self._schemas:
-            self._schemas[schema_name] = self._writer.register_schema(
-                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
-            )
+            self._schemas[schema_name] = self._writer.register_schema(name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode())
         self._channels[topic] = self._writer.register_channel(
             topic=topic, message_encoding="json", schema_id=self._schemas[schema_name], metadata=dict(metadata or {})
         )
@@ -122,8 +117,12 @@ class RunWriter:
 
     def write_raw(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
         """Write an already-encoded message (copying a run file's messages unchanged)."""
-        self._writer.add_message(channel_id=self._channel(topic), log_time=int(log_time_ns), data=data,
-                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns))  # fmt: skip
+        self._writer.add_message(
+            channel_id=self._channel(topic),
+            log_time=int(log_time_ns),
+            data=data,
+            publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
+        )
 
     def flush(self) -> None:
         """Hand what was written so far to the operating system: the chunks already finished

@@ -55,7 +55,21 @@ from drogue.simulate.files import angles_table, state_table, write_monte_carlo_r
 from drogue.simulate.flight import MonteCarloResult, SimResult, merge_monte_carlo, monte_carlo, monte_carlo_batches, simulate
 
 __all__ = [
-    "MAX_RATE_RAD_S", "MODELS", "Model", "MonteCarloResult", "SimResult", "angles_table", "initial_attitude",
-    "merge_monte_carlo", "monte_carlo", "monte_carlo_batches", "oscillation_period_and_damping", "quaternion_to_matrix", "simulate",
-    "standard_density", "state_table", "write_monte_carlo_run", "write_sim_run",
-]  # fmt: skip
+    "MAX_RATE_RAD_S",
+    "MODELS",
+    "Model",
+    "MonteCarloResult",
+    "SimResult",
+    "angles_table",
+    "initial_attitude",
+    "merge_monte_carlo",
+    "monte_carlo",
+    "monte_carlo_batches",
+    "oscillation_period_and_damping",
+    "quaternion_to_matrix",
+    "simulate",
+    "standard_density",
+    "state_table",
+    "write_monte_carlo_run",
+    "write_sim_run",
+]

@@ -147,15 +147,24 @@ def _params(scenarios: list[Scenario], vector: bool) -> _Params:
         schedule = None
         if chute.cds_fraction_schedule is not None:
             schedule = (list(chute.cds_fraction_schedule[:, 0]), list(chute.cds_fraction_schedule[:, 1]))
-        chutes.append(_ChuteParams(
-            rx=col(lambda s: s.chutes[c].attach_point_m[0]), ry=col(lambda s: s.chutes[c].attach_point_m[1]),
-            rz=col(lambda s: s.chutes[c].attach_point_m[2]), arm=col(lambda s: s.chutes[c].attach_arm_m),
-            cds=col(lambda s: s.chutes[c].cds_m2), wake=col(lambda s: s.chutes[c].wake_q_ratio), schedule=schedule,
-            mass=col(lambda s: s.chutes[c].mass_kg), air_volume=col(lambda s: s.chutes[c].enclosed_air_m3),
-            added=col(lambda s: s.chutes[c].added_mass_coefficient), k=col(lambda s: s.chutes[c].riser_stiffness_n_per_m),
-            c=col(lambda s: s.chutes[c].riser_damping_n_s_per_m), trail=col(lambda s: s.chutes[c].trailing_distance_m),
-            align=col(lambda s: s.chutes[c].legacy_alignment),
-        ))  # fmt: skip
+        chutes.append(
+            _ChuteParams(
+                rx=col(lambda s: s.chutes[c].attach_point_m[0]),
+                ry=col(lambda s: s.chutes[c].attach_point_m[1]),
+                rz=col(lambda s: s.chutes[c].attach_point_m[2]),
+                arm=col(lambda s: s.chutes[c].attach_arm_m),
+                cds=col(lambda s: s.chutes[c].cds_m2),
+                wake=col(lambda s: s.chutes[c].wake_q_ratio),
+                schedule=schedule,
+                mass=col(lambda s: s.chutes[c].mass_kg),
+                air_volume=col(lambda s: s.chutes[c].enclosed_air_m3),
+                added=col(lambda s: s.chutes[c].added_mass_coefficient),
+                k=col(lambda s: s.chutes[c].riser_stiffness_n_per_m),
+                c=col(lambda s: s.chutes[c].riser_damping_n_s_per_m),
+                trail=col(lambda s: s.chutes[c].trailing_distance_m),
+                align=col(lambda s: s.chutes[c].legacy_alignment),
+            )
+        )
     a = first.aero
     profile = None
     if first.wind_profile is not None:
@@ -164,14 +173,22 @@ def _params(scenarios: list[Scenario], vector: bool) -> _Params:
     if first.gust is not None:
         gust = (first.gust[0], first.gust[1], tuple(float(v) for v in first.gust[2]))
     return _Params(
-        m=col(lambda s: s.mass_kg), ixx=col(lambda s: s.inertia_kg_m2[0]), iyy=col(lambda s: s.inertia_kg_m2[1]),
-        izz=col(lambda s: s.inertia_kg_m2[2]), S=col(lambda s: s.reference_area_m2), l=col(lambda s: s.reference_length_m),
+        m=col(lambda s: s.mass_kg),
+        ixx=col(lambda s: s.inertia_kg_m2[0]),
+        iyy=col(lambda s: s.inertia_kg_m2[1]),
+        izz=col(lambda s: s.inertia_kg_m2[2]),
+        S=col(lambda s: s.reference_area_m2),
+        l=col(lambda s: s.reference_length_m),
         mrp=tuple(col(lambda s, i=i: s.aero.moment_reference_point_m[i]) for i in range(3)),
         table=(list(a.total_aoa_deg), aero_table("ca"), aero_table("cn"), aero_table("cm"), aero_table("cmq")),
-        factors=tuple(col(lambda s, i=i: s.aero_factors[i]) for i in range(4)), chutes=chutes,
-        g=col(lambda s: s.gravity_m_s2), density=None if first.density_kg_m3 is None else col(lambda s: s.density_kg_m3),
-        wind=tuple(col(lambda s, i=i: s.wind_m_s[i]) for i in range(3)), profile=profile, gust=gust,
-    )  # fmt: skip
+        factors=tuple(col(lambda s, i=i: s.aero_factors[i]) for i in range(4)),
+        chutes=chutes,
+        g=col(lambda s: s.gravity_m_s2),
+        density=None if first.density_kg_m3 is None else col(lambda s: s.density_kg_m3),
+        wind=tuple(col(lambda s, i=i: s.wind_m_s[i]) for i in range(3)),
+        profile=profile,
+        gust=gust,
+    )
 
 
 # --- environment --------------------------------------------------------------------------
@@ -393,8 +410,14 @@ def _riser_pull(t, s, i: int, ch: _ChuteParams, rotation, legacy_direction, cds,
     vd = xp.sqrt(sx * sx + sy * sy + sz * sz) + 1e-12
     drag = ch.wake * 0.5 * rho_d * vd * cds
     effective_mass = ch.mass + rho_d * ch.air_volume * (1 + ch.added)
-    derivative_extra += [dvx, dvy, dvz, (-drag * sx - tex) / effective_mass, (-drag * sy - tey) / effective_mass,
-                         (-drag * sz - tez - ch.mass * p.g) / effective_mass]  # fmt: skip
+    derivative_extra += [
+        dvx,
+        dvy,
+        dvz,
+        (-drag * sx - tex) / effective_mass,
+        (-drag * sy - tey) / effective_mass,
+        (-drag * sz - tez - ch.mass * p.g) / effective_mass,
+    ]
     # the drogue direction is the riser's, in B
     dx = r00 * nx + r10 * ny + r20 * nz
     dy = r01 * nx + r11 * ny + r21 * nz
@@ -405,8 +428,7 @@ def _riser_pull(t, s, i: int, ch: _ChuteParams, rotation, legacy_direction, cds,
 # --- initial state ------------------------------------------------------------------------
 
 
-def initial_attitude(velocity_e: NDArray, wind_e: NDArray, drogue_pitch_deg: float, drogue_yaw_deg: float,
-                     roll_deg: float) -> NDArray[np.float64]:  # fmt: skip
+def initial_attitude(velocity_e: NDArray, wind_e: NDArray, drogue_pitch_deg: float, drogue_yaw_deg: float, roll_deg: float) -> NDArray[np.float64]:
     """The quaternion (w, x, y, z), body -> E, that puts the airflow where the legacy drogues point.
 
     The direction -(v - wind) is seen in B at (``drogue_pitch_deg``, ``drogue_yaw_deg``)
@@ -446,11 +468,14 @@ def quaternion_to_matrix(q: NDArray) -> NDArray[np.float64]:
     """Rotation matrices body -> E of quaternions (..., 4) (w, x, y, z): (..., 3, 3)."""
     q = np.asarray(q, dtype=float)
     w, x, y, z = (q[..., i] for i in range(4))
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)  # fmt: skip
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def _initial_state(scenarios: list[Scenario], p: _Params, model: str, vector: bool) -> list:
@@ -475,8 +500,10 @@ def _initial_state(scenarios: list[Scenario], p: _Params, model: str, vector: bo
                 fraction = 1.0 if schedule is None else float(np.interp(0.0, schedule[0], schedule[1]))
                 rest = ch.trailing_distance_m - ch.wake_q_ratio * ch.cds_m2 * fraction * qbar / ch.riser_stiffness_n_per_m
                 if rest <= 0:
-                    raise DrogueError(f"{sc.source}: chutes.{i}: riser_stiffness_n_per_m is too low: the initial drag would "
-                                      "stretch the riser by more than its own length")  # fmt: skip
+                    raise DrogueError(
+                        f"{sc.source}: chutes.{i}: riser_stiffness_n_per_m is too low: the initial drag would "
+                        "stretch the riser by more than its own length"
+                    )
                 rests.append(rest)
             rest_lengths.append(rests)
         rows.append(row)
@@ -492,7 +519,6 @@ def _wind_at_start(sc: Scenario) -> NDArray[np.float64]:
         return np.asarray(sc.wind_m_s, dtype=float)
     prof = sc.wind_profile
     return np.array([np.interp(sc.altitude_m, prof[:, 0], prof[:, 1]), np.interp(sc.altitude_m, prof[:, 0], prof[:, 2]), sc.wind_m_s[2]])
-
 
 
 # --- integration ----------------------------------------------------------------------------
@@ -550,5 +576,3 @@ def _what(state: list, k: int | None, norm, rate) -> str:
     if float(pick(rate)) > MAX_RATE_RAD_S:
         return f"body rates reached {float(pick(rate)):.3g} rad/s"
     return f"the capsule reached the ground (altitude {float(pick(state[2])):.1f} m)"
-
-

@@ -45,17 +45,34 @@ def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record
     angles, state = angles_table(result), state_table(result)
     with RunWriter(path, provenance_record) as run:
         run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(len(result.chute_names)))
-        run.add_topic("/sim/state", "drogue.SimState", {"title": "drogue.SimState", "type": "object",
-                                                         "properties": {k: {"type": "number"} for k in state.columns}})  # fmt: skip
+        run.add_topic(
+            "/sim/state",
+            "drogue.SimState",
+            {"title": "drogue.SimState", "type": "object", "properties": {k: {"type": "number"} for k in state.columns}},
+        )
         run.write_frame("/drogue/angles", angles)
         run.write_frame("/sim/state", state)
-        run.add_metadata("simulation", {"model": result.model, "scenario": scenario.name, "step_s": scenario.step_s,
-                                        "duration_s": scenario.duration_s, "output_rate_hz": scenario.output_rate_hz})  # fmt: skip
+        run.add_metadata(
+            "simulation",
+            {
+                "model": result.model,
+                "scenario": scenario.name,
+                "step_s": scenario.step_s,
+                "duration_s": scenario.duration_s,
+                "output_rate_hz": scenario.output_rate_hz,
+            },
+        )
         _attach_inputs(run, scenario, extra_metadata)
 
 
-def write_monte_carlo_run(path, mc: MonteCarloResult, scenario: Scenario, provenance_record: dict,
-                          q: tuple[float, ...] = (5.0, 50.0, 95.0), extra_metadata: dict | None = None) -> pd.DataFrame:  # fmt: skip
+def write_monte_carlo_run(
+    path,
+    mc: MonteCarloResult,
+    scenario: Scenario,
+    provenance_record: dict,
+    q: tuple[float, ...] = (5.0, 50.0, 95.0),
+    extra_metadata: dict | None = None,
+) -> pd.DataFrame:
     """Write a Monte Carlo as MCAP: ``/monte_carlo/bands`` (percentiles of the effective and per-chute
     angles and the total angle of attack over the runs, per sample) and the per-run ``summary`` as
     metadata. Returns the bands table."""
@@ -73,11 +90,16 @@ def write_monte_carlo_run(path, mc: MonteCarloResult, scenario: Scenario, proven
                 bands[f"{chute}_{field}_p{p:g}"] = values
     bands = pd.DataFrame(bands)
     with RunWriter(path, provenance_record) as run:
-        run.add_topic("/monte_carlo/bands", "drogue.MonteCarloBands", {"title": "drogue.MonteCarloBands", "type": "object",
-                                                                        "properties": {k: {"type": "number"} for k in bands.columns}})  # fmt: skip
+        run.add_topic(
+            "/monte_carlo/bands",
+            "drogue.MonteCarloBands",
+            {"title": "drogue.MonteCarloBands", "type": "object", "properties": {k: {"type": "number"} for k in bands.columns}},
+        )
         run.write_frame("/monte_carlo/bands", bands)
-        run.add_metadata("simulation", {"model": mc.model, "scenario": scenario.name, "runs": int(mc.summary.shape[0]),
-                                        "diverged": {str(k): v for k, v in mc.diverged.items()}})  # fmt: skip
+        run.add_metadata(
+            "simulation",
+            {"model": mc.model, "scenario": scenario.name, "runs": int(mc.summary.shape[0]), "diverged": {str(k): v for k, v in mc.diverged.items()}},
+        )
         run.add_metadata("monte_carlo_summary", {"table": mc.summary.to_dict(orient="list")})
         _attach_inputs(run, scenario, extra_metadata)
     return bands

@@ -73,9 +73,16 @@ class SimResult:
 
     def series(self, source: str = "") -> AngleSeries:
         """The drogue angles as the series type the analysis stages take."""
-        return AngleSeries(bet_s=self.bet_s, pitch_deg=self.pitch_deg, yaw_deg=self.yaw_deg, chute_names=self.chute_names,
-                           source=source or f"{self.scenario} {self.model}", effective_pitch_deg=self.effective_pitch_deg,
-                           effective_yaw_deg=self.effective_yaw_deg, kind="simulated")  # fmt: skip
+        return AngleSeries(
+            bet_s=self.bet_s,
+            pitch_deg=self.pitch_deg,
+            yaw_deg=self.yaw_deg,
+            chute_names=self.chute_names,
+            source=source or f"{self.scenario} {self.model}",
+            effective_pitch_deg=self.effective_pitch_deg,
+            effective_yaw_deg=self.effective_yaw_deg,
+            kind="simulated",
+        )
 
 
 @dataclass
@@ -114,8 +121,10 @@ def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
     times, states, observed, failure = _integrate(state, p, model, scenario, _Scalar)
     if failure is not None:
         step, what = failure
-        raise DrogueError(f"{scenario.source or scenario.name}: the {model} run diverged at step {step} "
-                          f"(t = {step * scenario.step_s:.3f} s): {what}; nothing was written")  # fmt: skip
+        raise DrogueError(
+            f"{scenario.source or scenario.name}: the {model} run diverged at step {step} "
+            f"(t = {step * scenario.step_s:.3f} s): {what}; nothing was written"
+        )
     fields = _assemble(times, states, observed, scenario, model)
     return SimResult(model=model, scenario=scenario.name, chute_names=tuple(c.name for c in scenario.chutes), **_resample(fields, scenario))
 
@@ -144,8 +153,15 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diver
     bet = fields.pop("bet_s")
     fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}  # (runs, ..., T)
     summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
-    return MonteCarloResult(model=model, scenario=first.name, chute_names=tuple(c.name for c in first.chutes), bet_s=bet,
-                            fields=fields, summary=summary, diverged=failures)  # fmt: skip
+    return MonteCarloResult(
+        model=model,
+        scenario=first.name,
+        chute_names=tuple(c.name for c in first.chutes),
+        bet_s=bet,
+        fields=fields,
+        summary=summary,
+        diverged=failures,
+    )
 
 
 MONTE_CARLO_BATCH_RUNS = 250
@@ -153,8 +169,14 @@ MONTE_CARLO_BATCH_RUNS = 250
 depend on which runs share its batch: the arithmetic is elementwise)."""
 
 
-def monte_carlo_batches(scenarios: list[Scenario], model: str = "legacy", scheduler: str | None = None, jobs: int = 1,
-                        batch_runs: int = MONTE_CARLO_BATCH_RUNS, on_done=None) -> MonteCarloResult:  # fmt: skip
+def monte_carlo_batches(
+    scenarios: list[Scenario],
+    model: str = "legacy",
+    scheduler: str | None = None,
+    jobs: int = 1,
+    batch_runs: int = MONTE_CARLO_BATCH_RUNS,
+    on_done=None,
+) -> MonteCarloResult:
     """A Monte Carlo flown in batches of ``batch_runs``, in ``jobs`` local processes or on the
     Dask cluster at ``scheduler``; the same numbers as :func:`monte_carlo` on all the runs.
 
@@ -171,7 +193,7 @@ def monte_carlo_batches(scenarios: list[Scenario], model: str = "legacy", schedu
     if not scenarios:
         raise DrogueError("Monte Carlo: no runs")
     starts = list(range(0, len(scenarios), max(1, batch_runs)))
-    batches = [(scenarios[k:k + batch_runs], model) for k in starts]
+    batches = [(scenarios[k : k + batch_runs], model) for k in starts]
     keys = [f"runs {k}..{min(k + batch_runs, len(scenarios)) - 1}" for k in starts]
     done = [0]
 
@@ -208,14 +230,21 @@ def merge_monte_carlo(parts: list[MonteCarloResult], source: str = "") -> MonteC
         offset += part.summary.shape[0]
     if len(diverged) == offset:
         raise _all_diverged(source or template.scenario, template.model, diverged)
-    return MonteCarloResult(model=template.model, scenario=template.scenario, chute_names=template.chute_names, bet_s=template.bet_s,
-                            fields={name: np.concatenate(v) for name, v in fields.items()},
-                            summary=pd.concat(summaries, ignore_index=True), diverged=diverged)  # fmt: skip
+    return MonteCarloResult(
+        model=template.model,
+        scenario=template.scenario,
+        chute_names=template.chute_names,
+        bet_s=template.bet_s,
+        fields={name: np.concatenate(v) for name, v in fields.items()},
+        summary=pd.concat(summaries, ignore_index=True),
+        diverged=diverged,
+    )
 
 
 def _all_diverged(source: str, model: str, failures: dict[int, str]) -> DrogueError:
-    return DrogueError(f"{source}: Monte Carlo: all {len(failures)} {model} runs diverged "
-                       f"(run {min(failures)}: {failures[min(failures)]}); nothing was written")  # fmt: skip
+    return DrogueError(
+        f"{source}: Monte Carlo: all {len(failures)} {model} runs diverged (run {min(failures)}: {failures[min(failures)]}); nothing was written"
+    )
 
 
 def _check_model(model: str) -> None:
@@ -239,13 +268,21 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
     unit = np.moveaxis(direction, 1, -1)  # (C, [N,] steps, 3)
     eff = effective_direction(*unit)
     out = {
-        "bet_s": scenario.bet_start_s + t, "pitch_deg": pitch, "yaw_deg": yaw,
+        "bet_s": scenario.bet_start_s + t,
+        "pitch_deg": pitch,
+        "yaw_deg": yaw,
         "effective_pitch_deg": np.degrees(np.arctan2(eff[..., 2], eff[..., 0])),
         "effective_yaw_deg": np.degrees(np.arctan2(eff[..., 1], eff[..., 0])),
-        "total_aoa_deg": np.degrees(alpha), "body_rates_deg_s": np.degrees(S[10:13]), "position_m": S[0:3],
-        "velocity_m_s": S[3:6], "quaternion": S[6:10], "airspeed_m_s": speed, "dynamic_pressure_pa": qbar,
-        "chute_force_n": chute[:, 3:6], "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
-    }  # fmt: skip
+        "total_aoa_deg": np.degrees(alpha),
+        "body_rates_deg_s": np.degrees(S[10:13]),
+        "position_m": S[0:3],
+        "velocity_m_s": S[3:6],
+        "quaternion": S[6:10],
+        "airspeed_m_s": speed,
+        "dynamic_pressure_pa": qbar,
+        "chute_force_n": chute[:, 3:6],
+        "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
+    }
     return out
 
 
@@ -286,10 +323,15 @@ def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...],
         row = {"run": k, "diverged": k in diverged, "message": diverged.get(k, "")}
         if k not in diverged:
             period, damping = oscillation_period_and_damping(t, pitch, refine=False)
-            row.update(pitch_min_deg=float(pitch.min()), pitch_max_deg=float(pitch.max()), yaw_min_deg=float(yaw.min()),
-                       yaw_max_deg=float(yaw.max()), total_aoa_max_deg=float(fields["total_aoa_deg"][k].max()),
-                       period_s=period, damping_ratio=damping, final_airspeed_m_s=float(fields["airspeed_m_s"][k, -1]))  # fmt: skip
+            row.update(
+                pitch_min_deg=float(pitch.min()),
+                pitch_max_deg=float(pitch.max()),
+                yaw_min_deg=float(yaw.min()),
+                yaw_max_deg=float(yaw.max()),
+                total_aoa_max_deg=float(fields["total_aoa_deg"][k].max()),
+                period_s=period,
+                damping_ratio=damping,
+                final_airspeed_m_s=float(fields["airspeed_m_s"][k, -1]),
+            )
         rows.append(row)
     return pd.DataFrame(rows)
-
-

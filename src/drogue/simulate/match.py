@@ -111,8 +111,14 @@ class StartMatch:
 
 
 def _initial_values(sc: Scenario) -> dict:
-    return {"bet_s": sc.bet_start_s, "drogue_pitch_deg": sc.drogue_pitch_deg, "drogue_yaw_deg": sc.drogue_yaw_deg, "roll_deg": sc.roll_deg,
-            "body_rates_deg_s": [float(v) for v in np.degrees(sc.body_rates_rad_s)], "duration_s": sc.duration_s}  # fmt: skip
+    return {
+        "bet_s": sc.bet_start_s,
+        "drogue_pitch_deg": sc.drogue_pitch_deg,
+        "drogue_yaw_deg": sc.drogue_yaw_deg,
+        "roll_deg": sc.roll_deg,
+        "body_rates_deg_s": [float(v) for v in np.degrees(sc.body_rates_rad_s)],
+        "duration_s": sc.duration_s,
+    }
 
 
 def _carried_to(scenario: Scenario, bet_s: float, model: str) -> list[str]:
@@ -131,8 +137,10 @@ def _carried_to(scenario: Scenario, bet_s: float, model: str) -> list[str]:
     if scenario.gust is not None:
         start, duration, _ = scenario.gust
         if start < shift:
-            raise DrogueError(f"{scenario.source}: wind.gust starts {start:g} s after initial.bet, before the film's first measured "
-                              f"BET {format_clock(bet_s)} ({shift:.3f} s after it): set initial.bet to that BET or later")  # fmt: skip
+            raise DrogueError(
+                f"{scenario.source}: wind.gust starts {start:g} s after initial.bet, before the film's first measured "
+                f"BET {format_clock(bet_s)} ({shift:.3f} s after it): set initial.bet to that BET or later"
+            )
         out.append(f"wind.gust.start_s={start - shift!r}")
     for i, chute in enumerate(scenario.chutes):
         if chute.cds_fraction_schedule is not None:
@@ -141,8 +149,7 @@ def _carried_to(scenario: Scenario, bet_s: float, model: str) -> list[str]:
     return out
 
 
-def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy",
-                window_s: float = DEFAULT_WINDOW_S) -> tuple[Scenario, StartMatch]:  # fmt: skip
+def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy", window_s: float = DEFAULT_WINDOW_S) -> tuple[Scenario, StartMatch]:
     """Estimate the scenario's initial state from the first part of a measured series.
 
     Parameters
@@ -170,8 +177,9 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
         file and the window), or a window length that is not positive.
     """
     if not isinstance(measured, AngleSeries):
-        raise StageOrderError(f"match_start needs an AngleSeries (read_angle_series, or .series() of a tracked result), "
-                              f"got {type(measured).__name__}")  # fmt: skip
+        raise StageOrderError(
+            f"match_start needs an AngleSeries (read_angle_series, or .series() of a tracked result), got {type(measured).__name__}"
+        )
     if not window_s > 0:
         raise DrogueError(f"--match-window-s {window_s}: must be > 0")
     where = measured.source or "measured series"
@@ -187,16 +195,29 @@ def match_start(scenario: Scenario, measured: AngleSeries, model: str = "legacy"
     # the scenario's end stays where it was, unless the film runs longer
     duration = max(before["duration_s"] - (t0 - before["bet_s"]), float(t_all[-1] - t0) + scenario.step_s)
     roll = (x[4] + 180.0) % 360.0 - 180.0
-    overrides = [f"initial.drogue_pitch_deg={x[0]!r}", f"initial.drogue_yaw_deg={x[1]!r}", f"initial.roll_deg={roll!r}",
-                 f"initial.body_rates_deg_s=[{x[5]!r}, {x[2]!r}, {x[3]!r}]", f"integration.duration_s={duration!r}"]  # fmt: skip
+    overrides = [
+        f"initial.drogue_pitch_deg={x[0]!r}",
+        f"initial.drogue_yaw_deg={x[1]!r}",
+        f"initial.roll_deg={roll!r}",
+        f"initial.body_rates_deg_s=[{x[5]!r}, {x[2]!r}, {x[3]!r}]",
+        f"integration.duration_s={duration!r}",
+    ]
     matched = scenario_from_dict(apply_overrides(scenario.raw, overrides, scenario.source), scenario.source, scenario.vehicle)
     match = StartMatch(
-        bet_start_s=t0, window_s=window_s, samples=int(t.size), scenario=before, matched=_initial_values(matched),
-        carried_s=float(t0 - before["bet_s"]), roll_fitted=bool(evidence > 0), roll_evidence=float(evidence),
+        bet_start_s=t0,
+        window_s=window_s,
+        samples=int(t.size),
+        scenario=before,
+        matched=_initial_values(matched),
+        carried_s=float(t0 - before["bet_s"]),
+        roll_fitted=bool(evidence > 0),
+        roll_evidence=float(evidence),
         residual_rms_deg={"pitch": float(np.sqrt(np.mean((sim_pitch - pitch) ** 2))), "yaw": float(np.sqrt(np.mean((sim_yaw - yaw) ** 2)))},
         measured_start_deg={"pitch": float(pitch[0]), "yaw": float(yaw[0])},
-        simulated_start_deg={"pitch": float(sim_pitch[0]), "yaw": float(sim_yaw[0])}, model=model, source=where,
-    )  # fmt: skip
+        simulated_start_deg={"pitch": float(sim_pitch[0]), "yaw": float(sim_yaw[0])},
+        model=model,
+        source=where,
+    )
     if not all(math.isfinite(v) for v in match.residual_rms_deg.values()):
         raise DrogueError(f"{where}: the start could not be matched (the {model} run diverges from every start tried)")
     return matched, match
@@ -212,8 +233,10 @@ def _window(measured: AngleSeries, window_s: float, where: str) -> tuple[NDArray
     window = t_all <= t0 + window_s + 1e-9
     t, pitch, yaw = t_all[window], pitch_all[window], yaw_all[window]
     if t.size < MIN_MATCH_SAMPLES:
-        raise DrogueError(f"{where}: only {t.size} measured sample(s) in the first {window_s:g} s from BET {format_clock(t0)}; "
-                          f"matching the start needs at least {MIN_MATCH_SAMPLES} (lengthen --match-window-s)")  # fmt: skip
+        raise DrogueError(
+            f"{where}: only {t.size} measured sample(s) in the first {window_s:g} s from BET {format_clock(t0)}; "
+            f"matching the start needs at least {MIN_MATCH_SAMPLES} (lengthen --match-window-s)"
+        )
     return t_all, t, pitch, yaw
 
 
@@ -234,8 +257,13 @@ def _fitted_start(short: Scenario, model: str, t: NDArray, pitch: NDArray, yaw: 
     start = np.array([pitch[0], yaw[0], pitch_rate, -yaw_rate, short.roll_deg, rates[0]])
 
     def flown(x) -> tuple[np.ndarray, np.ndarray]:
-        trial = replace(short, drogue_pitch_deg=float(np.clip(x[0], -89, 89)), drogue_yaw_deg=float(np.clip(x[1], -89, 89)),
-                        roll_deg=float(x[4]), body_rates_rad_s=np.radians([x[5], x[2], x[3]]))  # fmt: skip
+        trial = replace(
+            short,
+            drogue_pitch_deg=float(np.clip(x[0], -89, 89)),
+            drogue_yaw_deg=float(np.clip(x[1], -89, 89)),
+            roll_deg=float(x[4]),
+            body_rates_rad_s=np.radians([x[5], x[2], x[3]]),
+        )
         result = simulate(trial, model)
         return (np.interp(t, result.bet_s, result.effective_pitch_deg), np.interp(t, result.bet_s, result.effective_yaw_deg))
 
@@ -257,8 +285,9 @@ def _fitted_start(short: Scenario, model: str, t: NDArray, pitch: NDArray, yaw: 
     # first the four numbers the angles show plainly (roll and roll rate held), then all six from there: started
     # together, the weakly seen roll can wander into a far minimum (a two-body fit to a legacy flight found roll
     # -101 deg with 6x the residual of the one near 3 deg)
-    primary = least_squares(lambda y: residual(np.concatenate([y, start[4:]]))[: 2 * t.size], start[:4], x_scale=scale[:4],
-                            bounds=(low[:4], high[:4]))  # fmt: skip
+    primary = least_squares(
+        lambda y: residual(np.concatenate([y, start[4:]]))[: 2 * t.size], start[:4], x_scale=scale[:4], bounds=(low[:4], high[:4])
+    )
     held = np.concatenate([primary.x, start[4:]])
     full = least_squares(residual, held, x_scale=scale, bounds=(low, high))
     # the six numbers only where the angles demand them: by the Bayesian information criterion, the residual

@@ -19,7 +19,6 @@ the frame sequence *of the rendered world only*; the files stay as they are, so 
 later stage can be tested on data whose effect it was not told about.
 """
 
-
 from drogue.synth.film import SynthFilm, SynthSpec, plan_film, render_frames, truth_angle_table, write_film, write_truth
 from drogue.synth.looks import LOOK_FAMILIES, PRESETS, FilmLook, LookFamily, Preset, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
@@ -37,8 +36,33 @@ from drogue.synth.world import (
 )
 
 __all__ = [
-    "LOOK_FAMILIES", "PA1_BET_MINUS_FILM_S", "PA1_FILM_START_S", "PA1_FPS", "PRESETS", "ConingMotion", "FilmClock", "FilmLook",
-    "FramePlan", "FrameTiming", "LookFamily", "Perturbations", "Preset", "SceneRenderer", "SynthFilm", "SynthSpec",
-    "canopy_diameter_m", "compute_truth", "family_for", "film_look", "film_vehicle", "perturbed_camera", "plan_film",
-    "plan_frames", "plan_timing", "render_frames", "truth_angle_table", "write_film", "write_truth",
-]  # fmt: skip
+    "LOOK_FAMILIES",
+    "PA1_BET_MINUS_FILM_S",
+    "PA1_FILM_START_S",
+    "PA1_FPS",
+    "PRESETS",
+    "ConingMotion",
+    "FilmClock",
+    "FilmLook",
+    "FramePlan",
+    "FrameTiming",
+    "LookFamily",
+    "Perturbations",
+    "Preset",
+    "SceneRenderer",
+    "SynthFilm",
+    "SynthSpec",
+    "canopy_diameter_m",
+    "compute_truth",
+    "family_for",
+    "film_look",
+    "film_vehicle",
+    "perturbed_camera",
+    "plan_film",
+    "plan_frames",
+    "plan_timing",
+    "render_frames",
+    "truth_angle_table",
+    "write_film",
+    "write_truth",
+]

@@ -61,8 +61,7 @@ class SynthFilm:
         return None if self.spec.look is None else family_for(self.spec.look, self.spec.seed).name
 
 
-def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None,
-              look: FilmLook | None = None) -> SynthFilm:  # fmt: skip
+def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None, look: FilmLook | None = None) -> SynthFilm:
     """Plan a film: timing, motion, truth and every random draw; check the truth is renderable.
 
     Parameters
@@ -128,8 +127,18 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
                     f"pitch {truth[f'{chute.name}_pitch_deg'][f]:.1f} deg, yaw {truth[f'{chute.name}_yaw_deg'][f]:.1f} deg); "
                     "pass --allow-out-of-frame to render it with the frames marked out of view"
                 )
-    return SynthFilm(spec=spec, camera_true=camera_true, vehicle=vehicle, look=look, series=series,
-                     timing=timing, plan=plan, truth=truth, bet_zero_s=bet_zero, motion=motion if given is None else None)  # fmt: skip
+    return SynthFilm(
+        spec=spec,
+        camera_true=camera_true,
+        vehicle=vehicle,
+        look=look,
+        series=series,
+        timing=timing,
+        plan=plan,
+        truth=truth,
+        bet_zero_s=bet_zero,
+        motion=motion if given is None else None,
+    )
 
 
 # worker-process state: the renderer is built once in the parent and inherited by fork
@@ -172,8 +181,7 @@ def render_frames(film: SynthFilm, workers: int = 1) -> Iterator[NDArray[np.uint
         _WORKER.clear()
 
 
-def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1,
-               progress: Callable[[int], None] | None = None) -> None:  # fmt: skip
+def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1, progress: Callable[[int], None] | None = None) -> None:
     """Render the film into a video file (``mp4v`` in a QuickTime ``.mov``), atomically.
 
     Rendering and encoding overlap (the encoder runs in a thread, fed through a
@@ -253,8 +261,11 @@ def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dic
     mcap_path = stem.with_name(stem.name + ".truth.mcap")
     csv_path = stem.with_name(stem.name + ".truth.csv")
     truth = film.truth
-    frames_schema = {"title": "drogue.SynthTruthFrame", "type": "object",
-                     "properties": {c: {"type": "boolean" if truth[c].dtype == bool else "number"} for c in truth.columns}}  # fmt: skip
+    frames_schema = {
+        "title": "drogue.SynthTruthFrame",
+        "type": "object",
+        "properties": {c: {"type": "boolean" if truth[c].dtype == bool else "number"} for c in truth.columns},
+    }
     with RunWriter(mcap_path, provenance_record) as run:
         run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
         run.add_topic("/truth/angles", ANGLES_SCHEMA, angles_schema(len(film.vehicle.chutes)))
@@ -262,15 +273,31 @@ def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dic
         run.write("/camera/calibration", float(truth.bet_s.iloc[0]), camera_calibration_message(film.camera_true, float(truth.bet_s.iloc[0])))
         run.write_frame("/truth/angles", truth_angle_table(film))
         run.write_frame("/truth/frames", truth)
-        run.add_metadata("synth", {"spec": film.spec.to_dict(), "look": asdict(film.look),
-                                   "motion": asdict(film.motion) if film.motion is not None else None,
-                                   "look_family": film.look_family, "angles_source": film.series.source,
-                                   "bet_zero_s": film.bet_zero_s})  # fmt: skip
+        run.add_metadata(
+            "synth",
+            {
+                "spec": film.spec.to_dict(),
+                "look": asdict(film.look),
+                "motion": asdict(film.motion) if film.motion is not None else None,
+                "look_family": film.look_family,
+                "angles_source": film.series.source,
+                "bet_zero_s": film.bet_zero_s,
+            },
+        )
         run.add_metadata("perturbations", asdict(film.spec.perturbations))
         cam = film.camera_true
-        run.add_metadata("camera_true", {"fx_px": cam.fx_px, "fy_px": cam.fy_px, "cx_px": cam.cx_px, "cy_px": cam.cy_px,
-                                         "D": list(cam.D), "R_body_from_camera": cam.require_mounting().R_body_from_camera,
-                                         "camera_position_body_m": cam.require_mounting().camera_position_body_m})  # fmt: skip
+        run.add_metadata(
+            "camera_true",
+            {
+                "fx_px": cam.fx_px,
+                "fy_px": cam.fy_px,
+                "cx_px": cam.cx_px,
+                "cy_px": cam.cy_px,
+                "D": list(cam.D),
+                "R_body_from_camera": cam.require_mounting().R_body_from_camera,
+                "camera_position_body_m": cam.require_mounting().camera_position_body_m,
+            },
+        )
         for name, data in attachments.items():
             run.attach(name, data, "application/yaml" if name.endswith((".yaml", ".yml")) else "text/csv")
     write_atomic(csv_path, truth.to_csv(index=False, float_format="%.6f"))

@@ -206,8 +206,7 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "clean": Preset(
-        look=FilmLook(blur_subframes=1, grain_sigma=0.0, flicker=0.0, vignetting=0.0, breathing=0.0, spin_deg_s=0.0,
-                      cloud_cover=0.0, glare=0.0),
+        look=FilmLook(blur_subframes=1, grain_sigma=0.0, flicker=0.0, vignetting=0.0, breathing=0.0, spin_deg_s=0.0, cloud_cover=0.0, glare=0.0),
         motion=ConingMotion(),
     ),
     "pa1": Preset(
@@ -215,14 +214,35 @@ PRESETS: dict[str, Preset] = {
         motion=ConingMotion(),
     ),
     "harsh": Preset(
-        look=FilmLook(exposure_s=1 / 200, blur_subframes=6, grain_sigma=9.0, grain_size_px=1.1, flicker=0.05,
-                      canopy_contrast=0.45, vignetting=0.3, gate_weave_px=0.4, dust_per_frame=1.5, breathing=0.05,
-                      spin_deg_s=20.0, cloud_cover=0.6, glare=80.0),
-        motion=ConingMotion(mean_pitch_deg=27.0, pitch_amplitude_deg=29.0, phase_deg=100.0, yaw_amplitude_deg=24.0, yaw_skew_deg=60.0,
-                            damping_ratio=0.02, spread_yaw_deg=7.0, spread_period_s=2.6, wobble_deg=1.2),
+        look=FilmLook(
+            exposure_s=1 / 200,
+            blur_subframes=6,
+            grain_sigma=9.0,
+            grain_size_px=1.1,
+            flicker=0.05,
+            canopy_contrast=0.45,
+            vignetting=0.3,
+            gate_weave_px=0.4,
+            dust_per_frame=1.5,
+            breathing=0.05,
+            spin_deg_s=20.0,
+            cloud_cover=0.6,
+            glare=80.0,
+        ),
+        motion=ConingMotion(
+            mean_pitch_deg=27.0,
+            pitch_amplitude_deg=29.0,
+            phase_deg=100.0,
+            yaw_amplitude_deg=24.0,
+            yaw_skew_deg=60.0,
+            damping_ratio=0.02,
+            spread_yaw_deg=7.0,
+            spread_period_s=2.6,
+            wobble_deg=1.2,
+        ),
         leaves_frame=True,
     ),
-}  # fmt: skip
+}
 
 
 # --- appearance families ---------------------------------------------------------------------------
@@ -290,14 +310,16 @@ def _common(rng: np.random.Generator) -> dict:
         "gap_opacity": _uniform(rng, 0.2, 0.6),
         "line_strength": 0.0 if rng.random() < 0.25 else _uniform(rng, 0.3, 1.3),
         "riser_strength": 0.0 if rng.random() < 0.3 else _uniform(rng, 0.5, 1.2),
-        "sky_top_bgr": top, "sky_bottom_bgr": bottom, "cloud_bgr": (cloud, cloud, min(255.0, cloud + 2)),
+        "sky_top_bgr": top,
+        "sky_bottom_bgr": bottom,
+        "cloud_bgr": (cloud, cloud, min(255.0, cloud + 2)),
         "cloud_cover": _uniform(rng, 0.0, 0.7),
         "glare": 0.0 if rng.random() < 0.4 else _uniform(rng, 20, 90),
         "gamma": _uniform(rng, 0.7, 1.5),
         "contrast": _uniform(rng, 0.75, 1.3),
         "halation": 0.0 if rng.random() < 0.5 else _uniform(rng, 0.1, 0.4),
         "jpeg_quality": 0 if rng.random() < 0.5 else int(rng.integers(45, 91)),
-    }  # fmt: skip
+    }
 
 
 def _colour(rng: np.random.Generator, kind: str) -> tuple[float, float, float]:
@@ -313,20 +335,35 @@ def _colour(rng: np.random.Generator, kind: str) -> tuple[float, float, float]:
 
 
 def _alternating(rng: np.random.Generator) -> dict:
-    return {"gore_colours_bgr": (_colour(rng, "bright"), _colour(rng, "white")), "gore_group": int(rng.choice([1, 2, 3])),
-            "seam_factor": _uniform(rng, 0.35, 0.9), "vent_band_factor": _uniform(rng, 0.3, 1.0),
-            "skirt_band_factor": _uniform(rng, 0.3, 1.0)}  # fmt: skip
+    return {
+        "gore_colours_bgr": (_colour(rng, "bright"), _colour(rng, "white")),
+        "gore_group": int(rng.choice([1, 2, 3])),
+        "seam_factor": _uniform(rng, 0.35, 0.9),
+        "vent_band_factor": _uniform(rng, 0.3, 1.0),
+        "skirt_band_factor": _uniform(rng, 0.3, 1.0),
+    }
 
 
 def _grey_white(rng: np.random.Generator) -> dict:
-    return {"colour": False, "gore_colours_bgr": (_colour(rng, "grey"), _colour(rng, "white")), "gore_group": int(rng.choice([1, 2])),
-            "seam_factor": _uniform(rng, 0.5, 1.0), "vent_band_factor": 1.0, "skirt_band_factor": _uniform(rng, 0.5, 1.0)}  # fmt: skip
+    return {
+        "colour": False,
+        "gore_colours_bgr": (_colour(rng, "grey"), _colour(rng, "white")),
+        "gore_group": int(rng.choice([1, 2])),
+        "seam_factor": _uniform(rng, 0.5, 1.0),
+        "vent_band_factor": 1.0,
+        "skirt_band_factor": _uniform(rng, 0.5, 1.0),
+    }
 
 
 def _one_colour(rng: np.random.Generator) -> dict:
     fabric = _colour(rng, "white" if rng.random() < 0.6 else "bright")
-    return {"colour": bool(rng.random() < 0.5), "gore_colours_bgr": (fabric, fabric), "seam_factor": _uniform(rng, 0.3, 0.7),
-            "vent_band_factor": _uniform(rng, 0.4, 1.0), "skirt_band_factor": _uniform(rng, 0.4, 1.0)}  # fmt: skip
+    return {
+        "colour": bool(rng.random() < 0.5),
+        "gore_colours_bgr": (fabric, fabric),
+        "seam_factor": _uniform(rng, 0.3, 0.7),
+        "vent_band_factor": _uniform(rng, 0.4, 1.0),
+        "skirt_band_factor": _uniform(rng, 0.4, 1.0),
+    }
 
 
 def _faint_vent(rng: np.random.Generator) -> dict:
@@ -337,9 +374,15 @@ def _faint_vent(rng: np.random.Generator) -> dict:
 def _banded(rng: np.random.Generator) -> dict:
     mono = bool(rng.random() < 0.5)
     first = _colour(rng, "grey" if mono else "bright")
-    return {"colour": not mono, "gore_pattern": "bands", "band_count": int(rng.integers(3, 7)),
-            "gore_colours_bgr": (first, _colour(rng, "white")), "seam_factor": _uniform(rng, 0.4, 0.9),
-            "vent_band_factor": _uniform(rng, 0.4, 1.0), "skirt_band_factor": _uniform(rng, 0.4, 1.0)}  # fmt: skip
+    return {
+        "colour": not mono,
+        "gore_pattern": "bands",
+        "band_count": int(rng.integers(3, 7)),
+        "gore_colours_bgr": (first, _colour(rng, "white")),
+        "seam_factor": _uniform(rng, 0.4, 0.9),
+        "vent_band_factor": _uniform(rng, 0.4, 1.0),
+        "skirt_band_factor": _uniform(rng, 0.4, 1.0),
+    }
 
 
 def _dark_vent(rng: np.random.Generator) -> dict:
@@ -355,10 +398,19 @@ def _wide_gaps(rng: np.random.Generator) -> dict:
 def _overcast(rng: np.random.Generator) -> dict:
     level = _uniform(rng, 165, 215)
     muted = tuple(level * 0.55 + 0.45 * c for c in _colour(rng, "bright"))
-    return {"colour": bool(rng.random() < 0.5), "gore_colours_bgr": (muted, _colour(rng, "white")), "gore_group": int(rng.choice([1, 2, 3])),
-            "sky_top_bgr": (level + 3, level + 1, level), "sky_bottom_bgr": (level + 12, level + 10, level + 8),
-            "cloud_cover": _uniform(rng, 0.6, 0.9), "cloud_bgr": (level + 25, level + 25, level + 26), "canopy_contrast": _uniform(rng, 0.6, 0.9),
-            "seam_factor": _uniform(rng, 0.5, 0.9), "vent_band_factor": _uniform(rng, 0.5, 1.0), "halation": _uniform(rng, 0.1, 0.3)}  # fmt: skip
+    return {
+        "colour": bool(rng.random() < 0.5),
+        "gore_colours_bgr": (muted, _colour(rng, "white")),
+        "gore_group": int(rng.choice([1, 2, 3])),
+        "sky_top_bgr": (level + 3, level + 1, level),
+        "sky_bottom_bgr": (level + 12, level + 10, level + 8),
+        "cloud_cover": _uniform(rng, 0.6, 0.9),
+        "cloud_bgr": (level + 25, level + 25, level + 26),
+        "canopy_contrast": _uniform(rng, 0.6, 0.9),
+        "seam_factor": _uniform(rng, 0.5, 0.9),
+        "vent_band_factor": _uniform(rng, 0.5, 1.0),
+        "halation": _uniform(rng, 0.1, 0.3),
+    }
 
 
 def _any_fabric(rng: np.random.Generator) -> dict:
@@ -367,8 +419,14 @@ def _any_fabric(rng: np.random.Generator) -> dict:
 
 
 def _uneven_exposure(rng: np.random.Generator) -> dict:
-    return {**_any_fabric(rng), "exposure_gradient": _uniform(rng, 0.25, 0.6), "exposure_gradient_deg": _uniform(rng, 0, 360),
-            "flicker": _uniform(rng, 0.04, 0.09), "flicker_tilt": _uniform(rng, 0.04, 0.12), "vignetting": _uniform(rng, 0.25, 0.45)}  # fmt: skip
+    return {
+        **_any_fabric(rng),
+        "exposure_gradient": _uniform(rng, 0.25, 0.6),
+        "exposure_gradient_deg": _uniform(rng, 0, 360),
+        "flicker": _uniform(rng, 0.04, 0.09),
+        "flicker_tilt": _uniform(rng, 0.04, 0.12),
+        "vignetting": _uniform(rng, 0.25, 0.45),
+    }
 
 
 def _dust_and_scratches(rng: np.random.Generator) -> dict:
@@ -381,8 +439,13 @@ def _shadowed(rng: np.random.Generator) -> dict:
 
 def _low_sun(rng: np.random.Generator) -> dict:
     # the sun inside the frame, in the right half where the PA-1 drogues swing, washing out the fabric near it
-    return {**_any_fabric(rng), "sun_position": (_uniform(rng, 0.55, 0.85), _uniform(rng, 0.2, 0.55)), "glare": _uniform(rng, 110, 190),
-            "halation": _uniform(rng, 0.2, 0.45), "canopy_contrast": _uniform(rng, 0.6, 0.9)}  # fmt: skip
+    return {
+        **_any_fabric(rng),
+        "sun_position": (_uniform(rng, 0.55, 0.85), _uniform(rng, 0.2, 0.55)),
+        "glare": _uniform(rng, 110, 190),
+        "halation": _uniform(rng, 0.2, 0.45),
+        "canopy_contrast": _uniform(rng, 0.6, 0.9),
+    }
 
 
 def _soft_focus(rng: np.random.Generator) -> dict:
@@ -392,8 +455,7 @@ def _soft_focus(rng: np.random.Generator) -> dict:
 def _faded_colour(rng: np.random.Generator) -> dict:
     # an aged colour stock: the dyes fade unevenly (the cyan and yellow layers first: a red-magenta cast), fog lifts the blacks
     cast = (_uniform(rng, 0.7, 0.92), _uniform(rng, 0.72, 0.95), _uniform(rng, 0.98, 1.1))
-    return {**_alternating(rng), "colour": True, "colour_cast_bgr": cast, "saturation": _uniform(rng, 0.3, 0.7),
-            "black_level": _uniform(rng, 15, 45)}  # fmt: skip
+    return {**_alternating(rng), "colour": True, "colour_cast_bgr": cast, "saturation": _uniform(rng, 0.3, 0.7), "black_level": _uniform(rng, 15, 45)}
 
 
 def _underexposed(rng: np.random.Generator) -> dict:
@@ -401,8 +463,12 @@ def _underexposed(rng: np.random.Generator) -> dict:
 
 
 def _chromatic(rng: np.random.Generator) -> dict:
-    return {**_alternating(rng), "colour": True, "chromatic_aberration": _uniform(rng, 0.002, 0.006) * float(rng.choice([-1, 1])),
-            "halation": _uniform(rng, 0.0, 0.25)}  # fmt: skip
+    return {
+        **_alternating(rng),
+        "colour": True,
+        "chromatic_aberration": _uniform(rng, 0.002, 0.006) * float(rng.choice([-1, 1])),
+        "halation": _uniform(rng, 0.0, 0.25),
+    }
 
 
 #: The split. The development families may be used while choosing the tracker's constants and thresholds.
@@ -412,27 +478,28 @@ def _chromatic(rng: np.random.Generator) -> dict:
 #: ``uneven-exposure``, ``dust-scratches``, ``shadowed`` and ``low-sun`` were scored once (issue #26) and are
 #: development families now, their failures studied; ``soft-focus``, ``faded-colour``, ``underexposed`` and
 #: ``chromatic`` are held out in their place.
-LOOK_FAMILIES: dict[str, LookFamily] = {f.name: f for f in [
-    LookFamily("pa1", "the pa1 preset's own look (orange and white gores in threes, dark vent band, blue sky)", False, lambda rng: {}),
-    LookFamily("orange-white", "colour film, a bright colour and white alternating by 1-3 gores", False, _alternating),
-    LookFamily("grey-white", "monochrome film, grey and white gores alternating, no vent band", False, _grey_white),
-    LookFamily("one-colour", "a canopy of one colour, seams taped; colour or monochrome film", False, _one_colour),
-    LookFamily("faint-vent", "a mesh across the vent: the hole barely shows, no vent band", False, _faint_vent),
-    LookFamily("banded", "colours in concentric bands instead of gores; colour or monochrome", False, _banded),
-    LookFamily("dark-vent", "the vent inside a wide dark band", False, _dark_vent),
-    LookFamily("wide-gaps", "ribbons with wide open gaps, the sky showing through", False, _wide_gaps),
-    LookFamily("overcast", "a grey overcast sky, muted fabric, halation", False, _overcast),
-    LookFamily("uneven-exposure", "exposure uneven across the frame and tilting from frame to frame, strong flicker", False,
-               _uneven_exposure),
-    LookFamily("dust-scratches", "heavy dust and scratches along the film, wandering, missing on some frames", False, _dust_and_scratches),
-    LookFamily("shadowed", "each canopy partly in shadow, a soft dark band across it fixed in the image", False, _shadowed),
-    LookFamily("low-sun", "a low sun inside the frame near the drogues' path, its glare washing out the fabric", False, _low_sun),
-    LookFamily("soft-focus", "soft focus, softer towards the frame's corners (a worn lens, field curvature)", True, _soft_focus),
-    LookFamily("faded-colour", "an aged colour stock: a red-magenta cast, colour faded, the blacks fogged", True, _faded_colour),
-    LookFamily("underexposed", "the whole film underexposed by 1-2 stops, the grain and the compression larger against it", True,
-               _underexposed),
-    LookFamily("chromatic", "lateral colour: the red and blue images magnified apart by a few pixels at the corners", True, _chromatic),
-]}  # fmt: skip
+LOOK_FAMILIES: dict[str, LookFamily] = {
+    f.name: f
+    for f in [
+        LookFamily("pa1", "the pa1 preset's own look (orange and white gores in threes, dark vent band, blue sky)", False, lambda rng: {}),
+        LookFamily("orange-white", "colour film, a bright colour and white alternating by 1-3 gores", False, _alternating),
+        LookFamily("grey-white", "monochrome film, grey and white gores alternating, no vent band", False, _grey_white),
+        LookFamily("one-colour", "a canopy of one colour, seams taped; colour or monochrome film", False, _one_colour),
+        LookFamily("faint-vent", "a mesh across the vent: the hole barely shows, no vent band", False, _faint_vent),
+        LookFamily("banded", "colours in concentric bands instead of gores; colour or monochrome", False, _banded),
+        LookFamily("dark-vent", "the vent inside a wide dark band", False, _dark_vent),
+        LookFamily("wide-gaps", "ribbons with wide open gaps, the sky showing through", False, _wide_gaps),
+        LookFamily("overcast", "a grey overcast sky, muted fabric, halation", False, _overcast),
+        LookFamily("uneven-exposure", "exposure uneven across the frame and tilting from frame to frame, strong flicker", False, _uneven_exposure),
+        LookFamily("dust-scratches", "heavy dust and scratches along the film, wandering, missing on some frames", False, _dust_and_scratches),
+        LookFamily("shadowed", "each canopy partly in shadow, a soft dark band across it fixed in the image", False, _shadowed),
+        LookFamily("low-sun", "a low sun inside the frame near the drogues' path, its glare washing out the fabric", False, _low_sun),
+        LookFamily("soft-focus", "soft focus, softer towards the frame's corners (a worn lens, field curvature)", True, _soft_focus),
+        LookFamily("faded-colour", "an aged colour stock: a red-magenta cast, colour faded, the blacks fogged", True, _faded_colour),
+        LookFamily("underexposed", "the whole film underexposed by 1-2 stops, the grain and the compression larger against it", True, _underexposed),
+        LookFamily("chromatic", "lateral colour: the red and blue images magnified apart by a few pixels at the corners", True, _chromatic),
+    ]
+}
 
 
 def family_for(name: str, seed: int) -> LookFamily:
@@ -462,6 +529,14 @@ def film_vehicle(vehicle: Vehicle, look: FilmLook) -> Vehicle:
     if look.canopy_scale == 1.0 and look.gores is None:
         return vehicle
     s = look.canopy_scale
-    chutes = tuple(replace(c, inflated_diameter_m=c.inflated_diameter_m * s, vent_diameter_m=c.vent_diameter_m * s,
-                           suspension_line_length_m=c.suspension_line_length_m * s, gores=look.gores or c.gores) for c in vehicle.chutes)  # fmt: skip
+    chutes = tuple(
+        replace(
+            c,
+            inflated_diameter_m=c.inflated_diameter_m * s,
+            vent_diameter_m=c.vent_diameter_m * s,
+            suspension_line_length_m=c.suspension_line_length_m * s,
+            gores=look.gores or c.gores,
+        )
+        for c in vehicle.chutes
+    )
     return replace(vehicle, name=f"{vehicle.name} (canopies x{s:.3f})", chutes=chutes, source=f"{vehicle.source} scaled by the film's look")

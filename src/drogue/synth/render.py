@@ -42,22 +42,23 @@ class FramePlan:
     Shapes: F frames, K sub-frame instants, C chutes.
     """
 
-    vent_c: NDArray[np.float64]        # (F, K, C, 3) vent in camera frame, m
-    normal_c: NDArray[np.float64]      # (F, K, C, 3) canopy axis (riser direction) in camera frame
-    diameter_m: NDArray[np.float64]    # (F, K, C)
-    spin_rad: NDArray[np.float64]      # (F, K, C)
-    attach_c: NDArray[np.float64]      # (C, 3) attach points in camera frame, m
-    weave_px: NDArray[np.float64]      # (F, 2)
-    gain: NDArray[np.float64]          # (F,) exposure (flicker)
-    grain_offset: NDArray[np.int64]    # (F, 2)
-    cloud_offset: NDArray[np.int64]    # (F, 2)
+    vent_c: NDArray[np.float64]  # (F, K, C, 3) vent in camera frame, m
+    normal_c: NDArray[np.float64]  # (F, K, C, 3) canopy axis (riser direction) in camera frame
+    diameter_m: NDArray[np.float64]  # (F, K, C)
+    spin_rad: NDArray[np.float64]  # (F, K, C)
+    attach_c: NDArray[np.float64]  # (C, 3) attach points in camera frame, m
+    weave_px: NDArray[np.float64]  # (F, 2)
+    gain: NDArray[np.float64]  # (F,) exposure (flicker)
+    grain_offset: NDArray[np.int64]  # (F, 2)
+    cloud_offset: NDArray[np.int64]  # (F, 2)
     dust: list[NDArray[np.float64]] = field(default_factory=list)  # per frame (n, 4): x, y, radius, level
     tilt: NDArray[np.float64] | None = None  # (F,) the exposure's tilt across the frame, top to bottom (uneven flicker)
     scratches: list[NDArray[np.float64]] = field(default_factory=list)  # per frame (n, 3): x, width px, level
 
 
-def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook,
-                seed: int, bet_zero_s: float) -> FramePlan:  # fmt: skip
+def plan_frames(
+    camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook, seed: int, bet_zero_s: float
+) -> FramePlan:
     """Draw every random quantity and sample the motion at the sub-frame instants."""
     rng = np.random.default_rng([seed, 1])
     frames = timing.exposure.size
@@ -96,11 +97,27 @@ def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: F
     dust = []
     for _ in range(frames):
         n = rng.poisson(look.dust_per_frame) if look.dust_per_frame > 0 else 0
-        specks = np.column_stack([rng.uniform(0, camera.width_px, n), rng.uniform(0, camera.height_px, n),
-                                  rng.uniform(0.7, 2.8, n), rng.choice([25.0, 235.0], n, p=[0.7, 0.3])])  # fmt: skip
+        specks = np.column_stack(
+            [
+                rng.uniform(0, camera.width_px, n),
+                rng.uniform(0, camera.height_px, n),
+                rng.uniform(0.7, 2.8, n),
+                rng.choice([25.0, 235.0], n, p=[0.7, 0.3]),
+            ]
+        )
         dust.append(specks)
-    plan = FramePlan(vent_c=vent_c, normal_c=normal_c, diameter_m=diameter, spin_rad=spin, attach_c=attach_c,
-                     weave_px=weave, gain=gain, grain_offset=grain_offset, cloud_offset=cloud_offset, dust=dust)  # fmt: skip
+    plan = FramePlan(
+        vent_c=vent_c,
+        normal_c=normal_c,
+        diameter_m=diameter,
+        spin_rad=spin,
+        attach_c=attach_c,
+        weave_px=weave,
+        gain=gain,
+        grain_offset=grain_offset,
+        cloud_offset=cloud_offset,
+        dust=dust,
+    )
     # what scanned film brings, drawn from their own generator: a look without them renders as it always has
     extra = np.random.default_rng([seed, 5])
     if look.flicker_tilt > 0:
@@ -120,9 +137,9 @@ def plan_frames(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: F
     return plan
 
 
-_MARGIN = 72            # ideal-canvas margin around the frame, px (covers the barrel distortion and weave)
-_GRAIN_MARGIN = 64      # grain tile margin for random crops, px
-_CLOUD_TRAVEL = 160     # sky texture margin for the cloud drift, px
+_MARGIN = 72  # ideal-canvas margin around the frame, px (covers the barrel distortion and weave)
+_GRAIN_MARGIN = 64  # grain tile margin for random crops, px
+_CLOUD_TRAVEL = 160  # sky texture margin for the cloud drift, px
 
 _LINE_BGR = np.array([48.0, 48.0, 54.0])
 
@@ -192,8 +209,7 @@ class SceneRenderer:
                 tile = cv2.GaussianBlur(tile, (0, 0), look.grain_size_px)
             tile = np.round(tile * (look.grain_sigma / tile.std()))
             # luminance grain (the same in every channel), split in two saturating uint8 layers
-            self.grain = (cv2.merge([np.clip(tile, 0, 255).astype(np.uint8)] * 3),
-                          cv2.merge([np.clip(-tile, 0, 255).astype(np.uint8)] * 3))
+            self.grain = (cv2.merge([np.clip(tile, 0, 255).astype(np.uint8)] * 3), cv2.merge([np.clip(-tile, 0, 255).astype(np.uint8)] * 3))
         else:
             self.grain = None
         if look.gamma != 1.0 or look.contrast != 1.0:
@@ -254,8 +270,11 @@ class SceneRenderer:
             return None
         cw, ch = self.camera.size  # veiling glare is a lens effect: laid on the distorted frame
         v, u = np.mgrid[0:ch, 0:cw].astype(np.float32)
-        sun = (np.array([cw + 50.0, -90.0], np.float32) if self.look.sun_position is None  # just outside the top-right corner
-               else np.array([self.look.sun_position[0] * cw, self.look.sun_position[1] * ch], np.float32))  # fmt: skip
+        sun = (
+            np.array([cw + 50.0, -90.0], np.float32)
+            if self.look.sun_position is None  # just outside the top-right corner
+            else np.array([self.look.sun_position[0] * cw, self.look.sun_position[1] * ch], np.float32)
+        )
         r = np.hypot(u - sun[0], v - sun[1])
         glow = np.exp(-r / 520.0) + 0.35 * np.exp(-r / 170.0)
         # a faint flare streak through the frame centre
@@ -343,9 +362,13 @@ class SceneRenderer:
                 gore_pos = theta * chute.gores / (2 * np.pi)
                 gore = np.floor(gore_pos).astype(np.int64) % chute.gores
                 seam_m = np.abs(gore_pos - np.round(gore_pos)) * 2 * np.pi * rho / chute.gores
-                factor = np.minimum.reduce([np.where(seam_m < 0.045, look.seam_factor, 1.0),
-                                            np.where(np.abs(rho - vent_r - band_half_m) < band_half_m, look.vent_band_factor, 1.0),
-                                            np.where(np.abs(R - rho - 0.07) < 0.07, look.skirt_band_factor, 1.0)])  # fmt: skip
+                factor = np.minimum.reduce(
+                    [
+                        np.where(seam_m < 0.045, look.seam_factor, 1.0),
+                        np.where(np.abs(rho - vent_r - band_half_m) < band_half_m, look.vent_band_factor, 1.0),
+                        np.where(np.abs(R - rho - 0.07) < 0.07, look.skirt_band_factor, 1.0),
+                    ]
+                )
                 if look.gore_pattern == "bands":
                     band = np.floor(np.clip((rho - vent_r) / (R - vent_r), 0, 0.999) * look.band_count).astype(np.int64)
                     first = (band % 2 == 0)[..., None]
@@ -487,8 +510,9 @@ class SceneRenderer:
             bx, by, rx, ry = self.lateral_colour
             blue, green, red = cv2.split(image)
             edge = cv2.BORDER_REPLICATE
-            image = cv2.merge([cv2.remap(blue, bx, by, cv2.INTER_LINEAR, borderMode=edge), green,
-                               cv2.remap(red, rx, ry, cv2.INTER_LINEAR, borderMode=edge)])
+            image = cv2.merge(
+                [cv2.remap(blue, bx, by, cv2.INTER_LINEAR, borderMode=edge), green, cv2.remap(red, rx, ry, cv2.INTER_LINEAR, borderMode=edge)]
+            )
         if self.defocus is not None:  # the lens: soft, softer towards the corners
             centre, corner, weight = self.defocus
             sharp = cv2.GaussianBlur(image, (0, 0), centre) if centre > 0 else image
@@ -521,8 +545,9 @@ class SceneRenderer:
         for x, y, r, level in plan.dust[f]:
             cv2.circle(out, (int(x * 16), int(y * 16)), int(r * 16), (level, level, level), -1, cv2.LINE_AA, shift=4)
         for x, width, level in plan.scratches[f] if plan.scratches else ():
-            cv2.line(out, (int(x * 16), 0), (int(x * 16), (out.shape[0] - 1) * 16), (level, level, level), max(1, int(round(width))),
-                     cv2.LINE_AA, shift=4)  # fmt: skip
+            cv2.line(
+                out, (int(x * 16), 0), (int(x * 16), (out.shape[0] - 1) * 16), (level, level, level), max(1, int(round(width))), cv2.LINE_AA, shift=4
+            )
         if look.jpeg_quality > 0:
             ok, data = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(look.jpeg_quality)])
             out = cv2.imdecode(data, cv2.IMREAD_COLOR)

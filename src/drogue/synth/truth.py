@@ -19,8 +19,9 @@ def canopy_diameter_m(chute: Chute, index: int, look: FilmLook, bet_s: NDArray[n
     return chute.inflated_diameter_m * (1 + look.breathing * np.sin(2 * np.pi * look.breathing_hz * t + 2.1 * index))
 
 
-def compute_truth(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming,
-                  look: FilmLook, weave_px: NDArray[np.float64], bet_zero_s: float) -> pd.DataFrame:  # fmt: skip
+def compute_truth(
+    camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook, weave_px: NDArray[np.float64], bet_zero_s: float
+) -> pd.DataFrame:
     """The ground truth of every frame, from the geometry and the camera model.
 
     Parameters
@@ -53,10 +54,15 @@ def compute_truth(camera: Camera, vehicle: Vehicle, series: AngleSeries, timing:
     pitch, yaw = series.at(timing.bet_s)
     mounting = camera.require_mounting()
     table: dict[str, NDArray] = {
-        "frame": np.arange(timing.exposure.size), "exposure": timing.exposure, "film_time_s": timing.film_time_s,
-        "bet_s": timing.bet_s, "duplicate": timing.duplicate, "dropped_before": timing.dropped_before,
-        "weave_dx_px": weave_px[:, 0], "weave_dy_px": weave_px[:, 1],
-    }  # fmt: skip
+        "frame": np.arange(timing.exposure.size),
+        "exposure": timing.exposure,
+        "film_time_s": timing.film_time_s,
+        "bet_s": timing.bet_s,
+        "duplicate": timing.duplicate,
+        "dropped_before": timing.dropped_before,
+        "weave_dx_px": weave_px[:, 0],
+        "weave_dy_px": weave_px[:, 1],
+    }
     eff_pitch, eff_yaw = direction_to_angles(effective_direction(*angles_to_direction(pitch, yaw)))
     table["pitch_deg"], table["yaw_deg"] = eff_pitch, eff_yaw
     ideal_centres, radii_px, ranges = [], [], []

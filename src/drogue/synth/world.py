@@ -22,6 +22,7 @@ from drogue.errors import DrogueError
 #: PA-1 film time when the drogues came into view (the paper), the paper's offset sync, the film's rate.
 PA1_FILM_START_S, PA1_BET_MINUS_FILM_S, PA1_FPS = pa1.FILM_START_S, pa1.BET_MINUS_FILM_S, pa1.FPS
 
+
 @dataclass(frozen=True)
 class ConingMotion:
     """A damped coning motion of the two drogues (the built-in ``--motion coning``).
@@ -81,8 +82,13 @@ class ConingMotion:
             wob = self.wobble_deg * np.sin(2 * np.pi * t / self.wobble_period_s + phase)
             pitches.append(pitch + side * self.spread_pitch_deg * spread + 0.6 * wob)
             yaws.append(yaw + side * self.spread_yaw_deg * spread + wob * np.cos(phase))
-        return AngleSeries(bet_s=np.asarray(bet_s, float), pitch_deg=np.stack(pitches), yaw_deg=np.stack(yaws),
-                           chute_names=tuple(chute_names), source="coning motion")  # fmt: skip
+        return AngleSeries(
+            bet_s=np.asarray(bet_s, float),
+            pitch_deg=np.stack(pitches),
+            yaw_deg=np.stack(yaws),
+            chute_names=tuple(chute_names),
+            source="coning motion",
+        )
 
 
 @dataclass(frozen=True)
@@ -144,10 +150,15 @@ def perturbed_camera(camera: Camera, perturbations: Perturbations) -> Camera:
     dk = perturbations.lens_error
     return replace(
         camera,
-        k1=camera.k1 + dk[0], k2=camera.k2 + dk[1], p1=camera.p1 + dk[2], p2=camera.p2 + dk[3], k3=camera.k3 + dk[4],
-        mounting=Mounting(R_body_from_camera=tuple(tuple(float(v) for v in row) for row in R),
-                          camera_position_body_m=mounting.camera_position_body_m),
-    )  # fmt: skip
+        k1=camera.k1 + dk[0],
+        k2=camera.k2 + dk[1],
+        p1=camera.p1 + dk[2],
+        p2=camera.p2 + dk[3],
+        k3=camera.k3 + dk[4],
+        mounting=Mounting(
+            R_body_from_camera=tuple(tuple(float(v) for v in row) for row in R), camera_position_body_m=mounting.camera_position_body_m
+        ),
+    )
 
 
 @dataclass(frozen=True)
@@ -201,5 +212,10 @@ def plan_timing(frames: int, clock: FilmClock, perturbations: Perturbations) -> 
     elapsed = exposure / clock.fps
     film_time = clock.film_start_s + elapsed
     bet = film_time + clock.bet_minus_film_s + perturbations.clock_offset_s + elapsed * perturbations.clock_drift_ppm * 1e-6
-    return FrameTiming(exposure=exposure, film_time_s=film_time, bet_s=bet, duplicate=np.asarray(duplicate),
-                       dropped_before=np.asarray(dropped_before, dtype=np.int64))  # fmt: skip
+    return FrameTiming(
+        exposure=exposure,
+        film_time_s=film_time,
+        bet_s=bet,
+        duplicate=np.asarray(duplicate),
+        dropped_before=np.asarray(dropped_before, dtype=np.int64),
+    )

@@ -24,7 +24,7 @@ class TrackedAngles:
 
     chute_names: tuple[str, ...]
     bet_s: NDArray[np.float64]
-    pitch_deg: NDArray[np.float64]        # (C, F)
+    pitch_deg: NDArray[np.float64]  # (C, F)
     yaw_deg: NDArray[np.float64]
     sigma_pitch_deg: NDArray[np.float64]
     sigma_yaw_deg: NDArray[np.float64]
@@ -38,9 +38,16 @@ class TrackedAngles:
 
     def series(self, source: str = "") -> AngleSeries:
         """The angles as the series type the analysis stages take (NaN where a vent was not measured)."""
-        return AngleSeries(bet_s=self.bet_s, pitch_deg=self.pitch_deg, yaw_deg=self.yaw_deg, chute_names=self.chute_names,
-                           source=source, effective_pitch_deg=self.effective_pitch_deg,
-                           effective_yaw_deg=self.effective_yaw_deg, kind="tracked")  # fmt: skip
+        return AngleSeries(
+            bet_s=self.bet_s,
+            pitch_deg=self.pitch_deg,
+            yaw_deg=self.yaw_deg,
+            chute_names=self.chute_names,
+            source=source,
+            effective_pitch_deg=self.effective_pitch_deg,
+            effective_yaw_deg=self.effective_yaw_deg,
+            kind="tracked",
+        )
 
 
 def riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
@@ -88,8 +95,17 @@ def track_angles(track: FilmTrack, camera: Camera, vehicle: Vehicle, sync: Sync)
     s_eff_pitch = np.sqrt(np.sum(s_pitch**2, axis=0)) / C
     s_eff_yaw = np.sqrt(np.sum(s_yaw**2, axis=0)) / C
     return TrackedAngles(
-        chute_names=track.chute_names, bet_s=sync.bet(track.film_time_s), pitch_deg=pitch, yaw_deg=yaw,
-        sigma_pitch_deg=s_pitch, sigma_yaw_deg=s_yaw, u_ideal_px=ideal[..., 0], v_ideal_px=ideal[..., 1],
-        effective_pitch_deg=eff_pitch, effective_yaw_deg=eff_yaw, sigma_effective_pitch_deg=s_eff_pitch,
-        sigma_effective_yaw_deg=s_eff_yaw, attach_correction_deg=correction,
-    )  # fmt: skip
+        chute_names=track.chute_names,
+        bet_s=sync.bet(track.film_time_s),
+        pitch_deg=pitch,
+        yaw_deg=yaw,
+        sigma_pitch_deg=s_pitch,
+        sigma_yaw_deg=s_yaw,
+        u_ideal_px=ideal[..., 0],
+        v_ideal_px=ideal[..., 1],
+        effective_pitch_deg=eff_pitch,
+        effective_yaw_deg=eff_yaw,
+        sigma_effective_pitch_deg=s_eff_pitch,
+        sigma_effective_yaw_deg=s_eff_yaw,
+        attach_correction_deg=correction,
+    )

@@ -40,8 +40,16 @@ class CropStore:
 FB_SEGMENT_FRAMES = 100
 
 
-def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
-                  settings: TrackerSettings, geometries: list | None = None, stride: int = 1) -> NDArray[np.float64]:  # fmt: skip
+def backward_pass(
+    u_px: NDArray,
+    v_px: NDArray,
+    measured: NDArray,
+    crops: list,
+    size: tuple[int, int],
+    settings: TrackerSettings,
+    geometries: list | None = None,
+    stride: int = 1,
+) -> NDArray[np.float64]:
     """Track each vent backwards from its last measured frame on stored crops; |forward - backward| per frame.
 
     The backward pass is the same tracker started afresh from the segment's last
@@ -72,8 +80,16 @@ def backward_pass(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, 
             return done.value
 
 
-def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list, size: tuple[int, int],
-                    settings: TrackerSettings, geometries: list | None, stride: int) -> Generator[None, None, NDArray[np.float64]]:  # fmt: skip
+def _backward_steps(
+    u_px: NDArray,
+    v_px: NDArray,
+    measured: NDArray,
+    crops: list,
+    size: tuple[int, int],
+    settings: TrackerSettings,
+    geometries: list | None,
+    stride: int,
+) -> Generator[None, None, NDArray[np.float64]]:
     """:func:`backward_pass` one tracker step at a time: yields after each step, returns the errors."""
     C, n = u_px.shape
     error = np.full((C, n), np.nan)
@@ -83,8 +99,11 @@ def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list
             continue
         last = int(indices[-1])
         # the crops hold the vent's neighbourhood, not the whole canopy: no canopy anchor
-        tracker = VentTracker(f"chute{c + 1}", replace(settings, canopy_anchor=replace(settings.canopy_anchor, after_frames=sys.maxsize)),
-                              geometry=geometries[c] if geometries else None)  # fmt: skip
+        tracker = VentTracker(
+            f"chute{c + 1}",
+            replace(settings, canopy_anchor=replace(settings.canopy_anchor, after_frames=sys.maxsize)),
+            geometry=geometries[c] if geometries else None,
+        )
 
         full = np.zeros((size[1], size[0]), np.uint8)  # one frame-sized canvas, only the crop's area rewritten
         written: list[tuple[slice, slice]] = []
@@ -103,8 +122,9 @@ def _backward_steps(u_px: NDArray, v_px: NDArray, measured: NDArray, crops: list
 
         # the forward track's motion into the last frame predicts the first backward step
         before = int(indices[-2])
-        tracker.start(canvas(last), last, float(u_px[c, last]), float(v_px[c, last]),
-                      previous=(before, float(u_px[c, before]), float(v_px[c, before])))  # fmt: skip
+        tracker.start(
+            canvas(last), last, float(u_px[c, last]), float(v_px[c, last]), previous=(before, float(u_px[c, before]), float(v_px[c, before]))
+        )
         error[c, last] = 0.0
         for f in range(last - stride, -1, -stride):
             image = canvas(f)
@@ -138,8 +158,9 @@ class BackwardPasses:
         data = np.array(rows, dtype=np.float64)  # (n, C, 6)
         status = data[:, :, 5].T.astype(np.int64)
         measured = np.isin(status, MEASURED)
-        steps = _backward_steps(data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops), self._size,
-                                self._settings, self._geometries, self._stride)  # fmt: skip
+        steps = _backward_steps(
+            data[:, :, 0].T.copy(), data[:, :, 1].T.copy(), measured, list(crops), self._size, self._settings, self._geometries, self._stride
+        )
         self._pending.append((start, steps))
 
     def advance(self, steps: int | None = None) -> None:

@@ -355,8 +355,15 @@ class VentTracker:
     _since_fit: int = 0  # samples matched without a fit since then
     _centre_offsets: list = field(default_factory=list)  # canopy's centre of symmetry minus the track, pixels, recent frames
 
-    def start(self, image: NDArray[np.uint8], frame: int, u: float, v: float,
-              previous: tuple[int, float, float] | None = None, sigma_px: float = float("nan")) -> Sample:  # fmt: skip
+    def start(
+        self,
+        image: NDArray[np.uint8],
+        frame: int,
+        u: float,
+        v: float,
+        previous: tuple[int, float, float] | None = None,
+        sigma_px: float = float("nan"),
+    ) -> Sample:
         """Begin at a known vent position: the keyframe is cut centred on it (sub-pixel).
 
         ``previous`` (frame, u, v), a known position on another frame, gives the first
@@ -437,8 +444,9 @@ class VentTracker:
         """Measured on the last frame (neither coasting nor lost): its position can guard identities."""
         return self._coasted == 0 and not self._lost
 
-    def step(self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = (), may_be_hidden: bool = False,
-             covers_other: bool = False) -> Sample:  # fmt: skip
+    def step(
+        self, image: NDArray[np.uint8], frame: int, avoid: list[tuple[float, float]] = (), may_be_hidden: bool = False, covers_other: bool = False
+    ) -> Sample:
         """Track the vent into ``frame``.
 
         ``avoid`` are the other vents' positions (identity guard). ``may_be_hidden``
@@ -508,8 +516,9 @@ class VentTracker:
         status = Status.REACQUIRED if (self._lost or self._coasted > s.coast_frames) else Status.TRACKED
         return _Match(u, v, float(score), psr, math.hypot(sigma_u, sigma_v) / math.sqrt(2), status, patch, (pu, pv))
 
-    def _refine(self, image: NDArray[np.uint8], match: _Match, avoid: list[tuple[float, float]], may_be_hidden: bool,
-                covers_other: bool) -> _Refined | None:  # fmt: skip
+    def _refine(
+        self, image: NDArray[np.uint8], match: _Match, avoid: list[tuple[float, float]], may_be_hidden: bool, covers_other: bool
+    ) -> _Refined | None:
         """The match refined by the vent-edge fit where it lands close (and checked against the canopy's centre
         of symmetry); None where the fit does not land and the vent may be hidden (the match may be the other
         canopy's fabric)."""
@@ -545,14 +554,27 @@ class VentTracker:
             return None
         return _Refined(u, v)
 
-    def _accept(self, image: NDArray[np.uint8], frame: int, match: _Match, refined: _Refined, avoid: list[tuple[float, float]],
-                may_be_hidden: bool, covers_other: bool) -> Sample:  # fmt: skip
+    def _accept(
+        self,
+        image: NDArray[np.uint8],
+        frame: int,
+        match: _Match,
+        refined: _Refined,
+        avoid: list[tuple[float, float]],
+        may_be_hidden: bool,
+        covers_other: bool,
+    ) -> Sample:
         """The sample: an unfitted match anchored on the canopy's centre where it has crept off, its sigma,
         and the tracker's state moved on (history, keyframe renewed)."""
         s, crb, score = self.settings, match.crb_px, match.score
         u, v = refined.u_px, refined.v_px
-        anchor = (self._anchor_on_canopy(image, u, v) if not refined.fitted and self._since_fit + 1 >= s.canopy_anchor.after_frames
-                  and not (covers_other or may_be_hidden or self._crowded(u, v, avoid)) else None)  # fmt: skip
+        anchor = (
+            self._anchor_on_canopy(image, u, v)
+            if not refined.fitted
+            and self._since_fit + 1 >= s.canopy_anchor.after_frames
+            and not (covers_other or may_be_hidden or self._crowded(u, v, avoid))
+            else None
+        )
         moved = anchor is not None and math.hypot(anchor[0], anchor[1]) > s.canopy_anchor.shift_px
         if moved:
             u, v = u + anchor[0], v + anchor[1]
@@ -562,8 +584,11 @@ class VentTracker:
             self._history = [(f, a + anchor[0], b + anchor[1]) for f, a, b in self._history]
         model = s.uncertainty
         if refined.fitted:
-            sigma = (model.fitted_px(refined.fit_residual_px, refined.fit_shift_px, crb) if refined.symmetry_sigma_px is None
-                     else math.hypot(crb, refined.symmetry_sigma_px))  # fmt: skip
+            sigma = (
+                model.fitted_px(refined.fit_residual_px, refined.fit_shift_px, crb)
+                if refined.symmetry_sigma_px is None
+                else math.hypot(crb, refined.symmetry_sigma_px)
+            )
             self._fit_sigma, self._since_fit = sigma, 0
             self._centre_offsets = []
         elif s.vent_diameter_px > 0:
@@ -590,8 +615,17 @@ class VentTracker:
             if score < s.rekey_score * self._key_score and score > s.min_score + 0.1 and match.psr >= s.min_psr:
                 self._set_keyframe(match.patch, u, v)
                 self.rekeys += 1
-        return Sample(u, v, sigma, score, match.psr, match.status, fit_residual_px=refined.fit_residual_px,
-                      fit_shift_px=refined.fit_shift_px, frames_since_fit=self._since_fit)  # fmt: skip
+        return Sample(
+            u,
+            v,
+            sigma,
+            score,
+            match.psr,
+            match.status,
+            fit_residual_px=refined.fit_residual_px,
+            fit_shift_px=refined.fit_shift_px,
+            frames_since_fit=self._since_fit,
+        )
 
     def _crowded(self, u: float, v: float, others: list[tuple[float, float]]) -> bool:
         """Whether another vent is within a canopy diameter: its canopy then lies on this one's grid."""
@@ -629,8 +663,11 @@ class VentTracker:
         if math.hypot(centre.u_px - u, centre.v_px - v) > max(SYMMETRY_AGREE_PX, 3 * sigma_px):
             return centre.u_px, centre.v_px, reported
         w_fit, w_centre = 1 / sigma_px**2, 1 / deciding**2
-        return ((w_fit * u + w_centre * centre.u_px) / (w_fit + w_centre), (w_fit * v + w_centre * centre.v_px) / (w_fit + w_centre),
-                1 / math.sqrt(w_fit + 1 / reported**2))  # fmt: skip
+        return (
+            (w_fit * u + w_centre * centre.u_px) / (w_fit + w_centre),
+            (w_fit * v + w_centre * centre.v_px) / (w_fit + w_centre),
+            1 / math.sqrt(w_fit + 1 / reported**2),
+        )
 
     def _anchor_on_canopy(self, image: NDArray[np.uint8], u: float, v: float) -> tuple[float, float, float] | None:
         """Where the canopy's centre of symmetry puts the vent relative to the track: median offset (du, dv)
@@ -645,7 +682,7 @@ class VentTracker:
             self.noise = FilmNoise(image)
         centre = self._canopy_centre(image, u, v, anchor.reach_px)
         if centre is not None and math.hypot(centre.u_px - u, centre.v_px - v) < anchor.reach_px:
-            self._centre_offsets = (self._centre_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames:]
+            self._centre_offsets = (self._centre_offsets + [(centre.u_px - u, centre.v_px - v)])[-anchor.frames :]
         if len(self._centre_offsets) < anchor.min_frames:
             return None
         offsets = np.array(self._centre_offsets)

@@ -60,12 +60,10 @@ class VentDetection:
 def expected_sizes_px(camera: Camera, vehicle: Vehicle) -> tuple[float, float]:
     """Apparent canopy and vent diameters at the nominal trailing distance, pixels (chute 1)."""
     chute = vehicle.chutes[0]
-    return (camera.fx_px * chute.inflated_diameter_m / chute.trailing_distance_m,
-            camera.fx_px * chute.vent_diameter_m / chute.trailing_distance_m)  # fmt: skip
+    return (camera.fx_px * chute.inflated_diameter_m / chute.trailing_distance_m, camera.fx_px * chute.vent_diameter_m / chute.trailing_distance_m)
 
 
-def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, frame: int = 0,
-                 noise: FilmNoise | None = None) -> list[VentDetection]:  # fmt: skip
+def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, frame: int = 0, noise: FilmNoise | None = None) -> list[VentDetection]:
     """Find every chute's vent in a frame, in vehicle order.
 
     Parameters
@@ -89,8 +87,10 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
     noise = FilmNoise(image) if noise is None else noise
     n = len(vehicle.chutes)
-    found = [(c.u_px, c.v_px, c.fit.score)
-             for c in find_canopies(image, (0, 0, image.shape[1], image.shape[0]), vent_geometry(camera, vehicle, 0), vent_px, noise, n)]  # fmt: skip
+    found = [
+        (c.u_px, c.v_px, c.fit.score)
+        for c in find_canopies(image, (0, 0, image.shape[1], image.shape[0]), vent_geometry(camera, vehicle, 0), vent_px, noise, n)
+    ]
     # a film's drogues show alike (within 0.66 of each other on every dev look); a much poorer second
     # one is a cloud taken for the drogue not yet in view
     found = [f for f in found if f[2] >= SAME_FILM_SHARE * found[0][2]]
@@ -102,8 +102,9 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
     return assign_identities(found[:n], [canopy_px] * n, camera, vehicle, frame)
 
 
-def assign_identities(points: list[tuple[float, float, float]], diameters: list[float], camera: Camera,
-                      vehicle: Vehicle, frame: int) -> list[VentDetection]:  # fmt: skip
+def assign_identities(
+    points: list[tuple[float, float, float]], diameters: list[float], camera: Camera, vehicle: Vehicle, frame: int
+) -> list[VentDetection]:
     """Give detections the vehicle's chute names: larger yaw to the chute further along +y_B."""
     uv = np.array([[p[0], p[1]] for p in points])
     _, yaw = pixels_to_angles(camera, uv)
@@ -112,6 +113,7 @@ def assign_identities(points: list[tuple[float, float, float]], diameters: list[
     out: list[VentDetection | None] = [None] * len(vehicle.chutes)
     for chute_index, detection_index in zip(by_side, by_yaw):
         u, v, score = points[detection_index]
-        out[chute_index] = VentDetection(chute=vehicle.chutes[chute_index].name, u_px=u, v_px=v,
-                                         canopy_diameter_px=diameters[detection_index], score=score, frame=frame)  # fmt: skip
+        out[chute_index] = VentDetection(
+            chute=vehicle.chutes[chute_index].name, u_px=u, v_px=v, canopy_diameter_px=diameters[detection_index], score=score, frame=frame
+        )
     return [d for d in out if d is not None]

@@ -62,7 +62,6 @@ class VentGeometry:
     canopy_grid_px: NDArray[np.float32] | None = field(default=None, compare=False, repr=False)
 
 
-
 def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool = False):
     """A function (u, v) -> :class:`VentGeometry` for chute ``c``.
 
@@ -96,9 +95,15 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
             g = cells[key] = _evaluate(cu, cv)
         # the confluence moves with the vent; its offset from it changes slowly
         du, dv = u - cu, v - cv
-        return VentGeometry(shape=g.shape, confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
-                            range_m=g.range_m, canopy_radius_px=g.canopy_radius_px, outline_offset_px=g.outline_offset_px,
-                            canopy_axes_px=g.canopy_axes_px, canopy_grid_px=g.canopy_grid_px)  # fmt: skip
+        return VentGeometry(
+            shape=g.shape,
+            confluence_px=(g.confluence_px[0] + du, g.confluence_px[1] + dv),
+            range_m=g.range_m,
+            canopy_radius_px=g.canopy_radius_px,
+            outline_offset_px=g.outline_offset_px,
+            canopy_axes_px=g.canopy_axes_px,
+            canopy_grid_px=g.canopy_grid_px,
+        )
 
     def _evaluate(u: float, v: float) -> VentGeometry:
         if ideal_pixels:
@@ -128,11 +133,15 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
         _, canopy_axes, _ = cv2.fitEllipse(projected[n : 2 * n].astype(np.float32))
         centre, confluence = projected[-2], projected[-1]
         range_m = float(np.linalg.norm(vent_c))
-        return VentGeometry(shape=shape, confluence_px=(float(confluence[0]), float(confluence[1])), range_m=range_m,
-                            canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
-                            outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])),
-                            canopy_axes_px=(float(max(canopy_axes)), float(min(canopy_axes))),
-                            canopy_grid_px=(grid_px - centre).astype(np.float32))  # fmt: skip
+        return VentGeometry(
+            shape=shape,
+            confluence_px=(float(confluence[0]), float(confluence[1])),
+            range_m=range_m,
+            canopy_radius_px=float(camera.fx_px * chute.inflated_diameter_m / 2 / range_m),
+            outline_offset_px=(float(ex - centre[0]), float(ey - centre[1])),
+            canopy_axes_px=(float(max(canopy_axes)), float(min(canopy_axes))),
+            canopy_grid_px=(grid_px - centre).astype(np.float32),
+        )
 
     return geometry
 
@@ -144,6 +153,13 @@ def covering_matrix(lost: list[bool], predicted: list[tuple[float, float]], geom
     along (:meth:`~drogue.tracking.correlate.VentTracker.carry`), not where its canopy is.
     """
     C = len(predicted)
-    return [[n != c and not lost[n] and geometry[n].range_m < geometry[c].range_m
-             and math.hypot(predicted[n][0] - predicted[c][0], predicted[n][1] - predicted[c][1]) < geometry[n].canopy_radius_px
-             for c in range(C)] for n in range(C)]  # fmt: skip
+    return [
+        [
+            n != c
+            and not lost[n]
+            and geometry[n].range_m < geometry[c].range_m
+            and math.hypot(predicted[n][0] - predicted[c][0], predicted[n][1] - predicted[c][1]) < geometry[n].canopy_radius_px
+            for c in range(C)
+        ]
+        for n in range(C)
+    ]

@@ -53,9 +53,16 @@ from drogue.tracking.writer import ResultStream, annotation, to_film_pixels
 from drogue.vehicle import Vehicle
 
 
-def track_film(path: str | os.PathLike, out_path: str | os.PathLike, camera: Camera, vehicle: Vehicle, sync: Sync,
-               options: TrackOptions | None = None, provenance_record: dict | None = None,
-               progress: Callable[[int, int], None] | None = None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
+def track_film(
+    path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    camera: Camera,
+    vehicle: Vehicle,
+    sync: Sync,
+    options: TrackOptions | None = None,
+    provenance_record: dict | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[FilmTrack, TrackedAngles]:
     """Track one film and write its run file (atomically; partial on a fault or Ctrl-C).
 
     Raises
@@ -148,8 +155,9 @@ class _FilmTracking:
         self.rows: list[list[VentRow]] = []
         self.store = CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
         # the backward passes share the forward trackers' geometry (and its cache)
-        self.backward = (BackwardPasses(settings, [t.geometry for t in self.trackers], camera.size, options.backward_stride)
-                         if options.forward_backward else None)  # fmt: skip
+        self.backward = (
+            BackwardPasses(settings, [t.geometry for t in self.trackers], camera.size, options.backward_stride) if options.forward_backward else None
+        )
         self.started = False
         self.noise: FilmNoise | None = None
         self.first_frame = 0
@@ -176,8 +184,13 @@ class _FilmTracking:
             if self.confirming.found_again(image, [t.geometry for t in self.trackers], self.noise):
                 return self._start_held() if self.confirming.confirmed else []
             # not found again: a start on something else; the frames before this one were not started
-            self.not_found = (DrogueError(f"frame {self.confirming.frame}: the drogues found there were not all found again on the "
-                                          f"next {CONFIRM_FRAMES - 1} frames; give them with --init u,v u,v"), f)  # fmt: skip
+            self.not_found = (
+                DrogueError(
+                    f"frame {self.confirming.frame}: the drogues found there were not all found again on the "
+                    f"next {CONFIRM_FRAMES - 1} frames; give them with --init u,v u,v"
+                ),
+                f,
+            )
             self.confirming = None
             done = [self._record(g, held, None) for g, held in self._held[:-1]]
             self._held = []
@@ -268,13 +281,21 @@ class _FilmTracking:
         if self.backward is not None:
             crops = self.store.crops
             if not partial and len(crops) >= 3:
-                self.backward.submit(len(self.rows) - len(crops), self.rows[-len(crops):], crops)
+                self.backward.submit(len(self.rows) - len(crops), self.rows[-len(crops) :], crops)
             track.fb_error_px = self.backward.collect(track.fb_error_px, finish=not partial)  # the tracker's own pixels
         return track
 
 
-def _track_film(path, out_path, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions,
-                provenance_record: dict | None, progress: Callable[[int, int], None] | None) -> tuple[FilmTrack, TrackedAngles]:  # fmt: skip
+def _track_film(
+    path,
+    out_path,
+    camera: Camera,
+    vehicle: Vehicle,
+    sync: Sync,
+    options: TrackOptions,
+    provenance_record: dict | None,
+    progress: Callable[[int, int], None] | None,
+) -> tuple[FilmTrack, TrackedAngles]:
     from drogue.runfile import RunWriter, camera_calibration_message, compressed_image_message, provenance
 
     film = _open_film(path, camera, vehicle, options)

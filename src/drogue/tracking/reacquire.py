@@ -114,7 +114,7 @@ class Reacquisition:
         self._canopy_px = expected_sizes_px(camera, vehicle)[0]
         self._vent_px = vent_px
         self._pending: list[Candidate | None] = [None] * len(trackers)  # per chute, the candidate awaiting confirmation
-        self._searched = -10**9  # the frame the whole region was last searched on
+        self._searched = -(10**9)  # the frame the whole region was last searched on
         self._seen: list[Candidate] = []  # the canopies that could be a lost vent's, found on the last frame
         self._scores: list[float | None] = [None] * len(trackers)  # per chute, its canopy's score at the start
         self._found_score = [0.0] * len(trackers)  # per chute, the score of its candidate when last found
@@ -143,8 +143,9 @@ class Reacquisition:
             # one detection over all the lost vents' regions
             self._searched = frame
             union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))
-            candidates = find_canopies(image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held,
-                                       peaks=len(lost) + self.extra_peaks)  # fmt: skip
+            candidates = find_canopies(
+                image, union, self._trackers[0].geometry, self._vent_px, self.noise, C + 1, exclude=held, peaks=len(lost) + self.extra_peaks
+            )
         else:
             candidates = self._follow(image, [self._pending[c] for c in lost], held)
         least = min(self._least_score(c) for c in lost)
@@ -159,8 +160,11 @@ class Reacquisition:
         confirmed: dict[int, tuple[float, float]] = {}
         for c in lost:
             x0, y0, x1, y1 = regions[c]
-            found = [g for g, chute in zip(candidates, says)
-                     if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1 and g.fit.score >= self._least_score(c)]  # fmt: skip
+            found = [
+                g
+                for g, chute in zip(candidates, says)
+                if chute == c and x0 <= g.u_px < x1 and y0 <= g.v_px < y1 and g.fit.score >= self._least_score(c)
+            ]
             pending = self._pending[c]
             if pending is None:
                 self._new_candidate(c, found)
@@ -184,8 +188,12 @@ class Reacquisition:
             # canopy's vent, could pass for the vent's own; so vents are taken up only when every
             # lost one that may be hidden in view (not last seen at the edge of the frame) is
             # confirmed, apart from the others, each with its own riser
-            apart = all(math.hypot(confirmed[a][0] - confirmed[b][0], confirmed[a][1] - confirmed[b][1]) > self._canopy_px / 2
-                        for a in confirmed for b in confirmed if a < b)  # fmt: skip
+            apart = all(
+                math.hypot(confirmed[a][0] - confirmed[b][0], confirmed[a][1] - confirmed[b][1]) > self._canopy_px / 2
+                for a in confirmed
+                for b in confirmed
+                if a < b
+            )
             in_view = [c for c in lost if not self._left_the_view(image, trackers[c].predict(frame))]
             if any(c not in confirmed for c in in_view) or not apart:
                 return samples
@@ -212,8 +220,12 @@ class Reacquisition:
         for candidate in pending + [s for s in self._seen if all(math.hypot(s.u_px - p.u_px, s.v_px - p.v_px) > self.confirm_px for p in pending)]:
             pu, pv = candidate.predicted
             centre = canopy_centre_near(image, self.noise, geometry, pu, pv, self.confirm_px)
-            if (centre is None or centre.fit.in_view < IN_VIEW_TO_FIND or math.hypot(centre.u_px - pu, centre.v_px - pv) > self.confirm_px
-                    or any(math.hypot(centre.u_px - a, centre.v_px - b) <= self._canopy_px_at(a, b) / 2 for a, b in held)):  # fmt: skip
+            if (
+                centre is None
+                or centre.fit.in_view < IN_VIEW_TO_FIND
+                or math.hypot(centre.u_px - pu, centre.v_px - pv) > self.confirm_px
+                or any(math.hypot(centre.u_px - a, centre.v_px - b) <= self._canopy_px_at(a, b) / 2 for a, b in held)
+            ):
                 continue
             if all(math.hypot(centre.u_px - g.u_px, centre.v_px - g.v_px) > 0.7 * self._canopy_px_at(g.u_px, g.v_px) for g in out):
                 out.append(centre)  # one canopy found from two candidates counts once, as find_canopies gives it
@@ -251,8 +263,9 @@ class Reacquisition:
         sigma = self.centre_sigma_px
         g = tracker.geometry(u, v)
         gray, x0, y0 = _grey_around(image, u, v, int(3 * self._vent_px) + 8)
-        fit = fit_vent_edge(gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape,
-                            exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0))  # fmt: skip
+        fit = fit_vent_edge(
+            gray, u - x0, v - y0, self._vent_px, iterations=3, shape=g.shape, exclude_toward=(g.confluence_px[0] - x0, g.confluence_px[1] - y0)
+        )
         shift = math.hypot(fit.u_px + x0 - u, fit.v_px + y0 - v) if fit is not None else float("inf")
         # within 3 px; or, a sharp fit (its edge residual under 0.3 px, not grain's), within a third of a vent: next
         # to another canopy the centre can be that far off

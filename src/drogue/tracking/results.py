@@ -89,8 +89,17 @@ def assemble(names, rows, fps, options, report, rekeys, partial, first_frame: in
     data = np.array(rows, dtype=np.float64)  # (F, C, 6)
     frame = first_frame + np.arange(data.shape[0])
     return FilmTrack(
-        chute_names=names, frame=frame, film_time_s=options.film_start_s + frame / fps,
-        u_px=data[:, :, 0].T.copy(), v_px=data[:, :, 1].T.copy(), sigma_px=data[:, :, 2].T.copy(),
-        score=data[:, :, 3].T.copy(), psr=data[:, :, 4].T.copy(), status=data[:, :, 5].T.astype(np.int64),
-        fb_error_px=np.full((len(names), frame.size), np.nan), rekeys=rekeys, decode=report, partial_reason=partial,
-    )  # fmt: skip
+        chute_names=names,
+        frame=frame,
+        film_time_s=options.film_start_s + frame / fps,
+        u_px=data[:, :, 0].T.copy(),
+        v_px=data[:, :, 1].T.copy(),
+        sigma_px=data[:, :, 2].T.copy(),
+        score=data[:, :, 3].T.copy(),
+        psr=data[:, :, 4].T.copy(),
+        status=data[:, :, 5].T.astype(np.int64),
+        fb_error_px=np.full((len(names), frame.size), np.nan),
+        rekeys=rekeys,
+        decode=report,
+        partial_reason=partial,
+    )

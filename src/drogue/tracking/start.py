@@ -89,8 +89,9 @@ class StartConfirmation:
         return True
 
 
-def initial_vents(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, options: TrackOptions, frame: int,
-                  vent_px: float, noise: FilmNoise) -> list[tuple[float, float, float]]:  # fmt: skip
+def initial_vents(
+    image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, options: TrackOptions, frame: int, vent_px: float, noise: FilmNoise
+) -> list[tuple[float, float, float]]:
     """Every chute's vent on a frame and its canopy's score: found by the detector, or ``--init``'s refined by
     the vent-edge fit (score NaN).
 
@@ -132,8 +133,7 @@ def not_started(error: DrogueError, first_frame: int, frame: int) -> DrogueError
     return DrogueError(f"{error}" + (f" (looked for on frames {first_frame}-{frame})" if frame > first_frame else ""))
 
 
-def refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry,
-                 uncertainty: UncertaintyModel) -> tuple[float, float, float]:  # fmt: skip
+def refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, geometry, uncertainty: UncertaintyModel) -> tuple[float, float, float]:
     """The first frame's vent, refitted with the geometry (as every later frame is), and its sigma (pixels).
 
     Fitted, the sigma is the fit's as on any frame (its residual, and how far it moved the start

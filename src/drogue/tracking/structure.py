@@ -107,8 +107,9 @@ MAPS = ("luma", "colour")
 Gradients = tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]
 
 
-def structure_gradients(image: NDArray[np.uint8], noise: FilmNoise | None, scale: int, blur_px: float,
-                        closing: NDArray[np.uint8], kind: str = "luma") -> Gradients:  # fmt: skip
+def structure_gradients(
+    image: NDArray[np.uint8], noise: FilmNoise | None, scale: int, blur_px: float, closing: NDArray[np.uint8], kind: str = "luma"
+) -> Gradients:
     """The image's edges in the luminance or in the colour, in units of their own noise.
 
     Two maps, never mixed: a frame's luminance carries its structure at full resolution
@@ -164,8 +165,9 @@ _LINE_CLOSING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 EDGE_SNR = 3.5
 
 
-def vote_peaks(image: NDArray[np.uint8], area: tuple[int, int, int, int], radii: tuple[float, float], scale: int, vent_px: float,
-                peaks: int, noise: FilmNoise) -> list[tuple[float, float]]:  # fmt: skip
+def vote_peaks(
+    image: NDArray[np.uint8], area: tuple[int, int, int, int], radii: tuple[float, float], scale: int, vent_px: float, peaks: int, noise: FilmNoise
+) -> list[tuple[float, float]]:
     """Where edges vote for a canopy's centre, full-size pixels: ``peaks`` of the votes, strongest
     first, then ``peaks`` of their blob measure.
 

@@ -110,8 +110,10 @@ def _level_gains(ndim: int) -> tuple[float, ...]:
 
 def _prepared(image: NDArray) -> list[NDArray[np.float32]]:
     """The channels closed and blurred as they are sampled."""
-    return [cv2.GaussianBlur(cv2.morphologyEx(c, cv2.MORPH_CLOSE, _CLOSING), (0, 0), _BLUR_PX if i == 0 else 2 * _BLUR_PX)
-            for i, c in enumerate(channels(image))]  # fmt: skip
+    return [
+        cv2.GaussianBlur(cv2.morphologyEx(c, cv2.MORPH_CLOSE, _CLOSING), (0, 0), _BLUR_PX if i == 0 else 2 * _BLUR_PX)
+        for i, c in enumerate(channels(image))
+    ]
 
 
 class CanopyImage:
@@ -144,8 +146,9 @@ class CanopyImage:
         map_x = grid[..., 0] + np.float32(u - self.origin[0])
         map_y = grid[..., 1] + np.float32(v - self.origin[1])
         which = range(len(self.channels)) if channel is None else [channel]
-        out = np.stack([cv2.remap(self.channels[k], map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-                        / np.float32(self.sigmas[k]) for k in which])  # fmt: skip
+        out = np.stack(
+            [cv2.remap(self.channels[k], map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) / np.float32(self.sigmas[k]) for k in which]
+        )
         h, w = self.channels[0].shape
         outside = (map_x < 0) | (map_y < 0) | (map_x > w - 1) | (map_y > h - 1)
         if outside.any():
@@ -159,8 +162,13 @@ class CanopyImage:
         dv = (np.float32(v - self.origin[1]) + offsets[:, 1].astype(np.float32))[:, None, None]
         map_x, map_y = grid[None, ..., 0] + du, grid[None, ..., 1] + dv
         n, radii, angles = map_x.shape
-        out = cv2.remap(self.channels[channel], map_x.reshape(n * radii, angles), map_y.reshape(n * radii, angles), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE).reshape(n, radii, angles) / np.float32(self.sigmas[channel])  # fmt: skip
+        out = cv2.remap(
+            self.channels[channel],
+            map_x.reshape(n * radii, angles),
+            map_y.reshape(n * radii, angles),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).reshape(n, radii, angles) / np.float32(self.sigmas[channel])
         h, w = self.channels[0].shape
         outside = (map_x < 0) | (map_y < 0) | (map_x > w - 1) | (map_y > h - 1)
         if outside.any():
@@ -283,8 +291,9 @@ def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     return CanopyFit(symmetry=float(share[k]), rim_fraction=float(on_rim.mean()), channel=k, spokes=spokes, in_view=in_view)
 
 
-def centre_of_symmetry(canopy: CanopyImage, u: float, v: float, grid_at: Callable[[float, float], NDArray[np.float32]],
-                       reach_px: float, step_px: float | None = None) -> CanopyCentre:  # fmt: skip
+def centre_of_symmetry(
+    canopy: CanopyImage, u: float, v: float, grid_at: Callable[[float, float], NDArray[np.float32]], reach_px: float, step_px: float | None = None
+) -> CanopyCentre:
     """The point within ``reach_px`` of (u, v) about which the canopy's image is most symmetric.
 
     The channel is chosen at the guess (:func:`canopy_fit`) and kept. A coarse search over a
@@ -374,8 +383,16 @@ def canopy_crop(image: NDArray[np.uint8], noise: FilmNoise, region: tuple[float,
     return CanopyImage(image[y0:y1, x0:x1], noise, origin=(x0, y0))
 
 
-def canopy_centre_near(image: NDArray[np.uint8], noise: FilmNoise, geometry: Callable, u: float, v: float, reach_px: float,
-                       step_px: float | None = None, min_score: float = CANOPY_MIN_SCORE) -> CanopyCentre | None:  # fmt: skip
+def canopy_centre_near(
+    image: NDArray[np.uint8],
+    noise: FilmNoise,
+    geometry: Callable,
+    u: float,
+    v: float,
+    reach_px: float,
+    step_px: float | None = None,
+    min_score: float = CANOPY_MIN_SCORE,
+) -> CanopyCentre | None:
     """The canopy's centre of symmetry within ``reach_px`` of (u, v) (:func:`centre_of_symmetry`), or None
     without the canopy's grid or where no canopy shows (its score under ``min_score``).
 
@@ -389,9 +406,16 @@ def canopy_centre_near(image: NDArray[np.uint8], noise: FilmNoise, geometry: Cal
     return centre if centre.fit.score >= min_score else None
 
 
-def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], geometry: Callable, vent_px: float,
-                  noise: FilmNoise, max_canopies: int, exclude: list[tuple[float, float]] = (),
-                  peaks: int | None = None) -> list[CanopyCentre]:  # fmt: skip
+def find_canopies(
+    image: NDArray[np.uint8],
+    region: tuple[int, int, int, int],
+    geometry: Callable,
+    vent_px: float,
+    noise: FilmNoise,
+    max_canopies: int,
+    exclude: list[tuple[float, float]] = (),
+    peaks: int | None = None,
+) -> list[CanopyCentre]:
     """Canopies in a region of a frame, best first: where edges vote for a centre, refined to the
     centre of symmetry and scored there (:class:`CanopyFit`).
 
@@ -440,8 +464,11 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     near_excluded = lambda u, v, margin=0.0: any(math.hypot(u - a, v - b) <= size_at(a, b) / 2 - margin for a, b in exclude)  # noqa: E731
     radii = (min(sizes) / 2 / scale, max(sizes) / 2 / scale)
     # a peak that close to a known vent that even its refinement's reach leaves it on that canopy is not refined
-    peaks = [p for p in vote_peaks(image, (x0, y0, x1, y1), radii, scale, vent_px, max_canopies + 4 if peaks is None else peaks, noise)
-             if not near_excluded(*p, margin=reach)]  # fmt: skip
+    peaks = [
+        p
+        for p in vote_peaks(image, (x0, y0, x1, y1), radii, scale, vent_px, max_canopies + 4 if peaks is None else peaks, noise)
+        if not near_excluded(*p, margin=reach)
+    ]
     if not peaks:
         return []
     axes = max(max(geometry(x, y).canopy_axes_px) for x in (x0, x1 - 1) for y in (y0, y1 - 1))
@@ -449,8 +476,13 @@ def find_canopies(image: NDArray[np.uint8], region: tuple[int, int, int, int], g
     found: list[CanopyCentre] = []
     for pu, pv in peaks:
         centre = centre_of_symmetry(canopy, pu, pv, lambda u, v: geometry(u, v).canopy_grid_px, reach_px=reach)
-        if (centre.fit.score >= CANOPY_MIN_SCORE and centre.fit.in_view >= IN_VIEW_TO_FIND and x0 <= centre.u_px < x1 and y0 <= centre.v_px < y1
-                and not near_excluded(centre.u_px, centre.v_px)):  # fmt: skip
+        if (
+            centre.fit.score >= CANOPY_MIN_SCORE
+            and centre.fit.in_view >= IN_VIEW_TO_FIND
+            and x0 <= centre.u_px < x1
+            and y0 <= centre.v_px < y1
+            and not near_excluded(centre.u_px, centre.v_px)
+        ):
             found.append(centre)
     kept: list[CanopyCentre] = []
     for centre in sorted(found, key=lambda c: -c.fit.score):

@@ -71,13 +71,19 @@ class Pulldown:
         """One line for combed frames left as they are (not deinterlaced)."""
         if self.combed_frames and not self.deinterlaced:
             first = ", ".join(str(f) for f in self.combed_frames[:5])
-            return [f"{self.film}: {len(self.combed_frames)} of {self.video_frames} frames are interlaced (combed: a field pulldown; "
-                    f"frames {first}...): their two fields are different film frames; --deinterlace tracks each frame's top field"]  # fmt: skip
+            return [
+                f"{self.film}: {len(self.combed_frames)} of {self.video_frames} frames are interlaced (combed: a field pulldown; "
+                f"frames {first}...): their two fields are different film frames; --deinterlace tracks each frame's top field"
+            ]
         return []
 
     def as_dict(self) -> dict:
-        return {"video_frames": self.video_frames, "repeated_frames": list(self.repeated_frames),
-                "combed_frames": list(self.combed_frames), "deinterlaced": self.deinterlaced}  # fmt: skip
+        return {
+            "video_frames": self.video_frames,
+            "repeated_frames": list(self.repeated_frames),
+            "combed_frames": list(self.combed_frames),
+            "deinterlaced": self.deinterlaced,
+        }
 
 
 def top_field(image: NDArray[np.uint8]) -> NDArray[np.uint8]:

@@ -40,9 +40,16 @@ _RAYS = 72
 CLOSING_3PX = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
-def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, iterations: int = 2,
-                  exclude_toward: tuple[float, float] | None = None, exclude_half_angle_deg: float = 35.0,
-                  shape: tuple[float, float] | None = None) -> VentFit | None:  # fmt: skip
+def fit_vent_edge(
+    gray: NDArray,
+    u: float,
+    v: float,
+    vent_diameter_px: float,
+    iterations: int = 2,
+    exclude_toward: tuple[float, float] | None = None,
+    exclude_half_angle_deg: float = 35.0,
+    shape: tuple[float, float] | None = None,
+) -> VentFit | None:
     """Fit the edge between the bright vent hole and the dark vent band near (u, v).
 
     After a grey closing (which removes dark features thinner than 3 px, the
@@ -99,8 +106,14 @@ def fit_vent_edge(gray: NDArray, u: float, v: float, vent_diameter_px: float, it
         moved = math.hypot(ex - cu, ey - cv_)
         cu, cv_ = ex, ey
         kept = residual[keep]
-        fit = VentFit(u_px=x0 + ex, v_px=y0 + ey, axes_px=(a_ax, b_ax), angle_deg=ang,
-                      residual_px=math.sqrt(float(np.dot(kept, kept)) / max(1, kept.size)), inliers=int(kept.size))  # fmt: skip
+        fit = VentFit(
+            u_px=x0 + ex,
+            v_px=y0 + ey,
+            axes_px=(a_ax, b_ax),
+            angle_deg=ang,
+            residual_px=math.sqrt(float(np.dot(kept, kept)) / max(1, kept.size)),
+            inliers=int(kept.size),
+        )
         if moved < 0.02:
             break
     return fit
@@ -126,9 +139,17 @@ def _ray_geometry(r: float) -> _Rays:
     step = 0.25
     steps = np.arange(0.2 * r, 2.4 * r, step, dtype=np.float32)
     cos, sin = np.cos(angles), np.sin(angles)
-    return _Rays(cos=cos, sin=sin, steps=steps, step=step,
-                 dx=(cos[:, None] * steps[None, :]).astype(np.float32), dy=(sin[:, None] * steps[None, :]).astype(np.float32),
-                 index=np.arange(steps.size)[None, :], first_band=int(np.argmax(steps > 0.7 * r)), inside=max(1, int(np.sum(steps < r))))  # fmt: skip
+    return _Rays(
+        cos=cos,
+        sin=sin,
+        steps=steps,
+        step=step,
+        dx=(cos[:, None] * steps[None, :]).astype(np.float32),
+        dy=(sin[:, None] * steps[None, :]).astype(np.float32),
+        index=np.arange(steps.size)[None, :],
+        first_band=int(np.argmax(steps > 0.7 * r)),
+        inside=max(1, int(np.sum(steps < r))),
+    )
 
 
 #: The edge points' outlier rule, one for both fits: the spread is 1.25 x their mean absolute residual
@@ -146,8 +167,9 @@ def _inliers(residual: NDArray, keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return (residual > -1.5 * spread) & (residual < 3.0 * spread)
 
 
-def _edge_points(window: NDArray[np.float32], cu: float, cv_: float, rays: _Rays, away: float | None,
-                 exclude_half_angle_deg: float) -> NDArray[np.float32] | None:  # fmt: skip
+def _edge_points(
+    window: NDArray[np.float32], cu: float, cv_: float, rays: _Rays, away: float | None, exclude_half_angle_deg: float
+) -> NDArray[np.float32] | None:
     """The hole's edge along every ray from (cu, cv_) (window pixels) that shows it, shape (n, 2); None with
     fewer than a fit's worth. ``away`` (radians) is the direction left out, within ``exclude_half_angle_deg``."""
     steps, step = rays.steps, rays.step

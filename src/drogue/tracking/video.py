@@ -197,8 +197,10 @@ class FilmReader:
                         )
                     break
                 if image.shape[:2] != (self.info.height_px, self.info.width_px):
-                    self.report.decode_error = (f"{self.info.path}: frame {index} is {image.shape[1]}x{image.shape[0]}, "
-                                                f"the film is {self.info.width_px}x{self.info.height_px}")
+                    self.report.decode_error = (
+                        f"{self.info.path}: frame {index} is {image.shape[1]}x{image.shape[0]}, "
+                        f"the film is {self.info.width_px}x{self.info.height_px}"
+                    )
                     break
                 if self.deinterlace:
                     from drogue.tracking.telecine import top_field

@@ -39,36 +39,58 @@ def annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float,
         r, g, b = colours[status]
         # Foxglove's pixel origin is the top-left corner of the top-left pixel: half a pixel from OpenCV's
         x, y = (u + 0.5) * scale, (v + 0.5) * scale
-        circles.append({"timestamp": stamp, "position": {"x": x, "y": y}, "diameter": 24.0 * scale, "thickness": 2.0,
-                        "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0}, "outline_color": {"r": r, "g": g, "b": b, "a": 1.0}})  # fmt: skip
-        texts.append({"timestamp": stamp, "position": {"x": x + 16 * scale, "y": y - 15 * scale}, "text": f"{name} {names[status]}",
-                      "font_size": 14.0, "text_color": {"r": r, "g": g, "b": b, "a": 1.0},
-                      "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.5}})  # fmt: skip
+        circles.append(
+            {
+                "timestamp": stamp,
+                "position": {"x": x, "y": y},
+                "diameter": 24.0 * scale,
+                "thickness": 2.0,
+                "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0},
+                "outline_color": {"r": r, "g": g, "b": b, "a": 1.0},
+            }
+        )
+        texts.append(
+            {
+                "timestamp": stamp,
+                "position": {"x": x + 16 * scale, "y": y - 15 * scale},
+                "text": f"{name} {names[status]}",
+                "font_size": 14.0,
+                "text_color": {"r": r, "g": g, "b": b, "a": 1.0},
+                "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.5},
+            }
+        )
     return {"circles": circles, "points": [], "texts": texts}
 
 
 def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
     """Per chute: frames measured/coasted/lost, forward-backward drift, the attach-point correction."""
-    out: dict = {"frames": int(track.frame.size), "partial": track.partial_reason, "duplicated_frames": track.decode.duplicated_frames(),
-                 "dropped_before_frames": dropped_frames(track), "timestamp_faults": track.decode.timestamp_faults,
-                 "sync": {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s,
-                          "checks": [asdict(c) for c in sync.checks]}, "chutes": {},
-                 "repeated_frames": list(track.pulldown.repeated_frames) if track.pulldown else [],
-                 "frame_warnings": track.pulldown.warnings() if track.pulldown else []}  # fmt: skip
+    out: dict = {
+        "frames": int(track.frame.size),
+        "partial": track.partial_reason,
+        "duplicated_frames": track.decode.duplicated_frames(),
+        "dropped_before_frames": dropped_frames(track),
+        "timestamp_faults": track.decode.timestamp_faults,
+        "sync": {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": [asdict(c) for c in sync.checks]},
+        "chutes": {},
+        "repeated_frames": list(track.pulldown.repeated_frames) if track.pulldown else [],
+        "frame_warnings": track.pulldown.warnings() if track.pulldown else [],
+    }
     for c, name in enumerate(track.chute_names):
         status = track.status[c]
         fb = track.fb_error_px[c]
         corr = angles.attach_correction_deg[c]
         out["chutes"][name] = {
-            "tracked": int((status == Status.TRACKED).sum()), "coasted": int((status == Status.COASTED).sum()),
-            "lost": int((status == Status.LOST).sum()), "reacquired": int((status == Status.REACQUIRED).sum()),
+            "tracked": int((status == Status.TRACKED).sum()),
+            "coasted": int((status == Status.COASTED).sum()),
+            "lost": int((status == Status.LOST).sum()),
+            "reacquired": int((status == Status.REACQUIRED).sum()),
             "keyframe_renewals": int(track.rekeys[c]),
             "median_sigma_px": float(np.nanmedian(track.sigma_px[c])) if np.isfinite(track.sigma_px[c]).any() else None,
             "fb_rms_px": float(np.sqrt(np.nanmean(fb**2))) if np.isfinite(fb).any() else None,
             "fb_max_px": float(np.nanmax(fb)) if np.isfinite(fb).any() else None,
             "attach_correction_mean_deg": float(np.nanmean(corr)) if np.isfinite(corr).any() else None,
             "attach_correction_max_deg": float(np.nanmax(corr)) if np.isfinite(corr).any() else None,
-        }  # fmt: skip
+        }
     return out
 
 
@@ -94,9 +116,27 @@ class ResultStream:
         self.run, self.names, self.camera, self.vehicle, self.sync, self.options, self.fps = run, names, camera, vehicle, sync, options, fps
         self.written = 0
         self.blocks: list[TrackedAngles] = []
-        track_schema = {"title": "drogue.VentTrack", "type": "object", "properties": {
-            k: {"type": "number"} for k in ("bet_s", "frame", "film_time_s", "u_px", "v_px", "u_ideal_px", "v_ideal_px",
-                                             "sigma_px", "score", "psr", "status", "fb_error_px")}}  # fmt: skip
+        track_schema = {
+            "title": "drogue.VentTrack",
+            "type": "object",
+            "properties": {
+                k: {"type": "number"}
+                for k in (
+                    "bet_s",
+                    "frame",
+                    "film_time_s",
+                    "u_px",
+                    "v_px",
+                    "u_ideal_px",
+                    "v_ideal_px",
+                    "sigma_px",
+                    "score",
+                    "psr",
+                    "status",
+                    "fb_error_px",
+                )
+            },
+        }
         schema = angles_schema(len(names))
         for n in range(1, len(names) + 1):
             for key in ("sigma_pitch_deg", "sigma_yaw_deg", "status"):
@@ -124,18 +164,38 @@ class ResultStream:
     def _write(self, track: FilmTrack, angles: TrackedAngles) -> None:
         import pandas as pd
 
-        table = {"bet_s": angles.bet_s, "pitch_deg": angles.effective_pitch_deg, "yaw_deg": angles.effective_yaw_deg,
-                 "sigma_pitch_deg": angles.sigma_effective_pitch_deg, "sigma_yaw_deg": angles.sigma_effective_yaw_deg}  # fmt: skip
+        table = {
+            "bet_s": angles.bet_s,
+            "pitch_deg": angles.effective_pitch_deg,
+            "yaw_deg": angles.effective_yaw_deg,
+            "sigma_pitch_deg": angles.sigma_effective_pitch_deg,
+            "sigma_yaw_deg": angles.sigma_effective_yaw_deg,
+        }
         tables = {}
         for c, name in enumerate(self.names):
-            table |= {f"{name}_pitch_deg": angles.pitch_deg[c], f"{name}_yaw_deg": angles.yaw_deg[c],
-                      f"{name}_sigma_pitch_deg": angles.sigma_pitch_deg[c], f"{name}_sigma_yaw_deg": angles.sigma_yaw_deg[c],
-                      f"{name}_status": track.status[c].astype(np.int64)}  # fmt: skip
-            tables[f"/track/{name}"] = pd.DataFrame({
-                "bet_s": angles.bet_s, "frame": track.frame.astype(np.int64), "film_time_s": track.film_time_s,
-                "u_px": track.u_px[c], "v_px": track.v_px[c], "u_ideal_px": angles.u_ideal_px[c], "v_ideal_px": angles.v_ideal_px[c],
-                "sigma_px": track.sigma_px[c], "score": track.score[c], "psr": track.psr[c],
-                "status": track.status[c].astype(np.int64), "fb_error_px": np.full(track.frame.size, np.nan)})  # fmt: skip
+            table |= {
+                f"{name}_pitch_deg": angles.pitch_deg[c],
+                f"{name}_yaw_deg": angles.yaw_deg[c],
+                f"{name}_sigma_pitch_deg": angles.sigma_pitch_deg[c],
+                f"{name}_sigma_yaw_deg": angles.sigma_yaw_deg[c],
+                f"{name}_status": track.status[c].astype(np.int64),
+            }
+            tables[f"/track/{name}"] = pd.DataFrame(
+                {
+                    "bet_s": angles.bet_s,
+                    "frame": track.frame.astype(np.int64),
+                    "film_time_s": track.film_time_s,
+                    "u_px": track.u_px[c],
+                    "v_px": track.v_px[c],
+                    "u_ideal_px": angles.u_ideal_px[c],
+                    "v_ideal_px": angles.v_ideal_px[c],
+                    "sigma_px": track.sigma_px[c],
+                    "score": track.score[c],
+                    "psr": track.psr[c],
+                    "status": track.status[c].astype(np.int64),
+                    "fb_error_px": np.full(track.frame.size, np.nan),
+                }
+            )
         tables["/drogue/angles"] = pd.DataFrame(table)
         self.run.write_frames(tables)  # frame by frame across the topics: a cut leaves them equal, to one frame
 
@@ -154,16 +214,32 @@ class ResultStream:
         import pandas as pd
 
         names, sync, options = self.names, self.sync, self.options
-        self.run.add_topic("/track/forward_backward", "drogue.ForwardBackward", {"title": "drogue.ForwardBackward", "type": "object",
-                           "properties": {k: {"type": "number"} for k in ("bet_s", "frame", *[f"{n}_fb_error_px" for n in names])}})  # fmt: skip
+        self.run.add_topic(
+            "/track/forward_backward",
+            "drogue.ForwardBackward",
+            {
+                "title": "drogue.ForwardBackward",
+                "type": "object",
+                "properties": {k: {"type": "number"} for k in ("bet_s", "frame", *[f"{n}_fb_error_px" for n in names])},
+            },
+        )
         drift = {f"{n}_fb_error_px": track.fb_error_px[c] for c, n in enumerate(names)}
         self.run.write_frame("/track/forward_backward", pd.DataFrame({"bet_s": angles.bet_s, "frame": track.frame.astype(np.int64)} | drift))
         summary = track_summary(track, angles, sync)
-        self.run.add_metadata("sync", {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": summary["sync"]["checks"],
-                                       "warnings": sync.warnings()})  # fmt: skip
-        self.run.add_metadata("decode", {"frames": summary["frames"], "container_frame_count": track.decode.frames_read,
-                                         "error": track.decode.decode_error, "duplicated_frames": summary["duplicated_frames"],
-                                         "dropped_before_frames": summary["dropped_before_frames"],
-                                         "timestamp_faults": summary["timestamp_faults"]})  # fmt: skip
-        self.run.add_metadata("tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init},
-                                           "chutes": summary["chutes"]})  # fmt: skip
+        self.run.add_metadata(
+            "sync", {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": summary["sync"]["checks"], "warnings": sync.warnings()}
+        )
+        self.run.add_metadata(
+            "decode",
+            {
+                "frames": summary["frames"],
+                "container_frame_count": track.decode.frames_read,
+                "error": track.decode.decode_error,
+                "duplicated_frames": summary["duplicated_frames"],
+                "dropped_before_frames": summary["dropped_before_frames"],
+                "timestamp_faults": summary["timestamp_faults"],
+            },
+        )
+        self.run.add_metadata(
+            "tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init}, "chutes": summary["chutes"]}
+        )

@@ -56,8 +56,9 @@ def camera_model_angles(camera: Camera, vehicle: Vehicle, chute: int, ideal_px: 
     return pitch, yaw, film
 
 
-def paper_method_angles(camera: Camera, vehicle: Vehicle, vents_px: NDArray[np.float64],
-                        diameters_px: NDArray[np.float64]) -> tuple[NDArray, NDArray]:  # fmt: skip
+def paper_method_angles(
+    camera: Camera, vehicle: Vehicle, vents_px: NDArray[np.float64], diameters_px: NDArray[np.float64]
+) -> tuple[NDArray, NDArray]:
     """The paper's manual method (equations 13-18) for the effective drogue.
 
     Parameters
@@ -125,8 +126,15 @@ class Agreement:
     limits_deg: tuple[float, float]
 
     def as_dict(self) -> dict:
-        return {"axis": self.axis, "chute": self.chute, "samples": self.samples, "bias_deg": self.bias_deg, "rms_deg": self.rms_deg,
-                "max_deg": self.max_deg, "limits_of_agreement_deg": list(self.limits_deg)}  # fmt: skip
+        return {
+            "axis": self.axis,
+            "chute": self.chute,
+            "samples": self.samples,
+            "bias_deg": self.bias_deg,
+            "rms_deg": self.rms_deg,
+            "max_deg": self.max_deg,
+            "limits_of_agreement_deg": list(self.limits_deg),
+        }
 
 
 def agreement(difference: NDArray, axis: str, chute: str) -> Agreement:
@@ -137,5 +145,6 @@ def agreement(difference: NDArray, axis: str, chute: str) -> Agreement:
         return Agreement(axis, chute, 0, math.nan, math.nan, math.nan, (math.nan, math.nan))
     bias = float(d.mean())
     spread = float(d.std(ddof=1)) if d.size > 1 else 0.0
-    return Agreement(axis, chute, int(d.size), bias, float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d))),
-                     (bias - 1.96 * spread, bias + 1.96 * spread))  # fmt: skip
+    return Agreement(
+        axis, chute, int(d.size), bias, float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d))), (bias - 1.96 * spread, bias + 1.96 * spread)
+    )

@@ -33,7 +33,7 @@ class SampledFrame:
 
 
 def belongs(film: Path, run: Run) -> str:
-    """"" if the run was tracked from this film, else why not (one sentence)."""
+    """ "" if the run was tracked from this film, else why not (one sentence)."""
     import json
 
     recorded = run.input_sha256()
@@ -42,14 +42,19 @@ def belongs(film: Path, run: Run) -> str:
 
         frames = json.loads(run.metadata.get("decode", {}).get("frames", "0") or "0")
         count = probe(film).frame_count
-        return "" if not frames or not count or frames == count else (
-            f"{film} has {count} frames, the film {run.path} was tracked from had {frames}: not the same film")
+        return (
+            ""
+            if not frames or not count or frames == count
+            else (f"{film} has {count} frames, the film {run.path} was tracked from had {frames}: not the same film")
+        )
     digest = sha256_file(film)
     if digest in recorded.values():
         return ""
     films = [name for name in recorded if name.lower().endswith((".mov", ".mp4", ".avi", ".mkv"))]
-    return (f"{film} is not the film {run.path} was tracked from ({', '.join(films) or 'its inputs'}: other SHA-256); "
-            "give that film, or track this one first")  # fmt: skip
+    return (
+        f"{film} is not the film {run.path} was tracked from ({', '.join(films) or 'its inputs'}: other SHA-256); "
+        "give that film, or track this one first"
+    )
 
 
 class Review:
@@ -104,8 +109,9 @@ class Review:
         info = reader.info
         if (info.width_px, info.height_px) != self.camera.size:
             reader.close()
-            raise DrogueError(f"{self.film}: the film is {info.width_px}x{info.height_px}, "
-                              f"the calibration {self.camera.width_px}x{self.camera.height_px}")
+            raise DrogueError(
+                f"{self.film}: the film is {info.width_px}x{info.height_px}, the calibration {self.camera.width_px}x{self.camera.height_px}"
+            )
         try:
             for frame in reader:
                 if frame.index in wanted:
@@ -190,8 +196,13 @@ class Review:
         """What the page shows of a frame: the clicks, the user's own marks on an earlier frame (faint: which canopy is
         which), and, once it is clicked, the tracker's points and the differences."""
         marks = self.state().get(frame, {c: None for c in self.chutes})
-        out: dict = {"frame": frame, "bet_s": self.frame_bet.get(frame), "done": self.done(frame), "chutes": {},
-                     "previous": self.previous_marks(frame)}  # fmt: skip
+        out: dict = {
+            "frame": frame,
+            "bet_s": self.frame_bet.get(frame),
+            "done": self.done(frame),
+            "chutes": {},
+            "previous": self.previous_marks(frame),
+        }
         for c in self.chutes:
             m = marks.get(c)
             entry: dict = {"vent": None, "not_visible": False, "rim": []}
@@ -202,12 +213,22 @@ class Review:
                     entry["rim"].append({"u_px": film_px[0], "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1]})
                 if m.vent is not None:
                     film_px, ideal_px = to_both(self.camera, *m.vent)
-                    entry["vent"] = {"u_px": film_px[0], "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1],
-                                     "clicked_view": m.vent[2]}  # fmt: skip
+                    entry["vent"] = {
+                        "u_px": film_px[0],
+                        "v_px": film_px[1],
+                        "u_ideal_px": ideal_px[0],
+                        "v_ideal_px": ideal_px[1],
+                        "clicked_view": m.vent[2],
+                    }
             if out["done"]:  # blind until then
                 row = self.tracks[c].iloc[frame]
-                tracker = {"u_px": float(row.u_px), "v_px": float(row.v_px), "u_ideal_px": float(row.u_ideal_px),
-                           "v_ideal_px": float(row.v_ideal_px), "status": int(row.status)}  # fmt: skip
+                tracker = {
+                    "u_px": float(row.u_px),
+                    "v_px": float(row.v_px),
+                    "u_ideal_px": float(row.u_ideal_px),
+                    "v_ideal_px": float(row.v_ideal_px),
+                    "status": int(row.status),
+                }
                 entry["tracker"] = tracker
                 if entry["vent"] is not None and np.isfinite(tracker["u_px"]):
                     entry["difference_px"] = float(np.hypot(entry["vent"]["u_px"] - tracker["u_px"], entry["vent"]["v_px"] - tracker["v_px"]))
@@ -226,22 +247,38 @@ class Review:
             marks = state.get(frame)
             for k, c in enumerate(self.chutes):
                 m = marks.get(c) if marks else None
-                row = {"frame": frame, "bet_s": self.frame_bet.get(frame), "chute": c, "visible": not (m and m.not_visible),
-                       "clicked": bool(m and m.vent is not None)}  # fmt: skip
+                row = {
+                    "frame": frame,
+                    "bet_s": self.frame_bet.get(frame),
+                    "chute": c,
+                    "visible": not (m and m.not_visible),
+                    "clicked": bool(m and m.vent is not None),
+                }
                 if m and m.vent is not None:
                     film_px, ideal_px = to_both(self.camera, *m.vent)
                     pitch, yaw, _ = camera_model_angles(self.camera, self.vehicle, k, ideal_px)
-                    row |= {"u_clicked_px": m.vent[0], "v_clicked_px": m.vent[1], "clicked_view": m.vent[2], "u_px": film_px[0],
-                            "v_px": film_px[1], "u_ideal_px": ideal_px[0], "v_ideal_px": ideal_px[1], "pitch_deg": float(pitch),
-                            "yaw_deg": float(yaw)}  # fmt: skip
+                    row |= {
+                        "u_clicked_px": m.vent[0],
+                        "v_clicked_px": m.vent[1],
+                        "clicked_view": m.vent[2],
+                        "u_px": film_px[0],
+                        "v_px": film_px[1],
+                        "u_ideal_px": ideal_px[0],
+                        "v_ideal_px": ideal_px[1],
+                        "pitch_deg": float(pitch),
+                        "yaw_deg": float(yaw),
+                    }
                 if m and len(m.rim) >= 2:
                     # the canopy's diameter as the manual method measured it: on the film's pixels (no undistortion)
                     rim = np.array([to_both(self.camera, u, v, view)[0] for u, v, view in m.rim])
                     row["diameter_px"] = rim_diameter_px(rim)
                 tracked, track = angles.iloc[frame], self.tracks[c].iloc[frame]
-                row |= {"tracker_pitch_deg": float(tracked.get(f"{c}_pitch_deg", np.nan)),
-                        "tracker_yaw_deg": float(tracked.get(f"{c}_yaw_deg", np.nan)),
-                        "tracker_u_px": float(track.u_px), "tracker_v_px": float(track.v_px)}  # fmt: skip
+                row |= {
+                    "tracker_pitch_deg": float(tracked.get(f"{c}_pitch_deg", np.nan)),
+                    "tracker_yaw_deg": float(tracked.get(f"{c}_yaw_deg", np.nan)),
+                    "tracker_u_px": float(track.u_px),
+                    "tracker_v_px": float(track.v_px),
+                }
                 rows.append(row)
         return pd.DataFrame(rows)
 
@@ -255,10 +292,10 @@ class Review:
         pitch = np.array([per[c]["pitch_deg"].to_numpy(float) if "pitch_deg" in per[c] else np.full(len(frames), np.nan) for c in self.chutes])
         yaw = np.array([per[c]["yaw_deg"].to_numpy(float) if "yaw_deg" in per[c] else np.full(len(frames), np.nan) for c in self.chutes])
         eff_pitch, eff_yaw = effective_angles(pitch, yaw)
-        film_px = np.array([per[c][["u_px", "v_px"]].to_numpy(float) if "u_px" in per[c] else np.full((len(frames), 2), np.nan)
-                            for c in self.chutes])  # fmt: skip
-        diameters = np.array([per[c]["diameter_px"].to_numpy(float) if "diameter_px" in per[c] else np.full(len(frames), np.nan)
-                              for c in self.chutes])  # fmt: skip
+        film_px = np.array([per[c][["u_px", "v_px"]].to_numpy(float) if "u_px" in per[c] else np.full((len(frames), 2), np.nan) for c in self.chutes])
+        diameters = np.array(
+            [per[c]["diameter_px"].to_numpy(float) if "diameter_px" in per[c] else np.full(len(frames), np.nan) for c in self.chutes]
+        )
         paper_pitch, paper_yaw = paper_method_angles(self.camera, self.vehicle, film_px, diameters)
         tracked = self.run.frame("/drogue/angles").set_index(np.arange(len(self.run.frame("/drogue/angles")))).iloc[frames]
         agreements = []
@@ -268,16 +305,35 @@ class Review:
         for axis, values in (("pitch", eff_pitch), ("yaw", eff_yaw)):
             agreements.append(agreement(values - tracked[f"{axis}_deg"].to_numpy(float), axis, "effective"))
         methods = [agreement(p - q, axis, "effective") for axis, p, q in (("pitch", paper_pitch, eff_pitch), ("yaw", paper_yaw, eff_yaw))]
-        pixel = {c: float(np.sqrt(np.nanmean((per[c]["u_px"] - per[c]["tracker_u_px"]) ** 2 + (per[c]["v_px"] - per[c]["tracker_v_px"]) ** 2)))
-                 if "u_px" in per[c] and per[c]["u_px"].notna().any() else None for c in self.chutes}  # fmt: skip
+        pixel = {
+            c: float(np.sqrt(np.nanmean((per[c]["u_px"] - per[c]["tracker_u_px"]) ** 2 + (per[c]["v_px"] - per[c]["tracker_v_px"]) ** 2)))
+            if "u_px" in per[c] and per[c]["u_px"].notna().any()
+            else None
+            for c in self.chutes
+        }
         chute_columns = {f"{c}_{axis}_deg": (pitch if axis == "pitch" else yaw)[k] for k, c in enumerate(self.chutes) for axis in AXES}
-        series = pd.DataFrame({"frame": frames, "bet_s": [self.frame_bet.get(f) for f in frames], "pitch_deg": eff_pitch, "yaw_deg": eff_yaw,
-                               "paper_pitch_deg": paper_pitch, "paper_yaw_deg": paper_yaw, **chute_columns})  # fmt: skip
-        return {"frames": len(frames), "clicked": int(table.clicked.sum()), "not_visible": int((~table.visible).sum()),
-                "agreement": [a.as_dict() for a in agreements], "methods_difference": [a.as_dict() for a in methods],
-                "pixel_rms_px": pixel, "where": self._where(frames, eff_pitch - tracked["pitch_deg"].to_numpy(float),
-                                                            eff_yaw - tracked["yaw_deg"].to_numpy(float), film_px),
-                "series": series, "table": table}  # fmt: skip
+        series = pd.DataFrame(
+            {
+                "frame": frames,
+                "bet_s": [self.frame_bet.get(f) for f in frames],
+                "pitch_deg": eff_pitch,
+                "yaw_deg": eff_yaw,
+                "paper_pitch_deg": paper_pitch,
+                "paper_yaw_deg": paper_yaw,
+                **chute_columns,
+            }
+        )
+        return {
+            "frames": len(frames),
+            "clicked": int(table.clicked.sum()),
+            "not_visible": int((~table.visible).sum()),
+            "agreement": [a.as_dict() for a in agreements],
+            "methods_difference": [a.as_dict() for a in methods],
+            "pixel_rms_px": pixel,
+            "where": self._where(frames, eff_pitch - tracked["pitch_deg"].to_numpy(float), eff_yaw - tracked["yaw_deg"].to_numpy(float), film_px),
+            "series": series,
+            "table": table,
+        }
 
     def _where(self, frames: list[int], pitch_difference, yaw_difference, film_px) -> dict:
         """Where the manual-tracker disagreement concentrates: its windows in time, and its rank correlation with the
@@ -309,16 +365,28 @@ class Review:
             for c in self.chutes:
                 rows = table[table.chute == c].drop(columns=["chute", "clicked_view"], errors="ignore").dropna(subset=["bet_s"])
                 rows = rows.assign(visible=rows.visible.astype(int), clicked=rows.clicked.astype(int))  # numbers, as the schema says
-                writer.add_topic(f"/manual/{c}", "drogue.ManualClick", {"title": "drogue.ManualClick", "type": "object",
-                                 "properties": {k: {"type": "number"} for k in rows.columns}})  # fmt: skip
+                writer.add_topic(
+                    f"/manual/{c}",
+                    "drogue.ManualClick",
+                    {"title": "drogue.ManualClick", "type": "object", "properties": {k: {"type": "number"} for k in rows.columns}},
+                )
                 writer.write_frame(f"/manual/{c}", rows)
             schema = angles_schema(len(self.chutes))
             schema["properties"] |= {"paper_pitch_deg": {"type": "number"}, "paper_yaw_deg": {"type": "number"}, "frame": {"type": "number"}}
             writer.add_topic("/manual/angles", ANGLES_SCHEMA, schema)
             writer.write_frame("/manual/angles", series)
-            writer.add_metadata("manual", {"journal": str(self.journal.path), "frames": results["frames"], "clicked": results["clicked"],
-                                           "agreement": results["agreement"], "methods_difference": results["methods_difference"],
-                                           "pixel_rms_px": results["pixel_rms_px"], "where": results["where"]})  # fmt: skip
+            writer.add_metadata(
+                "manual",
+                {
+                    "journal": str(self.journal.path),
+                    "frames": results["frames"],
+                    "clicked": results["clicked"],
+                    "agreement": results["agreement"],
+                    "methods_difference": results["methods_difference"],
+                    "pixel_rms_px": results["pixel_rms_px"],
+                    "where": results["where"],
+                },
+            )
 
         rewrite_run(self.run_path, add, drop_topics=("/manual/",), drop_metadata=("manual",))
         self.run = read_run(self.run_path)

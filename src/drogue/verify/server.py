@@ -43,8 +43,11 @@ from urllib.parse import parse_qs, urlparse
 from drogue.errors import DrogueError
 from drogue.runfile import jsonable
 
-STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/verify.js": ("verify.js", "text/javascript; charset=utf-8"),
-          "/verify.css": ("verify.css", "text/css; charset=utf-8")}  # fmt: skip
+STATIC = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/verify.js": ("verify.js", "text/javascript; charset=utf-8"),
+    "/verify.css": ("verify.css", "text/css; charset=utf-8"),
+}
 
 
 @dataclass
@@ -166,13 +169,20 @@ class _Handler(BaseHTTPRequestHandler):
         review = self.session.review
         marked, sampled = review.marked_count()
         if marked < sampled and not body.get("confirm"):  # asked first: the page confirms, then posts again
-            self._json({"question": f"{marked} of {sampled} frames marked: write them into the run file now?", "marked": marked,
-                        "frames": sampled})  # fmt: skip
+            self._json({"question": f"{marked} of {sampled} frames marked: write them into the run file now?", "marked": marked, "frames": sampled})
             return
         with self.session.lock:
             results = review.write_manual_topics()
-        self._json({"agreement": results["agreement"], "methods_difference": results["methods_difference"],
-                    "pixel_rms_px": results["pixel_rms_px"], "run": str(review.run_path), "marked": marked, "frames": sampled})  # fmt: skip
+        self._json(
+            {
+                "agreement": results["agreement"],
+                "methods_difference": results["methods_difference"],
+                "pixel_rms_px": results["pixel_rms_px"],
+                "run": str(review.run_path),
+                "marked": marked,
+                "frames": sampled,
+            }
+        )
 
 
 def server_url(server: ThreadingHTTPServer) -> str:
@@ -187,8 +197,26 @@ def _cookie_name(port: int) -> str:
 def session_info(review, mode: str) -> dict:
     """What the page needs of the session; ``camera`` lets it show undistorted pixels as the film's (the loupe)."""
     c = review.camera
-    return {"film": str(review.film), "run": str(review.run_path), "journal": str(review.journal.path), "frames": review.frames,
-            "chutes": list(review.chutes), "width_px": review.camera.width_px, "height_px": review.camera.height_px,
-            "resume_frame": review.resume_frame(), "mode": mode, "clicked": [f for f in review.frames if review.done(f)],
-            "camera": {"fx_px": c.fx_px, "fy_px": c.fy_px, "cx_px": c.cx_px, "cy_px": c.cy_px,
-                       "k1": c.k1, "k2": c.k2, "p1": c.p1, "p2": c.p2, "k3": c.k3}}  # fmt: skip
+    return {
+        "film": str(review.film),
+        "run": str(review.run_path),
+        "journal": str(review.journal.path),
+        "frames": review.frames,
+        "chutes": list(review.chutes),
+        "width_px": review.camera.width_px,
+        "height_px": review.camera.height_px,
+        "resume_frame": review.resume_frame(),
+        "mode": mode,
+        "clicked": [f for f in review.frames if review.done(f)],
+        "camera": {
+            "fx_px": c.fx_px,
+            "fy_px": c.fy_px,
+            "cx_px": c.cx_px,
+            "cy_px": c.cy_px,
+            "k1": c.k1,
+            "k2": c.k2,
+            "p1": c.p1,
+            "p2": c.p2,
+            "k3": c.k3,
+        },
+    }
