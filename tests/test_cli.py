@@ -44,13 +44,16 @@ def test_calib_info_human_table():
     assert result.exit_code == 0 and "max_border_distortion_px" in result.output and "841.9" in result.output
 
 
-def test_fit_curve_reproduces_the_shipped_calibration(tmp_path):
+def test_fit_curve_gives_the_papers_camera_and_reproduces_the_shipped_calibration(tmp_path):
     out = tmp_path / "fitted.yaml"
     result = CliRunner().invoke(cli, ["calib", "fit-curve", str(SHIPPED.with_name("pa1_lens_curve.csv")), "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
+    # the paper's camera: f = 841.9 px, the principal point at (830, 540), about 38 px of barrel distortion at the edges
     assert report["rms_residual_px"] < 0.5 and 35 <= report["max_border_distortion_px"] <= 41
     ours, shipped = read_camera_file(out).camera, read_camera_file(SHIPPED).camera
+    assert (ours.fx_px, ours.fy_px, ours.cx_px, ours.cy_px) == (841.9, 841.9, 830.0, 540.0) and ours.k1 < 0
+    # and the command writes what is shipped (the shipped file is its output)
     assert (ours.k1, ours.k2, ours.k3) == pytest.approx((shipped.k1, shipped.k2, shipped.k3), rel=1e-9)
     assert ours.mounting == shipped.mounting
     assert yaml.safe_load(out.read_text())["distortion"]["fit"]["points"] == report["points"]
