@@ -36,18 +36,16 @@ def _noise(rng, n, rho=0.9, sigma=0.01):
     return e
 
 
+def _context(flight, camera, vehicle, t) -> GapContext:
+    """The effects' forward model's context at the BETs ``t``: the flight, the camera, the vehicle's attach points."""
+    attach = np.array([c.attach_point_m for c in vehicle.chutes])
+    return GapContext(t, 0 * t, 0 * t, flight, camera, attach, np.array([c.trailing_distance_m for c in vehicle.chutes]))
+
+
 def _measured(flight, camera, vehicle, effect: str | None, params, seed: int = 0, every: int = 1) -> AngleSeries:
     """The flight as a tracker with the hidden effect would measure it: the effect's forward model, then tracker-like noise."""
     t = flight.bet_s[::every]
-    context = GapContext(
-        t,
-        0 * t,
-        0 * t,
-        flight,
-        camera,
-        np.array([c.attach_point_m for c in vehicle.chutes]),
-        np.array([c.trailing_distance_m for c in vehicle.chutes]),
-    )
+    context = _context(flight, camera, vehicle, t)
     active = [EFFECTS[effect]] if effect else []
     pitch, yaw = GapModel(context, active).predict(np.asarray(params if effect else [], float))
     rng = np.random.default_rng(seed)
@@ -198,15 +196,7 @@ def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehi
     # a camera mounting error and a clock lag together: the rotation chosen first gives back what it had absorbed of the
     # lag once both are refitted together
     t = flight.bet_s
-    context = GapContext(
-        t,
-        0 * t,
-        0 * t,
-        flight,
-        camera,
-        np.array([c.attach_point_m for c in vehicle.chutes]),
-        np.array([c.trailing_distance_m for c in vehicle.chutes]),
-    )
+    context = _context(flight, camera, vehicle, t)
     truth = {"camera_misalignment": [0.3, -0.2, 0.4], "time_offset": [0.04]}
     pitch, yaw = GapModel(context, [EFFECTS[n] for n in truth]).predict(np.concatenate(list(truth.values())))
     rng = np.random.default_rng(7)
