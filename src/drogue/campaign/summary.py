@@ -72,7 +72,7 @@ def film_row(path: Path, folder: Path) -> tuple[dict, tuple[str, ...]]:
         frames=run.metadata_json("decode", "frames", None),
     )
     for name, c in chutes.items():
-        row[f"{name}_measured"] = c.get("tracked", 0) + c.get("reacquired", 0)
+        row[f"{name}_measured"] = c.get("tracked", 0) + c.get("reacquired", 0) + c.get("marked", 0)
         row[f"{name}_lost"] = c.get("lost")
         row[f"{name}_reacquired"] = c.get("reacquired")
         row[f"{name}_fb_max_px"] = c.get("fb_max_px")

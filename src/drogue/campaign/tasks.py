@@ -112,16 +112,19 @@ def track_task(
                 if reporter is not None and (done % 10 == 0 or done == total):
                     reporter.put((film, done, total, done / max(1e-9, time.perf_counter() - started)))
 
-            track, angles = track_film(
-                here,
-                out_path,
-                camera,
-                vehicle_geometry,
-                sync,
-                TrackOptions(**options),
-                provenance(inputs=[here, local_path(calib), local_path(vehicle)], argv=argv),
-                progress,
-            )
+            marks = options.get("marks")
+            track_options = TrackOptions(**{k: v for k, v in options.items() if k != "marks"})
+            inputs = [here, local_path(calib), local_path(vehicle)] + ([local_path(marks)] if marks else [])
+            corrected = {}
+            if marks:
+                from drogue.tracking.retrack import track_with_marks
+
+                track, angles, correction, note = track_with_marks(
+                    here, out_path, local_path(marks), camera, vehicle_geometry, sync, track_options, rate.fps, provenance(inputs, argv), progress
+                )
+                corrected = {"marks": {"note": note, "reports": [r.as_dict() for r in correction.reports]}}
+            else:
+                track, angles = track_film(here, out_path, camera, vehicle_geometry, sync, track_options, provenance(inputs, argv), progress)
             if remote_out:
                 put_atomically(str(out_path), out_name)
         summary = track_summary(track, angles, sync)
@@ -132,6 +135,7 @@ def track_task(
             seconds=time.perf_counter() - started,
             warnings=sync.warnings() + summary["frame_warnings"],
             frame_rate=rate.as_dict(),
+            **corrected,
         )
         return summary
     except DrogueError as exc:

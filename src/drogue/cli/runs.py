@@ -122,7 +122,7 @@ def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from drogue.analysis.overlay import film_of, overlay_rows, write_overlay_video
-    from drogue.verify.review import belongs
+    from drogue.tracking.retrack import belongs
 
     overlay_rows(run, None, False)  # a tracked run, checked before the film is opened
     film = film or film_of(run)

@@ -64,6 +64,14 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
     "--out", "out_dir", type=click.Path(path_type=Path), default=Path("out"), show_default=True, help="Folder for the run files (<film>.mcap)."
 )
 @click.option("--init", "init", multiple=True, help="Vent pixels u,v on the first frame, one per chute in vehicle order.")
+@click.option(
+    "--marks",
+    "marks_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Hand marks the track must pass through (CSV: frame, chute, u_px, v_px[, sigma_px] on the film's pixels); with an "
+    "earlier run file of the film in --out, only the frames next to new marks are re-tracked.",
+)
 @click.option("--film-start", default=pa1.FILM_START, show_default=True, help="Film time of the first frame (the PA-1 film's).")
 @click.option("--sync", "sync_texts", multiple=True, help="BET=film+HH:MM:SS.sss [default: the PA-1 offset, if no --sync-pair].")
 @click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked.")
@@ -107,6 +115,7 @@ def track_command(
     vehicle_file: Path | None,
     out_dir: Path,
     init: tuple[str, ...],
+    marks_file: Path | None,
     film_start: str,
     sync_texts: tuple[str, ...],
     pair_texts: tuple[str, ...],
@@ -131,6 +140,11 @@ def track_command(
     from drogue.vehicle import default_vehicle_path
 
     films_given = _expand_films(films)
+    if marks_file is not None:
+        if len(films_given) != 1:
+            raise DrogueError(f"--marks {marks_file}: marks are one film's; give one film ({len(films_given)} given)")
+        if not marks_file.is_file():
+            raise DrogueError(f"--marks {marks_file}: marks file not found")
     calib = str(calib_file or default_camera_path())
     vehicle = str(vehicle_file or default_vehicle_path())
     if not sync_texts and not pair_texts:
@@ -139,6 +153,7 @@ def track_command(
         sync_texts = (PA1_SYNC,)
     options = {
         "init": _parse_init(init),
+        **({"marks": _absolute(str(marks_file))} if marks_file else {}),
         "undistort": undistort,
         "image_every": image_every,
         "image_scale": image_scale,
@@ -181,7 +196,7 @@ def track_command(
             chutes = r["chutes"]
             fb = max((c["fb_max_px"] or 0.0) for c in chutes.values())
             corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
-            cells = [f"{c['tracked'] + c['reacquired']}/{c['lost']}" for c in chutes.values()]
+            cells = [f"{c['tracked'] + c['reacquired'] + c.get('marked', 0)}/{c['lost']}" for c in chutes.values()]
             notes = (
                 r["warnings"]
                 + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else [])
@@ -191,6 +206,8 @@ def track_command(
             table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", r["out"], "; ".join(notes))
         console.print(table)
     for r in results:
+        if not r["error"] and r.get("marks") and not as_json:
+            _print_marks(Path(r["film"]).name, r["marks"])
         if not r["error"] and r.get("frame_rate", {}).get("note") and not as_json:
             click.echo(f"note: {Path(r['film']).name}: {r['frame_rate']['note']}", err=True)
         for line in [] if r["error"] or as_json else r.get("frame_warnings", []):
@@ -206,3 +223,21 @@ def _chute_names(results: list[dict]) -> list[str]:
         if not r["error"]:
             return list(r["chutes"])
     return []
+
+
+def _print_marks(film: str, marks: dict) -> None:
+    """What the hand marks did: one line, then one per mark far from where the tracker had the vent."""
+    console.print(f"{film}: corrected by hand: {marks['note']}")
+    for r in marks["reports"]:
+        if not r["far"]:
+            continue
+        m = r["mark"]
+        where = (
+            "the tracker had not measured the vent"
+            if r["distance_px"] is None or r["distance_px"] != r["distance_px"]
+            else f"{r['distance_px']:.1f} px ({r['sigmas']:.0f} sigma) from the tracker's vent"
+        )
+        changed = (
+            f"frames {r['changed_frames'][0]}..{r['changed_frames'][1]} changed ({r['changed_count']})" if r["changed_frames"] else "no frame changed"
+        )
+        console.print(f"  mark {m['chute']} frame {m['frame']} ({m['u_px']:.1f}, {m['v_px']:.1f}): {where}; {changed}")

@@ -56,10 +56,11 @@ class Status(IntEnum):
     COASTED = 1
     LOST = 2
     REACQUIRED = 3
+    MARKED = 4  # taken from a hand mark (``track --marks``), with the mark's own uncertainty
 
 
 #: The statuses of a measured sample (the others are only predicted).
-MEASURED = (Status.TRACKED, Status.REACQUIRED)
+MEASURED = (Status.TRACKED, Status.REACQUIRED, Status.MARKED)
 
 
 @dataclass(frozen=True)
@@ -380,6 +381,16 @@ class VentTracker:
         self._centre_offsets = []
         return Sample(u, v, sigma_px, 1.0, float("inf"), Status.TRACKED)
 
+    def start_lost(self, frame: int, u: float, v: float) -> Sample:
+        """Begin lost, last seen at (u, v) on ``frame``: no keyframe, so only a re-acquisition
+        (:meth:`reacquire`) takes the vent up (a re-track from a hand mark, where another chute
+        was not measured)."""
+        self.keyframe = None
+        self._history = [(frame, u, v)]
+        self._coasted, self._lost = self.settings.coast_frames + 1, True
+        self._centre_offsets = []
+        return Sample(u, v, float("nan"), float("nan"), float("nan"), Status.LOST)
+
     def reacquire(self, image: NDArray[np.uint8], frame: int, u: float, v: float, sigma_px: float) -> Sample:
         """Take a lost vent up again where a detector found it: a new keyframe there.
 
@@ -440,6 +451,11 @@ class VentTracker:
             self._history[-1] = (f, u + du, v + dv)
 
     @property
+    def last_measurement(self) -> tuple[int, float, float] | None:
+        """(frame, u, v) of the last measurement while the vent is held (None while coasting or lost)."""
+        return self._history[-1] if self.holding and self._history else None
+
+    @property
     def holding(self) -> bool:
         """Measured on the last frame (neither coasting nor lost): its position can guard identities."""
         return self._coasted == 0 and not self._lost
@@ -454,7 +470,8 @@ class VentTracker:
         visible vent hole makes a measurement. Otherwise, when the hole's edge cannot
         be fitted (heavy grain, motion blur), a confident correlation peak still does.
         """
-        assert self.keyframe is not None, "call start() first"
+        if self.keyframe is None:  # started lost (start_lost): only a re-acquisition takes it up
+            return self._miss(*self.predict(frame))
         match = self._match(image, frame, avoid, covers_other)
         if match is None:
             return self._miss(*self.predict(frame))

@@ -26,7 +26,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -38,16 +38,11 @@ from drogue.errors import DrogueError, PartialRunError, RunInterrupted
 from drogue.sync import Sync
 from drogue.timebase import FrameRate, is_video_rate, resolve_frame_rate
 from drogue.tracking.attach_angles import TrackedAngles
-from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStore
-from drogue.tracking.correlate import MEASURED, Sample, VentTracker
-from drogue.tracking.detect import expected_sizes_px
-from drogue.tracking.geometry import covering_matrix, vent_geometry
 from drogue.tracking.options import TrackOptions
-from drogue.tracking.reacquire import Reacquisition
-from drogue.tracking.results import FilmTrack, VentRow, assemble
-from drogue.tracking.start import CONFIRM_FRAMES, StartConfirmation, check_init, initial_vents, not_started, refine_start
-from drogue.tracking.structure import FilmNoise
+from drogue.tracking.results import FilmTrack
+from drogue.tracking.start import check_init, not_started
 from drogue.tracking.telecine import Pulldown, scan_pulldown
+from drogue.tracking.trackers import Done, FilmTracking
 from drogue.tracking.video import FilmReader, probe
 from drogue.tracking.writer import ResultStream, annotation, to_film_pixels
 from drogue.vehicle import Vehicle
@@ -129,163 +124,6 @@ def _open_film(path, camera: Camera, vehicle: Vehicle, options: TrackOptions) ->
     return _Film(camera, rate, pulldown, reader)
 
 
-#: A frame the pipeline is done with: its number, the frame as tracked, and per chute its sample (None: not started).
-Done = tuple[int, NDArray[np.uint8], list[Sample] | None]
-
-
-class _FilmTracking:
-    """The trackers of one film fed frame by frame: the start, every frame's step, the rows collected.
-
-    :meth:`feed` takes a frame and gives back the frames it is done with: none while a start is
-    being confirmed (those frames are held), all the held ones once it is.
-    """
-
-    def __init__(self, camera: Camera, vehicle: Vehicle, options: TrackOptions, fps: float):
-        self.camera, self.vehicle, self.options, self.fps = camera, vehicle, options, fps
-        names = tuple(c.name for c in vehicle.chutes)
-        self.names = names
-        _, self.vent_px = expected_sizes_px(camera, vehicle)
-        settings = options.settings
-        if settings.vent_diameter_px == 0:
-            settings = replace(settings, vent_diameter_px=self.vent_px)
-        self.settings = settings
-        ideal = options.undistort == "frames"
-        self.trackers = [VentTracker(n, settings, geometry=vent_geometry(camera, vehicle, c, ideal)) for c, n in enumerate(names)]
-        self.reacquisition = Reacquisition(camera, vehicle, self.trackers, self.vent_px)
-        self.rows: list[list[VentRow]] = []
-        self.store = CropStore(settings.template_radius_px + settings.search_radius_px + 12, camera.size)
-        # the backward passes share the forward trackers' geometry (and its cache)
-        self.backward = (
-            BackwardPasses(settings, [t.geometry for t in self.trackers], camera.size, options.backward_stride) if options.forward_backward else None
-        )
-        self.started = False
-        self.noise: FilmNoise | None = None
-        self.first_frame = 0
-        self.detect_every = max(1, round(fps / 20))
-        self.not_found: tuple[DrogueError, int] | None = None  # the last start that failed, and its frame
-        self.confirming: StartConfirmation | None = None
-        self._held: list[tuple[int, NDArray[np.uint8]]] = []
-
-    # the start -----------------------------------------------------------------------------
-
-    def feed(self, f: int, image: NDArray[np.uint8]) -> list[Done]:
-        """Track frame ``f``; the frames done with (in order)."""
-        if self.started:
-            return [self._record(f, image, self._step(f, image))]
-        if self.noise is None:
-            self.noise = FilmNoise(image)  # the film's noise, measured once, for every structure map
-            for t in self.trackers:
-                t.noise = self.noise
-            self.reacquisition.noise = self.noise
-            self.first_frame = f
-        done: list[Done] = []
-        if self.confirming is not None:
-            self._held.append((f, image))
-            if self.confirming.found_again(image, [t.geometry for t in self.trackers], self.noise):
-                return self._start_held() if self.confirming.confirmed else []
-            # not found again: a start on something else; the frames before this one were not started
-            self.not_found = (
-                DrogueError(
-                    f"frame {self.confirming.frame}: the drogues found there were not all found again on the "
-                    f"next {CONFIRM_FRAMES - 1} frames; give them with --init u,v u,v"
-                ),
-                f,
-            )
-            self.confirming = None
-            done = [self._record(g, held, None) for g, held in self._held[:-1]]
-            self._held = []
-        elif (f - self.first_frame) % self.detect_every and self.options.init is None:
-            return [self._record(f, image, None)]
-        last_chance = f - self.first_frame + self.detect_every > self.options.start_within_s * self.fps
-        try:
-            starts = initial_vents(image, self.camera, self.vehicle, self.options, f, self.vent_px, self.noise)
-        except DrogueError as exc:
-            if self.options.init is not None or last_chance:
-                raise not_started(exc, self.first_frame, f) from None
-            self.not_found = (exc, f)
-            return done + [self._record(f, image, None)]
-        if self.not_found is not None and last_chance and f - self.first_frame > self.options.start_within_s * self.fps:
-            error, _ = self.not_found  # past the time a start may take: the last start that failed says why
-            raise not_started(error, self.first_frame, f)
-        self._held = [(f, image)]
-        self.confirming = StartConfirmation([[(u, v) for u, v, _ in starts]], [score for _, _, score in starts], frame=f)
-        if self.options.init is not None:  # given by hand: nothing to confirm
-            return done + self._start_held()
-        return done
-
-    def end_of_film(self) -> list[Done]:
-        """The film ended while a start was being confirmed: it is taken on the frames there are."""
-        return self._start_held() if self.confirming is not None and not self.started else []
-
-    def _start_held(self) -> list[Done]:
-        """Start the trackers on the first frame held, and track the others."""
-        (f, image), rest = self._held[0], self._held[1:]
-        self._held, self.confirming, starts = [], None, self.confirming.positions[0]
-        refined = [refine_start(image, u, v, self.vent_px, t.geometry, self.settings.uncertainty) for t, (u, v) in zip(self.trackers, starts)]
-        samples = [t.start(image, f, u, v, sigma_px=s) for t, (u, v, s) in zip(self.trackers, refined)]
-        for c, (u, v, _) in enumerate(refined):
-            self.reacquisition.remember(image, c, u, v)
-        self.started = True
-        done = [self._record(f, image, self._reacquired(f, image, samples))]
-        return done + [self._record(g, held, self._step(g, held)) for g, held in rest]
-
-    # every frame ---------------------------------------------------------------------------
-
-    def _step(self, f: int, image: NDArray[np.uint8]) -> list[Sample]:
-        """Every vent tracked into frame ``f``, the lost ones looked for."""
-        trackers, C = self.trackers, len(self.trackers)
-        predicted = [t.predict(f) for t in trackers]
-        geometry = [t.geometry(*p) for t, p in zip(trackers, predicted)]
-        covering = covering_matrix([t.lost for t in trackers], predicted, geometry)
-        hidden = [any(covering[n][c] for n in range(C)) for c in range(C)]
-        samples = []
-        for c, tracker in enumerate(trackers):
-            # only a vent measured on the last frame guards its place (a coasting one's
-            # prediction may run through the other vent), and not one that may be hidden
-            # (its place is then the nearer canopy's fabric, a few pixels from that vent)
-            avoid = [predicted[o] for o in range(C) if o != c and trackers[o].holding and not hidden[o]]
-            samples.append(tracker.step(image, f, avoid, may_be_hidden=hidden[c], covers_other=any(covering[c])))
-        return self._reacquired(f, image, samples)
-
-    def _reacquired(self, f: int, image: NDArray[np.uint8], samples: list[Sample]) -> list[Sample]:
-        """A lost vent is searched for where the image motion of a vent still measured takes it."""
-        last = self.rows[-1] if self.rows else None
-        moving = [o for o, s in enumerate(samples) if last is not None and s.status in MEASURED and last[o].measured]
-        if moving:
-            o = moving[0]
-            du, dv = samples[o].u_px - last[o].u_px, samples[o].v_px - last[o].v_px
-            for tracker in self.trackers:
-                tracker.carry(du, dv)  # only moves the lost ones
-            self.reacquisition.carry(du, dv)
-        return self.reacquisition.search(image, f, samples)
-
-    def _record(self, f: int, image: NDArray[np.uint8], samples: list[Sample] | None) -> Done:
-        """The frame's rows (all lost before the start: nothing extrapolated), its crops for the backward passes."""
-        C = len(self.trackers)
-        if samples is None:
-            self.rows.append([VentRow.lost()] * C)
-            self.store.add(image, [None] * C)
-        else:
-            self.rows.append([VentRow.of(s) for s in samples])
-            self.store.add(image, [(s.u_px, s.v_px) if s.status in MEASURED else None for s in samples])
-        if self.backward is not None and samples is not None:
-            if len(self.store.crops) == FB_SEGMENT_FRAMES:
-                self.backward.submit(len(self.rows) - FB_SEGMENT_FRAMES, self.rows[-FB_SEGMENT_FRAMES:], self.store.crops)
-                self.store.crops = []
-            self.backward.advance()
-        return f, image, samples
-
-    def track(self, report, partial: str) -> FilmTrack:
-        """The film's track from the rows, with the backward passes' drift."""
-        track = assemble(self.names, self.rows, self.fps, self.options, report, [t.rekeys for t in self.trackers], partial)
-        if self.backward is not None:
-            crops = self.store.crops
-            if not partial and len(crops) >= 3:
-                self.backward.submit(len(self.rows) - len(crops), self.rows[-len(crops) :], crops)
-            track.fb_error_px = self.backward.collect(track.fb_error_px, finish=not partial)  # the tracker's own pixels
-        return track
-
-
 def _track_film(
     path,
     out_path,
@@ -301,7 +139,7 @@ def _track_film(
     film = _open_film(path, camera, vehicle, options)
     camera, fps, reader = film.camera, film.fps, film.reader
     frame_count = reader.film_frame_count
-    tracking = _FilmTracking(camera, vehicle, options, fps)
+    tracking = FilmTracking(camera, vehicle, options, fps)
     names = tracking.names
     partial = ""
     film_images: dict[int, NDArray[np.uint8]] = {}  # the film's frames held with a start being confirmed, for the previews

@@ -139,7 +139,7 @@ class Reacquisition:
             regions[c] = (max(0.0, pu - reach), max(0.0, pv - reach), min(w - 1.0, pu + reach), min(h - 1.0, pv + reach))
         if self.noise is None:
             self.noise = FilmNoise(image)
-        if frame - self._searched >= self.search_every or frame < self._searched:
+        if abs(frame - self._searched) >= self.search_every:  # forwards, or backwards (a re-track from a mark)
             # one detection over all the lost vents' regions
             self._searched = frame
             union = tuple(int(f(r[i] for r in regions.values())) for i, f in enumerate((min, min, max, max)))

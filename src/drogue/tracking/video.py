@@ -103,6 +103,7 @@ class DecodeReport:
     decode_error: str = ""
     timestamp_faults: list[tuple[int, float]] = field(default_factory=list)
     frame_difference: list[float] = field(default_factory=list)
+    duplicated: list[int] | None = None  # as found by an earlier decode (a run file's record), instead of the differences
 
     @property
     def complete(self) -> bool:
@@ -110,6 +111,8 @@ class DecodeReport:
 
     def duplicated_frames(self, ratio: float = 0.25) -> list[int]:
         """Frames that repeat the previous one: change below ``ratio`` times the median change."""
+        if self.duplicated is not None:
+            return list(self.duplicated)
         diffs = np.asarray(self.frame_difference[1:], dtype=float)
         if diffs.size < 3:
             return []
@@ -260,6 +263,84 @@ class FilmReader:
         if self._thread is not None:
             self._thread.join(timeout=5)
             self._thread = None
+
+
+def read_film_frames(path: str | os.PathLike, first: int, last: int, skip=(), deinterlace: bool = False) -> list[Frame]:
+    """Film frames ``first`` .. ``last`` (inclusive, film numbering: the ``skip``-ped video frames left out), decoded
+    from a seek to the first of them.
+
+    A re-track from hand marks needs a few hundred frames of a long film, forwards and backwards; decoding
+    from the start would cost the whole film's decode. The seek is checked: the container's timestamp of the
+    first frame decoded must be that frame's (to a quarter frame); a container that cannot seek to the frame
+    (its timestamps say otherwise) is decoded from its start instead.
+
+    Raises
+    ------
+    DrogueError
+        A frame of the range cannot be decoded.
+    """
+    info = probe(path)
+    skipped = frozenset(int(k) for k in skip)
+    wanted: list[int] = []  # the video frames of the film frames asked for, the skipped ones left out
+    film, index = 0, 0
+    while film <= last:
+        if index not in skipped:
+            if film >= first:
+                wanted.append(index)
+            film += 1
+        index += 1
+    capture = cv2.VideoCapture(str(path))
+    frames: list[Frame] = []
+    try:
+        start = wanted[0]
+        if start > 0:
+            capture.set(cv2.CAP_PROP_POS_FRAMES, start)
+        position = int(round(capture.get(cv2.CAP_PROP_POS_FRAMES)))
+        if position != start:
+            capture.release()
+            capture, position = cv2.VideoCapture(str(path)), 0
+        keep = set(wanted)
+        film_index = first
+        while position <= wanted[-1]:
+            ok, image = capture.read()
+            if not ok or image is None:
+                raise DrogueError(f"{info.path}: frame {film_index} could not be decoded (a re-track reads frames {first}..{last})")
+            if position == start and start > 0 and info.fps > 0:
+                stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+                if np.isfinite(stamp) and abs(stamp * info.fps - start) > 0.25:  # the seek landed elsewhere: from the start
+                    capture.release()
+                    return _decoded_from_start(info, wanted, first, deinterlace)
+            if position in keep:
+                if deinterlace:
+                    from drogue.tracking.telecine import top_field
+
+                    image = top_field(image)
+                frames.append(Frame(index=film_index, container_time_s=float("nan"), image=image, video_index=position))
+                film_index += 1
+            position += 1
+    finally:
+        capture.release()
+    return frames
+
+
+def _decoded_from_start(info: FilmInfo, wanted: list[int], first: int, deinterlace: bool) -> list[Frame]:
+    capture = cv2.VideoCapture(str(info.path))
+    keep, frames, film_index = set(wanted), [], first
+    try:
+        for position in range(wanted[-1] + 1):
+            ok, image = capture.read()
+            if not ok or image is None:
+                raise DrogueError(f"{info.path}: video frame {position} could not be decoded")
+            if position in keep:
+                if deinterlace:
+                    from drogue.tracking.telecine import top_field
+
+                    image = top_field(image)
+                frames.append(Frame(index=film_index, container_time_s=float("nan"), image=image, video_index=position))
+                film_index += 1
+    finally:
+        capture.release()
+    return frames
 
 
 def decode_only_throughput(path: str | os.PathLike, max_frames: int | None = None) -> float:

@@ -29,8 +29,8 @@ def annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float,
     """``foxglove.ImageAnnotations`` of the vents (film pixels) on an image ``scale`` times the film's size."""
     from drogue.timebase import foxglove_time
 
-    colours = {0: (0.1, 1.0, 0.2), 1: (1.0, 0.8, 0.0), 2: (1.0, 0.1, 0.1), 3: (0.2, 0.7, 1.0)}
-    names = {0: "tracked", 1: "coasted", 2: "lost", 3: "re-acquired"}
+    colours = {0: (0.1, 1.0, 0.2), 1: (1.0, 0.8, 0.0), 2: (1.0, 0.1, 0.1), 3: (0.2, 0.7, 1.0), 4: (1.0, 0.3, 1.0)}
+    names = {0: "tracked", 1: "coasted", 2: "lost", 3: "re-acquired", 4: "marked"}
     stamp = foxglove_time(bet_s)
     circles, texts = [], []
     for name, u, v, status in track_samples:
@@ -84,6 +84,7 @@ def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
             "coasted": int((status == Status.COASTED).sum()),
             "lost": int((status == Status.LOST).sum()),
             "reacquired": int((status == Status.REACQUIRED).sum()),
+            "marked": int((status == Status.MARKED).sum()),
             "keyframe_renewals": int(track.rekeys[c]),
             "median_sigma_px": float(np.nanmedian(track.sigma_px[c])) if np.isfinite(track.sigma_px[c]).any() else None,
             "fb_rms_px": float(np.sqrt(np.nanmean(fb**2))) if np.isfinite(fb).any() else None,
@@ -209,7 +210,7 @@ class ResultStream:
             joined[f.name] = np.concatenate(values, axis=-1) if isinstance(values[0], np.ndarray) else values[0]
         return TrackedAngles(**joined)
 
-    def finish(self, track: FilmTrack, angles: TrackedAngles) -> None:
+    def finish(self, track: FilmTrack, angles: TrackedAngles, tracking_extra: dict | None = None) -> None:
         """The forward-backward drift and the film's records, once it is all tracked."""
         import pandas as pd
 
@@ -241,5 +242,7 @@ class ResultStream:
             },
         )
         self.run.add_metadata(
-            "tracking", {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init}, "chutes": summary["chutes"]}
+            "tracking",
+            {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init}, "chutes": summary["chutes"]}
+            | (tracking_extra or {}),
         )

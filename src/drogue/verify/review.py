@@ -20,7 +20,8 @@ import pandas as pd
 
 from drogue.camera import Camera, undistort_frame
 from drogue.errors import DrogueError
-from drogue.runfile import Run, read_run, sha256_file
+from drogue.runfile import read_run
+from drogue.tracking.retrack import belongs
 from drogue.verify.manual import AXES, agreement, camera_model_angles, effective_angles, paper_method_angles, rim_diameter_px
 from drogue.verify.session import Journal, replay, to_both, validate_event
 
@@ -30,31 +31,6 @@ class SampledFrame:
     index: int
     bet_s: float
     jpeg: dict[str, bytes]  # view -> JPEG
-
-
-def belongs(film: Path, run: Run) -> str:
-    """ "" if the run was tracked from this film, else why not (one sentence)."""
-    import json
-
-    recorded = run.input_sha256()
-    if not recorded:  # a run with no record of its inputs: the frame count is checked instead
-        from drogue.tracking.video import probe
-
-        frames = json.loads(run.metadata.get("decode", {}).get("frames", "0") or "0")
-        count = probe(film).frame_count
-        return (
-            ""
-            if not frames or not count or frames == count
-            else (f"{film} has {count} frames, the film {run.path} was tracked from had {frames}: not the same film")
-        )
-    digest = sha256_file(film)
-    if digest in recorded.values():
-        return ""
-    films = [name for name in recorded if name.lower().endswith((".mov", ".mp4", ".avi", ".mkv"))]
-    return (
-        f"{film} is not the film {run.path} was tracked from ({', '.join(films) or 'its inputs'}: other SHA-256); "
-        "give that film, or track this one first"
-    )
 
 
 class Review:

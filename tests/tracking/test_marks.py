@@ -1,0 +1,155 @@
+"""Hand marks: the marks file read and checked, and the track corrected from them (``track --marks``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drogue import synth
+from drogue import sync as sync_stage
+from drogue.errors import DrogueError
+from drogue.runfile import read_run
+from drogue.runfile.reader import vent_track
+from drogue.tracking.correct import JOIN_FRAMES, _joined
+from drogue.tracking.correlate import Status
+from drogue.tracking.marks import MARK_SIGMA_PX, Mark, read_marks, write_marks
+from drogue.tracking.pipeline import TrackOptions, track_film
+from drogue.tracking.results import VentRow
+from drogue.tracking.retrack import track_with_marks
+
+CHUTES = ("chute1", "chute2")
+PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "marks.csv"
+    path.write_text(text)
+    return path
+
+
+def test_a_marks_file_is_read_with_chute_names_or_numbers_and_a_default_sigma(tmp_path):
+    path = _write(tmp_path, "# by hand\nframe,chute,u_px,v_px,sigma_px\n12,chute2,100.5,200.25,\n3,1,10,20,0.3\n")
+    marks = read_marks(path, CHUTES, frame_count=100, size=(1920, 1080))
+    assert marks == [Mark(3, "chute1", 10.0, 20.0, 0.3), Mark(12, "chute2", 100.5, 200.25, MARK_SIGMA_PX)]
+    write_marks(tmp_path / "again.csv", marks)
+    assert read_marks(tmp_path / "again.csv", CHUTES) == marks
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("frame,chute,u_px\n1,chute1,3\n", "column 'v_px' is missing"),
+        ("frame,chute,u_px,v_px\n1,chute3,3,4\n", "row 2: unknown chute 'chute3'"),
+        ("frame,chute,u_px,v_px\n1.5,chute1,3,4\n", "row 2: frame 1.5 is not a frame number"),
+        ("frame,chute,u_px,v_px\n1,chute1,x,4\n", "row 2: u_px 'x' is not a number"),
+        ("frame,chute,u_px,v_px\n1,chute1,3,\n", "row 2: v_px is empty"),
+        ("frame,chute,u_px,v_px\n1,chute1,3,4\n1,1,5,6\n", "row 3: chute1 on frame 1 is marked twice (rows 2 and 3)"),
+        ("frame,chute,u_px,v_px\n100,chute1,3,4\n", "row 2: frame 100 is past the film's last (99)"),
+        ("frame,chute,u_px,v_px\n1,chute1,1920,4\n", "row 2: (1920.0, 4.0) is outside the 1920x1080 film"),
+        ("frame,chute,u_px,v_px,sigma_px\n1,chute1,3,4,0\n", "row 2: sigma_px 0.0 must be positive"),
+    ],
+)
+def test_a_bad_marks_file_gets_one_line_naming_the_row_and_field(tmp_path, text, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(DrogueError, match=message.replace("(", r"\(").replace(")", r"\)")) as info:
+        read_marks(path, CHUTES, frame_count=100, size=(1920, 1080))
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_one_that_held_the_vent_wins():
+    a = VentRow(10.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
+    b = VentRow(10.2, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
+    row, gap = _joined((5, a, True), (30, b, True))
+    assert row.u_px == pytest.approx(10.1) and gap == pytest.approx(0.2) and row.sigma_px == pytest.approx(0.2 / np.sqrt(2))
+    far = VentRow(30.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
+    assert _joined((5, a, True), (30, far, True))[0] is a  # the nearer start
+    assert _joined((5, a, False), (30, far, True))[0] is far  # the one that held the vent since its mark
+    lost = VentRow(np.nan, np.nan, np.nan, np.nan, np.nan, int(Status.LOST))
+    assert _joined((5, lost, True), (30, far, True))[0] is far  # the one that measures it
+    assert _joined(None, (30, far, True)) == (far, pytest.approx(np.nan, nan_ok=True))
+
+
+@pytest.fixture(scope="module")
+def wrong_start(tmp_path_factory, camera, vehicle):
+    """A pa1 film tracked from a start 40 px off chute 1's vent: the tracker holds on to the fabric there."""
+    folder = tmp_path_factory.mktemp("marks")
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
+    path = folder / "pa1.mov"
+    synth.write_film(film, path)
+    truth = film.truth
+    init = [(truth.chute1_u_px[0] + 40.0, truth.chute1_v_px[0]), (truth.chute2_u_px[0], truth.chute2_v_px[0])]
+    options = TrackOptions(init=init, film_start_s=5971.355)
+    out = folder / "out" / "pa1.mcap"
+    track_film(path, out, camera, vehicle, PA1_SYNC, options, {"input_sha256": json.dumps({str(path): _sha(path)})})
+    return path, truth, out, options
+
+
+def _sha(path: Path) -> str:
+    from drogue.runfile import sha256_file
+
+    return sha256_file(path)
+
+
+def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:
+    return float(truth[f"{chute}_u_px"][frame] + truth.weave_dx_px[frame]), float(truth[f"{chute}_v_px"][frame] + truth.weave_dy_px[frame])
+
+
+def _error_px(run_path: Path, truth: pd.DataFrame, chute: str) -> np.ndarray:
+    t = vent_track(read_run(run_path), chute)
+    return np.hypot(t.u_px.astype(float) - truth[f"{chute}_u_px"] - truth.weave_dx_px, t.v_px.astype(float) - truth[f"{chute}_v_px"] - truth.weave_dy_px)
+
+
+def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_it(wrong_start, tmp_path, camera, vehicle):
+    film, truth, earlier, options = wrong_start
+    out = tmp_path / "pa1.mcap"
+    out.write_bytes(earlier.read_bytes())
+    before = _error_px(out, truth, "chute1")
+    assert np.median(before) > 30  # the tracker alone stays on the wrong thing
+    chute2_before = vent_track(read_run(out), "chute2")
+    provenance = {"input_sha256": json.dumps({str(film): _sha(film)})}
+    marks = tmp_path / "marks.csv"
+    write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
+    track, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    assert "1 new mark" in note and "copied from the earlier run" in note  # the earlier run file was corrected in place
+    after = _error_px(out, truth, "chute1")
+    assert np.sqrt(np.mean(after**2)) < 0.18 and after.max() < 0.45  # 0.12 / 0.29 px reached
+    (report,) = correction.reports
+    assert report.far and report.distance_px == pytest.approx(40, abs=5) and report.changed_frames == (0, 79)
+    run = read_run(out)
+    t1 = vent_track(run, "chute1")
+    assert int(t1.status[0]) == Status.MARKED and (t1.u_px[0], t1.v_px[0]) == pytest.approx(_truth_px(truth, "chute1", 0), abs=1e-3)
+    pd.testing.assert_frame_equal(vent_track(run, "chute2").drop(columns="fb_error_px"), chute2_before.drop(columns="fb_error_px"))
+    assert json.loads(run.metadata["provenance"]["marks"])[0]["frame"] == 0
+    assert run.metadata_json("tracking", "corrected_by_hand") is True
+    assert run.topics["/camera/image"].message_count == read_run(earlier).topics["/camera/image"].message_count
+
+    # a second mark, where the tracker already agrees: re-tracked next to it only, the rest copied as it was
+    first = vent_track(run, "chute1")
+    write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0)), Mark(40, "chute1", *_truth_px(truth, "chute1", 40))])
+    _, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    retracked = np.nonzero(correction.retracked)[0]
+    assert retracked.min() >= 40 - JOIN_FRAMES - 1 and retracked.max() <= 40 + JOIN_FRAMES + 1, retracked
+    assert not correction.reports[0].far
+    second = vent_track(read_run(out), "chute1")
+    outside = [f for f in range(80) if f not in set(retracked)]
+    pd.testing.assert_frame_equal(second.iloc[outside].drop(columns="fb_error_px"), first.iloc[outside].drop(columns="fb_error_px"))
+
+
+def test_a_fresh_track_with_marks_and_its_bad_inputs(wrong_start, tmp_path, camera, vehicle):
+    film, truth, _, options = wrong_start
+    out = tmp_path / "fresh" / "pa1.mcap"
+    marks = tmp_path / "marks.csv"
+    write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
+    _, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, {})
+    assert note.startswith("tracked whole (no earlier run file)")
+    assert sorted(p.name for p in out.parent.iterdir()) == ["pa1.mcap"]  # the hidden whole track is gone
+    assert np.sqrt(np.mean(_error_px(out, truth, "chute1") ** 2)) < 0.18
+    before = out.read_bytes()
+    marks.write_text("frame,chute,u_px,v_px\n80,chute1,3,4\n")  # past the film's end: refused, the run file untouched
+    with pytest.raises(DrogueError, match=r"marks.csv: row 2: frame 80 is past the film's last \(79\)"):
+        track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, {})
+    assert out.read_bytes() == before
