@@ -100,7 +100,9 @@ def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float
 
 def _error_px(run_path: Path, truth: pd.DataFrame, chute: str) -> np.ndarray:
     t = vent_track(read_run(run_path), chute)
-    return np.hypot(t.u_px.astype(float) - truth[f"{chute}_u_px"] - truth.weave_dx_px, t.v_px.astype(float) - truth[f"{chute}_v_px"] - truth.weave_dy_px)
+    return np.hypot(
+        t.u_px.astype(float) - truth[f"{chute}_u_px"] - truth.weave_dx_px, t.v_px.astype(float) - truth[f"{chute}_v_px"] - truth.weave_dy_px
+    )
 
 
 def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_it(wrong_start, tmp_path, camera, vehicle):
@@ -153,3 +155,33 @@ def test_a_fresh_track_with_marks_and_its_bad_inputs(wrong_start, tmp_path, came
     with pytest.raises(DrogueError, match=r"marks.csv: row 2: frame 80 is past the film's last \(79\)"):
         track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, {})
     assert out.read_bytes() == before
+
+
+def test_track_marks_on_the_command_line_and_what_info_the_report_and_the_campaign_say(wrong_start, tmp_path):
+    from click.testing import CliRunner
+
+    from drogue.analysis.report import tracking_tables
+    from drogue.campaign.summary import summarize_campaign
+    from drogue.cli import cli
+
+    film, truth, _, options = wrong_start
+    marks = tmp_path / "marks.csv"
+    write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
+    u, v = truth.chute1_u_px[0] + 40.0, truth.chute1_v_px[0]
+    init = ["--init", f"{u},{v}", "--init", f"{truth.chute2_u_px[0]},{truth.chute2_v_px[0]}"]
+    out = tmp_path / "runs"
+    result = CliRunner().invoke(cli, ["track", str(film), "--out", str(out), "--marks", str(marks), *init])
+    assert result.exit_code == 0, result.output
+    assert "corrected by hand: tracked whole (no earlier run file)" in result.output
+    assert "mark chute1 frame 0" in result.output and "from the tracker's vent; frames 0..79 changed (80)" in result.output
+    info = CliRunner().invoke(cli, ["info", str(out / "pa1.mcap")])
+    assert "corrected by hand: 1 mark (chute1 frame 0); 80 frames re-tracked from them" in info.output, info.output
+    run = read_run(out / "pa1.mcap")
+    assert str(marks.resolve()) in run.input_sha256()  # the marks file is an input of the run
+    (table,) = [t for t in tracking_tables(run) if t.name == "hand_marks"]
+    assert table.frame.frame.tolist() == [0] and bool(table.frame.far[0]) and "corrected by hand from 1 marks" in table.caption
+    assert summarize_campaign(out).table.hand_marks.tolist() == [1]
+    again = CliRunner().invoke(cli, ["track", str(film), "--out", str(out), "--marks", str(marks), *init])
+    assert "0 new marks: re-tracked 0 frames, the other 80 copied from the earlier run" in again.output, again.output
+    bad = CliRunner().invoke(cli, ["track", str(film), str(film), "--out", str(out), "--marks", str(marks)])
+    assert bad.exit_code == 1 and "marks are one film's; give one film (2 given)" in bad.output

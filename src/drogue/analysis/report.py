@@ -328,7 +328,7 @@ def tracking_tables(run: Run) -> list[ReportTable]:
             for name, c in chutes.items()
         ]
     )
-    return [
+    tables = [
         ReportTable("tracking_summary", "Tracking: frames per status, keyframe renewals, uncertainty, forward-backward drift", summary),
         ReportTable(
             "attach_correction",
@@ -338,6 +338,24 @@ def tracking_tables(run: Run) -> list[ReportTable]:
             "the paper's manual method took as zero (its limitation 3).",
         ),
     ]
+    if run.hand_marks:
+        reports = {(r["mark"]["frame"], r["mark"]["chute"]): r for r in run.metadata_json("tracking", "corrections", []) or []}
+        rows = []
+        for m in run.hand_marks:
+            r = reports.get((m["frame"], m["chute"]), {})
+            span = r.get("changed_frames")
+            rows.append(m | {"from_tracker_px": r.get("distance_px"), "far": r.get("far"), "changed_frames": f"{span[0]}..{span[1]}" if span else ""})
+        tables.append(
+            ReportTable(
+                "hand_marks",
+                "Corrected by hand: the marks the track passes through",
+                pd.DataFrame(rows),
+                f"This track was corrected by hand from {len(rows)} marks (track --marks): on a marked frame the vent is the "
+                "mark (status marked); the tracker was re-run from each mark forwards and backwards. A mark's distance from the "
+                "tracker's vent is given where it was made (blank: the mark was already in the track it corrected).",
+            )
+        )
+    return tables
 
 
 def manual_table(run: Run) -> ReportTable:

@@ -71,6 +71,7 @@ def film_row(path: Path, folder: Path) -> tuple[dict, tuple[str, ...]]:
         problem=run.metadata.get("run_status", {}).get("reason", ""),
         frames=run.metadata_json("decode", "frames", None),
     )
+    row["hand_marks"] = len(run.hand_marks)
     for name, c in chutes.items():
         row[f"{name}_measured"] = c.get("tracked", 0) + c.get("reacquired", 0) + c.get("marked", 0)
         row[f"{name}_lost"] = c.get("lost")
@@ -126,7 +127,7 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
                 "problem": f"left by an interrupted run: `drogue recover {path}` keeps what it holds, or track the film again",
             }
         )
-    columns = ["run_file", "film", "status", "frames"]
+    columns = ["run_file", "film", "status", "frames", "hand_marks"]
     for name in names:
         columns += [f"{name}_measured", f"{name}_lost", f"{name}_reacquired", f"{name}_fb_max_px"]
     columns += [

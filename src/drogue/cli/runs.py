@@ -44,6 +44,7 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         "attachments": sorted(r.attachments),
         "provenance": r.metadata.get("provenance", {}),
         "frame_rate": {k: r.metadata_json("frame_rate", k) for k in r.metadata.get("frame_rate", {})} or None,
+        "hand_marks": r.hand_marks,
     }
     if as_json:
         print_json(summary)
@@ -68,6 +69,15 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         repeats = rate.get("repeated_frames") or []
         dropped = f"; {len(repeats)} repeated video frames dropped (pulldown)" if repeats else ""
         console.print(f"frame rate: {rate['fps']:g} frames/s, from the {rate['source']}{container}{dropped}")
+    if r.hand_marks:
+        by_chute: dict[str, list[str]] = {}
+        for m in r.hand_marks:
+            by_chute.setdefault(m["chute"], []).append(str(m["frame"]))
+        where = "; ".join(f"{c} frame{'s' * (len(f) > 1)} {', '.join(f)}" for c, f in by_chute.items())
+        retracked = r.metadata_json("tracking", "retracked_frames", None)
+        console.print(
+            f"corrected by hand: {len(r.hand_marks)} mark{'s' * (len(r.hand_marks) != 1)} ({where}); {retracked} frames re-tracked from them"
+        )
     prov = summary["provenance"]
     if prov:
         console.print(

@@ -79,6 +79,12 @@ class Run:
             return value
 
     @property
+    def hand_marks(self) -> list[dict]:
+        """The hand marks a tracked run was corrected with (``track --marks``: frame, chute, u_px, v_px, sigma_px);
+        empty for a track the tracker made alone."""
+        return list(self.metadata_json("tracking", "marks", []) or [])
+
+    @property
     def status(self) -> str:
         """``complete`` or ``partial``."""
         return self.metadata.get("run_status", {}).get("status", "unknown")
