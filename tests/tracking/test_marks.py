@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from drogue import synth
 from drogue import sync as sync_stage
+from drogue import synth
 from drogue.errors import DrogueError
 from drogue.runfile import read_run
 from drogue.runfile.reader import vent_track
