@@ -175,6 +175,26 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     return {"run": run, "cut": cut, "sim": sim, "mc": mc, "manual": manual}
 
 
+@pytest.fixture(scope="session")
+def wrong_start(tmp_path_factory, camera, vehicle):
+    """A pa1 film (80 frames) tracked from a start 40 px off chute 1's vent, where the tracker holds on to the fabric:
+    (film, truth, run file, options). The run records the film's SHA-256, as `track` does."""
+    from drogue import synth
+    from drogue.runfile import provenance
+    from drogue.tracking.pipeline import TrackOptions, track_film
+
+    folder = tmp_path_factory.mktemp("wrong_start")
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
+    path = folder / "pa1.mov"
+    synth.write_film(film, path)
+    truth = film.truth
+    init = [(truth.chute1_u_px[0] + 40.0, truth.chute1_v_px[0]), (truth.chute2_u_px[0], truth.chute2_v_px[0])]
+    options = TrackOptions(init=init, film_start_s=SAMPLE_FILM_START_S)
+    out = folder / "out" / "pa1.mcap"
+    track_film(path, out, camera, vehicle, PA1_SYNC, options, provenance(inputs=[path]))
+    return path, truth, out, options
+
+
 # --- the independent TypeScript MCAP reader -------------------------------------------------
 
 TS_READER = Path(__file__).resolve().parent / "mcap_ts" / "read_summary.mjs"

@@ -10,14 +10,12 @@ import pandas as pd
 import pytest
 
 from drogue import sync as sync_stage
-from drogue import synth
 from drogue.errors import DrogueError
-from drogue.runfile import read_run
+from drogue.runfile import read_run, sha256_file
 from drogue.runfile.reader import vent_track
 from drogue.tracking.correct import JOIN_FRAMES, _joined
 from drogue.tracking.correlate import Status
 from drogue.tracking.marks import MARK_SIGMA_PX, Mark, read_marks, write_marks
-from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.tracking.results import VentRow
 from drogue.tracking.retrack import track_with_marks
 
@@ -73,27 +71,6 @@ def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_one_th
     assert _joined(None, (30, far, True)) == (far, pytest.approx(np.nan, nan_ok=True))
 
 
-@pytest.fixture(scope="module")
-def wrong_start(tmp_path_factory, camera, vehicle):
-    """A pa1 film tracked from a start 40 px off chute 1's vent: the tracker holds on to the fabric there."""
-    folder = tmp_path_factory.mktemp("marks")
-    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
-    path = folder / "pa1.mov"
-    synth.write_film(film, path)
-    truth = film.truth
-    init = [(truth.chute1_u_px[0] + 40.0, truth.chute1_v_px[0]), (truth.chute2_u_px[0], truth.chute2_v_px[0])]
-    options = TrackOptions(init=init, film_start_s=5971.355)
-    out = folder / "out" / "pa1.mcap"
-    track_film(path, out, camera, vehicle, PA1_SYNC, options, {"input_sha256": json.dumps({str(path): _sha(path)})})
-    return path, truth, out, options
-
-
-def _sha(path: Path) -> str:
-    from drogue.runfile import sha256_file
-
-    return sha256_file(path)
-
-
 def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:
     return float(truth[f"{chute}_u_px"][frame] + truth.weave_dx_px[frame]), float(truth[f"{chute}_v_px"][frame] + truth.weave_dy_px[frame])
 
@@ -112,7 +89,7 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     before = _error_px(out, truth, "chute1")
     assert np.median(before) > 30  # the tracker alone stays on the wrong thing
     chute2_before = vent_track(read_run(out), "chute2")
-    provenance = {"input_sha256": json.dumps({str(film): _sha(film)})}
+    provenance = {"input_sha256": json.dumps({str(film): sha256_file(film)})}
     marks = tmp_path / "marks.csv"
     write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
     track, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)

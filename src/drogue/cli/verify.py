@@ -46,6 +46,20 @@ def _agreement_lines(results: dict) -> list[str]:
     help="Import clicks made elsewhere (frame, chute, u_px, v_px[, kind, view]) instead of serving the page.",
 )
 @click.option("--start", "start_mode", is_flag=True, help="Ask for the two vents on the first frame and print the --init for `track`.")
+@click.option(
+    "--fix",
+    "fix_mode",
+    is_flag=True,
+    help="Correct the track by hand instead: any frame with the tracker's points and status, drag a vent to where it is; "
+    "the marks are saved for `track --marks`, and the page re-tracks the run from them.",
+)
+@click.option(
+    "--marks",
+    "marks_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="With --fix: the marks file [default: <run stem>.marks.csv beside the run].",
+)
 @click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="The calibration [default: the one attached to the run].")
 @click.option(
     "--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="The vehicle file [default: the one attached to the run]."
@@ -59,6 +73,8 @@ def verify_command(
     open_browser: bool,
     clicks_csv: Path | None,
     start_mode: bool,
+    fix_mode: bool,
+    marks_file: Path | None,
     calib_file: Path | None,
     vehicle_file: Path | None,
     as_json: bool,
@@ -77,6 +93,15 @@ def verify_command(
         if calib is None:
             raise DrogueError(f"{run_path}: no calibration attached; give --calib")
         camera, vehicle = load_camera(calib), load_vehicle(vehicle_path)
+    if fix_mode:
+        from drogue.verify.fix import FixSession
+
+        if clicks_csv is not None or start_mode:
+            raise DrogueError("--fix corrects the track on the page: not with --clicks or --start")
+        _serve(FixSession(film, run_path, camera, vehicle, marks_file), port, open_browser, "fix")
+        return
+    if marks_file is not None:
+        raise DrogueError("--marks is for --fix (the marks a correction saves)")
     review = Review(film, run_path, camera, vehicle, every=every, frames=[0] if start_mode else None)
     if clicks_csv is not None:
         count = review.import_csv(clicks_csv)
@@ -88,10 +113,10 @@ def verify_command(
         for line in _agreement_lines(results):
             console.print(line)
         return
-    _serve(review, port, open_browser, start_mode)
+    _serve(review, port, open_browser, "start" if start_mode else "review")
 
 
-def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
+def _serve(review, port: int, open_browser: bool, mode: str) -> None:
     import webbrowser
 
     from rich.console import Console
@@ -113,7 +138,7 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, stop)
-    server = make_server(review, port, "start" if start_mode else "review", started)
+    server = make_server(review, port, mode, started, argv=[Path(sys.argv[0]).name, *sys.argv[1:]])
     url = server_url(server)
     lock = SessionLock(review.run_path.with_name(review.run_path.name + ".verify.lock"))
     try:
@@ -122,22 +147,33 @@ def _serve(review, port: int, open_browser: bool, start_mode: bool) -> None:
         server.server_close()
         raise
     try:
-        with Progress(
-            TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True, console=Console(stderr=True)
-        ) as bar:
-            task = bar.add_task("frames", total=len(review.frames))
-            review.decode(lambda done, total: bar.update(task, completed=done))
-        click.echo(
-            f"verify: {url}  ({len(review.frames)} frames of {review.film}; clicks journaled in {review.journal.path}; "
-            f"resuming at frame {review.resume_frame()}; Ctrl-C to stop)",
-            err=False,
-        )
+        if mode == "fix":  # frames decoded when the page asks for them
+            stretches = len(review.stretches)
+            click.echo(
+                f"verify: {url}  (correcting {review.run_path} on {len(review.frames)} frames of {review.film}: {stretches} "
+                f"stretch{'es' * (stretches != 1)} to look at; marks saved in {review.marks_path}; Ctrl-C to stop)",
+                err=False,
+            )
+        else:
+            with Progress(
+                TextColumn("decoding the sampled frames"), BarColumn(), MofNCompleteColumn(), transient=True, console=Console(stderr=True)
+            ) as bar:
+                task = bar.add_task("frames", total=len(review.frames))
+                review.decode(lambda done, total: bar.update(task, completed=done))
+            click.echo(
+                f"verify: {url}  ({len(review.frames)} frames of {review.film}; clicks journaled in {review.journal.path}; "
+                f"resuming at frame {review.resume_frame()}; Ctrl-C to stop)",
+                err=False,
+            )
         if open_browser:
             webbrowser.open(url)
         server.serve_forever()
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM
+        if mode == "fix":
+            click.echo(f"verify: stopped; {review.marked_count()} marks in {review.marks_path} (`track --marks` re-tracks from them)")
+            return
         click.echo(f"verify: stopped; every click is in {review.journal.path}")
-        if any(e.get("kind") == "vent" for e in review.journal.events) and not start_mode:
+        if any(e.get("kind") == "vent" for e in review.journal.events) and mode != "start":
             marked, sampled = review.marked_count()
             click.echo(f"verify: {marked} of {sampled} frames marked")
             if marked < sampled and sys.stdin.isatty() and not click.confirm("write them into the run file's manual topics now?", default=True):

@@ -314,3 +314,34 @@ def track_with_marks(
         unmarked.unlink(missing_ok=True)
     note = f"tracked whole ({reason}), then corrected from {len(marks)} marks: {int(correction.retracked.sum())} frames re-tracked"
     return track, angles, correction, note
+
+
+def run_setup(run) -> tuple[TrackOptions, Sync, float]:
+    """How an earlier run file was tracked, from its records: the options, the film-to-BET sync and the frame rate, so
+    that it can be corrected (the verify page's re-track) without the command line that made it.
+
+    Raises
+    ------
+    DrogueError
+        The run was tracked with tracker settings other than the defaults (give them again on ``track --marks``).
+    """
+    from drogue.sync import SyncCheck
+
+    stored = run.metadata_json("tracking", "options", None)
+    if not isinstance(stored, dict):
+        raise DrogueError(f"{run.path}: not a tracked run (no tracking options recorded)")
+    defaults = TrackOptions()
+    if json.dumps(stored.get("settings"), sort_keys=True, default=str) != json.dumps(asdict(defaults.settings), sort_keys=True, default=str):
+        raise DrogueError(f"{run.path}: tracked with other tracker settings than the defaults: correct it with `track --marks` and those settings")
+    simple = {
+        k: stored[k] for k in ("undistort", "image_every", "image_scale", "film_start_s", "fps", "forward_backward", "backward_stride") if k in stored
+    }
+    simple |= {k: bool(stored[k]) for k in ("scale_calibration", "deinterlace") if k in stored}
+    init = stored.get("init")
+    options = replace(defaults, **simple, init=[tuple(p) for p in init] if init else None)
+    fps = run.metadata_json("frame_rate", "fps", None)
+    offset = run.metadata_json("sync", "bet_minus_film_s", None)
+    if fps is None or offset is None:
+        raise DrogueError(f"{run.path}: has no frame-rate or sync record to re-track with")
+    checks = [SyncCheck(**c) for c in run.metadata_json("sync", "checks", []) or []]
+    return options, Sync(float(offset), run.metadata.get("sync", {}).get("used", ""), checks), float(fps)

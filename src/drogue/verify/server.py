@@ -10,6 +10,7 @@ frames as JPEG, and a small JSON API the page calls:
 * ``GET /frames/<n>.jpg?view=undistorted|raw``;
 * ``POST /api/click``: a click event (``frame``, ``chute``, ``kind``, ``u_px``, ``v_px``,
   ``view``); journaled before the answer; a refused click answers 400 with the reason;
+* ``POST /api/retrack`` (``--fix``): the run file corrected from the marks and reloaded;
 * ``POST /api/finish``: the manual topics written into the run file, and the agreement; with frames still
   unmarked it answers only the question ("N of M frames marked: write them ... now?") until the page
   posts again with ``confirm: true``.
@@ -58,13 +59,15 @@ class _Session:
     token: str
     mode: str
     on_start_done: Callable | None
+    argv: list[str] | None = None  # the command line, for the provenance of a re-track from the page
     lock: threading.Lock = field(default_factory=threading.Lock)  # one click at a time: the journal's order is the clicks'
 
 
-def make_server(review, port: int = 0, mode: str = "review", on_start_done=None) -> ThreadingHTTPServer:
+def make_server(review, port: int = 0, mode: str = "review", on_start_done=None, argv: list[str] | None = None) -> ThreadingHTTPServer:
     """A server for ``review`` on 127.0.0.1:``port`` (0: a free one). ``mode`` "start" asks for the first frame's
-    vents only and calls ``on_start_done(vents)`` once both are clicked."""
-    session = _Session(review, secrets.token_urlsafe(24), mode, on_start_done)
+    vents only and calls ``on_start_done(vents)`` once both are clicked; "fix" serves a
+    :class:`~drogue.verify.fix.FixSession` (any frame, the tracker's points shown, marks saved, re-track)."""
+    session = _Session(review, secrets.token_urlsafe(24), mode, on_start_done, argv)
     server = ThreadingHTTPServer(("127.0.0.1", port), type("Handler", (_Handler,), {"session": session}))
     server.token = session.token
     return server
@@ -147,6 +150,9 @@ class _Handler(BaseHTTPRequestHandler):
             body = json.loads(self.rfile.read(length) or b"{}")
             if url.path == "/api/click":
                 self._click(body)
+            elif url.path == "/api/retrack" and self.session.mode == "fix":
+                with self.session.lock:
+                    self._json(self.session.review.retrack(self.session.argv))
             elif url.path == "/api/finish":
                 self._finish(body)
             else:
@@ -197,10 +203,15 @@ def _cookie_name(port: int) -> str:
 def session_info(review, mode: str) -> dict:
     """What the page needs of the session; ``camera`` lets it show undistorted pixels as the film's (the loupe)."""
     c = review.camera
-    return {
+    extra = {}
+    if mode == "fix":
+        from drogue.verify.fix import session_fields
+
+        extra = session_fields(review)
+    return extra | {
         "film": str(review.film),
         "run": str(review.run_path),
-        "journal": str(review.journal.path),
+        "journal": str(review.journal.path) if mode != "fix" else str(review.marks_path),
         "frames": review.frames,
         "chutes": list(review.chutes),
         "width_px": review.camera.width_px,

@@ -1,8 +1,11 @@
 // drogue verify: click the drogue vents on sampled frames. Every click goes to the server at once and is
-// journaled there; this page keeps no state of its own that matters.
+// journaled there; this page keeps no state of its own that matters. With --fix (mode "fix"): any frame with the
+// tracker's points and status, a vent dragged to where it is saved as a mark, the run re-tracked from the marks.
 "use strict";
 
 const COLOURS = ["#4fc3f7", "#ef5350", "#66bb6a", "#ab47bc"];
+const STATUS_COLOURS = { 0: "#66ff66", 1: "#ffcc00", 2: "#ff4444", 3: "#4fc3f7", 4: "#ff55ff" };
+const GRAB_PX = 14;  // a press this close to a chute's point drags that chute's vent (fix mode)
 const state = {
   session: null, index: 0, chute: 0, kind: "vent", view: "undistorted", hide: false,
   image: new Image(), frame: null, scale: 1, ox: 0, oy: 0, drag: null, mouse: null,
@@ -28,6 +31,7 @@ function message(text, kind = "info") {
   m.textContent = text; m.className = text ? kind : "";
 }
 function currentFrame() { return state.session ? state.session.frames[state.index] : null; }
+function fixing() { return state.session && state.session.mode === "fix"; }
 
 async function api(path, body) {
   const response = await fetch(path, body === undefined ? {} :
@@ -103,13 +107,18 @@ function draw() {
     });
     state.session.chutes.forEach((name, k) => {
       const c = f.chutes[name]; const colour = COLOURS[k % COLOURS.length];
-      if (c.vent) marker(ideal ? c.vent.u_ideal_px : c.vent.u_px, ideal ? c.vent.v_ideal_px : c.vent.v_px, colour, "cross", name);
+      if (c.vent) marker(ideal ? c.vent.u_ideal_px : c.vent.u_px, ideal ? c.vent.v_ideal_px : c.vent.v_px, colour, "cross", fixing() ? `${name} mark` : name);
       for (const p of c.rim) marker(ideal ? p.u_ideal_px : p.u_px, ideal ? p.v_ideal_px : p.v_px, colour, "dot");
-      if (c.tracker && isFinite(c.tracker.u_px)) {
+      if (c.tracker && Number.isFinite(c.tracker.u_px) && fixing()) {  // correction: the tracker's point in its status's colour
+        const t = c.tracker, sigma = Number.isFinite(t.sigma_px) ? `, \u03c3 ${t.sigma_px.toFixed(2)} px` : "";
+        marker(ideal ? t.u_ideal_px : t.u_px, ideal ? t.v_ideal_px : t.v_px, STATUS_COLOURS[t.status] || "#ffd54f", c.vent ? "diamond" : "ring",
+               c.vent ? "" : `${name} ${t.status_name}${sigma}`);
+      } else if (c.tracker && Number.isFinite(c.tracker.u_px)) {
         marker(ideal ? c.tracker.u_ideal_px : c.tracker.u_px, ideal ? c.tracker.v_ideal_px : c.tracker.v_px, "#ffd54f", "diamond",
                c.difference_px !== undefined ? `tracker ${c.difference_px.toFixed(2)} px` : "tracker");
       }
     });
+    if (state.drag && state.drag.chute !== undefined && state.drag.moved) marker(state.drag.at[0], state.drag.at[1], "#ffffff", "cross");
   }
   drawLoupe();
 }
@@ -138,6 +147,7 @@ function drawLoupe() {
 
 function showStatus() {
   const f = state.frame; const s = state.session;
+  if (fixing()) { showFixStatus(); return; }
   document.getElementById("frame-label").textContent =
     `frame ${currentFrame()} (${state.index + 1} of ${s.frames.length})${f && f.done ? " \u2713" : ""}`;
   const lines = s.chutes.map((name, k) => {
@@ -150,6 +160,57 @@ function showStatus() {
   document.getElementById("status").innerHTML = lines.join("");
 }
 
+function showFixStatus() {
+  const f = state.frame; const s = state.session;
+  document.getElementById("frame-label").textContent = `frame ${currentFrame()} of ${s.frames.length - 1}`;
+  document.getElementById("status").innerHTML = s.chutes.map((name, k) => {
+    const c = f ? f.chutes[name] : null; if (!c) return "";
+    const t = c.tracker;
+    let text = `tracker: ${t.status_name}` + (Number.isFinite(t.u_px) && t.status !== 1 && t.status !== 2 ? ` at ${t.u_px.toFixed(2)}, ${t.v_px.toFixed(2)}` : "")
+      + (Number.isFinite(t.sigma_px) ? ` (\u03c3 ${t.sigma_px.toFixed(2)} px)` : "");
+    if (c.vent) text += `; your mark ${c.vent.u_px.toFixed(2)}, ${c.vent.v_px.toFixed(2)}` + (c.difference_px !== undefined ? `, ${c.difference_px.toFixed(2)} px from the tracker` : "");
+    return `<div class="chute" style="color:${COLOURS[k % COLOURS.length]}">${name}: ${text}</div>`;
+  }).join("");
+  document.querySelectorAll("#stretches li").forEach((li) => {
+    li.classList.toggle("current", Number(li.dataset.first) <= currentFrame() && currentFrame() <= Number(li.dataset.last));
+  });
+}
+
+function showStretches() {
+  const list = document.getElementById("stretches");
+  list.innerHTML = "";
+  for (const st of state.session.stretches) {
+    const li = document.createElement("li");
+    li.dataset.first = st.first; li.dataset.last = st.last;
+    li.textContent = `${st.chute} ${st.kind}: frames ${st.first}\u2013${st.last} (${st.frames})`;
+    li.onclick = () => jump(st.first);
+    list.appendChild(li);
+  }
+  if (!state.session.stretches.length) list.innerHTML = "<li>none: every vent measured with confidence</li>";
+  document.getElementById("marks-file").textContent = `marks saved in ${state.session.marks_file}` +
+    (state.session.command ? `; from the command line: ${state.session.command}` : "");
+}
+
+function jump(frame) { state.index = Math.min(state.session.frames.length - 1, Math.max(0, frame)); loadFrame(); }
+function nextStretch(step) {
+  const f = currentFrame(), starts = [...new Set(state.session.stretches.map((st) => st.first))].sort((a, b) => a - b);
+  const target = step > 0 ? starts.find((x) => x > f) : starts.reverse().find((x) => x < f);
+  if (target === undefined) message(step > 0 ? "no stretch after this frame" : "no stretch before this frame"); else jump(target);
+}
+
+async function retrack() {
+  message("re-tracking from the marks\u2026");
+  try {
+    const r = await api("/api/retrack", {});
+    const far = r.reports.filter((x) => x.far).map((x) => `${x.mark.chute} frame ${x.mark.frame}` +
+      (x.distance_px === null ? " (the tracker had lost it)" : ` (${x.distance_px.toFixed(1)} px off)`));
+    state.session.stretches = r.stretches; showStretches();
+    message(`${r.note}` + (far.length ? `; far from the tracker: ${far.join(", ")}` : ""));
+    await loadFrame();
+  } catch (error) { message(error.message, "error"); }
+}
+window.drogueRetrack = retrack;
+
 async function loadFrame() {
   const frame = currentFrame();
   state.frame = await api(`/api/frame/${frame}`);
@@ -158,6 +219,7 @@ async function loadFrame() {
     state.image.src = `/frames/${frame}.jpg?view=${state.view}`;
   });
   // the chute selector on the first chute this frame still lacks (a click never lands on an unnoticed chute)
+  if (fixing()) { showStatus(); draw(); return; }
   const first = state.session.chutes.findIndex((name) => !state.frame.chutes[name].vent && !state.frame.chutes[name].not_visible);
   selectChute(first >= 0 ? first : 0);
   showStatus(); draw();
@@ -166,8 +228,8 @@ async function loadFrame() {
 async function send(event) {
   try {
     const answer = await api("/api/click", Object.assign({ frame: currentFrame(), client: state.client }, event));
-    state.frame = answer.frame; message("");
-    if (event.kind === "vent" || event.kind === "not_visible") {
+    state.frame = answer.frame; message(fixing() ? `saved: ${answer.event.marks} marks` : "");
+    if (!fixing() && (event.kind === "vent" || event.kind === "not_visible")) {
       const next = state.session.chutes.findIndex((name) => !state.frame.chutes[name].vent && !state.frame.chutes[name].not_visible);
       if (next >= 0) selectChute(next);
     }
@@ -179,9 +241,24 @@ async function send(event) {
 function selectChute(k) { state.chute = k; document.getElementById("chute").value = String(k); }
 function chuteName() { return state.session.chutes[state.chute]; }
 
-function place(x, y) {
+function place(x, y, chute = chuteName()) {
   const [u, v] = toImage(x, y);
-  send({ chute: chuteName(), kind: state.kind, u_px: u, v_px: v, view: state.view });
+  send({ chute, kind: fixing() ? "vent" : state.kind, u_px: u, v_px: v, view: state.view });
+}
+
+// fix mode: the chute whose point (its mark, else the tracker's) is within GRAB_PX of the pointer
+function grabbed(x, y) {
+  if (!fixing() || !state.frame || state.hide) return undefined;
+  const ideal = state.view === "undistorted";
+  let best, bestD = GRAB_PX;
+  state.session.chutes.forEach((name, k) => {
+    const c = state.frame.chutes[name], p = c.vent || c.tracker;
+    if (!p || !Number.isFinite(p.u_px)) return;
+    const [px, py] = toCanvas(ideal ? p.u_ideal_px : p.u_px, ideal ? p.v_ideal_px : p.v_px);
+    const d = Math.hypot(px - x, py - y);
+    if (d < bestD) { bestD = d; best = k; }
+  });
+  return best;
 }
 
 function nudge(du, dv) {
@@ -204,18 +281,21 @@ function at(e) { const r = canvas.getBoundingClientRect(); return [e.clientX - r
 canvas.addEventListener("contextmenu", (e) => e.preventDefault());
 canvas.addEventListener("mousedown", (e) => {
   const [x, y] = at(e);
-  state.drag = { x, y, ox: state.ox, oy: state.oy, pan: e.button === 2 || e.button === 1 || e.shiftKey, moved: false };
+  const pan = e.button === 2 || e.button === 1 || e.shiftKey;
+  state.drag = { x, y, ox: state.ox, oy: state.oy, pan, moved: false, chute: pan ? undefined : grabbed(x, y), at: [0, 0] };
+  if (state.drag.chute !== undefined) selectChute(state.drag.chute);
 });
 canvas.addEventListener("mousemove", (e) => {
   const [x, y] = at(e);
   state.mouse = [x, y];
   const d = state.drag;
   if (d && d.pan) { state.ox = d.ox + x - d.x; state.oy = d.oy + y - d.y; d.moved = true; draw(); }
+  else if (d && d.chute !== undefined) { d.moved = true; d.at = toImage(x, y); draw(); }
   else drawLoupe();
 });
 canvas.addEventListener("mouseup", (e) => {
   const d = state.drag; state.drag = null;
-  if (d && !d.pan && e.button === 0) { const [x, y] = at(e); place(x, y); }
+  if (d && !d.pan && e.button === 0) { const [x, y] = at(e); place(x, y, d.chute !== undefined ? state.session.chutes[d.chute] : chuteName()); }
 });
 canvas.addEventListener("wheel", (e) => {
   e.preventDefault();
@@ -232,7 +312,9 @@ document.getElementById("next").onclick = () => go(1);
 document.getElementById("chute").onchange = (e) => selectChute(Number(e.target.value));
 document.getElementById("kind").onchange = (e) => { state.kind = e.target.value; };
 document.getElementById("not-visible").onclick = () => send({ chute: chuteName(), kind: "not_visible" });
-document.getElementById("undo").onclick = () => send({ kind: "undo" });
+document.getElementById("undo").onclick = () => send(fixing() ? { kind: "undo", chute: chuteName() } : { kind: "undo" });
+document.getElementById("retrack").onclick = retrack;
+document.getElementById("goto").onchange = (e) => { if (e.target.value !== "") jump(Number(e.target.value)); e.target.blur(); };
 document.getElementById("view").onclick = toggleView;
 document.getElementById("hide").onclick = toggleHide;
 document.getElementById("finish").onclick = async () => {
@@ -259,10 +341,13 @@ function toggleHide() {
 }
 
 document.addEventListener("keydown", (e) => {
-  if (e.target.tagName === "SELECT") return;
+  if (e.target.tagName === "SELECT" || e.target.tagName === "INPUT") return;
   const k = e.key;
   if (k === "f" || k === "ArrowRight") go(1);
   else if (k === "b" || k === "ArrowLeft") go(-1);
+  else if (fixing() && (k === "F" || k === "B")) go(k === "F" ? 10 : -10);
+  else if (fixing() && (k === "n" || k === "p")) nextStretch(k === "n" ? 1 : -1);
+  else if (fixing() && k === "g") { e.preventDefault(); document.getElementById("goto").focus(); }
   else if (k === "Tab") { e.preventDefault(); selectChute((state.chute + 1) % state.session.chutes.length); }
   else if (/^[1-9]$/.test(k) && Number(k) <= state.session.chutes.length) selectChute(Number(k) - 1);
   else if (k === "v" || k === "r") { state.kind = k === "v" ? "vent" : "rim"; document.getElementById("kind").value = state.kind; }
@@ -271,7 +356,7 @@ document.addEventListener("keydown", (e) => {
   else if (k === "j") nudge(-0.25, 0);
   else if (k === "l") nudge(0.25, 0);
   else if (k === "x") send({ chute: chuteName(), kind: "not_visible" });
-  else if (k === "z") send({ kind: "undo" });
+  else if (k === "z") send(fixing() ? { kind: "undo", chute: chuteName() } : { kind: "undo" });
   else if (k === "h") toggleHide();
   else if (k === "d") toggleView();
   else if (k === "0") fit();
@@ -282,6 +367,11 @@ window.addEventListener("resize", resize);
   try {
     state.session = await api("/api/session");
     document.getElementById("film").textContent = `${state.session.film} against ${state.session.run}`;
+    if (fixing()) {
+      document.body.classList.add("fix");
+      document.getElementById("film").textContent = `correcting ${state.session.run} (${state.session.film})`;
+      showStretches();
+    }
     const select = document.getElementById("chute");
     state.session.chutes.forEach((name, k) => { const o = document.createElement("option"); o.value = String(k); o.textContent = name; select.appendChild(o); });
     state.index = Math.max(0, state.session.frames.indexOf(state.session.resume_frame));
