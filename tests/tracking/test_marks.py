@@ -58,17 +58,16 @@ def test_a_bad_marks_file_gets_one_line_naming_the_row_and_field(tmp_path, text,
     assert str(path) in str(info.value) and "\n" not in str(info.value)
 
 
-def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_one_that_held_the_vent_wins():
+def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_nearer_start_wins():
     a = VentRow(10.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
     b = VentRow(10.2, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
-    row, gap = _joined((5, a, True), (30, b, True))
+    row, gap = _joined((5, a), (30, b))
     assert row.u_px == pytest.approx(10.1) and gap == pytest.approx(0.2) and row.sigma_px == pytest.approx(0.2 / np.sqrt(2))
     far = VentRow(30.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
-    assert _joined((5, a, True), (30, far, True))[0] is a  # the nearer start
-    assert _joined((5, a, False), (30, far, True))[0] is far  # the one that held the vent since its mark
-    lost = VentRow(np.nan, np.nan, np.nan, np.nan, np.nan, int(Status.LOST))
-    assert _joined((5, lost, True), (30, far, True))[0] is far  # the one that measures it
-    assert _joined(None, (30, far, True)) == (far, pytest.approx(np.nan, nan_ok=True))
+    assert _joined((5, a), (30, far))[0] is a and _joined((35, a), (30, far))[0] is far  # the nearer start
+    coasting = VentRow(31.0, 10.0, np.nan, np.nan, np.nan, int(Status.COASTED))
+    assert _joined((5, coasting), (30, far))[0] is far  # the one that measures it
+    assert _joined(None, (30, far)) == (far, pytest.approx(np.nan, nan_ok=True))
 
 
 def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:

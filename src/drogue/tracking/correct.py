@@ -5,17 +5,19 @@ From each new mark's frame the film's trackers (:class:`~drogue.tracking.tracker
 with the identity guard and the re-acquisition of lost vents) start again, the marked chutes on their marks
 and the others where the track had them, and run forwards and backwards. A re-track in one direction ends
 
-* before the next frame with a mark (of any chute: that mark's own re-track goes on from there), or
-* once it has rejoined the track it corrects: every chute agreeing with it for :data:`JOIN_FRAMES`
-  frames in a row (both measured within ``max(AGREE_PX, 3 sigma)`` of each other, or both not measured);
-  from there on the track is kept as it was (correcting one frame of a long film re-tracks a few
-  dozen frames), or
+* before the chute's next mark (that mark's own re-track goes on from there), or
+* once it has rejoined the track it corrects: agreeing with it for :data:`JOIN_FRAMES` frames in a row
+  (both measured within ``max(AGREE_PX, 3 sigma)`` of each other, or both not measured); from there on
+  the track is kept as it was (correcting one frame of a long film re-tracks a few dozen frames), or
+* where it loses the vent (what the mark told holds only while the vent is held; found again, it
+  would be by the same re-acquisition the track used), or
 * at the film's end.
 
 Between two marks the re-track forwards from the earlier and the one backwards from the later are
 joined frame by frame: where both measure a vent and agree, their inverse-variance mean; where they
 disagree, the one that started nearer (a tracker that takes the wrong thing does so at a distance from
-where it was put right); where one of them measures it, that one. On a marked frame the marked vent
+where it was put right); where one of them measures it, that one; where a re-track only coasts (no
+confident match) near where the track measured the vent, the track's. On a marked frame the marked vent
 is the mark (status ``marked``, the mark's own sigma). The two re-tracks' disagreement is the frames'
 forward-backward error.
 
@@ -44,10 +46,14 @@ from drogue.vehicle import Vehicle
 JOIN_FRAMES = 8
 #: Two positions of a vent closer than this (or than 3 of their joint sigmas) agree, pixels.
 AGREE_PX = 1.0
+#: A re-track coasting (predicting) within this of the track's measured vent keeps the track's, pixels.
+COAST_AGREE_PX = 3.0
 #: A mark further than this many of its joint sigmas from the tracker's vent is reported.
 FAR_SIGMAS = 3.0
-#: Frames decoded at a time by a re-track (a backward one reads a chunk, then steps through it in reverse).
-CHUNK_FRAMES = 32
+#: Frames decoded at a time by a re-track (a backward one reads a chunk, then steps through it in reverse): the
+#: first chunk's, and the most (each chunk twice the last).
+FIRST_CHUNK_FRAMES = 12
+CHUNK_FRAMES = 48
 
 #: film frames first..last (inclusive) as the tracker sees them (undistorted where frames are)
 FrameSource = Callable[[int, int], list[NDArray[np.uint8]]]
@@ -133,17 +139,19 @@ def _agrees(a: VentRow, b_measured: bool, bu: float, bv: float, bsigma: float) -
 
 
 def _frames_in(source: FrameSource, first: int, stop: int, step: int) -> Iterator[tuple[int, NDArray[np.uint8]]]:
-    """Frames first, first + step, ... up to ``stop`` (exclusive), decoded a chunk at a time."""
-    f = first
+    """Frames first, first + step, ... up to ``stop`` (exclusive), decoded a chunk at a time: the first chunk of
+    :data:`FIRST_CHUNK_FRAMES` (most re-tracks rejoin the track within it), each next one twice as long, up to
+    :data:`CHUNK_FRAMES`."""
+    f, size = first, FIRST_CHUNK_FRAMES
     while f != stop:
         if step > 0:
-            last = min(stop - 1, f + CHUNK_FRAMES - 1)
+            last = min(stop - 1, f + size - 1)
             chunk = list(zip(range(f, last + 1), source(f, last)))
         else:
-            low = max(stop + 1, f - CHUNK_FRAMES + 1)
+            low = max(stop + 1, f - size + 1)
             chunk = list(zip(range(f, low - 1, -1), reversed(source(low, f))))
         yield from chunk
-        f = chunk[-1][0] + step
+        f, size = chunk[-1][0] + step, min(CHUNK_FRAMES, 2 * size)
 
 
 class _Track:
@@ -206,30 +214,35 @@ def _retrack(
     options: TrackOptions,
     fps: float,
     progress: Callable[[int], None] | None,
-) -> dict[int, tuple[VentRow, bool]]:
-    """One re-track of ``chute`` from its mark on frame ``f0``, stepping ``step`` (+1 or -1) until ``stop``
-    (exclusive: its next mark), or until it has rejoined the track: per frame its row, and whether the vent has
-    been held since the mark (False once it was lost on the way and found again).
+    noise: list,
+) -> dict[int, VentRow]:
+    """One re-track of ``chute`` from its mark on frame ``f0``, stepping ``step`` (+1 or -1): its row per frame, up to
+    ``stop`` (exclusive: the chute's next mark), or until it has rejoined the track, or until it loses the vent.
 
-    Every chute is tracked (the identity guard and the re-acquisition need them all), the others started where
-    the track has them and on their own marks on the way; only ``chute``'s rows are kept.
+    A re-track holds what the mark tells only while it holds the vent: once lost, it would find the vent again as
+    the track did (its re-acquisition), with no more to go on; from there the track stands. Every chute is tracked
+    (the identity guard and the re-acquisition need them all), the others started where the track has them and on
+    their own marks on the way; only ``chute``'s rows are kept. ``noise`` holds the film's noise once measured (on
+    the first re-track's first frame), for the others.
     """
     tracking = FilmTracking(camera, vehicle, replace(options, forward_backward=False), fps)
-    rows: dict[int, tuple[VentRow, bool]] = {}
-    agreeing, held = 0, True
+    rows: dict[int, VentRow] = {}
+    agreeing = 0
     for f, image in _frames_in(source, f0, stop, step):
         if f == f0:
-            tracking.start_at(f, image, _starts(track, f, step, by_frame.get(f, {}), camera.size))
+            tracking.start_at(f, image, _starts(track, f, step, by_frame.get(f, {}), camera.size), noise[0])
+            noise[0] = tracking.noise
             continue
         tracking.feed(f, image)
         for c, m in by_frame.get(f, {}).items():  # another chute's mark on the way: its tracker starts again there
             if c != chute:
                 tracking.restart(f, image, c, m.u_px, m.v_px, m.sigma_px)
         row = tracking.rows[-1][chute]
-        held = held and row.status != Status.LOST
-        rows[f] = (row, held)
         if progress is not None:
             progress(1)
+        if row.status == Status.LOST:
+            break
+        rows[f] = row
         same = _agrees(row, track.measured(chute, f), track.u[chute, f], track.v[chute, f], track.sigma[chute, f])
         agreeing = agreeing + 1 if same else 0
         if agreeing >= JOIN_FRAMES:
@@ -237,18 +250,17 @@ def _retrack(
     return rows
 
 
-def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, VentRow, bool] | None) -> tuple[VentRow, float]:
-    """One vent's row on a frame from the re-tracks forwards and backwards (each: frames from its mark, its row, held
-    since the mark); and their disagreement, pixels (NaN unless both measured the vent)."""
+def _joined(forward: tuple[int, VentRow] | None, backward: tuple[int, VentRow] | None) -> tuple[VentRow, float]:
+    """One vent's row on a frame from the re-tracks forwards and backwards (each: frames from its mark, its row); and
+    their disagreement, pixels (NaN unless both measured the vent)."""
     if forward is None or backward is None:
         return (forward or backward)[1], float("nan")
-    (near_f, f, held_f), (near_b, b, held_b) = forward, backward
-    # where they disagree: the one that held the vent since its mark, then the one that started nearer
-    first = f if (not held_f, near_f) <= (not held_b, near_b) else b
+    (near_f, f), (near_b, b) = forward, backward
+    nearer = f if near_f <= near_b else b  # where they disagree
     if f.measured and b.measured:
         gap = math.hypot(f.u_px - b.u_px, f.v_px - b.v_px)
         if not _agrees(f, True, b.u_px, b.v_px, b.sigma_px):
-            return first, gap
+            return nearer, gap
         wf = 1 / max(f.sigma_px, 1e-3) ** 2 if math.isfinite(f.sigma_px) else 1.0
         wb = 1 / max(b.sigma_px, 1e-3) ** 2 if math.isfinite(b.sigma_px) else 1.0
         base = f if wf >= wb else b
@@ -256,7 +268,17 @@ def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, Vent
         return base._replace(u_px=(wf * f.u_px + wb * b.u_px) / (wf + wb), v_px=(wf * f.v_px + wb * b.v_px) / (wf + wb), sigma_px=sigma), gap
     if f.measured != b.measured:
         return (f if f.measured else b), float("nan")
-    return first, float("nan")
+    return nearer, float("nan")
+
+
+def _kept(row: VentRow, track: _Track, c: int, f: int) -> VentRow:
+    """A re-track's row, or the track's own where the re-track only coasted (no confident match) and the track
+    measured the vent within :data:`COAST_AGREE_PX` of where the re-track predicted it."""
+    if row.measured or not track.measured(c, f):
+        return row
+    if math.hypot(track.u[c, f] - row.u_px, track.v[c, f] - row.v_px) <= COAST_AGREE_PX:
+        return track.row(c, f)
+    return row
 
 
 def correct_track(
@@ -292,23 +314,24 @@ def correct_track(
         by_frame.setdefault(m.frame, {})[names.index(m.chute)] = m
     retracked = np.zeros(F, bool)
     fb = np.full((C, F), np.nan)
+    noise: list = [None]  # the film's noise, measured once
     for f, chutes in by_frame.items():
         for c, m in chutes.items():
             current.set(c, f, VentRow(m.u_px, m.v_px, m.sigma_px, np.nan, np.nan, int(Status.MARKED)))
     for c in range(C):  # chute by chute: a later chute's re-tracks start from the earlier ones' corrections
         own = sorted(f for f, chutes in by_frame.items() if c in chutes)
-        forward: dict[int, tuple[int, VentRow, bool]] = {}
-        backward: dict[int, tuple[int, VentRow, bool]] = {}
+        forward: dict[int, tuple[int, VentRow]] = {}
+        backward: dict[int, tuple[int, VentRow]] = {}
         for m in sorted(m.frame for m in new_marks if m.chute == names[c]):
             retracked[m] = True
             later, earlier = [g for g in own if g > m], [g for g in own if g < m]
             for step, stop, out in ((1, later[0] if later else F, forward), (-1, earlier[-1] if earlier else -1, backward)):
-                for f, (row, held) in _retrack(source, current, c, m, step, stop, by_frame, camera, vehicle, options, fps, progress).items():
-                    out[f] = (abs(f - m), row, held)
+                for f, row in _retrack(source, current, c, m, step, stop, by_frame, camera, vehicle, options, fps, progress, noise).items():
+                    out[f] = (abs(f - m), row)
         for f in sorted(set(forward) | set(backward)):
             retracked[f] = True
             row, fb[c, f] = _joined(forward.get(f), backward.get(f))
-            current.set(c, f, row)
+            current.set(c, f, _kept(row, current, c, f))
     corrected = replace(
         track,
         u_px=current.u,

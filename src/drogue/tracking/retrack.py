@@ -159,9 +159,11 @@ def retrack_run(
     provenance_record: dict,
     progress: Callable[[int], None] | None = None,
     marks_source: str = "",
+    earlier_run=None,
 ) -> tuple[FilmTrack, TrackedAngles, Correction]:
     """Correct an earlier run file from hand marks (those it was not corrected with yet) into ``out_path``, atomically
-    (it may be the earlier file itself: that is replaced only by a whole new one).
+    (it may be the earlier file itself: that is replaced only by a whole new one). ``earlier_run``: that file as read
+    already, if it was.
 
     Raises
     ------
@@ -171,7 +173,7 @@ def retrack_run(
     from drogue.runfile import RunWriter, read_run
 
     film = Path(film)
-    run = read_run(earlier_path)
+    run = earlier_run if earlier_run is not None else read_run(earlier_path)
     names = tuple(c.name for c in vehicle.chutes)
     track = earlier_track(run, names, camera, options, fps)
     past = [m for m in marks if m.frame >= track.frame.size]
@@ -284,10 +286,11 @@ def track_with_marks(
     marks = read_marks(marks_path, names, frame_count=probe(film).frame_count or None, size=camera.size)
     if not marks:
         raise DrogueError(f"{marks_path}: holds no marks")
-    reason = "no earlier run file"
+    reason, earlier = "no earlier run file", None
     if out_path.is_file():
         try:
-            reason = reusable(read_run(out_path), film, marks, options, sync, fps)
+            earlier = read_run(out_path)
+            reason = reusable(earlier, film, marks, options, sync, fps)
         except DrogueError as exc:
             reason = str(exc)
     done = [0]
@@ -299,7 +302,7 @@ def track_with_marks(
 
     if not reason:
         track, angles, correction = retrack_run(
-            film, out_path, out_path, marks, camera, vehicle, sync, options, fps, provenance_record, retracked, str(marks_path)
+            film, out_path, out_path, marks, camera, vehicle, sync, options, fps, provenance_record, retracked, str(marks_path), earlier
         )
         new, count = len(correction.reports), int(correction.retracked.sum())
         note = f"{new} new mark{'s' * (new != 1)}: re-tracked {count} frames, the other {track.frame.size - count} copied from the earlier run"

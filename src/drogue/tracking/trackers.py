@@ -164,11 +164,12 @@ class FilmTracking:
         done = [self._record(f, image, self._reacquired(f, image, samples))]
         return done + [self._record(g, held, self._step(g, held)) for g, held in rest]
 
-    def start_at(self, f: int, image: NDArray[np.uint8], starts: list[Start]) -> list[Sample]:
+    def start_at(self, f: int, image: NDArray[np.uint8], starts: list[Start], noise: FilmNoise | None = None) -> list[Sample]:
         """Start every tracker on frame ``f`` where it is known (a re-track from a hand mark): per chute a
-        :class:`Start`. Its sample on ``f`` is the start itself, status ``marked`` where a mark gave it."""
+        :class:`Start`. Its sample on ``f`` is the start itself, status ``marked`` where a mark gave it.
+        ``noise``: the film's, if measured already (else on this frame)."""
         if self.noise is None:
-            self.noise = FilmNoise(image)
+            self.noise = noise or FilmNoise(image)
             for t in self.trackers:
                 t.noise = self.noise
             self.reacquisition.noise = self.noise
