@@ -1,6 +1,7 @@
 """A track corrected by hand: a `harsh` film started 40 px off one vent, brought back by a few marks.
 
     python benchmarks/bench_marks.py [--seed 11] [--frames 700] [--marks 3] [--look NAME] [--json out.json]
+    python benchmarks/bench_marks.py --long 20000 [--json out.json]     # the time one mark takes on a long film
 
 Renders a `harsh` film (its truth exact), tracks it
   alone    : from its own start (found and confirmed), the tracker's best;
@@ -8,10 +9,13 @@ Renders a `harsh` film (its truth exact), tracks it
 and corrects the wrong-start run as a user of `drogue verify --fix` would, one mark at a time, each followed by
 the page's re-track (incremental: only the frames next to the new mark): the first mark on frame 0, on the chute
 that is off; each next one on the stretch the page lists (lost or low confidence) with the most frames where the
-vent can be seen but is not measured, not one already marked in, on the first frame of it where the vent can be
-seen (the truth says where and whether; a person sees it). Scores each run
+vent can be seen but is not measured, not one already marked in (or within 10 frames of a mark), on the first
+frame of it where the vent can be seen (the truth says where and whether; a person sees it). Scores each run
 against the truth (in-view frames measured, RMS, share within 1 px, reports while the vent is out of view or hidden,
 identity swaps) and times each correction against the whole track of the same film in the same run. Prints JSON.
+
+``--long N``: a `pa1` film of N frames (PA-1's 16 mm reel ran some 20,000), tracked whole, then corrected from one
+mark on its middle frame (chute 1's vent, from the truth): the seconds that takes, against the whole track's.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from score import score_chute  # noqa: E402
 SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 CHUTES = ("chute1", "chute2")
 OFF_PX = 40.0
+NEAR_A_MARK = 10  # frames: a stretch this close to a mark of its chute counts as marked in
 
 
 def truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:
@@ -93,8 +98,8 @@ def next_mark(run_path: Path, truth: pd.DataFrame, marked: set[tuple[int, str]])
         status = t.status.to_numpy(dtype=int)
         seen = visible(truth, c)
         for st in stretches(c, status, t.sigma_px.to_numpy(dtype=float), t.fb_error_px.to_numpy(dtype=float)):
-            if any(m_chute == c and st.first <= f <= st.last for f, m_chute in marked):
-                continue
+            if any(m_chute == c and st.first - NEAR_A_MARK <= f <= st.last + NEAR_A_MARK for f, m_chute in marked):
+                continue  # marked in, or just beside: a user goes on to the next stretch
             frames = [f for f in range(st.first, st.last + 1) if seen[f]]
             missed = sum(1 for f in frames if status[f] not in (0, 3, 4))
             if frames and missed:
@@ -105,6 +110,35 @@ def next_mark(run_path: Path, truth: pd.DataFrame, marked: set[tuple[int, str]])
     return Mark(frame, chute, *truth_px(truth, chute, frame))
 
 
+def long_film(frames: int, folder: Path, camera, vehicle) -> dict:
+    """One mark on the middle frame of a long `pa1` film: the correction's time against the whole track's."""
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=frames, seed=3), camera, vehicle)
+    path = folder / "long.mov"
+    started = time.perf_counter()
+    synth.write_film(film, path, workers=2)
+    rendered = time.perf_counter() - started
+    options = TrackOptions(film_start_s=float(film.truth.film_time_s[0]))
+    run = folder / "out" / "long.mcap"
+    started = time.perf_counter()
+    track_film(path, run, camera, vehicle, SYNC, options, provenance(inputs=[path]))
+    whole = time.perf_counter() - started
+    middle = frames // 2
+    write_marks(folder / "marks.csv", [Mark(middle, "chute1", *truth_px(film.truth, "chute1", middle))])
+    started = time.perf_counter()
+    _, _, correction, note = track_with_marks(path, run, folder / "marks.csv", camera, vehicle, SYNC, options, 200.0, provenance(inputs=[path]))
+    seconds = time.perf_counter() - started
+    return {
+        "frames": frames,
+        "render_s": rendered,
+        "whole_track_s": whole,
+        "one_mark_s": seconds,
+        "of_whole_track": seconds / whole,
+        "retracked_frames": int(correction.retracked.sum()),
+        "note": note,
+        "film_mb": path.stat().st_size / 1e6,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seed", type=int, default=11)
@@ -112,8 +146,17 @@ def main() -> None:
     parser.add_argument("--marks", type=int, default=3)
     parser.add_argument("--look", default=None, help="a look family (synth --look), on top of the preset's noise")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--long", type=int, default=0, help="instead: one mark on a pa1 film of this many frames, timed")
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
+    if args.long:
+        with tempfile.TemporaryDirectory(prefix="bench-marks-") as folder:
+            result = long_film(args.long, Path(folder), camera, vehicle)
+        text = json.dumps(result, indent=1)
+        print(text)
+        if args.json:
+            Path(args.json).write_text(text)
+        return
     with tempfile.TemporaryDirectory(prefix="bench-marks-") as folder:
         folder = Path(folder)
         look = synth.film_look("harsh", args.look, args.seed)

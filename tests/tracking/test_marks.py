@@ -16,6 +16,7 @@ from drogue.runfile.reader import vent_track
 from drogue.tracking.correct import JOIN_FRAMES, _joined
 from drogue.tracking.correlate import Status
 from drogue.tracking.marks import MARK_SIGMA_PX, Mark, read_marks, write_marks
+from drogue.tracking.pipeline import TrackOptions
 from drogue.tracking.results import VentRow
 from drogue.tracking.retrack import track_with_marks
 
@@ -58,16 +59,34 @@ def test_a_bad_marks_file_gets_one_line_naming_the_row_and_field(tmp_path, text,
     assert str(path) in str(info.value) and "\n" not in str(info.value)
 
 
-def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_nearer_start_wins():
+def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_one_that_held_the_vent_wins():
     a = VentRow(10.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
     b = VentRow(10.2, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
-    row, gap = _joined((5, a), (30, b))
-    assert row.u_px == pytest.approx(10.1) and gap == pytest.approx(0.2) and row.sigma_px == pytest.approx(0.2 / np.sqrt(2))
+    row, held, gap = _joined((5, a, True), (30, b, False))
+    assert row.u_px == pytest.approx(10.1) and held and gap == pytest.approx(0.2) and row.sigma_px == pytest.approx(0.2 / np.sqrt(2))
     far = VentRow(30.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
-    assert _joined((5, a), (30, far))[0] is a and _joined((35, a), (30, far))[0] is far  # the nearer start
+    assert _joined((5, a, True), (30, far, True))[0] is a and _joined((35, a, True), (30, far, True))[0] is far  # the nearer start
+    assert _joined((5, a, False), (30, far, True))[:2] == (far, True)  # the one that held the vent since its mark
     coasting = VentRow(31.0, 10.0, np.nan, np.nan, np.nan, int(Status.COASTED))
-    assert _joined((5, coasting), (30, far))[0] is far  # the one that measures it
-    assert _joined(None, (30, far)) == (far, pytest.approx(np.nan, nan_ok=True))
+    assert _joined((5, coasting, True), (30, far, False))[:2] == (far, False)  # the one that measures it
+    assert _joined(None, (30, far, True))[:2] == (far, True)
+
+
+def test_the_tracks_own_vent_stays_where_a_retrack_only_coasts_beside_it_or_found_it_again_unasked():
+    from drogue.tracking.correct import COAST_AGREE_PX, _kept, _Track
+    from drogue.tracking.results import assemble
+    from drogue.tracking.video import DecodeReport
+
+    measured = VentRow(100.0, 50.0, 0.3, 0.9, 6.0, int(Status.TRACKED))
+    track = _Track(assemble(CHUTES, [[measured, VentRow.lost()]], 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
+    beside = VentRow(100.0 + COAST_AGREE_PX - 0.1, 50.0, np.nan, np.nan, np.nan, int(Status.COASTED))
+    assert _kept(beside, True, True, track, 0, 0) == measured
+    away = beside._replace(u_px=100.0 + COAST_AGREE_PX + 0.1)
+    assert _kept(away, True, True, track, 0, 0) is away  # too far: the re-track's own (it does not vouch for the track there)
+    other = VentRow(7.0, 7.0, 0.3, 0.9, 6.0, int(Status.TRACKED))
+    assert _kept(other, True, False, track, 0, 0) is other and _kept(beside, True, True, track, 1, 0) is beside  # held; nothing to keep
+    # lost since its mark and found again: the track's stands, unless the mark found the track on something else
+    assert _kept(other, False, False, track, 0, 0) == measured and _kept(other, False, True, track, 0, 0) is other
 
 
 def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:

@@ -9,15 +9,15 @@ and the others where the track had them, and run forwards and backwards. A re-tr
 * once it has rejoined the track it corrects: agreeing with it for :data:`JOIN_FRAMES` frames in a row
   (both measured within ``max(AGREE_PX, 3 sigma)`` of each other, or both not measured); from there on
   the track is kept as it was (correcting one frame of a long film re-tracks a few dozen frames), or
-* where it loses the vent (what the mark told holds only while the vent is held; found again, it
-  would be by the same re-acquisition the track used), or
 * at the film's end.
 
 Between two marks the re-track forwards from the earlier and the one backwards from the later are
 joined frame by frame: where both measure a vent and agree, their inverse-variance mean; where they
 disagree, the one that started nearer (a tracker that takes the wrong thing does so at a distance from
-where it was put right); where one of them measures it, that one; where a re-track only coasts (no
-confident match) near where the track measured the vent, the track's. On a marked frame the marked vent
+where it was put right); where one of them measures it, that one. The track's own vent stays where a
+re-track only coasts (no confident match) beside it, and where the re-track had lost the vent since its
+mark and found it again (as the track's own re-acquisition would) unless that mark found the track
+measuring something else (a wrong start, a swap): then the re-track's stands until it rejoins. On a marked frame the marked vent
 is the mark (status ``marked``, the mark's own sigma). The two re-tracks' disagreement is the frames'
 forward-backward error.
 
@@ -215,19 +215,18 @@ def _retrack(
     fps: float,
     progress: Callable[[int], None] | None,
     noise: list,
-) -> dict[int, VentRow]:
-    """One re-track of ``chute`` from its mark on frame ``f0``, stepping ``step`` (+1 or -1): its row per frame, up to
-    ``stop`` (exclusive: the chute's next mark), or until it has rejoined the track, or until it loses the vent.
+) -> dict[int, tuple[VentRow, bool]]:
+    """One re-track of ``chute`` from its mark on frame ``f0``, stepping ``step`` (+1 or -1) until ``stop`` (exclusive:
+    the chute's next mark), or until it has rejoined the track: per frame its row, and whether the vent has been held
+    since the mark (False once it was lost on the way: found again, it was by the re-acquisition the track has too).
 
-    A re-track holds what the mark tells only while it holds the vent: once lost, it would find the vent again as
-    the track did (its re-acquisition), with no more to go on; from there the track stands. Every chute is tracked
-    (the identity guard and the re-acquisition need them all), the others started where the track has them and on
-    their own marks on the way; only ``chute``'s rows are kept. ``noise`` holds the film's noise once measured (on
-    the first re-track's first frame), for the others.
+    Every chute is tracked (the identity guard and the re-acquisition need them all), the others started where
+    the track has them and on their own marks on the way; only ``chute``'s rows are kept. ``noise`` holds the film's
+    noise once measured (on the first re-track's first frame), for the others.
     """
     tracking = FilmTracking(camera, vehicle, replace(options, forward_backward=False), fps)
-    rows: dict[int, VentRow] = {}
-    agreeing = 0
+    rows: dict[int, tuple[VentRow, bool]] = {}
+    agreeing, held = 0, True
     for f, image in _frames_in(source, f0, stop, step):
         if f == f0:
             tracking.start_at(f, image, _starts(track, f, step, by_frame.get(f, {}), camera.size), noise[0])
@@ -238,11 +237,10 @@ def _retrack(
             if c != chute:
                 tracking.restart(f, image, c, m.u_px, m.v_px, m.sigma_px)
         row = tracking.rows[-1][chute]
+        held = held and row.status != Status.LOST
+        rows[f] = (row, held)
         if progress is not None:
             progress(1)
-        if row.status == Status.LOST:
-            break
-        rows[f] = row
         same = _agrees(row, track.measured(chute, f), track.u[chute, f], track.v[chute, f], track.sigma[chute, f])
         agreeing = agreeing + 1 if same else 0
         if agreeing >= JOIN_FRAMES:
@@ -250,33 +248,43 @@ def _retrack(
     return rows
 
 
-def _joined(forward: tuple[int, VentRow] | None, backward: tuple[int, VentRow] | None) -> tuple[VentRow, float]:
-    """One vent's row on a frame from the re-tracks forwards and backwards (each: frames from its mark, its row); and
-    their disagreement, pixels (NaN unless both measured the vent)."""
+def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, VentRow, bool] | None) -> tuple[VentRow, bool, float]:
+    """One vent's row on a frame from the re-tracks forwards and backwards (each: frames from its mark, its row, held
+    since the mark): the row, whether it was held since its mark, and the two's disagreement, pixels (NaN unless
+    both measured the vent)."""
     if forward is None or backward is None:
-        return (forward or backward)[1], float("nan")
-    (near_f, f), (near_b, b) = forward, backward
-    nearer = f if near_f <= near_b else b  # where they disagree
+        _, row, held = forward or backward
+        return row, held, float("nan")
+    (near_f, f, held_f), (near_b, b, held_b) = forward, backward
+    # where they disagree: the one that held the vent since its mark, then the one that started nearer
+    first, first_held = (f, held_f) if (not held_f, near_f) <= (not held_b, near_b) else (b, held_b)
     if f.measured and b.measured:
         gap = math.hypot(f.u_px - b.u_px, f.v_px - b.v_px)
         if not _agrees(f, True, b.u_px, b.v_px, b.sigma_px):
-            return nearer, gap
+            return first, first_held, gap
         wf = 1 / max(f.sigma_px, 1e-3) ** 2 if math.isfinite(f.sigma_px) else 1.0
         wb = 1 / max(b.sigma_px, 1e-3) ** 2 if math.isfinite(b.sigma_px) else 1.0
         base = f if wf >= wb else b
         sigma = 1 / math.sqrt(wf + wb) if math.isfinite(f.sigma_px) and math.isfinite(b.sigma_px) else base.sigma_px
-        return base._replace(u_px=(wf * f.u_px + wb * b.u_px) / (wf + wb), v_px=(wf * f.v_px + wb * b.v_px) / (wf + wb), sigma_px=sigma), gap
+        mean = base._replace(u_px=(wf * f.u_px + wb * b.u_px) / (wf + wb), v_px=(wf * f.v_px + wb * b.v_px) / (wf + wb), sigma_px=sigma)
+        return mean, held_f or held_b, gap
     if f.measured != b.measured:
-        return (f if f.measured else b), float("nan")
-    return nearer, float("nan")
+        return (f, held_f, float("nan")) if f.measured else (b, held_b, float("nan"))
+    return first, first_held, float("nan")
 
 
-def _kept(row: VentRow, track: _Track, c: int, f: int) -> VentRow:
-    """A re-track's row, or the track's own where the re-track only coasted (no confident match) and the track
-    measured the vent within :data:`COAST_AGREE_PX` of where the re-track predicted it."""
-    if row.measured or not track.measured(c, f):
+def _kept(row: VentRow, held: bool, overrules: bool, track: _Track, c: int, f: int) -> VentRow:
+    """A re-track's row, or the track's own where the track measured the vent and the re-track
+
+    * only coasted (no confident match) within :data:`COAST_AGREE_PX` of it, or
+    * had lost the vent since its mark, and its mark did not overrule the track (the track was not measuring
+      something else there: it had lost the vent, or agreed): found again, the vent is as good in the track.
+    """
+    if not track.measured(c, f):
         return row
-    if math.hypot(track.u[c, f] - row.u_px, track.v[c, f] - row.v_px) <= COAST_AGREE_PX:
+    if not row.measured and math.hypot(track.u[c, f] - row.u_px, track.v[c, f] - row.v_px) <= COAST_AGREE_PX:
+        return track.row(c, f)
+    if not held and not overrules:
         return track.row(c, f)
     return row
 
@@ -320,18 +328,24 @@ def correct_track(
             current.set(c, f, VentRow(m.u_px, m.v_px, m.sigma_px, np.nan, np.nan, int(Status.MARKED)))
     for c in range(C):  # chute by chute: a later chute's re-tracks start from the earlier ones' corrections
         own = sorted(f for f, chutes in by_frame.items() if c in chutes)
-        forward: dict[int, tuple[int, VentRow]] = {}
-        backward: dict[int, tuple[int, VentRow]] = {}
-        for m in sorted(m.frame for m in new_marks if m.chute == names[c]):
+        forward: dict[int, tuple[int, VentRow, bool]] = {}
+        backward: dict[int, tuple[int, VentRow, bool]] = {}
+        overrules: dict[int, bool] = {}  # frame -> the mark that re-tracked it found the track measuring something else
+        for mark in sorted((m for m in new_marks if m.chute == names[c]), key=lambda m: m.frame):
+            m = mark.frame
             retracked[m] = True
+            wrong = before.measured(c, m) and not _agrees(
+                VentRow(mark.u_px, mark.v_px, mark.sigma_px, 1.0, 1.0, int(Status.TRACKED)), True, before.u[c, m], before.v[c, m], before.sigma[c, m]
+            )
             later, earlier = [g for g in own if g > m], [g for g in own if g < m]
             for step, stop, out in ((1, later[0] if later else F, forward), (-1, earlier[-1] if earlier else -1, backward)):
-                for f, row in _retrack(source, current, c, m, step, stop, by_frame, camera, vehicle, options, fps, progress, noise).items():
-                    out[f] = (abs(f - m), row)
+                for f, (row, held) in _retrack(source, current, c, m, step, stop, by_frame, camera, vehicle, options, fps, progress, noise).items():
+                    out[f] = (abs(f - m), row, held)
+                    overrules[f] = overrules.get(f, False) or wrong
         for f in sorted(set(forward) | set(backward)):
             retracked[f] = True
-            row, fb[c, f] = _joined(forward.get(f), backward.get(f))
-            current.set(c, f, _kept(row, current, c, f))
+            row, held, fb[c, f] = _joined(forward.get(f), backward.get(f))
+            current.set(c, f, _kept(row, held, overrules[f], current, c, f))
     corrected = replace(
         track,
         u_px=current.u,
