@@ -195,6 +195,20 @@ def wrong_start(tmp_path_factory, camera, vehicle):
     return path, truth, out, options
 
 
+def start_verify_server(film: Path, run: Path, *extra: str):
+    """``drogue verify FILM --run RUN EXTRA...`` in its own process: (the process, the URL it printed with its token)."""
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), *extra]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = process.stdout.readline()
+    if not line.startswith("verify: http"):
+        process.kill()
+        raise AssertionError(f"the server did not start: {line}{process.stderr.read()}")
+    return process, line.split()[1]
+
+
 # --- the independent TypeScript MCAP reader -------------------------------------------------
 
 TS_READER = Path(__file__).resolve().parent / "mcap_ts" / "read_summary.mjs"

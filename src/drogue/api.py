@@ -81,8 +81,11 @@ from drogue.sync import Sync, parse_offset, parse_pair
 from drogue.sync import resolve as resolve_sync
 from drogue.timebase import format_clock, parse_clock
 from drogue.tracking.attach_angles import TrackedAngles
+from drogue.tracking.correct import Correction, MarkReport
+from drogue.tracking.marks import Mark, read_marks, write_marks
 from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.tracking.results import FilmTrack
+from drogue.tracking.retrack import track_with_marks
 from drogue.vehicle import Vehicle, load_vehicle
 from drogue.verify.review import Review
 
@@ -120,6 +123,12 @@ __all__ = [
     "FilmTrack",
     "TrackedAngles",
     "track_film",
+    "Mark",
+    "read_marks",
+    "write_marks",
+    "track_with_marks",
+    "Correction",
+    "MarkReport",
     "AngleSeries",
     "read_angle_series",
     "RunWriter",

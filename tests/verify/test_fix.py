@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 import urllib.error
 import urllib.request
 
 import numpy as np
 import pytest
 
-from conftest import launch_chromium
+from conftest import launch_chromium, start_verify_server
 from drogue.runfile import read_run
 from drogue.runfile.reader import vent_track
 from drogue.tracking.correlate import Status
@@ -32,27 +30,13 @@ def test_stretches_are_the_lost_and_the_uncertain_runs_of_frames():
     assert (6, 12, "low confidence") in [(s.first, s.last, s.kind) for s in stretches("chute1", status, sigma, fb)]
 
 
-def _serve(film, run) -> tuple[subprocess.Popen, str]:
-    process = subprocess.Popen(
-        [sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), "--fix"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    line = process.stdout.readline()
-    if not line.startswith("verify: http"):
-        process.kill()
-        raise AssertionError(f"the server did not start: {line}{process.stderr.read()}")
-    return process, line.split()[1]
-
-
 def test_a_vent_dragged_on_the_page_is_saved_as_a_mark_and_the_run_retracked_from_it(tmp_path, wrong_start):
     from playwright.sync_api import sync_playwright
 
     film, truth, earlier, _ = wrong_start
     run = tmp_path / "pa1.mcap"
     shutil.copy(earlier, run)
-    process, url = _serve(film, run)
+    process, url = start_verify_server(film, run, "--fix")
     errors: list[str] = []
     try:
         base = url.partition("?")[0]

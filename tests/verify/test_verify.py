@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from conftest import launch_chromium
+from conftest import launch_chromium, start_verify_server
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
@@ -144,17 +144,7 @@ def _at(url: str, path: str) -> str:
 
 
 def _start_server(film: Path, run: Path, *extra: str) -> tuple[subprocess.Popen, str]:
-    process = subprocess.Popen(
-        [sys.executable, "-m", "drogue.cli", "verify", str(film), "--run", str(run), "--every", "100", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    line = process.stdout.readline()
-    if not line.startswith("verify: http"):
-        process.kill()
-        raise AssertionError(f"the server did not start: {line}{process.stderr.read()}")
-    url = line.split()[1]
+    process, url = start_verify_server(film, run, "--every", "100", *extra)
     for _ in range(100):  # the URL is printed before the frames are decoded
         try:
             urllib.request.urlopen(_at(url, "frames/0.jpg")).read()

@@ -300,22 +300,22 @@ def track_with_marks(
         if progress is not None:
             progress(done[0], 0)
 
-    if not reason:
-        track, angles, correction = retrack_run(
-            film, out_path, out_path, marks, camera, vehicle, sync, options, fps, provenance_record, retracked, str(marks_path), earlier
-        )
-        new, count = len(correction.reports), int(correction.retracked.sum())
-        note = f"{new} new mark{'s' * (new != 1)}: re-tracked {count} frames, the other {track.frame.size - count} copied from the earlier run"
-        return track, angles, correction, note
-    unmarked = out_path.with_name(f".{out_path.stem}.unmarked{out_path.suffix}")
-    track_film(film, unmarked, camera, vehicle, sync, options, provenance_record, progress)
+    source, unmarked = out_path, out_path.with_name(f".{out_path.stem}.unmarked{out_path.suffix}")
+    if reason:  # tracked whole first, into a hidden file beside the target
+        track_film(film, unmarked, camera, vehicle, sync, options, provenance_record, progress)
+        source, earlier = unmarked, None
     try:
         track, angles, correction = retrack_run(
-            film, unmarked, out_path, marks, camera, vehicle, sync, options, fps, provenance_record, retracked, str(marks_path)
+            film, source, out_path, marks, camera, vehicle, sync, options, fps, provenance_record, retracked, str(marks_path), earlier
         )
     finally:
-        unmarked.unlink(missing_ok=True)
-    note = f"tracked whole ({reason}), then corrected from {len(marks)} marks: {int(correction.retracked.sum())} frames re-tracked"
+        if reason:
+            unmarked.unlink(missing_ok=True)
+    count = int(correction.retracked.sum())
+    if reason:
+        return track, angles, correction, f"tracked whole ({reason}), then corrected from {len(marks)} marks: {count} frames re-tracked"
+    new = len(correction.reports)
+    note = f"{new} new mark{'s' * (new != 1)}: re-tracked {count} frames, the other {track.frame.size - count} copied from the earlier run"
     return track, angles, correction, note
 
 
