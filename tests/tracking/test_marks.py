@@ -180,3 +180,22 @@ def test_track_marks_on_the_command_line_and_what_info_the_report_and_the_campai
     assert "0 new marks: re-tracked 0 frames, the other 80 copied from the earlier run" in again.output, again.output
     bad = CliRunner().invoke(cli, ["track", str(film), str(film), "--out", str(out), "--marks", str(marks)])
     assert bad.exit_code == 1 and "marks are one film's; give one film (2 given)" in bad.output
+
+
+def test_an_interrupted_correction_leaves_the_earlier_run_file_as_it_was(wrong_start, tmp_path, camera, vehicle, monkeypatch):
+    import drogue.tracking.correct as correct
+
+    film, truth, earlier, options = wrong_start
+    out = tmp_path / "pa1.mcap"
+    out.write_bytes(earlier.read_bytes())
+    marks = tmp_path / "marks.csv"
+    write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
+    provenance = {"input_sha256": json.dumps({str(film): sha256_file(film)})}
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(correct, "_retrack", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    assert out.read_bytes() == earlier.read_bytes() and sorted(p.name for p in tmp_path.iterdir()) == ["marks.csv", "pa1.mcap"]
