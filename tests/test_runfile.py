@@ -162,3 +162,17 @@ def test_independent_typescript_reader_sees_the_same_file(tmp_path, pa1_camera):
     assert theirs["samples"]["/drogue/angles"][1]["value"]["chute2_yaw_deg"] is None  # NaN is written as null, read as null
     starts = [i.start_bet_s for i in ours.topics.values()]
     assert float(tb.log_time_ns_to_bet(int(theirs["start_ns"]))) == pytest.approx(min(starts), abs=1e-9)
+
+
+def test_a_files_hash_is_remembered_only_while_the_file_is_the_same(tmp_path):
+    import hashlib
+    import os
+
+    path = tmp_path / "film.bin"
+    path.write_bytes(b"a" * 1000)
+    first = rf.sha256_file(path)
+    assert first == hashlib.sha256(b"a" * 1000).hexdigest() and rf.sha256_file(path) == first
+    path.write_bytes(b"b" * 1000)  # the same size, written again: its modification time tells
+    stat = os.stat(path)
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
+    assert rf.sha256_file(path) == hashlib.sha256(b"b" * 1000).hexdigest()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import json
 import os
@@ -14,7 +15,17 @@ from pathlib import Path
 
 
 def sha256_file(path: str | os.PathLike, chunk_bytes: int = 1 << 20) -> str:
-    """SHA-256 of a file, hex."""
+    """SHA-256 of a file, hex.
+
+    Remembered for the file as it is (its device, inode, size and modification time): a film of 20,000 frames
+    (2 GB) takes seconds to hash, and a correction by hand asks twice (is this the run's film; the new run's
+    provenance)."""
+    stat = os.stat(path)
+    return _sha256(os.fspath(path), stat.st_dev, stat.st_ino, stat.st_size, stat.st_mtime_ns, chunk_bytes)
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256(path: str, device: int, inode: int, size: int, mtime_ns: int, chunk_bytes: int) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(chunk_bytes):
