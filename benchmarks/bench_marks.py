@@ -72,6 +72,11 @@ def score(run_path: Path, truth: pd.DataFrame) -> dict:
         error = np.hypot(u - np.array(tu), v - np.array(tv))
         seen = visible(truth, c)
         s["measured_share_of_in_view"] = s["reported_visible"] / max(1, s["visible_frames"])
+        ou, ov = zip(*(truth_px(truth, other, f) for f in range(len(truth))))
+        to_other = np.hypot(u - np.array(ou), v - np.array(ov))
+        apart = np.hypot(np.array(tu) - np.array(ou), np.array(tv) - np.array(ov))
+        # a swap: reported nearer the other vent; how far the two vents were apart tells a crossing from a jump
+        s["swap_frames"] = [(int(f), round(float(error[f]), 2), round(float(apart[f]), 1)) for f in np.nonzero(measured & (to_other < error))[0]]
         s["within_1px_share_of_in_view"] = float(np.mean((error <= 1.0)[seen]))
         out[c] = s
         shown += int(seen.sum())

@@ -85,8 +85,9 @@ def test_the_tracks_own_vent_stays_where_a_retrack_only_coasts_beside_it_or_foun
     assert _kept(away, True, True, track, 0, 0) is away  # too far: the re-track's own (it does not vouch for the track there)
     other = VentRow(7.0, 7.0, 0.3, 0.9, 6.0, int(Status.TRACKED))
     assert _kept(other, True, False, track, 0, 0) is other and _kept(beside, True, True, track, 1, 0) is beside  # held; nothing to keep
-    # lost since its mark and found again: the track's stands, unless the mark found the track on something else
+    # lost since its mark and found again: the track's stands (a gap of it too), unless the mark found the track on something else
     assert _kept(other, False, False, track, 0, 0) == measured and _kept(other, False, True, track, 0, 0) is other
+    assert _kept(other, False, False, track, 1, 0).status == Status.LOST
 
 
 def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:

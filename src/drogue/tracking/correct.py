@@ -14,10 +14,11 @@ and the others where the track had them, and run forwards and backwards. A re-tr
 Between two marks the re-track forwards from the earlier and the one backwards from the later are
 joined frame by frame: where both measure a vent and agree, their inverse-variance mean; where they
 disagree, the one that started nearer (a tracker that takes the wrong thing does so at a distance from
-where it was put right); where one of them measures it, that one. The track's own vent stays where a
-re-track only coasts (no confident match) beside it, and where the re-track had lost the vent since its
-mark and found it again (as the track's own re-acquisition would) unless that mark found the track
-measuring something else (a wrong start, a swap): then the re-track's stands until it rejoins. On a marked frame the marked vent
+where it was put right); where one of them measures it, that one. The track's own rows stay where a
+re-track only coasts (no confident match) beside the track's vent, and wherever the re-track had lost
+the vent since its mark (what it finds after that it finds by the re-acquisition the track has too),
+unless that mark found the track measuring something else (a wrong start, a swap): then the
+re-track's stands until it rejoins. On a marked frame the marked vent
 is the mark (status ``marked``, the mark's own sigma). The two re-tracks' disagreement is the frames'
 forward-backward error.
 
@@ -274,17 +275,18 @@ def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, Vent
 
 
 def _kept(row: VentRow, held: bool, overrules: bool, track: _Track, c: int, f: int) -> VentRow:
-    """A re-track's row, or the track's own where the track measured the vent and the re-track
+    """A re-track's row, or the track's own where
 
-    * only coasted (no confident match) within :data:`COAST_AGREE_PX` of it, or
-    * had lost the vent since its mark, and its mark did not overrule the track (the track was not measuring
-      something else there: it had lost the vent, or agreed): found again, the vent is as good in the track.
+    * the re-track had lost the vent since its mark and its mark did not overrule the track (the track was not
+      measuring something else there: it had lost the vent, or agreed). What a re-track finds after a loss it
+      finds by the re-acquisition the track has too, with less to go on (the other chutes started where the
+      track had them): it neither replaces the track there nor fills its gaps; or
+    * the re-track only coasted (no confident match) within :data:`COAST_AGREE_PX` of where the track measured
+      the vent.
     """
-    if not track.measured(c, f):
-        return row
-    if not row.measured and math.hypot(track.u[c, f] - row.u_px, track.v[c, f] - row.v_px) <= COAST_AGREE_PX:
-        return track.row(c, f)
     if not held and not overrules:
+        return track.row(c, f)
+    if track.measured(c, f) and not row.measured and math.hypot(track.u[c, f] - row.u_px, track.v[c, f] - row.v_px) <= COAST_AGREE_PX:
         return track.row(c, f)
     return row
 
