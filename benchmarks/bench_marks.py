@@ -8,9 +8,9 @@ Renders a `harsh` film (its truth exact), tracks it
   wrong    : from a start given by hand 40 px right of chute 1's vent (chute 2's exact);
 and corrects the wrong-start run as a user of `drogue verify --fix` would, one mark at a time, each followed by
 the page's re-track (incremental: only the frames next to the new mark): the first mark on frame 0, on the chute
-that is off; each next one on the stretch the page lists (lost or low confidence) with the most frames where the
-vent can be seen but is not measured, not one already marked in (or within 10 frames of a mark), on the first
-frame of it where the vent can be seen (the truth says where and whether; a person sees it). Scores each run
+that is off; each next one on the longest run of frames where a vent can be seen and the track is not on it (not
+measured, or more than 3 px off), not within 10 frames of a mark of that chute, on its first frame (the truth says
+where the vent is and whether it can be seen; a person scrubbing the page sees both). Scores each run
 against the truth (in-view frames measured, RMS, share within 1 px, reports while the vent is out of view or hidden,
 identity swaps) and times each correction against the whole track of the same film in the same run. Prints JSON.
 
@@ -40,13 +40,13 @@ from drogue.tracking.marks import Mark, write_marks  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
 from drogue.tracking.retrack import track_with_marks  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
-from drogue.verify.fix import stretches  # noqa: E402
 from score import score_chute  # noqa: E402
 
 SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 CHUTES = ("chute1", "chute2")
 OFF_PX = 40.0
 NEAR_A_MARK = 10  # frames: a stretch this close to a mark of its chute counts as marked in
+OFF_VENT_PX = 3.0  # a track this far from the vent is off it, as a person sees on the page
 
 
 def truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:
@@ -94,21 +94,24 @@ def score(run_path: Path, truth: pd.DataFrame) -> dict:
 
 
 def next_mark(run_path: Path, truth: pd.DataFrame, marked: set[tuple[int, str]]) -> Mark | None:
-    """The mark a user would make next: on the stretch the page lists with the most frames where the vent can be seen
-    but is not measured (one not marked in yet), on the first frame of it where the vent can be seen."""
+    """The mark a user scrubbing the `--fix` page would make next: on the longest run of frames where a vent can be
+    seen and the track is not on it (not measured, or more than OFF_VENT_PX off: the page shows both), runs closer
+    than 3 frames joined, not within NEAR_A_MARK frames of a mark of that chute; on its first frame."""
+    from drogue.verify.fix import STRETCH_GAP_FRAMES, _runs
+
     run = read_run(run_path)
     candidates = []
     for c in CHUTES:
         t = vent_track(run, c)
-        status = t.status.to_numpy(dtype=int)
+        measured = np.isin(t.status.to_numpy(dtype=int), (0, 3, 4))
+        tu, tv = (np.array(x) for x in zip(*(truth_px(truth, c, f) for f in range(len(truth)))))
+        off = np.hypot(t.u_px.to_numpy(dtype=float) - tu, t.v_px.to_numpy(dtype=float) - tv)
         seen = visible(truth, c)
-        for st in stretches(c, status, t.sigma_px.to_numpy(dtype=float), t.fb_error_px.to_numpy(dtype=float)):
-            if any(m_chute == c and st.first - NEAR_A_MARK <= f <= st.last + NEAR_A_MARK for f, m_chute in marked):
-                continue  # marked in, or just beside: a user goes on to the next stretch
-            frames = [f for f in range(st.first, st.last + 1) if seen[f]]
-            missed = sum(1 for f in frames if status[f] not in (0, 3, 4))
-            if frames and missed:
-                candidates.append((missed, frames[0], c))
+        wrong = seen & (~measured | ~(off <= OFF_VENT_PX))
+        for first, last in _runs(wrong, STRETCH_GAP_FRAMES):
+            if any(m_chute == c and first - NEAR_A_MARK <= f <= last + NEAR_A_MARK for f, m_chute in marked):
+                continue  # marked in, or just beside: a user goes on to the next one
+            candidates.append((int(wrong[first : last + 1].sum()), first, c))
     if not candidates:
         return None
     _, frame, chute = max(candidates)
