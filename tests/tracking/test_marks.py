@@ -175,7 +175,7 @@ def test_track_marks_on_the_command_line_and_what_info_the_report_and_the_campai
     run = read_run(out / "pa1.mcap")
     assert str(marks.resolve()) in run.input_sha256()  # the marks file is an input of the run
     (table,) = [t for t in tracking_tables(run) if t.name == "hand_marks"]
-    assert table.frame.frame.tolist() == [0] and bool(table.frame.far[0]) and "corrected by hand from 1 marks" in table.caption
+    assert table.frame.frame.tolist() == [0] and bool(table.frame.far[0]) and "corrected by hand from 1 mark (track --marks)" in table.caption
     assert summarize_campaign(out).table.hand_marks.tolist() == [1]
     again = CliRunner().invoke(cli, ["track", str(film), "--out", str(out), "--marks", str(marks), *init])
     assert "0 new marks: re-tracked 0 frames, the other 80 copied from the earlier run" in again.output, again.output

@@ -350,7 +350,7 @@ def tracking_tables(run: Run) -> list[ReportTable]:
                 "hand_marks",
                 "Corrected by hand: the marks the track passes through",
                 pd.DataFrame(rows),
-                f"This track was corrected by hand from {len(rows)} marks (track --marks): on a marked frame the vent is the "
+                f"This track was corrected by hand from {len(rows)} mark{'s' * (len(rows) != 1)} (track --marks): on a marked frame the vent is the "
                 "mark (status marked); the tracker was re-run from each mark forwards and backwards. A mark's distance from the "
                 "tracker's vent is given where it was made (blank: the mark was already in the track it corrected).",
             )
