@@ -142,17 +142,27 @@ def _agrees(a: VentRow, b_measured: bool, bu: float, bv: float, bsigma: float) -
 def _frames_in(source: FrameSource, first: int, stop: int, step: int) -> Iterator[tuple[int, NDArray[np.uint8]]]:
     """Frames first, first + step, ... up to ``stop`` (exclusive), decoded a chunk at a time: the first chunk of
     :data:`FIRST_CHUNK_FRAMES` (most re-tracks rejoin the track within it), each next one twice as long, up to
-    :data:`CHUNK_FRAMES`."""
-    f, size = first, FIRST_CHUNK_FRAMES
-    while f != stop:
+    :data:`CHUNK_FRAMES`. The next chunk is decoded in a thread while this one is tracked (the decoder lets go of
+    the interpreter), as the whole track's frames are."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def chunk(f: int, size: int) -> tuple[list[int], object] | None:
+        if f == stop:
+            return None
         if step > 0:
             last = min(stop - 1, f + size - 1)
-            chunk = list(zip(range(f, last + 1), source(f, last)))
-        else:
-            low = max(stop + 1, f - size + 1)
-            chunk = list(zip(range(f, low - 1, -1), reversed(source(low, f))))
-        yield from chunk
-        f, size = chunk[-1][0] + step, min(CHUNK_FRAMES, 2 * size)
+            return list(range(f, last + 1)), pool.submit(source, f, last)
+        low = max(stop + 1, f - size + 1)
+        return list(range(f, low - 1, -1)), pool.submit(lambda: list(reversed(source(low, f))))
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="retrack-decoder") as pool:
+        size = FIRST_CHUNK_FRAMES
+        pending = chunk(first, size)
+        while pending is not None:
+            frames, images = pending
+            size = min(CHUNK_FRAMES, 2 * size)
+            pending = chunk(frames[-1] + step, size)  # decoded while these are tracked
+            yield from zip(frames, images.result())
 
 
 class _Track:
