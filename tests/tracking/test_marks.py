@@ -124,6 +124,8 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     assert json.loads(run.metadata["provenance"]["marks"])[0]["frame"] == 0
     assert run.metadata_json("tracking", "corrected_by_hand") is True
     assert run.topics["/camera/image"].message_count == read_run(earlier).topics["/camera/image"].message_count
+    assert run.topics["/camera/annotations"].message_count == run.topics["/camera/image"].message_count  # drawn again
+    assert "chute1 marked" in [t["text"] for t in run.message_at("/camera/annotations", 0)["texts"]]  # frame 0's, the mark
 
     # a second mark, where the tracker already agrees: re-tracked next to it only, the rest copied as it was
     first = vent_track(run, "chute1")

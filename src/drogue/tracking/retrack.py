@@ -222,7 +222,7 @@ def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync
         schema = summary.schemas[channels[topic].schema_id]
         writer.add_topic(topic, schema.name, json.loads(schema.data), metadata=channels[topic].metadata)
     results = ResultStream(writer, names, camera, vehicle, sync, options, fps)
-    writer._writer.add_metadata("frame_rate", dict(run.metadata.get("frame_rate", {})))  # as it was
+    writer.add_metadata("frame_rate", dict(run.metadata.get("frame_rate", {})))  # as it was (its values are JSON text)
     for name, data in run.attachments.items():
         writer.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream")
     image_times: list[int] = []
@@ -246,13 +246,14 @@ def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync
 
 def _annotations(writer, track: FilmTrack, angles: TrackedAngles, camera: Camera, options: TrackOptions, image_times: list[int]) -> None:
     """The stored frames' annotations drawn again from the corrected track (at the earlier images' times)."""
-    from drogue.timebase import bet_to_log_time_ns
+    from drogue.timebase import log_time_ns_to_bet
 
     writer.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
-    frame_times = np.array([bet_to_log_time_ns(b, writer.test_date) for b in angles.bet_s], dtype=np.int64)
+    image_bet = log_time_ns_to_bet(np.asarray(image_times, dtype=np.int64), writer.test_date)
+    after = np.clip(np.searchsorted(angles.bet_s, image_bet), 1, angles.bet_s.size - 1)  # each image's frame: the nearest BET
+    nearest = np.where(np.abs(angles.bet_s[after - 1] - image_bet) <= np.abs(angles.bet_s[after] - image_bet), after - 1, after)
     u, v = to_film_pixels(camera, options, track.u_px, track.v_px)
-    for t in image_times:
-        f = int(np.argmin(np.abs(frame_times - t)))
+    for f in (int(i) for i in nearest):
         shown = [(n, float(u[c, f]), float(v[c, f]), int(track.status[c, f])) for c, n in enumerate(track.chute_names)]
         writer.write("/camera/annotations", float(angles.bet_s[f]), annotation(shown, float(angles.bet_s[f]), options.image_scale))
 

@@ -289,27 +289,37 @@ def read_film_frames(path: str | os.PathLike, first: int, last: int, skip=(), de
                 wanted.append(index)
             film += 1
         index += 1
-    capture = cv2.VideoCapture(str(path))
-    frames: list[Frame] = []
-    try:
-        start = wanted[0]
-        if start > 0:
-            capture.set(cv2.CAP_PROP_POS_FRAMES, start)
-        position = int(round(capture.get(cv2.CAP_PROP_POS_FRAMES)))
-        if position != start:
+    start = wanted[0]
+    if start > 0:
+        capture = cv2.VideoCapture(str(path))
+        capture.set(cv2.CAP_PROP_POS_FRAMES, start)
+        if int(round(capture.get(cv2.CAP_PROP_POS_FRAMES))) != start:
             capture.release()
-            capture, position = cv2.VideoCapture(str(path)), 0
-        keep = set(wanted)
-        film_index = first
+        else:
+            frames = _decoded(info, capture, start, wanted, first, deinterlace, check_seek=True)
+            if frames is not None:
+                return frames
+    # no seek asked for, or the container cannot seek to the frame: decoded from its start
+    return _decoded(info, cv2.VideoCapture(str(path)), 0, wanted, first, deinterlace, check_seek=False)
+
+
+def _decoded(
+    info: FilmInfo, capture: cv2.VideoCapture, position: int, wanted: list[int], first: int, deinterlace: bool, check_seek: bool
+) -> list[Frame] | None:
+    """The ``wanted`` video frames (film frames from ``first``) read from ``capture``, which is at video frame
+    ``position``; None when ``check_seek`` and the first frame's timestamp says the seek landed elsewhere."""
+    keep, frames, film_index = set(wanted), [], first
+    try:
         while position <= wanted[-1]:
             ok, image = capture.read()
             if not ok or image is None:
-                raise DrogueError(f"{info.path}: frame {film_index} could not be decoded (a re-track reads frames {first}..{last})")
-            if position == start and start > 0 and info.fps > 0:
+                raise DrogueError(
+                    f"{info.path}: video frame {position} could not be decoded (film frames {first}..{first + len(wanted) - 1} asked for)"
+                )
+            if check_seek and not frames and info.fps > 0:
                 stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-                if np.isfinite(stamp) and abs(stamp * info.fps - start) > 0.25:  # the seek landed elsewhere: from the start
-                    capture.release()
-                    return _decoded_from_start(info, wanted, first, deinterlace)
+                if np.isfinite(stamp) and abs(stamp * info.fps - position) > 0.25:
+                    return None
             if position in keep:
                 if deinterlace:
                     from drogue.tracking.telecine import top_field
@@ -318,26 +328,6 @@ def read_film_frames(path: str | os.PathLike, first: int, last: int, skip=(), de
                 frames.append(Frame(index=film_index, container_time_s=float("nan"), image=image, video_index=position))
                 film_index += 1
             position += 1
-    finally:
-        capture.release()
-    return frames
-
-
-def _decoded_from_start(info: FilmInfo, wanted: list[int], first: int, deinterlace: bool) -> list[Frame]:
-    capture = cv2.VideoCapture(str(info.path))
-    keep, frames, film_index = set(wanted), [], first
-    try:
-        for position in range(wanted[-1] + 1):
-            ok, image = capture.read()
-            if not ok or image is None:
-                raise DrogueError(f"{info.path}: video frame {position} could not be decoded")
-            if position in keep:
-                if deinterlace:
-                    from drogue.tracking.telecine import top_field
-
-                    image = top_field(image)
-                frames.append(Frame(index=film_index, container_time_s=float("nan"), image=image, video_index=position))
-                film_index += 1
     finally:
         capture.release()
     return frames
