@@ -314,7 +314,8 @@ def track_with_marks(
             unmarked.unlink(missing_ok=True)
     count = int(correction.retracked.sum())
     if reason:
-        return track, angles, correction, f"tracked whole ({reason}), then corrected from {len(marks)} marks: {count} frames re-tracked"
+        given = f"{len(marks)} mark{'s' * (len(marks) != 1)}"
+        return track, angles, correction, f"tracked whole ({reason}), then corrected from {given}: {count} frames re-tracked"
     new = len(correction.reports)
     note = f"{new} new mark{'s' * (new != 1)}: re-tracked {count} frames, the other {track.frame.size - count} copied from the earlier run"
     return track, angles, correction, note
