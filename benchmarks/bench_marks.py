@@ -154,6 +154,7 @@ def main() -> None:
     parser.add_argument("--marks", type=int, default=3)
     parser.add_argument("--look", default=None, help="a look family (synth --look), on top of the preset's noise")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--keep", default=None, help="a folder to keep the film, its truth and the runs in (default: a temporary one)")
     parser.add_argument("--long", type=int, default=0, help="instead: one mark on a pa1 film of this many frames, timed")
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
@@ -165,14 +166,16 @@ def main() -> None:
         if args.json:
             Path(args.json).write_text(text)
         return
-    with tempfile.TemporaryDirectory(prefix="bench-marks-") as folder:
-        folder = Path(folder)
+    with tempfile.TemporaryDirectory(prefix="bench-marks-") as scratch:
+        folder = Path(args.keep or scratch)
+        folder.mkdir(parents=True, exist_ok=True)
         look = synth.film_look("harsh", args.look, args.seed)
         vehicle = synth.film_vehicle(vehicle, look)  # the canopies the film shows (a look may scale them)
         film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=args.frames, seed=args.seed), camera, vehicle, look=look)
         path = folder / "harsh.mov"
         synth.write_film(film, path)
         truth = film.truth
+        truth.to_csv(folder / "harsh.truth.csv", index=False)
         start = float(truth.film_time_s[0])
         result: dict = {"seed": args.seed, "frames": args.frames, "look": args.look}
         started = time.perf_counter()

@@ -90,6 +90,38 @@ def test_the_tracks_own_vent_stays_where_a_retrack_only_coasts_beside_it_or_foun
     assert _kept(other, False, False, track, 1, 0).status == Status.LOST
 
 
+def test_a_retrack_counts_a_vent_as_lost_where_a_canopy_it_lost_may_stand_in_front(camera, vehicle):
+    from drogue.tracking.correct import LOST_CANOPY_PX_PER_FRAME, _may_be_covered, _Track
+    from drogue.tracking.results import assemble
+    from drogue.tracking.trackers import FilmTracking
+    from drogue.tracking.video import DecodeReport
+
+    tracking = FilmTracking(camera, vehicle, TrackOptions(forward_backward=False), 200.0)
+    a, b = (900.0, 500.0), (1100.0, 500.0)
+    ranges = [tracking.trackers[0].geometry(*p).range_m for p in (a, b)]
+    near_spot = b if ranges[0] > ranges[1] else a  # chute 1's vent where chute 2's canopy is the nearer
+    radius = tracking.trackers[1].geometry(*near_spot).canopy_radius_px
+    vent = VentRow(near_spot[0] + radius - 5, near_spot[1], 0.3, 0.9, 6.0, int(Status.TRACKED))
+    other = VentRow(*near_spot, 0.3, 0.9, 6.0, int(Status.TRACKED))
+    frames = 61
+    rows = [[vent, other if f == 0 else VentRow.lost()] for f in range(frames)]  # the track measured chute 2 on frame 0 only
+    track = _Track(assemble(CHUTES, rows, 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
+    tracking.rows = [[vent, VentRow.lost()]]  # the re-track has lost chute 2
+    assert _may_be_covered(track, tracking, 0, 0, vent)
+    beyond = vent._replace(u_px=near_spot[0] + radius + 25)  # 25 px outside the canopy where the track last saw it
+    assert not _may_be_covered(track, tracking, 0, 0, beyond)
+    assert _may_be_covered(track, tracking, 0, int(25 / LOST_CANOPY_PX_PER_FRAME) + 1, beyond)  # where it may have got to since
+    tracking.rows = [[vent, other]]  # measured by the re-track: the trackers' own covering test decides
+    assert not _may_be_covered(track, tracking, 0, 0, vent)
+    # chute 2's canopy, lost, where it is the farther (low in the frame, chute 2 hangs farther): it covers nothing
+    spot = (800.0, 900.0)
+    vent = VentRow(spot[0] + 5, spot[1], 0.3, 0.9, 6.0, int(Status.TRACKED))
+    assert tracking.trackers[1].geometry(*spot).range_m > tracking.trackers[0].geometry(vent.u_px, vent.v_px).range_m
+    track = _Track(assemble(CHUTES, [[vent, VentRow(*spot, 0.3, 0.9, 6.0, int(Status.TRACKED))]], 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
+    tracking.rows = [[vent, VentRow.lost()]]
+    assert not _may_be_covered(track, tracking, 0, 0, vent)
+
+
 def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:
     return float(truth[f"{chute}_u_px"][frame] + truth.weave_dx_px[frame]), float(truth[f"{chute}_v_px"][frame] + truth.weave_dy_px[frame])
 
@@ -117,6 +149,7 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     assert np.sqrt(np.mean(after**2)) < 0.18 and after.max() < 0.45  # 0.12 / 0.29 px reached
     (report,) = correction.reports
     assert report.far and report.distance_px == pytest.approx(40, abs=5) and report.changed_frames == (0, 79)
+    assert correction.retracked.all()  # it found the track on something else: re-tracked to the film's end, nothing handed back
     run = read_run(out)
     t1 = vent_track(run, "chute1")
     assert int(t1.status[0]) == Status.MARKED and (t1.u_px[0], t1.v_px[0]) == pytest.approx(_truth_px(truth, "chute1", 0), abs=1e-3)

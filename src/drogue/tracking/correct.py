@@ -8,8 +8,13 @@ and the others where the track had them, and run forwards and backwards. A re-tr
 * before the chute's next mark (that mark's own re-track goes on from there), or
 * once it has rejoined the track it corrects: agreeing with it for :data:`JOIN_FRAMES` frames in a row
   (both measured within ``max(AGREE_PX, 3 sigma)`` of each other, or both not measured); from there on
-  the track is kept as it was (correcting one frame of a long film re-tracks a few dozen frames), or
+  the track is kept as it was (correcting one frame of a long film re-tracks a few dozen frames); not
+  forwards from a mark that found the track measuring something else (its tracker remembered what it
+  wrongly held, and may find it again after its next loss), or
 * at the film's end.
+
+Where a canopy the re-track has lost may stand in front of the vent (:func:`_may_be_covered`), the vent
+counts as lost there.
 
 Between two marks the re-track forwards from the earlier and the one backwards from the later are
 joined frame by frame: where both measure a vent and agree, their inverse-variance mean; where they
@@ -49,6 +54,8 @@ JOIN_FRAMES = 8
 AGREE_PX = 1.0
 #: A re-track coasting (predicting) within this of the track's measured vent keeps the track's, pixels.
 COAST_AGREE_PX = 3.0
+#: How far a canopy the re-track has lost may have moved in the image since the track last measured it, pixels a frame.
+LOST_CANOPY_PX_PER_FRAME = 2.0
 #: A mark further than this many of its joint sigmas from the tracker's vent is reported.
 FAR_SIGMAS = 3.0
 #: Frames decoded at a time by a re-track (a backward one reads a chunk, then steps through it in reverse): the
@@ -226,6 +233,7 @@ def _retrack(
     fps: float,
     progress: Callable[[int], None] | None,
     noise: list,
+    join: bool = True,
 ) -> dict[int, tuple[VentRow, bool]]:
     """One re-track of ``chute`` from its mark on frame ``f0``, stepping ``step`` (+1 or -1) until ``stop`` (exclusive:
     the chute's next mark), or until it has rejoined the track: per frame its row, and whether the vent has been held
@@ -233,7 +241,8 @@ def _retrack(
 
     Every chute is tracked (the identity guard and the re-acquisition need them all), the others started where
     the track has them and on their own marks on the way; only ``chute``'s rows are kept. ``noise`` holds the film's
-    noise once measured (on the first re-track's first frame), for the others.
+    noise once measured (on the first re-track's first frame), for the others. ``join=False``: it does not hand back
+    on rejoining the track (it runs to ``stop``).
     """
     tracking = FilmTracking(camera, vehicle, replace(options, forward_backward=False), fps)
     rows: dict[int, tuple[VentRow, bool]] = {}
@@ -248,15 +257,43 @@ def _retrack(
             if c != chute:
                 tracking.restart(f, image, c, m.u_px, m.v_px, m.sigma_px)
         row = tracking.rows[-1][chute]
+        if row.measured and _may_be_covered(track, tracking, chute, f, row):
+            row = VentRow.lost()
         held = held and row.status != Status.LOST
         rows[f] = (row, held)
         if progress is not None:
             progress(1)
         same = _agrees(row, track.measured(chute, f), track.u[chute, f], track.v[chute, f], track.sigma[chute, f])
         agreeing = agreeing + 1 if same else 0
-        if agreeing >= JOIN_FRAMES:
+        if join and agreeing >= JOIN_FRAMES:
             break
     return rows
+
+
+def _may_be_covered(track: _Track, tracking: FilmTracking, chute: int, f: int, row: VentRow) -> bool:
+    """Whether a canopy the re-track has lost may stand in front of ``chute``'s vent on frame ``f``.
+
+    The trackers' covering test needs the covering canopy measured; in a re-track another chute is often lost
+    (started where the track had lost it, near a crossing), and a vent then followed into cover is the nearer
+    canopy's fabric. Such a canopy is put where the track last measured it, nearest ``f``, grown by
+    :data:`LOST_CANOPY_PX_PER_FRAME` for every frame since: if that reaches the vent and the canopy is the nearer,
+    the vent may be hidden, and the re-track counts as having lost it (flagged, never reported).
+    """
+    u, v = row.u_px, row.v_px
+    here = tracking.trackers[chute].geometry(u, v).range_m
+    for o, other in enumerate(tracking.rows[-1]):
+        if o == chute or other.measured:
+            continue
+        seen = np.nonzero(np.isin(track.status[o], MEASURED))[0]
+        if seen.size == 0:
+            continue
+        g = int(seen[np.argmin(np.abs(seen - f))])
+        ou, ov = float(track.u[o, g]), float(track.v[o, g])
+        near = tracking.trackers[o].geometry(ou, ov)
+        reach = near.canopy_radius_px + LOST_CANOPY_PX_PER_FRAME * abs(f - g)
+        if near.range_m < here and math.hypot(u - ou, v - ov) < reach:
+            return True
+    return False
 
 
 def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, VentRow, bool] | None) -> tuple[VentRow, bool, float]:
@@ -351,7 +388,11 @@ def correct_track(
             )
             later, earlier = [g for g in own if g > m], [g for g in own if g < m]
             for step, stop, out in ((1, later[0] if later else F, forward), (-1, earlier[-1] if earlier else -1, backward)):
-                for f, (row, held) in _retrack(source, current, c, m, step, stop, by_frame, camera, vehicle, options, fps, progress, noise).items():
+                # forwards from a mark that found the track on something else, the track's later frames are not handed
+                # back to: its tracker remembered what it wrongly held, and found that again after its next loss
+                join = not (wrong and step > 0)
+                retrack = _retrack(source, current, c, m, step, stop, by_frame, camera, vehicle, options, fps, progress, noise, join)
+                for f, (row, held) in retrack.items():
                     out[f] = (abs(f - m), row, held)
                     overrules[f] = overrules.get(f, False) or wrong
         for f in sorted(set(forward) | set(backward)):
