@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import click
@@ -60,6 +61,18 @@ from drogue.cli.common import (
     help="Render a vent that leaves the frame (marked in the truth) [default: only the harsh preset].",
 )
 @click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
+@click.option(
+    "--riser-stretch",
+    default=None,
+    metavar="M,HZ",
+    help="The canopies' risers stretch and spring back: amplitude (m) and frequency (Hz), e.g. 0.4,1.2 [default: rigid].",
+)
+@click.option(
+    "--canopy-lean",
+    default=None,
+    metavar="DEG,HZ",
+    help="The canopies' axes lean from their risers: amplitude (deg) and frequency (Hz), e.g. 20,0.4 [default: along the riser].",
+)
 @click.option("--workers", type=int, default=1, show_default=True, help="Render processes (0 = one per core).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def synth_command(
@@ -83,6 +96,8 @@ def synth_command(
     duplicate_exposures: str | None,
     allow_out_of_frame: bool | None,
     grain: float | None,
+    riser_stretch: str | None,
+    canopy_lean: str | None,
     workers: int,
     as_json: bool,
 ) -> None:
@@ -110,6 +125,7 @@ def synth_command(
         duplicate_exposures,
         allow_out_of_frame,
         grain,
+        _canopy_motion(riser_stretch, canopy_lean),
     )
     elapsed = _rendered(film, out, frames, workers, as_json)
     vehicle_out = None
@@ -141,12 +157,27 @@ def synth_command(
         "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
         "perturbations": perturbations.any,
         "look": film.look_family,
+        "canopy_motion": asdict(film.spec.canopy),
         "vehicle_file": str(vehicle_out) if vehicle_out else None,
     }
     if as_json:
         print_json(summary)
     else:
         _print_summary(summary, film, vehicle, out)
+
+
+def _canopy_motion(riser_stretch: str | None, canopy_lean: str | None):
+    """``--riser-stretch`` and ``--canopy-lean`` as the film's :class:`~drogue.synth.CanopyMotion`."""
+    from drogue import synth
+
+    stretch = parse_floats(riser_stretch, 2, "--riser-stretch") or (0.0, synth.CanopyMotion.stretch_hz)
+    lean = parse_floats(canopy_lean, 2, "--canopy-lean") or (0.0, synth.CanopyMotion.tilt_hz)
+    for name, (amplitude, hz) in (("--riser-stretch", stretch), ("--canopy-lean", lean)):
+        if amplitude < 0 or hz <= 0:
+            raise DrogueError(f"{name} {amplitude:g},{hz:g}: the amplitude must be >= 0 and the frequency > 0 Hz")
+    if lean[0] >= 80:
+        raise DrogueError(f"--canopy-lean {lean[0]:g},{lean[1]:g}: a canopy leaning 80 deg or more from its riser is edge-on")
+    return synth.CanopyMotion(stretch_m=stretch[0], stretch_hz=stretch[1], tilt_deg=lean[0], tilt_hz=lean[1])
 
 
 def _planned(
@@ -169,6 +200,7 @@ def _planned(
     duplicate_exposures,
     allow_out_of_frame,
     grain,
+    canopy,
 ):
     """The options checked and the film planned: the film, its input files, the vehicle (and its file), the perturbations."""
     from drogue import synth
@@ -205,6 +237,7 @@ def _planned(
         perturbations=perturbations,
         allow_out_of_frame=allow_out_of_frame,
         look=look_name,
+        canopy=canopy,
     )
     look = synth.film_look(preset, look_name, seed)
     if grain is not None:

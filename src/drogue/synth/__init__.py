@@ -22,11 +22,12 @@ later stage can be tested on data whose effect it was not told about.
 from drogue.synth.film import SynthFilm, SynthSpec, plan_film, render_frames, truth_angle_table, write_film, write_truth
 from drogue.synth.looks import LOOK_FAMILIES, PRESETS, FilmLook, LookFamily, Preset, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
-from drogue.synth.truth import canopy_diameter_m, compute_truth
+from drogue.synth.truth import CanopyPose, canopy_diameter_m, canopy_poses, compute_truth
 from drogue.synth.world import (
     PA1_BET_MINUS_FILM_S,
     PA1_FILM_START_S,
     PA1_FPS,
+    CanopyMotion,
     ConingMotion,
     FilmClock,
     FrameTiming,
@@ -41,6 +42,8 @@ __all__ = [
     "PA1_FILM_START_S",
     "PA1_FPS",
     "PRESETS",
+    "CanopyMotion",
+    "CanopyPose",
     "ConingMotion",
     "FilmClock",
     "FilmLook",
@@ -53,6 +56,7 @@ __all__ = [
     "SynthFilm",
     "SynthSpec",
     "canopy_diameter_m",
+    "canopy_poses",
     "compute_truth",
     "family_for",
     "film_look",

@@ -19,7 +19,7 @@ from drogue.errors import DrogueError
 from drogue.synth.looks import PRESETS, FilmLook, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
 from drogue.synth.truth import compute_truth
-from drogue.synth.world import ConingMotion, FilmClock, FrameTiming, Perturbations, perturbed_camera, plan_timing
+from drogue.synth.world import CanopyMotion, ConingMotion, FilmClock, FrameTiming, Perturbations, perturbed_camera, plan_timing
 from drogue.timebase import format_clock
 from drogue.vehicle import Vehicle
 
@@ -35,6 +35,7 @@ class SynthSpec:
     perturbations: Perturbations = Perturbations()
     allow_out_of_frame: bool | None = None  # None: the preset decides
     look: str | None = None  # an appearance family (LOOK_FAMILIES) or "random", drawn on the preset's look; None: the preset's
+    canopy: CanopyMotion = CanopyMotion()  # the canopies' own motion on their risers (stretch, lean); default none
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -114,8 +115,8 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
                 f"film needs {format_clock(timing.bet_s[0] - half)}..{format_clock(timing.bet_s[-1] + half)} "
                 f"({spec.frames} frames from film time {format_clock(spec.clock.film_start_s)})"
             )
-    plan = plan_frames(camera_true, vehicle, series, timing, look, spec.seed, bet_zero)
-    truth = compute_truth(camera_true, vehicle, series, timing, look, plan.weave_px, bet_zero)
+    plan = plan_frames(camera_true, vehicle, series, timing, look, spec.seed, bet_zero, spec.canopy)
+    truth = compute_truth(camera_true, vehicle, series, timing, look, plan.weave_px, bet_zero, spec.canopy)
     allow = preset.leaves_frame if spec.allow_out_of_frame is None else spec.allow_out_of_frame
     if not allow:
         for chute in vehicle.chutes:

@@ -24,12 +24,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.angles import AngleSeries, angles_to_direction
+from drogue.angles import AngleSeries
 from drogue.camera import Camera, body_to_camera, normalized_to_pixels, pixels_to_undistorted_pixels
 from drogue.errors import DrogueError
 from drogue.synth.looks import FilmLook
-from drogue.synth.truth import canopy_diameter_m, disk_basis
-from drogue.synth.world import FrameTiming
+from drogue.synth.truth import canopy_poses, disk_basis
+from drogue.synth.world import CanopyMotion, FrameTiming
 from drogue.vehicle import Chute, Vehicle
 
 # --- the frame plan: everything random, decided up front ------------------------------------------
@@ -43,7 +43,7 @@ class FramePlan:
     """
 
     vent_c: NDArray[np.float64]  # (F, K, C, 3) vent in camera frame, m
-    normal_c: NDArray[np.float64]  # (F, K, C, 3) canopy axis (riser direction) in camera frame
+    normal_c: NDArray[np.float64]  # (F, K, C, 3) canopy axis in camera frame (the riser's direction unless the canopy leans)
     diameter_m: NDArray[np.float64]  # (F, K, C)
     spin_rad: NDArray[np.float64]  # (F, K, C)
     attach_c: NDArray[np.float64]  # (C, 3) attach points in camera frame, m
@@ -57,7 +57,14 @@ class FramePlan:
 
 
 def plan_frames(
-    camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook, seed: int, bet_zero_s: float
+    camera: Camera,
+    vehicle: Vehicle,
+    series: AngleSeries,
+    timing: FrameTiming,
+    look: FilmLook,
+    seed: int,
+    bet_zero_s: float,
+    canopy: CanopyMotion | None = None,
 ) -> FramePlan:
     """Draw every random quantity and sample the motion at the sub-frame instants."""
     rng = np.random.default_rng([seed, 1])
@@ -65,19 +72,13 @@ def plan_frames(
     k = max(1, int(look.blur_subframes))
     offsets = ((np.arange(k) + 0.5) / k - 0.5) * look.exposure_s if k > 1 else np.zeros(1)
     instants = timing.bet_s[:, None] + offsets[None, :]  # (F, K)
-    pitch, yaw = series.at(instants.ravel())
+    poses = canopy_poses(camera, vehicle, series, canopy or CanopyMotion(), look, instants, bet_zero_s)
+    vent_c = np.stack([p.vent_c for p in poses], axis=2)  # (F, K, C, 3)
+    normal_c = np.stack([p.axis_c for p in poses], axis=2)
+    diameter = np.stack([p.diameter_m for p in poses], axis=2)
+    spin = np.stack([np.radians(look.spin_deg_s * (instants - bet_zero_s) + 37.0 * c) for c in range(len(poses))], axis=2)
     mounting = camera.require_mounting()
     chutes = vehicle.chutes
-    vent_c = np.empty((frames, k, len(chutes), 3))
-    normal_c = np.empty_like(vent_c)
-    diameter = np.empty((frames, k, len(chutes)))
-    spin = np.empty_like(diameter)
-    for c, chute in enumerate(chutes):
-        d_b = angles_to_direction(pitch[c], yaw[c])
-        vent_c[:, :, c] = body_to_camera(camera, chute.vent_position_body_m(d_b) - mounting.position_m).reshape(frames, k, 3)
-        normal_c[:, :, c] = body_to_camera(camera, d_b).reshape(frames, k, 3)
-        diameter[:, :, c] = canopy_diameter_m(chute, c, look, instants, bet_zero_s)
-        spin[:, :, c] = np.radians(look.spin_deg_s * (instants - bet_zero_s) + 37.0 * c)
     attach_c = body_to_camera(camera, np.array([ch.attach_point_m for ch in chutes]) - mounting.position_m)
 
     def ar1(sigma: float, rho: float, shape: tuple[int, ...], generator: np.random.Generator | None = None) -> NDArray[np.float64]:

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
-from drogue.camera import Camera, body_to_camera, normalized_to_pixels, project_camera_points
+from drogue.camera import Camera, body_to_camera, camera_to_body, normalized_to_pixels, project_camera_points
 from drogue.synth.looks import FilmLook
-from drogue.synth.world import FrameTiming
+from drogue.synth.world import CanopyMotion, FrameTiming
 from drogue.vehicle import Chute, Vehicle
 
 
@@ -19,8 +21,65 @@ def canopy_diameter_m(chute: Chute, index: int, look: FilmLook, bet_s: NDArray[n
     return chute.inflated_diameter_m * (1 + look.breathing * np.sin(2 * np.pi * look.breathing_hz * t + 2.1 * index))
 
 
+@dataclass(frozen=True)
+class CanopyPose:
+    """One canopy's place at some instants (shape ``S``): what the renderer draws and the truth states.
+
+    Attributes
+    ----------
+    riser_b : ndarray, shape S + (3,)
+        The riser's direction (attach point to vent) in the body frame, unit vectors.
+    vent_c : ndarray, shape S + (3,)
+        The vent (the canopy disk's centre) in the camera frame, metres.
+    axis_c : ndarray, shape S + (3,)
+        The canopy's axis (its disk's normal, skirt towards vent) in the camera frame, unit vectors.
+    diameter_m : ndarray, shape S
+        Its inflated diameter (breathing), metres.
+    riser_length_m : ndarray, shape S
+        Attach point to vent (the trailing distance plus the riser's stretch), metres.
+    """
+
+    riser_b: NDArray[np.float64]
+    vent_c: NDArray[np.float64]
+    axis_c: NDArray[np.float64]
+    diameter_m: NDArray[np.float64]
+    riser_length_m: NDArray[np.float64]
+
+
+def canopy_poses(
+    camera: Camera, vehicle: Vehicle, series: AngleSeries, canopy: CanopyMotion, look: FilmLook, instants_s: NDArray[np.float64], bet_zero_s: float
+) -> list[CanopyPose]:
+    """Every chute's :class:`CanopyPose` at BETs ``instants_s`` (any shape), in the vehicle's chute order."""
+    instants = np.asarray(instants_s, dtype=np.float64)
+    pitch, yaw = series.at(instants.ravel())
+    mounting = camera.require_mounting()
+    t = instants - bet_zero_s
+    poses = []
+    for c, chute in enumerate(vehicle.chutes):
+        riser = angles_to_direction(pitch[c], yaw[c]).reshape(instants.shape + (3,))
+        length = chute.trailing_distance_m + canopy.stretch(t, c)
+        vent_b = chute.attach_point_m + length[..., None] * riser
+        poses.append(
+            CanopyPose(
+                riser_b=riser,
+                vent_c=body_to_camera(camera, (vent_b - mounting.position_m).reshape(-1, 3)).reshape(instants.shape + (3,)),
+                axis_c=body_to_camera(camera, canopy.axis(riser, t, c).reshape(-1, 3)).reshape(instants.shape + (3,)),
+                diameter_m=canopy_diameter_m(chute, c, look, instants, bet_zero_s),
+                riser_length_m=length,
+            )
+        )
+    return poses
+
+
 def compute_truth(
-    camera: Camera, vehicle: Vehicle, series: AngleSeries, timing: FrameTiming, look: FilmLook, weave_px: NDArray[np.float64], bet_zero_s: float
+    camera: Camera,
+    vehicle: Vehicle,
+    series: AngleSeries,
+    timing: FrameTiming,
+    look: FilmLook,
+    weave_px: NDArray[np.float64],
+    bet_zero_s: float,
+    canopy: CanopyMotion | None = None,
 ) -> pd.DataFrame:
     """The ground truth of every frame, from the geometry and the camera model.
 
@@ -37,6 +96,8 @@ def compute_truth(
         Gate weave of each frame, pixels (the image content's displacement).
     bet_zero_s : float
         Motion time origin (breathing phase).
+    canopy : CanopyMotion
+        The canopies' own motion on their risers (None: none).
 
     Returns
     -------
@@ -47,12 +108,14 @@ def compute_truth(
         ``_yaw_deg``, ``_u_px``, ``_v_px`` (distorted, the camera model's
         projection without weave: the image shows the vent at ``u + weave_dx``),
         ``_u_ideal_px``, ``_v_ideal_px`` (undistorted pinhole pixels),
-        ``_diameter_px`` (apparent canopy diameter), ``_range_m`` (camera to vent),
-        ``_vent_in_frame``, ``_canopy_in_frame`` (fraction of the rim inside),
+        ``_diameter_px`` (apparent canopy diameter, ``f D / range``), ``_range_m`` (camera to vent),
+        ``_diameter_m`` (inflated, breathing), ``_angular_diameter_deg`` (``2 atan(D / 2 range)``),
+        ``_riser_length_m`` (attach point to vent), ``_axis_tilt_deg`` (the canopy's axis from the
+        line of sight to its vent, 0-90), ``_axis_pitch_deg``, ``_axis_yaw_deg`` (the axis's direction
+        in the body frame, the convention of the vent's), ``_vent_in_frame``, ``_canopy_in_frame`` (fraction of the rim inside),
         ``_occluded`` (the vent is behind the other canopy).
     """
     pitch, yaw = series.at(timing.bet_s)
-    mounting = camera.require_mounting()
     table: dict[str, NDArray] = {
         "frame": np.arange(timing.exposure.size),
         "exposure": timing.exposure,
@@ -67,18 +130,16 @@ def compute_truth(
     table["pitch_deg"], table["yaw_deg"] = eff_pitch, eff_yaw
     ideal_centres, radii_px, ranges = [], [], []
     w, h = camera.width_px, camera.height_px
-    for c, chute in enumerate(vehicle.chutes):
+    poses = canopy_poses(camera, vehicle, series, canopy or CanopyMotion(), look, timing.bet_s, bet_zero_s)
+    for c, (chute, pose) in enumerate(zip(vehicle.chutes, poses)):
         name = chute.name
-        d_b = angles_to_direction(pitch[c], yaw[c])
-        vent_c = body_to_camera(camera, chute.vent_position_body_m(d_b) - mounting.position_m)
+        vent_c, diameter = pose.vent_c, pose.diameter_m
         uv = project_camera_points(camera, vent_c)
         ideal = normalized_to_pixels(camera, vent_c[:, :2] / vent_c[:, 2:3])
         rng = np.linalg.norm(vent_c, axis=1)
-        diameter = canopy_diameter_m(chute, c, look, timing.bet_s, bet_zero_s)
         diameter_px = camera.fx_px * diameter / rng
         # fraction of the canopy rim inside the frame
-        n_c = body_to_camera(camera, d_b)
-        e1, e2 = disk_basis(n_c)
+        e1, e2 = disk_basis(pose.axis_c)
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
         circle = np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :]
         rim = vent_c[:, None, :] + (diameter[:, None, None] / 2) * circle
@@ -89,6 +150,12 @@ def compute_truth(
         table[f"{name}_u_ideal_px"], table[f"{name}_v_ideal_px"] = ideal[:, 0], ideal[:, 1]
         table[f"{name}_diameter_px"] = diameter_px
         table[f"{name}_range_m"] = rng
+        table[f"{name}_diameter_m"] = diameter
+        table[f"{name}_angular_diameter_deg"] = np.degrees(2 * np.arctan(diameter / 2 / rng))
+        table[f"{name}_riser_length_m"] = pose.riser_length_m
+        sight = vent_c / rng[:, None]
+        table[f"{name}_axis_tilt_deg"] = np.degrees(np.arccos(np.clip(np.abs(np.sum(sight * pose.axis_c, axis=1)), 0, 1)))
+        table[f"{name}_axis_pitch_deg"], table[f"{name}_axis_yaw_deg"] = direction_to_angles(camera_to_body(camera, pose.axis_c))
         table[f"{name}_vent_in_frame"] = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1) & (vent_c[:, 2] > 0)
         table[f"{name}_canopy_in_frame"] = inside.mean(axis=1)
         ideal_centres.append(ideal)

@@ -92,6 +92,53 @@ class ConingMotion:
 
 
 @dataclass(frozen=True)
+class CanopyMotion:
+    """Each canopy's own motion beyond its riser's direction (all zero, the default: it rides the riser rigidly).
+
+    The riser stretches: the vent lies ``stretch_m sin(2 pi stretch_hz t + phase)`` further from the attach point
+    along the riser than its trailing distance (the two-body model's elastic riser). The canopy's axis (its disk's
+    normal, from the skirt towards the vent) leans from the riser by ``tilt_deg sin(2 pi tilt_hz t + phase)``, in a
+    plane through the riser that turns about it at ``tilt_turn_hz`` (a drogue whose pull is not along its riser).
+    Each chute has its own phases.
+
+    Attributes
+    ----------
+    stretch_m : float
+        Amplitude of the riser's stretch, metres.
+    stretch_hz : float
+        Its frequency, Hz.
+    tilt_deg : float
+        Amplitude of the axis's lean from the riser, degrees.
+    tilt_hz, tilt_turn_hz : float
+        The lean's frequency and that of its plane's turning about the riser, Hz.
+    """
+
+    stretch_m: float = 0.0
+    stretch_hz: float = 1.2
+    tilt_deg: float = 0.0
+    tilt_hz: float = 0.4
+    tilt_turn_hz: float = 0.1
+
+    def stretch(self, t_s: NDArray[np.float64], chute_index: int) -> NDArray[np.float64]:
+        """The riser's stretch at motion times ``t_s`` (any shape), metres."""
+        return self.stretch_m * np.sin(2 * np.pi * self.stretch_hz * np.asarray(t_s) + 1.7 * chute_index)
+
+    def axis(self, riser_b: NDArray[np.float64], t_s: NDArray[np.float64], chute_index: int) -> NDArray[np.float64]:
+        """The canopy's axis (unit vectors, shape of ``riser_b``) for riser directions ``riser_b`` (..., 3) at ``t_s`` (...)."""
+        d = riser_b / np.linalg.norm(riser_b, axis=-1, keepdims=True)
+        if self.tilt_deg == 0:
+            return d
+        t = np.asarray(t_s)[..., None]
+        helper = np.broadcast_to(np.array([0.0, 0.0, 1.0]), d.shape)
+        p = np.cross(d, helper)
+        p /= np.linalg.norm(p, axis=-1, keepdims=True)
+        q = np.cross(d, p)
+        turn = 2 * np.pi * self.tilt_turn_hz * t + 0.9 + 2.3 * chute_index
+        lean = np.radians(self.tilt_deg) * np.sin(2 * np.pi * self.tilt_hz * t + 0.4 + 1.1 * chute_index)
+        return np.cos(lean) * d + np.sin(lean) * (np.cos(turn) * p + np.sin(turn) * q)
+
+
+@dataclass(frozen=True)
 class Perturbations:
     """What the rendered world does that the calibration does not know. All off by default.
 
