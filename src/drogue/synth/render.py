@@ -143,6 +143,7 @@ _GRAIN_MARGIN = 64  # grain tile margin for random crops, px
 _CLOUD_TRAVEL = 160  # sky texture margin for the cloud drift, px
 
 _LINE_BGR = np.array([48.0, 48.0, 54.0])
+_SKIRT_BAND_HALF_M = 0.07  # half the skirt band's width, metres
 
 
 def _blend(roi: NDArray[np.uint8], premultiplied: NDArray[np.float32], transmission: NDArray[np.float32]) -> None:
@@ -357,7 +358,8 @@ class SceneRenderer:
                 hole = rho >= vent_r
                 # ribbons (concentric) with gaps through which the sky shows
                 phase = (rho - vent_r) / ((R - vent_r) / ribbons)
-                ribbon = (phase - np.floor(phase)) < look.ribbon_fill
+                # the skirt band (the outer 0.14 m) is solid tape, whatever the ribbons: the canopy ends in fabric
+                ribbon = ((phase - np.floor(phase)) < look.ribbon_fill) | (R - rho < 2 * _SKIRT_BAND_HALF_M)
                 opacity = disk * hole * np.where(ribbon, 1.0, look.gap_opacity)
                 # gores: two-colour panels (by gore or by band), radial tapes on the seams, vent and skirt bands
                 gore_pos = theta * chute.gores / (2 * np.pi)
@@ -367,7 +369,7 @@ class SceneRenderer:
                     [
                         np.where(seam_m < 0.045, look.seam_factor, 1.0),
                         np.where(np.abs(rho - vent_r - band_half_m) < band_half_m, look.vent_band_factor, 1.0),
-                        np.where(np.abs(R - rho - 0.07) < 0.07, look.skirt_band_factor, 1.0),
+                        np.where(np.abs(R - rho - _SKIRT_BAND_HALF_M) < _SKIRT_BAND_HALF_M, look.skirt_band_factor, 1.0),
                     ]
                 )
                 if look.gore_pattern == "bands":

@@ -1,0 +1,523 @@
+"""The canopy's own state from the film: its rim fitted as an ellipse, and from it the canopy's angular diameter,
+its range under a constant inflated diameter, and its axis's tilt from the line of sight.
+
+A canopy of diameter D at range r is seen under the angle ``2 atan(D / 2 r)``; a canopy whose axis leans by theta
+from the line of sight is seen as an ellipse whose minor axis is ``cos(theta)`` of its major. To read both without
+the lens's and the perspective's stretch (off the frame's centre a canopy's image is stretched radially by up to
+twice), the rim is fitted in the *tangent plane of the vent's line of sight*: every edge point's ray is turned so
+that the vent's ray is the optical axis, and put on the plane at unit distance along it. There a face-on disk is a
+circle of radius ``R / r`` exactly, and a leaning one an ellipse of semi-axes ``R / r`` and ``(R / r) cos(theta)``
+to within ``(R / r)^2`` (0.1 % for PA-1's canopies).
+
+Pipeline, per canopy and frame (:func:`measure_canopy`):
+
+1. :func:`rim_points`: along :data:`RIM_RAYS` rays from the vent, the colour profile from 0.6 to 1.45 of the
+   canopy's predicted radius (:class:`~drogue.tracking.geometry.VentGeometry`), smoothed; the outermost strong
+   edge on each ray, to a fraction of a pixel. Rays whose rim would lie outside the frame, or behind a nearer
+   canopy, are not searched.
+2. :func:`fit_rim`: the points in the vent's tangent plane, an ellipse fitted (OpenCV's direct least squares),
+   points off it by more than three robust sigmas dropped and the fit repeated; then each ray searched again
+   next to the fitted rim and the fit repeated (the strongest edge there, not the outermost).
+3. :func:`canopy_state`: the angular diameter, the range and the tilt with their sigmas, and the axis's two
+   candidate directions (an ellipse does not say which way the canopy leans; see :func:`canopy_state`).
+
+This module is part of the tracking stage's core: arrays in, records out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays
+
+#: Rays from the vent along which the rim is looked for.
+RIM_RAYS = 72
+#: The stretch of each ray searched, as fractions of the canopy's predicted radius along it.
+SEARCH_FRACTIONS = (0.6, 1.45)
+#: Sampling step along a ray, pixels.
+STEP_PX = 0.5
+#: The windows either side of a point whose mean colours make its step, pixels.
+STEP_WINDOW_PX = 4.0
+#: An edge weaker than this share of the ray's strongest is not the rim.
+EDGE_SHARE = 0.35
+#: Candidate rim points kept on each ray for the first fit.
+CANDIDATES = 3
+#: Ellipses tried for a first fit (:func:`_ransac`), and their random generator's seed.
+RANSAC_ITERATIONS = 150
+RANSAC_SEED = 20100506
+#: A candidate this close to an ellipse supports it, pixels.
+INLIER_PX = 1.0
+#: After the first fit, each ray is searched this far either side of the fitted rim, pixels.
+REFINE_PX = 4.0
+#: Rays used, of those searched, below which a fit is not made.
+MIN_POINTS = 16
+#: A fit needs rim points spread over at least this much of the ellipse's turn, degrees.
+MIN_SPAN_DEG = 200.0
+#: Outliers: points further from the fitted ellipse than this many robust sigmas (and than 0.5 px).
+OUTLIER_SIGMAS = 3.0
+
+
+class RimStatus(IntEnum):
+    """How a canopy's rim was measured on a frame."""
+
+    FITTED = 0  #: the whole rim seen (at least 3/4 of the rays), fitted
+    PARTIAL = 1  #: fitted on part of it (out of the frame, or behind the other canopy)
+    NONE = 2  #: not measured: the vent was not, or too little of the rim was seen
+
+
+@dataclass(frozen=True)
+class RimFit:
+    """A canopy's rim fitted as an ellipse in the tangent plane of the vent's line of sight.
+
+    Tangent-plane coordinates are tangents of angles from the vent's ray (radians for small ones); ``basis``
+    turns camera-frame vectors into the vent frame (rows: its x, y and z = the vent's ray).
+
+    Attributes
+    ----------
+    basis : ndarray, shape (3, 3)
+        Camera frame to vent frame.
+    centre_t : (float, float)
+        The ellipse's centre, tangent plane (the vent is at 0, 0).
+    semi_major_t, semi_minor_t : float
+        Its semi-axes, tangent plane.
+    minor_direction_t : (float, float)
+        Unit vector along its minor axis, tangent plane.
+    major_angle : float
+        The major axis's angle from the tangent plane's x, radians.
+    sigma_axis_t, sigma_centre_t : float
+        One-sigma uncertainty of a semi-axis and of the centre (each coordinate), tangent plane.
+    residual_px : float
+        Robust RMS distance of the rim points from the ellipse, pixels (at the focal length).
+    points : int
+        Rim points the fit kept.
+    seen : float
+        Share of the :data:`RIM_RAYS` rays on which the rim could be looked for (in the frame, not covered).
+    """
+
+    basis: NDArray[np.float64]
+    centre_t: tuple[float, float]
+    semi_major_t: float
+    semi_minor_t: float
+    minor_direction_t: tuple[float, float]
+    major_angle: float
+    sigma_axis_t: float
+    sigma_centre_t: float
+    residual_px: float
+    points: int
+    seen: float
+
+    @property
+    def status(self) -> RimStatus:
+        return RimStatus.FITTED if self.seen >= 0.75 else RimStatus.PARTIAL
+
+
+class CanopyRow(NamedTuple):
+    """One canopy on one frame, as stored (``/canopy/<chute>``); NaN where not measured.
+
+    Angles in degrees, range in metres; ``axis_*`` the axis's direction in the body frame in the vent direction's
+    convention (pitch, yaw), ``axis_other_*`` the ellipse's other reading, ``axis_resolved`` whether the
+    perspective told them apart.
+    """
+
+    angular_diameter_deg: float
+    angular_diameter_sigma_deg: float
+    range_m: float
+    range_sigma_m: float
+    tilt_deg: float
+    tilt_sigma_deg: float
+    axis_pitch_deg: float
+    axis_yaw_deg: float
+    axis_other_pitch_deg: float
+    axis_other_yaw_deg: float
+    axis_resolved: bool
+    semi_major_px: float
+    semi_minor_px: float
+    rim_residual_px: float
+    rim_seen: float
+    status: int
+
+    @classmethod
+    def none(cls) -> CanopyRow:
+        nan = float("nan")
+        return cls(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, False, nan, nan, nan, 0.0, int(RimStatus.NONE))
+
+
+def _profiles(image: NDArray[np.uint8], u: float, v: float, directions: NDArray[np.float64], radii: NDArray[np.float64]) -> NDArray[np.float32]:
+    """Colour profiles along rays: (rays, samples, channels), bilinear."""
+    map_x = (u + directions[:, None, 0] * radii).astype(np.float32)
+    map_y = (v + directions[:, None, 1] * radii).astype(np.float32)
+    samples = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return samples.reshape(map_x.shape + (-1,)).astype(np.float32)
+
+
+def _edge_strength(profiles: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Per ray and sample, how strongly the colour steps there: the difference of the mean colours over
+    :data:`STEP_WINDOW_PX` inside and outside it (its magnitude over the channels), levels. A step edge (the canopy
+    against the sky) gives its whole contrast; a thin line across the ray (a suspension line) only its width's
+    share of the window."""
+    if profiles.ndim == 2:
+        profiles = profiles[..., None]
+    w = int(round(STEP_WINDOW_PX / STEP_PX))
+    total = np.concatenate([np.zeros_like(profiles[:, :1]), np.cumsum(profiles, axis=1, dtype=np.float64)], axis=1)
+    n = profiles.shape[1]
+    j = np.arange(n)
+    lo, hi = np.clip(j - w, 0, n), np.clip(j + w + 1, 0, n)
+    inside = (total[:, j] - total[:, lo]) / np.maximum(j - lo, 1)[None, :, None]
+    outside = (total[:, hi] - total[:, j + 1]) / np.maximum(hi - j - 1, 1)[None, :, None]
+    step = np.sqrt(np.sum((inside - outside) ** 2, axis=-1))
+    step[:, :w] = 0  # a window cut short at the ends is no step
+    step[:, n - w :] = 0
+    return step.astype(np.float32)
+
+
+def _sub_sample_peak(strength: NDArray[np.float32], i: int, j: int) -> float:
+    """The peak of ``strength[i]`` near sample ``j`` to a fraction of a sample (a parabola through three)."""
+    if j <= 0 or j >= strength.shape[1] - 1:
+        return float(j)
+    a, b, c = float(strength[i, j - 1]), float(strength[i, j]), float(strength[i, j + 1])
+    den = a - 2 * b + c
+    return j + (0.5 * (a - c) / den if den < 0 else 0.0)
+
+
+def _ray_directions() -> NDArray[np.float64]:
+    angles = 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS
+    return np.column_stack([np.cos(angles), np.sin(angles)])
+
+
+def _peaks(strength: NDArray[np.float32], window: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """The local maxima of one ray's step strength inside ``window`` (sample indices)."""
+    idx = np.nonzero(window)[0]
+    if idx.size < 3:
+        return idx[:0]
+    s = strength[idx]
+    return idx[1:-1][(s[1:-1] >= s[:-2]) & (s[1:-1] > s[2:])]
+
+
+def rim_candidates(
+    image: NDArray[np.uint8], u: float, v: float, radius_px: NDArray[np.float64], blocked: NDArray[np.bool_] | None = None
+) -> NDArray[np.float64]:
+    """Where the rim may be on each of :data:`RIM_RAYS` rays from the vent at (u, v): the :data:`CANDIDATES`
+    strongest colour steps (at least :data:`EDGE_SHARE` of the ray's strongest) from :data:`SEARCH_FRACTIONS` of
+    the predicted radius ``radius_px`` (RIM_RAYS,) on, pixels.
+
+    Returns
+    -------
+    ndarray, shape (RIM_RAYS, CANDIDATES, 2)
+        Film pixels, strongest first; NaN where fewer were found, or on ``blocked`` rays.
+    """
+    directions = _ray_directions()
+    low, high = SEARCH_FRACTIONS[0] * radius_px.min(), SEARCH_FRACTIONS[1] * radius_px.max()
+    steps = np.arange(low, high + STEP_PX, STEP_PX)
+    strength = _edge_strength(_profiles(image, u, v, directions, steps[None, :]))
+    out = np.full((RIM_RAYS, CANDIDATES, 2), np.nan)
+    for i in range(RIM_RAYS):
+        if blocked is not None and blocked[i]:
+            continue
+        peaks = _peaks(strength[i], (steps >= SEARCH_FRACTIONS[0] * radius_px[i]) & (steps <= SEARCH_FRACTIONS[1] * radius_px[i]))
+        if peaks.size == 0:
+            continue
+        peaks = peaks[strength[i, peaks] >= EDGE_SHARE * strength[i, peaks].max()]
+        for k, j in enumerate(peaks[np.argsort(strength[i, peaks])[::-1]][:CANDIDATES]):
+            r = low + _sub_sample_peak(strength, i, int(j)) * STEP_PX
+            out[i, k] = (u + directions[i, 0] * r, v + directions[i, 1] * r)
+    return out
+
+
+def rim_points(
+    image: NDArray[np.uint8], u: float, v: float, near_px: NDArray[np.float64], blocked: NDArray[np.bool_] | None = None
+) -> NDArray[np.float64]:
+    """The rim's point on each of :data:`RIM_RAYS` rays from the vent at (u, v): the strongest colour step within
+    :data:`REFINE_PX` of ``near_px`` (RIM_RAYS,), where the rim is expected along each ray, pixels.
+
+    Returns
+    -------
+    ndarray, shape (RIM_RAYS, 2)
+        Film pixels; NaN where no step was found, or on ``blocked`` rays.
+    """
+    directions = _ray_directions()
+    low = max(1.0, float(np.nanmin(near_px)) - REFINE_PX)
+    steps = np.arange(low, float(np.nanmax(near_px)) + REFINE_PX + STEP_PX, STEP_PX)
+    strength = _edge_strength(_profiles(image, u, v, directions, steps[None, :]))
+    points = np.full((RIM_RAYS, 2), np.nan)
+    for i in range(RIM_RAYS):
+        if (blocked is not None and blocked[i]) or not np.isfinite(near_px[i]):
+            continue
+        peaks = _peaks(strength[i], np.abs(steps - near_px[i]) <= REFINE_PX)
+        if peaks.size == 0:
+            continue
+        r = low + _sub_sample_peak(strength, i, int(peaks[np.argmax(strength[i, peaks])])) * STEP_PX
+        points[i] = (u + directions[i, 0] * r, v + directions[i, 1] * r)
+    return points
+
+
+def _ransac(candidates_t: NDArray[np.float64], radius: float) -> tuple[NDArray[np.float64], float, float, float] | None:
+    """The ellipse most rays agree on, from candidates (RIM_RAYS, CANDIDATES, 2) in tangent units times the focal
+    length: :data:`RANSAC_ITERATIONS` ellipses through 5 candidates of 5 rays (seeded: the same frame gives the
+    same answer), each scored by the rays with a candidate within :data:`INLIER_PX` of it. Ellipses whose
+    semi-major axis is not within :data:`SEARCH_FRACTIONS` of ``radius``, or flatter than 1:3, are not taken."""
+    finite = np.isfinite(candidates_t[..., 0])
+    rays = np.nonzero(finite.any(axis=1))[0]
+    if rays.size < MIN_POINTS:
+        return None
+    flat = candidates_t[finite]
+    owner = np.nonzero(finite)[0]
+    rng = np.random.default_rng(RANSAC_SEED)
+    best, best_score = None, 0
+    for _ in range(RANSAC_ITERATIONS):
+        chosen = rng.choice(rays, 5, replace=False)
+        sample = np.array([candidates_t[i, rng.choice(np.nonzero(finite[i])[0])] for i in chosen])
+        fit = _ellipse(sample)
+        if fit is None:
+            continue
+        centre, a, b, theta = fit
+        if not (SEARCH_FRACTIONS[0] * radius <= a <= SEARCH_FRACTIONS[1] * radius) or b < a / 3:
+            continue
+        near = np.abs(_distances(flat, centre, a, b, theta)) <= INLIER_PX
+        score = np.unique(owner[near]).size
+        if score > best_score:
+            best, best_score = fit, score
+    return best if best_score >= MIN_POINTS else None
+
+
+def vent_basis(ray: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows x, y, z of the vent frame: z the vent's ray (unit), x as near the camera's x as it can be."""
+    z = ray / np.linalg.norm(ray)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
+def _tangent(camera: Camera, basis: NDArray[np.float64], uv: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Film pixels (N, 2) on the vent's tangent plane (N, 2)."""
+    rays = pixels_to_camera_rays(camera, uv) @ basis.T
+    return rays[:, :2] / rays[:, 2:3]
+
+
+def _ellipse(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, float, float] | None:
+    """cv2.fitEllipseDirect on points (N, 2): centre, semi-axes a >= b, and the major axis's angle (radians)."""
+    try:
+        (cx, cy), (w, h), angle = cv2.fitEllipseDirect(points.astype(np.float32).reshape(-1, 1, 2))
+    except cv2.error:
+        return None
+    if not (np.isfinite(w) and np.isfinite(h)) or w <= 0 or h <= 0:
+        return None
+    theta = math.radians(angle)
+    if w >= h:
+        return np.array([cx, cy]), w / 2, h / 2, theta
+    return np.array([cx, cy]), h / 2, w / 2, theta + math.pi / 2
+
+
+def _distances(points: NDArray[np.float64], centre: NDArray[np.float64], a: float, b: float, theta: float) -> NDArray[np.float64]:
+    """Signed distance of points from the ellipse along their ray from its centre (outside positive), points' units."""
+    d = points - centre
+    c, s = math.cos(theta), math.sin(theta)
+    x, y = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+    rho = np.hypot(x, y)
+    phi = np.arctan2(y, x)
+    edge = a * b / np.sqrt((b * np.cos(phi)) ** 2 + (a * np.sin(phi)) ** 2)
+    return rho - edge
+
+
+def _robust_fit(points_t: NDArray[np.float64], scale: float):
+    """An ellipse through tangent-plane points, outliers dropped: (centre, a, b, theta, kept, robust sigma) or None."""
+    kept = np.isfinite(points_t[:, 0])
+    fit = None
+    for _ in range(4):
+        if kept.sum() < MIN_POINTS:
+            return None
+        fit = _ellipse(points_t[kept] * scale)
+        if fit is None:
+            return None
+        centre, a, b, theta = fit
+        d = np.full(points_t.shape[0], np.inf)
+        d[np.isfinite(points_t[:, 0])] = _distances(points_t[np.isfinite(points_t[:, 0])] * scale, centre, a, b, theta)
+        spread = 1.4826 * float(np.median(np.abs(d[kept])))
+        inliers = np.abs(d) <= max(OUTLIER_SIGMAS * spread, 0.5)
+        if np.array_equal(inliers, kept):
+            break
+        kept = inliers
+    centre, a, b, theta = fit
+    residual = float(np.sqrt(np.mean(d[kept] ** 2)))
+    return centre / scale, a / scale, b / scale, theta, kept, residual
+
+
+def _span_deg(points_t: NDArray[np.float64], centre: NDArray[np.float64]) -> float:
+    """How much of the turn about ``centre`` the points cover, degrees (360 less the widest gap)."""
+    angles = np.sort(np.degrees(np.arctan2(points_t[:, 1] - centre[1], points_t[:, 0] - centre[0])))
+    if angles.size < 2:
+        return 0.0
+    gaps = np.diff(np.concatenate([angles, angles[:1] + 360]))
+    return 360.0 - float(gaps.max())
+
+
+def fit_rim(
+    image: NDArray[np.uint8],
+    u: float,
+    v: float,
+    camera: Camera,
+    radius_t: float,
+    blocked: NDArray[np.bool_] | None = None,
+    previous: RimFit | None = None,
+) -> RimFit | None:
+    """The canopy's rim around the vent at film pixel (u, v), fitted as an ellipse in the vent's tangent plane.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        The film's frame (its own, distorted pixels: the points are undistorted by the camera model).
+    u, v : float
+        The vent, film pixels.
+    camera : Camera
+    radius_t : float
+        The canopy's predicted angular radius, ``R / r`` (radians): the rim is looked for from 0.6 to 1.45 of
+        where a face-on disk of that size would be seen on each ray.
+    blocked : ndarray of bool, shape (RIM_RAYS,), optional
+        Rays whose rim is out of the frame or behind another canopy.
+    previous : RimFit, optional
+        The rim on a frame just before: searched next to its shape (about the vent) instead of from scratch.
+
+    Returns
+    -------
+    RimFit or None
+        None where fewer than :data:`MIN_POINTS` rim points, or points spanning less than
+        :data:`MIN_SPAN_DEG` of the turn, were found.
+    """
+    searched = np.ones(RIM_RAYS, bool) if blocked is None else ~blocked
+    if searched.sum() < MIN_POINTS:
+        return None
+    basis = vent_basis(pixels_to_camera_rays(camera, np.array([[u, v]]))[0])
+    scale = camera.fx_px  # tangent units as pixels at the focal length, for the fit's numbers
+    if previous is None:
+        radius_px = _ray_radii(camera, basis, u, v, np.zeros(2), radius_t, radius_t, 0.0)
+        candidates = rim_candidates(image, u, v, radius_px, blocked)
+        finite = np.isfinite(candidates[..., 0])
+        candidates_t = np.full(candidates.shape, np.nan)
+        candidates_t[finite] = _tangent(camera, basis, candidates[finite]) * scale
+        guess = _ransac(candidates_t, radius_t * scale)
+        if guess is None:
+            return None
+        centre, a, b, theta = guess
+        hypothesis = (centre / scale, a / scale, b / scale, theta)
+    else:
+        hypothesis = (np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
+    fit = None
+    for _ in range(2):  # search next to the hypothesis, fit; once more next to that fit
+        points = rim_points(image, u, v, _ray_radii(camera, basis, u, v, *hypothesis), blocked)
+        valid = np.isfinite(points[:, 0])
+        if valid.sum() < MIN_POINTS:
+            return None
+        points_t = np.full((RIM_RAYS, 2), np.nan)
+        points_t[valid] = _tangent(camera, basis, points[valid])
+        fit = _robust_fit(points_t, scale)
+        if fit is None:
+            return None
+        hypothesis = fit[:4]
+    centre, a, b, theta, kept, residual = fit
+    if _span_deg(points_t[kept], centre) < MIN_SPAN_DEG:
+        return None
+    n = int(kept.sum())
+    sigma = residual / scale
+    return RimFit(
+        basis=basis,
+        centre_t=(float(centre[0]), float(centre[1])),
+        semi_major_t=float(a),
+        semi_minor_t=float(b),
+        minor_direction_t=(-math.sin(theta), math.cos(theta)),
+        major_angle=float(theta),
+        sigma_axis_t=sigma * math.sqrt(2 / n),
+        sigma_centre_t=sigma * math.sqrt(2 / n),
+        residual_px=residual,
+        points=n,
+        seen=float(searched.mean()),
+    )
+
+
+def _ray_radii(
+    camera: Camera, basis: NDArray[np.float64], u: float, v: float, centre_t: NDArray[np.float64], a: float, b: float, theta: float
+) -> NDArray[np.float64]:
+    """Where a tangent-plane ellipse (centre, semi-axes a, b, major axis at ``theta``) crosses each of the
+    :data:`RIM_RAYS` rays from the vent at film pixel (u, v): its distance along each, film pixels."""
+    angles = 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS
+    t = np.linspace(0, 2 * np.pi, 4 * RIM_RAYS, endpoint=False)
+    c, s = math.cos(theta), math.sin(theta)
+    ring_t = centre_t + np.column_stack([a * np.cos(t) * c - b * np.sin(t) * s, a * np.cos(t) * s + b * np.sin(t) * c])
+    ring_uv = _from_tangent(camera, basis, ring_t)
+    ring_angle = np.arctan2(ring_uv[:, 1] - v, ring_uv[:, 0] - u) % (2 * np.pi)
+    ring_radius = np.hypot(ring_uv[:, 0] - u, ring_uv[:, 1] - v)
+    order = np.argsort(ring_angle)
+    return np.interp(angles, ring_angle[order], ring_radius[order], period=2 * np.pi)
+
+
+def _from_tangent(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Tangent-plane points (N, 2) back to film pixels (N, 2)."""
+    from drogue.camera import project_camera_points
+
+    rays = np.column_stack([points_t, np.ones(len(points_t))]) @ basis
+    return project_camera_points(camera, rays)
+
+
+def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
+    """The canopy's angular diameter, range, tilt and axis from its rim.
+
+    Parameters
+    ----------
+    rim : RimFit
+    camera : Camera
+    diameter_m : float
+        The canopy's inflated diameter (the vehicle file's), metres: the range assumes it constant.
+
+    Returns
+    -------
+    CanopyRow
+        Angular diameter ``2 atan(a)`` (deg, ``a`` the semi-major axis in the tangent plane), range
+        ``D / 2a`` (m), tilt ``acos(b / a)`` (deg) and the axis: ``cos(tilt)`` along the line of sight
+        (away from the camera, as the riser runs) and ``sin(tilt)`` along the minor axis, one way or the other.
+        Which way: a flat disk's near side looks larger, so the ellipse's centre lies off the vent's image by
+        ``(R / r)^2 sin(tilt) cos(tilt)`` towards the near side; where that offset exceeds three of its sigmas
+        the reading it points to is taken (``axis_resolved``), else the one with the axis's positive
+        minor-axis component, and both are kept.
+    """
+    a, b = rim.semi_major_t, min(rim.semi_minor_t, rim.semi_major_t)
+    ratio = b / a
+    tilt = math.acos(ratio)
+    sigma_ratio = ratio * math.hypot(rim.sigma_axis_t / a, rim.sigma_axis_t / b)
+    sigma_tilt = sigma_ratio / max(math.sin(tilt), 1e-3)
+    angular = 2 * math.atan(a)
+    sigma_angular = 2 * rim.sigma_axis_t / (1 + a * a)
+    range_m = diameter_m / 2 / a
+    sigma_range = range_m * rim.sigma_axis_t / a
+    m = np.array([rim.minor_direction_t[0], rim.minor_direction_t[1], 0.0])
+    axes_v = [math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + sign * math.sin(tilt) * m for sign in (1.0, -1.0)]
+    # the near side of a leaning flat disk looks larger: the ellipse's centre lies off the vent towards it
+    offset = float(np.dot(rim.centre_t, m[:2]))
+    resolved = abs(offset) > 3 * rim.sigma_centre_t and tilt > 0
+    first = 0 if (offset >= 0 or not resolved) else 1
+    axes_b = [camera_to_body(camera, rim.basis.T @ axis) for axis in (axes_v[first], axes_v[1 - first])]
+    from drogue.angles import direction_to_angles
+
+    (p0, p1), (y0, y1) = direction_to_angles(np.array(axes_b))
+    return CanopyRow(
+        angular_diameter_deg=math.degrees(angular),
+        angular_diameter_sigma_deg=math.degrees(sigma_angular),
+        range_m=range_m,
+        range_sigma_m=sigma_range,
+        tilt_deg=math.degrees(tilt),
+        tilt_sigma_deg=math.degrees(sigma_tilt),
+        axis_pitch_deg=float(p0),
+        axis_yaw_deg=float(y0),
+        axis_other_pitch_deg=float(p1),
+        axis_other_yaw_deg=float(y1),
+        axis_resolved=bool(resolved),
+        semi_major_px=a * camera.fx_px,
+        semi_minor_px=b * camera.fx_px,
+        rim_residual_px=rim.residual_px,
+        rim_seen=rim.seen,
+        status=int(rim.status),
+    )
