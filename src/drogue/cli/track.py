@@ -99,6 +99,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 )
 @click.option("--no-forward-backward", is_flag=True, help="Skip the backward drift check.")
 @click.option("--deinterlace", is_flag=True, help="Track each frame's top field (a transfer with a field pulldown: combed frames).")
+@click.option("--canopy", is_flag=True, help="Also measure each canopy on every frame: angular diameter, range, tilt and axis (/canopy/<chute>).")
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
 @click.option("--jobs", type=int, default=0, help="Films tracked in parallel on this machine [default: up to 2].")
 @click.option(
@@ -125,6 +126,7 @@ def track_command(
     image_scale: float,
     no_forward_backward: bool,
     deinterlace: bool,
+    canopy: bool,
     scale_calibration: bool,
     jobs: int,
     scheduler: str | None,
@@ -162,6 +164,7 @@ def track_command(
         "forward_backward": not no_forward_backward,
         "scale_calibration": scale_calibration,
         "deinterlace": deinterlace,
+        "canopy": canopy,
     }
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
     keys, out_folder = films_given, str(out_dir)

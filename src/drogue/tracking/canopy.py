@@ -35,7 +35,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays
+from drogue.camera import Camera, camera_to_body
+from drogue.vehicle import Vehicle
 
 #: Rays from the vent along which the rim is looked for.
 RIM_RAYS = 72
@@ -161,20 +162,19 @@ def _edge_strength(profiles: NDArray[np.float32]) -> NDArray[np.float32]:
     """Per ray and sample, how strongly the colour steps there: the difference of the mean colours over
     :data:`STEP_WINDOW_PX` inside and outside it (its magnitude over the channels), levels. A step edge (the canopy
     against the sky) gives its whole contrast; a thin line across the ray (a suspension line) only its width's
-    share of the window."""
+    share of the window. Zero within a window of either end."""
     if profiles.ndim == 2:
         profiles = profiles[..., None]
     w = int(round(STEP_WINDOW_PX / STEP_PX))
-    total = np.concatenate([np.zeros_like(profiles[:, :1]), np.cumsum(profiles, axis=1, dtype=np.float64)], axis=1)
     n = profiles.shape[1]
-    j = np.arange(n)
-    lo, hi = np.clip(j - w, 0, n), np.clip(j + w + 1, 0, n)
-    inside = (total[:, j] - total[:, lo]) / np.maximum(j - lo, 1)[None, :, None]
-    outside = (total[:, hi] - total[:, j + 1]) / np.maximum(hi - j - 1, 1)[None, :, None]
-    step = np.sqrt(np.sum((inside - outside) ** 2, axis=-1))
-    step[:, :w] = 0  # a window cut short at the ends is no step
-    step[:, n - w :] = 0
-    return step.astype(np.float32)
+    total = np.cumsum(profiles, axis=1, dtype=np.float64)
+    total = np.concatenate([np.zeros_like(total[:, :1]), total], axis=1)  # total[:, k]: the sum of samples < k
+    # at sample j (w <= j < n - w): inside = samples j-w..j-1, outside = samples j+1..j+w
+    inside = total[:, w : n - w] - total[:, 0 : n - 2 * w]
+    outside = total[:, 2 * w + 1 : n + 1] - total[:, w + 1 : n - w + 1]
+    step = np.zeros(profiles.shape[:2], np.float32)
+    step[:, w : n - w] = np.sqrt(np.sum(((inside - outside) / w) ** 2, axis=-1))
+    return step
 
 
 def _sub_sample_peak(strength: NDArray[np.float32], i: int, j: int) -> float:
@@ -242,18 +242,26 @@ def rim_points(
         Film pixels; NaN where no step was found, or on ``blocked`` rays.
     """
     directions = _ray_directions()
-    low = max(1.0, float(np.nanmin(near_px)) - REFINE_PX)
-    steps = np.arange(low, float(np.nanmax(near_px)) + REFINE_PX + STEP_PX, STEP_PX)
-    strength = _edge_strength(_profiles(image, u, v, directions, steps[None, :]))
-    points = np.full((RIM_RAYS, 2), np.nan)
-    for i in range(RIM_RAYS):
-        if (blocked is not None and blocked[i]) or not np.isfinite(near_px[i]):
-            continue
-        peaks = _peaks(strength[i], np.abs(steps - near_px[i]) <= REFINE_PX)
-        if peaks.size == 0:
-            continue
-        r = low + _sub_sample_peak(strength, i, int(peaks[np.argmax(strength[i, peaks])])) * STEP_PX
-        points[i] = (u + directions[i, 0] * r, v + directions[i, 1] * r)
+    reach = REFINE_PX + STEP_WINDOW_PX + STEP_PX
+    offsets = np.arange(-reach, reach + STEP_PX / 2, STEP_PX)
+    near = np.where(np.isfinite(near_px), near_px, reach + 1.0)
+    strength = _edge_strength(_profiles(image, u, v, directions, np.maximum(near[:, None] + offsets[None, :], 0.0)))
+    inner = np.abs(offsets) <= REFINE_PX
+    local = np.zeros(strength.shape, bool)
+    local[:, 1:-1] = (strength[:, 1:-1] >= strength[:, :-2]) & (strength[:, 1:-1] > strength[:, 2:])
+    score = np.where(local & inner[None, :], strength, -1.0)
+    j = np.argmax(score, axis=1)
+    rows = np.arange(RIM_RAYS)
+    found = score[rows, j] > 0
+    if blocked is not None:
+        found &= ~blocked
+    found &= np.isfinite(near_px)
+    left, mid, right = strength[rows, np.maximum(j - 1, 0)], strength[rows, j], strength[rows, np.minimum(j + 1, strength.shape[1] - 1)]
+    den = left - 2 * mid + right
+    shift = np.where(den < 0, 0.5 * (left - right) / np.where(den < 0, den, -1.0), 0.0)
+    r = near + offsets[j] + shift * STEP_PX
+    points = np.column_stack([u + directions[:, 0] * r, v + directions[:, 1] * r])
+    points[~found] = np.nan
     return points
 
 
@@ -294,9 +302,21 @@ def vent_basis(ray: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.stack([x, np.cross(z, x), z])
 
 
+#: cv2.undistortPoints iterated to convergence (its default stops after 5 steps): within 1e-6 px of the camera
+#: model's own inverse (:func:`drogue.camera.undistort_pixels`) over the PA-1 frame, and several times faster.
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-9)
+
+
+def _ray(camera: Camera, u: float, v: float) -> NDArray[np.float64]:
+    """The camera-frame ray (3,) through film pixel (u, v), not normalized."""
+    xy = cv2.undistortPoints(np.array([[[u, v]]], np.float64), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(2)
+    return np.array([xy[0], xy[1], 1.0])
+
+
 def _tangent(camera: Camera, basis: NDArray[np.float64], uv: NDArray[np.float64]) -> NDArray[np.float64]:
     """Film pixels (N, 2) on the vent's tangent plane (N, 2)."""
-    rays = pixels_to_camera_rays(camera, uv) @ basis.T
+    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+    rays = np.column_stack([xy, np.ones(len(xy))]) @ basis.T
     return rays[:, :2] / rays[:, 2:3]
 
 
@@ -365,6 +385,7 @@ def fit_rim(
     radius_t: float,
     blocked: NDArray[np.bool_] | None = None,
     previous: RimFit | None = None,
+    view: VentView | None = None,
 ) -> RimFit | None:
     """The canopy's rim around the vent at film pixel (u, v), fitted as an ellipse in the vent's tangent plane.
 
@@ -382,6 +403,8 @@ def fit_rim(
         Rays whose rim is out of the frame or behind another canopy.
     previous : RimFit, optional
         The rim on a frame just before: searched next to its shape (about the vent) instead of from scratch.
+    view : VentView, optional
+        The vent's :class:`VentView` (made here if not given).
 
     Returns
     -------
@@ -392,10 +415,11 @@ def fit_rim(
     searched = np.ones(RIM_RAYS, bool) if blocked is None else ~blocked
     if searched.sum() < MIN_POINTS:
         return None
-    basis = vent_basis(pixels_to_camera_rays(camera, np.array([[u, v]]))[0])
+    view = view or VentView.at(camera, u, v)
+    basis = view.basis
     scale = camera.fx_px  # tangent units as pixels at the focal length, for the fit's numbers
     if previous is None:
-        radius_px = _ray_radii(camera, basis, u, v, np.zeros(2), radius_t, radius_t, 0.0)
+        radius_px = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
         candidates = rim_candidates(image, u, v, radius_px, blocked)
         finite = np.isfinite(candidates[..., 0])
         candidates_t = np.full(candidates.shape, np.nan)
@@ -408,8 +432,8 @@ def fit_rim(
     else:
         hypothesis = (np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
     fit = None
-    for _ in range(2):  # search next to the hypothesis, fit; once more next to that fit
-        points = rim_points(image, u, v, _ray_radii(camera, basis, u, v, *hypothesis), blocked)
+    for _ in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
+        points = rim_points(image, u, v, view.ray_radii(*hypothesis), blocked)
         valid = np.isfinite(points[:, 0])
         if valid.sum() < MIN_POINTS:
             return None
@@ -439,20 +463,48 @@ def fit_rim(
     )
 
 
-def _ray_radii(
-    camera: Camera, basis: NDArray[np.float64], u: float, v: float, centre_t: NDArray[np.float64], a: float, b: float, theta: float
-) -> NDArray[np.float64]:
-    """Where a tangent-plane ellipse (centre, semi-axes a, b, major axis at ``theta``) crosses each of the
-    :data:`RIM_RAYS` rays from the vent at film pixel (u, v): its distance along each, film pixels."""
-    angles = 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS
-    t = np.linspace(0, 2 * np.pi, 4 * RIM_RAYS, endpoint=False)
-    c, s = math.cos(theta), math.sin(theta)
-    ring_t = centre_t + np.column_stack([a * np.cos(t) * c - b * np.sin(t) * s, a * np.cos(t) * s + b * np.sin(t) * c])
-    ring_uv = _from_tangent(camera, basis, ring_t)
-    ring_angle = np.arctan2(ring_uv[:, 1] - v, ring_uv[:, 0] - u) % (2 * np.pi)
-    ring_radius = np.hypot(ring_uv[:, 0] - u, ring_uv[:, 1] - v)
-    order = np.argsort(ring_angle)
-    return np.interp(angles, ring_angle[order], ring_radius[order], period=2 * np.pi)
+@dataclass(frozen=True)
+class VentView:
+    """A vent's line of sight on one frame: its tangent plane, and where the rays searched from the vent lie on it.
+
+    Attributes
+    ----------
+    u, v : float
+        The vent, film pixels.
+    basis : ndarray, shape (3, 3)
+        Camera frame to vent frame (:func:`vent_basis`).
+    directions_t : ndarray, shape (RIM_RAYS, 2)
+        Each film-pixel ray from the vent as a unit direction on the tangent plane: through where the ray's point
+        at ``reach_px`` is seen (the lens bends a ray a little; over a canopy's radius, by a fraction of a pixel).
+    """
+
+    camera: Camera
+    u: float
+    v: float
+    basis: NDArray[np.float64]
+    directions_t: NDArray[np.float64]
+
+    @classmethod
+    def at(cls, camera: Camera, u: float, v: float, reach_px: float = 60.0) -> VentView:
+        basis = vent_basis(_ray(camera, u, v))
+        ends = _tangent(camera, basis, np.array([u, v]) + reach_px * _ray_directions())
+        return cls(camera, u, v, basis, ends / np.linalg.norm(ends, axis=1, keepdims=True))
+
+    def ray_radii(self, centre_t: NDArray[np.float64], a: float, b: float, theta: float) -> NDArray[np.float64]:
+        """Where a tangent-plane ellipse (centre, semi-axes a, b, major axis at ``theta``) crosses each of the
+        :data:`RIM_RAYS` rays from the vent: its distance along each, film pixels (NaN where a ray misses it)."""
+        w = self.directions_t
+        c, s = math.cos(theta), math.sin(theta)
+        turn = np.array([[c, s], [-s, c]])
+        m = turn.T @ np.diag([1 / a**2, 1 / b**2]) @ turn
+        centre = np.asarray(centre_t, dtype=np.float64)
+        # |k w - centre|_M = 1 for the ray's k > 0
+        wmw = np.einsum("ij,jk,ik->i", w, m, w)
+        wmc = w @ (m @ centre)
+        with np.errstate(invalid="ignore"):
+            k = (wmc + np.sqrt(wmc**2 - wmw * (float(centre @ m @ centre) - 1))) / wmw
+        seen = _from_tangent(self.camera, self.basis, k[:, None] * w)
+        return np.hypot(seen[:, 0] - self.u, seen[:, 1] - self.v)
 
 
 def _from_tangent(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -461,6 +513,49 @@ def _from_tangent(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[
 
     rays = np.column_stack([points_t, np.ones(len(points_t))]) @ basis
     return project_camera_points(camera, rays)
+
+
+def ellipse_conic(centre: tuple[float, float], a: float, b: float, theta: float) -> NDArray[np.float64]:
+    """The 3x3 symmetric matrix Q of an ellipse (centre, semi-axes a, b, major axis at ``theta`` rad): the points
+    (x, y) on it are those with ``[x, y, 1] Q [x, y, 1]^T = 0``."""
+    c, s = math.cos(theta), math.sin(theta)
+    turn = np.array([[c, s], [-s, c]])
+    m = turn.T @ np.diag([1 / a**2, 1 / b**2]) @ turn
+    x0 = np.asarray(centre, dtype=np.float64)
+    q = np.zeros((3, 3))
+    q[:2, :2] = m
+    q[:2, 2] = q[2, :2] = -m @ x0
+    q[2, 2] = x0 @ m @ x0 - 1
+    return q
+
+
+def circle_poses(conic: NDArray[np.float64], radius: float) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """The two circles of ``radius`` that a camera at the origin sees as ``conic`` (on the plane at unit distance):
+    each one's centre and unit normal (the normal pointing away from the camera).
+
+    The cone of rays through the conic, ``X^T Q X = 0``, has eigenvalues l1 >= l2 > 0 > l3 (Q's sign chosen so) and
+    eigenvectors V; the circles' normals are ``V [+-sqrt((l1 - l2)/(l1 - l3)), 0, -sqrt((l2 - l3)/(l1 - l3))]``
+    and their centres ``z0 V [+-(l3/l2) sqrt((l1 - l2)/(l1 - l3)), 0, -(l1/l2) sqrt((l2 - l3)/(l1 - l3))]``,
+    ``z0 = l2 radius / sqrt(-l1 l3)`` (Chen, Wu and Wada, ICPR 2004): exact, whatever the tilt and the
+    perspective. The two are one reading per side the circle may lean to; they coincide face-on.
+    """
+    values, vectors = np.linalg.eigh(conic)
+    if (values > 0).sum() == 1:
+        values = -values
+    order = np.argsort(values)[::-1]
+    (l1, l2, l3), vectors = values[order], vectors[:, order]
+    g, h = math.sqrt(max(l1 - l2, 0.0) / (l1 - l3)), math.sqrt((l2 - l3) / (l1 - l3))
+    z0 = l2 * radius / math.sqrt(-l1 * l3)
+    poses = []
+    for side in (1.0, -1.0):
+        normal = vectors @ np.array([side * g, 0.0, -h])
+        centre = z0 * (vectors @ np.array([side * (l3 / l2) * g, 0.0, -(l1 / l2) * h]))
+        if centre[2] < 0:
+            centre = -centre
+        if normal[2] < 0:
+            normal = -normal
+        poses.append((centre, normal))
+    return poses
 
 
 def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
@@ -476,40 +571,38 @@ def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
     Returns
     -------
     CanopyRow
-        Angular diameter ``2 atan(a)`` (deg, ``a`` the semi-major axis in the tangent plane), range
-        ``D / 2a`` (m), tilt ``acos(b / a)`` (deg) and the axis: ``cos(tilt)`` along the line of sight
-        (away from the camera, as the riser runs) and ``sin(tilt)`` along the minor axis, one way or the other.
-        Which way: a flat disk's near side looks larger, so the ellipse's centre lies off the vent's image by
-        ``(R / r)^2 sin(tilt) cos(tilt)`` towards the near side; where that offset exceeds three of its sigmas
-        the reading it points to is taken (``axis_resolved``), else the one with the axis's positive
-        minor-axis component, and both are kept.
+        From the two circles of that diameter the rim's ellipse can be (:func:`circle_poses`, the same range
+        either way): the range to the canopy's centre (m), the angular diameter ``2 atan(D / 2 range)`` (deg), the
+        axis's tilt from the line of sight to the centre (deg), and its direction in the body frame. Which of
+        the two: the canopy is taken flat with its vent at its centre (as the films ``drogue synth`` renders), so the
+        reading whose centre is seen nearer the vent is taken where the two centres' images lie more than three
+        of the centre's sigmas apart (``axis_resolved``; a near side looks larger, so the two part as the tilt
+        grows), else the first, and both are kept. A domed canopy's vent stands off its rim's plane: there the
+        readings' choice would need the dome's depth (not modelled).
     """
     a, b = rim.semi_major_t, min(rim.semi_minor_t, rim.semi_major_t)
+    poses = circle_poses(ellipse_conic(rim.centre_t, a, b, rim.major_angle), diameter_m / 2)
+    seen = [np.hypot(c[0] / c[2], c[1] / c[2]) for c, _ in poses]  # each centre's image from the vent's, tangent units
+    parted = abs(float(np.hypot(*(poses[0][0][:2] / poses[0][0][2] - poses[1][0][:2] / poses[1][0][2]))))
+    resolved = parted > 3 * rim.sigma_centre_t
+    first = int(np.argmin(seen)) if resolved else 0
+    ordered = [poses[first], poses[1 - first]]
+    centre, normal = ordered[0]
+    range_m = float(np.linalg.norm(centre))
+    tilt = math.acos(min(1.0, abs(float(np.dot(normal, centre / range_m)))))
     ratio = b / a
-    tilt = math.acos(ratio)
     sigma_ratio = ratio * math.hypot(rim.sigma_axis_t / a, rim.sigma_axis_t / b)
-    sigma_tilt = sigma_ratio / max(math.sin(tilt), 1e-3)
-    angular = 2 * math.atan(a)
-    sigma_angular = 2 * rim.sigma_axis_t / (1 + a * a)
-    range_m = diameter_m / 2 / a
-    sigma_range = range_m * rim.sigma_axis_t / a
-    m = np.array([rim.minor_direction_t[0], rim.minor_direction_t[1], 0.0])
-    axes_v = [math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + sign * math.sin(tilt) * m for sign in (1.0, -1.0)]
-    # the near side of a leaning flat disk looks larger: the ellipse's centre lies off the vent towards it
-    offset = float(np.dot(rim.centre_t, m[:2]))
-    resolved = abs(offset) > 3 * rim.sigma_centre_t and tilt > 0
-    first = 0 if (offset >= 0 or not resolved) else 1
-    axes_b = [camera_to_body(camera, rim.basis.T @ axis) for axis in (axes_v[first], axes_v[1 - first])]
+    angular = 2 * math.atan(diameter_m / 2 / range_m)
     from drogue.angles import direction_to_angles
 
-    (p0, p1), (y0, y1) = direction_to_angles(np.array(axes_b))
+    (p0, p1), (y0, y1) = direction_to_angles(np.array([camera_to_body(camera, rim.basis.T @ n) for _, n in ordered]))
     return CanopyRow(
         angular_diameter_deg=math.degrees(angular),
-        angular_diameter_sigma_deg=math.degrees(sigma_angular),
+        angular_diameter_sigma_deg=math.degrees(2 * rim.sigma_axis_t / (1 + a * a)),
         range_m=range_m,
-        range_sigma_m=sigma_range,
+        range_sigma_m=range_m * rim.sigma_axis_t / a,
         tilt_deg=math.degrees(tilt),
-        tilt_sigma_deg=math.degrees(sigma_tilt),
+        tilt_sigma_deg=math.degrees(sigma_ratio / max(math.sin(tilt), 1e-3)),
         axis_pitch_deg=float(p0),
         axis_yaw_deg=float(y0),
         axis_other_pitch_deg=float(p1),
@@ -521,3 +614,74 @@ def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
         rim_seen=rim.seen,
         status=int(rim.status),
     )
+
+
+#: A rim fitted on a frame this many frames before is searched next to; older ones are not (a first fit again).
+PREVIOUS_FRAMES = 2
+#: A fit whose rim points lie further than this from its ellipse (robust RMS, pixels) is not taken.
+MAX_RESIDUAL_PX = 2.5
+
+
+class CanopyMeasurer:
+    """Every chute's canopy measured on each frame next to its tracked vent (the state: each rim's last fit).
+
+    Rays whose rim would fall out of the frame, or inside a nearer canopy (where the geometry puts it about that
+    canopy's vent, with the search's margin), are not searched; a fit of less than :data:`MIN_POINTS` rays, less
+    than :data:`MIN_SPAN_DEG` of the turn, or a residual above :data:`MAX_RESIDUAL_PX`, is no measurement.
+    """
+
+    def __init__(self, camera: Camera, vehicle: Vehicle):
+        from drogue.tracking.geometry import vent_geometry
+
+        self.camera, self.vehicle = camera, vehicle
+        self.geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
+        self.previous: list[tuple[int, RimFit] | None] = [None] * len(vehicle.chutes)
+
+    def measure(self, f: int, image: NDArray[np.uint8], vents: list[tuple[float, float] | None]) -> list[CanopyRow]:
+        """Each chute's :class:`CanopyRow` on frame ``f`` (film pixels; ``vents``: each chute's measured vent, or None)."""
+        rows = []
+        places = [None if p is None else (p, self.geometry[c](*p)) for c, p in enumerate(vents)]
+        for c, chute in enumerate(self.vehicle.chutes):
+            if places[c] is None:
+                rows.append(CanopyRow.none())
+                continue
+            (u, v), g = places[c]
+            earlier = self.previous[c]
+            previous = earlier[1] if earlier is not None and 0 < abs(f - earlier[0]) <= PREVIOUS_FRAMES else None
+            radius_t = chute.inflated_diameter_m / 2 / g.range_m
+            view = VentView.at(self.camera, u, v)
+            blocked = self._blocked(c, view, radius_t, previous, places, image.shape)
+            rim = fit_rim(image, u, v, self.camera, radius_t, blocked, previous, view)
+            if rim is None and previous is not None:
+                rim = fit_rim(image, u, v, self.camera, radius_t, blocked, view=view)
+            if (
+                rim is None
+                or rim.residual_px > MAX_RESIDUAL_PX
+                or not (SEARCH_FRACTIONS[0] * radius_t <= rim.semi_major_t <= SEARCH_FRACTIONS[1] * radius_t)
+            ):
+                self.previous[c] = None
+                rows.append(CanopyRow.none())
+                continue
+            self.previous[c] = (f, rim)
+            rows.append(canopy_state(rim, self.camera, chute.inflated_diameter_m))
+        return rows
+
+    def _blocked(self, c: int, view: VentView, radius_t: float, previous: RimFit | None, places: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """The rays whose rim (where the last fit, or a face-on canopy, has it) is out of the frame or behind a nearer canopy."""
+        if previous is not None:
+            radii = view.ray_radii(np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
+        else:
+            radii = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0) * SEARCH_FRACTIONS[1]
+        u, v = view.u, view.v
+        directions = _ray_directions()
+        reach = radii + REFINE_PX + STEP_WINDOW_PX
+        x, y = u + directions[:, 0] * reach, v + directions[:, 1] * reach
+        blocked = (x < 1) | (y < 1) | (x > shape[1] - 2) | (y > shape[0] - 2) | ~np.isfinite(radii)
+        here = places[c][1].range_m
+        rim_x, rim_y = u + directions[:, 0] * radii, v + directions[:, 1] * radii
+        for o, place in enumerate(places):
+            if o == c or place is None or place[1].range_m >= here:
+                continue
+            (ou, ov), og = place
+            blocked |= np.hypot(rim_x - ou, rim_y - ov) < og.canopy_axes_px[0] / 2 + REFINE_PX + STEP_WINDOW_PX
+        return blocked

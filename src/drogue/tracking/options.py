@@ -50,6 +50,9 @@ class TrackOptions:
         frames before they are found are recorded with both vents lost.
     deinterlace : bool
         Track each frame's top field (a transfer with a field pulldown: its combed frames).
+    canopy : bool
+        Also measure each canopy's rim next to its tracked vent, every frame (angular diameter, range, tilt and
+        axis: :mod:`drogue.tracking.canopy`), into ``/canopy/<chute>``.
     """
 
     init: list[tuple[float, float]] | None = None
@@ -64,3 +67,4 @@ class TrackOptions:
     scale_calibration: bool = False
     start_within_s: float = 2.0
     deinterlace: bool = False
+    canopy: bool = False

@@ -38,6 +38,8 @@ from drogue.errors import DrogueError, PartialRunError, RunInterrupted
 from drogue.sync import Sync
 from drogue.timebase import FrameRate, is_video_rate, resolve_frame_rate
 from drogue.tracking.attach_angles import TrackedAngles
+from drogue.tracking.canopy import CanopyMeasurer, CanopyRow
+from drogue.tracking.correlate import MEASURED
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack
 from drogue.tracking.start import check_init, not_started
@@ -140,21 +142,26 @@ def _track_film(
     camera, fps, reader = film.camera, film.fps, film.reader
     frame_count = reader.film_frame_count
     tracking = FilmTracking(camera, vehicle, options, fps)
+    measurer = CanopyMeasurer(camera, vehicle) if options.canopy else None
     names = tracking.names
     partial = ""
     film_images: dict[int, NDArray[np.uint8]] = {}  # the film's frames held with a start being confirmed, for the previews
     with RunWriter(Path(out_path), provenance_record or provenance(inputs=[path])) as run:
         results = _open_run(run, camera, vehicle, sync, options, film, names)
 
+        canopies: list[list[CanopyRow]] = []  # each frame's, as many as the track's rows
+
         def write(done: list[Done]) -> None:
             for f, _, samples in done:
                 shown_image = film_images.pop(f)
+                if measurer is not None:
+                    canopies.append(_canopies(measurer, camera, options, f, shown_image, samples, len(names)))
                 if samples is not None and options.image_every > 0 and f % options.image_every == 0:
                     bet = sync.bet(options.film_start_s + f / fps)
                     run.write("/camera/image", bet, compressed_image_message(_preview(shown_image, options.image_scale), bet, quality=80))
                     shown = [(n, *to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
                     run.write("/camera/annotations", bet, annotation(shown, bet, options.image_scale))
-            results.block(tracking.rows, reader.report)
+            results.block(tracking.rows, reader.report, canopies if measurer else None)
 
         try:
             for frame in reader:
@@ -189,7 +196,7 @@ def _track_film(
         track.pulldown = film.pulldown
         if options.undistort == "frames":
             track.u_px, track.v_px = to_film_pixels(camera, options, track.u_px, track.v_px)
-        results.block(tracking.rows, reader.report, flush=True)
+        results.block(tracking.rows, reader.report, canopies if measurer else None, flush=True)
         angles = results.angles()
         results.finish(track, angles)
         if partial:
@@ -200,6 +207,20 @@ def _track_film(
     if partial:
         raise PartialRunError(f"{partial} ({rows} frames tracked; partial run file kept: {kept})", kept)
     return track, angles
+
+
+def _canopies(measurer: CanopyMeasurer, camera: Camera, options: TrackOptions, f: int, image, samples, chutes: int) -> list[CanopyRow]:
+    """Frame ``f``'s canopies measured next to its measured vents (film pixels, on the film's own frame)."""
+    if samples is None:
+        return [CanopyRow.none()] * chutes
+    vents = []
+    for s in samples:
+        if s.status in MEASURED:
+            u, v = to_film_pixels(camera, options, np.array([s.u_px]), np.array([s.v_px]))
+            vents.append((float(u[0]), float(v[0])))
+        else:
+            vents.append(None)
+    return measurer.measure(f, image, vents)
 
 
 def _open_run(run, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, film: _Film, names: tuple[str, ...]) -> ResultStream:

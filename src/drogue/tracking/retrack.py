@@ -22,6 +22,7 @@ from drogue.camera import Camera, pixels_to_undistorted_pixels, undistort_frame
 from drogue.errors import DrogueError
 from drogue.sync import Sync
 from drogue.tracking.attach_angles import TrackedAngles
+from drogue.tracking.canopy import CanopyRow
 from drogue.tracking.correct import Correction, correct_track
 from drogue.tracking.marks import Mark, marks_from_records
 from drogue.tracking.options import TrackOptions
@@ -233,7 +234,7 @@ def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync
                 image_times.append(message.log_time)
     columns = np.stack([track.u_px, track.v_px, track.sigma_px, track.score, track.psr, track.status.astype(float)], axis=-1)  # (C, F, 6)
     rows = [[VentRow(*map(float, columns[c, f, :5]), int(columns[c, f, 5])) for c in range(len(names))] for f in range(track.frame.size)]
-    results.block(rows, track.decode, flush=True)
+    results.block(rows, track.decode, _kept_canopies(run, track, camera, options) if options.canopy else None, flush=True)
     angles = results.angles()
     if image_times:
         _annotations(writer, track, angles, camera, options, image_times)
@@ -242,6 +243,41 @@ def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync
         film_track.u_px, film_track.v_px = to_film_pixels(camera, options, track.u_px, track.v_px)
     results.finish(film_track, angles, extra)
     return film_track, angles
+
+
+def _kept_canopies(run, track: FilmTrack, camera: Camera, options: TrackOptions) -> list[list[CanopyRow]]:
+    """The earlier run's canopy rows where the correction left the vent where it was (within 1 px, the same
+    status); elsewhere none: a canopy is measured next to its vent, and that frame's was not measured again."""
+    from drogue.runfile.reader import vent_track
+    from drogue.tracking.correlate import MEASURED
+
+    u, v = to_film_pixels(camera, options, track.u_px, track.v_px)
+    per_chute = []
+    for c, name in enumerate(track.chute_names):
+        earlier = vent_track(run, name)
+        table = run.frame(f"/canopy/{name}") if f"/canopy/{name}" in run.topics else None
+        same = (earlier.status.to_numpy(dtype=int) == track.status[c]) & (
+            np.hypot(earlier.u_px.to_numpy(dtype=float) - u[c], earlier.v_px.to_numpy(dtype=float) - v[c]) <= 1.0
+        )
+        same |= ~np.isin(earlier.status.to_numpy(dtype=int), MEASURED) & ~np.isin(track.status[c], MEASURED)
+        rows = []
+        for f in range(track.frame.size):
+            if table is None or not same[f] or f >= len(table):
+                rows.append(CanopyRow.none())
+                continue
+            record = table.iloc[f]
+            rows.append(CanopyRow(*(_value(record[k], k) for k in CanopyRow._fields)))
+        per_chute.append(rows)
+    return [[per_chute[c][f] for c in range(len(per_chute))] for f in range(track.frame.size)]
+
+
+def _value(x, key: str):
+    """A stored canopy field as :class:`CanopyRow` holds it (a null read back as NaN)."""
+    if key == "axis_resolved":
+        return bool(x)
+    if key == "status":
+        return int(x)
+    return float("nan") if x is None else float(x)
 
 
 def _annotations(writer, track: FilmTrack, angles: TrackedAngles, camera: Camera, options: TrackOptions, image_times: list[int]) -> None:

@@ -10,11 +10,37 @@ import numpy as np
 from drogue.camera import Camera, undistorted_pixels_to_pixels
 from drogue.sync import Sync
 from drogue.tracking.attach_angles import TrackedAngles, track_angles
+from drogue.tracking.canopy import CanopyRow
 from drogue.tracking.correlate import Status
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack, VentRow, assemble, dropped_frames
 from drogue.tracking.video import DecodeReport
 from drogue.vehicle import Vehicle
+
+#: The schema of the ``/canopy/<chute>`` topics.
+CANOPY_SCHEMA_NAME = "drogue.CanopyState"
+
+
+def canopy_schema() -> dict:
+    """JSON schema of a ``/canopy/<chute>`` message: the frame, and :class:`~drogue.tracking.canopy.CanopyRow`'s fields."""
+    numbers = ("bet_s", "frame", "film_time_s", *(k for k in CanopyRow._fields if k != "axis_resolved"))
+    return {
+        "title": CANOPY_SCHEMA_NAME,
+        "type": "object",
+        "properties": {k: {"type": "number"} for k in numbers} | {"axis_resolved": {"type": "boolean"}},
+    }
+
+
+def canopy_table(bet_s, frame, film_time_s, rows: list[CanopyRow]):
+    """One chute's canopy rows as the ``/canopy/<chute>`` topic's table (a row per frame)."""
+    import pandas as pd
+
+    table = pd.DataFrame(rows, columns=CanopyRow._fields) if rows else pd.DataFrame(columns=CanopyRow._fields)
+    table = table.astype({"axis_resolved": bool, "status": np.int64})
+    table.insert(0, "film_time_s", np.asarray(film_time_s, dtype=float))
+    table.insert(0, "frame", np.asarray(frame).astype(np.int64))
+    table.insert(0, "bet_s", np.asarray(bet_s, dtype=float))
+    return table
 
 
 def to_film_pixels(camera: Camera, options: TrackOptions, u, v):
@@ -147,9 +173,13 @@ class ResultStream:
         run.add_topic("/drogue/angles", ANGLES_SCHEMA, schema)
         for name in names:
             run.add_topic(f"/track/{name}", "drogue.VentTrack", track_schema)
+        if options.canopy:
+            for name in names:
+                run.add_topic(f"/canopy/{name}", CANOPY_SCHEMA_NAME, canopy_schema())
 
-    def block(self, rows: list[list[VentRow]], report: DecodeReport, flush: bool = False) -> None:
-        """Write the rows not yet written, if a block's worth (or all of them with ``flush``)."""
+    def block(self, rows: list[list[VentRow]], report: DecodeReport, canopies: list[list[CanopyRow]] | None = None, flush: bool = False) -> None:
+        """Write the rows not yet written, if a block's worth (or all of them with ``flush``); ``canopies``: each
+        frame's canopy rows, as many as ``rows`` (None: the canopies are not measured)."""
         if len(rows) - self.written < (1 if flush else STREAM_FRAMES):
             return
         start = self.written
@@ -157,12 +187,12 @@ class ResultStream:
         if self.options.undistort == "frames":
             track.u_px, track.v_px = to_film_pixels(self.camera, self.options, track.u_px, track.v_px)
         angles = track_angles(track, self.camera, self.vehicle, self.sync)
-        self._write(track, angles)
+        self._write(track, angles, None if canopies is None else canopies[start:])
         self.blocks.append(angles)
         self.written = len(rows)
         self.run.flush()
 
-    def _write(self, track: FilmTrack, angles: TrackedAngles) -> None:
+    def _write(self, track: FilmTrack, angles: TrackedAngles, canopies: list[list[CanopyRow]] | None) -> None:
         import pandas as pd
 
         table = {
@@ -197,6 +227,8 @@ class ResultStream:
                     "fb_error_px": np.full(track.frame.size, np.nan),
                 }
             )
+            if canopies is not None:
+                tables[f"/canopy/{name}"] = canopy_table(angles.bet_s, track.frame, track.film_time_s, [frame[c] for frame in canopies])
         tables["/drogue/angles"] = pd.DataFrame(table)
         self.run.write_frames(tables)  # frame by frame across the topics: a cut leaves them equal, to one frame
 

@@ -1,0 +1,160 @@
+"""The canopy's own state: its rim fitted as an ellipse, and its angular diameter, range, tilt and axis from it,
+checked on canopies drawn from exact geometry and on rendered films against their truth."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from drogue.angles import angles_to_direction
+from drogue.camera import camera_to_body, pixels_to_camera_rays, project_camera_points
+from drogue.tracking.canopy import (
+    RIM_RAYS,
+    STEP_PX,
+    STEP_WINDOW_PX,
+    CanopyMeasurer,
+    RimStatus,
+    _edge_strength,
+    _ellipse,
+    canopy_state,
+    fit_rim,
+    vent_basis,
+)
+
+SKY, FABRIC = (200.0, 185.0, 160.0), (70.0, 110.0, 215.0)
+
+
+def _disk_image(camera, vent_px, range_m, radius_m, tilt_deg, lean_towards_deg, size=(1080, 1920)):
+    """A flat disk (the canopy) centred on the vent seen at ``vent_px``, leaning ``tilt_deg`` from the line of sight
+    towards ``lean_towards_deg`` (in the vent frame's x-y plane), drawn from its exact projection (16x supersampled):
+    the image and the disk's axis in the camera frame."""
+    ray = pixels_to_camera_rays(camera, np.array(vent_px, float))
+    basis = vent_basis(ray)
+    t, a = math.radians(tilt_deg), math.radians(lean_towards_deg)
+    axis = basis.T @ np.array([math.sin(t) * math.cos(a), math.sin(t) * math.sin(a), math.cos(t)])
+    e1 = np.cross(axis, basis[1])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    s = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    rim = range_m * ray + radius_m * (np.cos(s)[:, None] * e1 + np.sin(s)[:, None] * e2)
+    uv = project_camera_points(camera, rim)
+    scale = 16
+    x0, y0 = (np.floor(uv.min(axis=0)) - 8).astype(int)
+    x1, y1 = (np.ceil(uv.max(axis=0)) + 8).astype(int)
+    mask = np.zeros(((y1 - y0) * scale, (x1 - x0) * scale), np.uint8)
+    # film pixel x (its centre) is at supersampled (x - x0) * scale + (scale - 1) / 2, given to 1/16 of those
+    corners = np.round(((uv - [x0, y0]) * scale + (scale - 1) / 2) * 16).astype(np.int32)
+    cv2.fillPoly(mask, [corners], 255, cv2.LINE_8, shift=4)
+    cover = cv2.resize(mask.astype(np.float32) / 255, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    image = np.empty(size + (3,), np.float32)
+    image[:] = SKY
+    cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, size[1]), min(y1, size[0])  # the part in the frame
+    cover = cover[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0, None]
+    image[cy0:cy1, cx0:cx1] = image[cy0:cy1, cx0:cx1] * (1 - cover) + np.array(FABRIC, np.float32) * cover
+    return np.clip(np.round(image), 0, 255).astype(np.uint8), axis
+
+
+def _angle_deg(a, b) -> float:
+    return math.degrees(math.acos(np.clip(np.dot(a / np.linalg.norm(a), b / np.linalg.norm(b)), -1, 1)))
+
+
+def test_a_step_gives_its_contrast_and_a_thin_line_only_its_share_of_the_window():
+    n = 60
+    step = np.zeros((1, n, 1), np.float32)
+    step[0, 30:] = 100.0
+    strength = _edge_strength(step)
+    w = int(STEP_WINDOW_PX / STEP_PX)
+    assert strength.max() == pytest.approx(100.0) and int(np.argmax(strength)) in (29, 30)
+    line = np.zeros((1, n, 1), np.float32)
+    line[0, 30:32] = 100.0  # 1 px wide at the 0.5 px step
+    assert _edge_strength(line).max() == pytest.approx(100.0 * 2 / w)
+    assert np.all(strength[0, :w] == 0) and np.all(strength[0, n - w :] == 0)  # no step where a window is cut short
+
+
+def test_the_vent_basis_is_orthonormal_with_z_along_the_vent_ray():
+    ray = np.array([0.3, -0.2, 1.0])
+    basis = vent_basis(ray)
+    np.testing.assert_allclose(basis @ basis.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(basis[2], ray / np.linalg.norm(ray), atol=1e-12)
+    z = basis[2]
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z  # x as near the camera's x as can be: its projection on the plane
+    np.testing.assert_allclose(basis[0], x / np.linalg.norm(x), atol=1e-12)
+
+
+def test_an_ellipse_is_given_with_its_major_axis_first():
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    points = np.column_stack([10 + 3 * np.cos(t), 5 + 7 * np.sin(t)])  # taller than wide
+    centre, a, b, theta = _ellipse(points)
+    np.testing.assert_allclose(centre, [10, 5], atol=1e-3)
+    assert (a, b) == pytest.approx((7, 3), abs=1e-3) and abs(math.sin(theta)) == pytest.approx(1, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("vent_px", "tilt_deg", "towards_deg"),
+    [((830.0, 540.0), 0.0, 0.0), ((1500.0, 300.0), 25.0, 40.0), ((400.0, 850.0), 40.0, 200.0)],
+)
+def test_a_disk_drawn_from_exact_geometry_gives_back_its_angular_diameter_range_tilt_and_axis(camera, vehicle, vent_px, tilt_deg, towards_deg):
+    chute = vehicle.chutes[0]
+    radius_m, range_m = chute.inflated_diameter_m / 2, 31.5
+    image, axis_c = _disk_image(camera, vent_px, range_m, radius_m, tilt_deg, towards_deg)
+    # searched from a prediction 6 % off (the tracker's geometry puts the vent at the trailing distance)
+    rim = fit_rim(image, *vent_px, camera, 1.06 * radius_m / range_m)
+    assert rim is not None and rim.status == RimStatus.FITTED and rim.points >= RIM_RAYS - 2
+    state = canopy_state(rim, camera, chute.inflated_diameter_m)
+    true_angular = math.degrees(2 * math.atan(radius_m / range_m))
+    assert state.angular_diameter_deg / true_angular - 1 == pytest.approx(0, abs=7e-4)  # 0.03-0.045 % reached
+    assert state.range_m / range_m - 1 == pytest.approx(0, abs=7e-4)
+    assert state.tilt_deg == pytest.approx(tilt_deg, abs=0.25 if tilt_deg == 0 else 0.05)  # 0.14 face-on, 0.01-0.03 deg reached
+    assert state.rim_residual_px < 0.1
+    if tilt_deg >= 20:
+        # the near side looks larger: the perspective tells which way the disk leans
+        assert state.axis_resolved
+        truth = camera_to_body(camera, axis_c)
+        assert _angle_deg(angles_to_direction(state.axis_pitch_deg, state.axis_yaw_deg), truth) < 0.3
+        assert _angle_deg(angles_to_direction(state.axis_other_pitch_deg, state.axis_other_yaw_deg), truth) > 2 * tilt_deg - 1
+
+
+def test_rays_out_of_the_frame_are_not_searched_and_a_rim_mostly_out_is_partial(camera, vehicle):
+    chute = vehicle.chutes[0]
+    radius_m, range_m = chute.inflated_diameter_m / 2, 31.5
+    vent = (1850.0, 500.0)  # 70 px from the right edge: part of the rim is out of the frame
+    image, _ = _disk_image(camera, vent, range_m, radius_m, 0.0, 0.0)
+    measurer = CanopyMeasurer(camera, vehicle)
+    (row, none) = measurer.measure(0, image, [vent, None])
+    assert none.status == RimStatus.NONE and math.isnan(none.range_m)
+    assert row.status == RimStatus.PARTIAL and 0.4 < row.rim_seen < 0.75
+    assert row.range_m / range_m - 1 == pytest.approx(0, abs=3e-3)  # fitted on what is seen
+
+
+def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle, tmp_path):
+    """A pa1 film (its look, without breathing) whose canopies lean 25 deg from their risers, measured next to the
+    truth's vents: what the tracker's canopy stage reaches on a clean film."""
+    from dataclasses import replace
+
+    from drogue import synth
+
+    look = replace(synth.film_look("pa1", None, 3), breathing=0.0)
+    spec = synth.SynthSpec(preset="pa1", frames=24, seed=3, canopy=synth.CanopyMotion(tilt_deg=25.0))
+    film = synth.plan_film(spec, camera, vehicle, look=look)
+    truth = film.truth
+    measurer = CanopyMeasurer(camera, vehicle)
+    errors: dict[str, list] = {"angular": [], "range": [], "tilt": [], "axis": []}
+    for f, image in enumerate(synth.render_frames(film)):
+        vents = [(truth[f"{c.name}_u_px"][f] + truth.weave_dx_px[f], truth[f"{c.name}_v_px"][f] + truth.weave_dy_px[f]) for c in vehicle.chutes]
+        for c, row in enumerate(measurer.measure(f, image, vents)):
+            name = vehicle.chutes[c].name
+            assert row.status == RimStatus.FITTED
+            errors["angular"].append(row.angular_diameter_deg / truth[f"{name}_angular_diameter_deg"][f] - 1)
+            errors["range"].append(row.range_m / truth[f"{name}_range_m"][f] - 1)
+            errors["tilt"].append(row.tilt_deg - truth[f"{name}_axis_tilt_deg"][f])
+            true_axis = angles_to_direction(truth[f"{name}_axis_pitch_deg"][f], truth[f"{name}_axis_yaw_deg"][f])
+            errors["axis"].append(_angle_deg(angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg), true_axis))
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
+    print("RMS", rms, max(errors["axis"]))
+    assert rms["angular"] < 0.003 and rms["range"] < 0.003, rms
+    assert rms["tilt"] < 0.8 and rms["axis"] < 1.5, rms
+    assert pd.Series(errors["axis"]).max() < 5.0  # no axis read the wrong way
