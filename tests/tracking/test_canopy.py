@@ -158,3 +158,55 @@ def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle
     assert rms["angular"] < 0.003 and rms["range"] < 0.003, rms
     assert rms["tilt"] < 0.8 and rms["axis"] < 1.5, rms
     assert pd.Series(errors["axis"]).max() < 5.0  # no axis read the wrong way
+
+
+def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction_keeps_it(camera, vehicle, tmp_path):
+    from click.testing import CliRunner
+
+    from drogue import synth
+    from drogue.cli import cli
+    from drogue.runfile import read_run
+    from drogue.runfile.reader import vent_track
+    from drogue.tracking.marks import Mark, write_marks
+
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=30, seed=8, canopy=synth.CanopyMotion(tilt_deg=20.0)), camera, vehicle)
+    path = tmp_path / "lean.mov"
+    synth.write_film(film, path)
+    truth = film.truth
+    runner = CliRunner()
+    result = runner.invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--canopy", "--json"])
+    assert result.exit_code == 0, result.output
+    run = read_run(tmp_path / "out" / "lean.mcap")
+    assert run.metadata_json("tracking", "options")["canopy"] is True
+    for chute in ("chute1", "chute2"):
+        table = run.frame(f"/canopy/{chute}")
+        assert run.topics[f"/canopy/{chute}"].schema_name == "drogue.CanopyState"
+        assert list(table.frame) == list(range(30)) and (table.status == RimStatus.FITTED).all()
+        error = table.angular_diameter_deg.astype(float) / truth[f"{chute}_angular_diameter_deg"] - 1
+        assert np.sqrt(np.mean(error**2)) < 0.05  # with breathing (3 %), the angular diameter is what the film shows
+        assert np.sqrt(np.mean((table.tilt_deg.astype(float) - truth[f"{chute}_axis_tilt_deg"]) ** 2)) < 1.5
+    result = runner.invoke(cli, ["export", str(tmp_path / "out" / "lean.mcap"), "--csv", str(tmp_path / "csv")])
+    assert result.exit_code == 0, result.output
+    exported = pd.read_csv(tmp_path / "csv" / "canopy_chute1.csv")
+    assert len(exported) == 30 and {"range_m", "tilt_deg", "axis_pitch_deg", "axis_resolved"} <= set(exported.columns)
+
+    # a mark where the tracker already was: the canopy rows of the frames whose vent did not move stay as they were
+    before = run.frame("/canopy/chute1")
+    vents_before = {c: vent_track(run, c) for c in ("chute1", "chute2")}
+    marks = tmp_path / "marks.csv"
+    u, v = truth.chute1_u_px[15] + truth.weave_dx_px[15] + 3.0, truth.chute1_v_px[15] + truth.weave_dy_px[15]
+    write_marks(marks, [Mark(15, "chute1", u, v)])
+    result = runner.invoke(cli, ["track", str(path), "--out", str(tmp_path / "out"), "--canopy", "--marks", str(marks), "--json"])
+    assert result.exit_code == 0, result.output
+    corrected = read_run(tmp_path / "out" / "lean.mcap")
+    after = corrected.frame("/canopy/chute1")
+    assert (after.status == RimStatus.FITTED).all() and list(after.frame) == list(range(30))  # measured again where the vent moved
+    moved = {
+        c: np.hypot(*(vent_track(corrected, c)[k].astype(float) - vents_before[c][k].astype(float) for k in ("u_px", "v_px"))).to_numpy()
+        for c in ("chute1", "chute2")
+    }
+    assert moved["chute1"][15] == pytest.approx(3.0, abs=0.5)
+    stayed = (moved["chute1"] <= 1.0) & (moved["chute2"] <= 1.0)
+    assert 0 < stayed.sum() < 30
+    pd.testing.assert_frame_equal(after[stayed].drop(columns="log_time_ns"), before[stayed].drop(columns="log_time_ns"))
+    assert not np.allclose(after.range_m[~stayed].astype(float), before.range_m[~stayed].astype(float), rtol=0, atol=0)  # measured again

@@ -34,11 +34,20 @@ from drogue.runfile.foxglove import (
 )
 from drogue.runfile.provenance import git_commit, provenance, sha256_file
 from drogue.runfile.reader import Run, TopicInfo, read_run, rewrite_run, vent_track
-from drogue.runfile.series import ANGLES_SCHEMA, angles_interchange_table, angles_schema, export_csv, read_angle_series, run_angle_series
+from drogue.runfile.series import (
+    ANGLES_SCHEMA,
+    CANOPY_SCHEMA,
+    angles_interchange_table,
+    angles_schema,
+    export_csv,
+    read_angle_series,
+    run_angle_series,
+)
 from drogue.runfile.writer import RunWriter, jsonable, kept_partial_path, partial_path
 
 __all__ = [
     "ANGLES_SCHEMA",
+    "CANOPY_SCHEMA",
     "FOXGLOVE_SCHEMAS",
     "Run",
     "RunWriter",

@@ -18,6 +18,8 @@ from drogue.errors import DrogueError
 from drogue.runfile.reader import Run, read_run
 
 ANGLES_SCHEMA = "drogue.DrogueAngles"
+#: The schema of the canopies' own state, ``/canopy/<chute>`` (``track --canopy``).
+CANOPY_SCHEMA = "drogue.CanopyState"
 
 
 def angles_schema(chutes: int) -> dict[str, Any]:
@@ -58,7 +60,8 @@ def topic_file_stem(topic: str) -> str:
 
 
 def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
-    """Write every angle-series topic of a run as an interchange CSV in ``out_dir``.
+    """Write every angle-series topic of a run as an interchange CSV in ``out_dir``, and every canopy-state topic
+    (``/canopy/<chute>``) as its table, a row per frame (``canopy_<chute>.csv``).
 
     Returns the files written. Raises a :class:`DrogueError` if the run has no
     angle series.
@@ -72,6 +75,9 @@ def export_csv(run: Run, out_dir: str | os.PathLike) -> list[Path]:
     for topic in topics:
         target = out_dir / f"{topic_file_stem(topic)}.csv"
         written.append(write_atomic(target, angles_interchange_table(run, topic).to_csv(index=False, float_format="%.6f")))
+    for topic in run.topics_with_schema(CANOPY_SCHEMA):
+        target = out_dir / f"{topic_file_stem(topic)}.csv"
+        written.append(write_atomic(target, run.frame(topic).to_csv(index=False, float_format="%.6f")))
     return written
 
 

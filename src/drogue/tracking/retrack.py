@@ -205,13 +205,29 @@ def retrack_run(
         "corrected_by_hand": True,
         "retracked_frames": int(correction.retracked.sum()),
     }
+    canopies = None
+    if options.canopy:
+        film_frames = lambda first, last: [f.image for f in read_film_frames(film, first, last, skip=skip, deinterlace=options.deinterlace)]  # noqa: E731
+        canopies = _canopies_after(run, corrected, camera, vehicle, options, film_frames)
     with RunWriter(Path(out_path), record, run.test_date) as writer:
-        film_track, angles = _write(writer, run, corrected, camera, vehicle, sync, options, fps, extra)
+        film_track, angles = _write(writer, run, corrected, camera, vehicle, sync, options, fps, extra, canopies)
     return film_track, angles, correction
 
 
-def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, fps: float, extra: dict):
-    """The corrected run file: what is not re-tracked copied from the earlier one, the rest written from ``track``."""
+def _write(
+    writer,
+    run,
+    track: FilmTrack,
+    camera: Camera,
+    vehicle: Vehicle,
+    sync: Sync,
+    options: TrackOptions,
+    fps: float,
+    extra: dict,
+    canopies: list[list[CanopyRow]] | None = None,
+):
+    """The corrected run file: what is not re-tracked copied from the earlier one, the rest written from ``track``
+    (and ``canopies``, each frame's canopy rows, where the canopies are measured)."""
     from mcap.reader import make_reader
 
     names = track.chute_names
@@ -234,7 +250,7 @@ def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync
                 image_times.append(message.log_time)
     columns = np.stack([track.u_px, track.v_px, track.sigma_px, track.score, track.psr, track.status.astype(float)], axis=-1)  # (C, F, 6)
     rows = [[VentRow(*map(float, columns[c, f, :5]), int(columns[c, f, 5])) for c in range(len(names))] for f in range(track.frame.size)]
-    results.block(rows, track.decode, _kept_canopies(run, track, camera, options) if options.canopy else None, flush=True)
+    results.block(rows, track.decode, canopies, flush=True)
     angles = results.angles()
     if image_times:
         _annotations(writer, track, angles, camera, options, image_times)
@@ -245,30 +261,37 @@ def _write(writer, run, track: FilmTrack, camera: Camera, vehicle: Vehicle, sync
     return film_track, angles
 
 
-def _kept_canopies(run, track: FilmTrack, camera: Camera, options: TrackOptions) -> list[list[CanopyRow]]:
-    """The earlier run's canopy rows where the correction left the vent where it was (within 1 px, the same
-    status); elsewhere none: a canopy is measured next to its vent, and that frame's was not measured again."""
+def _canopies_after(run, track: FilmTrack, camera: Camera, vehicle: Vehicle, options: TrackOptions, film_frames) -> list[list[CanopyRow]]:
+    """Each frame's canopy rows after a correction: the earlier run's where the correction left every vent where it
+    was (the same status, within 1 px), measured again on the others' film frames (``film_frames(first, last)``,
+    a stretch of them at a time), the rim next to the vent as corrected."""
     from drogue.runfile.reader import vent_track
+    from drogue.tracking.canopy import CanopyMeasurer
     from drogue.tracking.correlate import MEASURED
 
     u, v = to_film_pixels(camera, options, track.u_px, track.v_px)
-    per_chute = []
-    for c, name in enumerate(track.chute_names):
+    frames, names = track.frame.size, track.chute_names
+    same = np.ones(frames, bool)
+    earlier_rows: list[list[CanopyRow]] = [[] for _ in range(frames)]
+    for c, name in enumerate(names):
         earlier = vent_track(run, name)
+        was, now = earlier.status.to_numpy(dtype=int), track.status[c]
+        moved = np.hypot(earlier.u_px.to_numpy(dtype=float) - u[c], earlier.v_px.to_numpy(dtype=float) - v[c])
+        same &= (was == now) & ((moved <= 1.0) | ~np.isin(now, MEASURED))
         table = run.frame(f"/canopy/{name}") if f"/canopy/{name}" in run.topics else None
-        same = (earlier.status.to_numpy(dtype=int) == track.status[c]) & (
-            np.hypot(earlier.u_px.to_numpy(dtype=float) - u[c], earlier.v_px.to_numpy(dtype=float) - v[c]) <= 1.0
-        )
-        same |= ~np.isin(earlier.status.to_numpy(dtype=int), MEASURED) & ~np.isin(track.status[c], MEASURED)
-        rows = []
-        for f in range(track.frame.size):
-            if table is None or not same[f] or f >= len(table):
-                rows.append(CanopyRow.none())
-                continue
-            record = table.iloc[f]
-            rows.append(CanopyRow(*(_value(record[k], k) for k in CanopyRow._fields)))
-        per_chute.append(rows)
-    return [[per_chute[c][f] for c in range(len(per_chute))] for f in range(track.frame.size)]
+        if table is None or len(table) != frames:
+            same[:] = False
+            continue
+        for f, record in enumerate(table.itertuples(index=False)):
+            earlier_rows[f].append(CanopyRow(*(_value(getattr(record, k), k) for k in CanopyRow._fields)))
+    out = [rows if same[f] else [] for f, rows in enumerate(earlier_rows)]
+    changed = np.nonzero(~same)[0]
+    for stretch in np.split(changed, np.nonzero(np.diff(changed) > 1)[0] + 1) if changed.size else []:
+        measurer = CanopyMeasurer(camera, vehicle)
+        for f, image in zip(range(int(stretch[0]), int(stretch[-1]) + 1), film_frames(int(stretch[0]), int(stretch[-1]))):
+            vents = [(float(u[c, f]), float(v[c, f])) if int(track.status[c, f]) in MEASURED else None for c in range(len(names))]
+            out[f] = measurer.measure(f, image, vents)
+    return out
 
 
 def _value(x, key: str):

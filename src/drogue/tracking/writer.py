@@ -8,6 +8,7 @@ from dataclasses import asdict
 import numpy as np
 
 from drogue.camera import Camera, undistorted_pixels_to_pixels
+from drogue.runfile import CANOPY_SCHEMA
 from drogue.sync import Sync
 from drogue.tracking.attach_angles import TrackedAngles, track_angles
 from drogue.tracking.canopy import CanopyRow
@@ -17,15 +18,12 @@ from drogue.tracking.results import FilmTrack, VentRow, assemble, dropped_frames
 from drogue.tracking.video import DecodeReport
 from drogue.vehicle import Vehicle
 
-#: The schema of the ``/canopy/<chute>`` topics.
-CANOPY_SCHEMA_NAME = "drogue.CanopyState"
-
 
 def canopy_schema() -> dict:
     """JSON schema of a ``/canopy/<chute>`` message: the frame, and :class:`~drogue.tracking.canopy.CanopyRow`'s fields."""
     numbers = ("bet_s", "frame", "film_time_s", *(k for k in CanopyRow._fields if k != "axis_resolved"))
     return {
-        "title": CANOPY_SCHEMA_NAME,
+        "title": CANOPY_SCHEMA,
         "type": "object",
         "properties": {k: {"type": "number"} for k in numbers} | {"axis_resolved": {"type": "boolean"}},
     }
@@ -175,7 +173,7 @@ class ResultStream:
             run.add_topic(f"/track/{name}", "drogue.VentTrack", track_schema)
         if options.canopy:
             for name in names:
-                run.add_topic(f"/canopy/{name}", CANOPY_SCHEMA_NAME, canopy_schema())
+                run.add_topic(f"/canopy/{name}", CANOPY_SCHEMA, canopy_schema())
 
     def block(self, rows: list[list[VentRow]], report: DecodeReport, canopies: list[list[CanopyRow]] | None = None, flush: bool = False) -> None:
         """Write the rows not yet written, if a block's worth (or all of them with ``flush``); ``canopies``: each
