@@ -131,13 +131,13 @@ def test_rays_out_of_the_frame_are_not_searched_and_a_rim_mostly_out_is_partial(
 
 
 def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle, tmp_path):
-    """A pa1 film (its look, without breathing) whose canopies lean 25 deg from their risers, measured next to the
+    """A pa1 film (its look with a solid skirt band, without breathing) whose canopies lean 25 deg from their risers, measured next to the
     truth's vents: what the tracker's canopy stage reaches on a clean film."""
     from dataclasses import replace
 
     from drogue import synth
 
-    look = replace(synth.film_look("pa1", None, 3), breathing=0.0)
+    look = replace(synth.film_look("pa1", None, 3), breathing=0.0, solid_skirt=True)
     spec = synth.SynthSpec(preset="pa1", frames=24, seed=3, canopy=synth.CanopyMotion(tilt_deg=25.0))
     film = synth.plan_film(spec, camera, vehicle, look=look)
     truth = film.truth
@@ -161,6 +161,8 @@ def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle
 
 
 def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction_keeps_it(camera, vehicle, tmp_path):
+    from dataclasses import replace
+
     from click.testing import CliRunner
 
     from drogue import synth
@@ -169,7 +171,8 @@ def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction
     from drogue.runfile.reader import vent_track
     from drogue.tracking.marks import Mark, write_marks
 
-    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=30, seed=8, canopy=synth.CanopyMotion(tilt_deg=20.0)), camera, vehicle)
+    look = replace(synth.film_look("pa1", None, 8), solid_skirt=True)
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=30, seed=8, canopy=synth.CanopyMotion(tilt_deg=20.0)), camera, vehicle, look=look)
     path = tmp_path / "lean.mov"
     synth.write_film(film, path)
     truth = film.truth

@@ -62,6 +62,9 @@ from drogue.cli.common import (
 )
 @click.option("--grain", type=float, default=None, help="Film grain sigma in 8-bit levels [default: the preset's].")
 @click.option(
+    "--solid-skirt", is_flag=True, help="The canopies' skirt band solid, as a ribbon drogue's is [default: the last ribbon gap runs to the edge]."
+)
+@click.option(
     "--riser-stretch",
     default=None,
     metavar="M,HZ",
@@ -96,6 +99,7 @@ def synth_command(
     duplicate_exposures: str | None,
     allow_out_of_frame: bool | None,
     grain: float | None,
+    solid_skirt: bool,
     riser_stretch: str | None,
     canopy_lean: str | None,
     workers: int,
@@ -126,6 +130,7 @@ def synth_command(
         allow_out_of_frame,
         grain,
         _canopy_motion(riser_stretch, canopy_lean),
+        solid_skirt,
     )
     elapsed = _rendered(film, out, frames, workers, as_json)
     vehicle_out = None
@@ -201,6 +206,7 @@ def _planned(
     allow_out_of_frame,
     grain,
     canopy,
+    solid_skirt: bool = False,
 ):
     """The options checked and the film planned: the film, its input files, the vehicle (and its file), the perturbations."""
     from drogue import synth
@@ -240,12 +246,14 @@ def _planned(
         canopy=canopy,
     )
     look = synth.film_look(preset, look_name, seed)
+    from dataclasses import replace
+
     if grain is not None:
         if grain < 0:
             raise DrogueError(f"--grain {grain}: must be >= 0")
-        from dataclasses import replace
-
         look = replace(look, grain_sigma=grain)
+    if solid_skirt:
+        look = replace(look, solid_skirt=True)
     film = synth.plan_film(spec, camera, vehicle, series, look=look)
     inputs = [calib_path, vehicle_path] + ([angles_file] if angles_file else [])
     return film, inputs, vehicle, vehicle_path, perturbations

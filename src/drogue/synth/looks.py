@@ -66,6 +66,10 @@ class FilmLook:
     seam_factor, vent_band_factor, skirt_band_factor : float
         Brightness factor of the radial tapes on the gore seams, the band around the vent
         and the band at the skirt (1 = not seen, 0.45 = the pa1 tapes, 0.2 = dark).
+    solid_skirt : bool
+        The skirt band (the canopy's outer 0.14 m) is solid fabric, as a ribbon drogue's is; False (every
+        preset and look family, as the films were always rendered): the last ribbon gap runs out to the edge,
+        so the canopy's visible edge lies up to a gap's width inside its diameter.
     vent_band_width_m : float
         Width of the vent band, metres.
     vent_cover : float
@@ -161,6 +165,7 @@ class FilmLook:
     seam_factor: float = 0.45
     vent_band_factor: float = 0.45
     skirt_band_factor: float = 0.45
+    solid_skirt: bool = False
     vent_band_width_m: float = 0.18
     vent_cover: float = 0.0
     ribbons: int = 11

@@ -358,8 +358,9 @@ class SceneRenderer:
                 hole = rho >= vent_r
                 # ribbons (concentric) with gaps through which the sky shows
                 phase = (rho - vent_r) / ((R - vent_r) / ribbons)
-                # the skirt band (the outer 0.14 m) is solid tape, whatever the ribbons: the canopy ends in fabric
-                ribbon = ((phase - np.floor(phase)) < look.ribbon_fill) | (R - rho < 2 * _SKIRT_BAND_HALF_M)
+                ribbon = (phase - np.floor(phase)) < look.ribbon_fill
+                if look.solid_skirt:  # the skirt band (the outer 0.14 m) solid, whatever the ribbons: the canopy ends in fabric
+                    ribbon |= R - rho < 2 * _SKIRT_BAND_HALF_M
                 opacity = disk * hole * np.where(ribbon, 1.0, look.gap_opacity)
                 # gores: two-colour panels (by gore or by band), radial tapes on the seams, vent and skirt bands
                 gore_pos = theta * chute.gores / (2 * np.pi)
