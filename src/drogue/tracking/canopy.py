@@ -55,6 +55,8 @@ RANSAC_ITERATIONS = 150
 RANSAC_SEED = 20100506
 #: A candidate this close to an ellipse supports it, pixels.
 INLIER_PX = 1.0
+#: Next to a fitted rim, the outermost step at least this share of the strongest there is the rim.
+RIM_SHARE = 0.5
 #: After the first fit, each ray is searched this far either side of the fitted rim, pixels.
 REFINE_PX = 4.0
 #: Rays used, of those searched, below which a fit is not made.
@@ -233,8 +235,9 @@ def rim_candidates(
 def rim_points(
     image: NDArray[np.uint8], u: float, v: float, near_px: NDArray[np.float64], blocked: NDArray[np.bool_] | None = None
 ) -> NDArray[np.float64]:
-    """The rim's point on each of :data:`RIM_RAYS` rays from the vent at (u, v): the strongest colour step within
-    :data:`REFINE_PX` of ``near_px`` (RIM_RAYS,), where the rim is expected along each ray, pixels.
+    """The rim's point on each of :data:`RIM_RAYS` rays from the vent at (u, v): the outermost colour step within
+    :data:`REFINE_PX` of ``near_px`` (RIM_RAYS,), where the rim is expected along each ray, pixels, of those at least
+    :data:`RIM_SHARE` of the strongest there.
 
     Returns
     -------
@@ -250,7 +253,10 @@ def rim_points(
     local = np.zeros(strength.shape, bool)
     local[:, 1:-1] = (strength[:, 1:-1] >= strength[:, :-2]) & (strength[:, 1:-1] > strength[:, 2:])
     score = np.where(local & inner[None, :], strength, -1.0)
-    j = np.argmax(score, axis=1)
+    # the outermost strong step: the canopy's edge against the sky, not a band's inner edge (a skirt band
+    # darker than the fabric steps twice, and more strongly on its inside against white gores)
+    strong = score >= RIM_SHARE * score.max(axis=1, keepdims=True)
+    j = strong.shape[1] - 1 - np.argmax(strong[:, ::-1], axis=1)
     rows = np.arange(RIM_RAYS)
     found = score[rows, j] > 0
     if blocked is not None:
