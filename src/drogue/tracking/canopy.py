@@ -189,8 +189,12 @@ def _sub_sample_peak(strength: NDArray[np.float32], i: int, j: int) -> float:
 
 
 def _ray_directions() -> NDArray[np.float64]:
-    angles = 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS
-    return np.column_stack([np.cos(angles), np.sin(angles)])
+    """The :data:`RIM_RAYS` rays' unit directions in the image (RIM_RAYS, 2), evenly spaced from +u (read-only)."""
+    return _DIRECTIONS
+
+
+_DIRECTIONS = np.column_stack([np.cos(2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS), np.sin(2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS)])
+_DIRECTIONS.setflags(write=False)
 
 
 def _peaks(strength: NDArray[np.float32], window: NDArray[np.bool_]) -> NDArray[np.intp]:
@@ -545,7 +549,9 @@ def circle_poses(conic: NDArray[np.float64], radius: float) -> list[tuple[NDArra
     ``z0 = l2 radius / sqrt(-l1 l3)`` (Chen, Wu and Wada, ICPR 2004): exact, whatever the tilt and the
     perspective. The two are one reading per side the circle may lean to; they coincide face-on.
     """
-    values, vectors = np.linalg.eigh(conic)
+    # OpenCV's symmetric eigen-solver: LAPACK's, through numpy, costs a millisecond on a 3x3 when its threads contend
+    _, values, vectors = cv2.eigen(np.ascontiguousarray(conic, dtype=np.float64))
+    values, vectors = values.ravel(), vectors.T  # columns: the eigenvectors
     if (values > 0).sum() == 1:
         values = -values
     order = np.argsort(values)[::-1]
