@@ -2,24 +2,22 @@
 its range under a constant inflated diameter, and its axis's tilt from the line of sight.
 
 A canopy of diameter D at range r is seen under the angle ``2 atan(D / 2 r)``; a canopy whose axis leans by theta
-from the line of sight is seen as an ellipse whose minor axis is ``cos(theta)`` of its major. To read both without
-the lens's and the perspective's stretch (off the frame's centre a canopy's image is stretched radially by up to
-twice), the rim is fitted in the *tangent plane of the vent's line of sight*: every edge point's ray is turned so
-that the vent's ray is the optical axis, and put on the plane at unit distance along it. There a face-on disk is a
-circle of radius ``R / r`` exactly, and a leaning one an ellipse of semi-axes ``R / r`` and ``(R / r) cos(theta)``
-to within ``(R / r)^2`` (0.1 % for PA-1's canopies).
+from the line of sight is seen as an ellipse whose minor axis is about ``cos(theta)`` of its major. To read both
+without the lens's stretch, the rim is fitted in the *tangent plane of the vent's line of sight*: every edge point's
+ray is turned so that the vent's ray is the optical axis, and put on the plane at unit distance along it
+(:class:`VentView`); the circle the ellipse is the image of then follows exactly (:func:`circle_poses`).
 
-Pipeline, per canopy and frame (:func:`measure_canopy`):
+Per canopy and frame (:class:`CanopyMeasurer`, :func:`fit_rim`):
 
-1. :func:`rim_points`: along :data:`RIM_RAYS` rays from the vent, the colour profile from 0.6 to 1.45 of the
-   canopy's predicted radius (:class:`~drogue.tracking.geometry.VentGeometry`), smoothed; the outermost strong
-   edge on each ray, to a fraction of a pixel. Rays whose rim would lie outside the frame, or behind a nearer
-   canopy, are not searched.
-2. :func:`fit_rim`: the points in the vent's tangent plane, an ellipse fitted (OpenCV's direct least squares),
-   points off it by more than three robust sigmas dropped and the fit repeated; then each ray searched again
-   next to the fitted rim and the fit repeated (the strongest edge there, not the outermost).
-3. :func:`canopy_state`: the angular diameter, the range and the tilt with their sigmas, and the axis's two
-   candidate directions (an ellipse does not say which way the canopy leans; see :func:`canopy_state`).
+1. Where the rim is expected: on a canopy's first frame (or after a frame it was not measured on) the ellipse most
+   rays agree on, from the strongest colour steps along :data:`RIM_RAYS` rays from the vent, from 0.6 to 1.45 of
+   the predicted radius (:func:`rim_candidates`, :func:`_ransac`); afterwards the last frame's.
+2. :func:`rim_points`: on each ray, the outermost strong colour step within :data:`REFINE_PX` of it, to a fraction
+   of a pixel; the points in the tangent plane, an ellipse fitted (OpenCV's direct least squares), points more
+   than :data:`OUTLIER_SIGMAS` robust sigmas off it dropped and the fit repeated; searched twice after a first fit.
+   Rays whose rim would lie outside the frame, or over the other canopy, are not searched.
+3. :func:`canopy_state`: the range, the angular diameter and the tilt with their sigmas, and the axis's two
+   readings (an ellipse does not say which way the canopy leans), the one the perspective points to first.
 
 This module is part of the tracking stage's core: arrays in, records out.
 """
@@ -58,7 +56,7 @@ INLIER_PX = 1.0
 #: Next to a fitted rim, the outermost step at least this share of the strongest there is the rim.
 RIM_SHARE = 0.5
 #: After the first fit, each ray is searched this far either side of the fitted rim, pixels.
-REFINE_PX = 4.0
+REFINE_PX = 7.0
 #: Rays used, of those searched, below which a fit is not made.
 MIN_POINTS = 16
 #: A fit needs rim points spread over at least this much of the ellipse's turn, degrees.
@@ -637,7 +635,7 @@ MAX_RESIDUAL_PX = 2.5
 class CanopyMeasurer:
     """Every chute's canopy measured on each frame next to its tracked vent (the state: each rim's last fit).
 
-    Rays whose rim would fall out of the frame, or inside a nearer canopy (where the geometry puts it about that
+    Rays whose rim would fall out of the frame, or over another canopy (where the geometry puts it about that
     canopy's vent, with the search's margin), are not searched; a fit of less than :data:`MIN_POINTS` rays, less
     than :data:`MIN_SPAN_DEG` of the turn, or a residual above :data:`MAX_RESIDUAL_PX`, is no measurement.
     """
@@ -651,21 +649,31 @@ class CanopyMeasurer:
 
     def measure(self, f: int, image: NDArray[np.uint8], vents: list[tuple[float, float] | None]) -> list[CanopyRow]:
         """Each chute's :class:`CanopyRow` on frame ``f`` (film pixels; ``vents``: each chute's measured vent, or None)."""
-        rows = []
-        places = [None if p is None else (p, self.geometry[c](*p)) for c, p in enumerate(vents)]
+        seen = []  # per chute: (view, the last fit or None, the predicted angular radius, where its rim is expected) or None
         for c, chute in enumerate(self.vehicle.chutes):
-            if places[c] is None:
-                rows.append(CanopyRow.none())
+            if vents[c] is None:
+                seen.append(None)
                 continue
-            (u, v), g = places[c]
+            u, v = vents[c]
             earlier = self.previous[c]
             previous = earlier[1] if earlier is not None and 0 < abs(f - earlier[0]) <= PREVIOUS_FRAMES else None
-            radius_t = chute.inflated_diameter_m / 2 / g.range_m
+            radius_t = chute.inflated_diameter_m / 2 / self.geometry[c](u, v).range_m
             view = VentView.at(self.camera, u, v)
-            blocked = self._blocked(c, view, radius_t, previous, places, image.shape)
-            rim = fit_rim(image, u, v, self.camera, radius_t, blocked, previous, view)
+            if previous is not None:
+                expected = view.ray_radii(np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
+            else:
+                expected = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
+            seen.append((view, previous, radius_t, expected))
+        rows = []
+        for c, chute in enumerate(self.vehicle.chutes):
+            if seen[c] is None:
+                rows.append(CanopyRow.none())
+                continue
+            view, previous, radius_t, _ = seen[c]
+            blocked = self._blocked(c, seen, image.shape)
+            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, previous, view)
             if rim is None and previous is not None:
-                rim = fit_rim(image, u, v, self.camera, radius_t, blocked, view=view)
+                rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, view=view)
             if (
                 rim is None
                 or rim.residual_px > MAX_RESIDUAL_PX
@@ -678,22 +686,26 @@ class CanopyMeasurer:
             rows.append(canopy_state(rim, self.camera, chute.inflated_diameter_m))
         return rows
 
-    def _blocked(self, c: int, view: VentView, radius_t: float, previous: RimFit | None, places: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-        """The rays whose rim (where the last fit, or a face-on canopy, has it) is out of the frame or behind a nearer canopy."""
-        if previous is not None:
-            radii = view.ray_radii(np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
-        else:
-            radii = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0) * SEARCH_FRACTIONS[1]
-        u, v = view.u, view.v
+    @staticmethod
+    def _blocked(c: int, seen: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """The rays of chute ``c`` whose search (where its rim is expected, out to the search's reach; on a first fit
+        out to :data:`SEARCH_FRACTIONS`) leaves the frame, or whose rim lies over another canopy (within its expected
+        rim, with the search's margin): behind it, or in front of it, where the rim lies against the other's fabric
+        and the other's own rim may cross it (searched, those took a canopy's angular diameter on ``harsh`` from
+        0.5 to 2.4 % RMS)."""
+        view, previous, _, expected = seen[c]
+        margin = REFINE_PX + STEP_WINDOW_PX
         directions = _ray_directions()
-        reach = radii + REFINE_PX + STEP_WINDOW_PX
-        x, y = u + directions[:, 0] * reach, v + directions[:, 1] * reach
-        blocked = (x < 1) | (y < 1) | (x > shape[1] - 2) | (y > shape[0] - 2) | ~np.isfinite(radii)
-        here = places[c][1].range_m
-        rim_x, rim_y = u + directions[:, 0] * radii, v + directions[:, 1] * radii
-        for o, place in enumerate(places):
-            if o == c or place is None or place[1].range_m >= here:
+        reach = (expected if previous is not None else expected * SEARCH_FRACTIONS[1]) + margin
+        x, y = view.u + directions[:, 0] * reach, view.v + directions[:, 1] * reach
+        blocked = (x < 1) | (y < 1) | (x > shape[1] - 2) | (y > shape[0] - 2) | ~np.isfinite(expected)
+        rim_x, rim_y = view.u + directions[:, 0] * expected, view.v + directions[:, 1] * expected
+        for o, other in enumerate(seen):
+            if o == c or other is None:
                 continue
-            (ou, ov), og = place
-            blocked |= np.hypot(rim_x - ou, rim_y - ov) < og.canopy_axes_px[0] / 2 + REFINE_PX + STEP_WINDOW_PX
+            other_view, _, _, other_expected = other
+            angle = np.arctan2(rim_y - other_view.v, rim_x - other_view.u) % (2 * np.pi)
+            # the other's rim along the direction from its vent to each of this rim's points
+            their_rim = np.interp(angle, 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS, other_expected, period=2 * np.pi)
+            blocked |= np.hypot(rim_x - other_view.u, rim_y - other_view.v) < their_rim + margin
         return blocked
