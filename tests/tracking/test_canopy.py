@@ -154,10 +154,10 @@ def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle
             true_axis = angles_to_direction(truth[f"{name}_axis_pitch_deg"][f], truth[f"{name}_axis_yaw_deg"][f])
             errors["axis"].append(_angle_deg(angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg), true_axis))
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
-    print("RMS", rms, max(errors["axis"]))
-    assert rms["angular"] < 0.003 and rms["range"] < 0.003, rms
-    assert rms["tilt"] < 0.8 and rms["axis"] < 1.5, rms
-    assert pd.Series(errors["axis"]).max() < 5.0  # no axis read the wrong way
+    # reached: angular diameter and range 0.037 %, tilt 0.11 deg, axis 0.16 deg RMS (0.30 deg at most)
+    assert rms["angular"] < 6e-4 and rms["range"] < 6e-4, rms
+    assert rms["tilt"] < 0.17 and rms["axis"] < 0.25, rms
+    assert pd.Series(errors["axis"]).max() < 0.5  # no axis read the wrong way
 
 
 def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction_keeps_it(camera, vehicle, tmp_path):

@@ -53,6 +53,10 @@ RANSAC_ITERATIONS = 150
 RANSAC_SEED = 20100506
 #: A candidate this close to an ellipse supports it, pixels.
 INLIER_PX = 1.0
+#: The rim's step is placed by the colour gradient's peak (a derivative of a Gaussian of this sigma, pixels) within
+#: LOCATE_REACH_PX of it.
+LOCATE_SIGMA_PX = 0.8
+LOCATE_REACH_PX = 1.5
 #: Next to a fitted rim, the outermost step at least this share of the strongest there is the rim.
 RIM_SHARE = 0.5
 #: After the first fit, each ray is searched this far either side of the fitted rim, pixels.
@@ -250,7 +254,8 @@ def rim_points(
     reach = REFINE_PX + STEP_WINDOW_PX + STEP_PX
     offsets = np.arange(-reach, reach + STEP_PX / 2, STEP_PX)
     near = np.where(np.isfinite(near_px), near_px, reach + 1.0)
-    strength = _edge_strength(_profiles(image, u, v, directions, np.maximum(near[:, None] + offsets[None, :], 0.0)))
+    profiles = _profiles(image, u, v, directions, np.maximum(near[:, None] + offsets[None, :], 0.0))
+    strength = _edge_strength(profiles)
     inner = np.abs(offsets) <= REFINE_PX
     local = np.zeros(strength.shape, bool)
     local[:, 1:-1] = (strength[:, 1:-1] >= strength[:, :-2]) & (strength[:, 1:-1] > strength[:, 2:])
@@ -264,10 +269,18 @@ def rim_points(
     if blocked is not None:
         found &= ~blocked
     found &= np.isfinite(near_px)
-    left, mid, right = strength[rows, np.maximum(j - 1, 0)], strength[rows, j], strength[rows, np.minimum(j + 1, strength.shape[1] - 1)]
+    # placed by the colour gradient's peak next to it (a derivative of a Gaussian of LOCATE_SIGMA_PX): the step's
+    # windows, wider than a skirt band, would pull it towards the band's other edge by a few tenths of a pixel
+    from scipy.ndimage import gaussian_filter1d
+
+    gradient = np.sqrt(np.sum(gaussian_filter1d(profiles, LOCATE_SIGMA_PX / STEP_PX, axis=1, order=1, mode="nearest") ** 2, axis=-1))
+    span = int(round(LOCATE_REACH_PX / STEP_PX))
+    columns = np.clip(j[:, None] + np.arange(-span, span + 1)[None, :], 1, gradient.shape[1] - 2)
+    k = columns[rows, np.argmax(gradient[rows[:, None], columns], axis=1)]
+    left, mid, right = gradient[rows, k - 1], gradient[rows, k], gradient[rows, k + 1]
     den = left - 2 * mid + right
     shift = np.where(den < 0, 0.5 * (left - right) / np.where(den < 0, den, -1.0), 0.0)
-    r = near + offsets[j] + shift * STEP_PX
+    r = near + offsets[k] + np.clip(shift, -1, 1) * STEP_PX
     points = np.column_stack([u + directions[:, 0] * r, v + directions[:, 1] * r])
     points[~found] = np.nan
     return points
