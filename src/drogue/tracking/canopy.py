@@ -40,6 +40,8 @@ from drogue.vehicle import Vehicle
 RIM_RAYS = 72
 #: The stretch of each ray searched, as fractions of the canopy's predicted radius along it.
 SEARCH_FRACTIONS = (0.6, 1.45)
+#: Parallel lines, a pixel apart, averaged into each ray's profile.
+PROFILE_WIDTH = 3
 #: Sampling step along a ray, pixels.
 STEP_PX = 0.5
 #: The windows either side of a point whose mean colours make its step, pixels.
@@ -53,8 +55,8 @@ RANSAC_ITERATIONS = 150
 RANSAC_SEED = 20100506
 #: A candidate this close to an ellipse supports it, pixels.
 INLIER_PX = 1.0
-#: The rim's step is placed by the colour gradient's peak (a derivative of a Gaussian of this sigma, pixels) within
-#: LOCATE_REACH_PX of it.
+#: The rim's step is placed by the colour gradient (a derivative of a Gaussian of this sigma, pixels) within
+#: LOCATE_REACH_PX of it: the centre of its upper half.
 LOCATE_SIGMA_PX = 0.8
 LOCATE_REACH_PX = 1.5
 #: Next to a fitted rim, the outermost step at least this share of the strongest there is the rim.
@@ -155,11 +157,16 @@ class CanopyRow(NamedTuple):
 
 
 def _profiles(image: NDArray[np.uint8], u: float, v: float, directions: NDArray[np.float64], radii: NDArray[np.float64]) -> NDArray[np.float32]:
-    """Colour profiles along rays: (rays, samples, channels), bilinear."""
-    map_x = (u + directions[:, None, 0] * radii).astype(np.float32)
-    map_y = (v + directions[:, None, 1] * radii).astype(np.float32)
-    samples = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return samples.reshape(map_x.shape + (-1,)).astype(np.float32)
+    """Colour profiles along rays: (rays, samples, channels), bilinear, each the mean of :data:`PROFILE_WIDTH` parallel
+    lines a pixel apart (across the ray: the grain averaged, the rim, nearly square to the ray, kept sharp)."""
+    across = np.column_stack([-directions[:, 1], directions[:, 0]])
+    total = None
+    for offset in np.arange(PROFILE_WIDTH) - (PROFILE_WIDTH - 1) / 2:
+        map_x = (u + directions[:, None, 0] * radii + offset * across[:, None, 0]).astype(np.float32)
+        map_y = (v + directions[:, None, 1] * radii + offset * across[:, None, 1]).astype(np.float32)
+        samples = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(map_x.shape + (-1,))
+        total = samples.astype(np.float32) if total is None else total + samples
+    return total / PROFILE_WIDTH
 
 
 def _edge_strength(profiles: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -269,18 +276,18 @@ def rim_points(
     if blocked is not None:
         found &= ~blocked
     found &= np.isfinite(near_px)
-    # placed by the colour gradient's peak next to it (a derivative of a Gaussian of LOCATE_SIGMA_PX): the step's
-    # windows, wider than a skirt band, would pull it towards the band's other edge by a few tenths of a pixel
+    # placed by the colour gradient next to it (a derivative of a Gaussian of LOCATE_SIGMA_PX): the step's windows,
+    # wider than a skirt band, would pull it towards the band's other edge by a few tenths of a pixel
     from scipy.ndimage import gaussian_filter1d
 
     gradient = np.sqrt(np.sum(gaussian_filter1d(profiles, LOCATE_SIGMA_PX / STEP_PX, axis=1, order=1, mode="nearest") ** 2, axis=-1))
     span = int(round(LOCATE_REACH_PX / STEP_PX))
     columns = np.clip(j[:, None] + np.arange(-span, span + 1)[None, :], 1, gradient.shape[1] - 2)
-    k = columns[rows, np.argmax(gradient[rows[:, None], columns], axis=1)]
-    left, mid, right = gradient[rows, k - 1], gradient[rows, k], gradient[rows, k + 1]
-    den = left - 2 * mid + right
-    shift = np.where(den < 0, 0.5 * (left - right) / np.where(den < 0, den, -1.0), 0.0)
-    r = near + offsets[k] + np.clip(shift, -1, 1) * STEP_PX
+    # the centre of the gradient's upper half there: the edge of a sharp step, the middle of one smeared by the motion
+    window = gradient[rows[:, None], columns]
+    weight = np.maximum(window - 0.5 * window.max(axis=1, keepdims=True), 0.0)
+    centre = np.sum(weight * offsets[columns], axis=1) / np.maximum(weight.sum(axis=1), 1e-9)
+    r = near + centre
     points = np.column_stack([u + directions[:, 0] * r, v + directions[:, 1] * r])
     points[~found] = np.nan
     return points
