@@ -33,7 +33,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.camera import Camera, camera_to_body
+from drogue.angles import angles_to_direction
+from drogue.camera import Camera, body_to_camera, camera_to_body
 from drogue.vehicle import Vehicle
 
 #: Rays from the vent along which the rim is looked for.
@@ -588,7 +589,9 @@ def circle_poses(conic: NDArray[np.float64], radius: float) -> list[tuple[NDArra
     return poses
 
 
-def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
+def canopy_state(
+    rim: RimFit, camera: Camera, diameter_m: float, vent_sigma_px: float = 0.0, previous_axis_c: NDArray[np.float64] | None = None
+) -> CanopyRow:
     """The canopy's angular diameter, range, tilt and axis from its rim.
 
     Parameters
@@ -597,6 +600,11 @@ def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
     camera : Camera
     diameter_m : float
         The canopy's inflated diameter (the vehicle file's), metres: the range assumes it constant.
+    vent_sigma_px : float
+        The vent's own uncertainty (the tracker's), pixels: what the two readings' centres are told apart against.
+    previous_axis_c : ndarray, shape (3,), optional
+        The axis taken on the frame before, in the camera frame: where the perspective cannot tell the readings
+        apart, the one nearer it is taken (the axis turns smoothly).
 
     Returns
     -------
@@ -606,16 +614,26 @@ def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
         axis's tilt from the line of sight to the centre (deg), and its direction in the body frame. Which of
         the two: the canopy is taken flat with its vent at its centre (as the films ``drogue synth`` renders), so the
         reading whose centre is seen nearer the vent is taken where the two centres' images lie more than three
-        of the centre's sigmas apart (``axis_resolved``; a near side looks larger, so the two part as the tilt
-        grows), else the first, and both are kept. A domed canopy's vent stands off its rim's plane: there the
-        readings' choice would need the dome's depth (not modelled).
+        joint sigmas of the rim's centre and the vent apart (:data:`RESOLVE_SIGMAS`; ``axis_resolved``: a near side
+        looks larger, so the two part as the tilt grows), else the first; on later frames the one nearer the last
+        frame's axis, turned over only on :data:`SWITCH_SIGMAS` (a vent a pixel off would turn it for a frame, and
+        the frames after would follow it); both are kept.
+        A domed canopy's vent stands off its rim's plane: there the readings' choice would need the dome's depth
+        (not modelled).
     """
     a, b = rim.semi_major_t, min(rim.semi_minor_t, rim.semi_major_t)
     poses = circle_poses(ellipse_conic(rim.centre_t, a, b, rim.major_angle), diameter_m / 2)
     seen = [np.hypot(c[0] / c[2], c[1] / c[2]) for c, _ in poses]  # each centre's image from the vent's, tangent units
-    parted = abs(float(np.hypot(*(poses[0][0][:2] / poses[0][0][2] - poses[1][0][:2] / poses[1][0][2]))))
-    resolved = parted > 3 * rim.sigma_centre_t
-    first = int(np.argmin(seen)) if resolved else 0
+    joint = math.hypot(rim.sigma_centre_t, vent_sigma_px / camera.fx_px)
+    nearer = int(np.argmin(seen))
+    evidence = abs(seen[1] - seen[0]) / max(joint, 1e-12)  # for the reading whose centre is seen nearer the vent, in sigmas
+    if previous_axis_c is not None:
+        first = int(np.argmax([float(np.dot(rim.basis.T @ n, previous_axis_c)) for _, n in poses]))
+        if first != nearer and evidence > SWITCH_SIGMAS:  # the axis turns smoothly: only strong evidence turns it over
+            first = nearer
+    else:
+        first = nearer if evidence > RESOLVE_SIGMAS else 0
+    resolved = first == nearer and evidence > RESOLVE_SIGMAS
     ordered = [poses[first], poses[1 - first]]
     centre, normal = ordered[0]
     range_m = float(np.linalg.norm(centre))
@@ -646,6 +664,10 @@ def canopy_state(rim: RimFit, camera: Camera, diameter_m: float) -> CanopyRow:
     )
 
 
+#: The two readings of a rim are told apart by where the vent is seen, by this many joint sigmas of the rim's centre
+#: and the vent; an axis followed from frame to frame is turned over to the other reading only on SWITCH_SIGMAS.
+RESOLVE_SIGMAS = 3.0
+SWITCH_SIGMAS = 6.0
 #: A rim fitted on a frame this many frames before is searched next to; older ones are not (a first fit again).
 PREVIOUS_FRAMES = 2
 #: A fit whose rim points lie further than this from its ellipse (robust RMS, pixels) is not taken.
@@ -666,9 +688,13 @@ class CanopyMeasurer:
         self.camera, self.vehicle = camera, vehicle
         self.geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
         self.previous: list[tuple[int, RimFit] | None] = [None] * len(vehicle.chutes)
+        self.axis: list[NDArray[np.float64] | None] = [None] * len(vehicle.chutes)  # each canopy's last axis taken (camera frame)
 
-    def measure(self, f: int, image: NDArray[np.uint8], vents: list[tuple[float, float] | None]) -> list[CanopyRow]:
-        """Each chute's :class:`CanopyRow` on frame ``f`` (film pixels; ``vents``: each chute's measured vent, or None)."""
+    def measure(
+        self, f: int, image: NDArray[np.uint8], vents: list[tuple[float, float] | None], vent_sigmas_px: list[float] | None = None
+    ) -> list[CanopyRow]:
+        """Each chute's :class:`CanopyRow` on frame ``f`` (film pixels; ``vents``: each chute's measured vent, or None;
+        ``vent_sigmas_px``: their uncertainties, pixels)."""
         seen = []  # per chute: (view, the last fit or None, the predicted angular radius, where its rim is expected) or None
         for c, chute in enumerate(self.vehicle.chutes):
             if vents[c] is None:
@@ -703,7 +729,10 @@ class CanopyMeasurer:
                 rows.append(CanopyRow.none())
                 continue
             self.previous[c] = (f, rim)
-            rows.append(canopy_state(rim, self.camera, chute.inflated_diameter_m))
+            sigma = float(vent_sigmas_px[c]) if vent_sigmas_px is not None and np.isfinite(vent_sigmas_px[c]) else 0.0
+            row = canopy_state(rim, self.camera, chute.inflated_diameter_m, sigma, self.axis[c] if previous is not None else None)
+            self.axis[c] = body_to_camera(self.camera, angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg))
+            rows.append(row)
         return rows
 
     @staticmethod

@@ -220,7 +220,7 @@ def _canopies(measurer: CanopyMeasurer, camera: Camera, options: TrackOptions, f
             vents.append((float(u[0]), float(v[0])))
         else:
             vents.append(None)
-    return measurer.measure(f, image, vents)
+    return measurer.measure(f, image, vents, [s.sigma_px for s in samples])
 
 
 def _open_run(run, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, film: _Film, names: tuple[str, ...]) -> ResultStream:

@@ -290,7 +290,7 @@ def _canopies_after(run, track: FilmTrack, camera: Camera, vehicle: Vehicle, opt
         measurer = CanopyMeasurer(camera, vehicle)
         for f, image in zip(range(int(stretch[0]), int(stretch[-1]) + 1), film_frames(int(stretch[0]), int(stretch[-1]))):
             vents = [(float(u[c, f]), float(v[c, f])) if int(track.status[c, f]) in MEASURED else None for c in range(len(names))]
-            out[f] = measurer.measure(f, image, vents)
+            out[f] = measurer.measure(f, image, vents, [float(track.sigma_px[c, f]) for c in range(len(names))])
     return out
 
 
