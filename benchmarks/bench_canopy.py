@@ -15,7 +15,8 @@ in the same run, without and with ``--canopy``. Scored on the frames where the t
 * the share of frames with a measured vent whose canopy was measured (fitted or partial);
 
 and the time: whole track with the canopies against without, in the same run (the tracking's CPU a frame, and
-the end-to-end time). Prints JSON.
+the end-to-end time). ``--stretch M,HZ``: the risers also stretch and spring back; a sinusoid fitted to the measured
+range against the same fit to the true range (amplitude and frequency). Prints JSON.
 """
 
 from __future__ import annotations
@@ -81,10 +82,65 @@ def score(run_path: Path, truth, chutes: list[str]) -> dict:
     return out
 
 
-def run_preset(preset: str, frames: int, seed: int, lean_deg: float, look_name: str | None, gap_skirt: bool, folder: Path, camera, vehicle) -> dict:
+def sinusoid(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Amplitude and frequency (Hz) of the sinusoid best fitting y(t) (NaN left out): least squares over a fine
+    frequency grid, then refined (scipy's curve_fit)."""
+    from scipy.optimize import curve_fit
+
+    ok = np.isfinite(y)
+    t, y = t[ok] - t[ok][0], y[ok] - np.mean(y[ok])
+    best = None
+    for hz in np.linspace(0.2, 5.0, 961):
+        design = np.column_stack([np.sin(2 * np.pi * hz * t), np.cos(2 * np.pi * hz * t), np.ones_like(t)])
+        coef = np.linalg.lstsq(design, y, rcond=None)[0]
+        cost = float(np.sum((design @ coef - y) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, hz, coef)
+    _, hz, (a, b, c) = best
+    (amplitude, frequency, _, _), _ = curve_fit(
+        lambda x, A, f, p, o: A * np.sin(2 * np.pi * f * x + p) + o, t, y, p0=[np.hypot(a, b), hz, np.arctan2(b, a), c]
+    )
+    return abs(float(amplitude)), float(frequency)
+
+
+def stretch_score(run_path: Path, truth, chutes: list[str]) -> dict:
+    """The riser's stretch seen in the measured range: a sinusoid fitted to it, against the same fit to the true range."""
+    run = read_run(run_path)
+    t = truth.bet_s.to_numpy()
+    out = {}
+    for c in chutes:
+        table = run.frame(f"/canopy/{c}")
+        measured = np.where(np.isin(table.status.to_numpy(dtype=int), (0, 1)), table.range_m.to_numpy(dtype=float), np.nan)
+        (am, fm), (at, ft) = sinusoid(t, measured), sinusoid(t, truth[f"{c}_range_m"].to_numpy())
+        out[c] = {
+            "range_amplitude_m": am,
+            "true_range_amplitude_m": at,
+            "amplitude_error_pct": 100 * (am / at - 1),
+            "frequency_hz": fm,
+            "true_frequency_hz": ft,
+            "frequency_error_pct": 100 * (fm / ft - 1),
+        }
+    return out
+
+
+def run_preset(
+    preset: str,
+    frames: int,
+    seed: int,
+    lean_deg: float,
+    look_name: str | None,
+    gap_skirt: bool,
+    folder: Path,
+    camera,
+    vehicle,
+    stretch: tuple[float, float] | None = None,
+) -> dict:
     look = replace(synth.film_look(preset, look_name, seed), breathing=0.0, solid_skirt=not gap_skirt)
     film_vehicle = synth.film_vehicle(vehicle, look)
-    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=synth.CanopyMotion(tilt_deg=lean_deg))
+    motion = synth.CanopyMotion(tilt_deg=lean_deg)
+    if stretch is not None:
+        motion = replace(motion, stretch_m=stretch[0], stretch_hz=stretch[1])
+    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion)
     film = synth.plan_film(spec, camera, film_vehicle, look=look)
     path = folder / f"{preset}.mov"
     synth.write_film(film, path)
@@ -96,7 +152,8 @@ def run_preset(preset: str, frames: int, seed: int, lean_deg: float, look_name: 
         track_film(path, out, camera, film_vehicle, SYNC, TrackOptions(film_start_s=start, canopy=canopy), provenance(inputs=[path]))
         timings[canopy] = (time.perf_counter() - started, 1000 * (time.thread_time() - cpu) / frames)
     chutes = [c.name for c in film_vehicle.chutes]
-    return {
+    extra = {"stretch": stretch_score(folder / "canopy" / f"{preset}.mcap", film.truth, chutes)} if stretch is not None else {}
+    return extra | {
         "preset": preset,
         "look": look_name,
         "frames": frames,
@@ -121,6 +178,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=21)
     parser.add_argument("--lean", type=float, default=20.0, help="amplitude of the canopies' lean from their risers, deg")
     parser.add_argument("--look", default=None, help="a look family (synth --look), on top of the preset's noise")
+    parser.add_argument("--stretch", default=None, metavar="M,HZ", help="the risers stretch (synth --riser-stretch): scored as range oscillation")
     parser.add_argument("--gap-skirt", action="store_true", help="the canopies' last ribbon gap open to their edge (the default films')")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
@@ -128,7 +186,8 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-canopy-") as folder:
         for preset in args.presets:
-            results.append(run_preset(preset, args.frames, args.seed, args.lean, args.look, args.gap_skirt, Path(folder), camera, vehicle))
+            stretch = tuple(float(x) for x in args.stretch.split(",")) if args.stretch else None
+            results.append(run_preset(preset, args.frames, args.seed, args.lean, args.look, args.gap_skirt, Path(folder), camera, vehicle, stretch))
     text = json.dumps(results, indent=1)
     print(text)
     if args.json:
