@@ -83,8 +83,8 @@ def score(run_path: Path, truth, chutes: list[str]) -> dict:
 
 
 def sinusoid(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Amplitude and frequency (Hz) of the sinusoid best fitting y(t) (NaN left out): least squares over a fine
-    frequency grid, then refined (scipy's curve_fit)."""
+    """Amplitude and frequency (Hz) of the sinusoid best fitting y(t) (NaN left out): least squares over a
+    0.005 Hz grid from 0.2 to 5 Hz, then refined (scipy's curve_fit, where it converges)."""
     from scipy.optimize import curve_fit
 
     ok = np.isfinite(y)
@@ -97,9 +97,12 @@ def sinusoid(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
         if best is None or cost < best[0]:
             best = (cost, hz, coef)
     _, hz, (a, b, c) = best
-    (amplitude, frequency, _, _), _ = curve_fit(
-        lambda x, A, f, p, o: A * np.sin(2 * np.pi * f * x + p) + o, t, y, p0=[np.hypot(a, b), hz, np.arctan2(b, a), c]
-    )
+    try:
+        (amplitude, frequency, _, _), _ = curve_fit(
+            lambda x, A, f, p, o: A * np.sin(2 * np.pi * f * x + p) + o, t, y, p0=[np.hypot(a, b), hz, np.arctan2(b, a), c], maxfev=5000
+        )
+    except RuntimeError:  # no better than the grid's: its best
+        amplitude, frequency = np.hypot(a, b), hz
     return abs(float(amplitude)), float(frequency)
 
 
