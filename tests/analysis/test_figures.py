@@ -58,3 +58,27 @@ def test_an_aligned_trace_is_drawn_at_its_own_samples_moved_by_its_lag_and_bias(
     np.testing.assert_allclose(pitch_line.get_ydata(), 27.0)
     np.testing.assert_allclose(yaw_line.get_xdata(), t + 0.12)
     np.testing.assert_allclose(yaw_line.get_ydata(), 4.0)
+
+
+def test_the_canopy_figure_draws_range_size_and_tilt_only_where_the_canopy_was_measured():
+    from drogue.analysis.figures import canopy_state
+
+    n = 40
+    status = np.zeros(n, dtype=int)
+    status[10:15] = 2  # not measured
+    table = pd.DataFrame(
+        {
+            "bet_s": 46826.0 + np.arange(n) / 200,
+            "range_m": 31.5 + 0.01 * np.arange(n),
+            "range_sigma_m": np.full(n, 0.02),
+            "angular_diameter_deg": np.full(n, 8.5),
+            "tilt_deg": np.full(n, 12.0),
+            "status": status,
+        }
+    )
+    fig = canopy_state({"chute1": table}, "canopy")
+    assert [ax.get_ylabel() for ax in fig.axes] == ["range, m", "angular diameter, deg", "axis tilt from the line of sight, deg"]
+    line = fig.axes[0].get_lines()[0]
+    drawn = np.asarray(line.get_ydata(), dtype=float)
+    assert np.isnan(drawn[10:15]).all() and np.isfinite(np.delete(drawn, range(10, 15))).all()
+    assert len(fig.axes[0].collections) == 1  # the +-2 sigma band

@@ -285,6 +285,40 @@ def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tu
     return fig
 
 
+def canopy_state(tables: dict[str, pd.DataFrame], title: str) -> Figure:
+    """The canopies' own state against BET (``track --canopy``): range with its +-2 sigma band, angular diameter and
+    the axis's tilt from the line of sight, per chute; frames not measured are left out (no line across them).
+
+    Parameters
+    ----------
+    tables : dict of chute name to DataFrame
+        The ``/canopy/<chute>`` tables: ``bet_s``, ``range_m``, ``range_sigma_m``, ``angular_diameter_deg``,
+        ``tilt_deg``, ``status`` (2: not measured) per frame.
+    """
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    for c, (name, table) in enumerate(tables.items()):
+        colour = CHUTE_COLOURS[c % len(CHUTE_COLOURS)]
+        t = table.bet_s.to_numpy(dtype=float)
+        measured = table.status.to_numpy(dtype=int) != 2
+        for ax, column, label in (
+            (axes[0], "range_m", "range, m"),
+            (axes[1], "angular_diameter_deg", "angular diameter, deg"),
+            (axes[2], "tilt_deg", "axis tilt from the line of sight, deg"),
+        ):
+            values = np.where(measured, table[column].to_numpy(dtype=float), np.nan)
+            ax.plot(t, values, "-", color=colour, lw=0.9, label=name)
+            ax.set_ylabel(label, fontsize=8)
+        band = 2 * np.where(measured, table.range_sigma_m.to_numpy(dtype=float), np.nan)
+        ranges = np.where(measured, table.range_m.to_numpy(dtype=float), np.nan)
+        axes[0].fill_between(t, ranges - band, ranges + band, color=colour, alpha=0.2, lw=0)
+    for ax in axes:
+        _bet_axis(ax, label=ax is axes[-1])
+    axes[0].legend(fontsize=8, loc="lower left")
+    axes[0].set_title(title)
+    return fig
+
+
 def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: str) -> Figure:
     """The gap, axis by time: each axis' residual (after the comparison's bias and lag) as a colour strip
     against BET, with the windows where it concentrates outlined.

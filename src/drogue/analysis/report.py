@@ -38,6 +38,7 @@ from drogue.analysis.figures import (
     TRUTH_COLOUR,
     Trace,
     angles_figure,
+    canopy_state,
     residuals_figure,
     tracking_quality,
     tracks_on_frame,
@@ -844,6 +845,19 @@ def _add_figures(report: Report, tracked: Source, others: list[Source], run: Run
                 "the lens moves each pixel from its ideal place (the paper's figure 6). The "
                 "uncertainty per frame is in the tracking quality figure.",
                 tracks_on_frame(camera, image, tracks, "Vent tracks and lens distortion", underneath),
+            )
+        )
+    canopies = {name: run.frame(f"/canopy/{name}") for name in tracked.series.chute_names if f"/canopy/{name}" in run.topics}
+    if canopies:
+        report.figures.append(
+            ReportFigure(
+                "canopy_state",
+                "The canopies' own state against time",
+                "Per chute, from its rim fitted on every frame (`track --canopy`): the range to the canopy "
+                "under a constant inflated diameter, with its +-2 sigma band; the angular diameter; the "
+                "axis's tilt from the line of sight (a breathing canopy moves the range as much as its "
+                "diameter changes: from one camera, size alone cannot tell them apart).",
+                canopy_state(canopies, "Canopy range, size and tilt"),
             )
         )
     if tracks:
