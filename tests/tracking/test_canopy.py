@@ -193,6 +193,8 @@ def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction
     assert result.exit_code == 0, result.output
     exported = pd.read_csv(tmp_path / "csv" / "canopy_chute1.csv")
     assert len(exported) == 30 and {"range_m", "tilt_deg", "axis_pitch_deg", "axis_resolved"} <= set(exported.columns)
+    result = runner.invoke(cli, ["info", str(tmp_path / "out" / "lean.mcap")])
+    assert result.exit_code == 0 and "canopy chute1: measured on 30 of 30 frames; range" in result.output, result.output
     result = runner.invoke(cli, ["report", str(tmp_path / "out" / "lean.mcap"), "-o", str(tmp_path / "report")])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "report" / "figures" / "canopy_state.png").is_file()  # the report draws the canopies

@@ -16,7 +16,7 @@ from drogue.cli.common import DrogueError, cli, console, print_json
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(run: Path, check: bool, as_json: bool) -> None:
     """Summarize a RUN.mcap file: status, topics, message counts and BET range (a folder: its run files and leftovers)."""
-    from drogue.runfile import read_run
+    from drogue.runfile import CANOPY_SCHEMA, read_run
     from drogue.timebase import format_clock
 
     if run.is_dir():
@@ -78,6 +78,14 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         console.print(
             f"corrected by hand: {len(r.hand_marks)} mark{'s' * (len(r.hand_marks) != 1)} ({where}); {retracked} frames re-tracked from them"
         )
+    for topic in r.topics_with_schema(CANOPY_SCHEMA):
+        table = r.frame(topic)
+        measured = table.status.to_numpy(dtype=int) != 2
+        line = f"canopy {topic.rsplit('/', 1)[-1]}: measured on {int(measured.sum())} of {len(table)} frames"
+        if measured.any():
+            ranges, tilts = table.range_m.to_numpy(dtype=float)[measured], table.tilt_deg.to_numpy(dtype=float)[measured]
+            line += f"; range {ranges.min():.2f}..{ranges.max():.2f} m, axis tilt {tilts.min():.1f}..{tilts.max():.1f} deg from the line of sight"
+        console.print(line)
     prov = summary["provenance"]
     if prov:
         console.print(
