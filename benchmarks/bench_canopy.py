@@ -139,12 +139,12 @@ def run_preset(
     stretch: tuple[float, float] | None = None,
 ) -> dict:
     look = replace(synth.film_look(preset, look_name, seed), breathing=0.0, solid_skirt=not gap_skirt)
-    film_vehicle = synth.film_vehicle(vehicle, look)
     motion = synth.CanopyMotion(tilt_deg=lean_deg)
     if stretch is not None:
         motion = replace(motion, stretch_m=stretch[0], stretch_hz=stretch[1])
     spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion)
-    film = synth.plan_film(spec, camera, film_vehicle, look=look)
+    film = synth.plan_film(spec, camera, vehicle, look=look)
+    film_vehicle = film.vehicle  # the canopies the film shows (a look may scale them): what the tracker is told
     path = folder / f"{preset}.mov"
     synth.write_film(film, path)
     start = float(film.truth.film_time_s[0])

@@ -170,8 +170,8 @@ def main() -> None:
         folder = Path(args.keep or scratch)
         folder.mkdir(parents=True, exist_ok=True)
         look = synth.film_look("harsh", args.look, args.seed)
-        vehicle = synth.film_vehicle(vehicle, look)  # the canopies the film shows (a look may scale them)
         film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=args.frames, seed=args.seed), camera, vehicle, look=look)
+        vehicle = film.vehicle  # the canopies the film shows (a look may scale them): what the tracker is told
         path = folder / "harsh.mov"
         synth.write_film(film, path)
         truth = film.truth
