@@ -14,7 +14,7 @@ import yaml
 from click.testing import CliRunner
 
 from drogue import synth
-from drogue.angles import AngleSeries
+from drogue.angles import AngleSeries, angles_to_direction
 from drogue.calibration import default_camera_path
 from drogue.cli import cli
 from drogue.errors import DrogueError
@@ -255,3 +255,68 @@ def test_angles_from_file_drive_the_film(tmp_path, camera, vehicle):
     np.testing.assert_allclose(second.chute2_yaw_deg, np.interp(second.bet_s, from_run.bet_s, from_run.yaw_deg[1]), atol=1e-4)
     with pytest.raises(DrogueError, match="no angles for chute"):
         synth.plan_film(synth.SynthSpec(frames=10, clock=clock), camera, vehicle, replace(series, chute_names=("left", "right")))
+
+
+def test_a_canopy_that_moves_on_its_riser_is_in_the_truth_from_the_geometry(camera, vehicle):
+    """The riser's stretch and the canopy's lean (synth.CanopyMotion), checked against the motion's own formulas and the
+    vent's geometry; with no canopy motion the axis is the riser's direction."""
+    motion = synth.CanopyMotion(stretch_m=0.4, stretch_hz=1.2, tilt_deg=20.0, tilt_hz=0.4)
+    film = synth.plan_film(synth.SynthSpec(preset="clean", frames=40, seed=2, canopy=motion), camera, vehicle)
+    truth = film.truth
+    t = truth.bet_s.to_numpy() - film.bet_zero_s
+    for c, chute in enumerate(vehicle.chutes):
+        name = chute.name
+        expected = chute.trailing_distance_m + 0.4 * np.sin(2 * np.pi * 1.2 * t + 1.7 * c)
+        np.testing.assert_allclose(truth[f"{name}_riser_length_m"], expected, atol=1e-9)
+        riser = angles_to_direction(truth[f"{name}_pitch_deg"].to_numpy(), truth[f"{name}_yaw_deg"].to_numpy())
+        axis = angles_to_direction(truth[f"{name}_axis_pitch_deg"].to_numpy(), truth[f"{name}_axis_yaw_deg"].to_numpy())
+        lean = np.degrees(np.arccos(np.clip(np.sum(riser * axis, axis=1), -1, 1)))
+        np.testing.assert_allclose(lean, np.abs(20.0 * np.sin(2 * np.pi * 0.4 * t + 0.4 + 1.1 * c)), atol=1e-6)
+        angular = 2 * np.degrees(np.arctan(truth[f"{name}_diameter_m"] / 2 / truth[f"{name}_range_m"]))
+        np.testing.assert_allclose(truth[f"{name}_angular_diameter_deg"], angular, rtol=1e-12)
+        assert truth[f"{name}_axis_tilt_deg"].between(0, 90).all() and truth[f"{name}_axis_tilt_deg"].max() > 15
+    still = synth.plan_film(synth.SynthSpec(preset="clean", frames=5, seed=2), camera, vehicle).truth
+    np.testing.assert_allclose(still.chute1_axis_pitch_deg, still.chute1_pitch_deg, atol=1e-9)
+    np.testing.assert_allclose(still.chute1_riser_length_m, vehicle.chutes[0].trailing_distance_m, atol=1e-12)
+
+
+def test_a_solid_skirt_fills_the_canopys_outer_band_and_nothing_else(camera, vehicle):
+    film = synth.plan_film(synth.SynthSpec(preset="clean", frames=1, seed=4), camera, vehicle)
+    gapped = synth.SceneRenderer(film.camera_true, film.vehicle, film.look, 4).render(film.plan, 0).astype(int)
+    solid_look = replace(film.look, solid_skirt=True)
+    solid = synth.SceneRenderer(film.camera_true, film.vehicle, solid_look, 4).render(film.plan, 0).astype(int)
+    changed = np.any(solid != gapped, axis=2)
+    from drogue.camera import project_camera_points
+    from drogue.synth.truth import disk_basis
+
+    def outline(c: int, radius_m: float) -> np.ndarray:
+        plan = film.plan
+        centre, axis = plan.vent_c[0, 0, c], plan.normal_c[0, 0, c]
+        e1, e2 = disk_basis(axis)
+        s = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+        return project_camera_points(camera, centre + radius_m * (np.cos(s)[:, None] * e1 + np.sin(s)[:, None] * e2)).astype(np.float32)
+
+    inside = np.zeros(changed.shape, np.uint8)
+    for c, chute in enumerate(film.vehicle.chutes):
+        outer, inner = outline(c, chute.inflated_diameter_m / 2 + 0.04), outline(c, chute.inflated_diameter_m / 2 - 0.14 - 0.04)
+        band = np.zeros(changed.shape, np.uint8)
+        cv2.fillPoly(band, [np.round(outer).astype(np.int32)], 1)
+        cv2.fillPoly(band, [np.round(inner).astype(np.int32)], 0)
+        inside |= band
+    assert changed.sum() > 100  # the last ribbon gap, filled
+    assert not (changed & (inside == 0)).any()  # and nothing outside the skirt band's ring
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (["--riser-stretch", "0.4"], "--riser-stretch '0.4': expected 2 comma-separated numbers"),
+        (["--riser-stretch", "0.4,0"], "--riser-stretch 0.4,0: the amplitude must be >= 0 and the frequency > 0 Hz"),
+        (["--canopy-lean", "-3,0.4"], "--canopy-lean -3,0.4: the amplitude must be >= 0"),
+        (["--canopy-lean", "85,0.4"], "--canopy-lean 85,0.4: a canopy leaning 80 deg or more from its riser is edge-on"),
+    ],
+)
+def test_bad_canopy_motions_get_one_line_and_write_nothing(tmp_path, option, message):
+    result = CliRunner().invoke(cli, ["synth", str(tmp_path / "f.mov"), "--frames", "2", *option])
+    assert result.exit_code != 0 and message in result.output, result.output
+    assert not any(tmp_path.iterdir())
