@@ -161,12 +161,16 @@ def _profiles(image: NDArray[np.uint8], u: float, v: float, directions: NDArray[
     """Colour profiles along rays: (rays, samples, channels), bilinear, each the mean of :data:`PROFILE_WIDTH` parallel
     lines a pixel apart (across the ray: the grain averaged, the rim, nearly square to the ray, kept sharp)."""
     across = np.column_stack([-directions[:, 1], directions[:, 0]])
-    total = None
-    for offset in np.arange(PROFILE_WIDTH) - (PROFILE_WIDTH - 1) / 2:
-        map_x = (u + directions[:, None, 0] * radii + offset * across[:, None, 0]).astype(np.float32)
-        map_y = (v + directions[:, None, 1] * radii + offset * across[:, None, 1]).astype(np.float32)
-        samples = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(map_x.shape + (-1,))
-        total = samples.astype(np.float32) if total is None else total + samples
+    offsets = (np.arange(PROFILE_WIDTH) - (PROFILE_WIDTH - 1) / 2)[:, None, None]
+    # the parallel lines' maps stacked, one remap for them all
+    map_x = (u + directions[None, :, None, 0] * radii + offsets * across[None, :, None, 0]).astype(np.float32)
+    map_y = (v + directions[None, :, None, 1] * radii + offsets * across[None, :, None, 1]).astype(np.float32)
+    shape = map_x.shape
+    samples = cv2.remap(image, map_x.reshape(-1, shape[-1]), map_y.reshape(-1, shape[-1]), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    samples = samples.reshape(shape + (-1,))
+    total = samples[0].astype(np.float32)
+    for line in samples[1:]:
+        total = total + line
     return total / PROFILE_WIDTH
 
 
