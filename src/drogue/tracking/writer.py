@@ -185,6 +185,8 @@ class ResultStream:
         if self.options.undistort == "frames":
             track.u_px, track.v_px = to_film_pixels(self.camera, self.options, track.u_px, track.v_px)
         angles = track_angles(track, self.camera, self.vehicle, self.sync)
+        if canopies is not None and len(canopies) < len(rows):  # interrupted between a frame's track and its canopies
+            canopies.extend([[CanopyRow.none()] * len(self.names)] * (len(rows) - len(canopies)))
         self._write(track, angles, None if canopies is None else canopies[start:])
         self.blocks.append(angles)
         self.written = len(rows)
