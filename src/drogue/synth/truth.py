@@ -128,39 +128,13 @@ def compute_truth(
     }
     eff_pitch, eff_yaw = direction_to_angles(effective_direction(*angles_to_direction(pitch, yaw)))
     table["pitch_deg"], table["yaw_deg"] = eff_pitch, eff_yaw
-    ideal_centres, radii_px, ranges = [], [], []
-    w, h = camera.width_px, camera.height_px
     poses = canopy_poses(camera, vehicle, series, canopy or CanopyMotion(), look, timing.bet_s, bet_zero_s)
     for c, (chute, pose) in enumerate(zip(vehicle.chutes, poses)):
-        name = chute.name
-        vent_c, diameter = pose.vent_c, pose.diameter_m
-        uv = project_camera_points(camera, vent_c)
-        ideal = normalized_to_pixels(camera, vent_c[:, :2] / vent_c[:, 2:3])
-        rng = np.linalg.norm(vent_c, axis=1)
-        diameter_px = camera.fx_px * diameter / rng
-        # fraction of the canopy rim inside the frame
-        e1, e2 = disk_basis(pose.axis_c)
-        angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-        circle = np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :]
-        rim = vent_c[:, None, :] + (diameter[:, None, None] / 2) * circle
-        rim_uv = project_camera_points(camera, rim)
-        inside = (rim_uv[..., 0] >= 0) & (rim_uv[..., 0] <= w - 1) & (rim_uv[..., 1] >= 0) & (rim_uv[..., 1] <= h - 1)
-        table[f"{name}_pitch_deg"], table[f"{name}_yaw_deg"] = pitch[c], yaw[c]
-        table[f"{name}_u_px"], table[f"{name}_v_px"] = uv[:, 0], uv[:, 1]
-        table[f"{name}_u_ideal_px"], table[f"{name}_v_ideal_px"] = ideal[:, 0], ideal[:, 1]
-        table[f"{name}_diameter_px"] = diameter_px
-        table[f"{name}_range_m"] = rng
-        table[f"{name}_diameter_m"] = diameter
-        table[f"{name}_angular_diameter_deg"] = np.degrees(2 * np.arctan(diameter / 2 / rng))
-        table[f"{name}_riser_length_m"] = pose.riser_length_m
-        sight = vent_c / rng[:, None]
-        table[f"{name}_axis_tilt_deg"] = np.degrees(np.arccos(np.clip(np.abs(np.sum(sight * pose.axis_c, axis=1)), 0, 1)))
-        table[f"{name}_axis_pitch_deg"], table[f"{name}_axis_yaw_deg"] = direction_to_angles(camera_to_body(camera, pose.axis_c))
-        table[f"{name}_vent_in_frame"] = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1) & (vent_c[:, 2] > 0)
-        table[f"{name}_canopy_in_frame"] = inside.mean(axis=1)
-        ideal_centres.append(ideal)
-        radii_px.append(diameter_px / 2)
-        ranges.append(rng)
+        table[f"{chute.name}_pitch_deg"], table[f"{chute.name}_yaw_deg"] = pitch[c], yaw[c]
+        table |= {f"{chute.name}_{k}": v for k, v in _canopy_columns(camera, pose).items()}
+    ideal_centres = [np.column_stack([table[f"{c.name}_u_ideal_px"], table[f"{c.name}_v_ideal_px"]]) for c in vehicle.chutes]
+    radii_px = [table[f"{c.name}_diameter_px"] / 2 for c in vehicle.chutes]
+    ranges = [table[f"{c.name}_range_m"] for c in vehicle.chutes]
     for a, chute in enumerate(vehicle.chutes):
         occluded = np.zeros(timing.exposure.size, dtype=bool)
         for b in range(len(vehicle.chutes)):
@@ -169,6 +143,39 @@ def compute_truth(
                 occluded |= (ranges[b] < ranges[a]) & (gap < radii_px[b])
         table[f"{chute.name}_occluded"] = occluded
     return pd.DataFrame(table)
+
+
+def _canopy_columns(camera: Camera, pose: CanopyPose) -> dict[str, NDArray]:
+    """One chute's truth columns (names without the chute's prefix) from its pose on every frame."""
+    vent_c, diameter = pose.vent_c, pose.diameter_m
+    w, h = camera.width_px, camera.height_px
+    uv = project_camera_points(camera, vent_c)
+    ideal = normalized_to_pixels(camera, vent_c[:, :2] / vent_c[:, 2:3])
+    rng = np.linalg.norm(vent_c, axis=1)
+    # fraction of the canopy rim inside the frame
+    e1, e2 = disk_basis(pose.axis_c)
+    angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    circle = np.cos(angles)[None, :, None] * e1[:, None, :] + np.sin(angles)[None, :, None] * e2[:, None, :]
+    rim_uv = project_camera_points(camera, vent_c[:, None, :] + (diameter[:, None, None] / 2) * circle)
+    inside = (rim_uv[..., 0] >= 0) & (rim_uv[..., 0] <= w - 1) & (rim_uv[..., 1] >= 0) & (rim_uv[..., 1] <= h - 1)
+    sight = vent_c / rng[:, None]
+    axis_pitch, axis_yaw = direction_to_angles(camera_to_body(camera, pose.axis_c))
+    return {
+        "u_px": uv[:, 0],
+        "v_px": uv[:, 1],
+        "u_ideal_px": ideal[:, 0],
+        "v_ideal_px": ideal[:, 1],
+        "diameter_px": camera.fx_px * diameter / rng,
+        "range_m": rng,
+        "diameter_m": diameter,
+        "angular_diameter_deg": np.degrees(2 * np.arctan(diameter / 2 / rng)),
+        "riser_length_m": pose.riser_length_m,
+        "axis_tilt_deg": np.degrees(np.arccos(np.clip(np.abs(np.sum(sight * pose.axis_c, axis=1)), 0, 1))),
+        "axis_pitch_deg": axis_pitch,
+        "axis_yaw_deg": axis_yaw,
+        "vent_in_frame": (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1) & (vent_c[:, 2] > 0),
+        "canopy_in_frame": inside.mean(axis=1),
+    }
 
 
 def disk_basis(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

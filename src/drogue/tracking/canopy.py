@@ -410,6 +410,22 @@ def _span_deg(points_t: NDArray[np.float64], centre: NDArray[np.float64]) -> flo
     return 360.0 - float(gaps.max())
 
 
+def _first_guess(image: NDArray[np.uint8], view: VentView, camera: Camera, radius_t: float, blocked: NDArray[np.bool_] | None):
+    """Where a rim not fitted on the frame before is: the ellipse most rays' candidate steps agree on (centre, a, b,
+    major axis's angle; tangent plane), or None."""
+    scale = camera.fx_px
+    radius_px = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
+    candidates = rim_candidates(image, view.u, view.v, radius_px, blocked)
+    finite = np.isfinite(candidates[..., 0])
+    candidates_t = np.full(candidates.shape, np.nan)
+    candidates_t[finite] = _tangent(camera, view.basis, candidates[finite]) * scale
+    guess = _ransac(candidates_t, radius_t * scale)
+    if guess is None:
+        return None
+    centre, a, b, theta = guess
+    return centre / scale, a / scale, b / scale, theta
+
+
 def fit_rim(
     image: NDArray[np.uint8],
     u: float,
@@ -452,16 +468,9 @@ def fit_rim(
     basis = view.basis
     scale = camera.fx_px  # tangent units as pixels at the focal length, for the fit's numbers
     if previous is None:
-        radius_px = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
-        candidates = rim_candidates(image, u, v, radius_px, blocked)
-        finite = np.isfinite(candidates[..., 0])
-        candidates_t = np.full(candidates.shape, np.nan)
-        candidates_t[finite] = _tangent(camera, basis, candidates[finite]) * scale
-        guess = _ransac(candidates_t, radius_t * scale)
-        if guess is None:
+        hypothesis = _first_guess(image, view, camera, radius_t, blocked)
+        if hypothesis is None:
             return None
-        centre, a, b, theta = guess
-        hypothesis = (centre / scale, a / scale, b / scale, theta)
     else:
         hypothesis = (np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
     fit = None
