@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import click
@@ -246,8 +246,6 @@ def _planned(
         canopy=canopy,
     )
     look = synth.film_look(preset, look_name, seed)
-    from dataclasses import replace
-
     if grain is not None:
         if grain < 0:
             raise DrogueError(f"--grain {grain}: must be >= 0")

@@ -435,6 +435,7 @@ def fit_rim(
     blocked: NDArray[np.bool_] | None = None,
     previous: RimFit | None = None,
     view: VentView | None = None,
+    expected_px: NDArray[np.float64] | None = None,
 ) -> RimFit | None:
     """The canopy's rim around the vent at film pixel (u, v), fitted as an ellipse in the vent's tangent plane.
 
@@ -454,6 +455,8 @@ def fit_rim(
         The rim on a frame just before: searched next to its shape (about the vent) instead of from scratch.
     view : VentView, optional
         The vent's :class:`VentView` (made here if not given).
+    expected_px : ndarray, shape (RIM_RAYS,), optional
+        Where ``previous`` crosses each ray (``view.ray_radii`` of it), if already known.
 
     Returns
     -------
@@ -474,8 +477,9 @@ def fit_rim(
     else:
         hypothesis = (np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
     fit = None
-    for _ in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
-        points = rim_points(image, u, v, view.ray_radii(*hypothesis), blocked)
+    for i in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
+        near = expected_px if i == 0 and previous is not None and expected_px is not None else view.ray_radii(*hypothesis)
+        points = rim_points(image, u, v, near, blocked)
         valid = np.isfinite(points[:, 0])
         if valid.sum() < MIN_POINTS:
             return None
@@ -728,9 +732,9 @@ class CanopyMeasurer:
             if seen[c] is None:
                 rows.append(CanopyRow.none())
                 continue
-            view, previous, radius_t, _ = seen[c]
+            view, previous, radius_t, expected = seen[c]
             blocked = self._blocked(c, seen, image.shape)
-            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, previous, view)
+            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, previous, view, expected)
             if rim is None and previous is not None:
                 rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, view=view)
             if (

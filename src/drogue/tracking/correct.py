@@ -178,6 +178,7 @@ class _Track:
     def __init__(self, track: FilmTrack):
         self.u, self.v, self.sigma = track.u_px.copy(), track.v_px.copy(), track.sigma_px.copy()
         self.score, self.psr, self.status = track.score.copy(), track.psr.copy(), track.status.copy()
+        self._measured_frames: dict[int, NDArray[np.intp]] = {}  # per chute, sorted; dropped when its rows change
 
     def measured(self, c: int, f: int) -> bool:
         return int(self.status[c, f]) in MEASURED
@@ -187,13 +188,22 @@ class _Track:
 
     def set(self, c: int, f: int, row: VentRow) -> None:
         self.u[c, f], self.v[c, f], self.sigma[c, f], self.score[c, f], self.psr[c, f], self.status[c, f] = row
+        self._measured_frames.pop(c, None)
 
-    def nearest_seen(self, c: int, f: int) -> tuple[float, float] | None:
-        seen = np.nonzero(np.isin(self.status[c], MEASURED))[0]
+    def nearest_measured(self, c: int, f: int) -> int | None:
+        """The frame nearest ``f`` on which chute ``c``'s vent is measured (the earlier of two as near), or None."""
+        seen = self._measured_frames.get(c)
+        if seen is None:
+            seen = self._measured_frames[c] = np.nonzero(np.isin(self.status[c], MEASURED))[0]
         if seen.size == 0:
             return None
-        g = int(seen[np.argmin(np.abs(seen - f))])
-        return float(self.u[c, g]), float(self.v[c, g])
+        i = int(np.searchsorted(seen, f))
+        nearest = [int(seen[j]) for j in (i - 1, i) if 0 <= j < seen.size]
+        return min(nearest, key=lambda g: abs(g - f))
+
+    def nearest_seen(self, c: int, f: int) -> tuple[float, float] | None:
+        g = self.nearest_measured(c, f)
+        return None if g is None else (float(self.u[c, g]), float(self.v[c, g]))
 
 
 def _starts(track: _Track, f: int, step: int, marked: dict[int, Mark], size: tuple[int, int]) -> list[Start]:
@@ -284,10 +294,9 @@ def _may_be_covered(track: _Track, tracking: FilmTracking, chute: int, f: int, r
     for o, other in enumerate(tracking.rows[-1]):
         if o == chute or other.measured:
             continue
-        seen = np.nonzero(np.isin(track.status[o], MEASURED))[0]
-        if seen.size == 0:
+        g = track.nearest_measured(o, f)
+        if g is None:
             continue
-        g = int(seen[np.argmin(np.abs(seen - f))])
         ou, ov = float(track.u[o, g]), float(track.v[o, g])
         near = tracking.trackers[o].geometry(ou, ov)
         reach = near.canopy_radius_px + LOST_CANOPY_PX_PER_FRAME * abs(f - g)
