@@ -16,7 +16,13 @@ in the same run, without and with ``--canopy``. Scored on the frames where the t
 
 and the time: whole track with the canopies against without, in the same run (the tracking's CPU a frame, and
 the end-to-end time). ``--stretch M,HZ``: the risers also stretch and spring back; a sinusoid fitted to the measured
-range against the same fit to the true range (amplitude and frequency). Prints JSON.
+range against the same fit to the true range (amplitude and frequency).
+
+``--flight two_body`` (or ``legacy``): the film follows a simulated flight instead (``drogue simulate pa1`` with a
+0.1 s, 12 m/s upward gust at 0.6 s; its chutes splayed 4 deg each way, as ``synth --splay``), its risers' lengths and
+canopies' axes the flight's (/sim/canopy); ``--breathing F`` the canopies breathe F (0.03: 3 %) at the pa1 look's
+1.3 Hz. Scored also on the riser's length the film gives (``read_canopy_series``) against the flight's: its RMS
+error, the change over the film, and the same after a moving mean over one breathing period. Prints JSON.
 """
 
 from __future__ import annotations
@@ -126,6 +132,60 @@ def stretch_score(run_path: Path, truth, chutes: list[str]) -> dict:
     return out
 
 
+GUST = "wind.gust={start_s: 0.6, duration_s: 0.1, velocity_m_s: [0, 0, 12]}"
+SPLAY_DEG = 4.0
+
+
+def flown(model: str, folder: Path, vehicle):
+    """The gusted pa1 flight of ``model``, splayed: its angle series and canopies."""
+    from drogue.runfile import read_angle_series, read_canopy_series
+    from drogue.scenario import load_scenario
+    from drogue.simulate import simulate, write_sim_run
+
+    sc = load_scenario("pa1", [GUST])
+    path = folder / f"{model}.sim.mcap"
+    write_sim_run(path, simulate(sc, model), sc, provenance(), camera=load_camera())
+    return synth.splayed(read_angle_series(path), vehicle, SPLAY_DEG, read_canopy_series(path))
+
+
+def _change(x: np.ndarray) -> float:
+    """The mean of the last tenth less that of the first (NaN left out)."""
+    tenth = max(1, x.size // 10)
+    return float(np.nanmean(x[-tenth:]) - np.nanmean(x[:tenth]))
+
+
+def _moving_mean(x: np.ndarray, window: int) -> np.ndarray:
+    """A centred moving mean over ``window`` samples, NaN left out."""
+    filled = np.where(np.isfinite(x), x, 0.0)
+    counts = np.convolve(np.isfinite(x).astype(float), np.ones(window), "same")
+    return np.convolve(filled, np.ones(window), "same") / np.maximum(counts, 1)
+
+
+def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) -> dict:
+    """The riser's length the film gives against the flight's: RMS error, the change from the first to the last tenth
+    of the film, and the RMS error after a centred moving mean over one breathing period (both sides alike)."""
+    from drogue.runfile import read_canopy_series
+
+    measured = read_canopy_series(run_path)
+    window = max(1, int(round(200.0 / breathing_hz)))
+    out = {}
+    for c, name in enumerate(chutes):
+        length = measured.quantities["riser_length_m"][c]
+        true = truth[f"{name}_riser_length_m"].to_numpy()
+        ok = np.isfinite(length)
+        inner = slice(window // 2, length.size - window // 2)
+        smoothed_error = (_moving_mean(length, window) - _moving_mean(true, window))[inner][ok[inner]]
+        out[name] = {
+            "measured_frames": int(ok.sum()),
+            "riser_length_rms_m": float(np.sqrt(np.mean((length - true)[ok] ** 2))),
+            "riser_length_bias_m": float(np.mean((length - true)[ok])),
+            "riser_change_m": _change(length),
+            "true_riser_change_m": _change(true),
+            "riser_length_rms_m_after_moving_mean": float(np.sqrt(np.mean(smoothed_error**2))),
+        }
+    return out
+
+
 def run_preset(
     preset: str,
     frames: int,
@@ -137,13 +197,17 @@ def run_preset(
     camera,
     vehicle,
     stretch: tuple[float, float] | None = None,
+    flight: str | None = None,
+    breathing: float = 0.0,
 ) -> dict:
-    look = replace(synth.film_look(preset, look_name, seed), breathing=0.0, solid_skirt=not gap_skirt)
-    motion = synth.CanopyMotion(tilt_deg=lean_deg)
+    look = replace(synth.film_look(preset, look_name, seed), breathing=breathing, solid_skirt=not gap_skirt)
+    motion = synth.CanopyMotion(tilt_deg=lean_deg if flight is None else 0.0)
     if stretch is not None:
         motion = replace(motion, stretch_m=stretch[0], stretch_hz=stretch[1])
-    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion)
-    film = synth.plan_film(spec, camera, vehicle, look=look)
+    series, canopy = flown(flight, folder, vehicle) if flight else (None, None)
+    clock = synth.FilmClock(film_start_s=float(series.bet_s[0]) + 0.01 - synth.PA1_BET_MINUS_FILM_S) if flight else synth.FilmClock()
+    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion, clock=clock, allow_out_of_frame=False)
+    film = synth.plan_film(spec, camera, vehicle, series, look=look, flown_canopy=canopy)
     film_vehicle = film.vehicle  # the canopies the film shows (a look may scale them): what the tracker is told
     path = folder / f"{preset}.mov"
     synth.write_film(film, path)
@@ -156,6 +220,9 @@ def run_preset(
         timings[canopy] = (time.perf_counter() - started, 1000 * (time.thread_time() - cpu) / frames)
     chutes = [c.name for c in film_vehicle.chutes]
     extra = {"stretch": stretch_score(folder / "canopy" / f"{preset}.mcap", film.truth, chutes)} if stretch is not None else {}
+    if flight:
+        riser = flight_score(folder / "canopy" / f"{preset}.mcap", film.truth, chutes, look.breathing_hz)
+        extra |= {"flight": flight, "breathing": breathing, "riser": riser}
     return extra | {
         "preset": preset,
         "look": look_name,
@@ -183,6 +250,8 @@ def main() -> None:
     parser.add_argument("--look", default=None, help="a look family (synth --look), on top of the preset's noise")
     parser.add_argument("--stretch", default=None, metavar="M,HZ", help="the risers stretch (synth --riser-stretch): scored as range oscillation")
     parser.add_argument("--gap-skirt", action="store_true", help="the canopies' last ribbon gap open to their edge (the default films')")
+    parser.add_argument("--flight", choices=["two_body", "legacy"], default=None, help="the film follows this model's simulated flight")
+    parser.add_argument("--breathing", type=float, default=0.0, help="the canopies breathe this fraction (0.03: 3 %%) at 1.3 Hz")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     camera, vehicle = load_camera(), load_vehicle()
@@ -190,7 +259,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-canopy-") as folder:
         for preset in args.presets:
             stretch = tuple(float(x) for x in args.stretch.split(",")) if args.stretch else None
-            results.append(run_preset(preset, args.frames, args.seed, args.lean, args.look, args.gap_skirt, Path(folder), camera, vehicle, stretch))
+            results.append(
+                run_preset(
+                    preset,
+                    args.frames,
+                    args.seed,
+                    args.lean,
+                    args.look,
+                    args.gap_skirt,
+                    Path(folder),
+                    camera,
+                    vehicle,
+                    stretch,
+                    args.flight,
+                    args.breathing,
+                )
+            )
     text = json.dumps(results, indent=1)
     print(text)
     if args.json:

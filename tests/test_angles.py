@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from drogue.angles import angles_to_direction, direction_to_angles, effective_direction
+from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, range_to_riser_length, ray_to_riser_direction
 
 
 def test_hand_computed_angles():
@@ -45,3 +45,14 @@ def test_effective_drogue_is_normalized_mean_of_unit_vectors():
 def test_bad_shape_is_rejected():
     with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):
         direction_to_angles([1.0, 2.0])
+
+
+def test_a_vent_seen_at_its_range_gives_its_riser_length():
+    camera, attach = np.array([1.2, -0.4, 0.9]), np.array([1.4, 0.3, 0.75])
+    riser = angles_to_direction(np.array([24.0, 10.0, -15.0]), np.array([5.0, -20.0, 12.0]))
+    for length in (28.0, 32.0, 35.5):
+        vent = attach + length * riser
+        ray = (vent - camera) / np.linalg.norm(vent - camera, axis=1, keepdims=True)
+        reported = ray_to_riser_direction(camera, ray, attach, 32.0)  # what the tracker reports, at its trailing distance
+        measured_range = np.linalg.norm(vent - camera, axis=1)
+        np.testing.assert_allclose(range_to_riser_length(camera, reported, attach, 32.0, measured_range), length, atol=1e-9)

@@ -293,6 +293,64 @@ def test_a_simulated_run_reads_the_same_in_the_independent_typescript_reader(tmp
     theirs = assert_independent_reader_agrees(path)  # counts, schemas, metadata and decoded values alike
     ours = read_run(path)
     counts = {t: i.message_count for t, i in ours.topics.items()}
-    assert {t: v["count"] for t, v in theirs["topics"].items()} == counts == {"/drogue/angles": 801, "/sim/state": 801}
+    assert {t: v["count"] for t, v in theirs["topics"].items()} == counts == {"/drogue/angles": 801, "/sim/state": 801, "/sim/canopy": 801}
     assert theirs["json_errors"] == 0 and sorted(theirs["attachments"]) == ["scenario.yaml", "vehicle.yaml"]
     assert "simulation" in theirs["metadata"]
+
+
+def test_the_two_body_canopy_hangs_on_its_riser_and_the_legacy_ones_at_the_trailing_distance():
+    from drogue.angles import angles_to_direction
+    from drogue.calibration import load_camera
+    from drogue.simulate import canopy_table
+
+    sc, camera = load_scenario("pa1"), load_camera()
+    two_body = simulate(sc, "two_body")
+    table = canopy_table(two_body, sc, camera)
+    for c, chute in enumerate(sc.chutes):
+        length = table[f"{chute.name}_riser_length_m"].to_numpy()
+        # the initial state stretches each riser to the trailing distance; the drag falls with the speed, the riser shortens
+        assert length[0] == pytest.approx(chute.trailing_distance_m, abs=1e-9) and length[-1] < length[0] - 0.5
+        # Hooke's law on the output: tension = k (length - rest) + c d(length)/dt, the rest length from the first sample
+        tension = two_body.riser_tension_n[c]
+        rest = length[0] - tension[0] / chute.riser_stiffness_n_per_m
+        rate = np.gradient(length, two_body.time_s)
+        hooke = chute.riser_stiffness_n_per_m * (length - rest) + chute.riser_damping_n_s_per_m * rate
+        assert np.abs(hooke - tension)[5:-5].max() < 0.01 * tension.max()
+        assert table[f"{chute.name}_pull_from_riser_deg"].max() < 1e-3  # the pull lies along the riser (to the resampling)
+        lean = table[f"{chute.name}_axis_from_riser_deg"].to_numpy()
+        assert lean[0] < 1e-3 and 0.5 < lean.max() < 3  # the canopy's own airflow turns it off the riser as it swings
+        # the camera's range from the vent's place: attach point + length along the riser
+        vent = chute.attach_point_m + length[:, None] * angles_to_direction(two_body.pitch_deg[c], two_body.yaw_deg[c])
+        expected = np.linalg.norm(vent - camera.require_mounting().position_m, axis=1)
+        assert np.allclose(table[f"{chute.name}_range_m"], expected, atol=1e-9)
+    legacy = canopy_table(simulate(sc, "legacy"), sc)
+    assert "chute1_range_m" not in legacy.columns  # no camera, no range
+    for chute in sc.chutes:
+        assert np.all(legacy[f"{chute.name}_riser_length_m"] == chute.trailing_distance_m)
+        assert legacy[f"{chute.name}_axis_from_riser_deg"].max() < 1e-3 and legacy[f"{chute.name}_pull_from_riser_deg"].max() < 1e-3
+
+
+def test_a_riser_aligned_to_the_legacy_direction_pulls_off_its_own_line():
+    from drogue.simulate import canopy_table
+
+    sc = load_scenario("pa1", ["chutes.0.legacy_alignment=1.0"])
+    table = canopy_table(simulate(sc, "two_body"), sc)
+    assert table["chute1_pull_from_riser_deg"].max() > 0.5  # the Apollo premise: the pull along the attach point's airflow
+    assert table["chute2_pull_from_riser_deg"].max() < 1e-3
+
+
+def test_simulate_writes_the_canopies_as_a_table_and_a_topic(tmp_path):
+    out = tmp_path / "sim.mcap"
+    result = CliRunner().invoke(cli, ["simulate", "pa1", "--model", "two_body", "--out", str(out), "--csv"])
+    assert result.exit_code == 0, result.output
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "sim_canopy.csv")
+    assert {"chute1_range_m", "chute2_riser_length_m", "chute1_axis_pitch_deg", "chute2_pull_from_riser_deg"} <= set(table.columns)
+    from drogue.runfile import read_canopy_series
+
+    series = read_canopy_series(out)
+    assert series.kind == "simulated" and series.chute_names == ("chute1", "chute2")
+    assert np.allclose(series.quantities["range_m"][0], table["chute1_range_m"], atol=1e-5)
+    bad = CliRunner().invoke(cli, ["simulate", "pa1", "--out", str(tmp_path / "x.mcap"), "--calib", str(tmp_path / "none.yaml")])
+    assert bad.exit_code == 1 and "none.yaml" in bad.output and not (tmp_path / "x.mcap").exists()

@@ -299,3 +299,87 @@ def ray_to_riser_direction(
         s = -b + np.sqrt(disc)
     vent = c + s[..., None] * r
     return (vent - a) / trailing_distance_m
+
+
+def range_to_riser_length(
+    camera_position_m: ArrayLike, riser_direction_b: ArrayLike, attach_point_m: ArrayLike, trailing_distance_m: float, range_m: ArrayLike
+) -> NDArray[np.float64]:
+    """Attach point to vent, for a vent seen at a measured range.
+
+    The vent direction a tracker reports (``riser_direction_b``) put the vent at ``trailing_distance_m`` from the
+    attach point (:func:`ray_to_riser_direction`); the camera ray through it is the one the vent was seen on. The
+    vent at ``range_m`` along that ray lies ``|c + range r - a|`` from the attach point.
+
+    Parameters
+    ----------
+    camera_position_m, attach_point_m : array_like, shape (3,)
+        In B, metres.
+    riser_direction_b : array_like, shape (..., 3)
+        Unit riser directions as reported at the trailing distance.
+    trailing_distance_m : float
+    range_m : array_like, shape (...)
+        Camera to vent, metres.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The riser's length, metres (NaN where the range is).
+    """
+    c = np.asarray(camera_position_m, dtype=np.float64)
+    a = np.asarray(attach_point_m, dtype=np.float64)
+    d = np.asarray(riser_direction_b, dtype=np.float64)
+    ray = a + trailing_distance_m * d - c
+    ray = ray / np.linalg.norm(ray, axis=-1, keepdims=True)
+    vent = c + np.asarray(range_m, dtype=np.float64)[..., None] * ray
+    return np.linalg.norm(vent - a, axis=-1)
+
+
+# --- canopy series ---------------------------------------------------------------------------
+
+
+#: The per-chute quantities of a :class:`CanopySeries`, with their units.
+CANOPY_QUANTITIES = {
+    "range_m": "m",
+    "riser_length_m": "m",
+    "axis_pitch_deg": "deg",
+    "axis_yaw_deg": "deg",
+    "axis_from_riser_deg": "deg",
+}
+
+
+@dataclass(frozen=True)
+class CanopySeries:
+    """Each canopy's own state against BET: what ``track --canopy`` measures, the simulator predicts and a synthetic
+    film's truth states, beside the vent directions of an :class:`AngleSeries`.
+
+    Attributes
+    ----------
+    bet_s : ndarray, shape (N,)
+        BET, seconds of day, strictly increasing.
+    quantities : dict of str to ndarray, shape (C, N)
+        Some of :data:`CANOPY_QUANTITIES`: ``range_m`` (camera to vent, m), ``riser_length_m`` (attach point to
+        vent, m), ``axis_pitch_deg``/``axis_yaw_deg`` (the canopy's axis in B, the vent's angle convention) and
+        ``axis_from_riser_deg`` (the axis's angle from the riser line). NaN where not measured.
+    chute_names : tuple of str, length C
+    source : str
+    kind : str
+        One of :data:`SERIES_KINDS`, or "".
+    """
+
+    bet_s: NDArray[np.float64]
+    quantities: dict[str, NDArray[np.float64]]
+    chute_names: tuple[str, ...]
+    source: str = ""
+    kind: str = ""
+
+    def __post_init__(self) -> None:
+        shape = (len(self.chute_names), np.shape(self.bet_s)[0])
+        for name, values in self.quantities.items():
+            if name not in CANOPY_QUANTITIES:
+                raise ValueError(f"CanopySeries: unknown quantity {name!r} (choose from {', '.join(CANOPY_QUANTITIES)})")
+            if np.shape(values) != shape:
+                raise ValueError(f"CanopySeries.{name} must have shape (chutes, samples) = {shape}, got {np.shape(values)}")
+
+    def axis_b(self, chute: int) -> NDArray[np.float64]:
+        """The canopy axis of chute index ``chute`` as unit vectors in B, shape (N, 3)."""
+        return angles_to_direction(self.quantities["axis_pitch_deg"][chute], self.quantities["axis_yaw_deg"][chute])

@@ -280,6 +280,37 @@ def test_a_canopy_that_moves_on_its_riser_is_in_the_truth_from_the_geometry(came
     np.testing.assert_allclose(still.chute1_riser_length_m, vehicle.chutes[0].trailing_distance_m, atol=1e-12)
 
 
+def test_a_film_from_a_two_body_flight_shows_its_risers_and_canopies(tmp_path, camera, vehicle):
+    """``synth --angles`` of a simulated run flies its canopies (/sim/canopy): the truth's riser lengths and axes are
+    the flight's; ``--splay`` spreads the chutes and turns their axes with them."""
+    sim = tmp_path / "two_body.mcap"
+    assert CliRunner().invoke(cli, ["simulate", "pa1", "--model", "two_body", "--out", str(sim)]).exit_code == 0
+    from drogue.runfile import read_angle_series, read_canopy_series
+
+    series, flown = read_angle_series(sim), read_canopy_series(sim)
+    clock = synth.FilmClock(film_start_s=series.bet_s[0] + 1.0 - synth.PA1_BET_MINUS_FILM_S)
+    spec = synth.SynthSpec(preset="clean", frames=200, clock=clock)
+    film = synth.plan_film(spec, camera, vehicle, series, flown_canopy=flown)
+    truth = film.truth
+    for c, chute in enumerate(vehicle.chutes):
+        flight_length = np.interp(truth.bet_s, flown.bet_s, flown.quantities["riser_length_m"][c])
+        np.testing.assert_allclose(truth[f"{chute.name}_riser_length_m"], flight_length, atol=2e-4)
+        assert truth[f"{chute.name}_riser_length_m"].max() < chute.trailing_distance_m - 0.3  # the drag has fallen
+        np.testing.assert_allclose(
+            truth[f"{chute.name}_axis_yaw_deg"], np.interp(truth.bet_s, flown.bet_s, flown.quantities["axis_yaw_deg"][c]), atol=2e-4
+        )
+        flight_range = np.interp(truth.bet_s, flown.bet_s, flown.quantities["range_m"][c])
+        np.testing.assert_allclose(truth[f"{chute.name}_range_m"], flight_range, atol=2e-4)  # the same camera, the same place
+    spread, turned = synth.splayed(series, vehicle, 4.0, flown)
+    side = np.sign([c.attach_point_m[1] for c in vehicle.chutes])
+    np.testing.assert_allclose(spread.yaw_deg - series.yaw_deg, 4.0 * side[:, None] * np.ones_like(series.yaw_deg))
+    np.testing.assert_allclose(turned.quantities["axis_yaw_deg"] - flown.quantities["axis_yaw_deg"], spread.yaw_deg - series.yaw_deg)
+    with pytest.raises(DrogueError, match="its canopies are flown"):
+        synth.plan_film(replace(spec, canopy=synth.CanopyMotion(stretch_m=0.2)), camera, vehicle, series, flown_canopy=flown)
+    result = CliRunner().invoke(cli, ["synth", str(tmp_path / "f.mov"), "--frames", "2", "--splay", "4"])
+    assert result.exit_code == 1 and "--splay 4: spreads the chutes of --angles" in result.output
+
+
 def test_a_solid_skirt_fills_the_canopys_outer_band_and_nothing_else(camera, vehicle):
     film = synth.plan_film(synth.SynthSpec(preset="clean", frames=1, seed=4), camera, vehicle)
     gapped = synth.SceneRenderer(film.camera_true, film.vehicle, film.look, 4).render(film.plan, 0).astype(int)

@@ -140,11 +140,12 @@ def _ar1(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _splayed(series, vehicle):
-    """The flight's per-chute angles spread +-SPLAY_DEG in yaw (the chute attached further along +y_B to +yaw)."""
-    from drogue.angles import AngleSeries
+    """The flight's per-chute angles spread +-SPLAY_DEG in yaw (:func:`drogue.synth.splayed`)."""
+    from dataclasses import replace
 
-    side = np.sign([c.attach_point_m[1] for c in vehicle.chutes])[:, None]
-    return AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + SPLAY_DEG * side, series.chute_names, "nominal flight", kind="simulated")
+    from drogue.synth import splayed
+
+    return replace(splayed(series, vehicle, SPLAY_DEG)[0], source="nominal flight", kind="simulated")
 
 
 def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | None = None) -> Case:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.cli.common import cli, console, print_json
+from drogue.cli.common import cli, console, print_json, run_attachment
 
 
 def _number(value: float, digits: int) -> str:
@@ -184,20 +184,6 @@ def _nothing():
     return contextlib.nullcontext()
 
 
-def _run_attachment(path: Path, name: str, folder: Path) -> Path | None:
-    """A run file's attached file (``calibration.yaml``, ``vehicle.yaml``) written into ``folder``, or None."""
-    if path.suffix.lower() != ".mcap":
-        return None
-    from drogue.runfile import read_run
-
-    data = read_run(path).attachments.get(name)
-    if data is None:
-        return None
-    target = folder / name
-    target.write_bytes(data)
-    return target
-
-
 def _diagnosis_tables(result: dict) -> list[Table]:
     from drogue.timebase import format_clock
 
@@ -353,8 +339,8 @@ def diagnose_command(
     matched = None
     inputs = [measured_path] + ([reference_path] if reference_path else []) + ([trajectory_path] if trajectory_path else [])
     with tempfile.TemporaryDirectory() as folder:
-        calib = calib_file or _run_attachment(measured_path, "calibration.yaml", Path(folder))
-        vehicle_path = vehicle_file or _run_attachment(measured_path, "vehicle.yaml", Path(folder))
+        calib = calib_file or run_attachment(measured_path, "calibration.yaml", Path(folder))
+        vehicle_path = vehicle_file or run_attachment(measured_path, "vehicle.yaml", Path(folder))
         camera = load_camera(calib) if calib else None
         vehicle = load_vehicle(vehicle_path) if vehicle_path else load_vehicle()
     if scenario is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
@@ -93,3 +94,17 @@ def parse_clock_option(text: str, option: str) -> float:
         return parse_clock(text)
     except ValueError as exc:
         raise DrogueError(f"{option}: {exc}") from None
+
+
+def run_attachment(path: Path, name: str, folder: Path) -> Path | None:
+    """A run file's attached file (``calibration.yaml``, ``vehicle.yaml``) written into ``folder``, or None."""
+    if path.suffix.lower() != ".mcap":
+        return None
+    from drogue.runfile import read_run
+
+    data = read_run(path).attachments.get(name)
+    if data is None:
+        return None
+    target = folder / name
+    target.write_bytes(data)
+    return target

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from drogue.cli.common import DrogueError, cli, console, print_json
+from drogue.cli.common import DrogueError, cli, console, print_json, run_attachment
 
 
 @cli.command("simulate")
@@ -46,6 +46,13 @@ from drogue.cli.common import DrogueError, cli, console, print_json
     show_default=True,
     help="Local processes for the Monte Carlo's batches (1 is fastest on one machine: BENCHMARKS.md).",
 )
+@click.option(
+    "--calib",
+    "calib_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Camera calibration whose mounting places the camera for the canopies' ranges (/sim/canopy) [default: the --match run's, else PA-1's].",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def simulate_command(
     scenario: str,
@@ -59,6 +66,7 @@ def simulate_command(
     match_window_s: float,
     scheduler: str | None,
     jobs: int,
+    calib_file: Path | None,
     as_json: bool,
 ) -> None:
     """Fly a SCENARIO (a file, or a shipped one: pa1) under drogues and write its run file."""
@@ -81,6 +89,7 @@ def simulate_command(
         from drogue.runfile import read_angle_series
 
         measured = read_angle_series(match_file)
+    camera = _camera(calib_file, match_file)
     record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []) + ([match_file] if match_file else []))
     started = time.perf_counter()
     match = None
@@ -92,7 +101,7 @@ def simulate_command(
     if runs:
         summary = _flown_monte_carlo(sc, model, out, dispersions, runs, seed, record, extra, scheduler, jobs, as_csv, as_json, started)
     else:
-        summary = _flown_once(sc, model, out, record, extra, as_csv, started)
+        summary = _flown_once(sc, model, out, record, extra, as_csv, started, camera)
     if match is not None:
         summary["match"] = match.as_dict()
     if as_json:
@@ -148,7 +157,21 @@ def _flown_monte_carlo(
     }
 
 
-def _flown_once(sc, model: str, out: Path, record: dict, extra, as_csv: bool, started: float) -> dict:
+def _camera(calib_file: Path | None, match_file: Path | None):
+    """The camera that places the canopies' ranges: ``--calib``, the ``--match`` run's attached calibration, PA-1's."""
+    from drogue.calibration import load_camera
+
+    if calib_file is None and match_file is not None:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as folder:
+            attached = run_attachment(match_file, "calibration.yaml", Path(folder))
+            if attached is not None:
+                return load_camera(attached)
+    return load_camera(calib_file)
+
+
+def _flown_once(sc, model: str, out: Path, record: dict, extra, as_csv: bool, started: float, camera=None) -> dict:
     """One run flown and written (with the angles' and the state's CSVs on --csv): the summary."""
     import time
 
@@ -156,11 +179,12 @@ def _flown_once(sc, model: str, out: Path, record: dict, extra, as_csv: bool, st
     from drogue.atomic import write_atomic
 
     result = sim.simulate(sc, model)
-    sim.write_sim_run(out, result, sc, record, extra_metadata=extra)
+    sim.write_sim_run(out, result, sc, record, extra_metadata=extra, camera=camera)
     elapsed = time.perf_counter() - started
     written = [str(out)]
     if as_csv:
-        for table, suffix in ((result.series().table(), "angles"), (sim.state_table(result), "state")):
+        tables = ((result.series().table(), "angles"), (sim.state_table(result), "state"), (sim.canopy_table(result, sc, camera), "canopy"))
+        for table, suffix in tables:
             target = out.with_name(f"{out.stem}_{suffix}.csv")
             write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
             written.append(str(target))

@@ -40,7 +40,16 @@ from drogue.cli.common import (
     "angles_file",
     type=click.Path(path_type=Path),
     default=None,
-    help="Per-chute pitch/yaw against BET: an interchange CSV or a run file.",
+    help="Per-chute pitch/yaw against BET: an interchange CSV or a run file. A simulated run's canopies "
+    "(/sim/canopy: the two-body riser's stretch, each canopy's axis) are flown too.",
+)
+@click.option(
+    "--splay",
+    "splay_deg",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Spread --angles' chutes this many deg each way in yaw (a simulator flies its drogues side by side; real ones fly apart).",
 )
 @click.option("--frames", type=int, default=700, show_default=True, help="Frames to render.")
 @click.option("--seed", type=int, default=1, show_default=True)
@@ -84,6 +93,7 @@ def synth_command(
     look_name: str | None,
     motion: str,
     angles_file: Path | None,
+    splay_deg: float,
     frames: int,
     seed: int,
     calib_file: Path | None,
@@ -114,6 +124,7 @@ def synth_command(
         preset,
         look_name,
         angles_file,
+        splay_deg,
         frames,
         seed,
         calib_file,
@@ -162,7 +173,7 @@ def synth_command(
         "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
         "perturbations": perturbations.any,
         "look": film.look_family,
-        "canopy_motion": asdict(film.spec.canopy),
+        "canopy_motion": f"flown ({film.flown_canopy.source})" if film.flown_canopy is not None else asdict(film.spec.canopy),
         "vehicle_file": str(vehicle_out) if vehicle_out else None,
     }
     if as_json:
@@ -190,6 +201,7 @@ def _planned(
     preset: str,
     look_name,
     angles_file,
+    splay_deg: float,
     frames: int,
     seed: int,
     calib_file,
@@ -252,7 +264,17 @@ def _planned(
         look = replace(look, grain_sigma=grain)
     if solid_skirt:
         look = replace(look, solid_skirt=True)
-    film = synth.plan_film(spec, camera, vehicle, series, look=look)
+    flown = None
+    if angles_file is not None and angles_file.suffix.lower() == ".mcap":
+        from drogue.runfile import read_canopy_series
+
+        flown = read_canopy_series(angles_file)
+        flown = flown if flown is not None and flown.kind == "simulated" else None
+    if splay_deg:
+        if series is None:
+            raise DrogueError(f"--splay {splay_deg:g}: spreads the chutes of --angles; the built-in motion is spread already")
+        series, flown = synth.splayed(series, vehicle, splay_deg, flown)
+    film = synth.plan_film(spec, camera, vehicle, series, look=look, flown_canopy=flown)
     inputs = [calib_path, vehicle_path] + ([angles_file] if angles_file else [])
     return film, inputs, vehicle, vehicle_path, perturbations
 

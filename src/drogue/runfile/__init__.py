@@ -25,6 +25,7 @@ message builders), :mod:`~drogue.runfile.integrity` (damaged and cut-off files: 
 check, recovery). This package's face names what the other stages use.
 """
 
+from drogue.runfile.canopy import SIM_CANOPY_SCHEMA, read_canopy_series, tracked_canopy_series
 from drogue.runfile.foxglove import (
     FOXGLOVE_SCHEMAS,
     camera_calibration_message,
@@ -51,6 +52,7 @@ __all__ = [
     "FOXGLOVE_SCHEMAS",
     "Run",
     "RunWriter",
+    "SIM_CANOPY_SCHEMA",
     "TopicInfo",
     "angles_interchange_table",
     "angles_schema",
@@ -65,9 +67,11 @@ __all__ = [
     "partial_path",
     "provenance",
     "read_angle_series",
+    "read_canopy_series",
     "read_run",
     "rewrite_run",
     "run_angle_series",
     "sha256_file",
+    "tracked_canopy_series",
     "vent_track",
 ]

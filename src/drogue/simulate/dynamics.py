@@ -238,11 +238,11 @@ def _dynamics(t, s, p: _Params, xp, model: str, observe: bool = False):
     derivative_extra = []
     chute_obs = []
     for i, ch in enumerate(p.chutes):
-        (cfx, cfy, cfz), moment, direction, tension, extra = _chute(t, s, i, ch, rotation, airspeed, speed, qbar, qsl, moment, p, xp, model)
+        (cfx, cfy, cfz), moment, direction, tension, extra, canopy = _chute(t, s, i, ch, rotation, airspeed, speed, qbar, qsl, moment, p, xp, model)
         derivative_extra += extra
         fx, fy, fz = fx + cfx, fy + cfy, fz + cfz
         if observe:
-            chute_obs += [*direction, cfx, cfy, cfz, tension]
+            chute_obs += [*direction, cfx, cfy, cfz, tension, *canopy]
     mx, my, mz = moment
     # translation in E
     ax = (r00 * fx + r01 * fy + r02 * fz) / p.m
@@ -313,7 +313,10 @@ def _capsule(t, s, p: _Params, xp):
 
 def _chute(t, s, i: int, ch: _ChuteParams, rotation, airspeed, speed, qbar, qsl, moment, p: _Params, xp, model: str):
     """Drogue ``i``'s pull on the capsule (in B) as the drogue model has it, the moment with it added, the drogue's
-    direction in B, the riser tension (two-body; 0 else), and the derivative of its own state (two-body; none else)."""
+    direction in B, the riser tension (two-body; 0 else), the derivative of its own state (two-body; none else), and
+    the canopy as the model places it: (riser length, axis x, y, z in B). The models without a riser keep the
+    canopy at the trailing distance along the drogue direction, its axis along the flow the model's pull follows
+    (the attach point's for ``legacy`` and ``equivalent``, the CG's for ``cg_aligned``)."""
     ux, uy, uz = airspeed
     mx, my, mz = moment
     wx, wy, wz = s[10:13]
@@ -328,6 +331,7 @@ def _chute(t, s, i: int, ch: _ChuteParams, rotation, airspeed, speed, qbar, qsl,
     tension = 0.0 * qbar
     if model == "two_body":
         return _riser_pull(t, s, i, ch, rotation, (dx, dy, dz), cds, moment, p, xp)
+    axis = (dx, dy, dz)
     if model == "legacy":
         f = q_chute * cds
         cfx, cfy, cfz = f * dx, f * dy, f * dz
@@ -338,6 +342,7 @@ def _chute(t, s, i: int, ch: _ChuteParams, rotation, airspeed, speed, qbar, qsl,
         f = q_chute * cds
         cfx, cfy, cfz = -f * ux / speed, -f * uy / speed, -f * uz / speed
         dx, dy, dz = -ux / speed, -uy / speed, -uz / speed
+        axis = (dx, dy, dz)
         mx = mx + ch.ry * cfz - ch.rz * cfy
         my = my + ch.rz * cfx - ch.rx * cfz
         mz = mz + ch.rx * cfy - ch.ry * cfx
@@ -361,7 +366,7 @@ def _chute(t, s, i: int, ch: _ChuteParams, rotation, airspeed, speed, qbar, qsl,
         mx = mx + k_static * ax_ + k_damp * (wx - along * ch.rx)
         my = my + k_static * ay_ + k_damp * (wy - along * ch.ry)
         mz = mz + k_static * az_ + k_damp * (wz - along * ch.rz)
-    return (cfx, cfy, cfz), (mx, my, mz), (dx, dy, dz), tension, []
+    return (cfx, cfy, cfz), (mx, my, mz), (dx, dy, dz), tension, [], (ch.trail + 0.0 * qbar, *axis)
 
 
 def _riser_pull(t, s, i: int, ch: _ChuteParams, rotation, legacy_direction, cds, moment, p: _Params, xp):
@@ -418,11 +423,14 @@ def _riser_pull(t, s, i: int, ch: _ChuteParams, rotation, legacy_direction, cds,
         (-drag * sy - tey) / effective_mass,
         (-drag * sz - tez - ch.mass * p.g) / effective_mass,
     ]
-    # the drogue direction is the riser's, in B
+    # the drogue direction is the riser's, in B; the canopy's axis lies along the flow past it (its own airspeed)
     dx = r00 * nx + r10 * ny + r20 * nz
     dy = r01 * nx + r11 * ny + r21 * nz
     dz = r02 * nx + r12 * ny + r22 * nz
-    return (cfx, cfy, cfz), (mx, my, mz), (dx, dy, dz), tension, derivative_extra
+    ox = -(r00 * sx + r10 * sy + r20 * sz) / vd
+    oy = -(r01 * sx + r11 * sy + r21 * sz) / vd
+    oz = -(r02 * sx + r12 * sy + r22 * sz) / vd
+    return (cfx, cfy, cfz), (mx, my, mz), (dx, dy, dz), tension, derivative_extra, (length, ox, oy, oz)
 
 
 # --- initial state ------------------------------------------------------------------------

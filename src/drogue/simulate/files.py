@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
+from drogue.angles import angles_to_direction, direction_to_angles
+from drogue.camera import Camera
 from drogue.scenario import Scenario
 from drogue.simulate.flight import MonteCarloResult, SimResult
 
@@ -36,22 +39,50 @@ def state_table(result: SimResult) -> pd.DataFrame:
     return pd.DataFrame(table)
 
 
-def write_sim_run(path, result: SimResult, scenario: Scenario, provenance_record: dict, extra_metadata: dict | None = None) -> None:
-    """Write a simulated run as MCAP (atomically): ``/drogue/angles`` (the tracker's schema, so the
-    same tools plot both), ``/sim/state``, metadata ``simulation`` (and any ``extra_metadata``
-    records, such as the start's ``match``) and the scenario and vehicle files."""
-    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema
+def canopy_table(result: SimResult, scenario: Scenario, camera: Camera | None = None) -> pd.DataFrame:
+    """Each canopy as the model places it, the quantities ``track --canopy`` measures on film.
 
-    angles, state = angles_table(result), state_table(result)
+    Per chute: ``<chute>_riser_length_m`` (attach point to vent, m), ``_range_m`` (the camera to the vent,
+    m; only with a ``camera`` whose mounting places it), ``_axis_pitch_deg``/``_axis_yaw_deg`` (the canopy's
+    axis in B, the vent's angle convention), ``_axis_from_riser_deg`` (the axis's angle from the riser line)
+    and ``_pull_from_riser_deg`` (the angle between the drogue's pull on the capsule and the riser line, deg).
+    The two-body model's pull lies along its riser (``legacy_alignment`` 0) and its canopy's axis along the
+    canopy's own airflow; the models without a riser put the canopy at the trailing distance along the drogue
+    direction they report, with pull and axis along it.
+    """
+    table = {"bet_s": result.bet_s}
+    for c, name in enumerate(result.chute_names):
+        riser = angles_to_direction(result.pitch_deg[c], result.yaw_deg[c])  # (T, 3)
+        axis = result.canopy_axis_b[c].T
+        pull = result.chute_force_n[c].T
+        pull = pull / np.maximum(np.linalg.norm(pull, axis=1, keepdims=True), 1e-12)
+        length = result.riser_length_m[c]
+        table[f"{name}_riser_length_m"] = length
+        if camera is not None:
+            vent_b = scenario.chutes[c].attach_point_m + length[:, None] * riser
+            table[f"{name}_range_m"] = np.linalg.norm(vent_b - camera.require_mounting().position_m, axis=1)
+        table[f"{name}_axis_pitch_deg"], table[f"{name}_axis_yaw_deg"] = direction_to_angles(axis)
+        table[f"{name}_axis_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(axis * riser, axis=1), -1, 1)))
+        table[f"{name}_pull_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(pull * riser, axis=1), -1, 1)))
+    return pd.DataFrame(table)
+
+
+def write_sim_run(
+    path, result: SimResult, scenario: Scenario, provenance_record: dict, extra_metadata: dict | None = None, camera: Camera | None = None
+) -> None:
+    """Write a simulated run as MCAP (atomically): ``/drogue/angles`` (the tracker's schema, so the
+    same tools plot both), ``/sim/state``, ``/sim/canopy`` (:func:`canopy_table`, its ranges from
+    ``camera``'s mounting), metadata ``simulation`` (and any ``extra_metadata`` records, such as the
+    start's ``match``) and the scenario and vehicle files."""
+    from drogue.runfile import ANGLES_SCHEMA, SIM_CANOPY_SCHEMA, RunWriter, angles_schema
+
+    angles, state, canopy = angles_table(result), state_table(result), canopy_table(result, scenario, camera)
     with RunWriter(path, provenance_record) as run:
         run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(len(result.chute_names)))
-        run.add_topic(
-            "/sim/state",
-            "drogue.SimState",
-            {"title": "drogue.SimState", "type": "object", "properties": {k: {"type": "number"} for k in state.columns}},
-        )
         run.write_frame("/drogue/angles", angles)
-        run.write_frame("/sim/state", state)
+        for topic, schema, table in (("/sim/state", "drogue.SimState", state), ("/sim/canopy", SIM_CANOPY_SCHEMA, canopy)):
+            run.add_topic(topic, schema, {"title": schema, "type": "object", "properties": {k: {"type": "number"} for k in table.columns}})
+            run.write_frame(topic, table)
         run.add_metadata(
             "simulation",
             {

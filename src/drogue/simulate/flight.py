@@ -46,6 +46,13 @@ class SimResult:
         Force of each chute on the capsule, in B, N.
     riser_tension_n : ndarray (C, T)
         The two-body riser's tension (NaN for the other models), N.
+    riser_length_m : ndarray (C, T)
+        Attach point to canopy (vent): the two-body riser's stretched length, the trailing distance for the
+        models without a riser, m.
+    canopy_axis_b : ndarray (C, 3, T)
+        The canopy's axis (skirt towards vent) in B, unit vectors: along the flow past the canopy as the model
+        has it (the two-body canopy's own airspeed; the attach point's for ``legacy`` and ``equivalent``, the
+        CG's for ``cg_aligned``).
     """
 
     model: str
@@ -65,6 +72,8 @@ class SimResult:
     dynamic_pressure_pa: NDArray[np.float64]
     chute_force_n: NDArray[np.float64]
     riser_tension_n: NDArray[np.float64]
+    riser_length_m: NDArray[np.float64]
+    canopy_axis_b: NDArray[np.float64]
 
     @property
     def time_s(self) -> NDArray[np.float64]:
@@ -261,7 +270,7 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
     O = np.moveaxis(np.array(observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)
     alpha, qbar, speed = O[0], O[1], O[2]
     C = len(scenario.chutes)
-    chute = O[3:].reshape((C, 7) + O.shape[1:])  # (C, 7, [N,] steps)
+    chute = O[3:].reshape((C, 11) + O.shape[1:])  # (C, 11, [N,] steps)
     direction = chute[:, 0:3]
     pitch = np.degrees(np.arctan2(direction[:, 2], direction[:, 0]))
     yaw = np.degrees(np.arctan2(direction[:, 1], direction[:, 0]))
@@ -282,6 +291,8 @@ def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[s
         "dynamic_pressure_pa": qbar,
         "chute_force_n": chute[:, 3:6],
         "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
+        "riser_length_m": chute[:, 7],
+        "canopy_axis_b": chute[:, 8:11],
     }
     return out
 
@@ -309,6 +320,8 @@ def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArr
             out[name] = np.where(reach > 1 - 1e-9, spline, np.nan)
     if "quaternion" in out:
         out["quaternion"] = out["quaternion"] / np.linalg.norm(out["quaternion"], axis=0, keepdims=True)
+    if "canopy_axis_b" in out:
+        out["canopy_axis_b"] = out["canopy_axis_b"] / np.linalg.norm(out["canopy_axis_b"], axis=1, keepdims=True)
     return out
 
 

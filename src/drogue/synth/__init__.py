@@ -30,10 +30,12 @@ from drogue.synth.world import (
     CanopyMotion,
     ConingMotion,
     FilmClock,
+    FlownCanopy,
     FrameTiming,
     Perturbations,
     perturbed_camera,
     plan_timing,
+    splayed,
 )
 
 __all__ = [
@@ -45,6 +47,7 @@ __all__ = [
     "CanopyMotion",
     "CanopyPose",
     "ConingMotion",
+    "FlownCanopy",
     "FilmClock",
     "FilmLook",
     "FramePlan",
@@ -66,6 +69,7 @@ __all__ = [
     "plan_frames",
     "plan_timing",
     "render_frames",
+    "splayed",
     "truth_angle_table",
     "write_film",
     "write_truth",

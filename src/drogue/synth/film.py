@@ -12,14 +12,14 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from drogue.angles import AngleSeries
+from drogue.angles import AngleSeries, CanopySeries
 from drogue.atomic import write_atomic
 from drogue.camera import Camera
 from drogue.errors import DrogueError
 from drogue.synth.looks import PRESETS, FilmLook, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
 from drogue.synth.truth import compute_truth
-from drogue.synth.world import CanopyMotion, ConingMotion, FilmClock, FrameTiming, Perturbations, perturbed_camera, plan_timing
+from drogue.synth.world import CanopyMotion, ConingMotion, FilmClock, FlownCanopy, FrameTiming, Perturbations, perturbed_camera, plan_timing
 from drogue.timebase import format_clock
 from drogue.vehicle import Vehicle
 
@@ -55,6 +55,7 @@ class SynthFilm:
     truth: pd.DataFrame
     bet_zero_s: float
     motion: ConingMotion | None = None  # the coning motion flown (None: the angle series given)
+    flown_canopy: CanopySeries | None = None  # the canopies as the flight gave them (None: spec.canopy)
 
     @property
     def look_family(self) -> str | None:
@@ -62,7 +63,14 @@ class SynthFilm:
         return None if self.spec.look is None else family_for(self.spec.look, self.spec.seed).name
 
 
-def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSeries | None = None, look: FilmLook | None = None) -> SynthFilm:
+def plan_film(
+    spec: SynthSpec,
+    camera: Camera,
+    vehicle: Vehicle,
+    series: AngleSeries | None = None,
+    look: FilmLook | None = None,
+    flown_canopy: CanopySeries | None = None,
+) -> SynthFilm:
     """Plan a film: timing, motion, truth and every random draw; check the truth is renderable.
 
     Parameters
@@ -75,6 +83,9 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
         Per-chute angles (``--angles``); None uses the preset's coning motion.
     look : FilmLook or None
         Overrides the preset's look and ``spec.look`` (the preset's motion is kept).
+    flown_canopy : CanopySeries or None
+        The canopies' riser lengths and axes as the flight of ``series`` gave them (a simulated run's
+        ``/sim/canopy``), in place of ``spec.canopy``.
 
     Raises
     ------
@@ -115,8 +126,14 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
                 f"film needs {format_clock(timing.bet_s[0] - half)}..{format_clock(timing.bet_s[-1] + half)} "
                 f"({spec.frames} frames from film time {format_clock(spec.clock.film_start_s)})"
             )
-    plan = plan_frames(camera_true, vehicle, series, timing, look, spec.seed, bet_zero, spec.canopy)
-    truth = compute_truth(camera_true, vehicle, series, timing, look, plan.weave_px, bet_zero, spec.canopy)
+    canopy = spec.canopy
+    if flown_canopy is not None:
+        if spec.canopy != CanopyMotion():
+            raise DrogueError(f"{flown_canopy.source}: its canopies are flown: give no riser stretch or canopy lean with it")
+        canopy = FlownCanopy(flown_canopy)
+        canopy.check(vehicle.chutes, timing.bet_s[0] - half, timing.bet_s[-1] + half)
+    plan = plan_frames(camera_true, vehicle, series, timing, look, spec.seed, bet_zero, canopy)
+    truth = compute_truth(camera_true, vehicle, series, timing, look, plan.weave_px, bet_zero, canopy)
     allow = preset.leaves_frame if spec.allow_out_of_frame is None else spec.allow_out_of_frame
     if not allow:
         for chute in vehicle.chutes:
@@ -139,6 +156,7 @@ def plan_film(spec: SynthSpec, camera: Camera, vehicle: Vehicle, series: AngleSe
         truth=truth,
         bet_zero_s=bet_zero,
         motion=motion if given is None else None,
+        flown_canopy=flown_canopy,
     )
 
 

@@ -29,7 +29,7 @@ from drogue.camera import Camera, body_to_camera, normalized_to_pixels, pixels_t
 from drogue.errors import DrogueError
 from drogue.synth.looks import FilmLook
 from drogue.synth.truth import canopy_poses, disk_basis
-from drogue.synth.world import CanopyMotion, FrameTiming
+from drogue.synth.world import CanopyMotion, FlownCanopy, FrameTiming
 from drogue.vehicle import Chute, Vehicle
 
 # --- the frame plan: everything random, decided up front ------------------------------------------
@@ -64,7 +64,7 @@ def plan_frames(
     look: FilmLook,
     seed: int,
     bet_zero_s: float,
-    canopy: CanopyMotion | None = None,
+    canopy: CanopyMotion | FlownCanopy | None = None,
 ) -> FramePlan:
     """Draw every random quantity and sample the motion at the sub-frame instants."""
     rng = np.random.default_rng([seed, 1])

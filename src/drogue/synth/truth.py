@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
 from drogue.camera import Camera, body_to_camera, camera_to_body, normalized_to_pixels, project_camera_points
 from drogue.synth.looks import FilmLook
-from drogue.synth.world import CanopyMotion, FrameTiming
+from drogue.synth.world import CanopyMotion, FlownCanopy, FrameTiming
 from drogue.vehicle import Chute, Vehicle
 
 
@@ -47,23 +47,28 @@ class CanopyPose:
 
 
 def canopy_poses(
-    camera: Camera, vehicle: Vehicle, series: AngleSeries, canopy: CanopyMotion, look: FilmLook, instants_s: NDArray[np.float64], bet_zero_s: float
+    camera: Camera,
+    vehicle: Vehicle,
+    series: AngleSeries,
+    canopy: CanopyMotion | FlownCanopy,
+    look: FilmLook,
+    instants_s: NDArray[np.float64],
+    bet_zero_s: float,
 ) -> list[CanopyPose]:
     """Every chute's :class:`CanopyPose` at BETs ``instants_s`` (any shape), in the vehicle's chute order."""
     instants = np.asarray(instants_s, dtype=np.float64)
     pitch, yaw = series.at(instants.ravel())
     mounting = camera.require_mounting()
-    t = instants - bet_zero_s
     poses = []
     for c, chute in enumerate(vehicle.chutes):
         riser = angles_to_direction(pitch[c], yaw[c]).reshape(instants.shape + (3,))
-        length = chute.trailing_distance_m + canopy.stretch(t, c)
+        length = canopy.riser_length_m(chute, c, instants, bet_zero_s)
         vent_b = chute.attach_point_m + length[..., None] * riser
         poses.append(
             CanopyPose(
                 riser_b=riser,
                 vent_c=body_to_camera(camera, (vent_b - mounting.position_m).reshape(-1, 3)).reshape(instants.shape + (3,)),
-                axis_c=body_to_camera(camera, canopy.axis(riser, t, c).reshape(-1, 3)).reshape(instants.shape + (3,)),
+                axis_c=body_to_camera(camera, canopy.axis_b(riser, chute, c, instants, bet_zero_s).reshape(-1, 3)).reshape(instants.shape + (3,)),
                 diameter_m=canopy_diameter_m(chute, c, look, instants, bet_zero_s),
                 riser_length_m=length,
             )
@@ -79,7 +84,7 @@ def compute_truth(
     look: FilmLook,
     weave_px: NDArray[np.float64],
     bet_zero_s: float,
-    canopy: CanopyMotion | None = None,
+    canopy: CanopyMotion | FlownCanopy | None = None,
 ) -> pd.DataFrame:
     """The ground truth of every frame, from the geometry and the camera model.
 
@@ -96,8 +101,8 @@ def compute_truth(
         Gate weave of each frame, pixels (the image content's displacement).
     bet_zero_s : float
         Motion time origin (breathing phase).
-    canopy : CanopyMotion
-        The canopies' own motion on their risers (None: none).
+    canopy : CanopyMotion or FlownCanopy
+        The canopies' own motion on their risers, or as a flight gave it (None: none).
 
     Returns
     -------

@@ -15,9 +15,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue import pa1
-from drogue.angles import AngleSeries
+from drogue.angles import AngleSeries, CanopySeries, angles_to_direction
 from drogue.camera import Camera, Mounting
 from drogue.errors import DrogueError
+from drogue.vehicle import Chute, Vehicle
 
 #: PA-1 film time when the drogues came into view (the paper), the paper's offset sync, the film's rate.
 PA1_FILM_START_S, PA1_BET_MINUS_FILM_S, PA1_FPS = pa1.FILM_START_S, pa1.BET_MINUS_FILM_S, pa1.FPS
@@ -119,16 +120,19 @@ class CanopyMotion:
     tilt_hz: float = 0.4
     tilt_turn_hz: float = 0.1
 
-    def stretch(self, t_s: NDArray[np.float64], chute_index: int) -> NDArray[np.float64]:
-        """The riser's stretch at motion times ``t_s`` (any shape), metres."""
-        return self.stretch_m * np.sin(2 * np.pi * self.stretch_hz * np.asarray(t_s) + 1.7 * chute_index)
+    def riser_length_m(self, chute: Chute, chute_index: int, bet_s: NDArray[np.float64], bet_zero_s: float) -> NDArray[np.float64]:
+        """Attach point to vent at BETs ``bet_s`` (any shape; motion time counts from ``bet_zero_s``), metres."""
+        t = np.asarray(bet_s) - bet_zero_s
+        return chute.trailing_distance_m + self.stretch_m * np.sin(2 * np.pi * self.stretch_hz * t + 1.7 * chute_index)
 
-    def axis(self, riser_b: NDArray[np.float64], t_s: NDArray[np.float64], chute_index: int) -> NDArray[np.float64]:
-        """The canopy's axis (unit vectors, shape of ``riser_b``) for riser directions ``riser_b`` (..., 3) at ``t_s`` (...)."""
+    def axis_b(
+        self, riser_b: NDArray[np.float64], chute: Chute, chute_index: int, bet_s: NDArray[np.float64], bet_zero_s: float
+    ) -> NDArray[np.float64]:
+        """The canopy's axis (unit vectors, shape of ``riser_b``) for riser directions ``riser_b`` (..., 3) at BETs ``bet_s`` (...)."""
         d = riser_b / np.linalg.norm(riser_b, axis=-1, keepdims=True)
         if self.tilt_deg == 0:
             return d
-        t = np.asarray(t_s)[..., None]
+        t = (np.asarray(bet_s) - bet_zero_s)[..., None]
         helper = np.broadcast_to(np.array([0.0, 0.0, 1.0]), d.shape)
         p = np.cross(d, helper)
         p /= np.linalg.norm(p, axis=-1, keepdims=True)
@@ -136,6 +140,66 @@ class CanopyMotion:
         turn = 2 * np.pi * self.tilt_turn_hz * t + 0.9 + 2.3 * chute_index
         lean = np.radians(self.tilt_deg) * np.sin(2 * np.pi * self.tilt_hz * t + 0.4 + 1.1 * chute_index)
         return np.cos(lean) * d + np.sin(lean) * (np.cos(turn) * p + np.sin(turn) * q)
+
+
+@dataclass(frozen=True)
+class FlownCanopy:
+    """Each canopy's riser length and axis as a flight gave them: a simulated run's ``/sim/canopy`` (the two-body
+    riser's stretch, its canopy's lean into its own airflow), in place of a :class:`CanopyMotion`.
+
+    Attributes
+    ----------
+    series : CanopySeries
+        With ``riser_length_m``, ``axis_pitch_deg`` and ``axis_yaw_deg`` for every chute of the vehicle.
+    """
+
+    series: CanopySeries
+
+    def _chute(self, chute: Chute) -> int:
+        if chute.name not in self.series.chute_names:
+            raise DrogueError(f"{self.series.source}: no canopy for chute {chute.name} (have: {', '.join(self.series.chute_names)})")
+        return self.series.chute_names.index(chute.name)
+
+    def check(self, chutes: tuple[Chute, ...], bet_start_s: float, bet_end_s: float) -> None:
+        """Refuse a flight without a vehicle's chute, a quantity, or the film's time span."""
+        missing = [q for q in ("riser_length_m", "axis_pitch_deg", "axis_yaw_deg") if q not in self.series.quantities]
+        if missing:
+            raise DrogueError(f"{self.series.source}: the canopies have no {', '.join(missing)}")
+        for chute in chutes:
+            self._chute(chute)
+        if bet_start_s < self.series.bet_s[0] or bet_end_s > self.series.bet_s[-1]:
+            raise DrogueError(f"{self.series.source}: its canopies do not cover the film's BET {bet_start_s:.3f}..{bet_end_s:.3f} s")
+
+    def _at(self, quantity: str, c: int, bet_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        from scipy.interpolate import CubicSpline
+
+        return CubicSpline(self.series.bet_s, self.series.quantities[quantity][c])(np.asarray(bet_s))
+
+    def riser_length_m(self, chute: Chute, chute_index: int, bet_s: NDArray[np.float64], bet_zero_s: float) -> NDArray[np.float64]:
+        """Attach point to vent at BETs ``bet_s`` (any shape), metres: the flight's."""
+        return self._at("riser_length_m", self._chute(chute), bet_s)
+
+    def axis_b(
+        self, riser_b: NDArray[np.float64], chute: Chute, chute_index: int, bet_s: NDArray[np.float64], bet_zero_s: float
+    ) -> NDArray[np.float64]:
+        """The canopy's axis in B (unit vectors, shape of ``riser_b``) at BETs ``bet_s``: the flight's."""
+        c = self._chute(chute)
+        return angles_to_direction(self._at("axis_pitch_deg", c, bet_s), self._at("axis_yaw_deg", c, bet_s))
+
+
+def splayed(series: AngleSeries, vehicle: Vehicle, splay_deg: float, canopy: CanopySeries | None = None) -> tuple[AngleSeries, CanopySeries | None]:
+    """A flight's per-chute angles spread ``splay_deg`` each way in yaw (the chute attached further along +y_B to
+    +yaw), as real drogues fly apart and a simulator's, side by side, do not; the canopies' axes (``canopy``) turned
+    with them.
+    """
+    side = {c.name: float(np.sign(c.attach_point_m[1])) for c in vehicle.chutes}
+    offset = np.array([splay_deg * side.get(name, 0.0) for name in series.chute_names])[:, None]
+    spread = AngleSeries(series.bet_s, series.pitch_deg, series.yaw_deg + offset, series.chute_names, series.source, kind=series.kind)
+    if canopy is None or "axis_yaw_deg" not in canopy.quantities:
+        return spread, canopy
+    turned = np.array([splay_deg * side.get(name, 0.0) for name in canopy.chute_names])[:, None]
+    quantities = dict(canopy.quantities, axis_yaw_deg=canopy.quantities["axis_yaw_deg"] + turned)
+    return spread, replace(canopy, quantities=quantities)
 
 
 @dataclass(frozen=True)
