@@ -43,6 +43,7 @@ from drogue import synth  # noqa: E402
 from drogue.angles import angles_to_direction  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.runfile import provenance, read_run  # noqa: E402
+from drogue.signal import fit_sinusoid  # noqa: E402
 from drogue.tracking.correlate import MEASURED  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
@@ -88,30 +89,6 @@ def score(run_path: Path, truth, chutes: list[str]) -> dict:
     return out
 
 
-def sinusoid(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Amplitude and frequency (Hz) of the sinusoid best fitting y(t) (NaN left out): least squares over a
-    0.005 Hz grid from 0.2 to 5 Hz, then refined (scipy's curve_fit, where it converges)."""
-    from scipy.optimize import curve_fit
-
-    ok = np.isfinite(y)
-    t, y = t[ok] - t[ok][0], y[ok] - np.mean(y[ok])
-    best = None
-    for hz in np.linspace(0.2, 5.0, 961):
-        design = np.column_stack([np.sin(2 * np.pi * hz * t), np.cos(2 * np.pi * hz * t), np.ones_like(t)])
-        coef = np.linalg.lstsq(design, y, rcond=None)[0]
-        cost = float(np.sum((design @ coef - y) ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, hz, coef)
-    _, hz, (a, b, c) = best
-    try:
-        (amplitude, frequency, _, _), _ = curve_fit(
-            lambda x, A, f, p, o: A * np.sin(2 * np.pi * f * x + p) + o, t, y, p0=[np.hypot(a, b), hz, np.arctan2(b, a), c], maxfev=5000
-        )
-    except RuntimeError:  # no better than the grid's: its best
-        amplitude, frequency = np.hypot(a, b), hz
-    return abs(float(amplitude)), float(frequency)
-
-
 def stretch_score(run_path: Path, truth, chutes: list[str]) -> dict:
     """The riser's stretch seen in the measured range: a sinusoid fitted to it, against the same fit to the true range."""
     run = read_run(run_path)
@@ -120,7 +97,7 @@ def stretch_score(run_path: Path, truth, chutes: list[str]) -> dict:
     for c in chutes:
         table = run.frame(f"/canopy/{c}")
         measured = np.where(np.isin(table.status.to_numpy(dtype=int), (0, 1)), table.range_m.to_numpy(dtype=float), np.nan)
-        (am, fm), (at, ft) = sinusoid(t, measured), sinusoid(t, truth[f"{c}_range_m"].to_numpy())
+        (am, fm), (at, ft) = fit_sinusoid(t, measured), fit_sinusoid(t, truth[f"{c}_range_m"].to_numpy())
         out[c] = {
             "range_amplitude_m": am,
             "true_range_amplitude_m": at,

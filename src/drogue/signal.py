@@ -212,3 +212,51 @@ def measurement_noise_deg(samples: np.ndarray) -> float:
         return 1.0
     second = np.diff(samples, 2)
     return max(MIN_NOISE_DEG, float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0)))
+
+
+def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high_hz: float = 5.0, detrend: int = 0) -> tuple[float, float]:
+    """Amplitude and frequency of the sinusoid that best fits a signal (NaN samples left out).
+
+    Least squares over a 0.005 Hz grid from ``low_hz`` to ``high_hz`` (a sinusoid plus a polynomial of degree
+    ``detrend``: 0 a constant, 2 a slow drift left out), then refined by scipy's ``curve_fit`` where it converges.
+
+    Parameters
+    ----------
+    time_s, signal : array_like, shape (N,)
+        Time (s) and the signal (any unit).
+    low_hz, high_hz : float
+        The band searched, Hz.
+    detrend : int
+        Degree of the polynomial fitted with it.
+
+    Returns
+    -------
+    amplitude, frequency_hz : float
+        In the signal's unit and Hz; NaN with fewer than 8 samples.
+    """
+    from scipy.optimize import curve_fit
+
+    t, y = np.asarray(time_s, dtype=np.float64), np.asarray(signal, dtype=np.float64)
+    ok = np.isfinite(y) & np.isfinite(t)
+    if ok.sum() < 8:
+        return _NONE, _NONE
+    t, y = t[ok] - t[ok][0], y[ok]
+    trend = np.vander(t / max(t[-1], 1e-12), detrend + 1)
+    best = None
+    for hz in np.arange(low_hz, high_hz + 1e-9, 0.005):
+        design = np.column_stack([np.sin(2 * np.pi * hz * t), np.cos(2 * np.pi * hz * t), trend])
+        coef = np.linalg.lstsq(design, y, rcond=None)[0]
+        cost = float(np.sum((design @ coef - y) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, hz, coef)
+    _, hz, coef = best
+    y = y - trend @ coef[2:]
+
+    def wave(x, amplitude, frequency, phase, offset):
+        return amplitude * np.sin(2 * np.pi * frequency * x + phase) + offset
+
+    try:
+        (amplitude, frequency, _, _), _ = curve_fit(wave, t, y, p0=[np.hypot(coef[0], coef[1]), hz, np.arctan2(coef[1], coef[0]), 0.0], maxfev=5000)
+    except RuntimeError:  # no better than the grid's: its best
+        amplitude, frequency = np.hypot(coef[0], coef[1]), hz
+    return abs(float(amplitude)), float(frequency)

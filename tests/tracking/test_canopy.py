@@ -3,6 +3,7 @@ checked on canopies drawn from exact geometry and on rendered films against thei
 
 from __future__ import annotations
 
+import json
 import math
 
 import cv2
@@ -198,6 +199,14 @@ def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction
     result = runner.invoke(cli, ["report", str(tmp_path / "out" / "lean.mcap"), "-o", str(tmp_path / "report")])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "report" / "figures" / "canopy_state.png").is_file()  # the report draws the canopies
+    truth.to_csv(tmp_path / "lean.truth.csv", index=False)
+    result = runner.invoke(
+        cli, ["compare", "--measured", str(tmp_path / "out" / "lean.mcap"), "--reference", str(tmp_path / "lean.truth.csv"), "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    riser = json.loads(result.output)["canopy"]["chute1"]["riser_length_m"]
+    assert riser["samples"] == 30 and riser["rms_difference"] < 1.5  # the breathing (3 %) reads as range: some 0.7 m
+    assert abs(riser["mean_difference"]) < riser["rms_difference"] + 1e-12
 
     # a mark where the tracker already was: the canopy rows of the frames whose vent did not move stay as they were
     before = run.frame("/canopy/chute1")

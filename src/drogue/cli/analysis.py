@@ -73,6 +73,30 @@ def _comparison_tables(result: dict) -> list[Table]:
     return [alignment, figures]
 
 
+def _canopies(path: Path):
+    """The canopies' own state a file holds (``track --canopy``, ``/sim/canopy``, a truth CSV), or None."""
+    from drogue.runfile import read_canopy_series
+
+    return read_canopy_series(path)
+
+
+def _canopy_table(canopy: dict) -> Table:
+    table = Table("chute", "quantity", "mean / RMS difference", "change measured / reference", "oscillation measured / reference", "samples")
+    table.title = "the canopies' own state (measured - reference; the oscillation: amplitude at frequency, a slow drift left out)"
+    for name, quantities in canopy.items():
+        for quantity, q in quantities.items():
+            m, r = q["measured_oscillation"], q["reference_oscillation"]
+            table.add_row(
+                name,
+                f"{quantity[: -len(q['unit']) - 1]}, {q['unit']}",
+                f"{q['mean_difference']:+.3f} / {q['rms_difference']:.3f}",
+                f"{q['measured_change']:+.3f} / {q['reference_change']:+.3f}",
+                f"{m['amplitude']:.3f} at {m['frequency_hz']:.2f} Hz / {r['amplitude']:.3f} at {r['frequency_hz']:.2f} Hz",
+                str(q["samples"]),
+            )
+    return table
+
+
 @cli.command("compare")
 @click.option(
     "--measured",
@@ -98,13 +122,21 @@ def _comparison_tables(result: dict) -> list[Table]:
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float, out: Path | None, as_json: bool) -> None:
-    """Align a measured angle series on a reference: measured(t) = reference(t - lag) + bias, per axis."""
+    """Align a measured angle series on a reference: measured(t) = reference(t - lag) + bias, per axis; where both hold
+    the canopies' own state (track --canopy, a simulated run, a film's truth), their riser length, range and axis too."""
     from drogue.analysis.compare import compare, write_comparison
     from drogue.runfile import provenance, read_angle_series
 
     measured, reference = read_angle_series(measured_path), read_angle_series(reference_path)
+    canopies = _canopies(measured_path), _canopies(reference_path)
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     result = comparison.as_dict()
+    if None not in canopies:
+        from drogue.analysis.canopy import compare_canopies, riser_findings
+
+        canopy = compare_canopies(*canopies)
+        result["canopy"] = {name: {q: c.as_dict() for q, c in quantities.items()} for name, quantities in canopy.items()}
+        result["canopy_findings"] = riser_findings(canopy)
     if out is not None:
         write_comparison(out, comparison, provenance(inputs=[measured_path, reference_path]))
     if as_json:
@@ -112,6 +144,10 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
         return
     for table in _comparison_tables(result):
         console.print(table)
+    if "canopy" in result:
+        console.print(_canopy_table(result["canopy"]))
+        for line in result["canopy_findings"]:
+            console.print(line)
     for warning in result["warnings"]:
         console.print(f"warning: {warning}")
     if out is not None:

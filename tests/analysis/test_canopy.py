@@ -1,0 +1,49 @@
+"""The canopies' own state compared (drogue.analysis.canopy), on series of known content."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drogue.analysis.canopy import compare_canopies, riser_findings
+from drogue.angles import CanopySeries
+from drogue.errors import DrogueError
+from drogue.signal import fit_sinusoid
+
+
+def _series(bet, length, kind, names=("chute1",)):
+    return CanopySeries(bet_s=bet, quantities={"riser_length_m": np.array([length] * len(names))}, chute_names=names, source=kind, kind=kind)
+
+
+def test_a_fitted_sinusoid_finds_its_amplitude_and_frequency_under_a_drift():
+    t = np.arange(0, 3.5, 0.005)
+    y = 31.0 - 0.3 * t + 0.04 * t**2 + 0.25 * np.sin(2 * np.pi * 1.7 * t + 0.3)
+    amplitude, hz = fit_sinusoid(t, y, detrend=2)
+    assert amplitude == pytest.approx(0.25, rel=0.01) and hz == pytest.approx(1.7, rel=0.002)
+    assert all(np.isnan(v) for v in fit_sinusoid(t[:5], y[:5]))
+
+
+def test_a_riser_that_rings_where_the_reference_does_not_is_reported_seen():
+    rng = np.random.default_rng(3)
+    bet = 46826.0 + np.arange(0, 3.5, 0.005)
+    reference = 32.0 - 0.35 * (bet - bet[0])  # the drag falls, the riser shortens: no ringing
+    ringing = reference + 0.3 * np.sin(2 * np.pi * 1.3 * (bet - bet[0])) + rng.normal(0, 0.02, bet.size)
+    ringing[100:140] = np.nan  # frames not measured are left out
+    comparison = compare_canopies(_series(bet, ringing, "tracked"), _series(bet, reference, "simulated"))
+    q = comparison["chute1"]["riser_length_m"]
+    assert q.samples == bet.size - 40
+    assert q.measured_oscillation[0] == pytest.approx(0.3, rel=0.05) and q.measured_oscillation[1] == pytest.approx(1.3, rel=0.01)
+    assert q.reference_change == pytest.approx(-0.35 * 0.9 * 3.5, rel=0.05)
+    assert q.measured_noise == pytest.approx(0.02, rel=0.25)
+    (line,) = riser_findings(comparison)
+    assert "oscillates at 1.30 Hz with 0.30 m amplitude" in line and "confounds them" in line
+    quiet = compare_canopies(_series(bet, reference + rng.normal(0, 0.02, bet.size), "tracked"), _series(bet, reference, "simulated"))
+    assert "no oscillation stands above" in riser_findings(quiet)[0]
+
+
+def test_canopies_that_share_no_chute_or_time_are_refused():
+    bet = 46826.0 + np.arange(0, 1, 0.005)
+    with pytest.raises(DrogueError, match="no canopy in common"):
+        compare_canopies(_series(bet, np.full(bet.size, 32.0), "a"), _series(bet, np.full(bet.size, 32.0), "b", ("left",)))
+    with pytest.raises(DrogueError, match="overlap in fewer than 8 samples"):
+        compare_canopies(_series(bet, np.full(bet.size, 32.0), "a"), _series(bet + 5, np.full(bet.size, 32.0), "b"))
