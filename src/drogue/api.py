@@ -34,13 +34,14 @@ Lower down, the camera model alone:
 >>> pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
 """
 
+from drogue.analysis.canopy import compare_canopies
 from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
 from drogue.analysis.diagnose import Diagnosis, diagnose, write_diagnosis
 from drogue.analysis.effects import EFFECTS, Effect
 from drogue.analysis.identify import Identification, identify
 from drogue.analysis.report import Report, build_report, write_report
 from drogue.analysis.selection import EffectFit
-from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction
+from drogue.angles import AngleSeries, CanopySeries, angles_to_direction, direction_to_angles, effective_direction
 from drogue.calibration import (
     calibrate_checkerboard,
     default_camera_path,
@@ -63,7 +64,7 @@ from drogue.camera import (
 )
 from drogue.campaign.blind_diagnosis import run_benchmark
 from drogue.errors import DrogueError, StageOrderError
-from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_run
+from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_canopy_series, read_run
 from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions, write_scenario
 from drogue.signal import Oscillation, fit_oscillation
 from drogue.simulate import (
@@ -131,6 +132,8 @@ __all__ = [
     "MarkReport",
     "AngleSeries",
     "read_angle_series",
+    "CanopySeries",
+    "read_canopy_series",
     "RunWriter",
     "read_run",
     "export_csv",
@@ -157,6 +160,7 @@ __all__ = [
     "AxisAlignment",
     "Comparison",
     "compare",
+    "compare_canopies",
     "write_comparison",
     "Report",
     "build_report",
