@@ -19,6 +19,13 @@ COMPARED = ("riser_length_m", "range_m", "axis_from_riser_deg")
 #: measurement's own noise a sample (from its second differences, robustly).
 SEEN_FACTOR = 3.0
 
+#: A riser's change over the record counts as one when it exceeds this (m) and :data:`SEEN_FACTOR` times the noise;
+#: a reference's below it holds the riser at its length (the models without a riser).
+CHANGE_M = 0.1
+
+#: A measured change follows the reference's when within this fraction of it.
+FOLLOWS_FRACTION = 0.25
+
 
 @dataclass(frozen=True)
 class QuantityComparison:
@@ -118,32 +125,52 @@ def compare_canopies(measured: CanopySeries, reference: CanopySeries, lag_s: flo
 
 
 def riser_findings(comparison: dict[str, dict[str, QuantityComparison]]) -> list[str]:
-    """What the riser's length shows, a sentence per chute: its change against the reference's, and an oscillation
-    seen (its amplitude above :data:`SEEN_FACTOR` times the scatter about the reference) or not."""
+    """What the riser's length shows, a sentence per chute: whether it changes over the record as the reference's does
+    (an elastic riser against one held at its length), and whether it oscillates above :data:`SEEN_FACTOR` times the
+    measurement's noise, against the reference's oscillation."""
     lines = []
     for name, quantities in comparison.items():
         q = quantities.get("riser_length_m")
-        if q is None:
-            continue
-        amplitude, hz = q.measured_oscillation
-        ref_amplitude, ref_hz = q.reference_oscillation
-        text = (
-            f"{name}: the riser's length changes {q.measured_change:+.2f} m over the overlap "
-            f"(the reference {q.reference_change:+.2f} m; RMS difference {q.rms_difference:.3f} m)"
-        )
-        if np.isfinite(amplitude) and amplitude > SEEN_FACTOR * q.measured_noise:
-            text += (
-                f"; it oscillates at {hz:.2f} Hz with {amplitude:.2f} m amplitude (the reference: {ref_amplitude:.2f} m at "
-                f"{ref_hz:.2f} Hz; a canopy breathing at that frequency would read the same: from one camera its size "
-                "alone confounds them)"
-            )
-        else:
-            text += (
-                f"; no oscillation stands above {SEEN_FACTOR:g} times the measurement's noise, {q.measured_noise:.3f} m "
-                f"(the reference's: {ref_amplitude:.3f} m at {ref_hz:.2f} Hz)"
-            )
-        lines.append(text)
+        if q is not None:
+            lines.append(f"{name}: {_change_text(q)}; {_oscillation_text(q)}")
     return lines
+
+
+def _change_text(q: QuantityComparison) -> str:
+    """How the riser's length changes against the reference's."""
+    seen = abs(q.measured_change) > max(CHANGE_M, SEEN_FACTOR * q.measured_noise)
+    held = abs(q.reference_change) < CHANGE_M
+    figures = f"{q.measured_change:+.2f} m over the record, the reference {q.reference_change:+.2f} m; RMS difference {q.rms_difference:.3f} m"
+    if seen and held:
+        return f"the riser's length changes ({figures}) where the reference holds it: an elastic riser, as the two-body model has it, is seen"
+    if seen and abs(q.measured_change - q.reference_change) <= FOLLOWS_FRACTION * abs(q.reference_change):
+        return f"the riser's length changes as the reference's does ({figures}): its stretch is seen as the reference has it"
+    if seen:
+        return f"the riser's length changes otherwise than the reference's ({figures})"
+    if not held:
+        return f"the riser keeps its length ({figures}): the stretch the reference has is not seen"
+    return f"the riser keeps its length, as the reference's ({figures})"
+
+
+def _oscillation_text(q: QuantityComparison) -> str:
+    """Whether the riser's length oscillates above the noise, against the reference's oscillation."""
+    amplitude, hz = q.measured_oscillation
+    ref_amplitude, ref_hz = q.reference_oscillation
+    if np.isfinite(amplitude) and amplitude > SEEN_FACTOR * q.measured_noise:
+        if abs(hz - ref_hz) <= 0.1 * ref_hz and abs(amplitude - ref_amplitude) <= FOLLOWS_FRACTION * ref_amplitude:
+            return (
+                f"it oscillates as the reference's does, at {hz:.2f} Hz with {amplitude:.2f} m amplitude "
+                f"(the reference: {ref_amplitude:.2f} m at {ref_hz:.2f} Hz)"
+            )
+        return (
+            f"it oscillates at {hz:.2f} Hz with {amplitude:.2f} m amplitude (the reference: {ref_amplitude:.2f} m at "
+            f"{ref_hz:.2f} Hz; a canopy breathing at that frequency would read the same: from one camera its size alone "
+            "confounds them)"
+        )
+    return (
+        f"no oscillation stands above {SEEN_FACTOR:g} times the measurement's noise, {q.measured_noise:.3f} m "
+        f"(the reference's: {ref_amplitude:.3f} m at {ref_hz:.2f} Hz)"
+    )
 
 
 def _noise(samples: np.ndarray) -> float:

@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from drogue.analysis.canopy import QuantityComparison, compare_canopies, riser_findings
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, compare
 from drogue.analysis.effects import EFFECTS, START, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel
 from drogue.analysis.gap import Covariate, Window, residual_covariates, residual_windows
@@ -49,7 +50,7 @@ from drogue.analysis.selection import (
     stepwise,
 )
 from drogue.analysis.verdict import effect_text, side_and_evidence, verdict_text
-from drogue.angles import AngleSeries
+from drogue.angles import AngleSeries, CanopySeries
 from drogue.errors import DrogueError, StageOrderError
 from drogue.signal import MIN_NOISE_DEG, measurement_noise_deg
 from drogue.trajectory import Trajectory
@@ -83,6 +84,7 @@ class Diagnosis:
     model: GapModel | None = None
     context: GapContext | None = None
     absorbing: list[EffectFit] = field(default_factory=list)
+    canopy: dict[str, dict[str, QuantityComparison]] = field(default_factory=dict)  # the canopies compared, where both sides have them
 
     def as_dict(self) -> dict:
         c = self.comparison.as_dict()
@@ -129,6 +131,8 @@ class Diagnosis:
             "actions": self.actions(),
             "noise_deg": self.noise_deg,
             "warnings": self.warnings,
+            "canopy": {name: {q: c.as_dict() for q, c in quantities.items()} for name, quantities in self.canopy.items()},
+            "canopy_findings": riser_findings(self.canopy),
         }
 
     def actions(self) -> list[dict]:
@@ -214,6 +218,8 @@ def diagnose(
     max_lag_s: float = DEFAULT_MAX_LAG_S,
     jobs: int = 1,
     trajectory: Trajectory | None = None,
+    measured_canopy: CanopySeries | None = None,
+    reference_canopy: CanopySeries | None = None,
 ) -> Diagnosis:
     """Diagnose the gap between ``measured`` and ``reference``.
 
@@ -240,6 +246,10 @@ def diagnose(
         A best-estimated trajectory: ``scenario`` should start from it (:func:`~drogue.simulate.match.pinned_to_trajectory`),
         and its ground velocity over the record is fitted beside the angles by every re-simulation (weighed as
         :data:`~drogue.analysis.effects.TRAJECTORY_SIGMA_M_S` against the angles' noise), which pins a wind.
+    measured_canopy, reference_canopy : CanopySeries, optional
+        The canopies' own state on both sides (``track --canopy``, a simulated run's): their riser length, range and
+        axis compared beside the angles (:func:`~drogue.analysis.canopy.compare_canopies`), with what the riser's length
+        shows (``canopy_findings``).
 
     Returns
     -------
@@ -321,6 +331,7 @@ def diagnose(
         model=final_model,
         context=context,
         absorbing=absorbing,
+        canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
     )
     diagnosis.verdict = verdict_text(diagnosis)
     return diagnosis

@@ -390,7 +390,13 @@ def diagnose_command(
             from drogue.simulate.match import pinned_to_trajectory
 
             matched = pinned_to_trajectory(matched, trajectory)
-    reference = read_angle_series(reference_path) if reference_path else simulate(matched, model).series(f"{scenario} {model} (matched)")
+    if reference_path:
+        reference, reference_canopy = read_angle_series(reference_path), _canopies(reference_path)
+    else:
+        from drogue.simulate import canopy_series
+
+        flown = simulate(matched, model)
+        reference, reference_canopy = flown.series(f"{scenario} {model} (matched)"), canopy_series(flown, matched, camera)
     candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
     with console.status("diagnosing") if not as_json else _nothing():
         diagnosis = diagnose(
@@ -403,6 +409,8 @@ def diagnose_command(
             candidates=candidates,
             jobs=jobs,
             trajectory=trajectory,
+            measured_canopy=_canopies(measured_path),
+            reference_canopy=reference_canopy,
         )
     result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
     if out is not None:
@@ -421,6 +429,8 @@ def diagnose_command(
         console.print(table)
     for line in result["evidence"]:
         console.print(f"evidence: {line}")
+    for line in result["canopy_findings"]:
+        console.print(f"canopy: {line}")
     for item in result["not_tried"]:
         console.print(f"not tried: {item['name']}: {item['reason']}")
     for warning in result["warnings"]:

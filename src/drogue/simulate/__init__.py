@@ -51,7 +51,7 @@ Modules: :mod:`~drogue.simulate.dynamics` (the equations and the integrator),
 
 from drogue.signal import oscillation_period_and_damping
 from drogue.simulate.dynamics import MAX_RATE_RAD_S, MODELS, Model, initial_attitude, quaternion_to_matrix, standard_density
-from drogue.simulate.files import angles_table, canopy_table, state_table, write_monte_carlo_run, write_sim_run
+from drogue.simulate.files import angles_table, canopy_series, canopy_table, state_table, write_monte_carlo_run, write_sim_run
 from drogue.simulate.flight import MonteCarloResult, SimResult, merge_monte_carlo, monte_carlo, monte_carlo_batches, simulate
 
 __all__ = [
@@ -61,6 +61,7 @@ __all__ = [
     "MonteCarloResult",
     "SimResult",
     "angles_table",
+    "canopy_series",
     "canopy_table",
     "initial_attitude",
     "merge_monte_carlo",

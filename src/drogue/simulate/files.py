@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from drogue.angles import angles_to_direction, direction_to_angles
+from drogue.angles import CanopySeries, angles_to_direction, direction_to_angles
 from drogue.camera import Camera
 from drogue.scenario import Scenario
 from drogue.simulate.flight import MonteCarloResult, SimResult
@@ -65,6 +65,16 @@ def canopy_table(result: SimResult, scenario: Scenario, camera: Camera | None = 
         table[f"{name}_axis_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(axis * riser, axis=1), -1, 1)))
         table[f"{name}_pull_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(pull * riser, axis=1), -1, 1)))
     return pd.DataFrame(table)
+
+
+def canopy_series(result: SimResult, scenario: Scenario, camera: Camera | None = None) -> CanopySeries:
+    """:func:`canopy_table` as the :class:`~drogue.angles.CanopySeries` the analysis stages take."""
+    table = canopy_table(result, scenario, camera)
+    quantities = {}
+    for quantity in ("riser_length_m", "range_m", "axis_pitch_deg", "axis_yaw_deg", "axis_from_riser_deg"):
+        if all(f"{n}_{quantity}" in table.columns for n in result.chute_names):
+            quantities[quantity] = np.array([table[f"{n}_{quantity}"].to_numpy() for n in result.chute_names])
+    return CanopySeries(result.bet_s, quantities, result.chute_names, source=f"{result.scenario} {result.model}", kind="simulated")
 
 
 def write_sim_run(

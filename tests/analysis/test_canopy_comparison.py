@@ -47,3 +47,33 @@ def test_canopies_that_share_no_chute_or_time_are_refused():
         compare_canopies(_series(bet, np.full(bet.size, 32.0), "a"), _series(bet, np.full(bet.size, 32.0), "b", ("left",)))
     with pytest.raises(DrogueError, match="overlap in fewer than 8 samples"):
         compare_canopies(_series(bet, np.full(bet.size, 32.0), "a"), _series(bet + 5, np.full(bet.size, 32.0), "b"))
+
+
+def test_diagnose_says_which_riser_the_record_shows():
+    """A record whose risers shorten as a two-body flight's do, diagnosed against a legacy flight (its risers held)
+    and against the two-body flight itself."""
+    from drogue.analysis.diagnose import diagnose
+    from drogue.calibration import load_camera
+    from drogue.scenario import load_scenario
+    from drogue.simulate import canopy_series, simulate
+
+    sc, camera = load_scenario("pa1"), load_camera()
+    two_body, legacy = simulate(sc, "two_body"), simulate(sc, "legacy")
+    rng = np.random.default_rng(5)
+    measured = two_body.series("a record")
+    record = canopy_series(two_body, sc, camera)
+    noisy = {k: v + rng.normal(0, 0.02, v.shape) for k, v in record.quantities.items()}
+    record = CanopySeries(record.bet_s, noisy, record.chute_names, source="a record", kind="tracked")
+    against_legacy = diagnose(
+        measured, legacy.series(), candidates=["angle_bias"], measured_canopy=record, reference_canopy=canopy_series(legacy, sc, camera)
+    )
+    findings = against_legacy.as_dict()["canopy_findings"]
+    assert len(findings) == 2 and all("where the reference holds it: an elastic riser" in line for line in findings)
+    assert against_legacy.as_dict()["canopy"]["chute1"]["riser_length_m"]["reference_change"] == pytest.approx(0.0, abs=1e-9)
+    against_itself = diagnose(
+        measured, two_body.series(), candidates=["angle_bias"], measured_canopy=record, reference_canopy=canopy_series(two_body, sc)
+    )
+    lines = against_itself.as_dict()["canopy_findings"]
+    # the capsule's swing moves the riser's length by some 0.07 m at 0.4 Hz, in the record as in the flight
+    assert all("changes as the reference's does" in line and "it oscillates as the reference's does" in line for line in lines)
+    assert diagnose(measured, legacy.series(), candidates=["angle_bias"]).as_dict()["canopy_findings"] == []
