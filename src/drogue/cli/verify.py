@@ -83,13 +83,13 @@ def verify_command(
     import tempfile
 
     from drogue.calibration import load_camera
-    from drogue.cli.analysis import _run_attachment
+    from drogue.cli.common import run_attachment
     from drogue.vehicle import load_vehicle
     from drogue.verify.review import Review
 
     with tempfile.TemporaryDirectory() as folder:
-        calib = calib_file or _run_attachment(run_path, "calibration.yaml", Path(folder))
-        vehicle_path = vehicle_file or _run_attachment(run_path, "vehicle.yaml", Path(folder))
+        calib = calib_file or run_attachment(run_path, "calibration.yaml", Path(folder))
+        vehicle_path = vehicle_file or run_attachment(run_path, "vehicle.yaml", Path(folder))
         if calib is None:
             raise DrogueError(f"{run_path}: no calibration attached; give --calib")
         camera, vehicle = load_camera(calib), load_vehicle(vehicle_path)
