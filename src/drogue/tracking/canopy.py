@@ -24,6 +24,7 @@ This module is part of the tracking stage's core: arrays in, records out.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -163,15 +164,13 @@ def _profiles(image: NDArray[np.uint8], u: float, v: float, directions: NDArray[
     across = np.column_stack([-directions[:, 1], directions[:, 0]])
     offsets = (np.arange(PROFILE_WIDTH) - (PROFILE_WIDTH - 1) / 2)[:, None, None]
     # the parallel lines' maps stacked, one remap for them all
+    u, v = np.reshape(u, (1, -1, 1)), np.reshape(v, (1, -1, 1))  # one vent, or one per ray
     map_x = (u + directions[None, :, None, 0] * radii + offsets * across[None, :, None, 0]).astype(np.float32)
     map_y = (v + directions[None, :, None, 1] * radii + offsets * across[None, :, None, 1]).astype(np.float32)
     shape = map_x.shape
     samples = cv2.remap(image, map_x.reshape(-1, shape[-1]), map_y.reshape(-1, shape[-1]), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     samples = samples.reshape(shape + (-1,))
-    total = samples[0].astype(np.float32)
-    for line in samples[1:]:
-        total = total + line
-    return total / PROFILE_WIDTH
+    return samples.sum(axis=0, dtype=np.float32) / PROFILE_WIDTH
 
 
 def _edge_strength(profiles: NDArray[np.float32]) -> NDArray[np.float32]:
@@ -183,14 +182,23 @@ def _edge_strength(profiles: NDArray[np.float32]) -> NDArray[np.float32]:
         profiles = profiles[..., None]
     w = int(round(STEP_WINDOW_PX / STEP_PX))
     n = profiles.shape[1]
-    total = np.cumsum(profiles, axis=1, dtype=np.float64)
-    total = np.concatenate([np.zeros_like(total[:, :1]), total], axis=1)  # total[:, k]: the sum of samples < k
-    # at sample j (w <= j < n - w): inside = samples j-w..j-1, outside = samples j+1..j+w
-    inside = total[:, w : n - w] - total[:, 0 : n - 2 * w]
-    outside = total[:, 2 * w + 1 : n + 1] - total[:, w + 1 : n - w + 1]
     step = np.zeros(profiles.shape[:2], np.float32)
-    step[:, w : n - w] = np.sqrt(np.sum(((inside - outside) / w) ** 2, axis=-1))
+    if n > 2 * w:
+        difference = _step_matrix(n) @ profiles  # (rays, n - 2w, channels): inside less outside, at samples w..n-w-1
+        step[:, w : n - w] = np.sqrt(np.sum(difference * difference, axis=-1))
     return step
+
+
+@functools.cache
+def _step_matrix(n: int) -> NDArray[np.float32]:
+    """(n - 2w, n): row k gives sample ``k + w``'s step, the mean of the w samples before it (inside) less the mean
+    of the w after it (outside), w = :data:`STEP_WINDOW_PX` in samples."""
+    w = int(round(STEP_WINDOW_PX / STEP_PX))
+    matrix = np.zeros((n - 2 * w, n), np.float32)
+    for k in range(n - 2 * w):
+        matrix[k, k : k + w] = 1.0 / w
+        matrix[k, k + w + 1 : k + 2 * w + 1] = -1.0 / w
+    return matrix
 
 
 def _sub_sample_peak(strength: NDArray[np.float32], i: int, j: int) -> float:
@@ -251,22 +259,32 @@ def rim_candidates(
 
 
 def rim_points(
-    image: NDArray[np.uint8], u: float, v: float, near_px: NDArray[np.float64], blocked: NDArray[np.bool_] | None = None
+    image: NDArray[np.uint8],
+    u: float | NDArray[np.float64],
+    v: float | NDArray[np.float64],
+    near_px: NDArray[np.float64],
+    blocked: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.float64]:
     """The rim's point on each of :data:`RIM_RAYS` rays from the vent at (u, v): the outermost colour step within
     :data:`REFINE_PX` of ``near_px`` (RIM_RAYS,), where the rim is expected along each ray, pixels, of those at least
-    :data:`RIM_SHARE` of the strongest there.
+    :data:`RIM_SHARE` of the strongest there. Several vents at once: ``u``, ``v`` (C,), ``near_px`` and ``blocked``
+    (C, RIM_RAYS) (one pass over them all: the per-call cost is most of a canopy's).
 
     Returns
     -------
-    ndarray, shape (RIM_RAYS, 2)
+    ndarray, shape (RIM_RAYS, 2) or (C, RIM_RAYS, 2)
         Film pixels; NaN where no step was found, or on ``blocked`` rays.
     """
-    directions = _ray_directions()
+    several = np.ndim(u) > 0
+    vents = np.size(u)
+    directions = np.tile(_ray_directions(), (vents, 1)) if several else _ray_directions()
+    us = np.repeat(np.asarray(u, dtype=np.float64), RIM_RAYS) if several else u
+    vs = np.repeat(np.asarray(v, dtype=np.float64), RIM_RAYS) if several else v
+    near_px = np.reshape(near_px, -1)
     reach = REFINE_PX + STEP_WINDOW_PX + STEP_PX
     offsets = np.arange(-reach, reach + STEP_PX / 2, STEP_PX)
     near = np.where(np.isfinite(near_px), near_px, reach + 1.0)
-    profiles = _profiles(image, u, v, directions, np.maximum(near[:, None] + offsets[None, :], 0.0))
+    profiles = _profiles(image, us, vs, directions, np.maximum(near[:, None] + offsets[None, :], 0.0))
     strength = _edge_strength(profiles)
     inner = np.abs(offsets) <= REFINE_PX
     local = np.zeros(strength.shape, bool)
@@ -276,26 +294,59 @@ def rim_points(
     # darker than the fabric steps twice, and more strongly on its inside against white gores)
     strong = score >= RIM_SHARE * score.max(axis=1, keepdims=True)
     j = strong.shape[1] - 1 - np.argmax(strong[:, ::-1], axis=1)
-    rows = np.arange(RIM_RAYS)
+    rows = np.arange(len(near))
     found = score[rows, j] > 0
     if blocked is not None:
-        found &= ~blocked
+        found &= ~np.reshape(blocked, -1)
     found &= np.isfinite(near_px)
     # placed by the colour gradient next to it (a derivative of a Gaussian of LOCATE_SIGMA_PX): the step's windows,
     # wider than a skirt band, would pull it towards the band's other edge by a few tenths of a pixel
-    from scipy.ndimage import gaussian_filter1d
-
-    gradient = np.sqrt(np.sum(gaussian_filter1d(profiles, LOCATE_SIGMA_PX / STEP_PX, axis=1, order=1, mode="nearest") ** 2, axis=-1))
     span = int(round(LOCATE_REACH_PX / STEP_PX))
-    columns = np.clip(j[:, None] + np.arange(-span, span + 1)[None, :], 1, gradient.shape[1] - 2)
+    first = np.minimum(np.maximum(j - span, 1), profiles.shape[1] - 2 - 2 * span)
+    columns = first[:, None] + np.arange(2 * span + 1)[None, :]
     # the centre of the gradient's upper half there: the edge of a sharp step, the middle of one smeared by the motion
-    window = gradient[rows[:, None], columns]
+    window = _gradient_at(profiles, first, 2 * span + 1)
     weight = np.maximum(window - 0.5 * window.max(axis=1, keepdims=True), 0.0)
     centre = np.sum(weight * offsets[columns], axis=1) / np.maximum(weight.sum(axis=1), 1e-9)
     r = near + centre
-    points = np.column_stack([u + directions[:, 0] * r, v + directions[:, 1] * r])
+    points = np.column_stack([us + directions[:, 0] * r, vs + directions[:, 1] * r])
     points[~found] = np.nan
-    return points
+    return points.reshape(vents, RIM_RAYS, 2) if several else points
+
+
+def _gradient_kernel() -> NDArray[np.float64]:
+    """The derivative-of-a-Gaussian weights (sigma :data:`LOCATE_SIGMA_PX`, in samples) scipy's
+    ``gaussian_filter1d(order=1)`` correlates with, centre at ``len // 2``."""
+    sigma = LOCATE_SIGMA_PX / STEP_PX
+    radius = int(4.0 * sigma + 0.5)
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    phi = np.exp(-0.5 * x * x / sigma**2)
+    phi /= phi.sum()
+    return (-x / sigma**2 * phi)[::-1].copy()  # correlation weights (the convolution kernel reversed)
+
+
+_GRADIENT_KERNEL = _gradient_kernel()
+
+
+def _gradient_at(profiles: NDArray[np.float32], first: NDArray[np.intp], count: int) -> NDArray[np.float64]:
+    """The colour gradient's magnitude along each ray at ``count`` consecutive samples from ``first`` (rays,): the
+    profiles (rays, samples, channels) correlated with :data:`_GRADIENT_KERNEL`, the ends repeated (as scipy's
+    ``gaussian_filter1d(mode="nearest")``), there only: (rays, count)."""
+    radius = _GRADIENT_KERNEL.size // 2
+    taps = np.clip(first[:, None] + np.arange(-radius, count + radius), 0, profiles.shape[1] - 1)
+    segment = profiles[np.arange(profiles.shape[0])[:, None], taps].astype(np.float64)  # (rays, count + 2 radius, channels)
+    gradient = _gradient_matrix(count) @ segment  # (rays, count, channels)
+    return np.sqrt(np.sum(gradient * gradient, axis=-1))
+
+
+@functools.cache
+def _gradient_matrix(count: int) -> NDArray[np.float64]:
+    """(count, count + 2 radius): row k correlates :data:`_GRADIENT_KERNEL` with the segment's samples k..k + 2 radius."""
+    size = _GRADIENT_KERNEL.size
+    matrix = np.zeros((count, count + size - 1))
+    for k in range(count):
+        matrix[k, k : k + size] = _GRADIENT_KERNEL
+    return matrix
 
 
 def _ransac(candidates_t: NDArray[np.float64], radius: float) -> tuple[NDArray[np.float64], float, float, float] | None:
@@ -329,10 +380,13 @@ def _ransac(candidates_t: NDArray[np.float64], radius: float) -> tuple[NDArray[n
 
 def vent_basis(ray: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rows x, y, z of the vent frame: z the vent's ray (unit), x as near the camera's x as it can be."""
-    z = ray / np.linalg.norm(ray)
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z])
+    z0, z1, z2 = (float(c) for c in ray)
+    n = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+    z0, z1, z2 = z0 / n, z1 / n, z2 / n
+    x0, x1, x2 = 1.0 - z0 * z0, -z0 * z1, -z0 * z2
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / n, x1 / n, x2 / n
+    return np.array([[x0, x1, x2], [z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0], [z0, z1, z2]])
 
 
 #: cv2.undistortPoints iterated to convergence (its default stops after 5 steps): within 1e-6 px of the camera
@@ -373,25 +427,26 @@ def _distances(points: NDArray[np.float64], centre: NDArray[np.float64], a: floa
     c, s = math.cos(theta), math.sin(theta)
     x, y = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
     rho = np.hypot(x, y)
-    phi = np.arctan2(y, x)
-    edge = a * b / np.sqrt((b * np.cos(phi)) ** 2 + (a * np.sin(phi)) ** 2)
-    return rho - edge
+    # the ellipse crosses the point's ray at rho / sqrt((x/a)^2 + (y/b)^2)
+    return rho * (1.0 - 1.0 / np.sqrt(np.maximum((x / a) ** 2 + (y / b) ** 2, 1e-24)))
 
 
 def _robust_fit(points_t: NDArray[np.float64], scale: float):
     """An ellipse through tangent-plane points, outliers dropped: (centre, a, b, theta, kept, robust sigma) or None."""
-    kept = np.isfinite(points_t[:, 0])
+    finite = np.isfinite(points_t[:, 0])
+    scaled = points_t[finite] * scale
+    kept = finite.copy()
     fit = None
     for _ in range(4):
         if kept.sum() < MIN_POINTS:
             return None
-        fit = _ellipse(points_t[kept] * scale)
+        fit = _ellipse(scaled[kept[finite]])
         if fit is None:
             return None
         centre, a, b, theta = fit
         d = np.full(points_t.shape[0], np.inf)
-        d[np.isfinite(points_t[:, 0])] = _distances(points_t[np.isfinite(points_t[:, 0])] * scale, centre, a, b, theta)
-        spread = 1.4826 * float(np.median(np.abs(d[kept])))
+        d[finite] = _distances(scaled, centre, a, b, theta)
+        spread = 1.4826 * _median(np.abs(d[kept]))
         inliers = np.abs(d) <= max(OUTLIER_SIGMAS * spread, 0.5)
         if np.array_equal(inliers, kept):
             break
@@ -399,6 +454,16 @@ def _robust_fit(points_t: NDArray[np.float64], scale: float):
     centre, a, b, theta = fit
     residual = float(np.sqrt(np.mean(d[kept] ** 2)))
     return centre / scale, a / scale, b / scale, theta, kept, residual
+
+
+def _median(values: NDArray[np.float64]) -> float:
+    """``np.median`` of a 1-D array, by partition (a tenth of its cost on a few dozen values)."""
+    n = values.size
+    half = n // 2
+    if n % 2:
+        return float(np.partition(values, half)[half])
+    low, high = np.partition(values, (half - 1, half))[half - 1 : half + 1]
+    return float(0.5 * (low + high))
 
 
 def _span_deg(points_t: NDArray[np.float64], centre: NDArray[np.float64]) -> float:
@@ -436,6 +501,7 @@ def fit_rim(
     previous: RimFit | None = None,
     view: VentView | None = None,
     expected_px: NDArray[np.float64] | None = None,
+    points_px: NDArray[np.float64] | None = None,
 ) -> RimFit | None:
     """The canopy's rim around the vent at film pixel (u, v), fitted as an ellipse in the vent's tangent plane.
 
@@ -457,6 +523,9 @@ def fit_rim(
         The vent's :class:`VentView` (made here if not given).
     expected_px : ndarray, shape (RIM_RAYS,), optional
         Where ``previous`` crosses each ray (``view.ray_radii`` of it), if already known.
+    points_px : ndarray, shape (RIM_RAYS, 2), optional
+        With ``previous``: the rim points next to ``expected_px``, if already found (:func:`rim_points` of several
+        canopies at once).
 
     Returns
     -------
@@ -479,7 +548,7 @@ def fit_rim(
     fit = None
     for i in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
         near = expected_px if i == 0 and previous is not None and expected_px is not None else view.ray_radii(*hypothesis)
-        points = rim_points(image, u, v, near, blocked)
+        points = points_px if i == 0 and previous is not None and points_px is not None else rim_points(image, u, v, near, blocked)
         valid = np.isfinite(points[:, 0])
         if valid.sum() < MIN_POINTS:
             return None
@@ -532,9 +601,17 @@ class VentView:
 
     @classmethod
     def at(cls, camera: Camera, u: float, v: float, reach_px: float = 60.0) -> VentView:
-        basis = vent_basis(_ray(camera, u, v))
-        ends = _tangent(camera, basis, np.array([u, v]) + reach_px * _ray_directions())
+        uv = np.vstack([[u, v], np.array([u, v]) + reach_px * _ray_directions()])
+        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+        basis = vent_basis(np.array([xy[0, 0], xy[0, 1], 1.0]))
+        rays = np.column_stack([xy[1:], np.ones(len(xy) - 1)]) @ basis.T
+        ends = rays[:, :2] / rays[:, 2:3]
         return cls(camera, u, v, basis, ends / np.linalg.norm(ends, axis=1, keepdims=True))
+
+    @property
+    def ray_c(self) -> NDArray[np.float64]:
+        """The vent's line of sight, a unit vector in the camera frame."""
+        return self.basis[2]
 
     def ray_radii(self, centre_t: NDArray[np.float64], a: float, b: float, theta: float) -> NDArray[np.float64]:
         """Where a tangent-plane ellipse (centre, semi-axes a, b, major axis at ``theta``) crosses each of the
@@ -554,11 +631,17 @@ class VentView:
 
 
 def _from_tangent(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Tangent-plane points (N, 2) back to film pixels (N, 2)."""
-    from drogue.camera import project_camera_points
-
+    """Tangent-plane points (N, 2) back to film pixels (N, 2) (NaN for NaN points; all lie in front of the camera)."""
     rays = np.column_stack([points_t, np.ones(len(points_t))]) @ basis
-    return project_camera_points(camera, rays)
+    out = np.full((len(points_t), 2), np.nan)
+    finite = np.isfinite(rays).all(axis=1)
+    if finite.any():
+        projected, _ = cv2.projectPoints(rays[finite].reshape(-1, 1, 3), _NO_ROTATION, _NO_ROTATION, camera.K, camera.D)
+        out[finite] = projected.reshape(-1, 2)
+    return out
+
+
+_NO_ROTATION = np.zeros(3)
 
 
 def ellipse_conic(centre: tuple[float, float], a: float, b: float, theta: float) -> NDArray[np.float64]:
@@ -660,7 +743,7 @@ def canopy_state(
     angular = 2 * math.atan(diameter_m / 2 / range_m)
     from drogue.angles import direction_to_angles
 
-    (p0, p1), (y0, y1) = direction_to_angles(np.array([camera_to_body(camera, rim.basis.T @ n) for _, n in ordered]))
+    (p0, p1), (y0, y1) = direction_to_angles(camera_to_body(camera, np.array([n for _, n in ordered]) @ rim.basis))
     return CanopyRow(
         angular_diameter_deg=math.degrees(angular),
         angular_diameter_sigma_deg=math.degrees(2 * rim.sigma_axis_t / (1 + a * a)),
@@ -700,10 +783,9 @@ class CanopyMeasurer:
     """
 
     def __init__(self, camera: Camera, vehicle: Vehicle):
-        from drogue.tracking.geometry import vent_geometry
-
         self.camera, self.vehicle = camera, vehicle
-        self.geometry = [vent_geometry(camera, vehicle, c) for c in range(len(vehicle.chutes))]
+        mounting = camera.require_mounting()
+        self._rotation, self._position = mounting.rotation, mounting.position_m  # camera to body, the camera in B
         self.previous: list[tuple[int, RimFit] | None] = [None] * len(vehicle.chutes)
         self.axis: list[NDArray[np.float64] | None] = [None] * len(vehicle.chutes)  # each canopy's last axis taken (camera frame)
 
@@ -720,23 +802,35 @@ class CanopyMeasurer:
             u, v = vents[c]
             earlier = self.previous[c]
             previous = earlier[1] if earlier is not None and 0 < abs(f - earlier[0]) <= PREVIOUS_FRAMES else None
-            radius_t = chute.inflated_diameter_m / 2 / self.geometry[c](u, v).range_m
             view = VentView.at(self.camera, u, v)
+            radius_t = chute.inflated_diameter_m / 2 / self._range_m(c, view.ray_c)
             if previous is not None:
                 expected = view.ray_radii(np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
             else:
                 expected = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
             seen.append((view, previous, radius_t, expected))
+        blocked = [None if s is None else self._blocked(c, seen, image.shape) for c, s in enumerate(seen)]
+        # the rims next to the last frame's, of every canopy at once
+        steady = [c for c, s in enumerate(seen) if s is not None and s[1] is not None]
+        found = {}
+        if steady:
+            points = rim_points(
+                image,
+                np.array([seen[c][0].u for c in steady]),
+                np.array([seen[c][0].v for c in steady]),
+                np.array([seen[c][3] for c in steady]),
+                np.array([blocked[c] for c in steady]),
+            )
+            found = dict(zip(steady, points))
         rows = []
         for c, chute in enumerate(self.vehicle.chutes):
             if seen[c] is None:
                 rows.append(CanopyRow.none())
                 continue
             view, previous, radius_t, expected = seen[c]
-            blocked = self._blocked(c, seen, image.shape)
-            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, previous, view, expected)
+            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], previous, view, expected, found.get(c))
             if rim is None and previous is not None:
-                rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked, view=view)
+                rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], view=view)
             if (
                 rim is None
                 or rim.residual_px > MAX_RESIDUAL_PX
@@ -751,6 +845,15 @@ class CanopyMeasurer:
             self.axis[c] = body_to_camera(self.camera, angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg))
             rows.append(row)
         return rows
+
+    def _range_m(self, c: int, ray_c: NDArray[np.float64]) -> float:
+        """The camera to chute ``c``'s vent seen along ``ray_c`` (unit, camera frame), the vent at the trailing distance
+        from the attach point (the far intersection of the ray with that sphere, as the vent's direction takes it), m."""
+        chute = self.vehicle.chutes[c]
+        ray = self._rotation @ ray_c
+        offset = self._position - chute.attach_point_m
+        b = float(ray @ offset)
+        return -b + math.sqrt(max(b * b - (float(offset @ offset) - chute.trailing_distance_m**2), 0.0))
 
     @staticmethod
     def _blocked(c: int, seen: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
