@@ -108,7 +108,7 @@ def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
         "tracked",
     )
     reference = simulate(scenario, "legacy").series("sim")
-    d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=["angle_bias", "time_offset", "drogue_force", "wind"])
+    d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=["angle_bias", "time_offset", "drogue_force", "wind"], jobs=2)
     first = d.selected[0]
     assert first.effects == ("start", "drogue_force") and first.params["drogue_force_factor"] == pytest.approx(0.85, abs=0.01)
     assert d.side == "dynamics" and len(d.selected) == 1 and first.identifiable["drogue_force_factor"]
