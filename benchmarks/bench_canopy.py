@@ -152,6 +152,8 @@ def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) 
         ok = np.isfinite(length)
         inner = slice(window // 2, length.size - window // 2)
         smoothed_error = (_moving_mean(length, window) - _moving_mean(true, window))[inner][ok[inner]]
+        t = truth.bet_s.to_numpy()
+        (amplitude, hz), (true_amplitude, true_hz) = fit_sinusoid(t, length, detrend=2), fit_sinusoid(t, true, detrend=2)
         out[name] = {
             "measured_frames": int(ok.sum()),
             "riser_length_rms_m": float(np.sqrt(np.mean((length - true)[ok] ** 2))),
@@ -159,6 +161,13 @@ def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) 
             "riser_change_m": _change(length),
             "true_riser_change_m": _change(true),
             "riser_length_rms_m_after_moving_mean": float(np.sqrt(np.mean(smoothed_error**2))),
+            # the riser's oscillation about its slow shortening (a sinusoid fitted with a quadratic drift)
+            "oscillation_amplitude_m": amplitude,
+            "true_oscillation_amplitude_m": true_amplitude,
+            "oscillation_amplitude_error_pct": 100 * (amplitude / true_amplitude - 1),
+            "oscillation_hz": hz,
+            "true_oscillation_hz": true_hz,
+            "oscillation_frequency_error_pct": 100 * (hz / true_hz - 1),
         }
     return out
 

@@ -93,7 +93,8 @@ def test_a_sparse_table_is_diagnosed_as_well(flight, camera, vehicle):
 def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     # the drogues pull 15 % less than the scenario says: the measurement is that flight; the diagnosis is given
     # the scenario (started where the measurement starts) and finds the drogue force, with the start refitted
-    scenario = load_scenario("pa1", FILM_START)
+    # (integrated at twice the default step: the same finding, for less)
+    scenario = load_scenario("pa1", FILM_START + ["integration.step_s=0.04"])
     truth = simulate(changed_scenario(scenario, {"drogue_force": np.array([0.85])}), "legacy").series()
     rng = np.random.default_rng(3)
     n = truth.bet_s.size
@@ -254,7 +255,7 @@ def windy():
     with tracker-like noise, and its best-estimated trajectory (ground velocity every 0.05 s, 0.1 m/s noise)."""
     from drogue.trajectory import Trajectory
 
-    scenario = load_scenario("pa1", FILM_START)
+    scenario = load_scenario("pa1", FILM_START + ["integration.step_s=0.04"])  # twice the default step: the same findings, for less
     truth = simulate(changed_scenario(scenario, {"wind": np.array([3.0, -4.0])}), "legacy")
     rng = np.random.default_rng(11)
     n = truth.bet_s.size
@@ -299,7 +300,7 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     from drogue.simulate.match import match_start
 
     measured = read_angle_series(sample_runs["run"])
-    matched, _ = match_start(load_scenario("pa1"), measured, "legacy")
+    matched, _ = match_start(load_scenario("pa1", ["integration.step_s=0.04"]), measured, "legacy")  # twice the default step: for less
     d = diagnose(measured, simulate(matched, "legacy").series("pa1"), camera, vehicle, scenario=matched, candidates=["drogue_force"])
     assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]
     assert "the start absorbing the gap, not a cause" in d.verdict

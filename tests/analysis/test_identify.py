@@ -15,7 +15,8 @@ from drogue.errors import DrogueError
 from drogue.scenario import load_scenario
 from drogue.simulate import simulate
 
-FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
+# integrated at twice the default step (the records are flown with it too): the same fits, for half the time
+FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5", "integration.step_s=0.04"]
 TRUTH = ["capsule.inertia_kg_m2.1=10030.0", "aero.cmq_factor=1.6", "initial.body_rates_deg_s=[2.0, 5.0, -3.0]"]
 FREE = ["capsule.inertia_kg_m2.1", "aero.cmq_factor"]
 
@@ -95,7 +96,11 @@ def test_bad_free_keys_are_one_line_errors():
 def test_a_fit_that_needs_an_implausible_value_says_so():
     # the record's pitch inertia is 15 % below the scenario's, but only Cm_q is free: the best fit drives the
     # damping factor to its bound (0) to make up the period, a finding about the model, not a calibration
-    short = ["initial.bet=13:00:26.245", "integration.duration_s=2.5"]  # a shorter record: the same finding, for less
+    short = [
+        "initial.bet=13:00:26.245",
+        "integration.duration_s=2.5",
+        "integration.step_s=0.04",
+    ]  # a shorter, coarser record: the same finding, for less
     _, result = identify(load_scenario("pa1", short), _table(TRUTH, start=short), ["aero.cmq_factor"])
     cmq = result.numbers[-1]
     assert cmq.at_bound and cmq.value == pytest.approx(0.0, abs=1e-3)
@@ -119,6 +124,8 @@ def test_identify_command_writes_a_scenario_that_flies_the_fit(tmp_path):
             "initial.bet=13:00:26.245",
             "--set",
             "integration.duration_s=3.5",
+            "--set",
+            "integration.step_s=0.04",
             "--free",
             "aero.cmq_factor",
             "--out",

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.cli.common import cli, console, print_json, run_attachment
+from drogue.cli.common import DrogueError, cli, console, print_json, run_attachment
 
 
 def _number(value: float, digits: int) -> str:
@@ -73,11 +73,16 @@ def _comparison_tables(result: dict) -> list[Table]:
     return [alignment, figures]
 
 
-def _canopies(path: Path):
-    """The canopies' own state a file holds (``track --canopy``, ``/sim/canopy``, a truth CSV), or None."""
+def _canopies(path: Path, warnings: list[str]):
+    """The canopies' own state a file holds (``track --canopy``, ``/sim/canopy``, a truth CSV), or None; a file whose
+    canopies cannot be read (a track without its calibration attached) says why in ``warnings``."""
     from drogue.runfile import read_canopy_series
 
-    return read_canopy_series(path)
+    try:
+        return read_canopy_series(path)
+    except DrogueError as exc:
+        warnings.append(f"the canopies are not compared: {exc}")
+        return None
 
 
 def _canopy_table(canopy: dict) -> Table:
@@ -128,9 +133,11 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
     from drogue.runfile import provenance, read_angle_series
 
     measured, reference = read_angle_series(measured_path), read_angle_series(reference_path)
-    canopies = _canopies(measured_path), _canopies(reference_path)
+    unread: list[str] = []
+    canopies = _canopies(measured_path, unread), _canopies(reference_path, unread)
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     result = comparison.as_dict()
+    result["warnings"] += unread
     if None not in canopies:
         from drogue.analysis.canopy import compare_canopies, riser_findings
 
@@ -390,8 +397,9 @@ def diagnose_command(
             from drogue.simulate.match import pinned_to_trajectory
 
             matched = pinned_to_trajectory(matched, trajectory)
+    unread: list[str] = []
     if reference_path:
-        reference, reference_canopy = read_angle_series(reference_path), _canopies(reference_path)
+        reference, reference_canopy = read_angle_series(reference_path), _canopies(reference_path, unread)
     else:
         from drogue.simulate import canopy_series
 
@@ -409,10 +417,11 @@ def diagnose_command(
             candidates=candidates,
             jobs=jobs,
             trajectory=trajectory,
-            measured_canopy=_canopies(measured_path),
+            measured_canopy=_canopies(measured_path, unread),
             reference_canopy=reference_canopy,
         )
     result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
+    result["warnings"] += unread
     if out is not None:
         write_diagnosis(out, diagnosis, provenance(inputs=inputs))
     written = {}

@@ -266,10 +266,10 @@ def _planned(
         look = replace(look, solid_skirt=True)
     flown = None
     if angles_file is not None and angles_file.suffix.lower() == ".mcap":
-        from drogue.runfile import read_canopy_series
+        from drogue.runfile import read_canopy_series, read_run
 
-        flown = read_canopy_series(angles_file)
-        flown = flown if flown is not None and flown.kind == "simulated" else None
+        if "/sim/canopy" in read_run(angles_file).topics:  # a simulated run's canopies are flown; a track's are not
+            flown = read_canopy_series(angles_file)
     if splay_deg:
         if series is None:
             raise DrogueError(f"--splay {splay_deg:g}: spreads the chutes of --angles; the built-in motion is spread already")
