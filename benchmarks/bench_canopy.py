@@ -97,16 +97,21 @@ def stretch_score(run_path: Path, truth, chutes: list[str]) -> dict:
     for c in chutes:
         table = run.frame(f"/canopy/{c}")
         measured = np.where(np.isin(table.status.to_numpy(dtype=int), (0, 1)), table.range_m.to_numpy(dtype=float), np.nan)
-        (am, fm), (at, ft) = fit_sinusoid(t, measured), fit_sinusoid(t, truth[f"{c}_range_m"].to_numpy())
-        out[c] = {
-            "range_amplitude_m": am,
-            "true_range_amplitude_m": at,
-            "amplitude_error_pct": 100 * (am / at - 1),
-            "frequency_hz": fm,
-            "true_frequency_hz": ft,
-            "frequency_error_pct": 100 * (fm / ft - 1),
-        }
+        out[c] = _sinusoids(t, measured, truth[f"{c}_range_m"].to_numpy())
     return out
+
+
+def _sinusoids(t: np.ndarray, measured: np.ndarray, true: np.ndarray, detrend: int = 0) -> dict:
+    """A sinusoid fitted to the measured series against the same fit to the true one: amplitudes and frequencies."""
+    (amplitude, hz), (true_amplitude, true_hz) = fit_sinusoid(t, measured, detrend=detrend), fit_sinusoid(t, true, detrend=detrend)
+    return {
+        "amplitude_m": amplitude,
+        "true_amplitude_m": true_amplitude,
+        "amplitude_error_pct": 100 * (amplitude / true_amplitude - 1),
+        "frequency_hz": hz,
+        "true_frequency_hz": true_hz,
+        "frequency_error_pct": 100 * (hz / true_hz - 1),
+    }
 
 
 GUST = "wind.gust={start_s: 0.6, duration_s: 0.1, velocity_m_s: [0, 0, 12]}"
@@ -152,8 +157,6 @@ def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) 
         ok = np.isfinite(length)
         inner = slice(window // 2, length.size - window // 2)
         smoothed_error = (_moving_mean(length, window) - _moving_mean(true, window))[inner][ok[inner]]
-        t = truth.bet_s.to_numpy()
-        (amplitude, hz), (true_amplitude, true_hz) = fit_sinusoid(t, length, detrend=2), fit_sinusoid(t, true, detrend=2)
         out[name] = {
             "measured_frames": int(ok.sum()),
             "riser_length_rms_m": float(np.sqrt(np.mean((length - true)[ok] ** 2))),
@@ -162,12 +165,7 @@ def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) 
             "true_riser_change_m": _change(true),
             "riser_length_rms_m_after_moving_mean": float(np.sqrt(np.mean(smoothed_error**2))),
             # the riser's oscillation about its slow shortening (a sinusoid fitted with a quadratic drift)
-            "oscillation_amplitude_m": amplitude,
-            "true_oscillation_amplitude_m": true_amplitude,
-            "oscillation_amplitude_error_pct": 100 * (amplitude / true_amplitude - 1),
-            "oscillation_hz": hz,
-            "true_oscillation_hz": true_hz,
-            "oscillation_frequency_error_pct": 100 * (hz / true_hz - 1),
+            "oscillation": _sinusoids(truth.bet_s.to_numpy(), length, true, detrend=2),
         }
     return out
 

@@ -76,6 +76,38 @@ def test_a_step_gives_its_contrast_and_a_thin_line_only_its_share_of_the_window(
     assert np.all(strength[0, :w] == 0) and np.all(strength[0, n - w :] == 0)  # no step where a window is cut short
 
 
+def test_the_helpers_agree_with_their_plain_definitions():
+    """The step, the gradient, the median and the ellipse's radial distance, each against the plain computation it
+    stands in for (a cumulative sum of the windows, scipy's filter, numpy's median, the ellipse's polar form)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    from drogue.tracking.canopy import LOCATE_SIGMA_PX, _distances, _gradient_at, _median
+
+    rng = np.random.default_rng(4)
+    profiles = rng.uniform(0, 255, (5, 47, 3)).astype(np.float32)
+    w = int(round(STEP_WINDOW_PX / STEP_PX))
+    plain = np.zeros((5, 47))
+    for j in range(w, 47 - w):
+        inside, outside = profiles[:, j - w : j].mean(axis=1), profiles[:, j + 1 : j + w + 1].mean(axis=1)
+        plain[:, j] = np.linalg.norm(inside - outside, axis=-1)
+    np.testing.assert_allclose(_edge_strength(profiles), plain, rtol=1e-4, atol=1e-3)
+    first = np.array([0, 3, 20, 38, 40])
+    full = np.sqrt(np.sum(gaussian_filter1d(profiles.astype(np.float64), LOCATE_SIGMA_PX / STEP_PX, axis=1, order=1, mode="nearest") ** 2, axis=-1))
+    expected = full[np.arange(5)[:, None], first[:, None] + np.arange(7)]
+    np.testing.assert_allclose(_gradient_at(profiles, first, 7), expected, rtol=1e-9, atol=1e-9)
+    for n in (7, 8):
+        values = rng.normal(size=n)
+        assert _median(values) == np.median(values)
+    centre, a, b, theta = np.array([3.0, -2.0]), 40.0, 25.0, 0.6
+    phi = rng.uniform(0, 2 * np.pi, 9)
+    scale = rng.uniform(0.5, 1.5, 9)  # points inside and outside, along rays from the centre
+    c, s_ = math.cos(theta), math.sin(theta)
+    x, y = a * np.cos(phi), b * np.sin(phi)
+    on = centre + np.column_stack([x * c - y * s_, x * s_ + y * c])
+    points = centre + scale[:, None] * (on - centre)
+    np.testing.assert_allclose(_distances(points, centre, a, b, theta), (scale - 1) * np.linalg.norm(on - centre, axis=1), rtol=1e-12, atol=1e-9)
+
+
 def test_the_vent_basis_is_orthonormal_with_z_along_the_vent_ray():
     ray = np.array([0.3, -0.2, 1.0])
     basis = vent_basis(ray)

@@ -168,7 +168,12 @@ class FlownCanopy:
         for chute in chutes:
             self._chute(chute)
         if bet_start_s < self.series.bet_s[0] or bet_end_s > self.series.bet_s[-1]:
-            raise DrogueError(f"{self.series.source}: its canopies do not cover the film's BET {bet_start_s:.3f}..{bet_end_s:.3f} s")
+            from drogue.timebase import format_clock
+
+            raise DrogueError(
+                f"{self.series.source}: its canopies cover BET {format_clock(self.series.bet_s[0])}..{format_clock(self.series.bet_s[-1])}, "
+                f"the film needs {format_clock(bet_start_s)}..{format_clock(bet_end_s)}"
+            )
 
     def _at(self, quantity: str, c: int, bet_s: NDArray[np.float64]) -> NDArray[np.float64]:
         from scipy.interpolate import CubicSpline
