@@ -82,3 +82,9 @@ def test_the_canopy_figure_draws_range_size_and_tilt_only_where_the_canopy_was_m
     drawn = np.asarray(line.get_ydata(), dtype=float)
     assert np.isnan(drawn[10:15]).all() and np.isfinite(np.delete(drawn, range(10, 15))).all()
     assert len(fig.axes[0].collections) == 1  # the +-2 sigma band
+    # a simulation's predicted range beside it, dashed in the chute's colour; a chute it does not name is not drawn
+    sim = pd.DataFrame({"bet_s": table.bet_s, "chute1_range_m": np.full(n, 31.0), "chute9_range_m": np.full(n, 30.0)})
+    fig = canopy_state({"chute1": table}, "canopy", [("two_body", sim)], (46826.0, 46826.2))
+    lines = fig.axes[0].get_lines()
+    assert len(lines) == 2 and lines[1].get_linestyle() == "--" and lines[1].get_label() == "two_body: chute1"
+    assert lines[1].get_color() == lines[0].get_color() and fig.axes[0].get_xlim() == (46826.0, 46826.2)

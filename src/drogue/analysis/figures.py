@@ -285,7 +285,9 @@ def tracking_quality(tracks: dict[str, pd.DataFrame], title: str, lost_codes: tu
     return fig
 
 
-def canopy_state(tables: dict[str, pd.DataFrame], title: str) -> Figure:
+def canopy_state(
+    tables: dict[str, pd.DataFrame], title: str, predicted: list[tuple[str, pd.DataFrame]] = (), span_s: tuple[float, float] | None = None
+) -> Figure:
     """The canopies' own state against BET (``track --canopy``): range with its +-2 sigma band, angular diameter and
     the axis's tilt from the line of sight, per chute; frames not measured are left out (no line across them).
 
@@ -294,6 +296,11 @@ def canopy_state(tables: dict[str, pd.DataFrame], title: str) -> Figure:
     tables : dict of chute name to DataFrame
         The ``/canopy/<chute>`` tables: ``bet_s``, ``range_m``, ``range_sigma_m``, ``angular_diameter_deg``,
         ``tilt_deg``, ``status`` (2: not measured) per frame.
+    predicted : list of (label, DataFrame)
+        Simulations' ``/sim/canopy`` tables (``bet_s``, ``<chute>_range_m``): each one's range drawn dashed beside
+        the measured one, in the chute's colour.
+    span_s : (float, float), optional
+        The BET span shown (the film's), s.
     """
     fig = Figure(figsize=(10, 6.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
@@ -312,8 +319,14 @@ def canopy_state(tables: dict[str, pd.DataFrame], title: str) -> Figure:
         band = 2 * np.where(measured, table.range_sigma_m.to_numpy(dtype=float), np.nan)
         ranges = np.where(measured, table.range_m.to_numpy(dtype=float), np.nan)
         axes[0].fill_between(t, ranges - band, ranges + band, color=colour, alpha=0.2, lw=0)
+        for k, (label, sim) in enumerate(predicted):
+            if f"{name}_range_m" in sim.columns:
+                style = ("--", ":", "-.")[k % 3]
+                axes[0].plot(sim.bet_s, sim[f"{name}_range_m"], style, color=colour, lw=1.0, label=f"{label}: {name}")
     for ax in axes:
         _bet_axis(ax, label=ax is axes[-1])
+        if span_s is not None:
+            ax.set_xlim(*span_s)
     axes[0].legend(fontsize=8, loc="lower left")
     axes[0].set_title(title)
     return fig

@@ -1,7 +1,7 @@
 """The report as PDF pages (A4 landscape): the summary first, then every figure with its title and
 caption on its own page, then every table, as many pages as it needs.
 
-Plain functions from a :class:`~drogue.analysis.report.Report` to bytes; no file I/O.
+Plain functions from a :class:`~drogue.analysis.report_tables.Report` to bytes; no file I/O.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.text import Text
 
 if TYPE_CHECKING:
-    from drogue.analysis.report import Report, ReportFigure, ReportTable
+    from drogue.analysis.report_tables import Report, ReportFigure, ReportTable
 
 PAGE_IN = (11.69, 8.27)  # A4 landscape, inches
 MARGIN_IN = 0.35
@@ -78,7 +78,7 @@ def _front_pages(report: Report) -> list[Figure]:
         lines.append(("Summary", {"weight": "bold", "size": 10.5}))
         for note in report.notes[1:]:
             lines += [(text, {}) for text in textwrap.wrap(note, width, initial_indent="- ", subsequent_indent="  ")]
-        from drogue.analysis.report import ReportTable, summary_display
+        from drogue.analysis.report_tables import ReportTable, summary_display
 
         shown = ReportTable("summary", report.summary.title, summary_display(report.summary))
         lines += [(text, {"family": "monospace"}) for text in _table_lines(shown, width)]
