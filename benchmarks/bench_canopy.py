@@ -190,7 +190,7 @@ def run_preset(
         motion = replace(motion, stretch_m=stretch[0], stretch_hz=stretch[1])
     series, canopy = flown(flight, folder, vehicle) if flight else (None, None)
     clock = synth.FilmClock(film_start_s=float(series.bet_s[0]) + 0.01 - synth.PA1_BET_MINUS_FILM_S) if flight else synth.FilmClock()
-    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion, clock=clock, allow_out_of_frame=False)
+    spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion, clock=clock, allow_out_of_frame=False if flight else None)
     film = synth.plan_film(spec, camera, vehicle, series, look=look, flown_canopy=canopy)
     film_vehicle = film.vehicle  # the canopies the film shows (a look may scale them): what the tracker is told
     path = folder / f"{preset}.mov"

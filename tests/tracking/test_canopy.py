@@ -108,6 +108,24 @@ def test_the_helpers_agree_with_their_plain_definitions():
     np.testing.assert_allclose(_distances(points, centre, a, b, theta), (scale - 1) * np.linalg.norm(on - centre, axis=1), rtol=1e-12, atol=1e-9)
 
 
+def test_a_rim_whose_edge_is_lost_on_some_rays_is_fitted_on_its_outer_ring():
+    """Where the canopy's edge is not on the film (a pale skirt band on a pale sky), the search takes an inner edge
+    on those rays, several pixels inside: the fit keeps the outer ring (a search can only err inward)."""
+    from drogue.tracking.canopy import _robust_fit
+
+    rng = np.random.default_rng(2)
+    phi = 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS
+    a, b = 60.0, 48.0
+    radius = a * b / np.sqrt((b * np.cos(phi)) ** 2 + (a * np.sin(phi)) ** 2)
+    lost = ((phi > 0.3) & (phi < 1.6)) | ((phi > 3.5) & (phi < 4.6)) | ((phi > 5.6) & (phi < 6.0))  # gores of pale fabric
+    radius = radius + rng.normal(0, 0.15, RIM_RAYS) - np.where(lost, rng.uniform(4, 7, RIM_RAYS), 0.0)
+    points = np.column_stack([radius * np.cos(phi), radius * np.sin(phi)]) / 841.9
+    assert 0.3 < lost.mean() < 0.45
+    centre, fa, fb, _, kept, residual = _robust_fit(points, 841.9)
+    assert fa * 841.9 == pytest.approx(a, abs=0.15) and fb * 841.9 == pytest.approx(b, abs=0.15)
+    assert not kept[lost].any() and kept[~lost].mean() > 0.95 and residual < 0.3
+
+
 def test_the_vent_basis_is_orthonormal_with_z_along_the_vent_ray():
     ray = np.array([0.3, -0.2, 1.0])
     basis = vent_basis(ray)

@@ -71,6 +71,9 @@ MIN_POINTS = 16
 MIN_SPAN_DEG = 200.0
 #: Outliers: points further from the fitted ellipse than this many robust sigmas (and than 0.5 px).
 OUTLIER_SIGMAS = 3.0
+#: Points spread wider than this (3 robust sigmas, pixels) may part into rings (:func:`_outer_ring`): the outer one is
+#: kept where its points lie on their ellipse to within half of it.
+ENVELOPE_PX = 2.0
 
 
 class RimStatus(IntEnum):
@@ -447,13 +450,38 @@ def _robust_fit(points_t: NDArray[np.float64], scale: float):
         d = np.full(points_t.shape[0], np.inf)
         d[finite] = _distances(scaled, centre, a, b, theta)
         spread = 1.4826 * _median(np.abs(d[kept]))
-        inliers = np.abs(d) <= max(OUTLIER_SIGMAS * spread, 0.5)
+        ring = _outer_ring(scaled, finite, kept, d) if OUTLIER_SIGMAS * spread > ENVELOPE_PX else None
+        # points parted into rings: the outer one kept (a search can only err inward); else the outliers dropped
+        inliers = ring if ring is not None else np.abs(d) <= max(OUTLIER_SIGMAS * spread, 0.5)
         if np.array_equal(inliers, kept):
             break
         kept = inliers
     centre, a, b, theta = fit
     residual = float(np.sqrt(np.mean(d[kept] ** 2)))
     return centre / scale, a / scale, b / scale, theta, kept, residual
+
+
+def _outer_ring(scaled: NDArray[np.float64], finite: NDArray[np.bool_], kept: NDArray[np.bool_], d: NDArray[np.float64]):
+    """Whether points spread wide about their ellipse are two rings, not noise: an inner edge taken on the rays where
+    the canopy's edge is not on the film (a pale skirt band on a pale sky) puts those rays' points inside the rim, the
+    others on it. The points within :data:`ENVELOPE_PX` of the upper quartile of the residuals are fitted again, a few
+    times (the fit moves out onto the outer ring); if they then lie on their ellipse to within ``ENVELOPE_PX`` / 2
+    (3 robust sigmas) they are the rim; grain leaves them as spread as before. Returns the points kept, or None."""
+    band = kept
+    for _ in range(4):
+        top = float(np.percentile(d[band], 75))
+        band = kept & (np.abs(d - top) <= ENVELOPE_PX)
+        if band.sum() < MIN_POINTS:
+            return None
+        fit = _ellipse(scaled[band[finite]])
+        if fit is None:
+            return None
+        d = np.full(d.shape, np.inf)
+        d[finite] = _distances(scaled, *fit)
+    on = band & (np.abs(d) <= ENVELOPE_PX)
+    if on.sum() < MIN_POINTS or OUTLIER_SIGMAS * 1.4826 * _median(np.abs(d[on])) > ENVELOPE_PX / 2:
+        return None
+    return on
 
 
 def _median(values: NDArray[np.float64]) -> float:
