@@ -40,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from drogue import sync as sync_stage  # noqa: E402
 from drogue import synth  # noqa: E402
+from drogue.analysis.canopy import change_over_record  # noqa: E402
 from drogue.angles import angles_to_direction  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.runfile import provenance, read_run  # noqa: E402
@@ -130,12 +131,6 @@ def flown(model: str, folder: Path, vehicle):
     return synth.splayed(read_angle_series(path), vehicle, SPLAY_DEG, read_canopy_series(path))
 
 
-def _change(x: np.ndarray) -> float:
-    """The mean of the last tenth less that of the first (NaN left out)."""
-    tenth = max(1, x.size // 10)
-    return float(np.nanmean(x[-tenth:]) - np.nanmean(x[:tenth]))
-
-
 def _moving_mean(x: np.ndarray, window: int) -> np.ndarray:
     """A centred moving mean over ``window`` samples, NaN left out."""
     filled = np.where(np.isfinite(x), x, 0.0)
@@ -161,8 +156,8 @@ def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) 
             "measured_frames": int(ok.sum()),
             "riser_length_rms_m": float(np.sqrt(np.mean((length - true)[ok] ** 2))),
             "riser_length_bias_m": float(np.mean((length - true)[ok])),
-            "riser_change_m": _change(length),
-            "true_riser_change_m": _change(true),
+            "riser_change_m": change_over_record(length),
+            "true_riser_change_m": change_over_record(true),
             "riser_length_rms_m_after_moving_mean": float(np.sqrt(np.mean(smoothed_error**2))),
             # the riser's oscillation about its slow shortening (a sinusoid fitted with a quadratic drift)
             "oscillation": _sinusoids(truth.bet_s.to_numpy(), length, true, detrend=2),

@@ -62,7 +62,8 @@ def test_diagnose_says_which_riser_the_record_shows():
     rng = np.random.default_rng(5)
     measured = two_body.series("a record")
     record = canopy_series(two_body, sc, camera)
-    noisy = {k: v + rng.normal(0, 0.02, v.shape) for k, v in record.quantities.items()}
+    order = ("riser_length_m", "range_m", "axis_pitch_deg", "axis_yaw_deg", "axis_from_riser_deg")  # the draws, in a fixed order
+    noisy = {k: record.quantities[k] + rng.normal(0, 0.02, record.quantities[k].shape) for k in order}
     record = CanopySeries(record.bet_s, noisy, record.chute_names, source="a record", kind="tracked")
     against_legacy = diagnose(
         measured, legacy.series(), candidates=["angle_bias"], measured_canopy=record, reference_canopy=canopy_series(legacy, sc, camera)

@@ -115,8 +115,8 @@ def compare_canopies(measured: CanopySeries, reference: CanopySeries, lag_s: flo
                 samples=int(ok.sum()),
                 mean_difference=float(np.mean(diff)),
                 rms_difference=float(np.sqrt(np.mean(diff**2))),
-                measured_change=_change(np.where(ok, y, np.nan)),
-                reference_change=_change(np.where(ok, y_ref, np.nan)),
+                measured_change=change_over_record(np.where(ok, y, np.nan)),
+                reference_change=change_over_record(np.where(ok, y_ref, np.nan)),
                 measured_oscillation=fit_sinusoid(t[inside][ok], y[ok], detrend=2),
                 reference_oscillation=fit_sinusoid(t[inside][ok], y_ref[ok], detrend=2),
                 measured_noise=_noise(y[ok]),
@@ -179,7 +179,7 @@ def _noise(samples: np.ndarray) -> float:
     return float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0)) if second.size else float("nan")
 
 
-def _change(x: np.ndarray) -> float:
+def change_over_record(x: np.ndarray) -> float:
     """The mean of the last tenth of the samples less that of the first (NaN left out)."""
     finite = x[np.isfinite(x)]
     tenth = max(1, finite.size // 10)

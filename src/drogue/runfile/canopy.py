@@ -42,10 +42,12 @@ def read_canopy_series(path: str | os.PathLike, camera: Camera | None = None, ve
         raise DrogueError(f"{path}: canopy series file not found")
     if path.suffix.lower() != ".mcap":
         table = pd.read_csv(path, comment="#")
-        return _from_table(table.rename(columns={"time_s": "bet_s"}), str(path), "truth" if path.name.endswith(".truth.csv") else "table")
+        return canopy_series_from_table(
+            table.rename(columns={"time_s": "bet_s"}), str(path), "truth" if path.name.endswith(".truth.csv") else "table"
+        )
     run = read_run(path)
     if "/sim/canopy" in run.topics:
-        return _from_table(run.frame("/sim/canopy"), str(path), "simulated")
+        return canopy_series_from_table(run.frame("/sim/canopy"), str(path), "simulated")
     if run.topics_with_schema(CANOPY_SCHEMA):
         return tracked_canopy_series(run, camera, vehicle)
     return None
@@ -82,8 +84,10 @@ def tracked_canopy_series(run: Run, camera: Camera | None = None, vehicle: Vehic
     )
 
 
-def _from_table(table: pd.DataFrame, source: str, kind: str) -> CanopySeries | None:
-    """A table's per-chute canopy columns (``<chute>_riser_length_m`` names the chutes); None without any."""
+def canopy_series_from_table(table: pd.DataFrame, source: str, kind: str) -> CanopySeries | None:
+    """A table's per-chute canopy columns (``bet_s``; ``<chute>_riser_length_m`` names the chutes, ``_range_m``,
+    ``_axis_pitch_deg``, ``_axis_yaw_deg``, ``_axis_from_riser_deg`` where every chute has them) as a
+    :class:`~drogue.angles.CanopySeries`; None without any chute."""
     if "bet_s" not in table.columns:
         raise DrogueError(f"{source}: column 'bet_s' (or 'time_s', BET seconds of day) is missing")
     names = tuple(c[: -len("_riser_length_m")] for c in table.columns if c.endswith("_riser_length_m"))

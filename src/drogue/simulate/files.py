@@ -69,12 +69,9 @@ def canopy_table(result: SimResult, scenario: Scenario, camera: Camera | None = 
 
 def canopy_series(result: SimResult, scenario: Scenario, camera: Camera | None = None) -> CanopySeries:
     """:func:`canopy_table` as the :class:`~drogue.angles.CanopySeries` the analysis stages take."""
-    table = canopy_table(result, scenario, camera)
-    quantities = {}
-    for quantity in ("riser_length_m", "range_m", "axis_pitch_deg", "axis_yaw_deg", "axis_from_riser_deg"):
-        if all(f"{n}_{quantity}" in table.columns for n in result.chute_names):
-            quantities[quantity] = np.array([table[f"{n}_{quantity}"].to_numpy() for n in result.chute_names])
-    return CanopySeries(result.bet_s, quantities, result.chute_names, source=f"{result.scenario} {result.model}", kind="simulated")
+    from drogue.runfile import canopy_series_from_table
+
+    return canopy_series_from_table(canopy_table(result, scenario, camera), f"{result.scenario} {result.model}", "simulated")
 
 
 def write_sim_run(

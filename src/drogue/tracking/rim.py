@@ -357,12 +357,6 @@ def vent_basis(ray: NDArray[np.float64]) -> NDArray[np.float64]:
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-9)
 
 
-def _ray(camera: Camera, u: float, v: float) -> NDArray[np.float64]:
-    """The camera-frame ray (3,) through film pixel (u, v), not normalized."""
-    xy = cv2.undistortPoints(np.array([[[u, v]]], np.float64), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(2)
-    return np.array([xy[0], xy[1], 1.0])
-
-
 def _tangent(camera: Camera, basis: NDArray[np.float64], uv: NDArray[np.float64]) -> NDArray[np.float64]:
     """Film pixels (N, 2) on the vent's tangent plane (N, 2)."""
     xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
