@@ -19,10 +19,10 @@ from drogue.tracking.rim import RIM_RAYS, RimStatus, fit_rim, vent_basis
 SKY, FABRIC = (200.0, 185.0, 160.0), (70.0, 110.0, 215.0)
 
 
-def _disk_image(camera, vent_px, range_m, radius_m, tilt_deg, lean_towards_deg, size=(1080, 1920)):
+def _disk_image(camera, vent_px, range_m, radius_m, tilt_deg, lean_towards_deg, size=(1080, 1920), on=None, fabric=FABRIC):
     """A flat disk (the canopy) centred on the vent seen at ``vent_px``, leaning ``tilt_deg`` from the line of sight
-    towards ``lean_towards_deg`` (in the vent frame's x-y plane), drawn from its exact projection (16x supersampled):
-    the image and the disk's axis in the camera frame."""
+    towards ``lean_towards_deg`` (in the vent frame's x-y plane), drawn from its exact projection (16x supersampled)
+    on the sky, or in front of the image ``on``: the image and the disk's axis in the camera frame."""
     ray = pixels_to_camera_rays(camera, np.array(vent_px, float))
     basis = vent_basis(ray)
     t, a = math.radians(tilt_deg), math.radians(lean_towards_deg)
@@ -42,10 +42,10 @@ def _disk_image(camera, vent_px, range_m, radius_m, tilt_deg, lean_towards_deg, 
     cv2.fillPoly(mask, [corners], 255, cv2.LINE_8, shift=4)
     cover = cv2.resize(mask.astype(np.float32) / 255, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
     image = np.empty(size + (3,), np.float32)
-    image[:] = SKY
+    image[:] = SKY if on is None else on
     cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, size[1]), min(y1, size[0])  # the part in the frame
     cover = cover[cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0, None]
-    image[cy0:cy1, cx0:cx1] = image[cy0:cy1, cx0:cx1] * (1 - cover) + np.array(FABRIC, np.float32) * cover
+    image[cy0:cy1, cx0:cx1] = image[cy0:cy1, cx0:cx1] * (1 - cover) + np.array(fabric, np.float32) * cover
     return np.clip(np.round(image), 0, 255).astype(np.uint8), axis
 
 
@@ -89,6 +89,36 @@ def test_rays_out_of_the_frame_are_not_searched_and_a_rim_mostly_out_is_partial(
     assert none.status == RimStatus.NONE and math.isnan(none.range_m)
     assert row.status == RimStatus.PARTIAL and 0.4 < row.rim_seen < 0.75
     assert row.range_m / range_m - 1 == pytest.approx(0, abs=3e-3)  # fitted on what is seen
+
+
+def test_a_canopy_whose_vent_is_lost_still_covers_the_others_rim_where_it_was_last_fitted(camera, vehicle, monkeypatch):
+    """Chute 2's canopy in front of chute 1's: while its vent is measured, chute 1's rays over it are not searched;
+    on frames where the tracker loses it, it still covers them (where its rim was last fitted, grown a pixel a frame),
+    so chute 1's rim is not fitted on its edge."""
+    from drogue.tracking import canopy as canopy_stage
+
+    radius_m, range_m = vehicle.chutes[0].inflated_diameter_m / 2, 31.5
+    behind, front = (880.0, 540.0), (960.0, 540.0)  # 80 px apart: the front one covers a third of the other's rim
+    image, _ = _disk_image(camera, behind, range_m, radius_m, 0.0, 0.0)
+    image, _ = _disk_image(camera, front, range_m, radius_m, 0.0, 0.0, on=image, fabric=(40.0, 60.0, 120.0))
+    true_angular = math.degrees(2 * math.atan(radius_m / range_m))
+
+    def measured(cover_frames: int):
+        monkeypatch.setattr(canopy_stage, "COVER_FRAMES", cover_frames)
+        measurer = CanopyMeasurer(camera, vehicle)
+        both = measurer.measure(0, image, [behind, front])[0]
+        lost = measurer.measure(1, image, [behind, None])[0]
+        return both, lost
+
+    both, lost = measured(canopy_stage.COVER_FRAMES)
+    assert 0.6 < both.rim_seen < 0.7 and lost.rim_seen == both.rim_seen
+    for row in (both, lost):
+        assert row.status == RimStatus.PARTIAL
+        assert row.angular_diameter_deg / true_angular - 1 == pytest.approx(0, abs=5e-4)  # 0.02-0.03 % reached
+    # without the cover the rays over it are searched (drawn disks this clean leave its edge to the outlier
+    # rejection; on harsh film it took chute 1's angular diameter from 0.6 to 2.3 % RMS)
+    _, uncovered = measured(0)
+    assert uncovered.rim_seen == 1.0
 
 
 def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle, tmp_path):

@@ -196,6 +196,10 @@ SWITCH_SIGMAS = 6.0
 PREVIOUS_FRAMES = 2
 #: A fit whose rim points lie further than this from its ellipse (robust RMS, pixels) is not taken.
 MAX_RESIDUAL_PX = 2.5
+#: A canopy whose vent is not measured on a frame is taken to cover where its rim was last fitted, up to this many
+#: frames before, grown by COVER_GROWTH_PX a frame since (a canopy the tracker lost is still on the film).
+COVER_FRAMES = 40
+COVER_GROWTH_PX = 1.0
 
 
 class CanopyMeasurer:
@@ -211,6 +215,7 @@ class CanopyMeasurer:
         mounting = camera.require_mounting()
         self._rotation, self._position = mounting.rotation, mounting.position_m  # camera to body, the camera in B
         self.previous: list[tuple[int, RimFit] | None] = [None] * len(vehicle.chutes)
+        self.last_seen: list[tuple[int, VentView, RimFit] | None] = [None] * len(vehicle.chutes)  # each rim's last fit, kept
         self.axis: list[NDArray[np.float64] | None] = [None] * len(vehicle.chutes)  # each canopy's last axis taken (camera frame)
 
     def measure(
@@ -233,7 +238,8 @@ class CanopyMeasurer:
             else:
                 expected = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
             seen.append((view, previous, radius_t, expected))
-        blocked = [None if s is None else self._blocked(c, seen, image.shape) for c, s in enumerate(seen)]
+        covers = [(s[0].u, s[0].v, s[3]) if s is not None else self._cover(c, f) for c, s in enumerate(seen)]
+        blocked = [None if s is None else self._blocked(c, s, covers, image.shape) for c, s in enumerate(seen)]
         # the rims next to the last frame's, of every canopy at once
         steady = [c for c, s in enumerate(seen) if s is not None and s[1] is not None]
         found = {}
@@ -264,6 +270,7 @@ class CanopyMeasurer:
                 rows.append(CanopyRow.none())
                 continue
             self.previous[c] = (f, rim)
+            self.last_seen[c] = (f, view, rim)
             sigma = float(vent_sigmas_px[c]) if vent_sigmas_px is not None and np.isfinite(vent_sigmas_px[c]) else 0.0
             row = canopy_state(rim, self.camera, chute.inflated_diameter_m, sigma, self.axis[c] if previous is not None else None)
             self.axis[c] = body_to_camera(self.camera, angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg))
@@ -279,26 +286,38 @@ class CanopyMeasurer:
         b = float(ray @ offset)
         return -b + math.sqrt(max(b * b - (float(offset @ offset) - chute.trailing_distance_m**2), 0.0))
 
+    def _cover(self, c: int, f: int) -> tuple[float, float, NDArray[np.float64]] | None:
+        """Where chute ``c``, its vent not measured on frame ``f``, may cover another canopy's rim: its rim's last fit
+        within :data:`COVER_FRAMES` (vent, film pixels; the rim's distance along each ray, pixels), grown by
+        :data:`COVER_GROWTH_PX` a frame since; None if there is none."""
+        last = self.last_seen[c]
+        if last is None or not 0 < f - last[0] <= COVER_FRAMES:
+            return None
+        _, view, rim = last
+        radii = view.ray_radii(np.asarray(rim.centre_t), rim.semi_major_t, rim.semi_minor_t, rim.major_angle)
+        return view.u, view.v, radii + COVER_GROWTH_PX * (f - last[0])
+
     @staticmethod
-    def _blocked(c: int, seen: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-        """The rays of chute ``c`` whose search (where its rim is expected, out to the search's reach; on a first fit
-        out to :data:`SEARCH_FRACTIONS`) leaves the frame, or whose rim lies over another canopy (within its expected
-        rim, with the search's margin): behind it, or in front of it, where the rim lies against the other's fabric
-        and the other's own rim may cross it (searched, those took a canopy's angular diameter on ``harsh`` from
-        0.5 to 2.4 % RMS)."""
-        view, previous, _, expected = seen[c]
+    def _blocked(c: int, seen: tuple, covers: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """The rays of chute ``c`` (``seen``: its view, last fit, predicted radius and expected rim) whose search (where
+        its rim is expected, out to the search's reach; on a first fit out to :data:`SEARCH_FRACTIONS`) leaves the
+        frame, or whose rim lies over another canopy (``covers``: each chute's vent and rim along its rays, or None;
+        within it, with the search's margin): behind it, or in front of it, where the rim lies against the other's
+        fabric and the other's own rim may cross it (searched, those took a canopy's angular diameter on ``harsh``
+        from 0.5 to 2.4 % RMS)."""
+        view, previous, _, expected = seen
         margin = REFINE_PX + STEP_WINDOW_PX
         directions = _ray_directions()
         reach = (expected if previous is not None else expected * SEARCH_FRACTIONS[1]) + margin
         x, y = view.u + directions[:, 0] * reach, view.v + directions[:, 1] * reach
         blocked = (x < 1) | (y < 1) | (x > shape[1] - 2) | (y > shape[0] - 2) | ~np.isfinite(expected)
         rim_x, rim_y = view.u + directions[:, 0] * expected, view.v + directions[:, 1] * expected
-        for o, other in enumerate(seen):
+        for o, other in enumerate(covers):
             if o == c or other is None:
                 continue
-            other_view, _, _, other_expected = other
-            angle = np.arctan2(rim_y - other_view.v, rim_x - other_view.u) % (2 * np.pi)
+            other_u, other_v, other_expected = other
+            angle = np.arctan2(rim_y - other_v, rim_x - other_u) % (2 * np.pi)
             # the other's rim along the direction from its vent to each of this rim's points
             their_rim = np.interp(angle, 2 * np.pi * np.arange(RIM_RAYS) / RIM_RAYS, other_expected, period=2 * np.pi)
-            blocked |= np.hypot(rim_x - other_view.u, rim_y - other_view.v) < their_rim + margin
+            blocked |= np.hypot(rim_x - other_u, rim_y - other_v) < their_rim + margin
         return blocked
