@@ -119,13 +119,14 @@ GUST = "wind.gust={start_s: 0.6, duration_s: 0.1, velocity_m_s: [0, 0, 12]}"
 SPLAY_DEG = 4.0
 
 
-def flown(model: str, folder: Path, vehicle):
-    """The gusted pa1 flight of ``model``, splayed: its angle series and canopies."""
+def flown(model: str, folder: Path, vehicle, frames: int):
+    """The gusted pa1 flight of ``model`` (long enough for ``frames`` at 200 frames/s), splayed: its angle series
+    and canopies."""
     from drogue.runfile import read_angle_series, read_canopy_series
     from drogue.scenario import load_scenario
     from drogue.simulate import simulate, write_sim_run
 
-    sc = load_scenario("pa1", [GUST])
+    sc = load_scenario("pa1", [GUST, f"integration.duration_s={max(4.0, frames / 200.0 + 0.5)}"])
     path = folder / f"{model}.sim.mcap"
     write_sim_run(path, simulate(sc, model), sc, provenance(), camera=load_camera())
     return synth.splayed(read_angle_series(path), vehicle, SPLAY_DEG, read_canopy_series(path))
@@ -183,7 +184,7 @@ def run_preset(
     motion = synth.CanopyMotion(tilt_deg=lean_deg if flight is None else 0.0)
     if stretch is not None:
         motion = replace(motion, stretch_m=stretch[0], stretch_hz=stretch[1])
-    series, canopy = flown(flight, folder, vehicle) if flight else (None, None)
+    series, canopy = flown(flight, folder, vehicle, frames) if flight else (None, None)
     clock = synth.FilmClock(film_start_s=float(series.bet_s[0]) + 0.01 - synth.PA1_BET_MINUS_FILM_S) if flight else synth.FilmClock()
     spec = synth.SynthSpec(preset=preset, frames=frames, seed=seed, canopy=motion, clock=clock, allow_out_of_frame=False if flight else None)
     film = synth.plan_film(spec, camera, vehicle, series, look=look, flown_canopy=canopy)

@@ -66,10 +66,10 @@ def test_a_disk_drawn_from_exact_geometry_gives_back_its_angular_diameter_range_
     assert rim is not None and rim.status == RimStatus.FITTED and rim.points >= RIM_RAYS - 2
     state = canopy_state(rim, camera, chute.inflated_diameter_m)
     true_angular = math.degrees(2 * math.atan(radius_m / range_m))
-    assert state.angular_diameter_deg / true_angular - 1 == pytest.approx(0, abs=7e-4)  # 0.03-0.045 % reached
-    assert state.range_m / range_m - 1 == pytest.approx(0, abs=7e-4)
-    # face-on, any ellipticity reads as a tilt of sqrt(2 (1 - b/a)): 0.5 deg is 0.002 px between the semi-axes
-    assert state.tilt_deg == pytest.approx(tilt_deg, abs=0.75 if tilt_deg == 0 else 0.06)  # 0.48 face-on, 0.01-0.04 deg reached
+    assert state.angular_diameter_deg / true_angular - 1 == pytest.approx(0, abs=3e-4)  # 0.004-0.018 % reached
+    assert state.range_m / range_m - 1 == pytest.approx(0, abs=3e-4)
+    # face-on, any ellipticity reads as a tilt of sqrt(2 (1 - b/a)): 0.9 deg is 0.007 px between the semi-axes
+    assert state.tilt_deg == pytest.approx(tilt_deg, abs=1.3 if tilt_deg == 0 else 0.035)  # 0.89 face-on, 0.015-0.021 deg reached
     assert state.rim_residual_px < 0.1
     if tilt_deg >= 20:
         # the near side looks larger: the perspective tells which way the disk leans
@@ -145,9 +145,9 @@ def test_a_rendered_leaning_canopy_is_measured_against_its_truth(camera, vehicle
             true_axis = angles_to_direction(truth[f"{name}_axis_pitch_deg"][f], truth[f"{name}_axis_yaw_deg"][f])
             errors["axis"].append(_angle_deg(angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg), true_axis))
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
-    # reached: angular diameter and range 0.037 %, tilt 0.11 deg, axis 0.16 deg RMS (0.30 deg at most)
-    assert rms["angular"] < 6e-4 and rms["range"] < 6e-4, rms
-    assert rms["tilt"] < 0.17 and rms["axis"] < 0.25, rms
+    # reached: angular diameter and range 0.033 %, tilt 0.089 deg, axis 0.12 deg RMS (0.40 deg at most)
+    assert rms["angular"] < 5e-4 and rms["range"] < 5e-4, rms
+    assert rms["tilt"] < 0.13 and rms["axis"] < 0.19, rms
     assert pd.Series(errors["axis"]).max() < 0.5  # no axis read the wrong way
 
 

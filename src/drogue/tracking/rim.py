@@ -34,7 +34,7 @@ RIM_RAYS = 72
 #: The stretch of each ray searched, as fractions of the canopy's predicted radius along it.
 SEARCH_FRACTIONS = (0.6, 1.45)
 #: Parallel lines, a pixel apart, averaged into each ray's profile.
-PROFILE_WIDTH = 3
+PROFILE_WIDTH = 5
 #: Sampling step along a ray, pixels.
 STEP_PX = 0.5
 #: The windows either side of a point whose mean colours make its step, pixels.
