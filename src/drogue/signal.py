@@ -218,7 +218,9 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     """Amplitude and frequency of the sinusoid that best fits a signal (NaN samples left out).
 
     Least squares over a 0.005 Hz grid from ``low_hz`` to ``high_hz`` (a sinusoid plus a polynomial of degree
-    ``detrend``: 0 a constant, 2 a slow drift left out), then refined by scipy's ``curve_fit`` where it converges.
+    ``detrend``: 0 a constant, 2 a slow drift left out), then refined by scipy's ``curve_fit`` where it converges
+    within the band. Only frequencies with a whole cycle within the record are searched (over less, a slow wave
+    stands in for the offset and the drift at any amplitude).
 
     Parameters
     ----------
@@ -232,7 +234,7 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     Returns
     -------
     amplitude, frequency_hz : float
-        In the signal's unit and Hz; NaN with fewer than 8 samples.
+        In the signal's unit and Hz; NaN with fewer than 8 samples, or a record shorter than a cycle at ``high_hz``.
     """
     from scipy.optimize import curve_fit
 
@@ -241,6 +243,9 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     if ok.sum() < 8:
         return _NONE, _NONE
     t, y = t[ok] - t[ok][0], y[ok]
+    low_hz = max(low_hz, 1.0 / max(t[-1], 1e-12))  # a cycle at least within the record
+    if low_hz > high_hz:
+        return _NONE, _NONE
     trend = np.vander(t / max(t[-1], 1e-12), detrend + 1)
     best = None
     for hz in np.arange(low_hz, high_hz + 1e-9, 0.005):
@@ -255,8 +260,11 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     def wave(x, amplitude, frequency, phase, offset):
         return amplitude * np.sin(2 * np.pi * frequency * x + phase) + offset
 
+    grid = np.hypot(coef[0], coef[1]), hz
     try:
-        (amplitude, frequency, _, _), _ = curve_fit(wave, t, y, p0=[np.hypot(coef[0], coef[1]), hz, np.arctan2(coef[1], coef[0]), 0.0], maxfev=5000)
+        (amplitude, frequency, _, _), _ = curve_fit(wave, t, y, p0=[grid[0], hz, np.arctan2(coef[1], coef[0]), 0.0], maxfev=5000)
     except RuntimeError:  # no better than the grid's: its best
-        amplitude, frequency = np.hypot(coef[0], coef[1]), hz
-    return abs(float(amplitude)), float(frequency)
+        amplitude, frequency = grid
+    if not low_hz <= abs(frequency) <= high_hz:  # refined out of the band (a short record's slow wave): the grid's
+        amplitude, frequency = grid
+    return abs(float(amplitude)), abs(float(frequency))

@@ -8,19 +8,10 @@ import pytest
 from drogue.analysis.canopy import compare_canopies, riser_findings
 from drogue.angles import CanopySeries
 from drogue.errors import DrogueError
-from drogue.signal import fit_sinusoid
 
 
 def _series(bet, length, kind, names=("chute1",)):
     return CanopySeries(bet_s=bet, quantities={"riser_length_m": np.array([length] * len(names))}, chute_names=names, source=kind, kind=kind)
-
-
-def test_a_fitted_sinusoid_finds_its_amplitude_and_frequency_under_a_drift():
-    t = np.arange(0, 3.5, 0.005)
-    y = 31.0 - 0.3 * t + 0.04 * t**2 + 0.25 * np.sin(2 * np.pi * 1.7 * t + 0.3)
-    amplitude, hz = fit_sinusoid(t, y, detrend=2)
-    assert amplitude == pytest.approx(0.25, rel=0.01) and hz == pytest.approx(1.7, rel=0.002)
-    assert all(np.isnan(v) for v in fit_sinusoid(t[:5], y[:5]))
 
 
 def test_a_riser_that_rings_where_the_reference_does_not_is_reported_seen():

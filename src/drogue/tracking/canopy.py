@@ -206,7 +206,8 @@ class CanopyMeasurer:
     """Every chute's canopy measured on each frame next to its tracked vent (the state: each rim's last fit).
 
     Rays whose rim would fall out of the frame, or over another canopy (where the geometry puts it about that
-    canopy's vent, with the search's margin), are not searched; a fit of less than :data:`MIN_POINTS` rays, less
+    canopy's vent, with the search's margin; a canopy whose vent the tracker has lost, where its rim was last fitted:
+    :data:`COVER_FRAMES`), are not searched; a fit of less than :data:`MIN_POINTS` rays, less
     than :data:`MIN_SPAN_DEG` of the turn, or a residual above :data:`MAX_RESIDUAL_PX`, is no measurement.
     """
 

@@ -1,0 +1,29 @@
+"""drogue.signal's fits, on signals of known content."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drogue.signal import fit_sinusoid
+
+
+def test_a_fitted_sinusoid_finds_its_amplitude_and_frequency_under_a_drift():
+    t = np.arange(0, 3.5, 0.005)
+    y = 31.0 - 0.3 * t + 0.04 * t**2 + 0.25 * np.sin(2 * np.pi * 1.7 * t + 0.3)
+    amplitude, hz = fit_sinusoid(t, y, detrend=2)
+    assert amplitude == pytest.approx(0.25, rel=0.01) and hz == pytest.approx(1.7, rel=0.002)
+    assert all(np.isnan(v) for v in fit_sinusoid(t[:5], y[:5]))
+
+
+def test_a_short_record_is_fitted_only_with_waves_that_fit_in_it():
+    """0.53 s of a noisy 1.2 Hz wave (a canopy measured on a few harsh frames): searched from 0.2 Hz, a 0.02 Hz wave
+    of 1.2 km amplitude stood in for the offset; only frequencies with a whole cycle in the record are searched, the
+    fit stays on the data's scale, and a record shorter than a cycle at the band's top gives none."""
+    rng = np.random.default_rng(8)
+    t = np.arange(400) / 200.0
+    y = 32 + 0.35 * np.sin(2 * np.pi * 1.2 * t) + rng.normal(0, 0.3, t.size)
+    y[106:] = np.nan
+    amplitude, hz = fit_sinusoid(t, y)
+    assert 1 / 0.53 - 0.01 <= hz <= 5.0 and amplitude < 0.5
+    assert all(np.isnan(v) for v in fit_sinusoid(t[:40], y[:40]))  # 0.2 s: not a cycle at 5 Hz
