@@ -79,6 +79,24 @@ def test_a_disk_drawn_from_exact_geometry_gives_back_its_angular_diameter_range_
         assert _angle_deg(angles_to_direction(state.axis_other_pitch_deg, state.axis_other_yaw_deg), truth) > 2 * tilt_deg - 1
 
 
+def test_a_rim_locked_on_an_inner_ring_is_moved_out_to_the_canopys_edge_by_a_probe(camera, vehicle):
+    """A canopy with an inner ring (a ribbon's edge) at 0.82 of its radius, 11 px inside its edge: a search next to a
+    fit on that ring stays on it (its window reaches 7 px); probing to 14 px finds the further ring all round and moves
+    the fit out to the edge in one frame (as the measurer does for the frames after a first fit)."""
+    radius_m, range_m = vehicle.chutes[0].inflated_diameter_m / 2, 31.5
+    vent = (1200.0, 400.0)
+    inner_only, _ = _disk_image(camera, vent, range_m, 0.82 * radius_m, 10.0, 30.0)
+    locked = fit_rim(inner_only, *vent, camera, radius_m / range_m)
+    image, _ = _disk_image(camera, vent, range_m, radius_m, 10.0, 30.0, fabric=(120.0, 150.0, 90.0))
+    image, _ = _disk_image(camera, vent, range_m, 0.82 * radius_m, 10.0, 30.0, on=image)
+    true_angular = math.degrees(2 * math.atan(radius_m / range_m))
+    stays = canopy_state(fit_rim(image, *vent, camera, radius_m / range_m, previous=locked), camera, 2 * radius_m)
+    assert stays.angular_diameter_deg / true_angular - 1 == pytest.approx(-0.18, abs=0.005)
+    moved = canopy_state(fit_rim(image, *vent, camera, radius_m / range_m, previous=locked, probe=True), camera, 2 * radius_m)
+    assert moved.angular_diameter_deg / true_angular - 1 == pytest.approx(0, abs=5e-4)  # 0.03 % reached
+    assert moved.tilt_deg == pytest.approx(10.0, abs=0.05)  # 0.03 deg reached
+
+
 def test_rays_out_of_the_frame_are_not_searched_and_a_rim_mostly_out_is_partial(camera, vehicle):
     chute = vehicle.chutes[0]
     radius_m, range_m = chute.inflated_diameter_m / 2, 31.5

@@ -33,6 +33,7 @@ from drogue.tracking.rim import (
     _ray_directions,
     fit_rim,
     rim_points,
+    rim_points_beyond,
 )
 from drogue.vehicle import Vehicle
 
@@ -200,6 +201,9 @@ MAX_RESIDUAL_PX = 2.5
 #: frames before, grown by COVER_GROWTH_PX a frame since (a canopy the tracker lost is still on the film).
 COVER_FRAMES = 40
 COVER_GROWTH_PX = 1.0
+#: After a rim's first fit, this many frames' searches also look for a further ring out to PROBE_PX (a first fit can
+#: lock on an inner ring: a ribbon's edge where the canopy's own is pale against the sky; each probe moves it out).
+PROBE_FRAMES = 12
 
 
 class CanopyMeasurer:
@@ -217,6 +221,7 @@ class CanopyMeasurer:
         self._rotation, self._position = mounting.rotation, mounting.position_m  # camera to body, the camera in B
         self.previous: list[tuple[int, RimFit] | None] = [None] * len(vehicle.chutes)
         self.last_seen: list[tuple[int, VentView, RimFit] | None] = [None] * len(vehicle.chutes)  # each rim's last fit, kept
+        self.first_fitted: list[float] = [-math.inf] * len(vehicle.chutes)  # the frame of each rim's last first fit
         self.axis: list[NDArray[np.float64] | None] = [None] * len(vehicle.chutes)  # each canopy's last axis taken (camera frame)
 
     def measure(
@@ -244,24 +249,29 @@ class CanopyMeasurer:
         # the rims next to the last frame's, of every canopy at once
         steady = [c for c, s in enumerate(seen) if s is not None and s[1] is not None]
         found = {}
+        probing = any(0 <= f - self.first_fitted[c] < PROBE_FRAMES for c in steady)
         if steady:
-            points = rim_points(
+            points = (rim_points_beyond if probing else rim_points)(
                 image,
                 np.array([seen[c][0].u for c in steady]),
                 np.array([seen[c][0].v for c in steady]),
                 np.array([seen[c][3] for c in steady]),
                 np.array([blocked[c] for c in steady]),
             )
-            found = dict(zip(steady, points))
+            found = dict(zip(steady, zip(*points) if probing else ((p, None) for p in points)))
         rows = []
         for c, chute in enumerate(self.vehicle.chutes):
             if seen[c] is None:
                 rows.append(CanopyRow.none())
                 continue
             view, previous, radius_t, expected = seen[c]
-            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], previous, view, expected, found.get(c))
+            points, further = found.get(c, (None, None))
+            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], previous, view, expected, points, previous is None, further)
             if rim is None and previous is not None:
-                rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], view=view)
+                rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], view=view, probe=True)
+                previous = None
+            if previous is None:
+                self.first_fitted[c] = f
             if (
                 rim is None
                 or rim.residual_px > MAX_RESIDUAL_PX

@@ -12,6 +12,9 @@ axis, and put on the plane at unit distance along it (:class:`VentView`). Per ca
    least squares), points more than :data:`OUTLIER_SIGMAS` robust sigmas off it dropped and the fit repeated, or,
    where the points part into rings, the outer ring kept (:func:`_outer_ring`); searched twice after a first fit.
    Rays whose rim would lie outside the frame, or over the other canopy, are not searched.
+3. A probe, on a first fit and the frames just after it (:func:`rim_points_beyond`): the strong steps further out,
+   to :data:`PROBE_PX`; where they lie on one ellipse, the rim is there (:func:`_further_ring`): a first fit can
+   lock on an inner ring, and the search after it moves only :data:`REFINE_PX` a frame.
 
 Arrays in, records out.
 """
@@ -33,6 +36,9 @@ from drogue.camera import Camera
 RIM_RAYS = 72
 #: The stretch of each ray searched, as fractions of the canopy's predicted radius along it.
 SEARCH_FRACTIONS = (0.6, 1.45)
+#: How far beyond where the rim is expected a first fit's search, and the searches for PROBE_FRAMES after it, look
+#: for a further ring of steps (px): a first fit can lock on an inner ring, a steady search only moves REFINE_PX.
+PROBE_PX = 14.0
 #: Parallel lines, a pixel apart, averaged into each ray's profile.
 PROFILE_WIDTH = 5
 #: Sampling step along a ray, pixels.
@@ -238,6 +244,26 @@ def rim_points(
     ndarray, shape (RIM_RAYS, 2) or (C, RIM_RAYS, 2)
         Film pixels; NaN where no step was found, or on ``blocked`` rays.
     """
+    return _rim_steps(image, u, v, near_px, blocked, 0.0)[0]
+
+
+def rim_points_beyond(
+    image: NDArray[np.uint8],
+    u: float | NDArray[np.float64],
+    v: float | NDArray[np.float64],
+    near_px: NDArray[np.float64],
+    blocked: NDArray[np.bool_] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`rim_points`, and on each ray where it found one the outermost step as strong further out, up to
+    :data:`PROBE_PX` from ``near_px`` (NaN where none): where the search locked on an inner ring (a ribbon's edge,
+    the canopy's own edge pale against the sky), the rim lies there. Shapes as :func:`rim_points`'s, twice."""
+    points, further = _rim_steps(image, u, v, near_px, blocked, PROBE_PX)
+    return points, further
+
+
+def _rim_steps(image, u, v, near_px, blocked, beyond_px: float):
+    """:func:`rim_points` (and, with ``beyond_px`` past :data:`REFINE_PX`, :func:`rim_points_beyond`'s further steps,
+    else None)."""
     several = np.ndim(u) > 0
     vents = np.size(u)
     directions = np.tile(_ray_directions(), (vents, 1)) if several else _ray_directions()
@@ -245,7 +271,7 @@ def rim_points(
     vs = np.repeat(np.asarray(v, dtype=np.float64), RIM_RAYS) if several else v
     near_px = np.reshape(near_px, -1)
     reach = REFINE_PX + STEP_WINDOW_PX + STEP_PX
-    offsets = np.arange(-reach, reach + STEP_PX / 2, STEP_PX)
+    offsets = np.arange(-reach, max(REFINE_PX, beyond_px) + STEP_WINDOW_PX + STEP_PX + STEP_PX / 2, STEP_PX)
     near = np.where(np.isfinite(near_px), near_px, reach + 1.0)
     profiles = _profiles(image, us, vs, directions, np.maximum(near[:, None] + offsets[None, :], 0.0))
     strength = _edge_strength(profiles)
@@ -255,13 +281,31 @@ def rim_points(
     score = np.where(local & inner[None, :], strength, -1.0)
     # the outermost strong step: the canopy's edge against the sky, not a band's inner edge (a skirt band
     # darker than the fabric steps twice, and more strongly on its inside against white gores)
-    strong = score >= RIM_SHARE * score.max(axis=1, keepdims=True)
+    threshold = RIM_SHARE * score.max(axis=1, keepdims=True)
+    strong = score >= threshold
     j = strong.shape[1] - 1 - np.argmax(strong[:, ::-1], axis=1)
     rows = np.arange(len(near))
     found = score[rows, j] > 0
     if blocked is not None:
         found &= ~np.reshape(blocked, -1)
     found &= np.isfinite(near_px)
+    points = _located(profiles, offsets, j, near, us, vs, directions, found)
+    shape = (vents, RIM_RAYS, 2) if several else (RIM_RAYS, 2)
+    if beyond_px <= REFINE_PX:
+        return points.reshape(shape), None
+    # beyond the window: as strong a step further out, on a ray whose window found one
+    outside = (offsets > REFINE_PX) & (offsets <= beyond_px)
+    score_out = np.where(local & outside[None, :], strength, -1.0)
+    strong_out = (score_out >= threshold) & (score_out > 0)
+    j_out = strong_out.shape[1] - 1 - np.argmax(strong_out[:, ::-1], axis=1)
+    found_out = found & strong_out[rows, j_out]
+    further = _located(profiles, offsets, j_out, near, us, vs, directions, found_out)
+    return points.reshape(shape), further.reshape(shape)
+
+
+def _located(profiles, offsets, j, near, us, vs, directions, found) -> NDArray[np.float64]:
+    """The steps at samples ``j`` (one a ray) placed by the colour gradient next to them: film pixels (rays, 2), NaN
+    where not ``found``."""
     # placed by the colour gradient next to it (a derivative of a Gaussian of LOCATE_SIGMA_PX): the step's windows,
     # wider than a skirt band, would pull it towards the band's other edge by a few tenths of a pixel
     span = int(round(LOCATE_REACH_PX / STEP_PX))
@@ -274,7 +318,7 @@ def rim_points(
     r = near + centre
     points = np.column_stack([us + directions[:, 0] * r, vs + directions[:, 1] * r])
     points[~found] = np.nan
-    return points.reshape(vents, RIM_RAYS, 2) if several else points
+    return points
 
 
 def _gradient_kernel() -> NDArray[np.float64]:
@@ -438,6 +482,30 @@ def _outer_ring(scaled: NDArray[np.float64], finite: NDArray[np.bool_], kept: ND
     return on
 
 
+def _further_ring(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64], further: NDArray[np.float64], scale: float):
+    """Where the strong steps beyond the searched window (``further``, film pixels (RIM_RAYS, 2), NaN where none) lie
+    on one ellipse, within :data:`ENVELOPE_PX` / 2 (3 robust sigmas) on :data:`MIN_POINTS` rays or more, the rim is
+    further out than searched: those points in place of the window's (``points_t``, tangent plane (RIM_RAYS, 2)),
+    fitted again (:func:`_robust_fit`: the window's points left inside are an inner ring). Returns the points and
+    the fit, or None where there is no such ring."""
+    valid = np.isfinite(further[:, 0])
+    if valid.sum() < MIN_POINTS:
+        return None
+    further_t = np.full((RIM_RAYS, 2), np.nan)
+    further_t[valid] = _tangent(camera, basis, further[valid])
+    ring = _robust_fit(further_t, scale)
+    if ring is None:
+        return None
+    centre, a, b, theta, on, _ = ring
+    d = _distances(further_t[on], centre, a, b, theta) * scale
+    if on.sum() < MIN_POINTS or OUTLIER_SIGMAS * 1.4826 * _median(np.abs(d)) > ENVELOPE_PX / 2:
+        return None
+    merged = points_t.copy()
+    merged[on] = further_t[on]
+    fit = _robust_fit(merged, scale)
+    return None if fit is None else (merged, fit)
+
+
 def _median(values: NDArray[np.float64]) -> float:
     """``np.median`` of a 1-D array, by partition (a tenth of its cost on a few dozen values)."""
     n = values.size
@@ -484,6 +552,8 @@ def fit_rim(
     view: VentView | None = None,
     expected_px: NDArray[np.float64] | None = None,
     points_px: NDArray[np.float64] | None = None,
+    probe: bool = False,
+    further_px: NDArray[np.float64] | None = None,
 ) -> RimFit | None:
     """The canopy's rim around the vent at film pixel (u, v), fitted as an ellipse in the vent's tangent plane.
 
@@ -508,6 +578,11 @@ def fit_rim(
     points_px : ndarray, shape (RIM_RAYS, 2), optional
         With ``previous``: the rim points next to ``expected_px``, if already found (:func:`rim_points` of several
         canopies at once).
+    probe : bool
+        Each search also looks for a further ring up to :data:`PROBE_PX` out (:func:`rim_points_beyond`); the fit
+        moves out to it where it lies on one ellipse.
+    further_px : ndarray, shape (RIM_RAYS, 2), optional
+        With ``points_px``: its further steps, if probed (:func:`rim_points_beyond`).
 
     Returns
     -------
@@ -530,7 +605,10 @@ def fit_rim(
     fit = None
     for i in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
         near = expected_px if i == 0 and previous is not None and expected_px is not None else view.ray_radii(*hypothesis)
-        points = points_px if i == 0 and previous is not None and points_px is not None else rim_points(image, u, v, near, blocked)
+        if i == 0 and previous is not None and points_px is not None:
+            points, further = points_px, further_px
+        else:
+            points, further = _rim_steps(image, u, v, near, blocked, PROBE_PX if probe else 0.0)
         valid = np.isfinite(points[:, 0])
         if valid.sum() < MIN_POINTS:
             return None
@@ -539,6 +617,10 @@ def fit_rim(
         fit = _robust_fit(points_t, scale)
         if fit is None:
             return None
+        if further is not None:
+            outer = _further_ring(camera, basis, points_t, further, scale)
+            if outer is not None:
+                points_t, fit = outer
         hypothesis = fit[:4]
     centre, a, b, theta, kept, residual = fit
     if _span_deg(points_t[kept], centre) < MIN_SPAN_DEG:
