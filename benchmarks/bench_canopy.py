@@ -102,9 +102,11 @@ def stretch_score(run_path: Path, truth, chutes: list[str]) -> dict:
     return out
 
 
-def _sinusoids(t: np.ndarray, measured: np.ndarray, true: np.ndarray, detrend: int = 0) -> dict:
-    """A sinusoid fitted to the measured series against the same fit to the true one: amplitudes and frequencies."""
-    (amplitude, hz), (true_amplitude, true_hz) = fit_sinusoid(t, measured, detrend=detrend), fit_sinusoid(t, true, detrend=detrend)
+def _sinusoids(t: np.ndarray, measured: np.ndarray, true: np.ndarray, detrend: int = 0, low_hz: float = 0.2) -> dict:
+    """A sinusoid fitted to the measured series against the same fit to the true one (from ``low_hz`` up):
+    amplitudes and frequencies."""
+    (amplitude, hz) = fit_sinusoid(t, measured, low_hz=low_hz, detrend=detrend)
+    (true_amplitude, true_hz) = fit_sinusoid(t, true, low_hz=low_hz, detrend=detrend)
     return {
         "amplitude_m": amplitude,
         "true_amplitude_m": true_amplitude,
@@ -160,8 +162,10 @@ def flight_score(run_path: Path, truth, chutes: list[str], breathing_hz: float) 
             "riser_change_m": change_over_record(length),
             "true_riser_change_m": change_over_record(true),
             "riser_length_rms_m_after_moving_mean": float(np.sqrt(np.mean(smoothed_error**2))),
-            # the riser's oscillation about its slow shortening (a sinusoid fitted with a quadratic drift)
+            # the riser's oscillation about its slow shortening (a sinusoid fitted with a quadratic drift); and the
+            # same from 0.3 Hz up (on a longer film a slower wave than the capsule's swing can lead)
             "oscillation": _sinusoids(truth.bet_s.to_numpy(), length, true, detrend=2),
+            "oscillation_above_0.3_hz": _sinusoids(truth.bet_s.to_numpy(), length, true, detrend=2, low_hz=0.3),
         }
     return out
 
