@@ -266,11 +266,12 @@ class CanopyMeasurer:
                 continue
             view, previous, radius_t, expected = seen[c]
             points, further = found.get(c, (None, None))
-            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], previous, view, expected, points, previous is None, further)
-            if rim is None and previous is not None:
+            first = previous is None  # a first fit: it, and the frames just after it, probe further out
+            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], previous, view, expected, points, first, further)
+            if rim is None and not first:
                 rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], view=view, probe=True)
-                previous = None
-            if previous is None:
+                first = True
+            if first:
                 self.first_fitted[c] = f
             if (
                 rim is None
