@@ -257,13 +257,19 @@ def rim_points_beyond(
     """:func:`rim_points`, and on each ray where it found one the outermost step as strong further out, up to
     :data:`PROBE_PX` from ``near_px`` (NaN where none): where the search locked on an inner ring (a ribbon's edge,
     the canopy's own edge pale against the sky), the rim lies there. Shapes as :func:`rim_points`'s, twice."""
-    points, further = _rim_steps(image, u, v, near_px, blocked, PROBE_PX)
-    return points, further
+    return _rim_steps(image, u, v, near_px, blocked, PROBE_PX)
 
 
-def _rim_steps(image, u, v, near_px, blocked, beyond_px: float):
-    """:func:`rim_points` (and, with ``beyond_px`` past :data:`REFINE_PX`, :func:`rim_points_beyond`'s further steps,
-    else None)."""
+def _rim_steps(
+    image: NDArray[np.uint8],
+    u: float | NDArray[np.float64],
+    v: float | NDArray[np.float64],
+    near_px: NDArray[np.float64],
+    blocked: NDArray[np.bool_] | None,
+    beyond_px: float,
+):
+    """:func:`rim_points` and, with ``beyond_px`` past :data:`REFINE_PX`, :func:`rim_points_beyond`'s further steps
+    (else None in their place)."""
     several = np.ndim(u) > 0
     vents = np.size(u)
     directions = np.tile(_ray_directions(), (vents, 1)) if several else _ray_directions()
