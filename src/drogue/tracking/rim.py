@@ -472,9 +472,12 @@ def _outer_ring(scaled: NDArray[np.float64], finite: NDArray[np.bool_], kept: ND
     times (the fit moves out onto the outer ring); if they then lie on their ellipse to within ``ENVELOPE_PX`` / 2
     (3 robust sigmas) they are the rim; grain leaves them as spread as before. Returns the points kept, or None."""
     band = kept
-    for _ in range(4):
+    for i in range(4):
         top = float(np.percentile(d[band], 75))
-        band = kept & (np.abs(d - top) <= ENVELOPE_PX)
+        moved = kept & (np.abs(d - top) <= ENVELOPE_PX)
+        if i > 0 and np.array_equal(moved, band):  # the same points: the same fit again
+            break
+        band = moved
         if band.sum() < MIN_POINTS:
             return None
         fit = _ellipse(scaled[band[finite]])
