@@ -491,21 +491,28 @@ def _outer_ring(scaled: NDArray[np.float64], finite: NDArray[np.bool_], kept: ND
     return on
 
 
+def _fitted(camera: Camera, basis: NDArray[np.float64], points_px: NDArray[np.float64], scale: float):
+    """Film-pixel rim points (RIM_RAYS, 2; NaN where none) on the tangent plane, and their :func:`_robust_fit`; None
+    where fewer than :data:`MIN_POINTS` were found or no ellipse fits them."""
+    valid = np.isfinite(points_px[:, 0])
+    if valid.sum() < MIN_POINTS:
+        return None
+    points_t = np.full((RIM_RAYS, 2), np.nan)
+    points_t[valid] = _tangent(camera, basis, points_px[valid])
+    fit = _robust_fit(points_t, scale)
+    return None if fit is None else (points_t, fit)
+
+
 def _further_ring(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64], further: NDArray[np.float64], scale: float):
     """Where the strong steps beyond the searched window (``further``, film pixels (RIM_RAYS, 2), NaN where none) lie
     on one ellipse, within :data:`ENVELOPE_PX` / 2 (3 robust sigmas) on :data:`MIN_POINTS` rays or more, the rim is
     further out than searched: those points in place of the window's (``points_t``, tangent plane (RIM_RAYS, 2)),
     fitted again (:func:`_robust_fit`: the window's points left inside are an inner ring). Returns the points and
     the fit, or None where there is no such ring."""
-    valid = np.isfinite(further[:, 0])
-    if valid.sum() < MIN_POINTS:
+    found = _fitted(camera, basis, further, scale)
+    if found is None:
         return None
-    further_t = np.full((RIM_RAYS, 2), np.nan)
-    further_t[valid] = _tangent(camera, basis, further[valid])
-    ring = _robust_fit(further_t, scale)
-    if ring is None:
-        return None
-    centre, a, b, theta, on, _ = ring
+    further_t, (centre, a, b, theta, on, _) = found
     d = _distances(further_t[on], centre, a, b, theta) * scale
     if on.sum() < MIN_POINTS or OUTLIER_SIGMAS * 1.4826 * _median(np.abs(d)) > ENVELOPE_PX / 2:
         return None
@@ -618,14 +625,10 @@ def fit_rim(
             points, further = points_px, further_px
         else:
             points, further = _rim_steps(image, u, v, near, blocked, PROBE_PX if probe else 0.0)
-        valid = np.isfinite(points[:, 0])
-        if valid.sum() < MIN_POINTS:
+        found = _fitted(camera, basis, points, scale)
+        if found is None:
             return None
-        points_t = np.full((RIM_RAYS, 2), np.nan)
-        points_t[valid] = _tangent(camera, basis, points[valid])
-        fit = _robust_fit(points_t, scale)
-        if fit is None:
-            return None
+        points_t, fit = found
         if further is not None:
             outer = _further_ring(camera, basis, points_t, further, scale)
             if outer is not None:
