@@ -93,6 +93,16 @@ def test_round_trip_topics_dataframes_metadata_attachments(tmp_path, pa1_camera)
     assert json.loads(run.metadata["settings"]["template_px"]) == 31
 
 
+def test_a_runs_attached_calibration_and_vehicle_are_loaded_or_none(tmp_path, pa1_camera):
+    path = tmp_path / "run.mcap"
+    _write_sample_run(path, pa1_camera, with_image=False)  # a calibration attached, no vehicle
+    run = rf.read_run(path)
+    camera = rf.attached_camera(run)
+    np.testing.assert_array_equal(camera.K, pa1_camera.K)
+    np.testing.assert_array_equal(camera.D, pa1_camera.D)
+    assert rf.attached_vehicle(run) is None
+
+
 def test_exception_leaves_a_valid_file_marked_partial_with_the_work_done(tmp_path):
     path = tmp_path / "crash.mcap"
     with pytest.raises(RuntimeError):

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.cli.common import DrogueError, cli, console, print_json, run_attachment
+from drogue.cli.common import DrogueError, cli, console, print_json, run_attachments
 
 
 def _number(value: float, digits: int) -> str:
@@ -351,7 +351,6 @@ def diagnose_command(
     as_json: bool,
 ) -> None:
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
-    import tempfile
     import time
 
     from drogue.analysis.diagnose import diagnose, write_diagnosis
@@ -381,11 +380,9 @@ def diagnose_command(
         trajectory = read_trajectory(trajectory_path)
     matched = None
     inputs = [measured_path] + ([reference_path] if reference_path else []) + ([trajectory_path] if trajectory_path else [])
-    with tempfile.TemporaryDirectory() as folder:
-        calib = calib_file or run_attachment(measured_path, "calibration.yaml", Path(folder))
-        vehicle_path = vehicle_file or run_attachment(measured_path, "vehicle.yaml", Path(folder))
-        camera = load_camera(calib) if calib else None
-        vehicle = load_vehicle(vehicle_path) if vehicle_path else load_vehicle()
+    attached_camera, attached_vehicle = run_attachments(measured_path) if calib_file is None or vehicle_file is None else (None, None)
+    camera = load_camera(calib_file) if calib_file else attached_camera
+    vehicle = load_vehicle(vehicle_file) if vehicle_file else attached_vehicle or load_vehicle()
     if scenario is not None:
         from drogue.scenario import load_scenario, resolve_scenario_path
         from drogue.simulate import simulate

@@ -96,15 +96,12 @@ def parse_clock_option(text: str, option: str) -> float:
         raise DrogueError(f"{option}: {exc}") from None
 
 
-def run_attachment(path: Path, name: str, folder: Path) -> Path | None:
-    """A run file's attached file (``calibration.yaml``, ``vehicle.yaml``) written into ``folder``, or None."""
+def run_attachments(path: Path):
+    """A run file's attached calibration and vehicle files, loaded: (camera or None, vehicle or None); (None, None)
+    for a file that is not a run file."""
     if path.suffix.lower() != ".mcap":
-        return None
-    from drogue.runfile import read_run
+        return None, None
+    from drogue.runfile import attached_camera, attached_vehicle, read_run
 
-    data = read_run(path).attachments.get(name)
-    if data is None:
-        return None
-    target = folder / name
-    target.write_bytes(data)
-    return target
+    run = read_run(path)
+    return attached_camera(run), attached_vehicle(run)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from drogue.cli.common import DrogueError, cli, console, print_json, run_attachment
+from drogue.cli.common import DrogueError, cli, console, print_json, run_attachments
 
 
 @cli.command("simulate")
@@ -162,12 +162,9 @@ def _camera(calib_file: Path | None, match_file: Path | None):
     from drogue.calibration import load_camera
 
     if calib_file is None and match_file is not None:
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as folder:
-            attached = run_attachment(match_file, "calibration.yaml", Path(folder))
-            if attached is not None:
-                return load_camera(attached)
+        attached, _ = run_attachments(match_file)
+        if attached is not None:
+            return attached
     return load_camera(calib_file)
 
 

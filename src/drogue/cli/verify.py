@@ -80,19 +80,16 @@ def verify_command(
     as_json: bool,
 ) -> None:
     """Click the drogue vents on every Nth frame of FILM, blind to the tracker, and measure the tracker against the clicks."""
-    import tempfile
-
     from drogue.calibration import load_camera
-    from drogue.cli.common import run_attachment
+    from drogue.cli.common import run_attachments
     from drogue.vehicle import load_vehicle
     from drogue.verify.review import Review
 
-    with tempfile.TemporaryDirectory() as folder:
-        calib = calib_file or run_attachment(run_path, "calibration.yaml", Path(folder))
-        vehicle_path = vehicle_file or run_attachment(run_path, "vehicle.yaml", Path(folder))
-        if calib is None:
-            raise DrogueError(f"{run_path}: no calibration attached; give --calib")
-        camera, vehicle = load_camera(calib), load_vehicle(vehicle_path)
+    attached_camera, attached_vehicle = run_attachments(run_path) if calib_file is None or vehicle_file is None else (None, None)
+    camera = load_camera(calib_file) if calib_file else attached_camera
+    if camera is None:
+        raise DrogueError(f"{run_path}: no calibration attached; give --calib")
+    vehicle = load_vehicle(vehicle_file) if vehicle_file else attached_vehicle or load_vehicle()
     if fix_mode:
         from drogue.verify.fix import FixSession
 

@@ -34,7 +34,7 @@ from drogue.runfile.foxglove import (
     decode_compressed_image,
 )
 from drogue.runfile.provenance import git_commit, provenance, sha256_file
-from drogue.runfile.reader import Run, TopicInfo, read_run, rewrite_run, vent_track
+from drogue.runfile.reader import Run, TopicInfo, attached_camera, attached_vehicle, read_run, rewrite_run, vent_track
 from drogue.runfile.series import (
     ANGLES_SCHEMA,
     CANOPY_SCHEMA,
@@ -55,6 +55,8 @@ __all__ = [
     "SIM_CANOPY_SCHEMA",
     "TopicInfo",
     "angles_interchange_table",
+    "attached_camera",
+    "attached_vehicle",
     "angles_schema",
     "camera_calibration_message",
     "canopy_series_from_table",

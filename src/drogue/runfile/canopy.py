@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ import pandas as pd
 from drogue.angles import CanopySeries, angles_to_direction, range_to_riser_length
 from drogue.camera import Camera
 from drogue.errors import DrogueError
-from drogue.runfile.reader import Run, read_run
+from drogue.runfile.reader import Run, attached_camera, attached_vehicle, read_run
 from drogue.runfile.series import CANOPY_SCHEMA, run_angle_series
 from drogue.vehicle import Vehicle
 
@@ -106,13 +105,8 @@ def canopy_series_from_table(table: pd.DataFrame, source: str, kind: str) -> Can
 
 
 def _attached(run: Run, name: str):
-    """The calibration or vehicle file attached to a run, loaded."""
-    from drogue.calibration import load_camera
-    from drogue.vehicle import load_vehicle
-
-    if name not in run.attachments:
+    """The calibration or vehicle file attached to a run, loaded; a one-line error if it carries none."""
+    loaded = attached_camera(run) if name == "calibration.yaml" else attached_vehicle(run)
+    if loaded is None:
         raise DrogueError(f"{run.path}: no attached {name}: give the {'calibration' if name.startswith('cal') else 'vehicle'} file")
-    with tempfile.TemporaryDirectory() as folder:
-        target = Path(folder) / name
-        target.write_bytes(run.attachments[name])
-        return load_camera(target) if name.startswith("cal") else load_vehicle(target)
+    return loaded

@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 
 if TYPE_CHECKING:
     from drogue.camera import Camera
+    from drogue.vehicle import Vehicle
 from drogue.errors import DrogueError
 from drogue.runfile.foxglove import camera_from_calibration_message
 from drogue.runfile.integrity import MAGIC, damage_error
@@ -149,6 +150,33 @@ def vent_track(run: Run, chute: str) -> pd.DataFrame:
             table = table.copy()
             table["fb_error_px"] = table["frame"].map(dict(zip(drift["frame"], drift[column].astype(float), strict=True))).astype(float)
     return table
+
+
+def attached_camera(run: Run) -> Camera | None:
+    """The calibration file attached to a run (``calibration.yaml``), loaded; None if it carries none."""
+    from drogue.calibration import load_camera
+
+    return _load_attached(run, "calibration.yaml", load_camera)
+
+
+def attached_vehicle(run: Run) -> Vehicle | None:
+    """The vehicle file attached to a run (``vehicle.yaml``), loaded; None if it carries none."""
+    from drogue.vehicle import load_vehicle
+
+    return _load_attached(run, "vehicle.yaml", load_vehicle)
+
+
+def _load_attached(run: Run, name: str, load):
+    """An attachment written to a temporary file and loaded from it (the loaders read files), or None."""
+    import tempfile
+
+    data = run.attachments.get(name)
+    if data is None:
+        return None
+    with tempfile.TemporaryDirectory() as folder:
+        target = Path(folder) / name
+        target.write_bytes(data)
+        return load(target)
 
 
 def _all_number_or_none(column: pd.Series) -> bool:
