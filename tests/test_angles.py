@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from drogue.angles import angles_to_direction, direction_to_angles, effective_direction, range_to_riser_length, ray_to_riser_direction
+from drogue.angles import (
+    angle_between_deg,
+    angles_to_direction,
+    direction_to_angles,
+    effective_direction,
+    range_to_riser_length,
+    ray_to_riser_direction,
+)
 
 
 def test_hand_computed_angles():
@@ -56,3 +63,10 @@ def test_a_vent_seen_at_its_range_gives_its_riser_length():
         reported = ray_to_riser_direction(camera, ray, attach, 32.0)  # what the tracker reports, at its trailing distance
         measured_range = np.linalg.norm(vent - camera, axis=1)
         np.testing.assert_allclose(range_to_riser_length(camera, reported, attach, 32.0, measured_range), length, atol=1e-9)
+
+
+def test_angle_between_unit_vectors_in_degrees_elementwise_and_safe_at_the_ends():
+    a = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    b = np.array([[1.0, 0.0, 0.0], [np.sqrt(0.5), np.sqrt(0.5), 0.0], [-1.0, 1e-17, 0.0]])
+    np.testing.assert_allclose(angle_between_deg(a, b), [0.0, 45.0, 180.0], atol=1e-6)
+    assert angle_between_deg(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0 + 1e-15])) == 0.0  # rounding past 1

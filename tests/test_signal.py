@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drogue.signal import fit_sinusoid
+from drogue.signal import fit_sinusoid, second_difference_noise
 
 
 def test_a_fitted_sinusoid_finds_its_amplitude_and_frequency_under_a_drift():
@@ -27,3 +27,11 @@ def test_a_short_record_is_fitted_only_with_waves_that_fit_in_it():
     amplitude, hz = fit_sinusoid(t, y)
     assert 1 / 0.53 - 0.01 <= hz <= 5.0 and amplitude < 0.5
     assert all(np.isnan(v) for v in fit_sinusoid(t[:40], y[:40]))  # 0.2 s: not a cycle at 5 Hz
+
+
+def test_second_difference_noise_is_white_noises_sigma_and_ignores_a_smooth_trend():
+    rng = np.random.default_rng(4)
+    t = np.linspace(0, 3, 3000)
+    noise = second_difference_noise(31.0 - 0.3 * t + 0.05 * t**2 + rng.normal(0, 0.02, t.size))
+    assert noise == pytest.approx(0.02, rel=0.05)
+    assert np.isnan(second_difference_noise(np.array([1.0, 2.0])))

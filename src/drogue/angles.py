@@ -301,6 +301,11 @@ def ray_to_riser_direction(
     return (vent - a) / trailing_distance_m
 
 
+def angle_between_deg(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """The angle between unit vectors ``a`` and ``b`` (..., 3), degrees, shape (...)."""
+    return np.degrees(np.arccos(np.clip(np.sum(np.asarray(a) * np.asarray(b), axis=-1), -1.0, 1.0)))
+
+
 def range_to_riser_length(
     camera_position_m: ArrayLike, riser_direction_b: ArrayLike, attach_point_m: ArrayLike, trailing_distance_m: float, range_m: ArrayLike
 ) -> NDArray[np.float64]:

@@ -210,8 +210,16 @@ def measurement_noise_deg(samples: np.ndarray) -> float:
     closer to the scenario's)."""
     if samples.size < 4:
         return 1.0
+    return max(MIN_NOISE_DEG, second_difference_noise(samples))
+
+
+def second_difference_noise(samples: np.ndarray) -> float:
+    """The noise a sample of a smooth series, in its unit: the robust scale (the median's) of its second differences
+    over sqrt(6), their share of white noise; NaN with fewer than 3 samples."""
     second = np.diff(samples, 2)
-    return max(MIN_NOISE_DEG, float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0)))
+    if second.size == 0:
+        return float("nan")
+    return float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0))
 
 
 def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high_hz: float = 5.0, detrend: int = 0) -> tuple[float, float]:

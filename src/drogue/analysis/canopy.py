@@ -10,7 +10,7 @@ import numpy as np
 
 from drogue.angles import CANOPY_QUANTITIES, CanopySeries
 from drogue.errors import DrogueError
-from drogue.signal import fit_sinusoid
+from drogue.signal import fit_sinusoid, second_difference_noise
 
 #: The quantities compared, when both sides have them.
 COMPARED = ("riser_length_m", "range_m", "axis_from_riser_deg")
@@ -119,7 +119,7 @@ def compare_canopies(measured: CanopySeries, reference: CanopySeries, lag_s: flo
                 reference_change=change_over_record(np.where(ok, y_ref, np.nan)),
                 measured_oscillation=fit_sinusoid(t[inside][ok], y[ok], detrend=2),
                 reference_oscillation=fit_sinusoid(t[inside][ok], y_ref[ok], detrend=2),
-                measured_noise=_noise(y[ok]),
+                measured_noise=second_difference_noise(y[ok]),
             )
     return out
 
@@ -171,12 +171,6 @@ def _oscillation_text(q: QuantityComparison) -> str:
         f"no oscillation stands above {SEEN_FACTOR:g} times the measurement's noise, {q.measured_noise:.3f} m "
         f"(the reference's: {ref_amplitude:.3f} m at {ref_hz:.2f} Hz)"
     )
-
-
-def _noise(samples: np.ndarray) -> float:
-    """A smooth series' noise a sample, from its second differences (the median's scale)."""
-    second = np.diff(samples, 2)
-    return float(np.median(np.abs(second - np.median(second))) / 0.6745 / np.sqrt(6.0)) if second.size else float("nan")
 
 
 def change_over_record(x: np.ndarray) -> float:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from drogue.angles import CanopySeries, angles_to_direction, range_to_riser_length
+from drogue.angles import CanopySeries, angle_between_deg, angles_to_direction, range_to_riser_length
 from drogue.camera import Camera
 from drogue.errors import DrogueError
 from drogue.runfile.reader import Run, attached_camera, attached_vehicle, read_run
@@ -73,7 +73,7 @@ def tracked_canopy_series(run: Run, camera: Camera | None = None, vehicle: Vehic
         quantities["riser_length_m"].append(range_to_riser_length(position, riser, chute.attach_point_m, chute.trailing_distance_m, range_m))
         quantities["axis_pitch_deg"].append(rows["axis_pitch_deg"].to_numpy(float))
         quantities["axis_yaw_deg"].append(rows["axis_yaw_deg"].to_numpy(float))
-        quantities["axis_from_riser_deg"].append(np.degrees(np.arccos(np.clip(np.sum(axis * riser, axis=1), -1, 1))))
+        quantities["axis_from_riser_deg"].append(angle_between_deg(axis, riser))
     return CanopySeries(
         bet_s=angles.bet_s,
         quantities={k: np.array(v).reshape(len(names), angles.bet_s.size) for k, v in quantities.items()},
@@ -100,7 +100,7 @@ def canopy_series_from_table(table: pd.DataFrame, source: str, kind: str) -> Can
         if all(f"{n}_pitch_deg" in table.columns for n in names):
             axis = angles_to_direction(quantities["axis_pitch_deg"], quantities["axis_yaw_deg"])
             riser = angles_to_direction(np.array([table[f"{n}_pitch_deg"] for n in names]), np.array([table[f"{n}_yaw_deg"] for n in names]))
-            quantities["axis_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(axis * riser, axis=-1), -1, 1)))
+            quantities["axis_from_riser_deg"] = angle_between_deg(axis, riser)
     return CanopySeries(bet_s=table["bet_s"].to_numpy(float), quantities=quantities, chute_names=names, source=source, kind=kind)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from drogue.angles import CanopySeries, angles_to_direction, direction_to_angles
+from drogue.angles import CanopySeries, angle_between_deg, angles_to_direction, direction_to_angles
 from drogue.camera import Camera
 from drogue.scenario import Scenario
 from drogue.simulate.flight import MonteCarloResult, SimResult
@@ -62,8 +62,8 @@ def canopy_table(result: SimResult, scenario: Scenario, camera: Camera | None = 
             vent_b = scenario.chutes[c].attach_point_m + length[:, None] * riser
             table[f"{name}_range_m"] = np.linalg.norm(vent_b - camera.require_mounting().position_m, axis=1)
         table[f"{name}_axis_pitch_deg"], table[f"{name}_axis_yaw_deg"] = direction_to_angles(axis)
-        table[f"{name}_axis_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(axis * riser, axis=1), -1, 1)))
-        table[f"{name}_pull_from_riser_deg"] = np.degrees(np.arccos(np.clip(np.sum(pull * riser, axis=1), -1, 1)))
+        table[f"{name}_axis_from_riser_deg"] = angle_between_deg(axis, riser)
+        table[f"{name}_pull_from_riser_deg"] = angle_between_deg(pull, riser)
     return pd.DataFrame(table)
 
 

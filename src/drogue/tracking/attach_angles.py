@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
+from drogue.angles import AngleSeries, angle_between_deg, angles_to_direction, direction_to_angles, effective_direction, ray_to_riser_direction
 from drogue.camera import Camera, camera_to_body, pixels_to_camera_rays, pixels_to_undistorted_pixels
 from drogue.sync import Sync
 from drogue.tracking.results import FilmTrack
@@ -58,7 +58,7 @@ def riser_angles(camera: Camera, vehicle: Vehicle, c: int, uv: NDArray[np.float6
     rays = camera_to_body(camera, pixels_to_camera_rays(camera, uv))
     d = ray_to_riser_direction(mounting.position_m, rays, chute.attach_point_m, chute.trailing_distance_m)
     pitch, yaw = direction_to_angles(d)
-    correction = np.degrees(np.arccos(np.clip(np.sum(d * rays, axis=-1), -1, 1)))
+    correction = angle_between_deg(d, rays)
     return pitch, yaw, correction
 
 
