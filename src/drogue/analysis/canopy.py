@@ -124,6 +124,15 @@ def compare_canopies(measured: CanopySeries, reference: CanopySeries, lag_s: flo
     return out
 
 
+def canopy_report(comparison: dict[str, dict[str, QuantityComparison]]) -> dict:
+    """A canopy comparison as the JSON a command prints: ``canopy`` (chute -> quantity -> figures) and
+    ``canopy_findings`` (:func:`riser_findings`)."""
+    return {
+        "canopy": {name: {q: c.as_dict() for q, c in quantities.items()} for name, quantities in comparison.items()},
+        "canopy_findings": riser_findings(comparison),
+    }
+
+
 def riser_findings(comparison: dict[str, dict[str, QuantityComparison]]) -> list[str]:
     """What the riser's length shows, a sentence per chute: whether it changes over the record as the reference's does
     (an elastic riser against one held at its length), and whether it oscillates above :data:`SEEN_FACTOR` times the

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from drogue.analysis.canopy import QuantityComparison, compare_canopies, riser_findings
+from drogue.analysis.canopy import QuantityComparison, canopy_report, compare_canopies
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, compare
 from drogue.analysis.effects import EFFECTS, START, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel
 from drogue.analysis.gap import Covariate, Window, residual_covariates, residual_windows
@@ -131,8 +131,7 @@ class Diagnosis:
             "actions": self.actions(),
             "noise_deg": self.noise_deg,
             "warnings": self.warnings,
-            "canopy": {name: {q: c.as_dict() for q, c in quantities.items()} for name, quantities in self.canopy.items()},
-            "canopy_findings": riser_findings(self.canopy),
+            **canopy_report(self.canopy),
         }
 
     def actions(self) -> list[dict]:

@@ -139,11 +139,9 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
     result = comparison.as_dict()
     result["warnings"] += unread
     if None not in canopies:
-        from drogue.analysis.canopy import compare_canopies, riser_findings
+        from drogue.analysis.canopy import canopy_report, compare_canopies
 
-        canopy = compare_canopies(*canopies)
-        result["canopy"] = {name: {q: c.as_dict() for q, c in quantities.items()} for name, quantities in canopy.items()}
-        result["canopy_findings"] = riser_findings(canopy)
+        result |= canopy_report(compare_canopies(*canopies))
     if out is not None:
         write_comparison(out, comparison, provenance(inputs=[measured_path, reference_path]))
     if as_json:
