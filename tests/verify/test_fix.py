@@ -59,7 +59,7 @@ def test_a_vent_dragged_on_the_page_is_saved_as_a_mark_and_the_run_retracked_fro
             page.keyboard.press("g")
             page.keyboard.type("0")
             page.keyboard.press("Enter")
-            page.wait_for_function("document.getElementById('frame-label').textContent.includes('frame 0 ')")
+            page.wait_for_function("() => document.getElementById('frame-label').textContent.includes('frame 0 ')")
             assert "tracker: tracked" in page.inner_text("#status")
             # the tracker's chute1 point, 40 px off the vent, dragged onto the vent (in the undistorted view)
             tracked = vent_track(read_run(run), "chute1").iloc[0]
@@ -71,16 +71,16 @@ def test_a_vent_dragged_on_the_page_is_saved_as_a_mark_and_the_run_retracked_fro
             page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)
             page.mouse.move(x1, y1)
             page.mouse.up()
-            page.wait_for_function("document.getElementById('message').textContent.includes('saved: 1 marks')")
+            page.wait_for_function("() => document.getElementById('message').textContent.includes('saved: 1 marks')")
             (mark,) = read_marks(run.with_name("pa1.marks.csv"), ("chute1", "chute2"))
             film_u, film_v = truth.chute1_u_px[0] + truth.weave_dx_px[0], truth.chute1_v_px[0] + truth.weave_dy_px[0]
             assert (mark.frame, mark.chute) == (0, "chute1") and np.hypot(mark.u_px - film_u, mark.v_px - film_v) < 1.0  # a whole CSS pixel
             assert "your mark" in page.inner_text("#status")
             page.click("#retrack")
-            page.wait_for_function("document.getElementById('message').textContent.includes('re-tracked')", timeout=60_000)
+            page.wait_for_function("() => document.getElementById('message').textContent.includes('re-tracked')", timeout=60_000)
             assert "far from the tracker: chute1 frame 0" in page.inner_text("#message")
             page.keyboard.press("F")  # 10 frames on: the corrected track, on the vent
-            page.wait_for_function("document.getElementById('frame-label').textContent.includes('frame 10 ')")
+            page.wait_for_function("() => document.getElementById('frame-label').textContent.includes('frame 10 ')")
             assert "tracker: tracked" in page.inner_text("#status")
             browser.close()
         corrected = vent_track(read_run(run), "chute1")

@@ -235,7 +235,7 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
             assert "Not written: 1 of 4 frames marked." in page.inner_text("#message") and "/manual/angles" not in read_run(run_copy).topics
             page.once("dialog", lambda d: d.accept())
             page.click("#finish")
-            page.wait_for_function("document.getElementById('message').textContent.includes('written into')")
+            page.wait_for_function("() => document.getElementById('message').textContent.includes('written into')")
             assert "1 of 4 frames marked, written into" in page.inner_text("#message") and "/manual/angles" in read_run(run_copy).topics
             page.keyboard.press("0")
             page.mouse.click(box["x"] + 3, box["y"] + box["height"] - 3)  # outside the image (the letterbox below it)

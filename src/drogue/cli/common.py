@@ -24,21 +24,39 @@ console = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
 
 
 class _OneLineErrors:
-    """Turns a DrogueError into a one-line message, never a traceback."""
+    """Every user error one line with exit status 1, never a traceback nor click's usage block (status 2): a
+    DrogueError, and a value click refuses (a missing argument, an option out of its range, an unknown option)."""
+
+    def make_context(self, info_name, args, parent=None, **extra) -> click.Context:
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except click.UsageError as exc:
+            raise _one_line(exc, info_name) from None
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
         except DrogueError as exc:
             raise click.ClickException(str(exc)) from None
+        except click.UsageError as exc:  # a group's unknown command
+            raise _one_line(exc, ctx.command_path) from None
 
 
-class Group(_OneLineErrors, click.Group):
-    """The ``drogue`` group: every subcommand's DrogueError a one-line message."""
+def _one_line(exc: click.UsageError, where: str) -> click.ClickException:
+    """click's usage error as one line, naming the command's help."""
+    where = exc.ctx.command_path if exc.ctx is not None else where
+    return click.ClickException(f"{exc.format_message()} (`{where} -h` for the options)")
 
 
 class Command(_OneLineErrors, click.Command):
-    """A command run on its own (``track``), its DrogueError a one-line message."""
+    """A command run on its own (``track``), or one of the group's: its errors one line."""
+
+
+class Group(_OneLineErrors, click.Group):
+    """The ``drogue`` group: every subcommand's and subgroup's errors one line."""
+
+    command_class = Command
+    group_class = type  # a subgroup is a Group too
 
 
 HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}

@@ -166,23 +166,45 @@ def _serve(review, port: int, open_browser: bool, mode: str) -> None:
             webbrowser.open(url)
         server.serve_forever()
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM
-        if mode == "fix":
-            click.echo(f"verify: stopped; {review.marked_count()} marks in {review.marks_path} (`track --marks` re-tracks from them)")
-            return
-        click.echo(f"verify: stopped; every click is in {review.journal.path}")
-        if any(e.get("kind") == "vent" for e in review.journal.events) and mode != "start":
-            marked, sampled = review.marked_count()
-            click.echo(f"verify: {marked} of {sampled} frames marked")
-            if marked < sampled and sys.stdin.isatty() and not click.confirm("write them into the run file's manual topics now?", default=True):
-                click.echo(f"verify: not written; `drogue verify ... --run {review.run_path}` resumes from the journal")
-                return
-            try:  # the end of a session: the clicks into the run file's manual topics
-                results = review.write_manual_topics()
-                click.echo(f"verify: manual topics written into {review.run_path}")
-                for line in _agreement_lines(results):
-                    click.echo(f"  {line}")
-            except DrogueError as exc:
-                click.echo(f"verify: the manual topics were not written: {exc}", err=True)
+        _stopped(review, mode)
     finally:
+        _say_refusals(server.refusals)
         server.server_close()
         lock.release()
+
+
+def _stopped(review, mode: str) -> None:
+    """What a session stopped by Ctrl-C leaves: the marks said, the clicks written into the run file if there are any
+    (asked first, no by default, when frames are still unmarked)."""
+    if mode == "fix":
+        click.echo(f"verify: stopped; {review.marked_count()} marks in {review.marks_path} (`track --marks` re-tracks from them)")
+        return
+    click.echo(f"verify: stopped; every click is in {review.journal.path}")
+    if mode == "start":
+        return
+    marked, sampled = review.marked_count()
+    if review.clicked_frames() == 0:
+        click.echo("verify: no vent clicked; nothing written into the run file")
+        return
+    click.echo(f"verify: {marked} of {sampled} frames marked")
+    if marked < sampled and sys.stdin.isatty() and not click.confirm("write them into the run file's manual topics now?", default=False):
+        click.echo(f"verify: not written; `drogue verify ... --run {review.run_path}` resumes from the journal")
+        return
+    try:  # the end of a session: the clicks into the run file's manual topics
+        results = review.write_manual_topics()
+        click.echo(f"verify: manual topics written into {review.run_path}")
+        for line in _agreement_lines(results):
+            click.echo(f"  {line}")
+    except DrogueError as exc:
+        click.echo(f"verify: the manual topics were not written: {exc}", err=True)
+
+
+def _say_refusals(refusals: list) -> None:
+    """One line on stderr if the server refused requests: another page, or a client without the token, tried it."""
+    if not refusals:
+        return
+    reasons: dict[str, int] = {}
+    for r in refusals:
+        reasons[r.why] = reasons.get(r.why, 0) + 1
+    said = "; ".join(f"{n} {why}" for why, n in sorted(reasons.items(), key=lambda item: -item[1]))
+    click.echo(f"verify: refused {len(refusals)} request{'s' * (len(refusals) != 1)} not from this page ({said})", err=True)

@@ -154,6 +154,11 @@ class Review:
         """(frames marked, frames sampled): a frame is marked when each chute's vent is clicked or marked not visible."""
         return sum(self.done(f) for f in self.frames), len(self.frames)
 
+    def clicked_frames(self) -> int:
+        """How many sampled frames have a vent click still standing (undone clicks not counted): what a write would carry."""
+        state = self.state()
+        return sum(any(m.vent is not None for m in state.get(f, {}).values()) for f in self.frames)
+
     def previous_marks(self, frame: int) -> dict:
         """Per chute, the user's own vent click on the nearest earlier sampled frame that has one (film and
         undistorted pixels, and that frame): which canopy is which, shown faintly, without the tracker's points."""

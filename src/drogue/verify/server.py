@@ -22,9 +22,20 @@ Film is often export-controlled, so the server answers only its own page, as Jup
   request with it sets (``HttpOnly``, ``SameSite=Strict``, named for the port);
 * the ``Host`` header must be the server's own address (``127.0.0.1:PORT`` or ``localhost:PORT``),
   which defeats DNS rebinding;
-* a POST must be ``application/json`` and, if it carries an ``Origin``, come from the server's own
-  origin (what another web page can send without a preflight is refused);
-* anything else is answered 403 and never reaches the journal.
+* every request, GETs included, must come from the page itself or from the address bar: a
+  ``Sec-Fetch-Site`` other than ``same-origin`` or ``none`` is refused (a browser counts another
+  port of 127.0.0.1 as the *same site* and sends it the ``SameSite=Strict`` cookie, so the cookie
+  alone would let a page served on 127.0.0.1:8000 frame the page or load its frames), and so is an
+  ``Origin`` or ``Referer`` of another origin, for browsers that send no ``Sec-Fetch-*`` headers;
+* a POST must be ``application/json`` (what another web page can send without a preflight is refused);
+* every answer forbids framing (``X-Frame-Options: DENY``, CSP ``frame-ancestors 'none'``), reading
+  from another origin (``Cross-Origin-Resource-Policy: same-origin``), caching (``no-store``) and
+  MIME sniffing; the page's CSP admits only its own scripts, styles and connections;
+* anything else is answered 403, never reaches the journal, and is counted (``refusals``: the
+  command says at the end how many requests it refused, and why).
+
+What it cannot defend against: a process of the same user, or another user of the same machine
+who reads the printed URL (the token) off the terminal, the shell history or the process list.
 """
 
 from __future__ import annotations
@@ -61,6 +72,34 @@ class _Session:
     on_start_done: Callable | None
     argv: list[str] | None = None  # the command line, for the provenance of a re-track from the page
     lock: threading.Lock = field(default_factory=threading.Lock)  # one click at a time: the journal's order is the clicks'
+    refusals: list[Refusal] = field(default_factory=list)  # every request refused (the first MAX_REFUSALS kept)
+
+
+#: How many refused requests a session keeps (a page hammering the server cannot grow its memory)
+MAX_REFUSALS = 1000
+
+#: The headers every answer carries: no framing, no reading from another origin, no caching, no sniffing
+SECURITY_HEADERS = {
+    "X-Frame-Options": "DENY",
+    "Content-Security-Policy": (
+        "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
+        "frame-ancestors 'none'; form-action 'none'; base-uri 'none'"
+    ),
+    "Cross-Origin-Resource-Policy": "same-origin",
+    "Cross-Origin-Opener-Policy": "same-origin",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "same-origin",
+    "Cache-Control": "no-store",
+}
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """A request the server refused: its method, path (the token cut out) and why."""
+
+    method: str
+    path: str
+    why: str
 
 
 def make_server(review, port: int = 0, mode: str = "review", on_start_done=None, argv: list[str] | None = None) -> ThreadingHTTPServer:
@@ -70,6 +109,7 @@ def make_server(review, port: int = 0, mode: str = "review", on_start_done=None,
     session = _Session(review, secrets.token_urlsafe(24), mode, on_start_done, argv)
     server = ThreadingHTTPServer(("127.0.0.1", port), type("Handler", (_Handler,), {"session": session}))
     server.token = session.token
+    server.refusals = session.refusals
     return server
 
 
@@ -82,14 +122,20 @@ class _Handler(BaseHTTPRequestHandler):
     def _refused(self, post: bool) -> str:
         """Why this request is not the page's own ("" if it is)."""
         port = self.server.server_address[1]
+        own = (f"http://127.0.0.1:{port}", f"http://localhost:{port}")
         if self.headers.get("Host", "") not in (f"127.0.0.1:{port}", f"localhost:{port}"):
             return "foreign Host"
-        if post:
-            origin = self.headers.get("Origin")
-            if origin is not None and origin not in (f"http://127.0.0.1:{port}", f"http://localhost:{port}"):
-                return "foreign Origin"
-            if self.headers.get_content_type() != "application/json":
-                return "not application/json"
+        site = self.headers.get("Sec-Fetch-Site")
+        if site is not None and site not in ("same-origin", "none"):
+            return f"from another page (Sec-Fetch-Site: {site})"
+        origin = self.headers.get("Origin")
+        if origin is not None and origin not in own:
+            return "foreign Origin"
+        referer = self.headers.get("Referer")
+        if referer is not None and not any(referer == o or referer.startswith(o + "/") for o in own):
+            return "foreign Referer"
+        if post and self.headers.get_content_type() != "application/json":
+            return "not application/json"
         given = parse_qs(urlparse(self.path).query).get("token", [""])[0] or self.headers.get("X-Drogue-Token", "")
         if not given:
             cookie = SimpleCookie(self.headers.get("Cookie", ""))
@@ -97,6 +143,9 @@ class _Handler(BaseHTTPRequestHandler):
         return "" if hmac.compare_digest(given.encode(), self.session.token.encode()) else "no valid token"
 
     def _forbid(self, why: str) -> None:
+        refusals = self.session.refusals
+        if len(refusals) < MAX_REFUSALS:
+            refusals.append(Refusal(self.command, urlparse(self.path).path, why))
         self._send(HTTPStatus.FORBIDDEN, f"403 Forbidden: {why} (open the URL `drogue verify` printed)".encode(), "text/plain; charset=utf-8")
 
     def log_message(self, format: str, *args) -> None:  # noqa: A002 (the base class's name)
@@ -109,7 +158,8 @@ class _Handler(BaseHTTPRequestHandler):
             self.send_header("Set-Cookie", f"{_cookie_name(port)}={self.session.token}; HttpOnly; SameSite=Strict; Path=/")
         self.send_header("Content-Type", content_type)
         self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
+        for name, value in SECURITY_HEADERS.items():
+            self.send_header(name, value)
         self.end_headers()
         self.wfile.write(body)
 
@@ -139,6 +189,9 @@ class _Handler(BaseHTTPRequestHandler):
                 self._json({"error": f"no such page: {url.path}"}, HTTPStatus.NOT_FOUND)
         except (DrogueError, ValueError) as exc:
             self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
+
+    def do_OPTIONS(self) -> None:  # noqa: N802 (a CORS preflight: only another page sends one)
+        self._forbid(self._refused(post=False) or "a cross-origin preflight")
 
     def do_POST(self) -> None:  # noqa: N802
         url = urlparse(self.path)

@@ -155,22 +155,29 @@ function showStatus() {
     let text = c && c.not_visible ? "not visible" : c && c.vent ? `vent ${c.vent.u_px.toFixed(2)}, ${c.vent.v_px.toFixed(2)} (film px)` : "not marked";
     if (c && c.rim.length) text += `, ${c.rim.length} rim points`;
     if (c && c.difference_px !== undefined) text += `; tracker ${c.difference_px.toFixed(2)} px away`;
-    return `<div class="chute" style="color:${COLOURS[k % COLOURS.length]}">${name}: ${text}</div>`;
+    return chuteLine(name, k, text);
   });
-  document.getElementById("status").innerHTML = lines.join("");
+  document.getElementById("status").replaceChildren(...lines);
+}
+
+// One chute's line in the status panel, in its colour (built as elements: the page's CSP admits no inline style)
+function chuteLine(name, k, text) {
+  const div = document.createElement("div");
+  div.className = "chute"; div.style.color = COLOURS[k % COLOURS.length]; div.textContent = `${name}: ${text}`;
+  return div;
 }
 
 function showFixStatus() {
   const f = state.frame; const s = state.session;
   document.getElementById("frame-label").textContent = `frame ${currentFrame()} of ${s.frames.length - 1}`;
-  document.getElementById("status").innerHTML = s.chutes.map((name, k) => {
+  document.getElementById("status").replaceChildren(...s.chutes.map((name, k) => {
     const c = f ? f.chutes[name] : null; if (!c) return "";
     const t = c.tracker;
     let text = `tracker: ${t.status_name}` + (Number.isFinite(t.u_px) && t.status !== 1 && t.status !== 2 ? ` at ${t.u_px.toFixed(2)}, ${t.v_px.toFixed(2)}` : "")
       + (Number.isFinite(t.sigma_px) ? ` (\u03c3 ${t.sigma_px.toFixed(2)} px)` : "");
     if (c.vent) text += `; your mark ${c.vent.u_px.toFixed(2)}, ${c.vent.v_px.toFixed(2)}` + (c.difference_px !== undefined ? `, ${c.difference_px.toFixed(2)} px from the tracker` : "");
-    return `<div class="chute" style="color:${COLOURS[k % COLOURS.length]}">${name}: ${text}</div>`;
-  }).join("");
+    return chuteLine(name, k, text);
+  }));
   document.querySelectorAll("#stretches li").forEach((li) => {
     li.classList.toggle("current", Number(li.dataset.first) <= currentFrame() && currentFrame() <= Number(li.dataset.last));
   });
@@ -178,7 +185,7 @@ function showFixStatus() {
 
 function showStretches() {
   const list = document.getElementById("stretches");
-  list.innerHTML = "";
+  list.replaceChildren();
   for (const st of state.session.stretches) {
     const li = document.createElement("li");
     li.dataset.first = st.first; li.dataset.last = st.last;
@@ -186,7 +193,9 @@ function showStretches() {
     li.onclick = () => jump(st.first);
     list.appendChild(li);
   }
-  if (!state.session.stretches.length) list.innerHTML = "<li>none: every vent measured with confidence</li>";
+  if (!state.session.stretches.length) {
+    const li = document.createElement("li"); li.textContent = "none: every vent measured with confidence"; list.appendChild(li);
+  }
   document.getElementById("marks-file").textContent = `marks saved in ${state.session.marks_file}` +
     (state.session.command ? `; from the command line: ${state.session.command}` : "");
 }
