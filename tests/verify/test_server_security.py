@@ -48,7 +48,8 @@ async function attack() {{
   try {{ await fetch("{base}api/click", {{method: "POST", mode: "no-cors", credentials: "include", body: click}}); out.no_cors_post = "sent"; }}
   catch (e) {{ out.no_cors_post = "failed"; }}
   try {{
-    const r = await fetch("{base}api/click", {{method: "POST", credentials: "include", headers: {{"Content-Type": "application/json"}}, body: click}});
+    const json = {{"Content-Type": "application/json"}};
+    const r = await fetch("{base}api/click", {{method: "POST", credentials: "include", headers: json, body: click}});
     out.cors_post = r.status;
   }} catch (e) {{ out.cors_post = "failed"; }}
   out.image = await window.imageDone;
@@ -135,12 +136,11 @@ def test_every_answer_forbids_framing_and_cross_origin_reads(tmp_path, sample_ru
     review.decode()
     server = make_server(review, 0)
     _serve(server)
-    url = server_url(server)
-    port = server.server_address[1]
-    own = f"http://127.0.0.1:{port}"
+    own = f"http://127.0.0.1:{server.server_address[1]}"
 
     def answer(path: str, **headers: str):
-        request = urllib.request.Request(f"{own}/{path}" + ("" if "token" in path else f"{'&' if '?' in path else '?'}token={server.token}"), headers=headers)
+        token = "" if "token" in path else f"{'&' if '?' in path else '?'}token={server.token}"
+        request = urllib.request.Request(f"{own}/{path}{token}", headers=headers)
         try:
             response = urllib.request.urlopen(request)
         except urllib.error.HTTPError as exc:
@@ -175,4 +175,3 @@ def test_every_answer_forbids_framing_and_cross_origin_reads(tmp_path, sample_ru
     finally:
         server.shutdown()
         server.server_close()
-    del url

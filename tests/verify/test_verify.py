@@ -366,3 +366,24 @@ def test_the_server_answers_only_its_own_page(tmp_path, run_copy, camera, vehicl
     finally:
         server.shutdown()
         server.server_close()
+
+
+def test_stopping_with_nothing_clicked_writes_nothing_and_the_question_defaults_to_no(tmp_path, run_copy, camera, vehicle, monkeypatch, capsys):
+    """Ctrl-C: with no vent clicked nothing is asked or written; with frames unmarked, Enter at the question keeps
+    the clicks in the journal only (the answer that writes is never the default)."""
+    from drogue.cli.verify import _stopped
+
+    review = Review(SAMPLE, run_copy, camera, vehicle, every=100)
+    before = run_copy.read_bytes()
+    review.click({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 900.0, "v_px": 500.0})
+    review.click({"frame": 0, "kind": "undo"})  # clicked, then taken back: nothing stands
+    asked: list[str] = []
+    monkeypatch.setattr("sys.stdin.isatty", lambda: True)
+    monkeypatch.setattr("click.termui._readline_prompt", lambda func, prompt, err: asked.append(prompt) or "")
+    _stopped(review, "review")
+    assert "no vent clicked; nothing written" in capsys.readouterr().out and asked == []
+    review.click({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 900.0, "v_px": 500.0})
+    _stopped(review, "review")
+    out = capsys.readouterr().out
+    assert "0 of 4 frames marked" in out and "not written" in out and len(asked) == 1 and "[y/N]" in asked[0]
+    assert run_copy.read_bytes() == before
