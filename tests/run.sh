@@ -2,7 +2,9 @@
 # The README's test command: install what the tests need on a fresh Debian machine, then run them.
 #   system: Node.js and npm (the independent TypeScript MCAP reader), Debian's chromium (the report's and the
 #           verify page's browser tests, driven by Playwright, which never downloads a browser of its own);
-#   Python: drogue with its [test] extra;  npm: the reader's @mcap/core (tests/mcap_ts, from its lock file).
+#   Python: drogue with its [test] extra, in drogue's own environment .venv (scripts/install.sh: a system
+#           Python refuses `pip install`), which the tests then run in;
+#   npm: the reader's @mcap/core (tests/mcap_ts, from its lock file).
 # A tool that cannot be installed stops here with one line saying what to install; no test skips for it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,7 +25,9 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 [ -x /usr/bin/chromium ] || { echo "tests/run.sh: /usr/bin/chromium is missing after apt-get install chromium" >&2; exit 1; }
 
-python3 -m pip install -q -e ".[test]"
+bash scripts/install.sh test
 npm ci --prefix tests/mcap_ts --no-audit --no-fund
+# the tests run the `drogue` and `track` commands too: the environment's, first on PATH
+. .venv/bin/activate
 # pytest exits non-zero when it collects no tests, so this cannot pass silently
-exec python3 -m pytest "$@"
+exec python -m pytest "$@"

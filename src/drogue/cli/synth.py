@@ -85,6 +85,14 @@ from drogue.cli.common import (
     metavar="DEG,HZ",
     help="The canopies' axes lean from their risers: amplitude (deg) and frequency (Hz), e.g. 20,0.4 [default: along the riser].",
 )
+@click.option(
+    "--codec",
+    type=click.Choice(["mp4v", "h264"]),
+    default="mp4v",
+    show_default=True,
+    help="MPEG-4 Part 2 (OpenCV's; the benchmarks' films) or H.264 (libx264, a fifth of the size at --crf 18).",
+)
+@click.option("--crf", type=click.IntRange(0, 51), default=18, show_default=True, help="H.264's constant rate factor (18: visually lossless).")
 @click.option("--workers", type=int, default=1, show_default=True, help="Render processes (0 = one per core).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def synth_command(
@@ -112,6 +120,8 @@ def synth_command(
     solid_skirt: bool,
     riser_stretch: str | None,
     canopy_lean: str | None,
+    codec: str,
+    crf: int,
     workers: int,
     as_json: bool,
 ) -> None:
@@ -143,7 +153,7 @@ def synth_command(
         _canopy_motion(riser_stretch, canopy_lean),
         solid_skirt,
     )
-    elapsed = _rendered(film, out, frames, workers, as_json)
+    elapsed = _rendered(film, out, frames, workers, as_json, codec, crf)
     vehicle_out = None
     if film.vehicle != vehicle:
         from drogue.calibration import write_yaml_atomic
@@ -227,7 +237,7 @@ def _planned(
     from drogue.vehicle import default_vehicle_path, load_vehicle
 
     if out.suffix.lower() != ".mov":
-        raise DrogueError(f"{out}: the film is written as QuickTime .mov (mp4v); name it OUT.mov")
+        raise DrogueError(f"{out}: the film is written as QuickTime .mov; name it OUT.mov")
     calib_path = calib_file or default_camera_path()
     vehicle_path = vehicle_file or default_vehicle_path()
     camera, vehicle = load_camera(calib_path), load_vehicle(vehicle_path)
@@ -279,7 +289,7 @@ def _planned(
     return film, inputs, vehicle, vehicle_path, perturbations
 
 
-def _rendered(film, out: Path, frames: int, workers: int, as_json: bool) -> float:
+def _rendered(film, out: Path, frames: int, workers: int, as_json: bool, codec: str = "mp4v", crf: int = 18) -> float:
     """The film written, with a progress bar (none with --json); the seconds it took."""
     import time
 
@@ -304,7 +314,7 @@ def _rendered(film, out: Path, frames: int, workers: int, as_json: bool) -> floa
             elapsed = time.perf_counter() - started
             bar.update(task, completed=done, fps=f"{done / elapsed:.1f}" if elapsed > 0 else "-")
 
-        synth.write_film(film, out, workers=workers, progress=progress)
+        synth.write_film(film, out, workers=workers, progress=progress, codec=codec, crf=crf)
     return time.perf_counter() - started
 
 

@@ -77,7 +77,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked.")
 @click.option(
     "--fps",
-    type=float,
+    type=click.FloatRange(min=0, min_open=True),
     default=None,
     help="The camera's frame rate, frames/s: film time is frame / fps [default: the camera file's (PA-1: 200), else the "
     "container's unless it is a video rate].",
@@ -89,7 +89,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
     show_default=True,
     help="Undistort the tracked points, or every frame before tracking.",
 )
-@click.option("--image-every", type=int, default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none).")
+@click.option("--image-every", type=click.IntRange(min=0), default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none).")
 @click.option(
     "--image-scale",
     type=click.FloatRange(0.05, 1.0),
@@ -101,7 +101,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.option("--deinterlace", is_flag=True, help="Track each frame's top field (a transfer with a field pulldown: combed frames).")
 @click.option("--canopy", is_flag=True, help="Also measure each canopy on every frame: angular diameter, range, tilt and axis (/canopy/<chute>).")
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
-@click.option("--jobs", type=int, default=0, help="Films tracked in parallel on this machine [default: up to 2].")
+@click.option("--jobs", type=click.IntRange(min=0), default=0, help="Films tracked in parallel on this machine [default: up to 2].")
 @click.option(
     "--scheduler",
     default=None,
@@ -153,6 +153,7 @@ def track_command(
         from drogue.tracking.options import PA1_SYNC
 
         sync_texts = (PA1_SYNC,)
+    _check_inputs(films_given, calib, vehicle, sync_texts, pair_texts)
     options = {
         "init": _parse_init(init),
         **({"marks": _absolute(str(marks_file))} if marks_file else {}),
@@ -191,23 +192,7 @@ def track_command(
     if as_json:
         print_json(results)
     else:
-        table = Table("film", "frames", *[f"{c}: tracked/lost" for c in _chute_names(results)], "FB drift max", "attach corr.", "run file", "problem")
-        for r in results:
-            if r["error"]:
-                table.add_row(Path(r["film"]).name, "-", *["-"] * len(_chute_names(results)), "-", "-", r["out"] or "-", r["error"])
-                continue
-            chutes = r["chutes"]
-            fb = max((c["fb_max_px"] or 0.0) for c in chutes.values())
-            corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
-            cells = [f"{c['tracked'] + c['reacquired'] + c.get('marked', 0)}/{c['lost']}" for c in chutes.values()]
-            notes = (
-                r["warnings"]
-                + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else [])
-                + ([f"{len(r['repeated_frames'])} repeated video frames dropped (pulldown)"] if r.get("repeated_frames") else [])
-                + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])
-            )
-            table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", r["out"], "; ".join(notes))
-        console.print(table)
+        _print_table(results)
     for r in results:
         if not r["error"] and r.get("marks") and not as_json:
             _print_marks(Path(r["film"]).name, r["marks"])
@@ -219,6 +204,56 @@ def track_command(
         for r in failed:
             click.echo(f"Error: {r['error']}", err=True)
         sys.exit(1)
+
+
+def _check_inputs(films: list[str], calib: str, vehicle: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...]) -> None:
+    """Every input checked before any progress is drawn or output touched: each local film opens as a video, the
+    calibration and vehicle files load, the sync entries parse (a film on a URL is checked by its task)."""
+    from drogue import sync as sync_stage
+    from drogue.calibration import load_camera
+    from drogue.campaign.tasks import is_url
+    from drogue.tracking.video import probe
+    from drogue.vehicle import load_vehicle
+
+    for film in films:
+        if not is_url(film):
+            probe(film)
+    if not is_url(calib):
+        load_camera(calib)
+    if not is_url(vehicle):
+        load_vehicle(vehicle)
+    for text in sync_texts:
+        sync_stage.parse_offset(text)
+    for text in pair_texts:
+        sync_stage.parse_pair(text)
+
+
+def _print_table(results: list[dict]) -> None:
+    """The films in a table (a chute's "measured/not measured" frames: coasted and lost alike are not measured), then each
+    run file's path whole, below it (a table cuts a long path to fit the terminal)."""
+    names = _chute_names(results)
+    table = Table("film", "frames", *[f"{c}: measured/not" for c in names], "FB drift max", "attach corr.", "problem")
+    for r in results:
+        if r["error"]:
+            table.add_row(Path(r["film"]).name, "-", *["-"] * len(names), "-", "-", r["error"])
+            continue
+        chutes = r["chutes"]
+        fb = max((c["fb_max_px"] or 0.0) for c in chutes.values())
+        corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
+        measured = {n: c["tracked"] + c["reacquired"] + c.get("marked", 0) for n, c in chutes.items()}
+        cells = [f"{measured[n]}/{r['frames'] - measured[n]}" for n in chutes]
+        notes = (
+            r["warnings"]
+            + [f"{n} measured on {m} of {r['frames']} frames" for n, m in measured.items() if m < 0.5 * r["frames"]]
+            + ([f"duplicated frames {r['duplicated_frames'][:5]}"] if r["duplicated_frames"] else [])
+            + ([f"{len(r['repeated_frames'])} repeated video frames dropped (pulldown)"] if r.get("repeated_frames") else [])
+            + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])
+        )
+        table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", "; ".join(notes))
+    console.print(table)
+    for r in results:
+        if r["out"]:
+            click.echo(f"{Path(r['film']).name}: {r['out']}" + (" (partial)" if r["error"] else ""))
 
 
 def _chute_names(results: list[dict]) -> list[str]:

@@ -85,6 +85,7 @@ def verify_command(
     from drogue.vehicle import load_vehicle
     from drogue.verify.review import Review
 
+    _check_tracked(run_path)
     attached_camera, attached_vehicle = run_attachments(run_path) if calib_file is None or vehicle_file is None else (None, None)
     camera = load_camera(calib_file) if calib_file else attached_camera
     if camera is None:
@@ -111,6 +112,21 @@ def verify_command(
             console.print(line)
         return
     _serve(review, port, open_browser, "start" if start_mode else "review")
+
+
+def _check_tracked(run_path: Path) -> None:
+    """The run is a tracked one: a simulation, a truth or a Monte Carlo has no film to click."""
+    from drogue.runfile import read_run
+
+    if not run_path.is_file():
+        raise DrogueError(f"--run {run_path}: run file not found")
+    if run_path.suffix.lower() != ".mcap":
+        raise DrogueError(f"--run {run_path}: not a run file (.mcap): give the run file `track` wrote from the film")
+    metadata = read_run(run_path).metadata
+    if "tracking" in metadata:
+        return
+    what = "a simulated run" if "simulation" in metadata else "a synthetic film's truth" if "synth" in metadata else "not a tracked run"
+    raise DrogueError(f"--run {run_path}: {what}, not a tracked one: verify checks a track against its film (give the run file `track` wrote)")
 
 
 def _serve(review, port: int, open_browser: bool, mode: str) -> None:

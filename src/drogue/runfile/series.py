@@ -109,12 +109,18 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
     path = Path(path)
     if not path.is_file():
         raise DrogueError(f"{path}: angle series file not found")
-    if path.suffix.lower() == ".mcap":
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
         return run_angle_series(read_run(path), topic, kind)
+    expected = "a run file (.mcap) or an interchange CSV (time_s or bet_s, pitch_deg, yaw_deg[, <chute>_pitch_deg, ...])"
+    if suffix in (".yaml", ".yml", ".json", ".mov", ".mp4", ".avi", ".mkv"):
+        what = {".yaml": "a YAML file", ".yml": "a YAML file", ".json": "a JSON file"}.get(suffix, "a film")
+        raise DrogueError(f"{path}: {what}, not an angle series: expected {expected}")
     try:
         table = pd.read_csv(path, comment="#", skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise DrogueError(f"{path}: not a readable CSV ({str(exc).splitlines()[0]})") from None
+        reason = "no rows" if isinstance(exc, pd.errors.EmptyDataError) else "rows of unequal length" if isinstance(exc, pd.errors.ParserError) else "not text"
+        raise DrogueError(f"{path}: not a CSV table ({reason}): expected {expected}") from None
     if "time_s" not in table.columns and "bet_s" in table.columns:  # a synthetic film's truth CSV names its time bet_s
         table = table.rename(columns={"bet_s": "time_s"})
     truth = path.name.endswith(".truth.csv")

@@ -22,6 +22,7 @@ from drogue.synth.truth import compute_truth
 from drogue.synth.world import CanopyMotion, ConingMotion, FilmClock, FlownCanopy, FrameTiming, Perturbations, perturbed_camera, plan_timing
 from drogue.timebase import format_clock
 from drogue.vehicle import Vehicle
+from drogue.videofile import VideoWriter
 
 
 @dataclass(frozen=True)
@@ -200,20 +201,56 @@ def render_frames(film: SynthFilm, workers: int = 1) -> Iterator[NDArray[np.uint
         _WORKER.clear()
 
 
-def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1, progress: Callable[[int], None] | None = None) -> None:
-    """Render the film into a video file (``mp4v`` in a QuickTime ``.mov``), atomically.
+#: The codecs a synthetic film is written in: MPEG-4 Part 2 (OpenCV's mp4v, the benchmarks' films) or H.264
+FILM_CODECS = ("mp4v", "h264")
+
+
+class _Mp4vWriter:
+    """OpenCV's MPEG-4 Part 2 writer, with :class:`~drogue.videofile.VideoWriter`'s two methods."""
+
+    def __init__(self, path: Path, fps: float, size: tuple[int, int]):
+        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+        if not self._writer.isOpened():
+            raise DrogueError(f"{path}: OpenCV cannot open an mp4v video writer here")
+        self.write = self._writer.write
+
+    def close(self) -> None:
+        self._writer.release()
+
+
+def write_film(
+    film: SynthFilm,
+    path: str | os.PathLike,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    codec: str = "mp4v",
+    crf: int = 18,
+) -> None:
+    """Render the film into a QuickTime ``.mov``, atomically.
 
     Rendering and encoding overlap (the encoder runs in a thread, fed through a
     short queue). The video is written under a temporary name, its frame count
     checked on reading back, then renamed into place.
+
+    Parameters
+    ----------
+    codec : str
+        ``"mp4v"`` (MPEG-4 Part 2, OpenCV's writer: the benchmarks' films) or ``"h264"`` (libx264
+        through PyAV, no B-frames, a keyframe every quarter second of film, for cheap seeks).
+    crf : int
+        H.264's constant rate factor (18: visually lossless).
     """
+    if codec not in FILM_CODECS:
+        raise DrogueError(f"codec {codec!r}: one of {', '.join(FILM_CODECS)}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.partial{path.suffix}")
     cam = film.camera_true
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), film.spec.clock.fps, cam.size)
-    if not writer.isOpened():
-        raise DrogueError(f"{path}: OpenCV cannot open an mp4v video writer here")
+    fps = film.spec.clock.fps
+    if codec == "h264":
+        writer = VideoWriter(tmp, fps, cam.size, crf=crf, preset="medium", keyframe_interval=max(1, int(round(fps / 4))))
+    else:
+        writer = _Mp4vWriter(tmp, fps, cam.size)
     import queue
     import threading
 
@@ -239,12 +276,12 @@ def write_film(film: SynthFilm, path: str | os.PathLike, workers: int = 1, progr
     except BaseException:
         frames.put(None)
         encoder.join()
-        writer.release()
+        writer.close()
         tmp.unlink(missing_ok=True)
         raise
     frames.put(None)
     encoder.join()
-    writer.release()
+    writer.close()
     if failure:
         tmp.unlink(missing_ok=True)
         raise failure[0]

@@ -42,7 +42,7 @@ from drogue.tracking.canopy import CanopyMeasurer, CanopyRow
 from drogue.tracking.correlate import MEASURED
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack
-from drogue.tracking.start import check_init, not_started
+from drogue.tracking.start import canopy_sizes, check_init, not_started, size_mismatch
 from drogue.tracking.telecine import Pulldown, scan_pulldown
 from drogue.tracking.trackers import Done, FilmTracking
 from drogue.tracking.video import FilmReader, probe
@@ -150,10 +150,15 @@ def _track_film(
         results = _open_run(run, camera, vehicle, sync, options, film, names)
 
         canopies: list[list[CanopyRow]] = []  # each frame's, as many as the track's rows
+        warnings: list[str] = []
+        sized: list[bool] = []
 
         def write(done: list[Done]) -> None:
             for f, _, samples in done:
                 shown_image = film_images.pop(f)
+                if samples is not None and not sized:  # the start frame: its canopies against the vehicle file's
+                    sized.append(True)
+                    warnings.extend(_size_check(camera, vehicle, options, shown_image, samples))
                 if measurer is not None:
                     canopies.append(_canopies(measurer, camera, options, f, shown_image, samples, len(names)))
                 if samples is not None and options.image_every > 0 and f % options.image_every == 0:
@@ -194,6 +199,7 @@ def _track_film(
             raise not_started(error, tracking.first_frame, frame)  # the film ended first
         track = tracking.track(reader.report, partial)
         track.pulldown = film.pulldown
+        track.warnings = warnings
         if options.undistort == "frames":
             track.u_px, track.v_px = to_film_pixels(camera, options, track.u_px, track.v_px)
         results.block(tracking.rows, reader.report, canopies if measurer else None, flush=True)
@@ -221,6 +227,15 @@ def _canopies(measurer: CanopyMeasurer, camera: Camera, options: TrackOptions, f
         else:
             vents.append(None)
     return measurer.measure(f, image, vents, [s.sigma_px for s in samples])
+
+
+def _size_check(camera: Camera, vehicle: Vehicle, options: TrackOptions, image, samples) -> list[str]:
+    """The start frame's canopies against the vehicle file's: one line if they are certainly not its size."""
+    if not all(s.status in MEASURED for s in samples):
+        return []
+    u, v = to_film_pixels(camera, options, np.array([s.u_px for s in samples]), np.array([s.v_px for s in samples]))
+    note = size_mismatch(canopy_sizes(image, camera, vehicle, list(zip(u.tolist(), v.tolist()))), vehicle)
+    return [note] if note else []
 
 
 def _open_run(run, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, film: _Film, names: tuple[str, ...]) -> ResultStream:

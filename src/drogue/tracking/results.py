@@ -3,7 +3,7 @@ pipeline collects them, and the correlate stage's result for the whole film (:cl
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -60,6 +60,7 @@ class FilmTrack:
     decode: DecodeReport
     partial_reason: str = ""
     pulldown: Pulldown | None = None
+    warnings: list[str] = field(default_factory=list)  # what the track found doubtful about its inputs (one line each)
 
     @property
     def measured(self) -> NDArray[np.bool_]:

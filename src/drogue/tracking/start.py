@@ -23,6 +23,7 @@ from drogue.tracking.correlate import UncertaintyModel, grey_crop
 from drogue.tracking.detect import find_drogues
 from drogue.tracking.geometry import VentGeometry
 from drogue.tracking.options import TrackOptions
+from drogue.tracking.rim import RIM_RAYS, fit_rim
 from drogue.tracking.structure import FilmNoise
 from drogue.tracking.symmetry import IN_VIEW_TO_FIND, canopy_centre_near
 from drogue.tracking.vent_edge import fit_vent_edge
@@ -147,3 +148,87 @@ def refine_start(image: NDArray[np.uint8], u: float, v: float, vent_px: float, g
     if shift > max(2.0, vent_px / 3):  # the detectors' scatter is a few pixels; a fit further off is another edge
         return u, v, vent_px / 4
     return fit.u_px - g.outline_offset_px[0], fit.v_px - g.outline_offset_px[1], uncertainty.fitted_px(fit.residual_px, shift)
+
+
+# --- the canopies' size at the start, against the vehicle file's ------------------------------
+
+#: Multiples of the vehicle file's canopy radius the rim is searched about (each search spans 0.6..1.45 of its
+#: radius): together from 0.3 to 2.9 times the vehicle file's canopy, the random looks' 0.48..2.0 within it
+SIZE_SEARCH_SCALES = (0.5, 0.7, 1.0, 1.4, 2.0)
+#: A ring counts as clean where the ellipse fits it to within this robust RMS, px, on at least half the rays
+CLEAN_RING_RESIDUAL_PX = 1.0
+#: The canopy measured at least this many times the vehicle file's is larger than it: the measurement is the
+#: outermost clean ring, a lower bound of the rim (a faint rim leaves an inner ribbon's ring: 0.75 of it at
+#: worst over 40 random looks), so a larger one is certain; at pa1's motion the canopy spans 0.96..1.06 of it
+LARGER_THAN_FILE = 1.25
+#: The canopy measured at most this share of the vehicle file's is smaller than it (below the inner rings a
+#: faint rim can leave, with a margin)
+SMALLER_THAN_FILE = 0.6
+
+
+@dataclass(frozen=True)
+class CanopySize:
+    """A chute's canopy measured on the start frame against the vehicle file's (:func:`canopy_sizes`).
+
+    Attributes
+    ----------
+    chute : str
+    measured_px : float
+        Diameter of the outermost clean ring about the vent (the ellipse's mean diameter at the focal length),
+        px; NaN where none was found. A lower bound of the canopy's: a faint rim is missed for a ring inside it.
+    expected_px : float
+        The vehicle file's canopy at its trailing distance, px.
+    """
+
+    chute: str
+    measured_px: float
+    expected_px: float
+
+    @property
+    def ratio(self) -> float:
+        return self.measured_px / self.expected_px
+
+
+def canopy_sizes(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, vents: list[tuple[float, float]]) -> list[CanopySize]:
+    """Each chute's canopy measured about its vent on one frame, searched from 0.3 to 2.9 times the vehicle file's.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3) or (H, W), uint8
+        The film's frame (distorted pixels).
+    camera : Camera
+    vehicle : Vehicle
+    vents : list of (float, float)
+        Each chute's vent, film pixels, in vehicle order.
+    """
+    sizes = []
+    for chute, (u, v) in zip(vehicle.chutes, vents):
+        radius_t = chute.inflated_diameter_m / 2 / chute.trailing_distance_m
+        clean = []
+        for scale in SIZE_SEARCH_SCALES:
+            fit = fit_rim(image, u, v, camera, radius_t * scale)
+            if fit is not None and fit.points >= RIM_RAYS // 2 and fit.residual_px < CLEAN_RING_RESIDUAL_PX:
+                clean.append((fit.semi_major_t + fit.semi_minor_t) * camera.fx_px)
+        sizes.append(CanopySize(chute.name, max(clean) if clean else math.nan, 2 * radius_t * camera.fx_px))
+    return sizes
+
+
+def size_mismatch(sizes: list[CanopySize], vehicle: Vehicle) -> str:
+    """One line where the canopies are certainly larger, or smaller, than the vehicle file's ("" otherwise): larger
+    where any chute's measures :data:`LARGER_THAN_FILE` times it, smaller where every chute's measures at most
+    :data:`SMALLER_THAN_FILE` of it."""
+    ratios = [s.ratio for s in sizes if np.isfinite(s.ratio)]
+    if not ratios:
+        return ""
+    if max(ratios) >= LARGER_THAN_FILE:  # certain for one chute (a lower bound), so for the vehicle file's canopies
+        word = "at least"
+    elif len(ratios) == len(sizes) and all(r <= SMALLER_THAN_FILE for r in ratios):
+        word = "about"
+    else:
+        return ""
+    measured = " and ".join(f"{s.measured_px:.0f}" for s in sizes if np.isfinite(s.measured_px))
+    return (
+        f"the canopies on the first frame measure {word} {measured} px across, the vehicle file's "
+        f"({vehicle.source or vehicle.name}) {sizes[0].expected_px:.0f} px: not this film's canopies? "
+        "give the film's own with --vehicle"
+    )

@@ -97,7 +97,7 @@ def track_summary(track: FilmTrack, angles: TrackedAngles, sync: Sync) -> dict:
         "sync": {"used": sync.used, "bet_minus_film_s": sync.bet_minus_film_s, "checks": [asdict(c) for c in sync.checks]},
         "chutes": {},
         "repeated_frames": list(track.pulldown.repeated_frames) if track.pulldown else [],
-        "frame_warnings": track.pulldown.warnings() if track.pulldown else [],
+        "frame_warnings": (track.pulldown.warnings() if track.pulldown else []) + track.warnings,
     }
     for c, name in enumerate(track.chute_names):
         status = track.status[c]
@@ -275,6 +275,10 @@ class ResultStream:
         )
         self.run.add_metadata(
             "tracking",
-            {"options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init}, "chutes": summary["chutes"]}
+            {
+                "options": {k: v for k, v in asdict(options).items() if k != "init"} | {"init": options.init},
+                "chutes": summary["chutes"],
+                "warnings": track.warnings,
+            }
             | (tracking_extra or {}),
         )
