@@ -35,3 +35,18 @@ def test_second_difference_noise_is_white_noises_sigma_and_ignores_a_smooth_tren
     noise = second_difference_noise(31.0 - 0.3 * t + 0.05 * t**2 + rng.normal(0, 0.02, t.size))
     assert noise == pytest.approx(0.02, rel=0.05)
     assert np.isnan(second_difference_noise(np.array([1.0, 2.0])))
+
+
+def test_the_effective_samples_of_a_correlation_fall_with_both_series_smoothness():
+    from drogue.signal import ar1_effective_samples, correlation_effective_samples
+
+    rng = np.random.default_rng(3)
+    white = rng.normal(size=2000)
+    assert correlation_effective_samples(white, rng.normal(size=2000)) == pytest.approx(2000, rel=0.05)
+    t = np.linspace(0, 2, 400)
+    smooth = np.sin(2 * np.pi * t / 2.1)
+    # two slow curves over one oscillation: a handful of independent samples, not 400
+    assert correlation_effective_samples(smooth, np.cos(2 * np.pi * t / 2.1)) < 6
+    # one smooth series and one white: the white one's independence carries it (Bartlett's product)
+    assert correlation_effective_samples(smooth, rng.normal(size=400)) > 300
+    assert ar1_effective_samples(white) == pytest.approx(2000, rel=0.08) and ar1_effective_samples(smooth) == 2.0

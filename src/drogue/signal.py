@@ -276,3 +276,29 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     if not low_hz <= abs(frequency) <= high_hz:  # refined out of the band (a short record's slow wave): the grid's
         amplitude, frequency = grid
     return abs(float(amplitude)), abs(float(frequency))
+
+
+def lag1_correlation(e: ArrayLike) -> float:
+    """A series' lag-one autocorrelation, bias-corrected for its length (Marriott-Pope), within [0, 0.99]."""
+    e = np.asarray(e, float)
+    n = e.size
+    centred = e - e.mean()
+    power = float(np.sum(centred * centred))
+    rho = float(np.sum(centred[1:] * centred[:-1]) / power) if power > 0 and n > 1 else 0.0
+    return min(max(rho + (1 + 4 * rho) / max(n, 1), 0.0), 0.99)
+
+
+def ar1_effective_samples(e: ArrayLike) -> float:
+    """Effective sample count of a series taken as AR(1): n (1 - rho) / (1 + rho), rho its lag-one autocorrelation
+    (:func:`lag1_correlation`); at least 2."""
+    n = np.asarray(e).size
+    rho = lag1_correlation(e)
+    return max(n * (1 - rho) / (1 + rho), 2.0)
+
+
+def correlation_effective_samples(x: ArrayLike, y: ArrayLike) -> float:
+    """Effective sample count of the correlation of two autocorrelated series (Bartlett's, for AR(1) ones):
+    n (1 - rho_x rho_y) / (1 + rho_x rho_y); at least 2."""
+    n = np.asarray(x).size
+    product = lag1_correlation(x) * lag1_correlation(y)
+    return max(n * (1 - product) / (1 + product), 2.0)

@@ -23,6 +23,7 @@ from drogue.errors import DrogueError
 #: The containers drogue writes, by extension (FFmpeg's muxer names)
 CONTAINERS = {".mp4": "mp4", ".mov": "mov", ".mkv": "matroska", ".avi": "avi"}
 
+
 def container_of(path: str | os.PathLike) -> str:
     """The FFmpeg muxer for ``path``'s extension.
 
@@ -33,7 +34,8 @@ def container_of(path: str | os.PathLike) -> str:
     """
     suffix = Path(path).suffix.lower()
     if suffix not in CONTAINERS:
-        raise DrogueError(f"{path}: a video is written as {', '.join(CONTAINERS)} (the extension names the container), not '{suffix or 'no extension'}'")
+        named = suffix or "no extension"
+        raise DrogueError(f"{path}: a video is written as {', '.join(CONTAINERS)} (the extension names the container), not '{named}'")
     return CONTAINERS[suffix]
 
 

@@ -305,3 +305,28 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]
     assert "the start absorbing the gap, not a cause" in d.verdict
     assert d.actions()[-1]["effect"] == "drogue_force" and "set aside" in d.actions()[-1]["action"]
+
+
+def test_what_no_fit_uses_is_said_with_where_and_why():
+    from types import SimpleNamespace
+
+    from drogue.analysis.diagnose import left_out_text
+
+    t = 46826.245 + np.arange(400) / 200
+    usable = (t >= t[0] + 0.2) & (t <= t[-1] - 0.2)
+    usable[200:203] = False
+    lines = left_out_text(t, usable, None, SimpleNamespace(bet_start_s=t[0]))
+    assert lines[0].startswith("the first 40 of 400 samples (BET 13:00:26.245..13:00:26.440) are in no fit: within 0.2 s of the simulation's start")
+    assert lines[1].startswith("the last 40 of 400 samples") and "the reference does not reach 0.2 s beyond them" in lines[1]
+    assert lines[2].startswith("3 samples inside the record")
+    assert left_out_text(t, np.ones(400, bool), None, None) == []
+
+
+def test_a_dependence_on_a_covariate_is_evidence_only_past_its_own_test(flight, camera, vehicle):
+    """An angle bias leaves a residual of one size everywhere: no covariate passes its test and none is given as
+    evidence, whatever rank correlation the noise on a smooth record shows (the bundled film's exact lens once read
+    'grows toward the frame's edges (the lens)' at +0.65 on 3.6 effective samples)."""
+    d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.3, -0.2]), flight, camera, vehicle)
+    assert d.covariates and not any(c.significant for c in d.covariates)
+    assert all(c.effective_samples < d.samples for c in d.covariates)
+    assert not any("residual grows" in line for line in d.evidence)

@@ -46,12 +46,13 @@ def test_export_video_draws_every_frame_at_the_films_rate_with_the_marks_at_the_
         if not ok:
             break
         frames.append(image)
-    assert len(frames) == 400 and capture.get(cv2.CAP_PROP_FPS) == pytest.approx(200.0)
-    assert frames[0].shape == (540, 960, 3)
     run = read_run(sample_runs["run"])
+    count = vent_track(run, "chute1").frame.size
+    assert len(frames) == count and capture.get(cv2.CAP_PROP_FPS) == pytest.approx(200.0)
+    assert frames[0].shape == (540, 960, 3)
     for k, chute in enumerate(("chute1", "chute2")):
         track = vent_track(run, chute)
-        for frame in (50, 250, 399):
+        for frame in (50, 250, count - 1):
             u, v = track.u_px[frame], track.v_px[frame]
             x, y = int(round((u + 0.5) * 0.5 - 0.5)), int(round((v + 0.5) * 0.5 - 0.5))
             tick = frames[frame][y - 1 : y + 2, x + RETICLE_PX + 3 : x + 2 * RETICLE_PX - 2].reshape(-1, 3).astype(int)
@@ -66,5 +67,29 @@ def test_export_video_draws_every_frame_at_the_films_rate_with_the_marks_at_the_
         writer.write(reader.read()[1])
     writer.release()
     failed = CliRunner().invoke(cli, ["export", str(sample_runs["run"]), "--video", str(out), "--film", str(short)])
-    assert failed.exit_code == 1 and "holds 20 frames, the run tracked frames up to 399: not the film this run tracked" in failed.output
+    assert failed.exit_code == 1 and f"holds 20 frames, the run tracked frames up to {count - 1}: not the film this run tracked" in failed.output
     assert out.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["briefing.mp4", "short.mov"]
+
+
+def test_export_video_writes_the_container_its_extension_names_at_the_playback_rate_it_is_given(tmp_path, sample_runs):
+    """An AVI is an AVI (not an MP4 under that name), played at 30 frames/s with the record's 200 said in the file;
+    an extension drogue does not write is refused in one line before anything is read."""
+    import av
+
+    from conftest import SAMPLE
+
+    out = tmp_path / "briefing.avi"
+    args = ["export", str(sample_runs["run"]), "--video", str(out), "--film", str(SAMPLE), "--scale", "0.25", "--playback-fps", "30"]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 0, result.output
+    assert "recorded at 200 frames/s, playing at 30" in result.output
+    with av.open(str(out)) as container:
+        stream = container.streams.video[0]
+        assert container.format.name == "avi" and stream.codec_context.name == "h264" and float(stream.average_rate) == pytest.approx(30.0)
+        assert "recorded at 200 frames/s, plays at 30 (6.67 times slower than life)" in container.metadata["comment"]
+    for bad, message in (("briefing.webm", "not '.webm'"), ("briefing", "not 'no extension'")):
+        refused = CliRunner().invoke(cli, ["export", str(sample_runs["run"]), "--video", str(tmp_path / bad), "--film", str(SAMPLE)])
+        assert refused.exit_code == 1 and message in refused.output and len(refused.output.strip().splitlines()) == 1
+    refused = CliRunner().invoke(cli, ["export", str(sample_runs["run"]), "--csv", str(tmp_path / "csv"), "--playback-fps", "30"])
+    assert refused.exit_code == 1 and "--playback-fps is the rate of the --video" in refused.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["briefing.avi"]

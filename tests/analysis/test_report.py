@@ -272,3 +272,12 @@ def test_pdf_pages_keep_their_titles_clear_of_the_figures_and_the_provenance_who
         assert any(sha in line for line in lines)
     for command in provenance.frame.command_line:  # whole, though wrapped
         assert command.replace(" ", "") in "".join(lines).replace(" ", "")
+
+
+def test_a_figure_and_its_sigma_are_shown_to_the_sigmas_two_significant_digits():
+    from drogue.analysis.report_tables import plus_minus
+
+    assert plus_minus(2.9e-5, 2.1e-5, 4) == "+0.000029 ± 0.000021"  # not +0.0000 ± 0.0000
+    assert plus_minus(0.1234, 0.05, 3) == "+0.123 ± 0.050"  # never fewer decimals than asked
+    assert plus_minus(-1.23456, 0.0123, 2) == "-1.235 ± 0.012"
+    assert plus_minus(1.0, float("nan"), 2) == "+1.00" and plus_minus(float("nan"), 0.1) == ""

@@ -53,3 +53,32 @@ def test_a_start_on_the_sky_is_not_found_again_and_a_wrong_motion_fails_it(sampl
     # both chutes on one canopy: the other chute's canopy is not this one's
     same = StartConfirmation([[vents[0], (vents[0][0] + 3.0, vents[0][1])]], scores)
     assert not same.found_again(sample_frames[1], geometry, noise)
+
+
+def _first_frame_of_look(seed: int, camera, vehicle):
+    """Frame 0 of a random-look film (its canopies scaled by the look) and its truth row."""
+    from drogue import synth
+
+    spec = synth.SynthSpec(preset="pa1", frames=1, seed=seed, clock=synth.FilmClock(200.0, synth.PA1_FILM_START_S, 40854.89), look="random")
+    film = synth.plan_film(spec, camera, vehicle, look=synth.film_look("pa1", "random", seed))
+    return next(iter(synth.render_frames(film, 1))), film.truth.iloc[0], film.look_family
+
+
+@pytest.mark.parametrize(("seed", "said"), [(1, ""), (11, "at least"), (14, "about")])
+def test_canopies_not_the_vehicle_files_size_are_said_at_the_start(camera, vehicle, seed, said):
+    """Seed 1's look has canopies 0.86 of the file's (within what is not said), seed 11's about twice them (1.99x),
+    seed 14's half (0.49x): the two are said in one line, with the size found and the size expected; the first is not."""
+    from drogue.tracking.start import canopy_sizes, size_mismatch
+
+    image, truth, _ = _first_frame_of_look(seed, camera, vehicle)
+    vents = [(truth[f"{c.name}_u_px"], truth[f"{c.name}_v_px"]) for c in vehicle.chutes]
+    sizes = canopy_sizes(image, camera, vehicle, vents)
+    for c, size in zip(vehicle.chutes, sizes):  # the outermost clean ring is the rim here, to 2 %
+        assert size.measured_px == pytest.approx(truth[f"{c.name}_diameter_px"], rel=0.02)
+        assert size.expected_px == pytest.approx(123.65, abs=0.01)
+    note = size_mismatch(sizes, vehicle)
+    if not said:
+        assert note == ""
+    else:
+        assert note.startswith(f"the canopies on the first frame measure {said} ") and "px across, the vehicle file's" in note
+        assert note.endswith("give the film's own with --vehicle") and "124 px" in note

@@ -53,6 +53,7 @@ from drogue.analysis.verdict import effect_text, side_and_evidence, verdict_text
 from drogue.angles import AngleSeries, CanopySeries
 from drogue.errors import DrogueError, StageOrderError
 from drogue.signal import MIN_NOISE_DEG, measurement_noise_deg
+from drogue.timebase import format_clock
 from drogue.trajectory import Trajectory
 
 #: The time-offset effect is searched within +-this, s, and the samples the reference does not cover this far
@@ -85,6 +86,7 @@ class Diagnosis:
     context: GapContext | None = None
     absorbing: list[EffectFit] = field(default_factory=list)
     canopy: dict[str, dict[str, QuantityComparison]] = field(default_factory=dict)  # the canopies compared, where both sides have them
+    left_out: list[str] = field(default_factory=list)  # the measured samples no fit uses, each stretch with why (one line each)
 
     def as_dict(self) -> dict:
         c = self.comparison.as_dict()
@@ -130,6 +132,7 @@ class Diagnosis:
             "verdict": self.verdict,
             "actions": self.actions(),
             "noise_deg": self.noise_deg,
+            "left_out": self.left_out,
             "warnings": self.warnings,
             **canopy_report(self.canopy),
         }
@@ -312,7 +315,7 @@ def diagnose(
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     final_model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
     residual = _aligned_residual(comparison, reference, context, usable)
-    covariates = residual_covariates(context, residual)
+    covariates = residual_covariates(context, residual, NOISE_FLOOR_FACTOR * noise)
     side, evidence = side_and_evidence(selected, covariates, noise, gap)
     diagnosis = Diagnosis(
         comparison=comparison,
@@ -331,6 +334,7 @@ def diagnose(
         context=context,
         absorbing=absorbing,
         canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
+        left_out=left_out_text(t, usable, reference, scenario),
     )
     diagnosis.verdict = verdict_text(diagnosis)
     return diagnosis
@@ -371,6 +375,28 @@ def _record(measured: AngleSeries, reference: AngleSeries, scenario) -> tuple[ND
             f"{reference.source or ''} with {LAG_REACH_S} s to spare either side; a diagnosis needs {2 * MIN_FIT_SAMPLES}"
         )
     return t, measured.effective_pitch_deg[finite], measured.effective_yaw_deg[finite], usable
+
+
+def left_out_text(t: NDArray[np.float64], usable: NDArray[np.bool_], reference: AngleSeries, scenario) -> list[str]:
+    """The measured samples no fit uses, as one line per stretch: where (BET) and why (:func:`_record`)."""
+    lines = []
+    index = np.nonzero(usable)[0]
+    if index.size == 0:
+        return lines
+    for part, where in ((slice(0, index[0]), "first"), (slice(index[-1] + 1, t.size), "last")):
+        dropped = t[part]
+        if dropped.size == 0:
+            continue
+        starts_here = where == "first" and scenario is not None and dropped[-1] < scenario.bet_start_s + LAG_REACH_S
+        why = f"within {LAG_REACH_S:g} s of the simulation's start" if starts_here else f"the reference does not reach {LAG_REACH_S:g} s beyond them"
+        lines.append(
+            f"the {where} {dropped.size} of {t.size} samples (BET {format_clock(dropped[0])}..{format_clock(dropped[-1])}) are in no fit: "
+            f"{why}, and every trial clock offset up to +-{LAG_REACH_S:g} s must see the same samples"
+        )
+    inside = int((~usable[index[0] : index[-1] + 1]).sum())
+    if inside:
+        lines.append(f"{inside} samples inside the record are in no fit: the reference has no value {LAG_REACH_S:g} s either side of them")
+    return lines
 
 
 def _candidates(candidates: list[str] | None, context: GapContext) -> tuple[list[Effect], list[dict]]:

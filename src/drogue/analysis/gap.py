@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from drogue.analysis.effects import GapContext, GapModel
 from drogue.angles import angles_to_direction
+from drogue.signal import correlation_effective_samples
 
 #: Windows: the residual's local RMS over a sliding span of this fraction of the record (and at least 3
 #: samples) must exceed the global RMS by this factor; at most MAX_WINDOWS are reported.
@@ -62,6 +63,13 @@ class Covariate:
         Least-squares slope of |residual| against the covariate.
     bins : list of dict
         Quartiles of the covariate: ``lo``, ``hi``, ``rms_deg``, ``samples``.
+    effective_samples : float
+        The samples the correlation rests on, both series' autocorrelation allowed for (Bartlett's count): a smooth
+        residual against a smooth covariate has few, however many samples the record holds.
+    significant : bool
+        Whether the dependence passes its own test: the rank correlation beyond chance at 99 % on the effective
+        samples (:data:`CORRELATION_Z` over their square root) and at least :data:`MIN_SPEARMAN`, and the quartiles'
+        RMS apart by more than the noise floor. Only a significant covariate is given as evidence.
     """
 
     name: str
@@ -69,6 +77,15 @@ class Covariate:
     spearman: float
     slope_deg_per_unit: float
     bins: list[dict]
+    effective_samples: float = float("nan")
+    significant: bool = False
+
+
+#: A covariate's rank correlation is evidence at 99 % beyond chance (two-sided normal quantile, over the square root of
+#: the effective samples less one) ...
+CORRELATION_Z = 2.576
+#: ... and at least this strong
+MIN_SPEARMAN = 0.4
 
 
 def residual_windows(t: NDArray, residual: dict[str, NDArray]) -> list[Window]:
@@ -133,8 +150,9 @@ def _envelope(t: NDArray, angle: NDArray) -> NDArray:
     return np.interp(t, when, peak)
 
 
-def residual_covariates(context: GapContext, residual: dict[str, NDArray]) -> list[Covariate]:
-    """How each axis' |residual| grows with the image position, the angle, the rate and the amplitude."""
+def residual_covariates(context: GapContext, residual: dict[str, NDArray], floor_deg: float = 0.0) -> list[Covariate]:
+    """How each axis' |residual| grows with the image position, the angle, the rate and the amplitude; each dependence
+    tested (:attr:`Covariate.significant`), its quartiles' RMS apart by more than ``floor_deg`` (the noise floor, deg)."""
     t = context.bet_s
     reference_pitch, reference_yaw = GapModel(context, []).predict(np.empty(0))
     direction = angles_to_direction(reference_pitch, reference_yaw)
@@ -165,7 +183,16 @@ def residual_covariates(context: GapContext, residual: dict[str, NDArray]) -> li
                         "samples": int(pick.sum()),
                     }
                 )
-            out.append(Covariate(name, axis, spearman(xs, size), slope, bins))
+            rank = spearman(xs, size)
+            n_eff = correlation_effective_samples(xs, size)
+            spread = [b["rms_deg"] for b in bins if b["rms_deg"] is not None]
+            significant = (
+                bool(np.isfinite(rank))
+                and abs(rank) >= max(MIN_SPEARMAN, CORRELATION_Z / math.sqrt(max(n_eff - 1.0, 1.0)))
+                and len(spread) > 1
+                and max(spread) - min(spread) > floor_deg
+            )
+            out.append(Covariate(name, axis, rank, slope, bins, n_eff, significant))
     return out
 
 

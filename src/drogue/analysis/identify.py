@@ -295,6 +295,7 @@ def identify(
     warnings = _warnings(keys, correlation, numbers[6:])
     e_before = record.flown([x0])[0]
     withheld = _withheld(record, fit, x, e)
+    warnings += _withheld_warning(withheld, where)
     fitted = record.scenario(x)
     identification = Identification(
         numbers=numbers,
@@ -414,6 +415,30 @@ def _withheld(record: _Record, fit, x: NDArray, in_sample: NDArray) -> dict:
         out[name] = _rms(e[scored])
         out[f"{name}_in_sample"] = _rms(in_sample[scored])
     return out
+
+
+#: A withheld half predicted this many times worse than the whole fit does there says the fit does not generalise
+WITHHELD_FACTOR = 2.0
+#: ... where it is also worse by this much, deg (below it, both are the noise)
+WITHHELD_MARGIN_DEG = 0.05
+
+
+def _withheld_warning(withheld: dict, source: str) -> list[str]:
+    """One line where a half fitted on the other is predicted far worse than the whole fit does there: what the
+    model lacks, or what the record cannot tell from the start, is for the diagnosis (docs/identify.md)."""
+    worse = [
+        name
+        for name in ("first_half", "second_half")
+        if withheld[name] > WITHHELD_FACTOR * withheld[f"{name}_in_sample"] and withheld[name] - withheld[f"{name}_in_sample"] > WITHHELD_MARGIN_DEG
+    ]
+    if not worse:
+        return []
+    return [
+        f"the fit does not predict its withheld halves: {withheld['first_half']:.3f} / {withheld['second_half']:.3f} deg against "
+        f"{withheld['first_half_in_sample']:.3f} / {withheld['second_half_in_sample']:.3f} deg in-sample, so the numbers fit the record "
+        f"without explaining it (an effect the model lacks, or numbers the start absorbs): diagnose what is left, "
+        f"`drogue diagnose --measured {source} --scenario FITTED.yaml` (the scenario identify --out wrote)"
+    ]
 
 
 def _with_sources(fitted: Scenario, identification: Identification) -> Scenario:

@@ -25,6 +25,7 @@ from drogue.errors import DrogueError
 from drogue.runfile import Run, vent_track
 from drogue.timebase import format_clock
 from drogue.tracking.correlate import Status
+from drogue.videofile import VideoWriter, container_of
 
 #: Per-chute colours, BGR: the verify page's (light blue, red, green, purple), readable on sky, canopy and panel.
 CHUTE_BGR = ((247, 195, 79), (80, 83, 239), (102, 187, 102), (188, 71, 171))
@@ -169,49 +170,6 @@ def film_of(run: Run) -> Path | None:
     return None
 
 
-class _Encoder:
-    """H.264 through PyAV (libx264) where PyAV is installed; OpenCV's MPEG-4 Part 2 otherwise."""
-
-    def __init__(self, path: Path, fps: float, size: tuple[int, int]):
-        self.codec = ""
-        try:
-            from fractions import Fraction
-
-            import av
-
-            self._container = av.open(str(path), mode="w", format="mp4")
-            self._stream = self._container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
-            self._stream.width, self._stream.height = size
-            self._stream.pix_fmt = "yuv420p"
-            # a film's grain is costly to encode: veryfast is 3x fast's speed at a briefing's quality
-            self._stream.options = {"crf": "23", "preset": "veryfast"}
-            self._stream.codec_context.thread_type = "AUTO"
-            self._av, self.codec = av, "H.264"
-            return
-        except Exception:  # noqa: BLE001 (PyAV absent, or built without libx264): the next encoder
-            self._av = None
-        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
-        if not self._writer.isOpened():
-            raise DrogueError(f"{path}: no video encoder could open it (install PyAV for H.264)")
-        self.codec = "MPEG-4 Part 2 (OpenCV; install PyAV for H.264)"
-
-    def write(self, image: NDArray[np.uint8]) -> None:
-        if self._av is not None:
-            frame = self._av.VideoFrame.from_ndarray(image, format="bgr24")
-            for packet in self._stream.encode(frame):
-                self._container.mux(packet)
-        else:
-            self._writer.write(image)
-
-    def close(self) -> None:
-        if self._av is not None:
-            for packet in self._stream.encode():
-                self._container.mux(packet)
-            self._container.close()
-        else:
-            self._writer.release()
-
-
 def write_overlay_video(
     run: Run,
     film: str | os.PathLike,
@@ -220,6 +178,7 @@ def write_overlay_video(
     undistorted: bool = False,
     scale: float = 1.0,
     progress: Callable[[int, int], None] | None = None,
+    playback_fps: float | None = None,
 ) -> dict:
     """Write the film with the run drawn on every tracked frame, at the film's rate.
 
@@ -230,16 +189,20 @@ def write_overlay_video(
     film : path
         The film it was tracked from.
     out : path
-        The video to write (MP4); written under a temporary name, renamed into place when whole.
+        The video to write, H.264 in the container its extension names (``.mp4``, ``.mov``, ``.mkv``, ``.avi``);
+        written under a temporary name, renamed into place when whole.
     camera : Camera, optional
         For ``undistorted``: the frames undistorted and the ideal pixels drawn.
     scale : float
         The video's size over the film's (even dimensions are kept for H.264).
+    playback_fps : float, optional
+        The rate the video plays at, frames/s (a 200 frames/s record at 30 for a briefing: 6.7 times slower); the
+        record's own rate if None. The file's ``comment`` says both.
 
     Returns
     -------
     dict
-        ``frames``, ``fps``, ``codec``, ``size``, ``out``.
+        ``frames``, ``fps`` (the record's), ``playback_fps``, ``codec``, ``size``, ``out``.
 
     Raises
     ------
@@ -248,6 +211,9 @@ def write_overlay_video(
     """
     from drogue.tracking.video import FilmReader
 
+    container_of(out)  # the extension names a container drogue writes, checked before anything is read
+    if playback_fps is not None and not playback_fps > 0:
+        raise DrogueError(f"--playback-fps {playback_fps:g}: must be above 0 frames/s")
     rows, chutes = overlay_rows(run, camera, undistorted)
     if undistorted and camera is None:
         raise DrogueError(f"{run.path}: --undistorted needs the camera calibration (the run holds none)")
@@ -273,8 +239,12 @@ def write_overlay_video(
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.partial{out.suffix}")
     by_frame = {int(f): i for i, f in enumerate(rows.frame)}
     written = 0
+    plays = playback_fps or fps
+    comment = f"drogue export --video of {Path(film).name}: recorded at {fps:g} frames/s, plays at {plays:g}" + (
+        f" ({fps / plays:.3g} times slower than life)" if plays != fps else " (real time)"
+    )
     try:
-        encoder = _Encoder(tmp, fps, size)
+        encoder = VideoWriter(tmp, plays, size, metadata={"comment": comment, "title": f"{Path(film).name} tracked"})
         try:
             for frame in _frames(reader):
                 i = by_frame.get(frame.index)
@@ -301,7 +271,7 @@ def write_overlay_video(
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
-    return {"frames": written, "fps": fps, "codec": encoder.codec, "size": list(size), "out": str(out)}
+    return {"frames": written, "fps": fps, "playback_fps": plays, "codec": encoder.codec, "size": list(size), "out": str(out), "comment": comment}
 
 
 def _frames(reader) -> Iterator:

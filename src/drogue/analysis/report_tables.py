@@ -371,13 +371,22 @@ def summary_table(tracked: Source, others: list[Source]) -> ReportTable:
     )
 
 
+def plus_minus(value: float, sigma: float, digits: int = 3) -> str:
+    """``value ± sigma`` with the sigma's two significant digits and the value to the same decimal place (never
+    ``+0.0000 ± 0.0000`` for 2.9e-5 ± 2.1e-5: ``+0.000029 ± 0.000021``), at least ``digits`` decimals; "" for a
+    value that is not finite, the value alone (``digits`` decimals) for a sigma that is not."""
+    if not np.isfinite(value):
+        return ""
+    if not np.isfinite(sigma):
+        return f"{value:+.{digits}f}"
+    if sigma > 0:
+        digits = max(digits, 1 - int(np.floor(np.log10(sigma))))
+    return f"{value:+.{digits}f} ± {sigma:.{digits}f}"
+
+
 def summary_display(summary: ReportTable) -> pd.DataFrame:
     """The summary as it is read: each figure with its uncertainty in one cell, what is not reported said so."""
-
-    def pm(value: float, sigma: float, digits: int) -> str:
-        if not np.isfinite(value):
-            return ""
-        return f"{value:+.{digits}f} ± {sigma:.{digits}f}" if np.isfinite(sigma) else f"{value:+.{digits}f}"
+    pm = plus_minus
 
     rows = []
     for r in summary.frame.to_dict("records"):

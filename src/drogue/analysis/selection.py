@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from drogue.analysis.compare import AXES, coloured_covariance
 from drogue.analysis.effects import EFFECTS, START, Effect, GapContext, GapModel
 from drogue.errors import DrogueError
+from drogue.signal import ar1_effective_samples
 
 #: The least fraction of the withheld gap an effect must remove to be selected.
 MIN_HELDOUT_GAIN = 0.10
@@ -119,16 +120,6 @@ class EffectFit:
 def removed_fraction(before: dict[str, float], after: dict[str, float]) -> dict[str, float]:
     """Per axis, the fraction of the RMS gap an effect removes (negative: it grows)."""
     return {axis: (1 - after[axis] / before[axis]) if before[axis] > 0 else 0.0 for axis in before}
-
-
-def _ar1_effective(e: NDArray) -> float:
-    """Effective sample count of a residual taken as AR(1): n (1 - rho) / (1 + rho), rho >= 0."""
-    n = e.size
-    centred = e - e.mean()
-    power = float(np.sum(centred * centred))
-    rho = float(np.sum(centred[1:] * centred[:-1]) / power) if power > 0 else 0.0
-    rho = min(max(rho + (1 + 4 * rho) / n, 0.0), 0.99)
-    return max(n * (1 - rho) / (1 + rho), 2.0)
 
 
 class _Fitter:
@@ -310,7 +301,7 @@ def evaluate(
     pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
     e = np.concatenate([pitch_error, yaw_error])
     n = e.size
-    n_eff = _ar1_effective(pitch_error) + _ar1_effective(yaw_error)  # the residual's own correlation, per axis
+    n_eff = ar1_effective_samples(pitch_error) + ar1_effective_samples(yaw_error)  # the residual's own correlation, per axis
     rss = float(np.sum(e * e))
     rss0 = n * float(np.mean([v * v for v in rms_before.values()]))
     k_new = model.size - (sum(len(effect_named(name).params) for name in previous.effects) if previous is not None else 0)

@@ -32,8 +32,8 @@ def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], no
             f"left before it (BIC {step.bic_delta:+.0f})"
         )
     strongest: dict[str, Covariate] = {}
-    for cv in covariates:
-        if np.isfinite(cv.spearman) and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
+    for cv in covariates:  # only a dependence that passes its own test is evidence
+        if cv.significant and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
             strongest[cv.name] = cv
     hints = {
         "image_radius_px": ("toward the frame's edges (the lens)", "toward the frame's centre"),
@@ -42,8 +42,10 @@ def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], no
         "drogue_angle_deg": ("with the drogue's angle", "as the drogue's angle falls"),
     }
     for name, cv in sorted(strongest.items(), key=lambda kv: -abs(kv[1].spearman)):
-        if abs(cv.spearman) >= 0.4:
-            evidence.append(f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f}")
+        evidence.append(
+            f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f} "
+            f"on {cv.effective_samples:.0f} effective samples"
+        )
     if not selected:
         if gap_deg <= NOISE_FLOOR_FACTOR * noise_deg:
             return "none", [

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
+from drogue.analysis.report_tables import plus_minus
 from drogue.cli.common import DrogueError, cli, console, print_json, run_attachments
 
 
@@ -38,10 +39,10 @@ def _comparison_tables(result: dict) -> list[Table]:
     for name, axes in rows:
         for axis, a in axes.items():
             left = a["left_out"]
-            lag = f"{a['lag_s']:+.4f} ± {a['lag_sigma_s']:.4f}" if a["lag_fitted"] else a["lag_note"]
+            lag = plus_minus(a["lag_s"], a["lag_sigma_s"], 4) if a["lag_fitted"] else a["lag_note"]
             alignment.add_row(
                 f"{name} {axis}",
-                f"{a['bias_deg']:+.3f} ± {a['bias_sigma_deg']:.3f}",
+                plus_minus(a["bias_deg"], a["bias_sigma_deg"], 3),
                 lag,
                 _number(a["amplitude_ratio"], 3),
                 f"{a['rms_before_deg']:.3f} -> {a['rms_after_deg']:.3f}",
@@ -207,8 +208,8 @@ def report_command(
     for source in report.sources:
         if source.comparison is not None:
             shifts = "; ".join(
-                f"{axis} {a.bias_deg:+.2f} ± {a.bias_sigma_deg:.2f} deg, "
-                + (f"{a.lag_s:+.3f} ± {a.lag_sigma_s:.3f} s" if a.lag_fitted else a.lag_note)
+                f"{axis} {plus_minus(a.bias_deg, a.bias_sigma_deg, 2)} deg, "
+                + (f"{plus_minus(a.lag_s, a.lag_sigma_s, 3)} s" if a.lag_fitted else a.lag_note)
                 for axis, a in source.comparison.axes.items()
             )
             console.print(f"  {source.label}: {shifts}")
@@ -428,6 +429,15 @@ def diagnose_command(
     if as_json:
         print_json(result | ({"report": written} if written else {}))
         return
+    _print_diagnosis(result)
+    if out is not None:
+        console.print(f"wrote {out}")
+    if written:
+        console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")
+
+
+def _print_diagnosis(result: dict) -> None:
+    """The verdict, the tables, then every finding, what was not tried, what was left out and every warning, a line each."""
     console.print(f"[bold]{result['verdict']}[/bold]")
     for table in _diagnosis_tables(result):
         console.print(table)
@@ -437,12 +447,10 @@ def diagnose_command(
         console.print(f"canopy: {line}")
     for item in result["not_tried"]:
         console.print(f"not tried: {item['name']}: {item['reason']}")
+    for line in result["left_out"]:
+        console.print(f"left out: {line}")
     for warning in result["warnings"]:
         console.print(f"warning: {warning}")
-    if out is not None:
-        console.print(f"wrote {out}")
-    if written:
-        console.print(f"wrote {written['html'][0]}, {written['pdf'][0]}")
 
 
 def _diagnose_benchmark(

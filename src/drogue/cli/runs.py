@@ -107,24 +107,38 @@ def info(run: Path, check: bool, as_json: bool) -> None:
     "video",
     type=click.Path(path_type=Path),
     default=None,
-    help="The film with each vent's track, uncertainty, status and the angles drawn on every frame (MP4, H.264).",
+    help="The film with each vent's track, uncertainty, status and the angles drawn on every frame: H.264 in the container "
+    "the extension names (.mp4, .mov, .mkv, .avi).",
 )
 @click.option(
     "--film", "film", type=click.Path(path_type=Path), default=None, help="The film the run was tracked from [default: the one its provenance names]."
 )
 @click.option("--undistorted", is_flag=True, help="Draw on the undistorted frames (the ideal pixels).")
 @click.option("--scale", type=click.FloatRange(0.1, 1.0), default=1.0, show_default=True, help="The video's size over the film's.")
+@click.option(
+    "--playback-fps",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="The rate the video plays at, frames/s (e.g. 30: a 200 frames/s record 6.7 times slower, for a briefing) [default: the record's].",
+)
 @click.option("--json", "as_json", is_flag=True, help="List the files written as JSON.")
-def export(run: Path, csv_dir: Path | None, video: Path | None, film: Path | None, undistorted: bool, scale: float, as_json: bool) -> None:
+def export(
+    run: Path, csv_dir: Path | None, video: Path | None, film: Path | None, undistorted: bool, scale: float, playback_fps: float | None, as_json: bool
+) -> None:
     """Export a RUN.mcap's angle series as interchange CSVs (--csv), or its film with the tracks drawn (--video)."""
     from drogue.runfile import export_csv, read_run
+    from drogue.videofile import container_of
 
     if csv_dir is None and video is None:
         raise DrogueError("export: give --csv DIR, --video OUT.mp4, or both")
+    if video is not None:
+        container_of(video)
+    elif playback_fps is not None:
+        raise DrogueError("--playback-fps is the rate of the --video: give --video OUT.mp4")
     recorded = read_run(run)
     written = []
     if video is not None:
-        written.append(_export_video(recorded, video, film, undistorted, scale, as_json))
+        written.append(_export_video(recorded, video, film, undistorted, scale, playback_fps, as_json))
     if csv_dir is not None:
         written += [str(p) for p in export_csv(recorded, csv_dir)]
     if as_json:
@@ -134,7 +148,7 @@ def export(run: Path, csv_dir: Path | None, video: Path | None, film: Path | Non
             console.print(f"wrote {path}")
 
 
-def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale: float, quiet: bool) -> str:
+def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale: float, playback_fps: float | None, quiet: bool) -> str:
     """``export --video``: the film drawn over, with a progress bar; the path written."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -161,10 +175,19 @@ def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale:
     ) as bar:
         task = bar.add_task("frames", total=None)
         result = write_overlay_video(
-            run, film, video, run.camera(), undistorted, scale, lambda done, total: bar.update(task, completed=done, total=total)
+            run,
+            film,
+            video,
+            run.camera(),
+            undistorted,
+            scale,
+            lambda done, total: bar.update(task, completed=done, total=total),
+            playback_fps,
         )
     if not quiet:
-        console.print(f"{result['frames']} frames at {result['fps']:g} frames/s, {result['size'][0]}x{result['size'][1]}, {result['codec']}")
+        plays = f", playing at {result['playback_fps']:g}" if result["playback_fps"] != result["fps"] else ""
+        width, height = result["size"]
+        console.print(f"{result['frames']} frames recorded at {result['fps']:g} frames/s{plays}, {width}x{height}, {result['codec']}")
     return result["out"]
 
 

@@ -89,7 +89,9 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
     show_default=True,
     help="Undistort the tracked points, or every frame before tracking.",
 )
-@click.option("--image-every", type=click.IntRange(min=0), default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none).")
+@click.option(
+    "--image-every", type=click.IntRange(min=0), default=10, show_default=True, help="Store every Nth frame with the tracks drawn (0: none)."
+)
 @click.option(
     "--image-scale",
     type=click.FloatRange(0.05, 1.0),

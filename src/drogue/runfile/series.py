@@ -119,7 +119,13 @@ def read_angle_series(path: str | os.PathLike, topic: str | None = None, kind: s
     try:
         table = pd.read_csv(path, comment="#", skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        reason = "no rows" if isinstance(exc, pd.errors.EmptyDataError) else "rows of unequal length" if isinstance(exc, pd.errors.ParserError) else "not text"
+        reason = (
+            "not text"
+            if isinstance(exc, UnicodeDecodeError)
+            else "no rows"
+            if isinstance(exc, pd.errors.EmptyDataError)
+            else "rows of unequal length"
+        )
         raise DrogueError(f"{path}: not a CSV table ({reason}): expected {expected}") from None
     if "time_s" not in table.columns and "bet_s" in table.columns:  # a synthetic film's truth CSV names its time bet_s
         table = table.rename(columns={"bet_s": "time_s"})

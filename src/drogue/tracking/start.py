@@ -159,10 +159,11 @@ SIZE_SEARCH_SCALES = (0.5, 0.7, 1.0, 1.4, 2.0)
 CLEAN_RING_RESIDUAL_PX = 1.0
 #: The canopy measured at least this many times the vehicle file's is larger than it: the measurement is the
 #: outermost clean ring, a lower bound of the rim (a faint rim leaves an inner ribbon's ring: 0.75 of it at
-#: worst over 40 random looks), so a larger one is certain; at pa1's motion the canopy spans 0.96..1.06 of it
+#: worst over 44 random looks but for one chute of two, missed for a smaller ring), so a larger one is certain; at
+#: pa1's motion the canopy spans 0.96..1.06 of it
 LARGER_THAN_FILE = 1.25
-#: The canopy measured at most this share of the vehicle file's is smaller than it (below the inner rings a
-#: faint rim can leave, with a margin)
+#: Every chute's canopy measured at most this share of the vehicle file's is smaller than it (below the inner rings a
+#: faint rim leaves, with a margin; one chute's alone may be a ring inside a rim the search missed)
 SMALLER_THAN_FILE = 0.6
 
 
