@@ -171,6 +171,15 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     outside = [f for f in range(80) if f not in set(retracked)]
     pd.testing.assert_frame_equal(second.iloc[outside].drop(columns="fb_error_px"), first.iloc[outside].drop(columns="fb_error_px"))
 
+    # the second mark moved by half a pixel (dragged on the verify page): re-tracked next to it only, not the whole film
+    u, v = _truth_px(truth, "chute1", 40)
+    write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0)), Mark(40, "chute1", u + 0.5, v)])
+    _, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    assert "1 new mark" in note and "copied from the earlier run" in note, note
+    moved = np.nonzero(correction.retracked)[0]
+    assert moved.min() >= 40 - JOIN_FRAMES - 1 and moved.max() <= 40 + JOIN_FRAMES + 1, moved
+    assert vent_track(read_run(out), "chute1").u_px[40] == pytest.approx(u + 0.5, abs=1e-3)
+
 
 def test_a_fresh_track_with_marks_and_its_bad_inputs(wrong_start, tmp_path, camera, vehicle):
     film, truth, _, options = wrong_start

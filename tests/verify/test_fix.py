@@ -19,6 +19,21 @@ from drogue.tracking.marks import read_marks
 from drogue.verify.fix import stretches
 
 
+def test_a_mark_far_from_the_tracker_is_a_stretch_to_look_at():
+    from drogue.verify.fix import far_marks
+
+    corrections = [
+        {"mark": {"frame": 120, "chute": "chute1"}, "sigmas": 12.4, "far": True},
+        {"mark": {"frame": 40, "chute": "chute2"}, "sigmas": 0.8, "far": False},
+        {"mark": {"frame": 7, "chute": "chute2"}, "sigmas": None, "far": True},
+    ]
+    found = [(s.chute, s.first, s.last, s.kind) for s in far_marks(corrections)]
+    assert found == [
+        ("chute1", 120, 120, "mark far from the tracker (12 sigma)"),
+        ("chute2", 7, 7, "mark far from the tracker (where the tracker had no vent)"),
+    ]
+
+
 def test_stretches_are_the_lost_and_the_uncertain_runs_of_frames():
     status = np.array([0, 0, 2, 2, 0, 1, 0, 0, 0, 0, 0, 0, 0, 4, 0, 0, 0])
     sigma = np.array([0.2, 0.2, np.nan, np.nan, 0.2, np.nan, 0.2, 0.2, 0.2, 0.2, 1.5, 1.6, 1.1, 0.5, 0.2, 0.2, 1.2])
@@ -79,6 +94,8 @@ def test_a_vent_dragged_on_the_page_is_saved_as_a_mark_and_the_run_retracked_fro
             page.click("#retrack")
             page.wait_for_function("() => document.getElementById('message').textContent.includes('re-tracked')", timeout=60_000)
             assert "far from the tracker: chute1 frame 0" in page.inner_text("#message")
+            # and the mark is among the stretches to look at (a correction and a mistaken mark look alike to the tracker)
+            assert "chute1 mark far from the tracker (" in page.inner_text("#stretches") and "frames 0\u20130 (1)" in page.inner_text("#stretches")
             page.keyboard.press("F")  # 10 frames on: the corrected track, on the vent
             page.wait_for_function("() => document.getElementById('frame-label').textContent.includes('frame 10 ')")
             assert "tracker: tracked" in page.inner_text("#status")

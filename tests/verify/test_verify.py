@@ -227,6 +227,20 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
                 f" ({y} - r.top - s.oy) / s.scale - 0.5]; }})()"
             )
             np.testing.assert_allclose(shown, undistorted_pixels_to_pixels(camera, np.array(ideal)), atol=1e-6)
+
+            # the loupe keeps out of the cursor's way: in the corner opposite its quadrant (the top-right one here), then
+            # back at the top right for a cursor at the bottom left
+            def loupe_at() -> tuple[str, dict]:
+                return page.eval_on_selector("#loupe", "e => e.dataset.corner"), page.locator("#loupe").bounding_box()
+
+            corner, loupe_box = loupe_at()
+            assert corner == "bottom-left" and not (loupe_box["x"] <= x <= loupe_box["x"] + loupe_box["width"])
+            box_stage = page.locator("#canvas").bounding_box()
+            assert loupe_box["y"] > box_stage["y"] + box_stage["height"] / 2 and loupe_box["x"] < box_stage["x"] + box_stage["width"] / 2
+            page.mouse.move(box_stage["x"] + 40, box_stage["y"] + box_stage["height"] - 40)
+            page.wait_for_timeout(100)
+            corner, loupe_box = loupe_at()
+            assert corner == "top-right" and loupe_box["x"] > box_stage["x"] + box_stage["width"] / 2
             # finish with frames unmarked asks first: declined, nothing written; accepted, written, and said how many
             page.once("dialog", lambda d: (questions.append(d.message), d.dismiss()))
             page.click("#finish")

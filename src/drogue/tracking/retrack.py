@@ -87,7 +87,10 @@ def reusable(run, film: Path, marks: list[Mark], options: TrackOptions, sync: Sy
     start = earlier.get("film_start_s")
     if offset is None or not math.isclose(float(offset), sync.bet_minus_film_s, abs_tol=1e-9) or start != options.film_start_s:
         return f"{run.path} was tracked with another film-to-BET sync"
-    removed = [m for m in applied_marks(run) if m not in marks]
+    # a mark moved (the same chute on the same frame, placed elsewhere) is re-tracked next to it as a new one; only a
+    # mark taken back altogether leaves frames whose track came from it with nothing to come from
+    given = {(m.frame, m.chute) for m in marks}
+    removed = [m for m in applied_marks(run) if (m.frame, m.chute) not in given]
     if removed:
         m = removed[0]
         return f"{run.path} was corrected with a mark no longer given ({m.chute} on frame {m.frame})"

@@ -78,6 +78,12 @@ class Frame:
     video_index: int = -1
 
 
+#: A frame that changed less than this share of the film's median frame-to-frame change repeats the one before. A
+#: repeated exposure changes by 0.7 % of the median in H.264, 4-6 % in MPEG-4 Part 2 (the codec's own noise); an
+#: H.264 film's quieter frames (its rate control smoothing the grain harder on some) change by 20-25 % of it
+DUPLICATE_RATIO = 0.1
+
+
 @dataclass
 class DecodeReport:
     """Faults found while decoding, filled in as the frames are read.
@@ -109,7 +115,7 @@ class DecodeReport:
     def complete(self) -> bool:
         return not self.decode_error
 
-    def duplicated_frames(self, ratio: float = 0.25) -> list[int]:
+    def duplicated_frames(self, ratio: float = DUPLICATE_RATIO) -> list[int]:
         """Frames that repeat the previous one: change below ``ratio`` times the median change."""
         if self.duplicated is not None:
             return list(self.duplicated)

@@ -44,8 +44,9 @@ STATUS_NAMES = {s.value: s.name.lower().replace("reacquired", "re-acquired") for
 
 @dataclass(frozen=True)
 class Stretch:
-    """Frames of one chute the user should look at: ``kind`` "lost" (coasted or lost: no vent measured) or
-    "low confidence" (measured, but uncertain or disagreeing with the backward pass)."""
+    """Frames of one chute the user should look at: ``kind`` "lost" (coasted or lost: no vent measured), "low
+    confidence" (measured, but uncertain or disagreeing with the backward pass), or "mark far from the tracker" (a
+    hand mark the tracker had the vent far from: a correction, or a mistake; :func:`far_marks`)."""
 
     chute: str
     first: int
@@ -84,6 +85,20 @@ def stretches(chute: str, status: NDArray, sigma_px: NDArray, fb_error_px: NDArr
     lost = [Stretch(chute, a, b, "lost") for a, b in _runs(~np.isin(status, MEASURED), STRETCH_GAP_FRAMES)]
     low = [Stretch(chute, a, b, "low confidence") for a, b in _runs(uncertain, STRETCH_GAP_FRAMES) if b - a + 1 >= MIN_LOW_CONFIDENCE_FRAMES]
     return sorted(lost + low, key=lambda s: (s.first, s.chute))
+
+
+def far_marks(corrections: list[dict]) -> list[Stretch]:
+    """The hand marks a correction found far from the tracker's vent (the run's ``tracking`` ``corrections``), each a
+    one-frame stretch: a deliberate correction and a mistaken mark look alike to the tracker, so the user is shown both."""
+    out = []
+    for r in corrections:
+        if not r.get("far"):
+            continue
+        mark = r["mark"]
+        sigmas = r.get("sigmas")
+        how = f"{sigmas:.0f} sigma" if isinstance(sigmas, int | float) and np.isfinite(sigmas) else "where the tracker had no vent"
+        out.append(Stretch(mark["chute"], int(mark["frame"]), int(mark["frame"]), f"mark far from the tracker ({how})"))
+    return out
 
 
 class FixSession:
@@ -137,6 +152,7 @@ class FixSession:
         self.stretches: list[Stretch] = []
         for c, t in self.tracks.items():
             self.stretches += stretches(c, t.status.to_numpy(dtype=int), t.sigma_px.to_numpy(dtype=float), t.fb_error_px.to_numpy(dtype=float))
+        self.stretches += far_marks(self.run.metadata_json("tracking", "corrections", []) or [])
         self.stretches.sort(key=lambda s: (s.first, s.chute))
 
     # --- the frames ------------------------------------------------------------------------------

@@ -123,7 +123,18 @@ function draw() {
   drawLoupe();
 }
 
+// The loupe sits in the corner of the frame opposite the cursor's quadrant, never over what is being looked at
+// (the user's own mark and its label near a corner among it)
+function placeLoupe() {
+  const right = !state.mouse || state.mouse[0] < canvas.clientWidth / 2;
+  const top = !state.mouse || state.mouse[1] >= canvas.clientHeight / 2;
+  loupe.style.left = right ? "auto" : "8px"; loupe.style.right = right ? "8px" : "auto";
+  loupe.style.top = top ? "8px" : "auto"; loupe.style.bottom = top ? "auto" : "8px";
+  loupe.dataset.corner = `${top ? "top" : "bottom"}-${right ? "right" : "left"}`;  // for tests
+}
+
 function drawLoupe() {
+  placeLoupe();
   lctx.fillStyle = "#000"; lctx.fillRect(0, 0, loupe.width, loupe.height);
   if (!state.mouse || !state.image.naturalWidth) return;
   const [u, v] = toImage(state.mouse[0], state.mouse[1]);
