@@ -195,6 +195,24 @@ def wrong_start(tmp_path_factory, camera, vehicle):
     return path, truth, out, options
 
 
+def first_seconds(series, seconds: float):
+    """An AngleSeries' first ``seconds`` of BET (the bundled sample's first 2 s: less than one oscillation)."""
+    from drogue.angles import AngleSeries
+
+    keep = series.bet_s < series.bet_s[0] + seconds - 1e-9
+    return AngleSeries(
+        series.bet_s[keep],
+        series.pitch_deg[:, keep],
+        series.yaw_deg[:, keep],
+        series.chute_names,
+        series.source,
+        series.effective_pitch_deg[keep],
+        series.effective_yaw_deg[keep],
+        series.kind,
+        series.partial_reason,
+    )
+
+
 def start_verify_server(film: Path, run: Path, *extra: str):
     """``drogue verify FILM --run RUN EXTRA...`` in its own process: (the process, the URL it printed with its token)."""
     import subprocess

@@ -581,8 +581,8 @@ def video_rate_films(tmp_path_factory):
     from conftest import SAMPLE
 
     folder = tmp_path_factory.mktemp("video_rates")
-    _reencode(SAMPLE, folder / "s2997.mov", 30000 / 1001)
-    _reencode(SAMPLE, folder / "s25.mov", 25.0)
+    _reencode(SAMPLE, folder / "s2997.mov", 30000 / 1001, frames=400)
+    _reencode(SAMPLE, folder / "s25.mov", 25.0, frames=400)
     _reencode(SAMPLE, folder / "field.mov", 30000 / 1001, "field", frames=200)
     _reencode(SAMPLE, folder / "progressive.mov", 30000 / 1001, "progressive", frames=200)
     _reencode(SAMPLE, folder / "field_short.mov", 30000 / 1001, "field", frames=60)
@@ -598,9 +598,9 @@ def test_a_film_at_a_video_rate_gives_the_same_bet_series_as_the_original(video_
         options = TrackOptions(film_start_s=SAMPLE_FILM_START_S, image_every=0, forward_backward=False)
         track_film(video_rate_films / name, out, camera, vehicle, PA1_SYNC, options)
         series = read_angle_series(out)
-        assert series.bet_s.size == original.bet_s.size == 400
-        np.testing.assert_array_equal(np.round(series.bet_s, 6), np.round(original.bet_s, 6))  # to the microsecond
-        assert np.nanmax(np.abs(series.effective_pitch_deg - original.effective_pitch_deg)) < 0.05  # the re-encoding's own noise
+        assert series.bet_s.size == 400  # the sample's first 400 frames, none taken for a repeat
+        np.testing.assert_array_equal(np.round(series.bet_s, 6), np.round(original.bet_s[:400], 6))  # to the microsecond
+        assert np.nanmax(np.abs(series.effective_pitch_deg - original.effective_pitch_deg[:400])) < 0.05  # the re-encoding's own noise
         rate = read_run(out).metadata
         container = float(rate["frame_rate"]["container_fps"])
         assert rate["frame_rate"]["fps"] == "200.0" and (container == pytest.approx(29.97, rel=1e-3) or container == 25.0)

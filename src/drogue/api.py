@@ -12,12 +12,12 @@ reads from any run file or interchange CSV):
 >>> track, angles = api.track_film("videos/pa1_sample.mov", "out/api_sample.mcap", camera, vehicle, sync, options)
 >>> tracked = angles.series("out/api_sample.mcap")
 >>> api.format_clock(tracked.bet_s[0]), tracked.bet_s.size
-('13:00:26.245', 400)
+('13:00:26.245', 1000)
 >>> scenario, match = api.match_start(api.load_scenario("pa1"), tracked)   # the simulator started from the film
 >>> flight = api.simulate(scenario, "legacy")
 >>> comparison = api.compare(tracked, flight.series())  # tracked(t) = simulated(t - lag) + bias, per axis
 >>> sorted(comparison.axes), comparison.overlap_samples
-(['pitch', 'yaw'], 400)
+(['pitch', 'yaw'], 1000)
 >>> bool(abs(comparison.axes["pitch"].lag_s) < comparison.max_lag_s)
 True
 >>> diagnosis = api.diagnose(tracked, flight.series(), camera=camera, vehicle=vehicle)  # which effect, on withheld data

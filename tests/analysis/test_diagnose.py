@@ -299,7 +299,9 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     from drogue.runfile import read_angle_series
     from drogue.simulate.match import match_start
 
-    measured = read_angle_series(sample_runs["run"])
+    from conftest import first_seconds
+
+    measured = first_seconds(read_angle_series(sample_runs["run"]), 2.0)  # its first 2 s: less than one oscillation
     matched, _ = match_start(load_scenario("pa1", ["integration.step_s=0.04"]), measured, "legacy")  # twice the default step: for less
     d = diagnose(measured, simulate(matched, "legacy").series("pa1"), camera, vehicle, scenario=matched, candidates=["drogue_force"])
     assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]

@@ -52,7 +52,7 @@ def test_export_video_draws_every_frame_at_the_films_rate_with_the_marks_at_the_
     assert frames[0].shape == (540, 960, 3)
     for k, chute in enumerate(("chute1", "chute2")):
         track = vent_track(run, chute)
-        for frame in (50, 250, count - 1):
+        for frame in (50, 250, 399):
             u, v = track.u_px[frame], track.v_px[frame]
             x, y = int(round((u + 0.5) * 0.5 - 0.5)), int(round((v + 0.5) * 0.5 - 0.5))
             tick = frames[frame][y - 1 : y + 2, x + RETICLE_PX + 3 : x + 2 * RETICLE_PX - 2].reshape(-1, 3).astype(int)

@@ -87,3 +87,16 @@ def test_a_field_pulldown_is_found_and_deinterlaced_to_each_film_frame_once(tmp_
     # top field first: B/C's top is B again; bottom first: D/D's top is D again
     assert done.repeated_frames == tuple(range(2 if order == "top" else 4, 50, 5)) and done.film_frames == 40
     assert done.warnings() == []
+
+
+def test_a_progressive_pulldowns_repeats_keep_to_its_cadence_and_a_quiet_frame_is_not_one():
+    from drogue.tracking.telecine import progressive_repeats
+
+    change = np.ones(40)
+    change[2::5] = 0.22  # a repeat every fifth frame, re-encoded from an H.264 scan: a fifth of the median change
+    change[13] = 0.2  # an H.264 scan's quiet frame, off the cadence
+    assert progressive_repeats(change).tolist() == list(range(2, 40, 5))
+    plain = np.ones(40)
+    plain[[13, 14]] = 0.2  # a plain transfer of that scan: its quiet frames are no repeats
+    plain[30] = 0.05  # a frame scanned twice is
+    assert progressive_repeats(plain).tolist() == [30]

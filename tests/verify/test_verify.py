@@ -85,7 +85,7 @@ def test_a_film_and_a_run_that_do_not_belong_together_are_refused(tmp_path, run_
 
 
 def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_copy, camera, vehicle):
-    frames = list(range(0, 400, 10))
+    frames = list(range(0, len(TRUTH), 10))
     rows = []
     rng = np.random.default_rng(2)
     for f in frames:
@@ -111,7 +111,7 @@ def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_cop
     data = json.loads(result.output)
     effective = {a["axis"]: a for a in data["agreement"] if a["chute"] == "effective"}
     # the clicks are the truth plus 0.3 px: the tracker (0.08 px) agrees with them to a few hundredths of a degree
-    assert effective["pitch"]["samples"] == 40 and effective["pitch"]["rms_deg"] < 0.04 and abs(effective["yaw"]["bias_deg"]) < 0.01
+    assert effective["pitch"]["samples"] == len(frames) and effective["pitch"]["rms_deg"] < 0.04 and abs(effective["yaw"]["bias_deg"]) < 0.01
     assert effective["pitch"]["limits_of_agreement_deg"][0] < 0 < effective["pitch"]["limits_of_agreement_deg"][1]
     run = read_run(run_copy)
     assert run.status == "complete" and {"/manual/chute1", "/manual/angles", "/track/chute1", "/camera/image"} <= set(run.topics)
@@ -245,12 +245,12 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
             page.once("dialog", lambda d: (questions.append(d.message), d.dismiss()))
             page.click("#finish")
             page.wait_for_timeout(300)
-            assert questions == ["1 of 4 frames marked: write them into the run file now?"]
-            assert "Not written: 1 of 4 frames marked." in page.inner_text("#message") and "/manual/angles" not in read_run(run_copy).topics
+            assert questions == ["1 of 10 frames marked: write them into the run file now?"]
+            assert "Not written: 1 of 10 frames marked." in page.inner_text("#message") and "/manual/angles" not in read_run(run_copy).topics
             page.once("dialog", lambda d: d.accept())
             page.click("#finish")
             page.wait_for_function("() => document.getElementById('message').textContent.includes('written into')")
-            assert "1 of 4 frames marked, written into" in page.inner_text("#message") and "/manual/angles" in read_run(run_copy).topics
+            assert "1 of 10 frames marked, written into" in page.inner_text("#message") and "/manual/angles" in read_run(run_copy).topics
             page.keyboard.press("0")
             page.mouse.click(box["x"] + 3, box["y"] + box["height"] - 3)  # outside the image (the letterbox below it)
             page.wait_for_timeout(300)
@@ -399,5 +399,5 @@ def test_stopping_with_nothing_clicked_writes_nothing_and_the_question_defaults_
     review.click({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 900.0, "v_px": 500.0})
     _stopped(review, "review")
     out = capsys.readouterr().out
-    assert "0 of 4 frames marked" in out and "not written" in out and len(asked) == 1 and "[y/N]" in asked[0]
+    assert "0 of 10 frames marked" in out and "not written" in out and len(asked) == 1 and "[y/N]" in asked[0]
     assert run_copy.read_bytes() == before

@@ -10,7 +10,7 @@ import numpy as np
 
 from drogue.analysis.compare import AXES
 from drogue.analysis.effects import EFFECTS
-from drogue.analysis.gap import Covariate
+from drogue.analysis.gap import MIN_SPEARMAN, Covariate
 from drogue.analysis.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, EffectFit, named
 
 if TYPE_CHECKING:
@@ -23,6 +23,15 @@ UNEXPLAINED_FACTOR = 3.0
 IMPLAUSIBLE_SCALES = 10.0
 
 
+#: The effects whose signature is a residual growing with a covariate: the covariate is evidence where one is selected
+SIGNATURES = {
+    "image_radius_px": {"lens_distortion", "camera_misalignment"},
+    "amplitude_deg": {"amplitude_dependent_cmq"},
+    "angular_rate_deg_s": {"time_offset", "drogue_force"},
+    "drogue_angle_deg": {"angle_bias", "chute_averaging"},
+}
+
+
 def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], noise_deg: float, gap_deg: float) -> tuple[str, list[str]]:
     evidence = []
     for step in selected:
@@ -31,21 +40,28 @@ def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], no
             f"{step.effects[-1]} ({EFFECTS[step.effects[-1]].side} side) removes {100 * removed:.0f} % of the withheld gap "
             f"left before it (BIC {step.bic_delta:+.0f})"
         )
+    # a dependence on a covariate is evidence where it passes its own test (Covariate.significant), or where an effect
+    # whose signature it is was selected on withheld data (the lens's grows toward the frame's edges): a smooth
+    # residual over one oscillation correlates with any smooth covariate by chance, so the rank alone says nothing
+    chosen = {s.effects[-1] for s in selected}
     strongest: dict[str, Covariate] = {}
-    for cv in covariates:  # only a dependence that passes its own test is evidence
-        if cv.significant and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
+    for cv in covariates:
+        corroborated = bool(chosen & SIGNATURES.get(cv.name, set())) and abs(cv.spearman) >= MIN_SPEARMAN
+        if (cv.significant or corroborated) and (cv.name not in strongest or abs(cv.spearman) > abs(strongest[cv.name].spearman)):
             strongest[cv.name] = cv
     hints = {
-        "image_radius_px": ("toward the frame's edges (the lens)", "toward the frame's centre"),
-        "angular_rate_deg_s": ("with the angular rate (damping or time)", "as the angular rate falls"),
-        "amplitude_deg": ("with the oscillation's amplitude (amplitude-dependent damping)", "as the oscillation's amplitude falls"),
+        "image_radius_px": ("toward the frame's edges", "toward the frame's centre"),
+        "angular_rate_deg_s": ("with the angular rate", "as the angular rate falls"),
+        "amplitude_deg": ("with the oscillation's amplitude", "as the oscillation's amplitude falls"),
         "drogue_angle_deg": ("with the drogue's angle", "as the drogue's angle falls"),
     }
     for name, cv in sorted(strongest.items(), key=lambda kv: -abs(kv[1].spearman)):
-        evidence.append(
-            f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f} "
+        why = (
             f"on {cv.effective_samples:.0f} effective samples"
+            if cv.significant
+            else f"as {' and '.join(sorted(chosen & SIGNATURES[name]))} explains, selected on withheld data"
         )
+        evidence.append(f"the {cv.axis} residual grows {hints[name][0 if cv.spearman > 0 else 1]}: rank correlation {cv.spearman:+.2f}, {why}")
     if not selected:
         if gap_deg <= NOISE_FLOOR_FACTOR * noise_deg:
             return "none", [

@@ -155,7 +155,8 @@ def track_command(
         from drogue.tracking.options import PA1_SYNC
 
         sync_texts = (PA1_SYNC,)
-    _check_inputs(films_given, calib, vehicle, sync_texts, pair_texts)
+    unreadable = _check_inputs(films_given, calib, vehicle, sync_texts, pair_texts)
+    films_given = [f for f in films_given if f not in unreadable]
     options = {
         "init": _parse_init(init),
         **({"marks": _absolute(str(marks_file))} if marks_file else {}),
@@ -186,7 +187,8 @@ def track_command(
         outcomes = run_tasks(
             track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True, on_report=bar.report, on_done=bar.done
         )
-    results = [o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes]
+    results = [{"film": f, "out": "", "error": why} for f, why in unreadable.items()]  # refused before any was tracked
+    results += [o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes]
     removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])], since=started)
     if removed and not as_json:
         console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: " + ", ".join(p.name for p in removed))
@@ -208,18 +210,22 @@ def track_command(
         sys.exit(1)
 
 
-def _check_inputs(films: list[str], calib: str, vehicle: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...]) -> None:
-    """Every input checked before any progress is drawn or output touched: each local film opens as a video, the
-    calibration and vehicle files load, the sync entries parse (a film on a URL is checked by its task)."""
+def _check_inputs(films: list[str], calib: str, vehicle: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...]) -> dict[str, str]:
+    """Every input checked before any progress is drawn or output touched: the calibration and vehicle files load, the
+    sync entries parse, each local film opens as a video (a film on a URL is checked by its task). One film that does
+    not open is the command's error; of several, those that do not are returned (film: why), the others tracked.
+
+    Raises
+    ------
+    DrogueError
+        A bad calibration, vehicle or sync entry, or the one film given not a readable video.
+    """
     from drogue import sync as sync_stage
     from drogue.calibration import load_camera
     from drogue.campaign.tasks import is_url
     from drogue.tracking.video import probe
     from drogue.vehicle import load_vehicle
 
-    for film in films:
-        if not is_url(film):
-            probe(film)
     if not is_url(calib):
         load_camera(calib)
     if not is_url(vehicle):
@@ -228,6 +234,17 @@ def _check_inputs(films: list[str], calib: str, vehicle: str, sync_texts: tuple[
         sync_stage.parse_offset(text)
     for text in pair_texts:
         sync_stage.parse_pair(text)
+    unreadable = {}
+    for film in films:
+        if is_url(film):
+            continue
+        try:
+            probe(film)
+        except DrogueError as exc:
+            if len(films) == 1:
+                raise
+            unreadable[film] = str(exc)
+    return unreadable
 
 
 def _print_table(results: list[dict]) -> None:

@@ -10,7 +10,9 @@ slowly and tracks every repeated frame twice.
 
 - repeated frames: a frame whose change from the one before is below a quarter of the
   film's median frame-to-frame change (the repeat of a frame is the same picture, its grain
-  and all); they are dropped from the track and listed;
+  and all) at the phase of a cadence one in five frames, or below a tenth of it anywhere
+  (an H.264 scan's quiet frames change by a fifth, at no phase: :func:`progressive_repeats`);
+  they are dropped from the track and listed;
 - combed frames: a frame one of whose fields repeats the previous frame's same field while
   the other does not (the B/C of a 2:3 cadence), and the frame after it when the cadence is
   regular (C/D).
@@ -29,6 +31,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from drogue.tracking.video import DUPLICATE_RATIO
 
 #: A frame changing less than this fraction of the film's median frame-to-frame change repeats the one before.
 REPEAT_RATIO = 0.25
@@ -145,8 +149,7 @@ def scan_pulldown(path: str | os.PathLike, deinterlace: bool = False, progress: 
         return Pulldown(n, (), (), deinterlace, str(path))
     cadence = field_cadence(top, bottom)
     if cadence is None:  # progressive: a repeated frame is the same picture, both its fields unchanged
-        with np.errstate(invalid="ignore"):
-            repeated = np.nonzero((top + bottom) / 2 < REPEAT_RATIO * typical)[0]
+        repeated = progressive_repeats((top + bottom) / 2 / typical)
         return Pulldown(n, tuple(int(k) for k in repeated), (), deinterlace, str(path))
     combed_phase, top_repeat_phase = cadence
     frames = np.arange(n)
@@ -154,6 +157,28 @@ def scan_pulldown(path: str | os.PathLike, deinterlace: bool = False, progress: 
     # a deinterlaced track sees each frame's top field: the frames whose top field repeats the previous one's are repeats
     repeated = frames[(frames % PULLDOWN_CYCLE == top_repeat_phase) & (frames > 0)] if deinterlace else np.empty(0, int)
     return Pulldown(n, tuple(int(k) for k in repeated), tuple(int(k) for k in combed), deinterlace, str(path))
+
+
+def progressive_repeats(change: NDArray[np.float64]) -> NDArray[np.intp]:
+    """The repeated frames of a progressive transfer, from each frame's change over the film's median (``change``).
+
+    A pulldown repeats in its cadence, one frame in :data:`PULLDOWN_CYCLE`: where half the cycles or more have a frame
+    below :data:`REPEAT_RATIO` at one phase, those are the repeats (a repeat re-encoded from an H.264 scan changes by up
+    to a quarter of the median); elsewhere, and with no cadence at all, only a frame below the decoder's own
+    :data:`~drogue.tracking.video.DUPLICATE_RATIO` is (an H.264 scan's quiet frames change by a fifth of the median, at
+    no phase in particular).
+    """
+    frames = np.arange(change.size)
+    with np.errstate(invalid="ignore"):
+        low = change < REPEAT_RATIO
+        repeated = change < DUPLICATE_RATIO
+    cycles = change.size // PULLDOWN_CYCLE
+    if cycles:
+        counts = [int(low[p::PULLDOWN_CYCLE].sum()) for p in range(PULLDOWN_CYCLE)]
+        phase = int(np.argmax(counts))
+        if counts[phase] >= max(2, cycles / 2):
+            repeated |= low & (frames % PULLDOWN_CYCLE == phase)
+    return np.nonzero(repeated)[0]
 
 
 def field_cadence(top_change: NDArray[np.float64], bottom_change: NDArray[np.float64]) -> tuple[int, int] | None:

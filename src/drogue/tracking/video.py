@@ -78,9 +78,11 @@ class Frame:
     video_index: int = -1
 
 
-#: A frame that changed less than this share of the film's median frame-to-frame change repeats the one before. A
-#: repeated exposure changes by 0.7 % of the median in H.264, 4-6 % in MPEG-4 Part 2 (the codec's own noise); an
-#: H.264 film's quieter frames (its rate control smoothing the grain harder on some) change by 20-25 % of it
+#: A frame that changed less than this share of the film's median frame-to-frame change repeats the one before (the
+#: duplicated frames a track reports). A repeated exposure changes by 0.7 % of the median in H.264, 4-6 % in MPEG-4
+#: Part 2 (the codec's own noise); an H.264 film's quieter frames (its rate control smoothing the grain harder on
+#: some) by 20-25 % of it. A video-rate transfer's pulldown scan keeps a quarter (telecine.REPEAT_RATIO): there a
+#: repeat re-encoded from H.264 changes by up to 24 %, and repeats are what it looks for
 DUPLICATE_RATIO = 0.1
 
 
