@@ -296,10 +296,9 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     # the bundled film moves as drogue synth's preset does, not as the pa1 scenario flies: scaling the drogue force
     # with the start refitted matches the record in-sample (0.4 deg) but predicts the withheld halves only to about
     # 1.6 deg of 2.7: not a cause
+    from conftest import first_seconds
     from drogue.runfile import read_angle_series
     from drogue.simulate.match import match_start
-
-    from conftest import first_seconds
 
     measured = first_seconds(read_angle_series(sample_runs["run"]), 2.0)  # its first 2 s: less than one oscillation
     matched, _ = match_start(load_scenario("pa1", ["integration.step_s=0.04"]), measured, "legacy")  # twice the default step: for less

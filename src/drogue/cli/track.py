@@ -156,6 +156,7 @@ def track_command(
 
         sync_texts = (PA1_SYNC,)
     unreadable = _check_inputs(films_given, calib, vehicle, sync_texts, pair_texts)
+    given = films_given  # the results in this order, a refused film in its place
     films_given = [f for f in films_given if f not in unreadable]
     options = {
         "init": _parse_init(init),
@@ -187,8 +188,10 @@ def track_command(
         outcomes = run_tasks(
             track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True, on_report=bar.report, on_done=bar.done
         )
-    results = [{"film": f, "out": "", "error": why} for f, why in unreadable.items()]  # refused before any was tracked
-    results += [o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes]
+    done = {o.key: o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes}
+    refused = {f: {"film": f, "out": "", "error": why} for f, why in unreadable.items()}  # refused before any was tracked
+    task_of = dict(zip(films_given, keys))
+    results = [refused[f] if f in refused else done[task_of[f]] for f in given]
     removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])], since=started)
     if removed and not as_json:
         console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: " + ", ".join(p.name for p in removed))
