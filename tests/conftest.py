@@ -3,6 +3,7 @@ sample film tracked, simulated from its start and clicked (for the analysis test
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -108,7 +109,49 @@ def checkerboard_images(tmp_path_factory) -> list[Path]:
 
 # --- the bundled sample film as the analysis stages see it --------------------------------
 
-SAMPLE = Path(__file__).resolve().parents[1] / "videos" / "pa1_sample.mov"
+#: The bundled sample film itself (1,000 frames, 5 s): the README's quickstart and the tests of what it shows
+BUNDLED_SAMPLE = Path(__file__).resolve().parents[1] / "videos" / "pa1_sample.mov"
+#: Its first 400 frames (2 s), the same H.264 packets copied into a film of their own with the truth's first 400 rows:
+#: what most tests track, decode and click (the whole film would cost the suite minutes and show them nothing more)
+TEST_SAMPLE_FRAMES = 400
+
+
+def _test_sample() -> Path:
+    """The bundled sample's first :data:`TEST_SAMPLE_FRAMES` frames as a film named as it is (``pa1_sample.mov``, its
+    truth CSV beside it), made once per version of the sample in the system's temporary folder (a stream copy, not a
+    re-encoding: the same pixels)."""
+    import hashlib
+    import tempfile
+
+    import av
+    import pandas as pd
+
+    digest = hashlib.sha256(BUNDLED_SAMPLE.read_bytes()).hexdigest()[:12]
+    folder = Path(tempfile.gettempdir()) / f"drogue-test-sample-{digest}"
+    film = folder / BUNDLED_SAMPLE.name
+    if film.is_file():
+        return film
+    folder.mkdir(parents=True, exist_ok=True)
+    partial = folder / f".{os.getpid()}.partial.mov"
+    with av.open(str(BUNDLED_SAMPLE)) as source, av.open(str(partial), "w", format="mov") as target:
+        stream = source.streams.video[0]
+        copy = target.add_stream_from_template(stream)
+        copied = 0
+        for packet in source.demux(stream):
+            if packet.dts is None:
+                continue
+            if copied == TEST_SAMPLE_FRAMES:
+                break
+            packet.stream = copy
+            target.mux(packet)
+            copied += 1
+    truth = pd.read_csv(BUNDLED_SAMPLE.with_suffix(".truth.csv")).iloc[:TEST_SAMPLE_FRAMES]
+    truth.to_csv(film.with_suffix(".truth.csv"), index=False)
+    os.replace(partial, film)
+    return film
+
+
+SAMPLE = _test_sample()
 PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 SAMPLE_FILM_START_S = 1 * 3600 + 39 * 60 + 31.355  # the bundled sample's first frame: film 01:39:31.355
 

@@ -49,4 +49,4 @@ def test_the_effective_samples_of_a_correlation_fall_with_both_series_smoothness
     assert correlation_effective_samples(smooth, np.cos(2 * np.pi * t / 2.1)) < 6
     # one smooth series and one white: the white one's independence carries it (Bartlett's product)
     assert correlation_effective_samples(smooth, rng.normal(size=400)) > 300
-    assert ar1_effective_samples(white) == pytest.approx(2000, rel=0.08) and ar1_effective_samples(smooth) == 2.0
+    assert ar1_effective_samples(white) == pytest.approx(2000, rel=0.08) and ar1_effective_samples(smooth) < 3

@@ -547,9 +547,8 @@ def test_lost_vents_are_found_again_as_centres_of_symmetry_each_as_its_own_chute
 # --- the camera's frame rate, whatever the container plays at ------------------------------------------
 
 
-def _reencode(source, target, fps: float, pattern: str = "plain", frames: int | None = None) -> None:
-    """The film in another container: at ``fps``, as it is (plain), or transferred with a 2:3 pulldown, by frame
-    repeats (progressive) or by fields (top field first)."""
+def _decoded(source, frames: int | None = None) -> list:
+    """The film's frames as OpenCV decodes them (the first ``frames``)."""
     reader = cv2.VideoCapture(str(source))
     images = []
     while frames is None or len(images) < frames:
@@ -557,6 +556,13 @@ def _reencode(source, target, fps: float, pattern: str = "plain", frames: int | 
         if not ok:
             break
         images.append(image)
+    return images
+
+
+def _reencode(source, target, fps: float, pattern: str = "plain", frames: int | None = None) -> None:
+    """The film in another container: at ``fps``, as it is (plain), or transferred with a 2:3 pulldown, by frame
+    repeats (progressive) or by fields (top field first). ``source``: a film, or its frames already decoded."""
+    images = (source if isinstance(source, list) else _decoded(source))[:frames]
     writer = cv2.VideoWriter(str(target), cv2.VideoWriter_fourcc(*"mp4v"), fps, images[0].shape[1::-1])
 
     def mix(top, bottom):
@@ -581,11 +587,12 @@ def video_rate_films(tmp_path_factory):
     from conftest import SAMPLE
 
     folder = tmp_path_factory.mktemp("video_rates")
-    _reencode(SAMPLE, folder / "s2997.mov", 30000 / 1001, frames=400)
-    _reencode(SAMPLE, folder / "s25.mov", 25.0, frames=400)
-    _reencode(SAMPLE, folder / "field.mov", 30000 / 1001, "field", frames=200)
-    _reencode(SAMPLE, folder / "progressive.mov", 30000 / 1001, "progressive", frames=200)
-    _reencode(SAMPLE, folder / "field_short.mov", 30000 / 1001, "field", frames=60)
+    images = _decoded(SAMPLE)  # decoded once for every transfer
+    _reencode(images, folder / "s2997.mov", 30000 / 1001)
+    _reencode(images, folder / "s25.mov", 25.0)
+    _reencode(images, folder / "field.mov", 30000 / 1001, "field", frames=200)
+    _reencode(images, folder / "progressive.mov", 30000 / 1001, "progressive", frames=200)
+    _reencode(images, folder / "field_short.mov", 30000 / 1001, "field", frames=60)
     return folder
 
 

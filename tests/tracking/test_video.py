@@ -51,13 +51,13 @@ def test_frames_read_from_a_seek_are_the_frames_decoded_in_order(tmp_path, camer
 def test_an_h264_films_repeated_exposures_are_found_and_its_quiet_frames_are_not(tmp_path, camera, vehicle):
     """H.264's rate control smooths the grain harder on some frames (the bundled sample's quietest change by a fifth of
     its median): those are not repeats; the exposures scanned twice (0.7 % of it) are. The sample and a film whose
-    exposures 30 and 55 were scanned twice, both in H.264."""
+    exposures 15 and 33 were scanned twice, both in H.264."""
     from conftest import SAMPLE
 
-    spec = synth.SynthSpec(preset="pa1", frames=80, seed=1, perturbations=synth.Perturbations(duplicated_exposures=(30, 55)))
+    spec = synth.SynthSpec(preset="pa1", frames=48, seed=1, perturbations=synth.Perturbations(duplicated_exposures=(15, 33)))
     path = tmp_path / "twice.mov"
     synth.write_film(synth.plan_film(spec, camera, vehicle), path, workers=2, codec="h264", crf=23)
-    for film, repeated in ((path, [31, 57]), (SAMPLE, [])):
+    for film, repeated in ((path, [16, 35]), (SAMPLE, [])):
         reader = FilmReader(film)
         for _ in reader:
             pass

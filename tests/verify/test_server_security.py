@@ -14,16 +14,13 @@ import urllib.error
 import urllib.request
 from functools import partial
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
-from pathlib import Path
 
 import pytest
 
-from conftest import launch_chromium
+from conftest import SAMPLE, launch_chromium
 from drogue.verify.fix import FixSession
 from drogue.verify.review import Review
 from drogue.verify.server import SECURITY_HEADERS, make_server, server_url
-
-SAMPLE = Path(__file__).resolve().parents[2] / "videos" / "pa1_sample.mov"
 
 ATTACK_PAGE = """<!DOCTYPE html>
 <html><body>

@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from conftest import launch_chromium, start_verify_server
+from conftest import SAMPLE, launch_chromium, start_verify_server
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
@@ -27,7 +27,6 @@ from drogue.verify.manual import paper_method_angles, rim_diameter_px
 from drogue.verify.review import Review
 from drogue.verify.session import Journal, replay
 
-SAMPLE = Path(__file__).resolve().parents[2] / "videos" / "pa1_sample.mov"
 TRUTH = pd.read_csv(SAMPLE.with_suffix(".truth.csv"))
 
 
@@ -245,12 +244,12 @@ def test_clicks_in_the_browser_are_stored_as_clicked_and_survive_kill_9(tmp_path
             page.once("dialog", lambda d: (questions.append(d.message), d.dismiss()))
             page.click("#finish")
             page.wait_for_timeout(300)
-            assert questions == ["1 of 10 frames marked: write them into the run file now?"]
-            assert "Not written: 1 of 10 frames marked." in page.inner_text("#message") and "/manual/angles" not in read_run(run_copy).topics
+            assert questions == ["1 of 4 frames marked: write them into the run file now?"]
+            assert "Not written: 1 of 4 frames marked." in page.inner_text("#message") and "/manual/angles" not in read_run(run_copy).topics
             page.once("dialog", lambda d: d.accept())
             page.click("#finish")
             page.wait_for_function("() => document.getElementById('message').textContent.includes('written into')")
-            assert "1 of 10 frames marked, written into" in page.inner_text("#message") and "/manual/angles" in read_run(run_copy).topics
+            assert "1 of 4 frames marked, written into" in page.inner_text("#message") and "/manual/angles" in read_run(run_copy).topics
             page.keyboard.press("0")
             page.mouse.click(box["x"] + 3, box["y"] + box["height"] - 3)  # outside the image (the letterbox below it)
             page.wait_for_timeout(300)
@@ -399,5 +398,5 @@ def test_stopping_with_nothing_clicked_writes_nothing_and_the_question_defaults_
     review.click({"frame": 0, "chute": "chute1", "kind": "vent", "u_px": 900.0, "v_px": 500.0})
     _stopped(review, "review")
     out = capsys.readouterr().out
-    assert "0 of 10 frames marked" in out and "not written" in out and len(asked) == 1 and "[y/N]" in asked[0]
+    assert "0 of 4 frames marked" in out and "not written" in out and len(asked) == 1 and "[y/N]" in asked[0]
     assert run_copy.read_bytes() == before
