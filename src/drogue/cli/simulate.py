@@ -367,6 +367,8 @@ def identify_command(
         f"on the second, the first {w['first_half']:.3f} deg ({w['first_half_in_sample']:.3f})"
     )
     for warning in result.warnings:
+        if out is not None:  # the command to run next names the scenario just written
+            warning = warning.replace("--scenario FITTED.yaml` (the scenario identify --out wrote)", f"--scenario {out}`")
         console.print(f"[yellow]warning:[/yellow] {warning}")
     if out is not None:
         console.print(f"wrote {out}")
