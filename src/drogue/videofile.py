@@ -115,9 +115,3 @@ class VideoWriter:
                 self._container.mux(packet)
         finally:
             self._container.close()
-
-    def __enter__(self) -> VideoWriter:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

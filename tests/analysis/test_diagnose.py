@@ -316,11 +316,11 @@ def test_what_no_fit_uses_is_said_with_where_and_why():
     t = 46826.245 + np.arange(400) / 200
     usable = (t >= t[0] + 0.2) & (t <= t[-1] - 0.2)
     usable[200:203] = False
-    lines = left_out_text(t, usable, None, SimpleNamespace(bet_start_s=t[0]))
+    lines = left_out_text(t, usable, SimpleNamespace(bet_start_s=t[0]))
     assert lines[0].startswith("the first 40 of 400 samples (BET 13:00:26.245..13:00:26.440) are in no fit: within 0.2 s of the simulation's start")
     assert lines[1].startswith("the last 40 of 400 samples") and "the reference does not reach 0.2 s beyond them" in lines[1]
     assert lines[2].startswith("3 samples inside the record")
-    assert left_out_text(t, np.ones(400, bool), None, None) == []
+    assert left_out_text(t, np.ones(400, bool), None) == []
 
 
 def test_a_dependence_on_a_covariate_is_evidence_only_past_its_own_test(flight, camera, vehicle):

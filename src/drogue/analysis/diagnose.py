@@ -334,7 +334,7 @@ def diagnose(
         context=context,
         absorbing=absorbing,
         canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
-        left_out=left_out_text(t, usable, reference, scenario),
+        left_out=left_out_text(t, usable, scenario),
     )
     diagnosis.verdict = verdict_text(diagnosis)
     return diagnosis
@@ -377,7 +377,7 @@ def _record(measured: AngleSeries, reference: AngleSeries, scenario) -> tuple[ND
     return t, measured.effective_pitch_deg[finite], measured.effective_yaw_deg[finite], usable
 
 
-def left_out_text(t: NDArray[np.float64], usable: NDArray[np.bool_], reference: AngleSeries, scenario) -> list[str]:
+def left_out_text(t: NDArray[np.float64], usable: NDArray[np.bool_], scenario) -> list[str]:
     """The measured samples no fit uses, as one line per stretch: where (BET) and why (:func:`_record`)."""
     lines = []
     index = np.nonzero(usable)[0]
