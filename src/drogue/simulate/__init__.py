@@ -50,12 +50,21 @@ Modules: :mod:`~drogue.simulate.dynamics` (the equations and the integrator),
 """
 
 from drogue.signal import oscillation_period_and_damping
-from drogue.simulate.dynamics import MAX_RATE_RAD_S, MODELS, Model, initial_attitude, quaternion_to_matrix, standard_density
 from drogue.simulate.files import angles_table, canopy_series, canopy_table, state_table, write_monte_carlo_run, write_sim_run
-from drogue.simulate.flight import MonteCarloResult, SimResult, merge_monte_carlo, monte_carlo, monte_carlo_batches, simulate
+from drogue.simulate.flight import (
+    MODELS,
+    Model,
+    MonteCarloResult,
+    SimResult,
+    merge_monte_carlo,
+    monte_carlo,
+    monte_carlo_batches,
+    quaternion_to_matrix,
+    simulate,
+    standard_density,
+)
 
 __all__ = [
-    "MAX_RATE_RAD_S",
     "MODELS",
     "Model",
     "MonteCarloResult",
@@ -63,7 +72,6 @@ __all__ = [
     "angles_table",
     "canopy_series",
     "canopy_table",
-    "initial_attitude",
     "merge_monte_carlo",
     "monte_carlo",
     "monte_carlo_batches",

@@ -1,20 +1,27 @@
-"""Flying scenarios: one run (:func:`simulate`) or a Monte Carlo in lockstep (:func:`monte_carlo`),
-their results on the output grid, and the per-run summaries."""
+"""Flying scenarios: one run (:func:`simulate`) or a Monte Carlo (:func:`monte_carlo`), both one batch of
+the compiled kernel (:mod:`drogue.simulate.kernel`); their results on the output grid, and the per-run
+summaries."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from drogue.angles import AngleSeries, effective_direction
+from drogue.angles import AngleSeries
 from drogue.errors import DrogueError
 from drogue.scenario import Scenario
 from drogue.signal import oscillation_period_and_damping
-from drogue.simulate.dynamics import MODELS, _Array, _initial_state, _integrate, _params, _Scalar
+
+if TYPE_CHECKING:
+    from drogue.simulate.batch import FlownRuns
+
+Model = Literal["legacy", "equivalent", "cg_aligned", "two_body"]
+MODELS: tuple[str, ...] = ("legacy", "equivalent", "cg_aligned", "two_body")
+"""The drogue models (:mod:`drogue.simulate` says what each is)."""
 
 # --- results ------------------------------------------------------------------------------
 
@@ -94,18 +101,44 @@ class SimResult:
         )
 
 
-@dataclass
 class MonteCarloResult:
     """N dispersed runs of one model: every :class:`SimResult` field with a leading run axis
-    (``runs``), the per-run ``summary`` table and the ``diverged`` runs (run -> message)."""
+    (``fields``), the diverged runs (run -> message) and the per-run ``summary`` table (computed
+    when first asked for: the identification and the diagnosis fly batches that never need it).
 
-    model: str
-    scenario: str
-    chute_names: tuple[str, ...]
-    bet_s: NDArray[np.float64]
-    fields: dict[str, NDArray[np.float64]]
-    summary: pd.DataFrame
-    diverged: dict[int, str] = field(default_factory=dict)
+    Attributes
+    ----------
+    model, scenario : str
+    chute_names : tuple of str
+    bet_s : ndarray (T,)
+    fields : dict of str to ndarray (runs, ..., T)
+    diverged : dict of int to str
+    """
+
+    def __init__(
+        self,
+        model: str,
+        scenario: str,
+        chute_names: tuple[str, ...],
+        bet_s: NDArray[np.float64],
+        fields: dict[str, NDArray[np.float64]],
+        diverged: dict[int, str] | None = None,
+    ):
+        self.model, self.scenario, self.chute_names = model, scenario, chute_names
+        self.bet_s, self.fields, self.diverged = bet_s, fields, dict(diverged or {})
+        self._summary: pd.DataFrame | None = None
+
+    @property
+    def runs(self) -> int:
+        return int(self.fields["effective_pitch_deg"].shape[0])
+
+    @property
+    def summary(self) -> pd.DataFrame:
+        """Per run: effective pitch and yaw ranges, peak total angle of attack, the effective pitch's period and
+        damping ratio, final airspeed; ``diverged`` and its ``message``."""
+        if self._summary is None:
+            self._summary = _summaries(self.bet_s, self.fields, self.diverged)
+        return self._summary
 
     def percentiles(self, name: str, q: tuple[float, ...] = (5.0, 50.0, 95.0)) -> NDArray[np.float64]:
         """Percentile bands of a (runs, T) field over the runs that did not diverge: (len(q), T)."""
@@ -116,33 +149,36 @@ class MonteCarloResult:
 # --- running ------------------------------------------------------------------------------
 
 
+def _fly(scenarios: list[Scenario], model: str) -> FlownRuns:
+    """The runs through the compiled kernel: numba is imported here, at the first run, not with drogue."""
+    from drogue.simulate.batch import fly_scenarios
+
+    return fly_scenarios(scenarios, model)
+
+
 def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
     """Fly one scenario with one drogue model.
 
     Raises
     ------
     DrogueError
-        An unknown model, or a run that diverged (naming the step and time).
+        An unknown model, a riser too soft for the initial drag, or a run that diverged (naming the step and time).
     """
     _check_model(model)
-    p = _params([scenario], vector=False)
-    state = _initial_state([scenario], p, model, vector=False)
-    times, states, observed, failure = _integrate(state, p, model, scenario, _Scalar)
-    if failure is not None:
-        step, what = failure
-        raise DrogueError(
-            f"{scenario.source or scenario.name}: the {model} run diverged at step {step} "
-            f"(t = {step * scenario.step_s:.3f} s): {what}; nothing was written"
-        )
-    fields = _assemble(times, states, observed, scenario, model)
-    return SimResult(model=model, scenario=scenario.name, chute_names=tuple(c.name for c in scenario.chutes), **_resample(fields, scenario))
+    flown = _fly([scenario], model)
+    if flown.diverged:
+        raise DrogueError(f"{scenario.source or scenario.name}: the {model} run {flown.diverged[0]}; nothing was written")
+    fields = {name: values[0] for name, values in flown.fields.items()}
+    return SimResult(
+        model=model, scenario=scenario.name, chute_names=tuple(c.name for c in scenario.chutes), bet_s=scenario.bet_start_s + flown.time_s, **fields
+    )
 
 
 def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diverged: bool = False) -> MonteCarloResult:
-    """Fly N scenarios (from :func:`drogue.scenario.disperse`) in lockstep, vectorized.
+    """Fly N scenarios (from :func:`drogue.scenario.disperse`) as one batch of the compiled kernel.
 
-    Diverged runs are kept in ``diverged`` with their message; their samples are NaN.
-    If all of them diverge, that is an error, unless ``keep_all_diverged`` (a batch of a
+    Diverged runs are kept in ``diverged`` with their message; their samples are NaN from where they
+    diverged. If all of them diverge, that is an error, unless ``keep_all_diverged`` (a batch of a
     larger Monte Carlo, :func:`monte_carlo_batches`).
     """
     _check_model(model)
@@ -151,24 +187,16 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diver
     first = scenarios[0]
     if len({(s.step_s, s.duration_s, s.output_rate_hz, s.bet_start_s, len(s.chutes)) for s in scenarios}) != 1:
         raise DrogueError("Monte Carlo runs must share the integration settings, the start and the chutes")
-    p = _params(scenarios, vector=True)
-    state = _initial_state(scenarios, p, model, vector=True)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        times, states, observed, failures = _integrate(state, p, model, first, _Array)
-        fields = _assemble(times, states, observed, first, model)
-        fields = _resample(fields, first)
+    flown = _fly(scenarios, model)
+    failures = flown.diverged
     if len(failures) == len(scenarios) and not keep_all_diverged:
         raise _all_diverged(first.source or first.name, model, failures)
-    bet = fields.pop("bet_s")
-    fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}  # (runs, ..., T)
-    summary = _summaries(bet, fields, tuple(c.name for c in first.chutes), failures)
     return MonteCarloResult(
         model=model,
         scenario=first.name,
         chute_names=tuple(c.name for c in first.chutes),
-        bet_s=bet,
-        fields=fields,
-        summary=summary,
+        bet_s=first.bet_start_s + flown.time_s,
+        fields=flown.fields,
         diverged=failures,
     )
 
@@ -227,16 +255,10 @@ def merge_monte_carlo(parts: list[MonteCarloResult], source: str = "") -> MonteC
         Every run of every batch diverged.
     """
     template = parts[0]
-    fields: dict[str, list] = {name: [] for name in template.fields}
-    summaries, diverged, offset = [], {}, 0
+    diverged, offset = {}, 0
     for part in parts:
-        for name in fields:
-            fields[name].append(part.fields[name])
-        table = part.summary.copy()
-        table["run"] = table["run"] + offset
-        summaries.append(table)
         diverged |= {k + offset: message for k, message in part.diverged.items()}
-        offset += part.summary.shape[0]
+        offset += part.runs
     if len(diverged) == offset:
         raise _all_diverged(source or template.scenario, template.model, diverged)
     return MonteCarloResult(
@@ -244,8 +266,7 @@ def merge_monte_carlo(parts: list[MonteCarloResult], source: str = "") -> MonteC
         scenario=template.scenario,
         chute_names=template.chute_names,
         bet_s=template.bet_s,
-        fields={name: np.concatenate(v) for name, v in fields.items()},
-        summary=pd.concat(summaries, ignore_index=True),
+        fields={name: np.concatenate([part.fields[name] for part in parts]) for name in template.fields},
         diverged=diverged,
     )
 
@@ -261,71 +282,7 @@ def _check_model(model: str) -> None:
         raise DrogueError(f"--model {model!r}: unknown (choose from {', '.join(MODELS)})")
 
 
-def _assemble(times, states, observed, scenario: Scenario, model: str) -> dict[str, NDArray]:
-    """Stack the per-step states and observables: arrays (..., steps) (with a run axis first
-    for a Monte Carlo)."""
-    t = np.asarray(times)
-    S = np.moveaxis(np.array(states, dtype=np.float64), 0, -1)  # (components, [N,] steps)
-    # every observable is a float (one run) or an (N,) array (the equations derive each from the state)
-    O = np.moveaxis(np.array(observed, dtype=np.float64), 0, -1)  # (observables, [N,] steps)
-    alpha, qbar, speed = O[0], O[1], O[2]
-    C = len(scenario.chutes)
-    chute = O[3:].reshape((C, 11) + O.shape[1:])  # (C, 11, [N,] steps)
-    direction = chute[:, 0:3]
-    pitch = np.degrees(np.arctan2(direction[:, 2], direction[:, 0]))
-    yaw = np.degrees(np.arctan2(direction[:, 1], direction[:, 0]))
-    unit = np.moveaxis(direction, 1, -1)  # (C, [N,] steps, 3)
-    eff = effective_direction(*unit)
-    out = {
-        "bet_s": scenario.bet_start_s + t,
-        "pitch_deg": pitch,
-        "yaw_deg": yaw,
-        "effective_pitch_deg": np.degrees(np.arctan2(eff[..., 2], eff[..., 0])),
-        "effective_yaw_deg": np.degrees(np.arctan2(eff[..., 1], eff[..., 0])),
-        "total_aoa_deg": np.degrees(alpha),
-        "body_rates_deg_s": np.degrees(S[10:13]),
-        "position_m": S[0:3],
-        "velocity_m_s": S[3:6],
-        "quaternion": S[6:10],
-        "airspeed_m_s": speed,
-        "dynamic_pressure_pa": qbar,
-        "chute_force_n": chute[:, 3:6],
-        "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
-        "riser_length_m": chute[:, 7],
-        "canopy_axis_b": chute[:, 8:11],
-    }
-    return out
-
-
-def _resample(fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArray]:
-    """From the integration steps to the output grid by cubic splines (exact at the steps)."""
-    from scipy.interpolate import CubicSpline
-
-    t = fields["bet_s"] - scenario.bet_start_s
-    rate = scenario.output_rate_hz
-    n = int(math.floor(scenario.duration_s * rate + 1e-9)) + 1
-    grid = np.arange(n) / rate
-    if n == t.size and np.allclose(grid, t):
-        return fields
-    out = {"bet_s": scenario.bet_start_s + grid}
-    for name, values in fields.items():
-        if name == "bet_s":
-            continue
-        finite = np.isfinite(values)
-        if finite.all():
-            out[name] = CubicSpline(t, values, axis=-1)(grid)
-        else:  # diverged runs: each row has its own spline, NaN from where a run went NaN
-            spline = CubicSpline(t, np.where(finite, values, 0.0), axis=-1)(grid)
-            reach = np.apply_along_axis(lambda row: np.interp(grid, t, row), -1, finite.astype(float))
-            out[name] = np.where(reach > 1 - 1e-9, spline, np.nan)
-    if "quaternion" in out:
-        out["quaternion"] = out["quaternion"] / np.linalg.norm(out["quaternion"], axis=0, keepdims=True)
-    if "canopy_axis_b" in out:
-        out["canopy_axis_b"] = out["canopy_axis_b"] / np.linalg.norm(out["canopy_axis_b"], axis=1, keepdims=True)
-    return out
-
-
-def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...], diverged: dict[int, str]) -> pd.DataFrame:
+def _summaries(bet: NDArray, fields: dict[str, NDArray], diverged: dict[int, str]) -> pd.DataFrame:
     """Per-run figures: effective pitch/yaw range, peak total angle of attack, oscillation period and
     damping of the effective pitch, final airspeed."""
     rows = []
@@ -348,3 +305,31 @@ def _summaries(bet: NDArray, fields: dict[str, NDArray], names: tuple[str, ...],
             )
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def standard_density(altitude_m):
+    """Air density of the 1976 US Standard Atmosphere's troposphere (0-11 km), kg/m^3: the simulator's own
+    (compiled: the first call imports numba).
+
+    Parameters
+    ----------
+    altitude_m : float or ndarray
+        Geopotential altitude above mean sea level, m.
+    """
+    from drogue.simulate.kernel import standard_density as compiled
+
+    return compiled(altitude_m)
+
+
+def quaternion_to_matrix(q: NDArray) -> NDArray[np.float64]:
+    """Rotation matrices body -> E of quaternions (..., 4) (w, x, y, z): (..., 3, 3)."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = (q[..., i] for i in range(4))
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )

@@ -1,8 +1,9 @@
-"""The equations of motion and their integrator: the 6-DOF capsule and the four drogue models.
+"""The simulator as it was before it was compiled: the test suite's pure-Python oracle.
 
-Written once, on components, so that they run on Python floats (one run: no numpy call
-overhead) or on numpy arrays of shape (N,) (N runs of a Monte Carlo in lockstep); the
-two agree to rounding. :mod:`drogue.simulate` says what each model is.
+The same equations, written on components so that they run on Python floats (one run) or on
+numpy arrays of shape (N,) (N runs in lockstep), RK4, and scipy's cubic splines to the output
+grid. ``tests/simulate/test_kernel.py`` holds the compiled kernel (:mod:`drogue.simulate.kernel`)
+to this to 1e-9: a change to the equations is made in both, or it fails.
 """
 
 from __future__ import annotations
@@ -584,3 +585,74 @@ def _what(state: list, k: int | None, norm, rate) -> str:
     if float(pick(rate)) > MAX_RATE_RAD_S:
         return f"body rates reached {float(pick(rate)):.3g} rad/s"
     return f"the capsule reached the ground (altitude {float(pick(state[2])):.1f} m)"
+
+
+# --- the outputs, as the simulator gave them ------------------------------------------------
+
+
+def fly(scenarios: list[Scenario], model: str) -> tuple[dict[str, NDArray], dict[int, str]]:
+    """Every SimResult field of each run (a leading run axis) and the diverged runs' messages."""
+    from drogue.angles import effective_direction
+
+    vector = len(scenarios) > 1
+    p = _params(scenarios, vector=vector)
+    state = _initial_state(scenarios, p, model, vector=vector)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        times, states, observed, failures = _integrate(state, p, model, scenarios[0], _Array if vector else _Scalar)
+    if not vector:
+        failures = {} if failures is None else {0: failures[1]}
+        if failures:
+            return {}, failures
+    t = np.asarray(times)
+    S = np.moveaxis(np.array(states, dtype=np.float64), 0, -1)
+    O = np.moveaxis(np.array(observed, dtype=np.float64), 0, -1)
+    C = len(scenarios[0].chutes)
+    chute = O[3:].reshape((C, 11) + O.shape[1:])
+    direction = chute[:, 0:3]
+    eff = effective_direction(*np.moveaxis(direction, 1, -1))
+    fields = {
+        "pitch_deg": np.degrees(np.arctan2(direction[:, 2], direction[:, 0])),
+        "yaw_deg": np.degrees(np.arctan2(direction[:, 1], direction[:, 0])),
+        "effective_pitch_deg": np.degrees(np.arctan2(eff[..., 2], eff[..., 0])),
+        "effective_yaw_deg": np.degrees(np.arctan2(eff[..., 1], eff[..., 0])),
+        "total_aoa_deg": np.degrees(O[0]),
+        "body_rates_deg_s": np.degrees(S[10:13]),
+        "position_m": S[0:3],
+        "velocity_m_s": S[3:6],
+        "quaternion": S[6:10],
+        "airspeed_m_s": O[2],
+        "dynamic_pressure_pa": O[1],
+        "chute_force_n": chute[:, 3:6],
+        "riser_tension_n": chute[:, 6] if model == "two_body" else np.full_like(chute[:, 6], np.nan),
+        "riser_length_m": chute[:, 7],
+        "canopy_axis_b": chute[:, 8:11],
+    }
+    fields = _resample(t, fields, scenarios[0])
+    if vector:
+        fields = {name: np.moveaxis(values, -2, 0) for name, values in fields.items()}
+    else:
+        fields = {name: values[None] for name, values in fields.items()}
+    return fields, failures
+
+
+def _resample(t, fields: dict[str, NDArray], scenario: Scenario) -> dict[str, NDArray]:
+    """From the integration steps to the output grid by cubic splines (exact at the steps)."""
+    from scipy.interpolate import CubicSpline
+
+    rate = scenario.output_rate_hz
+    n = int(math.floor(scenario.duration_s * rate + 1e-9)) + 1
+    grid = np.arange(n) / rate
+    if n == t.size and np.allclose(grid, t):
+        return fields
+    out = {}
+    for name, values in fields.items():
+        finite = np.isfinite(values)
+        if finite.all():
+            out[name] = CubicSpline(t, values, axis=-1)(grid)
+        else:
+            spline = CubicSpline(t, np.where(finite, values, 0.0), axis=-1)(grid)
+            reach = np.apply_along_axis(lambda row: np.interp(grid, t, row), -1, finite.astype(float))
+            out[name] = np.where(reach > 1 - 1e-9, spline, np.nan)
+    out["quaternion"] = out["quaternion"] / np.linalg.norm(out["quaternion"], axis=0, keepdims=True)
+    out["canopy_axis_b"] = out["canopy_axis_b"] / np.linalg.norm(out["canopy_axis_b"], axis=1, keepdims=True)
+    return out
