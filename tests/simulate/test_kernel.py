@@ -61,7 +61,11 @@ def test_every_model_flies_as_the_oracle_to_1e9(variant):
 
 def test_a_batch_is_its_runs_alone_and_the_oracles_lockstep():
     sc = load_scenario("pa1")
-    spread = [Dispersion("chutes.0.cds_m2", "normal", 2.0), Dispersion("wind.velocity_m_s.0", "normal", 3.0), Dispersion("aero.cmq_factor", "uniform", -0.5, 0.5)]
+    spread = [
+        Dispersion("chutes.0.cds_m2", "normal", 2.0),
+        Dispersion("wind.velocity_m_s.0", "normal", 3.0),
+        Dispersion("aero.cmq_factor", "uniform", -0.5, 0.5),
+    ]
     runs = disperse(sc, spread, 24, 3)
     for model in ("legacy", "two_body"):
         expected, _ = oracle.fly(runs, model)
