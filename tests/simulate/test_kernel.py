@@ -161,3 +161,20 @@ def test_importing_drogue_compiles_nothing_and_a_second_process_loads_the_kernel
     assert done.returncode == 0, done.stderr
     hits, misses = done.stdout.split()[-2:]
     assert (hits, misses) == ("1", "0"), done.stdout  # loaded, not compiled
+
+
+def test_a_batch_keeps_only_the_fields_asked_for_with_the_same_numbers():
+    from drogue.errors import DrogueError
+    from drogue.simulate import MONTE_CARLO_FIELDS
+
+    runs = disperse(load_scenario("pa1"), [Dispersion("chutes.0.cds_m2", "normal", 2.0)], 3, 1)
+    whole = monte_carlo(runs, "two_body")
+    some = monte_carlo(runs, "two_body", fields=("quaternion", "effective_yaw_deg", "canopy_axis_b"))
+    assert set(some.fields) == {"quaternion", "effective_yaw_deg", "canopy_axis_b"}
+    for name, values in some.fields.items():
+        np.testing.assert_array_equal(values, whole.fields[name])  # unit vectors normalized alike
+    with pytest.raises(DrogueError, match="summary: the runs were flown without effective_pitch_deg"):
+        some.summary  # noqa: B018
+    assert monte_carlo(runs, "legacy", fields=MONTE_CARLO_FIELDS).summary.shape[0] == 3
+    with pytest.raises(DrogueError, match="fields pitch: not simulated outputs"):
+        monte_carlo(runs, "legacy", fields=("pitch",))

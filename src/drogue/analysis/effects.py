@@ -361,7 +361,8 @@ class GapModel:
             return
         from drogue.simulate.flight import monte_carlo
 
-        result = monte_carlo([self._scenario(x) for x in todo.values()], self.context.model, keep_all_diverged=True)
+        angles = ("pitch_deg", "yaw_deg", "effective_pitch_deg", "effective_yaw_deg", "velocity_m_s")
+        result = monte_carlo([self._scenario(x) for x in todo.values()], self.context.model, keep_all_diverged=True, fields=angles)
         f, at = result.fields, self.context.trajectory_bet_s
         for k, key in enumerate(todo):
             if k in result.diverged:

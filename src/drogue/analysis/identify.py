@@ -204,7 +204,7 @@ class _Record:
     def flown(self, xs: list[NDArray[np.float64]]) -> NDArray[np.float64]:
         """Simulated minus measured effective pitch then yaw at every sample, for each set of numbers: (len(xs), 2n);
         a run that diverges gives large residuals (the fit steps away from it), not a stop."""
-        result = monte_carlo([self.scenario(x) for x in xs], self.model, keep_all_diverged=True)
+        result = monte_carlo([self.scenario(x) for x in xs], self.model, keep_all_diverged=True, fields=("effective_pitch_deg", "effective_yaw_deg"))
         out = np.empty((len(xs), 2 * self.t.size))
         for k in range(len(xs)):
             pitch = np.interp(self.t, result.bet_s, result.fields["effective_pitch_deg"][k])

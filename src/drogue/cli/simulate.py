@@ -240,7 +240,7 @@ def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, 
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from drogue.simulate import monte_carlo_batches
+    from drogue.simulate import MONTE_CARLO_FIELDS, monte_carlo_batches
 
     with Progress(
         TextColumn("Monte Carlo runs"),
@@ -257,7 +257,7 @@ def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, 
             status = f"failed: {outcome.error}" if outcome.error else f"done on {outcome.worker}"
             bar.update(task, completed=runs_done, last=f"{outcome.key} {status}")
 
-        return monte_carlo_batches(scenarios, model, scheduler=scheduler, jobs=jobs, on_done=done)
+        return monte_carlo_batches(scenarios, model, scheduler=scheduler, jobs=jobs, on_done=done, fields=MONTE_CARLO_FIELDS)
 
 
 @cli.command("identify")

@@ -53,6 +53,7 @@ from drogue.signal import oscillation_period_and_damping
 from drogue.simulate.files import angles_table, canopy_series, canopy_table, state_table, write_monte_carlo_run, write_sim_run
 from drogue.simulate.flight import (
     MODELS,
+    MONTE_CARLO_FIELDS,
     Model,
     MonteCarloResult,
     SimResult,
@@ -65,6 +66,7 @@ from drogue.simulate.flight import (
 )
 
 __all__ = [
+    "MONTE_CARLO_FIELDS",
     "MODELS",
     "Model",
     "MonteCarloResult",

@@ -53,9 +53,9 @@ from drogue.simulate.kernel import (
     VELOCITY,
     WAKE,
     WIND,
+    Field,
     fly_runs,
     output_fields,
-    output_rows,
 )
 
 # --- scenarios packed ----------------------------------------------------------------------
@@ -214,10 +214,56 @@ def failure_text(status: int, value: float) -> str:
     raise ValueError(f"status {status} is not a failure")
 
 
-def field_views(block: NDArray[np.float64], chutes: int) -> dict[str, NDArray[np.float64]]:
-    """The named fields of output blocks (..., F, T) as views: each (..., *shape, T)."""
+@dataclass(frozen=True)
+class Selection:
+    """The output fields a batch resamples: their kernel rows, where each field's rows land in the block, and
+    the blocks of rows that are unit vectors.
+
+    Attributes
+    ----------
+    fields : tuple of Field
+        Each requested field, its ``start`` its first row in the batch's block.
+    rows : ndarray (R,) of int64
+        The kernel's output rows (:func:`drogue.simulate.kernel.output_fields`), in the block's order.
+    groups : ndarray (G, 2) of int64
+        (first row, count) in the block of each unit vector: the quaternion, each canopy axis.
+    """
+
+    fields: tuple[Field, ...]
+    rows: NDArray[np.int64]
+    groups: NDArray[np.int64]
+
+
+@lru_cache(maxsize=32)
+def selection(chutes: int, names: tuple[str, ...] | None = None) -> Selection:
+    """The output fields ``names`` (every field: None) of runs with ``chutes`` drogues.
+
+    Raises
+    ------
+    DrogueError
+        A name that is not a :class:`~drogue.simulate.SimResult` array field.
+    """
+    every = {f.name: f for f in output_fields(chutes)}
+    unknown = sorted(set(names or ()) - set(every))
+    if unknown:
+        raise DrogueError(f"fields {', '.join(unknown)}: not simulated outputs (choose from {', '.join(every)})")
+    chosen = [every[name] for name in every if names is None or name in names]
+    fields, rows, groups, start = [], [], [], 0
+    for f in chosen:
+        fields.append(Field(f.name, start, f.shape))
+        rows += range(f.start, f.start + f.size)
+        if f.name == "quaternion":
+            groups.append((start, 4))
+        elif f.name == "canopy_axis_b":
+            groups += [(start + 3 * c, 3) for c in range(chutes)]
+        start += f.size
+    return Selection(tuple(fields), np.array(rows, dtype=np.int64), np.array(groups, dtype=np.int64).reshape(-1, 2))
+
+
+def field_views(block: NDArray[np.float64], fields: tuple[Field, ...]) -> dict[str, NDArray[np.float64]]:
+    """The named fields of output blocks (..., R, T) as views: each (..., *shape, T)."""
     lead, samples = block.shape[:-2], block.shape[-1]
-    return {f.name: block[..., f.start : f.start + f.size, :].reshape(*lead, *f.shape, samples) for f in output_fields(chutes)}
+    return {f.name: block[..., f.start : f.start + f.size, :].reshape(*lead, *f.shape, samples) for f in fields}
 
 
 # --- the batch, from Python ------------------------------------------------------------------------
@@ -254,13 +300,15 @@ def threads_available() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def fly(packed: Packed, model: int, grid: Grid, threads: int | None = None) -> Flown:
-    """Fly every run of ``packed`` with the model of code ``model`` on ``grid``, split over ``threads``."""
+def fly(packed: Packed, model: int, grid: Grid, chosen: Selection, threads: int | None = None) -> Flown:
+    """Fly every run of ``packed`` with the model of code ``model`` on ``grid``, the ``chosen`` outputs resampled,
+    split over ``threads``."""
     n, chutes = packed.parameters.shape[0], packed.schedule.shape[1]
-    block = np.empty((n, output_rows(chutes), grid.time_s.size))
+    block = np.empty((n, chosen.rows.size, grid.time_s.size))
     result = np.zeros((n, 3))
-    args = (packed.parameters, model, chutes, packed.aoa_deg, packed.aero, packed.profile, packed.schedule, packed.schedule_length)
-    args += (grid.steps, grid.step_s, grid.resample, grid.interval, grid.basis, grid.time_s, block, result)
+    tables = (packed.aoa_deg, packed.aero, packed.profile, packed.schedule, packed.schedule_length)
+    args = (packed.parameters, model, chutes, tables, grid.steps, grid.step_s, grid.resample, grid.interval, grid.basis, grid.time_s)
+    args += (chosen.rows, chosen.groups, block, result)
     threads = max(1, min(threads or threads_available(), n // RUNS_PER_THREAD))
     if threads == 1:
         fly_runs(0, n, *args)
@@ -292,18 +340,20 @@ class FlownRuns:
     diverged: dict[int, str]
 
 
-def fly_scenarios(scenarios: list[Scenario], model: str, threads: int | None = None) -> FlownRuns:
-    """Fly scenarios (sharing their integration settings and chutes) with the drogue model ``model``.
+def fly_scenarios(scenarios: list[Scenario], model: str, fields: tuple[str, ...] | None = None, threads: int | None = None) -> FlownRuns:
+    """Fly scenarios (sharing their integration settings and chutes) with the drogue model ``model``; resample the
+    output ``fields`` (names of :class:`~drogue.simulate.SimResult` array fields; None: all of them).
 
     Raises
     ------
     DrogueError
         A riser too soft for a run's initial drag (naming the scenario and the chute), or runs that differ in
-        a table's shape.
+        a table's shape, or a field that is not an output.
     """
     first = scenarios[0]
     grid = output_grid(first.step_s, first.duration_s, first.output_rate_hz)
-    flown = fly(pack(scenarios), MODEL_CODES[model], grid, threads)
+    chosen = selection(len(first.chutes), None if fields is None else tuple(fields))
+    flown = fly(pack(scenarios), MODEL_CODES[model], grid, chosen, threads)
     soft = np.nonzero(flown.status == RISER_TOO_SOFT)[0]
     if soft.size:
         source, chute = scenarios[soft[0]].source, int(flown.value[soft[0]])
@@ -314,4 +364,4 @@ def fly_scenarios(scenarios: list[Scenario], model: str, threads: int | None = N
     for k in np.nonzero(flown.status != FLOWN)[0]:
         step = int(flown.step[k])
         diverged[int(k)] = f"diverged at step {step} (t = {step * first.step_s:.3f} s): {failure_text(int(flown.status[k]), float(flown.value[k]))}"
-    return FlownRuns(grid.time_s, field_views(flown.block, len(first.chutes)), diverged)
+    return FlownRuns(grid.time_s, field_views(flown.block, chosen.fields), diverged)

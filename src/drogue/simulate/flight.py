@@ -130,13 +130,16 @@ class MonteCarloResult:
 
     @property
     def runs(self) -> int:
-        return int(self.fields["effective_pitch_deg"].shape[0])
+        return int(next(iter(self.fields.values())).shape[0])
 
     @property
     def summary(self) -> pd.DataFrame:
         """Per run: effective pitch and yaw ranges, peak total angle of attack, the effective pitch's period and
         damping ratio, final airspeed; ``diverged`` and its ``message``."""
         if self._summary is None:
+            missing = [name for name in MONTE_CARLO_FIELDS if name not in self.fields]
+            if missing:
+                raise DrogueError(f"Monte Carlo summary: the runs were flown without {', '.join(missing)} (see MONTE_CARLO_FIELDS)")
             self._summary = _summaries(self.bet_s, self.fields, self.diverged)
         return self._summary
 
@@ -149,11 +152,11 @@ class MonteCarloResult:
 # --- running ------------------------------------------------------------------------------
 
 
-def _fly(scenarios: list[Scenario], model: str) -> FlownRuns:
+def _fly(scenarios: list[Scenario], model: str, fields: tuple[str, ...] | None = None) -> FlownRuns:
     """The runs through the compiled kernel: numba is imported here, at the first run, not with drogue."""
     from drogue.simulate.batch import fly_scenarios
 
-    return fly_scenarios(scenarios, model)
+    return fly_scenarios(scenarios, model, fields)
 
 
 def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
@@ -174,12 +177,16 @@ def simulate(scenario: Scenario, model: str = "legacy") -> SimResult:
     )
 
 
-def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diverged: bool = False) -> MonteCarloResult:
+def monte_carlo(
+    scenarios: list[Scenario], model: str = "legacy", keep_all_diverged: bool = False, fields: tuple[str, ...] | None = None
+) -> MonteCarloResult:
     """Fly N scenarios (from :func:`drogue.scenario.disperse`) as one batch of the compiled kernel.
 
     Diverged runs are kept in ``diverged`` with their message; their samples are NaN from where they
     diverged. If all of them diverge, that is an error, unless ``keep_all_diverged`` (a batch of a
-    larger Monte Carlo, :func:`monte_carlo_batches`).
+    larger Monte Carlo, :func:`monte_carlo_batches`). ``fields`` names the :class:`SimResult` array fields
+    kept (None: all; a Monte Carlo run file needs :data:`MONTE_CARLO_FIELDS`): what is not asked for is not
+    resampled, nor held in memory (every field of 10,000 4 s runs is 2.4 GB).
     """
     _check_model(model)
     if not scenarios:
@@ -187,7 +194,7 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diver
     first = scenarios[0]
     if len({(s.step_s, s.duration_s, s.output_rate_hz, s.bet_start_s, len(s.chutes)) for s in scenarios}) != 1:
         raise DrogueError("Monte Carlo runs must share the integration settings, the start and the chutes")
-    flown = _fly(scenarios, model)
+    flown = _fly(scenarios, model, fields)
     failures = flown.diverged
     if len(failures) == len(scenarios) and not keep_all_diverged:
         raise _all_diverged(first.source or first.name, model, failures)
@@ -201,6 +208,9 @@ def monte_carlo(scenarios: list[Scenario], model: str = "legacy", keep_all_diver
     )
 
 
+MONTE_CARLO_FIELDS = ("pitch_deg", "yaw_deg", "effective_pitch_deg", "effective_yaw_deg", "total_aoa_deg", "airspeed_m_s")
+"""The fields a Monte Carlo run file (its bands) and the per-run summary read."""
+
 MONTE_CARLO_BATCH_RUNS = 250
 """Runs flown together in one task of a distributed Monte Carlo (each run's numbers do not
 depend on which runs share its batch: the arithmetic is elementwise)."""
@@ -213,11 +223,12 @@ def monte_carlo_batches(
     jobs: int = 1,
     batch_runs: int = MONTE_CARLO_BATCH_RUNS,
     on_done=None,
+    fields: tuple[str, ...] | None = None,
 ) -> MonteCarloResult:
     """A Monte Carlo flown in batches of ``batch_runs``, in ``jobs`` local processes or on the
     Dask cluster at ``scheduler``; the same numbers as :func:`monte_carlo` on all the runs.
 
-    ``on_done(runs_done, runs_total, outcome)`` after each batch.
+    ``on_done(runs_done, runs_total, outcome)`` after each batch; ``fields`` as :func:`monte_carlo` has it.
 
     Raises
     ------
@@ -239,7 +250,7 @@ def monte_carlo_batches(
         if on_done is not None:
             on_done(done[0], len(scenarios), outcome)
 
-    outcomes = run_tasks(monte_carlo, [(*batch, True) for batch in batches], keys, scheduler=scheduler, jobs=jobs, on_done=finished)
+    outcomes = run_tasks(monte_carlo, [(*batch, True, fields) for batch in batches], keys, scheduler=scheduler, jobs=jobs, on_done=finished)
     failed = [o for o in outcomes if o.error]
     if failed:
         raise DrogueError(f"Monte Carlo: {len(failed)} of {len(outcomes)} batches failed: {failed[0].error}")

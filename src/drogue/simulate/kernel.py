@@ -676,27 +676,24 @@ def resample(values, stored, h, interval, basis, sample_s, factor, slopes, out):
     if stored >= 2:
         spline_slopes(values, stored, h, factor, slopes)
     F = values.shape[1]
-    for g in range(sample_s.shape[0]):
-        i = interval[g]
-        if i <= stored - 2:
-            w0, w1, w2, w3 = basis[g, 0], basis[g, 1], basis[g, 2], basis[g, 3]
-            for f in range(F):
-                out[f, g] = w0 * values[i, f] + w1 * slopes[i, f] + w2 * values[i + 1, f] + w3 * slopes[i + 1, f]
-        elif abs(sample_s[g] - last_s) <= 1e-9 * h:
-            for f in range(F):
+    for f in range(F):  # row by row: the writes run along each output row
+        for g in range(sample_s.shape[0]):
+            i = interval[g]
+            if i <= stored - 2:
+                out[f, g] = basis[g, 0] * values[i, f] + basis[g, 1] * slopes[i, f] + basis[g, 2] * values[i + 1, f] + basis[g, 3] * slopes[i + 1, f]
+            elif abs(sample_s[g] - last_s) <= 1e-9 * h:
                 out[f, g] = values[stored - 1, f]
-        else:
-            for f in range(F):
+            else:
                 out[f, g] = math.nan
 
 
 @njit(**_JIT)
-def unit_rows(out, chutes):
-    """The quaternion's rows and each canopy axis's rows of ``out`` (F, T) made unit vectors at every sample
-    (the spline of unit vectors is not quite one)."""
+def unit_rows(out, groups):
+    """The rows of each group (first row, count) of ``out`` (R, T) made a unit vector at every sample: the
+    quaternion and the canopy axes (the spline of unit vectors is not quite one)."""
     for g in range(out.shape[1]):
-        for block in range(chutes + 1):
-            first, count = (2 * chutes + 12, 4) if block == 0 else (7 * chutes + 18 + 3 * (block - 1), 3)
+        for group in range(groups.shape[0]):
+            first, count = groups[group, 0], groups[group, 1]
             n = 0.0
             for i in range(count):
                 n += out[first + i, g] ** 2
@@ -706,16 +703,17 @@ def unit_rows(out, chutes):
 
 
 @njit(**_JIT)
-def fly_runs(
-    first, last, parameters, model, chutes, aoa, aero, profile, schedule, schedule_length, steps, h, resampled, interval, basis, sample_s, out, result
-):
-    """Runs ``first`` .. ``last`` of a batch: each run's outputs on the output grid into ``out[k]`` (F, T) and
-    (status, step, value) into ``result[k]``."""
+def fly_runs(first, last, parameters, model, chutes, tables, steps, h, resampled, interval, basis, sample_s, rows, groups, out, result):
+    """Runs ``first`` .. ``last`` of a batch: for each, the output rows ``rows`` (of :func:`output_fields`) on the
+    output grid into ``out[run]`` (R, T), the row groups ``groups`` (first, count) of ``out`` made unit vectors,
+    and (status, step, value) into ``result[run]``. ``tables`` is (aoa, aero, profile, schedule, schedule_length)."""
+    aoa, aero, profile, schedule, schedule_length = tables
     ns = BASE_STATE + (DROGUE_STATE * chutes if model == TWO_BODY else 0)
     no = 3 + CHUTE_OBSERVED * chutes
     states, observed = np.empty((steps + 1, ns)), np.empty((steps + 1, no))
     s, trial, k, scratch, rest = np.empty(ns), np.empty(ns), np.empty((4, ns)), np.empty(no), np.zeros(chutes)
-    at_steps, slopes = np.empty((steps + 1, out.shape[1])), np.empty((steps + 1, out.shape[1]))
+    R = rows.shape[0]
+    at_steps, picked, slopes = np.empty((steps + 1, 18 + 10 * chutes)), np.empty((steps + 1, R)), np.empty((steps + 1, R))
     factor = np.empty((2, steps + 1))
     for run in range(first, last):
         work = (states, observed, s, trial, k, scratch, rest)
@@ -727,9 +725,12 @@ def fly_runs(
             out[run] = math.nan
             continue
         fields_at_steps(states, observed, stored, chutes, model == TWO_BODY, at_steps)
+        for i in range(stored):
+            for j in range(R):
+                picked[i, j] = at_steps[i, rows[j]]
         if resampled:
-            resample(at_steps, stored, h, interval, basis, sample_s, factor, slopes, out[run])
-            unit_rows(out[run], chutes)
+            resample(picked, stored, h, interval, basis, sample_s, factor, slopes, out[run])
+            unit_rows(out[run], groups)
         else:
-            out[run, :, :stored] = at_steps[:stored].T
+            out[run, :, :stored] = picked[:stored].T
             out[run, :, stored:] = math.nan
