@@ -137,9 +137,9 @@ class MonteCarloResult:
         """Per run: effective pitch and yaw ranges, peak total angle of attack, the effective pitch's period and
         damping ratio, final airspeed; ``diverged`` and its ``message``."""
         if self._summary is None:
-            missing = [name for name in MONTE_CARLO_FIELDS if name not in self.fields]
+            missing = [name for name in MONTE_CARLO_FIELDS[2:] if name not in self.fields]
             if missing:
-                raise DrogueError(f"Monte Carlo summary: the runs were flown without {', '.join(missing)} (see MONTE_CARLO_FIELDS)")
+                raise DrogueError(f"Monte Carlo summary: the runs were flown without {', '.join(missing)} (MONTE_CARLO_FIELDS has them)")
             self._summary = _summaries(self.bet_s, self.fields, self.diverged)
         return self._summary
 
@@ -209,7 +209,7 @@ def monte_carlo(
 
 
 MONTE_CARLO_FIELDS = ("pitch_deg", "yaw_deg", "effective_pitch_deg", "effective_yaw_deg", "total_aoa_deg", "airspeed_m_s")
-"""The fields a Monte Carlo run file (its bands) and the per-run summary read."""
+"""The fields a Monte Carlo run file reads: its bands all but the airspeed, the per-run summary the last four."""
 
 MONTE_CARLO_BATCH_RUNS = 250
 """Runs flown together in one task of a distributed Monte Carlo (each run's numbers do not
