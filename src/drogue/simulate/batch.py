@@ -300,22 +300,38 @@ def threads_available() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def fly(packed: Packed, model: int, grid: Grid, chosen: Selection, threads: int | None = None) -> Flown:
-    """Fly every run of ``packed`` with the model of code ``model`` on ``grid``, the ``chosen`` outputs resampled,
-    split over ``threads``."""
-    n, chutes = packed.parameters.shape[0], packed.schedule.shape[1]
+def _fly_packed(packed: Packed, model: int, grid: Grid, chosen: Selection, block: NDArray, result: NDArray) -> None:
+    tables = (packed.aoa_deg, packed.aero, packed.profile, packed.schedule, packed.schedule_length)
+    args = (packed.parameters, model, packed.schedule.shape[1], tables, grid.steps, grid.step_s, grid.resample)
+    fly_runs(0, block.shape[0], *args, grid.interval, grid.basis, grid.time_s, chosen.rows, chosen.groups, block, result)
+
+
+def fly(scenarios: list[Scenario], model: int, grid: Grid, chosen: Selection, threads: int | None = None) -> Flown:
+    """Fly the scenarios with the model of code ``model`` on ``grid``, the ``chosen`` outputs resampled, split over
+    ``threads``: packed a chunk at a time, each chunk flown (without the GIL) while the next is packed.
+
+    Raises
+    ------
+    DrogueError
+        Runs that differ in a table's shape (:func:`pack`).
+    """
+    n = len(scenarios)
     block = np.empty((n, chosen.rows.size, grid.time_s.size))
     result = np.zeros((n, 3))
-    tables = (packed.aoa_deg, packed.aero, packed.profile, packed.schedule, packed.schedule_length)
-    args = (packed.parameters, model, chutes, tables, grid.steps, grid.step_s, grid.resample, grid.interval, grid.basis, grid.time_s)
-    args += (chosen.rows, chosen.groups, block, result)
     threads = max(1, min(threads or threads_available(), n // RUNS_PER_THREAD))
     if threads == 1:
-        fly_runs(0, n, *args)
+        _fly_packed(pack(scenarios), model, grid, chosen, block, result)
     else:
-        bounds = np.linspace(0, n, threads + 1).astype(int)
+        bounds = np.linspace(0, n, 4 * threads + 1).astype(int)
         with ThreadPoolExecutor(threads) as pool:
-            for done in [pool.submit(fly_runs, int(a), int(b), *args) for a, b in zip(bounds[:-1], bounds[1:])]:
+            flying = []
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                packed = pack([scenarios[0], *scenarios[a:b]])  # the first run's shapes are every chunk's
+                chunk = Packed(
+                    packed.parameters[1:], packed.aoa_deg, packed.aero[1:], packed.profile[1:], packed.schedule[1:], packed.schedule_length
+                )
+                flying.append(pool.submit(_fly_packed, chunk, model, grid, chosen, block[a:b], result[a:b]))
+            for done in flying:
                 done.result()
     return Flown(block, result[:, 0].astype(np.int64), result[:, 1].astype(np.int64), result[:, 2])
 
@@ -353,7 +369,7 @@ def fly_scenarios(scenarios: list[Scenario], model: str, fields: tuple[str, ...]
     first = scenarios[0]
     grid = output_grid(first.step_s, first.duration_s, first.output_rate_hz)
     chosen = selection(len(first.chutes), None if fields is None else tuple(fields))
-    flown = fly(pack(scenarios), MODEL_CODES[model], grid, chosen, threads)
+    flown = fly(scenarios, MODEL_CODES[model], grid, chosen, threads)
     soft = np.nonzero(flown.status == RISER_TOO_SOFT)[0]
     if soft.size:
         source, chute = scenarios[soft[0]].source, int(flown.value[soft[0]])
