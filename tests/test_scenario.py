@@ -154,3 +154,19 @@ def test_the_shipped_dispersions_are_pa1s_default_and_say_where_each_sigma_comes
     assert 0.5 <= cmq.min() and cmq.max() <= 1.5 and cmq.max() - cmq.min() > 0.9
     with pytest.raises(DrogueError, match=r"nope: scenario file not found \(shipped: pa1\)$"):
         load_scenario("nope")  # a dispersion file is not offered as a scenario
+
+
+def test_with_numbers_changes_only_its_keys_and_validates_them():
+    import copy
+
+    from drogue.scenario import with_numbers
+
+    base = load_scenario("pa1")
+    before = copy.deepcopy(base.raw)
+    changed = with_numbers(base, {"capsule.inertia_kg_m2.1": 9000.0, "chutes.0.cds_m2": 17.5, "initial.body_rates_deg_s": [1.0, 2.0, 3.0]})
+    assert changed.inertia_kg_m2[1] == 9000.0 and changed.chutes[0].cds_m2 == 17.5 and changed.chutes[1].cds_m2 == base.chutes[1].cds_m2
+    np.testing.assert_allclose(np.degrees(changed.body_rates_rad_s), [1.0, 2.0, 3.0])
+    assert base.raw == before  # the base's content is shared, never changed
+    assert changed.raw["aero"] is base.raw["aero"] and changed.raw["capsule"] is not base.raw["capsule"]
+    with pytest.raises(DrogueError, match="capsule.mass_kg"):
+        with_numbers(base, {"capsule.mass_kg": -1.0})

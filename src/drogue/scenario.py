@@ -375,6 +375,37 @@ def set_key(raw: Any, key: str, value: Any, source: str | os.PathLike = "", what
             raise DrogueError(f"{at}: '{'.'.join(parts[:depth])}' is a value, not a section")
 
 
+def with_numbers(scenario: Scenario, numbers: dict[str, Any]) -> Scenario:
+    """The scenario with the dotted keys' values replaced, validated as a file would be: what a fit does at every
+    step, so it copies only the sections it changes (an override's YAML parsing and a deep copy of the whole
+    content cost several times the compiled run itself).
+
+    Raises
+    ------
+    DrogueError
+        A key the scenario does not have, or a value it rejects (naming the key).
+    """
+    raw = dict(scenario.raw)
+    copied = {id(raw)}
+    for key in numbers:
+        node = raw
+        for part in key.split(".")[:-1]:
+            child = node[int(part)] if isinstance(node, list) and part.lstrip("-").isdigit() else node.get(part) if isinstance(node, dict) else None
+            if not isinstance(child, (dict, list)):
+                break
+            if id(child) not in copied:
+                child = dict(child) if isinstance(child, dict) else list(child)
+                copied.add(id(child))
+                if isinstance(node, list):
+                    node[int(part)] = child
+                else:
+                    node[part] = child
+            node = child
+    for key, value in numbers.items():
+        set_key(raw, key, value, scenario.source)
+    return scenario_from_dict(raw, scenario.source, scenario.vehicle, _owned=True)
+
+
 def load_scenario(path: str | os.PathLike, overrides: list[str] = ()) -> Scenario:
     """Read, override and validate a scenario (a path or a shipped scenario's name).
 
@@ -388,9 +419,12 @@ def load_scenario(path: str | os.PathLike, overrides: list[str] = ()) -> Scenari
     return scenario_from_dict(raw, path, overrides=list(overrides))
 
 
-def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehicle | None = None, overrides: list[str] = ()) -> Scenario:
+def scenario_from_dict(
+    raw: dict, source: str | os.PathLike = "", vehicle: Vehicle | None = None, overrides: list[str] = (), _owned: bool = False
+) -> Scenario:
     """Validate a scenario's content; the vehicle file is resolved next to ``source`` (unless given).
-    A field that one of ``overrides`` (``--set`` pairs) set is blamed on that pair, not on the file."""
+    A field that one of ``overrides`` (``--set`` pairs) set is blamed on that pair, not on the file. The scenario
+    keeps a copy of ``raw`` (``_owned``: ``raw`` itself, made for it and changed by no one after)."""
     try:
         model = _ScenarioFile.model_validate(raw)
     except ValidationError as exc:
@@ -458,7 +492,7 @@ def scenario_from_dict(raw: dict, source: str | os.PathLike = "", vehicle: Vehic
         duration_s=model.integration.duration_s,
         output_rate_hz=model.integration.output_rate_hz,
         vehicle=vehicle,
-        raw=copy.deepcopy(raw),
+        raw=raw if _owned else copy.deepcopy(raw),
         source=str(source),
     )
 

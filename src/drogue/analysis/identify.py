@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from drogue.analysis.compare import coloured_covariance
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
-from drogue.scenario import Scenario, apply_overrides, get_key, scenario_from_dict, scenario_values
+from drogue.scenario import Scenario, apply_overrides, get_key, scenario_from_dict, scenario_values, with_numbers
 from drogue.simulate.flight import monte_carlo
 from drogue.simulate.match import match_start, pinned_to_trajectory
 from drogue.trajectory import Trajectory
@@ -192,14 +192,14 @@ class _Record:
 
     def scenario(self, x: NDArray[np.float64]) -> Scenario:
         pitch, yaw, q, r, roll, p = (float(v) for v in x[:6])
-        overrides = [
-            f"initial.drogue_pitch_deg={min(max(pitch, -89.0), 89.0)!r}",
-            f"initial.drogue_yaw_deg={min(max(yaw, -89.0), 89.0)!r}",
-            f"initial.roll_deg={roll!r}",
-            f"initial.body_rates_deg_s=[{p!r}, {q!r}, {r!r}]",
-        ]
-        overrides += [f"{key}={float(v)!r}" for key, v in zip(self.free, x[6:])]
-        return scenario_from_dict(apply_overrides(self.base.raw, overrides, self.base.source), self.base.source, self.base.vehicle)
+        numbers = {
+            "initial.drogue_pitch_deg": min(max(pitch, -89.0), 89.0),
+            "initial.drogue_yaw_deg": min(max(yaw, -89.0), 89.0),
+            "initial.roll_deg": roll,
+            "initial.body_rates_deg_s": [p, q, r],
+        }
+        numbers |= {key: float(v) for key, v in zip(self.free, x[6:])}
+        return with_numbers(self.base, numbers)
 
     def flown(self, xs: list[NDArray[np.float64]]) -> NDArray[np.float64]:
         """Simulated minus measured effective pitch then yaw at every sample, for each set of numbers: (len(xs), 2n);
