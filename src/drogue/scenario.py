@@ -643,11 +643,8 @@ def disperse(scenario: Scenario, dispersions: list[Dispersion], runs: int, seed:
             draws[d.key] = value + rng.uniform(d.a, d.b, runs)
     out = []
     for k in range(runs):
-        raw = copy.deepcopy(scenario.raw)
-        for key, values in draws.items():
-            set_key(raw, key, float(values[k]), scenario.source)
         try:
-            out.append(scenario_from_dict(raw, scenario.source, scenario.vehicle))
+            out.append(with_numbers(scenario, {key: float(values[k]) for key, values in draws.items()}))
         except DrogueError as exc:
             raise DrogueError(f"Monte Carlo run {k}: {exc}") from None
     return out
