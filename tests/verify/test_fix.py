@@ -89,7 +89,13 @@ def test_a_vent_dragged_on_the_page_is_saved_as_a_mark_and_the_run_retracked_fro
             page.wait_for_function("() => document.getElementById('message').textContent.includes('saved: 1 marks')")
             (mark,) = read_marks(run.with_name("pa1.marks.csv"), ("chute1", "chute2"))
             film_u, film_v = truth.chute1_u_px[0] + truth.weave_dx_px[0], truth.chute1_v_px[0] + truth.weave_dy_px[0]
-            assert (mark.frame, mark.chute) == (0, "chute1") and np.hypot(mark.u_px - film_u, mark.v_px - film_v) < 1.0  # a whole CSS pixel
+            # the drop lands on a whole CSS pixel: within half of one each way, in image pixels at the page's scale
+            a, b = (
+                page.evaluate(f"window.imageToClient({target_u}, {target_v})"),
+                page.evaluate(f"window.imageToClient({target_u + 100}, {target_v})"),
+            )
+            image_px_per_css_px = 100 / np.hypot(b[0] - a[0], b[1] - a[1])
+            assert (mark.frame, mark.chute) == (0, "chute1") and np.hypot(mark.u_px - film_u, mark.v_px - film_v) < 0.75 * image_px_per_css_px
             assert "your mark" in page.inner_text("#status")
             page.click("#retrack")
             page.wait_for_function("() => document.getElementById('message').textContent.includes('re-tracked')", timeout=60_000)
