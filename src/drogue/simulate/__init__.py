@@ -32,20 +32,21 @@ direction the legacy premise gives, -(v_attach - wind).
 
 Integration: fixed-step classical Runge-Kutta (RK4) at ``integration.step_s``
 (default 0.02 s), then the outputs are interpolated to ``output_rate_hz`` (default
-200 Hz, the film's rate) by cubic splines. Justification (``tests/test_simulate.py``,
-BENCHMARKS.md): every run of a Monte Carlo advances in lockstep, so one vectorized
-RK4 serves 1,000 runs at numpy speed; the fastest dynamics (the riser, ~11 rad/s)
-have omega * dt = 0.2, far inside RK4's stability limit (2.8), and halving the
-step changes the pa1 drogue angles by less than 1e-4 deg. The equations are
-written once, on components, and run either on Python floats (one run: no numpy
-call overhead) or on numpy arrays (a Monte Carlo); the two agree to rounding.
+200 Hz, the film's rate) by cubic splines through the steps. The fastest dynamics
+(the riser, ~11 rad/s) have omega * dt = 0.2, far inside RK4's stability limit
+(2.8), and halving the step changes the pa1 drogue angles by less than 1e-4 deg
+(``tests/test_simulate.py``). The equations, RK4 and the resampling are one numba
+kernel for every model, one run or a batch of any size (:mod:`~drogue.simulate.kernel`,
+compiled at the first run, then loaded from numba's cache; ``docs/simulate.md``).
 
 A run that diverges (NaN, body rates beyond 50 rad/s, a quaternion that blows up,
 the ground) stops with a message naming the step and the time; a Monte Carlo
 flags its diverged runs and keeps the others.
 
-Modules: :mod:`~drogue.simulate.dynamics` (the equations and the integrator),
+Modules: :mod:`~drogue.simulate.kernel` (the compiled equations, integrator and resampling),
+:mod:`~drogue.simulate.batch` (scenarios packed for it, batches flown on threads),
 :mod:`~drogue.simulate.flight` (one run, a Monte Carlo, their results),
+:mod:`~drogue.simulate.match` (the start fitted to a film),
 :mod:`~drogue.simulate.files` (tables and run files).
 """
 

@@ -1,9 +1,9 @@
 """The compiled simulator: the equations of motion, RK4 and the resampling as numba kernels.
 
-One set of equations serves every model (its code, :data:`~drogue.simulate.layout.MODELS`) and every
-caller: a run is one row of the parameter matrix (:mod:`drogue.simulate.layout` has the columns),
+One set of equations serves every model (its code, :data:`MODEL_CODES`) and every
+caller: a run is one row of the parameter matrix (the columns below),
 and a batch of N runs is a loop over rows, split over threads that run without the GIL. Inside a
-kernel nothing raises: a run ends with a status code (:data:`~drogue.simulate.layout.FLOWN` or the
+kernel nothing raises: a run ends with a status code (:data:`FLOWN` or the
 check that stopped it), the step and the value that failed the check; the one-line messages are
 built in Python from them (:func:`drogue.simulate.batch.failure_text`).
 
@@ -89,10 +89,6 @@ DROGUE_STATE = 6
 """Two-body: each drogue's position and velocity in E."""
 CHUTE_OBSERVED = 11
 """Per chute: direction (3), force in B (3), riser tension, riser length, canopy axis (3)."""
-
-
-def state_size(model: int, chutes: int) -> int:
-    return BASE_STATE + (DROGUE_STATE * chutes if model == TWO_BODY else 0)
 
 
 # --- what a run ends as --------------------------------------------------------------------
