@@ -6,8 +6,9 @@ Figures (each a median over ``--repeats``, after the first call):
 
 - one 4 s ``pa1`` run per drogue model, through :func:`drogue.simulate.simulate`;
 - a batch of 8 runs against one run (``monte_carlo`` of 8 over ``simulate`` of 1: no overhead is 8);
-- ``--runs`` dispersed legacy runs through :func:`drogue.simulate.monte_carlo` on every core
-  (dispersing them is timed apart: it validates each scenario);
+- ``--runs`` dispersed legacy runs through :func:`drogue.simulate.monte_carlo` on every core, keeping
+  what a Monte Carlo run file needs (``MONTE_CARLO_FIELDS``, as ``drogue simulate --monte-carlo`` does)
+  and every field (dispersing them is timed apart: it validates each scenario);
 - the start-up: ``import drogue``, and the first run in a fresh process from numba's cache and with
   an empty cache (the compile), each in its own subprocess.
 
@@ -35,7 +36,7 @@ sys.path.insert(0, str(ROOT / "tests" / "simulate"))
 import oracle  # noqa: E402
 
 from drogue.scenario import Dispersion, disperse, load_scenario  # noqa: E402
-from drogue.simulate import MODELS, monte_carlo, simulate  # noqa: E402
+from drogue.simulate import MODELS, MONTE_CARLO_FIELDS, monte_carlo, simulate  # noqa: E402
 
 DISPERSIONS = [
     Dispersion("chutes.0.cds_m2", "normal", 1.0),
@@ -99,11 +100,14 @@ def main() -> None:
     started = time.perf_counter()
     runs = disperse(scenario, DISPERSIONS, args.runs, 1)
     dispersing = time.perf_counter() - started
-    many = _median_s(lambda: monte_carlo(runs, "legacy"), 3)
+    many = _median_s(lambda: monte_carlo(runs, "legacy", fields=MONTE_CARLO_FIELDS), 5)
+    every_field = _median_s(lambda: monte_carlo(runs, "legacy"), 3)
     lockstep_ms = 1000 * _median_s(lambda: oracle.fly(runs[:1000], "legacy"), 1) / 1000
     report["monte_carlo"] = {
         "runs": args.runs,
         "seconds": round(many, 2),
+        "fields": "MONTE_CARLO_FIELDS (a Monte Carlo run file's)",
+        "every_field_seconds": round(every_field, 2),
         "ms_per_run": round(1000 * many / args.runs, 3),
         "dispersing_s": round(dispersing, 2),
         "pure_python_lockstep_ms_per_run": round(lockstep_ms, 2),
