@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
@@ -300,10 +302,28 @@ def threads_available() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+#: After this long, a first call that has not returned is compiling the kernel: said once on stderr.
+COMPILE_NOTICE_AFTER_S = 2.0
+
+
 def _fly_packed(packed: Packed, model: int, grid: Grid, chosen: Selection, block: NDArray, result: NDArray) -> None:
     tables = (packed.aoa_deg, packed.aero, packed.profile, packed.schedule, packed.schedule_length)
     args = (packed.parameters, model, packed.schedule.shape[1], tables, grid.steps, grid.step_s, grid.resample)
-    fly_runs(0, block.shape[0], *args, grid.interval, grid.basis, grid.time_s, chosen.rows, chosen.groups, block, result)
+    args += (grid.interval, grid.basis, grid.time_s, chosen.rows, chosen.groups, block, result)
+    if fly_runs.signatures:
+        fly_runs(0, block.shape[0], *args)
+        return
+    # the first call of this process: loaded from numba's cache in a fraction of a second, or compiled (once a machine)
+    notice = threading.Timer(
+        COMPILE_NOTICE_AFTER_S,
+        lambda: print("drogue: compiling the simulator (its first run on this machine; cached for later runs) ...", file=sys.stderr, flush=True),
+    )
+    notice.daemon = True
+    notice.start()
+    try:
+        fly_runs(0, block.shape[0], *args)
+    finally:
+        notice.cancel()
 
 
 def fly(scenarios: list[Scenario], model: int, grid: Grid, chosen: Selection, threads: int | None = None) -> Flown:
