@@ -122,8 +122,8 @@ def test_each_scenario_number_sits_in_its_kernel_column():
     for column, value in expect.items():
         assert row[column] == value, column
     assert np.isnan(batch.pack([load_scenario("pa1")]).parameters[0, kernel.GUST])  # no gust
-    fields = kernel.output_fields(2)
-    assert [f.name for f in fields][:3] == ["pitch_deg", "yaw_deg", "effective_pitch_deg"] and kernel.output_rows(2) == 38
+    fields = batch.output_fields(2)
+    assert [f.name for f in fields][:3] == ["pitch_deg", "yaw_deg", "effective_pitch_deg"] and sum(f.size for f in fields) == 38
 
 
 def test_runs_whose_tables_differ_in_shape_are_refused():

@@ -55,9 +55,7 @@ from drogue.simulate.kernel import (
     VELOCITY,
     WAKE,
     WIND,
-    Field,
     fly_runs,
-    output_fields,
 )
 
 # --- scenarios packed ----------------------------------------------------------------------
@@ -216,6 +214,49 @@ def failure_text(status: int, value: float) -> str:
     raise ValueError(f"status {status} is not a failure")
 
 
+# --- the output fields: the rows kernel.fields_at_steps writes, in its order -------------------
+
+
+@dataclass(frozen=True)
+class Field:
+    """One output of a run: rows ``start`` to ``start + size`` of its (F, T) block, shaped ``shape`` per sample."""
+
+    name: str
+    start: int
+    shape: tuple[int, ...]
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+
+@lru_cache(maxsize=8)
+def output_fields(chutes: int) -> tuple[Field, ...]:
+    """The kernel's output rows, in order: every :class:`~drogue.simulate.flight.SimResult` array field."""
+    shapes = [
+        ("pitch_deg", (chutes,)),
+        ("yaw_deg", (chutes,)),
+        ("effective_pitch_deg", ()),
+        ("effective_yaw_deg", ()),
+        ("total_aoa_deg", ()),
+        ("body_rates_deg_s", (3,)),
+        ("position_m", (3,)),
+        ("velocity_m_s", (3,)),
+        ("quaternion", (4,)),
+        ("airspeed_m_s", ()),
+        ("dynamic_pressure_pa", ()),
+        ("chute_force_n", (chutes, 3)),
+        ("riser_tension_n", (chutes,)),
+        ("riser_length_m", (chutes,)),
+        ("canopy_axis_b", (chutes, 3)),
+    ]
+    fields, start = [], 0
+    for name, shape in shapes:
+        fields.append(Field(name, start, shape))
+        start += math.prod(shape)
+    return tuple(fields)
+
+
 @dataclass(frozen=True)
 class Selection:
     """The output fields a batch resamples: their kernel rows, where each field's rows land in the block, and
@@ -226,7 +267,7 @@ class Selection:
     fields : tuple of Field
         Each requested field, its ``start`` its first row in the batch's block.
     rows : ndarray (R,) of int64
-        The kernel's output rows (:func:`drogue.simulate.kernel.output_fields`), in the block's order.
+        The kernel's output rows (:func:`output_fields`), in the block's order.
     groups : ndarray (G, 2) of int64
         (first row, count) in the block of each unit vector: the quaternion, each canopy axis.
     """

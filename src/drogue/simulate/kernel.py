@@ -50,8 +50,6 @@ CdS fraction schedule (N, C, 2, S) (time s, fraction) with its length per chute 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -95,54 +93,6 @@ CHUTE_OBSERVED = 11
 
 FLOWN, NOT_FINITE, QUATERNION, RATE, GROUND, RISER_TOO_SOFT = range(6)
 """A run's status: flown to the end; or the step's check that stopped it."""
-
-
-# --- the output fields ---------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Field:
-    """One output of a run: rows ``start`` to ``start + size`` of its (F, T) block, shaped ``shape`` per sample."""
-
-    name: str
-    start: int
-    shape: tuple[int, ...]
-
-    @property
-    def size(self) -> int:
-        return math.prod(self.shape)
-
-
-@lru_cache(maxsize=8)
-def output_fields(chutes: int) -> tuple[Field, ...]:
-    """The kernel's output rows, in order: every :class:`~drogue.simulate.flight.SimResult` array field."""
-    shapes = [
-        ("pitch_deg", (chutes,)),
-        ("yaw_deg", (chutes,)),
-        ("effective_pitch_deg", ()),
-        ("effective_yaw_deg", ()),
-        ("total_aoa_deg", ()),
-        ("body_rates_deg_s", (3,)),
-        ("position_m", (3,)),
-        ("velocity_m_s", (3,)),
-        ("quaternion", (4,)),
-        ("airspeed_m_s", ()),
-        ("dynamic_pressure_pa", ()),
-        ("chute_force_n", (chutes, 3)),
-        ("riser_tension_n", (chutes,)),
-        ("riser_length_m", (chutes,)),
-        ("canopy_axis_b", (chutes, 3)),
-    ]
-    fields, start = [], 0
-    for name, shape in shapes:
-        fields.append(Field(name, start, shape))
-        start += math.prod(shape)
-    return tuple(fields)
-
-
-def output_rows(chutes: int) -> int:
-    last = output_fields(chutes)[-1]
-    return last.start + last.size
 
 
 # --- environment -------------------------------------------------------------------------------
@@ -585,7 +535,7 @@ def fly_one(p, model, chutes, aoa, aero, profile, schedule, schedule_length, ste
 
 @njit(**_JIT)
 def fields_at_steps(states, observed, stored, chutes, two_body, out):
-    """The output rows (:func:`output_fields`) at the first ``stored`` steps into ``out``
+    """The output rows (:func:`drogue.simulate.batch.output_fields`, in this order) at the first ``stored`` steps into ``out``
     (steps + 1, F): angles in degrees, the drogue angles in the tracker's convention."""
     C = chutes
     for k in range(stored):
