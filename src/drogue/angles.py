@@ -163,10 +163,6 @@ class AngleSeries:
         """Unit riser directions, shape (C, N, 3)."""
         return angles_to_direction(self.pitch_deg, self.yaw_deg)
 
-    def effective(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Pitch and yaw of the effective drogue, shape (N,) each."""
-        return self.effective_pitch_deg, self.effective_yaw_deg
-
     def axis(self, name: str, chute: str | None = None) -> NDArray[np.float64]:
         """One angle: ``name`` "pitch" or "yaw", of ``chute`` (None: the effective drogue), shape (N,)."""
         if name not in ("pitch", "yaw"):

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 
@@ -63,12 +63,6 @@ class Chute:
     def attach_point_m(self) -> NDArray[np.float64]:
         """The attach point as a (3,) array, metres."""
         return np.array(self.attach_point_body_m, dtype=np.float64)
-
-    def vent_position_body_m(self, direction_b: ArrayLike) -> NDArray[np.float64]:
-        """Vent position in B for riser directions (..., 3): ``attach + L d``, metres."""
-        d = np.asarray(direction_b, dtype=np.float64)
-        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-        return self.attach_point_m + self.trailing_distance_m * d
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,6 @@ if TYPE_CHECKING:
 
 PAGE_IN = (11.69, 8.27)  # A4 landscape, inches
 MARGIN_IN = 0.35
-#: DejaVu Sans Mono's advance, in ems: the width of a monospace line in characters
-MONO_EM = 0.602
 
 
 def report_pdf(report: Report) -> bytes:

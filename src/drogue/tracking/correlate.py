@@ -451,11 +451,6 @@ class VentTracker:
             self._history[-1] = (f, u + du, v + dv)
 
     @property
-    def last_measurement(self) -> tuple[int, float, float] | None:
-        """(frame, u, v) of the last measurement while the vent is held (None while coasting or lost)."""
-        return self._history[-1] if self.holding and self._history else None
-
-    @property
     def holding(self) -> bool:
         """Measured on the last frame (neither coasting nor lost): its position can guard identities."""
         return self._coasted == 0 and not self._lost
