@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from drogue import camera as cam
+from drogue import pa1
 from drogue import sync as sync_stage
 from drogue.calibration import default_camera_path, load_camera
 from drogue.camera import Camera
@@ -152,7 +153,8 @@ def _test_sample() -> Path:
 
 
 SAMPLE = _test_sample()
-PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
+PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset(pa1.SYNC)], pa1.FPS)
+"""The PA-1 film-to-BET sync (drogue.pa1), resolved: every test that tracks a PA-1 film uses this one."""
 SAMPLE_FILM_START_S = 1 * 3600 + 39 * 60 + 31.355  # the bundled sample's first frame: film 01:39:31.355
 
 

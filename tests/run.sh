@@ -29,6 +29,6 @@ bash scripts/install.sh test
 npm ci --prefix tests/mcap_ts --no-audit --no-fund
 # the tests run the `drogue` and `track` commands too: the environment's, first on PATH
 . .venv/bin/activate
-# on every core (pytest-xdist; `-n 0` after it runs in one process); pytest exits non-zero when it
-# collects no tests, so this cannot pass silently
-exec python -m pytest -n auto "$@"
+# on every core (pytest-xdist; `-n 0` after it runs in one process), the 25 slowest tests listed at the
+# end; pytest exits non-zero when it collects no tests, so this cannot pass silently
+exec python -m pytest -n auto --durations=25 "$@"

@@ -218,11 +218,12 @@ def test_the_issues_cases_name_the_damage(sound, tmp_path):
 
 KILLED = """
 import sys
+from drogue import pa1
 from drogue import sync as sync_stage
 from drogue.calibration import load_camera
 from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.vehicle import load_vehicle
-sync = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
+sync = sync_stage.resolve([sync_stage.parse_offset(pa1.SYNC)], pa1.FPS)
 def progress(done, total):
     print(done, flush=True)
 options = TrackOptions(film_start_s=float(sys.argv[3]), image_every=50)

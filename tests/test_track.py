@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from drogue import sync as sync_stage
+from conftest import PA1_SYNC
 from drogue import synth
 from drogue.angles import AngleSeries
 from drogue.cli import cli
@@ -20,8 +20,6 @@ from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
 from drogue.tracking.correlate import Status, TrackerSettings
 from drogue.tracking.pipeline import TrackOptions, track_film
-
-PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 
 
 def _render(folder: Path, name: str, spec: synth.SynthSpec, camera, vehicle, series=None, look=None) -> tuple[Path, pd.DataFrame]:

@@ -240,7 +240,7 @@ def test_track_canopy_stores_each_frames_canopy_exports_it_and_a_hand_correction
 def test_a_block_written_before_its_last_canopies_were_measured_says_they_were_not(camera, vehicle, tmp_path):
     """An interrupt between a frame's track and its canopies' measurement: the run's canopy rows stay one per frame,
     those frames' not measured (never another frame's)."""
-    from drogue import sync as sync_stage
+    from conftest import PA1_SYNC
     from drogue.runfile import RunWriter, read_run
     from drogue.tracking.canopy import CanopyRow
     from drogue.tracking.correlate import Status
@@ -249,7 +249,7 @@ def test_a_block_written_before_its_last_canopies_were_measured_says_they_were_n
     from drogue.tracking.video import DecodeReport
     from drogue.tracking.writer import ResultStream
 
-    sync = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
+    sync = PA1_SYNC
     row = VentRow(900.0, 500.0, 0.1, 0.9, 6.0, int(Status.TRACKED))
     measured = CanopyRow(8.5, 0.01, 31.5, 0.02, 12.0, 0.3, 30.0, 1.0, 40.0, 5.0, True, 62.0, 61.0, 0.1, 1.0, 0)
     with RunWriter(tmp_path / "run.mcap", {}) as run:

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from drogue import sync as sync_stage
+from conftest import PA1_SYNC
 from drogue.errors import DrogueError
 from drogue.runfile import read_run, sha256_file
 from drogue.runfile.reader import vent_track
@@ -21,7 +21,6 @@ from drogue.tracking.results import VentRow
 from drogue.tracking.retrack import track_with_marks
 
 CHUTES = ("chute1", "chute2")
-PA1_SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)
 
 
 def _write(tmp_path: Path, text: str) -> Path:
