@@ -34,6 +34,7 @@ import numpy as np
 from drogue.analysis.identify import identify
 from drogue.angles import AngleSeries
 from drogue.scenario import load_scenario
+from drogue.signal import ar1_noise
 from drogue.simulate import simulate
 
 FILM_START = ["initial.bet=13:00:26.245", "integration.duration_s=3.5"]
@@ -75,14 +76,6 @@ def draw(case: int) -> dict[str, float]:
     }
     start = {"initial.drogue_pitch_deg": 45.0 + rng.uniform(-5, 5), "rates": [float(v) for v in rng.uniform(-8, 8, 3)]}
     return truth | start
-
-
-def _ar1(rng: np.random.Generator, n: int, rho: float, sigma: float) -> np.ndarray:
-    e = np.empty(n)
-    e[0] = rng.normal(0, sigma)
-    for i in range(1, n):
-        e[i] = rho * e[i - 1] + rng.normal(0, sigma * math.sqrt(1 - rho * rho))
-    return e
 
 
 def flight(case: int, model: str):
@@ -133,7 +126,7 @@ def records(case: int, model: str, kind: str = "records") -> tuple[dict, dict[st
         return truth, {"film measured by track": film_record(case, flown)}
     rng = np.random.default_rng([case, 28])
     n = flown.bet_s.size
-    track_noise = (_ar1(rng, n, 0.9, 0.01), _ar1(rng, n, 0.9, 0.01))
+    track_noise = (ar1_noise(rng, n, 0.9, 0.01), ar1_noise(rng, n, 0.9, 0.01))
     table_noise = (np.zeros(n), np.zeros(n))
     table_noise[0][::20], table_noise[1][::20] = rng.normal(0, 0.05, (2, len(range(0, n, 20))))
     out = {}

@@ -50,3 +50,12 @@ def test_the_effective_samples_of_a_correlation_fall_with_both_series_smoothness
     # one smooth series and one white: the white one's independence carries it (Bartlett's product)
     assert correlation_effective_samples(smooth, rng.normal(size=400)) > 300
     assert ar1_effective_samples(white) == pytest.approx(2000, rel=0.08) and ar1_effective_samples(smooth) < 3
+
+
+def test_ar1_noise_has_its_correlation_and_spread():
+    from drogue.signal import ar1_noise, lag1_correlation
+
+    e = ar1_noise(np.random.default_rng(3), 40000, 0.9, 0.01)
+    assert abs(np.std(e) - 0.01) < 0.0006 and abs(lag1_correlation(e) - 0.9) < 0.01
+    again = ar1_noise(np.random.default_rng(3), 40000, 0.9, 0.01)
+    np.testing.assert_array_equal(e, again)

@@ -278,6 +278,20 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     return abs(float(amplitude)), abs(float(frequency))
 
 
+def ar1_noise(rng: np.random.Generator, n: int, rho: float, sigma: float) -> NDArray[np.float64]:
+    """``n`` samples of stationary AR(1) noise: correlation ``rho`` from one sample to the next, standard
+    deviation ``sigma`` (a tracker's residuals against a smooth reference look like this: 0.9 and 0.01 deg).
+
+    Drawn one sample at a time from ``rng`` (so that a benchmark's draws stay what they were).
+    """
+    e = np.empty(n)
+    e[0] = rng.normal(0, sigma)
+    innovation = sigma * math.sqrt(1 - rho * rho)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal(0, innovation)
+    return e
+
+
 def lag1_correlation(e: ArrayLike) -> float:
     """A series' lag-one autocorrelation, bias-corrected for its length (Marriott-Pope), within [0, 0.99]."""
     e = np.asarray(e, float)

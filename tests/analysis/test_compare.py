@@ -15,6 +15,7 @@ from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.errors import DrogueError, StageOrderError
 from drogue.runfile import read_angle_series, read_run
+from drogue.signal import ar1_noise
 
 T0 = 46826.0  # BET 13:00:26.000
 PERIOD_S, DECAY_PER_S = 2.1, 0.1  # the PA-1 character: zeta = 0.1 / (2 pi / 2.1) = 0.0334
@@ -77,12 +78,8 @@ def test_the_uncertainties_match_the_scatter_of_the_estimates_under_coloured_noi
     # the textbook formula would report sigmas sqrt((1 + 0.9) / (1 - 0.9)) = 4.4x too small
     rng = np.random.default_rng(11)
 
-    def ar1(n, rho=0.9, sigma=0.3):
-        e = np.empty(n)
-        e[0] = rng.normal(0, sigma)
-        for i in range(1, n):
-            e[i] = rho * e[i - 1] + rng.normal(0, sigma * math.sqrt(1 - rho * rho))
-        return e
+    def ar1(n):
+        return ar1_noise(rng, n, 0.9, 0.3)
 
     lags, biases, lag_sigmas, bias_sigmas = [], [], [], []
     for _ in range(60):

@@ -21,7 +21,6 @@ time per diagnosis.
 
 from __future__ import annotations
 
-import math
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ import numpy as np
 
 from drogue import pa1
 from drogue.analysis.effects import EFFECTS, GapContext, GapModel, changed_scenario
+from drogue.signal import ar1_noise
 
 #: Hidden effects' sizes: per parameter, the magnitude range drawn (a random sign unless the range is absolute).
 SIZES = {
@@ -131,12 +131,8 @@ def draw_cases(n: int, seed: int, film_cases: int = 0, two: int = 0, three: int 
 
 
 def _ar1(rng: np.random.Generator, n: int) -> np.ndarray:
-    e = np.empty(n)
-    e[0] = rng.normal(0, NOISE_DEG)
-    scale = NOISE_DEG * math.sqrt(1 - NOISE_CORRELATION**2)
-    for i in range(1, n):
-        e[i] = NOISE_CORRELATION * e[i - 1] + rng.normal(0, scale)
-    return e
+    """The blind cases' tracker-like noise."""
+    return ar1_noise(rng, n, NOISE_CORRELATION, NOISE_DEG)
 
 
 def _splayed(series, vehicle):
