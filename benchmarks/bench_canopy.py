@@ -45,8 +45,8 @@ from drogue.angles import angles_to_direction  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.runfile import provenance, read_run  # noqa: E402
 from drogue.signal import fit_sinusoid  # noqa: E402
-from drogue.tracking.correlate import MEASURED  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
+from drogue.tracking.status import MEASURED  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 
 SYNC = sync_stage.resolve([sync_stage.parse_offset("BET=film+11:20:54.890")], 200.0)

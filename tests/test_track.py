@@ -18,8 +18,9 @@ from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
-from drogue.tracking.correlate import Status, TrackerSettings
+from drogue.tracking.correlate import TrackerSettings
 from drogue.tracking.pipeline import TrackOptions, track_film
+from drogue.tracking.status import Status
 
 
 def _render(folder: Path, name: str, spec: synth.SynthSpec, camera, vehicle, series=None, look=None) -> tuple[Path, pd.DataFrame]:

@@ -7,7 +7,7 @@ import pandas as pd
 
 from drogue.analysis.figures import Trace, angles_figure, tracking_quality, tracks_on_frame
 from drogue.angles import AngleSeries
-from drogue.tracking.correlate import Status
+from drogue.tracking.status import Status
 
 
 def _track(n: int, status: np.ndarray) -> pd.DataFrame:

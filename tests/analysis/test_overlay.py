@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from drogue.analysis.overlay import CHUTE_BGR, RETICLE_PX, VentMark, draw_frame
 from drogue.cli import cli
 from drogue.runfile import read_run, vent_track
-from drogue.tracking.correlate import Status
+from drogue.tracking.status import Status
 
 
 def test_a_tracked_vent_gets_its_reticle_and_a_lost_one_nothing():

@@ -243,9 +243,9 @@ def test_a_block_written_before_its_last_canopies_were_measured_says_they_were_n
     from conftest import PA1_SYNC
     from drogue.runfile import RunWriter, read_run
     from drogue.tracking.canopy import CanopyRow
-    from drogue.tracking.correlate import Status
     from drogue.tracking.options import TrackOptions
     from drogue.tracking.results import VentRow
+    from drogue.tracking.status import Status
     from drogue.tracking.video import DecodeReport
     from drogue.tracking.writer import ResultStream
 

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from drogue import synth
-from drogue.tracking.correlate import CanopyAnchor, Status, TrackerSettings, VentTracker
+from drogue.tracking.correlate import CanopyAnchor, TrackerSettings, VentTracker
 from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.geometry import vent_geometry
+from drogue.tracking.status import Status
 
 
 def _track_off_the_vent(

@@ -14,11 +14,11 @@ from drogue.errors import DrogueError
 from drogue.runfile import read_run, sha256_file
 from drogue.runfile.reader import vent_track
 from drogue.tracking.correct import JOIN_FRAMES, _joined
-from drogue.tracking.correlate import Status
 from drogue.tracking.marks import MARK_SIGMA_PX, Mark, read_marks, write_marks
 from drogue.tracking.pipeline import TrackOptions
 from drogue.tracking.results import VentRow
 from drogue.tracking.retrack import track_with_marks
+from drogue.tracking.status import Status
 
 CHUTES = ("chute1", "chute2")
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from drogue.angles import AngleSeries
 from drogue.camera import Camera, pixels_to_undistorted_pixels
 from drogue.timebase import format_clock
-from drogue.tracking.correlate import MEASURED, Status
+from drogue.tracking.status import MEASURED, Status
 
 #: Colours of the sources, in the order they are given (the tracked run is black).
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")

@@ -24,7 +24,7 @@ from drogue.camera import Camera, undistort_frame
 from drogue.errors import DrogueError
 from drogue.runfile import Run, vent_track
 from drogue.timebase import format_clock
-from drogue.tracking.correlate import Status
+from drogue.tracking.status import Status
 from drogue.videofile import VideoWriter, container_of
 
 #: Per-chute colours, BGR: the verify page's (light blue, red, green, purple), readable on sky, canopy and panel.
@@ -48,7 +48,7 @@ class VentMark:
     sigma_px : float
         Its standard uncertainty per image axis, px.
     status : int
-        :class:`~drogue.tracking.correlate.Status`.
+        :class:`~drogue.tracking.status.Status`.
     pitch_deg, yaw_deg : float
         The chute's drogue angles, deg.
     """

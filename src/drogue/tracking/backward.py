@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.correlate import MEASURED, TrackerSettings, VentTracker
+from drogue.tracking.correlate import TrackerSettings, VentTracker
+from drogue.tracking.status import MEASURED
 
 
 class CropStore:

@@ -41,10 +41,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.camera import Camera
-from drogue.tracking.correlate import MEASURED, Status
 from drogue.tracking.marks import Mark
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack, VentRow
+from drogue.tracking.status import MEASURED, Status
 from drogue.tracking.trackers import FilmTracking, Start
 from drogue.vehicle import Vehicle
 

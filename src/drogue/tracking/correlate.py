@@ -37,30 +37,16 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import IntEnum
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from drogue.tracking.geometry import VentGeometry
+from drogue.tracking.status import Status
 from drogue.tracking.structure import MAD_PER_SIGMA, FilmNoise
 from drogue.tracking.symmetry import canopy_centre_near
 from drogue.tracking.vent_edge import fit_vent_edge
-
-
-class Status(IntEnum):
-    """Per-sample track status (stored as these integers in run files)."""
-
-    TRACKED = 0
-    COASTED = 1
-    LOST = 2
-    REACQUIRED = 3
-    MARKED = 4  # taken from a hand mark (``track --marks``), with the mark's own uncertainty
-
-
-#: The statuses of a measured sample (the others are only predicted).
-MEASURED = (Status.TRACKED, Status.REACQUIRED, Status.MARKED)
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.camera import Camera
-from drogue.tracking.correlate import MEASURED, Status, VentTracker, grey_crop
+from drogue.tracking.correlate import VentTracker, grey_crop
 from drogue.tracking.detect import expected_sizes_px
+from drogue.tracking.status import MEASURED, Status
 from drogue.tracking.structure import FilmNoise, riser_darkness
 from drogue.tracking.symmetry import (
     CANOPY_CROP_REACH,

@@ -9,7 +9,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.tracking.correlate import MEASURED, Status
+from drogue.tracking.status import MEASURED, Status
 from drogue.tracking.telecine import Pulldown
 from drogue.tracking.video import DecodeReport
 

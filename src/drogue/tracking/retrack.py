@@ -270,7 +270,7 @@ def _canopies_after(run, track: FilmTrack, camera: Camera, vehicle: Vehicle, opt
     a stretch of them at a time), the rim next to the vent as corrected."""
     from drogue.runfile.reader import vent_track
     from drogue.tracking.canopy import CanopyMeasurer
-    from drogue.tracking.correlate import MEASURED
+    from drogue.tracking.status import MEASURED
 
     u, v = to_film_pixels(camera, options, track.u_px, track.v_px)
     frames, names = track.frame.size, track.chute_names

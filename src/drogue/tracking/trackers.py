@@ -16,13 +16,14 @@ from numpy.typing import NDArray
 from drogue.camera import Camera
 from drogue.errors import DrogueError
 from drogue.tracking.backward import FB_SEGMENT_FRAMES, BackwardPasses, CropStore
-from drogue.tracking.correlate import MEASURED, Sample, Status, VentTracker
+from drogue.tracking.correlate import Sample, VentTracker
 from drogue.tracking.detect import expected_sizes_px
 from drogue.tracking.geometry import covering_matrix, vent_geometry
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.reacquire import Reacquisition
 from drogue.tracking.results import FilmTrack, VentRow, assemble
 from drogue.tracking.start import CONFIRM_FRAMES, StartConfirmation, initial_vents, not_started, refine_start
+from drogue.tracking.status import MEASURED, Status
 from drogue.tracking.structure import FilmNoise
 from drogue.vehicle import Vehicle
 

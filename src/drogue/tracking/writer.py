@@ -12,9 +12,9 @@ from drogue.runfile import CANOPY_SCHEMA
 from drogue.sync import Sync
 from drogue.tracking.attach_angles import TrackedAngles, track_angles
 from drogue.tracking.canopy import CanopyRow
-from drogue.tracking.correlate import Status
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack, VentRow, assemble, dropped_frames
+from drogue.tracking.status import Status
 from drogue.tracking.video import DecodeReport
 from drogue.vehicle import Vehicle
 

@@ -24,8 +24,8 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera, undistort_frame
 from drogue.errors import DrogueError
-from drogue.tracking.correlate import MEASURED, Status
 from drogue.tracking.marks import Mark, marks_from_records, read_marks, write_marks
+from drogue.tracking.status import MEASURED, Status
 from drogue.verify.session import to_both
 
 #: A measured vent whose uncertainty is above this is shown as a low-confidence stretch, pixels.
