@@ -215,7 +215,7 @@ def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehi
     assert {a["effect"] for a in d.actions()} == set(truth)
 
 
-def test_an_effect_chosen_first_for_another_is_swapped_for_it():
+def test_an_effect_chosen_first_for_another_is_swapped_for_it(monkeypatch):
     # a camera rotation and a chute weighting (0.73: about 2.8 deg of yaw) on a benchmark flight: a yaw bias alone
     # predicts the withheld halves best, so forward selection takes it first and the rotation beside it (withheld
     # 0.015 deg); the weighting swapped in for the bias predicts them to 0.011 deg (the noise) and is taken instead
@@ -229,11 +229,8 @@ def test_an_effect_chosen_first_for_another_is_swapped_for_it():
     assert case.params["first_chute_weight"] == pytest.approx(0.7283, abs=0.003)  # measured: 0.7273
     assert [case.params[k] for k in EFFECTS["camera_misalignment"].params] == pytest.approx(hidden["camera_misalignment"], abs=0.02)
     # (the rotation: within 0.013 deg) without the swap, the bias stays
-    swaps, selection.MAX_SWAPS = selection.MAX_SWAPS, 0
-    try:
-        case = run_case(Case(index=13, hidden=hidden, film=False, model="legacy"), seed=1, candidates=measuring)
-    finally:
-        selection.MAX_SWAPS = swaps
+    monkeypatch.setattr(selection, "MAX_SWAPS", 0)
+    case = run_case(Case(index=13, hidden=hidden, film=False, model="legacy"), seed=1, candidates=measuring)
     assert sorted(case.selected) == ["angle_bias", "camera_misalignment"]
 
 
