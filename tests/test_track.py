@@ -50,14 +50,15 @@ def test_pa1_film_is_tracked_on_every_frame_close_to_the_truth(tmp_path, pa1_fil
     for c, chute in enumerate(vehicle.chutes):
         assert track.measured[c].all()
         error = _errors(track, truth, c, chute.name)
-        assert np.sqrt(np.mean(error**2)) < 0.15 and error.max() < 0.45  # see BENCHMARKS.md for the measured figures
+        # measured: RMS 0.118 / 0.074 px, worst 0.29 / 0.17 px, pitch 0.008 / 0.007 deg RMS (BENCHMARKS.md has the long films)
+        assert np.sqrt(np.mean(error**2)) < 0.15 and error.max() < 0.45
         pitch_error = angles.pitch_deg[c] - truth[f"{chute.name}_pitch_deg"]
-        assert np.sqrt(np.mean(pitch_error**2)) < 0.02
+        assert np.sqrt(np.mean(pitch_error**2)) < 0.012
         # the attach-point correction the paper left out (limitation 3): tenths of a degree to degrees here,
         # ten to a hundred times the angle accuracy
         assert 0.1 < np.nanmean(angles.attach_correction_deg[c]) < 3.0
         fb = track.fb_error_px[c]  # the backward pass steps every few frames (TrackOptions.backward_stride)
-        assert np.isfinite(fb).sum() >= fb.size // TrackOptions().backward_stride - 1 and np.nanmax(fb) < 0.3
+        assert np.isfinite(fb).sum() >= fb.size // TrackOptions().backward_stride - 1 and np.nanmax(fb) < 0.15  # measured 0.10
     np.testing.assert_allclose(angles.bet_s, truth.bet_s, atol=1e-9)  # the synthetic film's truth uses the same sync
     effective = angles.effective_pitch_deg - truth.pitch_deg
     assert np.sqrt(np.mean(effective**2)) < 0.015

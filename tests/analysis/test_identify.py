@@ -46,9 +46,10 @@ def identified():
 def test_the_inertia_and_the_damping_factor_are_recovered_within_their_sigmas(identified):
     fitted, result = identified
     numbers = {n.key: n for n in result.numbers}
-    for key, truth in (("capsule.inertia_kg_m2.1", 10030.0), ("aero.cmq_factor", 1.6)):
+    # measured: 0.03 % and 5.5 %, 0.8 and 1.4 sigma
+    for key, truth, within in (("capsule.inertia_kg_m2.1", 10030.0, 0.0005), ("aero.cmq_factor", 1.6, 0.08)):
         n = numbers[key]
-        assert abs(n.value - truth) / truth < 0.08 and abs(n.value - truth) < 3 * n.sigma, (key, n)  # 0.03 % and 5.5 %, 0.8 and 1.4 sigma
+        assert abs(n.value - truth) / truth < within and abs(n.value - truth) < 3 * n.sigma, (key, n)
     assert numbers["initial.body_rates_deg_s.1"].value == pytest.approx(5.0, abs=0.5)
     # from 5.3 deg before the fit to the measurement's noise (0.05 deg) after
     assert result.residual_rms_deg["before"]["pitch"] > 3 and result.residual_rms_deg["pitch"] < 0.07 and result.residual_rms_deg["yaw"] < 0.07
