@@ -317,7 +317,7 @@ def diagnose(
     residual = _aligned_residual(comparison, reference, context, usable)
     covariates = residual_covariates(context, residual, NOISE_FLOOR_FACTOR * noise)
     side, evidence = side_and_evidence(selected, covariates, noise, gap)
-    diagnosis = Diagnosis(
+    return Diagnosis(
         comparison=comparison,
         samples=int(usable.sum()),
         windows=residual_windows(t, residual),
@@ -327,7 +327,7 @@ def diagnose(
         selected=selected,
         side=side,
         evidence=evidence,
-        verdict="",
+        verdict=verdict_text(comparison, singles, selected, absorbing, side, noise, context),
         warnings=warnings,
         noise_deg=noise,
         model=final_model,
@@ -336,8 +336,6 @@ def diagnose(
         canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
         left_out=left_out_text(t, usable, scenario),
     )
-    diagnosis.verdict = verdict_text(diagnosis)
-    return diagnosis
 
 
 def _vehicle_geometry(vehicle, reference: AngleSeries, warnings: list[str]) -> tuple[NDArray | None, NDArray | None]:

@@ -14,7 +14,8 @@ from drogue.analysis.gap import MIN_SPEARMAN, Covariate
 from drogue.analysis.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, EffectFit, named
 
 if TYPE_CHECKING:
-    from drogue.analysis.diagnose import Diagnosis
+    from drogue.analysis.compare import Comparison
+    from drogue.analysis.effects import GapContext
 
 #: A selected set whose withheld residual stays above this many times the measurement's noise leaves the rest unexplained.
 UNEXPLAINED_FACTOR = 3.0
@@ -148,44 +149,55 @@ def effect_text(name: str, fit: EffectFit, scenario, camera) -> str:
     return f"{text}: {'; '.join(why)} (not a value to apply;{pin}); {action(name, fit.params, scenario, camera)} for the rest"
 
 
-def verdict_text(d: Diagnosis) -> str:
-    rms = ", ".join(f"{axis} {d.comparison.axes[axis].rms_before_deg:.3g}" for axis in AXES)
-    gap = max(d.comparison.axes[axis].rms_before_deg for axis in AXES)
+def verdict_text(
+    comparison: Comparison,
+    tried: list[EffectFit],
+    selected: list[EffectFit],
+    absorbing: list[EffectFit],
+    side: str,
+    noise_deg: float,
+    context: GapContext | None = None,
+) -> str:
+    """The verdict, from the comparison, the candidates tried alone, what the selection chose (``selected``, each step's
+    fit) and set aside (``absorbing``), the side, and the measurement's noise (deg); ``context`` names the scenario and
+    camera an action refers to."""
+    rms = ", ".join(f"{axis} {comparison.axes[axis].rms_before_deg:.3g}" for axis in AXES)
+    gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     absorbed = ""
-    if d.absorbing:
-        a = d.absorbing[0]
+    if absorbing:
+        a = absorbing[0]
         in_sample = math.sqrt(np.mean([v * v for v in a.rms_after_deg.values()]))
         absorbed = (
             f" {' + '.join(named(a.effects))} was set aside: it fits the record to {in_sample:.3g} deg in-sample but predicts "
             f"the withheld halves only to {a.heldout_total_deg:.3g} deg (from {a.heldout_before_total_deg:.3g}): the start "
             f"absorbing the gap, not a cause."
         )
-    if not d.selected:
-        tried = f" (tried {', '.join(e.name for e in d.effects)})" if d.effects else ""
-        if gap <= NOISE_FLOOR_FACTOR * d.noise_deg:
+    if not selected:
+        tried_text = f" (tried {', '.join(e.name for e in tried)})" if tried else ""
+        if gap <= NOISE_FLOOR_FACTOR * noise_deg:
             return (
                 f"No gap beyond the measurement's noise: RMS {rms} deg, within {NOISE_FLOOR_FACTOR:g} times the noise of about "
-                f"{d.noise_deg:.2g} deg; nothing is selected{tried}."
+                f"{noise_deg:.2g} deg; nothing is selected{tried_text}."
             )
-        if gap <= UNEXPLAINED_FACTOR * d.noise_deg:
+        if gap <= UNEXPLAINED_FACTOR * noise_deg:
             return (
                 f"The measurement and the reference agree within the measurement's noise (RMS {rms} deg, noise about "
-                f"{d.noise_deg:.2g} deg){tried}.{absorbed}"
+                f"{noise_deg:.2g} deg){tried_text}.{absorbed}"
             )
         return (
             f"No candidate effect explains the gap (RMS {rms} deg) on withheld data: none shrinks it by "
-            f"{100 * MIN_HELDOUT_GAIN:.0f} % with the information criterion's agreement{tried}; the reference does not move like "
+            f"{100 * MIN_HELDOUT_GAIN:.0f} % with the information criterion's agreement{tried_text}; the reference does not move like "
             f"the measurement (a model-structure difference, or an effect outside the library).{absorbed}"
         )
-    last = d.selected[-1]
-    removed = 1 - last.heldout_total_deg / max(d.selected[0].heldout_before_total_deg, 1e-12)
+    last = selected[-1]
+    removed = 1 - last.heldout_total_deg / max(selected[0].heldout_before_total_deg, 1e-12)
     chosen = named(last.effects)
-    scenario, camera = (d.context.scenario, d.context.camera) if d.context is not None else (None, None)
+    scenario, camera = (context.scenario, context.camera) if context is not None else (None, None)
     text = (
-        f"The gap (RMS {rms} deg) is on the {d.side} side: {' + '.join(chosen)} {'removes' if len(chosen) == 1 else 'remove'} "
+        f"The gap (RMS {rms} deg) is on the {side} side: {' + '.join(chosen)} {'removes' if len(chosen) == 1 else 'remove'} "
         f"{100 * removed:.0f} % of it on withheld data. " + ". ".join(effect_text(n, last, scenario, camera) for n in chosen)
     )
-    noise = d.noise_deg
+    noise = noise_deg
     if last.heldout_total_deg > UNEXPLAINED_FACTOR * noise:
         text += (
             f". What remains ({last.heldout_total_deg:.3g} deg on withheld data, against the measurement's noise of about "
