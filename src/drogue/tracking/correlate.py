@@ -207,7 +207,10 @@ class Sample:
 
 
 def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[float, float, float]:
-    """Sub-pixel offset of a 3x3 peak by a least-squares paraboloid; also its curvature (min |eigenvalue|)."""
+    """Sub-pixel offset of a 3x3 peak by a least-squares paraboloid; also its curvature (min |eigenvalue|).
+
+    Least squares over all nine values, not central differences (as :func:`drogue.tracking.symmetry.centre_of_symmetry`
+    takes on its smooth, finely sampled share): a correlation surface on whole pixels carries the frame's noise."""
     if not (0 < x < response.shape[1] - 1 and 0 < y < response.shape[0] - 1):
         return 0.0, 0.0, 0.0
     (z00, z01, z02), (z10, z11, z12), (z20, z21, z22) = response[y - 1 : y + 2, x - 1 : x + 2].tolist()

@@ -341,7 +341,10 @@ def centre_of_symmetry(
     while step > 0.25:
         step /= 2
         best = best_of([(best[0] + i * step, best[1] + j * step) for i in (-1, 0, 1) for j in (-1, 0, 1)])
-    # a paraboloid through the 3x3 values about the best point
+    # a paraboloid through the 3x3 values about the best point, by central differences: the explained share is a
+    # smooth function computed exactly, sampled 0.25 px apart about its maximum, where they are exact to second order;
+    # the correlation peak (correlate._paraboloid_peak) is a noisy surface on whole pixels, which a least-squares
+    # paraboloid over all nine values smooths
     z = np.array(values([(best[0] + i * step, best[1] + j * step) for j in (-1, 0, 1) for i in (-1, 0, 1)])).reshape(3, 3)
     gx = (z[1, 2] - z[1, 0]) / 2
     gy = (z[2, 1] - z[0, 1]) / 2
