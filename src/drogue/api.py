@@ -36,7 +36,7 @@ Lower down, the camera model alone:
 
 from drogue.analysis.canopy import compare_canopies
 from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
-from drogue.analysis.diagnose import Diagnosis, diagnose, write_diagnosis
+from drogue.analysis.diagnose import Diagnosis, diagnose, diagnose_against_scenario, write_diagnosis
 from drogue.analysis.effects import EFFECTS, Effect
 from drogue.analysis.identify import Identification, identify
 from drogue.analysis.report import Report, build_report, write_report
@@ -170,6 +170,7 @@ __all__ = [
     "EffectFit",
     "Diagnosis",
     "diagnose",
+    "diagnose_against_scenario",
     "write_diagnosis",
     "run_benchmark",
     "Review",

@@ -117,6 +117,24 @@ def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     assert "--set chutes.0.cds_m2=17.3" in d.verdict and "--set chutes.1.cds_m2=17.3" in d.verdict and "nan" not in d.verdict
 
 
+def test_diagnosing_against_a_scenario_matches_its_start_flies_it_and_finds_the_hidden_force(vehicle):
+    # the drogues pull 15 % less than the scenario says, and the film starts 0.245 s into its flight
+    from drogue import api
+
+    flown = simulate(changed_scenario(load_scenario("pa1", ["integration.duration_s=3.3"]), {"drogue_force": np.array([0.85])}), "legacy")
+    on_film = slice(49, None)
+    truth = flown.series()
+    rng = np.random.default_rng(5)
+    n = truth.bet_s[on_film].size
+    noisy = (truth.effective_pitch_deg[on_film] + _noise(rng, n), truth.effective_yaw_deg[on_film] + _noise(rng, n))
+    chutes = (truth.pitch_deg[:, on_film], truth.yaw_deg[:, on_film])
+    measured = AngleSeries(truth.bet_s[on_film], *chutes, truth.chute_names, "film", *noisy, "tracked")
+    d = api.diagnose_against_scenario(measured, load_scenario("pa1"), "legacy", vehicle=vehicle, candidates=["angle_bias", "drogue_force"], jobs=2)
+    assert d.comparison.reference.source == "pa1 legacy (matched)" and d.context.scenario.bet_start_s == pytest.approx(measured.bet_s[0])
+    # measured: 0.859 (the film's velocity carried there under the scenario's own drag, not the weaker one that flew it)
+    assert [s.effects[-1] for s in d.selected] == ["drogue_force"] and d.selected[0].params["drogue_force_factor"] == pytest.approx(0.85, abs=0.015)
+
+
 def test_a_gap_that_lives_in_half_a_second_is_reported_as_that_half_second(flight, camera, vehicle):
     measured = _measured(flight, camera, vehicle, None, [])
     t = measured.bet_s

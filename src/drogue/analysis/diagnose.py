@@ -52,7 +52,10 @@ from drogue.analysis.selection import (
 from drogue.analysis.verdict import effect_text, side_and_evidence, verdict_text
 from drogue.angles import AngleSeries, CanopySeries
 from drogue.errors import DrogueError, StageOrderError
+from drogue.scenario import Scenario
 from drogue.signal import MIN_NOISE_DEG, measurement_noise_deg
+from drogue.simulate import canopy_series, simulate
+from drogue.simulate.match import match_start, pinned_to_trajectory
 from drogue.timebase import format_clock
 from drogue.trajectory import Trajectory
 
@@ -335,6 +338,46 @@ def diagnose(
         absorbing=absorbing,
         canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
         left_out=left_out_text(t, usable, scenario),
+    )
+
+
+def diagnose_against_scenario(
+    measured: AngleSeries,
+    scenario: Scenario,
+    model: str = "legacy",
+    camera=None,
+    vehicle=None,
+    trajectory: Trajectory | None = None,
+    candidates: list[str] | None = None,
+    jobs: int = 1,
+    measured_canopy: CanopySeries | None = None,
+    reference: AngleSeries | None = None,
+    reference_canopy: CanopySeries | None = None,
+) -> Diagnosis:
+    """Diagnose ``measured`` with ``scenario`` started where the measurement starts: the start matched to the
+    measurement's first half second (:func:`drogue.simulate.match.match_start`), pinned to the ``trajectory`` where
+    there is one; the reference is ``reference``, or else the matched scenario flown with ``model`` (its canopies
+    too); every candidate is tried, the dynamics ones re-simulating the matched scenario (:func:`diagnose`). What
+    ``drogue diagnose --scenario`` does.
+    """
+    matched, _ = match_start(scenario, measured, model)
+    if trajectory is not None:
+        matched = pinned_to_trajectory(matched, trajectory)
+    if reference is None:
+        flown = simulate(matched, model)
+        reference, reference_canopy = flown.series(f"{scenario.name} {model} (matched)"), canopy_series(flown, matched, camera)
+    return diagnose(
+        measured,
+        reference,
+        camera=camera,
+        vehicle=vehicle,
+        scenario=matched,
+        model=model,
+        candidates=candidates,
+        jobs=jobs,
+        trajectory=trajectory,
+        measured_canopy=measured_canopy,
+        reference_canopy=reference_canopy,
     )
 
 

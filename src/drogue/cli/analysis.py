@@ -352,10 +352,11 @@ def diagnose_command(
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import time
 
-    from drogue.analysis.diagnose import diagnose, write_diagnosis
+    from drogue.analysis.diagnose import diagnose, diagnose_against_scenario, write_diagnosis
     from drogue.calibration import load_camera
     from drogue.errors import DrogueError
     from drogue.runfile import provenance, read_angle_series
+    from drogue.scenario import load_scenario, resolve_scenario_path
     from drogue.vehicle import load_vehicle
 
     if benchmark:
@@ -377,45 +378,33 @@ def diagnose_command(
         from drogue.trajectory import read_trajectory
 
         trajectory = read_trajectory(trajectory_path)
-    matched = None
     inputs = [measured_path] + ([reference_path] if reference_path else []) + ([trajectory_path] if trajectory_path else [])
     attached_camera, attached_vehicle = run_attachments(measured_path) if calib_file is None or vehicle_file is None else (None, None)
     camera = load_camera(calib_file) if calib_file else attached_camera
     vehicle = load_vehicle(vehicle_file) if vehicle_file else attached_vehicle or load_vehicle()
-    if scenario is not None:
-        from drogue.scenario import load_scenario, resolve_scenario_path
-        from drogue.simulate import simulate
-        from drogue.simulate.match import match_start
-
-        inputs.append(resolve_scenario_path(scenario))
-        matched, _ = match_start(load_scenario(scenario), measured, model)
-        if trajectory is not None:
-            from drogue.simulate.match import pinned_to_trajectory
-
-            matched = pinned_to_trajectory(matched, trajectory)
+    candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
     unread: list[str] = []
+    measured_canopy = _canopies(measured_path, unread)
+    reference = reference_canopy = None
     if reference_path:
         reference, reference_canopy = read_angle_series(reference_path), _canopies(reference_path, unread)
-    else:
-        from drogue.simulate import canopy_series
-
-        flown = simulate(matched, model)
-        reference, reference_canopy = flown.series(f"{scenario} {model} (matched)"), canopy_series(flown, matched, camera)
-    candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
     with console.status("diagnosing") if not as_json else _nothing():
-        diagnosis = diagnose(
-            measured,
-            reference,
-            camera=camera,
-            vehicle=vehicle,
-            scenario=matched,
-            model=model,
-            candidates=candidates,
-            jobs=jobs,
-            trajectory=trajectory,
-            measured_canopy=_canopies(measured_path, unread),
-            reference_canopy=reference_canopy,
-        )
+        if scenario is None:
+            diagnosis = diagnose(
+                measured,
+                reference,
+                camera=camera,
+                vehicle=vehicle,
+                candidates=candidates,
+                jobs=jobs,
+                measured_canopy=measured_canopy,
+                reference_canopy=reference_canopy,
+            )
+        else:
+            inputs.append(resolve_scenario_path(scenario))
+            diagnosis = diagnose_against_scenario(
+                measured, load_scenario(scenario), model, camera, vehicle, trajectory, candidates, jobs, measured_canopy, reference, reference_canopy
+            )
     result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
     result["warnings"] += unread
     if out is not None:
