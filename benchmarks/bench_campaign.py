@@ -38,26 +38,27 @@ from drogue.calibration import default_camera_path  # noqa: E402
 from drogue.campaign.tasks import track_task  # noqa: E402
 from drogue.engine import run_tasks  # noqa: E402
 from drogue.runfile import read_run  # noqa: E402
+from drogue.tracking.options import TrackOptions  # noqa: E402
 from drogue.tracking.video import decode_only_throughput  # noqa: E402
 from drogue.vehicle import default_vehicle_path  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "videos" / "pa1_sample.mov"
-OPTIONS = {
-    "init": None,
-    "undistort": "points",
-    "image_every": 10,
-    "image_scale": 0.5,
-    "film_start_s": 1 * 3600 + 39 * 60 + 31.355,
-    "fps": None,
-    "forward_backward": True,
-    "scale_calibration": False,
-}
+OPTIONS = TrackOptions(
+    init=None,
+    undistort="points",
+    image_every=10,
+    image_scale=0.5,
+    film_start_s=1 * 3600 + 39 * 60 + 31.355,
+    fps=None,
+    forward_backward=True,
+    scale_calibration=False,
+)
 SYNC = ["BET=film+11:20:54.890"]
 
 
 def _track(films: list[Path], out: Path, jobs: int = 1, scheduler: str | None = None) -> float:
     out.mkdir(parents=True, exist_ok=True)
-    args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["bench"]) for f in films]
+    args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["bench"], None) for f in films]
     started = time.perf_counter()
     outcomes = run_tasks(track_task, args, [str(f) for f in films], jobs=jobs, scheduler=scheduler)
     seconds = time.perf_counter() - started

@@ -25,18 +25,19 @@ from drogue.campaign.tasks import remove_superseded_partials, track_task
 from drogue.cli import cli
 from drogue.engine import run_tasks
 from drogue.runfile import read_run
+from drogue.tracking.options import TrackOptions
 
 FRAMES = 150
-OPTIONS = {
-    "init": None,
-    "undistort": "points",
-    "image_every": 50,
-    "image_scale": 0.5,
-    "film_start_s": SAMPLE_FILM_START_S,
-    "fps": None,
-    "forward_backward": True,
-    "scale_calibration": False,
-}
+OPTIONS = TrackOptions(
+    init=None,
+    undistort="points",
+    image_every=50,
+    image_scale=0.5,
+    film_start_s=SAMPLE_FILM_START_S,
+    fps=None,
+    forward_backward=True,
+    scale_calibration=False,
+)
 SYNC = ["BET=film+11:20:54.890"]
 
 
@@ -134,7 +135,7 @@ def serial(films, tmp_path_factory) -> dict[str, Path]:
     from drogue.vehicle import default_vehicle_path
 
     out = tmp_path_factory.mktemp("serial")
-    args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"]) for f in films]
+    args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"], None) for f in films]
     outcomes = run_tasks(track_task, args, [str(f) for f in films], jobs=1)
     assert all(not o.error and not o.value["error"] for o in outcomes), [o.value for o in outcomes]
     return {Path(o.value["out"]).name: Path(o.value["out"]) for o in outcomes}
@@ -210,7 +211,7 @@ def test_a_worker_killed_mid_film_loses_nothing(films, serial, tmp_path):
                 killed.append(worker)
                 workers[names[worker]].kill()
 
-        args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"]) for f in films]
+        args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"], None) for f in films]
         outcomes = run_tasks(track_task, args, [str(f) for f in films], scheduler=address, reports=True, on_report=report)
     assert killed, "no worker was killed: the film finished before a report came"
     assert all(not o.error and not o.value["error"] for o in outcomes), [o.error or o.value["error"] for o in outcomes]

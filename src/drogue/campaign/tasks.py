@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from drogue.errors import DrogueError, PartialRunError, RunInterrupted
+from drogue.tracking.options import TrackOptions
 
 
 def is_url(path: str) -> bool:
@@ -76,9 +77,19 @@ def put_atomically(local_file: str, url: str) -> None:
 
 
 def track_task(
-    film: str, out_dir: str, calib: str, vehicle: str, options: dict, sync_texts: list, pair_texts: list, argv: list, reporter=None
+    film: str,
+    out_dir: str,
+    calib: str,
+    vehicle: str,
+    options: TrackOptions,
+    sync_texts: list,
+    pair_texts: list,
+    argv: list,
+    marks: str | None = None,
+    reporter=None,
 ) -> dict:
-    """Track one film into ``<out_dir>/<film stem>.mcap``; its summary (``error`` "" when it worked).
+    """Track one film into ``<out_dir>/<film stem>.mcap`` with ``options`` (and the hand ``marks`` file, if
+    any); its summary (``error`` "" when it worked).
 
     ``reporter.put((film, frames_done, frames_total, frames_per_s))`` every 10 frames.
     A :class:`DrogueError` (a bad film, a failed start) is returned as the summary's
@@ -88,7 +99,7 @@ def track_task(
     from drogue.calibration import load_camera
     from drogue.runfile import provenance
     from drogue.timebase import resolve_frame_rate
-    from drogue.tracking.pipeline import TrackOptions, track_film
+    from drogue.tracking.pipeline import track_film
     from drogue.tracking.video import probe
     from drogue.tracking.writer import track_summary
     from drogue.vehicle import load_vehicle
@@ -102,29 +113,25 @@ def track_task(
             out_path = Path(staging) / f"{stem}.mcap" if remote_out else Path(out_name)
             camera, vehicle_geometry = load_camera(local_path(calib)), load_vehicle(local_path(vehicle))
             info = probe(here)
-            rate = resolve_frame_rate(film, info.fps, options.get("fps"), camera.frame_rate_fps, camera.source)
+            rate = resolve_frame_rate(film, info.fps, options.fps, camera.frame_rate_fps, camera.source)
             entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]
-            sync = sync_stage.resolve(
-                entries, rate.fps, film_start_s=options.get("film_start_s", 0.0), record_frames=info.frame_count, rate_source=rate.source
-            )
+            sync = sync_stage.resolve(entries, rate.fps, film_start_s=options.film_start_s, record_frames=info.frame_count, rate_source=rate.source)
 
             def progress(done: int, total: int) -> None:
                 if reporter is not None and (done % 10 == 0 or done == total):
                     reporter.put((film, done, total, done / max(1e-9, time.perf_counter() - started)))
 
-            marks = options.get("marks")
-            track_options = TrackOptions(**{k: v for k, v in options.items() if k != "marks"})
             inputs = [here, local_path(calib), local_path(vehicle)] + ([local_path(marks)] if marks else [])
             corrected = {}
             if marks:
                 from drogue.tracking.retrack import track_with_marks
 
                 track, angles, correction, note = track_with_marks(
-                    here, out_path, local_path(marks), camera, vehicle_geometry, sync, track_options, rate.fps, provenance(inputs, argv), progress
+                    here, out_path, local_path(marks), camera, vehicle_geometry, sync, options, rate.fps, provenance(inputs, argv), progress
                 )
                 corrected = {"marks": {"note": note, "reports": [r.as_dict() for r in correction.reports]}}
             else:
-                track, angles = track_film(here, out_path, camera, vehicle_geometry, sync, track_options, provenance(inputs, argv), progress)
+                track, angles = track_film(here, out_path, camera, vehicle_geometry, sync, options, provenance(inputs, argv), progress)
             if remote_out:
                 put_atomically(str(out_path), out_name)
         summary = track_summary(track, angles, sync)

@@ -141,6 +141,7 @@ def track_command(
     from drogue.campaign.progress import CampaignBar
     from drogue.campaign.tasks import is_url, leftovers_of, remove_superseded_partials, track_task
     from drogue.engine import run_tasks
+    from drogue.tracking.options import TrackOptions
     from drogue.vehicle import default_vehicle_path
 
     films_given = _expand_films(films)
@@ -158,25 +159,25 @@ def track_command(
     unreadable = _check_inputs(films_given, calib, vehicle, sync_texts, pair_texts)
     given = films_given  # the results in this order, a refused film in its place
     films_given = [f for f in films_given if f not in unreadable]
-    options = {
-        "init": _parse_init(init),
-        **({"marks": _absolute(str(marks_file))} if marks_file else {}),
-        "undistort": undistort,
-        "image_every": image_every,
-        "image_scale": image_scale,
-        "film_start_s": parse_clock_option(film_start, "--film-start"),
-        "fps": fps,
-        "forward_backward": not no_forward_backward,
-        "scale_calibration": scale_calibration,
-        "deinterlace": deinterlace,
-        "canopy": canopy,
-    }
+    options = TrackOptions(
+        init=_parse_init(init),
+        undistort=undistort,
+        image_every=image_every,
+        image_scale=image_scale,
+        film_start_s=parse_clock_option(film_start, "--film-start"),
+        fps=fps,
+        forward_backward=not no_forward_backward,
+        scale_calibration=scale_calibration,
+        deinterlace=deinterlace,
+        canopy=canopy,
+    )
+    marks = _absolute(str(marks_file)) if marks_file else None
     argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
     keys, out_folder = films_given, str(out_dir)
     if scheduler:  # the workers' working folders are not this one: paths from the root
         keys, out_folder = [_absolute(f) for f in keys], _absolute(out_folder)
         calib, vehicle = _absolute(calib), _absolute(vehicle)
-    args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv) for key in keys]
+    args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv, marks) for key in keys]
     for leftover in leftovers_of(keys, out_folder):
         click.echo(
             f"warning: {leftover}: a leftover of an interrupted run of this film; `drogue recover {leftover}` "
