@@ -17,8 +17,18 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from drogue import sync as sync_stage
+from drogue.calibration import load_camera
 from drogue.errors import DrogueError, PartialRunError, RunInterrupted
+from drogue.runfile import provenance
+from drogue.runfile.integrity import leftover_partials
+from drogue.timebase import resolve_frame_rate
 from drogue.tracking.options import TrackOptions
+from drogue.tracking.pipeline import track_film
+from drogue.tracking.retrack import track_with_marks
+from drogue.tracking.video import probe
+from drogue.tracking.writer import track_summary
+from drogue.vehicle import load_vehicle
 
 
 def is_url(path: str) -> bool:
@@ -95,14 +105,6 @@ def track_task(
     A :class:`DrogueError` (a bad film, a failed start) is returned as the summary's
     ``error``, with the run file kept if one was written (marked partial).
     """
-    from drogue import sync as sync_stage
-    from drogue.calibration import load_camera
-    from drogue.runfile import provenance
-    from drogue.timebase import resolve_frame_rate
-    from drogue.tracking.pipeline import track_film
-    from drogue.tracking.video import probe
-    from drogue.tracking.writer import track_summary
-    from drogue.vehicle import load_vehicle
 
     started = time.perf_counter()
     stem = Path(film.rstrip("/").rsplit("/", 1)[-1]).stem
@@ -124,8 +126,6 @@ def track_task(
             inputs = [here, local_path(calib), local_path(vehicle)] + ([local_path(marks)] if marks else [])
             corrected = {}
             if marks:
-                from drogue.tracking.retrack import track_with_marks
-
                 track, angles, correction, note = track_with_marks(
                     here, out_path, local_path(marks), camera, vehicle_geometry, sync, options, rate.fps, provenance(inputs, argv), progress
                 )
@@ -169,7 +169,6 @@ def remove_superseded_partials(outputs: list[Path], since: float = 0.0) -> list[
 
 def leftovers_of(films: list[str], out_dir: str) -> list[Path]:
     """Partial files earlier interrupted runs of these films left in ``out_dir`` (local folders only)."""
-    from drogue.runfile.integrity import leftover_partials
 
     if is_url(out_dir):
         return []

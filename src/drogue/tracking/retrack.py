@@ -20,15 +20,20 @@ import numpy as np
 
 from drogue.camera import Camera, pixels_to_undistorted_pixels, undistort_frame
 from drogue.errors import DrogueError
-from drogue.sync import Sync
+from drogue.runfile import RunWriter, read_run, sha256_file
+from drogue.runfile.reader import vent_track
+from drogue.sync import Sync, SyncCheck
+from drogue.timebase import log_time_ns_to_bet
 from drogue.tracking.attach_angles import TrackedAngles
-from drogue.tracking.canopy import CanopyRow
+from drogue.tracking.canopy import CanopyMeasurer, CanopyRow
 from drogue.tracking.correct import Correction, correct_track
-from drogue.tracking.marks import Mark, marks_from_records
+from drogue.tracking.marks import Mark, marks_from_records, read_marks
 from drogue.tracking.options import TrackOptions
+from drogue.tracking.pipeline import track_film
 from drogue.tracking.results import FilmTrack, VentRow
+from drogue.tracking.status import MEASURED
 from drogue.tracking.telecine import Pulldown
-from drogue.tracking.video import DecodeReport, read_film_frames
+from drogue.tracking.video import DecodeReport, probe, read_film_frames
 from drogue.tracking.writer import ResultStream, annotation, to_film_pixels
 from drogue.vehicle import Vehicle
 
@@ -38,8 +43,6 @@ TRACKING_KEYS = ("undistort", "deinterlace", "scale_calibration", "settings", "b
 
 def belongs(film: Path, run) -> str:
     """ "" if the run was tracked from this film, else why not (one sentence)."""
-    from drogue.runfile import sha256_file
-    from drogue.tracking.video import probe
 
     recorded = run.input_sha256()
     if not recorded:  # a run with no record of its inputs: the frame count is checked instead
@@ -99,7 +102,6 @@ def reusable(run, film: Path, marks: list[Mark], options: TrackOptions, sync: Sy
 
 def earlier_track(run, names: tuple[str, ...], camera: Camera, options: TrackOptions, fps: float) -> FilmTrack:
     """An earlier run file's track, in the tracker's pixels (undistorted where frames were), with its decoding record."""
-    from drogue.runfile.reader import vent_track
 
     tables = [vent_track(run, n) for n in names]
     ideal = options.undistort == "frames"
@@ -174,7 +176,6 @@ def retrack_run(
     DrogueError
         A frame next to a mark cannot be decoded (nothing is written then).
     """
-    from drogue.runfile import RunWriter, read_run
 
     film = Path(film)
     run = earlier_run if earlier_run is not None else read_run(earlier_path)
@@ -268,9 +269,6 @@ def _canopies_after(run, track: FilmTrack, camera: Camera, vehicle: Vehicle, opt
     """Each frame's canopy rows after a correction: the earlier run's where the correction left every vent where it
     was (the same status, within 1 px), measured again on the others' film frames (``film_frames(first, last)``,
     a stretch of them at a time), the rim next to the vent as corrected."""
-    from drogue.runfile.reader import vent_track
-    from drogue.tracking.canopy import CanopyMeasurer
-    from drogue.tracking.status import MEASURED
 
     u, v = to_film_pixels(camera, options, track.u_px, track.v_px)
     frames, names = track.frame.size, track.chute_names
@@ -308,7 +306,6 @@ def _value(x, key: str):
 
 def _annotations(writer, track: FilmTrack, angles: TrackedAngles, camera: Camera, options: TrackOptions, image_times: list[int]) -> None:
     """The stored frames' annotations drawn again from the corrected track (at the earlier images' times)."""
-    from drogue.timebase import log_time_ns_to_bet
 
     writer.add_topic("/camera/annotations", "foxglove.ImageAnnotations")
     image_bet = log_time_ns_to_bet(np.asarray(image_times, dtype=np.int64), writer.test_date)
@@ -339,10 +336,6 @@ def track_with_marks(
     tracked whole first (into a hidden file beside it, deleted once the corrected one is written) and then corrected.
     The marks file is checked before any output is touched.
     """
-    from drogue.runfile import read_run
-    from drogue.tracking.marks import read_marks
-    from drogue.tracking.pipeline import track_film
-    from drogue.tracking.video import probe
 
     film, out_path = Path(film), Path(out_path)
     names = tuple(c.name for c in vehicle.chutes)
@@ -392,7 +385,6 @@ def run_setup(run) -> tuple[TrackOptions, Sync, float]:
     DrogueError
         The run was tracked with tracker settings other than the defaults (give them again on ``track --marks``).
     """
-    from drogue.sync import SyncCheck
 
     stored = run.metadata_json("tracking", "options", None)
     if not isinstance(stored, dict):

@@ -3,13 +3,14 @@ the film is tracked, the stored frames' annotations, and the film's records at i
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, fields
 
 import numpy as np
 
 from drogue.camera import Camera, undistorted_pixels_to_pixels
-from drogue.runfile import CANOPY_SCHEMA
+from drogue.runfile import ANGLES_SCHEMA, CANOPY_SCHEMA, angles_schema
 from drogue.sync import Sync
+from drogue.timebase import foxglove_time
 from drogue.tracking.attach_angles import TrackedAngles, track_angles
 from drogue.tracking.canopy import CanopyRow
 from drogue.tracking.options import TrackOptions
@@ -51,7 +52,6 @@ def to_film_pixels(camera: Camera, options: TrackOptions, u, v):
 
 def annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float, scale: float = 1.0) -> dict:
     """``foxglove.ImageAnnotations`` of the vents (film pixels) on an image ``scale`` times the film's size."""
-    from drogue.timebase import foxglove_time
 
     colours = {0: (0.1, 1.0, 0.2), 1: (1.0, 0.8, 0.0), 2: (1.0, 0.1, 0.1), 3: (0.2, 0.7, 1.0), 4: (1.0, 0.3, 1.0)}
     names = {0: "tracked", 1: "coasted", 2: "lost", 3: "re-acquired", 4: "marked"}
@@ -136,7 +136,6 @@ class ResultStream:
     """
 
     def __init__(self, run, names: tuple[str, ...], camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, fps: float):
-        from drogue.runfile import ANGLES_SCHEMA, angles_schema
 
         self.run, self.names, self.camera, self.vehicle, self.sync, self.options, self.fps = run, names, camera, vehicle, sync, options, fps
         self.written = 0
@@ -234,7 +233,6 @@ class ResultStream:
 
     def angles(self) -> TrackedAngles:
         """The angles of every block written, joined: what the run file holds."""
-        from dataclasses import fields
 
         joined = {}
         for f in fields(TrackedAngles):
