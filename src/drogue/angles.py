@@ -15,10 +15,14 @@ Everything here is vectorized over leading dimensions and does no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from drogue.errors import DrogueError
+from drogue.timebase import format_clock
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -175,8 +179,6 @@ class AngleSeries:
     @property
     def label(self) -> str:
         """A short name for legends and tables: the kind and the file's stem."""
-        from pathlib import Path
-
         stem = Path(self.source).stem if self.source else ""
         return " ".join(part for part in (self.kind, stem) if part) or "series"
 
@@ -191,9 +193,6 @@ class AngleSeries:
             angles, BET not strictly increasing, or a gap (a step longer than
             ``max_gap_factor`` times the median step).
         """
-        from drogue.errors import DrogueError
-        from drogue.timebase import format_clock
-
         where = self.source or "angle series"
         if not self.chute_names:
             raise DrogueError(f"{where}: no per-chute columns (<chute>_pitch_deg, <chute>_yaw_deg), e.g. chute1_pitch_deg")
@@ -231,9 +230,6 @@ class AngleSeries:
             If any requested time lies outside the series.
         """
         from scipy.interpolate import CubicSpline
-
-        from drogue.errors import DrogueError
-        from drogue.timebase import format_clock
 
         t = np.asarray(bet_s, dtype=np.float64)
         lo, hi = self.bet_s[0], self.bet_s[-1]

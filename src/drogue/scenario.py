@@ -31,6 +31,8 @@ import yaml
 from numpy.typing import NDArray
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from drogue.atomic import write_atomic
+from drogue.calibration import calibration_dir, shipped_dir
 from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 from drogue.timebase import parse_clock
 from drogue.vehicle import Vehicle, load_vehicle
@@ -288,8 +290,6 @@ class Scenario:
 
 def scenario_dir() -> Path:
     """The folder of shipped scenarios (``drogue/data/scenarios`` in a wheel, ``scenarios/`` in a checkout)."""
-    from drogue.calibration import shipped_dir
-
     return shipped_dir("scenarios")
 
 
@@ -313,8 +313,6 @@ def read_scenario_dict(path: str | os.PathLike) -> dict:
 def write_scenario(path: str | os.PathLike, scenario: Scenario, header: str = "") -> None:
     """Write a scenario as a scenario file (atomically) that reads back as the same scenario from wherever it is:
     its vehicle file and its dispersions file named by absolute path. ``header`` becomes its opening comment."""
-    from drogue.atomic import write_atomic
-
     raw = copy.deepcopy(scenario.raw)
     if scenario.vehicle is not None and scenario.vehicle.source:
         raw["vehicle_file"] = str(Path(scenario.vehicle.source).resolve())
@@ -535,8 +533,6 @@ def _scenario_vehicle(vehicle_file: str, source: str | os.PathLike) -> Vehicle:
         if beside.is_file():
             path = beside
     if not path.is_file():
-        from drogue.calibration import calibration_dir
-
         shipped = calibration_dir() / path.name
         if shipped.is_file():
             path = shipped

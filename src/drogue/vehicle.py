@@ -109,7 +109,7 @@ def _vehicle_model():
 
 def default_vehicle_path() -> Path:
     """Path of the shipped PA-1 vehicle description."""
-    from drogue.calibration import calibration_dir
+    from drogue.calibration import calibration_dir  # pydantic's import, which the commands that read run files never need
 
     return calibration_dir() / PA1_VEHICLE_FILE
 

@@ -30,6 +30,7 @@ with a sample every 0.1 s.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -39,6 +40,7 @@ from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries
 from drogue.errors import DrogueError, StageOrderError
+from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
 from drogue.signal import Oscillation, extrema_count, fit_oscillation
 from drogue.timebase import format_clock
 
@@ -648,10 +650,6 @@ def write_comparison(path, comparison: Comparison, provenance_record: dict) -> N
     * metadata ``comparison`` (the result's sections, as JSON text) and the attachment
       ``comparison.json`` (the whole result, as ``drogue compare --json`` prints it).
     """
-    import json
-
-    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
-
     table = comparison.aligned_table()
     aligned = comparison.aligned_reference().table().rename(columns={"time_s": "bet_s"})
     result = comparison.as_dict()

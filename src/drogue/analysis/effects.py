@@ -33,6 +33,8 @@ from drogue.analysis.compare import Interpolant
 from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, ray_to_riser_direction
 from drogue.camera import Camera, pixels_to_camera_rays, project_camera_points
 from drogue.errors import DrogueError
+from drogue.simulate import simulate
+from drogue.simulate.flight import monte_carlo
 
 Side = Literal["measurement", "kinematic", "dynamics"]
 
@@ -324,8 +326,6 @@ class GapModel:
         key = self._key(x)
         cached = self._base_cache.get(key)
         if cached is None:
-            from drogue.simulate import simulate
-
             result = simulate(self._scenario(x), self.context.model)
             at = self.context.trajectory_bet_s
             velocity = _velocity_at(at, result.bet_s, result.velocity_m_s)
@@ -359,7 +359,6 @@ class GapModel:
                 todo.setdefault(key, np.asarray(x, float))
         if len(todo) < 2:
             return
-        from drogue.simulate.flight import monte_carlo
 
         angles = ("pitch_deg", "yaw_deg", "effective_pitch_deg", "effective_yaw_deg", "velocity_m_s")
         result = monte_carlo([self._scenario(x) for x in todo.values()], self.context.model, keep_all_diverged=True, fields=angles)

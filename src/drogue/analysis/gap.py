@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 
 from drogue.analysis.effects import GapContext, GapModel
 from drogue.angles import angles_to_direction
-from drogue.signal import correlation_effective_samples
+from drogue.camera import project_camera_points
+from drogue.signal import correlation_effective_samples, extrema
 
 #: Windows: the residual's local RMS over a sliding span of this fraction of the record (and at least 3
 #: samples) must exceed the global RMS by this factor; at most MAX_WINDOWS are reported.
@@ -138,8 +139,6 @@ def spearman(x: NDArray, y: NDArray) -> float:
 
 def _envelope(t: NDArray, angle: NDArray) -> NDArray:
     """The oscillation's amplitude against time: the extrema's magnitudes (about the trend), interpolated."""
-    from drogue.signal import extrema
-
     ok = np.isfinite(angle)
     if ok.sum() < 5:
         return np.full(t.size, np.nan)
@@ -198,8 +197,6 @@ def residual_covariates(context: GapContext, residual: dict[str, NDArray], floor
 
 def _image_radius(context: GapContext, pitch: NDArray, yaw: NDArray) -> NDArray:
     """Mean distance of the vents' images from the principal point, distorted pixels, per sample."""
-    from drogue.camera import project_camera_points
-
     camera = context.camera
     mounting = camera.require_mounting()
     reference = context.reference

@@ -20,13 +20,16 @@ correction; the provenance of every input.
 from __future__ import annotations
 
 import base64
+import datetime as dt
 import io
 import os
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from drogue import __version__
 from drogue.analysis.compare import AXES, DEFAULT_MAX_LAG_S, compare
 from drogue.analysis.figures import (
     MANUAL_COLOUR,
@@ -36,6 +39,8 @@ from drogue.analysis.figures import (
     Trace,
     angles_figure,
     canopy_state,
+    correction_overlay,
+    gap_map,
     residuals_figure,
     tracking_quality,
     tracks_on_frame,
@@ -56,9 +61,11 @@ from drogue.analysis.report_tables import (
     sync_table,
     tracking_tables,
 )
+from drogue.analysis.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
 from drogue.angles import AngleSeries
+from drogue.atomic import write_atomic
 from drogue.errors import DrogueError
-from drogue.runfile import Run, read_angle_series, read_run, run_angle_series, vent_track
+from drogue.runfile import Run, decode_compressed_image, read_angle_series, read_run, run_angle_series, vent_track
 from drogue.signal import MIN_EXTREMA_REPORTED
 from drogue.timebase import format_clock, log_time_ns_to_bet
 
@@ -90,7 +97,6 @@ def _frame_image(run: Run, bet_s: np.ndarray, frames: np.ndarray) -> tuple[np.nd
     """The stored frame nearest the middle of the run and what it is ("frame 200, BET ..."); (None, "") if it stored none."""
     if "/camera/image" not in run.topics or run.topics["/camera/image"].message_count == 0:
         return None, ""
-    from drogue.runfile import decode_compressed_image
 
     middle = run.topics["/camera/image"].message_count // 2
     message = run.message_at("/camera/image", middle)
@@ -215,8 +221,6 @@ def build_report(
 
 def _add_identification(report: Report, identification) -> None:
     """The identification section: its summary and warnings, the three flights overlaid, the fitted numbers."""
-    from drogue.analysis.figures import correction_overlay
-
     report.identification = [identification.summary] + list(identification.warnings)
     c = identification.curves
     report.figures.append(
@@ -252,9 +256,6 @@ def _add_identification(report: Report, identification) -> None:
 
 def _add_diagnosis(report: Report, diagnosis) -> None:
     """The diagnosis section: its verdict and evidence first, the gap map, the overlay, the effects and windows."""
-    from drogue.analysis.figures import correction_overlay, gap_map
-    from drogue.analysis.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
-
     report.diagnosis = [diagnosis.verdict] + diagnosis.evidence
     table = diagnosis.residuals()
     t = table.bet_s.to_numpy()
@@ -553,11 +554,7 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
     dict
         ``html``, ``pdf``, ``figures``, ``tables``: the paths written.
     """
-    from importlib.resources import files
-
     from jinja2 import Environment, select_autoescape
-
-    from drogue.atomic import write_atomic
 
     out = Path(out_dir)
     contents: dict[Path, bytes] = {}
@@ -595,9 +592,6 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
     templates = files("drogue.analysis") / "templates"
     environment = Environment(autoescape=select_autoescape(["html"]))
     page = environment.from_string((templates / "report.html").read_text(encoding="utf-8"))
-    import datetime as dt
-
-    from drogue import __version__
 
     html = page.render(
         report=report,

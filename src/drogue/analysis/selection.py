@@ -10,7 +10,9 @@ batch of runs. No I/O.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
+import multiprocessing as mp
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -501,9 +503,6 @@ class Evaluator:
         heavy = [k for k, call in enumerate(calls) if any(e.side == "dynamics" for e in call[0])]
         out: list[EffectFit | None] = [None] * len(calls)
         if self.jobs > 1 and len(heavy) > 1:
-            import concurrent.futures as cf
-            import multiprocessing as mp
-
             if self.pool is None:
                 self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"))
             futures = {k: self.pool.submit(_evaluate_or_reason, *calls[k]) for k in heavy}

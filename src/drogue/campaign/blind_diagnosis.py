@@ -23,14 +23,27 @@ from __future__ import annotations
 
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from drogue import pa1
-from drogue.analysis.effects import EFFECTS, GapContext, GapModel, changed_scenario
+from drogue import pa1, synth
+from drogue.analysis.diagnose import diagnose
+from drogue.analysis.effects import EFFECTS, TRAJECTORY_SIGMA_M_S, GapContext, GapModel, changed_scenario
+from drogue.angles import AngleSeries
+from drogue.calibration import load_camera
+from drogue.engine import run_tasks
+from drogue.errors import DrogueError
+from drogue.scenario import load_scenario
 from drogue.signal import ar1_noise
+from drogue.simulate import simulate
+from drogue.simulate.match import pinned_to_trajectory
+from drogue.sync import parse_offset, resolve
+from drogue.synth import splayed
+from drogue.tracking.pipeline import TrackOptions, track_film
+from drogue.trajectory import Trajectory
+from drogue.vehicle import load_vehicle
 
 #: Hidden effects' sizes: per parameter, the magnitude range drawn (a random sign unless the range is absolute).
 SIZES = {
@@ -137,25 +150,12 @@ def _ar1(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def _splayed(series, vehicle):
     """The flight's per-chute angles spread +-SPLAY_DEG in yaw (:func:`drogue.synth.splayed`)."""
-    from dataclasses import replace
-
-    from drogue.synth import splayed
-
     return replace(splayed(series, vehicle, SPLAY_DEG)[0], source="nominal flight", kind="simulated")
 
 
 def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | None = None) -> Case:
     """Make one case's measurement, diagnose it blind, and record the answer (in place; returned); ``candidates``
     (default: all, as the benchmark does) limits the effects tried."""
-    from drogue.analysis.diagnose import diagnose
-    from drogue.angles import AngleSeries
-    from drogue.calibration import load_camera
-    from drogue.errors import DrogueError
-    from drogue.scenario import load_scenario
-    from drogue.simulate import simulate
-    from drogue.simulate.match import pinned_to_trajectory
-    from drogue.vehicle import load_vehicle
-
     rng = np.random.default_rng([seed, case.index])
     camera, vehicle = load_camera(), load_vehicle()
     # a random start; a film's is held near one whose spread canopies stay in the frame (the tracker would lose them)
@@ -223,9 +223,6 @@ def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | N
 def _trajectory(flight, rng: np.random.Generator):
     """The flight's best-estimated trajectory: its altitude and ground velocity every 0.05 s, the velocity with the
     noise a BET's has (:data:`~drogue.analysis.effects.TRAJECTORY_SIGMA_M_S`)."""
-    from drogue.analysis.effects import TRAJECTORY_SIGMA_M_S
-    from drogue.trajectory import Trajectory
-
     every = max(1, int(round(0.05 / float(np.median(np.diff(flight.bet_s))))))
     t = flight.bet_s[::every]
     velocity = flight.velocity_m_s[:, ::every] + rng.normal(0, TRAJECTORY_SIGMA_M_S, (3, t.size))
@@ -235,10 +232,6 @@ def _trajectory(flight, rng: np.random.Generator):
 def _through_film(case: Case, flown, camera, vehicle, frames: int, seed: int):
     """Render the flight with the hidden effects (of :data:`FILM_EFFECTS`) as reality perturbations, track it, return the
     tracked series."""
-    from drogue import synth
-    from drogue.sync import parse_offset, resolve
-    from drogue.tracking.pipeline import TrackOptions, track_film
-
     hidden = case.hidden
     perturbations = synth.Perturbations(
         mounting_error_deg=tuple(hidden.get("camera_misalignment", (0.0, 0.0, 0.0))),
@@ -372,8 +365,6 @@ def run_benchmark(
     A case that fails outright (its worker lost more often than the scheduler allows) is
     scored as an error naming it; the others are scored.
     """
-    from drogue.engine import run_tasks
-
     cases = draw_cases(n, seed, film_cases, two, three)
     finished = [0]
 

@@ -13,13 +13,20 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from drogue import __version__
+from drogue.analysis.report import build_report, write_report
 from drogue.atomic import write_atomic
+from drogue.engine import run_tasks
 from drogue.errors import DrogueError
+from drogue.runfile import read_run
+from drogue.runfile.integrity import leftover_partials
+from drogue.timebase import format_clock
 
 REPORTS_FOLDER = "reports"
 """Each film's report goes to ``<folder>/reports/<run file stem>/report.html``."""
@@ -51,8 +58,6 @@ def _report_path(folder: Path, run_path: Path) -> Path:
 
 def film_row(path: Path, folder: Path) -> tuple[dict, tuple[str, ...]]:
     """One run file's row (and its chutes' names); a file that cannot be read gives a row saying why."""
-    from drogue.runfile import read_run
-
     row: dict = {"run_file": path.name, "status": "", "problem": ""}
     try:
         run = read_run(path)
@@ -102,8 +107,6 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
     DrogueError
         The folder does not exist or holds no run file.
     """
-    from drogue.runfile.integrity import leftover_partials
-
     folder = Path(folder)
     if not folder.is_dir():
         raise DrogueError(f"{folder}: not a folder")
@@ -152,12 +155,7 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
 def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None = None, html_path: str | os.PathLike | None = None) -> list[Path]:
     """Write the table as CSV (``campaign.csv``) and the HTML index (``index.html``) into the
     folder (or where given), each under a temporary name renamed into place."""
-    from importlib.resources import files
-
     from jinja2 import Environment, select_autoescape
-
-    from drogue import __version__
-    from drogue.timebase import format_clock
 
     csv_target = Path(csv_path) if csv_path else summary.folder / "campaign.csv"
     html_target = Path(html_path) if html_path else summary.folder / "index.html"
@@ -182,8 +180,6 @@ def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None =
 
 def report_task(run_path: str, report_dir: str) -> str:
     """Write one film's report (``drogue report RUN -o DIR``); the page's path."""
-    from drogue.analysis.report import build_report, write_report
-
     return write_report(build_report(run_path), report_dir)["html"][0]
 
 
@@ -191,8 +187,6 @@ def write_reports(summary: CampaignSummary, scheduler: str | None = None, jobs: 
     """Write the report of every tracked run of the summary that has none yet, as a campaign
     (``jobs`` local processes or the Dask cluster at ``scheduler``); the
     :class:`~drogue.engine.Outcome` of each. Rerun :func:`summarize_campaign` to link them."""
-    from drogue.engine import run_tasks
-
     folder = summary.folder.resolve()
     tracked = summary.table[summary.table.status.isin(["complete", "partial"]) & (summary.table.report.fillna("") == "")]
     runs = [folder / name for name in tracked.run_file]

@@ -21,11 +21,15 @@ from mcap.reader import make_reader
 if TYPE_CHECKING:
     from drogue.camera import Camera
     from drogue.vehicle import Vehicle
+import tempfile
+import zlib
+
 from drogue.errors import DrogueError
 from drogue.runfile.foxglove import camera_from_calibration_message
 from drogue.runfile.integrity import MAGIC, damage_error
 from drogue.runfile.writer import RunWriter
 from drogue.timebase import PA1_TEST_DATE, log_time_ns_to_bet
+from drogue.vehicle import load_vehicle
 
 
 @dataclass(frozen=True)
@@ -154,22 +158,18 @@ def vent_track(run: Run, chute: str) -> pd.DataFrame:
 
 def attached_camera(run: Run) -> Camera | None:
     """The calibration file attached to a run (``calibration.yaml``), loaded; None if it carries none."""
-    from drogue.calibration import load_camera
+    from drogue.calibration import load_camera  # pydantic, which reading a run file otherwise never needs
 
     return _load_attached(run, "calibration.yaml", load_camera)
 
 
 def attached_vehicle(run: Run) -> Vehicle | None:
     """The vehicle file attached to a run (``vehicle.yaml``), loaded; None if it carries none."""
-    from drogue.vehicle import load_vehicle
-
     return _load_attached(run, "vehicle.yaml", load_vehicle)
 
 
 def _load_attached(run: Run, name: str, load):
     """An attachment written to a temporary file and loaded from it (the loaders read files), or None."""
-    import tempfile
-
     data = run.attachments.get(name)
     if data is None:
         return None
@@ -250,7 +250,6 @@ def read_run(path: str | os.PathLike) -> Run:
         The file is missing, is not MCAP, is cut off or damaged: one line naming what is
         damaged (the record, its offset, the topics in it) and pointing at ``drogue recover``.
     """
-
     path = Path(path)
     if not path.is_file():
         raise DrogueError(f"{path}: run file not found")
@@ -319,7 +318,6 @@ def _check_crcs(path: Path) -> None:
 
 
 def _crc32(f, start: int, length: int, block: int = 1 << 22) -> int:
-    import zlib
 
     f.seek(start)
     crc = 0

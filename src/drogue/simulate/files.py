@@ -7,6 +7,7 @@ import pandas as pd
 
 from drogue.angles import CanopySeries, angle_between_deg, angles_to_direction, direction_to_angles
 from drogue.camera import Camera
+from drogue.runfile import ANGLES_SCHEMA, SIM_CANOPY_SCHEMA, RunWriter, angles_schema, canopy_series_from_table
 from drogue.scenario import Scenario
 from drogue.simulate.flight import MonteCarloResult, SimResult
 
@@ -69,8 +70,6 @@ def canopy_table(result: SimResult, scenario: Scenario, camera: Camera | None = 
 
 def canopy_series(result: SimResult, scenario: Scenario, camera: Camera | None = None) -> CanopySeries:
     """:func:`canopy_table` as the :class:`~drogue.angles.CanopySeries` the analysis stages take."""
-    from drogue.runfile import canopy_series_from_table
-
     return canopy_series_from_table(canopy_table(result, scenario, camera), f"{result.scenario} {result.model}", "simulated")
 
 
@@ -81,8 +80,6 @@ def write_sim_run(
     same tools plot both), ``/sim/state``, ``/sim/canopy`` (:func:`canopy_table`, its ranges from
     ``camera``'s mounting), metadata ``simulation`` (and any ``extra_metadata`` records, such as the
     start's ``match``) and the scenario and vehicle files."""
-    from drogue.runfile import ANGLES_SCHEMA, SIM_CANOPY_SCHEMA, RunWriter, angles_schema
-
     angles, state, canopy = angles_table(result), state_table(result), canopy_table(result, scenario, camera)
     with RunWriter(path, provenance_record) as run:
         run.add_topic("/drogue/angles", ANGLES_SCHEMA, angles_schema(len(result.chute_names)))
@@ -114,8 +111,6 @@ def write_monte_carlo_run(
     """Write a Monte Carlo as MCAP: ``/monte_carlo/bands`` (percentiles of the effective and per-chute
     angles and the total angle of attack over the runs, per sample) and the per-run ``summary`` as
     metadata. Returns the bands table."""
-    from drogue.runfile import RunWriter
-
     bands = {"bet_s": mc.bet_s}
     names = {"pitch_deg": "effective_pitch_deg", "yaw_deg": "effective_yaw_deg", "total_aoa_deg": "total_aoa_deg"}
     for label, name in names.items():

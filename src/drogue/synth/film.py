@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
+import queue
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -16,6 +19,7 @@ from drogue.angles import AngleSeries, CanopySeries
 from drogue.atomic import write_atomic
 from drogue.camera import Camera
 from drogue.errors import DrogueError
+from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, camera_calibration_message
 from drogue.synth.looks import PRESETS, FilmLook, family_for, film_look, film_vehicle
 from drogue.synth.render import FramePlan, SceneRenderer, plan_frames
 from drogue.synth.truth import compute_truth
@@ -189,7 +193,6 @@ def render_frames(film: SynthFilm, workers: int = 1) -> Iterator[NDArray[np.uint
             previous = previous if duplicate[f] and previous is not None else renderer.render(film.plan, f)
             yield previous
         return
-    import multiprocessing as mp
 
     _WORKER["renderer"], _WORKER["plan"] = renderer, film.plan
     try:
@@ -251,8 +254,6 @@ def write_film(
         writer = VideoWriter(tmp, fps, cam.size, crf=crf, preset="medium", keyframe_interval=max(1, int(round(fps / 4))))
     else:
         writer = _Mp4vWriter(tmp, fps, cam.size)
-    import queue
-    import threading
 
     frames: queue.Queue = queue.Queue(maxsize=4)
     failure: list[BaseException] = []
@@ -310,9 +311,6 @@ def write_truth(film: SynthFilm, stem: os.PathLike | str, provenance_record: dic
     ``synth`` (the spec, the look, the motion), ``perturbations`` and
     ``camera_true``, and the calibration and vehicle files attached.
     """
-
-    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, camera_calibration_message
-
     stem = Path(stem)
     mcap_path = stem.with_name(stem.name + ".truth.mcap")
     csv_path = stem.with_name(stem.name + ".truth.csv")

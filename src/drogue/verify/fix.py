@@ -24,8 +24,12 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera, undistort_frame
 from drogue.errors import DrogueError
+from drogue.runfile import provenance, read_run
+from drogue.runfile.reader import vent_track
 from drogue.tracking.marks import Mark, marks_from_records, read_marks, write_marks
+from drogue.tracking.retrack import belongs, run_setup, track_with_marks
 from drogue.tracking.status import MEASURED, Status
+from drogue.tracking.video import read_film_frames
 from drogue.verify.session import to_both
 
 #: A measured vent whose uncertainty is above this is shown as a low-confidence stretch, pixels.
@@ -116,7 +120,6 @@ class FixSession:
     """
 
     def __init__(self, film, run_path, camera: Camera, vehicle, marks_path=None):
-        from drogue.tracking.retrack import belongs
 
         self.film, self.run_path = Path(film), Path(run_path)
         if not self.film.is_file():
@@ -137,8 +140,6 @@ class FixSession:
         self._decoding = threading.Lock()
 
     def _load(self) -> None:
-        from drogue.runfile import read_run
-        from drogue.runfile.reader import vent_track
 
         self.run = read_run(self.run_path)
         if "tracking" not in self.run.metadata:
@@ -159,8 +160,6 @@ class FixSession:
 
     def jpeg(self, frame: int, view: str) -> bytes:
         """A frame as JPEG, ``undistorted`` or ``raw``, decoded from a seek when asked for."""
-        from drogue.tracking.video import read_film_frames
-
         self._check_frame(frame)
         key = (frame, "raw" if view == "raw" else "undistorted")
         with self._decoding:
@@ -255,9 +254,6 @@ class FixSession:
 
     def retrack(self, argv: list[str] | None = None) -> dict:
         """The run file corrected from the marks (only the frames next to new ones re-tracked), and reloaded."""
-        from drogue.runfile import provenance
-        from drogue.tracking.retrack import run_setup, track_with_marks
-
         if not self.marks:
             raise DrogueError("no marks yet: drag a vent to where it is first")
         options, sync, fps = run_setup(self.run)

@@ -18,10 +18,12 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from drogue.analysis.gap import residual_windows, spearman
 from drogue.camera import Camera, undistort_frame
 from drogue.errors import DrogueError
-from drogue.runfile import read_run
+from drogue.runfile import ANGLES_SCHEMA, angles_schema, read_run, rewrite_run
 from drogue.tracking.retrack import belongs
+from drogue.tracking.video import FilmReader
 from drogue.verify.manual import AXES, agreement, camera_model_angles, effective_angles, paper_method_angles, rim_diameter_px
 from drogue.verify.session import Journal, replay, to_both, validate_event
 
@@ -78,8 +80,6 @@ class Review:
 
     def decode(self, progress=None) -> None:
         """Decode the sampled frames once (in film order), keeping each as JPEG, undistorted and raw."""
-        from drogue.tracking.video import FilmReader
-
         wanted = set(self.frames)
         reader = FilmReader(self.film)
         info = reader.info
@@ -319,8 +319,6 @@ class Review:
     def _where(self, frames: list[int], pitch_difference, yaw_difference, film_px) -> dict:
         """Where the manual-tracker disagreement concentrates: its windows in time, and its rank correlation with the
         vents' distance from the principal point (the paper's manual outliers were in the frame's corner)."""
-        from drogue.analysis.gap import residual_windows, spearman
-
         t = np.array([self.frame_bet.get(f, np.nan) for f in frames], float)
         difference = {"pitch": np.asarray(pitch_difference, float), "yaw": np.asarray(yaw_difference, float)}
         with warnings.catch_warnings():
@@ -336,8 +334,6 @@ class Review:
         """Rewrite the run file with the manual topics: ``/manual/<chute>`` (per clicked frame: pixels as clicked, film and
         undistorted, the rim diameter, visibility), ``/manual/angles`` (``drogue.DrogueAngles``: the camera model's
         per-chute and effective angles, and the paper's method's) and metadata ``manual`` (the agreement)."""
-        from drogue.runfile import ANGLES_SCHEMA, angles_schema, rewrite_run
-
         results = self.results()
         series = results["series"].dropna(subset=["bet_s"])
         table = results["table"]
