@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from drogue.errors import DrogueError
@@ -245,8 +246,6 @@ class AngleSeries:
     def table(self) -> pd.DataFrame:
         """The series in the interchange form of docs/conventions.md: ``time_s`` (BET seconds of day),
         ``pitch_deg``, ``yaw_deg`` (effective), then ``<chute>_pitch_deg``, ``<chute>_yaw_deg``."""
-        import pandas as pd
-
         table = {"time_s": self.bet_s, "pitch_deg": self.effective_pitch_deg, "yaw_deg": self.effective_yaw_deg}
         for c, name in enumerate(self.chute_names):
             table[f"{name}_pitch_deg"] = self.pitch_deg[c]

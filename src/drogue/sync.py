@@ -19,6 +19,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from drogue.errors import DrogueError
 from drogue.timebase import format_clock, parse_clock
 
@@ -112,8 +114,6 @@ def parse_pair(text: str) -> SyncEntry:
 def implied_frame_rate(entries: list[SyncEntry], fps: float) -> float | None:
     """The frame rate two or more resolved pairs imply (the rate in use times the film time they span
     over the BET they span, a least-squares slope); None with fewer than two pairs."""
-    import numpy as np
-
     pairs = [(e.film_s, e.bet_s) for e in entries if e.film_s is not None and e.bet_s is not None]
     if len(pairs) < 2:
         return None

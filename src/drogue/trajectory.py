@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.errors import DrogueError
@@ -62,8 +63,6 @@ def read_trajectory(path: str | os.PathLike) -> Trajectory:
     DrogueError
         One line naming the file and the column or row at fault.
     """
-    import pandas as pd
-
     path = Path(path)
     try:
         table = pd.read_csv(path)

@@ -27,6 +27,7 @@ No I/O here; :func:`write_diagnosis` stores a result as MCAP.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -520,8 +521,6 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
     (``drogue.DrogueAngles``: the reference with the selected effects, for Foxglove's plots),
     ``/diagnose/correction/<k>_<effect>`` (each selected step's correction to the reference and the corrected
     angles), metadata ``diagnosis`` and the attachment ``diagnosis.json`` (``drogue diagnose --json``)."""
-    import json
-
     from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
 
     table = diagnosis.residuals()

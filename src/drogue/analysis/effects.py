@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Literal
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -505,8 +506,6 @@ def seen_through_camera(
     ndarray (N, 3)
         The riser directions the tracker reports (NaN where the vent leaves the camera's view).
     """
-    import cv2
-
     mounting = camera.require_mounting()
     R = mounting.rotation
     c = np.asarray(mounting.position_m, float)

@@ -156,8 +156,6 @@ def _shorten(text: str, width: int) -> str:
 
 def _wrap(header: str, width: int) -> list[str]:
     """A column header broken into lines of at most ``width`` characters (at spaces where it can)."""
-    import textwrap
-
     return textwrap.wrap(header, width=max(width, 4), break_long_words=True) or [""]
 
 

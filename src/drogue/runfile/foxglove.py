@@ -8,6 +8,7 @@ import datetime as dt
 from collections.abc import Mapping
 from typing import Any
 
+import cv2
 import numpy as np
 
 from drogue.camera import Camera
@@ -147,8 +148,6 @@ def compressed_image_message(
     image: np.ndarray, bet_s: float, frame_id: str = "camera", quality: int = 85, test_date: dt.date = PA1_TEST_DATE
 ) -> dict[str, Any]:
     """A ``foxglove.CompressedImage`` (JPEG) message of a frame (BGR or grey uint8)."""
-    import cv2
-
     ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise DrogueError(f"cannot JPEG-encode a frame of shape {image.shape} for the run file")
@@ -162,8 +161,6 @@ def compressed_image_message(
 
 def decode_compressed_image(message: Mapping[str, Any]) -> np.ndarray:
     """Decode a ``foxglove.CompressedImage`` message back to a BGR uint8 array."""
-    import cv2
-
     raw = np.frombuffer(base64.b64decode(message["data"]), dtype=np.uint8)
     image = cv2.imdecode(raw, cv2.IMREAD_COLOR)
     if image is None:

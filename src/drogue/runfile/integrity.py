@@ -16,6 +16,7 @@ the reason and the count of what was kept and lost (like the mcap CLI's ``recove
 
 from __future__ import annotations
 
+import datetime as dt
 import io
 import json
 import mmap
@@ -543,7 +544,6 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
     DrogueError
         The file is not MCAP, nothing in it is sound, or the output is the input.
     """
-
     path = Path(path)
     target = Path(out) if out is not None else default_recovered_path(path)
     if target.resolve() == path.resolve():
@@ -555,8 +555,6 @@ def recover_run(path: str | os.PathLike, out: str | os.PathLike | None = None) -
     provenance = records.get("provenance", {"command_line": "", "note": "the damaged file's provenance was lost"})
     test_date = PA1_TEST_DATE
     if "test_date" in records.get("time_base", {}):
-        import datetime as dt
-
         try:
             test_date = dt.date.fromisoformat(records["time_base"]["test_date"])
         except ValueError:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import socket
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
@@ -32,8 +33,6 @@ def kept_partial_path(target: Path) -> Path:
 def partial_path(target: Path) -> Path:
     """Where a run file is written before it is renamed into place: ``.<name>.<host>-<pid>.partial``
     beside it (the host too, for workers of a cluster writing to one shared folder)."""
-    import socket
-
     return target.with_name(f".{target.name}.{socket.gethostname()}-{os.getpid()}.partial")
 
 

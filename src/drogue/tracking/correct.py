@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -151,7 +152,6 @@ def _frames_in(source: FrameSource, first: int, stop: int, step: int) -> Iterato
     :data:`FIRST_CHUNK_FRAMES` (most re-tracks rejoin the track within it), each next one twice as long, up to
     :data:`CHUNK_FRAMES`. The next chunk is decoded in a thread while this one is tracked (the decoder lets go of
     the interpreter), as the whole track's frames are."""
-    from concurrent.futures import ThreadPoolExecutor
 
     def chunk(f: int, size: int) -> tuple[list[int], object] | None:
         if f == stop:

@@ -14,6 +14,8 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import pandas as pd
+
 from drogue.atomic import write_atomic
 from drogue.errors import DrogueError
 
@@ -61,8 +63,6 @@ def read_marks(path: str | os.PathLike, chutes: tuple[str, ...], frame_count: in
     size : (width, height), optional
         The film's size in pixels: a mark outside it is refused.
     """
-    import pandas as pd
-
     path = Path(path)
     try:
         table = pd.read_csv(path, comment="#", skipinitialspace=True, dtype={"chute": str})

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -343,8 +344,6 @@ def _decoded(
 
 def decode_only_throughput(path: str | os.PathLike, max_frames: int | None = None) -> float:
     """Frames per second of plain ``cv2.VideoCapture.read`` on a film (the benchmark baseline)."""
-    import time
-
     capture = cv2.VideoCapture(str(path))
     started = time.perf_counter()
     n = 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, fields
 
 import numpy as np
+import pandas as pd
 
 from drogue.camera import Camera, undistorted_pixels_to_pixels
 from drogue.runfile import ANGLES_SCHEMA, CANOPY_SCHEMA, angles_schema
@@ -32,8 +33,6 @@ def canopy_schema() -> dict:
 
 def canopy_table(bet_s, frame, film_time_s, rows: list[CanopyRow]):
     """One chute's canopy rows as the ``/canopy/<chute>`` topic's table (a row per frame)."""
-    import pandas as pd
-
     table = pd.DataFrame(rows, columns=CanopyRow._fields) if rows else pd.DataFrame(columns=CanopyRow._fields)
     table = table.astype({"axis_resolved": bool, "status": np.int64})
     table.insert(0, "film_time_s", np.asarray(film_time_s, dtype=float))
@@ -52,7 +51,6 @@ def to_film_pixels(camera: Camera, options: TrackOptions, u, v):
 
 def annotation(track_samples: list[tuple[str, float, float, int]], bet_s: float, scale: float = 1.0) -> dict:
     """``foxglove.ImageAnnotations`` of the vents (film pixels) on an image ``scale`` times the film's size."""
-
     colours = {0: (0.1, 1.0, 0.2), 1: (1.0, 0.8, 0.0), 2: (1.0, 0.1, 0.1), 3: (0.2, 0.7, 1.0), 4: (1.0, 0.3, 1.0)}
     names = {0: "tracked", 1: "coasted", 2: "lost", 3: "re-acquired", 4: "marked"}
     stamp = foxglove_time(bet_s)
@@ -192,7 +190,6 @@ class ResultStream:
         self.run.flush()
 
     def _write(self, track: FilmTrack, angles: TrackedAngles, canopies: list[list[CanopyRow]] | None) -> None:
-        import pandas as pd
 
         table = {
             "bet_s": angles.bet_s,
@@ -233,7 +230,6 @@ class ResultStream:
 
     def angles(self) -> TrackedAngles:
         """The angles of every block written, joined: what the run file holds."""
-
         joined = {}
         for f in fields(TrackedAngles):
             values = [getattr(b, f.name) for b in self.blocks]
@@ -242,8 +238,6 @@ class ResultStream:
 
     def finish(self, track: FilmTrack, angles: TrackedAngles, tracking_extra: dict | None = None) -> None:
         """The forward-backward drift and the film's records, once it is all tracked."""
-        import pandas as pd
-
         names, sync, options = self.names, self.sync, self.options
         self.run.add_topic(
             "/track/forward_backward",
