@@ -230,7 +230,7 @@ class AngleSeries:
         DrogueError
             If any requested time lies outside the series.
         """
-        from scipy.interpolate import CubicSpline
+        from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
 
         t = np.asarray(bet_s, dtype=np.float64)
         lo, hi = self.bet_s[0], self.bet_s[-1]

@@ -35,6 +35,7 @@ import yaml
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from drogue.atomic import write_atomic
 from drogue.camera import Camera, Mounting, corner_ideal_radius, max_border_distortion_px, radial_fold_radius
 from drogue.errors import DrogueError, read_yaml_mapping, validation_message
 
@@ -304,7 +305,6 @@ def camera_file_dict(
 
 def write_yaml_atomic(path: str | os.PathLike, data: dict[str, Any], header: str = "") -> Path:
     """Write a YAML file under a temporary name, then rename it into place."""
-    from drogue.atomic import write_atomic
 
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     text += yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)

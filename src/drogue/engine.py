@@ -84,7 +84,7 @@ class DaskReports:
         self.topic = topic
 
     def put(self, item: tuple) -> None:
-        from distributed import get_worker
+        from distributed import get_worker  # Dask's distributed only with a scheduler
 
         try:
             worker = get_worker()
@@ -209,7 +209,7 @@ def connect(scheduler: str):
         :data:`WORKERS_TIMEOUT_S`.
     """
     try:
-        from distributed import Client
+        from distributed import Client  # Dask's distributed only with a scheduler
     except ImportError:  # pragma: no cover - a dependency, but a broken install should say so
         raise DrogueError("--scheduler: Dask distributed is not installed (pip install 'dask[distributed]')") from None
     try:
@@ -225,7 +225,7 @@ def connect(scheduler: str):
 
 
 def _on_dask(function, inputs, keys, scheduler, reports, on_report, on_done) -> list[Outcome]:
-    from distributed import as_completed
+    from distributed import as_completed  # Dask's distributed only with a scheduler
 
     client = connect(scheduler)
     topic = f"drogue-{uuid.uuid4().hex[:12]}"

@@ -50,7 +50,7 @@ def read_yaml_mapping(path: str | os.PathLike, kind: str, form: str) -> dict:
     ``kind`` names the file in messages ("vehicle file"); ``form`` says what it should be
     ("a YAML mapping with 'format: drogue.vehicle/1'").
     """
-    import yaml
+    import yaml  # PyYAML at first use: not in every command's start
 
     path = Path(path)
     try:

@@ -175,7 +175,7 @@ def fit_oscillation(time_s: ArrayLike, signal: ArrayLike, refine: bool = True) -
     amplitude = float(peak[0] * math.exp(decay * when[0]))
     if not refine:
         return Oscillation(period, zeta, amplitude, period, zeta, int(when.size), _NONE, int(t.size))
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares  # scipy at first use: not in every command's start
 
     def model(x):
         a, z, w, phase, b, c = x
@@ -244,7 +244,7 @@ def fit_sinusoid(time_s: ArrayLike, signal: ArrayLike, low_hz: float = 0.2, high
     amplitude, frequency_hz : float
         In the signal's unit and Hz; NaN with fewer than 8 samples, or a record shorter than a cycle at ``high_hz``.
     """
-    from scipy.optimize import curve_fit
+    from scipy.optimize import curve_fit  # scipy at first use: not in every command's start
 
     t, y = np.asarray(time_s, dtype=np.float64), np.asarray(signal, dtype=np.float64)
     ok = np.isfinite(y) & np.isfinite(t)

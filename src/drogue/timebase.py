@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drogue.errors import DrogueError
+
 #: The PA-1 flight date: BET seconds of day are counted from its midnight (UTC).
 PA1_TEST_DATE = dt.date(2010, 5, 6)
 
@@ -130,7 +132,6 @@ def resolve_frame_rate(
     DrogueError
         No rate from ``--fps`` or the camera file, and a container at a video rate (or none).
     """
-    from drogue.errors import DrogueError
 
     def differs(a: float, b: float) -> bool:
         return b > 0 and abs(a - b) > 1e-3 * a

@@ -78,7 +78,7 @@ class Vehicle:
 def _vehicle_model():
     """The vehicle file's schema (pydantic is imported only to read a file: workers that
     receive a :class:`Vehicle` stay light)."""
-    from pydantic import BaseModel, ConfigDict, Field, field_validator
+    from pydantic import BaseModel, ConfigDict, Field, field_validator  # pydantic at first use: reading run files never needs it
 
     class _ChuteModel(BaseModel):
         model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -122,7 +122,7 @@ def load_vehicle(path: str | os.PathLike | None = None) -> Vehicle:
     DrogueError
         One line naming the file and the field.
     """
-    from pydantic import ValidationError
+    from pydantic import ValidationError  # pydantic at first use: reading run files never needs it
 
     path = Path(default_vehicle_path() if path is None else path)
     raw = read_yaml_mapping(path, "vehicle file", "a YAML mapping with 'format: drogue.vehicle/1'")

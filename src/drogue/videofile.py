@@ -76,7 +76,7 @@ class VideoWriter:
         bframes: bool = False,
         metadata: dict[str, str] | None = None,
     ):
-        import av
+        import av  # PyAV at first use: only a written video needs it
 
         if not fps > 0:
             raise DrogueError(f"{path}: frame rate {fps}: must be above 0 frames/s")

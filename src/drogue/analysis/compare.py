@@ -66,7 +66,7 @@ class Interpolant:
     """A series' cubic-spline interpolant that never bridges a gap: NaN there and outside."""
 
     def __init__(self, t: NDArray[np.float64], y: NDArray[np.float64], max_gap_factor: float = 1.5):
-        from scipy.interpolate import CubicSpline
+        from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
 
         ok = np.isfinite(y)
         step = float(np.median(np.diff(t))) if t.size >= 2 else 0.0
@@ -416,7 +416,7 @@ def _align_axis(
 ) -> AxisAlignment | str:
     """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted. With
     ``no_lag`` (the reason), or where the fit cannot tell the lag from the bias, the bias alone."""
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares  # scipy at first use: not in every command's start
 
     measured = np.isfinite(y)
     not_measured = int((~measured).sum())

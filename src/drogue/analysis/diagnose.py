@@ -53,6 +53,7 @@ from drogue.analysis.selection import (
 from drogue.analysis.verdict import effect_text, side_and_evidence, verdict_text
 from drogue.angles import AngleSeries, CanopySeries
 from drogue.errors import DrogueError, StageOrderError
+from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
 from drogue.scenario import Scenario
 from drogue.signal import MIN_NOISE_DEG, measurement_noise_deg
 from drogue.simulate import canopy_series, simulate
@@ -521,7 +522,6 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
     (``drogue.DrogueAngles``: the reference with the selected effects, for Foxglove's plots),
     ``/diagnose/correction/<k>_<effect>`` (each selected step's correction to the reference and the corrected
     angles), metadata ``diagnosis`` and the attachment ``diagnosis.json`` (``drogue diagnose --json``)."""
-    from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
 
     table = diagnosis.residuals()
     result = diagnosis.as_dict()

@@ -413,7 +413,7 @@ class GapModel:
             stacked = np.array(series, float)
             steps = np.diff(base.bet_s)
             if steps.size >= 3 and np.all(np.isfinite(stacked)) and steps.min() > 0 and steps.max() <= 1.5 * np.median(steps):
-                from scipy.interpolate import CubicSpline
+                from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
 
                 spline, first, last = CubicSpline(base.bet_s, stacked.T), base.bet_s[0] - 1e-12, base.bet_s[-1] + 1e-12
 

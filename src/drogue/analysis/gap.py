@@ -132,7 +132,7 @@ def spearman(x: NDArray, y: NDArray) -> float:
     """Rank correlation of two samples (NaN when either is constant or there are fewer than 4)."""
     if x.size < 4 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return float("nan")
-    from scipy.stats import spearmanr
+    from scipy.stats import spearmanr  # scipy at first use: not in every command's start
 
     return float(spearmanr(x, y).statistic)
 

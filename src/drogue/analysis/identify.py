@@ -349,7 +349,7 @@ class _Fit:
         self.record, self.steps, self.low, self.high, self.scale = record, steps, low, high, scale
 
     def __call__(self, x_start: NDArray, samples: NDArray[np.bool_], evaluations: int = 60) -> NDArray:
-        from scipy.optimize import least_squares
+        from scipy.optimize import least_squares  # scipy at first use: not in every command's start
 
         record, rows = self.record, np.concatenate([samples, samples])
         last: dict = {}  # the residual least_squares asked for last: it asks the Jacobian at that point

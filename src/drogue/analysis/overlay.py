@@ -25,6 +25,7 @@ from drogue.errors import DrogueError
 from drogue.runfile import Run, vent_track
 from drogue.timebase import format_clock
 from drogue.tracking.status import Status
+from drogue.tracking.video import FilmReader
 from drogue.videofile import VideoWriter, container_of
 
 #: Per-chute colours, BGR: the verify page's (light blue, red, green, purple), readable on sky, canopy and panel.
@@ -209,7 +210,6 @@ def write_overlay_video(
     DrogueError
         The run is not a tracked run, or the film does not hold its frames.
     """
-    from drogue.tracking.video import FilmReader
 
     container_of(out)  # the extension names a container drogue writes, checked before anything is read
     if playback_fps is not None and not playback_fps > 0:

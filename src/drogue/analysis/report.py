@@ -554,7 +554,7 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
     dict
         ``html``, ``pdf``, ``figures``, ``tables``: the paths written.
     """
-    from jinja2 import Environment, select_autoescape
+    from jinja2 import Environment, select_autoescape  # jinja2 at first use: only a page written from a template needs it
 
     out = Path(out_dir)
     contents: dict[Path, bytes] = {}

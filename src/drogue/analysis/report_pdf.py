@@ -16,6 +16,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
+from drogue.analysis.report_tables import ReportTable, summary_display
+
 if TYPE_CHECKING:
     from drogue.analysis.report_tables import Report, ReportFigure, ReportTable
 
@@ -25,7 +27,7 @@ MARGIN_IN = 0.35
 
 def report_pdf(report: Report) -> bytes:
     """The report as PDF bytes."""
-    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.backends.backend_pdf import PdfPages  # matplotlib's PDF parts at first use: only the PDF needs them
 
     buffer = io.BytesIO()
     with PdfPages(buffer) as pdf:
@@ -76,7 +78,6 @@ def _front_pages(report: Report) -> list[Figure]:
         lines.append(("Summary", {"weight": "bold", "size": 10.5}))
         for note in report.notes[1:]:
             lines += [(text, {}) for text in textwrap.wrap(note, width, initial_indent="- ", subsequent_indent="  ")]
-        from drogue.analysis.report_tables import ReportTable, summary_display
 
         shown = ReportTable("summary", report.summary.title, summary_display(report.summary))
         lines += [(text, {"family": "monospace"}) for text in _table_lines(shown, width)]
@@ -162,7 +163,7 @@ def _wrap(header: str, width: int) -> list[str]:
 def _table_pages(table: ReportTable, rows_per_page: int = 40) -> list[Figure]:
     """A table as PDF pages: one monospace line of text per row (a text object per cell would take
     10x longer to draw), with the ``highlight`` columns' minimum and maximum cells shaded."""
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Rectangle  # matplotlib's PDF parts at first use: only the PDF needs them
 
     frame = table.frame
     cells = {

@@ -166,7 +166,7 @@ class _Fitter:
         """Least squares on the samples ``pick``, in units of each parameter's typical size (so one finite-difference
         step serves a lag in seconds and a wind in m/s alike), over the ``free`` parameters (default all; the
         others held at ``x0``). Returns the parameters and scipy's result (its Jacobian in the parameters' own units)."""
-        from scipy.optimize import least_squares
+        from scipy.optimize import least_squares  # scipy at first use: not in every command's start
 
         start = self.x0 if x0 is None else x0
         if self.model.size == 0:

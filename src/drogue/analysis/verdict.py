@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drogue.analysis.compare import AXES
-from drogue.analysis.effects import EFFECTS
+from drogue.analysis.effects import EFFECTS, track_axes
 from drogue.analysis.gap import MIN_SPEARMAN, Covariate
 from drogue.analysis.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, EffectFit, named
 
@@ -111,8 +111,6 @@ def action(name: str, params: dict[str, float], scenario=None, camera=None) -> s
             else f"scale the drogues' pull (wake_q_ratio x CdS) by {f:.3f}"
         )
     if name == "wind":
-        from drogue.analysis.effects import track_axes
-
         if scenario is None:
             return "add the fitted wind to the scenario's"
         along, right = track_axes(scenario)

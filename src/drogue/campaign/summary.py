@@ -155,7 +155,7 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
 def write_summary(summary: CampaignSummary, csv_path: str | os.PathLike | None = None, html_path: str | os.PathLike | None = None) -> list[Path]:
     """Write the table as CSV (``campaign.csv``) and the HTML index (``index.html``) into the
     folder (or where given), each under a temporary name renamed into place."""
-    from jinja2 import Environment, select_autoescape
+    from jinja2 import Environment, select_autoescape  # jinja2 at first use: only a page written from a template needs it
 
     csv_target = Path(csv_path) if csv_path else summary.folder / "campaign.csv"
     html_target = Path(html_path) if html_path else summary.folder / "index.html"

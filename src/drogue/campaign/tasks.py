@@ -54,7 +54,7 @@ def film_here(film: str) -> Iterator[str]:
     if not is_url(film):
         yield local_path(film)
         return
-    import fsspec
+    import fsspec  # fsspec only for a URL
 
     with tempfile.TemporaryDirectory(prefix="drogue-film-") as folder:
         target = os.path.join(folder, film.rstrip("/").rsplit("/", 1)[-1])
@@ -74,7 +74,7 @@ def put_atomically(local_file: str, url: str) -> None:
     DrogueError
         The URL cannot be written.
     """
-    import fsspec
+    import fsspec  # fsspec only for a URL
 
     try:
         fs, remote = fsspec.core.url_to_fs(url)

@@ -432,7 +432,7 @@ def _cut_chunk(scan: Scan, data, position: int, keep_messages: bool) -> int:
         start = head + stream.count + 8
         raw = bytes(data[start:])
         if compression == "zstd":
-            import zstandard
+            import zstandard  # zstandard at first use: only a recovery rewrites chunks
 
             records = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
         elif compression == "":

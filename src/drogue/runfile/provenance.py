@@ -13,6 +13,8 @@ import sys
 from collections.abc import Iterable
 from pathlib import Path
 
+from drogue import __version__
+
 
 def sha256_file(path: str | os.PathLike, chunk_bytes: int = 1 << 20) -> str:
     """SHA-256 of a file, hex.
@@ -50,7 +52,6 @@ def git_commit() -> str:
 
 def provenance(inputs: Iterable[str | os.PathLike] = (), argv: list[str] | None = None) -> dict[str, str]:
     """The provenance metadata record: version, command line, input hashes, git commit."""
-    from drogue import __version__
 
     hashes = {str(p): sha256_file(p) for p in inputs}
     return {

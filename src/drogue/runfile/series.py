@@ -142,7 +142,6 @@ def run_angle_series(run: Run, topic: str | None = None, kind: str | None = None
 
 def _series_from_table(table: pd.DataFrame, where: str, source: str, kind: str, partial: str) -> AngleSeries:
     """An angle table (a CSV's columns) as an AngleSeries; ``where`` names it in messages."""
-    from drogue.angles import AngleSeries
 
     if "time_s" not in table.columns:
         raise DrogueError(f"{where}: column 'time_s' (BET seconds of day) is missing")

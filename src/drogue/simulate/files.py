@@ -139,7 +139,7 @@ def write_monte_carlo_run(
 
 
 def _attach_inputs(run, scenario: Scenario, extra_metadata: dict | None) -> None:
-    import yaml
+    import yaml  # PyYAML at first use: not in every command's start
 
     for name, record in (extra_metadata or {}).items():
         run.add_metadata(name, record)

@@ -12,6 +12,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from drogue.angles import AngleSeries
+from drogue.engine import run_tasks
 from drogue.errors import DrogueError
 from drogue.scenario import Scenario
 from drogue.signal import oscillation_period_and_damping
@@ -154,7 +155,7 @@ class MonteCarloResult:
 
 def _fly(scenarios: list[Scenario], model: str, fields: tuple[str, ...] | None = None) -> FlownRuns:
     """The runs through the compiled kernel: numba is imported here, at the first run, not with drogue."""
-    from drogue.simulate.batch import fly_scenarios
+    from drogue.simulate.batch import fly_scenarios  # numba: at the first run, not with drogue
 
     return fly_scenarios(scenarios, model, fields)
 
@@ -235,8 +236,6 @@ def monte_carlo_batches(
     DrogueError
         A batch failed (naming its runs), or every run diverged.
     """
-    from drogue.engine import run_tasks
-
     _check_model(model)
     if not scenarios:
         raise DrogueError("Monte Carlo: no runs")
@@ -327,7 +326,7 @@ def standard_density(altitude_m):
     altitude_m : float or ndarray
         Geopotential altitude above mean sea level, m.
     """
-    from drogue.simulate.kernel import standard_density as compiled
+    from drogue.simulate.kernel import standard_density as compiled  # numba: at the first call
 
     return compiled(altitude_m)
 

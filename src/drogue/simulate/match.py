@@ -243,7 +243,7 @@ def _window(measured: AngleSeries, window_s: float, where: str) -> tuple[NDArray
 def _fitted_start(short: Scenario, model: str, t: NDArray, pitch: NDArray, yaw: NDArray):
     """The start (drogue pitch, drogue yaw, q, r, roll, p; deg, deg/s) that flies ``short`` through the window's
     angles, the BIC's evidence for fitting the roll too, and the function that flies a start to the window's BETs."""
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares  # scipy at first use: not in every command's start
 
     t0 = float(t[0])
     rates = [float(v) for v in np.degrees(short.body_rates_rad_s)]

@@ -18,6 +18,7 @@ from drogue import pa1
 from drogue.angles import AngleSeries, CanopySeries, angles_to_direction
 from drogue.camera import Camera, Mounting
 from drogue.errors import DrogueError
+from drogue.timebase import format_clock
 from drogue.vehicle import Chute, Vehicle
 
 #: PA-1 film time when the drogues came into view (the paper), the paper's offset sync, the film's rate.
@@ -168,15 +169,13 @@ class FlownCanopy:
         for chute in chutes:
             self._chute(chute)
         if bet_start_s < self.series.bet_s[0] or bet_end_s > self.series.bet_s[-1]:
-            from drogue.timebase import format_clock
-
             raise DrogueError(
                 f"{self.series.source}: its canopies cover BET {format_clock(self.series.bet_s[0])}..{format_clock(self.series.bet_s[-1])}, "
                 f"the film needs {format_clock(bet_start_s)}..{format_clock(bet_end_s)}"
             )
 
     def _at(self, quantity: str, c: int, bet_s: NDArray[np.float64]) -> NDArray[np.float64]:
-        from scipy.interpolate import CubicSpline
+        from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
 
         return CubicSpline(self.series.bet_s, self.series.quantities[quantity][c])(np.asarray(bet_s))
 

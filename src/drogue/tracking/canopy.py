@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.angles import angles_to_direction
+from drogue.angles import angles_to_direction, direction_to_angles
 from drogue.camera import Camera, body_to_camera, camera_to_body
 from drogue.tracking.rim import (
     REFINE_PX,
@@ -166,7 +166,6 @@ def canopy_state(
     ratio = b / a
     sigma_ratio = ratio * math.hypot(rim.sigma_axis_t / a, rim.sigma_axis_t / b)
     angular = 2 * math.atan(diameter_m / 2 / range_m)
-    from drogue.angles import direction_to_angles
 
     (p0, p1), (y0, y1) = direction_to_angles(camera_to_body(camera, np.array([n for _, n in ordered]) @ rim.basis))
     return CanopyRow(

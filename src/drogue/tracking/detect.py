@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera, pixels_to_angles
 from drogue.errors import DrogueError
+from drogue.tracking.geometry import vent_geometry
 from drogue.tracking.structure import FilmNoise
 from drogue.tracking.symmetry import find_canopies
 from drogue.vehicle import Vehicle
@@ -82,7 +83,6 @@ def find_drogues(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, fra
         If fewer canopies than the vehicle has chutes can be told apart, naming
         the frame (``--init`` gives the vents by hand).
     """
-    from drogue.tracking.geometry import vent_geometry
 
     canopy_px, vent_px = expected_sizes_px(camera, vehicle)
     noise = FilmNoise(image) if noise is None else noise

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.angles import ray_to_riser_direction
-from drogue.camera import Camera, pixels_to_camera_rays
+from drogue.camera import Camera, normalized_to_pixels, pixels_to_camera_rays, pixels_to_normalized, project_camera_points
 from drogue.vehicle import Vehicle
 
 #: Side of the image cells over which a vent's predicted geometry is taken as constant, pixels
@@ -73,7 +73,6 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
     centre, and reused anywhere in the cell with the confluence shifted with the vent
     (a vent oscillating under its drogue revisits the same hundred or so cells).
     """
-    from drogue.camera import normalized_to_pixels, pixels_to_normalized, project_camera_points
 
     chute = vehicle.chutes[c]
     mounting = camera.require_mounting()

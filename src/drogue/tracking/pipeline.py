@@ -33,8 +33,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.camera import Camera, undistort_frame
+from drogue.camera import Camera, scaled_to, undistort_frame
 from drogue.errors import DrogueError, PartialRunError, RunInterrupted
+from drogue.runfile import RunWriter, camera_calibration_message, compressed_image_message, provenance
 from drogue.sync import Sync
 from drogue.timebase import FrameRate, is_video_rate, resolve_frame_rate
 from drogue.tracking.attach_angles import TrackedAngles
@@ -111,7 +112,6 @@ def _open_film(path, camera: Camera, vehicle: Vehicle, options: TrackOptions) ->
                 f"{path}: the film is {info.width_px}x{info.height_px} but calibration {camera.source or camera.name} is "
                 f"{camera.width_px}x{camera.height_px}; give a calibration for this scan, or --scale-calibration"
             )
-        from drogue.camera import scaled_to
 
         camera = scaled_to(camera, info.width_px, info.height_px)
     rate = resolve_frame_rate(str(path), info.fps, options.fps, camera.frame_rate_fps, camera.source)
@@ -136,7 +136,6 @@ def _track_film(
     provenance_record: dict | None,
     progress: Callable[[int, int], None] | None,
 ) -> tuple[FilmTrack, TrackedAngles]:
-    from drogue.runfile import RunWriter, camera_calibration_message, compressed_image_message, provenance
 
     film = _open_film(path, camera, vehicle, options)
     camera, fps, reader = film.camera, film.fps, film.reader

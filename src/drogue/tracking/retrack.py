@@ -17,6 +17,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
 
 from drogue.camera import Camera, pixels_to_undistorted_pixels, undistort_frame
 from drogue.errors import DrogueError
@@ -232,7 +233,6 @@ def _write(
 ):
     """The corrected run file: what is not re-tracked copied from the earlier one, the rest written from ``track``
     (and ``canopies``, each frame's canopy rows, where the canopies are measured)."""
-    from mcap.reader import make_reader
 
     names = track.chute_names
     copied = [t for t in ("/camera/calibration", "/camera/image") if t in run.topics]

@@ -215,7 +215,7 @@ class FilmReader:
                     )
                     break
                 if self.deinterlace:
-                    from drogue.tracking.telecine import top_field
+                    from drogue.tracking.telecine import top_field  # here: telecine reads DUPLICATE_RATIO from this module
 
                     image = top_field(image)
                 stamp = capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
@@ -331,7 +331,7 @@ def _decoded(
                     return None
             if position in keep:
                 if deinterlace:
-                    from drogue.tracking.telecine import top_field
+                    from drogue.tracking.telecine import top_field  # here: telecine reads DUPLICATE_RATIO from this module
 
                     image = top_field(image)
                 frames.append(Frame(index=film_index, container_time_s=float("nan"), image=image, video_index=position))

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from drogue.angles import angles_to_direction, direction_to_angles, effective_direction
 from drogue.camera import Camera, undistorted_pixels_to_pixels
+from drogue.tracking.attach_angles import riser_angles
 from drogue.vehicle import Vehicle
 
 AXES = ("pitch", "yaw")
@@ -49,7 +50,6 @@ def rim_diameter_px(points: NDArray[np.float64]) -> float:
 def camera_model_angles(camera: Camera, vehicle: Vehicle, chute: int, ideal_px: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
     """Attach-point pitch and yaw (deg) of vents clicked at undistorted pixels ``ideal_px`` (..., 2), and
     their film (distorted) pixels (..., 2)."""
-    from drogue.tracking.attach_angles import riser_angles
 
     film = undistorted_pixels_to_pixels(camera, np.asarray(ideal_px, float))
     pitch, yaw, _ = riser_angles(camera, vehicle, chute, film)

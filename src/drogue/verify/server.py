@@ -54,6 +54,7 @@ from urllib.parse import parse_qs, urlparse
 
 from drogue.errors import DrogueError
 from drogue.runfile import jsonable
+from drogue.verify.fix import session_fields
 
 STATIC = {
     "/": ("index.html", "text/html; charset=utf-8"),
@@ -258,8 +259,6 @@ def session_info(review, mode: str) -> dict:
     c = review.camera
     extra = {}
     if mode == "fix":
-        from drogue.verify.fix import session_fields
-
         extra = session_fields(review)
     return extra | {
         "film": str(review.film),

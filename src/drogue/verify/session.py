@@ -118,7 +118,7 @@ class SessionLock:
         self._file = None
 
     def acquire(self, url: str) -> None:
-        import fcntl
+        import fcntl  # POSIX's file locks, imported where used
 
         handle = open(self.path, "a+")
         os.chmod(self.path, 0o600)  # it holds the page's URL and so its token
@@ -137,7 +137,7 @@ class SessionLock:
 
     def release(self) -> None:
         if self._file is not None:
-            import fcntl
+            import fcntl  # POSIX's file locks, imported where used
 
             fcntl.flock(self._file, fcntl.LOCK_UN)
             self._file.close()
