@@ -221,18 +221,25 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="session")
-def wrong_start(tmp_path_factory, camera, vehicle):
-    """A pa1 film (80 frames) tracked from a start 40 px off chute 1's vent, where the tracker holds on to the fabric:
-    (film, truth, run file, options). The run records the film's SHA-256, as `track` does."""
+def pa1_film(tmp_path_factory, camera, vehicle) -> tuple[Path, pd.DataFrame]:
+    """An 80-frame ``pa1``-preset film (seed 5), rendered once a test run, and its truth: (film, truth). Read only."""
     from drogue import synth
+
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
+    path = tmp_path_factory.mktemp("films") / "pa1.mov"
+    synth.write_film(film, path)
+    return path, film.truth
+
+
+@pytest.fixture(scope="session")
+def wrong_start(tmp_path_factory, pa1_film, camera, vehicle):
+    """The 80-frame pa1 film tracked from a start 40 px off chute 1's vent, where the tracker holds on to the fabric:
+    (film, truth, run file, options). The run records the film's SHA-256, as `track` does."""
     from drogue.runfile import provenance
     from drogue.tracking.pipeline import TrackOptions, track_film
 
     folder = tmp_path_factory.mktemp("wrong_start")
-    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
-    path = folder / "pa1.mov"
-    synth.write_film(film, path)
-    truth = film.truth
+    path, truth = pa1_film
     init = [(truth.chute1_u_px[0] + 40.0, truth.chute1_v_px[0]), (truth.chute2_u_px[0], truth.chute2_v_px[0])]
     options = TrackOptions(init=init, film_start_s=SAMPLE_FILM_START_S)
     out = folder / "out" / "pa1.mcap"

@@ -30,11 +30,6 @@ def _render(folder: Path, name: str, spec: synth.SynthSpec, camera, vehicle, ser
     return path, film.truth
 
 
-@pytest.fixture(scope="module")
-def pa1_film(tmp_path_factory, camera, vehicle):
-    return _render(tmp_path_factory.mktemp("films"), "pa1", synth.SynthSpec(preset="pa1", frames=80, seed=5), camera, vehicle)
-
-
 def _errors(track, truth: pd.DataFrame, c: int, name: str) -> np.ndarray:
     du = track.u_px[c] - truth[f"{name}_u_px"] - truth.weave_dx_px
     dv = track.v_px[c] - truth[f"{name}_v_px"] - truth.weave_dy_px
