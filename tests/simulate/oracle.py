@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from drogue.errors import DrogueError
 from drogue.scenario import Scenario
+from drogue.simulate import quaternion_to_matrix  # a numpy helper, not the equations: the oracle's own would be a copy
 
 Model = Literal["legacy", "equivalent", "cg_aligned", "two_body"]
 MODELS: tuple[str, ...] = ("legacy", "equivalent", "cg_aligned", "two_body")
@@ -471,20 +472,6 @@ def _matrix_to_quaternion(R: NDArray) -> NDArray[np.float64]:
     z = math.copysign(math.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
     q = np.array([w, x, y, z])
     return q / np.linalg.norm(q)
-
-
-def quaternion_to_matrix(q: NDArray) -> NDArray[np.float64]:
-    """Rotation matrices body -> E of quaternions (..., 4) (w, x, y, z): (..., 3, 3)."""
-    q = np.asarray(q, dtype=float)
-    w, x, y, z = (q[..., i] for i in range(4))
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 def _initial_state(scenarios: list[Scenario], p: _Params, model: str, vector: bool) -> list:

@@ -117,8 +117,8 @@ def _schedule_rows(s: Scenario) -> tuple[int, ...]:
     return tuple(0 if c.cds_fraction_schedule is None else len(c.cds_fraction_schedule) for c in s.chutes)
 
 
-def pack(scenarios: list[Scenario]) -> Packed:
-    """Scenarios as the kernel's arrays.
+def pack(scenarios: list[Scenario], like: Scenario | None = None) -> Packed:
+    """Scenarios as the kernel's arrays, their tables shaped as ``like``'s (default: the first's).
 
     Raises
     ------
@@ -126,10 +126,10 @@ def pack(scenarios: list[Scenario]) -> Packed:
         Runs that differ in a table's shape: the aero tables' angles of attack, the wind profile's rows,
         a chute's inflation schedule's rows.
     """
-    first = scenarios[0]
+    first = like or scenarios[0]
     profile_rows = 0 if first.wind_profile is None else len(first.wind_profile)
     lengths = _schedule_rows(first)
-    for s in scenarios[1:]:
+    for s in scenarios:
         if not np.array_equal(s.aero.total_aoa_deg, first.aero.total_aoa_deg):
             raise DrogueError("Monte Carlo runs must share the aero tables' angles of attack")
         if (0 if s.wind_profile is None else len(s.wind_profile)) != profile_rows or _schedule_rows(s) != lengths:
@@ -387,10 +387,7 @@ def fly(scenarios: list[Scenario], model: int, grid: Grid, chosen: Selection, th
         with ThreadPoolExecutor(threads) as pool:
             flying = []
             for a, b in zip(bounds[:-1], bounds[1:]):
-                packed = pack([scenarios[0], *scenarios[a:b]])  # the first run's shapes are every chunk's
-                chunk = Packed(
-                    packed.parameters[1:], packed.aoa_deg, packed.aero[1:], packed.profile[1:], packed.schedule[1:], packed.schedule_length
-                )
+                chunk = pack(scenarios[a:b], like=scenarios[0])  # the first run's shapes are every chunk's
                 flying.append(pool.submit(_fly_packed, chunk, model, grid, chosen, block[a:b], result[a:b]))
             for done in flying:
                 done.result()

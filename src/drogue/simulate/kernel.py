@@ -107,12 +107,8 @@ def standard_density(altitude_m):
 
 
 @njit(**_INLINE)
-def interpolate(x, xs, ys, n):
-    """Linear interpolation on a table's first ``n`` rows, held at its ends."""
-    if x <= xs[0]:
-        return ys[0]
-    if x >= xs[n - 1]:
-        return ys[n - 1]
+def _interval(x, xs, n):
+    """The i with xs[i] <= x < xs[i + 1] among a sorted table's first ``n`` rows, for xs[0] < x < xs[n - 1]."""
     low, high = 0, n
     while low < high:  # bisect_right
         middle = (low + high) // 2
@@ -120,7 +116,17 @@ def interpolate(x, xs, ys, n):
             high = middle
         else:
             low = middle + 1
-    i = low - 1
+    return low - 1
+
+
+@njit(**_INLINE)
+def interpolate(x, xs, ys, n):
+    """Linear interpolation on a table's first ``n`` rows, held at its ends."""
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[n - 1]:
+        return ys[n - 1]
+    i = _interval(x, xs, n)
     return ys[i] + (x - xs[i]) / (xs[i + 1] - xs[i]) * (ys[i + 1] - ys[i])
 
 
@@ -132,14 +138,7 @@ def locate(x, xs):
         return 0, 0.0
     if x >= xs[n - 1]:
         return n - 2, 1.0
-    low, high = 0, n
-    while low < high:  # bisect_right
-        middle = (low + high) // 2
-        if x < xs[middle]:
-            high = middle
-        else:
-            low = middle + 1
-    i = low - 1
+    i = _interval(x, xs, n)
     return i, (x - xs[i]) / (xs[i + 1] - xs[i])
 
 
