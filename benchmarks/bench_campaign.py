@@ -9,7 +9,7 @@
      a scheduler and workers as separate processes talking TCP, as on a real cluster),
      each worker under a nanny (``dask worker``'s default) and without one (``--no-nanny``).
    Each as films/s and frames/s, and against decode-only frames/s of the same file in the
-   same run (``drogue.tracking.video.decode_only_throughput``): how far decoding bounds it.
+   same run (``drogue.tracking.frames.video.decode_only_throughput``): how far decoding bounds it.
 2. The cost of one task: ``--tasks`` trivial tasks (``abs``) through the pool and through
    the Dask cluster: milliseconds per task, beyond the work itself.
 3. Monte Carlo: ``--runs`` dispersed pa1 runs, vectorized in this process (one batch, the
@@ -38,8 +38,8 @@ from drogue.calibration import default_camera_path  # noqa: E402
 from drogue.campaign.tasks import track_task  # noqa: E402
 from drogue.engine import run_tasks  # noqa: E402
 from drogue.runfile import read_run  # noqa: E402
+from drogue.tracking.frames.video import decode_only_throughput  # noqa: E402
 from drogue.tracking.options import TrackOptions  # noqa: E402
-from drogue.tracking.video import decode_only_throughput  # noqa: E402
 from drogue.vehicle import default_vehicle_path  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "videos" / "pa1_sample.mov"

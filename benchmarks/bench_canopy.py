@@ -40,9 +40,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from drogue import sync as sync_stage  # noqa: E402
 from drogue import synth  # noqa: E402
-from drogue.analysis.canopy import change_over_record  # noqa: E402
 from drogue.angles import angles_to_direction  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
+from drogue.compare.canopies import change_over_record  # noqa: E402
 from drogue.runfile import provenance, read_run  # noqa: E402
 from drogue.signal import fit_sinusoid  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402

@@ -28,12 +28,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 import numpy as np  # noqa: E402
 
-from drogue.analysis.compare import compare  # noqa: E402
-from drogue.analysis.diagnose import diagnose  # noqa: E402
-from drogue.analysis.effects import EFFECTS, GapContext, GapModel, changed_scenario  # noqa: E402
 from drogue.angles import AngleSeries  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.campaign.blind_diagnosis import _ar1, _splayed, run_benchmark  # noqa: E402
+from drogue.compare import compare  # noqa: E402
+from drogue.diagnose import diagnose  # noqa: E402
+from drogue.diagnose.effects import EFFECTS, GapContext, GapModel, changed_scenario  # noqa: E402
 from drogue.scenario import load_scenario  # noqa: E402
 from drogue.simulate import simulate  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drogue.analysis.identify import identify
 from drogue.angles import AngleSeries
+from drogue.identify import identify
 from drogue.scenario import load_scenario
 from drogue.signal import ar1_noise
 from drogue.simulate import simulate

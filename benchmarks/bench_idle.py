@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from drogue import sync as sync_stage  # noqa: E402
 from drogue import synth, track  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
-from drogue.tracking.video import DecodeReport, FilmReader, Frame, probe  # noqa: E402
+from drogue.tracking.frames.video import DecodeReport, FilmReader, Frame, probe  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"

@@ -40,8 +40,8 @@ from drogue import sync as sync_stage  # noqa: E402
 from drogue import synth  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.errors import DrogueError  # noqa: E402
+from drogue.tracking.frames.video import decode_only_throughput  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
-from drogue.tracking.video import decode_only_throughput  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 from score import score_chute  # noqa: E402
 

@@ -36,9 +36,9 @@ from drogue import synth  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.runfile import provenance, read_run  # noqa: E402
 from drogue.runfile.reader import vent_track  # noqa: E402
-from drogue.tracking.marks import Mark, write_marks  # noqa: E402
+from drogue.tracking.correction.marks import Mark, write_marks  # noqa: E402
+from drogue.tracking.correction.retrack import track_with_marks  # noqa: E402
 from drogue.tracking.pipeline import TrackOptions, track_film  # noqa: E402
-from drogue.tracking.retrack import track_with_marks  # noqa: E402
 from drogue.vehicle import load_vehicle  # noqa: E402
 from score import score_chute  # noqa: E402
 

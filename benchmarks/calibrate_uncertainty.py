@@ -27,8 +27,8 @@ from scipy.optimize import minimize
 from drogue import sync as sync_stage
 from drogue import synth
 from drogue.calibration import load_camera
-from drogue.tracking import correlate
 from drogue.tracking.pipeline import TrackOptions, track_film
+from drogue.tracking.vent import correlate
 from drogue.vehicle import load_vehicle
 
 FILMS = [("pa1", 7, "fit"), ("harsh", 7, "fit"), ("harsh", 11, "held out")]

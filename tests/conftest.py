@@ -160,7 +160,7 @@ SAMPLE_FILM_START_S = 1 * 3600 + 39 * 60 + 31.355  # the bundled sample's first 
 
 def interrupted_at(frame_index: int):
     """A ``FilmReader.__iter__`` that raises KeyboardInterrupt (Ctrl-C) when it reaches ``frame_index``."""
-    from drogue.tracking import video
+    from drogue.tracking.frames import video
 
     original = video.FilmReader.__iter__
 
@@ -180,7 +180,7 @@ def sample_runs(tmp_path_factory, camera, vehicle) -> dict[str, Path]:
     from drogue.scenario import disperse, load_scenario, read_dispersions
     from drogue.simulate import monte_carlo, simulate, write_monte_carlo_run, write_sim_run
     from drogue.simulate.match import match_start
-    from drogue.tracking import video
+    from drogue.tracking.frames import video
     from drogue.tracking.pipeline import TrackOptions, track_film
 
     folder = tmp_path_factory.mktemp("sample_runs")

@@ -236,12 +236,12 @@ def test_a_report_that_fails_touches_no_file_of_the_earlier_one(tmp_path, sample
     out = tmp_path / "report"
     assert CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--sim", str(sample_runs["sim"]), "-o", str(out)]).exit_code == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    from drogue.analysis import report_pdf
+    from drogue.report import pdf as report_pdf
 
     def broken(report):
         raise RuntimeError("the PDF could not be drawn")
 
-    monkeypatch.setattr("drogue.analysis.report.report_pdf", broken)
+    monkeypatch.setattr("drogue.report.document.report_pdf", broken)
     with pytest.raises(RuntimeError):
         CliRunner().invoke(cli, ["report", str(sample_runs["run"]), "--sim", str(sample_runs["mc"]), "-o", str(out)], catch_exceptions=False)
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # the HTML and the figures too

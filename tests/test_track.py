@@ -18,9 +18,9 @@ from drogue.angles import AngleSeries
 from drogue.cli import cli
 from drogue.errors import DrogueError
 from drogue.runfile import read_angle_series, read_run
-from drogue.tracking.correlate import TrackerSettings
 from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.tracking.status import Status
+from drogue.tracking.vent.correlate import TrackerSettings
 
 
 def _render(folder: Path, name: str, spec: synth.SynthSpec, camera, vehicle, series=None, look=None) -> tuple[Path, pd.DataFrame]:
@@ -221,7 +221,7 @@ def test_a_vent_coming_back_elsewhere_is_searched_for_where_the_swing_took_it(tm
 
 
 def test_only_a_nearer_canopy_that_is_tracked_covers_a_vent():
-    from drogue.tracking.geometry import VentGeometry, covering_matrix
+    from drogue.tracking.vent.geometry import VentGeometry, covering_matrix
 
     near, far = (VentGeometry(shape=(1.0, 0.0), confluence_px=(0.0, 0.0), range_m=r, canopy_radius_px=60.0) for r in (31.0, 32.0))
     positions = [(500.0, 500.0), (530.0, 520.0)]
@@ -307,7 +307,7 @@ def test_bad_films_get_clear_errors(tmp_path, camera, vehicle):
 def test_interruption_keeps_a_valid_partial_run_file(tmp_path, pa1_film, camera, vehicle, monkeypatch):
     path, truth = pa1_film
     from conftest import interrupted_at
-    from drogue.tracking import video
+    from drogue.tracking.frames import video
 
     monkeypatch.setattr(video.FilmReader, "__iter__", interrupted_at(30))
     with pytest.raises(KeyboardInterrupt):
@@ -322,7 +322,7 @@ def test_an_interrupted_retrack_keeps_the_earlier_complete_run_file(tmp_path, pa
     path, truth = pa1_film
     from conftest import interrupted_at
     from drogue.errors import RunInterrupted
-    from drogue.tracking import video
+    from drogue.tracking.frames import video
 
     target = tmp_path / "run.mcap"
     target.write_bytes(b"an earlier complete run file")
@@ -349,7 +349,7 @@ def test_a_bad_init_touches_no_output(tmp_path, pa1_film, camera, vehicle):
 
 def test_decode_fault_keeps_what_was_tracked(tmp_path, pa1_film, camera, vehicle, monkeypatch):
     path, truth = pa1_film
-    from drogue.tracking import video
+    from drogue.tracking.frames import video
 
     original = video.FilmReader._decode
 
@@ -446,10 +446,10 @@ def test_a_film_at_another_resolution_needs_the_calibration_scaled(tmp_path, cam
 
 def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera, vehicle):
     """The forward-backward check against a forward track shifted by 2 px on frames 30-49."""
-    from drogue.tracking.backward import CropStore, backward_pass
-    from drogue.tracking.detect import expected_sizes_px
-    from drogue.tracking.geometry import vent_geometry
-    from drogue.tracking.video import FilmReader
+    from drogue.tracking.finding.detect import expected_sizes_px
+    from drogue.tracking.following.backward import CropStore, backward_pass
+    from drogue.tracking.frames.video import FilmReader
+    from drogue.tracking.vent.geometry import vent_geometry
 
     path, truth = pa1_film
     C, F = len(vehicle.chutes), len(truth)
@@ -474,7 +474,7 @@ def test_backward_pass_exposes_a_forward_track_that_went_astray(pa1_film, camera
 
 def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
     """Seen through the vent hole, a canopy passing behind darkens it: with ``covers_other`` the hole is left out of the match."""
-    from drogue.tracking.correlate import TrackerSettings, VentTracker
+    from drogue.tracking.vent.correlate import TrackerSettings, VentTracker
 
     diameter = 10.0
     rng = np.random.default_rng(3)
@@ -506,10 +506,10 @@ def test_a_vent_in_front_of_the_other_canopy_is_matched_without_its_hole():
 def test_lost_vents_are_found_again_as_centres_of_symmetry_each_as_its_own_chute(camera, vehicle):
     # both trackers lost far from the vents (as after a long occlusion) on harsh frames, whose grain
     # buries the vent hole: their canopies' centres of symmetry find both again, and each riser tells its own chute
-    from drogue.tracking.correlate import VentTracker
-    from drogue.tracking.detect import expected_sizes_px
-    from drogue.tracking.geometry import vent_geometry
-    from drogue.tracking.reacquire import Reacquisition
+    from drogue.tracking.finding.detect import expected_sizes_px
+    from drogue.tracking.finding.reacquire import Reacquisition
+    from drogue.tracking.vent.correlate import VentTracker
+    from drogue.tracking.vent.geometry import vent_geometry
 
     film = synth.plan_film(synth.SynthSpec(preset="harsh", frames=24, seed=7), camera, vehicle)
     renderer = synth.SceneRenderer(film.camera_true, vehicle, film.look, 7)

@@ -47,8 +47,8 @@ def test_a_bad_trajectory_is_a_one_line_error_naming_the_file_and_the_row(tmp_pa
 
 
 def test_an_identification_takes_the_starts_altitude_and_velocity_from_the_trajectory(tmp_path):
-    from drogue.analysis.identify import identify
     from drogue.angles import AngleSeries
+    from drogue.identify import identify
     from drogue.scenario import load_scenario
     from drogue.simulate import simulate
 

@@ -34,13 +34,6 @@ Lower down, the camera model alone:
 >>> pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
 """
 
-from drogue.analysis.canopy import compare_canopies
-from drogue.analysis.compare import AxisAlignment, Comparison, compare, write_comparison
-from drogue.analysis.diagnose import Diagnosis, diagnose, diagnose_against_scenario, write_diagnosis
-from drogue.analysis.effects import EFFECTS, Effect
-from drogue.analysis.identify import Identification, identify
-from drogue.analysis.report import Report, build_report, write_report
-from drogue.analysis.selection import EffectFit
 from drogue.angles import AngleSeries, CanopySeries, angles_to_direction, direction_to_angles, effective_direction
 from drogue.calibration import (
     calibrate_checkerboard,
@@ -63,7 +56,11 @@ from drogue.camera import (
     undistort_pixels,
 )
 from drogue.campaign.blind_diagnosis import run_benchmark
+from drogue.compare import AxisAlignment, Comparison, compare, compare_canopies, write_comparison
+from drogue.diagnose import EFFECTS, Diagnosis, Effect, EffectFit, diagnose, diagnose_against_scenario, write_diagnosis
 from drogue.errors import DrogueError, StageOrderError
+from drogue.identify import Identification, identify
+from drogue.report import Report, build_report, write_report
 from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_canopy_series, read_run
 from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions, write_scenario
 from drogue.signal import Oscillation, fit_oscillation
@@ -82,11 +79,11 @@ from drogue.sync import Sync, parse_offset, parse_pair
 from drogue.sync import resolve as resolve_sync
 from drogue.timebase import format_clock, parse_clock
 from drogue.tracking.attach_angles import TrackedAngles
-from drogue.tracking.correct import Correction, MarkReport
-from drogue.tracking.marks import Mark, read_marks, write_marks
+from drogue.tracking.correction.correct import Correction, MarkReport
+from drogue.tracking.correction.marks import Mark, read_marks, write_marks
+from drogue.tracking.correction.retrack import track_with_marks
 from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.tracking.results import FilmTrack
-from drogue.tracking.retrack import track_with_marks
 from drogue.vehicle import Vehicle, load_vehicle
 from drogue.verify.review import Review
 

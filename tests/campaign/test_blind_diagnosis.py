@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from drogue.analysis.effects import EFFECTS
+from drogue.diagnose import EFFECTS
 
 
 def test_the_benchmark_scores_blind_cases():

@@ -246,8 +246,8 @@ def test_monte_carlo_batches_on_the_cluster_match_one_batch_here(cluster, tmp_pa
 
 
 def test_diagnosis_benchmark_on_the_cluster_matches_here(cluster):
-    from drogue.analysis.effects import EFFECTS
     from drogue.campaign.blind_diagnosis import run_benchmark
+    from drogue.diagnose import EFFECTS
 
     # the measurement-side candidates: what is compared is the cluster's answer with this process's, not the diagnosis
     measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]

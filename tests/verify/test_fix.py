@@ -14,7 +14,7 @@ import pytest
 from conftest import launch_chromium, start_verify_server
 from drogue.runfile import read_run
 from drogue.runfile.reader import vent_track
-from drogue.tracking.marks import read_marks
+from drogue.tracking.correction.marks import read_marks
 from drogue.tracking.status import Status
 from drogue.verify.fix import stretches
 

@@ -121,7 +121,7 @@ def test_clicks_from_a_csv_go_into_the_run_files_manual_topics(tmp_path, run_cop
     assert abs(data["methods_difference"][0]["rms_deg"]) > 0.5
     assert set(data["where"]["image_radius_spearman"]) == {"pitch", "yaw"}
     # the report takes the run file's manual topics, and shows the agreement
-    from drogue.analysis.report import build_report
+    from drogue.report import build_report
 
     report = build_report(run_copy, manual=run_copy)
     assert "manual_agreement" in {t.name for t in report.tables} and any(s.role == "manual" for s in report.sources)

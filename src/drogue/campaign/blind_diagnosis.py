@@ -5,7 +5,7 @@ legacy flight from a random start (its two canopies spread +-6 deg in yaw, as a
 cluster's are), with one hidden effect, two, or none, plus measurement noise like the
 tracker's (first-order autoregressive, 0.01 deg, correlation 0.9 from frame to frame,
 on each axis). The measurement-side effects are applied by the forward model of
-:mod:`drogue.analysis.effects`, the dynamics effects by flying the changed scenario;
+:mod:`drogue.diagnose.effects`, the dynamics effects by flying the changed scenario;
 the film cases go the whole way instead: the flight is rendered by ``drogue synth`` with
 its own reality perturbations (a camera mounting error, a lens error, a clock offset)
 and measured by ``track``, so neither the effect nor the noise comes from the
@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from drogue import pa1, synth
-from drogue.analysis.diagnose import diagnose
-from drogue.analysis.effects import EFFECTS, TRAJECTORY_SIGMA_M_S, GapContext, GapModel, changed_scenario
 from drogue.angles import AngleSeries
 from drogue.calibration import load_camera
+from drogue.diagnose import diagnose
+from drogue.diagnose.effects import EFFECTS, TRAJECTORY_SIGMA_M_S, GapContext, GapModel, changed_scenario
 from drogue.engine import run_tasks
 from drogue.errors import DrogueError
 from drogue.scenario import load_scenario
@@ -222,7 +222,7 @@ def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | N
 
 def _trajectory(flight, rng: np.random.Generator):
     """The flight's best-estimated trajectory: its altitude and ground velocity every 0.05 s, the velocity with the
-    noise a BET's has (:data:`~drogue.analysis.effects.TRAJECTORY_SIGMA_M_S`)."""
+    noise a BET's has (:data:`~drogue.diagnose.effects.TRAJECTORY_SIGMA_M_S`)."""
     every = max(1, int(round(0.05 / float(np.median(np.diff(flight.bet_s))))))
     t = flight.bet_s[::every]
     velocity = flight.velocity_m_s[:, ::every] + rng.normal(0, TRAJECTORY_SIGMA_M_S, (3, t.size))

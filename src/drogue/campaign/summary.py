@@ -20,10 +20,10 @@ import numpy as np
 import pandas as pd
 
 from drogue import __version__
-from drogue.analysis.report import build_report, write_report
 from drogue.atomic import write_atomic
 from drogue.engine import run_tasks
 from drogue.errors import DrogueError
+from drogue.report import build_report, write_report
 from drogue.runfile import read_run
 from drogue.runfile.integrity import leftover_partials
 from drogue.timebase import format_clock

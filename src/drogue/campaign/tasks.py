@@ -23,10 +23,10 @@ from drogue.errors import DrogueError, PartialRunError, RunInterrupted
 from drogue.runfile import provenance
 from drogue.runfile.integrity import leftover_partials
 from drogue.timebase import resolve_frame_rate
+from drogue.tracking.correction.retrack import track_with_marks
+from drogue.tracking.frames.video import probe
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.pipeline import track_film
-from drogue.tracking.retrack import track_with_marks
-from drogue.tracking.video import probe
 from drogue.tracking.writer import track_summary
 from drogue.vehicle import load_vehicle
 

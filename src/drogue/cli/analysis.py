@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.analysis.report_tables import plus_minus
 from drogue.cli.common import DrogueError, cli, console, print_json, run_attachments
+from drogue.report.tables import plus_minus
 
 
 def _number(value: float, digits: int) -> str:
@@ -130,7 +130,7 @@ def _canopy_table(canopy: dict) -> Table:
 def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float, out: Path | None, as_json: bool) -> None:
     """Align a measured angle series on a reference: measured(t) = reference(t - lag) + bias, per axis; where both hold
     the canopies' own state (track --canopy, a simulated run, a film's truth), their riser length, range and axis too."""
-    from drogue.analysis.compare import compare, write_comparison
+    from drogue.compare import compare, write_comparison
     from drogue.runfile import provenance, read_angle_series
 
     measured, reference = read_angle_series(measured_path), read_angle_series(reference_path)
@@ -140,7 +140,7 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
     result = comparison.as_dict()
     result["warnings"] += unread
     if None not in canopies:
-        from drogue.analysis.canopy import canopy_report, compare_canopies
+        from drogue.compare import canopy_report, compare_canopies
 
         result |= canopy_report(compare_canopies(*canopies))
     if out is not None:
@@ -184,7 +184,7 @@ def report_command(
     """Write the test report of a tracked RUN: every source overlaid and aligned, as HTML, PDF, PNG, SVG and CSV."""
     import time
 
-    from drogue.analysis.report import build_report, write_report
+    from drogue.report import build_report, write_report
 
     started = time.perf_counter()
     with console.status("building the report") if not as_json else _nothing():
@@ -352,8 +352,8 @@ def diagnose_command(
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import time
 
-    from drogue.analysis.diagnose import diagnose, diagnose_against_scenario, write_diagnosis
     from drogue.calibration import load_camera
+    from drogue.diagnose import diagnose, diagnose_against_scenario, write_diagnosis
     from drogue.errors import DrogueError
     from drogue.runfile import provenance, read_angle_series
     from drogue.scenario import load_scenario, resolve_scenario_path
@@ -411,7 +411,7 @@ def diagnose_command(
         write_diagnosis(out, diagnosis, provenance(inputs=inputs))
     written = {}
     if report_dir is not None:
-        from drogue.analysis.report import build_report, write_report
+        from drogue.report import build_report, write_report
 
         report = build_report(measured_path, sims=[reference_path] if reference_path else [], diagnosis=diagnosis)
         written = write_report(report, report_dir)

@@ -153,8 +153,8 @@ def _export_video(run, video: Path, film: Path | None, undistorted: bool, scale:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from drogue.analysis.overlay import film_of, overlay_rows, write_overlay_video
-    from drogue.tracking.retrack import belongs
+    from drogue.report.overlay import film_of, overlay_rows, write_overlay_video
+    from drogue.tracking.correction.retrack import belongs
 
     overlay_rows(run, None, False)  # a tracked run, checked before the film is opened
     film = film or film_of(run)

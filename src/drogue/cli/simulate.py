@@ -318,7 +318,7 @@ def identify_command(
     """Fit the start and named scenario parameters to a whole record by output error (docs/identify.md)."""
     import time
 
-    from drogue.analysis.identify import identify
+    from drogue.identify import identify
     from drogue.runfile import read_angle_series
     from drogue.scenario import load_scenario, resolve_scenario_path, write_scenario
 
@@ -338,7 +338,7 @@ def identify_command(
     elapsed = time.perf_counter() - started
     written: dict[str, list[str]] = {}
     if report_dir is not None:
-        from drogue.analysis.report import build_report, write_report
+        from drogue.report import build_report, write_report
 
         written = write_report(build_report(measured_path, identification=result), report_dir)
     if out is not None:

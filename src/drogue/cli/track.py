@@ -227,7 +227,7 @@ def _check_inputs(films: list[str], calib: str, vehicle: str, sync_texts: tuple[
     from drogue import sync as sync_stage
     from drogue.calibration import load_camera
     from drogue.campaign.tasks import is_url
-    from drogue.tracking.video import probe
+    from drogue.tracking.frames.video import probe
     from drogue.vehicle import load_vehicle
 
     if not is_url(calib):

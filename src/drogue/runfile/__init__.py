@@ -25,7 +25,7 @@ message builders), :mod:`~drogue.runfile.integrity` (damaged and cut-off files: 
 check, recovery). This package's face names what the other stages use.
 """
 
-from drogue.runfile.canopy import SIM_CANOPY_SCHEMA, canopy_series_from_table, read_canopy_series, tracked_canopy_series
+from drogue.runfile.canopy_series import SIM_CANOPY_SCHEMA, canopy_series_from_table, read_canopy_series, tracked_canopy_series
 from drogue.runfile.foxglove import (
     FOXGLOVE_SCHEMAS,
     camera_calibration_message,

@@ -1,6 +1,15 @@
-"""The tracking stages: frames (:mod:`~drogue.tracking.video`), the start (:mod:`~drogue.tracking.start`, with the
-detector of :mod:`~drogue.tracking.detect`), correlate (:mod:`~drogue.tracking.correlate`, with the vent geometry of
-:mod:`~drogue.tracking.geometry`, the re-acquisition of lost vents in :mod:`~drogue.tracking.reacquire` and the
-forward-backward check in :mod:`~drogue.tracking.backward`), the attach-point angles
-(:mod:`~drogue.tracking.attach_angles`). :mod:`~drogue.tracking.pipeline` strings them together with the BET sync
-into a run file, which :mod:`~drogue.tracking.writer` writes."""
+"""The tracking stage, one subpackage a step of the film's way to a tracked run:
+
+- :mod:`~drogue.tracking.frames`: the film decoded to frames, with the telecine's fields and duplicates told;
+- :mod:`~drogue.tracking.vent`: one vent measured on one frame (its geometry on the image, the edge of its
+  hole, the film's structure and noise, the canopy's symmetry, the correlation match and its uncertainty);
+- :mod:`~drogue.tracking.finding`: where the vents are when no track says (the detector, the confirmed start,
+  the re-acquisition of a lost vent);
+- :mod:`~drogue.tracking.following`: every vent followed frame by frame, and the forward-backward check;
+- :mod:`~drogue.tracking.canopy`: the canopy's own state from its rim;
+- :mod:`~drogue.tracking.correction`: hand marks and the track re-run through them.
+
+Beside them, the records every step shares (:mod:`~drogue.tracking.status`, :mod:`~drogue.tracking.options`,
+:mod:`~drogue.tracking.results`), the attach-point angles (:mod:`~drogue.tracking.attach_angles`), the run file
+written (:mod:`~drogue.tracking.writer`), and :mod:`~drogue.tracking.pipeline`, which strings them together with the
+BET sync."""

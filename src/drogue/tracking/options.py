@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from drogue import pa1
-from drogue.tracking.correlate import TrackerSettings
+from drogue.tracking.vent.correlate import TrackerSettings
 
 PA1_SYNC = pa1.SYNC
 
@@ -52,7 +52,7 @@ class TrackOptions:
         Track each frame's top field (a transfer with a field pulldown: its combed frames).
     canopy : bool
         Also measure each canopy's rim next to its tracked vent, every frame (angular diameter, range, tilt and
-        axis: :mod:`drogue.tracking.canopy`), into ``/canopy/<chute>``.
+        axis: :mod:`drogue.tracking.canopy.state`), into ``/canopy/<chute>``.
     """
 
     init: list[tuple[float, float]] | None = None

@@ -39,14 +39,14 @@ from drogue.runfile import RunWriter, camera_calibration_message, compressed_ima
 from drogue.sync import Sync
 from drogue.timebase import FrameRate, is_video_rate, resolve_frame_rate
 from drogue.tracking.attach_angles import TrackedAngles
-from drogue.tracking.canopy import CanopyMeasurer, CanopyRow
+from drogue.tracking.canopy.state import CanopyMeasurer, CanopyRow
+from drogue.tracking.finding.start import canopy_sizes, check_init, not_started, size_mismatch
+from drogue.tracking.following.trackers import Done, FilmTracking
+from drogue.tracking.frames.telecine import Pulldown, scan_pulldown
+from drogue.tracking.frames.video import FilmReader, probe
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack
-from drogue.tracking.start import canopy_sizes, check_init, not_started, size_mismatch
 from drogue.tracking.status import MEASURED
-from drogue.tracking.telecine import Pulldown, scan_pulldown
-from drogue.tracking.trackers import Done, FilmTracking
-from drogue.tracking.video import FilmReader, probe
 from drogue.tracking.writer import ResultStream, annotation, to_film_pixels
 from drogue.vehicle import Vehicle
 

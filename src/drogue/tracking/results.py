@@ -9,9 +9,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from drogue.tracking.frames.telecine import Pulldown
+from drogue.tracking.frames.video import DecodeReport
 from drogue.tracking.status import MEASURED, Status
-from drogue.tracking.telecine import Pulldown
-from drogue.tracking.video import DecodeReport
 
 
 class VentRow(NamedTuple):
@@ -31,7 +31,7 @@ class VentRow(NamedTuple):
 
     @classmethod
     def of(cls, sample) -> VentRow:
-        """A tracker's :class:`~drogue.tracking.correlate.Sample` as a row."""
+        """A tracker's :class:`~drogue.tracking.vent.correlate.Sample` as a row."""
         return cls(sample.u_px, sample.v_px, sample.sigma_px, sample.score, sample.psr, int(sample.status))
 
     @property

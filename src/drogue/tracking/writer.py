@@ -13,16 +13,16 @@ from drogue.runfile import ANGLES_SCHEMA, CANOPY_SCHEMA, angles_schema
 from drogue.sync import Sync
 from drogue.timebase import foxglove_time
 from drogue.tracking.attach_angles import TrackedAngles, track_angles
-from drogue.tracking.canopy import CanopyRow
+from drogue.tracking.canopy.state import CanopyRow
+from drogue.tracking.frames.video import DecodeReport
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack, VentRow, assemble, dropped_frames
 from drogue.tracking.status import Status
-from drogue.tracking.video import DecodeReport
 from drogue.vehicle import Vehicle
 
 
 def canopy_schema() -> dict:
-    """JSON schema of a ``/canopy/<chute>`` message: the frame, and :class:`~drogue.tracking.canopy.CanopyRow`'s fields."""
+    """JSON schema of a ``/canopy/<chute>`` message: the frame, and :class:`~drogue.tracking.canopy.state.CanopyRow`'s fields."""
     numbers = ("bet_s", "frame", "film_time_s", *(k for k in CanopyRow._fields if k != "axis_resolved"))
     return {
         "title": CANOPY_SCHEMA,

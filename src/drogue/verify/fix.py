@@ -26,10 +26,10 @@ from drogue.camera import Camera, undistort_frame
 from drogue.errors import DrogueError
 from drogue.runfile import provenance, read_run
 from drogue.runfile.reader import vent_track
-from drogue.tracking.marks import Mark, marks_from_records, read_marks, write_marks
-from drogue.tracking.retrack import belongs, run_setup, track_with_marks
+from drogue.tracking.correction.marks import Mark, marks_from_records, read_marks, write_marks
+from drogue.tracking.correction.retrack import belongs, run_setup, track_with_marks
+from drogue.tracking.frames.video import read_film_frames
 from drogue.tracking.status import MEASURED, Status
-from drogue.tracking.video import read_film_frames
 from drogue.verify.session import to_both
 
 #: A measured vent whose uncertainty is above this is shown as a low-confidence stretch, pixels.

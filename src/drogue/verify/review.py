@@ -18,12 +18,12 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from drogue.analysis.gap import residual_windows, spearman
 from drogue.camera import Camera, undistort_frame
+from drogue.diagnose.gap import residual_windows, spearman
 from drogue.errors import DrogueError
 from drogue.runfile import ANGLES_SCHEMA, angles_schema, read_run, rewrite_run
-from drogue.tracking.retrack import belongs
-from drogue.tracking.video import FilmReader
+from drogue.tracking.correction.retrack import belongs
+from drogue.tracking.frames.video import FilmReader
 from drogue.verify.manual import AXES, agreement, camera_model_angles, effective_angles, paper_method_angles, rim_diameter_px
 from drogue.verify.session import Journal, replay, to_both, validate_event
 

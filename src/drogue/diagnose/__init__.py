@@ -1,0 +1,12 @@
+"""The diagnose stage: where a sim-to-real gap lies and which unmodelled effect causes it.
+
+The candidate effects and their gap models (:mod:`~drogue.diagnose.effects`), the gap's windows and covariates
+(:mod:`~drogue.diagnose.gap`), the fits judged on withheld data and the effects told apart
+(:mod:`~drogue.diagnose.selection`), the verdict's words (:mod:`~drogue.diagnose.verdict`) and the diagnosis
+that strings them together (:mod:`~drogue.diagnose.diagnosis`)."""
+
+from drogue.diagnose.diagnosis import Diagnosis, diagnose, diagnose_against_scenario, write_diagnosis
+from drogue.diagnose.effects import EFFECTS, Effect
+from drogue.diagnose.selection import EffectFit
+
+__all__ = ["EFFECTS", "Diagnosis", "Effect", "EffectFit", "diagnose", "diagnose_against_scenario", "write_diagnosis"]

@@ -1,0 +1,567 @@
+"""The candidate effects a diagnosis tries: small parametric changes to the measurement or to the simulation.
+
+Each effect is a named set of parameters (:class:`Effect`); :class:`GapModel` turns any
+set of active effects and their parameter values into the measured angles they predict
+from the reference, so that the diagnosis (:mod:`drogue.diagnose.diagnosis`) can fit
+them, alone or together, by least squares. The prediction is built in the order the
+world works:
+
+1. dynamics (re-simulate the scenario, from the start matched to the measurement,
+   with ``drogue_force``, ``wind``, ``amplitude_dependent_cmq`` or ``legacy_alignment``
+   changed), else the reference series as given;
+2. the clock (``time_offset``: the prediction at ``t - lag``);
+3. the camera (``camera_misalignment``, a rotation of the camera about its own axes;
+   ``lens_distortion``, an error of the radial coefficient k1): each chute's riser
+   direction is taken to the vent, seen by the true camera, and read back through the
+   nominal calibration, as the tracker does (:func:`drogue.angles.ray_to_riser_direction`);
+4. the averaging (``chute_averaging``: the effective drogue as a weighted mean of the
+   chutes' directions instead of the even one);
+5. ``angle_bias``: constant pitch and yaw offsets.
+
+No I/O; everything vectorized over samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, ray_to_riser_direction
+from drogue.camera import Camera, pixels_to_camera_rays, project_camera_points
+from drogue.compare.alignment import Interpolant
+from drogue.errors import DrogueError
+from drogue.simulate import simulate
+from drogue.simulate.flight import monte_carlo
+
+Side = Literal["measurement", "kinematic", "dynamics"]
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One candidate effect.
+
+    Attributes
+    ----------
+    name : str
+    params : tuple of str
+        Parameter names, with their unit in the name (``bias_pitch_deg``).
+    start : tuple of float
+        The values at which the effect does nothing.
+    scale : tuple of float
+        A typical size of each parameter (for the optimizer's steps, and the prior's spread).
+    lower, upper : tuple of float
+        Bounds.
+    side : str
+        "measurement" (the camera, the tracker), "kinematic" (the clock, the averaging) or
+        "dynamics" (the simulation).
+    needs : frozenset of str
+        What it needs to be tried: "camera" (a calibration with its mounting), "chutes"
+        (per-chute angles in the reference), "scenario", "two_body" (a two-body scenario).
+    description : str
+    other_starts : tuple of tuple of float
+        Further points a fit of the effect also starts from (offsets from the first fit, in units of ``scale``),
+        for a parameter the record sees only through its square near doing nothing (a crosswind: its sign).
+    """
+
+    name: str
+    params: tuple[str, ...]
+    start: tuple[float, ...]
+    scale: tuple[float, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    side: Side
+    needs: frozenset[str]
+    description: str
+    other_starts: tuple[tuple[float, ...], ...] = ()
+
+
+#: The library, in a fixed order (it is the order of the tables).
+EFFECTS: dict[str, Effect] = {
+    e.name: e
+    for e in (
+        Effect(
+            "angle_bias",
+            ("bias_pitch_deg", "bias_yaw_deg"),
+            (0.0, 0.0),
+            (1.0, 1.0),
+            (-30.0, -30.0),
+            (30.0, 30.0),
+            "measurement",
+            frozenset(),
+            "constant offsets of pitch and yaw (a flow angle in the wake, a reference offset)",
+        ),
+        Effect(
+            "time_offset",
+            ("lag_s",),
+            (0.0,),
+            (0.02,),
+            (-1.0,),
+            (1.0,),
+            "kinematic",
+            frozenset(),
+            "the measured series' clock lags the reference's by lag_s (both axes alike: a sync error)",
+        ),
+        Effect(
+            "camera_misalignment",
+            ("rotation_x_deg", "rotation_y_deg", "rotation_z_deg"),
+            (0.0, 0.0, 0.0),
+            (0.5, 0.5, 0.5),
+            (-15.0, -15.0, -15.0),
+            (15.0, 15.0, 15.0),
+            "measurement",
+            frozenset({"camera"}),
+            "the camera rotated about its own axes (x right, y down, z optical) from its calibrated mounting",
+        ),
+        Effect(
+            "lens_distortion",
+            ("delta_k1",),
+            (0.0,),
+            (0.005,),
+            (-0.2,),
+            (0.2,),
+            "measurement",
+            frozenset({"camera"}),
+            "the lens's radial coefficient k1 is not the calibration's: an error that grows toward the frame's edges",
+        ),
+        Effect(
+            "chute_averaging",
+            ("first_chute_weight",),
+            (0.5,),
+            (0.1,),
+            (0.0,),
+            (1.0,),
+            "kinematic",
+            frozenset({"chutes"}),
+            "the measured effective drogue weighs the chutes unevenly (one chute's angles, or positions averaged)",
+        ),
+        Effect(
+            "drogue_force",
+            ("drogue_force_factor",),
+            (1.0,),
+            (0.1,),
+            (0.2,),
+            (3.0,),
+            "dynamics",
+            frozenset({"scenario"}),
+            "both drogues' pull scaled: a factor on wake_q_ratio x CdS (the capsule's wake, or the drag area: every drogue model "
+            "takes them as their product, so no drogue-angle record tells them apart)",
+        ),
+        Effect(
+            "wind",
+            ("wind_along_track_m_s", "wind_cross_track_m_s"),
+            (0.0, 0.0),
+            (2.0, 2.0),
+            (-30.0, -30.0),
+            (30.0, 30.0),
+            "dynamics",
+            frozenset({"scenario"}),
+            "a wind added to the scenario's, along the air-relative path's horizontal direction at the start "
+            "(a tailwind positive) and across it (from the left positive: toward the track's right)",
+            ((0.0, 1.5), (0.0, -1.5)),
+        ),
+        Effect(
+            "amplitude_dependent_cmq",
+            ("cmq_offset", "cmq_slope_per_45deg"),
+            (0.0, 0.0),
+            (0.05, 0.05),
+            (-1.0, -1.0),
+            (1.0, 1.0),
+            "dynamics",
+            frozenset({"scenario"}),
+            "the capsule's Cm_q changed by an offset and by a part growing with the total angle of attack",
+        ),
+        Effect(
+            "legacy_alignment",
+            ("legacy_alignment",),
+            (0.0,),
+            (0.2,),
+            (0.0,),
+            (1.0,),
+            "dynamics",
+            frozenset({"scenario", "two_body"}),
+            "a two-body model's pull on the capsule turned toward -(attach-point airspeed), the Apollo premise",
+        ),
+    )
+}
+
+#: The ground velocity's uncertainty a best-estimated trajectory is taken to have, m/s (a BET's from radar and GPS).
+TRAJECTORY_SIGMA_M_S = 0.1
+
+#: Not a candidate: the start refitted along with every dynamics effect (a change of the dynamics changes the start that best
+#: matches the measurement), and alone as the dynamics effects' baseline. Offsets from the scenario's start.
+START = Effect(
+    "start",
+    ("start_pitch_deg", "start_yaw_deg", "start_q_deg_s", "start_r_deg_s", "start_roll_deg", "start_p_deg_s"),
+    (0.0,) * 6,
+    (0.5, 0.5, 5.0, 5.0, 5.0, 5.0),
+    (-20.0, -20.0, -200.0, -200.0, -360.0, -200.0),
+    (20.0, 20.0, 200.0, 200.0, 360.0, 200.0),
+    "dynamics",
+    frozenset({"scenario"}),
+    "the start refitted: the attitude (drogue pitch and yaw, roll) and the body rates at the first measured BET",
+)
+
+
+@dataclass
+class GapContext:
+    """What the effects act on: the measured samples, the reference, and what the effects need.
+
+    Attributes
+    ----------
+    bet_s : ndarray (N,)
+        The measured samples' BET, seconds of day (finite samples only).
+    pitch_deg, yaw_deg : ndarray (N,)
+        The measured effective drogue's angles there, deg.
+    reference : AngleSeries
+        The series the effects are applied to (dynamics effects replace it by re-simulation).
+    camera : Camera or None
+        The calibration, with its mounting (for the camera effects).
+    attach_points_m : ndarray (C, 3) or None
+        Each chute's attach point in B, m (the vehicle file), in the reference's chute order.
+    trailing_distance_m : ndarray (C,) or None
+    scenario : Scenario or None
+        The scenario, started where the measurement starts (for the dynamics effects).
+    model : str
+        The drogue model the scenario is flown with.
+    trajectory : Trajectory or None
+        A best-estimated trajectory (:class:`drogue.trajectory.Trajectory`): its ground velocity over the
+        record is fitted beside the angles whenever the scenario is re-simulated (the capsule drifts with
+        the wind: that is what pins the wind).
+    velocity_weight_deg_per_m_s : float
+        What one m/s of the trajectory's velocity weighs against one degree of angle in those fits
+        (the angles' noise over the trajectory's, :data:`TRAJECTORY_SIGMA_M_S`).
+    """
+
+    bet_s: NDArray[np.float64]
+    pitch_deg: NDArray[np.float64]
+    yaw_deg: NDArray[np.float64]
+    reference: AngleSeries
+    camera: Camera | None = None
+    attach_points_m: NDArray[np.float64] | None = None
+    trailing_distance_m: NDArray[np.float64] | None = None
+    scenario: object | None = None
+    model: str = "legacy"
+    trajectory: object | None = None
+    velocity_weight_deg_per_m_s: float = 0.0
+
+    @property
+    def trajectory_bet_s(self) -> NDArray[np.float64]:
+        """The trajectory's samples inside the record (empty without a trajectory), BET, s."""
+        if self.trajectory is None:
+            return np.empty(0)
+        t = np.asarray(self.trajectory.bet_s, float)
+        return t[(t >= self.bet_s[0]) & (t <= self.bet_s[-1])]
+
+    def available(self, effect: Effect) -> str:
+        """ "" if the effect can be tried here, else why not (one sentence)."""
+        if "camera" in effect.needs and (self.camera is None or self.camera.mounting is None):
+            return "needs a calibration with its mounting (--calib)"
+        if "camera" in effect.needs and self.attach_points_m is None:
+            return "needs the vehicle's attach points and trailing distance"
+        if "chutes" in effect.needs and len(self.reference.chute_names) < 2:
+            return "needs per-chute angles in the reference"
+        if "scenario" in effect.needs and self.scenario is None:
+            return "needs a scenario to re-simulate (--scenario)"
+        if "two_body" in effect.needs and self.model != "two_body":
+            return "applies to a two-body reference (--model two_body)"
+        return ""
+
+
+class GapModel:
+    """The measured angles a set of active effects predicts from the reference.
+
+    Parameters
+    ----------
+    context : GapContext
+    effects : list of Effect
+        The active effects; their parameters are concatenated, in this order, into the
+        vector :meth:`predict` takes.
+    """
+
+    def __init__(self, context: GapContext, effects: list[Effect]):
+        self.context = context
+        self.effects = list(effects)
+        self.names = [e.name for e in self.effects]
+        self.slices: dict[str, slice] = {}
+        k = 0
+        for e in self.effects:
+            self.slices[e.name] = slice(k, k + len(e.params))
+            k += len(e.params)
+        self.size = k
+        self._base_cache: dict = {}
+        self._spline_cache: dict = {}
+
+    def start(self) -> NDArray[np.float64]:
+        return np.concatenate([np.asarray(e.start, float) for e in self.effects]) if self.effects else np.empty(0)
+
+    def scale(self) -> NDArray[np.float64]:
+        return np.concatenate([np.asarray(e.scale, float) for e in self.effects]) if self.effects else np.empty(0)
+
+    def bounds(self) -> tuple[NDArray, NDArray]:
+        if not self.effects:
+            return np.empty(0), np.empty(0)
+        return (
+            np.concatenate([np.asarray(e.lower, float) for e in self.effects]),
+            np.concatenate([np.asarray(e.upper, float) for e in self.effects]),
+        )
+
+    def params_of(self, x: NDArray, name: str) -> NDArray[np.float64] | None:
+        return None if name not in self.slices else np.asarray(x[self.slices[name]], float)
+
+    # --- the prediction, stage by stage ------------------------------------------------------
+
+    @property
+    def dynamics(self) -> bool:
+        """Whether the prediction re-simulates the scenario."""
+        return any(e.side == "dynamics" for e in self.effects)
+
+    def _flown(self, x: NDArray) -> tuple[AngleSeries, NDArray[np.float64]] | None:
+        """The scenario re-simulated with the active dynamics effects: its angles, and its ground velocity at the
+        trajectory's samples ((3, M), m/s); None without a dynamics effect."""
+        if not self.dynamics:
+            return None
+        key = self._key(x)
+        cached = self._base_cache.get(key)
+        if cached is None:
+            result = simulate(self._scenario(x), self.context.model)
+            at = self.context.trajectory_bet_s
+            velocity = _velocity_at(at, result.bet_s, result.velocity_m_s)
+            cached = (result.series(), velocity)
+            self._remember(key, cached)
+        if isinstance(cached, str):  # a run of a batch that diverged
+            raise DrogueError(f"the re-simulation diverged: {cached}")
+        return cached
+
+    def _key(self, x: NDArray) -> tuple[float, ...]:
+        return tuple(float(v) for e in self.effects if e.side == "dynamics" for v in x[self.slices[e.name]])
+
+    def _scenario(self, x: NDArray):
+        return changed_scenario(self.context.scenario, {e.name: x[self.slices[e.name]] for e in self.effects if e.side == "dynamics"})
+
+    def _remember(self, key: tuple, value) -> None:
+        if len(self._base_cache) > 256:
+            self._base_cache.clear()
+        self._base_cache[key] = value
+
+    def prefetch(self, xs: list[NDArray]) -> None:
+        """Fly the scenario for every parameter vector not flown yet in one vectorized batch
+        (:func:`~drogue.simulate.flight.monte_carlo`: a finite-difference Jacobian's columns), so that
+        :meth:`predict` finds them; a run that diverges makes its :meth:`predict` raise."""
+        if not self.dynamics:
+            return
+        todo: dict[tuple, NDArray] = {}
+        for x in xs:
+            key = self._key(np.asarray(x, float))
+            if key not in self._base_cache:
+                todo.setdefault(key, np.asarray(x, float))
+        if len(todo) < 2:
+            return
+
+        angles = ("pitch_deg", "yaw_deg", "effective_pitch_deg", "effective_yaw_deg", "velocity_m_s")
+        result = monte_carlo([self._scenario(x) for x in todo.values()], self.context.model, keep_all_diverged=True, fields=angles)
+        f, at = result.fields, self.context.trajectory_bet_s
+        for k, key in enumerate(todo):
+            if k in result.diverged:
+                self._remember(key, result.diverged[k])
+                continue
+            series = AngleSeries(
+                result.bet_s,
+                f["pitch_deg"][k],
+                f["yaw_deg"][k],
+                result.chute_names,
+                "re-simulated",
+                f["effective_pitch_deg"][k],
+                f["effective_yaw_deg"][k],
+                "simulated",
+            )
+            velocity = _velocity_at(at, result.bet_s, f["velocity_m_s"][k])
+            self._remember(key, (series, velocity))
+
+    def _base(self, x: NDArray) -> AngleSeries:
+        """The reference, or the scenario re-simulated with the active dynamics effects."""
+        flown = self._flown(x)
+        return self.context.reference if flown is None else flown[0]
+
+    def velocity_residual(self, x: NDArray) -> NDArray[np.float64]:
+        """The trajectory's ground velocity minus the re-simulated one at its samples, weighed into degrees
+        (``velocity_weight_deg_per_m_s``), east then north then up: (3 M,); empty without a trajectory or a dynamics
+        effect (the measurement-side effects leave the flight as it is)."""
+        flown = self._flown(x)
+        c = self.context
+        if flown is None or c.trajectory is None:
+            return np.empty(0)
+        at = c.trajectory_bet_s
+        measured = np.array([np.interp(at, c.trajectory.bet_s, c.trajectory.velocity_m_s[i]) for i in range(3)])
+        return (c.velocity_weight_deg_per_m_s * (measured - flown[1])).ravel()
+
+    def _interpolants(self, base: AngleSeries):
+        """A function of BET giving a base series' per-chute (or effective) pitch and yaw, (C, N) each, deg: one cubic
+        spline through every series at once when the base has no gap (a re-simulation: the same spline as the
+        Interpolant's), else an
+        :class:`~drogue.compare.alignment.Interpolant` per series (NaN across gaps); NaN outside the base. Built once."""
+        key = id(base)
+        found = self._spline_cache.get(key)
+        if found is None or found[0] is not base:
+            if base.chute_names:
+                series = [*base.pitch_deg, *base.yaw_deg]
+            else:
+                series = [base.effective_pitch_deg, base.effective_yaw_deg]
+            stacked = np.array(series, float)
+            steps = np.diff(base.bet_s)
+            if steps.size >= 3 and np.all(np.isfinite(stacked)) and steps.min() > 0 and steps.max() <= 1.5 * np.median(steps):
+                from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
+
+                spline, first, last = CubicSpline(base.bet_s, stacked.T), base.bet_s[0] - 1e-12, base.bet_s[-1] + 1e-12
+
+                def at(t: NDArray) -> NDArray:
+                    return np.where((t >= first) & (t <= last), spline(t).T, np.nan)
+            else:
+                pieces = [Interpolant(base.bet_s, y) for y in series]
+
+                def at(t: NDArray) -> NDArray:
+                    return np.array([f(t) for f in pieces])
+
+            if len(self._spline_cache) > 256:
+                self._spline_cache.clear()
+            found = self._spline_cache[key] = (base, at)
+        return found[1]
+
+    def base_angles(self, base: AngleSeries, t: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A base series' per-chute pitch and yaw at the BETs ``t`` ((C, N) each, deg; one row of the effective drogue for a
+        series without chutes), NaN outside it and across its gaps."""
+        angles = self._interpolants(base)(np.asarray(t, float))
+        return angles[: angles.shape[0] // 2], angles[angles.shape[0] // 2 :]
+
+    def predict(self, x: NDArray, at: NDArray | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Predicted effective pitch and yaw (deg) at the measured samples (or at ``at``), NaN where the reference has none.
+
+        Raises
+        ------
+        DrogueError
+            A re-simulation that diverges (the caller treats it as a bad trial).
+        """
+        c = self.context
+        t = c.bet_s if at is None else np.asarray(at, float)
+        base = self._base(x)
+        lag = self.params_of(x, "time_offset")
+        when = t - (lag[0] if lag is not None else 0.0)
+        pitch, yaw = self.base_angles(base, when)
+        if base.chute_names:
+            attach, trail = c.attach_points_m, c.trailing_distance_m
+        else:  # a table of the effective drogue: one pseudo-chute at the mean attach point
+            attach = None if c.attach_points_m is None else c.attach_points_m.mean(axis=0, keepdims=True)
+            trail = None if c.trailing_distance_m is None else np.array([c.trailing_distance_m.mean()])
+        directions = angles_to_direction(pitch, yaw)  # (C, N, 3)
+        rotation = self.params_of(x, "camera_misalignment")
+        delta_k1 = self.params_of(x, "lens_distortion")
+        if rotation is not None or delta_k1 is not None:
+            directions = np.stack(
+                [seen_through_camera(directions[k], attach[k], float(trail[k]), c.camera, rotation, delta_k1) for k in range(directions.shape[0])]
+            )
+        weight = self.params_of(x, "chute_averaging")
+        if directions.shape[0] == 1:
+            mean = directions[0]
+        elif weight is not None:
+            w = float(weight[0])
+            others = (1.0 - w) / (directions.shape[0] - 1)
+            mean = w * directions[0] + others * directions[1:].sum(axis=0)
+        else:
+            mean = directions.mean(axis=0)
+        with np.errstate(invalid="ignore"):
+            mean = mean / np.linalg.norm(mean, axis=-1, keepdims=True)
+        p, y = direction_to_angles(mean)
+        bias = self.params_of(x, "angle_bias")
+        if bias is not None:
+            p, y = p + bias[0], y + bias[1]
+        return p, y
+
+
+def _velocity_at(at: NDArray, bet_s: NDArray, velocity_m_s: NDArray) -> NDArray[np.float64]:
+    """A flight's ground velocity ((3, T), m/s) at the BETs ``at``: (3, M), NaN outside the flight."""
+    return np.array([np.interp(at, bet_s, velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
+
+
+def seen_through_camera(
+    direction_b: NDArray, attach_m: NDArray, trailing_m: float, camera: Camera, rotation_deg: NDArray | None, delta_k1: NDArray | None
+) -> NDArray[np.float64]:
+    """Riser directions as a tracker reads them through the nominal calibration when the true camera is
+    rotated about its own axes by ``rotation_deg`` (a rotation vector, the film generator's convention:
+    ``R_true = R_nominal @ Rodrigues(rotation)``) and its lens has k1 + ``delta_k1``.
+
+    Parameters
+    ----------
+    direction_b : ndarray (N, 3)
+        True unit riser directions in B.
+    attach_m : ndarray (3,)
+    trailing_m : float
+    camera : Camera
+        The nominal calibration (with its mounting).
+
+    Returns
+    -------
+    ndarray (N, 3)
+        The riser directions the tracker reports (NaN where the vent leaves the camera's view).
+    """
+    mounting = camera.require_mounting()
+    R = mounting.rotation
+    c = np.asarray(mounting.position_m, float)
+    vent = attach_m + trailing_m * direction_b
+    ray_c = (vent - c) @ R  # R^T (vent - c), row-wise: the ray in the nominal camera frame
+    if rotation_deg is not None:
+        turn, _ = cv2.Rodrigues(np.radians(np.asarray(rotation_deg, float)))
+        ray_c = ray_c @ turn  # in the true camera's frame: turn^T r
+    if delta_k1 is not None and float(delta_k1[0]) != 0.0:
+        true_lens = replace(camera, k1=camera.k1 + float(delta_k1[0]))
+        with np.errstate(invalid="ignore"):
+            pixels = project_camera_points(true_lens, ray_c)
+            ray_c = pixels_to_camera_rays(camera, pixels)
+    ray_b = ray_c @ R.T
+    return ray_to_riser_direction(c, ray_b, attach_m, trailing_m)
+
+
+def track_axes(scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The wind effect's axes in E (east, north, up): along the air-relative path's horizontal direction at the
+    scenario's start, and across it toward the path's right (east when the capsule flies north); unit vectors.
+    A path with no horizontal motion takes north as its direction."""
+    air = np.asarray(scenario.velocity_m_s, float) - np.asarray(scenario.wind_m_s, float)
+    horizontal = np.array([air[0], air[1], 0.0])
+    size = float(np.linalg.norm(horizontal))
+    along = horizontal / size if size > 1e-6 else np.array([0.0, 1.0, 0.0])
+    return along, np.array([along[1], -along[0], 0.0])
+
+
+def changed_scenario(scenario, changes: dict[str, NDArray]):
+    """The scenario with the dynamics effects' parameter values applied (a copy; validated values only)."""
+    if scenario is None:
+        raise DrogueError("a dynamics effect needs a scenario to re-simulate")
+    chutes = list(scenario.chutes)
+    aero = scenario.aero
+    wind = scenario.wind_m_s
+    for name, x in changes.items():
+        x = np.asarray(x, float)
+        if name == "drogue_force":
+            chutes = [replace(ch, cds_m2=ch.cds_m2 * float(x[0])) for ch in chutes]
+        elif name == "legacy_alignment":
+            chutes = [replace(ch, legacy_alignment=float(x[0])) for ch in chutes]
+        elif name == "wind":
+            along, right = track_axes(scenario)
+            wind = np.asarray(wind, float) + x[0] * along + x[1] * right
+        elif name == "amplitude_dependent_cmq":
+            aoa = np.asarray(aero.total_aoa_deg, float)
+            aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)
+        elif name == "start":
+            rates = np.asarray(scenario.body_rates_rad_s, float) + np.radians([x[5], x[2], x[3]])
+            scenario = replace(
+                scenario,
+                drogue_pitch_deg=float(np.clip(scenario.drogue_pitch_deg + x[0], -89, 89)),
+                drogue_yaw_deg=float(np.clip(scenario.drogue_yaw_deg + x[1], -89, 89)),
+                roll_deg=scenario.roll_deg + x[4],
+                body_rates_rad_s=rates,
+            )
+        else:
+            raise ValueError(f"{name} is not a dynamics effect")
+    return replace(scenario, chutes=tuple(chutes), aero=aero, wind_m_s=wind)
