@@ -29,6 +29,9 @@ from drogue.errors import DrogueError
 
 #: Convergence target of :func:`undistort_pixels`, in pixels of reprojection error.
 UNDISTORT_TOLERANCE_PX = 1e-6
+#: Where :func:`undistort_pixels` starts Newton: OpenCV's fixed-point iteration, this far (a few steps more than
+#: its default five, which leave a PA-1 corner a few hundredths of a pixel off).
+_OPENCV_START = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
 
 
 @dataclass(frozen=True)
@@ -194,11 +197,13 @@ def pixels_to_normalized(camera: Camera, uv: ArrayLike) -> NDArray[np.float64]:
 def undistort_pixels(camera: Camera, uv: ArrayLike, max_iterations: int = 30) -> NDArray[np.float64]:
     """Ideal normalized coordinates of distorted pixels (the lens model's inverse).
 
-    Newton's method on the full 5-coefficient model, started from the distorted
-    position; it converges quadratically and is iterated until the reprojection
-    error is below :data:`UNDISTORT_TOLERANCE_PX`, checked per point (OpenCV's
-    ``undistortPoints`` runs a fixed number of fixed-point steps unless told
-    otherwise and does not report points that did not converge).
+    Newton's method on the full 5-coefficient model, iterated until the reprojection
+    error is below :data:`UNDISTORT_TOLERANCE_PX`, checked per point. It starts from
+    OpenCV's ``undistortPoints`` run to :data:`_OPENCV_START` (fixed-point steps, which
+    report no point that did not converge), so that the first check usually finds every
+    point converged: a fifth of the cost of Newton from the distorted position on a few
+    dozen points (a rim's, a frame's vents), where numpy's per-call overhead is the cost.
+    A point OpenCV gives no estimate of starts from its distorted position.
 
     Parameters
     ----------
@@ -215,28 +220,35 @@ def undistort_pixels(camera: Camera, uv: ArrayLike, max_iterations: int = 30) ->
         not converge (a point beyond where the distortion folds back) or the
         input was NaN.
     """
-    target = pixels_to_normalized(camera, uv)
-    xy = target.copy()
+    uv = _as_points(uv, 2, "uv")
+    flat = uv.reshape(-1, 2)
+    fx_px, fy_px = camera.fx_px, camera.fy_px
+    tx, ty = (flat[:, 0] - camera.cx_px) / fx_px, (flat[:, 1] - camera.cy_px) / fy_px
+    start = cv2.undistortPoints(flat.reshape(-1, 1, 2), camera.K, camera.D, criteria=_OPENCV_START).reshape(-1, 2)
+    x, y = start[:, 0].copy(), start[:, 1].copy()
+    no_start = ~(np.isfinite(x) & np.isfinite(y))
+    x[no_start], y[no_start] = tx[no_start], ty[no_start]
     k1, k2, k3, p1, p2 = camera.k1, camera.k2, camera.k3, camera.p1, camera.p2
-    scale = np.array([camera.fx_px, camera.fy_px])
-    converged = np.zeros(target.shape[:-1], dtype=bool)
+    tolerance2 = UNDISTORT_TOLERANCE_PX**2
     for _ in range(max_iterations):
-        x, y = xy[..., 0], xy[..., 1]
         r2 = x * x + y * y
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d(radial)/d(r2)
-        fx = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - target[..., 0]
-        fy = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - target[..., 1]
-        residual_px = np.hypot(fx * scale[0], fy * scale[1])
-        converged = residual_px < UNDISTORT_TOLERANCE_PX
-        if np.all(converged | np.isnan(residual_px)):
+        xy2 = 2.0 * x * y
+        ex = x * radial + p1 * xy2 + p2 * (r2 + 2.0 * x * x) - tx
+        ey = y * radial + p1 * (r2 + 2.0 * y * y) + p2 * xy2 - ty
+        error2_px = (ex * fx_px) ** 2 + (ey * fy_px) ** 2
+        converged = error2_px < tolerance2
+        if (converged | np.isnan(error2_px)).all():
             break
+        dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d(radial)/d(r2)
         j11 = radial + 2.0 * x * x * dradial + 2.0 * p1 * y + 6.0 * p2 * x
-        j12 = 2.0 * x * y * dradial + 2.0 * p1 * x + 2.0 * p2 * y
+        j12 = xy2 * dradial + 2.0 * p1 * x + 2.0 * p2 * y
         j22 = radial + 2.0 * y * y * dradial + 6.0 * p1 * y + 2.0 * p2 * x
         det = j11 * j22 - j12 * j12  # the Jacobian is symmetric
-        xy = np.stack([x - (j22 * fx - j12 * fy) / det, y - (j11 * fy - j12 * fx) / det], axis=-1)
-    return np.where(converged[..., None], xy, np.nan)
+        x, y = x - (j22 * ex - j12 * ey) / det, y - (j11 * ey - j12 * ex) / det
+    out = np.column_stack([x, y])
+    out[~converged] = np.nan
+    return out.reshape(uv.shape)
 
 
 def pixels_to_undistorted_pixels(camera: Camera, uv: ArrayLike) -> NDArray[np.float64]:

@@ -13,7 +13,7 @@ import pytest
 
 from drogue.angles import angles_to_direction
 from drogue.camera import camera_to_body, pixels_to_camera_rays, project_camera_points
-from drogue.tracking.canopy.rim import RIM_RAYS, RimStatus, fit_rim, vent_basis
+from drogue.tracking.canopy.rim import RIM_RAYS, RimSearch, RimStatus, fit_rim, vent_basis
 from drogue.tracking.canopy.state import CanopyMeasurer, canopy_state
 
 SKY, FABRIC = (200.0, 185.0, 160.0), (70.0, 110.0, 215.0)
@@ -62,7 +62,7 @@ def test_a_disk_drawn_from_exact_geometry_gives_back_its_angular_diameter_range_
     radius_m, range_m = chute.inflated_diameter_m / 2, 31.5
     image, axis_c = _disk_image(camera, vent_px, range_m, radius_m, tilt_deg, towards_deg)
     # searched from a prediction 6 % off (the tracker's geometry puts the vent at the trailing distance)
-    rim = fit_rim(image, *vent_px, camera, 1.06 * radius_m / range_m)
+    rim = fit_rim(image, RimSearch.at(camera, *vent_px, 1.06 * radius_m / range_m))
     assert rim is not None and rim.status == RimStatus.FITTED and rim.points >= RIM_RAYS - 2
     state = canopy_state(rim, camera, chute.inflated_diameter_m)
     true_angular = math.degrees(2 * math.atan(radius_m / range_m))
@@ -86,13 +86,13 @@ def test_a_rim_locked_on_an_inner_ring_is_moved_out_to_the_canopys_edge_by_a_pro
     radius_m, range_m = vehicle.chutes[0].inflated_diameter_m / 2, 31.5
     vent = (1200.0, 400.0)
     inner_only, _ = _disk_image(camera, vent, range_m, 0.82 * radius_m, 10.0, 30.0)
-    locked = fit_rim(inner_only, *vent, camera, radius_m / range_m)
+    locked = fit_rim(inner_only, RimSearch.at(camera, *vent, radius_m / range_m))
     image, _ = _disk_image(camera, vent, range_m, radius_m, 10.0, 30.0, fabric=(120.0, 150.0, 90.0))
     image, _ = _disk_image(camera, vent, range_m, 0.82 * radius_m, 10.0, 30.0, on=image)
     true_angular = math.degrees(2 * math.atan(radius_m / range_m))
-    stays = canopy_state(fit_rim(image, *vent, camera, radius_m / range_m, previous=locked), camera, 2 * radius_m)
+    stays = canopy_state(fit_rim(image, RimSearch.at(camera, *vent, radius_m / range_m, previous=locked)), camera, 2 * radius_m)
     assert stays.angular_diameter_deg / true_angular - 1 == pytest.approx(-0.18, abs=0.005)
-    moved = canopy_state(fit_rim(image, *vent, camera, radius_m / range_m, previous=locked, probe=True), camera, 2 * radius_m)
+    moved = canopy_state(fit_rim(image, RimSearch.at(camera, *vent, radius_m / range_m, previous=locked), probe=True), camera, 2 * radius_m)
     assert moved.angular_diameter_deg / true_angular - 1 == pytest.approx(0, abs=5e-4)  # 0.03 % reached
     assert moved.tilt_deg == pytest.approx(10.0, abs=0.05)  # 0.03 deg reached
 

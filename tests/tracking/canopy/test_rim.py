@@ -13,6 +13,7 @@ from drogue.tracking.canopy.rim import (
     RIM_RAYS,
     STEP_PX,
     STEP_WINDOW_PX,
+    Ellipse,
     _distances,
     _edge_strength,
     _ellipse,
@@ -63,7 +64,9 @@ def test_the_helpers_agree_with_their_plain_definitions():
     x, y = a * np.cos(phi), b * np.sin(phi)
     on = centre + np.column_stack([x * c - y * s_, x * s_ + y * c])
     points = centre + scale[:, None] * (on - centre)
-    np.testing.assert_allclose(_distances(points, centre, a, b, theta), (scale - 1) * np.linalg.norm(on - centre, axis=1), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(
+        _distances(points, Ellipse(centre, a, b, theta)), (scale - 1) * np.linalg.norm(on - centre, axis=1), rtol=1e-12, atol=1e-9
+    )
 
 
 def test_a_rim_whose_edge_is_lost_on_some_rays_is_fitted_on_its_outer_ring():
@@ -77,9 +80,9 @@ def test_a_rim_whose_edge_is_lost_on_some_rays_is_fitted_on_its_outer_ring():
     radius = radius + rng.normal(0, 0.15, RIM_RAYS) - np.where(lost, rng.uniform(4, 7, RIM_RAYS), 0.0)
     points = np.column_stack([radius * np.cos(phi), radius * np.sin(phi)]) / 841.9
     assert 0.3 < lost.mean() < 0.45
-    centre, fa, fb, _, kept, residual = _robust_fit(points, 841.9)
-    assert fa * 841.9 == pytest.approx(a, abs=0.15) and fb * 841.9 == pytest.approx(b, abs=0.15)
-    assert not kept[lost].any() and kept[~lost].mean() > 0.95 and residual < 0.3
+    fit = _robust_fit(points, 841.9)
+    assert fit.ellipse.semi_major * 841.9 == pytest.approx(a, abs=0.15) and fit.ellipse.semi_minor * 841.9 == pytest.approx(b, abs=0.15)
+    assert not fit.kept[lost].any() and fit.kept[~lost].mean() > 0.95 and fit.residual_px < 0.3
 
 
 def test_the_vent_basis_is_orthonormal_with_z_along_the_vent_ray():
@@ -95,6 +98,7 @@ def test_the_vent_basis_is_orthonormal_with_z_along_the_vent_ray():
 def test_an_ellipse_is_given_with_its_major_axis_first():
     t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
     points = np.column_stack([10 + 3 * np.cos(t), 5 + 7 * np.sin(t)])  # taller than wide
-    centre, a, b, theta = _ellipse(points)
-    np.testing.assert_allclose(centre, [10, 5], atol=1e-3)
-    assert (a, b) == pytest.approx((7, 3), abs=1e-3) and abs(math.sin(theta)) == pytest.approx(1, abs=1e-4)
+    ellipse = _ellipse(points)
+    np.testing.assert_allclose(ellipse.centre, [10, 5], atol=1e-3)
+    assert (ellipse.semi_major, ellipse.semi_minor) == pytest.approx((7, 3), abs=1e-3)
+    assert abs(math.sin(ellipse.major_angle)) == pytest.approx(1, abs=1e-4)

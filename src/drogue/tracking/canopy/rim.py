@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.camera import Camera
+from drogue.camera import Camera, undistort_pixels
 
 #: Rays from the vent along which the rim is looked for.
 RIM_RAYS = 72
@@ -82,6 +82,57 @@ class RimStatus(IntEnum):
 
 
 @dataclass(frozen=True)
+class Ellipse:
+    """An ellipse on a vent's tangent plane, in the units of the points it was fitted to: tangent units, or those
+    times the focal length (pixels at the focal length) inside the fits.
+
+    Attributes
+    ----------
+    centre : ndarray, shape (2,)
+    semi_major, semi_minor : float
+        Its semi-axes, ``semi_major >= semi_minor``.
+    major_angle : float
+        The major axis's angle from the plane's x, radians.
+    """
+
+    centre: NDArray[np.float64]
+    semi_major: float
+    semi_minor: float
+    major_angle: float
+
+    def scaled(self, factor: float) -> Ellipse:
+        """The same ellipse in units ``factor`` times smaller (its lengths times ``factor``)."""
+        return Ellipse(self.centre * factor, self.semi_major * factor, self.semi_minor * factor, self.major_angle)
+
+
+@dataclass(frozen=True)
+class EllipseFit:
+    """An ellipse fitted through tangent-plane points with the outliers dropped (:func:`_robust_fit`).
+
+    Attributes
+    ----------
+    ellipse : Ellipse
+        Tangent units.
+    kept : ndarray of bool, shape (N,)
+        The points the fit kept.
+    residual_px : float
+        RMS distance of the kept points from the ellipse, pixels at the focal length.
+    """
+
+    ellipse: Ellipse
+    kept: NDArray[np.bool_]
+    residual_px: float
+
+
+@dataclass(frozen=True)
+class _Ring:
+    """Rim points on the tangent plane (RIM_RAYS, 2; NaN where none) and their fit."""
+
+    points_t: NDArray[np.float64]
+    fit: EllipseFit
+
+
+@dataclass(frozen=True)
 class RimFit:
     """A canopy's rim fitted as an ellipse in the tangent plane of the vent's line of sight.
 
@@ -125,6 +176,11 @@ class RimFit:
     @property
     def status(self) -> RimStatus:
         return RimStatus.FITTED if self.seen >= 0.75 else RimStatus.PARTIAL
+
+    @property
+    def ellipse(self) -> Ellipse:
+        """The rim's ellipse, tangent units."""
+        return Ellipse(np.asarray(self.centre_t), self.semi_major_t, self.semi_minor_t, self.major_angle)
 
 
 def _profiles(image: NDArray[np.uint8], u: float, v: float, directions: NDArray[np.float64], radii: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -362,33 +418,32 @@ def _gradient_matrix(count: int) -> NDArray[np.float64]:
     return matrix
 
 
-def _ransac(candidates_t: NDArray[np.float64], radius: float) -> tuple[NDArray[np.float64], float, float, float] | None:
+def _ransac(candidates_t: NDArray[np.float64], radius: float) -> Ellipse | None:
     """The ellipse most rays agree on, from candidates (RIM_RAYS, CANDIDATES, 2) in tangent units times the focal
     length: :data:`RANSAC_ITERATIONS` ellipses through 5 candidates of 5 rays (seeded: the same frame gives the
     same answer), each scored by the rays with a candidate within :data:`INLIER_PX` of it. Ellipses whose
-    semi-major axis is not within :data:`SEARCH_FRACTIONS` of ``radius``, or flatter than 1:3, are not taken."""
+    semi-major axis is not within :data:`SEARCH_FRACTIONS` of ``radius``, or flatter than 1:3, are not taken.
+    Every draw is made at once, and every ellipse scored at once."""
     finite = np.isfinite(candidates_t[..., 0])
-    rays = np.nonzero(finite.any(axis=1))[0]
+    counts = finite.sum(axis=1)
+    rays = np.nonzero(counts)[0]
     if rays.size < MIN_POINTS:
         return None
-    flat = candidates_t[finite]
-    owner = np.nonzero(finite)[0]
     rng = np.random.default_rng(RANSAC_SEED)
-    best, best_score = None, 0
-    for _ in range(RANSAC_ITERATIONS):
-        chosen = rng.choice(rays, 5, replace=False)
-        sample = np.array([candidates_t[i, rng.choice(np.nonzero(finite[i])[0])] for i in chosen])
-        fit = _ellipse(sample)
-        if fit is None:
-            continue
-        centre, a, b, theta = fit
-        if not (SEARCH_FRACTIONS[0] * radius <= a <= SEARCH_FRACTIONS[1] * radius) or b < a / 3:
-            continue
-        near = np.abs(_distances(flat, centre, a, b, theta)) <= INLIER_PX
-        score = np.unique(owner[near]).size
-        if score > best_score:
-            best, best_score = fit, score
-    return best if best_score >= MIN_POINTS else None
+    # each draw's 5 rays (distinct: the 5 smallest of a random key per ray), and one of each ray's candidates
+    chosen = rays[np.argpartition(rng.random((RANSAC_ITERATIONS, rays.size)), 5, axis=1)[:, :5]]
+    first_finite = np.argsort(~finite, axis=1, kind="stable")  # each ray's candidates, the found ones first
+    picked = first_finite[chosen, (rng.random(chosen.shape) * counts[chosen]).astype(np.intp)]
+    fits = [_ellipse(sample) for sample in candidates_t[chosen, picked]]
+    fits = [f for f in fits if f is not None and SEARCH_FRACTIONS[0] * radius <= f.semi_major <= SEARCH_FRACTIONS[1] * radius]
+    fits = [f for f in fits if f.semi_minor >= f.semi_major / 3]
+    if not fits:
+        return None
+    near = np.abs(_distances_many(candidates_t[finite], fits)) <= INLIER_PX  # (fits, candidates)
+    starts = np.searchsorted(np.nonzero(finite)[0], rays)  # each ray's first candidate (they are in ray order)
+    scores = np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)  # the rays that support each fit
+    best = int(np.argmax(scores))
+    return fits[best] if scores[best] >= MIN_POINTS else None
 
 
 def vent_basis(ray: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -402,20 +457,15 @@ def vent_basis(ray: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array([[x0, x1, x2], [z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0], [z0, z1, z2]])
 
 
-#: cv2.undistortPoints iterated to convergence (its default stops after 5 steps): within 1e-6 px of the camera
-#: model's own inverse (:func:`drogue.camera.undistort_pixels`) over the PA-1 frame, and several times faster.
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-9)
-
-
 def _tangent(camera: Camera, basis: NDArray[np.float64], uv: NDArray[np.float64]) -> NDArray[np.float64]:
     """Film pixels (N, 2) on the vent's tangent plane (N, 2)."""
-    xy = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+    xy = undistort_pixels(camera, uv)
     rays = np.column_stack([xy, np.ones(len(xy))]) @ basis.T
     return rays[:, :2] / rays[:, 2:3]
 
 
-def _ellipse(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, float, float] | None:
-    """cv2.fitEllipseDirect on points (N, 2): centre, semi-axes a >= b, and the major axis's angle (radians)."""
+def _ellipse(points: NDArray[np.float64]) -> Ellipse | None:
+    """cv2.fitEllipseDirect on points (N, 2), in their units; None where it fits none."""
     try:
         (cx, cy), (w, h), angle = cv2.fitEllipseDirect(points.astype(np.float32).reshape(-1, 1, 2))
     except cv2.error:
@@ -424,22 +474,32 @@ def _ellipse(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, f
         return None
     theta = math.radians(angle)
     if w >= h:
-        return np.array([cx, cy]), w / 2, h / 2, theta
-    return np.array([cx, cy]), h / 2, w / 2, theta + math.pi / 2
+        return Ellipse(np.array([cx, cy]), w / 2, h / 2, theta)
+    return Ellipse(np.array([cx, cy]), h / 2, w / 2, theta + math.pi / 2)
 
 
-def _distances(points: NDArray[np.float64], centre: NDArray[np.float64], a: float, b: float, theta: float) -> NDArray[np.float64]:
-    """Signed distance of points from the ellipse along their ray from its centre (outside positive), points' units."""
-    d = points - centre
-    c, s = math.cos(theta), math.sin(theta)
-    x, y = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+def _distances(points: NDArray[np.float64], ellipse: Ellipse) -> NDArray[np.float64]:
+    """Signed distance of points (N, 2) from the ellipse along their ray from its centre (outside positive), in the
+    points' units (the ellipse's)."""
+    return _distances_many(points, [ellipse])[0]
+
+
+def _distances_many(points: NDArray[np.float64], ellipses: list[Ellipse]) -> NDArray[np.float64]:
+    """:func:`_distances` of points (N, 2) from each of several ellipses at once: (len(ellipses), N)."""
+    centre = np.array([e.centre for e in ellipses])[:, None, :]  # (E, 1, 2)
+    c = np.array([math.cos(e.major_angle) for e in ellipses])[:, None]
+    s = np.array([math.sin(e.major_angle) for e in ellipses])[:, None]
+    a, b = np.array([e.semi_major for e in ellipses])[:, None], np.array([e.semi_minor for e in ellipses])[:, None]
+    d = points[None, :, :] - centre
+    x, y = d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c
     rho = np.hypot(x, y)
     # the ellipse crosses the point's ray at rho / sqrt((x/a)^2 + (y/b)^2)
     return rho * (1.0 - 1.0 / np.sqrt(np.maximum((x / a) ** 2 + (y / b) ** 2, 1e-24)))
 
 
-def _robust_fit(points_t: NDArray[np.float64], scale: float):
-    """An ellipse through tangent-plane points, outliers dropped: (centre, a, b, theta, kept, robust sigma) or None."""
+def _robust_fit(points_t: NDArray[np.float64], scale: float) -> EllipseFit | None:
+    """An ellipse through tangent-plane points (N, 2; NaN where none), outliers dropped, or None (``scale``: the focal
+    length, pixels, in whose units the fit's numbers are taken)."""
     finite = np.isfinite(points_t[:, 0])
     scaled = points_t[finite] * scale
     kept = finite.copy()
@@ -450,9 +510,8 @@ def _robust_fit(points_t: NDArray[np.float64], scale: float):
         fit = _ellipse(scaled[kept[finite]])
         if fit is None:
             return None
-        centre, a, b, theta = fit
         d = np.full(points_t.shape[0], np.inf)
-        d[finite] = _distances(scaled, centre, a, b, theta)
+        d[finite] = _distances(scaled, fit)
         spread = 1.4826 * _median(np.abs(d[kept]))
         ring = _outer_ring(scaled, finite, kept, d) if OUTLIER_SIGMAS * spread > ENVELOPE_PX else None
         # points parted into rings: the outer one kept (a search can only err inward); else the outliers dropped
@@ -460,9 +519,8 @@ def _robust_fit(points_t: NDArray[np.float64], scale: float):
         if np.array_equal(inliers, kept):
             break
         kept = inliers
-    centre, a, b, theta = fit
     residual = float(np.sqrt(np.mean(d[kept] ** 2)))
-    return centre / scale, a / scale, b / scale, theta, kept, residual
+    return EllipseFit(fit.scaled(1.0 / scale), kept, residual)
 
 
 def _outer_ring(scaled: NDArray[np.float64], finite: NDArray[np.bool_], kept: NDArray[np.bool_], d: NDArray[np.float64]):
@@ -484,14 +542,14 @@ def _outer_ring(scaled: NDArray[np.float64], finite: NDArray[np.bool_], kept: ND
         if fit is None:
             return None
         d = np.full(d.shape, np.inf)
-        d[finite] = _distances(scaled, *fit)
+        d[finite] = _distances(scaled, fit)
     on = band & (np.abs(d) <= ENVELOPE_PX)
     if on.sum() < MIN_POINTS or OUTLIER_SIGMAS * 1.4826 * _median(np.abs(d[on])) > ENVELOPE_PX / 2:
         return None
     return on
 
 
-def _fitted(camera: Camera, basis: NDArray[np.float64], points_px: NDArray[np.float64], scale: float):
+def _fitted(camera: Camera, basis: NDArray[np.float64], points_px: NDArray[np.float64], scale: float) -> _Ring | None:
     """Film-pixel rim points (RIM_RAYS, 2; NaN where none) on the tangent plane, and their :func:`_robust_fit`; None
     where fewer than :data:`MIN_POINTS` were found or no ellipse fits them."""
     valid = np.isfinite(points_px[:, 0])
@@ -500,10 +558,12 @@ def _fitted(camera: Camera, basis: NDArray[np.float64], points_px: NDArray[np.fl
     points_t = np.full((RIM_RAYS, 2), np.nan)
     points_t[valid] = _tangent(camera, basis, points_px[valid])
     fit = _robust_fit(points_t, scale)
-    return None if fit is None else (points_t, fit)
+    return None if fit is None else _Ring(points_t, fit)
 
 
-def _further_ring(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64], further: NDArray[np.float64], scale: float):
+def _further_ring(
+    camera: Camera, basis: NDArray[np.float64], points_t: NDArray[np.float64], further: NDArray[np.float64], scale: float
+) -> _Ring | None:
     """Where the strong steps beyond the searched window (``further``, film pixels (RIM_RAYS, 2), NaN where none) lie
     on one ellipse, within :data:`ENVELOPE_PX` / 2 (3 robust sigmas) on :data:`MIN_POINTS` rays or more, the rim is
     further out than searched: those points in place of the window's (``points_t``, tangent plane (RIM_RAYS, 2)),
@@ -512,14 +572,14 @@ def _further_ring(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[
     found = _fitted(camera, basis, further, scale)
     if found is None:
         return None
-    further_t, (centre, a, b, theta, on, _) = found
-    d = _distances(further_t[on], centre, a, b, theta) * scale
+    further_t, on = found.points_t, found.fit.kept
+    d = _distances(further_t[on], found.fit.ellipse) * scale
     if on.sum() < MIN_POINTS or OUTLIER_SIGMAS * 1.4826 * _median(np.abs(d)) > ENVELOPE_PX / 2:
         return None
     merged = points_t.copy()
     merged[on] = further_t[on]
     fit = _robust_fit(merged, scale)
-    return None if fit is None else (merged, fit)
+    return None if fit is None else _Ring(merged, fit)
 
 
 def _median(values: NDArray[np.float64]) -> float:
@@ -541,64 +601,32 @@ def _span_deg(points_t: NDArray[np.float64], centre: NDArray[np.float64]) -> flo
     return 360.0 - float(gaps.max())
 
 
-def _first_guess(image: NDArray[np.uint8], view: VentView, camera: Camera, radius_t: float, blocked: NDArray[np.bool_] | None):
-    """Where a rim not fitted on the frame before is: the ellipse most rays' candidate steps agree on (centre, a, b,
-    major axis's angle; tangent plane), or None."""
+def _first_guess(image: NDArray[np.uint8], search: RimSearch) -> Ellipse | None:
+    """Where a rim not fitted on the frame before is: the ellipse most rays' candidate steps agree on (tangent
+    units), or None."""
+    camera, view = search.view.camera, search.view
     scale = camera.fx_px
-    radius_px = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
-    candidates = rim_candidates(image, view.u, view.v, radius_px, blocked)
+    candidates = rim_candidates(image, view.u, view.v, search.expected_px, search.blocked)
     finite = np.isfinite(candidates[..., 0])
     candidates_t = np.full(candidates.shape, np.nan)
     candidates_t[finite] = _tangent(camera, view.basis, candidates[finite]) * scale
-    guess = _ransac(candidates_t, radius_t * scale)
-    if guess is None:
-        return None
-    centre, a, b, theta = guess
-    return centre / scale, a / scale, b / scale, theta
+    guess = _ransac(candidates_t, search.radius_t * scale)
+    return None if guess is None else guess.scaled(1.0 / scale)
 
 
-def fit_rim(
-    image: NDArray[np.uint8],
-    u: float,
-    v: float,
-    camera: Camera,
-    radius_t: float,
-    blocked: NDArray[np.bool_] | None = None,
-    previous: RimFit | None = None,
-    view: VentView | None = None,
-    expected_px: NDArray[np.float64] | None = None,
-    points_px: NDArray[np.float64] | None = None,
-    probe: bool = False,
-    further_px: NDArray[np.float64] | None = None,
-) -> RimFit | None:
-    """The canopy's rim around the vent at film pixel (u, v), fitted as an ellipse in the vent's tangent plane.
+def fit_rim(image: NDArray[np.uint8], search: RimSearch, probe: bool = False) -> RimFit | None:
+    """The canopy's rim around the vent, fitted as an ellipse in the vent's tangent plane.
 
     Parameters
     ----------
     image : ndarray, shape (H, W, 3), uint8
         The film's frame (its own, distorted pixels: the points are undistorted by the camera model).
-    u, v : float
-        The vent, film pixels.
-    camera : Camera
-    radius_t : float
-        The canopy's predicted angular radius, ``R / r`` (radians): the rim is looked for from 0.6 to 1.45 of
-        where a face-on disk of that size would be seen on each ray.
-    blocked : ndarray of bool, shape (RIM_RAYS,), optional
-        Rays whose rim is out of the frame or behind another canopy.
-    previous : RimFit, optional
-        The rim on a frame just before: searched next to its shape (about the vent) instead of from scratch.
-    view : VentView, optional
-        The vent's :class:`VentView` (made here if not given).
-    expected_px : ndarray, shape (RIM_RAYS,), optional
-        Where ``previous`` crosses each ray (``view.ray_radii`` of it), if already known.
-    points_px : ndarray, shape (RIM_RAYS, 2), optional
-        With ``previous``: the rim points next to ``expected_px``, if already found (:func:`rim_points` of several
-        canopies at once).
+    search : RimSearch
+        Where the vent is seen, the canopy's predicted size, the rays not searched, and the rim on the frame just
+        before, if any (then the rim is searched next to its shape, else from scratch).
     probe : bool
         Each search also looks for a further ring up to :data:`PROBE_PX` out (:func:`rim_points_beyond`); the fit
         moves out to it where it lies on one ellipse.
-    further_px : ndarray, shape (RIM_RAYS, 2), optional
-        With ``points_px``: its further steps, if probed (:func:`rim_points_beyond`).
 
     Returns
     -------
@@ -606,49 +634,49 @@ def fit_rim(
         None where fewer than :data:`MIN_POINTS` rim points, or points spanning less than
         :data:`MIN_SPAN_DEG` of the turn, were found.
     """
-    searched = np.ones(RIM_RAYS, bool) if blocked is None else ~blocked
+    searched = np.ones(RIM_RAYS, bool) if search.blocked is None else ~search.blocked
     if searched.sum() < MIN_POINTS:
         return None
-    view = view or VentView.at(camera, u, v)
-    basis = view.basis
+    view, camera, previous = search.view, search.view.camera, search.previous
     scale = camera.fx_px  # tangent units as pixels at the focal length, for the fit's numbers
-    if previous is None:
-        hypothesis = _first_guess(image, view, camera, radius_t, blocked)
-        if hypothesis is None:
-            return None
-    else:
-        hypothesis = (np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
-    fit = None
-    for i in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
-        near = expected_px if i == 0 and previous is not None and expected_px is not None else view.ray_radii(*hypothesis)
-        if i == 0 and previous is not None and points_px is not None:
-            points, further = points_px, further_px
-        else:
-            points, further = _rim_steps(image, u, v, near, blocked, PROBE_PX if probe else 0.0)
-        found = _fitted(camera, basis, points, scale)
-        if found is None:
-            return None
-        points_t, fit = found
-        if further is not None:
-            outer = _further_ring(camera, basis, points_t, further, scale)
-            if outer is not None:
-                points_t, fit = outer
-        hypothesis = fit[:4]
-    centre, a, b, theta, kept, residual = fit
-    if _span_deg(points_t[kept], centre) < MIN_SPAN_DEG:
+    hypothesis = _first_guess(image, search) if previous is None else previous.ellipse
+    if hypothesis is None:
         return None
-    n = int(kept.sum())
-    sigma = residual / scale
+    ring = None
+    for i in range(2 if previous is None else 1):  # search next to the hypothesis and fit (after a first fit: twice)
+        steady = i == 0 and previous is not None  # next to the rim before: where the search expects it
+        if steady and search.points_px is not None:
+            points, further = search.points_px, search.further_px
+        else:
+            near = search.expected_px if steady else view.ray_radii(hypothesis)
+            points, further = _rim_steps(image, view.u, view.v, near, search.blocked, PROBE_PX if probe else 0.0)
+        ring = _fitted(camera, view.basis, points, scale)
+        if ring is None:
+            return None
+        if further is not None:
+            ring = _further_ring(camera, view.basis, ring.points_t, further, scale) or ring
+        hypothesis = ring.fit.ellipse
+    return _rim_fit(ring, view, searched, scale)
+
+
+def _rim_fit(ring: _Ring, view: VentView, searched: NDArray[np.bool_], scale: float) -> RimFit | None:
+    """The :class:`RimFit` of a fitted ring, or None where its points span less than :data:`MIN_SPAN_DEG`."""
+    fit, ellipse = ring.fit, ring.fit.ellipse
+    if _span_deg(ring.points_t[fit.kept], ellipse.centre) < MIN_SPAN_DEG:
+        return None
+    n = int(fit.kept.sum())
+    sigma = fit.residual_px / scale
+    theta = ellipse.major_angle
     return RimFit(
-        basis=basis,
-        centre_t=(float(centre[0]), float(centre[1])),
-        semi_major_t=float(a),
-        semi_minor_t=float(b),
+        basis=view.basis,
+        centre_t=(float(ellipse.centre[0]), float(ellipse.centre[1])),
+        semi_major_t=float(ellipse.semi_major),
+        semi_minor_t=float(ellipse.semi_minor),
         minor_direction_t=(-math.sin(theta), math.cos(theta)),
         major_angle=float(theta),
         sigma_axis_t=sigma * math.sqrt(2 / n),
         sigma_centre_t=sigma * math.sqrt(2 / n),
-        residual_px=residual,
+        residual_px=fit.residual_px,
         points=n,
         seen=float(searched.mean()),
     )
@@ -678,7 +706,7 @@ class VentView:
     @classmethod
     def at(cls, camera: Camera, u: float, v: float, reach_px: float = 60.0) -> VentView:
         uv = np.vstack([[u, v], np.array([u, v]) + reach_px * _ray_directions()])
-        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), camera.K, camera.D, criteria=_UNDISTORT_CRITERIA).reshape(-1, 2)
+        xy = undistort_pixels(camera, uv)
         basis = vent_basis(np.array([xy[0, 0], xy[0, 1], 1.0]))
         rays = np.column_stack([xy[1:], np.ones(len(xy) - 1)]) @ basis.T
         ends = rays[:, :2] / rays[:, 2:3]
@@ -689,14 +717,14 @@ class VentView:
         """The vent's line of sight, a unit vector in the camera frame."""
         return self.basis[2]
 
-    def ray_radii(self, centre_t: NDArray[np.float64], a: float, b: float, theta: float) -> NDArray[np.float64]:
-        """Where a tangent-plane ellipse (centre, semi-axes a, b, major axis at ``theta``) crosses each of the
-        :data:`RIM_RAYS` rays from the vent: its distance along each, film pixels (NaN where a ray misses it)."""
+    def ray_radii(self, ellipse: Ellipse) -> NDArray[np.float64]:
+        """Where a tangent-plane ellipse (tangent units) crosses each of the :data:`RIM_RAYS` rays from the vent:
+        its distance along each, film pixels (NaN where a ray misses it)."""
         w = self.directions_t
-        c, s = math.cos(theta), math.sin(theta)
+        c, s = math.cos(ellipse.major_angle), math.sin(ellipse.major_angle)
         turn = np.array([[c, s], [-s, c]])
-        m = turn.T @ np.diag([1 / a**2, 1 / b**2]) @ turn
-        centre = np.asarray(centre_t, dtype=np.float64)
+        m = turn.T @ np.diag([1 / ellipse.semi_major**2, 1 / ellipse.semi_minor**2]) @ turn
+        centre = np.asarray(ellipse.centre, dtype=np.float64)
         # |k w - centre|_M = 1 for the ray's k > 0
         wmw = np.einsum("ij,jk,ik->i", w, m, w)
         wmc = w @ (m @ centre)
@@ -718,3 +746,44 @@ def _from_tangent(camera: Camera, basis: NDArray[np.float64], points_t: NDArray[
 
 
 _NO_ROTATION = np.zeros(3)
+
+
+@dataclass
+class RimSearch:
+    """One canopy's rim looked for on one frame: what :func:`fit_rim` reads, made once per canopy and frame.
+
+    Attributes
+    ----------
+    view : VentView
+        Where the vent is seen.
+    radius_t : float
+        The canopy's predicted angular radius, ``R / r`` (radians): a first fit looks for the rim from 0.6 to 1.45
+        of where a face-on disk of that size would be seen on each ray.
+    blocked : ndarray of bool, shape (RIM_RAYS,), optional
+        Rays whose rim is out of the frame or behind another canopy (set once every canopy's search is known).
+    previous : RimFit, optional
+        The rim on a frame just before: searched next to its shape (about the vent) instead of from scratch.
+    points_px, further_px : ndarray, shape (RIM_RAYS, 2), optional
+        With ``previous``: the rim points next to it, and their further steps if probed, where a search of several
+        canopies at once found them already (:func:`rim_points`, :func:`rim_points_beyond`).
+    """
+
+    view: VentView
+    radius_t: float
+    blocked: NDArray[np.bool_] | None = None
+    previous: RimFit | None = None
+    points_px: NDArray[np.float64] | None = None
+    further_px: NDArray[np.float64] | None = None
+
+    @classmethod
+    def at(cls, camera: Camera, u: float, v: float, radius_t: float, previous: RimFit | None = None) -> RimSearch:
+        """The search about the vent at film pixel (u, v)."""
+        return cls(VentView.at(camera, u, v), radius_t, previous=previous)
+
+    @functools.cached_property
+    def expected_px(self) -> NDArray[np.float64]:
+        """Where the rim is expected on each ray, film pixels from the vent (RIM_RAYS,): the rim before's crossing,
+        else a face-on disk's of the predicted size."""
+        if self.previous is not None:
+            return self.view.ray_radii(self.previous.ellipse)
+        return self.view.ray_radii(Ellipse(np.zeros(2), self.radius_t, self.radius_t, 0.0))

@@ -28,6 +28,7 @@ from drogue.tracking.canopy.rim import (
     SEARCH_FRACTIONS,
     STEP_WINDOW_PX,
     RimFit,
+    RimSearch,
     RimStatus,
     VentView,
     _ray_directions,
@@ -228,65 +229,77 @@ class CanopyMeasurer:
     ) -> list[CanopyRow]:
         """Each chute's :class:`CanopyRow` on frame ``f`` (film pixels; ``vents``: each chute's measured vent, or None;
         ``vent_sigmas_px``: their uncertainties, pixels)."""
-        seen = []  # per chute: (view, the last fit or None, the predicted angular radius, where its rim is expected) or None
-        for c, chute in enumerate(self.vehicle.chutes):
-            if vents[c] is None:
-                seen.append(None)
-                continue
-            u, v = vents[c]
-            earlier = self.previous[c]
-            previous = earlier[1] if earlier is not None and 0 < abs(f - earlier[0]) <= PREVIOUS_FRAMES else None
-            view = VentView.at(self.camera, u, v)
-            radius_t = chute.inflated_diameter_m / 2 / self._range_m(c, view.ray_c)
-            if previous is not None:
-                expected = view.ray_radii(np.asarray(previous.centre_t), previous.semi_major_t, previous.semi_minor_t, previous.major_angle)
-            else:
-                expected = view.ray_radii(np.zeros(2), radius_t, radius_t, 0.0)
-            seen.append((view, previous, radius_t, expected))
-        covers = [(s[0].u, s[0].v, s[3]) if s is not None else self._cover(c, f) for c, s in enumerate(seen)]
-        blocked = [None if s is None else self._blocked(c, s, covers, image.shape) for c, s in enumerate(seen)]
-        # the rims next to the last frame's, of every canopy at once
-        steady = [c for c, s in enumerate(seen) if s is not None and s[1] is not None]
-        found = {}
-        probing = any(0 <= f - self.first_fitted[c] < PROBE_FRAMES for c in steady)
-        if steady:
-            points = (rim_points_beyond if probing else rim_points)(
-                image,
-                np.array([seen[c][0].u for c in steady]),
-                np.array([seen[c][0].v for c in steady]),
-                np.array([seen[c][3] for c in steady]),
-                np.array([blocked[c] for c in steady]),
-            )
-            found = dict(zip(steady, zip(*points) if probing else ((p, None) for p in points)))
+        searches = [self._search(c, f, vents[c]) for c in range(len(self.vehicle.chutes))]
+        covers = [(s.view.u, s.view.v, s.expected_px) if s is not None else self._cover(c, f) for c, s in enumerate(searches)]
+        for c, search in enumerate(searches):
+            if search is not None:
+                search.blocked = self._blocked(c, search, covers, image.shape)
+        self._search_steady(image, f, searches)
         rows = []
         for c, chute in enumerate(self.vehicle.chutes):
-            if seen[c] is None:
+            search = searches[c]
+            rim = self._fit(image, f, c, search) if search is not None else None
+            if rim is None:
                 rows.append(CanopyRow.none())
                 continue
-            view, previous, radius_t, expected = seen[c]
-            points, further = found.get(c, (None, None))
-            first = previous is None  # a first fit: it, and the frames just after it, probe further out
-            rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], previous, view, expected, points, first, further)
-            if rim is None and not first:
-                rim = fit_rim(image, view.u, view.v, self.camera, radius_t, blocked[c], view=view, probe=True)
-                first = True
-            if first:
-                self.first_fitted[c] = f
-            if (
-                rim is None
-                or rim.residual_px > MAX_RESIDUAL_PX
-                or not (SEARCH_FRACTIONS[0] * radius_t <= rim.semi_major_t <= SEARCH_FRACTIONS[1] * radius_t)
-            ):
-                self.previous[c] = None
-                rows.append(CanopyRow.none())
-                continue
-            self.previous[c] = (f, rim)
-            self.last_seen[c] = (f, view, rim)
             sigma = float(vent_sigmas_px[c]) if vent_sigmas_px is not None and np.isfinite(vent_sigmas_px[c]) else 0.0
-            row = canopy_state(rim, self.camera, chute.inflated_diameter_m, sigma, self.axis[c] if previous is not None else None)
+            row = canopy_state(rim, self.camera, chute.inflated_diameter_m, sigma, self.axis[c] if search.previous is not None else None)
             self.axis[c] = body_to_camera(self.camera, angles_to_direction(row.axis_pitch_deg, row.axis_yaw_deg))
             rows.append(row)
         return rows
+
+    def _search(self, c: int, f: int, vent: tuple[float, float] | None) -> RimSearch | None:
+        """Chute ``c``'s rim search on frame ``f`` about its measured ``vent`` (film pixels; None: no search): next
+        to its last fit if that is within :data:`PREVIOUS_FRAMES`."""
+        if vent is None:
+            return None
+        earlier = self.previous[c]
+        previous = earlier[1] if earlier is not None and 0 < abs(f - earlier[0]) <= PREVIOUS_FRAMES else None
+        view = VentView.at(self.camera, *vent)
+        radius_t = self.vehicle.chutes[c].inflated_diameter_m / 2 / self._range_m(c, view.ray_c)
+        return RimSearch(view, radius_t, previous=previous)
+
+    def _search_steady(self, image: NDArray[np.uint8], f: int, searches: list[RimSearch | None]) -> None:
+        """The rims next to the last frame's, of every canopy at once (the per-call cost is most of a canopy's), into
+        their searches; probed further out within :data:`PROBE_FRAMES` of a canopy's first fit."""
+        steady = [s for s in searches if s is not None and s.previous is not None]
+        if not steady:
+            return
+        probing = any(0 <= f - self.first_fitted[c] < PROBE_FRAMES for c, s in enumerate(searches) if s is not None and s.previous is not None)
+        found = (rim_points_beyond if probing else rim_points)(
+            image,
+            np.array([s.view.u for s in steady]),
+            np.array([s.view.v for s in steady]),
+            np.array([s.expected_px for s in steady]),
+            np.array([s.blocked for s in steady]),
+        )
+        for k, search in enumerate(steady):
+            if probing:
+                search.points_px, search.further_px = found[0][k], found[1][k]
+            else:
+                search.points_px = found[k]
+
+    def _fit(self, image: NDArray[np.uint8], f: int, c: int, search: RimSearch) -> RimFit | None:
+        """Chute ``c``'s rim on frame ``f``, kept as its last fit, or None (and its last fit forgotten) where it is no
+        measurement. A rim lost next to its last fit is searched for from scratch at once."""
+        first = search.previous is None  # a first fit: it, and the frames just after it, probe further out
+        rim = fit_rim(image, search, probe=first)
+        if rim is None and not first:
+            rim = fit_rim(image, RimSearch(search.view, search.radius_t, search.blocked), probe=True)
+            first = True
+        if first:
+            self.first_fitted[c] = f
+        radius_t = search.radius_t
+        if (
+            rim is None
+            or rim.residual_px > MAX_RESIDUAL_PX
+            or not (SEARCH_FRACTIONS[0] * radius_t <= rim.semi_major_t <= SEARCH_FRACTIONS[1] * radius_t)
+        ):
+            self.previous[c] = None
+            return None
+        self.previous[c] = (f, rim)
+        self.last_seen[c] = (f, search.view, rim)
+        return rim
 
     def _range_m(self, c: int, ray_c: NDArray[np.float64]) -> float:
         """The camera to chute ``c``'s vent seen along ``ray_c`` (unit, camera frame), the vent at the trailing distance
@@ -305,18 +318,18 @@ class CanopyMeasurer:
         if last is None or not 0 < f - last[0] <= COVER_FRAMES:
             return None
         _, view, rim = last
-        radii = view.ray_radii(np.asarray(rim.centre_t), rim.semi_major_t, rim.semi_minor_t, rim.major_angle)
+        radii = view.ray_radii(rim.ellipse)
         return view.u, view.v, radii + COVER_GROWTH_PX * (f - last[0])
 
     @staticmethod
-    def _blocked(c: int, seen: tuple, covers: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
-        """The rays of chute ``c`` (``seen``: its view, last fit, predicted radius and expected rim) whose search (where
+    def _blocked(c: int, search: RimSearch, covers: list, shape: tuple[int, ...]) -> NDArray[np.bool_]:
+        """The rays of chute ``c`` (``search``: its view, last fit, predicted radius and expected rim) whose search (where
         its rim is expected, out to the search's reach; on a first fit out to :data:`SEARCH_FRACTIONS`) leaves the
         frame, or whose rim lies over another canopy (``covers``: each chute's vent and rim along its rays, or None;
         within it, with the search's margin): behind it, or in front of it, where the rim lies against the other's
         fabric and the other's own rim may cross it (searched, those took a canopy's angular diameter on ``harsh``
         from 0.5 to 2.4 % RMS)."""
-        view, previous, _, expected = seen
+        view, previous, expected = search.view, search.previous, search.expected_px
         margin = REFINE_PX + STEP_WINDOW_PX
         directions = _ray_directions()
         reach = (expected if previous is not None else expected * SEARCH_FRACTIONS[1]) + margin

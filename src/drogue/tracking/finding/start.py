@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from drogue.camera import Camera, pixels_to_undistorted_pixels
 from drogue.errors import DrogueError
-from drogue.tracking.canopy.rim import RIM_RAYS, fit_rim
+from drogue.tracking.canopy.rim import RIM_RAYS, RimSearch, fit_rim
 from drogue.tracking.finding.detect import find_drogues
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.vent.correlate import UncertaintyModel, grey_crop
@@ -207,7 +207,7 @@ def canopy_sizes(image: NDArray[np.uint8], camera: Camera, vehicle: Vehicle, ven
         radius_t = chute.inflated_diameter_m / 2 / chute.trailing_distance_m
         clean = []
         for scale in SIZE_SEARCH_SCALES:
-            fit = fit_rim(image, u, v, camera, radius_t * scale)
+            fit = fit_rim(image, RimSearch.at(camera, u, v, radius_t * scale))
             if fit is not None and fit.points >= RIM_RAYS // 2 and fit.residual_px < CLEAN_RING_RESIDUAL_PX:
                 clean.append((fit.semi_major_t + fit.semi_minor_t) * camera.fx_px)
         sizes.append(CanopySize(chute.name, max(clean) if clean else math.nan, 2 * radius_t * camera.fx_px))
