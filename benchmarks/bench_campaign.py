@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from drogue.calibration import default_camera_path  # noqa: E402
-from drogue.campaign.tasks import track_task  # noqa: E402
+from drogue.campaign.tasks import FilmJob, track_task  # noqa: E402
 from drogue.engine import run_tasks  # noqa: E402
 from drogue.runfile import read_run  # noqa: E402
 from drogue.tracking.frames.video import decode_only_throughput  # noqa: E402
@@ -53,16 +53,16 @@ OPTIONS = TrackOptions(
     forward_backward=True,
     scale_calibration=False,
 )
-SYNC = ["BET=film+11:20:54.890"]
+SYNC = ("BET=film+11:20:54.890",)
 
 
 def _track(films: list[Path], out: Path, jobs: int = 1, scheduler: str | None = None) -> float:
     out.mkdir(parents=True, exist_ok=True)
-    args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["bench"], None) for f in films]
+    args = [(FilmJob(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, argv=("bench",)),) for f in films]
     started = time.perf_counter()
     outcomes = run_tasks(track_task, args, [str(f) for f in films], jobs=jobs, scheduler=scheduler)
     seconds = time.perf_counter() - started
-    bad = [o.error or o.value["error"] for o in outcomes if o.error or o.value["error"]]
+    bad = [o.error or o.value.error for o in outcomes if o.error or o.value.error]
     if bad:
         raise SystemExit(f"tracking failed: {bad[0]}")
     return seconds

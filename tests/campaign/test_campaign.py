@@ -21,7 +21,7 @@ from click.testing import CliRunner
 
 from conftest import SAMPLE, SAMPLE_FILM_START_S
 from drogue.campaign.summary import summarize_campaign, write_summary
-from drogue.campaign.tasks import remove_superseded_partials, track_task
+from drogue.campaign.tasks import FilmJob, remove_superseded_partials, track_task
 from drogue.cli import cli
 from drogue.engine import run_tasks
 from drogue.runfile import read_run
@@ -38,7 +38,7 @@ OPTIONS = TrackOptions(
     forward_backward=True,
     scale_calibration=False,
 )
-SYNC = ["BET=film+11:20:54.890"]
+SYNC = ("BET=film+11:20:54.890",)
 
 
 @contextlib.contextmanager
@@ -135,10 +135,10 @@ def serial(films, tmp_path_factory) -> dict[str, Path]:
     from drogue.vehicle import default_vehicle_path
 
     out = tmp_path_factory.mktemp("serial")
-    args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"], None) for f in films]
+    args = [(FilmJob(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, argv=("test",)),) for f in films]
     outcomes = run_tasks(track_task, args, [str(f) for f in films], jobs=1)
-    assert all(not o.error and not o.value["error"] for o in outcomes), [o.value for o in outcomes]
-    return {Path(o.value["out"]).name: Path(o.value["out"]) for o in outcomes}
+    assert all(not o.error and not o.value.error for o in outcomes), [o.value for o in outcomes]
+    return {Path(o.value.out).name: Path(o.value.out) for o in outcomes}
 
 
 @pytest.fixture(scope="module")
@@ -211,14 +211,14 @@ def test_a_worker_killed_mid_film_loses_nothing(films, serial, tmp_path):
                 killed.append(worker)
                 workers[names[worker]].kill()
 
-        args = [(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, [], ["test"], None) for f in films]
+        args = [(FilmJob(str(f), str(out), str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC, argv=("test",)),) for f in films]
         outcomes = run_tasks(track_task, args, [str(f) for f in films], scheduler=address, reports=True, on_report=report)
     assert killed, "no worker was killed: the film finished before a report came"
-    assert all(not o.error and not o.value["error"] for o in outcomes), [o.error or o.value["error"] for o in outcomes]
+    assert all(not o.error and not o.value.error for o in outcomes), [o.error or o.value.error for o in outcomes]
     assert len(seen[str(films[0])]) == 2  # the first film was begun on the killed worker and finished on the other
     leftovers = list(out.glob(".*.partial"))
     assert leftovers, "the killed attempt left no partial file (was it killed mid-film?)"
-    removed = remove_superseded_partials([Path(o.value["out"]) for o in outcomes])
+    removed = remove_superseded_partials([Path(o.value.out) for o in outcomes])
     assert set(removed) == set(leftovers) and not list(out.glob(".*.partial"))
     assert sorted(p.name for p in out.glob("*.mcap")) == sorted(serial)
     for name, reference in serial.items():
@@ -282,17 +282,10 @@ def test_films_and_run_files_by_url(films, serial):
 
     memory = fsspec.filesystem("memory")
     memory.put_file(str(films[1]), "/campaign/films/bravo.mov")
-    summary = track_task(
-        "memory://campaign/films/bravo.mov",
-        "memory://campaign/out",
-        str(default_camera_path()),
-        str(default_vehicle_path()),
-        OPTIONS,
-        SYNC,
-        [],
-        ["test"],
+    result = track_task(
+        FilmJob("memory://campaign/films/bravo.mov", "memory://campaign/out", str(default_camera_path()), str(default_vehicle_path()), OPTIONS, SYNC)
     )
-    assert summary["error"] == "" and summary["out"] == "memory://campaign/out/bravo.mcap"
+    assert result.error == "" and result.out == "memory://campaign/out/bravo.mcap"
     assert memory.ls("/campaign/out", detail=False) == ["/campaign/out/bravo.mcap"]  # no temporary name left
     local = Path(serial["bravo.mcap"]).with_name("from_memory.mcap")
     memory.get_file("/campaign/out/bravo.mcap", str(local))

@@ -15,6 +15,7 @@ import os
 import tempfile
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from drogue import sync as sync_stage
@@ -86,26 +87,72 @@ def put_atomically(local_file: str, url: str) -> None:
         raise DrogueError(f"{url}: cannot be written ({exc})") from None
 
 
-def track_task(
-    film: str,
-    out_dir: str,
-    calib: str,
-    vehicle: str,
-    options: TrackOptions,
-    sync_texts: list,
-    pair_texts: list,
-    argv: list,
-    marks: str | None = None,
-    reporter=None,
-) -> dict:
-    """Track one film into ``<out_dir>/<film stem>.mcap`` with ``options`` (and the hand ``marks`` file, if
-    any); its summary (``error`` "" when it worked).
+@dataclass(frozen=True)
+class FilmJob:
+    """One film to track, as a worker (a local process, a Dask worker) receives it: every path as the worker reaches
+    it (a local path or an fsspec URL).
 
-    ``reporter.put((film, frames_done, frames_total, frames_per_s))`` every 10 frames.
-    A :class:`DrogueError` (a bad film, a failed start) is returned as the summary's
-    ``error``, with the run file kept if one was written (marked partial).
+    Attributes
+    ----------
+    film : str
+    out_dir : str
+        The folder for ``<film stem>.mcap``.
+    calib, vehicle : str
+        The calibration and vehicle files.
+    options : TrackOptions
+    sync_texts, pair_texts : tuple of str
+        ``BET=film+HH:MM:SS.sss`` offsets and ``FILM=BET`` pairs, cross-checked (:mod:`drogue.sync`).
+    argv : tuple of str
+        The command line, for the run file's provenance.
+    marks : str, optional
+        A hand marks file the track must pass through.
     """
 
+    film: str
+    out_dir: str
+    calib: str
+    vehicle: str
+    options: TrackOptions
+    sync_texts: tuple[str, ...] = ()
+    pair_texts: tuple[str, ...] = ()
+    argv: tuple[str, ...] = ()
+    marks: str | None = None
+
+
+@dataclass(frozen=True)
+class FilmResult:
+    """One film's outcome.
+
+    Attributes
+    ----------
+    film : str
+    out : str
+        The run file written; a partial one kept after an error; "" where none was.
+    error : str
+        "" when the film was tracked whole; else the one-line error.
+    summary : dict
+        The track's summary (:func:`~drogue.tracking.writer.track_summary`, with ``seconds``, ``warnings``,
+        ``frame_rate`` and, for a track corrected by hand, ``marks``); empty after an error.
+    """
+
+    film: str
+    out: str
+    error: str
+    summary: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """The result as ``--json`` prints it: ``film``, ``out``, ``error`` and the summary's keys."""
+        return {"film": self.film, "out": self.out, "error": self.error, **self.summary}
+
+
+def track_task(job: FilmJob, reporter=None) -> FilmResult:
+    """Track one film into ``<out_dir>/<film stem>.mcap`` (through its hand marks, if any).
+
+    ``reporter.put((film, frames_done, frames_total, frames_per_s))`` every 10 frames. A :class:`DrogueError` (a bad
+    film, a failed start) is returned as the result's ``error``, with the run file kept if one was written (marked
+    partial).
+    """
+    film, out_dir, options = job.film, job.out_dir, job.options
     started = time.perf_counter()
     stem = Path(film.rstrip("/").rsplit("/", 1)[-1]).stem
     remote_out = is_url(out_dir)
@@ -113,45 +160,39 @@ def track_task(
     try:
         with film_here(film) as here, tempfile.TemporaryDirectory(prefix="drogue-run-") if remote_out else contextlib.nullcontext() as staging:
             out_path = Path(staging) / f"{stem}.mcap" if remote_out else Path(out_name)
-            camera, vehicle_geometry = load_camera(local_path(calib)), load_vehicle(local_path(vehicle))
+            camera, vehicle = load_camera(local_path(job.calib)), load_vehicle(local_path(job.vehicle))
             info = probe(here)
             rate = resolve_frame_rate(film, info.fps, options.fps, camera.frame_rate_fps, camera.source)
-            entries = [sync_stage.parse_offset(t) for t in sync_texts] + [sync_stage.parse_pair(t) for t in pair_texts]
+            entries = [sync_stage.parse_offset(t) for t in job.sync_texts] + [sync_stage.parse_pair(t) for t in job.pair_texts]
             sync = sync_stage.resolve(entries, rate.fps, film_start_s=options.film_start_s, record_frames=info.frame_count, rate_source=rate.source)
 
             def progress(done: int, total: int) -> None:
                 if reporter is not None and (done % 10 == 0 or done == total):
                     reporter.put((film, done, total, done / max(1e-9, time.perf_counter() - started)))
 
-            inputs = [here, local_path(calib), local_path(vehicle)] + ([local_path(marks)] if marks else [])
+            inputs = [here, local_path(job.calib), local_path(job.vehicle)] + ([local_path(job.marks)] if job.marks else [])
+            record = provenance(inputs, list(job.argv))
             corrected = {}
-            if marks:
-                track, angles, correction, note = track_with_marks(
-                    here, out_path, local_path(marks), camera, vehicle_geometry, sync, options, rate.fps, provenance(inputs, argv), progress
-                )
+            if job.marks:
+                marks = local_path(job.marks)
+                track, angles, correction, note = track_with_marks(here, out_path, marks, camera, vehicle, sync, options, rate.fps, record, progress)
                 corrected = {"marks": {"note": note, "reports": [r.as_dict() for r in correction.reports]}}
             else:
-                track, angles = track_film(here, out_path, camera, vehicle_geometry, sync, options, provenance(inputs, argv), progress)
+                track, angles = track_film(here, out_path, camera, vehicle, sync, options, record, progress)
             if remote_out:
                 put_atomically(str(out_path), out_name)
         summary = track_summary(track, angles, sync)
         summary.update(
-            film=film,
-            out=out_name,
-            error="",
-            seconds=time.perf_counter() - started,
-            warnings=sync.warnings() + summary["frame_warnings"],
-            frame_rate=rate.as_dict(),
-            **corrected,
+            seconds=time.perf_counter() - started, warnings=sync.warnings() + summary["frame_warnings"], frame_rate=rate.as_dict(), **corrected
         )
-        return summary
+        return FilmResult(film, out_name, "", summary)
     except DrogueError as exc:
         kept = str(exc.kept) if isinstance(exc, PartialRunError) and not remote_out else ""
-        return {"film": film, "out": kept, "error": str(exc)}
+        return FilmResult(film, kept, str(exc))
     except RunInterrupted as exc:
-        return {"film": film, "out": "" if remote_out else str(exc.kept), "error": str(exc)}
+        return FilmResult(film, "" if remote_out else str(exc.kept), str(exc))
     except KeyboardInterrupt:
-        return {"film": film, "out": "", "error": f"{film}: interrupted by the user before a frame was tracked"}
+        return FilmResult(film, "", f"{film}: interrupted by the user before a frame was tracked")
 
 
 def remove_superseded_partials(outputs: list[Path], since: float = 0.0) -> list[Path]:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.cli.common import DrogueError, cli, console, print_json, run_attachments
+from drogue.cli.common import DrogueError, cli, console, print_json
 from drogue.report.tables import plus_minus
 
 
@@ -74,18 +74,6 @@ def _comparison_tables(result: dict) -> list[Table]:
     return [alignment, figures]
 
 
-def _canopies(path: Path, warnings: list[str]):
-    """The canopies' own state a file holds (``track --canopy``, ``/sim/canopy``, a truth CSV), or None; a file whose
-    canopies cannot be read (a track without its calibration attached) says why in ``warnings``."""
-    from drogue.runfile import read_canopy_series
-
-    try:
-        return read_canopy_series(path)
-    except DrogueError as exc:
-        warnings.append(f"the canopies are not compared: {exc}")
-        return None
-
-
 def _canopy_table(canopy: dict) -> Table:
     table = Table("chute", "quantity", "mean / RMS difference", "change measured / reference", "oscillation measured / reference", "samples")
     table.title = "the canopies' own state (measured - reference; the oscillation: amplitude at frequency, a slow drift left out)"
@@ -131,11 +119,11 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
     """Align a measured angle series on a reference: measured(t) = reference(t - lag) + bias, per axis; where both hold
     the canopies' own state (track --canopy, a simulated run, a film's truth), their riser length, range and axis too."""
     from drogue.compare import compare, write_comparison
-    from drogue.runfile import provenance, read_angle_series
+    from drogue.runfile import canopy_series_if_readable, provenance, read_angle_series
 
     measured, reference = read_angle_series(measured_path), read_angle_series(reference_path)
     unread: list[str] = []
-    canopies = _canopies(measured_path, unread), _canopies(reference_path, unread)
+    canopies = canopy_series_if_readable(measured_path, unread), canopy_series_if_readable(reference_path, unread)
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     result = comparison.as_dict()
     result["warnings"] += unread
@@ -352,12 +340,9 @@ def diagnose_command(
     """Where the gap between a measurement and its reference lies, which effect causes it, how far it shrinks (on withheld data)."""
     import time
 
-    from drogue.calibration import load_camera
-    from drogue.diagnose import diagnose, diagnose_against_scenario, write_diagnosis
-    from drogue.errors import DrogueError
-    from drogue.runfile import provenance, read_angle_series
-    from drogue.scenario import load_scenario, resolve_scenario_path
-    from drogue.vehicle import load_vehicle
+    from drogue.diagnose import write_diagnosis
+    from drogue.diagnose.files import DiagnoseRequest, diagnose_files
+    from drogue.runfile import provenance
 
     if benchmark:
         _diagnose_benchmark(cases, seed, film_cases, jobs, scheduler, as_json, two, three)
@@ -366,54 +351,20 @@ def diagnose_command(
         raise DrogueError("--scheduler goes with --benchmark (one diagnosis runs its candidates in --jobs local processes)")
     if measured_path is None:
         raise DrogueError("give the measurement to diagnose: --measured FILE (or --benchmark)")
-
-    if reference_path is None and scenario is None:
-        raise DrogueError("give the reference to diagnose against: --reference FILE, or --scenario S to fly it from the measured start")
-    if trajectory_path is not None and scenario is None:
-        raise DrogueError("--trajectory goes with --scenario (it pins the re-simulated start and is fitted beside the angles)")
+    candidates = tuple(n.strip() for n in effect_names.split(",") if n.strip()) if effect_names else None
+    request = DiagnoseRequest(measured_path, reference_path, scenario, model, calib_file, vehicle_file, trajectory_path, candidates, jobs)
     started = time.perf_counter()
-    measured = read_angle_series(measured_path)
-    trajectory = None
-    if trajectory_path is not None:
-        from drogue.trajectory import read_trajectory
-
-        trajectory = read_trajectory(trajectory_path)
-    inputs = [measured_path] + ([reference_path] if reference_path else []) + ([trajectory_path] if trajectory_path else [])
-    attached_camera, attached_vehicle = run_attachments(measured_path) if calib_file is None or vehicle_file is None else (None, None)
-    camera = load_camera(calib_file) if calib_file else attached_camera
-    vehicle = load_vehicle(vehicle_file) if vehicle_file else attached_vehicle or load_vehicle()
-    candidates = [n.strip() for n in effect_names.split(",") if n.strip()] if effect_names else None
-    unread: list[str] = []
-    measured_canopy = _canopies(measured_path, unread)
-    reference = reference_canopy = None
-    if reference_path:
-        reference, reference_canopy = read_angle_series(reference_path), _canopies(reference_path, unread)
     with console.status("diagnosing") if not as_json else _nothing():
-        if scenario is None:
-            diagnosis = diagnose(
-                measured,
-                reference,
-                camera=camera,
-                vehicle=vehicle,
-                candidates=candidates,
-                jobs=jobs,
-                measured_canopy=measured_canopy,
-                reference_canopy=reference_canopy,
-            )
-        else:
-            inputs.append(resolve_scenario_path(scenario))
-            diagnosis = diagnose_against_scenario(
-                measured, load_scenario(scenario), model, camera, vehicle, trajectory, candidates, jobs, measured_canopy, reference, reference_canopy
-            )
-    result = diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
-    result["warnings"] += unread
+        diagnosed = diagnose_files(request)
+    result = diagnosed.diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
+    result["warnings"] += diagnosed.warnings
     if out is not None:
-        write_diagnosis(out, diagnosis, provenance(inputs=inputs))
+        write_diagnosis(out, diagnosed.diagnosis, provenance(inputs=diagnosed.inputs))
     written = {}
     if report_dir is not None:
         from drogue.report import build_report, write_report
 
-        report = build_report(measured_path, sims=[reference_path] if reference_path else [], diagnosis=diagnosis)
+        report = build_report(measured_path, sims=[reference_path] if reference_path else [], diagnosis=diagnosed.diagnosis)
         written = write_report(report, report_dir)
     if as_json:
         print_json(result | ({"report": written} if written else {}))

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, replace
+import contextlib
+import time
 from pathlib import Path
 
 import click
@@ -127,69 +128,46 @@ def synth_command(
 ) -> None:
     """Render a synthetic drogue film OUT (.mov) with its exact truth (OUT.truth.mcap, OUT.truth.csv)."""
     from drogue import synth
-    from drogue.runfile import provenance
+    from drogue.synth.make import FilmRequest, make_film, plan_request
 
-    film, inputs, vehicle, vehicle_path, perturbations = _planned(
-        out,
-        preset,
-        look_name,
-        angles_file,
-        splay_deg,
-        frames,
-        seed,
-        calib_file,
-        vehicle_file,
-        fps,
-        film_start,
-        sync_offset,
-        mounting_error_deg,
-        lens_error,
-        clock_offset_s,
-        clock_drift_ppm,
-        drop_exposures,
-        duplicate_exposures,
-        allow_out_of_frame,
-        grain,
-        _canopy_motion(riser_stretch, canopy_lean),
-        solid_skirt,
+    perturbations = synth.Perturbations(
+        mounting_error_deg=parse_floats(mounting_error_deg, 3, "--mounting-error-deg") or (0.0, 0.0, 0.0),
+        lens_error=parse_floats(lens_error, 5, "--lens-error") or (0.0,) * 5,
+        clock_offset_s=clock_offset_s,
+        clock_drift_ppm=clock_drift_ppm,
+        dropped_exposures=parse_ints(drop_exposures, "--drop-exposures"),
+        duplicated_exposures=parse_ints(duplicate_exposures, "--duplicate-exposures"),
     )
-    elapsed = _rendered(film, out, frames, workers, as_json, codec, crf)
-    vehicle_out = None
-    if film.vehicle != vehicle:
-        from drogue.calibration import write_yaml_atomic
-        from drogue.vehicle import vehicle_file_dict
-
-        vehicle_out = write_yaml_atomic(
-            out.with_suffix(".vehicle.yaml"),
-            vehicle_file_dict(film.vehicle),
-            header=f"the vehicle film {out.name} shows: {vehicle_path} with its look's canopies",
-        )
-        inputs.append(vehicle_out)
-    attachments = {Path(p).name: Path(p).read_bytes() for p in inputs}
-    truth_mcap, truth_csv = synth.write_truth(film, out.with_suffix(""), provenance(inputs=inputs), attachments)
-    truth = film.truth
-    summary = {
-        "film": str(out),
-        "truth_mcap": truth_mcap,
-        "truth_csv": truth_csv,
-        "frames": frames,
-        "preset": preset,
-        "seed": seed,
-        "render_frames_per_s": round(frames / elapsed, 2),
-        "size_mb": round(out.stat().st_size / 1e6, 2),
-        "bet_start": truth.bet_s.iloc[0],
-        "bet_end": truth.bet_s.iloc[-1],
-        "out_of_frame": {c.name: int((~truth[f"{c.name}_vent_in_frame"]).sum()) for c in vehicle.chutes},
-        "occluded": {c.name: int(truth[f"{c.name}_occluded"].sum()) for c in vehicle.chutes},
-        "perturbations": perturbations.any,
-        "look": film.look_family,
-        "canopy_motion": f"flown ({film.flown_canopy.source})" if film.flown_canopy is not None else asdict(film.spec.canopy),
-        "vehicle_file": str(vehicle_out) if vehicle_out else None,
-    }
+    request = FilmRequest(
+        out=out,
+        preset=preset,
+        look=look_name,
+        angles=angles_file,
+        splay_deg=splay_deg,
+        frames=frames,
+        seed=seed,
+        calib=calib_file,
+        vehicle=vehicle_file,
+        fps=fps,
+        bet_minus_film_s=parse_clock_option(sync_offset, "--sync-offset"),
+        film_start_s=parse_clock_option(film_start, "--film-start") if film_start is not None else None,
+        perturbations=perturbations,
+        allow_out_of_frame=allow_out_of_frame,
+        grain=grain,
+        canopy=_canopy_motion(riser_stretch, canopy_lean),
+        solid_skirt=solid_skirt,
+        codec=codec,
+        crf=crf,
+        workers=workers,
+    )
+    plan = plan_request(request)
+    with _render_bar(out, frames, as_json) as progress:
+        made = make_film(plan, progress)
+    summary = made.summary()
     if as_json:
         print_json(summary)
     else:
-        _print_summary(summary, film, vehicle, out)
+        _print_summary(summary, plan.film, plan.vehicle, out)
 
 
 def _canopy_motion(riser_stretch: str | None, canopy_lean: str | None):
@@ -206,96 +184,10 @@ def _canopy_motion(riser_stretch: str | None, canopy_lean: str | None):
     return synth.CanopyMotion(stretch_m=stretch[0], stretch_hz=stretch[1], tilt_deg=lean[0], tilt_hz=lean[1])
 
 
-def _planned(
-    out: Path,
-    preset: str,
-    look_name,
-    angles_file,
-    splay_deg: float,
-    frames: int,
-    seed: int,
-    calib_file,
-    vehicle_file,
-    fps: float,
-    film_start,
-    sync_offset: str,
-    mounting_error_deg,
-    lens_error,
-    clock_offset_s: float,
-    clock_drift_ppm: float,
-    drop_exposures,
-    duplicate_exposures,
-    allow_out_of_frame,
-    grain,
-    canopy,
-    solid_skirt: bool = False,
-):
-    """The options checked and the film planned: the film, its input files, the vehicle (and its file), the perturbations."""
-    from drogue import synth
-    from drogue.calibration import default_camera_path, load_camera
-    from drogue.runfile import read_angle_series
-    from drogue.vehicle import default_vehicle_path, load_vehicle
-
-    if out.suffix.lower() != ".mov":
-        raise DrogueError(f"{out}: the film is written as QuickTime .mov; name it OUT.mov")
-    calib_path = calib_file or default_camera_path()
-    vehicle_path = vehicle_file or default_vehicle_path()
-    camera, vehicle = load_camera(calib_path), load_vehicle(vehicle_path)
-    series = read_angle_series(angles_file) if angles_file else None
-    offset = parse_clock_option(sync_offset, "--sync-offset")
-    if film_start is not None:
-        start = parse_clock_option(film_start, "--film-start")
-    elif series is not None:
-        start = float(series.bet_s[0]) - offset + synth.PRESETS[preset].look.exposure_s
-    else:
-        start = synth.PA1_FILM_START_S
-    perturbations = synth.Perturbations(
-        mounting_error_deg=parse_floats(mounting_error_deg, 3, "--mounting-error-deg") or (0.0, 0.0, 0.0),
-        lens_error=parse_floats(lens_error, 5, "--lens-error") or (0.0,) * 5,
-        clock_offset_s=clock_offset_s,
-        clock_drift_ppm=clock_drift_ppm,
-        dropped_exposures=parse_ints(drop_exposures, "--drop-exposures"),
-        duplicated_exposures=parse_ints(duplicate_exposures, "--duplicate-exposures"),
-    )
-    spec = synth.SynthSpec(
-        preset=preset,
-        frames=frames,
-        seed=seed,
-        clock=synth.FilmClock(fps, start, offset),
-        perturbations=perturbations,
-        allow_out_of_frame=allow_out_of_frame,
-        look=look_name,
-        canopy=canopy,
-    )
-    look = synth.film_look(preset, look_name, seed)
-    if grain is not None:
-        if grain < 0:
-            raise DrogueError(f"--grain {grain}: must be >= 0")
-        look = replace(look, grain_sigma=grain)
-    if solid_skirt:
-        look = replace(look, solid_skirt=True)
-    flown = None
-    if angles_file is not None and angles_file.suffix.lower() == ".mcap":
-        from drogue.runfile import read_canopy_series, read_run
-
-        if "/sim/canopy" in read_run(angles_file).topics:  # a simulated run's canopies are flown; a track's are not
-            flown = read_canopy_series(angles_file)
-    if splay_deg:
-        if series is None:
-            raise DrogueError(f"--splay {splay_deg:g}: spreads the chutes of --angles; the built-in motion is spread already")
-        series, flown = synth.splayed(series, vehicle, splay_deg, flown)
-    film = synth.plan_film(spec, camera, vehicle, series, look=look, flown_canopy=flown)
-    inputs = [calib_path, vehicle_path] + ([angles_file] if angles_file else [])
-    return film, inputs, vehicle, vehicle_path, perturbations
-
-
-def _rendered(film, out: Path, frames: int, workers: int, as_json: bool, codec: str = "mp4v", crf: int = 18) -> float:
-    """The film written, with a progress bar (none with --json); the seconds it took."""
-    import time
-
+@contextlib.contextmanager
+def _render_bar(out: Path, frames: int, as_json: bool):
+    """A progress bar over the frames rendered (none with --json): yields the ``progress(frames_done)`` to call."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    from drogue import synth
 
     started = time.perf_counter()
     with Progress(
@@ -314,8 +206,7 @@ def _rendered(film, out: Path, frames: int, workers: int, as_json: bool, codec: 
             elapsed = time.perf_counter() - started
             bar.update(task, completed=done, fps=f"{done / elapsed:.1f}" if elapsed > 0 else "-")
 
-        synth.write_film(film, out, workers=workers, progress=progress, codec=codec, crf=crf)
-    return time.perf_counter() - started
+        yield progress
 
 
 def _print_summary(summary: dict, film, vehicle, out: Path) -> None:

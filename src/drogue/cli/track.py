@@ -12,37 +12,6 @@ from drogue import pa1
 from drogue.cli.common import HELP_OPTIONS, Command, DrogueError, cli, console, parse_clock_option, print_json
 
 
-def _expand_films(patterns: tuple[str, ...]) -> list[str]:
-    """Films named or matched by glob patterns (local, or fsspec URLs such as ``s3://bucket/*.mov``)."""
-    import glob
-
-    from drogue.campaign.tasks import is_url
-
-    films: list[str] = []
-    for pattern in patterns:
-        wild = any(ch in pattern for ch in "*?[")
-        if wild and is_url(pattern):
-            import fsspec
-
-            fs, path = fsspec.core.url_to_fs(pattern)
-            protocol = pattern.split("://", 1)[0]
-            matched = [f"{protocol}://{m}" for m in sorted(fs.glob(path))]
-        elif wild and not Path(pattern).exists():
-            matched = sorted(glob.glob(pattern))
-        else:
-            matched = [pattern]
-        if not matched:
-            raise DrogueError(f"{pattern}: no film matches")
-        films += matched
-    return films
-
-
-def _absolute(path: str) -> str:
-    from drogue.campaign.tasks import is_url
-
-    return path if is_url(path) else str(Path(path).resolve())
-
-
 def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
     if not values:
         return None
@@ -135,30 +104,10 @@ def track_command(
     as_json: bool,
 ) -> None:
     """Track both drogue vents on every frame of FILMS (files or globs) into MCAP run files."""
-    import time
-
-    from drogue.calibration import default_camera_path
+    from drogue.campaign.films import TrackRequest, plan_tracking, track_planned
     from drogue.campaign.progress import CampaignBar
-    from drogue.campaign.tasks import is_url, leftovers_of, remove_superseded_partials, track_task
-    from drogue.engine import run_tasks
     from drogue.tracking.options import TrackOptions
-    from drogue.vehicle import default_vehicle_path
 
-    films_given = _expand_films(films)
-    if marks_file is not None:
-        if len(films_given) != 1:
-            raise DrogueError(f"--marks {marks_file}: marks are one film's; give one film ({len(films_given)} given)")
-        if not marks_file.is_file():
-            raise DrogueError(f"--marks {marks_file}: marks file not found")
-    calib = str(calib_file or default_camera_path())
-    vehicle = str(vehicle_file or default_vehicle_path())
-    if not sync_texts and not pair_texts:
-        from drogue.tracking.options import PA1_SYNC
-
-        sync_texts = (PA1_SYNC,)
-    unreadable = _check_inputs(films_given, calib, vehicle, sync_texts, pair_texts)
-    given = films_given  # the results in this order, a refused film in its place
-    films_given = [f for f in films_given if f not in unreadable]
     options = TrackOptions(
         init=_parse_init(init),
         undistort=undistort,
@@ -171,95 +120,68 @@ def track_command(
         deinterlace=deinterlace,
         canopy=canopy,
     )
-    marks = _absolute(str(marks_file)) if marks_file else None
-    argv = [Path(sys.argv[0]).name, *sys.argv[1:]]
-    keys, out_folder = films_given, str(out_dir)
-    if scheduler:  # the workers' working folders are not this one: paths from the root
-        keys, out_folder = [_absolute(f) for f in keys], _absolute(out_folder)
-        calib, vehicle = _absolute(calib), _absolute(vehicle)
-    args = [(key, out_folder, calib, vehicle, options, list(sync_texts), list(pair_texts), argv, marks) for key in keys]
-    for leftover in leftovers_of(keys, out_folder):
+    request = TrackRequest(
+        films=films,
+        out_dir=str(out_dir),
+        options=options,
+        calib=str(calib_file) if calib_file else None,
+        vehicle=str(vehicle_file) if vehicle_file else None,
+        sync_texts=sync_texts,
+        pair_texts=pair_texts,
+        marks=str(marks_file) if marks_file else None,
+        jobs=jobs,
+        scheduler=scheduler,
+        argv=(Path(sys.argv[0]).name, *sys.argv[1:]),
+    )
+    plan = plan_tracking(request)
+    for leftover in plan.leftovers:
         click.echo(
             f"warning: {leftover}: a leftover of an interrupted run of this film; `drogue recover {leftover}` "
             "writes what it holds into a run file (it is left as it is)",
             err=True,
         )
-    started = time.time()
-    with CampaignBar(keys, "films", quiet=as_json) as bar:
-        outcomes = run_tasks(
-            track_task, args, keys, scheduler=scheduler, jobs=jobs or min(2, len(keys)), reports=True, on_report=bar.report, on_done=bar.done
-        )
-    done = {o.key: o.value if not o.error else {"film": o.key, "out": "", "error": o.error} for o in outcomes}
-    refused = {f: {"film": f, "out": "", "error": why} for f, why in unreadable.items()}  # refused before any was tracked
-    task_of = dict(zip(films_given, keys))
-    results = [refused[f] if f in refused else done[task_of[f]] for f in given]
-    removed = remove_superseded_partials([Path(r["out"]) for r in results if not r["error"] and r["out"] and not is_url(r["out"])], since=started)
-    if removed and not as_json:
-        console.print(f"removed {len(removed)} leftovers of interrupted attempts at films tracked since: " + ", ".join(p.name for p in removed))
-    failed = [r for r in results if r["error"]]
-    if as_json:
-        print_json(results)
-    else:
-        _print_table(results)
-    for r in results:
-        if not r["error"] and r.get("marks") and not as_json:
-            _print_marks(Path(r["film"]).name, r["marks"])
-        if not r["error"] and r.get("frame_rate", {}).get("note") and not as_json:
-            click.echo(f"note: {Path(r['film']).name}: {r['frame_rate']['note']}", err=True)
-        for line in [] if r["error"] or as_json else r.get("frame_warnings", []):
-            click.echo(f"warning: {line}", err=True)
+    with CampaignBar([j.film for j in plan.jobs], "films", quiet=as_json) as bar:
+        tracked = track_planned(plan, on_report=bar.report, on_done=bar.done)
+    _print_results(tracked, as_json)
+    failed = [r for r in tracked.results if r.error]
     if failed:
         for r in failed:
-            click.echo(f"Error: {r['error']}", err=True)
+            click.echo(f"Error: {r.error}", err=True)
         sys.exit(1)
 
 
-def _check_inputs(films: list[str], calib: str, vehicle: str, sync_texts: tuple[str, ...], pair_texts: tuple[str, ...]) -> dict[str, str]:
-    """Every input checked before any progress is drawn or output touched: the calibration and vehicle files load, the
-    sync entries parse, each local film opens as a video (a film on a URL is checked by its task). One film that does
-    not open is the command's error; of several, those that do not are returned (film: why), the others tracked.
-
-    Raises
-    ------
-    DrogueError
-        A bad calibration, vehicle or sync entry, or the one film given not a readable video.
-    """
-    from drogue import sync as sync_stage
-    from drogue.calibration import load_camera
-    from drogue.campaign.tasks import is_url
-    from drogue.tracking.frames.video import probe
-    from drogue.vehicle import load_vehicle
-
-    if not is_url(calib):
-        load_camera(calib)
-    if not is_url(vehicle):
-        load_vehicle(vehicle)
-    for text in sync_texts:
-        sync_stage.parse_offset(text)
-    for text in pair_texts:
-        sync_stage.parse_pair(text)
-    unreadable = {}
-    for film in films:
-        if is_url(film):
+def _print_results(tracked, as_json: bool) -> None:
+    """The films' results: as JSON, or a table, what the hand marks did, and each film's notes and warnings."""
+    results = tracked.results
+    if as_json:
+        print_json([r.as_dict() for r in results])
+        return
+    if tracked.removed:
+        names = ", ".join(p.name for p in tracked.removed)
+        console.print(f"removed {len(tracked.removed)} leftovers of interrupted attempts at films tracked since: {names}")
+    _print_table(results)
+    for r in results:
+        if r.error:
             continue
-        try:
-            probe(film)
-        except DrogueError as exc:
-            if len(films) == 1:
-                raise
-            unreadable[film] = str(exc)
-    return unreadable
+        name = Path(r.film).name
+        if r.summary.get("marks"):
+            _print_marks(name, r.summary["marks"])
+        if r.summary.get("frame_rate", {}).get("note"):
+            click.echo(f"note: {name}: {r.summary['frame_rate']['note']}", err=True)
+        for line in r.summary.get("frame_warnings", []):
+            click.echo(f"warning: {line}", err=True)
 
 
-def _print_table(results: list[dict]) -> None:
+def _print_table(results: list) -> None:
     """The films in a table (a chute's "measured/not measured" frames: coasted and lost alike are not measured), then each
     run file's path whole, below it (a table cuts a long path to fit the terminal)."""
     names = _chute_names(results)
     table = Table("film", "frames", *[f"{c}: measured/not" for c in names], "FB drift max", "attach corr.", "problem")
-    for r in results:
-        if r["error"]:
-            table.add_row(Path(r["film"]).name, "-", *["-"] * len(names), "-", "-", r["error"])
+    for result in results:
+        if result.error:
+            table.add_row(Path(result.film).name, "-", *["-"] * len(names), "-", "-", result.error)
             continue
+        r = result.summary
         chutes = r["chutes"]
         fb = max((c["fb_max_px"] or 0.0) for c in chutes.values())
         corr = max((c["attach_correction_max_deg"] or 0.0) for c in chutes.values())
@@ -272,17 +194,17 @@ def _print_table(results: list[dict]) -> None:
             + ([f"{len(r['repeated_frames'])} repeated video frames dropped (pulldown)"] if r.get("repeated_frames") else [])
             + ([f"dropped before frames {r['dropped_before_frames'][:5]}"] if r["dropped_before_frames"] else [])
         )
-        table.add_row(Path(r["film"]).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", "; ".join(notes))
+        table.add_row(Path(result.film).name, str(r["frames"]), *cells, f"{fb:.2f} px", f"{corr:.2f} deg", "; ".join(notes))
     console.print(table)
     for r in results:
-        if r["out"]:
-            click.echo(f"{Path(r['film']).name}: {r['out']}" + (" (partial)" if r["error"] else ""))
+        if r.out:
+            click.echo(f"{Path(r.film).name}: {r.out}" + (" (partial)" if r.error else ""))
 
 
-def _chute_names(results: list[dict]) -> list[str]:
+def _chute_names(results: list) -> list[str]:
     for r in results:
-        if not r["error"]:
-            return list(r["chutes"])
+        if not r.error:
+            return list(r.summary["chutes"])
     return []
 
 

@@ -416,8 +416,6 @@ def _align_axis(
 ) -> AxisAlignment | str:
     """Fit ``y(t) = reference(t - lag) + bias``; a sentence instead when it cannot be fitted. With
     ``no_lag`` (the reason), or where the fit cannot tell the lag from the bias, the bias alone."""
-    from scipy.optimize import least_squares  # scipy at first use: not in every command's start
-
     measured = np.isfinite(y)
     not_measured = int((~measured).sum())
     t, y = t[measured], y[measured]
@@ -427,59 +425,17 @@ def _align_axis(
     if no_lag:
         return _bias_only(t, y, before, axis, chute, no_lag, not_measured, 0)
 
-    def scan(lags: NDArray) -> tuple[NDArray, NDArray]:
-        """Samples inside the reference and the residual's variance (the bias removed) at each lag."""
-        counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
-        for i, lag in enumerate(lags):
-            r = reference(t - lag)
-            ok = np.isfinite(r)
-            counts[i] = ok.sum()
-            if counts[i] >= MIN_SAMPLES:
-                d = y[ok] - r[ok]
-                scores[i] = np.mean((d - d.mean()) ** 2)
-        return counts, scores
-
-    # coarse then fine: the residual varies over a fraction of the oscillation's period, not over a frame
-    coarse = max(grid_step_s, max_lag_s / 40)
-    lags = np.arange(-max_lag_s, max_lag_s + 0.5 * coarse, coarse)
-    counts, scores = scan(lags)
-    if counts.max() < MIN_SAMPLES:
-        return f"{int(counts.max())} samples overlap the reference (at least {MIN_SAMPLES} are needed)"
-    most = counts.max()
-    scores[counts < 0.5 * most] = np.inf  # a lag that keeps half the overlap cannot win by dropping samples
-    around = lags[int(np.argmin(scores))]
-    lags = np.arange(max(-max_lag_s, around - coarse), min(max_lag_s, around + coarse) + 0.5 * grid_step_s, grid_step_s)
-    counts, scores = scan(lags)
-    scores[counts < 0.5 * most] = np.inf
-    best = int(np.argmin(scores))
-    # the samples inside the reference for every lag the refinement may reach
-    reach = lags[max(best - 2, 0) : best + 3]
-    use = np.all([np.isfinite(reference(t - lag)) for lag in reach], axis=0)
-    if use.sum() < MIN_SAMPLES:
-        use = np.isfinite(reference(t - lags[best]))
-        reach = lags[best : best + 1]
-    tu, yu = t[use], y[use]
-
-    def residual(x):
-        return yu - reference(tu - x[0]) - x[1]
-
-    def jacobian(x):
-        return np.column_stack([reference(tu - x[0], nu=1), -np.ones_like(tu)])
-
-    start = [lags[best], float(np.mean(yu - reference(tu - lags[best])))]
-    lo, hi = float(reach.min()), float(reach.max())
-    if hi > lo:
-        fit = least_squares(residual, start, jac=jacobian, bounds=([lo, -np.inf], [hi, np.inf]), x_scale=[grid_step_s, 1.0])
-        lag, bias = (float(v) for v in fit.x)
-    else:
-        lag, bias = start
-    e = residual([lag, bias])
-    cov = coloured_covariance(jacobian([lag, bias]), e)
+    found = _best_lag(t, y, reference, max_lag_s, grid_step_s)
+    if isinstance(found, str):
+        return found
+    fit = _fit_lag(t, y, reference, *found, grid_step_s)
+    lag, bias, e, cov, use, reach = fit.lag_s, fit.bias_deg, fit.residual_deg, fit.covariance, fit.use, fit.reach
     correlation = cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]) if cov[0, 0] > 0 and cov[1, 1] > 0 else 0.0
     if abs(correlation) > MAX_LAG_BIAS_CORRELATION:
         return _bias_only(
             t, y, before, axis, chute, f"bias only: the record cannot tell a lag from the bias (correlation {correlation:+.3f})", not_measured, 0
         )
+    tu, yu = t[use], y[use]
     aligned = reference(tu - lag) + bias
     spread = float(np.std(aligned))
     # the left-out samples, at the fitted lag: beyond the reference's ends (or within the refinement's
@@ -502,6 +458,78 @@ def _align_axis(
         left_out={"not_measured": not_measured, "outside_reference": int(outside.sum()), "reference_gap": int(gap.sum())},
         lag_at_limit=bool(abs(lag) >= max_lag_s - grid_step_s),
     )
+
+
+def _lag_scan(t: NDArray, y: NDArray, reference: Interpolant, lags: NDArray) -> tuple[NDArray, NDArray]:
+    """At each lag (s): the samples inside the reference, and the residual's variance with the bias removed, deg^2."""
+    counts, scores = np.zeros(lags.size, dtype=int), np.full(lags.size, np.inf)
+    for i, lag in enumerate(lags):
+        r = reference(t - lag)
+        ok = np.isfinite(r)
+        counts[i] = ok.sum()
+        if counts[i] >= MIN_SAMPLES:
+            d = y[ok] - r[ok]
+            scores[i] = np.mean((d - d.mean()) ** 2)
+    return counts, scores
+
+
+def _best_lag(t: NDArray, y: NDArray, reference: Interpolant, max_lag_s: float, grid_step_s: float) -> tuple[NDArray, int] | str:
+    """The lags of the fine grid (s) and the best of them, searched coarse then fine (the residual varies over a fraction
+    of the oscillation's period, not over a frame); a sentence instead where too few samples overlap."""
+    coarse = max(grid_step_s, max_lag_s / 40)
+    lags = np.arange(-max_lag_s, max_lag_s + 0.5 * coarse, coarse)
+    counts, scores = _lag_scan(t, y, reference, lags)
+    if counts.max() < MIN_SAMPLES:
+        return f"{int(counts.max())} samples overlap the reference (at least {MIN_SAMPLES} are needed)"
+    most = counts.max()
+    scores[counts < 0.5 * most] = np.inf  # a lag that keeps half the overlap cannot win by dropping samples
+    around = lags[int(np.argmin(scores))]
+    lags = np.arange(max(-max_lag_s, around - coarse), min(max_lag_s, around + coarse) + 0.5 * grid_step_s, grid_step_s)
+    counts, scores = _lag_scan(t, y, reference, lags)
+    scores[counts < 0.5 * most] = np.inf
+    return lags, int(np.argmin(scores))
+
+
+@dataclass(frozen=True)
+class _LagFit:
+    """A lag and a bias fitted by least squares: lag (s), bias (deg), the residual (deg) on the samples used, the
+    covariance of (lag, bias) for coloured residuals, which samples were used (those inside the reference at every lag
+    the refinement may reach) and those lags (s)."""
+
+    lag_s: float
+    bias_deg: float
+    residual_deg: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    use: NDArray[np.bool_]
+    reach: NDArray[np.float64]
+
+
+def _fit_lag(t: NDArray, y: NDArray, reference: Interpolant, lags: NDArray, best: int, grid_step_s: float) -> _LagFit:
+    """The lag refined between the grid's neighbours of ``lags[best]``, and the bias with it."""
+    from scipy.optimize import least_squares  # scipy at first use: not in every command's start
+
+    reach = lags[max(best - 2, 0) : best + 3]
+    use = np.all([np.isfinite(reference(t - lag)) for lag in reach], axis=0)
+    if use.sum() < MIN_SAMPLES:
+        use = np.isfinite(reference(t - lags[best]))
+        reach = lags[best : best + 1]
+    tu, yu = t[use], y[use]
+
+    def residual(x):
+        return yu - reference(tu - x[0]) - x[1]
+
+    def jacobian(x):
+        return np.column_stack([reference(tu - x[0], nu=1), -np.ones_like(tu)])
+
+    start = [lags[best], float(np.mean(yu - reference(tu - lags[best])))]
+    lo, hi = float(reach.min()), float(reach.max())
+    if hi > lo:
+        fit = least_squares(residual, start, jac=jacobian, bounds=([lo, -np.inf], [hi, np.inf]), x_scale=[grid_step_s, 1.0])
+        lag, bias = (float(v) for v in fit.x)
+    else:
+        lag, bias = start
+    e = residual([lag, bias])
+    return _LagFit(lag, bias, e, coloured_covariance(jacobian([lag, bias]), e), use, reach)
 
 
 def _finite_range(series: AngleSeries) -> tuple[float, float]:
@@ -555,33 +583,8 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
     if not max_lag_s > 0:
         raise DrogueError(f"--max-lag-s {max_lag_s}: must be > 0")
     start, end = _overlap(measured, reference)
-    grid_step = min(_step(measured.bet_s), _step(reference.bet_s), max_lag_s / 50) / 2
     warnings: list[str] = []
-    axes: dict[str, AxisAlignment] = {}
-
-    def align(axis: str, chute: str | None) -> AxisAlignment | str:
-        t, y, t_ref, y_ref = measured.bet_s, measured.axis(axis, chute), reference.bet_s, reference.axis(axis, chute)
-        if paired:
-            return _paired_axis(t, y, t_ref, y_ref, axis, chute)
-        interpolant = Interpolant(t_ref, y_ref)
-        return _align_axis(t, y, interpolant, max_lag_s, grid_step, axis, chute, _lag_not_carried(t, y, t_ref, y_ref, start, end))
-
-    for axis in AXES:
-        result = align(axis, None)
-        if isinstance(result, str):
-            raise DrogueError(f"{measured.source or 'measured'} against {reference.source or 'reference'}: effective {axis}: {result}")
-        axes[axis] = result
-    chutes: dict[str, dict[str, AxisAlignment]] = {}
-    for chute in (c for c in measured.chute_names if c in reference.chute_names):
-        per_axis = {}
-        for axis in AXES:
-            result = align(axis, chute)
-            if isinstance(result, str):
-                warnings.append(f"{chute} {axis} not aligned: {result}")
-                break
-            per_axis[axis] = result
-        else:
-            chutes[chute] = per_axis
+    axes, chutes = _alignments(measured, reference, max_lag_s, paired, (start, end), warnings)
     warnings += _lag_warnings(axes, chutes, max_lag_s)
     for series in (measured, reference):
         if series.partial_reason:
@@ -600,6 +603,45 @@ def compare(measured: AngleSeries, reference: AngleSeries, max_lag_s: float = DE
         max_lag_s=max_lag_s,
         warnings=warnings,
     )
+
+
+def _alignments(
+    measured: AngleSeries, reference: AngleSeries, max_lag_s: float, paired: bool, overlap: tuple[float, float], warnings: list[str]
+) -> tuple[dict[str, AxisAlignment], dict[str, dict[str, AxisAlignment]]]:
+    """The effective drogue's axes aligned, then each chute's both series have (a chute that cannot be: a warning).
+
+    Raises
+    ------
+    DrogueError
+        An effective axis cannot be aligned.
+    """
+    grid_step = min(_step(measured.bet_s), _step(reference.bet_s), max_lag_s / 50) / 2
+
+    def align(axis: str, chute: str | None) -> AxisAlignment | str:
+        t, y, t_ref, y_ref = measured.bet_s, measured.axis(axis, chute), reference.bet_s, reference.axis(axis, chute)
+        if paired:
+            return _paired_axis(t, y, t_ref, y_ref, axis, chute)
+        interpolant = Interpolant(t_ref, y_ref)
+        return _align_axis(t, y, interpolant, max_lag_s, grid_step, axis, chute, _lag_not_carried(t, y, t_ref, y_ref, *overlap))
+
+    axes: dict[str, AxisAlignment] = {}
+    for axis in AXES:
+        result = align(axis, None)
+        if isinstance(result, str):
+            raise DrogueError(f"{measured.source or 'measured'} against {reference.source or 'reference'}: effective {axis}: {result}")
+        axes[axis] = result
+    chutes: dict[str, dict[str, AxisAlignment]] = {}
+    for chute in (c for c in measured.chute_names if c in reference.chute_names):
+        per_axis = {}
+        for axis in AXES:
+            result = align(axis, chute)
+            if isinstance(result, str):
+                warnings.append(f"{chute} {axis} not aligned: {result}")
+                break
+            per_axis[axis] = result
+        else:
+            chutes[chute] = per_axis
+    return axes, chutes
 
 
 def _overlap(measured: AngleSeries, reference: AngleSeries) -> tuple[float, float]:

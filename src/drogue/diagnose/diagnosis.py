@@ -275,6 +275,47 @@ def diagnose(
             )
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     warnings = list(comparison.warnings)
+    setup = _setup(measured, reference, camera, vehicle, scenario, model, trajectory, warnings)
+    context, usable, noise = setup.context, setup.usable, setup.noise_deg
+    search = _search_effects(comparison, setup, candidates, jobs)
+    residual = _aligned_residual(comparison, reference, context, usable)
+    covariates = residual_covariates(context, residual, NOISE_FLOOR_FACTOR * noise)
+    gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
+    side, evidence = side_and_evidence(search.selected, covariates, noise, gap)
+    return Diagnosis(
+        comparison=comparison,
+        samples=int(usable.sum()),
+        windows=residual_windows(context.bet_s, residual),
+        covariates=covariates,
+        effects=search.singles,
+        not_tried=search.not_tried,
+        selected=search.selected,
+        side=side,
+        evidence=evidence,
+        verdict=verdict_text(comparison, search.singles, search.selected, search.absorbing, side, noise, context),
+        warnings=warnings,
+        noise_deg=noise,
+        model=search.model,
+        context=context,
+        absorbing=search.absorbing,
+        canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
+        left_out=left_out_text(context.bet_s, usable, scenario),
+    )
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What every fit of a diagnosis shares: the gap's context, which samples the fits use, the measurement's noise
+    (deg) and the two withheld halves of the used samples."""
+
+    context: GapContext
+    usable: NDArray[np.bool_]
+    noise_deg: float
+    halves: tuple[NDArray[np.bool_], NDArray[np.bool_]]
+
+
+def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scenario, model: str, trajectory, warnings: list[str]) -> _Setup:
+    """The diagnosis's :class:`_Setup` (what cannot be used said in ``warnings``)."""
     attach, trail = _vehicle_geometry(vehicle, reference, warnings)
     if trajectory is not None and scenario is None:
         warnings.append(f"{trajectory.source}: a trajectory pins the dynamics effects' start; without a scenario (--scenario) it is not used")
@@ -298,6 +339,24 @@ def diagnose(
     index = np.nonzero(usable)[0]
     middle = index[index.size // 2]
     halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
+    return _Setup(context, usable, noise, halves)
+
+
+@dataclass(frozen=True)
+class _Search:
+    """The candidates fitted: each alone (best on withheld data first), those not tried (with why), the set selected
+    step by step, the fits set aside as the start absorbing the gap, and the selected set's model."""
+
+    singles: list[EffectFit]
+    not_tried: list[dict]
+    selected: list[EffectFit]
+    absorbing: list[EffectFit]
+    model: GapModel
+
+
+def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str] | None, jobs: int) -> _Search:
+    """Every candidate fitted alone, then a set selected (nothing where the gap is within the noise floor)."""
+    context, usable, halves, noise = setup.context, setup.usable, setup.halves, setup.noise_deg
     # where the comparison puts the lag and the bias, the effects that are a lag and a bias start
     lag = float(np.clip(np.mean([comparison.axes[a].lag_s for a in AXES]), -LAG_REACH_S, LAG_REACH_S))
     starts = {"time_offset": np.array([lag]), "angle_bias": np.array([comparison.axes["pitch"].bias_deg, comparison.axes["yaw"].bias_deg])}
@@ -313,34 +372,14 @@ def diagnose(
     with Evaluator(jobs) as run:
         singles = ranked(run([trial([], e, None, starts) for e in tried]))
         withheld = GapModel(context, []).predict(np.empty(0))
+        pitch, yaw = context.pitch_deg, context.yaw_deg
         withheld_gap = math.sqrt(np.mean([np.mean((m - w)[halves[0] | halves[1]] ** 2) for m, w in zip((pitch, yaw), withheld)]))
         selected, absorbing = (
             ([], []) if gap <= NOISE_FLOOR_FACTOR * noise else stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap)
         )
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
-    final_model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
-    residual = _aligned_residual(comparison, reference, context, usable)
-    covariates = residual_covariates(context, residual, NOISE_FLOOR_FACTOR * noise)
-    side, evidence = side_and_evidence(selected, covariates, noise, gap)
-    return Diagnosis(
-        comparison=comparison,
-        samples=int(usable.sum()),
-        windows=residual_windows(t, residual),
-        covariates=covariates,
-        effects=singles,
-        not_tried=not_tried,
-        selected=selected,
-        side=side,
-        evidence=evidence,
-        verdict=verdict_text(comparison, singles, selected, absorbing, side, noise, context),
-        warnings=warnings,
-        noise_deg=noise,
-        model=final_model,
-        context=context,
-        absorbing=absorbing,
-        canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
-        left_out=left_out_text(t, usable, scenario),
-    )
+    model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
+    return _Search(singles, not_tried, selected, absorbing, model)
 
 
 def diagnose_against_scenario(

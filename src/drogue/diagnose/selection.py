@@ -261,58 +261,46 @@ def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple
     return n_eff * log_ratio + 2 * k, n_eff * log_ratio + k * math.log(max(n_eff, 2.0))
 
 
-def evaluate(
-    effects: list[Effect],
-    context: GapContext,
-    usable: NDArray,
-    halves: tuple[NDArray, NDArray],
-    starts: dict[str, NDArray],
-    previous: EffectFit | None = None,
-    half_starts: tuple[dict, ...] = (),
-) -> EffectFit:
-    """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted on its own
-    (a re-simulating fit from ``half_starts``: the earlier step's refit on that half) and scored on the other; compare
-    with ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
-    model = GapModel(context, effects)
-    measured = np.stack([context.pitch_deg, context.yaw_deg])
-    fitter = _Fitter(model, measured, starts)
-    free = np.ones(model.size, dtype=bool)
+def _minima(effects: list[Effect], model: GapModel, fitter: _Fitter, usable: NDArray, free: NDArray[np.bool_]) -> list[tuple]:
+    """The in-sample fit, and for an effect seen through its square near nothing its fits started either side too:
+    each (x, the solver's result)."""
     x_all, fit = fitter.fit(usable, free=free)
     minima = [(x_all, fit)]
-    for effect in effects:  # an effect seen through its square near nothing: its fit also started either side
+    for effect in effects:
         for offset in effect.other_starts:
             x0 = x_all.copy()
             x0[model.slices[effect.name]] += np.asarray(offset) * np.asarray(effect.scale)
             minima.append(fitter.fit(usable, x0, free=free))
-    x_all, fit = min(minima, key=lambda m: float(m[1].fun @ m[1].fun) if m[1] is not None else 0.0)
-    predicted = model.predict(x_all)
-    base = GapModel(context, []).predict(np.empty(0))
-    heldout = [np.full(context.bet_s.size, np.nan), np.full(context.bet_s.size, np.nan)]
+    return minima
+
+
+def _withheld_fits(
+    effects: list[Effect],
+    model: GapModel,
+    fitter: _Fitter,
+    halves: tuple[NDArray, NDArray],
+    x_all: NDArray,
+    free: NDArray[np.bool_],
+    half_starts: tuple[dict, ...],
+) -> tuple[list[NDArray], list[dict]]:
+    """Each half refitted on its own (from ``half_starts``, else the whole record's fit) and predicted on the other:
+    the withheld predictions per axis (deg, NaN outside the halves), and each half's parameters."""
+    size = halves[0].size
+    heldout = [np.full(size, np.nan), np.full(size, np.nan)]
     half_params = []
     for h, (train, test) in enumerate((halves, halves[::-1])):
-        # each half refitted on its own, scored on the other
         x_half = fitter.refit(train, x_all, free, half_starts[h] if half_starts else None)
         half_params.append({e.name: tuple(float(v) for v in x_half[model.slices[e.name]]) for e in effects})
         p, y = model.predict(x_half)
         heldout[0][test], heldout[1][test] = p[test], y[test]
-    withheld = halves[0] | halves[1]
-    rms_after = _axis_rms(measured, predicted, usable)
-    heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
-    rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
-    heldout_before = _axis_rms(measured, base, withheld) if previous is None else previous.heldout_rms_after_deg
-    pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
-    e = np.concatenate([pitch_error, yaw_error])
-    n = e.size
-    n_eff = ar1_effective_samples(pitch_error) + ar1_effective_samples(yaw_error)  # the residual's own correlation, per axis
-    rss = float(np.sum(e * e))
-    rss0 = n * float(np.mean([v * v for v in rms_before.values()]))
-    k_new = model.size - (sum(len(effect_named(name).params) for name in previous.effects) if previous is not None else 0)
-    aic, bic = _information(rss, rss0, n, n_eff, k_new)
-    names = [p for eff in effects for p in eff.params]
-    if fit is not None and fitter.dynamics:
-        fit.jac = fitter.secant_jacobian(x_all, usable, free)
-    sigmas, start_correlation = _sigmas(model, fit, free)
-    nothing = model.start()
+    return heldout, half_params
+
+
+def _unidentified(
+    names: list[str], x_all: NDArray, fit, minima: list[tuple], sigmas: NDArray, start_correlation: NDArray, nothing: NDArray, n_eff: float
+) -> dict[str, str]:
+    """Each parameter the record does not pin, with why: no sigma, another minimum as good, correlated with the
+    refitted start, or within IDENTIFIABLE_SIGMAS of nothing."""
     # another minimum the record cannot tell from the best (within IDENTIFIABLE_SIGMAS^2 of chi-square on the effective
     # samples) leaves each parameter it puts elsewhere unidentified, however small its local sigma
     best_cost = float(fit.fun @ fit.fun) if fit is not None else 0.0
@@ -332,6 +320,48 @@ def evaluate(
             unidentified[name] = f"correlated {start_correlation[k]:.2f} with the refitted start"
         elif abs(x_all[k] - nothing[k]) < IDENTIFIABLE_SIGMAS * sigmas[k]:
             unidentified[name] = f"within {IDENTIFIABLE_SIGMAS:g} sigmas of nothing"
+    return unidentified
+
+
+def evaluate(
+    effects: list[Effect],
+    context: GapContext,
+    usable: NDArray,
+    halves: tuple[NDArray, NDArray],
+    starts: dict[str, NDArray],
+    previous: EffectFit | None = None,
+    half_starts: tuple[dict, ...] = (),
+) -> EffectFit:
+    """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted on its own
+    (a re-simulating fit from ``half_starts``: the earlier step's refit on that half) and scored on the other; compare
+    with ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
+    model = GapModel(context, effects)
+    measured = np.stack([context.pitch_deg, context.yaw_deg])
+    fitter = _Fitter(model, measured, starts)
+    free = np.ones(model.size, dtype=bool)
+    minima = _minima(effects, model, fitter, usable, free)
+    x_all, fit = min(minima, key=lambda m: float(m[1].fun @ m[1].fun) if m[1] is not None else 0.0)
+    predicted = model.predict(x_all)
+    base = GapModel(context, []).predict(np.empty(0))
+    heldout, half_params = _withheld_fits(effects, model, fitter, halves, x_all, free, half_starts)
+    withheld = halves[0] | halves[1]
+    rms_after = _axis_rms(measured, predicted, usable)
+    heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
+    rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
+    heldout_before = _axis_rms(measured, base, withheld) if previous is None else previous.heldout_rms_after_deg
+    pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
+    e = np.concatenate([pitch_error, yaw_error])
+    n = e.size
+    n_eff = ar1_effective_samples(pitch_error) + ar1_effective_samples(yaw_error)  # the residual's own correlation, per axis
+    rss = float(np.sum(e * e))
+    rss0 = n * float(np.mean([v * v for v in rms_before.values()]))
+    k_new = model.size - (sum(len(effect_named(name).params) for name in previous.effects) if previous is not None else 0)
+    aic, bic = _information(rss, rss0, n, n_eff, k_new)
+    names = [p for eff in effects for p in eff.params]
+    if fit is not None and fitter.dynamics:
+        fit.jac = fitter.secant_jacobian(x_all, usable, free)
+    sigmas, start_correlation = _sigmas(model, fit, free)
+    unidentified = _unidentified(names, x_all, fit, minima, sigmas, start_correlation, model.start(), n_eff)
     return EffectFit(
         name=effects[-1].name if effects else "reference",
         effects=tuple(e.name for e in effects),

@@ -266,22 +266,7 @@ def identify(
             f"{where}: {n} measured samples for {6 + len(free)} numbers; identification needs at least "
             f"{math.ceil(MIN_SAMPLES_PER_NUMBER * (6 + len(free)) / 2)}"
         )
-    start = np.array(
-        [
-            matched.drogue_pitch_deg,
-            matched.drogue_yaw_deg,
-            *np.degrees(matched.body_rates_rad_s)[[1, 2]],
-            matched.roll_deg,
-            np.degrees(matched.body_rates_rad_s)[0],
-        ]
-    )
-    x0 = np.concatenate([start, before])
-    bounds = [parameter_bounds(key, value) for key, value in zip(free, before)]
-    low = np.concatenate([_START_BOUNDS[0], [b[0] for b in bounds]])
-    high = np.concatenate([_START_BOUNDS[1], [b[1] for b in bounds]])
-    scale = np.concatenate([_START_SCALE, [max(abs(v), 1e-6) for v in before]])
-    x0 = np.clip(x0, low, high)
-
+    x0, low, high, scale = _first_numbers(matched, free, before)
     steps = 1e-4 * scale
     fit = _Fit(record, steps, low, high, scale)
     x, e, fits = _two_paths(record, fit, x0)
@@ -296,7 +281,6 @@ def identify(
     e_before = record.flown([x0])[0]
     withheld = _withheld(record, fit, x, e)
     warnings += _withheld_warning(withheld, where)
-    fitted = record.scenario(x)
     identification = Identification(
         numbers=numbers,
         correlation=correlation,
@@ -308,17 +292,42 @@ def identify(
         free=free,
         residual_rms_deg={"before": {"pitch": _rms(e_before[:n]), "yaw": _rms(e_before[n:])}, "pitch": _rms(e[:n]), "yaw": _rms(e[n:])},
         withheld_rms_deg=withheld,
-        curves={
-            "bet_s": record.t,
-            "measured_pitch_deg": record.pitch,
-            "measured_yaw_deg": record.yaw,
-            "before_pitch_deg": record.pitch + e_before[:n],
-            "before_yaw_deg": record.yaw + e_before[n:],
-            "fitted_pitch_deg": record.pitch + e[:n],
-            "fitted_yaw_deg": record.yaw + e[n:],
-        },
+        curves=_curves(record, e_before, e),
     )
-    return _with_sources(fitted, identification), identification
+    return _with_sources(record.scenario(x), identification), identification
+
+
+def _first_numbers(matched: Scenario, free: tuple[str, ...], before: list[float]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Where the fit starts (the matched start's six numbers, then the free ones' values), within its bounds, and
+    each number's scale (the steps and the solver's units)."""
+    start = np.array(
+        [
+            matched.drogue_pitch_deg,
+            matched.drogue_yaw_deg,
+            *np.degrees(matched.body_rates_rad_s)[[1, 2]],
+            matched.roll_deg,
+            np.degrees(matched.body_rates_rad_s)[0],
+        ]
+    )
+    bounds = [parameter_bounds(key, value) for key, value in zip(free, before)]
+    low = np.concatenate([_START_BOUNDS[0], [b[0] for b in bounds]])
+    high = np.concatenate([_START_BOUNDS[1], [b[1] for b in bounds]])
+    scale = np.concatenate([_START_SCALE, [max(abs(v), 1e-6) for v in before]])
+    return np.clip(np.concatenate([start, before]), low, high), low, high, scale
+
+
+def _curves(record: _Record, e_before: NDArray, e: NDArray) -> dict[str, NDArray]:
+    """The measured angles, the flight before the fit and the fitted one, deg, on the record's BET (s)."""
+    n = record.t.size
+    return {
+        "bet_s": record.t,
+        "measured_pitch_deg": record.pitch,
+        "measured_yaw_deg": record.yaw,
+        "before_pitch_deg": record.pitch + e_before[:n],
+        "before_yaw_deg": record.yaw + e_before[n:],
+        "fitted_pitch_deg": record.pitch + e[:n],
+        "fitted_yaw_deg": record.yaw + e[n:],
+    }
 
 
 def _free_values(scenario: Scenario, free: tuple[str, ...]) -> list[float]:

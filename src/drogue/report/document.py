@@ -174,41 +174,15 @@ def build_report(
     series = run_angle_series(run)
     tracked = Source(series=series, label=_label(series, run, "tracked"), key=run_path.stem, path=run_path, role="tracked", run=run)
     inputs = [(Path(p), "simulated") for p in sims] + ([(Path(manual), "manual")] if manual else []) + [(Path(p), "reference") for p in references]
-    others = []
-    for path, role in inputs:
-        source = _read_source(path, role)
-        comparison = compare(tracked.series, source.series, max_lag_s=max_lag_s, paired=role == "manual")
-        key, n = source.key, 2
-        while key in {tracked.key} | {o.key for o in others}:  # two inputs of the same name: sim, sim-2
-            key, n = f"{source.key}-{n}", n + 1
-        others.append(Source(source.series, source.label, key, source.path, source.role, source.run, source.bands, comparison))
+    others = _aligned_sources(tracked, inputs, max_lag_s)
     partial = run.status == "partial"
-    reason = run.metadata.get("run_status", {}).get("reason", "")
-    t = tracked.series.bet_s
-    span = f"BET {format_clock(t[0])} to {format_clock(t[-1])}, {t.size} frames"
-    status_line = (
-        f"PARTIAL RUN FILE: {run_path.name} is partial ({reason}); this report covers only what it holds ({span})."
-        if partial
-        else f"Run file {run_path.name} is complete: {span}."
-    )
-    report = Report(title=f"Drogue angles: {run_path.stem}", status_line=status_line, partial=partial, sources=[tracked] + others)
+    report = Report(title=f"Drogue angles: {run_path.stem}", status_line=_status_line(run, tracked), partial=partial, sources=[tracked] + others)
     for source in others:
         report.warnings += [f"{source.label}: {w}" for w in source.comparison.warnings]
         if source.series.partial_reason:
             report.warnings.append(f"{source.label}: its run file is partial ({source.series.partial_reason})")
     _add_figures(report, tracked, others, run)
-    frames = run.frame("/track/" + tracked.series.chute_names[0]).frame.to_numpy() if tracked.series.chute_names else np.arange(t.size)
-    if others:
-        report.tables.append(alignment_table(others))
-    report.tables.append(oscillation_table(tracked, others))
-    report.tables.append(appendix_table(tracked, others, frames))
-    sync = sync_table(run)
-    if sync is not None:
-        report.tables.append(sync)
-    report.tables += tracking_tables(run)
-    manual_run = next((o.run for o in others if o.role == "manual" and o.run is not None and "manual" in o.run.metadata), None)
-    if manual_run is not None:
-        report.tables.append(manual_table(manual_run))
+    report.tables += _comparison_tables(run, tracked, others)
     if identification is not None:
         _add_identification(report, identification)
     if diagnosis is not None:
@@ -217,6 +191,47 @@ def build_report(
     report.summary = summary_table(tracked, others)
     report.notes = _summary_notes(report, others)
     return report
+
+
+def _aligned_sources(tracked: Source, inputs: list[tuple[Path, str]], max_lag_s: float) -> list[Source]:
+    """Every other input read and aligned on the tracked run, each under a key of its own (two of the same name:
+    ``sim``, ``sim-2``)."""
+    others = []
+    for path, role in inputs:
+        source = _read_source(path, role)
+        comparison = compare(tracked.series, source.series, max_lag_s=max_lag_s, paired=role == "manual")
+        key, n = source.key, 2
+        while key in {tracked.key} | {o.key for o in others}:
+            key, n = f"{source.key}-{n}", n + 1
+        others.append(Source(source.series, source.label, key, source.path, source.role, source.run, source.bands, comparison))
+    return others
+
+
+def _status_line(run: Run, tracked: Source) -> str:
+    """The report's first line: whether the run file is complete, and what it covers."""
+    t = tracked.series.bet_s
+    span = f"BET {format_clock(t[0])} to {format_clock(t[-1])}, {t.size} frames"
+    if run.status == "partial":
+        reason = run.metadata.get("run_status", {}).get("reason", "")
+        return f"PARTIAL RUN FILE: {tracked.path.name} is partial ({reason}); this report covers only what it holds ({span})."
+    return f"Run file {tracked.path.name} is complete: {span}."
+
+
+def _comparison_tables(run: Run, tracked: Source, others: list[Source]) -> list[ReportTable]:
+    """The alignments, the oscillations, the sample-by-sample appendix, the sync, the tracking's own tables and the
+    manual verification's."""
+    names = tracked.series.chute_names
+    frames = run.frame("/track/" + names[0]).frame.to_numpy() if names else np.arange(tracked.series.bet_s.size)
+    tables = [alignment_table(others)] if others else []
+    tables += [oscillation_table(tracked, others), appendix_table(tracked, others, frames)]
+    sync = sync_table(run)
+    if sync is not None:
+        tables.append(sync)
+    tables += tracking_tables(run)
+    manual_run = next((o.run for o in others if o.role == "manual" and o.run is not None and "manual" in o.run.metadata), None)
+    if manual_run is not None:
+        tables.append(manual_table(manual_run))
+    return tables
 
 
 def _add_identification(report: Report, identification) -> None:
@@ -257,6 +272,14 @@ def _add_identification(report: Report, identification) -> None:
 def _add_diagnosis(report: Report, diagnosis) -> None:
     """The diagnosis section: its verdict and evidence first, the gap map, the overlay, the effects and windows."""
     report.diagnosis = [diagnosis.verdict] + diagnosis.evidence
+    _add_diagnosis_figures(report, diagnosis)
+    report.tables += _effect_tables(diagnosis)
+    if diagnosis.windows:
+        report.tables.append(_windows_table(diagnosis.windows))
+
+
+def _add_diagnosis_figures(report: Report, diagnosis) -> None:
+    """Where the gap lies (the gap map), and the reference before and after the selected effects."""
     table = diagnosis.residuals()
     t = table.bet_s.to_numpy()
     residual = {axis: table[f"{axis}_residual_aligned_deg"].to_numpy() for axis in AXES}
@@ -289,6 +312,11 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
             ),
         )
     )
+
+
+def _effect_tables(diagnosis) -> list[ReportTable]:
+    """The candidates each fitted alone, the effects selected in order, and the verdict effect by effect."""
+    tables = []
     rows = []
     for e in diagnosis.effects:
         rows.append(
@@ -308,7 +336,7 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
                 "bic_delta": e.bic_delta,
             }
         )
-    report.tables.append(
+    tables.append(
         ReportTable(
             "effects",
             "Candidate effects, each fitted alone, best on withheld data first",
@@ -328,7 +356,7 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
         }
         for k, s in enumerate(diagnosis.selected)
     ]
-    report.tables.append(
+    tables.append(
         ReportTable(
             "selected",
             "Effects selected, in the order added",
@@ -348,7 +376,7 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
         for a in diagnosis.actions()
     ]
     if actions:
-        report.tables.append(
+        tables.append(
             ReportTable(
                 "verdict",
                 "The verdict, effect by effect: what to do",
@@ -359,25 +387,16 @@ def _add_diagnosis(report: Report, diagnosis) -> None:
                 records=True,
             )
         )
-    if diagnosis.windows:
-        report.tables.append(
-            ReportTable(
-                "windows",
-                "Where in time the gap concentrates",
-                pd.DataFrame(
-                    [
-                        {
-                            "axis": w.axis,
-                            "from": format_clock(w.t_start_s),
-                            "to": format_clock(w.t_end_s),
-                            "rms_deg": w.rms_deg,
-                            "excess_deg": w.excess_deg,
-                        }
-                        for w in diagnosis.windows
-                    ]
-                ),
-            )
-        )
+    return tables
+
+
+def _windows_table(windows) -> ReportTable:
+    """Where in time the gap concentrates: each window's axis, span (BET) and size."""
+    rows = [
+        {"axis": w.axis, "from": format_clock(w.t_start_s), "to": format_clock(w.t_end_s), "rms_deg": w.rms_deg, "excess_deg": w.excess_deg}
+        for w in windows
+    ]
+    return ReportTable("windows", "Where in time the gap concentrates", pd.DataFrame(rows))
 
 
 def _tracked_sigma(tracked: Source, run: Run) -> dict[str, np.ndarray] | None:

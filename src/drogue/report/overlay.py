@@ -217,23 +217,9 @@ def write_overlay_video(
     rows, chutes = overlay_rows(run, camera, undistorted)
     if undistorted and camera is None:
         raise DrogueError(f"{run.path}: --undistorted needs the camera calibration (the run holds none)")
-    film_time = vent_track(run, chutes[0]).film_time_s.to_numpy(float)
-    steps = np.diff(film_time[np.isfinite(film_time)])
-    fps = float(1.0 / np.median(steps)) if steps.size else 0.0
-    # a transfer with pulldown was tracked without its repeated frames (and on its top fields): drawn the same way
-    repeated = run.metadata_json("frame_rate", "repeated_frames", []) or []
-    reader = FilmReader(film, fps=fps or None, skip=repeated, deinterlace=bool(run.metadata_json("frame_rate", "deinterlaced", False)))
-    fps = fps or reader.fps
+    reader, fps = _open_film(run, film, camera, chutes, int(rows.frame.max()))
     width, height = reader.info.width_px, reader.info.height_px
     size = (max(2, int(round(width * scale / 2)) * 2), max(2, int(round(height * scale / 2)) * 2))
-    if (width, height) != (camera.width_px, camera.height_px) if camera is not None else False:
-        raise DrogueError(
-            f"{film}: the film is {width}x{height}, the run's calibration {camera.width_px}x{camera.height_px}: not the film this run tracked"
-        )
-    if int(rows.frame.max()) >= reader.film_frame_count > 0:
-        raise DrogueError(
-            f"{film}: holds {reader.film_frame_count} frames, the run tracked frames up to {int(rows.frame.max())}: not the film this run tracked"
-        )
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.partial{out.suffix}")
@@ -251,16 +237,7 @@ def write_overlay_video(
                 if i is None:
                     continue
                 image = undistort_frame(camera, frame.image) if undistorted else frame.image
-                if image.ndim == 2:
-                    image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-                if size != (width, height):
-                    image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-                row = rows.iloc[i]
-                marks = [
-                    VentMark(c, row[f"{c}_u"], row[f"{c}_v"], row[f"{c}_sigma"], int(row[f"{c}_status"]), row[f"{c}_pitch"], row[f"{c}_yaw"])
-                    for c in chutes
-                ]
-                encoder.write(draw_frame(image, marks, float(row.bet_s), frame.index, float(row.pitch), float(row.yaw), size[0] / width))
+                encoder.write(_drawn(image, rows.iloc[i], chutes, frame.index, size))
                 written += 1
                 if progress is not None:
                     progress(written, len(rows))
@@ -272,6 +249,46 @@ def write_overlay_video(
     finally:
         tmp.unlink(missing_ok=True)
     return {"frames": written, "fps": fps, "playback_fps": plays, "codec": encoder.codec, "size": list(size), "out": str(out), "comment": comment}
+
+
+def _open_film(run: Run, film: str | os.PathLike, camera: Camera | None, chutes: list[str], last_frame: int) -> tuple[FilmReader, float]:
+    """The film read as the run tracked it (without a pulldown's repeated frames, on its top fields if it was), and
+    the record's rate, frames/s (the run's own film times', else the film's).
+
+    Raises
+    ------
+    DrogueError
+        The film is not the run's: another size than its calibration's, or fewer frames than it tracked.
+    """
+    film_time = vent_track(run, chutes[0]).film_time_s.to_numpy(float)
+    steps = np.diff(film_time[np.isfinite(film_time)])
+    fps = float(1.0 / np.median(steps)) if steps.size else 0.0
+    # a transfer with pulldown was tracked without its repeated frames (and on its top fields): drawn the same way
+    repeated = run.metadata_json("frame_rate", "repeated_frames", []) or []
+    reader = FilmReader(film, fps=fps or None, skip=repeated, deinterlace=bool(run.metadata_json("frame_rate", "deinterlaced", False)))
+    width, height = reader.info.width_px, reader.info.height_px
+    if camera is not None and (width, height) != (camera.width_px, camera.height_px):
+        reader.close()
+        raise DrogueError(
+            f"{film}: the film is {width}x{height}, the run's calibration {camera.width_px}x{camera.height_px}: not the film this run tracked"
+        )
+    if last_frame >= reader.film_frame_count > 0:
+        reader.close()
+        raise DrogueError(f"{film}: holds {reader.film_frame_count} frames, the run tracked frames up to {last_frame}: not the film this run tracked")
+    return reader, fps or reader.fps
+
+
+def _drawn(image: NDArray[np.uint8], row: pd.Series, chutes: list[str], frame: int, size: tuple[int, int]) -> NDArray[np.uint8]:
+    """One frame (BGR or grey, the film's size) at the video's ``size`` with its row of the track drawn."""
+    width = image.shape[1]
+    if image.ndim == 2:
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    if size != (width, image.shape[0]):
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    marks = [
+        VentMark(c, row[f"{c}_u"], row[f"{c}_v"], row[f"{c}_sigma"], int(row[f"{c}_status"]), row[f"{c}_pitch"], row[f"{c}_yaw"]) for c in chutes
+    ]
+    return draw_frame(image, marks, float(row.bet_s), frame, float(row.pitch), float(row.yaw), size[0] / width)
 
 
 def _frames(reader) -> Iterator:

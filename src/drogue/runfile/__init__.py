@@ -25,7 +25,13 @@ message builders), :mod:`~drogue.runfile.integrity` (damaged and cut-off files: 
 check, recovery). This package's face names what the other stages use.
 """
 
-from drogue.runfile.canopy_series import SIM_CANOPY_SCHEMA, canopy_series_from_table, read_canopy_series, tracked_canopy_series
+from drogue.runfile.canopy_series import (
+    SIM_CANOPY_SCHEMA,
+    canopy_series_from_table,
+    canopy_series_if_readable,
+    read_canopy_series,
+    tracked_canopy_series,
+)
 from drogue.runfile.foxglove import (
     FOXGLOVE_SCHEMAS,
     camera_calibration_message,
@@ -71,6 +77,7 @@ __all__ = [
     "provenance",
     "read_angle_series",
     "read_canopy_series",
+    "canopy_series_if_readable",
     "read_run",
     "rewrite_run",
     "run_angle_series",

@@ -52,6 +52,16 @@ def read_canopy_series(path: str | os.PathLike, camera: Camera | None = None, ve
     return None
 
 
+def canopy_series_if_readable(path: str | os.PathLike, warnings: list[str]) -> CanopySeries | None:
+    """:func:`read_canopy_series`, or None where the file's canopies cannot be read (a track without its calibration
+    attached), with why in ``warnings``: for a comparison that compares the canopies beside the angles."""
+    try:
+        return read_canopy_series(path)
+    except DrogueError as exc:
+        warnings.append(f"the canopies are not compared: {exc}")
+        return None
+
+
 def tracked_canopy_series(run: Run, camera: Camera | None = None, vehicle: Vehicle | None = None) -> CanopySeries:
     """:func:`read_canopy_series` of a tracked run already open."""
     angles = run_angle_series(run)

@@ -49,8 +49,10 @@ STEP_WINDOW_PX = 4.0
 EDGE_SHARE = 0.35
 #: Candidate rim points kept on each ray for the first fit.
 CANDIDATES = 3
-#: Ellipses tried for a first fit (:func:`_ransac`), and their random generator's seed.
-RANSAC_ITERATIONS = 150
+#: Ellipses tried for a first fit (:func:`_ransac`), and their random generator's seed. On `harsh` a first fit's
+#: outcome still turns on the draws (150, 300 and 600 of them: chute 1's angular diameter 3.0, 0.50 and 0.54 % RMS,
+#: a frame's wrong first fit or not); 300 drawn at once cost a tenth of 150 drawn one by one.
+RANSAC_ITERATIONS = 300
 RANSAC_SEED = 20100506
 #: A candidate this close to an ellipse supports it, pixels.
 INLIER_PX = 1.0
