@@ -170,13 +170,13 @@ def test_the_reports_identification_section_shows_the_numbers_and_the_three_flig
 
 
 def test_withheld_halves_far_worse_than_the_fit_there_say_to_diagnose():
-    from drogue.identify.output_error import _withheld_warning
+    from drogue.identify.output_error import withheld_warning
 
     # the bundled 2 s film fitted with the drogue force free: 0.59 / 0.55 deg in-sample, 1.57 / 2.76 withheld
     poor = {"first_half": 1.57, "first_half_in_sample": 0.59, "second_half": 2.76, "second_half_in_sample": 0.55}
-    (line,) = _withheld_warning(poor, "out/pa1_sample.mcap")
+    (line,) = withheld_warning(poor, "out/pa1_sample.mcap")
     assert "does not predict its withheld halves: 1.570 / 2.760 deg against 0.590 / 0.550" in line
     assert "drogue diagnose --measured out/pa1_sample.mcap --scenario FITTED.yaml" in line
     # within the noise, or no worse than twice the fit there: nothing to say
-    assert _withheld_warning({"first_half": 0.06, "first_half_in_sample": 0.02, "second_half": 0.05, "second_half_in_sample": 0.02}, "x") == []
-    assert _withheld_warning({"first_half": 0.3, "first_half_in_sample": 0.2, "second_half": 0.35, "second_half_in_sample": 0.2}, "x") == []
+    assert withheld_warning({"first_half": 0.06, "first_half_in_sample": 0.02, "second_half": 0.05, "second_half_in_sample": 0.02}, "x") == []
+    assert withheld_warning({"first_half": 0.3, "first_half_in_sample": 0.2, "second_half": 0.35, "second_half_in_sample": 0.2}, "x") == []

@@ -218,7 +218,7 @@ def test_the_report_opens_on_its_summary_and_draws_what_an_analyst_reads(sample_
 
     from conftest import SAMPLE
     from drogue.report import build_report
-    from drogue.report.pdf import _front_pages
+    from drogue.report.pdf import front_pages
 
     truth = SAMPLE.with_suffix(".truth.csv")
     report = build_report(sample_runs["run"], [sample_runs["sim"]], references=[truth])
@@ -246,14 +246,14 @@ def test_the_report_opens_on_its_summary_and_draws_what_an_analyst_reads(sample_
     assert any(t.get_text().startswith("underneath: frame ") for t in ax.get_legend().get_texts())
     assert "on frame " in figures["tracks_on_frame"].caption
     # the PDF's first page carries the summary
-    texts = [t.get_text() for page in _front_pages(report) for t in page.texts]
+    texts = [t.get_text() for page in front_pages(report) for t in page.texts]
     assert texts[0].startswith("Run file pa1_sample.mcap is complete") and "Summary" in texts
     assert any(f"{expected.bias_deg:+.3f} ± {expected.bias_sigma_deg:.3f}" in t for t in texts)
 
 
 def test_pdf_pages_keep_their_titles_clear_of_the_figures_and_the_provenance_whole(sample_runs):
     from drogue.report import build_report
-    from drogue.report.pdf import _record_pages, figure_page
+    from drogue.report.pdf import figure_page, record_pages
 
     report = build_report(sample_runs["run"], [sample_runs["sim"], sample_runs["mc"]], manual=sample_runs["manual"])
     for f in report.figures:
@@ -268,7 +268,7 @@ def test_pdf_pages_keep_their_titles_clear_of_the_figures_and_the_provenance_who
                 box = ax.get_tightbbox(renderer)  # the axes with its title, labels and legend
                 assert not box.overlaps(heading) and not box.overlaps(text), (f.name, ax.get_title())
     provenance = next(t for t in report.tables if t.name == "provenance")
-    lines = [t.get_text() for page in _record_pages(provenance) for t in page.texts]
+    lines = [t.get_text() for page in record_pages(provenance) for t in page.texts]
     assert max(len(line) for line in lines) <= 140
     for sha in provenance.frame.sha256:  # whole, on one line
         assert any(sha in line for line in lines)

@@ -174,13 +174,11 @@ def test_every_answer_forbids_framing_and_cross_origin_reads(tmp_path, sample_ru
         server.server_close()
 
 
-def test_the_refusals_are_said_in_one_line_on_stop(capsys):
-    from drogue.cli.verify import _say_refusals
-    from drogue.verify.server import Refusal
+def test_the_refusals_are_said_in_one_line_on_stop():
+    from drogue.verify.server import Refusal, refusals_text
 
-    _say_refusals([])
-    assert capsys.readouterr().err == ""
     same_site = "from another page (Sec-Fetch-Site: same-site)"
-    _say_refusals([Refusal("GET", "/", same_site), Refusal("GET", "/frames/0.jpg", same_site), Refusal("GET", "/api/session", "no valid token")])
-    (line,) = capsys.readouterr().err.strip().splitlines()
-    assert line == f"verify: refused 3 requests not from this page (2 {same_site}; 1 no valid token)"
+    line = refusals_text(
+        [Refusal("GET", "/", same_site), Refusal("GET", "/frames/0.jpg", same_site), Refusal("GET", "/api/session", "no valid token")]
+    )
+    assert "\n" not in line and line == f"verify: refused 3 requests not from this page (2 {same_site}; 1 no valid token)"

@@ -135,7 +135,7 @@ def _serve(review, port: int, open_browser: bool, mode: str) -> None:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from drogue.verify.server import make_server, server_url
+    from drogue.verify.server import make_server, refusals_text, server_url
     from drogue.verify.session import SessionLock
 
     def started(view: dict) -> None:
@@ -184,7 +184,8 @@ def _serve(review, port: int, open_browser: bool, mode: str) -> None:
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM
         _stopped(review, mode)
     finally:
-        _say_refusals(server.refusals)
+        if server.refusals:
+            click.echo(refusals_text(server.refusals), err=True)
         server.server_close()
         lock.release()
 
@@ -213,14 +214,3 @@ def _stopped(review, mode: str) -> None:
             click.echo(f"  {line}")
     except DrogueError as exc:
         click.echo(f"verify: the manual topics were not written: {exc}", err=True)
-
-
-def _say_refusals(refusals: list) -> None:
-    """One line on stderr if the server refused requests: another page, or a client without the token, tried it."""
-    if not refusals:
-        return
-    reasons: dict[str, int] = {}
-    for r in refusals:
-        reasons[r.why] = reasons.get(r.why, 0) + 1
-    said = "; ".join(f"{n} {why}" for why, n in sorted(reasons.items(), key=lambda item: -item[1]))
-    click.echo(f"verify: refused {len(refusals)} request{'s' * (len(refusals) != 1)} not from this page ({said})", err=True)

@@ -411,14 +411,14 @@ def stepwise(
     Each step fits the chosen effects and a candidate together, every parameter free and started from the last
     fit's values (so that an effect chosen first gives back what it had absorbed of the next: a camera rotation of
     a clock lag), judged on the withheld halves against the chosen set's own withheld residual; the best accepted
-    candidate (:func:`_accepted`) is added. After the first step only the candidates that shrank the withheld gap
+    candidate (:func:`accepted`) is added. After the first step only the candidates that shrank the withheld gap
     alone are tried (one that makes it worse alone has nothing of its own to add). Then each chosen effect is
     dropped in turn, the rest refitted jointly: one whose removal costs the withheld fit less than an effect must
     bring to be added goes, and the chain is refitted without it. Last, each chosen effect is swapped in turn for
     each such candidate of its kind (:func:`_swapped`). ``gap_deg``: the withheld gap before any effect (what a fit
-    must take the larger part of not to be the start absorbing it, :func:`_absorbing`).
+    must take the larger part of not to be the start absorbing it, :func:`start_absorbs_gap`).
     """
-    absorbs = lambda step: _absorbing(step, gap_deg)  # noqa: E731
+    absorbs = lambda step: start_absorbs_gap(step, gap_deg)  # noqa: E731
     absorbing: list[EffectFit] = []
     # after the first step, only the candidates that shrank the withheld gap alone are tried beside the chosen ones
     helped = [f.name for f in ranked(singles) if f.heldout_total_deg < f.heldout_before_total_deg]
@@ -428,8 +428,8 @@ def stepwise(
     steps = singles
     while remaining and steps:
         order = ranked(steps)
-        absorbing += [st for st in order if absorbs(st) and _accepted(st, noise_deg) and st.name not in {a.name for a in absorbing}]
-        best = next((st for st in order if _accepted(st, noise_deg) and not absorbs(st)), None)
+        absorbing += [st for st in order if absorbs(st) and accepted(st, noise_deg) and st.name not in {a.name for a in absorbing}]
+        best = next((st for st in order if accepted(st, noise_deg) and not absorbs(st)), None)
         if best is None:
             break
         selected.append(best)
@@ -446,7 +446,7 @@ def stepwise(
         )
         kept = [(drop, fit) for drop, fit in zip(chosen, reduced) if fit is not None]
         weakest = min(kept, key=lambda pair: pair[1].heldout_total_deg, default=None)
-        if weakest is None or _needed(last, weakest[1], noise_deg):
+        if weakest is None or needed(last, weakest[1], noise_deg):
             break
         selected = again([n for n in chosen if n != weakest[0]], last)
     return _swapped(selected, helped, trial, context, starts, run, again, absorbs), absorbing
@@ -582,7 +582,7 @@ def _total(rms: dict[str, float]) -> float:
     return float(math.sqrt(np.mean([v * v for v in rms.values()])))
 
 
-def _accepted(step: EffectFit, noise_deg: float) -> bool:
+def accepted(step: EffectFit, noise_deg: float) -> bool:
     """A step is taken when it shrinks the withheld gap by MIN_HELDOUT_GAIN, the BIC agrees, and what it removes
     (in quadrature) is at least NOISE_FLOOR_FACTOR times the measurement's noise, on the withheld halves and in the
     record alike (a withheld gain the whole record's fit does not show is the smaller set's half refits falling
@@ -597,9 +597,9 @@ def _accepted(step: EffectFit, noise_deg: float) -> bool:
     )
 
 
-def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
+def needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
     """Whether the effect ``without`` lacks earns its place in ``full``: dropping it must cost the withheld fit what
-    adding it would have had to bring (:func:`_accepted`'s gain and noise floor, withheld and in the record)."""
+    adding it would have had to bring (:func:`accepted`'s gain and noise floor, withheld and in the record)."""
     before, after = without.heldout_total_deg, full.heldout_total_deg
     floor = NOISE_FLOOR_FACTOR * noise_deg
     return (
@@ -609,7 +609,7 @@ def _needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
     )
 
 
-def _absorbing(step: EffectFit, gap_deg: float) -> bool:
+def start_absorbs_gap(step: EffectFit, gap_deg: float) -> bool:
     """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
     removes less than ABSORBING_REMOVED of the withheld gap (``gap_deg`` before any effect, or before this step if
     larger: a later step is not judged on what the earlier ones left): the start absorbing the gap, not a cause."""

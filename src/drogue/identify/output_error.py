@@ -280,7 +280,7 @@ def identify(
     warnings = _warnings(keys, correlation, numbers[6:])
     e_before = record.flown([x0])[0]
     withheld = _withheld(record, fit, x, e)
-    warnings += _withheld_warning(withheld, where)
+    warnings += withheld_warning(withheld, where)
     identification = Identification(
         numbers=numbers,
         correlation=correlation,
@@ -432,7 +432,7 @@ WITHHELD_FACTOR = 2.0
 WITHHELD_MARGIN_DEG = 0.05
 
 
-def _withheld_warning(withheld: dict, source: str) -> list[str]:
+def withheld_warning(withheld: dict, source: str) -> list[str]:
     """One line where a half fitted on the other is predicted far worse than the whole fit does there: what the
     model lacks, or what the record cannot tell from the start, is for the diagnosis (docs/identify.md)."""
     worse = [

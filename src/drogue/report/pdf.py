@@ -31,12 +31,12 @@ def report_pdf(report: Report) -> bytes:
 
     buffer = io.BytesIO()
     with PdfPages(buffer) as pdf:
-        for page in _front_pages(report):
+        for page in front_pages(report):
             pdf.savefig(page)
         for f in report.figures:
             _save_figure_page(pdf, f)
         for t in report.tables:
-            for page in _record_pages(t) if t.records else _table_pages(t):
+            for page in record_pages(t) if t.records else _table_pages(t):
                 pdf.savefig(page)
     return buffer.getvalue()
 
@@ -69,7 +69,7 @@ def _save_figure_page(pdf, f: ReportFigure) -> None:
         pdf.savefig(figure)
 
 
-def _front_pages(report: Report) -> list[Figure]:
+def front_pages(report: Report) -> list[Figure]:
     """The first page(s): the status, the summary's sentences and table, the inputs, the warnings."""
     width = 150  # characters of 7.5 pt monospace across the page
     lines: list[tuple[str, dict]] = [(report.status_line, {"weight": "bold", "color": "#b71c1c" if report.partial else "black", "size": 10.5})]
@@ -132,7 +132,7 @@ def _table_lines(table: ReportTable, width: int) -> list[str]:
     return [line if len(line) <= width * 1.4 else line[: int(width * 1.4) - 1] + "…" for line in out]
 
 
-def _record_pages(table: ReportTable) -> list[Figure]:
+def record_pages(table: ReportTable) -> list[Figure]:
     """A table of records (the provenance) as ``field: value`` blocks, long values wrapped, nothing cut."""
     width = 140
     lines: list[tuple[str, dict]] = [(table.title, {"weight": "bold", "size": 11})]

@@ -103,6 +103,16 @@ class Refusal:
     why: str
 
 
+def refusals_text(refusals: list[Refusal]) -> str:
+    """The server's refusals in one line: how many, and why (another page, a client without the token), the most
+    frequent reason first."""
+    reasons: dict[str, int] = {}
+    for r in refusals:
+        reasons[r.why] = reasons.get(r.why, 0) + 1
+    said = "; ".join(f"{n} {why}" for why, n in sorted(reasons.items(), key=lambda item: -item[1]))
+    return f"verify: refused {len(refusals)} request{'s' * (len(refusals) != 1)} not from this page ({said})"
+
+
 def make_server(review, port: int = 0, mode: str = "review", on_start_done=None, argv: list[str] | None = None) -> ThreadingHTTPServer:
     """A server for ``review`` on 127.0.0.1:``port`` (0: a free one). ``mode`` "start" asks for the first frame's
     vents only and calls ``on_start_done(vents)`` once both are clicked; "fix" serves a

@@ -13,7 +13,7 @@ from conftest import PA1_SYNC
 from drogue.errors import DrogueError
 from drogue.runfile import read_run, sha256_file
 from drogue.runfile.reader import vent_track
-from drogue.tracking.correction.correct import JOIN_FRAMES, _joined
+from drogue.tracking.correction.correct import JOIN_FRAMES, joined_retracks
 from drogue.tracking.correction.marks import MARK_SIGMA_PX, Mark, read_marks, write_marks
 from drogue.tracking.correction.retrack import track_with_marks
 from drogue.tracking.pipeline import TrackOptions
@@ -61,36 +61,36 @@ def test_a_bad_marks_file_gets_one_line_naming_the_row_and_field(tmp_path, text,
 def test_two_retracks_that_agree_are_averaged_and_where_they_disagree_the_one_that_held_the_vent_wins():
     a = VentRow(10.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
     b = VentRow(10.2, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
-    row, held, gap = _joined((5, a, True), (30, b, False))
+    row, held, gap = joined_retracks((5, a, True), (30, b, False))
     assert row.u_px == pytest.approx(10.1) and held and gap == pytest.approx(0.2) and row.sigma_px == pytest.approx(0.2 / np.sqrt(2))
     far = VentRow(30.0, 10.0, 0.2, 0.9, 5.0, int(Status.TRACKED))
-    assert _joined((5, a, True), (30, far, True))[0] is a and _joined((35, a, True), (30, far, True))[0] is far  # the nearer start
-    assert _joined((5, a, False), (30, far, True))[:2] == (far, True)  # the one that held the vent since its mark
+    assert joined_retracks((5, a, True), (30, far, True))[0] is a and joined_retracks((35, a, True), (30, far, True))[0] is far  # the nearer start
+    assert joined_retracks((5, a, False), (30, far, True))[:2] == (far, True)  # the one that held the vent since its mark
     coasting = VentRow(31.0, 10.0, np.nan, np.nan, np.nan, int(Status.COASTED))
-    assert _joined((5, coasting, True), (30, far, False))[:2] == (far, False)  # the one that measures it
-    assert _joined(None, (30, far, True))[:2] == (far, True)
+    assert joined_retracks((5, coasting, True), (30, far, False))[:2] == (far, False)  # the one that measures it
+    assert joined_retracks(None, (30, far, True))[:2] == (far, True)
 
 
 def test_the_tracks_own_vent_stays_where_a_retrack_only_coasts_beside_it_or_found_it_again_unasked():
-    from drogue.tracking.correction.correct import COAST_AGREE_PX, _kept, _Track
+    from drogue.tracking.correction.correct import COAST_AGREE_PX, TrackRows, kept_row
     from drogue.tracking.frames.video import DecodeReport
     from drogue.tracking.results import assemble
 
     measured = VentRow(100.0, 50.0, 0.3, 0.9, 6.0, int(Status.TRACKED))
-    track = _Track(assemble(CHUTES, [[measured, VentRow.lost()]], 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
+    track = TrackRows(assemble(CHUTES, [[measured, VentRow.lost()]], 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
     beside = VentRow(100.0 + COAST_AGREE_PX - 0.1, 50.0, np.nan, np.nan, np.nan, int(Status.COASTED))
-    assert _kept(beside, True, True, track, 0, 0) == measured
+    assert kept_row(beside, True, True, track, 0, 0) == measured
     away = beside._replace(u_px=100.0 + COAST_AGREE_PX + 0.1)
-    assert _kept(away, True, True, track, 0, 0) is away  # too far: the re-track's own (it does not vouch for the track there)
+    assert kept_row(away, True, True, track, 0, 0) is away  # too far: the re-track's own (it does not vouch for the track there)
     other = VentRow(7.0, 7.0, 0.3, 0.9, 6.0, int(Status.TRACKED))
-    assert _kept(other, True, False, track, 0, 0) is other and _kept(beside, True, True, track, 1, 0) is beside  # held; nothing to keep
+    assert kept_row(other, True, False, track, 0, 0) is other and kept_row(beside, True, True, track, 1, 0) is beside  # held; nothing to keep
     # lost since its mark and found again: the track's stands (a gap of it too), unless the mark found the track on something else
-    assert _kept(other, False, False, track, 0, 0) == measured and _kept(other, False, True, track, 0, 0) is other
-    assert _kept(other, False, False, track, 1, 0).status == Status.LOST
+    assert kept_row(other, False, False, track, 0, 0) == measured and kept_row(other, False, True, track, 0, 0) is other
+    assert kept_row(other, False, False, track, 1, 0).status == Status.LOST
 
 
 def test_a_retrack_counts_a_vent_as_lost_where_a_canopy_it_lost_may_stand_in_front(camera, vehicle):
-    from drogue.tracking.correction.correct import LOST_CANOPY_PX_PER_FRAME, _may_be_covered, _Track
+    from drogue.tracking.correction.correct import LOST_CANOPY_PX_PER_FRAME, TrackRows, may_be_covered
     from drogue.tracking.following.trackers import FilmTracking
     from drogue.tracking.frames.video import DecodeReport
     from drogue.tracking.results import assemble
@@ -104,21 +104,23 @@ def test_a_retrack_counts_a_vent_as_lost_where_a_canopy_it_lost_may_stand_in_fro
     other = VentRow(*near_spot, 0.3, 0.9, 6.0, int(Status.TRACKED))
     frames = 61
     rows = [[vent, other if f == 0 else VentRow.lost()] for f in range(frames)]  # the track measured chute 2 on frame 0 only
-    track = _Track(assemble(CHUTES, rows, 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
+    track = TrackRows(assemble(CHUTES, rows, 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
     tracking.rows = [[vent, VentRow.lost()]]  # the re-track has lost chute 2
-    assert _may_be_covered(track, tracking, 0, 0, vent)
+    assert may_be_covered(track, tracking, 0, 0, vent)
     beyond = vent._replace(u_px=near_spot[0] + radius + 25)  # 25 px outside the canopy where the track last saw it
-    assert not _may_be_covered(track, tracking, 0, 0, beyond)
-    assert _may_be_covered(track, tracking, 0, int(25 / LOST_CANOPY_PX_PER_FRAME) + 1, beyond)  # where it may have got to since
+    assert not may_be_covered(track, tracking, 0, 0, beyond)
+    assert may_be_covered(track, tracking, 0, int(25 / LOST_CANOPY_PX_PER_FRAME) + 1, beyond)  # where it may have got to since
     tracking.rows = [[vent, other]]  # measured by the re-track: the trackers' own covering test decides
-    assert not _may_be_covered(track, tracking, 0, 0, vent)
+    assert not may_be_covered(track, tracking, 0, 0, vent)
     # chute 2's canopy, lost, where it is the farther (low in the frame, chute 2 hangs farther): it covers nothing
     spot = (800.0, 900.0)
     vent = VentRow(spot[0] + 5, spot[1], 0.3, 0.9, 6.0, int(Status.TRACKED))
     assert tracking.trackers[1].geometry(*spot).range_m > tracking.trackers[0].geometry(vent.u_px, vent.v_px).range_m
-    track = _Track(assemble(CHUTES, [[vent, VentRow(*spot, 0.3, 0.9, 6.0, int(Status.TRACKED))]], 200.0, TrackOptions(), DecodeReport(), [0, 0], ""))
+    track = TrackRows(
+        assemble(CHUTES, [[vent, VentRow(*spot, 0.3, 0.9, 6.0, int(Status.TRACKED))]], 200.0, TrackOptions(), DecodeReport(), [0, 0], "")
+    )
     tracking.rows = [[vent, VentRow.lost()]]
-    assert not _may_be_covered(track, tracking, 0, 0, vent)
+    assert not may_be_covered(track, tracking, 0, 0, vent)
 
 
 def _truth_px(truth: pd.DataFrame, chute: str, frame: int) -> tuple[float, float]:

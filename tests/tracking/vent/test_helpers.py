@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from drogue.tracking.vent.correlate import UncertaintyModel, _paraboloid_peak, _peak_to_sidelobe
-from drogue.tracking.vent.edge import _solve3
+from drogue.tracking.vent.correlate import UncertaintyModel, paraboloid_peak, peak_to_sidelobe
+from drogue.tracking.vent.edge import solve_3x3
 from drogue.tracking.vent.structure import MAD_PER_SIGMA, FilmNoise, vote_peaks
-from drogue.tracking.vent.symmetry import _explained_shares, _shares
+from drogue.tracking.vent.symmetry import explained_shares, explained_shares_many
 
 
 def test_the_paraboloid_peak_recovers_an_exact_quadratics_vertex_and_curvature():
@@ -20,12 +20,12 @@ def test_the_paraboloid_peak_recovers_an_exact_quadratics_vertex_and_curvature()
     x0, y0 = 3.3, 2.8
     # f = 1 - 0.2 (x - x0)^2 - 0.1 (y - y0)^2 + 0.05 (x - x0)(y - y0): a paraboloid, exact on the 3x3 grid
     z = 1 - 0.2 * (x - x0) ** 2 - 0.1 * (y - y0) ** 2 + 0.05 * (x - x0) * (y - y0)
-    dx, dy, curvature = _paraboloid_peak(z.astype(np.float32), 3, 3)
+    dx, dy, curvature = paraboloid_peak(z.astype(np.float32), 3, 3)
     assert 3 + dx == pytest.approx(x0, abs=1e-5) and 3 + dy == pytest.approx(y0, abs=1e-5)
     hessian = np.array([[-0.4, 0.05], [0.05, -0.2]])
     assert curvature == pytest.approx(min(abs(np.linalg.eigvalsh(hessian))), rel=1e-4)  # the flatter of the Hessian's curvatures
-    assert _paraboloid_peak(z.astype(np.float32), 0, 3) == (0.0, 0.0, 0.0)  # on the edge: no peak
-    assert _paraboloid_peak((-z).astype(np.float32), 3, 3) == (0.0, 0.0, 0.0)  # a minimum is no peak
+    assert paraboloid_peak(z.astype(np.float32), 0, 3) == (0.0, 0.0, 0.0)  # on the edge: no peak
+    assert paraboloid_peak((-z).astype(np.float32), 3, 3) == (0.0, 0.0, 0.0)  # a minimum is no peak
 
 
 def test_the_peak_to_sidelobe_ratio_is_the_peaks_height_over_the_sidelobes_scatter():
@@ -37,15 +37,15 @@ def test_the_peak_to_sidelobe_ratio_is_the_peaks_height_over_the_sidelobes_scatt
     outside[3:8, 3:8] = False
     side = response[outside].astype(np.float64)
     expected = (1.0 - side.mean()) / (side.std() + 1e-6)
-    assert _peak_to_sidelobe(response, 5, 5, 1.0) == pytest.approx(expected, rel=1e-5)
-    assert _peak_to_sidelobe(np.ones((5, 5), np.float32), 2, 2, 1.0) == 0.0  # nothing outside the neighbourhood
+    assert peak_to_sidelobe(response, 5, 5, 1.0) == pytest.approx(expected, rel=1e-5)
+    assert peak_to_sidelobe(np.ones((5, 5), np.float32), 2, 2, 1.0) == 0.0  # nothing outside the neighbourhood
 
 
 def test_the_3x3_solve_matches_numpy_and_says_nan_when_singular():
     a = [[4.0, -2.0, 1.0], [3.0, 6.0, -4.0], [2.0, 1.0, 8.0]]
     b = [12.0, -25.0, 32.0]
-    np.testing.assert_allclose(_solve3(a, b), np.linalg.solve(np.array(a), np.array(b)), rtol=1e-12)
-    assert all(math.isnan(v) for v in _solve3([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]], b))
+    np.testing.assert_allclose(solve_3x3(a, b), np.linalg.solve(np.array(a), np.array(b)), rtol=1e-12)
+    assert all(math.isnan(v) for v in solve_3x3([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]], b))
 
 
 def test_the_uncertainty_model_adds_its_terms_in_quadrature():
@@ -71,8 +71,8 @@ def test_the_batched_symmetry_fit_is_the_single_one_in_and_out_of_the_frame():
     samples = np.stack([rings_and_gores + rng.normal(0, s, r.shape).astype(np.float32) for s in (0.0, 0.3, 1.0, 3.0)])
     samples[2, :, :30] = np.nan  # part of the grid out of the frame
     samples[3, :, :70] = np.nan  # most of it: not judged
-    batch = _explained_shares(samples)
-    single = [float(_shares(s[None])[0][0]) for s in samples]
+    batch = explained_shares_many(samples)
+    single = [float(explained_shares(s[None])[0][0]) for s in samples]
     np.testing.assert_allclose(batch, single, atol=1e-6)
     assert batch[0] == pytest.approx(1.0, abs=1e-6) and batch[3] == 0.0 and batch[0] > batch[1] > 0.5
 

@@ -12,7 +12,7 @@ from drogue import synth
 from drogue.tracking.finding.detect import expected_sizes_px
 from drogue.tracking.vent.geometry import vent_geometry
 from drogue.tracking.vent.structure import FilmNoise
-from drogue.tracking.vent.symmetry import CANOPY_MIN_SCORE, CanopyImage, _shares, canopy_fit, centre_of_symmetry, find_canopies
+from drogue.tracking.vent.symmetry import CANOPY_MIN_SCORE, CanopyImage, canopy_fit, centre_of_symmetry, explained_shares, find_canopies
 
 
 def _frame(camera, vehicle, look: str, seed: int, preset: str = "pa1", frame: int = 0):
@@ -32,16 +32,16 @@ def _frame(camera, vehicle, look: str, seed: int, preset: str = "pa1", frame: in
 def test_rings_plus_gores_explain_all_of_an_additive_pattern_even_with_samples_missing():
     radii, angles = np.meshgrid(np.linspace(0, 1, 28), np.linspace(0, 2 * np.pi, 96, endpoint=False), indexing="ij")
     pattern = (3 * radii**2 + np.sign(np.sin(12 * angles)))[None].astype(np.float32)
-    share, _ = _shares(pattern)
+    share, _ = explained_shares(pattern)
     assert share[0] == pytest.approx(1.0, abs=1e-6)
     cut = pattern.copy()
     cut[:, 20:, 10:40] = np.nan  # part of the canopy out of the frame
-    assert _shares(cut)[0][0] == pytest.approx(1.0, abs=1e-3)
+    assert explained_shares(cut)[0][0] == pytest.approx(1.0, abs=1e-3)
     noisy = pattern + np.random.default_rng(1).normal(0, 1, pattern.shape).astype(np.float32)
-    assert 0.3 < _shares(noisy)[0][0] < 0.8  # the noise is not explained
+    assert 0.3 < explained_shares(noisy)[0][0] < 0.8  # the noise is not explained
     mostly_out = pattern.copy()
     mostly_out[:, :, :60] = np.nan
-    assert _shares(mostly_out)[0][0] == 0.0  # too little in view to judge
+    assert explained_shares(mostly_out)[0][0] == 0.0  # too little in view to judge
 
 
 def test_centre_of_symmetry_finds_the_vent_from_a_guess_a_vent_off(camera, vehicle):

@@ -13,7 +13,7 @@ and the others where the track had them, and run forwards and backwards. A re-tr
   wrongly held, and may find it again after its next loss), or
 * at the film's end.
 
-Where a canopy the re-track has lost may stand in front of the vent (:func:`_may_be_covered`), the vent
+Where a canopy the re-track has lost may stand in front of the vent (:func:`may_be_covered`), the vent
 counts as lost there.
 
 Between two marks the re-track forwards from the earlier and the one backwards from the later are
@@ -172,7 +172,7 @@ def _frames_in(source: FrameSource, first: int, stop: int, step: int) -> Iterato
             yield from zip(frames, images.result())
 
 
-class _Track:
+class TrackRows:
     """The track being corrected, as arrays (C, F)."""
 
     def __init__(self, track: FilmTrack):
@@ -206,7 +206,7 @@ class _Track:
         return None if g is None else (float(self.u[c, g]), float(self.v[c, g]))
 
 
-def _starts(track: _Track, f: int, step: int, marked: dict[int, Mark], size: tuple[int, int]) -> list[Start]:
+def _starts(track: TrackRows, f: int, step: int, marked: dict[int, Mark], size: tuple[int, int]) -> list[Start]:
     """Where each chute's tracker starts on frame ``f`` for a re-track stepping ``step``."""
     starts = []
     back = f - step
@@ -231,7 +231,7 @@ def _starts(track: _Track, f: int, step: int, marked: dict[int, Mark], size: tup
 
 def _retrack(
     source: FrameSource,
-    track: _Track,
+    track: TrackRows,
     chute: int,
     f0: int,
     step: int,
@@ -267,7 +267,7 @@ def _retrack(
             if c != chute:
                 tracking.restart(f, image, c, m.u_px, m.v_px, m.sigma_px)
         row = tracking.rows[-1][chute]
-        if row.measured and _may_be_covered(track, tracking, chute, f, row):
+        if row.measured and may_be_covered(track, tracking, chute, f, row):
             row = VentRow.lost()
         held = held and row.status != Status.LOST
         rows[f] = (row, held)
@@ -280,7 +280,7 @@ def _retrack(
     return rows
 
 
-def _may_be_covered(track: _Track, tracking: FilmTracking, chute: int, f: int, row: VentRow) -> bool:
+def may_be_covered(track: TrackRows, tracking: FilmTracking, chute: int, f: int, row: VentRow) -> bool:
     """Whether a canopy the re-track has lost may stand in front of ``chute``'s vent on frame ``f``.
 
     The trackers' covering test needs the covering canopy measured; in a re-track another chute is often lost
@@ -305,7 +305,7 @@ def _may_be_covered(track: _Track, tracking: FilmTracking, chute: int, f: int, r
     return False
 
 
-def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, VentRow, bool] | None) -> tuple[VentRow, bool, float]:
+def joined_retracks(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, VentRow, bool] | None) -> tuple[VentRow, bool, float]:
     """One vent's row on a frame from the re-tracks forwards and backwards (each: frames from its mark, its row, held
     since the mark): the row, whether it was held since its mark, and the two's disagreement, pixels (NaN unless
     both measured the vent)."""
@@ -330,7 +330,7 @@ def _joined(forward: tuple[int, VentRow, bool] | None, backward: tuple[int, Vent
     return first, first_held, float("nan")
 
 
-def _kept(row: VentRow, held: bool, overrules: bool, track: _Track, c: int, f: int) -> VentRow:
+def kept_row(row: VentRow, held: bool, overrules: bool, track: TrackRows, c: int, f: int) -> VentRow:
     """A re-track's row, or the track's own where
 
     * the re-track had lost the vent since its mark and its mark did not overrule the track (the track was not
@@ -374,7 +374,7 @@ def correct_track(
     """
     names = list(track.chute_names)
     C, F = track.u_px.shape
-    current, before = _Track(track), _Track(track)
+    current, before = TrackRows(track), TrackRows(track)
     by_frame: dict[int, dict[int, Mark]] = {}
     for m in marks:
         by_frame.setdefault(m.frame, {})[names.index(m.chute)] = m
@@ -406,8 +406,8 @@ def correct_track(
                     overrules[f] = overrules.get(f, False) or wrong
         for f in sorted(set(forward) | set(backward)):
             retracked[f] = True
-            row, held, fb[c, f] = _joined(forward.get(f), backward.get(f))
-            current.set(c, f, _kept(row, held, overrules[f], current, c, f))
+            row, held, fb[c, f] = joined_retracks(forward.get(f), backward.get(f))
+            current.set(c, f, kept_row(row, held, overrules[f], current, c, f))
     corrected = replace(
         track,
         u_px=current.u,
@@ -422,7 +422,7 @@ def correct_track(
     return Correction(corrected, retracked, fb, _reports(before, current, new_marks, names, own_frames))
 
 
-def _changed(before: _Track, after: _Track) -> NDArray[np.bool_]:
+def _changed(before: TrackRows, after: TrackRows) -> NDArray[np.bool_]:
     """(C, F): the frames where a vent moved by more than ``max(AGREE_PX, 3 sigma)``, or was measured on one and not the other."""
     mb, ma = np.isin(before.status, MEASURED), np.isin(after.status, MEASURED)
     with np.errstate(invalid="ignore"):
@@ -430,7 +430,7 @@ def _changed(before: _Track, after: _Track) -> NDArray[np.bool_]:
     return (mb != ma) | (mb & ma & moved)
 
 
-def _reports(before: _Track, after: _Track, new_marks: list[Mark], names: list[str], own_frames: dict[int, list[int]]) -> list[MarkReport]:
+def _reports(before: TrackRows, after: TrackRows, new_marks: list[Mark], names: list[str], own_frames: dict[int, list[int]]) -> list[MarkReport]:
     changed = _changed(before, after)  # (C, F)
     F = changed.shape[1]
     out = []

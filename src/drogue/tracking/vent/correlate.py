@@ -206,7 +206,7 @@ class Sample:
     frames_since_fit: int = 0  # frames matched without a vent fit since the last one
 
 
-def _paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[float, float, float]:
+def paraboloid_peak(response: NDArray[np.float32], x: int, y: int) -> tuple[float, float, float]:
     """Sub-pixel offset of a 3x3 peak by a least-squares paraboloid; also its curvature (min |eigenvalue|).
 
     Least squares over all nine values, not central differences (as :func:`drogue.tracking.vent.symmetry.centre_of_symmetry`
@@ -260,7 +260,7 @@ class _GreyPatch:
         return grey_crop(self.image, x0, y0, x1, y1)
 
 
-def _peak_to_sidelobe(response: NDArray[np.float32], x: int, y: int, peak: float) -> float:
+def peak_to_sidelobe(response: NDArray[np.float32], x: int, y: int, peak: float) -> float:
     """Peak-to-sidelobe ratio: (peak - mean) / std of the response outside the peak's 5x5 neighbourhood."""
     near = response[max(0, y - 2) : y + 3, max(0, x - 2) : x + 3]
     n = response.size - near.size
@@ -497,10 +497,10 @@ class VentTracker:
             if -reach < ax < response.shape[1] + reach and -reach < ay < response.shape[0] + reach:
                 cv2.circle(response, (int(round(ax)), int(round(ay))), int(s.exclusion_radius_px), -1.0, -1)
         _, score, _, (px, py) = cv2.minMaxLoc(response)
-        dx, dy, curvature = _paraboloid_peak(response, px, py)
+        dx, dy, curvature = paraboloid_peak(response, px, py)
         u = cx0 + px + dx + r
         v = cy0 + py + dy + r
-        psr = _peak_to_sidelobe(response, px, py, score)
+        psr = peak_to_sidelobe(response, px, py, score)
         on_edge = not (0 < px < response.shape[1] - 1 and 0 < py < response.shape[0] - 1)
         jump = math.hypot(u - pu, v - pv)
         gate = s.gate_px + 2 * self._coasted if len(self._history) >= 2 else float(radius)  # no velocity yet: the window

@@ -248,7 +248,7 @@ def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
     for _ in range(3):
         sxx, sxy, syy, sxr, syr, sr, sx, sy = (columns @ keep.astype(np.float64)).tolist()
         n = float(keep.sum())
-        p, q, r0 = _solve3([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]], [sxr, syr, sr])
+        p, q, r0 = solve_3x3([[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]], [sxr, syr, sr])
         if not math.isfinite(p):
             return None
         cx, cy = p / 2, q / 2
@@ -266,7 +266,7 @@ def _fit_known_shape(points: NDArray, shape: tuple[float, float]):
     return ux, uy, 2 * radius, 2 * radius * ratio, angle, residual, keep
 
 
-def _solve3(a: list[list[float]], b: list[float]) -> tuple[float, float, float]:
+def solve_3x3(a: list[list[float]], b: list[float]) -> tuple[float, float, float]:
     """The 3x3 linear system a x = b by Cramer's rule on plain floats (NaNs if singular)."""
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
     c0, c1, c2 = a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20

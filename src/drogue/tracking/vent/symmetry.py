@@ -184,7 +184,7 @@ CANOPY_CROP_REACH = 0.75
 MIN_IN_VIEW = 0.5
 
 
-def _shares(samples: NDArray[np.float32]) -> tuple[NDArray, NDArray]:
+def explained_shares(samples: NDArray[np.float32]) -> tuple[NDArray, NDArray]:
     """Per channel: the explained share of the variance and the explained variance per sample (noise units).
 
     Rings plus gores is fitted by row and column means; with samples missing (NaN: out of the
@@ -217,8 +217,8 @@ def _backfitted_residual(centred: NDArray, weight: NDArray[np.float32]) -> NDArr
     return (centred - rings - gores) * weight
 
 
-def _explained_shares(samples: NDArray[np.float32]) -> NDArray[np.float64]:
-    """:func:`_shares`'s explained share for each of many one-channel sample sets (points, radii, angles) at once."""
+def explained_shares_many(samples: NDArray[np.float32]) -> NDArray[np.float64]:
+    """:func:`explained_shares`'s explained share for each of many one-channel sample sets (points, radii, angles) at once."""
     full = ~np.isnan(samples).any(axis=(1, 2))
     out = np.zeros(samples.shape[0])
     if full.any():
@@ -268,7 +268,7 @@ def canopy_fit(samples: NDArray[np.float32]) -> CanopyFit:
     canopy may show in the luminance, in its colour, or both; a channel with nothing in it
     must not win by explaining all of its nothing).
     """
-    share, explained = _shares(samples)
+    share, explained = explained_shares(samples)
     k = int(np.argmax(explained))
     profile = samples[k]
     spokes = _spokes(profile)
@@ -322,7 +322,7 @@ def centre_of_symmetry(
         keys = [(round(du, 3), round(dv, 3)) for du, dv in points]
         new = list(dict.fromkeys(k for k in keys if k not in cache))
         if new:
-            shares = _explained_shares(canopy.samples_about(u, v, np.array(new, dtype=np.float64), grid, channel))
+            shares = explained_shares_many(canopy.samples_about(u, v, np.array(new, dtype=np.float64), grid, channel))
             cache.update(zip(new, shares.tolist()))
         return [cache[k] for k in keys]
 
@@ -343,7 +343,7 @@ def centre_of_symmetry(
         best = best_of([(best[0] + i * step, best[1] + j * step) for i in (-1, 0, 1) for j in (-1, 0, 1)])
     # a paraboloid through the 3x3 values about the best point, by central differences: the explained share is a
     # smooth function computed exactly, sampled 0.25 px apart about its maximum, where they are exact to second order;
-    # the correlation peak (correlate._paraboloid_peak) is a noisy surface on whole pixels, which a least-squares
+    # the correlation peak (correlate.paraboloid_peak) is a noisy surface on whole pixels, which a least-squares
     # paraboloid over all nine values smooths
     z = np.array(values([(best[0] + i * step, best[1] + j * step) for j in (-1, 0, 1) for i in (-1, 0, 1)])).reshape(3, 3)
     gx = (z[1, 2] - z[1, 0]) / 2
