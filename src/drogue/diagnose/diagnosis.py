@@ -267,12 +267,7 @@ def diagnose(
     DrogueError
         The series do not overlap (naming both ranges), too few samples to diagnose.
     """
-    for name, series in (("measured", measured), ("reference", reference)):
-        if not isinstance(series, AngleSeries):
-            raise StageOrderError(
-                f"diagnose: {name} must be an AngleSeries (read_angle_series, or .series() of a tracked or "
-                f"simulated result), got {type(series).__name__}"
-            )
+    _require_series(measured=measured, reference=reference)
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     warnings = list(comparison.warnings)
     setup = _setup(measured, reference, camera, vehicle, scenario, model, trajectory, warnings)
@@ -301,6 +296,16 @@ def diagnose(
         canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
         left_out=left_out_text(context.bet_s, usable, scenario),
     )
+
+
+def _require_series(**series: AngleSeries) -> None:
+    """Each an :class:`AngleSeries`, or a :class:`StageOrderError` naming it."""
+    for name, value in series.items():
+        if not isinstance(value, AngleSeries):
+            raise StageOrderError(
+                f"diagnose: {name} must be an AngleSeries (read_angle_series, or .series() of a tracked or "
+                f"simulated result), got {type(value).__name__}"
+            )
 
 
 @dataclass(frozen=True)

@@ -337,17 +337,7 @@ def _take_record(scan: Scan, walk: _Walk, data, record, content: bytes, end: int
     summary's definitions, the CRCs checked)."""
     position, in_summary = walk.position, walk.data_end_at is not None
     if isinstance(record, Chunk):
-        scan.chunks += 1
-        walk.last_chunk, walk.last_chunk_index = None, -1
-        try:
-            inner = breakup_chunk(record, validate_crc=True)
-        except Exception as exc:  # zstd's corruption error, a CRC mismatch, a record cut inside
-            scan.chunks_damaged += 1
-            scan.damage.append(Damage(position, "chunk", _chunk_error(exc)))
-            walk.damaged_chunk(scan)
-        else:
-            for item in inner:
-                _take(scan, item, keep_messages)
+        _take_chunk(scan, walk, record, keep_messages)
     elif isinstance(record, MessageIndex):
         if walk.last_chunk is not None:  # the damaged chunk's channels and message count, from its index
             walk.last_chunk = replace(
@@ -366,9 +356,9 @@ def _take_record(scan: Scan, walk: _Walk, data, record, content: bytes, end: int
             scan.attachments.append(record)
     elif isinstance(record, DataEnd):
         walk.data_end_at, walk.summary_start = position, end
-        if record.data_section_crc and zlib.crc32(data[:position]) != record.data_section_crc:
-            if not scan.damage:  # damage nothing else shows (a metadata record's bytes): say the data section
-                scan.damage.append(Damage(0, "data section", "its CRC does not match: bytes were changed outside the chunks' own CRCs"))
+        if record.data_section_crc and zlib.crc32(data[:position]) != record.data_section_crc and not scan.damage:
+            # damage nothing else shows (a metadata record's bytes): say the data section
+            scan.damage.append(Damage(0, "data section", "its CRC does not match: bytes were changed outside the chunks' own CRCs"))
     elif in_summary and isinstance(record, Schema):
         walk.summary_schemas[record.id] = record
     elif in_summary and isinstance(record, Channel):
@@ -376,12 +366,33 @@ def _take_record(scan: Scan, walk: _Walk, data, record, content: bytes, end: int
     elif isinstance(record, Statistics):
         walk.statistics = record
     elif isinstance(record, Footer):
-        checked = data[walk.summary_start if record.summary_start else position : position + 1 + 8 + 8 + 8]
-        if record.summary_crc and zlib.crc32(checked) != record.summary_crc:
-            scan.damage.append(Damage(position, "summary", "the footer's summary CRC does not match the summary"))
-        scan.finished = walk.data_end_at is not None
+        _take_footer(scan, walk, data, record)
     elif isinstance(record, (Schema, Channel, Message)):  # outside chunks, in the data section
         _take(scan, record, keep_messages)
+
+
+def _take_chunk(scan: Scan, walk: _Walk, record: Chunk, keep_messages: bool) -> None:
+    """A chunk's messages, schemas and channels taken, its CRC checked; a damaged chunk noted."""
+    scan.chunks += 1
+    walk.last_chunk, walk.last_chunk_index = None, -1
+    try:
+        inner = breakup_chunk(record, validate_crc=True)
+    except Exception as exc:  # zstd's corruption error, a CRC mismatch, a record cut inside
+        scan.chunks_damaged += 1
+        scan.damage.append(Damage(walk.position, "chunk", _chunk_error(exc)))
+        walk.damaged_chunk(scan)
+    else:
+        for item in inner:
+            _take(scan, item, keep_messages)
+
+
+def _take_footer(scan: Scan, walk: _Walk, data, record: Footer) -> None:
+    """The footer: the summary's CRC checked, and the file finished if its data section was closed."""
+    position = walk.position
+    checked = data[walk.summary_start if record.summary_start else position : position + 1 + 8 + 8 + 8]
+    if record.summary_crc and zlib.crc32(checked) != record.summary_crc:
+        scan.damage.append(Damage(position, "summary", "the footer's summary CRC does not match the summary"))
+    scan.finished = walk.data_end_at is not None
 
 
 def _close(scan: Scan, walk: _Walk, data) -> None:

@@ -118,19 +118,8 @@ def plan_film(
         grid = np.arange(timing.bet_s[0] - 0.05, timing.bet_s[-1] + 0.05, 0.001)
         series = motion.series(grid, names, bet_zero)
     else:
-        missing = [n for n in names if n not in series.chute_names]
-        if missing:
-            raise DrogueError(f"{series.source}: no angles for chute(s) {', '.join(missing)} of the vehicle (have: {', '.join(series.chute_names)})")
-        order = [series.chute_names.index(n) for n in names]
-        series = replace(series, pitch_deg=series.pitch_deg[order], yaw_deg=series.yaw_deg[order], chute_names=names)
-        series.check()
+        series = _given_motion(series, names, timing, half, spec)
         bet_zero = float(series.bet_s[0])
-        if timing.bet_s[0] - half < series.bet_s[0] or timing.bet_s[-1] + half > series.bet_s[-1]:
-            raise DrogueError(
-                f"{series.source}: covers BET {format_clock(series.bet_s[0])}..{format_clock(series.bet_s[-1])} but the "
-                f"film needs {format_clock(timing.bet_s[0] - half)}..{format_clock(timing.bet_s[-1] + half)} "
-                f"({spec.frames} frames from film time {format_clock(spec.clock.film_start_s)})"
-            )
     canopy = spec.canopy
     if flown_canopy is not None:
         if spec.canopy != CanopyMotion():
@@ -139,17 +128,8 @@ def plan_film(
         canopy.check(vehicle.chutes, timing.bet_s[0] - half, timing.bet_s[-1] + half)
     plan = plan_frames(camera_true, vehicle, series, timing, look, spec.seed, bet_zero, canopy)
     truth = compute_truth(camera_true, vehicle, series, timing, look, plan.weave_px, bet_zero, canopy)
-    allow = preset.leaves_frame if spec.allow_out_of_frame is None else spec.allow_out_of_frame
-    if not allow:
-        for chute in vehicle.chutes:
-            out = np.nonzero(~truth[f"{chute.name}_vent_in_frame"].to_numpy())[0]
-            if out.size:
-                f = int(out[0])
-                raise DrogueError(
-                    f"{series.source}: {chute.name}'s vent leaves the frame at frame {f} (BET {format_clock(truth.bet_s[f])}, "
-                    f"pitch {truth[f'{chute.name}_pitch_deg'][f]:.1f} deg, yaw {truth[f'{chute.name}_yaw_deg'][f]:.1f} deg); "
-                    "pass --allow-out-of-frame to render it with the frames marked out of view"
-                )
+    if not (preset.leaves_frame if spec.allow_out_of_frame is None else spec.allow_out_of_frame):
+        _require_in_frame(truth, vehicle, series.source)
     return SynthFilm(
         spec=spec,
         camera_true=camera_true,
@@ -163,6 +143,43 @@ def plan_film(
         motion=motion if given is None else None,
         flown_canopy=flown_canopy,
     )
+
+
+def _given_motion(series: AngleSeries, names: tuple[str, ...], timing, half_exposure_s: float, spec: SynthSpec) -> AngleSeries:
+    """A given angle series in the vehicle's chute order, checked to cover the film's exposures.
+
+    Raises
+    ------
+    DrogueError
+        It lacks one of the vehicle's chutes, or does not cover the film (naming both ranges).
+    """
+    missing = [n for n in names if n not in series.chute_names]
+    if missing:
+        raise DrogueError(f"{series.source}: no angles for chute(s) {', '.join(missing)} of the vehicle (have: {', '.join(series.chute_names)})")
+    order = [series.chute_names.index(n) for n in names]
+    series = replace(series, pitch_deg=series.pitch_deg[order], yaw_deg=series.yaw_deg[order], chute_names=names)
+    series.check()
+    first, last = timing.bet_s[0] - half_exposure_s, timing.bet_s[-1] + half_exposure_s
+    if first < series.bet_s[0] or last > series.bet_s[-1]:
+        raise DrogueError(
+            f"{series.source}: covers BET {format_clock(series.bet_s[0])}..{format_clock(series.bet_s[-1])} but the "
+            f"film needs {format_clock(first)}..{format_clock(last)} "
+            f"({spec.frames} frames from film time {format_clock(spec.clock.film_start_s)})"
+        )
+    return series
+
+
+def _require_in_frame(truth: pd.DataFrame, vehicle: Vehicle, source: str) -> None:
+    """Every vent in the frame on every frame, or a :class:`DrogueError` naming the first that leaves it."""
+    for chute in vehicle.chutes:
+        out = np.nonzero(~truth[f"{chute.name}_vent_in_frame"].to_numpy())[0]
+        if out.size:
+            f = int(out[0])
+            raise DrogueError(
+                f"{source}: {chute.name}'s vent leaves the frame at frame {f} (BET {format_clock(truth.bet_s[f])}, "
+                f"pitch {truth[f'{chute.name}_pitch_deg'][f]:.1f} deg, yaw {truth[f'{chute.name}_yaw_deg'][f]:.1f} deg); "
+                "pass --allow-out-of-frame to render it with the frames marked out of view"
+            )
 
 
 # worker-process state: the renderer is built once in the parent and inherited by fork

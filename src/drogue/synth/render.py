@@ -491,7 +491,11 @@ class SceneRenderer:
         mask[y0:y1, x0:x1] = 0
 
     def render(self, plan: FramePlan, f: int) -> NDArray[np.uint8]:
-        """Frame ``f`` of the plan as a BGR uint8 image (height, width, 3)."""
+        """Frame ``f`` of the plan as a BGR uint8 image (height, width, 3): the ideal view, through the lens, on film."""
+        return self._on_film(self._through_lens(self._ideal_view(plan, f), plan, f), plan, f)
+
+    def _ideal_view(self, plan: FramePlan, f: int) -> NDArray[np.uint8]:
+        """The sky, the canopies far first, their lines and the capsule's structure, on the canvas."""
         cw, ch = self.canvas_size
         ox, oy = (int(v) % _CLOUD_TRAVEL for v in plan.cloud_offset[f])
         canvas = self._canvas
@@ -505,6 +509,10 @@ class SceneRenderer:
         if self.structure is not None:
             box, premultiplied, transmission = self.structure
             _blend(canvas[box], premultiplied, transmission)
+        return canvas
+
+    def _through_lens(self, canvas: NDArray[np.uint8], plan: FramePlan, f: int) -> NDArray[np.uint8]:
+        """The canvas through the lens: distorted (and woven) into the frame, its lateral colour and defocus."""
         dx, dy = plan.weave_px[f]
         if dx or dy:
             image = cv2.remap(canvas, self.map_x - np.float32(dx), self.map_y - np.float32(dy), cv2.INTER_LINEAR)
@@ -522,6 +530,11 @@ class SceneRenderer:
             sharp = cv2.GaussianBlur(image, (0, 0), centre) if centre > 0 else image
             soft = cv2.GaussianBlur(image, (0, 0), corner).astype(np.float32)
             image = np.clip(sharp + weight * (soft - sharp), 0, 255).astype(np.uint8)
+        return image
+
+    def _on_film(self, image: NDArray[np.uint8], plan: FramePlan, f: int) -> NDArray[np.uint8]:
+        """The image as the film and its scan give it: exposure, flicker, halation, glare, tone, fade, grain, dust,
+        scratches, compression."""
         # the film: uint8 arithmetic saturates, as exposure does
         look = self.look
         out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) * look.exposure_gain / 255.0)

@@ -136,49 +136,27 @@ def _track_film(
     provenance_record: dict | None,
     progress: Callable[[int, int], None] | None,
 ) -> tuple[FilmTrack, TrackedAngles]:
-
     film = _open_film(path, camera, vehicle, options)
     camera, fps, reader = film.camera, film.fps, film.reader
     frame_count = reader.film_frame_count
     tracking = FilmTracking(camera, vehicle, options, fps)
-    measurer = CanopyMeasurer(camera, vehicle) if options.canopy else None
-    names = tracking.names
+    measurer = CanopyMeasurer(camera, vehicle) if options.canopy else None  # (its camera's mounting checked before any output)
     partial = ""
-    film_images: dict[int, NDArray[np.uint8]] = {}  # the film's frames held with a start being confirmed, for the previews
     with RunWriter(Path(out_path), provenance_record or provenance(inputs=[path])) as run:
-        results = _open_run(run, camera, vehicle, sync, options, film, names)
-
-        canopies: list[list[CanopyRow]] = []  # each frame's, as many as the track's rows
-        warnings: list[str] = []
-        sized: list[bool] = []
-
-        def write(done: list[Done]) -> None:
-            for f, _, samples in done:
-                shown_image = film_images.pop(f)
-                if samples is not None and not sized:  # the start frame: its canopies against the vehicle file's
-                    sized.append(True)
-                    warnings.extend(_size_check(camera, vehicle, options, shown_image, samples))
-                if measurer is not None:
-                    canopies.append(_canopies(measurer, camera, options, f, shown_image, samples, len(names)))
-                if samples is not None and options.image_every > 0 and f % options.image_every == 0:
-                    bet = sync.bet(options.film_start_s + f / fps)
-                    run.write("/camera/image", bet, compressed_image_message(_preview(shown_image, options.image_scale), bet, quality=80))
-                    shown = [(n, *to_film_pixels(camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
-                    run.write("/camera/annotations", bet, annotation(shown, bet, options.image_scale))
-            results.block(tracking.rows, reader.report, canopies if measurer else None)
-
+        results = _open_run(run, camera, vehicle, sync, options, film, tracking.names)
+        frames = _FrameWriter(run, results, tracking, reader, sync, options, fps, measurer)
         try:
             for frame in reader:
                 f = frame.index
                 if tracking.noise is None:
                     bet = sync.bet(options.film_start_s + f / fps)
                     run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
-                film_images[f] = frame.image
+                frames.images[f] = frame.image
                 image = undistort_frame(camera, frame.image) if options.undistort == "frames" else frame.image
-                write(tracking.feed(f, image))
+                frames.write(tracking.feed(f, image))
                 if progress is not None:
                     progress(f + 1, frame_count)
-            write(tracking.end_of_film())
+            frames.write(tracking.end_of_film())
         except KeyboardInterrupt:
             partial = "interrupted by the user"
         except DrogueError:
@@ -187,23 +165,13 @@ def _track_film(
             raise
         finally:
             reader.close()
-        if reader.report.decode_error and not partial:
-            partial = reader.report.decode_error
-        if not tracking.rows:
-            run.discard()
-            raise DrogueError(partial or f"{path}: no frame could be decoded")
-        if not tracking.started and not partial:
-            run.discard()
-            error, frame = tracking.not_found
-            raise not_started(error, tracking.first_frame, frame)  # the film ended first
+        partial = partial or reader.report.decode_error
+        _require_tracked(run, tracking, path, partial)
         track = tracking.track(reader.report, partial)
-        track.pulldown = film.pulldown
-        track.warnings = warnings
+        track.pulldown, track.warnings = film.pulldown, frames.warnings
         if options.undistort == "frames":
             track.u_px, track.v_px = to_film_pixels(camera, options, track.u_px, track.v_px)
-        results.block(tracking.rows, reader.report, canopies if measurer else None, flush=True)
-        angles = results.angles()
-        results.finish(track, angles)
+        angles = frames.finish(track)
         if partial:
             kept = run.close(partial_reason=partial)
     rows = len(tracking.rows)
@@ -212,6 +180,66 @@ def _track_film(
     if partial:
         raise PartialRunError(f"{partial} ({rows} frames tracked; partial run file kept: {kept})", kept)
     return track, angles
+
+
+def _require_tracked(run, tracking: FilmTracking, path, partial: str) -> None:
+    """The run file discarded and the film's error raised where nothing was tracked: no frame decoded, or the film
+    ended before a start was found (an earlier run file then stays as it was)."""
+    if not tracking.rows:
+        run.discard()
+        raise DrogueError(partial or f"{path}: no frame could be decoded")
+    if not tracking.started and not partial:
+        run.discard()
+        error, frame = tracking.not_found
+        raise not_started(error, tracking.first_frame, frame)
+
+
+class _FrameWriter:
+    """What each frame the trackers are done with leaves in the run file: its preview and annotations (every
+    ``image_every``), its canopies (``--canopy``), the start frame's canopy-size check, and the tracks and angles
+    block by block. ``images`` holds the film's frames until they are done (a start is confirmed over several)."""
+
+    def __init__(
+        self,
+        run,
+        results: ResultStream,
+        tracking: FilmTracking,
+        reader: FilmReader,
+        sync: Sync,
+        options: TrackOptions,
+        fps: float,
+        measurer: CanopyMeasurer | None,
+    ):
+        self.run, self.results, self.tracking, self.reader = run, results, tracking, reader
+        self.camera, self.vehicle = tracking.camera, tracking.vehicle
+        self.sync, self.options, self.fps, self.measurer = sync, options, fps, measurer
+        self.images: dict[int, NDArray[np.uint8]] = {}
+        self.canopies: list[list[CanopyRow]] = []  # each frame's, as many as the track's rows
+        self.warnings: list[str] = []
+        self.sized = False
+
+    def write(self, done: list[Done]) -> None:
+        options, names = self.options, self.tracking.names
+        for f, _, samples in done:
+            shown_image = self.images.pop(f)
+            if samples is not None and not self.sized:  # the start frame: its canopies against the vehicle file's
+                self.sized = True
+                self.warnings.extend(_size_check(self.camera, self.vehicle, options, shown_image, samples))
+            if self.measurer is not None:
+                self.canopies.append(_canopies(self.measurer, self.camera, options, f, shown_image, samples, len(names)))
+            if samples is not None and options.image_every > 0 and f % options.image_every == 0:
+                bet = self.sync.bet(options.film_start_s + f / self.fps)
+                self.run.write("/camera/image", bet, compressed_image_message(_preview(shown_image, options.image_scale), bet, quality=80))
+                shown = [(n, *to_film_pixels(self.camera, options, s.u_px, s.v_px), int(s.status)) for n, s in zip(names, samples)]
+                self.run.write("/camera/annotations", bet, annotation(shown, bet, options.image_scale))
+        self.results.block(self.tracking.rows, self.reader.report, self.canopies if self.measurer else None)
+
+    def finish(self, track: FilmTrack) -> TrackedAngles:
+        """The last block flushed and the run's summary written: the track's angles."""
+        self.results.block(self.tracking.rows, self.reader.report, self.canopies if self.measurer else None, flush=True)
+        angles = self.results.angles()
+        self.results.finish(track, angles)
+        return angles
 
 
 def _canopies(measurer: CanopyMeasurer, camera: Camera, options: TrackOptions, f: int, image, samples, chutes: int) -> list[CanopyRow]:

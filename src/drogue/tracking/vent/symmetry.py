@@ -487,8 +487,13 @@ def find_canopies(
             and not near_excluded(centre.u_px, centre.v_px)
         ):
             found.append(centre)
+    return _apart(found, size_at)[:max_canopies]
+
+
+def _apart(found: list[CanopyCentre], size_at: Callable[[float, float], float]) -> list[CanopyCentre]:
+    """The centres best first, each at least 0.7 of a canopy's size (``size_at(u, v)``, pixels) from every better one."""
     kept: list[CanopyCentre] = []
     for centre in sorted(found, key=lambda c: -c.fit.score):
         if all(math.hypot(centre.u_px - k.u_px, centre.v_px - k.v_px) > 0.7 * size_at(k.u_px, k.v_px) for k in kept):
             kept.append(centre)
-    return kept[:max_canopies]
+    return kept
