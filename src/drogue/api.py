@@ -11,13 +11,13 @@ reads from any run file or interchange CSV):
 >>> options = api.TrackOptions(film_start_s=api.parse_clock("01:39:31.355"), image_every=100)
 >>> track, angles = api.track_film("videos/pa1_sample.mov", "out/api_sample.mcap", camera, vehicle, sync, options)
 >>> tracked = angles.series("out/api_sample.mcap")
->>> api.format_clock(tracked.bet_s[0]), tracked.bet_s.size
-('13:00:26.245', 1000)
+>>> api.format_clock(tracked.bet_s[0]), tracked.bet_s.size == track.frame.size  # a sample every frame
+('13:00:26.245', True)
 >>> scenario, match = api.match_start(api.load_scenario("pa1"), tracked)   # the simulator started from the film
 >>> flight = api.simulate(scenario, "legacy")
 >>> comparison = api.compare(tracked, flight.series())  # tracked(t) = simulated(t - lag) + bias, per axis
->>> sorted(comparison.axes), comparison.overlap_samples
-(['pitch', 'yaw'], 1000)
+>>> sorted(comparison.axes), comparison.overlap_samples == tracked.bet_s.size
+(['pitch', 'yaw'], True)
 >>> bool(abs(comparison.axes["pitch"].lag_s) < comparison.max_lag_s)
 True
 >>> diagnosis = api.diagnose(tracked, flight.series(), camera=camera, vehicle=vehicle)  # which effect, on withheld data
