@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import click
 
-from drogue.cli.common import DrogueError, cli, console, print_json, run_attachments
+from drogue.cli.common import cli, console, print_json
 
 
 @cli.command("simulate")
@@ -70,136 +71,16 @@ def simulate_command(
     as_json: bool,
 ) -> None:
     """Fly a SCENARIO (a file, or a shipped one: pa1) under drogues and write its run file."""
-    import time
+    from drogue.simulate.flights import SimulateRequest, fly_planned, plan_flight
 
-    from drogue.runfile import provenance
-    from drogue.scenario import default_dispersions_path, load_scenario, read_dispersions, resolve_scenario_path
-
-    path = resolve_scenario_path(scenario)
-    sc = load_scenario(path, list(overrides))
-    if runs < 0 or (disperse_file is not None and runs <= 0):
-        raise DrogueError("--monte-carlo N: the number of runs, N > 0 (--disperse FILE says what to disperse)")
-    if runs and disperse_file is None:
-        disperse_file = default_dispersions_path(sc)
-        if disperse_file is None:
-            raise DrogueError(f"{path}: names no dispersions_file: give --disperse FILE with --monte-carlo")
-    dispersions, seed = read_dispersions(disperse_file) if runs else ([], 0)  # every input read before any output is touched
-    measured = None
-    if match_file is not None:
-        from drogue.runfile import read_angle_series
-
-        measured = read_angle_series(match_file)
-    camera = _camera(calib_file, match_file)
-    record = provenance(inputs=[path] + ([disperse_file] if disperse_file else []) + ([match_file] if match_file else []))
-    started = time.perf_counter()
-    match = None
-    if measured is not None:
-        from drogue.simulate.match import match_start
-
-        sc, match = match_start(sc, measured, model, match_window_s)
-    extra = {"match": match.as_dict()} if match else None
-    if runs:
-        summary = _flown_monte_carlo(sc, model, out, dispersions, runs, seed, record, extra, scheduler, jobs, as_csv, as_json, started)
-    else:
-        summary = _flown_once(sc, model, out, record, extra, as_csv, started, camera)
-    if match is not None:
-        summary["match"] = match.as_dict()
+    request = SimulateRequest(scenario, out, model, overrides, as_csv, runs, disperse_file, match_file, match_window_s, scheduler, jobs, calib_file)
+    plan = plan_flight(request)  # every input read before any output is touched
+    with _monte_carlo_bar(runs, scheduler, quiet=as_json or not runs) as on_done:
+        flown = fly_planned(plan, on_done)
     if as_json:
-        print_json(summary)
+        print_json(flown.summary)
         return
-    _print_summary(summary, sc, model, match)
-
-
-def _flown_monte_carlo(
-    sc,
-    model: str,
-    out: Path,
-    dispersions,
-    runs: int,
-    seed: int,
-    record: dict,
-    extra,
-    scheduler,
-    jobs: int,
-    as_csv: bool,
-    as_json: bool,
-    started: float,
-) -> dict:
-    """The dispersed runs flown and written (with the bands' and the summary's CSVs on --csv): the summary."""
-    import time
-
-    from drogue import simulate as sim
-    from drogue.atomic import write_atomic
-    from drogue.scenario import disperse
-
-    mc = _monte_carlo(disperse(sc, dispersions, runs, seed), model, scheduler, jobs, as_json)
-    bands = sim.write_monte_carlo_run(out, mc, sc, record, extra_metadata=extra)
-    elapsed = time.perf_counter() - started
-    written = [str(out)]
-    if as_csv:
-        for table, suffix in ((bands, "bands"), (mc.summary, "summary")):
-            target = out.with_name(f"{out.stem}_{suffix}.csv")
-            write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
-            written.append(str(target))
-    ok = mc.summary[~mc.summary.diverged]
-    return {
-        "scenario": sc.name,
-        "model": model,
-        "runs": runs,
-        "diverged": len(mc.diverged),
-        "seconds": round(elapsed, 3),
-        "flown_on": scheduler or ("this process" if jobs <= 1 else f"{jobs} local processes"),
-        "files": written,
-        "period_s_median": float(ok.period_s.median()) if len(ok) else None,
-        "damping_ratio_median": float(ok.damping_ratio.median()) if len(ok) else None,
-        "pitch_deg_range": [float(ok.pitch_min_deg.min()), float(ok.pitch_max_deg.max())] if len(ok) else None,
-        "yaw_deg_range": [float(ok.yaw_min_deg.min()), float(ok.yaw_max_deg.max())] if len(ok) else None,
-    }
-
-
-def _camera(calib_file: Path | None, match_file: Path | None):
-    """The camera that places the canopies' ranges: ``--calib``, the ``--match`` run's attached calibration, PA-1's."""
-    from drogue.calibration import load_camera
-
-    if calib_file is None and match_file is not None:
-        attached, _ = run_attachments(match_file)
-        if attached is not None:
-            return attached
-    return load_camera(calib_file)
-
-
-def _flown_once(sc, model: str, out: Path, record: dict, extra, as_csv: bool, started: float, camera=None) -> dict:
-    """One run flown and written (with the angles' and the state's CSVs on --csv): the summary."""
-    import time
-
-    from drogue import simulate as sim
-    from drogue.atomic import write_atomic
-
-    result = sim.simulate(sc, model)
-    sim.write_sim_run(out, result, sc, record, extra_metadata=extra, camera=camera)
-    elapsed = time.perf_counter() - started
-    written = [str(out)]
-    if as_csv:
-        tables = ((result.series().table(), "angles"), (sim.state_table(result), "state"), (sim.canopy_table(result, sc, camera), "canopy"))
-        for table, suffix in tables:
-            target = out.with_name(f"{out.stem}_{suffix}.csv")
-            write_atomic(target, table.to_csv(index=False, float_format="%.6f"))
-            written.append(str(target))
-    period, damping = sim.oscillation_period_and_damping(result.time_s, result.effective_pitch_deg)
-    return {
-        "scenario": sc.name,
-        "model": model,
-        "seconds": round(elapsed, 3),
-        "files": written,
-        "bet_start": result.bet_s[0],
-        "bet_end": result.bet_s[-1],
-        "samples": int(result.bet_s.size),
-        "pitch_deg_range": [float(result.effective_pitch_deg.min()), float(result.effective_pitch_deg.max())],
-        "yaw_deg_range": [float(result.effective_yaw_deg.min()), float(result.effective_yaw_deg.max())],
-        "total_aoa_max_deg": float(result.total_aoa_deg.max()),
-        "period_s": period,
-        "damping_ratio": damping,
-    }
+    _print_summary(flown.summary, flown.scenario, model, flown.match)
 
 
 def _print_summary(summary: dict, sc, model: str, match) -> None:
@@ -235,12 +116,11 @@ def _print_summary(summary: dict, sc, model: str, match) -> None:
         console.print(f"wrote {f}")
 
 
-def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, quiet: bool):
-    """The Monte Carlo in batches, with one bar over its runs and each batch's status."""
+@contextlib.contextmanager
+def _monte_carlo_bar(runs: int, scheduler: str | None, quiet: bool):
+    """One bar over a Monte Carlo's runs with each batch's status: yields the ``on_done`` to give its batches."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from drogue.simulate import MONTE_CARLO_FIELDS, monte_carlo_batches
 
     with Progress(
         TextColumn("Monte Carlo runs"),
@@ -251,13 +131,13 @@ def _monte_carlo(scenarios: list, model: str, scheduler: str | None, jobs: int, 
         console=Console(stderr=True),
         disable=quiet,
     ) as bar:
-        task = bar.add_task("runs", total=len(scenarios), last=f"on {scheduler}" if scheduler else "")
+        task = bar.add_task("runs", total=runs, last=f"on {scheduler}" if scheduler else "")
 
         def done(runs_done: int, total: int, outcome) -> None:
             status = f"failed: {outcome.error}" if outcome.error else f"done on {outcome.worker}"
             bar.update(task, completed=runs_done, last=f"{outcome.key} {status}")
 
-        return monte_carlo_batches(scenarios, model, scheduler=scheduler, jobs=jobs, on_done=done, fields=MONTE_CARLO_FIELDS)
+        yield done
 
 
 @cli.command("identify")
@@ -318,24 +198,14 @@ def identify_command(
     """Fit the start and named scenario parameters to a whole record by output error (docs/identify.md)."""
     import time
 
-    from drogue.identify import identify
-    from drogue.runfile import read_angle_series
-    from drogue.scenario import load_scenario, resolve_scenario_path, write_scenario
+    from drogue.identify.files import IdentifyRequest, identify_files
+    from drogue.scenario import write_scenario
 
-    keys = [k.strip() for item in free for k in item.split(",") if k.strip()]
-    path = resolve_scenario_path(scenario)
-    sc = load_scenario(path, list(overrides))
-    measured = read_angle_series(measured_path)  # every input read before any output is touched
-    trajectory = None
-    if trajectory_path is not None:
-        from drogue.trajectory import read_trajectory
-
-        trajectory = read_trajectory(trajectory_path)
-    if report_dir is not None and measured.kind != "tracked":
-        raise DrogueError(f"--report: {measured_path} is not a tracked run (the report is of `track`'s run file)")
+    request = IdentifyRequest(measured_path, scenario, free, model, overrides, trajectory_path, for_report=report_dir is not None)
     started = time.perf_counter()
-    fitted, result = identify(sc, measured, keys, model, trajectory)
+    identified = identify_files(request)
     elapsed = time.perf_counter() - started
+    sc, fitted, result = identified.scenario, identified.fitted, identified.identification
     written: dict[str, list[str]] = {}
     if report_dir is not None:
         from drogue.report import build_report, write_report
