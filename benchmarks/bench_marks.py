@@ -133,7 +133,8 @@ def long_film(frames: int, folder: Path, camera, vehicle) -> dict:
     middle = frames // 2
     write_marks(folder / "marks.csv", [Mark(middle, "chute1", *truth_px(film.truth, "chute1", middle))])
     started = time.perf_counter()
-    _, _, correction, note = track_with_marks(path, run, folder / "marks.csv", camera, vehicle, SYNC, options, 200.0, provenance(inputs=[path]))
+    done = track_with_marks(path, run, folder / "marks.csv", camera, vehicle, SYNC, options, 200.0, provenance(inputs=[path]))
+    correction, note = done.correction, done.note
     seconds = time.perf_counter() - started
     return {
         "frames": frames,
@@ -192,9 +193,8 @@ def main() -> None:
         while True:
             write_marks(folder / "marks.csv", marks)
             started = time.perf_counter()
-            _, _, correction, note = track_with_marks(
-                path, run, folder / "marks.csv", camera, vehicle, SYNC, options, 200.0, provenance(inputs=[path])
-            )
+            done = track_with_marks(path, run, folder / "marks.csv", camera, vehicle, SYNC, options, 200.0, provenance(inputs=[path]))
+            correction, note = done.correction, done.note
             seconds = time.perf_counter() - started
             result["corrections"].append(
                 {

@@ -81,7 +81,7 @@ from drogue.timebase import format_clock, parse_clock
 from drogue.tracking.attach_angles import TrackedAngles
 from drogue.tracking.correction.correct import Correction, MarkReport
 from drogue.tracking.correction.marks import Mark, read_marks, write_marks
-from drogue.tracking.correction.retrack import track_with_marks
+from drogue.tracking.correction.retrack import CorrectedRun, track_with_marks
 from drogue.tracking.pipeline import TrackOptions, track_film
 from drogue.tracking.results import FilmTrack
 from drogue.vehicle import Vehicle, load_vehicle
@@ -125,6 +125,7 @@ __all__ = [
     "read_marks",
     "write_marks",
     "track_with_marks",
+    "CorrectedRun",
     "Correction",
     "MarkReport",
     "AngleSeries",

@@ -175,8 +175,9 @@ def track_task(job: FilmJob, reporter=None) -> FilmResult:
             corrected = {}
             if job.marks:
                 marks = local_path(job.marks)
-                track, angles, correction, note = track_with_marks(here, out_path, marks, camera, vehicle, sync, options, rate.fps, record, progress)
-                corrected = {"marks": {"note": note, "reports": [r.as_dict() for r in correction.reports]}}
+                done = track_with_marks(here, out_path, marks, camera, vehicle, sync, options, rate.fps, record, progress)
+                track, angles = done.track, done.angles
+                corrected = {"marks": {"note": done.note, "reports": [r.as_dict() for r in done.correction.reports]}}
             else:
                 track, angles = track_film(here, out_path, camera, vehicle, sync, options, record, progress)
             if remote_out:

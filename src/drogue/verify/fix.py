@@ -258,7 +258,8 @@ class FixSession:
             raise DrogueError("no marks yet: drag a vent to where it is first")
         options, sync, fps = run_setup(self.run)
         record = provenance(inputs=[self.film, self.marks_path], argv=argv)
-        _, _, correction, note = track_with_marks(self.film, self.run_path, self.marks_path, self.camera, self.vehicle, sync, options, fps, record)
+        done = track_with_marks(self.film, self.run_path, self.marks_path, self.camera, self.vehicle, sync, options, fps, record)
+        correction, note = done.correction, done.note
         self._load()
         return {
             "note": note,

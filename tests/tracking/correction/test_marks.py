@@ -144,7 +144,8 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     provenance = {"input_sha256": json.dumps({str(film): sha256_file(film)})}
     marks = tmp_path / "marks.csv"
     write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
-    track, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    done = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    correction, note = done.correction, done.note
     assert "1 new mark" in note and "copied from the earlier run" in note  # the earlier run file was corrected in place
     after = _error_px(out, truth, "chute1")
     assert np.sqrt(np.mean(after**2)) < 0.18 and after.max() < 0.45  # 0.12 / 0.29 px reached
@@ -164,7 +165,8 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     # a second mark, where the tracker already agrees: re-tracked next to it only, the rest copied as it was
     first = vent_track(run, "chute1")
     write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0)), Mark(40, "chute1", *_truth_px(truth, "chute1", 40))])
-    _, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    done = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    correction, note = done.correction, done.note
     retracked = np.nonzero(correction.retracked)[0]
     assert retracked.min() >= 40 - JOIN_FRAMES - 1 and retracked.max() <= 40 + JOIN_FRAMES + 1, retracked
     assert not correction.reports[0].far
@@ -175,7 +177,8 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     # the second mark moved by half a pixel (dragged on the verify page): re-tracked next to it only, not the whole film
     u, v = _truth_px(truth, "chute1", 40)
     write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0)), Mark(40, "chute1", u + 0.5, v)])
-    _, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    done = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, provenance)
+    correction, note = done.correction, done.note
     assert "1 new mark" in note and "copied from the earlier run" in note, note
     moved = np.nonzero(correction.retracked)[0]
     assert moved.min() >= 40 - JOIN_FRAMES - 1 and moved.max() <= 40 + JOIN_FRAMES + 1, moved
@@ -187,7 +190,7 @@ def test_a_fresh_track_with_marks_and_its_bad_inputs(wrong_start, tmp_path, came
     out = tmp_path / "fresh" / "pa1.mcap"
     marks = tmp_path / "marks.csv"
     write_marks(marks, [Mark(0, "chute1", *_truth_px(truth, "chute1", 0))])
-    _, _, correction, note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, {})
+    note = track_with_marks(film, out, marks, camera, vehicle, PA1_SYNC, options, 200.0, {}).note
     assert note.startswith("tracked whole (no earlier run file)")
     assert sorted(p.name for p in out.parent.iterdir()) == ["pa1.mcap"]  # the hidden whole track is gone
     assert np.sqrt(np.mean(_error_px(out, truth, "chute1") ** 2)) < 0.18

@@ -13,7 +13,7 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,17 @@ from drogue.vehicle import Vehicle
 
 #: The tracking options a track's pixels depend on: an earlier run made with others is tracked again whole.
 TRACKING_KEYS = ("undistort", "deinterlace", "scale_calibration", "settings", "backward_stride", "forward_backward")
+
+
+@dataclass(frozen=True)
+class CorrectedRun:
+    """A run file corrected by hand: its track and angles as written, the correction (every mark's report, the frames
+    re-tracked) and one line saying what was done (:func:`track_with_marks`'s; "" from :func:`retrack_run`)."""
+
+    track: FilmTrack
+    angles: TrackedAngles
+    correction: Correction
+    note: str = ""
 
 
 def belongs(film: Path, run) -> str:
@@ -167,7 +178,7 @@ def retrack_run(
     progress: Callable[[int], None] | None = None,
     marks_source: str = "",
     earlier_run=None,
-) -> tuple[FilmTrack, TrackedAngles, Correction]:
+) -> CorrectedRun:
     """Correct an earlier run file from hand marks (those it was not corrected with yet) into ``out_path``, atomically
     (it may be the earlier file itself: that is replaced only by a whole new one). ``earlier_run``: that file as read
     already, if it was.
@@ -216,7 +227,7 @@ def retrack_run(
         canopies = _canopies_after(run, corrected, camera, vehicle, options, film_frames)
     with RunWriter(Path(out_path), record, run.test_date) as writer:
         film_track, angles = _write(writer, run, corrected, camera, vehicle, sync, options, fps, extra, canopies)
-    return film_track, angles, correction
+    return CorrectedRun(film_track, angles, correction)
 
 
 def _write(
@@ -328,8 +339,8 @@ def track_with_marks(
     fps: float,
     provenance_record: dict,
     progress: Callable[[int, int], None] | None = None,
-) -> tuple[FilmTrack, TrackedAngles, Correction, str]:
-    """``track --marks``: the film's track corrected from hand marks into ``out_path``; also one line saying what was done.
+) -> CorrectedRun:
+    """``track --marks``: the film's track corrected from hand marks into ``out_path``, with one line saying what was done.
 
     Where ``out_path`` already holds a whole run of this film made the same way (its marks, if any, all still
     given), only the segments next to the new marks are re-tracked and the rest is copied. Otherwise the film is
@@ -361,19 +372,21 @@ def track_with_marks(
         track_film(film, unmarked, camera, vehicle, sync, options, provenance_record, progress)
         source, earlier = unmarked, None
     try:
-        track, angles, correction = retrack_run(
+        corrected = retrack_run(
             film, source, out_path, marks, camera, vehicle, sync, options, fps, provenance_record, retracked, str(marks_path), earlier
         )
     finally:
         if reason:
             unmarked.unlink(missing_ok=True)
-    count = int(correction.retracked.sum())
+    count = int(corrected.correction.retracked.sum())
     if reason:
         given = f"{len(marks)} mark{'s' * (len(marks) != 1)}"
-        return track, angles, correction, f"tracked whole ({reason}), then corrected from {given}: {count} frames re-tracked"
-    new = len(correction.reports)
-    note = f"{new} new mark{'s' * (new != 1)}: re-tracked {count} frames, the other {track.frame.size - count} copied from the earlier run"
-    return track, angles, correction, note
+        return replace(corrected, note=f"tracked whole ({reason}), then corrected from {given}: {count} frames re-tracked")
+    new = len(corrected.correction.reports)
+    frames = corrected.track.frame.size
+    return replace(
+        corrected, note=f"{new} new mark{'s' * (new != 1)}: re-tracked {count} frames, the other {frames - count} copied from the earlier run"
+    )
 
 
 def run_setup(run) -> tuple[TrackOptions, Sync, float]:
