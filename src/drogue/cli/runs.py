@@ -16,7 +16,7 @@ from drogue.cli.common import DrogueError, cli, console, print_json
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(run: Path, check: bool, as_json: bool) -> None:
     """Summarize a RUN.mcap file: status, topics, message counts and BET range (a folder: its run files and leftovers)."""
-    from drogue.runfile import CANOPY_SCHEMA, read_run
+    from drogue.runfile import CANOPY_SCHEMA, read_run, run_summary
     from drogue.timebase import format_clock
 
     if run.is_dir():
@@ -26,26 +26,8 @@ def info(run: Path, check: bool, as_json: bool) -> None:
         _check(run, as_json)
         return
     r = read_run(run)
-    topics = [
-        {"topic": t.topic, "schema": t.schema_name, "messages": t.message_count, "start_bet_s": t.start_bet_s, "end_bet_s": t.end_bet_s}
-        for t in r.topics.values()
-    ]
-    starts = [t.start_bet_s for t in r.topics.values() if t.start_bet_s is not None]
-    ends = [t.end_bet_s for t in r.topics.values() if t.end_bet_s is not None]
-    summary = {
-        "file": str(run),
-        "status": r.status,
-        "status_reason": r.metadata.get("run_status", {}).get("reason", ""),
-        "test_date": r.test_date.isoformat(),
-        "start_bet_s": min(starts) if starts else None,
-        "end_bet_s": max(ends) if ends else None,
-        "topics": topics,
-        "metadata": sorted(r.metadata),
-        "attachments": sorted(r.attachments),
-        "provenance": r.metadata.get("provenance", {}),
-        "frame_rate": {k: r.metadata_json("frame_rate", k) for k in r.metadata.get("frame_rate", {})} or None,
-        "hand_marks": r.hand_marks,
-    }
+    summary = run_summary(r, run)
+    topics = summary["topics"]
     if as_json:
         print_json(summary)
         return

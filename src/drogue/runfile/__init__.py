@@ -40,7 +40,7 @@ from drogue.runfile.foxglove import (
     decode_compressed_image,
 )
 from drogue.runfile.provenance import git_commit, provenance, sha256_file
-from drogue.runfile.reader import Run, TopicInfo, attached_camera, attached_vehicle, read_run, rewrite_run, vent_track
+from drogue.runfile.reader import Run, TopicInfo, attached_camera, attached_vehicle, read_run, rewrite_run, run_summary, vent_track
 from drogue.runfile.series import (
     ANGLES_SCHEMA,
     CANOPY_SCHEMA,
@@ -79,6 +79,7 @@ __all__ = [
     "read_canopy_series",
     "canopy_series_if_readable",
     "read_run",
+    "run_summary",
     "rewrite_run",
     "run_angle_series",
     "sha256_file",

@@ -142,6 +142,31 @@ class Run:
         return table
 
 
+def run_summary(run: Run, path: str | os.PathLike) -> dict:
+    """What ``drogue info`` says of a run file: its status, test date, BET range (s of day), topics with their message
+    counts and BET ranges, metadata records, attachments, provenance, frame rate and hand marks."""
+    topics = [
+        {"topic": t.topic, "schema": t.schema_name, "messages": t.message_count, "start_bet_s": t.start_bet_s, "end_bet_s": t.end_bet_s}
+        for t in run.topics.values()
+    ]
+    starts = [t.start_bet_s for t in run.topics.values() if t.start_bet_s is not None]
+    ends = [t.end_bet_s for t in run.topics.values() if t.end_bet_s is not None]
+    return {
+        "file": str(path),
+        "status": run.status,
+        "status_reason": run.metadata.get("run_status", {}).get("reason", ""),
+        "test_date": run.test_date.isoformat(),
+        "start_bet_s": min(starts) if starts else None,
+        "end_bet_s": max(ends) if ends else None,
+        "topics": topics,
+        "metadata": sorted(run.metadata),
+        "attachments": sorted(run.attachments),
+        "provenance": run.metadata.get("provenance", {}),
+        "frame_rate": {k: run.metadata_json("frame_rate", k) for k in run.metadata.get("frame_rate", {})} or None,
+        "hand_marks": run.hand_marks,
+    }
+
+
 def vent_track(run: Run, chute: str) -> pd.DataFrame:
     """A chute's ``/track/<chute>`` table with its forward-backward drift filled in from
     ``/track/forward_backward`` (where ``track`` writes it once the backward passes end; the
