@@ -247,16 +247,14 @@ def diagnose(
     max_lag_s : float
         The comparison's lag search range, s.
     jobs : int
-        Processes the dynamics candidates are fitted in (each re-simulates the scenario a few hundred
-        times); the measurement candidates take milliseconds and stay in this one.
+        Processes the dynamics candidates are fitted in (each re-simulates a few hundred times; the others stay here).
     trajectory : Trajectory, optional
         A best-estimated trajectory: ``scenario`` should start from it (:func:`~drogue.simulate.match.pinned_to_trajectory`),
         and its ground velocity over the record is fitted beside the angles by every re-simulation (weighed as
         :data:`~drogue.diagnose.effects.TRAJECTORY_SIGMA_M_S` against the angles' noise), which pins a wind.
     measured_canopy, reference_canopy : CanopySeries, optional
-        The canopies' own state on both sides (``track --canopy``, a simulated run's): their riser length, range and
-        axis compared beside the angles (:func:`~drogue.compare.canopies.compare_canopies`), with what the riser's length
-        shows (``canopy_findings``).
+        The canopies' own state on both sides (``track --canopy``, a simulated run's), compared beside the angles
+        (:func:`~drogue.compare.canopies.compare_canopies`; what the riser's length shows: ``canopy_findings``).
 
     Returns
     -------

@@ -73,7 +73,6 @@ def vent_geometry(camera: Camera, vehicle: Vehicle, c: int, ideal_pixels: bool =
     centre, and reused anywhere in the cell with the confluence shifted with the vent
     (a vent oscillating under its drogue revisits the same hundred or so cells).
     """
-
     chute = vehicle.chutes[c]
     mounting = camera.require_mounting()
     R = mounting.rotation
