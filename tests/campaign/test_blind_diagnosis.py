@@ -27,3 +27,23 @@ def test_every_seeds_flights_cover_their_films():
 
     lags = [abs(c.hidden["time_offset"][0]) for seed in range(40) for c in draw_cases(28, seed, 4, 20, 8) if c.film and "time_offset" in c.hidden]
     assert lags and max(lags) + 1 / 200 < parse_clock("13:00:26.245") - parse_clock(FLIGHT_START_BET)
+
+
+def test_a_case_records_as_long_as_asked_with_its_hidden_dynamics_flown():
+    """A case's record is the span asked (3.5 s, the benchmark's; 7 s, what a longer film buys), the same draws giving
+    the same start, and a hidden dynamics effect flown into the measurement and not into the reference."""
+    import numpy as np
+
+    from drogue.campaign.blind_diagnosis import RECORD_S, Case, make_record
+
+    case = Case(index=2, hidden={"drogue_force": [0.85]}, film=False, model="legacy")
+    short, long = make_record(case, seed=3), make_record(case, seed=3, record_s=7.0)
+    for record, span in ((short, RECORD_S), (long, 7.0)):
+        t = record.measured.bet_s
+        assert abs((t[-1] - t[0]) - span) <= 0.005 and t.size == int(round(span * 200)) + 1
+        assert record.nominal.bet_s[-1] >= t[-1]  # the reference covers the record
+    # the same start: the first 3.5 s of the long record are the short one, noise aside (its draws come after the start's)
+    n = short.measured.bet_s.size
+    np.testing.assert_array_equal(long.measured.bet_s[:n], short.measured.bet_s)
+    gap = np.abs(short.measured.effective_pitch_deg - np.interp(short.measured.bet_s, short.nominal.bet_s, short.nominal.effective_pitch_deg))
+    assert gap.max() > 0.5  # the drogue force's change is in the measurement, not in the reference

@@ -153,9 +153,33 @@ def _splayed(series, vehicle):
     return replace(splayed(series, vehicle, SPLAY_DEG)[0], source="nominal flight", kind="simulated")
 
 
-def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | None = None) -> Case:
-    """Make one case's measurement, diagnose it blind, and record the answer (in place; returned); ``candidates``
-    (default: all, as the benchmark does) limits the effects tried."""
+#: A case's record, s: the paper's Appendix A span (the benchmark's targets are on it; ``--record-s 7`` shows what a
+#: longer film buys). A film case is :data:`FILM_FRAMES` frames at that length, in proportion at another.
+RECORD_S = 3.5
+FILM_FRAMES = 400
+
+
+@dataclass
+class CaseRecord:
+    """What a case is diagnosed from: the measured series (the flight with the hidden effects, measured), the nominal
+    flight (the reference, as published), the scenario it was flown from, the true flight and, for a case with one,
+    the best-estimated trajectory."""
+
+    measured: AngleSeries
+    nominal: AngleSeries
+    scenario: object
+    truth: object
+    trajectory: Trajectory | None
+
+
+def make_record(case: Case, seed: int, record_s: float = RECORD_S, frames: int | None = None) -> CaseRecord:
+    """The case's record, ``record_s`` long (a film case: ``frames`` frames, default :data:`FILM_FRAMES` in proportion).
+
+    Raises
+    ------
+    DrogueError
+        A film case whose film cannot be tracked.
+    """
     rng = np.random.default_rng([seed, case.index])
     camera, vehicle = load_camera(), load_vehicle()
     # a random start; a film's is held near one whose spread canopies stay in the frame (the tracker would lose them)
@@ -166,7 +190,7 @@ def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | N
     )
     start = [
         f"initial.bet={FLIGHT_START_BET}",
-        "integration.duration_s=3.7",
+        f"integration.duration_s={record_s + 0.2:g}",
         f"initial.drogue_pitch_deg={pitch}",
         f"initial.drogue_yaw_deg={yaw}",
         f"initial.body_rates_deg_s=[0, {q}, {r}]",
@@ -176,36 +200,48 @@ def run_case(case: Case, seed: int, frames: int = 400, candidates: list[str] | N
     nominal = _splayed(simulate(scenario, case.model).series(), vehicle)
     truth = simulate(changed_scenario(scenario, dynamics), case.model)
     flown = _splayed(truth.series(), vehicle) if dynamics else nominal
+    if case.film:
+        frames = frames if frames is not None else int(round(FILM_FRAMES * record_s / RECORD_S))
+        measured = _through_film(case, flown, camera, vehicle, frames, seed)
+    else:
+        measured = _measured_directly(case, flown, camera, vehicle, rng, record_s)
+    trajectory = _trajectory(truth, rng) if case.trajectory else None
+    return CaseRecord(measured, nominal, scenario, truth, trajectory)
+
+
+def _measured_directly(case: Case, flown: AngleSeries, camera, vehicle, rng: np.random.Generator, record_s: float) -> AngleSeries:
+    """The flight's first ``record_s`` as a camera with the hidden measurement effects would measure it, with AR(1)
+    noise and the case's systematic offset, deg."""
+    t = flown.bet_s[flown.bet_s <= flown.bet_s[0] + record_s]
+    attach = np.array([c.attach_point_m for c in vehicle.chutes])
+    trail = np.array([c.trailing_distance_m for c in vehicle.chutes])
+    context = GapContext(t, np.zeros(t.size), np.zeros(t.size), flown, camera, attach, trail)
+    measuring = [EFFECTS[n] for n in EFFECTS if n in case.hidden and EFFECTS[n].side != "dynamics"]
+    x = np.concatenate([case.hidden[e.name] for e in measuring]) if measuring else np.empty(0)
+    pitch, yaw = GapModel(context, measuring).predict(x)
+    offset = case.systematic_deg or [0.0, 0.0]
+    zeros = np.zeros((0, t.size))
+    return AngleSeries(
+        t, zeros, zeros, (), f"case {case.index}", pitch + offset[0] + _ar1(rng, t.size), yaw + offset[1] + _ar1(rng, t.size), "tracked"
+    )
+
+
+def run_case(case: Case, seed: int, frames: int | None = None, candidates: list[str] | None = None, record_s: float = RECORD_S) -> Case:
+    """Make one case's record (:func:`make_record`), diagnose it blind, and record the answer (in place; returned);
+    ``candidates`` (default: all, as the benchmark does) limits the effects tried."""
     started = time.perf_counter()
     try:
-        if case.film:
-            measured = _through_film(case, flown, camera, vehicle, frames, seed)
-        else:
-            t = flown.bet_s[flown.bet_s <= flown.bet_s[0] + 3.5]
-            attach = np.array([c.attach_point_m for c in vehicle.chutes])
-            trail = np.array([c.trailing_distance_m for c in vehicle.chutes])
-            context = GapContext(t, np.zeros(t.size), np.zeros(t.size), flown, camera, attach, trail)
-            measuring = [EFFECTS[n] for n in EFFECTS if n in case.hidden and EFFECTS[n].side != "dynamics"]
-            x = np.concatenate([case.hidden[e.name] for e in measuring]) if measuring else np.empty(0)
-            pitch, yaw = GapModel(context, measuring).predict(x)
-            offset = case.systematic_deg or [0.0, 0.0]
-            measured = AngleSeries(
-                t,
-                np.zeros((0, t.size)),
-                np.zeros((0, t.size)),
-                (),
-                f"case {case.index}",
-                pitch + offset[0] + _ar1(rng, t.size),
-                yaw + offset[1] + _ar1(rng, t.size),
-                "tracked",
-            )
-        trajectory = _trajectory(truth, rng) if case.trajectory else None
+        record = make_record(case, seed, record_s, frames)
         started = time.perf_counter()
         # every case is diagnosed alike, blind to which side its effects are on: the nominal flight as the reference (a
         # simulation of the flight from its start, as published), and the scenario for the dynamics effects (its start
         # from the trajectory, when there is one)
-        given = pinned_to_trajectory(scenario, trajectory) if trajectory is not None else scenario
-        diagnosis = diagnose(measured, nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory, candidates=candidates)
+        trajectory = record.trajectory
+        given = pinned_to_trajectory(record.scenario, trajectory) if trajectory is not None else record.scenario
+        camera, vehicle = load_camera(), load_vehicle()
+        diagnosis = diagnose(
+            record.measured, record.nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory, candidates=candidates
+        )
         case.seconds = time.perf_counter() - started
         case.selected = [s.effects[-1] for s in diagnosis.selected]
         case.first = case.selected[0] if case.selected else "none"
@@ -357,10 +393,11 @@ def run_benchmark(
     two: int = 0,
     three: int = 0,
     candidates: list[str] | None = None,
+    record_s: float = RECORD_S,
 ) -> tuple[list[Case], dict]:
     """Draw, run and score ``n`` cases, in ``jobs`` local processes or on the Dask cluster at
     ``scheduler``. ``progress(done, total, case, where)`` after each case; ``candidates``: the effects tried
-    (default: every one, as ``drogue diagnose --benchmark`` does).
+    (default: every one, as ``drogue diagnose --benchmark`` does); ``record_s``: each case's record, s.
 
     A case that fails outright (its worker lost more often than the scheduler allows) is
     scored as an error naming it; the others are scored.
@@ -375,7 +412,7 @@ def run_benchmark(
 
     outcomes = run_tasks(
         run_case,
-        [(case, seed, 400, candidates) for case in cases],
+        [(case, seed, None, candidates, record_s) for case in cases],
         [f"case {case.index}" for case in cases],
         scheduler=scheduler,
         jobs=jobs,
@@ -386,4 +423,4 @@ def run_benchmark(
         if outcome.error:
             case.error = outcome.error
         results.append(outcome.value if outcome.value is not None else case)
-    return results, score(results)
+    return results, score(results) | {"record_s": record_s}

@@ -313,6 +313,13 @@ def _diagnosis_tables(result: dict) -> list[Table]:
 @click.option("--two-effect-cases", "two", type=int, default=0, show_default=True, help="--benchmark: and this many cases with two hidden effects.")
 @click.option("--three-effect-cases", "three", type=int, default=0, show_default=True, help="--benchmark: and this many with three.")
 @click.option(
+    "--record-s",
+    type=click.FloatRange(min=1.0),
+    default=3.5,
+    show_default=True,
+    help="--benchmark: each case's record, s (the paper's Appendix A span; 7 shows what a longer film buys).",
+)
+@click.option(
     "--scheduler", default=None, metavar="ADDRESS", help="--benchmark: run the cases on the Dask cluster whose scheduler is here (tcp://host:8786)."
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
@@ -334,6 +341,7 @@ def diagnose_command(
     film_cases: int,
     two: int,
     three: int,
+    record_s: float,
     scheduler: str | None,
     as_json: bool,
 ) -> None:
@@ -345,7 +353,7 @@ def diagnose_command(
     from drogue.runfile import provenance
 
     if benchmark:
-        _diagnose_benchmark(cases, seed, film_cases, jobs, scheduler, as_json, two, three)
+        _diagnose_benchmark(cases, seed, film_cases, jobs, scheduler, as_json, two, three, record_s)
         return
     if scheduler:
         raise DrogueError("--scheduler goes with --benchmark (one diagnosis runs its candidates in --jobs local processes)")
@@ -394,7 +402,7 @@ def _print_diagnosis(result: dict) -> None:
 
 
 def _diagnose_benchmark(
-    cases: int, seed: int, film_cases: int, jobs: int, scheduler: str | None, as_json: bool, two: int = 0, three: int = 0
+    cases: int, seed: int, film_cases: int, jobs: int, scheduler: str | None, as_json: bool, two: int = 0, three: int = 0, record_s: float = 3.5
 ) -> None:
     """``drogue diagnose --benchmark``: the cases with their progress, then the score."""
     from rich.console import Console
@@ -418,12 +426,15 @@ def _diagnose_benchmark(
             on = "" if where in ("local", "cluster") else f" (on {where})"
             bar.update(task, completed=done, last=f"case {case.index}: {hidden} -> {'+'.join(case.selected) or 'none'}{on}")
 
-        done, result = run_benchmark(cases, seed, film_cases, jobs=jobs, progress=progress, scheduler=scheduler, two=two, three=three)
+        done, result = run_benchmark(
+            cases, seed, film_cases, jobs=jobs, progress=progress, scheduler=scheduler, two=two, three=three, record_s=record_s
+        )
     result["case_list"] = [c.as_dict() for c in done]
     if as_json:
         print_json(result)
         return
-    table = Table("figure", "value", title=f"diagnosis benchmark: {result['cases']} cases (seed {seed}), {result['film_cases']} through a film")
+    title = f"diagnosis benchmark: {result['cases']} cases (seed {seed}, {record_s:g} s records), {result['film_cases']} through a film"
+    table = Table("figure", "value", title=title)
     for key in (
         "identification_accuracy",
         "false_selection_rate",
