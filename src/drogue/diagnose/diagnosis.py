@@ -309,12 +309,14 @@ def _require_series(**series: AngleSeries) -> None:
 @dataclass(frozen=True)
 class _Setup:
     """What every fit of a diagnosis shares: the gap's context, which samples the fits use, the measurement's noise
-    (deg) and the two withheld halves of the used samples."""
+    (deg), the folds every fit is judged on (:func:`withheld_folds`) and the two contiguous halves of the used samples
+    (the start-absorbing test's)."""
 
     context: GapContext
     usable: NDArray[np.bool_]
     noise_deg: float
     halves: tuple[NDArray[np.bool_], NDArray[np.bool_]]
+    folds: tuple[NDArray[np.bool_], ...]
 
 
 def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scenario, model: str, trajectory, warnings: list[str]) -> _Setup:
@@ -342,7 +344,7 @@ def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scena
     index = np.nonzero(usable)[0]
     middle = index[index.size // 2]
     halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
-    return _Setup(context, usable, noise, halves)
+    return _Setup(context, usable, noise, halves, halves)
 
 
 @dataclass(frozen=True)
@@ -359,7 +361,7 @@ class _Search:
 
 def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str] | None, jobs: int) -> _Search:
     """Every candidate fitted alone, then a set selected (nothing where the gap is within the noise floor)."""
-    context, usable, halves, noise = setup.context, setup.usable, setup.halves, setup.noise_deg
+    context, usable, folds, noise = setup.context, setup.usable, setup.folds, setup.noise_deg
     # where the comparison puts the lag and the bias, the effects that are a lag and a bias start
     lag = float(np.clip(np.mean([comparison.axes[a].lag_s for a in AXES]), -LAG_REACH_S, LAG_REACH_S))
     starts = {"time_offset": np.array([lag]), "angle_bias": np.array([comparison.axes["pitch"].bias_deg, comparison.axes["yaw"].bias_deg])}
@@ -367,16 +369,18 @@ def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str]
     # a dynamics effect changes the start that best matches the measurement: every fit with one refits the start too
     # (re-simulated), and a candidate alone is judged against the start refitted alone (else it would take the credit
     # for a better start); the measurement-side effects take the reference as it is, its start with it
-    restarted = evaluate([START], context, usable, halves, starts) if any(e.side == "dynamics" for e in tried) else None
+    halves = setup.halves if setup.halves is not setup.folds else None
+    restarted = evaluate([START], context, usable, folds, starts, halves=halves) if any(e.side == "dynamics" for e in tried) else None
     if restarted is not None:  # the dynamics fits start from the refitted start
         starts = starts | {"start": np.asarray(restarted.x)}
-    trial = _Trials(context, usable, halves, restarted)
+    trial = _Trials(context, setup, restarted)
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with Evaluator(jobs) as run:
         singles = ranked(run([trial([], e, None, starts) for e in tried]))
         withheld = GapModel(context, []).predict(np.empty(0))
         pitch, yaw = context.pitch_deg, context.yaw_deg
-        withheld_gap = math.sqrt(np.mean([np.mean((m - w)[halves[0] | halves[1]] ** 2) for m, w in zip((pitch, yaw), withheld)]))
+        used = np.logical_or.reduce(folds)
+        withheld_gap = math.sqrt(np.mean([np.mean((m - w)[used] ** 2) for m, w in zip((pitch, yaw), withheld)]))
         selected, absorbing = (
             ([], []) if gap <= NOISE_FLOOR_FACTOR * noise else stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap)
         )
@@ -502,8 +506,9 @@ class _Trials:
     """The arguments of :func:`~drogue.diagnose.selection.evaluate` for a candidate alone, added to a chosen set (all
     refitted jointly), or a given set refitted jointly; the start goes with every set that re-simulates."""
 
-    def __init__(self, context: GapContext, usable: NDArray, halves: tuple[NDArray, NDArray], restarted: EffectFit | None):
-        self.context, self.usable, self.halves, self.restarted = context, usable, halves, restarted
+    def __init__(self, context: GapContext, setup: _Setup, restarted: EffectFit | None):
+        self.context, self.usable, self.folds, self.restarted = context, setup.usable, setup.folds, restarted
+        self.halves = setup.halves if setup.halves is not setup.folds else None  # the start-absorbing test's, where not the folds
 
     @staticmethod
     def with_start(effects: list[Effect]) -> list[Effect]:
@@ -519,16 +524,16 @@ class _Trials:
         effects: list[Effect] | None = None,
         halves_from: EffectFit | None = None,
     ) -> tuple:
-        """``effects``: a given set (the backward elimination's, a swap's). Each withheld half's refit continues from
+        """``effects``: a given set (the backward elimination's, a swap's). Each withheld fold's refit continues from
         ``halves_from``'s (default: ``previous``'s; a candidate alone from its own start)."""
         source = halves_from or previous
-        half_starts = source.half_params if source is not None else ()
-        common = (self.context, self.usable, self.halves, step_starts)
+        fold_starts = source.fold_params if source is not None else ()
+        common = (self.context, self.usable, self.folds, step_starts)
         if effects is not None:
-            return self.with_start(effects), *common, None, half_starts
+            return self.with_start(effects), *common, None, fold_starts, self.halves
         if previous is None:  # a candidate alone, against the start refitted alone
-            return self.with_start([effect]), *common, self.restarted if effect.side == "dynamics" else None, half_starts
-        return self.with_start([*chosen, effect]), *common, previous, half_starts
+            return self.with_start([effect]), *common, self.restarted if effect.side == "dynamics" else None, fold_starts, self.halves
+        return self.with_start([*chosen, effect]), *common, previous, fold_starts, self.halves
 
 
 def _aligned_residual(comparison: Comparison, reference: AngleSeries, context: GapContext, usable: NDArray) -> dict[str, NDArray]:

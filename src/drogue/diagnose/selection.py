@@ -83,7 +83,8 @@ class EffectFit:
     x: tuple[float, ...] = ()
     unidentified: dict[str, str] = field(default_factory=dict)
     start_correlation: dict[str, float] = field(default_factory=dict)
-    half_params: tuple[dict[str, tuple[float, ...]], ...] = ()
+    fold_params: tuple[dict[str, tuple[float, ...]], ...] = ()
+    halves_rms_after_deg: dict[str, float] | None = None
 
     @property
     def identifiable(self) -> dict[str, bool]:
@@ -97,6 +98,13 @@ class EffectFit:
     @property
     def heldout_before_total_deg(self) -> float:
         return float(math.sqrt(np.mean([v * v for v in self.heldout_rms_before_deg.values()])))
+
+    @property
+    def halves_total_deg(self) -> float:
+        """The withheld RMS on the two contiguous halves, each predicted from a fit to the other (what the
+        start-absorbing test reads: a start extrapolating over half a record); the withheld blocks' where not fitted."""
+        values = self.halves_rms_after_deg if self.halves_rms_after_deg is not None else self.heldout_rms_after_deg
+        return float(math.sqrt(np.mean([v * v for v in values.values()])))
 
     def as_dict(self) -> dict:
         return {
@@ -278,22 +286,26 @@ def _withheld_fits(
     effects: list[Effect],
     model: GapModel,
     fitter: _Fitter,
-    halves: tuple[NDArray, NDArray],
+    folds: tuple[NDArray, ...],
     x_all: NDArray,
     free: NDArray[np.bool_],
-    half_starts: tuple[dict, ...],
+    fold_starts: tuple[dict, ...],
 ) -> tuple[list[NDArray], list[dict]]:
-    """Each half refitted on its own (from ``half_starts``, else the whole record's fit) and predicted on the other:
-    the withheld predictions per axis (deg, NaN outside the halves), and each half's parameters."""
-    size = halves[0].size
+    """Each withheld fold predicted from a fit to the others (refitted from ``fold_starts``, else the whole record's
+    fit): the withheld predictions per axis (deg, NaN outside the folds), and each fold's fit's parameters."""
+    size = folds[0].size
     heldout = [np.full(size, np.nan), np.full(size, np.nan)]
-    half_params = []
-    for h, (train, test) in enumerate((halves, halves[::-1])):
-        x_half = fitter.refit(train, x_all, free, half_starts[h] if half_starts else None)
-        half_params.append({e.name: tuple(float(v) for v in x_half[model.slices[e.name]]) for e in effects})
-        p, y = model.predict(x_half)
+    fold_params = []
+    for k, test in enumerate(folds):
+        train = np.zeros(size, dtype=bool)
+        for j, other in enumerate(folds):
+            if j != k:
+                train |= other
+        x_fold = fitter.refit(train, x_all, free, fold_starts[k] if fold_starts else None)
+        fold_params.append({e.name: tuple(float(v) for v in x_fold[model.slices[e.name]]) for e in effects})
+        p, y = model.predict(x_fold)
         heldout[0][test], heldout[1][test] = p[test], y[test]
-    return heldout, half_params
+    return heldout, fold_params
 
 
 def _unidentified(
@@ -327,14 +339,17 @@ def evaluate(
     effects: list[Effect],
     context: GapContext,
     usable: NDArray,
-    halves: tuple[NDArray, NDArray],
+    folds: tuple[NDArray, ...],
     starts: dict[str, NDArray],
     previous: EffectFit | None = None,
-    half_starts: tuple[dict, ...] = (),
+    fold_starts: tuple[dict, ...] = (),
+    halves: tuple[NDArray, NDArray] | None = None,
 ) -> EffectFit:
-    """Fit a set of effects (every parameter free) in-sample and on withheld halves, each half refitted on its own
-    (a re-simulating fit from ``half_starts``: the earlier step's refit on that half) and scored on the other; compare
-    with ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
+    """Fit a set of effects (every parameter free) in-sample and on withheld folds, each fold predicted from a fit to
+    the others (a re-simulating fit from ``fold_starts``: the earlier step's refit without that fold); compare with
+    ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone. With
+    ``halves`` and the start among the effects, the two contiguous halves each predicted from the other too: the
+    start-absorbing test's measure (:func:`start_absorbs_gap`)."""
     model = GapModel(context, effects)
     measured = np.stack([context.pitch_deg, context.yaw_deg])
     fitter = _Fitter(model, measured, starts)
@@ -343,8 +358,12 @@ def evaluate(
     x_all, fit = min(minima, key=lambda m: float(m[1].fun @ m[1].fun) if m[1] is not None else 0.0)
     predicted = model.predict(x_all)
     base = GapModel(context, []).predict(np.empty(0))
-    heldout, half_params = _withheld_fits(effects, model, fitter, halves, x_all, free, half_starts)
-    withheld = halves[0] | halves[1]
+    heldout, fold_params = _withheld_fits(effects, model, fitter, folds, x_all, free, fold_starts)
+    withheld = np.logical_or.reduce(folds)
+    halves_after = None
+    if halves is not None and any(e.name == "start" for e in effects):  # the start-absorbing test's own withheld data
+        by_half, _ = _withheld_fits(effects, model, fitter, halves, x_all, free, ())
+        halves_after = _axis_rms(measured, (by_half[0], by_half[1]), halves[0] | halves[1])
     rms_after = _axis_rms(measured, predicted, usable)
     heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
     rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
@@ -378,7 +397,8 @@ def evaluate(
         x=tuple(float(v) for v in x_all),
         unidentified=unidentified,
         start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
-        half_params=tuple(half_params),
+        fold_params=tuple(fold_params),
+        halves_rms_after_deg=halves_after,
     )
 
 
@@ -610,11 +630,12 @@ def needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
 
 
 def start_absorbs_gap(step: EffectFit, gap_deg: float) -> bool:
-    """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
-    removes less than ABSORBING_REMOVED of the withheld gap (``gap_deg`` before any effect, or before this step if
-    larger: a later step is not judged on what the earlier ones left): the start absorbing the gap, not a cause."""
+    """A fit with the start refitted whose residual on the contiguous halves, each predicted from the other, stays
+    ABSORBING_FACTOR times its in-sample one and which removes less than ABSORBING_REMOVED of the withheld gap
+    (``gap_deg`` before any effect, or before this step if larger: a later step is not judged on what the earlier ones
+    left): the start absorbing the gap, not a cause (a start that fits one half extrapolates poorly over the other)."""
     return (
         "start" in step.effects
-        and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
-        and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg)
+        and step.halves_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
+        and step.halves_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg)
     )
