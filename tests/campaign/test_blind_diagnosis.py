@@ -42,8 +42,10 @@ def test_a_case_records_as_long_as_asked_with_its_hidden_dynamics_flown():
         t = record.measured.bet_s
         assert abs((t[-1] - t[0]) - span) <= 0.005 and t.size == int(round(span * 200)) + 1
         assert record.nominal.bet_s[-1] >= t[-1]  # the reference covers the record
-    # the same start: the first 3.5 s of the long record are the short one, noise aside (its draws come after the start's)
+    # the same start, flight and noise: the first 3.5 s of the long record are the short one (to the resampling's
+    # spline over a longer span: 2e-12 deg)
     n = short.measured.bet_s.size
     np.testing.assert_array_equal(long.measured.bet_s[:n], short.measured.bet_s)
+    assert np.abs(long.measured.effective_pitch_deg[:n] - short.measured.effective_pitch_deg).max() < 1e-9
     gap = np.abs(short.measured.effective_pitch_deg - np.interp(short.measured.bet_s, short.nominal.bet_s, short.nominal.effective_pitch_deg))
     assert gap.max() > 0.5  # the drogue force's change is in the measurement, not in the reference
