@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 import click
@@ -112,14 +111,3 @@ def parse_clock_option(text: str, option: str) -> float:
         return parse_clock(text)
     except ValueError as exc:
         raise DrogueError(f"{option}: {exc}") from None
-
-
-def run_attachments(path: Path):
-    """A run file's attached calibration and vehicle files, loaded: (camera or None, vehicle or None); (None, None)
-    for a file that is not a run file."""
-    if path.suffix.lower() != ".mcap":
-        return None, None
-    from drogue.runfile import attached_camera, attached_vehicle, read_run
-
-    run = read_run(path)
-    return attached_camera(run), attached_vehicle(run)

@@ -81,7 +81,7 @@ def verify_command(
 ) -> None:
     """Click the drogue vents on every Nth frame of FILM, blind to the tracker, and measure the tracker against the clicks."""
     from drogue.calibration import load_camera
-    from drogue.cli.common import run_attachments
+    from drogue.runfile import run_attachments
     from drogue.vehicle import load_vehicle
     from drogue.verify.review import Review
 

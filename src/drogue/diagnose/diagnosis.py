@@ -309,13 +309,12 @@ def _require_series(**series: AngleSeries) -> None:
 @dataclass(frozen=True)
 class _Setup:
     """What every fit of a diagnosis shares: the gap's context, which samples the fits use, the measurement's noise
-    (deg), the folds every fit is judged on (:func:`withheld_folds`) and the two contiguous halves of the used samples
-    (the start-absorbing test's)."""
+    (deg) and the folds every fit is judged on, each predicted from a fit to the others: today the two contiguous
+    halves of the used samples."""
 
     context: GapContext
     usable: NDArray[np.bool_]
     noise_deg: float
-    halves: tuple[NDArray[np.bool_], NDArray[np.bool_]]
     folds: tuple[NDArray[np.bool_], ...]
 
 
@@ -344,7 +343,7 @@ def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scena
     index = np.nonzero(usable)[0]
     middle = index[index.size // 2]
     halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
-    return _Setup(context, usable, noise, halves, halves)
+    return _Setup(context, usable, noise, halves)
 
 
 @dataclass(frozen=True)
@@ -369,8 +368,7 @@ def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str]
     # a dynamics effect changes the start that best matches the measurement: every fit with one refits the start too
     # (re-simulated), and a candidate alone is judged against the start refitted alone (else it would take the credit
     # for a better start); the measurement-side effects take the reference as it is, its start with it
-    halves = setup.halves if setup.halves is not setup.folds else None
-    restarted = evaluate([START], context, usable, folds, starts, halves=halves) if any(e.side == "dynamics" for e in tried) else None
+    restarted = evaluate([START], context, usable, folds, starts) if any(e.side == "dynamics" for e in tried) else None
     if restarted is not None:  # the dynamics fits start from the refitted start
         starts = starts | {"start": np.asarray(restarted.x)}
     trial = _Trials(context, setup, restarted)
@@ -508,7 +506,6 @@ class _Trials:
 
     def __init__(self, context: GapContext, setup: _Setup, restarted: EffectFit | None):
         self.context, self.usable, self.folds, self.restarted = context, setup.usable, setup.folds, restarted
-        self.halves = setup.halves if setup.halves is not setup.folds else None  # the start-absorbing test's, where not the folds
 
     @staticmethod
     def with_start(effects: list[Effect]) -> list[Effect]:
@@ -530,10 +527,10 @@ class _Trials:
         fold_starts = source.fold_params if source is not None else ()
         common = (self.context, self.usable, self.folds, step_starts)
         if effects is not None:
-            return self.with_start(effects), *common, None, fold_starts, self.halves
+            return self.with_start(effects), *common, None, fold_starts
         if previous is None:  # a candidate alone, against the start refitted alone
-            return self.with_start([effect]), *common, self.restarted if effect.side == "dynamics" else None, fold_starts, self.halves
-        return self.with_start([*chosen, effect]), *common, previous, fold_starts, self.halves
+            return self.with_start([effect]), *common, self.restarted if effect.side == "dynamics" else None, fold_starts
+        return self.with_start([*chosen, effect]), *common, previous, fold_starts
 
 
 def _aligned_residual(comparison: Comparison, reference: AngleSeries, context: GapContext, usable: NDArray) -> dict[str, NDArray]:

@@ -11,7 +11,7 @@ from pathlib import Path
 from drogue.calibration import load_camera
 from drogue.diagnose.diagnosis import Diagnosis, diagnose, diagnose_against_scenario
 from drogue.errors import DrogueError
-from drogue.runfile import attached_camera, attached_vehicle, canopy_series_if_readable, read_angle_series, read_run
+from drogue.runfile import Attachments, canopy_series_if_readable, read_angle_series, run_attachments
 from drogue.scenario import load_scenario, resolve_scenario_path
 from drogue.trajectory import read_trajectory
 from drogue.vehicle import load_vehicle
@@ -107,10 +107,7 @@ def diagnose_files(request: DiagnoseRequest) -> DiagnosedFiles:
 
 def _camera_and_vehicle(request: DiagnoseRequest):
     """The calibration and vehicle given, else the measured run's attached ones; the vehicle else PA-1's."""
-    attached = (None, None)
-    if (request.calib is None or request.vehicle is None) and request.measured.suffix.lower() == ".mcap":
-        run = read_run(request.measured)
-        attached = (attached_camera(run), attached_vehicle(run))
-    camera = load_camera(request.calib) if request.calib else attached[0]
-    vehicle = load_vehicle(request.vehicle) if request.vehicle else attached[1] or load_vehicle()
+    attached = run_attachments(request.measured) if request.calib is None or request.vehicle is None else Attachments(None, None)
+    camera = load_camera(request.calib) if request.calib else attached.camera
+    vehicle = load_vehicle(request.vehicle) if request.vehicle else attached.vehicle or load_vehicle()
     return camera, vehicle

@@ -84,7 +84,6 @@ class EffectFit:
     unidentified: dict[str, str] = field(default_factory=dict)
     start_correlation: dict[str, float] = field(default_factory=dict)
     fold_params: tuple[dict[str, tuple[float, ...]], ...] = ()
-    halves_rms_after_deg: dict[str, float] | None = None
 
     @property
     def identifiable(self) -> dict[str, bool]:
@@ -98,13 +97,6 @@ class EffectFit:
     @property
     def heldout_before_total_deg(self) -> float:
         return float(math.sqrt(np.mean([v * v for v in self.heldout_rms_before_deg.values()])))
-
-    @property
-    def halves_total_deg(self) -> float:
-        """The withheld RMS on the two contiguous halves, each predicted from a fit to the other (what the
-        start-absorbing test reads: a start extrapolating over half a record); the withheld blocks' where not fitted."""
-        values = self.halves_rms_after_deg if self.halves_rms_after_deg is not None else self.heldout_rms_after_deg
-        return float(math.sqrt(np.mean([v * v for v in values.values()])))
 
     def as_dict(self) -> dict:
         return {
@@ -343,13 +335,10 @@ def evaluate(
     starts: dict[str, NDArray],
     previous: EffectFit | None = None,
     fold_starts: tuple[dict, ...] = (),
-    halves: tuple[NDArray, NDArray] | None = None,
 ) -> EffectFit:
     """Fit a set of effects (every parameter free) in-sample and on withheld folds, each fold predicted from a fit to
     the others (a re-simulating fit from ``fold_starts``: the earlier step's refit without that fold); compare with
-    ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone. With
-    ``halves`` and the start among the effects, the two contiguous halves each predicted from the other too: the
-    start-absorbing test's measure (:func:`start_absorbs_gap`)."""
+    ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
     model = GapModel(context, effects)
     measured = np.stack([context.pitch_deg, context.yaw_deg])
     fitter = _Fitter(model, measured, starts)
@@ -360,10 +349,6 @@ def evaluate(
     base = GapModel(context, []).predict(np.empty(0))
     heldout, fold_params = _withheld_fits(effects, model, fitter, folds, x_all, free, fold_starts)
     withheld = np.logical_or.reduce(folds)
-    halves_after = None
-    if halves is not None and any(e.name == "start" for e in effects):  # the start-absorbing test's own withheld data
-        by_half, _ = _withheld_fits(effects, model, fitter, halves, x_all, free, ())
-        halves_after = _axis_rms(measured, (by_half[0], by_half[1]), halves[0] | halves[1])
     rms_after = _axis_rms(measured, predicted, usable)
     heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
     rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
@@ -398,7 +383,6 @@ def evaluate(
         unidentified=unidentified,
         start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
         fold_params=tuple(fold_params),
-        halves_rms_after_deg=halves_after,
     )
 
 
@@ -630,12 +614,11 @@ def needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
 
 
 def start_absorbs_gap(step: EffectFit, gap_deg: float) -> bool:
-    """A fit with the start refitted whose residual on the contiguous halves, each predicted from the other, stays
-    ABSORBING_FACTOR times its in-sample one and which removes less than ABSORBING_REMOVED of the withheld gap
-    (``gap_deg`` before any effect, or before this step if larger: a later step is not judged on what the earlier ones
-    left): the start absorbing the gap, not a cause (a start that fits one half extrapolates poorly over the other)."""
+    """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
+    removes less than ABSORBING_REMOVED of the withheld gap (``gap_deg`` before any effect, or before this step if
+    larger: a later step is not judged on what the earlier ones left): the start absorbing the gap, not a cause."""
     return (
         "start" in step.effects
-        and step.halves_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
-        and step.halves_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg)
+        and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
+        and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg)
     )

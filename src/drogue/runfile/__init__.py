@@ -40,7 +40,18 @@ from drogue.runfile.foxglove import (
     decode_compressed_image,
 )
 from drogue.runfile.provenance import git_commit, provenance, sha256_file
-from drogue.runfile.reader import Run, TopicInfo, attached_camera, attached_vehicle, read_run, rewrite_run, run_summary, vent_track
+from drogue.runfile.reader import (
+    Attachments,
+    Run,
+    TopicInfo,
+    attached_camera,
+    attached_vehicle,
+    read_run,
+    rewrite_run,
+    run_attachments,
+    run_summary,
+    vent_track,
+)
 from drogue.runfile.series import (
     ANGLES_SCHEMA,
     CANOPY_SCHEMA,
@@ -79,6 +90,8 @@ __all__ = [
     "read_canopy_series",
     "canopy_series_if_readable",
     "read_run",
+    "run_attachments",
+    "Attachments",
     "run_summary",
     "rewrite_run",
     "run_angle_series",

@@ -10,7 +10,7 @@ import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -191,6 +191,22 @@ def attached_camera(run: Run) -> Camera | None:
 def attached_vehicle(run: Run) -> Vehicle | None:
     """The vehicle file attached to a run (``vehicle.yaml``), loaded; None if it carries none."""
     return _load_attached(run, "vehicle.yaml", load_vehicle)
+
+
+class Attachments(NamedTuple):
+    """A run file's attached calibration and vehicle files, loaded (None where it carries none)."""
+
+    camera: Camera | None
+    vehicle: Vehicle | None
+
+
+def run_attachments(path: str | os.PathLike) -> Attachments:
+    """The calibration and vehicle files attached to the run file at ``path``, loaded; none for a file that is not a
+    run file (an interchange CSV)."""
+    if Path(path).suffix.lower() != ".mcap":
+        return Attachments(None, None)
+    run = read_run(path)
+    return Attachments(attached_camera(run), attached_vehicle(run))
 
 
 def _load_attached(run: Run, name: str, load):

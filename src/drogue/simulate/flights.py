@@ -12,7 +12,7 @@ from drogue.atomic import write_atomic
 from drogue.calibration import load_camera
 from drogue.camera import Camera
 from drogue.errors import DrogueError
-from drogue.runfile import attached_camera, provenance, read_angle_series, read_run
+from drogue.runfile import provenance, read_angle_series, run_attachments
 from drogue.scenario import Scenario, default_dispersions_path, disperse, load_scenario, read_dispersions, resolve_scenario_path
 from drogue.simulate.files import canopy_table, state_table, write_monte_carlo_run, write_sim_run
 from drogue.simulate.flight import MONTE_CARLO_FIELDS, monte_carlo_batches, oscillation_period_and_damping, simulate
@@ -130,11 +130,8 @@ def fly_planned(plan: PlannedFlight, on_done: Callable | None = None) -> FlownFi
 
 def _camera(calib: Path | None, match: Path | None) -> Camera:
     """The camera that places the canopies' ranges: ``calib``, the matched run's attached calibration, PA-1's."""
-    if calib is None and match is not None and match.suffix.lower() == ".mcap":
-        attached = attached_camera(read_run(match))
-        if attached is not None:
-            return attached
-    return load_camera(calib)
+    attached = run_attachments(match).camera if calib is None and match is not None else None
+    return attached if attached is not None else load_camera(calib)
 
 
 def _one_run(plan: PlannedFlight, scenario: Scenario, extra: dict | None, started: float) -> dict:

@@ -262,10 +262,11 @@ class CanopyMeasurer:
     def _search_steady(self, image: NDArray[np.uint8], f: int, searches: list[RimSearch | None]) -> None:
         """The rims next to the last frame's, of every canopy at once (the per-call cost is most of a canopy's), into
         their searches; probed further out within :data:`PROBE_FRAMES` of a canopy's first fit."""
-        steady = [s for s in searches if s is not None and s.previous is not None]
-        if not steady:
+        chutes = [c for c, s in enumerate(searches) if s is not None and s.previous is not None]
+        if not chutes:
             return
-        probing = any(0 <= f - self.first_fitted[c] < PROBE_FRAMES for c, s in enumerate(searches) if s is not None and s.previous is not None)
+        steady = [searches[c] for c in chutes]
+        probing = any(0 <= f - self.first_fitted[c] < PROBE_FRAMES for c in chutes)
         found = (rim_points_beyond if probing else rim_points)(
             image,
             np.array([s.view.u for s in steady]),
