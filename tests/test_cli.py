@@ -280,3 +280,16 @@ def test_recover_and_a_rewrite_replace_their_target_only_when_whole(tmp_path, sa
     with pytest.raises(OSError):
         rewrite_run(run, add)
     assert run.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "recovered.mcap", "run.mcap"]
+
+
+def test_the_command_line_starts_without_loading_any_stage():
+    """`drogue --help` and every command's start load the command modules only: each command imports its stage when it
+    runs (a package's face would otherwise pull its whole stage, matplotlib with the report's, into every start)."""
+    code = (
+        "import sys, drogue.cli\n"
+        "heavy = [m for m in ('matplotlib', 'scipy', 'cv2', 'numba') if m in sys.modules]\n"
+        "stages = sorted({m.split('.')[1] for m in sys.modules if m.startswith('drogue.')} - {'cli', 'errors', 'pa1', 'timebase'})\n"
+        "print(heavy, stages)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert done.stdout.strip() == "[] []", done.stdout

@@ -8,7 +8,6 @@ import click
 from rich.table import Table
 
 from drogue.cli.common import DrogueError, cli, console, print_json
-from drogue.report.tables import plus_minus
 
 
 def _number(value: float, digits: int) -> str:
@@ -17,6 +16,7 @@ def _number(value: float, digits: int) -> str:
 
 def _comparison_tables(result: dict) -> list[Table]:
     """The comparison as rich tables: the alignment per axis, then each series' period and damping."""
+    from drogue.report.tables import plus_minus
     from drogue.timebase import format_clock
 
     overlap = result["overlap"]
@@ -173,6 +173,7 @@ def report_command(
     import time
 
     from drogue.report import build_report, write_report
+    from drogue.report.tables import plus_minus
 
     started = time.perf_counter()
     with console.status("building the report") if not as_json else _nothing():
