@@ -74,7 +74,7 @@ def test_a_measurement_without_an_effect_selects_nothing(flight, camera, vehicle
 )
 def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(flight, camera, vehicle, effect, params, within, withheld_left):
     d = diagnose(_measured(flight, camera, vehicle, effect, params), flight, camera, vehicle)
-    assert d.selected and d.selected[0].effects[-1] == effect and d.side == "measurement"
+    assert d.selected and d.selected[0].name == effect and d.side == "measurement"
     fitted = [d.selected[0].params[k] for k in EFFECTS[effect].params]
     moved = np.abs(np.asarray(params) - np.asarray(EFFECTS[effect].start))
     assert np.all(np.abs(np.asarray(fitted) - params) <= within * moved)
@@ -86,7 +86,7 @@ def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(fligh
 def test_a_sparse_table_is_diagnosed_as_well(flight, camera, vehicle):
     # a sample every 0.1 s, 35 of them: a published table
     d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.8, 0.5], every=20), flight, camera, vehicle)
-    assert d.samples < 40 and [s.effects[-1] for s in d.selected] == ["angle_bias"]
+    assert d.samples < 40 and [s.name for s in d.selected] == ["angle_bias"]
     assert d.selected[0].params["bias_pitch_deg"] == pytest.approx(0.8, abs=0.007)  # measured: 0.7956
 
 
@@ -111,7 +111,7 @@ def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     reference = simulate(scenario, "legacy").series("sim")
     d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=["angle_bias", "time_offset", "drogue_force", "wind"], jobs=2)
     first = d.selected[0]
-    assert first.effects == ("start", "drogue_force") and first.params["drogue_force_factor"] == pytest.approx(0.85, abs=0.01)
+    assert first.effects == ("initial_state", "drogue_force") and first.params["drogue_force_factor"] == pytest.approx(0.85, abs=0.01)
     assert d.side == "dynamics" and len(d.selected) == 1 and first.identifiable["drogue_force_factor"]
     # the verdict says what to set: both chutes' CdS scaled (20.4 m^2 x 0.85 = 17.3)
     assert "--set chutes.0.cds_m2=17.3" in d.verdict and "--set chutes.1.cds_m2=17.3" in d.verdict and "nan" not in d.verdict
@@ -132,7 +132,7 @@ def test_diagnosing_against_a_scenario_matches_its_start_flies_it_and_finds_the_
     d = api.diagnose_against_scenario(measured, load_scenario("pa1"), "legacy", vehicle=vehicle, candidates=["angle_bias", "drogue_force"], jobs=2)
     assert d.comparison.reference.source == "pa1 legacy (matched)" and d.context.scenario.bet_start_s == pytest.approx(measured.bet_s[0])
     # measured: 0.859 (the film's velocity carried there under the scenario's own drag, not the weaker one that flew it)
-    assert [s.effects[-1] for s in d.selected] == ["drogue_force"] and d.selected[0].params["drogue_force_factor"] == pytest.approx(0.85, abs=0.015)
+    assert [s.name for s in d.selected] == ["drogue_force"] and d.selected[0].params["drogue_force_factor"] == pytest.approx(0.85, abs=0.015)
 
 
 def test_a_gap_that_lives_in_half_a_second_is_reported_as_that_half_second(flight, camera, vehicle):
@@ -223,7 +223,7 @@ def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehi
         t, np.zeros((0, t.size)), np.zeros((0, t.size)), (), "film", pitch + _noise(rng, t.size), yaw + _noise(rng, t.size), "tracked"
     )
     d = diagnose(measured, flight, camera, vehicle)
-    assert sorted(s.effects[-1] for s in d.selected) == sorted(truth)
+    assert sorted(s.name for s in d.selected) == sorted(truth)
     last = d.selected[-1]
     assert last.params["lag_s"] == pytest.approx(0.04, abs=0.002)  # measured: 0.0400
     assert [last.params[k] for k in EFFECTS["camera_misalignment"].params] == pytest.approx([0.3, -0.2, 0.4], abs=0.03)
@@ -233,23 +233,18 @@ def test_two_effects_at_once_are_both_found_by_joint_refits(flight, camera, vehi
     assert {a["effect"] for a in d.actions()} == set(truth)
 
 
-def test_an_effect_chosen_first_for_another_is_swapped_for_it(monkeypatch):
+def test_a_pair_that_a_greedy_path_missed_is_found_by_fitting_every_small_set():
     # a camera rotation and a chute weighting (0.73: about 2.8 deg of yaw) on a benchmark flight: a yaw bias alone
-    # predicts the withheld halves best, so forward selection takes it first and the rotation beside it (withheld
-    # 0.015 deg); the weighting swapped in for the bias predicts them to 0.011 deg (the noise) and is taken instead
-    import drogue.diagnose.selection as selection
+    # predicts the withheld data best, so forward selection took it first and the rotation beside it; every pair
+    # fitted jointly, the weighting and the rotation predict to the noise and beat each of their subsets
     from drogue.campaign.blind_diagnosis import Case, run_case
 
     measuring = [name for name, effect in EFFECTS.items() if effect.side != "dynamics"]
     hidden = {"camera_misalignment": [0.1198, 0.3643, -0.1312], "chute_averaging": [0.7283]}
     case = run_case(Case(index=13, hidden=hidden, film=False, model="legacy"), seed=1, candidates=measuring)
-    assert sorted(case.selected) == sorted(hidden)
+    assert sorted(case.selected) == sorted(hidden) and sorted(case.alternatives[0]) == sorted(hidden)
     assert case.params["first_chute_weight"] == pytest.approx(0.7283, abs=0.003)  # measured: 0.7273
     assert [case.params[k] for k in EFFECTS["camera_misalignment"].params] == pytest.approx(hidden["camera_misalignment"], abs=0.02)
-    # (the rotation: within 0.013 deg) without the swap, the bias stays
-    monkeypatch.setattr(selection, "MAX_SWAPS", 0)
-    case = run_case(Case(index=13, hidden=hidden, film=False, model="legacy"), seed=1, candidates=measuring)
-    assert sorted(case.selected) == ["angle_bias", "camera_misalignment"]
 
 
 def test_a_systematic_within_the_noise_is_no_gap(flight, camera, vehicle):
@@ -261,7 +256,7 @@ def test_a_systematic_within_the_noise_is_no_gap(flight, camera, vehicle):
     assert "within 1.5 times" in d.evidence[0]
     # the same offset at 20 times the noise is found
     d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.2, -0.15], seed=4), flight, camera, vehicle)
-    assert [s.effects[-1] for s in d.selected] == ["angle_bias"]
+    assert [s.name for s in d.selected] == ["angle_bias"]
 
 
 @pytest.fixture(scope="module")
@@ -296,21 +291,22 @@ def test_a_trajectory_makes_the_wind_identifiable(windy):
     scenario, measured, trajectory, reference = windy
     d = diagnose(measured, reference, scenario=pinned_to_trajectory(scenario, trajectory), candidates=["wind"], trajectory=trajectory)
     wind = d.selected[-1]
-    assert [s.effects[-1] for s in d.selected] == ["wind"] and not any(k.startswith("wind") for k in wind.unidentified)
+    assert [s.name for s in d.selected] == ["wind"] and not any(k.startswith("wind") for k in wind.unidentified)
     assert wind.params["wind_along_track_m_s"] == pytest.approx(3.0, rel=0.02)  # measured: 0.6 %
     assert wind.params["wind_cross_track_m_s"] == pytest.approx(-4.0, rel=0.10)  # measured: 6 %
     assert "--set wind.velocity_m_s=" in d.verdict
     # without it, the crosswind is seen only through its square (its sign too): no value to apply, and what would pin it
     d = diagnose(measured, reference, scenario=scenario, candidates=["wind"])
-    assert [s.effects[-1] for s in d.selected] == ["wind"]
+    assert [s.name for s in d.selected] == ["wind"]
     assert {"wind_along_track_m_s", "wind_cross_track_m_s"} <= set(d.selected[-1].unidentified)
     assert "no value is given to apply" in d.verdict and "--trajectory" in d.verdict
 
 
-def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, camera, vehicle):
-    # the bundled film moves as drogue synth's preset does, not as the pa1 scenario flies: scaling the drogue force
-    # with the start refitted matches the record in-sample (0.4 deg) but predicts the withheld halves only to about
-    # 1.6 deg of 2.7: not a cause
+def test_the_start_held_to_the_film_cannot_absorb_a_gap(sample_runs, camera, vehicle):
+    # the bundled film moves as drogue synth's preset does, not as the pa1 scenario flies (4.5 deg apart). With the
+    # start free, a drogue force with the start refitted matched the record in-sample (0.4 deg) and predicted its
+    # halves only to 1.6 deg of 2.7; held to what the film's first frames show (within its sigmas), the start cannot
+    # trade for the gap, the best set takes part of it (measured: 63 %), and what remains is said to be unexplained
     from conftest import first_seconds
     from drogue.runfile import read_angle_series
     from drogue.simulate.match import match_start
@@ -318,9 +314,13 @@ def test_a_fit_that_only_fits_is_named_the_start_absorbing_the_gap(sample_runs, 
     measured = first_seconds(read_angle_series(sample_runs["run"]), 2.0)  # its first 2 s: less than one oscillation
     matched, _ = match_start(load_scenario("pa1", ["integration.step_s=0.04"]), measured, "legacy")  # twice the default step: for less
     d = diagnose(measured, simulate(matched, "legacy").series("pa1"), camera, vehicle, scenario=matched, candidates=["drogue_force"])
-    assert d.selected == [] and [a.name for a in d.absorbing] == ["drogue_force"]
-    assert "the start absorbing the gap, not a cause" in d.verdict
-    assert d.actions()[-1]["effect"] == "drogue_force" and "set aside" in d.actions()[-1]["action"]
+    start = d.context.start_measurement
+    assert start.samples == 40 and start.sigmas[0] < 0.02 and start.sigmas[2] < 0.2  # deg, deg/s
+    fit = d.selected[-1]
+    held = d.model.start_rows(np.asarray(fit.x)) / start.weight_deg  # predicted minus measured, in sigmas
+    assert np.all(np.abs(held) < 1.5)
+    assert 1 - fit.heldout_total_deg / fit.heldout_before_total_deg < 0.8
+    assert "no candidate explains: the reference does not move like the measurement" in d.verdict
 
 
 def test_what_no_fit_uses_is_said_with_where_and_why():

@@ -2,13 +2,34 @@
 
 from __future__ import annotations
 
-from drogue.diagnose.selection import NOISE_FLOOR_FACTOR, EffectFit, accepted, needed, start_absorbs_gap
+import numpy as np
+import pytest
+
+from drogue.diagnose.effects import EFFECTS
+from drogue.diagnose.selection import (
+    MAX_FOLDS,
+    NOISE_FLOOR_FACTOR,
+    EffectFit,
+    beats,
+    canonical,
+    contiguous_halves,
+    interleaved_folds,
+    named,
+    paired_difference,
+    start_absorbs_gap,
+    told_apart,
+)
+from drogue.diagnose.sets import candidate_sets, proper_subsets, selected_chain
 
 
-def _fit(before: float, after: float, heldout_before: float, heldout_after: float, effects=("time_offset",), bic: float = -10.0) -> EffectFit:
+def _fit(before: float, after: float, heldout_before: float, heldout_after: float, effects=("time_offset",), error=None) -> EffectFit:
     both = lambda v: {"pitch": v, "yaw": v}  # noqa: E731
+    n = 400
+    if error is None:  # white withheld errors of the given RMS
+        error = heldout_after * np.random.default_rng(len(effects)).standard_normal((2, n))
+        error *= heldout_after / np.sqrt(np.mean(error**2))
     return EffectFit(
-        name=effects[-1],
+        name=effects[-1] if effects else "reference",
         effects=tuple(effects),
         params={},
         param_sigmas={},
@@ -16,45 +37,100 @@ def _fit(before: float, after: float, heldout_before: float, heldout_after: floa
         rms_after_deg=both(after),
         heldout_rms_before_deg=both(heldout_before),
         heldout_rms_after_deg=both(heldout_after),
-        aic_delta=bic,
-        bic_delta=bic,
+        aic_delta=-10.0,
+        bic_delta=-10.0,
         side="kinematic",
-        samples=100,
+        samples=n,
+        heldout_error_deg=error,
     )
 
 
-def test_a_step_must_clear_the_noise_floor_withheld_and_in_the_record():
+def test_folds_interleave_blocks_shorter_than_the_oscillation_over_the_whole_record():
+    t = 46826.0 + np.arange(700) / 200  # 3.5 s
+    usable = t >= t[0] + 0.2
+    folds = interleaved_folds(t, usable)
+    assert len(folds) == MAX_FOLDS  # 3.3 s in 7 blocks of 0.47 s, one per fold
+    assert np.array_equal(np.logical_or.reduce(folds), usable) and sum(int(f.sum()) for f in folds) == usable.sum()
+    spans = [t[f].max() - t[f].min() for f in folds]
+    assert max(spans) < 0.5
+    # 7 s: 14 blocks dealt in turn into 7 folds, each fold two blocks 3.3 s apart
+    t7 = 46826.0 + np.arange(1400) / 200
+    folds7 = interleaved_folds(t7, t7 >= t7[0] + 0.2)
+    assert len(folds7) == MAX_FOLDS and all(t7[f].max() - t7[f].min() > 3.0 for f in folds7)
+    # a short record still has four blocks
+    short = t[:300]
+    assert len(interleaved_folds(short, short >= short[0] + 0.2)) == 4
+    first, second = contiguous_halves(usable)
+    assert t[first].max() < t[second].min() and abs(int(first.sum()) - int(second.sum())) <= 1
+
+
+def test_two_sets_are_told_apart_only_by_more_than_the_noise_can_make():
+    rng = np.random.default_rng(3)
+    noise = 0.01 * rng.standard_normal((2, 400))
+    truth = _fit(0.3, 0.01, 0.3, 0.01, error=noise)
+    # a rival that predicts 0.02 deg differently everywhere: told apart at a resolution of 0.001 deg, not at 0.01
+    rival = _fit(0.3, 0.02, 0.3, 0.022, effects=("angle_bias",), error=noise + 0.02)
+    mean, sigma = paired_difference(truth, rival, 0.001)
+    assert mean == pytest.approx(np.mean((noise + 0.02) ** 2 - noise**2)) and sigma == pytest.approx(2 * 0.02 * 0.001)
+    assert told_apart(truth, rival, 0.001) and not told_apart(rival, truth, 0.001)
+    assert not told_apart(truth, rival, 0.01)
+    # the same predictions are never told apart
+    assert not told_apart(truth, truth, 1e-9)
+
+
+def test_a_larger_set_must_beat_its_subset_by_the_noise_floor_withheld_and_in_the_record():
     noise = 0.01
+    smaller = _fit(0.3, 0.30, 0.3, 0.30, effects=())
     # the case that made the rule: the whole record's fit barely moves (0.0111 -> 0.0102 deg) while the withheld
-    # residual falls from 0.14 to 0.011 deg: the smaller set's half refits fell short, the effect adds nothing
-    assert not accepted(_fit(0.0111, 0.0102, 0.14, 0.011), noise)
-    # a real effect removes the noise floor from both
-    assert accepted(_fit(0.30, 0.011, 0.32, 0.012), noise)
-    # withheld and in-sample gains just below the floor (in quadrature) are not enough
+    # residual falls from 0.14 to 0.011 deg: the smaller set's refits fell short, the effect adds nothing
+    assert not beats(_fit(0.3, 0.0102, 0.3, 0.011), _fit(0.3, 0.0111, 0.3, 0.14, effects=("angle_bias",)), noise, 1e-4)
+    assert beats(_fit(0.30, 0.011, 0.32, 0.012), smaller, noise, 1e-4)
+    # withheld gains just below the floor (in quadrature) are not enough
     floor = NOISE_FLOOR_FACTOR * noise
     just_below = (floor**2 + 0.01**2) ** 0.5 - 1e-4
-    assert not accepted(_fit(0.30, 0.011, just_below, 0.01), noise)
-    assert accepted(_fit(0.30, 0.011, just_below + 2e-4, 0.01), noise)
-    # the information criterion must agree, and the withheld gap must shrink by a tenth
-    assert not accepted(_fit(0.30, 0.011, 0.32, 0.012, bic=1.0), noise)
-    assert not accepted(_fit(0.30, 0.011, 0.32, 0.295), noise)
+    near = _fit(0.3, 0.3, just_below, just_below, effects=())
+    assert not beats(_fit(0.30, 0.011, just_below, 0.01), near, noise, 1e-5)
+    # nor a withheld gain under a tenth, nor one the record cannot resolve
+    assert not beats(_fit(0.30, 0.011, 0.32, 0.295), _fit(0.3, 0.3, 0.32, 0.32, effects=()), noise, 1e-4)
+    assert not beats(_fit(0.30, 0.011, 0.32, 0.012), smaller, noise, 1.0)
 
 
-def test_an_effect_is_kept_only_if_dropping_it_costs_what_adding_it_must_bring():
-    noise = 0.01
-    full = _fit(0.30, 0.0102, 0.30, 0.011)
-    # without it: withheld 0.14, but the whole record's fit the same to the noise: not needed
-    assert not needed(full, _fit(0.30, 0.0111, 0.30, 0.14), noise)
-    assert needed(full, _fit(0.30, 0.08, 0.30, 0.14), noise)
+def test_a_start_refitted_fit_that_does_not_predict_its_halves_is_the_start_absorbing_the_gap():
+    # in-sample 0.24 deg, the halves predicted each from the other to 2.64 deg of a 3.02 deg gap: fits, does not predict
+    fit = _fit(3.0, 0.24, 3.02, 0.5, effects=("initial_state", "wind"))
+    assert start_absorbs_gap(fit, halves_deg=2.64, gap_deg=3.02)
+    # the same numbers without the start refitted, or halves that take most of the gap away, are not
+    assert not start_absorbs_gap(_fit(3.0, 0.24, 3.02, 0.5, effects=("time_offset",)), halves_deg=2.64, gap_deg=3.02)
+    assert not start_absorbs_gap(fit, halves_deg=1.2, gap_deg=3.02)
+    assert not start_absorbs_gap(fit, halves_deg=float("nan"), gap_deg=3.02)
 
 
-def test_a_start_refitted_fit_that_does_not_predict_is_the_start_absorbing_the_gap():
-    # in-sample 0.24 deg, withheld 3.02 -> 2.64 deg: fits, does not predict
-    assert start_absorbs_gap(_fit(3.0, 0.24, 3.02, 2.64, effects=("start", "wind")), gap_deg=3.02)
-    # the same numbers without the start refitted, or a fit that takes most of the withheld gap away, are not
-    assert not start_absorbs_gap(_fit(3.0, 0.24, 3.02, 2.64, effects=("time_offset",)), gap_deg=3.02)
-    assert not start_absorbs_gap(_fit(3.0, 0.24, 3.02, 1.2, effects=("start", "wind")), gap_deg=3.02)
-    # a later step is judged on the whole gap, not on what the earlier steps left: a bias took 0.88 deg of withheld
-    # gap to 0.21, a Cm_q change with the start refitted fits the rest to the noise in-sample and predicts 0.13 deg
-    assert not start_absorbs_gap(_fit(0.18, 0.016, 0.21, 0.13, effects=("start", "angle_bias", "amplitude_dependent_cmq")), gap_deg=0.88)
-    assert start_absorbs_gap(_fit(0.18, 0.016, 0.21, 0.13, effects=("start", "angle_bias", "amplitude_dependent_cmq")), gap_deg=0.21)
+def test_the_start_goes_with_every_dynamics_effect_and_is_named_only_alone():
+    assert canonical(["drogue_force"]) == {"drogue_force", "initial_state"}
+    assert canonical(["angle_bias"]) == {"angle_bias"}
+    assert named(("initial_state", "drogue_force", "angle_bias")) == ["drogue_force", "angle_bias"]
+    assert named(("initial_state", "angle_bias")) == ["initial_state", "angle_bias"]
+
+
+def test_every_set_of_up_to_three_is_searched_once_and_subsets_include_the_reference():
+    legacy = [e for e in EFFECTS.values() if e.name != "legacy_alignment"]
+    sets = candidate_sets(legacy)
+    # 9 candidates (5 on the measurement side, the start, 3 dynamics): 129 combinations, of which those with the start
+    # beside a dynamics effect are that effect's own set as fitted: 25 measurement-side sets, 16 with the start alone
+    # among the dynamics, 3 x 16 + 3 x 6 + 1 with dynamics
+    assert len(sets) == len(set(sets)) and all(len(named(tuple(s))) <= 3 for s in sets)
+    assert frozenset({"initial_state", "drogue_force"}) in sets and frozenset({"drogue_force"}) not in sets
+    assert len(sets) == 25 + 16 + 3 * 16 + 3 * 6 + 1
+    subsets = proper_subsets(frozenset({"initial_state", "drogue_force", "angle_bias"}))
+    assert frozenset() in subsets and frozenset({"initial_state"}) in subsets and frozenset({"initial_state", "angle_bias"}) in subsets
+    assert frozenset({"drogue_force", "angle_bias"}) not in subsets  # that is the set itself, as fitted
+
+
+def test_the_selected_set_is_told_as_nested_steps_each_against_the_one_before():
+    a = _fit(0.3, 0.1, 0.3, 0.12, effects=("angle_bias",))
+    b = _fit(0.3, 0.2, 0.3, 0.22, effects=("time_offset",))
+    both = _fit(0.3, 0.011, 0.3, 0.012, effects=("angle_bias", "time_offset"))
+    fits = {frozenset(f.effects): f for f in (a, b, both)}
+    chain = selected_chain(both, fits)
+    assert [s.name for s in chain] == ["angle_bias", "time_offset"]
+    assert chain[1].heldout_rms_before_deg == a.heldout_rms_after_deg and chain[0].heldout_rms_before_deg == a.heldout_rms_before_deg

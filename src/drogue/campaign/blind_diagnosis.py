@@ -33,6 +33,7 @@ from drogue.angles import AngleSeries
 from drogue.calibration import load_camera
 from drogue.diagnose import diagnose
 from drogue.diagnose.effects import EFFECTS, TRAJECTORY_SIGMA_M_S, GapContext, GapModel, changed_scenario
+from drogue.diagnose.selection import canonical
 from drogue.engine import run_tasks
 from drogue.errors import DrogueError
 from drogue.scenario import load_scenario
@@ -52,6 +53,7 @@ SIZES = {
     "camera_misalignment": [(0.1, 0.6), (0.1, 0.6), (0.1, 0.6)],
     "lens_distortion": [(0.002, 0.008)],
     "chute_averaging": [(0.1, 0.3)],  # away from 0.5
+    "initial_state": [(0.3, 1.0), (0.3, 1.0), (2.0, 8.0), (2.0, 8.0), (0.0, 0.0), (0.0, 0.0)],  # the scenario's start off the flight's
     "drogue_force": [(0.08, 0.25)],  # away from 1
     "wind": [(2.0, 6.0), (2.0, 6.0)],
     "amplitude_dependent_cmq": [(0.02, 0.06), (0.03, 0.1)],
@@ -86,6 +88,7 @@ class Case:
     sigmas: dict[str, float] = field(default_factory=dict)
     identifiable: dict[str, bool] = field(default_factory=dict)
     first: str = "none"
+    alternatives: list[list[str]] = field(default_factory=list)
     shrink: float = float("nan")
     seconds: float = float("nan")
     error: str = ""
@@ -243,8 +246,9 @@ def run_case(case: Case, seed: int, frames: int | None = None, candidates: list[
             record.measured, record.nominal, camera, vehicle, scenario=given, model=case.model, trajectory=trajectory, candidates=candidates
         )
         case.seconds = time.perf_counter() - started
-        case.selected = [s.effects[-1] for s in diagnosis.selected]
+        case.selected = [s.name for s in diagnosis.selected]
         case.first = case.selected[0] if case.selected else "none"
+        case.alternatives = [list(a.effects) for a in diagnosis.alternatives]
         if diagnosis.selected:
             last = diagnosis.selected[-1]
             case.params, case.sigmas, case.identifiable = last.params, last.param_sigmas, last.identifiable
@@ -321,6 +325,13 @@ def _recovery(c: Case) -> list[dict]:
     return out
 
 
+def _listed(c: Case) -> bool:
+    """Whether the case's true set is among the sets its diagnosis listed (an effect-free case's: nothing selected)."""
+    if not c.hidden:
+        return not c.selected
+    return any(canonical(a) == canonical(c.hidden) for a in c.alternatives)
+
+
 def _share(values) -> float | None:
     values = list(values)
     return float(np.mean(values)) if values else None
@@ -365,10 +376,12 @@ def score(cases: list[Case]) -> dict:
         "identification_accuracy": _share(c.first == next(iter(c.hidden)) for c in single),
         "false_selection_rate": _share(bool(c.selected) for c in free),
         "false_selection_rate_with_systematic": _share(bool(c.selected) for c in free if c.systematic_deg),
-        "two_effects_all_found": _share(set(c.hidden) <= set(c.selected) for c in pairs),
-        "three_effects_all_found": _share(set(c.hidden) <= set(c.selected) for c in triples),
-        "no_spurious_effect": _share(set(c.selected) <= set(c.hidden) for c in single + pairs + triples),
-        "no_spurious_effect_several": _share(set(c.selected) <= set(c.hidden) for c in pairs + triples),
+        "two_effects_all_found": _share(canonical(c.hidden) <= canonical(c.selected) for c in pairs),
+        "three_effects_all_found": _share(canonical(c.hidden) <= canonical(c.selected) for c in triples),
+        "no_spurious_effect": _share(canonical(c.selected) <= canonical(c.hidden) for c in single + pairs + triples),
+        "no_spurious_effect_several": _share(canonical(c.selected) <= canonical(c.hidden) for c in pairs + triples),
+        "true_set_among_alternatives": _share(_listed(c) for c in ok),
+        "alternatives_median": float(np.median([len(c.alternatives) for c in ok if c.alternatives])) if any(c.alternatives for c in ok) else None,
         "params_within_15_percent": _share(singles <= 0.15) if singles.size else None,
         "param_relative_error_median": float(np.median(singles)) if singles.size else None,
         "param_relative_error_p90": float(np.percentile(singles, 90)) if singles.size else None,

@@ -28,7 +28,6 @@ No I/O here; :func:`write_diagnosis` stores a result as MCAP.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,7 +37,8 @@ from numpy.typing import NDArray
 from drogue.angles import AngleSeries, CanopySeries
 from drogue.compare.alignment import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, compare
 from drogue.compare.canopies import QuantityComparison, canopy_report, compare_canopies
-from drogue.diagnose.effects import EFFECTS, START, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel
+from drogue.diagnose.alternatives import Alternative, alternatives_of
+from drogue.diagnose.effects import EFFECTS, START, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel, measure_start
 from drogue.diagnose.gap import Covariate, Window, residual_covariates, residual_windows
 from drogue.diagnose.selection import (
     NOISE_FLOOR_FACTOR,
@@ -46,11 +46,12 @@ from drogue.diagnose.selection import (
     Evaluator,
     effect_named,
     evaluate,
+    interleaved_folds,
     named,
     ranked,
     removed_fraction,
-    stepwise,
 )
+from drogue.diagnose.sets import search_sets
 from drogue.diagnose.verdict import effect_text, side_and_evidence, verdict_text
 from drogue.errors import DrogueError, StageOrderError
 from drogue.runfile import ANGLES_SCHEMA, RunWriter, angles_schema, jsonable
@@ -92,6 +93,9 @@ class Diagnosis:
     absorbing: list[EffectFit] = field(default_factory=list)
     canopy: dict[str, dict[str, QuantityComparison]] = field(default_factory=dict)  # the canopies compared, where both sides have them
     left_out: list[str] = field(default_factory=list)  # the measured samples no fit uses, each stretch with why (one line each)
+    alternatives: list[Alternative] = field(default_factory=list)  # the selected set first, then those the record cannot tell from it
+    unseen: list[dict] = field(default_factory=list)  # causes the record cannot show, each with why and what would
+    sets_fitted: int = 0
 
     def as_dict(self) -> dict:
         c = self.comparison.as_dict()
@@ -121,7 +125,7 @@ class Diagnosis:
             "not_tried": self.not_tried,
             "selected": [
                 {
-                    "name": s.effects[-1],
+                    "name": s.name,
                     "params": s.params,
                     "param_sigmas": s.param_sigmas,
                     "rms_after_deg": s.rms_after_deg,
@@ -132,6 +136,9 @@ class Diagnosis:
                 }
                 for s in self.selected
             ],
+            "alternatives": [a.as_dict() for a in self.alternatives],
+            "unseen": self.unseen,
+            "sets_fitted": self.sets_fitted,
             "side": self.side,
             "evidence": self.evidence,
             "verdict": self.verdict,
@@ -285,7 +292,7 @@ def diagnose(
         selected=search.selected,
         side=side,
         evidence=evidence,
-        verdict=verdict_text(comparison, search.singles, search.selected, search.absorbing, side, noise, context),
+        verdict=verdict_text(comparison, search.singles, search.selected, search.absorbing, side, noise, context, search.alternatives),
         warnings=warnings,
         noise_deg=noise,
         model=search.model,
@@ -293,6 +300,8 @@ def diagnose(
         absorbing=search.absorbing,
         canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
         left_out=left_out_text(context.bet_s, usable, scenario),
+        alternatives=search.alternatives,
+        sets_fitted=search.sets_fitted,
     )
 
 
@@ -309,8 +318,8 @@ def _require_series(**series: AngleSeries) -> None:
 @dataclass(frozen=True)
 class _Setup:
     """What every fit of a diagnosis shares: the gap's context, which samples the fits use, the measurement's noise
-    (deg) and the folds every fit is judged on, each predicted from a fit to the others: today the two contiguous
-    halves of the used samples."""
+    (deg) and the folds every fit is judged on, each predicted from a fit to the others (interleaved blocks,
+    :func:`~drogue.diagnose.selection.interleaved_folds`)."""
 
     context: GapContext
     usable: NDArray[np.bool_]
@@ -339,52 +348,54 @@ def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scena
         model=model,
         trajectory=trajectory if scenario is not None else None,
         velocity_weight_deg_per_m_s=noise / TRAJECTORY_SIGMA_M_S,
+        start_measurement=measure_start(t, pitch, yaw, float(t[usable][0]), noise) if scenario is not None else None,
     )
-    index = np.nonzero(usable)[0]
-    middle = index[index.size // 2]
-    halves = (usable & (np.arange(t.size) < middle), usable & (np.arange(t.size) >= middle))
-    return _Setup(context, usable, noise, halves)
+    return _Setup(context, usable, noise, interleaved_folds(t, usable))
 
 
 @dataclass(frozen=True)
 class _Search:
-    """The candidates fitted: each alone (best on withheld data first), those not tried (with why), the set selected
-    step by step, the fits set aside as the start absorbing the gap, and the selected set's model."""
+    """The candidates fitted: each alone (best on withheld data first), those not tried (with why), the selected set
+    (as nested steps), the alternatives the record cannot tell from it, the fits set aside as the start absorbing the
+    gap, the selected set's model and the sets searched."""
 
     singles: list[EffectFit]
     not_tried: list[dict]
     selected: list[EffectFit]
+    alternatives: list[Alternative]
     absorbing: list[EffectFit]
     model: GapModel
+    sets_fitted: int
 
 
 def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str] | None, jobs: int) -> _Search:
-    """Every candidate fitted alone, then a set selected (nothing where the gap is within the noise floor)."""
+    """Every candidate set fitted (:func:`~drogue.diagnose.sets.search_sets`; nothing selected where the gap is within
+    the noise floor)."""
     context, usable, folds, noise = setup.context, setup.usable, setup.folds, setup.noise_deg
     # where the comparison puts the lag and the bias, the effects that are a lag and a bias start
     lag = float(np.clip(np.mean([comparison.axes[a].lag_s for a in AXES]), -LAG_REACH_S, LAG_REACH_S))
     starts = {"time_offset": np.array([lag]), "angle_bias": np.array([comparison.axes["pitch"].bias_deg, comparison.axes["yaw"].bias_deg])}
     tried, not_tried = _candidates(candidates, context)
-    # a dynamics effect changes the start that best matches the measurement: every fit with one refits the start too
-    # (re-simulated), and a candidate alone is judged against the start refitted alone (else it would take the credit
-    # for a better start); the measurement-side effects take the reference as it is, its start with it
-    restarted = evaluate([START], context, usable, folds, starts) if any(e.side == "dynamics" for e in tried) else None
-    if restarted is not None:  # the dynamics fits start from the refitted start
-        starts = starts | {"start": np.asarray(restarted.x)}
-    trial = _Trials(context, setup, restarted)
+    reference = evaluate([], context, usable, folds, starts)
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with Evaluator(jobs) as run:
-        singles = ranked(run([trial([], e, None, starts) for e in tried]))
-        withheld = GapModel(context, []).predict(np.empty(0))
-        pitch, yaw = context.pitch_deg, context.yaw_deg
-        used = np.logical_or.reduce(folds)
-        withheld_gap = math.sqrt(np.mean([np.mean((m - w)[used] ** 2) for m, w in zip((pitch, yaw), withheld)]))
-        selected, absorbing = (
-            ([], []) if gap <= NOISE_FLOOR_FACTOR * noise else stepwise(singles, tried, trial, context, starts, run, noise, withheld_gap)
+        # a dynamics effect changes the start that best matches the measurement: every set with one refits the start,
+        # held to what the film's first frames show; the sets start from the start fitted alone
+        dynamics = [e for e in tried if e.side == "dynamics"]
+        if dynamics and START not in tried:
+            tried = [START, *tried]
+        restarted = run([([START], context, usable, folds, starts)]) if dynamics else []
+        if restarted:
+            starts = starts | {START.name: np.asarray(restarted[0].x)}
+        found = search_sets(
+            tried, context, usable, folds, starts, run, noise, reference, select=gap > NOISE_FLOOR_FACTOR * noise, fitted=tuple(restarted)
         )
+    singles = ranked([f for key, f in found.fits.items() if key and len(named(tuple(key))) == 1])
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
+    selected = found.selected
     model = GapModel(context, [effect_named(n) for n in selected[-1].effects]) if selected else GapModel(context, [])
-    return _Search(singles, not_tried, selected, absorbing, model)
+    alternatives = alternatives_of(found.alternatives, context, found.resolution_deg)
+    return _Search(singles, not_tried, selected, alternatives, found.absorbing, model, len(found.fits) - 1)
 
 
 def diagnose_against_scenario(
@@ -412,7 +423,7 @@ def diagnose_against_scenario(
     if reference is None:
         flown = simulate(matched, model)
         reference, reference_canopy = flown.series(f"{scenario.name} {model} (matched)"), canopy_series(flown, matched, camera)
-    return diagnose(
+    diagnosis = diagnose(
         measured,
         reference,
         camera=camera,
@@ -425,6 +436,23 @@ def diagnose_against_scenario(
         measured_canopy=measured_canopy,
         reference_canopy=reference_canopy,
     )
+    if trajectory is None and "time_offset" not in {n for s in diagnosis.selected for n in s.effects}:
+        diagnosis.unseen.append(CLOCK_UNSEEN)
+        diagnosis.verdict += f" A clock offset is unseen here: {CLOCK_UNSEEN['reason']}; {CLOCK_UNSEEN['would_show']} would show it."
+    return diagnosis
+
+
+#: What a record matched on its own start cannot show (:func:`diagnose_against_scenario` without a trajectory).
+CLOCK_UNSEEN = {
+    "name": "time_offset",
+    "reason": (
+        "the scenario's start is matched on the film itself, so a film clock off BET moves the matched start with it, and "
+        "over a few seconds the flight's speed and altitude change too little for the drogues' motion to show the shift"
+    ),
+    "would_show": (
+        "a best-estimated trajectory (--trajectory), or a sync pair against an independent clock (an event seen on the film and in the BET),"
+    ),
+}
 
 
 def _vehicle_geometry(vehicle, reference: AngleSeries, warnings: list[str]) -> tuple[NDArray | None, NDArray | None]:
@@ -500,39 +528,6 @@ def _candidates(candidates: list[str] | None, context: GapContext) -> tuple[list
     return tried, not_tried
 
 
-class _Trials:
-    """The arguments of :func:`~drogue.diagnose.selection.evaluate` for a candidate alone, added to a chosen set (all
-    refitted jointly), or a given set refitted jointly; the start goes with every set that re-simulates."""
-
-    def __init__(self, context: GapContext, setup: _Setup, restarted: EffectFit | None):
-        self.context, self.usable, self.folds, self.restarted = context, setup.usable, setup.folds, restarted
-
-    @staticmethod
-    def with_start(effects: list[Effect]) -> list[Effect]:
-        effects = [e for e in effects if e.name != "start"]
-        return [START, *effects] if any(e.side == "dynamics" for e in effects) else effects
-
-    def __call__(
-        self,
-        chosen: list[Effect],
-        effect: Effect | None,
-        previous: EffectFit | None,
-        step_starts: dict,
-        effects: list[Effect] | None = None,
-        halves_from: EffectFit | None = None,
-    ) -> tuple:
-        """``effects``: a given set (the backward elimination's, a swap's). Each withheld fold's refit continues from
-        ``halves_from``'s (default: ``previous``'s; a candidate alone from its own start)."""
-        source = halves_from or previous
-        fold_starts = source.fold_params if source is not None else ()
-        common = (self.context, self.usable, self.folds, step_starts)
-        if effects is not None:
-            return self.with_start(effects), *common, None, fold_starts
-        if previous is None:  # a candidate alone, against the start refitted alone
-            return self.with_start([effect]), *common, self.restarted if effect.side == "dynamics" else None, fold_starts
-        return self.with_start([*chosen, effect]), *common, previous, fold_starts
-
-
 def _aligned_residual(comparison: Comparison, reference: AngleSeries, context: GapContext, usable: NDArray) -> dict[str, NDArray]:
     """Where the gap lies: per axis, the measured minus the reference once the comparison's bias and lag are taken
     out, deg (NaN where not used)."""
@@ -585,7 +580,7 @@ def write_diagnosis(path, diagnosis: Diagnosis, provenance_record: dict) -> None
         # each selected step's correction: what the effects chosen so far add to the reference, as a series
         context = diagnosis.context
         for k, step in enumerate(diagnosis.selected, start=1):
-            topic = f"/diagnose/correction/{k}_{step.effects[-1]}"
+            topic = f"/diagnose/correction/{k}_{step.name}"
             pitch, yaw = GapModel(context, [effect_named(n) for n in step.effects]).predict(np.asarray(step.x))
             run.add_topic(
                 topic,

@@ -23,6 +23,7 @@ No I/O; everything vectorized over samples.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -78,6 +79,23 @@ class Effect:
     description: str
     other_starts: tuple[tuple[float, ...], ...] = ()
 
+
+#: The start refitted: with every dynamics effect (a change of the dynamics changes the start that best matches the
+#: measurement), and alone as a candidate of its own (the scenario's start is not the flight's). Offsets from the
+#: scenario's start; every re-simulating fit holds it to what the film's first frames show
+#: (:class:`StartMeasurement`), so that it cannot trade for a cause.
+START = Effect(
+    "initial_state",
+    ("start_pitch_deg", "start_yaw_deg", "start_q_deg_s", "start_r_deg_s", "start_roll_deg", "start_p_deg_s"),
+    (0.0,) * 6,
+    (0.5, 0.5, 5.0, 5.0, 5.0, 5.0),
+    (-20.0, -20.0, -200.0, -200.0, -360.0, -200.0),
+    (20.0, 20.0, 200.0, 200.0, 360.0, 200.0),
+    "dynamics",
+    frozenset({"scenario"}),
+    "the scenario's start is not the flight's: the attitude (drogue pitch and yaw, roll) and the body rates at the first "
+    "measured BET differ from the scenario's",
+)
 
 #: The library, in a fixed order (it is the order of the tables).
 EFFECTS: dict[str, Effect] = {
@@ -138,6 +156,7 @@ EFFECTS: dict[str, Effect] = {
             frozenset({"chutes"}),
             "the measured effective drogue weighs the chutes unevenly (one chute's angles, or positions averaged)",
         ),
+        START,
         Effect(
             "drogue_force",
             ("drogue_force_factor",),
@@ -191,19 +210,105 @@ EFFECTS: dict[str, Effect] = {
 #: The ground velocity's uncertainty a best-estimated trajectory is taken to have, m/s (a BET's from radar and GPS).
 TRAJECTORY_SIGMA_M_S = 0.1
 
-#: Not a candidate: the start refitted along with every dynamics effect (a change of the dynamics changes the start that best
-#: matches the measurement), and alone as the dynamics effects' baseline. Offsets from the scenario's start.
-START = Effect(
-    "start",
-    ("start_pitch_deg", "start_yaw_deg", "start_q_deg_s", "start_r_deg_s", "start_roll_deg", "start_p_deg_s"),
-    (0.0,) * 6,
-    (0.5, 0.5, 5.0, 5.0, 5.0, 5.0),
-    (-20.0, -20.0, -200.0, -200.0, -360.0, -200.0),
-    (20.0, 20.0, 200.0, 200.0, 360.0, 200.0),
-    "dynamics",
-    frozenset({"scenario"}),
-    "the start refitted: the attitude (drogue pitch and yaw, roll) and the body rates at the first measured BET",
-)
+
+#: The film's first frames that no fit uses (within LAG_REACH_S of the scenario's start) measure the start when there are
+#: at least this many of them.
+MIN_START_SAMPLES = 5
+
+
+@dataclass(frozen=True)
+class StartMeasurement:
+    """What the film's first frames show of the start: the effective pitch and yaw and their rates at ``bet_s``, with
+    their sigmas, from a quadratic through the first frames no fit uses (:func:`measure_start`). Every re-simulating
+    fit takes them as four measurements (:meth:`GapModel.start_rows`: the prediction at the same frames through the
+    same quadratic, so the quadratic's own error over the frames cancels), so the start is held to what the film
+    shows and only what it does not show (roll, roll rate) is free to trade.
+
+    Attributes
+    ----------
+    bet_s : float
+        Where they are taken (the middle of the first frames), BET, s.
+    frames_bet_s : ndarray (n,)
+        The first frames' BETs, s.
+    operator : ndarray (2, n)
+        The quadratic's value and slope at ``bet_s`` as weights on the frames' angles (deg -> deg, deg/s).
+    values : ndarray (4,)
+        Pitch (deg), yaw (deg), pitch rate (deg/s), yaw rate (deg/s).
+    sigmas : ndarray (4,)
+        Their sigmas, same units (the quadratic's covariance, its residual's serial correlation counted).
+    weight_deg : float
+        What one sigma weighs in a fit's residual, deg: the angles' noise times sqrt(n / n_eff), a measurement of the
+        start counted as the angles' own chi-square counts them (a fit that leaves more than the noise weighs it in
+        proportion, :meth:`~drogue.diagnose.selection._Fitter.fit`).
+    noise_deg : float
+        The angles' noise the weight is made of, deg.
+    """
+
+    bet_s: float
+    frames_bet_s: NDArray[np.float64]
+    operator: NDArray[np.float64]
+    values: NDArray[np.float64]
+    sigmas: NDArray[np.float64]
+    weight_deg: float
+    noise_deg: float
+
+    @property
+    def samples(self) -> int:
+        return int(self.frames_bet_s.size)
+
+    def of(self, pitch_deg: NDArray, yaw_deg: NDArray) -> NDArray[np.float64]:
+        """Angles at the first frames (deg) as the four numbers: pitch, yaw, their rates (deg, deg/s)."""
+        p, y = self.operator @ pitch_deg, self.operator @ yaw_deg
+        return np.array([p[0], y[0], p[1], y[1]])
+
+    def as_dict(self) -> dict:
+        names = ("pitch_deg", "yaw_deg", "pitch_rate_deg_s", "yaw_rate_deg_s")
+        return {
+            "bet_s": self.bet_s,
+            "samples": self.samples,
+            **{n: float(v) for n, v in zip(names, self.values)},
+            **{f"{n}_sigma": float(v) for n, v in zip(names, self.sigmas)},
+        }
+
+
+def measure_start(t: NDArray, pitch: NDArray, yaw: NDArray, first_used_s: float, noise_deg: float) -> StartMeasurement | None:
+    """The start as the film's first frames show it (:class:`StartMeasurement`): a quadratic in time through the
+    measured samples before ``first_used_s`` (BET, s; those no fit uses), per axis; None with fewer than
+    :data:`MIN_START_SAMPLES` of them.
+
+    Parameters
+    ----------
+    t : ndarray (N,)
+        BET, s.
+    pitch, yaw : ndarray (N,)
+        Effective angles, deg.
+    first_used_s : float
+        The first BET a fit uses, s.
+    noise_deg : float
+        The angles' noise, deg (the floor of the sigmas' scale).
+    """
+    from drogue.signal import ar1_effective_samples  # beside its one use
+
+    head = t < first_used_s
+    n = int(head.sum())
+    if n < MIN_START_SAMPLES:
+        return None
+    th = t[head]
+    middle = 0.5 * (th[0] + th[-1])
+    design = np.stack([np.ones(n), th - middle, (th - middle) ** 2], axis=1)
+    inverse = np.linalg.pinv(design.T @ design)
+    operator = (inverse @ design.T)[:2]
+    variances, factors = [], []
+    for series in (pitch[head], yaw[head]):
+        residual = series - design @ (inverse @ design.T @ series)
+        factor = n / ar1_effective_samples(residual)
+        scale = max(float(np.sqrt(np.sum(residual**2) / max(n - 3, 1))), noise_deg)
+        variances.append(np.diag(inverse)[:2] * scale**2 * factor)
+        factors.append(factor)
+    weight = noise_deg * math.sqrt(max(factors))
+    m = StartMeasurement(float(middle), th, operator, np.zeros(4), np.ones(4), float(weight), float(noise_deg))
+    sd = np.sqrt(np.array([variances[0][0], variances[1][0], variances[0][1], variances[1][1]]))
+    return replace(m, values=m.of(pitch[head], yaw[head]), sigmas=sd)
 
 
 @dataclass
@@ -234,6 +339,8 @@ class GapContext:
     velocity_weight_deg_per_m_s : float
         What one m/s of the trajectory's velocity weighs against one degree of angle in those fits
         (the angles' noise over the trajectory's, :data:`TRAJECTORY_SIGMA_M_S`).
+    start_measurement : StartMeasurement or None
+        What the film's first frames show of the start (held in every re-simulating fit).
     """
 
     bet_s: NDArray[np.float64]
@@ -247,6 +354,7 @@ class GapContext:
     model: str = "legacy"
     trajectory: object | None = None
     velocity_weight_deg_per_m_s: float = 0.0
+    start_measurement: StartMeasurement | None = None
 
     @property
     def trajectory_bet_s(self) -> NDArray[np.float64]:
@@ -398,10 +506,21 @@ class GapModel:
         measured = np.array([np.interp(at, c.trajectory.bet_s, c.trajectory.velocity_m_s[i]) for i in range(3)])
         return (c.velocity_weight_deg_per_m_s * (measured - flown[1])).ravel()
 
+    def start_rows(self, x: NDArray) -> NDArray[np.float64]:
+        """The start's measurement (:class:`StartMeasurement`) against the prediction at the same first frames through
+        the same quadratic: pitch, yaw and their rates, predicted minus measured over their sigmas, times the
+        measurement's weight (deg): (4,); empty when the prediction does not re-simulate or the film's first frames
+        measure no start."""
+        m = self.context.start_measurement
+        if m is None or not self.dynamics:
+            return np.empty(0)
+        p, y = self.predict(x, at=m.frames_bet_s, hold=True)
+        return m.weight_deg * (m.of(p, y) - m.values) / m.sigmas
+
     def _interpolants(self, base: AngleSeries):
         """A function of BET giving a base series' per-chute (or effective) pitch and yaw, (C, N) each, deg: one cubic
         spline through every series at once when the base has no gap (a re-simulation: the same spline as the
-        Interpolant's), else an
+        Interpolant's; :class:`_SplineWeights` makes it a matrix product at BETs asked for again), else an
         :class:`~drogue.compare.alignment.Interpolant` per series (NaN across gaps); NaN outside the base. Built once."""
         key = id(base)
         found = self._spline_cache.get(key)
@@ -413,12 +532,10 @@ class GapModel:
             stacked = np.array(series, float)
             steps = np.diff(base.bet_s)
             if steps.size >= 3 and np.all(np.isfinite(stacked)) and steps.min() > 0 and steps.max() <= 1.5 * np.median(steps):
-                from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
-
-                spline, first, last = CubicSpline(base.bet_s, stacked.T), base.bet_s[0] - 1e-12, base.bet_s[-1] + 1e-12
+                weights = _SplineWeights.of(base.bet_s)
 
                 def at(t: NDArray) -> NDArray:
-                    return np.where((t >= first) & (t <= last), spline(t).T, np.nan)
+                    return weights.apply(t, stacked)
             else:
                 pieces = [Interpolant(base.bet_s, y) for y in series]
 
@@ -436,8 +553,10 @@ class GapModel:
         angles = self._interpolants(base)(np.asarray(t, float))
         return angles[: angles.shape[0] // 2], angles[angles.shape[0] // 2 :]
 
-    def predict(self, x: NDArray, at: NDArray | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Predicted effective pitch and yaw (deg) at the measured samples (or at ``at``), NaN where the reference has none.
+    def predict(self, x: NDArray, at: NDArray | None = None, hold: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Predicted effective pitch and yaw (deg) at the measured samples (or at ``at``), NaN where the reference has none
+        (``hold``: the reference held at its ends instead, as the start's measurement is taken where a clock offset can
+        reach before the re-simulation's start).
 
         Raises
         ------
@@ -449,6 +568,8 @@ class GapModel:
         base = self._base(x)
         lag = self.params_of(x, "time_offset")
         when = t - (lag[0] if lag is not None else 0.0)
+        if hold:
+            when = np.clip(when, base.bet_s[0], base.bet_s[-1])
         pitch, yaw = self.base_angles(base, when)
         if base.chute_names:
             attach, trail = c.attach_points_m, c.trailing_distance_m
@@ -478,6 +599,70 @@ class GapModel:
         if bias is not None:
             p, y = p + bias[0], y + bias[1]
         return p, y
+
+
+class _SplineWeights:
+    """The cubic spline through values on one grid of BETs, as a linear map: the spline of the identity, evaluated at
+    the BETs asked for, is the matrix W with spline(t) = W @ values. A cubic spline's weights fall by about 3.7 times
+    a knot away from the point, so each row is kept over the BAND knots either side of its nearest (what is dropped
+    is below 1e-9 of the values). Every re-simulation of a diagnosis shares its grid and is asked for at the same
+    measured BETs, so the band is built once per grid and set of BETs (the second time they are asked for: a lagged
+    set asked once goes through the spline itself)."""
+
+    BAND = 16
+
+    _grids: dict[int, _SplineWeights] = {}
+
+    def __init__(self, grid: NDArray[np.float64]):
+        from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
+
+        self.grid = grid
+        self.identity = CubicSpline(grid, np.eye(grid.size))
+        self.first, self.last = grid[0] - 1e-12, grid[-1] + 1e-12
+        self.seen: dict[int, int] = {}
+        self.matrices: dict[int, NDArray[np.float64]] = {}
+
+    @classmethod
+    def of(cls, grid: NDArray[np.float64]) -> _SplineWeights:
+        key = hash(np.asarray(grid, float).tobytes())
+        found = cls._grids.get(key)
+        if found is None or found.grid.size != grid.size:
+            if len(cls._grids) > 16:
+                cls._grids.clear()
+            found = cls._grids[key] = cls(np.array(grid, float))
+        return found
+
+    def apply(self, t: NDArray, values: NDArray) -> NDArray:
+        """The spline through ``values`` ((S, G): S series on the grid) at the BETs ``t`` ((N,), s): (S, N), NaN
+        outside the grid."""
+        t = np.asarray(t, float)
+        key = hash(t.tobytes())
+        matrix = self.matrices.get(key)
+        if matrix is None:
+            self.seen[key] = self.seen.get(key, 0) + 1
+            if self.seen[key] < 2:
+                from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
+
+                out = CubicSpline(self.grid, values.T)(t).T
+                return np.where((t >= self.first) & (t <= self.last), out, np.nan)
+            if len(self.matrices) > 32:
+                self.matrices.clear()
+            full = self.identity(t)
+            nearest = np.clip(np.searchsorted(self.grid, t), 0, self.grid.size - 1)
+            columns = np.clip(nearest[:, None] + np.arange(-self.BAND, self.BAND + 1), 0, self.grid.size - 1)
+            columns = np.minimum(columns, self.grid.size - 1)
+            weights = np.take_along_axis(full, columns, axis=1)
+            # a row clipped at the grid's ends repeats an end column: its weight counted once
+            repeated = np.diff(columns, axis=1, prepend=-1) == 0
+            weights = np.where(repeated, 0.0, weights)
+            from scipy.sparse import csr_matrix  # beside its one use
+
+            rows = np.repeat(np.arange(t.size), columns.shape[1])
+            banded = csr_matrix((weights.ravel(), (rows, columns.ravel())), shape=(t.size, self.grid.size))
+            inside = (t >= self.first) & (t <= self.last)
+            matrix = self.matrices[key] = (banded, np.where(inside, 0.0, np.nan))
+        banded, outside = matrix
+        return (banded @ values.T).T + outside
 
 
 def _velocity_at(at: NDArray, bet_s: NDArray, velocity_m_s: NDArray) -> NDArray[np.float64]:
@@ -553,7 +738,7 @@ def changed_scenario(scenario, changes: dict[str, NDArray]):
         elif name == "amplitude_dependent_cmq":
             aoa = np.asarray(aero.total_aoa_deg, float)
             aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)
-        elif name == "start":
+        elif name == "initial_state":
             rates = np.asarray(scenario.body_rates_rad_s, float) + np.radians([x[5], x[2], x[3]])
             scenario = replace(
                 scenario,

@@ -1,11 +1,12 @@
-"""Fitting the candidate effects on withheld data, and selecting them (:mod:`drogue.diagnose.diagnosis`'s core).
+"""Fitting a set of candidate effects on the record and on withheld blocks of it, and the rules one set must pass
+against another (:mod:`drogue.diagnose.sets` searches the sets with them).
 
-:func:`evaluate` fits a set of effects (:mod:`drogue.diagnose.effects`) in-sample and on each
-withheld half of the record, with sigmas corrected for correlated residuals and information
-criteria on the effective sample count; :func:`stepwise` selects a set by forward selection
-with joint refits and backward elimination, under the rules below (the withheld gain, the
-noise floor, the start absorbing the gap). The re-simulating fits fly their Jacobians as one
-batch of runs. No I/O.
+:func:`evaluate` fits a set of effects (:mod:`drogue.diagnose.effects`) on the whole record, with sigmas
+corrected for correlated residuals and information criteria on the effective sample count, then predicts each
+withheld fold (interleaved blocks, :func:`interleaved_folds`) from the fit refitted without it; :func:`beats`
+says whether one set predicts the withheld blocks better than another by more than the noise can make;
+:func:`start_absorbs_gap` sets aside a fit that only matches (the contiguous halves' test). The re-simulating fits
+fly their Jacobians as one batch of runs. No I/O.
 """
 
 from __future__ import annotations
@@ -47,8 +48,16 @@ IDENTIFIABLE_START_CORRELATION = 0.99
 #: is at least this many times the noise.
 NOISE_FLOOR_FACTOR = 1.5
 
-#: The most swaps of a chosen effect for another after the backward elimination (:func:`_swapped`).
-MAX_SWAPS = 2
+#: One set beats another only where its withheld squared error is smaller by this many sigmas of the difference
+#: (paired, sample by sample, on the AR(1) effective count of the difference): within it, the record cannot tell them apart.
+DIFFERENCE_SIGMAS = 2.0
+
+#: The withheld blocks: the record is cut into blocks of about BLOCK_S (shorter than the 2.1 s oscillation, so that
+#: every fold's fit sees every phase of it and predicts by interpolation, not extrapolation), dealt in turn into at
+#: most MAX_FOLDS folds, and at least MIN_BLOCKS of them.
+BLOCK_S = 0.5
+MAX_FOLDS = 7
+MIN_BLOCKS = 4
 
 #: A fit with the start refitted whose withheld residual stays this many times its in-sample one, having removed less
 #: than ABSORBING_REMOVED of the withheld gap, is the start absorbing the gap (it matches what it sees, and does not
@@ -63,9 +72,12 @@ ABSORBING_REMOVED = 0.5
 
 @dataclass(frozen=True)
 class EffectFit:
-    """One candidate (or a set, for the stepwise steps) fitted in-sample and on withheld data.
+    """One set of candidate effects fitted on the record and on withheld folds of it.
 
-    The RMS fields are per axis, ``{"pitch": ..., "yaw": ...}``, deg.
+    The RMS fields are per axis, ``{"pitch": ..., "yaw": ...}``, deg; the ``before`` ones are the reference's, as
+    given. ``heldout_error_deg`` holds each used sample's withheld error ((2, N): pitch, yaw, measured minus predicted,
+    deg; NaN where not used), what :func:`told_apart` compares sample by sample; ``rss``: the in-sample sum of squares
+    (angles only, deg^2); ``effective_samples``: the in-sample residual's AR(1) effective count, both axes.
     """
 
     name: str
@@ -83,12 +95,20 @@ class EffectFit:
     x: tuple[float, ...] = ()
     unidentified: dict[str, str] = field(default_factory=dict)
     start_correlation: dict[str, float] = field(default_factory=dict)
-    fold_params: tuple[dict[str, tuple[float, ...]], ...] = ()
+    heldout_error_deg: NDArray[np.float64] | None = field(default=None, repr=False, compare=False)
+    rss: float = float("nan")
+    effective_samples: float = float("nan")
+    halves_deg: float = float("nan")  # the contiguous halves' withheld RMS (deg), where the start-absorbing test ran
 
     @property
     def identifiable(self) -> dict[str, bool]:
         """Per parameter: whether the record pins it (:data:`IDENTIFIABLE_SIGMAS`; ``unidentified`` says why not)."""
         return {name: name not in self.unidentified for name in self.params}
+
+    @property
+    def named(self) -> tuple[str, ...]:
+        """The set's effects as a verdict names them: the start goes with every other dynamics effect unnamed."""
+        return tuple(named(self.effects))
 
     @property
     def heldout_total_deg(self) -> float:
@@ -140,6 +160,8 @@ class _Fitter:
         self.dynamics = model.dynamics
         self.budget = 4 if self.dynamics else 100
         self.tolerances = {"ftol": DYNAMICS_TOLERANCE, "xtol": DYNAMICS_TOLERANCE} if self.dynamics else {}
+        # the start's measurement weighs in proportion to what the angles leave (:meth:`fit`): set by the first fit
+        self.hold: float | None = None if self.dynamics and model.context.start_measurement is not None else 1.0
 
     def _velocity_rows(self, pick: NDArray) -> NDArray[np.bool_]:
         """The trajectory's velocity samples inside the picked angles' span (a half's fit sees only its half's
@@ -152,14 +174,17 @@ class _Fitter:
 
     def residual(self, x: NDArray, pick: NDArray) -> NDArray:
         """Measured minus predicted angles at the picked samples (pitch then yaw, deg), then, when the scenario is
-        re-simulated against a trajectory, its weighed velocity residual over their span."""
+        re-simulated against a trajectory, its weighed velocity residual over their span, then the start's
+        measurement against the prediction (:meth:`~drogue.diagnose.effects.GapModel.start_rows`, a re-simulation's)."""
         rows = self._velocity_rows(pick) if self.dynamics and self.model.context.trajectory is not None else np.empty(0, bool)
+        held = 4 if self.dynamics and self.model.context.start_measurement is not None else 0
         try:
             p, y = self.model.predict(x)
             velocity = self.model.velocity_residual(x)[rows] if rows.size else np.empty(0)
+            start = self.model.start_rows(x)
         except DrogueError:  # a re-simulation that diverges: a bad trial, not a stop
-            return np.full(2 * int(pick.sum()) + int(rows.sum()), 1e3)
-        r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick], velocity])
+            return np.full(2 * int(pick.sum()) + int(rows.sum()) + held, 1e3)
+        r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick], velocity, -(self.hold or 1.0) * start])
         return np.where(np.isfinite(r), r, 1e3)
 
     def fit(self, pick: NDArray, x0: NDArray | None = None, evaluations: int | None = None, free: NDArray | None = None):
@@ -192,15 +217,29 @@ class _Fitter:
             at = self.residual(full(zf), pick)
             return np.stack([(self.residual(full(p), pick) - at) / h for p, h in zip(points, steps)], axis=1)
 
-        fit = least_squares(
-            lambda zf: self.residual(full(zf), pick),
-            z_start[free],
-            bounds=(z_low[free], z_high[free]),
-            jac=jacobian if self.dynamics else "2-point",
-            diff_step=FINITE_DIFFERENCE_STEP,
-            max_nfev=evaluations or self.budget * int(free.sum()),
-            **self.tolerances,
-        )
+        def solve(z0: NDArray):
+            return least_squares(
+                lambda zf: self.residual(full(zf), pick),
+                z0,
+                bounds=(z_low[free], z_high[free]),
+                jac=jacobian if self.dynamics else "2-point",
+                diff_step=FINITE_DIFFERENCE_STEP,
+                max_nfev=evaluations or self.budget * int(free.sum()),
+                **self.tolerances,
+            )
+
+        adapt = self.hold is None
+        self.hold = self.hold or 1.0
+        fit = solve(z_start[free])
+        if adapt:
+            # a fit that leaves more than the noise weighs the start's measurement against what it leaves (the residual's
+            # scale estimated, as for the angles): else a model that does not fit moves the start by a hundred sigmas to
+            # trade it for the gap, which is what the measurement is there to stop
+            angles = fit.fun[: 2 * int(pick.sum())]
+            left = float(np.sqrt(np.mean(angles**2))) / self.model.context.start_measurement.noise_deg
+            if left > 2.0:
+                self.hold = left
+                fit = solve(np.clip(fit.x, z_low[free], z_high[free]))
         fit.jac = fit.jac / scale[free]  # d residual / d parameter
         return full(fit.x), fit
 
@@ -217,22 +256,17 @@ class _Fitter:
         self.model.prefetch(plus + minus)
         return np.stack([(self.residual(p, pick) - self.residual(m, pick)) / (p - m)[k] for p, m, k in zip(plus, minus, index)], axis=1)
 
-    def refit(self, train: NDArray, x_all: NDArray, free: NDArray, start: dict[str, tuple[float, ...]] | None = None) -> NDArray:
-        """The parameters refitted on the samples ``train`` alone, by the whole record's fit (:meth:`fit`). A
+    def refit(self, train: NDArray, x_all: NDArray, free: NDArray) -> NDArray:
+        """The parameters refitted on the samples ``train`` alone (a contiguous half: the start-absorbing test). A
         measurement-side fit starts from the whole record's fit ``x_all``; a re-simulating one never does (the record's
         other half would steer it wherever the train half is flat, and the start would seem to predict what it only
-        fits): it starts from ``start``, the previous step's refit on this same half (per effect), and from the fit's
-        own starting values for the rest (the start refitted alone, an effect at doing nothing). An effect new to the set that the
-        record sees through its square near doing nothing (:attr:`Effect.other_starts`) and that is left where it
-        started is refitted from its other starts too, the best on the train samples kept."""
+        fits): it starts from the fit's own starting values (the start as the comparison left it, an effect at doing
+        nothing), and from an effect's other starts (:attr:`Effect.other_starts`) where it is left where it started,
+        the best on the train samples kept."""
         if not self.dynamics:
             return self.fit(train, x_all, evaluations=8 * (int(free.sum()) + 1), free=free)[0]
         low, high = self.model.bounds()
-        x0 = np.asarray(self.x0, float).copy()
-        for name, values in (start or {}).items():
-            if name in self.model.slices:
-                x0[self.model.slices[name]] = values
-        x0 = np.clip(x0, low, high)
+        x0 = np.clip(np.asarray(self.x0, float), low, high)
 
         def from_(x: NDArray) -> tuple[NDArray, float]:
             found, fit = self.fit(train, x, free=free)
@@ -242,7 +276,7 @@ class _Fitter:
         scale = self.model.scale()
         for effect in self.model.effects:
             at = self.model.slices[effect.name]
-            if not effect.other_starts or (start and effect.name in start) or np.any(np.abs(best[0][at] - x0[at]) > 1e-6 * scale[at]):
+            if not effect.other_starts or np.any(np.abs(best[0][at] - x0[at]) > 1e-6 * scale[at]):
                 continue
             for offset in effect.other_starts:
                 moved = x0.copy()
@@ -261,43 +295,88 @@ def _information(rss: float, rss0: float, n: int, n_eff: float, k: int) -> tuple
     return n_eff * log_ratio + 2 * k, n_eff * log_ratio + k * math.log(max(n_eff, 2.0))
 
 
-def _minima(effects: list[Effect], model: GapModel, fitter: _Fitter, usable: NDArray, free: NDArray[np.bool_]) -> list[tuple]:
-    """The in-sample fit, and for an effect seen through its square near nothing its fits started either side too:
-    each (x, the solver's result)."""
+def _minima(effects: list[Effect], model: GapModel, fitter: _Fitter, usable: NDArray, free: NDArray[np.bool_], explore) -> list[tuple]:
+    """The in-sample fit, and for an effect seen through its square near nothing its fits started either side too
+    (those named in ``explore``): each (x, the solver's result)."""
     x_all, fit = fitter.fit(usable, free=free)
     minima = [(x_all, fit)]
     for effect in effects:
-        for offset in effect.other_starts:
+        for offset in effect.other_starts if effect.name in explore else ():
             x0 = x_all.copy()
             x0[model.slices[effect.name]] += np.asarray(offset) * np.asarray(effect.scale)
             minima.append(fitter.fit(usable, x0, free=free))
     return minima
 
 
-def _withheld_fits(
-    effects: list[Effect],
-    model: GapModel,
-    fitter: _Fitter,
-    folds: tuple[NDArray, ...],
-    x_all: NDArray,
-    free: NDArray[np.bool_],
-    fold_starts: tuple[dict, ...],
-) -> tuple[list[NDArray], list[dict]]:
-    """Each withheld fold predicted from a fit to the others (refitted from ``fold_starts``, else the whole record's
-    fit): the withheld predictions per axis (deg, NaN outside the folds), and each fold's fit's parameters."""
-    size = folds[0].size
-    heldout = [np.full(size, np.nan), np.full(size, np.nan)]
-    fold_params = []
-    for k, test in enumerate(folds):
-        train = np.zeros(size, dtype=bool)
-        for j, other in enumerate(folds):
-            if j != k:
-                train |= other
-        x_fold = fitter.refit(train, x_all, free, fold_starts[k] if fold_starts else None)
-        fold_params.append({e.name: tuple(float(v) for v in x_fold[model.slices[e.name]]) for e in effects})
-        p, y = model.predict(x_fold)
+def interleaved_folds(t: NDArray[np.float64], usable: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], ...]:
+    """The withheld folds: the used samples' span cut into equal blocks of about :data:`BLOCK_S` (at least
+    :data:`MIN_BLOCKS`), dealt in turn into at most :data:`MAX_FOLDS` folds; each (N,) bool, together the used samples.
+
+    Parameters
+    ----------
+    t : ndarray (N,)
+        BET, s.
+    usable : ndarray (N,) of bool
+        The samples every fit uses.
+    """
+    index = np.nonzero(usable)[0]
+    first, last = t[index[0]], t[index[-1]]
+    blocks = max(MIN_BLOCKS, int(math.ceil((last - first) / BLOCK_S - 1e-9)))
+    block = np.minimum(((t - first) / max(last - first, 1e-12) * blocks).astype(int), blocks - 1)
+    folds = min(blocks, MAX_FOLDS)
+    return tuple(usable & (block % folds == k) for k in range(folds))
+
+
+def contiguous_halves(usable: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The used samples' two contiguous halves (the start-absorbing test's, :func:`start_absorbs_gap`)."""
+    index = np.nonzero(usable)[0]
+    middle = index[index.size // 2]
+    at = np.arange(usable.size)
+    return usable & (at < middle), usable & (at >= middle)
+
+
+#: The fractions of each fold's Gauss-Newton step tried (its train residual decides; one batch of runs).
+STEP_FRACTIONS = (1.0, 0.5, 0.25, 0.1)
+
+
+def _withheld_predictions(
+    fitter: _Fitter, folds: tuple[NDArray, ...], usable: NDArray, x_all: NDArray, jacobian: NDArray, residual: NDArray
+) -> list[NDArray]:
+    """Each withheld fold predicted from the fit refitted without it: a Gauss-Newton step from the whole record's fit
+    ``x_all`` over the other folds' rows (``jacobian``, d residual / d parameter, and ``residual`` at ``x_all``; the
+    trajectory's and the start's rows stay in every fold's fit), of which the fraction (:data:`STEP_FRACTIONS`) with
+    the least residual on those rows is taken (a parameter seen through its square can send a full step far), its
+    prediction flown exactly (the fractions as one batch of runs). Removing a seventh of the record moves a converged
+    fit by little, where one step is the refit to second order; a direction the train rows do not pin is left where it
+    was. Returns pitch and yaw (deg, NaN outside the folds)."""
+    model = fitter.model
+    index = np.nonzero(usable)[0]
+    extra = residual.size - 2 * index.size
+    sample = np.concatenate([index, index, np.full(extra, -1)])
+    scale = model.scale()
+    low, high = model.bounds()
+    scaled = jacobian * scale
+    trials = []
+    for test in folds:
+        train = (sample < 0) | ~test[np.maximum(sample, 0)]
+        # the normal equations in the parameters' typical sizes, solved over the directions the train rows pin
+        normal, gradient = scaled[train].T @ scaled[train], scaled[train].T @ residual[train]
+        values, vectors = np.linalg.eigh(normal)
+        kept = values > 1e-10 * max(float(values[-1]), 1e-300)
+        step = -vectors[:, kept] @ ((vectors[:, kept].T @ gradient) / values[kept])
+        trials.append([np.clip(x_all + fraction * scale * step, low, high) for fraction in STEP_FRACTIONS])
+    model.prefetch([x for fold in trials for x in fold])
+    heldout = [np.full(usable.size, np.nan), np.full(usable.size, np.nan)]
+    for test, candidates in zip(folds, trials):
+        pick = usable & ~test
+        costs = [float(np.sum(fitter.residual(x, pick) ** 2)) for x in candidates]
+        x = candidates[int(np.argmin(costs))]
+        try:
+            p, y = model.predict(x)
+        except DrogueError:  # the step's run diverges: this fold is not predicted (an infinite withheld error)
+            p = y = np.full(usable.size, np.inf)
         heldout[0][test], heldout[1][test] = p[test], y[test]
-    return heldout, fold_params
+    return heldout
 
 
 def _unidentified(
@@ -333,39 +412,41 @@ def evaluate(
     usable: NDArray,
     folds: tuple[NDArray, ...],
     starts: dict[str, NDArray],
-    previous: EffectFit | None = None,
-    fold_starts: tuple[dict, ...] = (),
+    inherited: dict[str, str] | None = None,
 ) -> EffectFit:
-    """Fit a set of effects (every parameter free) in-sample and on withheld folds, each fold predicted from a fit to
-    the others (a re-simulating fit from ``fold_starts``: the earlier step's refit without that fold); compare with
-    ``previous`` (the set without the last effect, on its own withheld score) or with the reference alone."""
+    """Fit a set of effects (every parameter free, from ``starts`` where given) on the ``usable`` samples, and predict
+    each withheld fold from the fit without it (:func:`_withheld_predictions`); the ``before`` figures are the
+    reference's, as given. ``inherited``: an effect started from a smaller set's fit, with what that fit found of its
+    parameters' other minima (per parameter, why it is not identifiable; empty where it found none): its other starts
+    (:attr:`Effect.other_starts`) are not tried again, and what they found stands."""
+    inherited = inherited or {}
     model = GapModel(context, effects)
     measured = np.stack([context.pitch_deg, context.yaw_deg])
     fitter = _Fitter(model, measured, starts)
     free = np.ones(model.size, dtype=bool)
-    minima = _minima(effects, model, fitter, usable, free)
+    explore = {e.name for e in effects if not any(k in inherited for k in (e.name, *e.params))}
+    minima = _minima(effects, model, fitter, usable, free, explore)
     x_all, fit = min(minima, key=lambda m: float(m[1].fun @ m[1].fun) if m[1] is not None else 0.0)
     predicted = model.predict(x_all)
     base = GapModel(context, []).predict(np.empty(0))
-    heldout, fold_params = _withheld_fits(effects, model, fitter, folds, x_all, free, fold_starts)
-    withheld = np.logical_or.reduce(folds)
-    rms_after = _axis_rms(measured, predicted, usable)
-    heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
-    rms_before = previous.rms_after_deg if previous is not None else _axis_rms(measured, base, usable)
-    heldout_before = _axis_rms(measured, base, withheld) if previous is None else previous.heldout_rms_after_deg
-    pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
-    e = np.concatenate([pitch_error, yaw_error])
-    n = e.size
-    n_eff = ar1_effective_samples(pitch_error) + ar1_effective_samples(yaw_error)  # the residual's own correlation, per axis
-    rss = float(np.sum(e * e))
-    rss0 = n * float(np.mean([v * v for v in rms_before.values()]))
-    k_new = model.size - (sum(len(effect_named(name).params) for name in previous.effects) if previous is not None else 0)
-    aic, bic = _information(rss, rss0, n, n_eff, k_new)
-    names = [p for eff in effects for p in eff.params]
     if fit is not None and fitter.dynamics:
         fit.jac = fitter.secant_jacobian(x_all, usable, free)
+    withheld = np.logical_or.reduce(folds)
+    heldout = predicted if fit is None else _withheld_predictions(fitter, folds, usable, x_all, np.asarray(fit.jac, float), fit.fun)
+    rms_after = _axis_rms(measured, predicted, usable)
+    heldout_after = _axis_rms(measured, (heldout[0], heldout[1]), withheld)
+    rms_before = _axis_rms(measured, base, usable)
+    heldout_before = _axis_rms(measured, base, withheld)
+    pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
+    e = np.concatenate([pitch_error, yaw_error])
+    n_eff = ar1_effective_samples(pitch_error) + ar1_effective_samples(yaw_error)  # the residual's own correlation, per axis
+    rss = float(np.sum(e * e))
+    rss0 = e.size * float(np.mean([v * v for v in rms_before.values()]))
+    aic, bic = _information(rss, rss0, e.size, n_eff, model.size)
+    names = [p for eff in effects for p in eff.params]
     sigmas, start_correlation = _sigmas(model, fit, free)
     unidentified = _unidentified(names, x_all, fit, minima, sigmas, start_correlation, model.start(), n_eff)
+    unidentified |= {k: why for k, why in inherited.items() if k in names and k not in unidentified}
     return EffectFit(
         name=effects[-1].name if effects else "reference",
         effects=tuple(e.name for e in effects),
@@ -382,8 +463,28 @@ def evaluate(
         x=tuple(float(v) for v in x_all),
         unidentified=unidentified,
         start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
-        fold_params=tuple(fold_params),
+        heldout_error_deg=np.where(withheld, measured - np.stack(heldout), np.nan),
+        rss=rss,
+        effective_samples=float(n_eff),
     )
+
+
+def withheld_halves_deg(fit: EffectFit, context: GapContext, usable: NDArray, starts: dict[str, NDArray]) -> float:
+    """A fit's set refitted on each contiguous half of the record (:meth:`_Fitter.refit`) and judged on the other: the
+    withheld RMS over both axes, deg (the start-absorbing test's, :func:`start_absorbs_gap`)."""
+    model = GapModel(context, [effect_named(n) for n in fit.effects])
+    measured = np.stack([context.pitch_deg, context.yaw_deg])
+    fitter = _Fitter(model, measured, starts)
+    free = np.ones(model.size, dtype=bool)
+    halves = contiguous_halves(usable)
+    heldout = [np.full(usable.size, np.nan), np.full(usable.size, np.nan)]
+    for test, train in (halves, halves[::-1]):
+        try:
+            p, y = model.predict(fitter.refit(train, np.asarray(fit.x), free))
+        except DrogueError:
+            return float("inf")
+        heldout[0][test], heldout[1][test] = p[test], y[test]
+    return total_rms_deg(_axis_rms(measured, (heldout[0], heldout[1]), usable))
 
 
 def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -398,124 +499,12 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
         sd = np.sqrt(np.clip(np.diag(covariance), 0, None))
         correlation = np.nan_to_num(covariance / np.outer(sd, sd))
     sigmas[index] = sd
-    start = model.slices.get("start")
+    start = model.slices.get(START.name)
     columns = [k for k, i in enumerate(index) if start is not None and start.start <= i < start.stop]
     for k, i in enumerate(index):
         if columns and k not in columns:
             with_start[i] = float(np.max(np.abs(correlation[k, columns])))
     return sigmas, with_start
-
-
-def stepwise(
-    singles: list[EffectFit], tried: list[Effect], trial, context: GapContext, starts: dict, run, noise_deg: float, gap_deg: float
-) -> tuple[list[EffectFit], list[EffectFit]]:
-    """Forward selection with joint refits, backward elimination, then swaps; returns the selected steps (each the
-    joint fit of the effects chosen so far) and the dynamics fits set aside as the start absorbing the gap.
-
-    Each step fits the chosen effects and a candidate together, every parameter free and started from the last
-    fit's values (so that an effect chosen first gives back what it had absorbed of the next: a camera rotation of
-    a clock lag), judged on the withheld halves against the chosen set's own withheld residual; the best accepted
-    candidate (:func:`accepted`) is added. After the first step only the candidates that shrank the withheld gap
-    alone are tried (one that makes it worse alone has nothing of its own to add). Then each chosen effect is
-    dropped in turn, the rest refitted jointly: one whose removal costs the withheld fit less than an effect must
-    bring to be added goes, and the chain is refitted without it. Last, each chosen effect is swapped in turn for
-    each such candidate of its kind (:func:`_swapped`). ``gap_deg``: the withheld gap before any effect (what a fit
-    must take the larger part of not to be the start absorbing it, :func:`start_absorbs_gap`).
-    """
-    absorbs = lambda step: start_absorbs_gap(step, gap_deg)  # noqa: E731
-    absorbing: list[EffectFit] = []
-    # after the first step, only the candidates that shrank the withheld gap alone are tried beside the chosen ones
-    helped = [f.name for f in ranked(singles) if f.heldout_total_deg < f.heldout_before_total_deg]
-    again = lambda names, last: _chain(names, last, trial, context, starts, run)  # noqa: E731
-    selected: list[EffectFit] = []
-    remaining = list(tried)
-    steps = singles
-    while remaining and steps:
-        order = ranked(steps)
-        absorbing += [st for st in order if absorbs(st) and accepted(st, noise_deg) and st.name not in {a.name for a in absorbing}]
-        best = next((st for st in order if accepted(st, noise_deg) and not absorbs(st)), None)
-        if best is None:
-            break
-        selected.append(best)
-        remaining = [e for e in remaining if e.name not in best.effects and e.name in helped]
-        steps = run([trial([effect_named(n) for n in best.effects], e, best, _starts_of(best, context, starts)) for e in remaining])
-    while len(named(selected[-1].effects) if selected else ()) >= 2:
-        last = selected[-1]
-        chosen = named(last.effects)
-        reduced = run(
-            [
-                trial([], None, None, _starts_of(last, context, starts), effects=[effect_named(n) for n in chosen if n != drop], halves_from=last)
-                for drop in chosen
-            ]
-        )
-        kept = [(drop, fit) for drop, fit in zip(chosen, reduced) if fit is not None]
-        weakest = min(kept, key=lambda pair: pair[1].heldout_total_deg, default=None)
-        if weakest is None or needed(last, weakest[1], noise_deg):
-            break
-        selected = again([n for n in chosen if n != weakest[0]], last)
-    return _swapped(selected, helped, trial, context, starts, run, again, absorbs), absorbing
-
-
-def _swapped(selected: list[EffectFit], candidates: list[str], trial, context: GapContext, starts: dict, run, again, absorbs) -> list[EffectFit]:
-    """The selected set with a chosen effect swapped for a candidate of its kind (the measurement side's for the
-    measurement side's, a dynamics effect's for a dynamics effect's) while the swapped set, refitted jointly,
-    predicts the withheld halves MIN_HELDOUT_GAIN better: forward selection takes the best effect alone first, and two
-    effects together can be told better by another first one (a crosswind standing for a drogue force beside a camera
-    rotation; a bias for a chute weighting). Up to MAX_SWAPS swaps; the chain is refitted in its order after each."""
-    for _ in range(MAX_SWAPS):
-        if not selected:
-            break
-        last = selected[-1]
-        chosen = named(last.effects)
-        pairs = [
-            (drop, name)
-            for drop in chosen
-            for name in candidates
-            if name not in chosen and (EFFECTS[name].side == "dynamics") == (EFFECTS[drop].side == "dynamics")
-        ]
-        fits = run(
-            [
-                trial(
-                    [],
-                    None,
-                    None,
-                    _starts_of(last, context, starts),
-                    halves_from=last,
-                    effects=[effect_named(name if n == drop else n) for n in chosen],
-                )
-                for drop, name in pairs
-            ]
-        )
-        best = min((f for f in fits if not absorbs(f)), key=lambda f: f.heldout_total_deg, default=None)
-        if best is None or best.heldout_total_deg >= (1 - MIN_HELDOUT_GAIN) * last.heldout_total_deg:
-            break
-        swapped = set(named(best.effects))
-        order = [n if n in swapped else next(iter(swapped - set(chosen))) for n in chosen]
-        selected = again(order, best)
-    return selected
-
-
-def _chain(names: list[str], last: EffectFit, trial, context: GapContext, starts: dict, run) -> list[EffectFit]:
-    """The steps of a set refitted in the order given, each from ``last``'s values and each half from ``last``'s
-    refit on it (what the backward elimination and the swaps leave)."""
-    chain: list[EffectFit] = []
-    for name in names:
-        call = trial(
-            [effect_named(n) for n in chain[-1].effects] if chain else [],
-            effect_named(name),
-            chain[-1] if chain else None,
-            _starts_of(last, context, starts),
-            halves_from=last,
-        )
-        chain += run([call])
-    return chain
-
-
-def _starts_of(fit: EffectFit, context: GapContext, starts: dict) -> dict:
-    """The starting values a fit's effects give the next fit (beside the comparison's lag and bias)."""
-    chosen = [effect_named(n) for n in fit.effects]
-    slices = GapModel(context, chosen).slices
-    return dict(starts) | {n: np.asarray(fit.x)[slices[n]] for n in fit.effects}
 
 
 class Evaluator:
@@ -563,18 +552,28 @@ def _evaluate_or_reason(*args) -> EffectFit | str:
 
 
 def ranked(fits: list[EffectFit]) -> list[EffectFit]:
-    """Best on withheld data first; effects that cannot be told apart (their fits agree to 1e-4) in the library's order."""
+    """Best on withheld data first; sets that cannot be told apart (their fits agree to 1e-4) in the library's order."""
     order = list(EFFECTS)
-    return sorted(fits, key=lambda f: (round(math.log(max(f.heldout_total_deg, 1e-12)), 4), order.index(f.effects[-1]), f.bic_delta))
+    return sorted(fits, key=lambda f: (round(math.log(max(f.heldout_total_deg, 1e-12)), 4), [order.index(n) for n in f.effects], f.bic_delta))
 
 
 def effect_named(name: str) -> Effect:
-    return START if name == "start" else EFFECTS[name]
+    return EFFECTS[name]
 
 
 def named(effects: tuple[str, ...]) -> list[str]:
-    """A fit's effects without the refitted start (which goes with every dynamics effect)."""
-    return [n for n in effects if n != "start"]
+    """A set's effects as the verdict names them: the start (``initial_state``) is refitted with every other dynamics
+    effect, and named only without one."""
+    others = [n for n in effects if n != START.name]
+    if any(EFFECTS[n].side == "dynamics" for n in others):
+        return others
+    return list(effects)
+
+
+def canonical(names) -> frozenset[str]:
+    """A set of candidates as it is fitted: with the start (``initial_state``) wherever a dynamics effect is."""
+    names = frozenset(names)
+    return names | {START.name} if any(EFFECTS[n].side == "dynamics" for n in names) else names
 
 
 def _removed(before: float, after: float) -> float:
@@ -582,43 +581,66 @@ def _removed(before: float, after: float) -> float:
     return math.sqrt(max(before * before - after * after, 0.0))
 
 
-def _total(rms: dict[str, float]) -> float:
+def total_rms_deg(rms: dict[str, float]) -> float:
+    """Per-axis RMS figures (deg) as one: their quadratic mean."""
     return float(math.sqrt(np.mean([v * v for v in rms.values()])))
 
 
-def accepted(step: EffectFit, noise_deg: float) -> bool:
-    """A step is taken when it shrinks the withheld gap by MIN_HELDOUT_GAIN, the BIC agrees, and what it removes
-    (in quadrature) is at least NOISE_FLOOR_FACTOR times the measurement's noise, on the withheld halves and in the
-    record alike (a withheld gain the whole record's fit does not show is the smaller set's half refits falling
-    short, not the effect)."""
-    before, after = step.heldout_before_total_deg, step.heldout_total_deg
+def resolution_deg(fits: list[EffectFit]) -> float:
+    """What the record resolves of a mean over it, deg: the in-sample residual of the fit closest to the noise (the
+    smallest residual) over the square root of its effective sample count. A record whose every fit leaves a
+    correlated residual, or whose reference scatters between sparse samples, resolves less."""
+    best = min((f for f in fits if f.effects and np.isfinite(f.rss)), key=lambda f: f.rss, default=None)
+    if best is None:
+        return float("inf")
+    return total_rms_deg(best.rms_after_deg) / math.sqrt(max(best.effective_samples, 1.0))
+
+
+def paired_difference(better: EffectFit, worse: EffectFit, resolution: float) -> tuple[float, float]:
+    """How much smaller ``better``'s withheld squared error is than ``worse``'s (the mean over samples and axes of the
+    differences, deg^2), and that mean's sigma if the two predicted alike up to the noise: the difference of squares is
+    (their predictions' difference) x (twice the error), so its noise is 2 x RMS(difference) x ``resolution``
+    (:func:`resolution_deg`)."""
+    a, b = better.heldout_error_deg, worse.heldout_error_deg
+    if a is None or b is None:
+        return 0.0, float("inf")
+    both = np.all(np.isfinite(a), axis=0) & np.all(np.isfinite(b), axis=0)
+    if both.sum() < 4:
+        return 0.0, float("inf")
+    a, b = a[:, both], b[:, both]
+    mean = float(np.mean(b * b - a * a))
+    return mean, 2.0 * float(np.sqrt(np.mean((b - a) ** 2))) * resolution
+
+
+def told_apart(better: EffectFit, worse: EffectFit, resolution: float) -> bool:
+    """Whether the record tells ``better`` from ``worse``: the withheld squared error smaller by DIFFERENCE_SIGMAS
+    sigmas of the paired difference (:func:`paired_difference`)."""
+    mean, sigma = paired_difference(better, worse, resolution)
+    return mean > DIFFERENCE_SIGMAS * sigma
+
+
+def beats(larger: EffectFit, smaller: EffectFit, noise_deg: float, resolution: float) -> bool:
+    """Whether a set earns what it adds to a smaller one (or to the reference alone): it shrinks the withheld error by
+    MIN_HELDOUT_GAIN, removes (in quadrature) at least NOISE_FLOOR_FACTOR times the measurement's noise from it and
+    from the in-sample residual alike (a withheld gain the whole record's fit does not show is the smaller set's
+    refits falling short, not the effect), and is told apart from it (:func:`told_apart`)."""
+    before, after = smaller.heldout_total_deg, larger.heldout_total_deg
     floor = NOISE_FLOOR_FACTOR * noise_deg
     return (
         after < (1 - MIN_HELDOUT_GAIN) * before
-        and step.bic_delta < 0
         and _removed(before, after) >= floor
-        and _removed(_total(step.rms_before_deg), _total(step.rms_after_deg)) >= floor
+        and _removed(total_rms_deg(smaller.rms_after_deg), total_rms_deg(larger.rms_after_deg)) >= floor
+        and told_apart(larger, smaller, resolution)
     )
 
 
-def needed(full: EffectFit, without: EffectFit, noise_deg: float) -> bool:
-    """Whether the effect ``without`` lacks earns its place in ``full``: dropping it must cost the withheld fit what
-    adding it would have had to bring (:func:`accepted`'s gain and noise floor, withheld and in the record)."""
-    before, after = without.heldout_total_deg, full.heldout_total_deg
-    floor = NOISE_FLOOR_FACTOR * noise_deg
+def start_absorbs_gap(fit: EffectFit, halves_deg: float, gap_deg: float) -> bool:
+    """A fit with the start refitted that predicts the record's contiguous halves (each from a fit to the other,
+    ``halves_deg``, :func:`withheld_halves_deg`) ABSORBING_FACTOR times worse than it fits the whole, and removes less
+    than ABSORBING_REMOVED of the gap ``gap_deg`` (the reference's, on the used samples): the start absorbing the gap,
+    not a cause."""
     return (
-        after < (1 - MIN_HELDOUT_GAIN) * before
-        and _removed(before, after) >= floor
-        and _removed(_total(without.rms_after_deg), _total(full.rms_after_deg)) >= floor
-    )
-
-
-def start_absorbs_gap(step: EffectFit, gap_deg: float) -> bool:
-    """A fit with the start refitted whose withheld residual stays ABSORBING_FACTOR times its in-sample one and which
-    removes less than ABSORBING_REMOVED of the withheld gap (``gap_deg`` before any effect, or before this step if
-    larger: a later step is not judged on what the earlier ones left): the start absorbing the gap, not a cause."""
-    return (
-        "start" in step.effects
-        and step.heldout_total_deg > ABSORBING_FACTOR * max(_total(step.rms_after_deg), 1e-12)
-        and step.heldout_total_deg > (1 - ABSORBING_REMOVED) * max(gap_deg, step.heldout_before_total_deg)
+        START.name in fit.effects
+        and halves_deg > ABSORBING_FACTOR * max(total_rms_deg(fit.rms_after_deg), 1e-12)
+        and halves_deg > (1 - ABSORBING_REMOVED) * gap_deg
     )

@@ -14,7 +14,10 @@ from drogue.diagnose.gap import MIN_SPEARMAN, Covariate
 from drogue.diagnose.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, EffectFit, named
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from drogue.compare.alignment import Comparison
+    from drogue.diagnose.alternatives import Alternative
     from drogue.diagnose.effects import GapContext
 
 #: A selected set whose withheld residual stays above this many times the measurement's noise leaves the rest unexplained.
@@ -38,13 +41,13 @@ def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], no
     for step in selected:
         removed = 1 - step.heldout_total_deg / max(step.heldout_before_total_deg, 1e-12)
         evidence.append(
-            f"{step.effects[-1]} ({EFFECTS[step.effects[-1]].side} side) removes {100 * removed:.0f} % of the withheld gap "
+            f"{step.name} ({EFFECTS[step.name].side} side) removes {100 * removed:.0f} % of the withheld gap "
             f"left before it (BIC {step.bic_delta:+.0f})"
         )
     # a dependence on a covariate is evidence where it passes its own test (Covariate.significant), or where an effect
     # whose signature it is was selected on withheld data (the lens's grows toward the frame's edges): a smooth
     # residual over one oscillation correlates with any smooth covariate by chance, so the rank alone says nothing
-    chosen = {s.effects[-1] for s in selected}
+    chosen = {s.name for s in selected}
     strongest: dict[str, Covariate] = {}
     for cv in covariates:
         corroborated = bool(chosen & SIGNATURES.get(cv.name, set())) and abs(cv.spearman) >= MIN_SPEARMAN
@@ -73,7 +76,7 @@ def side_and_evidence(selected: list[EffectFit], covariates: list[Covariate], no
             f"no candidate effect shrinks the withheld gap by {100 * MIN_HELDOUT_GAIN:.0f} % (and by "
             f"{NOISE_FLOOR_FACTOR:g} times the noise) with the information criterion's agreement"
         ]
-    sides = {"measurement" if EFFECTS[s.effects[-1]].side in ("measurement", "kinematic") else "dynamics" for s in selected}
+    sides = {"measurement" if EFFECTS[s.name].side in ("measurement", "kinematic") else "dynamics" for s in selected}
     return (sides.pop() if len(sides) == 1 else "both"), evidence
 
 
@@ -128,6 +131,16 @@ def action(name: str, params: dict[str, float], scenario=None, camera=None) -> s
     if name == "legacy_alignment":
         keys = " ".join(f"--set chutes.{k}.legacy_alignment={p['legacy_alignment']:.3g}" for k in range(len(chutes)))
         return f"turn the two-body model's pull toward the attach-point velocity (the Apollo legacy premise): {keys}".rstrip(": ")
+    if name == "initial_state":
+        if scenario is None:
+            return "start the scenario where the film's first frames show it"
+        rates = np.degrees(np.asarray(scenario.body_rates_rad_s, float)) + [p["start_p_deg_s"], p["start_q_deg_s"], p["start_r_deg_s"]]
+        return (
+            f"start the scenario where the film shows it: --set initial.drogue_pitch_deg={scenario.drogue_pitch_deg + p['start_pitch_deg']:.4g} "
+            f"--set initial.drogue_yaw_deg={scenario.drogue_yaw_deg + p['start_yaw_deg']:.4g} "
+            f"--set initial.roll_deg={scenario.roll_deg + p['start_roll_deg']:.4g} "
+            f"--set initial.body_rates_deg_s=[{rates[0]:.4g}, {rates[1]:.4g}, {rates[2]:.4g}]"
+        )
     raise ValueError(f"no action for {name}")
 
 
@@ -155,10 +168,11 @@ def verdict_text(
     side: str,
     noise_deg: float,
     context: GapContext | None = None,
+    alternatives: Sequence[Alternative] = (),
 ) -> str:
     """The verdict, from the comparison, the candidates tried alone, what the selection chose (``selected``, each step's
     fit) and set aside (``absorbing``), the side, and the measurement's noise (deg); ``context`` names the scenario and
-    camera an action refers to."""
+    camera an action refers to; ``alternatives``: the selected set first, then those the record cannot tell from it."""
     rms = ", ".join(f"{axis} {comparison.axes[axis].rms_before_deg:.3g}" for axis in AXES)
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     absorbed = ""
@@ -167,8 +181,8 @@ def verdict_text(
         in_sample = math.sqrt(np.mean([v * v for v in a.rms_after_deg.values()]))
         absorbed = (
             f" {' + '.join(named(a.effects))} was set aside: it fits the record to {in_sample:.3g} deg in-sample but predicts "
-            f"the withheld halves only to {a.heldout_total_deg:.3g} deg (from {a.heldout_before_total_deg:.3g}): the start "
-            f"absorbing the gap, not a cause."
+            f"the record's halves, each from the other, only to {a.halves_deg:.3g} deg (from {a.heldout_before_total_deg:.3g}): "
+            f"the start absorbing the gap, not a cause."
         )
     if not selected:
         tried_text = f" (tried {', '.join(e.name for e in tried)})" if tried else ""
@@ -209,4 +223,10 @@ def verdict_text(
     ]
     if implausible:
         text += f"; {', '.join(implausible)} {'is' if len(implausible) == 1 else 'are'} implausibly large: read as a symptom, not a value"
+    if len(alternatives) > 1:
+        text += (
+            f". The record cannot tell {' + '.join(chosen)} from "
+            + "; from ".join(a.text() for a in alternatives[1:])
+            + " (each within the noise of it on withheld data; first-ranked: the fewest effects)"
+        )
     return text + "." + absorbed

@@ -33,6 +33,7 @@ from drogue import __version__
 from drogue.angles import AngleSeries
 from drogue.atomic import write_atomic
 from drogue.compare.alignment import AXES, DEFAULT_MAX_LAG_S, compare
+from drogue.diagnose.effects import EFFECTS
 from drogue.diagnose.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
 from drogue.errors import DrogueError
 from drogue.report.figures import (
@@ -341,14 +342,15 @@ def _effect_tables(diagnosis) -> list[ReportTable]:
             "effects",
             "Candidate effects, each fitted alone, best on withheld data first",
             pd.DataFrame(rows),
-            "Each fitted on the whole record (in-sample) and on each half of it, scored on the other half "
-            "(withheld); AIC and BIC against the reference alone, on the residual's effective sample count.",
+            "Each fitted on the whole record (in-sample) and, for each withheld fold of interleaved blocks, on the "
+            "others, scored on the fold (withheld); AIC and BIC against the reference alone, on the residual's "
+            "effective sample count.",
         )
     )
     steps = [
         {
             "step": k + 1,
-            "effect": s.effects[-1],
+            "effect": s.name,
             "heldout_before_deg": s.heldout_before_total_deg,
             "heldout_after_deg": s.heldout_total_deg,
             "bic_delta": s.bic_delta,
@@ -359,13 +361,35 @@ def _effect_tables(diagnosis) -> list[ReportTable]:
     tables.append(
         ReportTable(
             "selected",
-            "Effects selected, in the order added",
+            "The selected set, one effect at a time",
             pd.DataFrame(steps),
-            f"Added while each, refitted jointly with those before it, shrank the withheld gap by at least "
-            f"{100 * MIN_HELDOUT_GAIN:.0f} % and by {NOISE_FLOOR_FACTOR:g} times the measurement's noise, with "
-            "the BIC's agreement; the parameters of the last row are the whole set's.",
+            f"Every set of up to three candidates was fitted jointly; the selected set beats each of its subsets on "
+            f"withheld data by at least {100 * MIN_HELDOUT_GAIN:.0f} % and {NOISE_FLOOR_FACTOR:g} times the "
+            "measurement's noise, told apart sample by sample. Each row is its best subset with one effect fewer; "
+            "the parameters of the last row are the whole set's.",
         )
     )
+    if len(diagnosis.alternatives) > 1:
+        rows = [
+            {
+                "rank": k + 1,
+                "effects": " + ".join(a.effects),
+                "withheld RMS (deg)": a.fit.heldout_total_deg,
+                "parameters": ", ".join(f"{n} {a.fit.params[n]:.4g} ± {a.fit.param_sigmas[n]:.2g}" for e in a.effects for n in EFFECTS[e].params),
+                "told apart by": "" if k == 0 else "; ".join([*([f"a record of {a.record_s:.1f} s"] if a.record_s else []), *a.separate]),
+            }
+            for k, a in enumerate(diagnosis.alternatives)
+        ]
+        tables.append(
+            ReportTable(
+                "alternatives",
+                "Sets the record cannot tell apart",
+                pd.DataFrame(rows),
+                "Each predicts the withheld blocks as well as the best within the noise; ranked by the fewest effects. "
+                "The record length at which each would part from the first is flown on from the scenario.",
+                records=True,
+            )
+        )
     actions = [
         {
             "effect": a["effect"],

@@ -1,0 +1,49 @@
+"""The effects' helpers: the start as the film's first frames show it, and the spline the re-simulations share."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from drogue.diagnose.effects import MIN_START_SAMPLES, _SplineWeights, measure_start
+from drogue.signal import ar1_noise
+
+
+def test_the_start_is_measured_from_the_first_frames_no_fit_uses_with_honest_sigmas():
+    t = 46826.0 + np.arange(700) / 200
+    pitch = 40 + 15 * np.sin(3.0 * (t - t[0]))  # 45 deg/s at the start
+    yaw = 2 - 4 * np.cos(3.0 * (t - t[0]))
+    start = measure_start(t, pitch, yaw, first_used_s=t[0] + 0.2, noise_deg=0.01)
+    assert start.samples == 40 and start.bet_s == pytest.approx(t[0] + 0.0975)
+    middle = start.bet_s - t[0]
+    truth = [40 + 15 * np.sin(3 * middle), 2 - 4 * np.cos(3 * middle), 45 * np.cos(3 * middle), 12 * np.sin(3 * middle)]
+    # exact data: the quadratic's own error over 0.2 s (the motion's third derivative: 0.4 deg/s of 45), which a
+    # prediction taken through the same quadratic shares
+    assert start.values[:2] == pytest.approx(truth[:2], abs=2e-3) and start.values[2:] == pytest.approx(truth[2:], abs=0.5)
+    head = t < t[0] + 0.2
+    assert start.of(pitch[head], yaw[head]) == pytest.approx(start.values, abs=1e-12)
+    truth = start.values
+    # with tracker-like noise (AR(1), 0.01 deg, 0.9 from frame to frame) the errors stay within their sigmas
+    misses = []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        noisy = measure_start(t, pitch + ar1_noise(rng, t.size, 0.9, 0.01), yaw + ar1_noise(rng, t.size, 0.9, 0.01), t[0] + 0.2, 0.01)
+        misses.append(np.abs(noisy.values - truth) / noisy.sigmas)
+    assert np.max(misses) < 4 and np.mean(np.array(misses) < 2) > 0.85
+    assert noisy.weight_deg > 0.01  # the serial correlation weighs a start measurement above one sample's
+    # too few first frames: no measurement
+    assert measure_start(t, pitch, yaw, t[MIN_START_SAMPLES - 1], 0.01) is None
+
+
+def test_the_shared_spline_is_the_cubic_spline_to_rounding():
+    grid = np.linspace(0.0, 3.7, 741)
+    values = np.array([np.sin(3 * grid), np.cos(2 * grid), grid**2 / 10])
+    t = np.linspace(-0.1, 3.6, 700) + 0.0012
+    weights = _SplineWeights.of(grid)
+    first, second = weights.apply(t, values), weights.apply(t, values)  # the spline itself, then the banded map
+    inside = (t >= 0) & (t <= 3.7)
+    exact = CubicSpline(grid, values.T)(t).T
+    assert np.max(np.abs(second[:, inside] - exact[:, inside])) < 1e-9 and np.max(np.abs(first[:, inside] - exact[:, inside])) < 1e-12
+    assert np.isnan(second[:, ~inside]).all() and np.isnan(first[:, ~inside]).all()
+    assert _SplineWeights.of(grid.copy()) is weights
