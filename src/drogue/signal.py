@@ -310,6 +310,26 @@ def ar1_effective_samples(e: ArrayLike) -> float:
     return max(n * (1 - rho) / (1 + rho), 2.0)
 
 
+def integrated_effective_samples(e: ArrayLike) -> float:
+    """Effective sample count of a series from its integrated autocorrelation time: n / (1 + 2 sum rho_k) over the
+    lags up to the first that is not positive (Geyer's initial positive sequence); at least 2. Unlike
+    :func:`ar1_effective_samples` it holds for a residual that is smooth between sparse samples (a reference clicked
+    every 20th frame and interpolated: AR(1) reads 2 effective samples of 360, this about 18) as well as for
+    AR(1) noise (where the two agree)."""
+    x = np.asarray(e, float)
+    x = x[np.isfinite(x)] - np.mean(x[np.isfinite(x)]) if np.isfinite(x).any() else x[:0]
+    n = x.size
+    if n < 4 or not np.any(x):
+        return max(float(n), 2.0)
+    spectrum = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:n]
+    acf = acf / acf[0]
+    negative = np.nonzero(acf[1:] <= 0)[0]
+    last = int(negative[0]) + 1 if negative.size else n
+    tau = 1.0 + 2.0 * float(np.sum(acf[1:last]))
+    return max(n / max(tau, 1.0), 2.0)
+
+
 def correlation_effective_samples(x: ArrayLike, y: ArrayLike) -> float:
     """Effective sample count of the correlation of two autocorrelated series (Bartlett's, for AR(1) ones):
     n (1 - rho_x rho_y) / (1 + rho_x rho_y); at least 2."""

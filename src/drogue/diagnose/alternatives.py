@@ -25,16 +25,16 @@ MAX_RECORD_S = 60.0
 #: What measures an effect independently of the drogue angles, by effect: said where one set has the effect and the
 #: other does not.
 SEPARATES = {
-    "wind": "a best-estimated trajectory (--trajectory): the capsule drifts with the wind",
-    "camera_misalignment": "a second camera, or a fixed feature (a star, the horizon, the vehicle's structure) in the frame, fixes the mounting",
-    "lens_distortion": "a lens calibration (a checkerboard at the film's focus) fixes k1",
-    "time_offset": "a sync pair against an independent clock (an event seen on the film and in the BET)",
-    "chute_averaging": "each chute's own angles (per-chute tracking) tell a weighting from a bias",
-    "angle_bias": "a reference with a known flow angle, or per-chute angles, tells an offset from a camera or averaging effect",
-    "drogue_force": "the canopies' range from `track --canopy` (the riser stretches with the pull)",
-    "amplitude_dependent_cmq": "a record with a larger or a smaller oscillation (Cm_q's amplitude dependence shows across amplitudes)",
-    "legacy_alignment": "the canopies' range from `track --canopy` (the two-body riser's direction shows in it)",
-    START.name: "the film's frames from the first exposure on (the start is measured there)",
+    "wind": "a best-estimated trajectory (--trajectory), for the wind the capsule drifts with",
+    "camera_misalignment": "a second camera, or a fixed feature in the frame (a star, the horizon, the vehicle's structure), for the mounting",
+    "lens_distortion": "a lens calibration at the film's focus, for k1",
+    "time_offset": "a sync pair against an independent clock (an event on the film and in the BET), for the clock",
+    "chute_averaging": "each chute's own angles, for the weighting",
+    "angle_bias": "a reference with a known flow angle, for an offset",
+    "drogue_force": "the canopies' range from `track --canopy`, for the pull",
+    "amplitude_dependent_cmq": "a record at another amplitude, for Cm_q's dependence on it",
+    "legacy_alignment": "the canopies' range from `track --canopy`, for the riser's direction",
+    START.name: "the film's frames from the first exposure on, for the start",
 }
 
 

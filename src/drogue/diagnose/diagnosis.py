@@ -139,6 +139,7 @@ class Diagnosis:
             "alternatives": [a.as_dict() for a in self.alternatives],
             "unseen": self.unseen,
             "sets_fitted": self.sets_fitted,
+            "start_measurement": self.context.start_measurement.as_dict() if self.context is not None and self.context.start_measurement else None,
             "side": self.side,
             "evidence": self.evidence,
             "verdict": self.verdict,

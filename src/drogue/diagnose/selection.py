@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from drogue.compare.alignment import AXES, coloured_covariance
 from drogue.diagnose.effects import EFFECTS, START, Effect, GapContext, GapModel
 from drogue.errors import DrogueError
-from drogue.signal import ar1_effective_samples
+from drogue.signal import ar1_effective_samples, integrated_effective_samples
 
 #: The least fraction of the withheld gap an effect must remove to be selected.
 MIN_HELDOUT_GAIN = 0.10
@@ -77,7 +77,8 @@ class EffectFit:
     The RMS fields are per axis, ``{"pitch": ..., "yaw": ...}``, deg; the ``before`` ones are the reference's, as
     given. ``heldout_error_deg`` holds each used sample's withheld error ((2, N): pitch, yaw, measured minus predicted,
     deg; NaN where not used), what :func:`told_apart` compares sample by sample; ``rss``: the in-sample sum of squares
-    (angles only, deg^2); ``effective_samples``: the in-sample residual's AR(1) effective count, both axes.
+    (angles only, deg^2); ``effective_samples``: the in-sample residual's effective count from its integrated
+    autocorrelation time, both axes (:func:`~drogue.signal.integrated_effective_samples`).
     """
 
     name: str
@@ -440,6 +441,7 @@ def evaluate(
     pitch_error, yaw_error = (measured[0] - predicted[0])[usable], (measured[1] - predicted[1])[usable]
     e = np.concatenate([pitch_error, yaw_error])
     n_eff = ar1_effective_samples(pitch_error) + ar1_effective_samples(yaw_error)  # the residual's own correlation, per axis
+    independent = integrated_effective_samples(pitch_error) + integrated_effective_samples(yaw_error)
     rss = float(np.sum(e * e))
     rss0 = e.size * float(np.mean([v * v for v in rms_before.values()]))
     aic, bic = _information(rss, rss0, e.size, n_eff, model.size)
@@ -465,7 +467,7 @@ def evaluate(
         start_correlation={name: float(v) for name, v in zip(names, start_correlation)},
         heldout_error_deg=np.where(withheld, measured - np.stack(heldout), np.nan),
         rss=rss,
-        effective_samples=float(n_eff),
+        effective_samples=float(independent),
     )
 
 
@@ -588,7 +590,8 @@ def total_rms_deg(rms: dict[str, float]) -> float:
 
 def resolution_deg(fits: list[EffectFit]) -> float:
     """What the record resolves of a mean over it, deg: the in-sample residual of the fit closest to the noise (the
-    smallest residual) over the square root of its effective sample count. A record whose every fit leaves a
+    smallest residual) over the square root of its effective sample count (from its integrated autocorrelation
+    time). A record whose every fit leaves a
     correlated residual, or whose reference scatters between sparse samples, resolves less."""
     best = min((f for f in fits if f.effects and np.isfinite(f.rss)), key=lambda f: f.rss, default=None)
     if best is None:
