@@ -402,6 +402,7 @@ class GapModel:
         self.size = k
         self._base_cache: dict = {}
         self._spline_cache: dict = {}
+        self._directions: tuple | None = None
 
     def start(self) -> NDArray[np.float64]:
         return np.concatenate([np.asarray(e.start, float) for e in self.effects]) if self.effects else np.empty(0)
@@ -547,6 +548,17 @@ class GapModel:
             found = self._spline_cache[key] = (base, at)
         return found[1]
 
+    def _base_directions(self, base: AngleSeries, when: NDArray) -> NDArray[np.float64]:
+        """The base series' per-chute riser directions at the BETs ``when`` ((C, N, 3), unit; NaN outside it), kept for
+        the last base and BETs asked for: a fit's measurement-side Jacobian columns share them."""
+        key = (id(base), hash(when.tobytes()))
+        if self._directions is not None and self._directions[0] == key and self._directions[1] is base:
+            return self._directions[2]
+        pitch, yaw = self.base_angles(base, when)
+        directions = angles_to_direction(pitch, yaw)
+        self._directions = (key, base, directions)
+        return directions
+
     def base_angles(self, base: AngleSeries, t: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """A base series' per-chute pitch and yaw at the BETs ``t`` ((C, N) each, deg; one row of the effective drogue for a
         series without chutes), NaN outside it and across its gaps."""
@@ -570,19 +582,16 @@ class GapModel:
         when = t - (lag[0] if lag is not None else 0.0)
         if hold:
             when = np.clip(when, base.bet_s[0], base.bet_s[-1])
-        pitch, yaw = self.base_angles(base, when)
+        directions = self._base_directions(base, when)  # (C, N, 3)
         if base.chute_names:
             attach, trail = c.attach_points_m, c.trailing_distance_m
         else:  # a table of the effective drogue: one pseudo-chute at the mean attach point
             attach = None if c.attach_points_m is None else c.attach_points_m.mean(axis=0, keepdims=True)
             trail = None if c.trailing_distance_m is None else np.array([c.trailing_distance_m.mean()])
-        directions = angles_to_direction(pitch, yaw)  # (C, N, 3)
         rotation = self.params_of(x, "camera_misalignment")
         delta_k1 = self.params_of(x, "lens_distortion")
         if rotation is not None or delta_k1 is not None:
-            directions = np.stack(
-                [seen_through_camera(directions[k], attach[k], float(trail[k]), c.camera, rotation, delta_k1) for k in range(directions.shape[0])]
-            )
+            directions = seen_through_camera(directions, attach, trail, c.camera, rotation, delta_k1)
         weight = self.params_of(x, "chute_averaging")
         if directions.shape[0] == 1:
             mean = directions[0]
@@ -671,7 +680,7 @@ def _velocity_at(at: NDArray, bet_s: NDArray, velocity_m_s: NDArray) -> NDArray[
 
 
 def seen_through_camera(
-    direction_b: NDArray, attach_m: NDArray, trailing_m: float, camera: Camera, rotation_deg: NDArray | None, delta_k1: NDArray | None
+    direction_b: NDArray, attach_m: NDArray, trailing_m: NDArray, camera: Camera, rotation_deg: NDArray | None, delta_k1: NDArray | None
 ) -> NDArray[np.float64]:
     """Riser directions as a tracker reads them through the nominal calibration when the true camera is
     rotated about its own axes by ``rotation_deg`` (a rotation vector, the film generator's convention:
@@ -679,33 +688,38 @@ def seen_through_camera(
 
     Parameters
     ----------
-    direction_b : ndarray (N, 3)
-        True unit riser directions in B.
-    attach_m : ndarray (3,)
-    trailing_m : float
+    direction_b : ndarray (C, N, 3)
+        True unit riser directions in B, per chute.
+    attach_m : ndarray (C, 3)
+        Each chute's attach point in B, m.
+    trailing_m : ndarray (C,)
+        Each chute's trailing distance, m.
     camera : Camera
         The nominal calibration (with its mounting).
 
     Returns
     -------
-    ndarray (N, 3)
+    ndarray (C, N, 3)
         The riser directions the tracker reports (NaN where the vent leaves the camera's view).
     """
     mounting = camera.require_mounting()
     R = mounting.rotation
     c = np.asarray(mounting.position_m, float)
-    vent = attach_m + trailing_m * direction_b
+    attach = np.asarray(attach_m, float)
+    trailing = np.asarray(trailing_m, float)
+    vent = attach[:, None, :] + trailing[:, None, None] * direction_b
     ray_c = (vent - c) @ R  # R^T (vent - c), row-wise: the ray in the nominal camera frame
     if rotation_deg is not None:
         turn, _ = cv2.Rodrigues(np.radians(np.asarray(rotation_deg, float)))
         ray_c = ray_c @ turn  # in the true camera's frame: turn^T r
     if delta_k1 is not None and float(delta_k1[0]) != 0.0:
         true_lens = replace(camera, k1=camera.k1 + float(delta_k1[0]))
+        shape = ray_c.shape
         with np.errstate(invalid="ignore"):
-            pixels = project_camera_points(true_lens, ray_c)
-            ray_c = pixels_to_camera_rays(camera, pixels)
+            pixels = project_camera_points(true_lens, ray_c.reshape(-1, 3))
+            ray_c = pixels_to_camera_rays(camera, pixels).reshape(shape)
     ray_b = ray_c @ R.T
-    return ray_to_riser_direction(c, ray_b, attach_m, trailing_m)
+    return np.stack([ray_to_riser_direction(c, ray_b[k], attach[k], float(trailing[k])) for k in range(attach.shape[0])])
 
 
 def track_axes(scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
