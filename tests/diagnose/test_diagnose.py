@@ -133,6 +133,9 @@ def test_diagnosing_against_a_scenario_matches_its_start_flies_it_and_finds_the_
     assert d.comparison.reference.source == "pa1 legacy (matched)" and d.context.scenario.bet_start_s == pytest.approx(measured.bet_s[0])
     # measured: 0.859 (the film's velocity carried there under the scenario's own drag, not the weaker one that flew it)
     assert [s.name for s in d.selected] == ["drogue_force"] and d.selected[0].params["drogue_force_factor"] == pytest.approx(0.85, abs=0.015)
+    # the start matched on the film itself moves with a clock offset: said to be unseen, with what would show it
+    assert [u["name"] for u in d.unseen] == ["time_offset"] and "A clock offset is unseen here" in d.verdict and "--trajectory" in d.verdict
+    assert d.as_dict()["unseen"] == d.unseen and d.as_dict()["start_measurement"]["samples"] == 40
 
 
 def test_a_gap_that_lives_in_half_a_second_is_reported_as_that_half_second(flight, camera, vehicle):

@@ -47,3 +47,29 @@ def test_the_shared_spline_is_the_cubic_spline_to_rounding():
     assert np.max(np.abs(second[:, inside] - exact[:, inside])) < 1e-9 and np.max(np.abs(first[:, inside] - exact[:, inside])) < 1e-12
     assert np.isnan(second[:, ~inside]).all() and np.isnan(first[:, ~inside]).all()
     assert _SplineWeights.of(grid.copy()) is weights
+
+
+def test_the_record_that_would_tell_two_sets_apart_is_flown_on_from_the_scenario():
+    # two sets whose predictions differ by a constant 2 mdeg, on a record resolving 1 mdeg: told apart when the
+    # difference reaches 2 x 2 sigmas x the resolution a longer record brings (shrinking as its square root), at
+    # 4 times the record; 1 mdeg would take 16 times, beyond the 8 looked at
+    from drogue.diagnose.alternatives import LONGER_RECORD_FACTOR, longer_record_s
+    from drogue.diagnose.effects import GapContext
+    from drogue.diagnose.selection import EffectFit
+    from drogue.scenario import load_scenario
+    from drogue.simulate import simulate
+
+    scenario = load_scenario("pa1", ["initial.bet=13:00:26.245", "integration.duration_s=2.0", "integration.step_s=0.04"])
+    reference = simulate(scenario, "legacy").series("sim")
+    t = reference.bet_s[0] + np.arange(400) / 200
+    context = GapContext(t, np.zeros(t.size), np.zeros(t.size), reference, scenario=scenario)
+
+    def fit(bias: float) -> EffectFit:
+        zero = {"pitch": 0.0, "yaw": 0.0}
+        return EffectFit("angle_bias", ("angle_bias",), {}, {}, zero, zero, zero, zero, 0.0, 0.0, "measurement", t.size, x=(bias, bias))
+
+    span = t[-1] - t[0]
+    record, longest = longer_record_s(fit(0.0), fit(0.002), context, 0.001)
+    assert longest == pytest.approx(LONGER_RECORD_FACTOR * span) and record == pytest.approx(4 * span, rel=0.01)
+    assert longer_record_s(fit(0.0), fit(0.001), context, 0.001) == (None, longest)
+    assert longer_record_s(fit(0.0), fit(0.002), GapContext(t, t * 0, t * 0, reference), 0.001) == (None, None)  # no scenario

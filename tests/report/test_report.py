@@ -175,6 +175,10 @@ def test_a_diagnosis_adds_its_section(tmp_path, sample_runs, camera, vehicle):
     assert {"effects", "selected", "verdict"} <= {t.name for t in report.tables} and report.diagnosis[0] == diagnosis.verdict
     verdict = next(t for t in report.tables if t.name == "verdict").frame
     assert list(verdict.effect) == ["angle_bias"] and "offset the reference by +0.5" in verdict["what to do"][0]
+    # the clicks' 0.3 deg scatter leaves a camera rotation within the noise of the bias: both listed, the fewer
+    # parameters first, with what would tell them apart
+    alternatives = next(t for t in report.tables if t.name == "alternatives").frame
+    assert list(alternatives.effects)[:2] == ["angle_bias", "camera_misalignment"] and "second camera" in alternatives["told apart by"][1]
     html = Path(write_report(report, tmp_path)["html"][0]).read_text()
     assert 'id="diagnosis"' in html and diagnosis.verdict[:40].replace("'", "&#39;") in html
 

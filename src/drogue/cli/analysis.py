@@ -252,7 +252,14 @@ def _diagnosis_tables(result: dict) -> list[Table]:
     windows = Table("axis", "from", "to", "RMS, deg", "above the record, deg", title="where in time the gap concentrates")
     for w in result["windows"]:
         windows.add_row(w["axis"], format_clock(w["t_start_s"]), format_clock(w["t_end_s"]), f"{w['rms_deg']:.4f}", f"{w['excess_deg']:.4f}")
-    return [axes, effects, windows]
+    tables = [axes, effects, windows]
+    if len(result["alternatives"]) > 1:
+        alternatives = Table("rank", "effects", "withheld, deg", "told apart by", title="sets the record cannot tell apart (the first selected)")
+        for k, a in enumerate(result["alternatives"]):
+            longer = [f"a record of {a['record_s_to_tell_apart']:.1f} s"] if a["record_s_to_tell_apart"] else []
+            alternatives.add_row(str(k + 1), " + ".join(a["effects"]), f"{a['heldout_rms_deg']:.4f}", "; ".join(longer + a["would_tell_apart"]))
+        tables.append(alternatives)
+    return tables
 
 
 @cli.command("diagnose")
@@ -396,6 +403,8 @@ def _print_diagnosis(result: dict) -> None:
         console.print(f"canopy: {line}")
     for item in result["not_tried"]:
         console.print(f"not tried: {item['name']}: {item['reason']}")
+    for item in result["unseen"]:
+        console.print(f"unseen: {item['name']}: {item['reason']}")
     for line in result["left_out"]:
         console.print(f"left out: {line}")
     for warning in result["warnings"]:

@@ -8,16 +8,18 @@ another measurement) on the same time base, :func:`diagnose`
   time (the windows where the aligned residual concentrates beyond its global level) and
   against covariates (the drogue's distance from the principal point in the image, the
   angle's size, the angular rate, the oscillation's amplitude);
-* fits every candidate effect of :mod:`drogue.diagnose.effects` that the inputs allow,
-  alone, by least squares, with uncertainties corrected for correlated residuals;
-  scores each on withheld data (two contiguous halves of the record, each fitted on the
-  other) and by information criteria computed on the effective sample count
-  (:mod:`drogue.diagnose.selection`);
-* selects a set by forward selection with joint refits and backward elimination: an effect
-  is added while it shrinks the withheld gap by :data:`~drogue.diagnose.selection.MIN_HELDOUT_GAIN`
-  and by the noise floor with the Bayesian information criterion's agreement; an effect that
-  does not shrink the withheld gap is not selected, however well it fits, a gap within the
-  measurement's noise is no gap, and on a record with no effect in it nothing is;
+* fits every candidate effect of :mod:`drogue.diagnose.effects` that the inputs allow, and
+  every set of up to three of them jointly, by least squares, with uncertainties corrected
+  for correlated residuals, the start of every re-simulation held to what the film's first
+  frames show; scores each on withheld data (interleaved blocks of the record, each
+  predicted from a fit to the others) and by information criteria computed on the effective
+  sample count (:mod:`drogue.diagnose.selection`);
+* selects the set that beats every smaller subset of it on withheld data (by
+  :data:`~drogue.diagnose.selection.MIN_HELDOUT_GAIN`, the noise floor, and beyond what the
+  record's resolution can make) and that the record cannot tell from the best: the fewest
+  effects first, the others listed as alternatives with what would tell them apart
+  (:mod:`drogue.diagnose.sets`, :mod:`drogue.diagnose.alternatives`); a gap within the
+  measurement's noise is no gap, and on a record with no effect in it nothing is selected;
 * says which side the gap is on (the measurement or the dynamics), with the evidence, and
   gives a verdict a test engineer can act on: each effect's parameters, their sigmas, what to
   do (:mod:`drogue.diagnose.verdict`).
