@@ -92,8 +92,8 @@ def test_a_sparse_table_is_diagnosed_as_well(flight, camera, vehicle):
 
 def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     # the drogues pull 15 % less than the scenario says: the measurement is that flight; the diagnosis is given
-    # the scenario (started where the measurement starts) and finds the drogue force, with the start refitted
-    # (integrated at twice the default step: the same finding, for less)
+    # the scenario (started where the measurement starts, its start its own) and finds the drogue force, the start
+    # standing (integrated at twice the default step: the same finding, for less)
     scenario = load_scenario("pa1", FILM_START + ["integration.step_s=0.04"])
     truth = simulate(changed_scenario(scenario, {"drogue_force": np.array([0.85])}), "legacy").series()
     rng = np.random.default_rng(3)
@@ -111,7 +111,7 @@ def test_a_hidden_drogue_force_change_is_found_by_re_simulating(vehicle):
     reference = simulate(scenario, "legacy").series("sim")
     d = diagnose(measured, reference, vehicle=vehicle, scenario=scenario, candidates=["angle_bias", "time_offset", "drogue_force", "wind"], jobs=2)
     first = d.selected[0]
-    assert first.effects == ("initial_state", "drogue_force") and first.params["drogue_force_factor"] == pytest.approx(0.85, abs=0.01)
+    assert first.effects == ("drogue_force",) and first.params["drogue_force_factor"] == pytest.approx(0.85, abs=0.01)
     assert d.side == "dynamics" and len(d.selected) == 1 and first.identifiable["drogue_force_factor"]
     # the verdict says what to set: both chutes' CdS scaled (20.4 m^2 x 0.85 = 17.3)
     assert "--set chutes.0.cds_m2=17.3" in d.verdict and "--set chutes.1.cds_m2=17.3" in d.verdict and "nan" not in d.verdict

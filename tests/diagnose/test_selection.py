@@ -105,25 +105,34 @@ def test_a_start_refitted_fit_that_does_not_predict_its_halves_is_the_start_abso
     assert not start_absorbs_gap(fit, halves_deg=float("nan"), gap_deg=3.02)
 
 
-def test_the_start_goes_with_every_dynamics_effect_and_is_named_only_alone():
-    assert canonical(["drogue_force"]) == {"drogue_force", "initial_state"}
-    assert canonical(["angle_bias"]) == {"angle_bias"}
-    assert named(("initial_state", "drogue_force", "angle_bias")) == ["drogue_force", "angle_bias"]
-    assert named(("initial_state", "angle_bias")) == ["initial_state", "angle_bias"]
+def test_a_start_matched_on_the_record_is_matched_again_with_every_dynamics_change():
+    # an independent start (the scenario's own) stands unless initial_state is selected; one matched on the record
+    # is matched again beside every dynamics effect, unnamed
+    assert canonical(["drogue_force"]) == {"drogue_force"} and canonical(["drogue_force", "initial_state"]) == {"drogue_force", "initial_state"}
+    assert canonical(["drogue_force"], start_matched=True) == {"drogue_force", "start_rematched"}
+    assert canonical(["drogue_force", "initial_state"], start_matched=True) == {"drogue_force", "start_rematched"}
+    assert canonical(["angle_bias", "initial_state"], start_matched=True) == {"angle_bias", "initial_state"}
+    assert named(("start_rematched", "drogue_force", "angle_bias")) == ["drogue_force", "angle_bias"]
 
 
 def test_every_set_of_up_to_three_is_searched_once_and_subsets_include_the_reference():
     legacy = [e for e in EFFECTS.values() if e.name != "legacy_alignment"]
+    # 9 candidates: every combination of up to three, 9 + 36 + 84
     sets = candidate_sets(legacy)
-    # 9 candidates (5 on the measurement side, the start, 3 dynamics): 129 combinations, of which those with the start
-    # beside a dynamics effect are that effect's own set as fitted: 25 measurement-side sets, 16 with the start alone
-    # among the dynamics, 3 x 16 + 3 x 6 + 1 with dynamics
-    assert len(sets) == len(set(sets)) and all(len(named(tuple(s))) <= 3 for s in sets)
-    assert frozenset({"initial_state", "drogue_force"}) in sets and frozenset({"drogue_force"}) not in sets
-    assert len(sets) == 25 + 16 + 3 * 16 + 3 * 6 + 1
-    subsets = proper_subsets(frozenset({"initial_state", "drogue_force", "angle_bias"}))
-    assert frozenset() in subsets and frozenset({"initial_state"}) in subsets and frozenset({"initial_state", "angle_bias"}) in subsets
-    assert frozenset({"drogue_force", "angle_bias"}) not in subsets  # that is the set itself, as fitted
+    assert len(sets) == len(set(sets)) == 9 + 36 + 84 and all(len(named(tuple(s))) <= 3 for s in sets)
+    # with the start matched on the record, initial_state beside a dynamics effect is that effect's set:
+    # 5 measurement-side effects, initial_state, 3 dynamics: 25 measurement-side sets, 16 with initial_state among
+    # them, 3 x 16 + 3 x 6 + 1 with dynamics
+    matched = candidate_sets(legacy, start_matched=True)
+    assert len(matched) == 25 + 16 + 3 * 16 + 3 * 6 + 1 and frozenset({"start_rematched", "drogue_force"}) in matched
+    subsets = proper_subsets(frozenset({"start_rematched", "drogue_force", "angle_bias"}), start_matched=True)
+    assert frozenset() in subsets and frozenset({"angle_bias"}) in subsets and frozenset({"start_rematched", "drogue_force"}) in subsets
+    assert len(subsets) == 3
+    assert set(proper_subsets(frozenset({"initial_state", "drogue_force"}))) == {
+        frozenset(),
+        frozenset({"initial_state"}),
+        frozenset({"drogue_force"}),
+    }
 
 
 def test_the_selected_set_is_told_as_nested_steps_each_against_the_one_before():

@@ -40,7 +40,7 @@ from drogue.angles import AngleSeries, CanopySeries
 from drogue.compare.alignment import AXES, DEFAULT_MAX_LAG_S, Comparison, Interpolant, compare
 from drogue.compare.canopies import QuantityComparison, canopy_report, compare_canopies
 from drogue.diagnose.alternatives import Alternative, alternatives_of
-from drogue.diagnose.effects import EFFECTS, START, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel, measure_start
+from drogue.diagnose.effects import EFFECTS, TRAJECTORY_SIGMA_M_S, Effect, GapContext, GapModel, measure_start
 from drogue.diagnose.gap import Covariate, Window, residual_covariates, residual_windows
 from drogue.diagnose.selection import (
     NOISE_FLOOR_FACTOR,
@@ -237,6 +237,7 @@ def diagnose(
     trajectory: Trajectory | None = None,
     measured_canopy: CanopySeries | None = None,
     reference_canopy: CanopySeries | None = None,
+    start_matched: bool = False,
 ) -> Diagnosis:
     """Diagnose the gap between ``measured`` and ``reference``.
 
@@ -265,6 +266,9 @@ def diagnose(
     measured_canopy, reference_canopy : CanopySeries, optional
         The canopies' own state on both sides (``track --canopy``, a simulated run's), compared beside the angles
         (:func:`~drogue.compare.canopies.compare_canopies`; what the riser's length shows: ``canopy_findings``).
+    start_matched : bool
+        Whether ``scenario``'s start was matched on ``measured`` itself (:func:`diagnose_against_scenario`): every
+        dynamics set then re-matches it; else the scenario's start stands unless ``initial_state`` is selected.
 
     Returns
     -------
@@ -278,7 +282,7 @@ def diagnose(
     _require_series(measured=measured, reference=reference)
     comparison = compare(measured, reference, max_lag_s=max_lag_s)
     warnings = list(comparison.warnings)
-    setup = _setup(measured, reference, camera, vehicle, scenario, model, trajectory, warnings)
+    setup = _setup(measured, reference, camera, vehicle, scenario, model, trajectory, warnings, start_matched)
     context, usable, noise = setup.context, setup.usable, setup.noise_deg
     search = _search_effects(comparison, setup, candidates, jobs)
     residual = _aligned_residual(comparison, reference, context, usable)
@@ -330,7 +334,9 @@ class _Setup:
     folds: tuple[NDArray[np.bool_], ...]
 
 
-def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scenario, model: str, trajectory, warnings: list[str]) -> _Setup:
+def _setup(
+    measured: AngleSeries, reference: AngleSeries, camera, vehicle, scenario, model: str, trajectory, warnings: list[str], start_matched: bool = False
+) -> _Setup:
     """The diagnosis's :class:`_Setup` (what cannot be used said in ``warnings``)."""
     attach, trail = _vehicle_geometry(vehicle, reference, warnings)
     if trajectory is not None and scenario is None:
@@ -352,6 +358,7 @@ def _setup(measured: AngleSeries, reference: AngleSeries, camera, vehicle, scena
         trajectory=trajectory if scenario is not None else None,
         velocity_weight_deg_per_m_s=noise / TRAJECTORY_SIGMA_M_S,
         start_measurement=measure_start(t, pitch, yaw, float(t[usable][0]), noise) if scenario is not None else None,
+        start_matched=start_matched and scenario is not None,
     )
     return _Setup(context, usable, noise, interleaved_folds(t, usable))
 
@@ -382,17 +389,7 @@ def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str]
     reference = evaluate([], context, usable, folds, starts)
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     with Evaluator(jobs) as run:
-        # a dynamics effect changes the start that best matches the measurement: every set with one refits the start,
-        # held to what the film's first frames show; the sets start from the start fitted alone
-        dynamics = [e for e in tried if e.side == "dynamics"]
-        if dynamics and START not in tried:
-            tried = [START, *tried]
-        restarted = run([([START], context, usable, folds, starts)]) if dynamics else []
-        if restarted:
-            starts = starts | {START.name: np.asarray(restarted[0].x)}
-        found = search_sets(
-            tried, context, usable, folds, starts, run, noise, reference, select=gap > NOISE_FLOOR_FACTOR * noise, fitted=tuple(restarted)
-        )
+        found = search_sets(tried, context, usable, folds, starts, run, noise, reference, select=gap > NOISE_FLOOR_FACTOR * noise)
     singles = ranked([f for key, f in found.fits.items() if key and len(named(tuple(key))) == 1])
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
     selected = found.selected
@@ -438,6 +435,7 @@ def diagnose_against_scenario(
         trajectory=trajectory,
         measured_canopy=measured_canopy,
         reference_canopy=reference_canopy,
+        start_matched=True,
     )
     if trajectory is None and "time_offset" not in {n for s in diagnosis.selected for n in s.effects}:
         diagnosis.unseen.append(CLOCK_UNSEEN)

@@ -97,6 +97,14 @@ START = Effect(
     "measured BET differ from the scenario's",
 )
 
+#: The start re-matched: where the scenario's start was matched on the record itself (``drogue diagnose --scenario``),
+#: a change of the dynamics changes the start that matches it, so every set with a dynamics effect refits the start
+#: too, unnamed (the start as matched is not a cause; :func:`~drogue.diagnose.selection.canonical`).
+REMATCH = replace(START, name="start_rematched", description="the start matched on the record, matched again with the dynamics changed")
+
+#: The names a refitted start goes by.
+START_NAMES = frozenset({START.name, REMATCH.name})
+
 #: The library, in a fixed order (it is the order of the tables).
 EFFECTS: dict[str, Effect] = {
     e.name: e
@@ -340,7 +348,10 @@ class GapContext:
         What one m/s of the trajectory's velocity weighs against one degree of angle in those fits
         (the angles' noise over the trajectory's, :data:`TRAJECTORY_SIGMA_M_S`).
     start_measurement : StartMeasurement or None
-        What the film's first frames show of the start (held in every re-simulating fit).
+        What the film's first frames show of the start (held in every fit that refits it).
+    start_matched : bool
+        Whether the scenario's start was matched on this record (then every dynamics set re-matches it,
+        :data:`REMATCH`).
     """
 
     bet_s: NDArray[np.float64]
@@ -355,6 +366,7 @@ class GapContext:
     trajectory: object | None = None
     velocity_weight_deg_per_m_s: float = 0.0
     start_measurement: StartMeasurement | None = None
+    start_matched: bool = False
 
     @property
     def trajectory_bet_s(self) -> NDArray[np.float64]:
@@ -403,6 +415,7 @@ class GapModel:
         self._base_cache: dict = {}
         self._spline_cache: dict = {}
         self._directions: tuple | None = None
+        self._offset: tuple | None = None
 
     def start(self) -> NDArray[np.float64]:
         return np.concatenate([np.asarray(e.start, float) for e in self.effects]) if self.effects else np.empty(0)
@@ -490,11 +503,6 @@ class GapModel:
             velocity = _velocity_at(at, result.bet_s, f["velocity_m_s"][k])
             self._remember(key, (series, velocity))
 
-    def _base(self, x: NDArray) -> AngleSeries:
-        """The reference, or the scenario re-simulated with the active dynamics effects."""
-        flown = self._flown(x)
-        return self.context.reference if flown is None else flown[0]
-
     def velocity_residual(self, x: NDArray) -> NDArray[np.float64]:
         """The trajectory's ground velocity minus the re-simulated one at its samples, weighed into degrees
         (``velocity_weight_deg_per_m_s``), east then north then up: (3 M,); empty without a trajectory or a dynamics
@@ -510,23 +518,23 @@ class GapModel:
     def start_rows(self, x: NDArray) -> NDArray[np.float64]:
         """The start's measurement (:class:`StartMeasurement`) against the prediction at the same first frames through
         the same quadratic: pitch, yaw and their rates, predicted minus measured over their sigmas, times the
-        measurement's weight (deg): (4,); empty when the prediction does not re-simulate or the film's first frames
+        measurement's weight (deg): (4,); empty when the set does not refit the start or the film's first frames
         measure no start."""
         m = self.context.start_measurement
-        if m is None or not self.dynamics:
+        if m is None or not START_NAMES & set(self.slices):
             return np.empty(0)
         p, y = self.predict(x, at=m.frames_bet_s, hold=True)
         return m.weight_deg * (m.of(p, y) - m.values) / m.sigmas
 
-    def _interpolants(self, base: AngleSeries):
+    def _interpolants(self, base: AngleSeries, effective: bool):
         """A function of BET giving a base series' per-chute (or effective) pitch and yaw, (C, N) each, deg: one cubic
         spline through every series at once when the base has no gap (a re-simulation: the same spline as the
         Interpolant's; :class:`_SplineWeights` makes it a matrix product at BETs asked for again), else an
         :class:`~drogue.compare.alignment.Interpolant` per series (NaN across gaps); NaN outside the base. Built once."""
-        key = id(base)
+        key = (id(base), effective)
         found = self._spline_cache.get(key)
         if found is None or found[0] is not base:
-            if base.chute_names:
+            if not effective:
                 series = [*base.pitch_deg, *base.yaw_deg]
             else:
                 series = [base.effective_pitch_deg, base.effective_yaw_deg]
@@ -548,21 +556,47 @@ class GapModel:
             found = self._spline_cache[key] = (base, at)
         return found[1]
 
-    def _base_directions(self, base: AngleSeries, when: NDArray) -> NDArray[np.float64]:
-        """The base series' per-chute riser directions at the BETs ``when`` ((C, N, 3), unit; NaN outside it), kept for
-        the last base and BETs asked for: a fit's measurement-side Jacobian columns share them."""
-        key = (id(base), hash(when.tobytes()))
-        if self._directions is not None and self._directions[0] == key and self._directions[1] is base:
-            return self._directions[2]
-        pitch, yaw = self.base_angles(base, when)
-        directions = angles_to_direction(pitch, yaw)
-        self._directions = (key, base, directions)
-        return directions
+    def _base_directions(self, x: NDArray, when: NDArray) -> tuple[NDArray[np.float64], bool]:
+        """The base's per-chute riser directions at the BETs ``when`` ((C, N, 3), unit; NaN outside it) and whether
+        they are per chute (else one row, the effective drogue's), kept for the last base and BETs asked for: a fit's
+        measurement-side Jacobian columns share them.
 
-    def base_angles(self, base: AngleSeries, t: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        Without a dynamics effect the base is the reference. With one, it is the reference plus what the
+        re-simulation changes: the scenario flown with the effects less the scenario flown as given, per chute where the
+        reference and the simulation have the same chutes, else on the effective drogue; so a reference that is not the
+        simulator's own (another model's table, a flight whose chutes fly apart) keeps what the simulator does not
+        model, and every set starts from the same reference."""
+        flown = self._flown(x)
+        changed = None if flown is None else flown[0]
+        key = (id(changed), hash(when.tobytes()))
+        if self._directions is not None and self._directions[0] == key and self._directions[1] is changed:
+            return self._directions[2], self._directions[3]
+        reference = self.context.reference
+        per_chute = bool(reference.chute_names) and (changed is None or tuple(changed.chute_names) == tuple(reference.chute_names))
+        if changed is None:
+            pitch, yaw = self.base_angles(reference, when, effective=not per_chute)
+        else:
+            pitch, yaw = self.base_angles(changed, when, effective=not per_chute)
+            offset = self._reference_offset(when, per_chute)
+            pitch, yaw = pitch + offset[0], yaw + offset[1]
+        directions = angles_to_direction(pitch, yaw)
+        self._directions = (key, changed, directions, per_chute)
+        return directions, per_chute
+
+    def _reference_offset(self, when: NDArray, per_chute: bool) -> tuple[NDArray, NDArray]:
+        """The reference less the scenario flown as given, at the BETs ``when`` (pitch, yaw: (C, N) or (1, N), deg)."""
+        key = (hash(when.tobytes()), per_chute)
+        if self._offset is None or self._offset[0] != key:
+            flown = self._flown(self.start())[0]  # every effect at doing nothing: the scenario as given
+            rp, ry = self.base_angles(self.context.reference, when, effective=not per_chute)
+            fp, fy = self.base_angles(flown, when, effective=not per_chute)
+            self._offset = (key, (rp - fp, ry - fy))
+        return self._offset[1]
+
+    def base_angles(self, base: AngleSeries, t: NDArray, effective: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """A base series' per-chute pitch and yaw at the BETs ``t`` ((C, N) each, deg; one row of the effective drogue for a
-        series without chutes), NaN outside it and across its gaps."""
-        angles = self._interpolants(base)(np.asarray(t, float))
+        series without chutes, or with ``effective``), NaN outside it and across its gaps."""
+        angles = self._interpolants(base, effective or not base.chute_names)(np.asarray(t, float))
         return angles[: angles.shape[0] // 2], angles[angles.shape[0] // 2 :]
 
     def predict(self, x: NDArray, at: NDArray | None = None, hold: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -577,13 +611,13 @@ class GapModel:
         """
         c = self.context
         t = c.bet_s if at is None else np.asarray(at, float)
-        base = self._base(x)
         lag = self.params_of(x, "time_offset")
         when = t - (lag[0] if lag is not None else 0.0)
         if hold:
-            when = np.clip(when, base.bet_s[0], base.bet_s[-1])
-        directions = self._base_directions(base, when)  # (C, N, 3)
-        if base.chute_names:
+            spans = [self.context.reference.bet_s] + ([self._flown(x)[0].bet_s] if self.dynamics else [])
+            when = np.clip(when, max(b[0] for b in spans), min(b[-1] for b in spans))
+        directions, per_chute = self._base_directions(x, when)  # (C, N, 3)
+        if per_chute:
             attach, trail = c.attach_points_m, c.trailing_distance_m
         else:  # a table of the effective drogue: one pseudo-chute at the mean attach point
             attach = None if c.attach_points_m is None else c.attach_points_m.mean(axis=0, keepdims=True)
@@ -752,7 +786,7 @@ def changed_scenario(scenario, changes: dict[str, NDArray]):
         elif name == "amplitude_dependent_cmq":
             aoa = np.asarray(aero.total_aoa_deg, float)
             aero = replace(aero, cmq=np.asarray(aero.cmq, float) + x[0] + x[1] * aoa / 45.0)
-        elif name == "initial_state":
+        elif name in START_NAMES:
             rates = np.asarray(scenario.body_rates_rad_s, float) + np.radians([x[5], x[2], x[3]])
             scenario = replace(
                 scenario,

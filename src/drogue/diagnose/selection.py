@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drogue.compare.alignment import AXES, coloured_covariance
-from drogue.diagnose.effects import EFFECTS, START, Effect, GapContext, GapModel
+from drogue.diagnose.effects import EFFECTS, REMATCH, START, START_NAMES, Effect, GapContext, GapModel
 from drogue.errors import DrogueError
 from drogue.signal import ar1_effective_samples, integrated_effective_samples
 
@@ -33,6 +33,10 @@ FINITE_DIFFERENCE_STEP = 1e-6
 #: A re-simulating fit stops when a step changes its cost or its parameters by less than this fraction (scipy's ftol and
 #: xtol; its default 1e-8 takes about 60 % more runs for the same cost to four digits).
 DYNAMICS_TOLERANCE = 1e-5
+
+#: The fewest solver steps a fit is allowed, however few its parameters (a drogue force alone left at 4 steps is not
+#: converged, and a camera rotation and a bias beside it took what it left).
+MIN_EVALUATIONS = 30
 
 #: The sigmas' central-difference step, in units of each parameter's typical size.
 SECANT_STEP = 0.02
@@ -162,7 +166,7 @@ class _Fitter:
         self.budget = 4 if self.dynamics else 100
         self.tolerances = {"ftol": DYNAMICS_TOLERANCE, "xtol": DYNAMICS_TOLERANCE} if self.dynamics else {}
         # the start's measurement weighs in proportion to what the angles leave (:meth:`fit`): set by the first fit
-        self.hold: float | None = None if self.dynamics and model.context.start_measurement is not None else 1.0
+        self.hold: float | None = None if START_NAMES & set(model.slices) and model.context.start_measurement is not None else 1.0
 
     def _velocity_rows(self, pick: NDArray) -> NDArray[np.bool_]:
         """The trajectory's velocity samples inside the picked angles' span (a half's fit sees only its half's
@@ -178,7 +182,7 @@ class _Fitter:
         re-simulated against a trajectory, its weighed velocity residual over their span, then the start's
         measurement against the prediction (:meth:`~drogue.diagnose.effects.GapModel.start_rows`, a re-simulation's)."""
         rows = self._velocity_rows(pick) if self.dynamics and self.model.context.trajectory is not None else np.empty(0, bool)
-        held = 4 if self.dynamics and self.model.context.start_measurement is not None else 0
+        held = 4 if START_NAMES & set(self.model.slices) and self.model.context.start_measurement is not None else 0
         try:
             p, y = self.model.predict(x)
             velocity = self.model.velocity_residual(x)[rows] if rows.size else np.empty(0)
@@ -225,7 +229,7 @@ class _Fitter:
                 bounds=(z_low[free], z_high[free]),
                 jac=jacobian if self.dynamics else "2-point",
                 diff_step=FINITE_DIFFERENCE_STEP,
-                max_nfev=evaluations or self.budget * int(free.sum()),
+                max_nfev=evaluations or max(self.budget * int(free.sum()), MIN_EVALUATIONS),
                 **self.tolerances,
             )
 
@@ -501,7 +505,7 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
         sd = np.sqrt(np.clip(np.diag(covariance), 0, None))
         correlation = np.nan_to_num(covariance / np.outer(sd, sd))
     sigmas[index] = sd
-    start = model.slices.get(START.name)
+    start = next((model.slices[n] for n in START_NAMES if n in model.slices), None)
     columns = [k for k, i in enumerate(index) if start is not None and start.start <= i < start.stop]
     for k, i in enumerate(index):
         if columns and k not in columns:
@@ -556,26 +560,26 @@ def _evaluate_or_reason(*args) -> EffectFit | str:
 def ranked(fits: list[EffectFit]) -> list[EffectFit]:
     """Best on withheld data first; sets that cannot be told apart (their fits agree to 1e-4) in the library's order."""
     order = list(EFFECTS)
-    return sorted(fits, key=lambda f: (round(math.log(max(f.heldout_total_deg, 1e-12)), 4), [order.index(n) for n in f.effects], f.bic_delta))
+    return sorted(fits, key=lambda f: (round(math.log(max(f.heldout_total_deg, 1e-12)), 4), [order.index(n) for n in f.effects if n in order], f.bic_delta))
 
 
 def effect_named(name: str) -> Effect:
-    return EFFECTS[name]
+    return REMATCH if name == REMATCH.name else EFFECTS[name]
 
 
 def named(effects: tuple[str, ...]) -> list[str]:
-    """A set's effects as the verdict names them: the start (``initial_state``) is refitted with every other dynamics
-    effect, and named only without one."""
-    others = [n for n in effects if n != START.name]
-    if any(EFFECTS[n].side == "dynamics" for n in others):
-        return others
-    return list(effects)
+    """A set's effects as the verdict names them: the start re-matched with a dynamics change is not one."""
+    return [n for n in effects if n != REMATCH.name]
 
 
-def canonical(names) -> frozenset[str]:
-    """A set of candidates as it is fitted: with the start (``initial_state``) wherever a dynamics effect is."""
-    names = frozenset(names)
-    return names | {START.name} if any(EFFECTS[n].side == "dynamics" for n in names) else names
+def canonical(names, start_matched: bool = False) -> frozenset[str]:
+    """A set of candidates as it is fitted and compared: where the scenario's start was matched on the record
+    (``start_matched``), every set with a dynamics effect re-matches it (:data:`~drogue.diagnose.effects.REMATCH`, in
+    place of ``initial_state``)."""
+    names = frozenset(names) - {REMATCH.name}
+    if start_matched and any(EFFECTS[n].side == "dynamics" and n != START.name for n in names):
+        return (names - {START.name}) | {REMATCH.name}
+    return names
 
 
 def _removed(before: float, after: float) -> float:
@@ -643,7 +647,7 @@ def start_absorbs_gap(fit: EffectFit, halves_deg: float, gap_deg: float) -> bool
     than ABSORBING_REMOVED of the gap ``gap_deg`` (the reference's, on the used samples): the start absorbing the gap,
     not a cause."""
     return (
-        START.name in fit.effects
+        bool(START_NAMES & set(fit.effects))
         and halves_deg > ABSORBING_FACTOR * max(total_rms_deg(fit.rms_after_deg), 1e-12)
         and halves_deg > (1 - ABSORBING_REMOVED) * gap_deg
     )
