@@ -560,7 +560,10 @@ def _evaluate_or_reason(*args) -> EffectFit | str:
 def ranked(fits: list[EffectFit]) -> list[EffectFit]:
     """Best on withheld data first; sets that cannot be told apart (their fits agree to 1e-4) in the library's order."""
     order = list(EFFECTS)
-    return sorted(fits, key=lambda f: (round(math.log(max(f.heldout_total_deg, 1e-12)), 4), [order.index(n) for n in f.effects if n in order], f.bic_delta))
+    def key(f: EffectFit) -> tuple:
+        return round(math.log(max(f.heldout_total_deg, 1e-12)), 4), [order.index(n) for n in f.effects if n in order], f.bic_delta
+
+    return sorted(fits, key=key)
 
 
 def effect_named(name: str) -> Effect:
