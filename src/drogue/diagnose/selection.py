@@ -560,6 +560,7 @@ def _evaluate_or_reason(*args) -> EffectFit | str:
 def ranked(fits: list[EffectFit]) -> list[EffectFit]:
     """Best on withheld data first; sets that cannot be told apart (their fits agree to 1e-4) in the library's order."""
     order = list(EFFECTS)
+
     def key(f: EffectFit) -> tuple:
         return round(math.log(max(f.heldout_total_deg, 1e-12)), 4), [order.index(n) for n in f.effects if n in order], f.bic_delta
 
