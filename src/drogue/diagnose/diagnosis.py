@@ -420,6 +420,7 @@ def diagnose_against_scenario(
     matched, _ = match_start(scenario, measured, model)
     if trajectory is not None:
         matched = pinned_to_trajectory(matched, trajectory)
+    own_reference = reference is None
     if reference is None:
         flown = simulate(matched, model)
         reference, reference_canopy = flown.series(f"{scenario.name} {model} (matched)"), canopy_series(flown, matched, camera)
@@ -437,7 +438,7 @@ def diagnose_against_scenario(
         reference_canopy=reference_canopy,
         start_matched=True,
     )
-    if trajectory is None and "time_offset" not in {n for s in diagnosis.selected for n in s.effects}:
+    if own_reference and trajectory is None and "time_offset" not in {n for s in diagnosis.selected for n in s.effects}:
         diagnosis.unseen.append(CLOCK_UNSEEN)
         diagnosis.verdict += f" A clock offset is unseen here: {CLOCK_UNSEEN['reason']}; {CLOCK_UNSEEN['would_show']} would show it."
     return diagnosis
