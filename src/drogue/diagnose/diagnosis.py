@@ -287,6 +287,13 @@ def diagnose(
     search = _search_effects(comparison, setup, candidates, jobs)
     residual = _aligned_residual(comparison, reference, context, usable)
     covariates = residual_covariates(context, residual, NOISE_FLOOR_FACTOR * noise)
+    canopy = compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {}
+    return _diagnosis(comparison, setup, search, residual, covariates, warnings, canopy, scenario)
+
+
+def _diagnosis(comparison: Comparison, setup: _Setup, search: _Search, residual, covariates, warnings, canopy, scenario) -> Diagnosis:
+    """The :class:`Diagnosis` of what :func:`diagnose` found: the side, the evidence and the verdict from it."""
+    context, usable, noise = setup.context, setup.usable, setup.noise_deg
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
     side, evidence = side_and_evidence(search.selected, covariates, noise, gap)
     return Diagnosis(
@@ -305,7 +312,7 @@ def diagnose(
         model=search.model,
         context=context,
         absorbing=search.absorbing,
-        canopy=compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {},
+        canopy=canopy,
         left_out=left_out_text(context.bet_s, usable, scenario),
         alternatives=search.alternatives,
         sets_fitted=search.sets_fitted,

@@ -370,26 +370,7 @@ def _effect_tables(diagnosis) -> list[ReportTable]:
         )
     )
     if len(diagnosis.alternatives) > 1:
-        rows = [
-            {
-                "rank": k + 1,
-                "effects": " + ".join(a.effects),
-                "withheld RMS (deg)": a.fit.heldout_total_deg,
-                "parameters": ", ".join(f"{n} {a.fit.params[n]:.4g} ± {a.fit.param_sigmas[n]:.2g}" for e in a.effects for n in EFFECTS[e].params),
-                "told apart by": "" if k == 0 else "; ".join([*([f"a record of {a.record_s:.1f} s"] if a.record_s else []), *a.separate]),
-            }
-            for k, a in enumerate(diagnosis.alternatives)
-        ]
-        tables.append(
-            ReportTable(
-                "alternatives",
-                "Sets the record cannot tell apart",
-                pd.DataFrame(rows),
-                "Each predicts the withheld blocks as well as the best within the noise; ranked by the fewest effects. "
-                "The record length at which each would part from the first is flown on from the scenario.",
-                records=True,
-            )
-        )
+        tables.append(_alternatives_table(diagnosis.alternatives))
     actions = [
         {
             "effect": a["effect"],
@@ -412,6 +393,28 @@ def _effect_tables(diagnosis) -> list[ReportTable]:
             )
         )
     return tables
+
+
+def _alternatives_table(alternatives) -> ReportTable:
+    """The sets the record cannot tell apart, the selected first, each with what would tell it from the first."""
+    rows = [
+        {
+            "rank": k + 1,
+            "effects": " + ".join(a.effects),
+            "withheld RMS (deg)": a.fit.heldout_total_deg,
+            "parameters": ", ".join(f"{n} {a.fit.params[n]:.4g} ± {a.fit.param_sigmas[n]:.2g}" for e in a.effects for n in EFFECTS[e].params),
+            "told apart by": "" if k == 0 else "; ".join([*([f"a record of {a.record_s:.1f} s"] if a.record_s else []), *a.separate]),
+        }
+        for k, a in enumerate(alternatives)
+    ]
+    return ReportTable(
+        "alternatives",
+        "Sets the record cannot tell apart",
+        pd.DataFrame(rows),
+        "Each predicts the withheld blocks as well as the best within the noise; ranked by the fewest effects. "
+        "The record length at which each would part from the first is flown on from the scenario.",
+        records=True,
+    )
 
 
 def _windows_table(windows) -> ReportTable:
