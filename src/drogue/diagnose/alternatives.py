@@ -17,6 +17,7 @@ import numpy as np
 from drogue.diagnose.effects import EFFECTS, START, GapContext, GapModel
 from drogue.diagnose.selection import DIFFERENCE_SIGMAS, EffectFit, effect_named, named
 from drogue.errors import DrogueError
+from drogue.simulate import simulate
 
 #: A longer record is looked for up to this many times the record's length (and at most MAX_RECORD_S).
 LONGER_RECORD_FACTOR = 8.0
@@ -117,8 +118,6 @@ def longer_record_s(first: EffectFit, other: EffectFit, context: GapContext, res
     t = np.arange(t0, t0 + longest, step)
     extended_scenario = replace(scenario, duration_s=float(t[-1] - scenario.bet_start_s + 0.5))
     try:
-        from drogue.simulate import simulate  # beside its one use
-
         reference = simulate(extended_scenario, context.model).series("reference, flown on")
         extended = replace(context, bet_s=t, scenario=extended_scenario, reference=reference, trajectory=None, start_measurement=None)
         predictions = [GapModel(extended, [effect_named(n) for n in f.effects]).predict(np.asarray(f.x)) for f in (first, other)]

@@ -35,6 +35,7 @@ from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles,
 from drogue.camera import Camera, pixels_to_camera_rays, project_camera_points
 from drogue.compare.alignment import Interpolant
 from drogue.errors import DrogueError
+from drogue.signal import ar1_effective_samples
 from drogue.simulate import simulate
 from drogue.simulate.flight import monte_carlo
 
@@ -295,8 +296,6 @@ def measure_start(t: NDArray, pitch: NDArray, yaw: NDArray, first_used_s: float,
     noise_deg : float
         The angles' noise, deg (the floor of the sigmas' scale).
     """
-    from drogue.signal import ar1_effective_samples  # beside its one use
-
     head = t < first_used_s
     n = int(head.sum())
     if n < MIN_START_SAMPLES:
@@ -682,6 +681,8 @@ class _SplineWeights:
         key = hash(t.tobytes())
         matrix = self.matrices.get(key)
         if matrix is None:
+            if len(self.seen) > 4096:  # a lag's BETs are asked for once each: forget them
+                self.seen.clear()
             self.seen[key] = self.seen.get(key, 0) + 1
             if self.seen[key] < 2:
                 from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
@@ -698,7 +699,7 @@ class _SplineWeights:
             # a row clipped at the grid's ends repeats an end column: its weight counted once
             repeated = np.diff(columns, axis=1, prepend=-1) == 0
             weights = np.where(repeated, 0.0, weights)
-            from scipy.sparse import csr_matrix  # beside its one use
+            from scipy.sparse import csr_matrix  # scipy at first use: not in every command's start
 
             rows = np.repeat(np.arange(t.size), columns.shape[1])
             banded = csr_matrix((weights.ravel(), (rows, columns.ravel())), shape=(t.size, self.grid.size))

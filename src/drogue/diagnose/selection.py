@@ -111,11 +111,6 @@ class EffectFit:
         return {name: name not in self.unidentified for name in self.params}
 
     @property
-    def named(self) -> tuple[str, ...]:
-        """The set's effects as a verdict names them: the start goes with every other dynamics effect unnamed."""
-        return tuple(named(self.effects))
-
-    @property
     def heldout_total_deg(self) -> float:
         return float(math.sqrt(np.mean([v * v for v in self.heldout_rms_after_deg.values()])))
 
