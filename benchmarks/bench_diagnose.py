@@ -32,7 +32,7 @@ from drogue.angles import AngleSeries  # noqa: E402
 from drogue.calibration import load_camera  # noqa: E402
 from drogue.campaign.blind_diagnosis import _ar1, _splayed, run_benchmark  # noqa: E402
 from drogue.compare import compare  # noqa: E402
-from drogue.diagnose import diagnose  # noqa: E402
+from drogue.diagnose import diagnose, diagnose_against_scenario  # noqa: E402
 from drogue.diagnose.effects import EFFECTS, GapContext, GapModel, changed_scenario  # noqa: E402
 from drogue.scenario import load_scenario  # noqa: E402
 from drogue.simulate import simulate  # noqa: E402
@@ -75,10 +75,10 @@ def _sample(path: Path, repeats: int, jobs: int) -> dict:
         measured = read_angle_series(path)
     camera = load_camera()
 
-    def run():
-        matched, _ = match_start(load_scenario("pa1"), measured, "legacy")
-        reference = simulate(matched, "legacy").series("pa1 legacy (matched)")
-        return matched, diagnose(measured, reference, camera, load_vehicle(), scenario=matched, jobs=jobs)
+    def run():  # what the command does with these files: the start matched, the matched flight the reference
+        return match_start(load_scenario("pa1"), measured, "legacy")[0], diagnose_against_scenario(
+            measured, load_scenario("pa1"), "legacy", camera, load_vehicle(), jobs=jobs
+        )
 
     seconds, (matched, d) = _median_seconds(run, repeats)
     one_run, _ = _median_seconds(lambda: simulate(matched, "legacy"), 5)

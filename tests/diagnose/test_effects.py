@@ -39,14 +39,22 @@ def test_the_start_is_measured_from_the_first_frames_no_fit_uses_with_honest_sig
 def test_the_shared_spline_is_the_cubic_spline_to_rounding():
     grid = np.linspace(0.0, 3.7, 741)
     values = np.array([np.sin(3 * grid), np.cos(2 * grid), grid**2 / 10])
+    rough = np.random.default_rng(1).normal(0.0, 50.0, (2, grid.size))  # no smoothness: the band's worst case
     t = np.linspace(-0.1, 3.6, 700) + 0.0012
     weights = _SplineWeights.of(grid)
-    first, second = weights.apply(t, values), weights.apply(t, values)  # the spline itself, then the banded map
     inside = (t >= 0) & (t <= 3.7)
-    exact = CubicSpline(grid, values.T)(t).T
-    assert np.max(np.abs(second[:, inside] - exact[:, inside])) < 1e-9 and np.max(np.abs(first[:, inside] - exact[:, inside])) < 1e-12
-    assert np.isnan(second[:, ~inside]).all() and np.isnan(first[:, ~inside]).all()
+    for series, tolerance in ((values, 1e-10), (rough, 5e-9)):
+        out = weights.apply(t, series)
+        exact = CubicSpline(grid, series.T)(t).T
+        assert np.max(np.abs(out[:, inside] - exact[:, inside])) < tolerance and np.isnan(out[:, ~inside]).all()
     assert _SplineWeights.of(grid.copy()) is weights
+    # a grid shorter than the band: every knot in every row, the same spline
+    short = np.array([0.0, 0.4, 1.0, 1.3, 2.0])
+    assert np.allclose(
+        _SplineWeights.of(short).apply(t, short[None] ** 3),
+        CubicSpline(short, short**3)(t)[None] * np.where((t >= 0) & (t <= 2.0), 1.0, np.nan),
+        equal_nan=True,
+    )
 
 
 def test_the_record_that_would_tell_two_sets_apart_is_flown_on_from_the_scenario():

@@ -31,8 +31,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from drogue.angles import AngleSeries, angles_to_direction, direction_to_angles, ray_to_riser_direction
-from drogue.camera import Camera, pixels_to_camera_rays, project_camera_points
+from drogue.angles import AngleSeries
+from drogue.camera import Camera
 from drogue.compare.alignment import Interpolant
 from drogue.errors import DrogueError
 from drogue.signal import ar1_effective_samples
@@ -413,8 +413,8 @@ class GapModel:
         self.size = k
         self._base_cache: dict = {}
         self._spline_cache: dict = {}
-        self._directions: tuple | None = None
-        self._offset: tuple | None = None
+        self._directions: dict = {}  # (id of the base, BETs) -> (base, pitch, yaw, per chute): the last few
+        self._offset: dict = {}  # (BETs, per chute) -> the reference less the scenario as given
 
     def start(self) -> NDArray[np.float64]:
         return np.concatenate([np.asarray(e.start, float) for e in self.effects]) if self.effects else np.empty(0)
@@ -519,11 +519,19 @@ class GapModel:
         the same quadratic: pitch, yaw and their rates, predicted minus measured over their sigmas, times the
         measurement's weight (deg): (4,); empty when the set does not refit the start or the film's first frames
         measure no start."""
+        return self.predict_with_start(x)[2]
+
+    def predict_with_start(self, x: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`predict` at the measured samples and :meth:`start_rows`, in one pass through the camera (a fit
+        asks for both at every trial): pitch (N,), yaw (N,), deg, and the start's rows (4,) or (0,)."""
         m = self.context.start_measurement
         if m is None or not START_NAMES & set(self.slices):
-            return np.empty(0)
-        p, y = self.predict(x, at=m.frames_bet_s, hold=True)
-        return m.weight_deg * (m.of(p, y) - m.values) / m.sigmas
+            p, y = self.predict(x)
+            return p, y, np.empty(0)
+        n = self.context.bet_s.size
+        when = np.concatenate([self._when(x, self.context.bet_s, False), self._when(x, m.frames_bet_s, True)])
+        p, y = self._seen(x, when)
+        return p[:n], y[:n], m.weight_deg * (m.of(p[n:], y[n:]) - m.values) / m.sigmas
 
     def _interpolants(self, base: AngleSeries, effective: bool):
         """A function of BET giving a base series' per-chute (or effective) pitch and yaw, (C, N) each, deg: one cubic
@@ -555,10 +563,10 @@ class GapModel:
             found = self._spline_cache[key] = (base, at)
         return found[1]
 
-    def _base_directions(self, x: NDArray, when: NDArray) -> tuple[NDArray[np.float64], bool]:
-        """The base's per-chute riser directions at the BETs ``when`` ((C, N, 3), unit; NaN outside it) and whether
-        they are per chute (else one row, the effective drogue's), kept for the last base and BETs asked for: a fit's
-        measurement-side Jacobian columns share them.
+    def _base_at(self, x: NDArray, when: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+        """The base's per-chute riser pitch and yaw at the BETs ``when`` ((C, N) each, deg; NaN outside it) and whether
+        they are per chute (else one row, the effective drogue's), kept for the last few bases and BETs asked for: a
+        fit's measurement-side Jacobian columns share them.
 
         Without a dynamics effect the base is the reference. With one, it is the reference plus what the
         re-simulation changes: the scenario flown with the effects less the scenario flown as given, per chute where the
@@ -568,8 +576,9 @@ class GapModel:
         flown = self._flown(x)
         changed = None if flown is None else flown[0]
         key = (id(changed), hash(when.tobytes()))
-        if self._directions is not None and self._directions[0] == key and self._directions[1] is changed:
-            return self._directions[2], self._directions[3]
+        found = self._directions.get(key)
+        if found is not None and found[0] is changed:
+            return found[1:]
         reference = self.context.reference
         per_chute = bool(reference.chute_names) and (changed is None or tuple(changed.chute_names) == tuple(reference.chute_names))
         if changed is None:
@@ -578,19 +587,24 @@ class GapModel:
             pitch, yaw = self.base_angles(changed, when, effective=not per_chute)
             offset = self._reference_offset(when, per_chute)
             pitch, yaw = pitch + offset[0], yaw + offset[1]
-        directions = angles_to_direction(pitch, yaw)
-        self._directions = (key, changed, directions, per_chute)
-        return directions, per_chute
+        if len(self._directions) >= 4:  # a fit asks for the BETs of a few clock offsets in turn
+            self._directions.pop(next(iter(self._directions)))
+        pitch, yaw = np.ascontiguousarray(pitch), np.ascontiguousarray(yaw)
+        self._directions[key] = (changed, pitch, yaw, per_chute)
+        return pitch, yaw, per_chute
 
     def _reference_offset(self, when: NDArray, per_chute: bool) -> tuple[NDArray, NDArray]:
         """The reference less the scenario flown as given, at the BETs ``when`` (pitch, yaw: (C, N) or (1, N), deg)."""
         key = (hash(when.tobytes()), per_chute)
-        if self._offset is None or self._offset[0] != key:
+        found = self._offset.get(key)
+        if found is None:
             flown = self._flown(self.start())[0]  # every effect at doing nothing: the scenario as given
             rp, ry = self.base_angles(self.context.reference, when, effective=not per_chute)
             fp, fy = self.base_angles(flown, when, effective=not per_chute)
-            self._offset = (key, (rp - fp, ry - fy))
-        return self._offset[1]
+            if len(self._offset) >= 8:  # a lag's BETs are asked for once each
+                self._offset.pop(next(iter(self._offset)))
+            found = self._offset[key] = (rp - fp, ry - fy)
+        return found
 
     def base_angles(self, base: AngleSeries, t: NDArray, effective: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """A base series' per-chute pitch and yaw at the BETs ``t`` ((C, N) each, deg; one row of the effective drogue for a
@@ -608,14 +622,23 @@ class GapModel:
         DrogueError
             A re-simulation that diverges (the caller treats it as a bad trial).
         """
-        c = self.context
-        t = c.bet_s if at is None else np.asarray(at, float)
+        t = self.context.bet_s if at is None else np.asarray(at, float)
+        return self._seen(x, self._when(x, t, hold))
+
+    def _when(self, x: NDArray, t: NDArray, hold: bool) -> NDArray[np.float64]:
+        """The base's BETs seen at the measurement's BETs ``t`` ((N,), s): less the clock offset, held inside the
+        reference and the re-simulation with ``hold``."""
         lag = self.params_of(x, "time_offset")
         when = t - (lag[0] if lag is not None else 0.0)
         if hold:
             spans = [self.context.reference.bet_s] + ([self._flown(x)[0].bet_s] if self.dynamics else [])
             when = np.clip(when, max(b[0] for b in spans), min(b[-1] for b in spans))
-        directions, per_chute = self._base_directions(x, when)  # (C, N, 3)
+        return when
+
+    def _seen(self, x: NDArray, when: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The effective pitch and yaw (deg, (N,) each) the measurement reads where the base is at the BETs ``when``."""
+        c = self.context
+        pitch, yaw, per_chute = self._base_at(x, when)  # (C, N) each
         if per_chute:
             attach, trail = c.attach_points_m, c.trailing_distance_m
         else:  # a table of the effective drogue: one pseudo-chute at the mean attach point
@@ -623,20 +646,26 @@ class GapModel:
             trail = None if c.trailing_distance_m is None else np.array([c.trailing_distance_m.mean()])
         rotation = self.params_of(x, "camera_misalignment")
         delta_k1 = self.params_of(x, "lens_distortion")
-        if rotation is not None or delta_k1 is not None:
-            directions = seen_through_camera(directions, attach, trail, c.camera, rotation, delta_k1)
+        chutes = pitch.shape[0]
         weight = self.params_of(x, "chute_averaging")
-        if directions.shape[0] == 1:
-            mean = directions[0]
-        elif weight is not None:
-            w = float(weight[0])
-            others = (1.0 - w) / (directions.shape[0] - 1)
-            mean = w * directions[0] + others * directions[1:].sum(axis=0)
+        if chutes > 1 and weight is not None:
+            weights = np.full(chutes, (1.0 - float(weight[0])) / (chutes - 1))
+            weights[0] = float(weight[0])
         else:
-            mean = directions.mean(axis=0)
-        with np.errstate(invalid="ignore"):
-            mean = mean / np.linalg.norm(mean, axis=-1, keepdims=True)
-        p, y = direction_to_angles(mean)
+            weights = np.full(chutes, 1.0 / chutes)
+        camera_on = rotation is not None or delta_k1 is not None
+        if camera_on:
+            mounting = c.camera.require_mounting()
+            turn = np.eye(3) if rotation is None else cv2.Rodrigues(np.radians(np.asarray(rotation, float)))[0]
+            frame = np.asarray(mounting.rotation, float), np.asarray(mounting.position_m, float), turn
+            lens = np.array([c.camera.k1, c.camera.k2, c.camera.k3, c.camera.p1, c.camera.p2], float)
+            at = np.asarray(attach, float), np.asarray(trail, float)
+        else:
+            frame, lens, at = (np.eye(3), np.zeros(3), np.eye(3)), np.zeros(5), (np.zeros((chutes, 3)), np.ones(chutes))
+        k1 = 0.0 if delta_k1 is None else float(delta_k1[0])
+        from drogue.diagnose.kernel import seen_angles  # numba at the first prediction: not in every command's start
+
+        p, y = seen_angles(pitch, yaw, camera_on, *at, *frame, lens, k1, weights)
         bias = self.params_of(x, "angle_bias")
         if bias is not None:
             p, y = p + bias[0], y + bias[1]
@@ -644,14 +673,16 @@ class GapModel:
 
 
 class _SplineWeights:
-    """The cubic spline through values on one grid of BETs, as a linear map: the spline of the identity, evaluated at
-    the BETs asked for, is the matrix W with spline(t) = W @ values. A cubic spline's weights fall by about 3.7 times
-    a knot away from the point, so each row is kept over the BAND knots either side of its nearest (what is dropped
-    is below 1e-9 of the values). Every re-simulation of a diagnosis shares its grid and is asked for at the same
-    measured BETs, so the band is built once per grid and set of BETs (the second time they are asked for: a lagged
-    set asked once goes through the spline itself)."""
+    """The cubic spline through values on one grid of BETs, as a linear map: the spline is linear in the values, so
+    spline(t) = W @ values, and a cubic spline's weights fall by about 3.7 times a knot away from the point, so each
+    row of W is kept over the knots within BAND of its interval (what is dropped is below 1e-10 of the values). The
+    rows come from the splines of PROBES combs (the knots j = p mod PROBES, one spline fit for the grid): inside a
+    row's window each comb has one knot, the others lie beyond BAND. Every re-simulation of a diagnosis shares its grid
+    and is asked for at the same few sets of BETs, so W is built once per grid and set of BETs, for any BETs at the
+    cost of a gather (a lag's BETs too)."""
 
-    BAND = 16
+    BAND = 18
+    PROBES = 2 * BAND + 2
 
     _grids: dict[int, _SplineWeights] = {}
 
@@ -659,10 +690,19 @@ class _SplineWeights:
         from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
 
         self.grid = grid
-        self.identity = CubicSpline(grid, np.eye(grid.size))
+        self.probes = min(self.PROBES, grid.size)
+        combs = (np.arange(grid.size)[:, None] % self.probes == np.arange(self.probes)).astype(float)
+        coefficients = CubicSpline(grid, combs).c  # (4, G - 1, probes)
+        banded = self.probes == self.PROBES
+        self.offsets = np.arange(-self.BAND, self.BAND + 2) if banded else np.arange(grid.size)  # (K,) knots from each interval
+        intervals = np.arange(grid.size - 1)[:, None]
+        self.columns = intervals + self.offsets if banded else np.broadcast_to(self.offsets, (grid.size - 1, grid.size))
+        self.valid = (self.columns >= 0) & (self.columns < grid.size)
+        self.columns = np.clip(self.columns, 0, grid.size - 1)
+        # each interval's window of the combs' coefficients, (G - 1, K, 4): one contiguous row per interval asked for
+        self.window = np.ascontiguousarray(coefficients[:, intervals, self.columns % self.probes].transpose(1, 2, 0))
         self.first, self.last = grid[0] - 1e-12, grid[-1] + 1e-12
-        self.seen: dict[int, int] = {}
-        self.matrices: dict[int, NDArray[np.float64]] = {}
+        self.matrices: dict[int, tuple] = {}
 
     @classmethod
     def of(cls, grid: NDArray[np.float64]) -> _SplineWeights:
@@ -674,6 +714,19 @@ class _SplineWeights:
             found = cls._grids[key] = cls(np.array(grid, float))
         return found
 
+    def _matrix(self, t: NDArray[np.float64]):
+        """W at the BETs ``t`` ((N,), s) as a sparse (N, G) matrix, and NaN outside the grid (else 0): (N,)."""
+        from scipy.sparse import csr_matrix  # scipy at first use: not in every command's start
+
+        g = self.grid.size
+        interval = np.clip(np.searchsorted(self.grid, t, side="right") - 1, 0, g - 2)
+        dx = (t - self.grid[interval])[:, None]
+        c = self.window[interval]  # (N, K, 4)
+        weights = np.where(self.valid[interval], ((c[..., 0] * dx + c[..., 1]) * dx + c[..., 2]) * dx + c[..., 3], 0.0)
+        k = self.offsets.size
+        banded = csr_matrix((weights.ravel(), self.columns[interval].ravel(), np.arange(t.size + 1) * k), shape=(t.size, g))
+        return banded, np.where((t >= self.first) & (t <= self.last), 0.0, np.nan)
+
     def apply(self, t: NDArray, values: NDArray) -> NDArray:
         """The spline through ``values`` ((S, G): S series on the grid) at the BETs ``t`` ((N,), s): (S, N), NaN
         outside the grid."""
@@ -681,30 +734,9 @@ class _SplineWeights:
         key = hash(t.tobytes())
         matrix = self.matrices.get(key)
         if matrix is None:
-            if len(self.seen) > 4096:  # a lag's BETs are asked for once each: forget them
-                self.seen.clear()
-            self.seen[key] = self.seen.get(key, 0) + 1
-            if self.seen[key] < 2:
-                from scipy.interpolate import CubicSpline  # scipy at first use: not in every command's start
-
-                out = CubicSpline(self.grid, values.T)(t).T
-                return np.where((t >= self.first) & (t <= self.last), out, np.nan)
-            if len(self.matrices) > 32:
-                self.matrices.clear()
-            full = self.identity(t)
-            nearest = np.clip(np.searchsorted(self.grid, t), 0, self.grid.size - 1)
-            columns = np.clip(nearest[:, None] + np.arange(-self.BAND, self.BAND + 1), 0, self.grid.size - 1)
-            columns = np.minimum(columns, self.grid.size - 1)
-            weights = np.take_along_axis(full, columns, axis=1)
-            # a row clipped at the grid's ends repeats an end column: its weight counted once
-            repeated = np.diff(columns, axis=1, prepend=-1) == 0
-            weights = np.where(repeated, 0.0, weights)
-            from scipy.sparse import csr_matrix  # scipy at first use: not in every command's start
-
-            rows = np.repeat(np.arange(t.size), columns.shape[1])
-            banded = csr_matrix((weights.ravel(), (rows, columns.ravel())), shape=(t.size, self.grid.size))
-            inside = (t >= self.first) & (t <= self.last)
-            matrix = self.matrices[key] = (banded, np.where(inside, 0.0, np.nan))
+            if len(self.matrices) >= 32:  # a lag's BETs are asked for a few times each: the oldest go
+                self.matrices.pop(next(iter(self.matrices)))
+            matrix = self.matrices[key] = self._matrix(t)
         banded, outside = matrix
         return (banded @ values.T).T + outside
 
@@ -712,49 +744,6 @@ class _SplineWeights:
 def _velocity_at(at: NDArray, bet_s: NDArray, velocity_m_s: NDArray) -> NDArray[np.float64]:
     """A flight's ground velocity ((3, T), m/s) at the BETs ``at``: (3, M), NaN outside the flight."""
     return np.array([np.interp(at, bet_s, velocity_m_s[i], left=np.nan, right=np.nan) for i in range(3)])
-
-
-def seen_through_camera(
-    direction_b: NDArray, attach_m: NDArray, trailing_m: NDArray, camera: Camera, rotation_deg: NDArray | None, delta_k1: NDArray | None
-) -> NDArray[np.float64]:
-    """Riser directions as a tracker reads them through the nominal calibration when the true camera is
-    rotated about its own axes by ``rotation_deg`` (a rotation vector, the film generator's convention:
-    ``R_true = R_nominal @ Rodrigues(rotation)``) and its lens has k1 + ``delta_k1``.
-
-    Parameters
-    ----------
-    direction_b : ndarray (C, N, 3)
-        True unit riser directions in B, per chute.
-    attach_m : ndarray (C, 3)
-        Each chute's attach point in B, m.
-    trailing_m : ndarray (C,)
-        Each chute's trailing distance, m.
-    camera : Camera
-        The nominal calibration (with its mounting).
-
-    Returns
-    -------
-    ndarray (C, N, 3)
-        The riser directions the tracker reports (NaN where the vent leaves the camera's view).
-    """
-    mounting = camera.require_mounting()
-    R = mounting.rotation
-    c = np.asarray(mounting.position_m, float)
-    attach = np.asarray(attach_m, float)
-    trailing = np.asarray(trailing_m, float)
-    vent = attach[:, None, :] + trailing[:, None, None] * direction_b
-    ray_c = (vent - c) @ R  # R^T (vent - c), row-wise: the ray in the nominal camera frame
-    if rotation_deg is not None:
-        turn, _ = cv2.Rodrigues(np.radians(np.asarray(rotation_deg, float)))
-        ray_c = ray_c @ turn  # in the true camera's frame: turn^T r
-    if delta_k1 is not None and float(delta_k1[0]) != 0.0:
-        true_lens = replace(camera, k1=camera.k1 + float(delta_k1[0]))
-        shape = ray_c.shape
-        with np.errstate(invalid="ignore"):
-            pixels = project_camera_points(true_lens, ray_c.reshape(-1, 3))
-            ray_c = pixels_to_camera_rays(camera, pixels).reshape(shape)
-    ray_b = ray_c @ R.T
-    return np.stack([ray_to_riser_direction(c, ray_b[k], attach[k], float(trailing[k])) for k in range(attach.shape[0])])
 
 
 def track_axes(scenario) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -179,9 +179,8 @@ class _Fitter:
         rows = self._velocity_rows(pick) if self.dynamics and self.model.context.trajectory is not None else np.empty(0, bool)
         held = 4 if START_NAMES & set(self.model.slices) and self.model.context.start_measurement is not None else 0
         try:
-            p, y = self.model.predict(x)
+            p, y, start = self.model.predict_with_start(x)
             velocity = self.model.velocity_residual(x)[rows] if rows.size else np.empty(0)
-            start = self.model.start_rows(x)
         except DrogueError:  # a re-simulation that diverges: a bad trial, not a stop
             return np.full(2 * int(pick.sum()) + int(rows.sum()) + held, 1e3)
         r = np.concatenate([(self.measured[0] - p)[pick], (self.measured[1] - y)[pick], velocity, -(self.hold or 1.0) * start])
@@ -508,27 +507,48 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
     return sigmas, with_start
 
 
+def _one_blas_thread() -> None:
+    """A worker's BLAS held to one thread for its life (the pool's initializer)."""
+    _blas_limited()
+
+
+def _blas_limited():
+    """Every BLAS numpy and scipy load (each wheel carries its own) held to one thread; what restores them."""
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS, for the limit to reach it)
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 class Evaluator:
-    """Runs :func:`evaluate` on a list of argument tuples: the dynamics ones in ``jobs`` processes, the rest here."""
+    """Runs :func:`evaluate` on a list of argument tuples: the dynamics ones in ``jobs`` processes, the rest here.
+
+    BLAS runs one thread in every process while it is open: a fit's linear algebra is on matrices of a few thousand
+    rows by a dozen columns, where a second thread only spins, and beside the other processes it took half the
+    cores (the bundled sample's diagnosis took three times as long)."""
 
     def __init__(self, jobs: int):
         self.jobs = jobs
         self.pool = None
         self.failed: list[dict] = []
+        self._blas = None
 
     def __enter__(self):
+        self._blas = _blas_limited()
         return self
 
     def __exit__(self, *exc) -> None:
         if self.pool is not None:
             self.pool.shutdown()
+        if self._blas is not None:
+            self._blas.restore_original_limits()
 
     def __call__(self, calls: list[tuple]) -> list[EffectFit]:
         heavy = [k for k, call in enumerate(calls) if any(e.side == "dynamics" for e in call[0])]
         out: list[EffectFit | None] = [None] * len(calls)
         if self.jobs > 1 and len(heavy) > 1:
             if self.pool is None:
-                self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"))
+                self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"), initializer=_one_blas_thread)
             futures = {k: self.pool.submit(_evaluate_or_reason, *calls[k]) for k in heavy}
             for k, call in enumerate(calls):
                 if k not in futures:
