@@ -162,6 +162,17 @@ def test_the_reports_identification_section_shows_the_numbers_and_the_three_flig
     assert c["bet_s"].size == result.samples and np.sqrt(np.mean((c["fitted_pitch_deg"] - c["measured_pitch_deg"]) ** 2)) == pytest.approx(
         result.residual_rms_deg["pitch"]
     )
+    # stored and read back (a run's reused stage): the same identification, the same section
+    from drogue.identify import read_identification, write_identification
+
+    write_identification(tmp_path / "identification.json", result)
+    back = read_identification(tmp_path / "identification.json")
+    assert back.as_dict() == result.as_dict() and all(np.array_equal(back.curves[k], v, equal_nan=True) for k, v in c.items())
+    again = build_report(sample_runs["run"], identification=back)
+    assert again.identification == report.identification and [t.name for t in again.tables] == [t.name for t in report.tables]
+    (tmp_path / "bad.json").write_text('{"numbers": []}')
+    with pytest.raises(DrogueError, match=r"bad.json: not a stored identification \(KeyError"):
+        read_identification(tmp_path / "bad.json")
     # --report is of a tracked run: a table is refused before anything is fitted
     csv = tmp_path / "table.csv"
     _table([]).table().to_csv(csv, index=False)

@@ -181,6 +181,15 @@ def test_a_diagnosis_adds_its_section(tmp_path, sample_runs, camera, vehicle):
     assert list(alternatives.effects)[:2] == ["angle_bias", "camera_misalignment"] and "second camera" in alternatives["told apart by"][1]
     html = Path(write_report(report, tmp_path)["html"][0]).read_text()
     assert 'id="diagnosis"' in html and diagnosis.verdict[:40].replace("'", "&#39;") in html
+    # stored and read back (`diagnose --out`, a run's reused stage), the same section to the number
+    from drogue.diagnose import read_diagnosis, write_diagnosis
+    from drogue.runfile import provenance
+
+    write_diagnosis(tmp_path / "diagnosis.mcap", diagnosis, provenance())
+    stored = build_report(sample_runs["run"], references=[sample_runs["manual"]], diagnosis=read_diagnosis(tmp_path / "diagnosis.mcap"))
+    assert stored.diagnosis == report.diagnosis and [f.name for f in stored.figures] == [f.name for f in report.figures]
+    for a, b in zip(report.tables, stored.tables, strict=True):
+        pd.testing.assert_frame_equal(a.frame, b.frame, check_dtype=False)
 
 
 def test_the_bundled_samples_5_s_report_a_period_and_damping_and_2_s_say_why_not(report_dir, sample_runs):

@@ -74,7 +74,19 @@ class Alternative:
             "record_s_to_tell_apart": self.record_s,
             "longest_record_tried_s": self.longest_s,
             "would_tell_apart": list(self.separate),
+            "fit": self.fit.as_dict(),
         }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Alternative:
+        """An alternative as :meth:`as_dict` stored it."""
+        return cls(
+            tuple(data["effects"]),
+            EffectFit.from_dict(data["fit"]),
+            data["record_s_to_tell_apart"],
+            data["longest_record_tried_s"],
+            tuple(data["would_tell_apart"]),
+        )
 
     def text(self) -> str:
         """One line: the set, its withheld error, and what would tell it from the selected one."""

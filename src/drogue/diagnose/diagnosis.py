@@ -126,13 +126,8 @@ class Diagnosis:
             "effects": [e.as_dict() for e in self.effects],
             "not_tried": self.not_tried,
             "selected": [
-                {
-                    "name": s.name,
-                    "params": s.params,
-                    "param_sigmas": s.param_sigmas,
-                    "rms_after_deg": s.rms_after_deg,
-                    "heldout_rms_after_deg": s.heldout_rms_after_deg,
-                    "bic_delta": s.bic_delta,
+                s.as_dict()
+                | {
                     "removed_fraction": removed_fraction(self.effects_baseline(s, "rms_before_deg"), s.rms_after_deg),
                     "heldout_removed_fraction": removed_fraction(self.effects_baseline(s, "heldout_rms_before_deg"), s.heldout_rms_after_deg),
                 }

@@ -5,11 +5,18 @@ flown from the measured start."""
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import pandas as pd
+
 from drogue.calibration import load_camera
+from drogue.diagnose.alternatives import Alternative
 from drogue.diagnose.diagnosis import Diagnosis, diagnose, diagnose_against_scenario
+from drogue.diagnose.gap import Window
+from drogue.diagnose.selection import EffectFit
 from drogue.errors import DrogueError
 from drogue.runfile import Attachments, canopy_series_if_readable, read_angle_series, run_attachments
 from drogue.scenario import load_scenario, resolve_scenario_path
@@ -111,3 +118,68 @@ def _camera_and_vehicle(request: DiagnoseRequest):
     camera = load_camera(request.calib) if request.calib else attached.camera
     vehicle = load_vehicle(request.vehicle) if request.vehicle else attached.vehicle or load_vehicle()
     return camera, vehicle
+
+
+@dataclass
+class StoredDiagnosis:
+    """A diagnosis read back from its run file (:func:`~drogue.diagnose.diagnosis.write_diagnosis`): what its report
+    section shows (the verdict, the evidence, the windows, the fits, the sets the record cannot tell apart, the
+    actions, the residuals), without the models it was fitted with.
+
+    Attributes
+    ----------
+    verdict : str
+    evidence : list of str
+    windows : list of Window
+    effects, selected : list of EffectFit
+        The candidates each fitted alone; the selected set's chain, one effect at a time.
+    alternatives : list of Alternative
+    stored_actions : list of dict
+        :meth:`Diagnosis.actions` as it was.
+    table : DataFrame
+        :meth:`Diagnosis.residuals` as it was.
+    """
+
+    verdict: str
+    evidence: list[str]
+    windows: list[Window]
+    effects: list[EffectFit]
+    selected: list[EffectFit]
+    alternatives: list[Alternative]
+    stored_actions: list[dict]
+    table: pd.DataFrame
+
+    def residuals(self) -> pd.DataFrame:
+        return self.table
+
+    def actions(self) -> list[dict]:
+        return self.stored_actions
+
+
+def read_diagnosis(path: str | os.PathLike) -> StoredDiagnosis:
+    """A diagnosis stored by ``drogue diagnose --out`` (or ``drogue run``), for its report section.
+
+    Raises
+    ------
+    DrogueError
+        A file that is not a diagnosis, naming it and what is missing.
+    """
+    from drogue.runfile import read_run
+
+    run = read_run(path)
+    if "diagnosis.json" not in run.attachments or "/diagnose/residuals" not in run.topics:
+        raise DrogueError(f"{path}: not a diagnosis (no diagnosis.json attachment or /diagnose/residuals topic): `drogue diagnose --out` writes one")
+    try:
+        data = json.loads(run.attachments["diagnosis.json"])
+        return StoredDiagnosis(
+            verdict=data["verdict"],
+            evidence=list(data["evidence"]),
+            windows=[Window(**w) for w in data["windows"]],
+            effects=[EffectFit.from_dict(e) for e in data["effects"]],
+            selected=[EffectFit.from_dict(e) for e in data["selected"]],
+            alternatives=[Alternative.from_dict(a) for a in data["alternatives"]],
+            stored_actions=list(data["actions"]),
+            table=run.frame("/diagnose/residuals"),
+        )
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DrogueError(f"{path}: diagnosis.json: {type(exc).__name__}: {exc} (written by another drogue? diagnose again)") from None

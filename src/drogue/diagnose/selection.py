@@ -121,6 +121,7 @@ class EffectFit:
     def as_dict(self) -> dict:
         return {
             "name": self.name,
+            "effects": list(self.effects),
             "params": self.params,
             "param_sigmas": self.param_sigmas,
             "rms_before_deg": self.rms_before_deg,
@@ -137,6 +138,21 @@ class EffectFit:
             "unidentified": self.unidentified,
             "start_correlation": self.start_correlation,
         }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> EffectFit:
+        """A fit as :meth:`as_dict` stored it (without its per-sample withheld errors)."""
+        keys = ("name", "params", "param_sigmas", "rms_before_deg", "rms_after_deg", "heldout_rms_before_deg", "heldout_rms_after_deg")
+        return cls(
+            **{k: data[k] for k in keys},
+            effects=tuple(data["effects"]),
+            aic_delta=float(data["aic_delta"]),
+            bic_delta=float(data["bic_delta"]),
+            side=data["side"],
+            samples=int(data["samples"]),
+            unidentified=dict(data["unidentified"]),
+            start_correlation=dict(data["start_correlation"]),
+        )
 
 
 def removed_fraction(before: dict[str, float], after: dict[str, float]) -> dict[str, float]:

@@ -2,6 +2,7 @@
 from each trial scenario), with their sigmas, correlations and a withheld-data check
 (:mod:`~drogue.identify.output_error`)."""
 
+from drogue.identify.files import read_identification, write_identification
 from drogue.identify.output_error import FittedNumber, Identification, identify
 
-__all__ = ["FittedNumber", "Identification", "identify"]
+__all__ = ["FittedNumber", "Identification", "identify", "read_identification", "write_identification"]

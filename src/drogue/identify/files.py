@@ -3,11 +3,16 @@ best-estimated trajectory read and checked before any output is touched, then id
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from drogue.atomic import write_atomic
 from drogue.errors import DrogueError
-from drogue.identify.output_error import Identification, identify
+from drogue.identify.output_error import FittedNumber, Identification, identify
 from drogue.runfile import read_angle_series
 from drogue.scenario import Scenario, load_scenario, resolve_scenario_path
 from drogue.trajectory import read_trajectory
@@ -69,3 +74,38 @@ def identify_files(request: IdentifyRequest) -> IdentifiedFiles:
         raise DrogueError(f"--report: {request.measured} is not a tracked run (the report is of `track`'s run file)")
     fitted, identification = identify(scenario, measured, keys, request.model, trajectory)
     return IdentifiedFiles(scenario, fitted, identification)
+
+
+def write_identification(path: str | os.PathLike, identification: Identification) -> None:
+    """Store an identification as JSON (atomically): ``drogue identify --json``'s record and its curves, which
+    :func:`read_identification` reads back whole (the report's section is made from it)."""
+    data = identification.as_dict() | {"curves": {k: np.asarray(v, float).tolist() for k, v in identification.curves.items()}}
+    write_atomic(path, json.dumps(data, allow_nan=True) + "\n")
+
+
+def read_identification(path: str | os.PathLike) -> Identification:
+    """An identification stored by :func:`write_identification`.
+
+    Raises
+    ------
+    DrogueError
+        A file that is not one, naming it and the field.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+        numbers = [FittedNumber(**{k: v for k, v in n.items() if k != "at_bound"}) for n in data["numbers"]]
+        return Identification(
+            numbers=numbers,
+            correlation=np.asarray(data["correlation"], float),
+            residual_rms_deg=data["residual_rms_deg"],
+            withheld_rms_deg=data["withheld_rms_deg"],
+            fits=data["fits"],
+            warnings=list(data["warnings"]),
+            samples=int(data["samples"]),
+            model=data["model"],
+            source=data["source"],
+            free=tuple(data["free"]),
+            curves={k: np.asarray(v, float) for k, v in data["curves"].items()},
+        )
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DrogueError(f"{path}: not a stored identification ({type(exc).__name__}: {exc})") from None
