@@ -170,6 +170,7 @@ def test_track_h_the_help_and_bad_films(tmp_path):
 def test_every_command_prints_its_help():
     names = sorted(cli.commands)
     assert set(names) == {
+        "run",
         "track",
         "simulate",
         "compare",

@@ -29,6 +29,9 @@ True
 >>> written["html"]
 ['out/api_report/report.html']
 
+The same chain in one call, each stage into the film's folder and reused while its inputs are unchanged
+(``drogue run``; docs/run.md): ``api.run_films(api.RunRequest(films=("videos/pa1_sample.mov",)))``.
+
 Lower down, the camera model alone:
 
 >>> pitch_deg, yaw_deg = api.pixels_to_angles(camera, [[1205.0, 480.0]])
@@ -57,10 +60,21 @@ from drogue.camera import (
 )
 from drogue.campaign.blind_diagnosis import run_benchmark
 from drogue.compare import AxisAlignment, Comparison, compare, compare_canopies, write_comparison
-from drogue.diagnose import EFFECTS, Diagnosis, Effect, EffectFit, diagnose, diagnose_against_scenario, write_diagnosis
+from drogue.diagnose import (
+    EFFECTS,
+    Diagnosis,
+    Effect,
+    EffectFit,
+    StoredDiagnosis,
+    diagnose,
+    diagnose_against_scenario,
+    read_diagnosis,
+    write_diagnosis,
+)
 from drogue.errors import DrogueError, StageOrderError
-from drogue.identify import Identification, identify
+from drogue.identify import Identification, identify, read_identification, write_identification
 from drogue.report import Report, build_report, write_report
+from drogue.run import FilmRun, Manifest, RunRequest, read_manifest, run_film, run_films
 from drogue.runfile import RunWriter, export_csv, provenance, read_angle_series, read_canopy_series, read_run
 from drogue.scenario import Scenario, disperse, load_scenario, read_dispersions, write_scenario
 from drogue.signal import Oscillation, fit_oscillation
@@ -152,6 +166,8 @@ __all__ = [
     "match_start",
     "Identification",
     "identify",
+    "write_identification",
+    "read_identification",
     "Oscillation",
     "fit_oscillation",
     "oscillation_period_and_damping",
@@ -170,6 +186,14 @@ __all__ = [
     "diagnose",
     "diagnose_against_scenario",
     "write_diagnosis",
+    "read_diagnosis",
+    "StoredDiagnosis",
+    "RunRequest",
+    "FilmRun",
+    "run_film",
+    "run_films",
+    "Manifest",
+    "read_manifest",
     "run_benchmark",
     "Review",
 ]

@@ -5,7 +5,7 @@ Every user error is a :class:`~drogue.errors.DrogueError`, printed as one line
 that produces numbers prints them as JSON on stdout.
 """
 
-from drogue.cli import analysis, calib, campaign, runs, simulate, synth, track, verify  # noqa: F401  (each registers its commands)
+from drogue.cli import analysis, calib, campaign, run, runs, simulate, synth, track, verify  # noqa: F401  (each registers its commands)
 from drogue.cli.common import cli
 from drogue.cli.track import track_command
 

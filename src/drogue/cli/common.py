@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
 from rich.console import Console
 
-from drogue import __version__
+from drogue import __version__, pa1
 from drogue.errors import DrogueError
 
 #: Tables and summaries; written to a file or a pipe (a batch log), 140 columns instead of rich's 80,
@@ -77,7 +78,8 @@ def print_json(data: Any) -> None:
 @click.group(cls=Group, context_settings=HELP_OPTIONS)
 @click.version_option(__version__, prog_name="drogue")
 def cli() -> None:
-    """Drogue parachute motion from on-board film, in one pipeline: track both vents on every frame
+    """Drogue parachute motion from on-board film, in one pipeline (run: a film to its diagnosed report,
+    each stage reused while its inputs are unchanged): track both vents on every frame
     (track), fly the Apollo legacy drogue model from where the film starts (simulate), compare,
     report, diagnose the sim-to-real gap, verify the tracker by hand in the browser (verify), at
     campaign scale; run files in MCAP (info, export, recover). `drogue COMMAND -h` for each."""
@@ -111,3 +113,18 @@ def parse_clock_option(text: str, option: str) -> float:
         return parse_clock(text)
     except ValueError as exc:
         raise DrogueError(f"{option}: {exc}") from None
+
+
+def film_input_options(function):
+    """The options that say how a film is read (``track``, ``run``): its calibration and vehicle, its sync to BET and
+    its first frame's film time, as ``calib_file``, ``vehicle_file``, ``sync_texts``, ``pair_texts``, ``film_start``."""
+    options = [
+        click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1]."),
+        click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="Vehicle geometry [default: PA-1]."),
+        click.option("--film-start", default=pa1.FILM_START, show_default=True, help="Film time of the first frame (the PA-1 film's)."),
+        click.option("--sync", "sync_texts", multiple=True, help="BET=film+HH:MM:SS.sss [default: the PA-1 offset, if no --sync-pair]."),
+        click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked."),
+    ]
+    for option in reversed(options):
+        function = option(function)
+    return function

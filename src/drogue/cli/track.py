@@ -8,8 +8,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue import pa1
-from drogue.cli.common import HELP_OPTIONS, Command, DrogueError, cli, console, parse_clock_option, print_json
+from drogue.cli.common import HELP_OPTIONS, Command, DrogueError, cli, console, film_input_options, parse_clock_option, print_json
 
 
 def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
@@ -27,8 +26,7 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 
 @cli.command("track", cls=Command, context_settings=HELP_OPTIONS)
 @click.argument("films", nargs=-1, required=True)
-@click.option("--calib", "calib_file", type=click.Path(path_type=Path), default=None, help="Camera calibration [default: PA-1].")
-@click.option("--vehicle", "vehicle_file", type=click.Path(path_type=Path), default=None, help="Vehicle geometry [default: PA-1].")
+@film_input_options
 @click.option(
     "--out", "out_dir", type=click.Path(path_type=Path), default=Path("out"), show_default=True, help="Folder for the run files (<film>.mcap)."
 )
@@ -41,9 +39,6 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
     help="Hand marks the track must pass through (CSV: frame, chute, u_px, v_px[, sigma_px] on the film's pixels); with an "
     "earlier run file of the film in --out, only the frames next to new marks are re-tracked.",
 )
-@click.option("--film-start", default=pa1.FILM_START, show_default=True, help="Film time of the first frame (the PA-1 film's).")
-@click.option("--sync", "sync_texts", multiple=True, help="BET=film+HH:MM:SS.sss [default: the PA-1 offset, if no --sync-pair].")
-@click.option("--sync-pair", "pair_texts", multiple=True, help="FILM=BET correspondence (repeatable); all are cross-checked.")
 @click.option(
     "--fps",
     type=click.FloatRange(min=0, min_open=True),

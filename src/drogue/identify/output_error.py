@@ -255,7 +255,7 @@ def identify(
         raise StageOrderError(f"identify needs an AngleSeries (read_angle_series), got {type(measured).__name__}")
     free = tuple(free)
     where = measured.source or "measured series"
-    before = _free_values(scenario, free)
+    before = free_values(scenario, free)
     matched, _ = match_start(scenario, measured, model)
     if trajectory is not None:
         matched = pinned_to_trajectory(matched, trajectory)
@@ -330,8 +330,15 @@ def _curves(record: _Record, e_before: NDArray, e: NDArray) -> dict[str, NDArray
     }
 
 
-def _free_values(scenario: Scenario, free: tuple[str, ...]) -> list[float]:
-    """The free keys' values in the scenario, each checked: given once, not the start's, a number."""
+def free_values(scenario: Scenario, free: tuple[str, ...]) -> list[float]:
+    """The free keys' values in the scenario, each checked: given once, not the start's, a number (what
+    :func:`identify` checks first; a caller checks its inputs before writing anything so).
+
+    Raises
+    ------
+    DrogueError
+        A key given twice, one of the start's, or one the scenario does not have as a number.
+    """
     for key in free:
         if free.count(key) > 1:
             raise DrogueError(f"--free {key}: given twice")

@@ -1,0 +1,132 @@
+"""``drogue run``: a film to its diagnosed report, each stage reused while its inputs are unchanged."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import SAMPLE
+from drogue.cli import cli
+from drogue.run import MANIFEST_NAME, RunRequest, read_manifest, run_film
+from drogue.run import steps as run_steps
+
+#: A quick chain for the tests: one free number, two measurement-side candidates (the whole chain is the same code)
+QUICK = ("--effects", "angle_bias,camera_misalignment")
+STAGES_RUN = ["track", "identify", "simulate", "diagnose", "report"]
+
+
+def _run(out: Path, *extra: str, free: str = "aero.cmq_factor"):
+    return CliRunner().invoke(cli, ["run", str(SAMPLE), "--out", str(out), *QUICK, "--free", free, "--jobs", "1", *extra])
+
+
+def _snapshot(folder: Path) -> dict[str, tuple[int, bytes | None]]:
+    """Every file in the folder: its modification time, and the manifest's bytes."""
+    return {
+        str(p.relative_to(folder)): (p.stat().st_mtime_ns, p.read_bytes() if p.name == MANIFEST_NAME else None)
+        for p in folder.rglob("*")
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    done = _run(out, "--reference", str(SAMPLE.with_suffix(".truth.csv")))
+    assert done.exit_code == 0, done.output
+    return out, out / SAMPLE.stem, done
+
+
+def test_the_first_run_makes_every_stage_and_its_manifest_says_what_each_wrote(first_run):
+    out, folder, done = first_run
+    manifest = read_manifest(folder)
+    assert list(manifest.stages) == STAGES_RUN
+    for record in manifest.stages.values():
+        assert record.outputs and all((folder / stamp.path).is_file() for stamp in record.outputs.values())
+        assert record.seconds > 0 and record.version
+    assert (folder / "pa1_sample.mcap").is_file() and (folder / "report" / "report.html").is_file() and (folder / "report" / "report.pdf").is_file()
+    assert {"identified.yaml", "identification.json", "sim_given.mcap", "sim_identified.mcap", "diagnosis.mcap"} <= {p.name for p in folder.iterdir()}
+    # one line per stage with its time; the headline is the diagnosis's first sentence, with the report's path
+    for stage in STAGES_RUN:
+        assert f"pa1_sample: {stage} done in" in done.output
+    assert "the gap (rms pitch" in done.output.lower() and "report/report.html" in done.output
+
+
+def test_the_same_command_again_reuses_every_stage_and_touches_no_file(first_run):
+    out, folder, _ = first_run
+    before = _snapshot(folder)
+    again = _run(out, "--reference", str(SAMPLE.with_suffix(".truth.csv")), "--json")
+    assert again.exit_code == 0, again.output
+    result = json.loads(again.output)[0]
+    assert result["ran"] == {} and result["reused"] == STAGES_RUN and result["error"] == ""
+    assert _snapshot(folder) == before
+
+
+def test_a_changed_input_reruns_only_what_depends_on_it(first_run, tmp_path):
+    out, folder, _ = first_run
+    # a report-only input: the report alone
+    truth = tmp_path / "truth.csv"
+    shutil.copy(SAMPLE.with_suffix(".truth.csv"), truth)
+    with truth.open("a") as f:
+        f.write("\n")
+    done = _run(out, "--reference", str(truth), "--json")
+    assert done.exit_code == 0, done.output
+    result = json.loads(done.output)[0]
+    assert list(result["ran"]) == ["report"] and result["reused"] == STAGES_RUN[:-1]
+    # another free number: identification and what follows it, not the tracking
+    done = _run(out, "--reference", str(truth), "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
+    result = json.loads(done.output)[0]
+    assert list(result["ran"]) == ["identify", "simulate", "diagnose", "report"] and result["reused"] == ["track"]
+    # --force runs one stage again; what it does not feed stays
+    done = _run(out, "--reference", str(truth), "--force", "simulate", "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
+    result = json.loads(done.output)[0]
+    assert list(result["ran"])[0] == "simulate" and {"track", "identify", "diagnose"} <= set(result["reused"]), result
+
+
+def test_a_bad_argument_over_a_good_folder_touches_nothing(first_run):
+    out, folder, _ = first_run
+    before = _snapshot(folder)
+    for extra, message in (
+        (("--free", "capsule.nope"), "--free capsule.nope: no such key"),
+        (("--force", "tracking"), "--force tracking: not a stage"),
+        (("--effects", "gremlins"), "--effects gremlins: not a candidate effect"),
+        (("--manual", "missing.csv"), "missing.csv"),
+    ):
+        bad = _run(out, *extra)
+        assert bad.exit_code != 0 and message in bad.output, bad.output
+        assert bad.output.count("\n") <= 2  # one line
+    assert _snapshot(folder) == before
+
+
+def test_an_interrupted_stage_leaves_the_earlier_outputs_and_runs_again_next_time(first_run, monkeypatch):
+    out, folder, _ = first_run
+    diagnosis = folder / "diagnosis.mcap"
+    kept = diagnosis.read_bytes()
+
+    def interrupted(stages):
+        stages.run("diagnose", {"interrupted": True}, lambda: (_ for _ in ()).throw(KeyboardInterrupt()))
+
+    monkeypatch.setattr(run_steps, "diagnose", interrupted)
+    request = RunRequest(films=(str(SAMPLE),), out=out, free=("aero.cmq_factor",), effects=("angle_bias", "camera_misalignment"), jobs=1)
+    with pytest.raises(KeyboardInterrupt):
+        run_film(request, str(SAMPLE))
+    assert diagnosis.read_bytes() == kept  # the earlier diagnosis as it was
+    assert "diagnose" not in read_manifest(folder).stages  # and the manifest does not say it is done
+    monkeypatch.undo()
+    result = run_film(request, str(SAMPLE))
+    assert "diagnose" in result.ran and "track" in result.reused
+
+
+def test_a_film_that_fails_among_good_ones_is_one_line_and_the_others_finish(first_run, tmp_path):
+    out, folder, _ = first_run
+    bad = tmp_path / "broken.mov"
+    bad.write_bytes(b"not a film")
+    done = CliRunner().invoke(cli, ["run", str(bad), str(SAMPLE), "--out", str(out), *QUICK, "--free", "aero.cmq_factor", "--jobs", "1", "--json"])
+    assert done.exit_code == 1
+    lines = [line for line in done.output.splitlines() if line.startswith("Error:")]
+    assert len(lines) == 1 and "broken.mov" in lines[0]
+    results = json.loads(done.output[: done.output.index("Error:")])
+    assert results[0]["error"] and results[1]["error"] == "" and results[1]["headline"]
