@@ -80,6 +80,10 @@ def test_a_changed_input_reruns_only_what_depends_on_it(first_run, tmp_path):
     done = _run(out, "--reference", str(truth), "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
     result = json.loads(done.output)[0]
     assert list(result["ran"]) == ["identify", "simulate", "diagnose", "report"] and result["reused"] == ["track"]
+    # --video adds the annotated film alone
+    done = _run(out, "--reference", str(truth), "--video", "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
+    result = json.loads(done.output)[0]
+    assert list(result["ran"]) == ["video"] and (folder / "pa1_sample.annotated.mp4").stat().st_size > 10_000
     # --force runs one stage again; what it does not feed stays
     done = _run(out, "--reference", str(truth), "--force", "simulate", "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
     result = json.loads(done.output)[0]
