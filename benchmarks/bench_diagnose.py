@@ -87,7 +87,7 @@ def _sample(path: Path, repeats: int, jobs: int) -> dict:
         "jobs": jobs,
         "simulator_run_seconds": round(one_run, 3),
         "over_one_run": round(seconds / one_run),
-        "selected": [s.effects[-1] for s in d.selected],
+        "selected": [s.name for s in d.selected],
         "verdict": d.verdict,
     }
 
@@ -122,7 +122,7 @@ def main() -> None:
         "seconds": round(seconds, 2),
         "compare_seconds": round(baseline, 3),
         "over_compare": round(seconds / baseline, 1),
-        "selected": [s.effects[-1] for s in d.selected],
+        "selected": [s.name for s in d.selected],
     }
 
     out["sample"] = _sample(args.sample, args.repeats, args.jobs)
@@ -151,7 +151,7 @@ def main() -> None:
             "simulator_run_seconds": round(one_run, 3),
             "over_one_run": round(seconds / one_run),
             "compare_seconds": round(baseline, 3),
-            "selected": [s.effects[-1] for s in d.selected],
+            "selected": [s.name for s in d.selected],
             "candidates": len(d.effects),
         }
 
