@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -113,21 +112,40 @@ def run_command(
         force=force,
         jobs=jobs,
     )
-    started = {}
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    # a bar only on a terminal: in a log, a line as each stage starts and ends
+    bar = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=as_json or not console.is_terminal,
+        transient=True,
+    )
+    rows: dict[str, int] = {}
 
     def on_stage(film: str, stage: str, what: str, seconds: float) -> None:
         if as_json:
             return
         name = Path(film).stem
         if what == "running":
-            started[(film, stage)] = time.perf_counter()
-            click.echo(f"{name}: {stage} ...", err=True)
+            console.print(f"{name}: {stage} ...", highlight=False)
         elif what == "reused":
-            click.echo(f"{name}: {stage} reused (its inputs are unchanged)", err=True)
+            console.print(f"{name}: {stage} reused (its inputs are unchanged)", highlight=False)
         else:
-            click.echo(f"{name}: {stage} done in {seconds:.1f} s", err=True)
+            console.print(f"{name}: {stage} done in {seconds:.1f} s", highlight=False)
 
-    results = run_films(request, on_stage)
+    def on_frames(film: str, done: int, total: int) -> None:
+        if film not in rows:
+            rows[film] = bar.add_task(f"{Path(film).stem}: tracking frames", total=total or None)
+        bar.update(rows[film], completed=done, total=total or None)
+
+    with bar:
+        results = run_films(request, on_stage, on_frames)
     if as_json:
         print_json([r.as_dict() for r in results])
     else:

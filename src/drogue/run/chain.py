@@ -179,12 +179,13 @@ def check_request(request: RunRequest) -> _Checked:
 class _Stages:
     """One film's stages against its manifest: each run where it is not current, its record kept when it is whole."""
 
-    def __init__(self, request: RunRequest, checked: _Checked, film: str, on_stage: Callable[[str, str, float], None] | None):
+    def __init__(self, request: RunRequest, checked: _Checked, film: str, on_stage: Callable[[str, str, float], None] | None, on_frames=None):
         self.request, self.checked, self.film = request, checked, film
         self.folder = Path(request.out) / Path(film).stem
         self.manifest: Manifest = read_manifest(self.folder)
         self.result = FilmRun(film, self.folder)
         self.on_stage = on_stage or (lambda stage, what, seconds: None)
+        self.on_frames = on_frames or (lambda done, total: None)  # the tracking's frames done of the film's
 
     def output(self, stage: str, role: str) -> Path:
         return self.folder / self.manifest.stages[stage].outputs[role].path
@@ -214,9 +215,13 @@ class _Stages:
         self.on_stage(name, "done", seconds)
 
 
-def run_films(request: RunRequest, on_stage: Callable[[str, str, str, float], None] | None = None) -> list[FilmRun]:
+def run_films(
+    request: RunRequest, on_stage: Callable[[str, str, str, float], None] | None = None, on_frames: Callable[[str, int, int], None] | None = None
+) -> list[FilmRun]:
     """Every film of the request through every stage (:func:`run_film`), one after another; a film that fails is
     reported in its :class:`FilmRun` and the others go on. Every input is checked first, for all films.
+    ``on_stage(film, stage, "running" | "done" | "reused", seconds)``; ``on_frames(film, done, total)`` as the film
+    is tracked.
 
     Raises
     ------
@@ -227,7 +232,9 @@ def run_films(request: RunRequest, on_stage: Callable[[str, str, str, float], No
     out = []
     for film in request.films:
         try:
-            out.append(_run_checked(request, checked, film, None if on_stage is None else (lambda s, w, t, f=film: on_stage(f, s, w, t))))
+            stage = None if on_stage is None else (lambda s, w, t, f=film: on_stage(f, s, w, t))
+            frames = None if on_frames is None else (lambda done, total, f=film: on_frames(f, done, total))
+            out.append(_run_checked(request, checked, film, stage, frames))
         except DrogueError as exc:
             out.append(FilmRun(film, Path(request.out) / Path(film).stem, error=str(exc).splitlines()[0]))
     return out
@@ -252,10 +259,10 @@ def run_film(request: RunRequest, film: str, on_stage: Callable[[str, str, float
     return _run_checked(request, check_request(request), film, on_stage)
 
 
-def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage) -> FilmRun:
+def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage, on_frames=None) -> FilmRun:
     from drogue.run import steps
 
-    stages = _Stages(request, checked, film, on_stage)
+    stages = _Stages(request, checked, film, on_stage, on_frames)
     stages.manifest.films = [str(Path(film).resolve())]
     steps.track(stages)
     steps.identify(stages)

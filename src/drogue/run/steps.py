@@ -35,7 +35,7 @@ def track(stages: _Stages) -> None:
         request = TrackRequest(
             (stages.film,), str(stages.folder), options, str(c.calib), str(c.vehicle), c.sync, r.sync_pairs, jobs=1, argv=tuple(sys.argv)
         )
-        result = track_planned(plan_tracking(request)).results[0]
+        result = track_planned(plan_tracking(request), on_report=lambda item: stages.on_frames(item[1], item[2])).results[0]
         if result.error:
             raise DrogueError(f"track: {result.error}")
         return {"run": Path(result.out)}
