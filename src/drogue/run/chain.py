@@ -196,9 +196,10 @@ class _Stages:
     def file(self, path) -> str | None:
         return None if path is None else self.manifest.digest(path)
 
-    def run(self, name: str, inputs: dict, make: Callable[[], dict[str, Path]]) -> None:
-        """The stage ``name`` made by ``make`` (which writes its outputs whole and returns them by role), unless the
-        manifest holds it with these inputs and its outputs are as it wrote them."""
+    def run(self, name: str, inputs: dict, make: Callable[[], dict[str, Path] | tuple[dict[str, Path], str]]) -> None:
+        """The stage ``name`` made by ``make`` (which writes its outputs whole and returns them by role, with what it
+        found in a sentence where it says one), unless the manifest holds it with these inputs and its outputs are as
+        it wrote them."""
         key = stage_key(inputs)
         if name not in self.request.force and self.manifest.current(name, key) is not None:
             self.result.reused.append(name)
@@ -207,10 +208,11 @@ class _Stages:
         self.manifest.forget([name])
         self.on_stage(name, "running", 0.0)
         started = time.perf_counter()
-        outputs = make()
+        made = make()
+        outputs, note = made if isinstance(made, tuple) else (made, "")
         seconds = time.perf_counter() - started
         stamps = {role: stamp_file(path, name=str(Path(path).relative_to(self.folder))) for role, path in outputs.items()}
-        self.manifest.record(StageRecord(name, key, inputs, stamps, round(seconds, 3)))
+        self.manifest.record(StageRecord(name, key, inputs, stamps, round(seconds, 3), note=note))
         self.result.ran[name] = round(seconds, 2)
         self.on_stage(name, "done", seconds)
 
@@ -271,5 +273,5 @@ def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage, on
     steps.report(stages)
     if request.video:
         steps.video(stages)
-    stages.result.headline = steps.headline(stages)
+    stages.result.headline = stages.manifest.stages["diagnose"].note
     return stages.result

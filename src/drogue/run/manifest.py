@@ -70,6 +70,8 @@ class StageRecord:
         ISO 8601.
     version : str
         The drogue that ran it.
+    note : str
+        What it found, in a sentence, where it says one (the diagnosis's verdict's first): the run's headline.
     """
 
     name: str
@@ -79,6 +81,7 @@ class StageRecord:
     seconds: float
     finished_utc: str = ""
     version: str = __version__
+    note: str = ""
 
 
 @dataclass

@@ -118,7 +118,7 @@ def diagnose(stages: _Stages) -> None:
         diagnosed = diagnose_files(request)
         path = stages.folder / "diagnosis.mcap"
         write_diagnosis(path, diagnosed.diagnosis, provenance(inputs=diagnosed.inputs))
-        return {"diagnosis": path}
+        return {"diagnosis": path}, diagnosed.diagnosis.verdict.split(". ")[0].rstrip(".") + "."
 
     stages.run("diagnose", inputs, make)
 
@@ -170,11 +170,3 @@ def video(stages: _Stages) -> None:
         return {"video": path}
 
     stages.run("video", inputs, make)
-
-
-def headline(stages: _Stages) -> str:
-    """The run's first sentence: the diagnosis's verdict (its first sentence)."""
-    from drogue.diagnose import read_diagnosis
-
-    verdict = read_diagnosis(stages.output("diagnose", "diagnosis")).verdict
-    return verdict.split(". ")[0].rstrip(".") + "."
