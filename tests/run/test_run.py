@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import pandas as pd
 import pytest
 from click.testing import CliRunner
 
@@ -134,3 +135,14 @@ def test_a_film_that_fails_among_good_ones_is_one_line_and_the_others_finish(fir
     assert len(lines) == 1 and "broken.mov" in lines[0]
     results = json.loads(done.output[: done.output.index("Error:")])
     assert results[0]["error"] and results[1]["error"] == "" and results[1]["headline"]
+    # side by side in two processes, the same; and the films in one table at the end (what `campaign summary` reads)
+    done = CliRunner().invoke(
+        cli, ["run", str(bad), str(SAMPLE), "--out", str(out), *QUICK, "--free", "aero.cmq_factor", "--parallel", "2", "--json"]
+    )
+    assert done.exit_code == 1 and [line for line in done.output.splitlines() if line.startswith("Error:")] == lines
+    results = json.loads(done.output[: done.output.index("Error:")])
+    assert results[1]["reused"] == STAGES_RUN and results[1]["headline"]
+    table = pd.read_csv(out / "campaign.csv")
+    row = table[table.run_file == "pa1_sample/pa1_sample.mcap"].iloc[0]
+    assert row.status == "complete" and row.report == "pa1_sample/report/report.html" and row.diagnosis == results[1]["headline"]
+    assert "pa1_sample/report/report.html" in (out / "index.html").read_text()

@@ -52,13 +52,34 @@ class CampaignSummary:
     not_tracked: list[str]
 
 
+#: A film's folder of ``drogue run`` (``<folder>/<stem>/``) holds this manifest beside ``<stem>.mcap``.
+RUN_MANIFEST = "run.json"
+
+
 def _report_path(folder: Path, run_path: Path) -> Path:
+    if run_path.parent.resolve() != folder.resolve():  # a film's folder of `drogue run`: its own report
+        return run_path.parent / "report" / "report.html"
     return folder / REPORTS_FOLDER / run_path.stem / "report.html"
+
+
+def _run_folders(folder: Path) -> list[Path]:
+    """The tracked run files of the films' folders ``drogue run`` made in ``folder`` (``<stem>/<stem>.mcap``)."""
+    return sorted(p / f"{p.name}.mcap" for p in folder.iterdir() if p.is_dir() and (p / RUN_MANIFEST).is_file() and (p / f"{p.name}.mcap").is_file())
+
+
+def _headline(run_path: Path) -> str:
+    """The diagnosis's first sentence a film's folder of ``drogue run`` keeps in its manifest ("" where none)."""
+    import json
+
+    try:
+        return str(json.loads((run_path.parent / RUN_MANIFEST).read_text())["stages"]["diagnose"].get("note", ""))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return ""
 
 
 def film_row(path: Path, folder: Path) -> tuple[dict, tuple[str, ...]]:
     """One run file's row (and its chutes' names); a file that cannot be read gives a row saying why."""
-    row: dict = {"run_file": path.name, "status": "", "problem": ""}
+    row: dict = {"run_file": os.path.relpath(path, folder), "status": "", "problem": ""}
     try:
         run = read_run(path)
     except DrogueError as exc:
@@ -96,11 +117,13 @@ def film_row(path: Path, folder: Path) -> tuple[dict, tuple[str, ...]]:
         row[f"{axis}_max_deg"] = float(finite.max()) if finite.size else None
     report = _report_path(folder, path)
     row["report"] = os.path.relpath(report, folder) if report.exists() else ""
+    row["diagnosis"] = _headline(path) if path.parent.resolve() != folder.resolve() else ""
     return row, tuple(chutes)
 
 
 def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
-    """Read every run file (``*.mcap``) in ``folder``: one row each, sorted by name.
+    """Read every run file (``*.mcap``) in ``folder``, and of every film's folder ``drogue run`` made in it
+    (``<stem>/<stem>.mcap``, with its report and its diagnosis's first sentence): one row each, sorted by name.
 
     Raises
     ------
@@ -110,7 +133,7 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
     folder = Path(folder)
     if not folder.is_dir():
         raise DrogueError(f"{folder}: not a folder")
-    runs = sorted(folder.glob("*.mcap"))
+    runs = sorted(folder.glob("*.mcap")) + _run_folders(folder)
     leftovers = list(leftover_partials(folder))
     if not runs and not leftovers:
         raise DrogueError(f"{folder}: no run file (*.mcap) in it")
@@ -144,6 +167,7 @@ def summarize_campaign(folder: str | os.PathLike) -> CampaignSummary:
         "yaw_min_deg",
         "yaw_max_deg",
         "report",
+        "diagnosis",
         "problem",
     ]
     if not rows:

@@ -67,6 +67,20 @@ wrote; run again, only the stages whose inputs changed run (--force STAGE runs o
     "--out", "out_dir", type=click.Path(path_type=Path), default=Path("out"), show_default=True, help="The folder the films' folders go in."
 )
 @click.option("--jobs", type=click.IntRange(min=1), default=2, show_default=True, help="Processes for the diagnosis's dynamics candidates.")
+@click.option(
+    "--parallel",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Films run side by side in local processes (each diagnosis then in one).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDRESS",
+    help="Run the films on the Dask cluster whose scheduler is here (tcp://host:8786); every worker must reach the films "
+    "and --out by the same paths.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print each film's stages and headline as JSON (no progress lines).")
 def run_command(
     films: tuple[str, ...],
@@ -87,6 +101,8 @@ def run_command(
     force: tuple[str, ...],
     out_dir: Path,
     jobs: int,
+    parallel: int,
+    scheduler: str | None,
     as_json: bool,
 ) -> None:
     """From FILMS to their diagnosed reports: track, identify, simulate, diagnose, report (docs/run.md)."""
@@ -111,50 +127,60 @@ def run_command(
         video=video,
         force=force,
         jobs=jobs,
+        parallel=parallel,
+        scheduler=scheduler,
     )
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    console = Console(stderr=True)
-    # a bar only on a terminal: in a log, a line as each stage starts and ends
-    bar = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        disable=as_json or not console.is_terminal,
-        transient=True,
-    )
-    rows: dict[str, int] = {}
-
-    def on_stage(film: str, stage: str, what: str, seconds: float) -> None:
-        if as_json:
-            return
-        name = Path(film).stem
-        if what == "running":
-            console.print(f"{name}: {stage} ...", highlight=False)
-        elif what == "reused":
-            console.print(f"{name}: {stage} reused (its inputs are unchanged)", highlight=False)
-        else:
-            console.print(f"{name}: {stage} done in {seconds:.1f} s", highlight=False)
-
-    def on_frames(film: str, done: int, total: int) -> None:
-        if film not in rows:
-            rows[film] = bar.add_task(f"{Path(film).stem}: tracking frames", total=total or None)
-        bar.update(rows[film], completed=done, total=total or None)
-
-    with bar:
-        results = run_films(request, on_stage, on_frames)
-    if as_json:
-        print_json([r.as_dict() for r in results])
-    else:
-        for r in results:
-            if r.error:
-                continue
-            click.echo(f"{r.folder}: {r.headline} (report: {r.folder / 'report' / 'report.html'})")
+    with _Progress(quiet=as_json) as progress:
+        results = run_films(request, progress.on_stage, progress.on_frames)
+    _print_results(results, out_dir, as_json)
     failed = [r for r in results if r.error]
     for r in failed:
         click.echo(f"Error: {r.film}: {r.error}", err=True)
     if failed:
         sys.exit(1)
+
+
+class _Progress:
+    """A line as each stage starts and ends (or is reused), and on a terminal a bar over the tracking's frames with
+    its ETA (in a log, the lines say enough); nothing when ``quiet``."""
+
+    def __init__(self, quiet: bool):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.quiet = quiet
+        self.console = Console(stderr=True)
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+        self.bar = Progress(*columns, console=self.console, disable=quiet or not self.console.is_terminal, transient=True)
+        self.rows: dict[str, int] = {}
+
+    def __enter__(self) -> _Progress:
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.stop()
+
+    def on_stage(self, film: str, stage: str, what: str, seconds: float) -> None:
+        if self.quiet:
+            return
+        name = Path(film).stem
+        text = {"running": f"{stage} ...", "reused": f"{stage} reused (its inputs are unchanged)"}.get(what, f"{stage} done in {seconds:.1f} s")
+        self.console.print(f"{name}: {text}", highlight=False)
+
+    def on_frames(self, film: str, done: int, total: int) -> None:
+        if film not in self.rows:
+            self.rows[film] = self.bar.add_task(f"{Path(film).stem}: tracking frames", total=total or None)
+        self.bar.update(self.rows[film], completed=done, total=total or None)
+
+
+def _print_results(results: list, out_dir: Path, as_json: bool) -> None:
+    """Each film's folder with its headline and report (or all as JSON), and the campaign's table where there is one."""
+    if as_json:
+        print_json([r.as_dict() for r in results])
+        return
+    for r in results:
+        if not r.error:
+            click.echo(f"{r.folder}: {r.headline} (report: {r.folder / 'report' / 'report.html'})")
+    if len(results) > 1 and (out_dir / "index.html").is_file():
+        click.echo(f"the films in one table: {out_dir / 'index.html'} ({out_dir / 'campaign.csv'})")

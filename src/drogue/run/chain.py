@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from drogue import pa1
@@ -76,7 +76,12 @@ class RunRequest:
     force : tuple of str
         Stages to run again even where current.
     jobs : int
-        Processes for the diagnosis's dynamics candidates.
+        Processes for the diagnosis's dynamics candidates (one where films run side by side).
+    parallel : int
+        Films run side by side in local processes (1: one after another here).
+    scheduler : str, optional
+        A Dask scheduler's address: the films run on its cluster (every worker reaching the films and ``out`` by the
+        same paths).
     """
 
     films: tuple[str, ...]
@@ -97,6 +102,8 @@ class RunRequest:
     video: bool = False
     force: tuple[str, ...] = ()
     jobs: int = 2
+    parallel: int = 1
+    scheduler: str | None = None
 
 
 @dataclass
@@ -220,8 +227,10 @@ class _Stages:
 def run_films(
     request: RunRequest, on_stage: Callable[[str, str, str, float], None] | None = None, on_frames: Callable[[str, int, int], None] | None = None
 ) -> list[FilmRun]:
-    """Every film of the request through every stage (:func:`run_film`), one after another; a film that fails is
-    reported in its :class:`FilmRun` and the others go on. Every input is checked first, for all films.
+    """Every film of the request through every stage (:func:`run_film`): one after another here, or side by side in
+    ``parallel`` local processes or on the ``scheduler``'s cluster; a film that fails is reported in its
+    :class:`FilmRun` and the others go on. Every input is checked first, for all films. With several films, the
+    campaign summary of ``out`` is written at the end (``campaign.csv``, ``index.html``: ``drogue campaign summary``).
     ``on_stage(film, stage, "running" | "done" | "reused", seconds)``; ``on_frames(film, done, total)`` as the film
     is tracked.
 
@@ -231,15 +240,70 @@ def run_films(
         An input that cannot be read (nothing is written then).
     """
     checked = check_request(request)
-    out = []
-    for film in request.films:
-        try:
+    films = list(request.films)
+    if len(films) > 1 and (request.parallel > 1 or request.scheduler):
+        out = _run_elsewhere(request, checked, on_stage, on_frames)
+    else:
+        out = []
+        for film in films:
             stage = None if on_stage is None else (lambda s, w, t, f=film: on_stage(f, s, w, t))
             frames = None if on_frames is None else (lambda done, total, f=film: on_frames(f, done, total))
-            out.append(_run_checked(request, checked, film, stage, frames))
-        except DrogueError as exc:
-            out.append(FilmRun(film, Path(request.out) / Path(film).stem, error=str(exc).splitlines()[0]))
+            try:
+                out.append(_run_checked(request, checked, film, stage, frames))
+            except DrogueError as exc:
+                out.append(FilmRun(film, Path(request.out) / Path(film).stem, error=_error_of(film, str(exc))))
+    if len(films) > 1 and any(not r.error for r in out):
+        from drogue.campaign.summary import summarize_campaign, write_summary
+
+        write_summary(summarize_campaign(request.out))
     return out
+
+
+def _run_elsewhere(request: RunRequest, checked: _Checked, on_stage, on_frames) -> list[FilmRun]:
+    """The films side by side (:func:`drogue.engine.run_tasks`), their progress reported back here."""
+    from drogue.engine import run_tasks
+
+    def on_report(item: tuple) -> None:
+        film, kind, *rest = item
+        if kind == "stage" and on_stage is not None:
+            on_stage(film, rest[0], rest[1], rest[2])
+        elif kind == "frames" and on_frames is not None:
+            on_frames(film, rest[0], rest[1])
+
+    single = replace(request, jobs=1)  # a film's diagnosis in its own process: no pool inside a pool
+    outcomes = run_tasks(
+        film_task,
+        [(single, checked, film) for film in request.films],
+        list(request.films),
+        scheduler=request.scheduler,
+        jobs=request.parallel,
+        reports=True,
+        on_report=on_report,
+    )
+    return [
+        FilmRun(o.key, Path(request.out) / Path(o.key).stem, error=_error_of(o.key, o.error))
+        if o.error
+        else FilmRun(**{**o.value, "folder": Path(o.value["folder"])})
+        for o in outcomes
+    ]
+
+
+def _error_of(film: str, text: str) -> str:
+    """A film's error as its one line, without the film's name at its head (the command names the film)."""
+    return text.splitlines()[0].removeprefix(f"{film}: ")
+
+
+def film_task(request: RunRequest, checked: _Checked, film: str, reporter) -> dict:
+    """One film's run as a campaign task (a process of the pool, a Dask worker): :meth:`FilmRun.as_dict`, its
+    progress put to ``reporter`` as ``(film, "stage", stage, what, seconds)`` and ``(film, "frames", done, total)``."""
+    result = _run_checked(
+        request,
+        checked,
+        film,
+        lambda stage, what, seconds: reporter.put((film, "stage", stage, what, seconds)),
+        lambda done, total: reporter.put((film, "frames", done, total)),
+    )
+    return result.as_dict()
 
 
 def run_film(request: RunRequest, film: str, on_stage: Callable[[str, str, float], None] | None = None) -> FilmRun:
