@@ -3,7 +3,12 @@ sample film tracked, simulated from its start and clicked (for the analysis test
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import subprocess
+import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -336,3 +341,71 @@ def assert_independent_reader_agrees(path: Path) -> dict:
         times = [int(p["log_time_ns"]) for p in picks]
         assert times == sorted(times)
     return theirs
+
+
+@contextlib.contextmanager
+def dask_cluster(folder: Path, workers: int = 2):
+    """A Dask scheduler and ``workers`` workers (no nanny: a killed worker stays dead, as a lost
+    machine does), as separate processes; yields the address and the worker processes by name."""
+    folder.mkdir(parents=True, exist_ok=True)
+    scheduler_file = folder / "scheduler.json"
+    log = open(folder / "cluster.log", "wb")
+    processes = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "dask",
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            stdout=log,
+            stderr=log,
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() or not scheduler_file.read_text().strip():
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(scheduler_file.read_text())["address"]
+        named = {}
+        for k in range(workers):
+            named[f"w{k}"] = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "dask",
+                    "worker",
+                    address,
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    "--no-dashboard",
+                    "--name",
+                    f"w{k}",
+                    "--host",
+                    "127.0.0.1",
+                ],
+                stdout=log,
+                stderr=log,
+                cwd=folder,
+            )
+            processes.append(named[f"w{k}"])
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield address, named
+    finally:
+        for process in processes[::-1]:
+            process.kill()
+            process.wait()
+        log.close()

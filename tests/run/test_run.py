@@ -146,3 +146,19 @@ def test_a_film_that_fails_among_good_ones_is_one_line_and_the_others_finish(fir
     row = table[table.run_file == "pa1_sample/pa1_sample.mcap"].iloc[0]
     assert row.status == "complete" and row.report == "pa1_sample/report/report.html" and row.diagnosis == results[1]["headline"]
     assert "pa1_sample/report/report.html" in (out / "index.html").read_text()
+
+
+def test_films_on_a_dask_cluster_come_back_as_they_do_here(first_run, tmp_path):
+    from conftest import dask_cluster
+
+    out, folder, _ = first_run
+    bad = tmp_path / "broken.mov"
+    bad.write_bytes(b"not a film")
+    with dask_cluster(tmp_path / "cluster") as (address, _):
+        done = CliRunner().invoke(
+            cli, ["run", str(bad), str(SAMPLE), "--out", str(out), *QUICK, "--free", "aero.cmq_factor", "--scheduler", address, "--json"]
+        )
+    assert done.exit_code == 1 and sum(line.startswith("Error:") for line in done.output.splitlines()) == 1
+    results = json.loads(done.output[: done.output.index("Error:")])
+    assert "not a readable video" in results[0]["error"] and results[1]["error"] == "" and results[1]["headline"]
+    assert set(STAGES_RUN[:-1]) <= set(results[1]["reused"])  # the report again only where the fixture's had a reference
