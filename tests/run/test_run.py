@@ -103,6 +103,8 @@ def test_a_bad_argument_over_a_good_folder_touches_nothing(first_run):
         bad = _run(out, *extra)
         assert bad.exit_code != 0 and message in bad.output, bad.output
         assert bad.output.count("\n") <= 2  # one line
+    twice = _run(out, str(SAMPLE))  # the same film twice: one folder for two
+    assert twice.exit_code != 0 and "two films named pa1_sample" in twice.output
     assert _snapshot(folder) == before
 
 

@@ -161,6 +161,10 @@ def check_request(request: RunRequest) -> _Checked:
     for film in request.films:
         if not Path(film).is_file():
             raise DrogueError(f"{film}: film not found")
+    stems = [Path(f).stem for f in request.films]
+    twice = sorted({s for s in stems if stems.count(s) > 1})
+    if twice:
+        raise DrogueError(f"two films named {twice[0]}: each film's folder is OUT/<its name>; rename one, or run them with different --out")
     calib = Path(request.calib) if request.calib else default_camera_path()
     vehicle = Path(request.vehicle) if request.vehicle else default_vehicle_path()
     sync = request.sync or (() if request.sync_pairs else (pa1.SYNC,))
