@@ -206,7 +206,8 @@ def verdict_text(
     chosen = named(last.effects)
     scenario, camera = (context.scenario, context.camera) if context is not None else (None, None)
     text = (
-        f"The gap (RMS {rms} deg) is on the {side} side: {' + '.join(chosen)} {'removes' if len(chosen) == 1 else 'remove'} "
+        f"The gap (RMS {rms} deg) is {'on both sides' if side == 'both' else f'on the {side} side'}: {' + '.join(chosen)} "
+        f"{'removes' if len(chosen) == 1 else 'remove'} "
         f"{100 * removed:.0f} % of it on withheld data. " + ". ".join(effect_text(n, last, scenario, camera) for n in chosen)
     )
     noise = noise_deg
