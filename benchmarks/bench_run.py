@@ -1,0 +1,77 @@
+"""``drogue run`` from a film to its diagnosed report: the first run stage by stage, and the same command again.
+
+    python benchmarks/bench_run.py [--film videos/pa1_sample.mov] [--reference videos/pa1_sample.truth.csv]
+
+Runs ``drogue run FILM --reference REF`` into a fresh temporary folder as a new process (the first run: every stage,
+its seconds from the manifest), then the same command again three times (nothing changed: every stage reused; the
+median). Baselines measured in the same run: the film decoded only (``decode_only_throughput``, what the tracker
+cannot beat) and one simulator run of the scenario; the film's playback at 30 frames/s is the issue's yardstick.
+Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from drogue.run import read_manifest  # noqa: E402
+from drogue.scenario import load_scenario  # noqa: E402
+from drogue.simulate import simulate  # noqa: E402
+from drogue.tracking.frames.video import decode_only_throughput, probe  # noqa: E402
+
+
+def _drogue(*args: str) -> float:
+    started = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", "from drogue.cli import main; main()", *args], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"drogue {' '.join(args)} failed:\n{done.stderr}")
+    return time.perf_counter() - started
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--film", type=Path, default=ROOT / "videos" / "pa1_sample.mov")
+    parser.add_argument("--reference", type=Path, default=ROOT / "videos" / "pa1_sample.truth.csv")
+    args = parser.parse_args()
+    frames = probe(args.film).frame_count
+    decode_fps = decode_only_throughput(args.film)
+    scenario = load_scenario("pa1")
+    simulate(scenario)  # the kernel loaded
+    started = time.perf_counter()
+    simulate(scenario)
+    one_run = time.perf_counter() - started
+    with tempfile.TemporaryDirectory() as out:
+        command = ("run", str(args.film), "--reference", str(args.reference), "--out", out, "--json")
+        first = _drogue(*command)
+        stages = {name: r.seconds for name, r in read_manifest(Path(out) / args.film.stem).stages.items()}
+        again = statistics.median(_drogue(*command) for _ in range(3))
+    playback = frames / 30.0
+    print(
+        json.dumps(
+            {
+                "film": str(args.film),
+                "frames": frames,
+                "playback_at_30_fps_s": round(playback, 1),
+                "decode_only_s": round(frames / decode_fps, 2),
+                "simulator_run_s": round(one_run, 4),
+                "first_run_s": round(first, 1),
+                "first_run_over_playback": round(first / playback, 2),
+                "stages_s": {k: round(v, 1) for k, v in stages.items()},
+                "again_s": round(again, 2),
+            },
+            indent=2,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
