@@ -84,8 +84,10 @@ def test_a_hidden_measurement_effect_is_named_first_and_its_size_recovered(fligh
 
 
 def test_a_sparse_table_is_diagnosed_as_well(flight, camera, vehicle):
-    # a sample every 0.1 s, 35 of them: a published table
-    d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.8, 0.5], every=20), flight, camera, vehicle)
+    # a sample every 0.1 s, 35 of them: a published table; the search's progress told as it goes, to its end
+    seen = []
+    d = diagnose(_measured(flight, camera, vehicle, "angle_bias", [0.8, 0.5], every=20), flight, camera, vehicle, progress=lambda *p: seen.append(p))
+    assert seen[0][0] == 0 and seen[-1][0] == seen[-1][1] == d.sets_fitted and set(np.diff([p[0] for p in seen])) <= {0, 1}
     assert d.samples < 40 and [s.name for s in d.selected] == ["angle_bias"]
     assert d.selected[0].params["bias_pitch_deg"] == pytest.approx(0.8, abs=0.007)  # measured: 0.7956
 

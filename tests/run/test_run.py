@@ -156,6 +156,7 @@ def test_films_on_a_dask_cluster_come_back_as_they_do_here(first_run, tmp_path):
     out, folder, _ = first_run
     bad = tmp_path / "broken.mov"
     bad.write_bytes(b"not a film")
+    assert _run(out).exit_code == 0  # the folder as these options make it, whatever ran before
     with dask_cluster(tmp_path / "cluster") as (address, _):
         done = CliRunner().invoke(
             cli, ["run", str(bad), str(SAMPLE), "--out", str(out), *QUICK, "--free", "aero.cmq_factor", "--scheduler", address, "--json"]
@@ -163,4 +164,4 @@ def test_films_on_a_dask_cluster_come_back_as_they_do_here(first_run, tmp_path):
     assert done.exit_code == 1 and sum(line.startswith("Error:") for line in done.output.splitlines()) == 1
     results = json.loads(done.output[: done.output.index("Error:")])
     assert "not a readable video" in results[0]["error"] and results[1]["error"] == "" and results[1]["headline"]
-    assert set(STAGES_RUN[:-1]) <= set(results[1]["reused"])  # the report again only where the fixture's had a reference
+    assert results[1]["reused"] == STAGES_RUN

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from drogue.cli.common import DrogueError, cli, console, print_json
+from drogue.cli.common import DrogueError, cli, console, print_json, progress_bar
 
 
 def _number(value: float, digits: int) -> str:
@@ -370,8 +370,9 @@ def diagnose_command(
     candidates = tuple(n.strip() for n in effect_names.split(",") if n.strip()) if effect_names else None
     request = DiagnoseRequest(measured_path, reference_path, scenario, model, calib_file, vehicle_file, trajectory_path, candidates, jobs)
     started = time.perf_counter()
-    with console.status("diagnosing") if not as_json else _nothing():
-        diagnosed = diagnose_files(request)
+    with progress_bar(as_json) as bar:
+        task = bar.add_task("diagnosing: sets fitted", total=None)
+        diagnosed = diagnose_files(request, lambda done, total: bar.update(task, completed=done, total=total))
     result = diagnosed.diagnosis.as_dict() | {"seconds": round(time.perf_counter() - started, 2)}
     result["warnings"] += diagnosed.warnings
     if out is not None:

@@ -128,3 +128,14 @@ def film_input_options(function):
     for option in reversed(options):
         function = option(function)
     return function
+
+
+def progress_bar(quiet: bool = False):
+    """A bar with its ETA to stderr, only on a terminal (in a log it draws nothing; the command's own lines say enough)
+    and not when ``quiet``; it vanishes when done."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    return Progress(*columns, console=console, disable=quiet or not console.is_terminal, transient=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from drogue.cli.common import HELP_OPTIONS, Command, cli, film_input_options, print_json
+from drogue.cli.common import HELP_OPTIONS, Command, cli, film_input_options, print_json, progress_bar
 
 _STAGES_HELP = """Each film gets its folder OUT/<film stem> with a manifest (run.json) of what every stage was given and
 wrote; run again, only the stages whose inputs changed run (--force STAGE runs one anyway):
@@ -131,7 +131,7 @@ def run_command(
         scheduler=scheduler,
     )
     with _Progress(quiet=as_json) as progress:
-        results = run_films(request, progress.on_stage, progress.on_frames)
+        results = run_films(request, progress.on_stage, progress.on_progress)
     _print_results(results, out_dir, as_json)
     failed = [r for r in results if r.error]
     for r in failed:
@@ -141,18 +141,14 @@ def run_command(
 
 
 class _Progress:
-    """A line as each stage starts and ends (or is reused), and on a terminal a bar over the tracking's frames with
-    its ETA (in a log, the lines say enough); nothing when ``quiet``."""
+    """A line as each stage starts and ends (or is reused), and on a terminal a bar with its ETA over the tracking's
+    frames and the diagnosis's sets (in a log, the lines say enough); nothing when ``quiet``."""
 
     def __init__(self, quiet: bool):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
         self.quiet = quiet
-        self.console = Console(stderr=True)
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-        self.bar = Progress(*columns, console=self.console, disable=quiet or not self.console.is_terminal, transient=True)
-        self.rows: dict[str, int] = {}
+        self.bar = progress_bar(quiet)
+        self.console = self.bar.console
+        self.rows: dict[str, int] = {}  # a bar a film and a kind of work
 
     def __enter__(self) -> _Progress:
         self.bar.start()
@@ -168,10 +164,12 @@ class _Progress:
         text = {"running": f"{stage} ...", "reused": f"{stage} reused (its inputs are unchanged)"}.get(what, f"{stage} done in {seconds:.1f} s")
         self.console.print(f"{name}: {text}", highlight=False)
 
-    def on_frames(self, film: str, done: int, total: int) -> None:
-        if film not in self.rows:
-            self.rows[film] = self.bar.add_task(f"{Path(film).stem}: tracking frames", total=total or None)
-        self.bar.update(self.rows[film], completed=done, total=total or None)
+    def on_progress(self, film: str, what: str, done: int, total: int) -> None:
+        key = f"{film}/{what}"
+        if key not in self.rows:
+            label = {"frames": "tracking frames", "sets": "diagnosing: sets fitted"}.get(what, what)
+            self.rows[key] = self.bar.add_task(f"{Path(film).stem}: {label}", total=total or None)
+        self.bar.update(self.rows[key], completed=done, total=total or None)
 
 
 def _print_results(results: list, out_dir: Path, as_json: bool) -> None:

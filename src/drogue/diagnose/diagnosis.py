@@ -30,6 +30,7 @@ No I/O here; :func:`write_diagnosis` stores a result as MCAP.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -233,6 +234,7 @@ def diagnose(
     measured_canopy: CanopySeries | None = None,
     reference_canopy: CanopySeries | None = None,
     start_matched: bool = False,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Diagnosis:
     """Diagnose the gap between ``measured`` and ``reference``.
 
@@ -264,6 +266,8 @@ def diagnose(
     start_matched : bool
         Whether ``scenario``'s start was matched on ``measured`` itself (:func:`diagnose_against_scenario`): every
         dynamics set then re-matches it; else the scenario's start stands unless ``initial_state`` is selected.
+    progress : callable, optional
+        ``progress(sets fitted, sets to fit)`` as the search goes.
 
     Returns
     -------
@@ -279,7 +283,7 @@ def diagnose(
     warnings = list(comparison.warnings)
     setup = _setup(measured, reference, camera, vehicle, scenario, model, trajectory, warnings, start_matched)
     context, usable, noise = setup.context, setup.usable, setup.noise_deg
-    search = _search_effects(comparison, setup, candidates, jobs)
+    search = _search_effects(comparison, setup, candidates, jobs, progress)
     residual = _aligned_residual(comparison, reference, context, usable)
     covariates = residual_covariates(context, residual, NOISE_FLOOR_FACTOR * noise)
     canopy = compare_canopies(measured_canopy, reference_canopy) if measured_canopy is not None and reference_canopy is not None else {}
@@ -380,7 +384,7 @@ class _Search:
     sets_fitted: int
 
 
-def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str] | None, jobs: int) -> _Search:
+def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str] | None, jobs: int, progress=None) -> _Search:
     """Every candidate set fitted (:func:`~drogue.diagnose.sets.search_sets`; nothing selected where the gap is within
     the noise floor)."""
     context, usable, folds, noise = setup.context, setup.usable, setup.folds, setup.noise_deg
@@ -390,7 +394,7 @@ def _search_effects(comparison: Comparison, setup: _Setup, candidates: list[str]
     tried, not_tried = _candidates(candidates, context)
     reference = evaluate([], context, usable, folds, starts)
     gap = max(comparison.axes[axis].rms_before_deg for axis in AXES)
-    with Evaluator(jobs) as run:
+    with Evaluator(jobs, progress) as run:
         found = search_sets(tried, context, usable, folds, starts, run, noise, reference, select=gap > NOISE_FLOOR_FACTOR * noise)
     singles = ranked([f for key, f in found.fits.items() if key and len(named(tuple(key))) == 1])
     not_tried += [f for f in run.failed if f["name"] not in {e.name for e in singles}]
@@ -412,6 +416,7 @@ def diagnose_against_scenario(
     measured_canopy: CanopySeries | None = None,
     reference: AngleSeries | None = None,
     reference_canopy: CanopySeries | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Diagnosis:
     """Diagnose ``measured`` with ``scenario`` started where the measurement starts: the start matched to the
     measurement's first half second (:func:`drogue.simulate.match.match_start`), pinned to the ``trajectory`` where
@@ -439,6 +444,7 @@ def diagnose_against_scenario(
         measured_canopy=measured_canopy,
         reference_canopy=reference_canopy,
         start_matched=True,
+        progress=progress,
     )
     if own_reference and trajectory is None and "time_offset" not in {n for s in diagnosis.selected for n in s.effects}:
         diagnosis.unseen.append(CLOCK_UNSEEN)

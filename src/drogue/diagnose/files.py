@@ -68,9 +68,10 @@ class DiagnosedFiles:
     warnings: list[str]
 
 
-def diagnose_files(request: DiagnoseRequest) -> DiagnosedFiles:
+def diagnose_files(request: DiagnoseRequest, progress=None) -> DiagnosedFiles:
     """Read the request's files and diagnose (:func:`~drogue.diagnose.diagnosis.diagnose`, or
-    :func:`~drogue.diagnose.diagnosis.diagnose_against_scenario` with a scenario).
+    :func:`~drogue.diagnose.diagnosis.diagnose_against_scenario` with a scenario); ``progress(sets fitted, sets to
+    fit)`` as the search goes.
 
     Raises
     ------
@@ -102,12 +103,24 @@ def diagnose_files(request: DiagnoseRequest) -> DiagnosedFiles:
             jobs=request.jobs,
             measured_canopy=measured_canopy,
             reference_canopy=reference_canopy,
+            progress=progress,
         )
     else:
         inputs.append(resolve_scenario_path(request.scenario))
         scenario = load_scenario(request.scenario)
         diagnosis = diagnose_against_scenario(
-            measured, scenario, request.model, camera, vehicle, trajectory, candidates, request.jobs, measured_canopy, reference, reference_canopy
+            measured,
+            scenario,
+            request.model,
+            camera,
+            vehicle,
+            trajectory,
+            candidates,
+            request.jobs,
+            measured_canopy,
+            reference,
+            reference_canopy,
+            progress,
         )
     return DiagnosedFiles(diagnosis, inputs, unread)
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import math
 import multiprocessing as mp
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -543,11 +545,26 @@ class Evaluator:
     rows by a dozen columns, where a second thread only spins, and beside the other processes it took half the
     cores (the bundled sample's diagnosis took three times as long)."""
 
-    def __init__(self, jobs: int):
+    def __init__(self, jobs: int, progress: Callable[[int, int], None] | None = None):
         self.jobs = jobs
         self.pool = None
         self.failed: list[dict] = []
         self._blas = None
+        self.progress = progress  # (sets fitted, sets to fit) as each fit ends (from the pool's thread too)
+        self.done, self.total = 0, 0
+        self._lock = threading.Lock()
+
+    def expect(self, total: int) -> None:
+        """How many fits the search will ask for in all (for the progress)."""
+        self.total = total
+        if self.progress is not None:
+            self.progress(self.done, self.total)
+
+    def _fitted(self) -> None:
+        with self._lock:
+            self.done += 1
+            if self.progress is not None:
+                self.progress(self.done, max(self.total, self.done))
 
     def __enter__(self):
         self._blas = _blas_limited()
@@ -566,13 +583,19 @@ class Evaluator:
             if self.pool is None:
                 self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"), initializer=_one_blas_thread)
             futures = {k: self.pool.submit(_evaluate_or_reason, *calls[k]) for k in heavy}
+            for future in futures.values():
+                future.add_done_callback(lambda _: self._fitted())
             for k, call in enumerate(calls):
                 if k not in futures:
                     out[k] = _evaluate_or_reason(*call)
+                    self._fitted()
             for k, future in futures.items():
                 out[k] = future.result()
         else:
-            out = [_evaluate_or_reason(*call) for call in calls]
+            out = []
+            for call in calls:
+                out.append(_evaluate_or_reason(*call))
+                self._fitted()
         for call, result in zip(calls, out):
             if isinstance(result, str):
                 self.failed.append({"name": call[0][-1].name, "reason": result})

@@ -164,11 +164,16 @@ def search_sets(
     fits: dict[frozenset[str], EffectFit] = {frozenset(): reference} | {frozenset(f.effects): f for f in fitted}
     matched = context.start_matched
     sets = candidate_sets(tried, matched)
+    expected = sum(1 for s in sets if _size(s) <= (MAX_SET_SIZE if select else 1) and s not in fits)
+    if hasattr(run, "expect"):  # the progress: every set of the levels searched not fitted yet, less those proved out
+        run.expect(expected)
     skipped = 0
     for size in range(1, (MAX_SET_SIZE if select else 1) + 1):
         level = [s for s in sets if _size(s) == size and s not in fits]
         todo = [s for s in level if not _hopeless(s, fits, floor, matched)]
         skipped += len(level) - len(todo)
+        if hasattr(run, "expect") and len(todo) < len(level):
+            run.expect(expected - skipped)
         calls = [([effect_named(n) for n in _ordered(s)], context, usable, folds, *_starts_for(s, fits, starts, matched)) for s in todo]
         for fit in run(calls):
             fits[frozenset(fit.effects)] = fit

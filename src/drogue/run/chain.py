@@ -190,13 +190,13 @@ def check_request(request: RunRequest) -> _Checked:
 class _Stages:
     """One film's stages against its manifest: each run where it is not current, its record kept when it is whole."""
 
-    def __init__(self, request: RunRequest, checked: _Checked, film: str, on_stage: Callable[[str, str, float], None] | None, on_frames=None):
+    def __init__(self, request: RunRequest, checked: _Checked, film: str, on_stage: Callable[[str, str, float], None] | None, on_progress=None):
         self.request, self.checked, self.film = request, checked, film
         self.folder = Path(request.out) / Path(film).stem
         self.manifest: Manifest = read_manifest(self.folder)
         self.result = FilmRun(film, self.folder)
         self.on_stage = on_stage or (lambda stage, what, seconds: None)
-        self.on_frames = on_frames or (lambda done, total: None)  # the tracking's frames done of the film's
+        self.on_progress = on_progress or (lambda what, done, total: None)  # ("frames" tracked | "sets" fitted, done, of)
 
     def output(self, stage: str, role: str) -> Path:
         return self.folder / self.manifest.stages[stage].outputs[role].path
@@ -229,14 +229,16 @@ class _Stages:
 
 
 def run_films(
-    request: RunRequest, on_stage: Callable[[str, str, str, float], None] | None = None, on_frames: Callable[[str, int, int], None] | None = None
+    request: RunRequest,
+    on_stage: Callable[[str, str, str, float], None] | None = None,
+    on_progress: Callable[[str, str, int, int], None] | None = None,
 ) -> list[FilmRun]:
     """Every film of the request through every stage (:func:`run_film`): one after another here, or side by side in
     ``parallel`` local processes or on the ``scheduler``'s cluster; a film that fails is reported in its
     :class:`FilmRun` and the others go on. Every input is checked first, for all films. With several films, the
     campaign summary of ``out`` is written at the end (``campaign.csv``, ``index.html``: ``drogue campaign summary``).
-    ``on_stage(film, stage, "running" | "done" | "reused", seconds)``; ``on_frames(film, done, total)`` as the film
-    is tracked.
+    ``on_stage(film, stage, "running" | "done" | "reused", seconds)``; ``on_progress(film, what, done, total)`` as the
+    film is tracked (``"frames"``) and diagnosed (``"sets"`` fitted).
 
     Raises
     ------
@@ -246,14 +248,14 @@ def run_films(
     checked = check_request(request)
     films = list(request.films)
     if len(films) > 1 and (request.parallel > 1 or request.scheduler):
-        out = _run_elsewhere(request, checked, on_stage, on_frames)
+        out = _run_elsewhere(request, checked, on_stage, on_progress)
     else:
         out = []
         for film in films:
             stage = None if on_stage is None else (lambda s, w, t, f=film: on_stage(f, s, w, t))
-            frames = None if on_frames is None else (lambda done, total, f=film: on_frames(f, done, total))
+            progress = None if on_progress is None else (lambda what, done, total, f=film: on_progress(f, what, done, total))
             try:
-                out.append(_run_checked(request, checked, film, stage, frames))
+                out.append(_run_checked(request, checked, film, stage, progress))
             except DrogueError as exc:
                 out.append(FilmRun(film, Path(request.out) / Path(film).stem, error=_error_of(film, str(exc))))
     if len(films) > 1 and any(not r.error for r in out):
@@ -263,7 +265,7 @@ def run_films(
     return out
 
 
-def _run_elsewhere(request: RunRequest, checked: _Checked, on_stage, on_frames) -> list[FilmRun]:
+def _run_elsewhere(request: RunRequest, checked: _Checked, on_stage, on_progress) -> list[FilmRun]:
     """The films side by side (:func:`drogue.engine.run_tasks`), their progress reported back here."""
     from drogue.engine import run_tasks
 
@@ -271,8 +273,8 @@ def _run_elsewhere(request: RunRequest, checked: _Checked, on_stage, on_frames) 
         film, kind, *rest = item
         if kind == "stage" and on_stage is not None:
             on_stage(film, rest[0], rest[1], rest[2])
-        elif kind == "frames" and on_frames is not None:
-            on_frames(film, rest[0], rest[1])
+        elif kind == "progress" and on_progress is not None:
+            on_progress(film, rest[0], rest[1], rest[2])
 
     single = replace(request, jobs=1)  # a film's diagnosis in its own process: no pool inside a pool
     outcomes = run_tasks(
@@ -299,13 +301,13 @@ def _error_of(film: str, text: str) -> str:
 
 def film_task(request: RunRequest, checked: _Checked, film: str, reporter) -> dict:
     """One film's run as a campaign task (a process of the pool, a Dask worker): :meth:`FilmRun.as_dict`, its
-    progress put to ``reporter`` as ``(film, "stage", stage, what, seconds)`` and ``(film, "frames", done, total)``."""
+    progress put to ``reporter`` as ``(film, "stage", stage, what, seconds)`` and ``(film, "progress", what, done, total)``."""
     result = _run_checked(
         request,
         checked,
         film,
         lambda stage, what, seconds: reporter.put((film, "stage", stage, what, seconds)),
-        lambda done, total: reporter.put((film, "frames", done, total)),
+        lambda what, done, total: reporter.put((film, "progress", what, done, total)),
     )
     return result.as_dict()
 
@@ -329,10 +331,10 @@ def run_film(request: RunRequest, film: str, on_stage: Callable[[str, str, float
     return _run_checked(request, check_request(request), film, on_stage)
 
 
-def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage, on_frames=None) -> FilmRun:
+def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage, on_progress=None) -> FilmRun:
     from drogue.run import steps
 
-    stages = _Stages(request, checked, film, on_stage, on_frames)
+    stages = _Stages(request, checked, film, on_stage, on_progress)
     stages.manifest.films = [str(Path(film).resolve())]
     steps.track(stages)
     steps.identify(stages)

@@ -35,7 +35,7 @@ def track(stages: _Stages) -> None:
         request = TrackRequest(
             (stages.film,), str(stages.folder), options, str(c.calib), str(c.vehicle), c.sync, r.sync_pairs, jobs=1, argv=tuple(sys.argv)
         )
-        result = track_planned(plan_tracking(request), on_report=lambda item: stages.on_frames(item[1], item[2])).results[0]
+        result = track_planned(plan_tracking(request), on_report=lambda item: stages.on_progress("frames", item[1], item[2])).results[0]
         if result.error:
             raise DrogueError(f"track: {result.error}")
         return {"run": Path(result.out)}
@@ -115,7 +115,7 @@ def diagnose(stages: _Stages) -> None:
 
         run, scenario = stages.output("track", "run"), stages.output("identify", "scenario")
         request = DiagnoseRequest(run, None, str(scenario), r.model, trajectory=r.trajectory, candidates=r.effects, jobs=r.jobs)
-        diagnosed = diagnose_files(request)
+        diagnosed = diagnose_files(request, lambda done, total: stages.on_progress("sets", done, total))
         path = stages.folder / "diagnosis.mcap"
         write_diagnosis(path, diagnosed.diagnosis, provenance(inputs=diagnosed.inputs))
         return {"diagnosis": path}, diagnosed.diagnosis.verdict.split(". ")[0].rstrip(".") + "."
