@@ -413,7 +413,7 @@ class GapModel:
         self.size = k
         self._base_cache: dict = {}
         self._spline_cache: dict = {}
-        self._directions: dict = {}  # (id of the base, BETs) -> (base, pitch, yaw, per chute): the last few
+        self._bases: dict = {}  # (id of the base, BETs) -> (base, pitch, yaw, per chute): the last few
         self._offset: dict = {}  # (BETs, per chute) -> the reference less the scenario as given
 
     def start(self) -> NDArray[np.float64]:
@@ -576,7 +576,7 @@ class GapModel:
         flown = self._flown(x)
         changed = None if flown is None else flown[0]
         key = (id(changed), hash(when.tobytes()))
-        found = self._directions.get(key)
+        found = self._bases.get(key)
         if found is not None and found[0] is changed:
             return found[1:]
         reference = self.context.reference
@@ -587,10 +587,10 @@ class GapModel:
             pitch, yaw = self.base_angles(changed, when, effective=not per_chute)
             offset = self._reference_offset(when, per_chute)
             pitch, yaw = pitch + offset[0], yaw + offset[1]
-        if len(self._directions) >= 4:  # a fit asks for the BETs of a few clock offsets in turn
-            self._directions.pop(next(iter(self._directions)))
+        if len(self._bases) >= 4:  # a fit asks for the BETs of a few clock offsets in turn
+            self._bases.pop(next(iter(self._bases)))
         pitch, yaw = np.ascontiguousarray(pitch), np.ascontiguousarray(yaw)
-        self._directions[key] = (changed, pitch, yaw, per_chute)
+        self._bases[key] = (changed, pitch, yaw, per_chute)
         return pitch, yaw, per_chute
 
     def _reference_offset(self, when: NDArray, per_chute: bool) -> tuple[NDArray, NDArray]:

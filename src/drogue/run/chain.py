@@ -216,7 +216,7 @@ class _Stages:
             self.result.reused.append(name)
             self.on_stage(name, "reused", 0.0)
             return
-        self.manifest.forget([name])
+        self.manifest.forget(name)
         self.on_stage(name, "running", 0.0)
         started = time.perf_counter()
         made = make()
@@ -335,7 +335,7 @@ def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage, on
     from drogue.run import steps
 
     stages = _Stages(request, checked, film, on_stage, on_progress)
-    stages.manifest.films = [str(Path(film).resolve())]
+    stages.manifest.film = str(Path(film).resolve())
     steps.track(stages)
     steps.identify(stages)
     steps.simulate(stages)

@@ -90,7 +90,7 @@ class Manifest:
 
     folder: Path
     stages: dict[str, StageRecord] = field(default_factory=dict)
-    films: list[str] = field(default_factory=list)
+    film: str = ""  # the film's absolute path
     files: dict[str, FileStamp] = field(default_factory=dict)  # every input's last stamp, by its absolute path
 
     @property
@@ -114,11 +114,9 @@ class Manifest:
         stamp = self.files[where] = stamp_file(where, self.files.get(where))
         return stamp.sha256
 
-    def forget(self, names: list[str]) -> None:
-        """Take these stages out and write the manifest at once (they are about to be replaced)."""
-        if any(n in self.stages for n in names):
-            for name in names:
-                self.stages.pop(name, None)
+    def forget(self, name: str) -> None:
+        """Take the stage out and write the manifest at once (it is about to be replaced)."""
+        if self.stages.pop(name, None) is not None:
             self.write()
 
     def record(self, record: StageRecord) -> None:
@@ -130,14 +128,11 @@ class Manifest:
     def write(self) -> None:
         data = {
             "drogue_version": __version__,
-            "films": self.films,
+            "film": self.film,
             "stages": {name: asdict(r) for name, r in self.stages.items()},
             "files": {name: asdict(stamp) for name, stamp in self.files.items()},
         }
         write_atomic(self.path, json.dumps(data, indent=2) + "\n")
-
-    def as_dict(self) -> dict:
-        return {name: {"seconds": r.seconds, "outputs": {k: s.path for k, s in r.outputs.items()}} for name, r in self.stages.items()}
 
 
 def read_manifest(folder: str | os.PathLike) -> Manifest:
@@ -159,7 +154,7 @@ def read_manifest(folder: str | os.PathLike) -> Manifest:
             outputs = {role: FileStamp(**stamp) for role, stamp in r["outputs"].items()}
             stages[name] = StageRecord(**{**r, "outputs": outputs})
         files = {name: FileStamp(**stamp) for name, stamp in data.get("files", {}).items()}
-        return Manifest(folder, stages, list(data.get("films", [])), files)
+        return Manifest(folder, stages, str(data.get("film", "")), files)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise DrogueError(f"{path}: not a drogue run manifest ({type(exc).__name__}: {exc}); move it away to start the folder afresh") from None
 

@@ -149,9 +149,9 @@ def report(stages: _Stages) -> None:
             diagnosis=read_diagnosis(stages.output("diagnose", "diagnosis")),
             identification=read_identification(stages.output("identify", "identification")),
         )
-        written = write_report(built, stages.folder / "report")
-        files = [Path(f) for kind in written.values() for f in kind]
-        return {"html": Path(written["html"][0]), "pdf": Path(written["pdf"][0])} | {f"file:{f.name}": f for f in files}
+        folder = stages.folder / "report"
+        written = write_report(built, folder)
+        return {str(Path(f).relative_to(folder)): Path(f) for kind in written.values() for f in kind}  # every file, by its place
 
     stages.run("report", inputs, make)
 
