@@ -49,6 +49,13 @@ def test_a_known_start_is_recovered_from_the_first_half_second(model):
     assert matched.chutes[0].cds_m2 == load_scenario("pa1").chutes[0].cds_m2  # the scenario's other numbers stay
 
 
+def test_a_scenario_whose_roll_has_wandered_past_a_turn_matches_as_the_same_attitude():
+    # an identified scenario can carry a roll of -373 deg (-13 deg, a turn on): the same start is found
+    wound, _ = match_start(load_scenario("pa1", [*FILM_START, "initial.roll_deg=-373"]), _measured("legacy"), "legacy")
+    plain, _ = match_start(load_scenario("pa1", [*FILM_START, "initial.roll_deg=-13"]), _measured("legacy"), "legacy")
+    assert wound.drogue_pitch_deg == pytest.approx(plain.drogue_pitch_deg, abs=1e-6) and wound.roll_deg == pytest.approx(plain.roll_deg, abs=1e-6)
+
+
 def test_a_film_starting_after_the_scenario_carries_its_velocity_and_fits_roll_too():
     # the true flight is the scenario flown from its own 13:00:26.000 with another start; the film begins 0.245 s later,
     # when the capsule has turned 14 deg in roll and rolls at 7 deg/s: the match flies the scenario to the film's start

@@ -254,7 +254,8 @@ def _fitted_start(short: Scenario, model: str, t: NDArray, pitch: NDArray, yaw: 
         yaw_rate = float(np.polyfit(t - t0, yaw, 1)[0])
     else:
         pitch_rate, yaw_rate = rates[1], -rates[2]
-    start = np.array([pitch[0], yaw[0], pitch_rate, -yaw_rate, short.roll_deg, rates[0]])
+    roll = (short.roll_deg + 180.0) % 360.0 - 180.0  # the same attitude within the bounds (an identified start's roll wanders past 360)
+    start = np.array([pitch[0], yaw[0], pitch_rate, -yaw_rate, roll, rates[0]])
 
     def flown(x) -> tuple[np.ndarray, np.ndarray]:
         trial = replace(
@@ -269,7 +270,7 @@ def _fitted_start(short: Scenario, model: str, t: NDArray, pitch: NDArray, yaw: 
 
     # roll and roll rate are seen only weakly in a short window: a prior holds them near the scenario's unless
     # the angles ask otherwise, weighed against the measured angles' own noise
-    prior = np.array([short.roll_deg, rates[0]])
+    prior = np.array([roll, rates[0]])
     noise = max(measurement_noise_deg(pitch), measurement_noise_deg(yaw))
 
     def residual(x):
