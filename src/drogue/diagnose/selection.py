@@ -525,13 +525,9 @@ def _sigmas(model: GapModel, fit, free: NDArray[np.bool_]) -> tuple[NDArray[np.f
     return sigmas, with_start
 
 
-def _one_blas_thread() -> None:
-    """A worker's BLAS held to one thread for its life (the pool's initializer)."""
-    _blas_limited()
-
-
 def _blas_limited():
-    """Every BLAS numpy and scipy load (each wheel carries its own) held to one thread; what restores them."""
+    """Every BLAS numpy and scipy load (each wheel carries its own) held to one thread; what restores them (a pool's
+    worker, whose initializer this is, keeps the limit for its life)."""
     import scipy.linalg  # noqa: F401  (loads scipy's BLAS, for the limit to reach it)
     from threadpoolctl import threadpool_limits
 
@@ -581,7 +577,7 @@ class Evaluator:
         out: list[EffectFit | None] = [None] * len(calls)
         if self.jobs > 1 and len(heavy) > 1:
             if self.pool is None:
-                self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"), initializer=_one_blas_thread)
+                self.pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"), initializer=_blas_limited)
             futures = {k: self.pool.submit(_evaluate_or_reason, *calls[k]) for k in heavy}
             for future in futures.values():
                 future.add_done_callback(lambda _: self._fitted())
