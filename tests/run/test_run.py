@@ -17,7 +17,7 @@ from drogue.run import steps as run_steps
 
 #: A quick chain for the tests: one free number, two measurement-side candidates (the whole chain is the same code)
 QUICK = ("--effects", "angle_bias,camera_misalignment")
-STAGES_RUN = ["track", "identify", "simulate", "diagnose", "report"]
+STAGES_RUN = ["track", "identify", "simulate", "diagnose", "report", "layout"]
 
 
 def _run(out: Path, *extra: str, free: str = "aero.cmq_factor"):
@@ -53,6 +53,7 @@ def test_the_first_run_makes_every_stage_and_its_manifest_says_what_each_wrote(f
     # one line per stage with its time; the headline is the diagnosis's first sentence, with the report's path
     for stage in STAGES_RUN:
         assert f"pa1_sample: {stage} done in" in done.output
+    assert (folder / "foxglove_layout.json").is_file()
     assert "the gap (rms pitch" in done.output.lower() and "report/report.html" in done.output
 
 
@@ -76,11 +77,11 @@ def test_a_changed_input_reruns_only_what_depends_on_it(first_run, tmp_path):
     done = _run(out, "--reference", str(truth), "--json")
     assert done.exit_code == 0, done.output
     result = json.loads(done.output)[0]
-    assert list(result["ran"]) == ["report"] and result["reused"] == STAGES_RUN[:-1]
+    assert list(result["ran"]) == ["report"] and result["reused"] == [s for s in STAGES_RUN if s != "report"]
     # another free number: identification and what follows it, not the tracking
     done = _run(out, "--reference", str(truth), "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
     result = json.loads(done.output)[0]
-    assert list(result["ran"]) == ["identify", "simulate", "diagnose", "report"] and result["reused"] == ["track"]
+    assert list(result["ran"]) == ["identify", "simulate", "diagnose", "report", "layout"] and result["reused"] == ["track"]
     # --video adds the annotated film alone
     done = _run(out, "--reference", str(truth), "--video", "--json", free="aero.cmq_factor,capsule.inertia_kg_m2.1")
     result = json.loads(done.output)[0]
@@ -165,3 +166,31 @@ def test_films_on_a_dask_cluster_come_back_as_they_do_here(first_run, tmp_path):
     results = json.loads(done.output[: done.output.index("Error:")])
     assert "not a readable video" in results[0]["error"] and results[1]["error"] == "" and results[1]["headline"]
     assert results[1]["reused"] == STAGES_RUN
+
+
+def test_the_foxglove_layout_names_only_topics_and_fields_the_run_files_hold(first_run):
+    from test_layout import check
+
+    from drogue.run.layout import layout_topics
+    from drogue.runfile import read_run
+
+    _, folder, _ = first_run
+    layout = json.loads((folder / "foxglove_layout.json").read_text())
+    check(layout)
+    files = [read_run(folder / "pa1_sample.mcap"), read_run(folder / "diagnosis.mcap")]
+    held = {topic: run for run in files for topic in run.topics}
+    assert layout_topics(layout) <= set(held) and {"/camera/image", "/diagnose/residuals"} <= layout_topics(layout)
+    for config in layout["configById"].values():
+        for path in config.get("paths", []):
+            topic, name = path["value"].split(".", 1)
+            assert name in held[topic].frame(topic).columns, path["value"]
+
+
+def test_the_report_by_hand_takes_the_stored_diagnosis(first_run, tmp_path):
+    _, folder, _ = first_run
+    run = str(folder / "pa1_sample.mcap")
+    done = CliRunner().invoke(cli, ["report", run, "--diagnosis", str(folder / "diagnosis.mcap"), "-o", str(tmp_path / "r")])
+    assert done.exit_code == 0, done.output
+    assert "<h2>Diagnosis</h2>" in (tmp_path / "r" / "report.html").read_text()
+    bad = CliRunner().invoke(cli, ["report", run, "--diagnosis", run, "-o", str(tmp_path / "s")])
+    assert bad.exit_code == 1 and "pa1_sample.mcap: not a diagnosis" in bad.output and not (tmp_path / "s").exists()

@@ -162,12 +162,26 @@ def compare_command(measured_path: Path, reference_path: Path, max_lag_s: float,
     help="Any other angle series to overlay (a published table, another tracker): CSV or run file; repeatable.",
 )
 @click.option(
+    "--diagnosis",
+    "diagnosis_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="A stored diagnosis (drogue diagnose --out) for the report's diagnosis section.",
+)
+@click.option(
     "--max-lag-s", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True, help="Search each alignment's lag within +-this, s."
 )
 @click.option("-o", "--out", "out_dir", required=True, type=click.Path(path_type=Path), help="Folder to write the report into.")
 @click.option("--json", "as_json", is_flag=True, help="Print the files written and the alignments as JSON.")
 def report_command(
-    run: Path, sims: tuple[Path, ...], manual: Path | None, references: tuple[Path, ...], max_lag_s: float, out_dir: Path, as_json: bool
+    run: Path,
+    sims: tuple[Path, ...],
+    manual: Path | None,
+    references: tuple[Path, ...],
+    diagnosis_file: Path | None,
+    max_lag_s: float,
+    out_dir: Path,
+    as_json: bool,
 ) -> None:
     """Write the test report of a tracked RUN: every source overlaid and aligned, as HTML, PDF, PNG, SVG and CSV."""
     import time
@@ -176,8 +190,13 @@ def report_command(
     from drogue.report.tables import plus_minus
 
     started = time.perf_counter()
+    diagnosis = None
+    if diagnosis_file is not None:
+        from drogue.diagnose import read_diagnosis
+
+        diagnosis = read_diagnosis(diagnosis_file)
     with console.status("building the report") if not as_json else _nothing():
-        report = build_report(run, list(sims), manual, list(references), max_lag_s=max_lag_s)
+        report = build_report(run, list(sims), manual, list(references), max_lag_s=max_lag_s, diagnosis=diagnosis)
         written = write_report(report, out_dir)
     elapsed = time.perf_counter() - started
     if as_json:

@@ -13,12 +13,14 @@ _STAGES_HELP = """Each film gets its folder OUT/<film stem> with a manifest (run
 wrote; run again, only the stages whose inputs changed run (--force STAGE runs one anyway):
 
 \b
-  track     both vents on every frame, pitch and yaw on BET   (--calib --vehicle --sync --sync-pair --film-start --fps)
+  track     both vents on every frame, pitch and yaw on BET   (--calib --vehicle --sync --sync-pair --film-start --fps
+            --canopy)
   identify  the scenario's uncertain numbers and the start fitted to the record by output error
             (--scenario --model --free --trajectory)
   simulate  the scenario as given, its start matched on the film, and as identified (--scenario --model)
   diagnose  what the identified model still leaves and which effect causes it (--model --trajectory --jobs)
   report    all of it in one report, HTML and PDF (--manual --reference)
+  layout    a Foxglove layout (foxglove_layout.json) of the tracked run and its diagnosis
   video     with --video: the film with the tracks drawn
 """
 
@@ -37,6 +39,7 @@ wrote; run again, only the stages whose inputs changed run (--force STAGE runs o
 @click.option(
     "--fps", type=click.FloatRange(min=0, min_open=True), default=None, help="The camera's frame rate, frames/s [default: the camera file's]."
 )
+@click.option("--canopy", is_flag=True, help="Also measure each canopy's rim beside its vent, every frame (its range and size).")
 @click.option(
     "--trajectory",
     "trajectory_path",
@@ -92,6 +95,7 @@ def run_command(
     pair_texts: tuple[str, ...],
     film_start: str,
     fps: float | None,
+    canopy: bool,
     trajectory_path: Path | None,
     manual: Path | None,
     references: tuple[Path, ...],
@@ -119,6 +123,7 @@ def run_command(
         sync_pairs=pair_texts,
         film_start=film_start,
         fps=fps,
+        canopy=canopy,
         trajectory=trajectory_path,
         manual=manual,
         references=references,

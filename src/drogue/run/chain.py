@@ -14,6 +14,7 @@ stage           what it does                                                    
 ``diagnose``    what the identified model still leaves, which effect causes it      ``diagnosis.mcap``
                 (``drogue diagnose --scenario identified.yaml``)
 ``report``      the report of all of it (``drogue report``)                         ``report/``
+``layout``      a Foxglove layout of the tracked run and its diagnosis              ``foxglove_layout.json``
 ``video``       with ``--video``: the film with the tracks drawn                   ``<stem>.annotated.mp4``
 ==============  =================================================================  ===============================
 
@@ -35,7 +36,7 @@ from drogue.run.manifest import Manifest, StageRecord, read_manifest, stage_key,
 #: What identification frees by default: what a drogue-angle record pins (the pitch and yaw inertias against the
 #: drogues' restoring moment, the damping, each drogue's pull); the start is fitted with them.
 DEFAULT_FREE = ("capsule.inertia_kg_m2.1", "capsule.inertia_kg_m2.2", "aero.cmq_factor", "chutes.0.cds_m2", "chutes.1.cds_m2")
-STAGES = ("track", "identify", "simulate", "diagnose", "report", "video")
+STAGES = ("track", "identify", "simulate", "diagnose", "report", "layout", "video")
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,8 @@ class RunRequest:
         Film time of the first frame.
     fps : float, optional
         The camera's frame rate, frames/s.
+    canopy : bool
+        Also measure each canopy's rim beside its vent, every frame (``drogue track --canopy``).
     trajectory : Path, optional
         A best-estimated trajectory: pins the start's altitude and velocity in identification and the wind in the
         diagnosis.
@@ -94,6 +97,7 @@ class RunRequest:
     sync_pairs: tuple[str, ...] = ()
     film_start: str = pa1.FILM_START
     fps: float | None = None
+    canopy: bool = False
     trajectory: Path | None = None
     manual: Path | None = None
     references: tuple[Path, ...] = ()
@@ -341,6 +345,7 @@ def _run_checked(request: RunRequest, checked: _Checked, film: str, on_stage, on
     steps.simulate(stages)
     steps.diagnose(stages)
     steps.report(stages)
+    steps.layout(stages)
     if request.video:
         steps.video(stages)
     stages.result.headline = stages.manifest.stages["diagnose"].note

@@ -24,6 +24,7 @@ def track(stages: _Stages) -> None:
         "sync_pairs": list(r.sync_pairs),
         "film_start": r.film_start,
         "fps": r.fps,
+        "canopy": r.canopy,
     }
 
     def make() -> dict[str, Path]:
@@ -31,7 +32,7 @@ def track(stages: _Stages) -> None:
         from drogue.timebase import parse_clock
         from drogue.tracking.options import TrackOptions
 
-        options = TrackOptions(film_start_s=parse_clock(r.film_start), fps=r.fps)
+        options = TrackOptions(film_start_s=parse_clock(r.film_start), fps=r.fps, canopy=r.canopy)
         request = TrackRequest(
             (stages.film,), str(stages.folder), options, str(c.calib), str(c.vehicle), c.sync, r.sync_pairs, jobs=1, argv=tuple(sys.argv)
         )
@@ -154,6 +155,19 @@ def report(stages: _Stages) -> None:
         return {str(Path(f).relative_to(folder)): Path(f) for kind in written.values() for f in kind}  # every file, by its place
 
     stages.run("report", inputs, make)
+
+
+def layout(stages: _Stages) -> None:
+    """A Foxglove layout of the tracked run and its diagnosis, opened together: ``foxglove_layout.json``."""
+    inputs = {"run": stages.digest("track", "run"), "diagnosis": stages.digest("diagnose", "diagnosis")}
+
+    def make() -> dict[str, Path]:
+        from drogue.run.layout import LAYOUT_NAME, write_foxglove_layout
+
+        path = stages.folder / LAYOUT_NAME
+        return {"layout": write_foxglove_layout(path, stages.output("track", "run"), stages.output("diagnose", "diagnosis"))}
+
+    stages.run("layout", inputs, make)
 
 
 def video(stages: _Stages) -> None:
