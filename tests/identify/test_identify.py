@@ -155,7 +155,9 @@ def test_the_reports_identification_section_shows_the_numbers_and_the_three_flig
     assert "identification_overlay" in [f.name for f in report.figures]
     table = next(t for t in report.tables if t.name == "identified")
     assert list(table.frame.number)[-2:] == FREE and len(table.frame) == 8
-    assert any(note.startswith("Identification: capsule.inertia_kg_m2.1, aero.cmq_factor fitted with the start") for note in report.notes)
+    said = "After identification (2 numbers, capsule.inertia_kg_m2.1, aero.cmq_factor, fitted with the start"
+    assert any(line.startswith(said) for line in report.headline)
+    assert any(w.startswith("identification: initial.") for w in report.warnings)  # its warnings in words, not counted
     assert any(note.startswith("initial.") and "cannot tell them apart" in note for note in report.identification)
     # the flights drawn are the record's, the scenario's and the fitted one's, on the record's samples
     c = result.curves

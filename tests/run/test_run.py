@@ -194,3 +194,100 @@ def test_the_report_by_hand_takes_the_stored_diagnosis(first_run, tmp_path):
     assert "<h2>Diagnosis</h2>" in (tmp_path / "r" / "report.html").read_text()
     bad = CliRunner().invoke(cli, ["report", run, "--diagnosis", run, "-o", str(tmp_path / "s")])
     assert bad.exit_code == 1 and "pa1_sample.mcap: not a diagnosis" in bad.output and not (tmp_path / "s").exists()
+
+
+def test_the_report_an_analyst_reads_first_in_chromium(first_run):
+    """The headline first, in sentences with numbers; the flight and its date; identification's warnings in words;
+    headers in words; nothing wider than the window."""
+    from playwright.sync_api import sync_playwright
+
+    from conftest import launch_chromium
+
+    _, folder, _ = first_run
+    with sync_playwright() as p:
+        browser = launch_chromium(p)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.goto((folder / "report" / "report.html").as_uri())
+            sections = page.evaluate("Array.from(document.querySelectorAll('body > section')).map(s => s.id)")
+            headline = page.inner_text("#headline")
+            flight = page.inner_text("header .flight")
+            warnings = page.inner_text("#warnings")
+            headers = page.evaluate("Array.from(document.querySelectorAll('table.data th, dl.record dt')).map(h => h.innerText)")
+            wide = page.evaluate("document.documentElement.scrollWidth > window.innerWidth")
+            top = page.evaluate("document.querySelector('#headline').getBoundingClientRect().top")
+        finally:
+            browser.close()
+    assert sections[0] == "headline" and top < 900  # read before anything else, on the first screen
+    assert "As given, the model departs from the track by" in headline and "After identification (1 numbers, aero.cmq_factor" in headline
+    assert "Verdict: " in headline and "Against the truth (pa1_sample.truth), the tracker is off by 0.0" in headline
+    assert flight == "Orion PA-1 crew module under two drogues, test of 6 May 2010"
+    assert "identification: " in warnings and "warning(s)" not in headline
+    assert headers and not [h for h in headers if "_" in h], [h for h in headers if "_" in h]
+    assert not wide
+
+
+def test_the_reports_pdf_is_one_page_size_and_cuts_nothing(first_run):
+    from pypdf import PdfReader
+
+    from drogue.report import build_report
+    from drogue.report.pdf import PAGE_IN, figure_page
+
+    _, folder, _ = first_run
+    pdf = PdfReader(folder / "report" / "report.pdf")
+    sizes = {(round(float(p.mediabox.width)), round(float(p.mediabox.height))) for p in pdf.pages}
+    assert sizes == {(round(PAGE_IN[0] * 72), round(PAGE_IN[1] * 72))}  # A4 landscape, every page
+    text = "\n".join(p.extract_text() for p in pdf.pages)
+    assert "…" not in text and "Orion PA-1 crew module under two drogues, test of 6 May 2010" in text
+    assert "As given, the model departs from the track by" in text.replace("\n", " ")
+    # every axis with its labels, ticks and legend inside its page
+    report = build_report(folder / "pa1_sample.mcap", sims=[folder / "sim_given.mcap"], references=[SAMPLE.with_suffix(".truth.csv")])
+    for f in report.figures:
+        with figure_page(f) as (figure, _, _):
+            figure.draw_without_rendering()
+            renderer, page = figure._get_renderer(), figure.bbox
+            for ax in figure.axes:
+                box = ax.get_tightbbox(renderer)
+                assert box.x0 >= page.x0 - 1 and box.y0 >= page.y0 - 1 and box.x1 <= page.x1 + 1 and box.y1 <= page.y1 + 1, (f.name, ax.get_ylabel())
+
+
+def test_the_report_gives_each_meaning_one_colour_and_the_tracker_its_own_scale(first_run):
+    from matplotlib.collections import PathCollection, PolyCollection
+    from matplotlib.colors import to_hex
+
+    from drogue.diagnose import read_diagnosis
+    from drogue.identify import read_identification
+    from drogue.report import build_report
+    from drogue.report.figures import CHUTE_COLOURS, GIVEN_COLOUR, IDENTIFIED_COLOUR, TRACKED_COLOUR
+
+    _, folder, _ = first_run
+    report = build_report(
+        folder / "pa1_sample.mcap",
+        sims=[folder / "sim_given.mcap", folder / "sim_identified.mcap"],
+        references=[SAMPLE.with_suffix(".truth.csv")],
+        diagnosis=read_diagnosis(folder / "diagnosis.mcap"),
+        identification=read_identification(folder / "identification.json"),
+    )
+    used: dict[str, set[str]] = {}  # colour -> what it was drawn for
+    for f in report.figures:
+        for ax in f.figure.axes:
+            artists = [(a.get_label(), a.get_color()) for a in ax.get_lines()]
+            artists += [(c.get_label(), c.get_facecolor()[0]) for c in ax.collections if isinstance(c, PathCollection) and len(c.get_facecolor())]
+            for label, colour in artists:
+                if label.startswith("_"):
+                    continue
+                meaning = next((m for m in ("chute1", "chute2", "sim_given", "sim_identified", "truth") if m in label), None)
+                meaning = meaning or {"measured": "tracked", "the scenario as given": "sim_given", "identified": "sim_identified"}.get(label, None)
+                if label.startswith("tracked ("):
+                    meaning = "tracked"
+                if meaning:
+                    used.setdefault(to_hex(colour), set()).add(meaning)
+    assert all(len(meanings) == 1 for meanings in used.values()), used
+    assert used[TRACKED_COLOUR] == {"tracked"} and used[GIVEN_COLOUR] == {"sim_given"} and used[IDENTIFIED_COLOUR] == {"sim_identified"}
+    assert {to_hex(c) for c in CHUTE_COLOURS[:2]} <= set(used)
+    # the tracker against the truth, at its own scale: the +-2 sigma band visible, the axis a few times the band
+    tracker = next(f for f in report.figures if f.name == "tracker_residual").figure.axes[0]
+    band = next(c for c in tracker.collections if isinstance(c, PolyCollection) and c.get_label() == "tracked +-2 sigma")
+    half_band = float(abs(band.get_paths()[0].vertices[:, 1]).max())
+    low, high = tracker.get_ylim()
+    assert 0 < half_band and (high - low) < 20 * half_band and any("truth" in line.get_label() for line in tracker.get_lines())

@@ -417,14 +417,16 @@ def diagnose_against_scenario(
     reference: AngleSeries | None = None,
     reference_canopy: CanopySeries | None = None,
     progress: Callable[[int, int], None] | None = None,
+    keep_start: bool = False,
 ) -> Diagnosis:
     """Diagnose ``measured`` with ``scenario`` started where the measurement starts: the start matched to the
-    measurement's first half second (:func:`drogue.simulate.match.match_start`), pinned to the ``trajectory`` where
-    there is one; the reference is ``reference``, or else the matched scenario flown with ``model`` (its canopies
-    too); every candidate is tried, the dynamics ones re-simulating the matched scenario (:func:`diagnose`). What
-    ``drogue diagnose --scenario`` does.
+    measurement's first half second (:func:`drogue.simulate.match.match_start`), or with ``keep_start`` the
+    scenario's own (one fitted to this record already: an identified scenario's), pinned to the ``trajectory`` where
+    there is one; the reference is ``reference``, or else that scenario flown with ``model`` (its canopies
+    too); every candidate is tried, the dynamics ones re-simulating it (:func:`diagnose`). What
+    ``drogue diagnose --scenario`` does (``drogue run`` keeps the identified start).
     """
-    matched, _ = match_start(scenario, measured, model)
+    matched = scenario if keep_start else match_start(scenario, measured, model)[0]
     if trajectory is not None:
         matched = pinned_to_trajectory(matched, trajectory)
     own_reference = reference is None

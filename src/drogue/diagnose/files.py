@@ -46,6 +46,9 @@ class DiagnoseRequest:
         Only these candidate effects (default: every one the inputs allow).
     jobs : int
         Processes for the dynamics candidates.
+    keep_start : bool
+        With ``scenario``: fly it from its own start (one already fitted to this record, as identification's),
+        not from a start matched on the record's first half second.
     """
 
     measured: Path
@@ -57,6 +60,7 @@ class DiagnoseRequest:
     trajectory: Path | None = None
     candidates: tuple[str, ...] | None = None
     jobs: int = 1
+    keep_start: bool = False
 
 
 @dataclass(frozen=True)
@@ -121,6 +125,7 @@ def diagnose_files(request: DiagnoseRequest, progress=None) -> DiagnosedFiles:
             reference,
             reference_canopy,
             progress,
+            keep_start=request.keep_start,
         )
     return DiagnosedFiles(diagnosis, inputs, unread)
 

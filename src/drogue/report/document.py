@@ -37,6 +37,9 @@ from drogue.diagnose.effects import EFFECTS
 from drogue.diagnose.selection import MIN_HELDOUT_GAIN, NOISE_FLOOR_FACTOR, named
 from drogue.errors import DrogueError
 from drogue.report.figures import (
+    CORRECTED_COLOUR,
+    GIVEN_COLOUR,
+    IDENTIFIED_COLOUR,
     MANUAL_COLOUR,
     PALETTE,
     TRACKED_COLOUR,
@@ -50,6 +53,7 @@ from drogue.report.figures import (
     tracking_quality,
     tracks_on_frame,
 )
+from drogue.report.headline import flight_line, headline
 from drogue.report.pdf import report_pdf
 from drogue.report.tables import (
     Report,
@@ -58,6 +62,7 @@ from drogue.report.tables import (
     Source,
     alignment_table,
     appendix_table,
+    header_words,
     manual_table,
     oscillation_table,
     provenance_table,
@@ -118,10 +123,6 @@ def _summary_notes(report: Report, others: list[Source]) -> list[str]:
         bias_only = [f"{axis}: {a.lag_note}" for axis, a in source.comparison.axes.items() if not a.lag_fitted]
         if bias_only:
             notes.append(f"{source.label}, no lag fitted: " + "; ".join(bias_only) + ".")
-    if report.identification:
-        notes.append(f"Identification: {report.identification[0]}")
-    if report.diagnosis:
-        notes.append(f"Diagnosis: {report.diagnosis[0]}")
     if any(o.comparison.oscillations["reference"][axis].extrema < MIN_EXTREMA_REPORTED for o in others for axis in AXES):
         notes.append(
             f"A damping ratio or period shown as - rests on fewer than {MIN_EXTREMA_REPORTED} extrema (less than a whole cycle) and is not reported."
@@ -177,7 +178,13 @@ def build_report(
     inputs = [(Path(p), "simulated") for p in sims] + ([(Path(manual), "manual")] if manual else []) + [(Path(p), "reference") for p in references]
     others = _aligned_sources(tracked, inputs, max_lag_s)
     partial = run.status == "partial"
-    report = Report(title=f"Drogue angles: {run_path.stem}", status_line=_status_line(run, tracked), partial=partial, sources=[tracked] + others)
+    report = Report(
+        title=f"Drogue angles: {run_path.stem}",
+        status_line=_status_line(run, tracked),
+        partial=partial,
+        sources=[tracked] + others,
+        flight=flight_line(run),
+    )
     for source in others:
         report.warnings += [f"{source.label}: {w}" for w in source.comparison.warnings]
         if source.series.partial_reason:
@@ -191,6 +198,7 @@ def build_report(
     report.tables.append(provenance_table(report.sources))
     report.summary = summary_table(tracked, others)
     report.notes = _summary_notes(report, others)
+    report.headline = headline(tracked, others, identification, diagnosis, _tracked_sigma(tracked, run))
     return report
 
 
@@ -238,6 +246,7 @@ def _comparison_tables(run: Run, tracked: Source, others: list[Source]) -> list[
 def _add_identification(report: Report, identification) -> None:
     """The identification section: its summary and warnings, the three flights overlaid, the fitted numbers."""
     report.identification = [identification.summary] + list(identification.warnings)
+    report.warnings += [f"identification: {w}" for w in identification.warnings]
     c = identification.curves
     report.figures.append(
         ReportFigure(
@@ -251,7 +260,8 @@ def _add_identification(report: Report, identification) -> None:
                 (c["before_pitch_deg"], c["before_yaw_deg"]),
                 (c["fitted_pitch_deg"], c["fitted_yaw_deg"]),
                 "Measured, the scenario, the identified scenario",
-                "the identified numbers",
+                colours=(GIVEN_COLOUR, IDENTIFIED_COLOUR),
+                labels=("the scenario as given", "identified"),
             ),
         )
     )
@@ -310,6 +320,8 @@ def _add_diagnosis_figures(report: Report, diagnosis) -> None:
                 corrected,
                 "Measured, reference, corrected reference",
                 label,
+                colours=(IDENTIFIED_COLOUR, CORRECTED_COLOUR),
+                labels=("reference", "with the diagnosed effects"),
             ),
         )
     )
@@ -447,7 +459,7 @@ def _add_angle_figures(report: Report, tracked: Source, others: list[Source], ru
     sigma = _tracked_sigma(tracked, run)
     traces = [Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)]
     aligned = [Trace(tracked.series, tracked.label, TRACKED_COLOUR, sigma=sigma)]
-    residuals = []
+    residuals, tracker_checks = [], []  # against the models and tables; against the truth and the clicks
     for source in others:
         sparse = source.series.bet_s.size > 1 and float(np.median(np.diff(source.series.bet_s))) > 0.02
         colour = MANUAL_COLOUR if source.role == "manual" else TRUTH_COLOUR if source.series.kind == "truth" else next(colours, "#777777")
@@ -466,7 +478,8 @@ def _add_angle_figures(report: Report, tracked: Source, others: list[Source], ru
         else:
             table = source.comparison.aligned_table()
             t, pitch, yaw = table.bet_s.to_numpy(), table.pitch_residual_after_deg.to_numpy(), table.yaw_residual_after_deg.to_numpy()
-        residuals.append((source.label, colour, "points" if style == "points" else "line", t, pitch, yaw))
+        grade = tracker_checks if source.role == "manual" or source.series.kind == "truth" else residuals
+        grade.append((source.label, colour, "points" if style == "points" else "line", t, pitch, yaw))
     how = {"manual": "clicked", "simulated": "simulated", "reference": "as the other sources give them"}
     kinds = ["tracked"] + list(dict.fromkeys(how[o.role] for o in others if o.role in how))
     said = kinds[0] if len(kinds) == 1 else ", ".join(kinds[:-1]) + " and " + kinds[-1]
@@ -494,16 +507,28 @@ def _add_angle_figures(report: Report, tracked: Source, others: list[Source], ru
             )
         )
         band = (tracked.series.bet_s, sigma["pitch"], sigma["yaw"]) if sigma else None
-        report.figures.append(
-            ReportFigure(
-                "residuals",
-                "The residual against BET, after alignment",
-                "The tracked run minus each source after the source's fitted bias and lag, per axis, "
-                "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
-                "sources' disagreement, not the tracker's noise. Clicks at their own frames.",
-                residuals_figure(residuals, band, "Tracked minus each aligned source", span),
+        if residuals:
+            report.figures.append(
+                ReportFigure(
+                    "residuals",
+                    "The residual against BET, after alignment",
+                    "The tracked run minus each simulation or table after its fitted bias and lag, per axis, "
+                    "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
+                    "sources' disagreement, not the tracker's noise.",
+                    residuals_figure(residuals, band, "Tracked minus each aligned source", span),
+                )
             )
-        )
+        if tracker_checks:
+            report.figures.append(
+                ReportFigure(
+                    "tracker_residual",
+                    "The tracker against the truth and the clicks, at its own scale",
+                    "The tracked run minus each measurement-grade reference (a synthetic film's truth, manual "
+                    "clicks at their own frames) after its fitted bias, per axis, at the scale of the tracker's "
+                    "own error, over the tracked run's +-2 sigma (grey): the band should hold about 95 % of it.",
+                    residuals_figure(tracker_checks, band, "Tracked minus the truth and the clicks", span),
+                )
+            )
     for source in others:
         if source.bands is not None:
             name = f"monte_carlo_{len([f for f in report.figures if f.name.startswith('monte_carlo')]) + 1}"
@@ -572,13 +597,13 @@ def _add_film_figures(report: Report, tracked: Source, others: list[Source], run
 
 
 def _styled_html(table: ReportTable) -> str:
-    """A table as HTML, numbers rounded, the ``highlight`` columns' minimum and maximum marked; headers may
-    break after their underscores and text cells wrap, so that a wide table fits the page."""
+    """A table as HTML, numbers rounded, the ``highlight`` columns' minimum and maximum marked; headers in words
+    (breaking between them) and text cells wrap, so that a wide table fits the page."""
     frame = table.frame
     numeric = [c for c in frame.columns if pd.api.types.is_float_dtype(frame[c])]
     text = [c for c in frame.columns if pd.api.types.is_object_dtype(frame[c])]
     styler = frame.style.hide(axis="index").format({c: "{:.4g}" for c in numeric}, na_rep="")
-    styler = styler.format_index(lambda name: str(name).replace("_", "_\u200b"), axis="columns")
+    styler = styler.format_index(lambda name: header_words(str(name)), axis="columns")
     if text:
         styler = styler.set_properties(subset=text, **{"white-space": "normal", "text-align": "left"})
     if table.highlight:
@@ -624,7 +649,10 @@ def write_report(report: Report, out_dir: str | os.PathLike) -> dict[str, list[s
         contents[target] = t.frame.to_csv(index=False, float_format="%.10g").encode()
         written["tables"].append(str(target))
         records = (
-            [{k: ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()} for row in t.frame.to_dict("records")]
+            [
+                {header_words(k): ("" if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()}
+                for row in t.frame.to_dict("records")
+            ]
             if t.records
             else None
         )

@@ -21,14 +21,22 @@ from drogue.camera import Camera, pixels_to_undistorted_pixels
 from drogue.timebase import format_clock
 from drogue.tracking.status import MEASURED, Status
 
-#: Colours of the sources, in the order they are given (the tracked run is black).
-PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+# One colour per meaning, in every figure (docs/report.md): a colour names a source, a chute or the corrected
+# model, never two of them.
+#: Colours of the other sources (simulations, tables), in the order they are given: ``drogue run`` gives the
+#: scenario as given first (blue) and as identified second (purple), which the identification's and the
+#: diagnosis's figures draw in the same colours.
+PALETTE = ("#1f77b4", "#9467bd", "#bcbd22", "#e377c2", "#7f7f7f", "#aec7e8")
 TRACKED_COLOUR = "#000000"
 MANUAL_COLOUR = "#ff7f0e"
 #: The synthetic film's truth, when given: grey and dashed, under the others.
 TRUTH_COLOUR = "#555555"
-#: Per-chute colours (tracks on the frame, quality panels).
-CHUTE_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
+#: The model with the diagnosed effects added.
+CORRECTED_COLOUR = "#2ca02c"
+#: Per-chute colours (tracks on the frame, quality panels, the canopies' state): no source's.
+CHUTE_COLOURS = ("#17becf", "#8c564b", "#d62728", "#ff9896")
+#: The scenario as given and as identified (the first two sources' colours).
+GIVEN_COLOUR, IDENTIFIED_COLOUR = PALETTE[0], PALETTE[1]
 
 
 @dataclass(frozen=True)
@@ -332,7 +340,7 @@ def canopy_state(
     return fig
 
 
-def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: str) -> Figure:
+def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: str, reference_colour: str = IDENTIFIED_COLOUR) -> Figure:
     """The gap, axis by time: each axis' residual (after the comparison's bias and lag) as a colour strip
     against BET, with the windows where it concentrates outlined.
 
@@ -342,6 +350,8 @@ def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: 
     residual : dict of axis to ndarray (N,)
         Deg; NaN where left out.
     windows : list of Window
+    reference_colour : str
+        The colour of what the residual is against (the identified scenario's, by default).
     """
     fig = Figure(figsize=(10, 3.6), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True, height_ratios=[1, 2])
@@ -352,8 +362,8 @@ def gap_map(bet_s: NDArray, residual: dict[str, NDArray], windows: list, title: 
     mesh = axes[0].pcolormesh(edges, [0, 1, 2], values, cmap="RdBu_r", vmin=-limit, vmax=limit, shading="flat")
     axes[0].set_yticks([0.5, 1.5], ["pitch", "yaw"])
     fig.colorbar(mesh, ax=axes[0], label="residual, deg", shrink=0.9)
-    for axis, colour in (("pitch", "#1f77b4"), ("yaw", "#d62728")):
-        axes[1].plot(t, residual[axis], "-", lw=1.0, color=colour, label=axis)
+    for axis, style in (("pitch", "-"), ("yaw", "--")):  # the residual against the reference, in its colour
+        axes[1].plot(t, residual[axis], style, lw=1.0, color=reference_colour, label=axis)
     for w in windows:
         row = 0 if w.axis == "pitch" else 1
         axes[0].add_patch(Rectangle((w.t_start_s, row), w.t_end_s - w.t_start_s, 1, fill=False, ec="k", lw=1.5))
@@ -374,19 +384,22 @@ def correction_overlay(
     corrected: tuple[NDArray, NDArray] | None,
     title: str,
     corrected_label: str = "",
+    colours: tuple[str, str] = (GIVEN_COLOUR, IDENTIFIED_COLOUR),
+    labels: tuple[str, str] = ("reference", "corrected"),
 ) -> Figure:
-    """Measured, reference and the reference with the selected effects, per axis, and the residuals before
-    and after the correction beneath."""
+    """Measured, reference and the reference corrected (identified, or with the selected effects), per axis, and
+    the residuals before and after the correction beneath; ``colours`` and ``labels`` those of the reference and
+    the corrected one."""
     fig = Figure(figsize=(10, 7.2), layout="constrained")
     axes = fig.subplots(4, 1, sharex=True, height_ratios=[2, 1, 2, 1])
     for k, name in enumerate(("pitch", "yaw")):
         ax, res = axes[2 * k], axes[2 * k + 1]
         ax.plot(bet_s, measured[k], "-", color=TRACKED_COLOUR, lw=1.3, label="measured")
-        ax.plot(bet_s, reference[k], "--", color=PALETTE[0], lw=1.1, label="reference")
-        res.plot(bet_s, measured[k] - reference[k], "-", color=PALETTE[0], lw=1.0, label="before")
+        ax.plot(bet_s, reference[k], "--", color=colours[0], lw=1.1, label=labels[0])
+        res.plot(bet_s, measured[k] - reference[k], "-", color=colours[0], lw=1.0, label=f"measured minus {labels[0]}")
         if corrected is not None:
-            ax.plot(bet_s, corrected[k], "-", color=PALETTE[1], lw=1.1, label=f"reference with {corrected_label}")
-            res.plot(bet_s, measured[k] - corrected[k], "-", color=PALETTE[1], lw=1.0, label="after")
+            ax.plot(bet_s, corrected[k], "-", color=colours[1], lw=1.1, label=f"{labels[1]}: {corrected_label}" if corrected_label else labels[1])
+            res.plot(bet_s, measured[k] - corrected[k], "-", color=colours[1], lw=1.0, label=f"measured minus {labels[1]}")
         ax.set_ylabel(f"{name}, deg")
         res.set_ylabel("residual, deg", fontsize=8)
         res.axhline(0, color="0.5", lw=0.8)

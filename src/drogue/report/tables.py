@@ -95,6 +95,10 @@ class Report:
     summary : ReportTable or None
         The key figures per source (the page's and the PDF's first table): bias, lag, RMS
         before and after, amplitude ratio, damping ratio and period where reported.
+    flight : str
+        The flight the film is of, and its date.
+    headline : list of str
+        What the report says first, in sentences with numbers (:mod:`drogue.report.headline`).
     """
 
     title: str
@@ -107,6 +111,8 @@ class Report:
     diagnosis: list[str] = field(default_factory=list)
     identification: list[str] = field(default_factory=list)
     summary: ReportTable | None = None
+    flight: str = ""
+    headline: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     """The summary's sentences: what is partial, which alignments are bias only, the diagnosis' verdict."""
 
@@ -405,3 +411,36 @@ def summary_display(summary: ReportTable) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+#: Units as a column key ends in them, longest first, and as they are read.
+_UNITS = (("_deg_s", "deg/s"), ("_m_s", "m/s"), ("_kg_m2", "kg m²"), ("_deg", "deg"), ("_px", "px"), ("_s", "s"), ("_m", "m"), ("_m2", "m²"))
+#: Words of column keys as the field writes them.
+_WORDS = {
+    "rms": "RMS",
+    "fb": "forward-backward",
+    "aic": "AIC",
+    "bic": "BIC",
+    "cmq": "Cmq",
+    "heldout": "withheld",
+    "bet": "BET",
+    "sha256": "SHA-256",
+    "utc": "UTC",
+    "sigma": "sigma",
+    "cds": "CdS",
+    "45deg": "45 deg",
+}
+
+
+def header_words(key: str) -> str:
+    """A column key in words, its unit after a comma: ``rms_before_pitch_deg`` -> ``RMS before pitch, deg``,
+    ``fb_max_px`` -> ``forward-backward max, px``; a header already in words is kept."""
+    if "_" not in key:
+        return _WORDS.get(key, key)
+    unit = ""
+    for suffix, words in _UNITS:
+        if key.endswith(suffix) and len(key) > len(suffix):
+            key, unit = key[: -len(suffix)], words
+            break
+    text = " ".join(_WORDS.get(part, part) for part in key.split("_") if part)
+    return f"{text}, {unit}" if unit else text

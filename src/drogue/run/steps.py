@@ -115,7 +115,9 @@ def diagnose(stages: _Stages) -> None:
         from drogue.runfile import provenance
 
         run, scenario = stages.output("track", "run"), stages.output("identify", "scenario")
-        request = DiagnoseRequest(run, None, str(scenario), r.model, trajectory=r.trajectory, candidates=r.effects, jobs=r.jobs)
+        request = DiagnoseRequest(
+            run, None, str(scenario), r.model, trajectory=r.trajectory, candidates=r.effects, jobs=r.jobs, keep_start=True
+        )  # the identified start, fitted over the whole record, not one matched again on its first half second
         diagnosed = diagnose_files(request, lambda done, total: stages.on_progress("sets", done, total))
         path = stages.folder / "diagnosis.mcap"
         write_diagnosis(path, diagnosed.diagnosis, provenance(inputs=diagnosed.inputs))
