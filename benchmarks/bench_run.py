@@ -1,11 +1,13 @@
 """``drogue run`` from a film to its diagnosed report: the first run stage by stage, and the same command again.
 
     python benchmarks/bench_run.py [--film videos/pa1_sample.mov] [--reference videos/pa1_sample.truth.csv]
+    python benchmarks/bench_run.py --frames 4000      # a long film rendered first, as the sample was (its truth the reference)
 
 Runs ``drogue run FILM --reference REF`` into a fresh temporary folder as a new process (the first run: every stage,
 its seconds from the manifest), then the same command again three times (nothing changed: every stage reused; the
 median). Baselines measured in the same run: the film decoded only (``decode_only_throughput``, what the tracker
 cannot beat) and one simulator run of the scenario; the film's playback at 30 frames/s is the issue's yardstick.
+The largest process's peak resident memory is measured too (the run and its diagnosis's workers, each at its own peak).
 Prints JSON.
 """
 
@@ -28,12 +30,23 @@ from drogue.scenario import load_scenario  # noqa: E402
 from drogue.simulate import simulate  # noqa: E402
 from drogue.tracking.frames.video import decode_only_throughput, probe  # noqa: E402
 
+#: The command as a new process that says, as it exits, its largest process's peak resident memory (itself or a worker).
+_MEASURED = (
+    "import atexit, resource, sys\n"
+    "peak = lambda: max(resource.getrusage(w).ru_maxrss for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))\n"
+    "atexit.register(lambda: sys.stderr.write(f'peak_kib={peak()}\\n'))\n"
+    "from drogue.cli import main\n"
+    "main()\n"
+)
+PEAK_KIB: list[int] = []
+
 
 def _drogue(*args: str) -> float:
     started = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", "from drogue.cli import main; main()", *args], capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-c", _MEASURED, *args], capture_output=True, text=True)
     if done.returncode != 0:
         raise SystemExit(f"drogue {' '.join(args)} failed:\n{done.stderr}")
+    PEAK_KIB.append(int(done.stderr.rsplit("peak_kib=", 1)[1].split()[0]))
     return time.perf_counter() - started
 
 
@@ -41,7 +54,17 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--film", type=Path, default=ROOT / "videos" / "pa1_sample.mov")
     parser.add_argument("--reference", type=Path, default=ROOT / "videos" / "pa1_sample.truth.csv")
+    parser.add_argument("--frames", type=int, default=0, help="Render a pa1 film of this many frames (as the sample) and run that.")
     args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as films:
+        if args.frames:
+            args.film = Path(films) / f"pa1_{args.frames}.mov"
+            _drogue("synth", str(args.film), "--preset", "pa1", "--frames", str(args.frames), "--codec", "h264", "--crf", "23", "--workers", "2")
+            args.reference = args.film.with_suffix(".truth.csv")
+        _measure(args)
+
+
+def _measure(args) -> None:
     frames = probe(args.film).frame_count
     decode_fps = decode_only_throughput(args.film)
     scenario = load_scenario("pa1")
@@ -52,6 +75,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as out:
         command = ("run", str(args.film), "--reference", str(args.reference), "--out", out, "--json")
         first = _drogue(*command)
+        peak_mb = PEAK_KIB[-1] / 1024
         stages = {name: r.seconds for name, r in read_manifest(Path(out) / args.film.stem).stages.items()}
         again = statistics.median(_drogue(*command) for _ in range(3))
     playback = frames / 30.0
@@ -67,6 +91,7 @@ def main() -> None:
                 "first_run_over_playback": round(first / playback, 2),
                 "stages_s": {k: round(v, 1) for k, v in stages.items()},
                 "again_s": round(again, 2),
+                "largest_process_peak_mb": round(peak_mb),
             },
             indent=2,
         )

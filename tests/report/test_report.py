@@ -19,7 +19,7 @@ from drogue.errors import DrogueError
 from drogue.report import build_report, write_report
 from drogue.runfile import read_angle_series
 
-FIGURES = {"angles_before", "angles_after", "residuals", "monte_carlo_1", "tracks_on_frame", "tracking_quality"}
+FIGURES = {"angles_before", "angles_after", "residuals", "tracker_residual", "monte_carlo_1", "tracks_on_frame", "tracking_quality"}
 TABLES = {"alignment", "oscillation", "appendix", "sync", "tracking_summary", "attach_correction", "provenance"}
 
 

@@ -203,7 +203,8 @@ def test_the_report_an_analyst_reads_first_in_chromium(first_run):
 
     from conftest import launch_chromium
 
-    _, folder, _ = first_run
+    out, folder, _ = first_run
+    assert _run(out, "--reference", str(SAMPLE.with_suffix(".truth.csv"))).exit_code == 0  # the folder as the first run made it
     with sync_playwright() as p:
         browser = launch_chromium(p)
         try:
@@ -233,7 +234,8 @@ def test_the_reports_pdf_is_one_page_size_and_cuts_nothing(first_run):
     from drogue.report import build_report
     from drogue.report.pdf import PAGE_IN, figure_page
 
-    _, folder, _ = first_run
+    out, folder, _ = first_run
+    assert _run(out, "--reference", str(SAMPLE.with_suffix(".truth.csv"))).exit_code == 0  # the folder as the first run made it
     pdf = PdfReader(folder / "report" / "report.pdf")
     sizes = {(round(float(p.mediabox.width)), round(float(p.mediabox.height))) for p in pdf.pages}
     assert sizes == {(round(PAGE_IN[0] * 72), round(PAGE_IN[1] * 72))}  # A4 landscape, every page

@@ -507,28 +507,7 @@ def _add_angle_figures(report: Report, tracked: Source, others: list[Source], ru
             )
         )
         band = (tracked.series.bet_s, sigma["pitch"], sigma["yaw"]) if sigma else None
-        if residuals:
-            report.figures.append(
-                ReportFigure(
-                    "residuals",
-                    "The residual against BET, after alignment",
-                    "The tracked run minus each simulation or table after its fitted bias and lag, per axis, "
-                    "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
-                    "sources' disagreement, not the tracker's noise.",
-                    residuals_figure(residuals, band, "Tracked minus each aligned source", span),
-                )
-            )
-        if tracker_checks:
-            report.figures.append(
-                ReportFigure(
-                    "tracker_residual",
-                    "The tracker against the truth and the clicks, at its own scale",
-                    "The tracked run minus each measurement-grade reference (a synthetic film's truth, manual "
-                    "clicks at their own frames) after its fitted bias, per axis, at the scale of the tracker's "
-                    "own error, over the tracked run's +-2 sigma (grey): the band should hold about 95 % of it.",
-                    residuals_figure(tracker_checks, band, "Tracked minus the truth and the clicks", span),
-                )
-            )
+        report.figures += _residual_figures(residuals, tracker_checks, band, span)
     for source in others:
         if source.bands is not None:
             name = f"monte_carlo_{len([f for f in report.figures if f.name.startswith('monte_carlo')]) + 1}"
@@ -543,6 +522,34 @@ def _add_angle_figures(report: Report, tracked: Source, others: list[Source], ru
                     ),
                 )
             )
+
+
+def _residual_figures(residuals: list, tracker_checks: list, band, span) -> list[ReportFigure]:
+    """The residual against the simulations and tables, and apart, at its own scale, against the truth and clicks."""
+    figures = []
+    if residuals:
+        figures.append(
+            ReportFigure(
+                "residuals",
+                "The residual against BET, after alignment",
+                "The tracked run minus each simulation or table after its fitted bias and lag, per axis, "
+                "over the tracked run's own +-2 sigma (grey): a residual outside the band is the "
+                "sources' disagreement, not the tracker's noise.",
+                residuals_figure(residuals, band, "Tracked minus each aligned source", span),
+            )
+        )
+    if tracker_checks:
+        figures.append(
+            ReportFigure(
+                "tracker_residual",
+                "The tracker against the truth and the clicks, at its own scale",
+                "The tracked run minus each measurement-grade reference (a synthetic film's truth, manual "
+                "clicks at their own frames) after its fitted bias, per axis, at the scale of the tracker's "
+                "own error, over the tracked run's +-2 sigma (grey): the band should hold about 95 % of it.",
+                residuals_figure(tracker_checks, band, "Tracked minus the truth and the clicks", span),
+            )
+        )
+    return figures
 
 
 def _add_film_figures(report: Report, tracked: Source, others: list[Source], run: Run) -> None:
