@@ -7,7 +7,9 @@ Runs ``drogue run FILM --reference REF`` into a fresh temporary folder as a new 
 its seconds from the manifest), then the same command again three times (nothing changed: every stage reused; the
 median). Baselines measured in the same run: the film decoded only (``decode_only_throughput``, what the tracker
 cannot beat) and one simulator run of the scenario; the film's playback at 30 frames/s is the issue's yardstick.
-The largest process's peak resident memory is measured too (the run and its diagnosis's workers, each at its own peak).
+Peak resident memory is measured too: the largest process's (the run or one of its diagnosis's workers, at its own peak),
+and every process of the run summed (their proportional set sizes, a shared page counted once, sampled every 0.2 s
+from /proc).
 Prints JSON.
 """
 
@@ -19,6 +21,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -41,12 +44,49 @@ _MEASURED = (
 PEAK_KIB: list[int] = []
 
 
+TREE_PEAK_MB: list[float] = []
+
+
+def _tree_pss_mb(root: int) -> float:
+    """The proportional set size of a process and every process under it, summed (Linux /proc: each shared page
+    counted once over the processes that share it), MB."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                children.setdefault(int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]), []).append(int(entry.name))
+            except (OSError, IndexError, ValueError):
+                continue
+    total_kib, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        try:
+            rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
+            total_kib += int(next(line.split()[1] for line in rollup.splitlines() if line.startswith("Pss:")))
+        except (OSError, StopIteration, ValueError):
+            pass
+        todo += children.get(pid, [])
+    return total_kib / 1024
+
+
 def _drogue(*args: str) -> float:
     started = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", _MEASURED, *args], capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"drogue {' '.join(args)} failed:\n{done.stderr}")
-    PEAK_KIB.append(int(done.stderr.rsplit("peak_kib=", 1)[1].split()[0]))
+    process = subprocess.Popen([sys.executable, "-c", _MEASURED, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peak, sampler_done = [0.0], threading.Event()
+
+    def sample() -> None:
+        while not sampler_done.wait(0.2):
+            peak[0] = max(peak[0], _tree_pss_mb(process.pid))
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    _, stderr = process.communicate()
+    sampler_done.set()
+    sampler.join()
+    if process.returncode != 0:
+        raise SystemExit(f"drogue {' '.join(args)} failed:\n{stderr}")
+    PEAK_KIB.append(int(stderr.rsplit("peak_kib=", 1)[1].split()[0]))
+    TREE_PEAK_MB.append(peak[0])
     return time.perf_counter() - started
 
 
@@ -75,7 +115,7 @@ def _measure(args) -> None:
     with tempfile.TemporaryDirectory() as out:
         command = ("run", str(args.film), "--reference", str(args.reference), "--out", out, "--json")
         first = _drogue(*command)
-        peak_mb = PEAK_KIB[-1] / 1024
+        peak_mb, tree_mb = PEAK_KIB[-1] / 1024, TREE_PEAK_MB[-1]
         stages = {name: r.seconds for name, r in read_manifest(Path(out) / args.film.stem).stages.items()}
         again = statistics.median(_drogue(*command) for _ in range(3))
     playback = frames / 30.0
@@ -92,6 +132,7 @@ def _measure(args) -> None:
                 "stages_s": {k: round(v, 1) for k, v in stages.items()},
                 "again_s": round(again, 2),
                 "largest_process_peak_mb": round(peak_mb),
+                "all_processes_peak_mb": round(tree_mb),  # PSS sampled every 0.2 s, the run and its workers summed
             },
             indent=2,
         )

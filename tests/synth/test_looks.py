@@ -24,7 +24,8 @@ def test_the_split_keeps_families_on_both_sides_and_pa1_among_the_development_on
     # the families studied to fix #17's failures count as development; the held-out ones are new
     assert {"banded", "dark-vent", "wide-gaps", "overcast"} <= set(dev)
     assert {"uneven-exposure", "dust-scratches", "shadowed", "low-sun"} <= set(dev)  # scored and studied in #26
-    assert set(held_out) == {"soft-focus", "faded-colour", "underexposed", "chromatic"}
+    assert {"soft-focus", "faded-colour", "underexposed", "chromatic"} <= set(dev)  # scored twice, studied in #46
+    assert set(held_out) == {"worn-print", "contrasty-dupe", "far-drogues", "overexposed"}  # made before #46's change
     assert synth.film_look("pa1", "pa1", 7) == synth.PRESETS["pa1"].look  # the pa1 family is the preset's own look
 
 
@@ -174,3 +175,18 @@ def test_the_lens_and_stock_families_render_what_they_say(camera, vehicle):
     ratio = shown[0].astype(float).mean() / right[0].astype(float).mean()
     expected = film.look.exposure_gain * (255 - film.look.black_level) / 255 + film.look.black_level / right[0].astype(float).mean()
     assert ratio == pytest.approx(expected, rel=0.15)
+
+
+def test_the_held_out_families_render_what_they_say(camera, vehicle):
+    """A worn print, a contrasty dupe, far drogues, an overexposed film: each against the same film without it."""
+    film, shown = _frames("far-drogues", 5, camera, vehicle)
+    size = camera.fx_px * film.vehicle.chutes[0].inflated_diameter_m / film.vehicle.chutes[0].trailing_distance_m
+    assert 34 < size < 61 and film.truth.chute1_diameter_px[0] < 70
+    film, shown = _frames("overexposed", 6, camera, vehicle, gamma=1.0, contrast=1.0)
+    _, right = _frames("overexposed", 6, camera, vehicle, gamma=1.0, contrast=1.0, exposure_gain=1.0, defocus_px=0.0)
+    assert (shown[0] >= 254).mean() > (right[0] >= 254).mean() + 0.05  # fabric and sky clipping together
+    film, shown = _frames("contrasty-dupe", 7, camera, vehicle, jpeg_quality=0, grain_sigma=0.0)
+    _, soft = _frames("contrasty-dupe", 7, camera, vehicle, jpeg_quality=0, grain_sigma=0.0, contrast=1.0)
+    assert shown[0].astype(float).std() > 1.2 * soft[0].astype(float).std()  # the tone curve steepened
+    film, shown = _frames("worn-print", 8, camera, vehicle)
+    assert film.look.scratches >= 1 and film.look.dust_per_frame > 1 and shown[0].min() >= film.look.black_level - 3

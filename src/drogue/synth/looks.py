@@ -467,6 +467,41 @@ def _underexposed(rng: np.random.Generator) -> dict:
     return {**_any_fabric(rng), "exposure_gain": _uniform(rng, 0.3, 0.55), "black_level": _uniform(rng, 0, 12)}
 
 
+def _worn_print(rng: np.random.Generator) -> dict:
+    # a worn release print: faded dyes, fog, dust and scratches printed in, a slightly soft optical printer
+    cast = (_uniform(rng, 0.8, 0.97), _uniform(rng, 0.8, 0.97), _uniform(rng, 0.95, 1.08))
+    return {
+        **_any_fabric(rng),
+        "colour_cast_bgr": cast,
+        "saturation": _uniform(rng, 0.4, 0.8),
+        "black_level": _uniform(rng, 8, 30),
+        "dust_per_frame": _uniform(rng, 1.5, 5.0),
+        "scratches": int(rng.integers(1, 4)),
+        "defocus_px": _uniform(rng, 0.5, 1.1),
+    }
+
+
+def _contrasty_dupe(rng: np.random.Generator) -> dict:
+    # a duplicate negative's print: the tone curve steepened (highlights and shadows clipped), recompressed hard
+    return {
+        **_any_fabric(rng),
+        "gamma": float(rng.choice([_uniform(rng, 0.55, 0.8), _uniform(rng, 1.3, 1.7)])),
+        "contrast": _uniform(rng, 1.45, 1.9),
+        "jpeg_quality": int(rng.integers(30, 55)),
+    }
+
+
+def _far_drogues(rng: np.random.Generator) -> dict:
+    # the drogues far behind the camera (a longer riser, a wider lens): canopies 35-60 px across, in haze
+    size_px = math.exp(_uniform(rng, math.log(35), math.log(60)))
+    return {**_any_fabric(rng), "canopy_scale": size_px / 125.0, "halation": _uniform(rng, 0.1, 0.3)}
+
+
+def _overexposed(rng: np.random.Generator) -> dict:
+    # overexposed by 1-1.5 stops: the white fabric and the bright sky clip together, a little soft
+    return {**_any_fabric(rng), "exposure_gain": _uniform(rng, 1.6, 2.4), "defocus_px": _uniform(rng, 0.3, 0.8)}
+
+
 def _chromatic(rng: np.random.Generator) -> dict:
     return {
         **_alternating(rng),
@@ -482,7 +517,9 @@ def _chromatic(rng: np.random.Generator) -> dict:
 #: them were designed before the tracker's next change and are scored once, at its end. The film effects
 #: ``uneven-exposure``, ``dust-scratches``, ``shadowed`` and ``low-sun`` were scored once (issue #26) and are
 #: development families now, their failures studied; ``soft-focus``, ``faded-colour``, ``underexposed`` and
-#: ``chromatic`` are held out in their place.
+#: ``chromatic``, held out in their place and scored twice, are development families from issue #46 on (its
+#: decisions study them); ``worn-print``, ``contrasty-dupe``, ``far-drogues`` and ``overexposed`` were designed
+#: before #46's first change and are held out, to be scored once at its end.
 LOOK_FAMILIES: dict[str, LookFamily] = {
     f.name: f
     for f in [
@@ -499,10 +536,14 @@ LOOK_FAMILIES: dict[str, LookFamily] = {
         LookFamily("dust-scratches", "heavy dust and scratches along the film, wandering, missing on some frames", False, _dust_and_scratches),
         LookFamily("shadowed", "each canopy partly in shadow, a soft dark band across it fixed in the image", False, _shadowed),
         LookFamily("low-sun", "a low sun inside the frame near the drogues' path, its glare washing out the fabric", False, _low_sun),
-        LookFamily("soft-focus", "soft focus, softer towards the frame's corners (a worn lens, field curvature)", True, _soft_focus),
-        LookFamily("faded-colour", "an aged colour stock: a red-magenta cast, colour faded, the blacks fogged", True, _faded_colour),
-        LookFamily("underexposed", "the whole film underexposed by 1-2 stops, the grain and the compression larger against it", True, _underexposed),
-        LookFamily("chromatic", "lateral colour: the red and blue images magnified apart by a few pixels at the corners", True, _chromatic),
+        LookFamily("soft-focus", "soft focus, softer towards the frame's corners (a worn lens, field curvature)", False, _soft_focus),
+        LookFamily("faded-colour", "an aged colour stock: a red-magenta cast, colour faded, the blacks fogged", False, _faded_colour),
+        LookFamily("underexposed", "the whole film underexposed by 1-2 stops, the grain and the compression larger against it", False, _underexposed),
+        LookFamily("chromatic", "lateral colour: the red and blue images magnified apart by a few pixels at the corners", False, _chromatic),
+        LookFamily("worn-print", "a worn release print: faded dyes, fog, dust and scratches printed in, slightly soft", True, _worn_print),
+        LookFamily("contrasty-dupe", "a duplicate's print: a steeper tone curve, both ends clipped, hard compression", True, _contrasty_dupe),
+        LookFamily("far-drogues", "the drogues far from the camera: canopies 35-60 px across, in haze", True, _far_drogues),
+        LookFamily("overexposed", "overexposed by 1-1.5 stops: white fabric and bright sky clipping together, a little soft", True, _overexposed),
     ]
 }
 
