@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
@@ -293,3 +294,17 @@ def test_the_report_gives_each_meaning_one_colour_and_the_tracker_its_own_scale(
     half_band = float(abs(band.get_paths()[0].vertices[:, 1]).max())
     low, high = tracker.get_ylim()
     assert 0 < half_band and (high - low) < 20 * half_band and any("truth" in line.get_label() for line in tracker.get_lines())
+
+
+def test_diagnose_keeps_an_identified_start_when_told(first_run):
+    """`drogue run`'s diagnosis flies the identified scenario from its identified start: its reference is the
+    identified simulation (sim_identified.mcap), not a flight re-matched on the first half second."""
+    from drogue.diagnose import read_diagnosis
+    from drogue.runfile import read_angle_series
+
+    _, folder, _ = first_run
+    table = read_diagnosis(folder / "diagnosis.mcap").residuals()
+    flown = read_angle_series(folder / "sim_identified.mcap")
+    np.testing.assert_allclose(table.pitch_reference_deg, np.interp(table.bet_s, flown.bet_s, flown.axis("pitch")), atol=0.02)
+    bad = CliRunner().invoke(cli, ["diagnose", "--measured", str(folder / "pa1_sample.mcap"), "--keep-start"])
+    assert bad.exit_code == 1 and "--keep-start goes with --scenario" in bad.output

@@ -332,6 +332,12 @@ def _diagnosis_tables(result: dict) -> list[Table]:
     default=None,
     help="Write the report of the measured run with the diagnosis section into this folder.",
 )
+@click.option(
+    "--keep-start",
+    is_flag=True,
+    help="With --scenario: fly it from its own start (one fitted to this record already: drogue identify's), not one matched on "
+    "the record's first half second.",
+)
 @click.option("--jobs", type=int, default=2, show_default=True, help="Processes for the dynamics candidates (or the benchmark's cases).")
 @click.option("--benchmark", is_flag=True, help="Instead: prove the diagnosis blind on drawn cases with hidden effects.")
 @click.option("--cases", type=int, default=28, show_default=True, help="--benchmark: how many cases.")
@@ -361,6 +367,7 @@ def diagnose_command(
     effect_names: str | None,
     out: Path | None,
     report_dir: Path | None,
+    keep_start: bool,
     jobs: int,
     benchmark: bool,
     cases: int,
@@ -387,7 +394,11 @@ def diagnose_command(
     if measured_path is None:
         raise DrogueError("give the measurement to diagnose: --measured FILE (or --benchmark)")
     candidates = tuple(n.strip() for n in effect_names.split(",") if n.strip()) if effect_names else None
-    request = DiagnoseRequest(measured_path, reference_path, scenario, model, calib_file, vehicle_file, trajectory_path, candidates, jobs)
+    if keep_start and scenario is None:
+        raise DrogueError("--keep-start goes with --scenario (the start of the scenario flown)")
+    request = DiagnoseRequest(
+        measured_path, reference_path, scenario, model, calib_file, vehicle_file, trajectory_path, candidates, jobs, keep_start=keep_start
+    )
     started = time.perf_counter()
     with progress_bar(as_json) as bar:
         task = bar.add_task("diagnosing: sets fitted", total=None)

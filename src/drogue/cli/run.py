@@ -18,7 +18,8 @@ wrote; run again, only the stages whose inputs changed run (--force STAGE runs o
   identify  the scenario's uncertain numbers and the start fitted to the record by output error
             (--scenario --model --free --trajectory)
   simulate  the scenario as given, its start matched on the film, and as identified (--scenario --model)
-  diagnose  what the identified model still leaves and which effect causes it (--model --trajectory --jobs)
+  diagnose  what the identified model, flown from its identified start, still leaves and which effect causes it
+            (--model --trajectory --effects --jobs)
   report    all of it in one report, HTML and PDF (--manual --reference)
   layout    a Foxglove layout (foxglove_layout.json) of the tracked run and its diagnosis
   video     with --video: the film with the tracks drawn
