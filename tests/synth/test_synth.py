@@ -351,3 +351,30 @@ def test_bad_canopy_motions_get_one_line_and_write_nothing(tmp_path, option, mes
     result = CliRunner().invoke(cli, ["synth", str(tmp_path / "f.mov"), "--frames", "2", *option])
     assert result.exit_code != 0 and message in result.output, result.output
     assert not any(tmp_path.iterdir())
+
+
+def _edge_at(profile: np.ndarray, first: int) -> float:
+    """Where a dark-to-bright profile crosses halfway, px (from ``first``)."""
+    low, high = profile[:5].mean(), profile[-5:].mean()
+    k = int(np.argmax(profile > (low + high) / 2))
+    return first + k - 1 + ((low + high) / 2 - profile[k - 1]) / (profile[k] - profile[k - 1])
+
+
+def test_the_gate_edge_on_request_is_dark_beyond_it_and_weaves_with_the_image(camera, vehicle, tmp_path):
+    film = synth.plan_film(synth.SynthSpec(preset="pa1", frames=40, seed=3), camera, vehicle)
+    assert film.look.gate_edge_px == 0  # off unless asked for: a film renders as before
+    plain = replace(film, look=replace(film.look, grain_sigma=0.0))
+    gated = replace(film, look=replace(film.look, grain_sigma=0.0, gate_edge_px=24.0))
+    shown, before = list(synth.render_frames(gated)), next(synth.render_frames(plain))
+    grey = shown[0].astype(float).mean(axis=2)
+    assert grey[5, 500] < 10 and grey[540, 5] < 10  # beyond the edge: never exposed
+    assert np.array_equal(shown[0][200:880, 200:1700], before[200:880, 200:1700])  # well inside: the image as it was
+    # the edge's place, left and top, frame by frame: the weave of the truth, to a few hundredths of a pixel
+    left = np.array([_edge_at(im.astype(float).mean(axis=2)[400:700, 10:45].mean(axis=0), 10) for im in shown])
+    top = np.array([_edge_at(im.astype(float).mean(axis=2)[10:45, 800:1100].mean(axis=1), 10) for im in shown])
+    weave = gated.truth[["weave_dx_px", "weave_dy_px"]].to_numpy()
+    assert weave.std(axis=0).min() > 0.1
+    assert np.std(left - weave[:, 0]) < 0.04 and np.std(top - weave[:, 1]) < 0.04
+    bad = CliRunner().invoke(cli, ["synth", str(tmp_path / "g.mov"), "--frames", "2", "--gate-edge", "500"])
+    assert bad.exit_code == 1 and "--gate-edge 500: the gate's edge lies 0-200 px inside the frame" in bad.output
+    assert not (tmp_path / "g.mov").exists()

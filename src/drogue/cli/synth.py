@@ -75,6 +75,15 @@ from drogue.cli.common import (
     "--solid-skirt", is_flag=True, help="The canopies' skirt band solid, as a ribbon drogue's is [default: the last ribbon gap runs to the edge]."
 )
 @click.option(
+    "--gate-edge",
+    "gate_edge_px",
+    type=float,
+    default=0.0,
+    metavar="PX",
+    help="Show the camera gate's edge this far inside the frame, px (an overscanned transfer: fixed to the camera, it "
+    "weaves with the image) [default: none].",
+)
+@click.option(
     "--riser-stretch",
     default=None,
     metavar="M,HZ",
@@ -119,6 +128,7 @@ def synth_command(
     allow_out_of_frame: bool | None,
     grain: float | None,
     solid_skirt: bool,
+    gate_edge_px: float,
     riser_stretch: str | None,
     canopy_lean: str | None,
     codec: str,
@@ -156,6 +166,7 @@ def synth_command(
         grain=grain,
         canopy=_canopy_motion(riser_stretch, canopy_lean),
         solid_skirt=solid_skirt,
+        gate_edge_px=gate_edge_px,
         codec=codec,
         crf=crf,
         workers=workers,

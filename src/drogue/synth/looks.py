@@ -36,6 +36,9 @@ class FilmLook:
         Relative darkening at the frame's corners.
     gate_weave_px : float
         Standard deviation of the whole-image shift, pixels (0 = none).
+    gate_edge_px : float
+        The camera gate's edge in view, this far inside the frame's border, px (an overscanned transfer: beyond
+        it the film was never exposed; 0 = none). Fixed to the camera, it moves with the weave, as the image does.
     dust_per_frame : float
         Mean number of dust specks per frame.
     breathing : float
@@ -147,6 +150,7 @@ class FilmLook:
     canopy_contrast: float = 1.0
     vignetting: float = 0.18
     gate_weave_px: float = 0.0
+    gate_edge_px: float = 0.0
     dust_per_frame: float = 0.0
     breathing: float = 0.03
     breathing_hz: float = 1.3

@@ -51,6 +51,8 @@ class FilmRequest:
         Film grain sigma, 8-bit levels (default: the preset's).
     canopy : CanopyMotion
     solid_skirt : bool
+    gate_edge_px : float
+        The camera gate's edge in view this far inside the frame, px (0: none).
     codec : str
         ``mp4v`` or ``h264``.
     crf : int
@@ -76,6 +78,7 @@ class FilmRequest:
     grain: float | None = None
     canopy: CanopyMotion = field(default_factory=CanopyMotion)
     solid_skirt: bool = False
+    gate_edge_px: float = 0.0
     codec: str = "mp4v"
     crf: int = 18
     workers: int = 1
@@ -164,6 +167,10 @@ def plan_request(request: FilmRequest) -> PlannedFilm:
         look = replace(look, grain_sigma=request.grain)
     if request.solid_skirt:
         look = replace(look, solid_skirt=True)
+    if request.gate_edge_px:
+        if not 0 < request.gate_edge_px <= 200:
+            raise DrogueError(f"--gate-edge {request.gate_edge_px:g}: the gate's edge lies 0-200 px inside the frame")
+        look = replace(look, gate_edge_px=float(request.gate_edge_px))
     flown = None
     if request.angles is not None and request.angles.suffix.lower() == ".mcap" and "/sim/canopy" in read_run(request.angles).topics:
         flown = read_canopy_series(request.angles)  # a simulated run's canopies are flown; a track's are not

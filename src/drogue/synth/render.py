@@ -32,6 +32,26 @@ from drogue.synth.truth import canopy_poses, disk_basis
 from drogue.synth.world import CanopyMotion, FlownCanopy, FrameTiming
 from drogue.vehicle import Chute, Vehicle
 
+# --- the camera's gate -----------------------------------------------------------------------------
+
+
+def gate_aperture(width_px: int, height_px: int, inset_px: float, softness_px: float = 0.7) -> NDArray[np.float32]:
+    """The camera gate's aperture on the frame: 1 inside, 0 beyond its edge (never exposed), the edge ``inset_px``
+    inside the frame's border with corners rounded to twice that, softened over ``softness_px`` (a Gaussian's sigma,
+    the gate's edge a little off the film's plane). Shape (height_px, width_px), float32."""
+    v, u = np.mgrid[0:height_px, 0:width_px].astype(np.float32)
+    radius = 2.0 * inset_px
+    # distance inside the rounded rectangle's edge (negative beyond it)
+    half_w, half_h = width_px / 2 - inset_px - radius, height_px / 2 - inset_px - radius
+    qx, qy = np.abs(u - (width_px - 1) / 2) - half_w, np.abs(v - (height_px - 1) / 2) - half_h
+    outside = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
+    inside = radius - outside
+    from scipy.special import erf  # scipy's parts at first use: only a film with a gate in view needs them
+
+    # the edge's profile: a Gaussian's cumulative over the signed distance
+    return (0.5 * (1.0 + erf(inside / (math.sqrt(2.0) * softness_px)))).astype(np.float32)
+
+
 # --- the frame plan: everything random, decided up front ------------------------------------------
 
 
@@ -205,6 +225,7 @@ class SceneRenderer:
             vignette = vignette * (1.0 + look.exposure_gradient * along)
         vignette = np.clip(vignette, 0, 1)
         self.vignette = cv2.merge([np.round(vignette * 255).astype(np.uint8)] * 3)  # 255 = 1
+        self.gate = np.round(gate_aperture(w, h, look.gate_edge_px) * 255).astype(np.uint8) if look.gate_edge_px > 0 else None  # 255 = 1
         if look.grain_sigma > 0:
             tile = rng.standard_normal((h + _GRAIN_MARGIN, w + _GRAIN_MARGIN)).astype(np.float32)
             if look.grain_size_px > 0.3:
@@ -538,6 +559,10 @@ class SceneRenderer:
         # the film: uint8 arithmetic saturates, as exposure does
         look = self.look
         out = cv2.multiply(image, self.vignette, scale=float(plan.gain[f]) * look.exposure_gain / 255.0)
+        if self.gate is not None:  # the gate's edge, fixed to the camera: it moves on the film with the weave, as the image does
+            dx, dy = plan.weave_px[f]
+            gate = cv2.warpAffine(self.gate, np.float32([[1, 0, dx], [0, 1, dy]]), (out.shape[1], out.shape[0]), flags=cv2.INTER_LINEAR)
+            out = cv2.multiply(out, cv2.merge([gate] * 3), scale=1 / 255.0)
         if plan.tilt is not None:  # uneven flicker: this frame's exposure tilted top to bottom
             h = out.shape[0]
             rows = (1.0 + plan.tilt[f] * (np.arange(h, dtype=np.float32) / (h - 1) - 0.5) * 2)[:, None, None]
