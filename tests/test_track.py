@@ -79,7 +79,9 @@ def test_run_file_holds_tracks_angles_images_and_metadata(tmp_path, pa1_film, ca
         "/track/chute1": 80,
         "/track/chute2": 80,
         "/track/forward_backward": 80,
+        "/track/weave": 80,  # the capsule's structure in view: the weave registered against it
     }
+    assert json.loads(run.metadata["tracking"]["weave"])["registered"]
     angles = run.frame("/drogue/angles")
     assert {"pitch_deg", "yaw_deg", "chute1_pitch_deg", "chute2_sigma_yaw_deg", "chute1_status"} <= set(angles.columns)
     chute1 = run.frame("/track/chute1")

@@ -66,6 +66,11 @@ def _parse_init(values: tuple[str, ...]) -> list[tuple[float, float]] | None:
 @click.option("--no-forward-backward", is_flag=True, help="Skip the backward drift check.")
 @click.option("--deinterlace", is_flag=True, help="Track each frame's top field (a transfer with a field pulldown: combed frames).")
 @click.option("--canopy", is_flag=True, help="Also measure each canopy on every frame: angular diameter, range, tilt and axis (/canopy/<chute>).")
+@click.option(
+    "--no-weave",
+    is_flag=True,
+    help="Do not register the gate weave against what the frame shows fixed to the camera [default: registered where found].",
+)
 @click.option("--scale-calibration", is_flag=True, help="Scale the calibration to a film scanned at another resolution.")
 @click.option("--jobs", type=click.IntRange(min=0), default=0, help="Films tracked in parallel on this machine [default: up to 2].")
 @click.option(
@@ -93,6 +98,7 @@ def track_command(
     no_forward_backward: bool,
     deinterlace: bool,
     canopy: bool,
+    no_weave: bool,
     scale_calibration: bool,
     jobs: int,
     scheduler: str | None,
@@ -114,6 +120,7 @@ def track_command(
         scale_calibration=scale_calibration,
         deinterlace=deinterlace,
         canopy=canopy,
+        register_weave=not no_weave,
     )
     request = TrackRequest(
         films=films,

@@ -141,7 +141,7 @@ def draw_frame(
 def overlay_rows(run: Run, camera: Camera | None, undistorted: bool) -> tuple[pd.DataFrame, list[str]]:
     """Per tracked frame: ``frame``, ``bet_s``, the effective angles and per chute ``<chute>_u``, ``_v``,
     ``_sigma``, ``_status``, ``_pitch``, ``_yaw`` (the pixels in the view drawn)."""
-    chutes = [t.removeprefix("/track/") for t in run.topics if t.startswith("/track/") and t != "/track/forward_backward"]
+    chutes = [t.removeprefix("/track/") for t in run.topics_with_schema("drogue.VentTrack")]
     if not chutes or "/drogue/angles" not in run.topics:
         raise DrogueError(f"{run.path}: not a tracked run (no /track/<chute> and /drogue/angles topics): nothing to draw")
     angles = run.frame("/drogue/angles")

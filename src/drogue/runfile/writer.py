@@ -101,6 +101,10 @@ class RunWriter:
             topic=topic, message_encoding="json", schema_id=self._schemas[schema_name], metadata=dict(metadata or {})
         )
 
+    def has_topic(self, topic: str) -> bool:
+        """Whether ``topic`` is registered."""
+        return topic in self._channels
+
     def _channel(self, topic: str) -> int:
         try:
             return self._channels[topic]

@@ -53,6 +53,10 @@ class TrackOptions:
     canopy : bool
         Also measure each canopy's rim next to its tracked vent, every frame (angular diameter, range, tilt and
         axis: :mod:`drogue.tracking.canopy.state`), into ``/canopy/<chute>``.
+    register_weave : bool
+        Register each frame's gate weave against what the frame shows fixed to the camera and take it out of the
+        vents before the angles are made (:mod:`drogue.tracking.frames.weave`); where nothing fixed is in view,
+        nothing is taken out and the run file says why.
     """
 
     init: list[tuple[float, float]] | None = None
@@ -68,3 +72,4 @@ class TrackOptions:
     start_within_s: float = 2.0
     deinterlace: bool = False
     canopy: bool = False
+    register_weave: bool = True

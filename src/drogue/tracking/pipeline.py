@@ -1,7 +1,7 @@
 """The tracking pipeline: film -> vents on every frame -> attach-point angles on BET -> run file.
 
 video (frames) -> start (detect, confirmed over the next frames) -> correlate (every frame, both
-vents; re-acquisition of a lost one) -> undistort -> attach angles (through the vehicle geometry) ->
+vents; re-acquisition of a lost one) -> the weave taken out -> undistort -> attach angles (through the vehicle geometry) ->
 BET sync -> run file. Each stage is its own module; this one strings them together, and
 :mod:`drogue.tracking.writer` does the writing (the edge).
 
@@ -12,7 +12,9 @@ The run file (``<out>/<film>.mcap``) holds:
   its uncertainty, peak score and PSR, status (0 tracked, 1 coasted, 2 lost,
   3 re-acquired) and forward-backward disagreement;
 * ``/drogue/angles`` (``drogue.DrogueAngles``): per chute and effective pitch and
-  yaw with uncertainties, NaN (null) where a vent was not measured;
+  yaw with uncertainties, NaN (null) where a vent was not measured, made with the gate weave taken out;
+* ``/track/weave``: per frame the gate weave registered against what is fixed to the camera, where something
+  is (:mod:`drogue.tracking.frames.weave`);
 * ``/camera/image`` + ``/camera/annotations`` every Nth frame, with the tracked
   vents drawn (Foxglove shows the film with the tracks on it);
 * metadata: ``provenance``, ``sync`` (the relation used and every cross-check),
@@ -44,6 +46,7 @@ from drogue.tracking.finding.start import canopy_sizes, check_init, not_started,
 from drogue.tracking.following.trackers import Done, FilmTracking
 from drogue.tracking.frames.telecine import Pulldown, scan_pulldown
 from drogue.tracking.frames.video import FilmReader, probe
+from drogue.tracking.frames.weave import WeaveRegistration
 from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack
 from drogue.tracking.status import MEASURED
@@ -141,13 +144,16 @@ def _track_film(
     frame_count = reader.film_frame_count
     tracking = FilmTracking(camera, vehicle, options, fps)
     measurer = CanopyMeasurer(camera, vehicle) if options.canopy else None  # (its camera's mounting checked before any output)
+    weave = WeaveRegistration() if options.register_weave else None
     partial = ""
     with RunWriter(Path(out_path), provenance_record or provenance(inputs=[path])) as run:
-        results = _open_run(run, camera, vehicle, sync, options, film, tracking.names)
-        frames = _FrameWriter(run, results, tracking, reader, sync, options, fps, measurer)
+        results = _open_run(run, camera, vehicle, sync, options, film, tracking.names, weave)
+        frames = _FrameWriter(run, results, tracking, reader, sync, options, fps, measurer, weave)
         try:
             for frame in reader:
                 f = frame.index
+                if weave is not None:
+                    weave.feed(frame.image)
                 if tracking.noise is None:
                     bet = sync.bet(options.film_start_s + f / fps)
                     run.write("/camera/calibration", bet, camera_calibration_message(camera, bet))
@@ -209,8 +215,9 @@ class _FrameWriter:
         options: TrackOptions,
         fps: float,
         measurer: CanopyMeasurer | None,
+        weave: WeaveRegistration | None = None,
     ):
-        self.run, self.results, self.tracking, self.reader = run, results, tracking, reader
+        self.run, self.results, self.tracking, self.reader, self.weave = run, results, tracking, reader, weave
         self.camera, self.vehicle = tracking.camera, tracking.vehicle
         self.sync, self.options, self.fps, self.measurer = sync, options, fps, measurer
         self.images: dict[int, NDArray[np.uint8]] = {}
@@ -236,9 +243,12 @@ class _FrameWriter:
 
     def finish(self, track: FilmTrack) -> TrackedAngles:
         """The last block flushed and the run's summary written: the track's angles."""
+        if self.weave is not None:
+            self.weave.end_of_film()
         self.results.block(self.tracking.rows, self.reader.report, self.canopies if self.measurer else None, flush=True)
         angles = self.results.angles()
-        self.results.finish(track, angles)
+        weave = self.weave.record() if self.weave is not None else {"registered": False, "reason": "not asked for (--no-weave)"}
+        self.results.finish(track, angles, {"weave": weave})
         return angles
 
 
@@ -265,10 +275,12 @@ def _size_check(camera: Camera, vehicle: Vehicle, options: TrackOptions, image, 
     return [note] if note else []
 
 
-def _open_run(run, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, film: _Film, names: tuple[str, ...]) -> ResultStream:
+def _open_run(
+    run, camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, film: _Film, names: tuple[str, ...], weave=None
+) -> ResultStream:
     """The run file's topics, the frame rate and the calibration and vehicle files, before the first frame."""
     run.add_topic("/camera/calibration", "foxglove.CameraCalibration")
-    results = ResultStream(run, names, camera, vehicle, sync, options, film.fps)
+    results = ResultStream(run, names, camera, vehicle, sync, options, film.fps, weave)
     run.add_metadata("frame_rate", film.rate.as_dict() | (film.pulldown.as_dict() if film.pulldown else {}))
     if options.image_every > 0:
         run.add_topic("/camera/image", "foxglove.CompressedImage")

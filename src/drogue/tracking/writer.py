@@ -3,7 +3,8 @@ the film is tracked, the stored frames' annotations, and the film's records at i
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, replace
+from typing import Protocol
 
 import numpy as np
 import pandas as pd
@@ -19,6 +20,43 @@ from drogue.tracking.options import TrackOptions
 from drogue.tracking.results import FilmTrack, VentRow, assemble, dropped_frames
 from drogue.tracking.status import Status
 from drogue.vehicle import Vehicle
+
+
+class Weave(Protocol):
+    """Each frame's gate weave, as :class:`~drogue.tracking.frames.weave.WeaveRegistration` (or a stored run's) gives it."""
+
+    @property
+    def registered(self) -> bool: ...
+
+    def known(self, frames_fed: int, ended: bool = False) -> int: ...
+
+    def weave_px(self, first: int, stop: int) -> np.ndarray: ...
+
+
+class StoredWeave:
+    """A run file's ``/track/weave`` (every frame's, known), for a run written again from it (``track --marks``)."""
+
+    def __init__(self, weave_px: np.ndarray):
+        self._weave = np.asarray(weave_px, dtype=float)
+        self.registered = True
+
+    def known(self, frames_fed: int, ended: bool = False) -> int:
+        return frames_fed
+
+    def weave_px(self, first: int, stop: int) -> np.ndarray:
+        return self._weave[first:stop]
+
+
+WEAVE_SCHEMA = {
+    "title": "drogue.GateWeave",
+    "type": "object",
+    "properties": {k: {"type": "number"} for k in ("bet_s", "frame", "weave_dx_px", "weave_dy_px")},
+}
+
+
+def without_weave(track: FilmTrack, weave_px: np.ndarray) -> FilmTrack:
+    """The track with each frame's weave (F, 2) taken out of its vents' film pixels."""
+    return replace(track, u_px=track.u_px - weave_px[None, :, 0], v_px=track.v_px - weave_px[None, :, 1])
 
 
 def canopy_schema() -> dict:
@@ -133,9 +171,11 @@ class ResultStream:
     ``fb_error_px`` field of ``/track/<chute>`` stays null).
     """
 
-    def __init__(self, run, names: tuple[str, ...], camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, fps: float):
-
+    def __init__(
+        self, run, names: tuple[str, ...], camera: Camera, vehicle: Vehicle, sync: Sync, options: TrackOptions, fps: float, weave: Weave | None = None
+    ):
         self.run, self.names, self.camera, self.vehicle, self.sync, self.options, self.fps = run, names, camera, vehicle, sync, options, fps
+        self.weave = weave
         self.written = 0
         self.blocks: list[TrackedAngles] = []
         track_schema = {
@@ -173,23 +213,26 @@ class ResultStream:
                 run.add_topic(f"/canopy/{name}", CANOPY_SCHEMA, canopy_schema())
 
     def block(self, rows: list[list[VentRow]], report: DecodeReport, canopies: list[list[CanopyRow]] | None = None, flush: bool = False) -> None:
-        """Write the rows not yet written, if a block's worth (or all of them with ``flush``); ``canopies``: each
-        frame's canopy rows, as many as ``rows`` (None: the canopies are not measured)."""
-        if len(rows) - self.written < (1 if flush else STREAM_FRAMES):
+        """Write the rows not yet written, if a block's worth (or all of them with ``flush``), as far as the weave is
+        known (the angles are made from the vents with each frame's weave taken out); ``canopies``: each frame's
+        canopy rows, as many as ``rows`` (None: the canopies are not measured)."""
+        stop = len(rows) if self.weave is None else self.weave.known(len(rows), ended=flush)
+        if stop - self.written < (1 if flush else STREAM_FRAMES):
             return
         start = self.written
-        track = assemble(self.names, rows[start:], self.fps, self.options, report, [0] * len(self.names), "", first_frame=start)
+        track = assemble(self.names, rows[start:stop], self.fps, self.options, report, [0] * len(self.names), "", first_frame=start)
         if self.options.undistort == "frames":
             track.u_px, track.v_px = to_film_pixels(self.camera, self.options, track.u_px, track.v_px)
-        angles = track_angles(track, self.camera, self.vehicle, self.sync)
+        weave = self.weave.weave_px(start, stop) if self.weave is not None and self.weave.registered else None
+        angles = track_angles(track if weave is None else without_weave(track, weave), self.camera, self.vehicle, self.sync)
         if canopies is not None and len(canopies) < len(rows):  # interrupted between a frame's track and its canopies
             canopies.extend([[CanopyRow.none()] * len(self.names)] * (len(rows) - len(canopies)))
-        self._write(track, angles, None if canopies is None else canopies[start:])
+        self._write(track, angles, None if canopies is None else canopies[start:stop], weave)
         self.blocks.append(angles)
-        self.written = len(rows)
+        self.written = stop
         self.run.flush()
 
-    def _write(self, track: FilmTrack, angles: TrackedAngles, canopies: list[list[CanopyRow]] | None) -> None:
+    def _write(self, track: FilmTrack, angles: TrackedAngles, canopies: list[list[CanopyRow]] | None, weave: np.ndarray | None = None) -> None:
 
         table = {
             "bet_s": angles.bet_s,
@@ -226,6 +269,11 @@ class ResultStream:
             if canopies is not None:
                 tables[f"/canopy/{name}"] = canopy_table(angles.bet_s, track.frame, track.film_time_s, [frame[c] for frame in canopies])
         tables["/drogue/angles"] = pd.DataFrame(table)
+        if weave is not None:
+            if not self.run.has_topic("/track/weave"):
+                self.run.add_topic("/track/weave", WEAVE_SCHEMA["title"], WEAVE_SCHEMA)
+            frame = track.frame.astype(np.int64)
+            tables["/track/weave"] = pd.DataFrame({"bet_s": angles.bet_s, "frame": frame, "weave_dx_px": weave[:, 0], "weave_dy_px": weave[:, 1]})
         self.run.write_frames(tables)  # frame by frame across the topics: a cut leaves them equal, to one frame
 
     def angles(self) -> TrackedAngles:

@@ -35,7 +35,7 @@ from drogue.tracking.options import TrackOptions
 from drogue.tracking.pipeline import track_film
 from drogue.tracking.results import FilmTrack, VentRow
 from drogue.tracking.status import MEASURED
-from drogue.tracking.writer import ResultStream, annotation, to_film_pixels
+from drogue.tracking.writer import ResultStream, StoredWeave, annotation, to_film_pixels
 from drogue.vehicle import Vehicle
 
 #: The tracking options a track's pixels depend on: an earlier run made with others is tracked again whole.
@@ -230,6 +230,19 @@ def retrack_run(
     return CorrectedRun(film_track, angles, correction)
 
 
+def _stored_weave(run, frames: int) -> StoredWeave | None:
+    """The earlier run's weave, every frame's (``/track/weave``), so that the corrected run's angles take it out as
+    the earlier run's did; None where it registered none."""
+    if "/track/weave" not in run.topics:
+        return None
+    table = run.frame("/track/weave")
+    weave = np.zeros((frames, 2))
+    rows = table.frame.to_numpy(dtype=np.int64)
+    inside = rows < frames
+    weave[rows[inside]] = table[["weave_dx_px", "weave_dy_px"]].to_numpy(dtype=float)[inside]
+    return StoredWeave(weave)
+
+
 def _write(
     writer,
     run,
@@ -253,7 +266,9 @@ def _write(
     for topic in copied:
         schema = summary.schemas[channels[topic].schema_id]
         writer.add_topic(topic, schema.name, json.loads(schema.data), metadata=channels[topic].metadata)
-    results = ResultStream(writer, names, camera, vehicle, sync, options, fps)
+    results = ResultStream(writer, names, camera, vehicle, sync, options, fps, _stored_weave(run, track.frame.size))
+    weave = run.metadata.get("tracking", {}).get("weave")
+    extra = extra | ({"weave": json.loads(weave) if isinstance(weave, str) else weave} if weave else {})  # as the earlier run registered it
     writer.add_metadata("frame_rate", dict(run.metadata.get("frame_rate", {})))  # as it was (its values are JSON text)
     for name, data in run.attachments.items():
         writer.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream")
