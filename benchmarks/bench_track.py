@@ -39,13 +39,16 @@ from drogue.vehicle import load_vehicle  # noqa: E402
 from score import score_chute  # noqa: E402
 
 SYNC = "BET=film+11:20:54.890"
+#: ``--no-weave``: track without registering the gate weave (the A/B of docs/tracking.md's weave section).
+REGISTER_WEAVE = True
 
 
 def track_and_score(film: Path, truth: pd.DataFrame, out: Path, undistort: str) -> dict:
     camera, vehicle = load_camera(), load_vehicle()
     sync = sync_stage.resolve([sync_stage.parse_offset(SYNC)], 200.0)
     started, cpu_started = time.perf_counter(), time.thread_time()
-    track, angles = track_film(film, out, camera, vehicle, sync, TrackOptions(film_start_s=float(truth.film_time_s[0]), undistort=undistort))
+    options = TrackOptions(film_start_s=float(truth.film_time_s[0]), undistort=undistort, register_weave=REGISTER_WEAVE)
+    track, angles = track_film(film, out, camera, vehicle, sync, options)
     fps = track.frame.size / (time.perf_counter() - started)
     # the tracking's own CPU: track_film's thread (the decoder runs in FilmReader's thread)
     tracking_cpu_ms = 1000 * (time.thread_time() - cpu_started) / track.frame.size
@@ -94,7 +97,7 @@ def peak_rss_mb(film: Path, truth: pd.DataFrame, out: Path) -> float:
         "import sys; from drogue.calibration import load_camera; from drogue.vehicle import load_vehicle;"
         "from drogue import sync as s; from drogue.tracking.pipeline import TrackOptions, track_film;"
         f"track_film({str(film)!r}, {str(out)!r}, load_camera(), load_vehicle(), s.resolve([s.parse_offset({SYNC!r})], 200.0),"
-        f" TrackOptions(film_start_s={float(truth.film_time_s[0])!r}));"
+        f" TrackOptions(film_start_s={float(truth.film_time_s[0])!r}, register_weave={REGISTER_WEAVE!r}));"
         # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the (large) parent
         "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
     )
@@ -108,6 +111,7 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["pa1", "harsh"])
     parser.add_argument("--seed", type=int, default=7, help="synthetic film seed (grain, texture; the motion is the preset's)")
     parser.add_argument("--repeats", type=int, default=3, help="end-to-end runs per preset (the ratio is their median)")
+    parser.add_argument("--no-weave", action="store_true", help="track without registering the gate weave")
     parser.add_argument("--peers", default=None, help="python of an environment with opencv-contrib (see bench_peers.py)")
     parser.add_argument(
         "--load-sweep",
@@ -118,6 +122,8 @@ def main() -> None:
         help="also: the ratio a CPU-load-only consumer reaches at each of these CPU ms per frame (the budget a tracker has here)",
     )
     args = parser.parse_args()
+    global REGISTER_WEAVE
+    REGISTER_WEAVE = not args.no_weave
     camera, vehicle = load_camera(), load_vehicle()
     report = {"frames": args.frames, "presets": {}}
     with tempfile.TemporaryDirectory() as tmp:

@@ -4,7 +4,7 @@ angles are made. What TEMA and its peers call camera-motion compensation from fi
 
 Everything in a frame (the sky, the drogues, the vehicle in view) moves on the film with the weave; only what is
 fixed to the camera does nothing else. Over a warm-up of :data:`WARMUP_FRAMES` frames, the fixed pixels are those
-where the warm-up's mean image (each frame's median gain divided out) has an edge above
+where the warm-up's mean image (each frame's median gain brought to the first's) has an edge above
 :data:`EDGE_OVER_NOISE` times a sky pixel's frame-to-frame standard deviation, and the pixel's own standard deviation
 stays under :data:`STEADY_NOISE` of that plus :data:`STEADY_PX` of its gradient (steady to a quarter pixel: a
 drifting cloud's edge, a canopy's, moves far more); a few isolated pixels are dropped. Each frame's shift is then
@@ -88,18 +88,45 @@ def _gradient(image: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[
     return cv2.Sobel(image, cv2.CV_32F, 1, 0, ksize=3) / 8, cv2.Sobel(image, cv2.CV_32F, 0, 1, ksize=3) / 8
 
 
-def find_fixed_pixels(frames: list[NDArray[np.uint8]]) -> tuple[FixedPixels | None, str]:
+class _SteadyStatistics:
+    """The mean and standard deviation per pixel of blurred frames added one at a time, each frame's median gain
+    brought to the first's (flicker out), without holding the frames."""
+
+    def __init__(self) -> None:
+        self.count, self.gain0 = 0, 0.0
+        self.total: NDArray[np.float32] | None = None
+        self.squares: NDArray[np.float32] | None = None
+
+    def add(self, grey: NDArray[np.uint8]) -> None:
+        blurred = _blurred(grey)
+        gain = float(np.median(grey[::8, ::8])) or 1.0
+        if self.total is None:
+            self.gain0, self.total, self.squares = gain, np.zeros_like(blurred), np.zeros_like(blurred)
+        blurred *= np.float32(self.gain0 / gain)
+        self.total += blurred
+        self.squares += blurred * blurred
+        self.count += 1
+
+    def mean_and_spread(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        mean = self.total / self.count
+        return mean, np.sqrt(np.maximum(self.squares / self.count - mean * mean, 0.0))
+
+
+def find_fixed_pixels(frames: list[NDArray[np.uint8]], statistics: _SteadyStatistics | None = None) -> tuple[FixedPixels | None, str]:
     """The pixels fixed to the camera in a warm-up's grey frames, or None and why not.
 
     Parameters
     ----------
     frames : list of ndarray, shape (H, W), uint8
         Consecutive frames (every other one is used).
+    statistics : _SteadyStatistics, optional
+        Those frames' statistics, gathered already as they came.
     """
-    stack = np.stack([_blurred(f) for f in frames[::2]])
-    gain = np.median(stack.reshape(len(stack), -1), axis=1)
-    stack *= (gain.mean() / np.maximum(gain, 1e-3))[:, None, None]  # flicker out
-    mean, spread = stack.mean(axis=0), stack.std(axis=0)
+    if statistics is None:
+        statistics = _SteadyStatistics()
+        for grey in frames[::2]:
+            statistics.add(grey)
+    mean, spread = statistics.mean_and_spread()
     gx, gy = _gradient(mean)
     edge = np.hypot(gx, gy)
     noise = float(np.median(spread))  # mostly sky: the frame-to-frame noise of a pixel that does not move
@@ -151,6 +178,7 @@ class WeaveRegistration:
     def __init__(self, warmup_frames: int = WARMUP_FRAMES, reference_frames: int = REFERENCE_FRAMES):
         self.warmup_frames, self.reference_frames = warmup_frames, reference_frames
         self._pending: list[NDArray[np.uint8]] = []
+        self._statistics = _SteadyStatistics()
         self.fixed: FixedPixels | None = None
         self.reason = ""
         self.decided = False
@@ -160,7 +188,10 @@ class WeaveRegistration:
     def feed(self, image: NDArray[np.uint8]) -> None:
         """The next frame (BGR or grey)."""
         if not self.decided:
-            self._pending.append(_grey(image))
+            grey = _grey(image)
+            if len(self._pending) % 2 == 0:
+                self._statistics.add(grey)
+            self._pending.append(grey)
             if len(self._pending) >= self.warmup_frames:
                 self._decide()
             return
@@ -179,7 +210,8 @@ class WeaveRegistration:
         if len(frames) < 8:
             self.reason = f"a film of {len(frames)} frames is too short to find what is fixed to the camera"
             return
-        fixed, self.reason = find_fixed_pixels(frames)
+        fixed, self.reason = find_fixed_pixels(frames, self._statistics)
+        self._statistics = _SteadyStatistics()  # its sums freed
         if fixed is None:
             return
         columns = np.nonzero(fixed.mask)[1]
