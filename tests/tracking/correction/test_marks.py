@@ -161,6 +161,13 @@ def test_one_mark_brings_a_wrong_start_back_and_a_second_retracks_only_next_to_i
     assert run.topics["/camera/image"].message_count == read_run(earlier).topics["/camera/image"].message_count
     assert run.topics["/camera/annotations"].message_count == run.topics["/camera/image"].message_count  # drawn again
     assert "chute1 marked" in [t["text"] for t in run.message_at("/camera/annotations", 0)["texts"]]  # frame 0's, the mark
+    # the earlier run's gate weave kept, and taken out of the corrected angles as it was out of the earlier ones
+    earlier_run = read_run(earlier)
+    pd.testing.assert_frame_equal(run.frame("/track/weave"), earlier_run.frame("/track/weave"))
+    weave = run.metadata_json("tracking", "weave")
+    assert weave == earlier_run.metadata_json("tracking", "weave") and weave["registered"]
+    chute2 = run.frame("/drogue/angles").chute2_pitch_deg.to_numpy()
+    np.testing.assert_allclose(chute2, earlier_run.frame("/drogue/angles").chute2_pitch_deg.to_numpy(), atol=1e-9)  # chute 2 untouched
 
     # a second mark, where the tracker already agrees: re-tracked next to it only, the rest copied as it was
     first = vent_track(run, "chute1")
