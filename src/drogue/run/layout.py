@@ -51,16 +51,15 @@ def _plot(title: str, lines: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _angle_plot(axis: str) -> dict[str, Any]:
-    """Tracked, simulated (identified) and corrected (with the diagnosed effects) ``axis`` ('pitch' or 'yaw')."""
-    return _plot(
-        f"{axis.capitalize()}, deg: tracked and simulated",
-        [
-            _line(f"/drogue/angles.{axis}_deg", "tracked", COLOURS["tracked"]),
-            _line(f"/diagnose/residuals.{axis}_reference_deg", "simulated (identified)", COLOURS["simulated"]),
-            _line(f"/diagnose/residuals.{axis}_corrected_reference_deg", "with the diagnosed effects", COLOURS["corrected"]),
-        ],
-    )
+def _angle_plot(axis: str, diagnosis_columns: Collection[str]) -> dict[str, Any]:
+    """Tracked, simulated (identified) and corrected (with the diagnosed effects) ``axis`` ('pitch' or 'yaw'), each
+    of the diagnosis's series where it wrote it."""
+    lines = [_line(f"/drogue/angles.{axis}_deg", "tracked", COLOURS["tracked"])]
+    series = (("reference", "simulated (identified)", "simulated"), ("corrected_reference", "with the diagnosed effects", "corrected"))
+    for field, label, colour in series:
+        if f"{axis}_{field}_deg" in diagnosis_columns:
+            lines.append(_line(f"/diagnose/residuals.{axis}_{field}_deg", label, COLOURS[colour]))
+    return _plot(f"{axis.capitalize()}, deg: tracked and simulated", lines)
 
 
 def _split(direction: str, first: Any, second: Any, percent: float = 50.0) -> dict[str, Any]:
@@ -94,9 +93,7 @@ def foxglove_layout(run_topics: Collection[str], diagnosis_columns: Collection[s
             image["annotations"] = [{"topic": "/camera/annotations", "schemaName": "foxglove.ImageAnnotations", "settings": {"visible": True}}]
         config["Image!film"] = {"imageMode": image}
     for axis in ("pitch", "yaw"):
-        plot = _angle_plot(axis)
-        plot["paths"] = [p for p in plot["paths"] if _field(p["value"]) in diagnosis_columns or p["value"].startswith("/drogue/")]
-        config[f"Plot!{axis}"] = plot
+        config[f"Plot!{axis}"] = _angle_plot(axis, diagnosis_columns)
     residual = [
         _line(f"/diagnose/residuals.{axis}_residual{suffix}_deg", f"{axis} {what}", COLOURS[colour])
         for suffix, what, colour in (("", "left by the model", "residual"), ("_corrected", "after the diagnosed effects", "residual_after"))
@@ -119,10 +116,6 @@ def foxglove_layout(run_topics: Collection[str], diagnosis_columns: Collection[s
         "globalVariables": {},
         "userNodes": {},
     }
-
-
-def _field(path: str) -> str:
-    return path.split(".", 1)[1]
 
 
 def layout_topics(layout: Mapping[str, Any]) -> set[str]:

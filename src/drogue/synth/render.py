@@ -39,6 +39,8 @@ def gate_aperture(width_px: int, height_px: int, inset_px: float, softness_px: f
     """The camera gate's aperture on the frame: 1 inside, 0 beyond its edge (never exposed), the edge ``inset_px``
     inside the frame's border with corners rounded to twice that, softened over ``softness_px`` (a Gaussian's sigma,
     the gate's edge a little off the film's plane). Shape (height_px, width_px), float32."""
+    from scipy.special import erf  # scipy's parts at first use: only a film with a gate in view needs them
+
     v, u = np.mgrid[0:height_px, 0:width_px].astype(np.float32)
     radius = 2.0 * inset_px
     # distance inside the rounded rectangle's edge (negative beyond it)
@@ -46,8 +48,6 @@ def gate_aperture(width_px: int, height_px: int, inset_px: float, softness_px: f
     qx, qy = np.abs(u - (width_px - 1) / 2) - half_w, np.abs(v - (height_px - 1) / 2) - half_h
     outside = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
     inside = radius - outside
-    from scipy.special import erf  # scipy's parts at first use: only a film with a gate in view needs them
-
     # the edge's profile: a Gaussian's cumulative over the signed distance
     return (0.5 * (1.0 + erf(inside / (math.sqrt(2.0) * softness_px)))).astype(np.float32)
 

@@ -267,8 +267,8 @@ def _write(
         schema = summary.schemas[channels[topic].schema_id]
         writer.add_topic(topic, schema.name, json.loads(schema.data), metadata=channels[topic].metadata)
     results = ResultStream(writer, names, camera, vehicle, sync, options, fps, _stored_weave(run, track.frame.size))
-    weave = run.metadata.get("tracking", {}).get("weave")
-    extra = extra | ({"weave": json.loads(weave) if isinstance(weave, str) else weave} if weave else {})  # as the earlier run registered it
+    weave = run.metadata_json("tracking", "weave")
+    extra = extra | ({"weave": weave} if weave else {})  # as the earlier run registered it
     writer.add_metadata("frame_rate", dict(run.metadata.get("frame_rate", {})))  # as it was (its values are JSON text)
     for name, data in run.attachments.items():
         writer.attach(name, data, "application/yaml" if name.endswith(".yaml") else "application/octet-stream")

@@ -183,6 +183,7 @@ class WeaveRegistration:
         self.reason = ""
         self.decided = False
         self._shifts: list[NDArray[np.float64]] = []
+        self._zero: NDArray[np.float64] | None = None  # the mean shift over the reference's frames, once they are in
         self.halves_px = float("nan")
 
     def feed(self, image: NDArray[np.uint8]) -> None:
@@ -245,9 +246,9 @@ class WeaveRegistration:
         """The weave of frames ``first`` to ``stop - 1``, shape (n, 2), px (zeros where nothing is registered)."""
         if self.fixed is None:
             return np.zeros((stop - first, 2))
-        shifts = np.asarray(self._shifts)
-        zero = shifts[: self.reference_frames].mean(axis=0)
-        return shifts[first:stop] - zero
+        if self._zero is None or len(self._shifts) < self.reference_frames:  # settled once the reference's frames are in
+            self._zero = np.mean(self._shifts[: self.reference_frames], axis=0)
+        return np.asarray(self._shifts[first:stop]) - self._zero
 
     def record(self) -> dict:
         """What the run file's metadata says of it."""
